@@ -1,0 +1,33 @@
+#pragma once
+// SENSOR.toml (DESIGN.md) and GRS.toml readers and writers, and optical-constant tables.
+#include <string>
+
+#include "photocharge/geometry/grs.hpp"
+#include "photocharge/geometry/sensor_model.hpp"
+
+namespace photocharge::io {
+
+struct LoadedSensor {
+  SensorModel model;
+  std::string path;        ///< the SENSOR.toml
+  std::string mesh_path;   ///< resolved mesh file
+  std::string mesh_sha256;
+  std::string unit;
+};
+
+/// Reads SENSOR.toml and its mesh. Throws InputError with file:line:col.
+LoadedSensor read_sensor(const std::string& path);
+
+/// SENSOR.toml text for a model whose mesh is written to `mesh_file` (relative) in `unit`.
+std::string sensor_toml(const SensorModel& model, const std::string& mesh_file, const std::string& unit);
+
+/// Optical constants: the built-in "Au-JC1972" (Johnson & Christy 1972), or a CSV file with
+/// header wavelength_nm,n,k (relative paths against base_dir). Throws InputError.
+OpticalConstants load_optical_constants(const std::string& name_or_path, const std::string& base_dir);
+
+/// GRS.toml: every key optional, defaults from default_grs_config(); a [[electrodes]], [[ports]]
+/// or [[sources]] list replaces the default list.
+GrsConfig read_grs_config(const std::string& path);
+std::string grs_toml(const GrsConfig& config);
+
+}  // namespace photocharge::io

@@ -1,0 +1,51 @@
+#pragma once
+// Strict TOML reading: every value is checked for type and finiteness, every key must be known,
+// and every error carries file:line:col (toml++ source positions).
+#include <optional>
+#include <set>
+#include <string>
+#include <toml++/toml.h>
+#include <vector>
+
+#include "photocharge/geometry/error.hpp"
+
+namespace photocharge::io {
+
+/// Parses a TOML file; a syntax error becomes an InputError at its position.
+toml::table parse_toml_file(const std::string& path);
+
+class TomlReader {
+ public:
+  TomlReader(const toml::table& table, std::string file, std::string prefix = "");
+
+  bool has(std::string_view key) const;
+  double number(std::string_view key) const;  ///< required, finite
+  double number_or(std::string_view key, double fallback) const;
+  std::optional<double> opt_number(std::string_view key) const;
+  long long integer(std::string_view key) const;
+  long long integer_or(std::string_view key, long long fallback) const;
+  std::string string(std::string_view key) const;
+  std::string string_or(std::string_view key, const std::string& fallback) const;
+  bool boolean_or(std::string_view key, bool fallback) const;
+  std::vector<double> numbers(std::string_view key) const;  ///< an array of finite numbers
+  std::optional<TomlReader> table(std::string_view key) const;
+  std::vector<TomlReader> tables(std::string_view key) const;  ///< an array of tables
+  std::vector<std::string> keys() const;
+
+  /// Throws on the first key that no getter asked for ("unknown key").
+  void finish() const;
+
+  InputError error(std::string_view key, const std::string& what) const;  ///< at the key's value
+  InputError error_here(const std::string& what) const;                    ///< at the table
+  const std::string& file() const { return file_; }
+  std::string qualified(std::string_view key) const;
+
+ private:
+  const toml::node* get(std::string_view key) const;
+  const toml::table* table_;
+  std::string file_;
+  std::string prefix_;
+  mutable std::set<std::string, std::less<>> used_;
+};
+
+}  // namespace photocharge::io

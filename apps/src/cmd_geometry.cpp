@@ -1,0 +1,46 @@
+// photocharge geometry [--config GRS.toml] --out DIR | --print-default-config
+#include <filesystem>
+#include <iostream>
+
+#include "commands.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/grs.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::cli {
+
+void add_geometry(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("geometry", "Generate a parametric LPF-like sensor: DIR/sensor.toml + DIR/sensor.obj");
+  struct Opts {
+    std::string config, out, format = "obj";
+    bool print_default = false;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("--config", o->config, "GRS.toml (default: the built-in LPF-like sensor)")->check(CLI::ExistingFile);
+  cmd->add_option("--out", o->out, "output folder");
+  cmd->add_option("--format", o->format, "mesh format (formats that keep part names): obj | glb | stl")->check(CLI::IsMember({"obj", "glb", "stl"}));
+  cmd->add_flag("--print-default-config", o->print_default, "print the full default GRS.toml and exit");
+  cmd->callback([o, &run] {
+    run = [o]() -> int {
+      if (o->print_default) {
+        std::cout << io::grs_toml(default_grs_config());
+        return 0;
+      }
+      if (o->out.empty()) throw InputError("geometry: --out DIR is required");
+      const GrsConfig config = o->config.empty() ? default_grs_config() : io::read_grs_config(o->config);
+      const SensorModel model = build_grs(config);
+      io::make_directory(o->out);
+      const std::string mesh_name = "sensor." + o->format;
+      export_mesh(model, (std::filesystem::path(o->out) / mesh_name).string(), o->format, units::mm);
+      io::write_atomic((std::filesystem::path(o->out) / "sensor.toml").string(), io::sensor_toml(model, mesh_name, "mm"));
+      std::cerr << "photocharge: wrote " << o->out << "/sensor.toml and " << mesh_name << " (" << model.surfaces.size()
+                << " surfaces, " << model.triangles.size() << " triangles)\n";
+      return 0;
+    };
+  });
+}
+
+}  // namespace photocharge::cli

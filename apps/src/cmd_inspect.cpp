@@ -1,0 +1,103 @@
+// photocharge inspect SENSOR.toml [--json]
+#include <cstdio>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "commands.hpp"
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::cli {
+
+namespace {
+nlohmann::json electrode_json(const Surface& s) {
+  if (s.body == Body::test_mass) return nullptr;
+  return std::string(to_string(s.electrode));
+}
+}  // namespace
+
+void add_inspect(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("inspect", "Surfaces, areas, pairs, gaps, capacitance and mesh checks of a sensor");
+  struct Opts {
+    std::string sensor;
+    bool json = false;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("SENSOR", o->sensor, "SENSOR.toml")->required();
+  cmd->add_flag("--json", o->json, "print JSON instead of a table");
+  cmd->callback([o, &run] {
+    run = [o]() -> int {
+      io::LoadedSensor ls = io::read_sensor(o->sensor);
+      SensorModel& m = ls.model;
+      const MeshChecks checks = check_mesh(m, true);
+      for (const auto& w : checks.warnings) warn(w);
+      const Pairing pairing = compute_pairs(m);
+      const auto areas = m.surface_areas_m2();
+      std::vector<int> tri_count(m.surfaces.size(), 0);
+      for (int s : m.triangle_surface) ++tri_count[s];
+      if (o->json) {
+        nlohmann::json j;
+        j["sensor"] = o->sensor;
+        j["mesh"] = ls.mesh_path;
+        j["mesh_sha256"] = ls.mesh_sha256;
+        j["triangles"] = m.triangles.size();
+        j["surfaces"] = nlohmann::json::array();
+        for (std::size_t s = 0; s < m.surfaces.size(); ++s)
+          j["surfaces"].push_back({{"name", m.surfaces[s].name},
+                                   {"body", to_string(m.surfaces[s].body)},
+                                   {"electrode", electrode_json(m.surfaces[s])},
+                                   {"material", m.materials[m.surfaces[s].material].name},
+                                   {"triangles", tri_count[s]},
+                                   {"area_m2", areas[s]}});
+        j["pairs"] = nlohmann::json::array();
+        for (const auto& p : pairing.pairs)
+          j["pairs"].push_back({{"housing", p.housing}, {"tm_area_m2", p.tm_area_m2}, {"housing_area_m2", p.housing_area_m2}, {"gap_m", p.gap_m}});
+        j["capacitance_pF"] = pairing.capacitance_F / units::pF;
+        j["checks"] = {{"test_mass_present", checks.test_mass_present},
+                       {"test_mass_closed", checks.test_mass_closed},
+                       {"test_mass_outward", checks.test_mass_outward},
+                       {"housing_faces_cavity", checks.housing_faces_cavity},
+                       {"self_intersections", checks.self_intersections},
+                       {"degenerate_triangles", checks.degenerate_triangles},
+                       {"non_manifold_edges", checks.non_manifold_edges},
+                       {"warnings", checks.warnings}};
+        j["sources"] = nlohmann::json::array();
+        for (const auto& s : m.sources)
+          j["sources"].push_back({{"name", s.name},
+                                  {"position_mm", {s.position_m.x() / units::mm, s.position_m.y() / units::mm, s.position_m.z() / units::mm}},
+                                  {"direction", {s.direction.x(), s.direction.y(), s.direction.z()}},
+                                  {"profile", to_string(s.profile)},
+                                  {"center_nm", s.center_nm},
+                                  {"fwhm_nm", s.fwhm_nm}});
+        std::cout << j.dump(2) << "\n";
+        return 0;
+      }
+      std::printf("sensor %s  (mesh %s, %zu triangles)\n\n", o->sensor.c_str(), ls.mesh_path.c_str(), m.triangles.size());
+      std::printf("%-22s %-10s %-10s %-8s %9s %12s\n", "surface", "body", "electrode", "material", "triangles", "area_mm2");
+      for (std::size_t s = 0; s < m.surfaces.size(); ++s) {
+        const auto& sf = m.surfaces[s];
+        std::printf("%-22s %-10s %-10s %-8s %9d %12.3f\n", sf.name.c_str(), std::string(to_string(sf.body)).c_str(),
+                    sf.body == Body::test_mass ? "-" : std::string(to_string(sf.electrode)).c_str(),
+                    m.materials[sf.material].name.c_str(), tri_count[s], areas[s] / 1e-6);
+      }
+      std::printf("\n%-22s %14s %18s %10s %10s\n", "pair (TM -)", "tm_area_mm2", "housing_area_mm2", "gap_mm", "C_pF");
+      for (const auto& p : pairing.pairs)
+        std::printf("%-22s %14.3f %18.3f %10.4f %10.4f\n", p.housing.c_str(), p.tm_area_m2 / 1e-6, p.housing_area_m2 / 1e-6,
+                    p.gap_m / 1e-3, units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m / units::pF);
+      std::printf("\n%zu pairs; capacitance estimate (sum eps0 A / d) %.3f pF\n", pairing.pairs.size(), pairing.capacitance_F / units::pF);
+      std::printf("\nchecks: test mass %s, %s; housing %s; %d self-intersections, %d degenerate triangles, %d non-manifold edges\n",
+                  !checks.test_mass_present ? "absent" : checks.test_mass_closed ? "closed" : "OPEN",
+                  checks.test_mass_outward ? "outward" : "NOT outward",
+                  checks.housing_faces_cavity ? "faces the cavity" : "PARTLY faces away", checks.self_intersections,
+                  checks.degenerate_triangles, checks.non_manifold_edges);
+      for (const auto& s : m.sources)
+        std::printf("source %-10s at (%.2f, %.2f, %.2f) mm towards (%.3f, %.3f, %.3f), %s, %.1f nm, FWHM %.1f nm\n", s.name.c_str(),
+                    s.position_m.x() / units::mm, s.position_m.y() / units::mm, s.position_m.z() / units::mm, s.direction.x(),
+                    s.direction.y(), s.direction.z(), std::string(to_string(s.profile)).c_str(), s.center_nm, s.fwhm_nm);
+      return 0;
+    };
+  });
+}
+
+}  // namespace photocharge::cli

@@ -1,0 +1,442 @@
+#include "photocharge/apps/sensor_io.hpp"
+
+#include <cmath>
+#include <filesystem>
+#include <iomanip>
+#include <map>
+#include <sstream>
+
+#include "builtin_data.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::io {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+OpticalConstants parse_optical_csv(const std::string& text, const std::string& file) {
+  OpticalConstants oc;
+  std::istringstream in(text);
+  std::string line;
+  int lineno = 0;
+  bool header = false;
+  while (std::getline(in, line)) {
+    ++lineno;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    const auto first = line.find_first_not_of(" \t");
+    if (first == std::string::npos || line[first] == '#') continue;
+    if (!header) {
+      std::string h;
+      for (char ch : line)
+        if (ch != ' ' && ch != '\t') h.push_back(ch);
+      if (h != "wavelength_nm,n,k") throw InputError(file, lineno, 1, "expected the header 'wavelength_nm,n,k'");
+      header = true;
+      continue;
+    }
+    double v[3];
+    std::size_t pos = 0;
+    for (int c = 0; c < 3; ++c) {
+      const std::size_t end = line.find(',', pos);
+      const std::string field = line.substr(pos, end == std::string::npos ? std::string::npos : end - pos);
+      std::size_t used = 0;
+      try {
+        v[c] = std::stod(field, &used);
+      } catch (...) {
+        used = 0;
+      }
+      const auto rest = field.find_first_not_of(" \t", used);
+      if (used == 0 || rest != std::string::npos || !std::isfinite(v[c]))
+        throw InputError(file, lineno, static_cast<int>(pos) + 1, "expected a finite number");
+      if ((c < 2 && end == std::string::npos) || (c == 2 && end != std::string::npos))
+        throw InputError(file, lineno, static_cast<int>(pos) + 1, "expected exactly three columns wavelength_nm,n,k");
+      pos = end + 1;
+    }
+    if (v[0] <= 0 || v[1] <= 0 || v[2] < 0)
+      throw InputError(file, lineno, 1, "wavelength_nm and n must be positive and k non-negative");
+    if (!oc.wavelength_nm.empty() && v[0] <= oc.wavelength_nm.back())
+      throw InputError(file, lineno, 1, "wavelengths must be strictly increasing");
+    oc.wavelength_nm.push_back(v[0]);
+    oc.n.push_back(v[1]);
+    oc.k.push_back(v[2]);
+  }
+  if (oc.wavelength_nm.size() < 2) throw InputError(file, lineno, 0, "an optical-constants table needs at least two rows");
+  return oc;
+}
+
+bool matches(const std::string& pattern, const std::string& name) {
+  if (!pattern.empty() && pattern.back() == '*') return name.compare(0, pattern.size() - 1, pattern, 0, pattern.size() - 1) == 0;
+  return pattern == name;
+}
+
+std::string fmt(double v) {
+  std::ostringstream s;
+  s << std::setprecision(12) << v;
+  std::string t = s.str();
+  if (t.find_first_of(".eEn") == std::string::npos) t += ".0";
+  return t;
+}
+
+std::string quoted(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out.push_back('\\');
+    out.push_back(c);
+  }
+  return out + "\"";
+}
+
+}  // namespace
+
+OpticalConstants load_optical_constants(const std::string& name_or_path, const std::string& base_dir) {
+  OpticalConstants oc;
+  if (name_or_path == "Au-JC1972") {
+    oc = parse_optical_csv(builtin::gold_jc1972_csv, "Au-JC1972");
+  } else {
+    fs::path p(name_or_path);
+    if (p.is_relative() && !base_dir.empty()) p = fs::path(base_dir) / p;
+    oc = parse_optical_csv(read_file(p.string()), p.string());
+  }
+  oc.name = name_or_path;
+  return oc;
+}
+
+LoadedSensor read_sensor(const std::string& path) {
+  const toml::table doc = parse_toml_file(path);
+  const TomlReader root(doc, path);
+  const std::string base = fs::path(path).parent_path().string();
+  LoadedSensor out;
+  out.path = path;
+  SensorModel& m = out.model;
+
+  auto mesh = root.table("mesh");
+  if (!mesh) throw root.error_here("missing required table [mesh]");
+  const std::string mesh_file = mesh->string("file");
+  out.unit = mesh->string_or("unit", "m");
+  const double unit_m = units::length_unit_m(out.unit);
+  if (unit_m == 0) throw mesh->error("unit", "unknown unit '" + out.unit + "' (m | cm | mm | um)");
+  mesh->finish();
+  fs::path mp(mesh_file);
+  if (mp.is_relative()) mp = fs::path(base) / mp;
+  out.mesh_path = mp.string();
+
+  // Materials.
+  std::map<std::string, int> material_index;
+  if (auto mats = root.table("materials")) {
+    for (const auto& name : mats->keys()) {
+      auto t = mats->table(name);
+      Material mat;
+      mat.name = name;
+      const std::string refl = t->string("reflection");
+      auto r = reflection_from_string(refl);
+      if (!r) throw t->error("reflection", "unknown reflection '" + refl + "' (fresnel | constant)");
+      mat.reflection = *r;
+      if (mat.reflection == Reflection::fresnel) {
+        const std::string oc = t->string("optical_constants");
+        try {
+          mat.optical_constants = load_optical_constants(oc, base);
+        } catch (const InputError& e) {
+          if (e.line() > 0) throw;
+          throw t->error("optical_constants", e.located());
+        }
+      } else {
+        mat.reflectance = t->number("reflectance");
+        if (mat.reflectance < 0 || mat.reflectance > 1) throw t->error("reflectance", "must be in [0, 1]");
+      }
+      const std::string sc = t->string_or("scattering", "specular");
+      auto s = scattering_from_string(sc);
+      if (!s) throw t->error("scattering", "unknown scattering '" + sc + "' (specular | lambertian | mixed | ggx)");
+      mat.scattering = *s;
+      mat.specular_fraction = t->number_or("specular_fraction", mat.scattering == Scattering::mixed ? 0.5 : 1.0);
+      if (mat.specular_fraction < 0 || mat.specular_fraction > 1) throw t->error("specular_fraction", "must be in [0, 1]");
+      mat.roughness = t->number_or("roughness", mat.scattering == Scattering::ggx ? 0.1 : 0.0);
+      if (mat.scattering == Scattering::ggx && !(mat.roughness > 0 && mat.roughness <= 1))
+        throw t->error("roughness", "must be in (0, 1]");
+      t->finish();
+      material_index[name] = static_cast<int>(m.materials.size());
+      m.materials.push_back(std::move(mat));
+    }
+  }
+
+  // Surfaces: entries matched against the mesh's named parts.
+  struct Entry {
+    std::string name;
+    Body body;
+    Electrode electrode;
+    int material;
+    TomlReader reader;
+    bool used = false;
+  };
+  std::vector<Entry> entries;
+  int tm_entries = 0;
+  for (const auto& t : root.tables("surfaces")) {
+    const std::string name = t.string("name");
+    const std::string body = t.string("body");
+    auto b = body_from_string(body);
+    if (!b) throw t.error("body", "unknown body '" + body + "' (test_mass | housing)");
+    const std::string el = t.string_or("electrode", "ground");
+    auto e = electrode_from_string(el);
+    if (!e) throw t.error("electrode", "unknown electrode role '" + el + "' (bias_pos | bias_neg | injection | sensing | ground)");
+    if (!t.has("material")) throw t.error_here("surface '" + name + "' has no material");
+    const std::string mat = t.string("material");
+    auto mi = material_index.find(mat);
+    if (mi == material_index.end()) throw t.error("material", "unknown material '" + mat + "'");
+    if (*b == Body::test_mass && ++tm_entries > 1)
+      throw t.error("body", "a second test_mass body; at most one [[surfaces]] entry may be the test mass");
+    t.finish();
+    entries.push_back({name, *b, *e, mi->second, t});
+  }
+
+  // Sources.
+  for (const auto& t : root.tables("sources")) {
+    Source s;
+    s.name = t.string("name");
+    const auto pos = t.numbers("position_mm");
+    if (pos.size() != 3) throw t.error("position_mm", "expected three numbers");
+    s.position_m = Eigen::Vector3d(pos[0], pos[1], pos[2]) * units::mm;
+    const auto dir = t.numbers("direction");
+    if (dir.size() != 3) throw t.error("direction", "expected three numbers");
+    const Eigen::Vector3d d(dir[0], dir[1], dir[2]);
+    if (!(d.norm() > 0)) throw t.error("direction", "zero-length direction");
+    s.direction = d.normalized();
+    const std::string prof = t.string_or("profile", "cone");
+    auto p = profile_from_string(prof);
+    if (!p) throw t.error("profile", "unknown profile '" + prof + "' (isotropic | cone | lambertian | gaussian)");
+    s.profile = *p;
+    const double half = t.number_or("half_angle_deg", 0.0);
+    if (half < 0 || half > 90) throw t.error("half_angle_deg", "must be in [0, 90]");
+    if (s.profile == Profile::gaussian && !(half > 0)) throw t.error("half_angle_deg", "a gaussian profile needs a positive width");
+    s.half_angle_rad = half * units::pi / 180;
+    s.exponent = t.number_or("exponent", 1.0);
+    if (s.exponent < 0) throw t.error("exponent", "must be >= 0");
+    s.center_nm = t.number_or("center_nm", 250.0);
+    if (!(s.center_nm > 0)) throw t.error("center_nm", "must be positive");
+    s.fwhm_nm = t.number_or("fwhm_nm", 0.0);
+    if (s.fwhm_nm < 0) throw t.error("fwhm_nm", "must be >= 0 (0 = monochromatic)");
+    if (s.center_nm - 3 * s.fwhm_nm <= 0) throw t.error("fwhm_nm", "the spectrum (centre +- 3 FWHM) reaches non-positive wavelengths");
+    for (const auto& o : m.sources)
+      if (o.name == s.name) throw t.error("name", "duplicate source name '" + s.name + "'");
+    t.finish();
+    m.sources.push_back(s);
+  }
+  root.finish();
+
+  // Mesh and part matching.
+  std::vector<MeshPart> parts;
+  try {
+    parts = import_mesh(out.mesh_path, unit_m);
+  } catch (const InputError& e) {
+    throw mesh->error("file", e.located());
+  }
+  std::vector<int> part_surface;
+  for (const auto& part : parts) {
+    Entry* best = nullptr;
+    for (auto& e : entries)
+      if (e.name == part.name) best = &e;
+    if (!best)
+      for (auto& e : entries)
+        if (matches(e.name, part.name) && (!best || e.name.size() > best->name.size())) best = &e;
+    if (!best) throw mesh->error("file", "mesh part '" + part.name + "' is not named by any [[surfaces]] entry");
+    best->used = true;
+    const int sid = static_cast<int>(m.surfaces.size());
+    m.surfaces.push_back({part.name, best->body, best->electrode, best->material});
+    part_surface.push_back(sid);
+  }
+  for (const auto& e : entries)
+    if (!e.used && e.name.back() != '*') throw e.reader.error("name", "surface '" + e.name + "' names no part of the mesh");
+  append_parts(m, parts, part_surface);
+  out.mesh_sha256 = sha256_hex(read_file(out.mesh_path));
+  return out;
+}
+
+std::string sensor_toml(const SensorModel& m, const std::string& mesh_file, const std::string& unit) {
+  std::ostringstream o;
+  o << "# photocharge sensor model\n[mesh]\nfile = " << quoted(mesh_file) << "\nunit = " << quoted(unit) << "\n";
+  for (const auto& mat : m.materials) {
+    o << "\n[materials." << mat.name << "]\nreflection = " << quoted(std::string(to_string(mat.reflection))) << "\n";
+    if (mat.reflection == Reflection::fresnel) o << "optical_constants = " << quoted(mat.optical_constants.name) << "\n";
+    else o << "reflectance = " << fmt(mat.reflectance) << "\n";
+    o << "scattering = " << quoted(std::string(to_string(mat.scattering))) << "\n";
+    if (mat.scattering == Scattering::mixed) o << "specular_fraction = " << fmt(mat.specular_fraction) << "\n";
+    if (mat.scattering == Scattering::ggx) o << "roughness = " << fmt(mat.roughness) << "\n";
+  }
+  for (const auto& s : m.surfaces) {
+    o << "\n[[surfaces]]\nname = " << quoted(s.name) << "\nbody = " << quoted(std::string(to_string(s.body))) << "\n";
+    if (s.body == Body::housing) o << "electrode = " << quoted(std::string(to_string(s.electrode))) << "\n";
+    o << "material = " << quoted(m.materials[s.material].name) << "\n";
+  }
+  for (const auto& s : m.sources) {
+    const Eigen::Vector3d p = s.position_m / units::mm;
+    o << "\n[[sources]]\nname = " << quoted(s.name) << "\nposition_mm = [" << fmt(p.x()) << ", " << fmt(p.y()) << ", "
+      << fmt(p.z()) << "]\ndirection = [" << fmt(s.direction.x()) << ", " << fmt(s.direction.y()) << ", "
+      << fmt(s.direction.z()) << "]\nprofile = " << quoted(std::string(to_string(s.profile))) << "\n";
+    if (s.profile == Profile::cone || s.profile == Profile::gaussian)
+      o << "half_angle_deg = " << fmt(s.half_angle_rad * 180 / units::pi) << "\n";
+    if (s.profile == Profile::lambertian) o << "exponent = " << fmt(s.exponent) << "\n";
+    o << "center_nm = " << fmt(s.center_nm) << "\nfwhm_nm = " << fmt(s.fwhm_nm) << "\n";
+  }
+  return o.str();
+}
+
+// ---------------- GRS.toml ----------------
+
+namespace {
+WallRect read_rect(const TomlReader& t) {
+  WallRect r;
+  const std::string face = t.string("face");
+  auto f = face_from_string(face);
+  if (!f) throw t.error("face", "unknown face '" + face + "' (+x | -x | +y | -y | +z | -z)");
+  r.face = *f;
+  const auto c = t.numbers("center_mm");
+  if (c.size() != 2) throw t.error("center_mm", "expected two numbers (in-wall u, v)");
+  const auto s = t.numbers("size_mm");
+  if (s.size() != 2) throw t.error("size_mm", "expected two numbers (in-wall u, v)");
+  if (!(s[0] > 0 && s[1] > 0)) throw t.error("size_mm", "sizes must be positive");
+  r.center_u_m = c[0] * units::mm;
+  r.center_v_m = c[1] * units::mm;
+  r.size_u_m = s[0] * units::mm;
+  r.size_v_m = s[1] * units::mm;
+  return r;
+}
+
+double positive(const TomlReader& t, std::string_view key, double fallback) {
+  const double v = t.number_or(key, fallback);
+  if (!(v > 0)) throw t.error(key, "must be positive");
+  return v;
+}
+}  // namespace
+
+GrsConfig read_grs_config(const std::string& path) {
+  const toml::table doc = parse_toml_file(path);
+  const TomlReader root(doc, path);
+  GrsConfig c = default_grs_config();
+  const double mm = units::mm;
+  if (auto t = root.table("test_mass")) {
+    c.tm_size_m = positive(*t, "size_mm", c.tm_size_m / mm) * mm;
+    t->finish();
+  }
+  if (auto t = root.table("gaps")) {
+    c.gap_x_m = positive(*t, "x_mm", c.gap_x_m / mm) * mm;
+    c.gap_y_m = positive(*t, "y_mm", c.gap_y_m / mm) * mm;
+    c.gap_z_m = positive(*t, "z_mm", c.gap_z_m / mm) * mm;
+    t->finish();
+  }
+  if (auto t = root.table("mesh")) {
+    c.max_edge_m = positive(*t, "max_edge_mm", c.max_edge_m / mm) * mm;
+    t->finish();
+  }
+  if (auto t = root.table("grooves")) {
+    c.groove_width_m = t->number_or("width_mm", c.groove_width_m / mm) * mm;
+    if (c.groove_width_m < 0) throw t->error("width_mm", "must be >= 0 (0 = no grooves)");
+    c.groove_depth_m = positive(*t, "depth_mm", c.groove_depth_m / mm) * mm;
+    t->finish();
+  }
+  if (auto t = root.table("material")) {
+    const std::string refl = t->string_or("reflection", "fresnel");
+    auto r = reflection_from_string(refl);
+    if (!r) throw t->error("reflection", "unknown reflection '" + refl + "' (fresnel | constant)");
+    c.gold.reflection = *r;
+    c.gold.optical_constants.name = t->string_or("optical_constants", "Au-JC1972");
+    c.gold.reflectance = t->number_or("reflectance", 0.0);
+    if (c.gold.reflectance < 0 || c.gold.reflectance > 1) throw t->error("reflectance", "must be in [0, 1]");
+    const std::string sc = t->string_or("scattering", "specular");
+    auto s = scattering_from_string(sc);
+    if (!s) throw t->error("scattering", "unknown scattering '" + sc + "'");
+    c.gold.scattering = *s;
+    c.gold.specular_fraction = t->number_or("specular_fraction", 1.0);
+    c.gold.roughness = t->number_or("roughness", 0.0);
+    t->finish();
+  }
+  if (root.has("electrodes")) {
+    c.electrodes.clear();
+    for (const auto& t : root.tables("electrodes")) {
+      GrsElectrode e;
+      e.name = t.string("name");
+      const std::string role = t.string_or("role", "sensing");
+      auto r = electrode_from_string(role);
+      if (!r) throw t.error("role", "unknown electrode role '" + role + "'");
+      e.role = *r;
+      e.rect = read_rect(t);
+      t.finish();
+      c.electrodes.push_back(e);
+    }
+  }
+  if (root.has("ports")) {
+    c.ports.clear();
+    for (const auto& t : root.tables("ports")) {
+      GrsPort p;
+      p.name = t.string("name");
+      p.rect = read_rect(t);
+      t.finish();
+      c.ports.push_back(p);
+    }
+  }
+  if (root.has("sources")) {
+    c.sources.clear();
+    for (const auto& t : root.tables("sources")) {
+      GrsSource s;
+      s.name = t.string("name");
+      s.port = t.string("port");
+      s.azimuth_deg = t.number_or("azimuth_deg", 0.0);
+      s.elevation_deg = t.number_or("elevation_deg", 15.0);
+      if (s.elevation_deg < -90 || s.elevation_deg > 90) throw t.error("elevation_deg", "must be in [-90, 90]");
+      s.standoff_m = t.number_or("standoff_mm", 1e-3) * mm;
+      if (s.standoff_m < 0) throw t.error("standoff_mm", "must be >= 0");
+      const std::string prof = t.string_or("profile", "cone");
+      auto p = profile_from_string(prof);
+      if (!p) throw t.error("profile", "unknown profile '" + prof + "'");
+      s.profile = *p;
+      s.half_angle_deg = t.number_or("half_angle_deg", 5.0);
+      if (s.half_angle_deg < 0 || s.half_angle_deg > 90) throw t.error("half_angle_deg", "must be in [0, 90]");
+      s.center_nm = positive(t, "center_nm", 250.0);
+      s.fwhm_nm = t.number_or("fwhm_nm", 11.0);
+      if (s.fwhm_nm < 0) throw t.error("fwhm_nm", "must be >= 0");
+      t.finish();
+      c.sources.push_back(s);
+    }
+  }
+  root.finish();
+  try {
+    (void)build_grs(c);  // validates electrodes, ports and sources
+  } catch (const InputError& e) {
+    throw InputError(path, 0, 0, e.what());
+  }
+  return c;
+}
+
+std::string grs_toml(const GrsConfig& c) {
+  const double mm = units::mm;
+  std::ostringstream o;
+  o << "# photocharge GRS generator configuration (LPF-like gravitational reference sensor).\n"
+    << "# Lengths in mm, centred on the test mass. In-wall coordinates (u, v): +-x walls (y, z),\n"
+    << "# +-y walls (x, z), +-z walls (x, y). A list given here replaces the default list.\n\n"
+    << "[test_mass]\nsize_mm = " << fmt(c.tm_size_m / mm) << "\n\n"
+    << "[gaps]\nx_mm = " << fmt(c.gap_x_m / mm) << "\ny_mm = " << fmt(c.gap_y_m / mm) << "\nz_mm = " << fmt(c.gap_z_m / mm) << "\n\n"
+    << "[mesh]\nmax_edge_mm = " << fmt(c.max_edge_m / mm) << "   # mesh resolution; at least 6 x groove width\n\n"
+    << "[grooves]\nwidth_mm = " << fmt(c.groove_width_m / mm) << "   # V-shaped isolation grooves around electrodes; 0 = none\n"
+    << "depth_mm = " << fmt(c.groove_depth_m / mm) << "\n\n"
+    << "[material]   # all surfaces are gold\nreflection = " << quoted(std::string(to_string(c.gold.reflection)))
+    << "\noptical_constants = " << quoted(c.gold.optical_constants.name) << "\nscattering = "
+    << quoted(std::string(to_string(c.gold.scattering))) << "\n";
+  for (const auto& e : c.electrodes)
+    o << "\n[[electrodes]]\nname = " << quoted(e.name) << "\nrole = " << quoted(std::string(to_string(e.role)))
+      << "\nface = " << quoted(std::string(to_string(e.rect.face))) << "\ncenter_mm = [" << fmt(e.rect.center_u_m / mm) << ", "
+      << fmt(e.rect.center_v_m / mm) << "]\nsize_mm = [" << fmt(e.rect.size_u_m / mm) << ", " << fmt(e.rect.size_v_m / mm) << "]\n";
+  for (const auto& p : c.ports)
+    o << "\n[[ports]]\nname = " << quoted(p.name) << "\nface = " << quoted(std::string(to_string(p.rect.face)))
+      << "\ncenter_mm = [" << fmt(p.rect.center_u_m / mm) << ", " << fmt(p.rect.center_v_m / mm) << "]\nsize_mm = ["
+      << fmt(p.rect.size_u_m / mm) << ", " << fmt(p.rect.size_v_m / mm) << "]\n";
+  for (const auto& s : c.sources)
+    o << "\n[[sources]]\nname = " << quoted(s.name) << "\nport = " << quoted(s.port) << "\nazimuth_deg = " << fmt(s.azimuth_deg)
+      << "   # in the wall plane, from u towards v\nelevation_deg = " << fmt(s.elevation_deg)
+      << "   # above the wall plane\nstandoff_mm = " << fmt(s.standoff_m / mm) << "\nprofile = "
+      << quoted(std::string(to_string(s.profile))) << "\nhalf_angle_deg = " << fmt(s.half_angle_deg)
+      << "\ncenter_nm = " << fmt(s.center_nm) << "\nfwhm_nm = " << fmt(s.fwhm_nm) << "\n";
+  return o.str();
+}
+
+}  // namespace photocharge::io

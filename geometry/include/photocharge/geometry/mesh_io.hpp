@@ -1,0 +1,32 @@
+#pragma once
+// Mesh import and export through assimp. Named parts: OBJ o/g, glTF node/mesh, PLY/STL file name.
+#include <string>
+#include <vector>
+
+#include "photocharge/geometry/sensor_model.hpp"
+
+namespace photocharge {
+
+struct MeshPart {
+  std::string name;
+  std::vector<Eigen::Vector3d> vertices_m;
+  std::vector<std::array<int, 3>> triangles;
+};
+
+/// Reads every triangle of a mesh file, grouped by part name (parts of the same name are merged),
+/// node transforms applied, coordinates scaled by `unit_m` once. Throws InputError(path, ...).
+std::vector<MeshPart> import_mesh(const std::string& path, double unit_m);
+
+/// Writes the model's mesh, one named part per surface, coordinates divided by `unit_m`.
+/// `format`: "obj" | "ply" | "glb" | "stl". Writes atomically (temporary file, then rename).
+void export_mesh(const SensorModel& model, const std::string& path, const std::string& format,
+                 double unit_m);
+
+/// Appends parts to the model mesh, welding bit-identical vertices; part i's triangles get
+/// surface part_surface[i]. Used by the SENSOR.toml reader.
+void append_parts(SensorModel& model, const std::vector<MeshPart>& parts, const std::vector<int>& part_surface);
+
+/// SHA-256 of a byte string, lowercase hex.
+std::string sha256_hex(const std::string& bytes);
+
+}  // namespace photocharge
