@@ -16,3 +16,7 @@ endfunction()
 
 photocharge_test(test_geometry SOURCES test_geometry.cpp LINKS photocharge::io)
 photocharge_test(test_cli SOURCES e2e/test_cli_geometry.cpp LINKS photocharge::io)
+photocharge_test(test_raytrace SOURCES test_raytrace.cpp LINKS photocharge::raytrace)
+photocharge_test(test_raytrace_validation SOURCES validation/test_raytrace_validation.cpp LINKS photocharge::raytrace)
+target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_DIR})
+photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)

@@ -1,5 +1,6 @@
 // The photocharge command line: one binary, subcommands (DESIGN.md "Command line contract").
 // Exit status: 0 success, 2 bad input or usage, 1 any other failure.
+#include <csignal>
 #include <iostream>
 
 #include "commands.hpp"
@@ -7,7 +8,12 @@
 #include "photocharge/geometry/error.hpp"
 
 namespace photocharge::cli {
+namespace {
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int) { g_stop.store(true); }
+}  // namespace
 void warn(const std::string& what) { std::cerr << "photocharge: warning: " << what << "\n"; }
+const std::atomic<bool>& stop_flag() { return g_stop; }
 }  // namespace photocharge::cli
 
 int main(int argc, char** argv) {
@@ -18,6 +24,10 @@ int main(int argc, char** argv) {
   cli::Action run;
   cli::add_geometry(app, run);
   cli::add_inspect(app, run);
+  cli::add_trace(app, run);
+  cli::add_bench(app, run);
+  std::signal(SIGINT, cli::on_signal);
+  std::signal(SIGTERM, cli::on_signal);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -223,6 +223,14 @@ LoadedSensor read_sensor(const std::string& path) {
     t.finish();
     m.sources.push_back(s);
   }
+  if (auto t = root.table("trace")) {
+    out.polarization = t->boolean_or("polarization", false);
+    out.max_bounces = static_cast<int>(t->integer_or("max_bounces", 1000));
+    if (out.max_bounces < 1) throw t->error("max_bounces", "must be >= 1");
+    out.roulette_weight = t->number_or("roulette_weight", 1e-4);
+    if (!(out.roulette_weight >= 0 && out.roulette_weight < 1)) throw t->error("roulette_weight", "must be in [0, 1)");
+    t->finish();
+  }
   root.finish();
 
   // Mesh and part matching.

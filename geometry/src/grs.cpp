@@ -151,12 +151,15 @@ GrsConfig default_grs_config() {
   GrsSource tm;
   tm.name = "led_tm";
   tm.port = "port_1";
-  tm.azimuth_deg = 224.36;  // towards the TM centre
-  tm.elevation_deg = 15.0;
+  // Aims tuned (README "Ray tracing") so that the TM / housing split is close to the source
+  // paper's Geant4 values: led_tm points at the TM centre, 18 deg above the -z plane; led_eh
+  // points away from the TM, towards the -x wall, 15 deg above the plane.
+  tm.azimuth_deg = 224.36;
+  tm.elevation_deg = 18.0;
   GrsSource eh = tm;
   eh.name = "led_eh";
   eh.port = "port_2";
-  eh.azimuth_deg = 90.0;  // along the -x gap, grazing the housing
+  eh.azimuth_deg = 135.0;
   eh.elevation_deg = 15.0;
   c.sources = {tm, eh};
   c.gold.name = "gold";

@@ -13,6 +13,10 @@ struct LoadedSensor {
   std::string mesh_path;   ///< resolved mesh file
   std::string mesh_sha256;
   std::string unit;
+  // [trace] options of SENSOR.toml
+  bool polarization = false;   ///< Stokes tracking along specular paths
+  int max_bounces = 1000;
+  double roulette_weight = 1e-4;
 };
 
 /// Reads SENSOR.toml and its mesh. Throws InputError with file:line:col.

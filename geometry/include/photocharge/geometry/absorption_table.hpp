@@ -47,7 +47,9 @@ struct SourceAbsorption {
   long long photons = 0;
   double escaped = 0.0;
   double escaped_stderr = 0.0;
-  double terminated = 0.0;
+  double terminated = 0.0;          ///< weight left at the bounce limit
+  double test_mass_absorbed = 0.0, test_mass_stderr = 0.0;  ///< all TM surfaces
+  double housing_absorbed = 0.0, housing_stderr = 0.0;      ///< all housing surfaces (grooves included)
   std::vector<SurfaceAbsorption> surfaces;
   std::vector<PairAbsorption> pairs;
 };

@@ -1,0 +1,19 @@
+#pragma once
+// ABSORPTION.json (photocharge.absorption/1): writer and strict reader.
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "photocharge/geometry/absorption_table.hpp"
+
+namespace photocharge::io {
+
+inline constexpr const char* kAbsorptionFormat = "photocharge.absorption/1";
+
+nlohmann::json absorption_json(const AbsorptionTable& table, const nlohmann::json& extra_provenance = {});
+/// Reads and validates; throws InputError naming the file and the offending JSON path.
+AbsorptionTable read_absorption(const std::string& path);
+
+/// Parses a JSON file; syntax errors become InputError(file:line:col).
+nlohmann::json parse_json_file(const std::string& path);
+
+}  // namespace photocharge::io

@@ -1,0 +1,218 @@
+// photocharge trace SENSOR.toml [--photons N] [--seed S] [--threads T] --out ABSORPTION.json [--map MAP.ply]
+// photocharge bench trace SENSOR.toml [--photons N] [--threads T]
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+
+#include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/apps/version.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+namespace photocharge::cli {
+
+namespace {
+
+struct TraceCli {
+  std::string sensor, out, map;
+  long long photons = 1000000;
+  unsigned long long seed = 1;
+  int threads = 0;
+  bool quiet = false;
+  double target_stderr = 0;
+  long long max_photons = 100000000;
+};
+
+/// Viridis through 9 control points (perceptually uniform), t in [0, 1].
+std::array<int, 3> viridis(double t) {
+  static const double c[9][3] = {{68, 1, 84},    {71, 44, 122},  {59, 81, 139},  {44, 113, 142}, {33, 144, 141},
+                                 {39, 173, 129}, {92, 200, 99},  {170, 220, 50}, {253, 231, 37}};
+  t = std::clamp(t, 0.0, 1.0) * 8;
+  const int i = std::min(7, static_cast<int>(t));
+  const double f = t - i;
+  return {static_cast<int>(std::lround(c[i][0] + f * (c[i + 1][0] - c[i][0]))), static_cast<int>(std::lround(c[i][1] + f * (c[i + 1][1] - c[i][1]))),
+          static_cast<int>(std::lround(c[i][2] + f * (c[i + 1][2] - c[i][2])))};
+}
+
+std::string absorption_map_ply(const SensorModel& m, const raytrace::TraceResult& r) {
+  const std::size_t nt = m.triangles.size(), nsrc = r.triangle_absorbed.size();
+  std::vector<double> total(nt, 0), area(nt);
+  for (std::size_t t = 0; t < nt; ++t) {
+    area[t] = m.triangle_area_m2(t);
+    for (std::size_t s = 0; s < nsrc; ++s) total[t] += r.triangle_absorbed[s][t];
+  }
+  // Vertex colour: log10 of the area-weighted power density of the adjacent faces, 4 decades.
+  std::vector<double> vnum(m.vertices_m.size(), 0), vden(m.vertices_m.size(), 0);
+  double dmax = 0;
+  for (std::size_t t = 0; t < nt; ++t) {
+    const double d = area[t] > 0 ? total[t] / area[t] : 0;
+    dmax = std::max(dmax, d);
+    for (int v : m.triangles[t]) {
+      vnum[v] += total[t];
+      vden[v] += area[t];
+    }
+  }
+  std::ostringstream o;
+  o << "ply\nformat ascii 1.0\ncomment photocharge absorption map: coordinates in mm; face densities in W/m^2 per W emitted\n"
+    << "comment vertex colour: viridis of log10(density / max) over 4 decades\n"
+    << "element vertex " << m.vertices_m.size() << "\nproperty float x\nproperty float y\nproperty float z\n"
+    << "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+    << "element face " << nt << "\nproperty list uchar int vertex_indices\nproperty int surface\n"
+    << "property float density_total_W_per_m2_per_W\n";
+  for (const auto& s : r.table.sources) o << "property float density_" << s.name << "_W_per_m2_per_W\n";
+  o << "end_header\n";
+  o.precision(7);
+  for (std::size_t v = 0; v < m.vertices_m.size(); ++v) {
+    const double d = vden[v] > 0 ? vnum[v] / vden[v] : 0;
+    const double t = (d > 0 && dmax > 0) ? 1.0 + std::log10(d / dmax) / 4.0 : 0.0;
+    const auto c = viridis(t);
+    const auto& p = m.vertices_m[v];
+    o << p.x() / units::mm << " " << p.y() / units::mm << " " << p.z() / units::mm << " " << c[0] << " " << c[1] << " " << c[2] << "\n";
+  }
+  for (std::size_t t = 0; t < nt; ++t) {
+    const auto& tri = m.triangles[t];
+    o << "3 " << tri[0] << " " << tri[1] << " " << tri[2] << " " << m.triangle_surface[t] << " " << (area[t] > 0 ? total[t] / area[t] : 0);
+    for (std::size_t s = 0; s < nsrc; ++s) o << " " << (area[t] > 0 ? r.triangle_absorbed[s][t] / area[t] : 0);
+    o << "\n";
+  }
+  return o.str();
+}
+
+struct Prepared {
+  io::LoadedSensor sensor;
+  Pairing pairing;
+  raytrace::TraceOptions options;
+};
+
+Prepared prepare(const TraceCli& c) {
+  if (c.photons <= 0) throw InputError("--photons must be positive");
+  Prepared p;
+  p.sensor = io::read_sensor(c.sensor);
+  for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
+  p.pairing = compute_pairs(p.sensor.model);
+  auto& o = p.options;
+  o.photons_per_source = c.photons;
+  o.seed = c.seed;
+  o.threads = c.threads;
+  o.polarization = p.sensor.polarization;
+  o.max_bounces = p.sensor.max_bounces;
+  o.roulette_weight = p.sensor.roulette_weight;
+  o.target_stderr = c.target_stderr;
+  o.max_photons_per_source = c.max_photons;
+  o.stop = &stop_flag();
+  try {
+    raytrace::validate_for_trace(p.sensor.model, o);
+  } catch (const InputError& e) {
+    throw InputError(c.sensor, 0, 0, e.what());
+  }
+  if (p.sensor.model.sources.empty()) throw InputError(c.sensor, 0, 0, "the sensor declares no [[sources]] to trace");
+  return p;
+}
+
+void add_common(CLI::App* cmd, TraceCli& c) {
+  cmd->add_option("SENSOR", c.sensor, "SENSOR.toml")->required();
+  cmd->add_option("--photons", c.photons, "photons per source (default 1e6)");
+  cmd->add_option("--threads", c.threads, "worker threads (default: all cores)");
+}
+
+}  // namespace
+
+void add_trace(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("trace", "Monte Carlo UV ray trace: per-surface and per-pair absorbed fractions (ABSORPTION.json)");
+  auto c = std::make_shared<TraceCli>();
+  add_common(cmd, *c);
+  cmd->add_option("--seed", c->seed, "random seed (default 1)");
+  cmd->add_option("--out", c->out, "ABSORPTION.json")->required();
+  cmd->add_option("--map", c->map, "write an absorption map (PLY with face densities and vertex colours)");
+  cmd->add_option("--target-stderr", c->target_stderr, "trace on until every surface absorbing > 1 % has a standard error below this");
+  cmd->add_option("--max-photons", c->max_photons, "photon cap per source for --target-stderr (default 1e8)");
+  cmd->add_flag("--quiet", c->quiet, "no progress bar");
+  cmd->callback([c, &run] {
+    run = [c]() -> int {
+      Prepared p = prepare(*c);
+      const bool bar = !c->quiet && ::isatty(2);
+      if (bar)
+        p.options.progress = [](double f) {
+          const int n = static_cast<int>(f * 40);
+          std::fprintf(stderr, "\rtrace [%-40s] %3d%%", std::string(static_cast<std::size_t>(n), '#').c_str(), static_cast<int>(f * 100));
+          std::fflush(stderr);
+        };
+      const auto t0 = std::chrono::steady_clock::now();
+      raytrace::TraceResult r = raytrace::trace(p.sensor.model, p.pairing, p.options);
+      const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      if (bar) std::fprintf(stderr, "\n");
+      auto& t = r.table;
+      t.version = photocharge::version;
+      t.sensor = c->sensor;
+      t.mesh_sha256 = p.sensor.mesh_sha256;
+      t.wall_time_s = wall;
+      long long photons = 0;
+      for (const auto& s : t.sources) {
+        photons += s.photons;
+        if (s.escaped > 0.999999) warn("source '" + s.name + "' hits no geometry: everything escaped");
+      }
+      const nlohmann::json extra = {{"rays", r.rays},
+                                    {"rays_per_s", r.rays / std::max(1e-9, r.trace_time_s)},
+                                    {"photons_per_s", photons / std::max(1e-9, r.trace_time_s)},
+                                    {"polarization", p.options.polarization},
+                                    {"max_bounces", p.options.max_bounces},
+                                    {"roulette_weight", p.options.roulette_weight},
+                                    {"target_stderr", p.options.target_stderr}};
+      if (!c->map.empty()) io::write_atomic(c->map, absorption_map_ply(p.sensor.model, r));
+      io::write_atomic(c->out, io::absorption_json(t, extra).dump(1) + "\n");
+      std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads) -> %s\n", photons, wall,
+                   photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads, c->out.c_str());
+      return 0;
+    };
+  });
+}
+
+void add_bench(CLI::App& app, Action& run) {
+  auto* bench = app.add_subcommand("bench", "Benchmarks");
+  bench->require_subcommand(1);
+  auto* cmd = bench->add_subcommand("trace", "Tracer throughput against raw Embree traversal of the same rays (JSON)");
+  auto c = std::make_shared<TraceCli>();
+  c->photons = 200000;
+  add_common(cmd, *c);
+  cmd->callback([c, &run] {
+    run = [c]() -> int {
+      Prepared p = prepare(*c);
+      p.options.record_rays = true;
+      p.options.record_rays_limit = 8000000;
+      // Warm-up (page faults, TBB start), then the measured run.
+      {
+        auto warm = p.options;
+        warm.photons_per_source = std::min<long long>(20000, c->photons);
+        warm.record_rays = false;
+        (void)raytrace::trace(p.sensor.model, p.pairing, warm);
+      }
+      raytrace::TraceResult r = raytrace::trace(p.sensor.model, p.pairing, p.options);
+      long long photons = 0;
+      for (const auto& s : r.table.sources) photons += s.photons;
+      const double raw = raytrace::raw_traversal_rays_per_s(p.sensor.model, r.recorded_rays, r.table.threads);
+      const double rays_per_s = r.rays / r.trace_time_s;
+      nlohmann::json j = {{"photons_per_s", photons / r.trace_time_s},
+                          {"rays_per_s", rays_per_s},
+                          {"raw_rays_per_s", raw},
+                          {"ratio", raw > 0 ? rays_per_s / raw : 0.0},
+                          {"threads", r.table.threads},
+                          {"triangles", p.sensor.model.triangles.size()},
+                          {"photons", photons},
+                          {"rays", r.rays},
+                          {"trace_time_s", r.trace_time_s}};
+      std::cout << j.dump() << "\n";
+      return 0;
+    };
+  });
+}
+
+}  // namespace photocharge::cli

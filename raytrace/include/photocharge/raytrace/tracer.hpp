@@ -1,0 +1,56 @@
+#pragma once
+// Monte Carlo UV photon transport: weighted photons from each source, Fresnel/constant
+// reflectance, specular / Lambertian / mixed / GGX scattering, optional polarisation along
+// specular paths, Russian roulette, per-surface and per-pair absorbed fractions with batch-means
+// standard errors. Reproducible: Philox counter-based randomness, counter = (photon index,
+// event), key = (seed, source); photons in fixed chunks reduced in chunk order, so the same seed
+// gives bit-identical numbers for any thread count.
+#include <atomic>
+#include <functional>
+#include <vector>
+
+#include "photocharge/geometry/absorption_table.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/sensor_model.hpp"
+
+namespace photocharge::raytrace {
+
+struct TraceOptions {
+  long long photons_per_source = 1000000;
+  unsigned long long seed = 1;
+  int threads = 0;                 ///< 0 = all cores
+  int chunk_photons = 4096;        ///< photons per chunk (the unit of reduction and of batch means)
+  int max_bounces = 1000;
+  double roulette_weight = 1e-4;   ///< below it a photon survives with probability 1/2 at twice the weight
+  bool polarization = false;       ///< Stokes tracking along specular paths
+  double target_stderr = 0;        ///< > 0: trace on until every surface > 1 % has stderr below it
+  long long max_photons_per_source = 100000000;  ///< cap for target_stderr
+  double bin_width_nm = 2.0;
+  bool record_rays = false;        ///< keep every traced ray (for bench: raw Embree traversal)
+  long long record_rays_limit = 4000000;
+  std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
+  const std::atomic<bool>* stop = nullptr;  ///< set: throws Interrupted at the next chunk
+};
+
+struct TraceResult {
+  AbsorptionTable table;
+  /// Per source, per triangle absorbed fraction (of that source's power).
+  std::vector<std::vector<double>> triangle_absorbed;
+  long long rays = 0;            ///< Embree queries
+  double trace_time_s = 0;       ///< transport only
+  std::vector<float> recorded_rays;  ///< 6 floats a ray (origin, direction), if record_rays
+};
+
+/// Validates the model for tracing (materials cover the source spectra etc.), throws InputError.
+void validate_for_trace(const SensorModel& model, const TraceOptions& options);
+
+/// Wavelength bin centres: 2 nm (bin_width_nm) bins on a grid through the first source's centre,
+/// covering every source's centre +- 3 FWHM.
+std::vector<double> wavelength_bins(const std::vector<Source>& sources, double bin_width_nm);
+
+TraceResult trace(const SensorModel& model, const Pairing& pairing, const TraceOptions& options);
+
+/// Raw Embree traversal rate (closest-hit queries per second) of recorded rays, same threads.
+double raw_traversal_rays_per_s(const SensorModel& model, const std::vector<float>& rays, int threads, int repeats = 3);
+
+}  // namespace photocharge::raytrace

@@ -1,0 +1,450 @@
+// Monte Carlo UV photon transport (see tracer.hpp).
+#include "photocharge/raytrace/tracer.hpp"
+
+#include <Random123/philox.h>
+#include <tbb/global_control.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <chrono>
+#include <cmath>
+#include <thread>
+
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/raytrace/embree_scene.hpp"
+#include "photocharge/raytrace/optics.hpp"
+#include "photocharge/raytrace/sampling.hpp"
+
+namespace photocharge::raytrace {
+
+namespace {
+
+constexpr double kSigmaPerFwhm = 1.0 / 2.354820045030949;  // 1 / (2 sqrt(2 ln 2))
+
+/// Four uniforms in (0, 1) per event from Philox4x32-10: counter (photon lo, photon hi, event,
+/// source), key (seed lo, seed hi).
+class PhotonRng {
+ public:
+  PhotonRng(unsigned long long seed, int source, long long photon) {
+    key_ = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)}};
+    ctr_ = {{static_cast<uint32_t>(photon), static_cast<uint32_t>(static_cast<unsigned long long>(photon) >> 32), 0u,
+             static_cast<uint32_t>(source)}};
+  }
+  std::array<double, 4> event(uint32_t e) {
+    ctr_[2] = e;
+    const auto r = rng_(ctr_, key_);
+    return {u01(r[0]), u01(r[1]), u01(r[2]), u01(r[3])};
+  }
+
+ private:
+  static double u01(uint32_t x) { return (static_cast<double>(x) + 0.5) * (1.0 / 4294967296.0); }
+  r123::Philox4x32 rng_;
+  r123::Philox4x32::ctr_type ctr_;
+  r123::Philox4x32::key_type key_;
+};
+
+struct Tally {
+  std::vector<double> surface, pair_tm, pair_h, triangle;
+  double escaped = 0, terminated = 0;
+  long long rays = 0;
+  std::vector<float> rays_recorded;
+  void init(std::size_t ns, std::size_t np, std::size_t nb, std::size_t nt) {
+    surface.assign(ns, 0);
+    pair_tm.assign(np * nb, 0);
+    pair_h.assign(np * nb, 0);
+    triangle.assign(nt, 0);
+    escaped = terminated = 0;
+    rays = 0;
+    rays_recorded.clear();
+  }
+};
+
+struct Interaction {
+  double R;                // reflected fraction of the weight
+  Eigen::Vector3d out;     // new direction
+  bool specular;
+};
+
+class Transport {
+ public:
+  Transport(const SensorModel& m, const Pairing& p, const TraceOptions& o, const std::vector<double>& bins)
+      : m_(m), opt_(o), bins_(bins), scene_(m.vertices_m, m.triangles) {
+    const std::size_t nt = m.triangles.size();
+    normal_.resize(nt);
+    tri_material_.resize(nt);
+    pair_side_.assign(nt, -1);
+    tri_pair_ = p.triangle_pair;
+    for (std::size_t t = 0; t < nt; ++t) {
+      normal_[t] = m.triangle_normal(t);
+      tri_material_[t] = m.surfaces[m.triangle_surface[t]].material;
+      if (tri_pair_[t] >= 0) pair_side_[t] = m.surfaces[m.triangle_surface[t]].body == Body::test_mass ? 0 : 1;
+    }
+    Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
+    for (const auto& v : m.vertices_m) {
+      lo = lo.cwiseMin(v);
+      hi = hi.cwiseMax(v);
+    }
+    offset_m_ = 1e-6 * std::max(1e-9, (hi - lo).maxCoeff()) + 1e-12;
+    np_ = p.pairs.size();
+  }
+
+  std::size_t pairs() const { return np_; }
+
+  void run_photon(int source_index, long long photon, Tally& t) const {
+    const Source& src = m_.sources[source_index];
+    PhotonRng rng(opt_.seed, source_index, photon);
+    const auto e0 = rng.event(0);
+    Eigen::Vector3d local = Eigen::Vector3d::UnitZ();
+    switch (src.profile) {
+      case Profile::isotropic: local = sample_isotropic(e0[0], e0[1]); break;
+      case Profile::cone: local = sample_cone(e0[0], e0[1], src.half_angle_rad); break;
+      case Profile::lambertian: local = sample_cos_power(e0[0], e0[1], src.exponent); break;
+      case Profile::gaussian: local = sample_gaussian_beam(e0[0], e0[1], src.half_angle_rad); break;
+    }
+    Eigen::Vector3d dir = Frame(src.direction).to_world(local).normalized();
+    double lambda = src.center_nm;
+    if (src.fwhm_nm > 0) {
+      const double z = std::clamp(box_muller(e0[2], e0[3]).first, -3.0 / kSigmaPerFwhm, 3.0 / kSigmaPerFwhm);
+      lambda = src.center_nm + z * kSigmaPerFwhm * src.fwhm_nm;
+    }
+    const int bin = bin_of(lambda);
+    std::vector<IndexOfRefraction> nk(m_.materials.size(), {1, 0});
+    for (std::size_t i = 0; i < m_.materials.size(); ++i)
+      if (m_.materials[i].reflection == Reflection::fresnel) nk[i] = interpolate(m_.materials[i].optical_constants, lambda);
+
+    Eigen::Vector3d pos = src.position_m;
+    double w = 1.0;
+    Stokes stokes{1, 0, 0, 0};
+    Eigen::Vector3d basis_a = Frame(dir).t;  // the Stokes basis a-axis, perpendicular to dir
+    const bool record = opt_.record_rays;
+    for (int bounce = 0; bounce < opt_.max_bounces; ++bounce) {
+      EmbreeScene::Hit hit;
+      ++t.rays;
+      if (record) {
+        for (int c = 0; c < 3; ++c) t.rays_recorded.push_back(static_cast<float>(pos[c]));
+        for (int c = 0; c < 3; ++c) t.rays_recorded.push_back(static_cast<float>(dir[c]));
+      }
+      if (!scene_.intersect(pos, dir, hit)) {
+        t.escaped += w;
+        return;
+      }
+      const std::size_t tri = static_cast<std::size_t>(hit.triangle);
+      // Interact on the side the photon came from: the winding does not matter.
+      Eigen::Vector3d n = normal_[tri];
+      if (n.dot(dir) > 0) n = -n;
+      const auto e = rng.event(static_cast<uint32_t>(bounce + 1));
+      const Material& mat = m_.materials[tri_material_[tri]];
+      const Interaction in = interact(mat, nk[tri_material_[tri]], dir, n, e, stokes, basis_a);
+      const double absorbed = w * (1.0 - in.R);
+      if (absorbed > 0) deposit(t, tri, bin, absorbed);
+      w *= in.R;
+      if (w <= 0) return;
+      if (w < opt_.roulette_weight) {
+        if (e[3] < 0.5) return;  // killed; the survivors carry its weight on average
+        w *= 2.0;
+      }
+      const auto& v = m_.triangles[tri];
+      pos = (1.0 - hit.u - hit.v) * m_.vertices_m[v[0]] + hit.u * m_.vertices_m[v[1]] + hit.v * m_.vertices_m[v[2]] + offset_m_ * n;
+      dir = in.out;
+    }
+    t.terminated += w;
+  }
+
+ private:
+  int bin_of(double lambda) const {
+    const double w = bins_.size() > 1 ? bins_[1] - bins_[0] : 1.0;
+    const long i = std::lround((lambda - bins_[0]) / w);
+    return static_cast<int>(std::clamp<long>(i, 0, static_cast<long>(bins_.size()) - 1));
+  }
+
+  void deposit(Tally& t, std::size_t tri, int bin, double a) const {
+    t.surface[m_.triangle_surface[tri]] += a;
+    t.triangle[tri] += a;
+    const int p = tri_pair_[tri];
+    if (p >= 0) (pair_side_[tri] == 0 ? t.pair_tm : t.pair_h)[static_cast<std::size_t>(p) * bins_.size() + bin] += a;
+  }
+
+  Interaction interact(const Material& mat, const IndexOfRefraction& nk, const Eigen::Vector3d& dir, const Eigen::Vector3d& n,
+                       const std::array<double, 4>& e, Stokes& stokes, Eigen::Vector3d& basis_a) const {
+    const double cos_i = std::clamp(-dir.dot(n), 0.0, 1.0);
+    Scattering sc = mat.scattering;
+    if (sc == Scattering::mixed) sc = e[0] < mat.specular_fraction ? Scattering::specular : Scattering::lambertian;
+    Interaction in{0, Eigen::Vector3d::Zero(), false};
+    if (sc == Scattering::ggx) {
+      const Frame f(n);
+      const Eigen::Vector3d v = f.to_local(-dir);
+      const Eigen::Vector3d mh = sample_ggx_vndf(v, mat.roughness, e[1], e[2]);
+      const Eigen::Vector3d o = 2.0 * v.dot(mh) * mh - v;
+      if (o.z() <= 0) return in;  // shadowed by the microsurface: treated as absorbed there
+      const double R = mat.reflection == Reflection::fresnel ? fresnel(v.dot(mh), nk.n, nk.k).R() : mat.reflectance;
+      in.R = R * ggx_smith_g1(o, mat.roughness);
+      in.out = f.to_world(o).normalized();
+      stokes = {1, 0, 0, 0};
+      return in;
+    }
+    if (sc == Scattering::specular) {
+      in.out = (dir - 2.0 * dir.dot(n) * n).normalized();
+      in.specular = true;
+    } else {
+      in.out = Frame(n).to_world(sample_cos_power(e[1], e[2], 1.0)).normalized();
+    }
+    if (mat.reflection == Reflection::constant) {
+      in.R = mat.reflectance;
+      return in;
+    }
+    const FresnelAmplitudes F = fresnel(cos_i, nk.n, nk.k);
+    if (!opt_.polarization || !in.specular) {
+      in.R = F.R();
+      stokes = {1, 0, 0, 0};
+      return in;
+    }
+    // Polarisation along specular paths: rotate the Stokes basis to this bounce's s axis.
+    Eigen::Vector3d es = dir.cross(n);
+    if (es.norm() > 1e-12) {
+      es.normalize();
+      const Eigen::Vector3d b = dir.cross(basis_a);
+      rotate_stokes(stokes, es.dot(basis_a), es.dot(b));
+      basis_a = es;
+    }
+    in.R = reflect_stokes(F, stokes);
+    return in;
+  }
+
+  const SensorModel& m_;
+  const TraceOptions& opt_;
+  const std::vector<double>& bins_;
+  EmbreeScene scene_;
+  std::vector<Eigen::Vector3d> normal_;
+  std::vector<int> tri_material_, tri_pair_, pair_side_;
+  double offset_m_ = 0;
+  std::size_t np_ = 0;
+};
+
+/// Batch-means standard error of sum(S_c)/N from per-chunk sums S_c over n_c photons.
+double batch_stderr(const std::vector<double>& sums, const std::vector<long long>& n) {
+  const std::size_t C = sums.size();
+  if (C < 2) return 0;
+  double S = 0, N = 0;
+  for (std::size_t c = 0; c < C; ++c) {
+    S += sums[c];
+    N += static_cast<double>(n[c]);
+  }
+  const double mean = S / N;
+  double var = 0;
+  for (std::size_t c = 0; c < C; ++c) {
+    const double d = sums[c] / static_cast<double>(n[c]) - mean;
+    const double f = static_cast<double>(n[c]) / N;
+    var += f * f * d * d;
+  }
+  return std::sqrt(var * static_cast<double>(C) / static_cast<double>(C - 1));
+}
+
+}  // namespace
+
+std::vector<double> wavelength_bins(const std::vector<Source>& sources, double width) {
+  if (sources.empty()) return {250.0};
+  double lo = 1e300, hi = -1e300;
+  for (const auto& s : sources) {
+    lo = std::min(lo, s.center_nm - 3 * s.fwhm_nm);
+    hi = std::max(hi, s.center_nm + 3 * s.fwhm_nm);
+  }
+  const double ref = sources.front().center_nm;
+  const long k0 = static_cast<long>(std::floor((lo - ref) / width + 0.5));
+  const long k1 = static_cast<long>(std::ceil((hi - ref) / width - 0.5));
+  std::vector<double> bins;
+  for (long k = k0; k <= k1; ++k) bins.push_back(ref + static_cast<double>(k) * width);
+  return bins;
+}
+
+void validate_for_trace(const SensorModel& m, const TraceOptions& o) {
+  if (o.photons_per_source <= 0) throw InputError("--photons must be positive");
+  if (o.threads < 0) throw InputError("--threads must be >= 0");
+  if (m.triangles.empty()) throw InputError("the sensor has no triangles");
+  for (const auto& s : m.sources) {
+    if (!(s.direction.norm() > 0.5)) throw InputError("source '" + s.name + "' has a zero-length direction");
+    if (s.fwhm_nm < 0) throw InputError("source '" + s.name + "' has a negative FWHM");
+    for (const auto& mat : m.materials) {
+      if (mat.reflection != Reflection::fresnel) continue;
+      const auto& w = mat.optical_constants.wavelength_nm;
+      const double lo = s.center_nm - 3 * s.fwhm_nm, hi = s.center_nm + 3 * s.fwhm_nm;
+      if (w.empty() || lo < w.front() || hi > w.back())
+        throw InputError("optical constants '" + mat.optical_constants.name + "' of material '" + mat.name +
+                         "' do not cover source '" + s.name + "' (" + std::to_string(lo) + " to " + std::to_string(hi) + " nm)");
+    }
+  }
+}
+
+TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptions& o) {
+  validate_for_trace(m, o);
+  const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
+  tbb::task_arena arena(threads);
+  const std::vector<double> bins = wavelength_bins(m.sources, o.bin_width_nm);
+  const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size(), nb = bins.size(), nt = m.triangles.size();
+  const long long chunk = std::max<long long>(1, std::min<long long>(o.chunk_photons, (o.photons_per_source + 7) / 8));
+
+  std::unique_ptr<Transport> transport;
+  arena.execute([&] { transport = std::make_unique<Transport>(m, pairing, o, bins); });
+
+  TraceResult result;
+  AbsorptionTable& table = result.table;
+  table.wavelength_bins_nm = bins;
+  const auto areas = m.surface_areas_m2();
+  for (std::size_t s = 0; s < ns; ++s) table.surfaces.push_back({m.surfaces[s].name, m.surfaces[s].body, m.surfaces[s].electrode, areas[s]});
+  table.pairs = pairing.pairs;
+  table.seed = o.seed;
+  table.threads = threads;
+
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::size_t wave = static_cast<std::size_t>(threads) * 16;
+  const double planned = static_cast<double>(o.photons_per_source) * static_cast<double>(m.sources.size());
+  double done_total = 0;
+  long long max_photons = 0;
+  for (std::size_t si = 0; si < m.sources.size(); ++si) {
+    Tally total;
+    total.init(ns, np, nb, nt);
+    std::vector<std::vector<double>> chunk_surface(ns), chunk_pair_tm(np), chunk_pair_h(np);
+    std::vector<double> chunk_escaped;
+    std::vector<long long> chunk_n;
+    long long done = 0;
+    const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
+    auto converged = [&] {
+      if (done < o.photons_per_source) return false;
+      if (o.target_stderr <= 0) return true;
+      for (std::size_t s = 0; s < ns; ++s) {
+        const double f = total.surface[s] / static_cast<double>(done);
+        if (f > 0.01 && batch_stderr(chunk_surface[s], chunk_n) > o.target_stderr) return false;
+      }
+      return true;
+    };
+    std::vector<Tally> tallies(wave);
+    while (!converged() && done < cap) {
+      const long long remaining = (done < o.photons_per_source ? o.photons_per_source : cap) - done;
+      const std::size_t nchunks = static_cast<std::size_t>(std::min<long long>(static_cast<long long>(wave), (remaining + chunk - 1) / chunk));
+      std::atomic<bool> stopped{false};
+      arena.execute([&] {
+        tbb::parallel_for(std::size_t(0), nchunks, [&](std::size_t c) {
+          if (o.stop && o.stop->load()) {
+            stopped = true;
+            return;
+          }
+          Tally& t = tallies[c];
+          t.init(ns, np, nb, nt);
+          const long long first = done + static_cast<long long>(c) * chunk;
+          const long long last = std::min(first + chunk, done + remaining);
+          for (long long ph = first; ph < last; ++ph) transport->run_photon(static_cast<int>(si), ph, t);
+        });
+      });
+      if (stopped || (o.stop && o.stop->load())) throw Interrupted();
+      // Reduce in chunk order.
+      for (std::size_t c = 0; c < nchunks; ++c) {
+        const Tally& t = tallies[c];
+        const long long first = done + static_cast<long long>(c) * chunk;
+        const long long n = std::min(first + chunk, done + remaining) - first;
+        for (std::size_t s = 0; s < ns; ++s) {
+          total.surface[s] += t.surface[s];
+          chunk_surface[s].push_back(t.surface[s]);
+        }
+        for (std::size_t p = 0; p < np; ++p) {
+          double a = 0, b = 0;
+          for (std::size_t k = 0; k < nb; ++k) {
+            total.pair_tm[p * nb + k] += t.pair_tm[p * nb + k];
+            total.pair_h[p * nb + k] += t.pair_h[p * nb + k];
+            a += t.pair_tm[p * nb + k];
+            b += t.pair_h[p * nb + k];
+          }
+          chunk_pair_tm[p].push_back(a);
+          chunk_pair_h[p].push_back(b);
+        }
+        for (std::size_t k = 0; k < nt; ++k) total.triangle[k] += t.triangle[k];
+        total.escaped += t.escaped;
+        total.terminated += t.terminated;
+        total.rays += t.rays;
+        chunk_escaped.push_back(t.escaped);
+        chunk_n.push_back(n);
+        if (o.record_rays && static_cast<long long>(result.recorded_rays.size()) < 6 * o.record_rays_limit)
+          result.recorded_rays.insert(result.recorded_rays.end(), t.rays_recorded.begin(), t.rays_recorded.end());
+      }
+      const long long added = std::min<long long>(remaining, static_cast<long long>(nchunks) * chunk);
+      done += added;
+      done_total += static_cast<double>(added);
+      if (o.progress) o.progress(std::min(1.0, done_total / planned));
+    }
+    const double N = static_cast<double>(done);
+    SourceAbsorption sa;
+    const Source& src = m.sources[si];
+    sa.name = src.name;
+    sa.center_nm = src.center_nm;
+    sa.fwhm_nm = src.fwhm_nm;
+    sa.photons = done;
+    sa.escaped = total.escaped / N;
+    sa.escaped_stderr = batch_stderr(chunk_escaped, chunk_n);
+    sa.terminated = total.terminated / N;
+    for (Body body : {Body::test_mass, Body::housing}) {
+      std::vector<double> sums(chunk_n.size(), 0.0);
+      double sum = 0;
+      for (std::size_t s = 0; s < ns; ++s) {
+        if (m.surfaces[s].body != body) continue;
+        sum += total.surface[s];
+        for (std::size_t c = 0; c < sums.size(); ++c) sums[c] += chunk_surface[s][c];
+      }
+      (body == Body::test_mass ? sa.test_mass_absorbed : sa.housing_absorbed) = sum / N;
+      (body == Body::test_mass ? sa.test_mass_stderr : sa.housing_stderr) = batch_stderr(sums, chunk_n);
+    }
+    for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, total.surface[s] / N, batch_stderr(chunk_surface[s], chunk_n)});
+    for (std::size_t p = 0; p < np; ++p) {
+      PairAbsorption pa;
+      pa.housing = pairing.pairs[p].housing;
+      pa.tm_spectrum.resize(nb);
+      pa.housing_spectrum.resize(nb);
+      for (std::size_t k = 0; k < nb; ++k) {
+        pa.tm_spectrum[k] = total.pair_tm[p * nb + k] / N;
+        pa.housing_spectrum[k] = total.pair_h[p * nb + k] / N;
+        pa.tm_absorbed += pa.tm_spectrum[k];
+        pa.housing_absorbed += pa.housing_spectrum[k];
+      }
+      pa.tm_stderr = batch_stderr(chunk_pair_tm[p], chunk_n);
+      pa.housing_stderr = batch_stderr(chunk_pair_h[p], chunk_n);
+      sa.pairs.push_back(std::move(pa));
+    }
+    std::vector<double> tri(nt);
+    for (std::size_t k = 0; k < nt; ++k) tri[k] = total.triangle[k] / N;
+    result.triangle_absorbed.push_back(std::move(tri));
+    result.rays += total.rays;
+    table.sources.push_back(std::move(sa));
+    max_photons = std::max(max_photons, done);
+  }
+  table.photons_per_source = max_photons;
+  result.trace_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return result;
+}
+
+double raw_traversal_rays_per_s(const SensorModel& m, const std::vector<float>& rays, int threads, int repeats) {
+  const std::size_t n = rays.size() / 6;
+  if (n == 0) return 0;
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(std::max(1, threads)));
+  tbb::task_arena arena(std::max(1, threads));
+  std::unique_ptr<EmbreeScene> scene;
+  arena.execute([&] { scene = std::make_unique<EmbreeScene>(m.vertices_m, m.triangles); });
+  double best = 0;
+  for (int r = 0; r < repeats; ++r) {
+    std::atomic<long long> hits{0};
+    const auto t0 = std::chrono::steady_clock::now();
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& range) {
+        long long h = 0;
+        for (std::size_t i = range.begin(); i < range.end(); ++i) {
+          const float* q = &rays[6 * i];
+          EmbreeScene::Hit hit;
+          h += scene->intersect(Eigen::Vector3d(q[0], q[1], q[2]), Eigen::Vector3d(q[3], q[4], q[5]), hit);
+        }
+        hits += h;
+      });
+    });
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    best = std::max(best, static_cast<double>(n) / dt);
+  }
+  return best;
+}
+
+}  // namespace photocharge::raytrace

@@ -1,0 +1,88 @@
+// Ray tracing on the default sensor: determinism across thread counts, closure, spectra, bins.
+#include <gtest/gtest.h>
+
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/grs.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+using namespace photocharge;
+using namespace photocharge::raytrace;
+
+namespace {
+SensorModel default_sensor() {
+  GrsConfig c = default_grs_config();
+  SensorModel m = build_grs(c);
+  // Gold: a two-row table spanning the spectrum is enough here (the CSV reader is tested apart).
+  m.materials[0].optical_constants = {"flat", {200.0, 300.0}, {1.33, 1.33}, {1.64, 1.64}};
+  return m;
+}
+}  // namespace
+
+TEST(Raytrace, SameSeedGivesBitIdenticalNumbersForAnyThreadCount) {
+  const SensorModel m = default_sensor();
+  const Pairing p = compute_pairs(m);
+  TraceOptions o;
+  o.photons_per_source = 30000;
+  o.chunk_photons = 1024;
+  o.threads = 1;
+  const TraceResult a = trace(m, p, o);
+  o.threads = 2;
+  const TraceResult b = trace(m, p, o);
+  ASSERT_EQ(a.table.sources.size(), b.table.sources.size());
+  for (std::size_t s = 0; s < a.table.sources.size(); ++s) {
+    const auto &x = a.table.sources[s], &y = b.table.sources[s];
+    EXPECT_EQ(x.escaped, y.escaped);
+    EXPECT_EQ(x.escaped_stderr, y.escaped_stderr);
+    for (std::size_t i = 0; i < x.surfaces.size(); ++i) {
+      EXPECT_EQ(x.surfaces[i].absorbed, y.surfaces[i].absorbed);
+      EXPECT_EQ(x.surfaces[i].stderr_, y.surfaces[i].stderr_);
+    }
+    for (std::size_t i = 0; i < x.pairs.size(); ++i) {
+      EXPECT_EQ(x.pairs[i].tm_spectrum, y.pairs[i].tm_spectrum);
+      EXPECT_EQ(x.pairs[i].housing_spectrum, y.pairs[i].housing_spectrum);
+    }
+  }
+  o.seed = 2;
+  const TraceResult c = trace(m, p, o);
+  EXPECT_NE(c.table.sources[0].surfaces[0].absorbed, a.table.sources[0].surfaces[0].absorbed);
+}
+
+TEST(Raytrace, DefaultSensorClosureSpectraAndSplit) {
+  const SensorModel m = default_sensor();
+  const Pairing p = compute_pairs(m);
+  TraceOptions o;
+  o.photons_per_source = 40000;
+  const TraceResult r = trace(m, p, o);
+  ASSERT_EQ(r.table.sources.size(), 2u);
+  for (const auto& s : r.table.sources) {
+    double absorbed = 0;
+    for (const auto& a : s.surfaces) absorbed += a.absorbed;
+    // Russian roulette keeps the tallies unbiased; closure holds within the statistics.
+    EXPECT_NEAR(absorbed + s.escaped + s.terminated, 1.0, 1e-3);
+    for (const auto& pa : s.pairs) {
+      double sum = 0;
+      for (double v : pa.tm_spectrum) sum += v;
+      EXPECT_NEAR(sum, pa.tm_absorbed, 1e-14);
+    }
+    EXPECT_NEAR(s.test_mass_absorbed, s.surfaces[0].absorbed, 1e-15);  // surface 0 is the TM
+  }
+  // The TM-aimed LED puts more on the TM than on the housing; the housing-aimed one the reverse.
+  EXPECT_GT(r.table.sources[0].test_mass_absorbed, r.table.sources[0].housing_absorbed);
+  EXPECT_LT(r.table.sources[1].test_mass_absorbed, r.table.sources[1].housing_absorbed);
+}
+
+TEST(Raytrace, WavelengthBinsCoverThreeFwhmOnAGridThroughTheFirstCentre) {
+  Source a, b;
+  a.center_nm = 250;
+  a.fwhm_nm = 11;
+  b.center_nm = 255;
+  b.fwhm_nm = 0;
+  const auto bins = wavelength_bins({a, b}, 2.0);
+  EXPECT_LE(bins.front(), 250 - 33 + 1);
+  EXPECT_GE(bins.back(), 250 + 33 - 1);
+  EXPECT_NEAR(bins[1] - bins[0], 2.0, 1e-12);
+  bool has_centre = false;
+  for (double w : bins) has_centre |= std::abs(w - 250) < 1e-12;
+  EXPECT_TRUE(has_centre);
+  EXPECT_EQ(wavelength_bins({b}, 2.0), std::vector<double>{255.0});
+}

@@ -1,0 +1,358 @@
+// Ray tracing against scenes with known answers. Tolerances: 4 standard errors (batch means over
+// chunks, or the binomial sigma where stated); deterministic cases to round-off.
+#include <gtest/gtest.h>
+
+#include <Random123/philox.h>
+
+#include <cmath>
+#include <complex>
+#include <map>
+
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/raytrace/optics.hpp"
+#include "photocharge/raytrace/sampling.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+using namespace photocharge;
+using namespace photocharge::raytrace;
+constexpr double kPi = 3.14159265358979323846;
+
+namespace {
+
+Material black() {
+  Material m;
+  m.name = "black";
+  m.reflection = Reflection::constant;
+  m.reflectance = 0;
+  m.scattering = Scattering::lambertian;
+  return m;
+}
+
+Material metal(double n, double k, const std::string& name = "metal") {
+  Material m;
+  m.name = name;
+  m.reflection = Reflection::fresnel;
+  m.optical_constants = {"const", {100.0, 1000.0}, {n, n}, {k, k}};
+  m.scattering = Scattering::specular;
+  return m;
+}
+
+/// Adds a quad (a, b, c, d counter-clockwise seen from its front) as a new surface.
+void add_quad(SensorModel& m, const std::string& name, int material, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+              const Eigen::Vector3d& c, const Eigen::Vector3d& d) {
+  const int s = static_cast<int>(m.surfaces.size());
+  m.surfaces.push_back({name, Body::housing, Electrode::ground, material});
+  const int i = static_cast<int>(m.vertices_m.size());
+  m.vertices_m.insert(m.vertices_m.end(), {a, b, c, d});
+  m.triangles.push_back({i, i + 1, i + 2});
+  m.triangles.push_back({i, i + 2, i + 3});
+  m.triangle_surface.insert(m.triangle_surface.end(), {s, s});
+}
+
+Source pencil(const Eigen::Vector3d& p, const Eigen::Vector3d& d) {
+  Source s;
+  s.name = "beam";
+  s.position_m = p;
+  s.direction = d.normalized();
+  s.profile = Profile::cone;
+  s.half_angle_rad = 0;
+  s.center_nm = 250;
+  return s;
+}
+
+double absorbed(const TraceResult& r, const std::string& surface, int source = 0) {
+  for (const auto& s : r.table.sources[source].surfaces)
+    if (s.name == surface) return s.absorbed;
+  return -1;
+}
+double stderr_of(const TraceResult& r, const std::string& surface, int source = 0) {
+  for (const auto& s : r.table.sources[source].surfaces)
+    if (s.name == surface) return s.stderr_;
+  return -1;
+}
+
+/// Icosphere of radius r, `levels` subdivisions, outward winding.
+void icosphere(SensorModel& m, double r, int levels, int material, const std::string& name, const std::string& port_name,
+               double port_cos) {
+  const double t = (1.0 + std::sqrt(5.0)) / 2.0;
+  std::vector<Eigen::Vector3d> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
+                                    {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
+  std::vector<std::array<int, 3>> f = {{0, 11, 5}, {0, 5, 1}, {0, 1, 7},   {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
+                                       {11, 10, 2}, {10, 7, 6}, {7, 1, 8}, {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
+                                       {3, 8, 9},  {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
+  for (auto& p : v) p.normalize();
+  for (int l = 0; l < levels; ++l) {
+    std::map<std::pair<int, int>, int> mid;
+    auto midpoint = [&](int a, int b) {
+      auto key = std::minmax(a, b);
+      auto it = mid.find(key);
+      if (it != mid.end()) return it->second;
+      v.push_back((v[a] + v[b]).normalized());
+      return mid[key] = static_cast<int>(v.size()) - 1;
+    };
+    std::vector<std::array<int, 3>> g;
+    for (const auto& tri : f) {
+      const int a = midpoint(tri[0], tri[1]), b = midpoint(tri[1], tri[2]), c = midpoint(tri[2], tri[0]);
+      g.push_back({tri[0], a, c});
+      g.push_back({tri[1], b, a});
+      g.push_back({tri[2], c, b});
+      g.push_back({a, b, c});
+    }
+    f = g;
+  }
+  const int base = static_cast<int>(m.vertices_m.size());
+  for (const auto& p : v) m.vertices_m.push_back(p * r);
+  const int s = static_cast<int>(m.surfaces.size());
+  m.surfaces.push_back({name, Body::housing, Electrode::ground, material});
+  m.surfaces.push_back({port_name, Body::housing, Electrode::ground, material});
+  for (const auto& tri : f) {
+    const Eigen::Vector3d c = (v[tri[0]] + v[tri[1]] + v[tri[2]]) / 3.0;
+    if (c.normalized().z() > port_cos) continue;  // the port: no triangles
+    m.triangles.push_back({base + tri[0], base + tri[1], base + tri[2]});
+    m.triangle_surface.push_back(s);
+  }
+}
+
+double triangle_solid_angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
+  // Van Oosterom & Strackee 1983, seen from the origin.
+  const double la = a.norm(), lb = b.norm(), lc = c.norm();
+  const double num = a.dot(b.cross(c));
+  const double den = la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la;
+  return std::abs(2.0 * std::atan2(num, den));
+}
+
+}  // namespace
+
+TEST(RaytraceValidation, IsotropicPointSourceAndBlackRectangleGiveTheSolidAngle) {
+  SensorModel m;
+  m.materials = {black()};
+  const double a = 0.02, b = 0.03, d = 0.01;
+  add_quad(m, "plate", 0, {-a / 2, -b / 2, d}, {a / 2, -b / 2, d}, {a / 2, b / 2, d}, {-a / 2, b / 2, d});
+  Source s = pencil({0, 0, 0}, {0, 0, 1});
+  s.profile = Profile::isotropic;
+  m.sources = {s};
+  TraceOptions o;
+  o.photons_per_source = 400000;
+  o.threads = 2;
+  const TraceResult r = trace(m, compute_pairs(m), o);
+  const double omega = 4 * std::asin(a * b / std::sqrt((a * a + 4 * d * d) * (b * b + 4 * d * d)));
+  const double p = omega / (4 * kPi);
+  const double sigma = std::sqrt(p * (1 - p) / o.photons_per_source);
+  EXPECT_NEAR(absorbed(r, "plate"), p, 4 * sigma);
+  EXPECT_NEAR(stderr_of(r, "plate"), sigma, 0.25 * sigma);  // batch means agree with the binomial sigma
+  EXPECT_NEAR(r.table.sources[0].escaped, 1 - p, 4 * sigma);
+}
+
+TEST(RaytraceValidation, ClosedEnclosureAbsorbsEverything) {
+  SensorModel m;
+  Material grey = black();
+  grey.reflectance = 0.9;
+  m.materials = {grey};
+  icosphere(m, 0.05, 3, 0, "sphere", "port", 2.0);  // no port
+  Source s = pencil({0.01, 0.0, 0.0}, {0, 0, 1});
+  s.profile = Profile::isotropic;
+  m.sources = {s};
+  TraceOptions o;
+  o.photons_per_source = 5000;
+  o.roulette_weight = 0;  // without roulette the closure is exact
+  o.max_bounces = 400;
+  o.threads = 2;
+  const TraceResult r = trace(m, compute_pairs(m), o);
+  EXPECT_NEAR(absorbed(r, "sphere"), 1.0, 1e-12);
+  EXPECT_EQ(r.table.sources[0].escaped, 0.0);
+  EXPECT_LT(r.table.sources[0].terminated, 1e-17);  // 0.9^400
+}
+
+TEST(RaytraceValidation, IntegratingSphereWithAPort) {
+  SensorModel m;
+  const double rho = 0.8;
+  Material grey = black();
+  grey.reflectance = rho;
+  m.materials = {grey};
+  const double R = 0.05;
+  icosphere(m, R, 5, 0, "sphere", "port", std::cos(25 * kPi / 180));
+  // f: the port's share of the (tessellated) sphere's area; f0: its solid-angle share seen from
+  // the source at the centre. Both exact for this tessellation.
+  SensorModel full;
+  full.materials = m.materials;
+  icosphere(full, R, 5, 0, "sphere", "port", 2.0);
+  double a_wall = 0, a_all = 0, omega_wall = 0;
+  for (std::size_t t = 0; t < m.triangles.size(); ++t) a_wall += m.triangle_area_m2(t);
+  for (std::size_t t = 0; t < full.triangles.size(); ++t) a_all += full.triangle_area_m2(t);
+  for (const auto& tri : m.triangles) omega_wall += triangle_solid_angle(m.vertices_m[tri[0]], m.vertices_m[tri[1]], m.vertices_m[tri[2]]);
+  const double f = 1 - a_wall / a_all, f0 = 1 - omega_wall / (4 * kPi);
+  Source s = pencil({0, 0, 0}, {0, 0, 1});
+  s.profile = Profile::isotropic;
+  m.sources = {s};
+  TraceOptions o;
+  o.photons_per_source = 400000;
+  o.threads = 2;
+  const TraceResult r = trace(m, compute_pairs(m), o);
+  const double expected = (1 - f0) * (1 - rho) / (1 - rho * (1 - f));
+  EXPECT_NEAR(absorbed(r, "sphere"), expected, 4 * stderr_of(r, "sphere"));
+  EXPECT_NEAR(absorbed(r, "sphere") + r.table.sources[0].escaped, 1.0, 4 * r.table.sources[0].escaped_stderr + 1e-9);
+}
+
+// Independent form of the Fresnel equations (Born & Wolf): q = sqrt(N^2 - sin^2),
+// rs = (cos - q)/(cos + q), rp = (N^2 cos - q)/(N^2 cos + q).
+std::pair<double, double> reference_rs_rp(double theta, double n, double k) {
+  const std::complex<double> N(n, k), N2 = N * N;
+  const double c = std::cos(theta), s2 = std::sin(theta) * std::sin(theta);
+  const std::complex<double> q = std::sqrt(N2 - s2);
+  return {std::norm((c - q) / (c + q)), std::norm((N2 * c - q) / (N2 * c + q))};
+}
+
+TEST(RaytraceValidation, PlateInBlackBoxAbsorbsOneMinusFresnel) {
+  const double n = 1.33, k = 1.64;  // gold near 250 nm
+  for (double deg : {0.0, 30.0, 60.0, 75.0, 85.0}) {
+    SCOPED_TRACE(deg);
+    SensorModel m;
+    m.materials = {metal(n, k), black()};
+    const double L = 0.05;
+    add_quad(m, "plate", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+    // A black box around it (inward faces; the winding does not matter to the tracer).
+    add_quad(m, "top", 1, {-L, -L, L}, {L, -L, L}, {L, L, L}, {-L, L, L});
+    add_quad(m, "bottom", 1, {-L, -L, -L}, {-L, L, -L}, {L, L, -L}, {L, -L, -L});
+    add_quad(m, "xp", 1, {L, -L, -L}, {L, L, -L}, {L, L, L}, {L, -L, L});
+    add_quad(m, "xn", 1, {-L, -L, -L}, {-L, -L, L}, {-L, L, L}, {-L, L, -L});
+    add_quad(m, "yp", 1, {-L, L, -L}, {-L, L, L}, {L, L, L}, {L, L, -L});
+    add_quad(m, "yn", 1, {-L, -L, -L}, {L, -L, -L}, {L, -L, L}, {-L, -L, L});
+    const double th = deg * kPi / 180;
+    const Eigen::Vector3d d(std::sin(th), 0.0, -std::cos(th));
+    m.sources = {pencil(Eigen::Vector3d(0.001, 0.002, 0) - 0.02 * d, d)};
+    TraceOptions o;
+    o.photons_per_source = 1000;
+    const TraceResult r = trace(m, compute_pairs(m), o);
+    const auto [Rs, Rp] = reference_rs_rp(th, n, k);
+    EXPECT_NEAR(absorbed(r, "plate"), 1 - 0.5 * (Rs + Rp), 1e-12);
+  }
+  EXPECT_NEAR(fresnel(1.0, n, k).R(), ((n - 1) * (n - 1) + k * k) / ((n + 1) * (n + 1) + k * k), 1e-15);
+}
+
+TEST(RaytraceValidation, TwoSpecularBouncesAt75DegreesWithPolarisation) {
+  const double n = 1.33, k = 1.64, th = 75 * kPi / 180;
+  auto build = [&] {
+    SensorModel m;
+    m.materials = {metal(n, k)};
+    const double h = 0.01, x1 = h * std::tan(th);
+    add_quad(m, "a", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+    add_quad(m, "b", 0, {x1 - 0.01, -0.01, h}, {x1 - 0.01, 0.01, h}, {x1 + 0.01, 0.01, h}, {x1 + 0.01, -0.01, h});
+    const Eigen::Vector3d d(std::sin(th), 0.0, -std::cos(th));
+    m.sources = {pencil(Eigen::Vector3d(0, 0, 0) - 0.005 * d, d)};
+    return m;
+  };
+  const auto [Rs, Rp] = reference_rs_rp(th, n, k);
+  TraceOptions o;
+  o.photons_per_source = 100;
+  o.polarization = true;
+  SensorModel m = build();
+  TraceResult r = trace(m, compute_pairs(m), o);
+  EXPECT_NEAR(r.table.sources[0].escaped, 0.5 * (Rs * Rs + Rp * Rp), 1e-12);
+  EXPECT_NEAR(absorbed(r, "b"), 0.5 * (Rs + Rp) - 0.5 * (Rs * Rs + Rp * Rp), 1e-12);
+  o.polarization = false;
+  r = trace(m, compute_pairs(m), o);
+  EXPECT_NEAR(r.table.sources[0].escaped, 0.25 * (Rs + Rp) * (Rs + Rp), 1e-12);
+  // The effect is large on the second surface (tens of percent).
+  EXPECT_GT(std::abs((0.5 * (Rs + Rp) - 0.5 * (Rs * Rs + Rp * Rp)) / (0.5 * (Rs + Rp) - 0.25 * (Rs + Rp) * (Rs + Rp)) - 1), 0.1);
+}
+
+TEST(RaytraceValidation, ResultsDoNotDependOnTheTriangleWinding) {
+  SensorModel m;
+  m.materials = {metal(1.33, 1.64)};
+  add_quad(m, "plate", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+  m.sources = {pencil({0, 0, 0.01}, {0.3, 0.1, -1})};
+  TraceOptions o;
+  o.photons_per_source = 100;
+  const double a = absorbed(trace(m, compute_pairs(m), o), "plate");
+  for (auto& t : m.triangles) std::swap(t[1], t[2]);
+  EXPECT_EQ(absorbed(trace(m, compute_pairs(m), o), "plate"), a);
+}
+
+// ---- sampler chi-square tests (20 equiprobable bins, critical value p = 0.001 for 19 dof) ----
+namespace {
+constexpr double kChi2Crit19 = 43.82;
+template <class Sample, class Cdf>
+double chi_square(Sample sample, Cdf cdf, int n = 200000) {
+  r123::Philox4x32 rng;
+  r123::Philox4x32::key_type key = {{7, 11}};
+  std::vector<int> counts(20, 0);
+  for (int i = 0; i < n; ++i) {
+    const auto r = rng({{static_cast<uint32_t>(i), 0, 0, 0}}, key);
+    const double u1 = (r[0] + 0.5) / 4294967296.0, u2 = (r[1] + 0.5) / 4294967296.0;
+    const double c = cdf(sample(u1, u2));
+    ++counts[std::min(19, static_cast<int>(c * 20))];
+  }
+  double chi2 = 0;
+  for (int c : counts) chi2 += (c - n / 20.0) * (c - n / 20.0) / (n / 20.0);
+  return chi2;
+}
+}  // namespace
+
+TEST(Sampling, ConeIsUniformInSolidAngle) {
+  const double tmax = 0.4;
+  EXPECT_LT(chi_square([&](double a, double b) { return sample_cone(a, b, tmax); },
+                       [&](const Eigen::Vector3d& w) { return (1 - w.z()) / (1 - std::cos(tmax)); }),
+            kChi2Crit19);
+  EXPECT_LT(chi_square([&](double a, double b) { return sample_cone(a, b, tmax); },
+                       [&](const Eigen::Vector3d& w) { return (std::atan2(w.y(), w.x()) + kPi) / (2 * kPi); }),
+            kChi2Crit19);
+  EXPECT_NEAR(sample_cone(0.3, 0.7, 0.0).z(), 1.0, 1e-15);
+}
+
+TEST(Sampling, CosinePowerMatchesItsPdf) {
+  for (double m : {1.0, 4.0}) {
+    // pdf ~ cos^m over the hemisphere: CDF in cos theta is 1 - cos^(m+1).
+    EXPECT_LT(chi_square([&](double a, double b) { return sample_cos_power(a, b, m); },
+                         [&](const Eigen::Vector3d& w) { return 1 - std::pow(w.z(), m + 1); }),
+              kChi2Crit19);
+  }
+}
+
+TEST(Sampling, IsotropicIsUniform) {
+  EXPECT_LT(chi_square([](double a, double b) { return sample_isotropic(a, b); }, [](const Eigen::Vector3d& w) { return (1 - w.z()) / 2; }),
+            kChi2Crit19);
+}
+
+TEST(Sampling, GgxVisibleNormalsAtNormalIncidenceFollowD) {
+  // At normal view, D_v(m) = D(m) cos(theta_m); its CDF in theta is tan^2 / (alpha^2 + tan^2).
+  const double alpha = 0.3;
+  const Eigen::Vector3d v(0, 0, 1);
+  EXPECT_LT(chi_square([&](double a, double b) { return sample_ggx_vndf(v, alpha, a, b); },
+                       [&](const Eigen::Vector3d& mh) {
+                         const double t2 = (1 - mh.z() * mh.z()) / (mh.z() * mh.z());
+                         return t2 / (alpha * alpha + t2);
+                       }),
+            kChi2Crit19);
+}
+
+TEST(Sampling, GgxVisibleNormalsAtObliqueViewFollowDv) {
+  // D_v(m) = G1(v) max(0, v.m) D(m) / v.z; compare the distribution of cos(theta_m) with the
+  // numerically integrated CDF of D_v.
+  const double alpha = 0.4, tv = 1.0;
+  const Eigen::Vector3d v(std::sin(tv), 0, std::cos(tv));
+  auto D = [&](const Eigen::Vector3d& mh) {
+    const double c2 = mh.z() * mh.z(), t2 = (1 - c2) / c2;
+    return alpha * alpha / (kPi * c2 * c2 * (alpha * alpha + t2) * (alpha * alpha + t2));
+  };
+  const int nt = 400, np = 200;
+  std::vector<double> cdf(nt + 1, 0.0);
+  for (int i = 0; i < nt; ++i) {
+    const double th = (i + 0.5) * (kPi / 2) / nt;
+    double s = 0;
+    for (int j = 0; j < np; ++j) {
+      const double ph = (j + 0.5) * 2 * kPi / np;
+      const Eigen::Vector3d mh(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+      s += std::max(0.0, v.dot(mh)) * D(mh) * std::sin(th);
+    }
+    cdf[i + 1] = cdf[i] + s;
+  }
+  for (auto& c : cdf) c /= cdf.back();
+  EXPECT_LT(chi_square([&](double a, double b) { return sample_ggx_vndf(v, alpha, a, b); },
+                       [&](const Eigen::Vector3d& mh) {
+                         const double th = std::acos(std::clamp(mh.z(), -1.0, 1.0));
+                         const double x = th / (kPi / 2) * nt;
+                         const int i = std::clamp(static_cast<int>(x), 0, nt - 1);
+                         return cdf[i] + (x - i) * (cdf[i + 1] - cdf[i]);
+                       }),
+            kChi2Crit19);
+}
