@@ -4,3 +4,4 @@ photocharge_module(raytrace
   PUBLIC_LINKS photocharge::geometry
   PRIVATE_LINKS embree TBB::tbb)
 target_include_directories(photocharge_raytrace PRIVATE ${RANDOM123_INCLUDE_DIR})
+target_compile_options(photocharge_raytrace PRIVATE -fno-math-errno)

@@ -186,19 +186,17 @@ void add_bench(CLI::App& app, Action& run) {
   cmd->callback([c, &run] {
     run = [c]() -> int {
       Prepared p = prepare(*c);
-      p.options.record_rays = true;
-      p.options.record_rays_limit = 8000000;
-      // Warm-up (page faults, TBB start), then the measured run.
-      {
-        auto warm = p.options;
-        warm.photons_per_source = std::min<long long>(20000, c->photons);
-        warm.record_rays = false;
-        (void)raytrace::trace(p.sensor.model, p.pairing, warm);
-      }
+      // A short run records the rays the tracer issues (and warms up); the measured run traces
+      // without recording; the raw Embree rate is measured on the recorded rays.
+      auto rec = p.options;
+      rec.photons_per_source = std::min<long long>(100000, c->photons);
+      rec.record_rays = true;
+      rec.record_rays_limit = 4000000;
+      const raytrace::TraceResult recorded = raytrace::trace(p.sensor.model, p.pairing, rec);
       raytrace::TraceResult r = raytrace::trace(p.sensor.model, p.pairing, p.options);
       long long photons = 0;
       for (const auto& s : r.table.sources) photons += s.photons;
-      const double raw = raytrace::raw_traversal_rays_per_s(p.sensor.model, r.recorded_rays, r.table.threads);
+      const double raw = raytrace::raw_traversal_rays_per_s(p.sensor.model, recorded.recorded_rays, r.table.threads);
       const double rays_per_s = r.rays / r.trace_time_s;
       nlohmann::json j = {{"photons_per_s", photons / r.trace_time_s},
                           {"rays_per_s", rays_per_s},

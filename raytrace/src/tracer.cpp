@@ -108,9 +108,12 @@ class Transport {
       lambda = src.center_nm + z * kSigmaPerFwhm * src.fwhm_nm;
     }
     const int bin = bin_of(lambda);
-    std::vector<IndexOfRefraction> nk(m_.materials.size(), {1, 0});
-    for (std::size_t i = 0; i < m_.materials.size(); ++i)
-      if (m_.materials[i].reflection == Reflection::fresnel) nk[i] = interpolate(m_.materials[i].optical_constants, lambda);
+    // n, k of every Fresnel material at this photon's wavelength, once per photon.
+    constexpr std::size_t kCached = 8;
+    std::array<IndexOfRefraction, kCached> nk_cache{};
+    const std::size_t nmat = m_.materials.size();
+    for (std::size_t i = 0; i < std::min(nmat, kCached); ++i)
+      if (m_.materials[i].reflection == Reflection::fresnel) nk_cache[i] = interpolate(m_.materials[i].optical_constants, lambda);
 
     Eigen::Vector3d pos = src.position_m;
     double w = 1.0;
@@ -134,7 +137,11 @@ class Transport {
       if (n.dot(dir) > 0) n = -n;
       const auto e = rng.event(static_cast<uint32_t>(bounce + 1));
       const Material& mat = m_.materials[tri_material_[tri]];
-      const Interaction in = interact(mat, nk[tri_material_[tri]], dir, n, e, stokes, basis_a);
+      const std::size_t mi = static_cast<std::size_t>(tri_material_[tri]);
+      const IndexOfRefraction nk = mat.reflection != Reflection::fresnel ? IndexOfRefraction{1, 0}
+                                   : mi < kCached                     ? nk_cache[mi]
+                                                                      : interpolate(mat.optical_constants, lambda);
+      const Interaction in = interact(mat, nk, dir, n, e, stokes, basis_a);
       const double absorbed = w * (1.0 - in.R);
       if (absorbed > 0) deposit(t, tri, bin, absorbed);
       w *= in.R;
@@ -176,7 +183,7 @@ class Transport {
       const Eigen::Vector3d mh = sample_ggx_vndf(v, mat.roughness, e[1], e[2]);
       const Eigen::Vector3d o = 2.0 * v.dot(mh) * mh - v;
       if (o.z() <= 0) return in;  // shadowed by the microsurface: treated as absorbed there
-      const double R = mat.reflection == Reflection::fresnel ? fresnel(v.dot(mh), nk.n, nk.k).R() : mat.reflectance;
+      const double R = mat.reflection == Reflection::fresnel ? fresnel_unpolarized(v.dot(mh), nk.n, nk.k) : mat.reflectance;
       in.R = R * ggx_smith_g1(o, mat.roughness);
       in.out = f.to_world(o).normalized();
       stokes = {1, 0, 0, 0};
@@ -192,12 +199,12 @@ class Transport {
       in.R = mat.reflectance;
       return in;
     }
-    const FresnelAmplitudes F = fresnel(cos_i, nk.n, nk.k);
     if (!opt_.polarization || !in.specular) {
-      in.R = F.R();
+      in.R = fresnel_unpolarized(cos_i, nk.n, nk.k);
       stokes = {1, 0, 0, 0};
       return in;
     }
+    const FresnelAmplitudes F = fresnel(cos_i, nk.n, nk.k);
     // Polarisation along specular paths: rotate the Stokes basis to this bounce's s axis.
     Eigen::Vector3d es = dir.cross(n);
     if (es.norm() > 1e-12) {

@@ -226,6 +226,7 @@ TEST(RaytraceValidation, PlateInBlackBoxAbsorbsOneMinusFresnel) {
     const auto [Rs, Rp] = reference_rs_rp(th, n, k);
     EXPECT_NEAR(absorbed(r, "plate"), 1 - 0.5 * (Rs + Rp), 1e-12);
   }
+  for (double c : {1.0, 0.8, 0.5, 0.2, 0.01}) EXPECT_NEAR(fresnel_unpolarized(c, n, k), fresnel(c, n, k).R(), 1e-14);
   EXPECT_NEAR(fresnel(1.0, n, k).R(), ((n - 1) * (n - 1) + k * k) / ((n + 1) * (n + 1) + k * k), 1e-15);
 }
 

@@ -22,6 +22,11 @@ struct FresnelAmplitudes {
 /// N cos_t = sqrt(N^2 - sin^2_i).
 FresnelAmplitudes fresnel(double cos_i, double n, double k);
 
+/// Unpolarised Fresnel reflectance in real arithmetic (the same exact result as fresnel().R(),
+/// several times faster): with (a + ib)^2 = N^2 - sin^2,
+/// Rs = ((a - cos)^2 + b^2) / ((a + cos)^2 + b^2), Rp = Rs ((a - sin tan)^2 + b^2) / ((a + sin tan)^2 + b^2).
+double fresnel_unpolarized(double cos_i, double n, double k);
+
 /// Linear interpolation of n and k at a wavelength; throws InputError outside the table.
 struct IndexOfRefraction {
   double n, k;
