@@ -145,22 +145,25 @@ GrsConfig default_grs_config() {
     add(w + "_inj_1", Electrode::injection, f, 0.0, -12.0, 16.0, 12.0);
     add(w + "_inj_2", Electrode::injection, f, 0.0, +12.0, 16.0, 12.0);
   }
-  // UV ports near two opposite corners of the -z face, outside the TM footprint.
+  // UV ports near corners of the -z face: port_1 in the -z wall outside the TM footprint, port_2
+  // low in the -x wall next to its edge with the -z wall.
   c.ports.push_back({"port_1", {Face::z_neg, 25.0 * mm, 24.45 * mm, 1.6 * mm, 1.6 * mm}});
-  c.ports.push_back({"port_2", {Face::z_neg, -25.0 * mm, -24.45 * mm, 1.6 * mm, 1.6 * mm}});
+  c.ports.push_back({"port_2", {Face::x_neg, -15.0 * mm, -24.8 * mm, 1.6 * mm, 1.6 * mm}});
   GrsSource tm;
   tm.name = "led_tm";
   tm.port = "port_1";
-  // Aims tuned (README "Ray tracing") so that the TM / housing split is close to the source
-  // paper's Geant4 values: led_tm points at the TM centre, 18 deg above the -z plane; led_eh
-  // points away from the TM, towards the -x wall, 15 deg above the plane.
+  // Aims tuned (README "Ray tracing"): led_tm points at the TM centre, 18 deg above the -z plane
+  // (TM / housing split close to the source paper's Geant4 values); led_eh shines 12 deg below
+  // the z plane across the gap under the TM onto the -z housing (the bias_pos electrode
+  // z_neg_bias_1 and the wall around it), so that housing photoemission dominates.
   tm.azimuth_deg = 224.36;
   tm.elevation_deg = 18.0;
   GrsSource eh = tm;
   eh.name = "led_eh";
   eh.port = "port_2";
-  eh.azimuth_deg = 135.0;
-  eh.elevation_deg = 15.0;
+  eh.azimuth_deg = 270.0;  // towards -z in the -x wall's (y, z) plane
+  eh.elevation_deg = 78.0;  // above the -x wall plane: 12 deg below the z plane
+  eh.half_angle_deg = 3.0;
   c.sources = {tm, eh};
   c.gold.name = "gold";
   c.gold.reflection = Reflection::fresnel;

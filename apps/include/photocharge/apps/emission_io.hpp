@@ -1,0 +1,40 @@
+#pragma once
+// EMISSION.toml reader and PLANT.json (photocharge.plant/1) writer/reader.
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+
+#include "photocharge/emission/model.hpp"
+#include "photocharge/geometry/absorption_table.hpp"
+
+namespace photocharge::io {
+
+/// Reads EMISSION.toml; per-surface overrides are resolved against the table's surfaces (a name
+/// the table does not know is an error). Throws InputError with file:line:col.
+emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table);
+
+inline constexpr const char* kPlantFormat = "photocharge.plant/1";
+
+struct PlantMode {
+  std::string source;
+  double bias_V = 0, power_nW = 0;
+  emission::Linearization lin;
+  std::optional<double> equilibrium_V;
+  double rate_e_per_s_per_nW = 0;
+};
+
+struct Plant {
+  double capacitance_pF = 0;
+  double operating_point_V = 0;
+  std::vector<PlantMode> modes;
+  int positive_mode = -1, negative_mode = -1;  ///< indices into modes (-1: none)
+  double rho_pos_mV_per_s = 0, rho_neg_mV_per_s = 0, k_p_per_s = 0;
+};
+
+/// The seed's switching principle (Figs. 3-4): the mode with the largest positive dV/dt charges,
+/// the most negative one discharges; k_p = mean of -A_TM over the two chosen modes.
+Plant build_plant(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, double vtm0_V);
+nlohmann::json plant_json(const Plant& plant, const nlohmann::json& provenance);
+Plant read_plant(const std::string& path);
+
+}  // namespace photocharge::io

@@ -1,0 +1,167 @@
+// photocharge emission ABSORPTION.json --config EMISSION.toml --out DIR [--bias LIST] [--vtm MIN:STEP:MAX] [--source NAME]
+// photocharge linearize ABSORPTION.json --config EMISSION.toml --out PLANT.json [--vtm V0]
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <sstream>
+
+#include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/emission_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/version.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::cli {
+
+namespace {
+
+std::vector<double> parse_list(const std::string& text, const std::string& what) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    std::size_t used = 0;
+    double v = 0;
+    try {
+      v = std::stod(item, &used);
+    } catch (...) {
+      used = 0;
+    }
+    if (used == 0 || item.find_first_not_of(" \t", used) != std::string::npos || !std::isfinite(v))
+      throw InputError(what + ": '" + item + "' is not a number");
+    out.push_back(v);
+  }
+  if (out.empty()) throw InputError(what + ": empty list");
+  return out;
+}
+
+struct Range {
+  double min, step, max;
+};
+Range parse_range(const std::string& text) {
+  std::string t = text;
+  for (char& ch : t)
+    if (ch == ':') ch = ',';
+  const auto v = parse_list(t, "--vtm");
+  if (v.size() != 3) throw InputError("--vtm: expected MIN:STEP:MAX");
+  if (!(v[1] > 0)) throw InputError("--vtm: STEP must be positive");
+  if (v[2] < v[0]) throw InputError("--vtm: MAX must not be below MIN");
+  if ((v[2] - v[0]) / v[1] > 1e8) throw InputError("--vtm: more than 1e8 points");
+  return {v[0], v[1], v[2]};
+}
+
+struct EmissionCli {
+  std::string absorption, config, out, bias = "-4,-3,-2,-1,0,1,2,3,4", vtm = "-5:0.01:5", source, vtm0 = "0";
+};
+
+struct Loaded {
+  AbsorptionTable table;
+  emission::EmissionConfig config;
+  std::unique_ptr<emission::PhotoemissionModel> model;
+  std::vector<int> sources;
+};
+
+Loaded load(const EmissionCli& c) {
+  Loaded l;
+  l.table = io::read_absorption(c.absorption);
+  l.config = io::read_emission_config(c.config, l.table);
+  try {
+    l.model = std::make_unique<emission::PhotoemissionModel>(l.table, l.config);
+  } catch (const InputError& e) {
+    throw InputError(c.config, 0, 0, e.what());
+  }
+  for (int s = 0; s < l.model->source_count(); ++s) {
+    const std::string& name = l.model->source_name(s);
+    if (!c.source.empty() && name != c.source) continue;
+    if (!l.config.source_power_W.count(name))
+      throw InputError(c.config, 0, 0, "source '" + name + "' of " + c.absorption + " has no [sources." + name + "] power_nW");
+    l.sources.push_back(s);
+  }
+  if (!c.source.empty() && l.sources.empty()) throw InputError("--source: '" + c.source + "' is not a source of " + c.absorption);
+  return l;
+}
+
+nlohmann::json provenance(const EmissionCli& c, const Loaded& l) {
+  return {{"version", photocharge::version}, {"absorption", c.absorption}, {"emission", c.config},
+          {"spectral", l.config.spectral},   {"capacitance_pF", l.model->capacitance_F() / units::pF}};
+}
+
+void common(CLI::App* cmd, EmissionCli& c) {
+  cmd->add_option("ABSORPTION", c.absorption, "ABSORPTION.json")->required();
+  cmd->add_option("--config", c.config, "EMISSION.toml")->required();
+}
+
+}  // namespace
+
+void add_emission(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("emission", "Discharge curves dV/dt(V_TM) per source and bias, and equilibria");
+  auto c = std::make_shared<EmissionCli>();
+  common(cmd, *c);
+  cmd->add_option("--out", c->out, "output folder (curves.csv, equilibria.json)")->required();
+  cmd->add_option("--bias", c->bias, "comma-separated bias voltages in V (default -4..4 step 1)");
+  cmd->add_option("--vtm", c->vtm, "TM potential range MIN:STEP:MAX in V, inclusive (default -5:0.01:5)");
+  cmd->add_option("--source", c->source, "only this source");
+  cmd->callback([c, &run] {
+    run = [c]() -> int {
+      const auto biases = parse_list(c->bias, "--bias");
+      const Range r = parse_range(c->vtm);
+      const Loaded l = load(*c);
+      const long n = static_cast<long>(std::floor((r.max - r.min) / r.step + 1e-9));
+      std::string csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
+      nlohmann::json eq = nlohmann::json::array();
+      char line[256];
+      for (int s : l.sources) {
+        const double P = l.config.source_power_W.at(l.model->source_name(s));
+        for (double b : biases) {
+          for (long i = 0; i <= n; ++i) {
+            const double v = i == n ? std::min(r.max, r.min + i * r.step) : r.min + i * r.step;
+            const double rate = l.model->rate_e_per_s(s, P, b, v);
+            std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", l.model->source_name(s).c_str(), b, v, rate,
+                          rate * units::elementary_charge_C / l.model->capacitance_F());
+            csv += line;
+          }
+          const auto roots = emission::find_roots(
+              [&](double v) { return l.model->rate_e_per_s(s, P, b, v); },
+              [&](double v) { return l.model->rate_slope_vtm(s, P, b, v) * units::elementary_charge_C / l.model->capacitance_F(); },
+              r.min, r.step, r.max);
+          if (roots.empty())
+            eq.push_back({{"source", l.model->source_name(s)}, {"bias_V", b}, {"equilibrium_V", nullptr}, {"slope_per_s", nullptr}, {"stable", nullptr}});
+          for (const auto& root : roots)
+            eq.push_back({{"source", l.model->source_name(s)}, {"bias_V", b}, {"equilibrium_V", root.v_V},
+                          {"slope_per_s", root.slope_per_s}, {"stable", root.stable}});
+        }
+      }
+      io::make_directory(c->out);
+      nlohmann::json ej = {{"equilibria", eq}, {"provenance", provenance(*c, l)}};
+      io::write_atomic((std::filesystem::path(c->out) / "curves.csv").string(), csv);
+      io::write_atomic((std::filesystem::path(c->out) / "equilibria.json").string(), ej.dump(1) + "\n");
+      std::fprintf(stderr, "photocharge: wrote %s/curves.csv (%zu sources x %zu biases x %ld points) and equilibria.json\n", c->out.c_str(),
+                   l.sources.size(), biases.size(), n + 1);
+      return 0;
+    };
+  });
+}
+
+void add_linearize(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("linearize", "Linearised actuator modes and the switching-principle summary (PLANT.json)");
+  auto c = std::make_shared<EmissionCli>();
+  common(cmd, *c);
+  cmd->add_option("--out", c->out, "PLANT.json")->required();
+  cmd->add_option("--vtm", c->vtm0, "operating point V_TM in V (default 0)");
+  cmd->callback([c, &run] {
+    run = [c]() -> int {
+      const double v0 = parse_list(c->vtm0, "--vtm").at(0);
+      const Loaded l = load(*c);
+      const io::Plant p = io::build_plant(*l.model, l.config, v0);
+      io::write_atomic(c->out, io::plant_json(p, provenance(*c, l)).dump(1) + "\n");
+      std::fprintf(stderr, "photocharge: wrote %s: rho+ %.4g mV/s, rho- %.4g mV/s, k_p %.4g 1/s\n", c->out.c_str(), p.rho_pos_mV_per_s,
+                   p.rho_neg_mV_per_s, p.k_p_per_s);
+      return 0;
+    };
+  });
+}
+
+}  // namespace photocharge::cli

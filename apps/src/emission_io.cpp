@@ -1,0 +1,217 @@
+#include "photocharge/apps/emission_io.hpp"
+
+#include <cmath>
+
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::io {
+
+using nlohmann::json;
+
+namespace {
+double non_negative(const TomlReader& t, std::string_view key, double fallback) {
+  const double v = t.number_or(key, fallback);
+  if (v < 0) throw t.error(key, "must be >= 0");
+  return v;
+}
+double positive(const TomlReader& t, std::string_view key, double fallback) {
+  const double v = t.number_or(key, fallback);
+  if (!(v > 0)) throw t.error(key, "must be positive");
+  return v;
+}
+}  // namespace
+
+emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table) {
+  const toml::table doc = parse_toml_file(path);
+  const TomlReader root(doc, path);
+  emission::EmissionConfig c;
+  if (auto pe = root.table("photoemission")) {
+    if (pe->has("work_function_eV")) {
+      if (auto wt = [&]() -> std::optional<TomlReader> {
+            try {
+              return pe->table("work_function_eV");
+            } catch (const InputError&) {
+              return std::nullopt;
+            }
+          }()) {
+        c.test_mass.work_function_eV = positive(*wt, "test_mass", 4.2);
+        c.housing.work_function_eV = positive(*wt, "housing", 4.2);
+        wt->finish();
+      } else {
+        c.test_mass.work_function_eV = c.housing.work_function_eV = positive(*pe, "work_function_eV", 4.2);
+      }
+    }
+    c.peak_fraction = pe->number_or("peak_fraction", 0.2);
+    if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw pe->error("peak_fraction", "must be in (0, 1)");
+    c.spectral = pe->boolean_or("spectral", true);
+    if (auto qy = pe->table("quantum_yield")) {
+      c.test_mass.quantum_yield = non_negative(*qy, "test_mass", c.test_mass.quantum_yield);
+      c.housing.quantum_yield = non_negative(*qy, "housing", c.housing.quantum_yield);
+      qy->finish();
+    }
+    if (auto surfaces = pe->table("surfaces")) {
+      for (const auto& name : surfaces->keys()) {
+        auto s = surfaces->table(name);
+        const AbsorptionSurface* as = table.find_surface(name);
+        if (!as) throw surfaces->error(name, "names no surface of the absorption table");
+        emission::SurfaceEmission v = as->body == Body::test_mass ? c.test_mass : c.housing;
+        v.quantum_yield = non_negative(*s, "quantum_yield", v.quantum_yield);
+        v.work_function_eV = positive(*s, "work_function_eV", v.work_function_eV);
+        s->finish();
+        c.surfaces[name] = v;
+      }
+    }
+    pe->finish();
+  }
+  if (auto el = root.table("electrodes")) {
+    c.bias_V = el->number_or("bias_V", 1.0);
+    c.injection_amplitude_V = non_negative(*el, "injection_amplitude_V", 5.0);
+    c.injection_dc_V = el->number_or("injection_dc_V", 0.0);
+    c.tm_ac_coupling = el->boolean_or("tm_ac_coupling", false);
+    if (el->has("tm_capacitance_pF")) c.tm_capacitance_F = positive(*el, "tm_capacitance_pF", 34.2) * units::pF;
+    el->finish();
+  }
+  if (auto src = root.table("sources")) {
+    for (const auto& name : src->keys()) {
+      auto s = src->table(name);
+      if (!table.find_source(name)) throw src->error(name, "names no source of the absorption table");
+      c.source_power_W[name] = non_negative(*s, "power_nW", 0.0) * units::nW;
+      if (!s->has("power_nW")) throw s->error_here("sources." + name + ": missing required key 'power_nW'");
+      s->finish();
+    }
+  }
+  root.finish();
+  return c;
+}
+
+Plant build_plant(const emission::PhotoemissionModel& model, const emission::EmissionConfig& c, double v0) {
+  Plant p;
+  p.capacitance_pF = model.capacitance_F() / units::pF;
+  p.operating_point_V = v0;
+  for (int s = 0; s < model.source_count(); ++s) {
+    const std::string& name = model.source_name(s);
+    auto it = c.source_power_W.find(name);
+    if (it == c.source_power_W.end()) continue;
+    const double P = it->second;
+    for (double bias : {c.bias_V, -c.bias_V}) {
+      PlantMode m;
+      m.source = name;
+      m.bias_V = bias;
+      m.power_nW = P / units::nW;
+      m.lin = model.linearize(s, P, bias, v0);
+      m.rate_e_per_s_per_nW = m.power_nW > 0 ? m.lin.rate_e_per_s / m.power_nW : model.rate_e_per_s(s, units::nW, bias, v0);
+      // The stable equilibrium nearest the operating point within +-20 V.
+      const auto roots = emission::find_roots([&](double v) { return model.rate_e_per_s(s, P, bias, v); },
+                                              [&](double v) { return model.rate_slope_vtm(s, P, bias, v); }, -20.0, 0.01, 20.0);
+      for (const auto& r : roots)
+        if (r.stable && (!m.equilibrium_V || std::abs(r.v_V - v0) < std::abs(*m.equilibrium_V - v0))) m.equilibrium_V = r.v_V;
+      p.modes.push_back(m);
+    }
+  }
+  for (std::size_t i = 0; i < p.modes.size(); ++i) {
+    const double d = p.modes[i].lin.dvdt_V_per_s;
+    if (d > 0 && (p.positive_mode < 0 || d > p.modes[p.positive_mode].lin.dvdt_V_per_s)) p.positive_mode = static_cast<int>(i);
+    if (d < 0 && (p.negative_mode < 0 || d < p.modes[p.negative_mode].lin.dvdt_V_per_s)) p.negative_mode = static_cast<int>(i);
+  }
+  double kp = 0;
+  int n = 0;
+  for (int i : {p.positive_mode, p.negative_mode}) {
+    if (i < 0) continue;
+    kp += -p.modes[i].lin.A_TM_per_s;
+    ++n;
+  }
+  p.k_p_per_s = n ? kp / n : 0.0;
+  if (p.positive_mode >= 0) p.rho_pos_mV_per_s = p.modes[p.positive_mode].lin.dvdt_V_per_s / units::mV;
+  if (p.negative_mode >= 0) p.rho_neg_mV_per_s = -p.modes[p.negative_mode].lin.dvdt_V_per_s / units::mV;
+  return p;
+}
+
+json plant_json(const Plant& p, const json& provenance) {
+  json j;
+  j["format"] = kPlantFormat;
+  j["provenance"] = provenance;
+  j["capacitance_pF"] = p.capacitance_pF;
+  j["operating_point_V"] = p.operating_point_V;
+  j["modes"] = json::array();
+  for (const auto& m : p.modes)
+    j["modes"].push_back({{"source", m.source},
+                          {"bias_V", m.bias_V},
+                          {"power_nW", m.power_nW},
+                          {"rate_e_per_s", m.lin.rate_e_per_s},
+                          {"rate_e_per_s_per_nW", m.rate_e_per_s_per_nW},
+                          {"dvdt_V_per_s", m.lin.dvdt_V_per_s},
+                          {"A_TM_per_s", m.lin.A_TM_per_s},
+                          {"k_bias_per_s", m.lin.k_bias_per_s},
+                          {"equilibrium_V", m.equilibrium_V ? json(*m.equilibrium_V) : json(nullptr)},
+                          {"A_TM_seed_per_s", m.lin.A_TM_seed_per_s},
+                          {"A_bias_per_s", m.lin.A_bias_per_s},
+                          {"B_bias_per_V_s", m.lin.B_bias_per_V_s},
+                          {"C_V_per_s", m.lin.C_V_per_s}});
+  auto mode_ref = [&](int i) -> json {
+    if (i < 0) return nullptr;
+    return {{"source", p.modes[i].source}, {"bias_V", p.modes[i].bias_V}};
+  };
+  j["actuator"] = {{"positive_mode", mode_ref(p.positive_mode)},
+                   {"rho_pos_mV_per_s", p.rho_pos_mV_per_s},
+                   {"negative_mode", mode_ref(p.negative_mode)},
+                   {"rho_neg_mV_per_s", p.rho_neg_mV_per_s},
+                   {"k_p_per_s", p.k_p_per_s},
+                   {"combination", "k_p = mean of -A_TM over the positive and negative modes"}};
+  return j;
+}
+
+Plant read_plant(const std::string& path) {
+  const json j = parse_json_file(path);
+  auto fail = [&](const std::string& what) -> InputError { return InputError(path, 0, 0, what); };
+  if (!j.is_object() || !j.contains("format") || !j["format"].is_string()) throw fail("format: not a photocharge plant file");
+  if (j["format"] != kPlantFormat) throw fail("format: expected \"" + std::string(kPlantFormat) + "\", found \"" + j["format"].get<std::string>() + "\"");
+  auto num = [&](const json& o, const char* k, const std::string& where) {
+    if (!o.is_object() || !o.contains(k) || !o[k].is_number()) throw fail(where + "." + k + ": expected a number");
+    const double v = o[k].get<double>();
+    if (!std::isfinite(v)) throw fail(where + "." + k + ": must be finite");
+    return v;
+  };
+  Plant p;
+  p.capacitance_pF = num(j, "capacitance_pF", "");
+  if (!(p.capacitance_pF > 0)) throw fail("capacitance_pF: must be positive");
+  p.operating_point_V = num(j, "operating_point_V", "");
+  if (!j.contains("modes") || !j["modes"].is_array()) throw fail("modes: expected an array");
+  int i = 0;
+  for (const auto& m : j["modes"]) {
+    const std::string w = "modes[" + std::to_string(i++) + "]";
+    PlantMode pm;
+    if (!m.is_object() || !m.contains("source") || !m["source"].is_string()) throw fail(w + ".source: expected a string");
+    pm.source = m["source"];
+    pm.bias_V = num(m, "bias_V", w);
+    pm.power_nW = num(m, "power_nW", w);
+    pm.lin.rate_e_per_s = num(m, "rate_e_per_s", w);
+    pm.rate_e_per_s_per_nW = num(m, "rate_e_per_s_per_nW", w);
+    pm.lin.dvdt_V_per_s = num(m, "dvdt_V_per_s", w);
+    pm.lin.A_TM_per_s = num(m, "A_TM_per_s", w);
+    pm.lin.k_bias_per_s = num(m, "k_bias_per_s", w);
+    if (m.contains("equilibrium_V") && m["equilibrium_V"].is_number()) pm.equilibrium_V = m["equilibrium_V"].get<double>();
+    p.modes.push_back(pm);
+  }
+  if (!j.contains("actuator") || !j["actuator"].is_object()) throw fail("actuator: expected an object");
+  const auto& a = j["actuator"];
+  p.rho_pos_mV_per_s = num(a, "rho_pos_mV_per_s", "actuator");
+  p.rho_neg_mV_per_s = num(a, "rho_neg_mV_per_s", "actuator");
+  p.k_p_per_s = num(a, "k_p_per_s", "actuator");
+  auto find = [&](const char* key) {
+    if (!a.contains(key) || a[key].is_null()) return -1;
+    const auto& r = a[key];
+    if (!r.is_object() || !r.contains("source") || !r["source"].is_string()) throw fail(std::string("actuator.") + key + ": expected {source, bias_V}");
+    const double b = num(r, "bias_V", std::string("actuator.") + key);
+    for (std::size_t k = 0; k < p.modes.size(); ++k)
+      if (p.modes[k].source == r["source"] && p.modes[k].bias_V == b) return static_cast<int>(k);
+    throw fail(std::string("actuator.") + key + ": names no mode");
+  };
+  p.positive_mode = find("positive_mode");
+  p.negative_mode = find("negative_mode");
+  return p;
+}
+
+}  // namespace photocharge::io

@@ -1,0 +1,109 @@
+#pragma once
+// The photoemission model of DESIGN.md (source paper eqs. 1-12 with the spectrum kept): per
+// TM-housing pair and per wavelength bin, photoelectrons emitted by the TM and by the housing
+// surface cross the gap if they beat the potential barrier; the net flow charges the TM.
+//   rate (e/s) = sum_k [N_TM->k - N_k->TM],  dV_TM/dt = e rate / C_T.
+// Electrode potentials: bias_pos +bias_V, bias_neg -bias_V, sensing and ground 0, injection
+// dc + A sin(phi), the rate averaged exactly over phi. Optional AC coupling: the TM carries
+// (C_inj / C_T) A sin(phi) too.
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "photocharge/emission/escape.hpp"
+#include "photocharge/geometry/absorption_table.hpp"
+
+namespace photocharge::emission {
+
+struct SurfaceEmission {
+  double quantum_yield = 0;     ///< electrons per absorbed photon
+  double work_function_eV = 4.2;
+};
+
+struct EmissionConfig {
+  double peak_fraction = 0.2;   ///< m, in (0, 1)
+  bool spectral = true;         ///< false: all absorbed light at the source's center_nm
+  SurfaceEmission test_mass{3.1e-5, 4.2};
+  SurfaceEmission housing{1.3e-5, 4.2};
+  std::map<std::string, SurfaceEmission> surfaces;  ///< per-surface values (already merged with the body's)
+  double bias_V = 1.0;
+  double injection_amplitude_V = 5.0;
+  double injection_dc_V = 0.0;
+  bool tm_ac_coupling = false;
+  std::optional<double> tm_capacitance_F;     ///< default: the pairs' parallel-plate estimate
+  std::map<std::string, double> source_power_W;
+};
+
+/// Seed eqs. 13-19 quantities and slopes of one (source, bias) mode at an operating point.
+struct Linearization {
+  double rate_e_per_s = 0, dvdt_V_per_s = 0;
+  double A_TM_per_s = 0;        ///< d(dV/dt)/dV_TM, exact
+  double k_bias_per_s = 0;      ///< d(dV/dt)/dV_bias, exact
+  double A_TM_seed_per_s = 0;   ///< seed eq. 14: (e/C) sum Delta a_i
+  double A_bias_per_s = 0;      ///< seed eq. 15
+  double B_bias_per_V_s = 0;    ///< seed eq. 16
+  double C_V_per_s = 0;         ///< closes eq. 13 at the operating point
+};
+
+class PhotoemissionModel {
+ public:
+  /// Throws InputError on bad parameters (m outside (0, 1), negative QY, ...).
+  PhotoemissionModel(const AbsorptionTable& table, const EmissionConfig& config);
+
+  double capacitance_F() const { return capacitance_F_; }
+  double injection_capacitance_F() const { return injection_capacitance_F_; }
+  int source_count() const { return static_cast<int>(sources_.size()); }
+  int source_index(const std::string& name) const;  ///< -1 if absent
+  const std::string& source_name(int s) const { return sources_[s].name; }
+
+  /// Net electrons leaving the TM per second at LED power power_W.
+  double rate_e_per_s(int source, double power_W, double bias_V, double vtm_V) const;
+  double dvdt_V_per_s(int source, double power_W, double bias_V, double vtm_V) const;
+  /// d rate / d V_TM and d rate / d bias, in e/s per V.
+  double rate_slope_vtm(int source, double power_W, double bias_V, double vtm_V) const;
+  double rate_slope_bias(int source, double power_W, double bias_V, double vtm_V) const;
+  Linearization linearize(int source, double power_W, double bias_V, double vtm0_V) const;
+
+  /// Photoelectrons per second emitted by the TM (all pairs, no barrier) — the saturation scale.
+  double tm_emission_e_per_s(int source, double power_W) const;
+  double housing_emission_e_per_s(int source, double power_W) const;
+
+ private:
+  struct Channel {
+    int bias_sign = 0;       ///< +1 bias_pos, -1 bias_neg, 0 otherwise
+    double dc_V = 0;         ///< electrode dc potential besides the bias
+    double amplitude_V = 0;  ///< amplitude of the oscillating TM-electrode difference
+    SurfaceEmission tm, housing;
+    // per source, per bin: absorbed photons per second per W of LED power
+    std::vector<std::vector<double>> tm_photons_per_J, housing_photons_per_J;
+    // per source: electrons per second per W crossing a barrier B, summed over bins
+    // (exact piecewise quadratics; phase-averaged tables when amplitude_V > 0)
+    std::vector<EscapeSum> tm_escape, housing_escape;
+    std::vector<PhaseAveragedEscapeSum> tm_escape_ac, housing_escape_ac;
+  };
+  struct SourceData {
+    std::string name;
+    std::vector<double> photon_energy_eV;  ///< per bin
+  };
+
+  std::vector<Channel> channels_;
+  std::vector<SourceData> sources_;
+  double m_ = 0.2;
+  double capacitance_F_ = 0, injection_capacitance_F_ = 0;
+};
+
+struct Equilibrium {
+  double v_V;
+  double slope_per_s;  ///< d(dV/dt)/dV at the root
+  bool stable;         ///< slope < 0
+};
+
+/// Every sign change of f on the grid vmin:step:vmax (inclusive), refined by bisection to
+/// machine precision; slope from `slope`.
+template <class F, class G>
+std::vector<Equilibrium> find_roots(F&& f, G&& slope, double vmin, double step, double vmax);
+
+}  // namespace photocharge::emission
+
+#include "photocharge/emission/roots_impl.hpp"

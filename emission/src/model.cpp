@@ -1,0 +1,215 @@
+#include "photocharge/emission/model.hpp"
+
+#include <cmath>
+
+#include "photocharge/emission/escape.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::emission {
+
+namespace {
+constexpr double kJ_per_eV = units::elementary_charge_C;
+
+void check(const SurfaceEmission& s, const std::string& who) {
+  if (!(s.quantum_yield >= 0) || !std::isfinite(s.quantum_yield)) throw InputError(who + ": quantum_yield must be >= 0");
+  if (!(s.work_function_eV > 0) || !std::isfinite(s.work_function_eV)) throw InputError(who + ": work_function_eV must be positive");
+}
+}  // namespace
+
+PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionConfig& c) : m_(c.peak_fraction) {
+  if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw InputError("photoemission.peak_fraction must be in (0, 1)");
+  check(c.test_mass, "photoemission (test mass)");
+  check(c.housing, "photoemission (housing)");
+  for (const auto& [name, s] : c.surfaces) check(s, "photoemission.surfaces." + name);
+  if (!std::isfinite(c.bias_V) || !std::isfinite(c.injection_amplitude_V) || !std::isfinite(c.injection_dc_V))
+    throw InputError("electrode potentials must be finite");
+  if (c.injection_amplitude_V < 0) throw InputError("electrodes.injection_amplitude_V must be >= 0");
+  if (t.pairs.empty()) throw InputError("the absorption table has no TM-housing pairs (emission needs a test mass)");
+
+  // Capacitances.
+  double c_sum = 0, c_inj = 0;
+  for (const auto& p : t.pairs) {
+    const double cp = units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
+    c_sum += cp;
+    const AbsorptionSurface* s = t.find_surface(p.housing);
+    if (s && s->electrode == Electrode::injection) c_inj += cp;
+  }
+  capacitance_F_ = c.tm_capacitance_F.value_or(c_sum);
+  if (!(capacitance_F_ > 0)) throw InputError("electrodes.tm_capacitance_pF must be positive");
+  injection_capacitance_F_ = c_inj;
+  const double kappa = c.tm_ac_coupling ? c_inj / capacitance_F_ : 0.0;
+
+  // TM surface properties (a per-surface entry naming a TM surface overrides the body's).
+  SurfaceEmission tm = c.test_mass;
+  for (const auto& s : t.surfaces)
+    if (s.body == Body::test_mass && c.surfaces.count(s.name)) tm = c.surfaces.at(s.name);
+
+  // Sources and bins.
+  for (const auto& s : t.sources) {
+    SourceData d;
+    d.name = s.name;
+    if (c.spectral) {
+      for (double w : t.wavelength_bins_nm) d.photon_energy_eV.push_back(units::photon_energy_J(w) / kJ_per_eV);
+    } else {
+      d.photon_energy_eV = {units::photon_energy_J(s.center_nm) / kJ_per_eV};
+    }
+    sources_.push_back(std::move(d));
+  }
+
+  // Channels: pairs grouped by electrode potential and surface properties (sums are linear).
+  for (const auto& p : t.pairs) {
+    const AbsorptionSurface* hs = t.find_surface(p.housing);
+    if (!hs) throw InputError("pair housing '" + p.housing + "' is not a surface of the table");
+    Channel ch;
+    ch.bias_sign = hs->electrode == Electrode::bias_pos ? 1 : hs->electrode == Electrode::bias_neg ? -1 : 0;
+    const bool inj = hs->electrode == Electrode::injection;
+    ch.dc_V = inj ? c.injection_dc_V : 0.0;
+    ch.amplitude_V = std::abs((kappa - (inj ? 1.0 : 0.0)) * c.injection_amplitude_V);
+    ch.tm = tm;
+    ch.housing = c.surfaces.count(p.housing) ? c.surfaces.at(p.housing) : c.housing;
+    Channel* target = nullptr;
+    for (auto& e : channels_)
+      if (e.bias_sign == ch.bias_sign && e.dc_V == ch.dc_V && e.amplitude_V == ch.amplitude_V &&
+          e.tm.quantum_yield == ch.tm.quantum_yield && e.tm.work_function_eV == ch.tm.work_function_eV &&
+          e.housing.quantum_yield == ch.housing.quantum_yield && e.housing.work_function_eV == ch.housing.work_function_eV)
+        target = &e;
+    if (!target) {
+      ch.tm_photons_per_J.resize(sources_.size());
+      ch.housing_photons_per_J.resize(sources_.size());
+      for (std::size_t s = 0; s < sources_.size(); ++s) {
+        ch.tm_photons_per_J[s].assign(sources_[s].photon_energy_eV.size(), 0.0);
+        ch.housing_photons_per_J[s].assign(sources_[s].photon_energy_eV.size(), 0.0);
+      }
+      channels_.push_back(std::move(ch));
+      target = &channels_.back();
+    }
+    for (std::size_t s = 0; s < t.sources.size(); ++s) {
+      const auto& src = t.sources[s];
+      for (const auto& pa : src.pairs) {
+        if (pa.housing != p.housing) continue;
+        if (c.spectral) {
+          for (std::size_t b = 0; b < t.wavelength_bins_nm.size(); ++b) {
+            const double E = sources_[s].photon_energy_eV[b] * kJ_per_eV;
+            target->tm_photons_per_J[s][b] += pa.tm_spectrum.at(b) / E;
+            target->housing_photons_per_J[s][b] += pa.housing_spectrum.at(b) / E;
+          }
+        } else {
+          const double E = sources_[s].photon_energy_eV[0] * kJ_per_eV;
+          target->tm_photons_per_J[s][0] += pa.tm_absorbed / E;
+          target->housing_photons_per_J[s][0] += pa.housing_absorbed / E;
+        }
+      }
+    }
+  }
+  // Escape sums per channel and source: weights = photons/J x QY, E_max = E_ph - phi.
+  for (Channel& ch : channels_) {
+    for (std::size_t s = 0; s < sources_.size(); ++s) {
+      const auto& E = sources_[s].photon_energy_eV;
+      std::vector<double> wt(E.size()), wh(E.size()), et(E.size()), eh(E.size());
+      for (std::size_t b = 0; b < E.size(); ++b) {
+        wt[b] = ch.tm_photons_per_J[s][b] * ch.tm.quantum_yield;
+        wh[b] = ch.housing_photons_per_J[s][b] * ch.housing.quantum_yield;
+        et[b] = E[b] - ch.tm.work_function_eV;
+        eh[b] = E[b] - ch.housing.work_function_eV;
+      }
+      ch.tm_escape.emplace_back(wt, et, m_);
+      ch.housing_escape.emplace_back(wh, eh, m_);
+      if (ch.amplitude_V > 0) {
+        ch.tm_escape_ac.emplace_back(wt, et, m_, ch.amplitude_V);
+        ch.housing_escape_ac.emplace_back(wh, eh, m_, ch.amplitude_V);
+      }
+    }
+  }
+}
+
+int PhotoemissionModel::source_index(const std::string& name) const {
+  for (std::size_t i = 0; i < sources_.size(); ++i)
+    if (sources_[i].name == name) return static_cast<int>(i);
+  return -1;
+}
+
+double PhotoemissionModel::rate_e_per_s(int s, double P, double bias, double vtm) const {
+  double total = 0;
+  for (const Channel& ch : channels_) {
+    // TM -> k sees B = e (V_TM - V_k); k -> TM sees B = e (V_k - V_TM).
+    const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
+    if (ch.amplitude_V > 0) total += ch.tm_escape_ac[s].value(dv) - ch.housing_escape_ac[s].value(-dv);
+    else total += ch.tm_escape[s].value(dv) - ch.housing_escape[s].value(-dv);
+  }
+  return P * total;
+}
+
+double PhotoemissionModel::dvdt_V_per_s(int s, double P, double bias, double vtm) const {
+  return units::elementary_charge_C * rate_e_per_s(s, P, bias, vtm) / capacitance_F_;
+}
+
+double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double vtm) const {
+  double total = 0;
+  for (const Channel& ch : channels_) {
+    const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
+    if (ch.amplitude_V > 0) total += ch.tm_escape_ac[s].slope(dv) + ch.housing_escape_ac[s].slope(-dv);
+    else total += ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
+  }
+  return P * total;
+}
+
+double PhotoemissionModel::rate_slope_bias(int s, double P, double bias, double vtm) const {
+  double total = 0;
+  for (const Channel& ch : channels_) {
+    if (ch.bias_sign == 0) continue;
+    const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
+    const double d = ch.amplitude_V > 0 ? ch.tm_escape_ac[s].slope(dv) + ch.housing_escape_ac[s].slope(-dv)
+                                        : ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
+    total += -ch.bias_sign * d;  // d dv / d bias = -bias_sign
+  }
+  return P * total;
+}
+
+Linearization PhotoemissionModel::linearize(int s, double P, double bias, double v0) const {
+  Linearization L;
+  const double k = units::elementary_charge_C / capacitance_F_;
+  L.rate_e_per_s = rate_e_per_s(s, P, bias, v0);
+  L.dvdt_V_per_s = k * L.rate_e_per_s;
+  L.A_TM_per_s = k * rate_slope_vtm(s, P, bias, v0);
+  L.k_bias_per_s = k * rate_slope_bias(s, P, bias, v0);
+  // Seed eqs. 8-16: the net flow of each pair as the quadratic Delta a dV + Delta b dV^2 + Delta c
+  // of the pieces active at the operating point (dc potentials; injection taken at its dc value).
+  double sum_a = 0, a_bias = 0, b_bias = 0;
+  for (const Channel& ch : channels_) {
+    const double dv = v0 - ch.bias_sign * bias - ch.dc_V;
+    const Quadratic qt = ch.tm_escape[s].piece(dv);        // in B = dv
+    const Quadratic qh = ch.housing_escape[s].piece(-dv);  // in B = -dv
+    const double da = P * (qt.c1 + qh.c1), db = P * (qt.c2 - qh.c2);
+    sum_a += da;
+    if (ch.bias_sign != 0) {
+      a_bias += -ch.bias_sign * da;
+      b_bias += db;
+    }
+  }
+  L.A_TM_seed_per_s = k * sum_a;
+  L.A_bias_per_s = k * a_bias;
+  L.B_bias_per_V_s = k * b_bias;
+  L.C_V_per_s = L.dvdt_V_per_s - L.A_TM_per_s * v0 - L.A_bias_per_s * bias - L.B_bias_per_V_s * bias * bias;
+  return L;
+}
+
+double PhotoemissionModel::tm_emission_e_per_s(int s, double P) const {
+  double total = 0;
+  const auto& E = sources_[s].photon_energy_eV;
+  for (const Channel& ch : channels_)
+    for (std::size_t b = 0; b < E.size(); ++b)
+      if (E[b] > ch.tm.work_function_eV) total += P * ch.tm_photons_per_J[s][b] * ch.tm.quantum_yield;
+  return total;
+}
+
+double PhotoemissionModel::housing_emission_e_per_s(int s, double P) const {
+  double total = 0;
+  const auto& E = sources_[s].photon_energy_eV;
+  for (const Channel& ch : channels_)
+    for (std::size_t b = 0; b < E.size(); ++b)
+      if (E[b] > ch.housing.work_function_eV) total += P * ch.housing_photons_per_J[s][b] * ch.housing.quantum_yield;
+  return total;
+}
+
+}  // namespace photocharge::emission

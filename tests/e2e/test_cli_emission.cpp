@@ -1,0 +1,131 @@
+// The real binary: `emission` and `linearize` on a crafted ABSORPTION.json, and their bad inputs.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "support.hpp"
+
+using namespace photocharge;
+using nlohmann::json;
+
+namespace {
+json absorption() {
+  json j;
+  j["format"] = "photocharge.absorption/1";
+  j["provenance"] = {{"version", "test"}, {"seed", 1}};
+  j["wavelength_bins_nm"] = {248.0, 250.0, 252.0};
+  j["surfaces"] = {{{"name", "tm"}, {"body", "test_mass"}, {"electrode", nullptr}, {"area_m2", 0.0127}},
+                   {{"name", "zb"}, {"body", "housing"}, {"electrode", "bias_pos"}, {"area_m2", 2e-4}},
+                   {{"name", "zn"}, {"body", "housing"}, {"electrode", "bias_neg"}, {"area_m2", 2e-4}},
+                   {{"name", "w"}, {"body", "housing"}, {"electrode", "ground"}, {"area_m2", 1e-3}}};
+  j["pairs"] = {{{"housing", "zb"}, {"tm_area_m2", 2e-4}, {"housing_area_m2", 2e-4}, {"gap_m", 0.0035}},
+                {{"housing", "zn"}, {"tm_area_m2", 2e-4}, {"housing_area_m2", 2e-4}, {"gap_m", 0.0035}},
+                {{"housing", "w"}, {"tm_area_m2", 1e-2}, {"housing_area_m2", 1e-2}, {"gap_m", 0.004}}};
+  auto src = [](const std::string& name, double tm, double h) {
+    json s = {{"name", name}, {"center_nm", 250.0}, {"fwhm_nm", 2.0}, {"photons", 1000}, {"escaped", 0.0}, {"escaped_stderr", 0.0}};
+    s["surfaces"] = {{{"name", "tm"}, {"absorbed", 3 * tm}}, {{"name", "zb"}, {"absorbed", h}}, {{"name", "zn"}, {"absorbed", h}}, {{"name", "w"}, {"absorbed", h}}};
+    s["pairs"] = json::array();
+    for (const char* p : {"zb", "zn", "w"})
+      s["pairs"].push_back({{"housing", p}, {"tm_absorbed", tm}, {"housing_absorbed", h},
+                            {"tm_spectrum", {tm / 4, tm / 2, tm / 4}}, {"housing_spectrum", {h / 4, h / 2, h / 4}}});
+    return s;
+  };
+  j["sources"] = {src("led_tm", 0.15, 0.05), src("led_eh", 0.05, 0.2)};
+  return j;
+}
+
+const char* kEmission =
+    "[photoemission]\nwork_function_eV = 4.2\npeak_fraction = 0.2\nquantum_yield.test_mass = 3.1e-5\nquantum_yield.housing = 1.3e-5\n"
+    "[electrodes]\nbias_V = 1.0\ntm_capacitance_pF = 34.2\n[sources.led_tm]\npower_nW = 20.0\n[sources.led_eh]\npower_nW = 20.0\n";
+
+std::filesystem::path setup(const std::string& tag, const json& abs = absorption(), const std::string& emission = kEmission) {
+  const auto dir = test::temp_dir(tag);
+  test::write_text(dir / "abs.json", abs.dump());
+  test::write_text(dir / "em.toml", emission);
+  return dir;
+}
+}  // namespace
+
+TEST(CliEmission, CurvesEquilibriaAndPlantAreConsistent) {
+  const auto dir = setup("emission");
+  auto r = test::run("emission abs.json --config em.toml --out out --bias -1,1 --vtm -2:0.01:2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::istringstream csv(test::read_text(dir / "out/curves.csv"));
+  std::string line;
+  std::getline(csv, line);
+  EXPECT_EQ(line, "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s");
+  int rows = 0;
+  double rate_at_0 = 0;
+  while (std::getline(csv, line)) {
+    ++rows;
+    if (line.rfind("led_tm,1,0.1,", 0) == 0) rate_at_0 = std::stod(line.substr(13, line.find(',', 13) - 13));
+  }
+  EXPECT_EQ(rows, 2 * 2 * 401);
+  const json eq = json::parse(test::read_text(dir / "out/equilibria.json"));
+  ASSERT_TRUE(eq.contains("equilibria"));
+  for (const auto& e : eq["equilibria"])
+    for (const char* k : {"source", "bias_V", "equilibrium_V", "slope_per_s"}) EXPECT_TRUE(e.contains(k));
+  // At exactly 0 V this crafted sensor (no injection) has zero slope: F'(0) = 0. Linearise at 0.1 V.
+  r = test::run("linearize abs.json --config em.toml --out plant.json --vtm 0.1", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json p = json::parse(test::read_text(dir / "plant.json"));
+  EXPECT_EQ(p["format"], "photocharge.plant/1");
+  EXPECT_EQ(p["modes"].size(), 4u);
+  for (const auto& m : p["modes"])
+    for (const char* k : {"source", "bias_V", "power_nW", "rate_e_per_s", "dvdt_V_per_s", "A_TM_per_s", "k_bias_per_s", "equilibrium_V",
+                          "A_bias_per_s", "B_bias_per_V_s", "C_V_per_s", "rate_e_per_s_per_nW"})
+      EXPECT_TRUE(m.contains(k)) << k;
+  // PLANT.json's rate at the operating point equals the curve's.
+  EXPECT_EQ(p["modes"][0]["source"], "led_tm");
+  EXPECT_EQ(p["modes"][0]["bias_V"], 1.0);
+  EXPECT_NEAR(p["modes"][0]["rate_e_per_s"].get<double>(), rate_at_0, 1e-8 * std::abs(rate_at_0));
+  // The switching principle: charging mode = largest positive dV/dt, discharging = most negative.
+  const auto& a = p["actuator"];
+  double best_pos = 0, best_neg = 0;
+  for (const auto& m : p["modes"]) {
+    best_pos = std::max(best_pos, m["dvdt_V_per_s"].get<double>());
+    best_neg = std::min(best_neg, m["dvdt_V_per_s"].get<double>());
+  }
+  EXPECT_NEAR(a["rho_pos_mV_per_s"].get<double>(), best_pos * 1e3, 1e-12);
+  EXPECT_NEAR(a["rho_neg_mV_per_s"].get<double>(), -best_neg * 1e3, 1e-12);
+  EXPECT_GT(a["k_p_per_s"].get<double>(), 0);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CliEmission, BadInputsGiveOneLineAndExit2) {
+  json other = absorption();
+  other["format"] = "photocharge.absorption/2";
+  json foreign = absorption();
+  foreign.erase("format");
+  const std::string em = kEmission;
+  auto replace = [](std::string s, const std::string& a, const std::string& b) { return s.replace(s.find(a), a.size(), b); };
+  struct Case {
+    const char* name;
+    json abs;
+    std::string emission, args, what;
+  };
+  const std::vector<Case> cases = {
+      {"other version", other, em, "", "photocharge.absorption/1"},
+      {"not ours", foreign, em, "", "not a photocharge absorption table"},
+      {"no power", absorption(), replace(em, "[sources.led_eh]\npower_nW = 20.0\n", ""), "", "has no [sources.led_eh] power_nW"},
+      {"negative QY", absorption(), replace(em, "quantum_yield.housing = 1.3e-5", "quantum_yield.housing = -1.3e-5"), "", "must be >= 0"},
+      {"negative power", absorption(), replace(em, "power_nW = 20.0", "power_nW = -1.0"), "", "must be >= 0"},
+      {"m = 1", absorption(), replace(em, "peak_fraction = 0.2", "peak_fraction = 1.0"), "", "(0, 1)"},
+      {"m = 0", absorption(), replace(em, "peak_fraction = 0.2", "peak_fraction = 0.0"), "", "(0, 1)"},
+      {"empty bias list", absorption(), em, "--bias ''", "empty list"},
+      {"unknown key", absorption(), em + "[electrodes2]\nx = 1\n", "", "unknown key 'electrodes2'"},
+      {"bad vtm", absorption(), em, "--vtm 1:0:2", "STEP must be positive"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const auto dir = setup("emission-bad", c.abs, c.emission);
+    const auto r = test::run("emission abs.json --config em.toml --out out " + c.args, dir);
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+    EXPECT_EQ(r.err.rfind("photocharge: error: ", 0), 0u) << r.err;
+    EXPECT_NE(r.err.find(c.what), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "out/curves.csv"));
+    std::filesystem::remove_all(dir);
+  }
+}

@@ -1,0 +1,247 @@
+// Photoemission: the escape fraction, its phase average, the model's limits and slopes, the seed's
+// coefficients (eqs. 4-7), numerical integration of eqs. 1-3, the equilibrium finder.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "photocharge/emission/escape.hpp"
+#include "photocharge/emission/model.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+using namespace photocharge;
+using namespace photocharge::emission;
+constexpr double kPi = 3.14159265358979323846;
+
+namespace {
+
+/// A table with three pairs: a ground wall, a bias_pos electrode and an injection electrode.
+AbsorptionTable crafted_table(bool spectrum = true) {
+  AbsorptionTable t;
+  t.wavelength_bins_nm = spectrum ? std::vector<double>{244, 246, 248, 250, 252, 254, 256} : std::vector<double>{250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 0.012696},
+                {"wall", Body::housing, Electrode::ground, 1e-3},
+                {"bias", Body::housing, Electrode::bias_pos, 2e-4},
+                {"inj", Body::housing, Electrode::injection, 3e-4}};
+  t.pairs = {{"wall", 1e-3, 1e-3, 3e-3}, {"bias", 2e-4, 2e-4, 3.5e-3}, {"inj", 3e-4, 3e-4, 2.9e-3}};
+  SourceAbsorption s;
+  s.name = "led";
+  s.center_nm = 250;
+  s.fwhm_nm = spectrum ? 5 : 0;
+  s.photons = 1000;
+  const std::vector<double> shape = spectrum ? std::vector<double>{0.05, 0.1, 0.2, 0.3, 0.2, 0.1, 0.05} : std::vector<double>{1.0};
+  const double tm[] = {0.3, 0.1, 0.05}, h[] = {0.2, 0.15, 0.1};
+  for (int p = 0; p < 3; ++p) {
+    PairAbsorption pa;
+    pa.housing = t.pairs[p].housing;
+    for (double f : shape) {
+      pa.tm_spectrum.push_back(tm[p] * f);
+      pa.housing_spectrum.push_back(h[p] * f);
+    }
+    pa.tm_absorbed = tm[p];
+    pa.housing_absorbed = h[p];
+    s.pairs.push_back(pa);
+  }
+  t.sources = {s};
+  return t;
+}
+
+EmissionConfig crafted_config() {
+  EmissionConfig c;
+  c.source_power_W["led"] = 10e-9;
+  c.tm_capacitance_F = 34.2e-12;
+  return c;
+}
+
+}  // namespace
+
+TEST(Escape, ContinuousWithContinuousSlopeAtTheBranchPoints) {
+  const double E = 0.8, m = 0.2;
+  for (double B : {0.0, m * E, E}) {
+    const double eps = 1e-9;
+    EXPECT_NEAR(escape_fraction(B - eps, E, m), escape_fraction(B + eps, E, m), 1e-8) << B;
+    EXPECT_NEAR(escape_fraction_slope(B - eps, E, m), escape_fraction_slope(B + eps, E, m), 1e-7) << B;
+  }
+  EXPECT_EQ(escape_fraction(-1.0, E, m), 1.0);
+  EXPECT_EQ(escape_fraction(E + 0.1, E, m), 0.0);
+  EXPECT_NEAR(escape_fraction(m * E, E, m), 1 - m, 1e-15);
+  // Slope vs finite differences.
+  for (double B : {0.05, 0.3, 0.7}) {
+    const double h = 1e-6;
+    EXPECT_NEAR(escape_fraction_slope(B, E, m), (escape_fraction(B + h, E, m) - escape_fraction(B - h, E, m)) / (2 * h), 1e-7);
+  }
+}
+
+TEST(Escape, MatchesDirectNumericalIntegrationOfTheTriangularDistribution) {
+  // Seed eqs. 1 and 3 (corrected): f(x) = 2x/(m Vmax^2) on [0, m Vmax], 2(1 - x/Vmax)/((1-m) Vmax) above.
+  const double E = 0.76, m = 0.2;
+  auto f = [&](double x) {
+    if (x < 0 || x > E) return 0.0;
+    return x <= m * E ? 2 * x / (m * E * E) : 2 * (1 - x / E) / ((1 - m) * E);
+  };
+  for (double B : {-0.2, 0.0, 0.05, 0.152, 0.3, 0.6, 0.75, 0.9}) {
+    const int n = 200000;
+    double num = 0, den = 0;
+    for (int i = 0; i < n; ++i) {
+      const double x = (i + 0.5) * E / n;
+      den += f(x);
+      if (x > B) num += f(x);
+    }
+    EXPECT_NEAR(escape_fraction(B, E, m), num / den, 2e-5) << B;  // midpoint rule with a step edge: O(1/n)
+  }
+}
+
+TEST(Escape, PhaseAverageIsExact) {
+  const double m = 0.2;
+  for (double E : {0.5, 0.9})
+    for (double a : {0.3, 5.0})
+      for (double b0 : {-6.0, -0.2, 0.1, 0.45, 1.0, 5.5}) {
+        const int n = 400000;
+        double brute = 0, brute_slope = 0;
+        for (int i = 0; i < n; ++i) {
+          const double phi = 2 * kPi * (i + 0.5) / n;
+          brute += escape_fraction(b0 + a * std::sin(phi), E, m);
+          brute_slope += escape_fraction_slope(b0 + a * std::sin(phi), E, m);
+        }
+        brute /= n;
+        brute_slope /= n;
+        EXPECT_NEAR(escape_fraction_phase_average(b0, a, E, m), brute, 1e-6 * std::max(brute, 1e-3)) << E << " " << a << " " << b0;
+        EXPECT_NEAR(escape_fraction_slope_phase_average(b0, a, E, m), brute_slope, 1e-5 * std::max(std::abs(brute_slope), 1e-2));
+      }
+}
+
+TEST(Escape, SumsMatchTheirTerms) {
+  const std::vector<double> w = {1.0, 2.0, 0.5}, E = {0.6, 0.76, 0.9};
+  const double m = 0.2, a = 5.0;
+  const EscapeSum sum(w, E, m);
+  const PhaseAveragedEscapeSum avg(w, E, m, a);
+  for (double B = -7; B < 7; B += 0.0137) {
+    double v = 0, s = 0, va = 0, sa = 0;
+    for (int b = 0; b < 3; ++b) {
+      v += w[b] * escape_fraction(B, E[b], m);
+      s += w[b] * escape_fraction_slope(B, E[b], m);
+      va += w[b] * escape_fraction_phase_average(B, a, E[b], m);
+      sa += w[b] * escape_fraction_slope_phase_average(B, a, E[b], m);
+    }
+    EXPECT_NEAR(sum.value(B), v, 1e-13);
+    EXPECT_NEAR(sum.slope(B), s, 1e-12);
+    EXPECT_NEAR(avg.value(B), va, 1e-6 * 3.5);  // cubic Hermite between exact 1 mV nodes
+    EXPECT_NEAR(avg.slope(B), sa, 1e-4);
+  }
+}
+
+TEST(Model, LimitsAtLargePotentials) {
+  const AbsorptionTable t = crafted_table();
+  EmissionConfig c = crafted_config();
+  c.injection_amplitude_V = 5.0;
+  const PhotoemissionModel model(t, c);
+  const double P = 10e-9;
+  // Large negative V_TM: every TM photoelectron leaves, none from the housing arrives.
+  EXPECT_NEAR(model.rate_e_per_s(0, P, 1.0, -50), model.tm_emission_e_per_s(0, P), 1e-9 * model.tm_emission_e_per_s(0, P));
+  // Large positive: the converse.
+  EXPECT_NEAR(model.rate_e_per_s(0, P, 1.0, 50), -model.housing_emission_e_per_s(0, P), 1e-9 * model.housing_emission_e_per_s(0, P));
+  // Scale: 10 nW at ~250 nm is 1.26e10 photons/s; TM absorbs 45 %, QY 3.1e-5.
+  const double photons = 10e-9 / units::photon_energy_J(250.0);
+  EXPECT_NEAR(model.tm_emission_e_per_s(0, P), photons * 0.45 * 3.1e-5, 0.01 * photons * 0.45 * 3.1e-5);
+  EXPECT_NEAR(model.dvdt_V_per_s(0, P, 1, 0.1), model.rate_e_per_s(0, P, 1, 0.1) * units::elementary_charge_C / 34.2e-12, 1e-20);
+}
+
+TEST(Model, MonochromaticModeReproducesTheSeedCoefficients) {
+  // One ground pair, TM side only: N_TM->k = a dV + b dV^2 + c with the seed's eqs. 5-7,
+  // M = P L QY / (h nu).
+  AbsorptionTable t = crafted_table(false);
+  t.pairs.resize(1);
+  t.sources[0].pairs.resize(1);
+  t.sources[0].pairs[0].housing_absorbed = 0;
+  t.sources[0].pairs[0].housing_spectrum = {0};
+  EmissionConfig c = crafted_config();
+  c.spectral = false;
+  const PhotoemissionModel model(t, c);
+  const double P = 10e-9, m = 0.2, e = units::elementary_charge_C;
+  const double hnu = units::photon_energy_J(250.0), phi = 4.2 * e;
+  const double M = P * 0.3 * 3.1e-5 / hnu;
+  const double E = hnu - phi, Vmax = E / e;
+  for (double dv : {-1.0, 0.02, 0.1, 0.2, 0.5, 0.7, 1.0}) {
+    double a = 0, b = 0, cc = 0;
+    if (dv < m * Vmax) cc = M;
+    if (dv > 0 && dv < m * Vmax) b = -M * e * e / (m * E * E);
+    if (dv > m * Vmax && dv < Vmax) {
+      a = -2 * e * M / ((1 - m) * E);
+      b = M * e * e / ((1 - m) * E * E);
+      cc = M / (1 - m);
+    }
+    const double seed = dv > Vmax ? 0.0 : a * dv + b * dv * dv + cc;
+    EXPECT_NEAR(model.rate_e_per_s(0, P, 0.0, dv), seed, 1e-9 * M) << dv;
+  }
+}
+
+TEST(Model, SlopesMatchFiniteDifferences) {
+  const AbsorptionTable t = crafted_table();
+  for (bool ac : {false, true}) {
+    EmissionConfig c = crafted_config();
+    c.tm_ac_coupling = ac;
+    const PhotoemissionModel model(t, c);
+    const double P = 10e-9;
+    for (double bias : {-1.0, 1.0, 2.5})
+      for (double v : {-0.4, 0.013, 0.3, 1.2}) {
+        const double h = 1e-5;
+        const double fd_v = (model.rate_e_per_s(0, P, bias, v + h) - model.rate_e_per_s(0, P, bias, v - h)) / (2 * h);
+        const double fd_b = (model.rate_e_per_s(0, P, bias + h, v) - model.rate_e_per_s(0, P, bias - h, v)) / (2 * h);
+        const double scale = model.tm_emission_e_per_s(0, P);
+        EXPECT_NEAR(model.rate_slope_vtm(0, P, bias, v), fd_v, 1e-4 * scale) << bias << " " << v;
+        EXPECT_NEAR(model.rate_slope_bias(0, P, bias, v), fd_b, 1e-4 * scale) << bias << " " << v;
+      }
+  }
+}
+
+TEST(Model, InjectionAveragingMatchesBruteForceOverPhase) {
+  const AbsorptionTable t = crafted_table();
+  EmissionConfig c = crafted_config();
+  c.injection_amplitude_V = 5.0;
+  // Exact check on the injection pair alone: its rate equals the phase-average of the DC model.
+  AbsorptionTable inj = t;
+  inj.pairs = {t.pairs[2]};
+  inj.sources[0].pairs = {t.sources[0].pairs[2]};
+  const PhotoemissionModel model(inj, c);
+  const double P = 10e-9;
+  for (double v : {-0.3, 0.0, 0.4}) {
+    const int n = 4000;
+    double brute = 0;
+    for (int i = 0; i < n; ++i) {
+      EmissionConfig ci = c;
+      ci.injection_amplitude_V = 0;
+      ci.injection_dc_V = 5.0 * std::sin(2 * kPi * (i + 0.5) / n);
+      brute += PhotoemissionModel(inj, ci).rate_e_per_s(0, P, 1.0, v);
+    }
+    brute /= n;
+    EXPECT_NEAR(model.rate_e_per_s(0, P, 1.0, v), brute, 1e-6 * model.tm_emission_e_per_s(0, P)) << v;
+  }
+}
+
+TEST(Model, RejectsBadParameters) {
+  const AbsorptionTable t = crafted_table();
+  EmissionConfig c = crafted_config();
+  c.peak_fraction = 1.0;
+  EXPECT_THROW(PhotoemissionModel(t, c), InputError);
+  c = crafted_config();
+  c.test_mass.quantum_yield = -1;
+  EXPECT_THROW(PhotoemissionModel(t, c), InputError);
+  AbsorptionTable none = t;
+  none.pairs.clear();
+  EXPECT_THROW(PhotoemissionModel(none, crafted_config()), InputError);
+}
+
+TEST(Roots, FindsEveryRootOfACraftedCurveWithItsSlopeAndStability) {
+  auto f = [](double v) { return -(v - 1) * (v + 0.5) * (v - 2); };
+  auto df = [](double v) { return -((v + 0.5) * (v - 2) + (v - 1) * (v - 2) + (v - 1) * (v + 0.5)); };
+  const auto roots = find_roots(f, df, -5, 0.01, 5);
+  ASSERT_EQ(roots.size(), 3u);
+  EXPECT_NEAR(roots[0].v_V, -0.5, 1e-12);
+  EXPECT_NEAR(roots[1].v_V, 1.0, 1e-12);
+  EXPECT_NEAR(roots[2].v_V, 2.0, 1e-12);
+  EXPECT_TRUE(roots[0].stable);
+  EXPECT_FALSE(roots[1].stable);
+  EXPECT_TRUE(roots[2].stable);
+  EXPECT_NEAR(roots[1].slope_per_s, df(1.0), 1e-9);
+  EXPECT_TRUE(find_roots([](double) { return 1.0; }, df, -1, 0.1, 1).empty());
+}
