@@ -1,0 +1,27 @@
+#pragma once
+// SCENARIO.toml (DESIGN.md): reader into the control module's plain structs, and the outputs
+// timeseries.csv / metrics.json.
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "photocharge/control/simulator.hpp"
+
+namespace photocharge::io {
+
+struct Scenario {
+  std::string path;
+  control::SimulationConfig simulation;
+  std::unique_ptr<control::Plant> plant;
+  std::string plant_model;  ///< "linear" | "photoemission"
+  std::vector<control::ControllerConfig> controllers;
+  nlohmann::json resolved;  ///< the resolved configuration, for provenance
+};
+
+/// Reads and validates a scenario; relative paths are against its folder. Throws InputError.
+Scenario read_scenario(const std::string& path);
+
+std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers);
+nlohmann::json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall_time_s);
+
+}  // namespace photocharge::io

@@ -1,0 +1,314 @@
+#include "photocharge/apps/scenario_io.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/emission_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/apps/version.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::io {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+std::string resolve(const std::string& base, const std::string& p) {
+  fs::path q(p);
+  return q.is_relative() ? (fs::path(base) / q).string() : p;
+}
+
+double nonneg(const TomlReader& t, std::string_view key, double fallback) {
+  const double v = t.number_or(key, fallback);
+  if (v < 0) throw t.error(key, "must be >= 0");
+  return v;
+}
+
+control::Schedule read_schedule(const TomlReader& parent, std::string_view key, const std::string& base) {
+  control::Schedule s;
+  auto t = parent.table(key);
+  if (!t) return s;
+  const std::string model = t->string_or("model", "constant");
+  if (model == "constant") {
+    s.kind = control::Schedule::Kind::constant;
+  } else if (model == "exponential") {
+    s.kind = control::Schedule::Kind::exponential;
+    s.final_fraction = nonneg(*t, "final_fraction", 1.0);
+    s.tau_s = t->number("tau_s");
+    if (!(s.tau_s > 0)) throw t->error("tau_s", "must be positive");
+  } else if (model == "table") {
+    s.kind = control::Schedule::Kind::table;
+    const std::string file = resolve(base, t->string("file"));
+    std::istringstream in(read_file(file));
+    std::string line;
+    int n = 0;
+    bool header = false;
+    while (std::getline(in, line)) {
+      ++n;
+      if (line.empty() || line[0] == '#') continue;
+      if (!header) {
+        if (line.rfind("t_s,value", 0) != 0) throw InputError(file, n, 1, "expected the header 't_s,value'");
+        header = true;
+        continue;
+      }
+      double a, b;
+      char comma;
+      std::istringstream ls(line);
+      if (!(ls >> a >> comma >> b) || comma != ',' || !std::isfinite(a) || !std::isfinite(b))
+        throw InputError(file, n, 1, "expected two finite numbers t_s,value");
+      if (!s.t_s.empty() && a <= s.t_s.back()) throw InputError(file, n, 1, "t_s must be strictly increasing");
+      s.t_s.push_back(a);
+      s.value.push_back(b);
+    }
+    if (s.t_s.empty()) throw InputError(file, 0, 0, "the schedule table has no rows");
+  } else {
+    throw t->error("model", "unknown schedule '" + model + "' (constant | exponential | table)");
+  }
+  t->finish();
+  return s;
+}
+
+control::Switching read_switching(const TomlReader& t) {
+  const std::string s = t.string_or("switching", "sign");
+  if (s == "sign") return control::Switching::sign;
+  if (s == "saturation") return control::Switching::saturation;
+  if (s == "tanh") return control::Switching::tanh;
+  throw t.error("switching", "unknown switching function '" + s + "' (sign | saturation | tanh)");
+}
+
+}  // namespace
+
+Scenario read_scenario(const std::string& path) {
+  const toml::table doc = parse_toml_file(path);
+  const TomlReader root(doc, path);
+  const std::string base = fs::path(path).parent_path().string();
+  Scenario sc;
+  sc.path = path;
+  auto& sim = sc.simulation;
+
+  auto ts = root.table("simulation");
+  if (!ts) throw root.error_here("missing required table [simulation]");
+  sim.duration_s = ts->number("duration_s");
+  if (!(sim.duration_s > 0)) throw ts->error("duration_s", "must be positive");
+  sim.step_s = ts->number("step_s");
+  if (!(sim.step_s > 0)) throw ts->error("step_s", "must be positive");
+  sim.control_period_s = ts->number_or("control_period_s", sim.step_s);
+  if (!(sim.control_period_s > 0)) throw ts->error("control_period_s", "must be positive");
+  if (sim.control_period_s < sim.step_s * (1 - 1e-9)) throw ts->error("control_period_s", "must not be smaller than step_s");
+  const double ratio = sim.control_period_s / sim.step_s;
+  if (std::abs(ratio - std::round(ratio)) > 1e-6 * ratio) throw ts->error("control_period_s", "must be a whole number of steps");
+  sim.record_period_s = ts->number_or("record_period_s", 1.0);
+  if (!(sim.record_period_s > 0)) throw ts->error("record_period_s", "must be positive");
+  const long long seed = ts->integer_or("seed", 1);
+  if (seed < 0) throw ts->error("seed", "must be >= 0");
+  sim.seed = static_cast<uint64_t>(seed);
+  sim.settle_band_mV = ts->number_or("settle_band_mV", 0.1);
+  if (!(sim.settle_band_mV > 0)) throw ts->error("settle_band_mV", "must be positive");
+  if (sim.duration_s / sim.step_s > 2e9) throw ts->error("step_s", "more than 2e9 steps");
+  ts->finish();
+
+  auto tr = root.table("reference");
+  if (!tr) throw root.error_here("missing required table [reference]");
+  sim.reference.levels_mV = tr->numbers("levels_mV");
+  if (sim.reference.levels_mV.empty()) throw tr->error("levels_mV", "must not be empty");
+  sim.reference.hold_s = tr->number("hold_s");
+  if (!(sim.reference.hold_s > 0)) throw tr->error("hold_s", "must be positive");
+  sim.reference.repeat = static_cast<int>(tr->integer_or("repeat", 1));
+  if (sim.reference.repeat < 1) throw tr->error("repeat", "must be >= 1");
+  sim.reference.initial_mV = tr->number_or("initial_mV", 0.0);
+  tr->finish();
+
+  control::Environment env;
+  if (auto te = root.table("environment")) {
+    env.charging_e_per_s.values = te->has("charging_e_per_s") ? te->numbers("charging_e_per_s") : std::vector<double>{0.0};
+    env.charging_e_per_s.stair_s = te->number_or("stair_s", 1e300);
+    if (!(env.charging_e_per_s.stair_s > 0)) throw te->error("stair_s", "must be positive");
+    env.charging_slope_e_per_s_per_V = te->number_or("charging_slope_e_per_s_per_V", 0.0);
+    sim.shot_noise_e_per_s_rtHz = nonneg(*te, "shot_noise_e_per_s_rtHz", 0.0);
+    te->finish();
+  }
+  if (auto td = root.table("disturbance")) {
+    env.disturbance_mV_per_s.bias = td->number_or("bias_mV_per_s", 0.0);
+    env.disturbance_mV_per_s.amplitude = td->number_or("amplitude_mV_per_s", 0.0);
+    env.disturbance_mV_per_s.period_s = td->number_or("period_s", 100.0);
+    if (!(env.disturbance_mV_per_s.period_s > 0)) throw td->error("period_s", "must be positive");
+    td->finish();
+  }
+  if (auto ta = root.table("actuator")) {
+    env.uv_power = read_schedule(*ta, "uv_power", base);
+    env.quantum_yield = read_schedule(*ta, "quantum_yield", base);
+    env.u_max_mV_per_s = nonneg(*ta, "u_max_mV_per_s", 0.0);
+    ta->finish();
+  }
+  double bias_sensitivity = 1.0;
+  if (auto tm = root.table("measurement")) {
+    sim.charge_noise_fC_rtHz = nonneg(*tm, "charge_noise_fC_rtHz", 0.0);
+    sim.voltage_noise_uV_rtHz = nonneg(*tm, "voltage_noise_uV_rtHz", 0.0);
+    bias_sensitivity = tm->number_or("bias_sensitivity_mV_per_s_per_V", 1.0);
+    tm->finish();
+  }
+
+  auto tp = root.table("plant");
+  if (!tp) throw root.error_here("missing required table [plant]");
+  sc.plant_model = tp->string_or("model", "linear");
+  double nominal_A = 0, nominal_B = 1;
+  if (sc.plant_model == "linear") {
+    nominal_A = tp->number("A_per_s");
+    nominal_B = tp->number("B");
+    const double C = tp->number_or("capacitance_pF", 34.2);
+    if (!(C > 0)) throw tp->error("capacitance_pF", "must be positive");
+    sc.plant = std::make_unique<control::LinearPlant>(nominal_A, nominal_B, C * units::pF, bias_sensitivity, env);
+  } else if (sc.plant_model == "photoemission") {
+    const std::string abs = resolve(base, tp->string("absorption"));
+    const std::string em = resolve(base, tp->string("emission"));
+    const AbsorptionTable table = read_absorption(abs);
+    const emission::EmissionConfig ec = read_emission_config(em, table);
+    const double bias = tp->number_or("bias_V", ec.bias_V);
+    const double pmax = tp->number("max_power_nW");
+    if (!(pmax > 0)) throw tp->error("max_power_nW", "must be positive");
+    std::shared_ptr<const emission::PhotoemissionModel> model;
+    try {
+      model = std::make_shared<const emission::PhotoemissionModel>(table, ec);
+      sc.plant = std::make_unique<control::PhotoemissionPlant>(model, bias, pmax * units::nW, env);
+    } catch (const InputError& e) {
+      throw tp->error("absorption", e.what());
+    }
+    nominal_A = 0;
+    nominal_B = 1;
+  } else {
+    throw tp->error("model", "unknown plant model '" + sc.plant_model + "' (linear | photoemission)");
+  }
+  tp->finish();
+
+  const auto list = root.tables("controllers");
+  if (list.empty()) throw root.error_here("a scenario needs at least one [[controllers]] entry");
+  for (const auto& t : list) {
+    control::ControllerConfig c;
+    c.name = t.string("name");
+    for (const auto& o : sc.controllers)
+      if (o.name == c.name) throw t.error("name", "duplicate controller name '" + c.name + "'");
+    c.type = t.string("type");
+    c.model_A_per_s = nominal_A;
+    c.model_B = nominal_B;
+    double rho = 0;
+    bool from_plant = false;
+    if (t.has("model")) {
+      const Plant p = read_plant(resolve(base, t.string("model")));
+      c.model_A_per_s = -p.k_p_per_s;
+      c.model_B = 1.0;
+      c.kp_per_s = p.k_p_per_s;
+      c.rho_pos_mV_per_s = p.rho_pos_mV_per_s;
+      c.rho_neg_mV_per_s = p.rho_neg_mV_per_s;
+      from_plant = true;
+    }
+    const std::string& ty = c.type;
+    if (ty == "pid") {
+      c.kp_per_s = t.number_or("kp_per_s", 0.0);
+      c.ki_per_s2 = t.number_or("ki_per_s2", 0.0);
+      c.kd = t.number_or("kd", 0.0);
+      c.derivative_filter_s = t.number_or("derivative_filter_s", 0.0);
+    } else if (ty == "smc" || ty == "dosmc") {
+      c.kp_per_s = t.number_or("kp_per_s", c.kp_per_s);
+      rho = t.number_or("rho_mV_per_s", -1.0);
+      if (rho >= 0) c.rho_pos_mV_per_s = c.rho_neg_mV_per_s = rho;
+      else if (!from_plant && !t.has("rho_pos_mV_per_s")) throw t.error_here("controller '" + c.name + "': missing rho_mV_per_s");
+      c.rho_pos_mV_per_s = t.number_or("rho_pos_mV_per_s", c.rho_pos_mV_per_s);
+      c.rho_neg_mV_per_s = t.number_or("rho_neg_mV_per_s", c.rho_neg_mV_per_s);
+      c.switching = read_switching(t);
+      c.boundary_mV = t.number_or("boundary_mV", 0.0);
+      if (c.switching != control::Switching::sign && !(c.boundary_mV > 0))
+        throw t.error("boundary_mV", "saturation and tanh switching need a positive boundary_mV");
+      if (ty == "dosmc") {
+        c.K1_per_s2 = t.number_or("K1_per_s2", 10000.0);
+        c.K2_per_s = t.number_or("K2_per_s", 50.0);
+      }
+    } else if (ty == "super_twisting") {
+      c.kp_per_s = t.number_or("kp_per_s", 0.0);
+      c.k1_sqrt_mV_per_s = t.number("k1_sqrt_mV_per_s");
+      c.k2_mV_per_s2 = t.number("k2_mV_per_s2");
+    } else if (ty == "constant") {
+      c.u_mV_per_s = t.number("u_mV_per_s");
+    } else {
+      throw t.error("type", "unknown controller type '" + ty + "' (pid | smc | dosmc | super_twisting | constant)");
+    }
+    if (ty != "constant") {
+      c.u_max_mV_per_s = t.number_or("u_max_mV_per_s", std::numeric_limits<double>::infinity());
+      if (!(c.u_max_mV_per_s > 0)) throw t.error("u_max_mV_per_s", "must be positive");
+    }
+    if (ty == "dosmc" || ty == "smc") {
+      c.model_A_per_s = t.number_or("model_A_per_s", c.model_A_per_s);
+      c.model_B = t.number_or("model_B", c.model_B);
+    }
+    t.finish();
+    try {
+      (void)control::make_controller(c);
+    } catch (const InputError& e) {
+      throw t.error_here(e.what());
+    }
+    sc.controllers.push_back(c);
+  }
+  root.finish();
+  sc.resolved = {{"plant", sc.plant_model}, {"duration_s", sim.duration_s}, {"step_s", sim.step_s},
+                 {"control_period_s", sim.control_period_s}, {"record_period_s", sim.record_period_s}, {"seed", sim.seed}};
+  return sc;
+}
+
+std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& cs) {
+  std::string out = "t_s,reference_mV";
+  for (const auto& c : cs) {
+    out += "," + c.name + ".vtm_mV," + c.name + ".u_mV_per_s," + c.name + ".error_mV";
+    if (c.type == "dosmc") out += "," + c.name + ".fhat_mV_per_s";
+  }
+  out += ",charging_e_per_s,uv_power,quantum_yield\n";
+  char buf[64];
+  for (std::size_t i = 0; i < r.t_s.size(); ++i) {
+    std::snprintf(buf, sizeof buf, "%.9g,%.9g", r.t_s[i], r.reference_mV[i]);
+    out += buf;
+    for (std::size_t k = 0; k < cs.size(); ++k) {
+      const auto& s = r.series[k];
+      std::snprintf(buf, sizeof buf, ",%.10g,%.10g,%.10g", s.vtm_mV[i], s.u_mV_per_s[i], s.error_mV[i]);
+      out += buf;
+      if (cs[k].type == "dosmc") {
+        std::snprintf(buf, sizeof buf, ",%.10g", s.fhat_mV_per_s[i]);
+        out += buf;
+      }
+    }
+    std::snprintf(buf, sizeof buf, ",%.9g,%.9g,%.9g\n", r.charging_e_per_s[i], r.uv_power[i], r.quantum_yield[i]);
+    out += buf;
+  }
+  return out;
+}
+
+json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall) {
+  auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  json j;
+  j["controllers"] = json::array();
+  for (const auto& m : r.metrics)
+    j["controllers"].push_back({{"name", m.name},
+                                {"type", m.type},
+                                {"steady_error_max_mV", m.steady_error_max_mV},
+                                {"steady_error_rms_mV", m.steady_error_rms_mV},
+                                {"steady_error_mean_mV", m.steady_error_mean_mV},
+                                {"settling_time_s", num(m.settling_time_s)},
+                                {"settling_band_mV", s.simulation.settle_band_mV},
+                                {"steps", m.steps},
+                                {"settled_steps", m.settled_steps},
+                                {"iae_mV_s", m.iae_mV_s},
+                                {"ise_mV2_s", m.ise_mV2_s},
+                                {"control_effort_mV", m.control_effort_mV},
+                                {"switches_per_s", m.switches_per_s},
+                                {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)}});
+  j["seed"] = s.simulation.seed;
+  j["provenance"] = {{"version", photocharge::version}, {"scenario", s.path}, {"wall_time_s", wall}, {"resolved", s.resolved},
+                     {"steady_window", "second half of every reference hold"}};
+  return j;
+}
+
+}  // namespace photocharge::io

@@ -1,0 +1,120 @@
+#pragma once
+// Plants of the closed-loop simulator. State: the true TM potential V in mV; input: the commanded
+// rate u in mV/s. A plant turns u into an actuation at each control sample (held until the next)
+// and gives dV/dt for the integrator.
+#include <memory>
+
+#include "photocharge/control/signals.hpp"
+#include "photocharge/emission/model.hpp"
+
+namespace photocharge::control {
+
+/// Charging by the space environment and the unknown disturbance, common to every plant:
+/// f(t) = e / C (lambda(t) + k_V V) + bias + amplitude sin(2 pi t / period)   [mV/s].
+struct Environment {
+  Stairs charging_e_per_s;           ///< lambda(t), e/s (cosmic rays, solar particles)
+  double charging_slope_e_per_s_per_V = 0;  ///< k_V (LPF measured -30 ... -40 e s^-1 V^-1)
+  Sinusoid disturbance_mV_per_s;
+  Schedule uv_power, quantum_yield;  ///< scale the actuator: B(t) = B uv(t) qy(t)
+  double u_max_mV_per_s = 0;         ///< > 0: |u| delivered at most this (linear plant)
+};
+
+struct Actuation {
+  double u_mV_per_s = 0;  ///< linear plant: the (clipped) command
+  int mode = -1;          ///< photoemission plant: index of the (source, bias) mode, -1 = LED off
+  double power_W = 0;
+};
+
+/// The time-dependent, state-independent terms of dV/dt at one instant, shared by every
+/// controller's loop: the actuator's scale uv(t) qy(t) and the environment's rate in mV/s
+/// (charging stairs and disturbance).
+struct TimeTerms {
+  double actuator_scale = 1;
+  double environment_mV_per_s = 0;
+};
+
+/// Noise entering the plant during one integration step (held over the step).
+struct PlantNoise {
+  double charging_e_per_s = 0;
+  double bias_V = 0;  ///< electrode-voltage fluctuation
+};
+
+class Plant {
+ public:
+  virtual ~Plant() = default;
+  virtual Actuation actuate(double t, double u_mV_per_s, double measured_mV) const = 0;
+  /// dV/dt in mV/s, with the time terms evaluated at the same instant.
+  virtual double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const = 0;
+  double derivative(double t, double v_mV, const Actuation& a, const PlantNoise& n) const { return derivative(time_terms(t), v_mV, a, n); }
+  TimeTerms time_terms(double t) const;
+  /// One classical RK4 step of length h with the actuation and noise held, time terms at t,
+  /// t + h/2 and t + h. Plants whose dV/dt is affine in V override it with the same arithmetic
+  /// done inline.
+  virtual double rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v_mV, double h_s, const Actuation& a,
+                          const PlantNoise& n) const;
+  virtual double capacitance_F() const = 0;
+  virtual double nominal_A_per_s() const = 0;  ///< the model a controller assumes by default
+  virtual double nominal_B() const = 0;
+  /// The part of dV/dt the actuator produced (mV/s), for the observer-error metric.
+  virtual double actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const = 0;
+  const Environment& environment() const { return env_; }
+
+  /// Environment, disturbance and charging-noise terms of dV/dt, mV/s.
+  double environment_rate(const TimeTerms& tt, double v_mV, const PlantNoise& n) const;
+
+ protected:
+  explicit Plant(Environment env) : env_(std::move(env)) {}
+  /// Call once the capacitance is known: caches e / C in mV/s per (e/s).
+  void set_capacitance(double C_F);
+  Environment env_;
+  double mV_per_s_per_e_per_s_ = 0;
+};
+
+/// Seed eq. 31: dV/dt = A V + B uv(t) qy(t) u + f(t) (+ k_bias dV_bias for voltage noise).
+class LinearPlant : public Plant {
+ public:
+  LinearPlant(double A_per_s, double B, double capacitance_F, double bias_sensitivity_mV_per_s_per_V, Environment env);
+  Actuation actuate(double t, double u, double measured_mV) const override;
+  using Plant::derivative;
+  double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const override;
+  double capacitance_F() const override { return C_; }
+  double nominal_A_per_s() const override { return A_; }
+  double nominal_B() const override { return B_; }
+  double actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const override;
+  double rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v_mV, double h_s, const Actuation& a,
+                  const PlantNoise& n) const override;
+
+ private:
+  double A_, B_, C_, k_bias_;
+};
+
+/// The nonlinear photoemission plant: a commanded rate picks the charging or the discharging
+/// mode (seed switching principle: the (source, +-bias) mode with the largest positive, resp.
+/// negative, dV/dt at 0 V) and the LED power that gives u at the measured potential, clipped to
+/// [0, max_power]; UV ageing and quantum-yield schedules scale the photocurrents.
+class PhotoemissionPlant : public Plant {
+ public:
+  PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W, Environment env);
+  Actuation actuate(double t, double u, double measured_mV) const override;
+  using Plant::derivative;
+  double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const override;
+  double capacitance_F() const override { return model_->capacitance_F(); }
+  double nominal_A_per_s() const override { return 0.0; }  // the actuator inverts the photocurrent's V dependence
+  double nominal_B() const override { return 1.0; }
+  double actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const override;
+  /// Largest rates the modes reach at 0 V and full power, mV/s (positive numbers).
+  double rho_pos_mV_per_s() const { return rho_pos_; }
+  double rho_neg_mV_per_s() const { return rho_neg_; }
+
+ private:
+  struct Mode {
+    int source;
+    double bias_V;
+  };
+  std::shared_ptr<const emission::PhotoemissionModel> model_;
+  double bias_V_, max_power_W_;
+  Mode pos_{-1, 0}, neg_{-1, 0};
+  double rho_pos_ = 0, rho_neg_ = 0;
+};
+
+}  // namespace photocharge::control

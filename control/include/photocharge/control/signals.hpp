@@ -1,0 +1,57 @@
+#pragma once
+// Time signals of a closed-loop scenario: schedules (UV power, quantum yield), the stepped
+// reference, piecewise-constant charging stairs, the sinusoidal disturbance, and white noise.
+#include <cstdint>
+#include <vector>
+
+namespace photocharge::control {
+
+/// A multiplicative schedule s(t) with s(0) = 1: constant; exponential 1 -> final_fraction with
+/// time constant tau_s; or a table (t_s, value) linearly interpolated (held outside).
+struct Schedule {
+  enum class Kind { constant, exponential, table } kind = Kind::constant;
+  double final_fraction = 1.0, tau_s = 1.0;
+  std::vector<double> t_s, value;
+  double operator()(double t) const;
+};
+
+/// Steps through `levels_mV` (each held `hold_s`), the whole sequence `repeat` times; holds the
+/// last level afterwards.
+struct Reference {
+  std::vector<double> levels_mV;
+  double hold_s = 500.0;
+  int repeat = 1;
+  double initial_mV = 0.0;
+  double operator()(double t) const;
+  double end_s() const { return hold_s * static_cast<double>(levels_mV.size()) * repeat; }
+};
+
+/// Piecewise constant: values[k] on [k stair_s, (k+1) stair_s), the last value afterwards.
+struct Stairs {
+  std::vector<double> values;
+  double stair_s = 1e300;
+  double operator()(double t) const;
+};
+
+/// bias + amplitude sin(2 pi t / period).
+struct Sinusoid {
+  double bias = 0, amplitude = 0, period_s = 100;
+  double operator()(double t) const;
+};
+
+/// White Gaussian noise with one-sided amplitude spectral density `asd` (units/sqrt(Hz)) sampled
+/// every dt: standard deviation asd * sqrt(1 / (2 dt)). Sample k is a pure function of (seed,
+/// stream, k) (Philox), so every controller of a scenario sees the same realisation.
+class WhiteNoise {
+ public:
+  WhiteNoise(double asd, double dt_s, uint64_t seed, uint32_t stream);
+  double operator()(uint64_t k) const;
+  double sigma() const { return sigma_; }
+
+ private:
+  double sigma_;
+  uint64_t seed_;
+  uint32_t stream_;
+};
+
+}  // namespace photocharge::control

@@ -1,0 +1,52 @@
+#pragma once
+// Closed-loop simulation: fixed-step RK4 of the plant, controllers sampling the measured potential
+// and holding their output for the control period, one noise realisation shared by all controllers
+// (each runs its own loop on its own copy of the plant state), decimated time series, metrics.
+#include <atomic>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "photocharge/control/controllers.hpp"
+#include "photocharge/control/plant.hpp"
+#include "photocharge/control/signals.hpp"
+
+namespace photocharge::control {
+
+struct SimulationConfig {
+  double duration_s = 9000, step_s = 1e-3, control_period_s = 1e-3, record_period_s = 1.0;
+  uint64_t seed = 1;
+  Reference reference;
+  double settle_band_mV = 0.1;
+  double shot_noise_e_per_s_rtHz = 0;   ///< charging-rate noise, one-sided ASD
+  double charge_noise_fC_rtHz = 0;      ///< charge-measurement noise
+  double voltage_noise_uV_rtHz = 0;     ///< electrode-voltage fluctuation
+};
+
+struct ControllerMetrics {
+  std::string name, type;
+  double steady_error_max_mV = 0, steady_error_rms_mV = 0;  ///< true potential, 2nd half of every hold
+  double steady_error_mean_mV = 0;
+  double settling_time_s = std::numeric_limits<double>::quiet_NaN();  ///< mean over steps that settle
+  int steps = 0, settled_steps = 0;
+  double iae_mV_s = 0, ise_mV2_s = 0, control_effort_mV = 0, switches_per_s = 0;
+  double observer_error_rms_mV_per_s = std::numeric_limits<double>::quiet_NaN();  ///< DOSMC: f - f^
+};
+
+struct ControllerSeries {
+  std::vector<double> vtm_mV, u_mV_per_s, error_mV, fhat_mV_per_s;
+};
+
+struct SimulationResult {
+  std::vector<double> t_s, reference_mV, charging_e_per_s, uv_power, quantum_yield;
+  std::vector<ControllerSeries> series;
+  std::vector<ControllerMetrics> metrics;
+};
+
+/// Validates the configuration (positive steps, control period a whole number of steps, ...)
+/// and throws InputError; throws std::runtime_error naming time and controller when the state
+/// becomes non-finite; throws Interrupted when *stop is set.
+SimulationResult simulate(const Plant& plant, const SimulationConfig& config, const std::vector<ControllerConfig>& controllers,
+                          const std::atomic<bool>* stop = nullptr);
+
+}  // namespace photocharge::control

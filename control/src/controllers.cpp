@@ -1,0 +1,162 @@
+#include "photocharge/control/controllers.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "photocharge/geometry/error.hpp"
+
+namespace photocharge::control {
+
+double switching_function(Switching s, double e, double phi) {
+  switch (s) {
+    case Switching::sign: return e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0;
+    case Switching::saturation: return phi > 0 ? std::clamp(e / phi, -1.0, 1.0) : (e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0);
+    case Switching::tanh: return phi > 0 ? std::tanh(e / phi) : (e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0);
+  }
+  return 0.0;
+}
+
+namespace {
+
+double clip(double u, double umax) { return std::clamp(u, -umax, umax); }
+
+/// PID with a first-order filtered derivative and conditional-integration anti-windup.
+class Pid : public Controller {
+ public:
+  explicit Pid(const ControllerConfig& c) : c_(c) {}
+  double update(double, double dt, double r, double y) override {
+    const double e = r - y;
+    if (first_) {
+      e_prev_ = e;
+      first_ = false;
+    }
+    const double raw_d = (e - e_prev_) / dt;
+    const double a = c_.derivative_filter_s > 0 ? dt / (c_.derivative_filter_s + dt) : 1.0;
+    d_ += a * (raw_d - d_);
+    e_prev_ = e;
+    const double trial = c_.kp_per_s * e + c_.ki_per_s2 * (integral_ + e * dt) + c_.kd * d_;
+    // Integrate only while not pushing further into saturation.
+    if (std::abs(trial) <= c_.u_max_mV_per_s || trial * e < 0) integral_ += e * dt;
+    return clip(c_.kp_per_s * e + c_.ki_per_s2 * integral_ + c_.kd * d_, c_.u_max_mV_per_s);
+  }
+
+ private:
+  ControllerConfig c_;
+  double integral_ = 0, d_ = 0, e_prev_ = 0;
+  bool first_ = true;
+};
+
+/// Seed eq. 29-30: u = kp e + rho(e) sw(e).
+class Smc : public Controller {
+ public:
+  explicit Smc(const ControllerConfig& c) : c_(c) {}
+  double update(double, double, double r, double y) override { return clip(law(r - y), c_.u_max_mV_per_s); }
+
+ protected:
+  double law(double e) const {
+    const double rho = e >= 0 ? c_.rho_pos_mV_per_s : c_.rho_neg_mV_per_s;
+    return c_.kp_per_s * e + rho * switching_function(c_.switching, e, c_.boundary_mV);
+  }
+  ControllerConfig c_;
+};
+
+/// Seed eqs. 43-44: SMC plus a disturbance observer
+///   d f^/dt = K1 (V - V^),  d V^/dt = A V^ + B u_f + f^ + K2 (V - V^),  u_f = u - f^ / B.
+class Dosmc : public Smc {
+ public:
+  explicit Dosmc(const ControllerConfig& c) : Smc(c) {}
+  double update(double, double dt, double r, double y) override {
+    if (first_) {
+      vhat_ = y;
+      first_ = false;
+    } else {
+      propagate(dt_prev_, y);
+    }
+    u_f_ = clip(law(r - y) - fhat_ / c_.model_B, c_.u_max_mV_per_s);
+    dt_prev_ = dt;
+    return u_f_;
+  }
+  double disturbance_estimate() const override { return fhat_; }
+
+ private:
+  /// RK4 over the last control period with the measurement and u_f held; substeps keep
+  /// h * max(K2, sqrt(K1)) <= 0.2.
+  void propagate(double dt, double y) {
+    const double rate = std::max({c_.K2_per_s, std::sqrt(std::max(0.0, c_.K1_per_s2)), std::abs(c_.model_A_per_s), 1e-12});
+    const int n = std::max(1, static_cast<int>(std::ceil(dt * rate / 0.2)));
+    const double h = dt / n;
+    auto deriv = [&](double f, double v, double& df, double& dv) {
+      df = c_.K1_per_s2 * (y - v);
+      dv = c_.model_A_per_s * v + c_.model_B * u_f_ + f + c_.K2_per_s * (y - v);
+    };
+    for (int i = 0; i < n; ++i) {
+      double k1f, k1v, k2f, k2v, k3f, k3v, k4f, k4v;
+      deriv(fhat_, vhat_, k1f, k1v);
+      deriv(fhat_ + 0.5 * h * k1f, vhat_ + 0.5 * h * k1v, k2f, k2v);
+      deriv(fhat_ + 0.5 * h * k2f, vhat_ + 0.5 * h * k2v, k3f, k3v);
+      deriv(fhat_ + h * k3f, vhat_ + h * k3v, k4f, k4v);
+      fhat_ += h / 6 * (k1f + 2 * k2f + 2 * k3f + k4f);
+      vhat_ += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
+    }
+  }
+  double fhat_ = 0, vhat_ = 0, u_f_ = 0, dt_prev_ = 0;
+  bool first_ = true;
+};
+
+/// Super-twisting (second-order sliding mode): continuous u, no chattering of the command.
+class SuperTwisting : public Controller {
+ public:
+  explicit SuperTwisting(const ControllerConfig& c) : c_(c) {}
+  double update(double, double dt, double r, double y) override {
+    const double e = r - y;
+    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0;
+    const double u = c_.kp_per_s * e + c_.k1_sqrt_mV_per_s * std::sqrt(std::abs(e)) * s + w_;
+    w_ = clip(w_ + c_.k2_mV_per_s2 * s * dt, c_.u_max_mV_per_s);
+    return clip(u, c_.u_max_mV_per_s);
+  }
+
+ private:
+  ControllerConfig c_;
+  double w_ = 0;
+};
+
+class Constant : public Controller {
+ public:
+  explicit Constant(double u) : u_(u) {}
+  double update(double, double, double, double) override { return u_; }
+
+ private:
+  double u_;
+};
+
+}  // namespace
+
+std::unique_ptr<Controller> make_controller(const ControllerConfig& c) {
+  auto nonneg = [&](double v, const char* key) {
+    if (!(v >= 0)) throw InputError("controller '" + c.name + "': " + key + " must be >= 0");
+  };
+  nonneg(c.kp_per_s, "kp_per_s");
+  nonneg(c.ki_per_s2, "ki_per_s2");
+  nonneg(c.derivative_filter_s, "derivative_filter_s");
+  nonneg(c.rho_pos_mV_per_s, "rho_mV_per_s");
+  nonneg(c.rho_neg_mV_per_s, "rho_mV_per_s");
+  nonneg(c.boundary_mV, "boundary_mV");
+  if (!(c.u_max_mV_per_s > 0)) throw InputError("controller '" + c.name + "': u_max_mV_per_s must be positive");
+  if (c.type == "pid") return std::make_unique<Pid>(c);
+  if (c.type == "smc") return std::make_unique<Smc>(c);
+  if (c.type == "dosmc") {
+    if (!(c.K1_per_s2 > 0)) throw InputError("controller '" + c.name + "': K1_per_s2 must be positive");
+    if (!(c.K2_per_s > c.model_A_per_s)) throw InputError("controller '" + c.name + "': K2_per_s must exceed the model's A_per_s");
+    if (c.model_B == 0) throw InputError("controller '" + c.name + "': model_B must be non-zero");
+    return std::make_unique<Dosmc>(c);
+  }
+  if (c.type == "super_twisting") {
+    nonneg(c.k1_sqrt_mV_per_s, "k1_sqrt_mV_per_s");
+    nonneg(c.k2_mV_per_s2, "k2_mV_per_s2");
+    return std::make_unique<SuperTwisting>(c);
+  }
+  if (c.type == "constant") return std::make_unique<Constant>(c.u_mV_per_s);
+  throw InputError("controller '" + c.name + "': unknown type '" + c.type + "' (pid | smc | dosmc | super_twisting | constant)");
+}
+
+}  // namespace photocharge::control

@@ -1,0 +1,127 @@
+#include "photocharge/control/plant.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::control {
+
+namespace {
+constexpr double kmV = 1e3;  // V -> mV
+}
+
+void Plant::set_capacitance(double C) { mV_per_s_per_e_per_s_ = units::elementary_charge_C / C * kmV; }
+
+TimeTerms Plant::time_terms(double t) const {
+  TimeTerms tt;
+  tt.actuator_scale = env_.uv_power(t) * env_.quantum_yield(t);
+  tt.environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + env_.disturbance_mV_per_s(t);
+  return tt;
+}
+
+double Plant::environment_rate(const TimeTerms& tt, double v_mV, const PlantNoise& n) const {
+  const double rate_e = env_.charging_slope_e_per_s_per_V * v_mV / kmV + n.charging_e_per_s;
+  return tt.environment_mV_per_s + mV_per_s_per_e_per_s_ * rate_e;
+}
+
+double Plant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h, const Actuation& a,
+                       const PlantNoise& n) const {
+  const double k1 = derivative(t0, v, a, n);
+  const double k2 = derivative(th, v + 0.5 * h * k1, a, n);
+  const double k3 = derivative(th, v + 0.5 * h * k2, a, n);
+  const double k4 = derivative(t1, v + h * k3, a, n);
+  return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+}
+
+double LinearPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h, const Actuation& a,
+                             const PlantNoise& n) const {
+  // dV/dt = alpha V + beta(t): the RK4 stages of derivative(), written out.
+  const double alpha = A_ + mV_per_s_per_e_per_s_ * env_.charging_slope_e_per_s_per_V / kmV;
+  const double common = mV_per_s_per_e_per_s_ * n.charging_e_per_s + k_bias_ * n.bias_V;
+  const double b0 = B_ * t0.actuator_scale * a.u_mV_per_s + t0.environment_mV_per_s + common;
+  const double bh = B_ * th.actuator_scale * a.u_mV_per_s + th.environment_mV_per_s + common;
+  const double b1 = B_ * t1.actuator_scale * a.u_mV_per_s + t1.environment_mV_per_s + common;
+  const double k1 = alpha * v + b0;
+  const double k2 = alpha * (v + 0.5 * h * k1) + bh;
+  const double k3 = alpha * (v + 0.5 * h * k2) + bh;
+  const double k4 = alpha * (v + h * k3) + b1;
+  return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+}
+
+LinearPlant::LinearPlant(double A, double B, double C, double k_bias, Environment env)
+    : Plant(std::move(env)), A_(A), B_(B), C_(C), k_bias_(k_bias) {
+  if (!(C > 0)) throw InputError("plant.capacitance_pF must be positive");
+  set_capacitance(C);
+}
+
+Actuation LinearPlant::actuate(double, double u, double) const {
+  Actuation a;
+  a.u_mV_per_s = env_.u_max_mV_per_s > 0 ? std::clamp(u, -env_.u_max_mV_per_s, env_.u_max_mV_per_s) : u;
+  return a;
+}
+
+double LinearPlant::actuator_rate(const TimeTerms& tt, double, const Actuation& a) const {
+  return B_ * tt.actuator_scale * a.u_mV_per_s;
+}
+
+double LinearPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
+  return A_ * v + actuator_rate(tt, v, a) + environment_rate(tt, v, n) + k_bias_ * n.bias_V;
+}
+
+PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W,
+                                       Environment env)
+    : Plant(std::move(env)), model_(std::move(model)), bias_V_(bias_V), max_power_W_(max_power_W) {
+  if (!(max_power_W > 0)) throw InputError("plant.max_power_nW must be positive");
+  set_capacitance(model_->capacitance_F());
+  double best_pos = 0, best_neg = 0;
+  for (int s = 0; s < model_->source_count(); ++s)
+    for (double b : {bias_V, -bias_V}) {
+      const double d = model_->dvdt_V_per_s(s, max_power_W, b, 0.0) * kmV;
+      if (d > best_pos) {
+        best_pos = d;
+        pos_ = {s, b};
+      }
+      if (d < best_neg) {
+        best_neg = d;
+        neg_ = {s, b};
+      }
+    }
+  rho_pos_ = best_pos;
+  rho_neg_ = -best_neg;
+  if (pos_.source < 0 || neg_.source < 0)
+    throw InputError("the photoemission plant needs both a charging and a discharging mode at 0 V (found rho+ " +
+                     std::to_string(rho_pos_) + " mV/s, rho- " + std::to_string(rho_neg_) + " mV/s)");
+}
+
+Actuation PhotoemissionPlant::actuate(double, double u, double measured_mV) const {
+  Actuation a;
+  if (u == 0) return a;
+  const Mode& m = u > 0 ? pos_ : neg_;
+  const int mode = u > 0 ? 0 : 1;
+  const double per_W = model_->dvdt_V_per_s(m.source, 1.0, m.bias_V, measured_mV / kmV) * kmV;  // mV/s per W
+  if (!(per_W * u > 0)) return a;  // this mode cannot push that way here
+  a.mode = mode;
+  a.power_W = std::clamp(u / per_W, 0.0, max_power_W_);
+  a.u_mV_per_s = u;
+  return a;
+}
+
+double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const {
+  if (a.mode < 0 || a.power_W <= 0) return 0.0;
+  const Mode& m = a.mode == 0 ? pos_ : neg_;
+  return tt.actuator_scale * model_->dvdt_V_per_s(m.source, a.power_W, m.bias_V, v_mV / kmV) * kmV;
+}
+
+double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
+  double d = actuator_rate(tt, v, a) + environment_rate(tt, v, n);
+  if (n.bias_V != 0 && a.mode >= 0 && a.power_W > 0) {
+    const Mode& m = a.mode == 0 ? pos_ : neg_;
+    const double k = model_->rate_slope_bias(m.source, a.power_W, m.bias_V, v / kmV) * units::elementary_charge_C / model_->capacitance_F();
+    d += tt.actuator_scale * k * n.bias_V * kmV;
+  }
+  return d;
+}
+
+}  // namespace photocharge::control

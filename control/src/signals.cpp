@@ -1,0 +1,57 @@
+#include "photocharge/control/signals.hpp"
+
+#include <Random123/philox.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace photocharge::control {
+
+double Schedule::operator()(double t) const {
+  switch (kind) {
+    case Kind::constant: return 1.0;
+    case Kind::exponential: return final_fraction + (1.0 - final_fraction) * std::exp(-t / tau_s);
+    case Kind::table: {
+      if (t_s.empty()) return 1.0;
+      if (t <= t_s.front()) return value.front();
+      if (t >= t_s.back()) return value.back();
+      const auto it = std::upper_bound(t_s.begin(), t_s.end(), t);
+      const std::size_t i = static_cast<std::size_t>(it - t_s.begin());
+      const double f = (t - t_s[i - 1]) / (t_s[i] - t_s[i - 1]);
+      return value[i - 1] + f * (value[i] - value[i - 1]);
+    }
+  }
+  return 1.0;
+}
+
+double Reference::operator()(double t) const {
+  if (levels_mV.empty()) return initial_mV;
+  const double n = static_cast<double>(levels_mV.size());
+  if (t >= end_s()) return levels_mV.back();
+  const long k = static_cast<long>(std::floor(t / hold_s));
+  return levels_mV[static_cast<std::size_t>(k % static_cast<long>(n))];
+}
+
+double Stairs::operator()(double t) const {
+  if (values.empty()) return 0.0;
+  const long k = static_cast<long>(std::floor(t / stair_s));
+  return values[static_cast<std::size_t>(std::clamp<long>(k, 0, static_cast<long>(values.size()) - 1))];
+}
+
+double Sinusoid::operator()(double t) const {
+  return amplitude == 0 ? bias : bias + amplitude * std::sin(2.0 * 3.14159265358979323846 * t / period_s);
+}
+
+WhiteNoise::WhiteNoise(double asd, double dt, uint64_t seed, uint32_t stream)
+    : sigma_(asd * std::sqrt(1.0 / (2.0 * dt))), seed_(seed), stream_(stream) {}
+
+double WhiteNoise::operator()(uint64_t k) const {
+  if (sigma_ == 0) return 0.0;
+  r123::Philox4x32 rng;
+  const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed_), static_cast<uint32_t>(seed_ >> 32)}};
+  const auto r = rng({{static_cast<uint32_t>(k), static_cast<uint32_t>(k >> 32), stream_, 0x9e3779b9u}}, key);
+  const double u1 = (r[0] + 0.5) / 4294967296.0, u2 = (r[1] + 0.5) / 4294967296.0;
+  return sigma_ * std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * 3.14159265358979323846 * u2);
+}
+
+}  // namespace photocharge::control

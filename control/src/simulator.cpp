@@ -1,0 +1,166 @@
+#include "photocharge/control/simulator.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+namespace photocharge::control {
+
+namespace {
+long whole_ratio(double a, double b, const std::string& what) {
+  const double r = a / b;
+  const long n = std::lround(r);
+  if (n < 1 || std::abs(r - static_cast<double>(n)) > 1e-6 * r) throw InputError(what);
+  return n;
+}
+}  // namespace
+
+SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& controllers,
+                          const std::atomic<bool>* stop) {
+  if (!(c.step_s > 0)) throw InputError("simulation.step_s must be positive");
+  if (!(c.duration_s > 0)) throw InputError("simulation.duration_s must be positive");
+  if (!(c.control_period_s >= c.step_s * (1 - 1e-9)))
+    throw InputError("simulation.control_period_s must not be smaller than step_s");
+  if (!(c.record_period_s > 0)) throw InputError("simulation.record_period_s must be positive");
+  if (c.reference.levels_mV.empty()) throw InputError("reference.levels_mV must not be empty");
+  if (!(c.reference.hold_s > 0) || c.reference.repeat < 1) throw InputError("reference: hold_s must be positive and repeat >= 1");
+  if (controllers.empty()) throw InputError("a scenario needs at least one [[controllers]] entry");
+  const long cr = whole_ratio(c.control_period_s, c.step_s, "simulation.control_period_s must be a whole number of steps");
+  const long rr = std::max(1L, std::lround(c.record_period_s / c.step_s));
+  const long N = std::lround(c.duration_s / c.step_s);
+  if (N > 2000000000L) throw InputError("simulation: more than 2e9 steps");
+  const double h = c.step_s, Tc = c.control_period_s;
+  const double C = plant.capacitance_F();
+
+  // One noise realisation: streams 1 (charging, per step), 2 (measurement, per sample), 3 (bias voltage, per sample).
+  const WhiteNoise shot(c.shot_noise_e_per_s_rtHz, h, c.seed, 1);
+  const WhiteNoise meas(c.charge_noise_fC_rtHz * 1e-15 / C * 1e3, Tc, c.seed, 2);  // fC -> mV
+  const WhiteNoise volt(c.voltage_noise_uV_rtHz * 1e-6, Tc, c.seed, 3);             // V
+
+  SimulationResult res;
+  for (long k = 0; k <= N; k += rr) {
+    const double t = static_cast<double>(k) * h;
+    res.t_s.push_back(t);
+    res.reference_mV.push_back(c.reference(t));
+    res.charging_e_per_s.push_back(plant.environment().charging_e_per_s(t));
+    res.uv_power.push_back(plant.environment().uv_power(t));
+    res.quantum_yield.push_back(plant.environment().quantum_yield(t));
+  }
+  const double hold = c.reference.hold_s, ref_end = c.reference.end_s();
+  const long n_holds = static_cast<long>(std::ceil(std::min(c.duration_s, ref_end) / hold - 1e-9));
+
+  struct Loop {
+    std::unique_ptr<Controller> ctrl;
+    ControllerSeries s;
+    ControllerMetrics m;
+    double v = 0, u = 0, u_prev = 0;
+    Actuation act;
+    PlantNoise noise;
+    bool dosmc = false;
+    long switches = 0, steady_n = 0, obs_n = 0;
+    double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
+    std::vector<double> last_out;  // last local time |e| > band in each hold
+  };
+  std::vector<Loop> loops(controllers.size());
+  for (std::size_t i = 0; i < controllers.size(); ++i) {
+    Loop& L = loops[i];
+    L.ctrl = make_controller(controllers[i]);
+    L.m.name = controllers[i].name;
+    L.m.type = controllers[i].type;
+    L.dosmc = controllers[i].type == "dosmc";
+    L.v = c.reference.initial_mV;
+    L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
+  }
+  TimeTerms tt0 = plant.time_terms(0.0);
+  for (long k = 0; k < N; ++k) {
+    const double t = static_cast<double>(k) * h;
+    const TimeTerms tt_half = plant.time_terms(t + 0.5 * h), tt1 = plant.time_terms(t + h);
+    const bool sample = k % cr == 0, record = k % rr == 0;
+    const uint64_t j = static_cast<uint64_t>(k / cr);
+    if (sample && stop && stop->load()) throw Interrupted();
+    const double r = c.reference(t);
+    const double meas_noise = sample ? meas(j) : 0.0;
+    const double volt_noise = sample ? volt(j) : 0.0;
+    const double shot_noise = shot(static_cast<uint64_t>(k));
+    const bool in_ref = t < ref_end;
+    const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
+    const double local = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
+    const bool steady = in_ref && local >= 0.5 * hold;
+    for (std::size_t i = 0; i < loops.size(); ++i) {
+      Loop& L = loops[i];
+      const ControllerConfig& cc = controllers[i];
+      if (sample) {
+        const double y = L.v + meas_noise;
+        L.u = L.ctrl->update(t, Tc, r, y);
+        L.act = plant.actuate(t, L.u, y);
+        if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
+        if (L.u != 0) L.u_prev = L.u;
+        L.noise.bias_V = volt_noise;
+        if (L.dosmc && steady) {
+          // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
+          const double f_true = plant.derivative(tt0, L.v, L.act, L.noise) - cc.model_A_per_s * L.v - cc.model_B * L.act.u_mV_per_s;
+          const double d = f_true - L.ctrl->disturbance_estimate();
+          L.obs_sum2 += d * d;
+          ++L.obs_n;
+        }
+      }
+      L.noise.charging_e_per_s = shot_noise;
+      const double e = r - L.v;
+      if (record) {
+        L.s.vtm_mV.push_back(L.v);
+        L.s.u_mV_per_s.push_back(L.u);
+        L.s.error_mV.push_back(e);
+        if (L.dosmc) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+      }
+      L.m.iae_mV_s += std::abs(e) * h;
+      L.m.ise_mV2_s += e * e * h;
+      L.m.control_effort_mV += std::abs(L.u) * h;
+      if (steady) {
+        L.steady_sum += e;
+        L.steady_sum2 += e * e;
+        ++L.steady_n;
+        L.m.steady_error_max_mV = std::max(L.m.steady_error_max_mV, std::abs(e));
+      }
+      if (in_ref && idx < n_holds && std::abs(e) > c.settle_band_mV) L.last_out[static_cast<std::size_t>(idx)] = local;
+      // RK4 with the actuation and the noise held over the step.
+      L.v = plant.rk4_step(tt0, tt_half, tt1, L.v, h, L.act, L.noise);
+      if (!std::isfinite(L.v) || !std::isfinite(L.u))
+        throw std::runtime_error("simulation: the state of controller '" + cc.name + "' became non-finite at t = " + std::to_string(t + h) + " s");
+    }
+    tt0 = tt1;
+  }
+  for (std::size_t i = 0; i < loops.size(); ++i) {
+    Loop& L = loops[i];
+    const ControllerConfig& cc = controllers[i];
+    ControllerMetrics& m = L.m;
+    if (res.t_s.size() > L.s.vtm_mV.size()) {
+      L.s.vtm_mV.push_back(L.v);
+      L.s.u_mV_per_s.push_back(L.u);
+      L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
+      if (cc.type == "dosmc") L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+    }
+    if (L.steady_n > 0) {
+      m.steady_error_mean_mV = L.steady_sum / static_cast<double>(L.steady_n);
+      m.steady_error_rms_mV = std::sqrt(L.steady_sum2 / static_cast<double>(L.steady_n));
+    }
+    if (L.obs_n > 0) m.observer_error_rms_mV_per_s = std::sqrt(L.obs_sum2 / static_cast<double>(L.obs_n));
+    double settle_sum = 0;
+    for (std::size_t q = 0; q < L.last_out.size(); ++q) {
+      const double hold_len = std::min(hold, c.duration_s - static_cast<double>(q) * hold);
+      ++m.steps;
+      if (L.last_out[q] < hold_len - 2 * h) {  // back in the band before the hold ends, for good
+        ++m.settled_steps;
+        settle_sum += L.last_out[q] < 0 ? 0.0 : L.last_out[q] + h;
+      }
+    }
+    if (m.settled_steps > 0) m.settling_time_s = settle_sum / m.settled_steps;
+    m.switches_per_s = static_cast<double>(L.switches) / c.duration_s;
+    res.series.push_back(std::move(L.s));
+    res.metrics.push_back(m);
+  }
+  return res;
+}
+
+}  // namespace photocharge::control
