@@ -22,3 +22,5 @@ target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)
 photocharge_test(test_cli_emission SOURCES e2e/test_cli_emission.cpp LINKS photocharge::io)
+photocharge_test(test_control SOURCES test_control.cpp LINKS photocharge::control)
+photocharge_test(test_cli_simulate SOURCES e2e/test_cli_simulate.cpp LINKS photocharge::io)

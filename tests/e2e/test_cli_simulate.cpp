@@ -1,0 +1,89 @@
+// The real binary: `simulate` output contract and bad scenario files.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "support.hpp"
+
+using namespace photocharge;
+
+namespace {
+const std::string kScenario =
+    "[simulation]\nduration_s = 20.0\nstep_s = 0.001\ncontrol_period_s = 0.01\nrecord_period_s = 0.5\nseed = 4\n"
+    "[reference]\nlevels_mV = [-2.0, -1.0]\nhold_s = 5.0\nrepeat = 2\n"
+    "[plant]\nmodel = \"linear\"\nA_per_s = 3.13e-7\nB = 0.2\ncapacitance_pF = 34.2\n"
+    "[environment]\ncharging_e_per_s = [20.0, 200.0]\nstair_s = 10.0\nshot_noise_e_per_s_rtHz = 20.0\n"
+    "[measurement]\ncharge_noise_fC_rtHz = 0.1\n"
+    "[[controllers]]\nname = \"p\"\ntype = \"pid\"\nkp_per_s = 1.0\nki_per_s2 = 0.04\n"
+    "[[controllers]]\nname = \"d\"\ntype = \"dosmc\"\nkp_per_s = 1.0\nrho_mV_per_s = 1.0\nK1_per_s2 = 100.0\nK2_per_s = 10.0\n";
+std::string replace(std::string s, const std::string& a, const std::string& b) {
+  const auto p = s.find(a);
+  return p == std::string::npos ? s : s.replace(p, a.size(), b);
+}
+}  // namespace
+
+TEST(CliSimulate, WritesTimeseriesAndMetrics) {
+  const auto dir = test::temp_dir("simulate");
+  test::write_text(dir / "s.toml", kScenario);
+  const auto r = test::run("simulate s.toml --out out", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::istringstream csv(test::read_text(dir / "out/timeseries.csv"));
+  std::string header;
+  std::getline(csv, header);
+  EXPECT_EQ(header.rfind("t_s,reference_mV,p.vtm_mV,p.u_mV_per_s", 0), 0u) << header;
+  EXPECT_NE(header.find("d.vtm_mV,d.u_mV_per_s"), std::string::npos);
+  int rows = 0;
+  for (std::string line; std::getline(csv, line);) ++rows;
+  EXPECT_EQ(rows, 41);  // 0 .. 20 s every 0.5 s
+  const auto m = nlohmann::json::parse(test::read_text(dir / "out/metrics.json"));
+  ASSERT_EQ(m["controllers"].size(), 2u);
+  for (const auto& c : m["controllers"])
+    for (const char* k : {"name", "type", "steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "iae_mV_s", "ise_mV2_s",
+                          "control_effort_mV", "switches_per_s"})
+      EXPECT_TRUE(c.contains(k)) << k;
+  EXPECT_EQ(m["seed"], 4);
+  EXPECT_TRUE(m["controllers"][1]["observer_error_rms_mV_per_s"].is_number());
+  // Same seed, same numbers.
+  ASSERT_EQ(test::run("simulate s.toml --out out2", dir).exit_code, 0);
+  EXPECT_EQ(test::read_text(dir / "out/timeseries.csv"), test::read_text(dir / "out2/timeseries.csv"));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CliSimulate, BadScenariosGiveOneLineAndExit2) {
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {replace(kScenario, "type = \"pid\"", "type = \"fuzzy\""), "unknown controller type 'fuzzy'"},
+      {replace(kScenario, "ki_per_s2 = 0.04", "ki_per_s2 = 0.04\nkq = 1.0"), "unknown key 'controllers.kq'"},
+      {replace(kScenario, "step_s = 0.001", "step_s = -0.001"), "step_s: must be positive"},
+      {replace(kScenario, "control_period_s = 0.01", "control_period_s = 0.0005"), "must not be smaller than step_s"},
+      {replace(kScenario, "levels_mV = [-2.0, -1.0]", "levels_mV = []"), "levels_mV: must not be empty"},
+      {replace(kScenario, "[plant]", "[plants]"), "missing required table [plant]"},
+  };
+  for (const auto& [text, what] : cases) {
+    SCOPED_TRACE(what);
+    const auto dir = test::temp_dir("simulate-bad");
+    test::write_text(dir / "s.toml", text);
+    const auto r = test::run("simulate s.toml --out out", dir);
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+    EXPECT_EQ(r.err.rfind("photocharge: error: s.toml:", 0), 0u) << r.err;
+    EXPECT_NE(r.err.find(what), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "out/metrics.json"));
+    std::filesystem::remove_all(dir);
+  }
+}
+
+TEST(CliSimulate, PaperScenariosParse) {
+  for (const char* name : {"normal", "variation", "disturbance", "normal-noisy", "variation-noisy", "disturbance-noisy"}) {
+    SCOPED_TRACE(name);
+    const auto dir = test::temp_dir("paper");
+    const std::string src = PHOTOCHARGE_SOURCE_DIR "/examples/paper/" + std::string(name) + ".toml";
+    std::string text = test::read_text(src);
+    text = replace(text, "duration_s = 9000.0", "duration_s = 30.0");
+    text = replace(text, "hold_s = 500.0", "hold_s = 5.0");
+    test::write_text(dir / "s.toml", text);
+    const auto r = test::run("simulate s.toml --out out", dir);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    std::filesystem::remove_all(dir);
+  }
+}

@@ -1,0 +1,211 @@
+// Closed-loop control: open-loop analytic solution, SMC reaching and drift, the DOSMC observer's
+// error dynamics, PID integral action, the noise generator's PSD, the photoemission plant.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <complex>
+
+#include "photocharge/control/simulator.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/units.hpp"
+
+using namespace photocharge;
+using namespace photocharge::control;
+
+namespace {
+SimulationConfig config(double duration, double step = 1e-3, double control = 1e-3, double record = 1e-3) {
+  SimulationConfig c;
+  c.duration_s = duration;
+  c.step_s = step;
+  c.control_period_s = control;
+  c.record_period_s = record;
+  c.reference.levels_mV = {0.0};
+  c.reference.hold_s = duration;
+  c.reference.repeat = 1;
+  return c;
+}
+ControllerConfig controller(const std::string& type) {
+  ControllerConfig c;
+  c.name = type;
+  c.type = type;
+  return c;
+}
+}  // namespace
+
+TEST(Control, OpenLoopConstantInputMatchesTheAnalyticSolution) {
+  const double A = 1e-3, B = 0.2, u = 1.5, V0 = 2.0;
+  const LinearPlant plant(A, B, 34.2e-12, 0, Environment{});
+  SimulationConfig c = config(1000, 0.01, 0.01, 1.0);
+  c.reference.initial_mV = V0;
+  ControllerConfig k = controller("constant");
+  k.u_mV_per_s = u;
+  const auto r = simulate(plant, c, {k});
+  for (std::size_t i = 0; i < r.t_s.size(); i += 100) {
+    const double t = r.t_s[i];
+    const double exact = (V0 + B * u / A) * std::exp(A * t) - B * u / A;
+    EXPECT_NEAR(r.series[0].vtm_mV[i], exact, 1e-9 * std::abs(exact)) << t;
+  }
+}
+
+TEST(Control, SmcReachesZeroWhenItsRateBeatsTheDisturbanceAndDriftsOtherwise) {
+  const double B = 0.2, f = 0.3;
+  Environment env;
+  env.disturbance_mV_per_s.bias = f;
+  const LinearPlant plant(0, B, 34.2e-12, 0, env);
+  ControllerConfig s = controller("smc");
+  s.rho_pos_mV_per_s = s.rho_neg_mV_per_s = 2.0;  // B rho = 0.4 > 0.3
+  SimulationConfig c = config(60);
+  c.reference.initial_mV = 1.0;
+  auto r = simulate(plant, c, {s});
+  // Reaches the surface (|e| ~ B rho Tc chattering) well before the end.
+  EXPECT_LT(std::abs(r.series[0].error_mV.back()), 2 * B * 2.0 * 1e-3);
+  EXPECT_LT(r.metrics[0].steady_error_max_mV, 2 * B * 2.0 * 1e-3);
+  // B rho = 0.2 < 0.3: drifts at |f| - B rho = 0.1 mV/s.
+  s.rho_pos_mV_per_s = s.rho_neg_mV_per_s = 1.0;
+  c.reference.initial_mV = 0.0;
+  r = simulate(plant, c, {s});
+  const auto& v = r.series[0].vtm_mV;
+  const double slope = (v[50000] - v[10000]) / (r.t_s[50000] - r.t_s[10000]);
+  EXPECT_NEAR(slope, f - B * 1.0, 1e-9);
+}
+
+TEST(Control, DosmcObserverErrorFollowsTheSecondOrderLaw) {
+  // Observer error dynamics (seed eq. 43, exact model): s^2 + K2 s + K1 on f~ = f - f^.
+  const double K1 = 10000, K2 = 50, f0 = 0.05;
+  Environment env;
+  env.disturbance_mV_per_s.bias = f0;
+  const LinearPlant plant(0, 0.2, 34.2e-12, 0, env);
+  ControllerConfig d = controller("dosmc");
+  d.rho_pos_mV_per_s = d.rho_neg_mV_per_s = 0.5;
+  d.kp_per_s = 1;
+  d.K1_per_s2 = K1;
+  d.K2_per_s = K2;
+  d.model_A_per_s = 0;
+  d.model_B = 0.2;
+  const auto r = simulate(plant, config(0.3), {d});
+  const double w = std::sqrt(K1), zeta = K2 / (2 * w), wd = w * std::sqrt(1 - zeta * zeta);
+  double max_dev = 0;
+  for (std::size_t i = 1; i < r.t_s.size(); ++i) {
+    const double t = r.t_s[i];
+    const double expected = f0 * (1 - std::exp(-zeta * w * t) * (std::cos(wd * t) + zeta * w / wd * std::sin(wd * t)));
+    max_dev = std::max(max_dev, std::abs(r.series[0].fhat_mV_per_s[i] - expected));
+  }
+  // Sampling at 1 ms (w Tc = 0.1) delays the discrete observer by about half a sample.
+  EXPECT_LT(max_dev, 0.08 * f0);
+  // After 0.3 s the transient (envelope exp(-25 t)) is gone; what remains is the sampled
+  // observer's response to the SMC's sign chattering (B rho = 0.1 mV/s flipping every 1 ms).
+  EXPECT_NEAR(r.series[0].fhat_mV_per_s.back(), f0, 1e-2 * f0);
+}
+
+TEST(Control, DosmcSteadyErrorVanishesForConstantAndSlowDisturbances) {
+  Environment env;
+  env.disturbance_mV_per_s = {0.05, 0.01, 100.0};
+  const LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 0, env);
+  ControllerConfig d = controller("dosmc");
+  d.rho_pos_mV_per_s = d.rho_neg_mV_per_s = 2;
+  d.kp_per_s = 10;
+  d.model_A_per_s = 3.13e-7;
+  d.model_B = 0.2;
+  SimulationConfig c = config(400, 1e-3, 1e-3, 1.0);
+  c.reference.levels_mV = {-12.0};
+  c.reference.hold_s = 400;
+  const auto r = simulate(plant, c, {d});
+  EXPECT_LT(r.metrics[0].steady_error_max_mV, 5e-3);
+  EXPECT_LT(r.metrics[0].observer_error_rms_mV_per_s, 1e-3);
+}
+
+TEST(Control, PidHasNoSteadyErrorAgainstAConstantDisturbance) {
+  Environment env;
+  env.disturbance_mV_per_s.bias = 0.1;
+  const LinearPlant plant(0, 0.2, 34.2e-12, 0, env);
+  ControllerConfig p = controller("pid");
+  p.kp_per_s = 1.0;
+  p.ki_per_s2 = 0.04;
+  SimulationConfig c = config(1000, 1e-2, 1e-2, 1.0);
+  c.reference.levels_mV = {-10.0};
+  const auto r = simulate(plant, c, {p});
+  EXPECT_LT(std::abs(r.series[0].error_mV.back()), 1e-6);
+  // A proportional controller alone keeps the offset: V settles f / (B kp) above the reference.
+  p.ki_per_s2 = 0;
+  const auto r2 = simulate(plant, c, {p});
+  EXPECT_NEAR(r2.series[0].error_mV.back(), -0.1 / (0.2 * 1.0), 1e-6);
+}
+
+TEST(Control, WhiteNoisePsdMatchesItsAsd) {
+  // Welch: 1024-sample Hann segments, 50 % overlap, one-sided PSD; mean over the band.
+  const double asd = 20.0, dt = 1e-3;
+  const WhiteNoise n(asd, dt, 7, 1);
+  const int L = 1024, segments = 400;
+  std::vector<double> psd(L / 2 + 1, 0.0), win(L);
+  double wss = 0;
+  for (int i = 0; i < L; ++i) {
+    win[i] = 0.5 - 0.5 * std::cos(2 * 3.14159265358979323846 * i / L);
+    wss += win[i] * win[i];
+  }
+  for (int s = 0; s < segments; ++s) {
+    std::vector<std::complex<double>> x(L);
+    for (int i = 0; i < L; ++i) x[i] = n(static_cast<uint64_t>(s * L / 2 + i)) * win[i];
+    for (int k = 1; k < L / 2; k += 16) {  // a sample of frequencies (a direct DFT is enough)
+      std::complex<double> X = 0;
+      for (int i = 0; i < L; ++i) X += x[i] * std::polar(1.0, -2 * 3.14159265358979323846 * k * i / L);
+      psd[k] += 2 * std::norm(X) * dt / wss;
+    }
+  }
+  double mean = 0;
+  int count = 0;
+  for (int k = 1; k < L / 2; k += 16) {
+    mean += psd[k] / segments;
+    ++count;
+  }
+  mean /= count;
+  EXPECT_NEAR(std::sqrt(mean), asd, 0.1 * asd);
+  EXPECT_NEAR(n.sigma(), asd * std::sqrt(1 / (2 * dt)), 1e-12);
+}
+
+TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 0.0127},
+                {"zb", Body::housing, Electrode::bias_pos, 2e-4},
+                {"zn", Body::housing, Electrode::bias_neg, 2e-4}};
+  t.pairs = {{"zb", 2e-4, 2e-4, 3.5e-3}, {"zn", 2e-4, 2e-4, 3.5e-3}};
+  auto src = [](const std::string& name, double tm, double h) {
+    SourceAbsorption s;
+    s.name = name;
+    s.center_nm = 250;
+    for (const char* p : {"zb", "zn"}) s.pairs.push_back({p, tm, h, 0, 0, {tm}, {h}});
+    return s;
+  };
+  t.sources = {src("led_tm", 0.3, 0.05), src("led_eh", 0.05, 0.4)};
+  emission::EmissionConfig ec;
+  ec.tm_capacitance_F = 34.2e-12;
+  auto model = std::make_shared<const emission::PhotoemissionModel>(t, ec);
+  const PhotoemissionPlant plant(model, 1.0, 1000e-9, Environment{});
+  EXPECT_GT(plant.rho_pos_mV_per_s(), 0);
+  EXPECT_GT(plant.rho_neg_mV_per_s(), 0);
+  for (double u : {0.5, -0.5}) {
+    ControllerConfig k = controller("constant");
+    k.u_mV_per_s = u;
+    const auto r = simulate(plant, config(2.0, 1e-3, 1e-3, 1e-3), {k});
+    EXPECT_NEAR(r.series[0].vtm_mV.back() / 2.0, u, 1e-4 * std::abs(u));
+    // At a sample the delivered photocurrent equals the emission model at that LED power.
+    const Actuation a = plant.actuate(0, u, 0.0);
+    const int src_index = a.mode == 0 ? 0 : 1;
+    (void)src_index;
+    EXPECT_NEAR(plant.actuator_rate(plant.time_terms(0), 0.0, a), u, 1e-12);
+  }
+  // Saturation: asking for more than the LED can give delivers its maximum.
+  const Actuation big = plant.actuate(0, 1e6, 0.0);
+  EXPECT_DOUBLE_EQ(big.power_W, 1000e-9);
+}
+
+TEST(Control, RejectsBadConfigurations) {
+  const LinearPlant plant(0, 0.2, 34.2e-12, 0, Environment{});
+  SimulationConfig c = config(1);
+  c.control_period_s = 0.5e-3;
+  EXPECT_THROW(simulate(plant, c, {controller("pid")}), InputError);
+  c = config(1);
+  c.reference.levels_mV.clear();
+  EXPECT_THROW(simulate(plant, c, {controller("pid")}), InputError);
+  EXPECT_THROW(simulate(plant, config(1), {controller("fuzzy")}), InputError);
+}
