@@ -114,6 +114,21 @@ double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const
   return tt.actuator_scale * model_->dvdt_V_per_s(m.source, a.power_W, m.bias_V, v_mV / kmV) * kmV;
 }
 
+double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h,
+                                    const Actuation& a, const PlantNoise& n) const {
+  if (a.mode < 0 || a.power_W <= 0 || n.bias_V != 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
+  const Mode& m = a.mode == 0 ? pos_ : neg_;
+  const double k = units::elementary_charge_C / model_->capacitance_F() * kmV;  // mV/s per e/s
+  const double r0 = model_->rate_e_per_s(m.source, a.power_W, m.bias_V, v / kmV) * k;            // mV/s
+  const double s0 = model_->rate_slope_vtm(m.source, a.power_W, m.bias_V, v / kmV) * k / kmV;    // 1/s
+  auto f = [&](const TimeTerms& tt, double x) { return tt.actuator_scale * (r0 + s0 * (x - v)) + environment_rate(tt, x, n); };
+  const double k1 = f(t0, v);
+  const double k2 = f(th, v + 0.5 * h * k1);
+  const double k3 = f(th, v + 0.5 * h * k2);
+  const double k4 = f(t1, v + h * k3);
+  return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+}
+
 double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
   double d = actuator_rate(tt, v, a) + environment_rate(tt, v, n);
   if (n.bias_V != 0 && a.mode >= 0 && a.power_W > 0) {

@@ -102,6 +102,11 @@ class PhotoemissionPlant : public Plant {
   double nominal_A_per_s() const override { return 0.0; }  // the actuator inverts the photocurrent's V dependence
   double nominal_B() const override { return 1.0; }
   double actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const override;
+  /// RK4 with the photocurrent expanded to first order about the step's start (value and exact
+  /// slope): within one step V moves by ~h |dV/dt| (micro-volts), so the neglected curvature
+  /// term is ~1e-10 of the rate; two model evaluations per step instead of four.
+  double rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v_mV, double h_s, const Actuation& a,
+                  const PlantNoise& n) const override;
   /// Largest rates the modes reach at 0 V and full power, mV/s (positive numbers).
   double rho_pos_mV_per_s() const { return rho_pos_; }
   double rho_neg_mV_per_s() const { return rho_neg_; }
