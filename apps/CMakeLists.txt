@@ -1,15 +1,26 @@
 configure_file(include/photocharge/apps/version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/photocharge/apps/version.hpp @ONLY)
 
-# Built-in data tables compiled into the binary (no run-time file dependency).
-file(READ ${PROJECT_SOURCE_DIR}/data/gold-JC1972.csv PHOTOCHARGE_GOLD_CSV)
+# Built-in data compiled into the binary (no run-time file dependency): gold's optical constants,
+# the default study's configuration files and the plotting script.
+include(cmake_embed.cmake)
+set(PHOTOCHARGE_EMBEDDED "")
+photocharge_embed(PHOTOCHARGE_EMBEDDED gold_jc1972_csv ${PROJECT_SOURCE_DIR}/data/gold-JC1972.csv)
+photocharge_embed(PHOTOCHARGE_EMBEDDED emission_paper_toml ${PROJECT_SOURCE_DIR}/examples/emission-paper.toml)
+foreach(s normal variation disturbance normal-noisy variation-noisy disturbance-noisy)
+  string(REPLACE "-" "_" id ${s})
+  photocharge_embed(PHOTOCHARGE_EMBEDDED paper_${id}_toml ${PROJECT_SOURCE_DIR}/examples/paper/${s}.toml)
+endforeach()
+photocharge_embed(PHOTOCHARGE_EMBEDDED photoemission_variation_toml ${PROJECT_SOURCE_DIR}/examples/photoemission/variation.toml)
+photocharge_embed(PHOTOCHARGE_EMBEDDED photoemission_variation_saturated_toml ${PROJECT_SOURCE_DIR}/examples/photoemission/variation-saturated.toml)
+photocharge_embed(PHOTOCHARGE_EMBEDDED plots_py ${PROJECT_SOURCE_DIR}/apps/plots/plots.py)
 configure_file(src/builtin_data.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/builtin_data.hpp @ONLY)
 
 # photocharge::io — file formats at the edge: TOML and JSON readers/writers.
 photocharge_module(io
-  SOURCES src/toml_reader.cpp src/files.cpp src/sensor_io.cpp src/absorption_io.cpp src/emission_io.cpp src/scenario_io.cpp
-  PUBLIC_LINKS photocharge::geometry photocharge::emission photocharge::control tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
+  SOURCES src/toml_reader.cpp src/files.cpp src/sensor_io.cpp src/absorption_io.cpp src/emission_io.cpp src/scenario_io.cpp src/toml_edit.cpp src/absorption_map.cpp
+  PUBLIC_LINKS photocharge::geometry photocharge::raytrace photocharge::emission photocharge::control tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 target_include_directories(photocharge_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
 
-add_executable(photocharge src/main.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_emission.cpp src/cmd_simulate.cpp)
+add_executable(photocharge src/main.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_emission.cpp src/cmd_simulate.cpp src/study.cpp)
 target_compile_options(photocharge PRIVATE -Wall -Wextra -Wpedantic)
 target_link_libraries(photocharge PRIVATE photocharge::io photocharge::raytrace CLI11::CLI11)

@@ -16,6 +16,7 @@ void add_bench(CLI::App& app, Action& run);
 void add_emission(CLI::App& app, Action& run);
 void add_linearize(CLI::App& app, Action& run);
 void add_simulate(CLI::App& app, Action& run);
+void add_run(CLI::App& app, Action& run);
 
 /// Set by SIGINT / SIGTERM; long runs check it and stop without writing output.
 const std::atomic<bool>& stop_flag();

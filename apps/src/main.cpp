@@ -28,6 +28,7 @@ int main(int argc, char** argv) {
   cli::add_emission(app, run);
   cli::add_linearize(app, run);
   cli::add_simulate(app, run);
+  cli::add_run(app, run);
   cli::add_bench(app, run);
   std::signal(SIGINT, cli::on_signal);
   std::signal(SIGTERM, cli::on_signal);

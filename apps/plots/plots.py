@@ -1,0 +1,278 @@
+#!/usr/bin/env python3
+"""Figures of a photocharge study folder: python3 plots.py STUDY_DIR.
+
+Reads only the files the study wrote (emission/curves.csv, emission/switching.csv,
+absorption.json, absorption-map.ply, sim/*/timeseries.csv, sweep/sweep.csv) and writes PNGs to
+STUDY_DIR/figures/. Called by `photocharge run`; can be re-run by hand.
+"""
+import csv
+import json
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+
+D = sys.argv[1] if len(sys.argv) > 1 else "."
+FIG = os.path.join(D, "figures")
+os.makedirs(FIG, exist_ok=True)
+plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
+
+
+def read_csv(path):
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    head, body = rows[0], rows[1:]
+    cols = {h: [] for h in head}
+    for r in body:
+        for h, v in zip(head, r):
+            cols[h].append(v)
+    return cols
+
+
+def num(col):
+    return np.array([float(v) if v not in ("", "nan") else np.nan for v in col])
+
+
+def save(fig, name):
+    fig.tight_layout()
+    fig.savefig(os.path.join(FIG, name))
+    plt.close(fig)
+    print("wrote", name)
+
+
+# ---- Fig. 2: discharge curves per bias, both illuminations ----
+def fig2():
+    c = read_csv(os.path.join(D, "emission", "curves.csv"))
+    src = np.array(c["source"])
+    bias, v, rate = num(c["bias_V"]), num(c["vtm_V"]), num(c["rate_e_per_s"])
+    eq = json.load(open(os.path.join(D, "emission", "equilibria.json")))["equilibria"]
+    sources = list(dict.fromkeys(src))
+    fig, axes = plt.subplots(1, len(sources), figsize=(5.2 * len(sources), 4), squeeze=False)
+    cmap = plt.get_cmap("coolwarm")
+    biases = sorted(set(bias))
+    for ax, s in zip(axes[0], sources):
+        for i, b in enumerate(biases):
+            m = (src == s) & (bias == b)
+            ax.plot(v[m], rate[m], color=cmap(i / max(1, len(biases) - 1)), lw=1.2, label="%+g V" % b)
+        for e in eq:
+            if e["source"] == s and e["equilibrium_V"] is not None and e["stable"]:
+                ax.plot(e["equilibrium_V"], 0, "ko", ms=3)
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_title("%s illumination: discharge curves" % s)
+        ax.set_xlabel("TM potential V_TM (V)")
+        ax.set_ylabel("net rate (e/s), + charges the TM positive")
+        ax.legend(title="bias", fontsize=7, ncol=3)
+    save(fig, "fig2_discharge_curves.png")
+
+
+# ---- Figs. 3-4: switching principle from +2 V and -2 V ----
+def fig34():
+    c = read_csv(os.path.join(D, "emission", "switching.csv"))
+    src = np.array(c["source"])
+    bias, v0, t, v = num(c["bias_V"]), num(c["v0_V"]), num(c["t_s"]), num(c["vtm_V"])
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4))
+    for ax, start in zip(axes, (2.0, -2.0)):
+        for s in dict.fromkeys(src):
+            for b in sorted(set(bias)):
+                m = (src == s) & (bias == b) & (v0 == start)
+                if m.any():
+                    ax.plot(t[m], v[m], lw=1.3, label="%s, bias %+g V" % (s, b))
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_title("switching principle from V_TM = %+g V (seed Fig. %d)" % (start, 3 if start > 0 else 4))
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("TM potential (V)")
+        ax.legend(fontsize=7)
+    save(fig, "fig3_4_switching.png")
+
+
+# ---- absorption bars ----
+def absorption_bars():
+    a = json.load(open(os.path.join(D, "absorption.json")))
+    srcs = a["sources"]
+    names = [s["name"] for s in a["surfaces"]]
+    tot = {n: sum(next(x["absorbed"] for x in s["surfaces"] if x["name"] == n) for s in srcs) for n in names}
+    top = sorted(names, key=lambda n: -tot[n])[:18]
+    fig, ax = plt.subplots(figsize=(10, 4.2))
+    w = 0.8 / len(srcs)
+    for i, s in enumerate(srcs):
+        vals = [100 * next(x["absorbed"] for x in s["surfaces"] if x["name"] == n) for n in top]
+        errs = [100 * next(x["stderr"] for x in s["surfaces"] if x["name"] == n) for n in top]
+        ax.bar(np.arange(len(top)) + (i - (len(srcs) - 1) / 2) * w, vals, w, yerr=errs, label=s["name"])
+    ax.set_xticks(np.arange(len(top)))
+    ax.set_xticklabels(top, rotation=60, ha="right", fontsize=7)
+    ax.set_ylabel("absorbed (% of the LED's power)")
+    ax.set_title("per-surface absorption (18 largest)")
+    ax.legend()
+    save(fig, "absorption_bars.png")
+
+
+# ---- absorption map on the mesh ----
+def absorption_map():
+    path = os.path.join(D, "absorption-map.ply")
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        lines = f.read().split("\n")
+    i = 0
+    nv = nf = 0
+    props = []
+    while lines[i] != "end_header":
+        p = lines[i].split()
+        if p[:2] == ["element", "vertex"]:
+            nv = int(p[2])
+        if p[:2] == ["element", "face"]:
+            nf = int(p[2])
+        if p[:1] == ["property"] and nf:
+            props.append(p[-1])
+        i += 1
+    i += 1
+    V = np.array([[float(x) for x in lines[i + k].split()[:3]] for k in range(nv)])
+    F, dens, surf = [], [], []
+    for k in range(nf):
+        p = lines[i + nv + k].split()
+        F.append([int(p[1]), int(p[2]), int(p[3])])
+        surf.append(int(p[4]))
+        dens.append(float(p[5]))
+    F, dens = np.array(F), np.array(dens)
+    tris = V[F]
+    normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    normal /= np.linalg.norm(normal, axis=1)[:, None] + 1e-30
+    centre = tris.mean(axis=1)
+    tm = np.array(surf) == 0
+    dmax = dens.max() if dens.max() > 0 else 1
+    logd = np.clip(1 + np.log10(np.maximum(dens, 1e-300) / dmax) / 4, 0, 1)
+    cmap = plt.get_cmap("viridis")
+    fig = plt.figure(figsize=(11, 5))
+    views = [("test mass, seen from below (-z)", tm, (-35, -60)),
+             ("housing interior (facing the viewer)", ~tm, (35, -120))]
+    for j, (title, sel, (elev, azim)) in enumerate(views):
+        ax = fig.add_subplot(1, 2, j + 1, projection="3d")
+        e, a = math.radians(elev), math.radians(azim)
+        cam = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+        keep = sel & ((normal @ cam) > 0.05)  # faces turned towards the camera
+        pc = Poly3DCollection(tris[keep], facecolors=cmap(logd[keep]), edgecolors="none")
+        ax.add_collection3d(pc)
+        lim = np.abs(V).max()
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_zlim(-lim, lim)
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_title(title)
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        ax.set_zlabel("z (mm)")
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(-4, 0))
+    fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="log10(absorbed power density / max), both LEDs")
+    fig.savefig(os.path.join(FIG, "absorption_map.png"))
+    plt.close(fig)
+    print("wrote absorption_map.png")
+
+
+# ---- closed loop per scenario (seed Figs. 6, 8, 9) ----
+def closed_loop():
+    simdir = os.path.join(D, "sim")
+    if not os.path.isdir(simdir):
+        return
+    for name in sorted(os.listdir(simdir)):
+        path = os.path.join(simdir, name, "timeseries.csv")
+        if not os.path.exists(path):
+            continue
+        c = read_csv(path)
+        t, ref = num(c["t_s"]), num(c["reference_mV"])
+        ctrls = [h[:-len(".vtm_mV")] for h in c if h.endswith(".vtm_mV")]
+        fig = plt.figure(figsize=(11, 7))
+        gs = fig.add_gridspec(3, 2, height_ratios=[1.3, 1, 1.2])
+        ax = fig.add_subplot(gs[0, :])
+        ax.plot(t, ref, "--", color="purple", lw=1, label="reference")
+        for k in ctrls:
+            ax.plot(t, num(c[k + ".vtm_mV"]), lw=0.9, label=k)
+        ax.set_title("%s: closed-loop response" % name)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("TM potential (mV)")
+        ax.legend(fontsize=7, ncol=len(ctrls) + 1)
+        # Magnified rising and falling edges: the first -14 -> -12 step and the -10 -> -14 step.
+        steps = np.nonzero(np.diff(ref) != 0)[0]
+        rising = next((s for s in steps if ref[s + 1] > ref[s]), None)
+        falling = next((s for s in steps if ref[s + 1] < ref[s]), None)
+        for col, (s, label) in enumerate(((rising, "rising edge"), (falling, "falling edge"))):
+            axz = fig.add_subplot(gs[1, col])
+            if s is not None:
+                m = (t >= t[s] - 5) & (t <= t[s] + 60)
+                axz.plot(t[m], ref[m], "--", color="purple", lw=1)
+                for k in ctrls:
+                    axz.plot(t[m], num(c[k + ".vtm_mV"])[m], lw=1)
+            axz.set_title("magnified " + label)
+            axz.set_xlabel("time (s)")
+            axz.set_ylabel("mV")
+        axe = fig.add_subplot(gs[2, :])
+        for k in ctrls:
+            axe.plot(t, num(c[k + ".error_mV"]), lw=0.7, label=k)
+        axe.set_yscale("symlog", linthresh=1e-3)
+        axe.axhline(0.1, color="k", lw=0.5, ls=":")
+        axe.axhline(-0.1, color="k", lw=0.5, ls=":")
+        axe.set_title("tracking error (symlog, linear within 1e-3 mV; dotted: +-0.1 mV)")
+        axe.set_xlabel("time (s)")
+        axe.set_ylabel("reference - V_TM (mV)")
+        axe.legend(fontsize=7, ncol=len(ctrls))
+        save(fig, "closed_loop_%s.png" % name)
+
+
+# ---- Fig. 7: parameter variation signals ----
+def fig7():
+    for name in ("variation", "photoemission-variation"):
+        path = os.path.join(D, "sim", name, "timeseries.csv")
+        if os.path.exists(path):
+            break
+    else:
+        return
+    c = read_csv(path)
+    t = num(c["t_s"])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    axes[0].step(t, num(c["charging_e_per_s"]), where="post")
+    axes[0].set_yscale("log")
+    axes[0].set_title("(a) environment charging rate")
+    axes[0].set_ylabel("e/s")
+    axes[1].plot(t, num(c["uv_power"]))
+    axes[1].set_title("(b) UV LED output (ageing)")
+    axes[1].set_ylabel("fraction of initial")
+    axes[2].plot(t, num(c["quantum_yield"]))
+    axes[2].set_title("(c) quantum yield (drift)")
+    axes[2].set_ylabel("fraction of initial")
+    for ax in axes:
+        ax.set_xlabel("time (s)")
+    save(fig, "fig7_variation.png")
+
+
+# ---- sweep ----
+def sweep():
+    path = os.path.join(D, "sweep", "sweep.csv")
+    if not os.path.exists(path):
+        return
+    c = read_csv(path)
+    try:
+        x = num(c["value"])
+    except ValueError:
+        x = np.arange(len(c["value"]))
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.8))
+    for h in c:
+        if h.endswith("_absorbed"):
+            axes[0].plot(x, 100 * num(c[h]), "o-", label=h)
+    axes[0].set_ylabel("absorbed (%)")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(x, num(c["rho_pos_mV_per_s"]), "o-", label="rho+")
+    axes[1].plot(x, num(c["rho_neg_mV_per_s"]), "o-", label="rho-")
+    axes[1].set_ylabel("actuator rate (mV/s)")
+    axes[1].legend(fontsize=7)
+    for ax in axes:
+        ax.set_xlabel(c["parameter"][0])
+    save(fig, "sweep.png")
+
+
+for f in (fig2, fig34, absorption_bars, absorption_map, closed_loop, fig7, sweep):
+    f()

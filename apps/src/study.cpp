@@ -1,0 +1,576 @@
+// The end-to-end study runner. Every number in report.md is taken from the data this run wrote.
+#include "study.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <sstream>
+
+#include "builtin_data.hpp"
+#include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/absorption_map.hpp"
+#include "photocharge/apps/emission_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/scenario_io.hpp"
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/apps/toml_edit.hpp"
+#include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/apps/version.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/error.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/geometry/units.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+namespace photocharge::cli {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+struct ScenarioSource {
+  std::string name, text;  // text may hold @absorption, @emission, @plant
+};
+
+struct Sweep {
+  std::string parameter;
+  std::vector<std::unique_ptr<toml::node>> values;
+  long long photons = 200000;
+  std::string scenario;  // photoemission scenario to run per point ("" = none)
+  double duration_s = 0; // > 0: override
+};
+
+struct StudyConfig {
+  std::string path;
+  std::string grs_text;       // GRS.toml text (built-in default when neither config nor sensor)
+  std::string sensor_path;    // an existing sensor instead of the generator
+  long long photons = 1000000;
+  unsigned long long seed = 1;
+  int threads = 0;
+  std::string emission_text;
+  std::vector<double> biases{-4, -3, -2, -1, 0, 1, 2, 3, 4};
+  double vmin = -5, vstep = 0.01, vmax = 5, v0 = 0;
+  std::vector<ScenarioSource> linear, photo;
+  double duration_override_s = 0, hold_override_s = 0;
+  std::vector<Sweep> sweeps;
+};
+
+std::string replace_all(std::string s, const std::string& a, const std::string& b) {
+  for (auto p = s.find(a); p != std::string::npos; p = s.find(a, p + b.size())) s.replace(p, a.size(), b);
+  return s;
+}
+
+std::string builtin_photo(const char* text) {
+  std::string s = replace_all(text, "../default-sensor/absorption.json", "@absorption");
+  s = replace_all(s, "../default-sensor/plant.json", "@plant");
+  return replace_all(s, "../emission-paper.toml", "@emission");
+}
+
+StudyConfig default_study() {
+  StudyConfig c;
+  c.grs_text = io::grs_toml(default_grs_config());
+  c.emission_text = io::builtin::emission_paper_toml;
+  c.linear = {{"normal", io::builtin::paper_normal_toml},
+              {"variation", io::builtin::paper_variation_toml},
+              {"disturbance", io::builtin::paper_disturbance_toml},
+              {"normal-noisy", io::builtin::paper_normal_noisy_toml},
+              {"variation-noisy", io::builtin::paper_variation_noisy_toml},
+              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml}};
+  c.photo = {{"photoemission-variation", builtin_photo(io::builtin::photoemission_variation_toml)},
+             {"photoemission-variation-saturated", builtin_photo(io::builtin::photoemission_variation_saturated_toml)}};
+  return c;
+}
+
+StudyConfig read_study(const std::string& path) {
+  StudyConfig c = default_study();
+  c.path = path;
+  const std::string base = fs::path(path).parent_path().string();
+  auto rel = [&](const std::string& p) { return fs::path(p).is_relative() ? (fs::path(base) / p).string() : p; };
+  const toml::table doc = io::parse_toml_file(path);
+  const io::TomlReader root(doc, path);
+  if (auto g = root.table("geometry")) {
+    if (g->has("config") && g->has("sensor")) throw g->error("sensor", "give either geometry.config or geometry.sensor, not both");
+    if (g->has("config")) {
+      const std::string p = rel(g->string("config"));
+      (void)io::read_grs_config(p);  // validate now, with file positions
+      c.grs_text = io::read_file(p);
+    }
+    if (g->has("sensor")) c.sensor_path = rel(g->string("sensor"));
+    g->finish();
+  }
+  if (auto t = root.table("trace")) {
+    c.photons = t->integer_or("photons", c.photons);
+    if (c.photons <= 0) throw t->error("photons", "must be positive");
+    const long long seed = t->integer_or("seed", 1);
+    if (seed < 0) throw t->error("seed", "must be >= 0");
+    c.seed = static_cast<unsigned long long>(seed);
+    c.threads = static_cast<int>(t->integer_or("threads", 0));
+    if (c.threads < 0) throw t->error("threads", "must be >= 0");
+    t->finish();
+  }
+  if (auto e = root.table("emission")) {
+    if (e->has("config")) c.emission_text = io::read_file(rel(e->string("config")));
+    if (e->has("bias_V")) {
+      c.biases = e->numbers("bias_V");
+      if (c.biases.empty()) throw e->error("bias_V", "must not be empty");
+    }
+    c.vmin = e->number_or("vtm_min_V", c.vmin);
+    c.vstep = e->number_or("vtm_step_V", c.vstep);
+    c.vmax = e->number_or("vtm_max_V", c.vmax);
+    if (!(c.vstep > 0) || c.vmax < c.vmin) throw e->error_here("emission: need vtm_step_V > 0 and vtm_max_V >= vtm_min_V");
+    c.v0 = e->number_or("operating_point_V", 0.0);
+    e->finish();
+  }
+  if (auto s = root.table("scenarios")) {
+    auto list = [&](const char* key, std::vector<ScenarioSource>& out) {
+      if (!s->has(key)) return;
+      out.clear();
+      const toml::array* a = doc["scenarios"][key].as_array();
+      if (!a) throw s->error(key, "expected an array of file names");
+      for (const auto& v : *a) {
+        if (!v.is_string()) throw s->error(key, "expected file names");
+        const std::string p = rel(v.as_string()->get());
+        out.push_back({fs::path(p).stem().string(), io::read_file(p)});
+      }
+      (void)s->has(key);
+    };
+    list("linear", c.linear);
+    list("photoemission", c.photo);
+    (void)s->opt_number("linear");  // mark used (read above through the raw document)
+    c.duration_override_s = s->number_or("duration_s", 0.0);
+    c.hold_override_s = s->number_or("hold_s", 0.0);
+    if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
+    s->finish();
+  }
+  for (const auto& t : root.tables("sweep")) {
+    Sweep sw;
+    sw.parameter = t.string("parameter");
+    const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
+    if (head != "geometry" && head != "emission" && head != "scenario")
+      throw t.error("parameter", "must start with geometry., emission. or scenario.");
+    if (head == "geometry" && !c.sensor_path.empty()) throw t.error("parameter", "a geometry sweep needs the generator (geometry.config), not geometry.sensor");
+    const toml::node* v = doc["sweep"].as_array()->get(static_cast<std::size_t>(c.sweeps.size()))->as_table()->get("values");
+    (void)t.has("values");
+    if (!v || !v->as_array() || v->as_array()->empty()) throw t.error_here("sweep: 'values' must be a non-empty array");
+    for (const auto& e : *v->as_array()) {
+      if (!(e.is_number() || e.is_string() || e.is_boolean())) throw t.error("values", "values must be numbers, strings or booleans");
+      if (e.is_floating_point()) sw.values.push_back(std::make_unique<toml::value<double>>(e.as_floating_point()->get()));
+      else if (e.is_integer()) sw.values.push_back(std::make_unique<toml::value<double>>(static_cast<double>(e.as_integer()->get())));
+      else if (e.is_string()) sw.values.push_back(std::make_unique<toml::value<std::string>>(e.as_string()->get()));
+      else sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
+    }
+    (void)t.opt_number("values_unused_marker");
+    sw.photons = t.integer_or("photons", std::min<long long>(c.photons, 200000));
+    if (sw.photons <= 0) throw t.error("photons", "must be positive");
+    sw.scenario = t.string_or("scenario", c.photo.empty() ? "" : c.photo.front().name);
+    if (!sw.scenario.empty()) {
+      bool found = false;
+      for (const auto& p : c.photo) found |= p.name == sw.scenario;
+      if (!found) throw t.error("scenario", "names no photoemission scenario of the study");
+    }
+    sw.duration_s = t.number_or("duration_s", 0.0);
+    c.sweeps.push_back(std::move(sw));
+    // 'values' was read from the raw document; mark it used.
+    try {
+      (void)t.numbers("values");
+    } catch (const InputError&) {
+    }
+    t.finish();
+  }
+  root.finish();
+  return c;
+}
+
+struct Stage {
+  std::string name;
+  double seconds;
+};
+
+void progress(int i, int n, const std::string& what, double s) { std::fprintf(stderr, "[%d/%d] %-44s %7.2f s\n", i, n, what.c_str(), s); }
+
+class Timer {
+ public:
+  Timer() : t0_(std::chrono::steady_clock::now()) {}
+  double s() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
+
+ private:
+  std::chrono::steady_clock::time_point t0_;
+};
+
+/// Applies the study's duration / hold overrides and the placeholders to a scenario text.
+std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const std::string& abs, const std::string& em,
+                          const std::string& plant, double duration_override) {
+  std::string text = replace_all(replace_all(replace_all(s.text, "@absorption", abs), "@emission", em), "@plant", plant);
+  const double d = duration_override > 0 ? duration_override : c.duration_override_s;
+  if (d <= 0 && c.hold_override_s <= 0) return text;
+  toml::table t = toml::parse(text);
+  if (d > 0) io::set_toml_value(t, "simulation.duration_s", toml::value<double>(d));
+  if (c.hold_override_s > 0) io::set_toml_value(t, "reference.hold_s", toml::value<double>(c.hold_override_s));
+  if (d > 0 && t["environment"]["stair_s"].is_number()) {
+    // Keep the stairs' share of the run: six stairs over the run as in the paper.
+    const auto* st = t["environment"]["charging_e_per_s"].as_array();
+    if (st && st->size() > 1) io::set_toml_value(t, "environment.stair_s", toml::value<double>(d / static_cast<double>(st->size())));
+  }
+  return io::toml_text(t);
+}
+
+struct PipelineOut {
+  io::LoadedSensor sensor;
+  Pairing pairing;
+  AbsorptionTable table;
+  io::Plant plant;
+  json equilibria;
+  std::map<std::string, json> metrics;  // per scenario
+  std::vector<Stage> stages;
+  double trace_photons_per_s = 0;
+};
+
+/// geometry -> trace -> emission -> linearize -> scenarios, into dir. `linear` and `photo` select
+/// the scenarios to run.
+PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
+                     long long photons, const std::vector<const ScenarioSource*>& scenarios, double duration_override, bool full,
+                     int& step, int nsteps, bool quiet) {
+  PipelineOut o;
+  io::make_directory(dir.string());
+  Timer tg;
+  if (c.sensor_path.empty()) {
+    io::make_directory((dir / "sensor").string());
+    io::write_atomic((dir / "sensor" / "grs.toml").string(), grs_text);
+    const GrsConfig g = io::read_grs_config((dir / "sensor" / "grs.toml").string());
+    const SensorModel m = build_grs(g);
+    export_mesh(m, (dir / "sensor" / "sensor.obj").string(), "obj", units::mm);
+    io::write_atomic((dir / "sensor" / "sensor.toml").string(), io::sensor_toml(m, "sensor.obj", "mm"));
+    o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
+  } else {
+    o.sensor = io::read_sensor(c.sensor_path);
+  }
+  for (const auto& w : check_mesh(o.sensor.model, true).warnings) warn(w);
+  o.pairing = compute_pairs(o.sensor.model);
+  o.stages.push_back({"geometry", tg.s()});
+  if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
+                                           std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
+
+  Timer tt;
+  raytrace::TraceOptions to;
+  to.photons_per_source = photons;
+  to.seed = c.seed;
+  to.threads = c.threads;
+  to.polarization = o.sensor.polarization;
+  to.max_bounces = o.sensor.max_bounces;
+  to.roulette_weight = o.sensor.roulette_weight;
+  to.stop = &stop_flag();
+  raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
+  tr.table.version = photocharge::version;
+  tr.table.sensor = o.sensor.path;
+  tr.table.mesh_sha256 = o.sensor.mesh_sha256;
+  tr.table.wall_time_s = tt.s();
+  long long total = 0;
+  for (const auto& s : tr.table.sources) total += s.photons;
+  o.trace_photons_per_s = total / std::max(1e-9, tr.trace_time_s);
+  io::write_atomic((dir / "absorption.json").string(),
+                   io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}}).dump(1) + "\n");
+  if (full) io::write_atomic((dir / "absorption-map.ply").string(), io::absorption_map_ply(o.sensor.model, tr));
+  o.table = tr.table;
+  o.stages.push_back({"trace", tt.s()});
+  if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", tt.s());
+
+  Timer te;
+  io::write_atomic((dir / "emission.toml").string(), emission_text);
+  const emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  const emission::PhotoemissionModel model(o.table, ec);
+  std::string csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
+  json eq = json::array();
+  const long n = static_cast<long>(std::floor((c.vmax - c.vmin) / c.vstep + 1e-9));
+  char line[256];
+  for (int s = 0; s < model.source_count(); ++s) {
+    const std::string& name = model.source_name(s);
+    if (!ec.source_power_W.count(name)) throw InputError((dir / "emission.toml").string(), 0, 0, "source '" + name + "' has no [sources." + name + "] power_nW");
+    const double P = ec.source_power_W.at(name);
+    for (double b : c.biases) {
+      for (long i = 0; i <= n; ++i) {
+        const double v = std::min(c.vmax, c.vmin + static_cast<double>(i) * c.vstep);
+        const double rate = model.rate_e_per_s(s, P, b, v);
+        std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", name.c_str(), b, v, rate, rate * units::elementary_charge_C / model.capacitance_F());
+        csv += line;
+      }
+      const auto roots = emission::find_roots([&](double v) { return model.rate_e_per_s(s, P, b, v); },
+                                              [&](double v) { return model.rate_slope_vtm(s, P, b, v) * units::elementary_charge_C / model.capacitance_F(); },
+                                              c.vmin, c.vstep, c.vmax);
+      if (roots.empty()) eq.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", nullptr}, {"slope_per_s", nullptr}, {"stable", nullptr}});
+      for (const auto& r : roots)
+        eq.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", r.v_V}, {"slope_per_s", r.slope_per_s}, {"stable", r.stable}});
+    }
+  }
+  // Switching principle (seed Figs. 3-4): V(t) from +2 V and -2 V in the four (LED, +-bias) modes.
+  std::string sw = "source,bias_V,v0_V,t_s,vtm_V,rate_e_per_s\n";
+  for (int s = 0; s < model.source_count(); ++s) {
+    const double P = ec.source_power_W.at(model.source_name(s));
+    for (double b : {ec.bias_V, -ec.bias_V})
+      for (double v0 : {2.0, -2.0}) {
+        double v = v0;
+        const double h = 2.0, T = 4000.0;
+        for (double t = 0; t <= T + 1e-9; t += h) {
+          const double rate = model.rate_e_per_s(s, P, b, v);
+          std::snprintf(line, sizeof line, "%s,%.6g,%.6g,%.6g,%.10g,%.10g\n", model.source_name(s).c_str(), b, v0, t, v, rate);
+          sw += line;
+          auto f = [&](double x) { return model.dvdt_V_per_s(s, P, b, x); };
+          const double k1 = f(v), k2 = f(v + 0.5 * h * k1), k3 = f(v + 0.5 * h * k2), k4 = f(v + h * k3);
+          v += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+        }
+      }
+  }
+  io::make_directory((dir / "emission").string());
+  io::write_atomic((dir / "emission" / "curves.csv").string(), csv);
+  io::write_atomic((dir / "emission" / "switching.csv").string(), sw);
+  o.equilibria = {{"equilibria", eq}};
+  io::write_atomic((dir / "emission" / "equilibria.json").string(), o.equilibria.dump(1) + "\n");
+  o.plant = io::build_plant(model, ec, c.v0);
+  io::write_atomic((dir / "plant.json").string(),
+                   io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}}).dump(1) + "\n");
+  o.stages.push_back({"emission", te.s()});
+  if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
+
+  io::make_directory((dir / "scenarios").string());
+  for (const ScenarioSource* s : scenarios) {
+    Timer ts;
+    const fs::path sp = dir / "scenarios" / (s->name + ".toml");
+    io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", "../emission.toml", "../plant.json", duration_override));
+    const io::Scenario sc = io::read_scenario(sp.string());
+    const control::SimulationResult r = control::simulate(*sc.plant, sc.simulation, sc.controllers, &stop_flag());
+    const fs::path od = dir / "sim" / s->name;
+    io::make_directory(od.string());
+    io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(r, sc.controllers));
+    const json mj = io::metrics_json(r, sc, ts.s());
+    io::write_atomic((od / "metrics.json").string(), mj.dump(1) + "\n");
+    o.metrics[s->name] = mj;
+    o.stages.push_back({"simulate " + s->name, ts.s()});
+    if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", ts.s());
+  }
+  return o;
+}
+
+std::string pct(double f) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", 100 * f);
+  return b;
+}
+std::string g3(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.3g", v);
+  return b;
+}
+
+double paired_housing(const SourceAbsorption& s) {
+  double h = 0;
+  for (const auto& p : s.pairs) h += p.housing_absorbed;
+  return h;
+}
+double grooves(const SourceAbsorption& s) {
+  double g = 0;
+  for (const auto& a : s.surfaces)
+    if (a.name.rfind("groove", 0) == 0) g += a.absorbed;
+  return g;
+}
+
+}  // namespace
+
+int run_study(const std::string& study_path, const std::string& out_arg, int threads_override) {
+  Timer total;
+  StudyConfig c = study_path.empty() ? default_study() : read_study(study_path);
+  if (threads_override > 0) c.threads = threads_override;
+  const fs::path out = out_arg.empty() ? fs::path("photocharge-results") : fs::path(out_arg);
+  std::vector<const ScenarioSource*> all;
+  for (const auto& s : c.linear) all.push_back(&s);
+  for (const auto& s : c.photo) all.push_back(&s);
+  std::size_t sweep_points = 0;
+  for (const auto& s : c.sweeps) sweep_points += s.values.size();
+  const int nsteps = 3 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0);
+  int step = 0;
+  PipelineOut o = pipeline(c, c.grs_text, c.emission_text, out, c.photons, all, 0, true, step, nsteps, false);
+
+  // Sweeps.
+  std::vector<Stage> stages = o.stages;
+  std::string sweep_csv;
+  if (sweep_points) {
+    Timer tw;
+    std::ostringstream s;
+    s << "parameter,value";
+    for (const auto& src : o.table.sources) s << "," << src.name << ".tm_absorbed," << src.name << ".housing_absorbed";
+    s << ",rho_pos_mV_per_s,rho_neg_mV_per_s,k_p_per_s";
+    for (const auto& m : o.plant.modes) s << ",eq_" << m.source << "_" << g3(m.bias_V) << "V_V";
+    s << ",steady_errors\n";
+    int k = 0;
+    for (const auto& sw : c.sweeps) {
+      for (const auto& v : sw.values) {
+        std::string grs = c.grs_text, em = c.emission_text;
+        std::vector<ScenarioSource> scen;
+        for (const auto& p : c.photo)
+          if (p.name == sw.scenario) scen.push_back(p);
+        const std::string head = sw.parameter.substr(0, sw.parameter.find('.')), rest = sw.parameter.substr(sw.parameter.find('.') + 1);
+        if (head == "geometry") {
+          toml::table t = toml::parse(grs);
+          io::set_toml_value(t, rest, *v);
+          grs = io::toml_text(t);
+        } else if (head == "emission") {
+          toml::table t = toml::parse(em);
+          io::set_toml_value(t, rest, *v);
+          em = io::toml_text(t);
+        } else if (!scen.empty()) {
+          toml::table t = toml::parse(scen[0].text);
+          io::set_toml_value(t, rest, *v);
+          scen[0].text = io::toml_text(t);
+        }
+        std::vector<const ScenarioSource*> sel;
+        for (const auto& x : scen) sel.push_back(&x);
+        int dummy = 0;
+        const fs::path pd = out / "sweep" / ("point_" + std::to_string(k++));
+        PipelineOut po = pipeline(c, grs, em, pd, sw.photons, sel, sw.duration_s, false, dummy, 0, true);
+        std::ostringstream val;
+        if (auto d = v->as_floating_point()) val << d->get();
+        else if (auto st = v->as_string()) val << st->get();
+        else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
+        s << sw.parameter << "," << val.str();
+        for (const auto& src : po.table.sources) s << "," << src.test_mass_absorbed << "," << src.housing_absorbed;
+        s << "," << po.plant.rho_pos_mV_per_s << "," << po.plant.rho_neg_mV_per_s << "," << po.plant.k_p_per_s;
+        for (const auto& m : po.plant.modes) s << "," << (m.equilibrium_V ? std::to_string(*m.equilibrium_V) : "");
+        std::string errs;
+        for (const auto& [name, mj] : po.metrics)
+          for (const auto& cm : mj["controllers"]) errs += (errs.empty() ? "" : " ") + cm["name"].get<std::string>() + "=" + g3(cm["steady_error_max_mV"].get<double>());
+        s << "," << errs << "\n";
+      }
+    }
+    sweep_csv = s.str();
+    io::make_directory((out / "sweep").string());
+    io::write_atomic((out / "sweep" / "sweep.csv").string(), sweep_csv);
+    stages.push_back({"sweep", tw.s()});
+    progress(++step, nsteps, "sweep (" + std::to_string(sweep_points) + " points)", tw.s());
+  }
+
+  // Figures.
+  Timer tf;
+  io::write_atomic((out / "plots.py").string(), io::builtin::plots_py);
+  bool figures = false;
+  std::string figure_note;
+  {
+    // Debian's interpreter first: python3-matplotlib installs there (a PATH python3 may lack it).
+    const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+    const std::string cmd = py + " -c 'import matplotlib, numpy' >/dev/null 2>&1";
+    if (std::system(cmd.c_str()) != 0) {
+      figure_note = "figures skipped: python3 with matplotlib is not available";
+    } else {
+      const std::string run = py + " '" + (out / "plots.py").string() + "' '" + out.string() + "' >'" + (out / "plots.log").string() + "' 2>&1";
+      figures = std::system(run.c_str()) == 0;
+      figure_note = figures ? "figures written to figures/" : "figures failed: see plots.log";
+    }
+  }
+  stages.push_back({"figures", tf.s()});
+  progress(++step, nsteps, figure_note.substr(0, 44), tf.s());
+
+  // Report, from the data written above.
+  Timer tr;
+  std::ostringstream r;
+  const auto& T = o.table;
+  r << "# photocharge study report\n\n"
+    << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : study_path)
+    << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor `" << o.sensor.path << "` ("
+    << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
+    << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
+  r << "## Absorption of the UV light (ray trace)\n\n"
+    << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
+       "triangles that face the TM (the photoemission model's housing side); grooves face no TM.\n\n"
+    << "| source | TM % | housing % | paired housing % | grooves % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
+  const std::map<std::string, std::pair<double, double>> paper_abs = {{"led_tm", {53.58, 25.15}}, {"led_eh", {17.25, 60.83}}};
+  for (const auto& s : T.sources) {
+    const auto pa = paper_abs.count(s.name) ? paper_abs.at(s.name) : std::pair<double, double>{NAN, NAN};
+    r << "| " << s.name << " | " << pct(s.test_mass_absorbed) << " ± " << g3(100 * s.test_mass_stderr) << " | " << pct(s.housing_absorbed)
+      << " ± " << g3(100 * s.housing_stderr) << " | " << pct(paired_housing(s)) << " | " << pct(grooves(s)) << " | " << pct(s.escaped) << " | "
+      << (std::isnan(pa.first) ? "-" : g3(pa.first)) << " | " << (std::isnan(pa.second) ? "-" : g3(pa.second)) << " |\n";
+  }
+  r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "
+       "electrode gaps and structures its Geant4 model ignored. Compare the TM share of the absorbed light, TM / (TM + housing).\n\n";
+  if (figures) r << "![absorption](figures/absorption_bars.png)\n\n![absorption map](figures/absorption_map.png)\n\n";
+  r << "## Actuator: discharge curves, equilibria, switching principle\n\n"
+    << "Per (LED, bias) mode at V_TM = " << g3(o.plant.operating_point_V) << " V (`plant.json`); positive rates charge the TM positive.\n\n"
+    << "| source | bias V | power nW | rate e/s | dV/dt mV/s | A_TM 1/s | equilibrium V |\n|---|---|---|---|---|---|---|\n";
+  for (const auto& m : o.plant.modes)
+    r << "| " << m.source << " | " << g3(m.bias_V) << " | " << g3(m.power_nW) << " | " << g3(m.lin.rate_e_per_s) << " | "
+      << g3(m.lin.dvdt_V_per_s * 1e3) << " | " << g3(m.lin.A_TM_per_s) << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : "none") << " |\n";
+  if (o.plant.positive_mode >= 0 && o.plant.negative_mode >= 0) {
+    const auto& p = o.plant.modes[o.plant.positive_mode];
+    const auto& n = o.plant.modes[o.plant.negative_mode];
+    r << "\nSwitching principle: raise the potential with " << p.source << " at " << g3(p.bias_V) << " V bias ("
+      << g3(p.lin.rate_e_per_s) << " e/s, paper ≈ 5e5 e/s), lower it with " << n.source << " at " << g3(n.bias_V) << " V ("
+      << g3(n.lin.rate_e_per_s) << " e/s, paper ≈ 3e5 e/s): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
+      << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
+  }
+  if (figures) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n![switching](figures/fig3_4_switching.png)\n\n";
+  const std::map<std::string, std::map<std::string, std::string>> paper_err = {
+      {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
+      {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
+      {"disturbance", {{"pid", "≈ 4"}, {"smc", "≈ 0.8"}, {"dosmc", "≈ 1e-4"}}}};
+  r << "## Closed-loop charge control\n\n"
+    << "Steady tracking error on the true potential, second half of every 500 s reference hold (`sim/*/metrics.json`).\n\n"
+    << "| scenario | controller | max mV | rms mV | settling s | switches/s | paper mV |\n|---|---|---|---|---|---|---|\n";
+  for (const auto* s : all) {
+    const json& mj = o.metrics.at(s->name);
+    const std::string base = s->name.substr(0, s->name.find("-noisy"));
+    for (const auto& cm : mj["controllers"]) {
+      std::string paper = "-";
+      const std::string cname = cm["name"];
+      if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
+      r << "| " << s->name << " | " << cname << " | " << g3(cm["steady_error_max_mV"].get<double>()) << " | "
+        << g3(cm["steady_error_rms_mV"].get<double>()) << " | "
+        << (cm["settling_time_s"].is_null() ? std::string("-") : g3(cm["settling_time_s"].get<double>())) << " | "
+        << g3(cm["switches_per_s"].get<double>()) << " | " << paper << " |\n";
+    }
+  }
+  r << "\n";
+  if (figures)
+    for (const auto* s : all) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
+  if (figures) r << "![parameter variation](figures/fig7_variation.png)\n\n";
+  if (!sweep_csv.empty()) {
+    r << "## Sweep\n\n`sweep/sweep.csv`:\n\n```\n" << sweep_csv << "```\n\n";
+    if (figures) r << "![sweep](figures/sweep.png)\n\n";
+  }
+  if (!figures) r << "(" << figure_note << ")\n\n";
+  stages.push_back({"report", tr.s()});
+
+  json sj;
+  sj["format"] = "photocharge.study/1";
+  sj["version"] = photocharge::version;
+  sj["study"] = study_path.empty() ? "built-in default" : study_path;
+  sj["trace"] = {{"photons_per_source", c.photons}, {"seed", c.seed}, {"threads", T.threads}, {"photons_per_s", o.trace_photons_per_s}};
+  sj["emission"] = {{"bias_V", c.biases}, {"vtm_min_V", c.vmin}, {"vtm_step_V", c.vstep}, {"vtm_max_V", c.vmax}, {"operating_point_V", c.v0}};
+  sj["scenarios"] = json::array();
+  for (const auto* s : all) sj["scenarios"].push_back({{"name", s->name}, {"file", "scenarios/" + s->name + ".toml"}, {"seed", o.metrics.at(s->name)["seed"]}});
+  sj["stages"] = json::array();
+  for (const auto& st : stages) sj["stages"].push_back({{"name", st.name}, {"wall_time_s", st.seconds}});
+  sj["figures"] = figure_note;
+  sj["wall_time_s"] = total.s();
+  io::write_atomic((out / "study.json").string(), sj.dump(1) + "\n");
+  r << "Wall time " << g3(total.s()) << " s (stages in `study.json`).\n";
+  io::write_atomic((out / "report.md").string(), r.str());
+  std::fprintf(stderr, "photocharge: study done in %.1f s; report: %s\n", total.s(), (out / "report.md").string().c_str());
+  return 0;
+}
+
+void add_run(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("run", "End-to-end study: geometry -> trace -> emission -> control -> figures and report");
+  struct Opts {
+    std::string study, out;
+    int threads = 0;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("STUDY", o->study, "STUDY.toml (default: the built-in study on the default sensor)");
+  cmd->add_option("--out", o->out, "output folder (default photocharge-results)");
+  cmd->add_option("--threads", o->threads, "trace threads (default: the study's, else all cores)");
+  cmd->callback([o, &run] { run = [o]() { return run_study(o->study, o->out, o->threads); }; });
+}
+
+}  // namespace photocharge::cli
