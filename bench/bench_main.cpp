@@ -1,0 +1,123 @@
+// Google Benchmark programs for the hot paths: emission curve points, the closed-loop simulator
+// on the linear and the photoemission plant, and ray tracing on the default sensor.
+// Run: build/release/bin/photocharge_benchmarks [--benchmark_filter=...]
+#include <benchmark/benchmark.h>
+
+#include "photocharge/control/simulator.hpp"
+#include "photocharge/emission/model.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/grs.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+using namespace photocharge;
+
+namespace {
+
+struct DefaultSensor {
+  SensorModel model;
+  Pairing pairing;
+  AbsorptionTable table;
+  DefaultSensor() {
+    model = build_grs(default_grs_config());
+    model.materials[0].optical_constants = {"Au-flat", {200.0, 300.0}, {1.33, 1.33}, {1.64, 1.64}};
+    pairing = compute_pairs(model);
+    raytrace::TraceOptions o;
+    o.photons_per_source = 50000;
+    table = raytrace::trace(model, pairing, o).table;
+  }
+  static const DefaultSensor& get() {
+    static const DefaultSensor s;
+    return s;
+  }
+};
+
+emission::EmissionConfig paper_emission() {
+  emission::EmissionConfig c;
+  c.tm_capacitance_F = 34.2e-12;
+  c.source_power_W = {{"led_tm", 25e-9}, {"led_eh", 105e-9}};
+  return c;
+}
+
+void BM_EmissionCurvePoints(benchmark::State& state) {
+  const emission::PhotoemissionModel model(DefaultSensor::get().table, paper_emission());
+  double v = -5, sum = 0;
+  for (auto _ : state) {
+    sum += model.rate_e_per_s(0, 25e-9, 1.0, v);
+    v = v > 5 ? -5 : v + 1e-5;
+  }
+  benchmark::DoNotOptimize(sum);
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_EmissionCurvePoints);
+
+control::SimulationConfig paper_config() {
+  control::SimulationConfig c;
+  c.duration_s = 9000;
+  c.step_s = c.control_period_s = 1e-3;
+  c.record_period_s = 1;
+  c.reference.levels_mV = {-14, -12, -10};
+  c.reference.hold_s = 500;
+  c.reference.repeat = 6;
+  return c;
+}
+
+std::vector<control::ControllerConfig> paper_controllers(double A, double B) {
+  control::ControllerConfig pid, smc, dosmc;
+  pid.name = pid.type = "pid";
+  pid.kp_per_s = 1;
+  pid.ki_per_s2 = 0.04;
+  smc.name = smc.type = "smc";
+  smc.kp_per_s = 10;
+  smc.rho_pos_mV_per_s = smc.rho_neg_mV_per_s = 2;
+  dosmc = smc;
+  dosmc.name = dosmc.type = "dosmc";
+  dosmc.model_A_per_s = A;
+  dosmc.model_B = B;
+  return {pid, smc, dosmc};
+}
+
+control::Environment variation() {
+  control::Environment env;
+  env.charging_e_per_s = {{20, 200, 3200, 16000, 40000, 80000}, 1500};
+  env.uv_power.kind = env.quantum_yield.kind = control::Schedule::Kind::exponential;
+  env.uv_power.final_fraction = 0.3;
+  env.uv_power.tau_s = 3000;
+  env.quantum_yield.final_fraction = 0.5;
+  env.quantum_yield.tau_s = 4000;
+  return env;
+}
+
+void BM_LinearPlant9000sThreeControllers(benchmark::State& state) {
+  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
+  const auto cfg = paper_config();
+  const auto ctrls = paper_controllers(3.13e-7, 0.2);
+  for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
+}
+BENCHMARK(BM_LinearPlant9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
+
+void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
+  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
+  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  const auto cfg = paper_config();
+  const auto ctrls = paper_controllers(0.0, 1.0);
+  for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
+}
+BENCHMARK(BM_PhotoemissionPlant9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
+
+void BM_TraceDefaultSensor(benchmark::State& state) {
+  const auto& s = DefaultSensor::get();
+  raytrace::TraceOptions o;
+  o.photons_per_source = 100000;
+  o.threads = static_cast<int>(state.range(0));
+  long long photons = 0;
+  for (auto _ : state) {
+    const auto r = raytrace::trace(s.model, s.pairing, o);
+    photons += 2 * o.photons_per_source;
+  }
+  state.SetItemsProcessed(photons);
+}
+BENCHMARK(BM_TraceDefaultSensor)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();

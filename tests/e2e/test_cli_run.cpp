@@ -1,0 +1,117 @@
+// The real binary: a reduced end-to-end study and a two-point sweep; the chain must be consistent
+// and the report's numbers must be the stage files' numbers.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "support.hpp"
+
+using namespace photocharge;
+using nlohmann::json;
+
+namespace {
+std::string pct(double f) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", 100 * f);
+  return b;
+}
+std::string g3(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.3g", v);
+  return b;
+}
+const char* kStudy =
+    "[trace]\nphotons = 20000\nseed = 2\n"
+    "[emission]\nbias_V = [-1.0, 0.0, 1.0]\nvtm_min_V = -2.0\nvtm_step_V = 0.01\nvtm_max_V = 2.0\n"
+    "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\n"
+    "[[sweep]]\nparameter = \"geometry.sources[led_tm].elevation_deg\"\nvalues = [15.0, 25.0]\nphotons = 5000\nduration_s = 20.0\n";
+}  // namespace
+
+TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
+  const auto dir = test::temp_dir("run");
+  test::write_text(dir / "study.toml", kStudy);
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("report: res/report.md"), std::string::npos) << r.err;
+  const auto res = dir / "res";
+  for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "emission/curves.csv", "emission/equilibria.json",
+                        "emission/switching.csv", "plant.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
+                        "sim/photoemission-variation/timeseries.csv"})
+    EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
+  const std::string report = test::read_text(res / "report.md");
+  const json abs = json::parse(test::read_text(res / "absorption.json"));
+  for (const auto& s : abs["sources"]) {
+    EXPECT_NE(report.find("| " + s["name"].get<std::string>() + " | " + pct(s["test_mass_absorbed"].get<double>())), std::string::npos)
+        << s["name"];
+    EXPECT_NE(report.find(pct(s["housing_absorbed"].get<double>())), std::string::npos);
+  }
+  // PLANT.json's rates equal the discharge curve at the operating point (0 V).
+  const json plant = json::parse(test::read_text(res / "plant.json"));
+  std::istringstream csv(test::read_text(res / "emission/curves.csv"));
+  std::string line;
+  std::getline(csv, line);
+  int matched = 0;
+  while (std::getline(csv, line)) {
+    std::stringstream ls(line);
+    std::string src, b, v, rate;
+    std::getline(ls, src, ',');
+    std::getline(ls, b, ',');
+    std::getline(ls, v, ',');
+    std::getline(ls, rate, ',');
+    if (std::stod(v) != 0.0) continue;
+    for (const auto& m : plant["modes"])
+      if (m["source"] == src && m["bias_V"].get<double>() == std::stod(b)) {
+        EXPECT_NEAR(m["rate_e_per_s"].get<double>(), std::stod(rate), 1e-8 * std::abs(std::stod(rate)));
+        EXPECT_NE(report.find(g3(m["rate_e_per_s"].get<double>())), std::string::npos);
+        ++matched;
+      }
+  }
+  EXPECT_EQ(matched, 4);
+  // Closed-loop numbers in the report are the metrics files'.
+  for (const char* sc : {"normal", "variation", "photoemission-variation"}) {
+    const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
+    for (const auto& c : m["controllers"]) {
+      const std::string row = std::string("| ") + sc + " | " + c["name"].get<std::string>() + " | " + g3(c["steady_error_max_mV"].get<double>()) +
+                              " | " + g3(c["steady_error_rms_mV"].get<double>()) + " |";
+      EXPECT_NE(report.find(row), std::string::npos) << row;
+    }
+  }
+  // The sweep table: a header and two points.
+  std::istringstream sw(test::read_text(res / "sweep/sweep.csv"));
+  int rows = 0;
+  for (std::string l; std::getline(sw, l);) ++rows;
+  EXPECT_EQ(rows, 3);
+  const json study = json::parse(test::read_text(res / "study.json"));
+  EXPECT_EQ(study["trace"]["seed"], 2);
+  EXPECT_GT(study["stages"].size(), 5u);
+  // Figures exist when matplotlib does (Debian's python3-matplotlib is in scripts/setup).
+  if (std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0) {
+    for (const char* f : {"fig2_discharge_curves.png", "fig3_4_switching.png", "absorption_bars.png", "absorption_map.png",
+                          "closed_loop_variation.png", "fig7_variation.png", "sweep.png"})
+      EXPECT_TRUE(std::filesystem::exists(res / "figures" / f)) << f;
+  }
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"[trace]\nphotons = 0\n", "photons: must be positive"},
+      {"[trace]\nphotonz = 10\n", "unknown key 'trace.photonz'"},
+      {"[[sweep]]\nparameter = \"laser.power\"\nvalues = [1.0]\n", "must start with geometry."},
+      {"[geometry]\nconfig = \"missing.toml\"\n", "missing.toml"},
+  };
+  for (const auto& [text, what] : cases) {
+    SCOPED_TRACE(text);
+    const auto dir = test::temp_dir("run-bad");
+    test::write_text(dir / "study.toml", text);
+    const auto r = test::run("run study.toml --out res", dir);
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find(what), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "res/report.md"));
+    std::filesystem::remove_all(dir);
+  }
+}
