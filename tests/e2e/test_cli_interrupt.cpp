@@ -1,0 +1,59 @@
+// SIGINT / SIGTERM midway through trace, simulate and run: a clear message, exit 1, and no
+// partial output file (outputs are written to a temporary name and renamed when complete).
+#include <gtest/gtest.h>
+
+#include "support.hpp"
+
+using namespace photocharge;
+
+namespace {
+/// Starts `photocharge <args>` in the background, sends `sig` after `delay` seconds, returns
+/// the exit status and stderr.
+test::RunResult interrupt(const std::string& args, const std::filesystem::path& dir, const char* sig, double delay) {
+  const std::string script = "'" PHOTOCHARGE_BIN "' " + args + " 2>err.txt & pid=$!; sleep " + std::to_string(delay) +
+                             "; kill -" + sig + " $pid; wait $pid; echo $? > status.txt";
+  test::write_text(dir / "go.sh", script);
+  const std::string cmd = "cd '" + dir.string() + "' && sh go.sh";
+  (void)std::system(cmd.c_str());
+  test::RunResult r;
+  r.exit_code = std::stoi(test::read_text(dir / "status.txt"));
+  r.err = test::read_text(dir / "err.txt");
+  return r;
+}
+
+bool no_temporaries(const std::filesystem::path& dir) {
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir))
+    if (e.path().string().find(".tmp") != std::string::npos) return false;
+  return true;
+}
+}  // namespace
+
+TEST(CliInterrupt, TraceStopsAtTheNextChunkAndWritesNothing) {
+  for (const char* sig : {"INT", "TERM"}) {
+    SCOPED_TRACE(sig);
+    const auto dir = test::temp_dir("int-trace");
+    ASSERT_EQ(test::run("geometry --out d", dir).exit_code, 0);
+    const auto r = interrupt("trace d/sensor.toml --photons 50000000 --out a.json --quiet", dir, sig, 1.5);
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    EXPECT_NE(r.err.find("interrupted; no output was written"), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "a.json"));
+    EXPECT_TRUE(no_temporaries(dir));
+    std::filesystem::remove_all(dir);
+  }
+}
+
+TEST(CliInterrupt, SimulateAndRunStopWithoutPartialFiles) {
+  const auto dir = test::temp_dir("int-sim");
+  const std::string src = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/variation.toml");
+  test::write_text(dir / "s.toml", src);
+  auto r = interrupt("simulate s.toml --out out", dir, "INT", 0.5);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("interrupted"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/metrics.json"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/timeseries.csv"));
+  r = interrupt("run --out res", dir, "TERM", 2.5);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "res/report.md"));
+  EXPECT_TRUE(no_temporaries(dir));
+  std::filesystem::remove_all(dir);
+}
