@@ -21,6 +21,14 @@ photocharge_module(io
   PUBLIC_LINKS photocharge::geometry photocharge::raytrace photocharge::emission photocharge::control tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 target_include_directories(photocharge_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
 
-add_executable(photocharge src/main.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_emission.cpp src/cmd_simulate.cpp src/study.cpp)
+# photocharge::cli — the subcommands and the study runner (the binary is main.cpp on top).
+add_library(photocharge_cli STATIC src/cli_common.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_emission.cpp
+                                   src/cmd_simulate.cpp src/study.cpp)
+add_library(photocharge::cli ALIAS photocharge_cli)
+target_include_directories(photocharge_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_compile_options(photocharge_cli PRIVATE -Wall -Wextra -Wpedantic)
+target_link_libraries(photocharge_cli PUBLIC photocharge::io photocharge::raytrace CLI11::CLI11)
+
+add_executable(photocharge src/main.cpp)
 target_compile_options(photocharge PRIVATE -Wall -Wextra -Wpedantic)
-target_link_libraries(photocharge PRIVATE photocharge::io photocharge::raytrace CLI11::CLI11)
+target_link_libraries(photocharge PRIVATE photocharge::cli)

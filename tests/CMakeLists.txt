@@ -26,3 +26,4 @@ photocharge_test(test_control SOURCES test_control.cpp LINKS photocharge::contro
 photocharge_test(test_cli_simulate SOURCES e2e/test_cli_simulate.cpp LINKS photocharge::io)
 photocharge_test(test_cli_run SOURCES e2e/test_cli_run.cpp LINKS photocharge::io)
 photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS photocharge::io)
+photocharge_test(test_fuzz_regressions SOURCES test_fuzz_regressions.cpp LINKS photocharge::cli)

@@ -27,6 +27,11 @@ json parse_json_file(const std::string& path) {
     std::string what = e.what();
     const auto p = what.find("syntax error");
     throw InputError(path, line, col, "invalid JSON: " + (p == std::string::npos ? what : what.substr(p)));
+  } catch (const json::exception& e) {
+    // e.g. out_of_range: a number that does not fit a double
+    std::string what = e.what();
+    const auto p = what.find("] ");
+    throw InputError(path, 0, 0, "invalid JSON: " + (p == std::string::npos ? what : what.substr(p + 2)));
   }
 }
 
@@ -124,7 +129,14 @@ struct Ctx {
 }  // namespace
 
 AbsorptionTable read_absorption(const std::string& path) {
-  const json j = parse_json_file(path);
+  try {
+    return read_absorption_json(parse_json_file(path), path);
+  } catch (const json::exception& e) {
+    throw InputError(path, 0, 0, std::string("unexpected JSON content: ") + e.what());
+  }
+}
+
+AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
   const Ctx c{path};
   if (!j.is_object() || !j.contains("format") || !j["format"].is_string())
     c.fail("format", "not a photocharge absorption table (no \"format\" key)");

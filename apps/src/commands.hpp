@@ -20,6 +20,7 @@ void add_run(CLI::App& app, Action& run);
 
 /// Set by SIGINT / SIGTERM; long runs check it and stop without writing output.
 const std::atomic<bool>& stop_flag();
+extern "C" void on_stop_signal(int);
 
 /// "photocharge: warning: ..." on stderr.
 void warn(const std::string& what);

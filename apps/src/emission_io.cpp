@@ -163,8 +163,17 @@ json plant_json(const Plant& p, const json& provenance) {
   return j;
 }
 
+Plant read_plant_json(const json& j, const std::string& path);
+
 Plant read_plant(const std::string& path) {
-  const json j = parse_json_file(path);
+  try {
+    return read_plant_json(parse_json_file(path), path);
+  } catch (const json::exception& e) {
+    throw InputError(path, 0, 0, std::string("unexpected JSON content: ") + e.what());
+  }
+}
+
+Plant read_plant_json(const json& j, const std::string& path) {
   auto fail = [&](const std::string& what) -> InputError { return InputError(path, 0, 0, what); };
   if (!j.is_object() || !j.contains("format") || !j["format"].is_string()) throw fail("format: not a photocharge plant file");
   if (j["format"] != kPlantFormat) throw fail("format: expected \"" + std::string(kPlantFormat) + "\", found \"" + j["format"].get<std::string>() + "\"");

@@ -7,14 +7,6 @@
 #include "photocharge/apps/version.hpp"
 #include "photocharge/geometry/error.hpp"
 
-namespace photocharge::cli {
-namespace {
-std::atomic<bool> g_stop{false};
-extern "C" void on_signal(int) { g_stop.store(true); }
-}  // namespace
-void warn(const std::string& what) { std::cerr << "photocharge: warning: " << what << "\n"; }
-const std::atomic<bool>& stop_flag() { return g_stop; }
-}  // namespace photocharge::cli
 
 int main(int argc, char** argv) {
   using namespace photocharge;
@@ -30,8 +22,8 @@ int main(int argc, char** argv) {
   cli::add_simulate(app, run);
   cli::add_run(app, run);
   cli::add_bench(app, run);
-  std::signal(SIGINT, cli::on_signal);
-  std::signal(SIGTERM, cli::on_signal);
+  std::signal(SIGINT, cli::on_stop_signal);
+  std::signal(SIGTERM, cli::on_stop_signal);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -380,6 +380,8 @@ double grooves(const SourceAbsorption& s) {
 
 }  // namespace
 
+void validate_study_file(const std::string& study_path) { (void)read_study(study_path); }
+
 int run_study(const std::string& study_path, const std::string& out_arg, int threads_override) {
   Timer total;
   StudyConfig c = study_path.empty() ? default_study() : read_study(study_path);

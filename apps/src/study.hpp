@@ -9,4 +9,7 @@ namespace photocharge::cli {
 /// stderr; returns the exit status.
 int run_study(const std::string& study_path, const std::string& out_dir, int threads_override);
 
+/// Reads and validates a STUDY.toml without running it (throws InputError).
+void validate_study_file(const std::string& study_path);
+
 }  // namespace photocharge::cli

@@ -12,6 +12,7 @@ inline constexpr const char* kAbsorptionFormat = "photocharge.absorption/1";
 nlohmann::json absorption_json(const AbsorptionTable& table, const nlohmann::json& extra_provenance = {});
 /// Reads and validates; throws InputError naming the file and the offending JSON path.
 AbsorptionTable read_absorption(const std::string& path);
+AbsorptionTable read_absorption_json(const nlohmann::json& j, const std::string& path);
 
 /// Parses a JSON file; syntax errors become InputError(file:line:col).
 nlohmann::json parse_json_file(const std::string& path);
