@@ -254,5 +254,20 @@ TEST(Import, SinglePartPlyAndStlTakeTheFileName) {
   const MeshChecks c = check_mesh(m, true);
   EXPECT_TRUE(c.test_mass_closed);
   EXPECT_TRUE(c.test_mass_outward);
+  // Binary PLY (assimp's exporter) of the default sensor: one part, the same total area.
+  const SensorModel grs = build_grs(default_grs_config());
+  export_mesh(grs, (dir / "grs.ply").string(), "ply", units::mm);
+  const auto ply_parts = import_mesh((dir / "grs.ply").string(), units::mm);
+  ASSERT_EQ(ply_parts.size(), 1u);
+  SensorModel back;
+  back.surfaces.push_back({"grs", Body::housing, Electrode::ground, 0});
+  append_parts(back, ply_parts, {0});
+  double a = 0;
+  for (double x : grs.surface_areas_m2()) a += x;
+  EXPECT_NEAR(back.surface_areas_m2()[0], a, 1e-6 * a);
+  EXPECT_EQ(back.triangles.size(), grs.triangles.size());
+  // A malformed header is an error, not a hang.
+  test::write_text(dir / "bad.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float xp\nroperty float y\nend_header\n");
+  EXPECT_THROW(import_mesh((dir / "bad.ply").string(), 1.0), InputError);
   std::filesystem::remove_all(dir);
 }

@@ -50,8 +50,13 @@ void collect(const aiScene* scene, const aiNode* node, const aiMatrix4x4& parent
 
 }  // namespace
 
+std::vector<MeshPart> read_ply(const std::string& path, double unit_m);  // ply_reader.cpp
+
 std::vector<MeshPart> import_mesh(const std::string& path, double unit_m) {
   if (!std::filesystem::is_regular_file(path)) throw InputError(path, 0, 0, "cannot open mesh file");
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  if (ext == ".ply") return read_ply(path, unit_m);
   Assimp::Importer importer;
   // Keep part boundaries; only triangulate and weld within a mesh.
   importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE, aiPrimitiveType_POINT | aiPrimitiveType_LINE);

@@ -307,13 +307,73 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   const double planned = static_cast<double>(o.photons_per_source) * static_cast<double>(m.sources.size());
   double done_total = 0;
   long long max_photons = 0;
-  for (std::size_t si = 0; si < m.sources.size(); ++si) {
+  auto last_checkpoint = std::chrono::steady_clock::now();
+  std::size_t first_source = 0;
+  if (o.resume) {
+    const TraceCheckpoint& r = *o.resume;
+    if (r.source < 0 || static_cast<std::size_t>(r.source) > m.sources.size() || r.finished.size() != static_cast<std::size_t>(r.source) ||
+        r.surface.size() != ns || r.pair_tm.size() != np * nb || r.pair_h.size() != np * nb || r.triangle.size() != nt)
+      throw InputError("the checkpoint does not match this sensor and these options");
+    for (std::size_t k = 0; k < r.finished.size(); ++k) {
+      table.sources.push_back(r.finished[k]);
+      result.triangle_absorbed.push_back(r.finished_triangles.at(k));
+      max_photons = std::max(max_photons, r.finished[k].photons);
+      done_total += static_cast<double>(r.finished[k].photons);
+    }
+    result.rays = r.finished_rays;
+    first_source = static_cast<std::size_t>(r.source);
+  }
+  for (std::size_t si = first_source; si < m.sources.size(); ++si) {
     Tally total;
     total.init(ns, np, nb, nt);
     std::vector<std::vector<double>> chunk_surface(ns), chunk_pair_tm(np), chunk_pair_h(np);
     std::vector<double> chunk_escaped;
     std::vector<long long> chunk_n;
     long long done = 0;
+    if (o.resume && si == first_source && first_source < m.sources.size()) {
+      const TraceCheckpoint& r = *o.resume;
+      total.surface = r.surface;
+      total.pair_tm = r.pair_tm;
+      total.pair_h = r.pair_h;
+      total.triangle = r.triangle;
+      total.escaped = r.escaped;
+      total.terminated = r.terminated;
+      total.rays = r.rays;
+      chunk_surface = r.chunk_surface;
+      chunk_pair_tm = r.chunk_pair_tm;
+      chunk_pair_h = r.chunk_pair_h;
+      chunk_escaped = r.chunk_escaped;
+      chunk_n = r.chunk_n;
+      done = r.done;
+      done_total += static_cast<double>(done);
+      if (chunk_surface.size() != ns || chunk_pair_tm.size() != np || chunk_n.size() != chunk_escaped.size())
+        throw InputError("the checkpoint does not match this sensor");
+    }
+    auto save = [&](bool force) {
+      if (!o.checkpoint) return;
+      const auto now = std::chrono::steady_clock::now();
+      if (!force && std::chrono::duration<double>(now - last_checkpoint).count() < o.checkpoint_interval_s) return;
+      last_checkpoint = now;
+      TraceCheckpoint cp;
+      cp.source = static_cast<int>(si);
+      cp.done = done;
+      cp.surface = total.surface;
+      cp.pair_tm = total.pair_tm;
+      cp.pair_h = total.pair_h;
+      cp.triangle = total.triangle;
+      cp.escaped = total.escaped;
+      cp.terminated = total.terminated;
+      cp.rays = total.rays;
+      cp.chunk_surface = chunk_surface;
+      cp.chunk_pair_tm = chunk_pair_tm;
+      cp.chunk_pair_h = chunk_pair_h;
+      cp.chunk_escaped = chunk_escaped;
+      cp.chunk_n = chunk_n;
+      cp.finished = table.sources;
+      cp.finished_triangles = result.triangle_absorbed;
+      cp.finished_rays = result.rays;
+      o.checkpoint(cp);
+    };
     const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
     auto converged = [&] {
       if (done < o.photons_per_source) return false;
@@ -376,6 +436,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       done += added;
       done_total += static_cast<double>(added);
       if (o.progress) o.progress(std::min(1.0, done_total / planned));
+      save(false);
     }
     const double N = static_cast<double>(done);
     SourceAbsorption sa;

@@ -2,6 +2,8 @@
 // partial output file (outputs are written to a temporary name and renamed when complete).
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include "support.hpp"
 
 using namespace photocharge;
@@ -55,5 +57,27 @@ TEST(CliInterrupt, SimulateAndRunStopWithoutPartialFiles) {
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "res/report.md"));
   EXPECT_TRUE(no_temporaries(dir));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CliInterrupt, ResumedTraceIsBitIdenticalToAnUninterruptedOne) {
+  const auto dir = test::temp_dir("resume");
+  ASSERT_EQ(test::run("geometry --out d", dir).exit_code, 0);
+  const std::string args = "trace d/sensor.toml --photons 3000000 --seed 5 --quiet";
+  ASSERT_EQ(test::run(args + " --out full.json", dir).exit_code, 0);
+  const auto r = interrupt(args + " --out part.json --checkpoint cp.json --checkpoint-interval 0", dir, "INT", 2.0);
+  ASSERT_EQ(r.exit_code, 1) << r.err;
+  ASSERT_TRUE(std::filesystem::exists(dir / "cp.json"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "part.json"));
+  const auto rr = test::run(args + " --out resumed.json --resume cp.json", dir);
+  ASSERT_EQ(rr.exit_code, 0) << rr.err;
+  const auto a = nlohmann::json::parse(test::read_text(dir / "full.json"));
+  const auto b = nlohmann::json::parse(test::read_text(dir / "resumed.json"));
+  EXPECT_EQ(a["sources"], b["sources"]);
+  EXPECT_EQ(a["wavelength_bins_nm"], b["wavelength_bins_nm"]);
+  // A checkpoint of other inputs is refused.
+  const auto bad = test::run("trace d/sensor.toml --photons 3000000 --seed 6 --quiet --out x.json --resume cp.json", dir);
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("written for other inputs"), std::string::npos) << bad.err;
   std::filesystem::remove_all(dir);
 }

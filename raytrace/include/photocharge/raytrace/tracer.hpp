@@ -15,6 +15,21 @@
 
 namespace photocharge::raytrace {
 
+/// The reduced state of a trace between waves of chunks: enough to resume bit-identically.
+struct TraceCheckpoint {
+  int source = 0;        ///< the source being traced
+  long long done = 0;    ///< its photons reduced so far (whole chunks)
+  std::vector<double> surface, pair_tm, pair_h, triangle;  ///< its running sums
+  double escaped = 0, terminated = 0;
+  long long rays = 0;
+  std::vector<std::vector<double>> chunk_surface, chunk_pair_tm, chunk_pair_h;  ///< per-chunk sums (batch means)
+  std::vector<double> chunk_escaped;
+  std::vector<long long> chunk_n;
+  std::vector<SourceAbsorption> finished;               ///< sources done before it
+  std::vector<std::vector<double>> finished_triangles;
+  long long finished_rays = 0;
+};
+
 struct TraceOptions {
   long long photons_per_source = 1000000;
   unsigned long long seed = 1;
@@ -30,6 +45,11 @@ struct TraceOptions {
   long long record_rays_limit = 4000000;
   std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
   const std::atomic<bool>* stop = nullptr;  ///< set: throws Interrupted at the next chunk
+  /// Called with the reduced state after a wave when checkpoint_interval_s has passed since the
+  /// last call.
+  std::function<void(const TraceCheckpoint&)> checkpoint;
+  double checkpoint_interval_s = 10.0;
+  const TraceCheckpoint* resume = nullptr;  ///< continue from this state (same inputs and options)
 };
 
 struct TraceResult {
