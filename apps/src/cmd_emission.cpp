@@ -109,34 +109,11 @@ void add_emission(CLI::App& app, Action& run) {
       const auto biases = parse_list(c->bias, "--bias");
       const Range r = parse_range(c->vtm);
       const Loaded l = load(*c);
+      const io::Curves curves = io::discharge_curves(*l.model, l.config, l.sources, biases, r.min, r.step, r.max);
       const long n = static_cast<long>(std::floor((r.max - r.min) / r.step + 1e-9));
-      std::string csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
-      nlohmann::json eq = nlohmann::json::array();
-      char line[256];
-      for (int s : l.sources) {
-        const double P = l.config.source_power_W.at(l.model->source_name(s));
-        for (double b : biases) {
-          for (long i = 0; i <= n; ++i) {
-            const double v = i == n ? std::min(r.max, r.min + i * r.step) : r.min + i * r.step;
-            const double rate = l.model->rate_e_per_s(s, P, b, v);
-            std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", l.model->source_name(s).c_str(), b, v, rate,
-                          rate * units::elementary_charge_C / l.model->capacitance_F());
-            csv += line;
-          }
-          const auto roots = emission::find_roots(
-              [&](double v) { return l.model->rate_e_per_s(s, P, b, v); },
-              [&](double v) { return l.model->rate_slope_vtm(s, P, b, v) * units::elementary_charge_C / l.model->capacitance_F(); },
-              r.min, r.step, r.max);
-          if (roots.empty())
-            eq.push_back({{"source", l.model->source_name(s)}, {"bias_V", b}, {"equilibrium_V", nullptr}, {"slope_per_s", nullptr}, {"stable", nullptr}});
-          for (const auto& root : roots)
-            eq.push_back({{"source", l.model->source_name(s)}, {"bias_V", b}, {"equilibrium_V", root.v_V},
-                          {"slope_per_s", root.slope_per_s}, {"stable", root.stable}});
-        }
-      }
       io::make_directory(c->out);
-      nlohmann::json ej = {{"equilibria", eq}, {"provenance", provenance(*c, l)}};
-      io::write_atomic((std::filesystem::path(c->out) / "curves.csv").string(), csv);
+      nlohmann::json ej = {{"equilibria", curves.equilibria}, {"provenance", provenance(*c, l)}};
+      io::write_atomic((std::filesystem::path(c->out) / "curves.csv").string(), curves.csv);
       io::write_atomic((std::filesystem::path(c->out) / "equilibria.json").string(), ej.dump(1) + "\n");
       std::fprintf(stderr, "photocharge: wrote %s/curves.csv (%zu sources x %zu biases x %ld points) and equilibria.json\n", c->out.c_str(),
                    l.sources.size(), biases.size(), n + 1);

@@ -1,6 +1,7 @@
 #include "photocharge/apps/emission_io.hpp"
 
 #include <cmath>
+#include <cstdio>
 
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/toml_reader.hpp"
@@ -84,6 +85,35 @@ emission::EmissionConfig read_emission_config(const std::string& path, const Abs
     }
   }
   root.finish();
+  return c;
+}
+
+Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, const std::vector<int>& sources,
+                        const std::vector<double>& biases, double vmin, double step, double vmax) {
+  Curves c;
+  c.csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
+  c.equilibria = json::array();
+  const long n = static_cast<long>(std::floor((vmax - vmin) / step + 1e-9));
+  const double k = units::elementary_charge_C / model.capacitance_F();
+  char line[256];
+  for (int s : sources) {
+    const std::string& name = model.source_name(s);
+    const double P = config.source_power_W.at(name);
+    for (double b : biases) {
+      for (long i = 0; i <= n; ++i) {
+        const double v = i == n ? std::min(vmax, vmin + static_cast<double>(i) * step) : vmin + static_cast<double>(i) * step;
+        const double rate = model.rate_e_per_s(s, P, b, v);
+        std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", name.c_str(), b, v, rate, rate * k);
+        c.csv += line;
+      }
+      const auto roots = emission::find_roots([&](double v) { return model.rate_e_per_s(s, P, b, v); },
+                                              [&](double v) { return model.rate_slope_vtm(s, P, b, v) * k; }, vmin, step, vmax);
+      if (roots.empty())
+        c.equilibria.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", nullptr}, {"slope_per_s", nullptr}, {"stable", nullptr}});
+      for (const auto& r : roots)
+        c.equilibria.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", r.v_V}, {"slope_per_s", r.slope_per_s}, {"stable", r.stable}});
+    }
+  }
   return c;
 }
 

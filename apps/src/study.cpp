@@ -284,29 +284,14 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   io::write_atomic((dir / "emission.toml").string(), emission_text);
   const emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
   const emission::PhotoemissionModel model(o.table, ec);
-  std::string csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
-  json eq = json::array();
-  const long n = static_cast<long>(std::floor((c.vmax - c.vmin) / c.vstep + 1e-9));
-  char line[256];
+  std::vector<int> all_sources;
   for (int s = 0; s < model.source_count(); ++s) {
     const std::string& name = model.source_name(s);
     if (!ec.source_power_W.count(name)) throw InputError((dir / "emission.toml").string(), 0, 0, "source '" + name + "' has no [sources." + name + "] power_nW");
-    const double P = ec.source_power_W.at(name);
-    for (double b : c.biases) {
-      for (long i = 0; i <= n; ++i) {
-        const double v = std::min(c.vmax, c.vmin + static_cast<double>(i) * c.vstep);
-        const double rate = model.rate_e_per_s(s, P, b, v);
-        std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", name.c_str(), b, v, rate, rate * units::elementary_charge_C / model.capacitance_F());
-        csv += line;
-      }
-      const auto roots = emission::find_roots([&](double v) { return model.rate_e_per_s(s, P, b, v); },
-                                              [&](double v) { return model.rate_slope_vtm(s, P, b, v) * units::elementary_charge_C / model.capacitance_F(); },
-                                              c.vmin, c.vstep, c.vmax);
-      if (roots.empty()) eq.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", nullptr}, {"slope_per_s", nullptr}, {"stable", nullptr}});
-      for (const auto& r : roots)
-        eq.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", r.v_V}, {"slope_per_s", r.slope_per_s}, {"stable", r.stable}});
-    }
+    all_sources.push_back(s);
   }
+  const io::Curves curves = io::discharge_curves(model, ec, all_sources, c.biases, c.vmin, c.vstep, c.vmax);
+  char line[256];
   // Switching principle (seed Figs. 3-4): V(t) from +2 V and -2 V in the four (LED, +-bias) modes.
   std::string sw = "source,bias_V,v0_V,t_s,vtm_V,rate_e_per_s\n";
   for (int s = 0; s < model.source_count(); ++s) {
@@ -326,9 +311,9 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
       }
   }
   io::make_directory((dir / "emission").string());
-  io::write_atomic((dir / "emission" / "curves.csv").string(), csv);
+  io::write_atomic((dir / "emission" / "curves.csv").string(), curves.csv);
   io::write_atomic((dir / "emission" / "switching.csv").string(), sw);
-  o.equilibria = {{"equilibria", eq}};
+  o.equilibria = {{"equilibria", curves.equilibria}};
   io::write_atomic((dir / "emission" / "equilibria.json").string(), o.equilibria.dump(1) + "\n");
   o.plant = io::build_plant(model, ec, c.v0);
   io::write_atomic((dir / "plant.json").string(),

@@ -194,22 +194,19 @@ Linearization PhotoemissionModel::linearize(int s, double P, double bias, double
   return L;
 }
 
-double PhotoemissionModel::tm_emission_e_per_s(int s, double P) const {
+double PhotoemissionModel::emission_e_per_s(int s, double P, bool housing) const {
   double total = 0;
   const auto& E = sources_[s].photon_energy_eV;
-  for (const Channel& ch : channels_)
+  for (const Channel& ch : channels_) {
+    const SurfaceEmission& side = housing ? ch.housing : ch.tm;
+    const auto& n = housing ? ch.housing_photons_per_J[s] : ch.tm_photons_per_J[s];
     for (std::size_t b = 0; b < E.size(); ++b)
-      if (E[b] > ch.tm.work_function_eV) total += P * ch.tm_photons_per_J[s][b] * ch.tm.quantum_yield;
+      if (E[b] > side.work_function_eV) total += P * n[b] * side.quantum_yield;
+  }
   return total;
 }
 
-double PhotoemissionModel::housing_emission_e_per_s(int s, double P) const {
-  double total = 0;
-  const auto& E = sources_[s].photon_energy_eV;
-  for (const Channel& ch : channels_)
-    for (std::size_t b = 0; b < E.size(); ++b)
-      if (E[b] > ch.housing.work_function_eV) total += P * ch.housing_photons_per_J[s][b] * ch.housing.quantum_yield;
-  return total;
-}
+double PhotoemissionModel::tm_emission_e_per_s(int s, double P) const { return emission_e_per_s(s, P, false); }
+double PhotoemissionModel::housing_emission_e_per_s(int s, double P) const { return emission_e_per_s(s, P, true); }
 
 }  // namespace photocharge::emission

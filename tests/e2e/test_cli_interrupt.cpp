@@ -11,8 +11,11 @@ using namespace photocharge;
 namespace {
 /// Starts `photocharge <args>` in the background, sends `sig` after `delay` seconds, returns
 /// the exit status and stderr.
-test::RunResult interrupt(const std::string& args, const std::filesystem::path& dir, const char* sig, double delay) {
-  const std::string script = "'" PHOTOCHARGE_BIN "' " + args + " 2>err.txt & pid=$!; sleep " + std::to_string(delay) +
+test::RunResult interrupt(const std::string& args, const std::filesystem::path& dir, const char* sig, double delay,
+                          const std::string& wait_for = "") {
+  // With wait_for, the signal goes out `delay` seconds after that file appears (at most 120 s).
+  const std::string wait = wait_for.empty() ? "" : "n=0; while [ ! -f '" + wait_for + "' ] && [ $n -lt 1200 ]; do sleep 0.1; n=$((n+1)); done; ";
+  const std::string script = "'" PHOTOCHARGE_BIN "' " + args + " 2>err.txt & pid=$!; " + wait + "sleep " + std::to_string(delay) +
                              "; kill -" + sig + " $pid; wait $pid; echo $? > status.txt";
   test::write_text(dir / "go.sh", script);
   const std::string cmd = "cd '" + dir.string() + "' && sh go.sh";
@@ -65,7 +68,7 @@ TEST(CliInterrupt, ResumedTraceIsBitIdenticalToAnUninterruptedOne) {
   ASSERT_EQ(test::run("geometry --out d", dir).exit_code, 0);
   const std::string args = "trace d/sensor.toml --photons 3000000 --seed 5 --quiet";
   ASSERT_EQ(test::run(args + " --out full.json", dir).exit_code, 0);
-  const auto r = interrupt(args + " --out part.json --checkpoint cp.json --checkpoint-interval 0", dir, "INT", 2.0);
+  const auto r = interrupt(args + " --out part.json --checkpoint cp.json --checkpoint-interval 0", dir, "INT", 0.3, "cp.json");
   ASSERT_EQ(r.exit_code, 1) << r.err;
   ASSERT_TRUE(std::filesystem::exists(dir / "cp.json"));
   EXPECT_FALSE(std::filesystem::exists(dir / "part.json"));

@@ -13,6 +13,16 @@ namespace photocharge::io {
 /// the table does not know is an error). Throws InputError with file:line:col.
 emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table);
 
+/// Discharge curves (curves.csv text, DESIGN.md columns) and every equilibrium in the range
+/// (equilibria.json's "equilibria" array, null entries where a curve has none) for the given
+/// sources x biases over V_TM = vmin:step:vmax (inclusive).
+struct Curves {
+  std::string csv;
+  nlohmann::json equilibria;
+};
+Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config,
+                        const std::vector<int>& sources, const std::vector<double>& biases, double vmin_V, double step_V, double vmax_V);
+
 inline constexpr const char* kPlantFormat = "photocharge.plant/1";
 
 struct PlantMode {

@@ -87,6 +87,8 @@ class PhotoemissionModel {
     std::vector<double> photon_energy_eV;  ///< per bin
   };
 
+  double emission_e_per_s(int source, double power_W, bool housing) const;
+
   std::vector<Channel> channels_;
   std::vector<SourceData> sources_;
   double m_ = 0.2;
