@@ -24,7 +24,7 @@ if(PHOTOCHARGE_FUZZ)
   set(PHOTOCHARGE_SANITIZE ON)
 endif()
 if(PHOTOCHARGE_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined -O1 -g)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

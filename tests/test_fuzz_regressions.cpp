@@ -34,8 +34,12 @@ TEST(FuzzRegressions, ReadersAnswerWithInputErrors) {
   each("plant_json", [](const std::string& p) { (void)io::read_plant(p); });
   each("absorption_json", [](const std::string& p) { (void)io::read_absorption(p); });
   each("grs_toml", [](const std::string& p) { (void)io::read_grs_config(p); });
-  each("scenario_toml", [](const std::string& p) { (void)io::read_scenario(p); });
+  each("scenario_toml", [](const std::string& p) {
+    const io::Scenario s = io::read_scenario(p);
+    if (s.simulation.duration_s / s.simulation.step_s <= 2e4) (void)control::simulate(*s.plant, s.simulation, s.controllers);
+  });
   each("study_toml", [](const std::string& p) { cli::validate_study_file(p); });
   each("sensor_toml", [](const std::string& p) { (void)io::read_sensor(p); });
-  each("mesh", [](const std::string& p) { (void)import_mesh(p, 1e-3); });
+  // assimp-gltf-hang.gltf makes assimp 5.2 loop: the child process is stopped after 5 s here.
+  each("mesh", [](const std::string& p) { (void)import_mesh(p, 1e-3, 5.0); });
 }

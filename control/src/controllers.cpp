@@ -83,7 +83,7 @@ class Dosmc : public Smc {
   /// h * max(K2, sqrt(K1)) <= 0.2.
   void propagate(double dt, double y) {
     const double rate = std::max({c_.K2_per_s, std::sqrt(std::max(0.0, c_.K1_per_s2)), std::abs(c_.model_A_per_s), 1e-12});
-    const int n = std::max(1, static_cast<int>(std::ceil(dt * rate / 0.2)));
+    const int n = static_cast<int>(std::clamp(std::ceil(dt * rate / 0.2), 1.0, 1e6));  // gains are validated by simulate()
     const double h = dt / n;
     auto deriv = [&](double f, double v, double& df, double& dv) {
       df = c_.K1_per_s2 * (y - v);

@@ -1,5 +1,6 @@
 #include "photocharge/control/simulator.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -27,6 +28,10 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   if (c.reference.levels_mV.empty()) throw InputError("reference.levels_mV must not be empty");
   if (!(c.reference.hold_s > 0) || c.reference.repeat < 1) throw InputError("reference: hold_s must be positive and repeat >= 1");
   if (controllers.empty()) throw InputError("a scenario needs at least one [[controllers]] entry");
+  for (const auto& cc : controllers)
+    if (cc.type == "dosmc" &&
+        c.control_period_s * std::max({cc.K2_per_s, std::sqrt(std::max(0.0, cc.K1_per_s2)), std::abs(cc.model_A_per_s)}) > 2e4)
+      throw InputError("controller '" + cc.name + "': observer gains K1, K2 too large to integrate over one control period");
   const long cr = whole_ratio(c.control_period_s, c.step_s, "simulation.control_period_s must be a whole number of steps");
   const long rr = std::max(1L, std::lround(c.record_period_s / c.step_s));
   const long N = std::lround(c.duration_s / c.step_s);

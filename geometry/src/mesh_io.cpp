@@ -6,7 +6,15 @@
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
 
+#include <poll.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <csignal>
 #include <cstdint>
+#include <cstring>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -52,11 +60,9 @@ void collect(const aiScene* scene, const aiNode* node, const aiMatrix4x4& parent
 
 std::vector<MeshPart> read_ply(const std::string& path, double unit_m);  // ply_reader.cpp
 
-std::vector<MeshPart> import_mesh(const std::string& path, double unit_m) {
-  if (!std::filesystem::is_regular_file(path)) throw InputError(path, 0, 0, "cannot open mesh file");
-  std::string ext = std::filesystem::path(path).extension().string();
-  for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-  if (ext == ".ply") return read_ply(path, unit_m);
+namespace {
+
+std::vector<MeshPart> import_with_assimp(const std::string& path, double unit_m) {
   Assimp::Importer importer;
   // Keep part boundaries; only triangulate and weld within a mesh.
   importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE, aiPrimitiveType_POINT | aiPrimitiveType_LINE);
@@ -70,8 +76,135 @@ std::vector<MeshPart> import_mesh(const std::string& path, double unit_m) {
   std::vector<MeshPart> out;
   for (const auto& name : order)
     if (!parts[name].triangles.empty()) out.push_back(std::move(parts[name]));
-  if (out.empty()) throw InputError(path, 0, 0, "mesh contains no triangles");
   return out;
+}
+
+// The child's answer: 'E' + message, or 'P' + parts, as raw bytes.
+template <class T>
+void put(std::string& b, const T& v) {
+  b.append(reinterpret_cast<const char*>(&v), sizeof v);
+}
+template <class T>
+bool get(const std::string& b, std::size_t& p, T& v) {
+  if (p + sizeof v > b.size()) return false;
+  std::memcpy(&v, b.data() + p, sizeof v);
+  p += sizeof v;
+  return true;
+}
+
+std::string encode(const std::vector<MeshPart>& parts) {
+  std::string b = "P";
+  put(b, static_cast<uint64_t>(parts.size()));
+  for (const auto& part : parts) {
+    put(b, static_cast<uint64_t>(part.name.size()));
+    b += part.name;
+    put(b, static_cast<uint64_t>(part.vertices_m.size()));
+    for (const auto& v : part.vertices_m) {
+      put(b, v.x());
+      put(b, v.y());
+      put(b, v.z());
+    }
+    put(b, static_cast<uint64_t>(part.triangles.size()));
+    for (const auto& t : part.triangles)
+      for (int i : t) put(b, static_cast<int32_t>(i));
+  }
+  return b;
+}
+
+bool decode(const std::string& b, std::vector<MeshPart>& parts) {
+  std::size_t p = 1;
+  uint64_t n = 0;
+  if (!get(b, p, n)) return false;
+  for (uint64_t k = 0; k < n; ++k) {
+    MeshPart part;
+    uint64_t len = 0, nv = 0, nt = 0;
+    if (!get(b, p, len) || p + len > b.size()) return false;
+    part.name = b.substr(p, len);
+    p += len;
+    if (!get(b, p, nv)) return false;
+    for (uint64_t i = 0; i < nv; ++i) {
+      double x, y, z;
+      if (!get(b, p, x) || !get(b, p, y) || !get(b, p, z)) return false;
+      part.vertices_m.emplace_back(x, y, z);
+    }
+    if (!get(b, p, nt)) return false;
+    for (uint64_t i = 0; i < nt; ++i) {
+      int32_t a, c, d;
+      if (!get(b, p, a) || !get(b, p, c) || !get(b, p, d)) return false;
+      part.triangles.push_back({a, c, d});
+    }
+    parts.push_back(std::move(part));
+  }
+  return p == b.size();
+}
+
+}  // namespace
+
+std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double timeout_s) {
+  if (!std::filesystem::is_regular_file(path)) throw InputError(path, 0, 0, "cannot open mesh file");
+  std::string ext = std::filesystem::path(path).extension().string();
+  for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+  if (ext == ".ply") return read_ply(path, unit_m);
+  // assimp runs in a child process: a malformed file that makes it loop or crash (both found by
+  // fuzzing assimp 5.2) ends in a clear error here instead of a hung or crashed photocharge.
+  int fds[2];
+  if (::pipe(fds) != 0) throw InputError(path, 0, 0, "cannot create a pipe for the mesh importer");
+  std::fflush(nullptr);
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(fds[0]);
+    ::close(fds[1]);
+    throw InputError(path, 0, 0, "cannot start the mesh importer");
+  }
+  if (pid == 0) {
+    ::close(fds[0]);
+    std::string answer;
+    try {
+      answer = encode(import_with_assimp(path, unit_m));
+    } catch (const std::exception& e) {
+      answer = std::string("E") + e.what();
+    }
+    std::size_t off = 0;
+    while (off < answer.size()) {
+      const ssize_t w = ::write(fds[1], answer.data() + off, answer.size() - off);
+      if (w <= 0) break;
+      off += static_cast<std::size_t>(w);
+    }
+    ::_exit(0);
+  }
+  ::close(fds[1]);
+  std::string answer;
+  char buf[65536];
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  bool timed_out = false;
+  while (true) {
+    const double left = std::chrono::duration<double>(deadline - std::chrono::steady_clock::now()).count();
+    if (left <= 0) {
+      timed_out = true;
+      break;
+    }
+    pollfd pfd{fds[0], POLLIN, 0};
+    const int r = ::poll(&pfd, 1, static_cast<int>(std::min(left * 1000.0, 1000.0)) + 1);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) continue;
+    const ssize_t n = ::read(fds[0], buf, sizeof buf);
+    if (n <= 0) break;
+    answer.append(buf, static_cast<std::size_t>(n));
+  }
+  ::close(fds[0]);
+  if (timed_out) ::kill(pid, SIGKILL);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (timed_out)
+    throw InputError(path, 0, 0, "the mesh importer did not finish within " + std::to_string(static_cast<int>(timeout_s)) +
+                                     " s (a malformed file?)");
+  if (WIFSIGNALED(status) || answer.empty()) throw InputError(path, 0, 0, "the mesh importer (assimp) crashed reading this file");
+  if (answer[0] == 'E') throw InputError(path, 0, 0, answer.substr(1).rfind(path + ": ", 0) == 0 ? answer.substr(1 + path.size() + 2) : answer.substr(1));
+  std::vector<MeshPart> parts;
+  if (!decode(answer, parts)) throw InputError(path, 0, 0, "the mesh importer returned a malformed answer");
+  if (parts.empty()) throw InputError(path, 0, 0, "mesh contains no triangles");
+  return parts;
 }
 
 void append_parts(SensorModel& model, const std::vector<MeshPart>& parts, const std::vector<int>& part_surface) {

@@ -8,7 +8,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const char* ext[] = {"obj", "ply", "stl", "gltf", "glb"};
   const std::string path = fuzz::write(std::string("mesh.") + ext[data[0] % 5], data + 1, size - 1);
   fuzz::expect_input_errors_only([&] {
-    const auto parts = import_mesh(path, 1e-3);
+    const auto parts = import_mesh(path, 1e-3, 10.0);
     SensorModel m;
     std::vector<int> ids;
     for (std::size_t i = 0; i < parts.size(); ++i) {

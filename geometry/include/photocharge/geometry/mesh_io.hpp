@@ -14,8 +14,10 @@ struct MeshPart {
 };
 
 /// Reads every triangle of a mesh file, grouped by part name (parts of the same name are merged),
-/// node transforms applied, coordinates scaled by `unit_m` once. Throws InputError(path, ...).
-std::vector<MeshPart> import_mesh(const std::string& path, double unit_m);
+/// node transforms applied, coordinates scaled by `unit_m` once. PLY is read by photocharge's
+/// own bounded reader; other formats by assimp in a child process that must answer within
+/// `timeout_s`. Throws InputError(path, ...).
+std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double timeout_s = 120.0);
 
 /// Writes the model's mesh, one named part per surface, coordinates divided by `unit_m`.
 /// `format`: "obj" | "ply" | "glb" | "stl". Writes atomically (temporary file, then rename).
