@@ -86,3 +86,20 @@ TEST(Raytrace, WavelengthBinsCoverThreeFwhmOnAGridThroughTheFirstCentre) {
   EXPECT_TRUE(has_centre);
   EXPECT_EQ(wavelength_bins({b}, 2.0), std::vector<double>{255.0});
 }
+
+TEST(Raytrace, TargetStderrTracesOnUntilEverySignificantSurfaceIsBelowIt) {
+  const SensorModel m = default_sensor();
+  const Pairing p = compute_pairs(m);
+  TraceOptions o;
+  o.photons_per_source = 8192;
+  o.chunk_photons = 1024;
+  o.target_stderr = 2e-4;
+  o.max_photons_per_source = 2000000;
+  const TraceResult r = trace(m, p, o);
+  for (const auto& s : r.table.sources) {
+    EXPECT_GT(s.photons, o.photons_per_source);  // had to trace on
+    EXPECT_LE(s.photons, o.max_photons_per_source);
+    for (const auto& a : s.surfaces)
+      if (a.absorbed > 0.01 && s.photons < o.max_photons_per_source) EXPECT_LE(a.stderr_, o.target_stderr) << a.name;
+  }
+}

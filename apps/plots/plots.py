@@ -39,9 +39,13 @@ def num(col):
     return np.array([float(v) if v not in ("", "nan") else np.nan for v in col])
 
 
-def save(fig, name):
-    fig.tight_layout()
-    fig.savefig(os.path.join(FIG, name))
+def save(fig, name, tight=True):
+    """Writes through a temporary name and a rename: no half-written PNG is ever left behind."""
+    if tight:
+        fig.tight_layout()
+    tmp = os.path.join(FIG, "." + name + ".tmp.png")
+    fig.savefig(tmp)
+    os.replace(tmp, os.path.join(FIG, name))
     plt.close(fig)
     print("wrote", name)
 
@@ -169,9 +173,7 @@ def absorption_map():
         ax.set_zlabel("z (mm)")
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(-4, 0))
     fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="log10(absorbed power density / max), both LEDs")
-    fig.savefig(os.path.join(FIG, "absorption_map.png"))
-    plt.close(fig)
-    print("wrote absorption_map.png")
+    save(fig, "absorption_map.png", tight=False)
 
 
 # ---- closed loop per scenario (seed Figs. 6, 8, 9) ----

@@ -1,6 +1,8 @@
 // The end-to-end study runner. Every number in report.md is taken from the data this run wrote.
 #include "study.hpp"
 
+#include <unistd.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -265,7 +267,15 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   to.max_bounces = o.sensor.max_bounces;
   to.roulette_weight = o.sensor.roulette_weight;
   to.stop = &stop_flag();
+  const bool bar = !quiet && ::isatty(2);
+  if (bar)
+    to.progress = [](double f) {
+      const int k = static_cast<int>(f * 40);
+      std::fprintf(stderr, "\r      trace [%-40s] %3d%%", std::string(static_cast<std::size_t>(k), '#').c_str(), static_cast<int>(f * 100));
+      std::fflush(stderr);
+    };
   raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
+  if (bar) std::fprintf(stderr, "\r%60s\r", "");
   tr.table.version = photocharge::version;
   tr.table.sensor = o.sensor.path;
   tr.table.mesh_sha256 = o.sensor.mesh_sha256;
@@ -517,7 +527,20 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
         << g3(cm["switches_per_s"].get<double>()) << " | " << paper << " |\n";
     }
   }
-  r << "\n";
+  r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
+  for (const auto* s : all) {
+    const json& mj = o.metrics.at(s->name);
+    std::string within, outside;
+    for (const auto& cm : mj["controllers"]) {
+      const double e = cm["steady_error_max_mV"].get<double>();
+      (e < 0.1 ? within : outside) += (std::string((e < 0.1 ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " + g3(e) + " mV";
+    }
+    r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".\n";
+  }
+  r << "\nWhat the paper does not have: the `-noisy` scenarios add its stated noise (measurement noise breaks the high-gain "
+       "observer; the `dosmc_tuned` rows show lower observer gains), the `photoemission-*` scenarios run the same controllers "
+       "on this sensor's physical plant (LED power from the commanded rate, ageing and QY drift applied to the photocurrents), "
+       "and `-saturated` caps the LED power.\n\n";
   if (figures)
     for (const auto* s : all) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
   if (figures) r << "![parameter variation](figures/fig7_variation.png)\n\n";

@@ -64,7 +64,8 @@ class Smc : public Controller {
 ///   d f^/dt = K1 (V - V^),  d V^/dt = A V^ + B u_f + f^ + K2 (V - V^),  u_f = u - f^ / B.
 class Dosmc : public Smc {
  public:
-  explicit Dosmc(const ControllerConfig& c) : Smc(c) {}
+  explicit Dosmc(const ControllerConfig& c)
+      : Smc(c), rate_(std::max({c.K2_per_s, std::sqrt(std::max(0.0, c.K1_per_s2)), std::abs(c.model_A_per_s), 1e-12})) {}
   double update(double, double dt, double r, double y) override {
     if (first_) {
       vhat_ = y;
@@ -82,8 +83,7 @@ class Dosmc : public Smc {
   /// RK4 over the last control period with the measurement and u_f held; substeps keep
   /// h * max(K2, sqrt(K1)) <= 0.2.
   void propagate(double dt, double y) {
-    const double rate = std::max({c_.K2_per_s, std::sqrt(std::max(0.0, c_.K1_per_s2)), std::abs(c_.model_A_per_s), 1e-12});
-    const int n = static_cast<int>(std::clamp(std::ceil(dt * rate / 0.2), 1.0, 1e6));  // gains are validated by simulate()
+    const int n = static_cast<int>(std::clamp(std::ceil(dt * rate_ / 0.2), 1.0, 1e6));  // gains are validated by simulate()
     const double h = dt / n;
     auto deriv = [&](double f, double v, double& df, double& dv) {
       df = c_.K1_per_s2 * (y - v);
@@ -99,6 +99,7 @@ class Dosmc : public Smc {
       vhat_ += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
     }
   }
+  double rate_;  // fastest observer rate, 1/s
   double fhat_ = 0, vhat_ = 0, u_f_ = 0, dt_prev_ = 0;
   bool first_ = true;
 };

@@ -210,6 +210,9 @@ MeshChecks check_mesh(SensorModel& m, bool fix_orientation) {
     SceneTree tree(m);
     c.self_intersections = tree.self_intersections(m);
   }
+  const auto areas = m.surface_areas_m2();
+  for (std::size_t s = 0; s < m.surfaces.size(); ++s)
+    if (!(areas[s] > 0)) c.warnings.push_back("surface '" + m.surfaces[s].name + "' has zero area");
   return c;
 }
 
