@@ -209,3 +209,32 @@ TEST(Control, RejectsBadConfigurations) {
   EXPECT_THROW(simulate(plant, c, {controller("pid")}), InputError);
   EXPECT_THROW(simulate(plant, config(1), {controller("fuzzy")}), InputError);
 }
+
+TEST(Control, SchedulesReferenceAndStairs) {
+  Schedule tab;
+  tab.kind = Schedule::Kind::table;
+  tab.t_s = {0, 10, 20};
+  tab.value = {1.0, 0.5, 0.25};
+  EXPECT_DOUBLE_EQ(tab(-1), 1.0);
+  EXPECT_DOUBLE_EQ(tab(5), 0.75);
+  EXPECT_DOUBLE_EQ(tab(15), 0.375);
+  EXPECT_DOUBLE_EQ(tab(30), 0.25);
+  Schedule ex;
+  ex.kind = Schedule::Kind::exponential;
+  ex.final_fraction = 0.3;
+  ex.tau_s = 3000;
+  EXPECT_DOUBLE_EQ(ex(0), 1.0);
+  EXPECT_NEAR(ex(3000), 0.3 + 0.7 * std::exp(-1.0), 1e-15);
+  Reference r;
+  r.levels_mV = {-14, -12, -10};
+  r.hold_s = 500;
+  r.repeat = 2;
+  EXPECT_EQ(r(0), -14);
+  EXPECT_EQ(r(700), -12);
+  EXPECT_EQ(r(1600), -14);
+  EXPECT_EQ(r(5000), -10);  // after the end: the last level
+  const Stairs st{{20, 200, 3200}, 1500};
+  EXPECT_EQ(st(0), 20);
+  EXPECT_EQ(st(1500), 200);
+  EXPECT_EQ(st(99999), 3200);
+}
