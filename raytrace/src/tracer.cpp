@@ -324,55 +324,43 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     first_source = static_cast<std::size_t>(r.source);
   }
   for (std::size_t si = first_source; si < m.sources.size(); ++si) {
-    Tally total;
-    total.init(ns, np, nb, nt);
-    std::vector<std::vector<double>> chunk_surface(ns), chunk_pair_tm(np), chunk_pair_h(np);
-    std::vector<double> chunk_escaped;
-    std::vector<long long> chunk_n;
-    long long done = 0;
-    if (o.resume && si == first_source && first_source < m.sources.size()) {
-      const TraceCheckpoint& r = *o.resume;
-      total.surface = r.surface;
-      total.pair_tm = r.pair_tm;
-      total.pair_h = r.pair_h;
-      total.triangle = r.triangle;
-      total.escaped = r.escaped;
-      total.terminated = r.terminated;
-      total.rays = r.rays;
-      chunk_surface = r.chunk_surface;
-      chunk_pair_tm = r.chunk_pair_tm;
-      chunk_pair_h = r.chunk_pair_h;
-      chunk_escaped = r.chunk_escaped;
-      chunk_n = r.chunk_n;
-      done = r.done;
-      done_total += static_cast<double>(done);
-      if (chunk_surface.size() != ns || chunk_pair_tm.size() != np || chunk_n.size() != chunk_escaped.size())
+    // The running state of this source is itself the checkpoint: a resume starts from it and a
+    // save hands it out as it is.
+    TraceCheckpoint st;
+    if (o.resume && si == first_source) {
+      st = *o.resume;
+      st.finished.clear();
+      st.finished_triangles.clear();
+      if (st.chunk_surface.size() != ns || st.chunk_pair_tm.size() != np || st.chunk_pair_h.size() != np ||
+          st.chunk_n.size() != st.chunk_escaped.size())
         throw InputError("the checkpoint does not match this sensor");
+      done_total += static_cast<double>(st.done);
+    } else {
+      st.surface.assign(ns, 0);
+      st.pair_tm.assign(np * nb, 0);
+      st.pair_h.assign(np * nb, 0);
+      st.triangle.assign(nt, 0);
+      st.chunk_surface.resize(ns);
+      st.chunk_pair_tm.resize(np);
+      st.chunk_pair_h.resize(np);
     }
+    st.source = static_cast<int>(si);
+    TraceCheckpoint& total = st;
+    auto& chunk_surface = st.chunk_surface;
+    auto& chunk_pair_tm = st.chunk_pair_tm;
+    auto& chunk_pair_h = st.chunk_pair_h;
+    auto& chunk_escaped = st.chunk_escaped;
+    auto& chunk_n = st.chunk_n;
+    long long& done = st.done;
     auto save = [&](bool force) {
       if (!o.checkpoint) return;
       const auto now = std::chrono::steady_clock::now();
       if (!force && std::chrono::duration<double>(now - last_checkpoint).count() < o.checkpoint_interval_s) return;
       last_checkpoint = now;
-      TraceCheckpoint cp;
-      cp.source = static_cast<int>(si);
-      cp.done = done;
-      cp.surface = total.surface;
-      cp.pair_tm = total.pair_tm;
-      cp.pair_h = total.pair_h;
-      cp.triangle = total.triangle;
-      cp.escaped = total.escaped;
-      cp.terminated = total.terminated;
-      cp.rays = total.rays;
-      cp.chunk_surface = chunk_surface;
-      cp.chunk_pair_tm = chunk_pair_tm;
-      cp.chunk_pair_h = chunk_pair_h;
-      cp.chunk_escaped = chunk_escaped;
-      cp.chunk_n = chunk_n;
-      cp.finished = table.sources;
-      cp.finished_triangles = result.triangle_absorbed;
-      cp.finished_rays = result.rays;
-      o.checkpoint(cp);
+      st.finished = table.sources;
+      st.finished_triangles = result.triangle_absorbed;
+      st.finished_rays = result.rays;
+      o.checkpoint(st);
     };
     const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
     auto converged = [&] {
