@@ -69,7 +69,8 @@ SourceAbsorption source_from_json(const nlohmann::json& j) {
 nlohmann::json fingerprint(const std::string& mesh_sha, const raytrace::TraceOptions& o, std::size_t sources) {
   return {{"mesh_sha256", mesh_sha}, {"seed", o.seed},           {"photons_per_source", o.photons_per_source},
           {"chunk_photons", o.chunk_photons}, {"polarization", o.polarization}, {"max_bounces", o.max_bounces},
-          {"roulette_weight", o.roulette_weight}, {"target_stderr", o.target_stderr}, {"sources", sources}};
+          {"roulette_weight", o.roulette_weight}, {"target_stderr", o.target_stderr}, {"sources", sources},
+          {"triangle_tallies", o.triangle_tallies}};
 }
 
 std::string checkpoint_json(const raytrace::TraceCheckpoint& c, const nlohmann::json& fp) {
@@ -89,7 +90,7 @@ raytrace::TraceCheckpoint read_checkpoint(const std::string& path, const nlohman
   try {
     if (j.at("format") != "photocharge.trace-checkpoint/1") throw InputError(path, 0, 0, "not a photocharge trace checkpoint");
     if (j.at("fingerprint") != fp)
-      throw InputError(path, 0, 0, "the checkpoint was written for other inputs (sensor mesh, seed, photons or trace options differ)");
+      throw InputError(path, 0, 0, "the checkpoint was written for other inputs (sensor mesh, seed, photons, trace options or --map differ)");
     raytrace::TraceCheckpoint c;
     c.source = j.at("source");
     c.done = j.at("done");
@@ -135,6 +136,7 @@ Prepared prepare(const TraceCli& c) {
   o.roulette_weight = p.sensor.roulette_weight;
   o.target_stderr = c.target_stderr;
   o.max_photons_per_source = c.max_photons;
+  o.triangle_tallies = !c.map.empty();  // only a map needs the per-triangle power
   o.stop = &stop_flag();
   try {
     raytrace::validate_for_trace(p.sensor.model, o);
@@ -225,14 +227,20 @@ void add_bench(CLI::App& app, Action& run) {
   cmd->callback([c, &run] {
     run = [c]() -> int {
       Prepared p = prepare(*c);
-      // A short run records the rays the tracer issues (and warms up); the measured run traces
-      // without recording; the raw Embree rate is measured on the recorded rays.
+      // A short run records the rays the tracer issues (and warms up); the measured runs trace
+      // without recording; the raw Embree rate is measured on the recorded rays (the first
+      // 10^5 photons of each source: the same rays the measured runs start with).
       auto rec = p.options;
       rec.photons_per_source = std::min<long long>(100000, c->photons);
       rec.record_rays = true;
       rec.record_rays_limit = 4000000;
       const raytrace::TraceResult recorded = raytrace::trace(p.sensor.model, p.pairing, rec);
+      // Best of three, like the raw rate below, so that neither side gains from machine noise.
       raytrace::TraceResult r = raytrace::trace(p.sensor.model, p.pairing, p.options);
+      for (int k = 1; k < 3; ++k) {
+        raytrace::TraceResult again = raytrace::trace(p.sensor.model, p.pairing, p.options);
+        if (again.trace_time_s < r.trace_time_s) r = std::move(again);
+      }
       long long photons = 0;
       for (const auto& s : r.table.sources) photons += s.photons;
       const double raw = raytrace::raw_traversal_rays_per_s(p.sensor.model, recorded.recorded_rays, r.table.threads);

@@ -19,20 +19,6 @@ FresnelAmplitudes fresnel(double cos_i, double n, double k) {
   return f;
 }
 
-double fresnel_unpolarized(double c, double n, double k) {
-  c = std::clamp(c, 0.0, 1.0);
-  const double s2 = 1.0 - c * c;
-  const double d = n * n - k * k - s2;
-  const double root = std::sqrt(d * d + 4.0 * n * n * k * k);
-  const double a = std::sqrt(std::max(0.0, 0.5 * (root + d)));
-  const double b2 = std::max(0.0, 0.5 * (root - d));
-  const double Rs = ((a - c) * (a - c) + b2) / ((a + c) * (a + c) + b2);
-  if (c <= 0) return 1.0;
-  const double st = s2 / c;  // sin * tan
-  const double Rp = Rs * ((a - st) * (a - st) + b2) / ((a + st) * (a + st) + b2);
-  return 0.5 * (Rs + Rp);
-}
-
 IndexOfRefraction interpolate(const OpticalConstants& t, double wavelength_nm) {
   const auto& w = t.wavelength_nm;
   if (w.empty() || wavelength_nm < w.front() || wavelength_nm > w.back())

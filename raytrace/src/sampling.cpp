@@ -24,13 +24,12 @@ Frame::Frame(const Eigen::Vector3d& normal) : n(normal) {
 
 Eigen::Vector3d sample_isotropic(double u1, double u2) { return spherical(1.0 - 2.0 * u1, 2 * kPi * u2); }
 
-Eigen::Vector3d sample_cone(double u1, double u2, double theta_max) {
-  const double cos_max = std::cos(theta_max);
-  return spherical(1.0 - u1 * (1.0 - cos_max), 2 * kPi * u2);
-}
+Eigen::Vector3d sample_cone(double u1, double u2, double theta_max) { return sample_cone_cos(u1, u2, std::cos(theta_max)); }
+
+Eigen::Vector3d sample_cone_cos(double u1, double u2, double cos_max) { return spherical(1.0 - u1 * (1.0 - cos_max), 2 * kPi * u2); }
 
 Eigen::Vector3d sample_cos_power(double u1, double u2, double m) {
-  return spherical(std::pow(u1, 1.0 / (m + 1.0)), 2 * kPi * u2);
+  return spherical(m == 1.0 ? std::sqrt(u1) : std::pow(u1, 1.0 / (m + 1.0)), 2 * kPi * u2);
 }
 
 Eigen::Vector3d sample_gaussian_beam(double u1, double u2, double w) {

@@ -2,7 +2,9 @@
 #include "photocharge/raytrace/tracer.hpp"
 
 #include <Random123/philox.h>
+#include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
+#include <tbb/partitioner.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -48,6 +50,7 @@ struct Tally {
   double escaped = 0, terminated = 0;
   long long rays = 0;
   std::vector<float> rays_recorded;
+  /// nt = 0: no per-triangle tallies.
   void init(std::size_t ns, std::size_t np, std::size_t nb, std::size_t nt) {
     surface.assign(ns, 0);
     pair_tm.assign(np * nb, 0);
@@ -57,6 +60,40 @@ struct Tally {
     rays = 0;
     rays_recorded.clear();
   }
+};
+
+/// Everything the transport reads about a hit triangle, packed together: one or two cache lines
+/// per hit instead of a miss in each of several per-triangle arrays.
+struct alignas(64) TriangleRecord {
+  Eigen::Vector3d v0, e1, e2;  ///< first vertex and the two edges from it (hit = v0 + u e1 + v e2)
+  Eigen::Vector3d normal;      ///< unit, from the winding
+  int surface = 0, material = 0, pair = -1;
+  bool tm_side = false;
+};
+
+/// The last few unpolarised Fresnel reflectances of one photon, keyed by (material, incidence
+/// cosine). A photon bouncing specularly between the axis-aligned walls of a box-shaped cavity
+/// meets the same few cosines again and again (each reflection flips one direction component
+/// exactly), so most bounces reuse an exact earlier result instead of two square roots and a
+/// division. Hits return the identical number: the cache cannot change a result.
+class FresnelCache {
+ public:
+  double get(int material, double c, const IndexOfRefraction& nk) {
+    for (const Entry& x : e_)
+      if (x.c == c && x.material == material) return x.R;
+    const double R = fresnel_unpolarized(c, nk.n, nk.k);
+    e_[next_] = {c, R, material};
+    next_ = (next_ + 1) % e_.size();
+    return R;
+  }
+
+ private:
+  struct Entry {
+    double c = -1, R = 0;
+    int material = -1;
+  };
+  std::array<Entry, 4> e_{};
+  std::size_t next_ = 0;
 };
 
 struct Interaction {
@@ -70,14 +107,18 @@ class Transport {
   Transport(const SensorModel& m, const Pairing& p, const TraceOptions& o, const std::vector<double>& bins)
       : m_(m), opt_(o), bins_(bins), scene_(m.vertices_m, m.triangles) {
     const std::size_t nt = m.triangles.size();
-    normal_.resize(nt);
-    tri_material_.resize(nt);
-    pair_side_.assign(nt, -1);
-    tri_pair_ = p.triangle_pair;
+    tri_.resize(nt);
     for (std::size_t t = 0; t < nt; ++t) {
-      normal_[t] = m.triangle_normal(t);
-      tri_material_[t] = m.surfaces[m.triangle_surface[t]].material;
-      if (tri_pair_[t] >= 0) pair_side_[t] = m.surfaces[m.triangle_surface[t]].body == Body::test_mass ? 0 : 1;
+      TriangleRecord& r = tri_[t];
+      const auto& v = m.triangles[t];
+      r.v0 = m.vertices_m[v[0]];
+      r.e1 = m.vertices_m[v[1]] - r.v0;
+      r.e2 = m.vertices_m[v[2]] - r.v0;
+      r.normal = m.triangle_normal(t);
+      r.surface = m.triangle_surface[t];
+      r.material = m.surfaces[m.triangle_surface[t]].material;
+      r.pair = p.triangle_pair[t];
+      r.tm_side = m.surfaces[m.triangle_surface[t]].body == Body::test_mass;
     }
     Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
     for (const auto& v : m.vertices_m) {
@@ -86,6 +127,7 @@ class Transport {
     }
     offset_m_ = 1e-6 * std::max(1e-9, (hi - lo).maxCoeff()) + 1e-12;
     np_ = p.pairs.size();
+    for (const auto& s : m.sources) cone_cos_max_.push_back(std::cos(s.half_angle_rad));
   }
 
   std::size_t pairs() const { return np_; }
@@ -97,7 +139,7 @@ class Transport {
     Eigen::Vector3d local = Eigen::Vector3d::UnitZ();
     switch (src.profile) {
       case Profile::isotropic: local = sample_isotropic(e0[0], e0[1]); break;
-      case Profile::cone: local = sample_cone(e0[0], e0[1], src.half_angle_rad); break;
+      case Profile::cone: local = sample_cone_cos(e0[0], e0[1], cone_cos_max_[source_index]); break;
       case Profile::lambertian: local = sample_cos_power(e0[0], e0[1], src.exponent); break;
       case Profile::gaussian: local = sample_gaussian_beam(e0[0], e0[1], src.half_angle_rad); break;
     }
@@ -120,6 +162,7 @@ class Transport {
     Stokes stokes{1, 0, 0, 0};
     Eigen::Vector3d basis_a = Frame(dir).t;  // the Stokes basis a-axis, perpendicular to dir
     const bool record = opt_.record_rays;
+    FresnelCache fresnel_cache;
     for (int bounce = 0; bounce < opt_.max_bounces; ++bounce) {
       EmbreeScene::Hit hit;
       ++t.rays;
@@ -132,26 +175,26 @@ class Transport {
         return;
       }
       const std::size_t tri = static_cast<std::size_t>(hit.triangle);
+      const TriangleRecord& r = tri_[tri];
       // Interact on the side the photon came from: the winding does not matter.
-      Eigen::Vector3d n = normal_[tri];
+      Eigen::Vector3d n = r.normal;
       if (n.dot(dir) > 0) n = -n;
       const auto e = rng.event(static_cast<uint32_t>(bounce + 1));
-      const Material& mat = m_.materials[tri_material_[tri]];
-      const std::size_t mi = static_cast<std::size_t>(tri_material_[tri]);
+      const Material& mat = m_.materials[static_cast<std::size_t>(r.material)];
+      const std::size_t mi = static_cast<std::size_t>(r.material);
       const IndexOfRefraction nk = mat.reflection != Reflection::fresnel ? IndexOfRefraction{1, 0}
                                    : mi < kCached                     ? nk_cache[mi]
                                                                       : interpolate(mat.optical_constants, lambda);
-      const Interaction in = interact(mat, nk, dir, n, e, stokes, basis_a);
+      const Interaction in = interact(mat, r.material, nk, dir, n, e, stokes, basis_a, fresnel_cache);
       const double absorbed = w * (1.0 - in.R);
-      if (absorbed > 0) deposit(t, tri, bin, absorbed);
+      if (absorbed > 0) deposit(t, tri, r, bin, absorbed);
       w *= in.R;
       if (w <= 0) return;
       if (w < opt_.roulette_weight) {
         if (e[3] < 0.5) return;  // killed; the survivors carry its weight on average
         w *= 2.0;
       }
-      const auto& v = m_.triangles[tri];
-      pos = (1.0 - hit.u - hit.v) * m_.vertices_m[v[0]] + hit.u * m_.vertices_m[v[1]] + hit.v * m_.vertices_m[v[2]] + offset_m_ * n;
+      pos = r.v0 + hit.u * r.e1 + hit.v * r.e2 + offset_m_ * n;
       dir = in.out;
     }
     t.terminated += w;
@@ -164,15 +207,15 @@ class Transport {
     return static_cast<int>(std::clamp<long>(i, 0, static_cast<long>(bins_.size()) - 1));
   }
 
-  void deposit(Tally& t, std::size_t tri, int bin, double a) const {
-    t.surface[m_.triangle_surface[tri]] += a;
-    t.triangle[tri] += a;
-    const int p = tri_pair_[tri];
-    if (p >= 0) (pair_side_[tri] == 0 ? t.pair_tm : t.pair_h)[static_cast<std::size_t>(p) * bins_.size() + bin] += a;
+  void deposit(Tally& t, std::size_t tri, const TriangleRecord& r, int bin, double a) const {
+    t.surface[static_cast<std::size_t>(r.surface)] += a;
+    if (opt_.triangle_tallies) t.triangle[tri] += a;
+    if (r.pair >= 0) (r.tm_side ? t.pair_tm : t.pair_h)[static_cast<std::size_t>(r.pair) * bins_.size() + bin] += a;
   }
 
-  Interaction interact(const Material& mat, const IndexOfRefraction& nk, const Eigen::Vector3d& dir, const Eigen::Vector3d& n,
-                       const std::array<double, 4>& e, Stokes& stokes, Eigen::Vector3d& basis_a) const {
+  Interaction interact(const Material& mat, int material, const IndexOfRefraction& nk, const Eigen::Vector3d& dir,
+                       const Eigen::Vector3d& n, const std::array<double, 4>& e, Stokes& stokes, Eigen::Vector3d& basis_a,
+                       FresnelCache& fresnel_cache) const {
     const double cos_i = std::clamp(-dir.dot(n), 0.0, 1.0);
     Scattering sc = mat.scattering;
     if (sc == Scattering::mixed) sc = e[0] < mat.specular_fraction ? Scattering::specular : Scattering::lambertian;
@@ -190,7 +233,7 @@ class Transport {
       return in;
     }
     if (sc == Scattering::specular) {
-      in.out = (dir - 2.0 * dir.dot(n) * n).normalized();
+      in.out = dir - 2.0 * dir.dot(n) * n;  // unit to rounding: |d - 2(d.n)n| = |d| for unit n
       in.specular = true;
     } else {
       in.out = Frame(n).to_world(sample_cos_power(e[1], e[2], 1.0)).normalized();
@@ -200,7 +243,7 @@ class Transport {
       return in;
     }
     if (!opt_.polarization || !in.specular) {
-      in.R = fresnel_unpolarized(cos_i, nk.n, nk.k);
+      in.R = fresnel_cache.get(material, cos_i, nk);
       stokes = {1, 0, 0, 0};
       return in;
     }
@@ -221,8 +264,8 @@ class Transport {
   const TraceOptions& opt_;
   const std::vector<double>& bins_;
   EmbreeScene scene_;
-  std::vector<Eigen::Vector3d> normal_;
-  std::vector<int> tri_material_, tri_pair_, pair_side_;
+  std::vector<TriangleRecord> tri_;
+  std::vector<double> cone_cos_max_;
   double offset_m_ = 0;
   std::size_t np_ = 0;
 };
@@ -303,7 +346,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   table.threads = threads;
 
   const auto t0 = std::chrono::steady_clock::now();
-  const std::size_t wave = static_cast<std::size_t>(threads) * 16;
+  const std::size_t wave = static_cast<std::size_t>(threads) * 32;
   const double planned = static_cast<double>(o.photons_per_source) * static_cast<double>(m.sources.size());
   double done_total = 0;
   long long max_photons = 0;
@@ -316,7 +359,10 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       throw InputError("the checkpoint does not match this sensor and these options");
     for (std::size_t k = 0; k < r.finished.size(); ++k) {
       table.sources.push_back(r.finished[k]);
-      result.triangle_absorbed.push_back(r.finished_triangles.at(k));
+      if (o.triangle_tallies) {
+        if (k >= r.finished_triangles.size()) throw InputError("the checkpoint has no per-triangle tallies");
+        result.triangle_absorbed.push_back(r.finished_triangles[k]);
+      }
       max_photons = std::max(max_photons, r.finished[k].photons);
       done_total += static_cast<double>(r.finished[k].photons);
     }
@@ -378,17 +424,24 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       const std::size_t nchunks = static_cast<std::size_t>(std::min<long long>(static_cast<long long>(wave), (remaining + chunk - 1) / chunk));
       std::atomic<bool> stopped{false};
       arena.execute([&] {
-        tbb::parallel_for(std::size_t(0), nchunks, [&](std::size_t c) {
-          if (o.stop && o.stop->load()) {
-            stopped = true;
-            return;
-          }
-          Tally& t = tallies[c];
-          t.init(ns, np, nb, nt);
-          const long long first = done + static_cast<long long>(c) * chunk;
-          const long long last = std::min(first + chunk, done + remaining);
-          for (long long ph = first; ph < last; ++ph) transport->run_photon(static_cast<int>(si), ph, t);
-        });
+        // One chunk per task (simple partitioner, grain 1): idle threads steal single chunks, so
+        // the wave ends with at most one chunk of imbalance.
+        tbb::parallel_for(
+            tbb::blocked_range<std::size_t>(0, nchunks, 1),
+            [&](const tbb::blocked_range<std::size_t>& range) {
+              for (std::size_t c = range.begin(); c < range.end(); ++c) {
+                if (o.stop && o.stop->load()) {
+                  stopped = true;
+                  return;
+                }
+                Tally& t = tallies[c];
+                t.init(ns, np, nb, o.triangle_tallies ? nt : 0);
+                const long long first = done + static_cast<long long>(c) * chunk;
+                const long long last = std::min(first + chunk, done + remaining);
+                for (long long ph = first; ph < last; ++ph) transport->run_photon(static_cast<int>(si), ph, t);
+              }
+            },
+            tbb::simple_partitioner());
       });
       if (stopped || (o.stop && o.stop->load())) throw Interrupted();
       // Reduce in chunk order.
@@ -411,7 +464,8 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
           chunk_pair_tm[p].push_back(a);
           chunk_pair_h[p].push_back(b);
         }
-        for (std::size_t k = 0; k < nt; ++k) total.triangle[k] += t.triangle[k];
+        if (o.triangle_tallies)
+          for (std::size_t k = 0; k < nt; ++k) total.triangle[k] += t.triangle[k];
         total.escaped += t.escaped;
         total.terminated += t.terminated;
         total.rays += t.rays;
@@ -463,9 +517,11 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       pa.housing_stderr = batch_stderr(chunk_pair_h[p], chunk_n);
       sa.pairs.push_back(std::move(pa));
     }
-    std::vector<double> tri(nt);
-    for (std::size_t k = 0; k < nt; ++k) tri[k] = total.triangle[k] / N;
-    result.triangle_absorbed.push_back(std::move(tri));
+    if (o.triangle_tallies) {
+      std::vector<double> tri(nt);
+      for (std::size_t k = 0; k < nt; ++k) tri[k] = total.triangle[k] / N;
+      result.triangle_absorbed.push_back(std::move(tri));
+    }
     result.rays += total.rays;
     table.sources.push_back(std::move(sa));
     max_photons = std::max(max_photons, done);

@@ -2,7 +2,9 @@
 // Reflection at gold (or any conductor/dielectric) surfaces: exact complex-index Fresnel
 // amplitudes, wavelength interpolation of tabulated n, k, and the Mueller matrix of a specular
 // reflection for polarisation tracking.
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <complex>
 
 #include "photocharge/geometry/sensor_model.hpp"
@@ -25,7 +27,21 @@ FresnelAmplitudes fresnel(double cos_i, double n, double k);
 /// Unpolarised Fresnel reflectance in real arithmetic (the same exact result as fresnel().R(),
 /// several times faster): with (a + ib)^2 = N^2 - sin^2,
 /// Rs = ((a - cos)^2 + b^2) / ((a + cos)^2 + b^2), Rp = Rs ((a - sin tan)^2 + b^2) / ((a + sin tan)^2 + b^2).
-double fresnel_unpolarized(double cos_i, double n, double k);
+inline double fresnel_unpolarized(double c, double n, double k) {
+  c = std::clamp(c, 0.0, 1.0);
+  if (c <= 0) return 1.0;
+  const double s2 = 1.0 - c * c;
+  const double d = n * n - k * k - s2;
+  const double root = std::sqrt(d * d + 4.0 * n * n * k * k);
+  const double a = std::sqrt(std::max(0.0, 0.5 * (root + d)));
+  const double b2 = std::max(0.0, 0.5 * (root - d));
+  // Rs = Ns / Ds; Rp / Rs = Np / Dp with sin tan = s2 / c multiplied through by c^2, so that
+  // R = (Rs + Rp) / 2 = Ns (Dp + Np) / (2 Ds Dp) takes a single division.
+  const double Ns = (a - c) * (a - c) + b2, Ds = (a + c) * (a + c) + b2;
+  const double ac = a * c, b2c2 = b2 * c * c;
+  const double Np = (ac - s2) * (ac - s2) + b2c2, Dp = (ac + s2) * (ac + s2) + b2c2;
+  return 0.5 * Ns * (Dp + Np) / (Ds * Dp);
+}
 
 /// Linear interpolation of n and k at a wavelength; throws InputError outside the table.
 struct IndexOfRefraction {

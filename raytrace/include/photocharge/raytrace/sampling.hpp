@@ -18,6 +18,8 @@ struct Frame {
 Eigen::Vector3d sample_isotropic(double u1, double u2);
 /// Uniform in solid angle within half angle theta_max of +z (theta_max = 0: the +z pencil).
 Eigen::Vector3d sample_cone(double u1, double u2, double theta_max_rad);
+/// The same with cos(theta_max) given (the tracer computes it once per source).
+Eigen::Vector3d sample_cone_cos(double u1, double u2, double cos_theta_max);
 /// pdf proportional to cos^m(theta) over the +z hemisphere (m = 1: Lambertian).
 Eigen::Vector3d sample_cos_power(double u1, double u2, double m);
 /// Gaussian beam: intensity proportional to exp(-2 theta^2 / w^2), w the 1/e^2 half width

@@ -41,6 +41,7 @@ struct TraceOptions {
   double target_stderr = 0;        ///< > 0: trace on until every surface > 1 % has stderr below it
   long long max_photons_per_source = 100000000;  ///< cap for target_stderr
   double bin_width_nm = 2.0;
+  bool triangle_tallies = true;    ///< per-triangle absorbed power (for maps); off saves a write per hit
   bool record_rays = false;        ///< keep every traced ray (for bench: raw Embree traversal)
   long long record_rays_limit = 4000000;
   std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
@@ -54,7 +55,8 @@ struct TraceOptions {
 
 struct TraceResult {
   AbsorptionTable table;
-  /// Per source, per triangle absorbed fraction (of that source's power).
+  /// Per source, per triangle absorbed fraction (of that source's power); empty without
+  /// triangle_tallies.
   std::vector<std::vector<double>> triangle_absorbed;
   long long rays = 0;            ///< Embree queries
   double trace_time_s = 0;       ///< transport only
