@@ -107,8 +107,9 @@ BENCHMARK(BM_PhotoemissionPlant9000sThreeControllers)->Unit(benchmark::kSecond)-
 void BM_TraceDefaultSensor(benchmark::State& state) {
   const auto& s = DefaultSensor::get();
   raytrace::TraceOptions o;
-  o.photons_per_source = 100000;
+  o.photons_per_source = 500000;  // long enough that the scene build and the last wave's tail are small
   o.threads = static_cast<int>(state.range(0));
+  o.triangle_tallies = false;     // as `photocharge trace` without --map
   long long photons = 0;
   for (auto _ : state) {
     const auto r = raytrace::trace(s.model, s.pairing, o);

@@ -47,6 +47,26 @@ TEST(Raytrace, SameSeedGivesBitIdenticalNumbersForAnyThreadCount) {
   EXPECT_NE(c.table.sources[0].surfaces[0].absorbed, a.table.sources[0].surfaces[0].absorbed);
 }
 
+TEST(Raytrace, PerTriangleTalliesAreOptionalAndSumToTheSurfaces) {
+  const SensorModel m = default_sensor();
+  const Pairing p = compute_pairs(m);
+  TraceOptions o;
+  o.photons_per_source = 8000;
+  o.chunk_photons = 1000;
+  const TraceResult with = trace(m, p, o);
+  o.triangle_tallies = false;
+  const TraceResult without = trace(m, p, o);
+  EXPECT_TRUE(without.triangle_absorbed.empty());
+  ASSERT_EQ(with.triangle_absorbed.size(), m.sources.size());
+  for (std::size_t s = 0; s < m.sources.size(); ++s) {
+    const auto &x = with.table.sources[s], &y = without.table.sources[s];
+    for (std::size_t i = 0; i < x.surfaces.size(); ++i) EXPECT_EQ(x.surfaces[i].absorbed, y.surfaces[i].absorbed);
+    std::vector<double> per_surface(m.surfaces.size(), 0.0);
+    for (std::size_t t = 0; t < m.triangles.size(); ++t) per_surface[m.triangle_surface[t]] += with.triangle_absorbed[s][t];
+    for (std::size_t i = 0; i < x.surfaces.size(); ++i) EXPECT_NEAR(per_surface[i], x.surfaces[i].absorbed, 1e-12);
+  }
+}
+
 TEST(Raytrace, DefaultSensorClosureSpectraAndSplit) {
   const SensorModel m = default_sensor();
   const Pairing p = compute_pairs(m);

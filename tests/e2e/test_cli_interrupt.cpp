@@ -82,5 +82,11 @@ TEST(CliInterrupt, ResumedTraceIsBitIdenticalToAnUninterruptedOne) {
   const auto bad = test::run("trace d/sensor.toml --photons 3000000 --seed 6 --quiet --out x.json --resume cp.json", dir);
   EXPECT_EQ(bad.exit_code, 2) << bad.err;
   EXPECT_NE(bad.err.find("written for other inputs"), std::string::npos) << bad.err;
+  // The checkpoint has no per-triangle tallies: resuming it into a map would give a partial map.
+  const auto map = test::run(args + " --out m.json --map m.ply --resume cp.json", dir);
+  EXPECT_EQ(map.exit_code, 2) << map.err;
+  EXPECT_NE(map.err.find("--map"), std::string::npos) << map.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "m.ply"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "m.json"));
   std::filesystem::remove_all(dir);
 }

@@ -227,6 +227,12 @@ TEST(RaytraceValidation, PlateInBlackBoxAbsorbsOneMinusFresnel) {
     EXPECT_NEAR(absorbed(r, "plate"), 1 - 0.5 * (Rs + Rp), 1e-12);
   }
   for (double c : {1.0, 0.8, 0.5, 0.2, 0.01}) EXPECT_NEAR(fresnel_unpolarized(c, n, k), fresnel(c, n, k).R(), 1e-14);
+  // The one-division real form against the complex amplitudes for a metal, a dielectric (k = 0,
+  // through Brewster's angle) and near grazing incidence.
+  for (const auto& [nn, kk] : std::vector<std::pair<double, double>>{{1.33, 1.64}, {0.2, 3.5}, {1.5, 0.0}, {2.4, 0.01}})
+    for (double c : {1.0, 0.9, 0.55470019622522912 /* Brewster for 1.5 */, 0.3, 1e-3, 1e-7})
+      EXPECT_NEAR(fresnel_unpolarized(c, nn, kk), fresnel(c, nn, kk).R(), 1e-13) << nn << " " << kk << " " << c;
+  EXPECT_EQ(fresnel_unpolarized(0.0, n, k), 1.0);
   EXPECT_NEAR(fresnel(1.0, n, k).R(), ((n - 1) * (n - 1) + k * k) / ((n + 1) * (n + 1) + k * k), 1e-15);
 }
 
