@@ -112,6 +112,16 @@ TEST(Control, DosmcSteadyErrorVanishesForConstantAndSlowDisturbances) {
   const auto r = simulate(plant, c, {d});
   EXPECT_LT(r.metrics[0].steady_error_max_mV, 5e-3);
   EXPECT_LT(r.metrics[0].observer_error_rms_mV_per_s, 1e-3);
+  // A 4 ms control period: the observer takes two RK4 substeps a period (h max(K2, sqrt K1)
+  // <= 0.2) composed into one map. With a boundary layer instead of the sign (no chattering) the
+  // observer's lag behind the slow sinusoid is ~ (K2 / K1) df/dt ~ 3e-6 mV/s.
+  d.switching = Switching::saturation;
+  d.boundary_mV = 0.01;
+  SimulationConfig slow = config(400, 1e-3, 4e-3, 1.0);
+  slow.reference = c.reference;
+  const auto q = simulate(plant, slow, {d});
+  EXPECT_LT(q.metrics[0].observer_error_rms_mV_per_s, 1e-5);  // lag amplitude 3e-6: rms 2e-6
+  EXPECT_LT(q.metrics[0].steady_error_max_mV, 1e-5);  // max e ~ f~ / (B (kp + rho / boundary)) ~ 1e-7
 }
 
 TEST(Control, PidHasNoSteadyErrorAgainstAConstantDisturbance) {
@@ -237,4 +247,60 @@ TEST(Control, SchedulesReferenceAndStairs) {
   EXPECT_EQ(st(0), 20);
   EXPECT_EQ(st(1500), 200);
   EXPECT_EQ(st(99999), 3200);
+}
+
+TEST(Control, AffineRk4StepIsTheFourStageRk4) {
+  // The linear plant's step as V' = P V + G_u u + G_0 against the generic four-stage RK4 of
+  // Plant (dV/dt evaluated at each stage), with a V-dependent charging term and both noises.
+  Environment env;
+  env.charging_slope_e_per_s_per_V = -35;
+  env.disturbance_mV_per_s = {0.05, 0.01, 100};
+  env.charging_e_per_s = {{20, 80000}, 0.5};
+  const LinearPlant plant(3.13e-7 + 2.0, 0.2, 34.2e-12, 0.7, env);  // a large A makes z = h alpha matter
+  for (double h : {1e-3, 0.1, 0.4}) {
+    const TimeTerms t0{1.0, 0.3}, th{0.9, -0.2}, t1{0.8, 0.5};
+    const PlantNoise n{1234.0, 2e-6};
+    AffineStep s;
+    ASSERT_TRUE(plant.affine_rk4(t0, th, t1, h, n, s));
+    for (double v : {-14.0, 0.0, 3.0})
+      for (double u : {-2.0, 0.0, 5.0}) {
+        Actuation a;
+        a.u_mV_per_s = u;
+        const double generic = plant.Plant::rk4_step(t0, th, t1, v, h, a, n);
+        EXPECT_NEAR(s.apply(v, u), generic, 1e-13 * (1 + std::abs(generic))) << h << " " << v << " " << u;
+      }
+  }
+}
+
+TEST(Control, ScheduleFillAndTimeTermsGridMatchPointEvaluation) {
+  Schedule ex;
+  ex.kind = Schedule::Kind::exponential;
+  ex.final_fraction = 0.3;
+  ex.tau_s = 3000;
+  Schedule tab;
+  tab.kind = Schedule::Kind::table;
+  tab.t_s = {0, 10, 20};
+  tab.value = {1.0, 0.5, 0.25};
+  const std::size_t n = 1025;
+  std::vector<double> a(n), b(n);
+  ex.fill(4000.0, 5e-4, n, a.data());
+  tab.fill(9.9, 0.0005, n, b.data());
+  for (std::size_t j = 0; j < n; ++j) {
+    const double t = 4000.0 + static_cast<double>(j) * 5e-4;
+    EXPECT_NEAR(a[j], ex(t), 1e-13);  // n multiplications: at most ~n ulp
+    EXPECT_EQ(b[j], tab(9.9 + static_cast<double>(j) * 0.0005));
+  }
+  Environment env;
+  env.uv_power = ex;
+  env.quantum_yield = tab;
+  env.charging_e_per_s = {{20, 200}, 4000.1};
+  env.disturbance_mV_per_s = {0.05, 0.01, 100};
+  const LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, env);
+  std::vector<TimeTerms> g(n);
+  plant.time_terms_grid(4000.0, 5e-4, n, g.data());
+  for (std::size_t j = 0; j < n; j += 7) {
+    const TimeTerms p = plant.time_terms(4000.0 + static_cast<double>(j) * 5e-4);
+    EXPECT_NEAR(g[j].actuator_scale, p.actuator_scale, 1e-13);
+    EXPECT_NEAR(g[j].environment_mV_per_s, p.environment_mV_per_s, 1e-13);
+  }
 }

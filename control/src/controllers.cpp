@@ -80,27 +80,54 @@ class Dosmc : public Smc {
   double disturbance_estimate() const override { return fhat_; }
 
  private:
-  /// RK4 over the last control period with the measurement and u_f held; substeps keep
-  /// h * max(K2, sqrt(K1)) <= 0.2.
+  /// The observer is linear with the measurement and u_f held over a control period:
+  /// x = (f^, V^), dx/dt = M x + w, M = [[0, -K1], [1, A - K2]], w = (K1 y, B u_f + K2 y).
+  /// RK4 substeps keeping h * max(K2, sqrt(K1)) <= 0.2, written as x' = Phi x + Gamma w with
+  /// Phi, Gamma the RK4 polynomials of M, composed over the substeps once per period length.
   void propagate(double dt, double y) {
+    if (dt != map_dt_) build_map(dt);
+    const double wf = c_.K1_per_s2 * y, wv = c_.model_B * u_f_ + c_.K2_per_s * y;
+    const double f = phi_[0][0] * fhat_ + phi_[0][1] * vhat_ + gam_[0][0] * wf + gam_[0][1] * wv;
+    const double v = phi_[1][0] * fhat_ + phi_[1][1] * vhat_ + gam_[1][0] * wf + gam_[1][1] * wv;
+    fhat_ = f;
+    vhat_ = v;
+  }
+  /// n classical RK4 steps of dx/dt = M x + w from x = (f, v), w held.
+  void rk4(double& f, double& v, double wf, double wv, double dt) const {
     const int n = static_cast<int>(std::clamp(std::ceil(dt * rate_ / 0.2), 1.0, 1e6));  // gains are validated by simulate()
     const double h = dt / n;
-    auto deriv = [&](double f, double v, double& df, double& dv) {
-      df = c_.K1_per_s2 * (y - v);
-      dv = c_.model_A_per_s * v + c_.model_B * u_f_ + f + c_.K2_per_s * (y - v);
+    const double a = c_.model_A_per_s - c_.K2_per_s, K1 = c_.K1_per_s2;
+    auto deriv = [&](double fx, double vx, double& df, double& dv) {
+      df = -K1 * vx + wf;
+      dv = fx + a * vx + wv;
     };
     for (int i = 0; i < n; ++i) {
       double k1f, k1v, k2f, k2v, k3f, k3v, k4f, k4v;
-      deriv(fhat_, vhat_, k1f, k1v);
-      deriv(fhat_ + 0.5 * h * k1f, vhat_ + 0.5 * h * k1v, k2f, k2v);
-      deriv(fhat_ + 0.5 * h * k2f, vhat_ + 0.5 * h * k2v, k3f, k3v);
-      deriv(fhat_ + h * k3f, vhat_ + h * k3v, k4f, k4v);
-      fhat_ += h / 6 * (k1f + 2 * k2f + 2 * k3f + k4f);
-      vhat_ += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
+      deriv(f, v, k1f, k1v);
+      deriv(f + 0.5 * h * k1f, v + 0.5 * h * k1v, k2f, k2v);
+      deriv(f + 0.5 * h * k2f, v + 0.5 * h * k2v, k3f, k3v);
+      deriv(f + h * k3f, v + h * k3v, k4f, k4v);
+      f += h / 6 * (k1f + 2 * k2f + 2 * k3f + k4f);
+      v += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
     }
+  }
+  /// Columns of Phi and Gamma: the RK4 steps of the unit states and unit inputs.
+  void build_map(double dt) {
+    for (int j = 0; j < 2; ++j) {
+      double f = j == 0, v = j == 1;
+      rk4(f, v, 0, 0, dt);
+      phi_[0][j] = f;
+      phi_[1][j] = v;
+      f = v = 0;
+      rk4(f, v, j == 0, j == 1, dt);
+      gam_[0][j] = f;
+      gam_[1][j] = v;
+    }
+    map_dt_ = dt;
   }
   double rate_;  // fastest observer rate, 1/s
   double fhat_ = 0, vhat_ = 0, u_f_ = 0, dt_prev_ = 0;
+  double phi_[2][2] = {}, gam_[2][2] = {}, map_dt_ = -1;
   bool first_ = true;
 };
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "photocharge/geometry/error.hpp"
 #include "photocharge/geometry/units.hpp"
@@ -21,6 +22,19 @@ TimeTerms Plant::time_terms(double t) const {
   return tt;
 }
 
+void Plant::time_terms_grid(double t0, double dt, std::size_t n, TimeTerms* out) const {
+  thread_local std::vector<double> uv, qy;
+  uv.resize(n);
+  qy.resize(n);
+  env_.uv_power.fill(t0, dt, n, uv.data());
+  env_.quantum_yield.fill(t0, dt, n, qy.data());
+  for (std::size_t j = 0; j < n; ++j) {
+    const double t = t0 + static_cast<double>(j) * dt;
+    out[j].actuator_scale = uv[j] * qy[j];
+    out[j].environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + env_.disturbance_mV_per_s(t);
+  }
+}
+
 double Plant::environment_rate(const TimeTerms& tt, double v_mV, const PlantNoise& n) const {
   const double rate_e = env_.charging_slope_e_per_s_per_V * v_mV / kmV + n.charging_e_per_s;
   return tt.environment_mV_per_s + mV_per_s_per_e_per_s_ * rate_e;
@@ -35,19 +49,30 @@ double Plant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms
   return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
 }
 
+bool LinearPlant::affine_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double h, const PlantNoise& n,
+                             AffineStep& step) const {
+  // dV/dt = alpha V + b(t), b(t) = B s(t) u + E(t) + common. The RK4 stages
+  //   k1 = alpha V + b0, k2 = alpha (V + h k1 / 2) + bh, k3 = alpha (V + h k2 / 2) + bh,
+  //   k4 = alpha (V + h k3) + b1,  V' = V + h (k1 + 2 k2 + 2 k3 + k4) / 6
+  // expand, with z = h alpha, to V' = P V + c0 b0 + ch bh + c1 b1:
+  const double alpha = A_ + mV_per_s_per_e_per_s_ * env_.charging_slope_e_per_s_per_V / kmV;
+  const double z = h * alpha;
+  const double P = 1 + z * (1 + z * (0.5 + z * (1.0 / 6 + z / 24)));
+  const double c0 = h / 6 * (1 + z * (1 + z * (0.5 + z * 0.25)));
+  const double ch = h / 6 * (4 + z * (2 + z * 0.5));
+  const double c1 = h / 6;
+  const double common = mV_per_s_per_e_per_s_ * n.charging_e_per_s + k_bias_ * n.bias_V;
+  step.P = P;
+  step.G_u = B_ * (c0 * t0.actuator_scale + ch * th.actuator_scale + c1 * t1.actuator_scale);
+  step.G_0 = c0 * t0.environment_mV_per_s + ch * th.environment_mV_per_s + c1 * t1.environment_mV_per_s + (c0 + ch + c1) * common;
+  return true;
+}
+
 double LinearPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h, const Actuation& a,
                              const PlantNoise& n) const {
-  // dV/dt = alpha V + beta(t): the RK4 stages of derivative(), written out.
-  const double alpha = A_ + mV_per_s_per_e_per_s_ * env_.charging_slope_e_per_s_per_V / kmV;
-  const double common = mV_per_s_per_e_per_s_ * n.charging_e_per_s + k_bias_ * n.bias_V;
-  const double b0 = B_ * t0.actuator_scale * a.u_mV_per_s + t0.environment_mV_per_s + common;
-  const double bh = B_ * th.actuator_scale * a.u_mV_per_s + th.environment_mV_per_s + common;
-  const double b1 = B_ * t1.actuator_scale * a.u_mV_per_s + t1.environment_mV_per_s + common;
-  const double k1 = alpha * v + b0;
-  const double k2 = alpha * (v + 0.5 * h * k1) + bh;
-  const double k3 = alpha * (v + 0.5 * h * k2) + bh;
-  const double k4 = alpha * (v + h * k3) + b1;
-  return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+  AffineStep s;
+  affine_rk4(t0, th, t1, h, n, s);
+  return s.apply(v, a.u_mV_per_s);
 }
 
 LinearPlant::LinearPlant(double A, double B, double C, double k_bias, Environment env)
@@ -56,10 +81,9 @@ LinearPlant::LinearPlant(double A, double B, double C, double k_bias, Environmen
   set_capacitance(C);
 }
 
-Actuation LinearPlant::actuate(double, double u, double) const {
-  Actuation a;
+void LinearPlant::actuate_into(double, double u, double, Actuation& a) const {
+  a = Actuation{};
   a.u_mV_per_s = env_.u_max_mV_per_s > 0 ? std::clamp(u, -env_.u_max_mV_per_s, env_.u_max_mV_per_s) : u;
-  return a;
 }
 
 double LinearPlant::actuator_rate(const TimeTerms& tt, double, const Actuation& a) const {
@@ -95,17 +119,16 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
                      std::to_string(rho_pos_) + " mV/s, rho- " + std::to_string(rho_neg_) + " mV/s)");
 }
 
-Actuation PhotoemissionPlant::actuate(double, double u, double measured_mV) const {
-  Actuation a;
-  if (u == 0) return a;
+void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actuation& a) const {
+  a = Actuation{};
+  if (u == 0) return;
   const Mode& m = u > 0 ? pos_ : neg_;
   const int mode = u > 0 ? 0 : 1;
   const double per_W = model_->dvdt_V_per_s(m.source, 1.0, m.bias_V, measured_mV / kmV) * kmV;  // mV/s per W
-  if (!(per_W * u > 0)) return a;  // this mode cannot push that way here
+  if (!(per_W * u > 0)) return;  // this mode cannot push that way here
   a.mode = mode;
   a.power_W = std::clamp(u / per_W, 0.0, max_power_W_);
   a.u_mV_per_s = u;
-  return a;
 }
 
 double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const {

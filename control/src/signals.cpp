@@ -24,6 +24,19 @@ double Schedule::operator()(double t) const {
   return 1.0;
 }
 
+void Schedule::fill(double t0, double dt, std::size_t n, double* out) const {
+  if (kind != Kind::exponential) {
+    for (std::size_t j = 0; j < n; ++j) out[j] = (*this)(t0 + static_cast<double>(j) * dt);
+    return;
+  }
+  double e = std::exp(-t0 / tau_s);
+  const double q = std::exp(-dt / tau_s);
+  for (std::size_t j = 0; j < n; ++j) {
+    out[j] = final_fraction + (1.0 - final_fraction) * e;
+    e *= q;
+  }
+}
+
 double Reference::operator()(double t) const {
   if (levels_mV.empty()) return initial_mV;
   const double n = static_cast<double>(levels_mV.size());

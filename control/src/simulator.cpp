@@ -62,7 +62,6 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     ControllerMetrics m;
     double v = 0, u = 0, u_prev = 0;
     Actuation act;
-    PlantNoise noise;
     bool dosmc = false;
     long switches = 0, steady_n = 0, obs_n = 0;
     double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
@@ -78,40 +77,49 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     L.v = c.reference.initial_mV;
     L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
   }
-  TimeTerms tt0 = plant.time_terms(0.0);
+  // Time terms on the half-step grid, a block of steps at a time (exponential schedules by
+  // multiplication instead of four exp() a step).
+  constexpr long kBlock = 512;
+  std::vector<TimeTerms> grid(2 * kBlock + 1);
+  const std::size_t n_levels = c.reference.levels_mV.size();
+  PlantNoise noise;  // the same for every loop: one noise realisation
+  AffineStep affine;
   for (long k = 0; k < N; ++k) {
     const double t = static_cast<double>(k) * h;
-    const TimeTerms tt_half = plant.time_terms(t + 0.5 * h), tt1 = plant.time_terms(t + h);
+    if (k % kBlock == 0) plant.time_terms_grid(t, 0.5 * h, static_cast<std::size_t>(2 * std::min(kBlock, N - k) + 1), grid.data());
+    const std::size_t g = static_cast<std::size_t>(2 * (k % kBlock));
+    const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], &tt1 = grid[g + 2];
     const bool sample = k % cr == 0, record = k % rr == 0;
     const uint64_t j = static_cast<uint64_t>(k / cr);
     if (sample && stop && stop->load()) throw Interrupted();
-    const double r = c.reference(t);
     const double meas_noise = sample ? meas(j) : 0.0;
     const double volt_noise = sample ? volt(j) : 0.0;
-    const double shot_noise = shot(static_cast<uint64_t>(k));
+    noise.charging_e_per_s = shot(static_cast<uint64_t>(k));
+    if (sample) noise.bias_V = volt_noise;
+    // Plants affine in V and u: one map for all loops this step.
+    const bool is_affine = plant.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
     const bool in_ref = t < ref_end;
     const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
     const double local = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
     const bool steady = in_ref && local >= 0.5 * hold;
+    const double r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
     for (std::size_t i = 0; i < loops.size(); ++i) {
       Loop& L = loops[i];
       const ControllerConfig& cc = controllers[i];
       if (sample) {
         const double y = L.v + meas_noise;
         L.u = L.ctrl->update(t, Tc, r, y);
-        L.act = plant.actuate(t, L.u, y);
+        plant.actuate_into(t, L.u, y, L.act);
         if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
         if (L.u != 0) L.u_prev = L.u;
-        L.noise.bias_V = volt_noise;
         if (L.dosmc && steady) {
           // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
-          const double f_true = plant.derivative(tt0, L.v, L.act, L.noise) - cc.model_A_per_s * L.v - cc.model_B * L.act.u_mV_per_s;
+          const double f_true = plant.derivative(tt0, L.v, L.act, noise) - cc.model_A_per_s * L.v - cc.model_B * L.act.u_mV_per_s;
           const double d = f_true - L.ctrl->disturbance_estimate();
           L.obs_sum2 += d * d;
           ++L.obs_n;
         }
       }
-      L.noise.charging_e_per_s = shot_noise;
       const double e = r - L.v;
       if (record) {
         L.s.vtm_mV.push_back(L.v);
@@ -130,11 +138,10 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       }
       if (in_ref && idx < n_holds && std::abs(e) > c.settle_band_mV) L.last_out[static_cast<std::size_t>(idx)] = local;
       // RK4 with the actuation and the noise held over the step.
-      L.v = plant.rk4_step(tt0, tt_half, tt1, L.v, h, L.act, L.noise);
+      L.v = is_affine ? affine.apply(L.v, L.act.u_mV_per_s) : plant.rk4_step(tt0, tt_half, tt1, L.v, h, L.act, noise);
       if (!std::isfinite(L.v) || !std::isfinite(L.u))
         throw std::runtime_error("simulation: the state of controller '" + cc.name + "' became non-finite at t = " + std::to_string(t + h) + " s");
     }
-    tt0 = tt1;
   }
   for (std::size_t i = 0; i < loops.size(); ++i) {
     Loop& L = loops[i];

@@ -39,19 +39,42 @@ struct PlantNoise {
   double bias_V = 0;  ///< electrode-voltage fluctuation
 };
 
+/// One RK4 step of a plant whose dV/dt is affine in V and in the command, as the map
+/// V(t + h) = P V(t) + G_u u + G_0: the same polynomial in h as the four RK4 stages, its
+/// coefficients computed once a step and shared by every controller's loop.
+struct AffineStep {
+  double P = 1, G_u = 0, G_0 = 0;
+  double apply(double v_mV, double u_mV_per_s) const { return P * v_mV + G_u * u_mV_per_s + G_0; }
+};
+
 class Plant {
  public:
   virtual ~Plant() = default;
-  virtual Actuation actuate(double t, double u_mV_per_s, double measured_mV) const = 0;
+  /// The actuation for command u at a control sample, written into `out` (in place: the
+  /// simulator's hot loop reads it back field by field).
+  virtual void actuate_into(double t, double u_mV_per_s, double measured_mV, Actuation& out) const = 0;
+  Actuation actuate(double t, double u_mV_per_s, double measured_mV) const {
+    Actuation a;
+    actuate_into(t, u_mV_per_s, measured_mV, a);
+    return a;
+  }
   /// dV/dt in mV/s, with the time terms evaluated at the same instant.
   virtual double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const = 0;
   double derivative(double t, double v_mV, const Actuation& a, const PlantNoise& n) const { return derivative(time_terms(t), v_mV, a, n); }
   TimeTerms time_terms(double t) const;
+  /// out[j] = time_terms(t0 + j dt) for j < n, the exponential schedules advanced by
+  /// multiplication (Schedule::fill).
+  void time_terms_grid(double t0, double dt, std::size_t n, TimeTerms* out) const;
   /// One classical RK4 step of length h with the actuation and noise held, time terms at t,
   /// t + h/2 and t + h. Plants whose dV/dt is affine in V override it with the same arithmetic
   /// done inline.
   virtual double rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v_mV, double h_s, const Actuation& a,
                           const PlantNoise& n) const;
+  /// Plants whose RK4 step is an affine map of (V, Actuation::u_mV_per_s) fill `step` for
+  /// these time terms and noise and return true; the others return false.
+  virtual bool affine_rk4(const TimeTerms&, const TimeTerms&, const TimeTerms&, double, const PlantNoise&, AffineStep&) const {
+    return false;
+  }
   virtual double capacitance_F() const = 0;
   virtual double nominal_A_per_s() const = 0;  ///< the model a controller assumes by default
   virtual double nominal_B() const = 0;
@@ -74,7 +97,7 @@ class Plant {
 class LinearPlant : public Plant {
  public:
   LinearPlant(double A_per_s, double B, double capacitance_F, double bias_sensitivity_mV_per_s_per_V, Environment env);
-  Actuation actuate(double t, double u, double measured_mV) const override;
+  void actuate_into(double t, double u, double measured_mV, Actuation& out) const override;
   using Plant::derivative;
   double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const override;
   double capacitance_F() const override { return C_; }
@@ -83,6 +106,8 @@ class LinearPlant : public Plant {
   double actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const override;
   double rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v_mV, double h_s, const Actuation& a,
                   const PlantNoise& n) const override;
+  bool affine_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double h_s, const PlantNoise& n,
+                  AffineStep& step) const override;
 
  private:
   double A_, B_, C_, k_bias_;
@@ -95,7 +120,7 @@ class LinearPlant : public Plant {
 class PhotoemissionPlant : public Plant {
  public:
   PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W, Environment env);
-  Actuation actuate(double t, double u, double measured_mV) const override;
+  void actuate_into(double t, double u, double measured_mV, Actuation& out) const override;
   using Plant::derivative;
   double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const override;
   double capacitance_F() const override { return model_->capacitance_F(); }

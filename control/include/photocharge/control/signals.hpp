@@ -1,6 +1,7 @@
 #pragma once
 // Time signals of a closed-loop scenario: schedules (UV power, quantum yield), the stepped
 // reference, piecewise-constant charging stairs, the sinusoidal disturbance, and white noise.
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
@@ -13,6 +14,9 @@ struct Schedule {
   double final_fraction = 1.0, tau_s = 1.0;
   std::vector<double> t_s, value;
   double operator()(double t) const;
+  /// out[j] = s(t0 + j dt) for j < n. The exponential is exact at t0 and advanced by one
+  /// multiplication a point (relative error below n ulp): no exp() per point.
+  void fill(double t0, double dt, std::size_t n, double* out) const;
 };
 
 /// Steps through `levels_mV` (each held `hold_s`), the whole sequence `repeat` times; holds the
