@@ -304,3 +304,48 @@ TEST(Control, ScheduleFillAndTimeTermsGridMatchPointEvaluation) {
     EXPECT_NEAR(g[j].environment_mV_per_s, p.environment_mV_per_s, 1e-13);
   }
 }
+
+TEST(Control, MracFollowsItsReferenceModelAndAdaptsAwayAMismatch) {
+  // Matched model, no adaptation: u = (am / B)(r - y) held over each period makes
+  // V_{k+1} = r + (V_k - r)(1 - am Tc) on dV/dt = B u exactly.
+  const double am = 0.5, B = 0.2, Tc = 1e-3, r = -12.0;
+  ControllerConfig m = controller("mrac");
+  m.am_per_s = am;
+  m.model_A_per_s = 0;
+  m.model_B = B;
+  SimulationConfig c = config(20, Tc, Tc, 0.1);
+  c.reference.levels_mV = {r};
+  {
+    const LinearPlant plant(0, B, 34.2e-12, 0, Environment{});
+    const auto res = simulate(plant, c, {m});
+    for (std::size_t i = 0; i < res.t_s.size(); i += 10) {
+      const double k = std::round(res.t_s[i] / Tc);
+      EXPECT_NEAR(res.series[0].vtm_mV[i], r - r * std::pow(1 - am * Tc, k), 1e-9) << res.t_s[i];
+    }
+  }
+  // The plant's gain is half the model's and a constant disturbance f pushes: without adaptation
+  // the loop settles where A V + B_true (theta_v V + theta_r r) + f = 0, i.e. V = r + f / (am B_true / B).
+  Environment env;
+  const double f = 0.05;
+  env.disturbance_mV_per_s.bias = f;
+  const LinearPlant weak(0, 0.5 * B, 34.2e-12, 0, env);
+  SimulationConfig lc = config(400, Tc, Tc, 1.0);
+  lc.reference.levels_mV = {r};
+  const auto fixed = simulate(weak, lc, {m});
+  EXPECT_NEAR(fixed.series[0].vtm_mV.back(), r + f / (0.5 * am), 1e-6);
+  EXPECT_NEAR(fixed.metrics[0].steady_error_max_mV, f / (0.5 * am), 1e-6);
+  // With adaptation (gamma_f B ~ am^2 / 4: a critically damped bias loop) the error goes to zero
+  // and -B_model theta_f converges to the lumped disturbance the model sees.
+  m.gamma_f_per_s2 = 0.6;
+  m.gamma_v_per_mV2_s2 = m.gamma_r_per_mV2_s2 = 1e-3;
+  const auto adapted = simulate(weak, lc, {m});
+  EXPECT_LT(adapted.metrics[0].steady_error_max_mV, 1e-4);
+  EXPECT_LT(adapted.metrics[0].steady_error_max_mV, 1e-3 * fixed.metrics[0].steady_error_max_mV);
+  EXPECT_TRUE(std::isfinite(adapted.metrics[0].observer_error_rms_mV_per_s));
+  // Bad gains are refused.
+  m.am_per_s = 0;
+  EXPECT_THROW(make_controller(m), InputError);
+  m.am_per_s = am;
+  m.gamma_f_per_s2 = -1;
+  EXPECT_THROW(make_controller(m), InputError);
+}

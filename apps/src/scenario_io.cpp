@@ -233,16 +233,22 @@ Scenario read_scenario(const std::string& path) {
       c.kp_per_s = t.number_or("kp_per_s", 0.0);
       c.k1_sqrt_mV_per_s = t.number("k1_sqrt_mV_per_s");
       c.k2_mV_per_s2 = t.number("k2_mV_per_s2");
+    } else if (ty == "mrac") {
+      c.am_per_s = t.number_or("am_per_s", c.am_per_s);
+      c.gamma_v_per_mV2_s2 = t.number_or("gamma_v_per_mV2_s2", 0.0);
+      c.gamma_r_per_mV2_s2 = t.number_or("gamma_r_per_mV2_s2", 0.0);
+      c.gamma_f_per_s2 = t.number_or("gamma_f_per_s2", 0.0);
+      c.leakage_per_s = t.number_or("leakage_per_s", 0.0);
     } else if (ty == "constant") {
       c.u_mV_per_s = t.number("u_mV_per_s");
     } else {
-      throw t.error("type", "unknown controller type '" + ty + "' (pid | smc | dosmc | super_twisting | constant)");
+      throw t.error("type", "unknown controller type '" + ty + "' (pid | smc | dosmc | super_twisting | mrac | constant)");
     }
     if (ty != "constant") {
       c.u_max_mV_per_s = t.number_or("u_max_mV_per_s", std::numeric_limits<double>::infinity());
       if (!(c.u_max_mV_per_s > 0)) throw t.error("u_max_mV_per_s", "must be positive");
     }
-    if (ty == "dosmc" || ty == "smc") {
+    if (ty == "dosmc" || ty == "smc" || ty == "mrac") {
       c.model_A_per_s = t.number_or("model_A_per_s", c.model_A_per_s);
       c.model_B = t.number_or("model_B", c.model_B);
     }
@@ -262,9 +268,10 @@ Scenario read_scenario(const std::string& path) {
 
 std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& cs) {
   std::string out = "t_s,reference_mV";
-  for (const auto& c : cs) {
+  for (std::size_t k = 0; k < cs.size(); ++k) {
+    const auto& c = cs[k];
     out += "," + c.name + ".vtm_mV," + c.name + ".u_mV_per_s," + c.name + ".error_mV";
-    if (c.type == "dosmc") out += "," + c.name + ".fhat_mV_per_s";
+    if (!r.series[k].fhat_mV_per_s.empty()) out += "," + c.name + ".fhat_mV_per_s";  // dosmc, mrac
   }
   out += ",charging_e_per_s,uv_power,quantum_yield\n";
   char buf[64];
@@ -275,7 +282,7 @@ std::string timeseries_csv(const control::SimulationResult& r, const std::vector
       const auto& s = r.series[k];
       std::snprintf(buf, sizeof buf, ",%.10g,%.10g,%.10g", s.vtm_mV[i], s.u_mV_per_s[i], s.error_mV[i]);
       out += buf;
-      if (cs[k].type == "dosmc") {
+      if (!s.fhat_mV_per_s.empty()) {
         std::snprintf(buf, sizeof buf, ",%.10g", s.fhat_mV_per_s[i]);
         out += buf;
       }

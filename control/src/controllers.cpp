@@ -148,6 +148,51 @@ class SuperTwisting : public Controller {
   double w_ = 0;
 };
 
+/// Direct MRAC for dV/dt = A V + B u + f with A, B, f unknown and sgn(B) known (Ioannou & Sun,
+/// ch. 6; the scheme the seed's reference [Yang2023] applies to charge management). Matching
+/// parameters theta_v* = -(A + am) / B, theta_r* = am / B, theta_f* = -f / B make the loop the
+/// reference model; the Lyapunov-based laws drive e = V - Vm to zero. The parameters start at
+/// the values matching the assumed model (model_A_per_s, model_B, f = 0). Sampled: the
+/// reference model is advanced exactly over each control period (r held), the parameters by one
+/// Euler step of their laws; adaptation pauses while u is clipped at u_max (no windup).
+class Mrac : public Controller {
+ public:
+  explicit Mrac(const ControllerConfig& c)
+      : c_(c),
+        sgn_(c.model_B > 0 ? 1.0 : -1.0),
+        tv0_(-(c.model_A_per_s + c.am_per_s) / c.model_B),
+        tr0_(c.am_per_s / c.model_B),
+        tv_(tv0_),
+        tr_(tr0_) {}
+  double update(double, double dt, double r, double y) override {
+    if (first_) {
+      vm_ = y;
+      first_ = false;
+    } else {
+      vm_ = r_prev_ + (vm_ - r_prev_) * std::exp(-c_.am_per_s * dt_prev_);
+      if (!clipped_) {
+        const double e = y - vm_, g = dt_prev_;
+        tv_ += g * (-c_.gamma_v_per_mV2_s2 * sgn_ * e * y - c_.leakage_per_s * (tv_ - tv0_));
+        tr_ += g * (-c_.gamma_r_per_mV2_s2 * sgn_ * e * r_prev_ - c_.leakage_per_s * (tr_ - tr0_));
+        tf_ += g * (-c_.gamma_f_per_s2 * sgn_ * e - c_.leakage_per_s * tf_);
+      }
+    }
+    const double u = tv_ * y + tr_ * r + tf_;
+    const double uc = clip(u, c_.u_max_mV_per_s);
+    clipped_ = uc != u;
+    r_prev_ = r;
+    dt_prev_ = dt;
+    return uc;
+  }
+  double disturbance_estimate() const override { return -c_.model_B * tf_; }
+
+ private:
+  ControllerConfig c_;
+  double sgn_, tv0_, tr0_, tv_, tr_, tf_ = 0;
+  double vm_ = 0, r_prev_ = 0, dt_prev_ = 0;
+  bool first_ = true, clipped_ = false;
+};
+
 class Constant : public Controller {
  public:
   explicit Constant(double u) : u_(u) {}
@@ -183,8 +228,17 @@ std::unique_ptr<Controller> make_controller(const ControllerConfig& c) {
     nonneg(c.k2_mV_per_s2, "k2_mV_per_s2");
     return std::make_unique<SuperTwisting>(c);
   }
+  if (c.type == "mrac") {
+    if (!(c.am_per_s > 0)) throw InputError("controller '" + c.name + "': am_per_s must be positive");
+    nonneg(c.gamma_v_per_mV2_s2, "gamma_v_per_mV2_s2");
+    nonneg(c.gamma_r_per_mV2_s2, "gamma_r_per_mV2_s2");
+    nonneg(c.gamma_f_per_s2, "gamma_f_per_s2");
+    nonneg(c.leakage_per_s, "leakage_per_s");
+    if (c.model_B == 0) throw InputError("controller '" + c.name + "': model_B must be non-zero");
+    return std::make_unique<Mrac>(c);
+  }
   if (c.type == "constant") return std::make_unique<Constant>(c.u_mV_per_s);
-  throw InputError("controller '" + c.name + "': unknown type '" + c.type + "' (pid | smc | dosmc | super_twisting | constant)");
+  throw InputError("controller '" + c.name + "': unknown type '" + c.type + "' (pid | smc | dosmc | super_twisting | mrac | constant)");
 }
 
 }  // namespace photocharge::control

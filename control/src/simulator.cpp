@@ -73,7 +73,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     L.ctrl = make_controller(controllers[i]);
     L.m.name = controllers[i].name;
     L.m.type = controllers[i].type;
-    L.dosmc = controllers[i].type == "dosmc";
+    L.dosmc = controllers[i].type == "dosmc" || controllers[i].type == "mrac";  // controllers with a disturbance estimate
     L.v = c.reference.initial_mV;
     L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
   }
@@ -151,7 +151,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       L.s.vtm_mV.push_back(L.v);
       L.s.u_mV_per_s.push_back(L.u);
       L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
-      if (cc.type == "dosmc") L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+      if (L.dosmc) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
     }
     if (L.steady_n > 0) {
       m.steady_error_mean_mV = L.steady_sum / static_cast<double>(L.steady_n);

@@ -58,6 +58,9 @@ TEST(CliSimulate, BadScenariosGiveOneLineAndExit2) {
       {replace(kScenario, "control_period_s = 0.01", "control_period_s = 0.0005"), "must not be smaller than step_s"},
       {replace(kScenario, "levels_mV = [-2.0, -1.0]", "levels_mV = []"), "levels_mV: must not be empty"},
       {replace(kScenario, "[plant]", "[plants]"), "missing required table [plant]"},
+      {replace(kScenario, "type = \"pid\"\nkp_per_s = 1.0\nki_per_s2 = 0.04", "type = \"mrac\"\ngamma_f_per_s2 = -0.3"),
+       "gamma_f_per_s2 must be >= 0"},
+      {replace(kScenario, "type = \"pid\"\nkp_per_s = 1.0\nki_per_s2 = 0.04", "type = \"mrac\"\nam_per_s = 0.0"), "am_per_s must be positive"},
   };
   for (const auto& [text, what] : cases) {
     SCOPED_TRACE(what);
@@ -74,7 +77,7 @@ TEST(CliSimulate, BadScenariosGiveOneLineAndExit2) {
 }
 
 TEST(CliSimulate, PaperScenariosParse) {
-  for (const char* name : {"normal", "variation", "disturbance", "normal-noisy", "variation-noisy", "disturbance-noisy"}) {
+  for (const char* name : {"normal", "variation", "disturbance", "normal-noisy", "variation-noisy", "disturbance-noisy", "mrac", "mrac-noisy"}) {
     SCOPED_TRACE(name);
     const auto dir = test::temp_dir("paper");
     const std::string src = PHOTOCHARGE_SOURCE_DIR "/examples/paper/" + std::string(name) + ".toml";
@@ -84,6 +87,12 @@ TEST(CliSimulate, PaperScenariosParse) {
     test::write_text(dir / "s.toml", text);
     const auto r = test::run("simulate s.toml --out out", dir);
     EXPECT_EQ(r.exit_code, 0) << r.err;
+    // Controllers with a disturbance estimate (dosmc, mrac) get an fhat column.
+    if (std::string(name).rfind("mrac", 0) == 0) {
+      const std::string csv = test::read_text(dir / "out/timeseries.csv");
+      EXPECT_NE(csv.find("mrac.fhat_mV_per_s"), std::string::npos);
+      EXPECT_NE(csv.find("dosmc.fhat_mV_per_s"), std::string::npos);
+    }
     std::filesystem::remove_all(dir);
   }
 }

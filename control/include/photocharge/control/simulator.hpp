@@ -30,7 +30,7 @@ struct ControllerMetrics {
   double settling_time_s = std::numeric_limits<double>::quiet_NaN();  ///< mean over steps that settle
   int steps = 0, settled_steps = 0;
   double iae_mV_s = 0, ise_mV2_s = 0, control_effort_mV = 0, switches_per_s = 0;
-  double observer_error_rms_mV_per_s = std::numeric_limits<double>::quiet_NaN();  ///< DOSMC: f - f^
+  double observer_error_rms_mV_per_s = std::numeric_limits<double>::quiet_NaN();  ///< DOSMC, MRAC: f - f^
 };
 
 struct ControllerSeries {
