@@ -83,7 +83,9 @@ StudyConfig default_study() {
               {"disturbance", io::builtin::paper_disturbance_toml},
               {"normal-noisy", io::builtin::paper_normal_noisy_toml},
               {"variation-noisy", io::builtin::paper_variation_noisy_toml},
-              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml}};
+              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml},
+              {"mrac", io::builtin::paper_mrac_toml},
+              {"mrac-noisy", io::builtin::paper_mrac_noisy_toml}};
   c.photo = {{"photoemission-variation", builtin_photo(io::builtin::photoemission_variation_toml)},
              {"photoemission-variation-saturated", builtin_photo(io::builtin::photoemission_variation_saturated_toml)}};
   return c;
@@ -538,7 +540,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".\n";
   }
   r << "\nWhat the paper does not have: the `-noisy` scenarios add its stated noise (measurement noise breaks the high-gain "
-       "observer; the `dosmc_tuned` rows show lower observer gains), the `photoemission-*` scenarios run the same controllers "
+       "observer; the `dosmc_tuned` rows show lower observer gains), the `mrac*` scenarios run the authors' earlier adaptive "
+       "controller (MRAC) next to the DOSMC under variation and disturbance, the `photoemission-*` scenarios run the same controllers "
        "on this sensor's physical plant (LED power from the commanded rate, ageing and QY drift applied to the photocurrents), "
        "and `-saturated` caps the LED power.\n\n";
   if (figures)
