@@ -9,7 +9,12 @@
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <algorithm>
+#include <atomic>
+#include <exception>
 #include <map>
+#include <mutex>
+#include <thread>
 #include <sstream>
 
 #include "builtin_data.hpp"
@@ -333,21 +338,58 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   o.stages.push_back({"emission", te.s()});
   if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
 
+  // Scenario files are written and read in order (the first bad one is the one reported), then
+  // simulated on the study's worker threads, longest (photoemission) first; each simulation is
+  // serial, so its numbers do not depend on the thread count.
   io::make_directory((dir / "scenarios").string());
+  std::vector<io::Scenario> parsed;
   for (const ScenarioSource* s : scenarios) {
-    Timer ts;
     const fs::path sp = dir / "scenarios" / (s->name + ".toml");
     io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", "../emission.toml", "../plant.json", duration_override));
-    const io::Scenario sc = io::read_scenario(sp.string());
-    const control::SimulationResult r = control::simulate(*sc.plant, sc.simulation, sc.controllers, &stop_flag());
-    const fs::path od = dir / "sim" / s->name;
-    io::make_directory(od.string());
-    io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(r, sc.controllers));
-    const json mj = io::metrics_json(r, sc, ts.s());
-    io::write_atomic((od / "metrics.json").string(), mj.dump(1) + "\n");
-    o.metrics[s->name] = mj;
-    o.stages.push_back({"simulate " + s->name, ts.s()});
-    if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", ts.s());
+    parsed.push_back(io::read_scenario(sp.string()));
+  }
+  std::vector<std::size_t> order(scenarios.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return (parsed[a].plant_model == "photoemission") > (parsed[b].plant_model == "photoemission"); });
+  std::vector<json> metrics(scenarios.size());
+  std::vector<double> seconds(scenarios.size());
+  std::atomic<std::size_t> next{0};
+  std::atomic<bool> failed{false};
+  std::exception_ptr error;
+  std::mutex mu;
+  auto worker = [&] {
+    for (std::size_t k; !failed && (k = next++) < order.size();) {
+      const std::size_t i = order[k];
+      try {
+        Timer ts;
+        const ScenarioSource* s = scenarios[i];
+        const io::Scenario& sc = parsed[i];
+        const control::SimulationResult r = control::simulate(*sc.plant, sc.simulation, sc.controllers, &stop_flag());
+        const fs::path od = dir / "sim" / s->name;
+        io::make_directory(od.string());
+        io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(r, sc.controllers));
+        metrics[i] = io::metrics_json(r, sc, ts.s());
+        io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        seconds[i] = ts.s();
+        const std::lock_guard<std::mutex> lock(mu);
+        if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", seconds[i]);
+      } catch (...) {
+        const std::lock_guard<std::mutex> lock(mu);
+        if (!failed.exchange(true)) error = std::current_exception();
+      }
+    }
+  };
+  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+  const std::size_t nworkers = std::min<std::size_t>(order.size(), c.threads > 0 ? static_cast<std::size_t>(c.threads) : hw);
+  std::vector<std::thread> pool;
+  for (std::size_t w = 1; w < nworkers; ++w) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+  for (std::size_t i = 0; i < scenarios.size(); ++i) {
+    o.metrics[scenarios[i]->name] = metrics[i];
+    o.stages.push_back({"simulate " + scenarios[i]->name, seconds[i]});
   }
   return o;
 }
@@ -582,7 +624,7 @@ void add_run(CLI::App& app, Action& run) {
   auto o = std::make_shared<Opts>();
   cmd->add_option("STUDY", o->study, "STUDY.toml (default: the built-in study on the default sensor)");
   cmd->add_option("--out", o->out, "output folder (default photocharge-results)");
-  cmd->add_option("--threads", o->threads, "trace threads (default: the study's, else all cores)");
+  cmd->add_option("--threads", o->threads, "worker threads for the trace and the scenarios (default: the study's [trace] threads, else all cores)");
   cmd->callback([o, &run] { run = [o]() { return run_study(o->study, o->out, o->threads); }; });
 }
 

@@ -87,6 +87,19 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   const json study = json::parse(test::read_text(res / "study.json"));
   EXPECT_EQ(study["trace"]["seed"], 2);
   EXPECT_GT(study["stages"].size(), 5u);
+  // One worker thread instead of all cores: the same numbers (every simulation is serial, the
+  // trace is reduced in chunk order).
+  const auto r1 = test::run("run study.toml --out res1 --threads 1", dir);
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  for (const auto& e : std::filesystem::directory_iterator(res / "sim")) {
+    const auto name = e.path().filename();
+    SCOPED_TRACE(name.string());
+    EXPECT_EQ(test::read_text(e.path() / "timeseries.csv"), test::read_text(dir / "res1/sim" / name / "timeseries.csv"));
+    const json a = json::parse(test::read_text(e.path() / "metrics.json"));
+    const json b = json::parse(test::read_text(dir / "res1/sim" / name / "metrics.json"));
+    EXPECT_EQ(a["controllers"], b["controllers"]);
+  }
+  EXPECT_EQ(abs["sources"], json::parse(test::read_text(dir / "res1/absorption.json"))["sources"]);
   // Figures exist when matplotlib does (Debian's python3-matplotlib is in scripts/setup).
   if (std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0) {
     for (const char* f : {"fig2_discharge_curves.png", "fig3_4_switching.png", "absorption_bars.png", "absorption_map.png",
