@@ -95,6 +95,18 @@ void BM_LinearPlant9000sThreeControllers(benchmark::State& state) {
 }
 BENCHMARK(BM_LinearPlant9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
 
+/// The same with the paper's noise (shot 20 e/s/rtHz, charge 1 fC/rtHz, voltage 30 uV/rtHz).
+void BM_LinearPlantNoisy9000sThreeControllers(benchmark::State& state) {
+  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
+  auto cfg = paper_config();
+  cfg.shot_noise_e_per_s_rtHz = 20;
+  cfg.charge_noise_fC_rtHz = 1;
+  cfg.voltage_noise_uV_rtHz = 30;
+  const auto ctrls = paper_controllers(3.13e-7, 0.2);
+  for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
+}
+BENCHMARK(BM_LinearPlantNoisy9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
+
 void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
   auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
   const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());

@@ -58,13 +58,45 @@ double Sinusoid::operator()(double t) const {
 WhiteNoise::WhiteNoise(double asd, double dt, uint64_t seed, uint32_t stream)
     : sigma_(asd * std::sqrt(1.0 / (2.0 * dt))), seed_(seed), stream_(stream) {}
 
+namespace {
+/// Four standard normals from one Philox4x32-10 call: two Box-Muller pairs (cos and sin of
+/// each angle).
+void four_normals(uint64_t block, uint64_t seed, uint32_t stream, double out[4]) {
+  r123::Philox4x32 rng;
+  const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)}};
+  const auto r = rng({{static_cast<uint32_t>(block), static_cast<uint32_t>(block >> 32), stream, 0x9e3779b9u}}, key);
+  constexpr double kTwoPi = 2.0 * 3.14159265358979323846, k32 = 1.0 / 4294967296.0;
+  for (int p = 0; p < 2; ++p) {
+    const double u1 = (r[2 * p] + 0.5) * k32, u2 = (r[2 * p + 1] + 0.5) * k32;
+    const double rad = std::sqrt(-2.0 * std::log(u1)), phi = kTwoPi * u2;
+    out[2 * p] = rad * std::cos(phi);
+    out[2 * p + 1] = rad * std::sin(phi);
+  }
+}
+}  // namespace
+
 double WhiteNoise::operator()(uint64_t k) const {
   if (sigma_ == 0) return 0.0;
-  r123::Philox4x32 rng;
-  const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed_), static_cast<uint32_t>(seed_ >> 32)}};
-  const auto r = rng({{static_cast<uint32_t>(k), static_cast<uint32_t>(k >> 32), stream_, 0x9e3779b9u}}, key);
-  const double u1 = (r[0] + 0.5) / 4294967296.0, u2 = (r[1] + 0.5) / 4294967296.0;
-  return sigma_ * std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * 3.14159265358979323846 * u2);
+  double z[4];
+  four_normals(k / 4, seed_, stream_, z);
+  return sigma_ * z[k % 4];
+}
+
+void WhiteNoise::fill(uint64_t k0, std::size_t n, double* out) const {
+  if (sigma_ == 0) {
+    std::fill(out, out + n, 0.0);
+    return;
+  }
+  double z[4];
+  uint64_t block = ~uint64_t{0};
+  for (std::size_t i = 0; i < n; ++i) {
+    const uint64_t k = k0 + i;
+    if (k / 4 != block) {
+      block = k / 4;
+      four_normals(block, seed_, stream_, z);
+    }
+    out[i] = sigma_ * z[k % 4];
+  }
 }
 
 }  // namespace photocharge::control

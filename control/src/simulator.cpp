@@ -81,20 +81,32 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   // multiplication instead of four exp() a step).
   constexpr long kBlock = 512;
   std::vector<TimeTerms> grid(2 * kBlock + 1);
+  // Noise of the block: shot noise per step, measurement and voltage noise per sample.
+  std::vector<double> shot_b(kBlock), meas_b(kBlock + 1), volt_b(kBlock + 1);
+  uint64_t j_first = 0;
   const std::size_t n_levels = c.reference.levels_mV.size();
   PlantNoise noise;  // the same for every loop: one noise realisation
   AffineStep affine;
   for (long k = 0; k < N; ++k) {
     const double t = static_cast<double>(k) * h;
-    if (k % kBlock == 0) plant.time_terms_grid(t, 0.5 * h, static_cast<std::size_t>(2 * std::min(kBlock, N - k) + 1), grid.data());
+    if (k % kBlock == 0) {
+      const long n = std::min(kBlock, N - k);
+      plant.time_terms_grid(t, 0.5 * h, static_cast<std::size_t>(2 * n + 1), grid.data());
+      shot.fill(static_cast<uint64_t>(k), static_cast<std::size_t>(n), shot_b.data());
+      j_first = static_cast<uint64_t>((k + cr - 1) / cr);  // first sample index in the block
+      const long j_end = (k + n - 1) / cr + 1;
+      const std::size_t nj = static_cast<std::size_t>(std::max(0L, j_end - static_cast<long>(j_first)));
+      meas.fill(j_first, nj, meas_b.data());
+      volt.fill(j_first, nj, volt_b.data());
+    }
     const std::size_t g = static_cast<std::size_t>(2 * (k % kBlock));
     const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], &tt1 = grid[g + 2];
     const bool sample = k % cr == 0, record = k % rr == 0;
     const uint64_t j = static_cast<uint64_t>(k / cr);
     if (sample && stop && stop->load()) throw Interrupted();
-    const double meas_noise = sample ? meas(j) : 0.0;
-    const double volt_noise = sample ? volt(j) : 0.0;
-    noise.charging_e_per_s = shot(static_cast<uint64_t>(k));
+    const double meas_noise = sample ? meas_b[j - j_first] : 0.0;
+    const double volt_noise = sample ? volt_b[j - j_first] : 0.0;
+    noise.charging_e_per_s = shot_b[static_cast<std::size_t>(k % kBlock)];
     if (sample) noise.bias_V = volt_noise;
     // Plants affine in V and u: one map for all loops this step.
     const bool is_affine = plant.affine_rk4(tt0, tt_half, tt1, h, noise, affine);

@@ -50,6 +50,9 @@ class WhiteNoise {
  public:
   WhiteNoise(double asd, double dt_s, uint64_t seed, uint32_t stream);
   double operator()(uint64_t k) const;
+  /// out[i] = (*this)(k0 + i) for i < n; samples come four to a Philox call, so this is about
+  /// four times cheaper than calling operator() n times.
+  void fill(uint64_t k0, std::size_t n, double* out) const;
   double sigma() const { return sigma_; }
 
  private:
