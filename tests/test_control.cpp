@@ -349,3 +349,29 @@ TEST(Control, MracFollowsItsReferenceModelAndAdaptsAwayAMismatch) {
   m.gamma_f_per_s2 = -1;
   EXPECT_THROW(make_controller(m), InputError);
 }
+
+TEST(Control, ADivergingLoopIsStoppedAndFlaggedWhileTheOthersRunOn) {
+  // dV/dt = B u with u = 2e5 mV/s: |V| passes the 1e6 mV limit at t = 1e6 / (B u) = 5 s.
+  const LinearPlant plant(0, 1.0, 34.2e-12, 0, Environment{});
+  ControllerConfig runaway = controller("constant");
+  runaway.name = "runaway";
+  runaway.u_mV_per_s = 2e5;
+  ControllerConfig pid = controller("pid");
+  pid.kp_per_s = 1;
+  pid.ki_per_s2 = 0.04;
+  SimulationConfig c = config(20, 1e-3, 1e-3, 0.5);
+  c.reference.levels_mV = {-1.0};
+  const auto r = simulate(plant, c, {runaway, pid});
+  const auto& m = r.metrics[0];
+  ASSERT_TRUE(m.diverged());
+  EXPECT_NEAR(m.diverged_at_s, 5.0, 2e-3);
+  EXPECT_TRUE(std::isnan(m.steady_error_max_mV));
+  EXPECT_TRUE(std::isnan(m.iae_mV_s));
+  for (std::size_t i = 0; i < r.t_s.size(); ++i) {
+    if (r.t_s[i] < 5.0 - 1e-9) EXPECT_NEAR(r.series[0].vtm_mV[i], 2e5 * r.t_s[i], 1e-6 * (1 + 2e5 * r.t_s[i]));
+    if (r.t_s[i] > 5.0 + 1e-3) EXPECT_TRUE(std::isnan(r.series[0].vtm_mV[i])) << r.t_s[i];
+  }
+  EXPECT_EQ(r.series[0].vtm_mV.size(), r.t_s.size());
+  EXPECT_FALSE(r.metrics[1].diverged());
+  EXPECT_LT(r.metrics[1].steady_error_max_mV, 0.05);
+}

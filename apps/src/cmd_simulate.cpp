@@ -27,8 +27,12 @@ void add_simulate(CLI::App& app, Action& run) {
       io::write_atomic((std::filesystem::path(o->out) / "timeseries.csv").string(), io::timeseries_csv(r, s.controllers));
       io::write_atomic((std::filesystem::path(o->out) / "metrics.json").string(), io::metrics_json(r, s, wall).dump(1) + "\n");
       for (const auto& m : r.metrics)
-        std::fprintf(stderr, "photocharge: %-10s steady error max %.3g mV, rms %.3g mV\n", m.name.c_str(), m.steady_error_max_mV,
-                     m.steady_error_rms_mV);
+        if (m.diverged())
+          std::fprintf(stderr, "photocharge: warning: %s diverged at t = %.6g s (|V_TM| above %.3g mV): its metrics are null\n",
+                       m.name.c_str(), m.diverged_at_s, s.simulation.divergence_limit_mV);
+        else
+          std::fprintf(stderr, "photocharge: %-10s steady error max %.3g mV, rms %.3g mV\n", m.name.c_str(), m.steady_error_max_mV,
+                       m.steady_error_rms_mV);
       std::fprintf(stderr, "photocharge: simulated %.0f s in %.2f s -> %s\n", s.simulation.duration_s, wall, o->out.c_str());
       return 0;
     };

@@ -111,6 +111,8 @@ Scenario read_scenario(const std::string& path) {
   sim.seed = static_cast<uint64_t>(seed);
   sim.settle_band_mV = ts->number_or("settle_band_mV", 0.1);
   if (!(sim.settle_band_mV > 0)) throw ts->error("settle_band_mV", "must be positive");
+  sim.divergence_limit_mV = ts->number_or("divergence_limit_mV", 1e6);
+  if (!(sim.divergence_limit_mV > 0)) throw ts->error("divergence_limit_mV", "must be positive");
   if (sim.duration_s / sim.step_s > 2e9) throw ts->error("step_s", "more than 2e9 steps");
   ts->finish();
 
@@ -300,18 +302,19 @@ json metrics_json(const control::SimulationResult& r, const Scenario& s, double 
   for (const auto& m : r.metrics)
     j["controllers"].push_back({{"name", m.name},
                                 {"type", m.type},
-                                {"steady_error_max_mV", m.steady_error_max_mV},
-                                {"steady_error_rms_mV", m.steady_error_rms_mV},
-                                {"steady_error_mean_mV", m.steady_error_mean_mV},
+                                {"steady_error_max_mV", num(m.steady_error_max_mV)},
+                                {"steady_error_rms_mV", num(m.steady_error_rms_mV)},
+                                {"steady_error_mean_mV", num(m.steady_error_mean_mV)},
                                 {"settling_time_s", num(m.settling_time_s)},
                                 {"settling_band_mV", s.simulation.settle_band_mV},
                                 {"steps", m.steps},
                                 {"settled_steps", m.settled_steps},
-                                {"iae_mV_s", m.iae_mV_s},
-                                {"ise_mV2_s", m.ise_mV2_s},
-                                {"control_effort_mV", m.control_effort_mV},
-                                {"switches_per_s", m.switches_per_s},
-                                {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)}});
+                                {"iae_mV_s", num(m.iae_mV_s)},
+                                {"ise_mV2_s", num(m.ise_mV2_s)},
+                                {"control_effort_mV", num(m.control_effort_mV)},
+                                {"switches_per_s", num(m.switches_per_s)},
+                                {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)},
+                                {"diverged_at_s", num(m.diverged_at_s)}});
   j["seed"] = s.simulation.seed;
   j["provenance"] = {{"version", photocharge::version}, {"scenario", s.path}, {"wall_time_s", wall}, {"resolved", s.resolved},
                      {"steady_window", "second half of every reference hold"}};

@@ -140,18 +140,13 @@ StudyConfig read_study(const std::string& path) {
     auto list = [&](const char* key, std::vector<ScenarioSource>& out) {
       if (!s->has(key)) return;
       out.clear();
-      const toml::array* a = doc["scenarios"][key].as_array();
-      if (!a) throw s->error(key, "expected an array of file names");
-      for (const auto& v : *a) {
-        if (!v.is_string()) throw s->error(key, "expected file names");
-        const std::string p = rel(v.as_string()->get());
+      for (const std::string& f : s->strings(key)) {
+        const std::string p = rel(f);
         out.push_back({fs::path(p).stem().string(), io::read_file(p)});
       }
-      (void)s->has(key);
     };
     list("linear", c.linear);
     list("photoemission", c.photo);
-    (void)s->opt_number("linear");  // mark used (read above through the raw document)
     c.duration_override_s = s->number_or("duration_s", 0.0);
     c.hold_override_s = s->number_or("hold_s", 0.0);
     if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
@@ -164,8 +159,7 @@ StudyConfig read_study(const std::string& path) {
     if (head != "geometry" && head != "emission" && head != "scenario")
       throw t.error("parameter", "must start with geometry., emission. or scenario.");
     if (head == "geometry" && !c.sensor_path.empty()) throw t.error("parameter", "a geometry sweep needs the generator (geometry.config), not geometry.sensor");
-    const toml::node* v = doc["sweep"].as_array()->get(static_cast<std::size_t>(c.sweeps.size()))->as_table()->get("values");
-    (void)t.has("values");
+    const toml::node* v = t.raw("values");
     if (!v || !v->as_array() || v->as_array()->empty()) throw t.error_here("sweep: 'values' must be a non-empty array");
     for (const auto& e : *v->as_array()) {
       if (!(e.is_number() || e.is_string() || e.is_boolean())) throw t.error("values", "values must be numbers, strings or booleans");
@@ -174,7 +168,6 @@ StudyConfig read_study(const std::string& path) {
       else if (e.is_string()) sw.values.push_back(std::make_unique<toml::value<std::string>>(e.as_string()->get()));
       else sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
     }
-    (void)t.opt_number("values_unused_marker");
     sw.photons = t.integer_or("photons", std::min<long long>(c.photons, 200000));
     if (sw.photons <= 0) throw t.error("photons", "must be positive");
     sw.scenario = t.string_or("scenario", c.photo.empty() ? "" : c.photo.front().name);
@@ -185,11 +178,6 @@ StudyConfig read_study(const std::string& path) {
     }
     sw.duration_s = t.number_or("duration_s", 0.0);
     c.sweeps.push_back(std::move(sw));
-    // 'values' was read from the raw document; mark it used.
-    try {
-      (void)t.numbers("values");
-    } catch (const InputError&) {
-    }
     t.finish();
   }
   root.finish();
@@ -404,6 +392,13 @@ std::string g3(double v) {
   std::snprintf(b, sizeof b, "%.3g", v);
   return b;
 }
+/// A metrics.json number, or "-" where it is null.
+std::string g3j(const json& v) { return v.is_number() ? g3(v.get<double>()) : std::string("-"); }
+bool diverged(const json& cm) { return cm.contains("diverged_at_s") && cm["diverged_at_s"].is_number(); }
+/// The steady maximum error, or where the loop diverged.
+std::string steady_max(const json& cm) {
+  return diverged(cm) ? "diverged at " + g3(cm["diverged_at_s"].get<double>()) + " s" : g3j(cm["steady_error_max_mV"]);
+}
 
 double paired_housing(const SourceAbsorption& s) {
   double h = 0;
@@ -482,7 +477,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
         for (const auto& m : po.plant.modes) s << "," << (m.equilibrium_V ? std::to_string(*m.equilibrium_V) : "");
         std::string errs;
         for (const auto& [name, mj] : po.metrics)
-          for (const auto& cm : mj["controllers"]) errs += (errs.empty() ? "" : " ") + cm["name"].get<std::string>() + "=" + g3(cm["steady_error_max_mV"].get<double>());
+          for (const auto& cm : mj["controllers"]) errs += (errs.empty() ? "" : " ") + cm["name"].get<std::string>() + "=" +
+                                                       (diverged(cm) ? std::string("diverged") : g3j(cm["steady_error_max_mV"]));
         s << "," << errs << "\n";
       }
     }
@@ -565,10 +561,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
       std::string paper = "-";
       const std::string cname = cm["name"];
       if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
-      r << "| " << s->name << " | " << cname << " | " << g3(cm["steady_error_max_mV"].get<double>()) << " | "
-        << g3(cm["steady_error_rms_mV"].get<double>()) << " | "
-        << (cm["settling_time_s"].is_null() ? std::string("-") : g3(cm["settling_time_s"].get<double>())) << " | "
-        << g3(cm["switches_per_s"].get<double>()) << " | " << paper << " |\n";
+      r << "| " << s->name << " | " << cname << " | " << steady_max(cm) << " | " << g3j(cm["steady_error_rms_mV"]) << " | "
+        << g3j(cm["settling_time_s"]) << " | " << g3j(cm["switches_per_s"]) << " | " << paper << " |\n";
     }
   }
   r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
@@ -576,8 +570,9 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     const json& mj = o.metrics.at(s->name);
     std::string within, outside;
     for (const auto& cm : mj["controllers"]) {
-      const double e = cm["steady_error_max_mV"].get<double>();
-      (e < 0.1 ? within : outside) += (std::string((e < 0.1 ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " + g3(e) + " mV";
+      const bool in = !diverged(cm) && cm["steady_error_max_mV"].is_number() && cm["steady_error_max_mV"].get<double>() < 0.1;
+      (in ? within : outside) += (std::string((in ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " +
+                                 steady_max(cm) + (diverged(cm) ? "" : " mV");
     }
     r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".\n";
   }

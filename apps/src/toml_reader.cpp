@@ -90,6 +90,19 @@ bool TomlReader::boolean_or(std::string_view key, bool fallback) const {
   throw at(file_, n->source(), qualified(key) + ": expected true or false");
 }
 
+std::vector<std::string> TomlReader::strings(std::string_view key) const {
+  const toml::node* n = get(key);
+  if (!n) throw error_here("missing required key '" + qualified(key) + "'");
+  const toml::array* a = n->as_array();
+  if (!a) throw at(file_, n->source(), qualified(key) + ": expected an array of strings");
+  std::vector<std::string> out;
+  for (const auto& e : *a) {
+    if (!e.is_string()) throw at(file_, e.source(), qualified(key) + ": expected a string");
+    out.push_back(e.as_string()->get());
+  }
+  return out;
+}
+
 std::vector<double> TomlReader::numbers(std::string_view key) const {
   const toml::node* n = get(key);
   if (!n) throw error_here("missing required key '" + qualified(key) + "'");

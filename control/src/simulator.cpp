@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 #include "photocharge/geometry/error.hpp"
@@ -62,12 +63,19 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     ControllerMetrics m;
     double v = 0, u = 0, u_prev = 0;
     Actuation act;
-    bool dosmc = false;
+    bool dosmc = false, diverged = false;
     long switches = 0, steady_n = 0, obs_n = 0;
     double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
     std::vector<double> last_out;  // last local time |e| > band in each hold
   };
   std::vector<Loop> loops(controllers.size());
+  auto record_nan = [](Loop& L) {
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    L.s.vtm_mV.push_back(nan);
+    L.s.u_mV_per_s.push_back(nan);
+    L.s.error_mV.push_back(nan);
+    if (L.dosmc) L.s.fhat_mV_per_s.push_back(nan);
+  };
   for (std::size_t i = 0; i < controllers.size(); ++i) {
     Loop& L = loops[i];
     L.ctrl = make_controller(controllers[i]);
@@ -118,6 +126,10 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     for (std::size_t i = 0; i < loops.size(); ++i) {
       Loop& L = loops[i];
       const ControllerConfig& cc = controllers[i];
+      if (L.diverged) {
+        if (record) record_nan(L);
+        continue;
+      }
       if (sample) {
         const double y = L.v + meas_noise;
         L.u = L.ctrl->update(t, Tc, r, y);
@@ -151,14 +163,17 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       if (in_ref && idx < n_holds && std::abs(e) > c.settle_band_mV) L.last_out[static_cast<std::size_t>(idx)] = local;
       // RK4 with the actuation and the noise held over the step.
       L.v = is_affine ? affine.apply(L.v, L.act.u_mV_per_s) : plant.rk4_step(tt0, tt_half, tt1, L.v, h, L.act, noise);
-      if (!std::isfinite(L.v) || !std::isfinite(L.u))
-        throw std::runtime_error("simulation: the state of controller '" + cc.name + "' became non-finite at t = " + std::to_string(t + h) + " s");
+      if (!(std::abs(L.v) <= c.divergence_limit_mV) || !std::isfinite(L.u)) {
+        L.diverged = true;
+        L.m.diverged_at_s = t + h;
+      }
     }
   }
   for (std::size_t i = 0; i < loops.size(); ++i) {
     Loop& L = loops[i];
     const ControllerConfig& cc = controllers[i];
     ControllerMetrics& m = L.m;
+    if (res.t_s.size() > L.s.vtm_mV.size() && L.diverged) record_nan(L);
     if (res.t_s.size() > L.s.vtm_mV.size()) {
       L.s.vtm_mV.push_back(L.v);
       L.s.u_mV_per_s.push_back(L.u);
@@ -181,6 +196,14 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     }
     if (m.settled_steps > 0) m.settling_time_s = settle_sum / m.settled_steps;
     m.switches_per_s = static_cast<double>(L.switches) / c.duration_s;
+    if (L.diverged) {
+      // Numbers accumulated before the blow-up would read as a result: none are reported.
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      m.steady_error_max_mV = m.steady_error_rms_mV = m.steady_error_mean_mV = nan;
+      m.iae_mV_s = m.ise_mV2_s = m.control_effort_mV = m.switches_per_s = nan;
+      m.settling_time_s = m.observer_error_rms_mV_per_s = nan;
+      m.settled_steps = 0;
+    }
     res.series.push_back(std::move(L.s));
     res.metrics.push_back(m);
   }

@@ -109,12 +109,32 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(CliRun, ScenarioListsNameTheScenariosToRun) {
+  // The README's form: [scenarios] linear = [...], photoemission = [...] (an empty list runs none).
+  const auto dir = test::temp_dir("run-lists");
+  const std::string normal = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/normal.toml");
+  test::write_text(dir / "mine.toml", normal);
+  test::write_text(dir / "study.toml",
+                   "[trace]\nphotons = 5000\n[scenarios]\nlinear = [\"mine.toml\"]\nphotoemission = []\nduration_s = 30.0\nhold_s = 5.0\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "res/sim/mine/metrics.json"));
+  std::size_t n = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "res/sim")) n += e.is_directory();
+  EXPECT_EQ(n, 1u);
+  EXPECT_NE(test::read_text(dir / "res/report.md").find("| mine | dosmc |"), std::string::npos);
+  std::filesystem::remove_all(dir);
+}
+
 TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"[trace]\nphotons = 0\n", "photons: must be positive"},
       {"[trace]\nphotonz = 10\n", "unknown key 'trace.photonz'"},
       {"[[sweep]]\nparameter = \"laser.power\"\nvalues = [1.0]\n", "must start with geometry."},
       {"[geometry]\nconfig = \"missing.toml\"\n", "missing.toml"},
+      {"[scenarios]\nlinear = [1.0]\n", "scenarios.linear: expected a string"},
+      {"[scenarios]\nlinear = \"a.toml\"\n", "scenarios.linear: expected an array of strings"},
+      {"[[sweep]]\nparameter = \"emission.photoemission.work_function_eV\"\nvalues = []\n", "'values' must be a non-empty array"},
   };
   for (const auto& [text, what] : cases) {
     SCOPED_TRACE(text);

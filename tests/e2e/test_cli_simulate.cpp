@@ -76,6 +76,36 @@ TEST(CliSimulate, BadScenariosGiveOneLineAndExit2) {
   }
 }
 
+TEST(CliSimulate, TheDesignExampleRunsAndFlagsItsDivergingLoop) {
+  // DESIGN.md's SCENARIO.toml example verbatim: the paper's observer gains (poles at 100 rad/s)
+  // sampled every 0.1 s make the DOSMC loop unstable. The run completes, warns, and reports the
+  // divergence instead of numbers.
+  const std::string design = test::read_text(PHOTOCHARGE_SOURCE_DIR "/docs/DESIGN.md");
+  const auto a = design.find("```toml", design.find("### SCENARIO.toml"));
+  ASSERT_NE(a, std::string::npos);
+  const auto b = design.find("```", a + 7);
+  const auto dir = test::temp_dir("design-scenario");
+  test::write_text(dir / "s.toml", design.substr(a + 7, b - a - 7));
+  const auto r = test::run("simulate s.toml --out out", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: dosmc diverged at t = "), std::string::npos) << r.err;
+  const auto m = nlohmann::json::parse(test::read_text(dir / "out/metrics.json"));
+  ASSERT_EQ(m["controllers"].size(), 1u);
+  EXPECT_TRUE(m["controllers"][0]["diverged_at_s"].is_number());
+  EXPECT_TRUE(m["controllers"][0]["steady_error_max_mV"].is_null());
+  EXPECT_NE(test::read_text(dir / "out/timeseries.csv").find(",nan,"), std::string::npos);
+  // At a 1 ms control period the same controller holds.
+  std::string fast = replace(design.substr(a + 7, b - a - 7), "step_s = 0.01", "step_s = 0.001");
+  fast = replace(fast, "control_period_s = 0.1", "control_period_s = 0.001");
+  test::write_text(dir / "f.toml", fast);
+  const auto rf = test::run("simulate f.toml --out outf", dir);
+  ASSERT_EQ(rf.exit_code, 0) << rf.err;
+  const auto mf = nlohmann::json::parse(test::read_text(dir / "outf/metrics.json"));
+  EXPECT_TRUE(mf["controllers"][0]["diverged_at_s"].is_null());
+  EXPECT_LT(mf["controllers"][0]["steady_error_max_mV"].get<double>(), 0.1);
+  std::filesystem::remove_all(dir);
+}
+
 TEST(CliSimulate, PaperScenariosParse) {
   for (const char* name : {"normal", "variation", "disturbance", "normal-noisy", "variation-noisy", "disturbance-noisy", "mrac", "mrac-noisy"}) {
     SCOPED_TRACE(name);

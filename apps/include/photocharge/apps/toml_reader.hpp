@@ -28,6 +28,9 @@ class TomlReader {
   std::string string_or(std::string_view key, const std::string& fallback) const;
   bool boolean_or(std::string_view key, bool fallback) const;
   std::vector<double> numbers(std::string_view key) const;  ///< an array of finite numbers
+  std::vector<std::string> strings(std::string_view key) const;  ///< an array of strings
+  /// The key's node as it is (nullptr if absent), for values of several types; marks it used.
+  const toml::node* raw(std::string_view key) const { return get(key); }
   std::optional<TomlReader> table(std::string_view key) const;
   std::vector<TomlReader> tables(std::string_view key) const;  ///< an array of tables
   std::vector<std::string> keys() const;

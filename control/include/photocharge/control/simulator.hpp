@@ -18,6 +18,9 @@ struct SimulationConfig {
   uint64_t seed = 1;
   Reference reference;
   double settle_band_mV = 0.1;
+  /// A loop whose |V_TM| exceeds this (or turns non-finite) has diverged: it is stopped there,
+  /// recorded as NaN from then on and its error metrics are NaN; the other loops run on.
+  double divergence_limit_mV = 1e6;
   double shot_noise_e_per_s_rtHz = 0;   ///< charging-rate noise, one-sided ASD
   double charge_noise_fC_rtHz = 0;      ///< charge-measurement noise
   double voltage_noise_uV_rtHz = 0;     ///< electrode-voltage fluctuation
@@ -31,6 +34,8 @@ struct ControllerMetrics {
   int steps = 0, settled_steps = 0;
   double iae_mV_s = 0, ise_mV2_s = 0, control_effort_mV = 0, switches_per_s = 0;
   double observer_error_rms_mV_per_s = std::numeric_limits<double>::quiet_NaN();  ///< DOSMC, MRAC: f - f^
+  double diverged_at_s = std::numeric_limits<double>::quiet_NaN();  ///< NaN: did not diverge
+  bool diverged() const { return diverged_at_s == diverged_at_s; }
 };
 
 struct ControllerSeries {
@@ -44,8 +49,8 @@ struct SimulationResult {
 };
 
 /// Validates the configuration (positive steps, control period a whole number of steps, ...)
-/// and throws InputError; throws std::runtime_error naming time and controller when the state
-/// becomes non-finite; throws Interrupted when *stop is set.
+/// and throws InputError; a loop that diverges is stopped and flagged (ControllerMetrics::
+/// diverged_at_s); throws Interrupted when *stop is set.
 SimulationResult simulate(const Plant& plant, const SimulationConfig& config, const std::vector<ControllerConfig>& controllers,
                           const std::atomic<bool>* stop = nullptr);
 
