@@ -375,3 +375,37 @@ TEST(Control, ADivergingLoopIsStoppedAndFlaggedWhileTheOthersRunOn) {
   EXPECT_FALSE(r.metrics[1].diverged());
   EXPECT_LT(r.metrics[1].steady_error_max_mV, 0.05);
 }
+
+TEST(Control, RiseTimeAndOvershootMatchTheAnalyticStepResponses) {
+  // dV/dt = B u. P control: V = r (1 - exp(-B kp t)), 10-90 % rise ln(9) / (B kp), no overshoot.
+  const double B = 0.5;
+  const LinearPlant plant(0, B, 34.2e-12, 0, Environment{});
+  SimulationConfig c = config(60, 1e-3, 1e-3, 1.0);
+  c.reference.levels_mV = {-2.0, 2.0};
+  c.reference.hold_s = 30;
+  ControllerConfig p = controller("pid");
+  p.kp_per_s = 2;
+  // PI: closed loop (B kp s + B ki) / (s^2 + B kp s + B ki) = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2),
+  // step response y = 1 - exp(-zeta w t) (cos wd t - zeta w / wd sin wd t).
+  ControllerConfig pi = controller("pid");
+  pi.name = "pi";
+  pi.kp_per_s = 1.2;
+  pi.ki_per_s2 = 2.0;
+  const auto r = simulate(plant, c, {p, pi});
+  const double rise_p = std::log(9.0) / (B * p.kp_per_s);
+  EXPECT_NEAR(r.metrics[0].rise_time_s, rise_p, 2e-3);
+  EXPECT_NEAR(r.metrics[0].overshoot_max_percent, 0.0, 1e-9);
+  const double w = std::sqrt(B * pi.ki_per_s2), zeta = B * pi.kp_per_s / (2 * w), wd = w * std::sqrt(1 - zeta * zeta);
+  double peak = 0, t10 = -1, t90 = -1;
+  for (double t = 0; t < 30; t += 1e-4) {
+    const double y = 1 - std::exp(-zeta * w * t) * (std::cos(wd * t) - zeta * w / wd * std::sin(wd * t));
+    peak = std::max(peak, y);
+    if (t10 < 0 && y >= 0.1) t10 = t;
+    if (t90 < 0 && y >= 0.9) t90 = t;
+  }
+  // Both steps (0 -> -2 and -2 -> +2 mV) are the same normalised response (the integrator
+  // starts each hold at rest up to exp(-zeta w 30 s) ~ 1e-6).
+  EXPECT_NEAR(r.metrics[1].overshoot_percent, 100 * (peak - 1), 0.05);
+  EXPECT_NEAR(r.metrics[1].overshoot_max_percent, 100 * (peak - 1), 0.05);
+  EXPECT_NEAR(r.metrics[1].rise_time_s, t90 - t10, 3e-3);
+}

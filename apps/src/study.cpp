@@ -553,7 +553,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
       {"disturbance", {{"pid", "≈ 4"}, {"smc", "≈ 0.8"}, {"dosmc", "≈ 1e-4"}}}};
   r << "## Closed-loop charge control\n\n"
     << "Steady tracking error on the true potential, second half of every 500 s reference hold (`sim/*/metrics.json`).\n\n"
-    << "| scenario | controller | max mV | rms mV | settling s | switches/s | paper mV |\n|---|---|---|---|---|---|---|\n";
+    << "| scenario | controller | max mV | rms mV | settling s | overshoot % | switches/s | paper mV |\n|---|---|---|---|---|---|---|---|\n";
   for (const auto* s : all) {
     const json& mj = o.metrics.at(s->name);
     const std::string base = s->name.substr(0, s->name.find("-noisy"));
@@ -562,7 +562,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
       const std::string cname = cm["name"];
       if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
       r << "| " << s->name << " | " << cname << " | " << steady_max(cm) << " | " << g3j(cm["steady_error_rms_mV"]) << " | "
-        << g3j(cm["settling_time_s"]) << " | " << g3j(cm["switches_per_s"]) << " | " << paper << " |\n";
+        << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | " << paper << " |\n";
     }
   }
   r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";

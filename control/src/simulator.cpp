@@ -67,7 +67,17 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     long switches = 0, steady_n = 0, obs_n = 0;
     double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
     std::vector<double> last_out;  // last local time |e| > band in each hold
+    std::vector<double> t10, t90, over;  // per hold: first local times at 10 % and 90 % of the step, peak overshoot fraction
   };
+  // Each hold's step: from the previous level (the initial potential for the first) to its own;
+  // 1 / size, 0 where the level does not change (no step response to measure there).
+  std::vector<double> step_from(static_cast<std::size_t>(std::max(0L, n_holds))), step_inv(step_from.size());
+  for (std::size_t q = 0; q < step_from.size(); ++q) {
+    const auto& lv = c.reference.levels_mV;
+    step_from[q] = q == 0 ? c.reference.initial_mV : lv[(q - 1) % lv.size()];
+    const double d = lv[q % lv.size()] - step_from[q];
+    step_inv[q] = d != 0 ? 1.0 / d : 0.0;
+  }
   std::vector<Loop> loops(controllers.size());
   auto record_nan = [](Loop& L) {
     const double nan = std::numeric_limits<double>::quiet_NaN();
@@ -84,6 +94,9 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     L.dosmc = controllers[i].type == "dosmc" || controllers[i].type == "mrac";  // controllers with a disturbance estimate
     L.v = c.reference.initial_mV;
     L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
+    L.t10.assign(L.last_out.size(), -1.0);
+    L.t90.assign(L.last_out.size(), -1.0);
+    L.over.assign(L.last_out.size(), 0.0);
   }
   // Time terms on the half-step grid, a block of steps at a time (exponential schedules by
   // multiplication instead of four exp() a step).
@@ -160,7 +173,16 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
         ++L.steady_n;
         L.m.steady_error_max_mV = std::max(L.m.steady_error_max_mV, std::abs(e));
       }
-      if (in_ref && idx < n_holds && std::abs(e) > c.settle_band_mV) L.last_out[static_cast<std::size_t>(idx)] = local;
+      if (in_ref && idx < n_holds) {
+        const std::size_t q = static_cast<std::size_t>(idx);
+        if (std::abs(e) > c.settle_band_mV) L.last_out[q] = local;
+        if (step_inv[q] != 0) {
+          const double p = (L.v - step_from[q]) * step_inv[q];  // fraction of the step done
+          if (L.t10[q] < 0 && p >= 0.1) L.t10[q] = local;
+          if (L.t90[q] < 0 && p >= 0.9) L.t90[q] = local;
+          if (p - 1 > L.over[q]) L.over[q] = p - 1;
+        }
+      }
       // RK4 with the actuation and the noise held over the step.
       L.v = is_affine ? affine.apply(L.v, L.act.u_mV_per_s) : plant.rk4_step(tt0, tt_half, tt1, L.v, h, L.act, noise);
       if (!(std::abs(L.v) <= c.divergence_limit_mV) || !std::isfinite(L.u)) {
@@ -195,6 +217,21 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       }
     }
     if (m.settled_steps > 0) m.settling_time_s = settle_sum / m.settled_steps;
+    double rise_sum = 0, over_sum = 0;
+    int rises = 0, step_holds = 0;
+    for (std::size_t q = 0; q < L.t10.size(); ++q) {
+      if (step_inv[q] == 0) continue;
+      ++step_holds;
+      over_sum += L.over[q];
+      m.overshoot_max_percent = std::max(m.overshoot_max_percent, 100 * L.over[q]);
+      if (L.t10[q] >= 0 && L.t90[q] >= 0) {
+        rise_sum += L.t90[q] - L.t10[q];
+        ++rises;
+      }
+    }
+    if (step_holds > 0) m.overshoot_percent = 100 * over_sum / step_holds;
+    else m.overshoot_max_percent = std::numeric_limits<double>::quiet_NaN();
+    if (rises > 0) m.rise_time_s = rise_sum / rises;
     m.switches_per_s = static_cast<double>(L.switches) / c.duration_s;
     if (L.diverged) {
       // Numbers accumulated before the blow-up would read as a result: none are reported.
@@ -202,6 +239,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       m.steady_error_max_mV = m.steady_error_rms_mV = m.steady_error_mean_mV = nan;
       m.iae_mV_s = m.ise_mV2_s = m.control_effort_mV = m.switches_per_s = nan;
       m.settling_time_s = m.observer_error_rms_mV_per_s = nan;
+      m.rise_time_s = m.overshoot_percent = m.overshoot_max_percent = nan;
       m.settled_steps = 0;
     }
     res.series.push_back(std::move(L.s));

@@ -32,6 +32,11 @@ struct ControllerMetrics {
   double steady_error_mean_mV = 0;
   double settling_time_s = std::numeric_limits<double>::quiet_NaN();  ///< mean over steps that settle
   int steps = 0, settled_steps = 0;
+  /// Step response of each hold whose level differs from the previous one (true potential):
+  /// 10-90 % rise time (mean over the steps that reach 90 %) and overshoot beyond the new level
+  /// in % of the step (mean and maximum over the steps).
+  double rise_time_s = std::numeric_limits<double>::quiet_NaN();
+  double overshoot_percent = std::numeric_limits<double>::quiet_NaN(), overshoot_max_percent = 0;
   double iae_mV_s = 0, ise_mV2_s = 0, control_effort_mV = 0, switches_per_s = 0;
   double observer_error_rms_mV_per_s = std::numeric_limits<double>::quiet_NaN();  ///< DOSMC, MRAC: f - f^
   double diverged_at_s = std::numeric_limits<double>::quiet_NaN();  ///< NaN: did not diverge
