@@ -188,12 +188,20 @@ def closed_loop():
         c = read_csv(path)
         t, ref = num(c["t_s"]), num(c["reference_mV"])
         ctrls = [h[:-len(".vtm_mV")] for h in c if h.endswith(".vtm_mV")]
+        # A loop that diverged is labelled with the time (its series are nan from then on).
+        legend_name = {k: k for k in ctrls}
+        mpath = os.path.join(simdir, name, "metrics.json")
+        if os.path.exists(mpath):
+            with open(mpath) as f:
+                for m in json.load(f).get("controllers", []):
+                    if m.get("diverged_at_s") is not None and m["name"] in legend_name:
+                        legend_name[m["name"]] = "%s (diverged at %.3g s)" % (m["name"], m["diverged_at_s"])
         fig = plt.figure(figsize=(11, 7))
         gs = fig.add_gridspec(3, 2, height_ratios=[1.3, 1, 1.2])
         ax = fig.add_subplot(gs[0, :])
         ax.plot(t, ref, "--", color="purple", lw=1, label="reference")
         for k in ctrls:
-            ax.plot(t, num(c[k + ".vtm_mV"]), lw=0.9, label=k)
+            ax.plot(t, num(c[k + ".vtm_mV"]), lw=0.9, label=legend_name[k])
         ax.set_title("%s: closed-loop response" % name)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("TM potential (mV)")
@@ -214,7 +222,7 @@ def closed_loop():
             axz.set_ylabel("mV")
         axe = fig.add_subplot(gs[2, :])
         for k in ctrls:
-            axe.plot(t, num(c[k + ".error_mV"]), lw=0.7, label=k)
+            axe.plot(t, num(c[k + ".error_mV"]), lw=0.7, label=legend_name[k])
         axe.set_yscale("symlog", linthresh=1e-3)
         axe.axhline(0.1, color="k", lw=0.5, ls=":")
         axe.axhline(-0.1, color="k", lw=0.5, ls=":")
