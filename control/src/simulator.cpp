@@ -63,7 +63,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     ControllerMetrics m;
     double v = 0, u = 0, u_prev = 0;
     Actuation act;
-    bool dosmc = false, diverged = false;
+    bool estimates = false, diverged = false;  // estimates: a disturbance estimate to record (dosmc, mrac)
     long switches = 0, steady_n = 0, obs_n = 0;
     double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
     std::vector<double> last_out;  // last local time |e| > band in each hold
@@ -84,14 +84,14 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     L.s.vtm_mV.push_back(nan);
     L.s.u_mV_per_s.push_back(nan);
     L.s.error_mV.push_back(nan);
-    if (L.dosmc) L.s.fhat_mV_per_s.push_back(nan);
+    if (L.estimates) L.s.fhat_mV_per_s.push_back(nan);
   };
   for (std::size_t i = 0; i < controllers.size(); ++i) {
     Loop& L = loops[i];
     L.ctrl = make_controller(controllers[i]);
     L.m.name = controllers[i].name;
     L.m.type = controllers[i].type;
-    L.dosmc = controllers[i].type == "dosmc" || controllers[i].type == "mrac";  // controllers with a disturbance estimate
+    L.estimates = controllers[i].type == "dosmc" || controllers[i].type == "mrac";
     L.v = c.reference.initial_mV;
     L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
     L.t10.assign(L.last_out.size(), -1.0);
@@ -149,7 +149,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
         plant.actuate_into(t, L.u, y, L.act);
         if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
         if (L.u != 0) L.u_prev = L.u;
-        if (L.dosmc && steady) {
+        if (L.estimates && steady) {
           // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
           const double f_true = plant.derivative(tt0, L.v, L.act, noise) - cc.model_A_per_s * L.v - cc.model_B * L.act.u_mV_per_s;
           const double d = f_true - L.ctrl->disturbance_estimate();
@@ -162,7 +162,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
         L.s.vtm_mV.push_back(L.v);
         L.s.u_mV_per_s.push_back(L.u);
         L.s.error_mV.push_back(e);
-        if (L.dosmc) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+        if (L.estimates) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
       }
       L.m.iae_mV_s += std::abs(e) * h;
       L.m.ise_mV2_s += e * e * h;
@@ -193,14 +193,13 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   }
   for (std::size_t i = 0; i < loops.size(); ++i) {
     Loop& L = loops[i];
-    const ControllerConfig& cc = controllers[i];
     ControllerMetrics& m = L.m;
     if (res.t_s.size() > L.s.vtm_mV.size() && L.diverged) record_nan(L);
     if (res.t_s.size() > L.s.vtm_mV.size()) {
       L.s.vtm_mV.push_back(L.v);
       L.s.u_mV_per_s.push_back(L.u);
       L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
-      if (L.dosmc) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+      if (L.estimates) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
     }
     if (L.steady_n > 0) {
       m.steady_error_mean_mV = L.steady_sum / static_cast<double>(L.steady_n);
