@@ -35,6 +35,19 @@ json parse_json_file(const std::string& path) {
   }
 }
 
+namespace {
+void check_finite(const json& j, const std::string& where, const std::string& cause) {
+  if (j.is_number_float() && !std::isfinite(j.get<double>()))
+    throw InputError(cause, 0, 0, "the computed output is not finite at '" + where + "' (an input value out of range?)");
+  if (j.is_object())
+    for (const auto& [k, v] : j.items()) check_finite(v, where.empty() ? k : where + "." + k, cause);
+  if (j.is_array())
+    for (std::size_t i = 0; i < j.size(); ++i) check_finite(j[i], where + "[" + std::to_string(i) + "]", cause);
+}
+}  // namespace
+
+void require_finite(const json& j, const std::string& cause) { check_finite(j, "", cause); }
+
 json absorption_json(const AbsorptionTable& t, const json& extra) {
   json j;
   j["format"] = kAbsorptionFormat;
@@ -169,6 +182,8 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
       a.electrode = *e;
     }
     a.area_m2 = c.number(s, w, "area_m2");
+    if (a.area_m2 < 0 || a.area_m2 > 1e6) c.fail(w + ".area_m2", "must be in [0, 1e6] m^2");
+    if (t.find_surface(a.name)) c.fail(w + ".name", "duplicate surface '" + a.name + "'");
     t.surfaces.push_back(a);
   }
   i = 0;
@@ -179,9 +194,14 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
     g.tm_area_m2 = c.number(p, w, "tm_area_m2");
     g.housing_area_m2 = c.number(p, w, "housing_area_m2");
     g.gap_m = c.number(p, w, "gap_m");
-    if (!(g.gap_m > 0)) c.fail(w + ".gap_m", "must be positive");
-    if (g.tm_area_m2 < 0 || g.housing_area_m2 < 0) c.fail(w, "areas must be >= 0");
-    if (!t.find_surface(g.housing)) c.fail(w + ".housing", "names no surface");
+    if (!(g.gap_m > 0 && g.gap_m <= 1e3)) c.fail(w + ".gap_m", "must be in (0, 1000] m");
+    if (g.tm_area_m2 < 0 || g.housing_area_m2 < 0 || g.tm_area_m2 > 1e6 || g.housing_area_m2 > 1e6)
+      c.fail(w, "areas must be in [0, 1e6] m^2");
+    const AbsorptionSurface* hs = t.find_surface(g.housing);
+    if (!hs) c.fail(w + ".housing", "names no surface");
+    if (hs->body != Body::housing) c.fail(w + ".housing", "'" + g.housing + "' is not a housing surface");
+    for (const auto& o : t.pairs)
+      if (o.housing == g.housing) c.fail(w + ".housing", "duplicate pair '" + g.housing + "'");
     t.pairs.push_back(g);
   }
   i = 0;
@@ -189,19 +209,29 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
     const std::string w = "sources[" + std::to_string(i++) + "]";
     SourceAbsorption a;
     a.name = c.string(s, w, "name");
+    if (t.find_source(a.name)) c.fail(w + ".name", "duplicate source '" + a.name + "'");
     a.center_nm = c.number(s, w, "center_nm");
-    if (!(a.center_nm > 0)) c.fail(w + ".center_nm", "must be positive");
+    if (!(a.center_nm > 0 && a.center_nm <= 1e6)) c.fail(w + ".center_nm", "must be in (0, 1e6] nm");
     a.fwhm_nm = c.number(s, w, "fwhm_nm");
-    if (a.fwhm_nm < 0) c.fail(w + ".fwhm_nm", "must be >= 0");
-    a.photons = static_cast<long long>(c.number(s, w, "photons"));
-    a.escaped = c.number(s, w, "escaped");
-    if (s.contains("escaped_stderr")) a.escaped_stderr = c.number(s, w, "escaped_stderr");
-    if (s.contains("terminated")) a.terminated = c.number(s, w, "terminated");
+    if (a.fwhm_nm < 0 || a.fwhm_nm > 1e5) c.fail(w + ".fwhm_nm", "must be in [0, 1e5] nm");
+    const json& ph = c.member(s, w, "photons");
+    if (!ph.is_number_integer() || ph.get<double>() < 1 || ph.get<double>() > 1e15)
+      c.fail(w + ".photons", "must be a whole number of photons in 1..1e15");
+    a.photons = ph.get<long long>();
+    auto fraction = [&](const json& o, const std::string& where, const char* key) {
+      const double v = c.number(o, where, key);
+      if (v < 0 || v > 1) c.fail(where + "." + key, "must be a fraction in [0, 1]");
+      return v;
+    };
+    a.escaped = fraction(s, w, "escaped");
+    if (s.contains("escaped_stderr")) a.escaped_stderr = fraction(s, w, "escaped_stderr");
+    if (s.contains("terminated")) a.terminated = fraction(s, w, "terminated");
     std::size_t k = 0;
     for (const auto& e : c.array(s, w, "surfaces")) {
       const std::string we = w + ".surfaces[" + std::to_string(k++) + "]";
-      SurfaceAbsorption sa{c.string(e, we, "name"), c.number(e, we, "absorbed"), e.contains("stderr") ? c.number(e, we, "stderr") : 0.0};
-      if (sa.absorbed < 0 || sa.absorbed > 1) c.fail(we + ".absorbed", "must be a fraction in [0, 1]");
+      SurfaceAbsorption sa{c.string(e, we, "name"), fraction(e, we, "absorbed"), e.contains("stderr") ? fraction(e, we, "stderr") : 0.0};
+      for (const auto& o : a.surfaces)
+        if (o.name == sa.name) c.fail(we + ".name", "duplicate surface '" + sa.name + "'");
       a.surfaces.push_back(sa);
     }
     k = 0;
@@ -209,27 +239,54 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
       const std::string we = w + ".pairs[" + std::to_string(k++) + "]";
       PairAbsorption pa;
       pa.housing = c.string(e, we, "housing");
-      pa.tm_absorbed = c.number(e, we, "tm_absorbed");
-      pa.housing_absorbed = c.number(e, we, "housing_absorbed");
-      if (pa.tm_absorbed < 0 || pa.housing_absorbed < 0) c.fail(we, "absorbed fractions must be >= 0");
+      pa.tm_absorbed = fraction(e, we, "tm_absorbed");
+      pa.housing_absorbed = fraction(e, we, "housing_absorbed");
+      if (e.contains("tm_stderr")) pa.tm_stderr = fraction(e, we, "tm_stderr");
+      if (e.contains("housing_stderr")) pa.housing_stderr = fraction(e, we, "housing_stderr");
+      for (const auto& o : a.pairs)
+        if (o.housing == pa.housing) c.fail(we + ".housing", "duplicate pair '" + pa.housing + "'");
       pa.tm_spectrum = c.numbers(e, we, "tm_spectrum");
       pa.housing_spectrum = c.numbers(e, we, "housing_spectrum");
       if (pa.tm_spectrum.size() != nb || pa.housing_spectrum.size() != nb)
         c.fail(we, "spectra must have one value per wavelength bin (" + std::to_string(nb) + ")");
-      for (double v : pa.tm_spectrum)
-        if (v < 0) c.fail(we + ".tm_spectrum", "values must be >= 0");
-      for (double v : pa.housing_spectrum)
-        if (v < 0) c.fail(we + ".housing_spectrum", "values must be >= 0");
+      // Each spectrum is the pair's absorbed fraction per bin: non-negative, summing to its total.
+      auto spectrum = [&](const std::vector<double>& sp, double total, const char* key) {
+        double sum = 0;
+        for (double v : sp) {
+          if (v < 0 || v > 1) c.fail(we + "." + key, "values must be fractions in [0, 1]");
+          sum += v;
+        }
+        if (std::abs(sum - total) > 1e-9 + 1e-6 * total)
+          c.fail(we + "." + key, "sums to " + std::to_string(sum) + ", not to the pair's absorbed fraction " + std::to_string(total));
+      };
+      spectrum(pa.tm_spectrum, pa.tm_absorbed, "tm_spectrum");
+      spectrum(pa.housing_spectrum, pa.housing_absorbed, "housing_spectrum");
       bool known = false;
       for (const auto& g : t.pairs) known |= g.housing == pa.housing;
       if (!known) c.fail(we + ".housing", "names no pair");
       a.pairs.push_back(std::move(pa));
     }
+    double var = a.escaped_stderr * a.escaped_stderr;
     for (const auto& sf : a.surfaces) {
       const AbsorptionSurface* surf = t.find_surface(sf.name);
       if (!surf) c.fail(w, "surface '" + sf.name + "' is not in the surfaces list");
       (surf->body == Body::test_mass ? a.test_mass_absorbed : a.housing_absorbed) += sf.absorbed;
+      var += sf.stderr_ * sf.stderr_;
     }
+    // Energy: what is absorbed, escapes or is cut off cannot exceed the emitted power by more
+    // than the statistics allow (Russian roulette conserves it only on average).
+    const double closure = a.test_mass_absorbed + a.housing_absorbed + a.escaped + a.terminated;
+    const double tol = 1e-6 + 6 * std::sqrt(var);
+    if (closure > 1 + tol)
+      c.fail(w, "absorbed + escaped + terminated = " + std::to_string(closure) + " exceeds the emitted power (1) by more than 6 standard errors");
+    double tm_paired = 0;
+    for (const auto& pa : a.pairs) {
+      tm_paired += pa.tm_absorbed;
+      for (const auto& sf : a.surfaces)
+        if (sf.name == pa.housing && pa.housing_absorbed > sf.absorbed * (1 + 1e-9) + 1e-12)
+          c.fail(w + ".pairs", "pair '" + pa.housing + "' absorbs more on the housing than its surface does");
+    }
+    if (tm_paired > a.test_mass_absorbed * (1 + 1e-9) + 1e-12) c.fail(w + ".pairs", "the pairs' TM fractions exceed the TM's absorbed fraction");
     t.sources.push_back(std::move(a));
   }
   return t;

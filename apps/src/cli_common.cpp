@@ -1,15 +1,149 @@
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
 #include <iostream>
+#include <mutex>
+#include <set>
+#include <thread>
 
 #include "commands.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/geometry/error.hpp"
+
+extern char** environ;
 
 namespace photocharge::cli {
 
 namespace {
 std::atomic<bool> g_stop{false};
+// 0 running, 1 main is returning, 2 the watchdog ends the process.
+std::atomic<int> g_state{0};
+std::mutex g_children_mu;
+std::set<pid_t> g_children;  // guarded by g_children_mu
+sigset_t g_stop_signals;
+
+void kill_children() {
+  std::unique_lock<std::mutex> lock(g_children_mu, std::try_to_lock);
+  if (!lock.owns_lock()) return;
+  for (pid_t p : g_children) ::kill(p, SIGKILL);
+}
+
+/// Waits for SIGINT / SIGTERM; sets the stop flag; a second later, if the command has not
+/// stopped by itself, removes its temporaries, kills its children and ends the process.
+void watchdog() {
+  int sig = 0;
+  while (sigwait(&g_stop_signals, &sig) != 0) {
+  }
+  g_stop.store(true);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(kStopGraceMs);
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (g_state.load() != 0) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  int expected = 0;
+  if (!g_state.compare_exchange_strong(expected, 2)) return;
+  kill_children();
+  io::remove_temporaries();
+  static const char msg[] = "photocharge: error: interrupted; no output was written\n";
+  (void)!::write(2, msg, sizeof msg - 1);
+  ::_exit(1);
+}
 }  // namespace
+
+int cap_threads(long long requested, const std::string& what) {
+  if (requested < 0) throw InputError(what + " must be >= 0 (0 = all cores)");
+  const long long cores = std::max(1u, std::thread::hardware_concurrency());
+  const long long cap = 4 * cores;
+  if (requested > cap) {
+    warn(what + " " + std::to_string(requested) + " is more than 4 x the " + std::to_string(cores) + " cores; using " + std::to_string(cap));
+    return static_cast<int>(cap);
+  }
+  return static_cast<int>(requested);
+}
 
 void warn(const std::string& what) { std::cerr << "photocharge: warning: " << what << "\n"; }
 const std::atomic<bool>& stop_flag() { return g_stop; }
-extern "C" void on_stop_signal(int) { g_stop.store(true); }
+void throw_if_stopped() {
+  if (g_stop.load()) throw Interrupted();
+}
+
+void install_stop_signals() {
+  sigemptyset(&g_stop_signals);
+  sigaddset(&g_stop_signals, SIGINT);
+  sigaddset(&g_stop_signals, SIGTERM);
+  // Blocked in every thread (threads inherit the mask); only the watchdog receives them.
+  pthread_sigmask(SIG_BLOCK, &g_stop_signals, nullptr);
+  std::thread(watchdog).detach();
+}
+
+void finish_process() {
+  int expected = 0;
+  if (!g_state.compare_exchange_strong(expected, 1))
+    while (true) std::this_thread::sleep_for(std::chrono::seconds(1));  // the watchdog is ending the process
+}
+
+int run_program(const std::vector<std::string>& argv, const std::string& log_path) {
+  if (argv.empty()) throw std::invalid_argument("run_program: empty argv");
+  posix_spawn_file_actions_t fa;
+  posix_spawnattr_t attr;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawnattr_init(&attr);
+  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+  if (!log_path.empty()) {
+    posix_spawn_file_actions_addopen(&fa, 1, log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0666);
+    posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  } else {
+    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
+    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
+  }
+  // The child gets default signal handling and an empty mask (ours blocks SIGINT / SIGTERM).
+  sigset_t empty, defaults;
+  sigemptyset(&empty);
+  sigemptyset(&defaults);
+  sigaddset(&defaults, SIGINT);
+  sigaddset(&defaults, SIGTERM);
+  posix_spawnattr_setsigmask(&attr, &empty);
+  posix_spawnattr_setsigdefault(&attr, &defaults);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF | POSIX_SPAWN_SETPGROUP);
+  posix_spawnattr_setpgroup(&attr, 0);
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  pid_t pid = -1;
+  int rc;
+  {
+    const std::lock_guard<std::mutex> lock(g_children_mu);
+    rc = posix_spawnp(&pid, argv[0].c_str(), &fa, &attr, args.data(), environ);
+    if (rc == 0) g_children.insert(pid);
+  }
+  posix_spawn_file_actions_destroy(&fa);
+  posix_spawnattr_destroy(&attr);
+  if (rc != 0) return -1;
+  int status = 0;
+  bool killed = false;
+  while (true) {
+    const pid_t w = ::waitpid(pid, &status, WNOHANG);
+    if (w == pid) break;
+    if (w < 0 && errno != EINTR) break;
+    if (g_stop.load() && !killed) {
+      ::kill(-pid, SIGKILL);  // its process group: python and anything it started
+      ::kill(pid, SIGKILL);
+      killed = true;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  {
+    const std::lock_guard<std::mutex> lock(g_children_mu);
+    g_children.erase(pid);
+  }
+  if (killed) throw Interrupted();
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
 
 }  // namespace photocharge::cli

@@ -18,6 +18,8 @@ namespace photocharge::cli {
 
 namespace {
 
+constexpr double kMaxCurveRows = 5e6;
+
 std::vector<double> parse_list(const std::string& text, const std::string& what) {
   std::vector<double> out;
   std::stringstream ss(text);
@@ -49,7 +51,8 @@ Range parse_range(const std::string& text) {
   if (v.size() != 3) throw InputError("--vtm: expected MIN:STEP:MAX");
   if (!(v[1] > 0)) throw InputError("--vtm: STEP must be positive");
   if (v[2] < v[0]) throw InputError("--vtm: MAX must not be below MIN");
-  if ((v[2] - v[0]) / v[1] > 1e8) throw InputError("--vtm: more than 1e8 points");
+  if (std::abs(v[0]) > 1e4 || std::abs(v[2]) > 1e4) throw InputError("--vtm: potentials must be within +-1e4 V");
+  if ((v[2] - v[0]) / v[1] > 1e6) throw InputError("--vtm: more than 1e6 points (the limit of one curve)");
   return {v[0], v[1], v[2]};
 }
 
@@ -107,12 +110,23 @@ void add_emission(CLI::App& app, Action& run) {
   cmd->callback([c, &run] {
     run = [c]() -> int {
       const auto biases = parse_list(c->bias, "--bias");
+      for (double b : biases)
+        if (std::abs(b) > 1e4) throw InputError("--bias: biases must be within +-1e4 V");
+      if (biases.size() > 1000) throw InputError("--bias: more than 1000 biases");
       const Range r = parse_range(c->vtm);
+      io::check_output_target((std::filesystem::path(c->out) / "curves.csv").string());
+      io::check_output_target((std::filesystem::path(c->out) / "equilibria.json").string());
       const Loaded l = load(*c);
+      const double rows = static_cast<double>(l.sources.size()) * static_cast<double>(biases.size()) *
+                          (std::floor((r.max - r.min) / r.step + 1e-9) + 1);
+      if (rows > kMaxCurveRows)
+        throw InputError("--bias x --vtm: " + std::to_string(static_cast<long long>(rows)) +
+                         " rows of curves.csv exceed the limit of 5e6 (fewer biases or a coarser STEP)");
       const io::Curves curves = io::discharge_curves(*l.model, l.config, l.sources, biases, r.min, r.step, r.max);
       const long n = static_cast<long>(std::floor((r.max - r.min) / r.step + 1e-9));
       io::make_directory(c->out);
       nlohmann::json ej = {{"equilibria", curves.equilibria}, {"provenance", provenance(*c, l)}};
+      io::require_finite(ej, c->config);
       io::write_atomic((std::filesystem::path(c->out) / "curves.csv").string(), curves.csv);
       io::write_atomic((std::filesystem::path(c->out) / "equilibria.json").string(), ej.dump(1) + "\n");
       std::fprintf(stderr, "photocharge: wrote %s/curves.csv (%zu sources x %zu biases x %ld points) and equilibria.json\n", c->out.c_str(),
@@ -130,10 +144,16 @@ void add_linearize(CLI::App& app, Action& run) {
   cmd->add_option("--vtm", c->vtm0, "operating point V_TM in V (default 0)");
   cmd->callback([c, &run] {
     run = [c]() -> int {
-      const double v0 = parse_list(c->vtm0, "--vtm").at(0);
+      const auto v = parse_list(c->vtm0, "--vtm");
+      if (v.size() != 1) throw InputError("--vtm: expected one operating point in V, not a list");
+      if (std::abs(v[0]) > 1e4) throw InputError("--vtm: the operating point must be within +-1e4 V");
+      const double v0 = v[0];
+      io::check_output_target(c->out);
       const Loaded l = load(*c);
       const io::Plant p = io::build_plant(*l.model, l.config, v0);
-      io::write_atomic(c->out, io::plant_json(p, provenance(*c, l)).dump(1) + "\n");
+      const nlohmann::json pj = io::plant_json(p, provenance(*c, l));
+      io::require_finite(pj, c->config);
+      io::write_atomic(c->out, pj.dump(1) + "\n");
       std::fprintf(stderr, "photocharge: wrote %s: rho+ %.4g mV/s, rho- %.4g mV/s, k_p %.4g 1/s\n", c->out.c_str(), p.rho_pos_mV_per_s,
                    p.rho_neg_mV_per_s, p.k_p_per_s);
       return 0;

@@ -51,7 +51,8 @@ SourceAbsorption source_from_json(const nlohmann::json& j) {
   s.name = j.at("name");
   s.center_nm = j.at("center_nm");
   s.fwhm_nm = j.at("fwhm_nm");
-  s.photons = j.at("photons");
+  const auto& ph = j.at("photons");
+  s.photons = ph.is_number_integer() ? ph.get<long long>() : -1;  // validate_checkpoint refuses < 1
   s.escaped = j.at("escaped");
   s.escaped_stderr = j.at("escaped_stderr");
   s.terminated = j.at("terminated");
@@ -91,23 +92,31 @@ raytrace::TraceCheckpoint read_checkpoint(const std::string& path, const nlohman
     if (j.at("format") != "photocharge.trace-checkpoint/1") throw InputError(path, 0, 0, "not a photocharge trace checkpoint");
     if (j.at("fingerprint") != fp)
       throw InputError(path, 0, 0, "the checkpoint was written for other inputs (sensor mesh, seed, photons, trace options or --map differ)");
+    auto integer = [&](const nlohmann::json& v, const char* key) -> long long {
+      if (!v.is_number_integer()) throw InputError(path, 0, 0, std::string(key) + ": expected an integer");
+      if (v.is_number_unsigned() && v.get<unsigned long long>() > 1000000000000000ULL)
+        throw InputError(path, 0, 0, std::string(key) + ": out of range");
+      return v.get<long long>();
+    };
     raytrace::TraceCheckpoint c;
-    c.source = j.at("source");
-    c.done = j.at("done");
+    const long long source = integer(j.at("source"), "source");
+    if (source < 0 || source > 1000000) throw InputError(path, 0, 0, "source: out of range");
+    c.source = static_cast<int>(source);
+    c.done = integer(j.at("done"), "done");
     c.surface = j.at("surface").get<std::vector<double>>();
     c.pair_tm = j.at("pair_tm").get<std::vector<double>>();
     c.pair_h = j.at("pair_h").get<std::vector<double>>();
     c.triangle = j.at("triangle").get<std::vector<double>>();
     c.escaped = j.at("escaped");
     c.terminated = j.at("terminated");
-    c.rays = j.at("rays");
+    c.rays = integer(j.at("rays"), "rays");
     c.chunk_surface = j.at("chunk_surface").get<std::vector<std::vector<double>>>();
     c.chunk_pair_tm = j.at("chunk_pair_tm").get<std::vector<std::vector<double>>>();
     c.chunk_pair_h = j.at("chunk_pair_h").get<std::vector<std::vector<double>>>();
     c.chunk_escaped = j.at("chunk_escaped").get<std::vector<double>>();
-    c.chunk_n = j.at("chunk_n").get<std::vector<long long>>();
+    for (const auto& n : j.at("chunk_n")) c.chunk_n.push_back(integer(n, "chunk_n"));
     c.finished_triangles = j.at("finished_triangles").get<std::vector<std::vector<double>>>();
-    c.finished_rays = j.at("finished_rays");
+    c.finished_rays = integer(j.at("finished_rays"), "finished_rays");
     for (const auto& s : j.at("finished")) c.finished.push_back(source_from_json(s));
     return c;
   } catch (const nlohmann::json::exception& e) {
@@ -123,6 +132,12 @@ struct Prepared {
 
 Prepared prepare(const TraceCli& c) {
   if (c.photons <= 0) throw InputError("--photons must be positive");
+  if (c.photons > 1000000000000LL) throw InputError("--photons must be at most 1e12 per source");
+  if (c.target_stderr < 0 || !std::isfinite(c.target_stderr)) throw InputError("--target-stderr must be >= 0");
+  if (c.max_photons <= 0 || c.max_photons > 1000000000000LL) throw InputError("--max-photons must be in 1..1e12");
+  if (!(c.checkpoint_interval_s >= 0) || !std::isfinite(c.checkpoint_interval_s)) throw InputError("--checkpoint-interval must be >= 0");
+  for (const std::string* out : {&c.out, &c.map, &c.checkpoint})
+    if (!out->empty()) io::check_output_target(*out);
   Prepared p;
   p.sensor = io::read_sensor(c.sensor);
   for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
@@ -130,7 +145,7 @@ Prepared prepare(const TraceCli& c) {
   auto& o = p.options;
   o.photons_per_source = c.photons;
   o.seed = c.seed;
-  o.threads = c.threads;
+  o.threads = cap_threads(c.threads, "--threads");
   o.polarization = p.sensor.polarization;
   o.max_bounces = p.sensor.max_bounces;
   o.roulette_weight = p.sensor.roulette_weight;
@@ -159,7 +174,7 @@ void add_trace(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("trace", "Monte Carlo UV ray trace: per-surface and per-pair absorbed fractions (ABSORPTION.json)");
   auto c = std::make_shared<TraceCli>();
   add_common(cmd, *c);
-  cmd->add_option("--seed", c->seed, "random seed (default 1)");
+  cmd->add_option("--seed", c->seed, "random seed (default 1)")->check(CLI::NonNegativeNumber);
   cmd->add_option("--out", c->out, "ABSORPTION.json")->required();
   cmd->add_option("--map", c->map, "write an absorption map (PLY with face densities and vertex colours)");
   cmd->add_option("--target-stderr", c->target_stderr, "trace on until every surface absorbing > 1 % has a standard error below this");
@@ -182,6 +197,11 @@ void add_trace(CLI::App& app, Action& run) {
       raytrace::TraceCheckpoint resumed;
       if (!c->resume.empty()) {
         resumed = read_checkpoint(c->resume, fp);
+        try {
+          raytrace::validate_checkpoint(p.sensor.model, p.pairing, p.options, resumed);
+        } catch (const InputError& e) {
+          throw InputError(c->resume, 0, 0, std::string("checkpoint does not fit this trace: ") + e.what());
+        }
         p.options.resume = &resumed;
       }
       p.options.checkpoint_interval_s = c->checkpoint_interval_s;
@@ -208,8 +228,10 @@ void add_trace(CLI::App& app, Action& run) {
                                     {"max_bounces", p.options.max_bounces},
                                     {"roulette_weight", p.options.roulette_weight},
                                     {"target_stderr", p.options.target_stderr}};
+      const nlohmann::json aj = io::absorption_json(t, extra);
+      io::require_finite(aj, c->sensor);
       if (!c->map.empty()) io::write_atomic(c->map, io::absorption_map_ply(p.sensor.model, r));
-      io::write_atomic(c->out, io::absorption_json(t, extra).dump(1) + "\n");
+      io::write_atomic(c->out, aj.dump(1) + "\n");
       std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads) -> %s\n", photons, wall,
                    photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads, c->out.c_str());
       return 0;

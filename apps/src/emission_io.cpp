@@ -23,9 +23,20 @@ double positive(const TomlReader& t, std::string_view key, double fallback) {
   if (!(v > 0)) throw t.error(key, "must be positive");
   return v;
 }
+/// A physical range: beyond it the model's numbers overflow or mean nothing.
+double within(const TomlReader& t, std::string_view key, double v, double lo, double hi, const char* range) {
+  if (v < lo || v > hi) throw t.error(key, std::string("must be in ") + range);
+  return v;
+}
+
+emission::EmissionConfig read_emission(const std::string& path, const AbsorptionTable* table);
 }  // namespace
 
-emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table) {
+emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table) { return read_emission(path, &table); }
+void validate_emission_config_file(const std::string& path) { (void)read_emission(path, nullptr); }
+
+namespace {
+emission::EmissionConfig read_emission(const std::string& path, const AbsorptionTable* table) {
   const toml::table doc = parse_toml_file(path);
   const TomlReader root(doc, path);
   emission::EmissionConfig c;
@@ -38,29 +49,30 @@ emission::EmissionConfig read_emission_config(const std::string& path, const Abs
               return std::nullopt;
             }
           }()) {
-        c.test_mass.work_function_eV = positive(*wt, "test_mass", 4.2);
-        c.housing.work_function_eV = positive(*wt, "housing", 4.2);
+        c.test_mass.work_function_eV = within(*wt, "test_mass", positive(*wt, "test_mass", 4.2), 0, 20, "(0, 20] eV");
+        c.housing.work_function_eV = within(*wt, "housing", positive(*wt, "housing", 4.2), 0, 20, "(0, 20] eV");
         wt->finish();
       } else {
-        c.test_mass.work_function_eV = c.housing.work_function_eV = positive(*pe, "work_function_eV", 4.2);
+        c.test_mass.work_function_eV = c.housing.work_function_eV =
+            within(*pe, "work_function_eV", positive(*pe, "work_function_eV", 4.2), 0, 20, "(0, 20] eV");
       }
     }
     c.peak_fraction = pe->number_or("peak_fraction", 0.2);
     if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw pe->error("peak_fraction", "must be in (0, 1)");
     c.spectral = pe->boolean_or("spectral", true);
     if (auto qy = pe->table("quantum_yield")) {
-      c.test_mass.quantum_yield = non_negative(*qy, "test_mass", c.test_mass.quantum_yield);
-      c.housing.quantum_yield = non_negative(*qy, "housing", c.housing.quantum_yield);
+      c.test_mass.quantum_yield = within(*qy, "test_mass", non_negative(*qy, "test_mass", c.test_mass.quantum_yield), 0, 1, "[0, 1]");
+      c.housing.quantum_yield = within(*qy, "housing", non_negative(*qy, "housing", c.housing.quantum_yield), 0, 1, "[0, 1]");
       qy->finish();
     }
     if (auto surfaces = pe->table("surfaces")) {
       for (const auto& name : surfaces->keys()) {
         auto s = surfaces->table(name);
-        const AbsorptionSurface* as = table.find_surface(name);
-        if (!as) throw surfaces->error(name, "names no surface of the absorption table");
-        emission::SurfaceEmission v = as->body == Body::test_mass ? c.test_mass : c.housing;
-        v.quantum_yield = non_negative(*s, "quantum_yield", v.quantum_yield);
-        v.work_function_eV = positive(*s, "work_function_eV", v.work_function_eV);
+        const AbsorptionSurface* as = table ? table->find_surface(name) : nullptr;
+        if (table && !as) throw surfaces->error(name, "names no surface of the absorption table");
+        emission::SurfaceEmission v = as && as->body == Body::test_mass ? c.test_mass : c.housing;
+        v.quantum_yield = within(*s, "quantum_yield", non_negative(*s, "quantum_yield", v.quantum_yield), 0, 1, "[0, 1]");
+        v.work_function_eV = within(*s, "work_function_eV", positive(*s, "work_function_eV", v.work_function_eV), 0, 20, "(0, 20] eV");
         s->finish();
         c.surfaces[name] = v;
       }
@@ -68,18 +80,19 @@ emission::EmissionConfig read_emission_config(const std::string& path, const Abs
     pe->finish();
   }
   if (auto el = root.table("electrodes")) {
-    c.bias_V = el->number_or("bias_V", 1.0);
-    c.injection_amplitude_V = non_negative(*el, "injection_amplitude_V", 5.0);
-    c.injection_dc_V = el->number_or("injection_dc_V", 0.0);
+    c.bias_V = within(*el, "bias_V", el->number_or("bias_V", 1.0), -1e4, 1e4, "[-1e4, 1e4] V");
+    c.injection_amplitude_V = within(*el, "injection_amplitude_V", non_negative(*el, "injection_amplitude_V", 5.0), 0, 1e4, "[0, 1e4] V");
+    c.injection_dc_V = within(*el, "injection_dc_V", el->number_or("injection_dc_V", 0.0), -1e4, 1e4, "[-1e4, 1e4] V");
     c.tm_ac_coupling = el->boolean_or("tm_ac_coupling", false);
-    if (el->has("tm_capacitance_pF")) c.tm_capacitance_F = positive(*el, "tm_capacitance_pF", 34.2) * units::pF;
+    if (el->has("tm_capacitance_pF"))
+      c.tm_capacitance_F = within(*el, "tm_capacitance_pF", positive(*el, "tm_capacitance_pF", 34.2), 0, 1e6, "(0, 1e6] pF") * units::pF;
     el->finish();
   }
   if (auto src = root.table("sources")) {
     for (const auto& name : src->keys()) {
       auto s = src->table(name);
-      if (!table.find_source(name)) throw src->error(name, "names no source of the absorption table");
-      c.source_power_W[name] = non_negative(*s, "power_nW", 0.0) * units::nW;
+      if (table && !table->find_source(name)) throw src->error(name, "names no source of the absorption table");
+      c.source_power_W[name] = within(*s, "power_nW", non_negative(*s, "power_nW", 0.0), 0, 1e9, "[0, 1e9] nW (1 W)") * units::nW;
       if (!s->has("power_nW")) throw s->error_here("sources." + name + ": missing required key 'power_nW'");
       s->finish();
     }
@@ -87,6 +100,7 @@ emission::EmissionConfig read_emission_config(const std::string& path, const Abs
   root.finish();
   return c;
 }
+}  // namespace
 
 Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, const std::vector<int>& sources,
                         const std::vector<double>& biases, double vmin, double step, double vmax) {
@@ -103,6 +117,9 @@ Curves discharge_curves(const emission::PhotoemissionModel& model, const emissio
       for (long i = 0; i <= n; ++i) {
         const double v = i == n ? std::min(vmax, vmin + static_cast<double>(i) * step) : vmin + static_cast<double>(i) * step;
         const double rate = model.rate_e_per_s(s, P, b, v);
+        if (!std::isfinite(rate) || !std::isfinite(rate * k))
+          throw InputError("the discharge rate of source '" + name + "' is not finite at bias " + std::to_string(b) + " V, V_TM " +
+                           std::to_string(v) + " V: an input value is out of range");
         std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", name.c_str(), b, v, rate, rate * k);
         c.csv += line;
       }

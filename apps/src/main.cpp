@@ -4,11 +4,13 @@
 #include <iostream>
 
 #include "commands.hpp"
+#include "photocharge/apps/files.hpp"
 #include "photocharge/apps/version.hpp"
 #include "photocharge/geometry/error.hpp"
 
 
-int main(int argc, char** argv) {
+namespace {
+int run_main(int argc, char** argv) {
   using namespace photocharge;
   CLI::App app{"photocharge: UV charge management of free-falling test masses", "photocharge"};
   app.set_version_flag("--version", std::string(photocharge::version));
@@ -22,8 +24,19 @@ int main(int argc, char** argv) {
   cli::add_simulate(app, run);
   cli::add_run(app, run);
   cli::add_bench(app, run);
-  std::signal(SIGINT, cli::on_stop_signal);
-  std::signal(SIGTERM, cli::on_stop_signal);
+  // An unknown first word is named as such (CLI11 would only say that a subcommand is required).
+  if (argc > 1 && argv[1][0] != '-') {
+    bool known = false;
+    std::string names;
+    for (const auto* sub : app.get_subcommands([](const CLI::App*) { return true; })) {
+      known |= sub->get_name() == argv[1];
+      names += (names.empty() ? "" : " | ") + sub->get_name();
+    }
+    if (!known) {
+      std::cerr << "photocharge: error: unknown subcommand '" << argv[1] << "' (" << names << ")\n";
+      return 2;
+    }
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -39,13 +52,29 @@ int main(int argc, char** argv) {
   try {
     return run ? run() : 2;
   } catch (const InputError& e) {
+    io::remove_temporaries();
     std::cerr << "photocharge: error: " << e.located() << "\n";
     return 2;
   } catch (const Interrupted&) {
+    io::remove_temporaries();
     std::cerr << "photocharge: error: interrupted; no output was written\n";
     return 1;
+  } catch (const std::bad_alloc&) {
+    io::remove_temporaries();
+    std::cerr << "photocharge: error: out of memory (an input asks for more than this machine has; see docs/errors.md for the limits)\n";
+    return 1;
   } catch (const std::exception& e) {
+    io::remove_temporaries();
     std::cerr << "photocharge: error: " << e.what() << "\n";
     return 1;
   }
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  photocharge::cli::install_stop_signals();
+  const int rc = run_main(argc, argv);
+  std::cout.flush();
+  photocharge::cli::finish_process();
+  return rc;
 }

@@ -1,5 +1,6 @@
 #include "photocharge/apps/scenario_io.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -19,6 +20,8 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
+
+constexpr double kMaxRecords = 1e7;  // time-series rows and reference holds a run may produce
 
 std::string resolve(const std::string& base, const std::string& p) {
   fs::path q(p);
@@ -85,7 +88,7 @@ control::Switching read_switching(const TomlReader& t) {
 
 }  // namespace
 
-Scenario read_scenario(const std::string& path) {
+Scenario read_scenario(const std::string& path, bool open_references) {
   const toml::table doc = parse_toml_file(path);
   const TomlReader root(doc, path);
   const std::string base = fs::path(path).parent_path().string();
@@ -106,6 +109,9 @@ Scenario read_scenario(const std::string& path) {
   if (std::abs(ratio - std::round(ratio)) > 1e-6 * ratio) throw ts->error("control_period_s", "must be a whole number of steps");
   sim.record_period_s = ts->number_or("record_period_s", 1.0);
   if (!(sim.record_period_s > 0)) throw ts->error("record_period_s", "must be positive");
+  if (sim.record_period_s < sim.step_s * (1 - 1e-9)) throw ts->error("record_period_s", "must not be smaller than step_s");
+  if (sim.duration_s / sim.record_period_s > kMaxRecords)
+    throw ts->error("record_period_s", "the run would record more than 1e7 rows (duration_s / record_period_s); record less often");
   const long long seed = ts->integer_or("seed", 1);
   if (seed < 0) throw ts->error("seed", "must be >= 0");
   sim.seed = static_cast<uint64_t>(seed);
@@ -122,8 +128,13 @@ Scenario read_scenario(const std::string& path) {
   if (sim.reference.levels_mV.empty()) throw tr->error("levels_mV", "must not be empty");
   sim.reference.hold_s = tr->number("hold_s");
   if (!(sim.reference.hold_s > 0)) throw tr->error("hold_s", "must be positive");
-  sim.reference.repeat = static_cast<int>(tr->integer_or("repeat", 1));
-  if (sim.reference.repeat < 1) throw tr->error("repeat", "must be >= 1");
+  const long long repeat = tr->integer_or("repeat", 1);
+  if (repeat < 1 || repeat > 1000000) throw tr->error("repeat", "must be in 1..1000000");
+  sim.reference.repeat = static_cast<int>(repeat);
+  if (static_cast<double>(sim.reference.levels_mV.size()) * static_cast<double>(repeat) > 1e6)
+    throw tr->error("repeat", "more than 1e6 reference steps (levels x repeat)");
+  if (sim.duration_s / sim.reference.hold_s > kMaxRecords)
+    throw tr->error("hold_s", "more than 1e7 reference holds in the run (duration_s / hold_s)");
   sim.reference.initial_mV = tr->number_or("initial_mV", 0.0);
   tr->finish();
 
@@ -167,6 +178,12 @@ Scenario read_scenario(const std::string& path) {
     const double C = tp->number_or("capacitance_pF", 34.2);
     if (!(C > 0)) throw tp->error("capacitance_pF", "must be positive");
     sc.plant = std::make_unique<control::LinearPlant>(nominal_A, nominal_B, C * units::pF, bias_sensitivity, env);
+  } else if (sc.plant_model == "photoemission" && !open_references) {
+    // Validation before a study runs: the files may be the study's own, written later.
+    (void)tp->string("absorption");
+    (void)tp->string("emission");
+    (void)tp->number_or("bias_V", 0.0);
+    if (!(tp->number("max_power_nW") > 0)) throw tp->error("max_power_nW", "must be positive");
   } else if (sc.plant_model == "photoemission") {
     const std::string abs = resolve(base, tp->string("absorption"));
     const std::string em = resolve(base, tp->string("emission"));
@@ -194,6 +211,9 @@ Scenario read_scenario(const std::string& path) {
   for (const auto& t : list) {
     control::ControllerConfig c;
     c.name = t.string("name");
+    if (c.name.empty() || c.name.size() > 64 ||
+        c.name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+") != std::string::npos)
+      throw t.error("name", "a controller name is 1-64 letters, digits, '_', '-' or '+' (it names CSV columns and figures)");
     for (const auto& o : sc.controllers)
       if (o.name == c.name) throw t.error("name", "duplicate controller name '" + c.name + "'");
     c.type = t.string("type");
@@ -201,7 +221,10 @@ Scenario read_scenario(const std::string& path) {
     c.model_B = nominal_B;
     double rho = 0;
     bool from_plant = false;
-    if (t.has("model")) {
+    if (t.has("model") && !open_references) {
+      (void)t.string("model");
+      from_plant = true;
+    } else if (t.has("model")) {
       const Plant p = read_plant(resolve(base, t.string("model")));
       c.model_A_per_s = -p.k_p_per_s;
       c.model_B = 1.0;
@@ -219,6 +242,7 @@ Scenario read_scenario(const std::string& path) {
     } else if (ty == "smc" || ty == "dosmc") {
       c.kp_per_s = t.number_or("kp_per_s", c.kp_per_s);
       rho = t.number_or("rho_mV_per_s", -1.0);
+      if (t.has("rho_mV_per_s") && rho < 0) throw t.error("rho_mV_per_s", "must be >= 0");
       if (rho >= 0) c.rho_pos_mV_per_s = c.rho_neg_mV_per_s = rho;
       else if (!from_plant && !t.has("rho_pos_mV_per_s")) throw t.error_here("controller '" + c.name + "': missing rho_mV_per_s");
       c.rho_pos_mV_per_s = t.number_or("rho_pos_mV_per_s", c.rho_pos_mV_per_s);
@@ -260,6 +284,11 @@ Scenario read_scenario(const std::string& path) {
     } catch (const InputError& e) {
       throw t.error_here(e.what());
     }
+    if (ty == "dosmc" &&
+        sim.control_period_s * std::max({c.K2_per_s, std::sqrt(std::max(0.0, c.K1_per_s2)), std::abs(c.model_A_per_s)}) > 2e4)
+      throw t.error(t.has("K2_per_s") ? "K2_per_s" : "K1_per_s2",
+                    "controller '" + c.name + "': observer gains K1, K2 too large to integrate over one control period "
+                    "(control_period_s x max(K2, sqrt(K1)) must be <= 2e4)");
     sc.controllers.push_back(c);
   }
   root.finish();

@@ -1,5 +1,6 @@
 #include "photocharge/apps/sensor_io.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <iomanip>
@@ -14,6 +15,10 @@
 #include "photocharge/geometry/units.hpp"
 
 namespace photocharge::io {
+
+namespace {
+constexpr double kMaxCoordinate_m = 1000.0;  // a vertex farther than 1 km from the origin is a unit mistake
+}  // namespace
 
 namespace fs = std::filesystem;
 
@@ -58,6 +63,8 @@ OpticalConstants parse_optical_csv(const std::string& text, const std::string& f
     }
     if (v[0] <= 0 || v[1] <= 0 || v[2] < 0)
       throw InputError(file, lineno, 1, "wavelength_nm and n must be positive and k non-negative");
+    if (v[0] > 1e6 || v[1] > 1e3 || v[2] > 1e3)
+      throw InputError(file, lineno, 1, "out of range: wavelength_nm <= 1e6, n <= 1000, k <= 1000");
     if (!oc.wavelength_nm.empty() && v[0] <= oc.wavelength_nm.back())
       throw InputError(file, lineno, 1, "wavelengths must be strictly increasing");
     oc.wavelength_nm.push_back(v[0]);
@@ -197,11 +204,14 @@ LoadedSensor read_sensor(const std::string& path) {
     s.name = t.string("name");
     const auto pos = t.numbers("position_mm");
     if (pos.size() != 3) throw t.error("position_mm", "expected three numbers");
+    for (double x : pos)
+      if (std::abs(x) > 1e6) throw t.error("position_mm", "must be within +-1e6 mm");
     s.position_m = Eigen::Vector3d(pos[0], pos[1], pos[2]) * units::mm;
     const auto dir = t.numbers("direction");
     if (dir.size() != 3) throw t.error("direction", "expected three numbers");
     const Eigen::Vector3d d(dir[0], dir[1], dir[2]);
     if (!(d.norm() > 0)) throw t.error("direction", "zero-length direction");
+    if (!std::isfinite(d.norm())) throw t.error("direction", "components too large (their length overflows)");
     s.direction = d.normalized();
     const std::string prof = t.string_or("profile", "cone");
     auto p = profile_from_string(prof);
@@ -212,11 +222,12 @@ LoadedSensor read_sensor(const std::string& path) {
     if (s.profile == Profile::gaussian && !(half > 0)) throw t.error("half_angle_deg", "a gaussian profile needs a positive width");
     s.half_angle_rad = half * units::pi / 180;
     s.exponent = t.number_or("exponent", 1.0);
-    if (s.exponent < 0) throw t.error("exponent", "must be >= 0");
+    if (s.exponent < 0 || s.exponent > 1e4) throw t.error("exponent", "must be in [0, 10000]");
     s.center_nm = t.number_or("center_nm", 250.0);
-    if (!(s.center_nm > 0)) throw t.error("center_nm", "must be positive");
+    if (!(s.center_nm > 0 && s.center_nm <= 1e5)) throw t.error("center_nm", "must be in (0, 1e5] nm");
     s.fwhm_nm = t.number_or("fwhm_nm", 0.0);
     if (s.fwhm_nm < 0) throw t.error("fwhm_nm", "must be >= 0 (0 = monochromatic)");
+    if (s.fwhm_nm > 1000) throw t.error("fwhm_nm", "must be at most 1000 nm (the spectrum is tallied in 2 nm bins)");
     if (s.center_nm - 3 * s.fwhm_nm <= 0) throw t.error("fwhm_nm", "the spectrum (centre +- 3 FWHM) reaches non-positive wavelengths");
     for (const auto& o : m.sources)
       if (o.name == s.name) throw t.error("name", "duplicate source name '" + s.name + "'");
@@ -225,8 +236,9 @@ LoadedSensor read_sensor(const std::string& path) {
   }
   if (auto t = root.table("trace")) {
     out.polarization = t->boolean_or("polarization", false);
-    out.max_bounces = static_cast<int>(t->integer_or("max_bounces", 1000));
-    if (out.max_bounces < 1) throw t->error("max_bounces", "must be >= 1");
+    const long long bounces = t->integer_or("max_bounces", 1000);
+    if (bounces < 1 || bounces > 100000) throw t->error("max_bounces", "must be in 1..100000");
+    out.max_bounces = static_cast<int>(bounces);
     out.roulette_weight = t->number_or("roulette_weight", 1e-4);
     if (!(out.roulette_weight >= 0 && out.roulette_weight < 1)) throw t->error("roulette_weight", "must be in [0, 1)");
     t->finish();
@@ -236,6 +248,7 @@ LoadedSensor read_sensor(const std::string& path) {
   // Mesh and part matching.
   std::vector<MeshPart> parts;
   try {
+    check_input_file(out.mesh_path, kMaxMeshBytes);
     parts = import_mesh(out.mesh_path, unit_m);
   } catch (const InputError& e) {
     throw mesh->error("file", e.located());
@@ -256,8 +269,15 @@ LoadedSensor read_sensor(const std::string& path) {
   }
   for (const auto& e : entries)
     if (!e.used && e.name.back() != '*') throw e.reader.error("name", "surface '" + e.name + "' names no part of the mesh");
+  for (const auto& part : parts)
+    for (const auto& v : part.vertices_m) {
+      if (!v.allFinite()) throw mesh->error("file", "mesh part '" + part.name + "' has a vertex that is not finite (NaN or inf)");
+      if (v.cwiseAbs().maxCoeff() > kMaxCoordinate_m)
+        throw mesh->error("file", "mesh part '" + part.name + "' has a vertex " + std::to_string(v.cwiseAbs().maxCoeff()) +
+                                      " m from the origin (more than 1 km: is mesh.unit right?)");
+    }
   append_parts(m, parts, part_surface);
-  out.mesh_sha256 = sha256_hex(read_file(out.mesh_path));
+  out.mesh_sha256 = sha256_hex(read_file(out.mesh_path, kMaxMeshBytes));
   return out;
 }
 
@@ -304,6 +324,8 @@ WallRect read_rect(const TomlReader& t) {
   const auto s = t.numbers("size_mm");
   if (s.size() != 2) throw t.error("size_mm", "expected two numbers (in-wall u, v)");
   if (!(s[0] > 0 && s[1] > 0)) throw t.error("size_mm", "sizes must be positive");
+  if (s[0] > 1e4 || s[1] > 1e4) throw t.error("size_mm", "sizes must be at most 10000 mm");
+  if (std::abs(c[0]) > 1e4 || std::abs(c[1]) > 1e4) throw t.error("center_mm", "must be within +-10000 mm");
   r.center_u_m = c[0] * units::mm;
   r.center_v_m = c[1] * units::mm;
   r.size_u_m = s[0] * units::mm;
@@ -311,9 +333,12 @@ WallRect read_rect(const TomlReader& t) {
   return r;
 }
 
+/// A generator length in mm: positive and at most 10 m (beyond that the mesh is meaningless and
+/// its coordinates overflow).
 double positive(const TomlReader& t, std::string_view key, double fallback) {
   const double v = t.number_or(key, fallback);
   if (!(v > 0)) throw t.error(key, "must be positive");
+  if (v > 1e4) throw t.error(key, "must be at most 10000 mm");
   return v;
 }
 }  // namespace
@@ -339,7 +364,7 @@ GrsConfig read_grs_config(const std::string& path) {
   }
   if (auto t = root.table("grooves")) {
     c.groove_width_m = t->number_or("width_mm", c.groove_width_m / mm) * mm;
-    if (c.groove_width_m < 0) throw t->error("width_mm", "must be >= 0 (0 = no grooves)");
+    if (c.groove_width_m < 0 || c.groove_width_m > 1e4 * mm) throw t->error("width_mm", "must be in [0, 10000] mm (0 = no grooves)");
     c.groove_depth_m = positive(*t, "depth_mm", c.groove_depth_m / mm) * mm;
     t->finish();
   }
@@ -393,7 +418,7 @@ GrsConfig read_grs_config(const std::string& path) {
       s.elevation_deg = t.number_or("elevation_deg", 15.0);
       if (s.elevation_deg < -90 || s.elevation_deg > 90) throw t.error("elevation_deg", "must be in [-90, 90]");
       s.standoff_m = t.number_or("standoff_mm", 1e-3) * mm;
-      if (s.standoff_m < 0) throw t.error("standoff_mm", "must be >= 0");
+      if (s.standoff_m < 0 || s.standoff_m > 1e4 * mm) throw t.error("standoff_mm", "must be in [0, 10000] mm");
       const std::string prof = t.string_or("profile", "cone");
       auto p = profile_from_string(prof);
       if (!p) throw t.error("profile", "unknown profile '" + prof + "'");
@@ -402,12 +427,19 @@ GrsConfig read_grs_config(const std::string& path) {
       if (s.half_angle_deg < 0 || s.half_angle_deg > 90) throw t.error("half_angle_deg", "must be in [0, 90]");
       s.center_nm = positive(t, "center_nm", 250.0);
       s.fwhm_nm = t.number_or("fwhm_nm", 11.0);
-      if (s.fwhm_nm < 0) throw t.error("fwhm_nm", "must be >= 0");
+      if (s.fwhm_nm < 0 || s.fwhm_nm > 1000) throw t.error("fwhm_nm", "must be in [0, 1000] nm");
       t.finish();
       c.sources.push_back(s);
     }
   }
   root.finish();
+  // Memory: the mesh has about 2 x 6 faces x (extent / max_edge)^2 triangles.
+  const double extent = c.tm_size_m + 2 * std::max({c.gap_x_m, c.gap_y_m, c.gap_z_m});
+  const double triangles = 24 * std::pow(extent / c.max_edge_m, 2);
+  if (triangles > 2e7)
+    throw InputError(path, 0, 0,
+                     "mesh.max_edge_mm: about " + std::to_string(static_cast<long long>(triangles)) +
+                         " triangles for this size; the generator's limit is 2e7 (raise mesh.max_edge_mm)");
   try {
     (void)build_grs(c);  // validates electrodes, ports and sources
   } catch (const InputError& e) {

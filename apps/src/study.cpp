@@ -43,6 +43,7 @@ namespace {
 
 struct ScenarioSource {
   std::string name, text;  // text may hold @absorption, @emission, @plant
+  std::string path;        // the user's file ("" = built in): its relative paths are against its folder
 };
 
 struct Sweep {
@@ -61,6 +62,7 @@ struct StudyConfig {
   unsigned long long seed = 1;
   int threads = 0;
   std::string emission_text;
+  std::string emission_path;  // the user's EMISSION.toml ("" = built in)
   std::vector<double> biases{-4, -3, -2, -1, 0, 1, 2, 3, 4};
   double vmin = -5, vstep = 0.01, vmax = 5, v0 = 0;
   std::vector<ScenarioSource> linear, photo;
@@ -119,12 +121,18 @@ StudyConfig read_study(const std::string& path) {
     const long long seed = t->integer_or("seed", 1);
     if (seed < 0) throw t->error("seed", "must be >= 0");
     c.seed = static_cast<unsigned long long>(seed);
-    c.threads = static_cast<int>(t->integer_or("threads", 0));
-    if (c.threads < 0) throw t->error("threads", "must be >= 0");
+    const long long threads = t->integer_or("threads", 0);
+    if (threads < 0 || threads > 4096) throw t->error("threads", "must be in 0..4096 (0 = all cores)");
+    c.threads = static_cast<int>(threads);
     t->finish();
   }
   if (auto e = root.table("emission")) {
-    if (e->has("config")) c.emission_text = io::read_file(rel(e->string("config")));
+    if (e->has("config")) {
+      const std::string p = rel(e->string("config"));
+      io::validate_emission_config_file(p);  // now, with the user's file positions
+      c.emission_text = io::read_file(p);
+      c.emission_path = p;
+    }
     if (e->has("bias_V")) {
       c.biases = e->numbers("bias_V");
       if (c.biases.empty()) throw e->error("bias_V", "must not be empty");
@@ -142,11 +150,21 @@ StudyConfig read_study(const std::string& path) {
       out.clear();
       for (const std::string& f : s->strings(key)) {
         const std::string p = rel(f);
-        out.push_back({fs::path(p).stem().string(), io::read_file(p)});
+        (void)io::read_scenario(p, false);  // every scenario is checked before the first stage runs
+        out.push_back({fs::path(p).stem().string(), io::read_file(p), p});
       }
     };
     list("linear", c.linear);
     list("photoemission", c.photo);
+    // Scenario names (file stems) name output folders and report rows: they must be distinct.
+    std::map<std::string, std::string> seen;
+    for (const auto* l : {&c.linear, &c.photo})
+      for (const auto& sc : *l) {
+        auto [it, fresh] = seen.emplace(sc.name, sc.path);
+        if (!fresh)
+          throw s->error(s->has("photoemission") ? "photoemission" : "linear",
+                         "two scenarios are named '" + sc.name + "' (" + it->second + " and " + sc.path + "); rename one file");
+      }
     c.duration_override_s = s->number_or("duration_s", 0.0);
     c.hold_override_s = s->number_or("hold_s", 0.0);
     if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
@@ -200,10 +218,34 @@ class Timer {
   std::chrono::steady_clock::time_point t0_;
 };
 
+/// A user's scenario names files relative to its own folder; its copy in the results folder
+/// names them by absolute path (placeholders, '@...', are the study's own files).
+void absolutize_paths(toml::table& t, const fs::path& base) {
+  auto fix = [&](toml::table* tab, const char* key) {
+    if (!tab) return;
+    auto* v = tab->get_as<std::string>(key);
+    if (!v || v->get().empty() || v->get()[0] == '@' || fs::path(v->get()).is_absolute()) return;
+    const std::string abs = fs::absolute(base / v->get()).lexically_normal().string();
+    tab->insert_or_assign(key, abs);
+  };
+  fix(t["plant"].as_table(), "absorption");
+  fix(t["plant"].as_table(), "emission");
+  fix(t["actuator"]["uv_power"].as_table(), "file");
+  fix(t["actuator"]["quantum_yield"].as_table(), "file");
+  if (auto* arr = t["controllers"].as_array())
+    for (auto& e : *arr) fix(e.as_table(), "model");
+}
+
 /// Applies the study's duration / hold overrides and the placeholders to a scenario text.
 std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const std::string& abs, const std::string& em,
                           const std::string& plant, double duration_override) {
-  std::string text = replace_all(replace_all(replace_all(s.text, "@absorption", abs), "@emission", em), "@plant", plant);
+  std::string text = s.text;
+  if (!s.path.empty()) {
+    toml::table t = toml::parse(text);
+    absolutize_paths(t, fs::path(s.path).parent_path());
+    text = io::toml_text(t);
+  }
+  text = replace_all(replace_all(replace_all(text, "@absorption", abs), "@emission", em), "@plant", plant);
   const double d = duration_override > 0 ? duration_override : c.duration_override_s;
   if (d <= 0 && c.hold_override_s <= 0) return text;
   toml::table t = toml::parse(text);
@@ -231,8 +273,8 @@ struct PipelineOut {
 /// geometry -> trace -> emission -> linearize -> scenarios, into dir. `linear` and `photo` select
 /// the scenarios to run.
 PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
-                     long long photons, const std::vector<const ScenarioSource*>& scenarios, double duration_override, bool full,
-                     int& step, int nsteps, bool quiet) {
+                     const fs::path& display_dir, long long photons, const std::vector<const ScenarioSource*>& scenarios,
+                     double duration_override, bool full, int& step, int nsteps, bool quiet) {
   PipelineOut o;
   io::make_directory(dir.string());
   Timer tg;
@@ -244,6 +286,7 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
     export_mesh(m, (dir / "sensor" / "sensor.obj").string(), "obj", units::mm);
     io::write_atomic((dir / "sensor" / "sensor.toml").string(), io::sensor_toml(m, "sensor.obj", "mm"));
     o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
+    o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();  // where it will be once the study is in place
   } else {
     o.sensor = io::read_sensor(c.sensor_path);
   }
@@ -253,6 +296,7 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
                                            std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
 
+  throw_if_stopped();
   Timer tt;
   raytrace::TraceOptions to;
   to.photons_per_source = photons;
@@ -300,6 +344,7 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   // Switching principle (seed Figs. 3-4): V(t) from +2 V and -2 V in the four (LED, +-bias) modes.
   std::string sw = "source,bias_V,v0_V,t_s,vtm_V,rate_e_per_s\n";
   for (int s = 0; s < model.source_count(); ++s) {
+    throw_if_stopped();
     const double P = ec.source_power_W.at(model.source_name(s));
     for (double b : {ec.bias_V, -ec.bias_V})
       for (double v0 : {2.0, -2.0}) {
@@ -308,6 +353,10 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
         for (double t = 0; t <= T + 1e-9; t += h) {
           const double rate = model.rate_e_per_s(s, P, b, v);
           std::snprintf(line, sizeof line, "%s,%.6g,%.6g,%.6g,%.10g,%.10g\n", model.source_name(s).c_str(), b, v0, t, v, rate);
+          if (!std::isfinite(v) || !std::isfinite(rate))
+            throw InputError(c.emission_path.empty() ? "built-in emission config" : c.emission_path, 0, 0,
+                             "the switching curves are not finite (V_TM " + std::to_string(v) + " V, rate " + std::to_string(rate) +
+                                 " e/s): check the powers, yields and biases");
           sw += line;
           auto f = [&](double x) { return model.dvdt_V_per_s(s, P, b, x); };
           const double k1 = f(v), k2 = f(v + 0.5 * h * k1), k3 = f(v + 0.5 * h * k2), k4 = f(v + h * k3);
@@ -414,13 +463,69 @@ double grooves(const SourceAbsorption& s) {
 
 }  // namespace
 
+/// The results folder a run may replace, resolved (symlinks followed). Refuses a non-folder, a
+/// non-empty folder that holds no photocharge study, and a folder that holds one of the inputs.
+fs::path prepare_results_folder(const fs::path& shown) {
+  std::error_code ec;
+  const fs::path abs = fs::weakly_canonical(fs::absolute(shown), ec);
+  if (ec) throw InputError(shown.string(), 0, 0, "cannot resolve the output folder: " + ec.message());
+  fs::path target = abs;
+  if (target.filename().empty()) target = target.parent_path();
+  if (target == target.root_path()) throw InputError(shown.string(), 0, 0, "cannot use the root folder as a results folder");
+  if (fs::exists(target, ec)) {
+    if (!fs::is_directory(target, ec)) throw InputError(shown.string(), 0, 0, "exists and is not a folder");
+    if (!fs::is_empty(target, ec) && !fs::exists(target / "study.json", ec))
+      throw InputError(shown.string(), 0, 0,
+                       "exists, is not empty and holds no photocharge study (no study.json); refusing to replace it: choose a new folder");
+  }
+  for (const auto& in : io::recorded_inputs())
+    if (io::path_within(in, target.string()))
+      throw InputError(shown.string(), 0, 0, "holds one of this study's inputs (" + in + "); a run replaces the whole folder: choose another");
+  io::make_directory(target.parent_path().string());
+  return target;
+}
+
+/// Replaces `final_out` by the finished staging folder; the old results go only once the new
+/// ones are in place.
+void move_into_place(const fs::path& staging, const fs::path& final_out) {
+  std::error_code ec;
+  const fs::path old = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".old");
+  const bool had = fs::exists(final_out, ec);
+  if (had) {
+    fs::remove_all(old, ec);
+    fs::rename(final_out, old, ec);
+    if (ec) throw io::IoError(final_out.string() + ": cannot move the previous results aside: " + ec.message());
+    io::register_temporary(old.string());
+  }
+  fs::rename(staging, final_out, ec);
+  if (ec) {
+    std::error_code ec2;
+    if (had) fs::rename(old, final_out, ec2);
+    throw io::IoError(final_out.string() + ": cannot move the results into place: " + ec.message());
+  }
+  io::unregister_temporary(staging.string());
+  if (had) {
+    fs::remove_all(old, ec);
+    io::unregister_temporary(old.string());
+  }
+}
+
 void validate_study_file(const std::string& study_path) { (void)read_study(study_path); }
 
 int run_study(const std::string& study_path, const std::string& out_arg, int threads_override) {
   Timer total;
   StudyConfig c = study_path.empty() ? default_study() : read_study(study_path);
-  if (threads_override > 0) c.threads = threads_override;
-  const fs::path out = out_arg.empty() ? fs::path("photocharge-results") : fs::path(out_arg);
+  if (threads_override != 0) c.threads = cap_threads(threads_override, "--threads");
+  else c.threads = cap_threads(c.threads, "trace.threads");
+  const fs::path out_shown = out_arg.empty() ? fs::path("photocharge-results") : fs::path(out_arg);
+  if (!c.sensor_path.empty()) io::check_input_file(c.sensor_path);  // recorded: it may not lie in the results folder
+  const fs::path final_out = prepare_results_folder(out_shown);
+  // The study is built in a staging folder beside the results and moved into place only when
+  // complete: an interrupted or failed run leaves the previous results as they were.
+  const fs::path out = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging");
+  std::error_code rm_ec;
+  fs::remove_all(out, rm_ec);
+  io::register_temporary(out.string());
   std::vector<const ScenarioSource*> all;
   for (const auto& s : c.linear) all.push_back(&s);
   for (const auto& s : c.photo) all.push_back(&s);
@@ -428,7 +533,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   for (const auto& s : c.sweeps) sweep_points += s.values.size();
   const int nsteps = 3 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0);
   int step = 0;
-  PipelineOut o = pipeline(c, c.grs_text, c.emission_text, out, c.photons, all, 0, true, step, nsteps, false);
+  PipelineOut o = pipeline(c, c.grs_text, c.emission_text, out, out_shown, c.photons, all, 0, true, step, nsteps, false);
 
   // Sweeps.
   std::vector<Stage> stages = o.stages;
@@ -465,8 +570,10 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
         std::vector<const ScenarioSource*> sel;
         for (const auto& x : scen) sel.push_back(&x);
         int dummy = 0;
-        const fs::path pd = out / "sweep" / ("point_" + std::to_string(k++));
-        PipelineOut po = pipeline(c, grs, em, pd, sw.photons, sel, sw.duration_s, false, dummy, 0, true);
+        throw_if_stopped();
+        const std::string point = "point_" + std::to_string(k++);
+        PipelineOut po = pipeline(c, grs, em, out / "sweep" / point, out_shown / "sweep" / point, sw.photons, sel, sw.duration_s,
+                                  false, dummy, 0, true);
         std::ostringstream val;
         if (auto d = v->as_floating_point()) val << d->get();
         else if (auto st = v->as_string()) val << st->get();
@@ -496,13 +603,12 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   std::string figure_note;
   {
     // Debian's interpreter first: python3-matplotlib installs there (a PATH python3 may lack it).
+    // No shell: the folder name goes to python as one argument, whatever characters it holds.
     const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
-    const std::string cmd = py + " -c 'import matplotlib, numpy' >/dev/null 2>&1";
-    if (std::system(cmd.c_str()) != 0) {
+    if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) {
       figure_note = "figures skipped: python3 with matplotlib is not available";
     } else {
-      const std::string run = py + " '" + (out / "plots.py").string() + "' '" + out.string() + "' >'" + (out / "plots.log").string() + "' 2>&1";
-      figures = std::system(run.c_str()) == 0;
+      figures = run_program({py, (out / "plots.py").string(), out.string()}, (out / "plots.log").string()) == 0;
       figure_note = figures ? "figures written to figures/" : "figures failed: see plots.log";
     }
   }
@@ -606,7 +712,9 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   io::write_atomic((out / "study.json").string(), sj.dump(1) + "\n");
   r << "Wall time " << g3(total.s()) << " s (stages in `study.json`).\n";
   io::write_atomic((out / "report.md").string(), r.str());
-  std::fprintf(stderr, "photocharge: study done in %.1f s; report: %s\n", total.s(), (out / "report.md").string().c_str());
+  throw_if_stopped();
+  move_into_place(out, final_out);
+  std::fprintf(stderr, "photocharge: study done in %.1f s; report: %s\n", total.s(), (out_shown / "report.md").string().c_str());
   return 0;
 }
 

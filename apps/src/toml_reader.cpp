@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "photocharge/apps/files.hpp"
+
 namespace photocharge::io {
 
 namespace {
@@ -11,8 +13,9 @@ InputError at(const std::string& file, const toml::source_region& r, const std::
 }  // namespace
 
 toml::table parse_toml_file(const std::string& path) {
+  const std::string text = read_file(path);
   try {
-    return toml::parse_file(path);
+    return toml::parse(text, path);
   } catch (const toml::parse_error& e) {
     const auto& r = e.source();
     if (r.begin.line == 0) throw InputError(path, 0, 0, std::string(e.description()));

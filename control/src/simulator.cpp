@@ -204,6 +204,9 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     if (L.steady_n > 0) {
       m.steady_error_mean_mV = L.steady_sum / static_cast<double>(L.steady_n);
       m.steady_error_rms_mV = std::sqrt(L.steady_sum2 / static_cast<double>(L.steady_n));
+    } else {
+      // No steady window (the run ends before the second half of the first hold): no numbers.
+      m.steady_error_max_mV = m.steady_error_mean_mV = m.steady_error_rms_mV = std::numeric_limits<double>::quiet_NaN();
     }
     if (L.obs_n > 0) m.observer_error_rms_mV_per_s = std::sqrt(L.obs_sum2 / static_cast<double>(L.obs_n));
     double settle_sum = 0;

@@ -125,6 +125,12 @@ MeshChecks check_mesh(SensorModel& m, bool fix_orientation) {
       for (int k = 0; k < 3; ++k) tm_edges[undirected(tri[k], tri[(k + 1) % 3])].push_back(t);
     }
     c.test_mass_closed = std::all_of(tm_edges.begin(), tm_edges.end(), [](const auto& kv) { return kv.second.size() == 2; });
+    if (!c.test_mass_closed) {
+      const auto open = std::count_if(tm_edges.begin(), tm_edges.end(), [](const auto& kv) { return kv.second.size() != 2; });
+      c.warnings.push_back("test mass: the mesh is not closed (" + std::to_string(open) +
+                           " edges not shared by exactly two TM triangles); its orientation cannot be checked and light may "
+                           "enter it");
+    }
     if (c.test_mass_closed) {
       // Propagate a consistent winding over each connected component, then make it outward.
       auto has_directed = [&](int t, int a, int b) {

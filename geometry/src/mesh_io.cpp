@@ -7,6 +7,7 @@
 #include <assimp/scene.h>
 
 #include <poll.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -157,6 +158,8 @@ std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double
     throw InputError(path, 0, 0, "cannot start the mesh importer");
   }
   if (pid == 0) {
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with photocharge (a stop signal ends it at once)
+    if (::getppid() == 1) ::_exit(1);
     ::close(fds[0]);
     std::string answer;
     try {

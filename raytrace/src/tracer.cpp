@@ -324,14 +324,108 @@ void validate_for_trace(const SensorModel& m, const TraceOptions& o) {
   }
 }
 
+namespace {
+long long chunk_size(const TraceOptions& o) {
+  return std::max<long long>(1, std::min<long long>(o.chunk_photons, (o.photons_per_source + 7) / 8));
+}
+
+[[noreturn]] void bad(const std::string& where, const std::string& what) { throw InputError(where + ": " + what); }
+
+void check_values(const std::vector<double>& v, std::size_t n, const std::string& where) {
+  if (v.size() != n) bad(where, "has " + std::to_string(v.size()) + " values, this trace has " + std::to_string(n));
+  for (std::size_t i = 0; i < v.size(); ++i)
+    if (!std::isfinite(v[i]) || v[i] < 0) bad(where + "[" + std::to_string(i) + "]", "must be a finite value >= 0");
+}
+
+double sum(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return s;
+}
+
+void check_fraction(double v, const std::string& where) {
+  if (!(v >= 0 && v <= 1)) bad(where, "must be a fraction in [0, 1]");
+}
+}  // namespace
+
+void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const TraceOptions& o, const TraceCheckpoint& c) {
+  const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size(), nt = m.triangles.size();
+  const std::size_t nb = wavelength_bins(m.sources, o.bin_width_nm).size();
+  const long long chunk = chunk_size(o);
+  const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
+  if (c.source < 0 || static_cast<std::size_t>(c.source) >= m.sources.size())
+    bad("source", "must be a source index in 0.." + std::to_string(m.sources.size() - 1));
+  const auto src = static_cast<std::size_t>(c.source);
+  if (c.finished.size() != src) bad("finished", "must hold the " + std::to_string(src) + " sources traced before source " + std::to_string(src));
+  if (o.triangle_tallies && c.finished_triangles.size() != src) bad("finished_triangles", "must hold one map per finished source");
+  for (std::size_t k = 0; k < c.finished_triangles.size(); ++k) check_values(c.finished_triangles[k], nt, "finished_triangles[" + std::to_string(k) + "]");
+  for (std::size_t k = 0; k < c.finished.size(); ++k) {
+    const SourceAbsorption& f = c.finished[k];
+    const std::string w = "finished[" + std::to_string(k) + "]";
+    if (f.name != m.sources[k].name) bad(w + ".name", "is '" + f.name + "', the sensor's source " + std::to_string(k) + " is '" + m.sources[k].name + "'");
+    if (f.photons < 1 || f.photons > cap) bad(w + ".photons", "must be in 1.." + std::to_string(cap));
+    for (double v : {f.escaped, f.terminated, f.test_mass_absorbed, f.housing_absorbed, f.escaped_stderr, f.test_mass_stderr, f.housing_stderr})
+      check_fraction(v, w);
+    if (f.surfaces.size() != ns || f.pairs.size() != np) bad(w, "does not match this sensor's surfaces and pairs");
+    double total = f.escaped + f.terminated;
+    for (const auto& a : f.surfaces) {
+      check_fraction(a.absorbed, w + ".surfaces");
+      check_fraction(a.stderr_, w + ".surfaces");
+      total += a.absorbed;
+    }
+    if (total > 1.01) bad(w, "absorbs, loses and lets escape more than the emitted power");
+    for (const auto& p : f.pairs) {
+      check_fraction(p.tm_absorbed, w + ".pairs");
+      check_fraction(p.housing_absorbed, w + ".pairs");
+      if (p.tm_spectrum.size() != nb || p.housing_spectrum.size() != nb) bad(w + ".pairs", "spectra do not match the wavelength bins");
+      for (double v : p.tm_spectrum) check_fraction(v, w + ".pairs.tm_spectrum");
+      for (double v : p.housing_spectrum) check_fraction(v, w + ".pairs.h_spectrum");
+    }
+  }
+  if (c.finished_rays < 0) bad("finished_rays", "must be >= 0");
+  if (c.rays < 0) bad("rays", "must be >= 0");
+  if (c.done < 0 || c.done > cap) bad("done", "must be in 0.." + std::to_string(cap));
+  check_values(c.surface, ns, "surface");
+  check_values(c.pair_tm, np * nb, "pair_tm");
+  check_values(c.pair_h, np * nb, "pair_h");
+  check_values(c.triangle, nt, "triangle");
+  for (double v : {c.escaped, c.terminated})
+    if (!std::isfinite(v) || v < 0) bad("escaped", "escaped and terminated must be finite values >= 0");
+  const std::size_t K = c.chunk_n.size();
+  if (c.chunk_surface.size() != ns) bad("chunk_surface", "must hold one list per surface");
+  if (c.chunk_pair_tm.size() != np || c.chunk_pair_h.size() != np) bad("chunk_pair_tm", "must hold one list per pair");
+  check_values(c.chunk_escaped, K, "chunk_escaped");
+  for (std::size_t s = 0; s < ns; ++s) check_values(c.chunk_surface[s], K, "chunk_surface[" + std::to_string(s) + "]");
+  for (std::size_t p = 0; p < np; ++p) {
+    check_values(c.chunk_pair_tm[p], K, "chunk_pair_tm[" + std::to_string(p) + "]");
+    check_values(c.chunk_pair_h[p], K, "chunk_pair_h[" + std::to_string(p) + "]");
+  }
+  long long n = 0;
+  for (std::size_t i = 0; i < K; ++i) {
+    if (c.chunk_n[i] < 1 || c.chunk_n[i] > chunk) bad("chunk_n[" + std::to_string(i) + "]", "must be in 1.." + std::to_string(chunk));
+    n += c.chunk_n[i];
+  }
+  if (n != c.done) bad("chunk_n", "sums to " + std::to_string(n) + " photons, not to done = " + std::to_string(c.done));
+  // The running sums are the chunk sums, added in order: they agree to rounding.
+  auto agree = [](double a, double b) { return std::abs(a - b) <= 1e-9 * std::max(std::abs(a), std::abs(b)) + 1e-300; };
+  for (std::size_t s = 0; s < ns; ++s)
+    if (!agree(sum(c.chunk_surface[s]), c.surface[s])) bad("surface[" + std::to_string(s) + "]", "does not equal the sum of its chunks");
+  if (!agree(sum(c.chunk_escaped), c.escaped)) bad("escaped", "does not equal the sum of its chunks");
+  // Each photon starts with weight 1; what it deposits, loses or takes out cannot exceed that
+  // beyond the Russian roulette's fluctuation (a few weights of roulette_weight).
+  const double deposited = sum(c.surface) + c.escaped + c.terminated;
+  if (deposited > static_cast<double>(c.done) * 1.01 + 1) bad("surface", "the tallies hold more power than the photons emitted");
+}
+
 TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptions& o) {
   validate_for_trace(m, o);
+  if (o.resume) validate_checkpoint(m, pairing, o, *o.resume);
   const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
   tbb::task_arena arena(threads);
   const std::vector<double> bins = wavelength_bins(m.sources, o.bin_width_nm);
   const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size(), nb = bins.size(), nt = m.triangles.size();
-  const long long chunk = std::max<long long>(1, std::min<long long>(o.chunk_photons, (o.photons_per_source + 7) / 8));
+  const long long chunk = chunk_size(o);
 
   std::unique_ptr<Transport> transport;
   arena.execute([&] { transport = std::make_unique<Transport>(m, pairing, o, bins); });
@@ -438,7 +532,13 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
                 t.init(ns, np, nb, o.triangle_tallies ? nt : 0);
                 const long long first = done + static_cast<long long>(c) * chunk;
                 const long long last = std::min(first + chunk, done + remaining);
-                for (long long ph = first; ph < last; ++ph) transport->run_photon(static_cast<int>(si), ph, t);
+                for (long long ph = first; ph < last; ++ph) {
+                  if ((ph & 63) == 0 && o.stop && o.stop->load(std::memory_order_relaxed)) {
+                    stopped = true;
+                    return;
+                  }
+                  transport->run_photon(static_cast<int>(si), ph, t);
+                }
               }
             },
             tbb::simple_partitioner());

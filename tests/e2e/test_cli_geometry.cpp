@@ -104,7 +104,7 @@ TEST(CliGeometry, BadSensorFilesGiveOneLineAndExit2) {
       {"unknown unit", replace(g, "unit = \"mm\"", "unit = \"furlong\""), 3, "unknown unit"},
       {"unnamed part", replace(g, "name = \"plate\"", "name = \"plates\""), 2, "mesh part 'plate' is not named"},
       {"two test masses", replace(g, "body = \"housing\"", "body = \"test_mass\""), 0, "second test_mass"},
-      {"unreadable mesh", replace(g, "scene.obj", "missing.obj"), 2, "cannot open mesh file"},
+      {"unreadable mesh", replace(g, "scene.obj", "missing.obj"), 2, "missing.obj: cannot open file"},
       {"no material", replace(g, "electrode = \"bias_pos\"\nmaterial = \"gold\"", "electrode = \"bias_pos\""), 0, "has no material"},
       {"NaN", g + "\n[[sources]]\nname = \"s\"\nposition_mm = [0.0, nan, 0.0]\ndirection = [0.0, 0.0, 1.0]\n", 0, "must be finite"},
       {"zero direction", g + "\n[[sources]]\nname = \"s\"\nposition_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 0.0]\n", 0, "zero-length direction"},

@@ -16,5 +16,9 @@ AbsorptionTable read_absorption_json(const nlohmann::json& j, const std::string&
 
 /// Parses a JSON file; syntax errors become InputError(file:line:col).
 nlohmann::json parse_json_file(const std::string& path);
+/// Throws InputError(cause, ...) when a number in `j` is NaN or infinite (nlohmann would write
+/// it as null): every computed output is checked before it is written. `cause` names the input
+/// that produced it.
+void require_finite(const nlohmann::json& j, const std::string& cause);
 
 }  // namespace photocharge::io

@@ -12,6 +12,9 @@ namespace photocharge::io {
 /// Reads EMISSION.toml; per-surface overrides are resolved against the table's surfaces (a name
 /// the table does not know is an error). Throws InputError with file:line:col.
 emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table);
+/// The same checks without a table (names of surfaces and sources are not checked): a study
+/// validates its inputs before the first stage runs.
+void validate_emission_config_file(const std::string& path);
 
 /// Discharge curves (curves.csv text, DESIGN.md columns) and every equilibrium in the range
 /// (equilibria.json's "equilibria" array, null entries where a curve has none) for the given

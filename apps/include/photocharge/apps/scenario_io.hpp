@@ -19,7 +19,9 @@ struct Scenario {
 };
 
 /// Reads and validates a scenario; relative paths are against its folder. Throws InputError.
-Scenario read_scenario(const std::string& path);
+/// With open_references false, the files it names (absorption, emission, plant.json) are not
+/// read and no plant is built: a study checks its scenarios before the files exist.
+Scenario read_scenario(const std::string& path, bool open_references = true);
 
 std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers);
 nlohmann::json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall_time_s);

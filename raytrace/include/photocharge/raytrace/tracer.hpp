@@ -70,6 +70,11 @@ void validate_for_trace(const SensorModel& model, const TraceOptions& options);
 /// covering every source's centre +- 3 FWHM.
 std::vector<double> wavelength_bins(const std::vector<Source>& sources, double bin_width_nm);
 
+/// Checks a checkpoint against the trace it would resume: every length, range and sum (chunk
+/// counts summing to `done`, running sums equal to their chunks, no more power than emitted).
+/// Throws InputError "<field>: <what>".
+void validate_checkpoint(const SensorModel& model, const Pairing& pairing, const TraceOptions& options, const TraceCheckpoint& checkpoint);
+
 TraceResult trace(const SensorModel& model, const Pairing& pairing, const TraceOptions& options);
 
 /// Raw Embree traversal rate (closest-hit queries per second) of recorded rays, same threads.
