@@ -30,11 +30,13 @@ void add_geometry(CLI::App& app, Action& run) {
         return 0;
       }
       if (o->out.empty()) throw InputError("geometry: --out DIR is required");
-      const GrsConfig config = o->config.empty() ? default_grs_config() : io::read_grs_config(o->config);
-      const SensorModel model = build_grs(config);
-      io::make_directory(o->out);
       const std::string mesh_name = "sensor." + o->format;
-      export_mesh(model, (std::filesystem::path(o->out) / mesh_name).string(), o->format, units::mm);
+      const GrsConfig config = o->config.empty() ? default_grs_config() : io::read_grs_config(o->config);
+      for (const char* f : {"sensor.toml", mesh_name.c_str()}) io::check_output_target((std::filesystem::path(o->out) / f).string());
+      const SensorModel model = build_grs(config);
+      throw_if_stopped();
+      io::make_directory(o->out);
+      io::write_atomic((std::filesystem::path(o->out) / mesh_name).string(), export_mesh_bytes(model, o->format, units::mm));
       io::write_atomic((std::filesystem::path(o->out) / "sensor.toml").string(), io::sensor_toml(model, mesh_name, "mm"));
       std::cerr << "photocharge: wrote " << o->out << "/sensor.toml and " << mesh_name << " (" << model.surfaces.size()
                 << " surfaces, " << model.triangles.size() << " triangles)\n";

@@ -140,6 +140,9 @@ Prepared prepare(const TraceCli& c) {
     if (!out->empty()) io::check_output_target(*out);
   Prepared p;
   p.sensor = io::read_sensor(c.sensor);
+  // Again, now that the sensor's files are recorded as inputs: none of them may be overwritten.
+  for (const std::string* out : {&c.out, &c.map, &c.checkpoint})
+    if (!out->empty()) io::check_output_target(*out);
   for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
   p.pairing = compute_pairs(p.sensor.model);
   auto& o = p.options;

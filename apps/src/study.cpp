@@ -283,7 +283,7 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
     io::write_atomic((dir / "sensor" / "grs.toml").string(), grs_text);
     const GrsConfig g = io::read_grs_config((dir / "sensor" / "grs.toml").string());
     const SensorModel m = build_grs(g);
-    export_mesh(m, (dir / "sensor" / "sensor.obj").string(), "obj", units::mm);
+    io::write_atomic((dir / "sensor" / "sensor.obj").string(), export_mesh_bytes(m, "obj", units::mm));
     io::write_atomic((dir / "sensor" / "sensor.toml").string(), io::sensor_toml(m, "sensor.obj", "mm"));
     o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
     o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();  // where it will be once the study is in place

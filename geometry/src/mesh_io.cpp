@@ -231,7 +231,7 @@ void append_parts(SensorModel& model, const std::vector<MeshPart>& parts, const 
   }
 }
 
-void export_mesh(const SensorModel& m, const std::string& path, const std::string& format, double unit_m) {
+std::string export_mesh_bytes(const SensorModel& m, const std::string& format, double unit_m) {
   if (format == "stl") {
     // ASCII STL with one named solid per surface (assimp's STL exporter merges parts).
     std::ostringstream o;
@@ -252,17 +252,7 @@ void export_mesh(const SensorModel& m, const std::string& path, const std::strin
       }
       if (any) o << "endsolid " << m.surfaces[s].name << "\n";
     }
-    const std::string tmp = path + ".tmp";
-    {
-      std::ofstream f(tmp, std::ios::binary);
-      f << o.str();
-      if (!f) {
-        std::remove(tmp.c_str());
-        throw InputError(path, 0, 0, "cannot write mesh");
-      }
-    }
-    std::filesystem::rename(tmp, path);
-    return;
+    return o.str();
   }
   std::string id;
   if (format == "obj") id = "objnomtl";
@@ -317,14 +307,26 @@ void export_mesh(const SensorModel& m, const std::string& path, const std::strin
     node->mMeshes = new unsigned[1]{static_cast<unsigned>(k)};
     scene.mRootNode->mChildren[k] = node;
   }
-  const std::string tmp = path + ".tmp";
   Assimp::Exporter exporter;
-  if (exporter.Export(&scene, id, tmp) != AI_SUCCESS) {
-    std::remove(tmp.c_str());
-    throw InputError(path, 0, 0, std::string("cannot write mesh: ") + exporter.GetErrorString());
+  const aiExportDataBlob* blob = exporter.ExportToBlob(&scene, id);
+  if (!blob) throw std::runtime_error(std::string("cannot export the mesh: ") + exporter.GetErrorString());
+  return std::string(static_cast<const char*>(blob->data), blob->size);
+}
+
+void export_mesh(const SensorModel& m, const std::string& path, const std::string& format, double unit_m) {
+  const std::string bytes = export_mesh_bytes(m, format, unit_m);
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream f(tmp, std::ios::binary);
+    f << bytes;
+    if (!f) {
+      std::remove(tmp.c_str());
+      throw InputError(path, 0, 0, "cannot write mesh");
+    }
   }
   std::filesystem::rename(tmp, path);
 }
+
 
 // ---- SHA-256 (FIPS 180-4) ----
 std::string sha256_hex(const std::string& bytes) {

@@ -19,6 +19,10 @@ struct MeshPart {
 /// `timeout_s`. Throws InputError(path, ...).
 std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double timeout_s = 120.0);
 
+/// The model's mesh file as bytes, one named part per surface, coordinates divided by `unit_m`
+/// (the command line writes them with its own atomic, checked write).
+std::string export_mesh_bytes(const SensorModel& model, const std::string& format, double unit_m);
+
 /// Writes the model's mesh, one named part per surface, coordinates divided by `unit_m`.
 /// `format`: "obj" | "ply" | "glb" | "stl". Writes atomically (temporary file, then rename).
 void export_mesh(const SensorModel& model, const std::string& path, const std::string& format,
