@@ -85,7 +85,7 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
     c.injection_dc_V = within(*el, "injection_dc_V", el->number_or("injection_dc_V", 0.0), -1e4, 1e4, "[-1e4, 1e4] V");
     c.tm_ac_coupling = el->boolean_or("tm_ac_coupling", false);
     if (el->has("tm_capacitance_pF"))
-      c.tm_capacitance_F = within(*el, "tm_capacitance_pF", positive(*el, "tm_capacitance_pF", 34.2), 0, 1e6, "(0, 1e6] pF") * units::pF;
+      c.tm_capacitance_F = within(*el, "tm_capacitance_pF", el->number("tm_capacitance_pF"), 1e-3, 1e6, "[1e-3, 1e6] pF") * units::pF;
     el->finish();
   }
   if (auto src = root.table("sources")) {

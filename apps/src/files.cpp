@@ -160,7 +160,7 @@ void make_directory(const std::string& path) {
   std::error_code ec;
   if (fs::exists(path, ec) && !fs::is_directory(path, ec)) throw InputError(path, 0, 0, "exists and is not a folder");
   fs::create_directories(path, ec);
-  if (ec || !fs::is_directory(path)) throw InputError(path, 0, 0, "cannot create folder" + (ec ? ": " + ec.message() : std::string()));
+  if (ec || !fs::is_directory(path)) throw IoError(path + ": cannot create folder" + (ec ? ": " + ec.message() : std::string()));
 }
 
 void register_temporary(const std::string& path) {
