@@ -66,6 +66,7 @@ control::Schedule read_schedule(const TomlReader& parent, std::string_view key, 
       std::istringstream ls(line);
       if (!(ls >> a >> comma >> b) || comma != ',' || !std::isfinite(a) || !std::isfinite(b))
         throw InputError(file, n, 1, "expected two finite numbers t_s,value");
+      if (std::abs(a) > 1e12 || std::abs(b) > 1e6) throw InputError(file, n, 1, "out of range: |t_s| <= 1e12, |value| <= 1e6");
       if (!s.t_s.empty() && a <= s.t_s.back()) throw InputError(file, n, 1, "t_s must be strictly increasing");
       s.t_s.push_back(a);
       s.value.push_back(b);
@@ -90,7 +91,8 @@ control::Switching read_switching(const TomlReader& t) {
 
 Scenario read_scenario(const std::string& path, bool open_references) {
   const toml::table doc = parse_toml_file(path);
-  const TomlReader root(doc, path);
+  TomlReader root(doc, path);
+  root.limit_magnitude(1e12);  // gains, rates, noise: beyond this a finite input overflows the loop
   const std::string base = fs::path(path).parent_path().string();
   Scenario sc;
   sc.path = path;

@@ -1,6 +1,7 @@
 #include "photocharge/apps/toml_reader.hpp"
 
 #include <cmath>
+#include <cstdio>
 
 #include "photocharge/apps/files.hpp"
 
@@ -53,6 +54,15 @@ std::optional<double> TomlReader::opt_number(std::string_view key) const {
   else if (auto f = n->as_floating_point()) v = f->get();
   else throw at(file_, n->source(), qualified(key) + ": expected a number");
   if (!std::isfinite(v)) throw at(file_, n->source(), qualified(key) + ": must be finite (NaN and inf are not allowed)");
+  return check_magnitude(*n, key, v);
+}
+
+double TomlReader::check_magnitude(const toml::node& n, std::string_view key, double v) const {
+  if (std::abs(v) > max_abs_) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%g", max_abs_);
+    throw at(file_, n.source(), qualified(key) + ": must be within +-" + b + " (a larger value overflows the computation)");
+  }
   return v;
 }
 
@@ -118,7 +128,7 @@ std::vector<double> TomlReader::numbers(std::string_view key) const {
     else if (auto f = e.as_floating_point()) v = f->get();
     else throw at(file_, e.source(), qualified(key) + ": expected a number");
     if (!std::isfinite(v)) throw at(file_, e.source(), qualified(key) + ": must be finite (NaN and inf are not allowed)");
-    out.push_back(v);
+    out.push_back(check_magnitude(e, key, v));
   }
   return out;
 }
@@ -128,7 +138,9 @@ std::optional<TomlReader> TomlReader::table(std::string_view key) const {
   if (!n) return std::nullopt;
   const toml::table* t = n->as_table();
   if (!t) throw at(file_, n->source(), qualified(key) + ": expected a table");
-  return TomlReader(*t, file_, qualified(key));
+  TomlReader r(*t, file_, qualified(key));
+  r.max_abs_ = max_abs_;
+  return r;
 }
 
 std::vector<TomlReader> TomlReader::tables(std::string_view key) const {
@@ -141,6 +153,7 @@ std::vector<TomlReader> TomlReader::tables(std::string_view key) const {
     const toml::table* t = e.as_table();
     if (!t) throw at(file_, e.source(), qualified(key) + ": expected a table");
     out.emplace_back(*t, file_, qualified(key));
+    out.back().max_abs_ = max_abs_;
   }
   return out;
 }

@@ -528,6 +528,11 @@ TEST(CliHostile, SmallerContractBreaks) {
                                            "type = \"dosmc\"\nkp_per_s = 0.5\nrho_mV_per_s = 0.1\nK1_per_s2 = 1e4\nK2_per_s = 1e7"));
   expect_error(run_limited("simulate k.toml --out o", dir, 20), 2, "k.toml:");
   expect_error(run_limited("frobnicate", dir, 20), 2, "unknown subcommand 'frobnicate'");
+  test::write_text(dir / "x.toml", replace(kScenario, "A_per_s = 0.0", "A_per_s = 1e300"));
+  expect_error(run_limited("simulate x.toml --out o", dir, 20), 2, "x.toml:11:11: plant.A_per_s: must be within +-1e+12");
+  test::write_text(dir / "uv.csv", "t_s,value\n0,1e308\n");
+  test::write_text(dir / "x.toml", std::string(kScenario) + "[actuator]\nuv_power = {model = \"table\", file = \"uv.csv\"}\n");
+  expect_error(run_limited("simulate x.toml --out o", dir, 20), 2, "uv.csv:2:1: out of range");
   test::write_text(dir / "abs.json", good_absorption().dump());
   test::write_text(dir / "em.toml", kEm);
   expect_error(run_limited("linearize abs.json --config em.toml --out p.json --vtm 1,2", dir, 20), 2, "expected one operating point");

@@ -17,6 +17,12 @@ toml::table parse_toml_file(const std::string& path);
 class TomlReader {
  public:
   TomlReader(const toml::table& table, std::string file, std::string prefix = "");
+  /// Every number read through this reader and the tables under it must satisfy |v| <= max_abs
+  /// (a file-wide guard against finite values that overflow the computation later).
+  TomlReader& limit_magnitude(double max_abs) {
+    max_abs_ = max_abs;
+    return *this;
+  }
 
   bool has(std::string_view key) const;
   double number(std::string_view key) const;  ///< required, finite
@@ -49,6 +55,8 @@ class TomlReader {
   std::string file_;
   std::string prefix_;
   mutable std::set<std::string, std::less<>> used_;
+  double max_abs_ = 1e300;
+  double check_magnitude(const toml::node& n, std::string_view key, double v) const;
 };
 
 }  // namespace photocharge::io
