@@ -1,6 +1,7 @@
 #pragma once
 // Strict TOML reading: every value is checked for type and finiteness, every key must be known,
 // and every error carries file:line:col (toml++ source positions).
+#include <limits>
 #include <optional>
 #include <set>
 #include <string>
@@ -55,7 +56,7 @@ class TomlReader {
   std::string file_;
   std::string prefix_;
   mutable std::set<std::string, std::less<>> used_;
-  double max_abs_ = 1e300;
+  double max_abs_ = std::numeric_limits<double>::infinity();
   double check_magnitude(const toml::node& n, std::string_view key, double v) const;
 };
 
