@@ -17,7 +17,7 @@ configure_file(src/builtin_data.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/bui
 
 # photocharge::io — file formats at the edge: TOML and JSON readers/writers.
 photocharge_module(io
-  SOURCES src/toml_reader.cpp src/files.cpp src/sensor_io.cpp src/absorption_io.cpp src/emission_io.cpp src/scenario_io.cpp src/toml_edit.cpp src/absorption_map.cpp
+  SOURCES src/toml_reader.cpp src/files.cpp src/sensor_io.cpp src/absorption_io.cpp src/emission_io.cpp src/scenario_io.cpp src/toml_edit.cpp src/absorption_map.cpp src/checkpoint_io.cpp
   PUBLIC_LINKS photocharge::geometry photocharge::raytrace photocharge::emission photocharge::control tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 target_include_directories(photocharge_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
 

@@ -2,7 +2,12 @@
 // answered with an InputError or a result, nothing else.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
 
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/emission_io.hpp"
@@ -11,35 +16,69 @@
 #include "photocharge/geometry/error.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
 #include "study.hpp"
+#include "fuzz/checkpoint_case.hpp"
 
 using namespace photocharge;
 namespace fs = std::filesystem;
 
 namespace {
+/// Replays every file of tests/fuzz/regressions/<reader>/ and returns how many it replayed; the
+/// folder must exist (a missing folder is a failure, not a pass).
 template <class F>
-void each(const std::string& reader, F&& f) {
+int each(const std::string& reader, F&& f) {
   const fs::path d = fs::path(PHOTOCHARGE_SOURCE_DIR) / "tests/fuzz/regressions" / reader;
-  if (!fs::exists(d)) return;
+  EXPECT_TRUE(fs::is_directory(d)) << d;
+  if (!fs::is_directory(d)) return 0;
+  int n = 0;
   for (const auto& e : fs::directory_iterator(d)) {
     SCOPED_TRACE(e.path().string());
+    ++n;
     try {
       f(e.path().string());
     } catch (const InputError&) {
     }
   }
+  return n;
 }
 }  // namespace
 
 TEST(FuzzRegressions, ReadersAnswerWithInputErrors) {
-  each("plant_json", [](const std::string& p) { (void)io::read_plant(p); });
-  each("absorption_json", [](const std::string& p) { (void)io::read_absorption(p); });
-  each("grs_toml", [](const std::string& p) { (void)io::read_grs_config(p); });
-  each("scenario_toml", [](const std::string& p) {
+  std::map<std::string, int> replayed;
+  replayed["plant_json"] = each("plant_json", [](const std::string& p) { (void)io::read_plant(p); });
+  replayed["absorption_json"] = each("absorption_json", [](const std::string& p) { (void)io::read_absorption(p); });
+  replayed["grs_toml"] = each("grs_toml", [](const std::string& p) { (void)io::read_grs_config(p); });
+  replayed["emission_toml"] = each("emission_toml", [](const std::string& p) { io::validate_emission_config_file(p); });
+  replayed["scenario_toml"] = each("scenario_toml", [](const std::string& p) {
     const io::Scenario s = io::read_scenario(p);
     if (s.simulation.duration_s / s.simulation.step_s <= 2e4) (void)control::simulate(*s.plant, s.simulation, s.controllers);
   });
-  each("study_toml", [](const std::string& p) { cli::validate_study_file(p); });
-  each("sensor_toml", [](const std::string& p) { (void)io::read_sensor(p); });
+  replayed["study_toml"] = each("study_toml", [](const std::string& p) { cli::validate_study_file(p); });
+  replayed["sensor_toml"] = each("sensor_toml", [](const std::string& p) { (void)io::read_sensor(p); });
   // assimp-gltf-hang.gltf makes assimp 5.2 loop: the child process is stopped after 5 s here.
-  each("mesh", [](const std::string& p) { (void)import_mesh(p, 1e-3, 5.0); });
+  replayed["mesh"] = each("mesh", [](const std::string& p) { (void)import_mesh(p, 1e-3, 5.0); });
+  const fuzz::CheckpointRig rig(fs::temp_directory_path() / ("photocharge-cp-rig-" + std::to_string(::getpid())));
+  replayed["checkpoint"] = each("checkpoint", [&](const std::string& p) {
+    std::ifstream in(p, std::ios::binary);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    rig.replay(ss.str(), fs::temp_directory_path() / ("photocharge-cp-" + std::to_string(::getpid()) + ".json"));
+  });
+  for (const auto& [reader, n] : replayed) EXPECT_GT(n, 0) << reader << ": no regression inputs replayed";
+}
+
+TEST(FuzzRegressions, TamperedCheckpointsAreRefusedAndTheSeedIsAccepted) {
+  const fuzz::CheckpointRig rig(fs::temp_directory_path() / ("photocharge-cp-rig2-" + std::to_string(::getpid())));
+  const fs::path f = fs::temp_directory_path() / ("photocharge-cp2-" + std::to_string(::getpid()) + ".json");
+  EXPECT_NO_THROW(rig.replay(rig.seed(), f));
+  const fs::path d = fs::path(PHOTOCHARGE_SOURCE_DIR) / "tests/fuzz/regressions/checkpoint";
+  int refused = 0;
+  for (const auto& e : fs::directory_iterator(d)) {
+    SCOPED_TRACE(e.path().string());
+    std::ifstream in(e.path(), std::ios::binary);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    EXPECT_THROW(rig.replay(ss.str(), f), InputError);
+    ++refused;
+  }
+  EXPECT_GE(refused, 5);
 }
