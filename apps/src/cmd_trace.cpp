@@ -49,6 +49,13 @@ Prepared prepare(const TraceCli& c) {
   if (!(c.checkpoint_interval_s >= 0) || !std::isfinite(c.checkpoint_interval_s)) throw InputError("--checkpoint-interval must be >= 0");
   for (const std::string* out : {&c.out, &c.map, &c.checkpoint})
     if (!out->empty()) io::check_output_target(*out);
+  // Two outputs naming one file would overwrite each other.
+  const std::vector<std::pair<const char*, const std::string*>> outs = {{"--out", &c.out}, {"--map", &c.map}, {"--checkpoint", &c.checkpoint}};
+  for (std::size_t i = 0; i < outs.size(); ++i)
+    for (std::size_t k = i + 1; k < outs.size(); ++k)
+      if (!outs[i].second->empty() && !outs[k].second->empty() && io::path_within(*outs[i].second, *outs[k].second))
+        throw InputError(std::string(outs[i].first) + " and " + outs[k].first + " name the same file");
+  if (!c.resume.empty() && !c.out.empty() && io::path_within(c.out, c.resume)) throw InputError("--out and --resume name the same file");
   Prepared p;
   p.sensor = io::read_sensor(c.sensor);
   // Again, now that the sensor's files are recorded as inputs: none of them may be overwritten.
@@ -117,6 +124,9 @@ void add_trace(CLI::App& app, Action& run) {
       raytrace::TraceCheckpoint resumed;
       if (!c->resume.empty()) {
         resumed = io::read_checkpoint(c->resume, fp);
+        // Resuming and checkpointing into the same file is the natural use: it is rewritten
+        // atomically with a later state.
+        if (!c->checkpoint.empty() && io::path_within(c->checkpoint, c->resume)) io::forget_input(c->resume);
         try {
           raytrace::validate_checkpoint(p.sensor.model, p.pairing, p.options, resumed);
         } catch (const InputError& e) {

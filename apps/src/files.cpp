@@ -99,6 +99,8 @@ std::string read_file(const std::string& path, std::uint64_t limit) {
 }
 
 void check_output_target(const std::string& path) {
+  if (path.empty()) throw InputError("an output path is empty");
+  if (path.back() == '/') throw InputError(path, 0, 0, "an output file name ends in '/'");
   const std::string target = resolve_output(path);
   struct stat st{};
   if (::lstat(target.c_str(), &st) == 0) {
@@ -199,6 +201,16 @@ bool path_within(const std::string& path, const std::string& folder) {
     if (pi == p.end() || *pi != *fi) return false;
   }
   return true;
+}
+
+void forget_input(const std::string& path) {
+  struct stat st{};
+  if (::stat(path.c_str(), &st) != 0) return;
+  std::error_code ec;
+  const std::string canon = fs::weakly_canonical(path, ec).string();
+  const std::lock_guard<std::mutex> lock(g_mu);
+  g_input_ids.erase({st.st_dev, st.st_ino});
+  std::erase(g_input_paths, canon);
 }
 
 std::vector<std::string> recorded_inputs() {

@@ -210,6 +210,9 @@ Scenario read_scenario(const std::string& path, bool open_references) {
 
   const auto list = root.tables("controllers");
   if (list.empty()) throw root.error_here("a scenario needs at least one [[controllers]] entry");
+  if (list.size() > 64) throw root.error("controllers", "at most 64 [[controllers]] entries");
+  if (sim.duration_s / sim.record_period_s * static_cast<double>(list.size()) > kMaxRecords)
+    throw root.error("controllers", "the time series would hold more than 1e7 rows x controllers; record less often or run fewer");
   for (const auto& t : list) {
     control::ControllerConfig c;
     c.name = t.string("name");

@@ -18,6 +18,20 @@ namespace photocharge::io {
 
 namespace {
 constexpr double kMaxCoordinate_m = 1000.0;  // a vertex farther than 1 km from the origin is a unit mistake
+constexpr std::size_t kMaxListEntries = 1000;  // sources, electrodes, ports
+
+/// Source names appear in CSV columns and file names: a plain identifier.
+void check_name(const TomlReader& t, const std::string& name) {
+  if (name.empty() || name.size() > 64 ||
+      name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+") != std::string::npos)
+    throw t.error("name", "a name is 1-64 letters, digits, '_', '-' or '+' (it names CSV columns and files)");
+}
+
+std::vector<TomlReader> bounded_tables(const TomlReader& root, const char* key) {
+  auto list = root.tables(key);
+  if (list.size() > kMaxListEntries) throw root.error(key, "at most 1000 [[" + std::string(key) + "]] entries");
+  return list;
+}
 }  // namespace
 
 namespace fs = std::filesystem;
@@ -199,9 +213,10 @@ LoadedSensor read_sensor(const std::string& path) {
   }
 
   // Sources.
-  for (const auto& t : root.tables("sources")) {
+  for (const auto& t : bounded_tables(root, "sources")) {
     Source s;
     s.name = t.string("name");
+    check_name(t, s.name);
     const auto pos = t.numbers("position_mm");
     if (pos.size() != 3) throw t.error("position_mm", "expected three numbers");
     for (double x : pos)
@@ -386,7 +401,7 @@ GrsConfig read_grs_config(const std::string& path) {
   }
   if (root.has("electrodes")) {
     c.electrodes.clear();
-    for (const auto& t : root.tables("electrodes")) {
+    for (const auto& t : bounded_tables(root, "electrodes")) {
       GrsElectrode e;
       e.name = t.string("name");
       const std::string role = t.string_or("role", "sensing");
@@ -400,7 +415,7 @@ GrsConfig read_grs_config(const std::string& path) {
   }
   if (root.has("ports")) {
     c.ports.clear();
-    for (const auto& t : root.tables("ports")) {
+    for (const auto& t : bounded_tables(root, "ports")) {
       GrsPort p;
       p.name = t.string("name");
       p.rect = read_rect(t);
@@ -410,9 +425,10 @@ GrsConfig read_grs_config(const std::string& path) {
   }
   if (root.has("sources")) {
     c.sources.clear();
-    for (const auto& t : root.tables("sources")) {
+    for (const auto& t : bounded_tables(root, "sources")) {
       GrsSource s;
       s.name = t.string("name");
+      check_name(t, s.name);
       s.port = t.string("port");
       s.azimuth_deg = t.number_or("azimuth_deg", 0.0);
       s.elevation_deg = t.number_or("elevation_deg", 15.0);

@@ -117,7 +117,7 @@ StudyConfig read_study(const std::string& path) {
   }
   if (auto t = root.table("trace")) {
     c.photons = t->integer_or("photons", c.photons);
-    if (c.photons <= 0) throw t->error("photons", "must be positive");
+    if (c.photons <= 0 || c.photons > 1000000000000LL) throw t->error("photons", "must be in 1..1e12");
     const long long seed = t->integer_or("seed", 1);
     if (seed < 0) throw t->error("seed", "must be >= 0");
     c.seed = static_cast<unsigned long long>(seed);
@@ -179,6 +179,7 @@ StudyConfig read_study(const std::string& path) {
     if (head == "geometry" && !c.sensor_path.empty()) throw t.error("parameter", "a geometry sweep needs the generator (geometry.config), not geometry.sensor");
     const toml::node* v = t.raw("values");
     if (!v || !v->as_array() || v->as_array()->empty()) throw t.error_here("sweep: 'values' must be a non-empty array");
+    if (v->as_array()->size() > 1000) throw t.error("values", "at most 1000 values a sweep");
     for (const auto& e : *v->as_array()) {
       if (!(e.is_number() || e.is_string() || e.is_boolean())) throw t.error("values", "values must be numbers, strings or booleans");
       if (e.is_floating_point()) sw.values.push_back(std::make_unique<toml::value<double>>(e.as_floating_point()->get()));
@@ -187,7 +188,7 @@ StudyConfig read_study(const std::string& path) {
       else sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
     }
     sw.photons = t.integer_or("photons", std::min<long long>(c.photons, 200000));
-    if (sw.photons <= 0) throw t.error("photons", "must be positive");
+    if (sw.photons <= 0 || sw.photons > 1000000000000LL) throw t.error("photons", "must be in 1..1e12");
     sw.scenario = t.string_or("scenario", c.photo.empty() ? "" : c.photo.front().name);
     if (!sw.scenario.empty()) {
       bool found = false;
@@ -196,6 +197,7 @@ StudyConfig read_study(const std::string& path) {
     }
     sw.duration_s = t.number_or("duration_s", 0.0);
     c.sweeps.push_back(std::move(sw));
+    if (c.sweeps.size() > 100) throw t.error_here("at most 100 [[sweep]] blocks");
     t.finish();
   }
   root.finish();

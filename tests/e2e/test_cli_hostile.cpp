@@ -154,6 +154,8 @@ TEST(CliHostile, OutputsNeverReplaceDevicesFifosInputsOrFolders) {
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out s.toml", dir, 20), 2, "one of this command's inputs");
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out scene.obj", dir, 20), 2, "one of this command's inputs");
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out a.json --map s.toml", dir, 20), 2, "one of this command's inputs");
+  expect_error(run_limited("trace s.toml --photons 2000 --quiet --out a.json --map a.json", dir, 20), 2, "--out and --map name the same file");
+  expect_error(run_limited("trace s.toml --photons 2000 --quiet --out ''", dir, 20), 2, "an output path is empty");
   EXPECT_EQ(test::read_text(dir / "s.toml"), sensor_before);
   EXPECT_FALSE(fs::exists(dir / "a.json"));  // refused before any work, nothing written
   EXPECT_FALSE(has_temporaries(dir));
@@ -542,6 +544,15 @@ TEST(CliHostile, SmallerContractBreaks) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json m = json::parse(test::read_text(dir / "o/metrics.json"));
   EXPECT_TRUE(m["controllers"][0]["steady_error_max_mV"].is_null()) << m.dump();
+  // Source names become CSV values and columns: a comma is refused.
+  test::write_text(dir / "sn.toml", replace(kSensor, "name = \"led\"", "name = \"led,1\""));
+  expect_error(run_limited("inspect sn.toml", dir, 20), 2, "sources.name: a name is 1-64 letters");
+  // Resuming and checkpointing into one file is allowed (the file is rewritten atomically).
+  r = run_limited("trace s.toml --photons 40000 --quiet --out a.json --checkpoint cp.json --checkpoint-interval 0", dir, 60);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = run_limited("trace s.toml --photons 40000 --quiet --out b.json --checkpoint cp.json --resume cp.json", dir, 60);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(test::read_text(dir / "a.json"))["sources"], json::parse(test::read_text(dir / "b.json"))["sources"]);
   // An open TM mesh is traced with a warning.
   test::write_text(dir / "scene.obj", replace(kCubeObj, "f 4 5 8\n", ""));
   r = run_limited("trace s.toml --photons 2000 --quiet --out a.json", dir, 20);

@@ -49,6 +49,8 @@ void remove_temporaries() noexcept;
 
 /// True when `path` (resolved) is inside `folder` (resolved) or is it.
 bool path_within(const std::string& path, const std::string& folder);
+/// Takes a file off the input list (a checkpoint that is resumed and then rewritten in place).
+void forget_input(const std::string& path);
 /// Every input recorded so far (resolved paths), for checks against an output folder.
 std::vector<std::string> recorded_inputs();
 
