@@ -98,6 +98,8 @@ StudyConfig default_study() {
   return c;
 }
 
+void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables);
+
 StudyConfig read_study(const std::string& path) {
   StudyConfig c = default_study();
   c.path = path;
@@ -170,7 +172,8 @@ StudyConfig read_study(const std::string& path) {
     if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
     s->finish();
   }
-  for (const auto& t : root.tables("sweep")) {
+  const auto sweep_tables = root.tables("sweep");
+  for (const auto& t : sweep_tables) {
     Sweep sw;
     sw.parameter = t.string("parameter");
     const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
@@ -201,7 +204,67 @@ StudyConfig read_study(const std::string& path) {
     t.finish();
   }
   root.finish();
+  std::vector<const io::TomlReader*> tables;
+  for (const auto& t : sweep_tables) tables.push_back(&t);
+  validate_sweep_points(c, tables);
   return c;
+}
+
+/// One sweep point: the study's GRS, emission and scenario texts with the value set.
+void apply_sweep_value(const StudyConfig& c, const Sweep& sw, const toml::node& v, std::string& grs, std::string& em,
+                       std::vector<ScenarioSource>& scen) {
+  for (const auto& p : c.photo)
+    if (p.name == sw.scenario) scen.push_back(p);
+  const std::string head = sw.parameter.substr(0, sw.parameter.find('.')), rest = sw.parameter.substr(sw.parameter.find('.') + 1);
+  auto edit = [&](std::string& text) {
+    toml::table t = toml::parse(text);
+    io::set_toml_value(t, rest, v);
+    text = io::toml_text(t);
+  };
+  if (head == "geometry") edit(grs);
+  else if (head == "emission") edit(em);
+  else if (!scen.empty()) edit(scen[0].text);
+}
+
+/// Every sweep point's configuration is checked before the study starts: a value that makes the
+/// generator, the emission config or the scenario invalid is reported against the study file.
+void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables) {
+  const fs::path tmp = fs::temp_directory_path() / ("photocharge-sweep-check-" + std::to_string(::getpid()) + ".toml");
+  io::register_temporary(tmp.string());
+  for (std::size_t i = 0; i < c.sweeps.size(); ++i) {
+    const Sweep& sw = c.sweeps[i];
+    for (const auto& v : sw.values) {
+      std::string grs = c.grs_text, em = c.emission_text;
+      std::vector<ScenarioSource> scen;
+      const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
+      try {
+        apply_sweep_value(c, sw, *v, grs, em, scen);
+        if (head == "geometry") {
+          io::write_atomic(tmp.string(), grs);
+          (void)io::read_grs_config(tmp.string());
+        } else if (head == "emission") {
+          io::write_atomic(tmp.string(), em);
+          io::validate_emission_config_file(tmp.string());
+        } else if (!scen.empty()) {
+          io::write_atomic(tmp.string(), scen[0].text);
+          (void)io::read_scenario(tmp.string(), false);
+        }
+        io::forget_input(tmp.string());  // rewritten for the next point
+      } catch (const InputError& e) {
+        std::error_code ec;
+        fs::remove(tmp, ec);
+        io::unregister_temporary(tmp.string());
+        std::ostringstream val;
+        if (auto d = v->as_floating_point()) val << d->get();
+        else if (auto st = v->as_string()) val << st->get();
+        else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
+        throw tables[i]->error("values", "the sweep point " + sw.parameter + " = " + val.str() + " is invalid: " + e.what());
+      }
+    }
+  }
+  std::error_code ec;
+  fs::remove(tmp, ec);
+  io::unregister_temporary(tmp.string());
 }
 
 struct Stage {
@@ -553,22 +616,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
       for (const auto& v : sw.values) {
         std::string grs = c.grs_text, em = c.emission_text;
         std::vector<ScenarioSource> scen;
-        for (const auto& p : c.photo)
-          if (p.name == sw.scenario) scen.push_back(p);
-        const std::string head = sw.parameter.substr(0, sw.parameter.find('.')), rest = sw.parameter.substr(sw.parameter.find('.') + 1);
-        if (head == "geometry") {
-          toml::table t = toml::parse(grs);
-          io::set_toml_value(t, rest, *v);
-          grs = io::toml_text(t);
-        } else if (head == "emission") {
-          toml::table t = toml::parse(em);
-          io::set_toml_value(t, rest, *v);
-          em = io::toml_text(t);
-        } else if (!scen.empty()) {
-          toml::table t = toml::parse(scen[0].text);
-          io::set_toml_value(t, rest, *v);
-          scen[0].text = io::toml_text(t);
-        }
+        apply_sweep_value(c, sw, *v, grs, em, scen);
         std::vector<const ScenarioSource*> sel;
         for (const auto& x : scen) sel.push_back(&x);
         int dummy = 0;
