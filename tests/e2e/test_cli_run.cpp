@@ -128,7 +128,7 @@ TEST(CliRun, ScenarioListsNameTheScenariosToRun) {
 
 TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
   const std::vector<std::pair<std::string, std::string>> cases = {
-      {"[trace]\nphotons = 0\n", "photons: must be positive"},
+      {"[trace]\nphotons = 0\n", "photons: must be in 1..1e12"},
       {"[trace]\nphotonz = 10\n", "unknown key 'trace.photonz'"},
       {"[[sweep]]\nparameter = \"laser.power\"\nvalues = [1.0]\n", "must start with geometry."},
       {"[geometry]\nconfig = \"missing.toml\"\n", "missing.toml"},
