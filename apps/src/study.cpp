@@ -85,16 +85,16 @@ StudyConfig default_study() {
   StudyConfig c;
   c.grs_text = io::grs_toml(default_grs_config());
   c.emission_text = io::builtin::emission_paper_toml;
-  c.linear = {{"normal", io::builtin::paper_normal_toml},
-              {"variation", io::builtin::paper_variation_toml},
-              {"disturbance", io::builtin::paper_disturbance_toml},
-              {"normal-noisy", io::builtin::paper_normal_noisy_toml},
-              {"variation-noisy", io::builtin::paper_variation_noisy_toml},
-              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml},
-              {"mrac", io::builtin::paper_mrac_toml},
-              {"mrac-noisy", io::builtin::paper_mrac_noisy_toml}};
-  c.photo = {{"photoemission-variation", builtin_photo(io::builtin::photoemission_variation_toml)},
-             {"photoemission-variation-saturated", builtin_photo(io::builtin::photoemission_variation_saturated_toml)}};
+  c.linear = {{"normal", io::builtin::paper_normal_toml, ""},
+              {"variation", io::builtin::paper_variation_toml, ""},
+              {"disturbance", io::builtin::paper_disturbance_toml, ""},
+              {"normal-noisy", io::builtin::paper_normal_noisy_toml, ""},
+              {"variation-noisy", io::builtin::paper_variation_noisy_toml, ""},
+              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml, ""},
+              {"mrac", io::builtin::paper_mrac_toml, ""},
+              {"mrac-noisy", io::builtin::paper_mrac_noisy_toml, ""}};
+  c.photo = {{"photoemission-variation", builtin_photo(io::builtin::photoemission_variation_toml), ""},
+             {"photoemission-variation-saturated", builtin_photo(io::builtin::photoemission_variation_saturated_toml), ""}};
   return c;
 }
 
