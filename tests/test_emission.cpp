@@ -6,6 +6,7 @@
 
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/emission/model.hpp"
+#include "photocharge/emission/switching.hpp"
 #include "photocharge/geometry/error.hpp"
 #include "photocharge/geometry/units.hpp"
 
@@ -244,4 +245,59 @@ TEST(Roots, FindsEveryRootOfACraftedCurveWithItsSlopeAndStability) {
   EXPECT_TRUE(roots[2].stable);
   EXPECT_NEAR(roots[1].slope_per_s, df(1.0), 1e-9);
   EXPECT_TRUE(find_roots([](double) { return 1.0; }, df, -1, 0.1, 1).empty());
+}
+
+// The switching principle, once (emission/switching.hpp), on a case worked by hand: one pair whose
+// housing side is a bias_pos electrode at +-5 V, monochromatic 250 nm light (E_max = 4.959 -
+// 4.2 = 0.76 eV < 5 eV). At V_TM = 0 and +5 V every TM photoelectron crosses and none from the
+// housing: rate = N_TM; at -5 V the reverse: rate = -N_h; N = P f QY / E_ph.
+TEST(Switching, PicksTheModesWorkedOutByHand) {
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1e-2}, {"el", Body::housing, Electrode::bias_pos, 1e-3}};
+  t.pairs = {{"el", 1e-3, 1e-3, 3e-3}};
+  auto source = [&](const std::string& name, double f_tm, double f_h) {
+    SourceAbsorption s;
+    s.name = name;
+    s.center_nm = 250;
+    s.photons = 1000;
+    PairAbsorption pa;
+    pa.housing = "el";
+    pa.tm_spectrum = {f_tm};
+    pa.housing_spectrum = {f_h};
+    pa.tm_absorbed = f_tm;
+    pa.housing_absorbed = f_h;
+    s.pairs = {pa};
+    return s;
+  };
+  t.sources = {source("a", 0.3, 0.1), source("b", 0.05, 0.4)};
+  EmissionConfig c;
+  c.test_mass = {3e-5, 4.2};
+  c.housing = {1e-5, 4.2};
+  c.tm_capacitance_F = 30e-12;
+  c.source_power_W = {{"a", 1e-8}, {"b", 1e-8}};
+  const PhotoemissionModel m(t, c);
+  const double Eph = 6.62607015e-34 * 299792458.0 / 250e-9, k = 1.602176634e-19 / 30e-12;  // CODATA exact h, c, e
+  auto n = [&](double P, double f, double qy) { return P * f / Eph * qy; };
+  // a: +5 V charges at N_TM(a) = 1e-8 0.3 3e-5 / Eph; b: -5 V discharges at N_h(b) (0.4 x 1e-5 beats a's 0.1 x 1e-5).
+  SwitchingModes s = choose_switching_modes(m, {1e-8, 1e-8}, 5.0, 0.0);
+  EXPECT_EQ(s.charging.source, 0);
+  EXPECT_EQ(s.charging.bias_V, 5.0);
+  EXPECT_NEAR(s.charging.dvdt_V_per_s, k * n(1e-8, 0.3, 3e-5), 1e-12 * k * n(1e-8, 0.3, 3e-5));
+  EXPECT_EQ(s.discharging.source, 1);
+  EXPECT_EQ(s.discharging.bias_V, -5.0);
+  EXPECT_NEAR(s.discharging.dvdt_V_per_s, -k * n(1e-8, 0.4, 1e-5), 1e-12 * k * n(1e-8, 0.4, 1e-5));
+  // Ten times the power on b: its +5 V mode (0.05 x 10 = 0.5 > 0.3) now charges fastest.
+  s = choose_switching_modes(m, {1e-8, 1e-7}, 5.0, 0.0);
+  EXPECT_EQ(s.charging.source, 1);
+  EXPECT_NEAR(s.charging.dvdt_V_per_s, k * n(1e-7, 0.05, 3e-5), 1e-12 * k * n(1e-7, 0.05, 3e-5));
+  // A source left out (negative power) is never chosen; with only a, a discharges too.
+  s = choose_switching_modes(m, {1e-8, -1.0}, 5.0, 0.0);
+  EXPECT_EQ(s.charging.source, 0);
+  EXPECT_EQ(s.discharging.source, 0);
+  EXPECT_NEAR(s.discharging.dvdt_V_per_s, -k * n(1e-8, 0.1, 1e-5), 1e-12 * k * n(1e-8, 0.1, 1e-5));
+  // No light: no mode.
+  s = choose_switching_modes(m, {0.0, 0.0}, 5.0, 0.0);
+  EXPECT_EQ(s.charging.source, -1);
+  EXPECT_EQ(s.discharging.source, -1);
 }

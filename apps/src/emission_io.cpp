@@ -5,6 +5,7 @@
 
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/emission/switching.hpp"
 #include "photocharge/geometry/error.hpp"
 #include "photocharge/geometry/units.hpp"
 
@@ -158,10 +159,17 @@ Plant build_plant(const emission::PhotoemissionModel& model, const emission::Emi
       p.modes.push_back(m);
     }
   }
+  // The switching principle at the configured powers and the operating point (emission/switching.hpp).
+  std::vector<double> powers(static_cast<std::size_t>(model.source_count()), -1.0);
+  for (int s = 0; s < model.source_count(); ++s)
+    if (auto it = c.source_power_W.find(model.source_name(s)); it != c.source_power_W.end()) powers[static_cast<std::size_t>(s)] = it->second;
+  const emission::SwitchingModes sw = emission::choose_switching_modes(model, powers, c.bias_V, v0);
   for (std::size_t i = 0; i < p.modes.size(); ++i) {
-    const double d = p.modes[i].lin.dvdt_V_per_s;
-    if (d > 0 && (p.positive_mode < 0 || d > p.modes[p.positive_mode].lin.dvdt_V_per_s)) p.positive_mode = static_cast<int>(i);
-    if (d < 0 && (p.negative_mode < 0 || d < p.modes[p.negative_mode].lin.dvdt_V_per_s)) p.negative_mode = static_cast<int>(i);
+    auto same_source = [&](const emission::ModeChoice& mc) {
+      return mc.source >= 0 && model.source_name(mc.source) == p.modes[i].source && mc.bias_V == p.modes[i].bias_V;
+    };
+    if (same_source(sw.charging)) p.positive_mode = static_cast<int>(i);
+    if (same_source(sw.discharging)) p.negative_mode = static_cast<int>(i);
   }
   double kp = 0;
   int n = 0;

@@ -1,4 +1,5 @@
 #include "photocharge/control/plant.hpp"
+#include "photocharge/emission/switching.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -99,21 +100,13 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
     : Plant(std::move(env)), model_(std::move(model)), bias_V_(bias_V), max_power_W_(max_power_W) {
   if (!(max_power_W > 0)) throw InputError("plant.max_power_nW must be positive");
   set_capacitance(model_->capacitance_F());
-  double best_pos = 0, best_neg = 0;
-  for (int s = 0; s < model_->source_count(); ++s)
-    for (double b : {bias_V, -bias_V}) {
-      const double d = model_->dvdt_V_per_s(s, max_power_W, b, 0.0) * kmV;
-      if (d > best_pos) {
-        best_pos = d;
-        pos_ = {s, b};
-      }
-      if (d < best_neg) {
-        best_neg = d;
-        neg_ = {s, b};
-      }
-    }
-  rho_pos_ = best_pos;
-  rho_neg_ = -best_neg;
+  // The switching principle (emission/switching.hpp) at the power cap and 0 V.
+  const emission::SwitchingModes sw =
+      emission::choose_switching_modes(*model_, std::vector<double>(static_cast<std::size_t>(model_->source_count()), max_power_W), bias_V, 0.0);
+  if (sw.charging.source >= 0) pos_ = {sw.charging.source, sw.charging.bias_V};
+  if (sw.discharging.source >= 0) neg_ = {sw.discharging.source, sw.discharging.bias_V};
+  rho_pos_ = sw.charging.dvdt_V_per_s * kmV;
+  rho_neg_ = -sw.discharging.dvdt_V_per_s * kmV;
   if (pos_.source < 0 || neg_.source < 0)
     throw InputError("the photoemission plant needs both a charging and a discharging mode at 0 V (found rho+ " +
                      std::to_string(rho_pos_) + " mV/s, rho- " + std::to_string(rho_neg_) + " mV/s)");
