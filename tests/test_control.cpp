@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 #include <complex>
 
 #include "photocharge/control/simulator.hpp"
@@ -149,7 +150,7 @@ TEST(Control, WhiteNoisePsdMatchesItsAsd) {
   std::vector<double> psd(L / 2 + 1, 0.0), win(L);
   double wss = 0;
   for (int i = 0; i < L; ++i) {
-    win[i] = 0.5 - 0.5 * std::cos(2 * 3.14159265358979323846 * i / L);
+    win[i] = 0.5 - 0.5 * std::cos(2 * std::numbers::pi * i / L);
     wss += win[i] * win[i];
   }
   for (int s = 0; s < segments; ++s) {
@@ -157,7 +158,7 @@ TEST(Control, WhiteNoisePsdMatchesItsAsd) {
     for (int i = 0; i < L; ++i) x[i] = n(static_cast<uint64_t>(s * L / 2 + i)) * win[i];
     for (int k = 1; k < L / 2; k += 16) {  // a sample of frequencies (a direct DFT is enough)
       std::complex<double> X = 0;
-      for (int i = 0; i < L; ++i) X += x[i] * std::polar(1.0, -2 * 3.14159265358979323846 * k * i / L);
+      for (int i = 0; i < L; ++i) X += x[i] * std::polar(1.0, -2 * std::numbers::pi * k * i / L);
       psd[k] += 2 * std::norm(X) * dt / wss;
     }
   }

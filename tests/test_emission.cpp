@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/emission/model.hpp"
@@ -12,7 +13,7 @@
 
 using namespace photocharge;
 using namespace photocharge::emission;
-constexpr double kPi = 3.14159265358979323846;
+constexpr double kPi = std::numbers::pi;
 
 namespace {
 

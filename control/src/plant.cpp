@@ -24,11 +24,13 @@ TimeTerms Plant::time_terms(double t) const {
 }
 
 void Plant::time_terms_grid(double t0, double dt, std::size_t n, TimeTerms* out) const {
-  thread_local std::vector<double> uv, qy;
-  uv.resize(n);
-  qy.resize(n);
-  env_.uv_power.fill(t0, dt, n, uv.data());
-  env_.quantum_yield.fill(t0, dt, n, qy.data());
+  // Scratch of the call's own (a block of ~1000 points a call: the allocation is negligible, and a
+  // plant shared between threads stays safe).
+  std::vector<double> scratch(2 * n);
+  double* uv = scratch.data();
+  double* qy = scratch.data() + n;
+  env_.uv_power.fill(t0, dt, n, uv);
+  env_.quantum_yield.fill(t0, dt, n, qy);
   for (std::size_t j = 0; j < n; ++j) {
     const double t = t0 + static_cast<double>(j) * dt;
     out[j].actuator_scale = uv[j] * qy[j];

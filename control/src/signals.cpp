@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 namespace photocharge::control {
 
@@ -52,7 +53,7 @@ double Stairs::operator()(double t) const {
 }
 
 double Sinusoid::operator()(double t) const {
-  return amplitude == 0 ? bias : bias + amplitude * std::sin(2.0 * 3.14159265358979323846 * t / period_s);
+  return amplitude == 0 ? bias : bias + amplitude * std::sin(2.0 * std::numbers::pi * t / period_s);
 }
 
 WhiteNoise::WhiteNoise(double asd, double dt, uint64_t seed, uint32_t stream)
@@ -65,7 +66,7 @@ void four_normals(uint64_t block, uint64_t seed, uint32_t stream, double out[4])
   r123::Philox4x32 rng;
   const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)}};
   const auto r = rng({{static_cast<uint32_t>(block), static_cast<uint32_t>(block >> 32), stream, 0x9e3779b9u}}, key);
-  constexpr double kTwoPi = 2.0 * 3.14159265358979323846, k32 = 1.0 / 4294967296.0;
+  constexpr double kTwoPi = 2.0 * std::numbers::pi, k32 = 1.0 / 4294967296.0;
   for (int p = 0; p < 2; ++p) {
     const double u1 = (r[2 * p] + 0.5) * k32, u2 = (r[2 * p + 1] + 0.5) * k32;
     const double rad = std::sqrt(-2.0 * std::log(u1)), phi = kTwoPi * u2;

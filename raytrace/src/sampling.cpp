@@ -2,11 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 namespace photocharge::raytrace {
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+constexpr double kPi = std::numbers::pi;
 Eigen::Vector3d spherical(double cos_t, double phi) {
   const double sin_t = std::sqrt(std::max(0.0, 1.0 - cos_t * cos_t));
   return {sin_t * std::cos(phi), sin_t * std::sin(phi), cos_t};

@@ -3,7 +3,6 @@
 
 #include <Random123/philox.h>
 #include <tbb/blocked_range.h>
-#include <tbb/global_control.h>
 #include <tbb/partitioner.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
@@ -421,7 +420,6 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   validate_for_trace(m, o);
   if (o.resume) validate_checkpoint(m, pairing, o, *o.resume);
   const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
   tbb::task_arena arena(threads);
   const std::vector<double> bins = wavelength_bins(m.sources, o.bin_width_nm);
   const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size(), nb = bins.size(), nt = m.triangles.size();
@@ -634,7 +632,6 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
 double raw_traversal_rays_per_s(const SensorModel& m, const std::vector<float>& rays, int threads, int repeats) {
   const std::size_t n = rays.size() / 6;
   if (n == 0) return 0;
-  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(std::max(1, threads)));
   tbb::task_arena arena(std::max(1, threads));
   std::unique_ptr<EmbreeScene> scene;
   arena.execute([&] { scene = std::make_unique<EmbreeScene>(m.vertices_m, m.triangles); });

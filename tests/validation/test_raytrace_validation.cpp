@@ -5,6 +5,7 @@
 #include <Random123/philox.h>
 
 #include <cmath>
+#include <numbers>
 #include <complex>
 #include <map>
 
@@ -15,7 +16,7 @@
 
 using namespace photocharge;
 using namespace photocharge::raytrace;
-constexpr double kPi = 3.14159265358979323846;
+constexpr double kPi = std::numbers::pi;
 
 namespace {
 

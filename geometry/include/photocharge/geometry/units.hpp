@@ -1,5 +1,6 @@
 #pragma once
 // Physical constants (CODATA 2018 exact values; eps0 CODATA 2018 recommended) and unit scales.
+#include <numbers>
 #include <string_view>
 
 namespace photocharge::units {
@@ -8,7 +9,7 @@ inline constexpr double planck_J_s = 6.62607015e-34;
 inline constexpr double speed_of_light_m_per_s = 299792458.0;
 inline constexpr double elementary_charge_C = 1.602176634e-19;
 inline constexpr double epsilon0_F_per_m = 8.8541878128e-12;
-inline constexpr double pi = 3.14159265358979323846;
+inline constexpr double pi = std::numbers::pi;
 
 inline constexpr double mm = 1e-3;
 inline constexpr double nm = 1e-9;
