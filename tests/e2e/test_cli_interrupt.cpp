@@ -49,7 +49,11 @@ TEST(CliInterrupt, TraceStopsAtTheNextChunkAndWritesNothing) {
 
 TEST(CliInterrupt, SimulateAndRunStopWithoutPartialFiles) {
   const auto dir = test::temp_dir("int-sim");
-  const std::string src = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/variation.toml");
+  // 100 times the paper's run (9e5 s at 1 ms): still running at the signal on any machine.
+  std::string src = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/variation.toml");
+  const auto at = src.find("duration_s = 9000.0");
+  ASSERT_NE(at, std::string::npos);
+  src.replace(at, 19, "duration_s = 900000.0");
   test::write_text(dir / "s.toml", src);
   auto r = interrupt("simulate s.toml --out out", dir, "INT", 0.5);
   EXPECT_EQ(r.exit_code, 1) << r.err;
