@@ -302,3 +302,70 @@ TEST(Switching, PicksTheModesWorkedOutByHand) {
   EXPECT_EQ(s.charging.source, -1);
   EXPECT_EQ(s.discharging.source, -1);
 }
+
+// The seed's linearisation (eqs. 13-16) and the exact slopes on a two-pair case worked by hand:
+// a bias_pos pair at +b and a bias_neg pair at -b, b = 0.3 V, V_TM0 = 0.05 V, monochromatic
+// 250 nm (E = 4.9594 - 4.2 = 0.7594 eV, m E = 0.1519 eV). Barriers: pair p (housing at +b): TM
+// side -0.25 eV (all escape), housing side +0.25 eV (upper branch F = (E - B)^2 / ((1 - m) E^2));
+// pair n (housing at -b): TM side +0.35 eV (upper branch), housing side -0.35 eV (all escape).
+TEST(Model, LinearizationMatchesTheTwoPairCaseWorkedByHand) {
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1e-2},
+                {"p", Body::housing, Electrode::bias_pos, 1e-3},
+                {"n", Body::housing, Electrode::bias_neg, 1e-3}};
+  t.pairs = {{"p", 1e-3, 1e-3, 3e-3}, {"n", 1e-3, 1e-3, 3e-3}};
+  SourceAbsorption s;
+  s.name = "led";
+  s.center_nm = 250;
+  s.photons = 1000;
+  const double f_tm[] = {0.2, 0.3}, f_h[] = {0.15, 0.25};
+  for (int p = 0; p < 2; ++p) {
+    PairAbsorption pa;
+    pa.housing = p == 0 ? "p" : "n";
+    pa.tm_spectrum = {f_tm[p]};
+    pa.housing_spectrum = {f_h[p]};
+    pa.tm_absorbed = f_tm[p];
+    pa.housing_absorbed = f_h[p];
+    s.pairs.push_back(pa);
+  }
+  t.sources = {s};
+  EmissionConfig c;
+  c.peak_fraction = 0.2;
+  c.test_mass = {3e-5, 4.2};
+  c.housing = {1e-5, 4.2};
+  c.tm_capacitance_F = 30e-12;
+  c.source_power_W = {{"led", 1e-8}};
+  const PhotoemissionModel model(t, c);
+  const double P = 1e-8, b = 0.3, v0 = 0.05, m = 0.2;
+  const double Eph_J = 6.62607015e-34 * 299792458.0 / 250e-9, e = 1.602176634e-19, k = e / 30e-12;
+  const double E = Eph_J / e - 4.2;
+  auto F2 = [&](double B) { return (E - B) * (E - B) / ((1 - m) * E * E); };
+  auto dF2 = [&](double B) { return -2 * (E - B) / ((1 - m) * E * E); };
+  const double M_tm_p = P * f_tm[0] / Eph_J * 3e-5, M_h_p = P * f_h[0] / Eph_J * 1e-5;
+  const double M_tm_n = P * f_tm[1] / Eph_J * 3e-5, M_h_n = P * f_h[1] / Eph_J * 1e-5;
+  const double Bh_p = b - v0, Bt_n = v0 + b;  // 0.25, 0.35 eV
+  ASSERT_GT(Bh_p, m * E);
+  ASSERT_LT(Bt_n, E);
+  const double rate = M_tm_p - M_h_p * F2(Bh_p) + M_tm_n * F2(Bt_n) - M_h_n;
+  const double slope = M_h_p * dF2(Bh_p) + M_tm_n * dF2(Bt_n);   // d rate / d V_TM
+  const double kbias = -M_h_p * dF2(Bh_p) + M_tm_n * dF2(Bt_n);  // d rate / d V_bias
+  // Seed coefficients of the active pieces (eqs. 5-6 in B): a = -2 M / ((1 - m) E), b = M / ((1 - m) E^2).
+  const double a_h_p = -2 * M_h_p / ((1 - m) * E), a_t_n = -2 * M_tm_n / ((1 - m) * E);
+  const double b_h_p = M_h_p / ((1 - m) * E * E), b_t_n = M_tm_n / ((1 - m) * E * E);
+  const double da_p = a_h_p, da_n = a_t_n;     // eq. 9: the two sides' a (the TM side of p and the housing side of n are flat)
+  const double db_p = -b_h_p, db_n = b_t_n;    // eq. 10: b of the TM side minus b of the housing side
+  const Linearization L = model.linearize(0, P, b, v0);
+  const double tol = 1e-12;
+  EXPECT_NEAR(L.rate_e_per_s, rate, tol * std::abs(rate));
+  EXPECT_NEAR(L.dvdt_V_per_s, k * rate, tol * std::abs(k * rate));
+  EXPECT_NEAR(L.A_TM_per_s, k * slope, tol * std::abs(k * slope));
+  EXPECT_NEAR(L.k_bias_per_s, k * kbias, tol * std::abs(k * kbias));
+  EXPECT_NEAR(L.A_TM_seed_per_s, k * (da_p + da_n), tol * std::abs(k * (da_p + da_n)));            // eq. 14
+  EXPECT_NEAR(L.A_bias_per_s, k * (-da_p + da_n), tol * std::abs(k * (-da_p + da_n)));             // eq. 15, V_p = +b, V_n = -b
+  EXPECT_NEAR(L.B_bias_per_V_s, k * (db_p + db_n), tol * std::abs(k * (db_p + db_n)));             // eq. 16
+  // The seed's A_TM is the linear coefficient; the exact slope adds 2 Delta b Delta V per pair.
+  const double diff = k * (2 * (v0 - b) * db_p + 2 * (v0 + b) * db_n);
+  EXPECT_NEAR(L.A_TM_per_s - L.A_TM_seed_per_s, diff, 1e-9 * std::abs(diff));
+  EXPECT_GT(std::abs(diff), 1e-3 * std::abs(L.A_TM_per_s));  // the difference is real here, not rounding
+}
