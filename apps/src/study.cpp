@@ -387,8 +387,9 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   long long total = 0;
   for (const auto& s : tr.table.sources) total += s.photons;
   o.trace_photons_per_s = total / std::max(1e-9, tr.trace_time_s);
-  io::write_atomic((dir / "absorption.json").string(),
-                   io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}}).dump(1) + "\n");
+  const json aj = io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}});
+  io::require_finite(aj, o.sensor.path);
+  io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
   if (full) io::write_atomic((dir / "absorption-map.ply").string(), io::absorption_map_ply(o.sensor.model, tr));
   o.table = tr.table;
   o.stages.push_back({"trace", tt.s()});
@@ -433,10 +434,13 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   io::write_atomic((dir / "emission" / "curves.csv").string(), curves.csv);
   io::write_atomic((dir / "emission" / "switching.csv").string(), sw);
   o.equilibria = {{"equilibria", curves.equilibria}};
+  const std::string em_cause = c.emission_path.empty() ? "the built-in emission config" : c.emission_path;
+  io::require_finite(o.equilibria, em_cause);
   io::write_atomic((dir / "emission" / "equilibria.json").string(), o.equilibria.dump(1) + "\n");
   o.plant = io::build_plant(model, ec, c.v0);
-  io::write_atomic((dir / "plant.json").string(),
-                   io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}}).dump(1) + "\n");
+  const json pj = io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}});
+  io::require_finite(pj, em_cause);
+  io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");
   o.stages.push_back({"emission", te.s()});
   if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
 
