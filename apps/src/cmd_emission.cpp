@@ -114,6 +114,7 @@ void add_emission(CLI::App& app, Action& run) {
         if (std::abs(b) > 1e4) throw InputError("--bias: biases must be within +-1e4 V");
       if (biases.size() > 1000) throw InputError("--bias: more than 1000 biases");
       const Range r = parse_range(c->vtm);
+      io::check_output_folder(c->out);
       io::check_output_target((std::filesystem::path(c->out) / "curves.csv").string());
       io::check_output_target((std::filesystem::path(c->out) / "equilibria.json").string());
       const Loaded l = load(*c);

@@ -32,6 +32,7 @@ void add_geometry(CLI::App& app, Action& run) {
       if (o->out.empty()) throw InputError("geometry: --out DIR is required");
       const std::string mesh_name = "sensor." + o->format;
       const GrsConfig config = o->config.empty() ? default_grs_config() : io::read_grs_config(o->config);
+      io::check_output_folder(o->out);
       for (const char* f : {"sensor.toml", mesh_name.c_str()}) io::check_output_target((std::filesystem::path(o->out) / f).string());
       const SensorModel model = build_grs(config);
       throw_if_stopped();

@@ -158,6 +158,12 @@ void write_atomic(const std::string& path, const std::string& content) {
   unregister_temporary(tmp);
 }
 
+void check_output_folder(const std::string& path) {
+  if (path.empty()) throw InputError("an output folder path is empty");
+  std::error_code ec;
+  if (fs::exists(path, ec) && !fs::is_directory(path, ec)) throw InputError(path, 0, 0, "exists and is not a folder");
+}
+
 void make_directory(const std::string& path) {
   std::error_code ec;
   if (fs::exists(path, ec) && !fs::is_directory(path, ec)) throw InputError(path, 0, 0, "exists and is not a folder");

@@ -8,6 +8,7 @@
 
 #include <poll.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -160,6 +161,12 @@ std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double
   if (pid == 0) {
     ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with photocharge (a stop signal ends it at once)
     if (::getppid() == 1) ::_exit(1);
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__has_feature)
+    // A crafted file (a glTF buffer naming /dev/zero with a huge byteLength) cannot make the
+    // importer take the machine's memory: 8 GiB of address space at most.
+    const rlimit cap{8ull << 30, 8ull << 30};
+    ::setrlimit(RLIMIT_AS, &cap);
+#endif
     ::close(fds[0]);
     std::string answer;
     try {

@@ -155,6 +155,10 @@ TEST(CliHostile, OutputsNeverReplaceDevicesFifosInputsOrFolders) {
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out scene.obj", dir, 20), 2, "one of this command's inputs");
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out a.json --map s.toml", dir, 20), 2, "one of this command's inputs");
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out a.json --map a.json", dir, 20), 2, "--out and --map name the same file");
+  test::write_text(dir / "sc.toml", kScenario);
+  test::write_text(dir / "afile", "x");
+  expect_error(run_limited("simulate sc.toml --out afile", dir, 20), 2, "afile: exists and is not a folder");
+  EXPECT_EQ(test::read_text(dir / "afile"), "x");
   expect_error(run_limited("trace s.toml --photons 2000 --quiet --out ''", dir, 20), 2, "an output path is empty");
   EXPECT_EQ(test::read_text(dir / "s.toml"), sensor_before);
   EXPECT_FALSE(fs::exists(dir / "a.json"));  // refused before any work, nothing written
