@@ -410,3 +410,43 @@ TEST(Control, RiseTimeAndOvershootMatchTheAnalyticStepResponses) {
   EXPECT_NEAR(r.metrics[1].overshoot_max_percent, 100 * (peak - 1), 0.05);
   EXPECT_NEAR(r.metrics[1].rise_time_s, t90 - t10, 3e-3);
 }
+
+// The sampled PI loop against its exact discrete-time solution (zero-order hold, what Octave's
+// c2d would give): between samples u is held, so V(t + Tc) = e^(A Tc) V + (e^(A Tc) - 1) / A
+// (B u + f); the controller takes e_k = r_k - V_k, I_k = I_(k-1) + e_k Tc (the integral includes
+// the current error) and u_k = kp e_k + ki I_k. A stable plant (A = -0.01 1/s) so that the
+// exponential matters; the RK4 steps (10 per sample) are exact to (A h)^5 ~ 1e-20.
+TEST(Control, PiLoopMatchesTheExactZeroOrderHoldRecursion) {
+  const double A = -0.01, B = 0.2, f = 0.05, kp = 0.8, ki = 0.03, Tc = 0.1, h = 0.01;
+  Environment env;
+  env.disturbance_mV_per_s.bias = f;
+  const LinearPlant plant(A, B, 34.2e-12, 0, env);
+  SimulationConfig c = config(400, h, Tc, Tc);
+  c.reference.levels_mV = {-14.0, -12.0, -10.0};
+  c.reference.hold_s = 50;
+  c.reference.repeat = 3;
+  c.reference.initial_mV = 1.0;
+  ControllerConfig p = controller("pid");
+  p.kp_per_s = kp;
+  p.ki_per_s2 = ki;
+  const auto r = simulate(plant, c, {p});
+  const double Phi = std::exp(A * Tc), Gam = std::expm1(A * Tc) / A;
+  double V = 1.0, I = 0;
+  double worst = 0;
+  const std::size_t n = r.t_s.size();
+  ASSERT_GT(n, 3000u);
+  for (std::size_t k = 0; k + 1 < n; ++k) {
+    ASSERT_NEAR(r.t_s[k], static_cast<double>(k) * Tc, 1e-9);
+    worst = std::max(worst, std::abs(r.series[0].vtm_mV[k] - V));
+    const double t = static_cast<double>(k) * Tc;
+    // The reference of the hold the sample falls in (the first sample of a hold takes the new level).
+    const long idx = static_cast<long>(std::floor(t / 50 + 1e-9));
+    const double ref = t < 450 ? c.reference.levels_mV[static_cast<std::size_t>(idx) % 3] : -10.0;
+    const double e = ref - V;
+    I += e * Tc;
+    const double u = kp * e + ki * I;
+    EXPECT_NEAR(r.series[0].u_mV_per_s[k], u, 1e-9 * (1 + std::abs(u))) << t;
+    V = Phi * V + Gam * (B * u + f);
+  }
+  EXPECT_LT(worst, 1e-9);
+}

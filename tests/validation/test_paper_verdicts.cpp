@@ -1,0 +1,55 @@
+// The source paper's verdicts (section "Results and Discussion", the 0.1 mV requirement) as
+// regression tests, on the paper's own scenarios at full length (9000 s at 1 ms):
+//  - normal condition: every controller inside 0.1 mV;
+//  - parameter variation: SMC leaves 0.1 mV, DOSMC stays inside it;
+//  - variation and disturbance: SMC leaves it, DOSMC stays inside it;
+//  - with the paper's noise, the paper's DOSMC observer gains leave it, lower (tuned) gains stay
+//    closer to the reference.
+// These are the paper's statements, not this program's earlier numbers.
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "photocharge/apps/scenario_io.hpp"
+
+using namespace photocharge;
+
+namespace {
+std::map<std::string, double> steady_max(const std::string& name) {
+  const io::Scenario s = io::read_scenario(std::string(PHOTOCHARGE_SOURCE_DIR) + "/examples/paper/" + name + ".toml");
+  EXPECT_EQ(s.simulation.duration_s, 9000.0) << name;  // full length
+  const control::SimulationResult r = control::simulate(*s.plant, s.simulation, s.controllers);
+  std::map<std::string, double> out;
+  for (const auto& m : r.metrics) {
+    EXPECT_FALSE(m.diverged()) << name << " " << m.name;
+    out[m.name] = m.steady_error_max_mV;
+  }
+  return out;
+}
+constexpr double kRequirement_mV = 0.1;
+}  // namespace
+
+TEST(PaperVerdicts, NormalConditionEveryControllerInside) {
+  for (const auto& [c, e] : steady_max("normal")) EXPECT_LT(e, kRequirement_mV) << c;
+}
+
+TEST(PaperVerdicts, VariationSmcLeavesDosmcStays) {
+  const auto e = steady_max("variation");
+  EXPECT_GT(e.at("smc"), kRequirement_mV);
+  EXPECT_LT(e.at("dosmc"), kRequirement_mV);
+}
+
+TEST(PaperVerdicts, DisturbanceSmcLeavesDosmcStays) {
+  const auto e = steady_max("disturbance");
+  EXPECT_GT(e.at("smc"), kRequirement_mV);
+  EXPECT_LT(e.at("dosmc"), kRequirement_mV);
+}
+
+TEST(PaperVerdicts, UnderNoiseThePaperObserverGainsLeaveAndLowerGainsStayCloser) {
+  for (const char* name : {"normal-noisy", "variation-noisy"}) {
+    SCOPED_TRACE(name);
+    const auto e = steady_max(name);
+    EXPECT_GT(e.at("dosmc"), kRequirement_mV);
+    EXPECT_LT(e.at("dosmc_tuned"), e.at("dosmc"));
+  }
+}
