@@ -169,7 +169,13 @@ TEST(Control, WhiteNoisePsdMatchesItsAsd) {
     ++count;
   }
   mean /= count;
-  EXPECT_NEAR(std::sqrt(mean), asd, 0.1 * asd);
+  // The tolerance from the statistics: one Hann periodogram bin is chi^2_2 / 2 (relative
+  // variance 1); 50 %-overlapped Hann segments correlate by c = 0.167, so K of them average to a
+  // relative variance (1 + 2 c^2) / K; bins 16 apart are independent. The mean over `count`
+  // bins has a relative standard deviation sqrt(1.056 / (K count)) = 0.0091 in the PSD, half that
+  // in the ASD: 5 sigma = 2.3 %.
+  const double sigma_asd = 0.5 * std::sqrt((1 + 2 * 0.167 * 0.167) / (static_cast<double>(segments) * count));
+  EXPECT_NEAR(std::sqrt(mean), asd, 5 * sigma_asd * asd);
   EXPECT_NEAR(n.sigma(), asd * std::sqrt(1 / (2 * dt)), 1e-12);
 }
 

@@ -85,8 +85,11 @@ TEST(Grs, DefaultPairsAreThe24ElectrodesAndWallsWithConfiguredGaps) {
   }
   // Every TM face fully paired.
   EXPECT_NEAR(tm_total, 6 * 46.0 * 46.0 * mm2, 1e-12);
-  EXPECT_GT(p.capacitance_F, 30e-12);
-  EXPECT_LT(p.capacitance_F, 38e-12);
+  // Every TM face is paired at its gap: the parallel-plate sum in closed form,
+  // eps0 (46 mm)^2 2 (1/4.0 + 1/2.9 + 1/3.5) / mm = 33.0 pF.
+  const double closed = 8.8541878128e-12 * 46.0 * 46.0 * mm2 * 2 * (1 / 4.0 + 1 / 2.9 + 1 / 3.5) / mm;
+  EXPECT_NEAR(p.capacitance_F, closed, 1e-9 * closed);
+  EXPECT_NEAR(closed, 33.0e-12, 0.05e-12);
   // An electrode's housing-side area is exactly the electrode: it fully faces the TM.
   EXPECT_NEAR(find_pair(p, "x_pos_sense_1")->housing_area_m2, 14.5 * 36.0 * mm2, 1e-12);
 }

@@ -77,8 +77,13 @@ TEST(Raytrace, DefaultSensorClosureSpectraAndSplit) {
   for (const auto& s : r.table.sources) {
     double absorbed = 0;
     for (const auto& a : s.surfaces) absorbed += a.absorbed;
-    // Russian roulette keeps the tallies unbiased; closure holds within the statistics.
-    EXPECT_NEAR(absorbed + s.escaped + s.terminated, 1.0, 1e-3);
+    // Russian roulette keeps the tallies unbiased; closure holds within the statistics. Each
+    // roulette event moves a photon's total by +-w with w < roulette_weight = 1e-4 (killed: -w,
+    // survived at 2w: +w, equally likely); a photon meets a geometric number of them (it dies at
+    // each with probability 1/2: mean 2), so its total has a variance below 2 (1e-4)^2 and the
+    // mean over N = 4e4 photons a standard deviation below 7.1e-7: 2e-6 is 2.8 times that bound
+    // (the typical w is half the limit, so about 6 sigma in practice).
+    EXPECT_NEAR(absorbed + s.escaped + s.terminated, 1.0, 2e-6);
     for (const auto& pa : s.pairs) {
       double sum = 0;
       for (double v : pa.tm_spectrum) sum += v;
