@@ -456,3 +456,31 @@ TEST(Control, PiLoopMatchesTheExactZeroOrderHoldRecursion) {
   }
   EXPECT_LT(worst, 1e-9);
 }
+
+// A charging stair that starts on a step boundary does not leak into the step before it: the
+// RK4 step takes the left limit at its end point. With A = 0 and no control, V(t) is the
+// integral of the charging: 0 up to the stair at 1 s, then k (t - 1) (k = e / C in mV/s per e/s).
+// Evaluating the stair at the end point's right value would add h/6 of the new rate (here
+// 1.6e-3 mV) to V(1 s).
+TEST(Control, AChargingStairOnAStepBoundaryDoesNotLeakIntoThePreviousStep) {
+  Environment env;
+  env.charging_e_per_s.values = {0.0, 1000.0};
+  env.charging_e_per_s.stair_s = 1.0;
+  const double C = 34.2e-12, k = 1.602176634e-19 / C * 1e3;
+  const LinearPlant plant(0, 1.0, C, 0, env);
+  ControllerConfig u = controller("constant");
+  u.u_mV_per_s = 0;
+  const auto r = simulate(plant, config(3, 0.1, 0.1, 0.1), {u});
+  for (std::size_t i = 0; i < r.t_s.size(); ++i) {
+    const double t = r.t_s[i];
+    const double exact = t <= 1.0 + 1e-12 ? 0.0 : k * 1000.0 * (t - 1.0);
+    EXPECT_NEAR(r.series[0].vtm_mV[i], exact, 1e-12 + 1e-12 * std::abs(exact)) << t;
+  }
+  Stairs s;
+  s.values = {1.0, 2.0};
+  s.stair_s = 1500.0;
+  EXPECT_EQ(s(1500.0), 2.0);
+  EXPECT_EQ(s.left(1500.0), 1.0);
+  EXPECT_EQ(s.left(1500.0 + 1e-3), 2.0);
+  EXPECT_EQ(s.left(1499.0), 1.0);
+}

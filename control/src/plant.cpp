@@ -19,7 +19,9 @@ void Plant::set_capacitance(double C) { mV_per_s_per_e_per_s_ = units::elementar
 TimeTerms Plant::time_terms(double t) const {
   TimeTerms tt;
   tt.actuator_scale = env_.uv_power(t) * env_.quantum_yield(t);
-  tt.environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + env_.disturbance_mV_per_s(t);
+  const double d = env_.disturbance_mV_per_s(t);
+  tt.environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + d;
+  tt.environment_left_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s.left(t) + d;
   return tt;
 }
 
@@ -34,7 +36,9 @@ void Plant::time_terms_grid(double t0, double dt, std::size_t n, TimeTerms* out)
   for (std::size_t j = 0; j < n; ++j) {
     const double t = t0 + static_cast<double>(j) * dt;
     out[j].actuator_scale = uv[j] * qy[j];
-    out[j].environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + env_.disturbance_mV_per_s(t);
+    const double d = env_.disturbance_mV_per_s(t);
+    out[j].environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + d;
+    out[j].environment_left_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s.left(t) + d;
   }
 }
 

@@ -52,6 +52,8 @@ double Stairs::operator()(double t) const {
   return values[static_cast<std::size_t>(std::clamp<long>(k, 0, static_cast<long>(values.size()) - 1))];
 }
 
+double Stairs::left(double t) const { return (*this)(t - 1e-9 * std::max(1.0, std::abs(t))); }
+
 double Sinusoid::operator()(double t) const {
   return amplitude == 0 ? bias : bias + amplitude * std::sin(2.0 * std::numbers::pi * t / period_s);
 }

@@ -121,7 +121,9 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       volt.fill(j_first, nj, volt_b.data());
     }
     const std::size_t g = static_cast<std::size_t>(2 * (k % kBlock));
-    const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], &tt1 = grid[g + 2];
+    // The step's end point takes the left limit: a charging stair that starts at t + h does not
+    // leak into this step (docs/physics.md, "Discretisation").
+    const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], tt1 = grid[g + 2].as_step_end();
     const bool sample = k % cr == 0, record = k % rr == 0;
     const uint64_t j = static_cast<uint64_t>(k / cr);
     if (sample && stop && stop->load()) throw Interrupted();

@@ -31,6 +31,11 @@ struct Actuation {
 struct TimeTerms {
   double actuator_scale = 1;
   double environment_mV_per_s = 0;
+  /// The environment's left limit at t (differs from environment_mV_per_s only on a charging
+  /// stair boundary): the value an integration step that ends at t uses at its end point.
+  double environment_left_mV_per_s = 0;
+  /// These terms as the end point of a step: the left limits.
+  TimeTerms as_step_end() const { return {actuator_scale, environment_left_mV_per_s, environment_left_mV_per_s}; }
 };
 
 /// Noise entering the plant during one integration step (held over the step).

@@ -35,6 +35,10 @@ struct Stairs {
   std::vector<double> values;
   double stair_s = 1e300;
   double operator()(double t) const;
+  /// The left limit at t: the value of the stair that ends at t when t is a stair boundary (to
+  /// within 1e-9 relative, so that a boundary reached by summing steps still counts). An
+  /// integration step ending on a boundary takes this value at its end point.
+  double left(double t) const;
 };
 
 /// bias + amplitude sin(2 pi t / period).
