@@ -341,14 +341,22 @@ TEST(Control, MracFollowsItsReferenceModelAndAdaptsAwayAMismatch) {
   const auto fixed = simulate(weak, lc, {m});
   EXPECT_NEAR(fixed.series[0].vtm_mV.back(), r + f / (0.5 * am), 1e-6);
   EXPECT_NEAR(fixed.metrics[0].steady_error_max_mV, f / (0.5 * am), 1e-6);
-  // With adaptation (gamma_f B ~ am^2 / 4: a critically damped bias loop) the error goes to zero
-  // and -B_model theta_f converges to the lumped disturbance the model sees.
+  // With adaptation of every parameter (gamma_f B ~ am^2 / 4: a critically damped bias loop)
+  // the error goes to zero; theta_v and theta_r then share the offset with theta_f, so -B theta_f
+  // alone is not the disturbance.
   m.gamma_f_per_s2 = 0.6;
   m.gamma_v_per_mV2_s2 = m.gamma_r_per_mV2_s2 = 1e-3;
   const auto adapted = simulate(weak, lc, {m});
   EXPECT_LT(adapted.metrics[0].steady_error_max_mV, 1e-4);
   EXPECT_LT(adapted.metrics[0].steady_error_max_mV, 1e-3 * fixed.metrics[0].steady_error_max_mV);
-  EXPECT_TRUE(std::isfinite(adapted.metrics[0].observer_error_rms_mV_per_s));
+  // Adapting theta_f alone (theta_v, theta_r at their matching values): at V = r the control is
+  // u = theta_f = -f / B_true, so -B_model theta_f converges to the lumped disturbance the model
+  // sees, dV/dt - B_model u = B_model f / B_true = 2 f.
+  m.gamma_v_per_mV2_s2 = m.gamma_r_per_mV2_s2 = 0;
+  const auto bias_only = simulate(weak, lc, {m});
+  EXPECT_LT(bias_only.metrics[0].steady_error_max_mV, 1e-4);
+  EXPECT_NEAR(bias_only.series[0].fhat_mV_per_s.back(), 2 * f, 1e-3 * 2 * f);
+  EXPECT_LT(bias_only.metrics[0].observer_error_rms_mV_per_s, 1e-2 * 2 * f);
   // Bad gains are refused.
   m.am_per_s = 0;
   EXPECT_THROW(make_controller(m), InputError);

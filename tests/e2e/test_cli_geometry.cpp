@@ -110,7 +110,7 @@ TEST(CliGeometry, BadSensorFilesGiveOneLineAndExit2) {
       {"zero direction", g + "\n[[sources]]\nname = \"s\"\nposition_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 0.0]\n", 0, "zero-length direction"},
       {"negative fwhm", g + "\n[[sources]]\nname = \"s\"\nposition_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\nfwhm_nm = -1.0\n", 0, "fwhm_nm"},
       {"bad role", replace(g, "bias_pos", "bias_up"), 0, "unknown electrode role"},
-      {"syntax", replace(g, "[mesh]", "[mesh"), 1, ""},
+      {"syntax", replace(g, "[mesh]", "[mesh"), 1, "1:6: Error while parsing table header: expected ']'"},
   };
   for (const auto& c : cases) {
     SCOPED_TRACE(c.name);
