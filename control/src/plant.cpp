@@ -84,7 +84,7 @@ double LinearPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const Tim
 
 LinearPlant::LinearPlant(double A, double B, double C, double k_bias, Environment env)
     : Plant(std::move(env)), A_(A), B_(B), C_(C), k_bias_(k_bias) {
-  if (!(C > 0)) throw InputError("plant.capacitance_pF must be positive");
+  if (!(C > 0)) throw InputError("the capacitance must be positive");
   set_capacitance(C);
 }
 
@@ -104,7 +104,7 @@ double LinearPlant::derivative(const TimeTerms& tt, double v, const Actuation& a
 PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W,
                                        Environment env)
     : Plant(std::move(env)), model_(std::move(model)), bias_V_(bias_V), max_power_W_(max_power_W) {
-  if (!(max_power_W > 0)) throw InputError("plant.max_power_nW must be positive");
+  if (!(max_power_W > 0)) throw InputError("the maximum LED power must be positive");
   set_capacitance(model_->capacitance_F());
   // The switching principle (emission/switching.hpp) at the power cap and 0 V.
   const emission::SwitchingModes sw =

@@ -21,22 +21,22 @@ long whole_ratio(double a, double b, const std::string& what) {
 
 SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& controllers,
                           const std::atomic<bool>* stop) {
-  if (!(c.step_s > 0)) throw InputError("simulation.step_s must be positive");
-  if (!(c.duration_s > 0)) throw InputError("simulation.duration_s must be positive");
+  if (!(c.step_s > 0)) throw InputError("step_s must be positive");
+  if (!(c.duration_s > 0)) throw InputError("duration_s must be positive");
   if (!(c.control_period_s >= c.step_s * (1 - 1e-9)))
-    throw InputError("simulation.control_period_s must not be smaller than step_s");
-  if (!(c.record_period_s > 0)) throw InputError("simulation.record_period_s must be positive");
-  if (c.reference.levels_mV.empty()) throw InputError("reference.levels_mV must not be empty");
-  if (!(c.reference.hold_s > 0) || c.reference.repeat < 1) throw InputError("reference: hold_s must be positive and repeat >= 1");
+    throw InputError("control_period_s must not be smaller than step_s");
+  if (!(c.record_period_s > 0)) throw InputError("record_period_s must be positive");
+  if (c.reference.levels_mV.empty()) throw InputError("the reference has no levels");
+  if (!(c.reference.hold_s > 0) || c.reference.repeat < 1) throw InputError("the reference needs hold_s > 0 and repeat >= 1");
   if (controllers.empty()) throw InputError("a scenario needs at least one [[controllers]] entry");
   for (const auto& cc : controllers)
     if (cc.type == "dosmc" &&
         c.control_period_s * std::max({cc.K2_per_s, std::sqrt(std::max(0.0, cc.K1_per_s2)), std::abs(cc.model_A_per_s)}) > 2e4)
       throw InputError("controller '" + cc.name + "': observer gains K1, K2 too large to integrate over one control period");
-  const long cr = whole_ratio(c.control_period_s, c.step_s, "simulation.control_period_s must be a whole number of steps");
+  const long cr = whole_ratio(c.control_period_s, c.step_s, "control_period_s must be a whole number of steps");
   const long rr = std::max(1L, std::lround(c.record_period_s / c.step_s));
   const long N = std::lround(c.duration_s / c.step_s);
-  if (N > 2000000000L) throw InputError("simulation: more than 2e9 steps");
+  if (N > 2000000000L) throw InputError("more than 2e9 steps");
   const double h = c.step_s, Tc = c.control_period_s;
   const double C = plant.capacitance_F();
 

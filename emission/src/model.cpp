@@ -36,7 +36,7 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
     if (s && s->electrode == Electrode::injection) c_inj += cp;
   }
   capacitance_F_ = c.tm_capacitance_F.value_or(c_sum);
-  if (!(capacitance_F_ > 0)) throw InputError("electrodes.tm_capacitance_pF must be positive");
+  if (!(capacitance_F_ > 0)) throw InputError("the TM capacitance must be positive");
   injection_capacitance_F_ = c_inj;
   const double kappa = c.tm_ac_coupling ? c_inj / capacitance_F_ : 0.0;
 

@@ -182,7 +182,7 @@ SensorModel build_grs(const GrsConfig& c) {
   if (!(w >= 0) || !std::isfinite(w)) throw InputError("grooves.width_mm must be >= 0");
   if (w > 0) {
     require_positive(depth, "grooves.depth_mm");
-    if (c.max_edge_m < 6 * w)
+    if (c.max_edge_m < 6 * w * (1 - 1e-9))  // 1.2 mm over 0.2 mm grooves is allowed despite rounding
       throw InputError("mesh.max_edge_mm must be at least 6 x grooves.width_mm (TM triangles must not sit over a groove)");
   }
   const double T = c.tm_size_m / 2;

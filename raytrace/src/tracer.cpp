@@ -306,8 +306,8 @@ std::vector<double> wavelength_bins(const std::vector<Source>& sources, double w
 }
 
 void validate_for_trace(const SensorModel& m, const TraceOptions& o) {
-  if (o.photons_per_source <= 0) throw InputError("--photons must be positive");
-  if (o.threads < 0) throw InputError("--threads must be >= 0");
+  if (o.photons_per_source <= 0) throw InputError("photons_per_source must be positive");
+  if (o.threads < 0) throw InputError("threads must be >= 0");
   if (m.triangles.empty()) throw InputError("the sensor has no triangles");
   for (const auto& s : m.sources) {
     if (!(s.direction.norm() > 0.5)) throw InputError("source '" + s.name + "' has a zero-length direction");

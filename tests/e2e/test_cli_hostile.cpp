@@ -416,6 +416,9 @@ TEST(CliHostile, NonFiniteAndAbsurdMeshesAndGeneratorSizesAreRefused) {
   expect_error(run_limited("geometry --config grs.toml --out g", dir, 20), 2, "gaps.x_mm: must be at most 10000 mm");
   test::write_text(dir / "grs.toml", "[mesh]\nmax_edge_mm = 0.001\n[grooves]\nwidth_mm = 0.0\n");
   expect_error(run_limited("geometry --config grs.toml --out g", dir, 20), 2, "the generator's limit is 2e7");
+  // The documented minimum, max_edge = 6 x groove width, is accepted despite floating point.
+  test::write_text(dir / "grs.toml", "[mesh]\nmax_edge_mm = 1.2\n[grooves]\nwidth_mm = 0.2\n");
+  EXPECT_EQ(run_limited("geometry --config grs.toml --out g6", dir, 60).exit_code, 0);
   test::write_text(dir / "big.toml", replace(kSensor, "direction = [0.0, 0.0, -1.0]", "direction = [1e300, 1e300, -1e300]"));
   test::write_text(dir / "scene.obj", kCubeObj);
   expect_error(run_limited("trace big.toml --photons 100 --quiet --out a.json", dir, 20), 2, "sources.direction");
