@@ -43,6 +43,7 @@ find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
 
 include(cmake/photocharge_module.cmake)
 
+add_subdirectory(common)
 add_subdirectory(geometry)
 add_subdirectory(raytrace)
 add_subdirectory(emission)

@@ -7,8 +7,8 @@
 #include <complex>
 
 #include "photocharge/control/simulator.hpp"
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 using namespace photocharge;
 using namespace photocharge::control;

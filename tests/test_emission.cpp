@@ -8,8 +8,8 @@
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/emission/model.hpp"
 #include "photocharge/emission/switching.hpp"
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 using namespace photocharge;
 using namespace photocharge::emission;

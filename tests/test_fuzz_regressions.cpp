@@ -13,7 +13,7 @@
 #include "photocharge/apps/emission_io.hpp"
 #include "photocharge/apps/scenario_io.hpp"
 #include "photocharge/apps/sensor_io.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
 #include "study.hpp"
 #include "fuzz/checkpoint_case.hpp"

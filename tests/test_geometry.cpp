@@ -6,10 +6,10 @@
 
 #include "photocharge/apps/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/geometry/grs.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 #include "support.hpp"
 
 using namespace photocharge;

@@ -3,7 +3,7 @@
 #include <cmath>
 
 #include "photocharge/apps/files.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge::io {
 

@@ -5,7 +5,7 @@
 #include <cmath>
 #include <sstream>
 
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::io {
 

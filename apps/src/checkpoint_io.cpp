@@ -2,7 +2,7 @@
 #include "photocharge/apps/checkpoint_io.hpp"
 
 #include "photocharge/apps/absorption_io.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge::io {
 

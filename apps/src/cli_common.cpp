@@ -14,7 +14,7 @@
 
 #include "commands.hpp"
 #include "photocharge/apps/files.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 extern char** environ;
 

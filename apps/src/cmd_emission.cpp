@@ -11,8 +11,8 @@
 #include "photocharge/apps/emission_io.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/version.hpp"
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::cli {
 

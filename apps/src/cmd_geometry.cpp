@@ -5,10 +5,10 @@
 #include "commands.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/sensor_io.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/geometry/grs.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::cli {
 

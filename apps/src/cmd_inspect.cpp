@@ -6,7 +6,7 @@
 #include "commands.hpp"
 #include "photocharge/apps/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::cli {
 

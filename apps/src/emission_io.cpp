@@ -6,8 +6,8 @@
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/toml_reader.hpp"
 #include "photocharge/emission/switching.hpp"
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::io {
 

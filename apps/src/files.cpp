@@ -12,7 +12,7 @@
 #include <set>
 #include <utility>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge::io {
 

@@ -6,7 +6,7 @@
 #include "commands.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/version.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 
 namespace {

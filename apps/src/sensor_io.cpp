@@ -10,9 +10,9 @@
 #include "builtin_data.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/toml_reader.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::io {
 

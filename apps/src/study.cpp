@@ -29,9 +29,9 @@
 #include "photocharge/apps/toml_reader.hpp"
 #include "photocharge/apps/version.hpp"
 #include "photocharge/geometry/analysis.hpp"
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 
 namespace photocharge::cli {

@@ -2,7 +2,7 @@
 
 #include <sstream>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge::io {
 

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge::control {
 

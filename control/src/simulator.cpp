@@ -5,8 +5,8 @@
 #include <limits>
 #include <stdexcept>
 
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::control {
 

@@ -3,8 +3,8 @@
 #include <cmath>
 
 #include "photocharge/emission/escape.hpp"
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge::emission {
 

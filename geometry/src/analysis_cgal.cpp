@@ -10,7 +10,7 @@
 #include <queue>
 
 #include "photocharge/geometry/analysis.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge {
 

@@ -16,8 +16,8 @@
 #include <map>
 #include <set>
 
-#include "photocharge/geometry/error.hpp"
-#include "photocharge/geometry/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
 
 namespace photocharge {
 

@@ -23,7 +23,7 @@
 #include <map>
 #include <sstream>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge {
 

@@ -9,7 +9,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
 
 namespace photocharge {

@@ -11,7 +11,7 @@
 #include <cmath>
 #include <thread>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 #include "photocharge/raytrace/embree_scene.hpp"
 #include "photocharge/raytrace/optics.hpp"
 #include "photocharge/raytrace/sampling.hpp"

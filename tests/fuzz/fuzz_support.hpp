@@ -9,7 +9,7 @@
 #include <fstream>
 #include <string>
 
-#include "photocharge/geometry/error.hpp"
+#include "photocharge/common/error.hpp"
 
 namespace photocharge::fuzz {
 
