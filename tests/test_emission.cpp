@@ -369,3 +369,40 @@ TEST(Model, LinearizationMatchesTheTwoPairCaseWorkedByHand) {
   EXPECT_NEAR(L.A_TM_per_s - L.A_TM_seed_per_s, diff, 1e-9 * std::abs(diff));
   EXPECT_GT(std::abs(diff), 1e-3 * std::abs(L.A_TM_per_s));  // the difference is real here, not rounding
 }
+
+// TM AC coupling (tm_ac_coupling = true): the injection drive A sin(phi) moves the TM too, by
+// kappa A sin(phi) with kappa = C_inj / C_T, so every pair sees an oscillating difference (the
+// injection pairs (kappa - 1) A sin(phi), the others kappa A sin(phi)). Brute force: the phase
+// average of the static model with the injection electrodes at A sin(phi) and the TM at
+// V + kappa A sin(phi).
+TEST(Model, TmAcCouplingMatchesBruteForceOverPhase) {
+  const AbsorptionTable t = crafted_table();  // wall, bias and injection pairs
+  EmissionConfig c = crafted_config();
+  c.injection_amplitude_V = 5.0;
+  c.tm_ac_coupling = true;
+  const PhotoemissionModel model(t, c);
+  const double kappa = model.injection_capacitance_F() / model.capacitance_F();
+  ASSERT_GT(kappa, 0.0);
+  ASSERT_LT(kappa, 1.0);
+  const double P = 10e-9;
+  EmissionConfig cs = c;
+  cs.injection_amplitude_V = 0;
+  cs.tm_ac_coupling = false;
+  const int n = 4000;
+  std::vector<PhotoemissionModel> statics;
+  statics.reserve(n);
+  for (int i = 0; i < n; ++i) {
+    cs.injection_dc_V = 5.0 * std::sin(2 * kPi * (i + 0.5) / n);
+    statics.emplace_back(t, cs);
+  }
+  for (double v : {-0.3, 0.0, 0.4}) {
+    double brute = 0;
+    for (int i = 0; i < n; ++i) brute += statics[i].rate_e_per_s(0, P, 1.0, v + kappa * 5.0 * std::sin(2 * kPi * (i + 0.5) / n));
+    brute /= n;
+    EXPECT_NEAR(model.rate_e_per_s(0, P, 1.0, v), brute, 1e-6 * model.tm_emission_e_per_s(0, P)) << v;
+  }
+  // Without the coupling the non-injection pairs see no oscillation: the rates differ.
+  c.tm_ac_coupling = false;
+  EXPECT_GT(std::abs(PhotoemissionModel(t, c).rate_e_per_s(0, P, 1.0, 0.0) - model.rate_e_per_s(0, P, 1.0, 0.0)),
+            1e-3 * model.tm_emission_e_per_s(0, P));
+}
