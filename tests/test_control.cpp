@@ -5,7 +5,9 @@
 #include <cmath>
 #include <numbers>
 #include <complex>
+#include <limits>
 
+#include "photocharge/control/controllers.hpp"
 #include "photocharge/control/simulator.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
@@ -491,4 +493,56 @@ TEST(Control, AChargingStairOnAStepBoundaryDoesNotLeakIntoThePreviousStep) {
   EXPECT_EQ(s.left(1500.0), 1.0);
   EXPECT_EQ(s.left(1500.0 + 1e-3), 2.0);
   EXPECT_EQ(s.left(1499.0), 1.0);
+}
+
+// Seed eq. 30: rho+ for e > 0, rho- for e < 0; the three switching functions; the boundary layer.
+TEST(Control, SmcLawWithAsymmetricRhoAndEverySwitchingFunction) {
+  ControllerConfig c = controller("smc");
+  c.kp_per_s = 0.05;
+  c.rho_pos_mV_per_s = 0.4;
+  c.rho_neg_mV_per_s = 0.1;
+  c.u_max_mV_per_s = std::numeric_limits<double>::infinity();
+  auto u = [&](double e) { return make_controller(c)->update(0, 1e-3, e, 0.0); };  // r = e, y = 0
+  EXPECT_DOUBLE_EQ(u(2.0), 0.05 * 2.0 + 0.4);
+  EXPECT_DOUBLE_EQ(u(-2.0), -0.05 * 2.0 - 0.1);
+  EXPECT_DOUBLE_EQ(u(0.0), 0.0);
+  c.switching = Switching::tanh;
+  c.boundary_mV = 0.5;
+  EXPECT_DOUBLE_EQ(u(0.2), 0.05 * 0.2 + 0.4 * std::tanh(0.2 / 0.5));
+  EXPECT_DOUBLE_EQ(u(-0.2), -0.05 * 0.2 - 0.1 * std::tanh(0.2 / 0.5));
+  c.switching = Switching::saturation;
+  EXPECT_DOUBLE_EQ(u(0.2), 0.05 * 0.2 + 0.4 * 0.4);   // inside the layer: linear
+  EXPECT_DOUBLE_EQ(u(-3.0), -0.05 * 3.0 - 0.1);       // outside: the sign
+  c.u_max_mV_per_s = 0.2;
+  EXPECT_DOUBLE_EQ(u(-30.0), -0.2);                    // clipped
+}
+
+// Super-twisting on dV/dt = B u + f (f unknown, constant): u = kp e + k1 sqrt|e| sgn e + w,
+// dw/dt = k2 sgn e. On the sliding set the integral term must cancel the disturbance, so w
+// converges to -f / B and the error to zero (to within the chattering of one sampled step).
+// With k2 > |f| / B and k1 large enough the loop converges (Levant's conditions).
+TEST(Control, SuperTwistingCancelsAConstantDisturbanceWithItsIntegralTerm) {
+  Environment env;
+  env.disturbance_mV_per_s.bias = 0.05;
+  const double B = 0.2;
+  const LinearPlant plant(0, B, 34.2e-12, 0, env);
+  ControllerConfig st = controller("super_twisting");
+  st.kp_per_s = 0.0;
+  st.k1_sqrt_mV_per_s = 2.0;
+  st.k2_mV_per_s2 = 1.0;  // > |f| / B = 0.25
+  st.u_max_mV_per_s = std::numeric_limits<double>::infinity();
+  SimulationConfig c = config(200, 1e-3, 1e-3, 1.0);
+  c.reference.levels_mV = {-1.0};
+  const auto r = simulate(plant, c, {st});
+  // The mean control in the steady half cancels the disturbance: B <u> = -f.
+  double su = 0;
+  int n = 0;
+  for (std::size_t i = r.t_s.size() / 2; i < r.t_s.size(); ++i, ++n) su += r.series[0].u_mV_per_s[i];
+  EXPECT_NEAR(B * su / n, -0.05, 0.05 * 0.05);
+  EXPECT_LT(r.metrics[0].steady_error_max_mV, 1e-3);
+  // Without the integral term (k2 = 0) the disturbance is rejected only by the sqrt term, at an
+  // offset where k1 sqrt|e| B = f: e = (f / (B k1))^2.
+  st.k2_mV_per_s2 = 0;
+  const auto r0 = simulate(plant, c, {st});
+  EXPECT_NEAR(std::abs(r0.series[0].error_mV.back()), std::pow(0.05 / (B * 2.0), 2), 1e-3 * std::pow(0.05 / (B * 2.0), 2));
 }
