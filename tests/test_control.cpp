@@ -213,6 +213,36 @@ TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
     (void)src_index;
     EXPECT_NEAR(plant.actuator_rate(plant.time_terms(0), 0.0, a), u, 1e-12);
   }
+  // The plant's step linearises the photocurrent in V over one step (RK4 on r0 + s0 (x - v)):
+  // against a reference integration of the exact rate (RK4 at h / 100, the same held LED power),
+  // the local error is the dropped curvature term, |f''| f^2 h^3 / 6 a step, so over N steps the
+  // trajectories agree to N max|f''| max|f|^2 h^3 / 6 (f'' by central differences of the exact rate).
+  {
+    const double u = 0.5, Tc = 1.0, h = 0.1, T = 1500;
+    ControllerConfig k = controller("constant");
+    k.u_mV_per_s = u;
+    const auto r = simulate(plant, config(T, h, Tc, Tc), {k});
+    const PlantNoise quiet{};
+    double v = 0, bound_rate = 0, fmax = 0, worst = 0;
+    for (std::size_t i = 0; i + 1 < r.t_s.size(); ++i) {
+      const double t = static_cast<double>(i) * Tc;
+      worst = std::max(worst, std::abs(r.series[0].vtm_mV[i] - v));
+      const Actuation a = plant.actuate(t, u, v);
+      const int sub = 100 * static_cast<int>(std::lround(Tc / h));
+      const double hh = Tc / sub;
+      auto f = [&](double x) { return plant.derivative(plant.time_terms(t), x, a, quiet); };
+      const double d2 = (f(v + 1.0) - 2 * f(v) + f(v - 1.0)) / 1.0;  // per mV^2, over +-1 mV
+      bound_rate = std::max(bound_rate, std::abs(d2));
+      fmax = std::max(fmax, std::abs(f(v)));
+      for (int j = 0; j < sub; ++j) {
+        const double k1 = f(v), k2 = f(v + 0.5 * hh * k1), k3 = f(v + 0.5 * hh * k2), k4 = f(v + hh * k3);
+        v += hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+      }
+    }
+    ASSERT_GT(r.series[0].vtm_mV.back(), 500.0);  // the rate changes along the way (V_TM up to 0.75 V)
+    const double steps = T / h;
+    EXPECT_LT(worst, 2 * steps * bound_rate * fmax * fmax * h * h * h / 6 + 1e-9) << "curvature " << bound_rate;
+  }
   // Saturation: asking for more than the LED can give delivers its maximum.
   const Actuation big = plant.actuate(0, 1e6, 0.0);
   EXPECT_DOUBLE_EQ(big.power_W, 1000e-9);
