@@ -364,3 +364,52 @@ TEST(Sampling, GgxVisibleNormalsAtObliqueViewFollowDv) {
                        }),
             kChi2Crit19);
 }
+
+// Gaussian beam: the polar angle of a 2D Gaussian of sigma = w / 2 in the tangent plane is
+// Rayleigh distributed, P(theta <= x) = 1 - exp(-2 x^2 / w^2) (the 1/e^2 half width w).
+TEST(Sampling, GaussianBeamFollowsItsRayleighPolarAngle) {
+  const double w = 0.2;
+  EXPECT_LT(chi_square([&](double a, double b) { return sample_gaussian_beam(a, b, w); },
+                       [&](const Eigen::Vector3d& d) {
+                         const double th = std::acos(std::clamp(d.z(), -1.0, 1.0));
+                         return 1 - std::exp(-2 * th * th / (w * w));
+                       }),
+            kChi2Crit19);
+  EXPECT_LT(chi_square([&](double a, double b) { return sample_gaussian_beam(a, b, w); },
+                       [&](const Eigen::Vector3d& d) { return (std::atan2(d.y(), d.x()) + kPi) / (2 * kPi); }),
+            kChi2Crit19);
+}
+
+// Spectral bins: a Gaussian spectrum (FWHM 10 nm at 250 nm) absorbed at its first hit on a black
+// TM lands in 2 nm bins centred on 250 + 2k nm with probabilities from the normal CDF over
+// [c - 1, c + 1); each bin within 5 binomial standard deviations.
+TEST(RaytraceValidation, SpectralBinsHoldTheGaussianSpectrum) {
+  SensorModel m;
+  m.materials = {black()};
+  const double a = 5e-3;
+  m.vertices_m = {{-a, -a, 0}, {a, -a, 0}, {a, a, 0}, {-a, a, 0}, {-a, -a, 5e-3}, {-a, a, 5e-3}, {a, a, 5e-3}, {a, -a, 5e-3}};
+  m.surfaces = {{"tm", Body::test_mass, Electrode::ground, 0}, {"plate", Body::housing, Electrode::ground, 0}};
+  m.triangles = {{0, 1, 2}, {0, 2, 3}, {4, 5, 6}, {4, 6, 7}};
+  m.triangle_surface = {0, 0, 1, 1};
+  Source s = pencil({0, 0, 2.5e-3}, {0, 0, -1});
+  s.fwhm_nm = 10;
+  m.sources = {s};
+  TraceOptions o;
+  o.photons_per_source = 200000;
+  o.threads = 2;
+  const Pairing p = compute_pairs(m);
+  ASSERT_EQ(p.pairs.size(), 1u);
+  const TraceResult r = trace(m, p, o);
+  const auto& pa = r.table.sources[0].pairs[0];
+  EXPECT_NEAR(pa.tm_absorbed, 1.0, 1e-12);
+  const double sigma = 10 / (2 * std::sqrt(2 * std::log(2.0)));
+  auto Phi = [&](double x) { return 0.5 * std::erfc(-(x - 250) / (sigma * std::sqrt(2.0))); };
+  const auto& bins = r.table.wavelength_bins_nm;
+  ASSERT_EQ(bins.size(), pa.tm_spectrum.size());
+  const double N = static_cast<double>(o.photons_per_source);
+  for (std::size_t b = 0; b < bins.size(); ++b) {
+    const double lo = b == 0 ? -1e9 : bins[b] - 1, hi = b + 1 == bins.size() ? 1e9 : bins[b] + 1;
+    const double pb = Phi(hi) - Phi(lo);
+    EXPECT_NEAR(pa.tm_spectrum[b], pb, 5 * std::sqrt(pb * (1 - pb) / N) + 1e-12) << bins[b];
+  }
+}
