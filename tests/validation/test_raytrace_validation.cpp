@@ -413,3 +413,36 @@ TEST(RaytraceValidation, SpectralBinsHoldTheGaussianSpectrum) {
     EXPECT_NEAR(pa.tm_spectrum[b], pb, 5 * std::sqrt(pb * (1 - pb) / N) + 1e-12) << bins[b];
   }
 }
+
+// Polarisation across two planes of incidence: after mirror a (75 deg, plane x-z) the light
+// carries Q = (Rs - Rp) / 2 in a's (s, p) frame; mirror b at the same angle of incidence, its
+// plane of incidence rotated by psi about the ray, sees Q cos(2 psi) (the frame rotation mixes Q
+// into U), so the light leaving b is R^2 + dR^2 cos(2 psi) with R = (Rs + Rp) / 2, dR = (Rs - Rp) / 2:
+// psi = 0: (Rs^2 + Rp^2) / 2; psi = 90 deg: Rs Rp (s of a is p of b); psi = 45 deg: R^2.
+TEST(RaytraceValidation, PolarisationFollowsTheRotationBetweenPlanesOfIncidence) {
+  const double n = 1.33, k = 1.64, th = 75 * kPi / 180;
+  const auto [Rs, Rp] = reference_rs_rp(th, n, k);
+  const double R = 0.5 * (Rs + Rp), dR = 0.5 * (Rs - Rp);
+  for (double psi_deg : {0.0, 45.0, 90.0, 30.0}) {
+    SCOPED_TRACE(psi_deg);
+    const double psi = psi_deg * kPi / 180;
+    SensorModel m;
+    m.materials = {metal(n, k)};
+    add_quad(m, "a", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+    const Eigen::Vector3d d0(std::sin(th), 0.0, -std::cos(th)), d1(std::sin(th), 0.0, std::cos(th));
+    const Eigen::Vector3d es(0, 1, 0), ep(std::cos(th), 0, -std::sin(th));
+    const Eigen::Vector3d nb = -std::cos(th) * d1 + std::sin(th) * (std::cos(psi) * ep + std::sin(psi) * es);
+    const Eigen::Vector3d c = 0.02 * d1, t1 = nb.unitOrthogonal(), t2 = nb.cross(t1);
+    const double s = 0.004;
+    add_quad(m, "b", 0, c + s * (-t1 - t2), c + s * (t1 - t2), c + s * (t1 + t2), c + s * (-t1 + t2));
+    m.sources = {pencil(Eigen::Vector3d(0, 0, 0) - 0.005 * d0, d0)};
+    TraceOptions o;
+    o.photons_per_source = 50;
+    o.polarization = true;
+    const TraceResult r = trace(m, compute_pairs(m), o);
+    const double out = R * R + dR * dR * std::cos(2 * psi);
+    EXPECT_NEAR(absorbed(r, "a"), 1 - R, 1e-12);
+    EXPECT_NEAR(r.table.sources[0].escaped, out, 1e-12);
+    EXPECT_NEAR(absorbed(r, "b"), R - out, 1e-12);
+  }
+}
