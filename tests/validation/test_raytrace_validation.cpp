@@ -446,3 +446,52 @@ TEST(RaytraceValidation, PolarisationFollowsTheRotationBetweenPlanesOfIncidence)
     EXPECT_NEAR(absorbed(r, "b"), R - out, 1e-12);
   }
 }
+
+namespace {
+/// A 20 mm plate of material 0 at z = 0 in a black box of half side L = 50 mm; the top wall is
+/// its own surface.
+SensorModel plate_in_black_box(const Material& plate) {
+  SensorModel m;
+  m.materials = {plate, black()};
+  const double L = 0.05;
+  add_quad(m, "plate", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+  add_quad(m, "top", 1, {-L, -L, L}, {L, -L, L}, {L, L, L}, {-L, L, L});
+  add_quad(m, "bottom", 1, {-L, -L, -L}, {-L, L, -L}, {L, L, -L}, {L, -L, -L});
+  add_quad(m, "xp", 1, {L, -L, -L}, {L, L, -L}, {L, L, L}, {L, -L, L});
+  add_quad(m, "xn", 1, {-L, -L, -L}, {-L, -L, L}, {-L, L, L}, {-L, L, -L});
+  add_quad(m, "yp", 1, {-L, L, -L}, {-L, L, L}, {L, L, L}, {L, L, -L});
+  add_quad(m, "yn", 1, {-L, -L, -L}, {L, -L, -L}, {L, -L, L}, {-L, -L, L});
+  return m;
+}
+}  // namespace
+
+// Fresnel reflection with Lambertian and mixed scattering: the plate absorbs 1 - R(theta) at the
+// first hit whatever the scattering; of the reflected R, the specular part (fraction f) reaches
+// the top wall (the specular ray at 30 deg meets it), the Lambertian part with the view factor of
+// a point to the centred square above it, 4 x (1 / (2 pi)) 2 (1 / sqrt 2) atan(1 / sqrt 2) =
+// 0.5541 (corner-rectangle formula with a = b = c = L). Tolerance: 5 binomial sigma of N photons.
+TEST(RaytraceValidation, FresnelWithLambertianAndMixedScattering) {
+  const double n = 1.33, k = 1.64, th = 30 * kPi / 180;
+  const auto [Rs, Rp] = reference_rs_rp(th, n, k);
+  const double R = 0.5 * (Rs + Rp);
+  const double F = 4 * (1 / (2 * kPi)) * 2 * (1 / std::sqrt(2.0)) * std::atan(1 / std::sqrt(2.0));
+  for (double f : {0.0, 0.3}) {
+    SCOPED_TRACE(f);
+    Material mat = metal(n, k);
+    mat.scattering = f == 0 ? Scattering::lambertian : Scattering::mixed;
+    mat.specular_fraction = f;
+    SensorModel m = plate_in_black_box(mat);
+    const Eigen::Vector3d d(std::sin(th), 0.0, -std::cos(th));
+    m.sources = {pencil(Eigen::Vector3d(0, 0, 0) - 0.02 * d, d)};
+    TraceOptions o;
+    o.photons_per_source = 200000;
+    o.threads = 2;
+    const TraceResult r = trace(m, compute_pairs(m), o);
+    EXPECT_NEAR(absorbed(r, "plate"), 1 - R, 1e-12);
+    const double N = static_cast<double>(o.photons_per_source);
+    // Per photon the top receives R with probability f + (1 - f) F, else 0.
+    const double q = f + (1 - f) * F;
+    EXPECT_NEAR(absorbed(r, "top"), R * q, 5 * R * std::sqrt(q * (1 - q) / N));
+    EXPECT_NEAR(r.table.sources[0].escaped, 0.0, 1e-15);
+  }
+}
