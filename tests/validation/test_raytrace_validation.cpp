@@ -495,3 +495,59 @@ TEST(RaytraceValidation, FresnelWithLambertianAndMixedScattering) {
     EXPECT_NEAR(r.table.sources[0].escaped, 0.0, 1e-15);
   }
 }
+
+// GGX: one hit reflects F(v.m) G1(o) of the light for a microfacet normal m drawn from the
+// visible-normal distribution D_v(m) = G1(v) max(0, v.m) D(m) / v_z; a reflection below the
+// macrosurface (o_z <= 0) is absorbed there. The plate in a black box therefore absorbs
+// 1 - rho(v), rho(v) = integral of F G1(o) [o_z > 0] D_v over the hemisphere, computed here by
+// quadrature from D and G1 written out (independent of the sampler); 5 sigma of N photons plus
+// 1e-4 for the quadrature (its D_v integrates to one within 1e-3 and rho is normalised by it).
+TEST(RaytraceValidation, GgxReflectsTheFresnelTimesMaskingWeightOfItsVisibleNormals) {
+  const double n = 1.33, k = 1.64, alpha = 0.3;
+  for (double deg : {0.0, 60.0}) {
+    SCOPED_TRACE(deg);
+    const double th = deg * kPi / 180;
+    const Eigen::Vector3d v(std::sin(th), 0.0, std::cos(th));  // towards the source, local frame z = normal
+    auto G1 = [&](const Eigen::Vector3d& w) {
+      if (w.z() <= 0) return 0.0;
+      const double t2 = (1 - w.z() * w.z()) / (w.z() * w.z());
+      return 2 / (1 + std::sqrt(1 + alpha * alpha * t2));
+    };
+    auto D = [&](double ct) {
+      const double t2 = (1 - ct * ct) / (ct * ct);
+      return alpha * alpha / (kPi * ct * ct * ct * ct * (alpha * alpha + t2) * (alpha * alpha + t2));
+    };
+    double norm = 0, rho = 0, rho2 = 0;
+    const int nt = 4000, np = 720;
+    for (int i = 0; i < nt; ++i) {
+      const double tm = (i + 0.5) * (kPi / 2) / nt, dt = (kPi / 2) / nt;
+      for (int j = 0; j < np; ++j) {
+        const double pm = (j + 0.5) * 2 * kPi / np, dp = 2 * kPi / np;
+        const Eigen::Vector3d mh(std::sin(tm) * std::cos(pm), std::sin(tm) * std::sin(pm), std::cos(tm));
+        const double vm = v.dot(mh);
+        if (vm <= 0) continue;
+        const double w = G1(v) * vm * D(mh.z()) / v.z() * std::sin(tm) * dt * dp;
+        norm += w;
+        const Eigen::Vector3d o = 2 * vm * mh - v;
+        const double x = o.z() > 0 ? fresnel(vm, n, k).R() * G1(o) : 0.0;
+        rho += w * x;
+        rho2 += w * x * x;
+      }
+    }
+    ASSERT_NEAR(norm, 1.0, 1e-3);  // the quadrature integrates D_v to one
+    rho /= norm;
+    rho2 /= norm;
+    Material mat = metal(n, k);
+    mat.scattering = Scattering::ggx;
+    mat.roughness = alpha;
+    SensorModel m = plate_in_black_box(mat);
+    const Eigen::Vector3d d(-std::sin(th), 0.0, -std::cos(th));  // travelling towards -v
+    m.sources = {pencil(Eigen::Vector3d(0, 0, 0) - 0.02 * d, d)};
+    TraceOptions o;
+    o.photons_per_source = 200000;
+    o.threads = 2;
+    const TraceResult r = trace(m, compute_pairs(m), o);
+    const double N = static_cast<double>(o.photons_per_source);
+    EXPECT_NEAR(absorbed(r, "plate"), 1 - rho, 5 * std::sqrt((rho2 - rho * rho) / N) + 1e-4);
+  }
+}
