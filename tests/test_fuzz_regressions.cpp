@@ -43,6 +43,8 @@ int each(const std::string& reader, F&& f) {
 }  // namespace
 
 TEST(FuzzRegressions, ReadersAnswerWithInputErrors) {
+  // assimp out of process, as in the binary: the hanging files are stopped by its timeout.
+  set_mesh_import_helper(PHOTOCHARGE_BIN);
   std::map<std::string, int> replayed;
   replayed["plant_json"] = each("plant_json", [](const std::string& p) { (void)io::read_plant(p); });
   replayed["absorption_json"] = each("absorption_json", [](const std::string& p) { (void)io::read_absorption(p); });

@@ -1,11 +1,14 @@
 // The photocharge command line: one binary, subcommands (DESIGN.md "Command line contract").
 // Exit status: 0 success, 2 bad input or usage, 1 any other failure.
 #include <csignal>
+#include <cstdlib>
+#include <string>
 #include <iostream>
 
 #include "commands.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/version.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
 #include "photocharge/common/error.hpp"
 
 
@@ -72,6 +75,10 @@ int run_main(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // The out-of-process mesh importer is this binary again (DESIGN: assimp hang guard).
+  if (argc == 5 && std::string(argv[1]) == "__import-mesh")
+    return photocharge::run_mesh_import_helper(argv[2], std::strtod(argv[3], nullptr), std::strtol(argv[4], nullptr, 10));
+  photocharge::set_mesh_import_helper("/proc/self/exe");
   photocharge::cli::install_stop_signals();
   const int rc = run_main(argc, argv);
   std::cout.flush();

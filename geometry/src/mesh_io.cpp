@@ -7,6 +7,8 @@
 #include <assimp/scene.h>
 
 #include <poll.h>
+#include <fcntl.h>
+#include <spawn.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -24,6 +26,8 @@
 #include <sstream>
 
 #include "photocharge/common/error.hpp"
+
+extern char** environ;
 
 namespace photocharge {
 
@@ -142,45 +146,86 @@ bool decode(const std::string& b, std::vector<MeshPart>& parts) {
 
 }  // namespace
 
+namespace {
+std::string& helper_path() {
+  static std::string p;
+  return p;
+}
+}  // namespace
+
+void set_mesh_import_helper(const std::string& executable) { helper_path() = executable; }
+const std::string& mesh_import_helper() { return helper_path(); }
+
+int run_mesh_import_helper(const std::string& path, double unit_m, long parent_pid) {
+  ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with photocharge (a stop signal ends it at once)
+  if (::getppid() != static_cast<pid_t>(parent_pid)) return 1;
+#if !defined(__SANITIZE_ADDRESS__) && !defined(__has_feature)
+  // A crafted file (a glTF buffer naming /dev/zero with a huge byteLength) cannot make the
+  // importer take the machine's memory: 8 GiB of address space at most.
+  const rlimit cap{8ull << 30, 8ull << 30};
+  ::setrlimit(RLIMIT_AS, &cap);
+#endif
+  std::string answer;
+  try {
+    answer = encode(import_with_assimp(path, unit_m));
+  } catch (const std::exception& e) {
+    answer = std::string("E") + e.what();
+  }
+  std::size_t off = 0;
+  while (off < answer.size()) {
+    const ssize_t w = ::write(1, answer.data() + off, answer.size() - off);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) return 1;
+    off += static_cast<std::size_t>(w);
+  }
+  return 0;
+}
+
 std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double timeout_s) {
   if (!std::filesystem::is_regular_file(path)) throw InputError(path, 0, 0, "cannot open mesh file");
   std::string ext = std::filesystem::path(path).extension().string();
   for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
   if (ext == ".ply") return read_ply(path, unit_m);
-  // assimp runs in a child process: a malformed file that makes it loop or crash (both found by
-  // fuzzing assimp 5.2) ends in a clear error here instead of a hung or crashed photocharge.
+  if (mesh_import_helper().empty()) {
+    std::vector<MeshPart> parts = import_with_assimp(path, unit_m);
+    if (parts.empty()) throw InputError(path, 0, 0, "mesh contains no triangles");
+    return parts;
+  }
+  // assimp runs in a helper process (the binary itself, `__import-mesh`, started with
+  // posix_spawn: safe in a multithreaded process, unlike fork): a malformed file that makes it
+  // loop or crash (both found by fuzzing assimp 5.2) ends in a clear error here instead of a hung
+  // or crashed photocharge.
   int fds[2];
-  if (::pipe(fds) != 0) throw InputError(path, 0, 0, "cannot create a pipe for the mesh importer");
-  std::fflush(nullptr);
-  const pid_t pid = ::fork();
-  if (pid < 0) {
+  if (::pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error(path + ": cannot create a pipe for the mesh importer");
+  char unit[64];
+  std::snprintf(unit, sizeof unit, "%.17g", unit_m);
+  const std::string parent = std::to_string(::getpid());
+  std::vector<std::string> argv_s = {mesh_import_helper(), "__import-mesh", path, unit, parent};
+  std::vector<char*> argv;
+  for (auto& x : argv_s) argv.push_back(x.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawnattr_t attr;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawnattr_init(&attr);
+  posix_spawn_file_actions_adddup2(&fa, fds[1], 1);
+  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+  sigset_t empty, defaults;
+  sigemptyset(&empty);
+  sigemptyset(&defaults);
+  sigaddset(&defaults, SIGINT);
+  sigaddset(&defaults, SIGTERM);
+  posix_spawnattr_setsigmask(&attr, &empty);
+  posix_spawnattr_setsigdefault(&attr, &defaults);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+  pid_t pid = -1;
+  const int rc = ::posix_spawn(&pid, argv_s[0].c_str(), &fa, &attr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  posix_spawnattr_destroy(&attr);
+  if (rc != 0) {
     ::close(fds[0]);
     ::close(fds[1]);
-    throw InputError(path, 0, 0, "cannot start the mesh importer");
-  }
-  if (pid == 0) {
-    ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with photocharge (a stop signal ends it at once)
-    if (::getppid() == 1) ::_exit(1);
-#if !defined(__SANITIZE_ADDRESS__) && !defined(__has_feature)
-    // A crafted file (a glTF buffer naming /dev/zero with a huge byteLength) cannot make the
-    // importer take the machine's memory: 8 GiB of address space at most.
-    const rlimit cap{8ull << 30, 8ull << 30};
-    ::setrlimit(RLIMIT_AS, &cap);
-#endif
-    ::close(fds[0]);
-    std::string answer;
-    try {
-      answer = encode(import_with_assimp(path, unit_m));
-    } catch (const std::exception& e) {
-      answer = std::string("E") + e.what();
-    }
-    std::size_t off = 0;
-    while (off < answer.size()) {
-      const ssize_t w = ::write(fds[1], answer.data() + off, answer.size() - off);
-      if (w <= 0) break;
-      off += static_cast<std::size_t>(w);
-    }
-    ::_exit(0);
+    throw std::runtime_error(path + ": cannot start the mesh importer: " + std::strerror(rc));
   }
   ::close(fds[1]);
   std::string answer;

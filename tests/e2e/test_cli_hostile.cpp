@@ -9,6 +9,7 @@
 #include <chrono>
 #include <nlohmann/json.hpp>
 #include <regex>
+#include <thread>
 
 #include "support.hpp"
 
@@ -317,6 +318,18 @@ TEST(CliHostile, EveryLongStageStopsWithinASecond) {
   EXPECT_EQ(s.exit_code, 1) << s.err;
   EXPECT_LT(s.stop_s, 1.5);
   EXPECT_FALSE(fs::exists(dir / "a.json"));
+  // A glTF that makes assimp 5.2 loop: the importer runs in a helper process (posix_spawn of the
+  // binary itself), which dies with photocharge.
+  fs::copy_file(fs::path(PHOTOCHARGE_SOURCE_DIR) / "tests/fuzz/regressions/mesh/assimp-gltf-hang.gltf", dir / "stuck.gltf");
+  test::write_text(dir / "hang.toml", "[mesh]\nfile = \"stuck.gltf\"\nunit = \"mm\"\n[materials.g]\nreflection = \"constant\"\n"
+                                     "reflectance = 0.0\nscattering = \"lambertian\"\n[[surfaces]]\nname = \"*\"\nbody = \"housing\"\n"
+                                     "material = \"g\"\n");
+  s = stop_during("inspect hang.toml", dir, "TERM", 1.5, "");
+  EXPECT_EQ(s.exit_code, 1) << s.err;
+  EXPECT_LT(s.stop_s, 1.5);
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  // ('[_]' keeps the pattern from matching the shell that runs pgrep.)
+  EXPECT_NE(std::system("pgrep -f '[_]_import-mesh .*stuck.gltf' >/dev/null"), 0) << "the importer helper outlived photocharge";
   // Nonsensical limits are refused.
   test::write_text(dir / "m/sensor.toml", sensor + "\n[trace]\nmax_bounces = 2000000000\n");
   expect_error(run_limited("trace m/sensor.toml --photons 100 --quiet --out a.json", dir, 20), 2, "max_bounces: must be in 1..100000");

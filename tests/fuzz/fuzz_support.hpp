@@ -10,11 +10,13 @@
 #include <string>
 
 #include "photocharge/common/error.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
 
 namespace photocharge::fuzz {
 
 inline const std::filesystem::path& dir() {
   static const std::filesystem::path d = [] {
+    set_mesh_import_helper(PHOTOCHARGE_BIN);  // meshes read as the binary reads them
     auto p = std::filesystem::temp_directory_path() / ("photocharge-fuzz-" + std::to_string(::getpid()));
     std::filesystem::create_directories(p);
     return p;

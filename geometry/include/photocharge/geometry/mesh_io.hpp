@@ -15,9 +15,19 @@ struct MeshPart {
 
 /// Reads every triangle of a mesh file, grouped by part name (parts of the same name are merged),
 /// node transforms applied, coordinates scaled by `unit_m` once. PLY is read by photocharge's
-/// own bounded reader; other formats by assimp in a child process that must answer within
-/// `timeout_s`. Throws InputError(path, ...).
+/// own bounded reader; other formats by assimp — in a helper process that must answer within
+/// `timeout_s` when a helper is set (set_mesh_import_helper), in this process otherwise.
+/// Throws InputError(path, ...).
 std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double timeout_s = 120.0);
+
+/// The executable that imports meshes out of process: it is started (posix_spawn, no shell) as
+/// `<executable> __import-mesh PATH UNIT_M PARENT_PID` and must call run_mesh_import_helper.
+/// The photocharge binary sets itself; empty (the default) imports in this process.
+void set_mesh_import_helper(const std::string& executable);
+const std::string& mesh_import_helper();
+/// The helper's side: imports with assimp and writes the parts (or "E" + message) to stdout;
+/// dies with its parent. Returns the exit status.
+int run_mesh_import_helper(const std::string& path, double unit_m, long parent_pid);
 
 /// The model's mesh file as bytes, one named part per surface, coordinates divided by `unit_m`
 /// (the command line writes them with its own atomic, checked write).
