@@ -8,6 +8,7 @@
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/emission/model.hpp"
 #include "photocharge/emission/switching.hpp"
+#include "worked_tables.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
 
@@ -253,25 +254,7 @@ TEST(Roots, FindsEveryRootOfACraftedCurveWithItsSlopeAndStability) {
 // 4.2 = 0.76 eV < 5 eV). At V_TM = 0 and +5 V every TM photoelectron crosses and none from the
 // housing: rate = N_TM; at -5 V the reverse: rate = -N_h; N = P f QY / E_ph.
 TEST(Switching, PicksTheModesWorkedOutByHand) {
-  AbsorptionTable t;
-  t.wavelength_bins_nm = {250};
-  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1e-2}, {"el", Body::housing, Electrode::bias_pos, 1e-3}};
-  t.pairs = {{"el", 1e-3, 1e-3, 3e-3}};
-  auto source = [&](const std::string& name, double f_tm, double f_h) {
-    SourceAbsorption s;
-    s.name = name;
-    s.center_nm = 250;
-    s.photons = 1000;
-    PairAbsorption pa;
-    pa.housing = "el";
-    pa.tm_spectrum = {f_tm};
-    pa.housing_spectrum = {f_h};
-    pa.tm_absorbed = f_tm;
-    pa.housing_absorbed = f_h;
-    s.pairs = {pa};
-    return s;
-  };
-  t.sources = {source("a", 0.3, 0.1), source("b", 0.05, 0.4)};
+  const AbsorptionTable t = test::one_pair_two_leds();
   EmissionConfig c;
   c.test_mass = {3e-5, 4.2};
   c.housing = {1e-5, 4.2};

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "photocharge/apps/emission_io.hpp"
+#include "worked_tables.hpp"
 
 using namespace photocharge;
 using namespace photocharge::emission;
@@ -18,25 +19,7 @@ using namespace photocharge::emission;
 // Equilibria: a at +b where M_tm F2(V - b) = M_h, V = b + E (1 - sqrt((1 - m) M_h / M_tm));
 //             b at -b where M_tm = M_h F2(-b - V), V = -b - E (1 - sqrt((1 - m) M_tm / M_h)).
 TEST(Io, BuildPlantMatchesTheOnePairCaseWorkedByHand) {
-  AbsorptionTable t;
-  t.wavelength_bins_nm = {250};
-  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1e-2}, {"el", Body::housing, Electrode::bias_pos, 1e-3}};
-  t.pairs = {{"el", 1e-3, 1e-3, 3e-3}};
-  auto source = [&](const std::string& name, double f_tm, double f_h) {
-    SourceAbsorption s;
-    s.name = name;
-    s.center_nm = 250;
-    s.photons = 1000;
-    PairAbsorption pa;
-    pa.housing = "el";
-    pa.tm_spectrum = {f_tm};
-    pa.housing_spectrum = {f_h};
-    pa.tm_absorbed = f_tm;
-    pa.housing_absorbed = f_h;
-    s.pairs = {pa};
-    return s;
-  };
-  t.sources = {source("a", 0.3, 0.1), source("b", 0.05, 0.4)};
+  const AbsorptionTable t = test::one_pair_two_leds();
   EmissionConfig c;
   c.peak_fraction = 0.2;
   c.test_mass = {3e-5, 4.2};

@@ -1,5 +1,4 @@
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <fcntl.h>
 #include <unistd.h>
@@ -14,9 +13,8 @@
 
 #include "commands.hpp"
 #include "photocharge/apps/files.hpp"
+#include "photocharge/common/spawn.hpp"
 #include "photocharge/common/error.hpp"
-
-extern char** environ;
 
 namespace photocharge::cli {
 
@@ -90,40 +88,17 @@ void finish_process() {
 
 int run_program(const std::vector<std::string>& argv, const std::string& log_path) {
   if (argv.empty()) throw std::invalid_argument("run_program: empty argv");
-  posix_spawn_file_actions_t fa;
-  posix_spawnattr_t attr;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawnattr_init(&attr);
-  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
-  if (!log_path.empty()) {
-    posix_spawn_file_actions_addopen(&fa, 1, log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0666);
-    posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  } else {
-    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-    posix_spawn_file_actions_addopen(&fa, 2, "/dev/null", O_WRONLY, 0);
-  }
-  // The child gets default signal handling and an empty mask (ours blocks SIGINT / SIGTERM).
-  sigset_t empty, defaults;
-  sigemptyset(&empty);
-  sigemptyset(&defaults);
-  sigaddset(&defaults, SIGINT);
-  sigaddset(&defaults, SIGTERM);
-  posix_spawnattr_setsigmask(&attr, &empty);
-  posix_spawnattr_setsigdefault(&attr, &defaults);
-  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF | POSIX_SPAWN_SETPGROUP);
-  posix_spawnattr_setpgroup(&attr, 0);
-  std::vector<char*> args;
-  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
+  SpawnIo io;
+  io.stdout_path = log_path;
+  io.stderr_to_stdout = !log_path.empty();
+  io.own_process_group = true;
   pid_t pid = -1;
-  int rc;
+  int rc = 0;
   {
-    const std::lock_guard<std::mutex> lock(g_children_mu);
-    rc = posix_spawnp(&pid, argv[0].c_str(), &fa, &attr, args.data(), environ);
+    const std::lock_guard<std::mutex> lock(g_children_mu);  // registered before a stop can look
+    pid = spawn_program(argv, io, rc);
     if (rc == 0) g_children.insert(pid);
   }
-  posix_spawn_file_actions_destroy(&fa);
-  posix_spawnattr_destroy(&attr);
   if (rc != 0) return -1;
   int status = 0;
   bool killed = false;

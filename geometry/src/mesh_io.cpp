@@ -8,7 +8,6 @@
 
 #include <poll.h>
 #include <fcntl.h>
-#include <spawn.h>
 #include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -26,8 +25,7 @@
 #include <sstream>
 
 #include "photocharge/common/error.hpp"
-
-extern char** environ;
+#include "photocharge/common/spawn.hpp"
 
 namespace photocharge {
 
@@ -201,27 +199,10 @@ std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double
   std::snprintf(unit, sizeof unit, "%.17g", unit_m);
   const std::string parent = std::to_string(::getpid());
   std::vector<std::string> argv_s = {mesh_import_helper(), "__import-mesh", path, unit, parent};
-  std::vector<char*> argv;
-  for (auto& x : argv_s) argv.push_back(x.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawnattr_t attr;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawnattr_init(&attr);
-  posix_spawn_file_actions_adddup2(&fa, fds[1], 1);
-  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
-  sigset_t empty, defaults;
-  sigemptyset(&empty);
-  sigemptyset(&defaults);
-  sigaddset(&defaults, SIGINT);
-  sigaddset(&defaults, SIGTERM);
-  posix_spawnattr_setsigmask(&attr, &empty);
-  posix_spawnattr_setsigdefault(&attr, &defaults);
-  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
-  pid_t pid = -1;
-  const int rc = ::posix_spawn(&pid, argv_s[0].c_str(), &fa, &attr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  posix_spawnattr_destroy(&attr);
+  SpawnIo io;
+  io.stdout_fd = fds[1];
+  int rc = 0;
+  const pid_t pid = spawn_program(argv_s, io, rc);
   if (rc != 0) {
     ::close(fds[0]);
     ::close(fds[1]);

@@ -122,6 +122,22 @@ double triangle_solid_angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b, 
   return std::abs(2.0 * std::atan2(num, den));
 }
 
+
+/// A 20 mm plate of material 0 at z = 0 in a black box of half side L = 50 mm; the top wall is
+/// its own surface.
+SensorModel plate_in_black_box(const Material& plate) {
+  SensorModel m;
+  m.materials = {plate, black()};
+  const double L = 0.05;
+  add_quad(m, "plate", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+  add_quad(m, "top", 1, {-L, -L, L}, {L, -L, L}, {L, L, L}, {-L, L, L});
+  add_quad(m, "bottom", 1, {-L, -L, -L}, {-L, L, -L}, {L, L, -L}, {L, -L, -L});
+  add_quad(m, "xp", 1, {L, -L, -L}, {L, L, -L}, {L, L, L}, {L, -L, L});
+  add_quad(m, "xn", 1, {-L, -L, -L}, {-L, -L, L}, {-L, L, L}, {-L, L, -L});
+  add_quad(m, "yp", 1, {-L, L, -L}, {-L, L, L}, {L, L, L}, {L, L, -L});
+  add_quad(m, "yn", 1, {-L, -L, -L}, {L, -L, -L}, {L, -L, L}, {-L, -L, L});
+  return m;
+}
 }  // namespace
 
 TEST(RaytraceValidation, IsotropicPointSourceAndBlackRectangleGiveTheSolidAngle) {
@@ -207,17 +223,7 @@ TEST(RaytraceValidation, PlateInBlackBoxAbsorbsOneMinusFresnel) {
   const double n = 1.33, k = 1.64;  // gold near 250 nm
   for (double deg : {0.0, 30.0, 60.0, 75.0, 85.0}) {
     SCOPED_TRACE(deg);
-    SensorModel m;
-    m.materials = {metal(n, k), black()};
-    const double L = 0.05;
-    add_quad(m, "plate", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
-    // A black box around it (inward faces; the winding does not matter to the tracer).
-    add_quad(m, "top", 1, {-L, -L, L}, {L, -L, L}, {L, L, L}, {-L, L, L});
-    add_quad(m, "bottom", 1, {-L, -L, -L}, {-L, L, -L}, {L, L, -L}, {L, -L, -L});
-    add_quad(m, "xp", 1, {L, -L, -L}, {L, L, -L}, {L, L, L}, {L, -L, L});
-    add_quad(m, "xn", 1, {-L, -L, -L}, {-L, -L, L}, {-L, L, L}, {-L, L, -L});
-    add_quad(m, "yp", 1, {-L, L, -L}, {-L, L, L}, {L, L, L}, {L, L, -L});
-    add_quad(m, "yn", 1, {-L, -L, -L}, {L, -L, -L}, {L, -L, L}, {-L, -L, L});
+    SensorModel m = plate_in_black_box(metal(n, k));
     const double th = deg * kPi / 180;
     const Eigen::Vector3d d(std::sin(th), 0.0, -std::cos(th));
     m.sources = {pencil(Eigen::Vector3d(0.001, 0.002, 0) - 0.02 * d, d)};
@@ -447,23 +453,6 @@ TEST(RaytraceValidation, PolarisationFollowsTheRotationBetweenPlanesOfIncidence)
   }
 }
 
-namespace {
-/// A 20 mm plate of material 0 at z = 0 in a black box of half side L = 50 mm; the top wall is
-/// its own surface.
-SensorModel plate_in_black_box(const Material& plate) {
-  SensorModel m;
-  m.materials = {plate, black()};
-  const double L = 0.05;
-  add_quad(m, "plate", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
-  add_quad(m, "top", 1, {-L, -L, L}, {L, -L, L}, {L, L, L}, {-L, L, L});
-  add_quad(m, "bottom", 1, {-L, -L, -L}, {-L, L, -L}, {L, L, -L}, {L, -L, -L});
-  add_quad(m, "xp", 1, {L, -L, -L}, {L, L, -L}, {L, L, L}, {L, -L, L});
-  add_quad(m, "xn", 1, {-L, -L, -L}, {-L, -L, L}, {-L, L, L}, {-L, L, -L});
-  add_quad(m, "yp", 1, {-L, L, -L}, {-L, L, L}, {L, L, L}, {L, L, -L});
-  add_quad(m, "yn", 1, {-L, -L, -L}, {L, -L, -L}, {L, -L, L}, {-L, -L, L});
-  return m;
-}
-}  // namespace
 
 // Fresnel reflection with Lambertian and mixed scattering: the plate absorbs 1 - R(theta) at the
 // first hit whatever the scattering; of the reflected R, the specular part (fraction f) reaches
