@@ -23,7 +23,7 @@ target_include_directories(photocharge_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRE
 
 # photocharge::cli — the subcommands and the study runner (the binary is main.cpp on top).
 add_library(photocharge_cli STATIC src/cli_common.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_emission.cpp
-                                   src/cmd_simulate.cpp src/study.cpp)
+                                   src/cmd_simulate.cpp src/study.cpp src/study_config.cpp src/study_pipeline.cpp src/study_report.cpp)
 add_library(photocharge::cli ALIAS photocharge_cli)
 target_include_directories(photocharge_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_options(photocharge_cli PRIVATE -Wall -Wextra -Wpedantic)

@@ -1,0 +1,285 @@
+// Study configuration: STUDY.toml over the built-in default, validated before anything runs;
+// sweep points and the scenario texts of a run.
+#include "study_internal.hpp"
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "builtin_data.hpp"
+#include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/absorption_map.hpp"
+#include "photocharge/apps/emission_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/scenario_io.hpp"
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/apps/toml_edit.hpp"
+#include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/apps/version.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+namespace photocharge::cli::study {
+
+namespace {
+void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables);
+std::string replace_all(std::string s, const std::string& a, const std::string& b) {
+  for (auto p = s.find(a); p != std::string::npos; p = s.find(a, p + b.size())) s.replace(p, a.size(), b);
+  return s;
+}
+
+std::string builtin_photo(const char* text) {
+  std::string s = replace_all(text, "../default-sensor/absorption.json", "@absorption");
+  s = replace_all(s, "../default-sensor/plant.json", "@plant");
+  return replace_all(s, "../emission-paper.toml", "@emission");
+}
+
+}  // namespace
+
+StudyConfig default_study() {
+  StudyConfig c;
+  c.grs_text = io::grs_toml(default_grs_config());
+  c.emission_text = io::builtin::emission_paper_toml;
+  c.linear = {{"normal", io::builtin::paper_normal_toml, ""},
+              {"variation", io::builtin::paper_variation_toml, ""},
+              {"disturbance", io::builtin::paper_disturbance_toml, ""},
+              {"normal-noisy", io::builtin::paper_normal_noisy_toml, ""},
+              {"variation-noisy", io::builtin::paper_variation_noisy_toml, ""},
+              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml, ""},
+              {"mrac", io::builtin::paper_mrac_toml, ""},
+              {"mrac-noisy", io::builtin::paper_mrac_noisy_toml, ""}};
+  c.photo = {{"photoemission-variation", builtin_photo(io::builtin::photoemission_variation_toml), ""},
+             {"photoemission-variation-saturated", builtin_photo(io::builtin::photoemission_variation_saturated_toml), ""}};
+  return c;
+}
+
+StudyConfig read_study(const std::string& path) {
+  StudyConfig c = default_study();
+  c.path = path;
+  const std::string base = fs::path(path).parent_path().string();
+  auto rel = [&](const std::string& p) { return fs::path(p).is_relative() ? (fs::path(base) / p).string() : p; };
+  const toml::table doc = io::parse_toml_file(path);
+  const io::TomlReader root(doc, path);
+  if (auto g = root.table("geometry")) {
+    if (g->has("config") && g->has("sensor")) throw g->error("sensor", "give either geometry.config or geometry.sensor, not both");
+    if (g->has("config")) {
+      const std::string p = rel(g->string("config"));
+      (void)io::read_grs_config(p);  // validate now, with file positions
+      c.grs_text = io::read_file(p);
+    }
+    if (g->has("sensor")) c.sensor_path = rel(g->string("sensor"));
+    g->finish();
+  }
+  if (auto t = root.table("trace")) {
+    c.photons = t->integer_or("photons", c.photons);
+    if (c.photons <= 0 || c.photons > 1000000000000LL) throw t->error("photons", "must be in 1..1e12");
+    const long long seed = t->integer_or("seed", 1);
+    if (seed < 0) throw t->error("seed", "must be >= 0");
+    c.seed = static_cast<unsigned long long>(seed);
+    const long long threads = t->integer_or("threads", 0);
+    if (threads < 0 || threads > 4096) throw t->error("threads", "must be in 0..4096 (0 = all cores)");
+    c.threads = static_cast<int>(threads);
+    t->finish();
+  }
+  if (auto e = root.table("emission")) {
+    if (e->has("config")) {
+      const std::string p = rel(e->string("config"));
+      io::validate_emission_config_file(p);  // now, with the user's file positions
+      c.emission_text = io::read_file(p);
+      c.emission_path = p;
+    }
+    if (e->has("bias_V")) {
+      c.biases = e->numbers("bias_V");
+      if (c.biases.empty()) throw e->error("bias_V", "must not be empty");
+    }
+    c.vmin = e->number_or("vtm_min_V", c.vmin);
+    c.vstep = e->number_or("vtm_step_V", c.vstep);
+    c.vmax = e->number_or("vtm_max_V", c.vmax);
+    if (!(c.vstep > 0) || c.vmax < c.vmin) throw e->error_here("emission: need vtm_step_V > 0 and vtm_max_V >= vtm_min_V");
+    c.v0 = e->number_or("operating_point_V", 0.0);
+    e->finish();
+  }
+  if (auto s = root.table("scenarios")) {
+    auto list = [&](const char* key, std::vector<ScenarioSource>& out) {
+      if (!s->has(key)) return;
+      out.clear();
+      for (const std::string& f : s->strings(key)) {
+        const std::string p = rel(f);
+        (void)io::read_scenario(p, false);  // every scenario is checked before the first stage runs
+        out.push_back({fs::path(p).stem().string(), io::read_file(p), p});
+      }
+    };
+    list("linear", c.linear);
+    list("photoemission", c.photo);
+    // Scenario names (file stems) name output folders and report rows: they must be distinct.
+    std::map<std::string, std::string> seen;
+    for (const auto* l : {&c.linear, &c.photo})
+      for (const auto& sc : *l) {
+        auto [it, fresh] = seen.emplace(sc.name, sc.path);
+        if (!fresh)
+          throw s->error(s->has("photoemission") ? "photoemission" : "linear",
+                         "two scenarios are named '" + sc.name + "' (" + it->second + " and " + sc.path + "); rename one file");
+      }
+    c.duration_override_s = s->number_or("duration_s", 0.0);
+    c.hold_override_s = s->number_or("hold_s", 0.0);
+    if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
+    s->finish();
+  }
+  const auto sweep_tables = root.tables("sweep");
+  for (const auto& t : sweep_tables) {
+    Sweep sw;
+    sw.parameter = t.string("parameter");
+    const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
+    if (head != "geometry" && head != "emission" && head != "scenario")
+      throw t.error("parameter", "must start with geometry., emission. or scenario.");
+    if (head == "geometry" && !c.sensor_path.empty()) throw t.error("parameter", "a geometry sweep needs the generator (geometry.config), not geometry.sensor");
+    const toml::node* v = t.raw("values");
+    if (!v || !v->as_array() || v->as_array()->empty()) throw t.error_here("sweep: 'values' must be a non-empty array");
+    if (v->as_array()->size() > 1000) throw t.error("values", "at most 1000 values a sweep");
+    for (const auto& e : *v->as_array()) {
+      if (!(e.is_number() || e.is_string() || e.is_boolean())) throw t.error("values", "values must be numbers, strings or booleans");
+      if (e.is_floating_point()) sw.values.push_back(std::make_unique<toml::value<double>>(e.as_floating_point()->get()));
+      else if (e.is_integer()) sw.values.push_back(std::make_unique<toml::value<double>>(static_cast<double>(e.as_integer()->get())));
+      else if (e.is_string()) sw.values.push_back(std::make_unique<toml::value<std::string>>(e.as_string()->get()));
+      else sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
+    }
+    sw.photons = t.integer_or("photons", std::min<long long>(c.photons, 200000));
+    if (sw.photons <= 0 || sw.photons > 1000000000000LL) throw t.error("photons", "must be in 1..1e12");
+    sw.scenario = t.string_or("scenario", c.photo.empty() ? "" : c.photo.front().name);
+    if (!sw.scenario.empty()) {
+      bool found = false;
+      for (const auto& p : c.photo) found |= p.name == sw.scenario;
+      if (!found) throw t.error("scenario", "names no photoemission scenario of the study");
+    }
+    sw.duration_s = t.number_or("duration_s", 0.0);
+    c.sweeps.push_back(std::move(sw));
+    if (c.sweeps.size() > 100) throw t.error_here("at most 100 [[sweep]] blocks");
+    t.finish();
+  }
+  root.finish();
+  std::vector<const io::TomlReader*> tables;
+  for (const auto& t : sweep_tables) tables.push_back(&t);
+  validate_sweep_points(c, tables);
+  return c;
+}
+
+/// One sweep point: the study's GRS, emission and scenario texts with the value set.
+void apply_sweep_value(const StudyConfig& c, const Sweep& sw, const toml::node& v, std::string& grs, std::string& em,
+                       std::vector<ScenarioSource>& scen) {
+  for (const auto& p : c.photo)
+    if (p.name == sw.scenario) scen.push_back(p);
+  const std::string head = sw.parameter.substr(0, sw.parameter.find('.')), rest = sw.parameter.substr(sw.parameter.find('.') + 1);
+  auto edit = [&](std::string& text) {
+    toml::table t = toml::parse(text);
+    io::set_toml_value(t, rest, v);
+    text = io::toml_text(t);
+  };
+  if (head == "geometry") edit(grs);
+  else if (head == "emission") edit(em);
+  else if (!scen.empty()) edit(scen[0].text);
+}
+
+namespace {
+/// Every sweep point's configuration is checked before the study starts: a value that makes the
+/// generator, the emission config or the scenario invalid is reported against the study file.
+void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables) {
+  const fs::path tmp = fs::temp_directory_path() / ("photocharge-sweep-check-" + std::to_string(::getpid()) + ".toml");
+  io::register_temporary(tmp.string());
+  for (std::size_t i = 0; i < c.sweeps.size(); ++i) {
+    const Sweep& sw = c.sweeps[i];
+    for (const auto& v : sw.values) {
+      std::string grs = c.grs_text, em = c.emission_text;
+      std::vector<ScenarioSource> scen;
+      const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
+      try {
+        apply_sweep_value(c, sw, *v, grs, em, scen);
+        if (head == "geometry") {
+          io::write_atomic(tmp.string(), grs);
+          (void)io::read_grs_config(tmp.string());
+        } else if (head == "emission") {
+          io::write_atomic(tmp.string(), em);
+          io::validate_emission_config_file(tmp.string());
+        } else if (!scen.empty()) {
+          io::write_atomic(tmp.string(), scen[0].text);
+          (void)io::read_scenario(tmp.string(), false);
+        }
+        io::forget_input(tmp.string());  // rewritten for the next point
+      } catch (const InputError& e) {
+        std::error_code ec;
+        fs::remove(tmp, ec);
+        io::unregister_temporary(tmp.string());
+        std::ostringstream val;
+        if (auto d = v->as_floating_point()) val << d->get();
+        else if (auto st = v->as_string()) val << st->get();
+        else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
+        throw tables[i]->error("values", "the sweep point " + sw.parameter + " = " + val.str() + " is invalid: " + e.what());
+      }
+    }
+  }
+  std::error_code ec;
+  fs::remove(tmp, ec);
+  io::unregister_temporary(tmp.string());
+}
+}  // namespace
+
+/// A user's scenario names files relative to its own folder; its copy in the results folder
+/// names them by absolute path (placeholders, '@...', are the study's own files).
+namespace {
+void absolutize_paths(toml::table& t, const fs::path& base) {
+  auto fix = [&](toml::table* tab, const char* key) {
+    if (!tab) return;
+    auto* v = tab->get_as<std::string>(key);
+    if (!v || v->get().empty() || v->get()[0] == '@' || fs::path(v->get()).is_absolute()) return;
+    const std::string abs = fs::absolute(base / v->get()).lexically_normal().string();
+    tab->insert_or_assign(key, abs);
+  };
+  fix(t["plant"].as_table(), "absorption");
+  fix(t["plant"].as_table(), "emission");
+  fix(t["actuator"]["uv_power"].as_table(), "file");
+  fix(t["actuator"]["quantum_yield"].as_table(), "file");
+  if (auto* arr = t["controllers"].as_array())
+    for (auto& e : *arr) fix(e.as_table(), "model");
+}
+
+}  // namespace
+
+/// Applies the study's duration / hold overrides and the placeholders to a scenario text.
+std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const std::string& abs, const std::string& em,
+                          const std::string& plant, double duration_override) {
+  std::string text = s.text;
+  if (!s.path.empty()) {
+    toml::table t = toml::parse(text);
+    absolutize_paths(t, fs::path(s.path).parent_path());
+    text = io::toml_text(t);
+  }
+  text = replace_all(replace_all(replace_all(text, "@absorption", abs), "@emission", em), "@plant", plant);
+  const double d = duration_override > 0 ? duration_override : c.duration_override_s;
+  if (d <= 0 && c.hold_override_s <= 0) return text;
+  toml::table t = toml::parse(text);
+  if (d > 0) io::set_toml_value(t, "simulation.duration_s", toml::value<double>(d));
+  if (c.hold_override_s > 0) io::set_toml_value(t, "reference.hold_s", toml::value<double>(c.hold_override_s));
+  if (d > 0 && t["environment"]["stair_s"].is_number()) {
+    // Keep the stairs' share of the run: six stairs over the run as in the paper.
+    const auto* st = t["environment"]["charging_e_per_s"].as_array();
+    if (st && st->size() > 1) io::set_toml_value(t, "environment.stair_s", toml::value<double>(d / static_cast<double>(st->size())));
+  }
+  return io::toml_text(t);
+}
+
+
+}  // namespace photocharge::cli::study

@@ -1,0 +1,202 @@
+// The study pipeline: geometry -> trace -> emission -> linearisation -> scenarios into a folder.
+#include "study_internal.hpp"
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "builtin_data.hpp"
+#include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/absorption_map.hpp"
+#include "photocharge/apps/emission_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/scenario_io.hpp"
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/apps/toml_edit.hpp"
+#include "photocharge/apps/toml_reader.hpp"
+#include "photocharge/apps/version.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+namespace photocharge::cli::study {
+
+PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
+                     const fs::path& display_dir, long long photons, const std::vector<const ScenarioSource*>& scenarios,
+                     double duration_override, bool full, int& step, int nsteps, bool quiet) {
+  PipelineOut o;
+  io::make_directory(dir.string());
+  Timer tg;
+  if (c.sensor_path.empty()) {
+    io::make_directory((dir / "sensor").string());
+    io::write_atomic((dir / "sensor" / "grs.toml").string(), grs_text);
+    const GrsConfig g = io::read_grs_config((dir / "sensor" / "grs.toml").string());
+    const SensorModel m = build_grs(g);
+    io::write_atomic((dir / "sensor" / "sensor.obj").string(), export_mesh_bytes(m, "obj", units::mm));
+    io::write_atomic((dir / "sensor" / "sensor.toml").string(), io::sensor_toml(m, "sensor.obj", "mm"));
+    o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
+    o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();  // where it will be once the study is in place
+  } else {
+    o.sensor = io::read_sensor(c.sensor_path);
+  }
+  for (const auto& w : check_mesh(o.sensor.model, true).warnings) warn(w);
+  o.pairing = compute_pairs(o.sensor.model);
+  o.stages.push_back({"geometry", tg.s()});
+  if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
+                                           std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
+
+  throw_if_stopped();
+  Timer tt;
+  raytrace::TraceOptions to;
+  to.photons_per_source = photons;
+  to.seed = c.seed;
+  to.threads = c.threads;
+  to.polarization = o.sensor.polarization;
+  to.max_bounces = o.sensor.max_bounces;
+  to.roulette_weight = o.sensor.roulette_weight;
+  to.stop = &stop_flag();
+  const bool bar = !quiet && ::isatty(2);
+  if (bar)
+    to.progress = [](double f) {
+      const int k = static_cast<int>(f * 40);
+      std::fprintf(stderr, "\r      trace [%-40s] %3d%%", std::string(static_cast<std::size_t>(k), '#').c_str(), static_cast<int>(f * 100));
+      std::fflush(stderr);
+    };
+  raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
+  if (bar) std::fprintf(stderr, "\r%60s\r", "");
+  tr.table.version = photocharge::version;
+  tr.table.sensor = o.sensor.path;
+  tr.table.mesh_sha256 = o.sensor.mesh_sha256;
+  tr.table.wall_time_s = tt.s();
+  long long total = 0;
+  for (const auto& s : tr.table.sources) total += s.photons;
+  o.trace_photons_per_s = total / std::max(1e-9, tr.trace_time_s);
+  const json aj = io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}});
+  io::require_finite(aj, o.sensor.path);
+  io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
+  if (full) io::write_atomic((dir / "absorption-map.ply").string(), io::absorption_map_ply(o.sensor.model, tr));
+  o.table = tr.table;
+  o.stages.push_back({"trace", tt.s()});
+  if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", tt.s());
+
+  Timer te;
+  io::write_atomic((dir / "emission.toml").string(), emission_text);
+  const emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  const emission::PhotoemissionModel model(o.table, ec);
+  std::vector<int> all_sources;
+  for (int s = 0; s < model.source_count(); ++s) {
+    const std::string& name = model.source_name(s);
+    if (!ec.source_power_W.count(name)) throw InputError((dir / "emission.toml").string(), 0, 0, "source '" + name + "' has no [sources." + name + "] power_nW");
+    all_sources.push_back(s);
+  }
+  const io::Curves curves = io::discharge_curves(model, ec, all_sources, c.biases, c.vmin, c.vstep, c.vmax);
+  char line[256];
+  // Switching principle (seed Figs. 3-4): V(t) from +2 V and -2 V in the four (LED, +-bias) modes.
+  std::string sw = "source,bias_V,v0_V,t_s,vtm_V,rate_e_per_s\n";
+  for (int s = 0; s < model.source_count(); ++s) {
+    throw_if_stopped();
+    const double P = ec.source_power_W.at(model.source_name(s));
+    for (double b : {ec.bias_V, -ec.bias_V})
+      for (double v0 : {2.0, -2.0}) {
+        double v = v0;
+        const double h = 2.0, T = 4000.0;
+        for (double t = 0; t <= T + 1e-9; t += h) {
+          const double rate = model.rate_e_per_s(s, P, b, v);
+          std::snprintf(line, sizeof line, "%s,%.6g,%.6g,%.6g,%.10g,%.10g\n", model.source_name(s).c_str(), b, v0, t, v, rate);
+          if (!std::isfinite(v) || !std::isfinite(rate))
+            throw InputError(c.emission_path.empty() ? "built-in emission config" : c.emission_path, 0, 0,
+                             "the switching curves are not finite (V_TM " + std::to_string(v) + " V, rate " + std::to_string(rate) +
+                                 " e/s): check the powers, yields and biases");
+          sw += line;
+          auto f = [&](double x) { return model.dvdt_V_per_s(s, P, b, x); };
+          const double k1 = f(v), k2 = f(v + 0.5 * h * k1), k3 = f(v + 0.5 * h * k2), k4 = f(v + h * k3);
+          v += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+        }
+      }
+  }
+  io::make_directory((dir / "emission").string());
+  io::write_atomic((dir / "emission" / "curves.csv").string(), curves.csv);
+  io::write_atomic((dir / "emission" / "switching.csv").string(), sw);
+  o.equilibria = {{"equilibria", curves.equilibria}};
+  const std::string em_cause = c.emission_path.empty() ? "the built-in emission config" : c.emission_path;
+  io::require_finite(o.equilibria, em_cause);
+  io::write_atomic((dir / "emission" / "equilibria.json").string(), o.equilibria.dump(1) + "\n");
+  o.plant = io::build_plant(model, ec, c.v0);
+  const json pj = io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}});
+  io::require_finite(pj, em_cause);
+  io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");
+  o.stages.push_back({"emission", te.s()});
+  if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
+
+  // Scenario files are written and read in order (the first bad one is the one reported), then
+  // simulated on the study's worker threads, longest (photoemission) first; each simulation is
+  // serial, so its numbers do not depend on the thread count.
+  io::make_directory((dir / "scenarios").string());
+  std::vector<io::Scenario> parsed;
+  for (const ScenarioSource* s : scenarios) {
+    const fs::path sp = dir / "scenarios" / (s->name + ".toml");
+    io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", "../emission.toml", "../plant.json", duration_override));
+    parsed.push_back(io::read_scenario(sp.string()));
+  }
+  std::vector<std::size_t> order(scenarios.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return (parsed[a].plant_model == "photoemission") > (parsed[b].plant_model == "photoemission"); });
+  std::vector<json> metrics(scenarios.size());
+  std::vector<double> seconds(scenarios.size());
+  std::atomic<std::size_t> next{0};
+  std::atomic<bool> failed{false};
+  std::exception_ptr error;
+  std::mutex mu;
+  auto worker = [&] {
+    for (std::size_t k; !failed && (k = next++) < order.size();) {
+      const std::size_t i = order[k];
+      try {
+        Timer ts;
+        const ScenarioSource* s = scenarios[i];
+        const io::Scenario& sc = parsed[i];
+        const control::SimulationResult r = control::simulate(*sc.plant, sc.simulation, sc.controllers, &stop_flag());
+        const fs::path od = dir / "sim" / s->name;
+        io::make_directory(od.string());
+        io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(r, sc.controllers));
+        metrics[i] = io::metrics_json(r, sc, ts.s());
+        io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        seconds[i] = ts.s();
+        const std::lock_guard<std::mutex> lock(mu);
+        if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", seconds[i]);
+      } catch (...) {
+        const std::lock_guard<std::mutex> lock(mu);
+        if (!failed.exchange(true)) error = std::current_exception();
+      }
+    }
+  };
+  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+  const std::size_t nworkers = std::min<std::size_t>(order.size(), c.threads > 0 ? static_cast<std::size_t>(c.threads) : hw);
+  std::vector<std::thread> pool;
+  for (std::size_t w = 1; w < nworkers; ++w) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+  for (std::size_t i = 0; i < scenarios.size(); ++i) {
+    o.metrics[scenarios[i]->name] = metrics[i];
+    o.stages.push_back({"simulate " + scenarios[i]->name, seconds[i]});
+  }
+  return o;
+}
+
+
+}  // namespace photocharge::cli::study

@@ -1,0 +1,162 @@
+// The study report (report.md) and its record (study.json): every number is taken from the data
+// the study wrote.
+#include "study_internal.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "photocharge/apps/version.hpp"
+#include "photocharge/common/units.hpp"
+
+namespace photocharge::cli::study {
+
+namespace {
+std::string pct(double f) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", 100 * f);
+  return b;
+}
+}  // namespace
+
+std::string g3(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.3g", v);
+  return b;
+}
+/// A metrics.json number, or "-" where it is null.
+std::string g3j(const json& v) { return v.is_number() ? g3(v.get<double>()) : std::string("-"); }
+bool diverged(const json& cm) { return cm.contains("diverged_at_s") && cm["diverged_at_s"].is_number(); }
+namespace {
+/// The steady maximum error, or where the loop diverged.
+std::string steady_max(const json& cm) {
+  return diverged(cm) ? "diverged at " + g3(cm["diverged_at_s"].get<double>()) + " s" : g3j(cm["steady_error_max_mV"]);
+}
+
+double paired_housing(const SourceAbsorption& s) {
+  double h = 0;
+  for (const auto& p : s.pairs) h += p.housing_absorbed;
+  return h;
+}
+double grooves(const SourceAbsorption& s) {
+  double g = 0;
+  for (const auto& a : s.surfaces)
+    if (a.name.rfind("groove", 0) == 0) g += a.absorbed;
+  return g;
+}
+}  // namespace
+
+
+std::string report_markdown(const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const StudyConfig& c = in.config;
+  const std::vector<const ScenarioSource*>& all = in.scenarios;
+  const bool figures = in.figures;
+  const std::string& figure_note = in.figure_note;
+  const std::string& sweep_csv = in.sweep_csv;
+  const std::string& study_path = in.study_path;
+  std::ostringstream r;
+  const auto& T = o.table;
+  r << "# photocharge study report\n\n"
+    << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : study_path)
+    << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor `" << o.sensor.path << "` ("
+    << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
+    << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
+  r << "## Absorption of the UV light (ray trace)\n\n"
+    << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
+       "triangles that face the TM (the photoemission model's housing side); grooves face no TM.\n\n"
+    << "| source | TM % | housing % | paired housing % | grooves % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
+  const std::map<std::string, std::pair<double, double>> paper_abs = {{"led_tm", {53.58, 25.15}}, {"led_eh", {17.25, 60.83}}};
+  for (const auto& s : T.sources) {
+    const auto pa = paper_abs.count(s.name) ? paper_abs.at(s.name) : std::pair<double, double>{NAN, NAN};
+    r << "| " << s.name << " | " << pct(s.test_mass_absorbed) << " ± " << g3(100 * s.test_mass_stderr) << " | " << pct(s.housing_absorbed)
+      << " ± " << g3(100 * s.housing_stderr) << " | " << pct(paired_housing(s)) << " | " << pct(grooves(s)) << " | " << pct(s.escaped) << " | "
+      << (std::isnan(pa.first) ? "-" : g3(pa.first)) << " | " << (std::isnan(pa.second) ? "-" : g3(pa.second)) << " |\n";
+  }
+  r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "
+       "electrode gaps and structures its Geant4 model ignored. Compare the TM share of the absorbed light, TM / (TM + housing).\n\n";
+  if (figures) r << "![absorption](figures/absorption_bars.png)\n\n![absorption map](figures/absorption_map.png)\n\n";
+  r << "## Actuator: discharge curves, equilibria, switching principle\n\n"
+    << "Per (LED, bias) mode at V_TM = " << g3(o.plant.operating_point_V) << " V (`plant.json`); positive rates charge the TM positive.\n\n"
+    << "| source | bias V | power nW | rate e/s | dV/dt mV/s | A_TM 1/s | equilibrium V |\n|---|---|---|---|---|---|---|\n";
+  for (const auto& m : o.plant.modes)
+    r << "| " << m.source << " | " << g3(m.bias_V) << " | " << g3(m.power_nW) << " | " << g3(m.lin.rate_e_per_s) << " | "
+      << g3(m.lin.dvdt_V_per_s * 1e3) << " | " << g3(m.lin.A_TM_per_s) << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : "none") << " |\n";
+  if (o.plant.positive_mode >= 0 && o.plant.negative_mode >= 0) {
+    const auto& p = o.plant.modes[o.plant.positive_mode];
+    const auto& n = o.plant.modes[o.plant.negative_mode];
+    r << "\nSwitching principle: raise the potential with " << p.source << " at " << g3(p.bias_V) << " V bias ("
+      << g3(p.lin.rate_e_per_s) << " e/s, paper ≈ 5e5 e/s), lower it with " << n.source << " at " << g3(n.bias_V) << " V ("
+      << g3(n.lin.rate_e_per_s) << " e/s, paper ≈ 3e5 e/s): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
+      << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
+  }
+  if (figures) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n![switching](figures/fig3_4_switching.png)\n\n";
+  const std::map<std::string, std::map<std::string, std::string>> paper_err = {
+      {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
+      {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
+      {"disturbance", {{"pid", "≈ 4"}, {"smc", "≈ 0.8"}, {"dosmc", "≈ 1e-4"}}}};
+  r << "## Closed-loop charge control\n\n"
+    << "Steady tracking error on the true potential, second half of every 500 s reference hold (`sim/*/metrics.json`).\n\n"
+    << "| scenario | controller | max mV | rms mV | settling s | overshoot % | switches/s | paper mV |\n|---|---|---|---|---|---|---|---|\n";
+  for (const auto* s : all) {
+    const json& mj = o.metrics.at(s->name);
+    const std::string base = s->name.substr(0, s->name.find("-noisy"));
+    for (const auto& cm : mj["controllers"]) {
+      std::string paper = "-";
+      const std::string cname = cm["name"];
+      if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
+      r << "| " << s->name << " | " << cname << " | " << steady_max(cm) << " | " << g3j(cm["steady_error_rms_mV"]) << " | "
+        << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | " << paper << " |\n";
+    }
+  }
+  r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
+  for (const auto* s : all) {
+    const json& mj = o.metrics.at(s->name);
+    std::string within, outside;
+    for (const auto& cm : mj["controllers"]) {
+      const bool in = !diverged(cm) && cm["steady_error_max_mV"].is_number() && cm["steady_error_max_mV"].get<double>() < 0.1;
+      (in ? within : outside) += (std::string((in ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " +
+                                 steady_max(cm) + (diverged(cm) ? "" : " mV");
+    }
+    r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".\n";
+  }
+  r << "\nWhat the paper does not have: the `-noisy` scenarios add its stated noise (measurement noise breaks the high-gain "
+       "observer; the `dosmc_tuned` rows show lower observer gains), the `mrac*` scenarios run the authors' earlier adaptive "
+       "controller (MRAC) next to the DOSMC under variation and disturbance, the `photoemission-*` scenarios run the same controllers "
+       "on this sensor's physical plant (LED power from the commanded rate, ageing and QY drift applied to the photocurrents), "
+       "and `-saturated` caps the LED power.\n\n";
+  if (figures)
+    for (const auto* s : all) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
+  if (figures) r << "![parameter variation](figures/fig7_variation.png)\n\n";
+  if (!sweep_csv.empty()) {
+    r << "## Sweep\n\n`sweep/sweep.csv`:\n\n```\n" << sweep_csv << "```\n\n";
+    if (figures) r << "![sweep](figures/sweep.png)\n\n";
+  }
+  if (!figures) r << "(" << figure_note << ")\n\n";
+  return r.str();
+}
+
+json study_json(const ReportInputs& in, double wall_time_s) {
+  const PipelineOut& o = in.main;
+  const StudyConfig& c = in.config;
+  const auto& T = o.table;
+  const std::vector<const ScenarioSource*>& all = in.scenarios;
+  const std::vector<Stage>& stages = in.stages;
+  const std::string& figure_note = in.figure_note;
+  const std::string& study_path = in.study_path;
+  json sj;
+  sj["format"] = "photocharge.study/1";
+  sj["version"] = photocharge::version;
+  sj["study"] = study_path.empty() ? "built-in default" : study_path;
+  sj["trace"] = {{"photons_per_source", c.photons}, {"seed", c.seed}, {"threads", T.threads}, {"photons_per_s", o.trace_photons_per_s}};
+  sj["emission"] = {{"bias_V", c.biases}, {"vtm_min_V", c.vmin}, {"vtm_step_V", c.vstep}, {"vtm_max_V", c.vmax}, {"operating_point_V", c.v0}};
+  sj["scenarios"] = json::array();
+  for (const auto* s : all) sj["scenarios"].push_back({{"name", s->name}, {"file", "scenarios/" + s->name + ".toml"}, {"seed", o.metrics.at(s->name)["seed"]}});
+  sj["stages"] = json::array();
+  for (const auto& st : stages) sj["stages"].push_back({{"name", st.name}, {"wall_time_s", st.seconds}});
+  sj["figures"] = figure_note;
+  sj["wall_time_s"] = wall_time_s;
+  return sj;
+}
+
+}  // namespace photocharge::cli::study
