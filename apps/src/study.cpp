@@ -69,6 +69,59 @@ void move_into_place(const fs::path& staging, const fs::path& final_out) {
   }
 }
 
+/// Every sweep point through the pipeline (traced and simulated in its own folder under
+/// out/sweep/), one row of sweep/sweep.csv each; returns the CSV text.
+std::string run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
+  std::ostringstream s;
+  s << "parameter,value";
+  for (const auto& src : o.table.sources) s << "," << src.name << ".tm_absorbed," << src.name << ".housing_absorbed";
+  s << ",rho_pos_mV_per_s,rho_neg_mV_per_s,k_p_per_s";
+  for (const auto& m : o.plant.modes) s << ",eq_" << m.source << "_" << g3(m.bias_V) << "V_V";
+  s << ",steady_errors\n";
+  int k = 0;
+  for (const auto& sw : c.sweeps) {
+    for (const auto& v : sw.values) {
+      std::string grs = c.grs_text, em = c.emission_text;
+      std::vector<ScenarioSource> scen;
+      apply_sweep_value(c, sw, *v, grs, em, scen);
+      std::vector<const ScenarioSource*> sel;
+      for (const auto& x : scen) sel.push_back(&x);
+      int dummy = 0;
+      throw_if_stopped();
+      const std::string point = "point_" + std::to_string(k++);
+      PipelineOut po = pipeline(c, grs, em, out / "sweep" / point, out_shown / "sweep" / point, sw.photons, sel, sw.duration_s,
+                                false, dummy, 0, true);
+      std::ostringstream val;
+      if (auto d = v->as_floating_point()) val << d->get();
+      else if (auto st = v->as_string()) val << st->get();
+      else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
+      s << sw.parameter << "," << val.str();
+      for (const auto& src : po.table.sources) s << "," << src.test_mass_absorbed << "," << src.housing_absorbed;
+      s << "," << po.plant.rho_pos_mV_per_s << "," << po.plant.rho_neg_mV_per_s << "," << po.plant.k_p_per_s;
+      for (const auto& m : po.plant.modes) s << "," << (m.equilibrium_V ? std::to_string(*m.equilibrium_V) : "");
+      std::string errs;
+      for (const auto& [name, mj] : po.metrics)
+        for (const auto& cm : mj["controllers"]) errs += (errs.empty() ? "" : " ") + cm["name"].get<std::string>() + "=" +
+                                                     (diverged(cm) ? std::string("diverged") : g3j(cm["steady_error_max_mV"]));
+      s << "," << errs << "\n";
+    }
+  }
+  io::make_directory((out / "sweep").string());
+  io::write_atomic((out / "sweep" / "sweep.csv").string(), s.str());
+  return s.str();
+}
+
+/// The figures: plots.py run by Debian's python3 (matplotlib installs there; a PATH python3 may
+/// lack it), without a shell: the folder name goes to python as one argument, whatever
+/// characters it holds. Returns whether they were drawn and a note for the report.
+std::pair<bool, std::string> draw_figures(const fs::path& out) {
+  io::write_atomic((out / "plots.py").string(), io::builtin::plots_py);
+  const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return {false, "figures skipped: python3 with matplotlib is not available"};
+  const bool ok = run_program({py, (out / "plots.py").string(), out.string()}, (out / "plots.log").string()) == 0;
+  return {ok, ok ? "figures written to figures/" : "figures failed: see plots.log"};
+}
+
 }  // namespace
 
 void validate_study_file(const std::string& study_path) { (void)read_study(study_path); }
@@ -96,68 +149,16 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   int step = 0;
   PipelineOut o = pipeline(c, c.grs_text, c.emission_text, out, out_shown, c.photons, all, 0, true, step, nsteps, false);
 
-  // Sweeps.
   std::vector<Stage> stages = o.stages;
   std::string sweep_csv;
   if (sweep_points) {
     Timer tw;
-    std::ostringstream s;
-    s << "parameter,value";
-    for (const auto& src : o.table.sources) s << "," << src.name << ".tm_absorbed," << src.name << ".housing_absorbed";
-    s << ",rho_pos_mV_per_s,rho_neg_mV_per_s,k_p_per_s";
-    for (const auto& m : o.plant.modes) s << ",eq_" << m.source << "_" << g3(m.bias_V) << "V_V";
-    s << ",steady_errors\n";
-    int k = 0;
-    for (const auto& sw : c.sweeps) {
-      for (const auto& v : sw.values) {
-        std::string grs = c.grs_text, em = c.emission_text;
-        std::vector<ScenarioSource> scen;
-        apply_sweep_value(c, sw, *v, grs, em, scen);
-        std::vector<const ScenarioSource*> sel;
-        for (const auto& x : scen) sel.push_back(&x);
-        int dummy = 0;
-        throw_if_stopped();
-        const std::string point = "point_" + std::to_string(k++);
-        PipelineOut po = pipeline(c, grs, em, out / "sweep" / point, out_shown / "sweep" / point, sw.photons, sel, sw.duration_s,
-                                  false, dummy, 0, true);
-        std::ostringstream val;
-        if (auto d = v->as_floating_point()) val << d->get();
-        else if (auto st = v->as_string()) val << st->get();
-        else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
-        s << sw.parameter << "," << val.str();
-        for (const auto& src : po.table.sources) s << "," << src.test_mass_absorbed << "," << src.housing_absorbed;
-        s << "," << po.plant.rho_pos_mV_per_s << "," << po.plant.rho_neg_mV_per_s << "," << po.plant.k_p_per_s;
-        for (const auto& m : po.plant.modes) s << "," << (m.equilibrium_V ? std::to_string(*m.equilibrium_V) : "");
-        std::string errs;
-        for (const auto& [name, mj] : po.metrics)
-          for (const auto& cm : mj["controllers"]) errs += (errs.empty() ? "" : " ") + cm["name"].get<std::string>() + "=" +
-                                                       (diverged(cm) ? std::string("diverged") : g3j(cm["steady_error_max_mV"]));
-        s << "," << errs << "\n";
-      }
-    }
-    sweep_csv = s.str();
-    io::make_directory((out / "sweep").string());
-    io::write_atomic((out / "sweep" / "sweep.csv").string(), sweep_csv);
+    sweep_csv = run_sweeps(c, o, out, out_shown);
     stages.push_back({"sweep", tw.s()});
     progress(++step, nsteps, "sweep (" + std::to_string(sweep_points) + " points)", tw.s());
   }
-
-  // Figures.
   Timer tf;
-  io::write_atomic((out / "plots.py").string(), io::builtin::plots_py);
-  bool figures = false;
-  std::string figure_note;
-  {
-    // Debian's interpreter first: python3-matplotlib installs there (a PATH python3 may lack it).
-    // No shell: the folder name goes to python as one argument, whatever characters it holds.
-    const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
-    if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) {
-      figure_note = "figures skipped: python3 with matplotlib is not available";
-    } else {
-      figures = run_program({py, (out / "plots.py").string(), out.string()}, (out / "plots.log").string()) == 0;
-      figure_note = figures ? "figures written to figures/" : "figures failed: see plots.log";
-    }
-  }
+  const auto [figures, figure_note] = draw_figures(out);
   stages.push_back({"figures", tf.s()});
   progress(++step, nsteps, figure_note.substr(0, 44), tf.s());
 
