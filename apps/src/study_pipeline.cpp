@@ -35,11 +35,21 @@
 
 namespace photocharge::cli::study {
 
-PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
-                     const fs::path& display_dir, long long photons, const std::vector<const ScenarioSource*>& scenarios,
-                     double duration_override, bool full, int& step, int nsteps, bool quiet) {
-  PipelineOut o;
-  io::make_directory(dir.string());
+namespace {
+
+/// The step counter and the quiet flag of the progress lines, shared by the stages.
+struct Progress {
+  int& step;
+  int nsteps;
+  bool quiet;
+};
+
+/// Generates (or reads) the sensor, checks the mesh and pairs it.
+void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs_text, const fs::path& dir, const fs::path& display_dir,
+                    Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
   Timer tg;
   if (c.sensor_path.empty()) {
     io::make_directory((dir / "sensor").string());
@@ -59,6 +69,13 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
                                            std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
 
+}
+
+/// The Monte Carlo trace: absorption.json (and with `full` the absorption map).
+void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long long photons, bool full, Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
   throw_if_stopped();
   Timer tt;
   raytrace::TraceOptions to;
@@ -93,6 +110,13 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   o.stages.push_back({"trace", tt.s()});
   if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", tt.s());
 
+}
+
+/// Discharge curves, equilibria, switching curves and the linearisation (PLANT.json).
+void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emission_text, const fs::path& dir, Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
   Timer te;
   io::write_atomic((dir / "emission.toml").string(), emission_text);
   const emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
@@ -142,6 +166,14 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   o.stages.push_back({"emission", te.s()});
   if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
 
+}
+
+/// The scenarios: their files written as the run's record, then simulated on the worker threads.
+void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::vector<const ScenarioSource*>& scenarios,
+                    double duration_override, Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
   // Scenario files are written and read in order (the first bad one is the one reported), then
   // simulated on the study's worker threads, longest (photoemission) first; each simulation is
   // serial, so its numbers do not depend on the thread count.
@@ -195,8 +227,23 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
     o.metrics[scenarios[i]->name] = metrics[i];
     o.stages.push_back({"simulate " + scenarios[i]->name, seconds[i]});
   }
+}
+
+}  // namespace
+
+PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
+                     const fs::path& display_dir, long long photons, const std::vector<const ScenarioSource*>& scenarios,
+                     double duration_override, bool full, int& step, int nsteps, bool quiet) {
+  PipelineOut o;
+  io::make_directory(dir.string());
+  const Progress pr{step, nsteps, quiet};
+  geometry_stage(o, c, grs_text, dir, display_dir, pr);
+  trace_stage(o, c, dir, photons, full, pr);
+  emission_stage(o, c, emission_text, dir, pr);
+  scenario_stage(o, c, dir, scenarios, duration_override, pr);
   return o;
 }
 
 
 }  // namespace photocharge::cli::study
+
