@@ -540,3 +540,56 @@ TEST(RaytraceValidation, GgxReflectsTheFresnelTimesMaskingWeightOfItsVisibleNorm
     EXPECT_NEAR(absorbed(r, "plate"), 1 - rho, 5 * std::sqrt((rho2 - rho * rho) / N) + 1e-4);
   }
 }
+
+// The U/V terms: three mirrors at 75 deg. After a the light carries Q = dR (frame of a); mirror b's
+// plane is rotated by 45 deg, so b receives it as U = +-dR; a reflection keeps I, Q with the
+// matrix [[R, dR], [dR, R]] and turns U into C U (+- S V), C = Re(rs rp*) (the retardance); mirror
+// c's plane is rotated by a further +-45 deg, turning that U back into Q, so the light leaving c is
+// R^3 +- dR^2 C. Both rotations are tried: they must give R^3 + dR^2 C and R^3 - dR^2 C (in some
+// order: the sign is a handedness convention). psi_c = 0 (c in b's plane): b's own Q = dR R
+// meets c unrotated, R (R^2 + dR^2).
+TEST(RaytraceValidation, PolarisationCarriesTheRetardanceThroughU) {
+  const double n = 1.33, k = 1.64, th = 75 * kPi / 180;
+  const auto [Rs, Rp] = reference_rs_rp(th, n, k);
+  const FresnelAmplitudes f = fresnel(std::cos(th), n, k);
+  const double R = 0.5 * (Rs + Rp), dR = 0.5 * (Rs - Rp), C = std::real(f.rs * std::conj(f.rp));
+  ASSERT_NEAR(f.Rs(), Rs, 1e-12);
+  auto mirror_normal = [&](const Eigen::Vector3d& d, const Eigen::Vector3d& ep, const Eigen::Vector3d& es, double psi) {
+    return Eigen::Vector3d(-std::cos(th) * d + std::sin(th) * (std::cos(psi) * ep + std::sin(psi) * es));
+  };
+  auto quad = [&](SensorModel& m, const std::string& name, const Eigen::Vector3d& c, const Eigen::Vector3d& nrm) {
+    const Eigen::Vector3d t1 = nrm.unitOrthogonal(), t2 = nrm.cross(t1);
+    const double s = 0.004;
+    add_quad(m, name, 0, c + s * (-t1 - t2), c + s * (t1 - t2), c + s * (t1 + t2), c + s * (-t1 + t2));
+  };
+  std::vector<double> outs;
+  for (double psi_c_deg : {45.0, -45.0, 0.0}) {
+    SCOPED_TRACE(psi_c_deg);
+    SensorModel m;
+    m.materials = {metal(n, k)};
+    add_quad(m, "a", 0, {-0.01, -0.01, 0}, {0.01, -0.01, 0}, {0.01, 0.01, 0}, {-0.01, 0.01, 0});
+    const Eigen::Vector3d d0(std::sin(th), 0.0, -std::cos(th)), d1(std::sin(th), 0.0, std::cos(th));
+    const Eigen::Vector3d nb = mirror_normal(d1, {std::cos(th), 0, -std::sin(th)}, {0, 1, 0}, kPi / 4);
+    const Eigen::Vector3d cb = 0.02 * d1;
+    quad(m, "b", cb, nb);
+    const Eigen::Vector3d d2 = d1 - 2 * d1.dot(nb) * nb;
+    // c's frame continues b's: psi_c = 0 is the zig-zag (c parallel to b's image), as a -> b at psi = 0.
+    const Eigen::Vector3d ep2 = (-nb + std::cos(th) * d2).normalized(), es2 = d2.cross(ep2).normalized();
+    const Eigen::Vector3d nc = mirror_normal(d2, ep2, es2, psi_c_deg * kPi / 180);
+    ASSERT_NEAR(-d2.dot(nc), std::cos(th), 1e-12);
+    quad(m, "c", cb + 0.02 * d2, nc);
+    m.sources = {pencil(Eigen::Vector3d(0, 0, 0) - 0.005 * d0, d0)};
+    TraceOptions o;
+    o.photons_per_source = 20;
+    o.polarization = true;
+    const TraceResult r = trace(m, compute_pairs(m), o);
+    ASSERT_NEAR(absorbed(r, "a"), 1 - R, 1e-12);
+    ASSERT_NEAR(absorbed(r, "b"), R * (1 - R), 1e-12);  // 45 deg: b sees no Q, R of R
+    outs.push_back(r.table.sources[0].escaped);
+  }
+  const double hi = std::max(outs[0], outs[1]), lo = std::min(outs[0], outs[1]);
+  EXPECT_NEAR(hi, R * R * R + dR * dR * std::abs(C), 1e-12);
+  EXPECT_NEAR(lo, R * R * R - dR * dR * std::abs(C), 1e-12);
+  EXPECT_NEAR(outs[2], R * (R * R + dR * dR), 1e-12);
+  EXPECT_GT(dR * dR * std::abs(C), 1e-3);  // the effect is well above rounding here
+}
