@@ -89,15 +89,9 @@ control::Switching read_switching(const TomlReader& t) {
 
 }  // namespace
 
-Scenario read_scenario(const std::string& path, bool open_references) {
-  const toml::table doc = parse_toml_file(path);
-  TomlReader root(doc, path);
-  root.limit_magnitude(1e12);  // gains, rates, noise: beyond this a finite input overflows the loop
-  const std::string base = fs::path(path).parent_path().string();
-  Scenario sc;
-  sc.path = path;
-  auto& sim = sc.simulation;
+namespace {
 
+void read_simulation(const TomlReader& root, control::SimulationConfig& sim) {
   auto ts = root.table("simulation");
   if (!ts) throw root.error_here("missing required table [simulation]");
   sim.duration_s = ts->number("duration_s");
@@ -124,6 +118,9 @@ Scenario read_scenario(const std::string& path, bool open_references) {
   if (sim.duration_s / sim.step_s > 2e9) throw ts->error("step_s", "more than 2e9 steps");
   ts->finish();
 
+}
+
+void read_reference(const TomlReader& root, control::SimulationConfig& sim) {
   auto tr = root.table("reference");
   if (!tr) throw root.error_here("missing required table [reference]");
   sim.reference.levels_mV = tr->numbers("levels_mV");
@@ -140,7 +137,10 @@ Scenario read_scenario(const std::string& path, bool open_references) {
   sim.reference.initial_mV = tr->number_or("initial_mV", 0.0);
   tr->finish();
 
-  control::Environment env;
+}
+
+/// [environment], [disturbance], [actuator] and [measurement]; returns the bias sensitivity.
+double read_environment(const TomlReader& root, const std::string& base, control::SimulationConfig& sim, control::Environment& env) {
   if (auto te = root.table("environment")) {
     env.charging_e_per_s.values = te->has("charging_e_per_s") ? te->numbers("charging_e_per_s") : std::vector<double>{0.0};
     env.charging_e_per_s.stair_s = te->number_or("stair_s", 1e300);
@@ -170,10 +170,15 @@ Scenario read_scenario(const std::string& path, bool open_references) {
     tm->finish();
   }
 
+  return bias_sensitivity;
+}
+
+/// [plant]: builds the plant (unless only validating); the model a controller assumes by default.
+void read_plant_table(const TomlReader& root, const std::string& base, bool open_references, const control::Environment& env,
+                      double bias_sensitivity, Scenario& sc, double& nominal_A, double& nominal_B) {
   auto tp = root.table("plant");
   if (!tp) throw root.error_here("missing required table [plant]");
   sc.plant_model = tp->string_or("model", "linear");
-  double nominal_A = 0, nominal_B = 1;
   if (sc.plant_model == "linear") {
     nominal_A = tp->number("A_per_s");
     nominal_B = tp->number("B");
@@ -208,6 +213,10 @@ Scenario read_scenario(const std::string& path, bool open_references) {
   }
   tp->finish();
 
+}
+
+void read_controllers(const TomlReader& root, const std::string& base, bool open_references, const control::SimulationConfig& sim,
+                      double nominal_A, double nominal_B, Scenario& sc) {
   const auto list = root.tables("controllers");
   if (list.empty()) throw root.error_here("a scenario needs at least one [[controllers]] entry");
   if (list.size() > 64) throw root.error("controllers", "at most 64 [[controllers]] entries");
@@ -296,6 +305,26 @@ Scenario read_scenario(const std::string& path, bool open_references) {
                     "(control_period_s x max(K2, sqrt(K1)) must be <= 2e4)");
     sc.controllers.push_back(c);
   }
+}
+
+}  // namespace
+
+Scenario read_scenario(const std::string& path, bool open_references) {
+  const toml::table doc = parse_toml_file(path);
+  TomlReader root(doc, path);
+  root.limit_magnitude(1e12);  // gains, rates, noise: beyond this a finite input overflows the loop
+  const std::string base = fs::path(path).parent_path().string();
+  Scenario sc;
+  sc.path = path;
+  auto& sim = sc.simulation;
+
+  read_simulation(root, sim);
+  read_reference(root, sim);
+  control::Environment env;
+  const double bias_sensitivity = read_environment(root, base, sim, env);
+  double nominal_A = 0, nominal_B = 1;
+  read_plant_table(root, base, open_references, env, bias_sensitivity, sc, nominal_A, nominal_B);
+  read_controllers(root, base, open_references, sim, nominal_A, nominal_B, sc);
   root.finish();
   sc.resolved = {{"plant", sc.plant_model}, {"duration_s", sim.duration_s}, {"step_s", sim.step_s},
                  {"control_period_s", sim.control_period_s}, {"record_period_s", sim.record_period_s}, {"seed", sim.seed}};
