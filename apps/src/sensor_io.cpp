@@ -126,25 +126,10 @@ OpticalConstants load_optical_constants(const std::string& name_or_path, const s
   return oc;
 }
 
-LoadedSensor read_sensor(const std::string& path) {
-  const toml::table doc = parse_toml_file(path);
-  const TomlReader root(doc, path);
-  const std::string base = fs::path(path).parent_path().string();
-  LoadedSensor out;
-  out.path = path;
-  SensorModel& m = out.model;
+namespace {
 
-  auto mesh = root.table("mesh");
-  if (!mesh) throw root.error_here("missing required table [mesh]");
-  const std::string mesh_file = mesh->string("file");
-  out.unit = mesh->string_or("unit", "m");
-  const double unit_m = units::length_unit_m(out.unit);
-  if (unit_m == 0) throw mesh->error("unit", "unknown unit '" + out.unit + "' (m | cm | mm | um)");
-  mesh->finish();
-  fs::path mp(mesh_file);
-  if (mp.is_relative()) mp = fs::path(base) / mp;
-  out.mesh_path = mp.string();
-
+/// [materials.*]: the model's materials; returns name -> index.
+std::map<std::string, int> read_materials(const TomlReader& root, const std::string& base, SensorModel& m) {
   // Materials.
   std::map<std::string, int> material_index;
   if (auto mats = root.table("materials")) {
@@ -183,15 +168,21 @@ LoadedSensor read_sensor(const std::string& path) {
     }
   }
 
+  return material_index;
+}
+
+/// A [[surfaces]] entry: a part name or prefix pattern and what the matched parts are.
+struct Entry {
+  std::string name;
+  Body body;
+  Electrode electrode;
+  int material;
+  TomlReader reader;
+  bool used = false;
+};
+
+std::vector<Entry> read_surface_entries(const TomlReader& root, const std::map<std::string, int>& material_index) {
   // Surfaces: entries matched against the mesh's named parts.
-  struct Entry {
-    std::string name;
-    Body body;
-    Electrode electrode;
-    int material;
-    TomlReader reader;
-    bool used = false;
-  };
   std::vector<Entry> entries;
   int tm_entries = 0;
   for (const auto& t : root.tables("surfaces")) {
@@ -212,6 +203,10 @@ LoadedSensor read_sensor(const std::string& path) {
     entries.push_back({name, *b, *e, mi->second, t});
   }
 
+  return entries;
+}
+
+void read_sources(const TomlReader& root, SensorModel& m) {
   // Sources.
   for (const auto& t : bounded_tables(root, "sources")) {
     Source s;
@@ -249,6 +244,9 @@ LoadedSensor read_sensor(const std::string& path) {
     t.finish();
     m.sources.push_back(s);
   }
+}
+
+void read_trace_options(const TomlReader& root, LoadedSensor& out) {
   if (auto t = root.table("trace")) {
     out.polarization = t->boolean_or("polarization", false);
     const long long bounces = t->integer_or("max_bounces", 1000);
@@ -258,15 +256,18 @@ LoadedSensor read_sensor(const std::string& path) {
     if (!(out.roulette_weight >= 0 && out.roulette_weight < 1)) throw t->error("roulette_weight", "must be in [0, 1)");
     t->finish();
   }
-  root.finish();
+}
 
+/// Imports the mesh and gives each part the surface of the [[surfaces]] entry that names it.
+void load_mesh_parts(const TomlReader& mesh, double unit_m, std::vector<Entry>& entries, LoadedSensor& out) {
+  SensorModel& m = out.model;
   // Mesh and part matching.
   std::vector<MeshPart> parts;
   try {
     check_input_file(out.mesh_path, kMaxMeshBytes);
     parts = import_mesh(out.mesh_path, unit_m);
   } catch (const InputError& e) {
-    throw mesh->error("file", e.located());
+    throw mesh.error("file", e.located());
   }
   std::vector<int> part_surface;
   for (const auto& part : parts) {
@@ -276,7 +277,7 @@ LoadedSensor read_sensor(const std::string& path) {
     if (!best)
       for (auto& e : entries)
         if (matches(e.name, part.name) && (!best || e.name.size() > best->name.size())) best = &e;
-    if (!best) throw mesh->error("file", "mesh part '" + part.name + "' is not named by any [[surfaces]] entry");
+    if (!best) throw mesh.error("file", "mesh part '" + part.name + "' is not named by any [[surfaces]] entry");
     best->used = true;
     const int sid = static_cast<int>(m.surfaces.size());
     m.surfaces.push_back({part.name, best->body, best->electrode, best->material});
@@ -286,13 +287,42 @@ LoadedSensor read_sensor(const std::string& path) {
     if (!e.used && e.name.back() != '*') throw e.reader.error("name", "surface '" + e.name + "' names no part of the mesh");
   for (const auto& part : parts)
     for (const auto& v : part.vertices_m) {
-      if (!v.allFinite()) throw mesh->error("file", "mesh part '" + part.name + "' has a vertex that is not finite (NaN or inf)");
+      if (!v.allFinite()) throw mesh.error("file", "mesh part '" + part.name + "' has a vertex that is not finite (NaN or inf)");
       if (v.cwiseAbs().maxCoeff() > kMaxCoordinate_m)
-        throw mesh->error("file", "mesh part '" + part.name + "' has a vertex " + std::to_string(v.cwiseAbs().maxCoeff()) +
+        throw mesh.error("file", "mesh part '" + part.name + "' has a vertex " + std::to_string(v.cwiseAbs().maxCoeff()) +
                                       " m from the origin (more than 1 km: is mesh.unit right?)");
     }
   append_parts(m, parts, part_surface);
   out.mesh_sha256 = sha256_hex(read_file(out.mesh_path, kMaxMeshBytes));
+}
+
+}  // namespace
+
+LoadedSensor read_sensor(const std::string& path) {
+  const toml::table doc = parse_toml_file(path);
+  const TomlReader root(doc, path);
+  const std::string base = fs::path(path).parent_path().string();
+  LoadedSensor out;
+  out.path = path;
+  SensorModel& m = out.model;
+
+  auto mesh = root.table("mesh");
+  if (!mesh) throw root.error_here("missing required table [mesh]");
+  const std::string mesh_file = mesh->string("file");
+  out.unit = mesh->string_or("unit", "m");
+  const double unit_m = units::length_unit_m(out.unit);
+  if (unit_m == 0) throw mesh->error("unit", "unknown unit '" + out.unit + "' (m | cm | mm | um)");
+  mesh->finish();
+  fs::path mp(mesh_file);
+  if (mp.is_relative()) mp = fs::path(base) / mp;
+  out.mesh_path = mp.string();
+
+  const std::map<std::string, int> material_index = read_materials(root, base, m);
+  std::vector<Entry> entries = read_surface_entries(root, material_index);
+  read_sources(root, m);
+  read_trace_options(root, out);
+  root.finish();
+  load_mesh_parts(*mesh, unit_m, entries, out);
   return out;
 }
 
