@@ -416,6 +416,59 @@ void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const Tra
   if (deposited > static_cast<double>(c.done) * 1.01 + 1) bad("surface", "the tallies hold more power than the photons emitted");
 }
 
+namespace {
+/// A finished source's fractions of its emitted power and their batch-means standard errors,
+/// from its reduced state.
+SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing, const Source& src, const TraceCheckpoint& st,
+                                   std::size_t nb) {
+  const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size();
+  const TraceCheckpoint& total = st;
+  const auto& chunk_surface = st.chunk_surface;
+  const auto& chunk_pair_tm = st.chunk_pair_tm;
+  const auto& chunk_pair_h = st.chunk_pair_h;
+  const auto& chunk_escaped = st.chunk_escaped;
+  const auto& chunk_n = st.chunk_n;
+  const long long done = st.done;
+  const double N = static_cast<double>(done);
+  SourceAbsorption sa;
+  sa.name = src.name;
+  sa.center_nm = src.center_nm;
+  sa.fwhm_nm = src.fwhm_nm;
+  sa.photons = done;
+  sa.escaped = total.escaped / N;
+  sa.escaped_stderr = batch_stderr(chunk_escaped, chunk_n);
+  sa.terminated = total.terminated / N;
+  for (Body body : {Body::test_mass, Body::housing}) {
+    std::vector<double> sums(chunk_n.size(), 0.0);
+    double sum = 0;
+    for (std::size_t s = 0; s < ns; ++s) {
+      if (m.surfaces[s].body != body) continue;
+      sum += total.surface[s];
+      for (std::size_t c = 0; c < sums.size(); ++c) sums[c] += chunk_surface[s][c];
+    }
+    (body == Body::test_mass ? sa.test_mass_absorbed : sa.housing_absorbed) = sum / N;
+    (body == Body::test_mass ? sa.test_mass_stderr : sa.housing_stderr) = batch_stderr(sums, chunk_n);
+  }
+  for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, total.surface[s] / N, batch_stderr(chunk_surface[s], chunk_n)});
+  for (std::size_t p = 0; p < np; ++p) {
+    PairAbsorption pa;
+    pa.housing = pairing.pairs[p].housing;
+    pa.tm_spectrum.resize(nb);
+    pa.housing_spectrum.resize(nb);
+    for (std::size_t k = 0; k < nb; ++k) {
+      pa.tm_spectrum[k] = total.pair_tm[p * nb + k] / N;
+      pa.housing_spectrum[k] = total.pair_h[p * nb + k] / N;
+      pa.tm_absorbed += pa.tm_spectrum[k];
+      pa.housing_absorbed += pa.housing_spectrum[k];
+    }
+    pa.tm_stderr = batch_stderr(chunk_pair_tm[p], chunk_n);
+    pa.housing_stderr = batch_stderr(chunk_pair_h[p], chunk_n);
+    sa.pairs.push_back(std::move(pa));
+  }
+  return sa;
+}
+}  // namespace
+
 TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptions& o) {
   validate_for_trace(m, o);
   if (o.resume) validate_checkpoint(m, pairing, o, *o.resume);
@@ -579,42 +632,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       save(false);
     }
     const double N = static_cast<double>(done);
-    SourceAbsorption sa;
-    const Source& src = m.sources[si];
-    sa.name = src.name;
-    sa.center_nm = src.center_nm;
-    sa.fwhm_nm = src.fwhm_nm;
-    sa.photons = done;
-    sa.escaped = total.escaped / N;
-    sa.escaped_stderr = batch_stderr(chunk_escaped, chunk_n);
-    sa.terminated = total.terminated / N;
-    for (Body body : {Body::test_mass, Body::housing}) {
-      std::vector<double> sums(chunk_n.size(), 0.0);
-      double sum = 0;
-      for (std::size_t s = 0; s < ns; ++s) {
-        if (m.surfaces[s].body != body) continue;
-        sum += total.surface[s];
-        for (std::size_t c = 0; c < sums.size(); ++c) sums[c] += chunk_surface[s][c];
-      }
-      (body == Body::test_mass ? sa.test_mass_absorbed : sa.housing_absorbed) = sum / N;
-      (body == Body::test_mass ? sa.test_mass_stderr : sa.housing_stderr) = batch_stderr(sums, chunk_n);
-    }
-    for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, total.surface[s] / N, batch_stderr(chunk_surface[s], chunk_n)});
-    for (std::size_t p = 0; p < np; ++p) {
-      PairAbsorption pa;
-      pa.housing = pairing.pairs[p].housing;
-      pa.tm_spectrum.resize(nb);
-      pa.housing_spectrum.resize(nb);
-      for (std::size_t k = 0; k < nb; ++k) {
-        pa.tm_spectrum[k] = total.pair_tm[p * nb + k] / N;
-        pa.housing_spectrum[k] = total.pair_h[p * nb + k] / N;
-        pa.tm_absorbed += pa.tm_spectrum[k];
-        pa.housing_absorbed += pa.housing_spectrum[k];
-      }
-      pa.tm_stderr = batch_stderr(chunk_pair_tm[p], chunk_n);
-      pa.housing_stderr = batch_stderr(chunk_pair_h[p], chunk_n);
-      sa.pairs.push_back(std::move(pa));
-    }
+    SourceAbsorption sa = source_absorption(m, pairing, m.sources[si], st, nb);
     if (o.triangle_tallies) {
       std::vector<double> tri(nt);
       for (std::size_t k = 0; k < nt; ++k) tri[k] = total.triangle[k] / N;
