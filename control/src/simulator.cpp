@@ -17,6 +17,69 @@ long whole_ratio(double a, double b, const std::string& what) {
   if (n < 1 || std::abs(r - static_cast<double>(n)) > 1e-6 * r) throw InputError(what);
   return n;
 }
+/// One controller's closed loop during a run: its state and the running sums of its metrics.
+struct Loop {
+  std::unique_ptr<Controller> ctrl;
+  ControllerSeries s;
+  ControllerMetrics m;
+  double v = 0, u = 0, u_prev = 0;
+  Actuation act;
+  bool estimates = false, diverged = false;  // estimates: a disturbance estimate to record (dosmc, mrac)
+  long switches = 0, steady_n = 0, obs_n = 0;
+  double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
+  std::vector<double> last_out;  // last local time |e| > band in each hold
+  std::vector<double> t10, t90, over;  // per hold: first local times at 10 % and 90 % of the step, peak overshoot fraction
+};
+
+/// The loop's metrics from its running sums (DESIGN.md: steady = second half of every hold,
+/// settling = entry for good into the band, 10-90 % rise, overshoot); all null for a diverged loop.
+void finish_metrics(Loop& L, const SimulationConfig& c, double hold, double h, const std::vector<double>& step_inv) {
+  ControllerMetrics& m = L.m;
+  if (L.steady_n > 0) {
+    m.steady_error_mean_mV = L.steady_sum / static_cast<double>(L.steady_n);
+    m.steady_error_rms_mV = std::sqrt(L.steady_sum2 / static_cast<double>(L.steady_n));
+  } else {
+    // No steady window (the run ends before the second half of the first hold): no numbers.
+    m.steady_error_max_mV = m.steady_error_mean_mV = m.steady_error_rms_mV = std::numeric_limits<double>::quiet_NaN();
+  }
+  if (L.obs_n > 0) m.observer_error_rms_mV_per_s = std::sqrt(L.obs_sum2 / static_cast<double>(L.obs_n));
+  double settle_sum = 0;
+  for (std::size_t q = 0; q < L.last_out.size(); ++q) {
+    const double hold_len = std::min(hold, c.duration_s - static_cast<double>(q) * hold);
+    ++m.steps;
+    if (L.last_out[q] < hold_len - 2 * h) {  // back in the band before the hold ends, for good
+      ++m.settled_steps;
+      settle_sum += L.last_out[q] < 0 ? 0.0 : L.last_out[q] + h;
+    }
+  }
+  if (m.settled_steps > 0) m.settling_time_s = settle_sum / m.settled_steps;
+  double rise_sum = 0, over_sum = 0;
+  int rises = 0, step_holds = 0;
+  for (std::size_t q = 0; q < L.t10.size(); ++q) {
+    if (step_inv[q] == 0) continue;
+    ++step_holds;
+    over_sum += L.over[q];
+    m.overshoot_max_percent = std::max(m.overshoot_max_percent, 100 * L.over[q]);
+    if (L.t10[q] >= 0 && L.t90[q] >= 0) {
+      rise_sum += L.t90[q] - L.t10[q];
+      ++rises;
+    }
+  }
+  if (step_holds > 0) m.overshoot_percent = 100 * over_sum / step_holds;
+  else m.overshoot_max_percent = std::numeric_limits<double>::quiet_NaN();
+  if (rises > 0) m.rise_time_s = rise_sum / rises;
+  m.switches_per_s = static_cast<double>(L.switches) / c.duration_s;
+  if (L.diverged) {
+    // Numbers accumulated before the blow-up would read as a result: none are reported.
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    m.steady_error_max_mV = m.steady_error_rms_mV = m.steady_error_mean_mV = nan;
+    m.iae_mV_s = m.ise_mV2_s = m.control_effort_mV = m.switches_per_s = nan;
+    m.settling_time_s = m.observer_error_rms_mV_per_s = nan;
+    m.rise_time_s = m.overshoot_percent = m.overshoot_max_percent = nan;
+    m.settled_steps = 0;
+  }
+}
+
 }  // namespace
 
 SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& controllers,
@@ -57,18 +120,6 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   const double hold = c.reference.hold_s, ref_end = c.reference.end_s();
   const long n_holds = static_cast<long>(std::ceil(std::min(c.duration_s, ref_end) / hold - 1e-9));
 
-  struct Loop {
-    std::unique_ptr<Controller> ctrl;
-    ControllerSeries s;
-    ControllerMetrics m;
-    double v = 0, u = 0, u_prev = 0;
-    Actuation act;
-    bool estimates = false, diverged = false;  // estimates: a disturbance estimate to record (dosmc, mrac)
-    long switches = 0, steady_n = 0, obs_n = 0;
-    double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
-    std::vector<double> last_out;  // last local time |e| > band in each hold
-    std::vector<double> t10, t90, over;  // per hold: first local times at 10 % and 90 % of the step, peak overshoot fraction
-  };
   // Each hold's step: from the previous level (the initial potential for the first) to its own;
   // 1 / size, 0 where the level does not change (no step response to measure there).
   std::vector<double> step_from(static_cast<std::size_t>(std::max(0L, n_holds))), step_inv(step_from.size());
@@ -203,49 +254,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
       if (L.estimates) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
     }
-    if (L.steady_n > 0) {
-      m.steady_error_mean_mV = L.steady_sum / static_cast<double>(L.steady_n);
-      m.steady_error_rms_mV = std::sqrt(L.steady_sum2 / static_cast<double>(L.steady_n));
-    } else {
-      // No steady window (the run ends before the second half of the first hold): no numbers.
-      m.steady_error_max_mV = m.steady_error_mean_mV = m.steady_error_rms_mV = std::numeric_limits<double>::quiet_NaN();
-    }
-    if (L.obs_n > 0) m.observer_error_rms_mV_per_s = std::sqrt(L.obs_sum2 / static_cast<double>(L.obs_n));
-    double settle_sum = 0;
-    for (std::size_t q = 0; q < L.last_out.size(); ++q) {
-      const double hold_len = std::min(hold, c.duration_s - static_cast<double>(q) * hold);
-      ++m.steps;
-      if (L.last_out[q] < hold_len - 2 * h) {  // back in the band before the hold ends, for good
-        ++m.settled_steps;
-        settle_sum += L.last_out[q] < 0 ? 0.0 : L.last_out[q] + h;
-      }
-    }
-    if (m.settled_steps > 0) m.settling_time_s = settle_sum / m.settled_steps;
-    double rise_sum = 0, over_sum = 0;
-    int rises = 0, step_holds = 0;
-    for (std::size_t q = 0; q < L.t10.size(); ++q) {
-      if (step_inv[q] == 0) continue;
-      ++step_holds;
-      over_sum += L.over[q];
-      m.overshoot_max_percent = std::max(m.overshoot_max_percent, 100 * L.over[q]);
-      if (L.t10[q] >= 0 && L.t90[q] >= 0) {
-        rise_sum += L.t90[q] - L.t10[q];
-        ++rises;
-      }
-    }
-    if (step_holds > 0) m.overshoot_percent = 100 * over_sum / step_holds;
-    else m.overshoot_max_percent = std::numeric_limits<double>::quiet_NaN();
-    if (rises > 0) m.rise_time_s = rise_sum / rises;
-    m.switches_per_s = static_cast<double>(L.switches) / c.duration_s;
-    if (L.diverged) {
-      // Numbers accumulated before the blow-up would read as a result: none are reported.
-      const double nan = std::numeric_limits<double>::quiet_NaN();
-      m.steady_error_max_mV = m.steady_error_rms_mV = m.steady_error_mean_mV = nan;
-      m.iae_mV_s = m.ise_mV2_s = m.control_effort_mV = m.switches_per_s = nan;
-      m.settling_time_s = m.observer_error_rms_mV_per_s = nan;
-      m.rise_time_s = m.overshoot_percent = m.overshoot_max_percent = nan;
-      m.settled_steps = 0;
-    }
+    finish_metrics(L, c, hold, h, step_inv);
     res.series.push_back(std::move(L.s));
     res.metrics.push_back(m);
   }
