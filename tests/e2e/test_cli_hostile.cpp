@@ -70,6 +70,27 @@ bool has_temporaries(const fs::path& dir) {
   return false;
 }
 
+/// One tampering of a JSON input and the fragment its refusal must name.
+struct JsonEdit {
+  const char* name;
+  std::function<void(json&)> edit;
+  const char* what;
+};
+
+/// Writes each edit of `base` to dir/bad.json, runs `args` (which reads bad.json and writes
+/// `output`) and expects a one-line refusal naming the edit, with nothing written.
+void expect_each_edit_refused(const json& base, const std::vector<JsonEdit>& edits, const fs::path& dir, const std::string& args,
+                              const std::string& output) {
+  for (const auto& c : edits) {
+    SCOPED_TRACE(c.name);
+    json t = base;
+    c.edit(t);
+    test::write_text(dir / "bad.json", t.dump());
+    expect_error(run_limited(args, dir, 60), 2, c.what);
+    EXPECT_FALSE(fs::exists(dir / output));
+  }
+}
+
 const char* kTinyStudy =
     "[trace]\nphotons = 20000\n[emission]\nbias_V = [-1.0, 1.0]\n"
     "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = [\"s.toml\"]\nphotoemission = []\n";
@@ -243,12 +264,7 @@ TEST(CliHostile, TamperedCheckpointsAreRefusedWithTheField) {
   // Untampered: the resume is accepted (so the refusals below are about the tampering).
   r = run_limited("trace d/sensor.toml --photons 300000 --quiet --out ok.json --resume cp.json", dir, 120);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  struct Case {
-    const char* name;
-    std::function<void(json&)> edit;
-    const char* what;
-  };
-  const std::vector<Case> cases = {
+  const std::vector<JsonEdit> cases = {
       {"emptied chunk list", [](json& j) { j["chunk_surface"][0] = json::array(); }, "chunk_surface[0]"},
       {"lengthened chunk list", [](json& j) { j["chunk_pair_tm"][0].push_back(0.5); }, "chunk_pair_tm[0]"},
       {"lengthened chunk_n", [](json& j) { j["chunk_n"].push_back(4096); }, "chunk_escaped"},
@@ -265,14 +281,7 @@ TEST(CliHostile, TamperedCheckpointsAreRefusedWithTheField) {
       {"finished mismatch", [](json& j) { j["finished"] = json::array(); }, "finished"},
       {"nan-like string", [](json& j) { j["escaped"] = "nan"; }, "malformed checkpoint"},
   };
-  for (const auto& c : cases) {
-    SCOPED_TRACE(c.name);
-    json t = cp;
-    c.edit(t);
-    test::write_text(dir / "bad.json", t.dump());
-    expect_error(run_limited("trace d/sensor.toml --photons 300000 --quiet --out res.json --resume bad.json", dir, 60), 2, c.what);
-    EXPECT_FALSE(fs::exists(dir / "res.json"));
-  }
+  expect_each_edit_refused(cp, cases, dir, "trace d/sensor.toml --photons 300000 --quiet --out res.json --resume bad.json", "res.json");
   fs::remove_all(dir);
 }
 
@@ -466,12 +475,7 @@ TEST(CliHostile, ImpossibleAbsorptionTablesAreRefused) {
   test::write_text(dir / "em.toml", kEm);
   test::write_text(dir / "abs.json", good_absorption().dump());
   ASSERT_EQ(run_limited("linearize abs.json --config em.toml --out p.json", dir, 20).exit_code, 0);
-  struct Case {
-    const char* name;
-    std::function<void(json&)> edit;
-    const char* what;
-  };
-  const std::vector<Case> cases = {
+  const std::vector<JsonEdit> cases = {
       {"pair fraction 50", [](json& j) { j["sources"][0]["pairs"][0]["tm_absorbed"] = 50.0; }, "tm_absorbed: must be a fraction in [0, 1]"},
       {"escaped -3", [](json& j) { j["sources"][0]["escaped"] = -3.0; }, "escaped: must be a fraction"},
       {"surfaces summing above 1", [](json& j) { j["sources"][0]["surfaces"][0]["absorbed"] = 0.9; }, "exceeds the emitted power"},
@@ -483,14 +487,7 @@ TEST(CliHostile, ImpossibleAbsorptionTablesAreRefused) {
       {"photons not whole", [](json& j) { j["sources"][0]["photons"] = 1.5; }, "photons: must be a whole number"},
       {"pair on the TM", [](json& j) { j["pairs"][0]["housing"] = "tm"; }, "is not a housing surface"},
   };
-  for (const auto& c : cases) {
-    SCOPED_TRACE(c.name);
-    json j = good_absorption();
-    c.edit(j);
-    test::write_text(dir / "bad.json", j.dump());
-    expect_error(run_limited("linearize bad.json --config em.toml --out q.json", dir, 20), 2, c.what);
-    EXPECT_FALSE(fs::exists(dir / "q.json"));
-  }
+  expect_each_edit_refused(good_absorption(), cases, dir, "linearize bad.json --config em.toml --out q.json", "q.json");
   fs::remove_all(dir);
 }
 
