@@ -498,10 +498,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   auto last_checkpoint = std::chrono::steady_clock::now();
   std::size_t first_source = 0;
   if (o.resume) {
-    const TraceCheckpoint& r = *o.resume;
-    if (r.source < 0 || static_cast<std::size_t>(r.source) > m.sources.size() || r.finished.size() != static_cast<std::size_t>(r.source) ||
-        r.surface.size() != ns || r.pair_tm.size() != np * nb || r.pair_h.size() != np * nb || r.triangle.size() != nt)
-      throw InputError("the checkpoint does not match this sensor and these options");
+    const TraceCheckpoint& r = *o.resume;  // checked by validate_checkpoint above
     for (std::size_t k = 0; k < r.finished.size(); ++k) {
       table.sources.push_back(r.finished[k]);
       if (o.triangle_tallies) {
@@ -522,9 +519,6 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       st = *o.resume;
       st.finished.clear();
       st.finished_triangles.clear();
-      if (st.chunk_surface.size() != ns || st.chunk_pair_tm.size() != np || st.chunk_pair_h.size() != np ||
-          st.chunk_n.size() != st.chunk_escaped.size())
-        throw InputError("the checkpoint does not match this sensor");
       done_total += static_cast<double>(st.done);
     } else {
       st.surface.assign(ns, 0);
