@@ -112,50 +112,40 @@ void check_output_target(const std::string& path) {
 }
 
 void write_atomic(const std::string& path, const std::string& content) {
-  check_output_target(path);
+  check_output_target(path);  // a few stats; commands also call it before their work
   const std::string target = resolve_output(path);
   struct stat old{};
   const bool exists = ::lstat(target.c_str(), &old) == 0;
   fs::path dir = fs::path(target).parent_path();
   if (dir.empty()) dir = ".";
-  // A short name (the target's own name may already be at NAME_MAX), hidden, unique per process.
-  const std::string tmp =
-      (dir / (".pc" + std::to_string(::getpid()) + "-" + std::to_string(g_counter++) + ".tmp")).string();
-  register_temporary(tmp);
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, exists ? (old.st_mode & 07777) : 0666);
-  if (fd < 0) {
-    const std::string why = errno_text();
-    unregister_temporary(tmp);
-    throw IoError(path + ": cannot create a file in " + dir.string() + ": " + why);
-  }
-  auto fail = [&](const std::string& what) {
-    const std::string why = errno_text();
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    unregister_temporary(tmp);
-    throw IoError(path + ": " + what + ": " + why);
-  };
-  if (exists && ::fchmod(fd, old.st_mode & 07777) != 0) fail("cannot keep the file's permissions");
-  std::size_t off = 0;
-  while (off < content.size()) {
-    const ssize_t w = ::write(fd, content.data() + off, content.size() - off);
+  // A short name (the target's own name may already be at NAME_MAX), hidden, unique per process;
+  // removed on every failure and registered for the stop watchdog meanwhile.
+  struct Temporary {
+    std::string path;
+    int fd = -1;
+    bool renamed = false;
+    ~Temporary() {
+      if (fd >= 0) ::close(fd);
+      if (!renamed) ::unlink(path.c_str());
+      unregister_temporary(path);
+    }
+  } tmp{(dir / (".pc" + std::to_string(::getpid()) + "-" + std::to_string(g_counter++) + ".tmp")).string()};
+  register_temporary(tmp.path);
+  auto fail = [&](const std::string& what) { throw IoError(path + ": " + what + ": " + errno_text()); };
+  tmp.fd = ::open(tmp.path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, exists ? (old.st_mode & 07777) : 0666);
+  if (tmp.fd < 0) fail("cannot create a file in " + dir.string());
+  if (exists && ::fchmod(tmp.fd, old.st_mode & 07777) != 0) fail("cannot keep the file's permissions");
+  for (std::size_t off = 0; off < content.size();) {
+    const ssize_t w = ::write(tmp.fd, content.data() + off, content.size() - off);
     if (w < 0 && errno == EINTR) continue;
     if (w <= 0) fail("write failed");
     off += static_cast<std::size_t>(w);
   }
-  if (::close(fd) != 0) {
-    const std::string why = errno_text();
-    ::unlink(tmp.c_str());
-    unregister_temporary(tmp);
-    throw IoError(path + ": write failed: " + why);
-  }
-  if (::rename(tmp.c_str(), target.c_str()) != 0) {
-    const std::string why = errno_text();
-    ::unlink(tmp.c_str());
-    unregister_temporary(tmp);
-    throw IoError(path + ": cannot rename the temporary file into place: " + why);
-  }
-  unregister_temporary(tmp);
+  const int fd = tmp.fd;
+  tmp.fd = -1;
+  if (::close(fd) != 0) fail("write failed");
+  if (::rename(tmp.path.c_str(), target.c_str()) != 0) fail("cannot rename the temporary file into place");
+  tmp.renamed = true;
 }
 
 void check_output_folder(const std::string& path) {
