@@ -62,17 +62,11 @@ control::SimulationConfig paper_config() {
 }
 
 std::vector<control::ControllerConfig> paper_controllers(double A, double B) {
-  control::ControllerConfig pid, smc, dosmc;
-  pid.name = pid.type = "pid";
-  pid.kp_per_s = 1;
-  pid.ki_per_s2 = 0.04;
-  smc.name = smc.type = "smc";
-  smc.kp_per_s = 10;
-  smc.rho_pos_mV_per_s = smc.rho_neg_mV_per_s = 2;
-  dosmc = smc;
-  dosmc.name = dosmc.type = "dosmc";
-  dosmc.model_A_per_s = A;
-  dosmc.model_B = B;
+  control::SlidingLaw law;
+  law.kp_per_s = 10;
+  law.rho_pos_mV_per_s = law.rho_neg_mV_per_s = 2;
+  control::ControllerConfig pid{"pid", control::PidParams{1, 0.04}}, smc{"smc", control::SmcParams{law}},
+      dosmc{"dosmc", control::DosmcParams{law, control::AssumedModel{A, B}}};
   return {pid, smc, dosmc};
 }
 

@@ -27,11 +27,18 @@ SimulationConfig config(double duration, double step = 1e-3, double control = 1e
   c.reference.repeat = 1;
   return c;
 }
-ControllerConfig controller(const std::string& type) {
+/// A controller named after its law's type.
+ControllerConfig controller(ControlLaw law) {
   ControllerConfig c;
-  c.name = type;
-  c.type = type;
+  c.name = std::string(type_name(law));
+  c.law = std::move(law);
   return c;
+}
+SlidingLaw sliding(double kp, double rho) {
+  SlidingLaw s;
+  s.kp_per_s = kp;
+  s.rho_pos_mV_per_s = s.rho_neg_mV_per_s = rho;
+  return s;
 }
 }  // namespace
 
@@ -40,9 +47,7 @@ TEST(Control, OpenLoopConstantInputMatchesTheAnalyticSolution) {
   const LinearPlant plant(A, B, 34.2e-12, 0, Environment{});
   SimulationConfig c = config(1000, 0.01, 0.01, 1.0);
   c.reference.initial_mV = V0;
-  ControllerConfig k = controller("constant");
-  k.u_mV_per_s = u;
-  const auto r = simulate(plant, c, {k});
+  const auto r = simulate(plant, c, {controller(ConstantParams{u})});
   for (std::size_t i = 0; i < r.t_s.size(); i += 100) {
     const double t = r.t_s[i];
     const double exact = (V0 + B * u / A) * std::exp(A * t) - B * u / A;
@@ -55,8 +60,7 @@ TEST(Control, SmcReachesZeroWhenItsRateBeatsTheDisturbanceAndDriftsOtherwise) {
   Environment env;
   env.disturbance_mV_per_s.bias = f;
   const LinearPlant plant(0, B, 34.2e-12, 0, env);
-  ControllerConfig s = controller("smc");
-  s.rho_pos_mV_per_s = s.rho_neg_mV_per_s = 2.0;  // B rho = 0.4 > 0.3
+  ControllerConfig s = controller(SmcParams{sliding(0, 2.0)});  // B rho = 0.4 > 0.3
   SimulationConfig c = config(60);
   c.reference.initial_mV = 1.0;
   auto r = simulate(plant, c, {s});
@@ -64,7 +68,7 @@ TEST(Control, SmcReachesZeroWhenItsRateBeatsTheDisturbanceAndDriftsOtherwise) {
   EXPECT_LT(std::abs(r.series[0].error_mV.back()), 2 * B * 2.0 * 1e-3);
   EXPECT_LT(r.metrics[0].steady_error_max_mV, 2 * B * 2.0 * 1e-3);
   // B rho = 0.2 < 0.3: drifts at |f| - B rho = 0.1 mV/s.
-  s.rho_pos_mV_per_s = s.rho_neg_mV_per_s = 1.0;
+  s.law = SmcParams{sliding(0, 1.0)};
   c.reference.initial_mV = 0.0;
   r = simulate(plant, c, {s});
   const auto& v = r.series[0].vtm_mV;
@@ -78,13 +82,7 @@ TEST(Control, DosmcObserverErrorFollowsTheSecondOrderLaw) {
   Environment env;
   env.disturbance_mV_per_s.bias = f0;
   const LinearPlant plant(0, 0.2, 34.2e-12, 0, env);
-  ControllerConfig d = controller("dosmc");
-  d.rho_pos_mV_per_s = d.rho_neg_mV_per_s = 0.5;
-  d.kp_per_s = 1;
-  d.K1_per_s2 = K1;
-  d.K2_per_s = K2;
-  d.model_A_per_s = 0;
-  d.model_B = 0.2;
+  const ControllerConfig d = controller(DosmcParams{sliding(1, 0.5), AssumedModel{0, 0.2}, K1, K2});
   const auto r = simulate(plant, config(0.3), {d});
   const double w = std::sqrt(K1), zeta = K2 / (2 * w), wd = w * std::sqrt(1 - zeta * zeta);
   double max_dev = 0;
@@ -104,11 +102,8 @@ TEST(Control, DosmcSteadyErrorVanishesForConstantAndSlowDisturbances) {
   Environment env;
   env.disturbance_mV_per_s = {0.05, 0.01, 100.0};
   const LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 0, env);
-  ControllerConfig d = controller("dosmc");
-  d.rho_pos_mV_per_s = d.rho_neg_mV_per_s = 2;
-  d.kp_per_s = 10;
-  d.model_A_per_s = 3.13e-7;
-  d.model_B = 0.2;
+  DosmcParams dp{sliding(10, 2), AssumedModel{3.13e-7, 0.2}};
+  ControllerConfig d = controller(dp);
   SimulationConfig c = config(400, 1e-3, 1e-3, 1.0);
   c.reference.levels_mV = {-12.0};
   c.reference.hold_s = 400;
@@ -118,8 +113,9 @@ TEST(Control, DosmcSteadyErrorVanishesForConstantAndSlowDisturbances) {
   // A 4 ms control period: the observer takes two RK4 substeps a period (h max(K2, sqrt K1)
   // <= 0.2) composed into one map. With a boundary layer instead of the sign (no chattering) the
   // observer's lag behind the slow sinusoid is ~ (K2 / K1) df/dt ~ 3e-6 mV/s.
-  d.switching = Switching::saturation;
-  d.boundary_mV = 0.01;
+  dp.law.switching = Switching::saturation;
+  dp.law.boundary_mV = 0.01;
+  d.law = dp;
   SimulationConfig slow = config(400, 1e-3, 4e-3, 1.0);
   slow.reference = c.reference;
   const auto q = simulate(plant, slow, {d});
@@ -131,15 +127,13 @@ TEST(Control, PidHasNoSteadyErrorAgainstAConstantDisturbance) {
   Environment env;
   env.disturbance_mV_per_s.bias = 0.1;
   const LinearPlant plant(0, 0.2, 34.2e-12, 0, env);
-  ControllerConfig p = controller("pid");
-  p.kp_per_s = 1.0;
-  p.ki_per_s2 = 0.04;
+  ControllerConfig p = controller(PidParams{1.0, 0.04});
   SimulationConfig c = config(1000, 1e-2, 1e-2, 1.0);
   c.reference.levels_mV = {-10.0};
   const auto r = simulate(plant, c, {p});
   EXPECT_LT(std::abs(r.series[0].error_mV.back()), 1e-6);
   // A proportional controller alone keeps the offset: V settles f / (B kp) above the reference.
-  p.ki_per_s2 = 0;
+  p.law = PidParams{1.0, 0};
   const auto r2 = simulate(plant, c, {p});
   EXPECT_NEAR(r2.series[0].error_mV.back(), -0.1 / (0.2 * 1.0), 1e-6);
 }
@@ -203,8 +197,7 @@ TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
   EXPECT_GT(plant.rho_pos_mV_per_s(), 0);
   EXPECT_GT(plant.rho_neg_mV_per_s(), 0);
   for (double u : {0.5, -0.5}) {
-    ControllerConfig k = controller("constant");
-    k.u_mV_per_s = u;
+    const ControllerConfig k = controller(ConstantParams{u});
     const auto r = simulate(plant, config(2.0, 1e-3, 1e-3, 1e-3), {k});
     EXPECT_NEAR(r.series[0].vtm_mV.back() / 2.0, u, 1e-4 * std::abs(u));
     // At a sample the delivered photocurrent equals the emission model at that LED power.
@@ -219,8 +212,7 @@ TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
   // trajectories agree to N max|f''| max|f|^2 h^3 / 6 (f'' by central differences of the exact rate).
   {
     const double u = 0.5, Tc = 1.0, h = 0.1, T = 1500;
-    ControllerConfig k = controller("constant");
-    k.u_mV_per_s = u;
+    const ControllerConfig k = controller(ConstantParams{u});
     const auto r = simulate(plant, config(T, h, Tc, Tc), {k});
     const PlantNoise quiet{};
     double v = 0, bound_rate = 0, fmax = 0, worst = 0;
@@ -252,11 +244,30 @@ TEST(Control, RejectsBadConfigurations) {
   const LinearPlant plant(0, 0.2, 34.2e-12, 0, Environment{});
   SimulationConfig c = config(1);
   c.control_period_s = 0.5e-3;
-  EXPECT_THROW(simulate(plant, c, {controller("pid")}), InputError);
+  EXPECT_THROW(simulate(plant, c, {controller(PidParams{})}), InputError);
   c = config(1);
   c.reference.levels_mV.clear();
-  EXPECT_THROW(simulate(plant, c, {controller("pid")}), InputError);
-  EXPECT_THROW(simulate(plant, config(1), {controller("fuzzy")}), InputError);
+  EXPECT_THROW(simulate(plant, c, {controller(PidParams{})}), InputError);
+  // Invalid parameters are refused by the controller, naming the parameter.
+  auto refused = [&](const ControllerConfig& k, const std::string& name) {
+    try {
+      (void)simulate(plant, config(1), {k});
+      ADD_FAILURE() << "accepted " << name;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  };
+  refused(controller(PidParams{-1.0}), "kp_per_s");
+  refused(controller(DosmcParams{sliding(1, 1), AssumedModel{0, 1}, -5.0}), "K1_per_s2");
+  refused(controller(DosmcParams{sliding(1, 1), AssumedModel{60, 1}, 1e4, 50}), "K2_per_s");
+  refused(controller(DosmcParams{sliding(1, 1), AssumedModel{0, 0}}), "model_B");
+  refused(controller(DosmcParams{sliding(1, 1), AssumedModel{0, 1}, 1e4, 1e9}), "observer gains");  // T K2 = 1e6
+  SlidingLaw tanh_without_layer = sliding(1, 1);
+  tanh_without_layer.switching = Switching::tanh;
+  refused(controller(SmcParams{tanh_without_layer}), "boundary_mV");
+  ControllerConfig no_authority = controller(SmcParams{sliding(1, 1)});
+  no_authority.u_max_mV_per_s = 0;
+  refused(no_authority, "u_max_mV_per_s");
 }
 
 TEST(Control, SchedulesReferenceAndStairs) {
@@ -348,10 +359,8 @@ TEST(Control, MracFollowsItsReferenceModelAndAdaptsAwayAMismatch) {
   // Matched model, no adaptation: u = (am / B)(r - y) held over each period makes
   // V_{k+1} = r + (V_k - r)(1 - am Tc) on dV/dt = B u exactly.
   const double am = 0.5, B = 0.2, Tc = 1e-3, r = -12.0;
-  ControllerConfig m = controller("mrac");
-  m.am_per_s = am;
-  m.model_A_per_s = 0;
-  m.model_B = B;
+  MracParams mp{AssumedModel{0, B}, am};
+  ControllerConfig m = controller(mp);
   SimulationConfig c = config(20, Tc, Tc, 0.1);
   c.reference.levels_mV = {r};
   {
@@ -376,36 +385,37 @@ TEST(Control, MracFollowsItsReferenceModelAndAdaptsAwayAMismatch) {
   // With adaptation of every parameter (gamma_f B ~ am^2 / 4: a critically damped bias loop)
   // the error goes to zero; theta_v and theta_r then share the offset with theta_f, so -B theta_f
   // alone is not the disturbance.
-  m.gamma_f_per_s2 = 0.6;
-  m.gamma_v_per_mV2_s2 = m.gamma_r_per_mV2_s2 = 1e-3;
+  mp.gamma_f_per_s2 = 0.6;
+  mp.gamma_v_per_mV2_s2 = mp.gamma_r_per_mV2_s2 = 1e-3;
+  m.law = mp;
   const auto adapted = simulate(weak, lc, {m});
   EXPECT_LT(adapted.metrics[0].steady_error_max_mV, 1e-4);
   EXPECT_LT(adapted.metrics[0].steady_error_max_mV, 1e-3 * fixed.metrics[0].steady_error_max_mV);
   // Adapting theta_f alone (theta_v, theta_r at their matching values): at V = r the control is
   // u = theta_f = -f / B_true, so -B_model theta_f converges to the lumped disturbance the model
   // sees, dV/dt - B_model u = B_model f / B_true = 2 f.
-  m.gamma_v_per_mV2_s2 = m.gamma_r_per_mV2_s2 = 0;
+  mp.gamma_v_per_mV2_s2 = mp.gamma_r_per_mV2_s2 = 0;
+  m.law = mp;
   const auto bias_only = simulate(weak, lc, {m});
   EXPECT_LT(bias_only.metrics[0].steady_error_max_mV, 1e-4);
   EXPECT_NEAR(bias_only.series[0].fhat_mV_per_s.back(), 2 * f, 1e-3 * 2 * f);
   EXPECT_LT(bias_only.metrics[0].observer_error_rms_mV_per_s, 1e-2 * 2 * f);
   // Bad gains are refused.
-  m.am_per_s = 0;
-  EXPECT_THROW(make_controller(m), InputError);
-  m.am_per_s = am;
-  m.gamma_f_per_s2 = -1;
-  EXPECT_THROW(make_controller(m), InputError);
+  mp.am_per_s = 0;
+  m.law = mp;
+  EXPECT_THROW(Controller(m, Tc), InputError);
+  mp.am_per_s = am;
+  mp.gamma_f_per_s2 = -1;
+  m.law = mp;
+  EXPECT_THROW(Controller(m, Tc), InputError);
 }
 
 TEST(Control, ADivergingLoopIsStoppedAndFlaggedWhileTheOthersRunOn) {
   // dV/dt = B u with u = 2e5 mV/s: |V| passes the 1e6 mV limit at t = 1e6 / (B u) = 5 s.
   const LinearPlant plant(0, 1.0, 34.2e-12, 0, Environment{});
-  ControllerConfig runaway = controller("constant");
+  ControllerConfig runaway = controller(ConstantParams{2e5});
   runaway.name = "runaway";
-  runaway.u_mV_per_s = 2e5;
-  ControllerConfig pid = controller("pid");
-  pid.kp_per_s = 1;
-  pid.ki_per_s2 = 0.04;
+  const ControllerConfig pid = controller(PidParams{1, 0.04});
   SimulationConfig c = config(20, 1e-3, 1e-3, 0.5);
   c.reference.levels_mV = {-1.0};
   const auto r = simulate(plant, c, {runaway, pid});
@@ -430,19 +440,18 @@ TEST(Control, RiseTimeAndOvershootMatchTheAnalyticStepResponses) {
   SimulationConfig c = config(60, 1e-3, 1e-3, 1.0);
   c.reference.levels_mV = {-2.0, 2.0};
   c.reference.hold_s = 30;
-  ControllerConfig p = controller("pid");
-  p.kp_per_s = 2;
+  const PidParams pp{2};
+  const ControllerConfig p = controller(pp);
   // PI: closed loop (B kp s + B ki) / (s^2 + B kp s + B ki) = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2),
   // step response y = 1 - exp(-zeta w t) (cos wd t - zeta w / wd sin wd t).
-  ControllerConfig pi = controller("pid");
+  const PidParams pip{1.2, 2.0};
+  ControllerConfig pi = controller(pip);
   pi.name = "pi";
-  pi.kp_per_s = 1.2;
-  pi.ki_per_s2 = 2.0;
   const auto r = simulate(plant, c, {p, pi});
-  const double rise_p = std::log(9.0) / (B * p.kp_per_s);
+  const double rise_p = std::log(9.0) / (B * pp.kp_per_s);
   EXPECT_NEAR(r.metrics[0].rise_time_s, rise_p, 2e-3);
   EXPECT_NEAR(r.metrics[0].overshoot_max_percent, 0.0, 1e-9);
-  const double w = std::sqrt(B * pi.ki_per_s2), zeta = B * pi.kp_per_s / (2 * w), wd = w * std::sqrt(1 - zeta * zeta);
+  const double w = std::sqrt(B * pip.ki_per_s2), zeta = B * pip.kp_per_s / (2 * w), wd = w * std::sqrt(1 - zeta * zeta);
   double peak = 0, t10 = -1, t90 = -1;
   for (double t = 0; t < 30; t += 1e-4) {
     const double y = 1 - std::exp(-zeta * w * t) * (std::cos(wd * t) - zeta * w / wd * std::sin(wd * t));
@@ -472,9 +481,7 @@ TEST(Control, PiLoopMatchesTheExactZeroOrderHoldRecursion) {
   c.reference.hold_s = 50;
   c.reference.repeat = 3;
   c.reference.initial_mV = 1.0;
-  ControllerConfig p = controller("pid");
-  p.kp_per_s = kp;
-  p.ki_per_s2 = ki;
+  const ControllerConfig p = controller(PidParams{kp, ki});
   const auto r = simulate(plant, c, {p});
   const double Phi = std::exp(A * Tc), Gam = std::expm1(A * Tc) / A;
   double V = 1.0, I = 0;
@@ -508,8 +515,7 @@ TEST(Control, AChargingStairOnAStepBoundaryDoesNotLeakIntoThePreviousStep) {
   env.charging_e_per_s.stair_s = 1.0;
   const double C = 34.2e-12, k = 1.602176634e-19 / C * 1e3;
   const LinearPlant plant(0, 1.0, C, 0, env);
-  ControllerConfig u = controller("constant");
-  u.u_mV_per_s = 0;
+  const ControllerConfig u = controller(ConstantParams{0});
   const auto r = simulate(plant, config(3, 0.1, 0.1, 0.1), {u});
   for (std::size_t i = 0; i < r.t_s.size(); ++i) {
     const double t = r.t_s[i];
@@ -527,20 +533,24 @@ TEST(Control, AChargingStairOnAStepBoundaryDoesNotLeakIntoThePreviousStep) {
 
 // Seed eq. 30: rho+ for e > 0, rho- for e < 0; the three switching functions; the boundary layer.
 TEST(Control, SmcLawWithAsymmetricRhoAndEverySwitchingFunction) {
-  ControllerConfig c = controller("smc");
-  c.kp_per_s = 0.05;
-  c.rho_pos_mV_per_s = 0.4;
-  c.rho_neg_mV_per_s = 0.1;
-  c.u_max_mV_per_s = std::numeric_limits<double>::infinity();
-  auto u = [&](double e) { return make_controller(c)->update(0, 1e-3, e, 0.0); };  // r = e, y = 0
+  SmcParams sp{sliding(0.05, 0)};
+  sp.law.rho_pos_mV_per_s = 0.4;
+  sp.law.rho_neg_mV_per_s = 0.1;
+  ControllerConfig c = controller(sp);
+  auto u = [&](double e) {  // r = e, y = 0; the SMC has no state
+    c.law = sp;
+    const Controller k(c, 1e-3);
+    ControllerState x = k.initial_state();
+    return k.update(x, e, 0.0);
+  };
   EXPECT_DOUBLE_EQ(u(2.0), 0.05 * 2.0 + 0.4);
   EXPECT_DOUBLE_EQ(u(-2.0), -0.05 * 2.0 - 0.1);
   EXPECT_DOUBLE_EQ(u(0.0), 0.0);
-  c.switching = Switching::tanh;
-  c.boundary_mV = 0.5;
+  sp.law.switching = Switching::tanh;
+  sp.law.boundary_mV = 0.5;
   EXPECT_DOUBLE_EQ(u(0.2), 0.05 * 0.2 + 0.4 * std::tanh(0.2 / 0.5));
   EXPECT_DOUBLE_EQ(u(-0.2), -0.05 * 0.2 - 0.1 * std::tanh(0.2 / 0.5));
-  c.switching = Switching::saturation;
+  sp.law.switching = Switching::saturation;
   EXPECT_DOUBLE_EQ(u(0.2), 0.05 * 0.2 + 0.4 * 0.4);   // inside the layer: linear
   EXPECT_DOUBLE_EQ(u(-3.0), -0.05 * 3.0 - 0.1);       // outside: the sign
   c.u_max_mV_per_s = 0.2;
@@ -556,11 +566,8 @@ TEST(Control, SuperTwistingCancelsAConstantDisturbanceWithItsIntegralTerm) {
   env.disturbance_mV_per_s.bias = 0.05;
   const double B = 0.2;
   const LinearPlant plant(0, B, 34.2e-12, 0, env);
-  ControllerConfig st = controller("super_twisting");
-  st.kp_per_s = 0.0;
-  st.k1_sqrt_mV_per_s = 2.0;
-  st.k2_mV_per_s2 = 1.0;  // > |f| / B = 0.25
-  st.u_max_mV_per_s = std::numeric_limits<double>::infinity();
+  SuperTwistingParams sp{0.0, 2.0, 1.0};  // k2 > |f| / B = 0.25
+  ControllerConfig st = controller(sp);
   SimulationConfig c = config(200, 1e-3, 1e-3, 1.0);
   c.reference.levels_mV = {-1.0};
   const auto r = simulate(plant, c, {st});
@@ -572,7 +579,8 @@ TEST(Control, SuperTwistingCancelsAConstantDisturbanceWithItsIntegralTerm) {
   EXPECT_LT(r.metrics[0].steady_error_max_mV, 1e-3);
   // Without the integral term (k2 = 0) the disturbance is rejected only by the sqrt term, at an
   // offset where k1 sqrt|e| B = f: e = (f / (B k1))^2.
-  st.k2_mV_per_s2 = 0;
+  sp.k2_mV_per_s2 = 0;
+  st.law = sp;
   const auto r0 = simulate(plant, c, {st});
   EXPECT_NEAR(std::abs(r0.series[0].error_mV.back()), std::pow(0.05 / (B * 2.0), 2), 1e-3 * std::pow(0.05 / (B * 2.0), 2));
 }

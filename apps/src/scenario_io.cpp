@@ -230,57 +230,75 @@ void read_controllers(const TomlReader& root, const std::string& base, bool open
       throw t.error("name", "a controller name is 1-64 letters, digits, '_', '-' or '+' (it names CSV columns and figures)");
     for (const auto& o : sc.controllers)
       if (o.name == c.name) throw t.error("name", "duplicate controller name '" + c.name + "'");
-    c.type = t.string("type");
-    c.model_A_per_s = nominal_A;
-    c.model_B = nominal_B;
-    double rho = 0;
+    const std::string ty = t.string("type");
+    // The controller's model: the scenario's nominal plant, or a PLANT.json's actuator.
+    control::AssumedModel model{nominal_A, nominal_B};
+    control::SlidingLaw plant_law;  // kp, rho+- from a PLANT.json
     bool from_plant = false;
     if (t.has("model") && !open_references) {
       (void)t.string("model");
       from_plant = true;
     } else if (t.has("model")) {
       const Plant p = read_plant(resolve(base, t.string("model")));
-      c.model_A_per_s = -p.k_p_per_s;
-      c.model_B = 1.0;
-      c.kp_per_s = p.k_p_per_s;
-      c.rho_pos_mV_per_s = p.rho_pos_mV_per_s;
-      c.rho_neg_mV_per_s = p.rho_neg_mV_per_s;
+      model = {-p.k_p_per_s, 1.0};
+      plant_law.kp_per_s = p.k_p_per_s;
+      plant_law.rho_pos_mV_per_s = p.rho_pos_mV_per_s;
+      plant_law.rho_neg_mV_per_s = p.rho_neg_mV_per_s;
       from_plant = true;
     }
-    const std::string& ty = c.type;
-    if (ty == "pid") {
-      c.kp_per_s = t.number_or("kp_per_s", 0.0);
-      c.ki_per_s2 = t.number_or("ki_per_s2", 0.0);
-      c.kd = t.number_or("kd", 0.0);
-      c.derivative_filter_s = t.number_or("derivative_filter_s", 0.0);
-    } else if (ty == "smc" || ty == "dosmc") {
-      c.kp_per_s = t.number_or("kp_per_s", c.kp_per_s);
-      rho = t.number_or("rho_mV_per_s", -1.0);
+    auto read_model = [&] {
+      model.A_per_s = t.number_or("model_A_per_s", model.A_per_s);
+      model.B = t.number_or("model_B", model.B);
+      return model;
+    };
+    auto read_sliding = [&] {
+      control::SlidingLaw law = plant_law;
+      law.kp_per_s = t.number_or("kp_per_s", law.kp_per_s);
+      const double rho = t.number_or("rho_mV_per_s", -1.0);
       if (t.has("rho_mV_per_s") && rho < 0) throw t.error("rho_mV_per_s", "must be >= 0");
-      if (rho >= 0) c.rho_pos_mV_per_s = c.rho_neg_mV_per_s = rho;
+      if (rho >= 0) law.rho_pos_mV_per_s = law.rho_neg_mV_per_s = rho;
       else if (!from_plant && !t.has("rho_pos_mV_per_s")) throw t.error_here("controller '" + c.name + "': missing rho_mV_per_s");
-      c.rho_pos_mV_per_s = t.number_or("rho_pos_mV_per_s", c.rho_pos_mV_per_s);
-      c.rho_neg_mV_per_s = t.number_or("rho_neg_mV_per_s", c.rho_neg_mV_per_s);
-      c.switching = read_switching(t);
-      c.boundary_mV = t.number_or("boundary_mV", 0.0);
-      if (c.switching != control::Switching::sign && !(c.boundary_mV > 0))
+      law.rho_pos_mV_per_s = t.number_or("rho_pos_mV_per_s", law.rho_pos_mV_per_s);
+      law.rho_neg_mV_per_s = t.number_or("rho_neg_mV_per_s", law.rho_neg_mV_per_s);
+      law.switching = read_switching(t);
+      law.boundary_mV = t.number_or("boundary_mV", 0.0);
+      if (law.switching != control::Switching::sign && !(law.boundary_mV > 0))
         throw t.error("boundary_mV", "saturation and tanh switching need a positive boundary_mV");
-      if (ty == "dosmc") {
-        c.K1_per_s2 = t.number_or("K1_per_s2", 10000.0);
-        c.K2_per_s = t.number_or("K2_per_s", 50.0);
-      }
+      return law;
+    };
+    if (ty == "pid") {
+      control::PidParams p;
+      p.kp_per_s = t.number_or("kp_per_s", 0.0);
+      p.ki_per_s2 = t.number_or("ki_per_s2", 0.0);
+      p.kd = t.number_or("kd", 0.0);
+      p.derivative_filter_s = t.number_or("derivative_filter_s", 0.0);
+      c.law = p;
+    } else if (ty == "smc") {
+      c.law = control::SmcParams{read_sliding()};
+    } else if (ty == "dosmc") {
+      control::DosmcParams p;
+      p.law = read_sliding();
+      p.K1_per_s2 = t.number_or("K1_per_s2", p.K1_per_s2);
+      p.K2_per_s = t.number_or("K2_per_s", p.K2_per_s);
+      p.model = read_model();
+      c.law = p;
     } else if (ty == "super_twisting") {
-      c.kp_per_s = t.number_or("kp_per_s", 0.0);
-      c.k1_sqrt_mV_per_s = t.number("k1_sqrt_mV_per_s");
-      c.k2_mV_per_s2 = t.number("k2_mV_per_s2");
+      control::SuperTwistingParams p;
+      p.kp_per_s = t.number_or("kp_per_s", 0.0);
+      p.k1_sqrt_mV_per_s = t.number("k1_sqrt_mV_per_s");
+      p.k2_mV_per_s2 = t.number("k2_mV_per_s2");
+      c.law = p;
     } else if (ty == "mrac") {
-      c.am_per_s = t.number_or("am_per_s", c.am_per_s);
-      c.gamma_v_per_mV2_s2 = t.number_or("gamma_v_per_mV2_s2", 0.0);
-      c.gamma_r_per_mV2_s2 = t.number_or("gamma_r_per_mV2_s2", 0.0);
-      c.gamma_f_per_s2 = t.number_or("gamma_f_per_s2", 0.0);
-      c.leakage_per_s = t.number_or("leakage_per_s", 0.0);
+      control::MracParams p;
+      p.am_per_s = t.number_or("am_per_s", p.am_per_s);
+      p.gamma_v_per_mV2_s2 = t.number_or("gamma_v_per_mV2_s2", 0.0);
+      p.gamma_r_per_mV2_s2 = t.number_or("gamma_r_per_mV2_s2", 0.0);
+      p.gamma_f_per_s2 = t.number_or("gamma_f_per_s2", 0.0);
+      p.leakage_per_s = t.number_or("leakage_per_s", 0.0);
+      p.model = read_model();
+      c.law = p;
     } else if (ty == "constant") {
-      c.u_mV_per_s = t.number("u_mV_per_s");
+      c.law = control::ConstantParams{t.number("u_mV_per_s")};
     } else {
       throw t.error("type", "unknown controller type '" + ty + "' (pid | smc | dosmc | super_twisting | mrac | constant)");
     }
@@ -288,21 +306,21 @@ void read_controllers(const TomlReader& root, const std::string& base, bool open
       c.u_max_mV_per_s = t.number_or("u_max_mV_per_s", std::numeric_limits<double>::infinity());
       if (!(c.u_max_mV_per_s > 0)) throw t.error("u_max_mV_per_s", "must be positive");
     }
-    if (ty == "dosmc" || ty == "smc" || ty == "mrac") {
-      c.model_A_per_s = t.number_or("model_A_per_s", c.model_A_per_s);
-      c.model_B = t.number_or("model_B", c.model_B);
-    }
     t.finish();
     try {
-      (void)control::make_controller(c);
+      (void)control::Controller(c, sim.control_period_s);
     } catch (const InputError& e) {
-      throw t.error_here(e.what());
+      // The library names the parameter; point at the key in the file where there is one.
+      const std::string msg = e.what();
+      for (const char* key : {"K1_per_s2", "K2_per_s", "model_B", "am_per_s", "kp_per_s", "ki_per_s2", "kd", "derivative_filter_s",
+                              "k1_sqrt_mV_per_s", "k2_mV_per_s2", "gamma_v_per_mV2_s2", "gamma_r_per_mV2_s2", "gamma_f_per_s2",
+                              "leakage_per_s", "rho_pos_mV_per_s", "rho_neg_mV_per_s", "boundary_mV"})
+        if (msg.find(std::string(": ") + key) != std::string::npos && t.has(key)) throw t.error(key, msg);
+      if (msg.find("observer gains") != std::string::npos)
+        throw t.error(t.has("K2_per_s") ? "K2_per_s" : t.has("K1_per_s2") ? "K1_per_s2" : "type",
+                      msg + " (control_period_s x max(K2, sqrt(K1)) must be <= 2e4)");
+      throw t.error_here(msg);
     }
-    if (ty == "dosmc" &&
-        sim.control_period_s * std::max({c.K2_per_s, std::sqrt(std::max(0.0, c.K1_per_s2)), std::abs(c.model_A_per_s)}) > 2e4)
-      throw t.error(t.has("K2_per_s") ? "K2_per_s" : "K1_per_s2",
-                    "controller '" + c.name + "': observer gains K1, K2 too large to integrate over one control period "
-                    "(control_period_s x max(K2, sqrt(K1)) must be <= 2e4)");
     sc.controllers.push_back(c);
   }
 }

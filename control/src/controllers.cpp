@@ -7,238 +7,230 @@
 
 namespace photocharge::control {
 
+namespace {
+template <class... F>
+struct Overloaded : F... {
+  using F::operator()...;
+};
+template <class... F>
+Overloaded(F...) -> Overloaded<F...>;
+
+double sgn(double e) { return e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0; }
+double clip(double u, double umax) { return std::clamp(u, -umax, umax); }
+
+/// The DOSMC observer's fastest rate (1/s): sets its RK4 substep.
+double observer_rate_per_s(const DosmcParams& p) {
+  return std::max({p.K2_per_s, std::sqrt(std::max(0.0, p.K1_per_s2)), std::abs(p.model.A_per_s), 1e-12});
+}
+
+/// n classical RK4 steps over dt of the observer x = (f, v), dx/dt = M x + w with
+/// M = [[0, -K1], [1, A - K2]] and w held; h * rate <= 0.2.
+void observer_rk4(const DosmcParams& p, double& f, double& v, double wf, double wv, double dt) {
+  const int n = static_cast<int>(std::clamp(std::ceil(dt * observer_rate_per_s(p) / 0.2), 1.0, 1e6));
+  const double h = dt / n;
+  const double a = p.model.A_per_s - p.K2_per_s, K1 = p.K1_per_s2;
+  auto deriv = [&](double fx, double vx, double& df, double& dv) {
+    df = -K1 * vx + wf;
+    dv = fx + a * vx + wv;
+  };
+  for (int i = 0; i < n; ++i) {
+    double k1f, k1v, k2f, k2v, k3f, k3v, k4f, k4v;
+    deriv(f, v, k1f, k1v);
+    deriv(f + 0.5 * h * k1f, v + 0.5 * h * k1v, k2f, k2v);
+    deriv(f + 0.5 * h * k2f, v + 0.5 * h * k2v, k3f, k3v);
+    deriv(f + h * k3f, v + h * k3v, k4f, k4v);
+    f += h / 6 * (k1f + 2 * k2f + 2 * k3f + k4f);
+    v += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
+  }
+}
+
+void require(bool ok, const ControllerConfig& c, const std::string& what) {
+  if (!ok) throw InputError("controller '" + c.name + "': " + what);
+}
+void nonneg(double v, const ControllerConfig& c, const char* name) { require(v >= 0, c, std::string(name) + " must be >= 0"); }
+void check_sliding(const SlidingLaw& s, const ControllerConfig& c) {
+  nonneg(s.kp_per_s, c, "kp_per_s");
+  nonneg(s.rho_pos_mV_per_s, c, "rho_pos_mV_per_s");
+  nonneg(s.rho_neg_mV_per_s, c, "rho_neg_mV_per_s");
+  nonneg(s.boundary_mV, c, "boundary_mV");
+  require(s.switching == Switching::sign || s.boundary_mV > 0, c, "saturation and tanh switching need a positive boundary_mV");
+}
+}  // namespace
+
 double switching_function(Switching s, double e, double phi) {
   switch (s) {
-    case Switching::sign: return e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0;
-    case Switching::saturation: return phi > 0 ? std::clamp(e / phi, -1.0, 1.0) : (e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0);
-    case Switching::tanh: return phi > 0 ? std::tanh(e / phi) : (e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0);
+    case Switching::sign: return sgn(e);
+    case Switching::saturation: return phi > 0 ? std::clamp(e / phi, -1.0, 1.0) : sgn(e);
+    case Switching::tanh: return phi > 0 ? std::tanh(e / phi) : sgn(e);
   }
   return 0.0;
 }
 
-namespace {
+double SlidingLaw::operator()(double e) const {
+  const double rho = e >= 0 ? rho_pos_mV_per_s : rho_neg_mV_per_s;
+  return kp_per_s * e + rho * switching_function(switching, e, boundary_mV);
+}
 
-double clip(double u, double umax) { return std::clamp(u, -umax, umax); }
+std::string_view type_name(const ControlLaw& law) {
+  return std::visit(Overloaded{[](const PidParams&) { return std::string_view("pid"); },
+                               [](const SmcParams&) { return std::string_view("smc"); },
+                               [](const DosmcParams&) { return std::string_view("dosmc"); },
+                               [](const SuperTwistingParams&) { return std::string_view("super_twisting"); },
+                               [](const MracParams&) { return std::string_view("mrac"); },
+                               [](const ConstantParams&) { return std::string_view("constant"); }},
+                    law);
+}
 
-/// PID with a first-order filtered derivative and conditional-integration anti-windup.
-class Pid : public Controller {
- public:
-  explicit Pid(const ControllerConfig& c) : c_(c) {}
-  double update(double, double dt, double r, double y) override {
-    const double e = r - y;
-    if (first_) {
-      e_prev_ = e;
-      first_ = false;
-    }
-    const double raw_d = (e - e_prev_) / dt;
-    const double a = c_.derivative_filter_s > 0 ? dt / (c_.derivative_filter_s + dt) : 1.0;
-    d_ += a * (raw_d - d_);
-    e_prev_ = e;
-    const double trial = c_.kp_per_s * e + c_.ki_per_s2 * (integral_ + e * dt) + c_.kd * d_;
-    // Integrate only while not pushing further into saturation.
-    if (std::abs(trial) <= c_.u_max_mV_per_s || trial * e < 0) integral_ += e * dt;
-    return clip(c_.kp_per_s * e + c_.ki_per_s2 * integral_ + c_.kd * d_, c_.u_max_mV_per_s);
-  }
+std::optional<AssumedModel> assumed_model(const ControlLaw& law) {
+  if (const auto* d = std::get_if<DosmcParams>(&law)) return d->model;
+  if (const auto* m = std::get_if<MracParams>(&law)) return m->model;
+  return std::nullopt;
+}
 
- private:
-  ControllerConfig c_;
-  double integral_ = 0, d_ = 0, e_prev_ = 0;
-  bool first_ = true;
-};
+Controller::Controller(ControllerConfig config, double control_period_s) : config_(std::move(config)), period_s_(control_period_s) {
+  const ControllerConfig& c = config_;
+  if (!(period_s_ > 0) || !std::isfinite(period_s_)) throw InputError("control_period_s must be positive and finite");
+  require(c.u_max_mV_per_s > 0, c, "u_max_mV_per_s must be positive");
+  std::visit(Overloaded{[&](const PidParams& p) {
+                          nonneg(p.kp_per_s, c, "kp_per_s");
+                          nonneg(p.ki_per_s2, c, "ki_per_s2");
+                          require(std::isfinite(p.kd), c, "kd must be finite");
+                          nonneg(p.derivative_filter_s, c, "derivative_filter_s");
+                        },
+                        [&](const SmcParams& p) { check_sliding(p.law, c); },
+                        [&](const DosmcParams& p) {
+                          check_sliding(p.law, c);
+                          require(p.K1_per_s2 > 0, c, "K1_per_s2 must be positive");
+                          require(p.K2_per_s > p.model.A_per_s, c, "K2_per_s must exceed the model's A_per_s");
+                          require(p.model.B != 0 && std::isfinite(p.model.B), c, "model_B must be non-zero");
+                          require(period_s_ * observer_rate_per_s(p) <= 2e4, c,
+                                  "observer gains K1, K2 too large to integrate over one control period");
+                          // Columns of Phi and Gamma: the RK4 steps of the unit states and unit inputs.
+                          for (int j = 0; j < 2; ++j) {
+                            double f = j == 0, v = j == 1;
+                            observer_rk4(p, f, v, 0, 0, period_s_);
+                            phi_[0][j] = f;
+                            phi_[1][j] = v;
+                            f = v = 0;
+                            observer_rk4(p, f, v, j == 0, j == 1, period_s_);
+                            gam_[0][j] = f;
+                            gam_[1][j] = v;
+                          }
+                        },
+                        [&](const SuperTwistingParams& p) {
+                          nonneg(p.kp_per_s, c, "kp_per_s");
+                          nonneg(p.k1_sqrt_mV_per_s, c, "k1_sqrt_mV_per_s");
+                          nonneg(p.k2_mV_per_s2, c, "k2_mV_per_s2");
+                        },
+                        [&](const MracParams& p) {
+                          require(p.am_per_s > 0, c, "am_per_s must be positive");
+                          nonneg(p.gamma_v_per_mV2_s2, c, "gamma_v_per_mV2_s2");
+                          nonneg(p.gamma_r_per_mV2_s2, c, "gamma_r_per_mV2_s2");
+                          nonneg(p.gamma_f_per_s2, c, "gamma_f_per_s2");
+                          nonneg(p.leakage_per_s, c, "leakage_per_s");
+                          require(p.model.B != 0 && std::isfinite(p.model.B), c, "model_B must be non-zero");
+                        },
+                        [&](const ConstantParams& p) { require(std::isfinite(p.u_mV_per_s), c, "u_mV_per_s must be finite"); }},
+             c.law);
+}
 
-/// Seed eq. 29-30: u = kp e + rho(e) sw(e).
-class Smc : public Controller {
- public:
-  explicit Smc(const ControllerConfig& c) : c_(c) {}
-  double update(double, double, double r, double y) override { return clip(law(r - y), c_.u_max_mV_per_s); }
+ControllerState Controller::initial_state() const {
+  return std::visit(Overloaded{[](const PidParams&) -> ControllerState { return PidState{}; },
+                               [](const SmcParams&) -> ControllerState { return StatelessState{}; },
+                               [](const DosmcParams&) -> ControllerState { return DosmcState{}; },
+                               [](const SuperTwistingParams&) -> ControllerState { return SuperTwistingState{}; },
+                               [](const MracParams& p) -> ControllerState {
+                                 // The parameters start at the values matching the assumed model
+                                 // (f = 0): theta_v* = -(A + am) / B, theta_r* = am / B.
+                                 MracState x;
+                                 x.theta_v_per_s = -(p.model.A_per_s + p.am_per_s) / p.model.B;
+                                 x.theta_r_per_s = p.am_per_s / p.model.B;
+                                 return x;
+                               },
+                               [](const ConstantParams&) -> ControllerState { return StatelessState{}; }},
+                    config_.law);
+}
 
- protected:
-  double law(double e) const {
-    const double rho = e >= 0 ? c_.rho_pos_mV_per_s : c_.rho_neg_mV_per_s;
-    return c_.kp_per_s * e + rho * switching_function(c_.switching, e, c_.boundary_mV);
-  }
-  ControllerConfig c_;
-};
+double Controller::update(ControllerState& state, double r, double y) const {
+  const double T = period_s_, umax = config_.u_max_mV_per_s;
+  const double e = r - y;
+  return std::visit(
+      Overloaded{
+          [&](const PidParams& p) {
+            // PID with a first-order filtered derivative and conditional-integration anti-windup;
+            // the integral includes the current error (docs/physics.md, "Discretisation").
+            auto& x = std::get<PidState>(state);
+            if (!x.started) {
+              x.e_prev_mV = e;
+              x.started = true;
+            }
+            const double raw_d = (e - x.e_prev_mV) / T;
+            const double a = p.derivative_filter_s > 0 ? T / (p.derivative_filter_s + T) : 1.0;
+            x.derivative_mV_per_s += a * (raw_d - x.derivative_mV_per_s);
+            x.e_prev_mV = e;
+            const double trial = p.kp_per_s * e + p.ki_per_s2 * (x.integral_mV_s + e * T) + p.kd * x.derivative_mV_per_s;
+            // Integrate only while not pushing further into saturation.
+            if (std::abs(trial) <= umax || trial * e < 0) x.integral_mV_s += e * T;
+            return clip(p.kp_per_s * e + p.ki_per_s2 * x.integral_mV_s + p.kd * x.derivative_mV_per_s, umax);
+          },
+          [&](const SmcParams& p) { return clip(p.law(e), umax); },
+          [&](const DosmcParams& p) {
+            // The observer is linear with the measurement and u_f held over a period; it is
+            // advanced over the last period with the newest sample, then u_f is computed
+            // (docs/physics.md, "Discretisation"); it starts at the first measurement.
+            auto& x = std::get<DosmcState>(state);
+            if (!x.started) {
+              x.vhat_mV = y;
+              x.started = true;
+            } else {
+              const double wf = p.K1_per_s2 * y, wv = p.model.B * x.u_f_mV_per_s + p.K2_per_s * y;
+              const double f = phi_[0][0] * x.fhat_mV_per_s + phi_[0][1] * x.vhat_mV + gam_[0][0] * wf + gam_[0][1] * wv;
+              const double v = phi_[1][0] * x.fhat_mV_per_s + phi_[1][1] * x.vhat_mV + gam_[1][0] * wf + gam_[1][1] * wv;
+              x.fhat_mV_per_s = f;
+              x.vhat_mV = v;
+            }
+            x.u_f_mV_per_s = clip(p.law(e) - x.fhat_mV_per_s / p.model.B, umax);
+            return x.u_f_mV_per_s;
+          },
+          [&](const SuperTwistingParams& p) {
+            auto& x = std::get<SuperTwistingState>(state);
+            const double s = sgn(e);
+            const double u = p.kp_per_s * e + p.k1_sqrt_mV_per_s * std::sqrt(std::abs(e)) * s + x.w_mV_per_s;
+            x.w_mV_per_s = clip(x.w_mV_per_s + p.k2_mV_per_s2 * s * T, umax);
+            return clip(u, umax);
+          },
+          [&](const MracParams& p) {
+            // Sampled: the reference model is advanced exactly over each period (r held), the
+            // parameters by one Euler step of their laws; adaptation pauses while u is clipped.
+            auto& x = std::get<MracState>(state);
+            const double sg = p.model.B > 0 ? 1.0 : -1.0;
+            if (!x.started) {
+              x.vm_mV = y;
+              x.started = true;
+            } else {
+              x.vm_mV = x.r_prev_mV + (x.vm_mV - x.r_prev_mV) * std::exp(-p.am_per_s * T);
+              if (!x.clipped) {
+                const double em = y - x.vm_mV;
+                const double tv0 = -(p.model.A_per_s + p.am_per_s) / p.model.B, tr0 = p.am_per_s / p.model.B;
+                x.theta_v_per_s += T * (-p.gamma_v_per_mV2_s2 * sg * em * y - p.leakage_per_s * (x.theta_v_per_s - tv0));
+                x.theta_r_per_s += T * (-p.gamma_r_per_mV2_s2 * sg * em * x.r_prev_mV - p.leakage_per_s * (x.theta_r_per_s - tr0));
+                x.theta_f_mV_per_s += T * (-p.gamma_f_per_s2 * sg * em - p.leakage_per_s * x.theta_f_mV_per_s);
+              }
+            }
+            const double u = x.theta_v_per_s * y + x.theta_r_per_s * r + x.theta_f_mV_per_s;
+            const double uc = clip(u, umax);
+            x.clipped = uc != u;
+            x.r_prev_mV = r;
+            return uc;
+          },
+          [&](const ConstantParams& p) { return p.u_mV_per_s; }},
+      config_.law);
+}
 
-/// Seed eqs. 43-44: SMC plus a disturbance observer
-///   d f^/dt = K1 (V - V^),  d V^/dt = A V^ + B u_f + f^ + K2 (V - V^),  u_f = u - f^ / B.
-class Dosmc : public Smc {
- public:
-  explicit Dosmc(const ControllerConfig& c)
-      : Smc(c), rate_(std::max({c.K2_per_s, std::sqrt(std::max(0.0, c.K1_per_s2)), std::abs(c.model_A_per_s), 1e-12})) {}
-  double update(double, double dt, double r, double y) override {
-    if (first_) {
-      vhat_ = y;
-      first_ = false;
-    } else {
-      propagate(dt_prev_, y);
-    }
-    u_f_ = clip(law(r - y) - fhat_ / c_.model_B, c_.u_max_mV_per_s);
-    dt_prev_ = dt;
-    return u_f_;
-  }
-  double disturbance_estimate() const override { return fhat_; }
-
- private:
-  /// The observer is linear with the measurement and u_f held over a control period:
-  /// x = (f^, V^), dx/dt = M x + w, M = [[0, -K1], [1, A - K2]], w = (K1 y, B u_f + K2 y).
-  /// RK4 substeps keeping h * max(K2, sqrt(K1)) <= 0.2, written as x' = Phi x + Gamma w with
-  /// Phi, Gamma the RK4 polynomials of M, composed over the substeps once per period length.
-  void propagate(double dt, double y) {
-    if (dt != map_dt_) build_map(dt);
-    const double wf = c_.K1_per_s2 * y, wv = c_.model_B * u_f_ + c_.K2_per_s * y;
-    const double f = phi_[0][0] * fhat_ + phi_[0][1] * vhat_ + gam_[0][0] * wf + gam_[0][1] * wv;
-    const double v = phi_[1][0] * fhat_ + phi_[1][1] * vhat_ + gam_[1][0] * wf + gam_[1][1] * wv;
-    fhat_ = f;
-    vhat_ = v;
-  }
-  /// n classical RK4 steps of dx/dt = M x + w from x = (f, v), w held.
-  void rk4(double& f, double& v, double wf, double wv, double dt) const {
-    const int n = static_cast<int>(std::clamp(std::ceil(dt * rate_ / 0.2), 1.0, 1e6));  // gains are validated by simulate()
-    const double h = dt / n;
-    const double a = c_.model_A_per_s - c_.K2_per_s, K1 = c_.K1_per_s2;
-    auto deriv = [&](double fx, double vx, double& df, double& dv) {
-      df = -K1 * vx + wf;
-      dv = fx + a * vx + wv;
-    };
-    for (int i = 0; i < n; ++i) {
-      double k1f, k1v, k2f, k2v, k3f, k3v, k4f, k4v;
-      deriv(f, v, k1f, k1v);
-      deriv(f + 0.5 * h * k1f, v + 0.5 * h * k1v, k2f, k2v);
-      deriv(f + 0.5 * h * k2f, v + 0.5 * h * k2v, k3f, k3v);
-      deriv(f + h * k3f, v + h * k3v, k4f, k4v);
-      f += h / 6 * (k1f + 2 * k2f + 2 * k3f + k4f);
-      v += h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v);
-    }
-  }
-  /// Columns of Phi and Gamma: the RK4 steps of the unit states and unit inputs.
-  void build_map(double dt) {
-    for (int j = 0; j < 2; ++j) {
-      double f = j == 0, v = j == 1;
-      rk4(f, v, 0, 0, dt);
-      phi_[0][j] = f;
-      phi_[1][j] = v;
-      f = v = 0;
-      rk4(f, v, j == 0, j == 1, dt);
-      gam_[0][j] = f;
-      gam_[1][j] = v;
-    }
-    map_dt_ = dt;
-  }
-  double rate_;  // fastest observer rate, 1/s
-  double fhat_ = 0, vhat_ = 0, u_f_ = 0, dt_prev_ = 0;
-  double phi_[2][2] = {}, gam_[2][2] = {}, map_dt_ = -1;
-  bool first_ = true;
-};
-
-/// Super-twisting (second-order sliding mode): continuous u, no chattering of the command.
-class SuperTwisting : public Controller {
- public:
-  explicit SuperTwisting(const ControllerConfig& c) : c_(c) {}
-  double update(double, double dt, double r, double y) override {
-    const double e = r - y;
-    const double s = e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0;
-    const double u = c_.kp_per_s * e + c_.k1_sqrt_mV_per_s * std::sqrt(std::abs(e)) * s + w_;
-    w_ = clip(w_ + c_.k2_mV_per_s2 * s * dt, c_.u_max_mV_per_s);
-    return clip(u, c_.u_max_mV_per_s);
-  }
-
- private:
-  ControllerConfig c_;
-  double w_ = 0;
-};
-
-/// Direct MRAC for dV/dt = A V + B u + f with A, B, f unknown and sgn(B) known (Ioannou & Sun,
-/// ch. 6; the scheme the seed's reference [Yang2023] applies to charge management). Matching
-/// parameters theta_v* = -(A + am) / B, theta_r* = am / B, theta_f* = -f / B make the loop the
-/// reference model; the Lyapunov-based laws drive e = V - Vm to zero. The parameters start at
-/// the values matching the assumed model (model_A_per_s, model_B, f = 0). Sampled: the
-/// reference model is advanced exactly over each control period (r held), the parameters by one
-/// Euler step of their laws; adaptation pauses while u is clipped at u_max (no windup).
-class Mrac : public Controller {
- public:
-  explicit Mrac(const ControllerConfig& c)
-      : c_(c),
-        sgn_(c.model_B > 0 ? 1.0 : -1.0),
-        tv0_(-(c.model_A_per_s + c.am_per_s) / c.model_B),
-        tr0_(c.am_per_s / c.model_B),
-        tv_(tv0_),
-        tr_(tr0_) {}
-  double update(double, double dt, double r, double y) override {
-    if (first_) {
-      vm_ = y;
-      first_ = false;
-    } else {
-      vm_ = r_prev_ + (vm_ - r_prev_) * std::exp(-c_.am_per_s * dt_prev_);
-      if (!clipped_) {
-        const double e = y - vm_, g = dt_prev_;
-        tv_ += g * (-c_.gamma_v_per_mV2_s2 * sgn_ * e * y - c_.leakage_per_s * (tv_ - tv0_));
-        tr_ += g * (-c_.gamma_r_per_mV2_s2 * sgn_ * e * r_prev_ - c_.leakage_per_s * (tr_ - tr0_));
-        tf_ += g * (-c_.gamma_f_per_s2 * sgn_ * e - c_.leakage_per_s * tf_);
-      }
-    }
-    const double u = tv_ * y + tr_ * r + tf_;
-    const double uc = clip(u, c_.u_max_mV_per_s);
-    clipped_ = uc != u;
-    r_prev_ = r;
-    dt_prev_ = dt;
-    return uc;
-  }
-  double disturbance_estimate() const override { return -c_.model_B * tf_; }
-
- private:
-  ControllerConfig c_;
-  double sgn_, tv0_, tr0_, tv_, tr_, tf_ = 0;
-  double vm_ = 0, r_prev_ = 0, dt_prev_ = 0;
-  bool first_ = true, clipped_ = false;
-};
-
-class Constant : public Controller {
- public:
-  explicit Constant(double u) : u_(u) {}
-  double update(double, double, double, double) override { return u_; }
-
- private:
-  double u_;
-};
-
-}  // namespace
-
-std::unique_ptr<Controller> make_controller(const ControllerConfig& c) {
-  auto nonneg = [&](double v, const char* key) {
-    if (!(v >= 0)) throw InputError("controller '" + c.name + "': " + key + " must be >= 0");
-  };
-  nonneg(c.kp_per_s, "kp_per_s");
-  nonneg(c.ki_per_s2, "ki_per_s2");
-  nonneg(c.derivative_filter_s, "derivative_filter_s");
-  nonneg(c.rho_pos_mV_per_s, "rho_mV_per_s");
-  nonneg(c.rho_neg_mV_per_s, "rho_mV_per_s");
-  nonneg(c.boundary_mV, "boundary_mV");
-  if (!(c.u_max_mV_per_s > 0)) throw InputError("controller '" + c.name + "': u_max_mV_per_s must be positive");
-  if (c.type == "pid") return std::make_unique<Pid>(c);
-  if (c.type == "smc") return std::make_unique<Smc>(c);
-  if (c.type == "dosmc") {
-    if (!(c.K1_per_s2 > 0)) throw InputError("controller '" + c.name + "': K1_per_s2 must be positive");
-    if (!(c.K2_per_s > c.model_A_per_s)) throw InputError("controller '" + c.name + "': K2_per_s must exceed the model's A_per_s");
-    if (c.model_B == 0) throw InputError("controller '" + c.name + "': model_B must be non-zero");
-    return std::make_unique<Dosmc>(c);
-  }
-  if (c.type == "super_twisting") {
-    nonneg(c.k1_sqrt_mV_per_s, "k1_sqrt_mV_per_s");
-    nonneg(c.k2_mV_per_s2, "k2_mV_per_s2");
-    return std::make_unique<SuperTwisting>(c);
-  }
-  if (c.type == "mrac") {
-    if (!(c.am_per_s > 0)) throw InputError("controller '" + c.name + "': am_per_s must be positive");
-    nonneg(c.gamma_v_per_mV2_s2, "gamma_v_per_mV2_s2");
-    nonneg(c.gamma_r_per_mV2_s2, "gamma_r_per_mV2_s2");
-    nonneg(c.gamma_f_per_s2, "gamma_f_per_s2");
-    nonneg(c.leakage_per_s, "leakage_per_s");
-    if (c.model_B == 0) throw InputError("controller '" + c.name + "': model_B must be non-zero");
-    return std::make_unique<Mrac>(c);
-  }
-  if (c.type == "constant") return std::make_unique<Constant>(c.u_mV_per_s);
-  throw InputError("controller '" + c.name + "': unknown type '" + c.type + "' (pid | smc | dosmc | super_twisting | mrac | constant)");
+double Controller::disturbance_estimate(const ControllerState& state) const {
+  if (const auto* x = std::get_if<DosmcState>(&state)) return x->fhat_mV_per_s;
+  if (const auto* x = std::get_if<MracState>(&state)) return -std::get<MracParams>(config_.law).model.B * x->theta_f_mV_per_s;
+  return std::numeric_limits<double>::quiet_NaN();
 }
 
 }  // namespace photocharge::control

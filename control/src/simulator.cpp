@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 
 #include "photocharge/common/error.hpp"
@@ -19,12 +20,15 @@ long whole_ratio(double a, double b, const std::string& what) {
 }
 /// One controller's closed loop during a run: its state and the running sums of its metrics.
 struct Loop {
-  std::unique_ptr<Controller> ctrl;
+  explicit Loop(const ControllerConfig& c, double period_s) : ctrl(c, period_s), x(ctrl.initial_state()) {}
+  Controller ctrl;
+  ControllerState x;
+  std::optional<AssumedModel> model;  // dosmc, mrac: the disturbance estimate is recorded
   ControllerSeries s;
   ControllerMetrics m;
   double v = 0, u = 0, u_prev = 0;
   Actuation act;
-  bool estimates = false, diverged = false;  // estimates: a disturbance estimate to record (dosmc, mrac)
+  bool diverged = false;
   long switches = 0, steady_n = 0, obs_n = 0;
   double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
   std::vector<double> last_out;  // last local time |e| > band in each hold
@@ -92,10 +96,6 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   if (c.reference.levels_mV.empty()) throw InputError("the reference has no levels");
   if (!(c.reference.hold_s > 0) || c.reference.repeat < 1) throw InputError("the reference needs hold_s > 0 and repeat >= 1");
   if (controllers.empty()) throw InputError("a scenario needs at least one [[controllers]] entry");
-  for (const auto& cc : controllers)
-    if (cc.type == "dosmc" &&
-        c.control_period_s * std::max({cc.K2_per_s, std::sqrt(std::max(0.0, cc.K1_per_s2)), std::abs(cc.model_A_per_s)}) > 2e4)
-      throw InputError("controller '" + cc.name + "': observer gains K1, K2 too large to integrate over one control period");
   const long cr = whole_ratio(c.control_period_s, c.step_s, "control_period_s must be a whole number of steps");
   const long rr = std::max(1L, std::lround(c.record_period_s / c.step_s));
   const long N = std::lround(c.duration_s / c.step_s);
@@ -129,20 +129,21 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     const double d = lv[q % lv.size()] - step_from[q];
     step_inv[q] = d != 0 ? 1.0 / d : 0.0;
   }
-  std::vector<Loop> loops(controllers.size());
+  std::vector<Loop> loops;
+  loops.reserve(controllers.size());
+  for (const auto& cc : controllers) loops.emplace_back(cc, c.control_period_s);
   auto record_nan = [](Loop& L) {
     const double nan = std::numeric_limits<double>::quiet_NaN();
     L.s.vtm_mV.push_back(nan);
     L.s.u_mV_per_s.push_back(nan);
     L.s.error_mV.push_back(nan);
-    if (L.estimates) L.s.fhat_mV_per_s.push_back(nan);
+    if (L.model) L.s.fhat_mV_per_s.push_back(nan);
   };
   for (std::size_t i = 0; i < controllers.size(); ++i) {
     Loop& L = loops[i];
-    L.ctrl = make_controller(controllers[i]);
     L.m.name = controllers[i].name;
-    L.m.type = controllers[i].type;
-    L.estimates = controllers[i].type == "dosmc" || controllers[i].type == "mrac";
+    L.m.type = std::string(type_name(controllers[i].law));
+    L.model = assumed_model(controllers[i].law);
     L.v = c.reference.initial_mV;
     L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
     L.t10.assign(L.last_out.size(), -1.0);
@@ -191,21 +192,20 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     const double r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
     for (std::size_t i = 0; i < loops.size(); ++i) {
       Loop& L = loops[i];
-      const ControllerConfig& cc = controllers[i];
       if (L.diverged) {
         if (record) record_nan(L);
         continue;
       }
       if (sample) {
         const double y = L.v + meas_noise;
-        L.u = L.ctrl->update(t, Tc, r, y);
+        L.u = L.ctrl.update(L.x, r, y);
         plant.actuate_into(t, L.u, y, L.act);
         if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
         if (L.u != 0) L.u_prev = L.u;
-        if (L.estimates && steady) {
+        if (L.model && steady) {
           // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
-          const double f_true = plant.derivative(tt0, L.v, L.act, noise) - cc.model_A_per_s * L.v - cc.model_B * L.act.u_mV_per_s;
-          const double d = f_true - L.ctrl->disturbance_estimate();
+          const double f_true = plant.derivative(tt0, L.v, L.act, noise) - L.model->A_per_s * L.v - L.model->B * L.act.u_mV_per_s;
+          const double d = f_true - L.ctrl.disturbance_estimate(L.x);
           L.obs_sum2 += d * d;
           ++L.obs_n;
         }
@@ -215,7 +215,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
         L.s.vtm_mV.push_back(L.v);
         L.s.u_mV_per_s.push_back(L.u);
         L.s.error_mV.push_back(e);
-        if (L.estimates) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+        if (L.model) L.s.fhat_mV_per_s.push_back(L.ctrl.disturbance_estimate(L.x));
       }
       L.m.iae_mV_s += std::abs(e) * h;
       L.m.ise_mV2_s += e * e * h;
@@ -252,7 +252,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       L.s.vtm_mV.push_back(L.v);
       L.s.u_mV_per_s.push_back(L.u);
       L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
-      if (L.estimates) L.s.fhat_mV_per_s.push_back(L.ctrl->disturbance_estimate());
+      if (L.model) L.s.fhat_mV_per_s.push_back(L.ctrl.disturbance_estimate(L.x));
     }
     finish_metrics(L, c, hold, h, step_inv);
     res.series.push_back(std::move(L.s));

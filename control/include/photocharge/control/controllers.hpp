@@ -1,52 +1,119 @@
 #pragma once
-// Charge controllers. Each samples the measured TM potential every control period and returns
+// Charge controllers. Each samples the measured TM potential every control period T and returns
 // the commanded rate u (mV/s), held until the next sample. Tracking error e = reference - measured.
+//
+// Drake's rule (STYLE.md): a controller's parameters are one typed struct per law, its state is
+// an explicit value, and the step is a const function of (parameters, state, sample). A
+// Controller owns no mutable state; the simulator keeps one ControllerState per loop.
 #include <limits>
-#include <memory>
+#include <optional>
 #include <string>
+#include <string_view>
+#include <variant>
 
 namespace photocharge::control {
 
 enum class Switching { sign, saturation, tanh };
 
-struct ControllerConfig {
-  std::string name, type;  ///< pid | smc | dosmc | super_twisting | mrac | constant
-  // pid
-  double kp_per_s = 0, ki_per_s2 = 0, kd = 0, derivative_filter_s = 0;
-  double u_max_mV_per_s = std::numeric_limits<double>::infinity();
-  // smc / dosmc: u = kp e + rho sw(e), rho = rho_pos for e > 0, rho_neg for e < 0 (seed eq. 30)
-  double rho_pos_mV_per_s = 0, rho_neg_mV_per_s = 0;
+/// The switching function: sign(e); sat(e / boundary); tanh(e / boundary).
+double switching_function(Switching s, double e_mV, double boundary_mV);
+
+/// Seed eqs. 29-30: u = kp e + rho(e) sw(e), rho = rho_pos for e > 0, rho_neg for e < 0.
+struct SlidingLaw {
+  double kp_per_s = 0, rho_pos_mV_per_s = 0, rho_neg_mV_per_s = 0;
   Switching switching = Switching::sign;
-  double boundary_mV = 0;
-  // dosmc observer (seed eq. 43)
+  double boundary_mV = 0;  ///< boundary layer of saturation / tanh switching
+  double operator()(double e_mV) const;
+};
+
+/// The first-order model dV/dt = A V + B u + f a controller assumes.
+struct AssumedModel {
+  double A_per_s = 0, B = 1;
+};
+
+/// u = kp e + ki ∫e + kd de/dt, derivative through a first-order filter of time constant
+/// derivative_filter_s, conditional-integration anti-windup at u_max.
+struct PidParams {
+  double kp_per_s = 0, ki_per_s2 = 0, kd = 0, derivative_filter_s = 0;
+};
+struct SmcParams {
+  SlidingLaw law;
+};
+/// Seed eqs. 43-44: the sliding law plus the disturbance observer
+///   d f^/dt = K1 (V - V^),  d V^/dt = A V^ + B u_f + f^ + K2 (V - V^),  u_f = u - f^ / B.
+struct DosmcParams {
+  SlidingLaw law;
+  AssumedModel model;
   double K1_per_s2 = 10000, K2_per_s = 50;
-  double model_A_per_s = 0, model_B = 1;  ///< the model the controller assumes
-  // super_twisting: u = kp e + k1 sqrt|e| sgn(e) + w, dw/dt = k2 sgn(e)
-  double k1_sqrt_mV_per_s = 0, k2_mV_per_s2 = 0;
-  // mrac (direct model-reference adaptive control, first-order plant, sign of B known):
-  // reference model dVm/dt = am (r - Vm); u = theta_v V + theta_r r + theta_f; with e = V - Vm,
-  // d theta_v/dt = -gamma_v sgn(B) e V, d theta_r/dt = -gamma_r sgn(B) e r,
-  // d theta_f/dt = -gamma_f sgn(B) e, each minus leakage (theta - theta_0) (sigma modification).
+};
+/// Second-order sliding mode: u = kp e + k1 sqrt|e| sgn(e) + w, dw/dt = k2 sgn(e).
+struct SuperTwistingParams {
+  double kp_per_s = 0, k1_sqrt_mV_per_s = 0, k2_mV_per_s2 = 0;
+};
+/// Direct model-reference adaptive control of a first-order plant with sgn(B) known: reference
+/// model dVm/dt = am (r - Vm); u = theta_v V + theta_r r + theta_f; with e = V - Vm,
+/// d theta_v/dt = -gamma_v sgn(B) e V, d theta_r/dt = -gamma_r sgn(B) e r,
+/// d theta_f/dt = -gamma_f sgn(B) e, each minus leakage (theta - theta_0) (sigma modification).
+struct MracParams {
+  AssumedModel model;
   double am_per_s = 0.5;
   double gamma_v_per_mV2_s2 = 0, gamma_r_per_mV2_s2 = 0, gamma_f_per_s2 = 0, leakage_per_s = 0;
-  // constant
+};
+/// Open loop: u constant.
+struct ConstantParams {
   double u_mV_per_s = 0;
 };
 
-class Controller {
- public:
-  virtual ~Controller() = default;
-  /// One sample at time t: returns u for [t, t + dt).
-  virtual double update(double t, double dt_s, double reference_mV, double measured_mV) = 0;
-  /// DOSMC: the current disturbance estimate f-hat (mV/s); MRAC: -B_model theta_f, the
-  /// disturbance its bias parameter cancels; NaN for the others.
-  virtual double disturbance_estimate() const { return std::numeric_limits<double>::quiet_NaN(); }
+using ControlLaw = std::variant<PidParams, SmcParams, DosmcParams, SuperTwistingParams, MracParams, ConstantParams>;
+
+struct ControllerConfig {
+  std::string name;
+  ControlLaw law;
+  double u_max_mV_per_s = std::numeric_limits<double>::infinity();  ///< |u| is clipped to this
 };
 
-/// Throws InputError for an unknown type or an invalid gain.
-std::unique_ptr<Controller> make_controller(const ControllerConfig& config);
+/// "pid" | "smc" | "dosmc" | "super_twisting" | "mrac" | "constant".
+std::string_view type_name(const ControlLaw& law);
+/// The model the controller assumes (dosmc, mrac), whose disturbance it estimates; none otherwise.
+std::optional<AssumedModel> assumed_model(const ControlLaw& law);
 
-/// The switching function: sign(e); sat(e / boundary); tanh(e / boundary).
-double switching_function(Switching s, double e_mV, double boundary_mV);
+// The state of each law, explicit. `started` is false until the first sample.
+struct PidState {
+  double integral_mV_s = 0, derivative_mV_per_s = 0, e_prev_mV = 0;
+  bool started = false;
+};
+struct DosmcState {
+  double fhat_mV_per_s = 0, vhat_mV = 0, u_f_mV_per_s = 0;
+  bool started = false;
+};
+struct SuperTwistingState {
+  double w_mV_per_s = 0;
+};
+struct MracState {
+  double theta_v_per_s = 0, theta_r_per_s = 0, theta_f_mV_per_s = 0, vm_mV = 0, r_prev_mV = 0;
+  bool started = false, clipped = false;
+};
+struct StatelessState {};
+using ControllerState = std::variant<StatelessState, PidState, DosmcState, SuperTwistingState, MracState>;
+
+class Controller {
+ public:
+  /// Validates the parameters for the control period (throws InputError naming the parameter,
+  /// e.g. "K1_per_s2 must be positive") and precomputes the DOSMC observer's one-period map.
+  Controller(ControllerConfig config, double control_period_s);
+  const ControllerConfig& config() const { return config_; }
+  double control_period_s() const { return period_s_; }
+  ControllerState initial_state() const;
+  /// One sample: returns u for [t, t + T) and advances `state` (the only thing that changes).
+  double update(ControllerState& state, double reference_mV, double measured_mV) const;
+  /// DOSMC: the disturbance estimate f^ (mV/s); MRAC: -B_model theta_f, the disturbance its
+  /// bias parameter cancels; NaN for the others.
+  double disturbance_estimate(const ControllerState& state) const;
+
+ private:
+  ControllerConfig config_;
+  double period_s_;
+  double phi_[2][2] = {}, gam_[2][2] = {};  // DOSMC observer over one period: x' = Phi x + Gamma w
+};
 
 }  // namespace photocharge::control
