@@ -84,10 +84,7 @@ void finish_metrics(Loop& L, const SimulationConfig& c, double hold, double h, c
   }
 }
 
-}  // namespace
-
-SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& controllers,
-                          const std::atomic<bool>* stop) {
+void validate(const SimulationConfig& c, const std::vector<ControllerConfig>& controllers) {
   if (!(c.step_s > 0)) throw InputError("step_s must be positive");
   if (!(c.duration_s > 0)) throw InputError("duration_s must be positive");
   if (!(c.control_period_s >= c.step_s * (1 - 1e-9)))
@@ -96,6 +93,76 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   if (c.reference.levels_mV.empty()) throw InputError("the reference has no levels");
   if (!(c.reference.hold_s > 0) || c.reference.repeat < 1) throw InputError("the reference needs hold_s > 0 and repeat >= 1");
   if (controllers.empty()) throw InputError("a scenario needs at least one [[controllers]] entry");
+}
+
+/// Where one step sits in the reference schedule and what happens in it, shared by every loop.
+struct StepContext {
+  double t = 0, h = 0, r = 0;  // start time, step, reference
+  const TimeTerms *tt0 = nullptr, *tt_half = nullptr, *tt1 = nullptr;
+  bool sample = false, record = false, steady = false;  // steady: second half of a hold
+  long hold = -1;                                        // index of the hold (< 0: past the reference)
+  double local_s = 0;                                    // time since the hold began
+  double measurement_noise_mV = 0;
+  const PlantNoise* noise = nullptr;
+  const AffineStep* affine = nullptr;  // non-null: the plant is affine in V and u this step
+};
+
+/// One step of one loop: sample (control, actuation, observer error), record, accumulate the
+/// metrics, then advance the plant state by RK4 with the actuation and noise held.
+void step_loop(Loop& L, const Plant& plant, const SimulationConfig& c, const StepContext& x, const std::vector<double>& step_from,
+               const std::vector<double>& step_inv) {
+  if (x.sample) {
+    const double y = L.v + x.measurement_noise_mV;
+    L.u = L.ctrl.update(L.x, x.r, y);
+    plant.actuate_into(x.t, L.u, y, L.act);
+    if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
+    if (L.u != 0) L.u_prev = L.u;
+    if (L.model && x.steady) {
+      // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
+      const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.u_mV_per_s;
+      const double d = f_true - L.ctrl.disturbance_estimate(L.x);
+      L.obs_sum2 += d * d;
+      ++L.obs_n;
+    }
+  }
+  const double e = x.r - L.v, h = x.h;
+  if (x.record) {
+    L.s.vtm_mV.push_back(L.v);
+    L.s.u_mV_per_s.push_back(L.u);
+    L.s.error_mV.push_back(e);
+    if (L.model) L.s.fhat_mV_per_s.push_back(L.ctrl.disturbance_estimate(L.x));
+  }
+  L.m.iae_mV_s += std::abs(e) * h;
+  L.m.ise_mV2_s += e * e * h;
+  L.m.control_effort_mV += std::abs(L.u) * h;
+  if (x.steady) {
+    L.steady_sum += e;
+    L.steady_sum2 += e * e;
+    ++L.steady_n;
+    L.m.steady_error_max_mV = std::max(L.m.steady_error_max_mV, std::abs(e));
+  }
+  if (x.hold >= 0 && static_cast<std::size_t>(x.hold) < L.last_out.size()) {
+    const std::size_t q = static_cast<std::size_t>(x.hold);
+    if (std::abs(e) > c.settle_band_mV) L.last_out[q] = x.local_s;
+    if (step_inv[q] != 0) {
+      const double p = (L.v - step_from[q]) * step_inv[q];  // fraction of the step done
+      if (L.t10[q] < 0 && p >= 0.1) L.t10[q] = x.local_s;
+      if (L.t90[q] < 0 && p >= 0.9) L.t90[q] = x.local_s;
+      if (p - 1 > L.over[q]) L.over[q] = p - 1;
+    }
+  }
+  L.v = x.affine ? x.affine->apply(L.v, L.act.u_mV_per_s) : plant.rk4_step(*x.tt0, *x.tt_half, *x.tt1, L.v, h, L.act, *x.noise);
+  if (!(std::abs(L.v) <= c.divergence_limit_mV) || !std::isfinite(L.u)) {
+    L.diverged = true;
+    L.m.diverged_at_s = x.t + h;
+  }
+}
+
+}  // namespace
+
+SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& controllers,
+                          const std::atomic<bool>* stop) {
+  validate(c, controllers);
   const long cr = whole_ratio(c.control_period_s, c.step_s, "control_period_s must be a whole number of steps");
   const long rr = std::max(1L, std::lround(c.record_period_s / c.step_s));
   const long N = std::lround(c.duration_s / c.step_s);
@@ -187,61 +254,27 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     const bool is_affine = plant.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
     const bool in_ref = t < ref_end;
     const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
-    const double local = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
-    const bool steady = in_ref && local >= 0.5 * hold;
-    const double r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
-    for (std::size_t i = 0; i < loops.size(); ++i) {
-      Loop& L = loops[i];
+    StepContext x;
+    x.t = t;
+    x.h = h;
+    x.tt0 = &tt0;
+    x.tt_half = &tt_half;
+    x.tt1 = &tt1;
+    x.sample = sample;
+    x.record = record;
+    x.hold = in_ref && idx < n_holds ? idx : -1;
+    x.local_s = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
+    x.steady = in_ref && x.local_s >= 0.5 * hold;
+    x.r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
+    x.measurement_noise_mV = meas_noise;
+    x.noise = &noise;
+    x.affine = is_affine ? &affine : nullptr;
+    for (Loop& L : loops) {
       if (L.diverged) {
         if (record) record_nan(L);
         continue;
       }
-      if (sample) {
-        const double y = L.v + meas_noise;
-        L.u = L.ctrl.update(L.x, r, y);
-        plant.actuate_into(t, L.u, y, L.act);
-        if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
-        if (L.u != 0) L.u_prev = L.u;
-        if (L.model && steady) {
-          // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
-          const double f_true = plant.derivative(tt0, L.v, L.act, noise) - L.model->A_per_s * L.v - L.model->B * L.act.u_mV_per_s;
-          const double d = f_true - L.ctrl.disturbance_estimate(L.x);
-          L.obs_sum2 += d * d;
-          ++L.obs_n;
-        }
-      }
-      const double e = r - L.v;
-      if (record) {
-        L.s.vtm_mV.push_back(L.v);
-        L.s.u_mV_per_s.push_back(L.u);
-        L.s.error_mV.push_back(e);
-        if (L.model) L.s.fhat_mV_per_s.push_back(L.ctrl.disturbance_estimate(L.x));
-      }
-      L.m.iae_mV_s += std::abs(e) * h;
-      L.m.ise_mV2_s += e * e * h;
-      L.m.control_effort_mV += std::abs(L.u) * h;
-      if (steady) {
-        L.steady_sum += e;
-        L.steady_sum2 += e * e;
-        ++L.steady_n;
-        L.m.steady_error_max_mV = std::max(L.m.steady_error_max_mV, std::abs(e));
-      }
-      if (in_ref && idx < n_holds) {
-        const std::size_t q = static_cast<std::size_t>(idx);
-        if (std::abs(e) > c.settle_band_mV) L.last_out[q] = local;
-        if (step_inv[q] != 0) {
-          const double p = (L.v - step_from[q]) * step_inv[q];  // fraction of the step done
-          if (L.t10[q] < 0 && p >= 0.1) L.t10[q] = local;
-          if (L.t90[q] < 0 && p >= 0.9) L.t90[q] = local;
-          if (p - 1 > L.over[q]) L.over[q] = p - 1;
-        }
-      }
-      // RK4 with the actuation and the noise held over the step.
-      L.v = is_affine ? affine.apply(L.v, L.act.u_mV_per_s) : plant.rk4_step(tt0, tt_half, tt1, L.v, h, L.act, noise);
-      if (!(std::abs(L.v) <= c.divergence_limit_mV) || !std::isfinite(L.u)) {
-        L.diverged = true;
-        L.m.diverged_at_s = t + h;
-      }
+      step_loop(L, plant, c, x, step_from, step_inv);
     }
   }
   for (std::size_t i = 0; i < loops.size(); ++i) {

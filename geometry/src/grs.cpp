@@ -172,32 +172,37 @@ GrsConfig default_grs_config() {
   return c;
 }
 
-SensorModel build_grs(const GrsConfig& c) {
-  require_positive(c.tm_size_m, "test_mass.size_mm");
-  require_positive(c.gap_x_m, "gaps.x_mm");
-  require_positive(c.gap_y_m, "gaps.y_mm");
-  require_positive(c.gap_z_m, "gaps.z_mm");
-  require_positive(c.max_edge_m, "mesh.max_edge_mm");
-  const double w = c.groove_width_m, depth = c.groove_depth_m;
-  if (!(w >= 0) || !std::isfinite(w)) throw InputError("grooves.width_mm must be >= 0");
-  if (w > 0) {
-    require_positive(depth, "grooves.depth_mm");
-    if (c.max_edge_m < 6 * w * (1 - 1e-9))  // 1.2 mm over 0.2 mm grooves is allowed despite rounding
-      throw InputError("mesh.max_edge_mm must be at least 6 x grooves.width_mm (TM triangles must not sit over a groove)");
-  }
-  const double T = c.tm_size_m / 2;
-  const std::array<double, 3> H{T + c.gap_x_m, T + c.gap_y_m, T + c.gap_z_m};
+namespace {
 
-  // Validate electrodes and ports.
+/// The cavity: TM half-size T and the housing's half-sizes H per axis.
+struct Cavity {
+  double T;
+  std::array<double, 3> H;
+};
+
+Eigen::Vector3d point(const FaceFrame& fr, double plane, double u, double v) {
+  Eigen::Vector3d p;
+  p[fr.axis] = plane;
+  p[fr.u] = u;
+  p[fr.v] = v;
+  return p;
+}
+
+bool leaves_wall(const Rect2& r, const FaceFrame& fr, const Cavity& cav) {
+  return r.u0 < -cav.H[fr.u] || r.u1 > cav.H[fr.u] || r.v0 < -cav.H[fr.v] || r.v1 > cav.H[fr.v];
+}
+
+/// Sizes, electrodes (inside their walls, grooves included, not overlapping) and ports (inside
+/// their walls, clear of every electrode's groove). Throws InputError naming the part.
+void validate_layout(const GrsConfig& c, const Cavity& cav) {
+  const double w = c.groove_width_m;
   std::set<std::string> names{"tm"};
   for (const auto& e : c.electrodes) {
     if (e.name.empty()) throw InputError("an electrode has an empty name");
     if (!names.insert(e.name).second) throw InputError("duplicate surface name '" + e.name + "'");
     require_positive(e.rect.size_u_m, "electrode '" + e.name + "' size");
     require_positive(e.rect.size_v_m, "electrode '" + e.name + "' size");
-    const FaceFrame fr = frame(e.rect.face);
-    const Rect2 r = to_rect(e.rect).expanded(w);
-    if (r.u0 < -H[fr.u] || r.u1 > H[fr.u] || r.v0 < -H[fr.v] || r.v1 > H[fr.v])
+    if (leaves_wall(to_rect(e.rect).expanded(w), frame(e.rect.face), cav))
       throw InputError("electrode '" + e.name + "' (with its groove) leaves its " + std::string(to_string(e.rect.face)) + " wall");
   }
   for (std::size_t i = 0; i < c.electrodes.size(); ++i)
@@ -210,132 +215,134 @@ SensorModel build_grs(const GrsConfig& c) {
   for (const auto& p : c.ports) {
     require_positive(p.rect.size_u_m, "port '" + p.name + "' size");
     require_positive(p.rect.size_v_m, "port '" + p.name + "' size");
-    const FaceFrame fr = frame(p.rect.face);
     const Rect2 r = to_rect(p.rect);
-    if (r.u0 < -H[fr.u] || r.u1 > H[fr.u] || r.v0 < -H[fr.v] || r.v1 > H[fr.v])
+    if (leaves_wall(r, frame(p.rect.face), cav))
       throw InputError("port '" + p.name + "' leaves its " + std::string(to_string(p.rect.face)) + " wall");
     for (const auto& e : c.electrodes)
       if (e.rect.face == p.rect.face && r.overlaps(to_rect(e.rect).expanded(w)))
         throw InputError("port '" + p.name + "' overlaps electrode '" + e.name + "'");
   }
+}
 
-  // Breakpoint lists.
-  std::array<std::vector<double>, 3> hb, tb;
-  for (int a = 0; a < 3; ++a) hb[a] = {-H[a], H[a], -T, T};
-  auto add_rect = [&](const WallRect& wr, double grow, std::array<std::vector<double>, 3>& lists) {
+using Breakpoints = std::array<std::vector<double>, 3>;  // per axis, sorted, refined to max_edge
+
+/// Housing grid lines: the walls' edges, the TM's edges, every electrode with its groove and
+/// every port, refined to max_edge.
+Breakpoints housing_breakpoints(const GrsConfig& c, const Cavity& cav) {
+  Breakpoints hb;
+  for (int a = 0; a < 3; ++a) hb[a] = {-cav.H[a], cav.H[a], -cav.T, cav.T};
+  auto add_rect = [&](const WallRect& wr, double grow) {
     const FaceFrame fr = frame(wr.face);
     const Rect2 r = to_rect(wr);
     for (double g : {0.0, grow}) {
       if (g < 0) continue;
-      lists[fr.u].push_back(r.u0 - g);
-      lists[fr.u].push_back(r.u1 + g);
-      lists[fr.v].push_back(r.v0 - g);
-      lists[fr.v].push_back(r.v1 + g);
+      hb[fr.u].insert(hb[fr.u].end(), {r.u0 - g, r.u1 + g});
+      hb[fr.v].insert(hb[fr.v].end(), {r.v0 - g, r.v1 + g});
     }
   };
-  for (const auto& e : c.electrodes) add_rect(e.rect, w > 0 ? w : -1.0, hb);
-  for (const auto& p : c.ports) add_rect(p.rect, -1.0, hb);
+  for (const auto& e : c.electrodes) add_rect(e.rect, c.groove_width_m > 0 ? c.groove_width_m : -1.0);
+  for (const auto& p : c.ports) add_rect(p.rect, -1.0);
+  for (auto& list : hb) list = refine(list, c.max_edge_m);
+  return hb;
+}
+
+/// TM grid lines: its edges and the electrodes' outlines moved to the grooves' middles (so that
+/// no TM triangle straddles a groove's centre line), refined to max_edge.
+Breakpoints tm_breakpoints(const GrsConfig& c, const Cavity& cav) {
+  Breakpoints tb;
+  const double w = c.groove_width_m;
   for (const auto& e : c.electrodes) {
     const FaceFrame fr = frame(e.rect.face);
     const Rect2 r = to_rect(e.rect);
     tb[fr.u].insert(tb[fr.u].end(), {r.u0 - w / 2, r.u1 + w / 2});
     tb[fr.v].insert(tb[fr.v].end(), {r.v0 - w / 2, r.v1 + w / 2});
   }
-  for (int a = 0; a < 3; ++a) {
-    hb[a] = refine(hb[a], c.max_edge_m);
-    tb[a] = refine(inside(tb[a], T), c.max_edge_m);
-  }
+  for (auto& list : tb) list = refine(inside(list, cav.T), c.max_edge_m);
+  return tb;
+}
 
-  SensorModel m;
-  m.materials = {c.gold};
-  m.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
-  for (const auto& e : c.electrodes) m.surfaces.push_back({e.name, Body::housing, e.role, 0});
-  std::array<int, 6> wall_id{}, groove_id{};
-  for (int f = 0; f < 6; ++f) {
-    wall_id[f] = static_cast<int>(m.surfaces.size());
-    m.surfaces.push_back({"wall_" + face_word(static_cast<Face>(f)), Body::housing, Electrode::ground, 0});
-  }
-  groove_id.fill(-1);
-  MeshBuilder mb(m);
+constexpr int kHole = -2, kGroove = -1, kOutside = -3;
 
-  auto point = [&](const FaceFrame& fr, double plane, double u, double v) {
-    Eigen::Vector3d p;
-    p[fr.axis] = plane;
-    p[fr.u] = u;
-    p[fr.v] = v;
-    return p;
+/// Classifies the cells of one housing face: kHole (a port), kGroove, or the id of the surface
+/// (an electrode, else the wall).
+std::vector<int> classify_cells(const GrsConfig& c, Face face, const std::vector<double>& us, const std::vector<double>& vs,
+                                int wall_surface) {
+  const int nu = static_cast<int>(us.size()) - 1, nv = static_cast<int>(vs.size()) - 1;
+  std::vector<int> cls(static_cast<std::size_t>(nu) * nv);
+  for (int i = 0; i < nu; ++i)
+    for (int j = 0; j < nv; ++j) {
+      const double uc = 0.5 * (us[i] + us[i + 1]), vc = 0.5 * (vs[j] + vs[j + 1]);
+      int k = wall_surface;
+      for (const auto& p : c.ports)
+        if (p.rect.face == face && to_rect(p.rect).contains(uc, vc)) k = kHole;
+      for (std::size_t e = 0; e < c.electrodes.size() && k != kHole; ++e) {
+        const auto& el = c.electrodes[e];
+        if (el.rect.face != face) continue;
+        if (to_rect(el.rect).contains(uc, vc)) k = static_cast<int>(e) + 1;
+        else if (c.groove_width_m > 0 && to_rect(el.rect).expanded(c.groove_width_m).contains(uc, vc)) k = kGroove;
+      }
+      cls[static_cast<std::size_t>(i) * nv + j] = k;
+    }
+  return cls;
+}
+
+/// One housing face, normals into the cavity (-sign e_axis): flat cells as two triangles, groove
+/// cells as a fan to a point on the groove floor, which meets its groove neighbours' floor edges.
+/// The face's groove surface is created on its first groove cell.
+void mesh_housing_face(const GrsConfig& c, const Cavity& cav, Face face, const Breakpoints& hb, int wall_surface,
+                       SensorModel& m, MeshBuilder& mb) {
+  const FaceFrame fr = frame(face);
+  const auto& us = hb[fr.u];
+  const auto& vs = hb[fr.v];
+  const int nu = static_cast<int>(us.size()) - 1, nv = static_cast<int>(vs.size()) - 1;
+  const std::vector<int> cls = classify_cells(c, face, us, vs, wall_surface);
+  auto cell = [&](int i, int j) {
+    if (i < 0 || j < 0 || i >= nu || j >= nv) return kOutside;
+    return cls[static_cast<std::size_t>(i) * nv + j];
   };
-
-  // Housing walls.
-  for (int fi = 0; fi < 6; ++fi) {
-    const Face face = static_cast<Face>(fi);
-    const FaceFrame fr = frame(face);
-    const auto& us = hb[fr.u];
-    const auto& vs = hb[fr.v];
-    const int nu = static_cast<int>(us.size()) - 1, nv = static_cast<int>(vs.size()) - 1;
-    // Classify cells: -2 hole, -1 groove, >= 0 surface id.
-    std::vector<int> cls(static_cast<std::size_t>(nu) * nv);
-    for (int i = 0; i < nu; ++i)
-      for (int j = 0; j < nv; ++j) {
-        const double uc = 0.5 * (us[i] + us[i + 1]), vc = 0.5 * (vs[j] + vs[j + 1]);
-        int k = wall_id[fi];
-        for (const auto& p : c.ports)
-          if (p.rect.face == face && to_rect(p.rect).contains(uc, vc)) k = -2;
-        for (std::size_t e = 0; e < c.electrodes.size() && k != -2; ++e) {
-          const auto& el = c.electrodes[e];
-          if (el.rect.face != face) continue;
-          if (to_rect(el.rect).contains(uc, vc)) k = static_cast<int>(e) + 1;
-          else if (w > 0 && to_rect(el.rect).expanded(w).contains(uc, vc)) k = -1;
-        }
-        cls[static_cast<std::size_t>(i) * nv + j] = k;
+  const bool reverse = fr.uv_handedness != -fr.sign;
+  const double plane = fr.sign * cav.H[fr.axis];
+  const double floor = fr.sign * (cav.H[fr.axis] + c.groove_depth_m);
+  int groove_surface = -1;
+  for (int i = 0; i < nu; ++i)
+    for (int j = 0; j < nv; ++j) {
+      const int k = cell(i, j);
+      if (k == kHole) continue;
+      const int c00 = mb.vertex(point(fr, plane, us[i], vs[j]));
+      const int c10 = mb.vertex(point(fr, plane, us[i + 1], vs[j]));
+      const int c11 = mb.vertex(point(fr, plane, us[i + 1], vs[j + 1]));
+      const int c01 = mb.vertex(point(fr, plane, us[i], vs[j + 1]));
+      if (k >= 0) {
+        mb.triangle(c00, c10, c11, k, reverse);
+        mb.triangle(c00, c11, c01, k, reverse);
+        continue;
       }
-    auto cell = [&](int i, int j) {
-      if (i < 0 || j < 0 || i >= nu || j >= nv) return -3;
-      return cls[static_cast<std::size_t>(i) * nv + j];
-    };
-    // Housing normals point into the cavity: -sign * e_axis.
-    const bool reverse = fr.uv_handedness != -fr.sign;
-    const double plane = fr.sign * H[fr.axis];
-    const double floor = fr.sign * (H[fr.axis] + depth);
-    for (int i = 0; i < nu; ++i)
-      for (int j = 0; j < nv; ++j) {
-        const int k = cell(i, j);
-        if (k == -2) continue;
-        const int c00 = mb.vertex(point(fr, plane, us[i], vs[j]));
-        const int c10 = mb.vertex(point(fr, plane, us[i + 1], vs[j]));
-        const int c11 = mb.vertex(point(fr, plane, us[i + 1], vs[j + 1]));
-        const int c01 = mb.vertex(point(fr, plane, us[i], vs[j + 1]));
-        if (k >= 0) {
-          mb.triangle(c00, c10, c11, k, reverse);
-          mb.triangle(c00, c11, c01, k, reverse);
-          continue;
-        }
-        if (groove_id[fi] < 0) {
-          groove_id[fi] = static_cast<int>(m.surfaces.size());
-          m.surfaces.push_back({"groove_" + face_word(face), Body::housing, Electrode::ground, 0});
-        }
-        const double um = 0.5 * (us[i] + us[i + 1]), vm = 0.5 * (vs[j] + vs[j + 1]);
-        std::vector<int> ring{c00};
-        if (cell(i, j - 1) == -1) ring.push_back(mb.vertex(point(fr, floor, um, vs[j])));
-        ring.push_back(c10);
-        if (cell(i + 1, j) == -1) ring.push_back(mb.vertex(point(fr, floor, us[i + 1], vm)));
-        ring.push_back(c11);
-        if (cell(i, j + 1) == -1) ring.push_back(mb.vertex(point(fr, floor, um, vs[j + 1])));
-        ring.push_back(c01);
-        if (cell(i - 1, j) == -1) ring.push_back(mb.vertex(point(fr, floor, us[i], vm)));
-        const int o = mb.vertex(point(fr, floor, um, vm));
-        for (std::size_t r = 0; r < ring.size(); ++r)
-          mb.triangle(ring[r], ring[(r + 1) % ring.size()], o, groove_id[fi], reverse);
+      if (groove_surface < 0) {
+        groove_surface = static_cast<int>(m.surfaces.size());
+        m.surfaces.push_back({"groove_" + face_word(face), Body::housing, Electrode::ground, 0});
       }
-  }
+      const double um = 0.5 * (us[i] + us[i + 1]), vm = 0.5 * (vs[j] + vs[j + 1]);
+      std::vector<int> ring{c00};
+      if (cell(i, j - 1) == kGroove) ring.push_back(mb.vertex(point(fr, floor, um, vs[j])));
+      ring.push_back(c10);
+      if (cell(i + 1, j) == kGroove) ring.push_back(mb.vertex(point(fr, floor, us[i + 1], vm)));
+      ring.push_back(c11);
+      if (cell(i, j + 1) == kGroove) ring.push_back(mb.vertex(point(fr, floor, um, vs[j + 1])));
+      ring.push_back(c01);
+      if (cell(i - 1, j) == kGroove) ring.push_back(mb.vertex(point(fr, floor, us[i], vm)));
+      const int o = mb.vertex(point(fr, floor, um, vm));
+      for (std::size_t r = 0; r < ring.size(); ++r) mb.triangle(ring[r], ring[(r + 1) % ring.size()], o, groove_surface, reverse);
+    }
+}
 
-  // Test-mass faces, normals outward (+sign * e_axis).
+/// The TM's six faces (surface 0), normals outward (+sign e_axis).
+void mesh_test_mass(const Cavity& cav, const Breakpoints& tb, MeshBuilder& mb) {
   for (int fi = 0; fi < 6; ++fi) {
     const FaceFrame fr = frame(static_cast<Face>(fi));
     const auto& us = tb[fr.u];
     const auto& vs = tb[fr.v];
     const bool reverse = fr.uv_handedness != fr.sign;
-    const double plane = fr.sign * T;
+    const double plane = fr.sign * cav.T;
     for (std::size_t i = 0; i + 1 < us.size(); ++i)
       for (std::size_t j = 0; j + 1 < vs.size(); ++j) {
         const int c00 = mb.vertex(point(fr, plane, us[i], vs[j]));
@@ -346,31 +353,65 @@ SensorModel build_grs(const GrsConfig& c) {
         mb.triangle(c00, c11, c01, 0, reverse);
       }
   }
+}
 
-  // Sources behind their ports.
-  for (const auto& s : c.sources) {
-    const GrsPort* port = nullptr;
-    for (const auto& p : c.ports)
-      if (p.name == s.port) port = &p;
-    if (!port) throw InputError("source '" + s.name + "' names an unknown port '" + s.port + "'");
-    if (!(s.standoff_m >= 0) || !std::isfinite(s.standoff_m))
-      throw InputError("source '" + s.name + "' standoff_mm must be >= 0");
-    const FaceFrame fr = frame(port->rect.face);
-    Source src;
-    src.name = s.name;
-    src.position_m = point(fr, fr.sign * (H[fr.axis] + s.standoff_m), port->rect.center_u_m, port->rect.center_v_m);
-    const double az = s.azimuth_deg * units::pi / 180, el = s.elevation_deg * units::pi / 180;
-    Eigen::Vector3d d = Eigen::Vector3d::Zero();
-    d[fr.u] = std::cos(el) * std::cos(az);
-    d[fr.v] = std::cos(el) * std::sin(az);
-    d[fr.axis] = -fr.sign * std::sin(el);
-    src.direction = d.normalized();
-    src.profile = s.profile;
-    src.half_angle_rad = s.half_angle_deg * units::pi / 180;
-    src.center_nm = s.center_nm;
-    src.fwhm_nm = s.fwhm_nm;
-    m.sources.push_back(src);
+/// A source standoff_m behind the centre of its port, aimed by azimuth (in the wall's u-v plane)
+/// and elevation (towards the cavity).
+Source place_source(const GrsSource& s, const GrsConfig& c, const Cavity& cav) {
+  const GrsPort* port = nullptr;
+  for (const auto& p : c.ports)
+    if (p.name == s.port) port = &p;
+  if (!port) throw InputError("source '" + s.name + "' names an unknown port '" + s.port + "'");
+  if (!(s.standoff_m >= 0) || !std::isfinite(s.standoff_m)) throw InputError("source '" + s.name + "' standoff_m must be >= 0");
+  const FaceFrame fr = frame(port->rect.face);
+  Source src;
+  src.name = s.name;
+  src.position_m = point(fr, fr.sign * (cav.H[fr.axis] + s.standoff_m), port->rect.center_u_m, port->rect.center_v_m);
+  const double az = s.azimuth_deg * units::pi / 180, el = s.elevation_deg * units::pi / 180;
+  Eigen::Vector3d d = Eigen::Vector3d::Zero();
+  d[fr.u] = std::cos(el) * std::cos(az);
+  d[fr.v] = std::cos(el) * std::sin(az);
+  d[fr.axis] = -fr.sign * std::sin(el);
+  src.direction = d.normalized();
+  src.profile = s.profile;
+  src.half_angle_rad = s.half_angle_deg * units::pi / 180;
+  src.center_nm = s.center_nm;
+  src.fwhm_nm = s.fwhm_nm;
+  return src;
+}
+
+}  // namespace
+
+SensorModel build_grs(const GrsConfig& c) {
+  require_positive(c.tm_size_m, "tm_size_m");
+  require_positive(c.gap_x_m, "gap_x_m");
+  require_positive(c.gap_y_m, "gap_y_m");
+  require_positive(c.gap_z_m, "gap_z_m");
+  require_positive(c.max_edge_m, "max_edge_m");
+  const double w = c.groove_width_m;
+  if (!(w >= 0) || !std::isfinite(w)) throw InputError("groove_width_m must be >= 0");
+  if (w > 0) {
+    require_positive(c.groove_depth_m, "groove_depth_m");
+    if (c.max_edge_m < 6 * w * (1 - 1e-9))  // 1.2 mm over 0.2 mm grooves is allowed despite rounding
+      throw InputError("max_edge_m must be at least 6 x groove_width_m (TM triangles must not sit over a groove)");
   }
+  const Cavity cav{c.tm_size_m / 2, {c.tm_size_m / 2 + c.gap_x_m, c.tm_size_m / 2 + c.gap_y_m, c.tm_size_m / 2 + c.gap_z_m}};
+  validate_layout(c, cav);
+  const Breakpoints hb = housing_breakpoints(c, cav), tb = tm_breakpoints(c, cav);
+
+  SensorModel m;
+  m.materials = {c.gold};
+  m.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
+  for (const auto& e : c.electrodes) m.surfaces.push_back({e.name, Body::housing, e.role, 0});
+  std::array<int, 6> wall_id{};
+  for (int f = 0; f < 6; ++f) {
+    wall_id[f] = static_cast<int>(m.surfaces.size());
+    m.surfaces.push_back({"wall_" + face_word(static_cast<Face>(f)), Body::housing, Electrode::ground, 0});
+  }
+  MeshBuilder mb(m);
+  for (int f = 0; f < 6; ++f) mesh_housing_face(c, cav, static_cast<Face>(f), hb, wall_id[f], m, mb);
+  mesh_test_mass(cav, tb, mb);
+  for (const auto& s : c.sources) m.sources.push_back(place_source(s, c, cav));
   return m;
 }
 

@@ -423,20 +423,15 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
                                    std::size_t nb) {
   const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size();
   const TraceCheckpoint& total = st;
-  const auto& chunk_surface = st.chunk_surface;
-  const auto& chunk_pair_tm = st.chunk_pair_tm;
-  const auto& chunk_pair_h = st.chunk_pair_h;
-  const auto& chunk_escaped = st.chunk_escaped;
   const auto& chunk_n = st.chunk_n;
-  const long long done = st.done;
-  const double N = static_cast<double>(done);
+  const double N = static_cast<double>(st.done);
   SourceAbsorption sa;
   sa.name = src.name;
   sa.center_nm = src.center_nm;
   sa.fwhm_nm = src.fwhm_nm;
-  sa.photons = done;
+  sa.photons = st.done;
   sa.escaped = total.escaped / N;
-  sa.escaped_stderr = batch_stderr(chunk_escaped, chunk_n);
+  sa.escaped_stderr = batch_stderr(st.chunk_escaped, chunk_n);
   sa.terminated = total.terminated / N;
   for (Body body : {Body::test_mass, Body::housing}) {
     std::vector<double> sums(chunk_n.size(), 0.0);
@@ -444,12 +439,12 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
     for (std::size_t s = 0; s < ns; ++s) {
       if (m.surfaces[s].body != body) continue;
       sum += total.surface[s];
-      for (std::size_t c = 0; c < sums.size(); ++c) sums[c] += chunk_surface[s][c];
+      for (std::size_t c = 0; c < sums.size(); ++c) sums[c] += st.chunk_surface[s][c];
     }
     (body == Body::test_mass ? sa.test_mass_absorbed : sa.housing_absorbed) = sum / N;
     (body == Body::test_mass ? sa.test_mass_stderr : sa.housing_stderr) = batch_stderr(sums, chunk_n);
   }
-  for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, total.surface[s] / N, batch_stderr(chunk_surface[s], chunk_n)});
+  for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, total.surface[s] / N, batch_stderr(st.chunk_surface[s], chunk_n)});
   for (std::size_t p = 0; p < np; ++p) {
     PairAbsorption pa;
     pa.housing = pairing.pairs[p].housing;
@@ -461,11 +456,98 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
       pa.tm_absorbed += pa.tm_spectrum[k];
       pa.housing_absorbed += pa.housing_spectrum[k];
     }
-    pa.tm_stderr = batch_stderr(chunk_pair_tm[p], chunk_n);
-    pa.housing_stderr = batch_stderr(chunk_pair_h[p], chunk_n);
+    pa.tm_stderr = batch_stderr(st.chunk_pair_tm[p], chunk_n);
+    pa.housing_stderr = batch_stderr(st.chunk_pair_h[p], chunk_n);
     sa.pairs.push_back(std::move(pa));
   }
   return sa;
+}
+
+/// A source's running state before its first photon.
+TraceCheckpoint fresh_state(std::size_t ns, std::size_t np, std::size_t nb, std::size_t nt) {
+  TraceCheckpoint st;
+  st.surface.assign(ns, 0);
+  st.pair_tm.assign(np * nb, 0);
+  st.pair_h.assign(np * nb, 0);
+  st.triangle.assign(nt, 0);
+  st.chunk_surface.resize(ns);
+  st.chunk_pair_tm.resize(np);
+  st.chunk_pair_h.resize(np);
+  return st;
+}
+
+/// Adds one chunk's tally (n photons) to the running state: the totals and the per-chunk sums
+/// the batch-means errors come from. Called in chunk order, so the sums do not depend on threads.
+void reduce_chunk(const Tally& t, long long n, bool triangles, TraceCheckpoint& st) {
+  const std::size_t ns = st.surface.size(), np = st.chunk_pair_tm.size(), nb = np ? st.pair_tm.size() / np : 0;
+  for (std::size_t s = 0; s < ns; ++s) {
+    st.surface[s] += t.surface[s];
+    st.chunk_surface[s].push_back(t.surface[s]);
+  }
+  for (std::size_t p = 0; p < np; ++p) {
+    double a = 0, b = 0;
+    for (std::size_t k = 0; k < nb; ++k) {
+      st.pair_tm[p * nb + k] += t.pair_tm[p * nb + k];
+      st.pair_h[p * nb + k] += t.pair_h[p * nb + k];
+      a += t.pair_tm[p * nb + k];
+      b += t.pair_h[p * nb + k];
+    }
+    st.chunk_pair_tm[p].push_back(a);
+    st.chunk_pair_h[p].push_back(b);
+  }
+  if (triangles)
+    for (std::size_t k = 0; k < st.triangle.size(); ++k) st.triangle[k] += t.triangle[k];
+  st.escaped += t.escaped;
+  st.terminated += t.terminated;
+  st.rays += t.rays;
+  st.chunk_escaped.push_back(t.escaped);
+  st.chunk_n.push_back(n);
+}
+
+/// Done with a source: its minimum photons traced and, with a target, every surface above 1 %
+/// of the power known to the target standard error.
+bool converged(const TraceCheckpoint& st, const TraceOptions& o) {
+  if (st.done < o.photons_per_source) return false;
+  if (o.target_stderr <= 0) return true;
+  for (std::size_t s = 0; s < st.surface.size(); ++s) {
+    const double f = st.surface[s] / static_cast<double>(st.done);
+    if (f > 0.01 && batch_stderr(st.chunk_surface[s], st.chunk_n) > o.target_stderr) return false;
+  }
+  return true;
+}
+
+/// Traces photons [first, last) of one source in chunks of `chunk`, chunk c into tallies[c], on
+/// the arena's threads; false when stopped.
+bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Tally>& tallies, int source, long long first,
+              long long last, long long chunk, const TraceOptions& o, std::size_t ns, std::size_t np, std::size_t nb, std::size_t nt) {
+  const std::size_t nchunks = static_cast<std::size_t>((last - first + chunk - 1) / chunk);
+  std::atomic<bool> stopped{false};
+  arena.execute([&] {
+    // One chunk per task (simple partitioner, grain 1): idle threads steal single chunks, so
+    // the wave ends with at most one chunk of imbalance.
+    tbb::parallel_for(
+        tbb::blocked_range<std::size_t>(0, nchunks, 1),
+        [&](const tbb::blocked_range<std::size_t>& range) {
+          for (std::size_t c = range.begin(); c < range.end(); ++c) {
+            if (o.stop && o.stop->load()) {
+              stopped = true;
+              return;
+            }
+            Tally& t = tallies[c];
+            t.init(ns, np, nb, o.triangle_tallies ? nt : 0);
+            const long long begin = first + static_cast<long long>(c) * chunk, end = std::min(begin + chunk, last);
+            for (long long ph = begin; ph < end; ++ph) {
+              if ((ph & 63) == 0 && o.stop && o.stop->load(std::memory_order_relaxed)) {
+                stopped = true;
+                return;
+              }
+              transport.run_photon(source, ph, t);
+            }
+          }
+        },
+        tbb::simple_partitioner());
+  });
+  return !stopped && !(o.stop && o.stop->load());
 }
 }  // namespace
 
@@ -521,22 +603,9 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       st.finished_triangles.clear();
       done_total += static_cast<double>(st.done);
     } else {
-      st.surface.assign(ns, 0);
-      st.pair_tm.assign(np * nb, 0);
-      st.pair_h.assign(np * nb, 0);
-      st.triangle.assign(nt, 0);
-      st.chunk_surface.resize(ns);
-      st.chunk_pair_tm.resize(np);
-      st.chunk_pair_h.resize(np);
+      st = fresh_state(ns, np, nb, nt);
     }
     st.source = static_cast<int>(si);
-    TraceCheckpoint& total = st;
-    auto& chunk_surface = st.chunk_surface;
-    auto& chunk_pair_tm = st.chunk_pair_tm;
-    auto& chunk_pair_h = st.chunk_pair_h;
-    auto& chunk_escaped = st.chunk_escaped;
-    auto& chunk_n = st.chunk_n;
-    long long& done = st.done;
     auto save = [&](bool force) {
       if (!o.checkpoint) return;
       const auto now = std::chrono::steady_clock::now();
@@ -548,93 +617,31 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       o.checkpoint(st);
     };
     const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
-    auto converged = [&] {
-      if (done < o.photons_per_source) return false;
-      if (o.target_stderr <= 0) return true;
-      for (std::size_t s = 0; s < ns; ++s) {
-        const double f = total.surface[s] / static_cast<double>(done);
-        if (f > 0.01 && batch_stderr(chunk_surface[s], chunk_n) > o.target_stderr) return false;
-      }
-      return true;
-    };
     std::vector<Tally> tallies(wave);
-    while (!converged() && done < cap) {
-      const long long remaining = (done < o.photons_per_source ? o.photons_per_source : cap) - done;
-      const std::size_t nchunks = static_cast<std::size_t>(std::min<long long>(static_cast<long long>(wave), (remaining + chunk - 1) / chunk));
-      std::atomic<bool> stopped{false};
-      arena.execute([&] {
-        // One chunk per task (simple partitioner, grain 1): idle threads steal single chunks, so
-        // the wave ends with at most one chunk of imbalance.
-        tbb::parallel_for(
-            tbb::blocked_range<std::size_t>(0, nchunks, 1),
-            [&](const tbb::blocked_range<std::size_t>& range) {
-              for (std::size_t c = range.begin(); c < range.end(); ++c) {
-                if (o.stop && o.stop->load()) {
-                  stopped = true;
-                  return;
-                }
-                Tally& t = tallies[c];
-                t.init(ns, np, nb, o.triangle_tallies ? nt : 0);
-                const long long first = done + static_cast<long long>(c) * chunk;
-                const long long last = std::min(first + chunk, done + remaining);
-                for (long long ph = first; ph < last; ++ph) {
-                  if ((ph & 63) == 0 && o.stop && o.stop->load(std::memory_order_relaxed)) {
-                    stopped = true;
-                    return;
-                  }
-                  transport->run_photon(static_cast<int>(si), ph, t);
-                }
-              }
-            },
-            tbb::simple_partitioner());
-      });
-      if (stopped || (o.stop && o.stop->load())) throw Interrupted();
+    while (!converged(st, o) && st.done < cap) {
+      const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
+      const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
+      if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, nt)) throw Interrupted();
       // Reduce in chunk order.
-      for (std::size_t c = 0; c < nchunks; ++c) {
-        const Tally& t = tallies[c];
-        const long long first = done + static_cast<long long>(c) * chunk;
-        const long long n = std::min(first + chunk, done + remaining) - first;
-        for (std::size_t s = 0; s < ns; ++s) {
-          total.surface[s] += t.surface[s];
-          chunk_surface[s].push_back(t.surface[s]);
-        }
-        for (std::size_t p = 0; p < np; ++p) {
-          double a = 0, b = 0;
-          for (std::size_t k = 0; k < nb; ++k) {
-            total.pair_tm[p * nb + k] += t.pair_tm[p * nb + k];
-            total.pair_h[p * nb + k] += t.pair_h[p * nb + k];
-            a += t.pair_tm[p * nb + k];
-            b += t.pair_h[p * nb + k];
-          }
-          chunk_pair_tm[p].push_back(a);
-          chunk_pair_h[p].push_back(b);
-        }
-        if (o.triangle_tallies)
-          for (std::size_t k = 0; k < nt; ++k) total.triangle[k] += t.triangle[k];
-        total.escaped += t.escaped;
-        total.terminated += t.terminated;
-        total.rays += t.rays;
-        chunk_escaped.push_back(t.escaped);
-        chunk_n.push_back(n);
+      for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
+        const Tally& t = tallies[static_cast<std::size_t>(c)];
+        reduce_chunk(t, std::min(first + chunk, last) - first, o.triangle_tallies, st);
         if (o.record_rays && static_cast<long long>(result.recorded_rays.size()) < 6 * o.record_rays_limit)
           result.recorded_rays.insert(result.recorded_rays.end(), t.rays_recorded.begin(), t.rays_recorded.end());
       }
-      const long long added = std::min<long long>(remaining, static_cast<long long>(nchunks) * chunk);
-      done += added;
-      done_total += static_cast<double>(added);
+      done_total += static_cast<double>(last - st.done);
+      st.done = last;
       if (o.progress) o.progress(std::min(1.0, done_total / planned));
       save(false);
     }
-    const double N = static_cast<double>(done);
-    SourceAbsorption sa = source_absorption(m, pairing, m.sources[si], st, nb);
     if (o.triangle_tallies) {
       std::vector<double> tri(nt);
-      for (std::size_t k = 0; k < nt; ++k) tri[k] = total.triangle[k] / N;
+      for (std::size_t k = 0; k < nt; ++k) tri[k] = st.triangle[k] / static_cast<double>(st.done);
       result.triangle_absorbed.push_back(std::move(tri));
     }
-    result.rays += total.rays;
-    table.sources.push_back(std::move(sa));
-    max_photons = std::max(max_photons, done);
+    result.rays += st.rays;
+    table.sources.push_back(source_absorption(m, pairing, m.sources[si], st, nb));
+    max_photons = std::max(max_photons, st.done);
   }
   table.photons_per_source = max_photons;
   result.trace_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
