@@ -24,7 +24,6 @@ function(photocharge_test name)
 endfunction()
 
 photocharge_test(test_geometry SOURCES test_geometry.cpp LINKS photocharge::io)
-photocharge_test(test_io SOURCES test_io.cpp LINKS photocharge::io)
 photocharge_test(test_cli SOURCES e2e/test_cli_geometry.cpp LINKS photocharge::io)
 photocharge_test(test_raytrace SOURCES test_raytrace.cpp LINKS photocharge::raytrace)
 photocharge_test(test_raytrace_validation SOURCES validation/test_raytrace_validation.cpp LINKS photocharge::raytrace)

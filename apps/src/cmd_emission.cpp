@@ -151,7 +151,7 @@ void add_linearize(CLI::App& app, Action& run) {
       const double v0 = v[0];
       io::check_output_target(c->out);
       const Loaded l = load(*c);
-      const io::Plant p = io::build_plant(*l.model, l.config, v0);
+      const io::Plant p = emission::summarize_actuator(*l.model, l.config, v0);
       const nlohmann::json pj = io::plant_json(p, provenance(*c, l));
       io::require_finite(pj, c->config);
       io::write_atomic(c->out, pj.dump(1) + "\n");

@@ -159,7 +159,7 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   const std::string em_cause = c.emission_path.empty() ? "the built-in emission config" : c.emission_path;
   io::require_finite(o.equilibria, em_cause);
   io::write_atomic((dir / "emission" / "equilibria.json").string(), o.equilibria.dump(1) + "\n");
-  o.plant = io::build_plant(model, ec, c.v0);
+  o.plant = emission::summarize_actuator(model, ec, c.v0);
   const json pj = io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}});
   io::require_finite(pj, em_cause);
   io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");

@@ -24,7 +24,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (c.injection_amplitude_V > 1e3) return;  // the phase-average table grows with the amplitude
     const emission::PhotoemissionModel m(table, c);
     for (double v : {-1.0, 0.0, 0.5}) (void)m.rate_e_per_s(0, 1e-8, c.bias_V, v);
-    (void)io::build_plant(m, c, 0.0);
+    (void)emission::summarize_actuator(m, c, 0.0);
   });
   return 0;
 }

@@ -5,6 +5,7 @@
 #include <string>
 
 #include "photocharge/emission/model.hpp"
+#include "photocharge/emission/switching.hpp"
 #include "photocharge/geometry/absorption_table.hpp"
 
 namespace photocharge::io {
@@ -28,25 +29,10 @@ Curves discharge_curves(const emission::PhotoemissionModel& model, const emissio
 
 inline constexpr const char* kPlantFormat = "photocharge.plant/1";
 
-struct PlantMode {
-  std::string source;
-  double bias_V = 0, power_nW = 0;
-  emission::Linearization lin;
-  std::optional<double> equilibrium_V;
-  double rate_e_per_s_per_nW = 0;
-};
+/// PLANT.json's content: the actuator summary of emission/switching.hpp.
+using PlantMode = emission::ActuatorMode;
+using Plant = emission::ActuatorSummary;
 
-struct Plant {
-  double capacitance_pF = 0;
-  double operating_point_V = 0;
-  std::vector<PlantMode> modes;
-  int positive_mode = -1, negative_mode = -1;  ///< indices into modes (-1: none)
-  double rho_pos_mV_per_s = 0, rho_neg_mV_per_s = 0, k_p_per_s = 0;
-};
-
-/// The seed's switching principle (Figs. 3-4): the mode with the largest positive dV/dt charges,
-/// the most negative one discharges; k_p = mean of -A_TM over the two chosen modes.
-Plant build_plant(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, double vtm0_V);
 nlohmann::json plant_json(const Plant& plant, const nlohmann::json& provenance);
 Plant read_plant(const std::string& path);
 
