@@ -100,6 +100,21 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
     EXPECT_EQ(a["controllers"], b["controllers"]);
   }
   EXPECT_EQ(abs["sources"], json::parse(test::read_text(dir / "res1/absorption.json"))["sources"]);
+  // The scenario files are the run's record: the study reads them back through the reader that
+  // `simulate` uses, so simulating a recorded file reproduces the study's numbers bit for bit.
+  int replayed = 0;
+  for (const auto& e : std::filesystem::directory_iterator(res / "scenarios")) {
+    const std::string name = e.path().stem().string();
+    SCOPED_TRACE(name);
+    const auto rr = test::run("simulate res/scenarios/" + name + ".toml --out replay-" + name, dir);
+    ASSERT_EQ(rr.exit_code, 0) << rr.err;
+    EXPECT_EQ(test::read_text(dir / ("replay-" + name) / "timeseries.csv"), test::read_text(res / "sim" / name / "timeseries.csv"));
+    const json a = json::parse(test::read_text(res / "sim" / name / "metrics.json"));
+    const json b = json::parse(test::read_text(dir / ("replay-" + name) / "metrics.json"));
+    EXPECT_EQ(a["controllers"], b["controllers"]);
+    ++replayed;
+  }
+  EXPECT_GE(replayed, 5);
   // Figures exist when matplotlib does (Debian's python3-matplotlib is in scripts/setup).
   if (std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0) {
     for (const char* f : {"fig2_discharge_curves.png", "fig3_4_switching.png", "absorption_bars.png", "absorption_map.png",
