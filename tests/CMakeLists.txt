@@ -28,6 +28,8 @@ photocharge_test(test_cli SOURCES e2e/test_cli_geometry.cpp LINKS photocharge::i
 photocharge_test(test_raytrace SOURCES test_raytrace.cpp LINKS photocharge::raytrace)
 photocharge_test(test_raytrace_validation SOURCES validation/test_raytrace_validation.cpp LINKS photocharge::raytrace)
 target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_DIR})
+photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics)
+photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)
 photocharge_test(test_cli_emission SOURCES e2e/test_cli_emission.cpp LINKS photocharge::io)

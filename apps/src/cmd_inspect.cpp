@@ -1,9 +1,11 @@
 // photocharge inspect SENSOR.toml [--json]
 #include <cstdio>
 #include <iostream>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "photocharge/apps/capacitance_io.hpp"
 #include "photocharge/apps/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/common/units.hpp"
@@ -20,12 +22,13 @@ nlohmann::json electrode_json(const Surface& s) {
 void add_inspect(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("inspect", "Surfaces, areas, pairs, gaps, capacitance and mesh checks of a sensor");
   struct Opts {
-    std::string sensor;
+    std::string sensor, capacitance;
     bool json = false;
   };
   auto o = std::make_shared<Opts>();
   cmd->add_option("SENSOR", o->sensor, "SENSOR.toml")->required();
   cmd->add_flag("--json", o->json, "print JSON instead of a table");
+  cmd->add_option("--capacitance", o->capacitance, "CAP.json of this sensor (photocharge capacitance): show its C_T");
   cmd->callback([o, &run] {
     run = [o]() -> int {
       io::LoadedSensor ls = io::read_sensor(o->sensor);
@@ -33,6 +36,12 @@ void add_inspect(CLI::App& app, Action& run) {
       const MeshChecks checks = check_mesh(m, true);
       for (const auto& w : checks.warnings) warn(w);
       const Pairing pairing = compute_pairs(m);
+      std::optional<io::SensorCapacitance> cap;
+      if (!o->capacitance.empty()) {
+        cap = io::read_capacitance(o->capacitance);
+        if (!cap->mesh_sha256.empty() && cap->mesh_sha256 != ls.mesh_sha256)
+          warn(o->capacitance + " was computed for another mesh (sha256 " + cap->mesh_sha256.substr(0, 12) + "...)");
+      }
       const auto areas = m.surface_areas_m2();
       std::vector<int> tri_count(m.surfaces.size(), 0);
       for (int s : m.triangle_surface) ++tri_count[s];
@@ -54,6 +63,7 @@ void add_inspect(CLI::App& app, Action& run) {
         for (const auto& p : pairing.pairs)
           j["pairs"].push_back({{"housing", p.housing}, {"tm_area_m2", p.tm_area_m2}, {"housing_area_m2", p.housing_area_m2}, {"gap_m", p.gap_m}});
         j["capacitance_pF"] = pairing.capacitance_F / units::pF;
+        if (cap) j["field_capacitance"] = {{"file", o->capacitance}, {"C_T_pF", cap->C_T_F / units::pF}, {"C_T_stderr_pF", cap->C_T_stderr_F / units::pF}};
         j["checks"] = {{"test_mass_present", checks.test_mass_present},
                        {"test_mass_closed", checks.test_mass_closed},
                        {"test_mass_outward", checks.test_mass_outward},
@@ -86,6 +96,9 @@ void add_inspect(CLI::App& app, Action& run) {
         std::printf("%-22s %14.3f %18.3f %10.4f %10.4f\n", p.housing.c_str(), p.tm_area_m2 / 1e-6, p.housing_area_m2 / 1e-6,
                     p.gap_m / 1e-3, units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m / units::pF);
       std::printf("\n%zu pairs; capacitance estimate (sum eps0 A / d) %.3f pF\n", pairing.pairs.size(), pairing.capacitance_F / units::pF);
+      if (cap)
+        std::printf("field capacitance C_T %.3f +- %.3f pF (%s), %+.1f %% against the parallel-plate estimate\n", cap->C_T_F / units::pF,
+                    cap->C_T_stderr_F / units::pF, o->capacitance.c_str(), 100 * (cap->C_T_F / pairing.capacitance_F - 1));
       std::printf("\nchecks: test mass %s, %s; housing %s; %d self-intersections, %d degenerate triangles, %d non-manifold edges\n",
                   !checks.test_mass_present ? "absent" : checks.test_mass_closed ? "closed" : "OPEN",
                   checks.test_mass_outward ? "outward" : "NOT outward",

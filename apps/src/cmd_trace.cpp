@@ -95,13 +95,7 @@ void add_trace(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("trace", "Monte Carlo UV ray trace: per-surface and per-pair absorbed fractions (ABSORPTION.json)");
   auto c = std::make_shared<TraceCli>();
   add_common(cmd, *c);
-  cmd->add_option("--seed", c->seed, "random seed (default 1)")
-      ->check(CLI::Validator(
-          [](std::string& v) {
-            const bool digits = !v.empty() && v.size() <= 19 && v.find_first_not_of("0123456789") == std::string::npos;
-            return digits ? std::string() : std::string("must be a whole number in 0..9223372036854775807, not '" + v + "'");
-          },
-          "UINT"));
+  cmd->add_option("--seed", c->seed, "random seed (default 1)")->check(seed_validator());
   cmd->add_option("--out", c->out, "ABSORPTION.json")->required();
   cmd->add_option("--map", c->map, "write an absorption map (PLY with face densities and vertex colours)");
   cmd->add_option("--target-stderr", c->target_stderr, "trace on until every surface absorbing > 1 % has a standard error below this");

@@ -18,6 +18,10 @@ void add_emission(CLI::App& app, Action& run);
 void add_linearize(CLI::App& app, Action& run);
 void add_simulate(CLI::App& app, Action& run);
 void add_run(CLI::App& app, Action& run);
+void add_capacitance(CLI::App& app, Action& run);
+
+/// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
+CLI::Validator seed_validator();
 
 /// Set by SIGINT / SIGTERM; long runs check it and stop without writing output.
 const std::atomic<bool>& stop_flag();

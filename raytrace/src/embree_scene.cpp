@@ -3,13 +3,41 @@
 
 #include <embree3/rtcore.h>
 
+#include <cmath>
 #include <limits>
 #include <stdexcept>
 #include <string>
 
 namespace photocharge::raytrace {
 
+namespace {
+/// The point of triangle (a, b, c) nearest to p (Ericson, Real-Time Collision Detection, 5.1.5:
+/// the Voronoi regions of the vertices, edges and face).
+Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                    const Eigen::Vector3d& c) {
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + (d1 / (d1 - d3)) * ab;
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + (d2 / (d2 - d6)) * ac;
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b);
+  const double denom = 1.0 / (va + vb + vc);
+  return a + ab * (vb * denom) + ac * (vc * denom);
+}
+}  // namespace
+
 struct EmbreeScene::Impl {
+  std::vector<Eigen::Vector3d> vertices;
+  std::vector<std::array<int, 3>> triangles;
   RTCDevice device = nullptr;
   RTCScene scene = nullptr;
   ~Impl() {
@@ -20,6 +48,8 @@ struct EmbreeScene::Impl {
 
 EmbreeScene::EmbreeScene(const std::vector<Eigen::Vector3d>& v, const std::vector<std::array<int, 3>>& t)
     : impl_(std::make_unique<Impl>()) {
+  impl_->vertices = v;
+  impl_->triangles = t;
   // No start_threads / set_affinity: Embree joins the caller's TBB arena (a one-thread limit with
   // start_threads=1 deadlocks).
   impl_->device = rtcNewDevice(nullptr);
@@ -72,6 +102,48 @@ bool EmbreeScene::intersect(const Eigen::Vector3d& o, const Eigen::Vector3d& d, 
   hit.u = rh.hit.u;
   hit.v = rh.hit.v;
   return true;
+}
+
+namespace {
+struct NearestQuery {
+  const std::vector<Eigen::Vector3d>* vertices;
+  const std::vector<std::array<int, 3>>* triangles;
+  Eigen::Vector3d p;
+  EmbreeScene::Nearest best;
+};
+
+/// Embree calls this for every triangle whose (float) bounds meet the query sphere: the exact
+/// distance in double; the sphere shrinks to it (widened by a relative 1e-6 and 1 nm so that the
+/// float bounds never cull a triangle that is nearer in double precision).
+bool nearest_callback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<NearestQuery*>(args->userPtr);
+  const auto& tri = (*q->triangles)[args->primID];
+  const auto& V = *q->vertices;
+  const Eigen::Vector3d x = closest_on_triangle(q->p, V[tri[0]], V[tri[1]], V[tri[2]]);
+  const double d = (x - q->p).norm();
+  if (q->best.triangle >= 0 && !(d < q->best.distance_m)) return false;
+  q->best.triangle = static_cast<int>(args->primID);
+  q->best.distance_m = d;
+  q->best.point_m = x;
+  args->query->radius = static_cast<float>(d * (1 + 1e-6) + 1e-9);
+  return true;
+}
+}  // namespace
+
+EmbreeScene::Nearest EmbreeScene::nearest(const Eigen::Vector3d& p, double max_distance_m) const {
+  NearestQuery q{&impl_->vertices, &impl_->triangles, p, {}};
+  RTCPointQuery query;
+  query.x = static_cast<float>(p.x());
+  query.y = static_cast<float>(p.y());
+  query.z = static_cast<float>(p.z());
+  query.radius = std::isfinite(max_distance_m) ? static_cast<float>(max_distance_m * (1 + 1e-6) + 1e-9)
+                                               : std::numeric_limits<float>::infinity();
+  query.time = 0.0f;
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(impl_->scene, &query, &ctx, nearest_callback, &q);
+  if (q.best.triangle >= 0 && q.best.distance_m > max_distance_m) q.best.triangle = -1;
+  return q.best;
 }
 
 }  // namespace photocharge::raytrace

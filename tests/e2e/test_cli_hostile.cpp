@@ -14,6 +14,8 @@
 #include "support.hpp"
 
 using namespace photocharge;
+using test::kCubeObj;
+using test::kSensor;
 using nlohmann::json;
 namespace fs = std::filesystem;
 
@@ -107,19 +109,6 @@ std::string replace(std::string s, const std::string& from, const std::string& t
   if (p != std::string::npos) s.replace(p, from.size(), to);
   return s;
 }
-
-/// A small sensor: a closed 3 mm cube TM under a 6 mm plate, one LED.
-const char* kCubeObj =
-    "o tm\nv -1.5 -1.5 -1.5\nv 1.5 -1.5 -1.5\nv 1.5 1.5 -1.5\nv -1.5 1.5 -1.5\nv -1.5 -1.5 1.5\nv 1.5 -1.5 1.5\nv 1.5 1.5 1.5\nv -1.5 1.5 1.5\n"
-    "f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n"
-    "o plate\nv -3 -3 3\nv 3 -3 3\nv 3 3 3\nv -3 3 3\nf 9 11 10\nf 9 12 11\n";
-const char* kSensor =
-    "[mesh]\nfile = \"scene.obj\"\nunit = \"mm\"\n\n"
-    "[materials.gold]\nreflection = \"fresnel\"\noptical_constants = \"Au-JC1972\"\n\n"
-    "[[surfaces]]\nname = \"tm\"\nbody = \"test_mass\"\nmaterial = \"gold\"\n\n"
-    "[[surfaces]]\nname = \"plate\"\nbody = \"housing\"\nelectrode = \"bias_pos\"\nmaterial = \"gold\"\n\n"
-    "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 2.5]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
-    "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
 
 fs::path small_sensor(const std::string& tag) {
   const auto dir = test::temp_dir(tag);

@@ -24,6 +24,16 @@ class EmbreeScene {
   /// tnear 0, flags 0). Thread-safe.
   bool intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir, Hit& hit) const;
 
+  struct Nearest {
+    int triangle = -1;         ///< -1: no triangle within max_distance_m
+    double distance_m = 0;     ///< exact (double precision) distance to that triangle
+    Eigen::Vector3d point_m;   ///< the closest point on it
+  };
+  /// The triangle nearest to p (rtcPointQuery over the BVH, which culls in single precision
+  /// with a widened radius; the distances themselves are computed in double from the
+  /// original vertices). Thread-safe.
+  Nearest nearest(const Eigen::Vector3d& p, double max_distance_m) const;
+
  private:
   struct Impl;
   std::unique_ptr<Impl> impl_;

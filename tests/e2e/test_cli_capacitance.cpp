@@ -1,0 +1,104 @@
+// The real binary: `photocharge capacitance` on the default sensor and on bad inputs; `inspect
+// --capacitance`.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "support.hpp"
+
+using namespace photocharge;
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+/// The numbers of a CAP.json: everything but the wall time and the thread count.
+json numbers(json j) {
+  j["provenance"].erase("wall_s");
+  j["provenance"].erase("threads");
+  j["method"].erase("wall_s");
+  j["method"].erase("threads");
+  return j;
+}
+
+using test::kCubeObj;
+using test::kSensor;
+}  // namespace
+
+TEST(CliCapacitance, DefaultSensorSumRuleFringeFieldsAndThreadIndependence) {
+  const auto dir = test::temp_dir("cap");
+  ASSERT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);
+  auto r = test::run("capacitance sensor/sensor.toml --target-stderr 0.01 --threads 1 --out a.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("C_T = "), std::string::npos) << r.err;
+  r = test::run("capacitance sensor/sensor.toml --target-stderr 0.01 --threads 2 --out b.json --json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json a = json::parse(test::read_text(dir / "a.json")), b = json::parse(test::read_text(dir / "b.json"));
+  EXPECT_EQ(numbers(a), numbers(b));  // bit-identical numbers for 1 and 2 threads
+  EXPECT_EQ(json::parse(r.out), b);   // --json prints the file
+  EXPECT_EQ(a["format"], "photocharge.capacitance/1");
+  const double ct = a["C_T_pF"], se = a["C_T_stderr_pF"];
+  EXPECT_LT(se / ct, 0.01);
+  // Fringe fields: more than the parallel-plate sum; LPF's published 34.2 pF is of this order.
+  EXPECT_GT(ct, a["parallel_plate_pF"].get<double>() + 3 * se);
+  EXPECT_GT(ct, 30.0);
+  EXPECT_LT(ct, 40.0);
+  // One entry per housing surface (all but the TM), the parallel plate beside the paired ones.
+  const json inspect = json::parse(test::run("inspect sensor/sensor.toml --json", dir).out);
+  EXPECT_EQ(a["surfaces"].size(), inspect["surfaces"].size() - 1);
+  double sum = 0;
+  int paired = 0;
+  for (const auto& s : a["surfaces"]) {
+    sum += s["C_pF"].get<double>();
+    if (!s["parallel_plate_pF"].is_null()) ++paired;
+  }
+  EXPECT_EQ(paired, static_cast<int>(inspect["pairs"].size()));
+  EXPECT_NEAR(sum, a["sum_rule"]["housing_sum_pF"].get<double>(), 1e-9 * ct);
+  // The sum rule: the housing carries C_T but for the little that leaks out of the LED ports.
+  const json& rule = a["sum_rule"];
+  EXPECT_LT(std::abs(rule["difference_sigma"].get<double>()), 4.0);
+  EXPECT_LT(rule["outside_pF"].get<double>(), 1e-3 * ct);
+  EXPECT_EQ(a["provenance"]["mesh_sha256"], inspect["mesh_sha256"]);
+  // Another seed: different walks, the same capacitance within the errors.
+  ASSERT_EQ(test::run("capacitance sensor/sensor.toml --target-stderr 0.01 --seed 9 --out c.json", dir).exit_code, 0);
+  const json c = json::parse(test::read_text(dir / "c.json"));
+  EXPECT_NE(c["C_T_pF"], a["C_T_pF"]);
+  EXPECT_NEAR(c["C_T_pF"].get<double>(), ct, 4 * std::hypot(se, c["C_T_stderr_pF"].get<double>()));
+  // inspect shows it next to the parallel-plate estimate.
+  r = test::run("inspect sensor/sensor.toml --capacitance a.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("field capacitance C_T"), std::string::npos) << r.out;
+  fs::remove_all(dir);
+}
+
+TEST(CliCapacitance, BadInputsGiveOneLineAndExit2) {
+  const auto dir = test::temp_dir("cap-bad");
+  test::write_text(dir / "scene.obj", kCubeObj);
+  test::write_text(dir / "s.toml", kSensor);
+  for (const char* bad : {"0", "-0.01", "nan", "inf", "0.9"}) {
+    SCOPED_TRACE(bad);
+    const auto r = test::run(std::string("capacitance s.toml --target-stderr ") + bad + " --out c.json", dir);
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+    EXPECT_FALSE(fs::exists(dir / "c.json"));
+  }
+  // A TM under a single plate is not enclosed: the open-domain mode computes it and says so.
+  auto r = test::run("capacitance s.toml --target-stderr 0.05 --out c.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("does not enclose it"), std::string::npos) << r.err;
+  const json c = json::parse(test::read_text(dir / "c.json"));
+  EXPECT_GT(c["sum_rule"]["outside_pF"].get<double>(), 0.1 * c["C_T_pF"].get<double>());
+  EXPECT_FALSE(c["sum_rule"]["enclosed"].get<bool>());
+  fs::remove_all(dir / "c.json");
+  // An open TM is refused.
+  std::string obj = kCubeObj;
+  obj.erase(obj.find("f 4 5 8\n"), 8);
+  test::write_text(dir / "scene.obj", obj);
+  r = test::run("capacitance s.toml --out c.json", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_EQ(test::line_count(r.err), 2) << r.err;  // the mesh check's warning, then the error
+  EXPECT_NE(r.err.find("error: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("not closed"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "c.json"));
+  fs::remove_all(dir);
+}
