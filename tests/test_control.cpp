@@ -191,6 +191,7 @@ TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
   };
   t.sources = {src("led_tm", 0.3, 0.05), src("led_eh", 0.05, 0.4)};
   emission::EmissionConfig ec;
+  ec.tm_coupling = emission::TmCoupling::none;
   ec.tm_capacitance_F = 34.2e-12;
   auto model = std::make_shared<const emission::PhotoemissionModel>(t, ec);
   const PhotoemissionPlant plant(model, 1.0, 1000e-9, Environment{});

@@ -51,6 +51,8 @@ AbsorptionTable crafted_table(bool spectrum = true) {
 
 EmissionConfig crafted_config() {
   EmissionConfig c;
+  c.tm_coupling = TmCoupling::none;
+  c.tm_coupling = TmCoupling::none;  // the seed's eq. 12, as the hand-worked cases assume
   c.source_power_W["led"] = 10e-9;
   c.tm_capacitance_F = 34.2e-12;
   return c;
@@ -180,9 +182,9 @@ TEST(Model, MonochromaticModeReproducesTheSeedCoefficients) {
 
 TEST(Model, SlopesMatchFiniteDifferences) {
   const AbsorptionTable t = crafted_table();
-  for (bool ac : {false, true}) {
+  for (TmCoupling coupling : {TmCoupling::none, TmCoupling::capacitive}) {
     EmissionConfig c = crafted_config();
-    c.tm_ac_coupling = ac;
+    c.tm_coupling = coupling;
     const PhotoemissionModel model(t, c);
     const double P = 10e-9;
     for (double bias : {-1.0, 1.0, 2.5})
@@ -256,6 +258,7 @@ TEST(Roots, FindsEveryRootOfACraftedCurveWithItsSlopeAndStability) {
 TEST(Switching, PicksTheModesWorkedOutByHand) {
   const AbsorptionTable t = test::one_pair_two_leds();
   EmissionConfig c;
+  c.tm_coupling = TmCoupling::none;
   c.test_mass = {3e-5, 4.2};
   c.housing = {1e-5, 4.2};
   c.tm_capacitance_F = 30e-12;
@@ -314,6 +317,7 @@ TEST(Model, LinearizationMatchesTheTwoPairCaseWorkedByHand) {
   }
   t.sources = {s};
   EmissionConfig c;
+  c.tm_coupling = TmCoupling::none;
   c.peak_fraction = 0.2;
   c.test_mass = {3e-5, 4.2};
   c.housing = {1e-5, 4.2};
@@ -353,24 +357,31 @@ TEST(Model, LinearizationMatchesTheTwoPairCaseWorkedByHand) {
   EXPECT_GT(std::abs(diff), 1e-3 * std::abs(L.A_TM_per_s));  // the difference is real here, not rounding
 }
 
-// TM AC coupling (tm_ac_coupling = true): the injection drive A sin(phi) moves the TM too, by
-// kappa A sin(phi) with kappa = C_inj / C_T, so every pair sees an oscillating difference (the
-// injection pairs (kappa - 1) A sin(phi), the others kappa A sin(phi)). Brute force: the phase
-// average of the static model with the injection electrodes at A sin(phi) and the TM at
-// V + kappa A sin(phi).
-TEST(Model, TmAcCouplingMatchesBruteForceOverPhase) {
+// The TM's capacitive coupling (tm_coupling = capacitive): with charge Q the TM sits at
+// Q / C_T + sum_k (C_k / C_T) V_k, so every pair sees the TM at v + (kappa_pos - kappa_neg) bias
+// + kappa_inj A sin(phi). Brute force: the phase average of the decoupled static model with the
+// injection electrodes at A sin(phi) and the TM moved by hand.
+TEST(Model, CapacitiveCouplingMatchesBruteForceOverPhase) {
   const AbsorptionTable t = crafted_table();  // wall, bias and injection pairs
   EmissionConfig c = crafted_config();
   c.injection_amplitude_V = 5.0;
-  c.tm_ac_coupling = true;
+  c.tm_coupling = TmCoupling::capacitive;
   const PhotoemissionModel model(t, c);
-  const double kappa = model.injection_capacitance_F() / model.capacitance_F();
-  ASSERT_GT(kappa, 0.0);
-  ASSERT_LT(kappa, 1.0);
-  const double P = 10e-9;
+  const CouplingSummary& k = model.coupling();
+  ASSERT_GT(k.kappa_injection, 0.0);
+  ASSERT_LT(k.kappa_injection, 1.0);
+  ASSERT_GT(k.kappa_pos, 0.0);
+  EXPECT_EQ(k.coupling_source, "parallel plates");
+  // kappa from the pairs' parallel plates: C_k / C_T (here the configured C_T).
+  double inj = 0;
+  for (const auto& p : t.pairs)
+    if (t.find_surface(p.housing)->electrode == Electrode::injection) inj += units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
+  EXPECT_NEAR(k.kappa_injection, inj / model.capacitance_F(), 1e-12);
+  EXPECT_NEAR(k.ac_amplitude_V, 5.0 * inj / model.capacitance_F(), 1e-12);
+  const double P = 10e-9, bias = 1.0;
   EmissionConfig cs = c;
   cs.injection_amplitude_V = 0;
-  cs.tm_ac_coupling = false;
+  cs.tm_coupling = TmCoupling::none;
   const int n = 4000;
   std::vector<PhotoemissionModel> statics;
   statics.reserve(n);
@@ -378,16 +389,54 @@ TEST(Model, TmAcCouplingMatchesBruteForceOverPhase) {
     cs.injection_dc_V = 5.0 * std::sin(2 * kPi * (i + 0.5) / n);
     statics.emplace_back(t, cs);
   }
+  const double offset = (k.kappa_pos - k.kappa_neg) * bias;
   for (double v : {-0.3, 0.0, 0.4}) {
     double brute = 0;
-    for (int i = 0; i < n; ++i) brute += statics[i].rate_e_per_s(0, P, 1.0, v + kappa * 5.0 * std::sin(2 * kPi * (i + 0.5) / n));
+    for (int i = 0; i < n; ++i)
+      brute += statics[i].rate_e_per_s(0, P, bias, v + offset + k.kappa_injection * 5.0 * std::sin(2 * kPi * (i + 0.5) / n));
     brute /= n;
-    EXPECT_NEAR(model.rate_e_per_s(0, P, 1.0, v), brute, 1e-6 * model.tm_emission_e_per_s(0, P)) << v;
+    EXPECT_NEAR(model.rate_e_per_s(0, P, bias, v), brute, 1e-6 * model.tm_emission_e_per_s(0, P)) << v;
   }
-  // Without the coupling the non-injection pairs see no oscillation: the rates differ.
-  c.tm_ac_coupling = false;
-  EXPECT_GT(std::abs(PhotoemissionModel(t, c).rate_e_per_s(0, P, 1.0, 0.0) - model.rate_e_per_s(0, P, 1.0, 0.0)),
+  // Decoupled, the non-injection pairs see no oscillation and the bias does not move the TM.
+  c.tm_coupling = TmCoupling::none;
+  EXPECT_GT(std::abs(PhotoemissionModel(t, c).rate_e_per_s(0, P, bias, 0.0) - model.rate_e_per_s(0, P, bias, 0.0)),
             1e-3 * model.tm_emission_e_per_s(0, P));
+}
+
+// A field solution's couplings replace the parallel plates: kappa = C_k / C_T with C_T the
+// sensor's, and a single bias electrode that carries all of C_T makes the TM follow it exactly,
+// so the bias no longer changes the rate.
+TEST(Model, FieldCouplingsSetKappaAndAnEnclosingElectrodeCancelsTheBias) {
+  const AbsorptionTable t = test::one_pair_two_leds();
+  EmissionConfig c;
+  c.test_mass = {3e-5, 4.2};
+  c.housing = {1e-5, 4.2};
+  c.tm_coupling = TmCoupling::capacitive;
+  c.sensor_capacitance_F = 40e-12;
+  c.surface_capacitance_F = {{t.pairs[0].housing, 40e-12}};
+  const PhotoemissionModel m(t, c);
+  EXPECT_EQ(m.coupling().capacitance_source, "field solution");
+  EXPECT_EQ(m.coupling().coupling_source, "field solution");
+  EXPECT_DOUBLE_EQ(m.capacitance_F(), 40e-12);
+  EXPECT_DOUBLE_EQ(m.coupling().kappa_pos, 1.0);
+  const double P = 10e-9;
+  for (double v : {-0.2, 0.0, 0.3}) {
+    EXPECT_NEAR(m.rate_e_per_s(0, P, 0.7, v), m.rate_e_per_s(0, P, -0.7, v), 1e-12 * m.tm_emission_e_per_s(0, P)) << v;
+    EXPECT_NEAR(m.rate_slope_bias(0, P, 0.7, v), 0.0, 1e-12 * m.tm_emission_e_per_s(0, P)) << v;
+  }
+  // Half of C_T on the electrode: the TM follows it half-way, the pair sees (v - b / 2), which is
+  // the decoupled model at half the bias.
+  c.surface_capacitance_F = {{t.pairs[0].housing, 20e-12}};
+  const PhotoemissionModel half(t, c);
+  EmissionConfig d = c;
+  d.tm_coupling = TmCoupling::none;
+  const PhotoemissionModel dec(t, d);
+  for (double v : {-0.2, 0.0, 0.3})
+    EXPECT_NEAR(half.rate_e_per_s(0, P, 0.8, v), dec.rate_e_per_s(0, P, 0.4, v), 1e-12 * m.tm_emission_e_per_s(0, P)) << v;
+  // A pinned C_T wins over the sensor's.
+  c.tm_capacitance_F = 34.2e-12;
+  EXPECT_DOUBLE_EQ(PhotoemissionModel(t, c).capacitance_F(), 34.2e-12);
+  EXPECT_EQ(PhotoemissionModel(t, c).coupling().capacitance_source, "configured");
 }
 
 // PLANT.json's physics (summarize_actuator): the switching principle's modes, rho+-, k_p and
@@ -403,6 +452,7 @@ TEST(Model, TmAcCouplingMatchesBruteForceOverPhase) {
 TEST(Emission, ActuatorSummaryMatchesTheOnePairCaseWorkedByHand) {
   const AbsorptionTable t = test::one_pair_two_leds();
   EmissionConfig c;
+  c.tm_coupling = TmCoupling::none;
   c.peak_fraction = 0.2;
   c.test_mass = {3e-5, 4.2};
   c.housing = {1e-5, 4.2};

@@ -57,7 +57,7 @@ Range parse_range(const std::string& text) {
 }
 
 struct EmissionCli {
-  std::string absorption, config, out, bias = "-4,-3,-2,-1,0,1,2,3,4", vtm = "-5:0.01:5", source, vtm0 = "0";
+  std::string absorption, config, capacitance, out, bias = "-4,-3,-2,-1,0,1,2,3,4", vtm = "-5:0.01:5", source, vtm0 = "0";
 };
 
 struct Loaded {
@@ -71,6 +71,14 @@ Loaded load(const EmissionCli& c) {
   Loaded l;
   l.table = io::read_absorption(c.absorption);
   l.config = io::read_emission_config(c.config, l.table);
+  if (!c.capacitance.empty()) {
+    const io::SensorCapacitance cap = io::read_capacitance(c.capacitance);
+    if (!cap.mesh_sha256.empty() && !l.table.mesh_sha256.empty() && cap.mesh_sha256 != l.table.mesh_sha256)
+      warn(c.capacitance + " and " + c.absorption + " were computed for different meshes");
+    if (auto w = io::apply_capacitance(l.config, cap, c.config)) warn(*w);
+  } else if (!l.config.tm_capacitance_F) {
+    warn("no --capacitance: C_T and the TM's couplings are the parallel-plate estimates (run photocharge capacitance for the field values)");
+  }
   try {
     l.model = std::make_unique<emission::PhotoemissionModel>(l.table, l.config);
   } catch (const InputError& e) {
@@ -89,12 +97,15 @@ Loaded load(const EmissionCli& c) {
 
 nlohmann::json provenance(const EmissionCli& c, const Loaded& l) {
   return {{"version", photocharge::version}, {"absorption", c.absorption}, {"emission", c.config},
-          {"spectral", l.config.spectral},   {"capacitance_pF", l.model->capacitance_F() / units::pF}};
+          {"spectral", l.config.spectral},   {"capacitance_pF", l.model->capacitance_F() / units::pF},
+          {"capacitance_file", c.capacitance.empty() ? nlohmann::json(nullptr) : nlohmann::json(c.capacitance)},
+          {"tm_coupling", io::coupling_json(l.model->coupling())}};
 }
 
 void common(CLI::App* cmd, EmissionCli& c) {
   cmd->add_option("ABSORPTION", c.absorption, "ABSORPTION.json")->required();
   cmd->add_option("--config", c.config, "EMISSION.toml")->required();
+  cmd->add_option("--capacitance", c.capacitance, "CAP.json of the sensor (photocharge capacitance): C_T and the TM's couplings");
 }
 
 }  // namespace

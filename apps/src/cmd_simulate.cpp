@@ -20,6 +20,7 @@ void add_simulate(CLI::App& app, Action& run) {
   cmd->callback([o, &run] {
     run = [o]() -> int {
       const io::Scenario s = io::read_scenario(o->scenario);
+      for (const auto& w : s.warnings) warn(w);
       io::check_output_folder(o->out);
       for (const char* f : {"timeseries.csv", "metrics.json"}) io::check_output_target((std::filesystem::path(o->out) / f).string());
       const auto t0 = std::chrono::steady_clock::now();

@@ -84,7 +84,12 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
     c.bias_V = within(*el, "bias_V", el->number_or("bias_V", 1.0), -1e4, 1e4, "[-1e4, 1e4] V");
     c.injection_amplitude_V = within(*el, "injection_amplitude_V", non_negative(*el, "injection_amplitude_V", 5.0), 0, 1e4, "[0, 1e4] V");
     c.injection_dc_V = within(*el, "injection_dc_V", el->number_or("injection_dc_V", 0.0), -1e4, 1e4, "[-1e4, 1e4] V");
-    c.tm_ac_coupling = el->boolean_or("tm_ac_coupling", false);
+    if (el->has("tm_ac_coupling"))
+      throw el->error("tm_ac_coupling", "replaced by tm_coupling = \"capacitive\" (the TM follows the electrodes through its capacitances) or \"none\" (seed eq. 12)");
+    const std::string coupling = el->string_or("tm_coupling", "capacitive");
+    if (coupling == "capacitive") c.tm_coupling = emission::TmCoupling::capacitive;
+    else if (coupling == "none") c.tm_coupling = emission::TmCoupling::none;
+    else throw el->error("tm_coupling", "must be \"capacitive\" or \"none\", not \"" + coupling + "\"");
     if (el->has("tm_capacitance_pF"))
       c.tm_capacitance_F = within(*el, "tm_capacitance_pF", el->number("tm_capacitance_pF"), 1e-3, 1e6, "[1e-3, 1e6] pF") * units::pF;
     el->finish();
@@ -135,11 +140,47 @@ Curves discharge_curves(const emission::PhotoemissionModel& model, const emissio
   return c;
 }
 
+std::optional<std::string> apply_capacitance(emission::EmissionConfig& c, const SensorCapacitance& cap, const std::string& config_path) {
+  c.sensor_capacitance_F = cap.C_T_F;
+  c.surface_capacitance_F = cap.surface_C_F;
+  if (c.tm_capacitance_F && std::abs(*c.tm_capacitance_F / cap.C_T_F - 1) > 0.05) {
+    char buf[320];
+    std::snprintf(buf, sizeof buf, "%s pins tm_capacitance_pF = %.4g pF, %+.1f %% from this sensor's %.4g +- %.2g pF (%s); the pinned value is used",
+                  config_path.c_str(), *c.tm_capacitance_F / units::pF, 100 * (*c.tm_capacitance_F / cap.C_T_F - 1), cap.C_T_F / units::pF,
+                  cap.C_T_stderr_F / units::pF, cap.path.empty() ? "computed" : cap.path.c_str());
+    return std::string(buf);
+  }
+  return std::nullopt;
+}
+
+json coupling_json(const emission::CouplingSummary& c) {
+  json e = json::array();
+  for (const auto& x : c.electrodes)
+    e.push_back({{"surface", x.surface},
+                 {"electrode", std::string(to_string(x.role))},
+                 {"C_pF", x.C_F / units::pF},
+                 {"fraction", x.fraction},
+                 {"ac_amplitude_V", x.ac_amplitude_V},
+                 {"ac_phase_deg", 0.0}});
+  return {{"mode", c.mode == emission::TmCoupling::capacitive ? "capacitive" : "none"},
+          {"C_T_pF", c.C_T_F / units::pF},
+          {"C_T_source", c.capacitance_source},
+          {"coupling_source", c.coupling_source},
+          {"kappa_bias_pos", c.kappa_pos},
+          {"kappa_bias_neg", c.kappa_neg},
+          {"kappa_injection", c.kappa_injection},
+          {"offset_V_per_bias_V", c.offset_V_per_bias_V},
+          {"dc_offset_V", c.dc_offset_V},
+          {"ac_amplitude_V", c.ac_amplitude_V},
+          {"electrodes", e}};
+}
+
 json plant_json(const Plant& p, const json& provenance) {
   json j;
   j["format"] = kPlantFormat;
   j["provenance"] = provenance;
   j["capacitance_pF"] = p.capacitance_pF;
+  j["tm_coupling"] = coupling_json(p.coupling);
   j["operating_point_V"] = p.operating_point_V;
   j["modes"] = json::array();
   for (const auto& m : p.modes)

@@ -189,13 +189,18 @@ void read_plant_table(const TomlReader& root, const std::string& base, bool open
     // Validation before a study runs: the files may be the study's own, written later.
     (void)tp->string("absorption");
     (void)tp->string("emission");
+    if (tp->has("capacitance")) (void)tp->string("capacitance");
     (void)tp->number_or("bias_V", 0.0);
     if (!(tp->number("max_power_nW") > 0)) throw tp->error("max_power_nW", "must be positive");
   } else if (sc.plant_model == "photoemission") {
     const std::string abs = resolve(base, tp->string("absorption"));
     const std::string em = resolve(base, tp->string("emission"));
     const AbsorptionTable table = read_absorption(abs);
-    const emission::EmissionConfig ec = read_emission_config(em, table);
+    emission::EmissionConfig ec = read_emission_config(em, table);
+    if (tp->has("capacitance")) {
+      const SensorCapacitance cap = read_capacitance(resolve(base, tp->string("capacitance")));
+      if (auto w = apply_capacitance(ec, cap, em)) sc.warnings.push_back(*w);
+    }
     const double bias = tp->number_or("bias_V", ec.bias_V);
     const double pmax = tp->number("max_power_nW");
     if (!(pmax > 0)) throw tp->error("max_power_nW", "must be positive");

@@ -1,6 +1,7 @@
 #include "photocharge/emission/model.hpp"
 
 #include <cmath>
+#include <map>
 
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/common/error.hpp"
@@ -27,18 +28,47 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   if (c.injection_amplitude_V < 0) throw InputError("electrodes.injection_amplitude_V must be >= 0");
   if (t.pairs.empty()) throw InputError("the absorption table has no TM-housing pairs (emission needs a test mass)");
 
-  // Capacitances.
-  double c_sum = 0, c_inj = 0;
+  // Capacitances: C_T configured, else the field solution's, else the pairs' parallel plates;
+  // the couplings C_k from the field solution, else each pair's eps0 A / d.
+  double c_sum = 0;
+  std::map<std::string, double> ck;
   for (const auto& p : t.pairs) {
     const double cp = units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
     c_sum += cp;
-    const AbsorptionSurface* s = t.find_surface(p.housing);
-    if (s && s->electrode == Electrode::injection) c_inj += cp;
+    ck[p.housing] += cp;
   }
-  capacitance_F_ = c.tm_capacitance_F.value_or(c_sum);
-  if (!(capacitance_F_ > 0)) throw InputError("the TM capacitance must be positive");
-  injection_capacitance_F_ = c_inj;
-  const double kappa = c.tm_ac_coupling ? c_inj / capacitance_F_ : 0.0;
+  CouplingSummary& cs = coupling_;
+  cs.mode = c.tm_coupling;
+  cs.coupling_source = "parallel plates";
+  if (!c.surface_capacitance_F.empty()) {
+    ck.clear();
+    for (const auto& [name, C] : c.surface_capacitance_F) {
+      if (!std::isfinite(C)) throw InputError("surface_capacitance_F: the coupling of '" + name + "' is not finite");
+      if (t.find_surface(name)) ck[name] = C;
+    }
+    cs.coupling_source = "field solution";
+  }
+  capacitance_F_ = c.tm_capacitance_F ? *c.tm_capacitance_F : c.sensor_capacitance_F ? *c.sensor_capacitance_F : c_sum;
+  cs.capacitance_source = c.tm_capacitance_F ? "configured" : c.sensor_capacitance_F ? "field solution" : "parallel plates";
+  if (!(capacitance_F_ > 0) || !std::isfinite(capacitance_F_)) throw InputError("tm_capacitance_F: the TM capacitance must be positive");
+  cs.C_T_F = capacitance_F_;
+  for (const auto& s : t.surfaces) {
+    if (s.body != Body::housing || !ck.count(s.name) || ck.at(s.name) == 0) continue;
+    const double C = ck.at(s.name), f = C / capacitance_F_;
+    if (s.electrode == Electrode::bias_pos) cs.kappa_pos += f;
+    if (s.electrode == Electrode::bias_neg) cs.kappa_neg += f;
+    if (s.electrode == Electrode::injection) cs.kappa_injection += f;
+    cs.electrodes.push_back({s.name, s.electrode, C, f, s.electrode == Electrode::injection ? f * c.injection_amplitude_V : 0.0});
+  }
+  const bool coupled = c.tm_coupling == TmCoupling::capacitive;
+  const double kappa = coupled ? cs.kappa_injection : 0.0;
+  offset_per_bias_ = coupled ? cs.kappa_pos - cs.kappa_neg : 0.0;
+  dc_offset_ = kappa * c.injection_dc_V;
+  cs.offset_V_per_bias_V = offset_per_bias_;
+  cs.dc_offset_V = dc_offset_;
+  cs.ac_amplitude_V = kappa * c.injection_amplitude_V;
+  if (!coupled)
+    for (auto& e : cs.electrodes) e.ac_amplitude_V = 0;
 
   // TM surface properties (a per-surface entry naming a TM surface overrides the body's).
   SurfaceEmission tm = c.test_mass;
@@ -129,8 +159,9 @@ int PhotoemissionModel::source_index(const std::string& name) const {
   return -1;
 }
 
-double PhotoemissionModel::rate_e_per_s(int s, double P, double bias, double vtm) const {
+double PhotoemissionModel::rate_e_per_s(int s, double P, double bias, double vtm0) const {
   double total = 0;
+  const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
     // TM -> k sees B = e (V_TM - V_k); k -> TM sees B = e (V_k - V_TM).
     const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
@@ -144,8 +175,9 @@ double PhotoemissionModel::dvdt_V_per_s(int s, double P, double bias, double vtm
   return units::elementary_charge_C * rate_e_per_s(s, P, bias, vtm) / capacitance_F_;
 }
 
-double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double vtm) const {
+double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double vtm0) const {
   double total = 0;
+  const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
     const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
     if (ch.amplitude_V > 0) total += ch.tm_escape_ac[s].slope(dv) + ch.housing_escape_ac[s].slope(-dv);
@@ -154,14 +186,16 @@ double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double v
   return P * total;
 }
 
-double PhotoemissionModel::rate_slope_bias(int s, double P, double bias, double vtm) const {
+double PhotoemissionModel::rate_slope_bias(int s, double P, double bias, double vtm0) const {
   double total = 0;
+  const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
-    if (ch.bias_sign == 0) continue;
+    const double ddv = offset_per_bias_ - ch.bias_sign;  // d dv / d bias: the TM follows the bias electrodes
+    if (ddv == 0) continue;
     const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
     const double d = ch.amplitude_V > 0 ? ch.tm_escape_ac[s].slope(dv) + ch.housing_escape_ac[s].slope(-dv)
                                         : ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
-    total += -ch.bias_sign * d;  // d dv / d bias = -bias_sign
+    total += ddv * d;
   }
   return P * total;
 }
@@ -177,7 +211,7 @@ Linearization PhotoemissionModel::linearize(int s, double P, double bias, double
   // of the pieces active at the operating point (dc potentials; injection taken at its dc value).
   double sum_a = 0, a_bias = 0, b_bias = 0;
   for (const Channel& ch : channels_) {
-    const double dv = v0 - ch.bias_sign * bias - ch.dc_V;
+    const double dv = v0 + tm_offset(bias) - ch.bias_sign * bias - ch.dc_V;
     const Quadratic qt = ch.tm_escape[s].piece(dv);        // in B = dv
     const Quadratic qh = ch.housing_escape[s].piece(-dv);  // in B = -dv
     const double da = P * (qt.c1 + qh.c1), db = P * (qt.c2 - qh.c2);

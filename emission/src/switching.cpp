@@ -25,6 +25,7 @@ SwitchingModes choose_switching_modes(const PhotoemissionModel& model, const std
 
 ActuatorSummary summarize_actuator(const PhotoemissionModel& model, const EmissionConfig& c, double v0) {
   ActuatorSummary p;
+  p.coupling = model.coupling();
   p.capacitance_pF = model.capacitance_F() / units::pF;
   p.operating_point_V = v0;
   for (int s = 0; s < model.source_count(); ++s) {

@@ -102,3 +102,63 @@ TEST(CliCapacitance, BadInputsGiveOneLineAndExit2) {
   EXPECT_FALSE(fs::exists(dir / "c.json"));
   fs::remove_all(dir);
 }
+
+TEST(CliCapacitance, EmissionTakesCTAndTheCouplingsFromTheSensor) {
+  const auto dir = test::temp_dir("cap-em");
+  ASSERT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);
+  ASSERT_EQ(test::run("capacitance sensor/sensor.toml --target-stderr 0.01 --quiet --out cap.json", dir).exit_code, 0);
+  ASSERT_EQ(test::run("trace sensor/sensor.toml --photons 20000 --quiet --out abs.json", dir).exit_code, 0);
+  const json cap = json::parse(test::read_text(dir / "cap.json"));
+  const std::string paper = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml");
+  // No pinned C_T, the physical coupling: C_T and the couplings come from CAP.json.
+  std::string free = paper;
+  free.erase(free.find("tm_capacitance_pF"), free.find('\n', free.find("tm_capacitance_pF")) - free.find("tm_capacitance_pF") + 1);
+  free.replace(free.find("tm_coupling = \"none\""), 20, "tm_coupling = \"capacitive\"");
+  test::write_text(dir / "free.toml", free);
+  auto r = test::run("linearize abs.json --config free.toml --capacitance cap.json --out plant.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.err.find("warning"), std::string::npos) << r.err;
+  const json plant = json::parse(test::read_text(dir / "plant.json"));
+  EXPECT_NEAR(plant["capacitance_pF"].get<double>(), cap["C_T_pF"].get<double>(), 1e-9);
+  const json& k = plant["tm_coupling"];
+  EXPECT_EQ(k["mode"], "capacitive");
+  EXPECT_EQ(k["C_T_source"], "field solution");
+  EXPECT_EQ(k["coupling_source"], "field solution");
+  // kappa_injection = sum of the injection electrodes' C_k / C_T, from the file.
+  double inj = 0, pos = 0, neg = 0;
+  for (const auto& s : cap["surfaces"]) {
+    if (s["electrode"] == "injection") inj += s["C_pF"].get<double>();
+    if (s["electrode"] == "bias_pos") pos += s["C_pF"].get<double>();
+    if (s["electrode"] == "bias_neg") neg += s["C_pF"].get<double>();
+  }
+  const double ct = cap["C_T_pF"];
+  EXPECT_NEAR(k["kappa_injection"].get<double>(), inj / ct, 1e-9);
+  EXPECT_NEAR(k["offset_V_per_bias_V"].get<double>(), (pos - neg) / ct, 1e-9);
+  EXPECT_NEAR(k["ac_amplitude_V"].get<double>(), 5.0 * inj / ct, 1e-9);
+  // The paper's configuration pins LPF's 34.2 pF and the seed's decoupled TM.
+  r = test::run("linearize abs.json --config " PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml --capacitance cap.json --out p2.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json p2 = json::parse(test::read_text(dir / "p2.json"));
+  EXPECT_EQ(p2["capacitance_pF"], 34.2);
+  EXPECT_EQ(p2["tm_coupling"]["mode"], "none");
+  EXPECT_EQ(p2["tm_coupling"]["offset_V_per_bias_V"], 0.0);
+  // A pinned C_T more than 5 % from the sensor's: a warning naming both numbers.
+  std::string far = paper;
+  far.replace(far.find("34.2"), 4, "25.0");
+  test::write_text(dir / "far.toml", far);
+  r = test::run("linearize abs.json --config far.toml --capacitance cap.json --out p3.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: far.toml pins tm_capacitance_pF = 25 pF"), std::string::npos) << r.err;
+  char ctext[32];
+  std::snprintf(ctext, sizeof ctext, "%.4g", ct);
+  EXPECT_NE(r.err.find(ctext), std::string::npos) << r.err;
+  // The old hand-typed switch is refused with a pointer to the new one.
+  test::write_text(dir / "old.toml", paper + "\n");
+  std::string old = paper;
+  old.replace(old.find("tm_coupling = \"none\""), 20, "tm_ac_coupling = true");
+  test::write_text(dir / "old.toml", old);
+  r = test::run("linearize abs.json --config old.toml --out p4.json", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("replaced by tm_coupling"), std::string::npos) << r.err;
+  fs::remove_all(dir);
+}

@@ -4,6 +4,7 @@
 #include <optional>
 #include <string>
 
+#include "photocharge/apps/capacitance_io.hpp"
 #include "photocharge/emission/model.hpp"
 #include "photocharge/emission/switching.hpp"
 #include "photocharge/geometry/absorption_table.hpp"
@@ -28,6 +29,14 @@ Curves discharge_curves(const emission::PhotoemissionModel& model, const emissio
                         const std::vector<int>& sources, const std::vector<double>& biases, double vmin_V, double step_V, double vmax_V);
 
 inline constexpr const char* kPlantFormat = "photocharge.plant/1";
+
+/// Gives an emission configuration the sensor's field capacitance (CAP.json): C_T unless the
+/// configuration pins tm_capacitance_pF, and the couplings C_k. Returns a warning naming both
+/// numbers when a pinned C_T differs from the sensor's by more than 5 %.
+std::optional<std::string> apply_capacitance(emission::EmissionConfig& config, const SensorCapacitance& cap, const std::string& config_path);
+
+/// JSON of the model's TM coupling (PLANT.json "tm_coupling", study.json).
+nlohmann::json coupling_json(const emission::CouplingSummary& c);
 
 /// PLANT.json's content: the actuator summary of emission/switching.hpp.
 using PlantMode = emission::ActuatorMode;

@@ -16,6 +16,7 @@ struct Scenario {
   std::string plant_model;  ///< "linear" | "photoemission"
   std::vector<control::ControllerConfig> controllers;
   nlohmann::json resolved;  ///< the resolved configuration, for provenance
+  std::vector<std::string> warnings;  ///< for the user (e.g. a pinned C_T far from the sensor's)
 };
 
 /// Reads and validates a scenario; relative paths are against its folder. Throws InputError.

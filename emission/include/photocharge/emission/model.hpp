@@ -4,8 +4,13 @@
 // surface cross the gap if they beat the potential barrier; the net flow charges the TM.
 //   rate (e/s) = sum_k [N_TM->k - N_k->TM],  dV_TM/dt = e rate / C_T.
 // Electrode potentials: bias_pos +bias_V, bias_neg -bias_V, sensing and ground 0, injection
-// dc + A sin(phi), the rate averaged exactly over phi. Optional AC coupling: the TM carries
-// (C_inj / C_T) A sin(phi) too.
+// dc + A sin(phi), the rate averaged exactly over phi.
+// The TM's coupling to the electrodes (tm_coupling = capacitive): with charge Q the TM sits at
+//   V_TM = Q / C_T + sum_k (C_k / C_T) V_k,
+// so the model's potential argument vtm_V is the charge's share Q / C_T (what the controllers
+// hold at zero; the TM's potential with every electrode at 0 V) and every pair sees the TM at
+// vtm_V + (kappa_pos - kappa_neg) bias + kappa_inj (dc + A sin phi), kappa_x = sum over the
+// electrodes of role x of C_k / C_T. tm_coupling = none is the seed's eq. 12 (V_TM = Q / C_T).
 #include <map>
 #include <optional>
 #include <string>
@@ -21,6 +26,8 @@ struct SurfaceEmission {
   double work_function_eV = 4.2;
 };
 
+enum class TmCoupling { none, capacitive };
+
 struct EmissionConfig {
   double peak_fraction = 0.2;   ///< m, in (0, 1)
   bool spectral = true;         ///< false: all absorbed light at the source's center_nm
@@ -30,8 +37,12 @@ struct EmissionConfig {
   double bias_V = 1.0;
   double injection_amplitude_V = 5.0;
   double injection_dc_V = 0.0;
-  bool tm_ac_coupling = false;
-  std::optional<double> tm_capacitance_F;     ///< default: the pairs' parallel-plate estimate
+  TmCoupling tm_coupling = TmCoupling::capacitive;
+  std::optional<double> tm_capacitance_F;     ///< configured C_T; default: the sensor's, else the pairs' parallel-plate sum
+  std::optional<double> sensor_capacitance_F; ///< the field solution's C_T (CAP.json)
+  /// The field solution's C_k per housing surface (CAP.json); empty: each pair's parallel-plate
+  /// eps0 A / d, and 0 for surfaces that face no TM area.
+  std::map<std::string, double> surface_capacitance_F;
   std::map<std::string, double> source_power_W;
 };
 
@@ -46,13 +57,32 @@ struct Linearization {
   double C_V_per_s = 0;         ///< closes eq. 13 at the operating point
 };
 
+/// How the TM's potential follows the electrodes (model.hpp, top).
+struct CouplingSummary {
+  TmCoupling mode = TmCoupling::capacitive;
+  std::string capacitance_source;  ///< "configured", "field solution" or "parallel plates"
+  std::string coupling_source;     ///< "field solution" or "parallel plates"
+  double C_T_F = 0;
+  double kappa_pos = 0, kappa_neg = 0, kappa_injection = 0;  ///< sum C_k / C_T per role
+  double offset_V_per_bias_V = 0;  ///< dV_TM / d bias_V (0 when decoupled)
+  double dc_offset_V = 0;          ///< kappa_inj x injection dc (0 when decoupled)
+  double ac_amplitude_V = 0;       ///< kappa_inj x injection amplitude (0 when decoupled)
+  struct Electrode {
+    std::string surface;
+    photocharge::Electrode role = photocharge::Electrode::ground;
+    double C_F = 0, fraction = 0;  ///< C_k and C_k / C_T
+    double ac_amplitude_V = 0;     ///< this injection electrode's share of the TM's AC, in phase with the drive
+  };
+  std::vector<Electrode> electrodes;  ///< every housing surface with C_k != 0
+};
+
 class PhotoemissionModel {
  public:
   /// Throws InputError on bad parameters (m outside (0, 1), negative QY, ...).
   PhotoemissionModel(const AbsorptionTable& table, const EmissionConfig& config);
 
   double capacitance_F() const { return capacitance_F_; }
-  double injection_capacitance_F() const { return injection_capacitance_F_; }
+  const CouplingSummary& coupling() const { return coupling_; }
   int source_count() const { return static_cast<int>(sources_.size()); }
   int source_index(const std::string& name) const;  ///< -1 if absent
   const std::string& source_name(int s) const { return sources_[s].name; }
@@ -92,7 +122,11 @@ class PhotoemissionModel {
   std::vector<Channel> channels_;
   std::vector<SourceData> sources_;
   double m_ = 0.2;
-  double capacitance_F_ = 0, injection_capacitance_F_ = 0;
+  double capacitance_F_ = 0;
+  CouplingSummary coupling_;
+  /// The TM's potential minus vtm_V for a bias: offset_per_bias_ x bias + dc_offset_.
+  double offset_per_bias_ = 0, dc_offset_ = 0;
+  double tm_offset(double bias_V) const { return offset_per_bias_ * bias_V + dc_offset_; }
 };
 
 struct Equilibrium {

@@ -46,6 +46,7 @@ struct ActuatorSummary {
   std::vector<ActuatorMode> modes;
   int positive_mode = -1, negative_mode = -1;  ///< indices into modes (-1: none)
   double rho_pos_mV_per_s = 0, rho_neg_mV_per_s = 0, k_p_per_s = 0;
+  CouplingSummary coupling;  ///< how the TM's potential follows the electrodes in this model
 };
 
 /// The actuator summary at the operating point vtm0_V, for the sources config.source_power_W names.
