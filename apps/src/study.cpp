@@ -145,7 +145,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   for (const auto& s : c.photo) all.push_back(&s);
   std::size_t sweep_points = 0;
   for (const auto& s : c.sweeps) sweep_points += s.values.size();
-  const int nsteps = 3 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0);
+  const int nsteps = 4 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0);
   int step = 0;
   PipelineOut o = pipeline(c, c.grs_text, c.emission_text, out, out_shown, c.photons, all, 0, true, step, nsteps, false);
 

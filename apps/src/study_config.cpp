@@ -46,6 +46,7 @@ std::string replace_all(std::string s, const std::string& a, const std::string& 
 std::string builtin_photo(const char* text) {
   std::string s = replace_all(text, "../default-sensor/absorption.json", "@absorption");
   s = replace_all(s, "../default-sensor/plant.json", "@plant");
+  s = replace_all(s, "../default-sensor/capacitance.json", "@capacitance");
   return replace_all(s, "../emission-paper.toml", "@emission");
 }
 
@@ -95,6 +96,11 @@ StudyConfig read_study(const std::string& path) {
     if (threads < 0 || threads > 4096) throw t->error("threads", "must be in 0..4096 (0 = all cores)");
     c.threads = static_cast<int>(threads);
     t->finish();
+  }
+  if (auto cap = root.table("capacitance")) {
+    c.capacitance_stderr = cap->number_or("target_stderr", c.capacitance_stderr);
+    if (!(c.capacitance_stderr > 0 && c.capacitance_stderr <= 0.5)) throw cap->error("target_stderr", "must be in (0, 0.5]");
+    cap->finish();
   }
   if (auto e = root.table("emission")) {
     if (e->has("config")) {
@@ -268,6 +274,7 @@ std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const s
     text = io::toml_text(t);
   }
   text = replace_all(replace_all(replace_all(text, "@absorption", abs), "@emission", em), "@plant", plant);
+  text = replace_all(text, "@capacitance", "../capacitance.json");
   const double d = duration_override > 0 ? duration_override : c.duration_override_s;
   if (d <= 0 && c.hold_override_s <= 0) return text;
   toml::table t = toml::parse(text);

@@ -12,6 +12,7 @@
 #include <toml++/toml.h>
 #include <vector>
 
+#include "photocharge/apps/capacitance_io.hpp"
 #include "photocharge/apps/emission_io.hpp"
 #include "photocharge/apps/sensor_io.hpp"
 #include "photocharge/apps/toml_reader.hpp"
@@ -49,6 +50,7 @@ struct StudyConfig {
   std::vector<ScenarioSource> linear, photo;
   double duration_override_s = 0, hold_override_s = 0;
   std::vector<Sweep> sweeps;
+  double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
 };
 
 
@@ -86,7 +88,10 @@ struct PipelineOut {
   io::LoadedSensor sensor;
   Pairing pairing;
   AbsorptionTable table;
-  io::Plant plant;
+  io::Plant plant;          ///< with the emission config's coupling (the paper's: decoupled)
+  io::Plant plant_coupled;  ///< the field solution's C_T and couplings, capacitive
+  io::SensorCapacitance capacitance;
+  electrostatics::CapacitanceResult capacitance_result;
   json equilibria;
   std::map<std::string, json> metrics;  // per scenario
   std::vector<Stage> stages;

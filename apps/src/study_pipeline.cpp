@@ -112,6 +112,39 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
 
 }
 
+/// The TM's capacitances (capacitance.json): C_T and the couplings the emission model takes.
+void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, bool full, Progress pr) {
+  Timer tc;
+  electrostatics::CapacitanceOptions opt;
+  opt.seed = c.seed;
+  opt.threads = c.threads;
+  opt.target_rel_stderr = full ? c.capacitance_stderr : std::max(c.capacitance_stderr, 1e-2);
+  opt.stop = &stop_flag();
+  try {
+    o.capacitance_result = electrostatics::tm_capacitance(o.sensor.model, opt);
+  } catch (const InputError& e) {
+    throw InputError(o.sensor.path, 0, 0, e.what());
+  }
+  const auto& r = o.capacitance_result;
+  const json prov = {{"version", photocharge::version},      {"sensor", o.sensor.path}, {"mesh_sha256", o.sensor.mesh_sha256},
+                     {"seed", opt.seed},                      {"target_rel_stderr", opt.target_rel_stderr},
+                     {"walks", r.walks},                      {"threads", r.threads},    {"wall_s", r.wall_s}};
+  const json j = io::capacitance_json(o.sensor.model, o.pairing, r, prov);
+  io::require_finite(j, o.sensor.path);
+  io::write_atomic((dir / "capacitance.json").string(), j.dump(1) + "\n");
+  o.capacitance = io::sensor_capacitance(o.sensor.model, o.pairing, r);
+  o.capacitance.path = "capacitance.json";
+  o.capacitance.mesh_sha256 = o.sensor.mesh_sha256;
+  if (r.outside_F > 3 * r.outside_stderr_F && r.outside_F > 1e-3 * r.C_T_F)
+    warn("the TM couples " + std::to_string(100 * r.outside_F / r.C_T_F) + " % of C_T through openings to the outside: the housing does not enclose it");
+  o.stages.push_back({"capacitance", tc.s()});
+  if (!pr.quiet) {
+    char what[96];
+    std::snprintf(what, sizeof what, "capacitance (C_T %.4g +- %.2g pF)", r.C_T_F / units::pF, r.C_T_stderr_F / units::pF);
+    progress(++pr.step, pr.nsteps, what, tc.s());
+  }
+}
+
 /// Discharge curves, equilibria, switching curves and the linearisation (PLANT.json).
 void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emission_text, const fs::path& dir, Progress pr) {
   int& step = pr.step;
@@ -119,7 +152,8 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   const bool quiet = pr.quiet;
   Timer te;
   io::write_atomic((dir / "emission.toml").string(), emission_text);
-  const emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  if (auto w = io::apply_capacitance(ec, o.capacitance, c.emission_path.empty() ? "the built-in emission config" : c.emission_path)) warn(*w);
   const emission::PhotoemissionModel model(o.table, ec);
   std::vector<int> all_sources;
   for (int s = 0; s < model.source_count(); ++s) {
@@ -163,6 +197,17 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   const json pj = io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}});
   io::require_finite(pj, em_cause);
   io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");
+  // The same actuator with the TM following the electrodes through the field solution's
+  // capacitances (and its C_T), beside the configured one.
+  emission::EmissionConfig coupled = ec;
+  coupled.tm_coupling = emission::TmCoupling::capacitive;
+  coupled.tm_capacitance_F.reset();
+  o.plant_coupled = emission::summarize_actuator(emission::PhotoemissionModel(o.table, coupled), coupled, c.v0);
+  const json pc = io::plant_json(o.plant_coupled, {{"version", photocharge::version}, {"absorption", "absorption.json"},
+                                                   {"emission", "emission.toml"}, {"capacitance", "capacitance.json"},
+                                                   {"note", "tm_coupling = capacitive and C_T from capacitance.json, whatever emission.toml says"}});
+  io::require_finite(pc, em_cause);
+  io::write_atomic((dir / "plant-coupled.json").string(), pc.dump(1) + "\n");
   o.stages.push_back({"emission", te.s()});
   if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
 
@@ -239,6 +284,7 @@ PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const st
   const Progress pr{step, nsteps, quiet};
   geometry_stage(o, c, grs_text, dir, display_dir, pr);
   trace_stage(o, c, dir, photons, full, pr);
+  capacitance_stage(o, c, dir, full, pr);
   emission_stage(o, c, emission_text, dir, pr);
   scenario_stage(o, c, dir, scenarios, duration_override, pr);
   return o;

@@ -76,6 +76,39 @@ std::string report_markdown(const ReportInputs& in) {
   r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "
        "electrode gaps and structures its Geant4 model ignored. Compare the TM share of the absorbed light, TM / (TM + housing).\n\n";
   if (figures) r << "![absorption](figures/absorption_bars.png)\n\n![absorption map](figures/absorption_map.png)\n\n";
+  {
+    const auto& cr = o.capacitance_result;
+    const double pF = units::pF;
+    r << "## Electrostatics: the TM's capacitance (walk on spheres)\n\n"
+      << "From the mesh (`capacitance.json`, " << cr.walks << " walks, seed " << cr.seed << "): C_T = " << g3(cr.C_T_F / pF) << " ± "
+      << g3(cr.C_T_stderr_F / pF) << " pF, against the parallel-plate estimate " << g3(o.pairing.capacitance_F / pF)
+      << " pF (fringe fields: " << g3(100 * (cr.C_T_F / o.pairing.capacitance_F - 1)) << " %) and LISA Pathfinder's published 34.2 pF. "
+      << "The housing surfaces carry " << g3(cr.housing_sum_F / pF) << " ± " << g3(cr.housing_sum_stderr_F / pF) << " pF of it, "
+      << g3(cr.outside_F / pF) << " pF leaks out through the ports (sum rule).\n\n";
+    std::map<std::string, double> by_role;  // summed C_k per electrode role
+    for (const auto& h : cr.housing) by_role[std::string(to_string(o.sensor.model.surfaces[static_cast<std::size_t>(h.surface)].electrode))] += h.C_F;
+    r << "| electrodes | C pF | C / C_T |\n|---|---|---|\n";
+    for (const auto& [role, C] : by_role) r << "| " << role << " | " << g3(C / pF) << " | " << g3(C / cr.C_T_F) << " |\n";
+    const auto& k = o.plant_coupled.coupling;
+    r << "\nThe emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source << ") with "
+      << (o.plant.coupling.mode == emission::TmCoupling::none ? "the seed's decoupled TM (eq. 12)" : "the TM following the electrodes")
+      << ". Coupled through the field solution, the TM moves by " << g3(k.offset_V_per_bias_V) << " V per volt of bias and carries "
+      << g3(k.ac_amplitude_V) << " V of the injection drive, in phase; the actuator side by side (`plant.json`, `plant-coupled.json`):\n\n"
+      << "| | decoupled (eq. 12) | coupled (field C_k, C_T) |\n|---|---|---|\n"
+      << "| C_T pF | " << g3(o.plant.capacitance_pF) << " | " << g3(o.plant_coupled.capacitance_pF) << " |\n"
+      << "| rho+ mV/s | " << g3(o.plant.rho_pos_mV_per_s) << " | " << g3(o.plant_coupled.rho_pos_mV_per_s) << " |\n"
+      << "| rho- mV/s | " << g3(o.plant.rho_neg_mV_per_s) << " | " << g3(o.plant_coupled.rho_neg_mV_per_s) << " |\n"
+      << "| k_p 1/s | " << g3(o.plant.k_p_per_s) << " | " << g3(o.plant_coupled.k_p_per_s) << " |\n";
+    auto mode_name = [](const io::Plant& p, int i) { return i < 0 ? std::string("none") : p.modes[i].source + " at " + g3(p.modes[i].bias_V) + " V"; };
+    r << "| charging mode | " << mode_name(o.plant, o.plant.positive_mode) << " | " << mode_name(o.plant_coupled, o.plant_coupled.positive_mode) << " |\n"
+      << "| discharging mode | " << mode_name(o.plant, o.plant.negative_mode) << " | " << mode_name(o.plant_coupled, o.plant_coupled.negative_mode) << " |\n";
+    for (std::size_t i = 0; i < o.plant.modes.size() && i < o.plant_coupled.modes.size(); ++i) {
+      const auto &a = o.plant.modes[i], &b = o.plant_coupled.modes[i];
+      r << "| equilibrium " << a.source << " at " << g3(a.bias_V) << " V, V | " << (a.equilibrium_V ? g3(*a.equilibrium_V) : "none") << " | "
+        << (b.equilibrium_V ? g3(*b.equilibrium_V) : "none") << " |\n";
+    }
+    r << "\n";
+  }
   r << "## Actuator: discharge curves, equilibria, switching principle\n\n"
     << "Per (LED, bias) mode at V_TM = " << g3(o.plant.operating_point_V) << " V (`plant.json`); positive rates charge the TM positive.\n\n"
     << "| source | bias V | power nW | rate e/s | dV/dt mV/s | A_TM 1/s | equilibrium V |\n|---|---|---|---|---|---|---|\n";
@@ -150,6 +183,12 @@ json study_json(const ReportInputs& in, double wall_time_s) {
   sj["study"] = study_path.empty() ? "built-in default" : study_path;
   sj["trace"] = {{"photons_per_source", c.photons}, {"seed", c.seed}, {"threads", T.threads}, {"photons_per_s", o.trace_photons_per_s}};
   sj["emission"] = {{"bias_V", c.biases}, {"vtm_min_V", c.vmin}, {"vtm_step_V", c.vstep}, {"vtm_max_V", c.vmax}, {"operating_point_V", c.v0}};
+  sj["capacitance"] = {{"C_T_pF", o.capacitance_result.C_T_F / units::pF},
+                       {"C_T_stderr_pF", o.capacitance_result.C_T_stderr_F / units::pF},
+                       {"parallel_plate_pF", o.pairing.capacitance_F / units::pF},
+                       {"walks", o.capacitance_result.walks},
+                       {"target_rel_stderr", c.capacitance_stderr},
+                       {"file", "capacitance.json"}};
   sj["scenarios"] = json::array();
   for (const auto* s : all) sj["scenarios"].push_back({{"name", s->name}, {"file", "scenarios/" + s->name + ".toml"}, {"seed", o.metrics.at(s->name)["seed"]}});
   sj["stages"] = json::array();

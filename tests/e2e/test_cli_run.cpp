@@ -38,7 +38,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   EXPECT_NE(r.err.find("report: res/report.md"), std::string::npos) << r.err;
   const auto res = dir / "res";
   for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "emission/curves.csv", "emission/equilibria.json",
-                        "emission/switching.csv", "plant.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
+                        "emission/switching.csv", "plant.json", "plant-coupled.json", "capacitance.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
                         "sim/photoemission-variation/timeseries.csv"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
   const std::string report = test::read_text(res / "report.md");
@@ -70,6 +70,19 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
       }
   }
   EXPECT_EQ(matched, 4);
+  // The field capacitance: in the report beside the parallel-plate estimate and LPF's 34.2 pF, and
+  // the actuator with the decoupled and the coupled TM side by side.
+  const json cap = json::parse(test::read_text(res / "capacitance.json"));
+  EXPECT_NE(report.find("C_T = " + g3(cap["C_T_pF"].get<double>()) + " ± " + g3(cap["C_T_stderr_pF"].get<double>()) + " pF"), std::string::npos);
+  EXPECT_NE(report.find("parallel-plate estimate " + g3(cap["parallel_plate_pF"].get<double>())), std::string::npos);
+  EXPECT_NE(report.find("34.2 pF"), std::string::npos);
+  const json coupled = json::parse(test::read_text(res / "plant-coupled.json"));
+  EXPECT_EQ(coupled["tm_coupling"]["mode"], "capacitive");
+  EXPECT_NEAR(coupled["capacitance_pF"].get<double>(), cap["C_T_pF"].get<double>(), 1e-9);
+  EXPECT_EQ(plant["tm_coupling"]["mode"], "none");  // the paper's configuration
+  EXPECT_NE(report.find("| rho+ mV/s | " + g3(plant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
+                        g3(coupled["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
+            std::string::npos);
   // Closed-loop numbers in the report are the metrics files'.
   for (const char* sc : {"normal", "variation", "photoemission-variation"}) {
     const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
