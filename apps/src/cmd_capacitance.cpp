@@ -92,4 +92,54 @@ void add_capacitance(CLI::App& app, Action& run) {
   });
 }
 
+void add_bench_capacitance(CLI::App& bench, Action& run) {
+  auto* cmd = bench.add_subcommand("capacitance", "Walk-on-spheres throughput on a sensor: walks and closest-point queries per second (JSON)");
+  struct Opts {
+    std::string sensor;
+    long long walks = 200000;
+    int threads = 0;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("SENSOR", o->sensor, "SENSOR.toml")->required();
+  cmd->add_option("--walks", o->walks, "walks per run (default 2e5; best of three runs)");
+  cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
+  cmd->callback([o, &run] {
+    run = [o]() -> int {
+      if (o->walks < 1000 || o->walks > 1000000000LL) throw InputError("--walks must be in 1000..1e9");
+      io::LoadedSensor ls = io::read_sensor(o->sensor);
+      for (const auto& w : check_mesh(ls.model, true).warnings) warn(w);
+      electrostatics::CapacitanceOptions opt;
+      opt.threads = cap_threads(o->threads, "--threads");
+      opt.min_walks = opt.max_walks = o->walks;
+      opt.stop = &stop_flag();
+      electrostatics::CapacitanceResult best;
+      for (int k = 0; k < 3; ++k) {
+        electrostatics::CapacitanceResult r;
+        try {
+          r = electrostatics::tm_capacitance(ls.model, opt);
+        } catch (const InputError& e) {
+          throw InputError(o->sensor, 0, 0, e.what());
+        }
+        if (k == 0 || r.wall_s < best.wall_s) best = r;
+      }
+      const double rel = best.C_T_stderr_F / best.C_T_F;
+      const nlohmann::json j = {{"walks", best.walks},
+                                {"steps", best.steps},
+                                {"steps_per_walk", static_cast<double>(best.steps) / static_cast<double>(best.walks)},
+                                {"walks_per_s", best.walks / best.wall_s},
+                                {"queries_per_s", best.steps / best.wall_s},
+                                {"threads", best.threads},
+                                {"triangles", ls.model.triangles.size()},
+                                {"wall_s", best.wall_s},
+                                {"C_T_pF", best.C_T_F / units::pF},
+                                {"rel_stderr", rel},
+                                // walks for a 0.2 % C_T at this variance, and the time they take here
+                                {"walks_for_2e-3", static_cast<double>(best.walks) * std::pow(rel / 2e-3, 2)},
+                                {"seconds_for_2e-3", best.wall_s * std::pow(rel / 2e-3, 2)}};
+      std::cout << j.dump() << "\n";
+      return 0;
+    };
+  });
+}
+
 }  // namespace photocharge::cli

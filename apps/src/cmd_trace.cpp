@@ -166,6 +166,7 @@ void add_trace(CLI::App& app, Action& run) {
 void add_bench(CLI::App& app, Action& run) {
   auto* bench = app.add_subcommand("bench", "Benchmarks");
   bench->require_subcommand(1);
+  add_bench_capacitance(*bench, run);
   auto* cmd = bench->add_subcommand("trace", "Tracer throughput against raw Embree traversal of the same rays (JSON)");
   auto c = std::make_shared<TraceCli>();
   c->photons = 200000;
