@@ -585,3 +585,33 @@ TEST(Control, SuperTwistingCancelsAConstantDisturbanceWithItsIntegralTerm) {
   const auto r0 = simulate(plant, c, {st});
   EXPECT_NEAR(std::abs(r0.series[0].error_mV.back()), std::pow(0.05 / (B * 2.0), 2), 1e-3 * std::pow(0.05 / (B * 2.0), 2));
 }
+
+// Anti-windup of the DOSMC observer: it is driven by the input the actuator delivered. With the
+// exact model the estimation errors (e_v = V - V^, e_f = f - f^) then obey
+//   de_v/dt = (A - K2) e_v + e_f,  de_f/dt = df/dt - K1 e_v,
+// whatever the saturation: for a constant f, f^ follows the unsaturated step response
+// f (1 - exp(-zeta w t)(cos + ...)), w = sqrt(K1), zeta = K2 / (2 w), so |f^| <= f (1 + exp(-zeta pi
+// / sqrt(1 - zeta^2))) = 1.444 f for K1 = 1e4, K2 = 50. Fed the command instead, the observer
+// would read the undelivered part B (u - u_delivered) as disturbance and f^ would wind up by it.
+TEST(Control, DosmcObserverDoesNotWindUpWhileTheActuatorSaturates) {
+  Environment env;
+  const double f = 0.1, B = 1.0, cap = 0.5;
+  env.disturbance_mV_per_s.bias = f;
+  env.u_max_mV_per_s = cap;  // the actuator delivers at most 0.5 mV/s
+  const LinearPlant plant(0, B, 34.2e-12, 0, env);
+  // rho = 0.2 < cap - f: once there, the sliding mode's chattering stays within the cap.
+  const ControllerConfig d = controller(DosmcParams{sliding(10, 0.2), AssumedModel{0, B}});
+  SimulationConfig c = config(100, 1e-3, 1e-3, 0.01);
+  c.reference.levels_mV = {-10.0};  // 10 mV at (cap - f) = 0.4 mV/s: 25 s at the cap
+  const auto r = simulate(plant, c, {d});
+  const auto& fh = r.series[0].fhat_mV_per_s;
+  double worst = 0;
+  for (double v : fh) worst = std::max(worst, std::abs(v));
+  const double w = std::sqrt(1e4), zeta = 50 / (2 * w);
+  EXPECT_LT(worst, f * (1 + std::exp(-zeta * std::numbers::pi / std::sqrt(1 - zeta * zeta))) * 1.02);
+  // At the end, the sampled observer's ripple from the sign chattering (as in the unsaturated case).
+  EXPECT_NEAR(fh.back(), f, 1e-2 * f);
+  // The saturated fraction: about 25 s of the 100 s at the cap (the step at 0.4 mV/s net).
+  EXPECT_NEAR(r.metrics[0].saturated_fraction, 0.25, 0.02);
+  EXPECT_LT(r.metrics[0].steady_error_max_mV, 1e-2);
+}

@@ -402,6 +402,7 @@ json metrics_json(const control::SimulationResult& r, const Scenario& s, double 
                                 {"ise_mV2_s", num(m.ise_mV2_s)},
                                 {"control_effort_mV", num(m.control_effort_mV)},
                                 {"switches_per_s", num(m.switches_per_s)},
+                                {"saturated_fraction", num(m.saturated_fraction)},
                                 {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)},
                                 {"diverged_at_s", num(m.diverged_at_s)}});
   j["seed"] = s.simulation.seed;

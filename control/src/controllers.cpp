@@ -227,6 +227,11 @@ double Controller::update(ControllerState& state, double r, double y) const {
       config_.law);
 }
 
+void Controller::applied(ControllerState& state, double commanded, double delivered) const {
+  if (auto* x = std::get_if<DosmcState>(&state)) x->u_f_mV_per_s = delivered;
+  if (auto* x = std::get_if<MracState>(&state)) x->clipped = x->clipped || delivered != commanded;
+}
+
 double Controller::disturbance_estimate(const ControllerState& state) const {
   if (const auto* x = std::get_if<DosmcState>(&state)) return x->fhat_mV_per_s;
   if (const auto* x = std::get_if<MracState>(&state)) return -std::get<MracParams>(config_.law).model.B * x->theta_f_mV_per_s;

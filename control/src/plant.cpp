@@ -91,6 +91,8 @@ LinearPlant::LinearPlant(double A, double B, double C, double k_bias, Environmen
 void LinearPlant::actuate_into(double, double u, double, Actuation& a) const {
   a = Actuation{};
   a.u_mV_per_s = env_.u_max_mV_per_s > 0 ? std::clamp(u, -env_.u_max_mV_per_s, env_.u_max_mV_per_s) : u;
+  a.applied_mV_per_s = a.u_mV_per_s;
+  a.saturated = a.u_mV_per_s != u;
 }
 
 double LinearPlant::actuator_rate(const TimeTerms& tt, double, const Actuation& a) const {
@@ -124,10 +126,16 @@ void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actu
   const Mode& m = u > 0 ? pos_ : neg_;
   const int mode = u > 0 ? 0 : 1;
   const double per_W = model_->dvdt_V_per_s(m.source, 1.0, m.bias_V, measured_mV / kmV) * kmV;  // mV/s per W
-  if (!(per_W * u > 0)) return;  // this mode cannot push that way here
+  if (!(per_W * u > 0)) {  // this mode cannot push that way here
+    a.saturated = true;
+    return;
+  }
   a.mode = mode;
-  a.power_W = std::clamp(u / per_W, 0.0, max_power_W_);
+  const double wanted = u / per_W;
+  a.power_W = std::clamp(wanted, 0.0, max_power_W_);
+  a.saturated = wanted > max_power_W_;
   a.u_mV_per_s = u;
+  a.applied_mV_per_s = a.saturated ? per_W * a.power_W : u;
 }
 
 double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const {

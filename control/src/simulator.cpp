@@ -29,7 +29,7 @@ struct Loop {
   double v = 0, u = 0, u_prev = 0;
   Actuation act;
   bool diverged = false;
-  long switches = 0, steady_n = 0, obs_n = 0;
+  long switches = 0, steady_n = 0, obs_n = 0, samples = 0, saturated = 0;
   double steady_sum = 0, steady_sum2 = 0, obs_sum2 = 0;
   std::vector<double> last_out;  // last local time |e| > band in each hold
   std::vector<double> t10, t90, over;  // per hold: first local times at 10 % and 90 % of the step, peak overshoot fraction
@@ -73,6 +73,7 @@ void finish_metrics(Loop& L, const SimulationConfig& c, double hold, double h, c
   else m.overshoot_max_percent = std::numeric_limits<double>::quiet_NaN();
   if (rises > 0) m.rise_time_s = rise_sum / rises;
   m.switches_per_s = static_cast<double>(L.switches) / c.duration_s;
+  m.saturated_fraction = L.samples > 0 ? static_cast<double>(L.saturated) / static_cast<double>(L.samples) : 0.0;
   if (L.diverged) {
     // Numbers accumulated before the blow-up would read as a result: none are reported.
     const double nan = std::numeric_limits<double>::quiet_NaN();
@@ -115,11 +116,14 @@ void step_loop(Loop& L, const Plant& plant, const SimulationConfig& c, const Ste
     const double y = L.v + x.measurement_noise_mV;
     L.u = L.ctrl.update(L.x, x.r, y);
     plant.actuate_into(x.t, L.u, y, L.act);
+    L.ctrl.applied(L.x, L.u, L.act.applied_mV_per_s);
+    ++L.samples;
+    if (L.act.saturated || std::abs(L.u) >= L.ctrl.config().u_max_mV_per_s) ++L.saturated;
     if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
     if (L.u != 0) L.u_prev = L.u;
     if (L.model && x.steady) {
       // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
-      const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.u_mV_per_s;
+      const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
       const double d = f_true - L.ctrl.disturbance_estimate(L.x);
       L.obs_sum2 += d * d;
       ++L.obs_n;

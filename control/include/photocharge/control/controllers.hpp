@@ -106,6 +106,11 @@ class Controller {
   ControllerState initial_state() const;
   /// One sample: returns u for [t, t + T) and advances `state` (the only thing that changes).
   double update(ControllerState& state, double reference_mV, double measured_mV) const;
+  /// After the plant has acted on the sample's command: what it delivered (mV/s). Anti-windup:
+  /// the DOSMC observer is driven by the delivered input instead of the command (a command the
+  /// actuator cannot deliver would otherwise be read as a disturbance, and f^ would wind up);
+  /// MRAC pauses its adaptation over the period as it does at its own u_max. No-op otherwise.
+  void applied(ControllerState& state, double commanded_mV_per_s, double delivered_mV_per_s) const;
   /// DOSMC: the disturbance estimate f^ (mV/s); MRAC: -B_model theta_f, the disturbance its
   /// bias parameter cancels; NaN for the others.
   double disturbance_estimate(const ControllerState& state) const;

@@ -23,6 +23,10 @@ struct Actuation {
   double u_mV_per_s = 0;  ///< linear plant: the (clipped) command
   int mode = -1;          ///< photoemission plant: index of the (source, bias) mode, -1 = LED off
   double power_W = 0;
+  /// The command the actuator delivers, in the command's units (mV/s): the command itself, or
+  /// what the power cap / u_max / a mode that cannot push that way leaves of it.
+  double applied_mV_per_s = 0;
+  bool saturated = false;  ///< the actuator could not deliver the command
 };
 
 /// The time-dependent, state-independent terms of dV/dt at one instant, shared by every

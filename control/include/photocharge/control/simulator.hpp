@@ -38,6 +38,9 @@ struct ControllerMetrics {
   double rise_time_s = std::numeric_limits<double>::quiet_NaN();
   double overshoot_percent = std::numeric_limits<double>::quiet_NaN(), overshoot_max_percent = 0;
   double iae_mV_s = 0, ise_mV2_s = 0, control_effort_mV = 0, switches_per_s = 0;
+  /// Fraction of the control samples whose command the actuator could not deliver (power cap,
+  /// u_max, or no mode pushing that way) or that sat at the controller's own u_max.
+  double saturated_fraction = 0;
   double observer_error_rms_mV_per_s = std::numeric_limits<double>::quiet_NaN();  ///< DOSMC, MRAC: f - f^
   double diverged_at_s = std::numeric_limits<double>::quiet_NaN();  ///< NaN: did not diverge
   bool diverged() const { return diverged_at_s == diverged_at_s; }
