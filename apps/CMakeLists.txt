@@ -10,8 +10,10 @@ foreach(s normal variation disturbance normal-noisy variation-noisy disturbance-
   string(REPLACE "-" "_" id ${s})
   photocharge_embed(PHOTOCHARGE_EMBEDDED paper_${id}_toml ${PROJECT_SOURCE_DIR}/examples/paper/${s}.toml)
 endforeach()
-photocharge_embed(PHOTOCHARGE_EMBEDDED photoemission_variation_toml ${PROJECT_SOURCE_DIR}/examples/photoemission/variation.toml)
-photocharge_embed(PHOTOCHARGE_EMBEDDED photoemission_variation_saturated_toml ${PROJECT_SOURCE_DIR}/examples/photoemission/variation-saturated.toml)
+foreach(s normal variation disturbance normal-noisy variation-noisy disturbance-noisy disturbance-saturated)
+  string(REPLACE "-" "_" id ${s})
+  photocharge_embed(PHOTOCHARGE_EMBEDDED photoemission_${id}_toml ${PROJECT_SOURCE_DIR}/examples/photoemission/${s}.toml)
+endforeach()
 photocharge_embed(PHOTOCHARGE_EMBEDDED plots_py ${PROJECT_SOURCE_DIR}/apps/plots/plots.py)
 configure_file(src/builtin_data.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/builtin_data.hpp @ONLY)
 

@@ -28,7 +28,11 @@ photocharge_test(test_cli SOURCES e2e/test_cli_geometry.cpp LINKS photocharge::i
 photocharge_test(test_raytrace SOURCES test_raytrace.cpp LINKS photocharge::raytrace)
 photocharge_test(test_raytrace_validation SOURCES validation/test_raytrace_validation.cpp LINKS photocharge::raytrace)
 target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_DIR})
-photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics)
+# The capacitance against closed forms needs 1e5-1e6 walks a case: release tree only (label
+# "slow", not in the sanitizer run); test_electrostatics runs the same code on a few thousand
+# walks under the sanitizers.
+photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics LABEL slow)
+photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)

@@ -235,7 +235,7 @@ def closed_loop():
 
 # ---- Fig. 7: parameter variation signals ----
 def fig7():
-    for name in ("variation", "photoemission-variation"):
+    for name in ("variation", "sensor-variation"):
         path = os.path.join(D, "sim", name, "timeseries.csv")
         if os.path.exists(path):
             break

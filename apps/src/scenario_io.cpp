@@ -405,7 +405,32 @@ json metrics_json(const control::SimulationResult& r, const Scenario& s, double 
                                 {"saturated_fraction", num(m.saturated_fraction)},
                                 {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)},
                                 {"diverged_at_s", num(m.diverged_at_s)}});
+  if (const auto* pp = dynamic_cast<const control::PhotoemissionPlant*>(s.plant.get())) {
+    // What the actuator can do at its power cap at the start and at the end of the run (ageing
+    // and QY drift), against the charging the scenario asks it to cancel (positive: the TM
+    // charges positive, which the discharging mode cancels; negative: the charging mode).
+    const auto& env = pp->environment();
+    const double T = s.simulation.duration_s, eol = env.uv_power(T) * env.quantum_yield(T);
+    const double up = pp->charging_mode_rate_at_cap_e_per_s(0.0), down = pp->discharging_mode_rate_at_cap_e_per_s(0.0);
+    double cmax = 0, cmin = 0;
+    for (double v : env.charging_e_per_s.values) {
+      cmax = std::max(cmax, v);
+      cmin = std::min(cmin, v);
+    }
+    j["actuator_authority"] = {{"power_cap_nW", pp->max_power_W() / units::nW},
+                               {"at_vtm_V", 0.0},
+                               {"charging_mode_start_e_per_s", up},
+                               {"discharging_mode_start_e_per_s", down},
+                               {"end_scale", eol},
+                               {"charging_mode_end_e_per_s", up * eol},
+                               {"discharging_mode_end_e_per_s", down * eol},
+                               {"charging_asked_max_e_per_s", cmax},
+                               {"charging_asked_min_e_per_s", cmin},
+                               {"cancels_at_start", -down >= cmax && up >= -cmin},
+                               {"cancels_at_end", -down * eol >= cmax && up * eol >= -cmin}};
+  }
   j["seed"] = s.simulation.seed;
+  j["plant"] = s.plant_model;
   j["provenance"] = {{"version", photocharge::version}, {"scenario", s.path}, {"wall_time_s", wall}, {"resolved", s.resolved},
                      {"steady_window", "second half of every reference hold"}};
   return j;

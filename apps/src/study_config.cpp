@@ -64,8 +64,15 @@ StudyConfig default_study() {
               {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml, ""},
               {"mrac", io::builtin::paper_mrac_toml, ""},
               {"mrac-noisy", io::builtin::paper_mrac_noisy_toml, ""}};
-  c.photo = {{"photoemission-variation", builtin_photo(io::builtin::photoemission_variation_toml), ""},
-             {"photoemission-variation-saturated", builtin_photo(io::builtin::photoemission_variation_saturated_toml), ""}};
+  // The paper's conditions on the study's own sensor: the photoemission plant of its traced
+  // absorption, emission config and capacitance (names say what each contains).
+  c.photo = {{"sensor-normal", builtin_photo(io::builtin::photoemission_normal_toml), ""},
+             {"sensor-variation", builtin_photo(io::builtin::photoemission_variation_toml), ""},
+             {"sensor-disturbance", builtin_photo(io::builtin::photoemission_disturbance_toml), ""},
+             {"sensor-normal-noisy", builtin_photo(io::builtin::photoemission_normal_noisy_toml), ""},
+             {"sensor-variation-noisy", builtin_photo(io::builtin::photoemission_variation_noisy_toml), ""},
+             {"sensor-disturbance-noisy", builtin_photo(io::builtin::photoemission_disturbance_noisy_toml), ""},
+             {"sensor-disturbance-saturated", builtin_photo(io::builtin::photoemission_disturbance_saturated_toml), ""}};
   return c;
 }
 

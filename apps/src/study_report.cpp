@@ -128,39 +128,87 @@ std::string report_markdown(const ReportInputs& in) {
       {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
       {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
       {"disturbance", {{"pid", "≈ 4"}, {"smc", "≈ 0.8"}, {"dosmc", "≈ 1e-4"}}}};
+  std::vector<const ScenarioSource*> linear, physical;
+  for (const auto* s : all) (o.metrics.at(s->name).value("plant", std::string()) == "photoemission" ? physical : linear).push_back(s);
+  // One table and one reading per plant; every sentence about what ran.
+  auto section = [&](const std::vector<const ScenarioSource*>& list, bool paper_column) {
+    r << "| scenario | controller | max mV | rms mV | settling s | overshoot % | switches/s | saturated % |" << (paper_column ? " paper mV |" : "")
+      << "\n|---|---|---|---|---|---|---|---|" << (paper_column ? "---|" : "") << "\n";
+    for (const auto* s : list) {
+      const json& mj = o.metrics.at(s->name);
+      const std::string base = s->name.substr(0, s->name.find("-noisy"));
+      for (const auto& cm : mj["controllers"]) {
+        const std::string cname = cm["name"];
+        r << "| " << s->name << " | " << cname << " | " << steady_max(cm) << " | " << g3j(cm["steady_error_rms_mV"]) << " | "
+          << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | "
+          << (cm.contains("saturated_fraction") && cm["saturated_fraction"].is_number() ? g3(100 * cm["saturated_fraction"].get<double>()) : "-") << " |";
+        if (paper_column) {
+          std::string paper = "-";
+          if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
+          r << " " << paper << " |";
+        }
+        r << "\n";
+      }
+    }
+    r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
+    for (const auto* s : list) {
+      const json& mj = o.metrics.at(s->name);
+      std::string within, outside;
+      for (const auto& cm : mj["controllers"]) {
+        const bool in = !diverged(cm) && cm["steady_error_max_mV"].is_number() && cm["steady_error_max_mV"].get<double>() < 0.1;
+        (in ? within : outside) += (std::string((in ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " +
+                                   steady_max(cm) + (diverged(cm) ? "" : " mV");
+      }
+      r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".";
+      if (mj.contains("actuator_authority")) {
+        const json& a = mj["actuator_authority"];
+        r << " The actuator at its " << g3j(a["power_cap_nW"]) << " nW cap discharges " << g3(-a["discharging_mode_start_e_per_s"].get<double>())
+          << " e/s at the start and " << g3(-a["discharging_mode_end_e_per_s"].get<double>()) << " e/s at the end (ageing and QY x "
+          << g3j(a["end_scale"]) << ") against charging up to " << g3j(a["charging_asked_max_e_per_s"]) << " e/s: "
+          << (a["cancels_at_end"].get<bool>() ? "it can cancel it throughout."
+                                                : a["cancels_at_start"].get<bool>() ? "it cannot cancel it by the end of the run."
+                                                                                    : "it cannot cancel it even at the start.");
+      }
+      r << "\n";
+    }
+    r << "\n";
+  };
+  auto ran = [&](const std::vector<const ScenarioSource*>& list, const std::string& part) {
+    for (const auto* s : list)
+      if (s->name.find(part) != std::string::npos) return true;
+    return false;
+  };
   r << "## Closed-loop charge control\n\n"
-    << "Steady tracking error on the true potential, second half of every 500 s reference hold (`sim/*/metrics.json`).\n\n"
-    << "| scenario | controller | max mV | rms mV | settling s | overshoot % | switches/s | paper mV |\n|---|---|---|---|---|---|---|---|\n";
-  for (const auto* s : all) {
-    const json& mj = o.metrics.at(s->name);
-    const std::string base = s->name.substr(0, s->name.find("-noisy"));
-    for (const auto& cm : mj["controllers"]) {
-      std::string paper = "-";
-      const std::string cname = cm["name"];
-      if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
-      r << "| " << s->name << " | " << cname << " | " << steady_max(cm) << " | " << g3j(cm["steady_error_rms_mV"]) << " | "
-        << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | " << paper << " |\n";
+    << "Steady tracking error on the true potential, second half of every reference hold (`sim/*/metrics.json`); saturated: the share of "
+       "control samples whose command the actuator could not deliver.\n\n";
+  if (!linear.empty()) {
+    r << "### The paper's plant (linear, seed eq. 31: fixed A and B; independent of this sensor)\n\n";
+    section(linear, true);
+    std::vector<std::string> notes;
+    if (ran(linear, "noisy")) notes.push_back("the `-noisy` scenarios add the paper's stated noise");
+    if (ran(linear, "mrac")) notes.push_back("the `mrac` scenarios run the authors' earlier adaptive controller (MRAC) under variation and disturbance");
+    if (!notes.empty()) {
+      r << "Beyond the paper's figures: ";
+      for (std::size_t i = 0; i < notes.size(); ++i) r << (i ? "; " : "") << notes[i];
+      r << ".\n\n";
     }
   }
-  r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
-  for (const auto* s : all) {
-    const json& mj = o.metrics.at(s->name);
-    std::string within, outside;
-    for (const auto& cm : mj["controllers"]) {
-      const bool in = !diverged(cm) && cm["steady_error_max_mV"].is_number() && cm["steady_error_max_mV"].get<double>() < 0.1;
-      (in ? within : outside) += (std::string((in ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " +
-                                 steady_max(cm) + (diverged(cm) ? "" : " mV");
-    }
-    r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".\n";
+  if (!physical.empty()) {
+    r << "### This sensor's plant (photoemission model of `" << o.sensor.path << "`)\n\n"
+      << "The controllers command a rate; the plant turns it into LED power through the switching principle and this sensor's "
+         "traced absorption and emission model (C_T = "
+      << g3(o.plant.capacitance_pF) << " pF, " << o.plant.coupling.capacitance_source << "; TM coupling "
+      << (o.plant.coupling.mode == emission::TmCoupling::none ? "none, the seed's eq. 12" : "capacitive") << ")";
+    if (ran(physical, "variation") || ran(physical, "disturbance")) r << "; ageing and QY drift scale the photocurrents";
+    r << ".\n\n";
+    section(physical, false);
   }
-  r << "\nWhat the paper does not have: the `-noisy` scenarios add its stated noise (measurement noise breaks the high-gain "
-       "observer; the `dosmc_tuned` rows show lower observer gains), the `mrac*` scenarios run the authors' earlier adaptive "
-       "controller (MRAC) next to the DOSMC under variation and disturbance, the `photoemission-*` scenarios run the same controllers "
-       "on this sensor's physical plant (LED power from the commanded rate, ageing and QY drift applied to the photocurrents), "
-       "and `-saturated` caps the LED power.\n\n";
   if (figures)
     for (const auto* s : all) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
-  if (figures) r << "![parameter variation](figures/fig7_variation.png)\n\n";
+  // plots.py draws the variation signals from the first of these that ran.
+  bool variation_ran = false;
+  for (const auto* sc : all) variation_ran |= sc->name == "variation" || sc->name == "sensor-variation";
+  if (figures && variation_ran) r << "![parameter variation](figures/fig7_variation.png)\n\n";
   if (!sweep_csv.empty()) {
     r << "## Sweep\n\n`sweep/sweep.csv`:\n\n```\n" << sweep_csv << "```\n\n";
     if (figures) r << "![sweep](figures/sweep.png)\n\n";

@@ -138,6 +138,13 @@ void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actu
   a.applied_mV_per_s = a.saturated ? per_W * a.power_W : u;
 }
 
+double PhotoemissionPlant::charging_mode_rate_at_cap_e_per_s(double vtm_V) const {
+  return model_->rate_e_per_s(pos_.source, max_power_W_, pos_.bias_V, vtm_V);
+}
+double PhotoemissionPlant::discharging_mode_rate_at_cap_e_per_s(double vtm_V) const {
+  return model_->rate_e_per_s(neg_.source, max_power_W_, neg_.bias_V, vtm_V);
+}
+
 double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const {
   if (a.mode < 0 || a.power_W <= 0) return 0.0;
   const Mode& m = a.mode == 0 ? pos_ : neg_;
@@ -146,12 +153,14 @@ double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const
 
 double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h,
                                     const Actuation& a, const PlantNoise& n) const {
-  if (a.mode < 0 || a.power_W <= 0 || n.bias_V != 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
+  if (a.mode < 0 || a.power_W <= 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
   const Mode& m = a.mode == 0 ? pos_ : neg_;
   const double k = units::elementary_charge_C / model_->capacitance_F() * kmV;  // mV/s per e/s
   const double r0 = model_->rate_e_per_s(m.source, a.power_W, m.bias_V, v / kmV) * k;            // mV/s
   const double s0 = model_->rate_slope_vtm(m.source, a.power_W, m.bias_V, v / kmV) * k / kmV;    // 1/s
-  auto f = [&](const TimeTerms& tt, double x) { return tt.actuator_scale * (r0 + s0 * (x - v)) + environment_rate(tt, x, n); };
+  // The bias noise through the bias slope at the step's start, like the V_TM slope (derivative()).
+  const double b0 = n.bias_V != 0 ? model_->rate_slope_bias(m.source, a.power_W, m.bias_V, v / kmV) * k * n.bias_V : 0.0;  // mV/s
+  auto f = [&](const TimeTerms& tt, double x) { return tt.actuator_scale * (r0 + b0 + s0 * (x - v)) + environment_rate(tt, x, n); };
   const double k1 = f(t0, v);
   const double k2 = f(th, v + 0.5 * h * k1);
   const double k3 = f(th, v + 0.5 * h * k2);

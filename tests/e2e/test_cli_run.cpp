@@ -39,7 +39,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   const auto res = dir / "res";
   for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "emission/curves.csv", "emission/equilibria.json",
                         "emission/switching.csv", "plant.json", "plant-coupled.json", "capacitance.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
-                        "sim/photoemission-variation/timeseries.csv"})
+                        "sim/sensor-variation/timeseries.csv"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
   const std::string report = test::read_text(res / "report.md");
   const json abs = json::parse(test::read_text(res / "absorption.json"));
@@ -84,11 +84,12 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
                         g3(coupled["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
             std::string::npos);
   // Closed-loop numbers in the report are the metrics files'.
-  for (const char* sc : {"normal", "variation", "photoemission-variation"}) {
+  for (const char* sc : {"normal", "variation", "sensor-normal", "sensor-variation", "sensor-disturbance-noisy"}) {
     const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
     for (const auto& c : m["controllers"]) {
-      const std::string row = std::string("| ") + sc + " | " + c["name"].get<std::string>() + " | " + g3(c["steady_error_max_mV"].get<double>()) +
-                              " | " + g3(c["steady_error_rms_mV"].get<double>()) + " |";
+      const std::string row = std::string("| ") + sc + " | " + c["name"].get<std::string>() + " | " +
+                              (c["steady_error_max_mV"].is_number() ? g3(c["steady_error_max_mV"].get<double>()) : "-") + " | " +
+                              (c["steady_error_rms_mV"].is_number() ? g3(c["steady_error_rms_mV"].get<double>()) : "-") + " |";
       EXPECT_NE(report.find(row), std::string::npos) << row;
     }
   }
@@ -150,7 +151,12 @@ TEST(CliRun, ScenarioListsNameTheScenariosToRun) {
   std::size_t n = 0;
   for (const auto& e : std::filesystem::directory_iterator(dir / "res/sim")) n += e.is_directory();
   EXPECT_EQ(n, 1u);
-  EXPECT_NE(test::read_text(dir / "res/report.md").find("| mine | dosmc |"), std::string::npos);
+  const std::string report = test::read_text(dir / "res/report.md");
+  EXPECT_NE(report.find("| mine | dosmc |"), std::string::npos);
+  // Every sentence is about what ran: no other scenario, no noise, MRAC or sensor-plant text.
+  for (const char* other : {"normal", "variation", "disturbance", "noisy", "mrac", "sensor-", "-saturated", "This sensor's plant"})
+    EXPECT_EQ(report.find(other), std::string::npos) << other;
+  EXPECT_NE(report.find("The paper's plant"), std::string::npos);
   std::filesystem::remove_all(dir);
 }
 
@@ -175,4 +181,46 @@ TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
     EXPECT_FALSE(std::filesystem::exists(dir / "res/report.md"));
     std::filesystem::remove_all(dir);
   }
+}
+
+// A sensor other than the default (a TianQin-like 50 mm TM with 5 mm gaps, generated, then read
+// back as an imported mesh): the paper's conditions run on its own plant, and its numbers are not
+// the default sensor's.
+TEST(CliRun, ANonDefaultSensorRunsThePaperConditionsOnItsOwnPlant) {
+  const auto dir = test::temp_dir("run-tq");
+  std::string grs = test::run("geometry --print-default-config", dir).out;
+  ASSERT_NE(grs.find("size_mm = 46.0"), std::string::npos);
+  grs.replace(grs.find("size_mm = 46.0"), 14, "size_mm = 50.0");
+  for (const char* g : {"x_mm = 4.0", "y_mm = 2.9", "z_mm = 3.5"}) grs.replace(grs.find(g), std::string(g).size(), std::string(g).substr(0, 7) + "5.0");
+  test::write_text(dir / "tq.toml", grs);
+  ASSERT_EQ(test::run("geometry --config tq.toml --out tq", dir).exit_code, 0);
+  const char* reduced = "[trace]\nphotons = 20000\nseed = 2\n[emission]\nbias_V = [-1.0, 1.0]\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n";
+  test::write_text(dir / "tq-study.toml", std::string("[geometry]\nsensor = \"tq/sensor.toml\"\n") + reduced);
+  test::write_text(dir / "lpf-study.toml", reduced);
+  auto r = test::run("run tq-study.toml --out tqres", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("run lpf-study.toml --out lpfres", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json cap_tq = json::parse(test::read_text(dir / "tqres/capacitance.json"));
+  const json cap_lpf = json::parse(test::read_text(dir / "lpfres/capacitance.json"));
+  EXPECT_LT(cap_tq["parallel_plate_pF"].get<double>(), cap_lpf["parallel_plate_pF"].get<double>());  // 6 eps0 a^2 / g: smaller
+  int compared = 0;
+  for (const char* sc : {"sensor-normal", "sensor-variation", "sensor-disturbance"}) {
+    const json a = json::parse(test::read_text(dir / "tqres/sim" / sc / "metrics.json"));
+    const json b = json::parse(test::read_text(dir / "lpfres/sim" / sc / "metrics.json"));
+    EXPECT_EQ(a["plant"], "photoemission");
+    for (std::size_t k = 0; k < a["controllers"].size(); ++k) {
+      const json &x = a["controllers"][k]["steady_error_rms_mV"], &y = b["controllers"][k]["steady_error_rms_mV"];
+      if (x.is_number() && y.is_number()) {
+        EXPECT_NE(x.get<double>(), y.get<double>()) << sc;
+        ++compared;
+      }
+    }
+  }
+  EXPECT_GE(compared, 6);
+  const std::string report = test::read_text(dir / "tqres/report.md");
+  EXPECT_NE(report.find("This sensor's plant (photoemission model of `"), std::string::npos);
+  EXPECT_NE(report.find("tq/sensor.toml"), std::string::npos);
+  EXPECT_EQ(report.find("The paper's plant"), std::string::npos);  // no linear scenario ran
+  std::filesystem::remove_all(dir);
 }

@@ -143,6 +143,11 @@ class PhotoemissionPlant : public Plant {
                   const PlantNoise& n) const override;
   /// Largest rates the modes reach at 0 V and full power, mV/s (positive numbers).
   double rho_pos_mV_per_s() const { return rho_pos_; }
+  double max_power_W() const { return max_power_W_; }
+  /// The charging (> 0) and discharging (< 0) modes' rates in e/s at the power cap, at potential
+  /// vtm_V, before ageing and QY drift (multiply by uv(t) qy(t)).
+  double charging_mode_rate_at_cap_e_per_s(double vtm_V) const;
+  double discharging_mode_rate_at_cap_e_per_s(double vtm_V) const;
   double rho_neg_mV_per_s() const { return rho_neg_; }
 
  private:
