@@ -34,6 +34,7 @@ target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_
 photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics LABEL slow)
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
+photocharge_test(test_cli_checks SOURCES e2e/test_cli_checks.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)
 photocharge_test(test_cli_emission SOURCES e2e/test_cli_emission.cpp LINKS photocharge::io)

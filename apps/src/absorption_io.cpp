@@ -1,5 +1,7 @@
 #include "photocharge/apps/absorption_io.hpp"
 
+#include <cstdio>
+
 #include <cmath>
 
 #include "photocharge/apps/files.hpp"
@@ -140,6 +142,21 @@ struct Ctx {
 };
 
 }  // namespace
+
+std::vector<std::string> absorption_warnings(const AbsorptionTable& t) {
+  std::vector<std::string> w;
+  for (const auto& s : t.sources) {
+    if (s.escaped > 0.999999) {
+      w.push_back("source '" + s.name + "' hits no geometry: everything escaped (is it aimed into its port?)");
+    } else if (s.test_mass_absorbed < 1e-4 || s.housing_absorbed < 1e-4) {
+      char buf[256];
+      std::snprintf(buf, sizeof buf, "source '%s' lights only the %s (TM %.3g %%, housing %.3g %%): its modes can only push one way", s.name.c_str(),
+                    s.test_mass_absorbed < 1e-4 ? "housing" : "test mass", 100 * s.test_mass_absorbed, 100 * s.housing_absorbed);
+      w.push_back(buf);
+    }
+  }
+  return w;
+}
 
 AbsorptionTable read_absorption(const std::string& path) {
   try {

@@ -43,6 +43,7 @@ void add_capacitance(CLI::App& app, Action& run) {
       if (o->max_walks < 1000 || o->max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
       io::check_output_target(o->out);
       io::LoadedSensor ls = io::read_sensor(o->sensor);
+      for (const auto& w : ls.warnings) warn(w);
       io::check_output_target(o->out);  // again, now that the sensor's files are inputs
       const MeshChecks checks = check_mesh(ls.model, true);
       for (const auto& w : checks.warnings) warn(w);
@@ -107,6 +108,7 @@ void add_bench_capacitance(CLI::App& bench, Action& run) {
     run = [o]() -> int {
       if (o->walks < 1000 || o->walks > 1000000000LL) throw InputError("--walks must be in 1000..1e9");
       io::LoadedSensor ls = io::read_sensor(o->sensor);
+      for (const auto& w : ls.warnings) warn(w);
       for (const auto& w : check_mesh(ls.model, true).warnings) warn(w);
       electrostatics::CapacitanceOptions opt;
       opt.threads = cap_threads(o->threads, "--threads");

@@ -32,6 +32,7 @@ void add_inspect(CLI::App& app, Action& run) {
   cmd->callback([o, &run] {
     run = [o]() -> int {
       io::LoadedSensor ls = io::read_sensor(o->sensor);
+      for (const auto& w : ls.warnings) warn(w);
       SensorModel& m = ls.model;
       const MeshChecks checks = check_mesh(m, true);
       for (const auto& w : checks.warnings) warn(w);

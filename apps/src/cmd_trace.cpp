@@ -58,6 +58,7 @@ Prepared prepare(const TraceCli& c) {
   if (!c.resume.empty() && !c.out.empty() && io::path_within(c.out, c.resume)) throw InputError("--out and --resume name the same file");
   Prepared p;
   p.sensor = io::read_sensor(c.sensor);
+  for (const auto& w : p.sensor.warnings) warn(w);
   // Again, now that the sensor's files are recorded as inputs: none of them may be overwritten.
   for (const std::string* out : {&c.out, &c.map, &c.checkpoint})
     if (!out->empty()) io::check_output_target(*out);
@@ -141,10 +142,8 @@ void add_trace(CLI::App& app, Action& run) {
       t.mesh_sha256 = p.sensor.mesh_sha256;
       t.wall_time_s = wall;
       long long photons = 0;
-      for (const auto& s : t.sources) {
-        photons += s.photons;
-        if (s.escaped > 0.999999) warn("source '" + s.name + "' hits no geometry: everything escaped");
-      }
+      for (const auto& s : t.sources) photons += s.photons;
+      for (const auto& w : io::absorption_warnings(t)) warn(w);
       const nlohmann::json extra = {{"rays", r.rays},
                                     {"rays_per_s", r.rays / std::max(1e-9, r.trace_time_s)},
                                     {"photons_per_s", photons / std::max(1e-9, r.trace_time_s)},

@@ -259,6 +259,52 @@ void read_trace_options(const TomlReader& root, LoadedSensor& out) {
 }
 
 /// Imports the mesh and gives each part the surface of the [[surfaces]] entry that names it.
+/// The mesh's scale against its declared unit and the sources against the bodies: a TM larger
+/// than 1 m or smaller than 1 mm, or a source inside the TM, cannot be meant (error); a source
+/// farther outside the housing's bounding box than half its size may be (warning, in out.warnings).
+void check_scale(const TomlReader& mesh, LoadedSensor& out) {
+  const SensorModel& m = out.model;
+  Eigen::Vector3d tlo = Eigen::Vector3d::Constant(1e300), thi = -tlo, hlo = tlo, hhi = -tlo;
+  for (std::size_t t = 0; t < m.triangles.size(); ++t) {
+    const bool tm = m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body == Body::test_mass;
+    for (int c : m.triangles[t]) {
+      const Eigen::Vector3d& v = m.vertices_m[static_cast<std::size_t>(c)];
+      (tm ? tlo : hlo) = (tm ? tlo : hlo).cwiseMin(v);
+      (tm ? thi : hhi) = (tm ? thi : hhi).cwiseMax(v);
+    }
+  }
+  const std::string unit = "mesh.unit = \"" + out.unit + "\"";
+  if (thi.x() >= tlo.x()) {
+    const double size = (thi - tlo).maxCoeff();
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.4g m", size);
+    if (size > 1.0) throw mesh.error("unit", std::string("the test mass is ") + buf + " across (more than 1 m): is " + unit + " right?");
+    if (size < 1e-3) throw mesh.error("unit", std::string("the test mass is ") + buf + " across (less than 1 mm): is " + unit + " right?");
+    // A source inside the TM (its box, then the exact test against the closed surface).
+    for (const auto& src : m.sources) {
+      const Eigen::Vector3d& p = src.position_m;
+      if ((p.array() < tlo.array()).any() || (p.array() > thi.array()).any()) continue;
+      double omega = 0;
+      for (std::size_t t = 0; t < m.triangles.size(); ++t) {
+        if (m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body != Body::test_mass) continue;
+        const Eigen::Vector3d a = m.vertices_m[m.triangles[t][0]] - p, b = m.vertices_m[m.triangles[t][1]] - p, c = m.vertices_m[m.triangles[t][2]] - p;
+        const double la = a.norm(), lb = b.norm(), lc = c.norm();
+        omega += 2 * std::atan2(a.dot(b.cross(c)), la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la);
+      }
+      if (std::abs(omega) > 2 * units::pi)
+        throw mesh.error("unit", "source '" + src.name + "' sits inside the test mass: is " + unit + " right (the sources' positions are in mm)?");
+    }
+  }
+  if (hhi.x() >= hlo.x())
+    for (const auto& src : m.sources) {
+      const Eigen::Vector3d& p = src.position_m;
+      const Eigen::Vector3d margin = Eigen::Vector3d::Constant(0.5 * (hhi - hlo).maxCoeff());
+      if ((p.array() < (hlo - margin).array()).any() || (p.array() > (hhi + margin).array()).any())
+        out.warnings.push_back("source '" + src.name + "' lies outside the housing's bounding box (by more than half its size): is " + unit +
+                               " right (the sources' positions are in mm)?");
+    }
+}
+
 void load_mesh_parts(const TomlReader& mesh, double unit_m, std::vector<Entry>& entries, LoadedSensor& out) {
   SensorModel& m = out.model;
   // Mesh and part matching.
@@ -271,12 +317,18 @@ void load_mesh_parts(const TomlReader& mesh, double unit_m, std::vector<Entry>& 
   }
   std::vector<int> part_surface;
   for (const auto& part : parts) {
+    // An exact name wins; otherwise exactly one pattern may match (two would silently pick one).
     Entry* best = nullptr;
     for (auto& e : entries)
       if (e.name == part.name) best = &e;
     if (!best)
-      for (auto& e : entries)
-        if (matches(e.name, part.name) && (!best || e.name.size() > best->name.size())) best = &e;
+      for (auto& e : entries) {
+        if (!matches(e.name, part.name)) continue;
+        if (best)
+          throw e.reader.error("name", "surface patterns '" + best->name + "' and '" + e.name + "' both match mesh part '" + part.name +
+                                           "': make them disjoint or add an entry with the part's exact name");
+        best = &e;
+      }
     if (!best) throw mesh.error("file", "mesh part '" + part.name + "' is not named by any [[surfaces]] entry");
     best->used = true;
     const int sid = static_cast<int>(m.surfaces.size());
@@ -294,6 +346,7 @@ void load_mesh_parts(const TomlReader& mesh, double unit_m, std::vector<Entry>& 
     }
   append_parts(m, parts, part_surface);
   out.mesh_sha256 = sha256_hex(read_file(out.mesh_path, kMaxMeshBytes));
+  check_scale(mesh, out);
 }
 
 }  // namespace

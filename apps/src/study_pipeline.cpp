@@ -63,6 +63,7 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
   } else {
     o.sensor = io::read_sensor(c.sensor_path);
   }
+  for (const auto& w : o.sensor.warnings) warn(w);
   for (const auto& w : check_mesh(o.sensor.model, true).warnings) warn(w);
   o.pairing = compute_pairs(o.sensor.model);
   o.stages.push_back({"geometry", tg.s()});
@@ -107,6 +108,7 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
   if (full) io::write_atomic((dir / "absorption-map.ply").string(), io::absorption_map_ply(o.sensor.model, tr));
   o.table = tr.table;
+  for (const auto& w : io::absorption_warnings(tr.table)) warn(w);
   o.stages.push_back({"trace", tt.s()});
   if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", tt.s());
 

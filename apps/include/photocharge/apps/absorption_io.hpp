@@ -2,6 +2,7 @@
 // ABSORPTION.json (photocharge.absorption/1): writer and strict reader.
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "photocharge/geometry/absorption_table.hpp"
 
@@ -13,6 +14,10 @@ nlohmann::json absorption_json(const AbsorptionTable& table, const nlohmann::jso
 /// Reads and validates; throws InputError naming the file and the offending JSON path.
 AbsorptionTable read_absorption(const std::string& path);
 AbsorptionTable read_absorption_json(const nlohmann::json& j, const std::string& path);
+
+/// Notes for the user on a traced table: a source that hits no geometry, or that lights only one
+/// body (the switching principle needs the TM lit to charge and the housing lit to discharge).
+std::vector<std::string> absorption_warnings(const AbsorptionTable& table);
 
 /// Parses a JSON file; syntax errors become InputError(file:line:col).
 nlohmann::json parse_json_file(const std::string& path);

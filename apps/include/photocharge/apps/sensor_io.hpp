@@ -1,6 +1,7 @@
 #pragma once
 // SENSOR.toml (DESIGN.md) and GRS.toml readers and writers, and optical-constant tables.
 #include <string>
+#include <vector>
 
 #include "photocharge/geometry/grs.hpp"
 #include "photocharge/geometry/sensor_model.hpp"
@@ -17,6 +18,7 @@ struct LoadedSensor {
   bool polarization = false;   ///< Stokes tracking along specular paths
   int max_bounces = 1000;
   double roulette_weight = 1e-4;
+  std::vector<std::string> warnings;  ///< checks that may be meant (the commands print them)
 };
 
 /// Reads SENSOR.toml and its mesh. Throws InputError with file:line:col.
