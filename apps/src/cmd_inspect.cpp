@@ -37,6 +37,7 @@ void add_inspect(CLI::App& app, Action& run) {
       const MeshChecks checks = check_mesh(m, true);
       for (const auto& w : checks.warnings) warn(w);
       const Pairing pairing = compute_pairs(m);
+      for (const auto& w : pairing_warnings(pairing)) warn(w);
       std::optional<io::SensorCapacitance> cap;
       if (!o->capacitance.empty()) {
         cap = io::read_capacitance(o->capacitance);

@@ -64,6 +64,7 @@ Prepared prepare(const TraceCli& c) {
     if (!out->empty()) io::check_output_target(*out);
   for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
   p.pairing = compute_pairs(p.sensor.model);
+  for (const auto& w : pairing_warnings(p.pairing)) warn(w);
   auto& o = p.options;
   o.photons_per_source = c.photons;
   o.seed = c.seed;

@@ -66,6 +66,7 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
   for (const auto& w : o.sensor.warnings) warn(w);
   for (const auto& w : check_mesh(o.sensor.model, true).warnings) warn(w);
   o.pairing = compute_pairs(o.sensor.model);
+  for (const auto& w : pairing_warnings(o.pairing)) warn(w);
   o.stages.push_back({"geometry", tg.s()});
   if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
                                            std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());

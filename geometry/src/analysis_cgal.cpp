@@ -260,7 +260,39 @@ Pairing compute_pairs(const SensorModel& m) {
   }
   for (std::size_t t = 0; t < nt; ++t)
     if (tri_target[t] >= 0) p.triangle_pair[t] = pair_of_surface[tri_target[t]];
+  // A TM triangle whose corners (moved a quarter of the way to its centroid) face another
+  // housing surface than its centroid straddles an outline: its whole area went to one side.
+  // Grounded surfaces that no TM centroid faces (grooves) do not count.
+  p.straddling_tm_area_m2.assign(p.pairs.size(), 0.0);
+  for (std::size_t t = 0; t < nt; ++t) {
+    const int hs = tri_target[t];
+    if (hs < 0 || m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body != Body::test_mass) continue;
+    const Eigen::Vector3d c = m.triangle_centroid(t), n = m.triangle_normal(t);
+    bool straddles = false;
+    for (int k = 0; k < 3 && !straddles; ++k) {
+      const Eigen::Vector3d q = 0.75 * m.vertices_m[static_cast<std::size_t>(m.triangles[t][k])] + 0.25 * c;
+      const auto hit = tree.shoot(q, n, static_cast<int>(t));
+      if (hit.triangle < 0) continue;
+      const int other = m.triangle_surface[static_cast<std::size_t>(hit.triangle)];
+      const Surface& os = m.surfaces[static_cast<std::size_t>(other)];
+      // A grounded surface that faces no TM centroid (a groove) is neutral.
+      straddles = other != hs && os.body == Body::housing && (pair_of_surface[static_cast<std::size_t>(other)] >= 0 || os.electrode != Electrode::ground);
+    }
+    if (straddles) p.straddling_tm_area_m2[static_cast<std::size_t>(pair_of_surface[static_cast<std::size_t>(hs)])] += m.triangle_area_m2(t);
+  }
   return p;
+}
+
+std::vector<std::string> pairing_warnings(const Pairing& p) {
+  std::vector<std::string> w;
+  for (std::size_t k = 0; k < p.pairs.size(); ++k) {
+    const double f = p.straddling_tm_area_m2[k] / p.pairs[k].tm_area_m2;
+    if (f > 0.02)
+      w.push_back("pair '" + p.pairs[k].housing + "': " + std::to_string(static_cast<int>(std::lround(100 * f))) +
+                  " % of its TM area lies on triangles that also face a neighbouring electrode (the TM mesh does not follow the "
+                  "electrode outlines), so its area and capacitance are uncertain by up to that much");
+  }
+  return w;
 }
 
 }  // namespace photocharge

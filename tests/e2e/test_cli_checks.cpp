@@ -96,3 +96,23 @@ TEST(CliChecks, ASourceThatLightsOneBodyOnlyIsWarned) {
   EXPECT_NE(r.err.find("warning: source 'led' lights only the housing"), std::string::npos) << r.err;
   fs::remove_all(dir);
 }
+
+TEST(CliChecks, ATestMassMeshThatDoesNotFollowTheElectrodesIsWarned) {
+  const auto dir = test::temp_dir("checks-pairs");
+  // The plate split at x = 0.5 mm into two electrodes; the TM's top face is two triangles
+  // spanning the split, so each faces both electrodes.
+  std::string obj = test::kCubeObj;
+  obj = obj.substr(0, obj.find("o plate"));
+  obj += "o plate_a\nv -3 -3 3\nv 0.5 -3 3\nv 0.5 3 3\nv -3 3 3\nf 9 11 10\nf 9 12 11\n"
+         "o plate_b\nv 0.5 -3 3\nv 3 -3 3\nv 3 3 3\nv 0.5 3 3\nf 13 15 14\nf 13 16 15\n";
+  test::write_text(dir / "scene.obj", obj);
+  std::string s = test::kSensor;
+  s.replace(s.find("name = \"plate\""), 14, "name = \"plate_*\"");
+  test::write_text(dir / "s.toml", s);
+  const auto r = test::run("inspect s.toml", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: pair 'plate_a': 100 % of its TM area lies on triangles that also face a neighbouring electrode"),
+            std::string::npos)
+      << r.err;
+  fs::remove_all(dir);
+}

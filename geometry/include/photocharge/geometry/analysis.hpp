@@ -28,7 +28,11 @@ struct Pairing {
   std::vector<int> pair_surface;    ///< per pair, the housing surface index
   std::vector<int> triangle_pair;   ///< per triangle: pair index, or -1 when it faces nothing
   double capacitance_F = 0.0;       ///< sum of eps0 * tm_area / gap over pairs
+  std::vector<double> straddling_tm_area_m2;  ///< per pair: TM area on triangles whose corners face another paired surface
 };
+
+/// A warning per pair whose straddling TM area exceeds 2 % of its TM area.
+std::vector<std::string> pairing_warnings(const Pairing& pairing);
 
 /// Pairs as DESIGN.md defines them: a TM triangle belongs to the pair of the housing surface hit
 /// by the ray from its centroid along its outward normal; a housing triangle takes part in its
