@@ -57,6 +57,7 @@ Range parse_range(const std::string& text) {
 }
 
 struct EmissionCli {
+  double max_power_nW = 0;
   std::string absorption, config, capacitance, out, bias = "-4,-3,-2,-1,0,1,2,3,4", vtm = "-5:0.01:5", source, vtm0 = "0";
 };
 
@@ -154,6 +155,7 @@ void add_linearize(CLI::App& app, Action& run) {
   common(cmd, *c);
   cmd->add_option("--out", c->out, "PLANT.json")->required();
   cmd->add_option("--vtm", c->vtm0, "operating point V_TM in V (default 0)");
+  cmd->add_option("--max-power-nW", c->max_power_nW, "also state the authority of the chosen modes at this LED power cap");
   cmd->callback([c, &run] {
     run = [c]() -> int {
       const auto v = parse_list(c->vtm0, "--vtm");
@@ -163,7 +165,21 @@ void add_linearize(CLI::App& app, Action& run) {
       io::check_output_target(c->out);
       const Loaded l = load(*c);
       const io::Plant p = emission::summarize_actuator(*l.model, l.config, v0);
-      const nlohmann::json pj = io::plant_json(p, provenance(*c, l));
+      nlohmann::json pj = io::plant_json(p, provenance(*c, l));
+      if (c->max_power_nW != 0) {
+        if (!(c->max_power_nW > 0 && c->max_power_nW <= 1e9)) throw InputError("--max-power-nW must be in (0, 1e9]");
+        const double P = c->max_power_nW * units::nW;
+        auto at_cap = [&](int i) -> nlohmann::json {
+          if (i < 0) return nullptr;
+          const auto& m = p.modes[static_cast<std::size_t>(i)];
+          return l.model->rate_e_per_s(l.model->source_index(m.source), P, m.bias_V, v0);
+        };
+        pj["authority_at_cap"] = {{"power_cap_nW", c->max_power_nW},
+                                  {"at_vtm_V", v0},
+                                  {"charging_e_per_s", at_cap(p.positive_mode)},
+                                  {"discharging_e_per_s", at_cap(p.negative_mode)},
+                                  {"note", "before ageing and QY drift: multiply by uv(t) qy(t) of the scenario"}};
+      }
       io::require_finite(pj, c->config);
       io::write_atomic(c->out, pj.dump(1) + "\n");
       std::fprintf(stderr, "photocharge: wrote %s: rho+ %.4g mV/s, rho- %.4g mV/s, k_p %.4g 1/s\n", c->out.c_str(), p.rho_pos_mV_per_s,

@@ -201,6 +201,10 @@ json plant_json(const Plant& p, const json& provenance) {
     if (i < 0) return nullptr;
     return {{"source", p.modes[i].source}, {"bias_V", p.modes[i].bias_V}};
   };
+  // What the chosen modes can cancel at these powers (e/s of charging at the operating point).
+  j["authority"] = {{"at", "configured powers"},
+                    {"charging_e_per_s", p.positive_mode >= 0 ? json(p.modes[p.positive_mode].lin.rate_e_per_s) : json(nullptr)},
+                    {"discharging_e_per_s", p.negative_mode >= 0 ? json(p.modes[p.negative_mode].lin.rate_e_per_s) : json(nullptr)}};
   j["actuator"] = {{"positive_mode", mode_ref(p.positive_mode)},
                    {"rho_pos_mV_per_s", p.rho_pos_mV_per_s},
                    {"negative_mode", mode_ref(p.negative_mode)},

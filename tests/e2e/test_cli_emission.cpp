@@ -129,3 +129,32 @@ TEST(CliEmission, BadInputsGiveOneLineAndExit2) {
     std::filesystem::remove_all(dir);
   }
 }
+
+// The actuator's authority: at the configured powers in every PLANT.json, and at a power cap
+// with --max-power-nW. The rates are linear in the LED power (photons per second), so the
+// chosen modes' rates at the cap are the configured ones times cap / configured power.
+TEST(CliEmission, LinearizeStatesTheAuthorityAtACap) {
+  const auto dir = test::temp_dir("authority");
+  const std::string abs = PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/absorption.json";
+  const std::string em = PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml";
+  auto r = test::run("linearize " + abs + " --config " + em + " --max-power-nW 30 --out p.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json p = json::parse(test::read_text(dir / "p.json"));
+  const json& a = p["authority"];
+  const json& cap = p["authority_at_cap"];
+  double power_pos = 0, power_neg = 0;
+  for (const auto& m : p["modes"]) {
+    if (m["source"] == p["actuator"]["positive_mode"]["source"] && m["bias_V"] == p["actuator"]["positive_mode"]["bias_V"]) power_pos = m["power_nW"];
+    if (m["source"] == p["actuator"]["negative_mode"]["source"] && m["bias_V"] == p["actuator"]["negative_mode"]["bias_V"]) power_neg = m["power_nW"];
+  }
+  ASSERT_GT(power_pos, 0);
+  ASSERT_GT(power_neg, 0);
+  EXPECT_NEAR(cap["charging_e_per_s"].get<double>(), a["charging_e_per_s"].get<double>() * 30 / power_pos, 1e-9 * a["charging_e_per_s"].get<double>());
+  EXPECT_NEAR(cap["discharging_e_per_s"].get<double>(), a["discharging_e_per_s"].get<double>() * 30 / power_neg,
+              1e-9 * std::abs(a["discharging_e_per_s"].get<double>()));
+  EXPECT_LT(cap["discharging_e_per_s"].get<double>(), 0);
+  r = test::run("linearize " + abs + " --config " + em + " --max-power-nW -3 --out q.json", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "q.json"));
+  std::filesystem::remove_all(dir);
+}
