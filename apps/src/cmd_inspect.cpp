@@ -5,10 +5,13 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/capacitance_io.hpp"
 #include "photocharge/apps/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/common/units.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/raytrace/tracer.hpp"
 
 namespace photocharge::cli {
 
@@ -38,6 +41,24 @@ void add_inspect(CLI::App& app, Action& run) {
       for (const auto& w : checks.warnings) warn(w);
       const Pairing pairing = compute_pairs(m);
       for (const auto& w : pairing_warnings(pairing)) warn(w);
+      // A quick probe of the sources (2000 photons each): one that hits nothing or lights one
+      // body only is worth knowing before a long trace.
+      if (!m.sources.empty()) {
+        raytrace::TraceOptions probe;
+        probe.photons_per_source = 2000;
+        probe.threads = 1;
+        probe.max_bounces = ls.max_bounces;
+        probe.roulette_weight = ls.roulette_weight;
+        probe.stop = &stop_flag();
+        bool traceable = true;
+        try {
+          raytrace::validate_for_trace(m, probe);
+        } catch (const InputError&) {
+          traceable = false;  // the trace command says why
+        }
+        if (traceable)
+          for (const auto& w : io::absorption_warnings(raytrace::trace(m, pairing, probe).table)) warn("probe: " + w);
+      }
       std::optional<io::SensorCapacitance> cap;
       if (!o->capacitance.empty()) {
         cap = io::read_capacitance(o->capacitance);

@@ -91,9 +91,19 @@ TEST(CliChecks, ASourceThatLightsOneBodyOnlyIsWarned) {
                "[[surfaces]]\nname = \"plate\"\nbody = \"housing\"\nelectrode = \"bias_pos\"\nmaterial = \"black\"\n");
   s += "\n[materials.black]\nreflection = \"constant\"\nreflectance = 0.0\n";
   test::write_text(dir / "one.toml", s);
-  const auto r = test::run("trace one.toml --photons 4000 --quiet --out a.json", dir);
+  auto r = test::run("trace one.toml --photons 4000 --quiet --out a.json", dir);
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("warning: source 'led' lights only the housing"), std::string::npos) << r.err;
+  // inspect's quick probe says it before any trace.
+  r = test::run("inspect one.toml", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: probe: source 'led' lights only the housing"), std::string::npos) << r.err;
+  // A source aimed out of the sensor hits nothing.
+  test::write_text(dir / "out.toml", replaced(replaced(test::kSensor, "position_mm = [0.0, 0.0, 2.5]", "position_mm = [0.0, 0.0, 4.0]"),
+                                              "direction = [0.0, 0.0, -1.0]", "direction = [0.0, 0.0, 1.0]"));
+  r = test::run("inspect out.toml", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: probe: source 'led' hits no geometry"), std::string::npos) << r.err;
   fs::remove_all(dir);
 }
 
