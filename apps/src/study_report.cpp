@@ -84,7 +84,7 @@ std::string report_markdown(const ReportInputs& in) {
       << g3(cr.C_T_stderr_F / pF) << " pF, against the parallel-plate estimate " << g3(o.pairing.capacitance_F / pF)
       << " pF (fringe fields: " << g3(100 * (cr.C_T_F / o.pairing.capacitance_F - 1)) << " %) and LISA Pathfinder's published 34.2 pF. "
       << "The housing surfaces carry " << g3(cr.housing_sum_F / pF) << " ± " << g3(cr.housing_sum_stderr_F / pF) << " pF of it, "
-      << g3(cr.outside_F / pF) << " pF leaks out through the ports (sum rule).\n\n";
+      << g3(cr.outside_F / pF) << " pF couples through openings in the housing to the outside (sum rule).\n\n";
     std::map<std::string, double> by_role;  // summed C_k per electrode role
     for (const auto& h : cr.housing) by_role[std::string(to_string(o.sensor.model.surfaces[static_cast<std::size_t>(h.surface)].electrode))] += h.C_F;
     r << "| electrodes | C pF | C / C_T |\n|---|---|---|\n";
