@@ -1,10 +1,12 @@
 #pragma once
-// Meshes with closed-form capacitances, shared by the electrostatics tests: icospheres,
+// Test meshes: the unit icosphere (also the ray-trace validation's), and meshes with closed-form
+// capacitances for the electrostatics tests: icospheres,
 // concentric and split spheres, a cube in a box.
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <map>
+#include <utility>
 #include <vector>
 
 #include "photocharge/common/units.hpp"
@@ -14,9 +16,9 @@ namespace photocharge::test {
 
 inline constexpr double kEps0 = units::epsilon0_F_per_m;
 
-/// Icosphere of radius r (subdivided n times), its triangles appended to the model as `surface`
-/// (or, with split, z >= 0 to `surface` and z < 0 to `surface + 1`); outward normals unless inward.
-inline void add_sphere(SensorModel& m, double r, int n, int surface, bool inward, bool split = false) {
+/// The unit icosphere: an icosahedron subdivided `levels` times, vertices on the unit sphere,
+/// triangles wound outward.
+inline std::pair<std::vector<Eigen::Vector3d>, std::vector<std::array<int, 3>>> unit_icosphere(int levels) {
   const double t = (1 + std::sqrt(5.0)) / 2;
   std::vector<Eigen::Vector3d> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
                                     {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
@@ -24,7 +26,7 @@ inline void add_sphere(SensorModel& m, double r, int n, int surface, bool inward
                                        {11, 10, 2}, {10, 7, 6}, {7, 1, 8},  {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
                                        {3, 8, 9},  {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
   for (auto& p : v) p.normalize();
-  for (int k = 0; k < n; ++k) {
+  for (int k = 0; k < levels; ++k) {
     std::map<std::pair<int, int>, int> mid;
     auto midpoint = [&](int a, int b) {
       auto key = std::minmax(a, b);
@@ -43,6 +45,13 @@ inline void add_sphere(SensorModel& m, double r, int n, int surface, bool inward
     }
     f = g;
   }
+  return {v, f};
+}
+
+/// Icosphere of radius r (subdivided n times), its triangles appended to the model as `surface`
+/// (or, with split, z >= 0 to `surface` and z < 0 to `surface + 1`); outward normals unless inward.
+inline void add_sphere(SensorModel& m, double r, int n, int surface, bool inward, bool split = false) {
+  const auto [v, f] = unit_icosphere(n);
   const int base = static_cast<int>(m.vertices_m.size());
   for (const auto& p : v) m.vertices_m.push_back(r * p);
   for (const auto& tri : f) {

@@ -287,9 +287,7 @@ void check_scale(const TomlReader& mesh, LoadedSensor& out) {
       double omega = 0;
       for (std::size_t t = 0; t < m.triangles.size(); ++t) {
         if (m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body != Body::test_mass) continue;
-        const Eigen::Vector3d a = m.vertices_m[m.triangles[t][0]] - p, b = m.vertices_m[m.triangles[t][1]] - p, c = m.vertices_m[m.triangles[t][2]] - p;
-        const double la = a.norm(), lb = b.norm(), lc = c.norm();
-        omega += 2 * std::atan2(a.dot(b.cross(c)), la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la);
+        omega += signed_solid_angle_sr(p, m.vertices_m[m.triangles[t][0]], m.vertices_m[m.triangles[t][1]], m.vertices_m[m.triangles[t][2]]);
       }
       if (std::abs(omega) > 2 * units::pi)
         throw mesh.error("unit", "source '" + src.name + "' sits inside the test mass: is " + unit + " right (the sources' positions are in mm)?");

@@ -105,15 +105,11 @@ WeldedTm weld_test_mass(const SensorModel& m) {
   return tm;
 }
 
-/// The winding number of the closed TM about p (solid angles, van Oosterom & Strackee): 1
+/// The winding number of the closed TM about p (its triangles' solid angles): 1
 /// inside, 0 outside.
 double winding_number(const WeldedTm& tm, const Vector3d& p) {
   double omega = 0;
-  for (const auto& t : tm.triangles) {
-    const Vector3d a = tm.vertices[t[0]] - p, b = tm.vertices[t[1]] - p, c = tm.vertices[t[2]] - p;
-    const double la = a.norm(), lb = b.norm(), lc = c.norm();
-    omega += 2 * std::atan2(a.dot(b.cross(c)), la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la);
-  }
+  for (const auto& t : tm.triangles) omega += signed_solid_angle_sr(p, tm.vertices[t[0]], tm.vertices[t[1]], tm.vertices[t[2]]);
   return omega / (4 * kPi);
 }
 

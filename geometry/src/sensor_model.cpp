@@ -1,5 +1,7 @@
 #include "photocharge/geometry/sensor_model.hpp"
 
+#include <cmath>
+
 #include <Eigen/Geometry>
 
 #include "photocharge/geometry/absorption_table.hpp"
@@ -98,6 +100,12 @@ const AbsorptionSurface* AbsorptionTable::find_surface(const std::string& name) 
   for (const auto& s : surfaces)
     if (s.name == name) return &s;
   return nullptr;
+}
+
+double signed_solid_angle_sr(const Eigen::Vector3d& p, const Eigen::Vector3d& a0, const Eigen::Vector3d& b0, const Eigen::Vector3d& c0) {
+  const Eigen::Vector3d a = a0 - p, b = b0 - p, c = c0 - p;
+  const double la = a.norm(), lb = b.norm(), lc = c.norm();
+  return 2 * std::atan2(a.dot(b.cross(c)), la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la);
 }
 
 }  // namespace photocharge

@@ -13,6 +13,8 @@
 #include "photocharge/raytrace/optics.hpp"
 #include "photocharge/raytrace/sampling.hpp"
 #include "photocharge/raytrace/tracer.hpp"
+#include "capacitance_meshes.hpp"
+#include "capacitance_meshes.hpp"
 
 using namespace photocharge;
 using namespace photocharge::raytrace;
@@ -75,32 +77,7 @@ double stderr_of(const TraceResult& r, const std::string& surface, int source = 
 /// Icosphere of radius r, `levels` subdivisions, outward winding.
 void icosphere(SensorModel& m, double r, int levels, int material, const std::string& name, const std::string& port_name,
                double port_cos) {
-  const double t = (1.0 + std::sqrt(5.0)) / 2.0;
-  std::vector<Eigen::Vector3d> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0}, {0, -1, t}, {0, 1, t},
-                                    {0, -1, -t}, {0, 1, -t}, {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
-  std::vector<std::array<int, 3>> f = {{0, 11, 5}, {0, 5, 1}, {0, 1, 7},   {0, 7, 10}, {0, 10, 11}, {1, 5, 9}, {5, 11, 4},
-                                       {11, 10, 2}, {10, 7, 6}, {7, 1, 8}, {3, 9, 4},  {3, 4, 2},   {3, 2, 6}, {3, 6, 8},
-                                       {3, 8, 9},  {4, 9, 5},  {2, 4, 11}, {6, 2, 10}, {8, 6, 7},   {9, 8, 1}};
-  for (auto& p : v) p.normalize();
-  for (int l = 0; l < levels; ++l) {
-    std::map<std::pair<int, int>, int> mid;
-    auto midpoint = [&](int a, int b) {
-      auto key = std::minmax(a, b);
-      auto it = mid.find(key);
-      if (it != mid.end()) return it->second;
-      v.push_back((v[a] + v[b]).normalized());
-      return mid[key] = static_cast<int>(v.size()) - 1;
-    };
-    std::vector<std::array<int, 3>> g;
-    for (const auto& tri : f) {
-      const int a = midpoint(tri[0], tri[1]), b = midpoint(tri[1], tri[2]), c = midpoint(tri[2], tri[0]);
-      g.push_back({tri[0], a, c});
-      g.push_back({tri[1], b, a});
-      g.push_back({tri[2], c, b});
-      g.push_back({a, b, c});
-    }
-    f = g;
-  }
+  const auto [v, f] = test::unit_icosphere(levels);
   const int base = static_cast<int>(m.vertices_m.size());
   for (const auto& p : v) m.vertices_m.push_back(p * r);
   const int s = static_cast<int>(m.surfaces.size());
@@ -115,11 +92,7 @@ void icosphere(SensorModel& m, double r, int levels, int material, const std::st
 }
 
 double triangle_solid_angle(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
-  // Van Oosterom & Strackee 1983, seen from the origin.
-  const double la = a.norm(), lb = b.norm(), lc = c.norm();
-  const double num = a.dot(b.cross(c));
-  const double den = la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la;
-  return std::abs(2.0 * std::atan2(num, den));
+  return std::abs(signed_solid_angle_sr(Eigen::Vector3d::Zero(), a, b, c));  // seen from the origin
 }
 
 

@@ -79,4 +79,9 @@ struct SensorModel {
   std::vector<double> surface_areas_m2() const;
 };
 
+/// The signed solid angle (sr) the triangle (a, b, c) subtends at p, positive when its winding is
+/// counter-clockwise seen from p (van Oosterom & Strackee 1983). Summed over a closed, outward
+/// surface it is 4 pi for a point inside, 0 outside.
+double signed_solid_angle_sr(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c);
+
 }  // namespace photocharge
