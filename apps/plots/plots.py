@@ -260,27 +260,132 @@ def fig7():
 
 
 # ---- sweep ----
+def _axis_values(col):
+    """Numbers where every value is one, else the values as categories (index positions)."""
+    try:
+        return np.array([float(v) for v in col]), None
+    except ValueError:
+        return np.arange(len(col), dtype=float), list(col)
+
+
+def _sweep_panels(axes, c, rows, xname):
+    x, cats = _axis_values([c[xname][i] for i in rows])
+    for h in c:
+        if h.endswith(".tm_absorbed"):
+            src = h[: -len(".tm_absorbed")]
+            y = 100 * num([c[h][i] for i in rows])
+            e = 100 * num([c.get(src + ".tm_stderr", [""] * len(c[h]))[i] for i in rows])
+            axes[0].errorbar(x, y, yerr=e, fmt="o-", ms=3, capsize=2, label=src + " on TM")
+            yh = 100 * num([c[src + ".housing_absorbed"][i] for i in rows])
+            axes[0].plot(x, yh, "s--", ms=3, label=src + " on housing")
+    axes[0].set_ylabel("absorbed (% of emitted)")
+    axes[0].legend(fontsize=7)
+    axes[1].plot(x, num([c["rho_pos_mV_per_s"][i] for i in rows]), "o-", ms=3, label="rho+ (charging mode)")
+    axes[1].plot(x, num([c["rho_neg_mV_per_s"][i] for i in rows]), "o-", ms=3, label="rho- (discharging mode)")
+    # Where the switching principle picks another mode, say so on the curve.
+    for i, r in enumerate(rows):
+        if i and (c["charging_mode_source"][r] != c["charging_mode_source"][rows[i - 1]]
+                  or c["charging_mode_bias_V"][r] != c["charging_mode_bias_V"][rows[i - 1]]):
+            axes[1].axvline(x[i], color="0.6", lw=0.8, ls=":")
+            axes[1].annotate("charging: %s %s V" % (c["charging_mode_source"][r], c["charging_mode_bias_V"][r]),
+                             (x[i], 0.95), xycoords=("data", "axes fraction"), fontsize=6, rotation=90, va="top")
+    axes[1].set_ylabel("actuator rate (mV/s)")
+    axes[1].legend(fontsize=7)
+    plotted = False
+    for h in c:
+        if h.endswith(".steady_error_max_mV"):
+            ctrl = h[: -len(".steady_error_max_mV")]
+            y = num([c[h][i] for i in rows])
+            div = num([c.get(ctrl + ".diverged_at_s", [""] * len(c[h]))[i] for i in rows])
+            y[np.isfinite(div)] = np.nan
+            axes[2].semilogy(x, y, "o-", ms=3, label=ctrl)
+            plotted = True
+            if np.any(np.isfinite(div)):
+                axes[2].plot(x[np.isfinite(div)], np.full(np.sum(np.isfinite(div)), np.nanmax(np.r_[y[np.isfinite(y)], 1.0]) * 3),
+                             "x", color="C3", label=ctrl + " diverged")
+    axes[2].set_ylabel("steady max |error| (mV)")
+    if plotted:
+        axes[2].legend(fontsize=7)
+    else:
+        axes[2].text(0.5, 0.5, "no closed loop in this sweep", ha="center", transform=axes[2].transAxes)
+    for ax in axes:
+        ax.set_xlabel(xname)
+        if cats:
+            ax.set_xticks(x)
+            ax.set_xticklabels(cats, rotation=30, fontsize=7)
+
+
+def _sweep_heatmaps(c, p1, p2):
+    v1 = list(dict.fromkeys(c[p1]))
+    v2 = list(dict.fromkeys(c[p2]))
+    shown = [h for h in c if h.endswith(".tm_absorbed")][:2] + ["rho_pos_mV_per_s", "rho_neg_mV_per_s"]
+    shown += [h for h in c if h.endswith(".steady_error_max_mV")]
+    n = len(shown)
+    cols = min(3, n)
+    rows_ = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows_, cols, figsize=(4.2 * cols, 3.4 * rows_), squeeze=False)
+    for k, h in enumerate(shown):
+        ax = axes[k // cols][k % cols]
+        z = np.full((len(v1), len(v2)), np.nan)
+        for i in range(len(c[p1])):
+            try:
+                z[v1.index(c[p1][i]), v2.index(c[p2][i])] = float(c[h][i]) if c[h][i] else np.nan
+            except ValueError:
+                pass
+        logc = h.endswith("_mV") and np.nanmin(z) > 0 if np.any(np.isfinite(z)) else False
+        if h.endswith(".tm_absorbed"):
+            z = 100 * z
+        im = ax.imshow(np.log10(z) if logc else z, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(v2)))
+        ax.set_xticklabels(v2, rotation=30, fontsize=7)
+        ax.set_yticks(range(len(v1)))
+        ax.set_yticklabels(v1, fontsize=7)
+        ax.set_xlabel(p2)
+        ax.set_ylabel(p1)
+        title = {"rho_pos_mV_per_s": "rho+ (mV/s)", "rho_neg_mV_per_s": "rho- (mV/s)"}.get(h, h)
+        if h.endswith(".tm_absorbed"):
+            title = h.replace(".tm_absorbed", " on TM (%)")
+        if logc:
+            title = "log10 " + title.replace(".steady_error_max_mV", " steady max error (mV)")
+        ax.set_title(title, fontsize=8)
+        ax.grid(False)
+        zz = np.log10(z) if logc else z
+        lo, hi = (np.nanmin(zz), np.nanmax(zz)) if np.any(np.isfinite(zz)) else (0, 1)
+        for i in range(len(v1)):
+            for j in range(len(v2)):
+                if np.isfinite(z[i, j]):
+                    bright = hi > lo and (zz[i, j] - lo) / (hi - lo) > 0.6
+                    ax.text(j, i, "%.3g" % z[i, j], ha="center", va="center", fontsize=6, color="k" if bright else "w")
+        fig.colorbar(im, ax=ax, shrink=0.85)
+    for k in range(n, rows_ * cols):
+        axes[k // cols][k % cols].axis("off")
+    save(fig, "sweep.png")
+
+
 def sweep():
     path = os.path.join(D, "sweep", "sweep.csv")
     if not os.path.exists(path):
         return
     c = read_csv(path)
-    try:
-        x = num(c["value"])
-    except ValueError:
-        x = np.arange(len(c["value"]))
-    fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.8))
-    for h in c:
-        if h.endswith("_absorbed"):
-            axes[0].plot(x, 100 * num(c[h]), "o-", label=h)
-    axes[0].set_ylabel("absorbed (%)")
-    axes[0].legend(fontsize=7)
-    axes[1].plot(x, num(c["rho_pos_mV_per_s"]), "o-", label="rho+")
-    axes[1].plot(x, num(c["rho_neg_mV_per_s"]), "o-", label="rho-")
-    axes[1].set_ylabel("actuator rate (mV/s)")
-    axes[1].legend(fontsize=7)
-    for ax in axes:
-        ax.set_xlabel(c["parameter"][0])
+    head = list(c)
+    params = head[1:head.index("trace")]
+    npts = len(c["point"])
+    full = [p for p in params if all(v != "" for v in c[p])]
+    if len(params) == 2 and len(full) == 2 and len(set(c[params[0]])) > 1 and len(set(c[params[1]])) > 1:
+        _sweep_heatmaps(c, params[0], params[1])
+        return
+    # One row of panels per parameter, over the points that set it (a grid of more than two
+    # parameters: against the first that varies, the others shown in the title).
+    groups = []
+    for p in params:
+        rows = [i for i in range(npts) if c[p][i] != ""]
+        if rows:
+            groups.append((p, rows))
+    if len(groups) > 1 and all(len(r) == npts for _, r in groups):
+        groups = [(groups[0][0], list(range(npts)))]
+    fig, axes = plt.subplots(len(groups), 3, figsize=(13, 3.6 * len(groups)), squeeze=False)
+    for (p, rows), ax in zip(groups, axes):
+        _sweep_panels(ax, c, rows, p)
     save(fig, "sweep.png")
 
 

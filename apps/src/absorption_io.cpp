@@ -98,6 +98,8 @@ json absorption_json(const AbsorptionTable& t, const json& extra) {
                              {"housing_stderr", p.housing_stderr},
                              {"tm_spectrum", p.tm_spectrum},
                              {"housing_spectrum", p.housing_spectrum}});
+    js["groups"] = json::array();
+    for (const auto& g : s.groups) js["groups"].push_back({{"name", g.name}, {"absorbed", g.absorbed}, {"stderr", g.stderr_}});
     j["sources"].push_back(js);
   }
   return j;
@@ -179,6 +181,8 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
     if (p.contains("sensor") && p["sensor"].is_string()) t.sensor = p["sensor"];
     if (p.contains("mesh_sha256") && p["mesh_sha256"].is_string()) t.mesh_sha256 = p["mesh_sha256"];
     if (p.contains("seed") && p["seed"].is_number_unsigned()) t.seed = p["seed"];
+    if (p.contains("photons_per_source") && p["photons_per_source"].is_number_integer()) t.photons_per_source = p["photons_per_source"];
+    if (p.contains("threads") && p["threads"].is_number_integer()) t.threads = p["threads"];
   }
   t.wavelength_bins_nm = c.numbers(j, "", "wavelength_bins_nm");
   if (t.wavelength_bins_nm.empty()) c.fail("wavelength_bins_nm", "empty");
@@ -243,6 +247,8 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
     a.escaped = fraction(s, w, "escaped");
     if (s.contains("escaped_stderr")) a.escaped_stderr = fraction(s, w, "escaped_stderr");
     if (s.contains("terminated")) a.terminated = fraction(s, w, "terminated");
+    if (s.contains("test_mass_stderr")) a.test_mass_stderr = fraction(s, w, "test_mass_stderr");
+    if (s.contains("housing_stderr")) a.housing_stderr = fraction(s, w, "housing_stderr");
     std::size_t k = 0;
     for (const auto& e : c.array(s, w, "surfaces")) {
       const std::string we = w + ".surfaces[" + std::to_string(k++) + "]";
@@ -283,6 +289,18 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
       if (!known) c.fail(we + ".housing", "names no pair");
       a.pairs.push_back(std::move(pa));
     }
+    if (s.contains("groups")) {
+      k = 0;
+      for (const auto& e : c.array(s, w, "groups")) {
+        const std::string we = w + ".groups[" + std::to_string(k++) + "]";
+        GroupAbsorption g{c.string(e, we, "name"), fraction(e, we, "absorbed"), fraction(e, we, "stderr")};
+        const bool known = g.name == "housing_paired" || g.name == "housing_unpaired" ||
+                           (g.name.rfind("electrode.", 0) == 0 && electrode_from_string(g.name.substr(10)));
+        if (!known) c.fail(we + ".name", "unknown group '" + g.name + "' (housing_paired, housing_unpaired, electrode.<role>)");
+        if (a.find_group(g.name)) c.fail(we + ".name", "duplicate group '" + g.name + "'");
+        a.groups.push_back(std::move(g));
+      }
+    }
     double var = a.escaped_stderr * a.escaped_stderr;
     for (const auto& sf : a.surfaces) {
       const AbsorptionSurface* surf = t.find_surface(sf.name);
@@ -304,6 +322,14 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
           c.fail(w + ".pairs", "pair '" + pa.housing + "' absorbs more on the housing than its surface does");
     }
     if (tm_paired > a.test_mass_absorbed * (1 + 1e-9) + 1e-12) c.fail(w + ".pairs", "the pairs' TM fractions exceed the TM's absorbed fraction");
+    // The groups partition the housing twice over: paired + unpaired, and by electrode role.
+    if (!a.groups.empty()) {
+      double split = 0, roles = 0;
+      for (const auto& g : a.groups) (g.name.rfind("electrode.", 0) == 0 ? roles : split) += g.absorbed;
+      const double tol = 1e-9 + 1e-9 * a.housing_absorbed;
+      if (std::abs(split - a.housing_absorbed) > tol) c.fail(w + ".groups", "housing_paired + housing_unpaired differ from the housing's absorbed fraction");
+      if (std::abs(roles - a.housing_absorbed) > tol) c.fail(w + ".groups", "the electrode groups do not sum to the housing's absorbed fraction");
+    }
     t.sources.push_back(std::move(a));
   }
   return t;

@@ -17,6 +17,8 @@ nlohmann::json source_to_json(const SourceAbsorption& s) {
   for (const auto& p : s.pairs)
     j["pairs"].push_back({{"housing", p.housing}, {"tm", p.tm_absorbed}, {"h", p.housing_absorbed}, {"tm_stderr", p.tm_stderr},
                           {"h_stderr", p.housing_stderr}, {"tm_spectrum", p.tm_spectrum}, {"h_spectrum", p.housing_spectrum}});
+  j["groups"] = nlohmann::json::array();
+  for (const auto& g : s.groups) j["groups"].push_back({g.name, g.absorbed, g.stderr_});
   return j;
 }
 
@@ -37,6 +39,7 @@ SourceAbsorption source_from_json(const nlohmann::json& j) {
   for (const auto& a : j.at("surfaces")) s.surfaces.push_back({a.at(0), a.at(1), a.at(2)});
   for (const auto& p : j.at("pairs"))
     s.pairs.push_back({p.at("housing"), p.at("tm"), p.at("h"), p.at("tm_stderr"), p.at("h_stderr"), p.at("tm_spectrum"), p.at("h_spectrum")});
+  for (const auto& g : j.at("groups")) s.groups.push_back({g.at(0), g.at(1), g.at(2)});
   return s;
 }
 

@@ -5,12 +5,14 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <sstream>
 
 #include "commands.hpp"
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/absorption_map.hpp"
+#include "photocharge/apps/absorption_tables.hpp"
 #include "photocharge/apps/checkpoint_io.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/sensor_io.hpp"
@@ -47,10 +49,14 @@ Prepared prepare(const TraceCli& c) {
   if (c.target_stderr < 0 || !std::isfinite(c.target_stderr)) throw InputError("--target-stderr must be >= 0");
   if (c.max_photons <= 0 || c.max_photons > 1000000000000LL) throw InputError("--max-photons must be in 1..1e12");
   if (!(c.checkpoint_interval_s >= 0) || !std::isfinite(c.checkpoint_interval_s)) throw InputError("--checkpoint-interval must be >= 0");
-  for (const std::string* out : {&c.out, &c.map, &c.checkpoint})
+  const std::string csv = c.out.empty() ? "" : io::sibling_path(c.out, ".csv"), md = c.out.empty() ? "" : io::sibling_path(c.out, ".md");
+  if (!csv.empty() && std::filesystem::path(csv).filename().string().size() > 255)
+    throw InputError("--out: the name is too long for the tables written beside it (" + std::filesystem::path(csv).filename().string() + ")");
+  for (const std::string* out : {&c.out, &c.map, &c.checkpoint, &csv, &md})
     if (!out->empty()) io::check_output_target(*out);
   // Two outputs naming one file would overwrite each other.
-  const std::vector<std::pair<const char*, const std::string*>> outs = {{"--out", &c.out}, {"--map", &c.map}, {"--checkpoint", &c.checkpoint}};
+  const std::vector<std::pair<const char*, const std::string*>> outs = {
+      {"--out", &c.out}, {"--map", &c.map}, {"--checkpoint", &c.checkpoint}, {"the table beside --out", &csv}, {"the table beside --out", &md}};
   for (std::size_t i = 0; i < outs.size(); ++i)
     for (std::size_t k = i + 1; k < outs.size(); ++k)
       if (!outs[i].second->empty() && !outs[k].second->empty() && io::path_within(*outs[i].second, *outs[k].second))
@@ -60,7 +66,7 @@ Prepared prepare(const TraceCli& c) {
   p.sensor = io::read_sensor(c.sensor);
   for (const auto& w : p.sensor.warnings) warn(w);
   // Again, now that the sensor's files are recorded as inputs: none of them may be overwritten.
-  for (const std::string* out : {&c.out, &c.map, &c.checkpoint})
+  for (const std::string* out : {&c.out, &c.map, &c.checkpoint, &csv, &md})
     if (!out->empty()) io::check_output_target(*out);
   for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
   p.pairing = compute_pairs(p.sensor.model);
@@ -98,11 +104,11 @@ void add_trace(CLI::App& app, Action& run) {
   auto c = std::make_shared<TraceCli>();
   add_common(cmd, *c);
   cmd->add_option("--seed", c->seed, "random seed (default 1)")->check(seed_validator());
-  cmd->add_option("--out", c->out, "ABSORPTION.json")->required();
+  cmd->add_option("--out", c->out, "ABSORPTION.json (ABSORPTION.csv and ABSORPTION.md, the review tables, are written beside it)")->required();
   cmd->add_option("--map", c->map, "write an absorption map (PLY with face densities and vertex colours)");
   cmd->add_option("--target-stderr", c->target_stderr, "trace on until every surface absorbing > 1 % has a standard error below this");
   cmd->add_option("--max-photons", c->max_photons, "photon cap per source for --target-stderr (default 1e8)");
-  cmd->add_flag("--quiet", c->quiet, "no progress bar");
+  cmd->add_flag("--quiet", c->quiet, "no progress bar and no split table");
   cmd->add_option("--checkpoint", c->checkpoint, "save the reduced tallies to this file periodically (every 10 s)");
   cmd->add_option("--checkpoint-interval", c->checkpoint_interval_s, "seconds between checkpoints (default 10; 0 = after every wave)");
   cmd->add_option("--resume", c->resume, "continue a trace from a checkpoint: bit-identical to an uninterrupted run");
@@ -155,9 +161,41 @@ void add_trace(CLI::App& app, Action& run) {
       const nlohmann::json aj = io::absorption_json(t, extra);
       io::require_finite(aj, c->sensor);
       if (!c->map.empty()) io::write_atomic(c->map, io::absorption_map_ply(p.sensor.model, r));
+      // The review tables come from the table as written (the same numbers `photocharge table` reads back).
+      const AbsorptionTable written = io::read_absorption_json(aj, c->out);
+      io::write_atomic(io::sibling_path(c->out, ".csv"), io::absorption_csv(written));
+      io::write_atomic(io::sibling_path(c->out, ".md"), io::absorption_markdown(written));
       io::write_atomic(c->out, aj.dump(1) + "\n");
+      if (!c->quiet) std::fputs(io::absorption_split_summary(written).c_str(), stderr);
       std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads) -> %s\n", photons, wall,
                    photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads, c->out.c_str());
+      return 0;
+    };
+  });
+}
+
+void add_table(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("table", "Review tables of an ABSORPTION.json: per source split, electrode roles, surfaces and pairs with errors");
+  struct Opts {
+    std::string in, csv, md, format = "md";
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("ABSORPTION", o->in, "ABSORPTION.json")->required();
+  cmd->add_option("--csv", o->csv, "write the CSV table to this file");
+  cmd->add_option("--md", o->md, "write the Markdown tables to this file");
+  cmd->add_option("--format", o->format, "what to print when no file is given: md (default) | csv | split")->check(CLI::IsMember({"md", "csv", "split"}));
+  cmd->callback([o, &run] {
+    run = [o]() -> int {
+      for (const std::string* out : {&o->csv, &o->md})
+        if (!out->empty()) io::check_output_target(*out);
+      if (!o->csv.empty() && !o->md.empty() && io::path_within(o->csv, o->md)) throw InputError("--csv and --md name the same file");
+      const AbsorptionTable t = io::read_absorption(o->in);
+      for (const std::string* out : {&o->csv, &o->md})
+        if (!out->empty()) io::check_output_target(*out);  // now that the input is recorded
+      if (!o->csv.empty()) io::write_atomic(o->csv, io::absorption_csv(t));
+      if (!o->md.empty()) io::write_atomic(o->md, io::absorption_markdown(t));
+      if (o->csv.empty() && o->md.empty())
+        std::cout << (o->format == "csv" ? io::absorption_csv(t) : o->format == "split" ? io::absorption_split_summary(t) : io::absorption_markdown(t));
       return 0;
     };
   });

@@ -14,6 +14,7 @@ void add_geometry(CLI::App& app, Action& run);
 void add_inspect(CLI::App& app, Action& run);
 void add_trace(CLI::App& app, Action& run);
 void add_bench(CLI::App& app, Action& run);
+void add_table(CLI::App& app, Action& run);
 void add_emission(CLI::App& app, Action& run);
 void add_linearize(CLI::App& app, Action& run);
 void add_simulate(CLI::App& app, Action& run);

@@ -22,6 +22,7 @@ int run_main(int argc, char** argv) {
   cli::add_geometry(app, run);
   cli::add_inspect(app, run);
   cli::add_trace(app, run);
+  cli::add_table(app, run);
   cli::add_capacitance(app, run);
   cli::add_emission(app, run);
   cli::add_linearize(app, run);

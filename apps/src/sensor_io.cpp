@@ -377,6 +377,25 @@ LoadedSensor read_sensor(const std::string& path) {
   return out;
 }
 
+std::string relocatable_sensor_text(const std::string& path) {
+  toml::table doc = parse_toml_file(path);
+  const std::filesystem::path base = std::filesystem::absolute(path).parent_path();
+  auto absolute = [&](toml::table* t, const char* key) {
+    if (!t) return;
+    auto* v = t->get_as<std::string>(key);
+    if (!v || v->get().empty() || std::filesystem::path(v->get()).is_absolute()) return;
+    const std::filesystem::path p = base / v->get();
+    std::error_code ec;
+    if (std::filesystem::exists(p, ec)) t->insert_or_assign(key, p.lexically_normal().string());  // else a built-in name
+  };
+  absolute(doc["mesh"].as_table(), "file");
+  if (auto* mats = doc["materials"].as_table())
+    for (auto& [name, m] : *mats) absolute(m.as_table(), "optical_constants");
+  std::ostringstream o;
+  o << toml::toml_formatter(doc) << "\n";
+  return o.str();
+}
+
 std::string sensor_toml(const SensorModel& m, const std::string& mesh_file, const std::string& unit) {
   std::ostringstream o;
   o << "# photocharge sensor model\n[mesh]\nfile = " << quoted(mesh_file) << "\nunit = " << quoted(unit) << "\n";
@@ -462,6 +481,23 @@ GrsConfig read_grs_config(const std::string& path) {
     c.groove_width_m = t->number_or("width_mm", c.groove_width_m / mm) * mm;
     if (c.groove_width_m < 0 || c.groove_width_m > 1e4 * mm) throw t->error("width_mm", "must be in [0, 10000] mm (0 = no grooves)");
     c.groove_depth_m = positive(*t, "depth_mm", c.groove_depth_m / mm) * mm;
+    t->finish();
+  }
+  if (auto t = root.table("layout")) {
+    const std::string f = t->string_or("follow", "absolute");
+    if (f == "absolute") c.layout = LayoutFollow::absolute;
+    else if (f == "walls") c.layout = LayoutFollow::walls;
+    else throw t->error("follow", "must be absolute or walls");
+    c.layout_reference_tm_size_m = positive(*t, "reference_tm_size_mm", c.layout_reference_tm_size_m / mm) * mm;
+    if (c.layout_reference_tm_size_m > 1e4 * mm) throw t->error("reference_tm_size_mm", "must be at most 10000 mm");
+    if (t->has("reference_gaps_mm")) {
+      const std::vector<double> g = t->numbers("reference_gaps_mm");
+      if (g.size() != 3) throw t->error("reference_gaps_mm", "must be [x, y, z] in mm");
+      for (int a = 0; a < 3; ++a) {
+        if (!(g[a] > 0 && g[a] <= 1e4)) throw t->error("reference_gaps_mm", "gaps must be in (0, 10000] mm");
+        c.layout_reference_gap_m[a] = g[a] * mm;
+      }
+    }
     t->finish();
   }
   if (auto t = root.table("material")) {
@@ -556,6 +592,10 @@ std::string grs_toml(const GrsConfig& c) {
     << "[mesh]\nmax_edge_mm = " << fmt(c.max_edge_m / mm) << "   # mesh resolution; at least 6 x groove width\n\n"
     << "[grooves]\nwidth_mm = " << fmt(c.groove_width_m / mm) << "   # V-shaped isolation grooves around electrodes; 0 = none\n"
     << "depth_mm = " << fmt(c.groove_depth_m / mm) << "\n\n"
+    << "[layout]   # absolute: electrode and port places as given | walls: given for the reference housing, scaled with it\n"
+    << "follow = " << quoted(c.layout == LayoutFollow::walls ? "walls" : "absolute") << "\nreference_tm_size_mm = "
+    << fmt(c.layout_reference_tm_size_m / mm) << "\nreference_gaps_mm = [" << fmt(c.layout_reference_gap_m[0] / mm) << ", "
+    << fmt(c.layout_reference_gap_m[1] / mm) << ", " << fmt(c.layout_reference_gap_m[2] / mm) << "]\n\n"
     << "[material]   # all surfaces are gold\nreflection = " << quoted(std::string(to_string(c.gold.reflection)))
     << "\noptical_constants = " << quoted(c.gold.optical_constants.name) << "\nscattering = "
     << quoted(std::string(to_string(c.gold.scattering))) << "\n";

@@ -69,48 +69,6 @@ void move_into_place(const fs::path& staging, const fs::path& final_out) {
   }
 }
 
-/// Every sweep point through the pipeline (traced and simulated in its own folder under
-/// out/sweep/), one row of sweep/sweep.csv each; returns the CSV text.
-std::string run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
-  std::ostringstream s;
-  s << "parameter,value";
-  for (const auto& src : o.table.sources) s << "," << src.name << ".tm_absorbed," << src.name << ".housing_absorbed";
-  s << ",rho_pos_mV_per_s,rho_neg_mV_per_s,k_p_per_s";
-  for (const auto& m : o.plant.modes) s << ",eq_" << m.source << "_" << g3(m.bias_V) << "V_V";
-  s << ",steady_errors\n";
-  int k = 0;
-  for (const auto& sw : c.sweeps) {
-    for (const auto& v : sw.values) {
-      std::string grs = c.grs_text, em = c.emission_text;
-      std::vector<ScenarioSource> scen;
-      apply_sweep_value(c, sw, *v, grs, em, scen);
-      std::vector<const ScenarioSource*> sel;
-      for (const auto& x : scen) sel.push_back(&x);
-      int dummy = 0;
-      throw_if_stopped();
-      const std::string point = "point_" + std::to_string(k++);
-      PipelineOut po = pipeline(c, grs, em, out / "sweep" / point, out_shown / "sweep" / point, sw.photons, sel, sw.duration_s,
-                                false, dummy, 0, true);
-      std::ostringstream val;
-      if (auto d = v->as_floating_point()) val << d->get();
-      else if (auto st = v->as_string()) val << st->get();
-      else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
-      s << sw.parameter << "," << val.str();
-      for (const auto& src : po.table.sources) s << "," << src.test_mass_absorbed << "," << src.housing_absorbed;
-      s << "," << po.plant.rho_pos_mV_per_s << "," << po.plant.rho_neg_mV_per_s << "," << po.plant.k_p_per_s;
-      for (const auto& m : po.plant.modes) s << "," << (m.equilibrium_V ? std::to_string(*m.equilibrium_V) : "");
-      std::string errs;
-      for (const auto& [name, mj] : po.metrics)
-        for (const auto& cm : mj["controllers"]) errs += (errs.empty() ? "" : " ") + cm["name"].get<std::string>() + "=" +
-                                                     (diverged(cm) ? std::string("diverged") : g3j(cm["steady_error_max_mV"]));
-      s << "," << errs << "\n";
-    }
-  }
-  io::make_directory((out / "sweep").string());
-  io::write_atomic((out / "sweep" / "sweep.csv").string(), s.str());
-  return s.str();
-}
-
 /// The figures: plots.py run by Debian's python3 (matplotlib installs there; a PATH python3 may
 /// lack it), without a shell: the folder name goes to python as one argument, whatever
 /// characters it holds. Returns whether they were drawn and a note for the report.
@@ -143,19 +101,26 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   std::vector<const ScenarioSource*> all;
   for (const auto& s : c.linear) all.push_back(&s);
   for (const auto& s : c.photo) all.push_back(&s);
-  std::size_t sweep_points = 0;
-  for (const auto& s : c.sweeps) sweep_points += s.values.size();
+  const std::size_t sweep_points = study::sweep_points(c).size();
   const int nsteps = 4 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0);
   int step = 0;
-  PipelineOut o = pipeline(c, c.grs_text, c.emission_text, out, out_shown, c.photons, all, 0, true, step, nsteps, false);
+  PipelineRequest rq;
+  rq.grs_text = c.grs_text;
+  rq.emission_text = c.emission_text;
+  rq.dir = out;
+  rq.display_dir = out_shown;
+  rq.photons = c.photons;
+  rq.scenarios = all;
+  rq.full = true;
+  PipelineOut o = pipeline(c, rq, step, nsteps, false);
 
   std::vector<Stage> stages = o.stages;
-  std::string sweep_csv;
+  SweepOutcome sweep;
   if (sweep_points) {
     Timer tw;
-    sweep_csv = run_sweeps(c, o, out, out_shown);
+    sweep = run_sweeps(c, o, out, out_shown);
     stages.push_back({"sweep", tw.s()});
-    progress(++step, nsteps, "sweep (" + std::to_string(sweep_points) + " points)", tw.s());
+    progress(++step, nsteps, "sweep (" + std::to_string(sweep_points) + " points, " + std::to_string(sweep.traces) + " traced)", tw.s());
   }
   Timer tf;
   const auto [figures, figure_note] = draw_figures(out);
@@ -164,7 +129,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
 
   // Report, from the data written above.
   Timer tr;
-  const ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep_csv};
+  const ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces};
   std::string report = report_markdown(ri);
   stages.push_back({"report", tr.s()});
   const json sj = study_json(ri, total.s());

@@ -153,36 +153,83 @@ StudyConfig read_study(const std::string& path) {
     if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
     s->finish();
   }
+  // [sweeps]: how the [[sweep]] blocks combine and what their points run (defaults of every block).
+  long long sweep_photons = std::min<long long>(c.photons, 200000);
+  std::string sweep_scenario = c.photo.empty() ? "" : c.photo.front().name;
+  double sweep_duration = 0;
+  std::optional<io::TomlReader> sweeps_table = root.table("sweeps");
+  if (sweeps_table) {
+    const auto& t = *sweeps_table;
+    const std::string comb = t.string_or("combine", "grid");
+    if (comb == "grid") c.sweep_combine = SweepCombine::grid;
+    else if (comb == "zip") c.sweep_combine = SweepCombine::zip;
+    else if (comb == "separate") c.sweep_combine = SweepCombine::separate;
+    else throw t.error("combine", "must be grid, zip or separate");
+    sweep_photons = t.integer_or("photons", sweep_photons);
+    sweep_scenario = t.string_or("scenario", sweep_scenario);
+    sweep_duration = t.number_or("duration_s", 0.0);
+    t.finish();
+  }
   const auto sweep_tables = root.tables("sweep");
   for (const auto& t : sweep_tables) {
     Sweep sw;
     sw.parameter = t.string("parameter");
-    const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
-    if (head != "geometry" && head != "emission" && head != "scenario")
-      throw t.error("parameter", "must start with geometry., emission. or scenario.");
-    if (head == "geometry" && !c.sensor_path.empty()) throw t.error("parameter", "a geometry sweep needs the generator (geometry.config), not geometry.sensor");
+    const std::string head = sw.head();
+    if (sw.parameter.find('.') == std::string::npos || (head != "geometry" && head != "sensor" && head != "emission" && head != "scenario"))
+      throw t.error("parameter", "must start with geometry., sensor., emission. or scenario.");
+    if (head == "geometry" && !c.sensor_path.empty())
+      throw t.error("parameter", "a geometry sweep needs the generator (geometry.config); an imported sensor is swept with sensor.* keys");
+    for (const auto& o : c.sweeps)
+      if (o.parameter == sw.parameter) throw t.error("parameter", "'" + sw.parameter + "' is swept twice");
     const toml::node* v = t.raw("values");
     if (!v || !v->as_array() || v->as_array()->empty()) throw t.error_here("sweep: 'values' must be a non-empty array");
     if (v->as_array()->size() > 1000) throw t.error("values", "at most 1000 values a sweep");
     for (const auto& e : *v->as_array()) {
-      if (!(e.is_number() || e.is_string() || e.is_boolean())) throw t.error("values", "values must be numbers, strings or booleans");
       if (e.is_floating_point()) sw.values.push_back(std::make_unique<toml::value<double>>(e.as_floating_point()->get()));
       else if (e.is_integer()) sw.values.push_back(std::make_unique<toml::value<double>>(static_cast<double>(e.as_integer()->get())));
       else if (e.is_string()) sw.values.push_back(std::make_unique<toml::value<std::string>>(e.as_string()->get()));
-      else sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
+      else if (e.is_boolean()) sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
+      else if (const toml::array* a = e.as_array()) {
+        toml::array out;
+        for (const auto& x : *a) {
+          if (!x.is_number() || !std::isfinite(x.value<double>().value())) throw t.error("values", "a list value must hold finite numbers only");
+          out.push_back(x.value<double>().value());
+        }
+        if (out.empty() || out.size() > 16) throw t.error("values", "a list value must hold 1..16 numbers");
+        sw.values.push_back(std::make_unique<toml::array>(std::move(out)));
+      } else {
+        throw t.error("values", "values must be numbers, strings, booleans or lists of numbers");
+      }
+      if (e.is_floating_point() && !std::isfinite(e.as_floating_point()->get())) throw t.error("values", "values must be finite");
     }
-    sw.photons = t.integer_or("photons", std::min<long long>(c.photons, 200000));
+    sw.photons = t.integer_or("photons", sweep_photons);
     if (sw.photons <= 0 || sw.photons > 1000000000000LL) throw t.error("photons", "must be in 1..1e12");
-    sw.scenario = t.string_or("scenario", c.photo.empty() ? "" : c.photo.front().name);
+    sw.scenario = t.string_or("scenario", sweep_scenario);
     if (!sw.scenario.empty()) {
       bool found = false;
       for (const auto& p : c.photo) found |= p.name == sw.scenario;
       if (!found) throw t.error("scenario", "names no photoemission scenario of the study");
     }
-    sw.duration_s = t.number_or("duration_s", 0.0);
+    sw.duration_s = t.number_or("duration_s", sweep_duration);
+    if (sw.duration_s < 0 || !std::isfinite(sw.duration_s)) throw t.error("duration_s", "must be >= 0");
+    // Combined blocks run one pipeline per point: they must agree on what it runs.
+    if (c.sweep_combine != SweepCombine::separate && !c.sweeps.empty()) {
+      const Sweep& f = c.sweeps.front();
+      if (sw.photons != f.photons) throw t.error("photons", "blocks combined as a grid or zip share photons: set it once in [sweeps]");
+      if (sw.scenario != f.scenario) throw t.error("scenario", "blocks combined as a grid or zip share the scenario: set it once in [sweeps]");
+      if (sw.duration_s != f.duration_s) throw t.error("duration_s", "blocks combined as a grid or zip share duration_s: set it once in [sweeps]");
+      if (c.sweep_combine == SweepCombine::zip && sw.values.size() != f.values.size())
+        throw t.error("values", "zip combines the blocks value by value: every block needs " + std::to_string(f.values.size()) + " values");
+    }
     c.sweeps.push_back(std::move(sw));
     if (c.sweeps.size() > 100) throw t.error_here("at most 100 [[sweep]] blocks");
     t.finish();
+  }
+  if (sweeps_table && c.sweeps.empty()) throw sweeps_table->error_here("[sweeps] without any [[sweep]] block");
+  if (c.sweep_combine == SweepCombine::grid) {
+    double n = 1;
+    for (const auto& sw : c.sweeps) n *= static_cast<double>(sw.values.size());
+    if (n > 10000) throw InputError(path, 0, 0, "the sweep grid has " + std::to_string(static_cast<long long>(n)) + " points; at most 10000");
   }
   root.finish();
   std::vector<const io::TomlReader*> tables;
@@ -191,62 +238,174 @@ StudyConfig read_study(const std::string& path) {
   return c;
 }
 
-/// One sweep point: the study's GRS, emission and scenario texts with the value set.
-void apply_sweep_value(const StudyConfig& c, const Sweep& sw, const toml::node& v, std::string& grs, std::string& em,
+std::string value_text(const toml::node& v) {
+  std::ostringstream o;
+  if (auto d = v.as_floating_point()) o << d->get();
+  else if (auto st = v.as_string()) o << st->get();
+  else if (auto b = v.as_boolean()) o << (b->get() ? "true" : "false");
+  else if (auto a = v.as_array()) {
+    o << "[";
+    for (std::size_t i = 0; i < a->size(); ++i) o << (i ? " " : "") << a->get(i)->value<double>().value();
+    o << "]";
+  }
+  return o.str();
+}
+
+std::vector<SweepPoint> sweep_points(const StudyConfig& c) {
+  std::vector<SweepPoint> pts;
+  if (c.sweeps.empty()) return pts;
+  auto point = [&](const Sweep& first) {
+    SweepPoint p;
+    p.photons = first.photons;
+    p.scenario = first.scenario;
+    p.duration_s = first.duration_s;
+    return p;
+  };
+  if (c.sweep_combine == SweepCombine::separate) {
+    for (const auto& sw : c.sweeps)
+      for (const auto& v : sw.values) {
+        SweepPoint p = point(sw);
+        p.set.push_back({&sw, v.get()});
+        pts.push_back(std::move(p));
+      }
+  } else if (c.sweep_combine == SweepCombine::zip) {
+    for (std::size_t i = 0; i < c.sweeps.front().values.size(); ++i) {
+      SweepPoint p = point(c.sweeps.front());
+      for (const auto& sw : c.sweeps) p.set.push_back({&sw, sw.values[i].get()});
+      pts.push_back(std::move(p));
+    }
+  } else {
+    std::vector<std::size_t> idx(c.sweeps.size(), 0);
+    while (true) {
+      SweepPoint p = point(c.sweeps.front());
+      for (std::size_t k = 0; k < c.sweeps.size(); ++k) p.set.push_back({&c.sweeps[k], c.sweeps[k].values[idx[k]].get()});
+      pts.push_back(std::move(p));
+      std::size_t k = c.sweeps.size();  // the last block fastest
+      while (k > 0 && ++idx[k - 1] == c.sweeps[k - 1].values.size()) idx[--k] = 0;
+      if (k == 0) break;
+    }
+  }
+  return pts;
+}
+
+std::string edited_toml(const std::string& text, const SensorEdits& edits) {
+  toml::table t = toml::parse(text);
+  for (const auto& [path, v] : edits) io::set_toml_value(t, path, *v);
+  return io::toml_text(t);
+}
+
+void apply_sweep_point(const StudyConfig& c, const SweepPoint& pt, std::string& grs, SensorEdits& sensor, std::string& em,
                        std::vector<ScenarioSource>& scen) {
   for (const auto& p : c.photo)
-    if (p.name == sw.scenario) scen.push_back(p);
-  const std::string head = sw.parameter.substr(0, sw.parameter.find('.')), rest = sw.parameter.substr(sw.parameter.find('.') + 1);
-  auto edit = [&](std::string& text) {
-    toml::table t = toml::parse(text);
-    io::set_toml_value(t, rest, v);
-    text = io::toml_text(t);
-  };
-  if (head == "geometry") edit(grs);
-  else if (head == "emission") edit(em);
-  else if (!scen.empty()) edit(scen[0].text);
+    if (p.name == pt.scenario) scen.push_back(p);
+  SensorEdits g, e, s;
+  for (const auto& [sw, v] : pt.set) {
+    const std::string head = sw->head();
+    if (head == "geometry") g.push_back({sw->rest(), v});
+    else if (head == "sensor") sensor.push_back({sw->rest(), v});
+    else if (head == "emission") e.push_back({sw->rest(), v});
+    else s.push_back({sw->rest(), v});
+  }
+  if (!g.empty()) grs = edited_toml(grs, g);
+  if (!e.empty()) em = edited_toml(em, e);
+  if (!s.empty() && !scen.empty()) scen[0].text = edited_toml(scen[0].text, s);
 }
 
 namespace {
 /// Every sweep point's configuration is checked before the study starts: a value that makes the
-/// generator, the emission config or the scenario invalid is reported against the study file.
+/// generator, the sensor, the emission config or the scenario invalid is reported against the
+/// study file, at the block that sets it.
 void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables) {
-  const fs::path tmp = fs::temp_directory_path() / ("photocharge-sweep-check-" + std::to_string(::getpid()) + ".toml");
-  io::register_temporary(tmp.string());
-  for (std::size_t i = 0; i < c.sweeps.size(); ++i) {
-    const Sweep& sw = c.sweeps[i];
-    for (const auto& v : sw.values) {
-      std::string grs = c.grs_text, em = c.emission_text;
-      std::vector<ScenarioSource> scen;
-      const std::string head = sw.parameter.substr(0, sw.parameter.find('.'));
-      try {
-        apply_sweep_value(c, sw, *v, grs, em, scen);
-        if (head == "geometry") {
-          io::write_atomic(tmp.string(), grs);
-          (void)io::read_grs_config(tmp.string());
-        } else if (head == "emission") {
-          io::write_atomic(tmp.string(), em);
-          io::validate_emission_config_file(tmp.string());
-        } else if (!scen.empty()) {
-          io::write_atomic(tmp.string(), scen[0].text);
-          (void)io::read_scenario(tmp.string(), false);
+  if (c.sweeps.empty()) return;
+  const fs::path tmpdir = fs::temp_directory_path() / ("photocharge-sweep-check-" + std::to_string(::getpid()));
+  io::register_temporary(tmpdir.string());
+  std::error_code ec;
+  fs::remove_all(tmpdir, ec);
+  fs::create_directories(tmpdir, ec);
+  const fs::path tmp = tmpdir / "check.toml";
+  auto cleanup = [&] {
+    std::error_code e2;
+    fs::remove_all(tmpdir, e2);
+    io::unregister_temporary(tmpdir.string());
+  };
+  auto block_of = [&](const SweepPoint& pt, const std::string& head) -> const io::TomlReader& {
+    for (const auto& [sw, v] : pt.set)
+      if (sw->head() == head) return *tables[static_cast<std::size_t>(sw - c.sweeps.data())];
+    return *tables[static_cast<std::size_t>(pt.set.front().first - c.sweeps.data())];
+  };
+  auto describe = [](const SweepPoint& pt) {
+    std::string d;
+    for (const auto& [sw, v] : pt.set) d += (d.empty() ? "" : ", ") + sw->parameter + " = " + value_text(*v);
+    return d;
+  };
+  try {
+    // The sensor the sensor.* values edit: the user's file, or the generator's sensor.
+    std::string sensor_text;
+    bool any_sensor = false;
+    for (const auto& sw : c.sweeps) any_sensor |= sw.head() == "sensor";
+    if (any_sensor) {
+      if (!c.sensor_path.empty()) {
+        sensor_text = io::relocatable_sensor_text(c.sensor_path);
+      } else {
+        io::write_atomic(tmp.string(), c.grs_text);
+        const SensorModel m = build_grs(io::read_grs_config(tmp.string()));
+        io::write_atomic((tmpdir / "sensor.obj").string(), export_mesh_bytes(m, "obj", units::mm));
+        sensor_text = io::sensor_toml(m, (tmpdir / "sensor.obj").string(), "mm");
+      }
+      for (std::size_t i = 0; i < c.sweeps.size(); ++i) {
+        if (c.sweeps[i].head() != "sensor") continue;
+        for (const auto& v : c.sweeps[i].values) {
+          try {
+            io::write_atomic(tmp.string(), edited_toml(sensor_text, {{c.sweeps[i].rest(), v.get()}}));
+            const io::LoadedSensor ls = io::read_sensor(tmp.string());
+            raytrace::TraceOptions o;
+            raytrace::validate_for_trace(ls.model, o);
+            io::forget_input(tmp.string());
+          } catch (const InputError& e) {
+            throw tables[i]->error("values", "the sweep point " + c.sweeps[i].parameter + " = " + value_text(*v) + " is invalid: " + e.what());
+          }
         }
-        io::forget_input(tmp.string());  // rewritten for the next point
-      } catch (const InputError& e) {
-        std::error_code ec;
-        fs::remove(tmp, ec);
-        io::unregister_temporary(tmp.string());
-        std::ostringstream val;
-        if (auto d = v->as_floating_point()) val << d->get();
-        else if (auto st = v->as_string()) val << st->get();
-        else if (auto b = v->as_boolean()) val << (b->get() ? "true" : "false");
-        throw tables[i]->error("values", "the sweep point " + sw.parameter + " = " + val.str() + " is invalid: " + e.what());
       }
     }
+    for (const SweepPoint& pt : sweep_points(c)) {
+      std::string grs = c.grs_text, em = c.emission_text;
+      SensorEdits sensor;
+      std::vector<ScenarioSource> scen;
+      std::string stage = "geometry";
+      try {
+        apply_sweep_point(c, pt, grs, sensor, em, scen);
+        bool g = false, e = false, s = false;
+        for (const auto& [sw, v] : pt.set) {
+          g |= sw->head() == "geometry";
+          e |= sw->head() == "emission";
+          s |= sw->head() == "scenario";
+        }
+        if (g) {
+          io::write_atomic(tmp.string(), grs);
+          (void)io::read_grs_config(tmp.string());
+          io::forget_input(tmp.string());
+        }
+        stage = "emission";
+        if (e) {
+          io::write_atomic(tmp.string(), em);
+          io::validate_emission_config_file(tmp.string());
+          io::forget_input(tmp.string());
+        }
+        stage = "scenario";
+        if (s && !scen.empty()) {
+          io::write_atomic(tmp.string(), scen[0].text);
+          (void)io::read_scenario(tmp.string(), false);
+          io::forget_input(tmp.string());
+        }
+      } catch (const InputError& e) {
+        throw block_of(pt, stage).error("values", "the sweep point " + describe(pt) + " is invalid: " + e.what());
+      }
+    }
+  } catch (...) {
+    cleanup();
+    throw;
   }
-  std::error_code ec;
-  fs::remove(tmp, ec);
-  io::unregister_temporary(tmp.string());
+  cleanup();
 }
 }  // namespace
 

@@ -28,13 +28,39 @@ struct ScenarioSource {
   std::string path;        // the user's file ("" = built in): its relative paths are against its folder
 };
 
+/// One [[sweep]] block: a parameter (geometry.*, sensor.*, emission.* or scenario.*) and its values.
 struct Sweep {
   std::string parameter;
   std::vector<std::unique_ptr<toml::node>> values;
   long long photons = 200000;
   std::string scenario;  // photoemission scenario to run per point ("" = none)
   double duration_s = 0; // > 0: override
+  std::string head() const { return parameter.substr(0, parameter.find('.')); }
+  std::string rest() const { return parameter.substr(parameter.find('.') + 1); }
 };
+
+/// How several [[sweep]] blocks combine into points.
+enum class SweepCombine { grid, zip, separate };
+
+/// One sweep point: a value for each of its parameters.
+struct SweepPoint {
+  std::vector<std::pair<const Sweep*, const toml::node*>> set;
+  long long photons = 0;
+  std::string scenario;
+  double duration_s = 0;
+  /// A geometry or sensor parameter: the point needs its own trace; otherwise the study's is reused.
+  bool retrace() const {
+    for (const auto& [sw, v] : set)
+      if (sw->head() == "geometry" || sw->head() == "sensor") return true;
+    return false;
+  }
+};
+
+/// Edits to the sensor's SENSOR.toml (sensor.* sweep parameters), applied before it is read.
+using SensorEdits = std::vector<std::pair<std::string, const toml::node*>>;
+
+/// A sweep value as text ("0.5", "cone", "true", "[0, 0, 1]").
+std::string value_text(const toml::node& v);
 
 struct StudyConfig {
   std::string path;
@@ -50,6 +76,7 @@ struct StudyConfig {
   std::vector<ScenarioSource> linear, photo;
   double duration_override_s = 0, hold_override_s = 0;
   std::vector<Sweep> sweeps;
+  SweepCombine sweep_combine = SweepCombine::grid;
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
 };
 
@@ -59,9 +86,15 @@ StudyConfig default_study();
 /// Reads STUDY.toml over the default; validates every input (the geometry and emission files,
 /// every scenario, every sweep point) before anything runs. Throws InputError.
 StudyConfig read_study(const std::string& path);
-/// One sweep point: the study's GRS, emission and scenario texts with the value set.
-void apply_sweep_value(const StudyConfig& c, const Sweep& sw, const toml::node& v, std::string& grs, std::string& em,
+/// The sweep's points: the product of the blocks' values (grid, the first block slowest), their
+/// element-wise combination (zip) or each block on its own (separate).
+std::vector<SweepPoint> sweep_points(const StudyConfig& c);
+/// One sweep point: the study's GRS, emission and scenario texts with its values set, and the
+/// sensor edits it makes.
+void apply_sweep_point(const StudyConfig& c, const SweepPoint& p, std::string& grs, SensorEdits& sensor, std::string& em,
                        std::vector<ScenarioSource>& scen);
+/// `text` (a TOML document) with the edits applied.
+std::string edited_toml(const std::string& text, const SensorEdits& edits);
 /// A scenario's text for this run: its relative paths made absolute (a user's file), the
 /// placeholders replaced, the study's duration / hold overrides applied.
 std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const std::string& abs, const std::string& em,
@@ -96,13 +129,34 @@ struct PipelineOut {
   std::map<std::string, json> metrics;  // per scenario
   std::vector<Stage> stages;
   double trace_photons_per_s = 0;
+  bool traced = false;  ///< this pass ran its own trace (a reused one: false)
 };
 
-/// geometry -> trace -> emission -> linearize -> scenarios, into dir (display_dir: where it will be
-/// once in place). `scenarios` selects the scenarios to run.
-PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
-                     const fs::path& display_dir, long long photons, const std::vector<const ScenarioSource*>& scenarios,
-                     double duration_override, bool full, int& step, int nsteps, bool quiet);
+/// What one pass of the pipeline runs: the study itself or one sweep point.
+struct PipelineRequest {
+  std::string grs_text, emission_text;
+  SensorEdits sensor_edits;
+  fs::path dir, display_dir;  ///< where it writes; where that will be once in place
+  long long photons = 0;
+  std::vector<const ScenarioSource*> scenarios;
+  double duration_override = 0;
+  bool full = false;                  ///< the study itself: the map, the capacitance at full precision
+  const PipelineOut* reuse = nullptr;  ///< skip geometry, trace and capacitance: take them from this run
+  fs::path reuse_dir;                 ///< its folder (absorption.json, capacitance.json are copied)
+};
+
+/// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.
+PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int nsteps, bool quiet);
+
+/// What the sweep produced: sweep.csv's text, the traces it ran, notes for the report.
+struct SweepOutcome {
+  std::string csv;
+  std::size_t points = 0;
+  int traces = 0;
+  std::vector<std::string> notes;
+};
+/// Every sweep point through the pipeline into out/sweep/point_<k>/, sweep/sweep.csv.
+SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown);
 
 /// "%.3g" of a metrics.json number, "-" where it is null.
 std::string g3(double v);
@@ -119,6 +173,8 @@ struct ReportInputs {
   bool figures;
   const std::string& figure_note;
   const std::string& sweep_csv;
+  const std::vector<std::string>& sweep_notes;
+  int traces = 1;  ///< ray traces the study ran (itself and its sweep points that needed one)
 };
 std::string report_markdown(const ReportInputs& in);
 json study_json(const ReportInputs& in, double wall_time_s);

@@ -44,9 +44,10 @@ struct Progress {
   bool quiet;
 };
 
-/// Generates (or reads) the sensor, checks the mesh and pairs it.
-void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs_text, const fs::path& dir, const fs::path& display_dir,
-                    Progress pr) {
+/// Generates (or reads) the sensor, applies a sweep point's sensor.* edits, checks the mesh and
+/// pairs it.
+void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs_text, const SensorEdits& edits, const fs::path& dir,
+                    const fs::path& display_dir, Progress pr) {
   int& step = pr.step;
   const int nsteps = pr.nsteps;
   const bool quiet = pr.quiet;
@@ -57,9 +58,17 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
     const GrsConfig g = io::read_grs_config((dir / "sensor" / "grs.toml").string());
     const SensorModel m = build_grs(g);
     io::write_atomic((dir / "sensor" / "sensor.obj").string(), export_mesh_bytes(m, "obj", units::mm));
-    io::write_atomic((dir / "sensor" / "sensor.toml").string(), io::sensor_toml(m, "sensor.obj", "mm"));
+    std::string text = io::sensor_toml(m, "sensor.obj", "mm");
+    if (!edits.empty()) text = edited_toml(text, edits);
+    io::write_atomic((dir / "sensor" / "sensor.toml").string(), text);
     o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
     o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();  // where it will be once the study is in place
+  } else if (!edits.empty()) {
+    // The user's sensor with this point's edits, its files named by absolute paths.
+    io::make_directory((dir / "sensor").string());
+    io::write_atomic((dir / "sensor" / "sensor.toml").string(), edited_toml(io::relocatable_sensor_text(c.sensor_path), edits));
+    o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
+    o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();
   } else {
     o.sensor = io::read_sensor(c.sensor_path);
   }
@@ -279,20 +288,33 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
 
 }  // namespace
 
-PipelineOut pipeline(const StudyConfig& c, const std::string& grs_text, const std::string& emission_text, const fs::path& dir,
-                     const fs::path& display_dir, long long photons, const std::vector<const ScenarioSource*>& scenarios,
-                     double duration_override, bool full, int& step, int nsteps, bool quiet) {
+PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int nsteps, bool quiet) {
   PipelineOut o;
-  io::make_directory(dir.string());
+  io::make_directory(rq.dir.string());
   const Progress pr{step, nsteps, quiet};
-  geometry_stage(o, c, grs_text, dir, display_dir, pr);
-  trace_stage(o, c, dir, photons, full, pr);
-  capacitance_stage(o, c, dir, full, pr);
-  emission_stage(o, c, emission_text, dir, pr);
-  scenario_stage(o, c, dir, scenarios, duration_override, pr);
+  if (rq.reuse) {
+    // Only emission or scenario keys change: the study's sensor, trace and capacitance hold.
+    o.sensor = rq.reuse->sensor;
+    o.pairing = rq.reuse->pairing;
+    o.table = rq.reuse->table;
+    o.capacitance = rq.reuse->capacitance;
+    o.capacitance_result = rq.reuse->capacitance_result;
+    o.trace_photons_per_s = rq.reuse->trace_photons_per_s;
+    for (const char* f : {"absorption.json", "capacitance.json"}) {
+      std::error_code ec;
+      fs::copy_file(rq.reuse_dir / f, rq.dir / f, fs::copy_options::overwrite_existing, ec);
+      if (ec) throw io::IoError((rq.dir / f).string() + ": cannot copy the study's " + f + ": " + ec.message());
+    }
+  } else {
+    geometry_stage(o, c, rq.grs_text, rq.sensor_edits, rq.dir, rq.display_dir, pr);
+    trace_stage(o, c, rq.dir, rq.photons, rq.full, pr);
+    o.traced = true;
+    capacitance_stage(o, c, rq.dir, rq.full, pr);
+  }
+  emission_stage(o, c, rq.emission_text, rq.dir, pr);
+  scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr);
   return o;
 }
-
 
 }  // namespace photocharge::cli::study
 

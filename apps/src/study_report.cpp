@@ -47,6 +47,73 @@ double grooves(const SourceAbsorption& s) {
 }  // namespace
 
 
+namespace {
+/// Splits one CSV line (quoted cells allowed).
+std::vector<std::string> csv_cells(const std::string& line) {
+  std::vector<std::string> out(1);
+  bool q = false;
+  for (std::size_t i = 0; i < line.size(); ++i) {
+    const char ch = line[i];
+    if (q && ch == '"' && i + 1 < line.size() && line[i + 1] == '"') out.back() += '"', ++i;
+    else if (ch == '"') q = !q;
+    else if (ch == ',' && !q) out.emplace_back();
+    else out.back() += ch;
+  }
+  return out;
+}
+
+/// The sweep as a Markdown table of what a reviewer reads first: the swept values, the TM's share
+/// per source, the modes and rates of the actuator and each controller's steady error.
+std::string sweep_table(const ReportInputs& in) {
+  std::istringstream ss(in.sweep_csv);
+  std::string line;
+  std::getline(ss, line);
+  const std::vector<std::string> head = csv_cells(line);
+  std::vector<std::size_t> pick;
+  std::vector<std::string> label;
+  auto add = [&](const std::string& col, const std::string& lab) {
+    for (std::size_t i = 0; i < head.size(); ++i)
+      if (head[i] == col) {
+        pick.push_back(i);
+        label.push_back(lab);
+      }
+  };
+  for (const auto& sw : in.config.sweeps) add(sw.parameter, "`" + sw.parameter + "`");
+  for (const auto& src : in.main.table.sources) add(src.name + ".tm_absorbed", src.name + " on TM");
+  add("charging_mode_source", "charging mode");
+  add("charging_mode_bias_V", "bias (V)");
+  add("discharging_mode_source", "discharging mode");
+  add("discharging_mode_bias_V", "bias (V)");
+  add("rho_pos_mV_per_s", "ρ+ (mV/s)");
+  add("rho_neg_mV_per_s", "ρ− (mV/s)");
+  for (const auto& h : head)
+    if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) add(h, h.substr(0, h.size() - 20) + " steady max (mV)");
+  std::ostringstream r;
+  r << "|";
+  for (const auto& l : label) r << " " << l << " |";
+  r << "\n|";
+  for (std::size_t i = 0; i < label.size(); ++i) r << "---|";
+  r << "\n";
+  std::size_t rows = 0;
+  while (std::getline(ss, line) && rows < 200) {
+    const auto cells = csv_cells(line);
+    r << "|";
+    for (std::size_t i : pick) {
+      const std::string v = i < cells.size() ? cells[i] : "";
+      char* end = nullptr;
+      const double d = std::strtod(v.c_str(), &end);
+      r << " " << (!v.empty() && end && *end == 0 ? g3(d) : v.empty() ? std::string("-") : v) << " |";
+    }
+    r << "\n";
+    ++rows;
+  }
+  r << "\nAll columns (stderrs, equilibria, settling, overshoot, saturated fraction per controller) are in `sweep/sweep.csv`";
+  if (rows == 200) r << " (the table shows its first 200 points)";
+  r << ".\n";
+  return r.str();
+}
+}  // namespace
+
 std::string report_markdown(const ReportInputs& in) {
   const PipelineOut& o = in.main;
   const StudyConfig& c = in.config;
@@ -210,7 +277,8 @@ std::string report_markdown(const ReportInputs& in) {
   for (const auto* sc : all) variation_ran |= sc->name == "variation" || sc->name == "sensor-variation";
   if (figures && variation_ran) r << "![parameter variation](figures/fig7_variation.png)\n\n";
   if (!sweep_csv.empty()) {
-    r << "## Sweep\n\n`sweep/sweep.csv`:\n\n```\n" << sweep_csv << "```\n\n";
+    r << "## Sweep\n\n" << sweep_table(in) << "\n";
+    for (const auto& n : in.sweep_notes) r << "Note: " << n << ".\n\n";
     if (figures) r << "![sweep](figures/sweep.png)\n\n";
   }
   if (!figures) r << "(" << figure_note << ")\n\n";
@@ -239,6 +307,14 @@ json study_json(const ReportInputs& in, double wall_time_s) {
                        {"file", "capacitance.json"}};
   sj["scenarios"] = json::array();
   for (const auto* s : all) sj["scenarios"].push_back({{"name", s->name}, {"file", "scenarios/" + s->name + ".toml"}, {"seed", o.metrics.at(s->name)["seed"]}});
+  sj["traces"] = in.traces;
+  if (!c.sweeps.empty()) {
+    json params = json::array();
+    for (const auto& sw : c.sweeps) params.push_back(sw.parameter);
+    const char* comb[] = {"grid", "zip", "separate"};
+    sj["sweep"] = {{"parameters", params}, {"combine", comb[static_cast<int>(c.sweep_combine)]}, {"points", sweep_points(c).size()},
+                   {"traces", in.traces - 1}, {"file", "sweep/sweep.csv"}};
+  }
   sj["stages"] = json::array();
   for (const auto& st : stages) sj["stages"].push_back({{"name", st.name}, {"wall_time_s", st.seconds}});
   sj["figures"] = figure_note;

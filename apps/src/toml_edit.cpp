@@ -39,7 +39,15 @@ void set_toml_value(toml::table& root, const std::string& path, const toml::node
   else if (auto i = value.as_integer()) t->insert_or_assign(leaf, i->get());
   else if (auto s = value.as_string()) t->insert_or_assign(leaf, s->get());
   else if (auto b = value.as_boolean()) t->insert_or_assign(leaf, b->get());
-  else throw InputError("parameter '" + path + "': values must be numbers, strings or booleans");
+  else if (auto a = value.as_array()) {
+    toml::array out;
+    for (const auto& e : *a) {
+      if (!e.is_number()) throw InputError("parameter '" + path + "': a list value must hold numbers only");
+      out.push_back(e.value<double>().value());
+    }
+    t->insert_or_assign(leaf, std::move(out));
+  }
+  else throw InputError("parameter '" + path + "': values must be numbers, strings, booleans or lists of numbers");
 }
 
 std::string toml_text(const toml::table& root) {

@@ -382,7 +382,30 @@ Source place_source(const GrsSource& s, const GrsConfig& c, const Cavity& cav) {
 
 }  // namespace
 
-SensorModel build_grs(const GrsConfig& c) {
+GrsConfig resolved_layout(const GrsConfig& c) {
+  GrsConfig r = c;
+  r.layout = LayoutFollow::absolute;
+  if (c.layout == LayoutFollow::absolute) return r;
+  require_positive(c.layout_reference_tm_size_m, "layout_reference_tm_size_m");
+  for (double g : c.layout_reference_gap_m) require_positive(g, "layout_reference_gap_m");
+  const std::array<double, 3> gap{c.gap_x_m, c.gap_y_m, c.gap_z_m};
+  std::array<double, 3> scale{};
+  for (int a = 0; a < 3; ++a) scale[a] = (c.tm_size_m + 2 * gap[a]) / (c.layout_reference_tm_size_m + 2 * c.layout_reference_gap_m[a]);
+  auto fix = [&](WallRect& w) {
+    const int f = static_cast<int>(w.face) / 2;  // x, y or z wall
+    const int au = f == 0 ? 1 : 0, av = f == 2 ? 1 : 2;
+    w.center_u_m *= scale[au];
+    w.size_u_m *= scale[au];
+    w.center_v_m *= scale[av];
+    w.size_v_m *= scale[av];
+  };
+  for (auto& e : r.electrodes) fix(e.rect);
+  for (auto& p : r.ports) fix(p.rect);
+  return r;
+}
+
+SensorModel build_grs(const GrsConfig& config) {
+  const GrsConfig c = resolved_layout(config);
   require_positive(c.tm_size_m, "tm_size_m");
   require_positive(c.gap_x_m, "gap_x_m");
   require_positive(c.gap_y_m, "gap_y_m");

@@ -96,6 +96,12 @@ const SourceAbsorption* AbsorptionTable::find_source(const std::string& name) co
   return nullptr;
 }
 
+const GroupAbsorption* SourceAbsorption::find_group(const std::string& name) const {
+  for (const auto& g : groups)
+    if (g.name == name) return &g;
+  return nullptr;
+}
+
 const AbsorptionSurface* AbsorptionTable::find_surface(const std::string& name) const {
   for (const auto& s : surfaces)
     if (s.name == name) return &s;

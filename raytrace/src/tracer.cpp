@@ -460,6 +460,34 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
     pa.housing_stderr = batch_stderr(st.chunk_pair_h[p], chunk_n);
     sa.pairs.push_back(std::move(pa));
   }
+  // Sums over several surfaces or pairs, each with the batch-means error of its own per-chunk
+  // sums (the parts are correlated within a chunk).
+  const std::size_t C = chunk_n.size();
+  auto group = [&](std::string name, const std::vector<double>& sums) {
+    double sum = 0;
+    for (double v : sums) sum += v;
+    sa.groups.push_back({std::move(name), std::max(0.0, sum / N), batch_stderr(sums, chunk_n)});
+  };
+  std::vector<double> paired(C, 0.0), housing(C, 0.0);
+  for (std::size_t p = 0; p < np; ++p)
+    for (std::size_t c = 0; c < C; ++c) paired[c] += st.chunk_pair_h[p][c];
+  for (std::size_t s = 0; s < ns; ++s)
+    if (m.surfaces[s].body == Body::housing)
+      for (std::size_t c = 0; c < C; ++c) housing[c] += st.chunk_surface[s][c];
+  std::vector<double> unpaired(C);
+  for (std::size_t c = 0; c < C; ++c) unpaired[c] = housing[c] - paired[c];
+  group("housing_paired", paired);
+  group("housing_unpaired", unpaired);
+  for (Electrode e : {Electrode::bias_pos, Electrode::bias_neg, Electrode::injection, Electrode::sensing, Electrode::ground}) {
+    std::vector<double> sums(C, 0.0);
+    bool any = false;
+    for (std::size_t s = 0; s < ns; ++s)
+      if (m.surfaces[s].body == Body::housing && m.surfaces[s].electrode == e) {
+        any = true;
+        for (std::size_t c = 0; c < C; ++c) sums[c] += st.chunk_surface[s][c];
+      }
+    if (any) group("electrode." + std::string(to_string(e)), sums);
+  }
   return sa;
 }
 

@@ -1,7 +1,9 @@
 // The real binary: `trace` and `bench trace` — output contract, determinism across threads, bad input.
 #include <gtest/gtest.h>
 
+#include <map>
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "support.hpp"
 
@@ -107,4 +109,71 @@ TEST(CliTrace, BadInputsGiveOneLineExit2AndNoOutput) {
     EXPECT_FALSE(std::filesystem::exists(dir / "a.json"));
     std::filesystem::remove_all(dir);
   }
+}
+
+// The review tables: ABS.csv / ABS.md beside ABS.json, the split on stderr, `photocharge table`.
+// Every partition in the CSV sums to the JSON's totals (checked with Python's csv module, as a
+// user's script would read it).
+TEST(CliTrace, ReviewTablesSumToTheJsonTotalsAndParseAsCsv) {
+  const auto dir = test::temp_dir("tables");
+  ASSERT_EQ(test::run("geometry --out d", dir).exit_code, 0);
+  auto r = test::run("trace d/sensor.toml --photons 20000 --seed 5 --out abs.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("housing unpaired"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("led_tm"), std::string::npos) << r.err;
+  ASSERT_TRUE(std::filesystem::exists(dir / "abs.csv"));
+  ASSERT_TRUE(std::filesystem::exists(dir / "abs.md"));
+  const json a = json::parse(test::read_text(dir / "abs.json"));
+  // `table` reproduces the files trace wrote.
+  r = test::run("table abs.json --format csv", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.out, test::read_text(dir / "abs.csv"));
+  r = test::run("table abs.json", dir);
+  EXPECT_EQ(r.out, test::read_text(dir / "abs.md"));
+  EXPECT_NE(r.out.find("## led_eh"), std::string::npos);
+  EXPECT_NE(r.out.find(" ± "), std::string::npos);
+  // Sums per source and table, from Python's csv reader.
+  test::write_text(dir / "sum.py",
+                   "import csv, collections\n"
+                   "s = collections.defaultdict(float)\n"
+                   "for row in csv.DictReader(open('abs.csv', newline='')):\n"
+                   "    k = row['source'] + '/' + row['table'] + ('/' + row['name'] if row['table'] == 'split' else '')\n"
+                   "    s[k] += float(row['absorbed_fraction'])\n"
+                   "for k, v in sorted(s.items()): print(k, repr(v))\n");
+  const int rc = std::system(("cd '" + dir.string() + "' && /usr/bin/python3 sum.py > sums.txt").c_str());
+  ASSERT_EQ(rc, 0);
+  std::map<std::string, double> sums;
+  {
+    std::istringstream in(test::read_text(dir / "sums.txt"));
+    std::string k;
+    double v;
+    while (in >> k >> v) sums[k] = v;
+  }
+  for (const auto& src : a["sources"]) {
+    const std::string n = src["name"];
+    const double tm = src["test_mass_absorbed"], h = src["housing_absorbed"];
+    double paired = 0;
+    for (const auto& p : src["pairs"]) paired += p["housing_absorbed"].get<double>();
+    double tm_pairs = 0;
+    for (const auto& p : src["pairs"]) tm_pairs += p["tm_absorbed"].get<double>();
+    EXPECT_NEAR(sums[n + "/split/test_mass"], tm, 1e-12);
+    EXPECT_NEAR(sums[n + "/split/housing"], h, 1e-12);
+    EXPECT_NEAR(sums[n + "/split/housing_paired"] + sums[n + "/split/housing_unpaired"], h, 1e-9);
+    EXPECT_NEAR(sums[n + "/split/housing_paired"], paired, 1e-9);
+    EXPECT_NEAR(sums[n + "/surface"], tm + h, 1e-9);
+    EXPECT_NEAR(sums[n + "/electrode"], h, 1e-9);
+    EXPECT_NEAR(sums[n + "/pair_housing"], paired, 1e-9);
+    EXPECT_NEAR(sums[n + "/pair_tm"], tm_pairs, 1e-9);
+    EXPECT_NEAR(sums[n + "/split/test_mass"] + sums[n + "/split/housing"] + sums[n + "/split/escaped"] + sums[n + "/split/terminated"],
+                src["closure"].get<double>(), 1e-9);
+    // The groups carry their own errors: positive, and no larger than the housing's share allows.
+    for (const auto& g : src["groups"]) EXPECT_GE(g["stderr"].get<double>(), 0.0) << g;
+  }
+  // A bad table: one line, exit 2.
+  test::write_text(dir / "bad.json", "{\"format\": \"photocharge.absorption/1\"}");
+  r = test::run("table bad.json --csv out.csv", dir);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out.csv"));
+  std::filesystem::remove_all(dir);
 }

@@ -24,6 +24,10 @@ struct LoadedSensor {
 /// Reads SENSOR.toml and its mesh. Throws InputError with file:line:col.
 LoadedSensor read_sensor(const std::string& path);
 
+/// The SENSOR.toml at `path` as text that works from any folder: its mesh and optical-constant
+/// files named by absolute paths (built-in table names are kept).
+std::string relocatable_sensor_text(const std::string& path);
+
 /// SENSOR.toml text for a model whose mesh is written to `mesh_file` (relative) in `unit`.
 std::string sensor_toml(const SensorModel& model, const std::string& mesh_file, const std::string& unit);
 

@@ -6,7 +6,7 @@
 
 namespace photocharge::io {
 
-/// Sets `path` to `value` (a number, a string or a boolean); creates missing tables. Throws
+/// Sets `path` to `value` (a number, a string, a boolean or a list of floating-point numbers); creates missing tables. Throws
 /// InputError when the path runs into a non-table or names no array element.
 void set_toml_value(toml::table& root, const std::string& path, const toml::node& value);
 std::string toml_text(const toml::table& root);

@@ -40,6 +40,14 @@ struct PairAbsorption {
   std::vector<double> housing_spectrum;  ///< per wavelength bin, sums to housing_absorbed
 };
 
+/// A sum over several surfaces or pairs with its own batch-means standard error (the surfaces'
+/// errors do not add in quadrature: their tallies are correlated within a chunk).
+struct GroupAbsorption {
+  std::string name;  ///< housing_paired | housing_unpaired | electrode.<role> (housing surfaces of that role)
+  double absorbed = 0.0;
+  double stderr_ = 0.0;
+};
+
 struct SourceAbsorption {
   std::string name;
   double center_nm = 250.0;
@@ -52,6 +60,11 @@ struct SourceAbsorption {
   double housing_absorbed = 0.0, housing_stderr = 0.0;      ///< all housing surfaces (grooves included)
   std::vector<SurfaceAbsorption> surfaces;
   std::vector<PairAbsorption> pairs;
+  /// housing_paired (the pairs' housing side), housing_unpaired (housing facing no TM: grooves,
+  /// port walls), electrode.<role> for every role present on the housing; empty in tables written
+  /// before they existed.
+  std::vector<GroupAbsorption> groups;
+  const GroupAbsorption* find_group(const std::string& name) const;
 };
 
 struct AbsorptionTable {

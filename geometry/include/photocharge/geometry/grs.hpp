@@ -2,6 +2,7 @@
 // Parametric generator of an LPF-like gravitational reference sensor: a cubic test mass in a
 // box-shaped electrode housing whose walls carry rectangular electrodes with V-shaped isolation
 // grooves, square UV ports and the UV sources behind them. Defaults: ../shared/reference/physics-data.md.
+#include <array>
 #include <string>
 #include <vector>
 
@@ -45,6 +46,13 @@ struct GrsSource {
   double fwhm_nm = 11.0;
 };
 
+/// Where the electrodes and ports of a GrsConfig are. absolute: in metres of wall coordinates,
+/// as given. walls: given for a reference housing (the reference TM size and gaps) and scaled,
+/// per axis, with the housing's inner size (TM size + 2 gaps), so that they keep their places
+/// relative to the TM and the walls when the TM size or a gap changes (groove width and depth
+/// stay as given).
+enum class LayoutFollow { absolute, walls };
+
 struct GrsConfig {
   double tm_size_m = 46e-3;
   double gap_x_m = 4.0e-3, gap_y_m = 2.9e-3, gap_z_m = 3.5e-3;
@@ -55,7 +63,14 @@ struct GrsConfig {
   std::vector<GrsPort> ports;
   std::vector<GrsSource> sources;
   Material gold;
+  LayoutFollow layout = LayoutFollow::absolute;
+  double layout_reference_tm_size_m = 46e-3;
+  std::array<double, 3> layout_reference_gap_m{4.0e-3, 2.9e-3, 3.5e-3};
 };
+
+/// The electrodes and ports at their places in this housing (LayoutFollow::walls scaled, else as
+/// given); layout set to absolute.
+GrsConfig resolved_layout(const GrsConfig& config);
 
 /// The default LPF-like sensor (YZ-injection layout, 18 electrodes, two ports near -z corners).
 GrsConfig default_grs_config();

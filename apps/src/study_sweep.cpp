@@ -1,0 +1,159 @@
+// Study sweeps: every point through the pipeline (its own trace only when a geometry or sensor
+// key changes), one row of sweep/sweep.csv each with one column per quantity.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+#include "commands.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/common/units.hpp"
+#include "study_internal.hpp"
+
+namespace photocharge::cli::study {
+
+namespace {
+
+/// A CSV row as (column, value) pairs; the file's columns are the union in order of appearance.
+using Row = std::vector<std::pair<std::string, std::string>>;
+
+std::string num(double v) {
+  if (!std::isfinite(v)) return "";
+  char b[40];
+  std::snprintf(b, sizeof b, "%.10g", v);
+  return b;
+}
+std::string num(const json& v) { return v.is_number() ? num(v.get<double>()) : ""; }
+
+/// Names in a CSV cell: quoted when they hold a comma or a quote.
+std::string cell(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char ch : s) q += ch == '"' ? std::string("\"\"") : std::string(1, ch);
+  return q + "\"";
+}
+
+std::string mode_name(const io::Plant& p, int i) { return i >= 0 ? p.modes[static_cast<std::size_t>(i)].source : std::string(); }
+std::string mode_bias(const io::Plant& p, int i) { return i >= 0 ? num(p.modes[static_cast<std::size_t>(i)].bias_V) : std::string(); }
+
+/// The chosen modes as (source, sign of the bias): what a sweep of the bias's size keeps.
+std::string modes_kind(const io::Plant& p) {
+  auto k = [&](int i) {
+    if (i < 0) return std::string("none");
+    const auto& m = p.modes[static_cast<std::size_t>(i)];
+    return m.source + (m.bias_V > 0 ? "+" : m.bias_V < 0 ? "-" : "0");
+  };
+  return k(p.positive_mode) + "/" + k(p.negative_mode);
+}
+std::string modes_text(const io::Plant& p) {
+  return "charging " + mode_name(p, p.positive_mode) + " at " + mode_bias(p, p.positive_mode) + " V, discharging " + mode_name(p, p.negative_mode) +
+         " at " + mode_bias(p, p.negative_mode) + " V";
+}
+
+Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po) {
+  Row r;
+  r.push_back({"point", std::to_string(k)});
+  for (const auto& sw : c.sweeps) {
+    std::string v;
+    for (const auto& [s, val] : pt.set)
+      if (s == &sw) v = value_text(*val);
+    r.push_back({sw.parameter, v});
+  }
+  r.push_back({"trace", po.traced ? "point" : "study"});
+  r.push_back({"photons_per_source", std::to_string(po.table.photons_per_source)});
+  for (const auto& src : po.table.sources) {
+    r.push_back({src.name + ".tm_absorbed", num(src.test_mass_absorbed)});
+    r.push_back({src.name + ".tm_stderr", num(src.test_mass_stderr)});
+    r.push_back({src.name + ".housing_absorbed", num(src.housing_absorbed)});
+    r.push_back({src.name + ".housing_stderr", num(src.housing_stderr)});
+    const GroupAbsorption* u = src.find_group("housing_unpaired");
+    r.push_back({src.name + ".housing_unpaired", u ? num(u->absorbed) : ""});
+  }
+  r.push_back({"C_T_pF", num(po.capacitance_result.C_T_F / units::pF)});
+  const io::Plant& p = po.plant;
+  r.push_back({"charging_mode_source", mode_name(p, p.positive_mode)});
+  r.push_back({"charging_mode_bias_V", mode_bias(p, p.positive_mode)});
+  r.push_back({"discharging_mode_source", mode_name(p, p.negative_mode)});
+  r.push_back({"discharging_mode_bias_V", mode_bias(p, p.negative_mode)});
+  r.push_back({"rho_pos_mV_per_s", num(p.rho_pos_mV_per_s)});
+  r.push_back({"rho_neg_mV_per_s", num(p.rho_neg_mV_per_s)});
+  r.push_back({"k_p_per_s", num(p.k_p_per_s)});
+  for (const auto& m : p.modes)
+    r.push_back({m.source + (m.bias_V > 0 ? ".eq_pos_bias_V" : m.bias_V < 0 ? ".eq_neg_bias_V" : ".eq_zero_bias_V"),
+                 m.equilibrium_V ? num(*m.equilibrium_V) : ""});
+  for (const auto& [name, mj] : po.metrics)
+    for (const auto& cm : mj["controllers"]) {
+      const std::string n = cm["name"].get<std::string>() + ".";
+      for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "overshoot_percent", "saturated_fraction",
+                              "diverged_at_s"})
+        r.push_back({n + key, num(cm.value(key, json()))});
+    }
+  return r;
+}
+
+}  // namespace
+
+SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
+  SweepOutcome res;
+  std::vector<Row> rows;
+  std::size_t k = 0, changed = 0;
+  std::string example;
+  for (const SweepPoint& pt : sweep_points(c)) {
+    PipelineRequest rq;
+    rq.grs_text = c.grs_text;
+    rq.emission_text = c.emission_text;
+    std::vector<ScenarioSource> scen;
+    apply_sweep_point(c, pt, rq.grs_text, rq.sensor_edits, rq.emission_text, scen);
+    for (const auto& x : scen) rq.scenarios.push_back(&x);
+    const std::string point = "point_" + std::to_string(k);
+    rq.dir = out / "sweep" / point;
+    rq.display_dir = out_shown / "sweep" / point;
+    rq.photons = pt.photons;
+    rq.duration_override = pt.duration_s;
+    if (!pt.retrace()) {
+      rq.reuse = &o;
+      rq.reuse_dir = out;
+    }
+    int dummy = 0;
+    throw_if_stopped();
+    const PipelineOut po = pipeline(c, rq, dummy, 0, true);
+    res.traces += po.traced;
+    rows.push_back(point_row(c, k, pt, po));
+    // The switching principle picks the modes anew at every point: say where it chose others.
+    if (modes_kind(po.plant) != modes_kind(o.plant)) {
+      if (!changed++) example = "point " + std::to_string(k) + ": " + modes_text(po.plant);
+    }
+    ++k;
+  }
+  if (changed) {
+    const std::string base = modes_text(o.plant);
+    res.notes.push_back("at " + std::to_string(changed) + " of " + std::to_string(k) +
+                        " sweep points the switching principle chose other modes (LED or sign of the bias) than the study's (" + base + ")" + " (first: " +
+                        example + "); see charging_mode_* and discharging_mode_* in sweep.csv");
+    warn(res.notes.back());
+  }
+  std::vector<std::string> cols;
+  for (const auto& r : rows)
+    for (const auto& [col, v] : r)
+      if (std::find(cols.begin(), cols.end(), col) == cols.end()) cols.push_back(col);
+  std::ostringstream s;
+  for (std::size_t i = 0; i < cols.size(); ++i) s << (i ? "," : "") << cell(cols[i]);
+  s << "\n";
+  for (const auto& r : rows) {
+    for (std::size_t i = 0; i < cols.size(); ++i) {
+      std::string v;
+      for (const auto& [col, val] : r)
+        if (col == cols[i]) v = val;
+      s << (i ? "," : "") << cell(v);
+    }
+    s << "\n";
+  }
+  res.csv = s.str();
+  res.points = k;
+  io::make_directory((out / "sweep").string());
+  io::write_atomic((out / "sweep" / "sweep.csv").string(), res.csv);
+  return res;
+}
+
+}  // namespace photocharge::cli::study

@@ -1,0 +1,158 @@
+// The real binary: study sweeps as a designer uses them — a grid of two parameters, one column per
+// metric, the trace reused when only emission or scenario keys change, sensor.* keys on an imported
+// sensor, and the generator's layout that follows the TM and the gaps.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <vector>
+
+#include "support.hpp"
+
+using namespace photocharge;
+using nlohmann::json;
+
+namespace {
+
+const char* kBase =
+    "[trace]\nphotons = 20000\nseed = 2\n"
+    "[emission]\nbias_V = [-1.0, 1.0]\nvtm_min_V = -1.0\nvtm_step_V = 0.05\nvtm_max_V = 1.0\n"
+    "[scenarios]\nduration_s = 40.0\nhold_s = 10.0\n";
+
+struct Csv {
+  std::vector<std::string> head;
+  std::vector<std::vector<std::string>> rows;
+  std::string at(std::size_t row, const std::string& col) const {
+    for (std::size_t i = 0; i < head.size(); ++i)
+      if (head[i] == col) return i < rows[row].size() ? rows[row][i] : "";
+    ADD_FAILURE() << "no column " << col;
+    return "";
+  }
+  bool has(const std::string& col) const { return std::find(head.begin(), head.end(), col) != head.end(); }
+};
+
+Csv read_csv(const std::string& text) {
+  Csv c;
+  std::istringstream in(text);
+  std::string line;
+  auto split = [](const std::string& l) {
+    std::vector<std::string> out(1);
+    for (char ch : l)
+      if (ch == ',') out.emplace_back();
+      else out.back() += ch;
+    return out;
+  };
+  std::getline(in, line);
+  c.head = split(line);
+  while (std::getline(in, line)) c.rows.push_back(split(line));
+  return c;
+}
+
+}  // namespace
+
+// A 2 x 3 grid of an emission key and a scenario key: six rows holding the product of the values
+// (the last block fastest), one column per metric per controller, and one trace for the whole study.
+TEST(CliSweep, GridOfEmissionAndScenarioKeysHasSixRowsAndTracesOnce) {
+  const auto dir = test::temp_dir("sweep-grid");
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[sweeps]\ncombine = \"grid\"\nduration_s = 30.0\n"
+                                           "[[sweep]]\nparameter = \"emission.electrodes.bias_V\"\nvalues = [0.5, 1.5]\n"
+                                           "[[sweep]]\nparameter = \"scenario.reference.initial_mV\"\nvalues = [0.0, 1.0, 2.0]\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 6u);
+  const char* bias[] = {"0.5", "0.5", "0.5", "1.5", "1.5", "1.5"};
+  const char* v0[] = {"0", "1", "2", "0", "1", "2"};
+  for (std::size_t i = 0; i < 6; ++i) {
+    EXPECT_EQ(c.at(i, "emission.electrodes.bias_V"), bias[i]) << i;
+    EXPECT_EQ(c.at(i, "scenario.reference.initial_mV"), v0[i]) << i;
+    EXPECT_EQ(c.at(i, "trace"), "study") << i;
+    EXPECT_FALSE(c.at(i, "charging_mode_source").empty());
+    EXPECT_EQ(std::stod(c.at(i, "charging_mode_bias_V")) * (i < 3 ? 1.0 / 0.5 : 1.0 / 1.5), std::stod(c.at(i, "charging_mode_bias_V")) > 0 ? 1.0 : -1.0);
+  }
+  for (const char* ctrl : {"pid", "smc", "dosmc"})
+    for (const char* m : {"steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "overshoot_percent", "saturated_fraction"})
+      EXPECT_TRUE(c.has(std::string(ctrl) + "." + m)) << ctrl << "." << m;
+  for (const char* col : {"rho_pos_mV_per_s", "rho_neg_mV_per_s", "k_p_per_s", "discharging_mode_source", "led_tm.tm_absorbed", "led_tm.tm_stderr"})
+    EXPECT_TRUE(c.has(col)) << col;
+  // The bias moves the actuator: rho+ differs between the two bias rows at the same start.
+  EXPECT_NE(c.at(0, "rho_pos_mV_per_s"), c.at(3, "rho_pos_mV_per_s"));
+  // The absorption is the study's at every point: the trace ran once.
+  for (std::size_t i = 1; i < 6; ++i) EXPECT_EQ(c.at(i, "led_tm.tm_absorbed"), c.at(0, "led_tm.tm_absorbed"));
+  const json s = json::parse(test::read_text(dir / "res/study.json"));
+  EXPECT_EQ(s["traces"], 1);
+  EXPECT_EQ(s["sweep"]["points"], 6);
+  EXPECT_EQ(s["sweep"]["combine"], "grid");
+  const std::string report = test::read_text(dir / "res/report.md");
+  EXPECT_NE(report.find("| `emission.electrodes.bias_V` | `scenario.reference.initial_mV` |"), std::string::npos);
+  std::filesystem::remove_all(dir);
+}
+
+// sensor.* keys on an imported sensor, zipped with an emission key: each point traces its own
+// edited sensor (the user's mesh by absolute path) and the light follows the edit.
+TEST(CliSweep, SensorKeysSweepAnImportedSensorZippedWithAnEmissionKey) {
+  const auto dir = test::temp_dir("sweep-sensor");
+  ASSERT_EQ(test::run("geometry --out mine", dir).exit_code, 0);
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[geometry]\nsensor = \"mine/sensor.toml\"\n"
+                                           "[sweeps]\ncombine = \"zip\"\nphotons = 5000\nduration_s = 20.0\n"
+                                           "[[sweep]]\nparameter = \"sensor.sources[led_tm].direction\"\nvalues = [[0.0, 0.0, 1.0], [0.0, 0.7, 0.7]]\n"
+                                           "[[sweep]]\nparameter = \"emission.sources.led_tm.power_nW\"\nvalues = [5.0, 10.0]\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 2u);
+  EXPECT_EQ(c.at(0, "sensor.sources[led_tm].direction"), "[0 0 1]");
+  EXPECT_EQ(c.at(1, "emission.sources.led_tm.power_nW"), "10");
+  EXPECT_EQ(c.at(0, "trace"), "point");
+  EXPECT_EQ(c.at(0, "photons_per_source"), "5000");
+  EXPECT_NE(c.at(0, "led_tm.tm_absorbed"), c.at(1, "led_tm.tm_absorbed"));
+  const std::string edited = test::read_text(dir / "res/sweep/point_1/sensor/sensor.toml");
+  EXPECT_NE(edited.find("0.69999999999999996"), std::string::npos) << edited;  // 0.7 as toml++ writes it
+  EXPECT_NE(edited.find((dir / "mine").string()), std::string::npos) << "the mesh is named by absolute path";
+  EXPECT_EQ(json::parse(test::read_text(dir / "res/study.json"))["traces"], 3);
+  // A geometry.* key needs the generator; an unknown sensor key is refused before any stage.
+  test::write_text(dir / "bad.toml", std::string(kBase) + "[geometry]\nsensor = \"mine/sensor.toml\"\n"
+                                                         "[[sweep]]\nparameter = \"sensor.sources[led_tm].no_such_key\"\nvalues = [1.0]\n");
+  const auto b = test::run("run bad.toml --out res2", dir);
+  EXPECT_EQ(b.exit_code, 2);
+  EXPECT_EQ(test::line_count(b.err), 1) << b.err;
+  EXPECT_NE(b.err.find("bad.toml:"), std::string::npos) << b.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "res2"));
+  test::write_text(dir / "bad2.toml", std::string(kBase) + "[sweeps]\ncombine = \"zip\"\n"
+                                                          "[[sweep]]\nparameter = \"emission.electrodes.bias_V\"\nvalues = [1.0, 2.0]\n"
+                                                          "[[sweep]]\nparameter = \"emission.sources.led_tm.power_nW\"\nvalues = [1.0]\n");
+  const auto b2 = test::run("run bad2.toml --out res2", dir);
+  EXPECT_EQ(b2.exit_code, 2);
+  EXPECT_NE(b2.err.find("every block needs 2 values"), std::string::npos) << b2.err;
+  std::filesystem::remove_all(dir);
+}
+
+// [layout] follow = "walls": the electrodes and ports given for the 46 mm reference housing keep
+// their places relative to the walls of a 36 mm TM's housing (as given they leave their walls).
+TEST(CliSweep, GeneratorLayoutFollowsTheTmAndTheGaps) {
+  const auto dir = test::temp_dir("layout");
+  test::write_text(dir / "abs.toml", "[test_mass]\nsize_mm = 36.0\n");
+  const auto a = test::run("geometry --config abs.toml --out a", dir);
+  EXPECT_EQ(a.exit_code, 2);
+  EXPECT_NE(a.err.find("leaves its"), std::string::npos) << a.err;
+  test::write_text(dir / "walls.toml", "[test_mass]\nsize_mm = 36.0\n[gaps]\nx_mm = 3.0\n[layout]\nfollow = \"walls\"\n");
+  ASSERT_EQ(test::run("geometry --config walls.toml --out w", dir).exit_code, 0);
+  const auto r = test::run("inspect w/sensor.toml --json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(r.out);
+  // An x electrode (14.5 x 36.0 mm on the reference's 51.8 x 53 mm y-z wall) scales with the
+  // housing's inner size along y (36 + 2 x 2.9) and z (36 + 2 x 3.5).
+  double area = -1;
+  for (const auto& s : j["surfaces"])
+    if (s["name"] == "x_pos_sense_1") area = s["area_m2"].get<double>() * 1e6;
+  const double sy = (36 + 2 * 2.9) / (46 + 2 * 2.9), sz = (36 + 2 * 3.5) / (46 + 2 * 3.5);
+  EXPECT_NEAR(area, 14.5 * sy * 36.0 * sz, 0.01 * area);
+  test::write_text(dir / "badlayout.toml", "[layout]\nfollow = \"elastic\"\n");
+  const auto b = test::run("geometry --config badlayout.toml --out b", dir);
+  EXPECT_EQ(b.exit_code, 2);
+  EXPECT_NE(b.err.find("badlayout.toml:2:"), std::string::npos) << b.err;
+  std::filesystem::remove_all(dir);
+}
