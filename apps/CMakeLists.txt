@@ -19,12 +19,12 @@ configure_file(src/builtin_data.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/bui
 
 # photocharge::io — file formats at the edge: TOML and JSON readers/writers.
 photocharge_module(io
-  SOURCES src/toml_reader.cpp src/files.cpp src/sensor_io.cpp src/absorption_io.cpp src/emission_io.cpp src/scenario_io.cpp src/toml_edit.cpp src/absorption_map.cpp src/absorption_tables.cpp src/checkpoint_io.cpp src/capacitance_io.cpp
+  SOURCES src/toml_reader.cpp src/files.cpp src/sensor_io.cpp src/absorption_io.cpp src/emission_io.cpp src/scenario_io.cpp src/toml_edit.cpp src/absorption_map.cpp src/absorption_tables.cpp src/systematics.cpp src/checkpoint_io.cpp src/capacitance_io.cpp
   PUBLIC_LINKS photocharge::geometry photocharge::raytrace photocharge::emission photocharge::control photocharge::electrostatics tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 target_include_directories(photocharge_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
 
 # photocharge::cli — the subcommands and the study runner (the binary is main.cpp on top).
-add_library(photocharge_cli STATIC src/cli_common.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_capacitance.cpp src/cmd_emission.cpp
+add_library(photocharge_cli STATIC src/cli_common.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_map.cpp src/cmd_capacitance.cpp src/cmd_emission.cpp
                                    src/cmd_simulate.cpp src/study.cpp src/study_config.cpp src/study_pipeline.cpp src/study_report.cpp src/study_sweep.cpp)
 add_library(photocharge::cli ALIAS photocharge_cli)
 target_include_directories(photocharge_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)

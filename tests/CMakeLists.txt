@@ -42,6 +42,8 @@ photocharge_test(test_control SOURCES test_control.cpp LINKS photocharge::contro
 photocharge_test(test_cli_simulate SOURCES e2e/test_cli_simulate.cpp LINKS photocharge::io)
 photocharge_test(test_cli_run SOURCES e2e/test_cli_run.cpp LINKS photocharge::io)
 photocharge_test(test_cli_sweep SOURCES e2e/test_cli_sweep.cpp LINKS photocharge::io)
+photocharge_test(test_cli_map SOURCES e2e/test_cli_map.cpp LINKS photocharge::io)
+photocharge_test(test_cli_systematics SOURCES e2e/test_cli_systematics.cpp LINKS photocharge::io)
 photocharge_test(test_cli_hostile SOURCES e2e/test_cli_hostile.cpp LINKS photocharge::io)
 photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS photocharge::io)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),

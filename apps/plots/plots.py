@@ -18,8 +18,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-D = sys.argv[1] if len(sys.argv) > 1 else "."
-FIG = os.path.join(D, "figures")
+# plots.py STUDY_DIR: every figure of a study, into STUDY_DIR/figures (maps from STUDY_DIR/map).
+# plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
+MAP_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--map"
+if MAP_ONLY:
+    D = sys.argv[2]
+    FIG = sys.argv[3] if len(sys.argv) > 3 else sys.argv[2]
+else:
+    D = sys.argv[1] if len(sys.argv) > 1 else "."
+    FIG = os.path.join(D, "figures")
 os.makedirs(FIG, exist_ok=True)
 plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid.alpha": 0.3})
 
@@ -116,64 +123,79 @@ def absorption_bars():
     save(fig, "absorption_bars.png")
 
 
-# ---- absorption map on the mesh ----
-def absorption_map():
-    path = os.path.join(D, "absorption-map.ply")
-    if not os.path.exists(path):
+# ---- illumination maps: walls and TM faces unfolded ----
+def illumination_maps(mdir=None):
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.patches import Rectangle
+
+    mdir = mdir or os.path.join(D, "map")
+    if not os.path.exists(os.path.join(mdir, "map.json")):
         return
-    with open(path) as f:
-        lines = f.read().split("\n")
-    i = 0
-    nv = nf = 0
-    props = []
-    while lines[i] != "end_header":
-        p = lines[i].split()
-        if p[:2] == ["element", "vertex"]:
-            nv = int(p[2])
-        if p[:2] == ["element", "face"]:
-            nf = int(p[2])
-        if p[:1] == ["property"] and nf:
-            props.append(p[-1])
-        i += 1
-    i += 1
-    V = np.array([[float(x) for x in lines[i + k].split()[:3]] for k in range(nv)])
-    F, dens, surf = [], [], []
-    for k in range(nf):
-        p = lines[i + nv + k].split()
-        F.append([int(p[1]), int(p[2]), int(p[3])])
-        surf.append(int(p[4]))
-        dens.append(float(p[5]))
-    F, dens = np.array(F), np.array(dens)
-    tris = V[F]
-    normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    normal /= np.linalg.norm(normal, axis=1)[:, None] + 1e-30
-    centre = tris.mean(axis=1)
-    tm = np.array(surf) == 0
-    dmax = dens.max() if dens.max() > 0 else 1
-    logd = np.clip(1 + np.log10(np.maximum(dens, 1e-300) / dmax) / 4, 0, 1)
-    cmap = plt.get_cmap("viridis")
-    fig = plt.figure(figsize=(11, 5))
-    views = [("test mass, seen from below (-z)", tm, (-35, -60)),
-             ("housing interior (facing the viewer)", ~tm, (35, -120))]
-    for j, (title, sel, (elev, azim)) in enumerate(views):
-        ax = fig.add_subplot(1, 2, j + 1, projection="3d")
-        e, a = math.radians(elev), math.radians(azim)
-        cam = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
-        keep = sel & ((normal @ cam) > 0.05)  # faces turned towards the camera
-        pc = Poly3DCollection(tris[keep], facecolors=cmap(logd[keep]), edgecolors="none")
-        ax.add_collection3d(pc)
-        lim = np.abs(V).max()
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
-        ax.set_zlim(-lim, lim)
-        ax.view_init(elev=elev, azim=azim)
-        ax.set_title(title)
-        ax.set_xlabel("x (mm)")
-        ax.set_ylabel("y (mm)")
-        ax.set_zlabel("z (mm)")
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(-4, 0))
-    fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="log10(absorbed power density / max), both LEDs")
-    save(fig, "absorption_map.png", tight=False)
+    meta = json.load(open(os.path.join(mdir, "map.json")))
+    dens = np.load(os.path.join(mdir, "density.npy"))
+    err = np.load(os.path.join(mdir, "stderr.npy"))
+    h = meta["cell_mm"]
+    panels = meta["panels"]
+    sheets = list(dict.fromkeys(p["sheet"] for p in panels if p["nu"] > 0))
+    titles = {"housing": "housing walls, unfolded (-z in the middle, x right, y up)",
+              "test_mass": "TM faces, unfolded (-z in the middle, x right, y up)", "surfaces": "surfaces, each in its own plane"}
+    for row, name in enumerate(meta["rows"]):
+        d, e = dens[row], err[row]
+        vmax = float(d.max()) if d.size and d.max() > 0 else 1.0
+        lit = d > 0.01 * vmax
+        rel = np.median(e[lit] / d[lit]) if np.any(lit) else float("nan")
+        for scale in ("log", "linear"):
+            fig, axes = plt.subplots(1, len(sheets), figsize=(6.6 * len(sheets) + 1.2, 5.6), squeeze=False, layout="constrained")
+            norm = LogNorm(vmin=vmax * 1e-5, vmax=vmax) if scale == "log" else Normalize(0, vmax)
+            cmap = plt.get_cmap("viridis").copy()
+            cmap.set_bad("0.88")  # nothing absorbed there
+            im = None
+            for ax, sh in zip(axes[0], sheets):
+                lo = [1e300, 1e300]
+                hi = [-1e300, -1e300]
+                for k, p in enumerate(panels):
+                    if p["sheet"] != sh or p["nu"] == 0:
+                        continue
+                    n = p["nu"] * p["nv"]
+                    z = d[p["first_cell"]: p["first_cell"] + n].reshape(p["nu"], p["nv"]).T
+                    if scale == "log":
+                        z = np.where(z > 0, z, np.nan)
+                    ext = (p["u0_mm"], p["u0_mm"] + p["nu"] * h, p["v0_mm"], p["v0_mm"] + p["nv"] * h)
+                    im = ax.imshow(z, origin="lower", extent=ext, norm=norm, cmap=cmap, interpolation="nearest")
+                    ax.add_patch(Rectangle((ext[0], ext[2]), ext[1] - ext[0], ext[3] - ext[2], fill=False, lw=0.6, ec="0.4"))
+                    ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=6.5, color="0.25")
+                    lo = [min(lo[0], ext[0]), min(lo[1], ext[2])]
+                    hi = [max(hi[0], ext[1]), max(hi[1], ext[3])]
+                segs = []
+                for o in meta["outlines"]:
+                    if panels[o["panel"]]["sheet"] == sh:
+                        segs += [((a, b), (c, dd)) for a, b, c, dd in o["segments"]]
+                ax.add_collection(LineCollection(segs, colors="0.45", linewidths=0.3))
+                for lab in meta["labels"]:
+                    if panels[lab["panel"]]["sheet"] == sh and lab["electrode"] not in ("", "ground"):
+                        ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=4.5, color="k", alpha=0.8)
+                for sp in meta["spots"]:
+                    if sp.get("panel") is None or panels[sp["panel"]]["sheet"] != sh:
+                        continue
+                    if name not in ("total", sp["source"]):
+                        continue
+                    ax.plot(sp["u_mm"], sp["v_mm"], "+", color="red", ms=9, mew=1.4)
+                    ax.annotate(sp["source"] + " axis", (sp["u_mm"], sp["v_mm"]), xytext=(5, 5), textcoords="offset points",
+                                color="red", fontsize=7)
+                ax.set_xlim(lo[0] - 2, hi[0] + 2)
+                ax.set_ylim(lo[1] - 2, hi[1] + 5)
+                ax.set_aspect("equal")
+                ax.set_xlabel("unfolded u (mm)")
+                ax.set_ylabel("unfolded v (mm)")
+                ax.set_title(titles.get(sh, sh), fontsize=9)
+                ax.grid(False)
+            if im is not None:
+                fig.colorbar(im, ax=axes[0].tolist(), shrink=0.9, label="absorbed power density (W/m² per W emitted)")
+            what = "all sources, equal emitted power" if name == "total" else name
+            fig.suptitle("%s — %s scale; %.3g mm cells; statistical error: median %.2g %% per cell above 1 %% of the peak"
+                         % (what, scale, h, 100 * rel), fontsize=9)
+            save(fig, "map_%s%s.png" % (name, "" if scale == "log" else "_linear"), tight=False)
 
 
 # ---- closed loop per scenario (seed Figs. 6, 8, 9) ----
@@ -389,5 +411,8 @@ def sweep():
     save(fig, "sweep.png")
 
 
-for f in (fig2, fig34, absorption_bars, absorption_map, closed_loop, fig7, sweep):
-    f()
+if MAP_ONLY:
+    illumination_maps(D)
+else:
+    for f in (fig2, fig34, absorption_bars, illumination_maps, closed_loop, fig7, sweep):
+        f()

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "commands.hpp"
@@ -16,6 +17,7 @@
 #include "photocharge/apps/checkpoint_io.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/apps/systematics.hpp"
 #include "photocharge/apps/version.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/common/error.hpp"
@@ -27,7 +29,7 @@ namespace photocharge::cli {
 namespace {
 
 struct TraceCli {
-  std::string sensor, out, map, checkpoint, resume;
+  std::string sensor, out, map, checkpoint, resume, systematics;
   long long photons = 1000000;
   unsigned long long seed = 1;
   int threads = 0;
@@ -38,6 +40,7 @@ struct TraceCli {
 };
 
 struct Prepared {
+  std::optional<io::SystematicsSpec> systematics;
   io::LoadedSensor sensor;
   Pairing pairing;
   raytrace::TraceOptions options;
@@ -50,6 +53,8 @@ Prepared prepare(const TraceCli& c) {
   if (c.max_photons <= 0 || c.max_photons > 1000000000000LL) throw InputError("--max-photons must be in 1..1e12");
   if (!(c.checkpoint_interval_s >= 0) || !std::isfinite(c.checkpoint_interval_s)) throw InputError("--checkpoint-interval must be >= 0");
   const std::string csv = c.out.empty() ? "" : io::sibling_path(c.out, ".csv"), md = c.out.empty() ? "" : io::sibling_path(c.out, ".md");
+  const std::string syst_csv = c.out.empty() || c.systematics.empty() ? "" : io::sibling_path(c.out, ".systematics.csv");
+  if (!syst_csv.empty()) io::check_output_target(syst_csv);
   if (!csv.empty() && std::filesystem::path(csv).filename().string().size() > 255)
     throw InputError("--out: the name is too long for the tables written beside it (" + std::filesystem::path(csv).filename().string() + ")");
   for (const std::string* out : {&c.out, &c.map, &c.checkpoint, &csv, &md})
@@ -63,6 +68,11 @@ Prepared prepare(const TraceCli& c) {
         throw InputError(std::string(outs[i].first) + " and " + outs[k].first + " name the same file");
   if (!c.resume.empty() && !c.out.empty() && io::path_within(c.out, c.resume)) throw InputError("--out and --resume name the same file");
   Prepared p;
+  if (!c.systematics.empty()) {
+    p.systematics = io::read_systematics_file(c.systematics);
+    if (p.systematics->port_position_mm >= 0)
+      throw InputError(c.systematics, 0, 0, "port_position_mm moves the generator's ports: use it in a STUDY.toml [systematics] with geometry.config");
+  }
   p.sensor = io::read_sensor(c.sensor);
   for (const auto& w : p.sensor.warnings) warn(w);
   // Again, now that the sensor's files are recorded as inputs: none of them may be overwritten.
@@ -111,6 +121,7 @@ void add_trace(CLI::App& app, Action& run) {
   cmd->add_flag("--quiet", c->quiet, "no progress bar and no split table");
   cmd->add_option("--checkpoint", c->checkpoint, "save the reduced tallies to this file periodically (every 10 s)");
   cmd->add_option("--checkpoint-interval", c->checkpoint_interval_s, "seconds between checkpoints (default 10; 0 = after every wave)");
+  cmd->add_option("--systematics", c->systematics, "SYSTEMATICS.toml: rerun the trace with its [systematics] perturbations and report each fraction's shift");
   cmd->add_option("--resume", c->resume, "continue a trace from a checkpoint: bit-identical to an uninterrupted run");
   cmd->callback([c, &run] {
     run = [c]() -> int {
@@ -157,14 +168,35 @@ void add_trace(CLI::App& app, Action& run) {
                                     {"polarization", p.options.polarization},
                                     {"max_bounces", p.options.max_bounces},
                                     {"roulette_weight", p.options.roulette_weight},
-                                    {"target_stderr", p.options.target_stderr}};
-      const nlohmann::json aj = io::absorption_json(t, extra);
+                                    {"target_stderr", p.options.target_stderr},
+                                    {"photons_requested", c->photons},
+                                    {"max_photons", c->max_photons}};
+      nlohmann::json aj = io::absorption_json(t, extra);
+      if (p.systematics) {
+        // The perturbed traces: the nominal's seed and options (correlated sampling), its photons
+        // unless [systematics] photons says otherwise (then a nominal at those photons too).
+        raytrace::TraceOptions so = p.options;
+        so.checkpoint = nullptr;
+        so.resume = nullptr;
+        so.progress = nullptr;
+        so.triangle_tallies = false;
+        AbsorptionTable nominal = t;
+        if (p.systematics->photons > 0 && p.systematics->photons != so.photons_per_source) {
+          so.photons_per_source = p.systematics->photons;
+          nominal = raytrace::trace(p.sensor.model, p.pairing, so).table;
+        }
+        if (!c->quiet) std::fprintf(stderr, "photocharge: systematics: %zu perturbed traces\n", io::perturbations(p.sensor.model, *p.systematics).size());
+        aj["systematics"] = io::run_systematics(p.sensor.model, p.pairing, so, nominal, *p.systematics);
+        aj["systematics"]["file"] = c->systematics;
+      }
       io::require_finite(aj, c->sensor);
       if (!c->map.empty()) io::write_atomic(c->map, io::absorption_map_ply(p.sensor.model, r));
       // The review tables come from the table as written (the same numbers `photocharge table` reads back).
       const AbsorptionTable written = io::read_absorption_json(aj, c->out);
       io::write_atomic(io::sibling_path(c->out, ".csv"), io::absorption_csv(written));
-      io::write_atomic(io::sibling_path(c->out, ".md"), io::absorption_markdown(written));
+      io::write_atomic(io::sibling_path(c->out, ".md"),
+                       io::absorption_markdown(written) + (p.systematics ? io::systematics_markdown(aj["systematics"]) : std::string()));
+      if (p.systematics) io::write_atomic(io::sibling_path(c->out, ".systematics.csv"), io::systematics_csv(aj["systematics"]));
       io::write_atomic(c->out, aj.dump(1) + "\n");
       if (!c->quiet) std::fputs(io::absorption_split_summary(written).c_str(), stderr);
       std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads) -> %s\n", photons, wall,
@@ -193,9 +225,16 @@ void add_table(CLI::App& app, Action& run) {
       for (const std::string* out : {&o->csv, &o->md})
         if (!out->empty()) io::check_output_target(*out);  // now that the input is recorded
       if (!o->csv.empty()) io::write_atomic(o->csv, io::absorption_csv(t));
-      if (!o->md.empty()) io::write_atomic(o->md, io::absorption_markdown(t));
+      const nlohmann::json j = io::parse_json_file(o->in);
+      std::string md = io::absorption_markdown(t);
+      try {
+        if (j.contains("systematics")) md += io::systematics_markdown(j["systematics"]);
+      } catch (const nlohmann::json::exception& e) {
+        throw InputError(o->in, 0, 0, std::string("systematics: unexpected content: ") + e.what());
+      }
+      if (!o->md.empty()) io::write_atomic(o->md, md);
       if (o->csv.empty() && o->md.empty())
-        std::cout << (o->format == "csv" ? io::absorption_csv(t) : o->format == "split" ? io::absorption_split_summary(t) : io::absorption_markdown(t));
+        std::cout << (o->format == "csv" ? io::absorption_csv(t) : o->format == "split" ? io::absorption_split_summary(t) : md);
       return 0;
     };
   });

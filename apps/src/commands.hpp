@@ -15,6 +15,17 @@ void add_inspect(CLI::App& app, Action& run);
 void add_trace(CLI::App& app, Action& run);
 void add_bench(CLI::App& app, Action& run);
 void add_table(CLI::App& app, Action& run);
+void add_map(CLI::App& app, Action& run);
+/// Draws the map figures (plots.py --map DIR FIG_DIR, written into DIR) when python3 with
+/// matplotlib is there; false (with a warning) otherwise.
+bool draw_map_figures(const std::string& dir, const std::string& fig_dir);
+}  // namespace photocharge::cli
+namespace photocharge::io {
+struct MapData;
+}
+namespace photocharge::cli {
+/// map.json, density.npy and stderr.npy into dir.
+void write_map_files(const std::string& dir, const io::MapData& data);
 void add_emission(CLI::App& app, Action& run);
 void add_linearize(CLI::App& app, Action& run);
 void add_simulate(CLI::App& app, Action& run);

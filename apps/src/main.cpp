@@ -23,6 +23,7 @@ int run_main(int argc, char** argv) {
   cli::add_inspect(app, run);
   cli::add_trace(app, run);
   cli::add_table(app, run);
+  cli::add_map(app, run);
   cli::add_capacitance(app, run);
   cli::add_emission(app, run);
   cli::add_linearize(app, run);

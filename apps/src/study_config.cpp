@@ -109,6 +109,11 @@ StudyConfig read_study(const std::string& path) {
     if (!(c.capacitance_stderr > 0 && c.capacitance_stderr <= 0.5)) throw cap->error("target_stderr", "must be in (0, 0.5]");
     cap->finish();
   }
+  if (auto sy = root.table("systematics")) {
+    c.systematics = io::read_systematics(*sy);
+    if (c.systematics->port_position_mm >= 0 && !c.sensor_path.empty())
+      throw sy->error("port_position_mm", "moving the ports needs the generator (geometry.config), not an imported geometry.sensor");
+  }
   if (auto e = root.table("emission")) {
     if (e->has("config")) {
       const std::string p = rel(e->string("config"));

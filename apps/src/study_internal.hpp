@@ -8,6 +8,7 @@
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <toml++/toml.h>
 #include <vector>
@@ -15,6 +16,7 @@
 #include "photocharge/apps/capacitance_io.hpp"
 #include "photocharge/apps/emission_io.hpp"
 #include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/apps/systematics.hpp"
 #include "photocharge/apps/toml_reader.hpp"
 #include "photocharge/geometry/analysis.hpp"
 
@@ -77,6 +79,7 @@ struct StudyConfig {
   double duration_override_s = 0, hold_override_s = 0;
   std::vector<Sweep> sweeps;
   SweepCombine sweep_combine = SweepCombine::grid;
+  std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
 };
 
@@ -126,6 +129,7 @@ struct PipelineOut {
   io::SensorCapacitance capacitance;
   electrostatics::CapacitanceResult capacitance_result;
   json equilibria;
+  json systematics;  ///< absorption.json's "systematics" (null without [systematics])
   std::map<std::string, json> metrics;  // per scenario
   std::vector<Stage> stages;
   double trace_photons_per_s = 0;

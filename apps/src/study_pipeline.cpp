@@ -82,6 +82,42 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
 
 }
 
+/// The study's [systematics]: the perturbed traces (the nominal's seed and options; a nominal at
+/// [systematics] photons when those differ from the study's), and with port_position_mm the
+/// generator's ports moved +-d along u and v in their walls (each a regenerated, re-paired sensor).
+json systematics_of(const PipelineOut& o, const StudyConfig& c, raytrace::TraceOptions to, const AbsorptionTable& table, const fs::path& dir) {
+  const io::SystematicsSpec& spec = *c.systematics;
+  to.hit_cells = nullptr;
+  to.progress = nullptr;
+  to.triangle_tallies = false;
+  AbsorptionTable nominal = table;
+  if (spec.photons > 0 && spec.photons != to.photons_per_source) {
+    to.photons_per_source = spec.photons;
+    nominal = raytrace::trace(o.sensor.model, o.pairing, to).table;
+  }
+  std::vector<io::Perturbation> extra;
+  if (spec.port_position_mm >= 0) {
+    const GrsConfig g0 = io::read_grs_config((dir / "sensor" / "grs.toml").string());
+    const char* dirs[4] = {"+u", "-u", "+v", "-v"};
+    for (int k = 0; k < 4; ++k) {
+      GrsConfig g = g0;
+      const double d = (k % 2 ? -1 : 1) * spec.port_position_mm * units::mm;
+      for (auto& p : g.ports) (k < 2 ? p.rect.center_u_m : p.rect.center_v_m) += d;
+      io::Perturbation pt{"port_position_mm", dirs[k], d / units::mm, {}, std::nullopt};
+      try {
+        pt.model = build_grs(g);
+      } catch (const InputError& e) {
+        throw InputError(c.path.empty() ? "the study" : c.path, 0, 0, std::string("systematics port_position_mm ") + dirs[k] + ": " + e.what());
+      }
+      // The generator names its material's optical constants; the nominal sensor has them loaded.
+      if (pt.model.materials.size() == o.sensor.model.materials.size()) pt.model.materials = o.sensor.model.materials;
+      pt.pairing = compute_pairs(pt.model);
+      extra.push_back(std::move(pt));
+    }
+  }
+  return io::run_systematics(o.sensor.model, o.pairing, to, nominal, spec, std::move(extra));
+}
+
 /// The Monte Carlo trace: absorption.json (and with `full` the absorption map).
 void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long long photons, bool full, Progress pr) {
   int& step = pr.step;
@@ -104,6 +140,13 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
       std::fprintf(stderr, "\r      trace [%-40s] %3d%%", std::string(static_cast<std::size_t>(k), '#').c_str(), static_cast<int>(f * 100));
       std::fflush(stderr);
     };
+  // The study's own trace also tallies the illumination map (0.5 mm cells in the walls' planes).
+  std::unique_ptr<io::MapLayout> layout;
+  if (full) {
+    layout = std::make_unique<io::MapLayout>(o.sensor.model, 0.5 * units::mm);
+    if (layout->cell_count() <= 50000000) to.hit_cells = layout.get();
+    else warn("no illumination map: the sensor would need " + std::to_string(layout->cell_count()) + " cells of 0.5 mm");
+  }
   raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
   if (bar) std::fprintf(stderr, "\r%60s\r", "");
   tr.table.version = photocharge::version;
@@ -113,14 +156,27 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   long long total = 0;
   for (const auto& s : tr.table.sources) total += s.photons;
   o.trace_photons_per_s = total / std::max(1e-9, tr.trace_time_s);
-  const json aj = io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}});
+  json aj = io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}, {"photons_requested", photons}});
+  o.stages.push_back({"trace", tt.s()});
+  for (const auto& w : io::absorption_warnings(tr.table)) warn(w);
+  if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", o.stages.back().seconds);
+  if (full && c.systematics) {
+    Timer ts;
+    aj["systematics"] = o.systematics = systematics_of(o, c, to, tr.table, dir);
+    o.stages.push_back({"systematics", ts.s()});
+    if (!quiet) progress(++step, nsteps, "systematics (" + std::to_string(o.systematics["runs"].size()) + " perturbed traces)", ts.s());
+  }
   io::require_finite(aj, o.sensor.path);
   io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
   if (full) io::write_atomic((dir / "absorption-map.ply").string(), io::absorption_map_ply(o.sensor.model, tr));
+  if (to.hit_cells) {
+    io::MapData md = io::illumination_map(o.sensor.model, *layout, tr);
+    md.meta["provenance"] = {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"sensor", o.sensor.path},
+                             {"mesh_sha256", o.sensor.mesh_sha256}, {"seed", c.seed}, {"photons_per_source", tr.table.photons_per_source}};
+    io::require_finite(md.meta, o.sensor.path);
+    write_map_files((dir / "map").string(), md);
+  }
   o.table = tr.table;
-  for (const auto& w : io::absorption_warnings(tr.table)) warn(w);
-  o.stages.push_back({"trace", tt.s()});
-  if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", tt.s());
 
 }
 

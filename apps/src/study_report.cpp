@@ -142,7 +142,13 @@ std::string report_markdown(const ReportInputs& in) {
   }
   r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "
        "electrode gaps and structures its Geant4 model ignored. Compare the TM share of the absorbed light, TM / (TM + housing).\n\n";
-  if (figures) r << "![absorption](figures/absorption_bars.png)\n\n![absorption map](figures/absorption_map.png)\n\n";
+  if (!o.systematics.is_null()) r << io::systematics_markdown(o.systematics) << "\n";
+  if (figures) {
+    r << "![absorption](figures/absorption_bars.png)\n\n";
+    r << "Where the light lands (walls and TM faces unfolded; power per area on 0.5 mm cells in the walls' planes, log scale; "
+         "`map/` holds the data, `figures/map_*_linear.png` the linear scale):\n\n";
+    for (const auto& s : T.sources) r << "![" << s.name << " map](figures/map_" << s.name << ".png)\n\n";
+  }
   {
     const auto& cr = o.capacitance_result;
     const double pF = units::pF;

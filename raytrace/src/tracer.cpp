@@ -46,6 +46,7 @@ class PhotonRng {
 
 struct Tally {
   std::vector<double> surface, pair_tm, pair_h, triangle;
+  std::vector<std::pair<long, double>> cell_hits;  ///< (cell, power) in the order of the absorptions
   double escaped = 0, terminated = 0;
   long long rays = 0;
   std::vector<float> rays_recorded;
@@ -58,6 +59,7 @@ struct Tally {
     escaped = terminated = 0;
     rays = 0;
     rays_recorded.clear();
+    cell_hits.clear();
   }
 };
 
@@ -186,7 +188,13 @@ class Transport {
                                                                       : interpolate(mat.optical_constants, lambda);
       const Interaction in = interact(mat, r.material, nk, dir, n, e, stokes, basis_a, fresnel_cache);
       const double absorbed = w * (1.0 - in.R);
-      if (absorbed > 0) deposit(t, tri, r, bin, absorbed);
+      if (absorbed > 0) {
+        deposit(t, tri, r, bin, absorbed);
+        if (opt_.hit_cells) {
+          const long cell = opt_.hit_cells->cell(tri, r.v0 + hit.u * r.e1 + hit.v * r.e2);
+          if (cell >= 0) t.cell_hits.push_back({cell, absorbed});
+        }
+      }
       w *= in.R;
       if (w <= 0) return;
       if (w < opt_.roulette_weight) {
@@ -532,6 +540,46 @@ void reduce_chunk(const Tally& t, long long n, bool triangles, TraceCheckpoint& 
   st.chunk_n.push_back(n);
 }
 
+/// Per-cell sums of one source for the map tallies: sum_c S_c, sum_c S_c^2, sum_c S_c n_c over
+/// chunks c (S_c a chunk's power in the cell, n_c its photons) and sum_c n_c^2: the batch-means
+/// variance of each cell without keeping per-chunk values.
+struct CellState {
+  std::vector<double> sum, sum_sq, sum_sn;
+  double n2 = 0;
+  std::size_t chunks = 0;
+  std::vector<std::pair<long, double>> scratch;
+  explicit CellState(std::size_t n) : sum(n, 0), sum_sq(n, 0), sum_sn(n, 0) {}
+  /// Adds one chunk (called in chunk order; within the chunk, hits in the order of the photons).
+  void add(const Tally& t, long long n) {
+    scratch = t.cell_hits;
+    std::stable_sort(scratch.begin(), scratch.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (std::size_t i = 0; i < scratch.size();) {
+      const long c = scratch[i].first;
+      double S = 0;
+      for (; i < scratch.size() && scratch[i].first == c; ++i) S += scratch[i].second;
+      const std::size_t k = static_cast<std::size_t>(c);
+      sum[k] += S;
+      sum_sq[k] += S * S;
+      sum_sn[k] += S * static_cast<double>(n);
+    }
+    n2 += static_cast<double>(n) * static_cast<double>(n);
+    ++chunks;
+  }
+  /// Fractions of the N photons emitted and their batch-means standard errors.
+  void finish(double N, std::vector<double>& absorbed, std::vector<double>& err) const {
+    absorbed.assign(sum.size(), 0);
+    err.assign(sum.size(), 0);
+    const double C = static_cast<double>(chunks);
+    for (std::size_t k = 0; k < sum.size(); ++k) {
+      const double mu = sum[k] / N;
+      absorbed[k] = mu;
+      if (chunks < 2) continue;
+      const double var = sum_sq[k] / (N * N) - 2 * mu * sum_sn[k] / (N * N) + mu * mu * n2 / (N * N);
+      err[k] = std::sqrt(std::max(0.0, var) * C / (C - 1));
+    }
+  }
+};
+
 /// Done with a source: its minimum photons traced and, with a target, every surface above 1 %
 /// of the power known to the target standard error.
 bool converged(const TraceCheckpoint& st, const TraceOptions& o) {
@@ -581,6 +629,7 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
 
 TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptions& o) {
   validate_for_trace(m, o);
+  if (o.hit_cells && (o.resume || o.checkpoint)) throw InputError("hit_cells cannot be combined with a checkpoint or a resume");
   if (o.resume) validate_checkpoint(m, pairing, o, *o.resume);
   const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::task_arena arena(threads);
@@ -646,6 +695,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     };
     const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
     std::vector<Tally> tallies(wave);
+    CellState cells(o.hit_cells ? o.hit_cells->cell_count() : 0);
     while (!converged(st, o) && st.done < cap) {
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
@@ -654,6 +704,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
         const Tally& t = tallies[static_cast<std::size_t>(c)];
         reduce_chunk(t, std::min(first + chunk, last) - first, o.triangle_tallies, st);
+        if (o.hit_cells) cells.add(t, std::min(first + chunk, last) - first);
         if (o.record_rays && static_cast<long long>(result.recorded_rays.size()) < 6 * o.record_rays_limit)
           result.recorded_rays.insert(result.recorded_rays.end(), t.rays_recorded.begin(), t.rays_recorded.end());
       }
@@ -666,6 +717,11 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       std::vector<double> tri(nt);
       for (std::size_t k = 0; k < nt; ++k) tri[k] = st.triangle[k] / static_cast<double>(st.done);
       result.triangle_absorbed.push_back(std::move(tri));
+    }
+    if (o.hit_cells) {
+      result.cell_absorbed.emplace_back();
+      result.cell_stderr.emplace_back();
+      cells.finish(static_cast<double>(st.done), result.cell_absorbed.back(), result.cell_stderr.back());
     }
     result.rays += st.rays;
     table.sources.push_back(source_absorption(m, pairing, m.sources[si], st, nb));

@@ -37,7 +37,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("report: res/report.md"), std::string::npos) << r.err;
   const auto res = dir / "res";
-  for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "emission/curves.csv", "emission/equilibria.json",
+  for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "map/map.json", "map/density.npy", "emission/curves.csv", "emission/equilibria.json",
                         "emission/switching.csv", "plant.json", "plant-coupled.json", "capacitance.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
                         "sim/sensor-variation/timeseries.csv"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
@@ -131,7 +131,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   EXPECT_GE(replayed, 5);
   // Figures exist when matplotlib does (Debian's python3-matplotlib is in scripts/setup).
   if (std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0) {
-    for (const char* f : {"fig2_discharge_curves.png", "fig3_4_switching.png", "absorption_bars.png", "absorption_map.png",
+    for (const char* f : {"fig2_discharge_curves.png", "fig3_4_switching.png", "absorption_bars.png", "map_led_tm.png", "map_led_eh_linear.png", "map_total.png",
                           "closed_loop_variation.png", "fig7_variation.png", "sweep.png"})
       EXPECT_TRUE(std::filesystem::exists(res / "figures" / f)) << f;
   }

@@ -5,6 +5,7 @@
 // standard errors. Reproducible: Philox counter-based randomness, counter = (photon index,
 // event), key = (seed, source); photons in fixed chunks reduced in chunk order, so the same seed
 // gives bit-identical numbers for any thread count.
+#include <Eigen/Core>
 #include <atomic>
 #include <functional>
 #include <vector>
@@ -30,6 +31,16 @@ struct TraceCheckpoint {
   long long finished_rays = 0;
 };
 
+/// Tallies absorbed power below triangle resolution (illumination maps): each absorption at a
+/// point of a triangle goes to one cell. Implementations are read-only and thread-safe.
+class HitCells {
+ public:
+  virtual ~HitCells() = default;
+  virtual std::size_t cell_count() const = 0;
+  /// The cell of an absorption at p (m) on `triangle`; -1: none.
+  virtual long cell(std::size_t triangle, const Eigen::Vector3d& p) const = 0;
+};
+
 struct TraceOptions {
   long long photons_per_source = 1000000;
   unsigned long long seed = 1;
@@ -42,6 +53,7 @@ struct TraceOptions {
   long long max_photons_per_source = 100000000;  ///< cap for target_stderr
   double bin_width_nm = 2.0;
   bool triangle_tallies = true;    ///< per-triangle absorbed power (for maps); off saves a write per hit
+  const HitCells* hit_cells = nullptr;  ///< per-cell tallies (maps); not with checkpoint / resume
   bool record_rays = false;        ///< keep every traced ray (for bench: raw Embree traversal)
   long long record_rays_limit = 4000000;
   std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
@@ -58,6 +70,9 @@ struct TraceResult {
   /// Per source, per triangle absorbed fraction (of that source's power); empty without
   /// triangle_tallies.
   std::vector<std::vector<double>> triangle_absorbed;
+  /// Per source, per cell of options.hit_cells: absorbed fraction and its batch-means standard
+  /// error; empty without hit_cells.
+  std::vector<std::vector<double>> cell_absorbed, cell_stderr;
   long long rays = 0;            ///< Embree queries
   double trace_time_s = 0;       ///< transport only
   std::vector<float> recorded_rays;  ///< 6 floats a ray (origin, direction), if record_rays
