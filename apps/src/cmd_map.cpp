@@ -120,8 +120,9 @@ void add_map(CLI::App& app, Action& run) {
       write_map_files(out.string(), d);
       io::write_atomic((out / "map.ply").string(), io::absorption_map_ply(sensor.model, r));
       const bool figs = draw_map_figures(out.string(), out.string());
-      std::fprintf(stderr, "photocharge: map of %zu cells (%.3g mm, %s) -> %s%s\n", layout.cell_count(), o->cell_mm,
-                   layout.box_like() ? "cube nets" : "one panel per surface", o->out.c_str(), figs ? " (map_*.png)" : "");
+      std::fprintf(stderr, "photocharge: map of %zu cells (%.3g mm, %s; trace %.2f s, %d threads) -> %s%s\n", layout.cell_count(), o->cell_mm,
+                   layout.box_like() ? "cube nets" : "one panel per surface", r.trace_time_s, r.table.threads, o->out.c_str(),
+                   figs ? " (map_*.png)" : "");
       return 0;
     };
   });

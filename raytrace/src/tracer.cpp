@@ -547,21 +547,24 @@ struct CellState {
   std::vector<double> sum, sum_sq, sum_sn;
   double n2 = 0;
   std::size_t chunks = 0;
-  std::vector<std::pair<long, double>> scratch;
-  explicit CellState(std::size_t n) : sum(n, 0), sum_sq(n, 0), sum_sn(n, 0) {}
+  std::vector<double> chunk_sum;  ///< this chunk's power per cell (zero outside `touched`)
+  std::vector<std::size_t> touched;
+  explicit CellState(std::size_t n) : sum(n, 0), sum_sq(n, 0), sum_sn(n, 0), chunk_sum(n, 0) {}
   /// Adds one chunk (called in chunk order; within the chunk, hits in the order of the photons).
   void add(const Tally& t, long long n) {
-    scratch = t.cell_hits;
-    std::stable_sort(scratch.begin(), scratch.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
-    for (std::size_t i = 0; i < scratch.size();) {
-      const long c = scratch[i].first;
-      double S = 0;
-      for (; i < scratch.size() && scratch[i].first == c; ++i) S += scratch[i].second;
+    for (const auto& [c, a] : t.cell_hits) {
       const std::size_t k = static_cast<std::size_t>(c);
+      if (chunk_sum[k] == 0) touched.push_back(k);
+      chunk_sum[k] += a;
+    }
+    for (std::size_t k : touched) {
+      const double S = chunk_sum[k];
       sum[k] += S;
       sum_sq[k] += S * S;
       sum_sn[k] += S * static_cast<double>(n);
+      chunk_sum[k] = 0;
     }
+    touched.clear();
     n2 += static_cast<double>(n) * static_cast<double>(n);
     ++chunks;
   }
