@@ -20,6 +20,7 @@
 #include "commands.hpp"
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/absorption_map.hpp"
+#include "photocharge/apps/absorption_tables.hpp"
 #include "photocharge/apps/emission_io.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/scenario_io.hpp"
@@ -168,6 +169,13 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   }
   io::require_finite(aj, o.sensor.path);
   io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
+  if (full) {
+    const AbsorptionTable written = io::read_absorption_json(aj, (dir / "absorption.json").string());
+    io::write_atomic((dir / "absorption.csv").string(), io::absorption_csv(written));
+    io::write_atomic((dir / "absorption.md").string(),
+                     io::absorption_markdown(written) + (aj.contains("systematics") ? io::systematics_markdown(aj["systematics"]) : std::string()));
+    if (aj.contains("systematics")) io::write_atomic((dir / "absorption.systematics.csv").string(), io::systematics_csv(aj["systematics"]));
+  }
   if (full) io::write_atomic((dir / "absorption-map.ply").string(), io::absorption_map_ply(o.sensor.model, tr));
   if (to.hit_cells) {
     io::MapData md = io::illumination_map(o.sensor.model, *layout, tr);

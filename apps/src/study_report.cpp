@@ -33,16 +33,15 @@ std::string steady_max(const json& cm) {
   return diverged(cm) ? "diverged at " + g3(cm["diverged_at_s"].get<double>()) + " s" : g3j(cm["steady_error_max_mV"]);
 }
 
+/// A group's "12.34 ± 0.0056" in percent (the tracer's own error of the sum), or the plain sum.
+std::string group_pct(const SourceAbsorption& s, const char* name, double fallback) {
+  const GroupAbsorption* g = s.find_group(name);
+  return g ? pct(g->absorbed) + " ± " + g3(100 * g->stderr_) : pct(fallback);
+}
 double paired_housing(const SourceAbsorption& s) {
   double h = 0;
   for (const auto& p : s.pairs) h += p.housing_absorbed;
   return h;
-}
-double grooves(const SourceAbsorption& s) {
-  double g = 0;
-  for (const auto& a : s.surfaces)
-    if (a.name.rfind("groove", 0) == 0) g += a.absorbed;
-  return g;
 }
 }  // namespace
 
@@ -131,13 +130,15 @@ std::string report_markdown(const ReportInputs& in) {
     << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
   r << "## Absorption of the UV light (ray trace)\n\n"
     << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
-       "triangles that face the TM (the photoemission model's housing side); grooves face no TM.\n\n"
-    << "| source | TM % | housing % | paired housing % | grooves % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
+       "triangles that face the TM (the photoemission model's housing side); *unpaired* housing faces no TM (grooves, port walls). "
+       "`absorption.md` and `absorption.csv` have every surface, electrode role and pair.\n\n"
+    << "| source | TM % | housing % | paired housing % | unpaired housing % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
   const std::map<std::string, std::pair<double, double>> paper_abs = {{"led_tm", {53.58, 25.15}}, {"led_eh", {17.25, 60.83}}};
   for (const auto& s : T.sources) {
     const auto pa = paper_abs.count(s.name) ? paper_abs.at(s.name) : std::pair<double, double>{NAN, NAN};
     r << "| " << s.name << " | " << pct(s.test_mass_absorbed) << " ± " << g3(100 * s.test_mass_stderr) << " | " << pct(s.housing_absorbed)
-      << " ± " << g3(100 * s.housing_stderr) << " | " << pct(paired_housing(s)) << " | " << pct(grooves(s)) << " | " << pct(s.escaped) << " | "
+      << " ± " << g3(100 * s.housing_stderr) << " | " << group_pct(s, "housing_paired", paired_housing(s)) << " | "
+      << group_pct(s, "housing_unpaired", s.housing_absorbed - paired_housing(s)) << " | " << pct(s.escaped) << " | "
       << (std::isnan(pa.first) ? "-" : g3(pa.first)) << " | " << (std::isnan(pa.second) ? "-" : g3(pa.second)) << " |\n";
   }
   r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "

@@ -110,3 +110,41 @@ TEST(CliMap, AKnownSpotLandsAtItsUnfoldedCoordinatesAndTheMapIntegratesToTheAbso
   EXPECT_EQ(r.exit_code, 2);
   std::filesystem::remove_all(dir);
 }
+
+// A sensor that is not box-like (a plate tilted by 30 degrees): one panel per surface in its own
+// plane; the spot and the integral hold there too.
+TEST(CliMap, ANonBoxSensorGetsOnePanelPerSurface) {
+  const auto dir = test::temp_dir("map-tilt");
+  // The plate z = 10 + 0.577 x (30 degrees), 20 mm wide; the LED at the origin shines up.
+  const double k = std::tan(30.0 * 3.14159265358979323846 / 180);
+  char obj[512];
+  std::snprintf(obj, sizeof obj, "o plate\nv -10 -10 %.9f\nv 10 -10 %.9f\nv 10 10 %.9f\nv -10 10 %.9f\nf 1 2 3\nf 1 3 4\n", 10 - 10 * k, 10 + 10 * k,
+                10 + 10 * k, 10 - 10 * k);
+  test::write_text(dir / "plate.obj", obj);
+  test::write_text(dir / "s.toml",
+                   "[mesh]\nfile = \"plate.obj\"\nunit = \"mm\"\n\n[materials.black]\nreflection = \"constant\"\nreflectance = 0.0\n\n"
+                   "[[surfaces]]\nname = \"plate\"\nbody = \"housing\"\nmaterial = \"black\"\n\n"
+                   "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 0.0]\ndirection = [0.0, 0.0, 1.0]\nprofile = \"cone\"\n"
+                   "half_angle_deg = 0.3\ncenter_nm = 250.0\nfwhm_nm = 0.0\n");
+  ASSERT_EQ(test::run("trace s.toml --photons 20000 --out abs.json --quiet", dir).exit_code, 0);
+  const auto r = test::run("map abs.json --sensor s.toml --out m", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json meta = json::parse(test::read_text(dir / "m/map.json"));
+  EXPECT_EQ(meta["layout"], "per_surface");
+  ASSERT_EQ(meta["panels"].size(), 1u);
+  // The axis meets the plate at (0, 0, 10): in the panel's plane, 10 mm from either x edge along
+  // the slope, i.e. at u = 10 / cos 30 deg from the panel's low edge (the panel's u axis runs along x or y).
+  const json& p = meta["panels"][0];
+  const json& sp = meta["spots"][0];
+  const double du = sp["u_mm"].get<double>() - p["u0_mm"].get<double>(), dv = sp["v_mm"].get<double>() - p["v0_mm"].get<double>();
+  const double along_slope = 10 / std::cos(30.0 * 3.14159265358979323846 / 180);
+  EXPECT_TRUE((std::abs(du - along_slope) < 0.51 && std::abs(dv - 10) < 0.51) || (std::abs(dv - along_slope) < 0.51 && std::abs(du - 10) < 0.51))
+      << du << " " << dv;
+  const auto density = read_npy(test::read_text(dir / "m/density.npy"));
+  double integral = 0;
+  for (double v : density[0]) integral += v * 0.5e-3 * 0.5e-3;
+  const json abs = json::parse(test::read_text(dir / "abs.json"));
+  EXPECT_NEAR(integral, abs["sources"][0]["housing_absorbed"].get<double>(), 1e-12);
+  EXPECT_GT(integral, 0.999);
+  std::filesystem::remove_all(dir);
+}

@@ -37,7 +37,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("report: res/report.md"), std::string::npos) << r.err;
   const auto res = dir / "res";
-  for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "map/map.json", "map/density.npy", "emission/curves.csv", "emission/equilibria.json",
+  for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "map/map.json", "map/density.npy", "absorption.csv", "absorption.md", "emission/curves.csv", "emission/equilibria.json",
                         "emission/switching.csv", "plant.json", "plant-coupled.json", "capacitance.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
                         "sim/sensor-variation/timeseries.csv"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
