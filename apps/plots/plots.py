@@ -367,8 +367,9 @@ def _sweep_heatmaps(c, p1, p2):
         title = {"rho_pos_mV_per_s": "rho+ (mV/s)", "rho_neg_mV_per_s": "rho- (mV/s)"}.get(h, h)
         if h.endswith(".tm_absorbed"):
             title = h.replace(".tm_absorbed", " on TM (%)")
+        title = title.replace(".steady_error_max_mV", " steady max error (mV)")
         if logc:
-            title = "log10 " + title.replace(".steady_error_max_mV", " steady max error (mV)")
+            title = "log10 " + title
         ax.set_title(title, fontsize=8)
         ax.grid(False)
         zz = np.log10(z) if logc else z
