@@ -134,6 +134,7 @@ struct PipelineOut {
   std::vector<Stage> stages;
   double trace_photons_per_s = 0;
   bool traced = false;  ///< this pass ran its own trace (a reused one: false)
+  std::string scenario_error;  ///< with PipelineRequest::scenario_errors_are_results: why the closed loop did not run
 };
 
 /// What one pass of the pipeline runs: the study itself or one sweep point.
@@ -147,6 +148,9 @@ struct PipelineRequest {
   bool full = false;                  ///< the study itself: the map, the capacitance at full precision
   const PipelineOut* reuse = nullptr;  ///< skip geometry, trace and capacitance: take them from this run
   fs::path reuse_dir;                 ///< its folder (absorption.json, capacitance.json are copied)
+  /// A sweep point: a scenario this design cannot run (no discharging mode, ...) is recorded in
+  /// PipelineOut::scenario_error instead of ending the study.
+  bool scenario_errors_are_results = false;
 };
 
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.

@@ -376,7 +376,16 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     capacitance_stage(o, c, rq.dir, rq.full, pr);
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
-  scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr);
+  if (!rq.scenario_errors_are_results) {
+    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr);
+    return o;
+  }
+  try {
+    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr);
+  } catch (const InputError& e) {
+    o.scenario_error = e.what();
+    o.metrics.clear();
+  }
   return o;
 }
 

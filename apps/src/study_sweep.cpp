@@ -47,8 +47,8 @@ std::string modes_kind(const io::Plant& p) {
   return k(p.positive_mode) + "/" + k(p.negative_mode);
 }
 std::string modes_text(const io::Plant& p) {
-  return "charging " + mode_name(p, p.positive_mode) + " at " + mode_bias(p, p.positive_mode) + " V, discharging " + mode_name(p, p.negative_mode) +
-         " at " + mode_bias(p, p.negative_mode) + " V";
+  auto one = [&](int i) { return i < 0 ? std::string("none") : mode_name(p, i) + " at " + mode_bias(p, i) + " V"; };
+  return "charging " + one(p.positive_mode) + ", discharging " + one(p.negative_mode);
 }
 
 Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po) {
@@ -82,6 +82,7 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
   for (const auto& m : p.modes)
     r.push_back({m.source + (m.bias_V > 0 ? ".eq_pos_bias_V" : m.bias_V < 0 ? ".eq_neg_bias_V" : ".eq_zero_bias_V"),
                  m.equilibrium_V ? num(*m.equilibrium_V) : ""});
+  r.push_back({"closed_loop", po.scenario_error.empty() ? (po.metrics.empty() ? "none" : "ok") : "failed: " + po.scenario_error});
   for (const auto& [name, mj] : po.metrics)
     for (const auto& cm : mj["controllers"]) {
       const std::string n = cm["name"].get<std::string>() + ".";
@@ -97,7 +98,7 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
 SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
   SweepOutcome res;
   std::vector<Row> rows;
-  std::size_t k = 0, changed = 0;
+  std::size_t k = 0, changed = 0, failed = 0;
   std::string example;
   for (const SweepPoint& pt : sweep_points(c)) {
     PipelineRequest rq;
@@ -111,6 +112,7 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     rq.display_dir = out_shown / "sweep" / point;
     rq.photons = pt.photons;
     rq.duration_override = pt.duration_s;
+    rq.scenario_errors_are_results = true;
     if (!pt.retrace()) {
       rq.reuse = &o;
       rq.reuse_dir = out;
@@ -119,6 +121,10 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     throw_if_stopped();
     const PipelineOut po = pipeline(c, rq, dummy, 0, true);
     res.traces += po.traced;
+    if (!po.scenario_error.empty()) {
+      ++failed;
+      warn("sweep point " + std::to_string(k) + ": its closed loop did not run: " + po.scenario_error);
+    }
     rows.push_back(point_row(c, k, pt, po));
     // The switching principle picks the modes anew at every point: say where it chose others.
     if (modes_kind(po.plant) != modes_kind(o.plant)) {
@@ -133,6 +139,9 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
                         example + "); see charging_mode_* and discharging_mode_* in sweep.csv");
     warn(res.notes.back());
   }
+  if (failed)
+    res.notes.push_back("at " + std::to_string(failed) + " of " + std::to_string(k) +
+                        " sweep points the closed loop could not run (see the closed_loop column of sweep.csv)");
   std::vector<std::string> cols;
   for (const auto& r : rows)
     for (const auto& [col, v] : r)

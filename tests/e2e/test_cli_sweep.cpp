@@ -36,11 +36,16 @@ Csv read_csv(const std::string& text) {
   Csv c;
   std::istringstream in(text);
   std::string line;
-  auto split = [](const std::string& l) {
+  auto split = [](const std::string& l) {  // RFC 4180: quoted cells may hold commas and doubled quotes
     std::vector<std::string> out(1);
-    for (char ch : l)
-      if (ch == ',') out.emplace_back();
+    bool q = false;
+    for (std::size_t i = 0; i < l.size(); ++i) {
+      const char ch = l[i];
+      if (q && ch == '"' && i + 1 < l.size() && l[i + 1] == '"') out.back() += '"', ++i;
+      else if (ch == '"') q = !q;
+      else if (ch == ',' && !q) out.emplace_back();
       else out.back() += ch;
+    }
     return out;
   };
   std::getline(in, line);
@@ -154,5 +159,25 @@ TEST(CliSweep, GeneratorLayoutFollowsTheTmAndTheGaps) {
   const auto b = test::run("geometry --config badlayout.toml --out b", dir);
   EXPECT_EQ(b.exit_code, 2);
   EXPECT_NE(b.err.find("badlayout.toml:2:"), std::string::npos) << b.err;
+  std::filesystem::remove_all(dir);
+}
+
+// A design point whose actuator cannot close the loop (the housing LED aimed away: no
+// discharging mode) is a result, not the end of the study: its row says why, the others run.
+TEST(CliSweep, APointThatCannotCloseTheLoopIsRecordedAndTheSweepGoesOn) {
+  const auto dir = test::temp_dir("sweep-fail");
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[sweeps]\nphotons = 5000\nduration_s = 20.0\n"
+                                           "[[sweep]]\nparameter = \"geometry.sources[led_eh].elevation_deg\"\nvalues = [-30.0, 78.0]\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("sweep point 0: its closed loop did not run"), std::string::npos) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 2u);
+  EXPECT_EQ(c.at(0, "closed_loop").rfind("failed: ", 0), 0u) << c.at(0, "closed_loop");
+  EXPECT_EQ(c.at(0, "discharging_mode_source"), "");
+  EXPECT_EQ(c.at(1, "closed_loop"), "ok");
+  EXPECT_FALSE(c.at(1, "dosmc.steady_error_max_mV").empty());
+  EXPECT_NE(test::read_text(dir / "res/report.md").find("the closed loop could not run"), std::string::npos);
   std::filesystem::remove_all(dir);
 }
