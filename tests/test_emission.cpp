@@ -496,3 +496,79 @@ TEST(Emission, ActuatorSummaryMatchesTheOnePairCaseWorkedByHand) {
   EXPECT_NEAR(*neg.equilibrium_V, -b - E * (1 - std::sqrt((1 - m) * Mtm_b / Mh_b)), 1e-9);
   EXPECT_NEAR(p.capacitance_pF, 30.0, 1e-12);
 }
+
+// Yield against photon energy. The references are computed here from the table's spectrum,
+// independently of the model's escape sums: with every electron escaping (V_TM far below the
+// housing), the TM's current is sum_b P x photons_b x Y(E_b).
+TEST(Yield, FowlerScalesEachBinAndMonochromaticIsUnchanged) {
+  const AbsorptionTable t = crafted_table();
+  EmissionConfig c = crafted_config();
+  c.test_mass.yield_model = YieldModel::fowler;
+  c.housing.yield_model = YieldModel::fowler;
+  const double P = 10e-9, phi = 4.2;
+  const PhotoemissionModel fowler(t, c);
+  const auto E = [](double nm) { return units::photon_energy_J(nm) / units::elementary_charge_C; };
+  double expect = 0;
+  for (std::size_t b = 0; b < t.wavelength_bins_nm.size(); ++b) {
+    double absorbed = 0;
+    for (const auto& pa : t.sources[0].pairs) absorbed += pa.tm_spectrum[b];
+    const double r = (E(t.wavelength_bins_nm[b]) - phi) / (E(250.0) - phi);
+    expect += P * absorbed / units::photon_energy_J(t.wavelength_bins_nm[b]) * 3.1e-5 * r * r;
+  }
+  EXPECT_NEAR(fowler.tm_emission_e_per_s(0, P), expect, 1e-12 * expect);
+  EXPECT_NEAR(fowler.rate_e_per_s(0, P, 1.0, -50), expect, 1e-9 * expect);
+  // Shorter wavelengths carry more energy above phi: the spectrum's blue half gains more than the red half loses.
+  const PhotoemissionModel constant(t, crafted_config());
+  EXPECT_GT(fowler.tm_emission_e_per_s(0, P), constant.tm_emission_e_per_s(0, P));
+  // At the reference wavelength itself (monochromatic mode) Fowler is the configured yield.
+  const AbsorptionTable mono = crafted_table(false);
+  EXPECT_DOUBLE_EQ(PhotoemissionModel(mono, c).rate_e_per_s(0, P, 1.0, 0.3), PhotoemissionModel(mono, crafted_config()).rate_e_per_s(0, P, 1.0, 0.3));
+  // A reference of 280 nm: the yield at 250 nm is Y0 ((E250 - phi) / (E280 - phi))^2, about 4 times Y0.
+  EmissionConfig r280 = c;
+  r280.test_mass.yield_reference_nm = r280.housing.yield_reference_nm = 280.0;
+  const double k = std::pow((E(250.0) - phi) / (E(280.0) - phi), 2);
+  EXPECT_NEAR(PhotoemissionModel(mono, r280).tm_emission_e_per_s(0, P), k * PhotoemissionModel(mono, crafted_config()).tm_emission_e_per_s(0, P),
+              1e-12 * k * PhotoemissionModel(mono, crafted_config()).tm_emission_e_per_s(0, P));
+  EXPECT_GT(k, 3.0);
+  // Below threshold Fowler emits nothing (a work function above every photon).
+  EmissionConfig high = c;
+  high.test_mass.work_function_eV = high.housing.work_function_eV = 5.2;
+  high.test_mass.yield_reference_nm = high.housing.yield_reference_nm = 200.0;
+  EXPECT_EQ(PhotoemissionModel(t, high).tm_emission_e_per_s(0, P), 0.0);
+  // A reference at or below the work function cannot scale anything.
+  EmissionConfig bad = c;
+  bad.test_mass.yield_reference_nm = 320.0;  // 3.87 eV < 4.2 eV
+  EXPECT_THROW(PhotoemissionModel(t, bad), InputError);
+}
+
+TEST(Yield, ATableOfFowlersLawReproducesFowlerAndMustCoverTheSpectrum) {
+  const AbsorptionTable t = crafted_table();
+  EmissionConfig f = crafted_config(), tab = crafted_config();
+  f.test_mass.yield_model = f.housing.yield_model = YieldModel::fowler;
+  // Fowler's law tabulated every 0.01 nm: linear interpolation error ~ (0.01 nm)^2 x curvature.
+  SurfaceEmission s = tab.test_mass;
+  s.yield_model = YieldModel::table;
+  s.yield_table_name = "fowler.csv";
+  for (double nm = 230; nm <= 270 + 1e-9; nm += 0.01) {
+    const double e = units::photon_energy_J(nm) / units::elementary_charge_C;
+    s.yield_table_nm.push_back(nm);
+    s.yield_table_relative.push_back(7.0 * (e - 4.2) * (e - 4.2));  // any scale: it is relative
+  }
+  tab.test_mass = s;
+  tab.housing = s;
+  tab.housing.quantum_yield = crafted_config().housing.quantum_yield;
+  const double P = 10e-9;
+  const double a = PhotoemissionModel(t, f).tm_emission_e_per_s(0, P), b = PhotoemissionModel(t, tab).tm_emission_e_per_s(0, P);
+  EXPECT_NEAR(b, a, 1e-7 * a);
+  for (double v : {-0.5, 0.0, 0.3, 1.2})
+    EXPECT_NEAR(PhotoemissionModel(t, tab).rate_e_per_s(0, P, 1.0, v), PhotoemissionModel(t, f).rate_e_per_s(0, P, 1.0, v),
+                1e-7 * std::abs(PhotoemissionModel(t, f).rate_e_per_s(0, P, 1.0, v)) + 1e-12);
+  // A table that stops short of the spectrum (the 244 nm bin holds light) is refused.
+  EmissionConfig shortt = tab;
+  auto& ts = shortt.test_mass;
+  while (ts.yield_table_nm.front() < 245) {
+    ts.yield_table_nm.erase(ts.yield_table_nm.begin());
+    ts.yield_table_relative.erase(ts.yield_table_relative.begin());
+  }
+  EXPECT_THROW(PhotoemissionModel(t, shortt), InputError);
+}

@@ -1,9 +1,12 @@
 #include "photocharge/apps/emission_io.hpp"
 
 #include <cmath>
+#include <filesystem>
 #include <cstdio>
 
 #include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/apps/files.hpp"
+#include "photocharge/apps/sensor_io.hpp"
 #include "photocharge/apps/toml_reader.hpp"
 #include "photocharge/emission/switching.hpp"
 #include "photocharge/common/error.hpp"
@@ -37,7 +40,41 @@ emission::EmissionConfig read_emission_config(const std::string& path, const Abs
 void validate_emission_config_file(const std::string& path) { (void)read_emission(path, nullptr); }
 
 namespace {
+/// yield_model, yield_table, yield_reference_nm of [photoemission] or one of its surfaces, over v.
+void read_yield(const TomlReader& t, emission::SurfaceEmission& v, const std::string& base) {
+  if (t.has("yield_model")) {
+    const std::string m = t.string("yield_model");
+    if (m == "constant") v.yield_model = emission::YieldModel::constant;
+    else if (m == "fowler") v.yield_model = emission::YieldModel::fowler;
+    else if (m == "table") v.yield_model = emission::YieldModel::table;
+    else throw t.error("yield_model", "must be constant, fowler or table, not \"" + m + "\"");
+  }
+  if (t.has("yield_reference_nm")) v.yield_reference_nm = within(t, "yield_reference_nm", positive(t, "yield_reference_nm", 250), 0, 1e5, "(0, 1e5] nm");
+  if (t.has("yield_table")) {
+    std::filesystem::path p(t.string("yield_table"));
+    if (p.is_relative()) p = std::filesystem::path(base) / p;
+    v.yield_table_name = p.string();
+    v.yield_table_nm.clear();
+    v.yield_table_relative.clear();
+    try {
+      for (const auto& [line, row] : parse_numeric_csv(read_file(p.string()), p.string(), {"wavelength_nm", "relative_yield"})) {
+        if (!(row[0] > 0 && row[0] <= 1e6)) throw InputError(p.string(), line, 1, "wavelength_nm must be in (0, 1e6]");
+        if (row[1] < 0) throw InputError(p.string(), line, 1, "relative_yield must be >= 0 (a yield cannot be negative)");
+        if (!v.yield_table_nm.empty() && row[0] <= v.yield_table_nm.back()) throw InputError(p.string(), line, 1, "wavelengths must be strictly increasing");
+        v.yield_table_nm.push_back(row[0]);
+        v.yield_table_relative.push_back(row[1]);
+      }
+    } catch (const InputError& e) {
+      if (e.file().empty()) throw t.error("yield_table", e.what());
+      throw;
+    }
+    if (v.yield_table_nm.size() < 2) throw t.error("yield_table", "a yield table needs at least two rows");
+  }
+  if (v.yield_model == emission::YieldModel::table && v.yield_table_nm.empty()) throw t.error_here("yield_model = \"table\" needs yield_table = \"file.csv\"");
+}
+
 emission::EmissionConfig read_emission(const std::string& path, const AbsorptionTable* table) {
+  const std::string base = std::filesystem::path(path).parent_path().string();
   const toml::table doc = parse_toml_file(path);
   const TomlReader root(doc, path);
   emission::EmissionConfig c;
@@ -61,6 +98,8 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
     c.peak_fraction = pe->number_or("peak_fraction", 0.2);
     if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw pe->error("peak_fraction", "must be in (0, 1)");
     c.spectral = pe->boolean_or("spectral", true);
+    read_yield(*pe, c.test_mass, base);
+    read_yield(*pe, c.housing, base);
     if (auto qy = pe->table("quantum_yield")) {
       c.test_mass.quantum_yield = within(*qy, "test_mass", non_negative(*qy, "test_mass", c.test_mass.quantum_yield), 0, 1, "[0, 1]");
       c.housing.quantum_yield = within(*qy, "housing", non_negative(*qy, "housing", c.housing.quantum_yield), 0, 1, "[0, 1]");
@@ -74,6 +113,7 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
         emission::SurfaceEmission v = as && as->body == Body::test_mass ? c.test_mass : c.housing;
         v.quantum_yield = within(*s, "quantum_yield", non_negative(*s, "quantum_yield", v.quantum_yield), 0, 1, "[0, 1]");
         v.work_function_eV = within(*s, "work_function_eV", positive(*s, "work_function_eV", v.work_function_eV), 0, 20, "(0, 20] eV");
+        read_yield(*s, v, base);
         s->finish();
         c.surfaces[name] = v;
       }

@@ -16,6 +16,9 @@
 
 namespace photocharge::io {
 
+std::vector<std::pair<int, std::vector<double>>> parse_numeric_csv(const std::string& text, const std::string& file,
+                                                                   const std::vector<std::string>& columns);
+
 namespace {
 constexpr double kMaxCoordinate_m = 1000.0;  // a vertex farther than 1 km from the origin is a unit mistake
 constexpr std::size_t kMaxListEntries = 1000;  // sources, electrodes, ports
@@ -40,41 +43,7 @@ namespace {
 
 OpticalConstants parse_optical_csv(const std::string& text, const std::string& file) {
   OpticalConstants oc;
-  std::istringstream in(text);
-  std::string line;
-  int lineno = 0;
-  bool header = false;
-  while (std::getline(in, line)) {
-    ++lineno;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    const auto first = line.find_first_not_of(" \t");
-    if (first == std::string::npos || line[first] == '#') continue;
-    if (!header) {
-      std::string h;
-      for (char ch : line)
-        if (ch != ' ' && ch != '\t') h.push_back(ch);
-      if (h != "wavelength_nm,n,k") throw InputError(file, lineno, 1, "expected the header 'wavelength_nm,n,k'");
-      header = true;
-      continue;
-    }
-    double v[3];
-    std::size_t pos = 0;
-    for (int c = 0; c < 3; ++c) {
-      const std::size_t end = line.find(',', pos);
-      const std::string field = line.substr(pos, end == std::string::npos ? std::string::npos : end - pos);
-      std::size_t used = 0;
-      try {
-        v[c] = std::stod(field, &used);
-      } catch (...) {
-        used = 0;
-      }
-      const auto rest = field.find_first_not_of(" \t", used);
-      if (used == 0 || rest != std::string::npos || !std::isfinite(v[c]))
-        throw InputError(file, lineno, static_cast<int>(pos) + 1, "expected a finite number");
-      if ((c < 2 && end == std::string::npos) || (c == 2 && end != std::string::npos))
-        throw InputError(file, lineno, static_cast<int>(pos) + 1, "expected exactly three columns wavelength_nm,n,k");
-      pos = end + 1;
-    }
+  for (const auto& [lineno, v] : parse_numeric_csv(text, file, {"wavelength_nm", "n", "k"})) {
     if (v[0] <= 0 || v[1] <= 0 || v[2] < 0)
       throw InputError(file, lineno, 1, "wavelength_nm and n must be positive and k non-negative");
     if (v[0] > 1e6 || v[1] > 1e3 || v[2] > 1e3)
@@ -85,7 +54,7 @@ OpticalConstants parse_optical_csv(const std::string& text, const std::string& f
     oc.n.push_back(v[1]);
     oc.k.push_back(v[2]);
   }
-  if (oc.wavelength_nm.size() < 2) throw InputError(file, lineno, 0, "an optical-constants table needs at least two rows");
+  if (oc.wavelength_nm.size() < 2) throw InputError(file, 0, 0, "an optical-constants table needs at least two rows");
   return oc;
 }
 
@@ -112,6 +81,52 @@ std::string quoted(const std::string& s) {
 }
 
 }  // namespace
+
+std::vector<std::pair<int, std::vector<double>>> parse_numeric_csv(const std::string& text, const std::string& file,
+                                                                   const std::vector<std::string>& columns) {
+  std::string want;
+  for (const auto& c : columns) want += (want.empty() ? "" : ",") + c;
+  std::vector<std::pair<int, std::vector<double>>> rows;
+  std::istringstream in(text);
+  std::string line;
+  int lineno = 0;
+  bool header = false;
+  while (std::getline(in, line)) {
+    ++lineno;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    const auto first = line.find_first_not_of(" \t");
+    if (first == std::string::npos || line[first] == '#') continue;
+    if (!header) {
+      std::string h;
+      for (char ch : line)
+        if (ch != ' ' && ch != '\t') h.push_back(ch);
+      if (h != want) throw InputError(file, lineno, 1, "expected the header '" + want + "'");
+      header = true;
+      continue;
+    }
+    std::vector<double> v(columns.size());
+    std::size_t pos = 0;
+    for (std::size_t c = 0; c < columns.size(); ++c) {
+      const std::size_t end = line.find(',', pos);
+      const std::string field = line.substr(pos, end == std::string::npos ? std::string::npos : end - pos);
+      std::size_t used = 0;
+      try {
+        v[c] = std::stod(field, &used);
+      } catch (...) {
+        used = 0;
+      }
+      const auto rest = field.find_first_not_of(" \t", used);
+      if (used == 0 || rest != std::string::npos || !std::isfinite(v[c]))
+        throw InputError(file, lineno, static_cast<int>(pos) + 1, "expected a finite number");
+      if ((c + 1 < columns.size() && end == std::string::npos) || (c + 1 == columns.size() && end != std::string::npos))
+        throw InputError(file, lineno, static_cast<int>(pos) + 1, "expected exactly " + std::to_string(columns.size()) + " columns " + want);
+      pos = end + 1;
+    }
+    rows.push_back({lineno, std::move(v)});
+  }
+  if (!header) throw InputError(file, 0, 0, "empty table: expected the header '" + want + "'");
+  return rows;
+}
 
 OpticalConstants load_optical_constants(const std::string& name_or_path, const std::string& base_dir) {
   OpticalConstants oc;

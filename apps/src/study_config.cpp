@@ -119,6 +119,18 @@ StudyConfig read_study(const std::string& path) {
       const std::string p = rel(e->string("config"));
       io::validate_emission_config_file(p);  // now, with the user's file positions
       c.emission_text = io::read_file(p);
+      // Its yield tables are named against its folder; the study's copy names them absolutely.
+      toml::table et = toml::parse(c.emission_text);
+      auto fix = [&](toml::table* tab) {
+        auto* v = tab ? tab->get_as<std::string>("yield_table") : nullptr;
+        if (v && !fs::path(v->get()).is_absolute()) tab->insert_or_assign("yield_table", fs::absolute(fs::path(p).parent_path() / v->get()).lexically_normal().string());
+      };
+      if (auto* pe = et["photoemission"].as_table()) {
+        fix(pe);
+        if (auto* surf = (*pe)["surfaces"].as_table())
+          for (auto& [name, t] : *surf) fix(t.as_table());
+        c.emission_text = io::toml_text(et);
+      }
       c.emission_path = p;
     }
     if (e->has("bias_V")) {

@@ -1,6 +1,8 @@
 #include "photocharge/emission/model.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <optional>
 #include <map>
 
 #include "photocharge/emission/escape.hpp"
@@ -16,7 +18,48 @@ void check(const SurfaceEmission& s, const std::string& who) {
   if (!(s.quantum_yield >= 0) || !std::isfinite(s.quantum_yield)) throw InputError(who + ": quantum_yield must be >= 0");
   if (!(s.work_function_eV > 0) || !std::isfinite(s.work_function_eV)) throw InputError(who + ": work_function_eV must be positive");
 }
+/// Linear interpolation in a strictly increasing table; nullopt outside it.
+std::optional<double> interpolate(const std::vector<double>& x, const std::vector<double>& y, double v) {
+  if (x.empty() || v < x.front() || v > x.back()) return std::nullopt;
+  const auto it = std::upper_bound(x.begin(), x.end(), v);
+  if (it == x.end()) return y.back();
+  const std::size_t i = static_cast<std::size_t>(it - x.begin());
+  if (i == 0) return y.front();
+  const double f = (v - x[i - 1]) / (x[i] - x[i - 1]);
+  return y[i - 1] + f * (y[i] - y[i - 1]);
+}
 }  // namespace
+
+double SurfaceEmission::yield_at(double lambda_nm, double center_nm) const {
+  const double ref = yield_reference_nm ? *yield_reference_nm : center_nm;
+  switch (yield_model) {
+    case YieldModel::constant: return quantum_yield;
+    case YieldModel::fowler: {
+      const double e = units::photon_energy_J(lambda_nm) / kJ_per_eV, e0 = units::photon_energy_J(ref) / kJ_per_eV;
+      if (!(e0 > work_function_eV))
+        throw InputError("yield_model = \"fowler\": the reference photon energy " + std::to_string(e0) + " eV (" + std::to_string(ref) +
+                         " nm) is not above the work function " + std::to_string(work_function_eV) + " eV");
+      if (e <= work_function_eV) return 0.0;
+      const double r = (e - work_function_eV) / (e0 - work_function_eV);
+      return quantum_yield * r * r;
+    }
+    case YieldModel::table: {
+      const auto r0 = interpolate(yield_table_nm, yield_table_relative, ref);
+      const auto r = interpolate(yield_table_nm, yield_table_relative, lambda_nm);
+      const std::string range = yield_table_nm.empty() ? "(empty)" : std::to_string(yield_table_nm.front()) + " to " + std::to_string(yield_table_nm.back()) + " nm";
+      if (!r0) throw InputError("yield_table " + yield_table_name + ": the reference wavelength " + std::to_string(ref) + " nm lies outside the table (" + range + ")");
+      if (!r) throw InputError("yield_table " + yield_table_name + ": the spectrum reaches " + std::to_string(lambda_nm) + " nm, outside the table (" + range + ")");
+      if (!(*r0 > 0)) throw InputError("yield_table " + yield_table_name + ": the relative yield at the reference wavelength " + std::to_string(ref) + " nm is 0");
+      return quantum_yield * *r / *r0;
+    }
+  }
+  return quantum_yield;
+}
+
+bool SurfaceEmission::same_yield(const SurfaceEmission& o) const {
+  return quantum_yield == o.quantum_yield && work_function_eV == o.work_function_eV && yield_model == o.yield_model &&
+         yield_reference_nm == o.yield_reference_nm && yield_table_nm == o.yield_table_nm && yield_table_relative == o.yield_table_relative;
+}
 
 PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionConfig& c) : m_(c.peak_fraction) {
   if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw InputError("photoemission.peak_fraction must be in (0, 1)");
@@ -79,11 +122,9 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   for (const auto& s : t.sources) {
     SourceData d;
     d.name = s.name;
-    if (c.spectral) {
-      for (double w : t.wavelength_bins_nm) d.photon_energy_eV.push_back(units::photon_energy_J(w) / kJ_per_eV);
-    } else {
-      d.photon_energy_eV = {units::photon_energy_J(s.center_nm) / kJ_per_eV};
-    }
+    d.center_nm = s.center_nm;
+    d.wavelength_nm = c.spectral ? t.wavelength_bins_nm : std::vector<double>{s.center_nm};
+    for (double w : d.wavelength_nm) d.photon_energy_eV.push_back(units::photon_energy_J(w) / kJ_per_eV);
     sources_.push_back(std::move(d));
   }
 
@@ -101,8 +142,7 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
     Channel* target = nullptr;
     for (auto& e : channels_)
       if (e.bias_sign == ch.bias_sign && e.dc_V == ch.dc_V && e.amplitude_V == ch.amplitude_V &&
-          e.tm.quantum_yield == ch.tm.quantum_yield && e.tm.work_function_eV == ch.tm.work_function_eV &&
-          e.housing.quantum_yield == ch.housing.quantum_yield && e.housing.work_function_eV == ch.housing.work_function_eV)
+          e.tm.same_yield(ch.tm) && e.housing.same_yield(ch.housing))
         target = &e;
     if (!target) {
       ch.tm_photons_per_J.resize(sources_.size());
@@ -137,9 +177,12 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
     for (std::size_t s = 0; s < sources_.size(); ++s) {
       const auto& E = sources_[s].photon_energy_eV;
       std::vector<double> wt(E.size()), wh(E.size()), et(E.size()), eh(E.size());
+      const auto& L = sources_[s].wavelength_nm;
+      const double l0 = sources_[s].center_nm;
       for (std::size_t b = 0; b < E.size(); ++b) {
-        wt[b] = ch.tm_photons_per_J[s][b] * ch.tm.quantum_yield;
-        wh[b] = ch.housing_photons_per_J[s][b] * ch.housing.quantum_yield;
+        // Only bins that hold light need the yield (a table need not cover empty bins).
+        wt[b] = ch.tm_photons_per_J[s][b] > 0 ? ch.tm_photons_per_J[s][b] * ch.tm.yield_at(L[b], l0) : 0.0;
+        wh[b] = ch.housing_photons_per_J[s][b] > 0 ? ch.housing_photons_per_J[s][b] * ch.housing.yield_at(L[b], l0) : 0.0;
         et[b] = E[b] - ch.tm.work_function_eV;
         eh[b] = E[b] - ch.housing.work_function_eV;
       }
@@ -235,7 +278,7 @@ double PhotoemissionModel::emission_e_per_s(int s, double P, bool housing) const
     const SurfaceEmission& side = housing ? ch.housing : ch.tm;
     const auto& n = housing ? ch.housing_photons_per_J[s] : ch.tm_photons_per_J[s];
     for (std::size_t b = 0; b < E.size(); ++b)
-      if (E[b] > side.work_function_eV) total += P * n[b] * side.quantum_yield;
+      if (E[b] > side.work_function_eV && n[b] > 0) total += P * n[b] * side.yield_at(sources_[s].wavelength_nm[b], sources_[s].center_nm);
   }
   return total;
 }

@@ -158,3 +158,45 @@ TEST(CliEmission, LinearizeStatesTheAuthorityAtACap) {
   EXPECT_FALSE(std::filesystem::exists(dir / "q.json"));
   std::filesystem::remove_all(dir);
 }
+
+// yield_model: a Fowler yield moves the equilibria (every bin's yield scales with (E - phi)^2),
+// and bad yield inputs are refused with one line.
+TEST(CliEmission, YieldModelsChangeTheCurvesAndBadYieldInputsAreRefused) {
+  const auto dir = test::temp_dir("yield");
+  const std::string abs = PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/absorption.json";
+  const std::string base = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml");
+  auto with = [&](const std::string& keys) {
+    std::string s = base;
+    s.replace(s.find("[photoemission]\n"), 16, "[photoemission]\n" + keys);
+    return s;
+  };
+  test::write_text(dir / "c.toml", base);
+  test::write_text(dir / "f.toml", with("yield_model = \"fowler\"\n"));
+  ASSERT_EQ(test::run("emission " + abs + " --config c.toml --out c --bias 1 --vtm -2:0.01:2", dir).exit_code, 0);
+  const auto r = test::run("emission " + abs + " --config f.toml --out f --bias 1 --vtm -2:0.01:2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(test::read_text(dir / "c/curves.csv"), test::read_text(dir / "f/curves.csv"));
+  struct Case {
+    const char* keys;
+    const char* csv;
+    const char* what;
+  } cases[] = {
+      {"yield_model = \"quadratic\"\n", nullptr, "must be constant, fowler or table"},
+      {"yield_model = \"table\"\n", nullptr, "needs yield_table"},
+      {"yield_model = \"table\"\nyield_table = \"y.csv\"\n", "wavelength_nm,relative_yield\n200,1.0\n250,-0.5\n300,1.0\n", "y.csv:3:1: relative_yield must be >= 0"},
+      {"yield_model = \"table\"\nyield_table = \"y.csv\"\n", "wavelength_nm,relative_yield\n245,1.0\n255,1.0\n", "outside the table"},
+      {"yield_model = \"table\"\nyield_table = \"y.csv\"\n", "wavelength,yield\n200,1\n300,1\n", "expected the header 'wavelength_nm,relative_yield'"},
+      {"yield_model = \"fowler\"\nyield_reference_nm = 320.0\n", nullptr, "not above the work function"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.keys);
+    if (c.csv) test::write_text(dir / "y.csv", c.csv);
+    test::write_text(dir / "bad.toml", with(c.keys));
+    const auto b = test::run("emission " + abs + " --config bad.toml --out bad", dir);
+    EXPECT_EQ(b.exit_code, 2);
+    EXPECT_EQ(test::line_count(b.err), 1) << b.err;
+    EXPECT_NE(b.err.find(c.what), std::string::npos) << b.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "bad/curves.csv"));
+  }
+  std::filesystem::remove_all(dir);
+}

@@ -35,6 +35,11 @@ std::string sensor_toml(const SensorModel& model, const std::string& mesh_file, 
 /// header wavelength_nm,n,k (relative paths against base_dir). Throws InputError.
 OpticalConstants load_optical_constants(const std::string& name_or_path, const std::string& base_dir);
 
+/// A numeric CSV with exactly these header columns ('#' comments and blank lines skipped): per
+/// data row its line number and its finite values. Throws InputError(file:line:col).
+std::vector<std::pair<int, std::vector<double>>> parse_numeric_csv(const std::string& text, const std::string& file,
+                                                                   const std::vector<std::string>& columns);
+
 /// GRS.toml: every key optional, defaults from default_grs_config(); a [[electrodes]], [[ports]]
 /// or [[sources]] list replaces the default list.
 GrsConfig read_grs_config(const std::string& path);

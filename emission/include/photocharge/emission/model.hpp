@@ -21,9 +21,25 @@
 
 namespace photocharge::emission {
 
+/// How the quantum yield depends on the photon energy: constant (the seed's), Fowler's
+/// Y0 ((h nu - phi) / (h nu_ref - phi))^2 above threshold and 0 below, or a table of relative
+/// yields against wavelength scaled so that the yield at the reference is quantum_yield.
+enum class YieldModel { constant, fowler, table };
+
 struct SurfaceEmission {
-  double quantum_yield = 0;     ///< electrons per absorbed photon
+  double quantum_yield = 0;     ///< electrons per absorbed photon (at the reference wavelength)
   double work_function_eV = 4.2;
+  YieldModel yield_model = YieldModel::constant;
+  /// Where quantum_yield holds; absent: each source's center_nm.
+  std::optional<double> yield_reference_nm;
+  std::vector<double> yield_table_nm, yield_table_relative;  ///< table: strictly increasing wavelengths, relative yields >= 0
+  std::string yield_table_name;                              ///< the table's file, for messages
+
+  /// The yield for a photon of wavelength lambda_nm from a source centred at center_nm.
+  /// Throws InputError when the model cannot be evaluated there (outside the table, the
+  /// reference at or below the work function).
+  double yield_at(double lambda_nm, double center_nm) const;
+  bool same_yield(const SurfaceEmission& o) const;
 };
 
 enum class TmCoupling { none, capacitive };
@@ -114,7 +130,9 @@ class PhotoemissionModel {
   };
   struct SourceData {
     std::string name;
+    double center_nm = 250;
     std::vector<double> photon_energy_eV;  ///< per bin
+    std::vector<double> wavelength_nm;     ///< per bin
   };
 
   double emission_e_per_s(int source, double power_W, bool housing) const;
