@@ -153,7 +153,7 @@ std::string absorption_markdown(const AbsorptionTable& t) {
     if (s.fwhm_nm > 0) o << ", FWHM " << num(s.fwhm_nm, "%.3g") << " nm";
     o << ", " << s.photons << " photons)\n\n";
     o << "| where | absorbed fraction |\n|---|---:|\n";
-    const char* label[] = {"test mass", "housing", "housing, paired (faces the TM)", "housing, unpaired (grooves, port walls)", "escaped",
+    const char* label[] = {"test mass", "housing", "housing, paired (faces the TM)", "housing, unpaired (faces no TM: grooves, port walls, beyond the TM's footprint)", "escaped",
                            "cut at the bounce limit"};
     int i = 0;
     for (const auto& e : split(s)) o << "| " << label[i++] << " | " << md_pm(e.absorbed, e.stderr_) << " |\n";

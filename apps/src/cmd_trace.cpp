@@ -115,7 +115,7 @@ void add_trace(CLI::App& app, Action& run) {
   add_common(cmd, *c);
   cmd->add_option("--seed", c->seed, "random seed (default 1)")->check(seed_validator());
   cmd->add_option("--out", c->out, "ABSORPTION.json (ABSORPTION.csv and ABSORPTION.md, the review tables, are written beside it)")->required();
-  cmd->add_option("--map", c->map, "write an absorption map (PLY with face densities and vertex colours)");
+  cmd->add_option("--map", c->map, "write an absorption map (PLY with face densities, per-face colours and surface names)");
   cmd->add_option("--target-stderr", c->target_stderr, "trace on until every surface absorbing > 1 % has a standard error below this");
   cmd->add_option("--max-photons", c->max_photons, "photon cap per source for --target-stderr (default 1e8)");
   cmd->add_flag("--quiet", c->quiet, "no progress bar and no split table");

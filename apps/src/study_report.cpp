@@ -130,7 +130,7 @@ std::string report_markdown(const ReportInputs& in) {
     << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
   r << "## Absorption of the UV light (ray trace)\n\n"
     << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
-       "triangles that face the TM (the photoemission model's housing side); *unpaired* housing faces no TM (grooves, port walls). "
+       "triangles that face the TM (the photoemission model's housing side); *unpaired* housing faces no TM (grooves, port walls, wall area beyond the TM's footprint). "
        "`absorption.md` and `absorption.csv` have every surface, electrode role and pair.\n\n"
     << "| source | TM % | housing % | paired housing % | unpaired housing % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
   const std::map<std::string, std::pair<double, double>> paper_abs = {{"led_tm", {53.58, 25.15}}, {"led_eh", {17.25, 60.83}}};
