@@ -181,3 +181,26 @@ TEST(CliSweep, APointThatCannotCloseTheLoopIsRecordedAndTheSweepGoesOn) {
   EXPECT_NE(test::read_text(dir / "res/report.md").find("the closed loop could not run"), std::string::npos);
   std::filesystem::remove_all(dir);
 }
+
+// combine = "separate": each block on its own, as 1-D sweeps one after the other; a row leaves
+// the parameters it does not set empty.
+TEST(CliSweep, SeparateBlocksRunOneAfterTheOther) {
+  const auto dir = test::temp_dir("sweep-separate");
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[sweeps]\ncombine = \"separate\"\nduration_s = 20.0\n"
+                                           "[[sweep]]\nparameter = \"emission.electrodes.bias_V\"\nvalues = [0.5, 1.5]\n"
+                                           "[[sweep]]\nparameter = \"scenario.reference.initial_mV\"\nvalues = [2.0]\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 3u);
+  EXPECT_EQ(c.at(0, "emission.electrodes.bias_V"), "0.5");
+  EXPECT_EQ(c.at(0, "scenario.reference.initial_mV"), "");
+  EXPECT_EQ(c.at(1, "emission.electrodes.bias_V"), "1.5");
+  EXPECT_EQ(c.at(2, "emission.electrodes.bias_V"), "");
+  EXPECT_EQ(c.at(2, "scenario.reference.initial_mV"), "2");
+  const json s = json::parse(test::read_text(dir / "res/study.json"));
+  EXPECT_EQ(s["sweep"]["combine"], "separate");
+  EXPECT_EQ(s["traces"], 1);
+  std::filesystem::remove_all(dir);
+}
