@@ -28,19 +28,23 @@ static_assert(std::endian::native == std::endian::little, "the .npy writer assum
 
 namespace fs = std::filesystem;
 
-bool draw_map_figures(const std::string& dir, const std::string& fig_dir) {
+PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args) {
   io::write_atomic((fs::path(dir) / "plots.py").string(), io::builtin::plots_py);
+  // Debian's python3 (matplotlib installs there; a PATH python3 may lack it), without a shell.
   const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
-  if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) {
-    warn("figures skipped: python3 with matplotlib is not available");
-    return false;
+  if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return PlotOutcome::no_matplotlib;
+  std::vector<std::string> argv = {py, (fs::path(dir) / "plots.py").string()};
+  argv.insert(argv.end(), args.begin(), args.end());
+  return run_program(argv, (fs::path(dir) / "plots.log").string()) == 0 ? PlotOutcome::drawn : PlotOutcome::failed;
+}
+
+bool draw_map_figures(const std::string& dir, const std::string& fig_dir) {
+  switch (run_plots(dir, {"--map", dir, fig_dir})) {
+    case PlotOutcome::drawn: return true;
+    case PlotOutcome::no_matplotlib: warn("figures skipped: python3 with matplotlib is not available"); return false;
+    case PlotOutcome::failed: warn("the map figures failed: see " + (fs::path(dir) / "plots.log").string()); return false;
   }
-  const std::string log = (fs::path(dir) / "plots.log").string();
-  if (run_program({py, (fs::path(dir) / "plots.py").string(), "--map", dir, fig_dir}, log) != 0) {
-    warn("the map figures failed: see " + log);
-    return false;
-  }
-  return true;
+  return false;
 }
 
 void write_map_files(const std::string& dir, const io::MapData& d) {

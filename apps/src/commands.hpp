@@ -16,6 +16,9 @@ void add_trace(CLI::App& app, Action& run);
 void add_bench(CLI::App& app, Action& run);
 void add_table(CLI::App& app, Action& run);
 void add_map(CLI::App& app, Action& run);
+/// Writes plots.py into dir and runs it with args (no shell), its output in dir/plots.log.
+enum class PlotOutcome { drawn, no_matplotlib, failed };
+PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args);
 /// Draws the map figures (plots.py --map DIR FIG_DIR, written into DIR) when python3 with
 /// matplotlib is there; false (with a warning) otherwise.
 bool draw_map_figures(const std::string& dir, const std::string& fig_dir);

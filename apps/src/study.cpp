@@ -73,11 +73,12 @@ void move_into_place(const fs::path& staging, const fs::path& final_out) {
 /// lack it), without a shell: the folder name goes to python as one argument, whatever
 /// characters it holds. Returns whether they were drawn and a note for the report.
 std::pair<bool, std::string> draw_figures(const fs::path& out) {
-  io::write_atomic((out / "plots.py").string(), io::builtin::plots_py);
-  const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
-  if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return {false, "figures skipped: python3 with matplotlib is not available"};
-  const bool ok = run_program({py, (out / "plots.py").string(), out.string()}, (out / "plots.log").string()) == 0;
-  return {ok, ok ? "figures written to figures/" : "figures failed: see plots.log"};
+  switch (run_plots(out.string(), {out.string()})) {
+    case PlotOutcome::drawn: return {true, "figures written to figures/"};
+    case PlotOutcome::no_matplotlib: return {false, "figures skipped: python3 with matplotlib is not available"};
+    case PlotOutcome::failed: break;
+  }
+  return {false, "figures failed: see plots.log"};
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <optional>
 #include <map>
 
@@ -18,6 +19,13 @@ void check(const SurfaceEmission& s, const std::string& who) {
   if (!(s.quantum_yield >= 0) || !std::isfinite(s.quantum_yield)) throw InputError(who + ": quantum_yield must be >= 0");
   if (!(s.work_function_eV > 0) || !std::isfinite(s.work_function_eV)) throw InputError(who + ": work_function_eV must be positive");
 }
+/// A number for a message: "%g".
+std::string g(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%g", v);
+  return b;
+}
+
 /// Linear interpolation in a strictly increasing table; nullopt outside it.
 std::optional<double> interpolate(const std::vector<double>& x, const std::vector<double>& y, double v) {
   if (x.empty() || v < x.front() || v > x.back()) return std::nullopt;
@@ -37,8 +45,8 @@ double SurfaceEmission::yield_at(double lambda_nm, double center_nm) const {
     case YieldModel::fowler: {
       const double e = units::photon_energy_J(lambda_nm) / kJ_per_eV, e0 = units::photon_energy_J(ref) / kJ_per_eV;
       if (!(e0 > work_function_eV))
-        throw InputError("yield_model = \"fowler\": the reference photon energy " + std::to_string(e0) + " eV (" + std::to_string(ref) +
-                         " nm) is not above the work function " + std::to_string(work_function_eV) + " eV");
+        throw InputError("yield_model = \"fowler\": the reference photon energy " + g(e0) + " eV (" + g(ref) +
+                         " nm) is not above the work function " + g(work_function_eV) + " eV");
       if (e <= work_function_eV) return 0.0;
       const double r = (e - work_function_eV) / (e0 - work_function_eV);
       return quantum_yield * r * r;
@@ -46,10 +54,10 @@ double SurfaceEmission::yield_at(double lambda_nm, double center_nm) const {
     case YieldModel::table: {
       const auto r0 = interpolate(yield_table_nm, yield_table_relative, ref);
       const auto r = interpolate(yield_table_nm, yield_table_relative, lambda_nm);
-      const std::string range = yield_table_nm.empty() ? "(empty)" : std::to_string(yield_table_nm.front()) + " to " + std::to_string(yield_table_nm.back()) + " nm";
-      if (!r0) throw InputError("yield_table " + yield_table_name + ": the reference wavelength " + std::to_string(ref) + " nm lies outside the table (" + range + ")");
-      if (!r) throw InputError("yield_table " + yield_table_name + ": the spectrum reaches " + std::to_string(lambda_nm) + " nm, outside the table (" + range + ")");
-      if (!(*r0 > 0)) throw InputError("yield_table " + yield_table_name + ": the relative yield at the reference wavelength " + std::to_string(ref) + " nm is 0");
+      const std::string range = yield_table_nm.empty() ? "(empty)" : g(yield_table_nm.front()) + " to " + g(yield_table_nm.back()) + " nm";
+      if (!r0) throw InputError("yield_table " + yield_table_name + ": the reference wavelength " + g(ref) + " nm lies outside the table (" + range + ")");
+      if (!r) throw InputError("yield_table " + yield_table_name + ": the spectrum reaches " + g(lambda_nm) + " nm, outside the table (" + range + ")");
+      if (!(*r0 > 0)) throw InputError("yield_table " + yield_table_name + ": the relative yield at the reference wavelength " + g(ref) + " nm is 0");
       return quantum_yield * *r / *r0;
     }
   }
