@@ -572,3 +572,249 @@ TEST(Yield, ATableOfFowlersLawReproducesFowlerAndMustCoverTheSpectrum) {
   }
   EXPECT_THROW(PhotoemissionModel(t, shortt), InputError);
 }
+
+// ---- Electron energy and angle distributions (docs/physics.md "Electron energy and angle") ----
+namespace {
+/// Composite 10-point Gauss-Legendre over [a, b] in n panels.
+template <class F>
+double gauss(F&& f, double a, double b, int n = 400) {
+  static constexpr double x[] = {0.1488743389816312, 0.4333953941292472, 0.6794095682990244, 0.8650633666889845, 0.9739065285171717};
+  static constexpr double w[] = {0.2955242247147529, 0.2692667193099963, 0.2190863625159820, 0.1494513491505806, 0.0666713443086881};
+  double sum = 0;
+  const double h = (b - a) / n;
+  for (int i = 0; i < n; ++i) {
+    const double c = a + (i + 0.5) * h, r = 0.5 * h;
+    for (int k = 0; k < 5; ++k) sum += w[k] * r * (f(c - r * x[k]) + f(c + r * x[k]));
+  }
+  return sum;
+}
+/// Integral of f over [lo, hi] split at the given points (where f has corners).
+template <class F>
+double gauss_split(F&& f, double lo, double hi, std::vector<double> cuts) {
+  cuts.push_back(lo);
+  cuts.push_back(hi);
+  std::sort(cuts.begin(), cuts.end());
+  double sum = 0;
+  for (std::size_t i = 0; i + 1 < cuts.size(); ++i) {
+    const double a = std::clamp(cuts[i], lo, hi), b = std::clamp(cuts[i + 1], lo, hi);
+    if (b > a) sum += gauss(f, a, b);
+  }
+  return sum;
+}
+std::vector<EscapeSpec> all_specs() {
+  std::vector<EscapeSpec> out;
+  for (auto a : {AngularDistribution::normal, AngularDistribution::cosine}) {
+    out.push_back({EnergyDistribution::triangular, a, 0.2, 293.15});
+    out.push_back({EnergyDistribution::triangular, a, 0.6, 293.15});
+    out.push_back({EnergyDistribution::uniform, a, 0.2, 293.15});
+    out.push_back({EnergyDistribution::fowler_dubridge, a, 0.2, 293.15});
+    out.push_back({EnergyDistribution::fowler_dubridge, a, 0.2, 1500.0});
+  }
+  return out;
+}
+std::string name(const EscapeSpec& s) {
+  const char* e[] = {"triangular", "uniform", "fowler_dubridge"};
+  return std::string(e[static_cast<int>(s.energy)]) + (s.angle == AngularDistribution::cosine ? "/cosine" : "/normal") + " m " +
+         std::to_string(s.peak_fraction) + " T " + std::to_string(s.temperature_K);
+}
+double kT(const EscapeSpec& s) { return 8.617333262e-5 * s.temperature_K; }
+/// Where an energy integral must end and where f has corners.
+double top(const EscapeSpec& s, double E) { return s.energy == EnergyDistribution::fowler_dubridge ? E + 45 * kT(s) : E; }
+std::vector<double> corners(const EscapeSpec& s, double E, double B) {
+  std::vector<double> c = {B, E, s.peak_fraction * E};
+  if (s.energy == EnergyDistribution::fowler_dubridge)
+    for (int k = -8; k <= 8; ++k) c.push_back(E + k * kT(s));  // resolve the Fermi edge
+  return c;
+}
+}  // namespace
+
+TEST(Distribution, FowlerFunctionMatchesItsSeriesAndReflection) {
+  EXPECT_NEAR(fowler_function(0.0), kPi * kPi / 12, 1e-15);
+  for (double y : {-30.0, -5.0, -1.0, -0.3}) {
+    double series = 0;  // -Li2(-e^y) = sum (-1)^(k+1) e^(ky) / k^2, converging for y < 0
+    for (int k = 1; k < 4000; ++k) series += (k % 2 ? 1.0 : -1.0) * std::exp(k * y) / (double(k) * k);
+    EXPECT_NEAR(fowler_function(y), series, 1e-14 * std::max(1.0, series)) << y;
+    EXPECT_NEAR(fowler_function(-y), kPi * kPi / 6 + 0.5 * y * y - series, 1e-13) << y;
+  }
+  // The definition Int_0^inf ln(1 + e^(y - x)) dx, and its derivative ln(1 + e^y).
+  for (double y : {-2.0, 0.5, 3.0, 20.0}) {
+    const double direct = gauss_split([&](double x) { return std::log1p(std::exp(y - x)); }, 0, y + 60, {y});
+    EXPECT_NEAR(fowler_function(y), direct, 1e-11 * std::max(1.0, direct)) << y;
+    const double h = 1e-5;
+    EXPECT_NEAR((fowler_function(y + h) - fowler_function(y - h)) / (2 * h), std::log1p(std::exp(y)), 1e-8) << y;
+  }
+}
+
+TEST(Distribution, EveryEnergyDensityIntegratesToOne) {
+  for (const EscapeSpec& s : all_specs())
+    for (double E : {0.05, 0.4, 1.3}) {
+      const double total = gauss_split([&](double e) { return energy_density(e, E, s); }, 0, top(s, E), corners(s, E, 0));
+      EXPECT_NEAR(total, 1.0, 1e-12) << name(s) << " E " << E;
+    }
+}
+
+// F(B) against the double integral over energy and (for the cosine case) the Lambertian
+// direction cosine mu (density 2 mu): the electron escapes when its normal energy eps mu^2 > B.
+TEST(Distribution, EscapeFractionsMatchTheIntegralOverEnergyAndAngle) {
+  for (const EscapeSpec& s : all_specs())
+    for (double E : {0.4, 1.3})
+      for (double f : {-0.5, 0.0, 0.01, 0.15, 0.2, 0.35, 0.6, 0.77, 0.98, 1.0, 1.02, 1.3}) {
+        const double B = f * E;
+        double brute;
+        if (s.angle == AngularDistribution::normal) {
+          brute = gauss_split([&](double e) { return energy_density(e, E, s); }, std::max(B, 0.0), top(s, E), corners(s, E, B));
+        } else {
+          auto over_angle = [&](double e) {
+            if (B <= 0) return 1.0;
+            if (e <= B) return 0.0;
+            return gauss([&](double mu) { return 2 * mu; }, std::sqrt(B / e), 1.0, 1);
+          };
+          brute = gauss_split([&](double e) { return energy_density(e, E, s) * over_angle(e); }, std::max(B, 0.0), top(s, E), corners(s, E, B));
+        }
+        EXPECT_NEAR(escape_fraction(B, E, s), brute, 1e-9) << name(s) << " E " << E << " B " << B;
+      }
+}
+
+TEST(Distribution, EscapeFractionsAreContinuousAndTheirSlopesMatchFiniteDifferences) {
+  for (const EscapeSpec& s : all_specs()) {
+    const double E = 0.9;
+    for (double B : {0.0, s.peak_fraction * E, E}) {
+      const double eps = 1e-10;
+      EXPECT_NEAR(escape_fraction(B - eps, E, s), escape_fraction(B + eps, E, s), 1e-8) << name(s) << " at " << B;
+    }
+    for (double B : {0.003, 0.05, 0.3, 0.5, 0.7, 0.85, 0.95}) {
+      if (std::abs(B - s.peak_fraction * E) < 1e-3) continue;
+      const double h = 1e-6;
+      const double fd = (escape_fraction(B + h, E, s) - escape_fraction(B - h, E, s)) / (2 * h);
+      EXPECT_NEAR(escape_fraction_slope(B, E, s), fd, 1e-6 * std::max(1.0, std::abs(fd))) << name(s) << " at " << B;
+    }
+    EXPECT_EQ(escape_fraction(-0.1, E, s), 1.0);
+    EXPECT_EQ(escape_fraction(0.5, -0.1, s), 0.0);  // below threshold nothing is emitted
+  }
+}
+
+// Independent limits: a cold Fowler-DuBridge metal has f = 2 eps / E^2 (the triangle with m = 1):
+// F = 1 - B^2/E^2 with the whole energy, (E - B)^2 / E^2 with the normal energy; the triangular
+// distribution under a cosine law is the seed's with the barrier felt only through eps cos^2.
+TEST(Distribution, ColdFowlerDuBridgeIsTheRightTriangle) {
+  const double E = 1.0;
+  const EscapeSpec n{EnergyDistribution::fowler_dubridge, AngularDistribution::normal, 0.2, 1.0};
+  const EscapeSpec c{EnergyDistribution::fowler_dubridge, AngularDistribution::cosine, 0.2, 1.0};
+  for (double B : {0.1, 0.4, 0.8, 0.99}) {
+    EXPECT_NEAR(escape_fraction(B, E, n), 1 - B * B, 1e-7) << B;  // kT = 86 ueV: corrections ~ (kT/E)^2
+    EXPECT_NEAR(escape_fraction(B, E, c), (1 - B) * (1 - B), 1e-7) << B;
+  }
+}
+
+// The lit-window average: exact (polynomial distributions, per bin) and tabulated (the others,
+// summed over bins) against brute-force sampling of the phase inside the window.
+TEST(Distribution, WindowAveragesMatchBruteForcePhaseSampling) {
+  const std::vector<double> w = {1.0, 2.0, 0.5}, E = {0.6, 0.76, 1.1};
+  const std::vector<PhaseWindow> windows = {{0, 1}, {30, 0.3}, {250, 0.5}, {-40, 0.9}};
+  // Midpoint sampling of the lit window (of F, or of F' for the slope: a cosine-uniform F' is
+  // log-singular at B = 0, so its samples converge slowly and need many more points).
+  auto sampled = [&](const EscapeSpec& s, double a, const PhaseWindow& win, double b0, int bin, bool slope, int n) {
+    const double d = win.continuous() ? 1.0 : win.duty;
+    double sum = 0;
+    for (int i = 0; i < n; ++i) {
+      const double phi = win.phase_deg / 180 * kPi + 2 * kPi * d * (i + 0.5) / n;
+      for (std::size_t b = 0; b < w.size(); ++b) {
+        if (bin >= 0 && static_cast<int>(b) != bin) continue;
+        const double B = b0 + a * std::sin(phi);
+        sum += (bin < 0 ? w[b] : 1.0) * (slope ? escape_fraction_slope(B, E[b], s) : escape_fraction(B, E[b], s));
+      }
+    }
+    return sum * d / n;
+  };
+  for (const EscapeSpec& s : all_specs())
+    for (double a : {3.0, -1.5, 0.0})
+      for (const PhaseWindow& win : windows) {
+        const ChannelEscape ch(w, E, s, a, win);
+        const bool singular = s.energy == EnergyDistribution::uniform && s.angle == AngularDistribution::cosine;
+        for (double b0 : {-4.0, -0.7, 0.2, 0.9, 1.4, 4.5}) {
+          SCOPED_TRACE(name(s) + " a " + std::to_string(a) + " window " + std::to_string(win.phase_deg) + "/" + std::to_string(win.duty) +
+                       " b0 " + std::to_string(b0));
+          EXPECT_NEAR(ch.value(b0), sampled(s, a, win, b0, -1, false, 40000), 2e-6);
+          if (a != 0 && (!singular || (win.continuous() && b0 > 0 && b0 < 1))) {
+            const double brute = sampled(s, a, win, b0, -1, true, singular ? 2000000 : 100000);
+            EXPECT_NEAR(ch.slope(b0), brute, 2e-4 * std::max(1.0, std::abs(brute)));
+          }
+          if (s.polynomial() && a != 0)
+            for (int b = 0; b < static_cast<int>(w.size()); ++b)
+              EXPECT_NEAR(escape_fraction_window_average(b0, a, E[b], s, win), sampled(s, a, win, b0, b, false, 40000), 1e-8);
+        }
+        if (a == 0)  // no oscillation: the duty times the dc sum and slope
+          for (double B : {0.02, 0.3, 0.7, 1.0}) {
+            double v = 0, sl = 0;
+            for (std::size_t b = 0; b < w.size(); ++b) {
+              v += w[b] * escape_fraction(B, E[b], s);
+              sl += w[b] * escape_fraction_slope(B, E[b], s);
+            }
+            const double d = win.continuous() ? 1.0 : win.duty;
+            EXPECT_NEAR(ch.value(B), d * v, 1e-7);
+            EXPECT_NEAR(ch.slope(B), d * sl, 1e-5 * std::max(1.0, std::abs(sl)));
+          }
+      }
+}
+
+TEST(Distribution, ComplementaryHalfDutyPulsesSumToContinuousLight) {
+  const std::vector<double> w = {1.0, 2.0, 0.5}, E = {0.6, 0.76, 1.1};
+  for (const EscapeSpec& s : all_specs())
+    for (double a : {5.0, -2.0}) {
+      const ChannelEscape full(w, E, s, a, PhaseWindow{}), first(w, E, s, a, PhaseWindow{70, 0.5}), second(w, E, s, a, PhaseWindow{250, 0.5});
+      for (double b0 = -6; b0 < 7; b0 += 0.173) {
+        EXPECT_NEAR(first.value(b0) + second.value(b0), full.value(b0), 1e-9) << name(s) << " b0 " << b0;
+        EXPECT_NEAR(first.slope(b0) + second.slope(b0), full.slope(b0), 1e-7) << name(s) << " b0 " << b0;
+      }
+    }
+}
+
+TEST(Distribution, DutyOneIsContinuousLightExactlyInTheModel) {
+  const AbsorptionTable t = crafted_table();
+  EmissionConfig c = crafted_config();
+  c.injection_amplitude_V = 5.0;
+  const PhotoemissionModel cont(t, c);
+  c.source_pulse["led"] = PhaseWindow{123.0, 1.0};
+  const PhotoemissionModel pulsed(t, c);
+  c.source_pulse["led"] = PhaseWindow{123.0, 0.25};
+  const PhotoemissionModel quarter(t, c);
+  for (double bias : {-1.0, 0.0, 1.0})
+    for (double v = -3; v <= 3; v += 0.01) {
+      EXPECT_EQ(cont.rate_e_per_s(0, 1e-9, bias, v), pulsed.rate_e_per_s(0, 1e-9, bias, v));
+      EXPECT_EQ(cont.rate_slope_vtm(0, 1e-9, bias, v), pulsed.rate_slope_vtm(0, 1e-9, bias, v));
+    }
+  EXPECT_EQ(cont.tm_emission_e_per_s(0, 1e-9), pulsed.tm_emission_e_per_s(0, 1e-9));
+  EXPECT_NEAR(quarter.tm_emission_e_per_s(0, 1e-9), 0.25 * cont.tm_emission_e_per_s(0, 1e-9), 1e-12 * cont.tm_emission_e_per_s(0, 1e-9));
+}
+
+// The model with a cosine law and a pulse against brute force over the lit window, pair by pair
+// (crafted table: a ground wall, a bias electrode, an injection electrode at 5 V amplitude).
+TEST(Distribution, PulsedCosineModelMatchesBruteForceOverTheWindow) {
+  const AbsorptionTable t = crafted_table(false);
+  EmissionConfig c = crafted_config();
+  c.injection_amplitude_V = 5.0;
+  for (auto* body : {&c.test_mass, &c.housing}) {
+    body->energy_distribution = EnergyDistribution::fowler_dubridge;
+    body->angular_distribution = AngularDistribution::cosine;
+  }
+  c.source_pulse["led"] = PhaseWindow{60.0, 0.35};
+  const PhotoemissionModel m(t, c);
+  const EscapeSpec s{EnergyDistribution::fowler_dubridge, AngularDistribution::cosine, 0.2, 293.15};
+  const double Eph = units::photon_energy_J(250) / units::elementary_charge_C, E = Eph - 4.2, P = 10e-9;
+  const double tmq[] = {0.3, 0.1, 0.05}, hq[] = {0.2, 0.15, 0.1};
+  for (double bias : {-1.0, 1.0})
+    for (double v : {-2.0, -0.4, 0.0, 0.3, 1.1}) {
+      double brute = 0;
+      const int n = 100000;
+      for (int i = 0; i < n; ++i) {
+        const double phi = 60.0 / 180 * kPi + 2 * kPi * 0.35 * (i + 0.5) / n;
+        const double Vk[] = {0.0, bias, 5.0 * std::sin(phi)};
+        for (int p = 0; p < 3; ++p) {
+          const double dv = v - Vk[p];
+          brute += tmq[p] * 3.1e-5 * escape_fraction(dv, E, s) - hq[p] * 1.3e-5 * escape_fraction(-dv, E, s);
+        }
+      }
+      brute *= 0.35 / n * P / (Eph * units::elementary_charge_C);
+      EXPECT_NEAR(m.rate_e_per_s(0, P, bias, v), brute, 2e-6 * std::abs(brute) + 1e-3) << bias << " " << v;
+    }
+}

@@ -73,6 +73,33 @@ void read_yield(const TomlReader& t, emission::SurfaceEmission& v, const std::st
   if (v.yield_model == emission::YieldModel::table && v.yield_table_nm.empty()) throw t.error_here("yield_model = \"table\" needs yield_table = \"file.csv\"");
 }
 
+/// energy_distribution, angular_distribution, peak_fraction (surfaces), temperature_K over v.
+void read_distribution(const TomlReader& t, emission::SurfaceEmission& v, bool surface) {
+  if (t.has("energy_distribution")) {
+    const std::string d = t.string("energy_distribution");
+    if (d == "triangular") v.energy_distribution = emission::EnergyDistribution::triangular;
+    else if (d == "uniform") v.energy_distribution = emission::EnergyDistribution::uniform;
+    else if (d == "fowler_dubridge") v.energy_distribution = emission::EnergyDistribution::fowler_dubridge;
+    else throw t.error("energy_distribution", "must be triangular, uniform or fowler_dubridge, not \"" + d + "\"");
+  }
+  if (t.has("angular_distribution")) {
+    const std::string d = t.string("angular_distribution");
+    if (d == "normal") v.angular_distribution = emission::AngularDistribution::normal;
+    else if (d == "cosine") v.angular_distribution = emission::AngularDistribution::cosine;
+    else throw t.error("angular_distribution", "must be normal or cosine, not \"" + d + "\"");
+  }
+  if (surface && t.has("peak_fraction")) {
+    const double m = t.number("peak_fraction");
+    if (!(m > 0 && m < 1)) throw t.error("peak_fraction", "must be in (0, 1)");
+    v.peak_fraction = m;
+  }
+  if (t.has("temperature_K")) {
+    v.temperature_K = within(t, "temperature_K", t.number("temperature_K"), 1, 5000, "[1, 5000] K");
+    if (v.energy_distribution != emission::EnergyDistribution::fowler_dubridge)
+      throw t.error("temperature_K", "is the parameter of energy_distribution = \"fowler_dubridge\" only");
+  }
+}
+
 emission::EmissionConfig read_emission(const std::string& path, const AbsorptionTable* table) {
   const std::string base = std::filesystem::path(path).parent_path().string();
   const toml::table doc = parse_toml_file(path);
@@ -100,6 +127,8 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
     c.spectral = pe->boolean_or("spectral", true);
     read_yield(*pe, c.test_mass, base);
     read_yield(*pe, c.housing, base);
+    read_distribution(*pe, c.test_mass, false);
+    read_distribution(*pe, c.housing, false);
     if (auto qy = pe->table("quantum_yield")) {
       c.test_mass.quantum_yield = within(*qy, "test_mass", non_negative(*qy, "test_mass", c.test_mass.quantum_yield), 0, 1, "[0, 1]");
       c.housing.quantum_yield = within(*qy, "housing", non_negative(*qy, "housing", c.housing.quantum_yield), 0, 1, "[0, 1]");
@@ -114,6 +143,7 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
         v.quantum_yield = within(*s, "quantum_yield", non_negative(*s, "quantum_yield", v.quantum_yield), 0, 1, "[0, 1]");
         v.work_function_eV = within(*s, "work_function_eV", positive(*s, "work_function_eV", v.work_function_eV), 0, 20, "(0, 20] eV");
         read_yield(*s, v, base);
+        read_distribution(*s, v, true);
         s->finish();
         c.surfaces[name] = v;
       }
@@ -140,6 +170,15 @@ emission::EmissionConfig read_emission(const std::string& path, const Absorption
       if (table && !table->find_source(name)) throw src->error(name, "names no source of the absorption table");
       c.source_power_W[name] = within(*s, "power_nW", non_negative(*s, "power_nW", 0.0), 0, 1e9, "[0, 1e9] nW (1 W)") * units::nW;
       if (!s->has("power_nW")) throw s->error_here("sources." + name + ": missing required key 'power_nW'");
+      if (auto pulse = s->table("pulse")) {
+        emission::PhaseWindow w;
+        w.phase_deg = within(*pulse, "phase_deg", pulse->number_or("phase_deg", 0.0), -3600, 3600, "[-3600, 3600] degrees");
+        if (!pulse->has("duty")) throw pulse->error_here("sources." + name + ".pulse: missing required key 'duty'");
+        w.duty = pulse->number("duty");
+        if (!(w.duty > 0 && w.duty <= 1)) throw pulse->error("duty", "must be in (0, 1] (the lit fraction of the injection cycle)");
+        pulse->finish();
+        c.source_pulse[name] = w;
+      }
       s->finish();
     }
   }

@@ -69,11 +69,24 @@ bool SurfaceEmission::same_yield(const SurfaceEmission& o) const {
          yield_reference_nm == o.yield_reference_nm && yield_table_nm == o.yield_table_nm && yield_table_relative == o.yield_table_relative;
 }
 
-PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionConfig& c) : m_(c.peak_fraction) {
+EscapeSpec SurfaceEmission::escape(double m) const {
+  return {energy_distribution, angular_distribution, peak_fraction ? *peak_fraction : m, temperature_K};
+}
+
+PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionConfig& c) {
   if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw InputError("photoemission.peak_fraction must be in (0, 1)");
   check(c.test_mass, "photoemission (test mass)");
   check(c.housing, "photoemission (housing)");
   for (const auto& [name, s] : c.surfaces) check(s, "photoemission.surfaces." + name);
+  auto check_spec = [](const SurfaceEmission& s, const std::string& who) {
+    if (s.peak_fraction && !(*s.peak_fraction > 0 && *s.peak_fraction < 1)) throw InputError(who + ": peak_fraction must be in (0, 1)");
+    if (!(s.temperature_K >= 1 && s.temperature_K <= 5000)) throw InputError(who + ": temperature_K must be in [1, 5000] K");
+  };
+  check_spec(c.test_mass, "photoemission (test mass)");
+  check_spec(c.housing, "photoemission (housing)");
+  for (const auto& [name, s] : c.surfaces) check_spec(s, "photoemission.surfaces." + name);
+  for (const auto& [name, p] : c.source_pulse)
+    if (!(p.duty > 0 && p.duty <= 1) || !std::isfinite(p.phase_deg)) throw InputError("sources." + name + ".pulse: duty must be in (0, 1] and phase_deg finite");
   if (!std::isfinite(c.bias_V) || !std::isfinite(c.injection_amplitude_V) || !std::isfinite(c.injection_dc_V))
     throw InputError("electrode potentials must be finite");
   if (c.injection_amplitude_V < 0) throw InputError("electrodes.injection_amplitude_V must be >= 0");
@@ -131,6 +144,7 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
     SourceData d;
     d.name = s.name;
     d.center_nm = s.center_nm;
+    if (c.source_pulse.count(s.name)) d.pulse = c.source_pulse.at(s.name);
     d.wavelength_nm = c.spectral ? t.wavelength_bins_nm : std::vector<double>{s.center_nm};
     for (double w : d.wavelength_nm) d.photon_energy_eV.push_back(units::photon_energy_J(w) / kJ_per_eV);
     sources_.push_back(std::move(d));
@@ -144,13 +158,16 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
     ch.bias_sign = hs->electrode == Electrode::bias_pos ? 1 : hs->electrode == Electrode::bias_neg ? -1 : 0;
     const bool inj = hs->electrode == Electrode::injection;
     ch.dc_V = inj ? c.injection_dc_V : 0.0;
-    ch.amplitude_V = std::abs((kappa - (inj ? 1.0 : 0.0)) * c.injection_amplitude_V);
+    ch.amplitude_V = (kappa - (inj ? 1.0 : 0.0)) * c.injection_amplitude_V;
+    if (ch.amplitude_V == 0) ch.amplitude_V = 0;  // no -0
     ch.tm = tm;
     ch.housing = c.surfaces.count(p.housing) ? c.surfaces.at(p.housing) : c.housing;
+    ch.tm_spec = ch.tm.escape(c.peak_fraction);
+    ch.housing_spec = ch.housing.escape(c.peak_fraction);
     Channel* target = nullptr;
     for (auto& e : channels_)
-      if (e.bias_sign == ch.bias_sign && e.dc_V == ch.dc_V && e.amplitude_V == ch.amplitude_V &&
-          e.tm.same_yield(ch.tm) && e.housing.same_yield(ch.housing))
+      if (e.bias_sign == ch.bias_sign && e.dc_V == ch.dc_V && e.amplitude_V == ch.amplitude_V && e.tm.same_yield(ch.tm) &&
+          e.housing.same_yield(ch.housing) && e.tm_spec == ch.tm_spec && e.housing_spec == ch.housing_spec)
         target = &e;
     if (!target) {
       ch.tm_photons_per_J.resize(sources_.size());
@@ -194,12 +211,9 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
         et[b] = E[b] - ch.tm.work_function_eV;
         eh[b] = E[b] - ch.housing.work_function_eV;
       }
-      ch.tm_escape.emplace_back(wt, et, m_);
-      ch.housing_escape.emplace_back(wh, eh, m_);
-      if (ch.amplitude_V > 0) {
-        ch.tm_escape_ac.emplace_back(wt, et, m_, ch.amplitude_V);
-        ch.housing_escape_ac.emplace_back(wh, eh, m_, ch.amplitude_V);
-      }
+      // TM -> k sees B = dv + a sin(phase), k -> TM sees B = -dv - a sin(phase).
+      ch.tm_escape.emplace_back(wt, et, ch.tm_spec, ch.amplitude_V, sources_[s].pulse);
+      ch.housing_escape.emplace_back(wh, eh, ch.housing_spec, -ch.amplitude_V, sources_[s].pulse);
     }
   }
 }
@@ -216,8 +230,7 @@ double PhotoemissionModel::rate_e_per_s(int s, double P, double bias, double vtm
   for (const Channel& ch : channels_) {
     // TM -> k sees B = e (V_TM - V_k); k -> TM sees B = e (V_k - V_TM).
     const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
-    if (ch.amplitude_V > 0) total += ch.tm_escape_ac[s].value(dv) - ch.housing_escape_ac[s].value(-dv);
-    else total += ch.tm_escape[s].value(dv) - ch.housing_escape[s].value(-dv);
+    total += ch.tm_escape[s].value(dv) - ch.housing_escape[s].value(-dv);
   }
   return P * total;
 }
@@ -231,8 +244,7 @@ double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double v
   const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
     const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
-    if (ch.amplitude_V > 0) total += ch.tm_escape_ac[s].slope(dv) + ch.housing_escape_ac[s].slope(-dv);
-    else total += ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
+    total += ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
   }
   return P * total;
 }
@@ -244,8 +256,7 @@ double PhotoemissionModel::rate_slope_bias(int s, double P, double bias, double 
     const double ddv = offset_per_bias_ - ch.bias_sign;  // d dv / d bias: the TM follows the bias electrodes
     if (ddv == 0) continue;
     const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
-    const double d = ch.amplitude_V > 0 ? ch.tm_escape_ac[s].slope(dv) + ch.housing_escape_ac[s].slope(-dv)
-                                        : ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
+    const double d = ch.tm_escape[s].slope(dv) + ch.housing_escape[s].slope(-dv);
     total += ddv * d;
   }
   return P * total;
@@ -288,7 +299,7 @@ double PhotoemissionModel::emission_e_per_s(int s, double P, bool housing) const
     for (std::size_t b = 0; b < E.size(); ++b)
       if (E[b] > side.work_function_eV && n[b] > 0) total += P * n[b] * side.yield_at(sources_[s].wavelength_nm[b], sources_[s].center_nm);
   }
-  return total;
+  return sources_[s].pulse.continuous() ? total : sources_[s].pulse.duty * total;
 }
 
 double PhotoemissionModel::tm_emission_e_per_s(int s, double P) const { return emission_e_per_s(s, P, false); }

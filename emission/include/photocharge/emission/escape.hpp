@@ -1,6 +1,11 @@
 #pragma once
-// The triangular photoelectron energy distribution (source paper eq. 3, corrected: the first
-// branch's denominator is m E_max^2) and the fraction of electrons that cross a barrier B:
+// The fraction of photoelectrons that cross a barrier B (eV) between two surfaces, for the
+// energy and angular distributions of docs/physics.md "Electron energy and angle", and its
+// average over the injection drive's phase (the whole cycle or the window in which a pulsed LED
+// is lit).
+//
+// The seed's triangular distribution (source paper eq. 3, corrected: the first branch's
+// denominator is m E_max^2) with the whole energy against the barrier:
 //   F(B) = 1                          B <= 0
 //        = 1 - B^2 / (m E^2)          0 < B <= m E
 //        = (E - B)^2 / ((1 - m) E^2)  m E < B <= E
@@ -12,10 +17,38 @@
 
 namespace photocharge::emission {
 
-/// F(B) for E_max = e_max_eV > 0 and peak fraction m in (0, 1).
+/// The electrons' total (kinetic) energy just outside the surface, on [0, E_max] (E_max = E_ph - phi):
+/// triangular (seed eqs. 1-3, peak at m E_max), uniform, or Fowler-DuBridge (free electrons at a
+/// temperature: density proportional to eps / (1 + exp((eps - E_max) / kT)), the Fermi edge at E_max).
+enum class EnergyDistribution { triangular, uniform, fowler_dubridge };
+/// normal: the whole energy counts against the barrier (the seed); cosine: Lambertian emission,
+/// only the normal energy eps cos^2(theta) counts against a parallel gap's barrier.
+enum class AngularDistribution { normal, cosine };
+
+struct EscapeSpec {
+  EnergyDistribution energy = EnergyDistribution::triangular;
+  AngularDistribution angle = AngularDistribution::normal;
+  double peak_fraction = 0.2;     ///< triangular: m in (0, 1)
+  double temperature_K = 293.15;  ///< fowler_dubridge: the electrons' temperature
+  /// triangular or uniform with the normal angle: F is a piecewise quadratic in B (exact sums).
+  bool polynomial() const { return angle == AngularDistribution::normal && energy != EnergyDistribution::fowler_dubridge; }
+  bool operator==(const EscapeSpec&) const = default;
+};
+
+/// The energy density f(eps) in 1/eV for E_max = e_max_eV > 0 (integrates to 1 over eps >= 0).
+double energy_density(double eps_eV, double e_max_eV, const EscapeSpec& spec);
+/// F(B) for E_max = e_max_eV (0 when e_max_eV <= 0: no electron leaves below threshold).
+double escape_fraction(double barrier_eV, double e_max_eV, const EscapeSpec& spec);
+/// dF/dB in 1/eV (0 for B <= 0; F has a corner at B = 0 for some distributions).
+double escape_fraction_slope(double barrier_eV, double e_max_eV, const EscapeSpec& spec);
+
+/// The triangular, normal-angle case of the seed (the functions above with that spec).
 double escape_fraction(double barrier_eV, double e_max_eV, double m);
 /// dF/dB in 1/eV.
 double escape_fraction_slope(double barrier_eV, double e_max_eV, double m);
+
+/// Fowler's function -Li_2(-e^y) = Int_0^inf ln(1 + e^(y - x)) dx (to machine precision).
+double fowler_function(double y);
 
 /// The local quadratic F(B) = c0 + c1 B + c2 B^2 of the piece that contains B (coefficients of
 /// the source paper's eqs. 4-7 in units of eV).
@@ -24,17 +57,31 @@ struct Quadratic {
 };
 Quadratic escape_piece(double barrier_eV, double e_max_eV, double m);
 
+/// The part of the injection drive's cycle in which a pulsed LED is lit: the drive's phase (the
+/// argument of its sine) in [phase_deg, phase_deg + 360 duty). duty 1 (or more) is continuous light.
+struct PhaseWindow {
+  double phase_deg = 0;
+  double duty = 1;
+  bool continuous() const { return duty >= 1; }
+  bool operator==(const PhaseWindow&) const = default;
+};
+
 /// (1/2pi) Int F(b0 + a sin phi) dphi, exactly; a >= 0.
 double escape_fraction_phase_average(double b0_eV, double a_eV, double e_max_eV, double m);
 /// (1/2pi) Int F'(b0 + a sin phi) dphi, exactly.
 double escape_fraction_slope_phase_average(double b0_eV, double a_eV, double e_max_eV, double m);
+/// (1/2pi) Int over the lit window of F(b0 + a sin phi) dphi, exactly, for a polynomial spec; a
+/// may be negative (the potential moves against the drive). A continuous window is the full cycle.
+double escape_fraction_window_average(double b0_eV, double a_eV, double e_max_eV, const EscapeSpec& spec, const PhaseWindow& w);
+double escape_fraction_slope_window_average(double b0_eV, double a_eV, double e_max_eV, const EscapeSpec& spec, const PhaseWindow& w);
 
 /// A sum of weighted escape fractions over wavelength bins, as one exact piecewise quadratic in
-/// the barrier B: G(B) = sum_b w_b F(B; E_b, m).
+/// the barrier B: G(B) = sum_b w_b F(B; E_b) for a polynomial spec.
 class EscapeSum {
  public:
   EscapeSum() = default;
   EscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, double m);
+  EscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec);
   double value(double B) const;
   double slope(double B) const;
   Quadratic piece(double B) const;  ///< the summed local quadratic at B
@@ -46,20 +93,73 @@ class EscapeSum {
   std::size_t locate(double B) const;
 };
 
-/// The same sum phase-averaged over B = b0 + a sin(phi): exact values and slopes at nodes every
-/// `step_eV` over the range where it varies, cubic Hermite in between (relative error ~1e-7 at
-/// 1 meV; constant and exact outside the range).
+/// Values and slopes at equally spaced nodes, cubic Hermite in between; `below` left of the
+/// first node, 0 right of the last.
+struct HermiteNodes {
+  double lo = 0, h = 1, below = 0;
+  std::vector<double> g, d;
+  double value(double x) const;
+  double slope(double x) const;
+  double curvature(double x) const;
+};
+
+/// The sum phase-averaged over B = b0 + a sin(phi) (over the lit window of a pulsed LED): exact
+/// values and slopes at nodes every `step_eV` over the range where it varies, cubic Hermite in
+/// between (relative error ~1e-7 at 1 meV; constant and exact outside the range). Polynomial specs.
 class PhaseAveragedEscapeSum {
  public:
   PhaseAveragedEscapeSum() = default;
   PhaseAveragedEscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, double m, double a_eV,
                          double step_eV = 1e-3);
-  double value(double b0) const;
-  double slope(double b0) const;
+  PhaseAveragedEscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec, double a_eV,
+                         const PhaseWindow& window, double step_eV = 1e-3);
+  double value(double b0) const { return t_.value(b0); }
+  double slope(double b0) const { return t_.slope(b0); }
 
  private:
-  double lo_ = 0, h_ = 1, below_ = 0;
-  std::vector<double> g_, d_;
+  HermiteNodes t_;
+};
+
+/// G(B) = sum_b w_b F(B; E_b) for any spec, and its average over B = b0 + a sin(phi) on a window:
+/// exact values and slopes of G at nodes every step_eV from B = 0 (cubic Hermite between them,
+/// the exact sum in the first interval, where a cosine-uniform F has an infinite slope); with an
+/// oscillation (a != 0) or a pulse, the window average of that interpolant, integrated exactly
+/// against the window's distribution of a sin(phi) at nodes of b0 and again Hermite in between.
+class TabulatedEscapeSum {
+ public:
+  TabulatedEscapeSum() = default;
+  TabulatedEscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec, double a_eV,
+                     const PhaseWindow& window, double step_eV = 1e-3);
+  double value(double b0) const;
+  double slope(double b0) const;
+  Quadratic piece(double B) const;  ///< the osculating quadratic of the duty times the dc sum at B
+
+ private:
+  std::vector<double> w_, e_;
+  EscapeSpec spec_;
+  double duty_ = 1;       ///< scales the dc sum for a pulse without oscillation
+  bool averaged_ = false;
+  HermiteNodes dc_, ac_;
+  double exact(double B, bool slope) const;
+};
+
+/// One channel side's escape: the exact structures above chosen by spec, oscillation and pulse.
+class ChannelEscape {
+ public:
+  ChannelEscape() = default;
+  ChannelEscape(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec, double a_eV,
+                const PhaseWindow& window);
+  double value(double B) const;
+  double slope(double B) const;
+  /// The local quadratic of the dc escape (the seed's eqs. 4-7; the duty times the pieces for a pulse).
+  Quadratic piece(double B) const;
+
+ private:
+  enum class Kind { dc, ac, tabulated } kind_ = Kind::dc;
+  double duty_ = 1;  ///< scales the dc sum for a pulse without oscillation (1 exactly otherwise)
+  EscapeSum dc_;
+  PhaseAveragedEscapeSum ac_;
+  TabulatedEscapeSum tab_;
 };
 
 }  // namespace photocharge::emission

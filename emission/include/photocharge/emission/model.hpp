@@ -34,12 +34,25 @@ struct SurfaceEmission {
   std::optional<double> yield_reference_nm;
   std::vector<double> yield_table_nm, yield_table_relative;  ///< table: strictly increasing wavelengths, relative yields >= 0
   std::string yield_table_name;                              ///< the table's file, for messages
+  /// The electrons' energy and angle distributions (escape.hpp); peak_fraction absent: the
+  /// configuration's (EmissionConfig::peak_fraction).
+  EnergyDistribution energy_distribution = EnergyDistribution::triangular;
+  AngularDistribution angular_distribution = AngularDistribution::normal;
+  std::optional<double> peak_fraction;
+  double temperature_K = 293.15;
 
   /// The yield for a photon of wavelength lambda_nm from a source centred at center_nm.
   /// Throws InputError when the model cannot be evaluated there (outside the table, the
   /// reference at or below the work function).
   double yield_at(double lambda_nm, double center_nm) const;
   bool same_yield(const SurfaceEmission& o) const;
+  static SurfaceEmission with_yield(double qy) {
+    SurfaceEmission s;
+    s.quantum_yield = qy;
+    return s;
+  }
+  /// The escape spec with the configuration's peak fraction where the surface sets none.
+  EscapeSpec escape(double default_peak_fraction) const;
 };
 
 enum class TmCoupling { none, capacitive };
@@ -47,8 +60,8 @@ enum class TmCoupling { none, capacitive };
 struct EmissionConfig {
   double peak_fraction = 0.2;   ///< m, in (0, 1)
   bool spectral = true;         ///< false: all absorbed light at the source's center_nm
-  SurfaceEmission test_mass{3.1e-5, 4.2};
-  SurfaceEmission housing{1.3e-5, 4.2};
+  SurfaceEmission test_mass = SurfaceEmission::with_yield(3.1e-5);
+  SurfaceEmission housing = SurfaceEmission::with_yield(1.3e-5);
   std::map<std::string, SurfaceEmission> surfaces;  ///< per-surface values (already merged with the body's)
   double bias_V = 1.0;
   double injection_amplitude_V = 5.0;
@@ -60,6 +73,8 @@ struct EmissionConfig {
   /// eps0 A / d, and 0 for surfaces that face no TM area.
   std::map<std::string, double> surface_capacitance_F;
   std::map<std::string, double> source_power_W;
+  /// Pulsed sources: lit while the injection drive's phase is in the window (escape.hpp); absent: continuous.
+  std::map<std::string, PhaseWindow> source_pulse;
 };
 
 /// Seed eqs. 13-19 quantities and slopes of one (source, bias) mode at an operating point.
@@ -119,18 +134,19 @@ class PhotoemissionModel {
   struct Channel {
     int bias_sign = 0;       ///< +1 bias_pos, -1 bias_neg, 0 otherwise
     double dc_V = 0;         ///< electrode dc potential besides the bias
-    double amplitude_V = 0;  ///< amplitude of the oscillating TM-electrode difference
+    double amplitude_V = 0;  ///< the TM-electrode difference's coefficient of sin(drive phase)
     SurfaceEmission tm, housing;
+    EscapeSpec tm_spec, housing_spec;
     // per source, per bin: absorbed photons per second per W of LED power
     std::vector<std::vector<double>> tm_photons_per_J, housing_photons_per_J;
-    // per source: electrons per second per W crossing a barrier B, summed over bins
-    // (exact piecewise quadratics; phase-averaged tables when amplitude_V > 0)
-    std::vector<EscapeSum> tm_escape, housing_escape;
-    std::vector<PhaseAveragedEscapeSum> tm_escape_ac, housing_escape_ac;
+    // per source: electrons per second per W crossing a barrier B, summed over bins and
+    // averaged over the drive's phase (the lit window of a pulsed source)
+    std::vector<ChannelEscape> tm_escape, housing_escape;
   };
   struct SourceData {
     std::string name;
     double center_nm = 250;
+    PhaseWindow pulse;
     std::vector<double> photon_energy_eV;  ///< per bin
     std::vector<double> wavelength_nm;     ///< per bin
   };
@@ -139,7 +155,6 @@ class PhotoemissionModel {
 
   std::vector<Channel> channels_;
   std::vector<SourceData> sources_;
-  double m_ = 0.2;
   double capacitance_F_ = 0;
   CouplingSummary coupling_;
   /// The TM's potential minus vtm_V for a bias: offset_per_bias_ x bias + dc_offset_.
