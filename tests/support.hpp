@@ -9,6 +9,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace photocharge::test {
 
@@ -56,6 +57,23 @@ inline int line_count(const std::string& s) {
   for (char c : s) n += c == '\n';
   if (!s.empty() && s.back() != '\n') ++n;
   return n;
+}
+
+/// The lines of a text (without their newlines).
+inline std::vector<std::string> lines(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string l; std::getline(ss, l);) out.push_back(l);
+  return out;
+}
+
+/// The fields of one CSV line (no quoting).
+inline std::vector<std::string> split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  for (std::string f; std::getline(ss, f, sep);) out.push_back(f);
+  if (!s.empty() && s.back() == sep) out.emplace_back();
+  return out;
 }
 
 /// A small sensor: a closed 3 mm cube TM under a 6 mm plate, one LED.

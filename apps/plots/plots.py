@@ -20,8 +20,10 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 # plots.py STUDY_DIR: every figure of a study, into STUDY_DIR/figures (maps from STUDY_DIR/map).
 # plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
+# plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
 MAP_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--map"
-if MAP_ONLY:
+PHASE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--phase"
+if MAP_ONLY or PHASE_ONLY:
     D = sys.argv[2]
     FIG = sys.argv[3] if len(sys.argv) > 3 else sys.argv[2]
 else:
@@ -412,8 +414,48 @@ def sweep():
     save(fig, "sweep.png")
 
 
+def phase_scan():
+    """Rate at V_TM = 0 and the stable equilibrium nearest 0 V against the pulse's drive phase."""
+    path = os.path.join(D, "phase_scan.csv")
+    if not os.path.exists(path):
+        return
+    c = read_csv(path)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    keys = []
+    for s, b in zip(c["source"], c["bias_V"]):
+        if (s, b) not in keys:
+            keys.append((s, b))
+    for k, (s, b) in enumerate(keys):
+        rows = [i for i in range(len(c["source"])) if c["source"][i] == s and c["bias_V"][i] == b]
+        rows.append(rows[0])  # the cycle closes: 360 deg is 0 deg
+        ph = num([c["phase_deg"][i] for i in rows])
+        ph[-1] = 360.0
+        col = "C%d" % (k % 10)
+        lab = "%s, bias %+g V" % (s, float(b))
+        a1.plot(ph, num([c["rate_at_0V_e_per_s"][i] for i in rows]), "o-", ms=3, color=col, label=lab)
+        a2.plot(ph, num([c["equilibrium_V"][i] for i in rows]), "o-", ms=3, color=col, label=lab)
+        ce = num([c["continuous_equilibrium_V"][rows[0]]])[0]
+        if np.isfinite(ce):
+            a2.axhline(ce, color=col, ls="--", lw=0.8)
+    duty = float(c["duty"][0])
+    a1.axhline(0, color="k", lw=0.6)
+    a1.set_xlabel("pulse start: injection drive phase (deg)")
+    a1.set_ylabel("net electrons leaving the TM at V_TM = 0 (e/s)")
+    a1.set_title("rate, LED lit for %.0f %% of each cycle" % (100 * duty))
+    a2.set_xlabel("pulse start: injection drive phase (deg)")
+    a2.set_ylabel("stable equilibrium nearest 0 V (V)")
+    a2.set_title("equilibrium (dashed: continuous light)")
+    for a in (a1, a2):
+        a.set_xlim(0, 360)
+        a.set_xticks(range(0, 361, 60))
+    a1.legend(fontsize=7)
+    save(fig, "phase_scan.png")
+
+
 if MAP_ONLY:
     illumination_maps(D)
+elif PHASE_ONLY:
+    phase_scan()
 else:
     for f in (fig2, fig34, absorption_bars, illumination_maps, closed_loop, fig7, sweep):
         f()

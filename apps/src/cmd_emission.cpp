@@ -1,9 +1,11 @@
 // photocharge emission ABSORPTION.json --config EMISSION.toml --out DIR [--bias LIST] [--vtm MIN:STEP:MAX] [--source NAME]
+//                      [--phase-scan DUTY [--phase-step-deg STEP]]
 // photocharge linearize ABSORPTION.json --config EMISSION.toml --out PLANT.json [--vtm V0]
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include "commands.hpp"
@@ -58,6 +60,7 @@ Range parse_range(const std::string& text) {
 
 struct EmissionCli {
   double max_power_nW = 0;
+  double phase_scan_duty = 0, phase_step_deg = 10;
   std::string absorption, config, capacitance, out, bias = "-4,-3,-2,-1,0,1,2,3,4", vtm = "-5:0.01:5", source, vtm0 = "0";
 };
 
@@ -109,6 +112,60 @@ void common(CLI::App* cmd, EmissionCli& c) {
   cmd->add_option("--capacitance", c.capacitance, "CAP.json of the sensor (photocharge capacitance): C_T and the TM's couplings");
 }
 
+/// The stable equilibrium nearest 0 V of one curve in the range, if any.
+std::optional<double> nearest_stable(const emission::PhotoemissionModel& m, int s, double P, double bias, const Range& r) {
+  const double k = units::elementary_charge_C / m.capacitance_F();
+  const auto roots = emission::find_roots([&](double v) { return m.rate_e_per_s(s, P, bias, v); },
+                                          [&](double v) { return m.rate_slope_vtm(s, P, bias, v) * k; }, r.min, r.step, r.max);
+  std::optional<double> best;
+  for (const auto& e : roots)
+    if (e.stable && (!best || std::abs(e.v_V) < std::abs(*best))) best = e.v_V;
+  return best;
+}
+
+/// phase_scan.csv: each source pulsed with the duty at drive phases 0:step:360 (all scanned
+/// sources at once: a source's rate depends on its own pulse only), the rate at V_TM = 0 and the
+/// stable equilibrium nearest 0 V for each bias.
+std::string phase_scan(const EmissionCli& c, const Loaded& l, const std::vector<double>& biases, const Range& r) {
+  std::string csv = "source,bias_V,duty,phase_deg,rate_at_0V_e_per_s,dvdt_at_0V_V_per_s,equilibrium_V,continuous_equilibrium_V\n";
+  const long n = static_cast<long>(std::ceil(360.0 / c.phase_step_deg - 1e-9));
+  std::vector<std::optional<double>> cont;
+  for (int s : l.sources)
+    for (double b : biases) cont.push_back(nearest_stable(*l.model, s, l.config.source_power_W.at(l.model->source_name(s)), b, r));
+  std::vector<std::string> rows(static_cast<std::size_t>(n) * l.sources.size() * biases.size());
+  for (long i = 0; i < n; ++i) {
+    const double phase = c.phase_step_deg * static_cast<double>(i);
+    emission::EmissionConfig cfg = l.config;
+    for (int s : l.sources) cfg.source_pulse[l.model->source_name(s)] = emission::PhaseWindow{phase, c.phase_scan_duty};
+    const emission::PhotoemissionModel m(l.table, cfg);
+    const double k = units::elementary_charge_C / m.capacitance_F();
+    std::size_t j = 0;
+    for (int s : l.sources) {
+      const std::string& name = m.source_name(s);
+      const double P = cfg.source_power_W.at(name);
+      for (double b : biases) {
+        const double rate = m.rate_e_per_s(s, P, b, 0.0);
+        if (!std::isfinite(rate)) throw InputError("the pulsed rate of source '" + name + "' is not finite: an input value is out of range");
+        const auto eq = nearest_stable(m, s, P, b, r);
+        char line[320];
+        auto opt = [](const std::optional<double>& v) {
+          char t[40];
+          if (!v) return std::string();
+          std::snprintf(t, sizeof t, "%.9g", *v);
+          return std::string(t);
+        };
+        const std::size_t ci = j;
+        std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.9g,%.10g,%.10g,%s,%s\n", name.c_str(), b, c.phase_scan_duty, phase, rate, rate * k,
+                      opt(eq).c_str(), opt(cont[ci]).c_str());
+        rows[static_cast<std::size_t>(i) + static_cast<std::size_t>(n) * j] = line;
+        ++j;
+      }
+    }
+  }
+  for (const auto& row : rows) csv += row;
+  return csv;
+}
+
 }  // namespace
 
 void add_emission(CLI::App& app, Action& run) {
@@ -119,8 +176,14 @@ void add_emission(CLI::App& app, Action& run) {
   cmd->add_option("--bias", c->bias, "comma-separated bias voltages in V (default -4..4 step 1)");
   cmd->add_option("--vtm", c->vtm, "TM potential range MIN:STEP:MAX in V, inclusive (default -5:0.01:5)");
   cmd->add_option("--source", c->source, "only this source");
+  cmd->add_option("--phase-scan", c->phase_scan_duty,
+                  "also pulse each source with this duty in (0, 1) at drive phases 0:STEP:360 (phase_scan.csv, phase_scan.png)");
+  cmd->add_option("--phase-step-deg", c->phase_step_deg, "phase step of --phase-scan in degrees (default 10, 0.5 to 90)");
   cmd->callback([c, &run] {
     run = [c]() -> int {
+      const bool scan = c->phase_scan_duty != 0;
+      if (scan && !(c->phase_scan_duty > 0 && c->phase_scan_duty < 1)) throw InputError("--phase-scan: the duty must be in (0, 1)");
+      if (!(c->phase_step_deg >= 0.5 && c->phase_step_deg <= 90)) throw InputError("--phase-step-deg must be in [0.5, 90] degrees");
       const auto biases = parse_list(c->bias, "--bias");
       for (double b : biases)
         if (std::abs(b) > 1e4) throw InputError("--bias: biases must be within +-1e4 V");
@@ -129,6 +192,7 @@ void add_emission(CLI::App& app, Action& run) {
       io::check_output_folder(c->out);
       io::check_output_target((std::filesystem::path(c->out) / "curves.csv").string());
       io::check_output_target((std::filesystem::path(c->out) / "equilibria.json").string());
+      if (scan) io::check_output_target((std::filesystem::path(c->out) / "phase_scan.csv").string());
       const Loaded l = load(*c);
       const double rows = static_cast<double>(l.sources.size()) * static_cast<double>(biases.size()) *
                           (std::floor((r.max - r.min) / r.step + 1e-9) + 1);
@@ -141,9 +205,29 @@ void add_emission(CLI::App& app, Action& run) {
       nlohmann::json ej = {{"equilibria", curves.equilibria}, {"provenance", provenance(*c, l)}};
       io::require_finite(ej, c->config);
       io::write_atomic((std::filesystem::path(c->out) / "curves.csv").string(), curves.csv);
+      std::string scan_csv;
+      if (scan) {
+        if (biases.size() > 20) throw InputError("--phase-scan: at most 20 biases");
+        try {
+          scan_csv = phase_scan(*c, l, biases, r);
+        } catch (const InputError& e) {
+          if (!e.file().empty()) throw;
+          throw InputError(c->config, 0, 0, e.what());
+        }
+      }
       io::write_atomic((std::filesystem::path(c->out) / "equilibria.json").string(), ej.dump(1) + "\n");
       std::fprintf(stderr, "photocharge: wrote %s/curves.csv (%zu sources x %zu biases x %ld points) and equilibria.json\n", c->out.c_str(),
                    l.sources.size(), biases.size(), n + 1);
+      if (scan) {
+        io::write_atomic((std::filesystem::path(c->out) / "phase_scan.csv").string(), scan_csv);
+        std::fprintf(stderr, "photocharge: wrote %s/phase_scan.csv (duty %g, phases every %g deg)\n", c->out.c_str(), c->phase_scan_duty,
+                     c->phase_step_deg);
+        switch (run_plots(c->out, {"--phase", c->out, c->out})) {
+          case PlotOutcome::drawn: std::fprintf(stderr, "photocharge: wrote %s/phase_scan.png\n", c->out.c_str()); break;
+          case PlotOutcome::no_matplotlib: warn("figure skipped: python3 with matplotlib is not available"); break;
+          case PlotOutcome::failed: warn("the phase-scan figure failed: see " + (std::filesystem::path(c->out) / "plots.log").string()); break;
+        }
+      }
       return 0;
     };
   });

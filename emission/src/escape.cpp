@@ -85,19 +85,23 @@ std::vector<XInterval> window_intervals(double a, const PhaseWindow& w) {
   return out;
 }
 
-double window_average(double b0, double a, double E, const EscapeSpec& s, const PhaseWindow& w, bool slope) {
-  if (E <= 0) return 0;
-  if (w.continuous() && s.energy == EnergyDistribution::triangular) return phase_average(b0, std::abs(a), E, s.peak_fraction, slope);
-  if (a == 0) return (w.continuous() ? 1.0 : w.duty) * (slope ? escape_fraction_slope(b0, E, s) : escape_fraction(b0, E, s));
-  const double A = std::abs(a);
+/// The window average over precomputed intervals of x (value or slope).
+double window_average(double b0, double A, double E, const EscapeSpec& s, const std::vector<XInterval>& ivs, bool slope) {
   double sum = 0;
   const auto ps = pieces(E, s, slope);
-  for (const XInterval& iv : window_intervals(a, w))
+  for (const XInterval& iv : ivs)
     for (const Piece& p : ps) {
       const double x0 = std::max(iv.x0, p.lo - b0), x1 = std::min(iv.x1, p.hi - b0);
       if (x1 > x0) sum += 0.5 * arcsine_integral(p.q, b0, A, x0, x1);
     }
   return sum;
+}
+
+double window_average(double b0, double a, double E, const EscapeSpec& s, const PhaseWindow& w, bool slope) {
+  if (E <= 0) return 0;
+  if (w.continuous() && s.energy == EnergyDistribution::triangular) return phase_average(b0, std::abs(a), E, s.peak_fraction, slope);
+  if (a == 0) return (w.continuous() ? 1.0 : w.duty) * (slope ? escape_fraction_slope(b0, E, s) : escape_fraction(b0, E, s));
+  return window_average(b0, std::abs(a), E, s, window_intervals(a, w), slope);
 }
 
 double kT_eV(const EscapeSpec& s) { return kBoltzmann_eV_per_K * s.temperature_K; }
@@ -326,13 +330,20 @@ PhaseAveragedEscapeSum::PhaseAveragedEscapeSum(const std::vector<double>& w, con
   t_.h = n > 1 ? (hi - t_.lo) / static_cast<double>(n - 1) : 1.0;
   t_.g.resize(n);
   t_.d.resize(n);
+  const bool seed = window.continuous() && spec.energy == EnergyDistribution::triangular;  // the seed's exact full-cycle formulas
+  const std::vector<XInterval> ivs = seed ? std::vector<XInterval>{} : window_intervals(a_signed, window);
   for (std::size_t i = 0; i < n; ++i) {
     const double b0 = t_.lo + t_.h * static_cast<double>(i);
     double g = 0, d = 0;
     for (std::size_t b = 0; b < w.size(); ++b) {
       if (w[b] == 0 || E[b] <= 0) continue;
-      g += w[b] * escape_fraction_window_average(b0, a_signed, E[b], spec, window);
-      d += w[b] * escape_fraction_slope_window_average(b0, a_signed, E[b], spec, window);
+      if (seed) {
+        g += w[b] * escape_fraction_phase_average(b0, a, E[b], spec.peak_fraction);
+        d += w[b] * escape_fraction_slope_phase_average(b0, a, E[b], spec.peak_fraction);
+      } else {
+        g += w[b] * window_average(b0, a, E[b], spec, ivs, false);
+        d += w[b] * window_average(b0, a, E[b], spec, ivs, true);
+      }
     }
     t_.g[i] = g;
     t_.d[i] = d;

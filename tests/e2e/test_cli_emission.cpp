@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <nlohmann/json.hpp>
+#include <map>
 #include <sstream>
 
 #include "support.hpp"
@@ -198,5 +199,80 @@ TEST(CliEmission, YieldModelsChangeTheCurvesAndBadYieldInputsAreRefused) {
     EXPECT_NE(b.err.find(c.what), std::string::npos) << b.err;
     EXPECT_FALSE(std::filesystem::exists(dir / "bad/curves.csv"));
   }
+  std::filesystem::remove_all(dir);
+}
+
+// Energy/angle distributions and pulsed light through the binary: duty 1 is continuous light
+// byte for byte; two complementary half-duty windows of the phase scan add up to the continuous
+// rate; a cosine law changes the curves; bad inputs are one line, exit 2, no outputs.
+TEST(CliEmission, PulsesAndDistributionsEndToEnd) {
+  const auto dir = test::temp_dir("pulse");
+  const std::string abs = PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/absorption.json";
+  const std::string base = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml");
+  auto with = [&](const std::string& pe, const std::string& led_tm) {
+    std::string s = base;
+    s.replace(s.find("[photoemission]\n"), 16, "[photoemission]\n" + pe);
+    s.replace(s.find("power_nW = 25.0\n"), 16, "power_nW = 25.0\n" + led_tm);
+    return s;
+  };
+  test::write_text(dir / "c.toml", base);
+  test::write_text(dir / "d1.toml", with("", "pulse = { phase_deg = 77.0, duty = 1.0 }\n"));
+  test::write_text(dir / "cos.toml", with("angular_distribution = \"cosine\"\n", ""));
+  const std::string args = " --bias 1,-1 --vtm -2:0.01:2";
+  ASSERT_EQ(test::run("emission " + abs + " --config c.toml --out c" + args, dir).exit_code, 0);
+  ASSERT_EQ(test::run("emission " + abs + " --config d1.toml --out d1" + args, dir).exit_code, 0);
+  ASSERT_EQ(test::run("emission " + abs + " --config cos.toml --out cos" + args, dir).exit_code, 0);
+  EXPECT_EQ(test::read_text(dir / "c/curves.csv"), test::read_text(dir / "d1/curves.csv"));
+  EXPECT_NE(test::read_text(dir / "c/curves.csv"), test::read_text(dir / "cos/curves.csv"));
+
+  const auto r = test::run("emission " + abs + " --config c.toml --out scan --bias 1,-1 --vtm -2:0.01:2 --phase-scan 0.5 --phase-step-deg 30", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  // Continuous rates at V_TM = 0 from curves.csv, by source and bias.
+  std::map<std::string, double> cont;
+  for (const auto& line : test::lines(test::read_text(dir / "c/curves.csv"))) {
+    const auto f = test::split(line, ',');
+    if (f.size() == 5 && f[2] == "0") cont[f[0] + "," + f[1]] = std::stod(f[3]);
+  }
+  std::map<std::string, double> scan;  // source,bias,phase -> rate
+  int rows = 0;
+  for (const auto& line : test::lines(test::read_text(dir / "scan/phase_scan.csv"))) {
+    const auto f = test::split(line, ',');
+    if (f.size() < 8 || f[0] == "source") continue;
+    ++rows;
+    scan[f[0] + "," + f[1] + "," + f[3]] = std::stod(f[4]);
+  }
+  EXPECT_EQ(rows, 2 * 2 * 12);
+  ASSERT_EQ(cont.size(), 4u);
+  for (const auto& [key, c] : cont)
+    for (int ph = 0; ph < 180; ph += 30) {
+      const double sum = scan.at(key + "," + std::to_string(ph)) + scan.at(key + "," + std::to_string(ph + 180));
+      EXPECT_NEAR(sum, c, 1e-6 * std::abs(c)) << key << " at " << ph;  // 10-digit CSV and the 1 meV Hermite tables
+    }
+
+  struct Case {
+    std::string pe, led, what;
+  } cases[] = {
+      {"energy_distribution = \"maxwell\"\n", "", "must be triangular, uniform or fowler_dubridge"},
+      {"angular_distribution = \"isotropic\"\n", "", "must be normal or cosine"},
+      {"temperature_K = 300.0\n", "", "parameter of energy_distribution = \"fowler_dubridge\" only"},
+      {"energy_distribution = \"fowler_dubridge\"\ntemperature_K = -3.0\n", "", "must be in [1, 5000] K"},
+      {"", "pulse = { phase_deg = 0.0, duty = 0.0 }\n", "must be in (0, 1]"},
+      {"", "pulse = { phase_deg = 0.0, duty = 1.5 }\n", "must be in (0, 1]"},
+      {"", "pulse = { phase_deg = 0.0 }\n", "missing required key 'duty'"},
+      {"", "pulse = { phase_deg = 0.0, duty = 0.5, width = 1 }\n", "unknown key"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.pe + c.led);
+    test::write_text(dir / "bad.toml", with(c.pe, c.led));
+    const auto b = test::run("emission " + abs + " --config bad.toml --out bad", dir);
+    EXPECT_EQ(b.exit_code, 2);
+    EXPECT_EQ(test::line_count(b.err), 1) << b.err;
+    EXPECT_NE(b.err.find(c.what), std::string::npos) << b.err;
+    EXPECT_NE(b.err.find("bad.toml:"), std::string::npos) << b.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "bad/curves.csv"));
+  }
+  const auto d = test::run("emission " + abs + " --config c.toml --out bad --phase-scan 1.5", dir);
+  EXPECT_EQ(d.exit_code, 2);
+  EXPECT_NE(d.err.find("--phase-scan: the duty must be in (0, 1)"), std::string::npos) << d.err;
   std::filesystem::remove_all(dir);
 }
