@@ -313,6 +313,10 @@ def _sweep_panels(axes, c, rows, xname):
             axes[1].axvline(x[i], color="0.6", lw=0.8, ls=":")
             axes[1].annotate("charging: %s %s V" % (c["charging_mode_source"][r], c["charging_mode_bias_V"][r]),
                              (x[i], 0.95), xycoords=("data", "axes fraction"), fontsize=6, rotation=90, va="top")
+    rates = np.r_[num([c["rho_pos_mV_per_s"][i] for i in rows]), num([c["rho_neg_mV_per_s"][i] for i in rows])]
+    rates = rates[np.isfinite(rates) & (rates > 0)]
+    if rates.size and rates.max() > 100 * rates.min():
+        axes[1].set_yscale("log")
     axes[1].set_ylabel("actuator rate (mV/s)")
     axes[1].legend(fontsize=7)
     plotted = False
@@ -332,6 +336,15 @@ def _sweep_panels(axes, c, rows, xname):
         axes[2].legend(fontsize=7)
     else:
         axes[2].text(0.5, 0.5, "no closed loop in this sweep", ha="center", transform=axes[2].transAxes)
+    # Each mode's nearest stable equilibrium (PLANT.json's modes, one per source and bias sign).
+    for h in c:
+        for tag, sign in ((".eq_pos_bias_V", "+"), (".eq_neg_bias_V", "-")):
+            if h.endswith(tag):
+                y = num([c[h][i] for i in rows])
+                axes[3].plot(x, y, "o-" if sign == "+" else "s--", ms=3, label="%s, bias %s" % (h[: -len(tag)], sign))
+    axes[3].axhline(0, color="k", lw=0.6)
+    axes[3].set_ylabel("equilibrium potential (V)")
+    axes[3].legend(fontsize=7)
     for ax in axes:
         ax.set_xlabel(xname)
         if cats:
@@ -396,7 +409,10 @@ def sweep():
     params = head[1:head.index("trace")]
     npts = len(c["point"])
     full = [p for p in params if all(v != "" for v in c[p])]
-    if len(params) == 2 and len(full) == 2 and len(set(c[params[0]])) > 1 and len(set(c[params[1]])) > 1:
+    # Heat maps for a full two-parameter grid; zipped values (pairs, not a grid) are lines.
+    pairs = set(zip(*(c[p] for p in params))) if len(params) == 2 else set()
+    if (len(params) == 2 and len(full) == 2 and len(set(c[params[0]])) > 1 and len(set(c[params[1]])) > 1
+            and len(pairs) == len(set(c[params[0]])) * len(set(c[params[1]]))):
         _sweep_heatmaps(c, params[0], params[1])
         return
     # One row of panels per parameter, over the points that set it (a grid of more than two
@@ -408,7 +424,7 @@ def sweep():
             groups.append((p, rows))
     if len(groups) > 1 and all(len(r) == npts for _, r in groups):
         groups = [(groups[0][0], list(range(npts)))]
-    fig, axes = plt.subplots(len(groups), 3, figsize=(13, 3.6 * len(groups)), squeeze=False)
+    fig, axes = plt.subplots(len(groups), 4, figsize=(17, 3.6 * len(groups)), squeeze=False)
     for (p, rows), ax in zip(groups, axes):
         _sweep_panels(ax, c, rows, p)
     save(fig, "sweep.png")

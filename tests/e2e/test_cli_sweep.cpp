@@ -204,3 +204,55 @@ TEST(CliSweep, SeparateBlocksRunOneAfterTheOther) {
   EXPECT_EQ(s["traces"], 1);
   std::filesystem::remove_all(dir);
 }
+
+// Issue 16 end to end: an LED-wavelength sweep with a Fowler yield held at 253.7 nm (each point
+// traced anew) loses actuator authority towards the 295 nm threshold by at least Fowler's
+// monochromatic factor; a pulsed, Fowler-DuBridge/cosine emission point closes the loop too, the
+// pulse lit in the negative half of the drive.
+TEST(CliSweep, LedWavelengthWithAFowlerYieldAndAPulsedPointCloseTheLoop) {
+  const auto dir = test::temp_dir("sweep-wavelength");
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[emission]\nconfig = \"" PHOTOCHARGE_SOURCE_DIR "/examples/emission-wavelength.toml\"\n"
+                                           "[sweeps]\ncombine = \"zip\"\nphotons = 5000\nduration_s = 20.0\n"
+                                           "[[sweep]]\nparameter = \"geometry.sources[led_tm].center_nm\"\nvalues = [250.0, 285.0]\n"
+                                           "[[sweep]]\nparameter = \"geometry.sources[led_eh].center_nm\"\nvalues = [250.0, 285.0]\n");
+  // kBase has its own [emission] table: merge by putting config first.
+  std::string text = test::read_text(dir / "study.toml");
+  const std::string cfg = "config = \"" PHOTOCHARGE_SOURCE_DIR "/examples/emission-wavelength.toml\"\n";
+  text.erase(text.find("[emission]\n" + cfg), 11 + cfg.size());
+  text.replace(text.find("[emission]\n"), 11, "[emission]\n" + cfg);
+  test::write_text(dir / "study.toml", text);
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 2u);
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(c.at(i, "trace"), "point");
+    EXPECT_EQ(c.at(i, "closed_loop"), "ok");
+    EXPECT_NE(c.at(i, "dosmc.steady_error_max_mV"), "");
+  }
+  // Fowler at the centre wavelengths: ((hc/285 nm - 4.2 eV) / (hc/250 nm - 4.2 eV))^2 = 0.039; the
+  // 11 nm spectrum's short-wavelength tail only adds (the law is convex), the absorption moves by
+  // a few per cent at 5000 photons.
+  const double ratio = std::stod(c.at(1, "rho_neg_mV_per_s")) / std::stod(c.at(0, "rho_neg_mV_per_s"));
+  EXPECT_GT(ratio, 0.039 * 0.9);
+  EXPECT_LT(ratio, 0.1);
+
+  test::write_text(dir / "pulse.toml", std::string(kBase) +
+                                           "[sweeps]\nduration_s = 20.0\n"
+                                           "[[sweep]]\nparameter = \"emission.sources.led_eh.pulse.duty\"\nvalues = [0.5]\n"
+                                           "[[sweep]]\nparameter = \"emission.sources.led_eh.pulse.phase_deg\"\nvalues = [180.0]\n"
+                                           "[[sweep]]\nparameter = \"emission.photoemission.energy_distribution\"\nvalues = [\"fowler_dubridge\"]\n"
+                                           "[[sweep]]\nparameter = \"emission.photoemission.angular_distribution\"\nvalues = [\"cosine\"]\n");
+  const auto p = test::run("run pulse.toml --out pres", dir);
+  ASSERT_EQ(p.exit_code, 0) << p.err;
+  const Csv pc = read_csv(test::read_text(dir / "pres/sweep/sweep.csv"));
+  ASSERT_EQ(pc.rows.size(), 1u);
+  EXPECT_EQ(pc.at(0, "trace"), "study");
+  EXPECT_EQ(pc.at(0, "closed_loop"), "ok");
+  const json plant = json::parse(test::read_text(dir / "pres/plant.json"));
+  // Lit only while the injection electrodes are negative, the discharging LED at half its mean
+  // power discharges faster than under continuous light (docs/figures/phase_scan.png).
+  EXPECT_GT(std::stod(pc.at(0, "rho_neg_mV_per_s")), plant["actuator"]["rho_neg_mV_per_s"].get<double>());
+  std::filesystem::remove_all(dir);
+}
