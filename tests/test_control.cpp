@@ -241,6 +241,65 @@ TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
   EXPECT_DOUBLE_EQ(big.power_W, 1000e-9);
 }
 
+// The photoemission plant's per-mode tables (cubic Hermite on exact values and slopes every
+// 0.25 mV over +-5 V) against the model itself: the rate to 1e-10 of the mode's largest rate, the
+// slopes to 1e-6 of their largest (measured: 3e-12, 6e-8); a closed loop on the tabulated plant against the one calling
+// the model at every step.
+TEST(Control, PhotoemissionPlantTablesMatchTheModel) {
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {246, 250, 254};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 0.0127},
+                {"zb", Body::housing, Electrode::bias_pos, 2e-4},
+                {"zn", Body::housing, Electrode::bias_neg, 2e-4},
+                {"inj", Body::housing, Electrode::injection, 3e-4}};
+  t.pairs = {{"zb", 2e-4, 2e-4, 3.5e-3}, {"zn", 2e-4, 2e-4, 3.5e-3}, {"inj", 3e-4, 3e-4, 2.9e-3}};
+  auto src = [](const std::string& name, double tm, double h) {
+    SourceAbsorption s;
+    s.name = name;
+    s.center_nm = 250;
+    for (const char* p : {"zb", "zn", "inj"}) s.pairs.push_back({p, tm, h, 0, 0, {0.3 * tm, 0.5 * tm, 0.2 * tm}, {0.3 * h, 0.5 * h, 0.2 * h}});
+    return s;
+  };
+  t.sources = {src("led_tm", 0.3, 0.05), src("led_eh", 0.05, 0.4)};
+  for (bool cosine : {false, true}) {
+    emission::EmissionConfig ec;
+    ec.tm_coupling = emission::TmCoupling::none;
+    ec.tm_capacitance_F = 34.2e-12;
+    ec.injection_amplitude_V = 5.0;
+    if (cosine) ec.test_mass.angular_distribution = ec.housing.angular_distribution = emission::AngularDistribution::cosine;
+    auto model = std::make_shared<const emission::PhotoemissionModel>(t, ec);
+    const PhotoemissionPlant tab(model, 1.0, 1000e-9, Environment{}), exact(model, 1.0, 1000e-9, Environment{}, false);
+    for (int mode : {0, 1}) {
+      double rmax = 0, smax = 0, bmax = 0, er = 0, es = 0, eb = 0;
+      for (int i = 0; i <= 200000; ++i) {
+        const double v = -4.99 + 9.98 * i / 200000.0 + 1e-7 * std::sin(i);  // off the nodes
+        const auto a = tab.mode_rate_per_W(mode, v, true), b = exact.mode_rate_per_W(mode, v, true);
+        rmax = std::max(rmax, std::abs(b.rate));
+        smax = std::max(smax, std::abs(b.slope));
+        bmax = std::max(bmax, std::abs(b.bias_slope));
+        er = std::max(er, std::abs(a.rate - b.rate));
+        es = std::max(es, std::abs(a.slope - b.slope));
+        eb = std::max(eb, std::abs(a.bias_slope - b.bias_slope));
+      }
+      EXPECT_LT(er, 1e-10 * rmax) << "mode " << mode << " cosine " << cosine;
+      std::printf("mode %d cosine %d: rate %.2g, slope %.2g, bias slope %.2g of their largest\n", mode, cosine, er / rmax, es / smax, eb / bmax);
+      EXPECT_LT(es, 1e-6 * smax) << "mode " << mode << " cosine " << cosine;
+      EXPECT_LT(eb, 1e-6 * bmax) << "mode " << mode << " cosine " << cosine;
+      // Outside the tables: the model itself.
+      EXPECT_EQ(tab.mode_rate_per_W(mode, 6.0, true).rate, exact.mode_rate_per_W(mode, 6.0, true).rate);
+    }
+    SimulationConfig sc = config(200.0, 1e-3, 1e-3, 1.0);
+    sc.reference.levels_mV = {-14.0, -12.0, -10.0};
+    sc.reference.hold_s = 50.0;
+    sc.reference.repeat = 2;
+    const std::vector<ControllerConfig> ks = {controller(PidParams{1.0, 0.04}), controller(SmcParams{sliding(10.0, 2.0)})};
+    const auto ra = simulate(tab, sc, ks), rb = simulate(exact, sc, ks);
+    for (std::size_t c = 0; c < ks.size(); ++c)
+      for (std::size_t i = 0; i < ra.series[c].vtm_mV.size(); ++i)
+        ASSERT_NEAR(ra.series[c].vtm_mV[i], rb.series[c].vtm_mV[i], 1e-6) << "controller " << c << " sample " << i;
+  }
+}
+
 TEST(Control, RejectsBadConfigurations) {
   const LinearPlant plant(0, 0.2, 34.2e-12, 0, Environment{});
   SimulationConfig c = config(1);

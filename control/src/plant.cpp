@@ -11,7 +11,8 @@
 namespace photocharge::control {
 
 namespace {
-constexpr double kmV = 1e3;  // V -> mV
+constexpr double kmV = 1e3;   // V -> mV
+constexpr double kV = 1e-3;   // mV -> V (a product: no division in the hot paths)
 }
 
 void Plant::set_capacitance(double C) { mV_per_s_per_e_per_s_ = units::elementary_charge_C / C * kmV; }
@@ -104,7 +105,7 @@ double LinearPlant::derivative(const TimeTerms& tt, double v, const Actuation& a
 }
 
 PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W,
-                                       Environment env)
+                                       Environment env, bool tabulate)
     : Plant(std::move(env)), model_(std::move(model)), bias_V_(bias_V), max_power_W_(max_power_W) {
   if (!(max_power_W > 0)) throw InputError("the maximum LED power must be positive");
   set_capacitance(model_->capacitance_F());
@@ -118,14 +119,61 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
   if (pos_.source < 0 || neg_.source < 0)
     throw InputError("the photoemission plant needs both a charging and a discharging mode at 0 V (found rho+ " +
                      std::to_string(rho_pos_) + " mV/s, rho- " + std::to_string(rho_neg_) + " mV/s)");
+  if (!tabulate) return;
+  tabulated_ = true;
+  const std::size_t n = static_cast<std::size_t>(std::llround(2 * kTableHalfRange_V / kTableStep_V)) + 1;
+  for (int k = 0; k < 2; ++k) {
+    const Mode& m = k == 0 ? pos_ : neg_;
+    ModeTable& t = tab_[k];
+    t.lo = -kTableHalfRange_V;
+    t.h = kTableStep_V;
+    t.inv_h = 1 / kTableStep_V;
+    t.r.resize(n);
+    t.s.resize(n);
+    t.sb.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      const double v = t.lo + t.h * static_cast<double>(i);
+      t.r[i] = model_->rate_e_per_s(m.source, 1.0, m.bias_V, v);
+      t.s[i] = model_->rate_slope_vtm(m.source, 1.0, m.bias_V, v);
+      t.sb[i] = model_->rate_slope_bias(m.source, 1.0, m.bias_V, v);
+    }
+    // Cells holding a corner of the rate (and both neighbours of a corner on a node) call the model.
+    t.exact.assign(n - 1, 0);
+    for (double c : model_->rate_corners_V(m.source, m.bias_V)) {
+      const double x = (c - t.lo) / t.h;
+      if (x < -1 || x > static_cast<double>(n)) continue;
+      const long i = static_cast<long>(std::floor(x));
+      for (long j = i - 1; j <= i + 1; ++j)
+        if (j >= 0 && j < static_cast<long>(n - 1)) t.exact[static_cast<std::size_t>(j)] = 1;
+    }
+  }
+}
+
+PhotoemissionPlant::ModeRate PhotoemissionPlant::mode_rate_per_W(int mode, double v, bool with_bias) const {
+  const ModeTable& t = tab_[mode];
+  if (tabulated_) {
+    const double x = (v - t.lo) * t.inv_h;
+    const std::size_t i = x >= 0 ? static_cast<std::size_t>(x) : t.exact.size();
+    if (i < t.exact.size() && !t.exact[i]) {
+      const double u = x - static_cast<double>(i), u2 = u * u, u3 = u2 * u;
+      const double g0 = t.r[i], g1 = t.r[i + 1], d0 = t.h * t.s[i], d1 = t.h * t.s[i + 1];
+      ModeRate out;
+      out.rate = (2 * u3 - 3 * u2 + 1) * g0 + (u3 - 2 * u2 + u) * d0 + (-2 * u3 + 3 * u2) * g1 + (u3 - u2) * d1;
+      out.slope = ((6 * u2 - 6 * u) * (g0 - g1) + (3 * u2 - 4 * u + 1) * d0 + (3 * u2 - 2 * u) * d1) * t.inv_h;
+      out.bias_slope = with_bias ? t.sb[i] + u * (t.sb[i + 1] - t.sb[i]) : 0.0;
+      return out;
+    }
+  }
+  const Mode& m = mode == 0 ? pos_ : neg_;
+  return {model_->rate_e_per_s(m.source, 1.0, m.bias_V, v), model_->rate_slope_vtm(m.source, 1.0, m.bias_V, v),
+          with_bias ? model_->rate_slope_bias(m.source, 1.0, m.bias_V, v) : 0.0};
 }
 
 void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actuation& a) const {
   a = Actuation{};
   if (u == 0) return;
-  const Mode& m = u > 0 ? pos_ : neg_;
   const int mode = u > 0 ? 0 : 1;
-  const double per_W = model_->dvdt_V_per_s(m.source, 1.0, m.bias_V, measured_mV / kmV) * kmV;  // mV/s per W
+  const double per_W = mode_rate_per_W(mode, measured_mV * kV, false).rate * mV_per_s_per_e_per_s();  // mV/s per W
   if (!(per_W * u > 0)) {  // this mode cannot push that way here
     a.saturated = true;
     return;
@@ -147,35 +195,38 @@ double PhotoemissionPlant::discharging_mode_rate_at_cap_e_per_s(double vtm_V) co
 
 double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const Actuation& a) const {
   if (a.mode < 0 || a.power_W <= 0) return 0.0;
-  const Mode& m = a.mode == 0 ? pos_ : neg_;
-  return tt.actuator_scale * model_->dvdt_V_per_s(m.source, a.power_W, m.bias_V, v_mV / kmV) * kmV;
+  return tt.actuator_scale * a.power_W * mode_rate_per_W(a.mode, v_mV * kV, false).rate * mV_per_s_per_e_per_s();
 }
 
 double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h,
                                     const Actuation& a, const PlantNoise& n) const {
   if (a.mode < 0 || a.power_W <= 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
-  const Mode& m = a.mode == 0 ? pos_ : neg_;
-  const double k = units::elementary_charge_C / model_->capacitance_F() * kmV;  // mV/s per e/s
-  const double r0 = model_->rate_e_per_s(m.source, a.power_W, m.bias_V, v / kmV) * k;            // mV/s
-  const double s0 = model_->rate_slope_vtm(m.source, a.power_W, m.bias_V, v / kmV) * k / kmV;    // 1/s
+  const double k = mV_per_s_per_e_per_s() * a.power_W;  // mV/s per (e/s per W)
+  const ModeRate mr = mode_rate_per_W(a.mode, v * kV, n.bias_V != 0);
+  const double r0 = mr.rate * k;         // mV/s
+  const double s0 = mr.slope * k * kV;   // 1/s
   // The bias noise through the bias slope at the step's start, like the V_TM slope (derivative()).
-  const double b0 = n.bias_V != 0 ? model_->rate_slope_bias(m.source, a.power_W, m.bias_V, v / kmV) * k * n.bias_V : 0.0;  // mV/s
-  auto f = [&](const TimeTerms& tt, double x) { return tt.actuator_scale * (r0 + b0 + s0 * (x - v)) + environment_rate(tt, x, n); };
-  const double k1 = f(t0, v);
-  const double k2 = f(th, v + 0.5 * h * k1);
-  const double k3 = f(th, v + 0.5 * h * k2);
-  const double k4 = f(t1, v + h * k3);
+  const double b0 = n.bias_V != 0 ? mr.bias_slope * k * n.bias_V : 0.0;  // mV/s
+  // dV/dt = a_t + c_t (x - v) within the step (the photocurrent to first order about v, the
+  // environment affine in V): a_t = scale_t (r0 + b0) + environment_rate(t, v), c_t = scale_t s0 + g.
+  const double g = mV_per_s_per_e_per_s() * environment().charging_slope_e_per_s_per_V * kV;  // 1/s
+  const double ev = mV_per_s_per_e_per_s() * (environment().charging_slope_e_per_s_per_V * v * kV + n.charging_e_per_s);
+  const double a0 = t0.actuator_scale * (r0 + b0) + (t0.environment_mV_per_s + ev);
+  const double ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);
+  const double a1 = t1.actuator_scale * (r0 + b0) + (t1.environment_mV_per_s + ev);
+  const double ch = th.actuator_scale * s0 + g, c1 = t1.actuator_scale * s0 + g;
+  const double k1 = a0;
+  const double k2 = ah + ch * (0.5 * h * k1);
+  const double k3 = ah + ch * (0.5 * h * k2);
+  const double k4 = a1 + c1 * (h * k3);
   return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
 }
 
 double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
-  double d = actuator_rate(tt, v, a) + environment_rate(tt, v, n);
-  if (n.bias_V != 0 && a.mode >= 0 && a.power_W > 0) {
-    const Mode& m = a.mode == 0 ? pos_ : neg_;
-    const double k = model_->rate_slope_bias(m.source, a.power_W, m.bias_V, v / kmV) * units::elementary_charge_C / model_->capacitance_F();
-    d += tt.actuator_scale * k * n.bias_V * kmV;
-  }
-  return d;
+  if (a.mode < 0 || a.power_W <= 0) return environment_rate(tt, v, n);
+  const ModeRate mr = mode_rate_per_W(a.mode, v * kV, n.bias_V != 0);
+  const double k = mV_per_s_per_e_per_s() * a.power_W;
+  return tt.actuator_scale * k * (mr.rate + mr.bias_slope * n.bias_V) + environment_rate(tt, v, n);
 }
 
 }  // namespace photocharge::control

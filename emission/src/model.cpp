@@ -290,6 +290,35 @@ Linearization PhotoemissionModel::linearize(int s, double P, double bias, double
   return L;
 }
 
+std::vector<double> PhotoemissionModel::rate_corners_V(int s, double bias) const {
+  // Where F of one bin (E = E_max) changes piece besides B = 0, in units of E: the triangular
+  // normal law's peak and end (curvature jumps), the uniform laws' end (a corner, a curvature jump).
+  auto breaks = [](const EscapeSpec& e) -> std::vector<double> {
+    if (e.energy == EnergyDistribution::triangular && e.angle == AngularDistribution::normal) return {e.peak_fraction, 1.0};
+    if (e.energy == EnergyDistribution::uniform) return {1.0};
+    return {};
+  };
+  std::vector<double> out;
+  for (const Channel& ch : channels_) {
+    if (ch.amplitude_V != 0) continue;  // averaged over the drive: smooth
+    // dv = vtm + offset - bias_sign bias - dc; the TM side's F at B = dv, the housing side's at B = -dv.
+    const double v0 = -tm_offset(bias) + ch.bias_sign * bias + ch.dc_V;
+    // At B = 0 every bin's F changes its piece at once: a corner for the laws with one, a jump of
+    // the curvature summed over all bins for the others.
+    out.push_back(v0);
+    const auto& E = sources_[static_cast<std::size_t>(s)].photon_energy_eV;
+    for (std::size_t b = 0; b < E.size(); ++b) {
+      if (ch.tm_photons_per_J[s][b] > 0 && E[b] > ch.tm.work_function_eV)
+        for (double f : breaks(ch.tm_spec)) out.push_back(v0 + f * (E[b] - ch.tm.work_function_eV));
+      if (ch.housing_photons_per_J[s][b] > 0 && E[b] > ch.housing.work_function_eV)
+        for (double f : breaks(ch.housing_spec)) out.push_back(v0 - f * (E[b] - ch.housing.work_function_eV));
+    }
+  }
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  return out;
+}
+
 double PhotoemissionModel::emission_e_per_s(int s, double P, bool housing) const {
   double total = 0;
   const auto& E = sources_[s].photon_energy_eV;

@@ -98,6 +98,7 @@ class Plant {
   explicit Plant(Environment env) : env_(std::move(env)) {}
   /// Call once the capacitance is known: caches e / C in mV/s per (e/s).
   void set_capacitance(double C_F);
+  double mV_per_s_per_e_per_s() const { return mV_per_s_per_e_per_s_; }
   Environment env_;
   double mV_per_s_per_e_per_s_ = 0;
 };
@@ -128,7 +129,10 @@ class LinearPlant : public Plant {
 /// [0, max_power]; UV ageing and quantum-yield schedules scale the photocurrents.
 class PhotoemissionPlant : public Plant {
  public:
-  PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W, Environment env);
+  /// tabulate: the two modes' rates per W tabulated against V_TM (below); false: the model at
+  /// every call (the reference the tables are tested against).
+  PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W, Environment env,
+                     bool tabulate = true);
   void actuate_into(double t, double u, double measured_mV, Actuation& out) const override;
   using Plant::derivative;
   double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const override;
@@ -150,11 +154,34 @@ class PhotoemissionPlant : public Plant {
   double discharging_mode_rate_at_cap_e_per_s(double vtm_V) const;
   double rho_neg_mV_per_s() const { return rho_neg_; }
 
+  /// The rate per W of LED power of mode 0 (charging) or 1 (discharging) at V_TM, e/s per W, its
+  /// slope in V_TM and in the bias (e/s per W per V): from the tables inside their range, else
+  /// from the model.
+  struct ModeRate {
+    double rate, slope, bias_slope;
+  };
+  ModeRate mode_rate_per_W(int mode, double vtm_V, bool with_bias_slope) const;
+  /// Range and node spacing of the tables, V: the rate is linear in the power, so per mode it is
+  /// one function of V_TM (and of the bias, fixed per mode); cubic Hermite on exact values and
+  /// slopes every 0.25 mV over +-5 V, the bias slope linear (outside, and in the cells that hold a
+  /// corner of the rate: the model). Tested against the model (Control.PhotoemissionPlantTables…):
+  /// the rate to 1e-10 of the mode's largest rate, the V_TM and bias slopes to 1e-6 of theirs
+  /// (measured 3e-12 and 2e-7; the slopes enter only the within-step linearisation and the
+  /// bias-noise term).
+  static constexpr double kTableHalfRange_V = 5.0, kTableStep_V = 2.5e-4;
+
  private:
   struct Mode {
     int source;
     double bias_V;
   };
+  struct ModeTable {
+    double lo = 0, h = 1, inv_h = 1;
+    std::vector<double> r, s, sb;  ///< per W at the nodes: rate, d rate / d V_TM, d rate / d bias
+    std::vector<unsigned char> exact;  ///< per cell: holds a corner of the rate (the model there)
+  };
+  ModeTable tab_[2];
+  bool tabulated_ = false;
   std::shared_ptr<const emission::PhotoemissionModel> model_;
   double bias_V_, max_power_W_;
   Mode pos_{-1, 0}, neg_{-1, 0};

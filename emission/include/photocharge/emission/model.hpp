@@ -126,6 +126,13 @@ class PhotoemissionModel {
   double rate_slope_bias(int source, double power_W, double bias_V, double vtm_V) const;
   Linearization linearize(int source, double power_W, double bias_V, double vtm0_V) const;
 
+  /// Potentials vtm_V at which the rate of (source, bias) is least smooth: where a channel
+  /// without oscillation has zero barrier (every bin's escape fraction changes piece at once: a
+  /// corner for the cosine and uniform laws, a jump of the summed curvature for the others) or
+  /// meets a lit bin's breakpoint (m E_max and E_max of the triangular normal law, E_max of the
+  /// uniform ones). Sorted; the photoemission plant's tables call the model there.
+  std::vector<double> rate_corners_V(int source, double bias_V) const;
+
   /// Photoelectrons per second emitted by the TM (all pairs, no barrier) — the saturation scale.
   double tm_emission_e_per_s(int source, double power_W) const;
   double housing_emission_e_per_s(int source, double power_W) const;
