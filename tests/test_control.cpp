@@ -2,6 +2,7 @@
 // error dynamics, PID integral action, the noise generator's PSD, the photoemission plant.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <complex>
@@ -173,6 +174,46 @@ TEST(Control, WhiteNoisePsdMatchesItsAsd) {
   const double sigma_asd = 0.5 * std::sqrt((1 + 2 * 0.167 * 0.167) / (static_cast<double>(segments) * count));
   EXPECT_NEAR(std::sqrt(mean), asd, 5 * sigma_asd * asd);
   EXPECT_NEAR(n.sigma(), asd * std::sqrt(1 / (2 * dt)), 1e-12);
+}
+
+// The ziggurat's normals: a Kolmogorov-Smirnov distance below its 1 % critical value
+// 1.63 / sqrt(n), moments and tail frequencies within 5 standard errors (10^6 samples, a fixed
+// seed: deterministic), fill() equal to operator(), and every sample a function of its index.
+TEST(Control, WhiteNoiseSamplesAreStandardNormal) {
+  const WhiteNoise n(1.0, 0.5, 11, 3);  // sigma = asd sqrt(1 / (2 dt)) = 1
+  const std::size_t N = 1000000;
+  std::vector<double> x(N);
+  n.fill(0, N, x.data());
+  for (std::size_t k : {std::size_t{0}, std::size_t{3}, std::size_t{4}, std::size_t{999999}}) EXPECT_EQ(x[k], n(k));
+  std::vector<double> y(97);
+  n.fill(123457, y.size(), y.data());
+  for (std::size_t i = 0; i < y.size(); ++i) ASSERT_EQ(y[i], x[123457 + i]);
+  double m1 = 0, m2 = 0, m4 = 0;
+  std::size_t beyond3 = 0, beyond4 = 0;
+  for (double v : x) {
+    m1 += v;
+    m2 += v * v;
+    m4 += v * v * v * v;
+    beyond3 += std::abs(v) > 3;
+    beyond4 += std::abs(v) > 4;
+  }
+  const double dn = static_cast<double>(N);
+  m1 /= dn;
+  m2 /= dn;
+  m4 /= dn;
+  EXPECT_NEAR(m1, 0.0, 5 / std::sqrt(dn));
+  EXPECT_NEAR(m2, 1.0, 5 * std::sqrt(2 / dn));
+  EXPECT_NEAR(m4, 3.0, 5 * std::sqrt(96 / dn));  // var(x^4) = E x^8 - 9 = 105 - 9
+  const double p3 = std::erfc(3 / std::sqrt(2.0)), p4 = std::erfc(4 / std::sqrt(2.0));
+  EXPECT_NEAR(beyond3 / dn, p3, 5 * std::sqrt(p3 / dn));
+  EXPECT_NEAR(beyond4 / dn, p4, 5 * std::sqrt(p4 / dn));
+  std::sort(x.begin(), x.end());
+  double D = 0;
+  for (std::size_t i = 0; i < N; ++i) {
+    const double F = 0.5 * std::erfc(-x[i] / std::sqrt(2.0));
+    D = std::max({D, std::abs(F - static_cast<double>(i) / dn), std::abs(F - static_cast<double>(i + 1) / dn)});
+  }
+  EXPECT_LT(D, 1.63 / std::sqrt(dn)) << "Kolmogorov-Smirnov distance";
 }
 
 TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {

@@ -62,19 +62,79 @@ WhiteNoise::WhiteNoise(double asd, double dt, uint64_t seed, uint32_t stream)
     : sigma_(asd * std::sqrt(1.0 / (2.0 * dt))), seed_(seed), stream_(stream) {}
 
 namespace {
-/// Four standard normals from one Philox4x32-10 call: two Box-Muller pairs (cos and sin of
-/// each angle).
-void four_normals(uint64_t block, uint64_t seed, uint32_t stream, double out[4]) {
-  r123::Philox4x32 rng;
-  const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)}};
-  const auto r = rng({{static_cast<uint32_t>(block), static_cast<uint32_t>(block >> 32), stream, 0x9e3779b9u}}, key);
-  constexpr double kTwoPi = 2.0 * std::numbers::pi, k32 = 1.0 / 4294967296.0;
-  for (int p = 0; p < 2; ++p) {
-    const double u1 = (r[2 * p] + 0.5) * k32, u2 = (r[2 * p + 1] + 0.5) * k32;
-    const double rad = std::sqrt(-2.0 * std::log(u1)), phi = kTwoPi * u2;
-    out[2 * p] = rad * std::cos(phi);
-    out[2 * p + 1] = rad * std::sin(phi);
+/// Standard normals by the ziggurat method (Marsaglia & Tsang 2000) with 128 layers of equal
+/// area under f(x) = exp(-x^2/2): layer 0 is the base strip with the tail beyond r, layer i >= 1
+/// the rectangle [0, x_i] x [f(x_i), f(x_{i+1})] (x_1 = r > x_2 > ... > x_128 = 0). One 32-bit
+/// word per sample: 7 bits pick the layer, 1 bit the sign, 24 bits the abscissa; a sample in a
+/// layer's core (x < x_{i+1}; 98.8 % of them) is accepted at once. Wedges and the tail draw
+/// further words from Philox at counters of their own, so sample k stays a pure function of
+/// (seed, stream, k). Exact in distribution up to the 24-bit abscissa.
+struct Ziggurat {
+  static constexpr double r = 3.442619855899, area = 9.91256303526217e-3;
+  double x[129], f[129];  ///< x[1] = r ... x[128] = 0; x[0] = area / f(r), the base strip's width
+  Ziggurat() {
+    x[1] = r;
+    f[1] = std::exp(-0.5 * r * r);
+    x[0] = area / f[1];
+    f[0] = 0;
+    for (int i = 1; i < 127; ++i) {
+      f[i + 1] = f[i] + area / x[i];
+      x[i + 1] = std::sqrt(-2 * std::log(f[i + 1]));
+    }
+    x[128] = 0;
+    f[128] = 1;
   }
+};
+const Ziggurat& ziggurat() {
+  static const Ziggurat z;
+  return z;
+}
+
+using Philox = r123::Philox4x32;
+[[gnu::always_inline]] inline Philox::ctr_type philox(uint32_t c0, uint32_t c1, uint32_t c2, uint32_t c3, uint64_t seed) {
+  Philox rng;
+  const Philox::key_type key = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)}};
+  return rng({{c0, c1, c2, c3}}, key);
+}
+constexpr double k24 = 1.0 / 16777216.0, k32 = 1.0 / 4294967296.0;
+
+/// A rejected first try (a wedge or the tail, 1.2 % of the samples): the remaining attempts of
+/// sample k, at counters (k, stream, 0x7f4a7c15 + attempt).
+[[gnu::noinline]] double ziggurat_slow(uint32_t w, uint64_t k, uint64_t seed, uint32_t stream);
+
+/// One normal from word w of sample k: the core accepted inline, the rest in ziggurat_slow.
+inline double ziggurat_normal(const Ziggurat& z, uint32_t w, uint64_t k, uint64_t seed, uint32_t stream) {
+  const unsigned i = w & 127u;
+  const double xv = (static_cast<double>(w >> 8) + 0.5) * k24 * z.x[i];
+  if (xv < z.x[i + 1]) return (w & 128u) ? -xv : xv;
+  return ziggurat_slow(w, k, seed, stream);
+}
+
+double ziggurat_slow(uint32_t w, uint64_t k, uint64_t seed, uint32_t stream) {
+  const Ziggurat& z = ziggurat();
+  for (uint32_t attempt = 0;; ++attempt) {
+    const int i = static_cast<int>(w & 127u);
+    const double sign = (w & 128u) ? -1.0 : 1.0;
+    const double u = (static_cast<double>(w >> 8) + 0.5) * k24;
+    const double xv = u * z.x[i];
+    if (xv < z.x[i + 1]) return sign * xv;  // the core: under the curve whatever the height
+    const auto e = philox(static_cast<uint32_t>(k), static_cast<uint32_t>(k >> 32), stream, 0x7f4a7c15u + attempt, seed);
+    if (i == 0) {  // the tail beyond r (Marsaglia): x = r + a, a ~ exp(r) accepted when 2 b > a^2
+      const double a = -std::log((e[0] + 0.5) * k32) / z.r, b = -std::log((e[1] + 0.5) * k32);
+      if (2 * b > a * a) return sign * (z.r + a);
+    } else {  // the wedge between x_{i+1} and x_i: a uniform height in the layer under f(x)?
+      const double y = z.f[i] + (e[0] + 0.5) * k32 * (z.f[i + 1] - z.f[i]);
+      if (y < std::exp(-0.5 * xv * xv)) return sign * xv;
+    }
+    w = e[2];  // rejected: a fresh sample from the retry's remaining words
+  }
+}
+
+/// Four standard normals of samples 4 block .. 4 block + 3 from one Philox4x32-10 call.
+void four_normals(uint64_t block, uint64_t seed, uint32_t stream, double out[4]) {
+  const auto r = philox(static_cast<uint32_t>(block), static_cast<uint32_t>(block >> 32), stream, 0x9e3779b9u, seed);
+  const Ziggurat& z = ziggurat();
+  for (int q = 0; q < 4; ++q) out[q] = ziggurat_normal(z, r[q], 4 * block + static_cast<uint64_t>(q), seed, stream);
 }
 }  // namespace
 
@@ -90,15 +150,21 @@ void WhiteNoise::fill(uint64_t k0, std::size_t n, double* out) const {
     std::fill(out, out + n, 0.0);
     return;
   }
-  double z[4];
-  uint64_t block = ~uint64_t{0};
-  for (std::size_t i = 0; i < n; ++i) {
-    const uint64_t k = k0 + i;
-    if (k / 4 != block) {
-      block = k / 4;
-      four_normals(block, seed_, stream_, z);
+  // The Philox words of whole blocks first (independent calls in one loop), then the ziggurat.
+  const Ziggurat& z = ziggurat();
+  const uint64_t b0 = k0 / 4, b1 = (k0 + n + 3) / 4;
+  constexpr std::size_t kBatch = 64;
+  uint32_t words[4 * kBatch];
+  for (uint64_t bb = b0; bb < b1; bb += kBatch) {
+    const std::size_t nb = static_cast<std::size_t>(std::min<uint64_t>(kBatch, b1 - bb));
+    for (std::size_t q = 0; q < nb; ++q) {
+      const uint64_t block = bb + q;
+      const auto r = philox(static_cast<uint32_t>(block), static_cast<uint32_t>(block >> 32), stream_, 0x9e3779b9u, seed_);
+      for (int w = 0; w < 4; ++w) words[4 * q + static_cast<std::size_t>(w)] = r[w];
     }
-    out[i] = sigma_ * z[k % 4];
+    const uint64_t first = std::max(k0, 4 * bb), last = std::min(k0 + n, 4 * (bb + nb));
+    for (uint64_t k = first; k < last; ++k)
+      out[k - k0] = sigma_ * ziggurat_normal(z, words[k - 4 * bb], k, seed_, stream_);
   }
 }
 
