@@ -201,11 +201,16 @@ def illumination_maps(mdir=None):
 
 
 # ---- closed loop per scenario (seed Figs. 6, 8, 9) ----
-def closed_loop():
+def scenario_names():
+    simdir = os.path.join(D, "sim")
+    return sorted(os.listdir(simdir)) if os.path.isdir(simdir) else []
+
+
+def closed_loop(names=None):
     simdir = os.path.join(D, "sim")
     if not os.path.isdir(simdir):
         return
-    for name in sorted(os.listdir(simdir)):
+    for name in (scenario_names() if names is None else names):
         path = os.path.join(simdir, name, "timeseries.csv")
         if not os.path.exists(path):
             continue
@@ -473,5 +478,18 @@ if MAP_ONLY:
 elif PHASE_ONLY:
     phase_scan()
 else:
-    for f in (fig2, fig34, absorption_bars, illumination_maps, closed_loop, fig7, sweep):
-        f()
+    # Every figure is independent: on two or more cores, two worker processes (forked, so the
+    # imports are shared) draw them; the files are the same whatever the order.
+    tasks = [(illumination_maps, ()), (sweep, ())]  # the longest first
+    tasks += [(closed_loop, ([n],)) for n in scenario_names()]
+    tasks += [(fig2, ()), (fig34, ()), (absorption_bars, ()), (fig7, ())]
+    jobs = min(2, os.cpu_count() or 1)
+    if jobs > 1:
+        import multiprocessing
+
+        with multiprocessing.get_context("fork").Pool(jobs) as pool:
+            for r in [pool.apply_async(f, a) for f, a in tasks]:
+                r.get()  # re-raises a worker's exception: the run fails as a serial one would
+    else:
+        for f, a in tasks:
+            f(*a)
