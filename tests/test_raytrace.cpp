@@ -42,6 +42,13 @@ TEST(Raytrace, SameSeedGivesBitIdenticalNumbersForAnyThreadCount) {
       EXPECT_EQ(x.pairs[i].housing_spectrum, y.pairs[i].housing_spectrum);
     }
   }
+  // The per-triangle tallies (one shared fixed-point sum per source, atomic adds in whatever
+  // order the threads reach them) are bit-identical too, for 1, 2 and 3 threads.
+  ASSERT_EQ(a.triangle_absorbed.size(), a.table.sources.size());
+  EXPECT_EQ(a.triangle_absorbed, b.triangle_absorbed);
+  o.threads = 3;
+  EXPECT_EQ(trace(m, p, o).triangle_absorbed, a.triangle_absorbed);
+  o.threads = 1;
   o.seed = 2;
   const TraceResult c = trace(m, p, o);
   EXPECT_NE(c.table.sources[0].surfaces[0].absorbed, a.table.sources[0].surfaces[0].absorbed);
@@ -63,7 +70,10 @@ TEST(Raytrace, PerTriangleTalliesAreOptionalAndSumToTheSurfaces) {
     for (std::size_t i = 0; i < x.surfaces.size(); ++i) EXPECT_EQ(x.surfaces[i].absorbed, y.surfaces[i].absorbed);
     std::vector<double> per_surface(m.surfaces.size(), 0.0);
     for (std::size_t t = 0; t < m.triangles.size(); ++t) per_surface[m.triangle_surface[t]] += with.triangle_absorbed[s][t];
-    for (std::size_t i = 0; i < x.surfaces.size(); ++i) EXPECT_NEAR(per_surface[i], x.surfaces[i].absorbed, 1e-12);
+    // The per-triangle sums are fixed point, 2^-32 of a photon's power: each absorption rounds by
+    // at most 2^-33, and there are fewer absorptions than rays.
+    const double tol = static_cast<double>(with.rays) * std::ldexp(1.0, -33) / static_cast<double>(o.photons_per_source) + 1e-15;
+    for (std::size_t i = 0; i < x.surfaces.size(); ++i) EXPECT_NEAR(per_surface[i], x.surfaces[i].absorbed, tol);
   }
 }
 

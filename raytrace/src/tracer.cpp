@@ -7,6 +7,7 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <thread>
@@ -44,18 +45,27 @@ class PhotonRng {
   r123::Philox4x32::key_type key_;
 };
 
-struct Tally {
-  std::vector<double> surface, pair_tm, pair_h, triangle;
+/// Fixed-point scale of the per-triangle tallies: 2^32 units per photon's power (int64 holds
+/// 2^31 photons' worth on one triangle).
+constexpr double kFixedScale = 4294967296.0;
+
+/// One chunk's sums. Cache-line aligned: the tallies of a wave sit side by side in one vector
+/// and different threads write their scalars on every ray.
+struct alignas(64) Tally {
+  std::vector<double> surface, pair_tm, pair_h;
+  /// Per-triangle power of the whole source, shared by every chunk: fixed-point (2^-32 of the
+  /// power of one photon) added atomically, so the sums are the same in any order and the memory
+  /// does not grow with the thread count. Null: no per-triangle tallies.
+  int64_t* triangle_fixed = nullptr;
   std::vector<std::pair<long, double>> cell_hits;  ///< (cell, power) in the order of the absorptions
   double escaped = 0, terminated = 0;
   long long rays = 0;
   std::vector<float> rays_recorded;
-  /// nt = 0: no per-triangle tallies.
-  void init(std::size_t ns, std::size_t np, std::size_t nb, std::size_t nt) {
+  void init(std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles) {
     surface.assign(ns, 0);
     pair_tm.assign(np * nb, 0);
     pair_h.assign(np * nb, 0);
-    triangle.assign(nt, 0);
+    triangle_fixed = triangles;
     escaped = terminated = 0;
     rays = 0;
     rays_recorded.clear();
@@ -133,6 +143,7 @@ class Transport {
 
   std::size_t pairs() const { return np_; }
 
+  template <bool Record>
   void run_photon(int source_index, long long photon, Tally& t) const {
     const Source& src = m_.sources[source_index];
     PhotonRng rng(opt_.seed, source_index, photon);
@@ -162,12 +173,11 @@ class Transport {
     double w = 1.0;
     Stokes stokes{1, 0, 0, 0};
     Eigen::Vector3d basis_a = Frame(dir).t;  // the Stokes basis a-axis, perpendicular to dir
-    const bool record = opt_.record_rays;
     FresnelCache fresnel_cache;
     for (int bounce = 0; bounce < opt_.max_bounces; ++bounce) {
       EmbreeScene::Hit hit;
       ++t.rays;
-      if (record) {
+      if constexpr (Record) {  // benchmarks only (TraceOptions::record_rays)
         for (int c = 0; c < 3; ++c) t.rays_recorded.push_back(static_cast<float>(pos[c]));
         for (int c = 0; c < 3; ++c) t.rays_recorded.push_back(static_cast<float>(dir[c]));
       }
@@ -216,7 +226,7 @@ class Transport {
 
   void deposit(Tally& t, std::size_t tri, const TriangleRecord& r, int bin, double a) const {
     t.surface[static_cast<std::size_t>(r.surface)] += a;
-    if (opt_.triangle_tallies) t.triangle[tri] += a;
+    if (t.triangle_fixed) std::atomic_ref<int64_t>(t.triangle_fixed[tri]).fetch_add(std::llround(a * kFixedScale), std::memory_order_relaxed);
     if (r.pair >= 0) (r.tm_side ? t.pair_tm : t.pair_h)[static_cast<std::size_t>(r.pair) * bins_.size() + bin] += a;
   }
 
@@ -514,7 +524,7 @@ TraceCheckpoint fresh_state(std::size_t ns, std::size_t np, std::size_t nb, std:
 
 /// Adds one chunk's tally (n photons) to the running state: the totals and the per-chunk sums
 /// the batch-means errors come from. Called in chunk order, so the sums do not depend on threads.
-void reduce_chunk(const Tally& t, long long n, bool triangles, TraceCheckpoint& st) {
+void reduce_chunk(const Tally& t, long long n, TraceCheckpoint& st) {
   const std::size_t ns = st.surface.size(), np = st.chunk_pair_tm.size(), nb = np ? st.pair_tm.size() / np : 0;
   for (std::size_t s = 0; s < ns; ++s) {
     st.surface[s] += t.surface[s];
@@ -531,8 +541,6 @@ void reduce_chunk(const Tally& t, long long n, bool triangles, TraceCheckpoint& 
     st.chunk_pair_tm[p].push_back(a);
     st.chunk_pair_h[p].push_back(b);
   }
-  if (triangles)
-    for (std::size_t k = 0; k < st.triangle.size(); ++k) st.triangle[k] += t.triangle[k];
   st.escaped += t.escaped;
   st.terminated += t.terminated;
   st.rays += t.rays;
@@ -583,22 +591,54 @@ struct CellState {
   }
 };
 
-/// Done with a source: its minimum photons traced and, with a target, every surface above 1 %
-/// of the power known to the target standard error.
-bool converged(const TraceCheckpoint& st, const TraceOptions& o) {
-  if (st.done < o.photons_per_source) return false;
-  if (o.target_stderr <= 0) return true;
-  for (std::size_t s = 0; s < st.surface.size(); ++s) {
-    const double f = st.surface[s] / static_cast<double>(st.done);
-    if (f > 0.01 && batch_stderr(st.chunk_surface[s], st.chunk_n) > o.target_stderr) return false;
+/// Running sums of the per-chunk surface tallies for the --target-stderr check: per surface
+/// sum_c S_c, sum_c S_c^2, sum_c S_c n_c and sum_c n_c, n_c^2, so the batch-means error of
+/// batch_stderr() costs O(surfaces) a wave instead of O(surfaces x chunks).
+struct BatchSums {
+  std::vector<double> s, s2, sn;
+  double n = 0, n2 = 0;
+  std::size_t chunks = 0;
+  explicit BatchSums(const TraceCheckpoint& st) : s(st.surface.size(), 0), s2(st.surface.size(), 0), sn(st.surface.size(), 0) {
+    for (std::size_t c = 0; c < st.chunk_n.size(); ++c) add_chunk(st, c);
   }
-  return true;
-}
+  void add_chunk(const TraceCheckpoint& st, std::size_t c) {
+    const double nc = static_cast<double>(st.chunk_n[c]);
+    for (std::size_t k = 0; k < s.size(); ++k) {
+      const double S = st.chunk_surface[k][c];
+      s[k] += S;
+      s2[k] += S * S;
+      sn[k] += S * nc;
+    }
+    n += nc;
+    n2 += nc * nc;
+    ++chunks;
+  }
+  /// The newest chunk of st.
+  void add(const TraceCheckpoint& st) { add_chunk(st, st.chunk_n.size() - 1); }
+  /// batch_stderr() of surface k from the sums: sum_c (n_c/N)^2 (S_c/n_c - mu)^2 C/(C-1).
+  double stderr_of(std::size_t k) const {
+    if (chunks < 2) return 0;
+    const double mu = s[k] / n, C = static_cast<double>(chunks);
+    const double var = (s2[k] - 2 * mu * sn[k] + mu * mu * n2) / (n * n);
+    return std::sqrt(std::max(0.0, var) * C / (C - 1));
+  }
+  /// Done with a source: its minimum photons traced and, with a target, every surface above 1 %
+  /// of the power known to the target standard error.
+  bool converged(const TraceCheckpoint& st, const TraceOptions& o) const {
+    if (st.done < o.photons_per_source) return false;
+    if (o.target_stderr <= 0) return true;
+    for (std::size_t k = 0; k < s.size(); ++k) {
+      const double f = st.surface[k] / static_cast<double>(st.done);
+      if (f > 0.01 && stderr_of(k) > o.target_stderr) return false;
+    }
+    return true;
+  }
+};
 
 /// Traces photons [first, last) of one source in chunks of `chunk`, chunk c into tallies[c], on
 /// the arena's threads; false when stopped.
 bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Tally>& tallies, int source, long long first,
-              long long last, long long chunk, const TraceOptions& o, std::size_t ns, std::size_t np, std::size_t nb, std::size_t nt) {
+              long long last, long long chunk, const TraceOptions& o, std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles) {
   const std::size_t nchunks = static_cast<std::size_t>((last - first + chunk - 1) / chunk);
   std::atomic<bool> stopped{false};
   arena.execute([&] {
@@ -613,14 +653,15 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
               return;
             }
             Tally& t = tallies[c];
-            t.init(ns, np, nb, o.triangle_tallies ? nt : 0);
+            t.init(ns, np, nb, triangles);
             const long long begin = first + static_cast<long long>(c) * chunk, end = std::min(begin + chunk, last);
             for (long long ph = begin; ph < end; ++ph) {
               if ((ph & 63) == 0 && o.stop && o.stop->load(std::memory_order_relaxed)) {
                 stopped = true;
                 return;
               }
-              transport.run_photon(source, ph, t);
+              if (o.record_rays) transport.run_photon<true>(source, ph, t);
+              else transport.run_photon<false>(source, ph, t);
             }
           }
         },
@@ -699,14 +740,23 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
     std::vector<Tally> tallies(wave);
     CellState cells(o.hit_cells ? o.hit_cells->cell_count() : 0);
-    while (!converged(st, o) && st.done < cap) {
+    // The per-triangle sums in fixed point (a resumed state's doubles are such sums already).
+    std::vector<int64_t> tri_fixed(o.triangle_tallies ? nt : 0);
+    for (std::size_t k = 0; k < tri_fixed.size(); ++k) tri_fixed[k] = std::llround(st.triangle[k] * kFixedScale);
+    auto sync_triangles = [&] {
+      for (std::size_t k = 0; k < tri_fixed.size(); ++k) st.triangle[k] = static_cast<double>(tri_fixed[k]) / kFixedScale;
+    };
+    int64_t* triangles = tri_fixed.empty() ? nullptr : tri_fixed.data();
+    BatchSums batch(st);
+    while (!batch.converged(st, o) && st.done < cap) {
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
-      if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, nt)) throw Interrupted();
+      if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles)) throw Interrupted();
       // Reduce in chunk order.
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
         const Tally& t = tallies[static_cast<std::size_t>(c)];
-        reduce_chunk(t, std::min(first + chunk, last) - first, o.triangle_tallies, st);
+        reduce_chunk(t, std::min(first + chunk, last) - first, st);
+        batch.add(st);
         if (o.hit_cells) cells.add(t, std::min(first + chunk, last) - first);
         if (o.record_rays && static_cast<long long>(result.recorded_rays.size()) < 6 * o.record_rays_limit)
           result.recorded_rays.insert(result.recorded_rays.end(), t.rays_recorded.begin(), t.rays_recorded.end());
@@ -714,8 +764,10 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       done_total += static_cast<double>(last - st.done);
       st.done = last;
       if (o.progress) o.progress(std::min(1.0, done_total / planned));
+      if (o.checkpoint) sync_triangles();
       save(false);
     }
+    sync_triangles();
     if (o.triangle_tallies) {
       std::vector<double> tri(nt);
       for (std::size_t k = 0; k < nt; ++k) tri[k] = st.triangle[k] / static_cast<double>(st.done);
