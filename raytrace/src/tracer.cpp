@@ -10,6 +10,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <stdexcept>
 #include <thread>
 
 #include "photocharge/common/error.hpp"
@@ -53,9 +54,10 @@ constexpr double kFixedScale = 4294967296.0;
 /// and different threads write their scalars on every ray.
 struct alignas(64) Tally {
   std::vector<double> surface, pair_tm, pair_h;
-  /// Per-triangle power of the whole source, shared by every chunk: fixed-point (2^-32 of the
-  /// power of one photon) added atomically, so the sums are the same in any order and the memory
-  /// does not grow with the thread count. Null: no per-triangle tallies.
+  /// Per-triangle power of the whole source in fixed point (2^-32 of one photon's power), one
+  /// array per worker thread (the chunk's thread's): integer sums are the same in any order, so
+  /// the total does not depend on which thread ran which chunk, and the memory is threads x
+  /// triangles, not one array per chunk of a wave. Null: no per-triangle tallies.
   int64_t* triangle_fixed = nullptr;
   std::vector<std::pair<long, double>> cell_hits;  ///< (cell, power) in the order of the absorptions
   double escaped = 0, terminated = 0;
@@ -226,7 +228,7 @@ class Transport {
 
   void deposit(Tally& t, std::size_t tri, const TriangleRecord& r, int bin, double a) const {
     t.surface[static_cast<std::size_t>(r.surface)] += a;
-    if (t.triangle_fixed) std::atomic_ref<int64_t>(t.triangle_fixed[tri]).fetch_add(std::llround(a * kFixedScale), std::memory_order_relaxed);
+    if (t.triangle_fixed) t.triangle_fixed[tri] += static_cast<int64_t>(a * kFixedScale + 0.5);  // a >= 0: rounded
     if (r.pair >= 0) (r.tm_side ? t.pair_tm : t.pair_h)[static_cast<std::size_t>(r.pair) * bins_.size() + bin] += a;
   }
 
@@ -638,7 +640,8 @@ struct BatchSums {
 /// Traces photons [first, last) of one source in chunks of `chunk`, chunk c into tallies[c], on
 /// the arena's threads; false when stopped.
 bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Tally>& tallies, int source, long long first,
-              long long last, long long chunk, const TraceOptions& o, std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles) {
+              long long last, long long chunk, const TraceOptions& o, std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles,
+              std::size_t nt) {
   const std::size_t nchunks = static_cast<std::size_t>((last - first + chunk - 1) / chunk);
   std::atomic<bool> stopped{false};
   arena.execute([&] {
@@ -653,7 +656,10 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
               return;
             }
             Tally& t = tallies[c];
-            t.init(ns, np, nb, triangles);
+            const int worker = tbb::this_task_arena::current_thread_index();
+            if (triangles && (worker < 0 || worker >= arena.max_concurrency()))
+              throw std::logic_error("tracer: a worker outside the arena's slots");  // each slot owns one array
+            t.init(ns, np, nb, triangles ? triangles + static_cast<std::size_t>(worker) * nt : nullptr);
             const long long begin = first + static_cast<long long>(c) * chunk, end = std::min(begin + chunk, last);
             for (long long ph = begin; ph < end; ++ph) {
               if ((ph & 63) == 0 && o.stop && o.stop->load(std::memory_order_relaxed)) {
@@ -740,18 +746,26 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     const long long cap = o.target_stderr > 0 ? std::max(o.max_photons_per_source, o.photons_per_source) : o.photons_per_source;
     std::vector<Tally> tallies(wave);
     CellState cells(o.hit_cells ? o.hit_cells->cell_count() : 0);
-    // The per-triangle sums in fixed point (a resumed state's doubles are such sums already).
-    std::vector<int64_t> tri_fixed(o.triangle_tallies ? nt : 0);
-    for (std::size_t k = 0; k < tri_fixed.size(); ++k) tri_fixed[k] = std::llround(st.triangle[k] * kFixedScale);
+    // The per-triangle sums in fixed point, one array per worker (a resumed state's doubles are
+    // such sums already: they start worker 0's).
+    const std::size_t workers = static_cast<std::size_t>(arena.max_concurrency());
+    std::vector<int64_t> tri_fixed(o.triangle_tallies ? workers * nt : 0);
+    if (!tri_fixed.empty())
+      for (std::size_t k = 0; k < nt; ++k) tri_fixed[k] = std::llround(st.triangle[k] * kFixedScale);
     auto sync_triangles = [&] {
-      for (std::size_t k = 0; k < tri_fixed.size(); ++k) st.triangle[k] = static_cast<double>(tri_fixed[k]) / kFixedScale;
+      if (tri_fixed.empty()) return;
+      for (std::size_t k = 0; k < nt; ++k) {
+        int64_t sum = 0;
+        for (std::size_t w = 0; w < workers; ++w) sum += tri_fixed[w * nt + k];
+        st.triangle[k] = static_cast<double>(sum) / kFixedScale;
+      }
     };
     int64_t* triangles = tri_fixed.empty() ? nullptr : tri_fixed.data();
     BatchSums batch(st);
     while (!batch.converged(st, o) && st.done < cap) {
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
-      if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles)) throw Interrupted();
+      if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles, nt)) throw Interrupted();
       // Reduce in chunk order.
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
         const Tally& t = tallies[static_cast<std::size_t>(c)];
