@@ -3,6 +3,9 @@
 #include <CGAL/AABB_tree.h>
 #include <CGAL/AABB_triangle_primitive.h>
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include <algorithm>
 #include <cmath>
@@ -63,11 +66,24 @@ class SceneTree {
     return h;
   }
 
+  /// Pairs of triangles that intersect other than at a shared vertex or edge (counted on the
+  /// worker threads; an integer sum, so the same for any thread count).
   int self_intersections(const SensorModel& m) const {
+    return tbb::parallel_reduce(
+        tbb::blocked_range<std::size_t>(0, tris_.size(), 256), 0,
+        [&](const tbb::blocked_range<std::size_t>& r, int n) {
+          std::vector<TriIt> candidates;
+          for (std::size_t i = r.begin(); i < r.end(); ++i) n += intersections_of(m, i, candidates);
+          return n;
+        },
+        [](int a, int b) { return a + b; });
+  }
+
+ private:
+  int intersections_of(const SensorModel& m, std::size_t i, std::vector<TriIt>& candidates) const {
     int count = 0;
-    std::vector<TriIt> candidates;
-    for (std::size_t i = 0; i < tris_.size(); ++i) {
-      if (tris_[i].is_degenerate()) continue;
+    {
+      if (tris_[i].is_degenerate()) return 0;
       candidates.clear();
       tree_.all_intersected_primitives(tris_[i], std::back_inserter(candidates));
       for (const TriIt& it : candidates) {
@@ -91,10 +107,21 @@ class SceneTree {
     return count;
   }
 
- private:
   std::vector<Triangle> tris_;
   Tree tree_;
 };
+
+/// f(t) for every t < n on the worker threads; each result lands in its own slot, so what the
+/// caller sums from them (in index order) does not depend on the threads. The tree's queries are
+/// read-only.
+template <class T, class F>
+std::vector<T> per_triangle(std::size_t n, F&& f) {
+  std::vector<T> out(n);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 256), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t t = r.begin(); t < r.end(); ++t) out[t] = f(t);
+  });
+  return out;
+}
 
 using Edge = std::pair<int, int>;
 Edge undirected(int a, int b) { return a < b ? Edge{a, b} : Edge{b, a}; }
@@ -187,12 +214,17 @@ MeshChecks check_mesh(SensorModel& m, bool fix_orientation) {
   {
     SceneTree tree(m);
     std::vector<double> in_area(m.surfaces.size(), 0), out_area(m.surfaces.size(), 0);
+    // Per housing triangle: bit 0 a hit along the normal, bit 1 against it.
+    const auto sides = per_triangle<unsigned char>(nt, [&](std::size_t t) -> unsigned char {
+      if (m.surfaces[m.triangle_surface[t]].body != Body::housing) return 0;
+      const Eigen::Vector3d n = m.triangle_normal(t), p = m.triangle_centroid(t);
+      return static_cast<unsigned char>((tree.shoot(p, n, static_cast<int>(t)).triangle >= 0 ? 1 : 0) |
+                                        (tree.shoot(p, -n, static_cast<int>(t)).triangle >= 0 ? 2 : 0));
+    });
     for (std::size_t t = 0; t < nt; ++t) {
       const int s = m.triangle_surface[t];
       if (m.surfaces[s].body != Body::housing) continue;
-      const Eigen::Vector3d n = m.triangle_normal(t), p = m.triangle_centroid(t);
-      const bool front = tree.shoot(p, n, static_cast<int>(t)).triangle >= 0;
-      const bool back = tree.shoot(p, -n, static_cast<int>(t)).triangle >= 0;
+      const bool front = sides[t] & 1, back = sides[t] & 2;
       const double a = m.triangle_area_m2(t);
       if (front && !back) in_area[s] += a;
       if (back && !front) out_area[s] += a;
@@ -230,9 +262,10 @@ Pairing compute_pairs(const SensorModel& m) {
   const std::size_t ns = m.surfaces.size();
   std::vector<double> tm_area(ns, 0), tm_area_gap(ns, 0), housing_area(ns, 0);
   std::vector<int> tri_target(nt, -1);
+  const auto hits = per_triangle<SceneTree::Hit>(nt, [&](std::size_t t) { return tree.shoot(m.triangle_centroid(t), m.triangle_normal(t), static_cast<int>(t)); });
   for (std::size_t t = 0; t < nt; ++t) {
     const int s = m.triangle_surface[t];
-    const auto hit = tree.shoot(m.triangle_centroid(t), m.triangle_normal(t), static_cast<int>(t));
+    const auto& hit = hits[t];
     if (hit.triangle < 0) continue;
     const int hs = m.triangle_surface[hit.triangle];
     const double a = m.triangle_area_m2(t);
@@ -264,9 +297,9 @@ Pairing compute_pairs(const SensorModel& m) {
   // housing surface than its centroid straddles an outline: its whole area went to one side.
   // Grounded surfaces that no TM centroid faces (grooves) do not count.
   p.straddling_tm_area_m2.assign(p.pairs.size(), 0.0);
-  for (std::size_t t = 0; t < nt; ++t) {
+  const auto straddling = per_triangle<unsigned char>(nt, [&](std::size_t t) -> unsigned char {
     const int hs = tri_target[t];
-    if (hs < 0 || m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body != Body::test_mass) continue;
+    if (hs < 0 || m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body != Body::test_mass) return 0;
     const Eigen::Vector3d c = m.triangle_centroid(t), n = m.triangle_normal(t);
     bool straddles = false;
     for (int k = 0; k < 3 && !straddles; ++k) {
@@ -278,8 +311,11 @@ Pairing compute_pairs(const SensorModel& m) {
       // A grounded surface that faces no TM centroid (a groove) is neutral.
       straddles = other != hs && os.body == Body::housing && (pair_of_surface[static_cast<std::size_t>(other)] >= 0 || os.electrode != Electrode::ground);
     }
-    if (straddles) p.straddling_tm_area_m2[static_cast<std::size_t>(pair_of_surface[static_cast<std::size_t>(hs)])] += m.triangle_area_m2(t);
-  }
+    return straddles ? 1 : 0;
+  });
+  for (std::size_t t = 0; t < nt; ++t)
+    if (straddling[t])
+      p.straddling_tm_area_m2[static_cast<std::size_t>(pair_of_surface[static_cast<std::size_t>(tri_target[t])])] += m.triangle_area_m2(t);
   return p;
 }
 
