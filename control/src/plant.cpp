@@ -173,7 +173,8 @@ void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actu
   a = Actuation{};
   if (u == 0) return;
   const int mode = u > 0 ? 0 : 1;
-  const double per_W = mode_rate_per_W(mode, measured_mV * kV, false).rate * mV_per_s_per_e_per_s();  // mV/s per W
+  const ModeRate mr = mode_rate_per_W(mode, measured_mV * kV, false);
+  const double per_W = mr.rate * mV_per_s_per_e_per_s();  // mV/s per W
   if (!(per_W * u > 0)) {  // this mode cannot push that way here
     a.saturated = true;
     return;
@@ -184,6 +185,9 @@ void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actu
   a.saturated = wanted > max_power_W_;
   a.u_mV_per_s = u;
   a.applied_mV_per_s = a.saturated ? per_W * a.power_W : u;
+  a.at_V = measured_mV * kV;
+  a.rate_per_W = mr.rate;
+  a.slope_per_W = mr.slope;
 }
 
 double PhotoemissionPlant::charging_mode_rate_at_cap_e_per_s(double vtm_V) const {
@@ -202,7 +206,8 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
                                     const Actuation& a, const PlantNoise& n) const {
   if (a.mode < 0 || a.power_W <= 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
   const double k = mV_per_s_per_e_per_s() * a.power_W;  // mV/s per (e/s per W)
-  const ModeRate mr = mode_rate_per_W(a.mode, v * kV, n.bias_V != 0);
+  const bool bias = n.bias_V != 0;
+  const ModeRate mr = !bias && v * kV == a.at_V ? ModeRate{a.rate_per_W, a.slope_per_W, 0.0} : mode_rate_per_W(a.mode, v * kV, bias);
   const double r0 = mr.rate * k;         // mV/s
   const double s0 = mr.slope * k * kV;   // 1/s
   // The bias noise through the bias slope at the step's start, like the V_TM slope (derivative()).
@@ -224,7 +229,8 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
 
 double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
   if (a.mode < 0 || a.power_W <= 0) return environment_rate(tt, v, n);
-  const ModeRate mr = mode_rate_per_W(a.mode, v * kV, n.bias_V != 0);
+  const bool bias = n.bias_V != 0;
+  const ModeRate mr = !bias && v * kV == a.at_V ? ModeRate{a.rate_per_W, a.slope_per_W, 0.0} : mode_rate_per_W(a.mode, v * kV, bias);
   const double k = mV_per_s_per_e_per_s() * a.power_W;
   return tt.actuator_scale * k * (mr.rate + mr.bias_slope * n.bias_V) + environment_rate(tt, v, n);
 }

@@ -2,6 +2,7 @@
 // Plants of the closed-loop simulator. State: the true TM potential V in mV; input: the commanded
 // rate u in mV/s. A plant turns u into an actuation at each control sample (held until the next)
 // and gives dV/dt for the integrator.
+#include <limits>
 #include <memory>
 
 #include "photocharge/control/signals.hpp"
@@ -27,6 +28,9 @@ struct Actuation {
   /// what the power cap / u_max / a mode that cannot push that way leaves of it.
   double applied_mV_per_s = 0;
   bool saturated = false;  ///< the actuator could not deliver the command
+  /// Photoemission plant: the mode's rate per W and its V_TM slope at the measured potential
+  /// (V); the step reuses them when the plant's state is that potential (no measurement noise).
+  double at_V = std::numeric_limits<double>::quiet_NaN(), rate_per_W = 0, slope_per_W = 0;
 };
 
 /// The time-dependent, state-independent terms of dV/dt at one instant, shared by every
