@@ -169,6 +169,12 @@ PhotoemissionPlant::ModeRate PhotoemissionPlant::mode_rate_per_W(int mode, doubl
           with_bias ? model_->rate_slope_bias(m.source, 1.0, m.bias_V, v) : 0.0};
 }
 
+PhotoemissionPlant::ModeRate PhotoemissionPlant::step_rate(const Actuation& a, double v_V, bool with_bias_slope) const {
+  // The actuation looked the mode up at the measured potential: the same lookup when that is the state.
+  if (!with_bias_slope && v_V == a.at_V) return {a.rate_per_W, a.slope_per_W, 0.0};
+  return mode_rate_per_W(a.mode, v_V, with_bias_slope);
+}
+
 void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actuation& a) const {
   a = Actuation{};
   if (u == 0) return;
@@ -207,7 +213,7 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
   if (a.mode < 0 || a.power_W <= 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
   const double k = mV_per_s_per_e_per_s() * a.power_W;  // mV/s per (e/s per W)
   const bool bias = n.bias_V != 0;
-  const ModeRate mr = !bias && v * kV == a.at_V ? ModeRate{a.rate_per_W, a.slope_per_W, 0.0} : mode_rate_per_W(a.mode, v * kV, bias);
+  const ModeRate mr = step_rate(a, v * kV, bias);
   const double r0 = mr.rate * k;         // mV/s
   const double s0 = mr.slope * k * kV;   // 1/s
   // The bias noise through the bias slope at the step's start, like the V_TM slope (derivative()).
@@ -230,7 +236,7 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
 double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
   if (a.mode < 0 || a.power_W <= 0) return environment_rate(tt, v, n);
   const bool bias = n.bias_V != 0;
-  const ModeRate mr = !bias && v * kV == a.at_V ? ModeRate{a.rate_per_W, a.slope_per_W, 0.0} : mode_rate_per_W(a.mode, v * kV, bias);
+  const ModeRate mr = step_rate(a, v * kV, bias);
   const double k = mV_per_s_per_e_per_s() * a.power_W;
   return tt.actuator_scale * k * (mr.rate + mr.bias_slope * n.bias_V) + environment_rate(tt, v, n);
 }

@@ -18,6 +18,8 @@ constexpr double kJ_per_eV = units::elementary_charge_C;
 void check(const SurfaceEmission& s, const std::string& who) {
   if (!(s.quantum_yield >= 0) || !std::isfinite(s.quantum_yield)) throw InputError(who + ": quantum_yield must be >= 0");
   if (!(s.work_function_eV > 0) || !std::isfinite(s.work_function_eV)) throw InputError(who + ": work_function_eV must be positive");
+  if (s.peak_fraction && !(*s.peak_fraction > 0 && *s.peak_fraction < 1)) throw InputError(who + ": peak_fraction must be in (0, 1)");
+  if (!(s.temperature_K >= 1 && s.temperature_K <= 5000)) throw InputError(who + ": temperature_K must be in [1, 5000] K");
 }
 /// A number for a message: "%g".
 std::string g(double v) {
@@ -78,13 +80,6 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   check(c.test_mass, "photoemission (test mass)");
   check(c.housing, "photoemission (housing)");
   for (const auto& [name, s] : c.surfaces) check(s, "photoemission.surfaces." + name);
-  auto check_spec = [](const SurfaceEmission& s, const std::string& who) {
-    if (s.peak_fraction && !(*s.peak_fraction > 0 && *s.peak_fraction < 1)) throw InputError(who + ": peak_fraction must be in (0, 1)");
-    if (!(s.temperature_K >= 1 && s.temperature_K <= 5000)) throw InputError(who + ": temperature_K must be in [1, 5000] K");
-  };
-  check_spec(c.test_mass, "photoemission (test mass)");
-  check_spec(c.housing, "photoemission (housing)");
-  for (const auto& [name, s] : c.surfaces) check_spec(s, "photoemission.surfaces." + name);
   for (const auto& [name, p] : c.source_pulse)
     if (!(p.duty > 0 && p.duty <= 1) || !std::isfinite(p.phase_deg)) throw InputError("sources." + name + ".pulse: duty must be in (0, 1] and phase_deg finite");
   if (!std::isfinite(c.bias_V) || !std::isfinite(c.injection_amplitude_V) || !std::isfinite(c.injection_dc_V))

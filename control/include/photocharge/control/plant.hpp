@@ -186,6 +186,8 @@ class PhotoemissionPlant : public Plant {
   };
   ModeTable tab_[2];
   bool tabulated_ = false;
+  /// mode_rate_per_W for a step's actuation, reusing the actuation's own lookup where it applies.
+  ModeRate step_rate(const Actuation& a, double v_V, bool with_bias_slope) const;
   std::shared_ptr<const emission::PhotoemissionModel> model_;
   double bias_V_, max_power_W_;
   Mode pos_{-1, 0}, neg_{-1, 0};
