@@ -13,6 +13,7 @@ option(PHOTOCHARGE_TESTS "Build the tests" ON)
 option(PHOTOCHARGE_BENCHMARKS "Build the Google Benchmark programs" ON)
 option(PHOTOCHARGE_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(PHOTOCHARGE_FUZZ "Build the libFuzzer targets (clang; implies the sanitizers)" OFF)
+option(PHOTOCHARGE_PYTHON "Build the Python module (pybind11) when pybind11 and the Python headers are found" ON)
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -40,6 +41,25 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
+include(GNUInstallDirs)
+
+if(PHOTOCHARGE_PYTHON)
+  # Debian's python3 (numpy, matplotlib, pytest and nbconvert come from apt), not a python3
+  # earlier on PATH (pyenv, a venv) that lacks them; -DPython3_EXECUTABLE=... overrides.
+  if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python3_EXECUTABLE /usr/bin/python3)
+  endif()
+  find_package(Python3 COMPONENTS Interpreter Development.Module)
+  set(PYBIND11_FINDPYTHON ON)
+  find_package(pybind11 2.6 CONFIG QUIET)
+  if(Python3_FOUND AND pybind11_FOUND)
+    # The static libraries go into a shared Python module.
+    set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+  else()
+    message(WARNING "photocharge: pybind11 or the Python headers not found (Debian: pybind11-dev python3-dev); no Python module")
+    set(PHOTOCHARGE_PYTHON OFF)
+  endif()
+endif()
 
 include(cmake/photocharge_module.cmake)
 
@@ -50,6 +70,26 @@ add_subdirectory(electrostatics)
 add_subdirectory(emission)
 add_subdirectory(control)
 add_subdirectory(apps)
+if(PHOTOCHARGE_PYTHON)
+  add_subdirectory(python)
+endif()
+
+# The installed package: the libraries (photocharge::<module>), their headers, the binary, the
+# Python module and a CMake package config, so that find_package(photocharge) works on the prefix.
+include(CMakePackageConfigHelpers)
+get_property(photocharge_modules GLOBAL PROPERTY PHOTOCHARGE_INSTALLED_MODULES)
+install(TARGETS ${photocharge_modules} EXPORT photochargeTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(TARGETS photocharge RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+foreach(module common geometry raytrace electrostatics emission control apps)
+  install(DIRECTORY ${module}/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.hpp")
+endforeach()
+install(FILES ${CMAKE_BINARY_DIR}/apps/generated/photocharge/apps/version.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/photocharge/apps)
+set(PHOTOCHARGE_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/photocharge)
+install(EXPORT photochargeTargets NAMESPACE photocharge:: DESTINATION ${PHOTOCHARGE_CMAKE_DIR})
+configure_package_config_file(cmake/photochargeConfig.cmake.in ${CMAKE_BINARY_DIR}/photochargeConfig.cmake INSTALL_DESTINATION ${PHOTOCHARGE_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/photochargeConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/photochargeConfig.cmake ${CMAKE_BINARY_DIR}/photochargeConfigVersion.cmake DESTINATION ${PHOTOCHARGE_CMAKE_DIR})
 
 if(PHOTOCHARGE_TESTS)
   enable_testing()

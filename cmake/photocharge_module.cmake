@@ -8,6 +8,8 @@ function(photocharge_module name)
   endif()
   add_library(photocharge_${name} STATIC ${ARG_SOURCES})
   add_library(photocharge::${name} ALIAS photocharge_${name})
+  set_target_properties(photocharge_${name} PROPERTIES EXPORT_NAME ${name})
+  set_property(GLOBAL APPEND PROPERTY PHOTOCHARGE_INSTALLED_MODULES photocharge_${name})
   target_include_directories(photocharge_${name} PUBLIC
     $<BUILD_INTERFACE:${ARG_DIR}/include>
     $<INSTALL_INTERFACE:include>)

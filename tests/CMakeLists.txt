@@ -50,3 +50,22 @@ photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS pho
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)
 photocharge_test(test_fuzz_regressions SOURCES test_fuzz_regressions.cpp LINKS photocharge::cli)
+
+# Python (label "python"): the pytest suite, the notebook executed headless, and the installed
+# package (cmake --install, a find_package consumer, the installed Python module).
+if(TARGET photocharge_python)
+  set(photocharge_py_env "PYTHONPATH=${CMAKE_BINARY_DIR}/python" "PHOTOCHARGE_BIN=$<TARGET_FILE:photocharge>"
+                         "PHOTOCHARGE_SOURCE=${PROJECT_SOURCE_DIR}" "MPLBACKEND=Agg")
+  add_test(NAME Python.pytest COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests)
+  set_tests_properties(Python.pytest PROPERTIES ENVIRONMENT "${photocharge_py_env}" TIMEOUT 900 LABELS python)
+  file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/notebook)
+  add_test(NAME Python.notebook
+           COMMAND ${Python3_EXECUTABLE} -m nbconvert --to notebook --execute --ExecutePreprocessor.timeout=600
+                   --output-dir ${CMAKE_BINARY_DIR}/notebook ${PROJECT_SOURCE_DIR}/examples/notebooks/redesign.ipynb
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}/examples/notebooks)
+  # The kernel's own inline backend (no MPLBACKEND), so that the figures are in the executed notebook.
+  set_tests_properties(Python.notebook PROPERTIES ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python" TIMEOUT 900 LABELS python)
+  add_test(NAME Install.FindPackageConsumerAndPythonFromThePrefix
+           COMMAND bash ${PROJECT_SOURCE_DIR}/tests/install/check_install.sh ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR} ${Python3_EXECUTABLE})
+  set_tests_properties(Install.FindPackageConsumerAndPythonFromThePrefix PROPERTIES TIMEOUT 900 LABELS python)
+endif()

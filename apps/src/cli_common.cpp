@@ -67,6 +67,8 @@ int cap_threads(long long requested, const std::string& what) {
 
 void warn(const std::string& what) { std::cerr << "photocharge: warning: " << what << "\n"; }
 const std::atomic<bool>& stop_flag() { return g_stop; }
+void request_stop() { g_stop.store(true); }
+void clear_stop() { g_stop.store(false); }
 void throw_if_stopped() {
   if (g_stop.load()) throw Interrupted();
 }

@@ -18,6 +18,38 @@
 
 namespace photocharge::cli {
 
+electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& ls, const MeshChecks& checks, double target_rel_stderr,
+                                                       unsigned long long seed, long long threads, long long max_walks) {
+  if (!(target_rel_stderr > 0 && target_rel_stderr <= 0.5)) throw InputError("--target-stderr must be in (0, 0.5]");
+  if (max_walks < 1000 || max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
+  if (!checks.test_mass_present) throw InputError(ls.path, 0, 0, "the sensor has no test-mass surface: the capacitance needs a TM");
+  if (!checks.test_mass_closed) throw InputError(ls.path, 0, 0, "the test mass is not closed: the capacitance needs a closed TM surface");
+  electrostatics::CapacitanceOptions opt;
+  opt.target_rel_stderr = target_rel_stderr;
+  opt.seed = seed;
+  opt.threads = cap_threads(threads, "--threads");
+  opt.max_walks = max_walks;
+  opt.min_walks = std::min<long long>(opt.min_walks, max_walks);
+  return opt;
+}
+
+nlohmann::json capacitance_output_json(const io::LoadedSensor& ls, const Pairing& pairing, const electrostatics::CapacitanceOptions& opt,
+                                       electrostatics::CapacitanceResult& r) {
+  try {
+    r = electrostatics::tm_capacitance(ls.model, opt);
+  } catch (const InputError& e) {
+    throw InputError(ls.path, 0, 0, e.what());
+  }
+  const nlohmann::json prov = {{"version", photocharge::version},  {"sensor", ls.path},
+                               {"mesh", ls.mesh_path},             {"mesh_sha256", ls.mesh_sha256},
+                               {"seed", opt.seed},                 {"target_rel_stderr", opt.target_rel_stderr},
+                               {"walks", r.walks},                 {"threads", r.threads},
+                               {"wall_s", r.wall_s}};
+  nlohmann::json j = io::capacitance_json(ls.model, pairing, r, prov);
+  io::require_finite(j, ls.path);
+  return j;
+}
+
 void add_capacitance(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("capacitance", "The TM's capacitance to every housing surface from the mesh (walk on spheres; CAP.json)");
   struct Opts {
@@ -47,15 +79,8 @@ void add_capacitance(CLI::App& app, Action& run) {
       io::check_output_target(o->out);  // again, now that the sensor's files are inputs
       const MeshChecks checks = check_mesh(ls.model, true);
       for (const auto& w : checks.warnings) warn(w);
-      if (!checks.test_mass_present) throw InputError(o->sensor, 0, 0, "the sensor has no test-mass surface: the capacitance needs a TM");
-      if (!checks.test_mass_closed) throw InputError(o->sensor, 0, 0, "the test mass is not closed: the capacitance needs a closed TM surface");
       const Pairing pairing = compute_pairs(ls.model);
-      electrostatics::CapacitanceOptions opt;
-      opt.target_rel_stderr = o->target;
-      opt.seed = o->seed;
-      opt.threads = cap_threads(o->threads, "--threads");
-      opt.max_walks = o->max_walks;
-      opt.min_walks = std::min<long long>(opt.min_walks, o->max_walks);
+      electrostatics::CapacitanceOptions opt = capacitance_options(ls, checks, o->target, o->seed, o->threads, o->max_walks);
       opt.stop = &stop_flag();
       const bool bar = !o->quiet && ::isatty(2);
       if (bar)
@@ -65,19 +90,8 @@ void add_capacitance(CLI::App& app, Action& run) {
           std::fflush(stderr);
         };
       electrostatics::CapacitanceResult r;
-      try {
-        r = electrostatics::tm_capacitance(ls.model, opt);
-      } catch (const InputError& e) {
-        throw InputError(o->sensor, 0, 0, e.what());
-      }
+      const nlohmann::json j = capacitance_output_json(ls, pairing, opt, r);
       if (bar) std::fprintf(stderr, "\n");
-      const nlohmann::json prov = {{"version", photocharge::version},       {"sensor", o->sensor},
-                                   {"mesh", ls.mesh_path},                  {"mesh_sha256", ls.mesh_sha256},
-                                   {"seed", o->seed},                       {"target_rel_stderr", o->target},
-                                   {"walks", r.walks},                      {"threads", r.threads},
-                                   {"wall_s", r.wall_s}};
-      const nlohmann::json j = io::capacitance_json(ls.model, pairing, r, prov);
-      io::require_finite(j, o->sensor);
       io::write_atomic(o->out, j.dump(1) + "\n");
       if (o->json) std::cout << j.dump(1) << "\n";
       const double pF = units::pF;

@@ -64,47 +64,25 @@ struct EmissionCli {
   std::string absorption, config, capacitance, out, bias = "-4,-3,-2,-1,0,1,2,3,4", vtm = "-5:0.01:5", source, vtm0 = "0";
 };
 
-struct Loaded {
-  AbsorptionTable table;
-  emission::EmissionConfig config;
-  std::unique_ptr<emission::PhotoemissionModel> model;
-  std::vector<int> sources;
-};
+using Loaded = EmissionSetup;
 
 Loaded load(const EmissionCli& c) {
-  Loaded l;
-  l.table = io::read_absorption(c.absorption);
-  l.config = io::read_emission_config(c.config, l.table);
-  if (!c.capacitance.empty()) {
-    const io::SensorCapacitance cap = io::read_capacitance(c.capacitance);
-    if (!cap.mesh_sha256.empty() && !l.table.mesh_sha256.empty() && cap.mesh_sha256 != l.table.mesh_sha256)
-      warn(c.capacitance + " and " + c.absorption + " were computed for different meshes");
-    if (auto w = io::apply_capacitance(l.config, cap, c.config)) warn(*w);
-  } else if (!l.config.tm_capacitance_F) {
-    warn("no --capacitance: C_T and the TM's couplings are the parallel-plate estimates (run photocharge capacitance for the field values)");
-  }
-  try {
-    l.model = std::make_unique<emission::PhotoemissionModel>(l.table, l.config);
-  } catch (const InputError& e) {
-    throw InputError(c.config, 0, 0, e.what());
-  }
+  AbsorptionTable table = io::read_absorption(c.absorption);
+  emission::EmissionConfig config = io::read_emission_config(c.config, table);
+  std::optional<io::SensorCapacitance> cap;
+  if (!c.capacitance.empty()) cap = io::read_capacitance(c.capacitance);
+  Loaded l = emission_setup(std::move(table), std::move(config), c.absorption, c.config, c.capacitance, cap ? &*cap : nullptr);
+  for (const auto& w : l.warnings) warn(w);
   for (int s = 0; s < l.model->source_count(); ++s) {
     const std::string& name = l.model->source_name(s);
     if (!c.source.empty() && name != c.source) continue;
-    if (!l.config.source_power_W.count(name))
-      throw InputError(c.config, 0, 0, "source '" + name + "' of " + c.absorption + " has no [sources." + name + "] power_nW");
     l.sources.push_back(s);
   }
   if (!c.source.empty() && l.sources.empty()) throw InputError("--source: '" + c.source + "' is not a source of " + c.absorption);
   return l;
 }
 
-nlohmann::json provenance(const EmissionCli& c, const Loaded& l) {
-  return {{"version", photocharge::version}, {"absorption", c.absorption}, {"emission", c.config},
-          {"spectral", l.config.spectral},   {"capacitance_pF", l.model->capacitance_F() / units::pF},
-          {"capacitance_file", c.capacitance.empty() ? nlohmann::json(nullptr) : nlohmann::json(c.capacitance)},
-          {"tm_coupling", io::coupling_json(l.model->coupling())}};
-}
+nlohmann::json provenance(const EmissionCli&, const Loaded& l) { return l.provenance(); }
 
 void common(CLI::App* cmd, EmissionCli& c) {
   cmd->add_option("ABSORPTION", c.absorption, "ABSORPTION.json")->required();
@@ -167,6 +145,64 @@ std::string phase_scan(const EmissionCli& c, const Loaded& l, const std::vector<
 }
 
 }  // namespace
+
+EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig config, const std::string& absorption_name,
+                             const std::string& config_name, const std::string& capacitance_name, const io::SensorCapacitance* cap) {
+  EmissionSetup l;
+  l.table = std::move(table);
+  l.config = std::move(config);
+  l.absorption_name = absorption_name;
+  l.config_name = config_name;
+  l.capacitance_name = capacitance_name;
+  if (cap) {
+    if (!cap->mesh_sha256.empty() && !l.table.mesh_sha256.empty() && cap->mesh_sha256 != l.table.mesh_sha256)
+      l.warnings.push_back(capacitance_name + " and " + absorption_name + " were computed for different meshes");
+    if (auto w = io::apply_capacitance(l.config, *cap, config_name)) l.warnings.push_back(*w);
+  } else if (!l.config.tm_capacitance_F) {
+    l.warnings.push_back(
+        "no --capacitance: C_T and the TM's couplings are the parallel-plate estimates (run photocharge capacitance for the field values)");
+  }
+  try {
+    l.model = std::make_unique<emission::PhotoemissionModel>(l.table, l.config);
+  } catch (const InputError& e) {
+    throw InputError(config_name, 0, 0, e.what());
+  }
+  for (int s = 0; s < l.model->source_count(); ++s) {
+    const std::string& name = l.model->source_name(s);
+    if (!l.config.source_power_W.count(name))
+      throw InputError(config_name, 0, 0, "source '" + name + "' of " + absorption_name + " has no [sources." + name + "] power_nW");
+  }
+  return l;
+}
+
+nlohmann::json EmissionSetup::provenance() const {
+  return {{"version", photocharge::version}, {"absorption", absorption_name}, {"emission", config_name},
+          {"spectral", config.spectral},     {"capacitance_pF", model->capacitance_F() / units::pF},
+          {"capacitance_file", capacitance_name.empty() ? nlohmann::json(nullptr) : nlohmann::json(capacitance_name)},
+          {"tm_coupling", io::coupling_json(model->coupling())}};
+}
+
+nlohmann::json plant_output_json(const EmissionSetup& l, double v0, double max_power_nW) {
+  if (!std::isfinite(v0) || std::abs(v0) > 1e4) throw InputError("--vtm: the operating point must be within +-1e4 V");
+  if (max_power_nW != 0 && !(max_power_nW > 0 && max_power_nW <= 1e9)) throw InputError("--max-power-nW must be in (0, 1e9]");
+  const io::Plant p = emission::summarize_actuator(*l.model, l.config, v0);
+  nlohmann::json pj = io::plant_json(p, l.provenance());
+  if (max_power_nW != 0) {
+    const double P = max_power_nW * units::nW;
+    auto at_cap = [&](int i) -> nlohmann::json {
+      if (i < 0) return nullptr;
+      const auto& m = p.modes[static_cast<std::size_t>(i)];
+      return l.model->rate_e_per_s(l.model->source_index(m.source), P, m.bias_V, v0);
+    };
+    pj["authority_at_cap"] = {{"power_cap_nW", max_power_nW},
+                              {"at_vtm_V", v0},
+                              {"charging_e_per_s", at_cap(p.positive_mode)},
+                              {"discharging_e_per_s", at_cap(p.negative_mode)},
+                              {"note", "before ageing and QY drift: multiply by uv(t) qy(t) of the scenario"}};
+  }
+  io::require_finite(pj, l.config_name);
+  return pj;
+}
 
 void add_emission(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("emission", "Discharge curves dV/dt(V_TM) per source and bias, and equilibria");
@@ -246,28 +282,14 @@ void add_linearize(CLI::App& app, Action& run) {
       if (v.size() != 1) throw InputError("--vtm: expected one operating point in V, not a list");
       if (std::abs(v[0]) > 1e4) throw InputError("--vtm: the operating point must be within +-1e4 V");
       const double v0 = v[0];
+      if (c->max_power_nW != 0 && !(c->max_power_nW > 0 && c->max_power_nW <= 1e9)) throw InputError("--max-power-nW must be in (0, 1e9]");
       io::check_output_target(c->out);
       const Loaded l = load(*c);
-      const io::Plant p = emission::summarize_actuator(*l.model, l.config, v0);
-      nlohmann::json pj = io::plant_json(p, provenance(*c, l));
-      if (c->max_power_nW != 0) {
-        if (!(c->max_power_nW > 0 && c->max_power_nW <= 1e9)) throw InputError("--max-power-nW must be in (0, 1e9]");
-        const double P = c->max_power_nW * units::nW;
-        auto at_cap = [&](int i) -> nlohmann::json {
-          if (i < 0) return nullptr;
-          const auto& m = p.modes[static_cast<std::size_t>(i)];
-          return l.model->rate_e_per_s(l.model->source_index(m.source), P, m.bias_V, v0);
-        };
-        pj["authority_at_cap"] = {{"power_cap_nW", c->max_power_nW},
-                                  {"at_vtm_V", v0},
-                                  {"charging_e_per_s", at_cap(p.positive_mode)},
-                                  {"discharging_e_per_s", at_cap(p.negative_mode)},
-                                  {"note", "before ageing and QY drift: multiply by uv(t) qy(t) of the scenario"}};
-      }
-      io::require_finite(pj, c->config);
+      const nlohmann::json pj = plant_output_json(l, v0, c->max_power_nW);
       io::write_atomic(c->out, pj.dump(1) + "\n");
-      std::fprintf(stderr, "photocharge: wrote %s: rho+ %.4g mV/s, rho- %.4g mV/s, k_p %.4g 1/s\n", c->out.c_str(), p.rho_pos_mV_per_s,
-                   p.rho_neg_mV_per_s, p.k_p_per_s);
+      std::fprintf(stderr, "photocharge: wrote %s: rho+ %.4g mV/s, rho- %.4g mV/s, k_p %.4g 1/s\n", c->out.c_str(),
+                   pj["actuator"]["rho_pos_mV_per_s"].get<double>(), pj["actuator"]["rho_neg_mV_per_s"].get<double>(),
+                   pj["actuator"]["k_p_per_s"].get<double>());
       return 0;
     };
   });

@@ -22,6 +22,47 @@ nlohmann::json electrode_json(const Surface& s) {
 }
 }  // namespace
 
+nlohmann::json inspect_json(const io::LoadedSensor& ls, const MeshChecks& checks, const Pairing& pairing) {
+  const SensorModel& m = ls.model;
+  const auto areas = m.surface_areas_m2();
+  std::vector<int> tri_count(m.surfaces.size(), 0);
+  for (int s : m.triangle_surface) ++tri_count[s];
+  nlohmann::json j;
+  j["sensor"] = ls.path;
+  j["mesh"] = ls.mesh_path;
+  j["mesh_sha256"] = ls.mesh_sha256;
+  j["triangles"] = m.triangles.size();
+  j["surfaces"] = nlohmann::json::array();
+  for (std::size_t s = 0; s < m.surfaces.size(); ++s)
+    j["surfaces"].push_back({{"name", m.surfaces[s].name},
+                             {"body", to_string(m.surfaces[s].body)},
+                             {"electrode", electrode_json(m.surfaces[s])},
+                             {"material", m.materials[m.surfaces[s].material].name},
+                             {"triangles", tri_count[s]},
+                             {"area_m2", areas[s]}});
+  j["pairs"] = nlohmann::json::array();
+  for (const auto& p : pairing.pairs)
+    j["pairs"].push_back({{"housing", p.housing}, {"tm_area_m2", p.tm_area_m2}, {"housing_area_m2", p.housing_area_m2}, {"gap_m", p.gap_m}});
+  j["capacitance_pF"] = pairing.capacitance_F / units::pF;
+  j["checks"] = {{"test_mass_present", checks.test_mass_present},
+                 {"test_mass_closed", checks.test_mass_closed},
+                 {"test_mass_outward", checks.test_mass_outward},
+                 {"housing_faces_cavity", checks.housing_faces_cavity},
+                 {"self_intersections", checks.self_intersections},
+                 {"degenerate_triangles", checks.degenerate_triangles},
+                 {"non_manifold_edges", checks.non_manifold_edges},
+                 {"warnings", checks.warnings}};
+  j["sources"] = nlohmann::json::array();
+  for (const auto& s : m.sources)
+    j["sources"].push_back({{"name", s.name},
+                            {"position_mm", {s.position_m.x() / units::mm, s.position_m.y() / units::mm, s.position_m.z() / units::mm}},
+                            {"direction", {s.direction.x(), s.direction.y(), s.direction.z()}},
+                            {"profile", to_string(s.profile)},
+                            {"center_nm", s.center_nm},
+                            {"fwhm_nm", s.fwhm_nm}});
+  return j;
+}
+
 void add_inspect(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("inspect", "Surfaces, areas, pairs, gaps, capacitance and mesh checks of a sensor");
   struct Opts {
@@ -69,40 +110,8 @@ void add_inspect(CLI::App& app, Action& run) {
       std::vector<int> tri_count(m.surfaces.size(), 0);
       for (int s : m.triangle_surface) ++tri_count[s];
       if (o->json) {
-        nlohmann::json j;
-        j["sensor"] = o->sensor;
-        j["mesh"] = ls.mesh_path;
-        j["mesh_sha256"] = ls.mesh_sha256;
-        j["triangles"] = m.triangles.size();
-        j["surfaces"] = nlohmann::json::array();
-        for (std::size_t s = 0; s < m.surfaces.size(); ++s)
-          j["surfaces"].push_back({{"name", m.surfaces[s].name},
-                                   {"body", to_string(m.surfaces[s].body)},
-                                   {"electrode", electrode_json(m.surfaces[s])},
-                                   {"material", m.materials[m.surfaces[s].material].name},
-                                   {"triangles", tri_count[s]},
-                                   {"area_m2", areas[s]}});
-        j["pairs"] = nlohmann::json::array();
-        for (const auto& p : pairing.pairs)
-          j["pairs"].push_back({{"housing", p.housing}, {"tm_area_m2", p.tm_area_m2}, {"housing_area_m2", p.housing_area_m2}, {"gap_m", p.gap_m}});
-        j["capacitance_pF"] = pairing.capacitance_F / units::pF;
+        nlohmann::json j = inspect_json(ls, checks, pairing);
         if (cap) j["field_capacitance"] = {{"file", o->capacitance}, {"C_T_pF", cap->C_T_F / units::pF}, {"C_T_stderr_pF", cap->C_T_stderr_F / units::pF}};
-        j["checks"] = {{"test_mass_present", checks.test_mass_present},
-                       {"test_mass_closed", checks.test_mass_closed},
-                       {"test_mass_outward", checks.test_mass_outward},
-                       {"housing_faces_cavity", checks.housing_faces_cavity},
-                       {"self_intersections", checks.self_intersections},
-                       {"degenerate_triangles", checks.degenerate_triangles},
-                       {"non_manifold_edges", checks.non_manifold_edges},
-                       {"warnings", checks.warnings}};
-        j["sources"] = nlohmann::json::array();
-        for (const auto& s : m.sources)
-          j["sources"].push_back({{"name", s.name},
-                                  {"position_mm", {s.position_m.x() / units::mm, s.position_m.y() / units::mm, s.position_m.z() / units::mm}},
-                                  {"direction", {s.direction.x(), s.direction.y(), s.direction.z()}},
-                                  {"profile", to_string(s.profile)},
-                                  {"center_nm", s.center_nm},
-                                  {"fwhm_nm", s.fwhm_nm}});
         std::cout << j.dump(2) << "\n";
         return 0;
       }

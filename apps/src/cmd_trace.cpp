@@ -47,10 +47,7 @@ struct Prepared {
 };
 
 Prepared prepare(const TraceCli& c) {
-  if (c.photons <= 0) throw InputError("--photons must be positive");
-  if (c.photons > 1000000000000LL) throw InputError("--photons must be at most 1e12 per source");
-  if (c.target_stderr < 0 || !std::isfinite(c.target_stderr)) throw InputError("--target-stderr must be >= 0");
-  if (c.max_photons <= 0 || c.max_photons > 1000000000000LL) throw InputError("--max-photons must be in 1..1e12");
+  check_trace_request(c.photons, c.target_stderr, c.max_photons);
   if (!(c.checkpoint_interval_s >= 0) || !std::isfinite(c.checkpoint_interval_s)) throw InputError("--checkpoint-interval must be >= 0");
   const std::string csv = c.out.empty() ? "" : io::sibling_path(c.out, ".csv"), md = c.out.empty() ? "" : io::sibling_path(c.out, ".md");
   const std::string syst_csv = c.out.empty() || c.systematics.empty() ? "" : io::sibling_path(c.out, ".systematics.csv");
@@ -81,23 +78,15 @@ Prepared prepare(const TraceCli& c) {
   for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
   p.pairing = compute_pairs(p.sensor.model);
   for (const auto& w : pairing_warnings(p.pairing)) warn(w);
-  auto& o = p.options;
-  o.photons_per_source = c.photons;
-  o.seed = c.seed;
-  o.threads = cap_threads(c.threads, "--threads");
-  o.polarization = p.sensor.polarization;
-  o.max_bounces = p.sensor.max_bounces;
-  o.roulette_weight = p.sensor.roulette_weight;
-  o.target_stderr = c.target_stderr;
-  o.max_photons_per_source = c.max_photons;
-  o.triangle_tallies = !c.map.empty();  // only a map needs the per-triangle power
-  o.stop = &stop_flag();
-  try {
-    raytrace::validate_for_trace(p.sensor.model, o);
-  } catch (const InputError& e) {
-    throw InputError(c.sensor, 0, 0, e.what());
-  }
-  if (p.sensor.model.sources.empty()) throw InputError(c.sensor, 0, 0, "the sensor declares no [[sources]] to trace");
+  TraceRequest rq;
+  rq.photons = c.photons;
+  rq.seed = c.seed;
+  rq.threads = c.threads;
+  rq.target_stderr = c.target_stderr;
+  rq.max_photons = c.max_photons;
+  rq.triangle_tallies = !c.map.empty();  // only a map needs the per-triangle power
+  p.options = trace_options(p.sensor, rq);
+  p.options.stop = &stop_flag();
   return p;
 }
 
@@ -108,6 +97,55 @@ void add_common(CLI::App* cmd, TraceCli& c) {
 }
 
 }  // namespace
+
+void check_trace_request(long long photons, double target_stderr, long long max_photons) {
+  if (photons <= 0) throw InputError("--photons must be positive");
+  if (photons > 1000000000000LL) throw InputError("--photons must be at most 1e12 per source");
+  if (target_stderr < 0 || !std::isfinite(target_stderr)) throw InputError("--target-stderr must be >= 0");
+  if (max_photons <= 0 || max_photons > 1000000000000LL) throw InputError("--max-photons must be in 1..1e12");
+}
+
+raytrace::TraceOptions trace_options(const io::LoadedSensor& sensor, const TraceRequest& rq) {
+  check_trace_request(rq.photons, rq.target_stderr, rq.max_photons);
+  raytrace::TraceOptions o;
+  o.photons_per_source = rq.photons;
+  o.seed = rq.seed;
+  o.threads = cap_threads(rq.threads, "--threads");
+  o.polarization = sensor.polarization;
+  o.max_bounces = sensor.max_bounces;
+  o.roulette_weight = sensor.roulette_weight;
+  o.target_stderr = rq.target_stderr;
+  o.max_photons_per_source = rq.max_photons;
+  o.triangle_tallies = rq.triangle_tallies;
+  try {
+    raytrace::validate_for_trace(sensor.model, o);
+  } catch (const InputError& e) {
+    throw InputError(sensor.path, 0, 0, e.what());
+  }
+  if (sensor.model.sources.empty()) throw InputError(sensor.path, 0, 0, "the sensor declares no [[sources]] to trace");
+  return o;
+}
+
+nlohmann::json absorption_output_json(raytrace::TraceResult& r, const raytrace::TraceOptions& o, const std::string& sensor_path,
+                                      const std::string& mesh_sha256, double wall_s, long long photons_requested, long long max_photons) {
+  auto& t = r.table;
+  t.version = photocharge::version;
+  t.sensor = sensor_path;
+  t.mesh_sha256 = mesh_sha256;
+  t.wall_time_s = wall_s;
+  long long photons = 0;
+  for (const auto& s : t.sources) photons += s.photons;
+  const nlohmann::json extra = {{"rays", r.rays},
+                                {"rays_per_s", r.rays / std::max(1e-9, r.trace_time_s)},
+                                {"photons_per_s", photons / std::max(1e-9, r.trace_time_s)},
+                                {"polarization", o.polarization},
+                                {"max_bounces", o.max_bounces},
+                                {"roulette_weight", o.roulette_weight},
+                                {"target_stderr", o.target_stderr},
+                                {"photons_requested", photons_requested},
+                                {"max_photons", max_photons}};
+  return io::absorption_json(t, extra);
+}
 
 void add_trace(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("trace", "Monte Carlo UV ray trace: per-surface and per-pair absorbed fractions (ABSORPTION.json)");
@@ -154,24 +192,11 @@ void add_trace(CLI::App& app, Action& run) {
       raytrace::TraceResult r = raytrace::trace(p.sensor.model, p.pairing, p.options);
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       if (bar) std::fprintf(stderr, "\n");
+      nlohmann::json aj = absorption_output_json(r, p.options, c->sensor, p.sensor.mesh_sha256, wall, c->photons, c->max_photons);
       auto& t = r.table;
-      t.version = photocharge::version;
-      t.sensor = c->sensor;
-      t.mesh_sha256 = p.sensor.mesh_sha256;
-      t.wall_time_s = wall;
       long long photons = 0;
       for (const auto& s : t.sources) photons += s.photons;
       for (const auto& w : io::absorption_warnings(t)) warn(w);
-      const nlohmann::json extra = {{"rays", r.rays},
-                                    {"rays_per_s", r.rays / std::max(1e-9, r.trace_time_s)},
-                                    {"photons_per_s", photons / std::max(1e-9, r.trace_time_s)},
-                                    {"polarization", p.options.polarization},
-                                    {"max_bounces", p.options.max_bounces},
-                                    {"roulette_weight", p.options.roulette_weight},
-                                    {"target_stderr", p.options.target_stderr},
-                                    {"photons_requested", c->photons},
-                                    {"max_photons", c->max_photons}};
-      nlohmann::json aj = io::absorption_json(t, extra);
       if (p.systematics) {
         // The perturbed traces: the nominal's seed and options (correlated sampling), its photons
         // unless [systematics] photons says otherwise (then a nominal at those photons too).

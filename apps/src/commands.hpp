@@ -37,11 +37,69 @@ void add_capacitance(CLI::App& app, Action& run);
 /// `bench capacitance`, under the `bench` subcommand.
 void add_bench_capacitance(CLI::App& bench, Action& run);
 
+}  // namespace photocharge::cli
+#include <nlohmann/json.hpp>
+#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+#include "photocharge/electrostatics/capacitance.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/apps/capacitance_io.hpp"
+#include "photocharge/apps/emission_io.hpp"
+#include <memory>
+namespace photocharge::cli {
+// What `photocharge trace` and the Python module's trace() share, so that both write the same
+// ABSORPTION.json for the same inputs.
+struct TraceRequest {
+  long long photons = 1000000;
+  unsigned long long seed = 1;
+  long long threads = 0;
+  double target_stderr = 0;
+  long long max_photons = 100000000;
+  bool triangle_tallies = false;
+};
+/// Range checks of --photons, --target-stderr, --max-photons (InputError).
+void check_trace_request(long long photons, double target_stderr, long long max_photons);
+/// The trace options of a request on a loaded sensor (its [trace] keys), validated for tracing.
+raytrace::TraceOptions trace_options(const io::LoadedSensor& sensor, const TraceRequest& request);
+/// Sets the table's provenance and returns ABSORPTION.json's content (without systematics).
+nlohmann::json absorption_output_json(raytrace::TraceResult& result, const raytrace::TraceOptions& options, const std::string& sensor_path,
+                                      const std::string& mesh_sha256, double wall_s, long long photons_requested, long long max_photons);
+
+/// The sensor's description as `photocharge inspect --json` prints it (without a CAP.json).
+nlohmann::json inspect_json(const io::LoadedSensor& sensor, const MeshChecks& checks, const Pairing& pairing);
+/// The walk-on-spheres options of `photocharge capacitance` (range checks; the TM must be present
+/// and closed) and CAP.json's content (the result in `result`).
+electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& sensor, const MeshChecks& checks, double target_rel_stderr,
+                                                       unsigned long long seed, long long threads, long long max_walks);
+nlohmann::json capacitance_output_json(const io::LoadedSensor& sensor, const Pairing& pairing, const electrostatics::CapacitanceOptions& options,
+                                       electrostatics::CapacitanceResult& result);
+
+/// An emission model on an absorption table, as `photocharge emission` and `linearize` build it
+/// (a CAP.json's C_T and couplings applied; every source of the table must have a power).
+struct EmissionSetup {
+  AbsorptionTable table;
+  emission::EmissionConfig config;
+  std::unique_ptr<emission::PhotoemissionModel> model;
+  std::vector<int> sources;  ///< the sources a command works on (all unless --source)
+  std::string absorption_name, config_name, capacitance_name;
+  std::vector<std::string> warnings;
+  /// The provenance block of equilibria.json and PLANT.json.
+  nlohmann::json provenance() const;
+};
+EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig config, const std::string& absorption_name,
+                             const std::string& config_name, const std::string& capacitance_name, const io::SensorCapacitance* capacitance);
+/// PLANT.json's content at the operating point v0 (V), with the authority at a power cap when
+/// max_power_nW > 0 (0 = none).
+nlohmann::json plant_output_json(const EmissionSetup& setup, double v0_V, double max_power_nW);
+
 /// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
 CLI::Validator seed_validator();
 
 /// Set by SIGINT / SIGTERM; long runs check it and stop without writing output.
 const std::atomic<bool>& stop_flag();
+/// Sets / clears the stop flag from inside the process (the Python module's KeyboardInterrupt).
+void request_stop();
+void clear_stop();
 /// Throws Interrupted when a stop was asked for.
 void throw_if_stopped();
 /// How long a command has to stop by itself after SIGINT / SIGTERM before the process removes

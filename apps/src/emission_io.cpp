@@ -33,11 +33,19 @@ double within(const TomlReader& t, std::string_view key, double v, double lo, do
   return v;
 }
 
-emission::EmissionConfig read_emission(const std::string& path, const AbsorptionTable* table);
+emission::EmissionConfig read_emission(const toml::table& doc, const std::string& path, const std::string& base, const AbsorptionTable* table);
 }  // namespace
 
-emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table) { return read_emission(path, &table); }
-void validate_emission_config_file(const std::string& path) { (void)read_emission(path, nullptr); }
+emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table) {
+  return read_emission(parse_toml_file(path), path, std::filesystem::path(path).parent_path().string(), &table);
+}
+emission::EmissionConfig read_emission_config(const toml::table& doc, const std::string& name, const std::string& base_dir,
+                                              const AbsorptionTable& table) {
+  return read_emission(doc, name, base_dir, &table);
+}
+void validate_emission_config_file(const std::string& path) {
+  (void)read_emission(parse_toml_file(path), path, std::filesystem::path(path).parent_path().string(), nullptr);
+}
 
 namespace {
 /// yield_model, yield_table, yield_reference_nm of [photoemission] or one of its surfaces, over v.
@@ -100,9 +108,7 @@ void read_distribution(const TomlReader& t, emission::SurfaceEmission& v, bool s
   }
 }
 
-emission::EmissionConfig read_emission(const std::string& path, const AbsorptionTable* table) {
-  const std::string base = std::filesystem::path(path).parent_path().string();
-  const toml::table doc = parse_toml_file(path);
+emission::EmissionConfig read_emission(const toml::table& doc, const std::string& path, const std::string& base, const AbsorptionTable* table) {
   const TomlReader root(doc, path);
   emission::EmissionConfig c;
   if (auto pe = root.table("photoemission")) {

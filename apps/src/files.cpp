@@ -209,6 +209,12 @@ void forget_input(const std::string& path) {
   std::erase(g_input_paths, canon);
 }
 
+void forget_inputs() {
+  const std::lock_guard<std::mutex> lock(g_mu);
+  g_input_ids.clear();
+  g_input_paths.clear();
+}
+
 std::vector<std::string> recorded_inputs() {
   const std::lock_guard<std::mutex> lock(g_mu);
   return g_input_paths;

@@ -333,10 +333,12 @@ void read_controllers(const TomlReader& root, const std::string& base, bool open
 }  // namespace
 
 Scenario read_scenario(const std::string& path, bool open_references) {
-  const toml::table doc = parse_toml_file(path);
+  return read_scenario(parse_toml_file(path), path, fs::path(path).parent_path().string(), open_references);
+}
+
+Scenario read_scenario(const toml::table& doc, const std::string& path, const std::string& base, bool open_references) {
   TomlReader root(doc, path);
   root.limit_magnitude(1e12);  // gains, rates, noise: beyond this a finite input overflows the loop
-  const std::string base = fs::path(path).parent_path().string();
   Scenario sc;
   sc.path = path;
   auto& sim = sc.simulation;

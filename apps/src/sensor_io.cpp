@@ -473,8 +473,17 @@ double positive(const TomlReader& t, std::string_view key, double fallback) {
 }
 }  // namespace
 
-GrsConfig read_grs_config(const std::string& path) {
-  const toml::table doc = parse_toml_file(path);
+SensorModel build_sensor(const GrsConfig& config, const std::string& base_dir) {
+  SensorModel m = build_grs(config);
+  for (auto& mat : m.materials)
+    if (mat.reflection == Reflection::fresnel && mat.optical_constants.wavelength_nm.empty())
+      mat.optical_constants = load_optical_constants(mat.optical_constants.name, base_dir);
+  return m;
+}
+
+GrsConfig read_grs_config(const std::string& path) { return read_grs_config(parse_toml_file(path), path); }
+
+GrsConfig read_grs_config(const toml::table& doc, const std::string& path) {
   const TomlReader root(doc, path);
   GrsConfig c = default_grs_config();
   const double mm = units::mm;

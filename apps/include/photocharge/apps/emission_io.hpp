@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <toml++/toml.h>
 
 #include "photocharge/apps/capacitance_io.hpp"
 #include "photocharge/emission/model.hpp"
@@ -14,6 +15,10 @@ namespace photocharge::io {
 /// Reads EMISSION.toml; per-surface overrides are resolved against the table's surfaces (a name
 /// the table does not know is an error). Throws InputError with file:line:col.
 emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table);
+/// The same from a parsed document (the Python module's dicts): `name` stands for the file in
+/// messages, relative paths are against base_dir.
+emission::EmissionConfig read_emission_config(const toml::table& doc, const std::string& name, const std::string& base_dir,
+                                              const AbsorptionTable& table);
 /// The same checks without a table (names of surfaces and sources are not checked): a study
 /// validates its inputs before the first stage runs.
 void validate_emission_config_file(const std::string& path);

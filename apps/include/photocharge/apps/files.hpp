@@ -53,6 +53,9 @@ void remove_temporaries() noexcept;
 bool path_within(const std::string& path, const std::string& folder);
 /// Takes a file off the input list (a checkpoint that is resumed and then rewritten in place).
 void forget_input(const std::string& path);
+/// Forgets every recorded input: a new command begins in the same process (the Python module
+/// calls it at the start of each call, so that one call's inputs do not bind the next).
+void forget_inputs();
 /// Every input recorded so far (resolved paths), for checks against an output folder.
 std::vector<std::string> recorded_inputs();
 

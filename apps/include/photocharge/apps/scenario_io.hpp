@@ -4,6 +4,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <toml++/toml.h>
 
 #include "photocharge/control/simulator.hpp"
 
@@ -23,6 +24,9 @@ struct Scenario {
 /// With open_references false, the files it names (absorption, emission, plant.json) are not
 /// read and no plant is built: a study checks its scenarios before the files exist.
 Scenario read_scenario(const std::string& path, bool open_references = true);
+/// The same from a parsed document (the Python module's dicts): `name` stands for the file in
+/// messages, relative paths are against base_dir.
+Scenario read_scenario(const toml::table& doc, const std::string& name, const std::string& base_dir, bool open_references = true);
 
 std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers);
 nlohmann::json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall_time_s);

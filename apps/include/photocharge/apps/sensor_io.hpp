@@ -1,6 +1,7 @@
 #pragma once
 // SENSOR.toml (DESIGN.md) and GRS.toml readers and writers, and optical-constant tables.
 #include <string>
+#include <toml++/toml.h>
 #include <vector>
 
 #include "photocharge/geometry/grs.hpp"
@@ -43,6 +44,12 @@ std::vector<std::pair<int, std::vector<double>>> parse_numeric_csv(const std::st
 /// GRS.toml: every key optional, defaults from default_grs_config(); a [[electrodes]], [[ports]]
 /// or [[sources]] list replaces the default list.
 GrsConfig read_grs_config(const std::string& path);
+/// The same from a parsed document (the Python module's Sensor.default(**overrides)).
+GrsConfig read_grs_config(const toml::table& doc, const std::string& name);
 std::string grs_toml(const GrsConfig& config);
+/// The generated sensor in memory, ready to trace: build_grs() and its materials' optical
+/// constants loaded (the built-in "Au-JC1972" or a CSV path against base_dir), as read_sensor
+/// gives them for the sensor.toml that `photocharge geometry` writes.
+SensorModel build_sensor(const GrsConfig& config, const std::string& base_dir = ".");
 
 }  // namespace photocharge::io

@@ -1,0 +1,400 @@
+"""photocharge: UV charge management of free-falling test masses, from Python.
+
+The library behind the ``photocharge`` command line, with the same numbers and files:
+
+- :class:`Sensor` -- a sensor from a SENSOR.toml (:meth:`Sensor.load`) or the parametric LPF-like
+  generator (:meth:`Sensor.default`); :meth:`Sensor.inspect`, :meth:`Sensor.capacitance`;
+- :func:`trace` -- the Monte Carlo UV ray trace, an :class:`Absorption` (ABSORPTION.json) with
+  NumPy arrays;
+- :class:`EmissionModel` -- the photoemission model on an absorption table: vectorised rates,
+  equilibria, the linearised plant (PLANT.json);
+- :func:`simulate` -- a closed-loop scenario (SCENARIO.toml or a dict): time series and metrics;
+- :func:`run_study` -- the end-to-end study (``photocharge run``).
+
+Units are SI unless a name says otherwise (``bias_V``, ``power_nW``, ``vtm_mV``), as in the
+files. Bad input raises :class:`InputError` (a ``ValueError``) with the command line's one-line
+message (``file:line:col: what``; a dict given in place of a file is named ``<... dict>`` and
+the key path). Long calls release the GIL and stop on Ctrl-C (``KeyboardInterrupt``) without
+writing anything.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from . import _core
+
+__all__ = [
+    "Absorption",
+    "EmissionModel",
+    "InputError",
+    "PhotochargeWarning",
+    "Sensor",
+    "Simulation",
+    "StudyResult",
+    "default_grs_config",
+    "run_study",
+    "simulate",
+    "trace",
+    "__version__",
+]
+
+__version__: str = _core.version
+
+InputError = _core.InputError
+InputError.__module__ = "photocharge"
+InputError.__doc__ = (
+    "Bad input: a file, a key or a value. A ValueError whose message is the command line's "
+    "one line, 'file:line:col: what'."
+)
+
+PathLike = Union[str, "os.PathLike[str]"]
+Config = Union[PathLike, Mapping[str, Any]]
+
+
+class PhotochargeWarning(UserWarning):
+    """A check that may be meant (the command line prints it as 'photocharge: warning: ...')."""
+
+
+def _warn(messages: Sequence[str]) -> None:
+    for m in messages:
+        warnings.warn(m, PhotochargeWarning, stacklevel=3)
+
+
+def _find_binary() -> Optional[str]:
+    """The photocharge executable beside this package (build tree or installed prefix)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here.parent.parent / "bin" / "photocharge",            # build/<preset>/python/photocharge
+                      here.parents[3] / "bin" / "photocharge" if len(here.parents) > 3 else None):  # <prefix>/lib/pythonX.Y/site-packages/photocharge
+        if candidate is not None and candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+    return None
+
+
+# Meshes other than OBJ/PLY are imported by assimp in a helper process (the photocharge binary),
+# which guards against importer hangs; without the binary the import runs in this process.
+_BINARY = _find_binary()
+if _BINARY:
+    _core.set_mesh_import_helper(_BINARY)
+
+
+def _path(p: PathLike) -> str:
+    return os.fspath(p)
+
+
+def _config(c: Config) -> Union[str, dict]:
+    if isinstance(c, Mapping):
+        return dict(c)
+    return os.fspath(c)
+
+
+def default_grs_config() -> dict:
+    """The built-in LPF-like sensor's generator configuration as a dict (GRS.toml's tables, mm).
+
+    Change entries and pass them to :meth:`Sensor.default`, for example::
+
+        cfg = photocharge.default_grs_config()
+        cfg["sources"][0]["elevation_deg"] = 25.0
+        sensor = photocharge.Sensor.default(sources=cfg["sources"])
+    """
+    return tomllib.loads(_core.default_grs_toml())
+
+
+class Sensor:
+    """A sensor: the mesh, its surfaces (body, electrode role, material) and its UV sources."""
+
+    def __init__(self, core: "_core.Sensor") -> None:
+        self._core = core
+        _warn(core.warnings())
+
+    @classmethod
+    def load(cls, path: PathLike) -> "Sensor":
+        """Reads a SENSOR.toml and its mesh (relative paths against the file's folder)."""
+        return cls(_core.Sensor.load(_path(path)))
+
+    @classmethod
+    def default(cls, **grs_overrides: Any) -> "Sensor":
+        """The parametric LPF-like sensor, built in memory.
+
+        Keyword arguments are GRS.toml's tables (see :func:`default_grs_config`), for example
+        ``gaps={"x_mm": 4.5}``, ``mesh={"max_edge_mm": 3}`` or ``sources=[...]``; a list
+        (``electrodes``, ``ports``, ``sources``) replaces the default list.
+        """
+        return cls(_core.Sensor.generate(grs_overrides if grs_overrides else None))
+
+    @property
+    def path(self) -> str:
+        """The SENSOR.toml (``<Sensor.default>`` for a generated sensor)."""
+        return self._core.path
+
+    @property
+    def mesh_sha256(self) -> str:
+        """SHA-256 of the mesh file (of its OBJ export for a generated sensor)."""
+        return self._core.mesh_sha256
+
+    @property
+    def grs_config(self) -> Optional[dict]:
+        """The generator configuration of a generated sensor (None for a loaded one)."""
+        text = self._core.grs_toml
+        return None if text is None else tomllib.loads(text)
+
+    def inspect(self) -> dict:
+        """Surfaces, pairs, the parallel-plate capacitance, sources and mesh checks, as
+        ``photocharge inspect --json`` prints them (lengths in m, areas in m^2, C in pF)."""
+        return json.loads(self._core.inspect_json())
+
+    def mesh(self) -> dict:
+        """The mesh as arrays: ``vertices_m`` (n x 3), ``triangles`` (m x 3 vertex indices),
+        ``triangle_surface`` (m, index into ``surface_names``) and ``surface_names``."""
+        return self._core.mesh()
+
+    def save(self, folder: PathLike, format: str = "obj") -> None:
+        """Writes a generated sensor as ``folder/sensor.toml`` and ``folder/sensor.<format>``
+        (obj | glb | stl, mm), as ``photocharge geometry --out`` does."""
+        self._core.save(_path(folder), format)
+
+    def capacitance(self, target_rel_stderr: float = 2e-3, seed: int = 1, threads: int = 0,
+                    max_walks: int = 100_000_000,
+                    progress: Optional[Callable[[float], None]] = None) -> dict:
+        """The TM's capacitance to every housing surface from the mesh (walk on spheres): the
+        content of CAP.json (``photocharge capacitance``) as a dict. Save it with
+        :func:`json.dump` or pass the CLI's CAP.json to :class:`EmissionModel`."""
+        return json.loads(self._core.capacitance_json(target_rel_stderr, seed, threads, max_walks, progress))
+
+    def __repr__(self) -> str:
+        return f"photocharge.Sensor({self.path!r})"
+
+
+class Absorption:
+    """An absorption table (ABSORPTION.json, photocharge.absorption/1): per source the fractions
+    of its emitted power absorbed by each surface and each (TM, housing) pair, with batch-means
+    standard errors and per-wavelength spectra.
+
+    Arrays (rows are :attr:`sources`): :attr:`surface_absorbed`, :attr:`surface_stderr`
+    (columns :attr:`surfaces`), :attr:`pair_tm_absorbed`, :attr:`pair_housing_absorbed` and
+    their stderrs (columns :attr:`pairs`), :attr:`pair_tm_spectrum` (sources x pairs x
+    wavelength bins :attr:`wavelength_nm`), :attr:`test_mass_absorbed`,
+    :attr:`housing_absorbed`, :attr:`escaped`; :attr:`triangle_absorbed` (sources x
+    triangles, fractions) when traced with ``triangle_map=True``. :attr:`data` is the JSON.
+    """
+
+    def __init__(self, text: str, name: str = "<Absorption>",
+                 triangle_absorbed: Optional[np.ndarray] = None) -> None:
+        _core.absorption_check(text, name)
+        self._text = text
+        self.name = name
+        self.data: dict = json.loads(text)
+        self.triangle_absorbed: Optional[np.ndarray] = triangle_absorbed
+        src = self.data["sources"]
+        self.sources: list[str] = [s["name"] for s in src]
+        self.surfaces: list[str] = [s["name"] for s in self.data["surfaces"]]
+        self.pairs: list[str] = [p["housing"] for p in self.data["pairs"]]
+        self.wavelength_nm = np.asarray(self.data["wavelength_bins_nm"], dtype=float)
+
+        def table(key_list: str, key: str, order: list[str], name_key: str) -> np.ndarray:
+            out = np.zeros((len(src), len(order)))
+            index = {n: i for i, n in enumerate(order)}
+            for r, s in enumerate(src):
+                for e in s[key_list]:
+                    out[r, index[e[name_key]]] = e[key]
+            return out
+
+        self.surface_absorbed = table("surfaces", "absorbed", self.surfaces, "name")
+        self.surface_stderr = table("surfaces", "stderr", self.surfaces, "name")
+        self.pair_tm_absorbed = table("pairs", "tm_absorbed", self.pairs, "housing")
+        self.pair_housing_absorbed = table("pairs", "housing_absorbed", self.pairs, "housing")
+        self.pair_tm_stderr = table("pairs", "tm_stderr", self.pairs, "housing")
+        self.pair_housing_stderr = table("pairs", "housing_stderr", self.pairs, "housing")
+        nb = len(self.wavelength_nm)
+        self.pair_tm_spectrum = np.zeros((len(src), len(self.pairs), nb))
+        self.pair_housing_spectrum = np.zeros((len(src), len(self.pairs), nb))
+        pindex = {n: i for i, n in enumerate(self.pairs)}
+        for r, s in enumerate(src):
+            for p in s["pairs"]:
+                self.pair_tm_spectrum[r, pindex[p["housing"]]] = p["tm_spectrum"]
+                self.pair_housing_spectrum[r, pindex[p["housing"]]] = p["housing_spectrum"]
+        self.test_mass_absorbed = np.array([s["test_mass_absorbed"] for s in src])
+        self.test_mass_stderr = np.array([s["test_mass_stderr"] for s in src])
+        self.housing_absorbed = np.array([s["housing_absorbed"] for s in src])
+        self.housing_stderr = np.array([s["housing_stderr"] for s in src])
+        self.escaped = np.array([s["escaped"] for s in src])
+        self.photons = np.array([s["photons"] for s in src], dtype=np.int64)
+
+    @classmethod
+    def load(cls, path: PathLike) -> "Absorption":
+        """Reads and validates an ABSORPTION.json (as ``photocharge emission`` does)."""
+        p = _path(path)
+        return cls(_core.absorption_load(p), p)
+
+    def save(self, path: PathLike) -> None:
+        """Writes the table as ABSORPTION.json, byte for byte what ``photocharge trace --out``
+        writes for the same inputs (atomically: a failure leaves no partial file)."""
+        _core.write_json(_path(path), self._text, self.name)
+
+    def table(self, format: str = "md") -> str:
+        """The review tables as ``photocharge table`` prints them: md | csv | split."""
+        return _core.absorption_tables(self._text, format)
+
+    def fraction(self, source: str, surface: str) -> float:
+        """The fraction of ``source``'s emitted power absorbed by ``surface``."""
+        return float(self.surface_absorbed[self.sources.index(source), self.surfaces.index(surface)])
+
+    def __repr__(self) -> str:
+        return f"photocharge.Absorption({self.name!r}, sources={self.sources})"
+
+
+def trace(sensor: Sensor, photons: int = 1_000_000, seed: int = 1, threads: int = 0,
+          target_stderr: float = 0.0, max_photons: int = 100_000_000, triangle_map: bool = False,
+          progress: Optional[Callable[[float], None]] = None) -> Absorption:
+    """Monte Carlo UV ray trace of every source of ``sensor`` (``photocharge trace``).
+
+    ``photons`` per source; the same ``seed`` gives the same table for any ``threads`` (0 = all
+    cores). ``target_stderr`` > 0 traces on (up to ``max_photons`` per source) until every
+    surface absorbing > 1 % has a standard error below it. ``triangle_map`` keeps the
+    per-triangle absorbed fractions (:attr:`Absorption.triangle_absorbed`). ``progress`` is
+    called with the fraction done (an exception it raises stops the trace).
+    """
+    if not isinstance(sensor, Sensor):
+        raise TypeError("trace: sensor must be a photocharge.Sensor")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= 2**63 - 1:
+        raise InputError("seed must be a whole number in 0..9223372036854775807")
+    text, tri = _core.trace(sensor._core, int(photons), int(seed), int(threads), float(target_stderr),
+                            int(max_photons), bool(triangle_map), progress)
+    a = Absorption(text, "<trace>", tri)
+    _warn(_core.absorption_warnings(text))
+    return a
+
+
+class EmissionModel:
+    """The photoemission model (paper eqs. 1-30 and the physics beyond) on an absorption table.
+
+    ``config`` is an EMISSION.toml path or a dict of its tables (relative paths in a dict are
+    against the current folder); ``capacitance`` a CAP.json (``photocharge capacitance``) for the
+    field C_T and the TM's couplings (without it: the parallel-plate estimates, with a warning).
+    """
+
+    def __init__(self, absorption: Union[Absorption, PathLike], config: Config,
+                 capacitance: Optional[PathLike] = None) -> None:
+        if not isinstance(absorption, Absorption):
+            absorption = Absorption.load(absorption)
+        self.absorption = absorption
+        self._core = _core.EmissionModel(absorption._text, absorption.name, _config(config),
+                                         None if capacitance is None else _path(capacitance))
+        _warn(self._core.warnings)
+
+    @property
+    def sources(self) -> list[str]:
+        return list(self._core.sources)
+
+    @property
+    def capacitance_pF(self) -> float:
+        """C_T used by the model (pF)."""
+        return self._core.capacitance_pF
+
+    def power_nW(self, source: str) -> float:
+        """The configured power of a source (nW)."""
+        return self._core.power_nW(source)
+
+    def rate_e_per_s(self, source: str, bias_V: float, vtm_V: Any,
+                     power_nW: Optional[float] = None) -> np.ndarray:
+        """Net charging rate of the TM (elementary charges per second; positive charges it
+        positively) at every TM potential in ``vtm_V`` (V, any shape), for ``source`` at its
+        configured power (or ``power_nW``) and the electrode bias ``bias_V``. Vectorised: one
+        C++ loop, the GIL released."""
+        return self._core.evaluate(source, float(bias_V), vtm_V, power_nW, False)
+
+    def dvdt_V_per_s(self, source: str, bias_V: float, vtm_V: Any,
+                     power_nW: Optional[float] = None) -> np.ndarray:
+        """dV_TM/dt (V/s) = e * rate / C_T at every potential in ``vtm_V``."""
+        return self._core.evaluate(source, float(bias_V), vtm_V, power_nW, True)
+
+    def equilibria(self, source: str, bias_V: float, vmin_V: float = -5.0, vmax_V: float = 5.0,
+                   step_V: float = 0.01, power_nW: Optional[float] = None) -> list[dict]:
+        """Every potential in [vmin_V, vmax_V] where the rate vanishes: dicts with ``vtm_V``,
+        ``stable`` (slope < 0) and ``slope_per_s`` (d(dV/dt)/dV)."""
+        return self._core.equilibria(source, float(bias_V), float(vmin_V), float(step_V), float(vmax_V), power_nW)
+
+    def curves(self, sources: Optional[Sequence[str]] = None, biases_V: Sequence[float] = (-4, -3, -2, -1, 0, 1, 2, 3, 4),
+               vmin_V: float = -5.0, step_V: float = 0.01, vmax_V: float = 5.0) -> tuple[str, list]:
+        """The discharge curves as ``photocharge emission`` writes them: curves.csv's text and
+        equilibria.json's ``equilibria`` list."""
+        r = json.loads(self._core.curves_json(list(sources) if sources else self.sources, [float(b) for b in biases_V],
+                                              float(vmin_V), float(step_V), float(vmax_V)))
+        return r["csv"], r["equilibria"]
+
+    def linearize(self, vtm_V: float = 0.0, max_power_nW: float = 0.0) -> dict:
+        """The linearised actuator modes and the switching-principle summary at ``vtm_V``: the
+        content of PLANT.json (``photocharge linearize``); ``max_power_nW`` > 0 adds the
+        authority at that LED power cap. Save it with :func:`save_json` for a scenario."""
+        return json.loads(self._core.linearize_json(float(vtm_V), float(max_power_nW)))
+
+
+def save_json(path: PathLike, content: Mapping[str, Any]) -> None:
+    """Writes a dict as the command line writes its JSON files (PLANT.json, CAP.json): one-space
+    indent, every number checked finite, atomically."""
+    try:
+        text = json.dumps(content, allow_nan=False)
+    except ValueError as e:
+        raise InputError(f"{_path(path)}: {e} (every number must be finite)") from None
+    _core.write_json(_path(path), text, _path(path))
+
+
+__all__.append("save_json")
+
+
+@dataclass
+class Simulation:
+    """A closed-loop run: ``series`` maps timeseries.csv's column names (``t_s``,
+    ``reference_mV``, ``<controller>.vtm_mV``, ``.u_mV_per_s``, ``.error_mV``,
+    ``.fhat_mV_per_s``, ``charging_e_per_s``, ``uv_power``, ``quantum_yield``) to NumPy arrays;
+    ``metrics`` is metrics.json's content."""
+
+    series: dict
+    metrics: dict
+
+    def controller(self, name: str) -> dict:
+        """The metrics of one controller."""
+        for c in self.metrics["controllers"]:
+            if c["name"] == name:
+                return c
+        raise KeyError(name)
+
+
+def simulate(scenario: Config, out: Optional[PathLike] = None) -> Simulation:
+    """Runs a closed-loop scenario (``photocharge simulate``): a SCENARIO.toml path or a dict of
+    its tables (relative paths in a dict against the current folder). With ``out``, also writes
+    timeseries.csv and metrics.json there, as the command line does."""
+    series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out))
+    _warn(warns)
+    return Simulation(series, json.loads(metrics))
+
+
+@dataclass
+class StudyResult:
+    """Where a study put its results."""
+
+    folder: Path
+    report: Path
+    study_json: Path
+    figures: Path
+
+    def summary(self) -> dict:
+        """study.json's content."""
+        return json.loads(self.study_json.read_text())
+
+
+def run_study(study: Optional[PathLike] = None, out: PathLike = "photocharge-results", threads: int = 0) -> StudyResult:
+    """The end-to-end study (``photocharge run``): a STUDY.toml, or None for the built-in study on
+    the default sensor, into the folder ``out`` (replaced only when the run completes)."""
+    rc = _core.run_study(None if study is None else _path(study), _path(out), int(threads))
+    if rc != 0:
+        raise RuntimeError(f"photocharge run ended with status {rc}")
+    folder = Path(out)
+    return StudyResult(folder, folder / "report.md", folder / "study.json", folder / "figures")
