@@ -143,6 +143,22 @@ def test_default_sensor_overrides_and_inspect(sensor_dir):
     assert tilted.inspect()["sources"][0]["direction"] != wide["sources"][0]["direction"]
 
 
+def test_capacitance_equals_the_cli(sensor_dir, tmp_path):
+    cli("capacitance", sensor_dir / "sensor.toml", "--target-stderr", 0.05, "--seed", 3, "--threads", 2, "--quiet", "--out", tmp_path / "cap.json")
+    want = json.loads((tmp_path / "cap.json").read_text())
+    got = pc.Sensor.load(sensor_dir / "sensor.toml").capacitance(target_rel_stderr=0.05, seed=3, threads=1)
+    def strip(j):  # the measured time and the thread count (the numbers do not depend on it)
+        if isinstance(j, dict):
+            return {k: strip(v) for k, v in j.items() if k not in ("wall_s", "threads")}
+        return [strip(v) for v in j] if isinstance(j, list) else j
+
+    assert strip(got) == strip(want)
+    # The field C_T exceeds the parallel-plate sum (fringe fields) by well under half of it.
+    assert 1.0 < got["C_T_pF"] / got["parallel_plate_pF"] < 1.5
+    with pytest.raises(pc.InputError, match="target-stderr"):
+        pc.Sensor.default().capacitance(target_rel_stderr=0.9)
+
+
 def test_save_writes_what_the_geometry_command_writes(tmp_path):
     pc.Sensor.default().save(tmp_path / "s")
     cli("geometry", "--out", tmp_path / "c")
