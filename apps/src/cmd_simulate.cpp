@@ -2,33 +2,84 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <mutex>
+#include <thread>
 
 #include "commands.hpp"
+#include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/scenario_io.hpp"
 
 namespace photocharge::cli {
 
+ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<bool>* stop) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int n = std::max(1, s.ensemble_seeds);
+  std::vector<uint64_t> seeds(static_cast<std::size_t>(n));
+  for (int i = 0; i < n; ++i) seeds[static_cast<std::size_t>(i)] = s.simulation.seed + static_cast<uint64_t>(i);
+  std::vector<nlohmann::json> members(seeds.size());
+  ScenarioRun out;
+  // Realisation i has seed seed + i; each is a function of its seed only, so the statistics do
+  // not depend on how the realisations are spread over threads.
+  auto run_one = [&](std::size_t i) {
+    control::SimulationConfig c = s.simulation;
+    c.seed = seeds[i];
+    control::SimulationResult r = control::simulate(*s.plant, c, s.controllers, stop);
+    members[i] = io::controller_metrics_json(r.metrics, c.settle_band_mV);
+    if (i == 0) out.first = std::move(r);
+  };
+  const int workers = std::max(1, std::min<int>(threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())), n));
+  if (workers == 1) {
+    for (std::size_t i = 0; i < seeds.size(); ++i) run_one(i);
+  } else {
+    std::atomic<std::size_t> next{0};
+    std::exception_ptr failure;
+    std::mutex mu;
+    std::vector<std::thread> pool;
+    for (int w = 0; w < workers; ++w)
+      pool.emplace_back([&] {
+        for (std::size_t i; (i = next.fetch_add(1)) < seeds.size();) {
+          try {
+            run_one(i);
+          } catch (...) {
+            const std::lock_guard<std::mutex> lock(mu);
+            if (!failure) failure = std::current_exception();
+            next.store(seeds.size());
+          }
+        }
+      });
+    for (auto& t : pool) t.join();
+    if (failure) std::rethrow_exception(failure);
+  }
+  out.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.metrics = io::metrics_json(out.first, s, out.wall_s);
+  if (n > 1) out.metrics["ensemble"] = io::ensemble_json(members, seeds);
+  io::require_finite(out.metrics, s.path);
+  return out;
+}
+
 void add_simulate(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("simulate", "Closed-loop charge control: timeseries.csv and metrics.json");
   struct Opts {
     std::string scenario, out;
+    int threads = 0;
   };
   auto o = std::make_shared<Opts>();
   cmd->add_option("SCENARIO", o->scenario, "SCENARIO.toml")->required();
   cmd->add_option("--out", o->out, "output folder")->required();
+  cmd->add_option("--threads", o->threads, "worker threads for the realisations of an [ensemble] (default: all cores)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
       const io::Scenario s = io::read_scenario(o->scenario);
       for (const auto& w : s.warnings) warn(w);
       io::check_output_folder(o->out);
       for (const char* f : {"timeseries.csv", "metrics.json"}) io::check_output_target((std::filesystem::path(o->out) / f).string());
-      const auto t0 = std::chrono::steady_clock::now();
-      const control::SimulationResult r = control::simulate(*s.plant, s.simulation, s.controllers, &stop_flag());
-      const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const ScenarioRun run = run_scenario(s, cap_threads(o->threads, "--threads"), &stop_flag());
+      const control::SimulationResult& r = run.first;
+      const double wall = run.wall_s;
       io::make_directory(o->out);
       io::write_atomic((std::filesystem::path(o->out) / "timeseries.csv").string(), io::timeseries_csv(r, s.controllers));
-      io::write_atomic((std::filesystem::path(o->out) / "metrics.json").string(), io::metrics_json(r, s, wall).dump(1) + "\n");
+      io::write_atomic((std::filesystem::path(o->out) / "metrics.json").string(), run.metrics.dump(1) + "\n");
       for (const auto& m : r.metrics)
         if (m.diverged())
           std::fprintf(stderr, "photocharge: warning: %s diverged at t = %.6g s (|V_TM| above %.3g mV): its metrics are null\n",
@@ -36,7 +87,16 @@ void add_simulate(CLI::App& app, Action& run) {
         else
           std::fprintf(stderr, "photocharge: %-10s steady error max %.3g mV, rms %.3g mV\n", m.name.c_str(), m.steady_error_max_mV,
                        m.steady_error_rms_mV);
-      std::fprintf(stderr, "photocharge: simulated %.0f s in %.2f s -> %s\n", s.simulation.duration_s, wall, o->out.c_str());
+      if (run.metrics.contains("ensemble"))
+        for (const auto& c : run.metrics["ensemble"]["controllers"]) {
+          const auto& st = c["metrics"]["steady_error_rms_mV"];
+          if (st["mean"].is_number())
+            std::fprintf(stderr, "photocharge: %-10s ensemble of %d: steady error rms %.3g +- %.2g mV (q05 %.3g, q95 %.3g)\n",
+                         c["name"].get<std::string>().c_str(), s.ensemble_seeds, st["mean"].get<double>(),
+                         st["std"].is_number() ? st["std"].get<double>() : 0.0, st["q05"].get<double>(), st["q95"].get<double>());
+        }
+      std::fprintf(stderr, "photocharge: simulated %.0f s%s in %.2f s -> %s\n", s.simulation.duration_s,
+                   s.ensemble_seeds > 1 ? (" x " + std::to_string(s.ensemble_seeds) + " seeds").c_str() : "", wall, o->out.c_str());
       return 0;
     };
   });

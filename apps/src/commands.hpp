@@ -92,6 +92,19 @@ EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig con
 /// max_power_nW > 0 (0 = none).
 nlohmann::json plant_output_json(const EmissionSetup& setup, double v0_V, double max_power_nW);
 
+}  // namespace photocharge::cli
+#include "photocharge/apps/scenario_io.hpp"
+namespace photocharge::cli {
+/// A scenario run as `photocharge simulate` runs it: the realisation of its seed (time series and
+/// metrics.json's "controllers") and, with [ensemble] seeds = N > 1, the N realisations' statistics
+/// (metrics.json's "ensemble"), the realisations on `threads` workers (0 = all cores).
+struct ScenarioRun {
+  control::SimulationResult first;
+  nlohmann::json metrics;
+  double wall_s = 0;
+};
+ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop);
+
 /// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
 CLI::Validator seed_validator();
 

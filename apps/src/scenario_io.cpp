@@ -350,9 +350,17 @@ Scenario read_scenario(const toml::table& doc, const std::string& path, const st
   double nominal_A = 0, nominal_B = 1;
   read_plant_table(root, base, open_references, env, bias_sensitivity, sc, nominal_A, nominal_B);
   read_controllers(root, base, open_references, sim, nominal_A, nominal_B, sc);
+  if (auto te = root.table("ensemble")) {
+    const long long n = te->integer("seeds");
+    if (n < 1 || n > 100000) throw te->error("seeds", "must be in 1..100000");
+    if (static_cast<double>(sim.seed) + static_cast<double>(n) > 9.2e18) throw te->error("seeds", "seed + seeds - 1 must stay below 2^63");
+    sc.ensemble_seeds = static_cast<int>(n);
+    te->finish();
+  }
   root.finish();
   sc.resolved = {{"plant", sc.plant_model}, {"duration_s", sim.duration_s}, {"step_s", sim.step_s},
-                 {"control_period_s", sim.control_period_s}, {"record_period_s", sim.record_period_s}, {"seed", sim.seed}};
+                 {"control_period_s", sim.control_period_s}, {"record_period_s", sim.record_period_s}, {"seed", sim.seed},
+                 {"ensemble_seeds", sc.ensemble_seeds}};
   return sc;
 }
 
@@ -383,30 +391,90 @@ std::string timeseries_csv(const control::SimulationResult& r, const std::vector
   return out;
 }
 
-json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall) {
+json controller_metrics_json(const std::vector<control::ControllerMetrics>& metrics, double settle_band_mV) {
   auto num = [](double v) { return std::isfinite(v) ? json(v) : json(nullptr); };
+  json out = json::array();
+  for (const auto& m : metrics)
+    out.push_back({{"name", m.name},
+                   {"type", m.type},
+                   {"steady_error_max_mV", num(m.steady_error_max_mV)},
+                   {"steady_error_rms_mV", num(m.steady_error_rms_mV)},
+                   {"steady_error_mean_mV", num(m.steady_error_mean_mV)},
+                   {"settling_time_s", num(m.settling_time_s)},
+                   {"settling_band_mV", settle_band_mV},
+                   {"steps", m.steps},
+                   {"settled_steps", m.settled_steps},
+                   {"rise_time_s", num(m.rise_time_s)},
+                   {"overshoot_percent", num(m.overshoot_percent)},
+                   {"overshoot_max_percent", num(m.overshoot_max_percent)},
+                   {"iae_mV_s", num(m.iae_mV_s)},
+                   {"ise_mV2_s", num(m.ise_mV2_s)},
+                   {"control_effort_mV", num(m.control_effort_mV)},
+                   {"switches_per_s", num(m.switches_per_s)},
+                   {"saturated_fraction", num(m.saturated_fraction)},
+                   {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)},
+                   {"diverged_at_s", num(m.diverged_at_s)}});
+  return out;
+}
+
+namespace {
+/// The q-quantile of sorted values, linear between order statistics (NumPy's default, type 7).
+double quantile(const std::vector<double>& sorted, double q) {
+  const double pos = q * static_cast<double>(sorted.size() - 1);
+  const std::size_t i = static_cast<std::size_t>(std::floor(pos));
+  if (i + 1 >= sorted.size()) return sorted.back();
+  return sorted[i] + (pos - static_cast<double>(i)) * (sorted[i + 1] - sorted[i]);
+}
+}  // namespace
+
+json ensemble_json(const std::vector<json>& members, const std::vector<uint64_t>& seeds) {
+  json e;
+  e["seeds"] = seeds;
+  e["realisations"] = members.size();
+  e["statistics"] = "mean, std (n - 1), q05/q50/q95 (linear between order statistics) over the finite values";
+  e["controllers"] = json::array();
+  if (members.empty()) return e;
+  for (std::size_t c = 0; c < members.front().size(); ++c) {
+    const json& first = members.front()[c];
+    json stats = json::object();
+    for (const auto& [key, value] : first.items()) {
+      if (key == "settling_band_mV" || key == "name" || key == "type") continue;
+      std::vector<double> finite;
+      json values = json::array();
+      bool numeric = false;
+      for (const auto& m : members) {
+        const json& v = m[c][key];
+        numeric |= v.is_number();
+        values.push_back(v);
+        if (v.is_number()) finite.push_back(v.get<double>());
+      }
+      if (!numeric && !value.is_null()) continue;
+      json st = {{"n", finite.size()}, {"values", values}};
+      if (finite.empty()) {
+        for (const char* k : {"mean", "std", "q05", "q50", "q95"}) st[k] = nullptr;
+      } else {
+        double mean = 0;
+        for (double v : finite) mean += v;
+        mean /= static_cast<double>(finite.size());
+        double ss = 0;
+        for (double v : finite) ss += (v - mean) * (v - mean);
+        std::sort(finite.begin(), finite.end());
+        st["mean"] = mean;
+        st["std"] = finite.size() > 1 ? json(std::sqrt(ss / static_cast<double>(finite.size() - 1))) : json(nullptr);
+        st["q05"] = quantile(finite, 0.05);
+        st["q50"] = quantile(finite, 0.50);
+        st["q95"] = quantile(finite, 0.95);
+      }
+      stats[key] = st;
+    }
+    e["controllers"].push_back({{"name", first["name"]}, {"type", first["type"]}, {"metrics", stats}});
+  }
+  return e;
+}
+
+json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall) {
   json j;
-  j["controllers"] = json::array();
-  for (const auto& m : r.metrics)
-    j["controllers"].push_back({{"name", m.name},
-                                {"type", m.type},
-                                {"steady_error_max_mV", num(m.steady_error_max_mV)},
-                                {"steady_error_rms_mV", num(m.steady_error_rms_mV)},
-                                {"steady_error_mean_mV", num(m.steady_error_mean_mV)},
-                                {"settling_time_s", num(m.settling_time_s)},
-                                {"settling_band_mV", s.simulation.settle_band_mV},
-                                {"steps", m.steps},
-                                {"settled_steps", m.settled_steps},
-                                {"rise_time_s", num(m.rise_time_s)},
-                                {"overshoot_percent", num(m.overshoot_percent)},
-                                {"overshoot_max_percent", num(m.overshoot_max_percent)},
-                                {"iae_mV_s", num(m.iae_mV_s)},
-                                {"ise_mV2_s", num(m.ise_mV2_s)},
-                                {"control_effort_mV", num(m.control_effort_mV)},
-                                {"switches_per_s", num(m.switches_per_s)},
-                                {"saturated_fraction", num(m.saturated_fraction)},
-                                {"observer_error_rms_mV_per_s", num(m.observer_error_rms_mV_per_s)},
-                                {"diverged_at_s", num(m.diverged_at_s)}});
+  j["controllers"] = controller_metrics_json(r.metrics, s.simulation.settle_band_mV);
   if (const auto* pp = dynamic_cast<const control::PhotoemissionPlant*>(s.plant.get())) {
     // What the actuator can do at its power cap at the start and at the end of the run (ageing
     // and QY drift), against the charging the scenario asks it to cancel (positive: the TM

@@ -170,6 +170,12 @@ StudyConfig read_study(const std::string& path) {
     if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
     s->finish();
   }
+  if (auto e = root.table("ensemble")) {
+    const long long n = e->integer("seeds");
+    if (n < 1 || n > 100000) throw e->error("seeds", "must be in 1..100000");
+    c.ensemble_seeds = static_cast<int>(n);
+    e->finish();
+  }
   // [sweeps]: how the [[sweep]] blocks combine and what their points run (defaults of every block).
   long long sweep_photons = std::min<long long>(c.photons, 200000);
   std::string sweep_scenario = c.photo.empty() ? "" : c.photo.front().name;
@@ -459,8 +465,13 @@ std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const s
   text = replace_all(replace_all(replace_all(text, "@absorption", abs), "@emission", em), "@plant", plant);
   text = replace_all(text, "@capacitance", "../capacitance.json");
   const double d = duration_override > 0 ? duration_override : c.duration_override_s;
-  if (d <= 0 && c.hold_override_s <= 0) return text;
+  if (d <= 0 && c.hold_override_s <= 0 && c.ensemble_seeds <= 1) return text;
   toml::table t = toml::parse(text);
+  // The study's [ensemble] goes to every scenario with noise that does not set its own.
+  const bool noisy = t["environment"]["shot_noise_e_per_s_rtHz"].value_or(0.0) > 0 || t["measurement"]["charge_noise_fC_rtHz"].value_or(0.0) > 0 ||
+                     t["measurement"]["voltage_noise_uV_rtHz"].value_or(0.0) > 0;
+  if (c.ensemble_seeds > 1 && noisy && !t.contains("ensemble"))
+    io::set_toml_value(t, "ensemble.seeds", toml::value<int64_t>(c.ensemble_seeds));
   if (d > 0) io::set_toml_value(t, "simulation.duration_s", toml::value<double>(d));
   if (c.hold_override_s > 0) io::set_toml_value(t, "reference.hold_s", toml::value<double>(c.hold_override_s));
   if (d > 0 && t["environment"]["stair_s"].is_number()) {

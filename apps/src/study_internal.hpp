@@ -81,6 +81,7 @@ struct StudyConfig {
   SweepCombine sweep_combine = SweepCombine::grid;
   std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
+  int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations of every noisy scenario (and sweep point)
 };
 
 

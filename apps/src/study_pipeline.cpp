@@ -322,11 +322,12 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
         Timer ts;
         const ScenarioSource* s = scenarios[i];
         const io::Scenario& sc = parsed[i];
-        const control::SimulationResult r = control::simulate(*sc.plant, sc.simulation, sc.controllers, &stop_flag());
+        // One worker per scenario: its realisations (an [ensemble]) run one after the other here.
+        const ScenarioRun run = run_scenario(sc, 1, &stop_flag());
         const fs::path od = dir / "sim" / s->name;
         io::make_directory(od.string());
-        io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(r, sc.controllers));
-        metrics[i] = io::metrics_json(r, sc, ts.s());
+        io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(run.first, sc.controllers));
+        metrics[i] = run.metrics;
         io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
         seconds[i] = ts.s();
         const std::lock_guard<std::mutex> lock(mu);

@@ -12,6 +12,18 @@
 namespace photocharge::cli::study {
 
 namespace {
+/// An ensemble metric as "mean ± std [q05, q95]" when the scenario ran an ensemble, else `single`.
+std::string ensemble_or(const json& mj, const std::string& controller, const char* key, const std::string& single) {
+  if (!mj.contains("ensemble")) return single;
+  for (const auto& c : mj["ensemble"]["controllers"]) {
+    if (c["name"] != controller || !c["metrics"].contains(key)) continue;
+    const json& st = c["metrics"][key];
+    if (!st["mean"].is_number()) return single;
+    return g3(st["mean"].get<double>()) + " ± " + (st["std"].is_number() ? g3(st["std"].get<double>()) : std::string("-")) + " [" +
+           g3(st["q05"].get<double>()) + ", " + g3(st["q95"].get<double>()) + "]";
+  }
+  return single;
+}
 std::string pct(double f) {
   char b[32];
   std::snprintf(b, sizeof b, "%.2f", 100 * f);
@@ -213,7 +225,8 @@ std::string report_markdown(const ReportInputs& in) {
       const std::string base = s->name.substr(0, s->name.find("-noisy"));
       for (const auto& cm : mj["controllers"]) {
         const std::string cname = cm["name"];
-        r << "| " << s->name << " | " << cname << " | " << steady_max(cm) << " | " << g3j(cm["steady_error_rms_mV"]) << " | "
+        r << "| " << s->name << " | " << cname << " | " << ensemble_or(mj, cname, "steady_error_max_mV", steady_max(cm)) << " | "
+          << ensemble_or(mj, cname, "steady_error_rms_mV", g3j(cm["steady_error_rms_mV"])) << " | "
           << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | "
           << (cm.contains("saturated_fraction") && cm["saturated_fraction"].is_number() ? g3(100 * cm["saturated_fraction"].get<double>()) : "-") << " |";
         if (paper_column) {
@@ -224,6 +237,13 @@ std::string report_markdown(const ReportInputs& in) {
         r << "\n";
       }
     }
+    for (const auto* s : list)
+      if (o.metrics.at(s->name).contains("ensemble")) {
+        r << "\nScenarios with noise ran as ensembles of " << o.metrics.at(s->name)["ensemble"]["realisations"]
+          << " seeds ([ensemble] seeds): max and rms are the mean ± standard deviation over the realisations [5 %, 95 % quantiles]; "
+             "the other columns and the reading below are the first realisation (the scenario's seed).\n";
+        break;
+      }
     r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
     for (const auto* s : list) {
       const json& mj = o.metrics.at(s->name);

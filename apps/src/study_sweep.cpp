@@ -89,6 +89,14 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
       for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "overshoot_percent", "saturated_fraction",
                               "diverged_at_s"})
         r.push_back({n + key, num(cm.value(key, json()))});
+      // An ensemble (noisy scenario, [ensemble] seeds): its statistics beside the first realisation.
+      if (mj.contains("ensemble"))
+        for (const auto& ec : mj["ensemble"]["controllers"]) {
+          if (ec["name"] != cm["name"]) continue;
+          for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV"})
+            for (const char* stat : {"mean", "std", "q05", "q50", "q95"})
+              r.push_back({n + key + "." + stat, num(ec["metrics"][key].value(stat, json()))});
+        }
     }
   return r;
 }

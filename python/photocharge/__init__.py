@@ -367,11 +367,14 @@ class Simulation:
         raise KeyError(name)
 
 
-def simulate(scenario: Config, out: Optional[PathLike] = None) -> Simulation:
+def simulate(scenario: Config, out: Optional[PathLike] = None, threads: int = 0) -> Simulation:
     """Runs a closed-loop scenario (``photocharge simulate``): a SCENARIO.toml path or a dict of
     its tables (relative paths in a dict against the current folder). With ``out``, also writes
-    timeseries.csv and metrics.json there, as the command line does."""
-    series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out))
+    timeseries.csv and metrics.json there, as the command line does. With ``[ensemble] seeds = N``
+    the N noise realisations run on ``threads`` workers (0 = all cores); ``series`` is the first
+    (the scenario's seed) and ``metrics["ensemble"]`` holds every metric's mean, std and
+    5/50/95 % quantiles."""
+    series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out), int(threads))
     _warn(warns)
     return Simulation(series, json.loads(metrics))
 

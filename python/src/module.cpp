@@ -552,7 +552,8 @@ std::string emission_curves(PyEmission& e, const std::vector<std::string>& sourc
 // ---------------------------------------------------------------------------------------------
 // Closed loop and study
 
-py::tuple simulate(const py::object& scenario, const py::object& out_dir) {
+py::tuple simulate(const py::object& scenario, const py::object& out_dir, long long threads) {
+  if (threads < 0 || threads > 1 << 20) throw InputError("threads must be >= 0 (0 = all cores)");
   ConfigDoc doc = config_doc(scenario, "scenario");
   std::optional<std::string> out;
   if (!out_dir.is_none()) {
@@ -571,11 +572,10 @@ py::tuple simulate(const py::object& scenario, const py::object& out_dir) {
       io::check_output_folder(*out);
       for (const char* f : {"timeseries.csv", "metrics.json"}) io::check_output_target((fs::path(*out) / f).string());
     }
-    const auto t0 = std::chrono::steady_clock::now();
     Result rr;
-    rr.r = control::simulate(*s.plant, s.simulation, s.controllers, stop);
-    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const nlohmann::json mj = io::metrics_json(rr.r, s, wall);
+    cli::ScenarioRun run = cli::run_scenario(s, static_cast<int>(threads), stop);
+    rr.r = std::move(run.first);
+    const nlohmann::json& mj = run.metrics;
     if (out) {
       io::make_directory(*out);
       io::write_atomic((fs::path(*out) / "timeseries.csv").string(), io::timeseries_csv(rr.r, s.controllers));
@@ -689,6 +689,6 @@ PYBIND11_MODULE(_core, m) {
       .def("linearize_json", &emission_linearize, py::arg("vtm_V"), py::arg("max_power_nW"))
       .def("curves_json", &emission_curves, py::arg("sources"), py::arg("biases"), py::arg("vmin_V"), py::arg("step_V"), py::arg("vmax_V"));
 
-  m.def("simulate", &simulate, py::arg("scenario"), py::arg("out"));
+  m.def("simulate", &simulate, py::arg("scenario"), py::arg("out"), py::arg("threads"));
   m.def("run_study", &run_study, py::arg("study"), py::arg("out"), py::arg("threads"));
 }

@@ -328,6 +328,19 @@ def to_toml(d, prefix=""):
     return "\n".join(out)
 
 
+def test_an_ensemble_from_python_equals_the_cli(tmp_path):
+    d = scenario_dict(EXAMPLES / "paper" / "normal-noisy.toml")
+    d["simulation"]["duration_s"] = 200.0
+    d["reference"]["hold_s"] = 50.0
+    d["ensemble"] = {"seeds": 4}
+    (tmp_path / "e.toml").write_text(to_toml(d))
+    cli("simulate", tmp_path / "e.toml", "--out", tmp_path / "cli", "--threads", 1)
+    want = json.loads((tmp_path / "cli" / "metrics.json").read_text())["ensemble"]
+    got = pc.simulate(d, threads=2).metrics["ensemble"]
+    assert got == want
+    assert got["seeds"] == [1, 2, 3, 4]
+
+
 def test_a_scenario_error_names_the_dict_key():
     d = scenario_dict(EXAMPLES / "paper" / "normal.toml")
     d["simulation"]["step_s"] = -1.0

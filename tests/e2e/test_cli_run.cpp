@@ -224,3 +224,38 @@ TEST(CliRun, ANonDefaultSensorRunsThePaperConditionsOnItsOwnPlant) {
   EXPECT_EQ(report.find("The paper's plant"), std::string::npos);  // no linear scenario ran
   std::filesystem::remove_all(dir);
 }
+
+TEST(CliRun, AStudyEnsembleRunsTheNoisyScenariosOverSeedsAndReportsTheirSpread) {
+  // [ensemble] seeds = 3 in STUDY.toml: every scenario with noise runs 3 realisations (its own
+  // [ensemble] wins); scenarios without noise run once. metrics.json, the report and the
+  // scenario file the study records show it; the statistics are those of the realisations.
+  const auto dir = test::temp_dir("run-ensemble");
+  test::write_text(dir / "quiet.toml", test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/normal.toml"));
+  test::write_text(dir / "noisy.toml", test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/normal-noisy.toml"));
+  test::write_text(dir / "study.toml",
+                   "[trace]\nphotons = 5000\n[scenarios]\nlinear = [\"quiet.toml\", \"noisy.toml\"]\nphotoemission = []\nduration_s = 40.0\n"
+                   "hold_s = 10.0\n[ensemble]\nseeds = 3\n");
+  const auto r = test::run("run study.toml --out res --threads 2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto quiet = nlohmann::json::parse(test::read_text(dir / "res/sim/quiet/metrics.json"));
+  const auto noisy = nlohmann::json::parse(test::read_text(dir / "res/sim/noisy/metrics.json"));
+  EXPECT_FALSE(quiet.contains("ensemble"));
+  ASSERT_TRUE(noisy.contains("ensemble"));
+  EXPECT_EQ(noisy["ensemble"]["realisations"], 3);
+  EXPECT_NE(test::read_text(dir / "res/scenarios/noisy.toml").find("seeds = 3"), std::string::npos);
+  // The recorded scenario replays to the same statistics.
+  const auto rr = test::run("simulate res/scenarios/noisy.toml --out replay", dir);
+  ASSERT_EQ(rr.exit_code, 0) << rr.err;
+  const auto replay = nlohmann::json::parse(test::read_text(dir / "replay/metrics.json"));
+  EXPECT_EQ(replay["ensemble"]["controllers"].dump(), noisy["ensemble"]["controllers"].dump());
+  // Three different realisations: the noise changes the rms error from seed to seed.
+  const auto& rms = noisy["ensemble"]["controllers"][0]["metrics"]["steady_error_rms_mV"];
+  EXPECT_NE(rms["values"][0], rms["values"][1]);
+  EXPECT_GT(rms["std"].get<double>(), 0.0);
+  const std::string report = test::read_text(dir / "res/report.md");
+  EXPECT_NE(report.find("ensembles of 3 seeds"), std::string::npos);
+  char cell[64];
+  std::snprintf(cell, sizeof cell, "%.3g ± ", rms["mean"].get<double>());
+  EXPECT_NE(report.find(cell), std::string::npos) << cell;
+  std::filesystem::remove_all(dir);
+}

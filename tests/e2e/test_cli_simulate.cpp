@@ -1,6 +1,8 @@
 // The real binary: `simulate` output contract and bad scenario files.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -125,4 +127,76 @@ TEST(CliSimulate, PaperScenariosParse) {
     }
     std::filesystem::remove_all(dir);
   }
+}
+
+// A PI loop on an integrating plant dV/dt = B u under white measurement noise n (two-sided PSD
+// S0 = a^2 / 2 for the one-sided ASD a): V = T(s) n with T = B (kp s + ki) / (s^2 + B kp s + B ki),
+// and for T = (b1 s + b0) / (s^2 + a1 s + a0) the variance integral (1/2pi) S0 int |T|^2 dw is
+// S0 (b1^2 a0 + b0^2) / (2 a0 a1) = S0 (B kp^2 + ki) / (2 kp). The steady window (the second half
+// of every 500 s hold) starts 250 s after a step, 14 slowest time constants (1/0.055 s): no
+// transient is left. Each realisation's steady_error_rms^2 estimates the variance (the error's
+// mean, set by the 20 e/s charging, is integrated away); the ensemble mean must match it within
+// four of its standard errors, and the statistics must not depend on the thread count.
+TEST(CliSimulate, AnEnsembleOfAPiLoopMatchesTheAnalyticVarianceUnderMeasurementNoise) {
+  const auto dir = test::temp_dir("ensemble");
+  const double kp = 1.0, ki = 0.04, B = 0.2, C = 34.2e-12, q_asd = 1e-15;
+  const std::string scenario =
+      "[simulation]\nduration_s = 4500.0\nstep_s = 0.001\ncontrol_period_s = 0.001\nrecord_period_s = 5.0\nseed = 11\n"
+      "[reference]\nlevels_mV = [-14.0, -12.0, -10.0]\nhold_s = 500.0\nrepeat = 3\n"
+      "[plant]\nmodel = \"linear\"\nA_per_s = 0.0\nB = 0.2\ncapacitance_pF = 34.2\n"
+      "[environment]\ncharging_e_per_s = [20.0]\n"
+      "[measurement]\ncharge_noise_fC_rtHz = 1.0\n"
+      "[[controllers]]\nname = \"pid\"\ntype = \"pid\"\nkp_per_s = 1.0\nki_per_s2 = 0.04\n"
+      "[ensemble]\nseeds = 16\n";
+  test::write_text(dir / "s.toml", scenario);
+  const auto r1 = test::run("simulate s.toml --out one --threads 1", dir);
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  const auto r2 = test::run("simulate s.toml --out two --threads 2", dir);
+  ASSERT_EQ(r2.exit_code, 0) << r2.err;
+  auto m1 = nlohmann::json::parse(test::read_text(dir / "one/metrics.json"));
+  auto m2 = nlohmann::json::parse(test::read_text(dir / "two/metrics.json"));
+  m1["provenance"].erase("wall_time_s");
+  m2["provenance"].erase("wall_time_s");
+  EXPECT_EQ(m1.dump(), m2.dump());
+  const auto& e = m1["ensemble"];
+  ASSERT_EQ(e["realisations"], 16);
+  EXPECT_EQ(e["seeds"][0], 11);
+  EXPECT_EQ(e["seeds"][15], 26);
+  const auto& rms = e["controllers"][0]["metrics"]["steady_error_rms_mV"];
+  ASSERT_EQ(rms["n"], 16);
+  // The first realisation is the scenario's own seed: the "controllers" block.
+  EXPECT_EQ(rms["values"][0], m1["controllers"][0]["steady_error_rms_mV"]);
+  std::vector<double> v2;
+  for (const auto& v : rms["values"]) v2.push_back(v.get<double>() * v.get<double>());
+  double mean = 0, ss = 0;
+  for (double v : v2) mean += v / static_cast<double>(v2.size());
+  for (double v : v2) ss += (v - mean) * (v - mean);
+  const double sem = std::sqrt(ss / static_cast<double>(v2.size() - 1) / static_cast<double>(v2.size()));
+  const double a_mV = q_asd / C * 1e3, S0 = a_mV * a_mV / 2;
+  const double analytic = S0 * (B * kp * kp + ki) / (2 * kp);
+  EXPECT_NEAR(mean, analytic, 4 * sem) << "analytic " << analytic << " mV^2, ensemble " << mean << " +- " << sem;
+  EXPECT_LT(sem, 0.1 * analytic);  // the test has power: the ensemble's error is < 10 % of the value
+  // The statistics against the values: mean, sample std, quantiles (NumPy's linear rule).
+  std::vector<double> vals;
+  for (const auto& v : rms["values"]) vals.push_back(v.get<double>());
+  double m = 0;
+  for (double v : vals) m += v / 16;
+  EXPECT_NEAR(rms["mean"].get<double>(), m, 1e-15);
+  std::sort(vals.begin(), vals.end());
+  EXPECT_NEAR(rms["q50"].get<double>(), 0.5 * (vals[7] + vals[8]), 1e-15);
+  EXPECT_NEAR(rms["q05"].get<double>(), vals[0] + 0.75 * (vals[1] - vals[0]), 1e-15);
+  EXPECT_NEAR(rms["q95"].get<double>(), vals[14] + 0.25 * (vals[15] - vals[14]), 1e-15);
+  // Bad ensembles.
+  for (const auto& [text, what] : std::vector<std::pair<std::string, std::string>>{
+           {"[ensemble]\nseeds = 0\n", "ensemble.seeds: must be in 1..100000"},
+           {"[ensemble]\nseeds = 2.5\n", "ensemble.seeds: expected an integer"},
+           {"[ensemble]\nseeds = 4\nthreads = 2\n", "unknown key 'ensemble.threads'"}}) {
+    std::string bad = scenario.substr(0, scenario.find("[ensemble]")) + text;
+    test::write_text(dir / "bad.toml", bad);
+    const auto rb = test::run("simulate bad.toml --out bad", dir);
+    EXPECT_EQ(rb.exit_code, 2) << text;
+    EXPECT_NE(rb.err.find(what), std::string::npos) << rb.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "bad"));
+  }
+  std::filesystem::remove_all(dir);
 }

@@ -18,6 +18,7 @@ struct Scenario {
   std::vector<control::ControllerConfig> controllers;
   nlohmann::json resolved;  ///< the resolved configuration, for provenance
   std::vector<std::string> warnings;  ///< for the user (e.g. a pinned C_T far from the sensor's)
+  int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations with seeds seed, seed + 1, ...
 };
 
 /// Reads and validates a scenario; relative paths are against its folder. Throws InputError.
@@ -30,5 +31,12 @@ Scenario read_scenario(const toml::table& doc, const std::string& name, const st
 
 std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers);
 nlohmann::json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall_time_s);
+/// The per-controller metrics of one realisation as metrics.json's "controllers" holds them.
+nlohmann::json controller_metrics_json(const std::vector<control::ControllerMetrics>& metrics, double settle_band_mV);
+/// metrics.json's "ensemble" block: for every controller and every numeric metric, the mean, the
+/// sample standard deviation (n - 1), the 5/50/95 % quantiles (linear interpolation between order
+/// statistics, NumPy's default), the count of finite values and the values per seed (null where a
+/// realisation diverged). members[i] is the "controllers" array of seed seeds[i].
+nlohmann::json ensemble_json(const std::vector<nlohmann::json>& members, const std::vector<uint64_t>& seeds);
 
 }  // namespace photocharge::io
