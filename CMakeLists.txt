@@ -13,6 +13,7 @@ option(PHOTOCHARGE_TESTS "Build the tests" ON)
 option(PHOTOCHARGE_BENCHMARKS "Build the Google Benchmark programs" ON)
 option(PHOTOCHARGE_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(PHOTOCHARGE_FUZZ "Build the libFuzzer targets (clang; implies the sanitizers)" OFF)
+option(PHOTOCHARGE_MPI "Run traces and ensembles over MPI ranks (Open MPI) when MPI is found" ON)
 option(PHOTOCHARGE_PYTHON "Build the Python module (pybind11) when pybind11 and the Python headers are found" ON)
 
 find_program(CCACHE_PROGRAM ccache)
@@ -42,6 +43,14 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
 include(GNUInstallDirs)
+
+if(PHOTOCHARGE_MPI)
+  find_package(MPI COMPONENTS CXX)
+  if(NOT MPI_CXX_FOUND)
+    message(WARNING "photocharge: MPI not found (Debian: libopenmpi-dev); the binary runs as one process")
+    set(PHOTOCHARGE_MPI OFF)
+  endif()
+endif()
 
 if(PHOTOCHARGE_PYTHON)
   # Debian's python3 (numpy, matplotlib, pytest and nbconvert come from apt), not a python3

@@ -25,11 +25,15 @@ target_include_directories(photocharge_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRE
 
 # photocharge::cli — the subcommands and the study runner (the binary is main.cpp on top).
 add_library(photocharge_cli STATIC src/cli_common.cpp src/cmd_geometry.cpp src/cmd_inspect.cpp src/cmd_trace.cpp src/cmd_map.cpp src/cmd_capacitance.cpp src/cmd_emission.cpp
-                                   src/cmd_simulate.cpp src/study.cpp src/study_config.cpp src/study_pipeline.cpp src/study_report.cpp src/study_sweep.cpp)
+                                   src/cmd_simulate.cpp src/mpi_support.cpp src/study.cpp src/study_config.cpp src/study_pipeline.cpp src/study_report.cpp src/study_sweep.cpp)
 add_library(photocharge::cli ALIAS photocharge_cli)
 target_include_directories(photocharge_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_options(photocharge_cli PRIVATE -Wall -Wextra -Wpedantic)
 target_link_libraries(photocharge_cli PUBLIC photocharge::io photocharge::raytrace CLI11::CLI11)
+if(PHOTOCHARGE_MPI)
+  target_link_libraries(photocharge_cli PUBLIC MPI::MPI_CXX)
+  target_compile_definitions(photocharge_cli PRIVATE PHOTOCHARGE_HAVE_MPI)
+endif()
 
 add_executable(photocharge src/main.cpp)
 target_compile_options(photocharge PRIVATE -Wall -Wextra -Wpedantic)

@@ -69,3 +69,14 @@ if(TARGET photocharge_python)
            COMMAND bash ${PROJECT_SOURCE_DIR}/tests/install/check_install.sh ${CMAKE_BINARY_DIR} ${PROJECT_SOURCE_DIR} ${Python3_EXECUTABLE})
   set_tests_properties(Install.FindPackageConsumerAndPythonFromThePrefix PROPERTIES TIMEOUT 900 LABELS python)
 endif()
+
+# MPI (label "mpi"): traces and ensembles on 2 and 3 ranks against one process, a killed rank,
+# bad input under mpirun.
+if(PHOTOCHARGE_MPI)
+  find_program(PHOTOCHARGE_MPIRUN mpirun)
+  if(PHOTOCHARGE_MPIRUN)
+    add_test(NAME Mpi.RanksGiveTheOneProcessResultsAndFailTogether
+             COMMAND bash ${PROJECT_SOURCE_DIR}/tests/mpi/check_mpi.sh $<TARGET_FILE:photocharge> ${Python3_EXECUTABLE})
+    set_tests_properties(Mpi.RanksGiveTheOneProcessResultsAndFailTogether PROPERTIES TIMEOUT 900 LABELS mpi)
+  endif()
+endif()

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/common/spawn.hpp"
 #include "photocharge/common/error.hpp"
@@ -49,7 +50,7 @@ void watchdog() {
   kill_children();
   io::remove_temporaries();
   static const char msg[] = "photocharge: error: interrupted; no output was written\n";
-  (void)!::write(2, msg, sizeof msg - 1);
+  if (mpi::rank() == 0) (void)!::write(2, msg, sizeof msg - 1);  // under mpirun: once, from rank 0
   ::_exit(1);
 }
 }  // namespace
@@ -65,7 +66,10 @@ int cap_threads(long long requested, const std::string& what) {
   return static_cast<int>(requested);
 }
 
-void warn(const std::string& what) { std::cerr << "photocharge: warning: " << what << "\n"; }
+void warn(const std::string& what) {
+  if (mpi::rank() != 0) return;  // under mpirun every rank reads the same inputs: rank 0 says it once
+  std::cerr << "photocharge: warning: " << what << "\n";
+}
 const std::atomic<bool>& stop_flag() { return g_stop; }
 void request_stop() { g_stop.store(true); }
 void clear_stop() { g_stop.store(false); }

@@ -6,6 +6,7 @@
 #include <thread>
 
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/scenario_io.hpp"
@@ -28,9 +29,15 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
     members[i] = io::controller_metrics_json(r.metrics, c.settle_band_mV);
     if (i == 0) out.first = std::move(r);
   };
-  const int workers = std::max(1, std::min<int>(threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())), n));
+  // Under MPI, realisation i runs on rank i % ranks (the first, the scenario's own seed, on rank
+  // 0, which writes); each rank spreads its share over its threads.
+  const std::size_t ranks = static_cast<std::size_t>(mpi::size()), me = static_cast<std::size_t>(mpi::rank());
+  std::vector<std::size_t> mine;
+  for (std::size_t i = me; i < seeds.size(); i += ranks) mine.push_back(i);
+  const int workers = std::max(1, std::min<int>(threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
+                                                static_cast<int>(std::max<std::size_t>(1, mine.size()))));
   if (workers == 1) {
-    for (std::size_t i = 0; i < seeds.size(); ++i) run_one(i);
+    for (std::size_t i : mine) run_one(i);
   } else {
     std::atomic<std::size_t> next{0};
     std::exception_ptr failure;
@@ -38,18 +45,30 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
     std::vector<std::thread> pool;
     for (int w = 0; w < workers; ++w)
       pool.emplace_back([&] {
-        for (std::size_t i; (i = next.fetch_add(1)) < seeds.size();) {
+        for (std::size_t k; (k = next.fetch_add(1)) < mine.size();) {
           try {
-            run_one(i);
+            run_one(mine[k]);
           } catch (...) {
             const std::lock_guard<std::mutex> lock(mu);
             if (!failure) failure = std::current_exception();
-            next.store(seeds.size());
+            next.store(mine.size());
           }
         }
       });
     for (auto& t : pool) t.join();
     if (failure) std::rethrow_exception(failure);
+  }
+  if (ranks > 1) {
+    // Every rank's realisations to rank 0, as JSON text (exact: doubles print to round-trip).
+    nlohmann::json part = nlohmann::json::array();
+    for (std::size_t i : mine) part.push_back({{"i", i}, {"m", members[i]}});
+    const std::vector<std::string> parts = mpi::gather(part.dump());
+    for (const std::string& text : parts)
+      for (const auto& e : nlohmann::json::parse(text)) members[e["i"].get<std::size_t>()] = e["m"];
+    if (me != 0) {
+      out.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      return out;  // only rank 0 assembles and writes
+    }
   }
   out.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   out.metrics = io::metrics_json(out.first, s, out.wall_s);
@@ -75,6 +94,7 @@ void add_simulate(CLI::App& app, Action& run) {
       io::check_output_folder(o->out);
       for (const char* f : {"timeseries.csv", "metrics.json"}) io::check_output_target((std::filesystem::path(o->out) / f).string());
       const ScenarioRun run = run_scenario(s, cap_threads(o->threads, "--threads"), &stop_flag());
+      if (mpi::rank() != 0) return 0;  // rank 0 alone writes and reports
       const control::SimulationResult& r = run.first;
       const double wall = run.wall_s;
       io::make_directory(o->out);

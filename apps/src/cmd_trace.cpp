@@ -9,8 +9,10 @@
 #include <iostream>
 #include <optional>
 #include <sstream>
+#include <thread>
 
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/absorption_map.hpp"
 #include "photocharge/apps/absorption_tables.hpp"
@@ -163,8 +165,24 @@ void add_trace(CLI::App& app, Action& run) {
   cmd->add_option("--resume", c->resume, "continue a trace from a checkpoint: bit-identical to an uninterrupted run");
   cmd->callback([c, &run] {
     run = [c]() -> int {
+      const bool distributed = mpi::size() > 1, root = mpi::rank() == 0;
+      if (distributed && (!c->checkpoint.empty() || !c->resume.empty() || !c->systematics.empty()))
+        throw InputError("--checkpoint, --resume and --systematics run as one process, not on several MPI ranks");
       Prepared p = prepare(*c);
-      const bool bar = !c->quiet && ::isatty(2);
+      // Several ranks trace one table: chunk c of a wave on rank c % ranks, the wave's tallies
+      // summed over the ranks (each slot from one rank: exact) and reduced in chunk order on
+      // every rank, so the table is bit-identical to one process with the same --threads.
+      raytrace::ChunkSplit split;
+      if (distributed) {
+        const int local = p.options.threads > 0 ? p.options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+        split.part = mpi::rank();
+        split.parts = mpi::size();
+        split.wave_chunks = static_cast<std::size_t>(mpi::max(local)) * 32;
+        split.sum = [](std::vector<double>& v) { mpi::sum(v); };
+        split.sum_int = [](std::vector<int64_t>& v) { mpi::sum(v); };
+        p.options.split = &split;
+      }
+      const bool bar = !c->quiet && ::isatty(2) && root;
       if (bar)
         p.options.progress = [](double f) {
           const int n = static_cast<int>(f * 40);
@@ -196,7 +214,8 @@ void add_trace(CLI::App& app, Action& run) {
       auto& t = r.table;
       long long photons = 0;
       for (const auto& s : t.sources) photons += s.photons;
-      for (const auto& w : io::absorption_warnings(t)) warn(w);
+      if (root)
+        for (const auto& w : io::absorption_warnings(t)) warn(w);
       if (p.systematics) {
         // The perturbed traces: the nominal's seed and options (correlated sampling), its photons
         // unless [systematics] photons says otherwise (then a nominal at those photons too).
@@ -215,6 +234,7 @@ void add_trace(CLI::App& app, Action& run) {
         aj["systematics"]["file"] = c->systematics;
       }
       io::require_finite(aj, c->sensor);
+      if (!root) return 0;  // rank 0 alone writes and reports
       if (!c->map.empty()) io::write_atomic(c->map, io::absorption_map_ply(p.sensor.model, r));
       // The review tables come from the table as written (the same numbers `photocharge table` reads back).
       const AbsorptionTable written = io::read_absorption_json(aj, c->out);
@@ -224,8 +244,9 @@ void add_trace(CLI::App& app, Action& run) {
       if (p.systematics) io::write_atomic(io::sibling_path(c->out, ".systematics.csv"), io::systematics_csv(aj["systematics"]));
       io::write_atomic(c->out, aj.dump(1) + "\n");
       if (!c->quiet) std::fputs(io::absorption_split_summary(written).c_str(), stderr);
-      std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads) -> %s\n", photons, wall,
-                   photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads, c->out.c_str());
+      std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads%s) -> %s\n", photons, wall,
+                   photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads,
+                   distributed ? (" x " + std::to_string(mpi::size()) + " ranks").c_str() : "", c->out.c_str());
       return 0;
     };
   });

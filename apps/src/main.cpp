@@ -1,11 +1,14 @@
 // The photocharge command line: one binary, subcommands (DESIGN.md "Command line contract").
 // Exit status: 0 success, 2 bad input or usage, 1 any other failure.
+#include <chrono>
 #include <csignal>
+#include <thread>
 #include <cstdlib>
 #include <string>
 #include <iostream>
 
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/version.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
@@ -13,6 +16,15 @@
 
 
 namespace {
+// A failing rank other than 0 says why only if the job is still there 2 s later: when every rank
+// fails alike (the same bad input), rank 0's one line is the message and mpirun stops the rest.
+std::string g_deferred_error;
+
+void report(const std::string& line) {
+  if (photocharge::cli::mpi::rank() == 0) std::cerr << line << "\n";
+  else g_deferred_error = "photocharge: error: rank " + std::to_string(photocharge::cli::mpi::rank()) + ": " + line.substr(20) + "\n";
+}
+
 int run_main(int argc, char** argv) {
   using namespace photocharge;
   CLI::App app{"photocharge: UV charge management of free-falling test masses", "photocharge"};
@@ -55,15 +67,26 @@ int run_main(int argc, char** argv) {
     std::cerr << "photocharge: error: " << e.what() << "\n";
     return 2;
   }
+  // Under mpirun with more than one rank: the subcommands that distribute their work; any other
+  // would run N times and write its outputs N times.
+  if (cli::mpi::size() > 1) {
+    const auto subs = app.get_subcommands();
+    const std::string name = subs.empty() ? std::string() : subs.front()->get_name();
+    if (name != "trace" && name != "simulate") {
+      if (cli::mpi::rank() == 0)
+        std::cerr << "photocharge: error: '" << name << "' does not run on several MPI ranks (trace and simulate do); run it as one process\n";
+      return 2;
+    }
+  }
   try {
     return run ? run() : 2;
   } catch (const InputError& e) {
     io::remove_temporaries();
-    std::cerr << "photocharge: error: " << e.located() << "\n";
+    report("photocharge: error: " + e.located());
     return 2;
   } catch (const Interrupted&) {
     io::remove_temporaries();
-    std::cerr << "photocharge: error: interrupted; no output was written\n";
+    report("photocharge: error: interrupted; no output was written");
     return 1;
   } catch (const std::bad_alloc&) {
     io::remove_temporaries();
@@ -71,7 +94,7 @@ int run_main(int argc, char** argv) {
     return 1;
   } catch (const std::exception& e) {
     io::remove_temporaries();
-    std::cerr << "photocharge: error: " << e.what() << "\n";
+    report(std::string("photocharge: error: ") + e.what());
     return 1;
   }
 }
@@ -83,8 +106,20 @@ int main(int argc, char** argv) {
     return photocharge::run_mesh_import_helper(argv[2], std::strtod(argv[3], nullptr), std::strtol(argv[4], nullptr, 10));
   photocharge::set_mesh_import_helper("/proc/self/exe");
   photocharge::cli::install_stop_signals();
+  photocharge::cli::mpi::init(&argc, &argv);
   const int rc = run_main(argc, argv);
   std::cout.flush();
+  std::cerr.flush();
+  // A rank that fails ends the whole job (the others may wait in a collective): MPI_Abort with
+  // its status; mpirun then stops every rank, and rank 0 has written nothing.
+  if (rc != 0 && photocharge::cli::mpi::size() > 1) {
+    if (!g_deferred_error.empty()) {
+      std::this_thread::sleep_for(std::chrono::seconds(2));
+      std::cerr << g_deferred_error;
+    }
+    photocharge::cli::mpi::abort_job(rc);
+  }
+  photocharge::cli::mpi::finalize();
   photocharge::cli::finish_process();
   return rc;
 }

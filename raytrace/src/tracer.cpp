@@ -637,6 +637,35 @@ struct BatchSums {
   }
 };
 
+/// The wave's chunk tallies of every process: each packs its own chunks (zeros elsewhere), the
+/// split's sum adds the buffers, and every chunk is unpacked (x + 0 = x: exact).
+void exchange_wave(const ChunkSplit& split, std::vector<Tally>& tallies, std::size_t nchunks, std::size_t ns, std::size_t npb) {
+  const std::size_t L = ns + 2 * npb + 3;
+  std::vector<double> buf(nchunks * L, 0.0);
+  for (std::size_t c = 0; c < nchunks; ++c) {
+    if (static_cast<int>(c % static_cast<std::size_t>(split.parts)) != split.part) continue;
+    const Tally& t = tallies[c];
+    double* b = &buf[c * L];
+    std::copy(t.surface.begin(), t.surface.end(), b);
+    std::copy(t.pair_tm.begin(), t.pair_tm.end(), b + ns);
+    std::copy(t.pair_h.begin(), t.pair_h.end(), b + ns + npb);
+    b[ns + 2 * npb] = t.escaped;
+    b[ns + 2 * npb + 1] = t.terminated;
+    b[ns + 2 * npb + 2] = static_cast<double>(t.rays);  // exact below 2^53 rays a chunk
+  }
+  split.sum(buf);
+  for (std::size_t c = 0; c < nchunks; ++c) {
+    Tally& t = tallies[c];
+    const double* b = &buf[c * L];
+    std::copy(b, b + ns, t.surface.begin());
+    std::copy(b + ns, b + ns + npb, t.pair_tm.begin());
+    std::copy(b + ns + npb, b + ns + 2 * npb, t.pair_h.begin());
+    t.escaped = b[ns + 2 * npb];
+    t.terminated = b[ns + 2 * npb + 1];
+    t.rays = static_cast<long long>(b[ns + 2 * npb + 2]);
+  }
+}
+
 /// Traces photons [first, last) of one source in chunks of `chunk`, chunk c into tallies[c], on
 /// the arena's threads; false when stopped.
 bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Tally>& tallies, int source, long long first,
@@ -656,6 +685,10 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
               return;
             }
             Tally& t = tallies[c];
+            if (o.split && static_cast<int>(c % static_cast<std::size_t>(o.split->parts)) != o.split->part) {
+              t.init(ns, np, nb, nullptr);  // another process's chunk: filled in by the exchange
+              continue;
+            }
             const int worker = tbb::this_task_arena::current_thread_index();
             if (triangles && (worker < 0 || worker >= arena.max_concurrency()))
               throw std::logic_error("tracer: a worker outside the arena's slots");  // each slot owns one array
@@ -700,7 +733,10 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   table.threads = threads;
 
   const auto t0 = std::chrono::steady_clock::now();
-  const std::size_t wave = static_cast<std::size_t>(threads) * 32;
+  if (o.split && (o.hit_cells || o.record_rays || o.checkpoint || o.resume || o.split->parts < 1 || o.split->part < 0 || o.split->part >= o.split->parts ||
+                  o.split->wave_chunks == 0 || !o.split->sum || !o.split->sum_int))
+    throw std::invalid_argument("trace: a ChunkSplit needs 0 <= part < parts, wave_chunks > 0 and both sums, and no hit_cells, record_rays, checkpoint or resume");
+  const std::size_t wave = o.split ? o.split->wave_chunks : static_cast<std::size_t>(threads) * 32;
   const double planned = static_cast<double>(o.photons_per_source) * static_cast<double>(m.sources.size());
   double done_total = 0;
   long long max_photons = 0;
@@ -754,6 +790,15 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       for (std::size_t k = 0; k < nt; ++k) tri_fixed[k] = std::llround(st.triangle[k] * kFixedScale);
     auto sync_triangles = [&] {
       if (tri_fixed.empty()) return;
+      if (o.split) {
+        // Every process's integer sums, exactly; the result is kept in the first worker's array.
+        std::vector<int64_t> mine(nt, 0);
+        for (std::size_t k = 0; k < nt; ++k)
+          for (std::size_t w = 0; w < workers; ++w) mine[k] += tri_fixed[w * nt + k];
+        o.split->sum_int(mine);
+        std::fill(tri_fixed.begin(), tri_fixed.end(), 0);
+        std::copy(mine.begin(), mine.end(), tri_fixed.begin());
+      }
       for (std::size_t k = 0; k < nt; ++k) {
         int64_t sum = 0;
         for (std::size_t w = 0; w < workers; ++w) sum += tri_fixed[w * nt + k];
@@ -766,6 +811,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
       if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles, nt)) throw Interrupted();
+      if (o.split) exchange_wave(*o.split, tallies, static_cast<std::size_t>((last - st.done + chunk - 1) / chunk), ns, np * nb);
       // Reduce in chunk order.
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
         const Tally& t = tallies[static_cast<std::size_t>(c)];

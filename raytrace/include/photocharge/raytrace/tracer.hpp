@@ -7,6 +7,7 @@
 // gives bit-identical numbers for any thread count.
 #include <Eigen/Core>
 #include <atomic>
+#include <cstdint>
 #include <functional>
 #include <vector>
 
@@ -41,6 +42,19 @@ class HitCells {
   virtual long cell(std::size_t triangle, const Eigen::Vector3d& p) const = 0;
 };
 
+/// A trace split over several processes (MPI ranks): each traces the chunks c of a wave with
+/// c % parts == part, and `sum` adds the processes' buffers element-wise (an all-reduce) so that
+/// every process holds every chunk's tally; each slot of the buffer is written by one process
+/// only (the others hold 0), so the sum is exact and the reduction in chunk order is the one of
+/// a single process. Per-triangle tallies are fixed-point integers (sum_int: an exact all-reduce).
+/// Every process must call trace() with the same inputs and the same wave_chunks.
+struct ChunkSplit {
+  int part = 0, parts = 1;
+  std::size_t wave_chunks = 0;  ///< chunks a wave (the same on every process)
+  std::function<void(std::vector<double>&)> sum;
+  std::function<void(std::vector<int64_t>&)> sum_int;
+};
+
 struct TraceOptions {
   long long photons_per_source = 1000000;
   unsigned long long seed = 1;
@@ -63,6 +77,7 @@ struct TraceOptions {
   std::function<void(const TraceCheckpoint&)> checkpoint;
   double checkpoint_interval_s = 10.0;
   const TraceCheckpoint* resume = nullptr;  ///< continue from this state (same inputs and options)
+  const ChunkSplit* split = nullptr;         ///< several processes trace one table (no hit_cells, record_rays)
 };
 
 struct TraceResult {
