@@ -72,9 +72,9 @@ int run_main(int argc, char** argv) {
   if (cli::mpi::size() > 1) {
     const auto subs = app.get_subcommands();
     const std::string name = subs.empty() ? std::string() : subs.front()->get_name();
-    if (name != "trace" && name != "simulate") {
+    if (name != "trace" && name != "simulate" && name != "run") {
       if (cli::mpi::rank() == 0)
-        std::cerr << "photocharge: error: '" << name << "' does not run on several MPI ranks (trace and simulate do); run it as one process\n";
+        std::cerr << "photocharge: error: '" << name << "' does not run on several MPI ranks (trace, simulate and run do); run it as one process\n";
       return 2;
     }
   }

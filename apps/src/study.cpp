@@ -10,6 +10,7 @@
 
 #include "builtin_data.hpp"
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/apps/toml_edit.hpp"
 #include "photocharge/common/error.hpp"
@@ -17,6 +18,11 @@
 #include "study_internal.hpp"
 
 namespace photocharge::cli {
+
+void study::progress(int i, int n, const std::string& what, double s) {
+  if (mpi::rank() != 0) return;
+  std::fprintf(stderr, "[%d/%d] %-44s %7.2f s\n", i, n, what.c_str(), s);
+}
 
 using namespace study;
 
@@ -92,10 +98,15 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   else c.threads = cap_threads(c.threads, "trace.threads");
   const fs::path out_shown = out_arg.empty() ? fs::path("photocharge-results") : fs::path(out_arg);
   if (!c.sensor_path.empty()) io::check_input_file(c.sensor_path);  // recorded: it may not lie in the results folder
-  const fs::path final_out = prepare_results_folder(out_shown);
+  // Under mpirun every rank runs the study's own pipeline (each needs its trace for the sweep
+  // points that reuse it) and its share of the sweep points; rank 0 alone writes the results,
+  // the others work in a private temporary folder that is removed when they are done.
+  const bool root = mpi::rank() == 0;
+  const fs::path final_out = root ? prepare_results_folder(out_shown) : fs::path();
   // The study is built in a staging folder beside the results and moved into place only when
   // complete: an interrupted or failed run leaves the previous results as they were.
-  const fs::path out = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging");
+  const fs::path out = root ? final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging")
+                            : fs::temp_directory_path() / ("photocharge-rank" + std::to_string(mpi::rank()) + "-" + std::to_string(::getpid()));
   std::error_code rm_ec;
   fs::remove_all(out, rm_ec);
   io::register_temporary(out.string());
@@ -113,15 +124,25 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   rq.photons = c.photons;
   rq.scenarios = all;
   rq.full = true;
-  PipelineOut o = pipeline(c, rq, step, nsteps, false);
+  PipelineOut o = pipeline(c, rq, step, nsteps, !root);
 
   std::vector<Stage> stages = o.stages;
   SweepOutcome sweep;
   if (sweep_points) {
     Timer tw;
     sweep = run_sweeps(c, o, out, out_shown);
+    if (!root) {
+      fs::remove_all(out, rm_ec);
+      io::unregister_temporary(out.string());
+      return 0;
+    }
     stages.push_back({"sweep", tw.s()});
     progress(++step, nsteps, "sweep (" + std::to_string(sweep_points) + " points, " + std::to_string(sweep.traces) + " traced)", tw.s());
+  }
+  if (!root) {  // no sweep: the other ranks have nothing to add
+    fs::remove_all(out, rm_ec);
+    io::unregister_temporary(out.string());
+    return 0;
   }
   Timer tf;
   const auto [figures, figure_note] = draw_figures(out);

@@ -109,7 +109,8 @@ struct Stage {
   double seconds;
 };
 
-inline void progress(int i, int n, const std::string& what, double s) { std::fprintf(stderr, "[%d/%d] %-44s %7.2f s\n", i, n, what.c_str(), s); }
+/// A stage's line on stderr (under mpirun: rank 0's).
+void progress(int i, int n, const std::string& what, double s);
 
 class Timer {
  public:

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/files.hpp"
 #include "photocharge/common/units.hpp"
 #include "study_internal.hpp"
@@ -103,12 +104,39 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
 
 }  // namespace
 
+/// One point's result as the sweep assembles it (rank 0's own, or sent by another rank).
+struct PointResult {
+  Row row;
+  bool traced = false;
+  std::string scenario_error, modes_kind, modes_text;
+};
+
+namespace {
+/// Every file under dir (relative path -> bytes), for a point computed on another rank.
+json pack_folder(const fs::path& dir) {
+  json files = json::object();
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (!e.is_regular_file()) continue;
+    const std::string bytes = io::read_file(e.path().string(), io::kMaxMeshBytes);
+    files[fs::relative(e.path(), dir).generic_string()] = json::binary(std::vector<std::uint8_t>(bytes.begin(), bytes.end()));
+  }
+  return files;
+}
+}  // namespace
+
 SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
   SweepOutcome res;
-  std::vector<Row> rows;
-  std::size_t k = 0, changed = 0, failed = 0;
-  std::string example;
-  for (const SweepPoint& pt : sweep_points(c)) {
+  const std::vector<SweepPoint> points = sweep_points(c);
+  std::vector<PointResult> results(points.size());
+  // Under mpirun, point k runs on rank k % ranks (every rank ran the study's own pipeline, so
+  // each can reuse its trace); the other ranks send their points' files and rows to rank 0,
+  // which writes them. A point is a function of the study and its values only: the rows are
+  // the same as one process's.
+  const std::size_t ranks = static_cast<std::size_t>(mpi::size()), me = static_cast<std::size_t>(mpi::rank());
+  json sent = json::array();
+  for (std::size_t k = 0; k < points.size(); ++k) {
+    if (k % ranks != me) continue;
+    const SweepPoint& pt = points[k];
     PipelineRequest rq;
     rq.grs_text = c.grs_text;
     rq.emission_text = c.emission_text;
@@ -128,15 +156,55 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     int dummy = 0;
     throw_if_stopped();
     const PipelineOut po = pipeline(c, rq, dummy, 0, true);
-    res.traces += po.traced;
-    if (!po.scenario_error.empty()) {
-      ++failed;
-      warn("sweep point " + std::to_string(k) + ": its closed loop did not run: " + po.scenario_error);
+    PointResult& r = results[k];
+    r.row = point_row(c, k, pt, po);
+    r.traced = po.traced;
+    r.scenario_error = po.scenario_error;
+    r.modes_kind = modes_kind(po.plant);
+    r.modes_text = modes_text(po.plant);
+    if (me != 0) {
+      json row = json::array();
+      for (const auto& [col, v] : r.row) row.push_back({col, v});
+      sent.push_back({{"k", k}, {"row", row}, {"traced", r.traced}, {"error", r.scenario_error}, {"modes_kind", r.modes_kind},
+                      {"modes_text", r.modes_text}, {"files", pack_folder(rq.dir)}});
     }
-    rows.push_back(point_row(c, k, pt, po));
+  }
+  if (ranks > 1) {
+    const std::vector<std::uint8_t> cbor = json::to_cbor(sent);
+    const std::vector<std::string> parts = mpi::gather(std::string(cbor.begin(), cbor.end()));
+    if (me != 0) return res;  // rank 0 writes and assembles
+    for (std::size_t r = 1; r < parts.size(); ++r)
+      for (const auto& p : json::from_cbor(parts[r])) {
+        const std::size_t k = p["k"].get<std::size_t>();
+        PointResult& pr = results[k];
+        for (const auto& cv : p["row"]) pr.row.push_back({cv[0].get<std::string>(), cv[1].get<std::string>()});
+        pr.traced = p["traced"];
+        pr.scenario_error = p["error"];
+        pr.modes_kind = p["modes_kind"];
+        pr.modes_text = p["modes_text"];
+        const fs::path dir = out / "sweep" / ("point_" + std::to_string(k));
+        for (const auto& [rel, bytes] : p["files"].items()) {
+          const fs::path f = dir / fs::path(rel);
+          if (!io::path_within(f.string(), dir.string())) throw std::runtime_error("MPI: a sweep point sent a file outside its folder");
+          io::make_directory(f.parent_path().string());
+          const auto& b = bytes.get_binary();
+          io::write_atomic(f.string(), std::string(b.begin(), b.end()));
+        }
+      }
+  }
+  std::vector<Row> rows;
+  std::size_t k = 0, changed = 0, failed = 0;
+  std::string example;
+  for (const PointResult& r : results) {
+    res.traces += r.traced;
+    if (!r.scenario_error.empty()) {
+      ++failed;
+      warn("sweep point " + std::to_string(k) + ": its closed loop did not run: " + r.scenario_error);
+    }
+    rows.push_back(r.row);
     // The switching principle picks the modes anew at every point: say where it chose others.
-    if (modes_kind(po.plant) != modes_kind(o.plant)) {
-      if (!changed++) example = "point " + std::to_string(k) + ": " + modes_text(po.plant);
+    if (r.modes_kind != modes_kind(o.plant)) {
+      if (!changed++) example = "point " + std::to_string(k) + ": " + r.modes_text;
     }
     ++k;
   }

@@ -86,6 +86,34 @@ cmp -s e1/timeseries.csv e2/timeseries.csv || fail "the time series on 2 ranks d
 [[ ! -e e2/e2 ]] || fail "a rank wrote where it should not"
 echo "simulate: a 7-seed ensemble on 2 ranks identical to one process"
 
+# A study's sweep over ranks: three points on two ranks, the same sweep.csv and point files.
+cat > study.toml <<'TOML'
+[trace]
+photons = 5000
+seed = 2
+[emission]
+bias_V = [-1.0, 1.0]
+[scenarios]
+linear = []
+photoemission = []
+[[sweep]]
+parameter = "geometry.sources[led_tm].elevation_deg"
+values = [12.0, 20.0, 28.0]
+photons = 5000
+TOML
+# The same results folder name in two places: the provenance names it.
+mkdir one two
+(cd one && "$bin" run ../study.toml --out r --threads 1 >/dev/null 2>../r1.err) || { cat r1.err; fail "the study failed"; }
+(cd two && "${mpi[@]}" -n 2 "$bin" run ../study.toml --out r --threads 1 >/dev/null 2>../r2.err) || { cat r2.err; fail "the study on 2 ranks failed"; }
+cmp -s one/r/sweep/sweep.csv two/r/sweep/sweep.csv || fail "sweep.csv on 2 ranks differs from one process"
+same_json one/r/absorption.json two/r/absorption.json || fail "the study's absorption.json on 2 ranks differs"
+for k in 0 1 2; do
+  same_json "one/r/sweep/point_$k/absorption.json" "two/r/sweep/point_$k/absorption.json" || fail "sweep point $k differs on 2 ranks"
+  cmp -s "one/r/sweep/point_$k/plant.json" "two/r/sweep/point_$k/plant.json" || fail "sweep point $k's plant.json differs on 2 ranks"
+done
+[[ -z "$(ls "${TMPDIR:-/tmp}" | grep -E '^photocharge-rank1-' || true)" ]] || fail "rank 1 left its work folder"
+echo "run: a 3-point sweep on 2 ranks identical to one process"
+
 # A rank killed mid-run (SIGKILL): non-zero, no output folder.
 sed 's/seeds = 7/seeds = 400/' e.toml > long.toml
 "${mpi[@]}" -n 2 "$bin" simulate long.toml --out killed --threads 1 >killed.out 2>killed.err &
