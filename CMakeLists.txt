@@ -62,8 +62,10 @@ if(PHOTOCHARGE_PYTHON)
   set(PYBIND11_FINDPYTHON ON)
   find_package(pybind11 2.6 CONFIG QUIET)
   if(Python3_FOUND AND pybind11_FOUND)
-    # The static libraries go into a shared Python module.
+    # The static libraries go into a shared Python module. Without semantic interposition GCC
+    # keeps inlining a TU's own global functions under -fPIC (nothing here is interposed).
     set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+    add_compile_options(-fno-semantic-interposition)
   else()
     message(WARNING "photocharge: pybind11 or the Python headers not found (Debian: pybind11-dev python3-dev); no Python module")
     set(PHOTOCHARGE_PYTHON OFF)

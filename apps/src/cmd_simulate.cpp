@@ -13,7 +13,7 @@
 
 namespace photocharge::cli {
 
-ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<bool>* stop) {
+ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<bool>* stop, bool over_ranks) {
   const auto t0 = std::chrono::steady_clock::now();
   const int n = std::max(1, s.ensemble_seeds);
   std::vector<uint64_t> seeds(static_cast<std::size_t>(n));
@@ -31,7 +31,7 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
   };
   // Under MPI, realisation i runs on rank i % ranks (the first, the scenario's own seed, on rank
   // 0, which writes); each rank spreads its share over its threads.
-  const std::size_t ranks = static_cast<std::size_t>(mpi::size()), me = static_cast<std::size_t>(mpi::rank());
+  const std::size_t ranks = over_ranks ? static_cast<std::size_t>(mpi::size()) : 1, me = over_ranks ? static_cast<std::size_t>(mpi::rank()) : 0;
   std::vector<std::size_t> mine;
   for (std::size_t i = me; i < seeds.size(); i += ranks) mine.push_back(i);
   const int workers = std::max(1, std::min<int>(threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
@@ -93,7 +93,7 @@ void add_simulate(CLI::App& app, Action& run) {
       for (const auto& w : s.warnings) warn(w);
       io::check_output_folder(o->out);
       for (const char* f : {"timeseries.csv", "metrics.json"}) io::check_output_target((std::filesystem::path(o->out) / f).string());
-      const ScenarioRun run = run_scenario(s, cap_threads(o->threads, "--threads"), &stop_flag());
+      const ScenarioRun run = run_scenario(s, cap_threads(o->threads, "--threads"), &stop_flag(), true);
       if (mpi::rank() != 0) return 0;  // rank 0 alone writes and reports
       const control::SimulationResult& r = run.first;
       const double wall = run.wall_s;

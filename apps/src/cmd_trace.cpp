@@ -100,6 +100,18 @@ void add_common(CLI::App* cmd, TraceCli& c) {
 
 }  // namespace
 
+raytrace::ChunkSplit chunk_split_over_ranks(int threads) {
+  const int local = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  raytrace::ChunkSplit split;
+  split.part = mpi::rank();
+  split.parts = mpi::size();
+  split.wave_chunks = static_cast<std::size_t>(mpi::max(local)) * 32;  // one process's wave at the largest thread count
+  split.sum = [](std::vector<double>& v) { mpi::sum(v); };
+  split.sum_int = [](std::vector<int64_t>& v) { mpi::sum(v); };
+  split.gather_all = [](const std::vector<double>& v) { return mpi::gather_all(v); };
+  return split;
+}
+
 void check_trace_request(long long photons, double target_stderr, long long max_photons) {
   if (photons <= 0) throw InputError("--photons must be positive");
   if (photons > 1000000000000LL) throw InputError("--photons must be at most 1e12 per source");
@@ -174,12 +186,7 @@ void add_trace(CLI::App& app, Action& run) {
       // every rank, so the table is bit-identical to one process with the same --threads.
       raytrace::ChunkSplit split;
       if (distributed) {
-        const int local = p.options.threads > 0 ? p.options.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-        split.part = mpi::rank();
-        split.parts = mpi::size();
-        split.wave_chunks = static_cast<std::size_t>(mpi::max(local)) * 32;
-        split.sum = [](std::vector<double>& v) { mpi::sum(v); };
-        split.sum_int = [](std::vector<int64_t>& v) { mpi::sum(v); };
+        split = chunk_split_over_ranks(p.options.threads);
         p.options.split = &split;
       }
       const bool bar = !c->quiet && ::isatty(2) && root;

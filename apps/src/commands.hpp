@@ -57,6 +57,9 @@ struct TraceRequest {
   long long max_photons = 100000000;
   bool triangle_tallies = false;
 };
+/// This process's share of a trace over the MPI ranks (mpi_support.hpp): chunk c of a wave on
+/// rank c % ranks, the wave of one process at the largest rank's thread count.
+raytrace::ChunkSplit chunk_split_over_ranks(int threads);
 /// Range checks of --photons, --target-stderr, --max-photons (InputError).
 void check_trace_request(long long photons, double target_stderr, long long max_photons);
 /// The trace options of a request on a loaded sensor (its [trace] keys), validated for tracing.
@@ -103,7 +106,9 @@ struct ScenarioRun {
   nlohmann::json metrics;
   double wall_s = 0;
 };
-ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop);
+/// over_ranks: under mpirun, realisation i on rank i % ranks and rank 0 alone gets the result
+/// (`photocharge simulate`); false: this process runs them all (a study's scenario, Python).
+ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop, bool over_ranks = false);
 
 /// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
 CLI::Validator seed_validator();

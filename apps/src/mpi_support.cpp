@@ -118,6 +118,27 @@ std::vector<std::string> gather(const std::string& mine) {
 #endif
 }
 
+std::vector<double> gather_all(const std::vector<double>& mine) {
+  if (g_size == 1) return mine;
+#ifdef PHOTOCHARGE_HAVE_MPI
+  if (mine.size() > 250000000) throw std::runtime_error("MPI: more than 2 GB gathered");
+  const int n = static_cast<int>(mine.size());
+  std::vector<int> sizes(static_cast<std::size_t>(g_size)), offsets(static_cast<std::size_t>(g_size), 0);
+  check(MPI_Allgather(&n, 1, MPI_INT, sizes.data(), 1, MPI_INT, MPI_COMM_WORLD), "MPI_Allgather");
+  long long total = 0;
+  for (std::size_t r = 0; r < sizes.size(); ++r) {
+    offsets[r] = static_cast<int>(total);
+    total += sizes[r];
+  }
+  if (total > 250000000LL) throw std::runtime_error("MPI: more than 2 GB gathered");
+  std::vector<double> all(static_cast<std::size_t>(total));
+  check(MPI_Allgatherv(mine.data(), n, MPI_DOUBLE, all.data(), sizes.data(), offsets.data(), MPI_DOUBLE, MPI_COMM_WORLD), "MPI_Allgatherv");
+  return all;
+#else
+  return mine;
+#endif
+}
+
 void barrier() {
 #ifdef PHOTOCHARGE_HAVE_MPI
   if (g_size > 1) check(MPI_Barrier(MPI_COMM_WORLD), "MPI_Barrier");

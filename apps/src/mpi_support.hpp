@@ -24,6 +24,8 @@ void sum(std::vector<int64_t>& v);
 long long max(long long v);
 /// Rank 0 receives every rank's string (index = rank); the others get an empty vector.
 std::vector<std::string> gather(const std::string& mine);
+/// Every rank's vector, concatenated in rank order, on every rank (MPI_Allgatherv).
+std::vector<double> gather_all(const std::vector<double>& mine);
 /// Every rank waits for the others.
 void barrier();
 

@@ -18,6 +18,7 @@
 
 #include "builtin_data.hpp"
 #include "commands.hpp"
+#include "mpi_support.hpp"
 #include "photocharge/apps/absorption_io.hpp"
 #include "photocharge/apps/absorption_map.hpp"
 #include "photocharge/apps/absorption_tables.hpp"
@@ -148,7 +149,14 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
     if (layout->cell_count() <= 50000000) to.hit_cells = layout.get();
     else warn("no illumination map: the sensor would need " + std::to_string(layout->cell_count()) + " cells of 0.5 mm");
   }
+  // Under mpirun the study's own trace (and its map) is shared by the ranks: the same table.
+  raytrace::ChunkSplit split;
+  if (full && mpi::size() > 1) {
+    split = chunk_split_over_ranks(c.threads);
+    to.split = &split;
+  }
   raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
+  to.split = nullptr;  // the systematics' perturbed traces run on every rank as one process
   if (bar) std::fprintf(stderr, "\r%60s\r", "");
   tr.table.version = photocharge::version;
   tr.table.sensor = o.sensor.path;
@@ -291,7 +299,7 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
 
 /// The scenarios: their files written as the run's record, then simulated on the worker threads.
 void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::vector<const ScenarioSource*>& scenarios,
-                    double duration_override, Progress pr) {
+                    double duration_override, Progress pr, bool over_ranks, const fs::path& shown) {
   int& step = pr.step;
   const int nsteps = pr.nsteps;
   const bool quiet = pr.quiet;
@@ -309,7 +317,16 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(),
                    [&](std::size_t a, std::size_t b) { return (parsed[a].plant_model == "photoemission") > (parsed[b].plant_model == "photoemission"); });
+  // Under mpirun (the study's own pass), the k-th longest scenario runs on rank k % ranks; the
+  // others send their time series and metrics to rank 0, which writes them.
+  const std::size_t ranks = over_ranks ? static_cast<std::size_t>(mpi::size()) : 1, me = over_ranks ? static_cast<std::size_t>(mpi::rank()) : 0;
+  if (ranks > 1) {
+    std::vector<std::size_t> mine;
+    for (std::size_t k = me; k < order.size(); k += ranks) mine.push_back(order[k]);
+    order = mine;
+  }
   std::vector<json> metrics(scenarios.size());
+  std::vector<std::string> series(scenarios.size());
   std::vector<double> seconds(scenarios.size());
   std::atomic<std::size_t> next{0};
   std::atomic<bool> failed{false};
@@ -324,11 +341,17 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
         const io::Scenario& sc = parsed[i];
         // One worker per scenario: its realisations (an [ensemble]) run one after the other here.
         const ScenarioRun run = run_scenario(sc, 1, &stop_flag());
-        const fs::path od = dir / "sim" / s->name;
-        io::make_directory(od.string());
-        io::write_atomic((od / "timeseries.csv").string(), io::timeseries_csv(run.first, sc.controllers));
+        series[i] = io::timeseries_csv(run.first, sc.controllers);
         metrics[i] = run.metrics;
-        io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        // The scenario file as it will be once the study is in place (not the staging folder, nor
+        // another rank's work folder).
+        metrics[i]["provenance"]["scenario"] = (shown / "scenarios" / (s->name + ".toml")).string();
+        if (me == 0) {
+          const fs::path od = dir / "sim" / s->name;
+          io::make_directory(od.string());
+          io::write_atomic((od / "timeseries.csv").string(), series[i]);
+          io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        }
         seconds[i] = ts.s();
         const std::lock_guard<std::mutex> lock(mu);
         if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", seconds[i]);
@@ -345,6 +368,23 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
   worker();
   for (auto& t : pool) t.join();
   if (error) std::rethrow_exception(error);
+  if (ranks > 1) {
+    json part = json::array();
+    for (std::size_t i : order) part.push_back({{"i", i}, {"metrics", metrics[i]}, {"series", series[i]}, {"s", seconds[i]}});
+    const std::vector<std::string> parts = mpi::gather(part.dump());
+    if (me != 0) return;  // rank 0 writes and reports
+    for (std::size_t r = 1; r < parts.size(); ++r)
+      for (const auto& e : json::parse(parts[r])) {
+        const std::size_t i = e["i"].get<std::size_t>();
+        metrics[i] = e["metrics"];
+        seconds[i] = e["s"].get<double>();
+        const fs::path od = dir / "sim" / scenarios[i]->name;
+        io::make_directory(od.string());
+        io::write_atomic((od / "timeseries.csv").string(), e["series"].get<std::string>());
+        io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        if (!quiet) progress(++step, nsteps, "simulate " + scenarios[i]->name + " (rank " + std::to_string(r) + ")", seconds[i]);
+      }
+  }
   for (std::size_t i = 0; i < scenarios.size(); ++i) {
     o.metrics[scenarios[i]->name] = metrics[i];
     o.stages.push_back({"simulate " + scenarios[i]->name, seconds[i]});
@@ -378,11 +418,11 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
   if (!rq.scenario_errors_are_results) {
-    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr);
+    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr, rq.full, rq.display_dir);
     return o;
   }
   try {
-    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr);
+    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);
   } catch (const InputError& e) {
     o.scenario_error = e.what();
     o.metrics.clear();

@@ -134,8 +134,14 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
   // the same as one process's.
   const std::size_t ranks = static_cast<std::size_t>(mpi::size()), me = static_cast<std::size_t>(mpi::rank());
   json sent = json::array();
-  for (std::size_t k = 0; k < points.size(); ++k) {
-    if (k % ranks != me) continue;
+  // The longest points first (their own trace), then those that reuse the study's: the j-th in
+  // that order goes to rank j % ranks.
+  std::vector<std::size_t> order(points.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return points[a].retrace() > points[b].retrace(); });
+  for (std::size_t j = 0; j < order.size(); ++j) {
+    if (j % ranks != me) continue;
+    const std::size_t k = order[j];
     const SweepPoint& pt = points[k];
     PipelineRequest rq;
     rq.grs_text = c.grs_text;

@@ -639,7 +639,7 @@ struct BatchSums {
 
 /// The wave's chunk tallies of every process: each packs its own chunks (zeros elsewhere), the
 /// split's sum adds the buffers, and every chunk is unpacked (x + 0 = x: exact).
-void exchange_wave(const ChunkSplit& split, std::vector<Tally>& tallies, std::size_t nchunks, std::size_t ns, std::size_t npb) {
+void exchange_wave(const ChunkSplit& split, std::vector<Tally>& tallies, std::size_t nchunks, std::size_t ns, std::size_t npb, bool cells) {
   const std::size_t L = ns + 2 * npb + 3;
   std::vector<double> buf(nchunks * L, 0.0);
   for (std::size_t c = 0; c < nchunks; ++c) {
@@ -663,6 +663,32 @@ void exchange_wave(const ChunkSplit& split, std::vector<Tally>& tallies, std::si
     t.escaped = b[ns + 2 * npb];
     t.terminated = b[ns + 2 * npb + 1];
     t.rays = static_cast<long long>(b[ns + 2 * npb + 2]);
+  }
+  if (!cells) return;
+  // The hit cells of every chunk, in the order of its absorptions: [chunk, n, (cell, power) x n]
+  // for each of this process's chunks (cell indices below 2^53: exact as doubles).
+  std::vector<double> mine;
+  for (std::size_t c = 0; c < nchunks; ++c) {
+    if (static_cast<int>(c % static_cast<std::size_t>(split.parts)) != split.part) continue;
+    const auto& hits = tallies[c].cell_hits;
+    mine.push_back(static_cast<double>(c));
+    mine.push_back(static_cast<double>(hits.size()));
+    for (const auto& [cell, power] : hits) {
+      mine.push_back(static_cast<double>(cell));
+      mine.push_back(power);
+    }
+  }
+  const std::vector<double> all = split.gather_all(mine);
+  for (std::size_t i = 0; i + 1 < all.size();) {
+    const std::size_t c = static_cast<std::size_t>(all[i]), n = static_cast<std::size_t>(all[i + 1]);
+    i += 2;
+    if (c >= nchunks || i + 2 * n > all.size()) throw std::runtime_error("trace: a malformed hit-cell exchange");
+    auto& hits = tallies[c].cell_hits;
+    if (static_cast<int>(c % static_cast<std::size_t>(split.parts)) != split.part) {
+      hits.clear();
+      for (std::size_t k = 0; k < n; ++k) hits.emplace_back(static_cast<long>(all[i + 2 * k]), all[i + 2 * k + 1]);
+    }
+    i += 2 * n;
   }
 }
 
@@ -733,9 +759,9 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   table.threads = threads;
 
   const auto t0 = std::chrono::steady_clock::now();
-  if (o.split && (o.hit_cells || o.record_rays || o.checkpoint || o.resume || o.split->parts < 1 || o.split->part < 0 || o.split->part >= o.split->parts ||
+  if (o.split && (o.record_rays || o.checkpoint || o.resume || (o.hit_cells && !o.split->gather_all) || o.split->parts < 1 || o.split->part < 0 || o.split->part >= o.split->parts ||
                   o.split->wave_chunks == 0 || !o.split->sum || !o.split->sum_int))
-    throw std::invalid_argument("trace: a ChunkSplit needs 0 <= part < parts, wave_chunks > 0 and both sums, and no hit_cells, record_rays, checkpoint or resume");
+    throw std::invalid_argument("trace: a ChunkSplit needs 0 <= part < parts, wave_chunks > 0 and both sums, gather_all with hit_cells, and no record_rays, checkpoint or resume");
   const std::size_t wave = o.split ? o.split->wave_chunks : static_cast<std::size_t>(threads) * 32;
   const double planned = static_cast<double>(o.photons_per_source) * static_cast<double>(m.sources.size());
   double done_total = 0;
@@ -811,7 +837,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
       if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles, nt)) throw Interrupted();
-      if (o.split) exchange_wave(*o.split, tallies, static_cast<std::size_t>((last - st.done + chunk - 1) / chunk), ns, np * nb);
+      if (o.split) exchange_wave(*o.split, tallies, static_cast<std::size_t>((last - st.done + chunk - 1) / chunk), ns, np * nb, o.hit_cells != nullptr);
       // Reduce in chunk order.
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
         const Tally& t = tallies[static_cast<std::size_t>(c)];

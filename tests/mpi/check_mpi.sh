@@ -13,6 +13,8 @@ bin=$1 python=$2
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 cd "$tmp"
+mkdir work
+export TMPDIR="$tmp/work"  # the ranks' private folders: this test's own, checked empty at the end
 mpi=(mpirun --allow-run-as-root --oversubscribe)
 fail() { echo "check_mpi: $*" >&2; exit 1; }
 same_json() {  # same_json A B: equal but for the measured times
@@ -86,7 +88,8 @@ cmp -s e1/timeseries.csv e2/timeseries.csv || fail "the time series on 2 ranks d
 [[ ! -e e2/e2 ]] || fail "a rank wrote where it should not"
 echo "simulate: a 7-seed ensemble on 2 ranks identical to one process"
 
-# A study's sweep over ranks: three points on two ranks, the same sweep.csv and point files.
+# A study over ranks: its 15 built-in scenarios (shortened) and three sweep points on two ranks,
+# the same scenario outputs, sweep.csv and point files.
 cat > study.toml <<'TOML'
 [trace]
 photons = 5000
@@ -94,12 +97,13 @@ seed = 2
 [emission]
 bias_V = [-1.0, 1.0]
 [scenarios]
-linear = []
-photoemission = []
+duration_s = 40.0
+hold_s = 10.0
 [[sweep]]
 parameter = "geometry.sources[led_tm].elevation_deg"
 values = [12.0, 20.0, 28.0]
 photons = 5000
+duration_s = 20.0
 TOML
 # The same results folder name in two places: the provenance names it.
 mkdir one two
@@ -107,12 +111,20 @@ mkdir one two
 (cd two && "${mpi[@]}" -n 2 "$bin" run ../study.toml --out r --threads 1 >/dev/null 2>../r2.err) || { cat r2.err; fail "the study on 2 ranks failed"; }
 cmp -s one/r/sweep/sweep.csv two/r/sweep/sweep.csv || fail "sweep.csv on 2 ranks differs from one process"
 same_json one/r/absorption.json two/r/absorption.json || fail "the study's absorption.json on 2 ranks differs"
+# Its illumination map, tallied in the shared trace (hit cells gathered in chunk order).
+for f in density.npy stderr.npy; do cmp -s "one/r/map/$f" "two/r/map/$f" || fail "the study's map ($f) on 2 ranks differs"; done
 for k in 0 1 2; do
   same_json "one/r/sweep/point_$k/absorption.json" "two/r/sweep/point_$k/absorption.json" || fail "sweep point $k differs on 2 ranks"
   cmp -s "one/r/sweep/point_$k/plant.json" "two/r/sweep/point_$k/plant.json" || fail "sweep point $k's plant.json differs on 2 ranks"
 done
-[[ -z "$(ls "${TMPDIR:-/tmp}" | grep -E '^photocharge-rank1-' || true)" ]] || fail "rank 1 left its work folder"
-echo "run: a 3-point sweep on 2 ranks identical to one process"
+for m in one/r/sim/*/metrics.json; do
+  name=${m#one/r/sim/}
+  same_json "$m" "two/r/sim/$name" || fail "scenario ${name%/metrics.json} differs on 2 ranks"
+  cmp -s "${m%metrics.json}timeseries.csv" "two/r/sim/${name%metrics.json}timeseries.csv" || fail "scenario ${name%/metrics.json}'s time series differs"
+done
+[[ $(ls one/r/sim | wc -l) -eq 15 && $(ls two/r/sim | wc -l) -eq 15 ]] || fail "not 15 scenarios in both studies"
+[[ -z "$(ls "$TMPDIR" | grep -E '^photocharge-rank' || true)" ]] || fail "a rank left its work folder"
+echo "run: 15 scenarios and a 3-point sweep on 2 ranks identical to one process"
 
 # A rank killed mid-run (SIGKILL): non-zero, no output folder.
 sed 's/seeds = 7/seeds = 400/' e.toml > long.toml

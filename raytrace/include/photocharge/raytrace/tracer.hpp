@@ -53,6 +53,9 @@ struct ChunkSplit {
   std::size_t wave_chunks = 0;  ///< chunks a wave (the same on every process)
   std::function<void(std::vector<double>&)> sum;
   std::function<void(std::vector<int64_t>&)> sum_int;
+  /// Every process's vector, concatenated in process order, on every process (an all-gather):
+  /// the hit-cell lists of a wave's chunks (maps).
+  std::function<std::vector<double>(const std::vector<double>&)> gather_all;
 };
 
 struct TraceOptions {
@@ -77,7 +80,7 @@ struct TraceOptions {
   std::function<void(const TraceCheckpoint&)> checkpoint;
   double checkpoint_interval_s = 10.0;
   const TraceCheckpoint* resume = nullptr;  ///< continue from this state (same inputs and options)
-  const ChunkSplit* split = nullptr;         ///< several processes trace one table (no hit_cells, record_rays)
+  const ChunkSplit* split = nullptr;         ///< several processes trace one table (no record_rays, checkpoint, resume)
 };
 
 struct TraceResult {
