@@ -10,7 +10,7 @@
 namespace photocharge::cli::mpi {
 
 namespace {
-bool g_active = false;
+[[maybe_unused]] bool g_active = false;  // unused without MPI
 int g_rank = 0, g_size = 1;
 
 bool started_by_a_launcher() {
