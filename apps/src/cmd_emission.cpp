@@ -7,6 +7,9 @@
 #include <iostream>
 #include <optional>
 #include <sstream>
+#include <atomic>
+#include <exception>
+#include <thread>
 
 #include "commands.hpp"
 #include "photocharge/apps/absorption_io.hpp"
@@ -111,7 +114,12 @@ std::string phase_scan(const EmissionCli& c, const Loaded& l, const std::vector<
   for (int s : l.sources)
     for (double b : biases) cont.push_back(nearest_stable(*l.model, s, l.config.source_power_W.at(l.model->source_name(s)), b, r));
   std::vector<std::string> rows(static_cast<std::size_t>(n) * l.sources.size() * biases.size());
-  for (long i = 0; i < n; ++i) {
+  // Each phase builds its own model (its window's tables, ~0.2 s): the phases on all cores, each
+  // row into its place, so the file does not depend on the threads; the first failing phase (in
+  // phase order) is the error reported.
+  std::vector<std::exception_ptr> failures(static_cast<std::size_t>(n));
+  auto one_phase = [&](long i) {
+    throw_if_stopped();
     const double phase = c.phase_step_deg * static_cast<double>(i);
     emission::EmissionConfig cfg = l.config;
     for (int s : l.sources) cfg.source_pulse[l.model->source_name(s)] = emission::PhaseWindow{phase, c.phase_scan_duty};
@@ -139,7 +147,24 @@ std::string phase_scan(const EmissionCli& c, const Loaded& l, const std::vector<
         ++j;
       }
     }
-  }
+  };
+  std::atomic<long> next{0};
+  auto worker = [&] {
+    for (long i; (i = next.fetch_add(1)) < n;) {
+      try {
+        one_phase(i);
+      } catch (...) {
+        failures[static_cast<std::size_t>(i)] = std::current_exception();
+      }
+    }
+  };
+  const long workers = std::min<long>(n, std::max(1u, std::thread::hardware_concurrency()));
+  std::vector<std::thread> pool;
+  for (long w = 1; w < workers; ++w) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  for (const auto& f : failures)
+    if (f) std::rethrow_exception(f);
   for (const auto& row : rows) csv += row;
   return csv;
 }
