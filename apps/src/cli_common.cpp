@@ -9,6 +9,7 @@
 #include <iostream>
 #include <mutex>
 #include <set>
+#include <exception>
 #include <thread>
 
 #include "commands.hpp"
@@ -64,6 +65,29 @@ int cap_threads(long long requested, const std::string& what) {
     return static_cast<int>(cap);
   }
   return static_cast<int>(requested);
+}
+
+void parallel_indices(std::size_t n, int workers, const std::function<void(std::size_t)>& work) {
+  std::vector<std::exception_ptr> failures(n);
+  std::atomic<std::size_t> next{0};
+  std::atomic<bool> failed{false};
+  auto run = [&] {
+    for (std::size_t i; !failed.load() && (i = next.fetch_add(1)) < n;) {
+      try {
+        work(i);
+      } catch (...) {
+        failures[i] = std::current_exception();
+        failed.store(true);
+      }
+    }
+  };
+  const std::size_t w = std::min<std::size_t>(n, static_cast<std::size_t>(std::max(1, workers)));
+  std::vector<std::thread> pool;
+  for (std::size_t k = 1; k < w; ++k) pool.emplace_back(run);
+  run();
+  for (auto& t : pool) t.join();
+  for (const auto& f : failures)
+    if (f) std::rethrow_exception(f);
 }
 
 void warn(const std::string& what) {

@@ -117,7 +117,6 @@ std::string phase_scan(const EmissionCli& c, const Loaded& l, const std::vector<
   // Each phase builds its own model (its window's tables, ~0.2 s): the phases on all cores, each
   // row into its place, so the file does not depend on the threads; the first failing phase (in
   // phase order) is the error reported.
-  std::vector<std::exception_ptr> failures(static_cast<std::size_t>(n));
   auto one_phase = [&](long i) {
     throw_if_stopped();
     const double phase = c.phase_step_deg * static_cast<double>(i);
@@ -148,23 +147,8 @@ std::string phase_scan(const EmissionCli& c, const Loaded& l, const std::vector<
       }
     }
   };
-  std::atomic<long> next{0};
-  auto worker = [&] {
-    for (long i; (i = next.fetch_add(1)) < n;) {
-      try {
-        one_phase(i);
-      } catch (...) {
-        failures[static_cast<std::size_t>(i)] = std::current_exception();
-      }
-    }
-  };
-  const long workers = std::min<long>(n, std::max(1u, std::thread::hardware_concurrency()));
-  std::vector<std::thread> pool;
-  for (long w = 1; w < workers; ++w) pool.emplace_back(worker);
-  worker();
-  for (auto& t : pool) t.join();
-  for (const auto& f : failures)
-    if (f) std::rethrow_exception(f);
+  parallel_indices(static_cast<std::size_t>(n), static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
+                   [&](std::size_t i) { one_phase(static_cast<long>(i)); });
   for (const auto& row : rows) csv += row;
   return csv;
 }

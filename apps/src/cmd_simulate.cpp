@@ -34,30 +34,8 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
   const std::size_t ranks = over_ranks ? static_cast<std::size_t>(mpi::size()) : 1, me = over_ranks ? static_cast<std::size_t>(mpi::rank()) : 0;
   std::vector<std::size_t> mine;
   for (std::size_t i = me; i < seeds.size(); i += ranks) mine.push_back(i);
-  const int workers = std::max(1, std::min<int>(threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
-                                                static_cast<int>(std::max<std::size_t>(1, mine.size()))));
-  if (workers == 1) {
-    for (std::size_t i : mine) run_one(i);
-  } else {
-    std::atomic<std::size_t> next{0};
-    std::exception_ptr failure;
-    std::mutex mu;
-    std::vector<std::thread> pool;
-    for (int w = 0; w < workers; ++w)
-      pool.emplace_back([&] {
-        for (std::size_t k; (k = next.fetch_add(1)) < mine.size();) {
-          try {
-            run_one(mine[k]);
-          } catch (...) {
-            const std::lock_guard<std::mutex> lock(mu);
-            if (!failure) failure = std::current_exception();
-            next.store(mine.size());
-          }
-        }
-      });
-    for (auto& t : pool) t.join();
-    if (failure) std::rethrow_exception(failure);
-  }
+  const int workers = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  parallel_indices(mine.size(), workers, [&](std::size_t k) { run_one(mine[k]); });
   if (ranks > 1) {
     // Every rank's realisations to rank 0, as JSON text (exact: doubles print to round-trip).
     nlohmann::json part = nlohmann::json::array();

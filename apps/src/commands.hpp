@@ -137,6 +137,11 @@ int run_program(const std::vector<std::string>& argv, const std::string& log_pat
 /// negative one is an InputError naming `what`.
 int cap_threads(long long requested, const std::string& what);
 
+/// Runs work(i) for i in [0, n) on `workers` threads (the caller's among them). After a failure
+/// no further index starts; the failure of the lowest index is rethrown, so which error is
+/// reported does not depend on the threads.
+void parallel_indices(std::size_t n, int workers, const std::function<void(std::size_t)>& work);
+
 /// "photocharge: warning: ..." on stderr.
 void warn(const std::string& what);
 

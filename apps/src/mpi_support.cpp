@@ -68,21 +68,19 @@ void abort_job(int code) {
 int rank() { return g_rank; }
 int size() { return g_size; }
 
-void sum(std::vector<double>& v) {
 #ifdef PHOTOCHARGE_HAVE_MPI
-  if (g_size > 1) check(MPI_Allreduce(MPI_IN_PLACE, v.data(), static_cast<int>(v.size()), MPI_DOUBLE, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
-#else
-  (void)v;
-#endif
+namespace {
+template <class T>
+void sum_in_place(std::vector<T>& v, MPI_Datatype type) {
+  if (g_size > 1) check(MPI_Allreduce(MPI_IN_PLACE, v.data(), static_cast<int>(v.size()), type, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
 }
-
-void sum(std::vector<int64_t>& v) {
-#ifdef PHOTOCHARGE_HAVE_MPI
-  if (g_size > 1) check(MPI_Allreduce(MPI_IN_PLACE, v.data(), static_cast<int>(v.size()), MPI_INT64_T, MPI_SUM, MPI_COMM_WORLD), "MPI_Allreduce");
+}  // namespace
+void sum(std::vector<double>& v) { sum_in_place(v, MPI_DOUBLE); }
+void sum(std::vector<int64_t>& v) { sum_in_place(v, MPI_INT64_T); }
 #else
-  (void)v;
+void sum(std::vector<double>&) {}
+void sum(std::vector<int64_t>&) {}
 #endif
-}
 
 long long max(long long v) {
 #ifdef PHOTOCHARGE_HAVE_MPI

@@ -112,17 +112,18 @@ auto interruptible(F&& work) {
 }
 
 /// A progress callable for the work thread: takes the GIL per call; an exception it raises
-/// stops the work (and is raised by the caller).
-std::function<void(double)> progress_callback(const py::object& callable, CallbackError& err, std::atomic<bool>& stop_requested) {
+/// stops the work (and is raised by the caller). It refers to the caller's object (which outlives
+/// the call), so copies of the std::function on the work thread touch no Python reference count.
+std::function<void(double)> progress_callback(const py::object& callable, CallbackError& err) {
   if (callable.is_none()) return nullptr;
-  return [callable, &err, &stop_requested](double f) {
+  const py::object* fn = &callable;
+  return [fn, &err](double f) {
     py::gil_scoped_acquire gil;
     try {
-      callable(f);
+      (*fn)(f);
     } catch (py::error_already_set& e) {
       const std::lock_guard<std::mutex> lock(err.mu);
       if (!err.error) err.error.emplace(std::move(e));
-      stop_requested.store(true);
       throw Interrupted();
     }
   };
@@ -320,8 +321,7 @@ void sensor_save(PySensor& s, const std::string& dir, const std::string& format)
 std::string sensor_capacitance(PySensor& s, double target_rel_stderr, unsigned long long seed, long long threads, long long max_walks,
                                const py::object& progress) {
   CallbackError err;
-  std::atomic<bool> cb_stop{false};
-  auto cb = progress_callback(progress, err, cb_stop);
+  auto cb = progress_callback(progress, err);
   std::string out;
   try {
     out = interruptible([&](const std::atomic<bool>* stop) {
@@ -345,8 +345,7 @@ std::string sensor_capacitance(PySensor& s, double target_rel_stderr, unsigned l
 py::tuple trace(PySensor& s, long long photons, unsigned long long seed, long long threads, double target_stderr, long long max_photons,
                 bool triangle_map, const py::object& progress) {
   CallbackError err;
-  std::atomic<bool> cb_stop{false};
-  auto cb = progress_callback(progress, err, cb_stop);
+  auto cb = progress_callback(progress, err);
   struct Out {
     std::string json;
     std::vector<std::vector<double>> triangles;
@@ -472,6 +471,14 @@ void check_potential(double v, const char* what) {
   if (!std::isfinite(v) || std::abs(v) > 1e4) throw InputError(std::string(what) + " must be finite and within +-1e4 V");
 }
 
+/// A V_TM grid vmin:step:vmax of at most 1e6 steps within +-1e4 V.
+void check_range(double vmin_V, double step_V, double vmax_V, const char* what) {
+  check_potential(vmin_V, "vmin_V");
+  check_potential(vmax_V, "vmax_V");
+  if (!(step_V > 0) || vmax_V < vmin_V || (vmax_V - vmin_V) / step_V > 1e6)
+    throw InputError(std::string(what) + ": need step_V > 0, vmax_V >= vmin_V and at most 1e6 steps");
+}
+
 /// rate (e/s) or dV/dt (V/s) at every element of vtm_V, without per-point Python work.
 py::array_t<double> emission_eval(PyEmission& e, const std::string& source, double bias_V, const py::array_t<double, py::array::forcecast>& vtm,
                                   const std::optional<double>& power_nW, bool dvdt) {
@@ -505,10 +512,7 @@ py::list emission_equilibria(PyEmission& e, const std::string& source, double bi
   const int s = source_of(e, source);
   const double P = power_of(e, source, power_nW);
   check_potential(bias_V, "bias_V");
-  check_potential(vmin_V, "vmin_V");
-  check_potential(vmax_V, "vmax_V");
-  if (!(step_V > 0) || vmax_V < vmin_V || (vmax_V - vmin_V) / step_V > 1e6)
-    throw InputError("equilibria: need step_V > 0, vmax_V >= vmin_V and at most 1e6 steps");
+  check_range(vmin_V, step_V, vmax_V, "equilibria");
   const auto& m = *e.setup.model;
   const double k = e.k_V_per_e;
   std::vector<emission::Equilibrium> roots;
@@ -537,10 +541,7 @@ std::string emission_curves(PyEmission& e, const std::vector<std::string>& sourc
   std::vector<int> idx;
   for (const auto& s : sources) idx.push_back(source_of(e, s));
   for (double b : biases) check_potential(b, "bias_V");
-  check_potential(vmin_V, "vmin_V");
-  check_potential(vmax_V, "vmax_V");
-  if (!(step_V > 0) || vmax_V < vmin_V || (vmax_V - vmin_V) / step_V > 1e6)
-    throw InputError("curves: need step_V > 0, vmax_V >= vmin_V and at most 1e6 steps");
+  check_range(vmin_V, step_V, vmax_V, "curves");
   return interruptible([&](const std::atomic<bool>*) {
     const io::Curves c = io::discharge_curves(*e.setup.model, e.setup.config, idx, biases, vmin_V, step_V, vmax_V);
     nlohmann::json j = {{"csv", c.csv}, {"equilibria", c.equilibria}};

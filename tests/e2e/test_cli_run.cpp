@@ -163,6 +163,8 @@ TEST(CliRun, ScenarioListsNameTheScenariosToRun) {
 TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"[trace]\nphotons = 0\n", "photons: must be in 1..1e12"},
+      {"[ensemble]\nseeds = 0\n", "ensemble.seeds: must be in 1..100000"},
+      {"[ensemble]\nseeds = 4\nthreads = 2\n", "unknown key 'ensemble.threads'"},
       {"[trace]\nphotonz = 10\n", "unknown key 'trace.photonz'"},
       {"[[sweep]]\nparameter = \"laser.power\"\nvalues = [1.0]\n", "must start with geometry."},
       {"[geometry]\nconfig = \"missing.toml\"\n", "missing.toml"},

@@ -157,4 +157,8 @@ rc=0
 "${mpi[@]}" -n 2 "$bin" inspect s/sensor.toml >ref.out 2>ref.err || rc=$?
 [[ $rc -eq 2 ]] && grep -q "does not run on several MPI ranks" ref.err || { cat ref.err; fail "inspect on 2 ranks was not refused"; }
 [[ ! -s ref.out ]] || fail "a refused subcommand printed output"
-echo "bad input: status 2, one line; inspect refused"
+rc=0
+"${mpi[@]}" -n 2 "$bin" trace s/sensor.toml --photons 1000 --checkpoint cp.json --out cp-abs.json >cp.out 2>cp.err || rc=$?
+[[ $rc -eq 2 ]] && grep -q "run as one process, not on several MPI ranks" cp.err || { cat cp.err; fail "trace --checkpoint on 2 ranks was not refused"; }
+[[ ! -e cp.json && ! -e cp-abs.json ]] || fail "a refused trace wrote output"
+echo "bad input: status 2, one line; inspect and trace --checkpoint refused"
