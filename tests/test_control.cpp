@@ -456,6 +456,40 @@ TEST(Control, ScheduleFillAndTimeTermsGridMatchPointEvaluation) {
   }
 }
 
+TEST(Control, StairsFillIsThePointwiseValueAndLeftLimitOnEveryRange) {
+  // fill() writes one value when both ends of the range sit on one stair: check it against the
+  // pointwise values on ranges inside a stair, across boundaries, ending exactly on a boundary
+  // (where the left limit differs), before the first and beyond the last stair.
+  const Stairs st{{20, 200, 3200, 16000}, 1500};
+  const double starts[] = {-3.0, 0.0, 1000.0, 1499.488, 1499.5, 2999.744, 4000.0, 4499.744, 5999.0, 9000.0};
+  for (double t0 : starts)
+    for (double dt : {5e-4, 1e-3, 0.25})
+      for (std::size_t n : {std::size_t{1}, std::size_t{513}, std::size_t{1025}}) {
+        std::vector<double> v(n), l(n);
+        st.fill(t0, dt, n, false, v.data());
+        st.fill(t0, dt, n, true, l.data());
+        for (std::size_t j = 0; j < n; ++j) {
+          const double t = t0 + static_cast<double>(j) * dt;
+          ASSERT_EQ(v[j], st(t)) << t0 << " " << dt << " " << j;
+          ASSERT_EQ(l[j], st.left(t)) << t0 << " " << dt << " " << j;
+        }
+      }
+  // The grid's left limits, with and without a sinusoidal disturbance.
+  for (double amplitude : {0.0, 0.01}) {
+    Environment env;
+    env.charging_e_per_s = st;
+    env.disturbance_mV_per_s = {0.05, amplitude, 100};
+    const LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, env);
+    std::vector<TimeTerms> g(1025);
+    plant.time_terms_grid(1499.744, 5e-4, g.size(), g.data());
+    for (std::size_t j = 0; j < g.size(); ++j) {
+      const TimeTerms p = plant.time_terms(1499.744 + static_cast<double>(j) * 5e-4);
+      ASSERT_EQ(g[j].environment_mV_per_s, p.environment_mV_per_s) << j;
+      ASSERT_EQ(g[j].environment_left_mV_per_s, p.environment_left_mV_per_s) << j;
+    }
+  }
+}
+
 TEST(Control, MracFollowsItsReferenceModelAndAdaptsAwayAMismatch) {
   // Matched model, no adaptation: u = (am / B)(r - y) held over each period makes
   // V_{k+1} = r + (V_k - r)(1 - am Tc) on dV/dt = B u exactly.

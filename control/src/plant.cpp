@@ -29,17 +29,23 @@ TimeTerms Plant::time_terms(double t) const {
 void Plant::time_terms_grid(double t0, double dt, std::size_t n, TimeTerms* out) const {
   // Scratch of the call's own (a block of ~1000 points a call: the allocation is negligible, and a
   // plant shared between threads stays safe).
-  std::vector<double> scratch(2 * n);
+  std::vector<double> scratch(4 * n);
   double* uv = scratch.data();
-  double* qy = scratch.data() + n;
+  double* qy = uv + n;
+  double* lambda = qy + n;
+  double* lambda_left = lambda + n;
   env_.uv_power.fill(t0, dt, n, uv);
   env_.quantum_yield.fill(t0, dt, n, qy);
+  env_.charging_e_per_s.fill(t0, dt, n, false, lambda);
+  env_.charging_e_per_s.fill(t0, dt, n, true, lambda_left);
+  const bool constant_d = env_.disturbance_mV_per_s.amplitude == 0;
+  const double d0 = env_.disturbance_mV_per_s(t0);
   for (std::size_t j = 0; j < n; ++j) {
     const double t = t0 + static_cast<double>(j) * dt;
     out[j].actuator_scale = uv[j] * qy[j];
-    const double d = env_.disturbance_mV_per_s(t);
-    out[j].environment_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s(t) + d;
-    out[j].environment_left_mV_per_s = mV_per_s_per_e_per_s_ * env_.charging_e_per_s.left(t) + d;
+    const double d = constant_d ? d0 : env_.disturbance_mV_per_s(t);
+    out[j].environment_mV_per_s = mV_per_s_per_e_per_s_ * lambda[j] + d;
+    out[j].environment_left_mV_per_s = mV_per_s_per_e_per_s_ * lambda_left[j] + d;
   }
 }
 
@@ -128,23 +134,26 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
     t.lo = -kTableHalfRange_V;
     t.h = kTableStep_V;
     t.inv_h = 1 / kTableStep_V;
-    t.r.resize(n);
-    t.s.resize(n);
-    t.sb.resize(n);
+    std::vector<double> r(n), sl(n), sb(n);  // per W at the nodes: rate, d rate / d V_TM, d rate / d bias
     for (std::size_t i = 0; i < n; ++i) {
       const double v = t.lo + t.h * static_cast<double>(i);
-      t.r[i] = model_->rate_e_per_s(m.source, 1.0, m.bias_V, v);
-      t.s[i] = model_->rate_slope_vtm(m.source, 1.0, m.bias_V, v);
-      t.sb[i] = model_->rate_slope_bias(m.source, 1.0, m.bias_V, v);
+      r[i] = model_->rate_e_per_s(m.source, 1.0, m.bias_V, v);
+      sl[i] = model_->rate_slope_vtm(m.source, 1.0, m.bias_V, v);
+      sb[i] = model_->rate_slope_bias(m.source, 1.0, m.bias_V, v);
+    }
+    // Hermite basis on (g0, d0, g1, d1) with d = h * slope, as a polynomial in u.
+    t.cells.resize(n - 1);
+    for (std::size_t i = 0; i + 1 < n; ++i) {
+      const double g0 = r[i], g1 = r[i + 1], d0 = t.h * sl[i], d1 = t.h * sl[i + 1];
+      t.cells[i] = Cell{g0, d0, 3 * (g1 - g0) - 2 * d0 - d1, 2 * (g0 - g1) + d0 + d1, sb[i], sb[i + 1] - sb[i], 0};
     }
     // Cells holding a corner of the rate (and both neighbours of a corner on a node) call the model.
-    t.exact.assign(n - 1, 0);
     for (double c : model_->rate_corners_V(m.source, m.bias_V)) {
       const double x = (c - t.lo) / t.h;
       if (x < -1 || x > static_cast<double>(n)) continue;
       const long i = static_cast<long>(std::floor(x));
       for (long j = i - 1; j <= i + 1; ++j)
-        if (j >= 0 && j < static_cast<long>(n - 1)) t.exact[static_cast<std::size_t>(j)] = 1;
+        if (j >= 0 && j < static_cast<long>(n - 1)) t.cells[static_cast<std::size_t>(j)].exact = 1;
     }
   }
 }
@@ -153,14 +162,14 @@ PhotoemissionPlant::ModeRate PhotoemissionPlant::mode_rate_per_W(int mode, doubl
   const ModeTable& t = tab_[mode];
   if (tabulated_) {
     const double x = (v - t.lo) * t.inv_h;
-    const std::size_t i = x >= 0 ? static_cast<std::size_t>(x) : t.exact.size();
-    if (i < t.exact.size() && !t.exact[i]) {
-      const double u = x - static_cast<double>(i), u2 = u * u, u3 = u2 * u;
-      const double g0 = t.r[i], g1 = t.r[i + 1], d0 = t.h * t.s[i], d1 = t.h * t.s[i + 1];
+    const std::size_t i = x >= 0 ? static_cast<std::size_t>(x) : t.cells.size();
+    if (i < t.cells.size() && !t.cells[i].exact) {
+      const Cell& q = t.cells[i];
+      const double u = x - static_cast<double>(i);
       ModeRate out;
-      out.rate = (2 * u3 - 3 * u2 + 1) * g0 + (u3 - 2 * u2 + u) * d0 + (-2 * u3 + 3 * u2) * g1 + (u3 - u2) * d1;
-      out.slope = ((6 * u2 - 6 * u) * (g0 - g1) + (3 * u2 - 4 * u + 1) * d0 + (3 * u2 - 2 * u) * d1) * t.inv_h;
-      out.bias_slope = with_bias ? t.sb[i] + u * (t.sb[i + 1] - t.sb[i]) : 0.0;
+      out.rate = q.c0 + u * (q.c1 + u * (q.c2 + u * q.c3));
+      out.slope = (q.c1 + u * (2 * q.c2 + u * (3 * q.c3))) * t.inv_h;
+      out.bias_slope = with_bias ? q.sb0 + u * q.dsb : 0.0;
       return out;
     }
   }

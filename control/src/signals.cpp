@@ -46,13 +46,29 @@ double Reference::operator()(double t) const {
   return levels_mV[static_cast<std::size_t>(k % static_cast<long>(n))];
 }
 
-double Stairs::operator()(double t) const {
-  if (values.empty()) return 0.0;
+long Stairs::index(double t) const {
   const long k = static_cast<long>(std::floor(t / stair_s));
-  return values[static_cast<std::size_t>(std::clamp<long>(k, 0, static_cast<long>(values.size()) - 1))];
+  return std::clamp<long>(k, 0, static_cast<long>(values.size()) - 1);
 }
 
-double Stairs::left(double t) const { return (*this)(t - 1e-9 * std::max(1.0, std::abs(t))); }
+double Stairs::operator()(double t) const { return values.empty() ? 0.0 : values[static_cast<std::size_t>(index(t))]; }
+
+double Stairs::left_time(double t) { return t - 1e-9 * std::max(1.0, std::abs(t)); }
+
+double Stairs::left(double t) const { return (*this)(left_time(t)); }
+
+void Stairs::fill(double t0, double dt, std::size_t n, bool left_limit, double* out) const {
+  if (n == 0) return;
+  auto at = [&](std::size_t j) {
+    const double t = t0 + static_cast<double>(j) * dt;
+    return left_limit ? left_time(t) : t;
+  };
+  if (values.empty() || index(at(0)) == index(at(n - 1))) {
+    std::fill(out, out + n, (*this)(at(0)));
+    return;
+  }
+  for (std::size_t j = 0; j < n; ++j) out[j] = (*this)(at(j));
+}
 
 double Sinusoid::operator()(double t) const {
   return amplitude == 0 ? bias : bias + amplitude * std::sin(2.0 * std::numbers::pi * t / period_s);

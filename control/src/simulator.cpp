@@ -108,27 +108,33 @@ struct StepContext {
   const AffineStep* affine = nullptr;  // non-null: the plant is affine in V and u this step
 };
 
-/// One step of one loop: sample (control, actuation, observer error), record, accumulate the
-/// metrics, then advance the plant state by RK4 with the actuation and noise held.
-void step_loop(Loop& L, const Plant& plant, const SimulationConfig& c, const StepContext& x, const std::vector<double>& step_from,
-               const std::vector<double>& step_inv) {
-  if (x.sample) {
-    const double y = L.v + x.measurement_noise_mV;
-    L.u = L.ctrl.update(L.x, x.r, y);
-    plant.actuate_into(x.t, L.u, y, L.act);
-    L.ctrl.applied(L.x, L.u, L.act.applied_mV_per_s);
-    ++L.samples;
-    if (L.act.saturated || std::abs(L.u) >= L.ctrl.config().u_max_mV_per_s) ++L.saturated;
-    if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
-    if (L.u != 0) L.u_prev = L.u;
-    if (L.model && x.steady) {
-      // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
-      const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
-      const double d = f_true - L.ctrl.disturbance_estimate(L.x);
-      L.obs_sum2 += d * d;
-      ++L.obs_n;
-    }
+/// The three parts of one step of one loop, run for every loop in turn before the next part
+/// (the loops are independent: interleaving them leaves each loop's arithmetic as it is, and lets
+/// the processor overlap their dependency chains). P is the plant's final type when the
+/// simulator knows it, so that its calls are direct and inlined.
+/// 1. At a control sample: the controller, the actuation, the observer-error metric.
+template <class P>
+inline void sample_loop(Loop& L, const P& plant, const StepContext& x) {
+  const double y = L.v + x.measurement_noise_mV;
+  L.u = L.ctrl.update(L.x, x.r, y);
+  plant.actuate_into(x.t, L.u, y, L.act);
+  L.ctrl.applied(L.x, L.u, L.act.applied_mV_per_s);
+  ++L.samples;
+  if (L.act.saturated || std::abs(L.u) >= L.ctrl.config().u_max_mV_per_s) ++L.saturated;
+  if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
+  if (L.u != 0) L.u_prev = L.u;
+  if (L.model && x.steady) {
+    // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
+    const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
+    const double d = f_true - L.ctrl.disturbance_estimate(L.x);
+    L.obs_sum2 += d * d;
+    ++L.obs_n;
   }
+}
+
+/// 2. Record and accumulate the metrics at the step's start.
+inline void account_loop(Loop& L, const SimulationConfig& c, const StepContext& x, const std::vector<double>& step_from,
+                         const std::vector<double>& step_inv) {
   const double e = x.r - L.v, h = x.h;
   if (x.record) {
     L.s.vtm_mV.push_back(L.v);
@@ -155,11 +161,42 @@ void step_loop(Loop& L, const Plant& plant, const SimulationConfig& c, const Ste
       if (p - 1 > L.over[q]) L.over[q] = p - 1;
     }
   }
+}
+
+/// 3. Advance the plant state by RK4 with the actuation and noise held.
+template <class P>
+inline void advance_loop(Loop& L, const P& plant, const SimulationConfig& c, const StepContext& x) {
+  const double h = x.h;
   L.v = x.affine ? x.affine->apply(L.v, L.act.u_mV_per_s) : plant.rk4_step(*x.tt0, *x.tt_half, *x.tt1, L.v, h, L.act, *x.noise);
   if (!(std::abs(L.v) <= c.divergence_limit_mV) || !std::isfinite(L.u)) {
     L.diverged = true;
     L.m.diverged_at_s = x.t + h;
   }
+}
+
+void record_nan(Loop& L) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  L.s.vtm_mV.push_back(nan);
+  L.s.u_mV_per_s.push_back(nan);
+  L.s.error_mV.push_back(nan);
+  if (L.model) L.s.fhat_mV_per_s.push_back(nan);
+}
+
+/// One step of every loop (a diverged loop records nan and stays where it is). Flattened: the
+/// plant's and the controllers' calls are inlined into it (the unity build makes their
+/// definitions visible here).
+template <class P>
+[[gnu::flatten]] void step_loops(std::vector<Loop>& loops, const P& plant, const SimulationConfig& c, const StepContext& x,
+                const std::vector<double>& step_from, const std::vector<double>& step_inv) {
+  if (x.sample)
+    for (Loop& L : loops)
+      if (!L.diverged) sample_loop(L, plant, x);
+  for (Loop& L : loops) {
+    if (!L.diverged) account_loop(L, c, x, step_from, step_inv);
+    else if (x.record) record_nan(L);
+  }
+  for (Loop& L : loops)
+    if (!L.diverged) advance_loop(L, plant, c, x);
 }
 
 }  // namespace
@@ -203,13 +240,6 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   std::vector<Loop> loops;
   loops.reserve(controllers.size());
   for (const auto& cc : controllers) loops.emplace_back(cc, c.control_period_s);
-  auto record_nan = [](Loop& L) {
-    const double nan = std::numeric_limits<double>::quiet_NaN();
-    L.s.vtm_mV.push_back(nan);
-    L.s.u_mV_per_s.push_back(nan);
-    L.s.error_mV.push_back(nan);
-    if (L.model) L.s.fhat_mV_per_s.push_back(nan);
-  };
   for (std::size_t i = 0; i < controllers.size(); ++i) {
     Loop& L = loops[i];
     L.m.name = controllers[i].name;
@@ -231,56 +261,57 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   const std::size_t n_levels = c.reference.levels_mV.size();
   PlantNoise noise;  // the same for every loop: one noise realisation
   AffineStep affine;
-  for (long k = 0; k < N; ++k) {
-    const double t = static_cast<double>(k) * h;
-    if (k % kBlock == 0) {
-      const long n = std::min(kBlock, N - k);
-      plant.time_terms_grid(t, 0.5 * h, static_cast<std::size_t>(2 * n + 1), grid.data());
-      shot.fill(static_cast<uint64_t>(k), static_cast<std::size_t>(n), shot_b.data());
-      j_first = static_cast<uint64_t>((k + cr - 1) / cr);  // first sample index in the block
-      const long j_end = (k + n - 1) / cr + 1;
-      const std::size_t nj = static_cast<std::size_t>(std::max(0L, j_end - static_cast<long>(j_first)));
-      meas.fill(j_first, nj, meas_b.data());
-      volt.fill(j_first, nj, volt_b.data());
-    }
-    const std::size_t g = static_cast<std::size_t>(2 * (k % kBlock));
-    // The step's end point takes the left limit: a charging stair that starts at t + h does not
-    // leak into this step (docs/physics.md, "Discretisation").
-    const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], tt1 = grid[g + 2].as_step_end();
-    const bool sample = k % cr == 0, record = k % rr == 0;
-    const uint64_t j = static_cast<uint64_t>(k / cr);
-    if (sample && stop && stop->load()) throw Interrupted();
-    const double meas_noise = sample ? meas_b[j - j_first] : 0.0;
-    const double volt_noise = sample ? volt_b[j - j_first] : 0.0;
-    noise.charging_e_per_s = shot_b[static_cast<std::size_t>(k % kBlock)];
-    if (sample) noise.bias_V = volt_noise;
-    // Plants affine in V and u: one map for all loops this step.
-    const bool is_affine = plant.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
-    const bool in_ref = t < ref_end;
-    const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
-    StepContext x;
-    x.t = t;
-    x.h = h;
-    x.tt0 = &tt0;
-    x.tt_half = &tt_half;
-    x.tt1 = &tt1;
-    x.sample = sample;
-    x.record = record;
-    x.hold = in_ref && idx < n_holds ? idx : -1;
-    x.local_s = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
-    x.steady = in_ref && x.local_s >= 0.5 * hold;
-    x.r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
-    x.measurement_noise_mV = meas_noise;
-    x.noise = &noise;
-    x.affine = is_affine ? &affine : nullptr;
-    for (Loop& L : loops) {
-      if (L.diverged) {
-        if (record) record_nan(L);
-        continue;
+  // The stepping loop with the plant's own type (direct, inlined calls) for the two plants of
+  // the library, through the virtual interface for any other.
+  auto run = [&](const auto& P) {
+    for (long k = 0; k < N; ++k) {
+      const double t = static_cast<double>(k) * h;
+      if (k % kBlock == 0) {
+        const long n = std::min(kBlock, N - k);
+        P.time_terms_grid(t, 0.5 * h, static_cast<std::size_t>(2 * n + 1), grid.data());
+        shot.fill(static_cast<uint64_t>(k), static_cast<std::size_t>(n), shot_b.data());
+        j_first = static_cast<uint64_t>((k + cr - 1) / cr);  // first sample index in the block
+        const long j_end = (k + n - 1) / cr + 1;
+        const std::size_t nj = static_cast<std::size_t>(std::max(0L, j_end - static_cast<long>(j_first)));
+        meas.fill(j_first, nj, meas_b.data());
+        volt.fill(j_first, nj, volt_b.data());
       }
-      step_loop(L, plant, c, x, step_from, step_inv);
+      const std::size_t g = static_cast<std::size_t>(2 * (k % kBlock));
+      // The step's end point takes the left limit: a charging stair that starts at t + h does not
+      // leak into this step (docs/physics.md, "Discretisation").
+      const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], tt1 = grid[g + 2].as_step_end();
+      const bool sample = k % cr == 0, record = k % rr == 0;
+      const uint64_t j = static_cast<uint64_t>(k / cr);
+      if (sample && stop && stop->load()) throw Interrupted();
+      const double meas_noise = sample ? meas_b[j - j_first] : 0.0;
+      const double volt_noise = sample ? volt_b[j - j_first] : 0.0;
+      noise.charging_e_per_s = shot_b[static_cast<std::size_t>(k % kBlock)];
+      if (sample) noise.bias_V = volt_noise;
+      // Plants affine in V and u: one map for all loops this step.
+      const bool is_affine = P.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
+      const bool in_ref = t < ref_end;
+      const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
+      StepContext x;
+      x.t = t;
+      x.h = h;
+      x.tt0 = &tt0;
+      x.tt_half = &tt_half;
+      x.tt1 = &tt1;
+      x.sample = sample;
+      x.record = record;
+      x.hold = in_ref && idx < n_holds ? idx : -1;
+      x.local_s = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
+      x.steady = in_ref && x.local_s >= 0.5 * hold;
+      x.r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
+      x.measurement_noise_mV = meas_noise;
+      x.noise = &noise;
+      x.affine = is_affine ? &affine : nullptr;
+      step_loops(loops, P, c, x, step_from, step_inv);
     }
-  }
+  };
+  if (const auto* pe = dynamic_cast<const PhotoemissionPlant*>(&plant)) run(*pe);
+  else if (const auto* lin = dynamic_cast<const LinearPlant*>(&plant)) run(*lin);
+  else run(plant);
   for (std::size_t i = 0; i < loops.size(); ++i) {
     Loop& L = loops[i];
     ControllerMetrics& m = L.m;

@@ -108,7 +108,7 @@ class Plant {
 };
 
 /// Seed eq. 31: dV/dt = A V + B uv(t) qy(t) u + f(t) (+ k_bias dV_bias for voltage noise).
-class LinearPlant : public Plant {
+class LinearPlant final : public Plant {
  public:
   LinearPlant(double A_per_s, double B, double capacitance_F, double bias_sensitivity_mV_per_s_per_V, Environment env);
   void actuate_into(double t, double u, double measured_mV, Actuation& out) const override;
@@ -131,7 +131,7 @@ class LinearPlant : public Plant {
 /// mode (seed switching principle: the (source, +-bias) mode with the largest positive, resp.
 /// negative, dV/dt at 0 V) and the LED power that gives u at the measured potential, clipped to
 /// [0, max_power]; UV ageing and quantum-yield schedules scale the photocurrents.
-class PhotoemissionPlant : public Plant {
+class PhotoemissionPlant final : public Plant {
  public:
   /// tabulate: the two modes' rates per W tabulated against V_TM (below); false: the model at
   /// every call (the reference the tables are tested against).
@@ -179,10 +179,17 @@ class PhotoemissionPlant : public Plant {
     int source;
     double bias_V;
   };
+  /// One cell of a table: the cubic Hermite interpolant of the rate in the cell's local
+  /// coordinate u in [0, 1), rate = c0 + u (c1 + u (c2 + u c3)), the bias slope sb0 + u dsb; a
+  /// cell holding a corner of the rate has exact = 1 (the model there). 64 bytes: one cache line
+  /// a lookup.
+  struct alignas(64) Cell {
+    double c0, c1, c2, c3, sb0, dsb;
+    long exact;
+  };
   struct ModeTable {
     double lo = 0, h = 1, inv_h = 1;
-    std::vector<double> r, s, sb;  ///< per W at the nodes: rate, d rate / d V_TM, d rate / d bias
-    std::vector<unsigned char> exact;  ///< per cell: holds a corner of the rate (the model there)
+    std::vector<Cell> cells;
   };
   ModeTable tab_[2];
   bool tabulated_ = false;

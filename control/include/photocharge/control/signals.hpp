@@ -39,6 +39,13 @@ struct Stairs {
   /// within 1e-9 relative, so that a boundary reached by summing steps still counts). An
   /// integration step ending on a boundary takes this value at its end point.
   double left(double t) const;
+  /// out[j] = (*this)(t0 + j dt), or left(t0 + j dt) with left_limit, for j < n: one value for
+  /// the whole range when its two ends sit on the same stair (the index is monotone in t).
+  void fill(double t0, double dt, std::size_t n, bool left_limit, double* out) const;
+
+ private:
+  long index(double t) const;
+  static double left_time(double t);
 };
 
 /// bias + amplitude sin(2 pi t / period).
