@@ -201,6 +201,30 @@ def illumination_maps(mdir=None):
 
 
 # ---- closed loop per scenario (seed Figs. 6, 8, 9) ----
+def envelope(x, y, columns=1500):
+    """The points of a long, noisy series that a plot `columns` pixels wide can show: in every run
+    of k consecutive samples its minimum and its maximum, in time order (k chosen so that there are
+    about `columns` runs). The drawn line covers the same pixels as the full series; drawing it is
+    several times cheaper. A run whose samples are all nan gives nan (a diverged loop's tail stays
+    a gap). Short series come back unchanged."""
+    n = len(y)
+    k = n // columns
+    if k < 3:
+        return x, y
+    m = (n // k) * k
+    ys = y[:m].reshape(-1, k)
+    finite = ~np.isnan(ys)
+    lo = np.where(finite, ys, np.inf).argmin(axis=1)
+    hi = np.where(finite, ys, -np.inf).argmax(axis=1)
+    base = np.arange(ys.shape[0]) * k
+    idx = np.stack([np.minimum(lo, hi), np.maximum(lo, hi)], axis=1) + base[:, None]
+    empty = ~finite.any(axis=1)
+    idx = np.concatenate([idx.ravel(), np.arange(m, n)])
+    yy = y[idx].copy()
+    yy[np.concatenate([np.repeat(empty, 2), np.zeros(n - m, dtype=bool)])] = np.nan
+    return x[idx], yy
+
+
 def scenario_names():
     simdir = os.path.join(D, "sim")
     return sorted(os.listdir(simdir)) if os.path.isdir(simdir) else []
@@ -230,7 +254,7 @@ def closed_loop(names=None):
         ax = fig.add_subplot(gs[0, :])
         ax.plot(t, ref, "--", color="purple", lw=1, label="reference")
         for k in ctrls:
-            ax.plot(t, num(c[k + ".vtm_mV"]), lw=0.9, label=legend_name[k])
+            ax.plot(*envelope(t, num(c[k + ".vtm_mV"])), lw=0.9, label=legend_name[k])
         ax.set_title("%s: closed-loop response" % name)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("TM potential (mV)")
@@ -251,7 +275,7 @@ def closed_loop(names=None):
             axz.set_ylabel("mV")
         axe = fig.add_subplot(gs[2, :])
         for k in ctrls:
-            axe.plot(t, num(c[k + ".error_mV"]), lw=0.7, label=legend_name[k])
+            axe.plot(*envelope(t, num(c[k + ".error_mV"])), lw=0.7, label=legend_name[k])
         axe.set_yscale("symlog", linthresh=1e-3)
         axe.axhline(0.1, color="k", lw=0.5, ls=":")
         axe.axhline(-0.1, color="k", lw=0.5, ls=":")
@@ -259,7 +283,10 @@ def closed_loop(names=None):
         axe.set_xlabel("time (s)")
         axe.set_ylabel("reference - V_TM (mV)")
         axe.legend(fontsize=7, ncol=len(ctrls))
-        save(fig, "closed_loop_%s.png" % name)
+        # Fixed margins for this fixed layout (tight_layout would measure every tick label first:
+        # half of the figure's cost).
+        fig.subplots_adjust(left=0.075, right=0.985, bottom=0.065, top=0.965, hspace=0.5, wspace=0.16)
+        save(fig, "closed_loop_%s.png" % name, tight=False)
 
 
 # ---- Fig. 7: parameter variation signals ----
