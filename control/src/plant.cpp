@@ -63,22 +63,32 @@ double Plant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms
   return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
 }
 
-bool LinearPlant::affine_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double h, const PlantNoise& n,
-                             AffineStep& step) const {
+LinearPlant::Rk4Coefficients LinearPlant::rk4_coefficients(double h) const {
   // dV/dt = alpha V + b(t), b(t) = B s(t) u + E(t) + common. The RK4 stages
   //   k1 = alpha V + b0, k2 = alpha (V + h k1 / 2) + bh, k3 = alpha (V + h k2 / 2) + bh,
   //   k4 = alpha (V + h k3) + b1,  V' = V + h (k1 + 2 k2 + 2 k3 + k4) / 6
   // expand, with z = h alpha, to V' = P V + c0 b0 + ch bh + c1 b1:
   const double alpha = A_ + mV_per_s_per_e_per_s_ * env_.charging_slope_e_per_s_per_V / kmV;
   const double z = h * alpha;
-  const double P = 1 + z * (1 + z * (0.5 + z * (1.0 / 6 + z / 24)));
-  const double c0 = h / 6 * (1 + z * (1 + z * (0.5 + z * 0.25)));
-  const double ch = h / 6 * (4 + z * (2 + z * 0.5));
-  const double c1 = h / 6;
+  Rk4Coefficients k;
+  k.P = 1 + z * (1 + z * (0.5 + z * (1.0 / 6 + z / 24)));
+  k.c0 = h / 6 * (1 + z * (1 + z * (0.5 + z * 0.25)));
+  k.ch = h / 6 * (4 + z * (2 + z * 0.5));
+  k.c1 = h / 6;
+  return k;
+}
+
+void LinearPlant::affine_rk4(const Rk4Coefficients& k, const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, const PlantNoise& n,
+                             AffineStep& step) const {
   const double common = mV_per_s_per_e_per_s_ * n.charging_e_per_s + k_bias_ * n.bias_V;
-  step.P = P;
-  step.G_u = B_ * (c0 * t0.actuator_scale + ch * th.actuator_scale + c1 * t1.actuator_scale);
-  step.G_0 = c0 * t0.environment_mV_per_s + ch * th.environment_mV_per_s + c1 * t1.environment_mV_per_s + (c0 + ch + c1) * common;
+  step.P = k.P;
+  step.G_u = B_ * (k.c0 * t0.actuator_scale + k.ch * th.actuator_scale + k.c1 * t1.actuator_scale);
+  step.G_0 = k.c0 * t0.environment_mV_per_s + k.ch * th.environment_mV_per_s + k.c1 * t1.environment_mV_per_s + (k.c0 + k.ch + k.c1) * common;
+}
+
+bool LinearPlant::affine_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double h, const PlantNoise& n,
+                             AffineStep& step) const {
+  affine_rk4(rk4_coefficients(h), t0, th, t1, n, step);
   return true;
 }
 

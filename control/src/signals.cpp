@@ -122,7 +122,9 @@ constexpr double k24 = 1.0 / 16777216.0, k32 = 1.0 / 4294967296.0;
 inline double ziggurat_normal(const Ziggurat& z, uint32_t w, uint64_t k, uint64_t seed, uint32_t stream) {
   const unsigned i = w & 127u;
   const double xv = (static_cast<double>(w >> 8) + 0.5) * k24 * z.x[i];
-  if (xv < z.x[i + 1]) return (w & 128u) ? -xv : xv;
+  // The sign as a factor of +-1 (exact): a branch on a random bit would be mispredicted half
+  // the time.
+  if (xv < z.x[i + 1]) return xv * (1.0 - static_cast<double>((w >> 6) & 2u));
   return ziggurat_slow(w, k, seed, stream);
 }
 

@@ -5,6 +5,7 @@
 #include <limits>
 #include <optional>
 #include <stdexcept>
+#include <type_traits>
 
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
@@ -263,6 +264,8 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   AffineStep affine;
   // The stepping loop with the plant's own type (direct, inlined calls) for the two plants of
   // the library, through the virtual interface for any other.
+  const auto* linear = dynamic_cast<const LinearPlant*>(&plant);
+  const LinearPlant::Rk4Coefficients lin_k = linear ? linear->rk4_coefficients(h) : LinearPlant::Rk4Coefficients{};
   auto run = [&](const auto& P) {
     for (long k = 0; k < N; ++k) {
       const double t = static_cast<double>(k) * h;
@@ -288,7 +291,9 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       noise.charging_e_per_s = shot_b[static_cast<std::size_t>(k % kBlock)];
       if (sample) noise.bias_V = volt_noise;
       // Plants affine in V and u: one map for all loops this step.
-      const bool is_affine = P.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
+      bool is_affine = true;
+      if constexpr (std::is_same_v<std::decay_t<decltype(P)>, LinearPlant>) P.affine_rk4(lin_k, tt0, tt_half, tt1, noise, affine);
+      else is_affine = P.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
       const bool in_ref = t < ref_end;
       const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
       StepContext x;
@@ -310,7 +315,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
     }
   };
   if (const auto* pe = dynamic_cast<const PhotoemissionPlant*>(&plant)) run(*pe);
-  else if (const auto* lin = dynamic_cast<const LinearPlant*>(&plant)) run(*lin);
+  else if (linear) run(*linear);
   else run(plant);
   for (std::size_t i = 0; i < loops.size(); ++i) {
     Loop& L = loops[i];

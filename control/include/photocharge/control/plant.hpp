@@ -122,6 +122,15 @@ class LinearPlant final : public Plant {
                   const PlantNoise& n) const override;
   bool affine_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double h_s, const PlantNoise& n,
                   AffineStep& step) const override;
+  /// The step's polynomial coefficients in z = h alpha, which depend on h only: V' = P V + c0 b0
+  /// + ch bh + c1 b1 for the stage inputs b at t, t + h/2, t + h. Computed once a run; the
+  /// affine_rk4 overload taking them is the same arithmetic as the one taking h.
+  struct Rk4Coefficients {
+    double P, c0, ch, c1;
+  };
+  Rk4Coefficients rk4_coefficients(double h_s) const;
+  void affine_rk4(const Rk4Coefficients& k, const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, const PlantNoise& n,
+                  AffineStep& step) const;
 
  private:
   double A_, B_, C_, k_bias_;
