@@ -15,7 +15,9 @@ struct Overloaded : F... {
 template <class... F>
 Overloaded(F...) -> Overloaded<F...>;
 
-double sgn(double e) { return e > 0 ? 1.0 : e < 0 ? -1.0 : 0.0; }
+// Without branches: in a sliding mode the error's sign changes nearly every sample, and a branch
+// on it would be mispredicted half the time.
+double sgn(double e) { return static_cast<double>(static_cast<int>(e > 0) - static_cast<int>(e < 0)); }
 double clip(double u, double umax) { return std::clamp(u, -umax, umax); }
 
 /// The DOSMC observer's fastest rate (1/s): sets its RK4 substep.
@@ -67,7 +69,8 @@ double switching_function(Switching s, double e, double phi) {
 }
 
 double SlidingLaw::operator()(double e) const {
-  const double rho = e >= 0 ? rho_pos_mV_per_s : rho_neg_mV_per_s;
+  const double rhos[2] = {rho_neg_mV_per_s, rho_pos_mV_per_s};
+  const double rho = rhos[e >= 0];
   return kp_per_s * e + rho * switching_function(switching, e, boundary_mV);
 }
 

@@ -122,8 +122,9 @@ inline void sample_loop(Loop& L, const P& plant, const StepContext& x) {
   L.ctrl.applied(L.x, L.u, L.act.applied_mV_per_s);
   ++L.samples;
   if (L.act.saturated || std::abs(L.u) >= L.ctrl.config().u_max_mV_per_s) ++L.saturated;
-  if ((L.u > 0 && L.u_prev < 0) || (L.u < 0 && L.u_prev > 0)) ++L.switches;
-  if (L.u != 0) L.u_prev = L.u;
+  // Without branches (a chattering command changes sign nearly every sample).
+  L.switches += static_cast<long>((L.u > 0) & (L.u_prev < 0)) | static_cast<long>((L.u < 0) & (L.u_prev > 0));
+  L.u_prev = L.u != 0 ? L.u : L.u_prev;
   if (L.model && x.steady) {
     // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
     const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
