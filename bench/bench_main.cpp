@@ -110,6 +110,16 @@ void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
 }
 BENCHMARK(BM_PhotoemissionPlant9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
 
+void BM_PhotoemissionPlantOneController(benchmark::State& state) {
+  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
+  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  const auto cfg = paper_config();
+  const auto ctrls = paper_controllers(0.0, 1.0);
+  const std::vector<control::ControllerConfig> one{ctrls[static_cast<std::size_t>(state.range(0))]};
+  for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, one));
+}
+BENCHMARK(BM_PhotoemissionPlantOneController)->Arg(0)->Arg(1)->Arg(2)->Unit(benchmark::kSecond)->Iterations(1);
+
 void BM_TraceDefaultSensor(benchmark::State& state) {
   const auto& s = DefaultSensor::get();
   raytrace::TraceOptions o;

@@ -177,8 +177,11 @@ PhotoemissionPlant::ModeRate PhotoemissionPlant::mode_rate_per_W(int mode, doubl
       const Cell& q = t.cells[i];
       const double u = x - static_cast<double>(i);
       ModeRate out;
-      out.rate = q.c0 + u * (q.c1 + u * (q.c2 + u * q.c3));
-      out.slope = (q.c1 + u * (2 * q.c2 + u * (3 * q.c3))) * t.inv_h;
+      // Estrin's scheme (two products deep instead of three): this lookup is on the step's
+      // critical path.
+      const double u2 = u * u;
+      out.rate = (q.c0 + u * q.c1) + u2 * (q.c2 + u * q.c3);
+      out.slope = ((q.c1 + u * (2 * q.c2)) + u2 * (3 * q.c3)) * t.inv_h;
       out.bias_slope = with_bias ? q.sb0 + u * q.dsb : 0.0;
       return out;
     }
@@ -245,11 +248,12 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
   const double ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);
   const double a1 = t1.actuator_scale * (r0 + b0) + (t1.environment_mV_per_s + ev);
   const double ch = th.actuator_scale * s0 + g, c1 = t1.actuator_scale * s0 + g;
-  const double k1 = a0;
-  const double k2 = ah + ch * (0.5 * h * k1);
-  const double k3 = ah + ch * (0.5 * h * k2);
-  const double k4 = a1 + c1 * (h * k3);
-  return v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+  // The four stages k1 = a0, k2 = ah + q k1, k3 = ah + q k2, k4 = a1 + w k3 (q = h ch / 2,
+  // w = h c1) summed as (a0 + 2 ah + a1 + 2 q a0) + (2 + w) k3 with k3 = ah (1 + q) + q^2 a0: the
+  // same polynomial, fewer operations deep (the step is the loop's critical path).
+  const double q = 0.5 * h * ch, w = h * c1;
+  const double k3 = ah * (1 + q) + (q * q) * a0;
+  return v + h / 6 * (((a0 + a1) + 2 * (ah + q * a0)) + (2 + w) * k3);
 }
 
 double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
