@@ -268,10 +268,25 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   const auto* linear = dynamic_cast<const LinearPlant*>(&plant);
   const LinearPlant::Rk4Coefficients lin_k = linear ? linear->rk4_coefficients(h) : LinearPlant::Rk4Coefficients{};
   auto run = [&](const auto& P) {
+    // k mod cr, k mod rr and k / cr as counters, and the hold index once a block when the block
+    // lies in one hold (floor(t / hold) is monotone in t): no divisions a step.
+    long k_mod_cr = 0, k_mod_rr = 0;
+    uint64_t j = 0;
+    long block_idx = -1;
+    double block_r = 0;
     for (long k = 0; k < N; ++k) {
       const double t = static_cast<double>(k) * h;
       if (k % kBlock == 0) {
         const long n = std::min(kBlock, N - k);
+        const double t_last = static_cast<double>(k + n - 1) * h;
+        block_idx = -1;
+        if (t_last < ref_end) {
+          const long i0 = static_cast<long>(std::floor(t / hold)), i1 = static_cast<long>(std::floor(t_last / hold));
+          if (i0 == i1) {
+            block_idx = i0;
+            block_r = c.reference.levels_mV[static_cast<std::size_t>(i0) % n_levels];
+          }
+        }
         P.time_terms_grid(t, 0.5 * h, static_cast<std::size_t>(2 * n + 1), grid.data());
         shot.fill(static_cast<uint64_t>(k), static_cast<std::size_t>(n), shot_b.data());
         j_first = static_cast<uint64_t>((k + cr - 1) / cr);  // first sample index in the block
@@ -284,8 +299,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       // The step's end point takes the left limit: a charging stair that starts at t + h does not
       // leak into this step (docs/physics.md, "Discretisation").
       const TimeTerms &tt0 = grid[g], &tt_half = grid[g + 1], tt1 = grid[g + 2].as_step_end();
-      const bool sample = k % cr == 0, record = k % rr == 0;
-      const uint64_t j = static_cast<uint64_t>(k / cr);
+      const bool sample = k_mod_cr == 0, record = k_mod_rr == 0;
       if (sample && stop && stop->load()) throw Interrupted();
       const double meas_noise = sample ? meas_b[j - j_first] : 0.0;
       const double volt_noise = sample ? volt_b[j - j_first] : 0.0;
@@ -295,8 +309,8 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       bool is_affine = true;
       if constexpr (std::is_same_v<std::decay_t<decltype(P)>, LinearPlant>) P.affine_rk4(lin_k, tt0, tt_half, tt1, noise, affine);
       else is_affine = P.affine_rk4(tt0, tt_half, tt1, h, noise, affine);
-      const bool in_ref = t < ref_end;
-      const long idx = in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
+      const bool in_ref = block_idx >= 0 || t < ref_end;
+      const long idx = block_idx >= 0 ? block_idx : in_ref ? static_cast<long>(std::floor(t / hold)) : 0;
       StepContext x;
       x.t = t;
       x.h = h;
@@ -308,11 +322,16 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       x.hold = in_ref && idx < n_holds ? idx : -1;
       x.local_s = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
       x.steady = in_ref && x.local_s >= 0.5 * hold;
-      x.r = in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
+      x.r = block_idx >= 0 ? block_r : in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
       x.measurement_noise_mV = meas_noise;
       x.noise = &noise;
       x.affine = is_affine ? &affine : nullptr;
       step_loops(loops, P, c, x, step_from, step_inv);
+      if (++k_mod_cr == cr) {
+        k_mod_cr = 0;
+        ++j;
+      }
+      if (++k_mod_rr == rr) k_mod_rr = 0;
     }
   };
   if (const auto* pe = dynamic_cast<const PhotoemissionPlant*>(&plant)) run(*pe);
