@@ -125,6 +125,7 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
     : Plant(std::move(env)), model_(std::move(model)), bias_V_(bias_V), max_power_W_(max_power_W) {
   if (!(max_power_W > 0)) throw InputError("the maximum LED power must be positive");
   set_capacitance(model_->capacitance_F());
+  g_per_s_ = mV_per_s_per_e_per_s() * environment().charging_slope_e_per_s_per_V * kV;
   // The switching principle (emission/switching.hpp) at the power cap and 0 V.
   const emission::SwitchingModes sw =
       emission::choose_switching_modes(*model_, std::vector<double>(static_cast<std::size_t>(model_->source_count()), max_power_W), bias_V, 0.0);
@@ -198,15 +199,19 @@ PhotoemissionPlant::ModeRate PhotoemissionPlant::step_rate(const Actuation& a, d
 }
 
 void PhotoemissionPlant::actuate_into(double, double u, double measured_mV, Actuation& a) const {
-  a = Actuation{};
-  if (u == 0) return;
+  if (u == 0) {
+    a = Actuation{};
+    return;
+  }
   const int mode = u > 0 ? 0 : 1;
   const ModeRate mr = mode_rate_per_W(mode, measured_mV * kV, false);
   const double per_W = mr.rate * mV_per_s_per_e_per_s();  // mV/s per W
   if (!(per_W * u > 0)) {  // this mode cannot push that way here
+    a = Actuation{};
     a.saturated = true;
     return;
   }
+  // Every field written below (the hot path: no reset of the whole record first).
   a.mode = mode;
   const double wanted = u / per_W;
   a.power_W = std::clamp(wanted, 0.0, max_power_W_);
@@ -242,7 +247,7 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
   const double b0 = n.bias_V != 0 ? mr.bias_slope * k * n.bias_V : 0.0;  // mV/s
   // dV/dt = a_t + c_t (x - v) within the step (the photocurrent to first order about v, the
   // environment affine in V): a_t = scale_t (r0 + b0) + environment_rate(t, v), c_t = scale_t s0 + g.
-  const double g = mV_per_s_per_e_per_s() * environment().charging_slope_e_per_s_per_V * kV;  // 1/s
+  const double g = g_per_s_;  // the environment's V_TM slope, 1/s
   const double ev = mV_per_s_per_e_per_s() * (environment().charging_slope_e_per_s_per_V * v * kV + n.charging_e_per_s);
   const double a0 = t0.actuator_scale * (r0 + b0) + (t0.environment_mV_per_s + ev);
   const double ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);

@@ -27,7 +27,8 @@ struct Loop {
   std::optional<AssumedModel> model;  // dosmc, mrac: the disturbance estimate is recorded
   ControllerSeries s;
   ControllerMetrics m;
-  double v = 0, u = 0, u_prev = 0;
+  double v = 0, u = 0;
+  int last_sign = 0;  // sign of the last non-zero command (0: none yet)
   Actuation act;
   bool diverged = false;
   long switches = 0, steady_n = 0, obs_n = 0, samples = 0, saturated = 0;
@@ -103,6 +104,7 @@ struct StepContext {
   const TimeTerms *tt0 = nullptr, *tt_half = nullptr, *tt1 = nullptr;
   bool sample = false, record = false, steady = false;  // steady: second half of a hold
   long hold = -1;                                        // index of the hold (< 0: past the reference)
+  double step_from = 0, step_inv = 0;                    // the hold's step (step_from / step_inv [hold])
   double local_s = 0;                                    // time since the hold began
   double measurement_noise_mV = 0;
   const PlantNoise* noise = nullptr;
@@ -122,9 +124,11 @@ inline void sample_loop(Loop& L, const P& plant, const StepContext& x) {
   L.ctrl.applied(L.x, L.u, L.act.applied_mV_per_s);
   ++L.samples;
   if (L.act.saturated || std::abs(L.u) >= L.ctrl.config().u_max_mV_per_s) ++L.saturated;
-  // Without branches (a chattering command changes sign nearly every sample).
-  L.switches += static_cast<long>((L.u > 0) & (L.u_prev < 0)) | static_cast<long>((L.u < 0) & (L.u_prev > 0));
-  L.u_prev = L.u != 0 ? L.u : L.u_prev;
+  // A switch: the command's sign against the last non-zero command's, in integers and without
+  // branches (a chattering command changes sign nearly every sample).
+  const int sign = static_cast<int>(L.u > 0) - static_cast<int>(L.u < 0);
+  L.switches += static_cast<long>(sign * L.last_sign < 0);
+  L.last_sign = sign != 0 ? sign : L.last_sign;
   if (L.model && x.steady) {
     // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
     const double f_true = plant.derivative(*x.tt0, L.v, L.act, *x.noise) - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
@@ -135,8 +139,7 @@ inline void sample_loop(Loop& L, const P& plant, const StepContext& x) {
 }
 
 /// 2. Record and accumulate the metrics at the step's start.
-inline void account_loop(Loop& L, const SimulationConfig& c, const StepContext& x, const std::vector<double>& step_from,
-                         const std::vector<double>& step_inv) {
+inline void account_loop(Loop& L, const SimulationConfig& c, const StepContext& x) {
   const double e = x.r - L.v, h = x.h;
   if (x.record) {
     L.s.vtm_mV.push_back(L.v);
@@ -153,11 +156,11 @@ inline void account_loop(Loop& L, const SimulationConfig& c, const StepContext& 
     ++L.steady_n;
     L.m.steady_error_max_mV = std::max(L.m.steady_error_max_mV, std::abs(e));
   }
-  if (x.hold >= 0 && static_cast<std::size_t>(x.hold) < L.last_out.size()) {
+  if (x.hold >= 0) {  // every loop's per-hold vectors have n_holds entries, and x.hold < n_holds
     const std::size_t q = static_cast<std::size_t>(x.hold);
     if (std::abs(e) > c.settle_band_mV) L.last_out[q] = x.local_s;
-    if (step_inv[q] != 0) {
-      const double p = (L.v - step_from[q]) * step_inv[q];  // fraction of the step done
+    if (x.step_inv != 0) {
+      const double p = (L.v - x.step_from) * x.step_inv;  // fraction of the step done
       if (L.t10[q] < 0 && p >= 0.1) L.t10[q] = x.local_s;
       if (L.t90[q] < 0 && p >= 0.9) L.t90[q] = x.local_s;
       if (p - 1 > L.over[q]) L.over[q] = p - 1;
@@ -188,13 +191,12 @@ void record_nan(Loop& L) {
 /// plant's and the controllers' calls are inlined into it (the unity build makes their
 /// definitions visible here).
 template <class P>
-[[gnu::flatten]] void step_loops(std::vector<Loop>& loops, const P& plant, const SimulationConfig& c, const StepContext& x,
-                const std::vector<double>& step_from, const std::vector<double>& step_inv) {
+[[gnu::flatten]] void step_loops(std::vector<Loop>& loops, const P& plant, const SimulationConfig& c, const StepContext& x) {
   if (x.sample)
     for (Loop& L : loops)
       if (!L.diverged) sample_loop(L, plant, x);
   for (Loop& L : loops) {
-    if (!L.diverged) account_loop(L, c, x, step_from, step_inv);
+    if (!L.diverged) account_loop(L, c, x);
     else if (x.record) record_nan(L);
   }
   for (Loop& L : loops)
@@ -320,13 +322,17 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
       x.sample = sample;
       x.record = record;
       x.hold = in_ref && idx < n_holds ? idx : -1;
+      if (x.hold >= 0) {
+        x.step_from = step_from[static_cast<std::size_t>(x.hold)];
+        x.step_inv = step_inv[static_cast<std::size_t>(x.hold)];
+      }
       x.local_s = in_ref ? t - static_cast<double>(idx) * hold : 0.0;
       x.steady = in_ref && x.local_s >= 0.5 * hold;
       x.r = block_idx >= 0 ? block_r : in_ref ? c.reference.levels_mV[static_cast<std::size_t>(idx) % n_levels] : c.reference.levels_mV.back();
       x.measurement_noise_mV = meas_noise;
       x.noise = &noise;
       x.affine = is_affine ? &affine : nullptr;
-      step_loops(loops, P, c, x, step_from, step_inv);
+      step_loops(loops, P, c, x);
       if (++k_mod_cr == cr) {
         k_mod_cr = 0;
         ++j;

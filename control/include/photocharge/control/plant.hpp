@@ -208,6 +208,7 @@ class PhotoemissionPlant final : public Plant {
   double bias_V_, max_power_W_;
   Mode pos_{-1, 0}, neg_{-1, 0};
   double rho_pos_ = 0, rho_neg_ = 0;
+  double g_per_s_ = 0;  ///< e / C k_V in 1/s: dV/dt's V_TM slope from the environment's charging
 };
 
 }  // namespace photocharge::control
