@@ -1,8 +1,10 @@
+#include <sched.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -116,6 +118,35 @@ void finish_process() {
     while (true) std::this_thread::sleep_for(std::chrono::seconds(1));  // the watchdog is ending the process
 }
 
+namespace {
+/// Under mpirun every rank is bound to its own core(s) (Open MPI's default); a program rank 0
+/// starts (the figures' python, while the other ranks wait asleep in mpi::finalize) would
+/// inherit that binding and run its worker processes on one core. For the scope of a spawn the
+/// calling thread's affinity is every CPU of the machine (the kernel keeps it within the cgroup's
+/// set), so the child gets them all; the thread's own binding is restored afterwards. One
+/// process without mpirun: untouched.
+class AllCpusForAChild {
+ public:
+  AllCpusForAChild() {
+    if (mpi::size() <= 1 || sched_getaffinity(0, sizeof saved_, &saved_) != 0) return;
+    cpu_set_t all;
+    CPU_ZERO(&all);
+    const long n = std::min<long>(sysconf(_SC_NPROCESSORS_CONF), CPU_SETSIZE);
+    for (long i = 0; i < n; ++i) CPU_SET(static_cast<int>(i), &all);
+    active_ = sched_setaffinity(0, sizeof all, &all) == 0;
+  }
+  ~AllCpusForAChild() {
+    if (active_) sched_setaffinity(0, sizeof saved_, &saved_);
+  }
+  AllCpusForAChild(const AllCpusForAChild&) = delete;
+  AllCpusForAChild& operator=(const AllCpusForAChild&) = delete;
+
+ private:
+  cpu_set_t saved_{};
+  bool active_ = false;
+};
+}  // namespace
+
 int run_program(const std::vector<std::string>& argv, const std::string& log_path) {
   if (argv.empty()) throw std::invalid_argument("run_program: empty argv");
   SpawnIo io;
@@ -126,6 +157,7 @@ int run_program(const std::vector<std::string>& argv, const std::string& log_pat
   int rc = 0;
   {
     const std::lock_guard<std::mutex> lock(g_children_mu);  // registered before a stop can look
+    const AllCpusForAChild cpus;
     pid = spawn_program(argv, io, rc);
     if (rc == 0) g_children.insert(pid);
   }

@@ -1,7 +1,9 @@
 #include "mpi_support.hpp"
 
+#include <chrono>
 #include <cstdlib>
 #include <stdexcept>
+#include <thread>
 
 #ifdef PHOTOCHARGE_HAVE_MPI
 #include <mpi.h>
@@ -53,6 +55,17 @@ void init(int* argc, char*** argv) {
 
 void finalize() {
 #ifdef PHOTOCHARGE_HAVE_MPI
+  if (g_active && g_size > 1) {
+    // A rank that is done waits here for the others (rank 0 still writes the outputs and draws
+    // the figures) asleep: MPI_Finalize's own wait, like any blocking MPI call, polls and keeps a
+    // core busy that rank 0's figures need.
+    MPI_Request request;
+    if (MPI_Ibarrier(MPI_COMM_WORLD, &request) == MPI_SUCCESS) {
+      int done = 0;
+      while (MPI_Test(&request, &done, MPI_STATUS_IGNORE) == MPI_SUCCESS && !done)
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
   if (g_active) MPI_Finalize();
   g_active = false;
 #endif
