@@ -51,7 +51,7 @@ void watchdog() {
   int expected = 0;
   if (!g_state.compare_exchange_strong(expected, 2)) return;
   kill_children();
-  io::remove_temporaries();
+  io::remove_temporaries(/*ending_process=*/true);
   static const char msg[] = "photocharge: error: interrupted; no output was written\n";
   if (mpi::rank() == 0) (void)!::write(2, msg, sizeof msg - 1);  // under mpirun: once, from rank 0
   ::_exit(1);

@@ -23,7 +23,7 @@ namespace photocharge::cli {
 
 namespace {
 
-constexpr double kMaxCurveRows = 5e6;
+using io::kMaxCurveRows;
 
 std::vector<double> parse_list(const std::string& text, const std::string& what) {
   std::vector<double> out;
@@ -221,12 +221,13 @@ void add_emission(CLI::App& app, Action& run) {
   cmd->add_option("--bias", c->bias, "comma-separated bias voltages in V (default -4..4 step 1)");
   cmd->add_option("--vtm", c->vtm, "TM potential range MIN:STEP:MAX in V, inclusive (default -5:0.01:5)");
   cmd->add_option("--source", c->source, "only this source");
-  cmd->add_option("--phase-scan", c->phase_scan_duty,
+  auto* scan_opt = cmd->add_option("--phase-scan", c->phase_scan_duty,
                   "also pulse each source with this duty in (0, 1) at drive phases 0:STEP:360 (phase_scan.csv, phase_scan.png)");
-  cmd->add_option("--phase-step-deg", c->phase_step_deg, "phase step of --phase-scan in degrees (default 10, 0.5 to 90)");
-  cmd->callback([c, &run] {
-    run = [c]() -> int {
-      const bool scan = c->phase_scan_duty != 0;
+  auto* step_opt = cmd->add_option("--phase-step-deg", c->phase_step_deg, "phase step of --phase-scan in degrees (default 10, 0.5 to 90)");
+  cmd->callback([c, &run, scan_opt, step_opt] {
+    const bool scan = scan_opt->count() > 0, stepped = step_opt->count() > 0;
+    run = [c, scan, stepped]() -> int {
+      if (stepped && !scan) throw InputError("--phase-step-deg is the step of --phase-scan: give --phase-scan DUTY too");
       if (scan && !(c->phase_scan_duty > 0 && c->phase_scan_duty < 1)) throw InputError("--phase-scan: the duty must be in (0, 1)");
       if (!(c->phase_step_deg >= 0.5 && c->phase_step_deg <= 90)) throw InputError("--phase-step-deg must be in [0.5, 90] degrees");
       const auto biases = parse_list(c->bias, "--bias");
@@ -246,10 +247,8 @@ void add_emission(CLI::App& app, Action& run) {
                          " rows of curves.csv exceed the limit of 5e6 (fewer biases or a coarser STEP)");
       const io::Curves curves = io::discharge_curves(*l.model, l.config, l.sources, biases, r.min, r.step, r.max);
       const long n = static_cast<long>(std::floor((r.max - r.min) / r.step + 1e-9));
-      io::make_directory(c->out);
       nlohmann::json ej = {{"equilibria", curves.equilibria}, {"provenance", provenance(*c, l)}};
       io::require_finite(ej, c->config);
-      io::write_atomic((std::filesystem::path(c->out) / "curves.csv").string(), curves.csv);
       std::string scan_csv;
       if (scan) {
         if (biases.size() > 20) throw InputError("--phase-scan: at most 20 biases");
@@ -260,19 +259,32 @@ void add_emission(CLI::App& app, Action& run) {
           throw InputError(c->config, 0, 0, e.what());
         }
       }
-      io::write_atomic((std::filesystem::path(c->out) / "equilibria.json").string(), ej.dump(1) + "\n");
+      // One set: curves, equilibria, the phase scan and its figure (drawn in a private scratch
+      // folder) are put in place together, or none of them.
+      const std::filesystem::path out(c->out);
+      io::OutputSet outs;
+      outs.folder(c->out);
+      outs.stage((out / "curves.csv").string(), curves.csv);
+      outs.stage((out / "equilibria.json").string(), ej.dump(1) + "\n");
+      bool drawn = false;
+      if (scan) {
+        const std::string scratch = outs.scratch_folder(c->out);
+        io::write_atomic((std::filesystem::path(scratch) / "phase_scan.csv").string(), scan_csv);
+        switch (run_plots(scratch, {"--phase", scratch, scratch})) {
+          case PlotOutcome::drawn: drawn = true; break;
+          case PlotOutcome::no_matplotlib: warn("figure skipped: python3 with matplotlib is not available"); break;
+          case PlotOutcome::failed:
+            throw io::IoError("the phase-scan figure failed: " + last_log_line((std::filesystem::path(scratch) / "plots.log").string()));
+        }
+        outs.adopt_all(scratch, c->out);
+      }
+      throw_if_stopped();
+      outs.commit();
       std::fprintf(stderr, "photocharge: wrote %s/curves.csv (%zu sources x %zu biases x %ld points) and equilibria.json\n", c->out.c_str(),
                    l.sources.size(), biases.size(), n + 1);
-      if (scan) {
-        io::write_atomic((std::filesystem::path(c->out) / "phase_scan.csv").string(), scan_csv);
-        std::fprintf(stderr, "photocharge: wrote %s/phase_scan.csv (duty %g, phases every %g deg)\n", c->out.c_str(), c->phase_scan_duty,
-                     c->phase_step_deg);
-        switch (run_plots(c->out, {"--phase", c->out, c->out})) {
-          case PlotOutcome::drawn: std::fprintf(stderr, "photocharge: wrote %s/phase_scan.png\n", c->out.c_str()); break;
-          case PlotOutcome::no_matplotlib: warn("figure skipped: python3 with matplotlib is not available"); break;
-          case PlotOutcome::failed: warn("the phase-scan figure failed: see " + (std::filesystem::path(c->out) / "plots.log").string()); break;
-        }
-      }
+      if (scan)
+        std::fprintf(stderr, "photocharge: wrote %s/phase_scan.csv%s (duty %g, phases every %g deg)\n", c->out.c_str(),
+                     drawn ? " and phase_scan.png" : "", c->phase_scan_duty, c->phase_step_deg);
       return 0;
     };
   });

@@ -42,9 +42,23 @@ bool draw_map_figures(const std::string& dir, const std::string& fig_dir) {
   switch (run_plots(dir, {"--map", dir, fig_dir})) {
     case PlotOutcome::drawn: return true;
     case PlotOutcome::no_matplotlib: warn("figures skipped: python3 with matplotlib is not available"); return false;
-    case PlotOutcome::failed: warn("the map figures failed: see " + (fs::path(dir) / "plots.log").string()); return false;
+    case PlotOutcome::failed: break;
   }
-  return false;
+  throw io::IoError("the map figures failed: " + last_log_line((fs::path(dir) / "plots.log").string()));
+}
+
+std::string last_log_line(const std::string& log) {
+  std::string text;
+  try {
+    text = io::read_file(log, 1 << 20);
+  } catch (const std::exception&) {
+    return "no log";
+  }
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
+  const std::size_t nl = text.rfind('\n');
+  std::string line = nl == std::string::npos ? text : text.substr(nl + 1);
+  if (line.size() > 300) line = line.substr(0, 300) + "...";
+  return line.empty() ? "no message" : line;
 }
 
 void write_map_files(const std::string& dir, const io::MapData& d) {
@@ -121,9 +135,17 @@ void add_map(CLI::App& app, Action& run) {
       for (const auto& row : d.density)
         for (double v : row)
           if (!std::isfinite(v)) throw InputError(o->abs, 0, 0, "the map is not finite");
-      write_map_files(out.string(), d);
-      io::write_atomic((out / "map.ply").string(), io::absorption_map_ply(sensor.model, r));
-      const bool figs = draw_map_figures(out.string(), out.string());
+      // The whole set (data, figures, plots.py and its log) is made in a private scratch folder
+      // and put in place together: an interrupted or failed map leaves the previous one as it was.
+      io::OutputSet outs;
+      outs.folder(out.string());
+      const std::string scratch = outs.scratch_folder(out.string());
+      write_map_files(scratch, d);
+      io::write_atomic((fs::path(scratch) / "map.ply").string(), io::absorption_map_ply(sensor.model, r));
+      const bool figs = draw_map_figures(scratch, scratch);
+      outs.adopt_all(scratch, out.string());
+      throw_if_stopped();
+      outs.commit();
       std::fprintf(stderr, "photocharge: map of %zu cells (%.3g mm, %s; trace %.2f s, %d threads) -> %s%s\n", layout.cell_count(), o->cell_mm,
                    layout.box_like() ? "cube nets" : "one panel per surface", r.trace_time_s, r.table.threads, o->out.c_str(),
                    figs ? " (map_*.png)" : "");

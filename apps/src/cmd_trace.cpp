@@ -242,14 +242,18 @@ void add_trace(CLI::App& app, Action& run) {
       }
       io::require_finite(aj, c->sensor);
       if (!root) return 0;  // rank 0 alone writes and reports
-      if (!c->map.empty()) io::write_atomic(c->map, io::absorption_map_ply(p.sensor.model, r));
       // The review tables come from the table as written (the same numbers `photocharge table` reads back).
       const AbsorptionTable written = io::read_absorption_json(aj, c->out);
-      io::write_atomic(io::sibling_path(c->out, ".csv"), io::absorption_csv(written));
-      io::write_atomic(io::sibling_path(c->out, ".md"),
-                       io::absorption_markdown(written) + (p.systematics ? io::systematics_markdown(aj["systematics"]) : std::string()));
-      if (p.systematics) io::write_atomic(io::sibling_path(c->out, ".systematics.csv"), io::systematics_csv(aj["systematics"]));
-      io::write_atomic(c->out, aj.dump(1) + "\n");
+      // Every output is one set: staged, then put in place together (or none of them).
+      io::OutputSet outs;
+      if (!c->map.empty()) outs.stage(c->map, io::absorption_map_ply(p.sensor.model, r));
+      outs.stage(io::sibling_path(c->out, ".csv"), io::absorption_csv(written));
+      outs.stage(io::sibling_path(c->out, ".md"),
+                 io::absorption_markdown(written) + (p.systematics ? io::systematics_markdown(aj["systematics"]) : std::string()));
+      if (p.systematics) outs.stage(io::sibling_path(c->out, ".systematics.csv"), io::systematics_csv(aj["systematics"]));
+      outs.stage(c->out, aj.dump(1) + "\n");
+      throw_if_stopped();
+      outs.commit();
       if (!c->quiet) std::fputs(io::absorption_split_summary(written).c_str(), stderr);
       std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads%s) -> %s\n", photons, wall,
                    photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads,

@@ -20,8 +20,11 @@ void add_map(CLI::App& app, Action& run);
 enum class PlotOutcome { drawn, no_matplotlib, failed };
 PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args);
 /// Draws the map figures (plots.py --map DIR FIG_DIR, written into DIR) when python3 with
-/// matplotlib is there; false (with a warning) otherwise.
+/// matplotlib is there; false (with a warning) when it is not; a failed drawing is an IoError
+/// with the log's last line.
 bool draw_map_figures(const std::string& dir, const std::string& fig_dir);
+/// The last line of a plots.log (for an error message), at most 300 characters.
+std::string last_log_line(const std::string& log);
 }  // namespace photocharge::cli
 namespace photocharge::io {
 struct MapData;

@@ -196,9 +196,17 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
 Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, const std::vector<int>& sources,
                         const std::vector<double>& biases, double vmin, double step, double vmax) {
   Curves c;
+  if (!(step > 0) || !(vmax >= vmin) || !std::isfinite(vmin) || !std::isfinite(vmax))
+    throw InputError("discharge curves: need a finite V_TM range with step > 0 and vmax >= vmin");
+  if (biases.size() > kMaxCurveBiases) throw InputError("discharge curves: " + std::to_string(biases.size()) + " biases; at most 1000");
+  const double points = std::floor((vmax - vmin) / step + 1e-9) + 1;
+  const double rows = static_cast<double>(sources.size()) * static_cast<double>(biases.size()) * points;
+  if (rows > kMaxCurveRows)
+    throw InputError("discharge curves: " + std::to_string(static_cast<long long>(std::min(rows, 9e18))) +
+                     " rows (sources x biases x V_TM points) exceed the limit of 5e6 (fewer biases or a coarser step)");
   c.csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
   c.equilibria = json::array();
-  const long n = static_cast<long>(std::floor((vmax - vmin) / step + 1e-9));
+  const long n = static_cast<long>(points) - 1;
   const double k = units::elementary_charge_C / model.capacitance_F();
   char line[256];
   for (int s : sources) {

@@ -4,7 +4,11 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <signal.h>
+
+#include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
@@ -111,29 +115,42 @@ void check_output_target(const std::string& path) {
   }
 }
 
-void write_atomic(const std::string& path, const std::string& content) {
-  check_output_target(path);  // a few stats; commands also call it before their work
+namespace {
+std::mutex g_commit_mu;                  // held by a commit in progress and by remove_temporaries
+std::set<std::string> g_created_folders;  // guarded by g_mu: removed (if empty) by remove_temporaries
+
+/// A short hidden name beside `target` (the target's own name may already be at NAME_MAX),
+/// unique per process.
+std::string temporary_beside(const std::string& target, const char* suffix) {
+  fs::path dir = fs::path(target).parent_path();
+  if (dir.empty()) dir = ".";
+  return (dir / (".pc" + std::to_string(::getpid()) + "-" + std::to_string(g_counter++) + suffix)).string();
+}
+
+/// Writes `content` into a new temporary beside `path` (checked as an output target) with the
+/// target's permission bits; returns its name, registered for the stop watchdog. Nothing is left
+/// behind on a failure.
+std::string stage_temporary(const std::string& path, std::string_view content) {
+  check_output_target(path);
   const std::string target = resolve_output(path);
   struct stat old{};
   const bool exists = ::lstat(target.c_str(), &old) == 0;
-  fs::path dir = fs::path(target).parent_path();
-  if (dir.empty()) dir = ".";
-  // A short name (the target's own name may already be at NAME_MAX), hidden, unique per process;
-  // removed on every failure and registered for the stop watchdog meanwhile.
   struct Temporary {
     std::string path;
     int fd = -1;
-    bool renamed = false;
+    bool kept = false;
     ~Temporary() {
       if (fd >= 0) ::close(fd);
-      if (!renamed) ::unlink(path.c_str());
-      unregister_temporary(path);
+      if (!kept) {
+        ::unlink(path.c_str());
+        unregister_temporary(path);
+      }
     }
-  } tmp{(dir / (".pc" + std::to_string(::getpid()) + "-" + std::to_string(g_counter++) + ".tmp")).string()};
+  } tmp{temporary_beside(target, ".tmp")};
   register_temporary(tmp.path);
   auto fail = [&](const std::string& what) { throw IoError(path + ": " + what + ": " + errno_text()); };
   tmp.fd = ::open(tmp.path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, exists ? (old.st_mode & 07777) : 0666);
-  if (tmp.fd < 0) fail("cannot create a file in " + dir.string());
+  if (tmp.fd < 0) fail("cannot create a file in " + fs::path(tmp.path).parent_path().string());
   if (exists && ::fchmod(tmp.fd, old.st_mode & 07777) != 0) fail("cannot keep the file's permissions");
   for (std::size_t off = 0; off < content.size();) {
     const ssize_t w = ::write(tmp.fd, content.data() + off, content.size() - off);
@@ -144,8 +161,185 @@ void write_atomic(const std::string& path, const std::string& content) {
   const int fd = tmp.fd;
   tmp.fd = -1;
   if (::close(fd) != 0) fail("write failed");
-  if (::rename(tmp.path.c_str(), target.c_str()) != 0) fail("cannot rename the temporary file into place");
-  tmp.renamed = true;
+  tmp.kept = true;
+  return tmp.path;
+}
+}  // namespace
+
+void write_atomic(const std::string& path, const std::string& content) {
+  OutputSet one;
+  one.stage(path, content);
+  one.commit();
+}
+
+CommitSection::CommitSection() { g_commit_mu.lock(); }
+CommitSection::~CommitSection() { g_commit_mu.unlock(); }
+
+OutputSet::~OutputSet() {
+  for (const File& f : files_) {
+    ::unlink(f.temporary.c_str());
+    unregister_temporary(f.temporary);
+  }
+  for (const std::string& d : scratch_) {
+    std::error_code ec;
+    fs::remove_all(d, ec);
+    unregister_temporary(d);
+  }
+  if (committed_) return;
+  for (const std::string& d : created_) {  // deepest first; only if nothing else appeared there
+    ::rmdir(d.c_str());
+    const std::lock_guard<std::mutex> lock(g_mu);
+    g_created_folders.erase(d);
+  }
+}
+
+void OutputSet::folder(const std::string& path) {
+  if (path.empty()) throw InputError("an output folder path is empty");
+  std::error_code ec;
+  std::vector<std::string> missing;
+  for (fs::path p = fs::absolute(path, ec); !p.empty() && !fs::exists(p, ec); p = p.parent_path()) {
+    missing.push_back(p.string());
+    if (p == p.parent_path()) break;
+  }
+  make_directory(path);
+  const std::lock_guard<std::mutex> lock(g_mu);
+  for (const auto& d : missing) {  // deepest first
+    created_.push_back(d);
+    g_created_folders.insert(d);
+  }
+}
+
+void OutputSet::stage(const std::string& path, std::string_view content) {
+  check_output_target(path);
+  for (const File& f : files_)
+    if (f.target == path || (path_within(f.target, path) && path_within(path, f.target)))
+      throw InputError(path, 0, 0, "is named twice among this command's outputs");
+  File f{path, stage_temporary(path, content)};
+  files_.push_back(std::move(f));
+}
+
+std::string OutputSet::scratch_folder(const std::string& dir) {
+  const std::string d = temporary_beside((fs::path(dir) / "x").string(), ".scratch");
+  std::error_code ec;
+  if (!fs::create_directory(d, ec) || ec) throw IoError(d + ": cannot create a folder" + (ec ? ": " + ec.message() : std::string()));
+  register_temporary(d);
+  scratch_.push_back(d);
+  return d;
+}
+
+void OutputSet::adopt(const std::string& produced, const std::string& path) {
+  struct stat st{};
+  if (::lstat(produced.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) throw IoError(produced + ": was not written");
+  check_output_target(path);
+  // Moved beside its target first (the scratch folder may go before the commit), as a staged file.
+  const std::string tmp = temporary_beside(resolve_output(path), ".tmp");
+  register_temporary(tmp);
+  if (::rename(produced.c_str(), tmp.c_str()) != 0) {
+    const std::string why = errno_text();
+    unregister_temporary(tmp);
+    throw IoError(path + ": cannot stage the file: " + why);
+  }
+  files_.push_back({path, tmp});
+}
+
+void OutputSet::adopt_all(const std::string& scratch, const std::string& dir) {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (fs::directory_iterator it(scratch, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string n = it->path().filename().string();
+    if (!n.empty() && n[0] != '.' && it->is_regular_file(ec)) names.push_back(n);
+  }
+  if (ec) throw IoError(scratch + ": cannot list the staged files: " + ec.message());
+  std::sort(names.begin(), names.end());  // a fixed order, whatever the directory's
+  for (const auto& n : names) adopt((fs::path(scratch) / n).string(), (fs::path(dir) / n).string());
+}
+
+void OutputSet::commit() {
+  const CommitSection hold;
+  // The previous contents of the targets, hard-linked aside first so a failed rename part-way
+  // can put them back (a file system without hard links: no roll-back, as a single write).
+  struct Done {
+    std::string target, backup;
+  };
+  std::vector<Done> done;
+  auto roll_back = [&] {
+    for (auto it = done.rbegin(); it != done.rend(); ++it) {
+      if (!it->backup.empty()) ::rename(it->backup.c_str(), it->target.c_str());
+      else ::unlink(it->target.c_str());
+    }
+  };
+  for (const File& f : files_) {
+    std::string target;
+    try {
+      check_output_target(f.target);
+      target = resolve_output(f.target);
+    } catch (...) {
+      roll_back();
+      throw;
+    }
+    std::string backup;
+    struct stat st{};
+    if (::lstat(target.c_str(), &st) == 0) {
+      backup = temporary_beside(target, ".bak");
+      if (::link(target.c_str(), backup.c_str()) != 0) backup.clear();
+      else register_temporary(backup);
+    }
+    if (::rename(f.temporary.c_str(), target.c_str()) != 0) {
+      const std::string why = errno_text();
+      if (!backup.empty()) {
+        ::unlink(backup.c_str());
+        unregister_temporary(backup);
+      }
+      roll_back();
+      for (const auto& d : done)
+        if (!d.backup.empty()) unregister_temporary(d.backup);
+      throw IoError(f.target + ": cannot rename the temporary file into place: " + why);
+    }
+    unregister_temporary(f.temporary);
+    done.push_back({target, backup});
+  }
+  for (const auto& d : done)
+    if (!d.backup.empty()) {
+      ::unlink(d.backup.c_str());
+      unregister_temporary(d.backup);
+    }
+  files_.clear();
+  committed_ = true;
+  const std::lock_guard<std::mutex> lock(g_mu);
+  for (const auto& d : created_) g_created_folders.erase(d);
+}
+
+void remove_stale_staging(const std::string& parent) {
+  std::error_code ec;
+  for (fs::directory_iterator it(parent.empty() ? "." : parent, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    // .NAME.pcPID.staging, .NAME.pcPID.old (a study), .pcPID-N.tmp|.bak|.scratch (a file set)
+    std::size_t at = std::string::npos;
+    bool ours = false;
+    for (const char* tail : {".staging", ".old"}) {
+      const std::string t(tail);
+      if (name.size() > t.size() && name.compare(name.size() - t.size(), t.size(), t) == 0) {
+        const std::size_t pc = name.rfind(".pc", name.size() - t.size());
+        if (name[0] == '.' && pc != std::string::npos && pc > 0) {
+          at = pc + 3;
+          ours = true;
+        }
+      }
+    }
+    if (!ours && name.rfind(".pc", 0) == 0) {
+      for (const char* tail : {".tmp", ".bak", ".scratch"})
+        if (name.size() > std::strlen(tail) && name.compare(name.size() - std::strlen(tail), std::strlen(tail), tail) == 0) ours = true;
+      at = 3;
+    }
+    if (!ours) continue;
+    std::size_t end_digits = at;
+    while (end_digits < name.size() && std::isdigit(static_cast<unsigned char>(name[end_digits]))) ++end_digits;
+    if (end_digits == at || end_digits - at > 9) continue;
+    const long pid = std::stol(name.substr(at, end_digits - at));
+    if (pid <= 0 || pid == ::getpid() || ::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;
+    std::error_code rm;
+    fs::remove_all(it->path(), rm);
+  }
 }
 
 void check_output_folder(const std::string& path) {
@@ -171,9 +365,15 @@ void unregister_temporary(const std::string& path) {
   g_temporaries.erase(path);
 }
 
-void remove_temporaries() noexcept {
-  // Called at most once, when the process is about to _exit: take what is there without waiting
-  // on a lock another thread may hold forever.
+void remove_temporaries(bool ending_process) noexcept {
+  // A commit in progress is a few renames: let it finish (up to 10 s), then start none.
+  std::unique_lock<std::mutex> commit(g_commit_mu, std::try_to_lock);
+  for (int i = 0; i < 5000 && !commit.owns_lock(); ++i) {
+    ::usleep(2000);
+    commit.try_lock();
+  }
+  if (ending_process && commit.owns_lock()) commit.release();  // held until _exit: no commit starts
+  // Take what is there without waiting on a lock another thread may hold forever.
   std::unique_lock<std::mutex> lock(g_mu, std::try_to_lock);
   for (int i = 0; i < 100 && !lock.owns_lock(); ++i) {
     ::usleep(2000);
@@ -185,6 +385,10 @@ void remove_temporaries() noexcept {
     fs::remove_all(p, ec);
   }
   g_temporaries.clear();
+  std::vector<std::string> folders(g_created_folders.begin(), g_created_folders.end());
+  std::sort(folders.begin(), folders.end(), [](const std::string& a, const std::string& b) { return a.size() > b.size(); });
+  for (const auto& d : folders) ::rmdir(d.c_str());  // only if empty: deepest first
+  g_created_folders.clear();
 }
 
 bool path_within(const std::string& path, const std::string& folder) {

@@ -47,12 +47,14 @@ fs::path prepare_results_folder(const fs::path& shown) {
     if (io::path_within(in, target.string()))
       throw InputError(shown.string(), 0, 0, "holds one of this study's inputs (" + in + "); a run replaces the whole folder: choose another");
   io::make_directory(target.parent_path().string());
+  io::remove_stale_staging(target.parent_path().string());  // what a killed run left beside it
   return target;
 }
 
 /// Replaces `final_out` by the finished staging folder; the old results go only once the new
 /// ones are in place.
 void move_into_place(const fs::path& staging, const fs::path& final_out) {
+  const io::CommitSection hold;  // a stop waits until both renames are done
   std::error_code ec;
   const fs::path old = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".old");
   const bool had = fs::exists(final_out, ec);
@@ -96,7 +98,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   StudyConfig c = study_path.empty() ? default_study() : read_study(study_path);
   if (threads_override != 0) c.threads = cap_threads(threads_override, "--threads");
   else c.threads = cap_threads(c.threads, "trace.threads");
-  const fs::path out_shown = out_arg.empty() ? fs::path("photocharge-results") : fs::path(out_arg);
+  if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
+  const fs::path out_shown(out_arg);
   if (!c.sensor_path.empty()) io::check_input_file(c.sensor_path);  // recorded: it may not lie in the results folder
   // Under mpirun every rank runs the study's own pipeline (each needs its trace for the sweep
   // points that reuse it) and its share of the sweep points; rank 0 alone writes the results,
@@ -167,7 +170,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
 void add_run(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("run", "End-to-end study: geometry -> trace -> emission -> control -> figures and report");
   struct Opts {
-    std::string study, out;
+    std::string study, out = "photocharge-results";
     int threads = 0;
   };
   auto o = std::make_shared<Opts>();

@@ -136,11 +136,17 @@ StudyConfig read_study(const std::string& path) {
     if (e->has("bias_V")) {
       c.biases = e->numbers("bias_V");
       if (c.biases.empty()) throw e->error("bias_V", "must not be empty");
+      if (c.biases.size() > io::kMaxCurveBiases) throw e->error("bias_V", std::to_string(c.biases.size()) + " biases; at most 1000");
+      for (double b : c.biases)
+        if (!(std::abs(b) <= 1e4)) throw e->error("bias_V", "biases must be finite and within +-1e4 V");
     }
     c.vmin = e->number_or("vtm_min_V", c.vmin);
     c.vstep = e->number_or("vtm_step_V", c.vstep);
     c.vmax = e->number_or("vtm_max_V", c.vmax);
     if (!(c.vstep > 0) || c.vmax < c.vmin) throw e->error_here("emission: need vtm_step_V > 0 and vtm_max_V >= vtm_min_V");
+    if (!(std::abs(c.vmin) <= 1e4 && std::abs(c.vmax) <= 1e4)) throw e->error_here("emission: vtm_min_V and vtm_max_V must be within +-1e4 V");
+    if (static_cast<double>(c.biases.size()) * (std::floor((c.vmax - c.vmin) / c.vstep + 1e-9) + 1) > io::kMaxCurveRows)
+      throw e->error_here("emission: bias_V x the V_TM grid is more than 5e6 curve points per source (fewer biases or a coarser vtm_step_V)");
     c.v0 = e->number_or("operating_point_V", 0.0);
     e->finish();
   }

@@ -85,6 +85,34 @@ if _BINARY:
     _core.set_mesh_import_helper(_BINARY)
 
 
+def _whole(name: str, v: Any, lo: int, hi: int) -> int:
+    """A whole number in [lo, hi]: bool, a fraction or a string is refused, never rounded."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        if isinstance(v, (float, np.floating)) and float(v).is_integer():
+            v = int(v)
+        else:
+            raise InputError(f"{name} must be a whole number in {lo}..{hi}, not {v!r}")
+    if not lo <= int(v) <= hi:
+        raise InputError(f"{name} must be a whole number in {lo}..{hi}, not {v!r}")
+    return int(v)
+
+
+def _real(name: str, v: Any) -> float:
+    """A real number: bool, complex and strings are refused."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise InputError(f"{name} must be a real number, not {v!r}")
+    return float(v)
+
+
+def _real_array(name: str, v: Any) -> np.ndarray:
+    """Potentials as a C-contiguous float64 array, any layout; complex, boolean or non-numeric
+    input is refused rather than cast."""
+    a = np.asarray(v)
+    if a.dtype.kind not in "iuf":
+        raise InputError(f"{name} must be real numbers (int or float), not dtype {a.dtype}")
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
 def _path(p: PathLike) -> str:
     return os.fspath(p)
 
@@ -166,7 +194,10 @@ class Sensor:
         """The TM's capacitance to every housing surface from the mesh (walk on spheres): the
         content of CAP.json (``photocharge capacitance``) as a dict. Save it with
         :func:`json.dump` or pass the CLI's CAP.json to :class:`EmissionModel`."""
-        return json.loads(self._core.capacitance_json(target_rel_stderr, seed, threads, max_walks, progress))
+        return json.loads(self._core.capacitance_json(_real("target_rel_stderr", target_rel_stderr),
+                                                      _whole("seed", seed, 0, 2**63 - 1),
+                                                      _whole("threads", threads, 0, 2**31 - 1),
+                                                      _whole("max_walks", max_walks, 1, 10**12), progress))
 
     def __repr__(self) -> str:
         return f"photocharge.Sensor({self.path!r})"
@@ -265,8 +296,9 @@ def trace(sensor: Sensor, photons: int = 1_000_000, seed: int = 1, threads: int 
         raise TypeError("trace: sensor must be a photocharge.Sensor")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= 2**63 - 1:
         raise InputError("seed must be a whole number in 0..9223372036854775807")
-    text, tri = _core.trace(sensor._core, int(photons), int(seed), int(threads), float(target_stderr),
-                            int(max_photons), bool(triangle_map), progress)
+    text, tri = _core.trace(sensor._core, _whole("photons", photons, 1, 10**12), int(seed),
+                            _whole("threads", threads, 0, 2**31 - 1), _real("target_stderr", target_stderr),
+                            _whole("max_photons", max_photons, 1, 10**12), bool(triangle_map), progress)
     a = Absorption(text, "<trace>", tri)
     _warn(_core.absorption_warnings(text))
     return a
@@ -308,12 +340,14 @@ class EmissionModel:
         positively) at every TM potential in ``vtm_V`` (V, any shape), for ``source`` at its
         configured power (or ``power_nW``) and the electrode bias ``bias_V``. Vectorised: one
         C++ loop, the GIL released."""
-        return self._core.evaluate(source, float(bias_V), vtm_V, power_nW, False)
+        return self._core.evaluate(source, _real("bias_V", bias_V), _real_array("vtm_V", vtm_V),
+                                   None if power_nW is None else _real("power_nW", power_nW), False)
 
     def dvdt_V_per_s(self, source: str, bias_V: float, vtm_V: Any,
                      power_nW: Optional[float] = None) -> np.ndarray:
         """dV_TM/dt (V/s) = e * rate / C_T at every potential in ``vtm_V``."""
-        return self._core.evaluate(source, float(bias_V), vtm_V, power_nW, True)
+        return self._core.evaluate(source, _real("bias_V", bias_V), _real_array("vtm_V", vtm_V),
+                                   None if power_nW is None else _real("power_nW", power_nW), True)
 
     def equilibria(self, source: str, bias_V: float, vmin_V: float = -5.0, vmax_V: float = 5.0,
                    step_V: float = 0.01, power_nW: Optional[float] = None) -> list[dict]:
@@ -374,7 +408,8 @@ def simulate(scenario: Config, out: Optional[PathLike] = None, threads: int = 0)
     the N noise realisations run on ``threads`` workers (0 = all cores); ``series`` is the first
     (the scenario's seed) and ``metrics["ensemble"]`` holds every metric's mean, std and
     5/50/95 % quantiles."""
-    series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out), int(threads))
+    series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out),
+                                            _whole("threads", threads, 0, 2**31 - 1))
     _warn(warns)
     return Simulation(series, json.loads(metrics))
 
@@ -396,7 +431,7 @@ class StudyResult:
 def run_study(study: Optional[PathLike] = None, out: PathLike = "photocharge-results", threads: int = 0) -> StudyResult:
     """The end-to-end study (``photocharge run``): a STUDY.toml, or None for the built-in study on
     the default sensor, into the folder ``out`` (replaced only when the run completes)."""
-    rc = _core.run_study(None if study is None else _path(study), _path(out), int(threads))
+    rc = _core.run_study(None if study is None else _path(study), _path(out), _whole("threads", threads, 0, 2**31 - 1))
     if rc != 0:
         raise RuntimeError(f"photocharge run ended with status {rc}")
     folder = Path(out)

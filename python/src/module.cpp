@@ -132,9 +132,20 @@ std::function<void(double)> progress_callback(const py::object& callable, Callba
 // ---------------------------------------------------------------------------------------------
 // Python values -> TOML (dicts in place of TOML files)
 
-void to_toml(py::handle v, const std::string& where, const std::function<void(toml::node&&)>& put);
+/// How deep dicts and lists may nest in a configuration (TOML files are a few levels deep): a
+/// deeper one, or one that contains itself, is refused before it can exhaust the C stack.
+constexpr int kMaxNesting = 64;
 
-toml::table dict_to_table(py::handle d, const std::string& where) {
+void to_toml(py::handle v, const std::string& where, const std::function<void(toml::node&&)>& put, int depth);
+
+void check_depth(int depth, const std::string& where) {
+  if (depth > kMaxNesting)
+    throw InputError((where.empty() ? std::string("the configuration") : where.substr(0, 200)) + ": nested more than " +
+                     std::to_string(kMaxNesting) + " levels deep (or a dict or list that contains itself)");
+}
+
+toml::table dict_to_table(py::handle d, const std::string& where, int depth = 0) {
+  check_depth(depth, where);
   if (!py::isinstance<py::dict>(d)) throw InputError(where + ": expected a dict");
   toml::table t;
   for (auto item : py::reinterpret_borrow<py::dict>(d)) {
@@ -149,12 +160,13 @@ toml::table dict_to_table(py::handle d, const std::string& where) {
       else if (auto* f = n.as_floating_point()) t.insert_or_assign(key, f->get());
       else if (auto* b = n.as_boolean()) t.insert_or_assign(key, b->get());
       else if (auto* s = n.as_string()) t.insert_or_assign(key, s->get());
-    });
+    }, depth + 1);
   }
   return t;
 }
 
-void to_toml(py::handle v, const std::string& where, const std::function<void(toml::node&&)>& put) {
+void to_toml(py::handle v, const std::string& where, const std::function<void(toml::node&&)>& put, int depth) {
+  check_depth(depth, where);
   if (py::isinstance<py::bool_>(v)) {
     toml::value<bool> b(v.cast<bool>());
     put(std::move(b));
@@ -174,12 +186,12 @@ void to_toml(py::handle v, const std::string& where, const std::function<void(to
     toml::value<std::string> s(v.cast<std::string>());
     put(std::move(s));
   } else if (py::isinstance<py::dict>(v)) {
-    put(dict_to_table(v, where));
+    put(dict_to_table(v, where, depth));
   } else if (py::isinstance<py::list>(v) || py::isinstance<py::tuple>(v) || py::hasattr(v, "tolist")) {
     py::object seq = py::reinterpret_borrow<py::object>(v);
     if (py::hasattr(v, "tolist")) seq = seq.attr("tolist")();
     if (!py::isinstance<py::list>(seq) && !py::isinstance<py::tuple>(seq)) {
-      to_toml(seq, where, put);  // a NumPy scalar
+      to_toml(seq, where, put, depth + 1);  // a NumPy scalar
       return;
     }
     toml::array a;
@@ -193,7 +205,7 @@ void to_toml(py::handle v, const std::string& where, const std::function<void(to
         else if (auto* f = n.as_floating_point()) a.push_back(f->get());
         else if (auto* b = n.as_boolean()) a.push_back(b->get());
         else if (auto* s = n.as_string()) a.push_back(s->get());
-      });
+      }, depth + 1);
     }
     put(std::move(a));
   } else {
@@ -479,31 +491,41 @@ void check_range(double vmin_V, double step_V, double vmax_V, const char* what) 
     throw InputError(std::string(what) + ": need step_V > 0, vmax_V >= vmin_V and at most 1e6 steps");
 }
 
-/// rate (e/s) or dV/dt (V/s) at every element of vtm_V, without per-point Python work.
-py::array_t<double> emission_eval(PyEmission& e, const std::string& source, double bias_V, const py::array_t<double, py::array::forcecast>& vtm,
+/// rate (e/s) or dV/dt (V/s) at every element of vtm_V, without per-point Python work. The
+/// array is read as a C-contiguous float64 copy when it is not one already (any layout, stride
+/// or order: reversed, sliced, transposed, Fortran), and evaluated in blocks with the GIL
+/// released, checking for Ctrl-C between blocks.
+py::array_t<double> emission_eval(PyEmission& e, const std::string& source, double bias_V,
+                                  const py::array_t<double, py::array::c_style | py::array::forcecast>& vtm,
                                   const std::optional<double>& power_nW, bool dvdt) {
   const int s = source_of(e, source);
   const double P = power_of(e, source, power_nW);
   check_potential(bias_V, "bias_V");
-  py::array_t<double> out(vtm.request().shape);
-  const auto n = vtm.size();
+  std::vector<py::ssize_t> shape(vtm.shape(), vtm.shape() + vtm.ndim());
+  py::array_t<double> out(shape);
+  const py::ssize_t n = vtm.size();
   const double* in = vtm.data();
   double* o = out.mutable_data();
-  bool bad = false;
-  {
-    py::gil_scoped_release nogil;
-    const auto& m = *e.setup.model;
-    const double k = dvdt ? e.k_V_per_e : 1.0;
-    for (py::ssize_t i = 0; i < n; ++i) {
-      const double v = in[i];
-      if (!(std::abs(v) <= 1e4)) {
-        bad = true;
-        break;
+  const auto& m = *e.setup.model;
+  const double k = dvdt ? e.k_V_per_e : 1.0;
+  constexpr py::ssize_t kBlock = 1 << 18;
+  for (py::ssize_t b = 0; b < n; b += kBlock) {
+    bool bad = false;
+    {
+      py::gil_scoped_release nogil;
+      const py::ssize_t end = std::min(n, b + kBlock);
+      for (py::ssize_t i = b; i < end; ++i) {
+        const double v = in[i];
+        if (!(std::abs(v) <= 1e4)) {
+          bad = true;
+          break;
+        }
+        o[i] = m.rate_e_per_s(s, P, bias_V, v) * k;
       }
-      o[i] = m.rate_e_per_s(s, P, bias_V, v) * k;
     }
+    if (bad) throw InputError("vtm_V must be finite and within +-1e4 V");
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
   }
-  if (bad) throw InputError("vtm_V must be finite and within +-1e4 V");
   return out;
 }
 

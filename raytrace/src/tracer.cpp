@@ -60,6 +60,13 @@ struct alignas(64) Tally {
   /// triangles, not one array per chunk of a wave. Null: no per-triangle tallies.
   int64_t* triangle_fixed = nullptr;
   std::vector<std::pair<long, double>> cell_hits;  ///< (cell, power) in the order of the absorptions
+  /// One photon's absorptions until it ends (reused from photon to photon): see run_photon.
+  struct Deposit {
+    std::size_t triangle;
+    double power;
+    long cell;
+  };
+  std::vector<Deposit> photon;
   double escaped = 0, terminated = 0;
   long long rays = 0;
   std::vector<float> rays_recorded;
@@ -176,7 +183,19 @@ class Transport {
     Stokes stokes{1, 0, 0, 0};
     Eigen::Vector3d basis_a = Frame(dir).t;  // the Stokes basis a-axis, perpendicular to dir
     FresnelCache fresnel_cache;
-    for (int bounce = 0; bounce < opt_.max_bounces; ++bounce) {
+    // The photon's absorptions are held until it ends. Russian roulette keeps the expected power
+    // but not each photon's: a survivor's doubled weight can make one photon deposit more than
+    // its power, so a closed cavity's fractions could exceed 1. A photon that met the roulette
+    // has every deposit (and its escape or cut-off) divided by its own total, so each photon
+    // carries exactly its power; by the roulette's martingale property (the deposits before a
+    // roulette draw are independent of it, and the draw has mean zero) the bias of this ratio is
+    // of order roulette_weight^2 (1e-8 at the default), far below the statistics. A photon that
+    // never met it is tallied exactly as it was absorbed.
+    t.photon.clear();
+    bool rouletted = false;
+    double escaped = 0, terminated = 0;
+    int bounce = 0;
+    for (; bounce < opt_.max_bounces; ++bounce) {
       EmbreeScene::Hit hit;
       ++t.rays;
       if constexpr (Record) {  // benchmarks only (TraceOptions::record_rays)
@@ -184,8 +203,9 @@ class Transport {
         for (int c = 0; c < 3; ++c) t.rays_recorded.push_back(static_cast<float>(dir[c]));
       }
       if (!scene_.intersect(pos, dir, hit)) {
-        t.escaped += w;
-        return;
+        escaped = w;
+        w = 0;
+        break;
       }
       const std::size_t tri = static_cast<std::size_t>(hit.triangle);
       const TriangleRecord& r = tri_[tri];
@@ -200,23 +220,35 @@ class Transport {
                                                                       : interpolate(mat.optical_constants, lambda);
       const Interaction in = interact(mat, r.material, nk, dir, n, e, stokes, basis_a, fresnel_cache);
       const double absorbed = w * (1.0 - in.R);
-      if (absorbed > 0) {
-        deposit(t, tri, r, bin, absorbed);
-        if (opt_.hit_cells) {
-          const long cell = opt_.hit_cells->cell(tri, r.v0 + hit.u * r.e1 + hit.v * r.e2);
-          if (cell >= 0) t.cell_hits.push_back({cell, absorbed});
-        }
-      }
+      if (absorbed > 0)
+        t.photon.push_back({tri, absorbed, opt_.hit_cells ? opt_.hit_cells->cell(tri, r.v0 + hit.u * r.e1 + hit.v * r.e2) : -1L});
       w *= in.R;
-      if (w <= 0) return;
+      if (w <= 0) break;
       if (w < opt_.roulette_weight) {
-        if (e[3] < 0.5) return;  // killed; the survivors carry its weight on average
+        rouletted = true;
+        if (e[3] < 0.5) {  // killed; the survivors carry its weight on average
+          w = 0;
+          break;
+        }
         w *= 2.0;
       }
       pos = r.v0 + hit.u * r.e1 + hit.v * r.e2 + offset_m_ * n;
       dir = in.out;
     }
-    t.terminated += w;
+    if (bounce == opt_.max_bounces) terminated = w;
+    double scale = 1.0;
+    if (rouletted) {
+      double total = escaped + terminated;
+      for (const auto& d : t.photon) total += d.power;
+      scale = total > 0 ? 1.0 / total : 0.0;
+    }
+    for (const auto& d : t.photon) {
+      const double a = d.power * scale;
+      deposit(t, d.triangle, tri_[d.triangle], bin, a);
+      if (d.cell >= 0) t.cell_hits.push_back({d.cell, a});
+    }
+    if (escaped > 0) t.escaped += escaped * scale;
+    if (bounce == opt_.max_bounces) t.terminated += terminated * scale;
   }
 
  private:
@@ -439,6 +471,14 @@ void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const Tra
 namespace {
 /// A finished source's fractions of its emitted power and their batch-means standard errors,
 /// from its reduced state.
+/// A tally as a fraction of N photons' power. Each photon carries exactly its power (see
+/// run_photon), so a sum exceeds N only by floating-point rounding: such a fraction is 1. A larger
+/// excess is left for the table's own check to refuse (it would be a defect).
+double fraction_of(double sum, double N) {
+  const double f = sum / N;
+  return f > 1 && f <= 1 + 1e-12 ? 1.0 : f;
+}
+
 SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing, const Source& src, const TraceCheckpoint& st,
                                    std::size_t nb) {
   const std::size_t ns = m.surfaces.size(), np = pairing.pairs.size();
@@ -450,9 +490,9 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
   sa.center_nm = src.center_nm;
   sa.fwhm_nm = src.fwhm_nm;
   sa.photons = st.done;
-  sa.escaped = total.escaped / N;
+  sa.escaped = fraction_of(total.escaped, N);
   sa.escaped_stderr = batch_stderr(st.chunk_escaped, chunk_n);
-  sa.terminated = total.terminated / N;
+  sa.terminated = fraction_of(total.terminated, N);
   for (Body body : {Body::test_mass, Body::housing}) {
     std::vector<double> sums(chunk_n.size(), 0.0);
     double sum = 0;
@@ -461,21 +501,23 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
       sum += total.surface[s];
       for (std::size_t c = 0; c < sums.size(); ++c) sums[c] += st.chunk_surface[s][c];
     }
-    (body == Body::test_mass ? sa.test_mass_absorbed : sa.housing_absorbed) = sum / N;
+    (body == Body::test_mass ? sa.test_mass_absorbed : sa.housing_absorbed) = fraction_of(sum, N);
     (body == Body::test_mass ? sa.test_mass_stderr : sa.housing_stderr) = batch_stderr(sums, chunk_n);
   }
-  for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, total.surface[s] / N, batch_stderr(st.chunk_surface[s], chunk_n)});
+  for (std::size_t s = 0; s < ns; ++s) sa.surfaces.push_back({m.surfaces[s].name, fraction_of(total.surface[s], N), batch_stderr(st.chunk_surface[s], chunk_n)});
   for (std::size_t p = 0; p < np; ++p) {
     PairAbsorption pa;
     pa.housing = pairing.pairs[p].housing;
     pa.tm_spectrum.resize(nb);
     pa.housing_spectrum.resize(nb);
     for (std::size_t k = 0; k < nb; ++k) {
-      pa.tm_spectrum[k] = total.pair_tm[p * nb + k] / N;
-      pa.housing_spectrum[k] = total.pair_h[p * nb + k] / N;
+      pa.tm_spectrum[k] = fraction_of(total.pair_tm[p * nb + k], N);
+      pa.housing_spectrum[k] = fraction_of(total.pair_h[p * nb + k], N);
       pa.tm_absorbed += pa.tm_spectrum[k];
       pa.housing_absorbed += pa.housing_spectrum[k];
     }
+    pa.tm_absorbed = fraction_of(pa.tm_absorbed, 1.0);
+    pa.housing_absorbed = fraction_of(pa.housing_absorbed, 1.0);
     pa.tm_stderr = batch_stderr(st.chunk_pair_tm[p], chunk_n);
     pa.housing_stderr = batch_stderr(st.chunk_pair_h[p], chunk_n);
     sa.pairs.push_back(std::move(pa));
@@ -486,7 +528,7 @@ SourceAbsorption source_absorption(const SensorModel& m, const Pairing& pairing,
   auto group = [&](std::string name, const std::vector<double>& sums) {
     double sum = 0;
     for (double v : sums) sum += v;
-    sa.groups.push_back({std::move(name), std::max(0.0, sum / N), batch_stderr(sums, chunk_n)});
+    sa.groups.push_back({std::move(name), std::max(0.0, fraction_of(sum, N)), batch_stderr(sums, chunk_n)});
   };
   std::vector<double> paired(C, 0.0), housing(C, 0.0);
   for (std::size_t p = 0; p < np; ++p)

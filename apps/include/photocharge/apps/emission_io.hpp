@@ -30,6 +30,11 @@ struct Curves {
   std::string csv;
   nlohmann::json equilibria;
 };
+/// Limits of one set of curves (the command line, the study and Python alike): rows of
+/// curves.csv and biases.
+inline constexpr double kMaxCurveRows = 5e6;
+inline constexpr std::size_t kMaxCurveBiases = 1000;
+/// Throws InputError past those limits, before any work.
 Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config,
                         const std::vector<int>& sources, const std::vector<double>& biases, double vmin_V, double step_V, double vmax_V);
 

@@ -5,6 +5,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace photocharge::io {
@@ -44,10 +45,64 @@ void check_output_folder(const std::string& path);
 void make_directory(const std::string& path);
 
 /// Temporary files and folders in progress: removed by remove_temporaries() when the process
-/// must stop at once (a second past SIGINT / SIGTERM).
+/// must stop at once (a second past SIGINT / SIGTERM), with the folders an uncommitted
+/// OutputSet created (when empty). It waits for a commit in progress; `ending_process`: no commit
+/// starts after it (the caller is about to _exit).
 void register_temporary(const std::string& path);
 void unregister_temporary(const std::string& path);
-void remove_temporaries() noexcept;
+void remove_temporaries(bool ending_process = false) noexcept;
+
+/// All of one command's output files as one transaction: each is staged (written to a temporary
+/// beside its target, or produced there by another program), then commit() puts them all in place
+/// together. An interruption (the stop watchdog) waits for a commit in progress and never starts
+/// inside one; a rename that fails part-way gives the targets already replaced their previous
+/// contents back. Nothing committed: the destructor removes every staged file and every folder
+/// the set created (so a failed command leaves neither half a set nor an empty folder).
+class OutputSet {
+ public:
+  OutputSet() = default;
+  OutputSet(const OutputSet&) = delete;
+  OutputSet& operator=(const OutputSet&) = delete;
+  ~OutputSet();
+  /// Creates `path` (and parents) if missing, remembering what it created: removed again when
+  /// nothing is committed. InputError when a non-folder is in the way, IoError when it fails.
+  void folder(const std::string& path);
+  /// Stages `content` for `path` (checked as by write_atomic; its folder must exist).
+  void stage(const std::string& path, std::string_view content);
+  /// A fresh hidden folder beside the targets in `dir` for another program's outputs (figures);
+  /// adopt() then stages each file it wrote. Removed with the set.
+  std::string scratch_folder(const std::string& dir);
+  /// Stages the file `produced` (written by another program, in the same file system) for
+  /// `path`; refuses a missing or non-regular file with IoError.
+  void adopt(const std::string& produced, const std::string& path);
+  /// adopt() for every regular file directly in `scratch` (hidden ones skipped) into `dir`.
+  void adopt_all(const std::string& scratch, const std::string& dir);
+  /// Puts every staged file in place (in the order staged) and forgets the set.
+  void commit();
+  bool empty() const { return files_.empty(); }
+
+ private:
+  struct File {
+    std::string target, temporary;
+  };
+  std::vector<File> files_;
+  std::vector<std::string> created_, scratch_;
+  bool committed_ = false;
+};
+
+/// Holds off the stop watchdog's removal of temporaries (and so the end of the process) while a
+/// group of renames is under way; OutputSet::commit takes it.
+class CommitSection {
+ public:
+  CommitSection();
+  ~CommitSection();
+  CommitSection(const CommitSection&) = delete;
+  CommitSection& operator=(const CommitSection&) = delete;
+};
+
+/// Removes `.NAME.pcPID.staging` / `.NAME.pcPID.old` folders in `parent` left by a process that is
+/// gone (SIGKILL leaves them); a live process's are kept.
+void remove_stale_staging(const std::string& parent);
 
 /// True when `path` (resolved) is inside `folder` (resolved) or is it.
 bool path_within(const std::string& path, const std::string& folder);
