@@ -46,6 +46,7 @@ photocharge_test(test_cli_map SOURCES e2e/test_cli_map.cpp LINKS photocharge::io
 photocharge_test(test_cli_systematics SOURCES e2e/test_cli_systematics.cpp LINKS photocharge::io)
 photocharge_test(test_cli_hostile SOURCES e2e/test_cli_hostile.cpp LINKS photocharge::io)
 photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS photocharge::io)
+photocharge_test(test_cli_transactions SOURCES e2e/test_cli_transactions.cpp LINKS photocharge::io)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)

@@ -372,12 +372,16 @@ TEST(Model, CapacitiveCouplingMatchesBruteForceOverPhase) {
   ASSERT_LT(k.kappa_injection, 1.0);
   ASSERT_GT(k.kappa_pos, 0.0);
   EXPECT_EQ(k.coupling_source, "parallel plates");
-  // kappa from the pairs' parallel plates: C_k / C_T (here the configured C_T).
-  double inj = 0;
-  for (const auto& p : t.pairs)
+  // kappa from the pairs' parallel plates: C_k / C_T of that one solution (the plates' sum),
+  // whatever C_T is configured for the charge (a pinned C_T never rescales the couplings).
+  double inj = 0, plates = 0;
+  for (const auto& p : t.pairs) {
+    plates += units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
     if (t.find_surface(p.housing)->electrode == Electrode::injection) inj += units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
-  EXPECT_NEAR(k.kappa_injection, inj / model.capacitance_F(), 1e-12);
-  EXPECT_NEAR(k.ac_amplitude_V, 5.0 * inj / model.capacitance_F(), 1e-12);
+  }
+  ASSERT_NE(model.capacitance_F(), plates);  // the configured C_T differs: the test can tell them apart
+  EXPECT_NEAR(k.kappa_injection, inj / plates, 1e-12);
+  EXPECT_NEAR(k.ac_amplitude_V, 5.0 * inj / plates, 1e-12);
   const double P = 10e-9, bias = 1.0;
   EmissionConfig cs = c;
   cs.injection_amplitude_V = 0;

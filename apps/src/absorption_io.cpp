@@ -203,7 +203,8 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
       a.electrode = *e;
     }
     a.area_m2 = c.number(s, w, "area_m2");
-    if (a.area_m2 < 0 || a.area_m2 > 1e6) c.fail(w + ".area_m2", "must be in [0, 1e6] m^2");
+    // A sensor lies within +-1 km: its surfaces' areas within 1e9 m^2.
+    if (a.area_m2 < 0 || a.area_m2 > 1e9) c.fail(w + ".area_m2", "must be in [0, 1e9] m^2");
     if (t.find_surface(a.name)) c.fail(w + ".name", "duplicate surface '" + a.name + "'");
     t.surfaces.push_back(a);
   }
@@ -215,9 +216,11 @@ AbsorptionTable read_absorption_json(const json& j, const std::string& path) {
     g.tm_area_m2 = c.number(p, w, "tm_area_m2");
     g.housing_area_m2 = c.number(p, w, "housing_area_m2");
     g.gap_m = c.number(p, w, "gap_m");
-    if (!(g.gap_m > 0 && g.gap_m <= 1e3)) c.fail(w + ".gap_m", "must be in (0, 1000] m");
-    if (g.tm_area_m2 < 0 || g.housing_area_m2 < 0 || g.tm_area_m2 > 1e6 || g.housing_area_m2 > 1e6)
-      c.fail(w, "areas must be in [0, 1e6] m^2");
+    // A pair's gap is between two separate conductors of a sensor: from 1 um to 1 km.
+    if (!(g.gap_m >= 1e-6 && g.gap_m <= 1e3)) c.fail(w + ".gap_m", "must be in [1e-6, 1000] m (1 um to 1 km)");
+    if (g.tm_area_m2 < 0 || g.housing_area_m2 < 0 || g.tm_area_m2 > 1e9 || g.housing_area_m2 > 1e9)
+      c.fail(w, "areas must be in [0, 1e9] m^2");
+    if (!(g.tm_area_m2 > 0)) c.fail(w + ".tm_area_m2", "must be > 0: a pair is made of the TM triangles that face its housing surface");
     const AbsorptionSurface* hs = t.find_surface(g.housing);
     if (!hs) c.fail(w + ".housing", "names no surface");
     if (hs->body != Body::housing) c.fail(w + ".housing", "'" + g.housing + "' is not a housing surface");

@@ -1,5 +1,6 @@
 #include "photocharge/apps/capacitance_io.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "photocharge/apps/absorption_io.hpp"
@@ -95,14 +96,26 @@ SensorCapacitance read_capacitance_json(const json& j, const std::string& path) 
     c.mesh_sha256 = j["provenance"]["mesh_sha256"];
   if (!j.contains("surfaces") || !j["surfaces"].is_array()) fail("surfaces", "expected an array");
   std::size_t i = 0;
+  double sum = 0, var = 0;
   for (const auto& s : j["surfaces"]) {
     const std::string w = "surfaces[" + std::to_string(i++) + "].";
     if (!s.is_object() || !s.contains("surface") || !s["surface"].is_string()) fail(w + "surface", "expected a name");
     const std::string name = s["surface"];
     if (c.surface_C_F.count(name)) fail(w + "surface", "duplicate surface '" + name + "'");
-    // A coupling can come out slightly negative within its error on a surface the TM barely sees.
-    c.surface_C_F[name] = number(s, w, "C_pF", -1e9, 1e9) * units::pF;
+    // A coupling can come out slightly negative within its error on a surface the TM barely
+    // sees: accepted within 3 of its standard errors (and then taken as 0), not beyond.
+    const double C = number(s, w, "C_pF", -1e9, 1e9);
+    const double e = s.contains("stderr_pF") ? number(s, w, "stderr_pF", 0, 1e9) : 0.0;
+    if (C < -3 * e - 1e-12) fail(w + "C_pF", "a coupling of " + std::to_string(C) + " pF is negative beyond 3 standard errors: no field solution gives that");
+    c.surface_C_F[name] = std::max(0.0, C) * units::pF;
+    sum += std::max(0.0, C);
+    var += e * e;
   }
+  // The couplings of an enclosed conductor sum to at most its C_T (the rest couples outside).
+  const double C_T_pF = c.C_T_F / units::pF, tol = 3 * std::sqrt(var + std::pow(c.C_T_stderr_F / units::pF, 2)) + 1e-9 * C_T_pF;
+  if (sum > C_T_pF + tol)
+    fail("surfaces", "the couplings sum to " + std::to_string(sum) + " pF, more than C_T = " + std::to_string(C_T_pF) +
+                         " pF beyond 3 standard errors: no field solution gives that");
   return c;
 }
 

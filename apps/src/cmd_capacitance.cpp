@@ -24,6 +24,26 @@ electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& l
   if (max_walks < 1000 || max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
   if (!checks.test_mass_present) throw InputError(ls.path, 0, 0, "the sensor has no test-mass surface: the capacitance needs a TM");
   if (!checks.test_mass_closed) throw InputError(ls.path, 0, 0, "the test mass is not closed: the capacitance needs a closed TM surface");
+  // The TM's enclosed volume (divergence theorem over its triangles) against its bounding box: a
+  // flat or collapsed TM encloses nothing and its walks would run to the cap.
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
+  double volume = 0;
+  for (std::size_t t = 0; t < ls.model.triangles.size(); ++t) {
+    if (ls.model.surfaces[static_cast<std::size_t>(ls.model.triangle_surface[t])].body != Body::test_mass) continue;
+    const auto& v = ls.model.triangles[t];
+    const Eigen::Vector3d& a = ls.model.vertices_m[v[0]];
+    const Eigen::Vector3d& b = ls.model.vertices_m[v[1]];
+    const Eigen::Vector3d& c = ls.model.vertices_m[v[2]];
+    volume += a.dot(b.cross(c)) / 6;
+    for (const auto* p : {&a, &b, &c}) {
+      lo = lo.cwiseMin(*p);
+      hi = hi.cwiseMax(*p);
+    }
+  }
+  const double diag = (hi - lo).norm();
+  if (!(std::abs(volume) > 1e-9 * diag * diag * diag))
+    throw InputError(ls.path, 0, 0, "the test mass encloses no volume (" + std::to_string(std::abs(volume) * 1e9) + " mm^3 for a " +
+                                        std::to_string(diag * 1e3) + " mm bounding-box diagonal): a flat or collapsed TM has no capacitance");
   electrostatics::CapacitanceOptions opt;
   opt.target_rel_stderr = target_rel_stderr;
   opt.seed = seed;
@@ -45,9 +65,26 @@ nlohmann::json capacitance_output_json(const io::LoadedSensor& ls, const Pairing
                                {"seed", opt.seed},                 {"target_rel_stderr", opt.target_rel_stderr},
                                {"walks", r.walks},                 {"threads", r.threads},
                                {"wall_s", r.wall_s}};
+  check_capacitance_result(r, ls.path);
   nlohmann::json j = io::capacitance_json(ls.model, pairing, r, prov);
+  j["method"]["target_reached"] = r.C_T_stderr_F <= opt.target_rel_stderr * r.C_T_F;
   io::require_finite(j, ls.path);
   return j;
+}
+
+void check_capacitance_result(const electrostatics::CapacitanceResult& r, const std::string& sensor) {
+  const double pF = units::pF;
+  if (!(r.C_T_F > 3 * r.C_T_stderr_F))
+    throw std::runtime_error(sensor + ": the walk on spheres did not resolve C_T (" + std::to_string(r.C_T_F / pF) + " +- " +
+                             std::to_string(r.C_T_stderr_F / pF) + " pF after " + std::to_string(r.walks) +
+                             " walks): more walks (--max-walks), or check that the housing encloses the TM; nothing was written");
+}
+
+std::string capacitance_target_warning(const electrostatics::CapacitanceResult& r, double target_rel_stderr) {
+  const double rel = r.C_T_stderr_F / r.C_T_F;
+  if (rel <= target_rel_stderr) return "";
+  return "the target relative stderr " + std::to_string(target_rel_stderr) + " was not reached: " + std::to_string(r.walks) +
+         " walks (the cap) give " + std::to_string(rel) + " (raise --max-walks)";
 }
 
 void add_capacitance(CLI::App& app, Action& run) {
@@ -73,7 +110,7 @@ void add_capacitance(CLI::App& app, Action& run) {
     run = [o]() -> int {
       if (!(o->target > 0 && o->target <= 0.5)) throw InputError("--target-stderr must be in (0, 0.5]");
       if (o->max_walks < 1000 || o->max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
-      io::check_output_target(o->out);
+      io::check_output_file(o->out);
       io::LoadedSensor ls = io::read_sensor(o->sensor);
       for (const auto& w : ls.warnings) warn(w);
       io::check_output_target(o->out);  // again, now that the sensor's files are inputs
@@ -93,6 +130,7 @@ void add_capacitance(CLI::App& app, Action& run) {
       const nlohmann::json j = capacitance_output_json(ls, pairing, opt, r);
       if (bar) std::fprintf(stderr, "\n");
       io::write_atomic(o->out, j.dump(1) + "\n");
+      if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty()) warn(w);
       if (o->json) std::cout << j.dump(1) << "\n";
       const double pF = units::pF;
       std::fprintf(stderr, "photocharge: C_T = %.4g +- %.2g pF (parallel plates %.4g pF; housing sum %.4g pF, outside %.3g pF), %lld walks in %.1f s -> %s\n",

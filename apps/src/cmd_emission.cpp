@@ -304,7 +304,7 @@ void add_linearize(CLI::App& app, Action& run) {
       if (std::abs(v[0]) > 1e4) throw InputError("--vtm: the operating point must be within +-1e4 V");
       const double v0 = v[0];
       if (c->max_power_nW != 0 && !(c->max_power_nW > 0 && c->max_power_nW <= 1e9)) throw InputError("--max-power-nW must be in (0, 1e9]");
-      io::check_output_target(c->out);
+      io::check_output_file(c->out);
       const Loaded l = load(*c);
       const nlohmann::json pj = plant_output_json(l, v0, c->max_power_nW);
       io::write_atomic(c->out, pj.dump(1) + "\n");

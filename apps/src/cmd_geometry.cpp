@@ -12,6 +12,16 @@
 
 namespace photocharge::cli {
 
+void write_sensor_files(const std::string& dir, const SensorModel& model, const std::string& format) {
+  const std::string mesh_name = "sensor." + format;
+  io::OutputSet outs;  // the mesh and its SENSOR.toml together, or neither (nor a new empty folder)
+  outs.folder(dir);
+  outs.stage((std::filesystem::path(dir) / mesh_name).string(), export_mesh_bytes(model, format, units::mm));
+  outs.stage((std::filesystem::path(dir) / "sensor.toml").string(), io::sensor_toml(model, mesh_name, "mm"));
+  throw_if_stopped();
+  outs.commit();
+}
+
 void add_geometry(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("geometry", "Generate a parametric LPF-like sensor: DIR/sensor.toml + DIR/sensor.obj");
   struct Opts {
@@ -36,9 +46,7 @@ void add_geometry(CLI::App& app, Action& run) {
       for (const char* f : {"sensor.toml", mesh_name.c_str()}) io::check_output_target((std::filesystem::path(o->out) / f).string());
       const SensorModel model = build_grs(config);
       throw_if_stopped();
-      io::make_directory(o->out);
-      io::write_atomic((std::filesystem::path(o->out) / mesh_name).string(), export_mesh_bytes(model, o->format, units::mm));
-      io::write_atomic((std::filesystem::path(o->out) / "sensor.toml").string(), io::sensor_toml(model, mesh_name, "mm"));
+      write_sensor_files(o->out, model, o->format);
       std::cerr << "photocharge: wrote " << o->out << "/sensor.toml and " << mesh_name << " (" << model.surfaces.size()
                 << " surfaces, " << model.triangles.size() << " triangles)\n";
       return 0;

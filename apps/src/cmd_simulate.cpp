@@ -55,6 +55,16 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
   return out;
 }
 
+void write_simulation(const std::string& out, const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers,
+                      const nlohmann::json& metrics) {
+  io::OutputSet outs;  // the series and the metrics together, or neither (nor a new empty folder)
+  outs.folder(out);
+  outs.stage((std::filesystem::path(out) / "timeseries.csv").string(), io::timeseries_csv(r, controllers));
+  outs.stage((std::filesystem::path(out) / "metrics.json").string(), metrics.dump(1) + "\n");
+  throw_if_stopped();
+  outs.commit();
+}
+
 void add_simulate(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("simulate", "Closed-loop charge control: timeseries.csv and metrics.json");
   struct Opts {
@@ -75,9 +85,7 @@ void add_simulate(CLI::App& app, Action& run) {
       if (mpi::rank() != 0) return 0;  // rank 0 alone writes and reports
       const control::SimulationResult& r = run.first;
       const double wall = run.wall_s;
-      io::make_directory(o->out);
-      io::write_atomic((std::filesystem::path(o->out) / "timeseries.csv").string(), io::timeseries_csv(r, s.controllers));
-      io::write_atomic((std::filesystem::path(o->out) / "metrics.json").string(), run.metrics.dump(1) + "\n");
+      write_simulation(o->out, r, s.controllers, run.metrics);
       for (const auto& m : r.metrics)
         if (m.diverged())
           std::fprintf(stderr, "photocharge: warning: %s diverged at t = %.6g s (|V_TM| above %.3g mV): its metrics are null\n",

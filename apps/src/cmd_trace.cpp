@@ -57,7 +57,7 @@ Prepared prepare(const TraceCli& c) {
   if (!csv.empty() && std::filesystem::path(csv).filename().string().size() > 255)
     throw InputError("--out: the name is too long for the tables written beside it (" + std::filesystem::path(csv).filename().string() + ")");
   for (const std::string* out : {&c.out, &c.map, &c.checkpoint, &csv, &md})
-    if (!out->empty()) io::check_output_target(*out);
+    if (!out->empty()) io::check_output_file(*out);  // its folder must be there: found now, not after the trace
   // Two outputs naming one file would overwrite each other.
   const std::vector<std::pair<const char*, const std::string*>> outs = {
       {"--out", &c.out}, {"--map", &c.map}, {"--checkpoint", &c.checkpoint}, {"the table beside --out", &csv}, {"the table beside --out", &md}};

@@ -77,6 +77,11 @@ nlohmann::json inspect_json(const io::LoadedSensor& sensor, const MeshChecks& ch
 /// and closed) and CAP.json's content (the result in `result`).
 electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& sensor, const MeshChecks& checks, double target_rel_stderr,
                                                        unsigned long long seed, long long threads, long long max_walks);
+/// Refuses (exit 1, std::runtime_error) a walk-on-spheres C_T that its own error does not resolve
+/// (C_T <= 3 standard errors, negative included).
+void check_capacitance_result(const electrostatics::CapacitanceResult& r, const std::string& sensor);
+/// A warning when the walk cap stopped the walks before the target error; empty otherwise.
+std::string capacitance_target_warning(const electrostatics::CapacitanceResult& r, double target_rel_stderr);
 nlohmann::json capacitance_output_json(const io::LoadedSensor& sensor, const Pairing& pairing, const electrostatics::CapacitanceOptions& options,
                                        electrostatics::CapacitanceResult& result);
 
@@ -112,6 +117,12 @@ struct ScenarioRun {
 /// over_ranks: under mpirun, realisation i on rank i % ranks and rank 0 alone gets the result
 /// (`photocharge simulate`); false: this process runs them all (a study's scenario, Python).
 ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop, bool over_ranks = false);
+/// sensor.<format> (mm) and its sensor.toml into `dir` as one set (geometry --out, Sensor.save).
+void write_sensor_files(const std::string& dir, const SensorModel& model, const std::string& format);
+/// timeseries.csv and metrics.json into `out` as one set (the folder created if missing, and
+/// removed again if the set is not written).
+void write_simulation(const std::string& out, const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers,
+                      const nlohmann::json& metrics);
 
 /// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
 CLI::Validator seed_validator();

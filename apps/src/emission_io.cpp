@@ -49,7 +49,7 @@ void validate_emission_config_file(const std::string& path) {
 
 namespace {
 /// yield_model, yield_table, yield_reference_nm of [photoemission] or one of its surfaces, over v.
-void read_yield(const TomlReader& t, emission::SurfaceEmission& v, const std::string& base) {
+void read_yield(const TomlReader& t, emission::SurfaceEmission& v, const std::string& base, bool surface = false) {
   if (t.has("yield_model")) {
     const std::string m = t.string("yield_model");
     if (m == "constant") v.yield_model = emission::YieldModel::constant;
@@ -79,6 +79,8 @@ void read_yield(const TomlReader& t, emission::SurfaceEmission& v, const std::st
     if (v.yield_table_nm.size() < 2) throw t.error("yield_table", "a yield table needs at least two rows");
   }
   if (v.yield_model == emission::YieldModel::table && v.yield_table_nm.empty()) throw t.error_here("yield_model = \"table\" needs yield_table = \"file.csv\"");
+  if (surface && t.has("yield_table") && v.yield_model != emission::YieldModel::table)
+    throw t.error("yield_table", "is used only with yield_model = \"table\" (this surface's yield_model is not): remove it or set the model");
 }
 
 /// energy_distribution, angular_distribution, peak_fraction (surfaces), temperature_K over v.
@@ -148,11 +150,16 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
         emission::SurfaceEmission v = as && as->body == Body::test_mass ? c.test_mass : c.housing;
         v.quantum_yield = within(*s, "quantum_yield", non_negative(*s, "quantum_yield", v.quantum_yield), 0, 1, "[0, 1]");
         v.work_function_eV = within(*s, "work_function_eV", positive(*s, "work_function_eV", v.work_function_eV), 0, 20, "(0, 20] eV");
-        read_yield(*s, v, base);
+        read_yield(*s, v, base, true);
         read_distribution(*s, v, true);
         s->finish();
         c.surfaces[name] = v;
       }
+    }
+    if (pe->has("yield_table")) {
+      bool used = c.test_mass.yield_model == emission::YieldModel::table || c.housing.yield_model == emission::YieldModel::table;
+      for (const auto& [name, v] : c.surfaces) used |= v.yield_model == emission::YieldModel::table;
+      if (!used) throw pe->error("yield_table", "is used only with yield_model = \"table\", which no surface has: remove it or set the model");
     }
     pe->finish();
   }
@@ -178,7 +185,8 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
       if (!s->has("power_nW")) throw s->error_here("sources." + name + ": missing required key 'power_nW'");
       if (auto pulse = s->table("pulse")) {
         emission::PhaseWindow w;
-        w.phase_deg = within(*pulse, "phase_deg", pulse->number_or("phase_deg", 0.0), -3600, 3600, "[-3600, 3600] degrees");
+        if (!pulse->has("phase_deg")) throw pulse->error_here("sources." + name + ".pulse: missing required key 'phase_deg' (the window's start in the drive's cycle)");
+        w.phase_deg = within(*pulse, "phase_deg", pulse->number("phase_deg"), -3600, 3600, "[-3600, 3600] degrees");
         if (!pulse->has("duty")) throw pulse->error_here("sources." + name + ".pulse: missing required key 'duty'");
         w.duty = pulse->number("duty");
         if (!(w.duty > 0 && w.duty <= 1)) throw pulse->error("duty", "must be in (0, 1] (the lit fraction of the injection cycle)");

@@ -102,10 +102,33 @@ std::string read_file(const std::string& path, std::uint64_t limit) {
   return data;
 }
 
+namespace {
+/// The nearest folder of `p` that exists must be a folder this process can write in (a missing
+/// part of the path is created by the commands that write folders).
+void check_writable_ancestor(const std::string& shown, const fs::path& p) {
+  std::error_code ec;
+  fs::path a = fs::absolute(p, ec);
+  while (!a.empty() && !fs::exists(a, ec) && a != a.parent_path()) a = a.parent_path();
+  if (a.empty()) return;
+  if (!fs::is_directory(a, ec)) throw InputError(shown, 0, 0, "'" + a.string() + "' is not a folder; nothing can be written under it");
+  if (::access(a.c_str(), W_OK | X_OK) != 0)
+    throw InputError(shown, 0, 0, "the folder '" + a.string() + "' is not writable: " + errno_text());
+}
+}  // namespace
+
+void check_output_file(const std::string& path) {
+  check_output_target(path);
+  const fs::path dir = fs::path(resolve_output(path)).parent_path();
+  std::error_code ec;
+  if (!dir.empty() && !fs::is_directory(dir, ec))
+    throw InputError(path, 0, 0, "the folder '" + dir.string() + "' does not exist (create it first)");
+}
+
 void check_output_target(const std::string& path) {
   if (path.empty()) throw InputError("an output path is empty");
   if (path.back() == '/') throw InputError(path, 0, 0, "an output file name ends in '/'");
   const std::string target = resolve_output(path);
+  check_writable_ancestor(path, fs::path(target).parent_path().empty() ? fs::path(".") : fs::path(target).parent_path());
   struct stat st{};
   if (::lstat(target.c_str(), &st) == 0) {
     if (S_ISDIR(st.st_mode)) throw InputError(path, 0, 0, "is a folder; an output file cannot replace it");
@@ -346,6 +369,7 @@ void check_output_folder(const std::string& path) {
   if (path.empty()) throw InputError("an output folder path is empty");
   std::error_code ec;
   if (fs::exists(path, ec) && !fs::is_directory(path, ec)) throw InputError(path, 0, 0, "exists and is not a folder");
+  check_writable_ancestor(path, path);
 }
 
 void make_directory(const std::string& path) {

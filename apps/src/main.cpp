@@ -1,5 +1,7 @@
 // The photocharge command line: one binary, subcommands (DESIGN.md "Command line contract").
 // Exit status: 0 success, 2 bad input or usage, 1 any other failure.
+#include <unistd.h>
+
 #include <chrono>
 #include <csignal>
 #include <thread>
@@ -20,8 +22,20 @@ namespace {
 // fails alike (the same bad input), rank 0's one line is the message and mpirun stops the rest.
 std::string g_deferred_error;
 
+/// One whole line in one write(2): under mpirun, Open MPI's own text on the same stderr can then
+/// come before or after it but never inside it.
+void write_line(const std::string& line) {
+  std::cerr.flush();
+  const std::string text = line.back() == '\n' ? line : line + "\n";
+  for (std::size_t off = 0; off < text.size();) {
+    const ssize_t w = ::write(2, text.data() + off, text.size() - off);
+    if (w <= 0) break;
+    off += static_cast<std::size_t>(w);
+  }
+}
+
 void report(const std::string& line) {
-  if (photocharge::cli::mpi::rank() == 0) std::cerr << line << "\n";
+  if (photocharge::cli::mpi::rank() == 0) write_line(line);
   else g_deferred_error = "photocharge: error: rank " + std::to_string(photocharge::cli::mpi::rank()) + ": " + line.substr(20) + "\n";
 }
 
@@ -64,7 +78,7 @@ int run_main(int argc, char** argv) {
   } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
-    std::cerr << "photocharge: error: " << e.what() << "\n";
+    report(std::string("photocharge: error: ") + e.what());
     return 2;
   }
   // Under mpirun with more than one rank: the subcommands that distribute their work; any other
@@ -74,7 +88,7 @@ int run_main(int argc, char** argv) {
     const std::string name = subs.empty() ? std::string() : subs.front()->get_name();
     if (name != "trace" && name != "simulate" && name != "run") {
       if (cli::mpi::rank() == 0)
-        std::cerr << "photocharge: error: '" << name << "' does not run on several MPI ranks (trace, simulate and run do); run it as one process\n";
+        write_line("photocharge: error: '" + name + "' does not run on several MPI ranks (trace, simulate and run do); run it as one process");
       return 2;
     }
   }
@@ -90,7 +104,7 @@ int run_main(int argc, char** argv) {
     return 1;
   } catch (const std::bad_alloc&) {
     io::remove_temporaries();
-    std::cerr << "photocharge: error: out of memory (an input asks for more than this machine has; see docs/errors.md for the limits)\n";
+    report("photocharge: error: out of memory (an input asks for more than this machine has; see docs/errors.md for the limits)");
     return 1;
   } catch (const std::exception& e) {
     io::remove_temporaries();
@@ -115,7 +129,7 @@ int main(int argc, char** argv) {
   if (rc != 0 && photocharge::cli::mpi::size() > 1) {
     if (!g_deferred_error.empty()) {
       std::this_thread::sleep_for(std::chrono::seconds(2));
-      std::cerr << g_deferred_error;
+      write_line(g_deferred_error);
     }
     photocharge::cli::mpi::abort_job(rc);
   }

@@ -47,7 +47,6 @@ fs::path prepare_results_folder(const fs::path& shown) {
     if (io::path_within(in, target.string()))
       throw InputError(shown.string(), 0, 0, "holds one of this study's inputs (" + in + "); a run replaces the whole folder: choose another");
   io::make_directory(target.parent_path().string());
-  io::remove_stale_staging(target.parent_path().string());  // what a killed run left beside it
   return target;
 }
 
@@ -95,11 +94,16 @@ void validate_study_file(const std::string& study_path) { (void)read_study(study
 
 int run_study(const std::string& study_path, const std::string& out_arg, int threads_override) {
   Timer total;
+  if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
+  const fs::path out_shown(out_arg);
+  if (mpi::rank() == 0) {  // what a killed run left beside the results folder (before any check can stop this run)
+    std::error_code ec;
+    const fs::path parent = fs::absolute(out_shown, ec).parent_path();
+    if (!ec && fs::is_directory(parent, ec)) io::remove_stale_staging(parent.string());
+  }
   StudyConfig c = study_path.empty() ? default_study() : read_study(study_path);
   if (threads_override != 0) c.threads = cap_threads(threads_override, "--threads");
   else c.threads = cap_threads(c.threads, "trace.threads");
-  if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
-  const fs::path out_shown(out_arg);
   if (!c.sensor_path.empty()) io::check_input_file(c.sensor_path);  // recorded: it may not lie in the results folder
   // Under mpirun every rank runs the study's own pipeline (each needs its trace for the sweep
   // points that reuse it) and its share of the sweep points; rank 0 alone writes the results,

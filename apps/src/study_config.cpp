@@ -113,6 +113,15 @@ StudyConfig read_study(const std::string& path) {
     c.systematics = io::read_systematics(*sy);
     if (c.systematics->port_position_mm >= 0 && !c.sensor_path.empty())
       throw sy->error("port_position_mm", "moving the ports needs the generator (geometry.config), not an imported geometry.sensor");
+    if (c.systematics->port_position_mm >= 0) {  // the moved sensors are built now, before any stage runs
+      try {
+        (void)moved_port_sensors(io::read_grs_config(toml::parse(std::string_view(c.grs_text), std::string_view("grs.toml")), "grs.toml"), c.systematics->port_position_mm, path);
+      } catch (const InputError& e) {
+        throw sy->error("port_position_mm", e.what());
+      } catch (const toml::parse_error& e) {
+        throw sy->error("port_position_mm", std::string("the generator configuration does not parse: ") + std::string(e.description()));
+      }
+    }
   }
   if (auto e = root.table("emission")) {
     if (e->has("config")) {
@@ -216,7 +225,16 @@ StudyConfig read_study(const std::string& path) {
     for (const auto& e : *v->as_array()) {
       if (e.is_floating_point()) sw.values.push_back(std::make_unique<toml::value<double>>(e.as_floating_point()->get()));
       else if (e.is_integer()) sw.values.push_back(std::make_unique<toml::value<double>>(static_cast<double>(e.as_integer()->get())));
-      else if (e.is_string()) sw.values.push_back(std::make_unique<toml::value<std::string>>(e.as_string()->get()));
+      else if (e.is_string()) {
+        // A file named by a sensor.* value is relative to this STUDY.toml, as every path in it
+        // (mesh.file always; optical_constants when it names a file rather than a built-in table).
+        std::string text = e.as_string()->get();
+        const std::string key = sw.parameter.substr(sw.parameter.rfind('.') + 1);
+        if (head == "sensor" && !text.empty() && fs::path(text).is_relative() &&
+            (key == "file" || (key == "optical_constants" && fs::exists(fs::path(base) / text))))
+          text = fs::absolute(fs::path(base) / text).lexically_normal().string();
+        sw.values.push_back(std::make_unique<toml::value<std::string>>(text));
+      }
       else if (e.is_boolean()) sw.values.push_back(std::make_unique<toml::value<bool>>(e.as_boolean()->get()));
       else if (const toml::array* a = e.as_array()) {
         toml::array out;
@@ -393,6 +411,23 @@ void validate_sweep_points(const StudyConfig& c, const std::vector<const io::Tom
           } catch (const InputError& e) {
             throw tables[i]->error("values", "the sweep point " + c.sweeps[i].parameter + " = " + value_text(*v) + " is invalid: " + e.what());
           }
+        }
+      }
+    }
+    // A point's scenario with the sweep's duration is checked as a scenario file would be (the
+    // steps and rows it would need).
+    for (std::size_t i = 0; i < c.sweeps.size(); ++i) {
+      const Sweep& sw = c.sweeps[i];
+      if (!(sw.duration_s > 0) || sw.scenario.empty()) continue;
+      for (const auto& src : c.photo) {
+        if (src.name != sw.scenario) continue;
+        try {
+          io::write_atomic(tmp.string(), scenario_text(src, c, "@absorption", "@emission", "@plant", sw.duration_s));
+          (void)io::read_scenario(tmp.string(), false);
+          io::forget_input(tmp.string());
+        } catch (const InputError& e) {
+          throw tables[i]->error("duration_s", "the sweep's scenario '" + sw.scenario + "' cannot run for " + value_text(toml::value<double>(sw.duration_s)) +
+                                                   " s: " + e.what());
         }
       }
     }

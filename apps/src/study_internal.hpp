@@ -25,6 +25,12 @@ namespace photocharge::cli::study {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+/// [systematics] port_position_mm: the generator's sensor with its ports moved by +d / -d along
+/// u and then along v in their walls, in kPortDirections' order. InputError (naming the study
+/// and the direction) when a moved port leaves its wall.
+inline constexpr const char* kPortDirections[4] = {"+u", "-u", "+v", "-v"};
+std::vector<SensorModel> moved_port_sensors(const GrsConfig& g0, double port_position_mm, const std::string& study_path);
+
 struct ScenarioSource {
   std::string name, text;  // text may hold @absorption, @emission, @plant
   std::string path;        // the user's file ("" = built in): its relative paths are against its folder

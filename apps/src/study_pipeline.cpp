@@ -37,6 +37,22 @@
 
 namespace photocharge::cli::study {
 
+std::vector<SensorModel> moved_port_sensors(const GrsConfig& g0, double port_position_mm, const std::string& study_path) {
+  std::vector<SensorModel> out;
+  for (int k = 0; k < 4; ++k) {
+    GrsConfig g = g0;
+    const double d = (k % 2 ? -1 : 1) * port_position_mm * units::mm;
+    for (auto& p : g.ports) (k < 2 ? p.rect.center_u_m : p.rect.center_v_m) += d;
+    try {
+      out.push_back(build_grs(g));
+    } catch (const InputError& e) {
+      throw InputError(study_path.empty() ? "the study" : study_path, 0, 0,
+                       std::string("systematics port_position_mm ") + kPortDirections[k] + ": " + e.what());
+    }
+  }
+  return out;
+}
+
 namespace {
 
 /// The step counter and the quiet flag of the progress lines, shared by the stages.
@@ -100,17 +116,11 @@ json systematics_of(const PipelineOut& o, const StudyConfig& c, raytrace::TraceO
   std::vector<io::Perturbation> extra;
   if (spec.port_position_mm >= 0) {
     const GrsConfig g0 = io::read_grs_config((dir / "sensor" / "grs.toml").string());
-    const char* dirs[4] = {"+u", "-u", "+v", "-v"};
+    std::vector<SensorModel> moved = moved_port_sensors(g0, spec.port_position_mm, c.path);
     for (int k = 0; k < 4; ++k) {
-      GrsConfig g = g0;
       const double d = (k % 2 ? -1 : 1) * spec.port_position_mm * units::mm;
-      for (auto& p : g.ports) (k < 2 ? p.rect.center_u_m : p.rect.center_v_m) += d;
-      io::Perturbation pt{"port_position_mm", dirs[k], d / units::mm, {}, std::nullopt};
-      try {
-        pt.model = build_grs(g);
-      } catch (const InputError& e) {
-        throw InputError(c.path.empty() ? "the study" : c.path, 0, 0, std::string("systematics port_position_mm ") + dirs[k] + ": " + e.what());
-      }
+      io::Perturbation pt{"port_position_mm", kPortDirections[k], d / units::mm, {}, std::nullopt};
+      pt.model = std::move(moved[static_cast<std::size_t>(k)]);
       // The generator names its material's optical constants; the nominal sensor has them loaded.
       if (pt.model.materials.size() == o.sensor.model.materials.size()) pt.model.materials = o.sensor.model.materials;
       pt.pairing = compute_pairs(pt.model);
@@ -210,6 +220,8 @@ void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir
     throw InputError(o.sensor.path, 0, 0, e.what());
   }
   const auto& r = o.capacitance_result;
+  check_capacitance_result(r, o.sensor.path);
+  if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty()) warn("capacitance: " + w);
   const json prov = {{"version", photocharge::version},      {"sensor", o.sensor.path}, {"mesh_sha256", o.sensor.mesh_sha256},
                      {"seed", opt.seed},                      {"target_rel_stderr", opt.target_rel_stderr},
                      {"walks", r.walks},                      {"threads", r.threads},    {"wall_s", r.wall_s}};

@@ -41,6 +41,17 @@ std::optional<double> interpolate(const std::vector<double>& x, const std::vecto
 }  // namespace
 
 double SurfaceEmission::yield_at(double lambda_nm, double center_nm) const {
+  const double y = yield_unbounded(lambda_nm, center_nm);
+  // One photon frees at most one photoelectron (gold's yields are ~1e-5 in the UV): a table or
+  // Fowler law that scales past that describes no surface.
+  if (!(y <= 1))
+    throw InputError(std::string("yield_model = \"") + (yield_model == YieldModel::table ? "table" : yield_model == YieldModel::fowler ? "fowler" : "constant") +
+                     "\"" + (yield_model == YieldModel::table ? " (" + yield_table_name + ")" : std::string()) + ": the quantum yield at " + g(lambda_nm) +
+                     " nm is " + g(y) + " electrons per photon; at most 1 is physical");
+  return y;
+}
+
+double SurfaceEmission::yield_unbounded(double lambda_nm, double center_nm) const {
   const double ref = yield_reference_nm ? *yield_reference_nm : center_nm;
   switch (yield_model) {
     case YieldModel::constant: return quantum_yield;
@@ -111,9 +122,20 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   cs.capacitance_source = c.tm_capacitance_F ? "configured" : c.sensor_capacitance_F ? "field solution" : "parallel plates";
   if (!(capacitance_F_ > 0) || !std::isfinite(capacitance_F_)) throw InputError("tm_capacitance_F: the TM capacitance must be positive");
   cs.C_T_F = capacitance_F_;
+  // The coupling fractions C_k / C_T belong to one field solution: its own C_T (or the parallel
+  // plates' sum for their C_k), whatever C_T is pinned for the charge-to-potential conversion.
+  // An enclosed conductor's fractions are >= 0 and sum to at most 1; a field solution's may
+  // miss that within its statistics, so each is taken >= 0 and the sum at most 1.
+  double coupled_sum = 0;
+  for (auto& [name, C] : ck) {
+    C = std::max(0.0, C);
+    if (const AbsorptionSurface* s = t.find_surface(name); s && s->body == Body::housing) coupled_sum += C;
+  }
+  const double solution_C_T = !c.surface_capacitance_F.empty() && c.sensor_capacitance_F ? *c.sensor_capacitance_F : c_sum;
+  const double fraction_base = std::max(solution_C_T, coupled_sum);
   for (const auto& s : t.surfaces) {
     if (s.body != Body::housing || !ck.count(s.name) || ck.at(s.name) == 0) continue;
-    const double C = ck.at(s.name), f = C / capacitance_F_;
+    const double C = ck.at(s.name), f = C / fraction_base;
     if (s.electrode == Electrode::bias_pos) cs.kappa_pos += f;
     if (s.electrode == Electrode::bias_neg) cs.kappa_neg += f;
     if (s.electrode == Electrode::injection) cs.kappa_injection += f;

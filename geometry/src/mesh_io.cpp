@@ -342,7 +342,13 @@ std::string export_mesh_bytes(const SensorModel& m, const std::string& format, d
   }
   Assimp::Exporter exporter;
   const aiExportDataBlob* blob = exporter.ExportToBlob(&scene, id);
-  if (!blob) throw std::runtime_error(std::string("cannot export the mesh: ") + exporter.GetErrorString());
+  if (!blob) {
+    // assimp swallows std::bad_alloc and leaves no message: say what is known.
+    std::string why = exporter.GetErrorString() ? exporter.GetErrorString() : "";
+    if (why.empty())
+      why = "assimp's exporter gave no reason (" + std::to_string(m.triangles.size()) + " triangles: most likely out of memory; export fewer or use obj)";
+    throw std::runtime_error("cannot export the mesh as " + format + ": " + why);
+  }
   return std::string(static_cast<const char*>(blob->data), blob->size);
 }
 

@@ -323,9 +323,7 @@ void sensor_save(PySensor& s, const std::string& dir, const std::string& format)
     const std::string mesh_name = "sensor." + format;
     io::check_output_folder(dir);
     for (const std::string& f : {std::string("sensor.toml"), mesh_name}) io::check_output_target((fs::path(dir) / f).string());
-    io::make_directory(dir);
-    io::write_atomic((fs::path(dir) / mesh_name).string(), export_mesh_bytes(s.loaded.model, format, units::mm));
-    io::write_atomic((fs::path(dir) / "sensor.toml").string(), io::sensor_toml(s.loaded.model, mesh_name, "mm"));
+    cli::write_sensor_files(dir, s.loaded.model, format);
     return 0;
   });
 }
@@ -600,9 +598,7 @@ py::tuple simulate(const py::object& scenario, const py::object& out_dir, long l
     rr.r = std::move(run.first);
     const nlohmann::json& mj = run.metrics;
     if (out) {
-      io::make_directory(*out);
-      io::write_atomic((fs::path(*out) / "timeseries.csv").string(), io::timeseries_csv(rr.r, s.controllers));
-      io::write_atomic((fs::path(*out) / "metrics.json").string(), mj.dump(1) + "\n");
+      cli::write_simulation(*out, rr.r, s.controllers, mj);
     }
     rr.metrics = mj.dump();
     rr.controllers = s.controllers;

@@ -185,7 +185,7 @@ def test_bad_inputs_raise_input_error_with_the_cli_message(tmp_path):
         pc.Sensor.default(gaps={"x_mm": -1.0})
     with pytest.raises(pc.InputError, match="unknown key"):
         pc.Sensor.default(gaps={"x_millimetres": 4.0})
-    with pytest.raises(pc.InputError, match="must be positive"):
+    with pytest.raises(pc.InputError, match="photons must be a whole number"):
         pc.trace(pc.Sensor.default(), photons=0)
     with pytest.raises(pc.InputError, match="seed"):
         pc.trace(pc.Sensor.default(), photons=10, seed=-1)

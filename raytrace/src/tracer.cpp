@@ -388,6 +388,19 @@ void check_values(const std::vector<double>& v, std::size_t n, const std::string
     if (!std::isfinite(v[i]) || v[i] < 0) bad(where + "[" + std::to_string(i) + "]", "must be a finite value >= 0");
 }
 
+/// Power tallies of `photons` photons (each carries exactly its power): every value, and their
+/// sum, at most that many photons' worth (rounding allowed).
+void check_power(const std::vector<double>& v, std::size_t n, double photons, const std::string& where) {
+  check_values(v, n, where);
+  const double cap = photons * (1 + 1e-9) + 1e-6;
+  double total = 0;
+  for (std::size_t i = 0; i < v.size(); ++i) {
+    if (v[i] > cap) bad(where + "[" + std::to_string(i) + "]", "holds more power than the photons traced");
+    total += v[i];
+  }
+  if (total > cap) bad(where, "holds more power than the photons traced");
+}
+
 double sum(const std::vector<double>& v) {
   double s = 0;
   for (double x : v) s += x;
@@ -409,7 +422,7 @@ void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const Tra
   const auto src = static_cast<std::size_t>(c.source);
   if (c.finished.size() != src) bad("finished", "must hold the " + std::to_string(src) + " sources traced before source " + std::to_string(src));
   if (o.triangle_tallies && c.finished_triangles.size() != src) bad("finished_triangles", "must hold one map per finished source");
-  for (std::size_t k = 0; k < c.finished_triangles.size(); ++k) check_values(c.finished_triangles[k], nt, "finished_triangles[" + std::to_string(k) + "]");
+  for (std::size_t k = 0; k < c.finished_triangles.size(); ++k) check_power(c.finished_triangles[k], nt, 1.0, "finished_triangles[" + std::to_string(k) + "]");
   for (std::size_t k = 0; k < c.finished.size(); ++k) {
     const SourceAbsorption& f = c.finished[k];
     const std::string w = "finished[" + std::to_string(k) + "]";
@@ -439,7 +452,7 @@ void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const Tra
   check_values(c.surface, ns, "surface");
   check_values(c.pair_tm, np * nb, "pair_tm");
   check_values(c.pair_h, np * nb, "pair_h");
-  check_values(c.triangle, nt, "triangle");
+  check_power(c.triangle, nt, static_cast<double>(std::max(0LL, c.done)), "triangle");
   for (double v : {c.escaped, c.terminated})
     if (!std::isfinite(v) || v < 0) bad("escaped", "escaped and terminated must be finite values >= 0");
   const std::size_t K = c.chunk_n.size();

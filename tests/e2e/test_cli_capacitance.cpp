@@ -131,7 +131,11 @@ TEST(CliCapacitance, EmissionTakesCTAndTheCouplingsFromTheSensor) {
     if (s["electrode"] == "bias_pos") pos += s["C_pF"].get<double>();
     if (s["electrode"] == "bias_neg") neg += s["C_pF"].get<double>();
   }
-  const double ct = cap["C_T_pF"];
+  // The fractions of one solution sum to at most 1: when the couplings' sum exceeds C_T within
+  // the walk's statistics, they are fractions of that sum.
+  double sum = 0;
+  for (const auto& s : cap["surfaces"]) sum += std::max(0.0, s["C_pF"].get<double>());
+  const double ct = std::max(cap["C_T_pF"].get<double>(), sum);
   EXPECT_NEAR(k["kappa_injection"].get<double>(), inj / ct, 1e-9);
   EXPECT_NEAR(k["offset_V_per_bias_V"].get<double>(), (pos - neg) / ct, 1e-9);
   EXPECT_NEAR(k["ac_amplitude_V"].get<double>(), 5.0 * inj / ct, 1e-9);
@@ -150,7 +154,7 @@ TEST(CliCapacitance, EmissionTakesCTAndTheCouplingsFromTheSensor) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("warning: far.toml pins tm_capacitance_pF = 25 pF"), std::string::npos) << r.err;
   char ctext[32];
-  std::snprintf(ctext, sizeof ctext, "%.4g", ct);
+  std::snprintf(ctext, sizeof ctext, "%.4g", cap["C_T_pF"].get<double>());
   EXPECT_NE(r.err.find(ctext), std::string::npos) << r.err;
   // The old hand-typed switch is refused with a pointer to the new one.
   test::write_text(dir / "old.toml", paper + "\n");

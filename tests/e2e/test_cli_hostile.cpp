@@ -204,10 +204,14 @@ TEST(CliHostile, SymlinkedOutputsAreFollowedAndPermissionsKept) {
 
 TEST(CliHostile, WriteFailuresAreIoErrorsExit1) {
   const auto dir = small_sensor("hostile-io");
-  // /proc/version is a file: nothing can be created below it, whoever runs the test.
-  expect_error(run_limited("trace s.toml --photons 2000 --quiet --out /proc/version/a.json", dir, 20), 1, "cannot create a file");
+  // /proc/version is a file: nothing can be created below it. That is seen before any work, as a
+  // bad output path (exit 2).
+  expect_error(run_limited("trace s.toml --photons 2000 --quiet --out /proc/version/a.json", dir, 20), 2, "is not a folder");
   test::write_text(dir / "s2.toml", kScenario);
-  expect_error(run_limited("simulate s2.toml --out /proc/version/d", dir, 20), 1, "cannot create folder");
+  expect_error(run_limited("simulate s2.toml --out /proc/version/d", dir, 20), 2, "is not a folder");
+  // /proc is a folder in which no file can be created, whoever runs the test: a write failure.
+  expect_error(run_limited("trace s.toml --photons 2000 --quiet --out /proc/a.json", dir, 20), 1, "cannot create a file");
+  expect_error(run_limited("simulate s2.toml --out /proc/d", dir, 20), 1, "cannot create folder");
   fs::remove_all(dir);
 }
 

@@ -180,7 +180,29 @@ TEST(RaytraceValidation, IntegratingSphereWithAPort) {
   const TraceResult r = trace(m, compute_pairs(m), o);
   const double expected = (1 - f0) * (1 - rho) / (1 - rho * (1 - f));
   EXPECT_NEAR(absorbed(r, "sphere"), expected, 4 * stderr_of(r, "sphere"));
-  EXPECT_NEAR(absorbed(r, "sphere") + r.table.sources[0].escaped, 1.0, 4 * r.table.sources[0].escaped_stderr + 1e-9);
+  // Each photon carries exactly its power (the roulette's survivors included): closure to rounding.
+  EXPECT_NEAR(absorbed(r, "sphere") + r.table.sources[0].escaped, 1.0, 1e-12);
+}
+
+// With the Russian roulette on (the default 1e-4), a closed grey sphere (rho = 0.9: every photon
+// reaches the roulette) still absorbs exactly everything, never more, at every photon count.
+TEST(RaytraceValidation, ClosedSphereWithRouletteAbsorbsEverythingAtAnyPhotonCount) {
+  SensorModel m;
+  Material grey = black();
+  grey.reflectance = 0.9;
+  m.materials = {grey};
+  icosphere(m, 0.05, 3, 0, "sphere", "port", 2.0);
+  Source s = pencil({0.0, 0.0, 0.0}, {0, 0, 1});
+  s.profile = Profile::isotropic;
+  m.sources = {s};
+  for (long long n : {1LL, 3LL, 100LL, 4096LL, 5000LL, 40000LL}) {
+    TraceOptions o;
+    o.photons_per_source = n;
+    o.threads = 2;
+    const TraceResult r = trace(m, compute_pairs(m), o);
+    EXPECT_NEAR(absorbed(r, "sphere"), 1.0, 1e-12) << n;
+    EXPECT_LE(absorbed(r, "sphere"), 1.0) << n;
+  }
 }
 
 // Independent form of the Fresnel equations (Born & Wolf): q = sqrt(N^2 - sin^2),

@@ -38,7 +38,11 @@ void write_atomic(const std::string& path, const std::string& content);
 /// The same checks as write_atomic without writing: call before a long computation so a bad
 /// output target is refused before any work is done.
 void check_output_target(const std::string& path);
-/// Refuses (InputError) an output folder path that exists and is not a folder; call before the work.
+/// check_output_target, and the file's folder must exist (for commands that write one file
+/// where they are told rather than a folder of their own).
+void check_output_file(const std::string& path);
+/// Refuses (InputError) an output folder path that exists and is not a folder, or whose nearest
+/// existing folder is not writable; call before the work.
 void check_output_folder(const std::string& path);
 /// Creates a directory (and parents); throws InputError when a non-directory is in the way and
 /// IoError when it cannot be created.

@@ -43,8 +43,11 @@ struct SurfaceEmission {
 
   /// The yield for a photon of wavelength lambda_nm from a source centred at center_nm.
   /// Throws InputError when the model cannot be evaluated there (outside the table, the
-  /// reference at or below the work function).
+  /// reference at or below the work function) or when the yield there exceeds 1 electron per
+  /// photon.
   double yield_at(double lambda_nm, double center_nm) const;
+  /// The same without the bound of 1.
+  double yield_unbounded(double lambda_nm, double center_nm) const;
   bool same_yield(const SurfaceEmission& o) const;
   static SurfaceEmission with_yield(double qy) {
     SurfaceEmission s;
