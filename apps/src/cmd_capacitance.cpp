@@ -24,6 +24,11 @@ electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& l
   if (max_walks < 1000 || max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
   if (!checks.test_mass_present) throw InputError(ls.path, 0, 0, "the sensor has no test-mass surface: the capacitance needs a TM");
   if (!checks.test_mass_closed) throw InputError(ls.path, 0, 0, "the test mass is not closed: the capacitance needs a closed TM surface");
+  // The walks take the side of a housing triangle opposite its normal for the housing's outside:
+  // a surface that partly faces away from the TM would swallow them there.
+  if (!checks.housing_faces_cavity)
+    throw InputError(ls.path, 0, 0, "a housing surface partly faces away from the test mass (see the warning above): the capacitance needs every housing "
+                                    "surface's normals toward the cavity (fix the mesh's winding)");
   // The TM's enclosed volume (divergence theorem over its triangles) against its bounding box: a
   // flat or collapsed TM encloses nothing and its walks would run to the cap.
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;

@@ -549,3 +549,44 @@ TEST(CliTransactions, AnInterruptedRunLeavesThePreviousResultsOrTheNewOnes) {
   EXPECT_GT(kept, 0);
   fs::remove_all(dir);
 }
+
+TEST(CliTransactions, AThickHousingShellWoundInsideOutIsTurnedOrRefusedNeverZero) {
+  // Defect: a housing modelled as a thick shell with its winding reversed got 0 pF with 100 % of
+  // C_T "outside" while inspect said the housing faces the cavity (its outer faces meet the shell
+  // on both sides, so the hit test saw nothing wrong). The faces that see the TM decide now.
+  const auto dir = test::temp_dir("tx-shell");
+  auto box = [](std::ofstream& o, int first, double h, bool outward) {
+    for (int i = 0; i < 8; ++i) o << "v " << (i & 1 ? h : -h) << " " << (i & 2 ? h : -h) << " " << (i & 4 ? h : -h) << "\n";
+    const int q[6][4] = {{1, 3, 4, 2}, {5, 6, 8, 7}, {1, 2, 6, 5}, {3, 7, 8, 4}, {1, 5, 7, 3}, {2, 4, 8, 6}};  // outward
+    for (const auto& f : q)
+      if (outward) o << "f " << first + f[0] << " " << first + f[1] << " " << first + f[2] << " " << first + f[3] << "\n";
+      else o << "f " << first + f[3] << " " << first + f[2] << " " << first + f[1] << " " << first + f[0] << "\n";
+  };
+  for (const bool reversed : {false, true}) {
+    std::ofstream o(dir / (reversed ? "rev.obj" : "ok.obj"));
+    o << "o tm\n";
+    box(o, 0, 5, true);
+    o << "o wall\n";
+    box(o, 8, 15, reversed);    // the cavity side: toward the TM unless reversed
+    box(o, 16, 17, !reversed);  // the outer side: outward unless reversed
+  }
+  const std::string toml = "[mesh]\nfile = \"X.obj\"\nunit = \"mm\"\n[materials.gold]\nreflection = \"fresnel\"\noptical_constants = \"Au-JC1972\"\n"
+                           "[[surfaces]]\nname = \"tm\"\nbody = \"test_mass\"\nmaterial = \"gold\"\n"
+                           "[[surfaces]]\nname = \"wall\"\nbody = \"housing\"\nmaterial = \"gold\"\n";
+  std::string ok = toml, rev = toml;
+  ok.replace(ok.find("X.obj"), 5, "ok.obj");
+  rev.replace(rev.find("X.obj"), 5, "rev.obj");
+  test::write_text(dir / "ok.toml", ok);
+  test::write_text(dir / "rev.toml", rev);
+  auto r = test::run("inspect rev.toml", dir);
+  EXPECT_NE(r.err.find("housing surface 'wall' faced away from the cavity; flipped"), std::string::npos) << r.err;
+  ASSERT_EQ(test::run("capacitance ok.toml --target-stderr 0.01 --out ok.json --quiet", dir).exit_code, 0);
+  r = test::run("capacitance rev.toml --target-stderr 0.01 --out rev.json --quiet", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json a = json::parse(test::read_text(dir / "ok.json")), b = json::parse(test::read_text(dir / "rev.json"));
+  const double ca = a["C_T_pF"], cb = b["C_T_pF"], sa = a["C_T_stderr_pF"], sb = b["C_T_stderr_pF"];
+  EXPECT_GT(ca, 1.0);  // a 10 mm cube 10 mm from its walls: a few pF
+  EXPECT_NEAR(cb, ca, 3 * std::hypot(sa, sb));
+  EXPECT_LT(b["sum_rule"]["outside_pF"].get<double>(), 1e-6 * cb);
+  fs::remove_all(dir);
+}
