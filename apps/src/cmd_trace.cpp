@@ -281,7 +281,8 @@ void add_table(CLI::App& app, Action& run) {
       const AbsorptionTable t = io::read_absorption(o->in);
       for (const std::string* out : {&o->csv, &o->md})
         if (!out->empty()) io::check_output_target(*out);  // now that the input is recorded
-      if (!o->csv.empty()) io::write_atomic(o->csv, io::absorption_csv(t));
+      io::OutputSet outs;  // --csv and --md together, or neither
+      if (!o->csv.empty()) outs.stage(o->csv, io::absorption_csv(t));
       const nlohmann::json j = io::parse_json_file(o->in);
       std::string md = io::absorption_markdown(t);
       try {
@@ -289,7 +290,8 @@ void add_table(CLI::App& app, Action& run) {
       } catch (const nlohmann::json::exception& e) {
         throw InputError(o->in, 0, 0, std::string("systematics: unexpected content: ") + e.what());
       }
-      if (!o->md.empty()) io::write_atomic(o->md, md);
+      if (!o->md.empty()) outs.stage(o->md, md);
+      outs.commit();
       if (o->csv.empty() && o->md.empty())
         std::cout << (o->format == "csv" ? io::absorption_csv(t) : o->format == "split" ? io::absorption_split_summary(t) : md);
       return 0;
