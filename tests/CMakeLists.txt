@@ -47,6 +47,9 @@ photocharge_test(test_cli_systematics SOURCES e2e/test_cli_systematics.cpp LINKS
 photocharge_test(test_cli_hostile SOURCES e2e/test_cli_hostile.cpp LINKS photocharge::io)
 photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS photocharge::io)
 photocharge_test(test_cli_transactions SOURCES e2e/test_cli_transactions.cpp LINKS photocharge::io)
+# The dependency rule of DESIGN.md's module table, from the code's own includes.
+add_test(NAME Layers.IncludesFollowTheModuleTable COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/check_layers.py ${PROJECT_SOURCE_DIR})
+set_tests_properties(Layers.IncludesFollowTheModuleTable PROPERTIES LABELS unit)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)

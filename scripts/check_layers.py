@@ -1,0 +1,77 @@
+#!/usr/bin/env python3
+"""The dependency rule of docs/DESIGN.md ("Modules"), checked against the code's own includes.
+
+Each module may include its own headers, `common`, and the modules below it in the table
+ALLOWED (which is the module table of DESIGN.md); a quoted include that is not of the form
+"photocharge/<module>/..." must name a header of the including module itself (a private
+header of another module is not part of its API). Prints one line per violation and exits 1
+when there is any; run by ctest (Layers.IncludesFollowTheModuleTable).
+
+Usage: check_layers.py [SOURCE_DIR]
+"""
+import re
+import sys
+from pathlib import Path
+
+# module -> the modules it may include (besides itself and common)
+ALLOWED = {
+    "common": set(),
+    "geometry": set(),
+    "raytrace": {"geometry"},
+    "electrostatics": {"geometry", "raytrace"},
+    "emission": {"geometry"},
+    "control": {"emission", "geometry"},
+    "apps": {"geometry", "raytrace", "electrostatics", "emission", "control"},
+    "python": {"geometry", "raytrace", "electrostatics", "emission", "control", "apps"},
+    "bench": {"geometry", "raytrace", "electrostatics", "emission", "control", "apps"},
+}
+# Known crossings into another module's private headers, each with its reason; the check fails
+# when one disappears too (so the list cannot go stale).
+KNOWN_PRIVATE = {
+    ("python", "commands.hpp"): "the operations the CLI and Python share are still in apps/src",
+    ("python", "study.hpp"): "the study runner's entry point is still in apps/src",
+}
+
+INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.M)
+SUFFIXES = {".cpp", ".hpp", ".h", ".in", ".cxx"}
+
+
+def main() -> int:
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parent.parent)
+    problems, seen_private = [], set()
+    for module, allowed in ALLOWED.items():
+        base = root / module
+        if not base.is_dir():
+            problems.append(f"{module}: no such folder (update ALLOWED)")
+            continue
+        own = {p.name for p in base.rglob("*") if p.suffix in SUFFIXES}
+        own |= {n[:-3] for n in own if n.endswith(".in")}  # configured headers (builtin_data.hpp.in)
+        for f in sorted(p for p in base.rglob("*") if p.suffix in SUFFIXES):
+            for n, line in enumerate(f.read_text(errors="replace").splitlines(), 1):
+                m = INCLUDE.match(line)
+                if not m:
+                    continue
+                inc = m.group(1)
+                where = f"{f.relative_to(root)}:{n}"
+                parts = inc.split("/")
+                if parts[0] == "photocharge" and len(parts) > 2:
+                    target = parts[1]
+                    if target not in (module, "common") and target not in allowed:
+                        problems.append(f"{where}: {module} includes {inc}: {module} may use {sorted(allowed | {'common'})} only")
+                elif Path(inc).name not in own:
+                    key = (module, Path(inc).name)
+                    if key in KNOWN_PRIVATE:
+                        seen_private.add(key)
+                    else:
+                        problems.append(f"{where}: {module} includes \"{inc}\", which is no header of {module}: use the other module's public headers")
+    for key, why in KNOWN_PRIVATE.items():
+        if key not in seen_private:
+            problems.append(f"scripts/check_layers.py: the known crossing {key} ({why}) is gone: remove it from KNOWN_PRIVATE")
+    for p in problems:
+        print(p)
+    print(f"check_layers: {len(ALLOWED)} modules, {len(problems)} violations")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
