@@ -25,6 +25,9 @@ ALLOWED = {
     "python": {"geometry", "raytrace", "electrostatics", "emission", "control", "apps"},
     "bench": {"geometry", "raytrace", "electrostatics", "emission", "control", "apps"},
 }
+# Modules that may use only the plain data target inside geometry (photocharge::model: the sensor
+# model's types and the absorption table; no assimp, CGAL or Embree behind them).
+DATA_ONLY = {"emission": {"absorption_table.hpp", "sensor_model.hpp"}, "control": {"absorption_table.hpp", "sensor_model.hpp"}}
 # Known crossings into another module's private headers, each with its reason; the check fails
 # when one disappears too (so the list cannot go stale).
 KNOWN_PRIVATE = {
@@ -58,6 +61,8 @@ def main() -> int:
                     target = parts[1]
                     if target not in (module, "common") and target not in allowed:
                         problems.append(f"{where}: {module} includes {inc}: {module} may use {sorted(allowed | {'common'})} only")
+                    elif target == "geometry" and module in DATA_ONLY and parts[-1] not in DATA_ONLY[module]:
+                        problems.append(f"{where}: {module} includes {inc}: of geometry it may use the data target only ({sorted(DATA_ONLY[module])})")
                 elif Path(inc).name not in own:
                     key = (module, Path(inc).name)
                     if key in KNOWN_PRIVATE:

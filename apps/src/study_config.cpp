@@ -76,13 +76,11 @@ StudyConfig default_study() {
   return c;
 }
 
-StudyConfig read_study(const std::string& path) {
-  StudyConfig c = default_study();
-  c.path = path;
+namespace {
+/// [geometry]: the generator configuration or an imported sensor.
+void read_geometry_table(const io::TomlReader& root, StudyConfig& c, const std::string& path) {
   const std::string base = fs::path(path).parent_path().string();
   auto rel = [&](const std::string& p) { return fs::path(p).is_relative() ? (fs::path(base) / p).string() : p; };
-  const toml::table doc = io::parse_toml_file(path);
-  const io::TomlReader root(doc, path);
   if (auto g = root.table("geometry")) {
     if (g->has("config") && g->has("sensor")) throw g->error("sensor", "give either geometry.config or geometry.sensor, not both");
     if (g->has("config")) {
@@ -93,6 +91,10 @@ StudyConfig read_study(const std::string& path) {
     if (g->has("sensor")) c.sensor_path = rel(g->string("sensor"));
     g->finish();
   }
+}
+
+/// [trace]: photons, seed, threads.
+void read_trace_table(const io::TomlReader& root, StudyConfig& c, const std::string& /*path*/) {
   if (auto t = root.table("trace")) {
     c.photons = t->integer_or("photons", c.photons);
     if (c.photons <= 0 || c.photons > 1000000000000LL) throw t->error("photons", "must be in 1..1e12");
@@ -104,11 +106,19 @@ StudyConfig read_study(const std::string& path) {
     c.threads = static_cast<int>(threads);
     t->finish();
   }
+}
+
+/// [capacitance]: the walk on spheres' target error.
+void read_capacitance_table(const io::TomlReader& root, StudyConfig& c, const std::string& /*path*/) {
   if (auto cap = root.table("capacitance")) {
     c.capacitance_stderr = cap->number_or("target_stderr", c.capacitance_stderr);
     if (!(c.capacitance_stderr > 0 && c.capacitance_stderr <= 0.5)) throw cap->error("target_stderr", "must be in (0, 0.5]");
     cap->finish();
   }
+}
+
+/// [systematics]: the perturbed traces (the moved ports built now).
+void read_systematics_table(const io::TomlReader& root, StudyConfig& c, const std::string& path) {
   if (auto sy = root.table("systematics")) {
     c.systematics = io::read_systematics(*sy);
     if (c.systematics->port_position_mm >= 0 && !c.sensor_path.empty())
@@ -123,6 +133,12 @@ StudyConfig read_study(const std::string& path) {
       }
     }
   }
+}
+
+/// [emission]: the configuration, the biases and the V_TM grid.
+void read_emission_table(const io::TomlReader& root, StudyConfig& c, const std::string& path) {
+  const std::string base = fs::path(path).parent_path().string();
+  auto rel = [&](const std::string& p) { return fs::path(p).is_relative() ? (fs::path(base) / p).string() : p; };
   if (auto e = root.table("emission")) {
     if (e->has("config")) {
       const std::string p = rel(e->string("config"));
@@ -159,6 +175,12 @@ StudyConfig read_study(const std::string& path) {
     c.v0 = e->number_or("operating_point_V", 0.0);
     e->finish();
   }
+}
+
+/// [scenarios]: the scenario files and the duration / hold overrides.
+void read_scenarios_table(const io::TomlReader& root, StudyConfig& c, const std::string& path) {
+  const std::string base = fs::path(path).parent_path().string();
+  auto rel = [&](const std::string& p) { return fs::path(p).is_relative() ? (fs::path(base) / p).string() : p; };
   if (auto s = root.table("scenarios")) {
     auto list = [&](const char* key, std::vector<ScenarioSource>& out) {
       if (!s->has(key)) return;
@@ -185,12 +207,21 @@ StudyConfig read_study(const std::string& path) {
     if (c.duration_override_s < 0 || c.hold_override_s < 0) throw s->error_here("scenarios: duration_s and hold_s must be >= 0");
     s->finish();
   }
+}
+
+/// [ensemble]: the noise realisations of the noisy scenarios.
+void read_ensemble_table(const io::TomlReader& root, StudyConfig& c, const std::string& /*path*/) {
   if (auto e = root.table("ensemble")) {
     const long long n = e->integer("seeds");
     if (n < 1 || n > 100000) throw e->error("seeds", "must be in 1..100000");
     c.ensemble_seeds = static_cast<int>(n);
     e->finish();
   }
+}
+
+/// [sweeps] and its [[sweep]] blocks; returns the blocks (their positions name a bad point).
+std::vector<io::TomlReader> read_sweep_tables(const io::TomlReader& root, StudyConfig& c, const std::string& path) {
+  const std::string base = fs::path(path).parent_path().string();
   // [sweeps]: how the [[sweep]] blocks combine and what their points run (defaults of every block).
   long long sweep_photons = std::min<long long>(c.photons, 200000);
   std::string sweep_scenario = c.photo.empty() ? "" : c.photo.front().name;
@@ -278,6 +309,24 @@ StudyConfig read_study(const std::string& path) {
     for (const auto& sw : c.sweeps) n *= static_cast<double>(sw.values.size());
     if (n > 10000) throw InputError(path, 0, 0, "the sweep grid has " + std::to_string(static_cast<long long>(n)) + " points; at most 10000");
   }
+  return sweep_tables;
+}
+
+}  // namespace
+
+StudyConfig read_study(const std::string& path) {
+  StudyConfig c = default_study();
+  c.path = path;
+  const toml::table doc = io::parse_toml_file(path);
+  const io::TomlReader root(doc, path);
+  read_geometry_table(root, c, path);
+  read_trace_table(root, c, path);
+  read_capacitance_table(root, c, path);
+  read_systematics_table(root, c, path);
+  read_emission_table(root, c, path);
+  read_scenarios_table(root, c, path);
+  read_ensemble_table(root, c, path);
+  const std::vector<io::TomlReader> sweep_tables = read_sweep_tables(root, c, path);
   root.finish();
   std::vector<const io::TomlReader*> tables;
   for (const auto& t : sweep_tables) tables.push_back(&t);
