@@ -125,21 +125,25 @@ std::string sweep_table(const ReportInputs& in) {
 }
 }  // namespace
 
-std::string report_markdown(const ReportInputs& in) {
+namespace {
+/// The title line: version, study, trace and sensor.
+void report_header(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
   const StudyConfig& c = in.config;
-  const std::vector<const ScenarioSource*>& all = in.scenarios;
-  const bool figures = in.figures;
-  const std::string& figure_note = in.figure_note;
-  const std::string& sweep_csv = in.sweep_csv;
   const std::string& study_path = in.study_path;
-  std::ostringstream r;
   const auto& T = o.table;
   r << "# photocharge study report\n\n"
     << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : study_path)
     << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor `" << o.sensor.path << "` ("
     << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
     << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
+}
+
+/// Where the UV light goes: the trace's split per source, systematics, maps.
+void report_absorption(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const bool figures = in.figures;
+  const auto& T = o.table;
   r << "## Absorption of the UV light (ray trace)\n\n"
     << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
        "triangles that face the TM (the photoemission model's housing side); *unpaired* housing faces no TM (grooves, port walls, wall area beyond the TM's footprint). "
@@ -162,6 +166,11 @@ std::string report_markdown(const ReportInputs& in) {
          "`map/` holds the data, `figures/map_*_linear.png` the linear scale):\n\n";
     for (const auto& s : T.sources) r << "![" << s.name << " map](figures/map_" << s.name << ".png)\n\n";
   }
+}
+
+/// The TM's capacitance, and the actuator with and without the TM's coupling.
+void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
   {
     const auto& cr = o.capacitance_result;
     const double pF = units::pF;
@@ -195,6 +204,12 @@ std::string report_markdown(const ReportInputs& in) {
     }
     r << "\n";
   }
+}
+
+/// The modes, their equilibria and the switching principle.
+void report_actuator(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const bool figures = in.figures;
   r << "## Actuator: discharge curves, equilibria, switching principle\n\n"
     << "Per (LED, bias) mode at V_TM = " << g3(o.plant.operating_point_V) << " V (`plant.json`); positive rates charge the TM positive.\n\n"
     << "| source | bias V | power nW | rate e/s | dV/dt mV/s | A_TM 1/s | equilibrium V |\n|---|---|---|---|---|---|---|\n";
@@ -210,6 +225,13 @@ std::string report_markdown(const ReportInputs& in) {
       << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
   }
   if (figures) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n![switching](figures/fig3_4_switching.png)\n\n";
+}
+
+/// The closed-loop tables and readings, per plant.
+void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const std::vector<const ScenarioSource*>& all = in.scenarios;
+  const bool figures = in.figures;
   const std::map<std::string, std::map<std::string, std::string>> paper_err = {
       {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
       {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
@@ -303,12 +325,30 @@ std::string report_markdown(const ReportInputs& in) {
   bool variation_ran = false;
   for (const auto* sc : all) variation_ran |= sc->name == "variation" || sc->name == "sensor-variation";
   if (figures && variation_ran) r << "![parameter variation](figures/fig7_variation.png)\n\n";
+}
+
+/// The sweep table and its notes.
+void report_sweep(std::ostringstream& r, const ReportInputs& in) {
+  const bool figures = in.figures;
+  const std::string& sweep_csv = in.sweep_csv;
   if (!sweep_csv.empty()) {
     r << "## Sweep\n\n" << sweep_table(in) << "\n";
     for (const auto& n : in.sweep_notes) r << "Note: " << n << ".\n\n";
     if (figures) r << "![sweep](figures/sweep.png)\n\n";
   }
-  if (!figures) r << "(" << figure_note << ")\n\n";
+}
+
+}  // namespace
+
+std::string report_markdown(const ReportInputs& in) {
+  std::ostringstream r;
+  report_header(r, in);
+  report_absorption(r, in);
+  report_capacitance(r, in);
+  report_actuator(r, in);
+  report_closed_loop(r, in);
+  report_sweep(r, in);
+  if (!in.figures) r << "(" << in.figure_note << ")\n\n";
   return r.str();
 }
 
