@@ -98,58 +98,8 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   if (c.injection_amplitude_V < 0) throw InputError("electrodes.injection_amplitude_V must be >= 0");
   if (t.pairs.empty()) throw InputError("the absorption table has no TM-housing pairs (emission needs a test mass)");
 
-  // Capacitances: C_T configured, else the field solution's, else the pairs' parallel plates;
-  // the couplings C_k from the field solution, else each pair's eps0 A / d.
-  double c_sum = 0;
-  std::map<std::string, double> ck;
-  for (const auto& p : t.pairs) {
-    const double cp = units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
-    c_sum += cp;
-    ck[p.housing] += cp;
-  }
-  CouplingSummary& cs = coupling_;
-  cs.mode = c.tm_coupling;
-  cs.coupling_source = "parallel plates";
-  if (!c.surface_capacitance_F.empty()) {
-    ck.clear();
-    for (const auto& [name, C] : c.surface_capacitance_F) {
-      if (!std::isfinite(C)) throw InputError("surface_capacitance_F: the coupling of '" + name + "' is not finite");
-      if (t.find_surface(name)) ck[name] = C;
-    }
-    cs.coupling_source = "field solution";
-  }
-  capacitance_F_ = c.tm_capacitance_F ? *c.tm_capacitance_F : c.sensor_capacitance_F ? *c.sensor_capacitance_F : c_sum;
-  cs.capacitance_source = c.tm_capacitance_F ? "configured" : c.sensor_capacitance_F ? "field solution" : "parallel plates";
-  if (!(capacitance_F_ > 0) || !std::isfinite(capacitance_F_)) throw InputError("tm_capacitance_F: the TM capacitance must be positive");
-  cs.C_T_F = capacitance_F_;
-  // The coupling fractions C_k / C_T belong to one field solution: its own C_T (or the parallel
-  // plates' sum for their C_k), whatever C_T is pinned for the charge-to-potential conversion.
-  // An enclosed conductor's fractions are >= 0 and sum to at most 1; a field solution's may
-  // miss that within its statistics, so each is taken >= 0 and the sum at most 1.
-  double coupled_sum = 0;
-  for (auto& [name, C] : ck) {
-    C = std::max(0.0, C);
-    if (const AbsorptionSurface* s = t.find_surface(name); s && s->body == Body::housing) coupled_sum += C;
-  }
-  const double solution_C_T = !c.surface_capacitance_F.empty() && c.sensor_capacitance_F ? *c.sensor_capacitance_F : c_sum;
-  const double fraction_base = std::max(solution_C_T, coupled_sum);
-  for (const auto& s : t.surfaces) {
-    if (s.body != Body::housing || !ck.count(s.name) || ck.at(s.name) == 0) continue;
-    const double C = ck.at(s.name), f = C / fraction_base;
-    if (s.electrode == Electrode::bias_pos) cs.kappa_pos += f;
-    if (s.electrode == Electrode::bias_neg) cs.kappa_neg += f;
-    if (s.electrode == Electrode::injection) cs.kappa_injection += f;
-    cs.electrodes.push_back({s.name, s.electrode, C, f, s.electrode == Electrode::injection ? f * c.injection_amplitude_V : 0.0});
-  }
-  const bool coupled = c.tm_coupling == TmCoupling::capacitive;
-  const double kappa = coupled ? cs.kappa_injection : 0.0;
-  offset_per_bias_ = coupled ? cs.kappa_pos - cs.kappa_neg : 0.0;
-  dc_offset_ = kappa * c.injection_dc_V;
-  cs.offset_V_per_bias_V = offset_per_bias_;
-  cs.dc_offset_V = dc_offset_;
-  cs.ac_amplitude_V = kappa * c.injection_amplitude_V;
-  if (!coupled)
-    for (auto& e : cs.electrodes) e.ac_amplitude_V = 0;
+  set_couplings(t, c);
+  const double kappa = c.tm_coupling == TmCoupling::capacitive ? coupling_.kappa_injection : 0.0;
 
   // TM surface properties (a per-surface entry naming a TM surface overrides the body's).
   SurfaceEmission tm = c.test_mass;
@@ -233,6 +183,61 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
       ch.housing_escape.emplace_back(wh, eh, ch.housing_spec, -ch.amplitude_V, sources_[s].pulse);
     }
   }
+}
+
+void PhotoemissionModel::set_couplings(const AbsorptionTable& t, const EmissionConfig& c) {
+  // Capacitances: C_T configured, else the field solution's, else the pairs' parallel plates;
+  // the couplings C_k from the field solution, else each pair's eps0 A / d.
+  double c_sum = 0;
+  std::map<std::string, double> ck;
+  for (const auto& p : t.pairs) {
+    const double cp = units::epsilon0_F_per_m * p.tm_area_m2 / p.gap_m;
+    c_sum += cp;
+    ck[p.housing] += cp;
+  }
+  CouplingSummary& cs = coupling_;
+  cs.mode = c.tm_coupling;
+  cs.coupling_source = "parallel plates";
+  if (!c.surface_capacitance_F.empty()) {
+    ck.clear();
+    for (const auto& [name, C] : c.surface_capacitance_F) {
+      if (!std::isfinite(C)) throw InputError("surface_capacitance_F: the coupling of '" + name + "' is not finite");
+      if (t.find_surface(name)) ck[name] = C;
+    }
+    cs.coupling_source = "field solution";
+  }
+  capacitance_F_ = c.tm_capacitance_F ? *c.tm_capacitance_F : c.sensor_capacitance_F ? *c.sensor_capacitance_F : c_sum;
+  cs.capacitance_source = c.tm_capacitance_F ? "configured" : c.sensor_capacitance_F ? "field solution" : "parallel plates";
+  if (!(capacitance_F_ > 0) || !std::isfinite(capacitance_F_)) throw InputError("tm_capacitance_F: the TM capacitance must be positive");
+  cs.C_T_F = capacitance_F_;
+  // The coupling fractions C_k / C_T belong to one field solution: its own C_T (or the parallel
+  // plates' sum for their C_k), whatever C_T is pinned for the charge-to-potential conversion.
+  // An enclosed conductor's fractions are >= 0 and sum to at most 1; a field solution's may
+  // miss that within its statistics, so each is taken >= 0 and the sum at most 1.
+  double coupled_sum = 0;
+  for (auto& [name, C] : ck) {
+    C = std::max(0.0, C);
+    if (const AbsorptionSurface* s = t.find_surface(name); s && s->body == Body::housing) coupled_sum += C;
+  }
+  const double solution_C_T = !c.surface_capacitance_F.empty() && c.sensor_capacitance_F ? *c.sensor_capacitance_F : c_sum;
+  const double fraction_base = std::max(solution_C_T, coupled_sum);
+  for (const auto& s : t.surfaces) {
+    if (s.body != Body::housing || !ck.count(s.name) || ck.at(s.name) == 0) continue;
+    const double C = ck.at(s.name), f = C / fraction_base;
+    if (s.electrode == Electrode::bias_pos) cs.kappa_pos += f;
+    if (s.electrode == Electrode::bias_neg) cs.kappa_neg += f;
+    if (s.electrode == Electrode::injection) cs.kappa_injection += f;
+    cs.electrodes.push_back({s.name, s.electrode, C, f, s.electrode == Electrode::injection ? f * c.injection_amplitude_V : 0.0});
+  }
+  const bool coupled = c.tm_coupling == TmCoupling::capacitive;
+  const double kappa = coupled ? cs.kappa_injection : 0.0;
+  offset_per_bias_ = coupled ? cs.kappa_pos - cs.kappa_neg : 0.0;
+  dc_offset_ = kappa * c.injection_dc_V;
+  cs.offset_V_per_bias_V = offset_per_bias_;
+  cs.dc_offset_V = dc_offset_;
+  cs.ac_amplitude_V = kappa * c.injection_amplitude_V;
+  if (!coupled)
+    for (auto& e : cs.electrodes) e.ac_amplitude_V = 0;
 }
 
 int PhotoemissionModel::source_index(const std::string& name) const {

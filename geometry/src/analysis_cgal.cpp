@@ -126,6 +126,57 @@ std::vector<T> per_triangle(std::size_t n, F&& f) {
 using Edge = std::pair<int, int>;
 Edge undirected(int a, int b) { return a < b ? Edge{a, b} : Edge{b, a}; }
 
+
+/// Housing surfaces face the cavity. A triangle that sees the TM on one side only (the first
+/// thing its centroid's ray meets along or against its normal) faces the cavity when that side
+/// is its front; a surface with such triangles is judged by them alone (a housing modelled as a
+/// thick shell has outer faces that meet the shell itself on both sides, which say nothing).
+/// Otherwise: along the normal a ray meets geometry, against it it escapes.
+void check_housing_orientation(SensorModel& m, bool fix_orientation, MeshChecks& c) {
+  const std::size_t nt = m.triangles.size();
+  SceneTree tree(m);
+  std::vector<double> in_area(m.surfaces.size(), 0), out_area(m.surfaces.size(), 0);
+  std::vector<double> tm_in(m.surfaces.size(), 0), tm_out(m.surfaces.size(), 0);
+  // Per housing triangle: bit 0 a hit along the normal, bit 1 against it; bit 2 the hit along
+  // it is the TM, bit 3 the hit against it is.
+  const auto sides = per_triangle<unsigned char>(nt, [&](std::size_t t) -> unsigned char {
+    if (m.surfaces[m.triangle_surface[t]].body != Body::housing) return 0;
+    const Eigen::Vector3d n = m.triangle_normal(t), p = m.triangle_centroid(t);
+    const int f = tree.shoot(p, n, static_cast<int>(t)).triangle, b = tree.shoot(p, -n, static_cast<int>(t)).triangle;
+    auto tm = [&](int k) { return k >= 0 && m.surfaces[m.triangle_surface[static_cast<std::size_t>(k)]].body == Body::test_mass; };
+    return static_cast<unsigned char>((f >= 0 ? 1 : 0) | (b >= 0 ? 2 : 0) | (tm(f) ? 4 : 0) | (tm(b) ? 8 : 0));
+  });
+  for (std::size_t t = 0; t < nt; ++t) {
+    const int s = m.triangle_surface[t];
+    if (m.surfaces[s].body != Body::housing) continue;
+    const bool front = sides[t] & 1, back = sides[t] & 2, tm_front = sides[t] & 4, tm_back = sides[t] & 8;
+    const double a = m.triangle_area_m2(t);
+    if (front && !back) in_area[s] += a;
+    if (back && !front) out_area[s] += a;
+    if (tm_front && !tm_back) tm_in[s] += a;
+    if (tm_back && !tm_front) tm_out[s] += a;
+  }
+  for (std::size_t s = 0; s < m.surfaces.size(); ++s)
+    if (tm_in[s] + tm_out[s] > 0) {
+      in_area[s] = tm_in[s];
+      out_area[s] = tm_out[s];
+    }
+  for (std::size_t s = 0; s < m.surfaces.size(); ++s) {
+    if (m.surfaces[s].body != Body::housing || out_area[s] == 0) continue;
+    const double total = in_area[s] + out_area[s];
+    if (out_area[s] > 0.99 * total && fix_orientation) {
+      for (std::size_t t = 0; t < nt; ++t)
+        if (m.triangle_surface[t] == static_cast<int>(s)) std::swap(m.triangles[t][1], m.triangles[t][2]);
+      c.warnings.push_back("housing surface '" + m.surfaces[s].name + "' faced away from the cavity; flipped");
+    } else if (out_area[s] > 0.01 * total) {
+      c.housing_faces_cavity = false;
+      c.warnings.push_back("housing surface '" + m.surfaces[s].name + "': " +
+                           std::to_string(static_cast<int>(std::round(100 * out_area[s] / total))) +
+                           " % of its area faces away from the cavity");
+    }
+  }
+}
+
 }  // namespace
 
 MeshChecks check_mesh(SensorModel& m, bool fix_orientation) {
@@ -210,54 +261,7 @@ MeshChecks check_mesh(SensorModel& m, bool fix_orientation) {
     }
   }
 
-  // Housing surfaces face the cavity. A triangle that sees the TM on one side only (the first
-  // thing its centroid's ray meets along or against its normal) faces the cavity when that side
-  // is its front; a surface with such triangles is judged by them alone (a housing modelled as a
-  // thick shell has outer faces that meet the shell itself on both sides, which say nothing).
-  // Otherwise: along the normal a ray meets geometry, against it it escapes.
-  {
-    SceneTree tree(m);
-    std::vector<double> in_area(m.surfaces.size(), 0), out_area(m.surfaces.size(), 0);
-    std::vector<double> tm_in(m.surfaces.size(), 0), tm_out(m.surfaces.size(), 0);
-    // Per housing triangle: bit 0 a hit along the normal, bit 1 against it; bit 2 the hit along
-    // it is the TM, bit 3 the hit against it is.
-    const auto sides = per_triangle<unsigned char>(nt, [&](std::size_t t) -> unsigned char {
-      if (m.surfaces[m.triangle_surface[t]].body != Body::housing) return 0;
-      const Eigen::Vector3d n = m.triangle_normal(t), p = m.triangle_centroid(t);
-      const int f = tree.shoot(p, n, static_cast<int>(t)).triangle, b = tree.shoot(p, -n, static_cast<int>(t)).triangle;
-      auto tm = [&](int k) { return k >= 0 && m.surfaces[m.triangle_surface[static_cast<std::size_t>(k)]].body == Body::test_mass; };
-      return static_cast<unsigned char>((f >= 0 ? 1 : 0) | (b >= 0 ? 2 : 0) | (tm(f) ? 4 : 0) | (tm(b) ? 8 : 0));
-    });
-    for (std::size_t t = 0; t < nt; ++t) {
-      const int s = m.triangle_surface[t];
-      if (m.surfaces[s].body != Body::housing) continue;
-      const bool front = sides[t] & 1, back = sides[t] & 2, tm_front = sides[t] & 4, tm_back = sides[t] & 8;
-      const double a = m.triangle_area_m2(t);
-      if (front && !back) in_area[s] += a;
-      if (back && !front) out_area[s] += a;
-      if (tm_front && !tm_back) tm_in[s] += a;
-      if (tm_back && !tm_front) tm_out[s] += a;
-    }
-    for (std::size_t s = 0; s < m.surfaces.size(); ++s)
-      if (tm_in[s] + tm_out[s] > 0) {
-        in_area[s] = tm_in[s];
-        out_area[s] = tm_out[s];
-      }
-    for (std::size_t s = 0; s < m.surfaces.size(); ++s) {
-      if (m.surfaces[s].body != Body::housing || out_area[s] == 0) continue;
-      const double total = in_area[s] + out_area[s];
-      if (out_area[s] > 0.99 * total && fix_orientation) {
-        for (std::size_t t = 0; t < nt; ++t)
-          if (m.triangle_surface[t] == static_cast<int>(s)) std::swap(m.triangles[t][1], m.triangles[t][2]);
-        c.warnings.push_back("housing surface '" + m.surfaces[s].name + "' faced away from the cavity; flipped");
-      } else if (out_area[s] > 0.01 * total) {
-        c.housing_faces_cavity = false;
-        c.warnings.push_back("housing surface '" + m.surfaces[s].name + "': " +
-                             std::to_string(static_cast<int>(std::round(100 * out_area[s] / total))) +
-                             " % of its area faces away from the cavity");
-      }
-    }
-  }
+  check_housing_orientation(m, fix_orientation, c);
   {
     SceneTree tree(m);
     c.self_intersections = tree.self_intersections(m);

@@ -141,6 +141,9 @@ class PhotoemissionModel {
   double housing_emission_e_per_s(int source, double power_W) const;
 
  private:
+  /// C_T and its source, the couplings C_k / C_T of one field solution per electrode role, and the
+  /// TM's offsets per volt of bias and of the injection drive (constructor, once).
+  void set_couplings(const AbsorptionTable& t, const EmissionConfig& c);
   struct Channel {
     int bias_sign = 0;       ///< +1 bias_pos, -1 bias_neg, 0 otherwise
     double dc_V = 0;         ///< electrode dc potential besides the bias
