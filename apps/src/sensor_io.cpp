@@ -1,3 +1,5 @@
+// Over 600 lines: SENSOR.toml and the generator's GRS.toml read and write through the same list
+// bounds, name checks and number / string formatting (one file keeps those helpers private).
 #include "photocharge/apps/sensor_io.hpp"
 
 #include <algorithm>
