@@ -590,3 +590,33 @@ TEST(CliTransactions, AThickHousingShellWoundInsideOutIsTurnedOrRefusedNeverZero
   EXPECT_LT(b["sum_rule"]["outside_pF"].get<double>(), 1e-6 * cb);
   fs::remove_all(dir);
 }
+
+TEST(CliTransactions, ASensorSweepValueNamingAFileIsRelativeToTheStudy) {
+  // Defect: relative paths in sensor.* sweep values were resolved inside a temporary folder and
+  // could never work. A point's mesh beside the STUDY.toml is found: the study gets past its
+  // reading (and is then stopped by the results folder it may not replace, before any stage).
+  const auto dir = test::temp_dir("tx-sweep-path");
+  ASSERT_EQ(test::run("geometry --out study/mine", dir).exit_code, 0);
+  fs::copy_file(dir / "study/mine/sensor.obj", dir / "study/alt.obj");
+  test::write_text(dir / "study/s.toml", std::string(kStudyBase) + "[geometry]\nsensor = \"mine/sensor.toml\"\n"
+                                                                   "[[sweep]]\nparameter = \"sensor.mesh.file\"\nvalues = [\"alt.obj\"]\n");
+  fs::create_directories(dir / "taken");
+  test::write_text(dir / "taken/notes.txt", "not a study");
+  const auto r = test::run("run study/s.toml --out taken", dir);
+  expect_refused(r, 2, "holds no photocharge study");
+  EXPECT_EQ(r.err.find("alt.obj"), std::string::npos) << r.err;
+  fs::remove_all(dir);
+}
+
+TEST(CliTransactions, AnInterruptedSimulateLeavesNoFolder) {
+  // Defect: a failed or interrupted simulate (and emission, map, geometry) left an empty folder.
+  const auto dir = test::temp_dir("tx-sim");
+  std::string src = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/variation.toml");
+  const auto at = src.find("duration_s = 9000.0");
+  ASSERT_NE(at, std::string::npos);
+  src.replace(at, 19, "duration_s = 900000.0");
+  test::write_text(dir / "s.toml", src);
+  EXPECT_EQ(interrupted_run("simulate s.toml --out new/out", dir, 0.5), 1);
+  EXPECT_FALSE(fs::exists(dir / "new"));
+  fs::remove_all(dir);
+}
