@@ -620,3 +620,28 @@ TEST(CliTransactions, AnInterruptedSimulateLeavesNoFolder) {
   EXPECT_FALSE(fs::exists(dir / "new"));
   fs::remove_all(dir);
 }
+
+TEST(CliTransactions, AFailedFigureIsAnErrorAndWritesNothingOfTheSet) {
+  // Defect: a disk full while drawing the phase-scan figure exited 0. A figure that fails (here a
+  // matplotlib whose pyplot cannot be imported: "No space left on device") ends the command with
+  // exit 1 and the log's last line, and the previous set stays as it was.
+  const auto dir = test::temp_dir("tx-figure");
+  fs::create_directories(dir / "fake/matplotlib");
+  test::write_text(dir / "fake/matplotlib/__init__.py", "def use(*args, **kwargs):\n    pass\n");
+  test::write_text(dir / "fake/matplotlib/pyplot.py", "raise OSError(28, 'No space left on device')\n");
+  const std::string em = "emission '" + kAbs + "' --config '" + kPaper + "' --out e --phase-scan 0.5 --phase-step-deg 30";
+  ASSERT_EQ(test::run(em + " --bias 1", dir).exit_code, 0);
+  const auto before = snapshot(dir / "e");
+  // test::run puts the binary first: `--version` is a harmless first command, then the real one
+  // runs with the fake matplotlib on its PYTHONPATH (which the figures' python inherits).
+  auto r = test::run("--version >/dev/null; PYTHONPATH='" + (dir / "fake").string() + "' '" PHOTOCHARGE_BIN "' " + em + " --bias 2", dir);
+  expect_refused(r, 1, "the phase-scan figure failed");
+  EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << r.err;
+  EXPECT_EQ(snapshot(dir / "e"), before);
+  ASSERT_EQ(test::run("geometry --out d", dir).exit_code, 0);
+  ASSERT_EQ(test::run("trace d/sensor.toml --photons 20000 --out t.json --quiet", dir).exit_code, 0);
+  r = test::run("--version >/dev/null; PYTHONPATH='" + (dir / "fake").string() + "' '" PHOTOCHARGE_BIN "' map t.json --sensor d/sensor.toml --out m --cell-mm 1", dir);
+  expect_refused(r, 1, "the map figures failed");
+  EXPECT_FALSE(fs::exists(dir / "m"));
+  fs::remove_all(dir);
+}
