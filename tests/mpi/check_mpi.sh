@@ -153,6 +153,10 @@ rc=0
 "${mpi[@]}" -n 2 "$bin" simulate nothere.toml --out bad >bad.out 2>bad.err || rc=$?
 [[ $rc -eq 2 ]] || { cat bad.err; fail "bad input on 2 ranks: status $rc, not 2"; }
 [[ $(grep -c "photocharge: error: nothere.toml" bad.err) -eq 1 ]] || { cat bad.err; fail "the error line is not there exactly once"; }
+# ... and whole: at the start of its own line, ending in the reason (Open MPI's text on the same
+# stderr never lands inside it).
+[[ $(grep -c "^photocharge: error: nothere.toml: cannot open file: No such file or directory$" bad.err) -eq 1 ]] ||
+  { cat bad.err; fail "the error line is not whole on its own line"; }
 rc=0
 "${mpi[@]}" -n 2 "$bin" inspect s/sensor.toml >ref.out 2>ref.err || rc=$?
 [[ $rc -eq 2 ]] && grep -q "does not run on several MPI ranks" ref.err || { cat ref.err; fail "inspect on 2 ranks was not refused"; }
