@@ -645,3 +645,25 @@ TEST(CliTransactions, AFailedFigureIsAnErrorAndWritesNothingOfTheSet) {
   EXPECT_FALSE(fs::exists(dir / "m"));
   fs::remove_all(dir);
 }
+
+TEST(CliTransactions, AReadOnlyOutputFolderIsFoundBeforeTheWork) {
+  // Defect: a read-only output folder was found only after the trace (16.5 s of work). A
+  // read-only file system is the one read-only folder that binds root too: mounted here in a
+  // private mount namespace (gone with the command), or the test is skipped where that is not
+  // allowed.
+  const auto dir = test::temp_dir("tx-ro");
+  ASSERT_EQ(test::run("geometry --out d", dir).exit_code, 0);
+  fs::create_directories(dir / "ro");
+  if (std::system(("unshare -m sh -c 'mount -t tmpfs -o ro,size=1m tmpfs \"" + (dir / "ro").string() + "\"' 2>/dev/null").c_str()) != 0)
+    GTEST_SKIP() << "no private mount namespace here";
+  const std::string cmd = "cd '" + dir.string() + "' && unshare -m sh -c 'mount -t tmpfs -o ro,size=1m tmpfs ro && exec \"" PHOTOCHARGE_BIN
+                          "\" trace d/sensor.toml --photons 100000000 --out ro/a.json' >out.txt 2>err.txt";
+  const auto t0 = std::chrono::steady_clock::now();
+  const int status = std::system(cmd.c_str());
+  test::RunResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.err = test::read_text(dir / "err.txt");
+  expect_refused(r, 2, "is not writable");
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 30.0);  // refused before 1e8 photons
+  fs::remove_all(dir);
+}
