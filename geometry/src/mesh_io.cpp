@@ -303,42 +303,46 @@ std::string export_mesh_bytes(const SensorModel& m, const std::string& format, d
         used.push_back(static_cast<int>(s));
         break;
       }
-  scene.mNumMeshes = static_cast<unsigned>(used.size());
-  scene.mMeshes = new aiMesh*[used.size()];
+  // Exception-safe under an allocation failure: every array starts null-filled and every count
+  // grows only with what is in place, so the scene's destructor frees exactly what was made.
+  scene.mMeshes = new aiMesh*[used.size()]();
+  scene.mNumMeshes = 0;
   scene.mRootNode = new aiNode("sensor");
-  scene.mRootNode->mNumChildren = static_cast<unsigned>(used.size());
-  scene.mRootNode->mChildren = new aiNode*[used.size()];
+  scene.mRootNode->mChildren = new aiNode*[used.size()]();
+  scene.mRootNode->mNumChildren = 0;
   for (std::size_t k = 0; k < used.size(); ++k) {
     const int s = used[k];
     std::vector<int> tris;
     for (std::size_t t = 0; t < m.triangles.size(); ++t)
       if (m.triangle_surface[t] == s) tris.push_back(static_cast<int>(t));
     auto* mesh = new aiMesh();
+    scene.mMeshes[k] = mesh;
+    scene.mNumMeshes = static_cast<unsigned>(k + 1);
     mesh->mName = m.surfaces[s].name;
     mesh->mMaterialIndex = 0;
     mesh->mPrimitiveTypes = aiPrimitiveType_TRIANGLE;
     std::map<int, unsigned> local;
     for (int t : tris)
       for (int v : m.triangles[t]) local.try_emplace(v, static_cast<unsigned>(local.size()));
-    mesh->mNumVertices = static_cast<unsigned>(local.size());
     mesh->mVertices = new aiVector3D[local.size()];
+    mesh->mNumVertices = static_cast<unsigned>(local.size());
     for (const auto& [v, l] : local) {
       const auto& p = m.vertices_m[v];
       mesh->mVertices[l] = aiVector3D(ai_real(p.x() / unit_m), ai_real(p.y() / unit_m), ai_real(p.z() / unit_m));
     }
-    mesh->mNumFaces = static_cast<unsigned>(tris.size());
     mesh->mFaces = new aiFace[tris.size()];
+    mesh->mNumFaces = static_cast<unsigned>(tris.size());
     for (std::size_t f = 0; f < tris.size(); ++f) {
-      mesh->mFaces[f].mNumIndices = 3;
       mesh->mFaces[f].mIndices = new unsigned[3];
+      mesh->mFaces[f].mNumIndices = 3;
       for (int c = 0; c < 3; ++c) mesh->mFaces[f].mIndices[c] = local[m.triangles[tris[f]][c]];
     }
-    scene.mMeshes[k] = mesh;
     auto* node = new aiNode(m.surfaces[s].name);
     node->mParent = scene.mRootNode;
-    node->mNumMeshes = 1;
-    node->mMeshes = new unsigned[1]{static_cast<unsigned>(k)};
     scene.mRootNode->mChildren[k] = node;
+    scene.mRootNode->mNumChildren = static_cast<unsigned>(k + 1);
+    node->mMeshes = new unsigned[1]{static_cast<unsigned>(k)};
+    node->mNumMeshes = 1;
   }
   Assimp::Exporter exporter;
   const aiExportDataBlob* blob = exporter.ExportToBlob(&scene, id);

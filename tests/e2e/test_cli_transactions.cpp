@@ -667,3 +667,39 @@ TEST(CliTransactions, AReadOnlyOutputFolderIsFoundBeforeTheWork) {
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 30.0);  // refused before 1e8 photons
   fs::remove_all(dir);
 }
+
+TEST(CliTransactions, AMeshExportThatRunsOutOfMemorySaysSoAndNeverCrashes) {
+  // Defect: a large geometry under a memory cap failed with "cannot export the mesh: " and no
+  // reason (assimp swallows std::bad_alloc); lower caps crashed (SIGSEGV) while the half-built
+  // scene was destroyed. A 1e6-triangle sensor exported as glb under address-space caps from
+  // 100 to 400 MB: every run ends with one line and a reason, none by a signal, and the caps
+  // where the export itself runs out say so.
+  const auto dir = test::temp_dir("tx-export");
+  const auto cfg = test::run("geometry --print-default-config", dir);
+  ASSERT_EQ(cfg.exit_code, 0);
+  std::string g = cfg.out;
+  g.replace(g.find("max_edge_mm = 4.0"), 17, "max_edge_mm = 0.25");
+  g.replace(g.find("width_mm = 0.2"), 14, "width_mm = 0.0");  // no grooves: a fine mesh is allowed
+  test::write_text(dir / "fine.toml", g);
+  int export_said = 0;
+  for (int mb = 100; mb <= 400; mb += 25) {
+    SCOPED_TRACE(std::to_string(mb) + " MB");
+    const std::string cmd = "cd '" + dir.string() + "' && (ulimit -v " + std::to_string(mb * 1000) + "; ulimit -c 0; exec '" PHOTOCHARGE_BIN
+                            "' geometry --config fine.toml --out o --format glb) >out.txt 2>err.txt";
+    const int status = std::system(cmd.c_str());
+    ASSERT_TRUE(WIFEXITED(status)) << "ended by a signal";
+    const int code = WEXITSTATUS(status);
+    const std::string err = test::read_text(dir / "err.txt");
+    if (code == 0) {
+      fs::remove_all(dir / "o");
+      continue;
+    }
+    EXPECT_EQ(code, 1) << err;
+    EXPECT_EQ(test::line_count(err), 1) << err;
+    EXPECT_EQ(err.find("cannot export the mesh as glb: \n"), std::string::npos) << err;  // never without a reason
+    export_said += err.find("assimp's exporter gave no reason (971272 triangles: most likely out of memory") != std::string::npos;
+    EXPECT_FALSE(fs::exists(dir / "o")) << "a failed geometry left its folder";
+  }
+  EXPECT_GT(export_said, 0) << "no cap in the range stopped the export itself";
+  fs::remove_all(dir);
+}
