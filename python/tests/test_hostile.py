@@ -162,3 +162,29 @@ def test_ctrl_c_during_a_long_rate_evaluation_is_honoured_promptly(model):
     elapsed = time.monotonic() - t0
     timer.join()
     assert elapsed < 0.6 * full, (elapsed, full)
+
+
+@pytest.mark.parametrize("value", [
+    {"simulation": {"step_s": list(range(1_000_000))}},        # a huge list where a number belongs
+    {f"k{i}": i for i in range(100_000)},                       # a huge flat dict
+    {"simulation": {"step_s": b"\x00" * 10}},                  # bytes
+    {"simulation": {"step_s": object()}},                      # any object
+    {"simulation": {"step_s": float("nan")}},                  # not finite
+    {"simulation": {"step_s": 1 + 2j}},                        # complex
+])
+def test_huge_or_strange_structures_raise_input_error_for_every_entry_point(value):
+    # No input from Python crashes the interpreter: each entry point that takes a dict answers
+    # with InputError.
+    with pytest.raises(pc.InputError):
+        pc.simulate(value)
+    with pytest.raises(pc.InputError):
+        pc.Sensor.default(**value)
+    with pytest.raises(pc.InputError):
+        pc.EmissionModel(ABS, value)
+
+
+def test_a_key_that_is_not_a_string_is_input_error():
+    with pytest.raises(pc.InputError, match="keys must be strings"):
+        pc.simulate({1: 2})
+    with pytest.raises(pc.InputError, match="keys must be strings"):
+        pc.EmissionModel(ABS, {"photoemission": {3: 1.0}})
