@@ -13,7 +13,9 @@ import re
 import sys
 from pathlib import Path
 
-# module -> the modules it may include (besides itself and common)
+# module (its folder) -> the modules it may include (besides itself and common). A module's name
+# is its folder's last part; its headers are photocharge/<name>/...
+PHYSICS = {"geometry", "raytrace", "electrostatics", "emission", "control"}
 ALLOWED = {
     "common": set(),
     "geometry": set(),
@@ -21,19 +23,20 @@ ALLOWED = {
     "electrostatics": {"geometry", "raytrace"},
     "emission": {"geometry"},
     "control": {"emission", "geometry"},
-    "apps": {"geometry", "raytrace", "electrostatics", "emission", "control"},
-    "python": {"geometry", "raytrace", "electrostatics", "emission", "control", "apps"},
-    "bench": {"geometry", "raytrace", "electrostatics", "emission", "control", "apps"},
+    "apps/io": PHYSICS,
+    "apps/study": PHYSICS | {"io"},
+    "apps/cli": PHYSICS | {"io", "study"},
+    "python": PHYSICS | {"io", "study"},
+    "bench": PHYSICS | {"io", "study"},
 }
 # Modules that may use only the plain data target inside geometry (photocharge::model: the sensor
 # model's types and the absorption table; no assimp, CGAL or Embree behind them).
 DATA_ONLY = {"emission": {"absorption_table.hpp", "sensor_model.hpp"}, "control": {"absorption_table.hpp", "sensor_model.hpp"}}
 # Known crossings into another module's private headers, each with its reason; the check fails
 # when one disappears too (so the list cannot go stale).
-KNOWN_PRIVATE = {
-    ("python", "commands.hpp"): "the operations the CLI and Python share are still in apps/src",
-    ("python", "study.hpp"): "the study runner's entry point is still in apps/src",
-}
+KNOWN_PRIVATE: dict = {}
+# Generated headers (CMake configure_file) and the room whose public headers they are.
+GENERATED = {"version.hpp": "io", "builtin_data.hpp": "io"}
 
 INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.M)
 SUFFIXES = {".cpp", ".hpp", ".h", ".in", ".cxx"}
@@ -42,13 +45,14 @@ SUFFIXES = {".cpp", ".hpp", ".h", ".in", ".cxx"}
 def main() -> int:
     root = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).resolve().parent.parent)
     problems, seen_private = [], set()
-    for module, allowed in ALLOWED.items():
-        base = root / module
+    for folder, allowed in ALLOWED.items():
+        module = folder.split("/")[-1]
+        base = root / folder
         if not base.is_dir():
-            problems.append(f"{module}: no such folder (update ALLOWED)")
+            problems.append(f"{folder}: no such folder (update ALLOWED)")
             continue
         own = {p.name for p in base.rglob("*") if p.suffix in SUFFIXES}
-        own |= {n[:-3] for n in own if n.endswith(".in")}  # configured headers (builtin_data.hpp.in)
+        own |= {n for n, room in GENERATED.items() if room == module}
         for f in sorted(p for p in base.rglob("*") if p.suffix in SUFFIXES):
             for n, line in enumerate(f.read_text(errors="replace").splitlines(), 1):
                 m = INCLUDE.match(line)

@@ -53,8 +53,8 @@ set_tests_properties(Layers.IncludesFollowTheModuleTable PROPERTIES LABELS unit)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)
-photocharge_test(test_fuzz_regressions SOURCES test_fuzz_regressions.cpp LINKS photocharge::cli)
-photocharge_test(test_operations SOURCES test_operations.cpp LINKS photocharge::cli)
+photocharge_test(test_fuzz_regressions SOURCES test_fuzz_regressions.cpp LINKS photocharge::study)
+photocharge_test(test_operations SOURCES test_operations.cpp LINKS photocharge::study)
 
 # Python (label "python"): the pytest suite, the notebook executed headless, and the installed
 # package (cmake --install, a find_package consumer, the installed Python module).

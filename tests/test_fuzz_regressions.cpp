@@ -9,13 +9,13 @@
 #include <map>
 #include <sstream>
 
-#include "photocharge/apps/absorption_io.hpp"
-#include "photocharge/apps/emission_io.hpp"
-#include "photocharge/apps/scenario_io.hpp"
-#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/scenario_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
-#include "study.hpp"
+#include "photocharge/study/study.hpp"
 #include "fuzz/checkpoint_case.hpp"
 
 using namespace photocharge;
@@ -54,7 +54,7 @@ TEST(FuzzRegressions, ReadersAnswerWithInputErrors) {
     const io::Scenario s = io::read_scenario(p);
     if (s.simulation.duration_s / s.simulation.step_s <= 2e4) (void)control::simulate(*s.plant, s.simulation, s.controllers);
   });
-  replayed["study_toml"] = each("study_toml", [](const std::string& p) { cli::validate_study_file(p); });
+  replayed["study_toml"] = each("study_toml", [](const std::string& p) { study::validate_study_file(p); });
   replayed["sensor_toml"] = each("sensor_toml", [](const std::string& p) { (void)io::read_sensor(p); });
   // assimp-gltf-hang.gltf makes assimp 5.2 loop: the child process is stopped after 5 s here.
   replayed["mesh"] = each("mesh", [](const std::string& p) { (void)import_mesh(p, 1e-3, 5.0); });

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <map>
 
-#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/geometry/grs.hpp"

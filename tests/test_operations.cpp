@@ -4,7 +4,7 @@
 
 #include <stdexcept>
 
-#include "commands.hpp"
+#include "photocharge/study/operations.hpp"
 #include "photocharge/common/units.hpp"
 
 using namespace photocharge;
@@ -18,17 +18,17 @@ TEST(Operations, AnUnresolvedCapacitanceIsRefusedAndAMissedTargetIsSaid) {
   r.walks = 1000;
   r.C_T_F = -9.9 * units::pF;
   r.C_T_stderr_F = 40 * units::pF;
-  EXPECT_THROW(cli::check_capacitance_result(r, "s.toml"), std::runtime_error);
+  EXPECT_THROW(study::check_capacitance_result(r, "s.toml"), std::runtime_error);
   r.C_T_F = 90 * units::pF;  // positive but within 3 sigma of 0
-  EXPECT_THROW(cli::check_capacitance_result(r, "s.toml"), std::runtime_error);
+  EXPECT_THROW(study::check_capacitance_result(r, "s.toml"), std::runtime_error);
   try {
-    cli::check_capacitance_result(r, "s.toml");
+    study::check_capacitance_result(r, "s.toml");
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("s.toml: the walk on spheres did not resolve C_T"), std::string::npos) << e.what();
   }
   r.C_T_F = 35.7 * units::pF;
   r.C_T_stderr_F = 0.07 * units::pF;
-  EXPECT_NO_THROW(cli::check_capacitance_result(r, "s.toml"));
-  EXPECT_EQ(cli::capacitance_target_warning(r, 2e-3), "");                                  // 0.2 %: reached
-  EXPECT_NE(cli::capacitance_target_warning(r, 1e-3).find("was not reached"), std::string::npos);  // 0.1 %: missed
+  EXPECT_NO_THROW(study::check_capacitance_result(r, "s.toml"));
+  EXPECT_EQ(study::capacitance_target_warning(r, 2e-3), "");                                  // 0.2 %: reached
+  EXPECT_NE(study::capacitance_target_warning(r, 1e-3).find("was not reached"), std::string::npos);  // 0.1 %: missed
 }

@@ -203,6 +203,71 @@ template <class P>
     if (!L.diverged) advance_loop(L, plant, c, x);
 }
 
+/// The environment's series on the record grid (every rr-th of the N steps, and t = 0).
+SimulationResult recorded_environment(const Plant& plant, const SimulationConfig& c, long N, long rr) {
+  const double h = c.step_s;
+  SimulationResult res;
+  for (long k = 0; k <= N; k += rr) {
+    const double t = static_cast<double>(k) * h;
+    res.t_s.push_back(t);
+    res.reference_mV.push_back(c.reference(t));
+    res.charging_e_per_s.push_back(plant.environment().charging_e_per_s(t));
+    res.uv_power.push_back(plant.environment().uv_power(t));
+    res.quantum_yield.push_back(plant.environment().quantum_yield(t));
+  }
+  return res;
+}
+
+/// Each hold's step: from the previous level (the initial potential for the first) to its own;
+/// 1 / size, 0 where the level does not change (no step response to measure there).
+void hold_steps(const SimulationConfig& c, long n_holds, std::vector<double>& step_from, std::vector<double>& step_inv) {
+  step_from.assign(static_cast<std::size_t>(std::max(0L, n_holds)), 0.0);
+  step_inv.assign(step_from.size(), 0.0);
+  for (std::size_t q = 0; q < step_from.size(); ++q) {
+    const auto& lv = c.reference.levels_mV;
+    step_from[q] = q == 0 ? c.reference.initial_mV : lv[(q - 1) % lv.size()];
+    const double d = lv[q % lv.size()] - step_from[q];
+    step_inv[q] = d != 0 ? 1.0 / d : 0.0;
+  }
+}
+
+/// One loop per controller, at the initial potential, with room for every hold's step metrics.
+std::vector<Loop> make_loops(const std::vector<ControllerConfig>& controllers, const SimulationConfig& c, long n_holds) {
+  std::vector<Loop> loops;
+  loops.reserve(controllers.size());
+  for (const auto& cc : controllers) loops.emplace_back(cc, c.control_period_s);
+  for (std::size_t i = 0; i < controllers.size(); ++i) {
+    Loop& L = loops[i];
+    L.m.name = controllers[i].name;
+    L.m.type = std::string(type_name(controllers[i].law));
+    L.model = assumed_model(controllers[i].law);
+    L.v = c.reference.initial_mV;
+    L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
+    L.t10.assign(L.last_out.size(), -1.0);
+    L.t90.assign(L.last_out.size(), -1.0);
+    L.over.assign(L.last_out.size(), 0.0);
+  }
+  return loops;
+}
+
+/// The end of the run: each loop's last record (the state at t = N h when the grid ends there),
+/// its metrics, and its series moved into the result.
+void finish_loops(std::vector<Loop>& loops, const SimulationConfig& c, long N, const std::vector<double>& step_inv, SimulationResult& res) {
+  const double h = c.step_s, hold = c.reference.hold_s;
+  for (Loop& L : loops) {
+    if (res.t_s.size() > L.s.vtm_mV.size() && L.diverged) record_nan(L);
+    if (res.t_s.size() > L.s.vtm_mV.size()) {
+      L.s.vtm_mV.push_back(L.v);
+      L.s.u_mV_per_s.push_back(L.u);
+      L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
+      if (L.model) L.s.fhat_mV_per_s.push_back(L.ctrl.disturbance_estimate(L.x));
+    }
+    finish_metrics(L, c, hold, h, step_inv);
+    res.series.push_back(std::move(L.s));
+    res.metrics.push_back(L.m);
+  }
+}
+
 }  // namespace
 
 SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& controllers,
@@ -220,41 +285,12 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   const WhiteNoise meas(c.charge_noise_fC_rtHz * 1e-15 / C * 1e3, Tc, c.seed, 2);  // fC -> mV
   const WhiteNoise volt(c.voltage_noise_uV_rtHz * 1e-6, Tc, c.seed, 3);             // V
 
-  SimulationResult res;
-  for (long k = 0; k <= N; k += rr) {
-    const double t = static_cast<double>(k) * h;
-    res.t_s.push_back(t);
-    res.reference_mV.push_back(c.reference(t));
-    res.charging_e_per_s.push_back(plant.environment().charging_e_per_s(t));
-    res.uv_power.push_back(plant.environment().uv_power(t));
-    res.quantum_yield.push_back(plant.environment().quantum_yield(t));
-  }
+  SimulationResult res = recorded_environment(plant, c, N, rr);
   const double hold = c.reference.hold_s, ref_end = c.reference.end_s();
   const long n_holds = static_cast<long>(std::ceil(std::min(c.duration_s, ref_end) / hold - 1e-9));
-
-  // Each hold's step: from the previous level (the initial potential for the first) to its own;
-  // 1 / size, 0 where the level does not change (no step response to measure there).
-  std::vector<double> step_from(static_cast<std::size_t>(std::max(0L, n_holds))), step_inv(step_from.size());
-  for (std::size_t q = 0; q < step_from.size(); ++q) {
-    const auto& lv = c.reference.levels_mV;
-    step_from[q] = q == 0 ? c.reference.initial_mV : lv[(q - 1) % lv.size()];
-    const double d = lv[q % lv.size()] - step_from[q];
-    step_inv[q] = d != 0 ? 1.0 / d : 0.0;
-  }
-  std::vector<Loop> loops;
-  loops.reserve(controllers.size());
-  for (const auto& cc : controllers) loops.emplace_back(cc, c.control_period_s);
-  for (std::size_t i = 0; i < controllers.size(); ++i) {
-    Loop& L = loops[i];
-    L.m.name = controllers[i].name;
-    L.m.type = std::string(type_name(controllers[i].law));
-    L.model = assumed_model(controllers[i].law);
-    L.v = c.reference.initial_mV;
-    L.last_out.assign(static_cast<std::size_t>(std::max(0L, n_holds)), -1.0);
-    L.t10.assign(L.last_out.size(), -1.0);
-    L.t90.assign(L.last_out.size(), -1.0);
-    L.over.assign(L.last_out.size(), 0.0);
-  }
+  std::vector<double> step_from, step_inv;
+  hold_steps(c, n_holds, step_from, step_inv);
+  std::vector<Loop> loops = make_loops(controllers, c, n_holds);
   // Time terms on the half-step grid, a block of steps at a time (exponential schedules by
   // multiplication instead of four exp() a step).
   constexpr long kBlock = 512;
@@ -343,20 +379,7 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& c, const s
   if (const auto* pe = dynamic_cast<const PhotoemissionPlant*>(&plant)) run(*pe);
   else if (linear) run(*linear);
   else run(plant);
-  for (std::size_t i = 0; i < loops.size(); ++i) {
-    Loop& L = loops[i];
-    ControllerMetrics& m = L.m;
-    if (res.t_s.size() > L.s.vtm_mV.size() && L.diverged) record_nan(L);
-    if (res.t_s.size() > L.s.vtm_mV.size()) {
-      L.s.vtm_mV.push_back(L.v);
-      L.s.u_mV_per_s.push_back(L.u);
-      L.s.error_mV.push_back(c.reference(static_cast<double>(N) * h) - L.v);
-      if (L.model) L.s.fhat_mV_per_s.push_back(L.ctrl.disturbance_estimate(L.x));
-    }
-    finish_metrics(L, c, hold, h, step_inv);
-    res.series.push_back(std::move(L.s));
-    res.metrics.push_back(m);
-  }
+  finish_loops(loops, c, N, step_inv, res);
   return res;
 }
 

@@ -8,8 +8,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "photocharge/apps/checkpoint_io.hpp"
-#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/io/checkpoint_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 

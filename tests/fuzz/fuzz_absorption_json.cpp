@@ -1,6 +1,6 @@
 // ABSORPTION.json reader, then the emission model on what it read.
 #include "fuzz_support.hpp"
-#include "photocharge/apps/absorption_io.hpp"
+#include "photocharge/io/absorption_io.hpp"
 #include "photocharge/emission/model.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -1,6 +1,6 @@
 // EMISSION.toml reader against a fixed absorption table, then the model and a few evaluations.
 #include "fuzz_support.hpp"
-#include "photocharge/apps/emission_io.hpp"
+#include "photocharge/io/emission_io.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace photocharge;

@@ -1,6 +1,6 @@
 // GRS.toml reader and the generator (bounded: coarse meshes only).
 #include "fuzz_support.hpp"
-#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace photocharge;

@@ -1,6 +1,6 @@
 // SCENARIO.toml reader; short scenarios are simulated too.
 #include "fuzz_support.hpp"
-#include "photocharge/apps/scenario_io.hpp"
+#include "photocharge/io/scenario_io.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   using namespace photocharge;

@@ -1,6 +1,6 @@
 // SENSOR.toml reader (with a fixed small mesh beside it) and the mesh checks and pairing.
 #include "fuzz_support.hpp"
-#include "photocharge/apps/sensor_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

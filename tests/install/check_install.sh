@@ -32,4 +32,33 @@ for name, tm in zip(a.sources, a.test_mass_absorbed):
 if ! diff -u "$tmp/cpp.txt" "$tmp/py.txt"; then echo "the installed C++ library and Python module disagree" >&2; exit 1; fi
 [[ -s "$tmp/cpp.txt" ]] || { echo "the consumer printed nothing" >&2; exit 1; }
 "$tmp/prefix/bin/photocharge" --version | grep -q "$("$build/bin/photocharge" --version)"
+# A reduced study through photocharge::study, and the same study through the installed binary:
+# every data file of the two results folders the same bytes (the figures and timings aside).
+printf '[trace]\nphotons = 5000\nseed = 3\n[scenarios]\nduration_s = 30.0\nhold_s = 5.0\n' > "$tmp/study.toml"
+# (the same relative paths from two folders, so that the files' provenance reads the same)
+mkdir -p "$tmp/cpp" "$tmp/bin"
+(cd "$tmp/cpp" && "$tmp/consumer/build/consumer" ../study.toml study > /dev/null 2> ../cpp-study.log) || { cat "$tmp/cpp-study.log"; exit 1; }
+(cd "$tmp/bin" && "$tmp/prefix/bin/photocharge" run ../study.toml --out study 2> ../bin-study.log) || { cat "$tmp/bin-study.log"; exit 1; }
+[[ -s "$tmp/cpp/study/report.md" && -s "$tmp/cpp/study/study.json" ]] || { echo "the consumer's study wrote no report" >&2; exit 1; }
+# CSV and TOML byte for byte; JSON as values, without the keys that time the run.
+compared=$("$python" - "$tmp/cpp/study" "$tmp/bin/study" <<'PY'
+import json, pathlib, re, sys
+a, b = map(pathlib.Path, sys.argv[1:3])
+timing = re.compile(r"wall|_per_s$|time_s$|^stages$")
+def values(x):
+    if isinstance(x, dict): return {k: values(v) for k, v in x.items() if not timing.search(k)}
+    if isinstance(x, list): return [values(v) for v in x]
+    return x
+n = 0
+for f in sorted(b.rglob("*")):
+    if f.suffix not in {".csv", ".toml", ".json"} or not f.is_file(): continue
+    g = a / f.relative_to(b)
+    same = g.is_file() and (values(json.loads(f.read_text())) == values(json.loads(g.read_text())) if f.suffix == ".json" else f.read_bytes() == g.read_bytes())
+    if not same: sys.exit(f"the consumer's study and the binary's differ in {f.relative_to(b)}")
+    n += 1
+print(n)
+PY
+)
+(( compared >= 10 )) || { echo "only $compared study files compared" >&2; exit 1; }
+echo "install study: ok ($compared files of the consumer's study equal the binary's)"
 echo "install check: ok ($(wc -l < "$tmp/cpp.txt") sources agree)"

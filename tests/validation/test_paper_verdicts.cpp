@@ -10,7 +10,7 @@
 
 #include <map>
 
-#include "photocharge/apps/scenario_io.hpp"
+#include "photocharge/io/scenario_io.hpp"
 
 using namespace photocharge;
 

@@ -1,0 +1,28 @@
+#pragma once
+// The command line: each subcommand adds itself to the CLI11 app and sets `run` when selected;
+// what it runs is an operation of photocharge::study.
+#include <CLI/CLI.hpp>
+#include <functional>
+
+namespace photocharge::cli {
+
+using Action = std::function<int()>;
+
+void add_geometry(CLI::App& app, Action& run);
+void add_inspect(CLI::App& app, Action& run);
+void add_trace(CLI::App& app, Action& run);
+void add_table(CLI::App& app, Action& run);
+void add_map(CLI::App& app, Action& run);
+void add_capacitance(CLI::App& app, Action& run);
+void add_emission(CLI::App& app, Action& run);
+void add_linearize(CLI::App& app, Action& run);
+void add_simulate(CLI::App& app, Action& run);
+void add_run(CLI::App& app, Action& run);
+void add_bench(CLI::App& app, Action& run);
+/// `bench capacitance`, under the `bench` subcommand.
+void add_bench_capacitance(CLI::App& bench, Action& run);
+
+/// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
+CLI::Validator seed_validator();
+
+}  // namespace photocharge::cli

@@ -1,0 +1,23 @@
+// photocharge run [STUDY.toml] [--out DIR] [--threads T]: the end-to-end study (photocharge::study).
+#include <memory>
+#include <string>
+
+#include "cli.hpp"
+#include "photocharge/study/study.hpp"
+
+namespace photocharge::cli {
+
+void add_run(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("run", "End-to-end study: geometry -> trace -> emission -> control -> figures and report");
+  struct Opts {
+    std::string study, out = "photocharge-results";
+    int threads = 0;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("STUDY", o->study, "STUDY.toml (default: the built-in study on the default sensor)");
+  cmd->add_option("--out", o->out, "output folder (default photocharge-results)");
+  cmd->add_option("--threads", o->threads, "worker threads for the trace and the scenarios (default: the study's [trace] threads, else all cores)");
+  cmd->callback([o, &run] { run = [o]() { return run_study(o->study, o->out, o->threads); }; });
+}
+
+}  // namespace photocharge::cli

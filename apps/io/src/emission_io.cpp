@@ -1,0 +1,378 @@
+#include "photocharge/io/emission_io.hpp"
+
+#include <cmath>
+#include <filesystem>
+#include <cstdio>
+
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/io/sensor_io.hpp"
+#include "photocharge/io/toml_reader.hpp"
+#include "photocharge/emission/switching.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+
+namespace photocharge::io {
+
+using nlohmann::json;
+
+namespace {
+double non_negative(const TomlReader& t, std::string_view key, double fallback) {
+  const double v = t.number_or(key, fallback);
+  if (v < 0) throw t.error(key, "must be >= 0");
+  return v;
+}
+double positive(const TomlReader& t, std::string_view key, double fallback) {
+  const double v = t.number_or(key, fallback);
+  if (!(v > 0)) throw t.error(key, "must be positive");
+  return v;
+}
+/// A physical range: beyond it the model's numbers overflow or mean nothing.
+double within(const TomlReader& t, std::string_view key, double v, double lo, double hi, const char* range) {
+  if (v < lo || v > hi) throw t.error(key, std::string("must be in ") + range);
+  return v;
+}
+
+emission::EmissionConfig read_emission(const toml::table& doc, const std::string& path, const std::string& base, const AbsorptionTable* table);
+}  // namespace
+
+emission::EmissionConfig read_emission_config(const std::string& path, const AbsorptionTable& table) {
+  return read_emission(parse_toml_file(path), path, std::filesystem::path(path).parent_path().string(), &table);
+}
+emission::EmissionConfig read_emission_config(const toml::table& doc, const std::string& name, const std::string& base_dir,
+                                              const AbsorptionTable& table) {
+  return read_emission(doc, name, base_dir, &table);
+}
+void validate_emission_config_file(const std::string& path) {
+  (void)read_emission(parse_toml_file(path), path, std::filesystem::path(path).parent_path().string(), nullptr);
+}
+
+namespace {
+/// yield_model, yield_table, yield_reference_nm of [photoemission] or one of its surfaces, over v.
+void read_yield(const TomlReader& t, emission::SurfaceEmission& v, const std::string& base, bool surface = false) {
+  if (t.has("yield_model")) {
+    const std::string m = t.string("yield_model");
+    if (m == "constant") v.yield_model = emission::YieldModel::constant;
+    else if (m == "fowler") v.yield_model = emission::YieldModel::fowler;
+    else if (m == "table") v.yield_model = emission::YieldModel::table;
+    else throw t.error("yield_model", "must be constant, fowler or table, not \"" + m + "\"");
+  }
+  if (t.has("yield_reference_nm")) v.yield_reference_nm = within(t, "yield_reference_nm", positive(t, "yield_reference_nm", 250), 0, 1e5, "(0, 1e5] nm");
+  if (t.has("yield_table")) {
+    std::filesystem::path p(t.string("yield_table"));
+    if (p.is_relative()) p = std::filesystem::path(base) / p;
+    v.yield_table_name = p.string();
+    v.yield_table_nm.clear();
+    v.yield_table_relative.clear();
+    try {
+      for (const auto& [line, row] : parse_numeric_csv(read_file(p.string()), p.string(), {"wavelength_nm", "relative_yield"})) {
+        if (!(row[0] > 0 && row[0] <= 1e6)) throw InputError(p.string(), line, 1, "wavelength_nm must be in (0, 1e6]");
+        if (row[1] < 0) throw InputError(p.string(), line, 1, "relative_yield must be >= 0 (a yield cannot be negative)");
+        if (!v.yield_table_nm.empty() && row[0] <= v.yield_table_nm.back()) throw InputError(p.string(), line, 1, "wavelengths must be strictly increasing");
+        v.yield_table_nm.push_back(row[0]);
+        v.yield_table_relative.push_back(row[1]);
+      }
+    } catch (const InputError& e) {
+      if (e.file().empty()) throw t.error("yield_table", e.what());
+      throw;
+    }
+    if (v.yield_table_nm.size() < 2) throw t.error("yield_table", "a yield table needs at least two rows");
+  }
+  if (v.yield_model == emission::YieldModel::table && v.yield_table_nm.empty()) throw t.error_here("yield_model = \"table\" needs yield_table = \"file.csv\"");
+  if (surface && t.has("yield_table") && v.yield_model != emission::YieldModel::table)
+    throw t.error("yield_table", "is used only with yield_model = \"table\" (this surface's yield_model is not): remove it or set the model");
+}
+
+/// energy_distribution, angular_distribution, peak_fraction (surfaces), temperature_K over v.
+void read_distribution(const TomlReader& t, emission::SurfaceEmission& v, bool surface) {
+  if (t.has("energy_distribution")) {
+    const std::string d = t.string("energy_distribution");
+    if (d == "triangular") v.energy_distribution = emission::EnergyDistribution::triangular;
+    else if (d == "uniform") v.energy_distribution = emission::EnergyDistribution::uniform;
+    else if (d == "fowler_dubridge") v.energy_distribution = emission::EnergyDistribution::fowler_dubridge;
+    else throw t.error("energy_distribution", "must be triangular, uniform or fowler_dubridge, not \"" + d + "\"");
+  }
+  if (t.has("angular_distribution")) {
+    const std::string d = t.string("angular_distribution");
+    if (d == "normal") v.angular_distribution = emission::AngularDistribution::normal;
+    else if (d == "cosine") v.angular_distribution = emission::AngularDistribution::cosine;
+    else throw t.error("angular_distribution", "must be normal or cosine, not \"" + d + "\"");
+  }
+  if (surface && t.has("peak_fraction")) {
+    const double m = t.number("peak_fraction");
+    if (!(m > 0 && m < 1)) throw t.error("peak_fraction", "must be in (0, 1)");
+    v.peak_fraction = m;
+  }
+  if (t.has("temperature_K")) {
+    v.temperature_K = within(t, "temperature_K", t.number("temperature_K"), 1, 5000, "[1, 5000] K");
+    if (v.energy_distribution != emission::EnergyDistribution::fowler_dubridge)
+      throw t.error("temperature_K", "is the parameter of energy_distribution = \"fowler_dubridge\" only");
+  }
+}
+
+emission::EmissionConfig read_emission(const toml::table& doc, const std::string& path, const std::string& base, const AbsorptionTable* table) {
+  const TomlReader root(doc, path);
+  emission::EmissionConfig c;
+  if (auto pe = root.table("photoemission")) {
+    if (pe->has("work_function_eV")) {
+      if (auto wt = [&]() -> std::optional<TomlReader> {
+            try {
+              return pe->table("work_function_eV");
+            } catch (const InputError&) {
+              return std::nullopt;
+            }
+          }()) {
+        c.test_mass.work_function_eV = within(*wt, "test_mass", positive(*wt, "test_mass", 4.2), 0, 20, "(0, 20] eV");
+        c.housing.work_function_eV = within(*wt, "housing", positive(*wt, "housing", 4.2), 0, 20, "(0, 20] eV");
+        wt->finish();
+      } else {
+        c.test_mass.work_function_eV = c.housing.work_function_eV =
+            within(*pe, "work_function_eV", positive(*pe, "work_function_eV", 4.2), 0, 20, "(0, 20] eV");
+      }
+    }
+    c.peak_fraction = pe->number_or("peak_fraction", 0.2);
+    if (!(c.peak_fraction > 0 && c.peak_fraction < 1)) throw pe->error("peak_fraction", "must be in (0, 1)");
+    c.spectral = pe->boolean_or("spectral", true);
+    read_yield(*pe, c.test_mass, base);
+    read_yield(*pe, c.housing, base);
+    read_distribution(*pe, c.test_mass, false);
+    read_distribution(*pe, c.housing, false);
+    if (auto qy = pe->table("quantum_yield")) {
+      c.test_mass.quantum_yield = within(*qy, "test_mass", non_negative(*qy, "test_mass", c.test_mass.quantum_yield), 0, 1, "[0, 1]");
+      c.housing.quantum_yield = within(*qy, "housing", non_negative(*qy, "housing", c.housing.quantum_yield), 0, 1, "[0, 1]");
+      qy->finish();
+    }
+    if (auto surfaces = pe->table("surfaces")) {
+      for (const auto& name : surfaces->keys()) {
+        auto s = surfaces->table(name);
+        const AbsorptionSurface* as = table ? table->find_surface(name) : nullptr;
+        if (table && !as) throw surfaces->error(name, "names no surface of the absorption table");
+        emission::SurfaceEmission v = as && as->body == Body::test_mass ? c.test_mass : c.housing;
+        v.quantum_yield = within(*s, "quantum_yield", non_negative(*s, "quantum_yield", v.quantum_yield), 0, 1, "[0, 1]");
+        v.work_function_eV = within(*s, "work_function_eV", positive(*s, "work_function_eV", v.work_function_eV), 0, 20, "(0, 20] eV");
+        read_yield(*s, v, base, true);
+        read_distribution(*s, v, true);
+        s->finish();
+        c.surfaces[name] = v;
+      }
+    }
+    if (pe->has("yield_table")) {
+      bool used = c.test_mass.yield_model == emission::YieldModel::table || c.housing.yield_model == emission::YieldModel::table;
+      for (const auto& [name, v] : c.surfaces) used |= v.yield_model == emission::YieldModel::table;
+      if (!used) throw pe->error("yield_table", "is used only with yield_model = \"table\", which no surface has: remove it or set the model");
+    }
+    pe->finish();
+  }
+  if (auto el = root.table("electrodes")) {
+    c.bias_V = within(*el, "bias_V", el->number_or("bias_V", 1.0), -1e4, 1e4, "[-1e4, 1e4] V");
+    c.injection_amplitude_V = within(*el, "injection_amplitude_V", non_negative(*el, "injection_amplitude_V", 5.0), 0, 1e4, "[0, 1e4] V");
+    c.injection_dc_V = within(*el, "injection_dc_V", el->number_or("injection_dc_V", 0.0), -1e4, 1e4, "[-1e4, 1e4] V");
+    if (el->has("tm_ac_coupling"))
+      throw el->error("tm_ac_coupling", "replaced by tm_coupling = \"capacitive\" (the TM follows the electrodes through its capacitances) or \"none\" (seed eq. 12)");
+    const std::string coupling = el->string_or("tm_coupling", "capacitive");
+    if (coupling == "capacitive") c.tm_coupling = emission::TmCoupling::capacitive;
+    else if (coupling == "none") c.tm_coupling = emission::TmCoupling::none;
+    else throw el->error("tm_coupling", "must be \"capacitive\" or \"none\", not \"" + coupling + "\"");
+    if (el->has("tm_capacitance_pF"))
+      c.tm_capacitance_F = within(*el, "tm_capacitance_pF", el->number("tm_capacitance_pF"), 1e-3, 1e6, "[1e-3, 1e6] pF") * units::pF;
+    el->finish();
+  }
+  if (auto src = root.table("sources")) {
+    for (const auto& name : src->keys()) {
+      auto s = src->table(name);
+      if (table && !table->find_source(name)) throw src->error(name, "names no source of the absorption table");
+      c.source_power_W[name] = within(*s, "power_nW", non_negative(*s, "power_nW", 0.0), 0, 1e9, "[0, 1e9] nW (1 W)") * units::nW;
+      if (!s->has("power_nW")) throw s->error_here("sources." + name + ": missing required key 'power_nW'");
+      if (auto pulse = s->table("pulse")) {
+        emission::PhaseWindow w;
+        if (!pulse->has("phase_deg")) throw pulse->error_here("sources." + name + ".pulse: missing required key 'phase_deg' (the window's start in the drive's cycle)");
+        w.phase_deg = within(*pulse, "phase_deg", pulse->number("phase_deg"), -3600, 3600, "[-3600, 3600] degrees");
+        if (!pulse->has("duty")) throw pulse->error_here("sources." + name + ".pulse: missing required key 'duty'");
+        w.duty = pulse->number("duty");
+        if (!(w.duty > 0 && w.duty <= 1)) throw pulse->error("duty", "must be in (0, 1] (the lit fraction of the injection cycle)");
+        pulse->finish();
+        c.source_pulse[name] = w;
+      }
+      s->finish();
+    }
+  }
+  root.finish();
+  return c;
+}
+}  // namespace
+
+Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, const std::vector<int>& sources,
+                        const std::vector<double>& biases, double vmin, double step, double vmax) {
+  Curves c;
+  if (!(step > 0) || !(vmax >= vmin) || !std::isfinite(vmin) || !std::isfinite(vmax))
+    throw InputError("discharge curves: need a finite V_TM range with step > 0 and vmax >= vmin");
+  if (biases.size() > kMaxCurveBiases) throw InputError("discharge curves: " + std::to_string(biases.size()) + " biases; at most 1000");
+  const double points = std::floor((vmax - vmin) / step + 1e-9) + 1;
+  const double rows = static_cast<double>(sources.size()) * static_cast<double>(biases.size()) * points;
+  if (rows > kMaxCurveRows)
+    throw InputError("discharge curves: " + std::to_string(static_cast<long long>(std::min(rows, 9e18))) +
+                     " rows (sources x biases x V_TM points) exceed the limit of 5e6 (fewer biases or a coarser step)");
+  c.csv = "source,bias_V,vtm_V,rate_e_per_s,dvdt_V_per_s\n";
+  c.equilibria = json::array();
+  const long n = static_cast<long>(points) - 1;
+  const double k = units::elementary_charge_C / model.capacitance_F();
+  char line[256];
+  for (int s : sources) {
+    const std::string& name = model.source_name(s);
+    const double P = config.source_power_W.at(name);
+    for (double b : biases) {
+      for (long i = 0; i <= n; ++i) {
+        const double v = i == n ? std::min(vmax, vmin + static_cast<double>(i) * step) : vmin + static_cast<double>(i) * step;
+        const double rate = model.rate_e_per_s(s, P, b, v);
+        if (!std::isfinite(rate) || !std::isfinite(rate * k))
+          throw InputError("the discharge rate of source '" + name + "' is not finite at bias " + std::to_string(b) + " V, V_TM " +
+                           std::to_string(v) + " V: an input value is out of range");
+        std::snprintf(line, sizeof line, "%s,%.9g,%.9g,%.10g,%.10g\n", name.c_str(), b, v, rate, rate * k);
+        c.csv += line;
+      }
+      const auto roots = emission::find_roots([&](double v) { return model.rate_e_per_s(s, P, b, v); },
+                                              [&](double v) { return model.rate_slope_vtm(s, P, b, v) * k; }, vmin, step, vmax);
+      if (roots.empty())
+        c.equilibria.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", nullptr}, {"slope_per_s", nullptr}, {"stable", nullptr}});
+      for (const auto& r : roots)
+        c.equilibria.push_back({{"source", name}, {"bias_V", b}, {"equilibrium_V", r.v_V}, {"slope_per_s", r.slope_per_s}, {"stable", r.stable}});
+    }
+  }
+  return c;
+}
+
+std::optional<std::string> apply_capacitance(emission::EmissionConfig& c, const SensorCapacitance& cap, const std::string& config_path) {
+  c.sensor_capacitance_F = cap.C_T_F;
+  c.surface_capacitance_F = cap.surface_C_F;
+  if (c.tm_capacitance_F && std::abs(*c.tm_capacitance_F / cap.C_T_F - 1) > 0.05) {
+    char buf[320];
+    std::snprintf(buf, sizeof buf, "%s pins tm_capacitance_pF = %.4g pF, %+.1f %% from this sensor's %.4g +- %.2g pF (%s); the pinned value is used",
+                  config_path.c_str(), *c.tm_capacitance_F / units::pF, 100 * (*c.tm_capacitance_F / cap.C_T_F - 1), cap.C_T_F / units::pF,
+                  cap.C_T_stderr_F / units::pF, cap.path.empty() ? "computed" : cap.path.c_str());
+    return std::string(buf);
+  }
+  return std::nullopt;
+}
+
+json coupling_json(const emission::CouplingSummary& c) {
+  json e = json::array();
+  for (const auto& x : c.electrodes)
+    e.push_back({{"surface", x.surface},
+                 {"electrode", std::string(to_string(x.role))},
+                 {"C_pF", x.C_F / units::pF},
+                 {"fraction", x.fraction},
+                 {"ac_amplitude_V", x.ac_amplitude_V},
+                 {"ac_phase_deg", 0.0}});
+  return {{"mode", c.mode == emission::TmCoupling::capacitive ? "capacitive" : "none"},
+          {"C_T_pF", c.C_T_F / units::pF},
+          {"C_T_source", c.capacitance_source},
+          {"coupling_source", c.coupling_source},
+          {"kappa_bias_pos", c.kappa_pos},
+          {"kappa_bias_neg", c.kappa_neg},
+          {"kappa_injection", c.kappa_injection},
+          {"offset_V_per_bias_V", c.offset_V_per_bias_V},
+          {"dc_offset_V", c.dc_offset_V},
+          {"ac_amplitude_V", c.ac_amplitude_V},
+          {"electrodes", e}};
+}
+
+json plant_json(const Plant& p, const json& provenance) {
+  json j;
+  j["format"] = kPlantFormat;
+  j["provenance"] = provenance;
+  j["capacitance_pF"] = p.capacitance_pF;
+  j["tm_coupling"] = coupling_json(p.coupling);
+  j["operating_point_V"] = p.operating_point_V;
+  j["modes"] = json::array();
+  for (const auto& m : p.modes)
+    j["modes"].push_back({{"source", m.source},
+                          {"bias_V", m.bias_V},
+                          {"power_nW", m.power_nW},
+                          {"rate_e_per_s", m.lin.rate_e_per_s},
+                          {"rate_e_per_s_per_nW", m.rate_e_per_s_per_nW},
+                          {"dvdt_V_per_s", m.lin.dvdt_V_per_s},
+                          {"A_TM_per_s", m.lin.A_TM_per_s},
+                          {"k_bias_per_s", m.lin.k_bias_per_s},
+                          {"equilibrium_V", m.equilibrium_V ? json(*m.equilibrium_V) : json(nullptr)},
+                          {"A_TM_seed_per_s", m.lin.A_TM_seed_per_s},
+                          {"A_bias_per_s", m.lin.A_bias_per_s},
+                          {"B_bias_per_V_s", m.lin.B_bias_per_V_s},
+                          {"C_V_per_s", m.lin.C_V_per_s}});
+  auto mode_ref = [&](int i) -> json {
+    if (i < 0) return nullptr;
+    return {{"source", p.modes[i].source}, {"bias_V", p.modes[i].bias_V}};
+  };
+  // What the chosen modes can cancel at these powers (e/s of charging at the operating point).
+  j["authority"] = {{"at", "configured powers"},
+                    {"charging_e_per_s", p.positive_mode >= 0 ? json(p.modes[p.positive_mode].lin.rate_e_per_s) : json(nullptr)},
+                    {"discharging_e_per_s", p.negative_mode >= 0 ? json(p.modes[p.negative_mode].lin.rate_e_per_s) : json(nullptr)}};
+  j["actuator"] = {{"positive_mode", mode_ref(p.positive_mode)},
+                   {"rho_pos_mV_per_s", p.rho_pos_mV_per_s},
+                   {"negative_mode", mode_ref(p.negative_mode)},
+                   {"rho_neg_mV_per_s", p.rho_neg_mV_per_s},
+                   {"k_p_per_s", p.k_p_per_s},
+                   {"combination", "k_p = mean of -A_TM over the positive and negative modes"}};
+  return j;
+}
+
+Plant read_plant_json(const json& j, const std::string& path);
+
+Plant read_plant(const std::string& path) {
+  try {
+    return read_plant_json(parse_json_file(path), path);
+  } catch (const json::exception& e) {
+    throw InputError(path, 0, 0, std::string("unexpected JSON content: ") + e.what());
+  }
+}
+
+Plant read_plant_json(const json& j, const std::string& path) {
+  auto fail = [&](const std::string& what) -> InputError { return InputError(path, 0, 0, what); };
+  if (!j.is_object() || !j.contains("format") || !j["format"].is_string()) throw fail("format: not a photocharge plant file");
+  if (j["format"] != kPlantFormat) throw fail("format: expected \"" + std::string(kPlantFormat) + "\", found \"" + j["format"].get<std::string>() + "\"");
+  auto num = [&](const json& o, const char* k, const std::string& where) {
+    if (!o.is_object() || !o.contains(k) || !o[k].is_number()) throw fail(where + "." + k + ": expected a number");
+    const double v = o[k].get<double>();
+    if (!std::isfinite(v)) throw fail(where + "." + k + ": must be finite");
+    return v;
+  };
+  Plant p;
+  p.capacitance_pF = num(j, "capacitance_pF", "");
+  if (!(p.capacitance_pF > 0)) throw fail("capacitance_pF: must be positive");
+  p.operating_point_V = num(j, "operating_point_V", "");
+  if (!j.contains("modes") || !j["modes"].is_array()) throw fail("modes: expected an array");
+  int i = 0;
+  for (const auto& m : j["modes"]) {
+    const std::string w = "modes[" + std::to_string(i++) + "]";
+    PlantMode pm;
+    if (!m.is_object() || !m.contains("source") || !m["source"].is_string()) throw fail(w + ".source: expected a string");
+    pm.source = m["source"];
+    pm.bias_V = num(m, "bias_V", w);
+    pm.power_nW = num(m, "power_nW", w);
+    pm.lin.rate_e_per_s = num(m, "rate_e_per_s", w);
+    pm.rate_e_per_s_per_nW = num(m, "rate_e_per_s_per_nW", w);
+    pm.lin.dvdt_V_per_s = num(m, "dvdt_V_per_s", w);
+    pm.lin.A_TM_per_s = num(m, "A_TM_per_s", w);
+    pm.lin.k_bias_per_s = num(m, "k_bias_per_s", w);
+    if (m.contains("equilibrium_V") && m["equilibrium_V"].is_number()) pm.equilibrium_V = m["equilibrium_V"].get<double>();
+    p.modes.push_back(pm);
+  }
+  if (!j.contains("actuator") || !j["actuator"].is_object()) throw fail("actuator: expected an object");
+  const auto& a = j["actuator"];
+  p.rho_pos_mV_per_s = num(a, "rho_pos_mV_per_s", "actuator");
+  p.rho_neg_mV_per_s = num(a, "rho_neg_mV_per_s", "actuator");
+  p.k_p_per_s = num(a, "k_p_per_s", "actuator");
+  auto find = [&](const char* key) {
+    if (!a.contains(key) || a[key].is_null()) return -1;
+    const auto& r = a[key];
+    if (!r.is_object() || !r.contains("source") || !r["source"].is_string()) throw fail(std::string("actuator.") + key + ": expected {source, bias_V}");
+    const double b = num(r, "bias_V", std::string("actuator.") + key);
+    for (std::size_t k = 0; k < p.modes.size(); ++k)
+      if (p.modes[k].source == r["source"] && p.modes[k].bias_V == b) return static_cast<int>(k);
+    throw fail(std::string("actuator.") + key + ": names no mode");
+  };
+  p.positive_mode = find("positive_mode");
+  p.negative_mode = find("negative_mode");
+  return p;
+}
+
+}  // namespace photocharge::io

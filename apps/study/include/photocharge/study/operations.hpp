@@ -1,0 +1,93 @@
+#pragma once
+// The operations the subcommands, the study, the Python module and C++ users share: a trace's
+// options and ABSORPTION.json, a sensor's description and capacitance, the emission model on a
+// table and PLANT.json, a scenario's run and its files. Each is what one subcommand does, without
+// its command line, so that every caller writes the same files for the same inputs.
+#include <atomic>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "photocharge/electrostatics/capacitance.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/io/capacitance_io.hpp"
+#include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/scenario_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+namespace photocharge::study {
+
+// What `photocharge trace` and the Python module's trace() share, so that both write the same
+// ABSORPTION.json for the same inputs.
+struct TraceRequest {
+  long long photons = 1000000;
+  unsigned long long seed = 1;
+  long long threads = 0;
+  double target_stderr = 0;
+  long long max_photons = 100000000;
+  bool triangle_tallies = false;
+};
+/// This process's share of a trace over the MPI ranks (mpi.hpp): chunk c of a wave on
+/// rank c % ranks, the wave of one process at the largest rank's thread count.
+raytrace::ChunkSplit chunk_split_over_ranks(int threads);
+/// Range checks of --photons, --target-stderr, --max-photons (InputError).
+void check_trace_request(long long photons, double target_stderr, long long max_photons);
+/// The trace options of a request on a loaded sensor (its [trace] keys), validated for tracing.
+raytrace::TraceOptions trace_options(const io::LoadedSensor& sensor, const TraceRequest& request);
+/// Sets the table's provenance and returns ABSORPTION.json's content (without systematics).
+nlohmann::json absorption_output_json(raytrace::TraceResult& result, const raytrace::TraceOptions& options, const std::string& sensor_path,
+                                      const std::string& mesh_sha256, double wall_s, long long photons_requested, long long max_photons);
+
+/// The sensor's description as `photocharge inspect --json` prints it (without a CAP.json).
+nlohmann::json inspect_json(const io::LoadedSensor& sensor, const MeshChecks& checks, const Pairing& pairing);
+/// The walk-on-spheres options of `photocharge capacitance` (range checks; the TM must be present
+/// and closed) and CAP.json's content (the result in `result`).
+electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& sensor, const MeshChecks& checks, double target_rel_stderr,
+                                                       unsigned long long seed, long long threads, long long max_walks);
+/// Refuses (exit 1, std::runtime_error) a walk-on-spheres C_T that its own error does not resolve
+/// (C_T <= 3 standard errors, negative included).
+void check_capacitance_result(const electrostatics::CapacitanceResult& r, const std::string& sensor);
+/// A warning when the walk cap stopped the walks before the target error; empty otherwise.
+std::string capacitance_target_warning(const electrostatics::CapacitanceResult& r, double target_rel_stderr);
+nlohmann::json capacitance_output_json(const io::LoadedSensor& sensor, const Pairing& pairing, const electrostatics::CapacitanceOptions& options,
+                                       electrostatics::CapacitanceResult& result);
+
+/// An emission model on an absorption table, as `photocharge emission` and `linearize` build it
+/// (a CAP.json's C_T and couplings applied; every source of the table must have a power).
+struct EmissionSetup {
+  AbsorptionTable table;
+  emission::EmissionConfig config;
+  std::unique_ptr<emission::PhotoemissionModel> model;
+  std::vector<int> sources;  ///< the sources a command works on (all unless --source)
+  std::string absorption_name, config_name, capacitance_name;
+  std::vector<std::string> warnings;
+  /// The provenance block of equilibria.json and PLANT.json.
+  nlohmann::json provenance() const;
+};
+EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig config, const std::string& absorption_name,
+                             const std::string& config_name, const std::string& capacitance_name, const io::SensorCapacitance* capacitance);
+/// PLANT.json's content at the operating point v0 (V), with the authority at a power cap when
+/// max_power_nW > 0 (0 = none).
+nlohmann::json plant_output_json(const EmissionSetup& setup, double v0_V, double max_power_nW);
+
+/// A scenario run as `photocharge simulate` runs it: the realisation of its seed (time series and
+/// metrics.json's "controllers") and, with [ensemble] seeds = N > 1, the N realisations' statistics
+/// (metrics.json's "ensemble"), the realisations on `threads` workers (0 = all cores).
+struct ScenarioRun {
+  control::SimulationResult first;
+  nlohmann::json metrics;
+  double wall_s = 0;
+};
+/// over_ranks: under mpirun, realisation i on rank i % ranks and rank 0 alone gets the result
+/// (`photocharge simulate`); false: this process runs them all (a study's scenario, Python).
+ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop, bool over_ranks = false);
+/// sensor.<format> (mm) and its sensor.toml into `dir` as one set (geometry --out, Sensor.save).
+void write_sensor_files(const std::string& dir, const SensorModel& model, const std::string& format);
+/// timeseries.csv and metrics.json into `out` as one set (the folder created if missing, and
+/// removed again if the set is not written).
+void write_simulation(const std::string& out, const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers,
+                      const nlohmann::json& metrics);
+
+}  // namespace photocharge::study

@@ -1,0 +1,23 @@
+#pragma once
+// The figures: apps/plots/plots.py (built into the binary) written beside the data it draws and
+// run by Debian's python3 without a shell; the map's data files it reads.
+#include <string>
+#include <vector>
+
+#include "photocharge/study/absorption_map.hpp"
+
+namespace photocharge::study {
+
+/// Writes plots.py into dir and runs it with args (no shell), its output in dir/plots.log.
+enum class PlotOutcome { drawn, no_matplotlib, failed };
+PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args);
+/// Draws the map figures (plots.py --map DIR FIG_DIR, written into DIR) when python3 with
+/// matplotlib is there; false (with a warning) when it is not; a failed drawing is an IoError
+/// with the log's last line.
+bool draw_map_figures(const std::string& dir, const std::string& fig_dir);
+/// The last line of a plots.log (for an error message), at most 300 characters.
+std::string last_log_line(const std::string& log);
+/// map.json, density.npy and stderr.npy into dir.
+void write_map_files(const std::string& dir, const MapData& data);
+
+}  // namespace photocharge::study

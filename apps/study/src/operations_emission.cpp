@@ -1,0 +1,138 @@
+// The emission model on an absorption table (a CAP.json applied) and PLANT.json; a scenario's
+// closed-loop run (its ensemble over threads or MPI ranks) and its files.
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <exception>
+#include <filesystem>
+#include <iostream>
+#include <mutex>
+#include <optional>
+#include <sstream>
+#include <thread>
+
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/io/scenario_io.hpp"
+#include "photocharge/io/version.hpp"
+#include "photocharge/study/mpi.hpp"
+#include "photocharge/study/operations.hpp"
+#include "photocharge/study/runtime.hpp"
+
+namespace photocharge::study {
+
+EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig config, const std::string& absorption_name,
+                             const std::string& config_name, const std::string& capacitance_name, const io::SensorCapacitance* cap) {
+  EmissionSetup l;
+  l.table = std::move(table);
+  l.config = std::move(config);
+  l.absorption_name = absorption_name;
+  l.config_name = config_name;
+  l.capacitance_name = capacitance_name;
+  if (cap) {
+    if (!cap->mesh_sha256.empty() && !l.table.mesh_sha256.empty() && cap->mesh_sha256 != l.table.mesh_sha256)
+      l.warnings.push_back(capacitance_name + " and " + absorption_name + " were computed for different meshes");
+    if (auto w = io::apply_capacitance(l.config, *cap, config_name)) l.warnings.push_back(*w);
+  } else if (!l.config.tm_capacitance_F) {
+    l.warnings.push_back(
+        "no --capacitance: C_T and the TM's couplings are the parallel-plate estimates (run photocharge capacitance for the field values)");
+  }
+  try {
+    l.model = std::make_unique<emission::PhotoemissionModel>(l.table, l.config);
+  } catch (const InputError& e) {
+    throw InputError(config_name, 0, 0, e.what());
+  }
+  for (int s = 0; s < l.model->source_count(); ++s) {
+    const std::string& name = l.model->source_name(s);
+    if (!l.config.source_power_W.count(name))
+      throw InputError(config_name, 0, 0, "source '" + name + "' of " + absorption_name + " has no [sources." + name + "] power_nW");
+  }
+  return l;
+}
+
+nlohmann::json EmissionSetup::provenance() const {
+  return {{"version", photocharge::version}, {"absorption", absorption_name}, {"emission", config_name},
+          {"spectral", config.spectral},     {"capacitance_pF", model->capacitance_F() / units::pF},
+          {"capacitance_file", capacitance_name.empty() ? nlohmann::json(nullptr) : nlohmann::json(capacitance_name)},
+          {"tm_coupling", io::coupling_json(model->coupling())}};
+}
+
+nlohmann::json plant_output_json(const EmissionSetup& l, double v0, double max_power_nW) {
+  if (!std::isfinite(v0) || std::abs(v0) > 1e4) throw InputError("--vtm: the operating point must be within +-1e4 V");
+  if (max_power_nW != 0 && !(max_power_nW > 0 && max_power_nW <= 1e9)) throw InputError("--max-power-nW must be in (0, 1e9]");
+  const io::Plant p = emission::summarize_actuator(*l.model, l.config, v0);
+  nlohmann::json pj = io::plant_json(p, l.provenance());
+  if (max_power_nW != 0) {
+    const double P = max_power_nW * units::nW;
+    auto at_cap = [&](int i) -> nlohmann::json {
+      if (i < 0) return nullptr;
+      const auto& m = p.modes[static_cast<std::size_t>(i)];
+      return l.model->rate_e_per_s(l.model->source_index(m.source), P, m.bias_V, v0);
+    };
+    pj["authority_at_cap"] = {{"power_cap_nW", max_power_nW},
+                              {"at_vtm_V", v0},
+                              {"charging_e_per_s", at_cap(p.positive_mode)},
+                              {"discharging_e_per_s", at_cap(p.negative_mode)},
+                              {"note", "before ageing and QY drift: multiply by uv(t) qy(t) of the scenario"}};
+  }
+  io::require_finite(pj, l.config_name);
+  return pj;
+}
+
+ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<bool>* stop, bool over_ranks) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int n = std::max(1, s.ensemble_seeds);
+  std::vector<uint64_t> seeds(static_cast<std::size_t>(n));
+  for (int i = 0; i < n; ++i) seeds[static_cast<std::size_t>(i)] = s.simulation.seed + static_cast<uint64_t>(i);
+  std::vector<nlohmann::json> members(seeds.size());
+  ScenarioRun out;
+  // Realisation i has seed seed + i; each is a function of its seed only, so the statistics do
+  // not depend on how the realisations are spread over threads.
+  auto run_one = [&](std::size_t i) {
+    control::SimulationConfig c = s.simulation;
+    c.seed = seeds[i];
+    control::SimulationResult r = control::simulate(*s.plant, c, s.controllers, stop);
+    members[i] = io::controller_metrics_json(r.metrics, c.settle_band_mV);
+    if (i == 0) out.first = std::move(r);
+  };
+  // Under MPI, realisation i runs on rank i % ranks (the first, the scenario's own seed, on rank
+  // 0, which writes); each rank spreads its share over its threads.
+  const std::size_t ranks = over_ranks ? static_cast<std::size_t>(mpi::size()) : 1, me = over_ranks ? static_cast<std::size_t>(mpi::rank()) : 0;
+  std::vector<std::size_t> mine;
+  for (std::size_t i = me; i < seeds.size(); i += ranks) mine.push_back(i);
+  const int workers = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  parallel_indices(mine.size(), workers, [&](std::size_t k) { run_one(mine[k]); });
+  if (ranks > 1) {
+    // Every rank's realisations to rank 0, as JSON text (exact: doubles print to round-trip).
+    nlohmann::json part = nlohmann::json::array();
+    for (std::size_t i : mine) part.push_back({{"i", i}, {"m", members[i]}});
+    const std::vector<std::string> parts = mpi::gather(part.dump());
+    for (const std::string& text : parts)
+      for (const auto& e : nlohmann::json::parse(text)) members[e["i"].get<std::size_t>()] = e["m"];
+    if (me != 0) {
+      out.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      return out;  // only rank 0 assembles and writes
+    }
+  }
+  out.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  out.metrics = io::metrics_json(out.first, s, out.wall_s);
+  if (n > 1) out.metrics["ensemble"] = io::ensemble_json(members, seeds);
+  io::require_finite(out.metrics, s.path);
+  return out;
+}
+
+void write_simulation(const std::string& out, const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers,
+                      const nlohmann::json& metrics) {
+  io::OutputSet outs;  // the series and the metrics together, or neither (nor a new empty folder)
+  outs.folder(out);
+  outs.stage((std::filesystem::path(out) / "timeseries.csv").string(), io::timeseries_csv(r, controllers));
+  outs.stage((std::filesystem::path(out) / "metrics.json").string(), metrics.dump(1) + "\n");
+  throw_if_stopped();
+  outs.commit();
+}
+
+}  // namespace photocharge::study

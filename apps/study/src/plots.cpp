@@ -1,0 +1,70 @@
+// The figures: plots.py written beside its data and run by python3 without a shell; the map's
+// data files.
+#include <bit>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <unistd.h>
+
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/builtin_data.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/io/sensor_io.hpp"
+#include "photocharge/io/version.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+#include "photocharge/study/absorption_map.hpp"
+#include "photocharge/study/operations.hpp"
+#include "photocharge/study/plots.hpp"
+#include "photocharge/study/runtime.hpp"
+
+namespace photocharge::study {
+
+static_assert(std::endian::native == std::endian::little, "the .npy writer assumes a little-endian machine");
+
+namespace fs = std::filesystem;
+
+PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args) {
+  io::write_atomic((fs::path(dir) / "plots.py").string(), io::builtin::plots_py);
+  // Debian's python3 (matplotlib installs there; a PATH python3 may lack it), without a shell.
+  const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return PlotOutcome::no_matplotlib;
+  std::vector<std::string> argv = {py, (fs::path(dir) / "plots.py").string()};
+  argv.insert(argv.end(), args.begin(), args.end());
+  return run_program(argv, (fs::path(dir) / "plots.log").string()) == 0 ? PlotOutcome::drawn : PlotOutcome::failed;
+}
+
+bool draw_map_figures(const std::string& dir, const std::string& fig_dir) {
+  switch (run_plots(dir, {"--map", dir, fig_dir})) {
+    case PlotOutcome::drawn: return true;
+    case PlotOutcome::no_matplotlib: warn("figures skipped: python3 with matplotlib is not available"); return false;
+    case PlotOutcome::failed: break;
+  }
+  throw io::IoError("the map figures failed: " + last_log_line((fs::path(dir) / "plots.log").string()));
+}
+
+std::string last_log_line(const std::string& log) {
+  std::string text;
+  try {
+    text = io::read_file(log, 1 << 20);
+  } catch (const std::exception&) {
+    return "no log";
+  }
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
+  const std::size_t nl = text.rfind('\n');
+  std::string line = nl == std::string::npos ? text : text.substr(nl + 1);
+  if (line.size() > 300) line = line.substr(0, 300) + "...";
+  return line.empty() ? "no message" : line;
+}
+
+void write_map_files(const std::string& dir, const study::MapData& d) {
+  io::make_directory(dir);
+  io::write_atomic((fs::path(dir) / "density.npy").string(), study::npy_bytes(d.density));
+  io::write_atomic((fs::path(dir) / "stderr.npy").string(), study::npy_bytes(d.stderr_));
+  io::write_atomic((fs::path(dir) / "map.json").string(), d.meta.dump(1) + "\n");
+}
+
+}  // namespace photocharge::study

@@ -1,0 +1,198 @@
+#pragma once
+// The study runner's internals, shared by its three parts: configuration (study_config.cpp:
+// STUDY.toml, the built-in default, sweep points, scenario texts), pipeline (study_pipeline.cpp:
+// geometry -> trace -> emission -> scenarios into a folder) and report (study_report.cpp).
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <toml++/toml.h>
+#include <vector>
+
+#include "photocharge/io/capacitance_io.hpp"
+#include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
+#include "photocharge/study/systematics.hpp"
+#include "photocharge/io/toml_reader.hpp"
+#include "photocharge/geometry/analysis.hpp"
+
+namespace photocharge::study {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+/// [systematics] port_position_mm: the generator's sensor with its ports moved by +d / -d along
+/// u and then along v in their walls, in kPortDirections' order. InputError (naming the study
+/// and the direction) when a moved port leaves its wall.
+inline constexpr const char* kPortDirections[4] = {"+u", "-u", "+v", "-v"};
+std::vector<SensorModel> moved_port_sensors(const GrsConfig& g0, double port_position_mm, const std::string& study_path);
+
+struct ScenarioSource {
+  std::string name, text;  // text may hold @absorption, @emission, @plant
+  std::string path;        // the user's file ("" = built in): its relative paths are against its folder
+};
+
+/// One [[sweep]] block: a parameter (geometry.*, sensor.*, emission.* or scenario.*) and its values.
+struct Sweep {
+  std::string parameter;
+  std::vector<std::unique_ptr<toml::node>> values;
+  long long photons = 200000;
+  std::string scenario;  // photoemission scenario to run per point ("" = none)
+  double duration_s = 0; // > 0: override
+  std::string head() const { return parameter.substr(0, parameter.find('.')); }
+  std::string rest() const { return parameter.substr(parameter.find('.') + 1); }
+};
+
+/// How several [[sweep]] blocks combine into points.
+enum class SweepCombine { grid, zip, separate };
+
+/// One sweep point: a value for each of its parameters.
+struct SweepPoint {
+  std::vector<std::pair<const Sweep*, const toml::node*>> set;
+  long long photons = 0;
+  std::string scenario;
+  double duration_s = 0;
+  /// A geometry or sensor parameter: the point needs its own trace; otherwise the study's is reused.
+  bool retrace() const {
+    for (const auto& [sw, v] : set)
+      if (sw->head() == "geometry" || sw->head() == "sensor") return true;
+    return false;
+  }
+};
+
+/// Edits to the sensor's SENSOR.toml (sensor.* sweep parameters), applied before it is read.
+using SensorEdits = std::vector<std::pair<std::string, const toml::node*>>;
+
+/// A sweep value as text ("0.5", "cone", "true", "[0, 0, 1]").
+std::string value_text(const toml::node& v);
+
+struct StudyConfig {
+  std::string path;
+  std::string grs_text;       // GRS.toml text (built-in default when neither config nor sensor)
+  std::string sensor_path;    // an existing sensor instead of the generator
+  long long photons = 1000000;
+  unsigned long long seed = 1;
+  int threads = 0;
+  std::string emission_text;
+  std::string emission_path;  // the user's EMISSION.toml ("" = built in)
+  std::vector<double> biases{-4, -3, -2, -1, 0, 1, 2, 3, 4};
+  double vmin = -5, vstep = 0.01, vmax = 5, v0 = 0;
+  std::vector<ScenarioSource> linear, photo;
+  double duration_override_s = 0, hold_override_s = 0;
+  std::vector<Sweep> sweeps;
+  SweepCombine sweep_combine = SweepCombine::grid;
+  std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
+  double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
+  int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations of every noisy scenario (and sweep point)
+};
+
+
+/// The built-in default study (the default sensor, the paper's scenarios and the photoemission ones).
+StudyConfig default_study();
+/// Reads STUDY.toml over the default; validates every input (the geometry and emission files,
+/// every scenario, every sweep point) before anything runs. Throws InputError.
+StudyConfig read_study(const std::string& path);
+/// The sweep's points: the product of the blocks' values (grid, the first block slowest), their
+/// element-wise combination (zip) or each block on its own (separate).
+std::vector<SweepPoint> sweep_points(const StudyConfig& c);
+/// One sweep point: the study's GRS, emission and scenario texts with its values set, and the
+/// sensor edits it makes.
+void apply_sweep_point(const StudyConfig& c, const SweepPoint& p, std::string& grs, SensorEdits& sensor, std::string& em,
+                       std::vector<ScenarioSource>& scen);
+/// `text` (a TOML document) with the edits applied.
+std::string edited_toml(const std::string& text, const SensorEdits& edits);
+/// A scenario's text for this run: its relative paths made absolute (a user's file), the
+/// placeholders replaced, the study's duration / hold overrides applied.
+std::string scenario_text(const ScenarioSource& s, const StudyConfig& c, const std::string& abs, const std::string& em,
+                          const std::string& plant, double duration_override);
+
+struct Stage {
+  std::string name;
+  double seconds;
+};
+
+/// A stage's line on stderr (under mpirun: rank 0's).
+void progress(int i, int n, const std::string& what, double s);
+
+class Timer {
+ public:
+  Timer() : t0_(std::chrono::steady_clock::now()) {}
+  double s() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count(); }
+
+ private:
+  std::chrono::steady_clock::time_point t0_;
+};
+
+
+struct PipelineOut {
+  io::LoadedSensor sensor;
+  Pairing pairing;
+  AbsorptionTable table;
+  io::Plant plant;          ///< with the emission config's coupling (the paper's: decoupled)
+  io::Plant plant_coupled;  ///< the field solution's C_T and couplings, capacitive
+  io::SensorCapacitance capacitance;
+  electrostatics::CapacitanceResult capacitance_result;
+  json equilibria;
+  json systematics;  ///< absorption.json's "systematics" (null without [systematics])
+  std::map<std::string, json> metrics;  // per scenario
+  std::vector<Stage> stages;
+  double trace_photons_per_s = 0;
+  bool traced = false;  ///< this pass ran its own trace (a reused one: false)
+  std::string scenario_error;  ///< with PipelineRequest::scenario_errors_are_results: why the closed loop did not run
+};
+
+/// What one pass of the pipeline runs: the study itself or one sweep point.
+struct PipelineRequest {
+  std::string grs_text, emission_text;
+  SensorEdits sensor_edits;
+  fs::path dir, display_dir;  ///< where it writes; where that will be once in place
+  long long photons = 0;
+  std::vector<const ScenarioSource*> scenarios;
+  double duration_override = 0;
+  bool full = false;                  ///< the study itself: the map, the capacitance at full precision
+  const PipelineOut* reuse = nullptr;  ///< skip geometry, trace and capacitance: take them from this run
+  fs::path reuse_dir;                 ///< its folder (absorption.json, capacitance.json are copied)
+  /// A sweep point: a scenario this design cannot run (no discharging mode, ...) is recorded in
+  /// PipelineOut::scenario_error instead of ending the study.
+  bool scenario_errors_are_results = false;
+};
+
+/// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.
+PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int nsteps, bool quiet);
+
+/// What the sweep produced: sweep.csv's text, the traces it ran, notes for the report.
+struct SweepOutcome {
+  std::string csv;
+  std::size_t points = 0;
+  int traces = 0;
+  std::vector<std::string> notes;
+};
+/// Every sweep point through the pipeline into out/sweep/point_<k>/, sweep/sweep.csv.
+SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown);
+
+/// "%.3g" of a metrics.json number, "-" where it is null.
+std::string g3(double v);
+std::string g3j(const json& v);
+bool diverged(const json& cm);
+
+/// report.md and study.json of a finished study, from the data it wrote.
+struct ReportInputs {
+  const std::string& study_path;
+  const StudyConfig& config;
+  const PipelineOut& main;
+  const std::vector<const ScenarioSource*>& scenarios;
+  const std::vector<Stage>& stages;
+  bool figures;
+  const std::string& figure_note;
+  const std::string& sweep_csv;
+  const std::vector<std::string>& sweep_notes;
+  int traces = 1;  ///< ray traces the study ran (itself and its sweep points that needed one)
+};
+std::string report_markdown(const ReportInputs& in);
+json study_json(const ReportInputs& in, double wall_time_s);
+
+}  // namespace photocharge::study

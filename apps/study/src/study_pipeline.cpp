@@ -1,0 +1,448 @@
+// The study pipeline: geometry -> trace -> emission -> linearisation -> scenarios into a folder.
+#include "study_internal.hpp"
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <exception>
+#include <filesystem>
+#include <iostream>
+#include <map>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+#include "photocharge/io/builtin_data.hpp"
+#include "photocharge/study/operations.hpp"
+#include "photocharge/study/plots.hpp"
+#include "photocharge/study/runtime.hpp"
+#include "photocharge/study/mpi.hpp"
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/study/absorption_map.hpp"
+#include "photocharge/study/absorption_tables.hpp"
+#include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/io/scenario_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
+#include "photocharge/io/toml_edit.hpp"
+#include "photocharge/io/toml_reader.hpp"
+#include "photocharge/io/version.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/geometry/analysis.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/raytrace/tracer.hpp"
+
+namespace photocharge::study {
+
+std::vector<SensorModel> moved_port_sensors(const GrsConfig& g0, double port_position_mm, const std::string& study_path) {
+  std::vector<SensorModel> out;
+  for (int k = 0; k < 4; ++k) {
+    GrsConfig g = g0;
+    const double d = (k % 2 ? -1 : 1) * port_position_mm * units::mm;
+    for (auto& p : g.ports) (k < 2 ? p.rect.center_u_m : p.rect.center_v_m) += d;
+    try {
+      out.push_back(build_grs(g));
+    } catch (const InputError& e) {
+      throw InputError(study_path.empty() ? "the study" : study_path, 0, 0,
+                       std::string("systematics port_position_mm ") + kPortDirections[k] + ": " + e.what());
+    }
+  }
+  return out;
+}
+
+namespace {
+
+/// The step counter and the quiet flag of the progress lines, shared by the stages.
+struct Progress {
+  int& step;
+  int nsteps;
+  bool quiet;
+};
+
+/// Generates (or reads) the sensor, applies a sweep point's sensor.* edits, checks the mesh and
+/// pairs it.
+void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs_text, const SensorEdits& edits, const fs::path& dir,
+                    const fs::path& display_dir, Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
+  Timer tg;
+  if (c.sensor_path.empty()) {
+    io::make_directory((dir / "sensor").string());
+    io::write_atomic((dir / "sensor" / "grs.toml").string(), grs_text);
+    const GrsConfig g = io::read_grs_config((dir / "sensor" / "grs.toml").string());
+    const SensorModel m = build_grs(g);
+    io::write_atomic((dir / "sensor" / "sensor.obj").string(), export_mesh_bytes(m, "obj", units::mm));
+    std::string text = io::sensor_toml(m, "sensor.obj", "mm");
+    if (!edits.empty()) text = edited_toml(text, edits);
+    io::write_atomic((dir / "sensor" / "sensor.toml").string(), text);
+    o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
+    o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();  // where it will be once the study is in place
+  } else if (!edits.empty()) {
+    // The user's sensor with this point's edits, its files named by absolute paths.
+    io::make_directory((dir / "sensor").string());
+    io::write_atomic((dir / "sensor" / "sensor.toml").string(), edited_toml(io::relocatable_sensor_text(c.sensor_path), edits));
+    o.sensor = io::read_sensor((dir / "sensor" / "sensor.toml").string());
+    o.sensor.path = (display_dir / "sensor" / "sensor.toml").string();
+  } else {
+    o.sensor = io::read_sensor(c.sensor_path);
+  }
+  for (const auto& w : o.sensor.warnings) warn(w);
+  for (const auto& w : check_mesh(o.sensor.model, true).warnings) warn(w);
+  o.pairing = compute_pairs(o.sensor.model);
+  for (const auto& w : pairing_warnings(o.pairing)) warn(w);
+  o.stages.push_back({"geometry", tg.s()});
+  if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
+                                           std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
+
+}
+
+/// The study's [systematics]: the perturbed traces (the nominal's seed and options; a nominal at
+/// [systematics] photons when those differ from the study's), and with port_position_mm the
+/// generator's ports moved +-d along u and v in their walls (each a regenerated, re-paired sensor).
+json systematics_of(const PipelineOut& o, const StudyConfig& c, raytrace::TraceOptions to, const AbsorptionTable& table, const fs::path& dir) {
+  const io::SystematicsSpec& spec = *c.systematics;
+  to.hit_cells = nullptr;
+  to.progress = nullptr;
+  to.triangle_tallies = false;
+  AbsorptionTable nominal = table;
+  if (spec.photons > 0 && spec.photons != to.photons_per_source) {
+    to.photons_per_source = spec.photons;
+    nominal = raytrace::trace(o.sensor.model, o.pairing, to).table;
+  }
+  std::vector<study::Perturbation> extra;
+  if (spec.port_position_mm >= 0) {
+    const GrsConfig g0 = io::read_grs_config((dir / "sensor" / "grs.toml").string());
+    std::vector<SensorModel> moved = moved_port_sensors(g0, spec.port_position_mm, c.path);
+    for (int k = 0; k < 4; ++k) {
+      const double d = (k % 2 ? -1 : 1) * spec.port_position_mm * units::mm;
+      study::Perturbation pt{"port_position_mm", kPortDirections[k], d / units::mm, {}, std::nullopt};
+      pt.model = std::move(moved[static_cast<std::size_t>(k)]);
+      // The generator names its material's optical constants; the nominal sensor has them loaded.
+      if (pt.model.materials.size() == o.sensor.model.materials.size()) pt.model.materials = o.sensor.model.materials;
+      pt.pairing = compute_pairs(pt.model);
+      extra.push_back(std::move(pt));
+    }
+  }
+  return study::run_systematics(o.sensor.model, o.pairing, to, nominal, spec, std::move(extra));
+}
+
+/// The Monte Carlo trace: absorption.json (and with `full` the absorption map).
+void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long long photons, bool full, Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
+  throw_if_stopped();
+  Timer tt;
+  raytrace::TraceOptions to;
+  to.photons_per_source = photons;
+  to.seed = c.seed;
+  to.threads = c.threads;
+  to.polarization = o.sensor.polarization;
+  to.max_bounces = o.sensor.max_bounces;
+  to.roulette_weight = o.sensor.roulette_weight;
+  to.stop = &stop_flag();
+  const bool bar = !quiet && ::isatty(2);
+  if (bar)
+    to.progress = [](double f) {
+      const int k = static_cast<int>(f * 40);
+      std::fprintf(stderr, "\r      trace [%-40s] %3d%%", std::string(static_cast<std::size_t>(k), '#').c_str(), static_cast<int>(f * 100));
+      std::fflush(stderr);
+    };
+  // The study's own trace also tallies the illumination map (0.5 mm cells in the walls' planes).
+  std::unique_ptr<study::MapLayout> layout;
+  if (full) {
+    layout = std::make_unique<study::MapLayout>(o.sensor.model, 0.5 * units::mm);
+    if (layout->cell_count() <= 50000000) to.hit_cells = layout.get();
+    else warn("no illumination map: the sensor would need " + std::to_string(layout->cell_count()) + " cells of 0.5 mm");
+  }
+  // Under mpirun the study's own trace (and its map) is shared by the ranks: the same table.
+  raytrace::ChunkSplit split;
+  if (full && mpi::size() > 1) {
+    split = chunk_split_over_ranks(c.threads);
+    to.split = &split;
+  }
+  raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
+  to.split = nullptr;  // the systematics' perturbed traces run on every rank as one process
+  if (bar) std::fprintf(stderr, "\r%60s\r", "");
+  tr.table.version = photocharge::version;
+  tr.table.sensor = o.sensor.path;
+  tr.table.mesh_sha256 = o.sensor.mesh_sha256;
+  tr.table.wall_time_s = tt.s();
+  long long total = 0;
+  for (const auto& s : tr.table.sources) total += s.photons;
+  o.trace_photons_per_s = total / std::max(1e-9, tr.trace_time_s);
+  json aj = io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}, {"photons_requested", photons}});
+  o.stages.push_back({"trace", tt.s()});
+  for (const auto& w : io::absorption_warnings(tr.table)) warn(w);
+  if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", o.stages.back().seconds);
+  if (full && c.systematics) {
+    Timer ts;
+    aj["systematics"] = o.systematics = systematics_of(o, c, to, tr.table, dir);
+    o.stages.push_back({"systematics", ts.s()});
+    if (!quiet) progress(++step, nsteps, "systematics (" + std::to_string(o.systematics["runs"].size()) + " perturbed traces)", ts.s());
+  }
+  io::require_finite(aj, o.sensor.path);
+  io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
+  if (full) {
+    const AbsorptionTable written = io::read_absorption_json(aj, (dir / "absorption.json").string());
+    io::write_atomic((dir / "absorption.csv").string(), study::absorption_csv(written));
+    io::write_atomic((dir / "absorption.md").string(),
+                     study::absorption_markdown(written) + (aj.contains("systematics") ? study::systematics_markdown(aj["systematics"]) : std::string()));
+    if (aj.contains("systematics")) io::write_atomic((dir / "absorption.systematics.csv").string(), study::systematics_csv(aj["systematics"]));
+  }
+  if (full) io::write_atomic((dir / "absorption-map.ply").string(), study::absorption_map_ply(o.sensor.model, tr));
+  if (to.hit_cells) {
+    study::MapData md = study::illumination_map(o.sensor.model, *layout, tr);
+    md.meta["provenance"] = {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"sensor", o.sensor.path},
+                             {"mesh_sha256", o.sensor.mesh_sha256}, {"seed", c.seed}, {"photons_per_source", tr.table.photons_per_source}};
+    io::require_finite(md.meta, o.sensor.path);
+    write_map_files((dir / "map").string(), md);
+  }
+  o.table = tr.table;
+
+}
+
+/// The TM's capacitances (capacitance.json): C_T and the couplings the emission model takes.
+void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, bool full, Progress pr) {
+  Timer tc;
+  electrostatics::CapacitanceOptions opt;
+  opt.seed = c.seed;
+  opt.threads = c.threads;
+  opt.target_rel_stderr = full ? c.capacitance_stderr : std::max(c.capacitance_stderr, 1e-2);
+  opt.stop = &stop_flag();
+  try {
+    o.capacitance_result = electrostatics::tm_capacitance(o.sensor.model, opt);
+  } catch (const InputError& e) {
+    throw InputError(o.sensor.path, 0, 0, e.what());
+  }
+  const auto& r = o.capacitance_result;
+  check_capacitance_result(r, o.sensor.path);
+  if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty()) warn("capacitance: " + w);
+  const json prov = {{"version", photocharge::version},      {"sensor", o.sensor.path}, {"mesh_sha256", o.sensor.mesh_sha256},
+                     {"seed", opt.seed},                      {"target_rel_stderr", opt.target_rel_stderr},
+                     {"walks", r.walks},                      {"threads", r.threads},    {"wall_s", r.wall_s}};
+  const json j = io::capacitance_json(o.sensor.model, o.pairing, r, prov);
+  io::require_finite(j, o.sensor.path);
+  io::write_atomic((dir / "capacitance.json").string(), j.dump(1) + "\n");
+  o.capacitance = io::sensor_capacitance(o.sensor.model, o.pairing, r);
+  o.capacitance.path = "capacitance.json";
+  o.capacitance.mesh_sha256 = o.sensor.mesh_sha256;
+  if (r.outside_F > 3 * r.outside_stderr_F && r.outside_F > 1e-3 * r.C_T_F)
+    warn("the TM couples " + std::to_string(100 * r.outside_F / r.C_T_F) + " % of C_T through openings to the outside: the housing does not enclose it");
+  o.stages.push_back({"capacitance", tc.s()});
+  if (!pr.quiet) {
+    char what[96];
+    std::snprintf(what, sizeof what, "capacitance (C_T %.4g +- %.2g pF)", r.C_T_F / units::pF, r.C_T_stderr_F / units::pF);
+    progress(++pr.step, pr.nsteps, what, tc.s());
+  }
+}
+
+/// Discharge curves, equilibria, switching curves and the linearisation (PLANT.json).
+void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emission_text, const fs::path& dir, Progress pr) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
+  Timer te;
+  io::write_atomic((dir / "emission.toml").string(), emission_text);
+  emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  if (auto w = io::apply_capacitance(ec, o.capacitance, c.emission_path.empty() ? "the built-in emission config" : c.emission_path)) warn(*w);
+  const emission::PhotoemissionModel model(o.table, ec);
+  std::vector<int> all_sources;
+  for (int s = 0; s < model.source_count(); ++s) {
+    const std::string& name = model.source_name(s);
+    if (!ec.source_power_W.count(name)) throw InputError((dir / "emission.toml").string(), 0, 0, "source '" + name + "' has no [sources." + name + "] power_nW");
+    all_sources.push_back(s);
+  }
+  const io::Curves curves = io::discharge_curves(model, ec, all_sources, c.biases, c.vmin, c.vstep, c.vmax);
+  char line[256];
+  // Switching principle (seed Figs. 3-4): V(t) from +2 V and -2 V in the four (LED, +-bias) modes.
+  std::string sw = "source,bias_V,v0_V,t_s,vtm_V,rate_e_per_s\n";
+  for (int s = 0; s < model.source_count(); ++s) {
+    throw_if_stopped();
+    const double P = ec.source_power_W.at(model.source_name(s));
+    for (double b : {ec.bias_V, -ec.bias_V})
+      for (double v0 : {2.0, -2.0}) {
+        double v = v0;
+        const double h = 2.0, T = 4000.0;
+        for (double t = 0; t <= T + 1e-9; t += h) {
+          const double rate = model.rate_e_per_s(s, P, b, v);
+          std::snprintf(line, sizeof line, "%s,%.6g,%.6g,%.6g,%.10g,%.10g\n", model.source_name(s).c_str(), b, v0, t, v, rate);
+          if (!std::isfinite(v) || !std::isfinite(rate))
+            throw InputError(c.emission_path.empty() ? "built-in emission config" : c.emission_path, 0, 0,
+                             "the switching curves are not finite (V_TM " + std::to_string(v) + " V, rate " + std::to_string(rate) +
+                                 " e/s): check the powers, yields and biases");
+          sw += line;
+          auto f = [&](double x) { return model.dvdt_V_per_s(s, P, b, x); };
+          const double k1 = f(v), k2 = f(v + 0.5 * h * k1), k3 = f(v + 0.5 * h * k2), k4 = f(v + h * k3);
+          v += h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+        }
+      }
+  }
+  io::make_directory((dir / "emission").string());
+  io::write_atomic((dir / "emission" / "curves.csv").string(), curves.csv);
+  io::write_atomic((dir / "emission" / "switching.csv").string(), sw);
+  o.equilibria = {{"equilibria", curves.equilibria}};
+  const std::string em_cause = c.emission_path.empty() ? "the built-in emission config" : c.emission_path;
+  io::require_finite(o.equilibria, em_cause);
+  io::write_atomic((dir / "emission" / "equilibria.json").string(), o.equilibria.dump(1) + "\n");
+  o.plant = emission::summarize_actuator(model, ec, c.v0);
+  const json pj = io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}});
+  io::require_finite(pj, em_cause);
+  io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");
+  // The same actuator with the TM following the electrodes through the field solution's
+  // capacitances (and its C_T), beside the configured one.
+  emission::EmissionConfig coupled = ec;
+  coupled.tm_coupling = emission::TmCoupling::capacitive;
+  coupled.tm_capacitance_F.reset();
+  o.plant_coupled = emission::summarize_actuator(emission::PhotoemissionModel(o.table, coupled), coupled, c.v0);
+  const json pc = io::plant_json(o.plant_coupled, {{"version", photocharge::version}, {"absorption", "absorption.json"},
+                                                   {"emission", "emission.toml"}, {"capacitance", "capacitance.json"},
+                                                   {"note", "tm_coupling = capacitive and C_T from capacitance.json, whatever emission.toml says"}});
+  io::require_finite(pc, em_cause);
+  io::write_atomic((dir / "plant-coupled.json").string(), pc.dump(1) + "\n");
+  o.stages.push_back({"emission", te.s()});
+  if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
+
+}
+
+/// The scenarios: their files written as the run's record, then simulated on the worker threads.
+void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::vector<const ScenarioSource*>& scenarios,
+                    double duration_override, Progress pr, bool over_ranks, const fs::path& shown) {
+  int& step = pr.step;
+  const int nsteps = pr.nsteps;
+  const bool quiet = pr.quiet;
+  // Scenario files are written and read in order (the first bad one is the one reported), then
+  // simulated on the study's worker threads, longest (photoemission) first; each simulation is
+  // serial, so its numbers do not depend on the thread count.
+  io::make_directory((dir / "scenarios").string());
+  std::vector<io::Scenario> parsed;
+  for (const ScenarioSource* s : scenarios) {
+    const fs::path sp = dir / "scenarios" / (s->name + ".toml");
+    io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", "../emission.toml", "../plant.json", duration_override));
+    parsed.push_back(io::read_scenario(sp.string()));
+  }
+  std::vector<std::size_t> order(scenarios.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return (parsed[a].plant_model == "photoemission") > (parsed[b].plant_model == "photoemission"); });
+  // Under mpirun (the study's own pass), the k-th longest scenario runs on rank k % ranks; the
+  // others send their time series and metrics to rank 0, which writes them.
+  const std::size_t ranks = over_ranks ? static_cast<std::size_t>(mpi::size()) : 1, me = over_ranks ? static_cast<std::size_t>(mpi::rank()) : 0;
+  if (ranks > 1) {
+    std::vector<std::size_t> mine;
+    for (std::size_t k = me; k < order.size(); k += ranks) mine.push_back(order[k]);
+    order = mine;
+  }
+  std::vector<json> metrics(scenarios.size());
+  std::vector<std::string> series(scenarios.size());
+  std::vector<double> seconds(scenarios.size());
+  std::atomic<std::size_t> next{0};
+  std::atomic<bool> failed{false};
+  std::exception_ptr error;
+  std::mutex mu;
+  auto worker = [&] {
+    for (std::size_t k; !failed && (k = next++) < order.size();) {
+      const std::size_t i = order[k];
+      try {
+        Timer ts;
+        const ScenarioSource* s = scenarios[i];
+        const io::Scenario& sc = parsed[i];
+        // One worker per scenario: its realisations (an [ensemble]) run one after the other here.
+        const ScenarioRun run = run_scenario(sc, 1, &stop_flag());
+        series[i] = io::timeseries_csv(run.first, sc.controllers);
+        metrics[i] = run.metrics;
+        // The scenario file as it will be once the study is in place (not the staging folder, nor
+        // another rank's work folder).
+        metrics[i]["provenance"]["scenario"] = (shown / "scenarios" / (s->name + ".toml")).string();
+        if (me == 0) {
+          const fs::path od = dir / "sim" / s->name;
+          io::make_directory(od.string());
+          io::write_atomic((od / "timeseries.csv").string(), series[i]);
+          io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        }
+        seconds[i] = ts.s();
+        const std::lock_guard<std::mutex> lock(mu);
+        if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", seconds[i]);
+      } catch (...) {
+        const std::lock_guard<std::mutex> lock(mu);
+        if (!failed.exchange(true)) error = std::current_exception();
+      }
+    }
+  };
+  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
+  const std::size_t nworkers = std::min<std::size_t>(order.size(), c.threads > 0 ? static_cast<std::size_t>(c.threads) : hw);
+  std::vector<std::thread> pool;
+  for (std::size_t w = 1; w < nworkers; ++w) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+  if (ranks > 1) {
+    json part = json::array();
+    for (std::size_t i : order) part.push_back({{"i", i}, {"metrics", metrics[i]}, {"series", series[i]}, {"s", seconds[i]}});
+    const std::vector<std::string> parts = mpi::gather(part.dump());
+    if (me != 0) return;  // rank 0 writes and reports
+    for (std::size_t r = 1; r < parts.size(); ++r)
+      for (const auto& e : json::parse(parts[r])) {
+        const std::size_t i = e["i"].get<std::size_t>();
+        metrics[i] = e["metrics"];
+        seconds[i] = e["s"].get<double>();
+        const fs::path od = dir / "sim" / scenarios[i]->name;
+        io::make_directory(od.string());
+        io::write_atomic((od / "timeseries.csv").string(), e["series"].get<std::string>());
+        io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+        if (!quiet) progress(++step, nsteps, "simulate " + scenarios[i]->name + " (rank " + std::to_string(r) + ")", seconds[i]);
+      }
+  }
+  for (std::size_t i = 0; i < scenarios.size(); ++i) {
+    o.metrics[scenarios[i]->name] = metrics[i];
+    o.stages.push_back({"simulate " + scenarios[i]->name, seconds[i]});
+  }
+}
+
+}  // namespace
+
+PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int nsteps, bool quiet) {
+  PipelineOut o;
+  io::make_directory(rq.dir.string());
+  const Progress pr{step, nsteps, quiet};
+  if (rq.reuse) {
+    // Only emission or scenario keys change: the study's sensor, trace and capacitance hold.
+    o.sensor = rq.reuse->sensor;
+    o.pairing = rq.reuse->pairing;
+    o.table = rq.reuse->table;
+    o.capacitance = rq.reuse->capacitance;
+    o.capacitance_result = rq.reuse->capacitance_result;
+    o.trace_photons_per_s = rq.reuse->trace_photons_per_s;
+    for (const char* f : {"absorption.json", "capacitance.json"}) {
+      std::error_code ec;
+      fs::copy_file(rq.reuse_dir / f, rq.dir / f, fs::copy_options::overwrite_existing, ec);
+      if (ec) throw io::IoError((rq.dir / f).string() + ": cannot copy the study's " + f + ": " + ec.message());
+    }
+  } else {
+    geometry_stage(o, c, rq.grs_text, rq.sensor_edits, rq.dir, rq.display_dir, pr);
+    trace_stage(o, c, rq.dir, rq.photons, rq.full, pr);
+    o.traced = true;
+    capacitance_stage(o, c, rq.dir, rq.full, pr);
+  }
+  emission_stage(o, c, rq.emission_text, rq.dir, pr);
+  if (!rq.scenario_errors_are_results) {
+    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr, rq.full, rq.display_dir);
+    return o;
+  }
+  try {
+    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);
+  } catch (const InputError& e) {
+    o.scenario_error = e.what();
+    o.metrics.clear();
+  }
+  return o;
+}
+
+}  // namespace photocharge::study
+

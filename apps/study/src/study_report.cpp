@@ -1,0 +1,392 @@
+// The study report (report.md) and its record (study.json): every number is taken from the data
+// the study wrote.
+#include "study_internal.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "photocharge/io/version.hpp"
+#include "photocharge/common/units.hpp"
+
+namespace photocharge::study {
+
+namespace {
+/// An ensemble metric as "mean ± std [q05, q95]" when the scenario ran an ensemble, else `single`.
+std::string ensemble_or(const json& mj, const std::string& controller, const char* key, const std::string& single) {
+  if (!mj.contains("ensemble")) return single;
+  for (const auto& c : mj["ensemble"]["controllers"]) {
+    if (c["name"] != controller || !c["metrics"].contains(key)) continue;
+    const json& st = c["metrics"][key];
+    if (!st["mean"].is_number()) return single;
+    return g3(st["mean"].get<double>()) + " ± " + (st["std"].is_number() ? g3(st["std"].get<double>()) : std::string("-")) + " [" +
+           g3(st["q05"].get<double>()) + ", " + g3(st["q95"].get<double>()) + "]";
+  }
+  return single;
+}
+std::string pct(double f) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", 100 * f);
+  return b;
+}
+}  // namespace
+
+std::string g3(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.3g", v);
+  return b;
+}
+/// A metrics.json number, or "-" where it is null.
+std::string g3j(const json& v) { return v.is_number() ? g3(v.get<double>()) : std::string("-"); }
+bool diverged(const json& cm) { return cm.contains("diverged_at_s") && cm["diverged_at_s"].is_number(); }
+namespace {
+/// The steady maximum error, or where the loop diverged.
+std::string steady_max(const json& cm) {
+  return diverged(cm) ? "diverged at " + g3(cm["diverged_at_s"].get<double>()) + " s" : g3j(cm["steady_error_max_mV"]);
+}
+
+/// A group's "12.34 ± 0.0056" in percent (the tracer's own error of the sum), or the plain sum.
+std::string group_pct(const SourceAbsorption& s, const char* name, double fallback) {
+  const GroupAbsorption* g = s.find_group(name);
+  return g ? pct(g->absorbed) + " ± " + g3(100 * g->stderr_) : pct(fallback);
+}
+double paired_housing(const SourceAbsorption& s) {
+  double h = 0;
+  for (const auto& p : s.pairs) h += p.housing_absorbed;
+  return h;
+}
+}  // namespace
+
+
+namespace {
+/// Splits one CSV line (quoted cells allowed).
+std::vector<std::string> csv_cells(const std::string& line) {
+  std::vector<std::string> out(1);
+  bool q = false;
+  for (std::size_t i = 0; i < line.size(); ++i) {
+    const char ch = line[i];
+    if (q && ch == '"' && i + 1 < line.size() && line[i + 1] == '"') out.back() += '"', ++i;
+    else if (ch == '"') q = !q;
+    else if (ch == ',' && !q) out.emplace_back();
+    else out.back() += ch;
+  }
+  return out;
+}
+
+/// The sweep as a Markdown table of what a reviewer reads first: the swept values, the TM's share
+/// per source, the modes and rates of the actuator and each controller's steady error.
+std::string sweep_table(const ReportInputs& in) {
+  std::istringstream ss(in.sweep_csv);
+  std::string line;
+  std::getline(ss, line);
+  const std::vector<std::string> head = csv_cells(line);
+  std::vector<std::size_t> pick;
+  std::vector<std::string> label;
+  auto add = [&](const std::string& col, const std::string& lab) {
+    for (std::size_t i = 0; i < head.size(); ++i)
+      if (head[i] == col) {
+        pick.push_back(i);
+        label.push_back(lab);
+      }
+  };
+  for (const auto& sw : in.config.sweeps) add(sw.parameter, "`" + sw.parameter + "`");
+  for (const auto& src : in.main.table.sources) add(src.name + ".tm_absorbed", src.name + " on TM");
+  add("charging_mode_source", "charging mode");
+  add("charging_mode_bias_V", "bias (V)");
+  add("discharging_mode_source", "discharging mode");
+  add("discharging_mode_bias_V", "bias (V)");
+  add("rho_pos_mV_per_s", "ρ+ (mV/s)");
+  add("rho_neg_mV_per_s", "ρ− (mV/s)");
+  for (const auto& h : head)
+    if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) add(h, h.substr(0, h.size() - 20) + " steady max (mV)");
+  std::ostringstream r;
+  r << "|";
+  for (const auto& l : label) r << " " << l << " |";
+  r << "\n|";
+  for (std::size_t i = 0; i < label.size(); ++i) r << "---|";
+  r << "\n";
+  std::size_t rows = 0;
+  while (std::getline(ss, line) && rows < 200) {
+    const auto cells = csv_cells(line);
+    r << "|";
+    for (std::size_t i : pick) {
+      const std::string v = i < cells.size() ? cells[i] : "";
+      char* end = nullptr;
+      const double d = std::strtod(v.c_str(), &end);
+      r << " " << (!v.empty() && end && *end == 0 ? g3(d) : v.empty() ? std::string("-") : v) << " |";
+    }
+    r << "\n";
+    ++rows;
+  }
+  r << "\nAll columns (stderrs, equilibria, settling, overshoot, saturated fraction per controller) are in `sweep/sweep.csv`";
+  if (rows == 200) r << " (the table shows its first 200 points)";
+  r << ".\n";
+  return r.str();
+}
+}  // namespace
+
+namespace {
+/// The title line: version, study, trace and sensor.
+void report_header(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const StudyConfig& c = in.config;
+  const std::string& study_path = in.study_path;
+  const auto& T = o.table;
+  r << "# photocharge study report\n\n"
+    << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : study_path)
+    << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor `" << o.sensor.path << "` ("
+    << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
+    << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
+}
+
+/// Where the UV light goes: the trace's split per source, systematics, maps.
+void report_absorption(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const bool figures = in.figures;
+  const auto& T = o.table;
+  r << "## Absorption of the UV light (ray trace)\n\n"
+    << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
+       "triangles that face the TM (the photoemission model's housing side); *unpaired* housing faces no TM (grooves, port walls, wall area beyond the TM's footprint). "
+       "`absorption.md` and `absorption.csv` have every surface, electrode role and pair.\n\n"
+    << "| source | TM % | housing % | paired housing % | unpaired housing % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
+  const std::map<std::string, std::pair<double, double>> paper_abs = {{"led_tm", {53.58, 25.15}}, {"led_eh", {17.25, 60.83}}};
+  for (const auto& s : T.sources) {
+    const auto pa = paper_abs.count(s.name) ? paper_abs.at(s.name) : std::pair<double, double>{NAN, NAN};
+    r << "| " << s.name << " | " << pct(s.test_mass_absorbed) << " ± " << g3(100 * s.test_mass_stderr) << " | " << pct(s.housing_absorbed)
+      << " ± " << g3(100 * s.housing_stderr) << " | " << group_pct(s, "housing_paired", paired_housing(s)) << " | "
+      << group_pct(s, "housing_unpaired", s.housing_absorbed - paired_housing(s)) << " | " << pct(s.escaped) << " | "
+      << (std::isnan(pa.first) ? "-" : g3(pa.first)) << " | " << (std::isnan(pa.second) ? "-" : g3(pa.second)) << " |\n";
+  }
+  r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "
+       "electrode gaps and structures its Geant4 model ignored. Compare the TM share of the absorbed light, TM / (TM + housing).\n\n";
+  if (!o.systematics.is_null()) r << study::systematics_markdown(o.systematics) << "\n";
+  if (figures) {
+    r << "![absorption](figures/absorption_bars.png)\n\n";
+    r << "Where the light lands (walls and TM faces unfolded; power per area on 0.5 mm cells in the walls' planes, log scale; "
+         "`map/` holds the data, `figures/map_*_linear.png` the linear scale):\n\n";
+    for (const auto& s : T.sources) r << "![" << s.name << " map](figures/map_" << s.name << ".png)\n\n";
+  }
+}
+
+/// The TM's capacitance, and the actuator with and without the TM's coupling.
+void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  {
+    const auto& cr = o.capacitance_result;
+    const double pF = units::pF;
+    r << "## Electrostatics: the TM's capacitance (walk on spheres)\n\n"
+      << "From the mesh (`capacitance.json`, " << cr.walks << " walks, seed " << cr.seed << "): C_T = " << g3(cr.C_T_F / pF) << " ± "
+      << g3(cr.C_T_stderr_F / pF) << " pF, against the parallel-plate estimate " << g3(o.pairing.capacitance_F / pF)
+      << " pF (fringe fields: " << g3(100 * (cr.C_T_F / o.pairing.capacitance_F - 1)) << " %) and LISA Pathfinder's published 34.2 pF. "
+      << "The housing surfaces carry " << g3(cr.housing_sum_F / pF) << " ± " << g3(cr.housing_sum_stderr_F / pF) << " pF of it, "
+      << g3(cr.outside_F / pF) << " pF couples through openings in the housing to the outside (sum rule).\n\n";
+    std::map<std::string, double> by_role;  // summed C_k per electrode role
+    for (const auto& h : cr.housing) by_role[std::string(to_string(o.sensor.model.surfaces[static_cast<std::size_t>(h.surface)].electrode))] += h.C_F;
+    r << "| electrodes | C pF | C / C_T |\n|---|---|---|\n";
+    for (const auto& [role, C] : by_role) r << "| " << role << " | " << g3(C / pF) << " | " << g3(C / cr.C_T_F) << " |\n";
+    const auto& k = o.plant_coupled.coupling;
+    r << "\nThe emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source << ") with "
+      << (o.plant.coupling.mode == emission::TmCoupling::none ? "the seed's decoupled TM (eq. 12)" : "the TM following the electrodes")
+      << ". Coupled through the field solution, the TM moves by " << g3(k.offset_V_per_bias_V) << " V per volt of bias and carries "
+      << g3(k.ac_amplitude_V) << " V of the injection drive, in phase; the actuator side by side (`plant.json`, `plant-coupled.json`):\n\n"
+      << "| | decoupled (eq. 12) | coupled (field C_k, C_T) |\n|---|---|---|\n"
+      << "| C_T pF | " << g3(o.plant.capacitance_pF) << " | " << g3(o.plant_coupled.capacitance_pF) << " |\n"
+      << "| rho+ mV/s | " << g3(o.plant.rho_pos_mV_per_s) << " | " << g3(o.plant_coupled.rho_pos_mV_per_s) << " |\n"
+      << "| rho- mV/s | " << g3(o.plant.rho_neg_mV_per_s) << " | " << g3(o.plant_coupled.rho_neg_mV_per_s) << " |\n"
+      << "| k_p 1/s | " << g3(o.plant.k_p_per_s) << " | " << g3(o.plant_coupled.k_p_per_s) << " |\n";
+    auto mode_name = [](const io::Plant& p, int i) { return i < 0 ? std::string("none") : p.modes[i].source + " at " + g3(p.modes[i].bias_V) + " V"; };
+    r << "| charging mode | " << mode_name(o.plant, o.plant.positive_mode) << " | " << mode_name(o.plant_coupled, o.plant_coupled.positive_mode) << " |\n"
+      << "| discharging mode | " << mode_name(o.plant, o.plant.negative_mode) << " | " << mode_name(o.plant_coupled, o.plant_coupled.negative_mode) << " |\n";
+    for (std::size_t i = 0; i < o.plant.modes.size() && i < o.plant_coupled.modes.size(); ++i) {
+      const auto &a = o.plant.modes[i], &b = o.plant_coupled.modes[i];
+      r << "| equilibrium " << a.source << " at " << g3(a.bias_V) << " V, V | " << (a.equilibrium_V ? g3(*a.equilibrium_V) : "none") << " | "
+        << (b.equilibrium_V ? g3(*b.equilibrium_V) : "none") << " |\n";
+    }
+    r << "\n";
+  }
+}
+
+/// The modes, their equilibria and the switching principle.
+void report_actuator(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const bool figures = in.figures;
+  r << "## Actuator: discharge curves, equilibria, switching principle\n\n"
+    << "Per (LED, bias) mode at V_TM = " << g3(o.plant.operating_point_V) << " V (`plant.json`); positive rates charge the TM positive.\n\n"
+    << "| source | bias V | power nW | rate e/s | dV/dt mV/s | A_TM 1/s | equilibrium V |\n|---|---|---|---|---|---|---|\n";
+  for (const auto& m : o.plant.modes)
+    r << "| " << m.source << " | " << g3(m.bias_V) << " | " << g3(m.power_nW) << " | " << g3(m.lin.rate_e_per_s) << " | "
+      << g3(m.lin.dvdt_V_per_s * 1e3) << " | " << g3(m.lin.A_TM_per_s) << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : "none") << " |\n";
+  if (o.plant.positive_mode >= 0 && o.plant.negative_mode >= 0) {
+    const auto& p = o.plant.modes[o.plant.positive_mode];
+    const auto& n = o.plant.modes[o.plant.negative_mode];
+    r << "\nSwitching principle: raise the potential with " << p.source << " at " << g3(p.bias_V) << " V bias ("
+      << g3(p.lin.rate_e_per_s) << " e/s, paper ≈ 5e5 e/s), lower it with " << n.source << " at " << g3(n.bias_V) << " V ("
+      << g3(n.lin.rate_e_per_s) << " e/s, paper ≈ 3e5 e/s): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
+      << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
+  }
+  if (figures) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n![switching](figures/fig3_4_switching.png)\n\n";
+}
+
+/// The closed-loop tables and readings, per plant.
+void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const std::vector<const ScenarioSource*>& all = in.scenarios;
+  const bool figures = in.figures;
+  const std::map<std::string, std::map<std::string, std::string>> paper_err = {
+      {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
+      {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
+      {"disturbance", {{"pid", "≈ 4"}, {"smc", "≈ 0.8"}, {"dosmc", "≈ 1e-4"}}}};
+  std::vector<const ScenarioSource*> linear, physical;
+  for (const auto* s : all) (o.metrics.at(s->name).value("plant", std::string()) == "photoemission" ? physical : linear).push_back(s);
+  // One table and one reading per plant; every sentence about what ran.
+  auto section = [&](const std::vector<const ScenarioSource*>& list, bool paper_column) {
+    r << "| scenario | controller | max mV | rms mV | settling s | overshoot % | switches/s | saturated % |" << (paper_column ? " paper mV |" : "")
+      << "\n|---|---|---|---|---|---|---|---|" << (paper_column ? "---|" : "") << "\n";
+    for (const auto* s : list) {
+      const json& mj = o.metrics.at(s->name);
+      const std::string base = s->name.substr(0, s->name.find("-noisy"));
+      for (const auto& cm : mj["controllers"]) {
+        const std::string cname = cm["name"];
+        r << "| " << s->name << " | " << cname << " | " << ensemble_or(mj, cname, "steady_error_max_mV", steady_max(cm)) << " | "
+          << ensemble_or(mj, cname, "steady_error_rms_mV", g3j(cm["steady_error_rms_mV"])) << " | "
+          << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | "
+          << (cm.contains("saturated_fraction") && cm["saturated_fraction"].is_number() ? g3(100 * cm["saturated_fraction"].get<double>()) : "-") << " |";
+        if (paper_column) {
+          std::string paper = "-";
+          if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
+          r << " " << paper << " |";
+        }
+        r << "\n";
+      }
+    }
+    for (const auto* s : list)
+      if (o.metrics.at(s->name).contains("ensemble")) {
+        r << "\nScenarios with noise ran as ensembles of " << o.metrics.at(s->name)["ensemble"]["realisations"]
+          << " seeds ([ensemble] seeds): max and rms are the mean ± standard deviation over the realisations [5 %, 95 % quantiles]; "
+             "the other columns and the reading below are the first realisation (the scenario's seed).\n";
+        break;
+      }
+    r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
+    for (const auto* s : list) {
+      const json& mj = o.metrics.at(s->name);
+      std::string within, outside;
+      for (const auto& cm : mj["controllers"]) {
+        const bool in = !diverged(cm) && cm["steady_error_max_mV"].is_number() && cm["steady_error_max_mV"].get<double>() < 0.1;
+        (in ? within : outside) += (std::string((in ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " +
+                                   steady_max(cm) + (diverged(cm) ? "" : " mV");
+      }
+      r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".";
+      if (mj.contains("actuator_authority")) {
+        const json& a = mj["actuator_authority"];
+        r << " The actuator at its " << g3j(a["power_cap_nW"]) << " nW cap discharges " << g3(-a["discharging_mode_start_e_per_s"].get<double>())
+          << " e/s at the start and " << g3(-a["discharging_mode_end_e_per_s"].get<double>()) << " e/s at the end (ageing and QY x "
+          << g3j(a["end_scale"]) << ") against charging up to " << g3j(a["charging_asked_max_e_per_s"]) << " e/s: "
+          << (a["cancels_at_end"].get<bool>() ? "it can cancel it throughout."
+                                                : a["cancels_at_start"].get<bool>() ? "it cannot cancel it by the end of the run."
+                                                                                    : "it cannot cancel it even at the start.");
+      }
+      r << "\n";
+    }
+    r << "\n";
+  };
+  auto ran = [&](const std::vector<const ScenarioSource*>& list, const std::string& part) {
+    for (const auto* s : list)
+      if (s->name.find(part) != std::string::npos) return true;
+    return false;
+  };
+  r << "## Closed-loop charge control\n\n"
+    << "Steady tracking error on the true potential, second half of every reference hold (`sim/*/metrics.json`); saturated: the share of "
+       "control samples whose command the actuator could not deliver.\n\n";
+  if (!linear.empty()) {
+    r << "### The paper's plant (linear, seed eq. 31: fixed A and B; independent of this sensor)\n\n";
+    section(linear, true);
+    std::vector<std::string> notes;
+    if (ran(linear, "noisy")) notes.push_back("the `-noisy` scenarios add the paper's stated noise");
+    if (ran(linear, "mrac")) notes.push_back("the `mrac` scenarios run the authors' earlier adaptive controller (MRAC) under variation and disturbance");
+    if (!notes.empty()) {
+      r << "Beyond the paper's figures: ";
+      for (std::size_t i = 0; i < notes.size(); ++i) r << (i ? "; " : "") << notes[i];
+      r << ".\n\n";
+    }
+  }
+  if (!physical.empty()) {
+    r << "### This sensor's plant (photoemission model of `" << o.sensor.path << "`)\n\n"
+      << "The controllers command a rate; the plant turns it into LED power through the switching principle and this sensor's "
+         "traced absorption and emission model (C_T = "
+      << g3(o.plant.capacitance_pF) << " pF, " << o.plant.coupling.capacitance_source << "; TM coupling "
+      << (o.plant.coupling.mode == emission::TmCoupling::none ? "none, the seed's eq. 12" : "capacitive") << ")";
+    if (ran(physical, "variation") || ran(physical, "disturbance")) r << "; ageing and QY drift scale the photocurrents";
+    r << ".\n\n";
+    section(physical, false);
+  }
+  if (figures)
+    for (const auto* s : all) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
+  // plots.py draws the variation signals from the first of these that ran.
+  bool variation_ran = false;
+  for (const auto* sc : all) variation_ran |= sc->name == "variation" || sc->name == "sensor-variation";
+  if (figures && variation_ran) r << "![parameter variation](figures/fig7_variation.png)\n\n";
+}
+
+/// The sweep table and its notes.
+void report_sweep(std::ostringstream& r, const ReportInputs& in) {
+  const bool figures = in.figures;
+  const std::string& sweep_csv = in.sweep_csv;
+  if (!sweep_csv.empty()) {
+    r << "## Sweep\n\n" << sweep_table(in) << "\n";
+    for (const auto& n : in.sweep_notes) r << "Note: " << n << ".\n\n";
+    if (figures) r << "![sweep](figures/sweep.png)\n\n";
+  }
+}
+
+}  // namespace
+
+std::string report_markdown(const ReportInputs& in) {
+  std::ostringstream r;
+  report_header(r, in);
+  report_absorption(r, in);
+  report_capacitance(r, in);
+  report_actuator(r, in);
+  report_closed_loop(r, in);
+  report_sweep(r, in);
+  if (!in.figures) r << "(" << in.figure_note << ")\n\n";
+  return r.str();
+}
+
+json study_json(const ReportInputs& in, double wall_time_s) {
+  const PipelineOut& o = in.main;
+  const StudyConfig& c = in.config;
+  const auto& T = o.table;
+  const std::vector<const ScenarioSource*>& all = in.scenarios;
+  const std::vector<Stage>& stages = in.stages;
+  const std::string& figure_note = in.figure_note;
+  const std::string& study_path = in.study_path;
+  json sj;
+  sj["format"] = "photocharge.study/1";
+  sj["version"] = photocharge::version;
+  sj["study"] = study_path.empty() ? "built-in default" : study_path;
+  sj["trace"] = {{"photons_per_source", c.photons}, {"seed", c.seed}, {"threads", T.threads}, {"photons_per_s", o.trace_photons_per_s}};
+  sj["emission"] = {{"bias_V", c.biases}, {"vtm_min_V", c.vmin}, {"vtm_step_V", c.vstep}, {"vtm_max_V", c.vmax}, {"operating_point_V", c.v0}};
+  sj["capacitance"] = {{"C_T_pF", o.capacitance_result.C_T_F / units::pF},
+                       {"C_T_stderr_pF", o.capacitance_result.C_T_stderr_F / units::pF},
+                       {"parallel_plate_pF", o.pairing.capacitance_F / units::pF},
+                       {"walks", o.capacitance_result.walks},
+                       {"target_rel_stderr", c.capacitance_stderr},
+                       {"file", "capacitance.json"}};
+  sj["scenarios"] = json::array();
+  for (const auto* s : all) sj["scenarios"].push_back({{"name", s->name}, {"file", "scenarios/" + s->name + ".toml"}, {"seed", o.metrics.at(s->name)["seed"]}});
+  sj["traces"] = in.traces;
+  if (!c.sweeps.empty()) {
+    json params = json::array();
+    for (const auto& sw : c.sweeps) params.push_back(sw.parameter);
+    const char* comb[] = {"grid", "zip", "separate"};
+    sj["sweep"] = {{"parameters", params}, {"combine", comb[static_cast<int>(c.sweep_combine)]}, {"points", sweep_points(c).size()},
+                   {"traces", in.traces - 1}, {"file", "sweep/sweep.csv"}};
+  }
+  sj["stages"] = json::array();
+  for (const auto& st : stages) sj["stages"].push_back({{"name", st.name}, {"wall_time_s", st.seconds}});
+  sj["figures"] = figure_note;
+  sj["wall_time_s"] = wall_time_s;
+  return sj;
+}
+
+}  // namespace photocharge::study

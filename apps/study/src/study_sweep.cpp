@@ -1,0 +1,262 @@
+// Study sweeps: every point through the pipeline (its own trace only when a geometry or sensor
+// key changes), one row of sweep/sweep.csv each with one column per quantity.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+#include "photocharge/study/operations.hpp"
+#include "photocharge/study/plots.hpp"
+#include "photocharge/study/runtime.hpp"
+#include "photocharge/study/mpi.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/common/units.hpp"
+#include "study_internal.hpp"
+
+namespace photocharge::study {
+
+namespace {
+
+/// A CSV row as (column, value) pairs; the file's columns are the union in order of appearance.
+using Row = std::vector<std::pair<std::string, std::string>>;
+
+std::string num(double v) {
+  if (!std::isfinite(v)) return "";
+  char b[40];
+  std::snprintf(b, sizeof b, "%.10g", v);
+  return b;
+}
+std::string num(const json& v) { return v.is_number() ? num(v.get<double>()) : ""; }
+
+/// Names in a CSV cell: quoted when they hold a comma or a quote.
+std::string cell(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  std::string q = "\"";
+  for (char ch : s) q += ch == '"' ? std::string("\"\"") : std::string(1, ch);
+  return q + "\"";
+}
+
+std::string mode_name(const io::Plant& p, int i) { return i >= 0 ? p.modes[static_cast<std::size_t>(i)].source : std::string(); }
+std::string mode_bias(const io::Plant& p, int i) { return i >= 0 ? num(p.modes[static_cast<std::size_t>(i)].bias_V) : std::string(); }
+
+/// The chosen modes as (source, sign of the bias): what a sweep of the bias's size keeps.
+std::string modes_kind(const io::Plant& p) {
+  auto k = [&](int i) {
+    if (i < 0) return std::string("none");
+    const auto& m = p.modes[static_cast<std::size_t>(i)];
+    return m.source + (m.bias_V > 0 ? "+" : m.bias_V < 0 ? "-" : "0");
+  };
+  return k(p.positive_mode) + "/" + k(p.negative_mode);
+}
+std::string modes_text(const io::Plant& p) {
+  auto one = [&](int i) { return i < 0 ? std::string("none") : mode_name(p, i) + " at " + mode_bias(p, i) + " V"; };
+  return "charging " + one(p.positive_mode) + ", discharging " + one(p.negative_mode);
+}
+
+Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po) {
+  Row r;
+  r.push_back({"point", std::to_string(k)});
+  for (const auto& sw : c.sweeps) {
+    std::string v;
+    for (const auto& [s, val] : pt.set)
+      if (s == &sw) v = value_text(*val);
+    r.push_back({sw.parameter, v});
+  }
+  r.push_back({"trace", po.traced ? "point" : "study"});
+  r.push_back({"photons_per_source", std::to_string(po.table.photons_per_source)});
+  for (const auto& src : po.table.sources) {
+    r.push_back({src.name + ".tm_absorbed", num(src.test_mass_absorbed)});
+    r.push_back({src.name + ".tm_stderr", num(src.test_mass_stderr)});
+    r.push_back({src.name + ".housing_absorbed", num(src.housing_absorbed)});
+    r.push_back({src.name + ".housing_stderr", num(src.housing_stderr)});
+    const GroupAbsorption* u = src.find_group("housing_unpaired");
+    r.push_back({src.name + ".housing_unpaired", u ? num(u->absorbed) : ""});
+  }
+  r.push_back({"C_T_pF", num(po.capacitance_result.C_T_F / units::pF)});
+  const io::Plant& p = po.plant;
+  r.push_back({"charging_mode_source", mode_name(p, p.positive_mode)});
+  r.push_back({"charging_mode_bias_V", mode_bias(p, p.positive_mode)});
+  r.push_back({"discharging_mode_source", mode_name(p, p.negative_mode)});
+  r.push_back({"discharging_mode_bias_V", mode_bias(p, p.negative_mode)});
+  r.push_back({"rho_pos_mV_per_s", num(p.rho_pos_mV_per_s)});
+  r.push_back({"rho_neg_mV_per_s", num(p.rho_neg_mV_per_s)});
+  r.push_back({"k_p_per_s", num(p.k_p_per_s)});
+  for (const auto& m : p.modes)
+    r.push_back({m.source + (m.bias_V > 0 ? ".eq_pos_bias_V" : m.bias_V < 0 ? ".eq_neg_bias_V" : ".eq_zero_bias_V"),
+                 m.equilibrium_V ? num(*m.equilibrium_V) : ""});
+  r.push_back({"closed_loop", po.scenario_error.empty() ? (po.metrics.empty() ? "none" : "ok") : "failed: " + po.scenario_error});
+  for (const auto& [name, mj] : po.metrics)
+    for (const auto& cm : mj["controllers"]) {
+      const std::string n = cm["name"].get<std::string>() + ".";
+      for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "overshoot_percent", "saturated_fraction",
+                              "diverged_at_s"})
+        r.push_back({n + key, num(cm.value(key, json()))});
+      // An ensemble (noisy scenario, [ensemble] seeds): its statistics beside the first realisation.
+      if (mj.contains("ensemble"))
+        for (const auto& ec : mj["ensemble"]["controllers"]) {
+          if (ec["name"] != cm["name"]) continue;
+          for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV"})
+            for (const char* stat : {"mean", "std", "q05", "q50", "q95"})
+              r.push_back({n + key + "." + stat, num(ec["metrics"][key].value(stat, json()))});
+        }
+    }
+  return r;
+}
+
+}  // namespace
+
+/// One point's result as the sweep assembles it (rank 0's own, or sent by another rank).
+struct PointResult {
+  Row row;
+  bool traced = false;
+  std::string scenario_error, modes_kind, modes_text;
+};
+
+namespace {
+/// Every file under dir (relative path -> bytes), for a point computed on another rank.
+json pack_folder(const fs::path& dir) {
+  json files = json::object();
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (!e.is_regular_file()) continue;
+    const std::string bytes = io::read_file(e.path().string(), io::kMaxMeshBytes);
+    files[fs::relative(e.path(), dir).generic_string()] = json::binary(std::vector<std::uint8_t>(bytes.begin(), bytes.end()));
+  }
+  return files;
+}
+/// Rank 0: the points the other ranks ran (their rows into `results`, their files into
+/// out/sweep/point_k), from the CBOR each rank sent.
+void receive_points(const std::vector<std::string>& parts, const fs::path& out, std::vector<PointResult>& results) {
+  for (std::size_t r = 1; r < parts.size(); ++r)
+    for (const auto& p : json::from_cbor(parts[r])) {
+      const std::size_t k = p["k"].get<std::size_t>();
+      PointResult& pr = results[k];
+      for (const auto& cv : p["row"]) pr.row.push_back({cv[0].get<std::string>(), cv[1].get<std::string>()});
+      pr.traced = p["traced"];
+      pr.scenario_error = p["error"];
+      pr.modes_kind = p["modes_kind"];
+      pr.modes_text = p["modes_text"];
+      const fs::path dir = out / "sweep" / ("point_" + std::to_string(k));
+      for (const auto& [rel, bytes] : p["files"].items()) {
+        const fs::path f = dir / fs::path(rel);
+        if (!io::path_within(f.string(), dir.string())) throw std::runtime_error("MPI: a sweep point sent a file outside its folder");
+        io::make_directory(f.parent_path().string());
+        const auto& b = bytes.get_binary();
+        io::write_atomic(f.string(), std::string(b.begin(), b.end()));
+      }
+    }
+}
+
+/// sweep.csv: the union of the rows' columns in first-seen order, an empty cell where a row lacks one.
+std::string rows_csv(const std::vector<Row>& rows) {
+  std::vector<std::string> cols;
+  for (const auto& r : rows)
+    for (const auto& [col, v] : r)
+      if (std::find(cols.begin(), cols.end(), col) == cols.end()) cols.push_back(col);
+  std::ostringstream s;
+  for (std::size_t i = 0; i < cols.size(); ++i) s << (i ? "," : "") << cell(cols[i]);
+  s << "\n";
+  for (const auto& r : rows) {
+    for (std::size_t i = 0; i < cols.size(); ++i) {
+      std::string v;
+      for (const auto& [col, val] : r)
+        if (col == cols[i]) v = val;
+      s << (i ? "," : "") << cell(v);
+    }
+    s << "\n";
+  }
+  return s.str();
+}
+}  // namespace
+
+SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
+  SweepOutcome res;
+  const std::vector<SweepPoint> points = sweep_points(c);
+  std::vector<PointResult> results(points.size());
+  // Under mpirun, point k runs on rank k % ranks (every rank ran the study's own pipeline, so
+  // each can reuse its trace); the other ranks send their points' files and rows to rank 0,
+  // which writes them. A point is a function of the study and its values only: the rows are
+  // the same as one process's.
+  const std::size_t ranks = static_cast<std::size_t>(mpi::size()), me = static_cast<std::size_t>(mpi::rank());
+  json sent = json::array();
+  // The longest points first (their own trace), then those that reuse the study's: the j-th in
+  // that order goes to rank j % ranks.
+  std::vector<std::size_t> order(points.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return points[a].retrace() > points[b].retrace(); });
+  for (std::size_t j = 0; j < order.size(); ++j) {
+    if (j % ranks != me) continue;
+    const std::size_t k = order[j];
+    const SweepPoint& pt = points[k];
+    PipelineRequest rq;
+    rq.grs_text = c.grs_text;
+    rq.emission_text = c.emission_text;
+    std::vector<ScenarioSource> scen;
+    apply_sweep_point(c, pt, rq.grs_text, rq.sensor_edits, rq.emission_text, scen);
+    for (const auto& x : scen) rq.scenarios.push_back(&x);
+    const std::string point = "point_" + std::to_string(k);
+    rq.dir = out / "sweep" / point;
+    rq.display_dir = out_shown / "sweep" / point;
+    rq.photons = pt.photons;
+    rq.duration_override = pt.duration_s;
+    rq.scenario_errors_are_results = true;
+    if (!pt.retrace()) {
+      rq.reuse = &o;
+      rq.reuse_dir = out;
+    }
+    int dummy = 0;
+    throw_if_stopped();
+    const PipelineOut po = pipeline(c, rq, dummy, 0, true);
+    PointResult& r = results[k];
+    r.row = point_row(c, k, pt, po);
+    r.traced = po.traced;
+    r.scenario_error = po.scenario_error;
+    r.modes_kind = modes_kind(po.plant);
+    r.modes_text = modes_text(po.plant);
+    if (me != 0) {
+      json row = json::array();
+      for (const auto& [col, v] : r.row) row.push_back({col, v});
+      sent.push_back({{"k", k}, {"row", row}, {"traced", r.traced}, {"error", r.scenario_error}, {"modes_kind", r.modes_kind},
+                      {"modes_text", r.modes_text}, {"files", pack_folder(rq.dir)}});
+    }
+  }
+  if (ranks > 1) {
+    const std::vector<std::uint8_t> cbor = json::to_cbor(sent);
+    const std::vector<std::string> parts = mpi::gather(std::string(cbor.begin(), cbor.end()));
+    if (me != 0) return res;  // rank 0 writes and assembles
+    receive_points(parts, out, results);
+  }
+  std::vector<Row> rows;
+  std::size_t k = 0, changed = 0, failed = 0;
+  std::string example;
+  for (const PointResult& r : results) {
+    res.traces += r.traced;
+    if (!r.scenario_error.empty()) {
+      ++failed;
+      warn("sweep point " + std::to_string(k) + ": its closed loop did not run: " + r.scenario_error);
+    }
+    rows.push_back(r.row);
+    // The switching principle picks the modes anew at every point: say where it chose others.
+    if (r.modes_kind != modes_kind(o.plant)) {
+      if (!changed++) example = "point " + std::to_string(k) + ": " + r.modes_text;
+    }
+    ++k;
+  }
+  if (changed) {
+    const std::string base = modes_text(o.plant);
+    res.notes.push_back("at " + std::to_string(changed) + " of " + std::to_string(k) +
+                        " sweep points the switching principle chose other modes (LED or sign of the bias) than the study's (" + base + ")" + " (first: " +
+                        example + "); see charging_mode_* and discharging_mode_* in sweep.csv");
+    warn(res.notes.back());
+  }
+  if (failed)
+    res.notes.push_back("at " + std::to_string(failed) + " of " + std::to_string(k) +
+                        " sweep points the closed loop could not run (see the closed_loop column of sweep.csv)");
+  res.csv = rows_csv(rows);
+  res.points = k;
+  io::make_directory((out / "sweep").string());
+  io::write_atomic((out / "sweep" / "sweep.csv").string(), res.csv);
+  return res;
+}
+
+}  // namespace photocharge::study
