@@ -127,9 +127,13 @@ def absorption_bars():
 
 # ---- illumination maps: walls and TM faces unfolded ----
 def illumination_maps(mdir=None):
+    from matplotlib import patheffects
     from matplotlib.collections import LineCollection
     from matplotlib.colors import LogNorm, Normalize
     from matplotlib.patches import Rectangle
+
+    # Text readable on every colour of the map: dark letters with a light halo.
+    halo = [patheffects.withStroke(linewidth=1.6, foreground="white")]
 
     mdir = mdir or os.path.join(D, "map")
     if not os.path.exists(os.path.join(mdir, "map.json")):
@@ -166,7 +170,7 @@ def illumination_maps(mdir=None):
                     ext = (p["u0_mm"], p["u0_mm"] + p["nu"] * h, p["v0_mm"], p["v0_mm"] + p["nv"] * h)
                     im = ax.imshow(z, origin="lower", extent=ext, norm=norm, cmap=cmap, interpolation="nearest")
                     ax.add_patch(Rectangle((ext[0], ext[2]), ext[1] - ext[0], ext[3] - ext[2], fill=False, lw=0.6, ec="0.4"))
-                    ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=6.5, color="0.25")
+                    ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=6.5, color="0.15", path_effects=halo)
                     lo = [min(lo[0], ext[0]), min(lo[1], ext[2])]
                     hi = [max(hi[0], ext[1]), max(hi[1], ext[3])]
                 segs = []
@@ -176,15 +180,17 @@ def illumination_maps(mdir=None):
                 ax.add_collection(LineCollection(segs, colors="0.45", linewidths=0.3))
                 for lab in meta["labels"]:
                     if panels[lab["panel"]]["sheet"] == sh and lab["electrode"] not in ("", "ground"):
-                        ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=4.5, color="k", alpha=0.8)
+                        ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=4.5, color="k",
+                                path_effects=halo)
                 for sp in meta["spots"]:
                     if sp.get("panel") is None or panels[sp["panel"]]["sheet"] != sh:
                         continue
                     if name not in ("total", sp["source"]):
                         continue
-                    ax.plot(sp["u_mm"], sp["v_mm"], "+", color="red", ms=9, mew=1.4)
-                    ax.annotate(sp["source"] + " axis", (sp["u_mm"], sp["v_mm"]), xytext=(5, 5), textcoords="offset points",
-                                color="red", fontsize=7)
+                    # A ring around the axis' spot (the spot itself stays visible), the label beside it.
+                    ax.plot(sp["u_mm"], sp["v_mm"], "o", ms=16, mfc="none", mec="red", mew=1.0)
+                    ax.annotate(sp["source"] + " axis", (sp["u_mm"], sp["v_mm"]), xytext=(10, 10), textcoords="offset points",
+                                color="red", fontsize=7, path_effects=halo)
                 ax.set_xlim(lo[0] - 2, hi[0] + 2)
                 ax.set_ylim(lo[1] - 2, hi[1] + 5)
                 ax.set_aspect("equal")
@@ -358,12 +364,20 @@ def _sweep_panels(axes, c, rows, xname):
             y = num([c[h][i] for i in rows])
             div = num([c.get(ctrl + ".diverged_at_s", [""] * len(c[h]))[i] for i in rows])
             y[np.isfinite(div)] = np.nan
-            axes[2].semilogy(x, y, "o-", ms=3, label=ctrl)
+            line, = axes[2].semilogy(x, y, "o-", ms=3, label=ctrl)
             plotted = True
+            # The best point under this criterion (sweep.csv best_for), a star in the line's colour.
+            best = [i for i, r in enumerate(rows) if h in c.get("best_for", [""] * len(c[h]))[r].split(";")]
+            if best:
+                axes[2].plot(x[best], y[best], "*", ms=11, color=line.get_color(), mec="k", mew=0.5,
+                             label=ctrl + " best" if len(best) < len(rows) else None)
             if np.any(np.isfinite(div)):
                 axes[2].plot(x[np.isfinite(div)], np.full(np.sum(np.isfinite(div)), np.nanmax(np.r_[y[np.isfinite(y)], 1.0]) * 3),
                              "x", color="C3", label=ctrl + " diverged")
     axes[2].set_ylabel("steady max |error| (mV)")
+    req = [v for v in c.get("requirement_mV", []) if v]
+    if plotted and req:
+        axes[2].axhline(float(req[0]), color="k", lw=0.8, ls="--", label="requirement %s mV" % req[0])
     if plotted:
         axes[2].legend(fontsize=7)
     else:
@@ -429,7 +443,18 @@ def _sweep_heatmaps(c, p1, p2):
         fig.colorbar(im, ax=ax, shrink=0.85)
     for k in range(n, rows_ * cols):
         axes[k // cols][k % cols].axis("off")
+    fig.suptitle(_sweep_title(c), fontsize=9)
     save(fig, "sweep.png")
+
+
+def _sweep_title(c):
+    """The closed loop the points ran: scenario, duration and requirement (sweep.csv)."""
+    scen = sorted({v for v in c.get("scenario", []) if v})
+    if not scen:
+        return "sweep: no closed loop at its points"
+    dur = sorted({v for v in c.get("duration_s", []) if v})
+    req = sorted({v for v in c.get("requirement_mV", []) if v})
+    return "closed loop: %s, %s s; requirement: steady max error <= %s mV" % (", ".join(scen), ", ".join(dur) or "-", ", ".join(req) or "-")
 
 
 def sweep():
@@ -459,6 +484,7 @@ def sweep():
     fig, axes = plt.subplots(len(groups), 4, figsize=(17, 3.6 * len(groups)), squeeze=False)
     for (p, rows), ax in zip(groups, axes):
         _sweep_panels(ax, c, rows, p)
+    fig.suptitle(_sweep_title(c), fontsize=9)
     save(fig, "sweep.png")
 
 

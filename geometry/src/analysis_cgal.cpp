@@ -349,4 +349,48 @@ std::vector<std::string> pairing_warnings(const Pairing& p) {
   return w;
 }
 
+TmHousingFit tm_housing_fit(const SensorModel& m) {
+  TmHousingFit f;
+  std::vector<Triangle> body[2];
+  std::vector<Point> corners[2];
+  Eigen::Vector3d lo[2], hi[2];
+  for (int b = 0; b < 2; ++b) {
+    lo[b] = Eigen::Vector3d::Constant(1e300);
+    hi[b] = -lo[b];
+  }
+  for (std::size_t t = 0; t < m.triangles.size(); ++t) {
+    const int b = m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body == Body::test_mass ? 0 : 1;
+    const auto& v = m.triangles[t];
+    body[b].emplace_back(to_point(m.vertices_m[v[0]]), to_point(m.vertices_m[v[1]]), to_point(m.vertices_m[v[2]]));
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Vector3d& p = m.vertices_m[v[k]];
+      corners[b].push_back(to_point(p));
+      lo[b] = lo[b].cwiseMin(p);
+      hi[b] = hi[b].cwiseMax(p);
+    }
+  }
+  if (body[0].empty() || body[1].empty()) return f;
+  f.both_present = true;
+  f.tm_lo_m = lo[0];
+  f.tm_hi_m = hi[0];
+  f.housing_lo_m = lo[1];
+  f.housing_hi_m = hi[1];
+  Tree tree[2];
+  for (int b = 0; b < 2; ++b) {
+    std::erase_if(body[b], [](const Triangle& t) { return t.is_degenerate(); });
+    tree[b].insert(body[b].begin(), body[b].end());
+    tree[b].build();
+    tree[b].accelerate_distance_queries();
+  }
+  if (body[0].empty() || body[1].empty()) return f;
+  // Each body's corners against the other body's tree; the minimum is a plain min, the same
+  // for any order of evaluation.
+  double d2 = 1e300;
+  for (int b = 0; b < 2; ++b)
+    for (const Point& p : corners[b]) d2 = std::min(d2, CGAL::to_double(tree[1 - b].squared_distance(p)));
+  f.clearance_m = std::sqrt(d2);
+  for (const Triangle& t : body[0]) f.crossing_triangles += tree[1].do_intersect(t) ? 1 : 0;
+  return f;
+}
+
 }  // namespace photocharge

@@ -19,15 +19,17 @@ writing anything.
 """
 from __future__ import annotations
 
-import json
-import os
-import tomllib
-import warnings
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+import json as _json
+import os as _os
+import tomllib as _tomllib
+import warnings as _warnings
+from dataclasses import dataclass as _dataclass
+from pathlib import Path as _Path
+from typing import Any as _Any, Callable as _Callable, Mapping as _Mapping, Optional as _Optional, Sequence as _Sequence, Union as _Union
 
-import numpy as np
+import numpy as _np
+
+del annotations  # the __future__ feature stays on; the name is not the package's
 
 from . import _core
 
@@ -42,6 +44,8 @@ __all__ = [
     "default_grs_config",
     "run_study",
     "simulate",
+    "sweep",
+    "Table",
     "trace",
     "__version__",
 ]
@@ -55,25 +59,25 @@ InputError.__doc__ = (
     "one line, 'file:line:col: what'."
 )
 
-PathLike = Union[str, "os.PathLike[str]"]
-Config = Union[PathLike, Mapping[str, Any]]
+PathLike = _Union[str, "_os.PathLike[str]"]
+Config = _Union[PathLike, _Mapping[str, _Any]]
 
 
 class PhotochargeWarning(UserWarning):
     """A check that may be meant (the command line prints it as 'photocharge: warning: ...')."""
 
 
-def _warn(messages: Sequence[str]) -> None:
+def _warn(messages: _Sequence[str]) -> None:
     for m in messages:
-        warnings.warn(m, PhotochargeWarning, stacklevel=3)
+        _warnings.warn(m, PhotochargeWarning, stacklevel=3)
 
 
-def _find_binary() -> Optional[str]:
+def _find_binary() -> _Optional[str]:
     """The photocharge executable beside this package (build tree or installed prefix)."""
-    here = Path(__file__).resolve().parent
+    here = _Path(__file__).resolve().parent
     for candidate in (here.parent.parent / "bin" / "photocharge",            # build/<preset>/python/photocharge
                       here.parents[3] / "bin" / "photocharge" if len(here.parents) > 3 else None):  # <prefix>/lib/pythonX.Y/site-packages/photocharge
-        if candidate is not None and candidate.is_file() and os.access(candidate, os.X_OK):
+        if candidate is not None and candidate.is_file() and _os.access(candidate, _os.X_OK):
             return str(candidate)
     return None
 
@@ -85,10 +89,10 @@ if _BINARY:
     _core.set_mesh_import_helper(_BINARY)
 
 
-def _whole(name: str, v: Any, lo: int, hi: int) -> int:
+def _whole(name: str, v: _Any, lo: int, hi: int) -> int:
     """A whole number in [lo, hi]: bool, a fraction or a string is refused, never rounded."""
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-        if isinstance(v, (float, np.floating)) and float(v).is_integer():
+    if isinstance(v, (bool, _np.bool_)) or not isinstance(v, (int, _np.integer)):
+        if isinstance(v, (float, _np.floating)) and float(v).is_integer():
             v = int(v)
         else:
             raise InputError(f"{name} must be a whole number in {lo}..{hi}, not {v!r}")
@@ -97,30 +101,78 @@ def _whole(name: str, v: Any, lo: int, hi: int) -> int:
     return int(v)
 
 
-def _real(name: str, v: Any) -> float:
+def _real(name: str, v: _Any) -> float:
     """A real number: bool, complex and strings are refused."""
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+    if isinstance(v, (bool, _np.bool_)) or not isinstance(v, (int, float, _np.integer, _np.floating)):
         raise InputError(f"{name} must be a real number, not {v!r}")
     return float(v)
 
 
-def _real_array(name: str, v: Any) -> np.ndarray:
+def _real_array(name: str, v: _Any) -> _np.ndarray:
     """Potentials as a C-contiguous float64 array, any layout; complex, boolean or non-numeric
     input is refused rather than cast."""
-    a = np.asarray(v)
+    a = _np.asarray(v)
     if a.dtype.kind not in "iuf":
         raise InputError(f"{name} must be real numbers (int or float), not dtype {a.dtype}")
-    return np.ascontiguousarray(a, dtype=np.float64)
+    return _np.ascontiguousarray(a, dtype=_np.float64)
 
 
 def _path(p: PathLike) -> str:
-    return os.fspath(p)
+    return _os.fspath(p)
 
 
-def _config(c: Config) -> Union[str, dict]:
-    if isinstance(c, Mapping):
+def _config(c: Config) -> _Union[str, dict]:
+    if isinstance(c, _Mapping):
         return dict(c)
-    return os.fspath(c)
+    return _os.fspath(c)
+
+
+def _pandas() -> _Any:
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError("to_pandas() needs pandas (Debian: python3-pandas)") from None
+    return pandas
+
+
+class Table:
+    """A table of named columns (a CSV the command line writes): :attr:`columns` maps each
+    column's name (units in the name, as in the file) to a NumPy array, float where every
+    non-empty cell is a number (empty cells NaN), else strings."""
+
+    def __init__(self, columns: _Mapping[str, _Any]) -> None:
+        self.columns: dict = dict(columns)
+
+    @classmethod
+    def read_csv(cls, path: PathLike) -> "Table":
+        """Reads a CSV with one header line (no quoting beyond the command line's own)."""
+        import csv
+        with open(_path(path), newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows:
+            raise InputError(f"{_path(path)}: empty table")
+        head, body = rows[0], rows[1:]
+        cols = {}
+        for i, h in enumerate(head):
+            cells = [r[i] if i < len(r) else "" for r in body]
+            try:
+                cols[h] = _np.array([float(c) if c != "" else _np.nan for c in cells], dtype=float)
+            except ValueError:
+                cols[h] = _np.array(cells, dtype=object)
+        return cls(cols)
+
+    def __len__(self) -> int:
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+    def __getitem__(self, name: str) -> _np.ndarray:
+        return self.columns[name]
+
+    def to_pandas(self) -> _Any:
+        """The table as a pandas DataFrame (one column per quantity; needs python3-pandas)."""
+        return _pandas().DataFrame(self.columns)
+
+    def __repr__(self) -> str:
+        return f"photocharge.Table({len(self)} rows, {len(self.columns)} columns)"
 
 
 def default_grs_config() -> dict:
@@ -132,7 +184,7 @@ def default_grs_config() -> dict:
         cfg["sources"][0]["elevation_deg"] = 25.0
         sensor = photocharge.Sensor.default(sources=cfg["sources"])
     """
-    return tomllib.loads(_core.default_grs_toml())
+    return _tomllib.loads(_core.default_grs_toml())
 
 
 class Sensor:
@@ -148,7 +200,7 @@ class Sensor:
         return cls(_core.Sensor.load(_path(path)))
 
     @classmethod
-    def default(cls, **grs_overrides: Any) -> "Sensor":
+    def default(cls, **grs_overrides: _Any) -> "Sensor":
         """The parametric LPF-like sensor, built in memory.
 
         Keyword arguments are GRS.toml's tables (see :func:`default_grs_config`), for example
@@ -168,15 +220,15 @@ class Sensor:
         return self._core.mesh_sha256
 
     @property
-    def grs_config(self) -> Optional[dict]:
+    def grs_config(self) -> _Optional[dict]:
         """The generator configuration of a generated sensor (None for a loaded one)."""
         text = self._core.grs_toml
-        return None if text is None else tomllib.loads(text)
+        return None if text is None else _tomllib.loads(text)
 
     def inspect(self) -> dict:
         """Surfaces, pairs, the parallel-plate capacitance, sources and mesh checks, as
         ``photocharge inspect --json`` prints them (lengths in m, areas in m^2, C in pF)."""
-        return json.loads(self._core.inspect_json())
+        return _json.loads(self._core.inspect_json())
 
     def mesh(self) -> dict:
         """The mesh as arrays: ``vertices_m`` (n x 3), ``triangles`` (m x 3 vertex indices),
@@ -190,11 +242,11 @@ class Sensor:
 
     def capacitance(self, target_rel_stderr: float = 2e-3, seed: int = 1, threads: int = 0,
                     max_walks: int = 100_000_000,
-                    progress: Optional[Callable[[float], None]] = None) -> dict:
+                    progress: _Optional[_Callable[[float], None]] = None) -> dict:
         """The TM's capacitance to every housing surface from the mesh (walk on spheres): the
         content of CAP.json (``photocharge capacitance``) as a dict. Save it with
         :func:`json.dump` or pass the CLI's CAP.json to :class:`EmissionModel`."""
-        return json.loads(self._core.capacitance_json(_real("target_rel_stderr", target_rel_stderr),
+        return _json.loads(self._core.capacitance_json(_real("target_rel_stderr", target_rel_stderr),
                                                       _whole("seed", seed, 0, 2**63 - 1),
                                                       _whole("threads", threads, 0, 2**31 - 1),
                                                       _whole("max_walks", max_walks, 1, 10**12), progress))
@@ -217,20 +269,20 @@ class Absorption:
     """
 
     def __init__(self, text: str, name: str = "<Absorption>",
-                 triangle_absorbed: Optional[np.ndarray] = None) -> None:
+                 triangle_absorbed: _Optional[_np.ndarray] = None) -> None:
         _core.absorption_check(text, name)
         self._text = text
         self.name = name
-        self.data: dict = json.loads(text)
-        self.triangle_absorbed: Optional[np.ndarray] = triangle_absorbed
+        self.data: dict = _json.loads(text)
+        self.triangle_absorbed: _Optional[_np.ndarray] = triangle_absorbed
         src = self.data["sources"]
         self.sources: list[str] = [s["name"] for s in src]
         self.surfaces: list[str] = [s["name"] for s in self.data["surfaces"]]
         self.pairs: list[str] = [p["housing"] for p in self.data["pairs"]]
-        self.wavelength_nm = np.asarray(self.data["wavelength_bins_nm"], dtype=float)
+        self.wavelength_nm = _np.asarray(self.data["wavelength_bins_nm"], dtype=float)
 
-        def table(key_list: str, key: str, order: list[str], name_key: str) -> np.ndarray:
-            out = np.zeros((len(src), len(order)))
+        def table(key_list: str, key: str, order: list[str], name_key: str) -> _np.ndarray:
+            out = _np.zeros((len(src), len(order)))
             index = {n: i for i, n in enumerate(order)}
             for r, s in enumerate(src):
                 for e in s[key_list]:
@@ -244,19 +296,19 @@ class Absorption:
         self.pair_tm_stderr = table("pairs", "tm_stderr", self.pairs, "housing")
         self.pair_housing_stderr = table("pairs", "housing_stderr", self.pairs, "housing")
         nb = len(self.wavelength_nm)
-        self.pair_tm_spectrum = np.zeros((len(src), len(self.pairs), nb))
-        self.pair_housing_spectrum = np.zeros((len(src), len(self.pairs), nb))
+        self.pair_tm_spectrum = _np.zeros((len(src), len(self.pairs), nb))
+        self.pair_housing_spectrum = _np.zeros((len(src), len(self.pairs), nb))
         pindex = {n: i for i, n in enumerate(self.pairs)}
         for r, s in enumerate(src):
             for p in s["pairs"]:
                 self.pair_tm_spectrum[r, pindex[p["housing"]]] = p["tm_spectrum"]
                 self.pair_housing_spectrum[r, pindex[p["housing"]]] = p["housing_spectrum"]
-        self.test_mass_absorbed = np.array([s["test_mass_absorbed"] for s in src])
-        self.test_mass_stderr = np.array([s["test_mass_stderr"] for s in src])
-        self.housing_absorbed = np.array([s["housing_absorbed"] for s in src])
-        self.housing_stderr = np.array([s["housing_stderr"] for s in src])
-        self.escaped = np.array([s["escaped"] for s in src])
-        self.photons = np.array([s["photons"] for s in src], dtype=np.int64)
+        self.test_mass_absorbed = _np.array([s["test_mass_absorbed"] for s in src])
+        self.test_mass_stderr = _np.array([s["test_mass_stderr"] for s in src])
+        self.housing_absorbed = _np.array([s["housing_absorbed"] for s in src])
+        self.housing_stderr = _np.array([s["housing_stderr"] for s in src])
+        self.escaped = _np.array([s["escaped"] for s in src])
+        self.photons = _np.array([s["photons"] for s in src], dtype=_np.int64)
 
     @classmethod
     def load(cls, path: PathLike) -> "Absorption":
@@ -273,6 +325,19 @@ class Absorption:
         """The review tables as ``photocharge table`` prints them: md | csv | split."""
         return _core.absorption_tables(self._text, format)
 
+    def to_pandas(self) -> _Any:
+        """One row per source: ``source``, ``photons``, ``test_mass_absorbed_fraction``,
+        ``test_mass_stderr_fraction``, ``housing_absorbed_fraction``, ``housing_stderr_fraction``,
+        ``escaped_fraction`` and ``<surface>.absorbed_fraction`` per surface (fractions of the
+        source's emitted power; needs python3-pandas)."""
+        cols = {"source": self.sources, "photons": self.photons,
+                "test_mass_absorbed_fraction": self.test_mass_absorbed, "test_mass_stderr_fraction": self.test_mass_stderr,
+                "housing_absorbed_fraction": self.housing_absorbed, "housing_stderr_fraction": self.housing_stderr,
+                "escaped_fraction": self.escaped}
+        for j, name in enumerate(self.surfaces):
+            cols[f"{name}.absorbed_fraction"] = self.surface_absorbed[:, j]
+        return _pandas().DataFrame(cols)
+
     def fraction(self, source: str, surface: str) -> float:
         """The fraction of ``source``'s emitted power absorbed by ``surface``."""
         return float(self.surface_absorbed[self.sources.index(source), self.surfaces.index(surface)])
@@ -283,7 +348,7 @@ class Absorption:
 
 def trace(sensor: Sensor, photons: int = 1_000_000, seed: int = 1, threads: int = 0,
           target_stderr: float = 0.0, max_photons: int = 100_000_000, triangle_map: bool = False,
-          progress: Optional[Callable[[float], None]] = None) -> Absorption:
+          progress: _Optional[_Callable[[float], None]] = None) -> Absorption:
     """Monte Carlo UV ray trace of every source of ``sensor`` (``photocharge trace``).
 
     ``photons`` per source; the same ``seed`` gives the same table for any ``threads`` (0 = all
@@ -294,7 +359,7 @@ def trace(sensor: Sensor, photons: int = 1_000_000, seed: int = 1, threads: int 
     """
     if not isinstance(sensor, Sensor):
         raise TypeError("trace: sensor must be a photocharge.Sensor")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= 2**63 - 1:
+    if isinstance(seed, bool) or not isinstance(seed, (int, _np.integer)) or not 0 <= seed <= 2**63 - 1:
         raise InputError("seed must be a whole number in 0..9223372036854775807")
     text, tri = _core.trace(sensor._core, _whole("photons", photons, 1, 10**12), int(seed),
                             _whole("threads", threads, 0, 2**31 - 1), _real("target_stderr", target_stderr),
@@ -312,11 +377,13 @@ class EmissionModel:
     field C_T and the TM's couplings (without it: the parallel-plate estimates, with a warning).
     """
 
-    def __init__(self, absorption: Union[Absorption, PathLike], config: Config,
-                 capacitance: Optional[PathLike] = None) -> None:
+    def __init__(self, absorption: _Union[Absorption, PathLike], config: Config,
+                 capacitance: _Optional[PathLike] = None) -> None:
         if not isinstance(absorption, Absorption):
             absorption = Absorption.load(absorption)
         self.absorption = absorption
+        self._config = config
+        self._capacitance = capacitance
         self._core = _core.EmissionModel(absorption._text, absorption.name, _config(config),
                                          None if capacitance is None else _path(capacitance))
         _warn(self._core.warnings)
@@ -334,8 +401,8 @@ class EmissionModel:
         """The configured power of a source (nW)."""
         return self._core.power_nW(source)
 
-    def rate_e_per_s(self, source: str, bias_V: float, vtm_V: Any,
-                     power_nW: Optional[float] = None) -> np.ndarray:
+    def rate_e_per_s(self, source: str, bias_V: float, vtm_V: _Any,
+                     power_nW: _Optional[float] = None) -> _np.ndarray:
         """Net charging rate of the TM (elementary charges per second; positive charges it
         positively) at every TM potential in ``vtm_V`` (V, any shape), for ``source`` at its
         configured power (or ``power_nW``) and the electrode bias ``bias_V``. Vectorised: one
@@ -343,23 +410,23 @@ class EmissionModel:
         return self._core.evaluate(source, _real("bias_V", bias_V), _real_array("vtm_V", vtm_V),
                                    None if power_nW is None else _real("power_nW", power_nW), False)
 
-    def dvdt_V_per_s(self, source: str, bias_V: float, vtm_V: Any,
-                     power_nW: Optional[float] = None) -> np.ndarray:
+    def dvdt_V_per_s(self, source: str, bias_V: float, vtm_V: _Any,
+                     power_nW: _Optional[float] = None) -> _np.ndarray:
         """dV_TM/dt (V/s) = e * rate / C_T at every potential in ``vtm_V``."""
         return self._core.evaluate(source, _real("bias_V", bias_V), _real_array("vtm_V", vtm_V),
                                    None if power_nW is None else _real("power_nW", power_nW), True)
 
     def equilibria(self, source: str, bias_V: float, vmin_V: float = -5.0, vmax_V: float = 5.0,
-                   step_V: float = 0.01, power_nW: Optional[float] = None) -> list[dict]:
+                   step_V: float = 0.01, power_nW: _Optional[float] = None) -> list[dict]:
         """Every potential in [vmin_V, vmax_V] where the rate vanishes: dicts with ``vtm_V``,
         ``stable`` (slope < 0) and ``slope_per_s`` (d(dV/dt)/dV)."""
         return self._core.equilibria(source, float(bias_V), float(vmin_V), float(step_V), float(vmax_V), power_nW)
 
-    def curves(self, sources: Optional[Sequence[str]] = None, biases_V: Sequence[float] = (-4, -3, -2, -1, 0, 1, 2, 3, 4),
+    def curves(self, sources: _Optional[_Sequence[str]] = None, biases_V: _Sequence[float] = (-4, -3, -2, -1, 0, 1, 2, 3, 4),
                vmin_V: float = -5.0, step_V: float = 0.01, vmax_V: float = 5.0) -> tuple[str, list]:
         """The discharge curves as ``photocharge emission`` writes them: curves.csv's text and
         equilibria.json's ``equilibria`` list."""
-        r = json.loads(self._core.curves_json(list(sources) if sources else self.sources, [float(b) for b in biases_V],
+        r = _json.loads(self._core.curves_json(list(sources) if sources else self.sources, [float(b) for b in biases_V],
                                               float(vmin_V), float(step_V), float(vmax_V)))
         return r["csv"], r["equilibria"]
 
@@ -367,14 +434,14 @@ class EmissionModel:
         """The linearised actuator modes and the switching-principle summary at ``vtm_V``: the
         content of PLANT.json (``photocharge linearize``); ``max_power_nW`` > 0 adds the
         authority at that LED power cap. Save it with :func:`save_json` for a scenario."""
-        return json.loads(self._core.linearize_json(float(vtm_V), float(max_power_nW)))
+        return _json.loads(self._core.linearize_json(float(vtm_V), float(max_power_nW)))
 
 
-def save_json(path: PathLike, content: Mapping[str, Any]) -> None:
+def save_json(path: PathLike, content: _Mapping[str, _Any]) -> None:
     """Writes a dict as the command line writes its JSON files (PLANT.json, CAP.json): one-space
     indent, every number checked finite, atomically."""
     try:
-        text = json.dumps(content, allow_nan=False)
+        text = _json.dumps(content, allow_nan=False)
     except ValueError as e:
         raise InputError(f"{_path(path)}: {e} (every number must be finite)") from None
     _core.write_json(_path(path), text, _path(path))
@@ -383,7 +450,7 @@ def save_json(path: PathLike, content: Mapping[str, Any]) -> None:
 __all__.append("save_json")
 
 
-@dataclass
+@_dataclass
 class Simulation:
     """A closed-loop run: ``series`` maps timeseries.csv's column names (``t_s``,
     ``reference_mV``, ``<controller>.vtm_mV``, ``.u_mV_per_s``, ``.error_mV``,
@@ -393,6 +460,11 @@ class Simulation:
     series: dict
     metrics: dict
 
+    def to_pandas(self) -> _Any:
+        """The time series as a pandas DataFrame, one column per timeseries.csv column (``t_s``,
+        ``reference_mV``, ``<controller>.vtm_mV``, ...; needs python3-pandas)."""
+        return _pandas().DataFrame(self.series)
+
     def controller(self, name: str) -> dict:
         """The metrics of one controller."""
         for c in self.metrics["controllers"]:
@@ -401,38 +473,180 @@ class Simulation:
         raise KeyError(name)
 
 
-def simulate(scenario: Config, out: Optional[PathLike] = None, threads: int = 0) -> Simulation:
+def _scenario_tables(scenario: Config) -> dict:
+    """A scenario as a dict whose file references are absolute (a SCENARIO.toml's are against
+    its folder), ready for objects to be put in place of its files."""
+    if isinstance(scenario, _Mapping):
+        d = {k: (dict(v) if isinstance(v, _Mapping) else list(v) if isinstance(v, list) else v) for k, v in scenario.items()}
+        base = _Path.cwd()
+    else:
+        path = _Path(_path(scenario))
+        try:
+            with open(path, "rb") as f:
+                d = _tomllib.load(f)
+        except (OSError, _tomllib.TOMLDecodeError, UnicodeDecodeError):
+            _core.simulate(str(path), None, 1)  # the command line's own error for this file
+            raise
+        base = path.parent
+
+    def absolute(v: _Any) -> _Any:
+        return str(base / v) if isinstance(v, (str, _os.PathLike)) and not _Path(v).is_absolute() else v
+
+    plant = d.get("plant")
+    if isinstance(plant, dict):
+        for key in ("absorption", "emission", "capacitance"):
+            if key in plant:
+                plant[key] = absolute(plant[key])
+    if isinstance(d.get("controllers"), list):
+        d["controllers"] = [dict(c) if isinstance(c, _Mapping) else c for c in d["controllers"]]
+        for c in d["controllers"]:
+            if isinstance(c, dict) and "model" in c:
+                c["model"] = absolute(c["model"])
+    for name, table in list(d.items()):
+        if isinstance(table, _Mapping):
+            for k, v in table.items():
+                if isinstance(v, _Mapping) and "file" in v:
+                    table = d[name] = dict(table)
+                    table[k] = dict(v, file=absolute(v["file"]))
+    return d
+
+
+def _materialise(d: dict, folder: _Path) -> None:
+    """Writes the in-memory objects of a scenario dict (Absorption, EmissionModel, a CAP.json or
+    PLANT.json dict, an emission config dict) into ``folder`` and names them by path."""
+    plant = d.get("plant")
+    if isinstance(plant, dict):
+        em = plant.get("emission")
+        if isinstance(em, EmissionModel):
+            plant.setdefault("absorption", em.absorption)
+            if em._capacitance is not None:
+                plant.setdefault("capacitance", em._capacitance)
+            plant["emission"] = em._config
+        for key, name in (("absorption", "absorption.json"), ("emission", "emission.toml"), ("capacitance", "capacitance.json")):
+            v = plant.get(key)
+            target = folder / name
+            if isinstance(v, Absorption):
+                target.write_text(v._text)
+            elif isinstance(v, _Mapping) and key == "emission":
+                target.write_text(_core.toml_text(dict(v), "scenario.plant.emission"))
+            elif isinstance(v, _Mapping):
+                target.write_text(_json.dumps(v, allow_nan=False))
+            else:
+                continue
+            plant[key] = str(target)
+    for i, c in enumerate(d.get("controllers") or []):
+        if not isinstance(c, dict):
+            continue
+        m = c.get("model")
+        if isinstance(m, EmissionModel):
+            m = m.linearize()
+        if isinstance(m, _Mapping):
+            target = folder / f"plant-{i}.json"
+            target.write_text(_json.dumps(m, allow_nan=False))
+            c["model"] = str(target)
+
+
+def simulate(scenario: Config, out: _Optional[PathLike] = None, threads: int = 0, *,
+             absorption: _Union[Absorption, PathLike, None] = None,
+             emission: _Union[EmissionModel, Config, None] = None,
+             capacitance: _Union[_Mapping[str, _Any], PathLike, None] = None,
+             plant: _Union[EmissionModel, _Mapping[str, _Any], PathLike, None] = None) -> Simulation:
     """Runs a closed-loop scenario (``photocharge simulate``): a SCENARIO.toml path or a dict of
     its tables (relative paths in a dict against the current folder). With ``out``, also writes
-    timeseries.csv and metrics.json there, as the command line does. With ``[ensemble] seeds = N``
-    the N noise realisations run on ``threads`` workers (0 = all cores); ``series`` is the first
-    (the scenario's seed) and ``metrics["ensemble"]`` holds every metric's mean, std and
-    5/50/95 % quantiles."""
-    series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out),
-                                            _whole("threads", threads, 0, 2**31 - 1))
+    timeseries.csv and metrics.json there, as the command line does; without it nothing is
+    written. With ``[ensemble] seeds = N`` the N noise realisations run on ``threads`` workers
+    (0 = all cores); ``series`` is the first (the scenario's seed) and ``metrics["ensemble"]``
+    holds every metric's mean, std and 5/50/95 % quantiles.
+
+    The objects this module returns stand in for the scenario's files, as keywords or as values
+    in the dict: ``absorption`` (an :class:`Absorption`: ``[plant] absorption``), ``emission``
+    (an :class:`EmissionModel`, which brings its table, config and capacitance, or an emission
+    config), ``capacitance`` (a CAP.json dict from :meth:`Sensor.capacitance` or a path), and
+    ``plant``: an :class:`EmissionModel` (the physical plant, and its linearisation as the model
+    of every controller that names one) or a PLANT.json dict from
+    :meth:`EmissionModel.linearize` (the controllers' model)."""
+    threads = _whole("threads", threads, 0, 2**31 - 1)
+    given = {"absorption": absorption, "emission": emission, "capacitance": capacitance}
+    objects = any(v is not None for v in (absorption, emission, capacitance, plant))
+
+    def has_object(v: _Any) -> bool:
+        if isinstance(v, (Absorption, EmissionModel)):
+            return True
+        if isinstance(v, _Mapping):
+            return any(has_object(x) for x in v.values())
+        if isinstance(v, list):
+            return any(has_object(x) for x in v)
+        return False
+
+    if isinstance(scenario, _Mapping):
+        objects = objects or has_object(scenario.get("plant")) or has_object(scenario.get("controllers"))
+    if not objects:
+        series, metrics, warns = _core.simulate(_config(scenario), None if out is None else _path(out), threads)
+        _warn(warns)
+        return Simulation(series, _json.loads(metrics))
+    d = _scenario_tables(scenario)
+    table = d.setdefault("plant", {})
+    if not isinstance(table, dict):
+        raise InputError("scenario.plant: expected a table")
+    if isinstance(plant, EmissionModel):
+        given["emission"] = given["emission"] or plant
+    for key, v in given.items():
+        if v is not None:
+            table[key] = v if isinstance(v, (Absorption, EmissionModel, _Mapping)) else _path(v)
+    if plant is not None:
+        model = plant if isinstance(plant, (EmissionModel, _Mapping)) else _path(plant)
+        for c in d.get("controllers") or []:
+            if isinstance(c, dict) and "model" in c:
+                c["model"] = model
+    import tempfile  # only here: the scratch folder of the objects' files, gone after the run
+    with tempfile.TemporaryDirectory(prefix="photocharge-simulate-") as tmp:
+        _materialise(d, _Path(tmp))
+        series, metrics, warns = _core.simulate(d, None if out is None else _path(out), threads)
     _warn(warns)
-    return Simulation(series, json.loads(metrics))
+    return Simulation(series, _json.loads(metrics))
 
 
-@dataclass
+@_dataclass
 class StudyResult:
     """Where a study put its results."""
 
-    folder: Path
-    report: Path
-    study_json: Path
-    figures: Path
+    folder: _Path
+    report: _Path
+    study_json: _Path
+    figures: _Path
 
     def summary(self) -> dict:
         """study.json's content."""
-        return json.loads(self.study_json.read_text())
+        return _json.loads(self.study_json.read_text())
+
+    def sweep(self) -> _Optional[Table]:
+        """sweep/sweep.csv as a :class:`Table` (None for a study without [[sweep]] blocks)."""
+        p = self.folder / "sweep" / "sweep.csv"
+        return Table.read_csv(p) if p.exists() else None
 
 
-def run_study(study: Optional[PathLike] = None, out: PathLike = "photocharge-results", threads: int = 0) -> StudyResult:
+def run_study(study: _Optional[PathLike] = None, out: PathLike = "photocharge-results", threads: int = 0) -> StudyResult:
     """The end-to-end study (``photocharge run``): a STUDY.toml, or None for the built-in study on
     the default sensor, into the folder ``out`` (replaced only when the run completes)."""
     rc = _core.run_study(None if study is None else _path(study), _path(out), _whole("threads", threads, 0, 2**31 - 1))
     if rc != 0:
         raise RuntimeError(f"photocharge run ended with status {rc}")
-    folder = Path(out)
+    folder = _Path(out)
     return StudyResult(folder, folder / "report.md", folder / "study.json", folder / "figures")
+
+
+def sweep(study: PathLike, out: PathLike = "photocharge-results", threads: int = 0) -> Table:
+    """Runs a STUDY.toml with ``[[sweep]]`` blocks (``photocharge run``) into ``out`` and returns
+    its sweep table (sweep/sweep.csv: one row per point, one column per quantity, the points
+    that meet ``[sweeps] requirement_mV`` and the best point per criterion marked)."""
+    p = _path(study)
+    try:
+        with open(p, "rb") as f:
+            has_sweep = "sweep" in _tomllib.load(f)
+    except (OSError, _tomllib.TOMLDecodeError, UnicodeDecodeError):
+        has_sweep = True  # the study's own reading says what is wrong
+    if not has_sweep:
+        raise InputError(f"{p}: the study has no [[sweep]] block")
+    table = run_study(p, out, threads).sweep()
+    assert table is not None
+    return table

@@ -138,7 +138,13 @@ struct PySensor {
   }
   const Pairing& pairing() {
     const std::lock_guard<std::mutex> lock(mu);
-    if (!pairing_) pairing_ = std::make_shared<const Pairing>(compute_pairs(loaded.model));
+    if (!pairing_) {
+      // The sensor checks every subcommand runs (InputError with the measured numbers).
+      study::check_tm_in_housing(loaded);
+      auto p = std::make_shared<const Pairing>(compute_pairs(loaded.model));
+      study::check_pairs_found(loaded, *p);
+      pairing_ = std::move(p);
+    }
     return *pairing_;
   }
   std::vector<std::string> warnings() {

@@ -8,6 +8,7 @@
 // is written. Input errors become photocharge.InputError (a ValueError) with the CLI's one-line
 // "file:line:col: what" message.
 #include "core.hpp"
+#include "photocharge/io/toml_edit.hpp"
 
 using namespace photocharge;
 using namespace photocharge::bindings;
@@ -36,6 +37,8 @@ PYBIND11_MODULE(_core, m) {
 
   m.def("set_mesh_import_helper", &set_mesh_import_helper, py::arg("executable"));
   m.def("default_grs_toml", [] { return io::grs_toml(default_grs_config()); });
+  m.def("toml_text", [](const py::object& o, const std::string& what) { return io::toml_text(config_doc(o, what).doc); }, py::arg("config"),
+        py::arg("what"));
 
   py::class_<PySensor, std::shared_ptr<PySensor>>(m, "Sensor")
       .def_static("load", &sensor_load, py::arg("path"))

@@ -117,6 +117,14 @@ def test_progress_is_called_and_its_exception_stops_the_trace():
     seen = []
     pc.trace(s, photons=50000, seed=1, threads=1, progress=seen.append)
     assert seen and seen[-1] == pytest.approx(1.0) and all(0 <= f <= 1 for f in seen)
+    # A longer trace of few chunks: told at least every 2 %, never backwards.
+    seen = []
+    a = pc.trace(s, photons=300_000, seed=1, threads=2, progress=seen.append)
+    steps = np.diff([0.0] + seen)
+    assert len(seen) >= 50 and steps.max() <= 0.02 + 1e-12 and steps.min() >= 0, (len(seen), steps.max())
+    assert seen[-1] == pytest.approx(1.0)
+    # ... and the table is the one traced without a progress callback.
+    assert a.data["sources"] == pc.trace(s, photons=300_000, seed=1, threads=2).data["sources"]
 
     def stop(f):
         raise RuntimeError("stop here")
@@ -141,6 +149,49 @@ def test_default_sensor_overrides_and_inspect(sensor_dir):
     tilted = pc.Sensor.default(sources=cfg["sources"])
     assert tilted.grs_config["sources"][0]["elevation_deg"] == 30.0
     assert tilted.inspect()["sources"][0]["direction"] != wide["sources"][0]["direction"]
+
+
+def _box_in_box(tmp_path, name, dx_mm):
+    """A 20 mm cube TM shifted dx_mm along x in a 28 mm cube housing, as OBJ + SENSOR.toml."""
+    faces = [(1, 3, 2), (1, 4, 3), (5, 6, 7), (5, 7, 8), (1, 2, 6), (1, 6, 5),
+             (2, 3, 7), (2, 7, 6), (3, 4, 8), (3, 8, 7), (4, 1, 5), (4, 5, 8)]
+    lines = []
+    for body, h, x0, base, inward in (("tm", 10.0, dx_mm, 0, False), ("box", 14.0, 0.0, 8, True)):
+        lines.append(f"o {body}")
+        for k in range(8):
+            x = h if k in (1, 2, 5, 6) else -h
+            y = h if k in (2, 3, 6, 7) else -h
+            z = h if k >= 4 else -h
+            lines.append(f"v {x + x0} {y} {z}")
+        for a, b, c in faces:
+            lines.append(f"f {base + a} {base + (c if inward else b)} {base + (b if inward else c)}")
+    (tmp_path / f"{name}.obj").write_text("\n".join(lines) + "\n")
+    (tmp_path / f"{name}.toml").write_text(textwrap.dedent(f"""\
+        [mesh]
+        file = "{name}.obj"
+        unit = "mm"
+        [materials.gold]
+        reflection = "fresnel"
+        optical_constants = "Au-JC1972"
+        [[surfaces]]
+        name = "tm"
+        body = "test_mass"
+        material = "gold"
+        [[surfaces]]
+        name = "box"
+        body = "housing"
+        electrode = "bias_pos"
+        material = "gold"
+        """))
+    return tmp_path / f"{name}.toml"
+
+
+def test_the_sensor_checks_of_the_command_line_refuse_a_test_mass_touching_its_housing(tmp_path):
+    assert len(pc.Sensor.load(_box_in_box(tmp_path, "free", 3.0)).inspect()["pairs"]) == 1  # the one housing surface
+    touching = _box_in_box(tmp_path, "touch", 3.9995)
+    with pytest.raises(pc.InputError, match="touches the housing: their closest approach is 0.5 um"):
+        pc.Sensor.load(touching).inspect()
+    assert cli("inspect", touching, check=False).returncode == 2
 
 
 def test_capacitance_equals_the_cli(sensor_dir, tmp_path):
@@ -339,6 +390,74 @@ def test_an_ensemble_from_python_equals_the_cli(tmp_path):
     got = pc.simulate(d, threads=2).metrics["ensemble"]
     assert got == want
     assert got["seeds"] == [1, 2, 3, 4]
+
+
+def test_simulate_takes_the_objects_the_module_returns_and_writes_nothing(tmp_path, monkeypatch):
+    # The file-based call: the photoemission scenario on the example's files, shortened.
+    d = scenario_dict(EXAMPLES / "photoemission" / "disturbance.toml")
+    d["simulation"]["duration_s"] = 1200.0
+    by_files = pc.simulate(d)
+    # The same with objects: the Absorption, an EmissionModel (with its CAP.json) and its
+    # linearisation in place of absorption.json, the emission config and plant.json.
+    absorption = pc.Absorption.load(ABS)
+    model = pc.EmissionModel(absorption, d["plant"]["emission"], capacitance=d["plant"]["capacitance"])
+    plant_file = next(c["model"] for c in d["controllers"] if "model" in c)
+    plant = json.loads(Path(plant_file).read_text())
+    # With plant=model the controllers' model is the model's own linearisation: its file-based twin.
+    files = tmp_path / "files"
+    files.mkdir()
+    pc.save_json(files / "lin.json", model.linearize())
+    own = scenario_dict(EXAMPLES / "photoemission" / "disturbance.toml")
+    own["simulation"]["duration_s"] = 1200.0
+    for c in own["controllers"]:
+        if "model" in c:
+            c["model"] = str(files / "lin.json")
+    by_own_files = pc.simulate(own)
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    bare = dict(d, plant={k: v for k, v in d["plant"].items() if k not in ("absorption", "emission", "capacitance")})
+    for kwargs, want in (({"absorption": absorption, "emission": model, "plant": plant}, by_files),
+                         ({"plant": model}, by_own_files),
+                         ({"absorption": absorption, "emission": d["plant"]["emission"], "capacitance": json.loads(CAP.read_text()),
+                           "plant": plant}, by_files)):
+        r = pc.simulate(bare, **kwargs)
+        assert r.metrics["controllers"] == want.metrics["controllers"], sorted(kwargs)
+        assert r.metrics["actuator_authority"] == want.metrics["actuator_authority"]
+        for name, series in want.series.items():
+            assert np.array_equal(r.series[name], series), name
+    # ... or as values in the scenario dict itself.
+    e = dict(d, plant=dict(d["plant"], absorption=absorption))
+    assert pc.simulate(e).metrics["controllers"] == by_files.metrics["controllers"]
+    assert list(cwd.iterdir()) == []  # nothing written without out=
+
+
+def test_tables_and_series_convert_to_pandas_frames_with_units_in_their_names(tmp_path):
+    import pandas as pd  # required in the tests (Debian python3-pandas); optional for the module
+    a = pc.Absorption.load(ABS)
+    f = a.to_pandas()
+    assert isinstance(f, pd.DataFrame) and list(f["source"]) == a.sources
+    assert np.array_equal(f["escaped_fraction"].to_numpy(), a.escaped)
+    for name in a.surfaces:
+        assert np.array_equal(f[f"{name}.absorbed_fraction"].to_numpy(), a.surface_absorbed[:, a.surfaces.index(name)])
+    d = scenario_dict(EXAMPLES / "paper" / "normal.toml")
+    d["simulation"]["duration_s"] = 600.0
+    sim = pc.simulate(d)
+    s = sim.to_pandas()
+    assert list(s.columns) == list(sim.series) and "t_s" in s.columns and "reference_mV" in s.columns
+    assert np.array_equal(s["t_s"].to_numpy(), sim.series["t_s"])
+    csv = tmp_path / "t.csv"
+    csv.write_text("point,C_T_pF,closed_loop\n0,35.5,ok\n1,,failed: x\n")
+    t = pc.Table.read_csv(csv).to_pandas()
+    assert t["C_T_pF"].iloc[0] == 35.5 and math.isnan(t["C_T_pF"].iloc[1]) and t["closed_loop"].iloc[1] == "failed: x"
+
+
+def test_the_public_namespace_is_the_documented_api():
+    public = {n for n in dir(pc) if not n.startswith("_")}
+    for leaked in ("np", "json", "os", "tomllib", "warnings", "Any", "Optional", "Path", "dataclass"):
+        assert leaked not in public, leaked
+    assert set(pc.__all__) - {"__version__"} <= public
+    assert public - set(pc.__all__) <= {"PathLike", "Config"}, public - set(pc.__all__)
 
 
 def test_a_scenario_error_names_the_dict_key():

@@ -9,9 +9,12 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <exception>
+#include <future>
 #include <stdexcept>
 #include <thread>
 
@@ -44,9 +47,25 @@ void validate_for_trace(const SensorModel& m, const TraceOptions& o) {
 namespace {
 /// Traces photons [first, last) of one source in chunks of `chunk`, chunk c into tallies[c], on
 /// the arena's threads; false when stopped.
+/// What a wave tells its progress reporter: the photons done so far, and how far the workers
+/// may go before the reporter has said so (they wait there), so that no report is skipped.
+struct WaveProgress {
+  std::atomic<long long> traced{0};
+  std::atomic<long long> allowed{0};
+  std::atomic<bool> abort{false};
+  void add(long long n) {
+    while (traced.load(std::memory_order_relaxed) >= allowed.load(std::memory_order_acquire) && !abort.load(std::memory_order_relaxed))
+      std::this_thread::yield();
+    traced.fetch_add(n, std::memory_order_relaxed);
+  }
+};
+
+/// The photons of chunks [first, last) on the arena's threads, each chunk into its own tally.
+/// `progress` (optional) counts the photons done as they go and can stop the wave.
 bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Tally>& tallies, int source, long long first,
               long long last, long long chunk, const TraceOptions& o, std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles,
-              std::size_t nt) {
+              std::size_t nt, WaveProgress* progress = nullptr) {
+  const std::atomic<bool>* abort = progress ? &progress->abort : nullptr;
   const std::size_t nchunks = static_cast<std::size_t>((last - first + chunk - 1) / chunk);
   std::atomic<bool> stopped{false};
   arena.execute([&] {
@@ -56,7 +75,7 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
         tbb::blocked_range<std::size_t>(0, nchunks, 1),
         [&](const tbb::blocked_range<std::size_t>& range) {
           for (std::size_t c = range.begin(); c < range.end(); ++c) {
-            if (o.stop && o.stop->load()) {
+            if ((o.stop && o.stop->load()) || (abort && abort->load())) {
               stopped = true;
               return;
             }
@@ -70,19 +89,60 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
               throw std::logic_error("tracer: a worker outside the arena's slots");  // each slot owns one array
             t.init(ns, np, nb, triangles ? triangles + static_cast<std::size_t>(worker) * nt : nullptr);
             const long long begin = first + static_cast<long long>(c) * chunk, end = std::min(begin + chunk, last);
+            long long counted = begin;
             for (long long ph = begin; ph < end; ++ph) {
-              if ((ph & 63) == 0 && o.stop && o.stop->load(std::memory_order_relaxed)) {
-                stopped = true;
-                return;
+              if ((ph & 63) == 0) {
+                if ((o.stop && o.stop->load(std::memory_order_relaxed)) || (abort && abort->load(std::memory_order_relaxed))) {
+                  stopped = true;
+                  return;
+                }
+                if (progress && ph - counted >= 1024) {
+                  progress->add(ph - counted);
+                  counted = ph;
+                }
               }
               if (o.record_rays) transport.run_photon<true>(source, ph, t);
               else transport.run_photon<false>(source, ph, t);
             }
+            if (progress) progress->add(end - counted);
           }
         },
         tbb::simple_partitioner());
   });
   return !stopped && !(o.stop && o.stop->load());
+}
+
+/// run_wave with progress: the wave runs on a helper thread while this thread reports the
+/// fraction done (`done` photons before the wave, of `planned`) every 1 %; the workers wait
+/// where they would run more than 1.5 % past the last report, so the reports are at most 2 %
+/// apart however few the chunks and however busy the machine. A progress callback that throws
+/// stops the wave and its exception propagates. The tallies do not depend on any of it.
+template <class Wave>
+bool run_wave_reporting(const TraceOptions& o, double done, double planned, int threads, Wave&& wave) {
+  if (!o.progress) return wave(nullptr);
+  WaveProgress p;
+  const long long report_every = std::max<long long>(1, static_cast<long long>(0.01 * planned));
+  const long long lead = std::max<long long>(1024, static_cast<long long>(0.015 * planned) - 1024LL * std::max(1, threads));
+  p.allowed = lead;
+  auto fut = std::async(std::launch::async, [&] { return wave(&p); });
+  long long reported = 0;
+  std::exception_ptr failed;
+  while (fut.wait_for(std::chrono::milliseconds(1)) != std::future_status::ready) {
+    const long long now = p.traced.load(std::memory_order_relaxed);
+    if (now - reported < report_every && now < p.allowed.load()) continue;
+    try {
+      o.progress(std::min(1.0, (done + static_cast<double>(now)) / planned));
+    } catch (...) {
+      failed = std::current_exception();
+      p.abort = true;
+      break;
+    }
+    reported = now;
+    p.allowed.store(now + lead, std::memory_order_release);
+  }
+  fut.wait();
+  if (failed) std::rethrow_exception(failed);
+  return fut.get();
 }
 }  // namespace
 
@@ -165,7 +225,10 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     while (!batch.converged(st, o) && st.done < cap) {
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
-      if (!run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles, nt)) throw Interrupted();
+      const bool completed = run_wave_reporting(o, done_total, planned, threads, [&](WaveProgress* p) {
+        return run_wave(arena, *transport, tallies, static_cast<int>(si), st.done, last, chunk, o, ns, np, nb, triangles, nt, p);
+      });
+      if (!completed) throw Interrupted();
       if (o.split) exchange_wave(*o.split, tallies, static_cast<std::size_t>((last - st.done + chunk - 1) / chunk), ns, np * nb, o.hit_cells != nullptr);
       // Reduce in chunk order.
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {

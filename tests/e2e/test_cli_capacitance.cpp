@@ -146,7 +146,7 @@ TEST(CliCapacitance, EmissionTakesCTAndTheCouplingsFromTheSensor) {
   EXPECT_EQ(p2["capacitance_pF"], 34.2);
   EXPECT_EQ(p2["tm_coupling"]["mode"], "none");
   EXPECT_EQ(p2["tm_coupling"]["offset_V_per_bias_V"], 0.0);
-  // A pinned C_T more than 5 % from the sensor's: a warning naming both numbers.
+  // A pinned C_T 30 % from the sensor's: a warning naming both numbers.
   std::string far = paper;
   far.replace(far.find("34.2"), 4, "25.0");
   test::write_text(dir / "far.toml", far);
@@ -156,6 +156,21 @@ TEST(CliCapacitance, EmissionTakesCTAndTheCouplingsFromTheSensor) {
   char ctext[32];
   std::snprintf(ctext, sizeof ctext, "%.4g", cap["C_T_pF"].get<double>());
   EXPECT_NE(r.err.find(ctext), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("more than three standard errors"), std::string::npos) << r.err;
+  // The threshold is the sensor's own uncertainty: a pin 2 standard errors off is the sensor's
+  // C_T, one 4 off is not.
+  const double c_t = cap["C_T_pF"].get<double>(), se = cap["C_T_stderr_pF"].get<double>();
+  for (const auto& [n_sigma, warned] : {std::pair{2.0, false}, std::pair{4.0, true}}) {
+    std::string pin = paper;
+    char v[32];
+    std::snprintf(v, sizeof v, "%.9g", c_t + n_sigma * se);
+    pin.replace(pin.find("34.2"), 4, v);
+    test::write_text(dir / "pin.toml", pin);
+    r = test::run("linearize abs.json --config pin.toml --capacitance cap.json --out p5.json", dir);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(r.err.find("pin.toml pins tm_capacitance_pF") != std::string::npos, warned) << n_sigma << ": " << r.err;
+    std::filesystem::remove(dir / "p5.json");
+  }
   // The old hand-typed switch is refused with a pointer to the new one.
   test::write_text(dir / "old.toml", paper + "\n");
   std::string old = paper;

@@ -1,6 +1,8 @@
 // The real binary: the sanity checks on a sensor, each once triggered and once not.
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include "support.hpp"
 
 using namespace photocharge;
@@ -124,5 +126,157 @@ TEST(CliChecks, ATestMassMeshThatDoesNotFollowTheElectrodesIsWarned) {
   EXPECT_NE(r.err.find("warning: pair 'plate_a': 100 % of its TM area lies on triangles that also face a neighbouring electrode"),
             std::string::npos)
       << r.err;
+  fs::remove_all(dir);
+}
+
+namespace {
+/// A cube TM of half-side `tm` (mm) shifted by `dx` along x, in a cube housing of half-side
+/// `housing` (normals toward the cavity); both wound consistently.
+std::string box_in_box_obj(double tm, double dx, double housing) {
+  std::string s;
+  const int faces[12][3] = {{1, 3, 2}, {1, 4, 3}, {5, 6, 7}, {5, 7, 8}, {1, 2, 6}, {1, 6, 5},
+                            {2, 3, 7}, {2, 7, 6}, {3, 4, 8}, {3, 8, 7}, {4, 1, 5}, {4, 5, 8}};
+  auto cube = [&](const char* name, double h, double x0, int base, bool inward) {
+    s += std::string("o ") + name + "\n";
+    for (int k = 0; k < 8; ++k) {
+      const double x = (k == 1 || k == 2 || k == 5 || k == 6) ? h : -h, y = (k == 2 || k == 3 || k == 6 || k == 7) ? h : -h, z = k >= 4 ? h : -h;
+      s += "v " + std::to_string(x + x0) + " " + std::to_string(y) + " " + std::to_string(z) + "\n";
+    }
+    for (const auto& f : faces)
+      s += "f " + std::to_string(base + f[0]) + " " + std::to_string(base + (inward ? f[2] : f[1])) + " " + std::to_string(base + (inward ? f[1] : f[2])) +
+           "\n";
+  };
+  cube("tm", tm, dx, 0, false);
+  cube("box", housing, 0, 8, true);
+  return s;
+}
+
+const char* kBoxSensor =
+    "[mesh]\nfile = \"box.obj\"\nunit = \"mm\"\n\n"
+    "[materials.gold]\nreflection = \"fresnel\"\noptical_constants = \"Au-JC1972\"\n\n"
+    "[[surfaces]]\nname = \"tm\"\nbody = \"test_mass\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"box\"\nbody = \"housing\"\nelectrode = \"bias_pos\"\nmaterial = \"gold\"\n\n"
+    "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 12.5]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
+    "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
+
+/// Every subcommand that reads a sensor refuses `sensor` (in dir, its mesh box.obj) with `what`,
+/// writing nothing; `table` is an ABS.json of a good sensor for `map`.
+void expect_refused_everywhere(const fs::path& dir, const std::string& sensor, const std::string& what) {
+  test::write_text(dir / "study.toml", "[geometry]\nsensor = \"" + sensor + "\"\n[trace]\nphotons = 2000\n");
+  for (const std::string cmd : {"inspect " + sensor, "trace " + sensor + " --photons 2000 --quiet --out t.json",
+                                "capacitance " + sensor + " --quiet --out c.json", "map good.json --sensor " + sensor + " --out m",
+                                std::string("run study.toml --out r")}) {
+    SCOPED_TRACE(cmd);
+    const auto r = test::run(cmd, dir);
+    expect_refused(r, what);
+    EXPECT_EQ(r.err.rfind("photocharge: error: " + sensor + ":", 0), 0u) << r.err;
+    for (const char* out : {"t.json", "c.json", "m", "r"}) EXPECT_FALSE(fs::exists(dir / out)) << out;
+  }
+}
+
+fs::path box_dir(const std::string& tag) {
+  const auto dir = test::temp_dir(tag);
+  test::write_text(dir / "box.obj", box_in_box_obj(10, 0, 14));
+  test::write_text(dir / "good.toml", kBoxSensor);
+  const auto r = test::run("trace good.toml --photons 2000 --quiet --out good.json", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  return dir;
+}
+
+/// The same sensor, without its source, on another mesh file.
+void write_variant(const fs::path& dir, const std::string& name, const std::string& obj) {
+  test::write_text(dir / (name + ".obj"), obj);
+  const std::string s = replaced(kBoxSensor, "file = \"box.obj\"", "file = \"" + name + ".obj\"");
+  test::write_text(dir / (name + ".toml"), s.substr(0, s.find("[[sources]]")));
+}
+}  // namespace
+
+TEST(CliChecks, ATestMassFreeInItsHousingPassesEveryCheck) {
+  const auto dir = box_dir("checks-fit-ok");
+  // 4 mm gaps; and a TM 0.9 mm from the +x wall.
+  write_variant(dir, "near", box_in_box_obj(10, 3.1, 14));
+  for (const char* s : {"good.toml", "near.toml"}) {
+    SCOPED_TRACE(s);
+    auto r = test::run(std::string("inspect ") + s + " --json", dir);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    r = test::run(std::string("map good.json --sensor ") + s + " --out m_" + s, dir);
+    // The map re-traces the table's photons on the sensor: only good.toml is its mesh.
+    if (std::string(s) == "good.toml") EXPECT_EQ(r.exit_code, 0) << r.err;
+  }
+  auto r = test::run("capacitance near.toml --quiet --target-stderr 0.05 --out c.json", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, ATestMassTouchingTheHousingIsRefusedByEverySubcommand) {
+  const auto dir = box_dir("checks-touch");
+  // The TM's +x face 0.5 um from the +x wall.
+  write_variant(dir, "touch", box_in_box_obj(10, 3.9995, 14));
+  expect_refused_everywhere(dir, "touch.toml", "touches the housing: their closest approach is 0.5 um, less than 1 um");
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, ATestMassThroughTheHousingIsRefusedByEverySubcommand) {
+  const auto dir = box_dir("checks-cross");
+  // Shifted 6 mm: the TM pierces the +x wall (and one flush with the wall crosses it too).
+  write_variant(dir, "cross", box_in_box_obj(10, 6, 14));
+  expect_refused_everywhere(dir, "cross.toml", "TM triangles cross housing triangles");
+  write_variant(dir, "flush", box_in_box_obj(10, 4, 14));
+  expect_refused(test::run("inspect flush.toml", dir), "TM triangles cross housing triangles");
+  // A 65 mm TM in a 60 mm cavity (the walls wholly inside its faces' box), and one shifted
+  // to pierce the +x wall.
+  write_variant(dir, "big", box_in_box_obj(32.5, 0, 30));
+  expect_refused(test::run("inspect big.toml", dir), "the housing (60 x 60 x 60 mm) lies inside the test mass (65 x 65 x 65 mm)");
+  write_variant(dir, "bigx", box_in_box_obj(32.5, 40, 30));
+  expect_refused(test::run("inspect bigx.toml", dir), "TM triangles cross housing triangles");
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, AHousingInsideTheTestMassIsRefusedByEverySubcommand) {
+  const auto dir = box_dir("checks-inside");
+  write_variant(dir, "inside", box_in_box_obj(14, 0, 10));
+  expect_refused_everywhere(dir, "inside.toml", "the housing (20 x 20 x 20 mm) lies inside the test mass (28 x 28 x 28 mm)");
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, ATestMassThatFacesNoHousingSurfaceIsRefusedByEverySubcommand) {
+  const auto dir = box_dir("checks-nopairs");
+  // A plate beside the TM, out of every face's line of sight.
+  std::string obj = box_in_box_obj(10, 0, 14);
+  obj = obj.substr(0, obj.find("o box")) + "o box\nv 15 -3 12\nv 21 -3 12\nv 21 3 12\nv 15 3 12\nf 9 10 11\nf 9 11 12\n";
+  write_variant(dir, "aside", obj);
+  expect_refused_everywhere(dir, "aside.toml", "the test mass faces no housing surface (0 pairs)");
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, ATestMassOutsideOneMillimetreToOneMetreIsRefusedByEverySubcommand) {
+  const auto dir = box_dir("checks-scale");
+  // The millimetre mesh declared in metres, the source moved with it: a 20 m TM.
+  test::write_text(dir / "m.toml", replaced(replaced(kBoxSensor, "unit = \"mm\"", "unit = \"m\""), "[0.0, 0.0, 12.5]", "[0.0, 0.0, 12500.0]"));
+  expect_refused_everywhere(dir, "m.toml", "the test mass is 20 m across (more than 1 m)");
+  // ... or in micrometres, and without sources: a 20 um TM.
+  std::string um = replaced(kBoxSensor, "unit = \"mm\"", "unit = \"um\"");
+  test::write_text(dir / "u.toml", um.substr(0, um.find("[[sources]]")));
+  expect_refused_everywhere(dir, "u.toml", "(less than 1 mm)");
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, EmissionAndLinearizeRefuseATableWithoutPairsOrWithAGapUnderOneMicrometre) {
+  const auto dir = box_dir("checks-table");
+  test::write_text(dir / "em.toml", "[electrodes]\nbias_V = 1.0\n[sources.led]\npower_nW = 20.0\n");
+  std::string t = test::read_text(dir / "good.json");
+  auto r = test::run("emission good.json --config em.toml --out e", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto j = nlohmann::json::parse(t);
+  ASSERT_FALSE(j["pairs"].empty());
+  j["pairs"][0]["gap_m"] = 5e-7;
+  test::write_text(dir / "gap.json", j.dump());
+  for (const char* cmd : {"emission gap.json --config em.toml --out e2", "linearize gap.json --config em.toml --out l.json"}) {
+    SCOPED_TRACE(cmd);
+    r = test::run(cmd, dir);
+    expect_refused(r, "gap_m: must be in [1e-6, 1000] m");
+  }
+  EXPECT_FALSE(fs::exists(dir / "e2"));
+  EXPECT_FALSE(fs::exists(dir / "l.json"));
   fs::remove_all(dir);
 }

@@ -38,7 +38,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   EXPECT_NE(r.err.find("report: res/report.md"), std::string::npos) << r.err;
   const auto res = dir / "res";
   for (const char* f : {"sensor/sensor.toml", "absorption.json", "absorption-map.ply", "map/map.json", "map/density.npy", "absorption.csv", "absorption.md", "emission/curves.csv", "emission/equilibria.json",
-                        "emission/switching.csv", "plant.json", "plant-coupled.json", "capacitance.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
+                        "emission/switching.csv", "plant.json", "plant-coupled.json", "plant-decoupled.json", "capacitance.json", "study.json", "report.md", "sweep/sweep.csv", "sim/normal/metrics.json",
                         "sim/sensor-variation/timeseries.csv"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
   const std::string report = test::read_text(res / "report.md");
@@ -77,12 +77,33 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   EXPECT_NE(report.find("parallel-plate estimate " + g3(cap["parallel_plate_pF"].get<double>())), std::string::npos);
   EXPECT_NE(report.find("34.2 pF"), std::string::npos);
   const json coupled = json::parse(test::read_text(res / "plant-coupled.json"));
+  const json decoupled = json::parse(test::read_text(res / "plant-decoupled.json"));
   EXPECT_EQ(coupled["tm_coupling"]["mode"], "capacitive");
+  EXPECT_EQ(decoupled["tm_coupling"]["mode"], "none");
   EXPECT_NEAR(coupled["capacitance_pF"].get<double>(), cap["C_T_pF"].get<double>(), 1e-9);
-  EXPECT_EQ(plant["tm_coupling"]["mode"], "none");  // the paper's configuration
-  EXPECT_NE(report.find("| rho+ mV/s | " + g3(plant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
+  // No [emission] config: the sensor's own physics (its C_T, the TM coupled to the electrodes).
+  EXPECT_EQ(plant["tm_coupling"]["mode"], "capacitive");
+  EXPECT_NEAR(plant["capacitance_pF"].get<double>(), cap["C_T_pF"].get<double>(), 1e-9);
+  EXPECT_EQ(plant["actuator"], coupled["actuator"]);
+  EXPECT_NE(report.find("| rho+ mV/s | " + g3(decoupled["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
                         g3(coupled["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
             std::string::npos);
+  EXPECT_NE(report.find("## Warnings"), std::string::npos);
+  // Both columns are what linearize computes from the run's files with the paper's emission
+  // values and either coupling.
+  std::string paper = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml");
+  paper.erase(paper.find("tm_capacitance_pF"), paper.find('\n', paper.find("tm_capacitance_pF")) - paper.find("tm_capacitance_pF"));
+  test::write_text(dir / "none.toml", paper);
+  const std::string coupling = "tm_coupling = \"none\"";
+  test::write_text(dir / "capacitive.toml", paper.replace(paper.find(coupling), coupling.size(), "tm_coupling = \"capacitive\""));
+  for (const auto& [mode, expected] : {std::pair<std::string, const json*>{"none", &decoupled}, {"capacitive", &coupled}}) {
+    SCOPED_TRACE(mode);
+    const auto lr = test::run("linearize res/absorption.json --config " + mode + ".toml --capacitance res/capacitance.json --out lin-" + mode + ".json", dir);
+    ASSERT_EQ(lr.exit_code, 0) << lr.err;
+    const json lin = json::parse(test::read_text(dir / ("lin-" + mode + ".json")));
+    EXPECT_EQ(lin["actuator"], (*expected)["actuator"]);
+    EXPECT_EQ(lin["tm_coupling"]["mode"], mode);
+  }
   // Closed-loop numbers in the report are the metrics files'.
   for (const char* sc : {"normal", "variation", "sensor-normal", "sensor-variation", "sensor-disturbance-noisy"}) {
     const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
@@ -259,5 +280,186 @@ TEST(CliRun, AStudyEnsembleRunsTheNoisyScenariosOverSeedsAndReportsTheirSpread) 
   char cell[64];
   std::snprintf(cell, sizeof cell, "%.3g ± ", rms["mean"].get<double>());
   EXPECT_NE(report.find(cell), std::string::npos) << cell;
+  std::filesystem::remove_all(dir);
+}
+
+// A design whose housing emits nothing (its quantum yield 0) has no discharging mode: a finding
+// of the study, not an error. run writes its report with the modes found and the scenarios it
+// skipped; no output names the run's staging folder; linearize and emission warn.
+TEST(CliRun, ADesignWithoutADischargingModeIsReportedNotRefused) {
+  const auto dir = test::temp_dir("run-nomode");
+  test::write_text(dir / "em.toml",
+                   "[photoemission]\nwork_function_eV = 4.2\nquantum_yield.test_mass = 3.1e-5\nquantum_yield.housing = 0.0\n"
+                   "[electrodes]\nbias_V = 1.0\n[sources.led_tm]\npower_nW = 25.0\n[sources.led_eh]\npower_nW = 105.0\n");
+  test::write_text(dir / "study.toml",
+                   "[trace]\nphotons = 20000\nseed = 2\n[emission]\nconfig = \"em.toml\"\nbias_V = [-1.0, 1.0]\n"
+                   "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n");
+  auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("no discharging mode"), std::string::npos) << r.err;
+  const std::string report = test::read_text(dir / "res/report.md");
+  EXPECT_NE(report.find("no discharging mode at V_TM = 0 V"), std::string::npos) << report;
+  EXPECT_NE(report.find("the loop cannot close on this sensor's plant"), std::string::npos) << report;
+  EXPECT_NE(report.find("## Warnings"), std::string::npos);
+  for (const char* sc : {"sensor-normal", "sensor-variation", "sensor-disturbance"}) {
+    EXPECT_NE(report.find(sc), std::string::npos) << sc;  // named among the skipped scenarios
+    EXPECT_FALSE(std::filesystem::exists(dir / "res/sim" / sc)) << sc;
+  }
+  // The plant the report states has the modes found: a charging one and no discharging one.
+  const json plant = json::parse(test::read_text(dir / "res/plant.json"));
+  EXPECT_TRUE(plant["actuator"]["positive_mode"].is_object()) << plant["actuator"];
+  EXPECT_TRUE(plant["actuator"]["negative_mode"].is_null()) << plant["actuator"];
+  EXPECT_EQ(r.err.find(".staging"), std::string::npos) << r.err;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir / "res"))
+    if (e.is_regular_file() && e.path().extension() != ".png" && e.path().extension() != ".npy")
+      EXPECT_EQ(test::read_text(e.path()).find(".staging"), std::string::npos) << e.path();
+  r = test::run("linearize res/absorption.json --config em.toml --out p.json", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("warning: the actuator has no discharging mode at V_TM = 0 V"), std::string::npos) << r.err;
+  r = test::run("emission res/absorption.json --config em.toml --bias -1,1 --out e", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("no discharging mode"), std::string::npos) << r.err;
+  std::filesystem::remove_all(dir);
+}
+
+namespace {
+/// A cube TM (20 mm) in a cube housing (28 mm) whose +z wall is missing: five electrode walls.
+std::string open_box_obj() {
+  std::string s = "o tm\n";
+  auto v = [&](double x, double y, double z) { s += "v " + std::to_string(x) + " " + std::to_string(y) + " " + std::to_string(z) + "\n"; };
+  const int faces[6][2][3] = {{{1, 3, 2}, {1, 4, 3}}, {{5, 6, 7}, {5, 7, 8}}, {{1, 2, 6}, {1, 6, 5}},
+                              {{2, 3, 7}, {2, 7, 6}}, {{3, 4, 8}, {3, 8, 7}}, {{4, 1, 5}, {4, 5, 8}}};
+  auto cube = [&](double h) {
+    for (int k = 0; k < 8; ++k) v((k == 1 || k == 2 || k == 5 || k == 6) ? h : -h, (k == 2 || k == 3 || k == 6 || k == 7) ? h : -h, k >= 4 ? h : -h);
+  };
+  cube(10);
+  for (const auto& f : faces)
+    for (const auto& t : f) s += "f " + std::to_string(t[0]) + " " + std::to_string(t[1]) + " " + std::to_string(t[2]) + "\n";
+  cube(14);
+  // The housing's faces, wound toward the cavity: -z, (no +z), -y, +x, +y, -x.
+  const char* names[6] = {"zn", "", "yn", "xp", "yp", "xn"};
+  for (int f = 0; f < 6; ++f) {
+    if (!*names[f]) continue;
+    s += std::string("o ") + names[f] + "\n";
+    for (const auto& t : faces[f]) s += "f " + std::to_string(8 + t[0]) + " " + std::to_string(8 + t[2]) + " " + std::to_string(8 + t[1]) + "\n";
+  }
+  return s;
+}
+
+const char* kOpenBoxSensor =
+    "[mesh]\nfile = \"open.obj\"\nunit = \"mm\"\n\n"
+    "[materials.gold]\nreflection = \"fresnel\"\noptical_constants = \"Au-JC1972\"\n\n"
+    "[[surfaces]]\nname = \"tm\"\nbody = \"test_mass\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"xp\"\nbody = \"housing\"\nelectrode = \"bias_pos\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"xn\"\nbody = \"housing\"\nelectrode = \"bias_neg\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"yp\"\nbody = \"housing\"\nelectrode = \"injection\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"yn\"\nbody = \"housing\"\nelectrode = \"injection\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"zn\"\nbody = \"housing\"\nelectrode = \"ground\"\nmaterial = \"gold\"\n\n"
+    // led_tm lights the -x wall from the gap (the TM by reflection); led_eh shines out of the open top.
+    "[[sources]]\nname = \"led_tm\"\nposition_mm = [-12.0, 0.0, 0.0]\ndirection = [-1.0, 0.0, 0.0]\nprofile = \"cone\"\n"
+    "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n\n"
+    "[[sources]]\nname = \"led_eh\"\nposition_mm = [0.0, 0.0, 12.0]\ndirection = [0.0, 0.0, 1.0]\nprofile = \"cone\"\n"
+    "half_angle_deg = 10.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
+}  // namespace
+
+// Three sensors with a STUDY.toml of a few lines and no [emission] (the default sensor, a
+// TianQin-like generated one, an imported open box with a source that shines out): every
+// sentence of the report that states a number must be the run's own (escape, port sizes, C_T,
+// coupling), LPF's numbers appear only on the default sensor, and every warning printed is in
+// the report.
+TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
+  const auto dir = test::temp_dir("run-three");
+  std::string grs = test::run("geometry --print-default-config", dir).out;
+  grs.replace(grs.find("size_mm = 46.0"), 14, "size_mm = 50.0");
+  for (const char* g : {"x_mm = 4.0", "y_mm = 2.9", "z_mm = 3.5"}) grs.replace(grs.find(g), std::string(g).size(), std::string(g).substr(0, 7) + "5.0");
+  grs.replace(grs.find("follow = \"absolute\""), 19, "follow = \"walls\"");
+  test::write_text(dir / "tq.toml", grs);
+  test::write_text(dir / "open.obj", open_box_obj());
+  test::write_text(dir / "open.toml", kOpenBoxSensor);
+  const std::string common =
+      "[trace]\nphotons = 20000\nseed = 3\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n"
+      "photoemission = [\"sensor-normal\", \"sensor-disturbance\"]\n";
+  test::write_text(dir / "default.toml", common);
+  test::write_text(dir / "tianqin.toml", "[geometry]\nconfig = \"tq.toml\"\n" + common);
+  test::write_text(dir / "imported.toml", "[geometry]\nsensor = \"open.toml\"\n" + common);
+  for (const std::string name : {"default", "tianqin", "imported"}) {
+    SCOPED_TRACE(name);
+    const auto r = test::run("run " + name + ".toml --out " + name, dir);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const auto res = dir / name;
+    const std::string report = test::read_text(res / "report.md");
+    const json cap = json::parse(test::read_text(res / "capacitance.json"));
+    const json plant = json::parse(test::read_text(res / "plant.json"));
+    const json abs = json::parse(test::read_text(res / "absorption.json"));
+    // The plant: the sensor's own C_T, coupled to the electrodes.
+    EXPECT_NEAR(plant["capacitance_pF"].get<double>(), cap["C_T_pF"].get<double>(), 1e-9);
+    EXPECT_EQ(plant["tm_coupling"]["mode"], "capacitive");
+    EXPECT_NE(report.find("has C_T = " + g3(cap["C_T_pF"].get<double>()) + " pF"), std::string::npos);
+    EXPECT_NE(report.find("TM coupling capacitive"), std::string::npos);
+    if (name == "imported") {
+      // ... and it is what `photocharge capacitance` finds for the sensor on its own (another
+      // seed: within three combined standard errors).
+      const auto cr = test::run("capacitance open.toml --seed 7 --target-stderr 0.005 --quiet --out own-cap.json", dir);
+      ASSERT_EQ(cr.exit_code, 0) << cr.err;
+      const json own = json::parse(test::read_text(dir / "own-cap.json"));
+      EXPECT_NEAR(plant["capacitance_pF"].get<double>(), own["C_T_pF"].get<double>(),
+                  3 * std::hypot(cap["C_T_stderr_pF"].get<double>(), own["C_T_stderr_pF"].get<double>()));
+    }
+    // Escape and the TM's share, per source, with the flag only where most light leaves.
+    for (const auto& s : abs["sources"]) {
+      const double tm = s["test_mass_absorbed"].get<double>(), h = s["housing_absorbed"].get<double>(), esc = s["escaped"].get<double>();
+      const std::string line = s["name"].get<std::string>() + ": " + pct(esc) + " % escapes, the TM takes " + (tm + h > 0 ? pct(tm / (tm + h)) : "-");
+      const auto at = report.find(line);
+      ASSERT_NE(at, std::string::npos) << line;
+      const std::string sentence = report.substr(at, report.find('\n', at) - at);
+      EXPECT_EQ(sentence.find("most of this source's light leaves") != std::string::npos, esc > 0.5) << sentence;
+    }
+    // The openings: the generator's ports with their sizes, or the imported mesh.
+    if (name == "imported") {
+      EXPECT_NE(report.find("The sensor is an imported mesh"), std::string::npos);
+      EXPECT_EQ(report.find("ports"), std::string::npos);
+      EXPECT_GT(abs["sources"][1]["escaped"].get<double>(), 0.5);  // led_eh shines out
+    } else {
+      EXPECT_NE(report.find("The generated cavity's openings: "), std::string::npos);
+      EXPECT_EQ(report.find("imported mesh"), std::string::npos);
+    }
+    // LPF's numbers on the default sensor only.
+    const bool lpf = name == "default";
+    for (const char* n : {"34.2", "paper TM %", "the paper's Geant4 table"}) EXPECT_EQ(report.find(n) != std::string::npos, lpf) << n;
+    // The authority sentence says "cannot" exactly where the metrics say it cannot.
+    for (const char* sc : {"sensor-normal", "sensor-disturbance"}) {
+      const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
+      const json& a = m["actuator_authority"];
+      const auto at = report.find(std::string("- ") + sc + ": within");
+      ASSERT_NE(at, std::string::npos) << sc;
+      const std::string line = report.substr(at, report.find('\n', at) - at);
+      EXPECT_EQ(line.find("it can cancel both throughout the run") != std::string::npos, a["cancels_at_end"].get<bool>()) << line;
+      EXPECT_NE(line.find(g3(a["demand_discharging_e_per_s"].get<double>()) + " e/s to cancel"), std::string::npos) << line;
+    }
+    // Every warning the run printed is in the report.
+    for (const auto& l : test::lines(r.err)) {
+      const std::string w = "photocharge: warning: ";
+      if (l.rfind(w, 0) == 0) EXPECT_NE(report.find("- " + l.substr(w.size())), std::string::npos) << l;
+    }
+  }
+  std::filesystem::remove_all(dir);
+}
+
+// The built-in emission config gives powers to the paper's two LEDs: a sensor whose LEDs have
+// other names needs the study to say how bright they are, and the message names the study
+// (not a file of the unfinished run).
+TEST(CliRun, ASensorWithOtherLedNamesAsksForAnEmissionConfig) {
+  const auto dir = test::temp_dir("run-names");
+  test::write_text(dir / "open.obj", open_box_obj());
+  std::string s = kOpenBoxSensor;
+  s.replace(s.find("name = \"led_tm\""), 15, "name = \"uv_1\"");
+  test::write_text(dir / "open.toml", s);
+  test::write_text(dir / "study.toml", "[geometry]\nsensor = \"open.toml\"\n[trace]\nphotons = 2000\n[scenarios]\nlinear = []\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  const auto last = test::lines(r.err).back();
+  EXPECT_EQ(last.rfind("photocharge: error: study.toml: the sensor's source 'uv_1' has no power", 0), 0u) << r.err;
+  EXPECT_NE(last.find("give [emission] config = \"EMISSION.toml\" with [sources.uv_1] power_nW"), std::string::npos) << last;
+  EXPECT_FALSE(std::filesystem::exists(dir / "res"));
   std::filesystem::remove_all(dir);
 }

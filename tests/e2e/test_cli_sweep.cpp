@@ -113,6 +113,15 @@ TEST(CliSweep, SensorKeysSweepAnImportedSensorZippedWithAnEmissionKey) {
   EXPECT_EQ(c.at(1, "emission.sources.led_tm.power_nW"), "10");
   EXPECT_EQ(c.at(0, "trace"), "point");
   EXPECT_EQ(c.at(0, "photons_per_source"), "5000");
+  // Only a source moves: the mesh is the study's (its hash), so is the field solution.
+  const json cap = json::parse(test::read_text(dir / "res/capacitance.json"));
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(c.at(i, "field"), "study") << i;
+    EXPECT_NEAR(std::stod(c.at(i, "C_T_pF")), cap["C_T_pF"].get<double>(), 1e-9 * cap["C_T_pF"].get<double>()) << i;  // %.10g
+    const json pc = json::parse(test::read_text(dir / ("res/sweep/point_" + std::to_string(i) + "/capacitance.json")));
+    EXPECT_EQ(pc["C_T_pF"], cap["C_T_pF"]);
+    EXPECT_EQ(pc["provenance"]["field"], "the study's solution (the same mesh, sha256)");
+  }
   EXPECT_NE(c.at(0, "led_tm.tm_absorbed"), c.at(1, "led_tm.tm_absorbed"));
   const std::string edited = test::read_text(dir / "res/sweep/point_1/sensor/sensor.toml");
   EXPECT_NE(edited.find("0.69999999999999996"), std::string::npos) << edited;  // 0.7 as toml++ writes it
@@ -254,5 +263,62 @@ TEST(CliSweep, LedWavelengthWithAFowlerYieldAndAPulsedPointCloseTheLoop) {
   // Lit only while the injection electrodes are negative, the discharging LED at half its mean
   // power discharges faster than under continuous light (docs/figures/phase_scan.png).
   EXPECT_GT(std::stod(pc.at(0, "rho_neg_mV_per_s")), plant["actuator"]["rho_neg_mV_per_s"].get<double>());
+  std::filesystem::remove_all(dir);
+}
+
+// A requirement: sweep.csv names the scenario, its duration and the requirement; a controller
+// meets it exactly where its steady max error is within it (and the loop did not diverge), the
+// best point per criterion is the smallest value, and the report says both — each checked
+// against sweep.csv's own numbers.
+TEST(CliSweep, ARequirementMarksThePointsThatMeetItAndTheBestPointPerCriterion) {
+  const auto dir = test::temp_dir("sweep-req");
+  std::string base = kBase;
+  base.replace(base.find("hold_s = 10.0"), 13, "hold_s = 60.0");  // long enough to reach the references
+  test::write_text(dir / "study.toml", base +
+                                           "[sweeps]\nscenario = \"sensor-normal\"\nduration_s = 360.0\nrequirement_mV = 0.5\n"
+                                           "[[sweep]]\nparameter = \"emission.electrodes.bias_V\"\nvalues = [0.25, 0.5, 1.0, 2.0]\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 4u);
+  const std::string report = test::read_text(dir / "res/report.md");
+  EXPECT_NE(report.find("Every point runs the closed loop of `sensor-normal` for 360 s; the requirement is a steady maximum error of at most 0.5 mV"),
+            std::string::npos)
+      << report;
+  int met = 0;
+  for (const char* ctrl : {"pid", "smc", "dosmc"}) {
+    SCOPED_TRACE(ctrl);
+    const std::string max_col = std::string(ctrl) + ".steady_error_max_mV";
+    std::size_t best = 0;
+    std::string points;
+    int n = 0;
+    for (std::size_t i = 0; i < 4; ++i) {
+      EXPECT_EQ(c.at(i, "scenario"), "sensor-normal");
+      EXPECT_EQ(c.at(i, "duration_s"), "360");
+      EXPECT_EQ(c.at(i, "requirement_mV"), "0.5");
+      const std::string v = c.at(i, max_col);
+      const bool ok = !v.empty() && c.at(i, std::string(ctrl) + ".diverged_at_s").empty() && std::stod(v) <= 0.5;
+      EXPECT_EQ(c.at(i, std::string(ctrl) + ".meets_requirement"), ok ? "yes" : "no") << i << ": " << v;
+      if (ok) {
+        points += (points.empty() ? "" : ", ") + std::to_string(i);
+        ++n;
+      }
+      if (!v.empty() && (c.at(best, max_col).empty() || std::stod(v) < std::stod(c.at(best, max_col)))) best = i;
+    }
+    const std::string lo = c.at(best, max_col);
+    met += n;
+    EXPECT_NE(report.find("- " + std::string(ctrl) + " meets the requirement at " +
+                          (n ? std::to_string(n) + " of 4 points (" + points + ")" : std::string("no point"))),
+              std::string::npos)
+        << report;
+    // The best point under this controller's steady max error carries the criterion.
+    for (std::size_t i = 0; i < 4; ++i)
+      EXPECT_EQ((";" + c.at(i, "best_for") + ";").find(";" + max_col + ";") != std::string::npos, c.at(i, max_col) == lo) << i;
+    EXPECT_NE(report.find("- " + std::string(ctrl) + ", steady max error: point " + std::to_string(best) + " (`emission.electrodes.bias_V` = " +
+                          c.at(best, "emission.electrodes.bias_V") + ")"),
+              std::string::npos)
+        << report;
+  }
+  EXPECT_GT(met, 0);  // the requirement is one some design meets
   std::filesystem::remove_all(dir);
 }

@@ -45,9 +45,7 @@ void add_capacitance(CLI::App& app, Action& run) {
       io::LoadedSensor ls = io::read_sensor(o->sensor);
       for (const auto& w : ls.warnings) warn(w);
       io::check_output_target(o->out);  // again, now that the sensor's files are inputs
-      const MeshChecks checks = check_mesh(ls.model, true);
-      for (const auto& w : checks.warnings) warn(w);
-      const Pairing pairing = compute_pairs(ls.model);
+      const auto [checks, pairing] = checked_geometry(ls);
       electrostatics::CapacitanceOptions opt = capacitance_options(ls, checks, o->target, o->seed, o->threads, o->max_walks);
       opt.stop = &stop_flag();
       const bool bar = !o->quiet && ::isatty(2);

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "cli.hpp"
+#include "photocharge/emission/switching.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/emission_io.hpp"
 #include "photocharge/io/files.hpp"
@@ -188,6 +189,8 @@ void add_emission(CLI::App& app, Action& run) {
         throw InputError("--bias x --vtm: " + std::to_string(static_cast<long long>(rows)) +
                          " rows of curves.csv exceed the limit of 5e6 (fewer biases or a coarser STEP)");
       const io::Curves curves = io::discharge_curves(*l.model, l.config, l.sources, biases, r.min, r.step, r.max);
+      if (const std::string m = missing_modes(emission::summarize_actuator(*l.model, l.config, 0.0)); !m.empty())
+        warn("at the configured sources, powers and bias_V the actuator has " + m + ": a controller cannot drive the TM both ways");
       const long n = static_cast<long>(std::floor((r.max - r.min) / r.step + 1e-9));
       nlohmann::json ej = {{"equilibria", curves.equilibria}, {"provenance", provenance(*c, l)}};
       io::require_finite(ej, c->config);
@@ -250,6 +253,8 @@ void add_linearize(CLI::App& app, Action& run) {
       const Loaded l = load(*c);
       const nlohmann::json pj = plant_output_json(l, v0, c->max_power_nW);
       io::write_atomic(c->out, pj.dump(1) + "\n");
+      if (const std::string m = missing_modes(emission::summarize_actuator(*l.model, l.config, v0)); !m.empty())
+        warn("the actuator has " + m + ": a controller cannot drive the TM both ways on this plant");
       std::fprintf(stderr, "photocharge: wrote %s: rho+ %.4g mV/s, rho- %.4g mV/s, k_p %.4g 1/s\n", c->out.c_str(),
                    pj["actuator"]["rho_pos_mV_per_s"].get<double>(), pj["actuator"]["rho_neg_mV_per_s"].get<double>(),
                    pj["actuator"]["k_p_per_s"].get<double>());

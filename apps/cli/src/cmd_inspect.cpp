@@ -30,10 +30,7 @@ void add_inspect(CLI::App& app, Action& run) {
       io::LoadedSensor ls = io::read_sensor(o->sensor);
       for (const auto& w : ls.warnings) warn(w);
       SensorModel& m = ls.model;
-      const MeshChecks checks = check_mesh(m, true);
-      for (const auto& w : checks.warnings) warn(w);
-      const Pairing pairing = compute_pairs(m);
-      for (const auto& w : pairing_warnings(pairing)) warn(w);
+      const auto [checks, pairing] = checked_geometry(ls);
       // A quick probe of the sources (2000 photons each): one that hits nothing or lights one
       // body only is worth knowing before a long trace.
       if (!m.sources.empty()) {

@@ -47,12 +47,12 @@ void add_map(CLI::App& app, Action& run) {
       const nlohmann::json prov = aj.value("provenance", nlohmann::json::object());
       io::LoadedSensor sensor = io::read_sensor(o->sensor);
       for (const auto& w : sensor.warnings) warn(w);
+      const Pairing pairing = checked_geometry(sensor).pairing;
       if (!table.mesh_sha256.empty() && table.mesh_sha256 != sensor.mesh_sha256)
         throw InputError(o->abs, 0, 0, "was traced from another mesh (sha256 " + table.mesh_sha256.substr(0, 12) + "…, " + o->sensor + " has " +
                                            sensor.mesh_sha256.substr(0, 12) + "…)");
       const fs::path out(o->out);
       for (const char* f : {"map.json", "density.npy", "stderr.npy", "map.ply"}) io::check_output_target((out / f).string());
-      const Pairing pairing = compute_pairs(sensor.model);
       raytrace::TraceOptions to;
       to.seed = table.seed;
       to.photons_per_source = prov.contains("photons_requested") && prov["photons_requested"].is_number_integer()

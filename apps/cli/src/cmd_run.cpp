@@ -1,4 +1,5 @@
 // photocharge run [STUDY.toml] [--out DIR] [--threads T]: the end-to-end study (photocharge::study).
+#include <cstdio>
 #include <memory>
 #include <string>
 
@@ -12,12 +13,22 @@ void add_run(CLI::App& app, Action& run) {
   struct Opts {
     std::string study, out = "photocharge-results";
     int threads = 0;
+    bool list = false;
   };
   auto o = std::make_shared<Opts>();
   cmd->add_option("STUDY", o->study, "STUDY.toml (default: the built-in study on the default sensor)");
   cmd->add_option("--out", o->out, "output folder (default photocharge-results)");
   cmd->add_option("--threads", o->threads, "worker threads for the trace and the scenarios (default: the study's [trace] threads, else all cores)");
-  cmd->callback([o, &run] { run = [o]() { return run_study(o->study, o->out, o->threads); }; });
+  cmd->add_flag("--list-scenarios", o->list, "list the built-in scenarios a STUDY.toml may name in [scenarios] and exit");
+  cmd->callback([o, &run] {
+    run = [o]() {
+      if (o->list) {
+        std::fputs(builtin_scenarios_text().c_str(), stdout);
+        return 0;
+      }
+      return run_study(o->study, o->out, o->threads);
+    };
+  });
 }
 
 }  // namespace photocharge::cli

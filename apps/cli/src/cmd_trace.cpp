@@ -77,9 +77,7 @@ Prepared prepare(const TraceCli& c) {
   // Again, now that the sensor's files are recorded as inputs: none of them may be overwritten.
   for (const std::string* out : {&c.out, &c.map, &c.checkpoint, &csv, &md})
     if (!out->empty()) io::check_output_target(*out);
-  for (const auto& w : check_mesh(p.sensor.model, true).warnings) warn(w);
-  p.pairing = compute_pairs(p.sensor.model);
-  for (const auto& w : pairing_warnings(p.pairing)) warn(w);
+  p.pairing = checked_geometry(p.sensor).pairing;
   TraceRequest rq;
   rq.photons = c.photons;
   rq.seed = c.seed;

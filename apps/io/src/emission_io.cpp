@@ -1,5 +1,6 @@
 #include "photocharge/io/emission_io.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <cstdio>
@@ -244,9 +245,10 @@ Curves discharge_curves(const emission::PhotoemissionModel& model, const emissio
 std::optional<std::string> apply_capacitance(emission::EmissionConfig& c, const SensorCapacitance& cap, const std::string& config_path) {
   c.sensor_capacitance_F = cap.C_T_F;
   c.surface_capacitance_F = cap.surface_C_F;
-  if (c.tm_capacitance_F && std::abs(*c.tm_capacitance_F / cap.C_T_F - 1) > 0.05) {
+  // A pinned C_T farther from the sensor's than three of its standard errors is not the sensor's.
+  if (c.tm_capacitance_F && std::abs(*c.tm_capacitance_F - cap.C_T_F) > std::max(3 * cap.C_T_stderr_F, 1e-9 * cap.C_T_F)) {
     char buf[320];
-    std::snprintf(buf, sizeof buf, "%s pins tm_capacitance_pF = %.4g pF, %+.1f %% from this sensor's %.4g +- %.2g pF (%s); the pinned value is used",
+    std::snprintf(buf, sizeof buf, "%s pins tm_capacitance_pF = %.4g pF, %+.2g %% from this sensor's %.4g +- %.2g pF (%s), more than three standard errors; the pinned value is used",
                   config_path.c_str(), *c.tm_capacitance_F / units::pF, 100 * (*c.tm_capacitance_F / cap.C_T_F - 1), cap.C_T_F / units::pF,
                   cap.C_T_stderr_F / units::pF, cap.path.empty() ? "computed" : cap.path.c_str());
     return std::string(buf);

@@ -487,6 +487,12 @@ json metrics_json(const control::SimulationResult& r, const Scenario& s, double 
       cmax = std::max(cmax, v);
       cmin = std::min(cmin, v);
     }
+    // The disturbance's extremes (bias +- amplitude, mV/s) as a charging rate: f C / e.
+    const double mV_to_e = 1e-3 * pp->capacitance_F() / units::elementary_charge_C;
+    const auto& d = env.disturbance_mV_per_s;
+    const double dmax = (d.bias + std::abs(d.amplitude)) * mV_to_e, dmin = (d.bias - std::abs(d.amplitude)) * mV_to_e;
+    // What the actuator must cancel: the worst sum of charging and disturbance in each direction.
+    const double need_down = std::max(0.0, cmax + std::max(0.0, dmax)), need_up = std::max(0.0, -(cmin + std::min(0.0, dmin)));
     j["actuator_authority"] = {{"power_cap_nW", pp->max_power_W() / units::nW},
                                {"at_vtm_V", 0.0},
                                {"charging_mode_start_e_per_s", up},
@@ -496,10 +502,15 @@ json metrics_json(const control::SimulationResult& r, const Scenario& s, double 
                                {"discharging_mode_end_e_per_s", down * eol},
                                {"charging_asked_max_e_per_s", cmax},
                                {"charging_asked_min_e_per_s", cmin},
-                               {"cancels_at_start", -down >= cmax && up >= -cmin},
-                               {"cancels_at_end", -down * eol >= cmax && up * eol >= -cmin}};
+                               {"disturbance_max_e_per_s", dmax},
+                               {"disturbance_min_e_per_s", dmin},
+                               {"demand_discharging_e_per_s", need_down},
+                               {"demand_charging_e_per_s", need_up},
+                               {"cancels_at_start", -down >= need_down && up >= need_up},
+                               {"cancels_at_end", -down * eol >= need_down && up * eol >= need_up}};
   }
   j["seed"] = s.simulation.seed;
+  j["duration_s"] = s.simulation.duration_s;
   j["plant"] = s.plant_model;
   j["provenance"] = {{"version", photocharge::version}, {"scenario", s.path}, {"wall_time_s", wall}, {"resolved", s.resolved},
                      {"steady_window", "second half of every reference hold"}};

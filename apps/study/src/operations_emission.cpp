@@ -83,6 +83,16 @@ nlohmann::json plant_output_json(const EmissionSetup& l, double v0, double max_p
   return pj;
 }
 
+std::string missing_modes(const io::Plant& p) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3g", p.operating_point_V);
+  const std::string at = buf;
+  if (p.positive_mode < 0 && p.negative_mode < 0) return "no charging and no discharging mode at V_TM = " + at + " V";
+  if (p.negative_mode < 0) return "no discharging mode at V_TM = " + at + " V (no LED and bias lowers the potential there)";
+  if (p.positive_mode < 0) return "no charging mode at V_TM = " + at + " V (no LED and bias raises the potential there)";
+  return "";
+}
+
 ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<bool>* stop, bool over_ranks) {
   const auto t0 = std::chrono::steady_clock::now();
   const int n = std::max(1, s.ensemble_seeds);

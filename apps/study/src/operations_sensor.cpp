@@ -1,5 +1,6 @@
 // A sensor's description (inspect --json), its capacitance by walk on spheres and CAP.json, and
 // its files (mesh and SENSOR.toml as one set).
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -73,19 +74,39 @@ nlohmann::json inspect_json(const io::LoadedSensor& ls, const MeshChecks& checks
   return j;
 }
 
-electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& ls, const MeshChecks& checks, double target_rel_stderr,
-                                                       unsigned long long seed, long long threads, long long max_walks) {
-  if (!(target_rel_stderr > 0 && target_rel_stderr <= 0.5)) throw InputError("--target-stderr must be in (0, 0.5]");
-  if (max_walks < 1000 || max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
-  if (!checks.test_mass_present) throw InputError(ls.path, 0, 0, "the sensor has no test-mass surface: the capacitance needs a TM");
-  if (!checks.test_mass_closed) throw InputError(ls.path, 0, 0, "the test mass is not closed: the capacitance needs a closed TM surface");
-  // The walks take the side of a housing triangle opposite its normal for the housing's outside:
-  // a surface that partly faces away from the TM would swallow them there.
-  if (!checks.housing_faces_cavity)
-    throw InputError(ls.path, 0, 0, "a housing surface partly faces away from the test mass (see the warning above): the capacitance needs every housing "
-                                    "surface's normals toward the cavity (fix the mesh's winding)");
-  // The TM's enclosed volume (divergence theorem over its triangles) against its bounding box: a
-  // flat or collapsed TM encloses nothing and its walks would run to the cap.
+namespace {
+std::string mm_box(const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
+  const Eigen::Vector3d d = (hi - lo) / units::mm;
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%.4g x %.4g x %.4g mm", d.x(), d.y(), d.z());
+  return buf;
+}
+}  // namespace
+
+void check_tm_in_housing(const io::LoadedSensor& ls) {
+  if (const TmHousingFit f = tm_housing_fit(ls.model); f.both_present) {
+    const std::string tm = "the test mass (" + mm_box(f.tm_lo_m, f.tm_hi_m) + ")";
+    const std::string housing = "the housing (" + mm_box(f.housing_lo_m, f.housing_hi_m) + ")";
+    if (f.crossing_triangles > 0)
+      throw InputError(ls.path, 0, 0, tm + " intersects the housing: " + std::to_string(f.crossing_triangles) +
+                                          " TM triangles cross housing triangles (the TM must float free in the cavity)");
+    if ((f.housing_lo_m.array() >= f.tm_lo_m.array()).all() && (f.housing_hi_m.array() <= f.tm_hi_m.array()).all())
+      throw InputError(ls.path, 0, 0, housing + " lies inside " + tm +
+                                          ": the housing must enclose the TM (check the bodies of the [[surfaces]] entries and mesh.unit)");
+    constexpr double kMinClearance_m = 1e-6;  // the smallest gap a pair may have (DESIGN.md "Pairs")
+    if (f.clearance_m < kMinClearance_m) {
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "%.3g um", f.clearance_m / 1e-6);
+      throw InputError(ls.path, 0, 0, tm + " touches the housing: their closest approach is " + std::string(buf) +
+                                          ", less than 1 um (the TM must float free in the cavity)");
+    }
+  }
+}
+
+namespace {
+/// The TM's enclosed volume (divergence theorem over its triangles) against its bounding box: a
+/// flat or collapsed TM encloses nothing (and its walks would run to the cap).
+void check_tm_volume(const io::LoadedSensor& ls) {
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
   double volume = 0;
   for (std::size_t t = 0; t < ls.model.triangles.size(); ++t) {
@@ -104,6 +125,43 @@ electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& l
   if (!(std::abs(volume) > 1e-9 * diag * diag * diag))
     throw InputError(ls.path, 0, 0, "the test mass encloses no volume (" + std::to_string(std::abs(volume) * 1e9) + " mm^3 for a " +
                                         std::to_string(diag * 1e3) + " mm bounding-box diagonal): a flat or collapsed TM has no capacitance");
+}
+}  // namespace
+
+void check_pairs_found(const io::LoadedSensor& ls, const Pairing& pairing) {
+  const SensorModel& m = ls.model;
+  const bool tm = std::any_of(m.triangle_surface.begin(), m.triangle_surface.end(),
+                              [&](int s) { return m.surfaces[static_cast<std::size_t>(s)].body == Body::test_mass; });
+  if (tm && pairing.pairs.empty())
+    throw InputError(ls.path, 0, 0, "the test mass faces no housing surface (0 pairs): the rays along the TM's outward normals meet no housing "
+                                    "surface (check that the housing's normals face the cavity and that it encloses the TM)");
+}
+
+CheckedGeometry checked_geometry(io::LoadedSensor& ls) {
+  // How the bodies sit does not depend on their triangles' winding: refused before any warning.
+  check_tm_in_housing(ls);
+  CheckedGeometry g;
+  g.checks = check_mesh(ls.model, true);
+  for (const auto& w : g.checks.warnings) warn(w);
+  if (g.checks.test_mass_closed) check_tm_volume(ls);
+  g.pairing = compute_pairs(ls.model);
+  check_pairs_found(ls, g.pairing);
+  for (const auto& w : pairing_warnings(g.pairing)) warn(w);
+  return g;
+}
+
+electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& ls, const MeshChecks& checks, double target_rel_stderr,
+                                                       unsigned long long seed, long long threads, long long max_walks) {
+  if (!(target_rel_stderr > 0 && target_rel_stderr <= 0.5)) throw InputError("--target-stderr must be in (0, 0.5]");
+  if (max_walks < 1000 || max_walks > 10000000000LL) throw InputError("--max-walks must be in 1000..1e10");
+  if (!checks.test_mass_present) throw InputError(ls.path, 0, 0, "the sensor has no test-mass surface: the capacitance needs a TM");
+  if (!checks.test_mass_closed) throw InputError(ls.path, 0, 0, "the test mass is not closed: the capacitance needs a closed TM surface");
+  // The walks take the side of a housing triangle opposite its normal for the housing's outside:
+  // a surface that partly faces away from the TM would swallow them there.
+  if (!checks.housing_faces_cavity)
+    throw InputError(ls.path, 0, 0, "a housing surface partly faces away from the test mass (see the warning above): the capacitance needs every housing "
+                                    "surface's normals toward the cavity (fix the mesh's winding)");
+  check_tm_volume(ls);
   electrostatics::CapacitanceOptions opt;
   opt.target_rel_stderr = target_rel_stderr;
   opt.seed = seed;

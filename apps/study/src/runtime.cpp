@@ -94,9 +94,29 @@ void parallel_indices(std::size_t n, int workers, const std::function<void(std::
     if (f) std::rethrow_exception(f);
 }
 
+namespace {
+std::mutex g_warnings_mu;
+std::vector<std::string> g_warnings;  // guarded by g_warnings_mu: every warning this process printed
+}  // namespace
+
 void warn(const std::string& what) {
   if (mpi::rank() != 0) return;  // under mpirun every rank reads the same inputs: rank 0 says it once
+  {
+    const std::lock_guard<std::mutex> lock(g_warnings_mu);
+    g_warnings.push_back(what);
+  }
   std::cerr << "photocharge: warning: " << what << "\n";
+}
+
+std::size_t warning_count() {
+  const std::lock_guard<std::mutex> lock(g_warnings_mu);
+  return g_warnings.size();
+}
+
+std::vector<std::string> warnings_since(std::size_t mark) {
+  const std::lock_guard<std::mutex> lock(g_warnings_mu);
+  if (mark >= g_warnings.size()) return {};
+  return {g_warnings.begin() + static_cast<std::ptrdiff_t>(mark), g_warnings.end()};
 }
 const std::atomic<bool>& stop_flag() { return g_stop; }
 void request_stop() { g_stop.store(true); }

@@ -95,6 +95,7 @@ void validate_study_file(const std::string& study_path) { (void)read_study(study
 
 int run_study(const std::string& study_path, const std::string& out_arg, int threads_override) {
   Timer total;
+  const std::size_t warnings_mark = warning_count();
   if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
   const fs::path out_shown(out_arg);
   if (mpi::rank() == 0) {  // what a killed run left beside the results folder (before any check can stop this run)
@@ -132,7 +133,18 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   rq.photons = c.photons;
   rq.scenarios = all;
   rq.full = true;
-  PipelineOut o = pipeline(c, rq, step, nsteps, !root);
+  PipelineOut o;
+  try {
+    o = pipeline(c, rq, step, nsteps, !root);
+  } catch (const InputError& e) {  // a file of the run named where it will be, not in the staging folder
+    std::string file = e.file();
+    if (file.rfind(out.string(), 0) == 0) file = (out_shown / fs::path(file).lexically_relative(out)).string();
+    std::string what = e.what();
+    for (auto p = what.find(out.string()); p != std::string::npos; p = what.find(out.string(), p)) what.replace(p, out.string().size(), out_shown.string());
+    throw InputError(file, e.line(), e.column(), what);
+  }
+  // Scenarios the pipeline skipped (a design property, in the report) leave the list.
+  std::erase_if(all, [&](const ScenarioSource* s) { return !o.metrics.count(s->name); });
 
   std::vector<Stage> stages = o.stages;
   SweepOutcome sweep;
@@ -159,7 +171,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
 
   // Report, from the data written above.
   Timer tr;
-  const ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces};
+  const ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces, warnings_since(warnings_mark)};
   std::string report = report_markdown(ri);
   stages.push_back({"report", tr.s()});
   const json sj = study_json(ri, total.s());

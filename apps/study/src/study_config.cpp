@@ -54,27 +54,72 @@ std::string builtin_photo(const char* text) {
 
 }  // namespace
 
+std::vector<ScenarioSource> builtin_scenarios(bool photoemission) {
+  if (!photoemission)
+    return {{"normal", io::builtin::paper_normal_toml, ""},
+            {"variation", io::builtin::paper_variation_toml, ""},
+            {"disturbance", io::builtin::paper_disturbance_toml, ""},
+            {"normal-noisy", io::builtin::paper_normal_noisy_toml, ""},
+            {"variation-noisy", io::builtin::paper_variation_noisy_toml, ""},
+            {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml, ""},
+            {"mrac", io::builtin::paper_mrac_toml, ""},
+            {"mrac-noisy", io::builtin::paper_mrac_noisy_toml, ""}};
+  // The paper's conditions on the study's own sensor: the photoemission plant of its traced
+  // absorption, emission config and capacitance (names say what each contains).
+  return {{"sensor-normal", builtin_photo(io::builtin::photoemission_normal_toml), ""},
+          {"sensor-variation", builtin_photo(io::builtin::photoemission_variation_toml), ""},
+          {"sensor-disturbance", builtin_photo(io::builtin::photoemission_disturbance_toml), ""},
+          {"sensor-normal-noisy", builtin_photo(io::builtin::photoemission_normal_noisy_toml), ""},
+          {"sensor-variation-noisy", builtin_photo(io::builtin::photoemission_variation_noisy_toml), ""},
+          {"sensor-disturbance-noisy", builtin_photo(io::builtin::photoemission_disturbance_noisy_toml), ""},
+          {"sensor-disturbance-saturated", builtin_photo(io::builtin::photoemission_disturbance_saturated_toml), ""}};
+}
+
+std::string builtin_scenarios_text() {
+  std::ostringstream r;
+  r << "built-in scenarios (by name in STUDY.toml [scenarios] linear = [...] or photoemission = [...]):\n";
+  for (bool photo : {false, true}) {
+    r << (photo ? "\nphotoemission (the physical plant of the study's own sensor, emission config and capacitance):\n"
+                : "\nlinear (the source paper's plant, seed eq. 31):\n");
+    for (const ScenarioSource& s : builtin_scenarios(photo)) {
+      const toml::table t = toml::parse(s.text, std::string_view(s.name));
+      const double duration = t["simulation"]["duration_s"].value_or(0.0);
+      std::string noise, controllers;
+      for (const char* k : {"shot_noise_e_per_s_rtHz", "charge_noise_fC_rtHz", "voltage_noise_uV_rtHz"})
+        if (t["environment"][k].value_or(0.0) > 0 || t["measurement"][k].value_or(0.0) > 0) noise = ", with noise";
+      if (const auto* cs = t["controllers"].as_array())
+        for (const auto& cn : *cs)
+          if (const auto* ct = cn.as_table()) controllers += (controllers.empty() ? "" : " ") + std::string((*ct)["name"].value_or(""));
+      char line[256];
+      std::snprintf(line, sizeof line, "  %-30s %7.0f s%s; controllers %s\n", s.name.c_str(), duration, noise.c_str(), controllers.c_str());
+      r << line;
+    }
+  }
+  return r.str();
+}
+
+std::string sensor_emission_text() {
+  // The paper's photoemission values (yields, work function, energies, biases, LED powers) on
+  // the study's own sensor: its C_T and couplings come from its capacitance.json (tm_capacitance_pF
+  // not pinned) and the TM follows the electrodes through them.
+  toml::table t = toml::parse(std::string_view(io::builtin::emission_paper_toml), std::string_view("emission-paper.toml"));
+  toml::table* el = t["electrodes"].as_table();
+  if (!el) throw std::logic_error("the built-in emission config has no [electrodes]");
+  el->erase("tm_capacitance_pF");
+  el->insert_or_assign("tm_coupling", "capacitive");
+  return "# The source paper's photoemission values (examples/emission-paper.toml) on this study's sensor: C_T and the\n"
+         "# TM's couplings from its capacitance.json, the TM following the electrodes (tm_coupling = \"capacitive\").\n" +
+         io::toml_text(t);
+}
+
+bool on_default_sensor(const StudyConfig& c) { return c.sensor_path.empty() && c.grs_text == io::grs_toml(default_grs_config()); }
+
 StudyConfig default_study() {
   StudyConfig c;
   c.grs_text = io::grs_toml(default_grs_config());
-  c.emission_text = io::builtin::emission_paper_toml;
-  c.linear = {{"normal", io::builtin::paper_normal_toml, ""},
-              {"variation", io::builtin::paper_variation_toml, ""},
-              {"disturbance", io::builtin::paper_disturbance_toml, ""},
-              {"normal-noisy", io::builtin::paper_normal_noisy_toml, ""},
-              {"variation-noisy", io::builtin::paper_variation_noisy_toml, ""},
-              {"disturbance-noisy", io::builtin::paper_disturbance_noisy_toml, ""},
-              {"mrac", io::builtin::paper_mrac_toml, ""},
-              {"mrac-noisy", io::builtin::paper_mrac_noisy_toml, ""}};
-  // The paper's conditions on the study's own sensor: the photoemission plant of its traced
-  // absorption, emission config and capacitance (names say what each contains).
-  c.photo = {{"sensor-normal", builtin_photo(io::builtin::photoemission_normal_toml), ""},
-             {"sensor-variation", builtin_photo(io::builtin::photoemission_variation_toml), ""},
-             {"sensor-disturbance", builtin_photo(io::builtin::photoemission_disturbance_toml), ""},
-             {"sensor-normal-noisy", builtin_photo(io::builtin::photoemission_normal_noisy_toml), ""},
-             {"sensor-variation-noisy", builtin_photo(io::builtin::photoemission_variation_noisy_toml), ""},
-             {"sensor-disturbance-noisy", builtin_photo(io::builtin::photoemission_disturbance_noisy_toml), ""},
-             {"sensor-disturbance-saturated", builtin_photo(io::builtin::photoemission_disturbance_saturated_toml), ""}};
+  c.emission_text = sensor_emission_text();
+  c.linear = builtin_scenarios(false);
+  c.photo = builtin_scenarios(true);
   return c;
 }
 
@@ -187,8 +232,17 @@ void read_scenarios_table(const io::TomlReader& root, StudyConfig& c, const std:
     auto list = [&](const char* key, std::vector<ScenarioSource>& out) {
       if (!s->has(key)) return;
       out.clear();
+      const std::vector<ScenarioSource> builtin = builtin_scenarios(std::string(key) == "photoemission");
       for (const std::string& f : s->strings(key)) {
+        // A built-in scenario by its name (unless a file of that very name is there).
+        const auto b = std::find_if(builtin.begin(), builtin.end(), [&](const ScenarioSource& x) { return x.name == f; });
         const std::string p = rel(f);
+        if (b != builtin.end() && !fs::exists(p)) {
+          out.push_back(*b);
+          continue;
+        }
+        if (!fs::exists(p) && f.find('/') == std::string::npos && fs::path(f).extension() != ".toml")
+          throw s->error(key, "'" + f + "' names neither a file nor a built-in " + key + " scenario (photocharge run --list-scenarios lists them)");
         (void)io::read_scenario(p, false);  // every scenario is checked before the first stage runs
         out.push_back({fs::path(p).stem().string(), io::read_file(p), p});
       }
@@ -239,6 +293,8 @@ std::vector<io::TomlReader> read_sweep_tables(const io::TomlReader& root, StudyC
     sweep_photons = t.integer_or("photons", sweep_photons);
     sweep_scenario = t.string_or("scenario", sweep_scenario);
     sweep_duration = t.number_or("duration_s", 0.0);
+    c.sweep_requirement_mV = t.number_or("requirement_mV", c.sweep_requirement_mV);
+    if (!(c.sweep_requirement_mV > 0 && c.sweep_requirement_mV <= 1e6)) throw t.error("requirement_mV", "must be in (0, 1e6] mV");
     t.finish();
   }
   const auto sweep_tables = root.tables("sweep");

@@ -16,6 +16,7 @@
 #include "photocharge/io/capacitance_io.hpp"
 #include "photocharge/io/emission_io.hpp"
 #include "photocharge/io/sensor_io.hpp"
+#include "photocharge/study/operations.hpp"
 #include "photocharge/study/systematics.hpp"
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/geometry/analysis.hpp"
@@ -35,6 +36,10 @@ struct ScenarioSource {
   std::string name, text;  // text may hold @absorption, @emission, @plant
   std::string path;        // the user's file ("" = built in): its relative paths are against its folder
 };
+
+/// The built-in scenarios: the paper's on its linear plant, or the paper's conditions on the
+/// study's photoemission plant (their texts name @absorption, @emission, @plant, @capacitance).
+std::vector<ScenarioSource> builtin_scenarios(bool photoemission);
 
 /// One [[sweep]] block: a parameter (geometry.*, sensor.*, emission.* or scenario.*) and its values.
 struct Sweep {
@@ -85,6 +90,7 @@ struct StudyConfig {
   double duration_override_s = 0, hold_override_s = 0;
   std::vector<Sweep> sweeps;
   SweepCombine sweep_combine = SweepCombine::grid;
+  double sweep_requirement_mV = 0.1;  ///< [sweeps] requirement_mV: a point meets it when a controller's steady max error is at most this
   std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
   int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations of every noisy scenario (and sweep point)
@@ -93,6 +99,12 @@ struct StudyConfig {
 
 /// The built-in default study (the default sensor, the paper's scenarios and the photoemission ones).
 StudyConfig default_study();
+/// The emission config of a study without [emission] config: the paper's photoemission values,
+/// with C_T and the couplings of the study's own sensor (tm_coupling = "capacitive").
+std::string sensor_emission_text();
+/// The study runs on the built-in default (LPF-like) sensor: the paper's published numbers are a
+/// fair comparison only then.
+bool on_default_sensor(const StudyConfig& c);
 /// Reads STUDY.toml over the default; validates every input (the geometry and emission files,
 /// every scenario, every sweep point) before anything runs. Throws InputError.
 StudyConfig read_study(const std::string& path);
@@ -132,8 +144,9 @@ struct PipelineOut {
   io::LoadedSensor sensor;
   Pairing pairing;
   AbsorptionTable table;
-  io::Plant plant;          ///< with the emission config's coupling (the paper's: decoupled)
-  io::Plant plant_coupled;  ///< the field solution's C_T and couplings, capacitive
+  io::Plant plant;            ///< with the emission config's coupling (the scenarios' plant)
+  io::Plant plant_decoupled;  ///< the same C_T, the TM decoupled from the electrodes (seed eq. 12)
+  io::Plant plant_coupled;    ///< the field solution's C_T and couplings, capacitive
   io::SensorCapacitance capacitance;
   electrostatics::CapacitanceResult capacitance_result;
   json equilibria;
@@ -143,6 +156,8 @@ struct PipelineOut {
   double trace_photons_per_s = 0;
   bool traced = false;  ///< this pass ran its own trace (a reused one: false)
   std::string scenario_error;  ///< with PipelineRequest::scenario_errors_are_results: why the closed loop did not run
+  bool field_reused = false;  ///< the capacitance is field_from's (the same mesh)
+  std::vector<std::string> skipped_scenarios;  ///< photoemission scenarios not run: the actuator lacks a mode (missing_modes)
 };
 
 /// What one pass of the pipeline runs: the study itself or one sweep point.
@@ -155,6 +170,7 @@ struct PipelineRequest {
   double duration_override = 0;
   bool full = false;                  ///< the study itself: the map, the capacitance at full precision
   const PipelineOut* reuse = nullptr;  ///< skip geometry, trace and capacitance: take them from this run
+  const PipelineOut* field_from = nullptr;  ///< a run whose capacitance holds where the mesh is its own (hash)
   fs::path reuse_dir;                 ///< its folder (absorption.json, capacitance.json are copied)
   /// A sweep point: a scenario this design cannot run (no discharging mode, ...) is recorded in
   /// PipelineOut::scenario_error instead of ending the study.
@@ -191,8 +207,10 @@ struct ReportInputs {
   const std::string& sweep_csv;
   const std::vector<std::string>& sweep_notes;
   int traces = 1;  ///< ray traces the study ran (itself and its sweep points that needed one)
+  std::vector<std::string> warnings;  ///< every warning the run printed
 };
 std::string report_markdown(const ReportInputs& in);
+/// "" when the plant has both a charging and a discharging mode at its operating point; else what it lacks.
 json study_json(const ReportInputs& in, double wall_time_s);
 
 }  // namespace photocharge::study

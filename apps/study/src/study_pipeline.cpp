@@ -93,9 +93,7 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
     o.sensor = io::read_sensor(c.sensor_path);
   }
   for (const auto& w : o.sensor.warnings) warn(w);
-  for (const auto& w : check_mesh(o.sensor.model, true).warnings) warn(w);
-  o.pairing = compute_pairs(o.sensor.model);
-  for (const auto& w : pairing_warnings(o.pairing)) warn(w);
+  o.pairing = checked_geometry(o.sensor).pairing;
   o.stages.push_back({"geometry", tg.s()});
   if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
                                            std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
@@ -209,24 +207,37 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
 }
 
 /// The TM's capacitances (capacitance.json): C_T and the couplings the emission model takes.
-void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, bool full, Progress pr) {
+void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, bool full, const PipelineOut* field_from, Progress pr) {
   Timer tc;
   electrostatics::CapacitanceOptions opt;
   opt.seed = c.seed;
   opt.threads = c.threads;
   opt.target_rel_stderr = full ? c.capacitance_stderr : std::max(c.capacitance_stderr, 1e-2);
   opt.stop = &stop_flag();
-  try {
-    o.capacitance_result = electrostatics::tm_capacitance(o.sensor.model, opt);
-  } catch (const InputError& e) {
-    throw InputError(o.sensor.path, 0, 0, e.what());
+  // The field depends on the mesh and on which surface each triangle belongs to, not on the
+  // sources or materials: a point on the study's mesh (the same hash) keeps the study's solution.
+  const bool same_field = field_from && !field_from->sensor.mesh_sha256.empty() && field_from->sensor.mesh_sha256 == o.sensor.mesh_sha256 &&
+                          field_from->sensor.model.triangles == o.sensor.model.triangles &&
+                          field_from->sensor.model.triangle_surface == o.sensor.model.triangle_surface &&
+                          field_from->sensor.model.surfaces.size() == o.sensor.model.surfaces.size();
+  if (same_field) {
+    o.capacitance_result = field_from->capacitance_result;
+    opt.target_rel_stderr = c.capacitance_stderr;
+    o.field_reused = true;
+  } else {
+    try {
+      o.capacitance_result = electrostatics::tm_capacitance(o.sensor.model, opt);
+    } catch (const InputError& e) {
+      throw InputError(o.sensor.path, 0, 0, e.what());
+    }
   }
   const auto& r = o.capacitance_result;
   check_capacitance_result(r, o.sensor.path);
   if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty()) warn("capacitance: " + w);
-  const json prov = {{"version", photocharge::version},      {"sensor", o.sensor.path}, {"mesh_sha256", o.sensor.mesh_sha256},
-                     {"seed", opt.seed},                      {"target_rel_stderr", opt.target_rel_stderr},
-                     {"walks", r.walks},                      {"threads", r.threads},    {"wall_s", r.wall_s}};
+  json prov = {{"version", photocharge::version},      {"sensor", o.sensor.path}, {"mesh_sha256", o.sensor.mesh_sha256},
+               {"seed", opt.seed},                      {"target_rel_stderr", opt.target_rel_stderr},
+               {"walks", r.walks},                      {"threads", r.threads},    {"wall_s", r.wall_s}};
+  if (same_field) prov["field"] = "the study's solution (the same mesh, sha256)";
   const json j = io::capacitance_json(o.sensor.model, o.pairing, r, prov);
   io::require_finite(j, o.sensor.path);
   io::write_atomic((dir / "capacitance.json").string(), j.dump(1) + "\n");
@@ -249,14 +260,44 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   const int nsteps = pr.nsteps;
   const bool quiet = pr.quiet;
   Timer te;
-  io::write_atomic((dir / "emission.toml").string(), emission_text);
-  emission::EmissionConfig ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  std::string text = emission_text;
+  if (c.emission_path.empty()) {
+    // The built-in config powers the paper's two LEDs: here only those this sensor has.
+    toml::table t = toml::parse(text, std::string_view("emission.toml"));
+    if (auto* srcs = t["sources"].as_table()) {
+      std::vector<std::string> gone;
+      for (const auto& [name, v] : *srcs)
+        if (!o.table.find_source(std::string(name.str()))) gone.emplace_back(name.str());
+      for (const auto& n : gone) srcs->erase(n);
+      if (!gone.empty()) text = "# The built-in emission config on this sensor's sources.\n" + io::toml_text(t);
+    }
+  }
+  io::write_atomic((dir / "emission.toml").string(), text);
+  emission::EmissionConfig ec;
+  try {
+    ec = io::read_emission_config((dir / "emission.toml").string(), o.table);
+  } catch (const InputError& e) {
+    // The run's copy is not where the user looks (nor, after a failure, anywhere): name theirs.
+    if (e.file() != (dir / "emission.toml").string()) throw;
+    const bool verbatim = !c.emission_path.empty() && io::read_file(c.emission_path) == text;
+    throw InputError(c.emission_path.empty() ? (c.path.empty() ? "the built-in study" : c.path) : c.emission_path, verbatim ? e.line() : 0,
+                     verbatim ? e.column() : 0, e.what());
+  }
   if (auto w = io::apply_capacitance(ec, o.capacitance, c.emission_path.empty() ? "the built-in emission config" : c.emission_path)) warn(*w);
   const emission::PhotoemissionModel model(o.table, ec);
   std::vector<int> all_sources;
   for (int s = 0; s < model.source_count(); ++s) {
     const std::string& name = model.source_name(s);
-    if (!ec.source_power_W.count(name)) throw InputError((dir / "emission.toml").string(), 0, 0, "source '" + name + "' has no [sources." + name + "] power_nW");
+    if (!ec.source_power_W.count(name)) {
+      if (!c.emission_path.empty())
+        throw InputError(c.emission_path, 0, 0, "source '" + name + "' of the sensor has no [sources." + name + "] power_nW");
+      // The built-in config knows the paper's two LEDs only: the study must say how bright the others are.
+      std::string known;
+      for (const auto& [n, p] : ec.source_power_W) known += (known.empty() ? "" : ", ") + n;
+      throw InputError(c.path.empty() ? "the built-in study" : c.path, 0, 0,
+                       "the sensor's source '" + name + "' has no power: the built-in emission config gives power_nW to " + known +
+                           " only; give [emission] config = \"EMISSION.toml\" with [sources." + name + "] power_nW");
+    }
     all_sources.push_back(s);
   }
   const io::Curves curves = io::discharge_curves(model, ec, all_sources, c.biases, c.vmin, c.vstep, c.vmax);
@@ -295,8 +336,17 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   const json pj = io::plant_json(o.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission.toml"}});
   io::require_finite(pj, em_cause);
   io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");
-  // The same actuator with the TM following the electrodes through the field solution's
-  // capacitances (and its C_T), beside the configured one.
+  // The same actuator with the TM decoupled (seed eq. 12, the configured C_T) and with the TM
+  // following the electrodes through the field solution's capacitances (and its C_T), beside
+  // the configured one.
+  emission::EmissionConfig decoupled = ec;
+  decoupled.tm_coupling = emission::TmCoupling::none;
+  o.plant_decoupled = emission::summarize_actuator(emission::PhotoemissionModel(o.table, decoupled), decoupled, c.v0);
+  const json pd = io::plant_json(o.plant_decoupled, {{"version", photocharge::version}, {"absorption", "absorption.json"},
+                                                     {"emission", "emission.toml"}, {"capacitance", "capacitance.json"},
+                                                     {"note", "tm_coupling = none (seed eq. 12) with emission.toml's C_T, whatever emission.toml says of the coupling"}});
+  io::require_finite(pd, em_cause);
+  io::write_atomic((dir / "plant-decoupled.json").string(), pd.dump(1) + "\n");
   emission::EmissionConfig coupled = ec;
   coupled.tm_coupling = emission::TmCoupling::capacitive;
   coupled.tm_capacitance_F.reset();
@@ -428,11 +478,25 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     geometry_stage(o, c, rq.grs_text, rq.sensor_edits, rq.dir, rq.display_dir, pr);
     trace_stage(o, c, rq.dir, rq.photons, rq.full, pr);
     o.traced = true;
-    capacitance_stage(o, c, rq.dir, rq.full, pr);
+    capacitance_stage(o, c, rq.dir, rq.full, rq.field_from, pr);
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
   if (!rq.scenario_errors_are_results) {
-    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr, rq.full, rq.display_dir);
+    // A sensor whose actuator lacks a charging or a discharging mode is a finding of the study,
+    // not an error: its photoemission scenarios (which need both) are skipped and the report says why.
+    std::vector<const ScenarioSource*> run;
+    const std::string missing = missing_modes(o.plant);
+    for (const ScenarioSource* s : rq.scenarios) {
+      const bool photo = std::any_of(c.photo.begin(), c.photo.end(), [&](const ScenarioSource& p) { return &p == s || p.name == s->name; });
+      if (photo && !missing.empty()) o.skipped_scenarios.push_back(s->name);
+      else run.push_back(s);
+    }
+    if (!o.skipped_scenarios.empty()) {
+      std::string names;
+      for (const auto& n : o.skipped_scenarios) names += (names.empty() ? "" : ", ") + n;
+      warn("this sensor's actuator has " + missing + ": the closed loop cannot close on its plant; skipped " + names);
+    }
+    scenario_stage(o, c, rq.dir, run, rq.duration_override, pr, rq.full, rq.display_dir);
     return o;
   }
   try {
@@ -443,6 +507,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
   }
   return o;
 }
+
 
 }  // namespace photocharge::study
 

@@ -2,6 +2,8 @@
 // the study wrote.
 #include "study_internal.hpp"
 
+#include <algorithm>
+#include <set>
 #include <cmath>
 #include <cstdio>
 #include <sstream>
@@ -105,15 +107,30 @@ std::string sweep_table(const ReportInputs& in) {
   r << "\n|";
   for (std::size_t i = 0; i < label.size(); ++i) r << "---|";
   r << "\n";
+  auto column = [&](const std::string& name) {
+    const auto it = std::find(head.begin(), head.end(), name);
+    return it == head.end() ? head.size() : static_cast<std::size_t>(it - head.begin());
+  };
   std::size_t rows = 0;
   while (std::getline(ss, line) && rows < 200) {
     const auto cells = csv_cells(line);
-    r << "|";
-    for (std::size_t i : pick) {
-      const std::string v = i < cells.size() ? cells[i] : "";
+    auto at = [&](std::size_t i) { return i < cells.size() ? cells[i] : std::string(); };
+    auto shown = [&](const std::string& v) {
       char* end = nullptr;
       const double d = std::strtod(v.c_str(), &end);
-      r << " " << (!v.empty() && end && *end == 0 ? g3(d) : v.empty() ? std::string("-") : v) << " |";
+      return !v.empty() && end && *end == 0 ? g3(d) : v.empty() ? std::string("-") : v;
+    };
+    r << "|";
+    for (std::size_t i : pick) {
+      std::string text = shown(at(i));
+      const std::string& h = head[i];
+      if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) {
+        // An ensemble's mean ± std; a check mark where the controller meets the requirement.
+        const std::string ctrl = h.substr(0, h.size() - 20);
+        if (const std::string m = at(column(h + ".mean")); !m.empty()) text = shown(m) + " ± " + shown(at(column(h + ".std")));
+        if (at(column(ctrl + ".meets_requirement")) == "yes") text += " ✓";
+      }
+      r << " " << text << " |";
     }
     r << "\n";
     ++rows;
@@ -126,6 +143,11 @@ std::string sweep_table(const ReportInputs& in) {
 }  // namespace
 
 namespace {
+std::string coupling_name(const io::Plant& p) {
+  return p.coupling.mode == emission::TmCoupling::none ? "none (the seed's eq. 12: the TM does not follow the electrodes)"
+                                                       : "capacitive (the TM follows the electrodes through its capacitances)";
+}
+
 /// The title line: version, study, trace and sensor.
 void report_header(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
@@ -136,7 +158,28 @@ void report_header(std::ostringstream& r, const ReportInputs& in) {
     << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : study_path)
     << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor `" << o.sensor.path << "` ("
     << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
-    << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n";
+    << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n"
+    << "Photoemission: " << (c.emission_path.empty() ? "the source paper's yields, work function and LED powers (built in)" : "`" + c.emission_path + "`")
+    << "; the scenarios' plant (`plant.json`) has C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source
+    << ") and TM coupling " << coupling_name(o.plant) << ".\n\n";
+}
+
+/// What the run knows of the cavity's openings: the generator's ports, or the mesh's escape.
+std::string openings_sentence(const ReportInputs& in) {
+  const StudyConfig& c = in.config;
+  if (!c.sensor_path.empty() || c.grs_text.empty()) return "The sensor is an imported mesh; its openings show in the escaped column.\n";
+  GrsConfig g;
+  try {
+    g = io::read_grs_config(toml::parse(std::string_view(c.grs_text), std::string_view("grs.toml")), "grs.toml");
+  } catch (const std::exception&) {
+    return "";
+  }
+  if (g.ports.empty()) return "The generated cavity has no ports.\n";
+  std::string s = "The generated cavity's openings: ";
+  for (std::size_t i = 0; i < g.ports.size(); ++i)
+    s += (i ? ", " : "") + g.ports[i].name + " " + g3(g.ports[i].rect.size_u_m / units::mm) + " x " + g3(g.ports[i].rect.size_v_m / units::mm) + " mm in the " +
+         std::string(to_string(g.ports[i].rect.face)) + " wall";
+  return s + ".\n";
 }
 
 /// Where the UV light goes: the trace's split per source, systematics, maps.
@@ -144,21 +187,36 @@ void report_absorption(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
   const bool figures = in.figures;
   const auto& T = o.table;
+  const bool lpf = on_default_sensor(in.config);
   r << "## Absorption of the UV light (ray trace)\n\n"
     << "Fractions of each LED's emitted power (`absorption.json`). *Paired housing* is the part absorbed on housing "
        "triangles that face the TM (the photoemission model's housing side); *unpaired* housing faces no TM (grooves, port walls, wall area beyond the TM's footprint). "
        "`absorption.md` and `absorption.csv` have every surface, electrode role and pair.\n\n"
-    << "| source | TM % | housing % | paired housing % | unpaired housing % | escaped % | paper TM % | paper housing % |\n|---|---|---|---|---|---|---|---|\n";
+    << "| source | TM % | housing % | paired housing % | unpaired housing % | escaped % |" << (lpf ? " paper TM % | paper housing % |" : "")
+    << "\n|---|---|---|---|---|---|" << (lpf ? "---|---|" : "") << "\n";
   const std::map<std::string, std::pair<double, double>> paper_abs = {{"led_tm", {53.58, 25.15}}, {"led_eh", {17.25, 60.83}}};
   for (const auto& s : T.sources) {
     const auto pa = paper_abs.count(s.name) ? paper_abs.at(s.name) : std::pair<double, double>{NAN, NAN};
     r << "| " << s.name << " | " << pct(s.test_mass_absorbed) << " ± " << g3(100 * s.test_mass_stderr) << " | " << pct(s.housing_absorbed)
       << " ± " << g3(100 * s.housing_stderr) << " | " << group_pct(s, "housing_paired", paired_housing(s)) << " | "
-      << group_pct(s, "housing_unpaired", s.housing_absorbed - paired_housing(s)) << " | " << pct(s.escaped) << " | "
-      << (std::isnan(pa.first) ? "-" : g3(pa.first)) << " | " << (std::isnan(pa.second) ? "-" : g3(pa.second)) << " |\n";
+      << group_pct(s, "housing_unpaired", s.housing_absorbed - paired_housing(s)) << " | " << pct(s.escaped) << " |";
+    if (lpf) r << " " << (std::isnan(pa.first) ? "-" : g3(pa.first)) << " | " << (std::isnan(pa.second) ? "-" : g3(pa.second)) << " |";
+    r << "\n";
   }
-  r << "\nThe cavity is closed but for two 1.6 mm ports, so almost no light escapes; the paper's missing ~21 % went to the "
-       "electrode gaps and structures its Geant4 model ignored. Compare the TM share of the absorbed light, TM / (TM + housing).\n\n";
+  r << "\n" << openings_sentence(in);
+  for (const auto& s : T.sources) {
+    const double absorbed = s.test_mass_absorbed + s.housing_absorbed;
+    r << s.name << ": " << pct(s.escaped) << " % escapes, the TM takes " << (absorbed > 0 ? pct(s.test_mass_absorbed / absorbed) : std::string("-"))
+      << " % of what is absorbed (TM / (TM + housing))";
+    if (lpf && paper_abs.count(s.name)) {
+      const auto pa = paper_abs.at(s.name);
+      r << "; the paper's Geant4 table: " << g3(pa.first / (pa.first + pa.second) * 100) << " % of the absorbed, with "
+        << g3(100 - pa.first - pa.second) << " % of the light in neither column";
+    }
+    if (s.escaped > 0.5) r << " — most of this source's light leaves the cavity: check its aim and its port";
+    r << ".\n";
+  }
+  r << "\n";
   if (!o.systematics.is_null()) r << study::systematics_markdown(o.systematics) << "\n";
   if (figures) {
     r << "![absorption](figures/absorption_bars.png)\n\n";
@@ -177,7 +235,8 @@ void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
     r << "## Electrostatics: the TM's capacitance (walk on spheres)\n\n"
       << "From the mesh (`capacitance.json`, " << cr.walks << " walks, seed " << cr.seed << "): C_T = " << g3(cr.C_T_F / pF) << " ± "
       << g3(cr.C_T_stderr_F / pF) << " pF, against the parallel-plate estimate " << g3(o.pairing.capacitance_F / pF)
-      << " pF (fringe fields: " << g3(100 * (cr.C_T_F / o.pairing.capacitance_F - 1)) << " %) and LISA Pathfinder's published 34.2 pF. "
+      << " pF (fringe fields: " << g3(100 * (cr.C_T_F / o.pairing.capacitance_F - 1)) << " %)"
+      << (on_default_sensor(in.config) ? " and LISA Pathfinder's published 34.2 pF" : "") << ". "
       << "The housing surfaces carry " << g3(cr.housing_sum_F / pF) << " ± " << g3(cr.housing_sum_stderr_F / pF) << " pF of it, "
       << g3(cr.outside_F / pF) << " pF couples through openings in the housing to the outside (sum rule).\n\n";
     std::map<std::string, double> by_role;  // summed C_k per electrode role
@@ -185,20 +244,20 @@ void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
     r << "| electrodes | C pF | C / C_T |\n|---|---|---|\n";
     for (const auto& [role, C] : by_role) r << "| " << role << " | " << g3(C / pF) << " | " << g3(C / cr.C_T_F) << " |\n";
     const auto& k = o.plant_coupled.coupling;
-    r << "\nThe emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source << ") with "
-      << (o.plant.coupling.mode == emission::TmCoupling::none ? "the seed's decoupled TM (eq. 12)" : "the TM following the electrodes")
-      << ". Coupled through the field solution, the TM moves by " << g3(k.offset_V_per_bias_V) << " V per volt of bias and carries "
-      << g3(k.ac_amplitude_V) << " V of the injection drive, in phase; the actuator side by side (`plant.json`, `plant-coupled.json`):\n\n"
-      << "| | decoupled (eq. 12) | coupled (field C_k, C_T) |\n|---|---|---|\n"
-      << "| C_T pF | " << g3(o.plant.capacitance_pF) << " | " << g3(o.plant_coupled.capacitance_pF) << " |\n"
-      << "| rho+ mV/s | " << g3(o.plant.rho_pos_mV_per_s) << " | " << g3(o.plant_coupled.rho_pos_mV_per_s) << " |\n"
-      << "| rho- mV/s | " << g3(o.plant.rho_neg_mV_per_s) << " | " << g3(o.plant_coupled.rho_neg_mV_per_s) << " |\n"
-      << "| k_p 1/s | " << g3(o.plant.k_p_per_s) << " | " << g3(o.plant_coupled.k_p_per_s) << " |\n";
+    const io::Plant &d = o.plant_decoupled, &cp = o.plant_coupled;
+    r << "\nThe scenarios' emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source << ") with TM coupling "
+      << coupling_name(o.plant) << ". Coupled through the field solution, the TM moves by " << g3(k.offset_V_per_bias_V) << " V per volt of bias and carries "
+      << g3(k.ac_amplitude_V) << " V of the injection drive, in phase; the actuator both ways (`plant-decoupled.json`, `plant-coupled.json`):\n\n"
+      << "| | decoupled (eq. 12; C_T " << d.coupling.capacitance_source << ") | coupled (field C_k; C_T " << cp.coupling.capacitance_source << ") |\n|---|---|---|\n"
+      << "| C_T pF | " << g3(d.capacitance_pF) << " | " << g3(cp.capacitance_pF) << " |\n"
+      << "| rho+ mV/s | " << g3(d.rho_pos_mV_per_s) << " | " << g3(cp.rho_pos_mV_per_s) << " |\n"
+      << "| rho- mV/s | " << g3(d.rho_neg_mV_per_s) << " | " << g3(cp.rho_neg_mV_per_s) << " |\n"
+      << "| k_p 1/s | " << g3(d.k_p_per_s) << " | " << g3(cp.k_p_per_s) << " |\n";
     auto mode_name = [](const io::Plant& p, int i) { return i < 0 ? std::string("none") : p.modes[i].source + " at " + g3(p.modes[i].bias_V) + " V"; };
-    r << "| charging mode | " << mode_name(o.plant, o.plant.positive_mode) << " | " << mode_name(o.plant_coupled, o.plant_coupled.positive_mode) << " |\n"
-      << "| discharging mode | " << mode_name(o.plant, o.plant.negative_mode) << " | " << mode_name(o.plant_coupled, o.plant_coupled.negative_mode) << " |\n";
-    for (std::size_t i = 0; i < o.plant.modes.size() && i < o.plant_coupled.modes.size(); ++i) {
-      const auto &a = o.plant.modes[i], &b = o.plant_coupled.modes[i];
+    r << "| charging mode | " << mode_name(d, d.positive_mode) << " | " << mode_name(cp, cp.positive_mode) << " |\n"
+      << "| discharging mode | " << mode_name(d, d.negative_mode) << " | " << mode_name(cp, cp.negative_mode) << " |\n";
+    for (std::size_t i = 0; i < d.modes.size() && i < cp.modes.size(); ++i) {
+      const auto &a = d.modes[i], &b = cp.modes[i];
       r << "| equilibrium " << a.source << " at " << g3(a.bias_V) << " V, V | " << (a.equilibrium_V ? g3(*a.equilibrium_V) : "none") << " | "
         << (b.equilibrium_V ? g3(*b.equilibrium_V) : "none") << " |\n";
     }
@@ -216,12 +275,16 @@ void report_actuator(std::ostringstream& r, const ReportInputs& in) {
   for (const auto& m : o.plant.modes)
     r << "| " << m.source << " | " << g3(m.bias_V) << " | " << g3(m.power_nW) << " | " << g3(m.lin.rate_e_per_s) << " | "
       << g3(m.lin.dvdt_V_per_s * 1e3) << " | " << g3(m.lin.A_TM_per_s) << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : "none") << " |\n";
+  const bool paper_rates = on_default_sensor(in.config) && in.config.emission_path.empty();
+  if (const std::string missing = missing_modes(o.plant); !missing.empty())
+    r << "\nThis actuator has " << missing << ": the switching principle has no pair of modes, so no controller can hold the TM's "
+      << "potential on this sensor's plant" << (o.skipped_scenarios.empty() ? "" : " (its photoemission scenarios were not run)") << ".\n\n";
   if (o.plant.positive_mode >= 0 && o.plant.negative_mode >= 0) {
     const auto& p = o.plant.modes[o.plant.positive_mode];
     const auto& n = o.plant.modes[o.plant.negative_mode];
     r << "\nSwitching principle: raise the potential with " << p.source << " at " << g3(p.bias_V) << " V bias ("
-      << g3(p.lin.rate_e_per_s) << " e/s, paper ≈ 5e5 e/s), lower it with " << n.source << " at " << g3(n.bias_V) << " V ("
-      << g3(n.lin.rate_e_per_s) << " e/s, paper ≈ 3e5 e/s): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
+      << g3(p.lin.rate_e_per_s) << " e/s" << (paper_rates ? ", paper ≈ 5e5 e/s" : "") << "), lower it with " << n.source << " at " << g3(n.bias_V) << " V ("
+      << g3(n.lin.rate_e_per_s) << " e/s" << (paper_rates ? ", paper ≈ 3e5 e/s" : "") << "): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
       << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
   }
   if (figures) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n![switching](figures/fig3_4_switching.png)\n\n";
@@ -280,10 +343,11 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
         const json& a = mj["actuator_authority"];
         r << " The actuator at its " << g3j(a["power_cap_nW"]) << " nW cap discharges " << g3(-a["discharging_mode_start_e_per_s"].get<double>())
           << " e/s at the start and " << g3(-a["discharging_mode_end_e_per_s"].get<double>()) << " e/s at the end (ageing and QY x "
-          << g3j(a["end_scale"]) << ") against charging up to " << g3j(a["charging_asked_max_e_per_s"]) << " e/s: "
-          << (a["cancels_at_end"].get<bool>() ? "it can cancel it throughout."
-                                                : a["cancels_at_start"].get<bool>() ? "it cannot cancel it by the end of the run."
-                                                                                    : "it cannot cancel it even at the start.");
+          << g3j(a["end_scale"]) << ") against up to " << g3j(a.value("demand_discharging_e_per_s", json(nullptr))) << " e/s to cancel (charging "
+          << g3j(a["charging_asked_max_e_per_s"]) << " e/s plus the disturbance's " << g3j(a.value("disturbance_max_e_per_s", json(nullptr))) << " e/s): "
+          << (a["cancels_at_end"].get<bool>() ? "it can cancel both throughout the run."
+                                                : a["cancels_at_start"].get<bool>() ? "it cannot cancel them by the end of the run."
+                                                                                    : "it cannot cancel them even at the start.");
       }
       r << "\n";
     }
@@ -309,12 +373,21 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
       r << ".\n\n";
     }
   }
+  if (physical.empty() && !o.skipped_scenarios.empty()) {
+    r << "### This sensor's plant (photoemission model of `" << o.sensor.path << "`)\n\nNot run: ";
+    for (std::size_t i = 0; i < o.skipped_scenarios.size(); ++i) r << (i ? ", " : "") << o.skipped_scenarios[i];
+    r << ". The actuator has " << missing_modes(o.plant) << " (see the actuator section): the loop cannot close on this sensor's plant.\n\n";
+  }
   if (!physical.empty()) {
     r << "### This sensor's plant (photoemission model of `" << o.sensor.path << "`)\n\n"
       << "The controllers command a rate; the plant turns it into LED power through the switching principle and this sensor's "
          "traced absorption and emission model (C_T = "
       << g3(o.plant.capacitance_pF) << " pF, " << o.plant.coupling.capacitance_source << "; TM coupling "
       << (o.plant.coupling.mode == emission::TmCoupling::none ? "none, the seed's eq. 12" : "capacitive") << ")";
+    if (!o.skipped_scenarios.empty()) {
+      r << "; not run: ";
+      for (std::size_t i = 0; i < o.skipped_scenarios.size(); ++i) r << (i ? ", " : "") << o.skipped_scenarios[i];
+    }
     if (ran(physical, "variation") || ran(physical, "disturbance")) r << "; ageing and QY drift scale the photocurrents";
     r << ".\n\n";
     section(physical, false);
@@ -327,12 +400,96 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
   if (figures && variation_ran) r << "![parameter variation](figures/fig7_variation.png)\n\n";
 }
 
+/// What the sweep's points ran and which design is best under which criterion, from sweep.csv.
+std::string sweep_reading(const ReportInputs& in) {
+  std::istringstream ss(in.sweep_csv);
+  std::string line;
+  std::getline(ss, line);
+  const std::vector<std::string> head = csv_cells(line);
+  std::vector<std::vector<std::string>> rows;
+  while (std::getline(ss, line)) rows.push_back(csv_cells(line));
+  auto col = [&](const std::string& name) {
+    const auto it = std::find(head.begin(), head.end(), name);
+    return it == head.end() ? head.size() : static_cast<std::size_t>(it - head.begin());
+  };
+  auto cell = [&](const std::vector<std::string>& row, std::size_t i) { return i < row.size() ? row[i] : std::string(); };
+  const std::size_t sc = col("scenario"), du = col("duration_s"), best = col("best_for");
+  std::set<std::string> scenarios, durations;
+  for (const auto& row : rows)
+    if (!cell(row, sc).empty()) {
+      scenarios.insert(cell(row, sc));
+      if (!cell(row, du).empty()) durations.insert(g3(std::strtod(cell(row, du).c_str(), nullptr)));
+    }
+  std::ostringstream r;
+  if (scenarios.empty()) return "The sweep's points run no closed loop (no photoemission scenario).\n\n";
+  auto joined = [](const std::set<std::string>& s) {
+    std::string t;
+    for (const auto& x : s) t += (t.empty() ? "" : ", ") + x;
+    return t;
+  };
+  r << "Every point runs the closed loop of `" << joined(scenarios) << "` for " << (durations.empty() ? "-" : joined(durations))
+    << " s; the requirement is a steady maximum error of at most " << g3(in.config.sweep_requirement_mV)
+    << " mV ([sweeps] requirement_mV), ✓ where a controller meets it";
+  bool ensemble = false;
+  for (const auto& h : head) ensemble |= h.size() > 25 && h.compare(h.size() - 25, 25, ".steady_error_max_mV.mean") == 0;
+  if (ensemble) r << " (by the ensemble's mean; the table shows mean ± std over the realisations)";
+  r << ".\n\n";
+  // Per controller: the points that meet it.
+  for (const auto& h : head) {
+    if (h.size() <= 18 || h.compare(h.size() - 18, 18, ".meets_requirement") != 0) continue;
+    const std::string ctrl = h.substr(0, h.size() - 18);
+    std::string pts;
+    std::size_t n = 0;
+    for (const auto& row : rows)
+      if (cell(row, col(h)) == "yes") {
+        ++n;
+        if (n <= 20) pts += (pts.empty() ? "" : ", ") + cell(row, 0);
+      }
+    r << "- " << ctrl << " meets the requirement at "
+      << (n ? std::to_string(n) + " of " + std::to_string(rows.size()) + " points (" + pts + (n > 20 ? ", …" : "") + ")" : "no point") << ".\n";
+  }
+  // The best point per criterion (all tied points), with the values that make it.
+  std::vector<std::string> criteria;
+  for (const auto& row : rows) {
+    const std::string b = cell(row, best);
+    for (std::size_t p = 0; !b.empty() && p <= b.size();) {
+      const std::size_t q = std::min(b.find(';', p), b.size());
+      const std::string crit = b.substr(p, q - p);
+      if (std::find(criteria.begin(), criteria.end(), crit) == criteria.end()) criteria.push_back(crit);
+      p = q + 1;
+    }
+  }
+  std::string bests;
+  for (const auto& crit : criteria) {
+    std::string where, v;
+    std::size_t n = 0;
+    for (const auto& row : rows) {
+      const std::string b = ";" + cell(row, best) + ";";
+      if (b.find(";" + crit + ";") == std::string::npos) continue;
+      if (++n > 5) continue;
+      std::string values;
+      for (const auto& sw : in.config.sweeps) values += (values.empty() ? "" : ", ") + ("`" + sw.parameter + "` = " + cell(row, col(sw.parameter)));
+      where += (where.empty() ? "" : "; ") + ("point " + cell(row, 0) + " (" + values + ")");
+      v = cell(row, col(crit + ".mean")).empty() ? cell(row, col(crit)) : cell(row, col(crit + ".mean"));
+    }
+    if (n > 5) where += "; and " + std::to_string(n - 5) + " more";
+    const std::string unit = crit.size() > 3 && crit.compare(crit.size() - 3, 3, "_mV") == 0 ? " mV" : " s";
+    const std::string what = crit.substr(crit.find('.') + 1);
+    const std::string label = what == "steady_error_max_mV" ? "steady max error" : what == "steady_error_rms_mV" ? "steady rms error" : "settling time";
+    bests += "- " + crit.substr(0, crit.find('.')) + ", " + label + ": " + where + (n > 1 ? " (tied)" : "") + ", " +
+             g3(std::strtod(v.c_str(), nullptr)) + unit + ".\n";
+  }
+  if (!bests.empty()) r << "\nThe best design per criterion (the smallest value over the points whose loop ran and did not diverge):\n\n" << bests;
+  r << "\n";
+  return r.str();
+}
+
 /// The sweep table and its notes.
 void report_sweep(std::ostringstream& r, const ReportInputs& in) {
   const bool figures = in.figures;
   const std::string& sweep_csv = in.sweep_csv;
   if (!sweep_csv.empty()) {
-    r << "## Sweep\n\n" << sweep_table(in) << "\n";
+    r << "## Sweep\n\n" << sweep_reading(in) << sweep_table(in) << "\n";
     for (const auto& n : in.sweep_notes) r << "Note: " << n << ".\n\n";
     if (figures) r << "![sweep](figures/sweep.png)\n\n";
   }
@@ -348,6 +505,10 @@ std::string report_markdown(const ReportInputs& in) {
   report_actuator(r, in);
   report_closed_loop(r, in);
   report_sweep(r, in);
+  r << "## Warnings\n\n";
+  if (in.warnings.empty()) r << "The run printed no warning.\n\n";
+  for (const auto& w : in.warnings) r << "- " << w << "\n";
+  if (!in.warnings.empty()) r << "\n";
   if (!in.figures) r << "(" << in.figure_note << ")\n\n";
   return r.str();
 }

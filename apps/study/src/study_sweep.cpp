@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <limits>
 #include <sstream>
 
 #include "photocharge/study/operations.hpp"
@@ -64,6 +66,7 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
     r.push_back({sw.parameter, v});
   }
   r.push_back({"trace", po.traced ? "point" : "study"});
+  r.push_back({"field", po.traced && !po.field_reused ? "point" : "study"});
   r.push_back({"photons_per_source", std::to_string(po.table.photons_per_source)});
   for (const auto& src : po.table.sources) {
     r.push_back({src.name + ".tm_absorbed", num(src.test_mass_absorbed)});
@@ -85,6 +88,12 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
   for (const auto& m : p.modes)
     r.push_back({m.source + (m.bias_V > 0 ? ".eq_pos_bias_V" : m.bias_V < 0 ? ".eq_neg_bias_V" : ".eq_zero_bias_V"),
                  m.equilibrium_V ? num(*m.equilibrium_V) : ""});
+  // The closed loop the point ran: its scenario, duration and the requirement it is read against.
+  std::string duration;
+  for (const auto& [name, mj] : po.metrics) duration = num(mj.value("duration_s", json()));
+  r.push_back({"scenario", pt.scenario});
+  r.push_back({"duration_s", duration});
+  r.push_back({"requirement_mV", num(c.sweep_requirement_mV)});
   r.push_back({"closed_loop", po.scenario_error.empty() ? (po.metrics.empty() ? "none" : "ok") : "failed: " + po.scenario_error});
   for (const auto& [name, mj] : po.metrics)
     for (const auto& cm : mj["controllers"]) {
@@ -93,13 +102,20 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
                               "diverged_at_s"})
         r.push_back({n + key, num(cm.value(key, json()))});
       // An ensemble (noisy scenario, [ensemble] seeds): its statistics beside the first realisation.
+      json max_error = cm.value("steady_error_max_mV", json());
       if (mj.contains("ensemble"))
         for (const auto& ec : mj["ensemble"]["controllers"]) {
           if (ec["name"] != cm["name"]) continue;
           for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV"})
             for (const char* stat : {"mean", "std", "q05", "q50", "q95"})
               r.push_back({n + key + "." + stat, num(ec["metrics"][key].value(stat, json()))});
+          max_error = ec["metrics"]["steady_error_max_mV"].value("mean", json());
         }
+      // Met when the steady maximum error (an ensemble's mean) is within the requirement and the
+      // loop did not diverge.
+      const bool diverged = cm.value("diverged_at_s", json()).is_number();
+      r.push_back({n + "meets_requirement",
+                   !diverged && max_error.is_number() && max_error.get<double>() <= c.sweep_requirement_mV ? "yes" : "no"});
     }
   return r;
 }
@@ -148,6 +164,43 @@ void receive_points(const std::vector<std::string>& parts, const fs::path& out, 
 }
 
 /// sweep.csv: the union of the rows' columns in first-seen order, an empty cell where a row lacks one.
+/// The criteria a design is ranked by: per controller its steady max and rms errors (an
+/// ensemble's means) and its settling time, the smaller the better.
+void mark_best_points(std::vector<Row>& rows) {
+  std::vector<std::string> criteria;
+  auto is_criterion = [](const std::string& col) {
+    for (const char* k : {".steady_error_max_mV", ".steady_error_rms_mV", ".settling_time_s"}) {
+      const std::string key = k;
+      if (col.size() > key.size() && col.compare(col.size() - key.size(), key.size(), key) == 0) return true;
+    }
+    return false;
+  };
+  for (const auto& r : rows)
+    for (const auto& [col, v] : r)
+      if (is_criterion(col) && std::find(criteria.begin(), criteria.end(), col) == criteria.end()) criteria.push_back(col);
+  std::vector<std::string> best(rows.size());
+  auto value = [](const Row& r, const std::string& col) {
+    std::string v, diverged;
+    const std::string ctrl = col.substr(0, col.find('.'));
+    for (const auto& [k, x] : r) {
+      if (k == col + ".mean" || (k == col && v.empty())) v = x;
+      if (k == ctrl + ".diverged_at_s") diverged = x;
+    }
+    char* end = nullptr;
+    const double d = std::strtod(v.c_str(), &end);
+    return !v.empty() && *end == 0 && std::isfinite(d) && diverged.empty() ? d : std::numeric_limits<double>::quiet_NaN();
+  };
+  // Every point at the smallest value (ties all marked).
+  for (const auto& col : criteria) {
+    double lo = std::numeric_limits<double>::infinity();
+    for (const Row& r : rows) lo = std::min(lo, value(r, col));
+    if (!std::isfinite(lo)) continue;
+    for (std::size_t k = 0; k < rows.size(); ++k)
+      if (value(rows[k], col) == lo) best[k] += (best[k].empty() ? "" : ";") + col;
+  }
+  for (std::size_t k = 0; k < rows.size(); ++k) rows[k].push_back({"best_for", best[k]});
+}
+
 std::string rows_csv(const std::vector<Row>& rows) {
   std::vector<std::string> cols;
   for (const auto& r : rows)
@@ -203,6 +256,8 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     if (!pt.retrace()) {
       rq.reuse = &o;
       rq.reuse_dir = out;
+    } else {
+      rq.field_from = &o;  // a point that moves only sources or materials keeps the study's field
     }
     int dummy = 0;
     throw_if_stopped();
@@ -252,6 +307,7 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
   if (failed)
     res.notes.push_back("at " + std::to_string(failed) + " of " + std::to_string(k) +
                         " sweep points the closed loop could not run (see the closed_loop column of sweep.csv)");
+  mark_best_points(rows);
   res.csv = rows_csv(rows);
   res.points = k;
   io::make_directory((out / "sweep").string());

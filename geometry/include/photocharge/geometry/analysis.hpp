@@ -40,4 +40,16 @@ std::vector<std::string> pairing_warnings(const Pairing& pairing);
 /// gap_m = TM-area-weighted mean of the TM triangles' hit distances.
 Pairing compute_pairs(const SensorModel& model);
 
+/// How the test mass sits in its housing: the closest approach of the two bodies, the TM
+/// triangles that cross a housing triangle, and the two bodies' bounding boxes.
+struct TmHousingFit {
+  bool both_present = false;    ///< the model has TM and housing triangles (else nothing below is set)
+  double clearance_m = 0;       ///< smallest distance from a TM vertex to the housing or a housing vertex to the TM
+  int crossing_triangles = 0;   ///< TM triangles that intersect a housing triangle
+  Eigen::Vector3d tm_lo_m = Eigen::Vector3d::Zero(), tm_hi_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d housing_lo_m = Eigen::Vector3d::Zero(), housing_hi_m = Eigen::Vector3d::Zero();
+};
+
+TmHousingFit tm_housing_fit(const SensorModel& model);
+
 }  // namespace photocharge

@@ -40,6 +40,21 @@ raytrace::TraceOptions trace_options(const io::LoadedSensor& sensor, const Trace
 nlohmann::json absorption_output_json(raytrace::TraceResult& result, const raytrace::TraceOptions& options, const std::string& sensor_path,
                                       const std::string& mesh_sha256, double wall_s, long long photons_requested, long long max_photons);
 
+/// A sensor's geometry as every subcommand checks it: the mesh checks (an inward TM or a housing
+/// surface facing away fixed in place), the pairs, and their warnings said (warn). A test mass that
+/// crosses or touches the housing (closer than 1 um) or holds the housing inside its bounding box,
+/// or that faces no housing surface (0 pairs), is an InputError on the
+/// sensor's file with the measured numbers.
+struct CheckedGeometry {
+  MeshChecks checks;
+  Pairing pairing;
+};
+CheckedGeometry checked_geometry(io::LoadedSensor& sensor);
+/// Its two parts: how the TM sits in the housing (crossing, housing inside, touching), and a TM
+/// that faces no housing surface.
+void check_tm_in_housing(const io::LoadedSensor& sensor);
+void check_pairs_found(const io::LoadedSensor& sensor, const Pairing& pairing);
+
 /// The sensor's description as `photocharge inspect --json` prints it (without a CAP.json).
 nlohmann::json inspect_json(const io::LoadedSensor& sensor, const MeshChecks& checks, const Pairing& pairing);
 /// The walk-on-spheres options of `photocharge capacitance` (range checks; the TM must be present
@@ -70,6 +85,9 @@ EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig con
                              const std::string& config_name, const std::string& capacitance_name, const io::SensorCapacitance* capacitance);
 /// PLANT.json's content at the operating point v0 (V), with the authority at a power cap when
 /// max_power_nW > 0 (0 = none).
+/// What the actuator lacks at its operating point ("no discharging mode at V_TM = 0 V (...)"),
+/// or "" when it has both a charging and a discharging mode.
+std::string missing_modes(const io::Plant& plant);
 nlohmann::json plant_output_json(const EmissionSetup& setup, double v0_V, double max_power_nW);
 
 /// A scenario run as `photocharge simulate` runs it: the realisation of its seed (time series and

@@ -39,7 +39,10 @@ int cap_threads(long long requested, const std::string& what);
 /// reported does not depend on the threads.
 void parallel_indices(std::size_t n, int workers, const std::function<void(std::size_t)>& work);
 
-/// "photocharge: warning: ..." on stderr.
+/// "photocharge: warning: ..." on stderr (rank 0 only under mpirun), kept for the report.
 void warn(const std::string& what);
+/// How many warnings this process has printed; the ones after a count (a study's, for its report).
+std::size_t warning_count();
+std::vector<std::string> warnings_since(std::size_t mark);
 
 }  // namespace photocharge::study

@@ -9,6 +9,10 @@ namespace photocharge::study {
 /// stderr; returns the exit status.
 int run_study(const std::string& study_path, const std::string& out_dir, int threads_override);
 
+/// The built-in scenarios a STUDY.toml may name in [scenarios] (`run --list-scenarios`): name,
+/// duration, noise and controllers of each, as text.
+std::string builtin_scenarios_text();
+
 /// Reads and validates a STUDY.toml without running it (throws InputError).
 void validate_study_file(const std::string& study_path);
 
