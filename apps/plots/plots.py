@@ -440,6 +440,20 @@ def _sweep_heatmaps(c, p1, p2):
                 if np.isfinite(z[i, j]):
                     bright = hi > lo and (zz[i, j] - lo) / (hi - lo) > 0.6
                     ax.text(j, i, "%.3g" % z[i, j], ha="center", va="center", fontsize=6, color="k" if bright else "w")
+        # A controller's error panel: a frame around the cells that meet the requirement, a star
+        # on the best (sweep.csv meets_requirement and best_for).
+        if h.endswith(".steady_error_max_mV"):
+            ctrl = h[: -len(".steady_error_max_mV")]
+            meets = c.get(ctrl + ".meets_requirement", [""] * len(c[p1]))
+            best = c.get("best_for", [""] * len(c[p1]))
+            for i in range(len(c[p1])):
+                a, b = v1.index(c[p1][i]), v2.index(c[p2][i])
+                if meets[i] == "yes":
+                    ax.add_patch(plt.Rectangle((b - 0.5, a - 0.5), 1, 1, fill=False, ec="white", lw=1.6))
+                if h in best[i].split(";"):
+                    ax.plot(b, a - 0.3, "*", ms=9, color="gold", mec="k", mew=0.5)
+            title += " (frame: meets; star: best)"
+            ax.set_title(title, fontsize=8)
         fig.colorbar(im, ax=ax, shrink=0.85)
     for k in range(n, rows_ * cols):
         axes[k // cols][k % cols].axis("off")
