@@ -192,6 +192,12 @@ TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
       {"[scenarios]\nlinear = [1.0]\n", "scenarios.linear: expected a string"},
       {"[scenarios]\nlinear = \"a.toml\"\n", "scenarios.linear: expected an array of strings"},
       {"[[sweep]]\nparameter = \"emission.photoemission.work_function_eV\"\nvalues = []\n", "'values' must be a non-empty array"},
+      {"[scenarios]\nphotoemission = [\"sensor-nromal\"]\n",
+       "'sensor-nromal' names neither a file nor a built-in photoemission scenario (photocharge run --list-scenarios lists them)"},
+      {"[scenarios]\nlinear = [\"sensor-normal\"]\n", "'sensor-normal' names neither a file nor a built-in linear scenario"},
+      {"[sweeps]\nrequirement_mV = 0.0\n", "sweeps.requirement_mV: must be in (0, 1e6] mV"},
+      {"[sweeps]\nrequirement_mV = nan\n", "sweeps.requirement_mV: must be finite"},
+      {"[sweeps]\nrequirement_mV = 2e6\n", "sweeps.requirement_mV: must be in (0, 1e6] mV"},
   };
   for (const auto& [text, what] : cases) {
     SCOPED_TRACE(text);
