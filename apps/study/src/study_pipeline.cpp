@@ -338,24 +338,23 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   io::write_atomic((dir / "plant.json").string(), pj.dump(1) + "\n");
   // The same actuator with the TM decoupled (seed eq. 12, the configured C_T) and with the TM
   // following the electrodes through the field solution's capacitances (and its C_T), beside
-  // the configured one.
-  emission::EmissionConfig decoupled = ec;
-  decoupled.tm_coupling = emission::TmCoupling::none;
-  o.plant_decoupled = emission::summarize_actuator(emission::PhotoemissionModel(o.table, decoupled), decoupled, c.v0);
-  const json pd = io::plant_json(o.plant_decoupled, {{"version", photocharge::version}, {"absorption", "absorption.json"},
-                                                     {"emission", "emission.toml"}, {"capacitance", "capacitance.json"},
-                                                     {"note", "tm_coupling = none (seed eq. 12) with emission.toml's C_T, whatever emission.toml says of the coupling"}});
-  io::require_finite(pd, em_cause);
-  io::write_atomic((dir / "plant-decoupled.json").string(), pd.dump(1) + "\n");
-  emission::EmissionConfig coupled = ec;
-  coupled.tm_coupling = emission::TmCoupling::capacitive;
-  coupled.tm_capacitance_F.reset();
-  o.plant_coupled = emission::summarize_actuator(emission::PhotoemissionModel(o.table, coupled), coupled, c.v0);
-  const json pc = io::plant_json(o.plant_coupled, {{"version", photocharge::version}, {"absorption", "absorption.json"},
-                                                   {"emission", "emission.toml"}, {"capacitance", "capacitance.json"},
-                                                   {"note", "tm_coupling = capacitive and C_T from capacitance.json, whatever emission.toml says"}});
-  io::require_finite(pc, em_cause);
-  io::write_atomic((dir / "plant-coupled.json").string(), pc.dump(1) + "\n");
+  // the configured one (which it is when the configuration says the same: not summarised twice).
+  auto variant = [&](emission::TmCoupling mode, bool field_C_T, const char* file, const char* note) {
+    emission::EmissionConfig v = ec;
+    v.tm_coupling = mode;
+    if (field_C_T) v.tm_capacitance_F.reset();
+    const bool same = v.tm_coupling == ec.tm_coupling && v.tm_capacitance_F == ec.tm_capacitance_F;
+    io::Plant p = same ? o.plant : emission::summarize_actuator(emission::PhotoemissionModel(o.table, v), v, c.v0);
+    const json j = io::plant_json(p, {{"version", photocharge::version}, {"absorption", "absorption.json"},
+                                      {"emission", "emission.toml"}, {"capacitance", "capacitance.json"}, {"note", note}});
+    io::require_finite(j, em_cause);
+    io::write_atomic((dir / file).string(), j.dump(1) + "\n");
+    return p;
+  };
+  o.plant_decoupled = variant(emission::TmCoupling::none, false, "plant-decoupled.json",
+                              "tm_coupling = none (seed eq. 12) with emission.toml's C_T, whatever emission.toml says of the coupling");
+  o.plant_coupled = variant(emission::TmCoupling::capacitive, true, "plant-coupled.json",
+                            "tm_coupling = capacitive and C_T from capacitance.json, whatever emission.toml says");
   o.stages.push_back({"emission", te.s()});
   if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
 
