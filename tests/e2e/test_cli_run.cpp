@@ -181,6 +181,16 @@ TEST(CliRun, ScenarioListsNameTheScenariosToRun) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(CliRun, ListScenariosNamesEveryBuiltInScenarioWithItsDuration) {
+  const auto r = test::run("run --list-scenarios", test::temp_dir("run-list"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (const char* n : {"normal", "variation", "disturbance", "normal-noisy", "mrac", "mrac-noisy", "sensor-normal", "sensor-variation",
+                        "sensor-disturbance", "sensor-normal-noisy", "sensor-disturbance-saturated"})
+    EXPECT_NE(r.out.find("\n  " + std::string(n) + " "), std::string::npos) << n;
+  // The paper's scenarios run 9000 s (examples/paper/normal.toml [simulation] duration_s).
+  EXPECT_NE(r.out.find("  normal                            9000 s; controllers pid smc dosmc\n"), std::string::npos) << r.out;
+}
+
 TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"[trace]\nphotons = 0\n", "photons: must be in 1..1e12"},
