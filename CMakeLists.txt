@@ -42,6 +42,9 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
+# SuiteSparse CHOLMOD (libsuitesparse-dev): the field solver's sparse Cholesky, through Eigen/CholmodSupport.
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
 include(GNUInstallDirs)
 
 if(PHOTOCHARGE_MPI)

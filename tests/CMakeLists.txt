@@ -32,8 +32,11 @@ target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_
 # "slow", not in the sanitizer run); test_electrostatics runs the same code on a few thousand
 # walks under the sanitizers.
 photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics LABEL slow)
+# The field against closed forms and the walk on spheres: meshes of 1e5 tetrahedra (release only).
+photocharge_test(test_field_validation SOURCES validation/test_field_validation.cpp LINKS photocharge::study LABEL slow)
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
+photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io)
 photocharge_test(test_cli_checks SOURCES e2e/test_cli_checks.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)

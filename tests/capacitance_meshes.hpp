@@ -115,43 +115,44 @@ inline SensorModel split_spheres(double r1, double r2) {
   return m;
 }
 
+/// A box of half sizes h (centred), each face an n x n grid; triangles of the +z face whose
+/// centroid lies within |x|, |y| < patch go to `patch_surface`.
+inline void add_box(SensorModel& m, const Eigen::Vector3d& h, int surface, bool inward, int n, double patch = 0, int patch_surface = -1) {
+  for (int axis = 0; axis < 3; ++axis)
+    for (int sign : {-1, 1}) {
+      const int u = (axis + 1) % 3, w = (axis + 2) % 3;
+      const int base = static_cast<int>(m.vertices_m.size());
+      for (int i = 0; i <= n; ++i)
+        for (int j = 0; j <= n; ++j) {
+          Eigen::Vector3d p;
+          p[axis] = sign * h[axis];
+          p[u] = i == n ? h[u] : -h[u] + 2 * h[u] * i / n;  // the corners exactly, as the other faces have them
+          p[w] = j == n ? h[w] : -h[w] + 2 * h[w] * j / n;
+          m.vertices_m.push_back(p);
+        }
+      auto id = [&](int i, int j) { return base + i * (n + 1) + j; };
+      const bool flip = (sign < 0) != inward;
+      for (int i = 0; i < n; ++i)
+        for (int j = 0; j < n; ++j)
+          for (auto t : {std::array<int, 3>{id(i, j), id(i + 1, j), id(i + 1, j + 1)}, std::array<int, 3>{id(i, j), id(i + 1, j + 1), id(i, j + 1)}}) {
+            if (flip) std::swap(t[1], t[2]);
+            const Eigen::Vector3d c = (m.vertices_m[static_cast<std::size_t>(t[0])] + m.vertices_m[static_cast<std::size_t>(t[1])] +
+                                       m.vertices_m[static_cast<std::size_t>(t[2])]) /
+                                      3;
+            m.triangles.push_back(t);
+            const bool in_patch = patch_surface >= 0 && axis == 2 && sign > 0 && std::abs(c.x()) < patch && std::abs(c.y()) < patch;
+            m.triangle_surface.push_back(in_patch ? patch_surface : surface);
+          }
+    }
+}
+
 /// A cube TM of side a centred in a cubic box of inner side a + 2 g (normals TM out, box in).
 inline SensorModel cube_in_box(double a, double g) {
   SensorModel m;
   m.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
   m.surfaces.push_back({"box", Body::housing, Electrode::ground, 0});
-  auto add_cube = [&](double h, int surface, bool inward, int cells) {
-    // Each face an n x n grid, normals outward (or inward).
-    for (int axis = 0; axis < 3; ++axis)
-      for (int sign : {-1, 1}) {
-        const int u = (axis + 1) % 3, w = (axis + 2) % 3;
-        const int base = static_cast<int>(m.vertices_m.size());
-        for (int i = 0; i <= cells; ++i)
-          for (int j = 0; j <= cells; ++j) {
-            Eigen::Vector3d p;
-            p[axis] = sign * h;
-            p[u] = -h + 2 * h * i / cells;
-            p[w] = -h + 2 * h * j / cells;
-            m.vertices_m.push_back(p);
-          }
-        auto id = [&](int i, int j) { return base + i * (cells + 1) + j; };
-        const bool flip = (sign < 0) != inward;  // (u, w, axis) is right-handed: u x w = +axis
-        for (int i = 0; i < cells; ++i)
-          for (int j = 0; j < cells; ++j) {
-            std::array<int, 3> t1{id(i, j), id(i + 1, j), id(i + 1, j + 1)}, t2{id(i, j), id(i + 1, j + 1), id(i, j + 1)};
-            if (flip) {
-              std::swap(t1[1], t1[2]);
-              std::swap(t2[1], t2[2]);
-            }
-            m.triangles.push_back(t1);
-            m.triangles.push_back(t2);
-            m.triangle_surface.push_back(surface);
-            m.triangle_surface.push_back(surface);
-          }
-      }
-  };
-  add_cube(a / 2, 0, false, 4);
-  add_cube(a / 2 + g, 1, true, 4);
+  add_box(m, Eigen::Vector3d::Constant(a / 2), 0, false, 4);
+  add_box(m, Eigen::Vector3d::Constant(a / 2 + g), 1, true, 4);
   return m;
 }
 

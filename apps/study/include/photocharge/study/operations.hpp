@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "photocharge/electrostatics/capacitance.hpp"
+#include "photocharge/electrostatics/field.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/io/capacitance_io.hpp"
 #include "photocharge/io/emission_io.hpp"
@@ -54,6 +55,40 @@ CheckedGeometry checked_geometry(io::LoadedSensor& sensor);
 /// that faces no housing surface.
 void check_tm_in_housing(const io::LoadedSensor& sensor);
 void check_pairs_found(const io::LoadedSensor& sensor, const Pairing& pairing);
+
+/// What `photocharge field` computes: the gap meshed by TetGen with edges up to max_edge_m (the
+/// result) and up to twice it (the coarse resolution), the basis solved on each; the difference of
+/// the two capacitance matrices is the discretisation estimate.
+struct FieldRequest {
+  double max_edge_m = 0;         ///< 0: the smallest TM-housing gap
+  double rim_edge_m = 0;         ///< the edge at the rims (electrode edges); 0: max_edge_m / 4
+  int order = 2;
+  int threads = 0;
+  double max_memory_bytes = 0;   ///< 0: the memory the machine has available
+};
+struct FieldRun {
+  electrostatics::FieldResult result;        ///< the fine resolution
+  Eigen::MatrixXd coarse_maxwell_F;
+  std::vector<double> coarse_coupling_F;
+  double coarse_outside_F = 0;
+  long long coarse_nodes = 0, coarse_cells = 0;
+  electrostatics::GapBoundary boundary;
+  double max_edge_m = 0, rim_edge_m = 0, min_gap_m = 0;
+  double meshing_s = 0, coarse_s = 0, total_s = 0;
+  double memory_estimate_bytes = 0;
+  int threads = 0;
+};
+/// TetGen on a gap's boundary: edges up to edge_m, graded to rim_edge_m at the rims (its sizing
+/// function), the tetrahedra of the gap with their boundary faces' markers.
+electrostatics::TetMesh mesh_gap(const electrostatics::GapBoundary& boundary, double edge_m, double rim_edge_m);
+/// Range checks, the geometry checks of checked_geometry, the gap's boundary and the memory
+/// estimate (refused with the number when above the limit) come before any work. Throws
+/// InputError (bad input), std::runtime_error (a failed mesher or factorisation), Interrupted.
+FieldRun compute_field(io::LoadedSensor& sensor, const FieldRequest& request);
+/// FIELD.json (photocharge.field/1) for a run whose VTU is written as `vtu_name` beside it.
+nlohmann::json field_output_json(const io::LoadedSensor& sensor, const FieldRun& run, const std::string& vtu_name);
+/// Writes STEM.vtu and STEM.json together (an OutputSet). Returns FIELD.json's content.
+nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& sensor, const FieldRun& run);
 
 /// The sensor's description as `photocharge inspect --json` prints it (without a CAP.json).
 nlohmann::json inspect_json(const io::LoadedSensor& sensor, const MeshChecks& checks, const Pairing& pairing);

@@ -1,0 +1,43 @@
+#pragma once
+// The field's files: the mesher's input and outputs (TetGen's .smesh, .node, .ele, .face), the
+// basis as a VTK XML unstructured grid (FIELD.vtu, base64 binary, readable by ParaView and
+// meshio) and FIELD.json (photocharge.field/1), with their readers.
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "photocharge/electrostatics/field.hpp"
+
+namespace photocharge::io {
+
+/// TetGen's piecewise-linear complex of the gap: every boundary triangle with marker + 1, a hole
+/// inside the TM and a region seed in the gap with attribute 1 and the volume bound `max_volume_m3`.
+std::string tetgen_smesh(const electrostatics::GapBoundary& boundary, double max_volume_m3);
+
+/// TetGen's sizing function at the PLC's points (gap.mtr, read with -m): `size_m` everywhere and
+/// `rim_size_m` at the rims, where the field is singular.
+std::string tetgen_mtr(const electrostatics::GapBoundary& boundary, double size_m, double rim_size_m);
+
+/// Reads TetGen's output `<stem>.node`, `.ele` (with region attributes) and `.face`: keeps the
+/// tetrahedra of region 1, orients them positively and gives each boundary face of the kept
+/// region the marker of its facet. Throws IoError when the files are missing or malformed.
+electrostatics::TetMesh read_tetgen(const std::string& stem);
+
+/// FIELD.vtu: the nodes, the cells (VTK_TETRA or VTK_QUADRATIC_TETRA), point data phi_<conductor>
+/// per basis potential and cell data "quality".
+std::string field_vtu(const electrostatics::FieldResult& r);
+
+/// The field as read back: the space (no boundary faces), the conductors, the basis.
+struct LoadedField {
+  std::string json_path, vtu_path;
+  nlohmann::json json;
+  electrostatics::FieldSpace space;
+  std::vector<electrostatics::Conductor> conductors;
+  std::vector<Eigen::VectorXd> basis;
+};
+
+/// Reads FIELD.json and the VTU it names (beside it). Throws InputError with the file for a
+/// wrong schema, a missing array or sizes that do not agree.
+LoadedField read_field(const std::string& json_path);
+
+}  // namespace photocharge::io

@@ -1,0 +1,289 @@
+// `photocharge field`: the gap's tetrahedral mesh (TetGen, run without a shell in a private
+// temporary folder) at two resolutions, the finite-element basis on each, FIELD.vtu and
+// FIELD.json.
+#include <stdlib.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/field_io.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/io/version.hpp"
+#include "photocharge/study/operations.hpp"
+#include "photocharge/study/runtime.hpp"
+
+namespace photocharge::study {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+/// MemAvailable of /proc/meminfo in bytes (0 when unknown).
+double available_memory_bytes() {
+  std::ifstream f("/proc/meminfo");
+  std::string key;
+  double kb = 0;
+  std::string unit;
+  while (f >> key >> kb >> unit)
+    if (key == "MemAvailable:") return kb * 1024.0;
+  return 0;
+}
+
+/// A private temporary folder, removed (with what the mesher wrote) when the scope ends.
+class ScratchFolder {
+ public:
+  ScratchFolder() {
+    std::string tmpl = (fs::temp_directory_path() / "photocharge-field-XXXXXX").string();
+    if (!::mkdtemp(tmpl.data())) throw io::IoError("cannot create a temporary folder in " + fs::temp_directory_path().string());
+    path_ = tmpl;
+    io::register_temporary(path_);
+  }
+  ~ScratchFolder() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+    io::unregister_temporary(path_);
+  }
+  ScratchFolder(const ScratchFolder&) = delete;
+  ScratchFolder& operator=(const ScratchFolder&) = delete;
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+// Measured on the default sensor (P2): TetGen gives about 1.6 tetrahedra per (V_gap / V_max)
+// plus 3.3 per boundary triangle; a P2 mesh has about 1.45 nodes per tetrahedron; the run's peak
+// memory is about 3.0 kB per fine P2 node (the factor, the pattern, the basis).
+constexpr double kTetsPerVolume = 1.6, kTetsPerTriangle = 3.3, kP2NodesPerTet = 1.45, kP1NodesPerTet = 0.2, kBytesPerNode = 3000;
+
+}  // namespace
+
+/// TetGen with the volume bound of the regular tetrahedron of edge edge_m: -p a piecewise-linear
+/// complex, -q1.6 radius-edge ratio <= 1.6 (quality refinement), -m the sizing function at the
+/// points (gap.mtr), -A region attributes, -a the regions' volume bounds, -z zero-based
+/// numbering, -Q quiet.
+electrostatics::TetMesh mesh_gap(const electrostatics::GapBoundary& boundary, double edge_m, double rim_edge_m) {
+  const double v_max = std::pow(edge_m, 3) / (6 * std::sqrt(2.0));
+  ScratchFolder tmp;
+  const std::string smesh = (fs::path(tmp.path()) / "gap.smesh").string();
+  {
+    std::ofstream f(smesh);
+    f << io::tetgen_smesh(boundary, v_max);
+    std::ofstream m((fs::path(tmp.path()) / "gap.mtr").string());
+    m << io::tetgen_mtr(boundary, edge_m, rim_edge_m);
+    if (!f || !m) throw io::IoError("cannot write the mesher's input in " + tmp.path());
+  }
+  const std::string log = (fs::path(tmp.path()) / "tetgen.log").string();
+  const int rc = run_program({"tetgen", "-pzq1.6mAaQ", smesh}, log);
+  if (rc == -1 && !fs::exists(fs::path(tmp.path()) / "gap.1.ele"))
+    throw std::runtime_error("the mesher could not be started or failed: is TetGen installed (scripts/setup: tetgen)?");
+  if (rc != 0) throw std::runtime_error("the mesher (TetGen) failed on the gap (exit " + std::to_string(rc) + "): the sensor's surfaces may intersect");
+  return io::read_tetgen((fs::path(tmp.path()) / "gap.1").string());
+}
+
+FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
+  const auto t0 = Clock::now();
+  if (rq.order != 1 && rq.order != 2) throw InputError("--order must be 1 or 2");
+  if (!(rq.max_edge_m >= 0) || !std::isfinite(rq.max_edge_m)) throw InputError("--max-edge-mm must be positive and finite");
+  if (!(rq.max_memory_bytes >= 0) || !std::isfinite(rq.max_memory_bytes)) throw InputError("the memory limit must be positive and finite");
+  FieldRun run;
+  run.threads = cap_threads(rq.threads, "--threads");
+  checked_geometry(ls);
+  const SensorModel& model = ls.model;
+  const TmHousingFit fit = tm_housing_fit(model);
+  run.min_gap_m = fit.clearance_m;
+  run.max_edge_m = rq.max_edge_m > 0 ? rq.max_edge_m : 0.5 * run.min_gap_m;
+  if (!(rq.rim_edge_m >= 0) || !std::isfinite(rq.rim_edge_m)) throw InputError("--rim-edge-mm must be positive and finite");
+  run.rim_edge_m = rq.rim_edge_m > 0 ? rq.rim_edge_m : 0.25 * run.max_edge_m;
+  if (run.rim_edge_m > run.max_edge_m * (1 + 1e-4)) throw InputError("--rim-edge-mm must not exceed --max-edge-mm");
+  if (run.rim_edge_m < 1e-3 * run.min_gap_m)
+    throw InputError("--rim-edge-mm must be at least 1/1000 of the smallest TM-housing gap (" + std::to_string(run.min_gap_m / units::mm) + " mm)");
+  const double mm = units::mm;
+  if (run.max_edge_m > run.min_gap_m * (1 + 1e-4))
+    throw InputError(ls.path, 0, 0,
+                     "the smallest TM-housing gap (" + std::to_string(run.min_gap_m / mm) + " mm) is below the mesh size --max-edge-mm (" +
+                         std::to_string(run.max_edge_m / mm) + " mm): at least one element must span every gap");
+  if (run.max_edge_m < 1e-3 * run.min_gap_m)
+    throw InputError("--max-edge-mm must be at least 1/1000 of the smallest TM-housing gap (" + std::to_string(run.min_gap_m / mm) + " mm)");
+  try {
+    run.boundary = electrostatics::gap_boundary(model, run.min_gap_m);
+  } catch (const InputError& e) {
+    throw InputError(ls.path, 0, 0, e.what());
+  }
+  // Two resolutions: the mesher at max_edge_m (the result) and at twice it (the estimate).
+  const double v_max = std::pow(run.max_edge_m, 3) / (6 * std::sqrt(2.0));
+  const double tets = kTetsPerVolume * run.boundary.gap_volume_m3 / v_max + kTetsPerTriangle * static_cast<double>(run.boundary.triangles.size());
+  const double nodes = tets * (rq.order == 2 ? kP2NodesPerTet : kP1NodesPerTet);
+  run.memory_estimate_bytes = kBytesPerNode * nodes;
+  const double limit = rq.max_memory_bytes > 0 ? rq.max_memory_bytes : available_memory_bytes();
+  if (limit > 0 && run.memory_estimate_bytes > limit)
+    throw InputError("the field at --max-edge-mm " + std::to_string(run.max_edge_m / mm) + " needs about " +
+                     std::to_string(run.memory_estimate_bytes / (1u << 30)) + " GiB (" + std::to_string(static_cast<long long>(nodes)) +
+                     " nodes), more than the " + std::to_string(limit / (1u << 30)) + " GiB available: a larger --max-edge-mm");
+  {
+    const auto tm = Clock::now();
+    electrostatics::TetMesh coarse_mesh = mesh_gap(run.boundary, 2 * run.max_edge_m, 2 * run.rim_edge_m);
+    run.meshing_s = seconds_since(tm);
+    throw_if_stopped();
+    const auto tc = Clock::now();
+    electrostatics::FieldResult coarse = electrostatics::solve_field_basis(model, coarse_mesh, rq.order, run.threads);
+    run.coarse_maxwell_F = coarse.maxwell_F;
+    run.coarse_coupling_F = coarse.tm_coupling_F;
+    run.coarse_outside_F = coarse.outside_F;
+    run.coarse_nodes = static_cast<long long>(coarse.space.nodes_m.size());
+    run.coarse_cells = static_cast<long long>(coarse.space.cells.size());
+    run.coarse_s = seconds_since(tc);
+  }
+  throw_if_stopped();
+  const auto tm = Clock::now();
+  electrostatics::TetMesh mesh = mesh_gap(run.boundary, run.max_edge_m, run.rim_edge_m);
+  run.meshing_s += seconds_since(tm);
+  throw_if_stopped();
+  run.result = electrostatics::solve_field_basis(model, mesh, rq.order, run.threads);
+  run.total_s = seconds_since(t0);
+  return run;
+}
+
+nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run, const std::string& vtu_name) {
+  const auto& r = run.result;
+  const double pF = units::pF;
+  const std::size_t nc = r.conductors.size();
+  nlohmann::json conductors = nlohmann::json::array();
+  for (const auto& c : r.conductors) {
+    nlohmann::json names = nlohmann::json::array();
+    for (int s : c.surfaces) names.push_back(ls.model.surfaces[static_cast<std::size_t>(s)].name);
+    conductors.push_back({{"name", c.name}, {"role", c.role}, {"surfaces", names}, {"array", "phi_" + c.name}});
+  }
+  nlohmann::json maxwell = nlohmann::json::array(), error = nlohmann::json::array();
+  for (std::size_t i = 0; i < nc; ++i) {
+    nlohmann::json row = nlohmann::json::array(), erow = nlohmann::json::array();
+    for (std::size_t j = 0; j < nc; ++j) {
+      const auto I = static_cast<Eigen::Index>(i), J = static_cast<Eigen::Index>(j);
+      row.push_back(r.maxwell_F(I, J) / pF);
+      erow.push_back(std::abs(r.maxwell_F(I, J) - run.coarse_maxwell_F(I, J)) / pF);
+    }
+    maxwell.push_back(row);
+    error.push_back(erow);
+  }
+  nlohmann::json couplings = nlohmann::json::array();
+  double ground_sum = 0;
+  for (std::size_t s = 0; s < ls.model.surfaces.size(); ++s) {
+    const Surface& sf = ls.model.surfaces[s];
+    if (sf.body != Body::housing) continue;
+    couplings.push_back({{"surface", sf.name},
+                         {"electrode", std::string(to_string(sf.electrode))},
+                         {"C_pF", r.tm_coupling_F[s] / pF},
+                         {"discretisation_pF", std::abs(r.tm_coupling_F[s] - run.coarse_coupling_F[s]) / pF}});
+    if (sf.electrode == Electrode::ground) ground_sum += r.tm_coupling_F[s];
+  }
+  // Mesh statistics of the fine mesh.
+  std::vector<double> q = r.cell_quality;
+  std::sort(q.begin(), q.end());
+  double smallest_edge = 1e300;
+  static constexpr int kEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
+  for (const auto& c : r.space.cells)
+    for (const auto& e : kEdges)
+      smallest_edge = std::min(smallest_edge, (r.space.nodes_m[static_cast<std::size_t>(c[static_cast<std::size_t>(e[0])])] -
+                                               r.space.nodes_m[static_cast<std::size_t>(c[static_cast<std::size_t>(e[1])])])
+                                                  .norm());
+  std::vector<double> conductor_edge(nc, 1e300);
+  for (std::size_t f = 0; f < r.space.faces.size(); ++f) {
+    const int mk = r.space.face_marker[f];
+    for (std::size_t k = 0; k < nc; ++k)
+      if (std::find(r.conductors[k].surfaces.begin(), r.conductors[k].surfaces.end(), mk) != r.conductors[k].surfaces.end())
+        for (int e = 0; e < 3; ++e)
+          conductor_edge[k] = std::min(conductor_edge[k], (r.space.nodes_m[static_cast<std::size_t>(r.space.faces[f][static_cast<std::size_t>(e)])] -
+                                                           r.space.nodes_m[static_cast<std::size_t>(r.space.faces[f][static_cast<std::size_t>((e + 1) % 3)])])
+                                                              .norm());
+  }
+  nlohmann::json per_conductor = nlohmann::json::object();
+  for (std::size_t k = 0; k < nc; ++k) per_conductor[r.conductors[k].name] = conductor_edge[k];
+  const std::size_t vertices = [&] {
+    int mx = -1;
+    for (const auto& c : r.space.cells)
+      for (int k = 0; k < 4; ++k) mx = std::max(mx, c[static_cast<std::size_t>(k)]);
+    return static_cast<std::size_t>(mx + 1);
+  }();
+  const double ct = r.maxwell_F(0, 0), ct_coarse = run.coarse_maxwell_F(0, 0);
+  nlohmann::json j = {
+      {"schema", "photocharge.field/1"},
+      {"mesh_file", vtu_name},
+      {"order", r.space.order},
+      {"conductors", conductors},
+      {"reference", "every ground surface of the housing and the caps closing its openings (0 V)"},
+      {"mesh",
+       {{"mesher", "TetGen 1.5 -pzq1.6AaQ, volume bound max_edge_m^3 / (6 sqrt 2)"},
+        {"max_edge_m", run.max_edge_m},
+        {"min_gap_m", run.min_gap_m},
+        {"nodes", r.space.nodes_m.size()},
+        {"vertices", vertices},
+        {"tetrahedra", r.space.cells.size()},
+        {"boundary_faces", r.space.faces.size()},
+        {"interior_nodes", r.interior_nodes},
+        {"factor_nonzeros", r.factor_nonzeros},
+        {"caps", run.boundary.cap_count},
+        {"cap_area_m2", run.boundary.cap_area_m2},
+        {"gap_volume_m3", run.boundary.gap_volume_m3},
+        {"quality_measure", "6 sqrt(2) V / l_rms^3 (1: regular)"},
+        {"quality_min", q.front()},
+        {"quality_median", q[q.size() / 2]},
+        {"smallest_edge_m", smallest_edge},
+        {"smallest_boundary_edge_m", per_conductor},
+        {"coarse", {{"max_edge_m", 2 * run.max_edge_m}, {"nodes", run.coarse_nodes}, {"tetrahedra", run.coarse_cells}}}}},
+      {"capacitance",
+       {{"C_T_pF", ct / pF},
+        {"C_T_discretisation_pF", std::abs(ct - ct_coarse) / pF},
+        {"C_T_coarse_pF", ct_coarse / pF},
+        {"discretisation", "|C(h) - C(2h)| between the meshes at max_edge_m and twice it (the same surface triangulation, split as the quality bound needs)"},
+        {"maxwell_pF", maxwell},
+        {"maxwell_discretisation_pF", error},
+        {"tm_coupling", couplings},
+        {"ground_sum_pF", ground_sum / pF},
+        {"outside_pF", r.outside_F / pF},
+        {"outside_discretisation_pF", std::abs(r.outside_F - run.coarse_outside_F) / pF}}},
+      {"timings_s",
+       {{"meshing", run.meshing_s},
+        {"coarse_solve", run.coarse_s},
+        {"assembly", r.timings.assembly_s},
+        {"factorisation", r.timings.factorisation_s},
+        {"solves", r.timings.solves_s},
+        {"total", run.total_s}}},
+      {"memory_estimate_bytes", run.memory_estimate_bytes},
+      {"provenance",
+       {{"version", photocharge::version},
+        {"sensor", ls.path},
+        {"mesh", ls.mesh_path},
+        {"mesh_sha256", ls.mesh_sha256},
+        {"order", r.space.order},
+        {"max_edge_m", run.max_edge_m},
+        {"threads", run.threads}}}};
+  io::require_finite(j, ls.path);
+  return j;
+}
+
+nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& ls, const FieldRun& run) {
+  const fs::path base(stem);
+  const std::string vtu_name = base.filename().string() + ".vtu";
+  const nlohmann::json j = field_output_json(ls, run, vtu_name);
+  for (const auto& b : run.result.basis)
+    if (!b.allFinite()) throw std::runtime_error("field: a basis potential is not finite; nothing was written");
+  io::OutputSet outs;
+  outs.stage(stem + ".vtu", io::field_vtu(run.result));
+  outs.stage(stem + ".json", j.dump(1) + "\n");
+  throw_if_stopped();
+  outs.commit();
+  return j;
+}
+
+}  // namespace photocharge::study

@@ -1,0 +1,189 @@
+// The finite-element field against closed forms and an independent method: concentric spheres
+// (the potential everywhere and C = 4 pi eps0 a b / (b - a), with the convergence rate), eccentric
+// spheres (the image-charge series), a guarded parallel-plate region (|E| = V / d), superposition
+// of the basis, and a cube in a box against the walk on spheres.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "../capacitance_meshes.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/electrostatics/capacitance.hpp"
+#include "photocharge/electrostatics/field.hpp"
+#include "photocharge/study/operations.hpp"
+
+namespace photocharge::test {
+namespace {
+
+using electrostatics::FieldResult;
+
+FieldResult basis(const SensorModel& m, double gap_m, double edge_m, int order, double rim_edge_m = 0) {
+  const auto boundary = electrostatics::gap_boundary(m, gap_m);
+  const auto mesh = study::mesh_gap(boundary, edge_m, rim_edge_m > 0 ? rim_edge_m : edge_m);
+  return electrostatics::solve_field_basis(m, mesh, order, 0);
+}
+
+/// The largest error of the TM's basis potential at the nodes against (1/r - 1/b) / (1/a - 1/b).
+double concentric_max_error(const FieldResult& r, double a, double b) {
+  double worst = 0;
+  for (std::size_t i = 0; i < r.space.nodes_m.size(); ++i) {
+    const double rr = r.space.nodes_m[i].norm();
+    const double exact = std::clamp((1 / rr - 1 / b) / (1 / a - 1 / b), 0.0, 1.0);
+    worst = std::max(worst, std::abs(r.basis[0][static_cast<Eigen::Index>(i)] - exact));
+  }
+  return worst;
+}
+
+// Radii 10 and 20 mm; the icosphere level and the volume edge halve together, so the mesh size h
+// halves from one resolution to the next. The spheres are polyhedra: their vertices lie on the
+// sphere, their faces up to (1 - inscribed fraction) r inside it, a geometric error O(h^2) that
+// both element orders share, so the potential's error falls as h^2 for P1 and P2 alike.
+TEST(Field, ConcentricSpheresPotentialCapacitanceAndConvergence) {
+  const double a = 0.010, b = 0.020;
+  const double exact_C = spheres(a, b);
+  std::vector<double> err_p2, err_c;
+  for (int level : {2, 3, 4}) {
+    const SensorModel m = concentric(a, b, level, false);
+    const double h = (b - a) / std::pow(2.0, level - 1);
+    const FieldResult r = basis(m, b - a, h, 2);
+    err_p2.push_back(concentric_max_error(r, a, b));
+    err_c.push_back(std::abs(r.maxwell_F(0, 0) / exact_C - 1));
+    // The matrix of one conductor; the couplings sum to C_T (the reference is all of the housing).
+    EXPECT_NEAR(r.tm_coupling_F[1] / r.maxwell_F(0, 0), 1.0, 1e-10);
+  }
+  // P2 at level 4 (h = 1.25 mm, 5120 faces per sphere): <= 0.5 % of the unit potential, C within 0.3 %.
+  EXPECT_LE(err_p2[2], 5e-3) << err_p2[0] << " " << err_p2[1];
+  EXPECT_LE(err_c[2], 3e-3) << err_c[0] << " " << err_c[1];
+  // The rate: each halving of h divides the potential's error by about 4 (order 2: at least 2^1.6).
+  for (int k = 0; k < 2; ++k) EXPECT_GE(err_p2[static_cast<std::size_t>(k)] / err_p2[static_cast<std::size_t>(k) + 1], std::pow(2.0, 1.6)) << k;
+  for (int k = 0; k < 2; ++k) EXPECT_GE(err_c[static_cast<std::size_t>(k)] / err_c[static_cast<std::size_t>(k) + 1], std::pow(2.0, 1.6)) << k;
+}
+
+/// C of a sphere (radius a, centre z = d) inside a grounded sphere (radius b, centre 0) by images:
+/// a charge at the inner centre raises it to 1 V; each charge inside the inner sphere has its
+/// image in the outer sphere (-q b / |z| at b^2 / z), whose image in the inner sphere
+/// (-q' a / t at d + a^2 / t, t = z' - d) keeps the inner sphere at 1 V; C is the sum of the
+/// charges inside the inner sphere.
+double eccentric_images(double a, double b, double d) {
+  const double k = 4 * units::pi * units::epsilon0_F_per_m;
+  double q = k * a, z = d, total = q;
+  for (int i = 0; i < 10000; ++i) {
+    const double q1 = -q * b / std::abs(z), z1 = b * b / z;
+    const double t = z1 - d;
+    q = -q1 * a / std::abs(t);
+    z = d + a * a / t;
+    total += q;
+    if (std::abs(q) < 1e-16 * std::abs(total)) break;
+  }
+  return total;
+}
+
+TEST(Field, EccentricSpheresMatchTheImageSeries) {
+  const double a = 0.010, b = 0.020, d = 0.004;
+  SensorModel m;
+  m.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
+  m.surfaces.push_back({"outer", Body::housing, Electrode::ground, 0});
+  add_sphere(m, a, 4, 0, false);
+  for (auto& p : m.vertices_m) p.z() += d;
+  add_sphere(m, b, 4, 1, true);
+  const double exact = eccentric_images(a, b, d);
+  // The series against the concentric closed form at d -> 0 (a check of the series itself).
+  EXPECT_NEAR(eccentric_images(a, b, 1e-9) / spheres(a, b), 1.0, 1e-6);
+  const FieldResult r = basis(m, b - a - d, 0.00125, 2);
+  EXPECT_NEAR(r.maxwell_F(0, 0) / exact, 1.0, 5e-3) << r.maxwell_F(0, 0) / units::pF << " pF vs " << exact / units::pF;
+}
+
+// A slab TM (40 x 40 x 4 mm) 2 mm below the housing's +z wall, whose central 16 x 16 mm is an
+// electrode: over the centre the field is the parallel plates' V / d (the fringe fields of the
+// slab's edges, 20 mm away, fall as exp(-pi x / d)).
+SensorModel guarded_plates(double d) {
+  SensorModel m;
+  m.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
+  m.surfaces.push_back({"wall", Body::housing, Electrode::ground, 0});
+  m.surfaces.push_back({"electrode", Body::housing, Electrode::bias_pos, 0});
+  add_box(m, {0.020, 0.020, 0.002}, 0, false, 10);
+  add_box(m, {0.020 + d, 0.020 + d, 0.002 + d}, 1, true, 12, 0.008, 2);
+  return m;
+}
+
+TEST(Field, GuardedParallelPlatesGiveVOverDAtTheCentre) {
+  const double d = 0.002;
+  const SensorModel m = guarded_plates(d);
+  const FieldResult r = basis(m, d, 0.002, 2, 0.0005);
+  ASSERT_EQ(r.conductors.size(), 2u);
+  const electrostatics::FieldEvaluator ev(r.space);
+  // TM at 1 V, electrode at 0: E = 1 / d along +z; electrode at 1 V, TM at 0: along -z.
+  for (const double z : {0.0025, 0.003, 0.0035}) {
+    const Eigen::Vector3d p(0.0003, -0.0002, z);
+    const Eigen::Vector3d e_tm = ev.field(r.basis[0], p), e_el = ev.field(r.basis[1], p);
+    EXPECT_NEAR(e_tm.norm() * d, 1.0, 1e-3) << z;
+    EXPECT_NEAR(e_el.norm() * d, 1.0, 1e-3) << z;
+    EXPECT_GT(e_tm.z(), 0);
+    EXPECT_LT(e_el.z(), 0);
+    EXPECT_NEAR(ev.potential(r.basis[0], p), 1 - (z - 0.002) / d, 1e-3);
+  }
+  // The Maxwell matrix: symmetric, off-diagonal negative, rows summing to the coupling to ground.
+  EXPECT_NEAR(r.maxwell_F(0, 1) / r.maxwell_F(1, 0), 1.0, 1e-10);
+  EXPECT_LT(r.maxwell_F(0, 1), 0);
+  EXPECT_GE(r.maxwell_F(0, 0) + r.maxwell_F(0, 1), 0);
+  EXPECT_GE(r.maxwell_F(1, 0) + r.maxwell_F(1, 1), 0);
+  // The electrode's coupling to the TM: eps0 A / d. At a potential step in a plane facing a
+  // parallel plate the TM's charge density is (eps0 V / d) / (1 + exp(pi x / d)) (the strip's
+  // conformal map), whose deficit inside the rim equals its excess outside: the coupling is the
+  // parallel plates' up to the corners, O(d^2 / A).
+  const double area = m.surface_areas_m2()[2];
+  const double plates = units::epsilon0_F_per_m * area / d;
+  EXPECT_NEAR(-r.maxwell_F(0, 1) / plates, 1.0, 0.02) << area;
+}
+
+TEST(Field, SuperpositionOfTheBasisEqualsADirectSolve) {
+  const double d = 0.002;
+  const SensorModel m = guarded_plates(d);
+  const auto boundary = electrostatics::gap_boundary(m, d);
+  const auto mesh = study::mesh_gap(boundary, 0.003, 0.003);
+  electrostatics::FieldSolver solver(m, electrostatics::field_space(mesh, 2, static_cast<int>(m.surfaces.size())), 0);
+  const Eigen::VectorXd tm = solver.solve({1.0, 0.0}), el = solver.solve({0.0, 1.0});
+  const Eigen::VectorXd direct = solver.solve({0.7, -1.3});
+  const Eigen::VectorXd sum = 0.7 * tm - 1.3 * el;
+  EXPECT_LE((direct - sum).cwiseAbs().maxCoeff(), 1e-10 * direct.cwiseAbs().maxCoeff());
+  // The energy form is symmetric and the Maxwell entries follow from it.
+  EXPECT_NEAR(solver.energy_form_F(tm, el) / solver.energy_form_F(el, tm), 1.0, 1e-10);
+}
+
+// A cube (side 20 mm) in a box with a 4 mm gap: the FEM C_T, with its two-resolution estimate,
+// against the walk on spheres within 3 combined standard uncertainties.
+TEST(Field, CubeInABoxAgreesWithTheWalkOnSpheres) {
+  const SensorModel m = cube_in_box(0.020, 0.004);
+  const FieldResult fine = basis(m, 0.004, 0.001, 2, 0.00025);
+  const FieldResult coarse = basis(m, 0.004, 0.002, 2, 0.0005);
+  const double c = fine.maxwell_F(0, 0), est = std::abs(c - coarse.maxwell_F(0, 0));
+  electrostatics::CapacitanceOptions o;
+  o.target_rel_stderr = 1e-3;
+  o.threads = 0;
+  const auto wos = electrostatics::tm_capacitance(m, o);
+  const double combined = std::hypot(est, wos.C_T_stderr_F);
+  EXPECT_LE(std::abs(c - wos.C_T_F), 3 * combined) << c / units::pF << " +- " << est / units::pF << " pF (FEM) vs " << wos.C_T_F / units::pF << " +- "
+                                                   << wos.C_T_stderr_F / units::pF << " pF (WoS)";
+  EXPECT_LE(est, 0.005 * c);
+}
+
+TEST(Field, RefusesAnOpenTestMassAndAnUncappableOpening) {
+  SensorModel m = cube_in_box(0.020, 0.004);
+  SensorModel open = m;
+  open.triangles.erase(open.triangles.begin());
+  open.triangle_surface.erase(open.triangle_surface.begin());
+  EXPECT_THROW(electrostatics::gap_boundary(open, 0.004), InputError);
+  EXPECT_THROW(electrostatics::gap_boundary(m, 0.0), InputError);
+  // A housing wall's triangle removed: a triangular opening, planar and star-shaped: capped.
+  SensorModel port = m;
+  const std::size_t last = port.triangles.size() - 1;
+  port.triangles.erase(port.triangles.begin() + static_cast<long>(last));
+  port.triangle_surface.pop_back();
+  const auto g = electrostatics::gap_boundary(port, 0.004);
+  EXPECT_EQ(g.cap_count, 1);
+  EXPECT_GT(g.cap_area_m2, 0);
+}
+
+}  // namespace
+}  // namespace photocharge::test
