@@ -223,8 +223,9 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
       {"conductors", conductors},
       {"reference", "every ground surface of the housing and the caps closing its openings (0 V)"},
       {"mesh",
-       {{"mesher", "TetGen 1.5 -pzq1.6AaQ, volume bound max_edge_m^3 / (6 sqrt 2)"},
+       {{"mesher", "TetGen 1.5 -pzq1.6mAaQ: volume bound max_edge_m^3 / (6 sqrt 2), sizes max_edge_m and rim_edge_m at the rims"},
         {"max_edge_m", run.max_edge_m},
+        {"rim_edge_m", run.rim_edge_m},
         {"min_gap_m", run.min_gap_m},
         {"nodes", r.space.nodes_m.size()},
         {"vertices", vertices},
@@ -240,7 +241,7 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
         {"quality_median", q[q.size() / 2]},
         {"smallest_edge_m", smallest_edge},
         {"smallest_boundary_edge_m", per_conductor},
-        {"coarse", {{"max_edge_m", 2 * run.max_edge_m}, {"nodes", run.coarse_nodes}, {"tetrahedra", run.coarse_cells}}}}},
+        {"coarse", {{"max_edge_m", 2 * run.max_edge_m}, {"rim_edge_m", 2 * run.rim_edge_m}, {"nodes", run.coarse_nodes}, {"tetrahedra", run.coarse_cells}}}}},
       {"capacitance",
        {{"C_T_pF", ct / pF},
         {"C_T_discretisation_pF", std::abs(ct - ct_coarse) / pF},
@@ -267,6 +268,7 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
         {"mesh_sha256", ls.mesh_sha256},
         {"order", r.space.order},
         {"max_edge_m", run.max_edge_m},
+        {"rim_edge_m", run.rim_edge_m},
         {"threads", run.threads}}}};
   io::require_finite(j, ls.path);
   return j;
