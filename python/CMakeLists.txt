@@ -2,7 +2,7 @@
 # ${CMAKE_BINARY_DIR}/python so that PYTHONPATH=build/<preset>/python finds `import photocharge`.
 set(PHOTOCHARGE_PYTHON_DIR ${CMAKE_BINARY_DIR}/python/photocharge)
 # NO_EXTRAS: no LTO (minutes of serial link-time work for no measurable gain in a binding layer).
-pybind11_add_module(photocharge_python MODULE NO_EXTRAS src/module.cpp src/convert.cpp src/sensor.cpp src/emission.cpp)
+pybind11_add_module(photocharge_python MODULE NO_EXTRAS src/module.cpp src/convert.cpp src/sensor.cpp src/emission.cpp src/field.cpp)
 set_target_properties(photocharge_python PROPERTIES OUTPUT_NAME _core LIBRARY_OUTPUT_DIRECTORY ${PHOTOCHARGE_PYTHON_DIR})
 target_compile_options(photocharge_python PRIVATE -Wall -Wextra)
 target_link_libraries(photocharge_python PRIVATE photocharge::study)

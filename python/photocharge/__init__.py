@@ -36,6 +36,7 @@ from . import _core
 __all__ = [
     "Absorption",
     "EmissionModel",
+    "Field",
     "InputError",
     "PhotochargeWarning",
     "Sensor",
@@ -251,8 +252,117 @@ class Sensor:
                                                       _whole("threads", threads, 0, 2**31 - 1),
                                                       _whole("max_walks", max_walks, 1, 10**12), progress))
 
+    def field(self, out: PathLike, max_edge_mm: float = 0.0, rim_edge_mm: float = 0.0, order: int = 2,
+              threads: int = 0) -> "Field":
+        """The sensor's electrostatic field by finite elements, as ``photocharge field``: writes
+        ``out.vtu`` and ``out.json`` (``out`` is a stem) and returns them read back as a
+        :class:`Field`. ``max_edge_mm`` 0: half the smallest TM-housing gap; ``rim_edge_mm`` 0: a
+        quarter of the edge."""
+        stem = _path(out)
+        for ext in (".json", ".vtu"):
+            if stem.endswith(ext):
+                stem = stem[: -len(ext)]
+        self._core.field_json(stem, _real("max_edge_mm", max_edge_mm), _real("rim_edge_mm", rim_edge_mm),
+                              _whole("order", order, 1, 2), _whole("threads", threads, 0, 2**31 - 1))
+        return Field.load(stem + ".json")
+
     def __repr__(self) -> str:
         return f"photocharge.Sensor({self.path!r})"
+
+
+class Field:
+    """A sensor's field (FIELD.json, photocharge.field/1, with FIELD.vtu beside it): the basis
+    potential of each conductor (that conductor at 1 V, every other at 0 V; the housing's ground
+    surfaces at 0 V) on the nodes of a tetrahedral mesh of the gap, and the Maxwell capacitance
+    matrix. Any field of the sensor is the basis combined with the conductors' potentials."""
+
+    def __init__(self, core: "_core.Field") -> None:
+        self._core = core
+        self._json = _json.loads(core.json)
+        self._arrays: _Optional[dict] = None
+
+    @classmethod
+    def load(cls, path: PathLike) -> "Field":
+        """Reads FIELD.json and the VTU it names."""
+        return cls(_core.Field(_path(path)))
+
+    @property
+    def json(self) -> dict:
+        """FIELD.json as a dict."""
+        return self._json
+
+    @property
+    def conductors(self) -> list[str]:
+        """The conductors' names in basis order (the TM first)."""
+        return [n for n, _ in self._core.conductors]
+
+    @property
+    def roles(self) -> dict[str, str]:
+        """Each conductor's role: ``test_mass`` or its electrode role."""
+        return {n: r for n, r in self._core.conductors}
+
+    @property
+    def maxwell_pF(self) -> _np.ndarray:
+        """The Maxwell capacitance matrix (conductors x conductors, pF)."""
+        return _np.array(self._json["capacitance"]["maxwell_pF"], dtype=float)
+
+    @property
+    def C_T_pF(self) -> float:
+        """The TM's capacitance to everything (pF)."""
+        return float(self._json["capacitance"]["C_T_pF"])
+
+    def _load_arrays(self) -> dict:
+        if self._arrays is None:
+            self._arrays = self._core.arrays()
+        return self._arrays
+
+    @property
+    def nodes_m(self) -> _np.ndarray:
+        """The mesh's nodes (n x 3, m): the vertices, then (P2) the edges' midpoints."""
+        return self._load_arrays()["nodes_m"]
+
+    @property
+    def cells(self) -> _np.ndarray:
+        """The cells' nodes (m x 4 for P1, m x 10 for P2, VTK's node order)."""
+        return self._load_arrays()["cells"]
+
+    @property
+    def basis(self) -> dict[str, _np.ndarray]:
+        """Per conductor, its basis potential at the nodes (V per V)."""
+        return self._load_arrays()["basis"]
+
+    def _volts(self, volts: _Union[_Mapping[str, float], _Sequence[float]]) -> list[float]:
+        names = self.conductors
+        if isinstance(volts, _Mapping):
+            unknown = sorted(set(volts) - set(names))
+            if unknown:
+                raise InputError(f"unknown conductor(s) {unknown}: the field has {names}")
+            return [_real(f"volts[{n!r}]", volts.get(n, 0.0)) for n in names]
+        v = [_real(f"volts[{i}]", x) for i, x in enumerate(volts)]
+        if len(v) != len(names):
+            raise InputError(f"one potential per conductor is needed ({len(names)}: {names}), not {len(v)}")
+        return v
+
+    @staticmethod
+    def _points(points_m: _Any) -> _np.ndarray:
+        a = _real_array("points_m", points_m)
+        if a.ndim == 1 and a.size == 3:
+            a = a.reshape(1, 3)
+        if a.ndim != 2 or a.shape[1] != 3:
+            raise InputError(f"points_m must be an (n, 3) array of metres, not shape {a.shape}")
+        return a
+
+    def potential(self, points_m: _Any, volts: _Union[_Mapping[str, float], _Sequence[float]]) -> _np.ndarray:
+        """The potential (V) at points (n x 3, m) for the conductors' potentials (a mapping from
+        name to V, absent ones 0, or one value per conductor); NaN outside the gap."""
+        return self._core.potential(self._points(points_m), self._volts(volts))
+
+    def field(self, points_m: _Any, volts: _Union[_Mapping[str, float], _Sequence[float]]) -> _np.ndarray:
+        """E = -grad(potential) (n x 3, V/m) at points (n x 3, m); NaN outside the gap."""
+        return self._core.field(self._points(points_m), self._volts(volts))
+
+    def __repr__(self) -> str:
+        return f"photocharge.Field({len(self.conductors)} conductors, C_T = {self.C_T_pF:.4g} pF)"
 
 
 class Absorption:

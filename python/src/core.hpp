@@ -32,6 +32,8 @@
 #include "photocharge/geometry/grs.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
 #include "photocharge/study/study.hpp"
+#include "photocharge/electrostatics/field.hpp"
+#include "photocharge/io/field_io.hpp"
 
 namespace py = pybind11;
 namespace fs = std::filesystem;
@@ -186,5 +188,20 @@ std::string emission_curves(PyEmission& e, const std::vector<std::string>& sourc
                             double step_V, double vmax_V);
 py::tuple simulate(const py::object& scenario, const py::object& out_dir, long long threads);
 int run_study(const py::object& study, const py::object& out_dir, long long threads);
+
+// ---------------------------------------------------------------------------------------------
+// Field (field.cpp)
+
+std::string sensor_field(PySensor& s, const std::string& stem, double max_edge_mm, double rim_edge_mm, int order, long long threads);
+
+/// A FIELD.json and its VTU, read back, with the point locator.
+struct PyField {
+  explicit PyField(const std::string& json_path);
+  io::LoadedField field;
+  electrostatics::FieldEvaluator evaluator;
+};
+py::array_t<double> field_potential(const PyField& f, const py::array& points, const std::vector<double>& volts);
+py::array_t<double> field_field(const PyField& f, const py::array& points, const std::vector<double>& volts);
+py::dict field_arrays(const PyField& f);
 
 }  // namespace photocharge::bindings

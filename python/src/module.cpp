@@ -58,8 +58,21 @@ PYBIND11_MODULE(_core, m) {
            })
       .def("mesh", &sensor_mesh)
       .def("save", &sensor_save, py::arg("dir"), py::arg("format"))
+      .def("field_json", &sensor_field, py::arg("stem"), py::arg("max_edge_mm"), py::arg("rim_edge_mm"), py::arg("order"), py::arg("threads"))
       .def("capacitance_json", &sensor_capacitance, py::arg("target_rel_stderr"), py::arg("seed"), py::arg("threads"), py::arg("max_walks"),
            py::arg("progress"));
+
+  py::class_<PyField, std::shared_ptr<PyField>>(m, "Field")
+      .def(py::init([](const std::string& path) { return std::make_shared<PyField>(path); }), py::arg("path"))
+      .def_property_readonly("json", [](const PyField& f) { return f.field.json.dump(); })
+      .def_property_readonly("conductors", [](const PyField& f) {
+        std::vector<std::pair<std::string, std::string>> c;
+        for (const auto& k : f.field.conductors) c.emplace_back(k.name, k.role);
+        return c;
+      })
+      .def("arrays", &field_arrays)
+      .def("potential", &field_potential, py::arg("points"), py::arg("volts"))
+      .def("field", &field_field, py::arg("points"), py::arg("volts"));
 
   m.def("trace", &trace, py::arg("sensor"), py::arg("photons"), py::arg("seed"), py::arg("threads"), py::arg("target_stderr"),
         py::arg("max_photons"), py::arg("triangle_map"), py::arg("progress"));

@@ -59,7 +59,7 @@ def test_every_public_function_has_a_docstring():
         obj = getattr(pc, name)
         if callable(obj):
             assert obj.__doc__ and len(obj.__doc__.strip()) > 20, name
-    for cls in (pc.Sensor, pc.Absorption, pc.EmissionModel):
+    for cls in (pc.Sensor, pc.Absorption, pc.EmissionModel, pc.Field):
         for name, member in vars(cls).items():
             if not name.startswith("_") and callable(getattr(member, "__func__", member)):
                 assert getattr(cls, name).__doc__, f"{cls.__name__}.{name}"
@@ -547,3 +547,36 @@ def test_run_study_returns_its_paths_and_equals_the_cli(tmp_path):
         assert j["provenance"].pop("sensor").startswith(str(tmp_path / folder))
     assert strip_timing(py_abs) == strip_timing(cli_abs)
     assert r.summary()["stages"]
+
+
+# --- field ---------------------------------------------------------------------------------
+
+def test_field_matches_the_cli_and_evaluates_the_basis(sensor_dir, tmp_path):
+    cli("field", sensor_dir / "sensor.toml", "--max-edge-mm", 2.9, "--out", tmp_path / "cli")
+    f = pc.Sensor.load(sensor_dir / "sensor.toml").field(tmp_path / "py", max_edge_mm=2.9)
+    cli_json = json.loads((tmp_path / "cli.json").read_text())
+    # The same numbers as the command line (only the timings and paths differ).
+    assert f.json["capacitance"] == cli_json["capacitance"]
+    assert f.conductors[0] == "test_mass" and f.roles["test_mass"] == "test_mass"
+    assert len(f.conductors) == len(cli_json["conductors"])
+    assert f.maxwell_pF.shape == (len(f.conductors),) * 2
+    assert f.C_T_pF == cli_json["capacitance"]["C_T_pF"]
+    nodes, cells, basis = f.nodes_m, f.cells, f.basis
+    assert nodes.shape == (cli_json["mesh"]["nodes"], 3) and cells.shape == (cli_json["mesh"]["tetrahedra"], 10)
+    # At the nodes the interpolation returns the nodal values; combinations are linear.
+    pts = nodes[cells[::997, 4]]  # edge midpoints of some cells
+    tm = basis["test_mass"][cells[::997, 4]]
+    np.testing.assert_allclose(f.potential(pts, {"test_mass": 1.0}), tm, rtol=0, atol=1e-9)
+    other = f.conductors[1]
+    both = f.potential(pts, {"test_mass": 2.0, other: -1.0})
+    np.testing.assert_allclose(both, 2 * tm - basis[other][cells[::997, 4]], rtol=0, atol=1e-9)
+    e = f.field(pts, [1.0] + [0.0] * (len(f.conductors) - 1))
+    assert e.shape == (len(pts), 3) and np.all(np.isfinite(e))
+    # Inside the TM (the origin) is outside the gap: NaN.
+    assert math.isnan(f.potential([[0.0, 0.0, 0.0]], {"test_mass": 1.0})[0])
+    with pytest.raises(pc.InputError, match="unknown conductor"):
+        f.potential(pts, {"nope": 1.0})
+    with pytest.raises(pc.InputError, match="one potential per conductor"):
+        f.potential(pts, [1.0])
+    with pytest.raises(pc.InputError, match=r"\(n, 3\)|points"):
+        f.potential(np.zeros((2, 2)), {"test_mass": 1.0})
