@@ -99,6 +99,40 @@ TEST(CliField, DefaultSensorAgreesWithTheWalkOnSpheresAndItsVtuReadsInMeshio) {
   }
 }
 
+// Run after the default sensor's field: inspect and capacitance put the two methods side by side.
+TEST(CliField, InspectAndCapacitanceShowBothMethodsAndRefuseAFieldOfAnotherMesh) {
+  const auto dir = test::temp_dir("field-side");
+  ASSERT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);
+  auto r = test::run("field sensor/sensor.toml --max-edge-mm 2.9 --out f", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("inspect sensor/sensor.toml --json --capacitance " PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/capacitance.json --field f.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json j = json::parse(r.out);
+  const json& rows = j["field_comparison"]["rows"];
+  ASSERT_GE(rows.size(), 2u);
+  EXPECT_EQ(rows[0]["quantity"], "C_T");
+  const double sigma = rows[0]["difference_sigma"];
+  EXPECT_NEAR(sigma, (double(rows[0]["fem_pF"]) - double(rows[0]["walk_on_spheres_pF"])) /
+                         std::hypot(double(rows[0]["fem_discretisation_pF"]), double(rows[0]["walk_on_spheres_stderr_pF"])),
+              1e-12);
+  EXPECT_EQ(j["fem_capacitance"]["C_T_pF"], json::parse(test::read_text(dir / "f.json"))["capacitance"]["C_T_pF"]);
+  r = test::run("inspect sensor/sensor.toml --capacitance " PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/capacitance.json --field f.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("walk on spheres (pF)      finite elements (pF)"), std::string::npos) << r.out;
+  r = test::run("capacitance sensor/sensor.toml --target-stderr 0.02 --field f.json --out c.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(test::read_text(dir / "c.json"))["field_comparison"]["rows"][0]["quantity"], "C_T");
+  // A FIELD.json of another mesh: one line, exit 2, no CAP.json.
+  json other = json::parse(test::read_text(dir / "f.json"));
+  other["provenance"]["mesh_sha256"] = std::string(64, '0');
+  test::write_text(dir / "other.json", other.dump());
+  r = test::run("capacitance sensor/sensor.toml --field other.json --out d.json", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("other.json: was computed for another mesh"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "d.json"));
+}
+
 TEST(CliField, BadInputsGetOneLineExitTwoAndNothingWritten) {
   const auto dir = test::temp_dir("field-bad");
   ASSERT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);

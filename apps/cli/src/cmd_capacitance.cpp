@@ -8,6 +8,7 @@
 #include "cli.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/capacitance_io.hpp"
+#include "photocharge/io/field_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/io/version.hpp"
@@ -21,7 +22,7 @@ namespace photocharge::cli {
 void add_capacitance(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("capacitance", "The TM's capacitance to every housing surface from the mesh (walk on spheres; CAP.json)");
   struct Opts {
-    std::string sensor, out;
+    std::string sensor, out, field;
     double target = 2e-3;
     unsigned long long seed = 1;
     int threads = 0;
@@ -37,6 +38,7 @@ void add_capacitance(CLI::App& app, Action& run) {
   cmd->add_option("--max-walks", o->max_walks, "walk cap (default 1e8)");
   cmd->add_flag("--json", o->json, "also print CAP.json on stdout");
   cmd->add_flag("--quiet", o->quiet, "no progress bar");
+  cmd->add_option("--field", o->field, "FIELD.json of this sensor (photocharge field): both methods side by side, in CAP.json as field_comparison");
   cmd->callback([o, &run] {
     run = [o]() -> int {
       if (!(o->target > 0 && o->target <= 0.5)) throw InputError("--target-stderr must be in (0, 0.5]");
@@ -55,9 +57,20 @@ void add_capacitance(CLI::App& app, Action& run) {
           std::fprintf(stderr, "\rcapacitance [%-40s] %3d%%", std::string(static_cast<std::size_t>(n), '#').c_str(), static_cast<int>(f * 100));
           std::fflush(stderr);
         };
+      nlohmann::json field;
+      if (!o->field.empty()) {
+        field = io::read_field(o->field).json;  // the VTU too: a field whose arrays do not read is refused before the walks
+        std::vector<std::string> none;
+        methods_side_by_side({{"C_T_pF", 0}, {"C_T_stderr_pF", 0}, {"surfaces", nlohmann::json::array()}}, field, ls.mesh_sha256, o->field, none);
+      }
       electrostatics::CapacitanceResult r;
-      const nlohmann::json j = capacitance_output_json(ls, pairing, opt, r);
+      nlohmann::json j = capacitance_output_json(ls, pairing, opt, r);
       if (bar) std::fprintf(stderr, "\n");
+      std::vector<std::string> disagreements;
+      if (!field.is_null()) {
+        j["field_comparison"] = methods_side_by_side(j, field, ls.mesh_sha256, o->field, disagreements);
+        io::require_finite(j, ls.path);
+      }
       io::write_atomic(o->out, j.dump(1) + "\n");
       if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty()) warn(w);
       if (o->json) std::cout << j.dump(1) << "\n";
@@ -69,6 +82,8 @@ void add_capacitance(CLI::App& app, Action& run) {
         warn("the TM couples " + std::to_string(100 * r.outside_F / r.C_T_F) +
              " % of C_T through openings to the outside (taken as 0 V): the housing does not enclose it");
       if (r.truncated_walks > 0) warn(std::to_string(r.truncated_walks) + " walks were stopped after 1e5 steps (counted as outside)");
+      if (!field.is_null()) std::fprintf(stderr, "%s", methods_table(j["field_comparison"]).c_str());
+      for (const auto& w : disagreements) warn(w);
       return 0;
     };
   });

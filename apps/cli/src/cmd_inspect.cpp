@@ -7,6 +7,7 @@
 #include "cli.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/capacitance_io.hpp"
+#include "photocharge/io/files.hpp"
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/common/units.hpp"
@@ -18,13 +19,14 @@ namespace photocharge::cli {
 void add_inspect(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("inspect", "Surfaces, areas, pairs, gaps, capacitance and mesh checks of a sensor");
   struct Opts {
-    std::string sensor, capacitance;
+    std::string sensor, capacitance, field;
     bool json = false;
   };
   auto o = std::make_shared<Opts>();
   cmd->add_option("SENSOR", o->sensor, "SENSOR.toml")->required();
   cmd->add_flag("--json", o->json, "print JSON instead of a table");
   cmd->add_option("--capacitance", o->capacitance, "CAP.json of this sensor (photocharge capacitance): show its C_T");
+  cmd->add_option("--field", o->field, "FIELD.json of this sensor (photocharge field): show its C_T, with --capacitance both methods side by side");
   cmd->callback([o, &run] {
     run = [o]() -> int {
       io::LoadedSensor ls = io::read_sensor(o->sensor);
@@ -55,12 +57,40 @@ void add_inspect(CLI::App& app, Action& run) {
         if (!cap->mesh_sha256.empty() && cap->mesh_sha256 != ls.mesh_sha256)
           warn(o->capacitance + " was computed for another mesh (sha256 " + cap->mesh_sha256.substr(0, 12) + "...)");
       }
+      nlohmann::json field, side;
+      std::vector<std::string> disagreements;
+      if (!o->field.empty()) {
+        try {
+          field = nlohmann::json::parse(io::read_file(o->field));
+        } catch (const nlohmann::json::exception& e) {
+          throw InputError(o->field, 0, 0, std::string("not JSON: ") + e.what());
+        }
+        if (!field.is_object() || field.value("schema", "") != "photocharge.field/1") throw InputError(o->field, 0, 0, "not a photocharge.field/1 file");
+        if (cap) {
+          nlohmann::json cap_json;
+          try {
+            cap_json = nlohmann::json::parse(io::read_file(o->capacitance));
+          } catch (const nlohmann::json::exception& e) {
+            throw InputError(o->capacitance, 0, 0, std::string("not JSON: ") + e.what());
+          }
+          side = methods_side_by_side(cap_json, field, ls.mesh_sha256, o->field, disagreements);
+        } else {
+          std::vector<std::string> none;
+          methods_side_by_side({{"C_T_pF", 0}, {"C_T_stderr_pF", 0}, {"surfaces", nlohmann::json::array()}}, field, ls.mesh_sha256, o->field, none);
+        }
+      }
+      for (const auto& w : disagreements) warn(w);
       const auto areas = m.surface_areas_m2();
       std::vector<int> tri_count(m.surfaces.size(), 0);
       for (int s : m.triangle_surface) ++tri_count[s];
       if (o->json) {
         nlohmann::json j = inspect_json(ls, checks, pairing);
         if (cap) j["field_capacitance"] = {{"file", o->capacitance}, {"C_T_pF", cap->C_T_F / units::pF}, {"C_T_stderr_pF", cap->C_T_stderr_F / units::pF}};
+        if (!field.is_null())
+          j["fem_capacitance"] = {{"file", o->field},
+                                  {"C_T_pF", field["capacitance"]["C_T_pF"]},
+                                  {"C_T_discretisation_pF", field["capacitance"]["C_T_discretisation_pF"]}};
+        if (!side.is_null()) j["field_comparison"] = side;
         std::cout << j.dump(2) << "\n";
         return 0;
       }
@@ -80,6 +110,10 @@ void add_inspect(CLI::App& app, Action& run) {
       if (cap)
         std::printf("field capacitance C_T %.3f +- %.3f pF (%s), %+.1f %% against the parallel-plate estimate\n", cap->C_T_F / units::pF,
                     cap->C_T_stderr_F / units::pF, o->capacitance.c_str(), 100 * (cap->C_T_F / pairing.capacitance_F - 1));
+      if (!field.is_null())
+        std::printf("finite-element C_T %.3f +- %.3f pF (%s, discretisation estimate)\n", field["capacitance"]["C_T_pF"].get<double>(),
+                    field["capacitance"]["C_T_discretisation_pF"].get<double>(), o->field.c_str());
+      if (!side.is_null()) std::printf("\n%s", methods_table(side).c_str());
       std::printf("\nchecks: test mass %s, %s; housing %s; %d self-intersections, %d degenerate triangles, %d non-manifold edges\n",
                   !checks.test_mass_present ? "absent" : checks.test_mass_closed ? "closed" : "OPEN",
                   checks.test_mass_outward ? "outward" : "NOT outward",

@@ -9,6 +9,8 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
+#include <map>
 #include <thread>
 
 #include "photocharge/common/error.hpp"
@@ -286,6 +288,59 @@ nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& ls, 
   throw_if_stopped();
   outs.commit();
   return j;
+}
+
+nlohmann::json methods_side_by_side(const nlohmann::json& cap, const nlohmann::json& field, const std::string& mesh_sha256, const std::string& field_name,
+                                    std::vector<std::string>& warnings) {
+  try {
+    if (field.at("provenance").at("mesh_sha256").get<std::string>() != mesh_sha256)
+      throw InputError(field_name, 0, 0, "was computed for another mesh (sha256 " + field["provenance"]["mesh_sha256"].get<std::string>().substr(0, 12) + "...)");
+    nlohmann::json rows = nlohmann::json::array();
+    auto row = [&](const std::string& what, double w, double ws, double f, double fs) {
+      const double combined = std::hypot(ws, fs);
+      const double sigma = combined > 0 ? (f - w) / combined : (f == w ? 0.0 : std::numeric_limits<double>::infinity());
+      const bool agree = std::abs(sigma) <= 3;
+      rows.push_back({{"quantity", what},
+                      {"walk_on_spheres_pF", w},
+                      {"walk_on_spheres_stderr_pF", ws},
+                      {"fem_pF", f},
+                      {"fem_discretisation_pF", fs},
+                      {"difference_pF", f - w},
+                      {"difference_sigma", sigma},
+                      {"agree", agree}});
+      if (!agree)
+        warnings.push_back(what + ": the walk on spheres (" + std::to_string(w) + " +- " + std::to_string(ws) + " pF) and the finite elements (" +
+                           std::to_string(f) + " +- " + std::to_string(fs) + " pF) differ by " + std::to_string(std::abs(sigma)) +
+                           " combined standard uncertainties (more than 3)");
+    };
+    const auto& fc = field.at("capacitance");
+    row("C_T", cap.at("C_T_pF").get<double>(), cap.at("C_T_stderr_pF").get<double>(), fc.at("C_T_pF").get<double>(),
+        fc.at("C_T_discretisation_pF").get<double>());
+    std::map<std::string, nlohmann::json> fem;
+    for (const auto& k : fc.at("tm_coupling")) fem[k.at("surface").get<std::string>()] = k;
+    for (const auto& s : cap.at("surfaces")) {
+      const std::string name = s.at("surface").get<std::string>();
+      const auto it = fem.find(name);
+      if (it == fem.end()) continue;
+      row(name, s.at("C_pF").get<double>(), s.at("stderr_pF").get<double>(), it->second.at("C_pF").get<double>(),
+          it->second.at("discretisation_pF").get<double>());
+    }
+    return {{"field", field_name}, {"threshold_sigma", 3}, {"rows", rows}};
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(field_name, 0, 0, std::string("a key of FIELD.json or CAP.json is missing: ") + e.what());
+  }
+}
+
+std::string methods_table(const nlohmann::json& sbs) {
+  std::string out = "quantity                 walk on spheres (pF)      finite elements (pF)      difference\n";
+  char line[256];
+  for (const auto& r : sbs.at("rows")) {
+    std::snprintf(line, sizeof line, "%-24s %9.4f +- %-9.4f    %9.4f +- %-9.4f    %+.2f sigma%s\n", r["quantity"].get<std::string>().c_str(),
+                  r["walk_on_spheres_pF"].get<double>(), r["walk_on_spheres_stderr_pF"].get<double>(), r["fem_pF"].get<double>(),
+                  r["fem_discretisation_pF"].get<double>(), r["difference_sigma"].get<double>(), r["agree"].get<bool>() ? "" : "  (disagree)");
+    out += line;
+  }
+  return out;
 }
 
 }  // namespace photocharge::study

@@ -90,6 +90,17 @@ nlohmann::json field_output_json(const io::LoadedSensor& sensor, const FieldRun&
 /// Writes STEM.vtu and STEM.json together (an OutputSet). Returns FIELD.json's content.
 nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& sensor, const FieldRun& run);
 
+/// The two independent methods side by side: a CAP.json (walk on spheres, standard errors) and a
+/// FIELD.json (finite elements, discretisation estimates) of the same mesh. Per quantity (C_T and
+/// every housing surface's coupling): both values, both uncertainties and the difference in
+/// combined standard uncertainties (`difference_sigma`); `agree` when it is at most 3. Throws
+/// InputError naming `field_name` when the FIELD.json was computed for another mesh. `warnings`
+/// gets one line per disagreement.
+nlohmann::json methods_side_by_side(const nlohmann::json& cap, const nlohmann::json& field, const std::string& mesh_sha256, const std::string& field_name,
+                                    std::vector<std::string>& warnings);
+/// The table of methods_side_by_side for a terminal.
+std::string methods_table(const nlohmann::json& side_by_side);
+
 /// The sensor's description as `photocharge inspect --json` prints it (without a CAP.json).
 nlohmann::json inspect_json(const io::LoadedSensor& sensor, const MeshChecks& checks, const Pairing& pairing);
 /// The walk-on-spheres options of `photocharge capacitance` (range checks; the TM must be present
