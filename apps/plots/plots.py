@@ -21,9 +21,11 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 # plots.py STUDY_DIR: every figure of a study, into STUDY_DIR/figures (maps from STUDY_DIR/map).
 # plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
 # plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
+# plots.py --slice DIR FIG_DIR: a slice of `photocharge field --slice` (DIR/slice.json) only.
 MAP_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--map"
 PHASE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--phase"
-if MAP_ONLY or PHASE_ONLY:
+SLICE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--slice"
+if MAP_ONLY or PHASE_ONLY or SLICE_ONLY:
     D = sys.argv[2]
     FIG = sys.argv[3] if len(sys.argv) > 3 else sys.argv[2]
 else:
@@ -540,8 +542,59 @@ def phase_scan():
     save(fig, "phase_scan.png")
 
 
+# ---- a slice of the field: the potential and |E| of one mode, the surfaces' traces ----
+def field_slice():
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import LogNorm, TwoSlopeNorm
+
+    meta = json.load(open(os.path.join(D, "slice.json")))
+    phi = np.load(os.path.join(D, "slice_phi.npy"))
+    emag = np.load(os.path.join(D, "slice_E.npy"))
+    h = meta["cell_mm"]
+    ext = (meta["u0_mm"], meta["u0_mm"] + meta["nu"] * h, meta["v0_mm"], meta["v0_mm"] + meta["nv"] * h)
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.6), layout="constrained")
+    lim = float(np.nanmax(np.abs(phi))) if np.any(np.isfinite(phi)) else 1.0
+    lim = lim if lim > 0 else 1.0
+    cmap = plt.get_cmap("RdBu_r").copy()
+    cmap.set_bad("0.85")
+    im = axes[0].imshow(phi, origin="lower", extent=ext, cmap=cmap, norm=TwoSlopeNorm(0.0, -lim, lim), interpolation="nearest")
+    u = ext[0] + h * (np.arange(meta["nu"]) + 0.5)
+    v = ext[2] + h * (np.arange(meta["nv"]) + 0.5)
+    if np.any(np.isfinite(phi)):
+        axes[0].contour(u, v, phi, levels=np.linspace(-lim, lim, 21), colors="k", linewidths=0.3)
+    fig.colorbar(im, ax=axes[0], shrink=0.85, label="potential (V)")
+    e = np.where(emag > 0, emag, np.nan)
+    cmap2 = plt.get_cmap("magma").copy()
+    cmap2.set_bad("0.85")
+    top = float(np.nanmax(e)) if np.any(np.isfinite(e)) else 1.0
+    im2 = axes[1].imshow(e, origin="lower", extent=ext, cmap=cmap2, norm=LogNorm(vmin=top * 1e-4, vmax=top), interpolation="nearest")
+    fig.colorbar(im2, ax=axes[1], shrink=0.85, label="|E| (V/m)")
+    colours = {"test_mass": "k", "ground": "0.55", "cap": "tab:green", "bias_pos": "tab:red", "bias_neg": "tab:blue",
+               "injection": "tab:orange", "sensing": "tab:purple"}
+    for ax in axes:
+        for role, colour in colours.items():
+            segs = [((a, b), (c, d)) for sg in meta["segments"] if sg["role"] == role for a, b, c, d in [sg["mm"]]]
+            if segs:
+                lw = 0.6 if role in ("ground", "test_mass") else 1.6
+                ax.add_collection(LineCollection(segs, colors=colour, linewidths=lw, label=role.replace("_", " ")))
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+        ax.set_aspect("equal")
+        ax.set_xlabel(meta["u_axis"] + " (mm)")
+        ax.set_ylabel(meta["v_axis"] + " (mm)")
+        ax.grid(False)
+    axes[1].legend(fontsize=7, loc="upper right", framealpha=0.85)
+    axes[0].set_title("potential", fontsize=9)
+    axes[1].set_title("|E| (log scale)", fontsize=9)
+    fig.suptitle("slice %s = %g mm: TM at %g V, bias electrodes at ±%g V, all other conductors at 0 V (P%d finite elements)"
+                 % (meta["axis"], meta["value_mm"], meta["vtm_V"], meta["bias_V"], meta["order"]), fontsize=9)
+    save(fig, "slice.png", tight=False)
+
+
 if MAP_ONLY:
     illumination_maps(D)
+elif SLICE_ONLY:
+    field_slice()
 elif PHASE_ONLY:
     phase_scan()
 else:

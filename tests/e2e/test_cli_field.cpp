@@ -103,8 +103,13 @@ TEST(CliField, DefaultSensorAgreesWithTheWalkOnSpheresAndItsVtuReadsInMeshio) {
 TEST(CliField, InspectAndCapacitanceShowBothMethodsAndRefuseAFieldOfAnotherMesh) {
   const auto dir = test::temp_dir("field-side");
   ASSERT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);
-  auto r = test::run("field sensor/sensor.toml --max-edge-mm 2.9 --out f", dir);
+  auto r = test::run("field sensor/sensor.toml --max-edge-mm 2.9 --out f --slice z=0 --slice y=-10.5 --vtm-V 0.3", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
+  // The slice figures (when matplotlib is there: it is in scripts/setup).
+  for (const char* png : {"f.slice-z0mm.png", "f.slice-y-10.5mm.png"}) {
+    ASSERT_TRUE(fs::exists(dir / png)) << png << "\n" << r.err;
+    EXPECT_GT(fs::file_size(dir / png), 20000u) << png;
+  }
   r = test::run("inspect sensor/sensor.toml --json --capacitance " PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/capacitance.json --field f.json", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(r.out);
@@ -149,6 +154,10 @@ TEST(CliField, BadInputsGetOneLineExitTwoAndNothingWritten) {
       {"field sensor/sensor.toml --out f --max-edge-mm 0.02", "GiB"},
       {"field plate.toml --out f", "does not enclose the TM"},
       {"field missing.toml --out f", "missing.toml"},
+      {"field sensor/sensor.toml --out f --slice w=3", "--slice must be AXIS=MM"},
+      {"field sensor/sensor.toml --out f --slice z=abc", "--slice must be AXIS=MM with a finite position"},
+      {"field sensor/sensor.toml --out f --slice z=999", "does not cross the sensor"},
+      {"field sensor/sensor.toml --out f --slice z=0 --bias-V nan", "--bias-V"},
   };
   for (const auto& c : cases) {
     const auto r = test::run(c.args, dir);

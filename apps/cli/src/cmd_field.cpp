@@ -1,4 +1,6 @@
-// photocharge field SENSOR.toml --out FIELD [--max-edge-mm H] [--order 1|2] [--threads T] [--json]
+// photocharge field SENSOR.toml --out FIELD [--max-edge-mm H] [--rim-edge-mm R] [--order 1|2] [--threads T] [--json]
+//                   [--slice AXIS=MM ... [--bias-V V] [--vtm-V V]]
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -32,6 +34,8 @@ void add_field(CLI::App& app, Action& run) {
     int order = 2;
     int threads = 0;
     bool json = false;
+    std::vector<std::string> slices;
+    double bias_V = 1.0, vtm_V = 0.0;
   };
   auto o = std::make_shared<Opts>();
   cmd->add_option("SENSOR", o->sensor, "SENSOR.toml")->required();
@@ -41,11 +45,18 @@ void add_field(CLI::App& app, Action& run) {
   cmd->add_option("--order", o->order, "Lagrange element order, 1 or 2 (default 2)");
   cmd->add_option("--threads", o->threads, "worker threads of the assembly (default: all cores)");
   cmd->add_flag("--json", o->json, "also print FIELD.json on stdout");
+  cmd->add_option("--slice", o->slices, "AXIS=MM (repeatable): a figure FIELD.slice-<plane>.png of the potential and |E| on that plane");
+  cmd->add_option("--bias-V", o->bias_V, "the slices' mode: bias electrodes at +V / -V (default 1)");
+  cmd->add_option("--vtm-V", o->vtm_V, "the slices' mode: the TM's potential (default 0)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
       if (o->order != 1 && o->order != 2) throw InputError("--order must be 1 or 2");
       if (!std::isfinite(o->max_edge_mm) || o->max_edge_mm < 0) throw InputError("--max-edge-mm must be positive and finite");
       if (!std::isfinite(o->rim_edge_mm) || o->rim_edge_mm < 0) throw InputError("--rim-edge-mm must be positive and finite");
+      std::vector<SlicePlane> planes;
+      for (const auto& t : o->slices) planes.push_back(parse_slice(t));
+      if (!std::isfinite(o->bias_V) || std::abs(o->bias_V) > 1e4) throw InputError("--bias-V must be finite, |V| <= 1e4");
+      if (!std::isfinite(o->vtm_V) || std::abs(o->vtm_V) > 1e4) throw InputError("--vtm-V must be finite, |V| <= 1e4");
       const std::string stem = field_stem(o->out);
       io::check_output_file(stem + ".json");
       io::check_output_file(stem + ".vtu");
@@ -53,13 +64,27 @@ void add_field(CLI::App& app, Action& run) {
       for (const auto& w : ls.warnings) warn(w);
       io::check_output_target(stem + ".json");
       io::check_output_target(stem + ".vtu");
+      for (const auto& p : planes) {
+        io::check_output_target(stem + ".slice-" + p.label() + ".png");
+        double lo = 1e300, hi = -1e300;
+        for (const auto& v : ls.model.vertices_m) {
+          lo = std::min(lo, v[p.axis]);
+          hi = std::max(hi, v[p.axis]);
+        }
+        if (!(p.value_m > lo && p.value_m < hi))
+          throw InputError("--slice " + p.label() + " does not cross the sensor (" + std::string(1, "xyz"[p.axis]) + " from " +
+                           std::to_string(lo / units::mm) + " to " + std::to_string(hi / units::mm) + " mm)");
+      }
       FieldRequest rq;
       rq.max_edge_m = o->max_edge_mm * units::mm;
       rq.rim_edge_m = o->rim_edge_mm * units::mm;
       rq.order = o->order;
       rq.threads = o->threads;
       const FieldRun r = compute_field(ls, rq);
-      const nlohmann::json j = write_field(stem, ls, r);
+      SliceMode mode;
+      mode.bias_V = o->bias_V;
+      mode.vtm_V = o->vtm_V;
+      const nlohmann::json j = write_field(stem, ls, r, planes, mode);
       if (o->json) std::cout << j.dump(1) << "\n";
       const double pF = units::pF;
       std::fprintf(stderr,

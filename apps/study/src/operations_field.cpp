@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -19,7 +20,9 @@
 #include "photocharge/io/field_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/version.hpp"
+#include "photocharge/study/absorption_map.hpp"
 #include "photocharge/study/operations.hpp"
+#include "photocharge/study/plots.hpp"
 #include "photocharge/study/runtime.hpp"
 
 namespace photocharge::study {
@@ -276,7 +279,116 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
   return j;
 }
 
-nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& ls, const FieldRun& run) {
+std::string SlicePlane::label() const {
+  char b[64];
+  std::snprintf(b, sizeof b, "%c%gmm", "xyz"[axis], value_m / units::mm);
+  return b;
+}
+
+SlicePlane parse_slice(const std::string& text) {
+  SlicePlane p;
+  const auto eq = text.find('=');
+  const std::string axis = eq == std::string::npos ? "" : text.substr(0, eq);
+  if (axis != "x" && axis != "y" && axis != "z") throw InputError("--slice must be AXIS=MM with AXIS x, y or z (e.g. z=0), not '" + text + "'");
+  p.axis = axis[0] - 'x';
+  const std::string num = text.substr(eq + 1);
+  std::size_t used = 0;
+  double v = 0;
+  try {
+    v = std::stod(num, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used == 0 || used != num.size() || !std::isfinite(v) || std::abs(v) > 1e4)
+    throw InputError("--slice must be AXIS=MM with a finite position in mm (|MM| <= 1e4), not '" + text + "'");
+  p.value_m = v * units::mm;
+  return p;
+}
+
+namespace {
+
+/// The mode's potentials per conductor.
+std::vector<double> mode_volts(const std::vector<electrostatics::Conductor>& conductors, const SliceMode& m) {
+  std::vector<double> v;
+  for (const auto& c : conductors)
+    v.push_back(c.role == "test_mass" ? m.vtm_V : c.role == "bias_pos" ? m.bias_V : c.role == "bias_neg" ? -m.bias_V : 0.0);
+  return v;
+}
+
+/// slice.json, slice_phi.npy and slice_E.npy of one plane into dir: the potential and |E| on a
+/// grid of square cells (about 400 across the mesh) and the traces of the boundary faces.
+void write_slice_files(const std::string& dir, const SensorModel& model, const electrostatics::FieldResult& r, const SlicePlane& plane,
+                       const SliceMode& mode) {
+  const auto& s = r.space;
+  const int a = plane.axis, u = (a + 1) % 3, w = (a + 2) % 3;
+  const int iu = std::min(u, w), iw = std::max(u, w);  // the figure's horizontal and vertical axes in x, y, z order
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
+  for (const auto& p : s.nodes_m) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  if (plane.value_m <= lo[a] || plane.value_m >= hi[a])
+    throw InputError("--slice " + plane.label() + " does not cross the gap (" + std::string(1, "xyz"[a]) + " from " + std::to_string(lo[a] / units::mm) +
+                     " to " + std::to_string(hi[a] / units::mm) + " mm)");
+  const double cell = std::max(hi[iu] - lo[iu], hi[iw] - lo[iw]) / 400.0;
+  const int nu = static_cast<int>(std::ceil((hi[iu] - lo[iu]) / cell)), nv = static_cast<int>(std::ceil((hi[iw] - lo[iw]) / cell));
+  const std::vector<double> volts = mode_volts(r.conductors, mode);
+  Eigen::VectorXd phi = Eigen::VectorXd::Zero(r.basis[0].size());
+  for (std::size_t k = 0; k < volts.size(); ++k) phi += volts[k] * r.basis[k];
+  const electrostatics::FieldEvaluator ev(s);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  std::vector<std::vector<double>> pot(static_cast<std::size_t>(nv), std::vector<double>(static_cast<std::size_t>(nu), nan)), emag = pot;
+  for (int j = 0; j < nv; ++j)
+    for (int i = 0; i < nu; ++i) {
+      Eigen::Vector3d p;
+      p[a] = plane.value_m;
+      p[iu] = lo[iu] + (i + 0.5) * cell;
+      p[iw] = lo[iw] + (j + 0.5) * cell;
+      pot[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = ev.potential(phi, p);
+      emag[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = ev.field(phi, p).norm();
+    }
+  // The traces: each boundary face cut by the plane gives a segment, labelled by its surface.
+  nlohmann::json segments = nlohmann::json::array();
+  for (std::size_t f = 0; f < s.faces.size(); ++f) {
+    std::vector<Eigen::Vector3d> cut;
+    for (int e = 0; e < 3; ++e) {
+      const Eigen::Vector3d& p = s.nodes_m[static_cast<std::size_t>(s.faces[f][static_cast<std::size_t>(e)])];
+      const Eigen::Vector3d& q = s.nodes_m[static_cast<std::size_t>(s.faces[f][static_cast<std::size_t>((e + 1) % 3)])];
+      const double dp = p[a] - plane.value_m, dq = q[a] - plane.value_m;
+      if ((dp < 0) != (dq < 0)) cut.push_back(p + (q - p) * (dp / (dp - dq)));
+    }
+    if (cut.size() != 2) continue;
+    const int mk = s.face_marker[f];
+    const bool cap = mk >= s.surface_count;
+    const Surface* sf = cap ? nullptr : &model.surfaces[static_cast<std::size_t>(mk)];
+    const std::string role = cap ? "cap" : sf->body == Body::test_mass ? "test_mass" : std::string(to_string(sf->electrode));
+    segments.push_back({{"surface", cap ? std::string("cap") : sf->name},
+                        {"role", role},
+                        {"mm", {cut[0][iu] / units::mm, cut[0][iw] / units::mm, cut[1][iu] / units::mm, cut[1][iw] / units::mm}}});
+  }
+  const nlohmann::json meta = {{"plane", plane.label()},
+                               {"axis", std::string(1, "xyz"[a])},
+                               {"value_mm", plane.value_m / units::mm},
+                               {"u_axis", std::string(1, "xyz"[iu])},
+                               {"v_axis", std::string(1, "xyz"[iw])},
+                               {"u0_mm", lo[iu] / units::mm},
+                               {"v0_mm", lo[iw] / units::mm},
+                               {"cell_mm", cell / units::mm},
+                               {"nu", nu},
+                               {"nv", nv},
+                               {"bias_V", mode.bias_V},
+                               {"vtm_V", mode.vtm_V},
+                               {"order", s.order},
+                               {"segments", segments}};
+  io::write_atomic((fs::path(dir) / "slice.json").string(), meta.dump());
+  io::write_atomic((fs::path(dir) / "slice_phi.npy").string(), npy_bytes(pot));
+  io::write_atomic((fs::path(dir) / "slice_E.npy").string(), npy_bytes(emag));
+}
+
+}  // namespace
+
+nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& ls, const FieldRun& run, const std::vector<SlicePlane>& slices,
+                           const SliceMode& mode) {
   const fs::path base(stem);
   const std::string vtu_name = base.filename().string() + ".vtu";
   const nlohmann::json j = field_output_json(ls, run, vtu_name);
@@ -285,6 +397,19 @@ nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& ls, 
   io::OutputSet outs;
   outs.stage(stem + ".vtu", io::field_vtu(run.result));
   outs.stage(stem + ".json", j.dump(1) + "\n");
+  const std::string dir = base.parent_path().empty() ? "." : base.parent_path().string();
+  for (const auto& plane : slices) {
+    const std::string scratch = outs.scratch_folder(dir);
+    write_slice_files(scratch, ls.model, run.result, plane, mode);
+    const PlotOutcome drawn = run_plots(scratch, {"--slice", scratch, scratch});
+    if (drawn == PlotOutcome::no_matplotlib) {
+      warn("the slice figures were skipped: python3 with matplotlib is not available");
+      break;
+    }
+    if (drawn == PlotOutcome::failed)
+      throw io::IoError("the slice figure failed: " + last_log_line((fs::path(scratch) / "plots.log").string()));
+    outs.adopt((fs::path(scratch) / "slice.png").string(), stem + ".slice-" + plane.label() + ".png");
+  }
   throw_if_stopped();
   outs.commit();
   return j;

@@ -87,8 +87,24 @@ electrostatics::TetMesh mesh_gap(const electrostatics::GapBoundary& boundary, do
 FieldRun compute_field(io::LoadedSensor& sensor, const FieldRequest& request);
 /// FIELD.json (photocharge.field/1) for a run whose VTU is written as `vtu_name` beside it.
 nlohmann::json field_output_json(const io::LoadedSensor& sensor, const FieldRun& run, const std::string& vtu_name);
-/// Writes STEM.vtu and STEM.json together (an OutputSet). Returns FIELD.json's content.
-nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& sensor, const FieldRun& run);
+/// A plane through the gap for a figure: `axis` (0 x, 1 y, 2 z) = value_m.
+struct SlicePlane {
+  int axis = 2;
+  double value_m = 0;
+  std::string label() const;  ///< "z0mm", "x-12.5mm"
+};
+/// Parses "z=0" (mm) into a plane; InputError naming --slice otherwise.
+SlicePlane parse_slice(const std::string& text);
+/// One mode of the sensor for the slice figures: the TM at vtm_V, bias_pos electrodes at +bias_V,
+/// bias_neg at -bias_V, every other conductor at 0 V.
+struct SliceMode {
+  double bias_V = 1.0, vtm_V = 0.0;
+};
+/// Writes STEM.vtu and STEM.json together (an OutputSet), with a figure STEM.slice-<plane>.png
+/// per plane (the potential and |E| of the mode on the plane, the surfaces' traces outlined) when
+/// python3 with matplotlib is there. Returns FIELD.json's content.
+nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& sensor, const FieldRun& run, const std::vector<SlicePlane>& slices = {},
+                           const SliceMode& mode = {});
 
 /// The two independent methods side by side: a CAP.json (walk on spheres, standard errors) and a
 /// FIELD.json (finite elements, discretisation estimates) of the same mesh. Per quantity (C_T and
