@@ -1,5 +1,5 @@
 // Google Benchmark programs for the hot paths: emission curve points, the closed-loop simulator
-// on the linear and the photoemission plant, and ray tracing on the default sensor.
+// on the linear and the photoemission plant, ray tracing and the field basis on the default sensor.
 // Run: build/release/bin/photocharge_benchmarks [--benchmark_filter=...]
 #include <benchmark/benchmark.h>
 
@@ -8,6 +8,8 @@
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/geometry/grs.hpp"
 #include "photocharge/raytrace/tracer.hpp"
+#include "photocharge/electrostatics/field.hpp"
+#include "photocharge/study/operations.hpp"
 
 using namespace photocharge;
 
@@ -134,6 +136,25 @@ void BM_TraceDefaultSensor(benchmark::State& state) {
   state.SetItemsProcessed(photons);
 }
 BENCHMARK(BM_TraceDefaultSensor)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The default sensor's whole field basis as `photocharge field` computes its result: the gap meshed
+// by TetGen at half the smallest gap (rims at a quarter of that), P2, every conductor solved
+// (without the second, coarse resolution of the estimate).
+void BM_FieldBasisDefaultSensor(benchmark::State& state) {
+  const auto& s = DefaultSensor::get();
+  const double gap = tm_housing_fit(s.model).clearance_m;
+  const auto boundary = electrostatics::gap_boundary(s.model, gap);
+  for (auto _ : state) {
+    const auto mesh = study::mesh_gap(boundary, gap / 2, gap / 8);
+    const auto r = electrostatics::solve_field_basis(s.model, mesh, 2, static_cast<int>(state.range(0)));
+    state.counters["nodes"] = static_cast<double>(r.space.nodes_m.size());
+    state.counters["tetrahedra"] = static_cast<double>(r.space.cells.size());
+    state.counters["assembly_s"] = r.timings.assembly_s;
+    state.counters["factorisation_s"] = r.timings.factorisation_s;
+    state.counters["solves_s"] = r.timings.solves_s;
+  }
+}
+BENCHMARK(BM_FieldBasisDefaultSensor)->Arg(2)->Unit(benchmark::kSecond)->Iterations(1)->UseRealTime();
 
 }  // namespace
 
