@@ -165,12 +165,12 @@ void expect_refused_everywhere(const fs::path& dir, const std::string& sensor, c
   test::write_text(dir / "study.toml", "[geometry]\nsensor = \"" + sensor + "\"\n[trace]\nphotons = 2000\n");
   for (const std::string cmd : {"inspect " + sensor, "trace " + sensor + " --photons 2000 --quiet --out t.json",
                                 "capacitance " + sensor + " --quiet --out c.json", "map good.json --sensor " + sensor + " --out m",
-                                std::string("run study.toml --out r")}) {
+                                "field " + sensor + " --out fl", std::string("run study.toml --out r")}) {
     SCOPED_TRACE(cmd);
     const auto r = test::run(cmd, dir);
     expect_refused(r, what);
     EXPECT_EQ(r.err.rfind("photocharge: error: " + sensor + ":", 0), 0u) << r.err;
-    for (const char* out : {"t.json", "c.json", "m", "r"}) EXPECT_FALSE(fs::exists(dir / out)) << out;
+    for (const char* out : {"t.json", "c.json", "m", "r", "fl.json", "fl.vtu"}) EXPECT_FALSE(fs::exists(dir / out)) << out;
   }
 }
 

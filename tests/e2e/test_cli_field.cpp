@@ -110,6 +110,15 @@ TEST(CliField, InspectAndCapacitanceShowBothMethodsAndRefuseAFieldOfAnotherMesh)
     ASSERT_TRUE(fs::exists(dir / png)) << png << "\n" << r.err;
     EXPECT_GT(fs::file_size(dir / png), 20000u) << png;
   }
+  // The same files for another thread count (the assembly adds in cell order).
+  r = test::run("field sensor/sensor.toml --max-edge-mm 2.9 --out g --threads 1", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(test::read_text(dir / "f.vtu"), test::read_text(dir / "g.vtu"));
+  {
+    json a = json::parse(test::read_text(dir / "f.json")), b = json::parse(test::read_text(dir / "g.json"));
+    EXPECT_EQ(a["capacitance"], b["capacitance"]);
+    EXPECT_EQ(a["mesh"], b["mesh"]);
+  }
   r = test::run("inspect sensor/sensor.toml --json --capacitance " PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/capacitance.json --field f.json", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(r.out);

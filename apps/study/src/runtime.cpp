@@ -125,13 +125,34 @@ void throw_if_stopped() {
   if (g_stop.load()) throw Interrupted();
 }
 
+namespace {
+pthread_t g_watchdog_thread;
+std::atomic<bool> g_watchdog_ready{false};
+/// A thread that a library started before main (a threaded BLAS starts its pool when it is
+/// loaded) has the stop signals unblocked, and the kernel may deliver them there: this handler
+/// passes them on to the watchdog, which has them blocked and waits for them.
+extern "C" void forward_stop_signal(int sig) {
+  if (g_watchdog_ready.load()) pthread_kill(g_watchdog_thread, sig);
+}
+}  // namespace
+
 void install_stop_signals() {
   sigemptyset(&g_stop_signals);
   sigaddset(&g_stop_signals, SIGINT);
   sigaddset(&g_stop_signals, SIGTERM);
-  // Blocked in every thread (threads inherit the mask); only the watchdog receives them.
+  // Blocked in every thread started from here on (threads inherit the mask); only the watchdog
+  // receives them.
   pthread_sigmask(SIG_BLOCK, &g_stop_signals, nullptr);
-  std::thread(watchdog).detach();
+  std::thread w(watchdog);
+  g_watchdog_thread = w.native_handle();
+  g_watchdog_ready.store(true);
+  w.detach();
+  struct sigaction sa {};
+  sa.sa_handler = forward_stop_signal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = SA_RESTART;
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
 }
 
 void finish_process() {
