@@ -10,6 +10,7 @@
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/electrostatics/capacitance.hpp"
+#include "photocharge/electrostatics/electron_flight.hpp"
 #include "photocharge/electrostatics/field.hpp"
 #include "photocharge/study/operations.hpp"
 
@@ -149,6 +150,56 @@ TEST(Field, SuperpositionOfTheBasisEqualsADirectSolve) {
   EXPECT_LE((direct - sum).cwiseAbs().maxCoeff(), 1e-10 * direct.cwiseAbs().maxCoeff());
   // The energy form is symmetric and the Maxwell entries follow from it.
   EXPECT_NEAR(solver.energy_form_F(tm, el) / solver.energy_form_F(el, tm), 1.0, 1e-10);
+}
+
+// Electrons from the slab's top face under the electrode, in the uniform field V / d: projectile
+// motion. Retarding (electrode at -2 V, 1 eV at 30 degrees): back on the TM after t = 2 v_z / a
+// at x0 + v_x t; accelerating (+2 V): on the electrode at d = v_z t + a t^2 / 2 with the kinetic
+// energy 1 eV + 2 eV.
+TEST(Field, ElectronFlightsInAUniformFieldAreProjectiles) {
+  const double d = 0.002;
+  const SensorModel m = guarded_plates(d);
+  const FieldResult r = basis(m, d, 0.002, 1, 0.0005);
+  const electrostatics::FlightMesh fm(r.space);
+  const Eigen::Vector3d x0(0.0003, -0.0002, 0.002);
+  int face = -1;
+  for (std::size_t f = 0; f < r.space.faces.size() && face < 0; ++f) {
+    if (r.space.face_marker[f] != 0) continue;
+    const auto& t = r.space.faces[f];
+    const Eigen::Vector3d a = r.space.nodes_m[static_cast<std::size_t>(t[0])], b = r.space.nodes_m[static_cast<std::size_t>(t[1])],
+                          c = r.space.nodes_m[static_cast<std::size_t>(t[2])];
+    if (std::abs(a.z() - d) > 1e-12 || std::abs(b.z() - d) > 1e-12 || std::abs(c.z() - d) > 1e-12) continue;
+    auto side = [&](const Eigen::Vector3d& p, const Eigen::Vector3d& q) { return (q.x() - p.x()) * (x0.y() - p.y()) - (q.y() - p.y()) * (x0.x() - p.x()); };
+    const double s1 = side(a, b), s2 = side(b, c), s3 = side(c, a);
+    if ((s1 >= 0 && s2 >= 0 && s3 >= 0) || (s1 <= 0 && s2 <= 0 && s3 <= 0)) face = static_cast<int>(f);
+  }
+  ASSERT_GE(face, 0);
+  EXPECT_NEAR(fm.face_normal_into_gap(face).z(), 1.0, 1e-12);
+  const double e = 1.602176634e-19, me = 9.1093837015e-31;
+  const double speed = std::sqrt(2 * 1.0 * e / me), th = 30 * units::pi / 180;
+  const Eigen::Vector3d v0(speed * std::sin(th), 0, speed * std::cos(th));
+  for (const double volts : {-2.0, 2.0}) {
+    const Eigen::VectorXd u = volts * r.basis[1];
+    const auto f = electrostatics::fly(fm, u, fm.face_cell(face), x0, v0);
+    ASSERT_TRUE(f.landed) << volts;
+    const double acc = e * volts / (me * d);  // along +z towards a positive electrode
+    EXPECT_LE(std::abs(f.energy_error_J), 1e-9 * e) << volts;
+    if (volts < 0) {
+      EXPECT_EQ(f.marker, 0);
+      const double t = 2 * v0.z() / -acc;
+      EXPECT_NEAR(f.time_s / t, 1.0, 1e-6);
+      EXPECT_NEAR(f.position_m.x(), x0.x() + v0.x() * t, 1e-6 * v0.x() * t);
+      EXPECT_NEAR(f.kinetic_J / e, 1.0, 1e-6);
+    } else {
+      EXPECT_EQ(f.marker, 2);
+      const double t = (-v0.z() + std::sqrt(v0.z() * v0.z() + 2 * acc * d)) / acc;
+      EXPECT_NEAR(f.time_s / t, 1.0, 1e-6);
+      EXPECT_NEAR(f.position_m.x(), x0.x() + v0.x() * t, 1e-6 * v0.x() * t);
+      EXPECT_NEAR(f.position_m.z(), 2 * d, 1e-12);
+      EXPECT_NEAR(f.kinetic_J / e, 3.0, 1e-6);
+    }
+    EXPECT_GT(f.cells, 1);
+  }
 }
 
 // A cube (side 20 mm) in a box with a 4 mm gap: the FEM C_T, with its two-resolution estimate,

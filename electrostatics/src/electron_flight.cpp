@@ -1,0 +1,151 @@
+// Exact ballistic flights in the piecewise-constant (P1) field, walking from tetrahedron to
+// tetrahedron across faces.
+#include "photocharge/electrostatics/electron_flight.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+
+#include "photocharge/common/error.hpp"
+
+namespace photocharge::electrostatics {
+
+namespace {
+/// The local vertices of the face opposite vertex k.
+constexpr int kFace[4][3] = {{1, 2, 3}, {0, 2, 3}, {0, 1, 3}, {0, 1, 2}};
+
+struct FaceKey {
+  std::array<int, 3> v;
+  int owner;  // 4 * cell + k, or -(boundary face + 1)
+  bool operator<(const FaceKey& o) const { return v < o.v || (v == o.v && owner < o.owner); }
+};
+}  // namespace
+
+FlightMesh::FlightMesh(const FieldSpace& space) : space_(space) {
+  const std::size_t nc = space.cells.size();
+  neighbour_.assign(4 * nc, std::numeric_limits<int>::min());
+  inverse_.resize(nc);
+  std::vector<FaceKey> keys;
+  keys.reserve(4 * nc + space.faces.size());
+  for (std::size_t c = 0; c < nc; ++c) {
+    Eigen::Matrix4d m;
+    for (int k = 0; k < 4; ++k) {
+      m.block<3, 1>(0, k) = space.nodes_m[static_cast<std::size_t>(space.cells[c][static_cast<std::size_t>(k)])];
+      m(3, k) = 1.0;
+    }
+    inverse_[c] = m.inverse();
+    for (int k = 0; k < 4; ++k) {
+      std::array<int, 3> v{};
+      for (int j = 0; j < 3; ++j) v[static_cast<std::size_t>(j)] = space.cells[c][static_cast<std::size_t>(kFace[k][j])];
+      std::sort(v.begin(), v.end());
+      keys.push_back({v, static_cast<int>(4 * c) + k});
+    }
+  }
+  for (std::size_t f = 0; f < space.faces.size(); ++f) {
+    std::array<int, 3> v = space.faces[f];
+    std::sort(v.begin(), v.end());
+    keys.push_back({v, -static_cast<int>(f) - 1});
+  }
+  std::sort(keys.begin(), keys.end());
+  face_cell_.assign(space.faces.size(), -1);
+  face_local_.assign(space.faces.size(), -1);
+  for (std::size_t i = 0; i + 1 < keys.size(); ++i) {
+    if (keys[i].v != keys[i + 1].v) continue;
+    const int a = keys[i].owner, b = keys[i + 1].owner;  // a < b: a boundary face sorts first
+    if (a < 0 && b >= 0) {
+      const int f = -a - 1;
+      neighbour_[static_cast<std::size_t>(b)] = a;
+      face_cell_[static_cast<std::size_t>(f)] = b / 4;
+      face_local_[static_cast<std::size_t>(f)] = b % 4;
+    } else if (a >= 0 && b >= 0) {
+      neighbour_[static_cast<std::size_t>(a)] = b / 4;
+      neighbour_[static_cast<std::size_t>(b)] = a / 4;
+    }
+  }
+  for (int n : neighbour_)
+    if (n == std::numeric_limits<int>::min()) throw InputError("the mesh has a tetrahedron face that is neither shared nor on the boundary");
+}
+
+Eigen::Vector3d FlightMesh::face_normal_into_gap(int f) const {
+  const int c = face_cell(f), k = face_local(f);
+  // The gradient of the barycentric coordinate of the opposite vertex points from the face into
+  // the tetrahedron, that is into the gap.
+  return inverse_[static_cast<std::size_t>(c)].block<1, 3>(k, 0).transpose().normalized();
+}
+
+Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, int cell, const Eigen::Vector3d& x0, const Eigen::Vector3d& v0,
+           const FlightOptions& o) {
+  const FieldSpace& s = mesh.space();
+  if (cell < 0 || static_cast<std::size_t>(cell) >= s.cells.size()) throw InputError("fly: the start cell does not exist");
+  if (!x0.allFinite() || !v0.allFinite()) throw InputError("fly: the start must be finite");
+  if (u.size() != static_cast<Eigen::Index>(s.nodes_m.size())) throw InputError("fly: one potential per node is needed");
+  const double qm = o.charge_C / o.mass_kg;
+  auto vertex_values = [&](int c) {
+    Eigen::Vector4d uv;
+    for (int k = 0; k < 4; ++k) uv[k] = u[s.cells[static_cast<std::size_t>(c)][static_cast<std::size_t>(k)]];
+    return uv;
+  };
+  auto potential_at = [&](int c, const Eigen::Vector3d& x) {
+    const Eigen::Vector4d l = mesh.barycentric(c) * Eigen::Vector4d(x[0], x[1], x[2], 1.0);
+    return l.dot(vertex_values(c));
+  };
+  Flight f;
+  const double phi0 = potential_at(cell, x0);
+  const double ke0 = 0.5 * o.mass_kg * v0.squaredNorm();
+  Eigen::Vector3d x = x0, v = v0;
+  int c = cell;
+  for (f.cells = 0; f.cells < o.max_cells; ++f.cells) {
+    const Eigen::Matrix4d& m = mesh.barycentric(c);
+    const Eigen::Matrix<double, 4, 3> g = m.block<4, 3>(0, 0);
+    const Eigen::Vector3d grad = g.transpose() * vertex_values(c);  // grad(phi), constant in the cell
+    const Eigen::Vector3d a = -qm * grad;                            // (q / m) E, E = -grad(phi)
+    // The first time a barycentric coordinate reaches 0 while decreasing.
+    double t_exit = std::numeric_limits<double>::infinity();
+    int k_exit = -1;
+    const Eigen::Vector4d lam = m * Eigen::Vector4d(x[0], x[1], x[2], 1.0);
+    for (int k = 0; k < 4; ++k) {
+      const double C = std::max(lam[k], 0.0), B = g.row(k).dot(v), A = 0.5 * g.row(k).dot(a);
+      auto consider = [&](double t) {
+        if (t >= 0 && t < t_exit && 2 * A * t + B < 0) {
+          t_exit = t;
+          k_exit = k;
+        }
+      };
+      if (A == 0) {
+        if (B < 0) consider(-C / B);
+        continue;
+      }
+      const double disc = B * B - 4 * A * C;
+      if (disc < 0) continue;
+      const double q = -0.5 * (B + std::copysign(std::sqrt(disc), B));
+      if (q != 0) {
+        consider(q / A);
+        consider(C / q);
+      } else {
+        consider(0.0);
+      }
+    }
+    if (k_exit < 0) break;  // no exit (rounding at a grazing flight): stop, not landed
+    x += v * t_exit + 0.5 * a * t_exit * t_exit;
+    v += a * t_exit;
+    f.time_s += t_exit;
+    const int nb = mesh.neighbour(c, k_exit);
+    if (nb < 0) {
+      f.landed = true;
+      ++f.cells;
+      f.face = -nb - 1;
+      f.marker = s.face_marker[static_cast<std::size_t>(f.face)];
+      break;
+    }
+    c = nb;
+  }
+  f.position_m = x;
+  f.velocity_m_per_s = v;
+  f.kinetic_J = 0.5 * o.mass_kg * v.squaredNorm();
+  f.energy_error_J = f.kinetic_J - (ke0 + o.charge_C * (phi0 - potential_at(c, x)));
+  return f;
+}
+
+}  // namespace photocharge::electrostatics
