@@ -1,5 +1,6 @@
 """Hostile inputs from Python: array layouts, nesting, coercions. Each test names the defect it
 pins (reliability, third round); run by ctest with the rest of the pytest suite."""
+import json
 import os
 import signal
 import threading
@@ -188,3 +189,73 @@ def test_a_key_that_is_not_a_string_is_input_error():
         pc.simulate({1: 2})
     with pytest.raises(pc.InputError, match="keys must be strings"):
         pc.EmissionModel(ABS, {"photoemission": {3: 1.0}})
+
+
+# --- a FIELD.json and its VTU, written by hand ------------------------------------------------
+
+def _vtu(points, conn, phi, header_bytes=None, garble=False):
+    import base64
+    import struct
+
+    def arr(typ, name, data, fmt, comps=1):
+        raw = struct.pack("<%d%s" % (len(data), fmt), *data)
+        n = len(raw) if header_bytes is None else header_bytes
+        body = base64.b64encode(struct.pack("<Q", n)).decode() + base64.b64encode(raw).decode()
+        if garble:
+            body = body[:12] + "!!!!" + body[16:]
+        nc = ' NumberOfComponents="%d"' % comps if comps > 1 else ""
+        return '<DataArray type="%s" Name="%s"%s format="binary">\n%s\n</DataArray>\n' % (typ, name, nc, body)
+
+    flat = [c for p in points for c in p]
+    return ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
+            '<UnstructuredGrid>\n<Piece NumberOfPoints="%d" NumberOfCells="1">\n<Points>\n' % len(points)
+            + arr("Float64", "Points", flat, "d", 3) + "</Points>\n<Cells>\n"
+            + arr("Int64", "connectivity", conn, "q") + arr("Int64", "offsets", [4], "q") + arr("UInt8", "types", [10], "B")
+            + "</Cells>\n<PointData>\n" + arr("Float64", "phi_test_mass", phi, "d")
+            + "</PointData>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+
+
+def _field_files(tmp_path, vtu_text):
+    (tmp_path / "f.vtu").write_text(vtu_text)
+    (tmp_path / "f.json").write_text(json.dumps({"schema": "photocharge.field/1", "mesh_file": "f.vtu", "order": 1,
+                                                 "conductors": [{"name": "test_mass", "role": "test_mass"}],
+                                                 "capacitance": {"C_T_pF": 1.0, "maxwell_pF": [[1.0]]}}))
+    return tmp_path / "f.json"
+
+
+TET = [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
+
+
+def test_a_hand_written_p1_field_interpolates_linearly(tmp_path):
+    f = pc.Field.load(_field_files(tmp_path, _vtu(TET, [0, 1, 2, 3], [1.0, 0.0, 0.5, 0.25])))
+    # phi = 1 - x - 0.5 y - 0.75 z: linear, exact in P1; E = (1, 0.5, 0.75).
+    p = np.array([[0.1, 0.2, 0.3], [0.25, 0.25, 0.25]])
+    np.testing.assert_allclose(f.potential(p, [1.0]), 1 - p[:, 0] - 0.5 * p[:, 1] - 0.75 * p[:, 2], atol=1e-14)
+    np.testing.assert_allclose(f.field(p, {"test_mass": 2.0}), np.tile([2.0, 1.0, 1.5], (2, 1)), atol=1e-13)
+    assert np.isnan(f.potential([2.0, 2.0, 2.0], [1.0])[0])
+
+
+@pytest.mark.parametrize("what, kw", [
+    ("a header longer than the file", {"header_bytes": 10**9}),
+    ("a header shorter than its data", {"header_bytes": 8}),
+    ("garbage in the base64", {"garble": True}),
+])
+def test_a_corrupt_vtu_raises_input_error(tmp_path, what, kw):
+    with pytest.raises(pc.InputError):
+        pc.Field.load(_field_files(tmp_path, _vtu(TET, [0, 1, 2, 3], [1.0, 0.0, 0.5, 0.25], **kw)))
+
+
+def test_a_vtu_cell_naming_a_missing_point_or_a_json_naming_another_folder_raises(tmp_path):
+    with pytest.raises(pc.InputError, match="does not exist"):
+        pc.Field.load(_field_files(tmp_path, _vtu(TET, [0, 1, 2, 7], [1.0, 0.0, 0.5, 0.25])))
+    j = _field_files(tmp_path, _vtu(TET, [0, 1, 2, 3], [1.0, 0.0, 0.5, 0.25]))
+    d = json.loads(j.read_text())
+    d["mesh_file"] = "../etc/f.vtu"
+    j.write_text(json.dumps(d))
+    with pytest.raises(pc.InputError, match="beside"):
+        pc.Field.load(j)
+    d["mesh_file"] = "f.vtu"
+    d["schema"] = "photocharge.capacitance/1"
+    j.write_text(json.dumps(d))
+    with pytest.raises(pc.InputError, match="field/1"):
+        pc.Field.load(j)
