@@ -91,10 +91,9 @@ double FieldEvaluator::potential(const Eigen::VectorXd& u, const Eigen::Vector3d
     for (int k = 0; k < 4; ++k) v += l[k] * u[cell[static_cast<std::size_t>(k)]];
     return v;
   }
-  static constexpr int kEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
   double v = 0;
   for (int k = 0; k < 4; ++k) v += l[k] * (2 * l[k] - 1) * u[cell[static_cast<std::size_t>(k)]];
-  for (int e = 0; e < 6; ++e) v += 4 * l[kEdges[e][0]] * l[kEdges[e][1]] * u[cell[static_cast<std::size_t>(4 + e)]];
+  for (int e = 0; e < 6; ++e) v += 4 * l[kTetEdges[e][0]] * l[kTetEdges[e][1]] * u[cell[static_cast<std::size_t>(4 + e)]];
   return v;
 }
 
@@ -109,10 +108,9 @@ Eigen::Vector3d FieldEvaluator::field(const Eigen::VectorXd& u, const Eigen::Vec
     for (int k = 0; k < 4; ++k) grad += u[cell[static_cast<std::size_t>(k)]] * g.row(k).transpose();
     return -grad;
   }
-  static constexpr int kEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
   for (int k = 0; k < 4; ++k) grad += (4 * l[k] - 1) * u[cell[static_cast<std::size_t>(k)]] * g.row(k).transpose();
   for (int e = 0; e < 6; ++e) {
-    const int i = kEdges[e][0], j = kEdges[e][1];
+    const int i = kTetEdges[e][0], j = kTetEdges[e][1];
     grad += 4 * u[cell[static_cast<std::size_t>(4 + e)]] * (l[i] * g.row(j) + l[j] * g.row(i)).transpose();
   }
   return -grad;

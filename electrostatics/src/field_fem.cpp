@@ -52,7 +52,6 @@ void element_matrix(const FieldSpace& s, const std::array<int, 10>& cell, Elemen
     k.topLeftCorner<4, 4>() = v * g * g.transpose();
     return;
   }
-  static constexpr int kEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
   constexpr double a = 0.5854101966249685, b = 0.1381966011250105;
   Eigen::Matrix<double, 10, 3> grad;
   for (int q = 0; q < 4; ++q) {
@@ -60,7 +59,7 @@ void element_matrix(const FieldSpace& s, const std::array<int, 10>& cell, Elemen
     lam[q] = a;
     for (int i = 0; i < 4; ++i) grad.row(i) = (4 * lam[i] - 1) * g.row(i);
     for (int e = 0; e < 6; ++e) {
-      const int i = kEdges[e][0], j = kEdges[e][1];
+      const int i = kTetEdges[e][0], j = kTetEdges[e][1];
       grad.row(4 + e) = 4 * (lam[i] * g.row(j) + lam[j] * g.row(i));
     }
     k.noalias() += (v / 4) * grad * grad.transpose();

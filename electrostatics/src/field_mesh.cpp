@@ -277,7 +277,6 @@ FieldSpace field_space(const TetMesh& mesh, int order, int surface_count) {
   s.face_marker = mesh.face_marker;
   s.surface_count = surface_count;
   s.cells.resize(mesh.tets.size());
-  static constexpr int kEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
   std::map<Edge, int> mid;
   for (std::size_t t = 0; t < mesh.tets.size(); ++t) {
     auto& cell = s.cells[t];
@@ -285,7 +284,7 @@ FieldSpace field_space(const TetMesh& mesh, int order, int surface_count) {
     for (int k = 0; k < 4; ++k) cell[static_cast<std::size_t>(k)] = mesh.tets[t][static_cast<std::size_t>(k)];
     if (order == 1) continue;
     for (int e = 0; e < 6; ++e) {
-      const int i = cell[static_cast<std::size_t>(kEdges[e][0])], j = cell[static_cast<std::size_t>(kEdges[e][1])];
+      const int i = cell[static_cast<std::size_t>(kTetEdges[e][0])], j = cell[static_cast<std::size_t>(kTetEdges[e][1])];
       const Edge key{std::min(i, j), std::max(i, j)};
       auto it = mid.find(key);
       if (it == mid.end()) {

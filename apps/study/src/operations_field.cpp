@@ -196,9 +196,8 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
   std::vector<double> q = r.cell_quality;
   std::sort(q.begin(), q.end());
   double smallest_edge = 1e300;
-  static constexpr int kEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
   for (const auto& c : r.space.cells)
-    for (const auto& e : kEdges)
+    for (const auto& e : electrostatics::kTetEdges)
       smallest_edge = std::min(smallest_edge, (r.space.nodes_m[static_cast<std::size_t>(c[static_cast<std::size_t>(e[0])])] -
                                                r.space.nodes_m[static_cast<std::size_t>(c[static_cast<std::size_t>(e[1])])])
                                                   .norm());

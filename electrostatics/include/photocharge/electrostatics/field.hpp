@@ -74,6 +74,9 @@ std::vector<Conductor> field_conductors(const SensorModel& model);
 /// 0 for a flat one.
 double tet_quality(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c, const Eigen::Vector3d& d);
 
+/// A tetrahedron's edges by local vertex, in VTK's order of a quadratic tetrahedron's edge nodes.
+inline constexpr int kTetEdges[6][2] = {{0, 1}, {1, 2}, {0, 2}, {0, 3}, {1, 3}, {2, 3}};
+
 /// P1 or P2 Lagrange space on a TetMesh. Nodes: the vertices, then (P2) one node per edge at its
 /// midpoint. Cell node order is VTK's: 4 vertices, then the edges (0,1) (1,2) (0,2) (0,3) (1,3)
 /// (2,3).
