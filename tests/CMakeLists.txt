@@ -34,6 +34,8 @@ target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_
 photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics LABEL slow)
 # The field against closed forms and the walk on spheres: meshes of 1e5 tetrahedra (release only).
 photocharge_test(test_field_validation SOURCES validation/test_field_validation.cpp LINKS photocharge::study LABEL slow)
+# Photoelectrons through the field against closed forms (release only).
+photocharge_test(test_electron_validation SOURCES validation/test_electron_validation.cpp LINKS photocharge::study LABEL slow)
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io)

@@ -96,6 +96,7 @@ Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, int cell, const Eig
   const double ke0 = 0.5 * o.mass_kg * v0.squaredNorm();
   Eigen::Vector3d x = x0, v = v0;
   int c = cell;
+  if (o.path) o.path->push_back(x);
   for (f.cells = 0; f.cells < o.max_cells; ++f.cells) {
     const Eigen::Matrix4d& m = mesh.barycentric(c);
     const Eigen::Matrix<double, 4, 3> g = m.block<4, 3>(0, 0);
@@ -127,8 +128,31 @@ Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, int cell, const Eig
         consider(0.0);
       }
     }
-    if (k_exit < 0) break;  // no exit (rounding at a grazing flight): stop, not landed
+    if (k_exit < 0) {
+      // No root ahead: rounding at a flight grazing an edge or a vertex, outside the cell by a
+      // few ulps. Leave now through the face it is moving out of fastest (else the nearest).
+      double fastest = 0, nearest = std::numeric_limits<double>::infinity();
+      int k_near = 0;
+      for (int k = 0; k < 4; ++k) {
+        const double B = g.row(k).dot(v);
+        if (B < fastest) {
+          fastest = B;
+          k_exit = k;
+        }
+        if (lam[k] < nearest) {
+          nearest = lam[k];
+          k_near = k;
+        }
+      }
+      if (k_exit < 0) k_exit = k_near;
+      t_exit = 0;
+    }
+    if (o.path) {
+      const double h = 0.5 * t_exit;
+      o.path->push_back(x + v * h + 0.5 * a * h * h);
+    }
     x += v * t_exit + 0.5 * a * t_exit * t_exit;
+    if (o.path) o.path->push_back(x);
     v += a * t_exit;
     f.time_s += t_exit;
     const int nb = mesh.neighbour(c, k_exit);

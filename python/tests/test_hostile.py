@@ -208,7 +208,9 @@ def _vtu(points, conn, phi, header_bytes=None, garble=False):
 
     flat = [c for p in points for c in p]
     return ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n'
-            '<UnstructuredGrid>\n<Piece NumberOfPoints="%d" NumberOfCells="1">\n<Points>\n' % len(points)
+            '<UnstructuredGrid>\n<FieldData>\n'
+            + arr("Int64", "boundary_faces", [1, 2, 3, 0, 2, 3, 0, 1, 3, 0, 1, 2], "q", 3) + arr("Int32", "boundary_marker", [0, 0, 0, 0], "i")
+            + '</FieldData>\n<Piece NumberOfPoints="%d" NumberOfCells="1">\n<Points>\n' % len(points)
             + arr("Float64", "Points", flat, "d", 3) + "</Points>\n<Cells>\n"
             + arr("Int64", "connectivity", conn, "q") + arr("Int64", "offsets", [4], "q") + arr("UInt8", "types", [10], "B")
             + "</Cells>\n<PointData>\n" + arr("Float64", "phi_test_mass", phi, "d")
@@ -219,6 +221,7 @@ def _field_files(tmp_path, vtu_text):
     (tmp_path / "f.vtu").write_text(vtu_text)
     (tmp_path / "f.json").write_text(json.dumps({"schema": "photocharge.field/1", "mesh_file": "f.vtu", "order": 1,
                                                  "conductors": [{"name": "test_mass", "role": "test_mass"}],
+                                                 "surface_count": 1, "mesh": {"caps": 0},
                                                  "capacitance": {"C_T_pF": 1.0, "maxwell_pF": [[1.0]]}}))
     return tmp_path / "f.json"
 

@@ -149,6 +149,8 @@ bool run_wave_reporting(const TraceOptions& o, double done, double planned, int 
 TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptions& o) {
   validate_for_trace(m, o);
   if (o.hit_cells && (o.resume || o.checkpoint)) throw InputError("hit_cells cannot be combined with a checkpoint or a resume");
+  if (o.record_absorptions && (o.resume || o.checkpoint || o.split))
+    throw InputError("recording absorptions cannot be combined with a checkpoint, a resume or several processes");
   if (o.resume) validate_checkpoint(m, pairing, o, *o.resume);
   const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::task_arena arena(threads);
@@ -222,6 +224,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     auto sync_triangles = [&] { tri_sums.sync(o.split, st.triangle); };
     int64_t* triangles = tri_sums.data();
     BatchSums batch(st);
+    std::vector<AbsorptionEvent> events;
     while (!batch.converged(st, o) && st.done < cap) {
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
@@ -236,6 +239,12 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
         reduce_chunk(t, std::min(first + chunk, last) - first, st);
         batch.add(st);
         if (o.hit_cells) cells.add(t, std::min(first + chunk, last) - first);
+        if (o.record_absorptions) {
+          if (static_cast<long long>(events.size() + t.events.size()) > o.record_absorptions_limit)
+            throw InputError("more than " + std::to_string(o.record_absorptions_limit) + " absorptions of source '" + m.sources[si].name +
+                             "' to record: trace fewer photons");
+          events.insert(events.end(), t.events.begin(), t.events.end());
+        }
         if (o.record_rays && static_cast<long long>(result.recorded_rays.size()) < 6 * o.record_rays_limit)
           result.recorded_rays.insert(result.recorded_rays.end(), t.rays_recorded.begin(), t.rays_recorded.end());
       }
@@ -255,6 +264,10 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       result.cell_absorbed.emplace_back();
       result.cell_stderr.emplace_back();
       cells.finish(static_cast<double>(st.done), result.cell_absorbed.back(), result.cell_stderr.back());
+    }
+    if (o.record_absorptions) {
+      for (auto& e : events) e.power /= static_cast<double>(st.done);
+      result.absorptions.push_back(std::move(events));
     }
     result.rays += st.rays;
     table.sources.push_back(source_absorption(m, pairing, m.sources[si], st, nb));

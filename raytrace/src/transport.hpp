@@ -61,11 +61,13 @@ struct alignas(64) Tally {
     std::size_t triangle;
     double power;
     long cell;
+    float u, v;
   };
   std::vector<Deposit> photon;
   double escaped = 0, terminated = 0;
   long long rays = 0;
   std::vector<float> rays_recorded;
+  std::vector<AbsorptionEvent> events;  ///< TraceOptions::record_absorptions: the chunk's, in photon order (power per photon)
   void init(std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles) {
     surface.assign(ns, 0);
     pair_tm.assign(np * nb, 0);
@@ -75,6 +77,7 @@ struct alignas(64) Tally {
     rays = 0;
     rays_recorded.clear();
     cell_hits.clear();
+    events.clear();
   }
 };
 
@@ -217,7 +220,8 @@ class Transport {
       const Interaction in = interact(mat, r.material, nk, dir, n, e, stokes, basis_a, fresnel_cache);
       const double absorbed = w * (1.0 - in.R);
       if (absorbed > 0)
-        t.photon.push_back({tri, absorbed, opt_.hit_cells ? opt_.hit_cells->cell(tri, r.v0 + hit.u * r.e1 + hit.v * r.e2) : -1L});
+        t.photon.push_back({tri, absorbed, opt_.hit_cells ? opt_.hit_cells->cell(tri, r.v0 + hit.u * r.e1 + hit.v * r.e2) : -1L,
+                            static_cast<float>(hit.u), static_cast<float>(hit.v)});
       w *= in.R;
       if (w <= 0) break;
       if (w < opt_.roulette_weight) {
@@ -242,6 +246,7 @@ class Transport {
       const double a = d.power * scale;
       deposit(t, d.triangle, tri_[d.triangle], bin, a);
       if (d.cell >= 0) t.cell_hits.push_back({d.cell, a});
+      if (opt_.record_absorptions) t.events.push_back({static_cast<uint32_t>(d.triangle), static_cast<uint16_t>(bin), d.u, d.v, a});
     }
     if (escaped > 0) t.escaped += escaped * scale;
     if (bounce == opt_.max_bounces) t.terminated += terminated * scale;

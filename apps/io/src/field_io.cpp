@@ -66,11 +66,12 @@ std::size_t base64_block(const std::string& s, std::size_t pos, std::size_t byte
 }
 
 template <class T>
-void data_array(std::string& out, const char* type, const std::string& name, int components, const std::vector<T>& v) {
+void data_array(std::string& out, const char* type, const std::string& name, int components, const std::vector<T>& v, bool field_data = false) {
   out += "<DataArray type=\"";
   out += type;
   out += "\" Name=\"" + name + "\"";
   if (components > 1) out += " NumberOfComponents=\"" + std::to_string(components) + "\"";
+  if (field_data) out += " NumberOfTuples=\"" + std::to_string(v.size() / static_cast<std::size_t>(components)) + "\"";
   out += " format=\"binary\">\n";
   const std::uint64_t bytes = v.size() * sizeof(T);
   base64_append(out, reinterpret_cast<const unsigned char*>(&bytes), sizeof bytes);
@@ -210,7 +211,17 @@ std::string field_vtu(const electrostatics::FieldResult& r) {
   std::string out;
   out.reserve(s.nodes_m.size() * (3 + r.basis.size()) * 11 + s.cells.size() * 120);
   out += "<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n";
-  out += "<UnstructuredGrid>\n<Piece NumberOfPoints=\"" + std::to_string(s.nodes_m.size()) + "\" NumberOfCells=\"" + std::to_string(s.cells.size()) + "\">\n";
+  out += "<UnstructuredGrid>\n";
+  // The boundary faces of the gap (vertex indices) and their markers (a sensor surface's index,
+  // or surface_count + cap): where electrons land. FieldData, which ParaView keeps and ignores.
+  out += "<FieldData>\n";
+  std::vector<std::int64_t> faces;
+  faces.reserve(3 * s.faces.size());
+  for (const auto& f : s.faces) faces.insert(faces.end(), {f[0], f[1], f[2]});
+  data_array(out, "Int64", "boundary_faces", 3, faces, true);
+  data_array(out, "Int32", "boundary_marker", 1, std::vector<std::int32_t>(s.face_marker.begin(), s.face_marker.end()), true);
+  out += "</FieldData>\n";
+  out += "<Piece NumberOfPoints=\"" + std::to_string(s.nodes_m.size()) + "\" NumberOfCells=\"" + std::to_string(s.cells.size()) + "\">\n";
   out += "<Points>\n";
   std::vector<double> xyz;
   xyz.reserve(3 * s.nodes_m.size());
@@ -265,7 +276,7 @@ VtuArrays parse_vtu(const std::string& text, const std::string& path) {
   } catch (const std::exception&) {
     throw fail("the Piece has no NumberOfPoints / NumberOfCells");
   }
-  std::size_t pos = piece;
+  std::size_t pos = text.find("<UnstructuredGrid");
   while ((pos = text.find("<DataArray ", pos)) != std::string::npos) {
     const auto close = text.find('>', pos);
     if (close == std::string::npos) throw fail("a DataArray is not closed");
@@ -322,6 +333,10 @@ LoadedField read_field(const std::string& json_path) {
       f.conductors.push_back(k);
     }
     if (f.conductors.empty()) throw fail("no conductors");
+    f.space.surface_count = f.json.at("surface_count").get<int>();
+    f.caps = f.json.at("mesh").at("caps").get<int>();
+    if (f.space.surface_count < 1 || f.space.surface_count > 1000000 || f.caps < 0 || f.caps > 1000000)
+      throw fail("surface_count or mesh.caps out of range");
   } catch (const nlohmann::json::exception& e) {
     throw fail(std::string("a key is missing or of the wrong type: ") + e.what());
   }
@@ -343,6 +358,29 @@ LoadedField read_field(const std::string& json_path) {
       if (n < 0 || static_cast<std::size_t>(n) >= np) throw InputError(f.vtu_path, 0, 0, "a cell names a point that does not exist");
       f.space.cells[c][static_cast<std::size_t>(k)] = static_cast<int>(n);
     }
+  }
+  // The boundary faces (FieldData): vertex indices of a cell's corners, markers below
+  // surface_count + caps.
+  const auto fit = v.arrays.find("boundary_marker");
+  if (fit == v.arrays.end()) throw InputError(f.vtu_path, 0, 0, "has no boundary faces (written by an older photocharge): recompute the field");
+  const std::size_t nf = fit->second.second.size() / sizeof(std::int32_t);
+  const auto marker = typed<std::int32_t>(v, "boundary_marker", "Int32", nf, f.vtu_path);
+  const auto faces = typed<std::int64_t>(v, "boundary_faces", "Int64", 3 * nf, f.vtu_path);
+  const int max_marker = f.space.surface_count + f.caps;
+  std::vector<char> corner(np, 0);
+  for (std::size_t c = 0; c < nc; ++c)
+    for (int k = 0; k < 4; ++k) corner[static_cast<std::size_t>(f.space.cells[c][static_cast<std::size_t>(k)])] = 1;
+  f.space.faces.resize(nf);
+  f.space.face_marker.resize(nf);
+  for (std::size_t i = 0; i < nf; ++i) {
+    for (int k = 0; k < 3; ++k) {
+      const std::int64_t n = faces[3 * i + static_cast<std::size_t>(k)];
+      if (n < 0 || static_cast<std::size_t>(n) >= np || !corner[static_cast<std::size_t>(n)])
+        throw InputError(f.vtu_path, 0, 0, "a boundary face names a point that is not a cell's corner");
+      f.space.faces[i][static_cast<std::size_t>(k)] = static_cast<int>(n);
+    }
+    if (marker[i] < 0 || marker[i] >= max_marker) throw InputError(f.vtu_path, 0, 0, "a boundary face's marker is neither a surface nor a cap");
+    f.space.face_marker[i] = marker[i];
   }
   for (const auto& c : f.conductors) {
     const auto phi = typed<double>(v, "phi_" + c.name, "Float64", np, f.vtu_path);

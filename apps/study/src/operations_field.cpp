@@ -225,6 +225,7 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
       {"mesh_file", vtu_name},
       {"order", r.space.order},
       {"conductors", conductors},
+      {"surface_count", r.space.surface_count},
       {"reference", "every ground surface of the housing and the caps closing its openings (0 V)"},
       {"mesh",
        {{"mesher", "TetGen 1.5 -pzq1.6mAaQ: volume bound max_edge_m^3 / (6 sqrt 2), sizes max_edge_m and rim_edge_m at the rims"},

@@ -54,6 +54,9 @@ struct FlightOptions {
   double charge_C = -1.602176634e-19;   ///< the electron's
   double mass_kg = 9.1093837015e-31;
   long long max_cells = 1000000;
+  /// Set: the position at the start, at every tetrahedron's exit and, inside each tetrahedron,
+  /// at the middle of the time spent in each tetrahedron (a polyline for drawing the trajectory).
+  std::vector<Eigen::Vector3d>* path = nullptr;
 };
 
 /// Flies a particle from x0 (on or inside cell `cell`) with velocity v0 through the field of the

@@ -72,6 +72,10 @@ struct TraceOptions {
   bool triangle_tallies = true;    ///< per-triangle absorbed power (for maps); off saves a write per hit
   const HitCells* hit_cells = nullptr;  ///< per-cell tallies (maps); not with checkpoint / resume
   bool record_rays = false;        ///< keep every traced ray (for bench: raw Embree traversal)
+  /// Keep every absorption (triangle, point, wavelength bin, power) in photon order: the emission
+  /// sites of photoelectrons. Not with a ChunkSplit, checkpoint or resume.
+  bool record_absorptions = false;
+  long long record_absorptions_limit = 50000000;  ///< per source; more throws InputError
   long long record_rays_limit = 4000000;
   std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
   const std::atomic<bool>* stop = nullptr;  ///< set: throws Interrupted at the next chunk
@@ -81,6 +85,16 @@ struct TraceOptions {
   double checkpoint_interval_s = 10.0;
   const TraceCheckpoint* resume = nullptr;  ///< continue from this state (same inputs and options)
   const ChunkSplit* split = nullptr;         ///< several processes trace one table (no record_rays, checkpoint, resume)
+};
+
+/// One absorption: at v0 + u e1 + v e2 of the sensor's triangle (its first vertex and the edges
+/// from it), light of wavelength bin `bin`, `power` the fraction of the source's emitted power
+/// divided by the photons traced (the events of a source sum to its absorbed fraction).
+struct AbsorptionEvent {
+  uint32_t triangle = 0;
+  uint16_t bin = 0;
+  float u = 0, v = 0;
+  double power = 0;
 };
 
 struct TraceResult {
@@ -94,6 +108,7 @@ struct TraceResult {
   long long rays = 0;            ///< Embree queries
   double trace_time_s = 0;       ///< transport only
   std::vector<float> recorded_rays;  ///< 6 floats a ray (origin, direction), if record_rays
+  std::vector<std::vector<AbsorptionEvent>> absorptions;  ///< per source, if record_absorptions
 };
 
 /// Validates the model for tracing (materials cover the source spectra etc.), throws InputError.

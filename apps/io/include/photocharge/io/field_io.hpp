@@ -27,10 +27,11 @@ electrostatics::TetMesh read_tetgen(const std::string& stem);
 /// per basis potential and cell data "quality".
 std::string field_vtu(const electrostatics::FieldResult& r);
 
-/// The field as read back: the space (no boundary faces), the conductors, the basis.
+/// The field as read back: the space (with its boundary faces and markers), the conductors, the basis.
 struct LoadedField {
   std::string json_path, vtu_path;
   nlohmann::json json;
+  int caps = 0;  ///< markers surface_count .. surface_count + caps - 1 are the caps
   electrostatics::FieldSpace space;
   std::vector<electrostatics::Conductor> conductors;
   std::vector<Eigen::VectorXd> basis;

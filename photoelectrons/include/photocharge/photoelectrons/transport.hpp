@@ -1,0 +1,103 @@
+#pragma once
+// Photoelectrons through the sensor's field (docs/physics.md "Photoelectrons through the field"):
+// emission sites on the gap's boundary (where the UV is absorbed, weighted by the yield), the
+// electrons' launches (site, energy, direction) drawn once from counter-based random numbers so
+// that every electrode setting flies the same electrons (common random numbers), their flights in
+// a superposition of the field basis, and the tallies: where they land and the TM's net charging
+// rate with batch-means standard errors. Every result is bit-identical for any thread count.
+#include <Eigen/Core>
+#include <cstdint>
+#include <vector>
+
+#include "photocharge/electrostatics/electron_flight.hpp"
+#include "photocharge/emission/escape.hpp"
+
+namespace photocharge::photoelectrons {
+
+/// Finds the boundary face of a field mesh that holds a point of a sensor surface (a uniform grid
+/// over the faces' bounding boxes; built once, read-only afterwards).
+class FaceLocator {
+ public:
+  explicit FaceLocator(const electrostatics::FieldSpace& space);
+  /// The face with this marker nearest to p (m) within `tolerance_m`; -1 when there is none.
+  int locate(const Eigen::Vector3d& p, int marker, double tolerance_m) const;
+  /// The point of face f nearest to p.
+  Eigen::Vector3d closest_point(int f, const Eigen::Vector3d& p) const;
+
+ private:
+  const electrostatics::FieldSpace& space_;
+  Eigen::Vector3d lo_;
+  double cell_m_ = 1;
+  Eigen::Vector3i n_;
+  std::vector<std::uint32_t> start_, faces_;  // CSR: grid cell -> faces
+  long cell_index(const Eigen::Vector3i& c) const { return (static_cast<long>(c.z()) * n_.y() + c.y()) * n_.x() + c.x(); }
+};
+
+/// A point of the gap's boundary that emits photoelectrons.
+struct EmissionSite {
+  int surface = -1;                 ///< the emitting sensor surface (a boundary marker)
+  Eigen::Vector3d position_m = Eigen::Vector3d::Zero();
+  double electrons_per_J = 0;       ///< electrons emitted per joule of the source's light (the site's weight)
+  double e_max_eV = 0;              ///< the largest energy, photon energy minus the work function (> 0)
+  int spec = 0;                     ///< index of the site's energy and angular law in the spec list
+};
+
+struct LaunchOptions {
+  long long electrons = 1000000;
+  unsigned long long seed = 1;
+  std::uint32_t stream = 0;         ///< separates independent sets under one seed (a source's index)
+  int phases = 1;                   ///< electron i flies at drive phase i mod phases
+  int threads = 0;                  ///< 0: all cores
+  double locate_tolerance_m = 1e-9; ///< how far a site may lie from the mesh's boundary faces
+};
+
+/// The electrons, drawn once: electron i takes its site (by weight), energy (the site's law,
+/// on [0, E_max] or Fowler-DuBridge's tail), direction (along the face's normal into the gap, or
+/// Lambertian about it) and phase from the Philox4x32-10 counter (i, stream).
+struct Launches {
+  std::vector<int> cell, site, phase;
+  std::vector<Eigen::Vector3d> position_m, velocity_m_per_s;
+  std::vector<double> energy_eV;
+  double electrons_per_J = 0;       ///< the sites' total weight: each electron stands for electrons_per_J / N
+  long long size() const { return static_cast<long long>(cell.size()); }
+};
+
+/// Throws InputError when there are no sites, a weight or E_max is not positive and finite, a spec
+/// index is out of range, or a site lies on no boundary face of its surface.
+Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
+                         const std::vector<emission::EscapeSpec>& specs, const LaunchOptions& options);
+
+/// Where the electrons landed: the boundary marker per electron, -1 when a flight stopped after
+/// max_cells tetrahedra (counted as `stuck`).
+struct Landings {
+  std::vector<int> marker;
+  long long stuck = 0;
+  double max_time_s = 0;            ///< the longest flight
+  double max_energy_error_eV = 0;   ///< the largest |kinetic + potential energy change| at landing
+  double mean_cells = 0;            ///< tetrahedra crossed per flight
+};
+
+/// Flies every launch through the nodal potential phase_potential_V[launch.phase[i]].
+Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& launches, const std::vector<Eigen::VectorXd>& phase_potential_V,
+                      int threads, long long max_cells = 100000);
+
+/// The TM's net charging rate per joule of light: electrons leaving a TM surface for anything
+/// else (the housing or a port) minus housing electrons landing on the TM, with the batch-means
+/// standard error over `batches` contiguous batches of electrons. Integer counts: exact.
+struct RateEstimate {
+  double e_per_J = 0, stderr_e_per_J = 0;
+  long long out_of_tm = 0, into_tm = 0;
+};
+RateEstimate net_rate(const Launches& launches, const std::vector<EmissionSite>& sites, const Landings& landings,
+                      const std::vector<char>& tm_marker, int batches = 32);
+
+/// Electrons per (emitting surface, landing marker): n[s * (markers + 1) + m], the last column
+/// the stuck ones.
+struct FateMatrix {
+  int surfaces = 0, markers = 0;
+  std::vector<long long> n;
+  long long at(int s, int m) const { return n[static_cast<std::size_t>(s) * static_cast<std::size_t>(markers + 1) + static_cast<std::size_t>(m)]; }
+};
+FateMatrix fate_matrix(const Launches& launches, const std::vector<EmissionSite>& sites, const Landings& landings, int surfaces, int markers);
+
+}  // namespace photocharge::photoelectrons

@@ -1,0 +1,384 @@
+// Photoelectron launches, flights and tallies (transport.hpp).
+#include "photocharge/photoelectrons/transport.hpp"
+
+#include <Random123/philox.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <thread>
+
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+
+namespace photocharge::photoelectrons {
+
+namespace {
+constexpr double kElectronMass_kg = 9.1093837015e-31;
+
+int thread_count(int threads) { return threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())); }
+
+/// Eight 32-bit words per electron from Philox4x32-10: counter (i lo, i hi, stream, block), key
+/// (seed lo, seed hi ^ a tag that keeps these numbers apart from the photon trace's).
+std::array<uint32_t, 8> electron_words(unsigned long long seed, std::uint32_t stream, long long i) {
+  r123::Philox4x32 rng;
+  const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32) ^ 0x656c6563u}};
+  r123::Philox4x32::ctr_type ctr = {{static_cast<uint32_t>(i), static_cast<uint32_t>(static_cast<unsigned long long>(i) >> 32), stream, 0u}};
+  const auto a = rng(ctr, key);
+  ctr[3] = 1u;
+  const auto b = rng(ctr, key);
+  return {a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]};
+}
+double u01(uint32_t x) { return (static_cast<double>(x) + 0.5) * (1.0 / 4294967296.0); }
+/// A uniform on (0, 1) with 53 random bits.
+double u53(uint32_t hi, uint32_t lo) { return (static_cast<double>(hi >> 5) * 67108864.0 + static_cast<double>(lo >> 6) + 0.5) / 9007199254740992.0; }
+
+/// Inverse CDF of the energy law on tables of quantiles (the laws without a closed form): uniform
+/// in u up to u = 1 - 1/64, then uniform in log(1 - u) down to 1 - u = 1e-15, where the
+/// Fowler-DuBridge tail is exponential and the quantile is linear in log(1 - u).
+struct QuantileTable {
+  static constexpr int kBody = 4097, kTail = 1025;
+  static constexpr double kSplit = 1.0 / 64, kLogMin = -34.538776394910684;  // log(1e-15)
+  std::vector<double> body, tail;  // body[j]: u = j (1 - kSplit) / (kBody - 1); tail[j]: log(1 - u) = log(kSplit) + j (kLogMin - log kSplit) / (kTail - 1)
+  static double lerp(const std::vector<double>& q, double x) {
+    const std::size_t j = std::min(q.size() - 2, static_cast<std::size_t>(std::max(0.0, x)));
+    return q[j] + (x - static_cast<double>(j)) * (q[j + 1] - q[j]);
+  }
+  double sample(double u) const {
+    if (u <= 1 - kSplit) return lerp(body, u / (1 - kSplit) * (kBody - 1));
+    const double l0 = std::log(kSplit);
+    return lerp(tail, std::min(1.0, (std::log1p(-u) - l0) / (kLogMin - l0)) * (kTail - 1));
+  }
+};
+QuantileTable quantiles(double e_max, const emission::EscapeSpec& spec) {
+  emission::EscapeSpec normal = spec;
+  normal.angle = emission::AngularDistribution::normal;
+  const double kT = 8.617333262e-5 * spec.temperature_K;  // eV
+  const double top = e_max + 80 * kT;
+  // The energy at which the survival F(B) = P(eps > B) equals `survive`, by bisection.
+  auto energy = [&](double survive, double lo) {
+    double hi = top;
+    for (int it = 0; it < 100 && hi - lo > 1e-15 * top; ++it) {
+      const double mid = 0.5 * (lo + hi);
+      (emission::escape_fraction(mid, e_max, normal) > survive ? lo : hi) = mid;
+    }
+    return 0.5 * (lo + hi);
+  };
+  QuantileTable t;
+  t.body.resize(QuantileTable::kBody);
+  t.tail.resize(QuantileTable::kTail);
+  t.body[0] = 0;
+  for (int j = 1; j < QuantileTable::kBody; ++j)
+    t.body[static_cast<std::size_t>(j)] = energy(1 - j * (1 - QuantileTable::kSplit) / (QuantileTable::kBody - 1), t.body[static_cast<std::size_t>(j - 1)]);
+  const double l0 = std::log(QuantileTable::kSplit);
+  t.tail[0] = t.body.back();
+  for (int j = 1; j < QuantileTable::kTail; ++j)
+    t.tail[static_cast<std::size_t>(j)] = energy(std::exp(l0 + j * (QuantileTable::kLogMin - l0) / (QuantileTable::kTail - 1)), t.tail[static_cast<std::size_t>(j - 1)]);
+  return t;
+}
+
+double sample_energy(double u, double e_max, const emission::EscapeSpec& spec, const QuantileTable* table) {
+  switch (spec.energy) {
+    case emission::EnergyDistribution::triangular: {
+      const double m = spec.peak_fraction;
+      return u <= m ? e_max * std::sqrt(u * m) : e_max * (1 - std::sqrt((1 - u) * (1 - m)));
+    }
+    case emission::EnergyDistribution::uniform: return u * e_max;
+    case emission::EnergyDistribution::fowler_dubridge: return table->sample(u);
+  }
+  return 0;
+}
+
+Eigen::Vector3d closest_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
+  // Ericson, Real-Time Collision Detection, 5.1.5: by Voronoi regions.
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + d1 / (d1 - d3) * ab;
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + d2 / (d2 - d6) * ac;
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b);
+  const double den = 1 / (va + vb + vc);
+  return a + ab * (vb * den) + ac * (vc * den);
+}
+}  // namespace
+
+FaceLocator::FaceLocator(const electrostatics::FieldSpace& s) : space_(s) {
+  if (s.faces.empty()) throw InputError("the field's mesh has no boundary faces");
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
+  std::vector<double> size;
+  size.reserve(s.faces.size());
+  for (const auto& f : s.faces) {
+    Eigen::Vector3d a = s.nodes_m[static_cast<std::size_t>(f[0])], flo = a, fhi = a;
+    for (int k = 1; k < 3; ++k) {
+      flo = flo.cwiseMin(s.nodes_m[static_cast<std::size_t>(f[static_cast<std::size_t>(k)])]);
+      fhi = fhi.cwiseMax(s.nodes_m[static_cast<std::size_t>(f[static_cast<std::size_t>(k)])]);
+    }
+    lo = lo.cwiseMin(flo);
+    hi = hi.cwiseMax(fhi);
+    size.push_back((fhi - flo).maxCoeff());
+  }
+  std::nth_element(size.begin(), size.begin() + static_cast<long>(size.size() / 2), size.end());
+  const double extent = std::max((hi - lo).maxCoeff(), 1e-12);
+  // Cells about twice the median face, at most ~4e6 of them.
+  cell_m_ = std::max({2 * size[size.size() / 2], extent / 160, 1e-12});
+  const double pad = 1e-6 * extent;
+  lo_ = lo - Eigen::Vector3d::Constant(pad);
+  for (int k = 0; k < 3; ++k) n_[k] = std::max(1, static_cast<int>(std::ceil((hi[k] - lo_[k] + pad) / cell_m_)));
+  auto cell_of = [&](const Eigen::Vector3d& p) {
+    Eigen::Vector3i c;
+    for (int k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<int>(std::floor((p[k] - lo_[k]) / cell_m_)), 0, n_[k] - 1);
+    return c;
+  };
+  const std::size_t cells = static_cast<std::size_t>(n_.x()) * static_cast<std::size_t>(n_.y()) * static_cast<std::size_t>(n_.z());
+  std::vector<std::uint32_t> count(cells + 1, 0);
+  std::vector<std::pair<Eigen::Vector3i, Eigen::Vector3i>> box(s.faces.size());
+  for (std::size_t f = 0; f < s.faces.size(); ++f) {
+    Eigen::Vector3d flo = s.nodes_m[static_cast<std::size_t>(s.faces[f][0])], fhi = flo;
+    for (int k = 1; k < 3; ++k) {
+      flo = flo.cwiseMin(s.nodes_m[static_cast<std::size_t>(s.faces[f][static_cast<std::size_t>(k)])]);
+      fhi = fhi.cwiseMax(s.nodes_m[static_cast<std::size_t>(s.faces[f][static_cast<std::size_t>(k)])]);
+    }
+    box[f] = {cell_of(flo - Eigen::Vector3d::Constant(pad)), cell_of(fhi + Eigen::Vector3d::Constant(pad))};
+    for (int z = box[f].first.z(); z <= box[f].second.z(); ++z)
+      for (int y = box[f].first.y(); y <= box[f].second.y(); ++y)
+        for (int x = box[f].first.x(); x <= box[f].second.x(); ++x) ++count[static_cast<std::size_t>(cell_index({x, y, z})) + 1];
+  }
+  for (std::size_t c = 0; c < cells; ++c) count[c + 1] += count[c];
+  start_ = count;
+  faces_.resize(count.back());
+  for (std::size_t f = 0; f < s.faces.size(); ++f)
+    for (int z = box[f].first.z(); z <= box[f].second.z(); ++z)
+      for (int y = box[f].first.y(); y <= box[f].second.y(); ++y)
+        for (int x = box[f].first.x(); x <= box[f].second.x(); ++x) faces_[count[static_cast<std::size_t>(cell_index({x, y, z}))]++] = static_cast<std::uint32_t>(f);
+}
+
+Eigen::Vector3d FaceLocator::closest_point(int f, const Eigen::Vector3d& p) const {
+  const auto& t = space_.faces[static_cast<std::size_t>(f)];
+  return closest_on_triangle(p, space_.nodes_m[static_cast<std::size_t>(t[0])], space_.nodes_m[static_cast<std::size_t>(t[1])],
+                             space_.nodes_m[static_cast<std::size_t>(t[2])]);
+}
+
+int FaceLocator::locate(const Eigen::Vector3d& p, int marker, double tolerance_m) const {
+  Eigen::Vector3i c;
+  for (int k = 0; k < 3; ++k) {
+    const double x = std::floor((p[k] - lo_[k]) / cell_m_);
+    if (!(x >= 0 && x < n_[k])) return -1;
+    c[k] = static_cast<int>(x);
+  }
+  const long ci = cell_index(c);
+  int best = -1;
+  double best_d = tolerance_m;
+  for (std::uint32_t j = start_[static_cast<std::size_t>(ci)]; j < start_[static_cast<std::size_t>(ci) + 1]; ++j) {
+    const int f = static_cast<int>(faces_[j]);
+    if (space_.face_marker[static_cast<std::size_t>(f)] != marker) continue;
+    const double d = (closest_point(f, p) - p).norm();
+    if (d <= best_d && (best < 0 || d < best_d || f < best)) {
+      best_d = d;
+      best = f;
+    }
+  }
+  return best;
+}
+
+Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
+                         const std::vector<emission::EscapeSpec>& specs, const LaunchOptions& o) {
+  if (sites.empty()) throw InputError("no emission sites: no light is absorbed where electrons can leave");
+  if (o.electrons < 1 || o.electrons > 2000000000LL) throw InputError("the number of electrons must be in [1, 2e9]");
+  if (o.phases < 1) throw InputError("at least one drive phase is needed");
+  std::vector<double> cdf(sites.size());
+  double total = 0;
+  for (std::size_t i = 0; i < sites.size(); ++i) {
+    const EmissionSite& s = sites[i];
+    if (!(s.electrons_per_J > 0) || !std::isfinite(s.electrons_per_J) || !(s.e_max_eV > 0) || !std::isfinite(s.e_max_eV) || !s.position_m.allFinite())
+      throw InputError("emission site " + std::to_string(i) + ": its weight, E_max and position must be positive (weight, E_max) and finite");
+    if (s.spec < 0 || static_cast<std::size_t>(s.spec) >= specs.size()) throw InputError("emission site " + std::to_string(i) + ": no such energy law");
+    total += s.electrons_per_J;
+    cdf[i] = total;
+  }
+  // The laws without a closed-form inverse: one quantile table per (law, E_max).
+  std::map<std::pair<int, double>, QuantileTable> tables;
+  for (const auto& s : sites)
+    if (specs[static_cast<std::size_t>(s.spec)].energy == emission::EnergyDistribution::fowler_dubridge && !tables.count({s.spec, s.e_max_eV}))
+      tables[{s.spec, s.e_max_eV}] = quantiles(s.e_max_eV, specs[static_cast<std::size_t>(s.spec)]);
+
+  const std::size_t n = static_cast<std::size_t>(o.electrons);
+  Launches L;
+  L.electrons_per_J = total;
+  L.cell.resize(n);
+  L.site.resize(n);
+  L.phase.resize(n);
+  L.position_m.resize(n);
+  L.velocity_m_per_s.resize(n);
+  L.energy_eV.resize(n);
+  tbb::task_arena arena(thread_count(o.threads));
+  // The sites first (their faces are located once each), then everything else.
+  std::vector<std::array<uint32_t, 8>> words;
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+        const auto w = electron_words(o.seed, o.stream, static_cast<long long>(i));
+        const double x = u53(w[0], w[1]) * total;
+        const std::size_t s = std::min(sites.size() - 1, static_cast<std::size_t>(std::upper_bound(cdf.begin(), cdf.end(), x) - cdf.begin()));
+        L.site[i] = static_cast<int>(s);
+      }
+    });
+  });
+  std::vector<int> used(L.site);
+  std::sort(used.begin(), used.end());
+  used.erase(std::unique(used.begin(), used.end()), used.end());
+  std::vector<int> face_of(sites.size(), -1);
+  std::vector<Eigen::Vector3d> snapped(sites.size());
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, used.size(), 256), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t j = r.begin(); j < r.end(); ++j) {
+        const std::size_t s = static_cast<std::size_t>(used[j]);
+        const int f = locator.locate(sites[s].position_m, sites[s].surface, o.locate_tolerance_m);
+        face_of[s] = f;
+        if (f >= 0) snapped[s] = locator.closest_point(f, sites[s].position_m);
+      }
+    });
+  });
+  for (int s : used)
+    if (face_of[static_cast<std::size_t>(s)] < 0) {
+      const auto& p = sites[static_cast<std::size_t>(s)].position_m;
+      throw InputError("emission site at (" + std::to_string(p.x() * 1e3) + ", " + std::to_string(p.y() * 1e3) + ", " + std::to_string(p.z() * 1e3) +
+                       ") mm lies on no boundary face of its surface in the field's mesh: was the field computed for this sensor?");
+    }
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+        const auto w = electron_words(o.seed, o.stream, static_cast<long long>(i));
+        const EmissionSite& s = sites[static_cast<std::size_t>(L.site[i])];
+        const emission::EscapeSpec& spec = specs[static_cast<std::size_t>(s.spec)];
+        const auto t = tables.find({s.spec, s.e_max_eV});
+        const double eps = sample_energy(u01(w[2]), s.e_max_eV, spec, t == tables.end() ? nullptr : &t->second);
+        const int f = face_of[static_cast<std::size_t>(L.site[i])];
+        const Eigen::Vector3d nrm = mesh.face_normal_into_gap(f);
+        Eigen::Vector3d dir = nrm;
+        if (spec.angle == emission::AngularDistribution::cosine) {
+          // Lambertian: cos^2(theta) uniform, azimuth uniform, about the normal.
+          const double c = std::sqrt(u01(w[3])), sn = std::sqrt(std::max(0.0, 1 - c * c)), ph = 2 * units::pi * u01(w[4]);
+          const Eigen::Vector3d t1 = (std::abs(nrm.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY()).cross(nrm).normalized();
+          const Eigen::Vector3d t2 = nrm.cross(t1);
+          dir = (c * nrm + sn * std::cos(ph) * t1 + sn * std::sin(ph) * t2).normalized();
+        }
+        L.cell[i] = mesh.face_cell(f);
+        L.position_m[i] = snapped[static_cast<std::size_t>(L.site[i])];
+        L.energy_eV[i] = eps;
+        L.velocity_m_per_s[i] = std::sqrt(2 * eps * units::elementary_charge_C / kElectronMass_kg) * dir;
+        L.phase[i] = static_cast<int>(i % static_cast<std::size_t>(o.phases));
+      }
+    });
+  });
+  return L;
+}
+
+Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& L, const std::vector<Eigen::VectorXd>& u, int threads, long long max_cells) {
+  for (int p : L.phase)
+    if (p < 0 || static_cast<std::size_t>(p) >= u.size()) throw InputError("a launch's drive phase has no potential");
+  Landings out;
+  const std::size_t n = L.cell.size();
+  out.marker.assign(n, -1);
+  struct Sum {
+    long long stuck = 0, cells = 0;
+    double time = 0, error = 0;
+  };
+  electrostatics::FlightOptions fo;
+  fo.max_cells = max_cells;
+  tbb::task_arena arena(thread_count(threads));
+  Sum total;
+  arena.execute([&] {
+    total = tbb::parallel_reduce(
+        tbb::blocked_range<std::size_t>(0, n, 1024), Sum{},
+        [&](const tbb::blocked_range<std::size_t>& r, Sum s) {
+          for (std::size_t i = r.begin(); i < r.end(); ++i) {
+            const auto f = electrostatics::fly(mesh, u[static_cast<std::size_t>(L.phase[i])], L.cell[i], L.position_m[i], L.velocity_m_per_s[i], fo);
+            s.cells += f.cells;
+            if (!f.landed) {
+              ++s.stuck;
+              continue;
+            }
+            out.marker[i] = f.marker;
+            s.time = std::max(s.time, f.time_s);
+            s.error = std::max(s.error, std::abs(f.energy_error_J) / units::elementary_charge_C);
+          }
+          return s;
+        },
+        [](Sum a, const Sum& b) {
+          a.stuck += b.stuck;
+          a.cells += b.cells;
+          a.time = std::max(a.time, b.time);
+          a.error = std::max(a.error, b.error);
+          return a;
+        });
+  });
+  out.stuck = total.stuck;
+  out.max_time_s = total.time;
+  out.max_energy_error_eV = total.error;
+  out.mean_cells = n ? static_cast<double>(total.cells) / static_cast<double>(n) : 0.0;
+  return out;
+}
+
+RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, const std::vector<char>& tm, int batches) {
+  const std::size_t n = L.cell.size();
+  if (land.marker.size() != n) throw InputError("net_rate: one landing per launch is needed");
+  batches = std::max(2, std::min<int>(batches, static_cast<int>(std::max<std::size_t>(2, n))));
+  auto on_tm = [&](int marker) { return marker >= 0 && static_cast<std::size_t>(marker) < tm.size() && tm[static_cast<std::size_t>(marker)]; };
+  RateEstimate r;
+  std::vector<long long> net(static_cast<std::size_t>(batches), 0), size(static_cast<std::size_t>(batches), 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t b = std::min<std::size_t>(static_cast<std::size_t>(batches) - 1, i * static_cast<std::size_t>(batches) / n);
+    ++size[b];
+    const int m = land.marker[i];
+    if (m < 0) continue;  // stuck: neither
+    const bool from_tm = on_tm(sites[static_cast<std::size_t>(L.site[i])].surface);
+    if (from_tm && !on_tm(m)) {
+      ++net[b];
+      ++r.out_of_tm;
+    } else if (!from_tm && on_tm(m)) {
+      --net[b];
+      ++r.into_tm;
+    }
+  }
+  const double w = L.electrons_per_J;
+  r.e_per_J = n ? w * static_cast<double>(r.out_of_tm - r.into_tm) / static_cast<double>(n) : 0.0;
+  double ss = 0;
+  int used = 0;
+  for (int b = 0; b < batches; ++b) {
+    if (size[static_cast<std::size_t>(b)] == 0) continue;
+    const double rb = w * static_cast<double>(net[static_cast<std::size_t>(b)]) / static_cast<double>(size[static_cast<std::size_t>(b)]);
+    ss += (rb - r.e_per_J) * (rb - r.e_per_J);
+    ++used;
+  }
+  r.stderr_e_per_J = used > 1 ? std::sqrt(ss / (static_cast<double>(used) * (used - 1))) : 0.0;
+  return r;
+}
+
+FateMatrix fate_matrix(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, int surfaces, int markers) {
+  FateMatrix f;
+  f.surfaces = surfaces;
+  f.markers = markers;
+  f.n.assign(static_cast<std::size_t>(surfaces) * static_cast<std::size_t>(markers + 1), 0);
+  for (std::size_t i = 0; i < L.cell.size(); ++i) {
+    const int s = sites[static_cast<std::size_t>(L.site[i])].surface;
+    const int m = land.marker[i] < 0 || land.marker[i] >= markers ? markers : land.marker[i];
+    if (s < 0 || s >= surfaces) throw InputError("fate_matrix: an emitting surface out of range");
+    ++f.n[static_cast<std::size_t>(s) * static_cast<std::size_t>(markers + 1) + static_cast<std::size_t>(m)];
+  }
+  return f;
+}
+
+}  // namespace photocharge::photoelectrons

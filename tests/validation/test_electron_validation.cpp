@@ -1,0 +1,224 @@
+// Photoelectrons through the field against closed forms derived independently of the program:
+// the parallel-plate limit (the fraction crossing a barrier equals the escape fraction F of the
+// planar model for every energy law, with the normal and the cosine angular law), concentric
+// spheres (energy and angular-momentum conservation decide who reaches the outer sphere), the
+// field-free view factor of a rectangle seen from a point, energy conservation along every
+// trajectory, and bit-identical results for any thread count.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "../capacitance_meshes.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/electrostatics/field.hpp"
+#include "photocharge/photoelectrons/transport.hpp"
+#include "photocharge/study/operations.hpp"
+
+namespace photocharge::test {
+namespace {
+
+using electrostatics::FieldResult;
+using emission::AngularDistribution;
+using emission::EnergyDistribution;
+using emission::EscapeSpec;
+namespace pe = photoelectrons;
+
+FieldResult basis(const SensorModel& m, double gap_m, double edge_m, int order) {
+  const auto boundary = electrostatics::gap_boundary(m, gap_m);
+  const auto mesh = study::mesh_gap(boundary, edge_m, edge_m);
+  return electrostatics::solve_field_basis(m, mesh, order, 0);
+}
+
+/// A slab TM (half sizes 20 x 20 x 2 mm) under a housing at gap d whose top carries an electrode
+/// (surface 2) over |x|, |y| < patch; everything else of the housing is grounded (surface 1).
+SensorModel plates(double d, double patch, int n) {
+  SensorModel m;
+  m.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
+  m.surfaces.push_back({"wall", Body::housing, Electrode::ground, 0});
+  m.surfaces.push_back({"electrode", Body::housing, Electrode::bias_pos, 0});
+  add_box(m, {0.020, 0.020, 0.002}, 0, false, 10);
+  add_box(m, {0.020 + d, 0.020 + d, 0.002 + d}, 1, true, n, patch, 2);
+  return m;
+}
+
+/// Fraction of launches landing on a marker set.
+double fraction(const pe::Landings& l, const std::vector<int>& markers) {
+  long long k = 0;
+  for (int m : l.marker) k += std::find(markers.begin(), markers.end(), m) != markers.end();
+  return static_cast<double>(k) / static_cast<double>(l.marker.size());
+}
+
+// Electrons from the middle of the TM's top face (8 mm from the electrode's rim, where the field is
+// uniform to exp(-8 pi)) against a barrier B = -V_electrode: the fraction reaching the housing is
+// F(B) for the normal law and the cosine form for Lambertian emission, for E_max = 1 eV and B from
+// -0.5 E to 1.5 E. A returning electron drifts at most 2 d E / B sideways (8 mm at B = E / 4), so
+// it stays in the uniform region. One set of launches serves every barrier.
+TEST(Electrons, ParallelPlateLimitIsThePlanarEscapeFraction) {
+  const double d = 0.001;
+  const SensorModel m = plates(d, 0.018, 14);
+  const FieldResult r = basis(m, d, 0.001, 1);
+  ASSERT_EQ(r.conductors.size(), 2u);
+  const electrostatics::FlightMesh fm(r.space);
+  const pe::FaceLocator loc(r.space);
+  const std::vector<EscapeSpec> specs = {{EnergyDistribution::triangular, AngularDistribution::normal, 0.2},
+                                         {EnergyDistribution::uniform, AngularDistribution::normal},
+                                         {EnergyDistribution::fowler_dubridge, AngularDistribution::normal, 0.2, 293.15},
+                                         {EnergyDistribution::triangular, AngularDistribution::cosine, 0.2},
+                                         {EnergyDistribution::uniform, AngularDistribution::cosine},
+                                         {EnergyDistribution::fowler_dubridge, AngularDistribution::cosine, 0.2, 293.15}};
+  const double E = 1.0;
+  const long long N = 400000;
+  for (std::size_t k = 0; k < specs.size(); ++k) {
+    const std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.0003, -0.0002, 0.002), 1.0, E, static_cast<int>(k)}};
+    pe::LaunchOptions lo;
+    lo.electrons = N;
+    lo.seed = 11 + k;
+    const pe::Launches L = pe::sample_launches(fm, loc, sites, specs, lo);
+    for (const double b : {-0.5, 0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5}) {
+      const Eigen::VectorXd u = -b * E * r.basis[1];
+      const pe::Landings land = pe::fly_launches(fm, L, {u}, 0);
+      EXPECT_EQ(land.stuck, 0);
+      const double f = fraction(land, {1, 2});
+      const double F = emission::escape_fraction(b * E, E, specs[k]);
+      const double sigma = std::sqrt(std::max(F * (1 - F), 1.0 / N) / N);
+      EXPECT_LE(std::abs(f - F), 3 * sigma) << "law " << k << " B/E " << b << " F " << F << " measured " << f;
+      EXPECT_LE(std::abs(f - F), 2e-3) << "law " << k << " B/E " << b;
+    }
+  }
+}
+
+// Concentric spheres a < b, the TM at +V (the housing grounded): an electron leaving the inner
+// sphere with energy eps at angle theta has, at radius r, the radial kinetic energy
+//   eps (1 - (a/r)^2 sin^2 theta) - e V (1/a - 1/r) / (1/a - 1/b)
+// (energy and angular momentum conserved), concave in 1/r, so it is positive on [a, b] iff it is
+// at both ends: the electron reaches b iff eps (1 - (a/b)^2 sin^2 theta) >= e V. With Lambertian
+// emission s = sin^2 theta is uniform on [0, 1], so the fraction is Int_0^1 F_n(e V / (1 - (a/b)^2 s)) ds
+// with F_n the normal-law escape fraction (Simpson's rule, 2000 intervals). Sites at the
+// circumcentres of the TM's facets, where the facet's normal is radial. P1 on a 1.5 mm mesh.
+TEST(Electrons, ConcentricSpheresObeyEnergyAndAngularMomentum) {
+  const double a = 0.010, b = 0.020;
+  const SensorModel m = concentric(a, b, 4, false);
+  const auto boundary = electrostatics::gap_boundary(m, b - a);
+  const auto mesh = study::mesh_gap(boundary, 0.0015, 0.0015);
+  const FieldResult r = electrostatics::solve_field_basis(m, mesh, 1, 0);
+  const electrostatics::FlightMesh fm(r.space);
+  const pe::FaceLocator loc(r.space);
+  std::vector<pe::EmissionSite> sites;
+  double r0 = 0;
+  for (std::size_t t = 0; t < m.triangles.size(); t += 7) {
+    if (m.triangle_surface[t] != 0) continue;
+    const Eigen::Vector3d A = m.vertices_m[static_cast<std::size_t>(m.triangles[t][0])], B = m.vertices_m[static_cast<std::size_t>(m.triangles[t][1])],
+                          C = m.vertices_m[static_cast<std::size_t>(m.triangles[t][2])];
+    const Eigen::Vector3d ab = B - A, ac = C - A, n = ab.cross(ac);
+    const Eigen::Vector3d cc = A + (ac.squaredNorm() * n.cross(ab) + ab.squaredNorm() * ac.cross(n)) / (2 * n.squaredNorm());
+    sites.push_back({0, cc, 1.0, 1.0, 0});
+    r0 += cc.norm();
+  }
+  r0 /= static_cast<double>(sites.size());
+  const EscapeSpec spec{EnergyDistribution::triangular, AngularDistribution::cosine, 0.2};
+  pe::LaunchOptions lo;
+  lo.electrons = 200000;
+  lo.seed = 5;
+  const pe::Launches L = pe::sample_launches(fm, loc, sites, {spec}, lo);
+  const EscapeSpec normal{EnergyDistribution::triangular, AngularDistribution::normal, 0.2};
+  const double k2 = (r0 / b) * (r0 / b);
+  for (const double V : {0.2, 0.4, 0.6, 0.8}) {
+    const pe::Landings land = pe::fly_launches(fm, L, {V * r.basis[0]}, 0);
+    EXPECT_EQ(land.stuck, 0);
+    const double f = fraction(land, {1});
+    const int n = 2000;
+    double P = 0;
+    for (int i = 0; i <= n; ++i) {
+      const double s = static_cast<double>(i) / n, w = (i == 0 || i == n) ? 1 : (i % 2 ? 4 : 2);
+      P += w * emission::escape_fraction(V / (1 - k2 * s), 1.0, normal);
+    }
+    P /= 3.0 * n;
+    const double sigma = std::sqrt(P * (1 - P) / static_cast<double>(L.size()));
+    EXPECT_LE(std::abs(f - P), 3 * sigma) << "V " << V << " closed form " << P << " measured " << f;
+    // Energy: kinetic plus potential at landing equals the start's over all 2e5 flights.
+    EXPECT_LE(land.max_energy_error_eV, 1e-9) << V;
+  }
+}
+
+/// The view factor from a point to a parallel rectangle with a corner above it at height c and
+/// sides x, y (Howell's catalogue, configuration B-3).
+double corner_view_factor(double x, double y, double c) {
+  const double A = x / c, B = y / c;
+  return (A / std::sqrt(1 + A * A) * std::atan(B / std::sqrt(1 + A * A)) + B / std::sqrt(1 + B * B) * std::atan(A / std::sqrt(1 + B * B))) /
+         (2 * units::pi);
+}
+
+// No field: Lambertian electrons from a point of the TM's top face fly straight and land on the
+// electrode above in the proportion of its view factor from the point.
+TEST(Electrons, WithoutAFieldLambertianElectronsFollowTheViewFactor) {
+  const double d = 0.008;
+  const SensorModel m = plates(d, 0.006, 12);
+  const FieldResult r = basis(m, d, 0.003, 1);
+  const electrostatics::FlightMesh fm(r.space);
+  const pe::FaceLocator loc(r.space);
+  // The electrode's extent: its triangles' vertices (a rectangle on the grid).
+  double x0 = 1, x1 = -1, y0 = 1, y1 = -1;
+  for (std::size_t t = 0; t < m.triangles.size(); ++t)
+    if (m.triangle_surface[t] == 2)
+      for (int k = 0; k < 3; ++k) {
+        const Eigen::Vector3d& p = m.vertices_m[static_cast<std::size_t>(m.triangles[t][static_cast<std::size_t>(k)])];
+        x0 = std::min(x0, p.x()), x1 = std::max(x1, p.x()), y0 = std::min(y0, p.y()), y1 = std::max(y1, p.y());
+      }
+  const Eigen::Vector3d p(0.0011, -0.0007, 0.002);
+  const double c = d;
+  const double F = corner_view_factor(x1 - p.x(), y1 - p.y(), c) + corner_view_factor(p.x() - x0, y1 - p.y(), c) +
+                   corner_view_factor(x1 - p.x(), p.y() - y0, c) + corner_view_factor(p.x() - x0, p.y() - y0, c);
+  ASSERT_GT(F, 0.1);
+  ASSERT_LT(F, 0.9);
+  pe::LaunchOptions lo;
+  lo.electrons = 300000;
+  const pe::Launches L = pe::sample_launches(fm, loc, {{0, p, 1.0, 1.0, 0}}, {{EnergyDistribution::uniform, AngularDistribution::cosine}}, lo);
+  const pe::Landings land = pe::fly_launches(fm, L, {Eigen::VectorXd::Zero(static_cast<Eigen::Index>(r.space.nodes_m.size()))}, 0);
+  EXPECT_EQ(land.stuck, 0);
+  const double f = fraction(land, {2});
+  const double sigma = std::sqrt(F * (1 - F) / static_cast<double>(L.size()));
+  EXPECT_LE(std::abs(f - F), 3 * sigma) << "view factor " << F << " measured " << f;
+  EXPECT_EQ(fraction(land, {0}), 0.0);  // nothing returns to the TM without a field
+}
+
+// The same seed gives bit-identical launches, landings and rates on 1 and 2 threads, with several
+// drive phases and sites of both bodies.
+TEST(Electrons, SameSeedSameNumbersForAnyThreadCount) {
+  const double d = 0.002;
+  const SensorModel m = plates(d, 0.008, 12);
+  const FieldResult r = basis(m, d, 0.002, 1);
+  const electrostatics::FlightMesh fm(r.space);
+  const pe::FaceLocator loc(r.space);
+  const std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.001, 0.002, 0.002), 2.0, 1.0, 0},
+                                               {0, Eigen::Vector3d(-0.005, 0.003, 0.002), 1.0, 0.7, 1},
+                                               {2, Eigen::Vector3d(0.001, -0.002, 0.004), 1.5, 1.0, 0}};
+  const std::vector<EscapeSpec> specs = {{EnergyDistribution::triangular, AngularDistribution::cosine, 0.2},
+                                         {EnergyDistribution::fowler_dubridge, AngularDistribution::normal, 0.2, 300}};
+  std::vector<Eigen::VectorXd> phases;
+  for (int j = 0; j < 4; ++j) phases.push_back(0.5 * std::sin(2 * units::pi * (j + 0.5) / 4) * r.basis[1] + 0.1 * r.basis[0]);
+  pe::RateEstimate first;
+  std::vector<int> markers;
+  for (int threads : {1, 2}) {
+    pe::LaunchOptions lo;
+    lo.electrons = 50000;
+    lo.phases = 4;
+    lo.threads = threads;
+    const pe::Launches L = pe::sample_launches(fm, loc, sites, specs, lo);
+    const pe::Landings land = pe::fly_launches(fm, L, phases, threads);
+    const pe::RateEstimate rate = pe::net_rate(L, sites, land, {1, 0, 0});
+    if (threads == 1) {
+      first = rate;
+      markers = land.marker;
+      EXPECT_GT(rate.out_of_tm, 0);
+      EXPECT_GT(rate.into_tm, 0);
+      EXPECT_GT(rate.stderr_e_per_J, 0);
+    } else {
+      EXPECT_EQ(land.marker, markers);
+      EXPECT_EQ(rate.e_per_J, first.e_per_J);
+      EXPECT_EQ(rate.stderr_e_per_J, first.stderr_e_per_J);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace photocharge::test
