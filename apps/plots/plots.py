@@ -22,10 +22,12 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 # plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
 # plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
 # plots.py --slice DIR FIG_DIR: a slice of `photocharge field --slice` (DIR/slice.json) only.
+# plots.py --electrons DIR FIG_DIR: the rates of `photocharge electrons` (DIR/rates.csv) only.
 MAP_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--map"
 PHASE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--phase"
 SLICE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--slice"
-if MAP_ONLY or PHASE_ONLY or SLICE_ONLY:
+ELECTRONS_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--electrons"
+if MAP_ONLY or PHASE_ONLY or SLICE_ONLY or ELECTRONS_ONLY:
     D = sys.argv[2]
     FIG = sys.argv[3] if len(sys.argv) > 3 else sys.argv[2]
 else:
@@ -591,8 +593,38 @@ def field_slice():
     save(fig, "slice.png", tight=False)
 
 
+def electron_rates(d=None, name="rates.png"):
+    """The TM's net charging rate against V_TM per mode: traced through the field (with its
+    standard error as a band) and the planar model's, one panel per source."""
+    d = d or D
+    c = read_csv(os.path.join(d, "rates.csv"))
+    if not c["mode"]:
+        return
+    sources = list(dict.fromkeys(c["source"]))
+    fig, axes = plt.subplots(1, len(sources), figsize=(4.2 * len(sources), 3.4), squeeze=False)
+    v, r, e, p = num(c["vtm_V"]), num(c["rate_e_per_s"]), num(c["stderr_e_per_s"]), num(c["planar_rate_e_per_s"])
+    for ax, src in zip(axes[0], sources):
+        for mode, colour in ((src + " +", "tab:red"), (src + " -", "tab:blue")):
+            k = np.array([m == mode for m in c["mode"]])
+            if not k.any():
+                continue
+            bias = float(c["bias_V"][int(np.argmax(k))])
+            ax.plot(v[k], r[k], color=colour, lw=1.4, label="field, bias %+g V" % bias)
+            ax.fill_between(v[k], r[k] - 2 * e[k], r[k] + 2 * e[k], color=colour, alpha=0.25, lw=0)
+            ax.plot(v[k], p[k], color=colour, lw=1.0, ls="--", label="planar, bias %+g V" % bias)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(src, fontsize=9)
+        ax.set_xlabel("V_TM (V)")
+        ax.set_ylabel("net TM charging rate (e/s)")
+        ax.legend(fontsize=7)
+    fig.suptitle("photoelectrons through the field (band: ±2 standard errors) and the planar model (dashed)", fontsize=9)
+    save(fig, name)
+
+
 if MAP_ONLY:
     illumination_maps(D)
+elif ELECTRONS_ONLY:
+    electron_rates()
 elif SLICE_ONLY:
     field_slice()
 elif PHASE_ONLY:

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "cli.hpp"
+#include "number_lists.hpp"
 #include "photocharge/emission/switching.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/emission_io.hpp"
@@ -25,42 +26,6 @@ namespace photocharge::cli {
 namespace {
 
 using io::kMaxCurveRows;
-
-std::vector<double> parse_list(const std::string& text, const std::string& what) {
-  std::vector<double> out;
-  std::stringstream ss(text);
-  std::string item;
-  while (std::getline(ss, item, ',')) {
-    std::size_t used = 0;
-    double v = 0;
-    try {
-      v = std::stod(item, &used);
-    } catch (...) {
-      used = 0;
-    }
-    if (used == 0 || item.find_first_not_of(" \t", used) != std::string::npos || !std::isfinite(v))
-      throw InputError(what + ": '" + item + "' is not a number");
-    out.push_back(v);
-  }
-  if (out.empty()) throw InputError(what + ": empty list");
-  return out;
-}
-
-struct Range {
-  double min, step, max;
-};
-Range parse_range(const std::string& text) {
-  std::string t = text;
-  for (char& ch : t)
-    if (ch == ':') ch = ',';
-  const auto v = parse_list(t, "--vtm");
-  if (v.size() != 3) throw InputError("--vtm: expected MIN:STEP:MAX");
-  if (!(v[1] > 0)) throw InputError("--vtm: STEP must be positive");
-  if (v[2] < v[0]) throw InputError("--vtm: MAX must not be below MIN");
-  if (std::abs(v[0]) > 1e4 || std::abs(v[2]) > 1e4) throw InputError("--vtm: potentials must be within +-1e4 V");
-  if ((v[2] - v[0]) / v[1] > 1e6) throw InputError("--vtm: more than 1e6 points (the limit of one curve)");
-  return {v[0], v[1], v[2]};
-}
 
 struct EmissionCli {
   double max_power_nW = 0;

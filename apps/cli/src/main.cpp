@@ -52,6 +52,7 @@ int run_main(int argc, char** argv) {
   cli::add_map(app, run);
   cli::add_capacitance(app, run);
   cli::add_field(app, run);
+  cli::add_electrons(app, run);
   cli::add_emission(app, run);
   cli::add_linearize(app, run);
   cli::add_simulate(app, run);

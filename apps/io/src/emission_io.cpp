@@ -162,7 +162,33 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
       for (const auto& [name, v] : c.surfaces) used |= v.yield_model == emission::YieldModel::table;
       if (!used) throw pe->error("yield_table", "is used only with yield_model = \"table\", which no surface has: remove it or set the model");
     }
+    const std::string transport = pe->string_or("transport", "planar");
+    if (transport == "planar") c.transport = emission::Transport::planar;
+    else if (transport == "field") c.transport = emission::Transport::field;
+    else throw pe->error("transport", "must be \"planar\" or \"field\", not \"" + transport + "\"");
+    if (pe->has("field")) {
+      std::filesystem::path f(pe->string("field"));
+      if (f.empty()) throw pe->error("field", "must name a FIELD.json");
+      if (f.is_relative()) f = std::filesystem::path(base) / f;
+      c.field_path = f.string();
+      if (c.transport != emission::Transport::field) throw pe->error("field", "is used only with transport = \"field\"");
+    }
+    if (c.transport == emission::Transport::field && c.field_path.empty())
+      throw pe->error("transport", "= \"field\" needs field = \"FIELD.json\" (photocharge field SENSOR.toml --out FIELD)");
     pe->finish();
+  }
+  if (auto ec = root.table("electrons")) {
+    const double n = within(*ec, "electrons", ec->number_or("electrons", 200000.0), 100, 1e9, "[100, 1e9] per source");
+    if (n != std::floor(n)) throw ec->error("electrons", "must be a whole number");
+    c.electrons.electrons = static_cast<long long>(n);
+    const double ph = within(*ec, "phases", ec->number_or("phases", 16.0), 16, 4096, "[16, 4096]");
+    if (ph != std::floor(ph)) throw ec->error("phases", "must be a whole number");
+    c.electrons.phases = static_cast<int>(ph);
+    c.electrons.drive_frequency_Hz = within(*ec, "drive_frequency_Hz", ec->number_or("drive_frequency_Hz", 1e5), 1, 1e9, "[1, 1e9] Hz");
+    const double seed = within(*ec, "seed", ec->number_or("seed", 1.0), 0, 9007199254740992.0, "[0, 2^53]");
+    if (seed != std::floor(seed)) throw ec->error("seed", "must be a whole number");
+    c.electrons.seed = static_cast<unsigned long long>(seed);
+    ec->finish();
   }
   if (auto el = root.table("electrodes")) {
     c.bias_V = within(*el, "bias_V", el->number_or("bias_V", 1.0), -1e4, 1e4, "[-1e4, 1e4] V");

@@ -89,4 +89,62 @@ nlohmann::json absorption_output_json(raytrace::TraceResult& r, const raytrace::
   return io::absorption_json(t, extra);
 }
 
+
+raytrace::TraceOptions rerun_options(const std::string& abs_name, const AbsorptionTable& table, const nlohmann::json& aj, const io::LoadedSensor& sensor,
+                                     int threads) {
+  const nlohmann::json prov = aj.value("provenance", nlohmann::json::object());
+  raytrace::TraceOptions to;
+  to.seed = table.seed;
+  to.photons_per_source = prov.contains("photons_requested") && prov["photons_requested"].is_number_integer() ? prov["photons_requested"].get<long long>()
+                                                                                                              : table.photons_per_source;
+  to.target_stderr = prov.value("target_stderr", 0.0);
+  if (to.target_stderr > 0 && !prov.contains("photons_requested"))
+    throw InputError(abs_name, 0, 0, "traced to a target stderr by an older photocharge: rerun the trace to map it");
+  to.max_photons_per_source = prov.value("max_photons", to.max_photons_per_source);
+  if (to.photons_per_source <= 0) throw InputError(abs_name, 0, 0, "provenance.photons_per_source: missing or not positive");
+  // The rerun is the table's trace: no more photons than a trace may have (its own limit).
+  constexpr long long kMaxPhotons = 1000000000000LL;
+  if (to.photons_per_source > kMaxPhotons || to.max_photons_per_source > kMaxPhotons)
+    throw InputError(abs_name, 0, 0, "claims more than 1e12 photons per source, more than photocharge trace traces: not a table it wrote");
+  for (const auto& s : table.sources)
+    if (s.photons > kMaxPhotons) throw InputError(abs_name, 0, 0, "source '" + s.name + "' claims more than 1e12 photons: not a table photocharge trace wrote");
+  to.threads = threads;
+  to.polarization = sensor.polarization;
+  to.max_bounces = sensor.max_bounces;
+  to.roulette_weight = sensor.roulette_weight;
+  to.triangle_tallies = false;
+  to.stop = &stop_flag();
+  return to;
+}
+
+raytrace::TraceResult rerun_trace(const std::string& abs_name, const AbsorptionTable& table, const nlohmann::json& aj, const io::LoadedSensor& sensor,
+                                  const std::string& sensor_name, const Pairing& pairing, const raytrace::TraceOptions& to) {
+  const nlohmann::json prov = aj.value("provenance", nlohmann::json::object());
+  raytrace::TraceResult r = raytrace::trace(sensor.model, pairing, to);
+  // The rerun must be the table's trace: the same fractions to the last bit and the same rays.
+  if (prov.contains("rays") && prov["rays"].is_number_integer() && prov["rays"].get<long long>() != r.rays)
+    throw InputError(abs_name, 0, 0, "rerunning its trace on " + sensor_name + " does not give its numbers (" + std::to_string(r.rays) +
+                                         " rays, the table " + std::to_string(prov["rays"].get<long long>()) +
+                                         "): another sensor file, [trace] options or photocharge version?");
+  for (std::size_t s = 0; s < r.table.sources.size(); ++s) {
+    const SourceAbsorption* a = table.find_source(r.table.sources[s].name);
+    const SourceAbsorption& b = r.table.sources[s];
+    // Every fraction of the table, bit for bit: surfaces, bodies, escape and pairs.
+    bool same = a && a->surfaces.size() == b.surfaces.size() && a->pairs.size() == b.pairs.size() && a->photons == b.photons && a->escaped == b.escaped;
+    // The bodies' totals as the file states them (the reader sums the surfaces instead).
+    if (same && aj.contains("sources") && aj["sources"].is_array())
+      for (const auto& js : aj["sources"])
+        if (js.is_object() && js.value("name", std::string()) == b.name)
+          for (const auto& [key, v] : {std::pair<const char*, double>{"test_mass_absorbed", b.test_mass_absorbed}, {"housing_absorbed", b.housing_absorbed}})
+            if (js.contains(key) && !(js[key].is_number() && js[key].get<double>() == v)) same = false;
+    for (std::size_t k = 0; same && k < a->surfaces.size(); ++k) same = a->surfaces[k].absorbed == b.surfaces[k].absorbed;
+    for (std::size_t k = 0; same && k < a->pairs.size(); ++k)
+      same = a->pairs[k].tm_absorbed == b.pairs[k].tm_absorbed && a->pairs[k].housing_absorbed == b.pairs[k].housing_absorbed;
+    if (!same)
+      throw InputError(abs_name, 0, 0, "rerunning its trace on " + sensor_name + " does not give its numbers (source '" + r.table.sources[s].name +
+                                           "'): another sensor file, [trace] options or photocharge version?");
+  }
+  return r;
+}
+
 }  // namespace photocharge::study

@@ -60,6 +60,19 @@ struct SurfaceEmission {
 
 enum class TmCoupling { none, capacitive };
 
+/// How photoelectrons cross the gap: the seed's per-pair parallel gap, or traced through the
+/// sensor's field (photoelectrons module) and tabulated against V_TM.
+enum class Transport { planar, field };
+
+/// The photoelectron tracing of the field transport and of `photocharge electrons` ([electrons]).
+struct ElectronSettings {
+  long long electrons = 200000;       ///< per source
+  int phases = 16;                    ///< drive phases averaged (electron i at phase i mod phases)
+  double drive_frequency_Hz = 1e5;    ///< the injection drive's (the transit-time check)
+  unsigned long long seed = 1;
+  bool operator==(const ElectronSettings&) const = default;
+};
+
 struct EmissionConfig {
   double peak_fraction = 0.2;   ///< m, in (0, 1)
   bool spectral = true;         ///< false: all absorbed light at the source's center_nm
@@ -78,6 +91,9 @@ struct EmissionConfig {
   std::map<std::string, double> source_power_W;
   /// Pulsed sources: lit while the injection drive's phase is in the window (escape.hpp); absent: continuous.
   std::map<std::string, PhaseWindow> source_pulse;
+  Transport transport = Transport::planar;
+  std::string field_path;             ///< FIELD.json of the field transport (resolved against the config's folder)
+  ElectronSettings electrons;
 };
 
 /// Seed eqs. 13-19 quantities and slopes of one (source, bias) mode at an operating point.

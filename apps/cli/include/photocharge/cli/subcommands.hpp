@@ -15,6 +15,7 @@ void add_table(CLI::App& app, Action& run);
 void add_map(CLI::App& app, Action& run);
 void add_capacitance(CLI::App& app, Action& run);
 void add_field(CLI::App& app, Action& run);
+void add_electrons(CLI::App& app, Action& run);
 void add_emission(CLI::App& app, Action& run);
 void add_linearize(CLI::App& app, Action& run);
 void add_simulate(CLI::App& app, Action& run);

@@ -41,6 +41,15 @@ raytrace::TraceOptions trace_options(const io::LoadedSensor& sensor, const Trace
 nlohmann::json absorption_output_json(raytrace::TraceResult& result, const raytrace::TraceOptions& options, const std::string& sensor_path,
                                       const std::string& mesh_sha256, double wall_s, long long photons_requested, long long max_photons);
 
+/// The options that rerun the trace of an ABSORPTION.json (its seed, photons and stopping rule,
+/// the sensor's [trace] keys), with range checks of what the file claims (InputError naming it).
+/// Per-triangle tallies off; the caller adds hit cells or absorption records.
+raytrace::TraceOptions rerun_options(const std::string& abs_name, const AbsorptionTable& table, const nlohmann::json& abs_json, const io::LoadedSensor& sensor,
+                                     int threads);
+/// Reruns that trace and checks that it gives the table's numbers bit for bit (rays, every
+/// surface, body and pair fraction); InputError naming the file and the sensor otherwise.
+raytrace::TraceResult rerun_trace(const std::string& abs_name, const AbsorptionTable& table, const nlohmann::json& abs_json, const io::LoadedSensor& sensor,
+                                  const std::string& sensor_name, const Pairing& pairing, const raytrace::TraceOptions& options);
 /// A sensor's geometry as every subcommand checks it: the mesh checks (an inward TM or a housing
 /// surface facing away fixed in place), the pairs, and their warnings said (warn). A test mass that
 /// crosses or touches the housing (closer than 1 um) or holds the housing inside its bounding box,

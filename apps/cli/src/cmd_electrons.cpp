@@ -1,0 +1,75 @@
+// photocharge electrons ABSORPTION.json --field FIELD.json --config EMISSION.toml --out DIR [--electrons N] [--vtm LIST]
+//                       [--seed S] [--threads T] [--sensor SENSOR.toml] [--trajectories K]
+// Photoelectrons from where the light is absorbed through the sensor's own field: fates, the TM's
+// net charging rate against V_TM per mode, the planar model's beside it.
+#include <cmath>
+#include <cstdio>
+
+#include "cli.hpp"
+#include "number_lists.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/study/electrons.hpp"
+
+namespace photocharge::cli {
+
+namespace {
+/// "MIN:STEP:MAX" (inclusive, to rounding) or a comma list.
+std::vector<double> vtm_grid(const std::string& text) {
+  if (text.find(':') == std::string::npos) return parse_list(text, "--vtm");
+  const Range r = parse_range(text, "--vtm");
+  std::vector<double> v;
+  const long n = std::lround(std::floor((r.max - r.min) / r.step + 1e-9));
+  for (long i = 0; i <= n; ++i) v.push_back(r.min + static_cast<double>(i) * r.step);
+  return v;
+}
+}  // namespace
+
+void add_electrons(CLI::App& app, Action& run) {
+  auto* cmd = app.add_subcommand("electrons",
+                                 "Photoelectrons through the sensor's field: where every electron lands and the TM's charging rate against V_TM, "
+                                 "per source and bias sign, the planar model beside it (fates.csv, rates.csv, trajectories.vtp, rates.png)");
+  struct Opts {
+    std::string abs, field, config, out, sensor, vtm = "-2:0.1:2";
+    long long electrons = 0;
+    long long seed = -1;
+    int threads = 0, trajectories = 200;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("ABSORPTION", o->abs, "ABSORPTION.json written by photocharge trace")->required();
+  cmd->add_option("--field", o->field, "FIELD.json written by photocharge field for the same sensor")->required();
+  cmd->add_option("--config", o->config, "EMISSION.toml (yields, energy and angular laws, electrodes, source powers)")->required();
+  cmd->add_option("--out", o->out, "output folder")->required();
+  cmd->add_option("--electrons", o->electrons, "electrons per source (default: [electrons] electrons, 200000)");
+  cmd->add_option("--vtm", o->vtm, "V_TM grid, MIN:STEP:MAX or a list, V (default -2:0.1:2)");
+  cmd->add_option("--seed", o->seed, "the electrons' seed (default: [electrons] seed, 1)");
+  cmd->add_option("--threads", o->threads, "worker threads (default: all cores; the numbers do not depend on it)");
+  cmd->add_option("--sensor", o->sensor, "SENSOR.toml (default: the one FIELD.json names)");
+  cmd->add_option("--trajectories", o->trajectories, "trajectories drawn into trajectories.vtp (default 200)");
+  cmd->callback([o, &run] {
+    run = [o]() -> int {
+      ElectronsRequest rq;
+      rq.absorption = o->abs;
+      rq.field = o->field;
+      rq.config = o->config;
+      rq.sensor = o->sensor;
+      if (o->electrons != 0) rq.electrons = o->electrons;
+      if (o->seed < -1) throw InputError("--seed must be >= 0");
+      if (o->seed >= 0) rq.seed = static_cast<unsigned long long>(o->seed);
+      rq.vtm_V = vtm_grid(o->vtm);
+      rq.threads = cap_threads(o->threads, "--threads");
+      rq.trajectories = o->trajectories;
+      for (const char* f : {"electrons.json", "rates.csv", "fates.csv", "fates.md", "trajectories.vtp", "rates.png"})
+        io::check_output_target(o->out + "/" + f);
+      const ElectronsResult r = trace_electrons(rq);
+      write_electrons(o->out, r);
+      const auto& s = r.summary;
+      std::fprintf(stderr, "photocharge: %lld electrons per source, %zu modes x %zu potentials (%.3g flights/s, longest flight %.3g ns) -> %s\n",
+                   s["electrons_per_source"].get<long long>(), r.modes.size(), r.vtm_V.size(), s["electrons_per_s"].get<double>(),
+                   s["transit"]["longest_flight_s"].get<double>() * 1e9, o->out.c_str());
+      return 0;
+    };
+  });
+}
+
+}  // namespace photocharge::cli
