@@ -39,6 +39,7 @@ photocharge_test(test_electron_validation SOURCES validation/test_electron_valid
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io)
+photocharge_test(test_cli_electrons SOURCES e2e/test_cli_electrons.cpp LINKS photocharge::io)
 photocharge_test(test_cli_checks SOURCES e2e/test_cli_checks.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)

@@ -203,17 +203,20 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   throw_if_stopped();
 
   const auto tf = Clock::now();
-  const electrostatics::FlightMesh mesh(field.space);
-  const pe::FaceLocator locator(field.space);
-  // The vertices (the flights read the P1 interpolant of the vertex values).
-  std::vector<int> vertices;
-  {
-    std::vector<char> is(field.space.nodes_m.size(), 0);
-    for (const auto& c : field.space.cells)
-      for (int k = 0; k < 4; ++k) is[static_cast<std::size_t>(c[static_cast<std::size_t>(k)])] = 1;
-    for (std::size_t i = 0; i < is.size(); ++i)
-      if (is[i]) vertices.push_back(static_cast<int>(i));
+  // Flights read the P1 interpolant of the vertex potentials: the vertices' space and basis.
+  std::vector<int> vertex_node;
+  const electrostatics::FieldSpace vspace = electrostatics::vertex_space(field.space, vertex_node);
+  const electrostatics::FlightMesh mesh(vspace);
+  const pe::FaceLocator locator(vspace);
+  const Eigen::Index nv = static_cast<Eigen::Index>(vertex_node.size());
+  std::vector<Eigen::VectorXd> vbasis;
+  for (const auto& b : field.basis) {
+    Eigen::VectorXd x(nv);
+    for (Eigen::Index i = 0; i < nv; ++i) x[i] = b[vertex_node[static_cast<std::size_t>(i)]];
+    vbasis.push_back(std::move(x));
   }
+  const double setup_s = seconds_since(tf);
+  double sites_s = 0, launch_s = 0, potential_s = 0;
   const int markers = field.space.surface_count + field.caps;
   std::vector<char> tm_marker(static_cast<std::size_t>(markers), 0);
   for (std::size_t s = 0; s < m.surfaces.size(); ++s) tm_marker[s] = m.surfaces[s].body == Body::test_mass;
@@ -252,7 +255,9 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     const Source& src = m.sources[s];
     const int ms = planar.model->source_index(src.name);
     std::vector<emission::EscapeSpec> specs;
+    const auto ts = Clock::now();
     const std::vector<pe::EmissionSite> sites = source_sites(m, tr.absorptions[s], tr.table, src, cfg, specs);
+    sites_s += seconds_since(ts);
     const double power = cfg.source_power_W.at(src.name);
     const emission::PhaseWindow window = cfg.source_pulse.count(src.name) ? cfg.source_pulse.at(src.name) : emission::PhaseWindow{};
     const bool phased = oscillates || !window.continuous();
@@ -271,7 +276,9 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
       lo.phases = phases;
       lo.threads = rq.threads;
       lo.locate_tolerance_m = 1e-7;  // the recorded points are float barycentrics: ~1e-10 m off their triangle
+      const auto tl = Clock::now();
       L = pe::sample_launches(mesh, locator, sites, specs, lo);
+      launch_s += seconds_since(tl);
       double weight_tm = 0;
       for (const auto& site : sites) weight_tm += tm_marker[static_cast<std::size_t>(site.surface)] ? site.electrons_per_J : 0.0;
       sj["emission_e_per_s"] = L.electrons_per_J * power;
@@ -285,31 +292,32 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
       std::vector<double> rate(rq.vtm_V.size(), 0.0), err(rq.vtm_V.size(), 0.0), pl(rq.vtm_V.size(), 0.0);
       nlohmann::json fate_rows = nlohmann::json::array();
       // The static electrodes, the injection sum and the TM's share of each.
-      Eigen::VectorXd stat = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(field.space.nodes_m.size())), inj = stat;
+      Eigen::VectorXd stat = Eigen::VectorXd::Zero(nv), inj = stat;
       double tm_static = 0, tm_inj = 0;
       for (std::size_t k = 1; k < nk; ++k) {
         const std::string& role = field.conductors[k].role;
         const double V = role == "bias_pos" ? mode.bias_V : role == "bias_neg" ? -mode.bias_V : role == "injection" ? cfg.injection_dc_V : 0.0;
         if (V != 0) {
-          stat += V * field.basis[k];
+          stat += V * vbasis[k];
           tm_static += kappa[k] * V;
         }
         if (role == "injection") {
-          inj += field.basis[k];
+          inj += vbasis[k];
           tm_inj += kappa[k];
         }
       }
       for (std::size_t iv = 0; iv < rq.vtm_V.size() && !sites.empty(); ++iv) {
         throw_if_stopped();
-        std::vector<Eigen::VectorXd> u(static_cast<std::size_t>(phases), Eigen::VectorXd::Zero(static_cast<Eigen::Index>(field.space.nodes_m.size())));
+        const auto tp = Clock::now();
+        std::vector<Eigen::VectorXd> u(static_cast<std::size_t>(phases));
         for (int j = 0; j < phases; ++j) {
           const double ph = window.continuous() ? 2 * units::pi * (j + 0.5) / phases
                                                 : window.phase_deg * units::pi / 180 + 2 * units::pi * window.duty * (j + 0.5) / phases;
           const double a = oscillates ? cfg.injection_amplitude_V * std::sin(ph) : 0.0;
           const double tm_V = rq.vtm_V[iv] + tm_static + tm_inj * a;
-          Eigen::VectorXd& x = u[static_cast<std::size_t>(j)];
-          for (int n : vertices) x[n] = tm_V * field.basis[0][n] + stat[n] + a * inj[n];
+          u[static_cast<std::size_t>(j)] = tm_V * vbasis[0] + stat + a * inj;
         }
+        potential_s += seconds_since(tp);
         const auto tf0 = Clock::now();
         const pe::Landings land = pe::fly_launches(mesh, L, u, rq.threads, max_cells);
         flight_s += seconds_since(tf0);
@@ -438,7 +446,15 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
       {"energy", {{"max_error_eV", max_error}, {"bound", "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
       {"stuck", stuck},
       {"flights", flights},
-      {"timings_s", {{"trace", trace_s}, {"flights", flight_s}, {"electrons_total", tracing_s}, {"total", seconds_since(t0)}}},
+      {"timings_s",
+       {{"trace", trace_s},
+        {"mesh_walk_setup", setup_s},
+        {"sites", sites_s},
+        {"launches", launch_s},
+        {"potentials", potential_s},
+        {"flights", flight_s},
+        {"electrons_total", tracing_s},
+        {"total", seconds_since(t0)}}},
       {"electrons_per_s", flight_s > 0 ? static_cast<double>(flights) / flight_s : 0.0},
       {"method",
        "sites: every absorption of the rerun trace, weighted by power x yield / photon energy; launches once per source (Philox, counter = electron, "

@@ -28,6 +28,11 @@ struct Flight {
   long long cells = 0;          ///< tetrahedra crossed
 };
 
+/// The P1 space of a space's vertices (the corners of its cells), renumbered 0.. in order, with
+/// its boundary faces and markers: what flights read, a P2 field's midpoint nodes dropped.
+/// `vertex_node` gets, per new vertex, its node in `space`.
+FieldSpace vertex_space(const FieldSpace& space, std::vector<int>& vertex_node);
+
 /// The tetrahedra's face neighbours and the boundary faces' cells, built once for a space.
 class FlightMesh {
  public:

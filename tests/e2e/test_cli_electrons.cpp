@@ -1,0 +1,103 @@
+// The real binary: `photocharge electrons` on the default sensor with a coarse P1 field (its
+// outputs, their invariants and their independence of the thread count) and on bad inputs (one
+// line, exit 2, nothing written).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "support.hpp"
+
+using namespace photocharge;
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace {
+const std::string kConfig = PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml";
+
+fs::path prepared() {
+  const auto dir = test::temp_dir("electrons");
+  EXPECT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);
+  auto r = test::run("trace sensor/sensor.toml --out abs.json --photons 40000", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("field sensor/sensor.toml --order 1 --out f", dir);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  return dir;
+}
+}  // namespace
+
+TEST(CliElectrons, DefaultSensorOutputsAreConsistentAndIndependentOfThreads) {
+  const auto dir = prepared();
+  const std::string base = "electrons abs.json --field f.json --config " + kConfig + " --electrons 4000 --vtm -1:1:1";
+  auto r = test::run(base + " --out e1 --threads 1", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run(base + " --out e2 --threads 2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (const char* f : {"rates.csv", "fates.csv", "fates.md", "trajectories.vtp"})
+    EXPECT_EQ(test::read_text(dir / "e1" / f), test::read_text(dir / "e2" / f)) << f;
+  EXPECT_TRUE(fs::exists(dir / "e1" / "rates.png"));
+  const json j = json::parse(test::read_text(dir / "e1" / "electrons.json"));
+  EXPECT_EQ(j["schema"], "photocharge.electrons/1");
+  EXPECT_EQ(j["electrons_per_source"], 4000);
+  EXPECT_EQ(j["stuck"], 0);
+  EXPECT_LE(j["energy"]["max_error_eV"].get<double>(), 1e-9);
+  ASSERT_EQ(j["modes"].size(), 4u);  // two sources, two bias signs
+  // rates.csv: one row per mode and potential, the error positive, the planar rate beside it.
+  const auto rows = test::lines(test::read_text(dir / "e1" / "rates.csv"));
+  ASSERT_EQ(rows.size(), 1u + 4 * 3) << rows.size();
+  EXPECT_EQ(rows[0], "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s");
+  for (std::size_t i = 1; i < rows.size(); ++i) {
+    const auto c = test::split(rows[i], ',');
+    ASSERT_EQ(c.size(), 7u) << rows[i];
+    EXPECT_TRUE(std::isfinite(std::stod(c[4])));
+    EXPECT_GT(std::stod(c[5]), 0) << rows[i];
+  }
+  // Each mode's rate falls as the TM's potential rises (more electrons held back, more drawn in),
+  // well beyond its errors from -1 V to +1 V.
+  for (std::size_t k = 0; k < 4; ++k) {
+    const auto lo = test::split(rows[1 + 3 * k], ','), hi = test::split(rows[3 + 3 * k], ',');
+    EXPECT_GT(std::stod(lo[4]) - std::stod(hi[4]), 3 * std::hypot(std::stod(lo[5]), std::stod(hi[5]))) << rows[1 + 3 * k];
+  }
+  // fates.csv: every group's fractions sum to 1 (every electron lands somewhere or is stuck).
+  const auto fates = test::lines(test::read_text(dir / "e1" / "fates.csv"));
+  ASSERT_GT(fates.size(), 4u);
+  for (std::size_t i = 1; i < fates.size(); ++i) {
+    const auto c = test::split(fates[i], ',');
+    ASSERT_EQ(c.size(), 16u) << fates[i];
+    double sum = 0;
+    for (std::size_t k = 6; k < c.size(); ++k) sum += std::stod(c[k]);
+    EXPECT_NEAR(sum, 1.0, 1e-5) << fates[i];
+  }
+  // 200 trajectories for ParaView.
+  EXPECT_NE(test::read_text(dir / "e1" / "trajectories.vtp").find("NumberOfLines=\"200\""), std::string::npos);
+}
+
+TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
+  const auto dir = prepared();
+  json other = json::parse(test::read_text(dir / "f.json"));
+  other["provenance"]["mesh_sha256"] = std::string(64, '0');
+  fs::copy_file(dir / "f.vtu", dir / "other.vtu");
+  other["mesh_file"] = "other.vtu";
+  test::write_text(dir / "other.json", other.dump());
+  const std::string tail = " --config " + kConfig + " --out out";
+  struct Case {
+    std::string args, expect;
+  };
+  for (const Case& c : std::vector<Case>{
+           {"electrons abs.json --field other.json" + tail, "another mesh"},
+           {"electrons abs.json --field f.json --electrons 5" + tail, "--electrons"},
+           {"electrons abs.json --field f.json --vtm 1:0.5:0" + tail, "--vtm"},
+           {"electrons abs.json --field f.json --vtm 0.5" + tail, "at least two"},
+           {"electrons abs.json --field f.json --vtm a,b" + tail, "--vtm"},
+           {"electrons missing.json --field f.json" + tail, "missing.json"},
+           {"electrons abs.json --field missing.json" + tail, "missing.json"},
+           {"electrons abs.json --field f.json --trajectories -1" + tail, "--trajectories"},
+       }) {
+    const auto r = test::run(c.args, dir);
+    EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << c.args << "\n" << r.err;
+    EXPECT_NE(r.err.find("photocharge: error:"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(c.expect), std::string::npos) << c.args << "\n" << r.err;
+    EXPECT_FALSE(fs::exists(dir / "out")) << c.args;
+  }
+}
