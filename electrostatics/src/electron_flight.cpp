@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 
 #include "photocharge/common/error.hpp"
@@ -55,66 +56,102 @@ FieldSpace vertex_space(const FieldSpace& s, std::vector<int>& vertex_node) {
 
 FlightMesh::FlightMesh(const FieldSpace& space) : space_(space) {
   const std::size_t nc = space.cells.size();
-  neighbour_.assign(4 * nc, std::numeric_limits<int>::min());
-  inverse_.resize(nc);
+  std::vector<int> neighbour(4 * nc, std::numeric_limits<int>::min());
   std::vector<FaceKey> keys;
   keys.reserve(4 * nc + space.faces.size());
-  for (std::size_t c = 0; c < nc; ++c) {
-    Eigen::Matrix4d m;
-    for (int k = 0; k < 4; ++k) {
-      m.block<3, 1>(0, k) = space.nodes_m[static_cast<std::size_t>(space.cells[c][static_cast<std::size_t>(k)])];
-      m(3, k) = 1.0;
-    }
-    inverse_[c] = m.inverse();
+  for (std::size_t c = 0; c < nc; ++c)
     for (int k = 0; k < 4; ++k) {
       std::array<int, 3> v{};
       for (int j = 0; j < 3; ++j) v[static_cast<std::size_t>(j)] = space.cells[c][static_cast<std::size_t>(kFace[k][j])];
       std::sort(v.begin(), v.end());
       keys.push_back({v, static_cast<int>(4 * c) + k});
     }
-  }
   for (std::size_t f = 0; f < space.faces.size(); ++f) {
     std::array<int, 3> v = space.faces[f];
     std::sort(v.begin(), v.end());
     keys.push_back({v, -static_cast<int>(f) - 1});
   }
   std::sort(keys.begin(), keys.end());
-  face_cell_.assign(space.faces.size(), -1);
+  std::vector<int> face_cell(space.faces.size(), -1);
   face_local_.assign(space.faces.size(), -1);
   for (std::size_t i = 0; i + 1 < keys.size(); ++i) {
     if (keys[i].v != keys[i + 1].v) continue;
     const int a = keys[i].owner, b = keys[i + 1].owner;  // a < b: a boundary face sorts first
     if (a < 0 && b >= 0) {
       const int f = -a - 1;
-      neighbour_[static_cast<std::size_t>(b)] = a;
-      face_cell_[static_cast<std::size_t>(f)] = b / 4;
+      neighbour[static_cast<std::size_t>(b)] = a;
+      face_cell[static_cast<std::size_t>(f)] = b / 4;
       face_local_[static_cast<std::size_t>(f)] = b % 4;
     } else if (a >= 0 && b >= 0) {
-      neighbour_[static_cast<std::size_t>(a)] = b / 4;
-      neighbour_[static_cast<std::size_t>(b)] = a / 4;
+      neighbour[static_cast<std::size_t>(a)] = b / 4;
+      neighbour[static_cast<std::size_t>(b)] = a / 4;
     }
   }
-  for (int n : neighbour_)
+  for (int n : neighbour)
     if (n == std::numeric_limits<int>::min()) throw InputError("the mesh has a tetrahedron face that is neither shared nor on the boundary");
+  // The cells along a Morton curve of their centroids (21 bits an axis).
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = -lo;
+  for (const auto& p : space.nodes_m) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  const Eigen::Vector3d scale = (hi - lo).cwiseMax(1e-300).cwiseInverse() * 2097151.0;
+  auto spread = [](std::uint64_t x) {
+    x &= 0x1fffff;
+    x = (x | x << 32) & 0x1f00000000ffffULL;
+    x = (x | x << 16) & 0x1f0000ff0000ffULL;
+    x = (x | x << 8) & 0x100f00f00f00f00fULL;
+    x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+    x = (x | x << 2) & 0x1249249249249249ULL;
+    return x;
+  };
+  std::vector<std::pair<std::uint64_t, int>> order(nc);
+  for (std::size_t c = 0; c < nc; ++c) {
+    Eigen::Vector3d m = Eigen::Vector3d::Zero();
+    for (int k = 0; k < 4; ++k) m += space.nodes_m[static_cast<std::size_t>(space.cells[c][static_cast<std::size_t>(k)])];
+    const Eigen::Vector3d q = ((m / 4 - lo).cwiseProduct(scale)).cwiseMax(0.0).cwiseMin(2097151.0);
+    order[c] = {spread(static_cast<std::uint64_t>(q.x())) | spread(static_cast<std::uint64_t>(q.y())) << 1 | spread(static_cast<std::uint64_t>(q.z())) << 2,
+                static_cast<int>(c)};
+  }
+  std::sort(order.begin(), order.end());
+  std::vector<int> renumber(nc);
+  for (std::size_t i = 0; i < nc; ++i) renumber[static_cast<std::size_t>(order[i].second)] = static_cast<int>(i);
+  cell_.resize(nc);
+  for (std::size_t i = 0; i < nc; ++i) {
+    const std::size_t c = static_cast<std::size_t>(order[i].second);
+    Cell& out = cell_[i];
+    Eigen::Matrix4d m;
+    for (int k = 0; k < 4; ++k) {
+      out.vertex[static_cast<std::size_t>(k)] = space.cells[c][static_cast<std::size_t>(k)];
+      m.block<3, 1>(0, k) = space.nodes_m[static_cast<std::size_t>(out.vertex[static_cast<std::size_t>(k)])];
+      m(3, k) = 1.0;
+      const int n = neighbour[4 * c + static_cast<std::size_t>(k)];
+      out.neighbour[static_cast<std::size_t>(k)] = n >= 0 ? renumber[static_cast<std::size_t>(n)] : n;
+    }
+    out.inverse = m.inverse();
+  }
+  face_cell_.resize(face_cell.size());
+  for (std::size_t f = 0; f < face_cell.size(); ++f) face_cell_[f] = face_cell[f] >= 0 ? renumber[static_cast<std::size_t>(face_cell[f])] : -1;
 }
 
 Eigen::Vector3d FlightMesh::face_normal_into_gap(int f) const {
   const int c = face_cell(f), k = face_local(f);
   // The gradient of the barycentric coordinate of the opposite vertex points from the face into
   // the tetrahedron, that is into the gap.
-  return inverse_[static_cast<std::size_t>(c)].block<1, 3>(k, 0).transpose().normalized();
+  return cell_[static_cast<std::size_t>(c)].inverse.block<1, 3>(k, 0).transpose().normalized();
 }
 
 Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, int cell, const Eigen::Vector3d& x0, const Eigen::Vector3d& v0,
            const FlightOptions& o) {
   const FieldSpace& s = mesh.space();
-  if (cell < 0 || static_cast<std::size_t>(cell) >= s.cells.size()) throw InputError("fly: the start cell does not exist");
+  if (cell < 0 || static_cast<std::size_t>(cell) >= mesh.cell_count()) throw InputError("fly: the start cell does not exist");
   if (!x0.allFinite() || !v0.allFinite()) throw InputError("fly: the start must be finite");
   if (u.size() != static_cast<Eigen::Index>(s.nodes_m.size())) throw InputError("fly: one potential per node is needed");
   const double qm = o.charge_C / o.mass_kg;
   auto vertex_values = [&](int c) {
     Eigen::Vector4d uv;
-    for (int k = 0; k < 4; ++k) uv[k] = u[s.cells[static_cast<std::size_t>(c)][static_cast<std::size_t>(k)]];
+    const auto& vx = mesh.cell(c).vertex;
+    for (int k = 0; k < 4; ++k) uv[k] = u[vx[static_cast<std::size_t>(k)]];
     return uv;
   };
   auto potential_at = [&](int c, const Eigen::Vector3d& x) {

@@ -283,6 +283,9 @@ Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocat
       }
     });
   });
+  L.flight_order.resize(n);
+  for (std::size_t i = 0; i < n; ++i) L.flight_order[i] = static_cast<int>(i);
+  std::stable_sort(L.flight_order.begin(), L.flight_order.end(), [&](int a, int b) { return L.cell[static_cast<std::size_t>(a)] < L.cell[static_cast<std::size_t>(b)]; });
   return L;
 }
 
@@ -304,7 +307,8 @@ Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& L,
     total = tbb::parallel_reduce(
         tbb::blocked_range<std::size_t>(0, n, 1024), Sum{},
         [&](const tbb::blocked_range<std::size_t>& r, Sum s) {
-          for (std::size_t i = r.begin(); i < r.end(); ++i) {
+          for (std::size_t j = r.begin(); j < r.end(); ++j) {
+            const std::size_t i = L.flight_order.size() == n ? static_cast<std::size_t>(L.flight_order[j]) : j;
             const auto f = electrostatics::fly(mesh, u[static_cast<std::size_t>(L.phase[i])], L.cell[i], L.position_m[i], L.velocity_m_per_s[i], fo);
             s.cells += f.cells;
             if (!f.landed) {

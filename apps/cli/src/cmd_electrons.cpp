@@ -4,6 +4,8 @@
 // net charging rate against V_TM per mode, the planar model's beside it.
 #include <cmath>
 #include <cstdio>
+#include <iostream>
+#include <thread>
 
 #include "cli.hpp"
 #include "number_lists.hpp"
@@ -67,6 +69,46 @@ void add_electrons(CLI::App& app, Action& run) {
       std::fprintf(stderr, "photocharge: %lld electrons per source, %zu modes x %zu potentials (%.3g flights/s, longest flight %.3g ns) -> %s\n",
                    s["electrons_per_source"].get<long long>(), r.modes.size(), r.vtm_V.size(), s["electrons_per_s"].get<double>(),
                    s["transit"]["longest_flight_s"].get<double>() * 1e9, o->out.c_str());
+      return 0;
+    };
+  });
+}
+
+void add_bench_electrons(CLI::App& bench, Action& run) {
+  auto* cmd = bench.add_subcommand("electrons", "Photoelectron flights per second in a sensor's field (every mode at V_TM = 0 and 0.1 V; JSON)");
+  struct Opts {
+    std::string abs, field, config, sensor;
+    long long electrons = 200000;
+    int threads = 0;
+  };
+  auto o = std::make_shared<Opts>();
+  cmd->add_option("ABSORPTION", o->abs, "ABSORPTION.json written by photocharge trace")->required();
+  cmd->add_option("--field", o->field, "FIELD.json of the same sensor")->required();
+  cmd->add_option("--config", o->config, "EMISSION.toml")->required();
+  cmd->add_option("--sensor", o->sensor, "SENSOR.toml (default: the one FIELD.json names)");
+  cmd->add_option("--electrons", o->electrons, "electrons per source (default 200000)");
+  cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
+  cmd->callback([o, &run] {
+    run = [o]() -> int {
+      ElectronsRequest rq;
+      rq.absorption = o->abs;
+      rq.field = o->field;
+      rq.config = o->config;
+      rq.sensor = o->sensor;
+      rq.electrons = o->electrons;
+      rq.vtm_V = {0.0, 0.1};
+      rq.threads = cap_threads(o->threads, "--threads");
+      rq.trajectories = 0;
+      const ElectronsResult r = trace_electrons(rq);
+      const auto& s = r.summary;
+      nlohmann::json j = {{"electrons_per_s", s["electrons_per_s"]},
+                          {"flights", s["flights"]},
+                          {"flight_time_s", s["timings_s"]["flights"]},
+                          {"mean_tetrahedra_per_flight", s["mean_tetrahedra_per_flight"]},
+                          {"threads", rq.threads > 0 ? rq.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()))},
+                          {"electrons_per_source", o->electrons},
+                          {"timings_s", s["timings_s"]}};
+      std::cout << j.dump() << "\n";
       return 0;
     };
   });

@@ -244,7 +244,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   md << "| mode | V_TM (V) | emitted from | electrons | to TM | same surface | bias+ | bias- | injection | sensing | ground | unpaired housing | port | stuck |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   nlohmann::json modes_json = nlohmann::json::array(), sources_json = nlohmann::json::array();
-  double max_time = 0, max_error = 0, flight_s = 0;
+  double max_time = 0, max_error = 0, flight_s = 0, cells = 0;
   long long stuck = 0, flights = 0;
   std::vector<std::vector<Eigen::Vector3d>> paths;
   std::vector<int> path_fate, path_from;
@@ -323,6 +323,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
         flight_s += seconds_since(tf0);
         flights += L.size();
         stuck += land.stuck;
+        cells += land.mean_cells * static_cast<double>(L.size());
         max_time = std::max(max_time, land.max_time_s);
         max_error = std::max(max_error, land.max_energy_error_eV);
         const pe::RateEstimate r = pe::net_rate(L, sites, land, tm_marker);
@@ -455,6 +456,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
         {"flights", flight_s},
         {"electrons_total", tracing_s},
         {"total", seconds_since(t0)}}},
+      {"mean_tetrahedra_per_flight", flights ? cells / static_cast<double>(flights) : 0.0},
       {"electrons_per_s", flight_s > 0 ? static_cast<double>(flights) / flight_s : 0.0},
       {"method",
        "sites: every absorption of the rerun trace, weighted by power x yield / photon energy; launches once per source (Philox, counter = electron, "

@@ -10,6 +10,7 @@
 // kinetic energy at landing equals the initial one plus q (phi(x0) - phi(x)) to rounding: the
 // flight reports that difference as its energy error.
 #include <Eigen/Core>
+#include <array>
 #include <vector>
 
 #include "photocharge/electrostatics/field.hpp"
@@ -33,26 +34,33 @@ struct Flight {
 /// `vertex_node` gets, per new vertex, its node in `space`.
 FieldSpace vertex_space(const FieldSpace& space, std::vector<int>& vertex_node);
 
-/// The tetrahedra's face neighbours and the boundary faces' cells, built once for a space.
+/// The tetrahedra's face neighbours and the boundary faces' cells, built once for a space. The
+/// mesh keeps its own copy of the cells, packed (inverse vertex matrix, neighbours, vertices in
+/// one record) and ordered along a Morton curve of their centroids, so that a flight's next cell
+/// is usually near in memory: cell indices of this class are its own (face_cell gives them).
 class FlightMesh {
  public:
   explicit FlightMesh(const FieldSpace& space);
   const FieldSpace& space() const { return space_; }
-  /// The tetrahedron whose face boundary face `f` is, and that face's local index (the vertex
-  /// opposite it).
+  struct Cell {
+    Eigen::Matrix4d inverse;          ///< barycentric coordinates = inverse * (x, 1)
+    std::array<int, 4> neighbour{};   ///< across the face opposite vertex k: >= 0 a cell, else -(boundary face + 1)
+    std::array<int, 4> vertex{};      ///< the space's node of each corner
+  };
+  std::size_t cell_count() const { return cell_.size(); }
+  const Cell& cell(int c) const { return cell_[static_cast<std::size_t>(c)]; }
+  /// The cell whose face boundary face `f` is, and that face's local index (the vertex opposite it).
   int face_cell(int f) const { return face_cell_[static_cast<std::size_t>(f)]; }
   int face_local(int f) const { return face_local_[static_cast<std::size_t>(f)]; }
-  /// The neighbour of cell c across its face opposite local vertex k: >= 0 a cell, else
-  /// -(boundary face + 1).
-  int neighbour(int c, int k) const { return neighbour_[static_cast<std::size_t>(4 * c + k)]; }
-  const Eigen::Matrix4d& barycentric(int c) const { return inverse_[static_cast<std::size_t>(c)]; }
+  int neighbour(int c, int k) const { return cell_[static_cast<std::size_t>(c)].neighbour[static_cast<std::size_t>(k)]; }
+  const Eigen::Matrix4d& barycentric(int c) const { return cell_[static_cast<std::size_t>(c)].inverse; }
   /// The unit normal of boundary face f pointing into the gap.
   Eigen::Vector3d face_normal_into_gap(int f) const;
 
  private:
   const FieldSpace& space_;
-  std::vector<int> neighbour_, face_cell_, face_local_;
-  std::vector<Eigen::Matrix4d> inverse_;
+  std::vector<Cell> cell_;
+  std::vector<int> face_cell_, face_local_;
 };
 
 struct FlightOptions {

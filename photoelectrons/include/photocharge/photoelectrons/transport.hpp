@@ -58,6 +58,7 @@ struct Launches {
   std::vector<int> cell, site, phase;
   std::vector<Eigen::Vector3d> position_m, velocity_m_per_s;
   std::vector<double> energy_eV;
+  std::vector<int> flight_order;    ///< the launches by start cell (neighbouring flights share the cache; results go by index)
   double electrons_per_J = 0;       ///< the sites' total weight: each electron stands for electrons_per_J / N
   long long size() const { return static_cast<long long>(cell.size()); }
 };
