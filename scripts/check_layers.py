@@ -15,13 +15,14 @@ from pathlib import Path
 
 # module (its folder) -> the modules it may include (besides itself and common). A module's name
 # is its folder's last part; its headers are photocharge/<name>/...
-PHYSICS = {"geometry", "raytrace", "electrostatics", "emission", "control"}
+PHYSICS = {"geometry", "raytrace", "electrostatics", "emission", "photoelectrons", "control"}
 ALLOWED = {
     "common": set(),
     "geometry": set(),
     "raytrace": {"geometry"},
     "electrostatics": {"geometry", "raytrace"},
     "emission": {"geometry"},
+    "photoelectrons": {"electrostatics", "emission", "geometry"},
     "control": {"emission", "geometry"},
     "apps/io": PHYSICS,
     "apps/study": PHYSICS | {"io"},

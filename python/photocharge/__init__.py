@@ -43,6 +43,7 @@ __all__ = [
     "Simulation",
     "StudyResult",
     "default_grs_config",
+    "electrons",
     "run_study",
     "simulate",
     "sweep",
@@ -654,6 +655,32 @@ def _materialise(d: dict, folder: _Path) -> None:
             target = folder / f"plant-{i}.json"
             target.write_text(_json.dumps(m, allow_nan=False))
             c["model"] = str(target)
+
+
+def electrons(absorption: PathLike, field: PathLike, config: PathLike, out: _Optional[PathLike] = None, *,
+              electrons: _Optional[int] = None, vtm_V: _Optional[_Sequence[float]] = None, seed: _Optional[int] = None,
+              threads: int = 0, sensor: _Optional[PathLike] = None, trajectories: int = 200) -> dict:
+    """Photoelectrons through the sensor's field, as ``photocharge electrons``: the trace of the
+    ABSORPTION.json rerun with every absorption recorded, electrons launched from those points
+    (yields, energy and angular laws of the EMISSION.toml) and flown through the FIELD.json's
+    basis, per mode (source, bias sign) and V_TM. Returns a dict of arrays: ``vtm_V`` (n),
+    ``modes`` and ``sources`` (names, m), ``bias_V`` (m), ``rate_e_per_s``, ``stderr_e_per_s`` and
+    ``planar_rate_e_per_s`` (m x n), ``fates`` (per mode name: the rows of fates.csv as dicts) and
+    ``summary`` (electrons.json as a dict). With ``out`` the folder is written as the command
+    line writes it. ``electrons`` (per source) and ``seed`` default to the config's
+    ``[electrons]``; ``vtm_V`` to -2:0.1:2 V; ``sensor`` to the one FIELD.json names."""
+    grid = list(vtm_V) if vtm_V is not None else [round(-2.0 + 0.1 * i, 12) for i in range(41)]
+    grid = [_real("vtm_V", v) for v in grid]
+    d = _core.electrons(_path(absorption), _path(field), _path(config), _path(sensor) if sensor is not None else "",
+                        _path(out) if out is not None else "",
+                        _whole("electrons", electrons, 100, 10**9) if electrons is not None else 0, grid,
+                        _whole("seed", seed, 0, 2**53) if seed is not None else -1, _whole("threads", threads, 0, 2**31 - 1),
+                        _whole("trajectories", trajectories, 0, 100000))
+    summary = _json.loads(d["summary"])
+    return {"vtm_V": d["vtm_V"], "modes": list(d["modes"]), "sources": list(d["sources"]), "bias_V": d["bias_V"],
+            "rate_e_per_s": d["rate_e_per_s"], "stderr_e_per_s": d["stderr_e_per_s"],
+            "planar_rate_e_per_s": d["planar_rate_e_per_s"],
+            "fates": {m["mode"]: m["fates"] for m in summary["modes"]}, "summary": summary}
 
 
 def simulate(scenario: Config, out: _Optional[PathLike] = None, threads: int = 0, *,

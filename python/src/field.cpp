@@ -3,6 +3,7 @@
 #include "core.hpp"
 #include "photocharge/electrostatics/field.hpp"
 #include "photocharge/io/field_io.hpp"
+#include "photocharge/study/electrons.hpp"
 
 namespace photocharge::bindings {
 
@@ -92,6 +93,53 @@ py::dict field_arrays(const PyField& f) {
   d["nodes_m"] = nodes;
   d["cells"] = cells;
   d["basis"] = basis;
+  return d;
+}
+
+py::dict electrons(const std::string& absorption, const std::string& field, const std::string& config, const std::string& sensor,
+                   const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories) {
+  study::ElectronsResult r = interruptible([&](const std::atomic<bool>*) {
+    study::ElectronsRequest rq;
+    rq.absorption = absorption;
+    rq.field = field;
+    rq.config = config;
+    rq.sensor = sensor;
+    if (electrons > 0) rq.electrons = electrons;
+    if (seed >= 0) rq.seed = static_cast<unsigned long long>(seed);
+    rq.vtm_V = vtm_V;
+    rq.threads = static_cast<int>(std::clamp<long long>(threads, 0, 1 << 20));
+    rq.trajectories = trajectories;
+    if (!out.empty())
+      for (const char* f : {"electrons.json", "rates.csv", "fates.csv", "fates.md", "trajectories.vtp", "rates.png"})
+        io::check_output_target(out + "/" + f);
+    study::ElectronsResult res = study::trace_electrons(rq);
+    if (!out.empty()) study::write_electrons(out, res);
+    return res;
+  });
+  const py::ssize_t nm = static_cast<py::ssize_t>(r.modes.size()), nv = static_cast<py::ssize_t>(r.vtm_V.size());
+  auto grid = [&](const std::vector<std::vector<double>>& rows) {
+    py::array_t<double> a({nm, nv});
+    auto o = a.mutable_unchecked<2>();
+    for (py::ssize_t i = 0; i < nm; ++i)
+      for (py::ssize_t j = 0; j < nv; ++j) o(i, j) = rows[static_cast<std::size_t>(i)][static_cast<std::size_t>(j)];
+    return a;
+  };
+  py::list names, sources;
+  std::vector<double> bias;
+  for (const auto& m : r.modes) {
+    names.append(m.name);
+    sources.append(r.summary["sources"][static_cast<std::size_t>(m.source)]["source"].get<std::string>());
+    bias.push_back(m.bias_V);
+  }
+  py::dict d;
+  d["vtm_V"] = py::array_t<double>(nv, r.vtm_V.data());
+  d["modes"] = names;
+  d["sources"] = sources;
+  d["bias_V"] = py::array_t<double>(nm, bias.data());
+  d["rate_e_per_s"] = grid(r.rate_e_per_s);
+  d["stderr_e_per_s"] = grid(r.stderr_e_per_s);
+  d["planar_rate_e_per_s"] = grid(r.planar_e_per_s);
+  d["summary"] = r.summary.dump();
   return d;
 }
 

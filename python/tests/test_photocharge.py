@@ -1,6 +1,7 @@
 """photocharge from Python: the same numbers and files as the command line, errors as InputError,
 Ctrl-C without partial files. Run by ctest (PYTHONPATH = the build's python folder,
 PHOTOCHARGE_BIN = the binary, PHOTOCHARGE_SOURCE = the source tree)."""
+import csv
 import json
 import math
 import os
@@ -580,3 +581,27 @@ def test_field_matches_the_cli_and_evaluates_the_basis(sensor_dir, tmp_path):
         f.potential(pts, [1.0])
     with pytest.raises(pc.InputError, match=r"\(n, 3\)|points"):
         f.potential(np.zeros((2, 2)), {"test_mass": 1.0})
+
+
+# --- electrons -----------------------------------------------------------------------------
+
+def test_electrons_match_the_cli_and_return_arrays(sensor_dir, tmp_path):
+    cli("trace", sensor_dir / "sensor.toml", "--photons", 20000, "--out", tmp_path / "abs.json")
+    cli("field", sensor_dir / "sensor.toml", "--order", 1, "--out", tmp_path / "f")
+    config = EMISSION
+    cli("electrons", tmp_path / "abs.json", "--field", tmp_path / "f.json", "--config", config, "--electrons", 2000,
+        "--vtm", "-1,0,1", "--out", tmp_path / "cli")
+    e = pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, tmp_path / "py", electrons=2000, vtm_V=[-1, 0, 1],
+                     threads=1)
+    assert e["rate_e_per_s"].shape == (len(e["modes"]), 3) == e["stderr_e_per_s"].shape == e["planar_rate_e_per_s"].shape
+    assert e["modes"][:2] == ["led_tm +", "led_tm -"] and list(e["bias_V"][:2]) == [1.0, -1.0]
+    # The numbers rates.csv holds (written by the command line on all cores: the same to the digit).
+    rows = list(csv.DictReader(open(tmp_path / "cli" / "rates.csv")))
+    assert len(rows) == e["rate_e_per_s"].size
+    for r in rows:
+        i, j = e["modes"].index(r["mode"]), [-1.0, 0.0, 1.0].index(float(r["vtm_V"]))
+        assert float(r["rate_e_per_s"]) == pytest.approx(e["rate_e_per_s"][i, j], rel=1e-9, abs=1e-6)
+    assert (tmp_path / "py" / "rates.csv").read_text() == (tmp_path / "cli" / "rates.csv").read_text()
+    assert set(e["fates"]) == set(e["modes"]) and e["summary"]["schema"] == "photocharge.electrons/1"
+    with pytest.raises(pc.InputError, match="increase"):
+        pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, electrons=200, vtm_V=[1, 0])

@@ -79,6 +79,8 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
   fs::copy_file(dir / "f.vtu", dir / "other.vtu");
   other["mesh_file"] = "other.vtu";
   test::write_text(dir / "other.json", other.dump());
+  test::write_text(dir / "phases.toml", test::read_text(kConfig) + "\n[electrons]\nphases = 8\n");
+  test::write_text(dir / "count.toml", test::read_text(kConfig) + "\n[electrons]\nelectrons = 1e12\n");
   const std::string tail = " --config " + kConfig + " --out out";
   struct Case {
     std::string args, expect;
@@ -92,6 +94,8 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
            {"electrons missing.json --field f.json" + tail, "missing.json"},
            {"electrons abs.json --field missing.json" + tail, "missing.json"},
            {"electrons abs.json --field f.json --trajectories -1" + tail, "--trajectories"},
+           {"electrons abs.json --field f.json --config phases.toml --out out", "phases.toml:"},
+           {"electrons abs.json --field f.json --config count.toml --out out", "electrons"},
        }) {
     const auto r = test::run(c.args, dir);
     EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;

@@ -162,19 +162,6 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
       for (const auto& [name, v] : c.surfaces) used |= v.yield_model == emission::YieldModel::table;
       if (!used) throw pe->error("yield_table", "is used only with yield_model = \"table\", which no surface has: remove it or set the model");
     }
-    const std::string transport = pe->string_or("transport", "planar");
-    if (transport == "planar") c.transport = emission::Transport::planar;
-    else if (transport == "field") c.transport = emission::Transport::field;
-    else throw pe->error("transport", "must be \"planar\" or \"field\", not \"" + transport + "\"");
-    if (pe->has("field")) {
-      std::filesystem::path f(pe->string("field"));
-      if (f.empty()) throw pe->error("field", "must name a FIELD.json");
-      if (f.is_relative()) f = std::filesystem::path(base) / f;
-      c.field_path = f.string();
-      if (c.transport != emission::Transport::field) throw pe->error("field", "is used only with transport = \"field\"");
-    }
-    if (c.transport == emission::Transport::field && c.field_path.empty())
-      throw pe->error("transport", "= \"field\" needs field = \"FIELD.json\" (photocharge field SENSOR.toml --out FIELD)");
     pe->finish();
   }
   if (auto ec = root.table("electrons")) {

@@ -60,11 +60,7 @@ struct SurfaceEmission {
 
 enum class TmCoupling { none, capacitive };
 
-/// How photoelectrons cross the gap: the seed's per-pair parallel gap, or traced through the
-/// sensor's field (photoelectrons module) and tabulated against V_TM.
-enum class Transport { planar, field };
-
-/// The photoelectron tracing of the field transport and of `photocharge electrons` ([electrons]).
+/// The photoelectron tracing of `photocharge electrons` ([electrons]).
 struct ElectronSettings {
   long long electrons = 200000;       ///< per source
   int phases = 16;                    ///< drive phases averaged (electron i at phase i mod phases)
@@ -91,8 +87,6 @@ struct EmissionConfig {
   std::map<std::string, double> source_power_W;
   /// Pulsed sources: lit while the injection drive's phase is in the window (escape.hpp); absent: continuous.
   std::map<std::string, PhaseWindow> source_pulse;
-  Transport transport = Transport::planar;
-  std::string field_path;             ///< FIELD.json of the field transport (resolved against the config's folder)
   ElectronSettings electrons;
 };
 
