@@ -99,6 +99,34 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   if (t.pairs.empty()) throw InputError("the absorption table has no TM-housing pairs (emission needs a test mass)");
 
   set_couplings(t, c);
+  if (c.traced) {
+    traced_ = c.traced;
+    for (const auto& src : t.sources) {
+      const auto it = c.traced->rate_per_W.find(src.name);
+      if (it == c.traced->rate_per_W.end()) throw InputError(c.traced->path + ": no traced rates for source '" + src.name + "'");
+      std::array<TracedCurve, 2> curves;
+      for (int k = 0; k < 2; ++k) {
+        TracedCurve& tc = curves[static_cast<std::size_t>(k)];
+        tc.x = c.traced->vtm_V;
+        tc.y = it->second[static_cast<std::size_t>(k)];
+        const std::size_t n = tc.x.size();
+        if (n < 2 || tc.y.size() != n) throw InputError(c.traced->path + ": source '" + src.name + "': one rate per V_TM of at least two");
+        // Fritsch-Carlson: secants, harmonic-mean slopes where neighbours agree in sign, 0 at extrema.
+        std::vector<double> sec(n - 1);
+        for (std::size_t i = 0; i + 1 < n; ++i) sec[i] = (tc.y[i + 1] - tc.y[i]) / (tc.x[i + 1] - tc.x[i]);
+        tc.d.assign(n, 0.0);
+        tc.d[0] = sec[0];
+        tc.d[n - 1] = sec[n - 2];
+        for (std::size_t i = 1; i + 1 < n; ++i)
+          if (sec[i - 1] * sec[i] > 0) {
+            const double h0 = tc.x[i] - tc.x[i - 1], h1 = tc.x[i + 1] - tc.x[i];
+            const double w1 = 2 * h1 + h0, w2 = h1 + 2 * h0;
+            tc.d[i] = (w1 + w2) / (w1 / sec[i - 1] + w2 / sec[i]);
+          }
+      }
+      traced_curves_.push_back(curves);
+    }
+  }
   const double kappa = c.tm_coupling == TmCoupling::capacitive ? coupling_.kappa_injection : 0.0;
 
   // TM surface properties (a per-surface entry naming a TM surface overrides the body's).
@@ -246,7 +274,30 @@ int PhotoemissionModel::source_index(const std::string& name) const {
   return -1;
 }
 
+double PhotoemissionModel::TracedCurve::value(double v) const {
+  if (v <= x.front()) return y.front();
+  if (v >= x.back()) return y.back();
+  const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
+  const double h = x[i + 1] - x[i], t = (v - x[i]) / h, t2 = t * t, t3 = t2 * t;
+  return (2 * t3 - 3 * t2 + 1) * y[i] + (t3 - 2 * t2 + t) * h * d[i] + (-2 * t3 + 3 * t2) * y[i + 1] + (t3 - t2) * h * d[i + 1];
+}
+
+double PhotoemissionModel::TracedCurve::slope(double v) const {
+  if (v <= x.front() || v >= x.back()) return 0.0;
+  const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
+  const double h = x[i + 1] - x[i], t = (v - x[i]) / h, t2 = t * t;
+  return ((6 * t2 - 6 * t) * y[i] + (3 * t2 - 4 * t + 1) * h * d[i] + (-6 * t2 + 6 * t) * y[i + 1] + (3 * t2 - 2 * t) * h * d[i + 1]) / h;
+}
+
+const PhotoemissionModel::TracedCurve& PhotoemissionModel::traced_curve(int s, double bias) const {
+  const double b = traced_->bias_V;
+  if (!(std::abs(std::abs(bias) - b) <= 1e-9 * std::max(1.0, b)))
+    throw InputError("transport = \"field\": the rates of " + traced_->path + " were traced at bias +-" + g(b) + " V, not " + g(bias) + " V");
+  return traced_curves_[static_cast<std::size_t>(s)][bias > 0 ? 0 : 1];
+}
+
 double PhotoemissionModel::rate_e_per_s(int s, double P, double bias, double vtm0) const {
+  if (traced_) return P * traced_curve(s, bias).value(vtm0);
   double total = 0;
   const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
@@ -262,6 +313,7 @@ double PhotoemissionModel::dvdt_V_per_s(int s, double P, double bias, double vtm
 }
 
 double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double vtm0) const {
+  if (traced_) return P * traced_curve(s, bias).slope(vtm0);
   double total = 0;
   const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
@@ -272,6 +324,8 @@ double PhotoemissionModel::rate_slope_vtm(int s, double P, double bias, double v
 }
 
 double PhotoemissionModel::rate_slope_bias(int s, double P, double bias, double vtm0) const {
+  // Traced at +-b only: the secant between the two bias settings.
+  if (traced_) return P * (traced_curve(s, traced_->bias_V).value(vtm0) - traced_curve(s, -traced_->bias_V).value(vtm0)) / (2 * traced_->bias_V);
   double total = 0;
   const double vtm = vtm0 + tm_offset(bias);
   for (const Channel& ch : channels_) {
@@ -291,6 +345,14 @@ Linearization PhotoemissionModel::linearize(int s, double P, double bias, double
   L.dvdt_V_per_s = k * L.rate_e_per_s;
   L.A_TM_per_s = k * rate_slope_vtm(s, P, bias, v0);
   L.k_bias_per_s = k * rate_slope_bias(s, P, bias, v0);
+  if (traced_) {
+    // No per-pair quadratics: the seed's slopes are the exact ones, and C closes eq. 13.
+    L.A_TM_seed_per_s = L.A_TM_per_s;
+    L.A_bias_per_s = L.k_bias_per_s;
+    L.B_bias_per_V_s = 0;
+    L.C_V_per_s = L.dvdt_V_per_s - L.A_TM_per_s * v0 - L.A_bias_per_s * bias;
+    return L;
+  }
   // Seed eqs. 8-16: the net flow of each pair as the quadratic Delta a dV + Delta b dV^2 + Delta c
   // of the pieces active at the operating point (dc potentials; injection taken at its dc value).
   double sum_a = 0, a_bias = 0, b_bias = 0;
@@ -313,6 +375,10 @@ Linearization PhotoemissionModel::linearize(int s, double P, double bias, double
 }
 
 std::vector<double> PhotoemissionModel::rate_corners_V(int s, double bias) const {
+  if (traced_) {
+    (void)traced_curve(s, bias);
+    return traced_->vtm_V;  // the interpolant's knots
+  }
   // Where F of one bin (E = E_max) changes piece besides B = 0, in units of E: the triangular
   // normal law's peak and end (curvature jumps), the uniform laws' end (a corner, a curvature jump).
   auto breaks = [](const EscapeSpec& e) -> std::vector<double> {
@@ -342,6 +408,12 @@ std::vector<double> PhotoemissionModel::rate_corners_V(int s, double bias) const
 }
 
 double PhotoemissionModel::emission_e_per_s(int s, double P, bool housing) const {
+  if (traced_) {
+    const auto& m = housing ? traced_->housing_emission_per_W : traced_->tm_emission_per_W;
+    const auto it = m.find(sources_[static_cast<std::size_t>(s)].name);
+    const double e = it == m.end() ? 0.0 : P * it->second;
+    return sources_[s].pulse.continuous() ? e : sources_[s].pulse.duty * e;
+  }
   double total = 0;
   const auto& E = sources_[s].photon_energy_eV;
   for (const Channel& ch : channels_) {

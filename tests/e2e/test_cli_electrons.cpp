@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "support.hpp"
@@ -104,4 +105,58 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
     EXPECT_NE(r.err.find(c.expect), std::string::npos) << c.args << "\n" << r.err;
     EXPECT_FALSE(fs::exists(dir / "out")) << c.args;
   }
+}
+
+// transport = "field": emission and linearize read the traced rates (the curve passes through the
+// traced points), PLANT.json says so, and a bias it was not traced at or rates of another mesh
+// are refused.
+TEST(CliElectrons, TheFieldTransportFeedsEmissionAndLinearize) {
+  const auto dir = prepared();
+  auto r = test::run("electrons abs.json --field f.json --config " + kConfig + " --electrons 2000 --vtm -1:0.5:1 --trajectories 0 --out e", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::string cfg = test::read_text(kConfig);
+  const auto at = cfg.find("[photoemission]\n");
+  ASSERT_NE(at, std::string::npos);
+  cfg.insert(at + 16, "transport = \"field\"\nrates = \"e/rates.csv\"\n");
+  test::write_text(dir / "field.toml", cfg);
+  r = test::run("emission abs.json --config field.toml --vtm -1:0.5:1 --out em", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::map<std::string, double> traced;
+  for (const auto& line : test::lines(test::read_text(dir / "e" / "rates.csv"))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "mode") continue;
+    traced[c[1] + " " + std::to_string(std::stod(c[2])) + " " + std::to_string(std::stod(c[3]))] = std::stod(c[4]);
+  }
+  ASSERT_EQ(traced.size(), 20u);  // 2 sources x 2 biases x 5 potentials
+  int matched = 0;
+  for (const auto& line : test::lines(test::read_text(dir / "em" / "curves.csv"))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "source") continue;
+    const auto it = traced.find(c[0] + " " + std::to_string(std::stod(c[1])) + " " + std::to_string(std::stod(c[2])));
+    ASSERT_NE(it, traced.end()) << line;
+    EXPECT_NEAR(std::stod(c[3]), it->second, 1e-6 * std::abs(it->second) + 1e-6) << line;
+    ++matched;
+  }
+  EXPECT_EQ(matched, 20);
+  r = test::run("linearize abs.json --config field.toml --out plant.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(test::read_text(dir / "plant.json"))["provenance"]["transport"], "field");
+  // Refusals: a bias the rates were not traced at; no rates; rates of another mesh.
+  r = test::run("emission abs.json --config field.toml --bias 2 --out x", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("traced at bias"), std::string::npos) << r.err;
+  std::string none = test::read_text(kConfig);
+  none.insert(none.find("[photoemission]\n") + 16, "transport = \"field\"\n");
+  test::write_text(dir / "none.toml", none);
+  r = test::run("emission abs.json --config none.toml --out x", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("needs rates"), std::string::npos) << r.err;
+  json e = json::parse(test::read_text(dir / "e" / "electrons.json"));
+  e["provenance"]["mesh_sha256"] = std::string(64, '1');
+  test::write_text(dir / "e" / "electrons.json", e.dump());
+  r = test::run("linearize abs.json --config field.toml --out p2.json", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("another mesh"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "x"));
+  EXPECT_FALSE(fs::exists(dir / "p2.json"));
 }

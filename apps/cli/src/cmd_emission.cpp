@@ -126,19 +126,19 @@ void add_emission(CLI::App& app, Action& run) {
   auto c = std::make_shared<EmissionCli>();
   common(cmd, *c);
   cmd->add_option("--out", c->out, "output folder (curves.csv, equilibria.json)")->required();
-  cmd->add_option("--bias", c->bias, "comma-separated bias voltages in V (default -4..4 step 1)");
+  auto* bias_opt = cmd->add_option("--bias", c->bias, "comma-separated bias voltages in V (default -4..4 step 1; with transport = \"field\" the traced -b,b)");
   cmd->add_option("--vtm", c->vtm, "TM potential range MIN:STEP:MAX in V, inclusive (default -5:0.01:5)");
   cmd->add_option("--source", c->source, "only this source");
   auto* scan_opt = cmd->add_option("--phase-scan", c->phase_scan_duty,
                   "also pulse each source with this duty in (0, 1) at drive phases 0:STEP:360 (phase_scan.csv, phase_scan.png)");
   auto* step_opt = cmd->add_option("--phase-step-deg", c->phase_step_deg, "phase step of --phase-scan in degrees (default 10, 0.5 to 90)");
-  cmd->callback([c, &run, scan_opt, step_opt] {
-    const bool scan = scan_opt->count() > 0, stepped = step_opt->count() > 0;
-    run = [c, scan, stepped]() -> int {
+  cmd->callback([c, &run, scan_opt, step_opt, bias_opt] {
+    const bool scan = scan_opt->count() > 0, stepped = step_opt->count() > 0, bias_given = bias_opt->count() > 0;
+    run = [c, scan, stepped, bias_given]() -> int {
       if (stepped && !scan) throw InputError("--phase-step-deg is the step of --phase-scan: give --phase-scan DUTY too");
       if (scan && !(c->phase_scan_duty > 0 && c->phase_scan_duty < 1)) throw InputError("--phase-scan: the duty must be in (0, 1)");
       if (!(c->phase_step_deg >= 0.5 && c->phase_step_deg <= 90)) throw InputError("--phase-step-deg must be in [0.5, 90] degrees");
-      const auto biases = parse_list(c->bias, "--bias");
+      auto biases = parse_list(c->bias, "--bias");
       for (double b : biases)
         if (std::abs(b) > 1e4) throw InputError("--bias: biases must be within +-1e4 V");
       if (biases.size() > 1000) throw InputError("--bias: more than 1000 biases");
@@ -148,6 +148,7 @@ void add_emission(CLI::App& app, Action& run) {
       io::check_output_target((std::filesystem::path(c->out) / "equilibria.json").string());
       if (scan) io::check_output_target((std::filesystem::path(c->out) / "phase_scan.csv").string());
       const Loaded l = load(*c);
+      if (l.config.traced && !bias_given) biases = {-l.config.traced->bias_V, l.config.traced->bias_V};
       const double rows = static_cast<double>(l.sources.size()) * static_cast<double>(biases.size()) *
                           (std::floor((r.max - r.min) / r.step + 1e-9) + 1);
       if (rows > kMaxCurveRows)

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <map>
+#include <sstream>
 #include <cstdio>
 
 #include "photocharge/io/absorption_io.hpp"
@@ -111,6 +113,84 @@ void read_distribution(const TomlReader& t, emission::SurfaceEmission& v, bool s
   }
 }
 
+/// The rates of `photocharge electrons`: DIR/rates.csv and DIR/electrons.json beside it.
+emission::TracedRates read_traced_rates(const std::string& csv_path, const AbsorptionTable* table) {
+  emission::TracedRates t;
+  t.path = csv_path;
+  const std::string json_path = (std::filesystem::path(csv_path).parent_path() / "electrons.json").string();
+  const nlohmann::json j = parse_json_file(json_path);
+  std::map<std::string, double> power_W;
+  try {
+    if (j.at("schema").get<std::string>() != "photocharge.electrons/1") throw InputError(json_path, 0, 0, "not a photocharge.electrons/1 file");
+    const std::string sha = j.at("provenance").at("mesh_sha256").get<std::string>();
+    if (table && !table->mesh_sha256.empty() && sha != table->mesh_sha256)
+      throw InputError(json_path, 0, 0, "was traced for another mesh than the absorption table's (sha256 " + sha.substr(0, 12) + "...)");
+    for (const auto& s : j.at("sources")) {
+      const std::string name = s.at("source").get<std::string>();
+      const double p = s.at("power_nW").get<double>() * units::nW, e = s.at("emission_e_per_s").get<double>(), f = s.at("tm_emission_fraction").get<double>();
+      if (!(p > 0) || !std::isfinite(p) || !(e >= 0) || !std::isfinite(e) || !(f >= 0 && f <= 1))
+        throw InputError(json_path, 0, 0, "source '" + name + "': power_nW, emission_e_per_s or tm_emission_fraction out of range");
+      power_W[name] = p;
+      t.tm_emission_per_W[name] = e * f / p;
+      t.housing_emission_per_W[name] = e * (1 - f) / p;
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(json_path, 0, 0, std::string("a key is missing or of the wrong type: ") + e.what());
+  }
+  const std::string text = read_file(csv_path);
+  std::istringstream in(text);
+  std::string line;
+  if (!std::getline(in, line) || line != "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s")
+    throw InputError(csv_path, 1, 1, "not the rates.csv of photocharge electrons (its header)");
+  std::map<std::string, std::array<std::vector<std::pair<double, std::pair<double, double>>>, 2>> rows;
+  int n = 1;
+  while (std::getline(in, line)) {
+    ++n;
+    if (line.empty()) continue;
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    if (f.size() != 7) throw InputError(csv_path, n, 1, "expected 7 fields");
+    double v[4];
+    for (int k = 0; k < 4; ++k) {
+      std::size_t used = 0;
+      try {
+        v[k] = std::stod(f[static_cast<std::size_t>(k + 2)], &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used != f[static_cast<std::size_t>(k + 2)].size() || !std::isfinite(v[k])) throw InputError(csv_path, n, k + 3, "not a finite number");
+    }
+    if (!power_W.count(f[1])) throw InputError(csv_path, n, 2, "source '" + f[1] + "' is not in " + json_path);
+    if (v[0] == 0 || (t.bias_V != 0 && std::abs(std::abs(v[0]) - t.bias_V) > 1e-12 * t.bias_V))
+      throw InputError(csv_path, n, 3, "every mode must be traced at the same nonzero bias magnitude");
+    t.bias_V = std::abs(v[0]);
+    if (!(v[3] >= 0)) throw InputError(csv_path, n, 6, "a standard error must be >= 0");
+    rows[f[1]][v[0] > 0 ? 0 : 1].push_back({v[1], {v[2] / power_W[f[1]], v[3] / power_W[f[1]]}});
+  }
+  if (rows.empty()) throw InputError(csv_path, n, 1, "no rates");
+  for (auto& [name, modes] : rows) {
+    for (int k = 0; k < 2; ++k) {
+      auto& r = modes[static_cast<std::size_t>(k)];
+      std::vector<double> grid;
+      for (const auto& x : r) grid.push_back(x.first);
+      if (grid.size() < 2) throw InputError(csv_path, 0, 0, "source '" + name + "' needs rates at both bias signs on at least two potentials");
+      for (std::size_t i = 1; i < grid.size(); ++i)
+        if (!(grid[i] > grid[i - 1])) throw InputError(csv_path, 0, 0, "source '" + name + "': the potentials must increase");
+      if (t.vtm_V.empty()) t.vtm_V = grid;
+      if (grid != t.vtm_V) throw InputError(csv_path, 0, 0, "every mode must be traced on the same V_TM grid");
+      for (const auto& x : r) {
+        t.rate_per_W[name][static_cast<std::size_t>(k)].push_back(x.second.first);
+        t.stderr_per_W[name][static_cast<std::size_t>(k)].push_back(x.second.second);
+      }
+    }
+  }
+  if (table)
+    for (const auto& s : table->sources)
+      if (!t.rate_per_W.count(s.name)) throw InputError(csv_path, 0, 0, "has no rates for source '" + s.name + "' of the absorption table");
+  return t;
+}
+
 emission::EmissionConfig read_emission(const toml::table& doc, const std::string& path, const std::string& base, const AbsorptionTable* table) {
   const TomlReader root(doc, path);
   emission::EmissionConfig c;
@@ -161,6 +241,15 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
       bool used = c.test_mass.yield_model == emission::YieldModel::table || c.housing.yield_model == emission::YieldModel::table;
       for (const auto& [name, v] : c.surfaces) used |= v.yield_model == emission::YieldModel::table;
       if (!used) throw pe->error("yield_table", "is used only with yield_model = \"table\", which no surface has: remove it or set the model");
+    }
+    const std::string transport = pe->string_or("transport", "planar");
+    if (transport != "planar" && transport != "field") throw pe->error("transport", "must be \"planar\" or \"field\", not \"" + transport + "\"");
+    if (pe->has("rates") && transport != "field") throw pe->error("rates", "is used only with transport = \"field\"");
+    if (transport == "field") {
+      if (!pe->has("rates")) throw pe->error("transport", "= \"field\" needs rates = \"DIR/rates.csv\" (written by photocharge electrons)");
+      std::filesystem::path f(pe->string("rates"));
+      if (f.is_relative()) f = std::filesystem::path(base) / f;
+      c.traced = read_traced_rates(f.string(), table);
     }
     pe->finish();
   }

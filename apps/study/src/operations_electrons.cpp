@@ -262,9 +262,11 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     const emission::PhaseWindow window = cfg.source_pulse.count(src.name) ? cfg.source_pulse.at(src.name) : emission::PhaseWindow{};
     const bool phased = oscillates || !window.continuous();
     const int phases = phased ? cfg.electrons.phases : 1;
-    nlohmann::json sj = {{"source", src.name}, {"sites", sites.size()}, {"absorptions", tr.absorptions[s].size()}, {"phases", phases}};
+    nlohmann::json sj = {{"source", src.name}, {"power_nW", power / units::nW}, {"sites", sites.size()}, {"absorptions", tr.absorptions[s].size()},
+                         {"phases", phases}, {"emission_e_per_s", 0.0}, {"tm_emission_fraction", 0.0}};
     if (sites.empty()) {
       sj["note"] = "no site emits (yield 0 or photons below the work function): rates 0";
+      sj["tm_emission_fraction"] = 1.0;  // nothing from the housing either
       sources_json.push_back(sj);
     }
     pe::Launches L;
@@ -417,7 +419,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   nlohmann::json rule = nlohmann::json::array();
   for (std::size_t s = 0; s < m.sources.size(); ++s) {
     const nlohmann::json& sj = sources_json[s];
-    if (!sj.contains("tm_emission_fraction") || sj["tm_emission_fraction"].get<double>() >= 0.5) continue;
+    if (sj["tm_emission_fraction"].get<double>() >= 0.5) continue;
     const std::size_t a = 2 * s, b = 2 * s + 1;
     auto negative = [&](std::size_t k) { return res.rate_e_per_s[k][v0] < -3 * res.stderr_e_per_s[k][v0]; };
     auto planar_negative = [&](std::size_t k) { return res.planar_e_per_s[k][v0] < 0; };

@@ -57,6 +57,8 @@ EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig con
 nlohmann::json EmissionSetup::provenance() const {
   return {{"version", photocharge::version}, {"absorption", absorption_name}, {"emission", config_name},
           {"spectral", config.spectral},     {"capacitance_pF", model->capacitance_F() / units::pF},
+          {"transport", config.traced ? "field" : "planar"},
+          {"traced_rates", config.traced ? nlohmann::json(config.traced->path) : nlohmann::json(nullptr)},
           {"capacitance_file", capacitance_name.empty() ? nlohmann::json(nullptr) : nlohmann::json(capacitance_name)},
           {"tm_coupling", io::coupling_json(model->coupling())}};
 }

@@ -11,6 +11,7 @@
 // hold at zero; the TM's potential with every electrode at 0 V) and every pair sees the TM at
 // vtm_V + (kappa_pos - kappa_neg) bias + kappa_inj (dc + A sin phi), kappa_x = sum over the
 // electrodes of role x of C_k / C_T. tm_coupling = none is the seed's eq. 12 (V_TM = Q / C_T).
+#include <array>
 #include <map>
 #include <optional>
 #include <string>
@@ -60,6 +61,17 @@ struct SurfaceEmission {
 
 enum class TmCoupling { none, capacitive };
 
+/// Rates traced through the sensor's field by `photocharge electrons` (its rates.csv and
+/// electrons.json), the plant of `transport = "field"`: per source, for the bias at +bias_V and
+/// -bias_V, the TM's net rate per watt of the source's light against V_TM on a grid.
+struct TracedRates {
+  std::string path;                  ///< the rates.csv, for messages
+  double bias_V = 0;                 ///< the bias magnitude they were traced at
+  std::vector<double> vtm_V;         ///< increasing, at least 2 points
+  std::map<std::string, std::array<std::vector<double>, 2>> rate_per_W, stderr_per_W;  ///< source -> {+bias, -bias}
+  std::map<std::string, double> tm_emission_per_W, housing_emission_per_W;             ///< electrons/s per W (every site)
+};
+
 /// The photoelectron tracing of `photocharge electrons` ([electrons]).
 struct ElectronSettings {
   long long electrons = 200000;       ///< per source
@@ -88,6 +100,8 @@ struct EmissionConfig {
   /// Pulsed sources: lit while the injection drive's phase is in the window (escape.hpp); absent: continuous.
   std::map<std::string, PhaseWindow> source_pulse;
   ElectronSettings electrons;
+  /// transport = "field": the rates come from these tables instead of the per-pair model.
+  std::optional<TracedRates> traced;
 };
 
 /// Seed eqs. 13-19 quantities and slopes of one (source, bias) mode at an operating point.
@@ -175,6 +189,17 @@ class PhotoemissionModel {
   };
 
   double emission_e_per_s(int source, double power_W, bool housing) const;
+
+  /// transport = "field": per source, {+bias, -bias}: values and monotone cubic Hermite slopes on
+  /// the traced grid (Fritsch-Carlson), the end values outside it.
+  struct TracedCurve {
+    std::vector<double> x, y, d;
+    double value(double v) const;
+    double slope(double v) const;
+  };
+  std::optional<TracedRates> traced_;
+  std::vector<std::array<TracedCurve, 2>> traced_curves_;
+  const TracedCurve& traced_curve(int source, double bias_V) const;
 
   std::vector<Channel> channels_;
   std::vector<SourceData> sources_;
