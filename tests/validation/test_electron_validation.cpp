@@ -11,6 +11,8 @@
 #include "../capacitance_meshes.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/electrostatics/field.hpp"
+#include "photocharge/emission/model.hpp"
+#include "photocharge/emission/switching.hpp"
 #include "photocharge/photoelectrons/transport.hpp"
 #include "photocharge/study/operations.hpp"
 
@@ -217,6 +219,111 @@ TEST(Electrons, SameSeedSameNumbersForAnyThreadCount) {
       EXPECT_EQ(rate.e_per_J, first.e_per_J);
       EXPECT_EQ(rate.stderr_e_per_J, first.stderr_e_per_J);
     }
+  }
+}
+
+}  // namespace
+}  // namespace photocharge::test
+
+namespace photocharge::test {
+namespace {
+
+// Consistency with the planar model: on wide parallel plates (1 mm apart, electrons from the
+// middle of the TM's top face and of the electrode above it, where the field is uniform) the
+// plant built from the traced rates has the planar plant's rho+- and equilibria within the Monte
+// Carlo error. One pair, one wavelength bin (250 nm, phi = 4.2 eV: E_max = 0.759 eV), two
+// sources: one mostly on the TM, one mostly on the electrode; the bias at +-0.5 V.
+TEST(Electrons, OnParallelPlatesTheFieldPlantIsThePlanarPlant) {
+  const double d = 0.001;
+  const SensorModel m = plates(d, 0.018, 14);
+  const FieldResult r = basis(m, d, 0.001, 1);
+  const electrostatics::FlightMesh fm(r.space);
+  const pe::FaceLocator loc(r.space);
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1.6e-3}, {"wall", Body::housing, Electrode::ground, 1e-3},
+                {"electrode", Body::housing, Electrode::bias_pos, 1.3e-3}};
+  t.pairs = {{"electrode", 1.3e-3, 1.3e-3, d}};
+  const std::vector<std::pair<std::string, std::pair<double, double>>> light = {{"a", {0.3, 0.1}}, {"b", {0.05, 0.4}}};
+  for (const auto& [name, f] : light) {
+    SourceAbsorption s;
+    s.name = name;
+    s.center_nm = 250;
+    s.photons = 1000;
+    PairAbsorption pa;
+    pa.housing = "electrode";
+    pa.tm_spectrum = {f.first};
+    pa.housing_spectrum = {f.second};
+    pa.tm_absorbed = f.first;
+    pa.housing_absorbed = f.second;
+    s.pairs = {pa};
+    t.sources.push_back(s);
+  }
+  emission::EmissionConfig cfg;
+  cfg.tm_coupling = emission::TmCoupling::none;
+  cfg.tm_capacitance_F = 10e-12;
+  cfg.bias_V = 0.5;
+  cfg.source_power_W = {{"a", 1e-9}, {"b", 1e-9}};
+  const emission::PhotoemissionModel planar(t, cfg);
+
+  // The traced rates: sites spread over |x|, |y| < 4 mm of both plates with the table's photons.
+  const double photon_J = units::photon_energy_J(250), e_max = photon_J / units::elementary_charge_C - 4.2;
+  emission::TracedRates tr;
+  tr.path = "traced";
+  tr.bias_V = cfg.bias_V;
+  for (int i = 0; i <= 120; ++i) tr.vtm_V.push_back(-1.5 + 0.025 * i);  // every equilibrium inside
+  std::vector<std::array<std::vector<double>, 2>> err(2);
+  for (std::size_t s = 0; s < 2; ++s) {
+    std::vector<pe::EmissionSite> sites;
+    const int K = 400;
+    for (int k = 0; k < K; ++k) {
+      const double x = -0.004 + 0.008 * ((k * 37) % K + 0.5) / K, y = -0.004 + 0.008 * ((k * 101) % K + 0.5) / K;
+      sites.push_back({0, Eigen::Vector3d(x, y, 0.002), light[s].second.first * 3.1e-5 / photon_J / K, e_max, 0});
+      sites.push_back({2, Eigen::Vector3d(x, y, 0.002 + d), light[s].second.second * 1.3e-5 / photon_J / K, e_max, 0});
+    }
+    pe::LaunchOptions lo;
+    lo.electrons = 100000;
+    lo.seed = 3;
+    lo.stream = static_cast<std::uint32_t>(s);
+    const pe::Launches L = pe::sample_launches(fm, loc, sites, {{EnergyDistribution::triangular, AngularDistribution::normal, 0.2}}, lo);
+    for (int sign : {1, -1}) {
+      const std::size_t k = sign > 0 ? 0 : 1;
+      for (double v : tr.vtm_V) {
+        const pe::Landings land = pe::fly_launches(fm, L, {v * r.basis[0] + sign * cfg.bias_V * r.basis[1]}, 0);
+        const pe::RateEstimate e = pe::net_rate(L, sites, land, {1, 0, 0});
+        tr.rate_per_W[light[s].first][k].push_back(e.e_per_J);
+        err[s][k].push_back(e.stderr_e_per_J);
+      }
+    }
+  }
+  emission::EmissionConfig fcfg = cfg;
+  fcfg.traced = tr;
+  const emission::PhotoemissionModel field(t, fcfg);
+  const auto ap = emission::summarize_actuator(planar, cfg, 0.0), af = emission::summarize_actuator(field, fcfg, 0.0);
+  ASSERT_GE(ap.positive_mode, 0);
+  ASSERT_GE(ap.negative_mode, 0);
+  EXPECT_EQ(af.positive_mode, ap.positive_mode);
+  EXPECT_EQ(af.negative_mode, ap.negative_mode);
+  // rho+- are the chosen modes' |dV/dt| at 0 V: e |rate| / C_T, the rate's error from its batch means.
+  auto sigma_rho = [&](int mode) {
+    const auto& md = ap.modes[static_cast<std::size_t>(mode)];
+    const std::size_t s = md.source == "a" ? 0 : 1, k = md.bias_V > 0 ? 0 : 1;
+    return units::elementary_charge_C * err[s][k][60] * 1e-9 / *cfg.tm_capacitance_F * 1e3;  // mV/s at V_TM = 0 (index 60)
+  };
+  EXPECT_LE(std::abs(af.rho_pos_mV_per_s - ap.rho_pos_mV_per_s), 3 * sigma_rho(ap.positive_mode)) << ap.rho_pos_mV_per_s << " vs " << af.rho_pos_mV_per_s;
+  EXPECT_LE(std::abs(af.rho_neg_mV_per_s - ap.rho_neg_mV_per_s), 3 * sigma_rho(ap.negative_mode)) << ap.rho_neg_mV_per_s << " vs " << af.rho_neg_mV_per_s;
+  // Every mode's equilibrium: within 3 sigma of the rate there over the slope there.
+  for (std::size_t i = 0; i < ap.modes.size(); ++i) {
+    const auto& p = ap.modes[i];
+    const auto& f = af.modes[i];
+    ASSERT_EQ(p.equilibrium_V.has_value(), f.equilibrium_V.has_value()) << p.source << " " << p.bias_V;
+    if (!p.equilibrium_V) continue;
+    const std::size_t s = p.source == "a" ? 0 : 1, k = p.bias_V > 0 ? 0 : 1;
+    const double v = *p.equilibrium_V;
+    const std::size_t j = static_cast<std::size_t>(std::lround((v + 1.5) / 0.025));
+    const double slope = std::abs(planar.rate_slope_vtm(static_cast<int>(s), 1.0, p.bias_V, v));
+    ASSERT_GT(slope, 0);
+    EXPECT_LE(std::abs(*f.equilibrium_V - v), 3 * err[s][k][j] / slope) << p.source << " " << p.bias_V << ": " << v << " vs " << *f.equilibrium_V;
   }
 }
 
