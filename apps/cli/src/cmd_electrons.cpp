@@ -25,36 +25,47 @@ std::vector<double> vtm_grid(const std::string& text) {
   for (long i = 0; i <= n; ++i) v.push_back(r.min + static_cast<double>(i) * r.step);
   return v;
 }
+/// The inputs both `electrons` and `bench electrons` read: the table, the field, the config, the sensor.
+struct Inputs {
+  std::string abs, field, config, sensor;
+  void add(CLI::App* cmd) {
+    cmd->add_option("ABSORPTION", abs, "ABSORPTION.json written by photocharge trace")->required();
+    cmd->add_option("--field", field, "FIELD.json written by photocharge field for the same sensor")->required();
+    cmd->add_option("--config", config, "EMISSION.toml (yields, energy and angular laws, electrodes, source powers)")->required();
+    cmd->add_option("--sensor", sensor, "SENSOR.toml (default: the one FIELD.json names)");
+  }
+  ElectronsRequest request() const {
+    ElectronsRequest rq;
+    rq.absorption = abs;
+    rq.field = field;
+    rq.config = config;
+    rq.sensor = sensor;
+    return rq;
+  }
+};
 }  // namespace
 
 void add_electrons(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("electrons",
                                  "Photoelectrons through the sensor's field: where every electron lands and the TM's charging rate against V_TM, "
                                  "per source and bias sign, the planar model beside it (fates.csv, rates.csv, trajectories.vtp, rates.png)");
-  struct Opts {
-    std::string abs, field, config, out, sensor, vtm = "-2:0.1:2";
+  struct Opts : Inputs {
+    std::string out, vtm = "-2:0.1:2";
     long long electrons = 0;
     long long seed = -1;
     int threads = 0, trajectories = 200;
   };
   auto o = std::make_shared<Opts>();
-  cmd->add_option("ABSORPTION", o->abs, "ABSORPTION.json written by photocharge trace")->required();
-  cmd->add_option("--field", o->field, "FIELD.json written by photocharge field for the same sensor")->required();
-  cmd->add_option("--config", o->config, "EMISSION.toml (yields, energy and angular laws, electrodes, source powers)")->required();
+  o->add(cmd);
   cmd->add_option("--out", o->out, "output folder")->required();
   cmd->add_option("--electrons", o->electrons, "electrons per source (default: [electrons] electrons, 200000)");
   cmd->add_option("--vtm", o->vtm, "V_TM grid, MIN:STEP:MAX or a list, V (default -2:0.1:2)");
   cmd->add_option("--seed", o->seed, "the electrons' seed (default: [electrons] seed, 1)");
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores; the numbers do not depend on it)");
-  cmd->add_option("--sensor", o->sensor, "SENSOR.toml (default: the one FIELD.json names)");
   cmd->add_option("--trajectories", o->trajectories, "trajectories drawn into trajectories.vtp (default 200)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
-      ElectronsRequest rq;
-      rq.absorption = o->abs;
-      rq.field = o->field;
-      rq.config = o->config;
-      rq.sensor = o->sensor;
+      ElectronsRequest rq = o->request();
       if (o->electrons != 0) rq.electrons = o->electrons;
       if (o->seed < -1) throw InputError("--seed must be >= 0");
       if (o->seed >= 0) rq.seed = static_cast<unsigned long long>(o->seed);
@@ -76,25 +87,17 @@ void add_electrons(CLI::App& app, Action& run) {
 
 void add_bench_electrons(CLI::App& bench, Action& run) {
   auto* cmd = bench.add_subcommand("electrons", "Photoelectron flights per second in a sensor's field (every mode at V_TM = 0 and 0.1 V; JSON)");
-  struct Opts {
-    std::string abs, field, config, sensor;
+  struct Opts : Inputs {
     long long electrons = 200000;
     int threads = 0;
   };
   auto o = std::make_shared<Opts>();
-  cmd->add_option("ABSORPTION", o->abs, "ABSORPTION.json written by photocharge trace")->required();
-  cmd->add_option("--field", o->field, "FIELD.json of the same sensor")->required();
-  cmd->add_option("--config", o->config, "EMISSION.toml")->required();
-  cmd->add_option("--sensor", o->sensor, "SENSOR.toml (default: the one FIELD.json names)");
+  o->add(cmd);
   cmd->add_option("--electrons", o->electrons, "electrons per source (default 200000)");
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
-      ElectronsRequest rq;
-      rq.absorption = o->abs;
-      rq.field = o->field;
-      rq.config = o->config;
-      rq.sensor = o->sensor;
+      ElectronsRequest rq = o->request();
       rq.electrons = o->electrons;
       rq.vtm_V = {0.0, 0.1};
       rq.threads = cap_threads(o->threads, "--threads");
