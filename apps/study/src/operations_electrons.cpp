@@ -485,7 +485,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   return res;
 }
 
-void write_electrons(const std::string& dir, const ElectronsResult& r) {
+void write_electrons(const std::string& dir, const ElectronsResult& r, bool figure) {
   const fs::path out(dir);
   io::OutputSet outs;
   outs.folder(dir);
@@ -495,7 +495,7 @@ void write_electrons(const std::string& dir, const ElectronsResult& r) {
   io::write_atomic((fs::path(scratch) / "fates.csv").string(), r.fates_csv);
   io::write_atomic((fs::path(scratch) / "fates.md").string(), r.fates_md);
   io::write_atomic((fs::path(scratch) / "trajectories.vtp").string(), r.trajectories_vtp);
-  switch (run_plots(scratch, {"--electrons", scratch, scratch})) {
+  switch (figure ? run_plots(scratch, {"--electrons", scratch, scratch}) : PlotOutcome::drawn) {
     case PlotOutcome::drawn: break;
     case PlotOutcome::no_matplotlib: warn("figures skipped: python3 with matplotlib is not available"); break;
     case PlotOutcome::failed: throw io::IoError("the electrons' figure failed: " + last_log_line((fs::path(scratch) / "plots.log").string()));

@@ -5,6 +5,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <sstream>
 
@@ -123,7 +124,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   for (const auto& s : c.linear) all.push_back(&s);
   for (const auto& s : c.photo) all.push_back(&s);
   const std::size_t sweep_points = study::sweep_points(c).size();
-  const int nsteps = 4 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0) + (c.systematics ? 1 : 0);
+  const int field_steps = c.field.transport ? 2 + static_cast<int>(std::count_if(c.photo.begin(), c.photo.end(), noise_free)) : 0;
+  const int nsteps = 4 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0) + (c.systematics ? 1 : 0) + field_steps;
   int step = 0;
   PipelineRequest rq;
   rq.grs_text = c.grs_text;

@@ -164,6 +164,29 @@ void read_capacitance_table(const io::TomlReader& root, StudyConfig& c, const st
   }
 }
 
+/// [field]: the field transport beside the planar one.
+void read_field_table(const io::TomlReader& root, StudyConfig& c, const std::string& /*path*/) {
+  if (auto f = root.table("field")) {
+    auto& fc = c.field;
+    const std::string t = f->string_or("transport", "both");
+    if (t != "both" && t != "planar") throw f->error("transport", "must be \"both\" (planar and field side by side) or \"planar\"");
+    fc.transport = t == "both";
+    const long long order = f->integer_or("order", fc.order);
+    if (order != 1 && order != 2) throw f->error("order", "must be 1 or 2");
+    fc.order = static_cast<int>(order);
+    fc.electrons = f->integer_or("electrons", fc.electrons);
+    if (fc.electrons < 100 || fc.electrons > 1000000000LL) throw f->error("electrons", "must be in 100..1e9 per source");
+    fc.vmin = f->number_or("vtm_min_V", fc.vmin);
+    fc.vstep = f->number_or("vtm_step_V", fc.vstep);
+    fc.vmax = f->number_or("vtm_max_V", fc.vmax);
+    if (!(std::abs(fc.vmin) <= 100 && std::abs(fc.vmax) <= 100)) throw f->error_here("field: vtm_min_V and vtm_max_V must be within +-100 V");
+    if (!(fc.vstep > 0) || !(fc.vmax > fc.vmin)) throw f->error_here("field: need vtm_step_V > 0 and vtm_max_V > vtm_min_V");
+    const double n = std::floor((fc.vmax - fc.vmin) / fc.vstep + 1e-9) + 1;
+    if (n < 2 || n > 1001) throw f->error_here("field: the V_TM grid must have 2..1001 points");
+    f->finish();
+  }
+}
+
 /// [systematics]: the perturbed traces (the moved ports built now).
 void read_systematics_table(const io::TomlReader& root, StudyConfig& c, const std::string& path) {
   if (auto sy = root.table("systematics")) {
@@ -384,12 +407,24 @@ StudyConfig read_study(const std::string& path) {
   read_emission_table(root, c, path);
   read_scenarios_table(root, c, path);
   read_ensemble_table(root, c, path);
+  read_field_table(root, c, path);
+  if (c.field.transport && (c.v0 < c.field.vmin || c.v0 > c.field.vmax))
+    throw InputError(path, 0, 0, "[emission] operating_point_V " + g3(c.v0) + " V lies outside the field's V_TM grid [" + g3(c.field.vmin) + ", " +
+                                     g3(c.field.vmax) + "] V (set [field] vtm_min_V / vtm_max_V, or transport = \"planar\")");
   const std::vector<io::TomlReader> sweep_tables = read_sweep_tables(root, c, path);
   root.finish();
   std::vector<const io::TomlReader*> tables;
   for (const auto& t : sweep_tables) tables.push_back(&t);
   validate_sweep_points(c, tables);
   return c;
+}
+
+/// The traced V_TM grid of [field]: vtm_min_V, vtm_min_V + vtm_step_V, ... up to vtm_max_V.
+std::vector<double> field_grid(const StudyConfig::Field& f) {
+  std::vector<double> v;
+  const long long n = static_cast<long long>(std::floor((f.vmax - f.vmin) / f.vstep + 1e-9)) + 1;
+  for (long long i = 0; i < n; ++i) v.push_back(std::round((f.vmin + static_cast<double>(i) * f.vstep) * 1e9) / 1e9);
+  return v;
 }
 
 std::string value_text(const toml::node& v) {

@@ -37,6 +37,9 @@ struct ScenarioSource {
   std::string path;        // the user's file ("" = built in): its relative paths are against its folder
 };
 
+/// A scenario without noise (no shot, charge or voltage noise): the field transport runs these.
+bool noise_free(const ScenarioSource& s);
+
 /// The built-in scenarios: the paper's on its linear plant, or the paper's conditions on the
 /// study's photoemission plant (their texts name @absorption, @emission, @plant, @capacitance).
 std::vector<ScenarioSource> builtin_scenarios(bool photoemission);
@@ -94,9 +97,20 @@ struct StudyConfig {
   std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
   int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations of every noisy scenario (and sweep point)
+  /// [field]: the study's own pass (not the sweep points) also computes the finite-element field,
+  /// flies photoelectrons through it and runs the noise-free photoemission scenarios on the plant
+  /// built from them, beside the planar one.
+  struct Field {
+    bool transport = true;       ///< [field] transport = "planar and field" (true) or "planar" (false)
+    int order = 1;               ///< finite-element order
+    long long electrons = 50000; ///< per source
+    double vmin = -2, vstep = 0.1, vmax = 2;  ///< the traced V_TM grid
+  } field;
 };
 
 
+/// The traced V_TM grid of [field].
+std::vector<double> field_grid(const StudyConfig::Field& f);
 /// The built-in default study (the default sensor, the paper's scenarios and the photoemission ones).
 StudyConfig default_study();
 /// The emission config of a study without [emission] config: the paper's photoemission values,
@@ -158,6 +172,19 @@ struct PipelineOut {
   std::string scenario_error;  ///< with PipelineRequest::scenario_errors_are_results: why the closed loop did not run
   bool field_reused = false;  ///< the capacitance is field_from's (the same mesh)
   std::vector<std::string> skipped_scenarios;  ///< photoemission scenarios not run: the actuator lacks a mode (missing_modes)
+  /// The field transport beside the planar one ([field]; the study's own pass only).
+  struct FieldTransport {
+    bool ran = false;
+    std::string not_run;         ///< why it did not run ("" when it ran or was not asked for)
+    json field;                  ///< field/field.json
+    json electrons;              ///< electrons/electrons.json
+    io::Plant plant;             ///< plant-field.json
+    json equilibria;             ///< emission-field/equilibria.json
+    std::vector<std::string> scenarios;    ///< the scenarios run on the field plant (sim-field/)
+    std::map<std::string, json> metrics;   ///< theirs, by name
+    std::string closed_loop_note;          ///< why no scenario ran on the field plant ("" when they did)
+    double field_s = 0, electrons_s = 0;
+  } field;
 };
 
 /// What one pass of the pipeline runs: the study itself or one sweep point.

@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "photocharge/io/builtin_data.hpp"
+#include "photocharge/study/electrons.hpp"
 #include "photocharge/study/operations.hpp"
 #include "photocharge/study/plots.hpp"
 #include "photocharge/study/runtime.hpp"
@@ -53,6 +54,13 @@ std::vector<SensorModel> moved_port_sensors(const GrsConfig& g0, double port_pos
     }
   }
   return out;
+}
+
+/// A scenario without noise (no shot, charge or voltage noise).
+bool noise_free(const ScenarioSource& s) {
+  const toml::table t = toml::parse(s.text);
+  return !(t["environment"]["shot_noise_e_per_s_rtHz"].value_or(0.0) > 0 || t["measurement"]["charge_noise_fC_rtHz"].value_or(0.0) > 0 ||
+           t["measurement"]["voltage_noise_uV_rtHz"].value_or(0.0) > 0);
 }
 
 namespace {
@@ -361,19 +369,26 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
 }
 
 /// The scenarios: their files written as the run's record, then simulated on the worker threads.
-void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::vector<const ScenarioSource*>& scenarios,
-                    double duration_override, Progress pr, bool over_ranks, const fs::path& shown) {
+/// Where a scenario pass puts its files and which plant files its scenarios name: the study's
+/// (scenarios/, sim/, emission.toml, plant.json) or the field transport's.
+struct ScenarioFolders {
+  std::string scenarios = "scenarios", sim = "sim", emission = "../emission.toml", plant = "../plant.json", label;
+};
+
+void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>& stages, const StudyConfig& c, const fs::path& dir,
+                    const std::vector<const ScenarioSource*>& scenarios, double duration_override, Progress pr, bool over_ranks, const fs::path& shown,
+                    const ScenarioFolders& f = {}) {
   int& step = pr.step;
   const int nsteps = pr.nsteps;
   const bool quiet = pr.quiet;
   // Scenario files are written and read in order (the first bad one is the one reported), then
   // simulated on the study's worker threads, longest (photoemission) first; each simulation is
   // serial, so its numbers do not depend on the thread count.
-  io::make_directory((dir / "scenarios").string());
+  io::make_directory((dir / f.scenarios).string());
   std::vector<io::Scenario> parsed;
   for (const ScenarioSource* s : scenarios) {
-    const fs::path sp = dir / "scenarios" / (s->name + ".toml");
-    io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", "../emission.toml", "../plant.json", duration_override));
+    const fs::path sp = dir / f.scenarios / (s->name + ".toml");
+    io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", f.emission, f.plant, duration_override));
     parsed.push_back(io::read_scenario(sp.string()));
   }
   std::vector<std::size_t> order(scenarios.size());
@@ -408,16 +423,16 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
         metrics[i] = run.metrics;
         // The scenario file as it will be once the study is in place (not the staging folder, nor
         // another rank's work folder).
-        metrics[i]["provenance"]["scenario"] = (shown / "scenarios" / (s->name + ".toml")).string();
+        metrics[i]["provenance"]["scenario"] = (shown / f.scenarios / (s->name + ".toml")).string();
         if (me == 0) {
-          const fs::path od = dir / "sim" / s->name;
+          const fs::path od = dir / f.sim / s->name;
           io::make_directory(od.string());
           io::write_atomic((od / "timeseries.csv").string(), series[i]);
           io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
         }
         seconds[i] = ts.s();
         const std::lock_guard<std::mutex> lock(mu);
-        if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + sc.plant_model + ")", seconds[i]);
+        if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + (f.label.empty() ? sc.plant_model : f.label) + ")", seconds[i]);
       } catch (...) {
         const std::lock_guard<std::mutex> lock(mu);
         if (!failed.exchange(true)) error = std::current_exception();
@@ -441,7 +456,7 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
         const std::size_t i = e["i"].get<std::size_t>();
         metrics[i] = e["metrics"];
         seconds[i] = e["s"].get<double>();
-        const fs::path od = dir / "sim" / scenarios[i]->name;
+        const fs::path od = dir / f.sim / scenarios[i]->name;
         io::make_directory(od.string());
         io::write_atomic((od / "timeseries.csv").string(), e["series"].get<std::string>());
         io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
@@ -449,9 +464,109 @@ void scenario_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, c
       }
   }
   for (std::size_t i = 0; i < scenarios.size(); ++i) {
-    o.metrics[scenarios[i]->name] = metrics[i];
-    o.stages.push_back({"simulate " + scenarios[i]->name, seconds[i]});
+    out_metrics[scenarios[i]->name] = metrics[i];
+    stages.push_back({"simulate " + scenarios[i]->name + (f.label.empty() ? "" : " (" + f.label + ")"), seconds[i]});
   }
+}
+
+/// The field transport beside the planar one: the finite-element field of the study's sensor
+/// (field/), photoelectrons flown through it (electrons/), the plant built from their rates
+/// (emission-field.toml, emission-field/, plant-field.json). A sensor whose gap cannot be meshed or
+/// whose field plant cannot be built is a finding: the reason goes to the report, the planar
+/// study goes on.
+void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const fs::path& shown, Progress pr) {
+  auto& ft = o.field;
+  Timer tf;
+  const fs::path sensor_file = c.sensor_path.empty() ? dir / "sensor" / "sensor.toml" : fs::path(c.sensor_path);
+  try {
+    FieldRequest frq;
+    frq.order = c.field.order;
+    frq.threads = c.threads;
+    io::LoadedSensor ls = o.sensor;
+    const FieldRun run = compute_field(ls, frq);
+    io::make_directory((dir / "field").string());
+    ft.field = write_field((dir / "field" / "field").string(), o.sensor, run);
+  } catch (const Interrupted&) {
+    throw;
+  } catch (const std::exception& e) {
+    ft.not_run = std::string("the finite-element field: ") + e.what();
+    warn("field transport not run: " + ft.not_run);
+    return;
+  }
+  ft.field_s = tf.s();
+  o.stages.push_back({"field", ft.field_s});
+  if (!pr.quiet) {
+    char what[96];
+    std::snprintf(what, sizeof what, "field (P%d, %lld tetrahedra)", c.field.order, ft.field.value("mesh", json::object()).value("tetrahedra", 0LL));
+    progress(++pr.step, pr.nsteps, what, ft.field_s);
+  }
+  throw_if_stopped();
+  Timer te;
+  ElectronsResult er;
+  try {
+    ElectronsRequest erq;
+    erq.absorption = (dir / "absorption.json").string();
+    erq.field = (dir / "field" / "field.json").string();
+    erq.config = (dir / "emission.toml").string();
+    erq.sensor = sensor_file.string();
+    erq.electrons = c.field.electrons;
+    erq.seed = c.seed;
+    erq.vtm_V = field_grid(c.field);
+    erq.threads = c.threads;
+    er = trace_electrons(erq);
+    // The record names the study's files as they will be once in place.
+    auto& pv = er.summary["provenance"];
+    pv["absorption"] = (shown / "absorption.json").string();
+    pv["field"] = (shown / "field" / "field.json").string();
+    pv["emission"] = (shown / "emission.toml").string();
+    pv["sensor"] = o.sensor.path;
+    write_electrons((dir / "electrons").string(), er, false);
+  } catch (const Interrupted&) {
+    throw;
+  } catch (const InputError& e) {
+    ft.not_run = std::string("the photoelectrons: ") + e.what();
+    warn("field transport not run: " + ft.not_run);
+    return;
+  }
+  ft.electrons = er.summary;
+  ft.electrons_s = te.s();
+  o.stages.push_back({"electrons", ft.electrons_s});
+  if (!pr.quiet) {
+    char what[96];
+    std::snprintf(what, sizeof what, "electrons (%lld per source, %zu modes x %zu V_TM)", c.field.electrons, er.modes.size(), er.vtm_V.size());
+    progress(++pr.step, pr.nsteps, what, ft.electrons_s);
+  }
+  // The plant from the traced rates: the study's emission config with transport = "field".
+  Timer tp;
+  toml::table t = toml::parse(io::read_file((dir / "emission.toml").string()), std::string_view("emission.toml"));
+  io::set_toml_value(t, "photoemission.transport", toml::value<std::string>("field"));
+  io::set_toml_value(t, "photoemission.rates", toml::value<std::string>("electrons/rates.csv"));
+  io::write_atomic((dir / "emission-field.toml").string(),
+                   "# The study's emission config with the rates traced through the field (electrons/rates.csv).\n" + io::toml_text(t));
+  try {
+    emission::EmissionConfig ec = io::read_emission_config((dir / "emission-field.toml").string(), o.table);
+    (void)io::apply_capacitance(ec, o.capacitance, "emission-field.toml");
+    const emission::PhotoemissionModel model(o.table, ec);
+    std::vector<int> all_sources;
+    for (int s = 0; s < model.source_count(); ++s) all_sources.push_back(s);
+    const io::Curves curves = io::discharge_curves(model, ec, all_sources, {-ec.bias_V, ec.bias_V}, c.field.vmin, c.field.vstep, c.field.vmax);
+    ft.equilibria = {{"equilibria", curves.equilibria}};
+    io::require_finite(ft.equilibria, "emission-field.toml");
+    ft.plant = emission::summarize_actuator(model, ec, c.v0);
+    const json pj = io::plant_json(ft.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission-field.toml"},
+                                              {"rates", "electrons/rates.csv"}, {"field", "field/field.json"}});
+    io::require_finite(pj, "emission-field.toml");
+    io::make_directory((dir / "emission-field").string());
+    io::write_atomic((dir / "emission-field" / "curves.csv").string(), curves.csv);
+    io::write_atomic((dir / "emission-field" / "equilibria.json").string(), ft.equilibria.dump(1) + "\n");
+    io::write_atomic((dir / "plant-field.json").string(), pj.dump(1) + "\n");
+  } catch (const InputError& e) {
+    ft.not_run = std::string("the field plant: ") + e.what();
+    warn("field transport not run: " + ft.not_run);
+    return;
+  }
+  o.stages.push_back({"emission (field)", tp.s()});
+  ft.ran = true;
 }
 
 }  // namespace
@@ -480,6 +595,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     capacitance_stage(o, c, rq.dir, rq.full, rq.field_from, pr);
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
+  if (rq.full && c.field.transport) field_stage(o, c, rq.dir, rq.display_dir, pr);
   if (!rq.scenario_errors_are_results) {
     // A sensor whose actuator lacks a charging or a discharging mode is a finding of the study,
     // not an error: its photoemission scenarios (which need both) are skipped and the report says why.
@@ -495,11 +611,29 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
       for (const auto& n : o.skipped_scenarios) names += (names.empty() ? "" : ", ") + n;
       warn("this sensor's actuator has " + missing + ": the closed loop cannot close on its plant; skipped " + names);
     }
-    scenario_stage(o, c, rq.dir, run, rq.duration_override, pr, rq.full, rq.display_dir);
+    // The noise-free photoemission scenarios also on the field plant (when it has both modes).
+    std::vector<ScenarioSource> field_copies;
+    if (o.field.ran && missing.empty() && missing_modes(o.field.plant).empty())
+      for (const ScenarioSource* s : run)
+        if (std::any_of(c.photo.begin(), c.photo.end(), [&](const ScenarioSource& p) { return p.name == s->name; }) && noise_free(*s))
+          field_copies.push_back(*s);
+    std::vector<const ScenarioSource*> field_run;
+    for (const auto& s : field_copies) field_run.push_back(&s);
+    scenario_stage(o.metrics, o.stages, c, rq.dir, run, rq.duration_override, pr, rq.full, rq.display_dir);
+    if (!field_run.empty()) {
+      scenario_stage(o.field.metrics, o.stages, c, rq.dir, field_run, rq.duration_override, pr, rq.full, rq.display_dir,
+                     {"scenarios-field", "sim-field", "../emission-field.toml", "../plant-field.json", "field plant"});
+      for (const auto& s : field_copies) o.field.scenarios.push_back(s.name);
+    } else if (o.field.ran) {
+      const std::string fm = missing_modes(o.field.plant);
+      o.field.closed_loop_note = !fm.empty()        ? "the field plant's actuator has " + fm
+                                 : !missing.empty() ? "the planar plant's actuator has " + missing
+                                                    : "the study has no noise-free photoemission scenario";
+    }
     return o;
   }
   try {
-    scenario_stage(o, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);
+    scenario_stage(o.metrics, o.stages, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);
   } catch (const InputError& e) {
     o.scenario_error = e.what();
     o.metrics.clear();

@@ -44,8 +44,8 @@ struct ElectronsResult {
 /// Throws InputError for bad input (files that disagree on the mesh, ranges), Interrupted.
 ElectronsResult trace_electrons(const ElectronsRequest& request);
 
-/// Writes electrons.json, rates.csv, fates.csv, fates.md, trajectories.vtp and rates.png (when
-/// python3 with matplotlib is there) into dir together (an OutputSet).
-void write_electrons(const std::string& dir, const ElectronsResult& result);
+/// Writes electrons.json, rates.csv, fates.csv, fates.md, trajectories.vtp and, with `figure`,
+/// rates.png (when python3 with matplotlib is there) into dir together (an OutputSet).
+void write_electrons(const std::string& dir, const ElectronsResult& result, bool figure = true);
 
 }  // namespace photocharge::study
