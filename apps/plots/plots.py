@@ -18,7 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-# plots.py STUDY_DIR: every figure of a study, into STUDY_DIR/figures (maps from STUDY_DIR/map).
+# plots.py STUDY_DIR: every figure of a study, into STUDY_DIR/figures (maps from STUDY_DIR/map, the
+# field transport's rates from STUDY_DIR/electrons).
 # plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
 # plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
 # plots.py --slice DIR FIG_DIR: a slice of `photocharge field --slice` (DIR/slice.json) only.
@@ -635,6 +636,8 @@ else:
     tasks = [(illumination_maps, ()), (sweep, ())]  # the longest first
     tasks += [(closed_loop, ([n],)) for n in scenario_names()]
     tasks += [(fig2, ()), (fig34, ()), (absorption_bars, ()), (fig7, ())]
+    if os.path.isfile(os.path.join(D, "electrons", "rates.csv")):  # the field transport beside the planar one
+        tasks.append((electron_rates, (os.path.join(D, "electrons"), "electrons_rates.png")))
     jobs = min(2, os.cpu_count() or 1)
     if jobs > 1:
         import multiprocessing

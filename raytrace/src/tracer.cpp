@@ -233,6 +233,12 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       });
       if (!completed) throw Interrupted();
       if (o.split) exchange_wave(*o.split, tallies, static_cast<std::size_t>((last - st.done + chunk - 1) / chunk), ns, np * nb, o.hit_cells != nullptr);
+      if (o.record_absorptions && st.done > 0) {
+        // Room for the rest at the rate so far (one allocation, not a doubling's copies).
+        const double per_photon = static_cast<double>(events.size()) / static_cast<double>(st.done);
+        const double want = std::min(1.1 * per_photon * static_cast<double>(goal) + 1024.0, static_cast<double>(o.record_absorptions_limit));
+        if (static_cast<double>(events.capacity()) < want) events.reserve(static_cast<std::size_t>(want));
+      }
       // Reduce in chunk order.
       for (long long first = st.done, c = 0; first < last; first += chunk, ++c) {
         const Tally& t = tallies[static_cast<std::size_t>(c)];

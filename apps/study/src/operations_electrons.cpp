@@ -72,19 +72,29 @@ std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vect
     spec_of[s] = static_cast<int>(it - specs.begin());
     if (it == specs.end()) specs.push_back(sp);
   }
+  // Per surface and wavelength bin: the photon energy, E_max and the yield (looked up once, not
+  // per absorption).
+  const std::size_t nb = c.spectral ? t.wavelength_bins_nm.size() : 1;
+  std::vector<double> photon_J(nb), e_max(m.surfaces.size() * nb), yield(m.surfaces.size() * nb);
+  for (std::size_t b = 0; b < nb; ++b) {
+    const double lambda = c.spectral ? t.wavelength_bins_nm[b] : src.center_nm;
+    photon_J[b] = units::photon_energy_J(lambda);
+    for (std::size_t s = 0; s < m.surfaces.size(); ++s) {
+      const emission::SurfaceEmission& se = emission_of(c, m.surfaces[s]);
+      e_max[s * nb + b] = photon_J[b] / units::elementary_charge_C - se.work_function_eV;
+      yield[s * nb + b] = se.yield_at(lambda, src.center_nm);
+    }
+  }
   for (const auto& e : events) {
     const int surface = m.triangle_surface[e.triangle];
-    const emission::SurfaceEmission& se = emission_of(c, m.surfaces[static_cast<std::size_t>(surface)]);
-    const double lambda = c.spectral ? t.wavelength_bins_nm[e.bin] : src.center_nm;
-    const double photon_J = units::photon_energy_J(lambda);
-    const double e_max = photon_J / units::elementary_charge_C - se.work_function_eV;
-    const double y = se.yield_at(lambda, src.center_nm);
-    if (!(e_max > 0) || !(y > 0) || !(e.power > 0)) continue;
+    const std::size_t b = c.spectral ? static_cast<std::size_t>(e.bin) : 0, k = static_cast<std::size_t>(surface) * nb + b;
+    const double em = e_max[k], y = yield[k];
+    if (!(em > 0) || !(y > 0) || !(e.power > 0)) continue;
     const auto& tri = m.triangles[e.triangle];
     const Eigen::Vector3d& a = m.vertices_m[static_cast<std::size_t>(tri[0])];
     const Eigen::Vector3d p = a + static_cast<double>(e.u) * (m.vertices_m[static_cast<std::size_t>(tri[1])] - a) +
                               static_cast<double>(e.v) * (m.vertices_m[static_cast<std::size_t>(tri[2])] - a);
-    sites.push_back({surface, p, e.power * y / photon_J, e_max, spec_of[static_cast<std::size_t>(surface)]});
+    sites.push_back({surface, p, e.power * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)]});
   }
   return sites;
 }

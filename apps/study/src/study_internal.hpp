@@ -178,6 +178,10 @@ struct PipelineOut {
     std::string not_run;         ///< why it did not run ("" when it ran or was not asked for)
     json field;                  ///< field/field.json
     json electrons;              ///< electrons/electrons.json
+    std::vector<double> vtm_V;   ///< the traced grid
+    std::vector<std::string> mode_source;  ///< per traced mode (source, bias)
+    std::vector<double> mode_bias_V;
+    std::vector<std::vector<double>> rate_e_per_s, stderr_e_per_s;  ///< [mode][V_TM]
     io::Plant plant;             ///< plant-field.json
     json equilibria;             ///< emission-field/equilibria.json
     std::vector<std::string> scenarios;    ///< the scenarios run on the field plant (sim-field/)

@@ -529,6 +529,13 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
     return;
   }
   ft.electrons = er.summary;
+  ft.vtm_V = er.vtm_V;
+  for (const auto& m : er.modes) {
+    ft.mode_source.push_back(m.name.substr(0, m.name.size() - 2));  // "<source> +"
+    ft.mode_bias_V.push_back(m.bias_V);
+  }
+  ft.rate_e_per_s = er.rate_e_per_s;
+  ft.stderr_e_per_s = er.stderr_e_per_s;
   ft.electrons_s = te.s();
   o.stages.push_back({"electrons", ft.electrons_s});
   if (!pr.quiet) {

@@ -484,6 +484,105 @@ std::string sweep_reading(const ReportInputs& in) {
   return r.str();
 }
 
+/// The field transport beside the planar one: the plants, the closed loop on each, the sign rule.
+void report_field(std::ostringstream& r, const ReportInputs& in) {
+  const PipelineOut& o = in.main;
+  const StudyConfig& c = in.config;
+  const auto& ft = o.field;
+  r << "## Photoelectrons through the field: planar and field transport side by side\n\n";
+  if (!c.field.transport) {
+    r << "Not computed ([field] transport = \"planar\"): every plant of this study is the planar gap model's.\n\n";
+    return;
+  }
+  if (!ft.ran) {
+    r << "Not computed: " << ft.not_run << ". The study's plants are the planar gap model's.\n\n";
+    return;
+  }
+  const json& fj = ft.field;
+  const json& ej = ft.electrons;
+  const double pF = units::pF;
+  const auto& cr = o.capacitance_result;
+  r << "The sensor's finite-element field (`field/field.json`: P" << fj.value("order", 0) << " on " << fj["mesh"].value("tetrahedra", 0LL)
+    << " tetrahedra; C_T = " << g3(fj["capacitance"].value("C_T_pF", 0.0)) << " pF, against the walk on spheres' " << g3(cr.C_T_F / pF) << " ± "
+    << g3(cr.C_T_stderr_F / pF) << " pF) carries " << ej.value("electrons_per_source", 0LL) << " photoelectrons per source (seed "
+    << ej.value("seed", 0ULL) << ") from the absorptions of the study's own trace to where they land, at "
+    << ej["vtm_V"].size() << " potentials of the TM from " << g3(c.field.vmin) << " to " << g3(c.field.vmax) << " V (`electrons/`: rates, fates, "
+    << "trajectories). `plant-field.json` is the plant of these rates, `plant.json` the planar gap's; both use C_T = " << g3(o.plant.capacitance_pF)
+    << " pF and the same sources, powers, yields and energy law, so the columns differ by the transport alone.\n\n";
+  const io::Plant &p = o.plant, &f = ft.plant;
+  auto mode_name = [](const io::Plant& q, int i) { return i < 0 ? std::string("none") : q.modes[i].source + " at " + g3(q.modes[i].bias_V) + " V"; };
+  // The traced rate and its error at the operating point, per mode (source, bias sign).
+  auto traced = [&](const std::string& src, double bias) -> std::string {
+    for (std::size_t k = 0; k < ft.mode_source.size(); ++k) {
+      if (ft.mode_source[k] != src || ft.mode_bias_V[k] != bias) continue;
+      for (std::size_t i = 0; i < ft.vtm_V.size(); ++i)
+        if (std::abs(ft.vtm_V[i] - p.operating_point_V) < 1e-9) return g3(ft.rate_e_per_s[k][i]) + " ± " + g3(ft.stderr_e_per_s[k][i]);
+    }
+    return "-";
+  };
+  r << "| at V_TM = " << g3(p.operating_point_V) << " V | planar | field |\n|---|---|---|\n"
+    << "| rho+ mV/s | " << g3(p.rho_pos_mV_per_s) << " | " << g3(f.rho_pos_mV_per_s) << " |\n"
+    << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | " << g3(f.rho_neg_mV_per_s) << " |\n"
+    << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << g3(f.k_p_per_s) << " |\n"
+    << "| switching: charging mode | " << mode_name(p, p.positive_mode) << " | " << mode_name(f, f.positive_mode) << " |\n"
+    << "| switching: discharging mode | " << mode_name(p, p.negative_mode) << " | " << mode_name(f, f.negative_mode) << " |\n";
+  for (const auto& m : f.modes) {
+    const auto pm = std::find_if(p.modes.begin(), p.modes.end(), [&](const io::PlantMode& q) { return q.source == m.source && q.bias_V == m.bias_V; });
+    r << "| rate " << m.source << " at " << g3(m.bias_V) << " V, e/s | " << (pm != p.modes.end() ? g3(pm->lin.rate_e_per_s) : "-") << " | "
+      << traced(m.source, m.bias_V) << " |\n";
+  }
+  const std::string outside = "none in [" + g3(c.field.vmin) + ", " + g3(c.field.vmax) + "] V";
+  for (const auto& m : f.modes) {
+    const auto pm = std::find_if(p.modes.begin(), p.modes.end(), [&](const io::PlantMode& q) { return q.source == m.source && q.bias_V == m.bias_V; });
+    std::string pe = "-";
+    if (pm != p.modes.end()) pe = pm->equilibrium_V ? g3(*pm->equilibrium_V) : "none";
+    r << "| equilibrium " << m.source << " at " << g3(m.bias_V) << " V, V | " << pe << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : outside) << " |\n";
+  }
+  r << "\nThe field column's rates carry their batch-means standard errors; the field plant's curve is a monotone cubic through the traced "
+       "points (`emission-field/curves.csv`), its bias slope the secant between the two signs.";
+  if (in.figures) r << "\n\n![rates through the field and the planar model](figures/electrons_rates.png)";
+  r << "\n\n";
+  // The closed loop on both plants.
+  if (!ft.scenarios.empty()) {
+    r << "The noise-free photoemission scenarios on both plants (steady maximum error, mV; the field plant's runs in `sim-field/`):\n\n"
+      << "| scenario | controller | planar | field |\n|---|---|---|---|\n";
+    for (const auto& name : ft.scenarios) {
+      if (!o.metrics.count(name) || !ft.metrics.count(name)) continue;
+      const json &a = o.metrics.at(name)["controllers"], &b = ft.metrics.at(name)["controllers"];
+      for (std::size_t i = 0; i < a.size() && i < b.size(); ++i)
+        r << "| " << name << " | " << a[i].value("name", std::string()) << " | " << steady_max(a[i]) << " | " << steady_max(b[i]) << " |\n";
+    }
+    r << "\n";
+  } else {
+    r << "No scenario ran on the field plant: " << ft.closed_loop_note << ".\n\n";
+  }
+  // The LPF ground tests' sign rule over the bias this plant uses.
+  const json& rule = ej["sign_rule"]["sources"];
+  if (rule.empty()) {
+    r << "No source's photoelectrons come mostly from the housing: the LPF sign rule (lighting the housing charges the TM negative for any "
+         "bias) has no test on this sensor.\n\n";
+  }
+  for (const auto& sr : rule) {
+    const std::string src = sr.value("source", std::string());
+    const double b = std::abs(sr["bias_V"][0].get<double>());
+    std::string prate = "-", nrate = "-";
+    for (const auto& m : p.modes)
+      if (m.source == src) (m.bias_V > 0 ? prate : nrate) = g3(m.lin.rate_e_per_s);
+    const bool fh = sr.value("field_holds", false), ph = sr.value("planar_holds", false);
+    r << "Sign rule (LPF ground tests: lighting the housing charges the TM negative for any bias): " << src << " lights mostly the housing ("
+      << pct(1 - sr.value("tm_emission_fraction", 0.0)) << " % of its photoelectrons are emitted there). At V_TM = " << g3(sr.value("vtm_V", 0.0))
+      << " V and bias ±" << g3(b) << " V the field transport gives " << traced(src, b) << " and " << traced(src, -b) << " e/s: the rule "
+      << (fh ? "holds" : "does not hold") << " on this sensor through the field; the planar model gives " << prate << " and " << nrate
+      << " e/s, where it " << (ph ? "holds" : "does not hold") << ".\n\n";
+  }
+  const json& tr = ej["transit"];
+  r << "Checks: the longest flight lasts " << g3(tr.value("longest_flight_s", 0.0) * 1e9) << " ns, " << g3(100 * tr.value("ratio", 0.0))
+    << " % of the injection drive's period: the static-field assumption " << tr.value("static_field_assumption", std::string()) << ". Kinetic plus potential energy is "
+    << "conserved to " << g3(ej["energy"].value("max_error_eV", 0.0)) << " eV over " << ej.value("flights", 0LL) << " flights; "
+    << ej.value("stuck", 0LL) << " flights found no exit. Neither transport includes electron reflection or secondary emission from gold, "
+    << "nor space charge.\n\n";
+}
+
 /// The sweep table and its notes.
 void report_sweep(std::ostringstream& r, const ReportInputs& in) {
   const bool figures = in.figures;
@@ -504,6 +603,7 @@ std::string report_markdown(const ReportInputs& in) {
   report_capacitance(r, in);
   report_actuator(r, in);
   report_closed_loop(r, in);
+  report_field(r, in);
   report_sweep(r, in);
   r << "## Warnings\n\n";
   if (in.warnings.empty()) r << "The run printed no warning.\n\n";
@@ -533,6 +633,29 @@ json study_json(const ReportInputs& in, double wall_time_s) {
                        {"walks", o.capacitance_result.walks},
                        {"target_rel_stderr", c.capacitance_stderr},
                        {"file", "capacitance.json"}};
+  {
+    const auto& ft = o.field;
+    json fj = {{"transport", c.field.transport ? "both" : "planar"}, {"ran", ft.ran}};
+    if (c.field.transport) {
+      fj["order"] = c.field.order;
+      fj["electrons_per_source"] = c.field.electrons;
+      fj["vtm_min_V"] = c.field.vmin;
+      fj["vtm_step_V"] = c.field.vstep;
+      fj["vtm_max_V"] = c.field.vmax;
+    }
+    if (!ft.not_run.empty()) fj["not_run"] = ft.not_run;
+    if (ft.ran) {
+      fj["files"] = {{"field", "field/field.json"}, {"electrons", "electrons/electrons.json"}, {"plant", "plant-field.json"}, {"emission", "emission-field.toml"}};
+      fj["rho_pos_mV_per_s"] = {{"planar", o.plant.rho_pos_mV_per_s}, {"field", ft.plant.rho_pos_mV_per_s}};
+      fj["rho_neg_mV_per_s"] = {{"planar", o.plant.rho_neg_mV_per_s}, {"field", ft.plant.rho_neg_mV_per_s}};
+      fj["sign_rule"] = ft.electrons["sign_rule"];
+      fj["scenarios"] = json::array();
+      for (const auto& n : ft.scenarios) fj["scenarios"].push_back({{"name", n}, {"file", "scenarios-field/" + n + ".toml"}, {"metrics", "sim-field/" + n + "/metrics.json"}});
+      if (!ft.closed_loop_note.empty()) fj["closed_loop_not_run"] = ft.closed_loop_note;
+      fj["wall_time_s"] = {{"field", ft.field_s}, {"electrons", ft.electrons_s}};
+    }
+    sj["field"] = fj;
+  }
   sj["scenarios"] = json::array();
   for (const auto* s : all) sj["scenarios"].push_back({{"name", s->name}, {"file", "scenarios/" + s->name + ".toml"}, {"seed", o.metrics.at(s->name)["seed"]}});
   sj["traces"] = in.traces;
