@@ -27,6 +27,7 @@ const char* kStudy =
     "[trace]\nphotons = 20000\nseed = 2\n"
     "[emission]\nbias_V = [-1.0, 0.0, 1.0]\nvtm_min_V = -2.0\nvtm_step_V = 0.01\nvtm_max_V = 2.0\n"
     "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\n"
+    "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n"
     "[[sweep]]\nparameter = \"geometry.sources[led_tm].elevation_deg\"\nvalues = [15.0, 25.0]\nphotons = 5000\nduration_s = 20.0\n";
 }  // namespace
 
@@ -114,6 +115,66 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
       EXPECT_NE(report.find(row), std::string::npos) << row;
     }
   }
+  // The field transport beside the planar one: its files, the plant `linearize` builds from the
+  // study's own emission-field.toml, and the report's side-by-side rows from those files.
+  for (const char* f : {"field/field.json", "field/field.vtu", "electrons/electrons.json", "electrons/rates.csv", "electrons/fates.md",
+                        "emission-field.toml", "emission-field/curves.csv", "plant-field.json", "sim-field/sensor-normal/metrics.json"})
+    EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
+  EXPECT_FALSE(std::filesystem::exists(res / "sim-field/sensor-normal-noisy")) << "only the noise-free scenarios run on the field plant";
+  const json fplant = json::parse(test::read_text(res / "plant-field.json"));
+  {
+    const auto lr = test::run("linearize res/absorption.json --config res/emission-field.toml --capacitance res/capacitance.json --out lin-field.json", dir);
+    ASSERT_EQ(lr.exit_code, 0) << lr.err;
+    const json lin = json::parse(test::read_text(dir / "lin-field.json"));
+    EXPECT_EQ(lin["actuator"], fplant["actuator"]);
+  }
+  EXPECT_NE(report.find("## Photoelectrons through the field: planar and field transport side by side"), std::string::npos);
+  EXPECT_NE(report.find("| rho+ mV/s | " + g3(plant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
+                        g3(fplant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
+            std::string::npos);
+  EXPECT_NE(report.find("| rho- mV/s | " + g3(plant["actuator"]["rho_neg_mV_per_s"].get<double>()) + " | " +
+                        g3(fplant["actuator"]["rho_neg_mV_per_s"].get<double>()) + " |"),
+            std::string::npos);
+  {
+    // Each mode's traced rate at V_TM = 0 with its error, as rates.csv has it, and the plant's rate equal to it.
+    std::istringstream rc(test::read_text(res / "electrons/rates.csv"));
+    std::string l;
+    std::getline(rc, l);
+    int rows = 0;
+    while (std::getline(rc, l)) {
+      std::vector<std::string> c;
+      std::stringstream ls(l);
+      for (std::string x; std::getline(ls, x, ',');) c.push_back(x);
+      ASSERT_EQ(c.size(), 7u) << l;
+      if (std::stod(c[3]) != 0.0) continue;
+      EXPECT_NE(report.find(" V, e/s | "), std::string::npos);
+      EXPECT_NE(report.find(g3(std::stod(c[4])) + " ± " + g3(std::stod(c[5])) + " |"), std::string::npos) << l;
+      for (const auto& m : fplant["modes"])
+        if (m["source"] == c[1] && m["bias_V"].get<double>() == std::stod(c[2])) {
+          EXPECT_NEAR(m["rate_e_per_s"].get<double>(), std::stod(c[4]), 1e-9 * std::abs(std::stod(c[4])) + 1e-9) << l;
+          ++rows;
+        }
+    }
+    EXPECT_EQ(rows, 4);
+  }
+  for (const char* sc : {"sensor-normal", "sensor-variation", "sensor-disturbance"}) {
+    const json a = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
+    const json b = json::parse(test::read_text(res / "sim-field" / sc / "metrics.json"));
+    for (std::size_t i = 0; i < a["controllers"].size(); ++i) {
+      auto v = [](const json& c) { return c["steady_error_max_mV"].is_number() ? g3(c["steady_error_max_mV"].get<double>()) : std::string("-"); };
+      const std::string row = std::string("| ") + sc + " | " + a["controllers"][i]["name"].get<std::string>() + " | " + v(a["controllers"][i]) + " | " +
+                              v(b["controllers"][i]) + " |";
+      EXPECT_NE(report.find(row), std::string::npos) << row;
+    }
+  }
+  {
+    const json ej = json::parse(test::read_text(res / "electrons/electrons.json"));
+    for (const auto& rule : ej["sign_rule"]["sources"]) {
+      const std::string verdict = std::string("the rule ") + (rule["field_holds"].get<bool>() ? "holds" : "does not hold") + " on this sensor through the field";
+      EXPECT_NE(report.find(verdict), std::string::npos) << verdict;
+    }
+    EXPECT_NE(report.find("conserved to " + g3(ej["energy"]["max_error_eV"].get<double>()) + " eV"), std::string::npos);
+  }
   // The sweep table: a header and two points.
   std::istringstream sw(test::read_text(res / "sweep/sweep.csv"));
   int rows = 0;
@@ -135,6 +196,10 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
     EXPECT_EQ(a["controllers"], b["controllers"]);
   }
   EXPECT_EQ(abs["sources"], json::parse(test::read_text(dir / "res1/absorption.json"))["sources"]);
+  // The field transport too: the same traced rates and the same closed loops on one thread.
+  EXPECT_EQ(test::read_text(res / "electrons/rates.csv"), test::read_text(dir / "res1/electrons/rates.csv"));
+  for (const auto& e : std::filesystem::directory_iterator(res / "sim-field"))
+    EXPECT_EQ(test::read_text(e.path() / "timeseries.csv"), test::read_text(dir / "res1/sim-field" / e.path().filename() / "timeseries.csv")) << e.path();
   // The scenario files are the run's record: the study reads them back through the reader that
   // `simulate` uses, so simulating a recorded file reproduces the study's numbers bit for bit.
   int replayed = 0;
@@ -165,7 +230,8 @@ TEST(CliRun, ScenarioListsNameTheScenariosToRun) {
   const std::string normal = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/normal.toml");
   test::write_text(dir / "mine.toml", normal);
   test::write_text(dir / "study.toml",
-                   "[trace]\nphotons = 5000\n[scenarios]\nlinear = [\"mine.toml\"]\nphotoemission = []\nduration_s = 30.0\nhold_s = 5.0\n");
+                   "[trace]\nphotons = 5000\n[scenarios]\nlinear = [\"mine.toml\"]\nphotoemission = []\nduration_s = 30.0\nhold_s = 5.0\n"
+                   "[field]\ntransport = \"planar\"\n");
   const auto r = test::run("run study.toml --out res", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(std::filesystem::exists(dir / "res/sim/mine/metrics.json"));
@@ -208,6 +274,14 @@ TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
       {"[sweeps]\nrequirement_mV = 0.0\n", "sweeps.requirement_mV: must be in (0, 1e6] mV"},
       {"[sweeps]\nrequirement_mV = nan\n", "sweeps.requirement_mV: must be finite"},
       {"[sweeps]\nrequirement_mV = 2e6\n", "sweeps.requirement_mV: must be in (0, 1e6] mV"},
+      {"[field]\ntransport = \"field\"\n", "field.transport: must be \"both\""},
+      {"[field]\norder = 3\n", "field.order: must be 1 or 2"},
+      {"[field]\nelectrons = 10\n", "field.electrons: must be in 100..1e9"},
+      {"[field]\nvtm_step_V = 0.0\n", "need vtm_step_V > 0"},
+      {"[field]\nvtm_min_V = nan\n", "field.vtm_min_V: must be finite"},
+      {"[field]\nvtm_min_V = 0.5\nvtm_max_V = 1.0\n", "operating_point_V 0 V lies outside the field's V_TM grid"},
+      {"[field]\nvtm_min_V = -1.0\nvtm_step_V = 1e-4\nvtm_max_V = 1.0\n", "the V_TM grid must have 2..1001 points"},
+      {"[field]\nelectronz = 1000\n", "unknown key 'field.electronz'"},
   };
   for (const auto& [text, what] : cases) {
     SCOPED_TRACE(text);
@@ -233,7 +307,8 @@ TEST(CliRun, ANonDefaultSensorRunsThePaperConditionsOnItsOwnPlant) {
   for (const char* g : {"x_mm = 4.0", "y_mm = 2.9", "z_mm = 3.5"}) grs.replace(grs.find(g), std::string(g).size(), std::string(g).substr(0, 7) + "5.0");
   test::write_text(dir / "tq.toml", grs);
   ASSERT_EQ(test::run("geometry --config tq.toml --out tq", dir).exit_code, 0);
-  const char* reduced = "[trace]\nphotons = 20000\nseed = 2\n[emission]\nbias_V = [-1.0, 1.0]\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n";
+  const char* reduced = "[trace]\nphotons = 20000\nseed = 2\n[emission]\nbias_V = [-1.0, 1.0]\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n"
+                        "[field]\ntransport = \"planar\"\n";
   test::write_text(dir / "tq-study.toml", std::string("[geometry]\nsensor = \"tq/sensor.toml\"\n") + reduced);
   test::write_text(dir / "lpf-study.toml", reduced);
   auto r = test::run("run tq-study.toml --out tqres", dir);
@@ -273,7 +348,7 @@ TEST(CliRun, AStudyEnsembleRunsTheNoisyScenariosOverSeedsAndReportsTheirSpread) 
   test::write_text(dir / "noisy.toml", test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/paper/normal-noisy.toml"));
   test::write_text(dir / "study.toml",
                    "[trace]\nphotons = 5000\n[scenarios]\nlinear = [\"quiet.toml\", \"noisy.toml\"]\nphotoemission = []\nduration_s = 40.0\n"
-                   "hold_s = 10.0\n[ensemble]\nseeds = 3\n");
+                   "hold_s = 10.0\n[ensemble]\nseeds = 3\n[field]\ntransport = \"planar\"\n");
   const auto r = test::run("run study.toml --out res --threads 2", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto quiet = nlohmann::json::parse(test::read_text(dir / "res/sim/quiet/metrics.json"));
@@ -309,7 +384,7 @@ TEST(CliRun, ADesignWithoutADischargingModeIsReportedNotRefused) {
                    "[electrodes]\nbias_V = 1.0\n[sources.led_tm]\npower_nW = 25.0\n[sources.led_eh]\npower_nW = 105.0\n");
   test::write_text(dir / "study.toml",
                    "[trace]\nphotons = 20000\nseed = 2\n[emission]\nconfig = \"em.toml\"\nbias_V = [-1.0, 1.0]\n"
-                   "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n");
+                   "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n[field]\ntransport = \"planar\"\n");
   auto r = test::run("run study.toml --out res", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("no discharging mode"), std::string::npos) << r.err;
@@ -394,7 +469,7 @@ TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
   test::write_text(dir / "open.toml", kOpenBoxSensor);
   const std::string common =
       "[trace]\nphotons = 20000\nseed = 3\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n"
-      "photoemission = [\"sensor-normal\", \"sensor-disturbance\"]\n";
+      "photoemission = [\"sensor-normal\", \"sensor-disturbance\"]\n[field]\nelectrons = 2000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n";
   test::write_text(dir / "default.toml", common);
   test::write_text(dir / "tianqin.toml", "[geometry]\nconfig = \"tq.toml\"\n" + common);
   test::write_text(dir / "imported.toml", "[geometry]\nsensor = \"open.toml\"\n" + common);
