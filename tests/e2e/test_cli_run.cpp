@@ -527,6 +527,20 @@ TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
       EXPECT_EQ(line.find("it can cancel both throughout the run") != std::string::npos, a["cancels_at_end"].get<bool>()) << line;
       EXPECT_NE(line.find(g3(a["demand_discharging_e_per_s"].get<double>()) + " e/s to cancel"), std::string::npos) << line;
     }
+    // The field transport: side by side where it ran, the reason where it could not.
+    const json sj = json::parse(test::read_text(res / "study.json"));
+    ASSERT_TRUE(sj.contains("field")) << sj.dump();
+    EXPECT_NE(report.find("## Photoelectrons through the field"), std::string::npos);
+    if (sj["field"]["ran"].get<bool>()) {
+      const json fp = json::parse(test::read_text(res / "plant-field.json"));
+      EXPECT_NE(report.find("| rho+ mV/s | " + g3(plant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
+                            g3(fp["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
+                std::string::npos);
+    } else {
+      EXPECT_NE(report.find("Not computed: " + sj["field"]["not_run"].get<std::string>()), std::string::npos) << sj["field"];
+      EXPECT_FALSE(std::filesystem::exists(res / "plant-field.json"));
+    }
+    if (name != "imported") EXPECT_TRUE(sj["field"]["ran"].get<bool>()) << sj["field"];
     // Every warning the run printed is in the report.
     for (const auto& l : test::lines(r.err)) {
       const std::string w = "photocharge: warning: ";
