@@ -272,8 +272,10 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       cells.finish(static_cast<double>(st.done), result.cell_absorbed.back(), result.cell_stderr.back());
     }
     if (o.record_absorptions) {
-      for (auto& e : events) e.power /= static_cast<double>(st.done);
+      const long long recorded = o.record_absorptions_photons > 0 ? std::min(st.done, o.record_absorptions_photons) : st.done;
+      for (auto& e : events) e.power /= static_cast<double>(recorded);
       result.absorptions.push_back(std::move(events));
+      result.absorptions_photons = o.record_absorptions_photons;
     }
     result.rays += st.rays;
     table.sources.push_back(source_absorption(m, pairing, m.sources[si], st, nb));

@@ -246,7 +246,8 @@ class Transport {
       const double a = d.power * scale;
       deposit(t, d.triangle, tri_[d.triangle], bin, a);
       if (d.cell >= 0) t.cell_hits.push_back({d.cell, a});
-      if (opt_.record_absorptions) t.events.push_back({static_cast<uint32_t>(d.triangle), static_cast<uint16_t>(bin), d.u, d.v, a});
+      if (opt_.record_absorptions && (opt_.record_absorptions_photons <= 0 || photon < opt_.record_absorptions_photons))
+        t.events.push_back({static_cast<uint32_t>(d.triangle), static_cast<uint16_t>(bin), d.u, d.v, a});
     }
     if (escaped > 0) t.escaped += escaped * scale;
     if (bounce == opt_.max_bounces) t.terminated += terminated * scale;

@@ -1,5 +1,5 @@
 // photocharge electrons ABSORPTION.json --field FIELD.json --config EMISSION.toml --out DIR [--electrons N] [--vtm LIST]
-//                       [--seed S] [--threads T] [--sensor SENSOR.toml] [--trajectories K]
+//                       [--seed S] [--site-photons N] [--threads T] [--sensor SENSOR.toml] [--trajectories K]
 // Photoelectrons from where the light is absorbed through the sensor's own field: fates, the TM's
 // net charging rate against V_TM per mode, the planar model's beside it.
 #include <cmath>
@@ -52,7 +52,7 @@ void add_electrons(CLI::App& app, Action& run) {
   struct Opts : Inputs {
     std::string out, vtm = "-2:0.1:2";
     long long electrons = 0;
-    long long seed = -1;
+    long long seed = -1, site_photons = -1;
     int threads = 0, trajectories = 200;
   };
   auto o = std::make_shared<Opts>();
@@ -61,6 +61,9 @@ void add_electrons(CLI::App& app, Action& run) {
   cmd->add_option("--electrons", o->electrons, "electrons per source (default: [electrons] electrons, 200000)");
   cmd->add_option("--vtm", o->vtm, "V_TM grid, MIN:STEP:MAX or a list, V (default -2:0.1:2)");
   cmd->add_option("--seed", o->seed, "the electrons' seed (default: [electrons] seed, 1)");
+  cmd->add_option("--site-photons", o->site_photons,
+                  "emission sites from each source's first N photons, each surface scaled to the table's absorbed power (default: [electrons] "
+                  "site_photons; 0: every photon)");
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores; the numbers do not depend on it)");
   cmd->add_option("--trajectories", o->trajectories, "trajectories drawn into trajectories.vtp (default 200)");
   cmd->callback([o, &run] {
@@ -69,6 +72,8 @@ void add_electrons(CLI::App& app, Action& run) {
       if (o->electrons != 0) rq.electrons = o->electrons;
       if (o->seed < -1) throw InputError("--seed must be >= 0");
       if (o->seed >= 0) rq.seed = static_cast<unsigned long long>(o->seed);
+      if (o->site_photons < -1) throw InputError("--site-photons must be >= 0 (0: every photon)");
+      if (o->site_photons >= 0) rq.site_photons = o->site_photons;
       rq.vtm_V = vtm_grid(o->vtm);
       rq.threads = cap_threads(o->threads, "--threads");
       rq.trajectories = o->trajectories;

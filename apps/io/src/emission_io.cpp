@@ -264,6 +264,9 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     const double seed = within(*ec, "seed", ec->number_or("seed", 1.0), 0, 9007199254740992.0, "[0, 2^53]");
     if (seed != std::floor(seed)) throw ec->error("seed", "must be a whole number");
     c.electrons.seed = static_cast<unsigned long long>(seed);
+    const double sp = within(*ec, "site_photons", ec->number_or("site_photons", 200000.0), 0, 1e12, "[0, 1e12] (0: every photon of the table)");
+    if (sp != std::floor(sp)) throw ec->error("site_photons", "must be a whole number");
+    c.electrons.site_photons = static_cast<long long>(sp);
     ec->finish();
   }
   if (auto el = root.table("electrodes")) {

@@ -41,7 +41,9 @@ std::string fmt(const char* f, double v) {
   return b;
 }
 
-/// The sensor of a FIELD.json: --sensor, else its provenance's (as written, then beside it).
+/// The sensor of a FIELD.json: --sensor, else its provenance's: as written, beside it, or (a
+/// relative path, written from where its run started, such as a study's) from a folder above it.
+/// The mesh's SHA-256 is checked against the field's afterwards.
 std::string sensor_of(const ElectronsRequest& rq, const nlohmann::json& field) {
   if (!rq.sensor.empty()) return rq.sensor;
   const std::string s = field.value("provenance", nlohmann::json::object()).value("sensor", std::string());
@@ -49,6 +51,13 @@ std::string sensor_of(const ElectronsRequest& rq, const nlohmann::json& field) {
   if (fs::exists(s)) return s;
   const fs::path beside = fs::path(rq.field).parent_path() / fs::path(s).filename();
   if (fs::exists(beside)) return beside.string();
+  if (fs::path(s).is_relative()) {
+    std::error_code ec;
+    for (fs::path up = fs::absolute(rq.field, ec).parent_path(); !ec && !up.empty(); up = up.parent_path()) {
+      if (fs::exists(up / s)) return (up / s).string();
+      if (up == up.root_path()) break;
+    }
+  }
   throw InputError(rq.field, 0, 0, "its sensor '" + s + "' is not found (give --sensor SENSOR.toml)");
 }
 
@@ -61,8 +70,12 @@ const emission::SurfaceEmission& emission_of(const emission::EmissionConfig& c, 
 
 /// One source's emission sites: every recorded absorption where the yield is positive and the
 /// photon energy above the work function.
+/// With `scale_to` (the sites of a prefix of the trace's photons): each surface's sites scaled so
+/// that their absorbed power is the table's on that surface; `unsampled` gets the table's absorbed
+/// power on surfaces the prefix never reached, as a fraction of all it absorbed.
 std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vector<raytrace::AbsorptionEvent>& events, const AbsorptionTable& t,
-                                           const Source& src, const emission::EmissionConfig& c, std::vector<emission::EscapeSpec>& specs) {
+                                           const Source& src, const emission::EmissionConfig& c, std::vector<emission::EscapeSpec>& specs,
+                                           const SourceAbsorption* scale_to, double& unsampled) {
   std::vector<pe::EmissionSite> sites;
   sites.reserve(events.size());
   std::vector<int> spec_of(m.surfaces.size(), -1);
@@ -85,6 +98,21 @@ std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vect
       yield[s * nb + b] = se.yield_at(lambda, src.center_nm);
     }
   }
+  std::vector<double> scale(m.surfaces.size(), 1.0);
+  unsampled = 0;
+  if (scale_to) {
+    std::vector<double> prefix(m.surfaces.size(), 0.0);
+    for (const auto& e : events) prefix[static_cast<std::size_t>(m.triangle_surface[e.triangle])] += e.power;
+    double total = 0, missed = 0;
+    for (const auto& sa : scale_to->surfaces)
+      for (std::size_t k = 0; k < m.surfaces.size(); ++k) {
+        if (m.surfaces[k].name != sa.name) continue;
+        total += sa.absorbed;
+        if (prefix[k] > 0) scale[k] = sa.absorbed / prefix[k];
+        else missed += sa.absorbed;
+      }
+    unsampled = total > 0 ? missed / total : 0.0;
+  }
   for (const auto& e : events) {
     const int surface = m.triangle_surface[e.triangle];
     const std::size_t b = c.spectral ? static_cast<std::size_t>(e.bin) : 0, k = static_cast<std::size_t>(surface) * nb + b;
@@ -94,7 +122,7 @@ std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vect
     const Eigen::Vector3d& a = m.vertices_m[static_cast<std::size_t>(tri[0])];
     const Eigen::Vector3d p = a + static_cast<double>(e.u) * (m.vertices_m[static_cast<std::size_t>(tri[1])] - a) +
                               static_cast<double>(e.v) * (m.vertices_m[static_cast<std::size_t>(tri[2])] - a);
-    sites.push_back({surface, p, e.power * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)]});
+    sites.push_back({surface, p, e.power * scale[static_cast<std::size_t>(surface)] * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)]});
   }
   return sites;
 }
@@ -160,6 +188,8 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const nlohmann::json aj = io::parse_json_file(rq.absorption);
   emission::EmissionConfig config = io::read_emission_config(rq.config, table);
   const long long electrons = rq.electrons ? *rq.electrons : config.electrons.electrons;
+  const long long site_photons_asked = rq.site_photons ? *rq.site_photons : config.electrons.site_photons;
+  if (site_photons_asked < 0 || site_photons_asked > 1000000000000LL) throw InputError("--site-photons must be in [0, 1e12] (0: every photon)");
   const unsigned long long seed = rq.seed ? *rq.seed : config.electrons.seed;
   if (electrons < 100 || electrons > 1000000000LL) throw InputError("--electrons must be in [100, 1e9] per source");
   const io::LoadedField field = io::read_field(rq.field);
@@ -208,7 +238,16 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const auto tt = Clock::now();
   raytrace::TraceOptions to = rerun_options(rq.absorption, table, aj, sensor, rq.threads);
   to.record_absorptions = true;
-  const raytrace::TraceResult tr = rerun_trace(rq.absorption, table, aj, sensor, sensor_path, pairing, to);
+  // A prefix of the photons for the sites only when it is shorter than every source's trace.
+  long long table_photons = 0;
+  for (const auto& s : table.sources) table_photons = std::max(table_photons, s.photons);
+  const bool prefix = site_photons_asked > 0 && site_photons_asked < table_photons;
+  if (prefix) to.record_absorptions_photons = site_photons_asked;
+  // The caller's own trace of this table when it recorded the same photons; else the rerun.
+  const bool given = rq.trace && rq.trace->absorptions.size() == m.sources.size() && rq.trace->absorptions_photons == to.record_absorptions_photons;
+  raytrace::TraceResult rerun;
+  if (!given) rerun = rerun_trace(rq.absorption, table, aj, sensor, sensor_path, pairing, to);
+  const raytrace::TraceResult& tr = given ? *rq.trace : rerun;
   const double trace_s = seconds_since(tt);
   throw_if_stopped();
 
@@ -266,14 +305,22 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     const int ms = planar.model->source_index(src.name);
     std::vector<emission::EscapeSpec> specs;
     const auto ts = Clock::now();
-    const std::vector<pe::EmissionSite> sites = source_sites(m, tr.absorptions[s], tr.table, src, cfg, specs);
+    double unsampled = 0;
+    const SourceAbsorption* sa = tr.table.find_source(src.name);
+    const long long site_photons = prefix ? std::min(site_photons_asked, sa->photons) : sa->photons;
+    const std::vector<pe::EmissionSite> sites = source_sites(m, tr.absorptions[s], tr.table, src, cfg, specs, prefix ? sa : nullptr, unsampled);
     sites_s += seconds_since(ts);
     const double power = cfg.source_power_W.at(src.name);
     const emission::PhaseWindow window = cfg.source_pulse.count(src.name) ? cfg.source_pulse.at(src.name) : emission::PhaseWindow{};
     const bool phased = oscillates || !window.continuous();
     const int phases = phased ? cfg.electrons.phases : 1;
     nlohmann::json sj = {{"source", src.name}, {"power_nW", power / units::nW}, {"sites", sites.size()}, {"absorptions", tr.absorptions[s].size()},
-                         {"phases", phases}, {"emission_e_per_s", 0.0}, {"tm_emission_fraction", 0.0}};
+                         {"phases", phases}, {"emission_e_per_s", 0.0}, {"tm_emission_fraction", 0.0},
+                         {"site_photons", site_photons}};
+    if (prefix) sj["unsampled_absorbed_fraction"] = unsampled;
+    if (unsampled > 1e-3)
+      warn("electrons: the first " + std::to_string(site_photons_asked) + " photons of source '" + src.name + "' reach no absorption on surfaces holding " +
+           std::to_string(100 * unsampled) + " % of its absorbed power: those surfaces emit no electron (more site photons)");
     if (sites.empty()) {
       sj["note"] = "no site emits (yield 0 or photons below the work function): rates 0";
       sj["tm_emission_fraction"] = 1.0;  // nothing from the housing either

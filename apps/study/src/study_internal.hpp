@@ -20,6 +20,7 @@
 #include "photocharge/study/systematics.hpp"
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/geometry/analysis.hpp"
+#include "photocharge/raytrace/tracer.hpp"
 
 namespace photocharge::study {
 
@@ -172,6 +173,8 @@ struct PipelineOut {
   std::string scenario_error;  ///< with PipelineRequest::scenario_errors_are_results: why the closed loop did not run
   bool field_reused = false;  ///< the capacitance is field_from's (the same mesh)
   std::vector<std::string> skipped_scenarios;  ///< photoemission scenarios not run: the actuator lacks a mode (missing_modes)
+  /// The study's trace with its emission sites' absorptions recorded, until the electrons stage.
+  std::shared_ptr<raytrace::TraceResult> recorded_trace;
   /// The field transport beside the planar one ([field]; the study's own pass only).
   struct FieldTransport {
     bool ran = false;

@@ -138,6 +138,17 @@ json systematics_of(const PipelineOut& o, const StudyConfig& c, raytrace::TraceO
   return study::run_systematics(o.sensor.model, o.pairing, to, nominal, spec, std::move(extra));
 }
 
+/// [electrons] site_photons of an emission config's text (its default where it has none; the
+/// reader checks the value later).
+long long site_photons_of(const std::string& emission_text) {
+  try {
+    const toml::table t = toml::parse(emission_text);
+    if (const auto v = t["electrons"]["site_photons"].value<double>(); v && *v >= 0 && *v <= 1e12) return static_cast<long long>(*v);
+  } catch (const toml::parse_error&) {
+  }
+  return emission::ElectronSettings{}.site_photons;
+}
+
 /// The Monte Carlo trace: absorption.json (and with `full` the absorption map).
 void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long long photons, bool full, Progress pr) {
   int& step = pr.step;
@@ -173,8 +184,18 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
     split = chunk_split_over_ranks(c.threads);
     to.split = &split;
   }
-  raytrace::TraceResult tr = raytrace::trace(o.sensor.model, o.pairing, to);
+  // The field transport's emission sites: the absorptions of each source's first photons
+  // ([electrons] site_photons of the study's emission config), kept for the electrons stage (one
+  // process only: a trace split over ranks is rerun there).
+  if (full && c.field.transport && mpi::size() == 1) {
+    to.record_absorptions = true;
+    const long long k = site_photons_of(c.emission_text);
+    to.record_absorptions_photons = k > 0 && k < photons ? k : 0;  // as the electrons stage asks for them
+  }
+  auto trp = std::make_shared<raytrace::TraceResult>(raytrace::trace(o.sensor.model, o.pairing, to));
+  raytrace::TraceResult& tr = *trp;
   to.split = nullptr;  // the systematics' perturbed traces run on every rank as one process
+  to.record_absorptions = false;
   if (bar) std::fprintf(stderr, "\r%60s\r", "");
   tr.table.version = photocharge::version;
   tr.table.sensor = o.sensor.path;
@@ -211,7 +232,7 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
     write_map_files((dir / "map").string(), md);
   }
   o.table = tr.table;
-
+  if (!tr.absorptions.empty()) o.recorded_trace = std::move(trp);
 }
 
 /// The TM's capacitances (capacitance.json): C_T and the couplings the emission model takes.
@@ -513,6 +534,7 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
     erq.seed = c.seed;
     erq.vtm_V = field_grid(c.field);
     erq.threads = c.threads;
+    erq.trace = o.recorded_trace.get();
     er = trace_electrons(erq);
     // The record names the study's files as they will be once in place.
     auto& pv = er.summary["provenance"];
@@ -603,6 +625,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
   if (rq.full && c.field.transport) field_stage(o, c, rq.dir, rq.display_dir, pr);
+  o.recorded_trace.reset();
   if (!rq.scenario_errors_are_results) {
     // A sensor whose actuator lacks a charging or a discharging mode is a finding of the study,
     // not an error: its photoemission scenarios (which need both) are skipped and the report says why.

@@ -78,6 +78,9 @@ struct ElectronSettings {
   int phases = 16;                    ///< drive phases averaged (electron i at phase i mod phases)
   double drive_frequency_Hz = 1e5;    ///< the injection drive's (the transit-time check)
   unsigned long long seed = 1;
+  /// The emission sites: the absorptions of each source's first site_photons photons (0: all of
+  /// the table's), each surface's weight scaled to the table's absorbed power on it.
+  long long site_photons = 200000;
   bool operator==(const ElectronSettings&) const = default;
 };
 

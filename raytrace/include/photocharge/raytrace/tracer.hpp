@@ -76,6 +76,9 @@ struct TraceOptions {
   /// sites of photoelectrons. Not with a ChunkSplit, checkpoint or resume.
   bool record_absorptions = false;
   long long record_absorptions_limit = 50000000;  ///< per source; more throws InputError
+  /// With record_absorptions: only the absorptions of each source's photons 0..N-1 (0: every
+  /// photon), their power per photon of that prefix. The trace and its table are unchanged.
+  long long record_absorptions_photons = 0;
   long long record_rays_limit = 4000000;
   std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
   const std::atomic<bool>* stop = nullptr;  ///< set: throws Interrupted at the next chunk
@@ -109,6 +112,7 @@ struct TraceResult {
   double trace_time_s = 0;       ///< transport only
   std::vector<float> recorded_rays;  ///< 6 floats a ray (origin, direction), if record_rays
   std::vector<std::vector<AbsorptionEvent>> absorptions;  ///< per source, if record_absorptions
+  long long absorptions_photons = 0;  ///< the options' record_absorptions_photons they were recorded with
 };
 
 /// Validates the model for tracing (materials cover the source spectra etc.), throws InputError.

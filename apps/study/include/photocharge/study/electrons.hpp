@@ -12,6 +12,7 @@
 
 #include "photocharge/emission/model.hpp"
 #include "photocharge/photoelectrons/transport.hpp"
+#include "photocharge/raytrace/tracer.hpp"
 
 namespace photocharge::study {
 
@@ -20,9 +21,14 @@ struct ElectronsRequest {
   std::string sensor;                            ///< "" : FIELD.json's provenance.sensor
   std::optional<long long> electrons;            ///< per source; absent: [electrons] electrons
   std::optional<unsigned long long> seed;        ///< absent: [electrons] seed
+  std::optional<long long> site_photons;         ///< the sites from each source's first N photons (0: all); absent: [electrons] site_photons
   std::vector<double> vtm_V;                     ///< the grid (sorted, at least 2 points)
   int threads = 0;
   int trajectories = 200;                        ///< drawn into trajectories.vtp (0: none)
+  /// The table's own trace, run by the caller with record_absorptions (the study): used instead
+  /// of a rerun when it recorded the photons the sites need. The caller answers for it being the
+  /// trace of `absorption`'s table.
+  const raytrace::TraceResult* trace = nullptr;
 };
 
 /// One mode: a source lit with the bias electrodes at +-bias_V.
