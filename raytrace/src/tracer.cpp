@@ -87,7 +87,7 @@ bool run_wave(tbb::task_arena& arena, const Transport& transport, std::vector<Ta
             const int worker = tbb::this_task_arena::current_thread_index();
             if (triangles && (worker < 0 || worker >= arena.max_concurrency()))
               throw std::logic_error("tracer: a worker outside the arena's slots");  // each slot owns one array
-            t.init(ns, np, nb, triangles ? triangles + static_cast<std::size_t>(worker) * nt : nullptr);
+            t.init(ns, np, nb, triangles ? triangles + static_cast<std::size_t>(worker) * nt : nullptr, o.record_absorptions);
             const long long begin = first + static_cast<long long>(c) * chunk, end = std::min(begin + chunk, last);
             long long counted = begin;
             for (long long ph = begin; ph < end; ++ph) {
@@ -225,6 +225,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     int64_t* triangles = tri_sums.data();
     BatchSums batch(st);
     std::vector<AbsorptionEvent> events;
+    std::vector<double> surface_bin(o.record_absorptions ? ns * nb : 0, 0.0);
     while (!batch.converged(st, o) && st.done < cap) {
       const long long goal = st.done < o.photons_per_source ? o.photons_per_source : cap;
       const long long last = std::min(goal, st.done + static_cast<long long>(wave) * chunk);
@@ -250,6 +251,7 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
             throw InputError("more than " + std::to_string(o.record_absorptions_limit) + " absorptions of source '" + m.sources[si].name +
                              "' to record: trace fewer photons");
           events.insert(events.end(), t.events.begin(), t.events.end());
+          for (std::size_t k = 0; k < surface_bin.size(); ++k) surface_bin[k] += t.surface_bin[k];  // chunk order: any thread count
         }
         if (o.record_rays && static_cast<long long>(result.recorded_rays.size()) < 6 * o.record_rays_limit)
           result.recorded_rays.insert(result.recorded_rays.end(), t.rays_recorded.begin(), t.rays_recorded.end());
@@ -275,6 +277,8 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
       const long long recorded = o.record_absorptions_photons > 0 ? std::min(st.done, o.record_absorptions_photons) : st.done;
       for (auto& e : events) e.power /= static_cast<double>(recorded);
       result.absorptions.push_back(std::move(events));
+      for (auto& x : surface_bin) x /= static_cast<double>(st.done);
+      result.surface_bin_absorbed.push_back(std::move(surface_bin));
       result.absorptions_photons = o.record_absorptions_photons;
     }
     result.rays += st.rays;

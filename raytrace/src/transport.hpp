@@ -68,8 +68,12 @@ struct alignas(64) Tally {
   long long rays = 0;
   std::vector<float> rays_recorded;
   std::vector<AbsorptionEvent> events;  ///< TraceOptions::record_absorptions: the chunk's, in photon order (power per photon)
-  void init(std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles) {
+  /// With record_absorptions: every photon's absorbed power per (surface, wavelength bin), the
+  /// totals a recorded prefix is scaled to.
+  std::vector<double> surface_bin;
+  void init(std::size_t ns, std::size_t np, std::size_t nb, int64_t* triangles, bool by_bin = false) {
     surface.assign(ns, 0);
+    surface_bin.assign(by_bin ? ns * nb : 0, 0);
     pair_tm.assign(np * nb, 0);
     pair_h.assign(np * nb, 0);
     triangle_fixed = triangles;
@@ -262,6 +266,7 @@ class Transport {
 
   void deposit(Tally& t, std::size_t tri, const TriangleRecord& r, int bin, double a) const {
     t.surface[static_cast<std::size_t>(r.surface)] += a;
+    if (!t.surface_bin.empty()) t.surface_bin[static_cast<std::size_t>(r.surface) * bins_.size() + static_cast<std::size_t>(bin)] += a;
     if (t.triangle_fixed) t.triangle_fixed[tri] += static_cast<int64_t>(a * kFixedScale + 0.5);  // a >= 0: rounded
     if (r.pair >= 0) (r.tm_side ? t.pair_tm : t.pair_h)[static_cast<std::size_t>(r.pair) * bins_.size() + bin] += a;
   }

@@ -71,6 +71,36 @@ TEST(CliElectrons, DefaultSensorOutputsAreConsistentAndIndependentOfThreads) {
   }
   // 200 trajectories for ParaView.
   EXPECT_NE(test::read_text(dir / "e1" / "trajectories.vtp").find("NumberOfLines=\"200\""), std::string::npos);
+
+  // Sites from every photon against those of the first 4000 photons (the trace has 40000): each
+  // surface's emission is the whole trace's either way (the ratio estimator: equal to rounding
+  // where the prefix reached the surface), the
+  // rates agree within 3.5 combined standard errors (12 comparisons; 3.5 sigma keeps the
+  // family-wise false alarm below 1 %).
+  r = test::run(base + " --out all --site-photons 0", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run(base + " --out few --site-photons 4000", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json all = json::parse(test::read_text(dir / "all" / "electrons.json"));
+  const json few = json::parse(test::read_text(dir / "few" / "electrons.json"));
+  for (std::size_t s = 0; s < 2; ++s) {
+    const json &a = all["sources"][s], &f = few["sources"][s];
+    EXPECT_EQ(a["site_photons"], 40000);
+    EXPECT_EQ(f["site_photons"], 4000);
+    EXPECT_LT(f["sites"].get<double>(), 0.2 * a["sites"].get<double>());
+    // All of it but the emission of surfaces the prefix never reached (stated, and small).
+    const double missed = f["unsampled_emission_fraction"].get<double>();
+    EXPECT_LT(missed, 1e-4);
+    EXPECT_NEAR(f["emission_e_per_s"].get<double>(), a["emission_e_per_s"].get<double>() * (1 - missed), 1e-9 * a["emission_e_per_s"].get<double>());
+    EXPECT_NEAR(f["tm_emission_fraction"].get<double>(), a["tm_emission_fraction"].get<double>(), missed + 1e-9);
+  }
+  const auto ra = test::lines(test::read_text(dir / "all" / "rates.csv")), rf = test::lines(test::read_text(dir / "few" / "rates.csv"));
+  ASSERT_EQ(ra.size(), rf.size());
+  for (std::size_t i = 1; i < ra.size(); ++i) {
+    const auto a = test::split(ra[i], ','), f = test::split(rf[i], ',');
+    EXPECT_LE(std::abs(std::stod(a[4]) - std::stod(f[4])), 3.5 * std::hypot(std::stod(a[5]), std::stod(f[5]))) << ra[i] << " / " << rf[i];
+    EXPECT_EQ(a[6], f[6]);  // the planar model's rate: the table's
+  }
 }
 
 TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
@@ -95,6 +125,7 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
            {"electrons missing.json --field f.json" + tail, "missing.json"},
            {"electrons abs.json --field missing.json" + tail, "missing.json"},
            {"electrons abs.json --field f.json --trajectories -1" + tail, "--trajectories"},
+           {"electrons abs.json --field f.json --site-photons -5" + tail, "--site-photons"},
            {"electrons abs.json --field f.json --config phases.toml --out out", "phases.toml:"},
            {"electrons abs.json --field f.json --config count.toml --out out", "electrons"},
        }) {

@@ -69,13 +69,14 @@ const emission::SurfaceEmission& emission_of(const emission::EmissionConfig& c, 
 }
 
 /// One source's emission sites: every recorded absorption where the yield is positive and the
-/// photon energy above the work function.
-/// With `scale_to` (the sites of a prefix of the trace's photons): each surface's sites scaled so
-/// that their absorbed power is the table's on that surface; `unsampled` gets the table's absorbed
-/// power on surfaces the prefix never reached, as a fraction of all it absorbed.
+/// photon energy above the work function. With `scale_to` (the sites of a prefix of the trace's
+/// photons; every photon's absorbed power per (surface, wavelength bin), [surface * bins + bin]):
+/// each surface's sites scaled so that the electrons it emits per joule are the whole trace's (its
+/// power per bin times the bin's yield over the photon energy); `unsampled` gets the emission of
+/// surfaces the prefix never reached, as a fraction of the source's.
 std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vector<raytrace::AbsorptionEvent>& events, const AbsorptionTable& t,
                                            const Source& src, const emission::EmissionConfig& c, std::vector<emission::EscapeSpec>& specs,
-                                           const SourceAbsorption* scale_to, double& unsampled) {
+                                           const std::vector<double>* scale_to, double& unsampled) {
   std::vector<pe::EmissionSite> sites;
   sites.reserve(events.size());
   std::vector<int> spec_of(m.surfaces.size(), -1);
@@ -98,19 +99,30 @@ std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vect
       yield[s * nb + b] = se.yield_at(lambda, src.center_nm);
     }
   }
-  std::vector<double> scale(m.surfaces.size(), 1.0);
+  // Electrons per joule of one (surface, bin) cell's absorbed power (0 where none can leave).
+  auto per_J = [&](std::size_t surface, std::size_t bin) {
+    const std::size_t k = surface * nb + (c.spectral ? bin : 0);
+    return e_max[k] > 0 && yield[k] > 0 ? yield[k] / photon_J[c.spectral ? bin : 0] : 0.0;
+  };
+  std::vector<double> scale;
   unsampled = 0;
   if (scale_to) {
-    std::vector<double> prefix(m.surfaces.size(), 0.0);
-    for (const auto& e : events) prefix[static_cast<std::size_t>(m.triangle_surface[e.triangle])] += e.power;
+    const std::size_t tb = t.wavelength_bins_nm.size();  // the trace's bins
+    if (scale_to->size() != m.surfaces.size() * tb) throw std::logic_error("source_sites: per (surface, bin) totals of another shape");
+    std::vector<double> full(m.surfaces.size(), 0.0), prefix(m.surfaces.size(), 0.0);
+    for (std::size_t s = 0; s < m.surfaces.size(); ++s)
+      for (std::size_t b = 0; b < tb; ++b) full[s] += (*scale_to)[s * tb + b] * per_J(s, b);
+    for (const auto& e : events) {
+      const auto s = static_cast<std::size_t>(m.triangle_surface[e.triangle]);
+      prefix[s] += e.power * per_J(s, e.bin);
+    }
+    scale.assign(m.surfaces.size(), 1.0);
     double total = 0, missed = 0;
-    for (const auto& sa : scale_to->surfaces)
-      for (std::size_t k = 0; k < m.surfaces.size(); ++k) {
-        if (m.surfaces[k].name != sa.name) continue;
-        total += sa.absorbed;
-        if (prefix[k] > 0) scale[k] = sa.absorbed / prefix[k];
-        else missed += sa.absorbed;
-      }
+    for (std::size_t s = 0; s < m.surfaces.size(); ++s) {
+      total += full[s];
+      if (prefix[s] > 0) scale[s] = full[s] / prefix[s];
+      else missed += full[s];
+    }
     unsampled = total > 0 ? missed / total : 0.0;
   }
   for (const auto& e : events) {
@@ -122,7 +134,8 @@ std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vect
     const Eigen::Vector3d& a = m.vertices_m[static_cast<std::size_t>(tri[0])];
     const Eigen::Vector3d p = a + static_cast<double>(e.u) * (m.vertices_m[static_cast<std::size_t>(tri[1])] - a) +
                               static_cast<double>(e.v) * (m.vertices_m[static_cast<std::size_t>(tri[2])] - a);
-    sites.push_back({surface, p, e.power * scale[static_cast<std::size_t>(surface)] * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)]});
+    const double w = scale.empty() ? 1.0 : scale[static_cast<std::size_t>(surface)];
+    sites.push_back({surface, p, e.power * w * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)]});
   }
   return sites;
 }
@@ -308,7 +321,8 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     double unsampled = 0;
     const SourceAbsorption* sa = tr.table.find_source(src.name);
     const long long site_photons = prefix ? std::min(site_photons_asked, sa->photons) : sa->photons;
-    const std::vector<pe::EmissionSite> sites = source_sites(m, tr.absorptions[s], tr.table, src, cfg, specs, prefix ? sa : nullptr, unsampled);
+    const std::vector<pe::EmissionSite> sites =
+        source_sites(m, tr.absorptions[s], tr.table, src, cfg, specs, prefix ? &tr.surface_bin_absorbed[s] : nullptr, unsampled);
     sites_s += seconds_since(ts);
     const double power = cfg.source_power_W.at(src.name);
     const emission::PhaseWindow window = cfg.source_pulse.count(src.name) ? cfg.source_pulse.at(src.name) : emission::PhaseWindow{};
@@ -317,10 +331,10 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     nlohmann::json sj = {{"source", src.name}, {"power_nW", power / units::nW}, {"sites", sites.size()}, {"absorptions", tr.absorptions[s].size()},
                          {"phases", phases}, {"emission_e_per_s", 0.0}, {"tm_emission_fraction", 0.0},
                          {"site_photons", site_photons}};
-    if (prefix) sj["unsampled_absorbed_fraction"] = unsampled;
+    if (prefix) sj["unsampled_emission_fraction"] = unsampled;
     if (unsampled > 1e-3)
-      warn("electrons: the first " + std::to_string(site_photons_asked) + " photons of source '" + src.name + "' reach no absorption on surfaces holding " +
-           std::to_string(100 * unsampled) + " % of its absorbed power: those surfaces emit no electron (more site photons)");
+      warn("electrons: the first " + std::to_string(site_photons_asked) + " photons of source '" + src.name + "' reach no absorption on surfaces giving " +
+           std::to_string(100 * unsampled) + " % of its photoelectrons: those surfaces emit none (more site photons)");
     if (sites.empty()) {
       sj["note"] = "no site emits (yield 0 or photons below the work function): rates 0";
       sj["tm_emission_fraction"] = 1.0;  // nothing from the housing either

@@ -113,6 +113,9 @@ struct TraceResult {
   std::vector<float> recorded_rays;  ///< 6 floats a ray (origin, direction), if record_rays
   std::vector<std::vector<AbsorptionEvent>> absorptions;  ///< per source, if record_absorptions
   long long absorptions_photons = 0;  ///< the options' record_absorptions_photons they were recorded with
+  /// Per source, with record_absorptions: every photon's absorbed power per (surface, wavelength
+  /// bin), [surface * bins + bin], as a fraction of the source's power.
+  std::vector<std::vector<double>> surface_bin_absorbed;
 };
 
 /// Validates the model for tracing (materials cover the source spectra etc.), throws InputError.
