@@ -56,6 +56,12 @@ photocharge_test(test_cli_transactions SOURCES e2e/test_cli_transactions.cpp LIN
 # The dependency rule of DESIGN.md's module table, from the code's own includes.
 add_test(NAME Layers.IncludesFollowTheModuleTable COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/check_layers.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(Layers.IncludesFollowTheModuleTable PROPERTIES LABELS unit)
+# The documentation describes the product: no tracker issue numbers or accounts of earlier builds
+# (the checker's own fixture shows it catches them).
+add_test(NAME Docs.NoDevelopmentHistoryInTheReadmeOrTheSite
+         COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/check_history.py ${PROJECT_SOURCE_DIR}/README.md ${PROJECT_SOURCE_DIR}/docs)
+add_test(NAME Docs.TheHistoryCheckCatchesItsFixture COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/check_history.py --self-test)
+set_tests_properties(Docs.NoDevelopmentHistoryInTheReadmeOrTheSite Docs.TheHistoryCheckCatchesItsFixture PROPERTIES LABELS unit)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)

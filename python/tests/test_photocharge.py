@@ -522,12 +522,12 @@ def test_keyboard_interrupt_during_a_study_leaves_no_folder(tmp_path):
 # --- README --------------------------------------------------------------------------------
 
 def test_the_readme_python_snippet_runs_and_prints_what_the_readme_shows(tmp_path):
-    snippet = subprocess.run([sys.executable, str(SRC / "tests" / "install" / "snippet.py"), str(SRC / "README.md"), "From Python", "python"],
+    snippet = subprocess.run([sys.executable, str(SRC / "tests" / "install" / "snippet.py"), str(SRC / "docs" / "tutorials" / "python.md"), "From Python", "python"],
                              capture_output=True, text=True, check=True).stdout
     env = dict(os.environ, PYTHONPATH=str(Path(pc.__file__).resolve().parent.parent))
     r = subprocess.run([sys.executable, "-c", snippet], cwd=SRC, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    shown = subprocess.run([sys.executable, str(SRC / "tests" / "install" / "snippet.py"), str(SRC / "README.md"), "From Python", "text"],
+    shown = subprocess.run([sys.executable, str(SRC / "tests" / "install" / "snippet.py"), str(SRC / "docs" / "tutorials" / "python.md"), "From Python", "text"],
                            capture_output=True, text=True, check=True).stdout
     def lines(t):
         return [l.rstrip() for l in t.splitlines()]

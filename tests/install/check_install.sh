@@ -10,8 +10,8 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 cmake --install "$build" --prefix "$tmp/prefix" >/dev/null
 mkdir -p "$tmp/consumer"
-"$python" "$src/tests/install/snippet.py" "$src/README.md" "From C++" cmake > "$tmp/consumer/CMakeLists.txt"
-"$python" "$src/tests/install/snippet.py" "$src/README.md" "From C++" cpp > "$tmp/consumer/consumer.cpp"
+"$python" "$src/tests/install/snippet.py" "$src/docs/tutorials/cpp.md" "From C++" cmake > "$tmp/consumer/CMakeLists.txt"
+"$python" "$src/tests/install/snippet.py" "$src/docs/tutorials/cpp.md" "From C++" cpp > "$tmp/consumer/consumer.cpp"
 gen=()
 if command -v ninja >/dev/null; then gen=(-G Ninja); fi
 cmake -S "$tmp/consumer" -B "$tmp/consumer/build" -DCMAKE_PREFIX_PATH="$tmp/prefix" -DCMAKE_BUILD_TYPE=Release "${gen[@]}" >"$tmp/configure.log" 2>&1 ||

@@ -1,5 +1,5 @@
-"""Prints the first ```LANG code block under the README heading that contains TITLE, so that the
-README's snippets are the code the tests build and run. Usage: snippet.py README.md TITLE LANG"""
+"""Prints the first ```LANG code block under the Markdown heading that contains TITLE, so that the
+documentation's snippets are the code the tests build and run. Usage: snippet.py PAGE.md TITLE LANG"""
 import re
 import sys
 

@@ -109,7 +109,7 @@ SlicePlane parse_slice(const std::string& text);
 struct SliceMode {
   double bias_V = 1.0, vtm_V = 0.0;
 };
-/// Writes STEM.vtu and STEM.json together (an OutputSet), with a figure STEM.slice-<plane>.png
+/// Writes STEM.vtu and STEM.json together (an OutputSet), with a figure STEM.slice-PLANE.png
 /// per plane (the potential and |E| of the mode on the plane, the surfaces' traces outlined) when
 /// python3 with matplotlib is there. Returns FIELD.json's content.
 nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& sensor, const FieldRun& run, const std::vector<SlicePlane>& slices = {},
@@ -172,7 +172,7 @@ struct ScenarioRun {
 /// over_ranks: under mpirun, realisation i on rank i % ranks and rank 0 alone gets the result
 /// (`photocharge simulate`); false: this process runs them all (a study's scenario, Python).
 ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop, bool over_ranks = false);
-/// sensor.<format> (mm) and its sensor.toml into `dir` as one set (geometry --out, Sensor.save).
+/// sensor.FORMAT (mm) and its sensor.toml into `dir` as one set (geometry --out, Sensor.save).
 void write_sensor_files(const std::string& dir, const SensorModel& model, const std::string& format);
 /// timeseries.csv and metrics.json into `out` as one set (the folder created if missing, and
 /// removed again if the set is not written).
