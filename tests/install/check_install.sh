@@ -44,7 +44,7 @@ mkdir -p "$tmp/cpp" "$tmp/bin"
 compared=$("$python" - "$tmp/cpp/study" "$tmp/bin/study" <<'PY'
 import json, pathlib, re, sys
 a, b = map(pathlib.Path, sys.argv[1:3])
-timing = re.compile(r"wall|_per_s$|time_s$|^stages$")
+timing = re.compile(r"wall|_per_s$|time_s$|^stages$|^timings_s$")
 def values(x):
     if isinstance(x, dict): return {k: values(v) for k, v in x.items() if not timing.search(k)}
     if isinstance(x, list): return [values(v) for v in x]

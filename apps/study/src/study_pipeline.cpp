@@ -506,7 +506,11 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
     io::LoadedSensor ls = o.sensor;
     const FieldRun run = compute_field(ls, frq);
     io::make_directory((dir / "field").string());
-    ft.field = write_field((dir / "field" / "field").string(), o.sensor, run);
+    // The record names the sensor's files as they will be once the study is in place.
+    io::LoadedSensor shown_sensor = o.sensor;
+    if (const std::string staged = dir.string(); shown_sensor.mesh_path.rfind(staged, 0) == 0)
+      shown_sensor.mesh_path = (shown / fs::path(shown_sensor.mesh_path.substr(staged.size())).relative_path()).string();
+    ft.field = write_field((dir / "field" / "field").string(), shown_sensor, run);
   } catch (const Interrupted&) {
     throw;
   } catch (const std::exception& e) {
