@@ -62,6 +62,12 @@ add_test(NAME Docs.NoDevelopmentHistoryInTheReadmeOrTheSite
          COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/check_history.py ${PROJECT_SOURCE_DIR}/README.md ${PROJECT_SOURCE_DIR}/docs)
 add_test(NAME Docs.TheHistoryCheckCatchesItsFixture COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/check_history.py --self-test)
 set_tests_properties(Docs.NoDevelopmentHistoryInTheReadmeOrTheSite Docs.TheHistoryCheckCatchesItsFixture PROPERTIES LABELS unit)
+# The marked command blocks of the README and the tutorials, run, their output compared with what
+# the page shows (the runner's own fixture shows a changed output is caught).
+add_test(NAME Docs.TheBlockRunnerCatchesAChangedOutput COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge> --self-test)
+add_test(NAME Docs.TheReadmeTourPrintsWhatItShows COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR}/README.md)
+set_tests_properties(Docs.TheBlockRunnerCatchesAChangedOutput PROPERTIES LABELS unit)
+set_tests_properties(Docs.TheReadmeTourPrintsWhatItShows PROPERTIES LABELS e2e)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)
