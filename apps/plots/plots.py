@@ -633,8 +633,10 @@ elif PHASE_ONLY:
 else:
     # Every figure is independent: on two or more cores, two worker processes (forked, so the
     # imports are shared) draw them; the files are the same whatever the order.
-    tasks = [(illumination_maps, ()), (sweep, ())]  # the longest first
-    tasks += [(closed_loop, ([n],)) for n in scenario_names()]
+    # plots.py STUDY_DIR --summary: the actuator, absorption, variation, field and sweep figures only.
+    summary = len(sys.argv) > 2 and sys.argv[2] == "--summary"
+    tasks = [(sweep, ())] if summary else [(illumination_maps, ()), (sweep, ())]  # the longest first
+    tasks += [] if summary else [(closed_loop, ([n],)) for n in scenario_names()]
     tasks += [(fig2, ()), (fig34, ()), (absorption_bars, ()), (fig7, ())]
     if os.path.isfile(os.path.join(D, "electrons", "rates.csv")):  # the field transport beside the planar one
         tasks.append((electron_rates, (os.path.join(D, "electrons"), "electrons_rates.png")))

@@ -568,3 +568,40 @@ TEST(CliRun, ASensorWithOtherLedNamesAsksForAnEmissionConfig) {
   EXPECT_FALSE(std::filesystem::exists(dir / "res"));
   std::filesystem::remove_all(dir);
 }
+
+// run --figures summary | none: the report shows exactly the figures that were drawn.
+TEST(CliRun, FiguresSummaryAndNoneReportOnlyTheFiguresDrawn) {
+  const auto dir = test::temp_dir("run-figures");
+  test::write_text(dir / "study.toml",
+                   "[trace]\nphotons = 5000\nseed = 2\n[scenarios]\nduration_s = 30.0\nhold_s = 5.0\nlinear = [\"normal\", \"variation\"]\n"
+                   "photoemission = [\"sensor-normal\"]\n[field]\ntransport = \"planar\"\n");
+  auto referenced = [](const std::string& report) {
+    std::vector<std::string> out;
+    for (std::size_t at = report.find("](figures/"); at != std::string::npos; at = report.find("](figures/", at + 1))
+      out.push_back(report.substr(at + 2, report.find(')', at) - at - 2));
+    return out;
+  };
+  for (const std::string mode : {"summary", "none"}) {
+    SCOPED_TRACE(mode);
+    const auto r = test::run("run study.toml --out " + mode + " --figures " + mode, dir);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const std::string report = test::read_text(dir / mode / "report.md");
+    for (const auto& f : referenced(report)) EXPECT_TRUE(std::filesystem::exists(dir / mode / f)) << f;
+    EXPECT_FALSE(std::filesystem::exists(dir / mode / "figures/closed_loop_normal.png"));
+    EXPECT_FALSE(std::filesystem::exists(dir / mode / "figures/map_total.png"));
+    if (mode == "none") {
+      EXPECT_TRUE(referenced(report).empty());
+      EXPECT_NE(report.find("(figures not drawn: --figures none.)"), std::string::npos);
+    } else if (std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0) {
+      EXPECT_TRUE(std::filesystem::exists(dir / mode / "figures/fig2_discharge_curves.png"));
+      EXPECT_FALSE(referenced(report).empty());
+      EXPECT_NE(report.find("Summary figures only"), std::string::npos);
+    }
+  }
+  const auto bad = test::run("run study.toml --out bad --figures some", dir);
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+  EXPECT_EQ(test::line_count(bad.err), 1) << bad.err;
+  EXPECT_NE(bad.err.find("--figures must be all, summary or none"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "bad"));
+  std::filesystem::remove_all(dir);
+}

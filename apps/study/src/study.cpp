@@ -81,9 +81,12 @@ void move_into_place(const fs::path& staging, const fs::path& final_out) {
 /// The figures: plots.py run by Debian's python3 (matplotlib installs there; a PATH python3 may
 /// lack it), without a shell: the folder name goes to python as one argument, whatever
 /// characters it holds. Returns whether they were drawn and a note for the report.
-std::pair<bool, std::string> draw_figures(const fs::path& out) {
-  switch (run_plots(out.string(), {out.string()})) {
-    case PlotOutcome::drawn: return {true, "figures written to figures/"};
+std::pair<bool, std::string> draw_figures(const fs::path& out, Figures which) {
+  if (which == Figures::none) return {false, "figures not drawn: --figures none"};
+  std::vector<std::string> args{out.string()};
+  if (which == Figures::summary) args.emplace_back("--summary");
+  switch (run_plots(out.string(), args)) {
+    case PlotOutcome::drawn: return {true, which == Figures::summary ? "summary figures written to figures/" : "figures written to figures/"};
     case PlotOutcome::no_matplotlib: return {false, "figures skipped: python3 with matplotlib is not available"};
     case PlotOutcome::failed: break;
   }
@@ -94,7 +97,7 @@ std::pair<bool, std::string> draw_figures(const fs::path& out) {
 
 void validate_study_file(const std::string& study_path) { (void)read_study(study_path); }
 
-int run_study(const std::string& study_path, const std::string& out_arg, int threads_override) {
+int run_study(const std::string& study_path, const std::string& out_arg, int threads_override, Figures which) {
   Timer total;
   const std::size_t warnings_mark = warning_count();
   if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
@@ -167,13 +170,14 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     return 0;
   }
   Timer tf;
-  const auto [figures, figure_note] = draw_figures(out);
+  const auto [figures, figure_note] = draw_figures(out, which);
   stages.push_back({"figures", tf.s()});
   progress(++step, nsteps, figure_note.substr(0, 44), tf.s());
 
   // Report, from the data written above.
   Timer tr;
-  const ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces, warnings_since(warnings_mark)};
+  ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces, warnings_since(warnings_mark)};
+  ri.figure_dir = out / "figures";
   std::string report = report_markdown(ri);
   stages.push_back({"report", tr.s()});
   const json sj = study_json(ri, total.s());

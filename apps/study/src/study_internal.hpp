@@ -242,6 +242,9 @@ struct ReportInputs {
   const std::vector<std::string>& sweep_notes;
   int traces = 1;  ///< ray traces the study ran (itself and its sweep points that needed one)
   std::vector<std::string> warnings;  ///< every warning the run printed
+  fs::path figure_dir;                ///< where the figures are: the report shows those that exist
+  /// Whether the figure `name` (e.g. "fig2_discharge_curves.png") was drawn.
+  bool has(const std::string& name) const { return figures && !figure_dir.empty() && fs::exists(figure_dir / name); }
 };
 std::string report_markdown(const ReportInputs& in);
 /// "" when the plant has both a charging and a discharging mode at its operating point; else what it lacks.

@@ -185,7 +185,6 @@ std::string openings_sentence(const ReportInputs& in) {
 /// Where the UV light goes: the trace's split per source, systematics, maps.
 void report_absorption(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
-  const bool figures = in.figures;
   const auto& T = o.table;
   const bool lpf = on_default_sensor(in.config);
   r << "## Absorption of the UV light (ray trace)\n\n"
@@ -218,11 +217,12 @@ void report_absorption(std::ostringstream& r, const ReportInputs& in) {
   }
   r << "\n";
   if (!o.systematics.is_null()) r << study::systematics_markdown(o.systematics) << "\n";
-  if (figures) {
-    r << "![absorption](figures/absorption_bars.png)\n\n";
+  if (in.has("absorption_bars.png")) r << "![absorption](figures/absorption_bars.png)\n\n";
+  if (!T.sources.empty() && in.has("map_" + T.sources[0].name + ".png")) {
     r << "Where the light lands (walls and TM faces unfolded; power per area on 0.5 mm cells in the walls' planes, log scale; "
          "`map/` holds the data, `figures/map_*_linear.png` the linear scale):\n\n";
-    for (const auto& s : T.sources) r << "![" << s.name << " map](figures/map_" << s.name << ".png)\n\n";
+    for (const auto& s : T.sources)
+      if (in.has("map_" + s.name + ".png")) r << "![" << s.name << " map](figures/map_" << s.name << ".png)\n\n";
   }
 }
 
@@ -268,7 +268,6 @@ void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
 /// The modes, their equilibria and the switching principle.
 void report_actuator(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
-  const bool figures = in.figures;
   r << "## Actuator: discharge curves, equilibria, switching principle\n\n"
     << "Per (LED, bias) mode at V_TM = " << g3(o.plant.operating_point_V) << " V (`plant.json`); positive rates charge the TM positive.\n\n"
     << "| source | bias V | power nW | rate e/s | dV/dt mV/s | A_TM 1/s | equilibrium V |\n|---|---|---|---|---|---|---|\n";
@@ -287,14 +286,14 @@ void report_actuator(std::ostringstream& r, const ReportInputs& in) {
       << g3(n.lin.rate_e_per_s) << " e/s" << (paper_rates ? ", paper ≈ 3e5 e/s" : "") << "): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
       << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
   }
-  if (figures) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n![switching](figures/fig3_4_switching.png)\n\n";
+  if (in.has("fig2_discharge_curves.png")) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n";
+  if (in.has("fig3_4_switching.png")) r << "![switching](figures/fig3_4_switching.png)\n\n";
 }
 
 /// The closed-loop tables and readings, per plant.
 void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
   const std::vector<const ScenarioSource*>& all = in.scenarios;
-  const bool figures = in.figures;
   const std::map<std::string, std::map<std::string, std::string>> paper_err = {
       {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
       {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
@@ -392,12 +391,12 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
     r << ".\n\n";
     section(physical, false);
   }
-  if (figures)
-    for (const auto* s : all) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
+  for (const auto* s : all)
+    if (in.has("closed_loop_" + s->name + ".png")) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
   // plots.py draws the variation signals from the first of these that ran.
   bool variation_ran = false;
   for (const auto* sc : all) variation_ran |= sc->name == "variation" || sc->name == "sensor-variation";
-  if (figures && variation_ran) r << "![parameter variation](figures/fig7_variation.png)\n\n";
+  if (variation_ran && in.has("fig7_variation.png")) r << "![parameter variation](figures/fig7_variation.png)\n\n";
 }
 
 /// What the sweep's points ran and which design is best under which criterion, from sweep.csv.
@@ -540,7 +539,7 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   }
   r << "\nThe field column's rates carry their batch-means standard errors; the field plant's curve is a monotone cubic through the traced "
        "points (`emission-field/curves.csv`), its bias slope the secant between the two signs.";
-  if (in.figures) r << "\n\n![rates through the field and the planar model](figures/electrons_rates.png)";
+  if (in.has("electrons_rates.png")) r << "\n\n![rates through the field and the planar model](figures/electrons_rates.png)";
   r << "\n\n";
   // The closed loop on both plants.
   if (!ft.scenarios.empty()) {
@@ -585,12 +584,11 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
 
 /// The sweep table and its notes.
 void report_sweep(std::ostringstream& r, const ReportInputs& in) {
-  const bool figures = in.figures;
   const std::string& sweep_csv = in.sweep_csv;
   if (!sweep_csv.empty()) {
     r << "## Sweep\n\n" << sweep_reading(in) << sweep_table(in) << "\n";
     for (const auto& n : in.sweep_notes) r << "Note: " << n << ".\n\n";
-    if (figures) r << "![sweep](figures/sweep.png)\n\n";
+    if (in.has("sweep.png")) r << "![sweep](figures/sweep.png)\n\n";
   }
 }
 
@@ -609,7 +607,8 @@ std::string report_markdown(const ReportInputs& in) {
   if (in.warnings.empty()) r << "The run printed no warning.\n\n";
   for (const auto& w : in.warnings) r << "- " << w << "\n";
   if (!in.warnings.empty()) r << "\n";
-  if (!in.figures) r << "(" << in.figure_note << ")\n\n";
+  if (in.figures && in.figure_note.rfind("summary", 0) == 0) r << "(Summary figures only, `--figures summary`: no per-scenario or map figures.)\n\n";
+  else if (!in.figures) r << "(" << in.figure_note << ".)\n\n";
   return r.str();
 }
 

@@ -5,9 +5,13 @@
 
 namespace photocharge::study {
 
+/// Which figures a study draws: every one, the summary (the actuator, absorption, parameter
+/// variation, field transport and sweep figures; no per-scenario or map figures) or none.
+enum class Figures { all, summary, none };
+
 /// Runs the study in `study_path` (empty: the built-in default) into `out_dir`. Progress on
-/// stderr; returns the exit status.
-int run_study(const std::string& study_path, const std::string& out_dir, int threads_override);
+/// stderr; returns the exit status. The report shows the figures that were drawn.
+int run_study(const std::string& study_path, const std::string& out_dir, int threads_override, Figures figures = Figures::all);
 
 /// The built-in scenarios a STUDY.toml may name in [scenarios] (`run --list-scenarios`): name,
 /// duration, noise and controllers of each, as text.
