@@ -23,6 +23,21 @@ endforeach()
 photocharge_embed(PHOTOCHARGE_EMBEDDED plots_py ${PROJECT_SOURCE_DIR}/apps/plots/plots.py)
 configure_file(io/src/builtin_data.hpp.in ${PHOTOCHARGE_GENERATED}/photocharge/io/builtin_data.hpp @ONLY)
 
+# The self-contained HTML views (photocharge view, report.html): three.js from npm, pinned by
+# web/package-lock.json and fetched by scripts/setup (npm ci), and the viewer; in their own header,
+# included by the one source that writes the pages.
+set(PHOTOCHARGE_THREE_JS ${PROJECT_SOURCE_DIR}/web/node_modules/three/build/three.min.js)
+if(NOT EXISTS ${PHOTOCHARGE_THREE_JS})
+  message(FATAL_ERROR "three.js is missing (${PHOTOCHARGE_THREE_JS}): run scripts/setup, or `npm ci` in web/")
+endif()
+set(PHOTOCHARGE_WEB "")
+photocharge_embed(PHOTOCHARGE_WEB three_min_js ${PHOTOCHARGE_THREE_JS})
+photocharge_embed(PHOTOCHARGE_WEB view_js ${PROJECT_SOURCE_DIR}/web/view.js)
+file(READ ${PROJECT_SOURCE_DIR}/web/package-lock.json PHOTOCHARGE_WEB_LOCK)
+string(REGEX MATCH "\"node_modules/three\": {[^}]*\"version\": \"([0-9.]+)\"" _three ${PHOTOCHARGE_WEB_LOCK})
+set(PHOTOCHARGE_THREE_VERSION ${CMAKE_MATCH_1})
+configure_file(study/src/web_assets.hpp.in ${PHOTOCHARGE_GENERATED}/photocharge/study/web_assets.hpp @ONLY)
+
 add_subdirectory(io)
 add_subdirectory(study)
 add_subdirectory(cli)

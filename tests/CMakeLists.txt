@@ -68,6 +68,10 @@ add_test(NAME Docs.TheBlockRunnerCatchesAChangedOutput COMMAND /usr/bin/python3 
 add_test(NAME Docs.TheReadmeTourPrintsWhatItShows COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR}/README.md)
 set_tests_properties(Docs.TheBlockRunnerCatchesAChangedOutput PROPERTIES LABELS unit)
 set_tests_properties(Docs.TheReadmeTourPrintsWhatItShows PROPERTIES LABELS e2e)
+# The 3-D view in headless Chromium (screenshots in Testing/artefacts/view).
+add_test(NAME Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_view.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/view)
+set_tests_properties(Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover PROPERTIES LABELS e2e)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)

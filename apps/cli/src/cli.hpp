@@ -6,6 +6,19 @@
 #include "photocharge/study/plots.hpp"
 #include "photocharge/study/runtime.hpp"
 
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/sensor_io.hpp"
+
 namespace photocharge::cli {
 using namespace photocharge::study;
+
+/// An ABSORPTION.json and the SENSOR.toml it was traced from, checked to share one mesh: what
+/// `map` and `view` rerun.
+struct TracedInputs {
+  AbsorptionTable table;
+  nlohmann::json abs_json;
+  io::LoadedSensor sensor;
+  Pairing pairing;
+};
+TracedInputs read_traced_inputs(const std::string& absorption, const std::string& sensor);
 }  // namespace photocharge::cli

@@ -26,6 +26,19 @@ namespace photocharge::cli {
 
 namespace fs = std::filesystem;
 
+TracedInputs read_traced_inputs(const std::string& abs, const std::string& sensor_path) {
+  TracedInputs in;
+  in.table = io::read_absorption(abs);
+  in.abs_json = io::parse_json_file(abs);
+  in.sensor = io::read_sensor(sensor_path);
+  for (const auto& w : in.sensor.warnings) warn(w);
+  in.pairing = checked_geometry(in.sensor).pairing;
+  if (!in.table.mesh_sha256.empty() && in.table.mesh_sha256 != in.sensor.mesh_sha256)
+    throw InputError(abs, 0, 0, "was traced from another mesh (sha256 " + in.table.mesh_sha256.substr(0, 12) + "…, " + sensor_path + " has " +
+                                    in.sensor.mesh_sha256.substr(0, 12) + "…)");
+  return in;
+}
+
 void add_map(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("map", "Illumination maps: walls and TM faces unfolded, per source and summed, electrodes outlined (PNG, .npy, PLY)");
   struct Opts {
@@ -42,15 +55,11 @@ void add_map(CLI::App& app, Action& run) {
   cmd->callback([o, &run] {
     run = [o]() -> int {
       if (!(o->cell_mm >= 0.05 && o->cell_mm <= 1.0)) throw InputError("--cell-mm must be in [0.05, 1] mm");
-      const AbsorptionTable table = io::read_absorption(o->abs);
-      const nlohmann::json aj = io::parse_json_file(o->abs);
-      const nlohmann::json prov = aj.value("provenance", nlohmann::json::object());
-      io::LoadedSensor sensor = io::read_sensor(o->sensor);
-      for (const auto& w : sensor.warnings) warn(w);
-      const Pairing pairing = checked_geometry(sensor).pairing;
-      if (!table.mesh_sha256.empty() && table.mesh_sha256 != sensor.mesh_sha256)
-        throw InputError(o->abs, 0, 0, "was traced from another mesh (sha256 " + table.mesh_sha256.substr(0, 12) + "…, " + o->sensor + " has " +
-                                           sensor.mesh_sha256.substr(0, 12) + "…)");
+      TracedInputs in = read_traced_inputs(o->abs, o->sensor);
+      const AbsorptionTable& table = in.table;
+      const nlohmann::json& aj = in.abs_json;
+      io::LoadedSensor& sensor = in.sensor;
+      const Pairing& pairing = in.pairing;
       const fs::path out(o->out);
       for (const char* f : {"map.json", "density.npy", "stderr.npy", "map.ply"}) io::check_output_target((out / f).string());
       const study::MapLayout layout(sensor.model, o->cell_mm * units::mm);

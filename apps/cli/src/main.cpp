@@ -50,6 +50,7 @@ int run_main(int argc, char** argv) {
   cli::add_trace(app, run);
   cli::add_table(app, run);
   cli::add_map(app, run);
+  cli::add_view(app, run);
   cli::add_capacitance(app, run);
   cli::add_field(app, run);
   cli::add_electrons(app, run);

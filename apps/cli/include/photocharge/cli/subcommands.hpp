@@ -13,6 +13,7 @@ void add_inspect(CLI::App& app, Action& run);
 void add_trace(CLI::App& app, Action& run);
 void add_table(CLI::App& app, Action& run);
 void add_map(CLI::App& app, Action& run);
+void add_view(CLI::App& app, Action& run);
 void add_capacitance(CLI::App& app, Action& run);
 void add_field(CLI::App& app, Action& run);
 void add_electrons(CLI::App& app, Action& run);
