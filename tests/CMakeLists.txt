@@ -72,6 +72,9 @@ set_tests_properties(Docs.TheReadmeTourPrintsWhatItShows PROPERTIES LABELS e2e)
 add_test(NAME Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_view.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/view)
 set_tests_properties(Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover PROPERTIES LABELS e2e)
+add_test(NAME Web.TheReportLoadsOfflineWithItsViewAndSortsATable
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_report.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/report)
+set_tests_properties(Web.TheReportLoadsOfflineWithItsViewAndSortsATable PROPERTIES LABELS e2e)
 # The paper's verdicts at full length: run by scripts/test in the release tree (label "paper"),
 # not in the sanitizer tree (minutes there).
 photocharge_test(test_paper_verdicts SOURCES validation/test_paper_verdicts.cpp LINKS photocharge::io LABEL paper)

@@ -177,5 +177,16 @@
     colourOf(f) { return Array.from(col.slice(9 * f, 9 * f + 3)); },
     look(th, ph, di) { theta = th; phi = ph; if (di) dist = di; render(); },
   };
+  // Open on the total, from the first of a ring of directions that shows its brightest face.
+  layer = D.layers.length - 1;
+  sel.value = layer;
   paint();
+  const v = window.photochargeView, best = v.brightestFace();
+  for (const ph of [1.1, 2.0, 0.4])
+    for (let k = 0; k < 8; ++k) {
+      v.look(0.8 + (k * Math.PI) / 4, ph);
+      const p = v.screenOf(best);
+      if (v.faceAt(p.x, p.y) === best) return;
+    }
+  v.look(0.8, 1.1);
 })();

@@ -173,6 +173,7 @@ struct PipelineOut {
   std::string scenario_error;  ///< with PipelineRequest::scenario_errors_are_results: why the closed loop did not run
   bool field_reused = false;  ///< the capacitance is field_from's (the same mesh)
   std::vector<std::string> skipped_scenarios;  ///< photoemission scenarios not run: the actuator lacks a mode (missing_modes)
+  json view;  ///< the 3-D view's data (view_data) of the study's own trace; null without one
   /// The study's trace with its emission sites' absorptions recorded, until the electrons stage.
   std::shared_ptr<raytrace::TraceResult> recorded_trace;
   /// The field transport beside the planar one ([field]; the study's own pass only).
@@ -247,6 +248,9 @@ struct ReportInputs {
   bool has(const std::string& name) const { return figures && !figure_dir.empty() && fs::exists(figure_dir / name); }
 };
 std::string report_markdown(const ReportInputs& in);
+/// report.html: `markdown` (report.md) as one self-contained page, its figures embedded from
+/// `dir`, its tables sortable, with the 3-D view of `view` (view_data; null: none).
+std::string report_html(const std::string& markdown, const fs::path& dir, const json* view, const std::string& title);
 /// "" when the plant has both a charging and a discharging mode at its operating point; else what it lacks.
 json study_json(const ReportInputs& in, double wall_time_s);
 

@@ -18,6 +18,7 @@
 
 #include "photocharge/io/builtin_data.hpp"
 #include "photocharge/study/electrons.hpp"
+#include "photocharge/study/view.hpp"
 #include "photocharge/study/operations.hpp"
 #include "photocharge/study/plots.hpp"
 #include "photocharge/study/runtime.hpp"
@@ -224,6 +225,7 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
     if (aj.contains("systematics")) io::write_atomic((dir / "absorption.systematics.csv").string(), study::systematics_csv(aj["systematics"]));
   }
   if (full) io::write_atomic((dir / "absorption-map.ply").string(), study::absorption_map_ply(o.sensor.model, tr));
+  if (full) o.view = study::view_data(o.sensor.model, tr);
   if (to.hit_cells) {
     study::MapData md = study::illumination_map(o.sensor.model, *layout, tr);
     md.meta["provenance"] = {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"sensor", o.sensor.path},
