@@ -1,42 +1,19 @@
 // A study's report.html in headless Chromium: it loads with no console error and no network
 // request, holds the 3-D view (a canvas that is not blank), and a table sorts on a click of its
 // header (ascending, then descending). Usage: node report_test.mjs REPORT.html SCREENSHOT_DIR
-import puppeteer from "puppeteer-core";
 import path from "node:path";
 import fs from "node:fs";
+import { open, colouredFraction, fail as failed } from "./browser.mjs";
 
 const [file, shots] = process.argv.slice(2);
-const fail = (why) => { console.error("report_test: " + why); process.exit(1); };
+const fail = (why) => failed("report_test", why);
 fs.mkdirSync(shots, { recursive: true });
-const browser = await puppeteer.launch({
-  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
-  headless: "new",
-  args: ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"],
-});
+const { browser, page, errors, requests } = await open(file, 1200, 900);
 try {
-  const page = await browser.newPage();
-  await page.setViewport({ width: 1200, height: 900 });
-  const errors = [], requests = [];
-  page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
-  page.on("pageerror", (e) => errors.push(String(e)));
-  page.on("request", (r) => { if (!/^(file|data|blob):/.test(r.url())) requests.push(r.url()); });
-  await page.goto("file://" + path.resolve(file), { waitUntil: "load" });
-  await page.waitForFunction(() => window.photochargeView !== undefined, { timeout: 20000 });
   if (errors.length) fail("console errors: " + errors.join(" | "));
   if (requests.length) fail("network requests: " + requests.join(" "));
   // The 3-D view, scrolled to: its canvas holds more than the white background.
-  const coloured = await page.evaluate(() => {
-    document.getElementById("photocharge-view").scrollIntoView();
-    const c = document.querySelector("#photocharge-view canvas");
-    const g = document.createElement("canvas");
-    g.width = c.width; g.height = c.height;
-    const x = g.getContext("2d");
-    x.drawImage(c, 0, 0);
-    const d = x.getImageData(0, 0, g.width, g.height).data;
-    let n = 0;
-    for (let i = 0; i < d.length; i += 4) if (d[i] < 240 || d[i + 1] < 240 || d[i + 2] < 240) ++n;
-    return n / (d.length / 4);
-  });
+  const coloured = await colouredFraction(page);
   if (!(coloured > 0.05)) fail("the 3-D view is blank (" + coloured + " of its pixels coloured)");
   await page.screenshot({ path: path.join(shots, "report-view.png") });
   const images = await page.$$eval("img", (l) => l.filter((i) => i.complete && i.naturalWidth > 0).length);

@@ -4,41 +4,19 @@
 // file); the canvas is not blank; the brightest face of the total layer shows the top of the
 // colour scale; hovering it shows its surface's name; switching the layer repaints. Screenshots
 // of the default view and of the hover go to SCREENSHOT_DIR. Exit 1 with the reason otherwise.
-import puppeteer from "puppeteer-core";
 import path from "node:path";
 import fs from "node:fs";
+import { open, colouredFraction, fail as failed } from "./browser.mjs";
 
 const [page_file, shots] = process.argv.slice(2);
-const fail = (why) => { console.error("view_test: " + why); process.exit(1); };
+const fail = (why) => failed("view_test", why);
 fs.mkdirSync(shots, { recursive: true });
-const browser = await puppeteer.launch({
-  executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
-  headless: "new",
-  args: ["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader", "--window-size=1100,800"],
-});
+const { browser, page, errors, requests } = await open(page_file, 1100, 800);
 try {
-  const page = await browser.newPage();
-  await page.setViewport({ width: 1100, height: 800 });
-  const errors = [], requests = [];
-  page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
-  page.on("pageerror", (e) => errors.push(String(e)));
-  page.on("request", (r) => { if (!/^(file|data|blob):/.test(r.url())) requests.push(r.url()); });
-  await page.goto("file://" + path.resolve(page_file), { waitUntil: "load" });
-  await page.waitForFunction(() => window.photochargeView !== undefined, { timeout: 20000 });
   if (errors.length) fail("console errors: " + errors.join(" | "));
   if (requests.length) fail("network requests: " + requests.join(" "));
   // Not blank: the canvas holds more than the white background.
-  const coloured = await page.evaluate(() => {
-    const c = document.querySelector("#photocharge-view canvas");
-    const g = document.createElement("canvas");
-    g.width = c.width; g.height = c.height;
-    const x = g.getContext("2d");
-    x.drawImage(c, 0, 0);
-    const d = x.getImageData(0, 0, g.width, g.height).data;
-    let n = 0;
-    for (let i = 0; i < d.length; i += 4) if (d[i] < 240 || d[i + 1] < 240 || d[i + 2] < 240) ++n;
-    return n / (d.length / 4);
-  });
+  const coloured = await colouredFraction(page);
   if (!(coloured > 0.05)) fail("the canvas is blank (" + coloured + " of its pixels coloured)");
   await page.screenshot({ path: path.join(shots, "view.png") });
   // The brightest face of the total layer: from a view that shows it, its pixel is the top of the scale.

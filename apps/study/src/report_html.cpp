@@ -10,18 +10,6 @@ namespace photocharge::study {
 
 namespace {
 
-std::string escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '<') o += "&lt;";
-    else if (c == '>') o += "&gt;";
-    else if (c == '&') o += "&amp;";
-    else if (c == '"') o += "&quot;";
-    else o += c;
-  }
-  return o;
-}
-
 std::string base64(const std::string& bytes) {
   static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string o;
@@ -46,7 +34,7 @@ std::string inline_md(const std::string& s, const fs::path& dir) {
     if (s[i] == '`') {
       const std::size_t j = s.find('`', i + 1);
       if (j != std::string::npos) {
-        o += "<code>" + escape(s.substr(i + 1, j - i - 1)) + "</code>";
+        o += "<code>" + html_escape(s.substr(i + 1, j - i - 1)) + "</code>";
         i = j + 1;
         continue;
       }
@@ -59,14 +47,14 @@ std::string inline_md(const std::string& s, const fs::path& dir) {
         std::ostringstream bytes;
         bytes << in.rdbuf();
         if (in && !bytes.str().empty())
-          o += "<img alt=\"" + escape(alt) + "\" src=\"data:image/png;base64," + base64(bytes.str()) + "\">";
+          o += "<img alt=\"" + html_escape(alt) + "\" src=\"data:image/png;base64," + base64(bytes.str()) + "\">";
         else
-          o += "<em>(figure " + escape(file) + " not drawn)</em>";
+          o += "<em>(figure " + html_escape(file) + " not drawn)</em>";
         i = end + 1;
         continue;
       }
     }
-    o += escape(std::string(1, s[i]));
+    o += html_escape(std::string(1, s[i]));
     ++i;
   }
   return o;
@@ -122,7 +110,7 @@ document.querySelectorAll("table.sortable").forEach((table) => {
 
 std::string report_html(const std::string& markdown, const fs::path& dir, const json* view, const std::string& title) {
   std::ostringstream o;
-  o << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << escape(title) << "</title>\n<style>\n"
+  o << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << html_escape(title) << "</title>\n<style>\n"
        "body{font:14px/1.45 sans-serif;margin:1em auto;max-width:1100px;padding:0 1.5em;color:#111}\n"
        "table{border-collapse:collapse;margin:.6em 0;font-size:13px}th,td{border:1px solid #ccc;padding:2px 7px;text-align:left}\n"
        "th{background:#f0f0f0;cursor:pointer}th[data-order=up]::after{content:' ▲'}th[data-order=down]::after{content:' ▼'}\n"

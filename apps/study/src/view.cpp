@@ -22,6 +22,15 @@ std::string script_safe(const std::string& s) {
   }
   return o;
 }
+/// A number with `digits` significant digits (the page's size, not its precision, is at stake).
+double rounded(double v, int digits) {
+  if (v == 0 || !std::isfinite(v)) return v;
+  char b[40];
+  std::snprintf(b, sizeof b, "%.*g", digits, v);
+  return std::strtod(b, nullptr);
+}
+}  // namespace
+
 std::string html_escape(const std::string& s) {
   std::string o;
   for (char c : s) {
@@ -33,14 +42,6 @@ std::string html_escape(const std::string& s) {
   }
   return o;
 }
-/// A number with `digits` significant digits (the page's size, not its precision, is at stake).
-double rounded(double v, int digits) {
-  if (v == 0 || !std::isfinite(v)) return v;
-  char b[40];
-  std::snprintf(b, sizeof b, "%.*g", digits, v);
-  return std::strtod(b, nullptr);
-}
-}  // namespace
 
 nlohmann::json view_data(const SensorModel& m, const raytrace::TraceResult& r) {
   const std::size_t nt = m.triangles.size(), ns = r.triangle_absorbed.size();

@@ -10,6 +10,9 @@
 
 namespace photocharge::study {
 
+/// Text for HTML: <, >, & and " as entities (the view page's and report.html's).
+std::string html_escape(const std::string& text);
+
 /// The view's data: the mesh (mm), each face's surface, and per layer (each source, then the
 /// total) the absorbed power density per face in W/m² per W emitted (the trace's per-triangle
 /// tallies over the face's area, as in ABSORPTION's map.ply). Throws std::runtime_error when the
