@@ -1,9 +1,14 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# photocharge_test(<name> SOURCES ... LINKS ... [LABEL unit|validation|e2e])
+# photocharge_test(<name> SOURCES ... LINKS ... [LABEL unit|validation|e2e] [COST seconds])
+# COST: about how long the executable's longest test runs, so that a fresh tree (no
+# CTestCostData.txt yet) starts the long tests first and -j does not end on one of them.
 function(photocharge_test name)
-  cmake_parse_arguments(ARG "" "LABEL" "SOURCES;LINKS" ${ARGN})
+  cmake_parse_arguments(ARG "" "LABEL;COST" "SOURCES;LINKS" ${ARGN})
+  if(NOT ARG_COST)
+    set(ARG_COST 0)
+  endif()
   if(NOT ARG_LABEL)
     if(name MATCHES "^test_cli")
       set(ARG_LABEL e2e)
@@ -20,7 +25,7 @@ function(photocharge_test name)
     PHOTOCHARGE_BIN="$<TARGET_FILE:photocharge>"
     PHOTOCHARGE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(${name} photocharge)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${ARG_LABEL})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${ARG_LABEL} COST ${ARG_COST})
 endfunction()
 
 photocharge_test(test_geometry SOURCES test_geometry.cpp LINKS photocharge::io)
@@ -31,28 +36,28 @@ target_include_directories(test_raytrace_validation PRIVATE ${RANDOM123_INCLUDE_
 # The capacitance against closed forms needs 1e5-1e6 walks a case: release tree only (label
 # "slow", not in the sanitizer run); test_electrostatics runs the same code on a few thousand
 # walks under the sanitizers.
-photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics LABEL slow)
+photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance_validation.cpp LINKS photocharge::electrostatics LABEL slow COST 27)
 # The field against closed forms and the walk on spheres: meshes of 1e5 tetrahedra (release only).
-photocharge_test(test_field_validation SOURCES validation/test_field_validation.cpp LINKS photocharge::study LABEL slow)
+photocharge_test(test_field_validation SOURCES validation/test_field_validation.cpp LINKS photocharge::study LABEL slow COST 150)
 # Photoelectrons through the field against closed forms (release only).
-photocharge_test(test_electron_validation SOURCES validation/test_electron_validation.cpp LINKS photocharge::study LABEL slow)
+photocharge_test(test_electron_validation SOURCES validation/test_electron_validation.cpp LINKS photocharge::study LABEL slow COST 30)
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
-photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io)
-photocharge_test(test_cli_electrons SOURCES e2e/test_cli_electrons.cpp LINKS photocharge::io)
+photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io COST 45)
+photocharge_test(test_cli_electrons SOURCES e2e/test_cli_electrons.cpp LINKS photocharge::io COST 38)
 photocharge_test(test_cli_checks SOURCES e2e/test_cli_checks.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)
 photocharge_test(test_cli_emission SOURCES e2e/test_cli_emission.cpp LINKS photocharge::io)
 photocharge_test(test_control SOURCES test_control.cpp LINKS photocharge::control)
 photocharge_test(test_cli_simulate SOURCES e2e/test_cli_simulate.cpp LINKS photocharge::io)
-photocharge_test(test_cli_run SOURCES e2e/test_cli_run.cpp LINKS photocharge::io)
-photocharge_test(test_cli_sweep SOURCES e2e/test_cli_sweep.cpp LINKS photocharge::io)
+photocharge_test(test_cli_run SOURCES e2e/test_cli_run.cpp LINKS photocharge::io COST 50)
+photocharge_test(test_cli_sweep SOURCES e2e/test_cli_sweep.cpp LINKS photocharge::io COST 35)
 photocharge_test(test_cli_map SOURCES e2e/test_cli_map.cpp LINKS photocharge::io)
 photocharge_test(test_cli_systematics SOURCES e2e/test_cli_systematics.cpp LINKS photocharge::io)
-photocharge_test(test_cli_hostile SOURCES e2e/test_cli_hostile.cpp LINKS photocharge::io)
-photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS photocharge::io)
-photocharge_test(test_cli_transactions SOURCES e2e/test_cli_transactions.cpp LINKS photocharge::io)
+photocharge_test(test_cli_hostile SOURCES e2e/test_cli_hostile.cpp LINKS photocharge::io COST 40)
+photocharge_test(test_cli_interrupt SOURCES e2e/test_cli_interrupt.cpp LINKS photocharge::io COST 30)
+photocharge_test(test_cli_transactions SOURCES e2e/test_cli_transactions.cpp LINKS photocharge::io COST 80)
 # The dependency rule of DESIGN.md's module table, from the code's own includes.
 add_test(NAME Layers.IncludesFollowTheModuleTable COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/check_layers.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(Layers.IncludesFollowTheModuleTable PROPERTIES LABELS unit)
@@ -67,7 +72,7 @@ set_tests_properties(Docs.NoDevelopmentHistoryInTheReadmeOrTheSite Docs.TheHisto
 add_test(NAME Docs.TheBlockRunnerCatchesAChangedOutput COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge> --self-test)
 add_test(NAME Docs.TheReadmeTourPrintsWhatItShows COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR}/README.md)
 set_tests_properties(Docs.TheBlockRunnerCatchesAChangedOutput PROPERTIES LABELS unit)
-set_tests_properties(Docs.TheReadmeTourPrintsWhatItShows PROPERTIES LABELS e2e)
+set_tests_properties(Docs.TheReadmeTourPrintsWhatItShows PROPERTIES LABELS e2e COST 45)
 # The 3-D view in headless Chromium (screenshots in Testing/artefacts/view).
 add_test(NAME Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_view.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/view)
@@ -87,7 +92,7 @@ if(TARGET photocharge_python)
   set(photocharge_py_env "PYTHONPATH=${CMAKE_BINARY_DIR}/python" "PHOTOCHARGE_BIN=$<TARGET_FILE:photocharge>"
                          "PHOTOCHARGE_SOURCE=${PROJECT_SOURCE_DIR}" "MPLBACKEND=Agg")
   add_test(NAME Python.pytest COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests)
-  set_tests_properties(Python.pytest PROPERTIES ENVIRONMENT "${photocharge_py_env}" TIMEOUT 900 LABELS python)
+  set_tests_properties(Python.pytest PROPERTIES ENVIRONMENT "${photocharge_py_env}" TIMEOUT 900 LABELS python COST 60)
   file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/notebook)
   add_test(NAME Python.notebook
            COMMAND ${Python3_EXECUTABLE} -m nbconvert --to notebook --execute --ExecutePreprocessor.timeout=600
@@ -107,6 +112,6 @@ if(PHOTOCHARGE_MPI)
   if(PHOTOCHARGE_MPIRUN)
     add_test(NAME Mpi.RanksGiveTheOneProcessResultsAndFailTogether
              COMMAND bash ${PROJECT_SOURCE_DIR}/tests/mpi/check_mpi.sh $<TARGET_FILE:photocharge> ${Python3_EXECUTABLE})
-    set_tests_properties(Mpi.RanksGiveTheOneProcessResultsAndFailTogether PROPERTIES TIMEOUT 900 LABELS mpi)
+    set_tests_properties(Mpi.RanksGiveTheOneProcessResultsAndFailTogether PROPERTIES TIMEOUT 900 LABELS mpi COST 65)
   endif()
 endif()
