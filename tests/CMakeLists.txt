@@ -25,7 +25,8 @@ function(photocharge_test name)
     PHOTOCHARGE_BIN="$<TARGET_FILE:photocharge>"
     PHOTOCHARGE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   add_dependencies(${name} photocharge)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${ARG_LABEL} COST ${ARG_COST})
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900 LABELS ${ARG_LABEL} COST ${ARG_COST}
+                       ENVIRONMENT "PHOTOCHARGE_VALIDATION_DIR=${CMAKE_BINARY_DIR}/Testing/validation")
 endfunction()
 
 photocharge_test(test_geometry SOURCES test_geometry.cpp LINKS photocharge::io)
@@ -73,6 +74,14 @@ add_test(NAME Docs.TheBlockRunnerCatchesAChangedOutput COMMAND /usr/bin/python3 
 add_test(NAME Docs.TheReadmeTourPrintsWhatItShows COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR}/README.md)
 set_tests_properties(Docs.TheBlockRunnerCatchesAChangedOutput PROPERTIES LABELS unit)
 set_tests_properties(Docs.TheReadmeTourPrintsWhatItShows PROPERTIES LABELS e2e COST 45)
+# The tutorials' marked blocks (commands, files, Python), each page in its own fresh folder with a
+# link to the examples.
+foreach(page redesign review closed-loop)
+  add_test(NAME Docs.Tutorial.${page}
+           COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge>
+                   --source ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/docs/tutorials/${page}.md)
+  set_tests_properties(Docs.Tutorial.${page} PROPERTIES LABELS e2e COST 60 TIMEOUT 900)
+endforeach()
 # The 3-D view in headless Chromium (screenshots in Testing/artefacts/view).
 add_test(NAME Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_view.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/view)
@@ -93,6 +102,10 @@ if(TARGET photocharge_python)
                          "PHOTOCHARGE_SOURCE=${PROJECT_SOURCE_DIR}" "MPLBACKEND=Agg")
   add_test(NAME Python.pytest COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/python/tests)
   set_tests_properties(Python.pytest PROPERTIES ENVIRONMENT "${photocharge_py_env}" TIMEOUT 900 LABELS python COST 60)
+  add_test(NAME Docs.Tutorial.python
+           COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge>
+                   --source ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/docs/tutorials/python.md)
+  set_tests_properties(Docs.Tutorial.python PROPERTIES ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python" LABELS python TIMEOUT 900)
   file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/notebook)
   add_test(NAME Python.notebook
            COMMAND ${Python3_EXECUTABLE} -m nbconvert --to notebook --execute --ExecutePreprocessor.timeout=600
@@ -113,5 +126,9 @@ if(PHOTOCHARGE_MPI)
     add_test(NAME Mpi.RanksGiveTheOneProcessResultsAndFailTogether
              COMMAND bash ${PROJECT_SOURCE_DIR}/tests/mpi/check_mpi.sh $<TARGET_FILE:photocharge> ${Python3_EXECUTABLE})
     set_tests_properties(Mpi.RanksGiveTheOneProcessResultsAndFailTogether PROPERTIES TIMEOUT 900 LABELS mpi COST 65)
+    add_test(NAME Docs.Tutorial.mpi
+             COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/docs/run_blocks.py $<TARGET_FILE:photocharge>
+                     --source ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/docs/tutorials/mpi.md)
+    set_tests_properties(Docs.Tutorial.mpi PROPERTIES LABELS mpi TIMEOUT 900)
   endif()
 endif()

@@ -95,7 +95,9 @@ void expect_each_edit_refused(const json& base, const std::vector<JsonEdit>& edi
 
 const char* kTinyStudy =
     "[trace]\nphotons = 20000\n[emission]\nbias_V = [-1.0, 1.0]\n"
-    "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = [\"s.toml\"]\nphotoemission = []\n";
+    "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = [\"s.toml\"]\nphotoemission = []\n"
+    // The field transport's stages are tested in test_cli_run and test_cli_electrons; here they would only add time.
+    "[field]\ntransport = \"planar\"\n";
 
 const char* kScenario =
     "[simulation]\nduration_s = 20.0\nstep_s = 0.01\ncontrol_period_s = 0.01\nrecord_period_s = 1.0\n"

@@ -18,7 +18,9 @@ namespace {
 const char* kBase =
     "[trace]\nphotons = 20000\nseed = 2\n"
     "[emission]\nbias_V = [-1.0, 1.0]\nvtm_min_V = -1.0\nvtm_step_V = 0.05\nvtm_max_V = 1.0\n"
-    "[scenarios]\nduration_s = 40.0\nhold_s = 10.0\n";
+    "[scenarios]\nduration_s = 40.0\nhold_s = 10.0\n"
+    // A sweep point runs the planar plant; the study's own field pass is tested in test_cli_run.
+    "[field]\ntransport = \"planar\"\n";
 
 struct Csv {
   std::vector<std::string> head;

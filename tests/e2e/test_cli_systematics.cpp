@@ -105,7 +105,7 @@ TEST(CliSystematics, AStudyMovesTheGeneratorsPortsAndReportsTheShifts) {
   test::write_text(dir / "study.toml",
                    "[trace]\nphotons = 20000\n[emission]\nbias_V = [-1.0, 1.0]\nvtm_min_V = -1.0\nvtm_step_V = 0.05\nvtm_max_V = 1.0\n"
                    "[scenarios]\nduration_s = 20.0\nhold_s = 5.0\n"
-                   "[systematics]\nport_position_mm = 0.2\ndiffuse_fraction = 0.2\nphotons = 10000\n");
+                   "[systematics]\nport_position_mm = 0.2\ndiffuse_fraction = 0.2\nphotons = 10000\n[field]\ntransport = \"planar\"\n");
   const auto r = test::run("run study.toml --out res", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json sy = json::parse(test::read_text(dir / "res/absorption.json"))["systematics"];

@@ -299,7 +299,9 @@ const std::string kPaper = PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml
 const char* kStudyBase =
     "[trace]\nphotons = 20000\nseed = 2\n"
     "[emission]\nbias_V = [-1.0, 1.0]\nvtm_min_V = -1.0\nvtm_step_V = 0.05\nvtm_max_V = 1.0\n"
-    "[scenarios]\nduration_s = 40.0\nhold_s = 10.0\n";
+    "[scenarios]\nduration_s = 40.0\nhold_s = 10.0\n"
+    // One staging folder holds every stage, the field's too; without them the runs take a third.
+    "[field]\ntransport = \"planar\"\n";
 }  // namespace
 
 TEST(CliTransactions, OutputFoldersAreCheckedBeforeTheWork) {

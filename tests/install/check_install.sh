@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The installed package: `cmake --install` into a fresh prefix, then the README's "From C++"
-# consumer (its CMakeLists.txt and source, extracted from README.md) is configured with
+# consumer (its CMakeLists.txt and source, extracted from docs/tutorials/cpp.md) is configured with
 # find_package(photocharge), built and run, and its output compared with the same computation
 # through the installed Python module and the installed binary's --version.
 # Usage: check_install.sh BUILD_DIR SOURCE_DIR PYTHON

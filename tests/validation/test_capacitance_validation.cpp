@@ -12,6 +12,7 @@
 #include "photocharge/common/units.hpp"
 #include "photocharge/electrostatics/capacitance.hpp"
 #include "capacitance_meshes.hpp"
+#include "record.hpp"
 
 using namespace photocharge;
 using namespace photocharge::electrostatics;
@@ -44,12 +45,14 @@ TEST(Capacitance, ConcentricSpheresMatchTheClosedFormWithinTheMeshBracket) {
   EXPECT_LT(r.C_T_stderr_F / r.C_T_F, 1.5e-3);
   EXPECT_GT(r.C_T_F, lo - 3 * r.C_T_stderr_F) << r.C_T_F / exact;
   EXPECT_LT(r.C_T_F, hi + 3 * r.C_T_stderr_F) << r.C_T_F / exact;
-  EXPECT_NEAR(r.C_T_F, exact, 5e-3 * exact);
+  VALIDATE_REL("spheres 10 / 20 mm (icosphere level 4): C_T", r.C_T_F, exact, 5e-3,
+               "4 pi eps0 / (1/a - 1/b); the mesh bracket (< 0.25 %) plus 1.7 sigma");
   // Enclosed: nothing couples outside, and the housing's coupling is all of C_T.
   EXPECT_EQ(r.escaped_walks, 0);
   EXPECT_EQ(r.outside_F, 0.0);
   ASSERT_EQ(r.housing.size(), 1u);
-  EXPECT_NEAR(r.housing[0].C_F, r.C_T_F, 3 * std::hypot(r.housing[0].stderr_F, r.C_T_stderr_F));
+  VALIDATE_NEAR("the outer sphere's coupling (F)", r.housing[0].C_F, r.C_T_F, 3 * std::hypot(r.housing[0].stderr_F, r.C_T_stderr_F),
+                "all of C_T (the TM is enclosed); 3 combined sigma");
 }
 
 TEST(Capacitance, EachHemisphereOfTheOuterSphereTakesHalf) {
@@ -59,10 +62,13 @@ TEST(Capacitance, EachHemisphereOfTheOuterSphereTakesHalf) {
   const SensorModel m = split_spheres(0.01, 0.02);
   const CapacitanceResult r = tm_capacitance(m, options(2e-3));
   ASSERT_EQ(r.housing.size(), 2u);
-  for (const auto& h : r.housing) EXPECT_NEAR(h.C_F, 0.5 * r.C_T_F, 3 * std::hypot(h.stderr_F, 0.5 * r.C_T_stderr_F)) << h.surface;
+  for (const auto& h : r.housing)
+    VALIDATE_NEAR("hemisphere (surface " + std::to_string(h.surface) + "): coupling (F)", h.C_F, 0.5 * r.C_T_F, 3 * std::hypot(h.stderr_F, 0.5 * r.C_T_stderr_F),
+                  "C_T / 2 by the z -> -z symmetry; 3 combined sigma");
   EXPECT_NEAR(r.housing[0].C_F, r.housing[1].C_F, 3 * std::hypot(r.housing[0].stderr_F, r.housing[1].stderr_F));
   // The sum rule: the housing surfaces together carry C_T (the TM is enclosed).
-  EXPECT_NEAR(r.housing[0].C_F + r.housing[1].C_F, r.C_T_F, 3 * std::hypot(r.housing_sum_stderr_F, r.C_T_stderr_F));
+  VALIDATE_NEAR("both hemispheres together (F)", r.housing[0].C_F + r.housing[1].C_F, r.C_T_F, 3 * std::hypot(r.housing_sum_stderr_F, r.C_T_stderr_F),
+                "C_T, the sum rule of an enclosed TM; 3 combined sigma");
   EXPECT_NEAR(r.housing_sum_F, r.housing[0].C_F + r.housing[1].C_F, 1e-9 * r.C_T_F);
   EXPECT_EQ(r.escaped_walks, 0);
 }
@@ -75,8 +81,9 @@ TEST(Capacitance, AnIsolatedSphereHasFourPiEps0R) {
   const double in = inscribed_fraction(m, 0, m.triangles.size(), 0.01);
   const CapacitanceResult r = tm_capacitance(m, options(4e-3));
   const double lo = 4 * units::pi * kEps0 * in * 0.01, hi = 4 * units::pi * kEps0 * 0.01;
-  EXPECT_GT(r.C_T_F, lo - 3 * r.C_T_stderr_F);
-  EXPECT_LT(r.C_T_F, hi + 3 * r.C_T_stderr_F);
+  VALIDATE_AT_LEAST("isolated 10 mm sphere: C_T (F)", r.C_T_F, lo - 3 * r.C_T_stderr_F,
+                    "4 pi eps0 r at the inscribed radius, less 3 sigma");
+  VALIDATE_AT_MOST("isolated 10 mm sphere: C_T (F)", r.C_T_F, hi + 3 * r.C_T_stderr_F, "4 pi eps0 r at the vertex radius, plus 3 sigma");
   EXPECT_TRUE(r.housing.empty());
   EXPECT_NEAR(r.outside_F, r.C_T_F, 3 * std::hypot(r.outside_stderr_F, r.C_T_stderr_F));
 }
@@ -84,13 +91,14 @@ TEST(Capacitance, AnIsolatedSphereHasFourPiEps0R) {
 TEST(Capacitance, ACubeInABoxExceedsTheParallelPlateSumAndTendsToItAsTheGapCloses) {
   const double a = 0.02;
   double previous_excess = 1e9;
-  for (double g : {0.004, 0.001}) {
-    const CapacitanceResult r = tm_capacitance(cube_in_box(a, g), options(2e-3));
-    const double plates = 6 * kEps0 * a * a / g;
+  for (double gap : {0.004, 0.001}) {
+    const CapacitanceResult r = tm_capacitance(cube_in_box(a, gap), options(2e-3));
+    const double plates = 6 * kEps0 * a * a / gap;
     const double excess = r.C_T_F / plates - 1;
     // Fringe fields at the edges and corners add capacitance.
-    EXPECT_GT(excess, 3 * r.C_T_stderr_F / plates) << g;
-    EXPECT_LT(excess, previous_excess) << g;
+    VALIDATE_AT_LEAST("20 mm cube in a box, gap " + g(gap * 1e3) + " mm: C_T / parallel plates - 1", excess, 3 * r.C_T_stderr_F / plates,
+                      "fringe fields add capacitance: above 3 sigma of zero");
+    EXPECT_LT(excess, previous_excess) << gap;
     previous_excess = excess;
   }
   // At g / a = 0.05 the edges add about g / a of the parallel-plate value (an edge strip of width
@@ -108,7 +116,8 @@ TEST(Capacitance, DeterministicForASeedWhateverTheThreadsAndConsistentAcrossSeed
   for (std::size_t k = 0; k < a.housing.size(); ++k) EXPECT_EQ(a.housing[k].C_F, b.housing[k].C_F);
   const CapacitanceResult c = tm_capacitance(m, options(5e-3, 2, 8));
   EXPECT_NE(a.C_T_F, c.C_T_F);
-  EXPECT_NEAR(a.C_T_F, c.C_T_F, 4 * std::hypot(a.C_T_stderr_F, c.C_T_stderr_F));
+  VALIDATE_NEAR("C_T with seed 2 against seed 1 (F)", c.C_T_F, a.C_T_F, 4 * std::hypot(a.C_T_stderr_F, c.C_T_stderr_F),
+                "independent seeds agree; 4 combined sigma");
 }
 
 TEST(Capacitance, RefusesAnOpenOrMissingTestMassAndBadOptions) {

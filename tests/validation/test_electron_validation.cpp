@@ -9,6 +9,7 @@
 #include <cmath>
 
 #include "../capacitance_meshes.hpp"
+#include "record.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/electrostatics/field.hpp"
 #include "photocharge/emission/model.hpp"
@@ -68,6 +69,8 @@ TEST(Electrons, ParallelPlateLimitIsThePlanarEscapeFraction) {
                                          {EnergyDistribution::triangular, AngularDistribution::cosine, 0.2},
                                          {EnergyDistribution::uniform, AngularDistribution::cosine},
                                          {EnergyDistribution::fowler_dubridge, AngularDistribution::cosine, 0.2, 293.15}};
+  const char* law[] = {"triangular, normal", "uniform, normal", "Fowler-DuBridge 293 K, normal",
+                       "triangular, cosine", "uniform, cosine", "Fowler-DuBridge 293 K, cosine"};
   const double E = 1.0;
   const long long N = 400000;
   for (std::size_t k = 0; k < specs.size(); ++k) {
@@ -83,8 +86,8 @@ TEST(Electrons, ParallelPlateLimitIsThePlanarEscapeFraction) {
       const double f = fraction(land, {1, 2});
       const double F = emission::escape_fraction(b * E, E, specs[k]);
       const double sigma = std::sqrt(std::max(F * (1 - F), 1.0 / N) / N);
-      EXPECT_LE(std::abs(f - F), 3 * sigma) << "law " << k << " B/E " << b << " F " << F << " measured " << f;
-      EXPECT_LE(std::abs(f - F), 2e-3) << "law " << k << " B/E " << b;
+      VALIDATE_NEAR(std::string(law[k]) + ", barrier " + g(b) + " E: fraction crossing 1 mm", f, F, std::min(3 * sigma, 2e-3),
+                    "the planar model's escape fraction F(eV), closed form; 3 binomial sigma and 2e-3");
     }
   }
 }
@@ -136,9 +139,11 @@ TEST(Electrons, ConcentricSpheresObeyEnergyAndAngularMomentum) {
     }
     P /= 3.0 * n;
     const double sigma = std::sqrt(P * (1 - P) / static_cast<double>(L.size()));
-    EXPECT_LE(std::abs(f - P), 3 * sigma) << "V " << V << " closed form " << P << " measured " << f;
+    VALIDATE_NEAR("spheres 10 / 20 mm, TM at +" + g(V) + " V, 1 eV cosine: fraction reaching the outer sphere", f, P, 3 * sigma,
+                  "energy and angular momentum: eps (1 - (a/b)^2 sin^2 theta) >= eV, integrated by Simpson's rule; 3 binomial sigma");
     // Energy: kinetic plus potential at landing equals the start's over all 2e5 flights.
-    EXPECT_LE(land.max_energy_error_eV, 1e-9) << V;
+    VALIDATE_AT_MOST("largest energy error over " + g(static_cast<double>(L.size())) + " flights (eV)", land.max_energy_error_eV, 1e-9,
+                     "kinetic + potential energy conserved");
   }
 }
 
@@ -179,7 +184,8 @@ TEST(Electrons, WithoutAFieldLambertianElectronsFollowTheViewFactor) {
   EXPECT_EQ(land.stuck, 0);
   const double f = fraction(land, {2});
   const double sigma = std::sqrt(F * (1 - F) / static_cast<double>(L.size()));
-  EXPECT_LE(std::abs(f - F), 3 * sigma) << "view factor " << F << " measured " << f;
+  VALIDATE_NEAR("no field, Lambertian: fraction landing on the facing plate", f, F, 3 * sigma,
+                "view factor of a point to a parallel rectangle (Howell's catalogue, B-3); 3 binomial sigma");
   EXPECT_EQ(fraction(land, {0}), 0.0);  // nothing returns to the TM without a field
 }
 
@@ -310,8 +316,10 @@ TEST(Electrons, OnParallelPlatesTheFieldPlantIsThePlanarPlant) {
     const std::size_t s = md.source == "a" ? 0 : 1, k = md.bias_V > 0 ? 0 : 1;
     return units::elementary_charge_C * err[s][k][60] * 1e-9 / *cfg.tm_capacitance_F * 1e3;  // mV/s at V_TM = 0 (index 60)
   };
-  EXPECT_LE(std::abs(af.rho_pos_mV_per_s - ap.rho_pos_mV_per_s), 3 * sigma_rho(ap.positive_mode)) << ap.rho_pos_mV_per_s << " vs " << af.rho_pos_mV_per_s;
-  EXPECT_LE(std::abs(af.rho_neg_mV_per_s - ap.rho_neg_mV_per_s), 3 * sigma_rho(ap.negative_mode)) << ap.rho_neg_mV_per_s << " vs " << af.rho_neg_mV_per_s;
+  VALIDATE_NEAR("wide parallel plates: the field plant's rho+ (mV/s)", af.rho_pos_mV_per_s, ap.rho_pos_mV_per_s, 3 * sigma_rho(ap.positive_mode),
+                "the planar plant's rho+; 3 sigma of the traced rate");
+  VALIDATE_NEAR("the field plant's rho- (mV/s)", af.rho_neg_mV_per_s, ap.rho_neg_mV_per_s, 3 * sigma_rho(ap.negative_mode),
+                "the planar plant's rho-; 3 sigma of the traced rate");
   // Every mode's equilibrium: within 3 sigma of the rate there over the slope there.
   for (std::size_t i = 0; i < ap.modes.size(); ++i) {
     const auto& p = ap.modes[i];
@@ -323,7 +331,8 @@ TEST(Electrons, OnParallelPlatesTheFieldPlantIsThePlanarPlant) {
     const std::size_t j = static_cast<std::size_t>(std::lround((v + 1.5) / 0.025));
     const double slope = std::abs(planar.rate_slope_vtm(static_cast<int>(s), 1.0, p.bias_V, v));
     ASSERT_GT(slope, 0);
-    EXPECT_LE(std::abs(*f.equilibrium_V - v), 3 * err[s][k][j] / slope) << p.source << " " << p.bias_V << ": " << v << " vs " << *f.equilibrium_V;
+    VALIDATE_NEAR("equilibrium of source " + p.source + " at " + g(p.bias_V) + " V bias (V)", *f.equilibrium_V, v, 3 * err[s][k][j] / slope,
+                  "the planar plant's equilibrium; 3 sigma of the rate over the slope");
   }
 }
 

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "../capacitance_meshes.hpp"
+#include "record.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/electrostatics/capacitance.hpp"
@@ -54,11 +55,16 @@ TEST(Field, ConcentricSpheresPotentialCapacitanceAndConvergence) {
     EXPECT_NEAR(r.tm_coupling_F[1] / r.maxwell_F(0, 0), 1.0, 1e-10);
   }
   // P2 at level 4 (h = 1.25 mm, 5120 faces per sphere): <= 0.5 % of the unit potential, C within 0.3 %.
-  EXPECT_LE(err_p2[2], 5e-3) << err_p2[0] << " " << err_p2[1];
-  EXPECT_LE(err_c[2], 3e-3) << err_c[0] << " " << err_c[1];
+  VALIDATE_AT_MOST("spheres 10 / 20 mm, P2, h = 1.25 mm: largest potential error at the nodes (of 1 V)", err_p2[2], 5e-3,
+                   "(1/r - 1/b) / (1/a - 1/b)");
+  VALIDATE_AT_MOST("the same: |C / C_exact - 1|", err_c[2], 3e-3, "C = 4 pi eps0 a b / (b - a)");
   // The rate: each halving of h divides the potential's error by about 4 (order 2: at least 2^1.6).
-  for (int k = 0; k < 2; ++k) EXPECT_GE(err_p2[static_cast<std::size_t>(k)] / err_p2[static_cast<std::size_t>(k) + 1], std::pow(2.0, 1.6)) << k;
-  for (int k = 0; k < 2; ++k) EXPECT_GE(err_c[static_cast<std::size_t>(k)] / err_c[static_cast<std::size_t>(k) + 1], std::pow(2.0, 1.6)) << k;
+  for (std::size_t k = 0; k < 2; ++k) {
+    VALIDATE_AT_LEAST("potential error ratio, h = " + g(10.0 / std::pow(2.0, static_cast<double>(k) + 1)) + " mm to half of it", err_p2[k] / err_p2[k + 1],
+                      std::pow(2.0, 1.6), "order 2 in h (the facets' geometric error): 4, at least 2^1.6");
+    VALIDATE_AT_LEAST("capacitance error ratio, h = " + g(10.0 / std::pow(2.0, static_cast<double>(k) + 1)) + " mm to half of it", err_c[k] / err_c[k + 1],
+                      std::pow(2.0, 1.6), "order 2 in h: at least 2^1.6");
+  }
 }
 
 /// C of a sphere (radius a, centre z = d) inside a grounded sphere (radius b, centre 0) by images:
@@ -92,7 +98,8 @@ TEST(Field, EccentricSpheresMatchTheImageSeries) {
   // The series against the concentric closed form at d -> 0 (a check of the series itself).
   EXPECT_NEAR(eccentric_images(a, b, 1e-9) / spheres(a, b), 1.0, 1e-6);
   const FieldResult r = basis(m, b - a - d, 0.00125, 2);
-  EXPECT_NEAR(r.maxwell_F(0, 0) / exact, 1.0, 5e-3) << r.maxwell_F(0, 0) / units::pF << " pF vs " << exact / units::pF;
+  VALIDATE_REL("spheres 10 / 20 mm, centres 4 mm apart, P2: C", r.maxwell_F(0, 0), exact, 5e-3,
+               "image-charge series (converged to 1e-16); 0.5 %");
 }
 
 // A slab TM (40 x 40 x 4 mm) 2 mm below the housing's +z wall, whose central 16 x 16 mm is an
@@ -118,11 +125,11 @@ TEST(Field, GuardedParallelPlatesGiveVOverDAtTheCentre) {
   for (const double z : {0.0025, 0.003, 0.0035}) {
     const Eigen::Vector3d p(0.0003, -0.0002, z);
     const Eigen::Vector3d e_tm = ev.field(r.basis[0], p), e_el = ev.field(r.basis[1], p);
-    EXPECT_NEAR(e_tm.norm() * d, 1.0, 1e-3) << z;
+    VALIDATE_NEAR("guarded plates (d = 2 mm), TM at 1 V: |E| d at z = " + g(z * 1e3) + " mm (V)", e_tm.norm() * d, 1.0, 1e-3, "V / d of parallel plates; 1e-3");
     EXPECT_NEAR(e_el.norm() * d, 1.0, 1e-3) << z;
     EXPECT_GT(e_tm.z(), 0);
     EXPECT_LT(e_el.z(), 0);
-    EXPECT_NEAR(ev.potential(r.basis[0], p), 1 - (z - 0.002) / d, 1e-3);
+    VALIDATE_NEAR("the potential there (V)", ev.potential(r.basis[0], p), 1 - (z - 0.002) / d, 1e-3, "linear between the plates; 1e-3");
   }
   // The Maxwell matrix: symmetric, off-diagonal negative, rows summing to the coupling to ground.
   EXPECT_NEAR(r.maxwell_F(0, 1) / r.maxwell_F(1, 0), 1.0, 1e-10);
@@ -135,7 +142,8 @@ TEST(Field, GuardedParallelPlatesGiveVOverDAtTheCentre) {
   // parallel plates' up to the corners, O(d^2 / A).
   const double area = m.surface_areas_m2()[2];
   const double plates = units::epsilon0_F_per_m * area / d;
-  EXPECT_NEAR(-r.maxwell_F(0, 1) / plates, 1.0, 0.02) << area;
+  VALIDATE_REL("the electrode's coupling to the TM", -r.maxwell_F(0, 1), plates, 0.02,
+               "eps0 A / d (edge deficit and excess cancel); corners O(d^2 / A): 2 %");
 }
 
 TEST(Field, SuperpositionOfTheBasisEqualsADirectSolve) {
@@ -187,16 +195,16 @@ TEST(Field, ElectronFlightsInAUniformFieldAreProjectiles) {
     if (volts < 0) {
       EXPECT_EQ(f.marker, 0);
       const double t = 2 * v0.z() / -acc;
-      EXPECT_NEAR(f.time_s / t, 1.0, 1e-6);
-      EXPECT_NEAR(f.position_m.x(), x0.x() + v0.x() * t, 1e-6 * v0.x() * t);
+      VALIDATE_REL("1 eV electron at 30 deg against -2 V over 2 mm: flight time (s)", f.time_s, t, 1e-6, "2 v_z / a (projectile)");
+      VALIDATE_REL("its landing x (m)", f.position_m.x() - x0.x(), v0.x() * t, 1e-6, "v_x t");
       EXPECT_NEAR(f.kinetic_J / e, 1.0, 1e-6);
     } else {
       EXPECT_EQ(f.marker, 2);
       const double t = (-v0.z() + std::sqrt(v0.z() * v0.z() + 2 * acc * d)) / acc;
-      EXPECT_NEAR(f.time_s / t, 1.0, 1e-6);
-      EXPECT_NEAR(f.position_m.x(), x0.x() + v0.x() * t, 1e-6 * v0.x() * t);
+      VALIDATE_REL("1 eV electron at 30 deg towards +2 V over 2 mm: flight time (s)", f.time_s, t, 1e-6, "root of d = v_z t + a t^2 / 2");
+      VALIDATE_REL("its landing x (m)", f.position_m.x() - x0.x(), v0.x() * t, 1e-6, "v_x t");
       EXPECT_NEAR(f.position_m.z(), 2 * d, 1e-12);
-      EXPECT_NEAR(f.kinetic_J / e, 3.0, 1e-6);
+      VALIDATE_REL("its kinetic energy on landing (eV)", f.kinetic_J / e, 3.0, 1e-6, "1 eV + 2 eV");
     }
     EXPECT_GT(f.cells, 1);
   }
@@ -214,8 +222,8 @@ TEST(Field, CubeInABoxAgreesWithTheWalkOnSpheres) {
   o.threads = 0;
   const auto wos = electrostatics::tm_capacitance(m, o);
   const double combined = std::hypot(est, wos.C_T_stderr_F);
-  EXPECT_LE(std::abs(c - wos.C_T_F), 3 * combined) << c / units::pF << " +- " << est / units::pF << " pF (FEM) vs " << wos.C_T_F / units::pF << " +- "
-                                                   << wos.C_T_stderr_F / units::pF << " pF (WoS)";
+  VALIDATE_NEAR("20 mm cube in a box, 4 mm gap: FEM C_T (F)", c, wos.C_T_F, 3 * combined,
+                "walk on spheres at 0.1 %; 3 x (the FEM's two-resolution estimate (+) the walks' sigma)");
   EXPECT_LE(est, 0.005 * c);
 }
 

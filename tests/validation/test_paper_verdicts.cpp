@@ -11,6 +11,7 @@
 #include <map>
 
 #include "photocharge/io/scenario_io.hpp"
+#include "record.hpp"
 
 using namespace photocharge;
 
@@ -27,29 +28,33 @@ std::map<std::string, double> steady_max(const std::string& name) {
   return out;
 }
 constexpr double kRequirement_mV = 0.1;
+constexpr const char* kInside = "the paper (Results and Discussion): inside the 0.1 mV requirement";
+constexpr const char* kLeaves = "the paper (Results and Discussion): leaves the 0.1 mV requirement";
 }  // namespace
 
 TEST(PaperVerdicts, NormalConditionEveryControllerInside) {
-  for (const auto& [c, e] : steady_max("normal")) EXPECT_LT(e, kRequirement_mV) << c;
+  for (const auto& [c, e] : steady_max("normal"))
+    VALIDATE_AT_MOST("normal condition, " + c + ": steady error max (mV)", e, kRequirement_mV, kInside);
 }
 
 TEST(PaperVerdicts, VariationSmcLeavesDosmcStays) {
   const auto e = steady_max("variation");
-  EXPECT_GT(e.at("smc"), kRequirement_mV);
-  EXPECT_LT(e.at("dosmc"), kRequirement_mV);
+  VALIDATE_AT_LEAST("parameter variation, smc: steady error max (mV)", e.at("smc"), kRequirement_mV, kLeaves);
+  VALIDATE_AT_MOST("parameter variation, dosmc: steady error max (mV)", e.at("dosmc"), kRequirement_mV, kInside);
 }
 
 TEST(PaperVerdicts, DisturbanceSmcLeavesDosmcStays) {
   const auto e = steady_max("disturbance");
-  EXPECT_GT(e.at("smc"), kRequirement_mV);
-  EXPECT_LT(e.at("dosmc"), kRequirement_mV);
+  VALIDATE_AT_LEAST("variation and disturbance, smc: steady error max (mV)", e.at("smc"), kRequirement_mV, kLeaves);
+  VALIDATE_AT_MOST("variation and disturbance, dosmc: steady error max (mV)", e.at("dosmc"), kRequirement_mV, kInside);
 }
 
 TEST(PaperVerdicts, UnderNoiseThePaperObserverGainsLeaveAndLowerGainsStayCloser) {
   for (const char* name : {"normal-noisy", "variation-noisy"}) {
     SCOPED_TRACE(name);
     const auto e = steady_max(name);
-    EXPECT_GT(e.at("dosmc"), kRequirement_mV);
-    EXPECT_LT(e.at("dosmc_tuned"), e.at("dosmc"));
+    VALIDATE_AT_LEAST(std::string(name) + ", dosmc with the paper's observer gains: steady error max (mV)", e.at("dosmc"), kRequirement_mV, kLeaves);
+    VALIDATE_AT_MOST(std::string(name) + ", dosmc with lower gains (mV)", e.at("dosmc_tuned"), e.at("dosmc"),
+                     "the paper: lower observer gains stay closer to the reference (below the paper's gains)");
   }
 }

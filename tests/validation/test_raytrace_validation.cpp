@@ -14,10 +14,11 @@
 #include "photocharge/raytrace/sampling.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 #include "capacitance_meshes.hpp"
-#include "capacitance_meshes.hpp"
+#include "record.hpp"
 
 using namespace photocharge;
 using namespace photocharge::raytrace;
+using photocharge::test::g;
 constexpr double kPi = std::numbers::pi;
 
 namespace {
@@ -128,9 +129,10 @@ TEST(RaytraceValidation, IsotropicPointSourceAndBlackRectangleGiveTheSolidAngle)
   const double omega = 4 * std::asin(a * b / std::sqrt((a * a + 4 * d * d) * (b * b + 4 * d * d)));
   const double p = omega / (4 * kPi);
   const double sigma = std::sqrt(p * (1 - p) / o.photons_per_source);
-  EXPECT_NEAR(absorbed(r, "plate"), p, 4 * sigma);
-  EXPECT_NEAR(stderr_of(r, "plate"), sigma, 0.25 * sigma);  // batch means agree with the binomial sigma
-  EXPECT_NEAR(r.table.sources[0].escaped, 1 - p, 4 * sigma);
+  VALIDATE_NEAR("20 x 30 mm black plate 10 mm from an isotropic point: absorbed fraction", absorbed(r, "plate"), p, 4 * sigma,
+                "solid angle of a rectangle, 4 asin(ab / sqrt((a^2 + 4d^2)(b^2 + 4d^2))) / 4 pi; 4 binomial sigma");
+  VALIDATE_NEAR("its batch-means standard error", stderr_of(r, "plate"), sigma, 0.25 * sigma, "binomial sigma sqrt(p (1 - p) / N); 25 %");
+  VALIDATE_NEAR("escaped fraction", r.table.sources[0].escaped, 1 - p, 4 * sigma, "1 - p; 4 binomial sigma");
 }
 
 TEST(RaytraceValidation, ClosedEnclosureAbsorbsEverything) {
@@ -148,9 +150,10 @@ TEST(RaytraceValidation, ClosedEnclosureAbsorbsEverything) {
   o.max_bounces = 400;
   o.threads = 2;
   const TraceResult r = trace(m, compute_pairs(m), o);
-  EXPECT_NEAR(absorbed(r, "sphere"), 1.0, 1e-12);
+  VALIDATE_NEAR("closed grey sphere (rho = 0.9), no roulette: absorbed fraction", absorbed(r, "sphere"), 1.0, 1e-12,
+                "conservation of energy; rounding");
   EXPECT_EQ(r.table.sources[0].escaped, 0.0);
-  EXPECT_LT(r.table.sources[0].terminated, 1e-17);  // 0.9^400
+  VALIDATE_AT_MOST("power left after 400 bounces", r.table.sources[0].terminated, 1e-17, "0.9^400 = 5e-19");
 }
 
 TEST(RaytraceValidation, IntegratingSphereWithAPort) {
@@ -179,7 +182,8 @@ TEST(RaytraceValidation, IntegratingSphereWithAPort) {
   o.threads = 2;
   const TraceResult r = trace(m, compute_pairs(m), o);
   const double expected = (1 - f0) * (1 - rho) / (1 - rho * (1 - f));
-  EXPECT_NEAR(absorbed(r, "sphere"), expected, 4 * stderr_of(r, "sphere"));
+  VALIDATE_NEAR("integrating sphere (rho = 0.8, 25 deg port): wall absorption", absorbed(r, "sphere"), expected, 4 * stderr_of(r, "sphere"),
+                "(1 - f0)(1 - rho) / (1 - rho (1 - f)), the integrating-sphere series; 4 batch-means sigma");
   // Each photon carries exactly its power (the roulette's survivors included): closure to rounding.
   EXPECT_NEAR(absorbed(r, "sphere") + r.table.sources[0].escaped, 1.0, 1e-12);
 }
@@ -200,7 +204,8 @@ TEST(RaytraceValidation, ClosedSphereWithRouletteAbsorbsEverythingAtAnyPhotonCou
     o.photons_per_source = n;
     o.threads = 2;
     const TraceResult r = trace(m, compute_pairs(m), o);
-    EXPECT_NEAR(absorbed(r, "sphere"), 1.0, 1e-12) << n;
+    VALIDATE_NEAR("closed grey sphere with roulette, " + g(static_cast<double>(n)) + " photons: absorbed", absorbed(r, "sphere"), 1.0, 1e-12,
+                  "conservation of energy (the roulette's survivors carry the lost weight); rounding");
     EXPECT_LE(absorbed(r, "sphere"), 1.0) << n;
   }
 }
@@ -226,7 +231,8 @@ TEST(RaytraceValidation, PlateInBlackBoxAbsorbsOneMinusFresnel) {
     o.photons_per_source = 1000;
     const TraceResult r = trace(m, compute_pairs(m), o);
     const auto [Rs, Rp] = reference_rs_rp(th, n, k);
-    EXPECT_NEAR(absorbed(r, "plate"), 1 - 0.5 * (Rs + Rp), 1e-12);
+    VALIDATE_NEAR("gold plate (n = 1.33, k = 1.64) at " + g(deg) + " deg: absorbed", absorbed(r, "plate"), 1 - 0.5 * (Rs + Rp), 1e-12,
+                  "1 - (Rs + Rp) / 2, Fresnel equations in Born & Wolf's complex form; rounding");
   }
   for (double c : {1.0, 0.8, 0.5, 0.2, 0.01}) EXPECT_NEAR(fresnel_unpolarized(c, n, k), fresnel(c, n, k).R(), 1e-14);
   // The one-division real form against the complex amplitudes for a metal, a dielectric (k = 0,
@@ -256,11 +262,14 @@ TEST(RaytraceValidation, TwoSpecularBouncesAt75DegreesWithPolarisation) {
   o.polarization = true;
   SensorModel m = build();
   TraceResult r = trace(m, compute_pairs(m), o);
-  EXPECT_NEAR(r.table.sources[0].escaped, 0.5 * (Rs * Rs + Rp * Rp), 1e-12);
-  EXPECT_NEAR(absorbed(r, "b"), 0.5 * (Rs + Rp) - 0.5 * (Rs * Rs + Rp * Rp), 1e-12);
+  VALIDATE_NEAR("two gold mirrors at 75 deg, polarised: leaves after both", r.table.sources[0].escaped, 0.5 * (Rs * Rs + Rp * Rp), 1e-12,
+                "(Rs^2 + Rp^2) / 2 (s stays s, p stays p); rounding");
+  VALIDATE_NEAR("absorbed by the second mirror", absorbed(r, "b"), 0.5 * (Rs + Rp) - 0.5 * (Rs * Rs + Rp * Rp), 1e-12,
+                "(Rs + Rp) / 2 - (Rs^2 + Rp^2) / 2; rounding");
   o.polarization = false;
   r = trace(m, compute_pairs(m), o);
-  EXPECT_NEAR(r.table.sources[0].escaped, 0.25 * (Rs + Rp) * (Rs + Rp), 1e-12);
+  VALIDATE_NEAR("the same, unpolarised: leaves after both", r.table.sources[0].escaped, 0.25 * (Rs + Rp) * (Rs + Rp), 1e-12,
+                "((Rs + Rp) / 2)^2; rounding");
   // The effect is large on the second surface (tens of percent).
   EXPECT_GT(std::abs((0.5 * (Rs + Rp) - 0.5 * (Rs * Rs + Rp * Rp)) / (0.5 * (Rs + Rp) - 0.25 * (Rs + Rp) * (Rs + Rp)) - 1), 0.1);
 }
@@ -280,6 +289,7 @@ TEST(RaytraceValidation, ResultsDoNotDependOnTheTriangleWinding) {
 // ---- sampler chi-square tests (20 equiprobable bins, critical value p = 0.001 for 19 dof) ----
 namespace {
 constexpr double kChi2Crit19 = 43.82;
+constexpr const char* kChi2Source = "chi^2 critical value, 19 degrees of freedom, p = 0.001 (2e5 samples)";
 template <class Sample, class Cdf>
 double chi_square(Sample sample, Cdf cdf, int n = 200000) {
   r123::Philox4x32 rng;
@@ -299,39 +309,40 @@ double chi_square(Sample sample, Cdf cdf, int n = 200000) {
 
 TEST(Sampling, ConeIsUniformInSolidAngle) {
   const double tmax = 0.4;
-  EXPECT_LT(chi_square([&](double a, double b) { return sample_cone(a, b, tmax); },
+  VALIDATE_AT_MOST("cone (0.4 rad): chi^2 of cos(theta), 20 bins", chi_square([&](double a, double b) { return sample_cone(a, b, tmax); },
                        [&](const Eigen::Vector3d& w) { return (1 - w.z()) / (1 - std::cos(tmax)); }),
-            kChi2Crit19);
-  EXPECT_LT(chi_square([&](double a, double b) { return sample_cone(a, b, tmax); },
+            kChi2Crit19, kChi2Source);
+  VALIDATE_AT_MOST("cone: chi^2 of the azimuth", chi_square([&](double a, double b) { return sample_cone(a, b, tmax); },
                        [&](const Eigen::Vector3d& w) { return (std::atan2(w.y(), w.x()) + kPi) / (2 * kPi); }),
-            kChi2Crit19);
+            kChi2Crit19, kChi2Source);
   EXPECT_NEAR(sample_cone(0.3, 0.7, 0.0).z(), 1.0, 1e-15);
 }
 
 TEST(Sampling, CosinePowerMatchesItsPdf) {
   for (double m : {1.0, 4.0}) {
     // pdf ~ cos^m over the hemisphere: CDF in cos theta is 1 - cos^(m+1).
-    EXPECT_LT(chi_square([&](double a, double b) { return sample_cos_power(a, b, m); },
+    VALIDATE_AT_MOST("cos^" + g(m) + " lobe: chi^2 against the CDF 1 - cos^(m+1)", chi_square([&](double a, double b) { return sample_cos_power(a, b, m); },
                          [&](const Eigen::Vector3d& w) { return 1 - std::pow(w.z(), m + 1); }),
-              kChi2Crit19);
+              kChi2Crit19, kChi2Source);
   }
 }
 
 TEST(Sampling, IsotropicIsUniform) {
-  EXPECT_LT(chi_square([](double a, double b) { return sample_isotropic(a, b); }, [](const Eigen::Vector3d& w) { return (1 - w.z()) / 2; }),
-            kChi2Crit19);
+  VALIDATE_AT_MOST("isotropic: chi^2 of cos(theta)", chi_square([](double a, double b) { return sample_isotropic(a, b); }, [](const Eigen::Vector3d& w) { return (1 - w.z()) / 2; }),
+            kChi2Crit19, kChi2Source);
 }
 
 TEST(Sampling, GgxVisibleNormalsAtNormalIncidenceFollowD) {
   // At normal view, D_v(m) = D(m) cos(theta_m); its CDF in theta is tan^2 / (alpha^2 + tan^2).
   const double alpha = 0.3;
   const Eigen::Vector3d v(0, 0, 1);
-  EXPECT_LT(chi_square([&](double a, double b) { return sample_ggx_vndf(v, alpha, a, b); },
+  VALIDATE_AT_MOST("GGX (alpha = 0.3) visible normals at normal view: chi^2 against tan^2 / (alpha^2 + tan^2)",
+                   chi_square([&](double a, double b) { return sample_ggx_vndf(v, alpha, a, b); },
                        [&](const Eigen::Vector3d& mh) {
                          const double t2 = (1 - mh.z() * mh.z()) / (mh.z() * mh.z());
                          return t2 / (alpha * alpha + t2);
                        }),
-            kChi2Crit19);
+            kChi2Crit19, kChi2Source);
 }
 
 TEST(Sampling, GgxVisibleNormalsAtObliqueViewFollowDv) {
@@ -356,29 +367,31 @@ TEST(Sampling, GgxVisibleNormalsAtObliqueViewFollowDv) {
     cdf[i + 1] = cdf[i] + s;
   }
   for (auto& c : cdf) c /= cdf.back();
-  EXPECT_LT(chi_square([&](double a, double b) { return sample_ggx_vndf(v, alpha, a, b); },
+  VALIDATE_AT_MOST("GGX (alpha = 0.4) visible normals at 1 rad: chi^2 against the quadrature of D_v",
+                   chi_square([&](double a, double b) { return sample_ggx_vndf(v, alpha, a, b); },
                        [&](const Eigen::Vector3d& mh) {
                          const double th = std::acos(std::clamp(mh.z(), -1.0, 1.0));
                          const double x = th / (kPi / 2) * nt;
                          const int i = std::clamp(static_cast<int>(x), 0, nt - 1);
                          return cdf[i] + (x - i) * (cdf[i + 1] - cdf[i]);
                        }),
-            kChi2Crit19);
+            kChi2Crit19, kChi2Source);
 }
 
 // Gaussian beam: the polar angle of a 2D Gaussian of sigma = w / 2 in the tangent plane is
 // Rayleigh distributed, P(theta <= x) = 1 - exp(-2 x^2 / w^2) (the 1/e^2 half width w).
 TEST(Sampling, GaussianBeamFollowsItsRayleighPolarAngle) {
   const double w = 0.2;
-  EXPECT_LT(chi_square([&](double a, double b) { return sample_gaussian_beam(a, b, w); },
+  VALIDATE_AT_MOST("Gaussian beam (w = 0.2 rad): chi^2 against the Rayleigh CDF 1 - exp(-2 theta^2 / w^2)",
+                   chi_square([&](double a, double b) { return sample_gaussian_beam(a, b, w); },
                        [&](const Eigen::Vector3d& d) {
                          const double th = std::acos(std::clamp(d.z(), -1.0, 1.0));
                          return 1 - std::exp(-2 * th * th / (w * w));
                        }),
-            kChi2Crit19);
-  EXPECT_LT(chi_square([&](double a, double b) { return sample_gaussian_beam(a, b, w); },
+            kChi2Crit19, kChi2Source);
+  VALIDATE_AT_MOST("Gaussian beam: chi^2 of the azimuth", chi_square([&](double a, double b) { return sample_gaussian_beam(a, b, w); },
                        [&](const Eigen::Vector3d& d) { return (std::atan2(d.y(), d.x()) + kPi) / (2 * kPi); }),
-            kChi2Crit19);
+            kChi2Crit19, kChi2Source);
 }
 
 // Spectral bins: a Gaussian spectrum (FWHM 10 nm at 250 nm) absorbed at its first hit on a black
@@ -411,7 +424,11 @@ TEST(RaytraceValidation, SpectralBinsHoldTheGaussianSpectrum) {
   for (std::size_t b = 0; b < bins.size(); ++b) {
     const double lo = b == 0 ? -1e9 : bins[b] - 1, hi = b + 1 == bins.size() ? 1e9 : bins[b] + 1;
     const double pb = Phi(hi) - Phi(lo);
-    EXPECT_NEAR(pa.tm_spectrum[b], pb, 5 * std::sqrt(pb * (1 - pb) / N) + 1e-12) << bins[b];
+    if (pb > 1e-3)
+      VALIDATE_NEAR("Gaussian spectrum (FWHM 10 nm at 250 nm): bin " + g(bins[b]) + " nm", pa.tm_spectrum[b], pb,
+                    5 * std::sqrt(pb * (1 - pb) / N) + 1e-12, "normal CDF over the bin; 5 binomial sigma");
+    else
+      EXPECT_NEAR(pa.tm_spectrum[b], pb, 5 * std::sqrt(pb * (1 - pb) / N) + 1e-12) << bins[b];
   }
 }
 
@@ -443,7 +460,8 @@ TEST(RaytraceValidation, PolarisationFollowsTheRotationBetweenPlanesOfIncidence)
     const TraceResult r = trace(m, compute_pairs(m), o);
     const double out = R * R + dR * dR * std::cos(2 * psi);
     EXPECT_NEAR(absorbed(r, "a"), 1 - R, 1e-12);
-    EXPECT_NEAR(r.table.sources[0].escaped, out, 1e-12);
+    VALIDATE_NEAR("mirrors at 75 deg, planes of incidence " + g(psi_deg) + " deg apart: leaves after both", r.table.sources[0].escaped, out, 1e-12,
+                  "R^2 + dR^2 cos(2 psi) (Stokes frame rotation); rounding");
     EXPECT_NEAR(absorbed(r, "b"), R - out, 1e-12);
   }
 }
@@ -475,7 +493,8 @@ TEST(RaytraceValidation, FresnelWithLambertianAndMixedScattering) {
     const double N = static_cast<double>(o.photons_per_source);
     // Per photon the top receives R with probability f + (1 - f) F, else 0.
     const double q = f + (1 - f) * F;
-    EXPECT_NEAR(absorbed(r, "top"), R * q, 5 * R * std::sqrt(q * (1 - q) / N));
+    VALIDATE_NEAR("plate at 30 deg, specular fraction " + g(f) + ": reaches the wall above", absorbed(r, "top"), R * q, 5 * R * std::sqrt(q * (1 - q) / N),
+                  "R (f + (1 - f) F), F = 0.5541 the corner-rectangle view factor; 5 binomial sigma");
     EXPECT_NEAR(r.table.sources[0].escaped, 0.0, 1e-15);
   }
 }
@@ -532,7 +551,8 @@ TEST(RaytraceValidation, GgxReflectsTheFresnelTimesMaskingWeightOfItsVisibleNorm
     o.threads = 2;
     const TraceResult r = trace(m, compute_pairs(m), o);
     const double N = static_cast<double>(o.photons_per_source);
-    EXPECT_NEAR(absorbed(r, "plate"), 1 - rho, 5 * std::sqrt((rho2 - rho * rho) / N) + 1e-4);
+    VALIDATE_NEAR("GGX (alpha = 0.3) gold plate at " + g(deg) + " deg: absorbed", absorbed(r, "plate"), 1 - rho, 5 * std::sqrt((rho2 - rho * rho) / N) + 1e-4,
+                  "1 - integral of F G1 D_v by quadrature; 5 sigma + 1e-4");
   }
 }
 
@@ -583,8 +603,9 @@ TEST(RaytraceValidation, PolarisationCarriesTheRetardanceThroughU) {
     outs.push_back(r.table.sources[0].escaped);
   }
   const double hi = std::max(outs[0], outs[1]), lo = std::min(outs[0], outs[1]);
-  EXPECT_NEAR(hi, R * R * R + dR * dR * std::abs(C), 1e-12);
-  EXPECT_NEAR(lo, R * R * R - dR * dR * std::abs(C), 1e-12);
-  EXPECT_NEAR(outs[2], R * (R * R + dR * dR), 1e-12);
+  VALIDATE_NEAR("three mirrors at 75 deg, planes +45 / +-45 deg: the larger output", hi, R * R * R + dR * dR * std::abs(C), 1e-12,
+                "R^3 + dR^2 |Re(rs rp*)| (the retardance through U); rounding");
+  VALIDATE_NEAR("the smaller output", lo, R * R * R - dR * dR * std::abs(C), 1e-12, "R^3 - dR^2 |Re(rs rp*)|; rounding");
+  VALIDATE_NEAR("third mirror in the second's plane", outs[2], R * (R * R + dR * dR), 1e-12, "R (R^2 + dR^2); rounding");
   EXPECT_GT(dR * dR * std::abs(C), 1e-3);  // the effect is well above rounding here
 }
