@@ -11,15 +11,23 @@ import math
 import os
 import sys
 
-import matplotlib
+try:
+    import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: F401
+except ImportError as missing:  # exit status 3: no matplotlib here (the study says so and goes on)
+    print("plots.py: %s" % missing, file=sys.stderr)
+    sys.exit(3)
 
 # plots.py STUDY_DIR: every figure of a study, into STUDY_DIR/figures (maps from STUDY_DIR/map, the
 # field transport's rates from STUDY_DIR/electrons).
+# plots.py STUDY_DIR --serve [--summary]: how `photocharge run` calls it, once the trace's and the
+# emission's files are written: draws their figures at once (one process, beside the study's
+# field and scenarios), then waits for a line "go" on stdin and draws the rest (the closed loops,
+# the sweep, the photoelectrons); without it (stdin ends) it stops there.
 # plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
 # plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
 # plots.py --slice DIR FIG_DIR: a slice of `photocharge field --slice` (DIR/slice.json) only.
@@ -39,6 +47,17 @@ plt.rcParams.update({"figure.dpi": 110, "font.size": 9, "axes.grid": True, "grid
 
 
 def read_csv(path):
+    """The columns of a CSV file by name: float arrays when every field is a number (numpy's C
+    parser), else lists of strings."""
+    with open(path) as f:
+        head = next(csv.reader([f.readline()]), [])
+        try:
+            a = np.loadtxt(f, delimiter=",", ndmin=2, dtype=float)
+        except ValueError:
+            a = None
+    if a is not None and head and (a.size == 0 or a.shape[1] == len(head)):
+        a = a.reshape(-1, len(head))
+        return {h: a[:, i] for i, h in enumerate(head)}
     with open(path) as f:
         rows = list(csv.reader(f))
     head, body = rows[0], rows[1:]
@@ -50,6 +69,8 @@ def read_csv(path):
 
 
 def num(col):
+    if isinstance(col, np.ndarray) and col.dtype.kind == "f":
+        return col
     return np.array([float(v) if v not in ("", "nan") else np.nan for v in col])
 
 
@@ -633,20 +654,35 @@ elif PHASE_ONLY:
 else:
     # Every figure is independent: on two or more cores, two worker processes (forked, so the
     # imports are shared) draw them; the files are the same whatever the order.
-    # plots.py STUDY_DIR --summary: the actuator, absorption, variation, field and sweep figures only.
-    summary = len(sys.argv) > 2 and sys.argv[2] == "--summary"
-    tasks = [(sweep, ())] if summary else [(illumination_maps, ()), (sweep, ())]  # the longest first
-    tasks += [] if summary else [(closed_loop, ([n],)) for n in scenario_names()]
-    tasks += [(fig2, ()), (fig34, ()), (absorption_bars, ()), (fig7, ())]
+    # --summary: the actuator, absorption, variation, field and sweep figures only.
+    summary = "--summary" in sys.argv[2:]
+    serve = "--serve" in sys.argv[2:]
+    early = [] if summary else [(illumination_maps, ())]  # the longest first
+    early += [(fig2, ()), (fig34, ()), (absorption_bars, ())]
+
+    def late():  # after "go": the scenarios' folders exist by then
+        return [(sweep, ())] + ([] if summary else [(closed_loop, ([n],)) for n in scenario_names()]) + [(fig7, ())]
+
+    def run(tasks, jobs):
+        if jobs > 1:
+            import multiprocessing
+
+            with multiprocessing.get_context("fork").Pool(jobs) as pool:
+                for r in [pool.apply_async(f, a) for f, a in tasks]:
+                    r.get()  # re-raises a worker's exception: the run fails as a serial one would
+        else:
+            for f, a in tasks:
+                f(*a)
+
+    jobs = min(2, os.cpu_count() or 1)
+    if serve:
+        run(early, 1)  # one core: the study's own stages run meanwhile
+        sys.stdout.flush()
+        if sys.stdin.readline().strip() != "go":
+            sys.exit(0)
+        tasks = late()
+    else:
+        tasks = early + late()
     if os.path.isfile(os.path.join(D, "electrons", "rates.csv")):  # the field transport beside the planar one
         tasks.append((electron_rates, (os.path.join(D, "electrons"), "electrons_rates.png")))
-    jobs = min(2, os.cpu_count() or 1)
-    if jobs > 1:
-        import multiprocessing
-
-        with multiprocessing.get_context("fork").Pool(jobs) as pool:
-            for r in [pool.apply_async(f, a) for f, a in tasks]:
-                r.get()  # re-raises a worker's exception: the run fails as a serial one would
-    else:
-        for f, a in tasks:
-            f(*a)
+    run(tasks, jobs)

@@ -386,7 +386,7 @@ TEST(CliHostile, RunValidatesEveryInputBeforeTheFirstStage) {
   // A sweep point that makes the generator invalid: refused before the first stage, at the sweep.
   test::write_text(dir / "study4.toml", std::string(kTinyStudy) + "[[sweep]]\nparameter = \"geometry.gaps.x_mm\"\nvalues = [4.0, 1e300]\n");
   r = run_limited("run study4.toml --out res", dir, 60);
-  expect_error(r, 2, "study4.toml:12:10: sweep.values: the sweep point geometry.gaps.x_mm = 1e+300 is invalid");
+  expect_error(r, 2, "study4.toml:14:10: sweep.values: the sweep point geometry.gaps.x_mm = 1e+300 is invalid");
   EXPECT_EQ(r.err.find("[1/"), std::string::npos);
   // Two scenarios with the same file name in different folders.
   fs::create_directories(dir / "other");

@@ -27,10 +27,29 @@ static_assert(std::endian::native == std::endian::little, "the .npy writer assum
 
 namespace fs = std::filesystem;
 
+namespace {
+/// Debian's python3 (matplotlib installs there; a PATH python3 may lack it).
+std::string python3() { return fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3"; }
+}  // namespace
+
+FigureSession::FigureSession(const std::string& dir, bool summary) {
+  io::write_atomic((fs::path(dir) / "plots.py").string(), io::builtin::plots_py);
+  std::vector<std::string> argv = {python3(), (fs::path(dir) / "plots.py").string(), dir, "--serve"};
+  if (summary) argv.emplace_back("--summary");
+  child_ = std::make_unique<ChildProgram>(argv, (fs::path(dir) / "plots.log").string());
+}
+
+PlotOutcome FigureSession::finish() {
+  if (!child_->running()) return PlotOutcome::no_matplotlib;  // no python3 to start
+  (void)child_->send("go");  // false if it has ended already: its status says why
+  const int rc = child_->wait();
+  return rc == 0 ? PlotOutcome::drawn : rc == 3 ? PlotOutcome::no_matplotlib : PlotOutcome::failed;
+}
+
 PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args) {
   io::write_atomic((fs::path(dir) / "plots.py").string(), io::builtin::plots_py);
-  // Debian's python3 (matplotlib installs there; a PATH python3 may lack it), without a shell.
-  const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  // Without a shell.
+  const std::string py = python3();
   if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return PlotOutcome::no_matplotlib;
   std::vector<std::string> argv = {py, (fs::path(dir) / "plots.py").string()};
   argv.insert(argv.end(), args.begin(), args.end());

@@ -1,5 +1,6 @@
 #include <sched.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <fcntl.h>
 #include <unistd.h>
@@ -190,30 +191,40 @@ class AllCpusForAChild {
 };
 }  // namespace
 
-int run_program(const std::vector<std::string>& argv, const std::string& log_path) {
+namespace {
+/// Starts argv in its own process group, registered for the stop path, stdin from stdin_fd (-1:
+/// /dev/null). Returns its pid, or -1.
+pid_t start_child(const std::vector<std::string>& argv, const std::string& log_path, int stdin_fd) {
   if (argv.empty()) throw std::invalid_argument("run_program: empty argv");
   SpawnIo io;
+  io.stdin_fd = stdin_fd;
   io.stdout_path = log_path;
   io.stderr_to_stdout = !log_path.empty();
   io.own_process_group = true;
-  pid_t pid = -1;
   int rc = 0;
-  {
-    const std::lock_guard<std::mutex> lock(g_children_mu);  // registered before a stop can look
-    const AllCpusForAChild cpus;
-    pid = spawn_program(argv, io, rc);
-    if (rc == 0) g_children.insert(pid);
-  }
+  const std::lock_guard<std::mutex> lock(g_children_mu);  // registered before a stop can look
+  const AllCpusForAChild cpus;
+  const pid_t pid = spawn_program(argv, io, rc);
   if (rc != 0) return -1;
+  g_children.insert(pid);
+  return pid;
+}
+
+void kill_group(pid_t pid) {
+  ::kill(-pid, SIGKILL);  // its process group: python and anything it started
+  ::kill(pid, SIGKILL);
+}
+
+/// Waits for a child start_child started; a stop request kills it (killed = true).
+int wait_child(pid_t pid, bool& killed) {
   int status = 0;
-  bool killed = false;
+  killed = false;
   while (true) {
     const pid_t w = ::waitpid(pid, &status, WNOHANG);
     if (w == pid) break;
     if (w < 0 && errno != EINTR) break;
     if (g_stop.load() && !killed) {
-      ::kill(-pid, SIGKILL);  // its process group: python and anything it started
-      ::kill(pid, SIGKILL);
+      kill_group(pid);
       killed = true;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
@@ -222,8 +233,65 @@ int run_program(const std::vector<std::string>& argv, const std::string& log_pat
     const std::lock_guard<std::mutex> lock(g_children_mu);
     g_children.erase(pid);
   }
-  if (killed) throw Interrupted();
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+}  // namespace
+
+int run_program(const std::vector<std::string>& argv, const std::string& log_path) {
+  const pid_t pid = start_child(argv, log_path, -1);
+  if (pid < 0) return -1;
+  bool killed = false;
+  const int rc = wait_child(pid, killed);
+  if (killed) throw Interrupted();
+  return rc;
+}
+
+ChildProgram::ChildProgram(const std::vector<std::string>& argv, const std::string& log_path) {
+  // A socket pair rather than a pipe: send() with MSG_NOSIGNAL to a child that has ended is an
+  // error to handle, not a SIGPIPE that ends this process. Close-on-exec: no other child
+  // inherits the caller's end (its input would never end).
+  int fds[2];
+  if (::socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, fds) != 0) return;
+  pid_ = start_child(argv, log_path, fds[0]);
+  ::close(fds[0]);
+  if (pid_ < 0) {
+    ::close(fds[1]);
+    return;
+  }
+  input_fd_ = fds[1];
+}
+
+bool ChildProgram::send(const std::string& line) {
+  if (input_fd_ < 0) return false;
+  const std::string text = line + "\n";
+  std::size_t done = 0;
+  while (done < text.size()) {
+    const ssize_t n = ::send(input_fd_, text.data() + done, text.size() - done, MSG_NOSIGNAL);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return false;
+    done += static_cast<std::size_t>(n);
+  }
+  return true;
+}
+
+int ChildProgram::wait() {
+  if (pid_ < 0) return -1;
+  if (input_fd_ >= 0) ::close(input_fd_);
+  input_fd_ = -1;
+  const pid_t pid = pid_;
+  pid_ = -1;
+  bool killed = false;
+  const int rc = wait_child(pid, killed);
+  if (killed) throw Interrupted();
+  return rc;
+}
+
+ChildProgram::~ChildProgram() {
+  if (input_fd_ >= 0) ::close(input_fd_);
+  if (pid_ < 0) return;
+  kill_group(pid_);
+  bool killed = false;
+  (void)wait_child(pid_, killed);
 }
 
 }  // namespace photocharge::study

@@ -81,11 +81,11 @@ void move_into_place(const fs::path& staging, const fs::path& final_out) {
 /// The figures: plots.py run by Debian's python3 (matplotlib installs there; a PATH python3 may
 /// lack it), without a shell: the folder name goes to python as one argument, whatever
 /// characters it holds. Returns whether they were drawn and a note for the report.
-std::pair<bool, std::string> draw_figures(const fs::path& out, Figures which) {
+std::pair<bool, std::string> draw_figures(const fs::path& out, Figures which, std::unique_ptr<FigureSession>& session) {
   if (which == Figures::none) return {false, "figures not drawn: --figures none"};
   std::vector<std::string> args{out.string()};
   if (which == Figures::summary) args.emplace_back("--summary");
-  switch (run_plots(out.string(), args)) {
+  switch (session ? session->finish() : run_plots(out.string(), args)) {
     case PlotOutcome::drawn: return {true, which == Figures::summary ? "summary figures written to figures/" : "figures written to figures/"};
     case PlotOutcome::no_matplotlib: return {false, "figures skipped: python3 with matplotlib is not available"};
     case PlotOutcome::failed: break;
@@ -138,6 +138,11 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   rq.photons = c.photons;
   rq.scenarios = all;
   rq.full = true;
+  // The figures' python starts once the trace's and the emission's files are written and draws
+  // their figures while the field and the scenarios run (TetGen's meshing leaves a core free).
+  std::unique_ptr<FigureSession> figures_session;
+  if (root && which != Figures::none)
+    rq.after_emission = [&] { figures_session = std::make_unique<FigureSession>(out.string(), which == Figures::summary); };
   PipelineOut o;
   try {
     o = pipeline(c, rq, step, nsteps, !root);
@@ -170,7 +175,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     return 0;
   }
   Timer tf;
-  const auto [figures, figure_note] = draw_figures(out, which);
+  const auto [figures, figure_note] = draw_figures(out, which, figures_session);
   stages.push_back({"figures", tf.s()});
   progress(++step, nsteps, figure_note.substr(0, 44), tf.s());
 

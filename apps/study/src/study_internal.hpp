@@ -1,4 +1,5 @@
 #pragma once
+#include <functional>
 // The study runner's internals, shared by its three parts: configuration (study_config.cpp:
 // STUDY.toml, the built-in default, sweep points, scenario texts), pipeline (study_pipeline.cpp:
 // geometry -> trace -> emission -> scenarios into a folder) and report (study_report.cpp).
@@ -210,6 +211,9 @@ struct PipelineRequest {
   /// A sweep point: a scenario this design cannot run (no discharging mode, ...) is recorded in
   /// PipelineOut::scenario_error instead of ending the study.
   bool scenario_errors_are_results = false;
+  /// Called once the emission stage's files are written, before the field and the scenarios
+  /// (the study starts its figures there: the ones of the trace and the emission need nothing more).
+  std::function<void()> after_emission;
 };
 
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.

@@ -630,6 +630,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     capacitance_stage(o, c, rq.dir, rq.full, rq.field_from, pr);
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
+  if (rq.after_emission) rq.after_emission();
   if (rq.full && c.field.transport) field_stage(o, c, rq.dir, rq.display_dir, pr);
   o.recorded_trace.reset();
   if (!rq.scenario_errors_are_results) {

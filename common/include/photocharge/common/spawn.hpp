@@ -15,13 +15,14 @@ extern char** environ;
 namespace photocharge {
 
 struct SpawnIo {
+  int stdin_fd = -1;          ///< >= 0: the child's stdin is this descriptor (else /dev/null)
   int stdout_fd = -1;         ///< >= 0: the child's stdout is this descriptor
   std::string stdout_path;    ///< else this file (created, truncated); empty: /dev/null
   bool stderr_to_stdout = false;  ///< else stderr goes to /dev/null
   bool own_process_group = false; ///< so that the caller can kill the child and its children at once
 };
 
-/// Starts argv (argv[0] a path or a name looked up in PATH) with stdin from /dev/null, default
+/// Starts argv (argv[0] a path or a name looked up in PATH) with stdin from /dev/null (or stdin_fd), default
 /// SIGINT / SIGTERM handling and an empty signal mask (the caller may block them). Returns the
 /// child's pid, or -1 with `error` set to the posix_spawn error number.
 inline pid_t spawn_program(const std::vector<std::string>& argv, const SpawnIo& io, int& error) {
@@ -29,7 +30,8 @@ inline pid_t spawn_program(const std::vector<std::string>& argv, const SpawnIo& 
   posix_spawnattr_t attr;
   posix_spawn_file_actions_init(&fa);
   posix_spawnattr_init(&attr);
-  posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+  if (io.stdin_fd >= 0) posix_spawn_file_actions_adddup2(&fa, io.stdin_fd, 0);
+  else posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
   if (io.stdout_fd >= 0) posix_spawn_file_actions_adddup2(&fa, io.stdout_fd, 1);
   else if (!io.stdout_path.empty()) posix_spawn_file_actions_addopen(&fa, 1, io.stdout_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0666);
   else posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);

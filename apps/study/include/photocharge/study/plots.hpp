@@ -1,16 +1,30 @@
 #pragma once
 // The figures: apps/plots/plots.py (built into the binary) written beside the data it draws and
 // run by Debian's python3 without a shell; the map's data files it reads.
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "photocharge/study/absorption_map.hpp"
+#include "photocharge/study/runtime.hpp"
 
 namespace photocharge::study {
 
 /// Writes plots.py into dir and runs it with args (no shell), its output in dir/plots.log.
 enum class PlotOutcome { drawn, no_matplotlib, failed };
 PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args);
+/// A study's figures from one python process (plots.py DIR --serve [--summary]): started once the
+/// trace's and the emission's files are in DIR, it draws their figures while the study goes on;
+/// finish() lets it draw the rest and waits. Its output is DIR/plots.log.
+class FigureSession {
+ public:
+  FigureSession(const std::string& dir, bool summary);
+  /// Draws the remaining figures and waits for them (a stop request throws Interrupted).
+  PlotOutcome finish();
+
+ private:
+  std::unique_ptr<ChildProgram> child_;
+};
 /// Draws the map figures (plots.py --map DIR FIG_DIR, written into DIR) when python3 with
 /// matplotlib is there; false (with a warning) when it is not; a failed drawing is an IoError
 /// with the log's last line.

@@ -30,6 +30,28 @@ void finish_process();
 /// or was killed by a signal). A stop request kills it and throws Interrupted.
 int run_program(const std::vector<std::string>& argv, const std::string& log_path);
 
+/// A program started without a shell that runs beside the caller: its stdin a connection from
+/// the caller (lines sent with send()), stdout and stderr to log_path. wait() ends its input and
+/// waits for it; a stop request kills it (wait() then throws Interrupted), and so does the
+/// destructor of one that was not waited for.
+class ChildProgram {
+ public:
+  ChildProgram(const std::vector<std::string>& argv, const std::string& log_path);
+  ~ChildProgram();
+  ChildProgram(const ChildProgram&) = delete;
+  ChildProgram& operator=(const ChildProgram&) = delete;
+  /// Whether it started (and has not been waited for).
+  bool running() const { return pid_ > 0; }
+  /// Writes line and a newline to its stdin; false when it cannot read them (ended or not started).
+  bool send(const std::string& line);
+  /// Ends its stdin and waits: its exit status (-1 if it did not start or a signal killed it).
+  int wait();
+
+ private:
+  int pid_ = -1;
+  int input_fd_ = -1;
+};
+
 /// A thread count as asked for (0 = all cores), capped at 4 x the cores with a warning; a
 /// negative one is an InputError naming `what`.
 int cap_threads(long long requested, const std::string& what);
