@@ -120,22 +120,25 @@ double winding_number(const WeldedTm& tm, const Vector3d& p) {
 struct GaussSurface {
   std::vector<std::array<Vector3d, 3>> triangles;
   std::vector<Vector3d> normals;   // outward, unit
+  std::vector<double> inv_gap;     // the linear control variate's slope, 1 / (local gap), or 0: none
   std::vector<double> cumulative;  // areas, cumulative
   double area_m2 = 0;
 };
 
-GaussSurface gauss_surface(const WeldedTm& tm, double delta) {
+/// face_delta empty: every face plane moves by delta; else face f by face_delta[f].
+GaussSurface gauss_surface(const WeldedTm& tm, double delta, const std::vector<double>& face_delta, const std::vector<double>& inv_gap) {
   const std::size_t nv = tm.vertices.size();
   std::vector<Eigen::Matrix3d> M(nv, Eigen::Matrix3d::Zero());
   std::vector<Vector3d> b(nv, Vector3d::Zero());
-  for (const auto& t : tm.triangles) {
+  for (std::size_t f = 0; f < tm.triangles.size(); ++f) {
+    const auto& t = tm.triangles[f];
     const Vector3d cr = (tm.vertices[t[1]] - tm.vertices[t[0]]).cross(tm.vertices[t[2]] - tm.vertices[t[0]]);
     const double w = 0.5 * cr.norm();
     if (!(w > 0)) continue;
     const Vector3d n = cr.normalized();
     for (int c = 0; c < 3; ++c) {
       M[t[c]] += w * n * n.transpose();
-      b[t[c]] += w * n;
+      b[t[c]] += face_delta.empty() ? Vector3d(w * n) : Vector3d(w * face_delta[f] * n);
     }
   }
   std::vector<Vector3d> moved(nv);
@@ -147,16 +150,18 @@ GaussSurface gauss_surface(const WeldedTm& tm, double delta) {
       const double l = es.eigenvalues()[i];
       if (l > 0.05 * lmax) d += (es.eigenvectors().col(i).dot(b[v]) / l) * es.eigenvectors().col(i);
     }
-    moved[v] = tm.vertices[v] + delta * d;
+    moved[v] = tm.vertices[v] + (face_delta.empty() ? Vector3d(delta * d) : d);
   }
   GaussSurface g;
-  for (const auto& t : tm.triangles) {
+  for (std::size_t f = 0; f < tm.triangles.size(); ++f) {
+    const auto& t = tm.triangles[f];
     const std::array<Vector3d, 3> p{moved[t[0]], moved[t[1]], moved[t[2]]};
     const Vector3d cr = (p[1] - p[0]).cross(p[2] - p[0]);
     const double a = 0.5 * cr.norm();
     if (!(a > 0)) continue;
     g.triangles.push_back(p);
     g.normals.push_back(cr.normalized());
+    g.inv_gap.push_back(inv_gap[f]);
     g.area_m2 += a;
     g.cumulative.push_back(g.area_m2);
   }
@@ -228,15 +233,18 @@ class Walker {
     // Cosine-weighted direction about n, on the side s.
     Vector3d tx, ty;
     basis(n, tx, ty);
-    const double rr = std::sqrt(u[3]), phi = 2 * kPi * w[0];
+    const double rr = std::sqrt(u[3]), phi = 2 * kPi * w[0], cos_theta = std::sqrt(std::max(0.0, 1 - u[3]));
     const double s = w[1] < 0.5 ? 1.0 : -1.0;
-    const Vector3d dir = rr * std::cos(phi) * tx + rr * std::sin(phi) * ty + s * std::sqrt(std::max(0.0, 1 - u[3])) * n;
+    const Vector3d dir = rr * std::cos(phi) * tx + rr * std::sin(phi) * ty + s * cos_theta * n;
     const double W = 1.5 / R * s;  // times eps0 |S|
     long steps = 0;
     const int end = run(r + R * dir, rng, steps, t);
     t.steps += steps;
     const bool tm = end >= 0 && m_.surfaces[static_cast<std::size_t>(end)].body == Body::test_mass;
-    const double y = W * ((tm ? 0.0 : 1.0) - 0.5);
+    // Control variates of zero mean: W / 2 (E[W] = 0), and W psi(x1) - 1 / gap for the linear
+    // psi = (x1 - r).n / gap, whose gradient the first sphere's mean-value estimate gives exactly.
+    const double inv_gap = g_.inv_gap[k];
+    const double y = W * ((tm ? 0.0 : 1.0) - 0.5) + (inv_gap > 0 ? inv_gap * (1 - 1.5 * cos_theta) : 0.0);
     t.y += y;
     t.y2 += y * y;
     if (tm) return;
@@ -346,7 +354,21 @@ CapacitanceResult tm_capacitance(const SensorModel& m, const CapacitanceOptions&
     scale = 0.5 * (hi - lo).norm();
   }
   const double delta = o.gauss_rel * scale, shell = o.shell_rel * scale;
-  const GaussSurface g = gauss_surface(tm, delta);
+  std::vector<double> face_delta, inv_gap(tm.triangles.size(), 0.0);
+  if (o.gauss_mid_gap && housing) {
+    face_delta.assign(tm.triangles.size(), delta);
+    // Each TM face's plane moves to gauss_rel of its own gap (its centroid's distance to the
+    // housing, at most 4 smallest gaps), never less than the uniform offset; the control variate
+    // is the potential of parallel plates at that gap.
+    for (std::size_t f = 0; f < tm.triangles.size(); ++f) {
+      const auto& t = tm.triangles[f];
+      const auto q = housing->nearest((tm.vertices[t[0]] + tm.vertices[t[1]] + tm.vertices[t[2]]) / 3, 4 * min_gap);
+      const double gap = q.triangle >= 0 ? q.distance_m : 4 * min_gap;
+      face_delta[f] = std::max(delta, o.gauss_rel * gap);
+      inv_gap[f] = 1 / gap;
+    }
+  }
+  const GaussSurface g = gauss_surface(tm, delta, face_delta, inv_gap);
   if (housing)
     for (const auto& tri : g.triangles)
       for (const auto& p : tri)
@@ -420,6 +442,7 @@ CapacitanceResult tm_capacitance(const SensorModel& m, const CapacitanceOptions&
   r.truncated_walks = total.truncated;
   r.min_gap_m = min_gap;
   r.gauss_offset_m = delta;
+  r.gauss_mid_gap = o.gauss_mid_gap && housing;
   r.shell_m = shell;
   r.gauss_area_m2 = g.area_m2;
   r.seed = o.seed;

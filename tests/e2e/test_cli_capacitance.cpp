@@ -82,6 +82,14 @@ TEST(CliCapacitance, BadInputsGiveOneLineAndExit2) {
     EXPECT_EQ(test::line_count(r.err), 1) << r.err;
     EXPECT_FALSE(fs::exists(dir / "c.json"));
   }
+  for (const char* bad : {"midgap", "", "uniform;rm"}) {
+    SCOPED_TRACE(bad);
+    const auto r = test::run(std::string("capacitance s.toml --gauss-surface '") + bad + "' --out c.json", dir);
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find("--gauss-surface"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir / "c.json"));
+  }
   // A TM under a single plate is not enclosed: the open-domain mode computes it and says so.
   auto r = test::run("capacitance s.toml --target-stderr 0.05 --out c.json", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;

@@ -134,3 +134,35 @@ TEST(Capacitance, RefusesAnOpenOrMissingTestMassAndBadOptions) {
   // A TM that pokes through its housing.
   EXPECT_THROW(tm_capacitance(concentric(0.02, 0.019, 2, false), options(1e-2)), InputError);
 }
+
+// The mid-gap Gaussian surface with the parallel plates' control variate (gauss_mid_gap): an
+// unbiased estimator of the same C_T. Against the closed form of concentric spheres, and against
+// the uniform surface on a cube whose three gaps differ (4, 2.9 and 3.5 mm, the default
+// sensor's), where its first spheres are larger: fewer walks for the same error.
+TEST(Capacitance, TheMidGapSurfaceGivesTheSameCapacitanceWithASmallerPerWalkError) {
+  const double r1 = 0.01, r2 = 0.02;
+  const SensorModel spheres_m = concentric(r1, r2, 4, false);
+  const std::size_t n_inner = spheres_m.triangles.size() / 2;
+  const double in1 = inscribed_fraction(spheres_m, 0, n_inner, r1), in2 = inscribed_fraction(spheres_m, n_inner, spheres_m.triangles.size(), r2);
+  CapacitanceOptions o = options(4e-3);
+  o.gauss_mid_gap = true;
+  const CapacitanceResult s = tm_capacitance(spheres_m, o);
+  EXPECT_TRUE(s.gauss_mid_gap);
+  VALIDATE_AT_LEAST("mid-gap surface, spheres 10 / 20 mm (icosphere level 4): C_T (F)", s.C_T_F, spheres(in1 * r1, r2) - 3 * s.C_T_stderr_F,
+                    "the closed form at the inscribed inner radius, less 3 sigma");
+  VALIDATE_AT_MOST("the same, from above (F)", s.C_T_F, spheres(r1, in2 * r2) + 3 * s.C_T_stderr_F,
+                   "the closed form at the inscribed outer radius, plus 3 sigma");
+  SensorModel box;
+  box.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
+  box.surfaces.push_back({"box", Body::housing, Electrode::ground, 0});
+  add_box(box, Eigen::Vector3d::Constant(0.023), 0, false, 8);
+  add_box(box, Eigen::Vector3d(0.027, 0.0259, 0.0265), 1, true, 8);
+  const CapacitanceResult u = tm_capacitance(box, options(3e-3));
+  o.target_rel_stderr = 3e-3;
+  const CapacitanceResult mg = tm_capacitance(box, o);
+  VALIDATE_NEAR("46 mm cube, gaps 4 / 2.9 / 3.5 mm: C_T, mid-gap against uniform surface (F)", mg.C_T_F, u.C_T_F,
+                3 * std::hypot(u.C_T_stderr_F, mg.C_T_stderr_F), "the same C_T by another unbiased estimator; 3 combined sigma");
+  auto per_walk = [](const CapacitanceResult& r) { return r.C_T_stderr_F / r.C_T_F * std::sqrt(static_cast<double>(r.walks)); };
+  VALIDATE_AT_MOST("per-walk relative error, mid-gap / uniform", per_walk(mg) / per_walk(u), 0.9,
+                   "first spheres of half the local gap instead of half the smallest, and the linear control variate");
+}

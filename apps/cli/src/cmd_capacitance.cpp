@@ -27,6 +27,7 @@ void add_capacitance(CLI::App& app, Action& run) {
     unsigned long long seed = 1;
     int threads = 0;
     long long max_walks = 100000000;
+    std::string gauss = "uniform";
     bool json = false, quiet = false;
   };
   auto o = std::make_shared<Opts>();
@@ -36,6 +37,10 @@ void add_capacitance(CLI::App& app, Action& run) {
   cmd->add_option("--seed", o->seed, "random seed (default 1)")->check(seed_validator());
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
   cmd->add_option("--max-walks", o->max_walks, "walk cap (default 1e8)");
+  cmd->add_option("--gauss-surface", o->gauss,
+                  "uniform: the Gaussian surface at half the smallest gap (default) | mid-gap: each TM face at half its own gap, "
+                  "with the parallel plates' potential as a control variate (fewer walks for the same error)")
+      ->check(CLI::IsMember({"uniform", "mid-gap"}));
   cmd->add_flag("--json", o->json, "also print CAP.json on stdout");
   cmd->add_flag("--quiet", o->quiet, "no progress bar");
   cmd->add_option("--field", o->field, "FIELD.json of this sensor (photocharge field): both methods side by side, in CAP.json as field_comparison");
@@ -50,6 +55,7 @@ void add_capacitance(CLI::App& app, Action& run) {
       const auto [checks, pairing] = checked_geometry(ls);
       electrostatics::CapacitanceOptions opt = capacitance_options(ls, checks, o->target, o->seed, o->threads, o->max_walks);
       opt.stop = &stop_flag();
+      opt.gauss_mid_gap = o->gauss == "mid-gap";
       const bool bar = !o->quiet && ::isatty(2);
       if (bar)
         opt.progress = [](double f) {

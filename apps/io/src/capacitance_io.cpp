@@ -56,6 +56,7 @@ json capacitance_json(const SensorModel& m, const Pairing& pairing, const electr
                  {"truncated_walks", r.truncated_walks},
                  {"min_gap_mm", std::isfinite(r.min_gap_m) ? json(r.min_gap_m / units::mm) : json(nullptr)},
                  {"gauss_offset_mm", r.gauss_offset_m / units::mm},
+                 {"gauss_surface", r.gauss_mid_gap ? "mid-gap" : "uniform"},
                  {"gauss_area_mm2", r.gauss_area_m2 / (units::mm * units::mm)},
                  {"shell_mm", r.shell_m / units::mm},
                  {"seed", r.seed},

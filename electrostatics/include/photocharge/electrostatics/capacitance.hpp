@@ -31,6 +31,10 @@ struct CapacitanceOptions {
   long long max_walks = 100000000;
   double shell_rel = 1e-4;         ///< absorbing shell thickness / smallest TM-housing distance
   double gauss_rel = 0.5;          ///< Gaussian surface offset / smallest TM-housing distance
+  /// true: each TM face's part of the Gaussian surface at gauss_rel of its own gap to the housing
+  /// (the middle of a wider gap: larger first spheres), with the parallel plates' linear potential
+  /// at that gap as a control variate: a smaller per-walk variance (docs/physics.md)
+  bool gauss_mid_gap = false;
   const std::atomic<bool>* stop = nullptr;     ///< set: throws Interrupted
   std::function<void(double)> progress;        ///< fraction done (estimated), after each wave
 };
@@ -52,6 +56,7 @@ struct CapacitanceResult {
   long long truncated_walks = 0;  ///< walks stopped after 1e5 steps (counted as outside)
   double min_gap_m = 0;           ///< smallest TM-housing distance (inf with no housing)
   double gauss_offset_m = 0, shell_m = 0, gauss_area_m2 = 0;
+  bool gauss_mid_gap = false;  ///< the Gaussian surface of CapacitanceOptions::gauss_mid_gap
   double wall_s = 0;
   unsigned long long seed = 0;
   int threads = 0;
