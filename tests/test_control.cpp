@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numbers>
 #include <complex>
+#include <cstring>
 #include <limits>
 
 #include "photocharge/control/controllers.hpp"
@@ -34,6 +35,29 @@ ControllerConfig controller(ControlLaw law) {
   c.name = std::string(type_name(law));
   c.law = std::move(law);
   return c;
+}
+/// A TM between a +bias and a -bias electrode, lit by a TM-facing and a housing-facing LED at
+/// 250 nm (the planar model, no TM coupling).
+std::shared_ptr<const emission::PhotoemissionModel> two_led_model() {
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 0.0127},
+                {"zb", Body::housing, Electrode::bias_pos, 2e-4},
+                {"zn", Body::housing, Electrode::bias_neg, 2e-4}};
+  t.pairs = {{"zb", 2e-4, 2e-4, 3.5e-3}, {"zn", 2e-4, 2e-4, 3.5e-3}};
+  auto src = [](const std::string& name, double tm, double h) {
+    SourceAbsorption s;
+    s.name = name;
+    s.center_nm = 250;
+    for (const char* p : {"zb", "zn"}) s.pairs.push_back({p, tm, h, 0, 0, {tm}, {h}});
+    return s;
+  };
+  t.sources = {src("led_tm", 0.3, 0.05), src("led_eh", 0.05, 0.4)};
+  emission::EmissionConfig ec;
+  ec.tm_coupling = emission::TmCoupling::none;
+  ec.tm_capacitance_F = 34.2e-12;
+  auto model = std::make_shared<const emission::PhotoemissionModel>(t, ec);
+  return model;
 }
 SlidingLaw sliding(double kp, double rho) {
   SlidingLaw s;
@@ -217,24 +241,7 @@ TEST(Control, WhiteNoiseSamplesAreStandardNormal) {
 }
 
 TEST(Control, PhotoemissionPlantDeliversTheCommandedRate) {
-  AbsorptionTable t;
-  t.wavelength_bins_nm = {250};
-  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 0.0127},
-                {"zb", Body::housing, Electrode::bias_pos, 2e-4},
-                {"zn", Body::housing, Electrode::bias_neg, 2e-4}};
-  t.pairs = {{"zb", 2e-4, 2e-4, 3.5e-3}, {"zn", 2e-4, 2e-4, 3.5e-3}};
-  auto src = [](const std::string& name, double tm, double h) {
-    SourceAbsorption s;
-    s.name = name;
-    s.center_nm = 250;
-    for (const char* p : {"zb", "zn"}) s.pairs.push_back({p, tm, h, 0, 0, {tm}, {h}});
-    return s;
-  };
-  t.sources = {src("led_tm", 0.3, 0.05), src("led_eh", 0.05, 0.4)};
-  emission::EmissionConfig ec;
-  ec.tm_coupling = emission::TmCoupling::none;
-  ec.tm_capacitance_F = 34.2e-12;
-  auto model = std::make_shared<const emission::PhotoemissionModel>(t, ec);
+  auto model = two_led_model();
   const PhotoemissionPlant plant(model, 1.0, 1000e-9, Environment{});
   EXPECT_GT(plant.rho_pos_mV_per_s(), 0);
   EXPECT_GT(plant.rho_neg_mV_per_s(), 0);
@@ -748,4 +755,145 @@ TEST(Control, DosmcObserverDoesNotWindUpWhileTheActuatorSaturates) {
   // The saturated fraction: about 25 s of the 100 s at the cap (the step at 0.4 mV/s net).
   EXPECT_NEAR(r.metrics[0].saturated_fraction, 0.25, 0.02);
   EXPECT_LT(r.metrics[0].steady_error_max_mV, 1e-2);
+}
+
+namespace {
+/// Every number of two runs' results the same bit for bit (NaN equal to NaN).
+bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+void expect_same_run(const SimulationResult& a, const SimulationResult& b, const std::string& what) {
+  ASSERT_EQ(a.series.size(), b.series.size()) << what;
+  ASSERT_EQ(a.t_s.size(), b.t_s.size()) << what;
+  for (std::size_t q = 0; q < a.series.size(); ++q) {
+    const auto &x = a.series[q], &y = b.series[q];
+    const std::vector<double>* cols[2][4] = {{&x.vtm_mV, &x.u_mV_per_s, &x.error_mV, &x.fhat_mV_per_s},
+                                             {&y.vtm_mV, &y.u_mV_per_s, &y.error_mV, &y.fhat_mV_per_s}};
+    for (int k = 0; k < 4; ++k) {
+      ASSERT_EQ(cols[0][k]->size(), cols[1][k]->size()) << what << " controller " << q << " column " << k;
+      std::size_t differ = 0;
+      for (std::size_t i = 0; i < cols[0][k]->size(); ++i) differ += !same_bits((*cols[0][k])[i], (*cols[1][k])[i]);
+      EXPECT_EQ(differ, 0u) << what << " controller " << q << " column " << k;
+    }
+    const ControllerMetrics &m = a.metrics[q], &n = b.metrics[q];
+    const double mv[] = {m.steady_error_max_mV, m.steady_error_rms_mV, m.steady_error_mean_mV, m.settling_time_s, m.rise_time_s,
+                         m.overshoot_percent, m.overshoot_max_percent, m.iae_mV_s, m.ise_mV2_s, m.control_effort_mV,
+                         m.switches_per_s, m.saturated_fraction, m.observer_error_rms_mV_per_s, m.diverged_at_s};
+    const double nv[] = {n.steady_error_max_mV, n.steady_error_rms_mV, n.steady_error_mean_mV, n.settling_time_s, n.rise_time_s,
+                         n.overshoot_percent, n.overshoot_max_percent, n.iae_mV_s, n.ise_mV2_s, n.control_effort_mV,
+                         n.switches_per_s, n.saturated_fraction, n.observer_error_rms_mV_per_s, n.diverged_at_s};
+    for (std::size_t k = 0; k < std::size(mv); ++k) EXPECT_TRUE(same_bits(mv[k], nv[k])) << what << " controller " << q << " metric " << k << ": " << mv[k] << " vs " << nv[k];
+    EXPECT_EQ(m.steps, n.steps);
+    EXPECT_EQ(m.settled_steps, n.settled_steps);
+    EXPECT_EQ(m.name, n.name);
+  }
+}
+/// Every law of the library, with the paper's noise, on a stepped reference: the lane paths'
+/// arithmetic meets every branch (clipping, anti-windup, adaptation pauses, switching laws).
+std::vector<ControllerConfig> every_law() {
+  std::vector<ControllerConfig> ks;
+  PidParams pid{1.0, 0.04, 0.5, 0.01};
+  ks.push_back(controller(pid));
+  ks.back().u_max_mV_per_s = 1.5;  // the anti-windup's branch
+  for (Switching sw : {Switching::sign, Switching::saturation, Switching::tanh}) {
+    SlidingLaw s = sliding(10, 2);
+    s.rho_neg_mV_per_s = 1.5;
+    s.switching = sw;
+    s.boundary_mV = sw == Switching::sign ? 0.0 : 0.05;
+    ks.push_back(controller(SmcParams{s}));
+    ks.back().name += std::to_string(static_cast<int>(sw));
+  }
+  DosmcParams d;
+  d.law = sliding(10, 2);
+  d.model = {3.13e-7, 0.2};
+  ks.push_back(controller(d));
+  ks.push_back(controller(SuperTwistingParams{5, 0.5, 0.2}));
+  MracParams m;
+  m.model = {3.13e-7, 0.2};
+  m.gamma_v_per_mV2_s2 = 1e-3;
+  m.gamma_r_per_mV2_s2 = 1e-3;
+  m.gamma_f_per_s2 = 1e-2;
+  m.leakage_per_s = 1e-4;
+  ks.push_back(controller(m));
+  ks.back().u_max_mV_per_s = 2.0;  // the adaptation's pause while clipped
+  ks.push_back(controller(ConstantParams{0.01}));
+  return ks;
+}
+/// simulate_lanes on both instruction sets (AVX2 where this CPU has it, and SSE2) against one
+/// scalar run per seed.
+void expect_lanes_equal_scalar_runs(const Plant& plant, const SimulationConfig& c, const std::vector<ControllerConfig>& ks,
+                                    const std::vector<uint64_t>& seeds, const std::string& what) {
+  for (LaneInstructions isa : {LaneInstructions::automatic, LaneInstructions::sse2}) {
+    const std::vector<SimulationResult> lanes = simulate_lanes(plant, c, ks, seeds, nullptr, isa);
+    ASSERT_EQ(lanes.size(), seeds.size());
+    for (std::size_t i = 0; i < seeds.size(); ++i) {
+      SimulationConfig ci = c;
+      ci.seed = seeds[i];
+      expect_same_run(lanes[i], simulate(plant, ci, ks), what + ", seed " + std::to_string(seeds[i]) + " on " + lanes_instruction_set(isa));
+    }
+  }
+}
+SimulationConfig noisy_steps(double duration) {
+  SimulationConfig c = config(duration, 1e-3, 2e-3, 0.1);
+  c.reference.levels_mV = {-4.0, -2.0, 1.0};
+  c.reference.hold_s = duration / 6;
+  c.reference.repeat = 2;
+  c.shot_noise_e_per_s_rtHz = 20;
+  c.charge_noise_fC_rtHz = 1;
+  c.voltage_noise_uV_rtHz = 30;
+  return c;
+}
+}  // namespace
+
+TEST(Control, EnsembleLanesEqualScalarRunsBitForBit) {
+  // Linear plant: charging stairs, ageing and QY drift, a bounded actuator and a disturbance.
+  Environment env;
+  env.charging_e_per_s.values = {20, 3200, 80000};
+  env.charging_e_per_s.stair_s = 40;
+  env.uv_power = Schedule{Schedule::Kind::exponential, 0.3, 60, {}, {}};
+  env.quantum_yield = Schedule{Schedule::Kind::exponential, 0.5, 80, {}, {}};
+  env.disturbance_mV_per_s.amplitude = 0.05;
+  env.disturbance_mV_per_s.period_s = 13;
+  env.u_max_mV_per_s = 3;
+  env.charging_slope_e_per_s_per_V = -35;
+  const LinearPlant linear(3.13e-7, 0.2, 34.2e-12, 1.0, env);
+  const SimulationConfig c = noisy_steps(120);
+  const std::vector<ControllerConfig> ks = every_law();
+  // Six seeds: a full group of four and a short one (its unused lanes repeat the last seed).
+  const std::vector<uint64_t> seeds{1, 2, 3, 17, 123456789, 5};
+  expect_lanes_equal_scalar_runs(linear, c, ks, seeds, "linear");
+}
+
+TEST(Control, EnsembleLanesEqualScalarRunsOnThePhotoemissionPlantAndWhenALoopDiverges) {
+  auto model = two_led_model();
+  Environment env;
+  env.charging_e_per_s.values = {200, 40000};
+  env.charging_e_per_s.stair_s = 30;
+  env.uv_power = Schedule{Schedule::Kind::exponential, 0.3, 60, {}, {}};
+  const PhotoemissionPlant plant(model, 1.0, 1000e-9, env);
+  const SimulationConfig c = noisy_steps(60);
+  const std::vector<ControllerConfig> ks = every_law();
+  const std::vector<uint64_t> seeds{7, 8, 9, 10, 11};
+  expect_lanes_equal_scalar_runs(plant, c, ks, seeds, "photoemission");
+
+  // A loop that diverges in some seeds and not in others: an open loop (u = 0) random-walks
+  // under a strong shot noise past a limit that a PID holding 0 mV never reaches. A diverged
+  // loop stops where it diverged in a scalar run, and so does its lane's result.
+  const LinearPlant still(0, 0.2, 34.2e-12, 0, Environment{});
+  SimulationConfig w = config(60, 1e-3, 1e-3, 0.5);
+  w.shot_noise_e_per_s_rtHz = 2000;
+  w.divergence_limit_mV = 0.1;
+  const std::vector<ControllerConfig> pair{controller(PidParams{1.0, 0.04, 0, 0}), controller(ConstantParams{0.0})};
+  std::vector<uint64_t> many(12);
+  for (std::size_t i = 0; i < many.size(); ++i) many[i] = 100 + i;
+  const std::vector<SimulationResult> wl = simulate_lanes(still, w, pair, many);
+  int diverged = 0;
+  for (std::size_t i = 0; i < many.size(); ++i) {
+    SimulationConfig wi = w;
+    wi.seed = many[i];
+    const SimulationResult one = simulate(still, wi, pair);
+    EXPECT_FALSE(one.metrics[0].diverged());
+    diverged += one.metrics[1].diverged();
+    expect_same_run(wl[i], one, "diverging, seed " + std::to_string(many[i]));
+  }
+  EXPECT_GT(diverged, 0) << "the case is meant to diverge in some seeds";
+  EXPECT_LT(diverged, static_cast<int>(many.size())) << "and not in all";
 }

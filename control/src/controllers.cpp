@@ -17,8 +17,14 @@ Overloaded(F...) -> Overloaded<F...>;
 
 // Without branches: in a sliding mode the error's sign changes nearly every sample, and a branch
 // on it would be mispredicted half the time.
-double sgn(double e) { return static_cast<double>(static_cast<int>(e > 0) - static_cast<int>(e < 0)); }
-double clip(double u, double umax) { return std::clamp(u, -umax, umax); }
+template <class T>
+T sgn(T e) {
+  return lanes::sign_real(e);
+}
+template <class T>
+T clip(T u, double umax) {
+  return lanes::clamp(u, lanes::broadcast<T>(-umax), lanes::broadcast<T>(umax));
+}
 
 /// The DOSMC observer's fastest rate (1/s): sets its RK4 substep.
 double observer_rate_per_s(const DosmcParams& p) {
@@ -59,18 +65,20 @@ void check_sliding(const SlidingLaw& s, const ControllerConfig& c) {
 }
 }  // namespace
 
-double switching_function(Switching s, double e, double phi) {
+template <class T>
+T switching_function(Switching s, T e, double phi) {
   switch (s) {
     case Switching::sign: return sgn(e);
-    case Switching::saturation: return phi > 0 ? std::clamp(e / phi, -1.0, 1.0) : sgn(e);
-    case Switching::tanh: return phi > 0 ? std::tanh(e / phi) : sgn(e);
+    case Switching::saturation: return phi > 0 ? lanes::clamp(e / phi, lanes::broadcast<T>(-1.0), lanes::broadcast<T>(1.0)) : sgn(e);
+    case Switching::tanh:
+      return phi > 0 ? lanes::each(e / phi, [](double x) { return std::tanh(x); }) : sgn(e);
   }
-  return 0.0;
+  return T{};
 }
 
-double SlidingLaw::operator()(double e) const {
-  const double rhos[2] = {rho_neg_mV_per_s, rho_pos_mV_per_s};
-  const double rho = rhos[e >= 0];
+template <class T>
+T SlidingLaw::operator()(T e) const {
+  const T rho = lanes::select(e >= 0, lanes::broadcast<T>(rho_pos_mV_per_s), lanes::broadcast<T>(rho_neg_mV_per_s));
   return kp_per_s * e + rho * switching_function(switching, e, boundary_mV);
 }
 
@@ -137,108 +145,122 @@ Controller::Controller(ControllerConfig config, double control_period_s) : confi
              c.law);
 }
 
-ControllerState Controller::initial_state() const {
-  return std::visit(Overloaded{[](const PidParams&) -> ControllerState { return PidState{}; },
-                               [](const SmcParams&) -> ControllerState { return StatelessState{}; },
-                               [](const DosmcParams&) -> ControllerState { return DosmcState{}; },
-                               [](const SuperTwistingParams&) -> ControllerState { return SuperTwistingState{}; },
-                               [](const MracParams& p) -> ControllerState {
+template <class T>
+ControllerStateT<T> Controller::initial_state() const {
+  using S = ControllerStateT<T>;
+  return std::visit(Overloaded{[](const PidParams&) -> S { return PidStateT<T>{}; },
+                               [](const SmcParams&) -> S { return StatelessState{}; },
+                               [](const DosmcParams&) -> S { return DosmcStateT<T>{}; },
+                               [](const SuperTwistingParams&) -> S { return SuperTwistingStateT<T>{}; },
+                               [](const MracParams& p) -> S {
                                  // The parameters start at the values matching the assumed model
                                  // (f = 0): theta_v* = -(A + am) / B, theta_r* = am / B.
-                                 MracState x;
-                                 x.theta_v_per_s = -(p.model.A_per_s + p.am_per_s) / p.model.B;
-                                 x.theta_r_per_s = p.am_per_s / p.model.B;
+                                 MracStateT<T> x;
+                                 x.theta_v_per_s = lanes::broadcast<T>(-(p.model.A_per_s + p.am_per_s) / p.model.B);
+                                 x.theta_r_per_s = lanes::broadcast<T>(p.am_per_s / p.model.B);
                                  return x;
                                },
-                               [](const ConstantParams&) -> ControllerState { return StatelessState{}; }},
+                               [](const ConstantParams&) -> S { return StatelessState{}; }},
                     config_.law);
 }
 
-double Controller::update(ControllerState& state, double r, double y) const {
-  const double T = period_s_, umax = config_.u_max_mV_per_s;
-  const double e = r - y;
+template <class T>
+T Controller::update(ControllerStateT<T>& state, T r, T y) const {
+  const double T_s = period_s_, umax = config_.u_max_mV_per_s;
+  const T e = r - y;
   return std::visit(
       Overloaded{
-          [&](const PidParams& p) {
+          [&](const PidParams& p) -> T {
             // PID with a first-order filtered derivative and conditional-integration anti-windup;
             // the integral includes the current error (docs/physics.md, "Discretisation").
-            auto& x = std::get<PidState>(state);
+            auto& x = std::get<PidStateT<T>>(state);
             if (!x.started) {
               x.e_prev_mV = e;
               x.started = true;
             }
-            const double raw_d = (e - x.e_prev_mV) / T;
-            const double a = p.derivative_filter_s > 0 ? T / (p.derivative_filter_s + T) : 1.0;
+            const T raw_d = (e - x.e_prev_mV) / T_s;
+            const double a = p.derivative_filter_s > 0 ? T_s / (p.derivative_filter_s + T_s) : 1.0;
             x.derivative_mV_per_s += a * (raw_d - x.derivative_mV_per_s);
             x.e_prev_mV = e;
-            const double trial = p.kp_per_s * e + p.ki_per_s2 * (x.integral_mV_s + e * T) + p.kd * x.derivative_mV_per_s;
+            const T trial = p.kp_per_s * e + p.ki_per_s2 * (x.integral_mV_s + e * T_s) + p.kd * x.derivative_mV_per_s;
             // Integrate only while not pushing further into saturation.
-            if (std::abs(trial) <= umax || trial * e < 0) x.integral_mV_s += e * T;
+            x.integral_mV_s = lanes::select((lanes::abs(trial) <= umax) | (trial * e < 0), x.integral_mV_s + e * T_s, x.integral_mV_s);
             return clip(p.kp_per_s * e + p.ki_per_s2 * x.integral_mV_s + p.kd * x.derivative_mV_per_s, umax);
           },
-          [&](const SmcParams& p) { return clip(p.law(e), umax); },
-          [&](const DosmcParams& p) {
+          [&](const SmcParams& p) -> T { return clip(p.law(e), umax); },
+          [&](const DosmcParams& p) -> T {
             // The observer is linear with the measurement and u_f held over a period; it is
             // advanced over the last period with the newest sample, then u_f is computed
             // (docs/physics.md, "Discretisation"); it starts at the first measurement.
-            auto& x = std::get<DosmcState>(state);
+            auto& x = std::get<DosmcStateT<T>>(state);
             if (!x.started) {
               x.vhat_mV = y;
               x.started = true;
             } else {
-              const double wf = p.K1_per_s2 * y, wv = p.model.B * x.u_f_mV_per_s + p.K2_per_s * y;
-              const double f = phi_[0][0] * x.fhat_mV_per_s + phi_[0][1] * x.vhat_mV + gam_[0][0] * wf + gam_[0][1] * wv;
-              const double v = phi_[1][0] * x.fhat_mV_per_s + phi_[1][1] * x.vhat_mV + gam_[1][0] * wf + gam_[1][1] * wv;
+              const T wf = p.K1_per_s2 * y, wv = p.model.B * x.u_f_mV_per_s + p.K2_per_s * y;
+              const T f = phi_[0][0] * x.fhat_mV_per_s + phi_[0][1] * x.vhat_mV + gam_[0][0] * wf + gam_[0][1] * wv;
+              const T v = phi_[1][0] * x.fhat_mV_per_s + phi_[1][1] * x.vhat_mV + gam_[1][0] * wf + gam_[1][1] * wv;
               x.fhat_mV_per_s = f;
               x.vhat_mV = v;
             }
             x.u_f_mV_per_s = clip(p.law(e) - x.fhat_mV_per_s / p.model.B, umax);
             return x.u_f_mV_per_s;
           },
-          [&](const SuperTwistingParams& p) {
-            auto& x = std::get<SuperTwistingState>(state);
-            const double s = sgn(e);
-            const double u = p.kp_per_s * e + p.k1_sqrt_mV_per_s * std::sqrt(std::abs(e)) * s + x.w_mV_per_s;
-            x.w_mV_per_s = clip(x.w_mV_per_s + p.k2_mV_per_s2 * s * T, umax);
+          [&](const SuperTwistingParams& p) -> T {
+            auto& x = std::get<SuperTwistingStateT<T>>(state);
+            const T s = sgn(e);
+            const T u = p.kp_per_s * e + p.k1_sqrt_mV_per_s * lanes::sqrt(lanes::abs(e)) * s + x.w_mV_per_s;
+            x.w_mV_per_s = clip(x.w_mV_per_s + p.k2_mV_per_s2 * s * T_s, umax);
             return clip(u, umax);
           },
-          [&](const MracParams& p) {
+          [&](const MracParams& p) -> T {
             // Sampled: the reference model is advanced exactly over each period (r held), the
             // parameters by one Euler step of their laws; adaptation pauses while u is clipped.
-            auto& x = std::get<MracState>(state);
+            auto& x = std::get<MracStateT<T>>(state);
             const double sg = p.model.B > 0 ? 1.0 : -1.0;
             if (!x.started) {
               x.vm_mV = y;
               x.started = true;
             } else {
-              x.vm_mV = x.r_prev_mV + (x.vm_mV - x.r_prev_mV) * std::exp(-p.am_per_s * T);
-              if (!x.clipped) {
-                const double em = y - x.vm_mV;
-                const double tv0 = -(p.model.A_per_s + p.am_per_s) / p.model.B, tr0 = p.am_per_s / p.model.B;
-                x.theta_v_per_s += T * (-p.gamma_v_per_mV2_s2 * sg * em * y - p.leakage_per_s * (x.theta_v_per_s - tv0));
-                x.theta_r_per_s += T * (-p.gamma_r_per_mV2_s2 * sg * em * x.r_prev_mV - p.leakage_per_s * (x.theta_r_per_s - tr0));
-                x.theta_f_mV_per_s += T * (-p.gamma_f_per_s2 * sg * em - p.leakage_per_s * x.theta_f_mV_per_s);
-              }
+              x.vm_mV = x.r_prev_mV + (x.vm_mV - x.r_prev_mV) * std::exp(-p.am_per_s * T_s);
+              const T em = y - x.vm_mV;
+              const double tv0 = -(p.model.A_per_s + p.am_per_s) / p.model.B, tr0 = p.am_per_s / p.model.B;
+              const T tv = x.theta_v_per_s + T_s * (-p.gamma_v_per_mV2_s2 * sg * em * y - p.leakage_per_s * (x.theta_v_per_s - tv0));
+              const T tr = x.theta_r_per_s + T_s * (-p.gamma_r_per_mV2_s2 * sg * em * x.r_prev_mV - p.leakage_per_s * (x.theta_r_per_s - tr0));
+              const T tf = x.theta_f_mV_per_s + T_s * (-p.gamma_f_per_s2 * sg * em - p.leakage_per_s * x.theta_f_mV_per_s);
+              x.theta_v_per_s = lanes::select(x.clipped, x.theta_v_per_s, tv);
+              x.theta_r_per_s = lanes::select(x.clipped, x.theta_r_per_s, tr);
+              x.theta_f_mV_per_s = lanes::select(x.clipped, x.theta_f_mV_per_s, tf);
             }
-            const double u = x.theta_v_per_s * y + x.theta_r_per_s * r + x.theta_f_mV_per_s;
-            const double uc = clip(u, umax);
+            const T u = x.theta_v_per_s * y + x.theta_r_per_s * r + x.theta_f_mV_per_s;
+            const T uc = clip(u, umax);
             x.clipped = uc != u;
             x.r_prev_mV = r;
             return uc;
           },
-          [&](const ConstantParams& p) { return p.u_mV_per_s; }},
+          [&](const ConstantParams& p) -> T { return lanes::broadcast<T>(p.u_mV_per_s); }},
       config_.law);
 }
 
-void Controller::applied(ControllerState& state, double commanded, double delivered) const {
-  if (auto* x = std::get_if<DosmcState>(&state)) x->u_f_mV_per_s = delivered;
-  if (auto* x = std::get_if<MracState>(&state)) x->clipped = x->clipped || delivered != commanded;
+template <class T>
+void Controller::applied(ControllerStateT<T>& state, T commanded, T delivered) const {
+  if (auto* x = std::get_if<DosmcStateT<T>>(&state)) x->u_f_mV_per_s = delivered;
+  if (auto* x = std::get_if<MracStateT<T>>(&state)) x->clipped = x->clipped | (delivered != commanded);
 }
 
-double Controller::disturbance_estimate(const ControllerState& state) const {
-  if (const auto* x = std::get_if<DosmcState>(&state)) return x->fhat_mV_per_s;
-  if (const auto* x = std::get_if<MracState>(&state)) return -std::get<MracParams>(config_.law).model.B * x->theta_f_mV_per_s;
-  return std::numeric_limits<double>::quiet_NaN();
+template <class T>
+T Controller::disturbance_estimate(const ControllerStateT<T>& state) const {
+  if (const auto* x = std::get_if<DosmcStateT<T>>(&state)) return x->fhat_mV_per_s;
+  if (const auto* x = std::get_if<MracStateT<T>>(&state)) return -std::get<MracParams>(config_.law).model.B * x->theta_f_mV_per_s;
+  return lanes::broadcast<T>(std::numeric_limits<double>::quiet_NaN());
 }
+
+// The scalar instantiations (the simulator's unity build instantiates lanes::d4 where it is used).
+template double switching_function<double>(Switching, double, double);
+template double SlidingLaw::operator()<double>(double) const;
+template ControllerStateT<double> Controller::initial_state<double>() const;
+template double Controller::update<double>(ControllerStateT<double>&, double, double) const;
+template void Controller::applied<double>(ControllerStateT<double>&, double, double) const;
+template double Controller::disturbance_estimate<double>(const ControllerStateT<double>&) const;
 
 }  // namespace photocharge::control

@@ -80,10 +80,9 @@ LinearPlant::Rk4Coefficients LinearPlant::rk4_coefficients(double h) const {
 
 void LinearPlant::affine_rk4(const Rk4Coefficients& k, const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, const PlantNoise& n,
                              AffineStep& step) const {
-  const double common = mV_per_s_per_e_per_s_ * n.charging_e_per_s + k_bias_ * n.bias_V;
   step.P = k.P;
   step.G_u = B_ * (k.c0 * t0.actuator_scale + k.ch * th.actuator_scale + k.c1 * t1.actuator_scale);
-  step.G_0 = k.c0 * t0.environment_mV_per_s + k.ch * th.environment_mV_per_s + k.c1 * t1.environment_mV_per_s + (k.c0 + k.ch + k.c1) * common;
+  step.G_0 = affine_G0(k, t0, th, t1, n.charging_e_per_s, n.bias_V);
 }
 
 bool LinearPlant::affine_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double h, const PlantNoise& n,
@@ -107,7 +106,7 @@ LinearPlant::LinearPlant(double A, double B, double C, double k_bias, Environmen
 
 void LinearPlant::actuate_into(double, double u, double, Actuation& a) const {
   a = Actuation{};
-  a.u_mV_per_s = env_.u_max_mV_per_s > 0 ? std::clamp(u, -env_.u_max_mV_per_s, env_.u_max_mV_per_s) : u;
+  a.u_mV_per_s = delivered(u);
   a.applied_mV_per_s = a.u_mV_per_s;
   a.saturated = a.u_mV_per_s != u;
 }
@@ -117,7 +116,7 @@ double LinearPlant::actuator_rate(const TimeTerms& tt, double, const Actuation& 
 }
 
 double LinearPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
-  return A_ * v + actuator_rate(tt, v, a) + environment_rate(tt, v, n) + k_bias_ * n.bias_V;
+  return derivative_of(tt, v, a.u_mV_per_s, n.charging_e_per_s, n.bias_V);
 }
 
 PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W,

@@ -103,21 +103,34 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
   std::vector<nlohmann::json> members(seeds.size());
   ScenarioRun out;
   // Realisation i has seed seed + i; each is a function of its seed only, so the statistics do
-  // not depend on how the realisations are spread over threads.
-  auto run_one = [&](std::size_t i) {
-    control::SimulationConfig c = s.simulation;
-    c.seed = seeds[i];
-    control::SimulationResult r = control::simulate(*s.plant, c, s.controllers, stop);
-    members[i] = io::controller_metrics_json(r.metrics, c.settle_band_mV);
-    if (i == 0) out.first = std::move(r);
+  // not depend on how the realisations are spread over threads. An ensemble runs four seeds at a
+  // time in SIMD lanes (control::simulate_lanes: each lane's numbers are its seed's scalar run's).
+  constexpr std::size_t kGroup = control::lanes::kWidth;
+  const std::size_t n_groups = n > 1 ? (seeds.size() + kGroup - 1) / kGroup : 1;
+  auto run_group = [&](std::size_t g) {
+    if (n == 1) {
+      out.first = control::simulate(*s.plant, s.simulation, s.controllers, stop);
+      members[0] = io::controller_metrics_json(out.first.metrics, s.simulation.settle_band_mV);
+      return;
+    }
+    const std::size_t i0 = g * kGroup, i1 = std::min(seeds.size(), i0 + kGroup);
+    const std::vector<uint64_t> group(seeds.begin() + static_cast<std::ptrdiff_t>(i0), seeds.begin() + static_cast<std::ptrdiff_t>(i1));
+    std::vector<control::SimulationResult> r = control::simulate_lanes(*s.plant, s.simulation, s.controllers, group, stop);
+    for (std::size_t i = i0; i < i1; ++i) {
+      members[i] = io::controller_metrics_json(r[i - i0].metrics, s.simulation.settle_band_mV);
+      if (i == 0) out.first = std::move(r[0]);
+    }
   };
-  // Under MPI, realisation i runs on rank i % ranks (the first, the scenario's own seed, on rank
-  // 0, which writes); each rank spreads its share over its threads.
+  // Under MPI, group g runs on rank g % ranks (the first, with the scenario's own seed, on rank
+  // 0, which writes); each rank spreads its groups over its threads.
   const std::size_t ranks = over_ranks ? static_cast<std::size_t>(mpi::size()) : 1, me = over_ranks ? static_cast<std::size_t>(mpi::rank()) : 0;
-  std::vector<std::size_t> mine;
-  for (std::size_t i = me; i < seeds.size(); i += ranks) mine.push_back(i);
+  std::vector<std::size_t> my_groups, mine;
+  for (std::size_t g = me; g < n_groups; g += ranks) {
+    my_groups.push_back(g);
+    for (std::size_t i = g * kGroup; i < std::min(seeds.size(), (g + 1) * kGroup); ++i) mine.push_back(i);
+  }
   const int workers = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  parallel_indices(mine.size(), workers, [&](std::size_t k) { run_one(mine[k]); });
+  parallel_indices(my_groups.size(), workers, [&](std::size_t k) { run_group(my_groups[k]); });
   if (ranks > 1) {
     // Every rank's realisations to rank 0, as JSON text (exact: doubles print to round-trip).
     nlohmann::json part = nlohmann::json::array();

@@ -11,19 +11,24 @@
 #include <string_view>
 #include <variant>
 
+#include "photocharge/control/lanes.hpp"
+
 namespace photocharge::control {
 
 enum class Switching { sign, saturation, tanh };
 
-/// The switching function: sign(e); sat(e / boundary); tanh(e / boundary).
-double switching_function(Switching s, double e_mV, double boundary_mV);
+/// The switching function: sign(e); sat(e / boundary); tanh(e / boundary). T: double, or
+/// lanes::d4 for four realisations at once (lane by lane the same arithmetic).
+template <class T>
+T switching_function(Switching s, T e_mV, double boundary_mV);
 
 /// Seed eqs. 29-30: u = kp e + rho(e) sw(e), rho = rho_pos for e > 0, rho_neg for e < 0.
 struct SlidingLaw {
   double kp_per_s = 0, rho_pos_mV_per_s = 0, rho_neg_mV_per_s = 0;
   Switching switching = Switching::sign;
   double boundary_mV = 0;  ///< boundary layer of saturation / tanh switching
-  double operator()(double e_mV) const;
+  template <class T>
+  T operator()(T e_mV) const;
 };
 
 /// The first-order model dV/dt = A V + B u + f a controller assumes.
@@ -77,24 +82,36 @@ std::string_view type_name(const ControlLaw& law);
 /// The model the controller assumes (dosmc, mrac), whose disturbance it estimates; none otherwise.
 std::optional<AssumedModel> assumed_model(const ControlLaw& law);
 
-// The state of each law, explicit. `started` is false until the first sample.
-struct PidState {
-  double integral_mV_s = 0, derivative_mV_per_s = 0, e_prev_mV = 0;
+// The state of each law, explicit. `started` is false until the first sample (every lane of an
+// ensemble starts at the same sample). T: double, or lanes::d4 (four realisations).
+template <class T = double>
+struct PidStateT {
+  T integral_mV_s{}, derivative_mV_per_s{}, e_prev_mV{};
   bool started = false;
 };
-struct DosmcState {
-  double fhat_mV_per_s = 0, vhat_mV = 0, u_f_mV_per_s = 0;
+template <class T = double>
+struct DosmcStateT {
+  T fhat_mV_per_s{}, vhat_mV{}, u_f_mV_per_s{};
   bool started = false;
 };
-struct SuperTwistingState {
-  double w_mV_per_s = 0;
+template <class T = double>
+struct SuperTwistingStateT {
+  T w_mV_per_s{};
 };
-struct MracState {
-  double theta_v_per_s = 0, theta_r_per_s = 0, theta_f_mV_per_s = 0, vm_mV = 0, r_prev_mV = 0;
-  bool started = false, clipped = false;
+template <class T = double>
+struct MracStateT {
+  T theta_v_per_s{}, theta_r_per_s{}, theta_f_mV_per_s{}, vm_mV{}, r_prev_mV{};
+  bool started = false;
+  lanes::mask_t<T> clipped{};
 };
 struct StatelessState {};
-using ControllerState = std::variant<StatelessState, PidState, DosmcState, SuperTwistingState, MracState>;
+template <class T = double>
+using ControllerStateT = std::variant<StatelessState, PidStateT<T>, DosmcStateT<T>, SuperTwistingStateT<T>, MracStateT<T>>;
+using PidState = PidStateT<double>;
+using DosmcState = DosmcStateT<double>;
+using SuperTwistingState = SuperTwistingStateT<double>;
+using MracState = MracStateT<double>;
+using ControllerState = ControllerStateT<double>;
 
 class Controller {
  public:
@@ -103,17 +120,22 @@ class Controller {
   Controller(ControllerConfig config, double control_period_s);
   const ControllerConfig& config() const { return config_; }
   double control_period_s() const { return period_s_; }
-  ControllerState initial_state() const;
+  template <class T = double>
+  ControllerStateT<T> initial_state() const;
   /// One sample: returns u for [t, t + T) and advances `state` (the only thing that changes).
-  double update(ControllerState& state, double reference_mV, double measured_mV) const;
+  /// T = lanes::d4: four realisations' samples, each lane the arithmetic of a scalar call.
+  template <class T = double>
+  T update(ControllerStateT<T>& state, T reference_mV, T measured_mV) const;
   /// After the plant has acted on the sample's command: what it delivered (mV/s). Anti-windup:
   /// the DOSMC observer is driven by the delivered input instead of the command (a command the
   /// actuator cannot deliver would otherwise be read as a disturbance, and f^ would wind up);
   /// MRAC pauses its adaptation over the period as it does at its own u_max. No-op otherwise.
-  void applied(ControllerState& state, double commanded_mV_per_s, double delivered_mV_per_s) const;
+  template <class T = double>
+  void applied(ControllerStateT<T>& state, T commanded_mV_per_s, T delivered_mV_per_s) const;
   /// DOSMC: the disturbance estimate f^ (mV/s); MRAC: -B_model theta_f, the disturbance its
   /// bias parameter cancels; NaN for the others.
-  double disturbance_estimate(const ControllerState& state) const;
+  template <class T = double>
+  T disturbance_estimate(const ControllerStateT<T>& state) const;
 
  private:
   ControllerConfig config_;

@@ -5,6 +5,7 @@
 #include <limits>
 #include <memory>
 
+#include "photocharge/control/lanes.hpp"
 #include "photocharge/control/signals.hpp"
 #include "photocharge/emission/model.hpp"
 
@@ -131,6 +132,31 @@ class LinearPlant final : public Plant {
   Rk4Coefficients rk4_coefficients(double h_s) const;
   void affine_rk4(const Rk4Coefficients& k, const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, const PlantNoise& n,
                   AffineStep& step) const;
+
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"  // d4 arguments only inside the simulator's inlined lane kernels
+  // The arithmetic of the members above for T = double or lanes::d4 (four realisations, each
+  // lane the same operations in the same order as a scalar call).
+  /// dV/dt for the delivered command u and the noise (charging e/s, bias V).
+  template <class T>
+  T derivative_of(const TimeTerms& tt, T v_mV, T u_mV_per_s, T charging_e_per_s, T bias_V) const {
+    const T environment = tt.environment_mV_per_s + mV_per_s_per_e_per_s_ * (env_.charging_slope_e_per_s_per_V * v_mV / 1e3 + charging_e_per_s);
+    return A_ * v_mV + B_ * tt.actuator_scale * u_mV_per_s + environment + k_bias_ * bias_V;
+  }
+  /// The affine step's G_0 (its P and G_u do not depend on the noise).
+  template <class T>
+  T affine_G0(const Rk4Coefficients& k, const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, T charging_e_per_s, T bias_V) const {
+    const T common = mV_per_s_per_e_per_s_ * charging_e_per_s + k_bias_ * bias_V;
+    return k.c0 * t0.environment_mV_per_s + k.ch * th.environment_mV_per_s + k.c1 * t1.environment_mV_per_s + (k.c0 + k.ch + k.c1) * common;
+  }
+  /// The delivered command for u: clipped to the environment's u_max when it has one.
+  template <class T>
+  T delivered(T u_mV_per_s) const {
+    const double m = env_.u_max_mV_per_s;
+    if (m > 0) return lanes::clamp(u_mV_per_s, lanes::broadcast<T>(-m), lanes::broadcast<T>(m));
+    return u_mV_per_s;
+  }
+#pragma GCC diagnostic pop
 
  private:
   double A_, B_, C_, k_bias_;

@@ -62,4 +62,22 @@ struct SimulationResult {
 SimulationResult simulate(const Plant& plant, const SimulationConfig& config, const std::vector<ControllerConfig>& controllers,
                           const std::atomic<bool>* stop = nullptr);
 
+/// The instructions simulate_lanes runs its lanes on: AVX2 where the CPU has it (automatic), or
+/// SSE2 pairs (any x86-64). Both give the same numbers.
+enum class LaneInstructions { automatic, sse2 };
+
+/// The realisations of an ensemble: result i is simulate() with config.seed = seeds[i], bit for
+/// bit. The linear and the photoemission plants run four seeds at a time in lock-step, one per
+/// SIMD lane (AVX2 where the CPU has it, SSE2 otherwise: lanes::d4), sharing the time terms, the
+/// reference schedule and the step bookkeeping; a seed in which a loop diverges is run again
+/// alone (a scalar run stops a diverged loop where it diverged), and any other plant runs one
+/// seed at a time. Throws as simulate() does.
+std::vector<SimulationResult> simulate_lanes(const Plant& plant, const SimulationConfig& config,
+                                             const std::vector<ControllerConfig>& controllers, const std::vector<uint64_t>& seeds,
+                                             const std::atomic<bool>* stop = nullptr,
+                                             LaneInstructions instructions = LaneInstructions::automatic);
+
+/// The instruction set simulate_lanes uses on this CPU for that choice: "avx2" or "sse2".
+const char* lanes_instruction_set(LaneInstructions instructions = LaneInstructions::automatic);
+
 }  // namespace photocharge::control
