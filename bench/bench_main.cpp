@@ -103,6 +103,66 @@ void BM_LinearPlantNoisy9000sThreeControllers(benchmark::State& state) {
 }
 BENCHMARK(BM_LinearPlantNoisy9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
 
+/// A 16-seed ensemble of the noisy variation scenario: one seed at a time (Arg 0) against four
+/// seeds a pass in SIMD lanes (Arg 1), one thread; the per-seed results are the same bit for bit.
+void BM_LinearPlantNoisyEnsemble16(benchmark::State& state) {
+  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
+  auto cfg = paper_config();
+  cfg.shot_noise_e_per_s_rtHz = 20;
+  cfg.charge_noise_fC_rtHz = 1;
+  cfg.voltage_noise_uV_rtHz = 30;
+  const auto ctrls = paper_controllers(3.13e-7, 0.2);
+  std::vector<uint64_t> seeds(16);
+  for (std::size_t i = 0; i < seeds.size(); ++i) seeds[i] = 1 + i;
+  for (auto _ : state) {
+    if (state.range(0) == 0) {
+      for (uint64_t s : seeds) {
+        cfg.seed = s;
+        benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
+      }
+    } else {
+      benchmark::DoNotOptimize(control::simulate_lanes(plant, cfg, ctrls, seeds));
+    }
+  }
+  state.SetLabel(state.range(0) == 0 ? "one seed at a time" : std::string("lanes, ") + control::lanes_instruction_set());
+}
+BENCHMARK(BM_LinearPlantNoisyEnsemble16)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
+
+/// Gaussian white noise, 2^20 samples a call (Philox4x32-10 and the ziggurat).
+void BM_WhiteNoiseFill(benchmark::State& state) {
+  const control::WhiteNoise w(1.0, 1e-3, 7, 1);
+  std::vector<double> out(1 << 20);
+  uint64_t k0 = 0;
+  for (auto _ : state) {
+    w.fill(k0, out.size(), out.data());
+    k0 += out.size();
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(out.size()));
+}
+BENCHMARK(BM_WhiteNoiseFill);
+
+/// Four generators (four seeds) at once, 2^18 samples each a call: scalar (Arg 0) or AVX2 (Arg 1).
+void BM_WhiteNoiseFillFour(benchmark::State& state) {
+  const bool avx2 = state.range(0) == 1;
+  if (avx2 && !__builtin_cpu_supports("avx2")) {
+    state.SkipWithError("no AVX2 on this CPU");
+    return;
+  }
+  const control::WhiteNoise w0(1.0, 1e-3, 7, 1), w1(1.0, 1e-3, 8, 1), w2(1.0, 1e-3, 9, 1), w3(1.0, 1e-3, 10, 1);
+  const control::WhiteNoise* const four[4] = {&w0, &w1, &w2, &w3};
+  const std::size_t n = 1 << 18;
+  std::vector<double> out(4 * n);
+  uint64_t k0 = 0;
+  for (auto _ : state) {
+    control::WhiteNoise::fill_four(four, k0, n, out.data(), 4, avx2);
+    k0 += n;
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(out.size()));
+}
+BENCHMARK(BM_WhiteNoiseFillFour)->Arg(0)->Arg(1);
+
 void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
   auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
   const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());

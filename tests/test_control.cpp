@@ -897,3 +897,25 @@ TEST(Control, EnsembleLanesEqualScalarRunsOnThePhotoemissionPlantAndWhenALoopDiv
   EXPECT_GT(diverged, 0) << "the case is meant to diverge in some seeds";
   EXPECT_LT(diverged, static_cast<int>(many.size())) << "and not in all";
 }
+
+TEST(Control, FourNoiseGeneratorsAtOnceEqualFourFillsBitForBit) {
+  // Seeds with high words set (the Philox key's second word), a start off a block boundary, and
+  // enough samples to meet the ziggurat's wedges and tail (1.2 % of them).
+  const uint64_t seeds[4] = {1, 0x123456789abcdefULL, 77, ~0ULL};
+  const WhiteNoise w0(3.0, 1e-3, seeds[0], 2), w1(3.0, 1e-3, seeds[1], 2), w2(3.0, 1e-3, seeds[2], 2), w3(3.0, 1e-3, seeds[3], 2);
+  const WhiteNoise* const four[4] = {&w0, &w1, &w2, &w3};
+  const uint64_t k0 = 4093;
+  const std::size_t n = 20011, stride = 6;
+  for (bool avx2 : {false, true}) {
+    if (avx2 && !__builtin_cpu_supports("avx2")) continue;
+    std::vector<double> out(stride * n, -1.0), one(n);
+    WhiteNoise::fill_four(four, k0, n, out.data(), stride, avx2);
+    for (std::size_t l = 0; l < 4; ++l) {
+      four[l]->fill(k0, n, one.data());
+      std::size_t differ = 0;
+      for (std::size_t i = 0; i < n; ++i) differ += !same_bits(out[stride * i + l], one[i]);
+      EXPECT_EQ(differ, 0u) << "lane " << l << (avx2 ? " avx2" : " scalar");
+    }
+    for (std::size_t i = 0; i < n; ++i) ASSERT_EQ(out[stride * i + 4], -1.0) << "wrote outside its lanes";
+  }
+}

@@ -255,7 +255,7 @@ T Controller::disturbance_estimate(const ControllerStateT<T>& state) const {
   return lanes::broadcast<T>(std::numeric_limits<double>::quiet_NaN());
 }
 
-// The scalar instantiations (the simulator's unity build instantiates lanes::d4 where it is used).
+// The scalar instantiations (the simulator's unity build instantiates lanes::vd where it is used).
 template double switching_function<double>(Switching, double, double);
 template double SlidingLaw::operator()<double>(double) const;
 template ControllerStateT<double> Controller::initial_state<double>() const;

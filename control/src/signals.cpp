@@ -1,10 +1,12 @@
 #include "photocharge/control/signals.hpp"
 
 #include <Random123/philox.h>
+#include <immintrin.h>
 
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <vector>
 
 namespace photocharge::control {
 
@@ -154,7 +156,77 @@ void four_normals(uint64_t block, uint64_t seed, uint32_t stream, double out[4])
   const Ziggurat& z = ziggurat();
   for (int q = 0; q < 4; ++q) out[q] = ziggurat_normal(z, r[q], 4 * block + static_cast<uint64_t>(q), seed, stream);
 }
+
+/// Philox4x32-10 of four keys at one counter (Random123's rounds, multipliers and key schedule),
+/// each 32-bit word in a 64-bit lane: word q of key l in lane l of out[q]. The 32 x 32 -> 64 bit
+/// products are one vpmuludq each.
+[[gnu::target("avx2")]] inline void philox_four(uint64_t block, uint32_t stream, uint32_t c3, __m256i k0, __m256i k1, __m256i out[4]) {
+  const __m256i m32 = _mm256_set1_epi64x(0xffffffffLL), M0 = _mm256_set1_epi64x(0xD2511F53LL), M1 = _mm256_set1_epi64x(0xCD9E8D57LL);
+  const __m256i W0 = _mm256_set1_epi64x(0x9E3779B9LL), W1 = _mm256_set1_epi64x(0xBB67AE85LL);
+  __m256i x0 = _mm256_set1_epi64x(static_cast<uint32_t>(block)), x1 = _mm256_set1_epi64x(static_cast<uint32_t>(block >> 32));
+  __m256i x2 = _mm256_set1_epi64x(stream), x3 = _mm256_set1_epi64x(c3);
+  for (int r = 0; r < 10; ++r) {
+    if (r > 0) {
+      k0 = _mm256_and_si256(_mm256_add_epi64(k0, W0), m32);
+      k1 = _mm256_and_si256(_mm256_add_epi64(k1, W1), m32);
+    }
+    const __m256i p0 = _mm256_mul_epu32(x0, M0), p1 = _mm256_mul_epu32(x2, M1);
+    const __m256i n0 = _mm256_xor_si256(_mm256_xor_si256(_mm256_srli_epi64(p1, 32), x1), k0);
+    const __m256i n2 = _mm256_xor_si256(_mm256_xor_si256(_mm256_srli_epi64(p0, 32), x3), k1);
+    x1 = _mm256_and_si256(p1, m32);
+    x3 = _mm256_and_si256(p0, m32);
+    x0 = n0;
+    x2 = n2;
+  }
+  out[0] = x0;
+  out[1] = x1;
+  out[2] = x2;
+  out[3] = x3;
+}
+
+[[gnu::target("avx2")]] void fill_four_avx2(const uint64_t seeds[4], double sigma, uint32_t stream, uint64_t k0, std::size_t n, double* out,
+                                           std::size_t stride) {
+  const Ziggurat& z = ziggurat();
+  const __m256i key0 = _mm256_set_epi64x(static_cast<uint32_t>(seeds[3]), static_cast<uint32_t>(seeds[2]), static_cast<uint32_t>(seeds[1]),
+                                         static_cast<uint32_t>(seeds[0]));
+  const __m256i key1 = _mm256_set_epi64x(static_cast<uint32_t>(seeds[3] >> 32), static_cast<uint32_t>(seeds[2] >> 32),
+                                         static_cast<uint32_t>(seeds[1] >> 32), static_cast<uint32_t>(seeds[0] >> 32));
+  const uint64_t b0 = k0 / 4, b1 = (k0 + n + 3) / 4;
+  constexpr std::size_t kBatch = 64;
+  alignas(32) uint64_t words[4 * kBatch][4];  // words[4 q + i][l]: word i of block bb + q for key l
+  for (uint64_t bb = b0; bb < b1; bb += kBatch) {
+    const std::size_t nb = static_cast<std::size_t>(std::min<uint64_t>(kBatch, b1 - bb));
+    for (std::size_t q = 0; q < nb; ++q) {
+      __m256i r[4];
+      philox_four(bb + q, stream, 0x9e3779b9u, key0, key1, r);
+      for (std::size_t i = 0; i < 4; ++i) _mm256_store_si256(reinterpret_cast<__m256i*>(words[4 * q + i]), r[i]);
+    }
+    const uint64_t first = std::max(k0, 4 * bb), last = std::min(k0 + n, 4 * (bb + nb));
+    for (uint64_t k = first; k < last; ++k) {
+      const uint64_t* w = words[k - 4 * bb];
+      double* o = out + stride * (k - k0);
+      for (int l = 0; l < 4; ++l) o[l] = sigma * ziggurat_normal(z, static_cast<uint32_t>(w[l]), k, seeds[l], stream);
+    }
+  }
+}
 }  // namespace
+
+void WhiteNoise::fill_four(const WhiteNoise* const w[4], uint64_t k0, std::size_t n, double* out, std::size_t stride, bool avx2) {
+  if (w[0]->sigma_ == 0) {
+    for (std::size_t i = 0; i < n; ++i) std::fill(out + stride * i, out + stride * i + 4, 0.0);
+    return;
+  }
+  if (avx2) {
+    const uint64_t seeds[4] = {w[0]->seed_, w[1]->seed_, w[2]->seed_, w[3]->seed_};
+    fill_four_avx2(seeds, w[0]->sigma_, w[0]->stream_, k0, n, out, stride);
+    return;
+  }
+  std::vector<double> one(n);
+  for (std::size_t l = 0; l < 4; ++l) {
+    w[l]->fill(k0, n, one.data());
+    for (std::size_t i = 0; i < n; ++i) out[stride * i + l] = one[i];
+  }
+}
 
 double WhiteNoise::operator()(uint64_t k) const {
   if (sigma_ == 0) return 0.0;

@@ -10,7 +10,7 @@
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
 
-// Four-lane values (lanes::d4) are passed between functions that the lane kernels inline.
+// Four-lane values (lanes::vd) are passed between functions that the lane kernels inline.
 #pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace photocharge::control {
@@ -25,20 +25,20 @@ long whole_ratio(double a, double b, const std::string& what) {
 /// The actuation of four realisations: the delivered command and the saturation flag per lane,
 /// and each lane's own record for a plant whose actuation is more than a clipped command.
 struct LaneActuation {
-  lanes::d4 u_mV_per_s{}, applied_mV_per_s{};
-  lanes::m4 saturated{};
+  lanes::vd u_mV_per_s{}, applied_mV_per_s{};
+  lanes::vm saturated{};
   Actuation each[lanes::kWidth];
 };
 /// The running sums of a loop's metrics that four realisations keep lane by lane.
 struct LaneMetrics {
-  lanes::d4 steady_error_max_mV{}, iae_mV_s{}, ise_mV2_s{}, control_effort_mV{};
+  lanes::vd steady_error_max_mV{}, iae_mV_s{}, ise_mV2_s{}, control_effort_mV{};
 };
 struct LaneSeries {
-  lanes::vector<lanes::d4> vtm_mV, u_mV_per_s, error_mV, fhat_mV_per_s;
+  lanes::vector<lanes::vd> vtm_mV, u_mV_per_s, error_mV, fhat_mV_per_s;
 };
 
 /// One controller's closed loop during a run: its state and the running sums of its metrics.
-/// T = double: one realisation; lanes::d4: four realisations (seeds) of the same controller.
+/// T = double: one realisation; lanes::vd: four realisations (seeds) of the same controller.
 template <class T>
 struct alignas(lanes::is_lanes<T> ? lanes::kAlign : alignof(double)) LoopT {
   static constexpr bool kLanes = lanes::is_lanes<T>;
@@ -129,8 +129,8 @@ struct PlantNoiseT {
 /// A plant affine in V and u this step: V' = P V + G_u u + G_0, G_0 per realisation.
 struct LaneAffine {
   double P = 1, G_u = 0;
-  lanes::d4 G_0{};
-  lanes::d4 apply(lanes::d4 v, lanes::d4 u) const { return P * v + G_u * u + G_0; }
+  lanes::vd G_0{};
+  lanes::vd apply(lanes::vd v, lanes::vd u) const { return P * v + G_u * u + G_0; }
 };
 
 /// Where one step sits in the reference schedule and what happens in it, shared by every loop.
@@ -150,10 +150,10 @@ using StepContext = StepContextT<double>;
 
 /// The plant's calls for four realisations: the linear plant's arithmetic on the lanes, any
 /// other plant's scalar call lane by lane (a lane whose loop has diverged is left where it is).
-PlantNoise lane_noise(const PlantNoiseT<lanes::d4>& n, int i) { return {n.charging_e_per_s[i], n.bias_V[i]}; }
+PlantNoise lane_noise(const PlantNoiseT<lanes::vd>& n, int i) { return {n.charging_e_per_s[i], n.bias_V[i]}; }
 
 template <class P>
-void actuate_lanes(const P& plant, double t, lanes::d4 u, lanes::d4 y, lanes::m4 skip, LaneActuation& a) {
+void actuate_lanes(const P& plant, double t, lanes::vd u, lanes::vd y, lanes::vm skip, LaneActuation& a) {
   if constexpr (std::is_same_v<P, LinearPlant>) {
     a.u_mV_per_s = plant.delivered(u);
     a.applied_mV_per_s = a.u_mV_per_s;
@@ -169,12 +169,12 @@ void actuate_lanes(const P& plant, double t, lanes::d4 u, lanes::d4 y, lanes::m4
   }
 }
 template <class P>
-lanes::d4 derivative_lanes(const P& plant, const TimeTerms& tt, lanes::d4 v, const LaneActuation& a, const PlantNoiseT<lanes::d4>& n,
-                           lanes::m4 skip) {
+lanes::vd derivative_lanes(const P& plant, const TimeTerms& tt, lanes::vd v, const LaneActuation& a, const PlantNoiseT<lanes::vd>& n,
+                           lanes::vm skip) {
   if constexpr (std::is_same_v<P, LinearPlant>) {
     return plant.derivative_of(tt, v, a.u_mV_per_s, n.charging_e_per_s, n.bias_V);
   } else {
-    lanes::d4 out{};
+    lanes::vd out{};
     for (int i = 0; i < lanes::kWidth; ++i)
       if (!skip[i]) out[i] = plant.derivative(tt, v[i], a.each[i], lane_noise(n, i));
     return out;
@@ -185,7 +185,7 @@ lanes::d4 derivative_lanes(const P& plant, const TimeTerms& tt, lanes::d4 v, con
 /// (the loops are independent: interleaving them leaves each loop's arithmetic as it is, and lets
 /// the processor overlap their dependency chains). P is the plant's final type when the
 /// simulator knows it, so that its calls are direct and inlined. T: one realisation (double) or
-/// four (lanes::d4), the same expressions either way.
+/// four (lanes::vd), the same expressions either way.
 /// 1. At a control sample: the controller, the actuation, the observer-error metric.
 template <class P, class T>
 inline void sample_loop(LoopT<T>& L, const P& plant, const StepContextT<T>& x) {
@@ -369,14 +369,14 @@ void finish_loops(std::vector<Loop>& loops, const SimulationConfig& c, long N, c
 }
 
 /// Lane i of four realisations' controller state, as a scalar state.
-ControllerState lane_state(const ControllerStateT<lanes::d4>& x, int i) {
+ControllerState lane_state(const ControllerStateT<lanes::vd>& x, int i) {
   return std::visit(
       [&](const auto& s) -> ControllerState {
         using S = std::decay_t<decltype(s)>;
-        if constexpr (std::is_same_v<S, PidStateT<lanes::d4>>) return PidState{s.integral_mV_s[i], s.derivative_mV_per_s[i], s.e_prev_mV[i], s.started};
-        else if constexpr (std::is_same_v<S, DosmcStateT<lanes::d4>>) return DosmcState{s.fhat_mV_per_s[i], s.vhat_mV[i], s.u_f_mV_per_s[i], s.started};
-        else if constexpr (std::is_same_v<S, SuperTwistingStateT<lanes::d4>>) return SuperTwistingState{s.w_mV_per_s[i]};
-        else if constexpr (std::is_same_v<S, MracStateT<lanes::d4>>)
+        if constexpr (std::is_same_v<S, PidStateT<lanes::vd>>) return PidState{s.integral_mV_s[i], s.derivative_mV_per_s[i], s.e_prev_mV[i], s.started};
+        else if constexpr (std::is_same_v<S, DosmcStateT<lanes::vd>>) return DosmcState{s.fhat_mV_per_s[i], s.vhat_mV[i], s.u_f_mV_per_s[i], s.started};
+        else if constexpr (std::is_same_v<S, SuperTwistingStateT<lanes::vd>>) return SuperTwistingState{s.w_mV_per_s[i]};
+        else if constexpr (std::is_same_v<S, MracStateT<lanes::vd>>)
           return MracState{s.theta_v_per_s[i], s.theta_r_per_s[i], s.theta_f_mV_per_s[i], s.vm_mV[i], s.r_prev_mV[i], s.started, s.clipped[i] != 0};
         else return StatelessState{};
       },
@@ -384,13 +384,13 @@ ControllerState lane_state(const ControllerStateT<lanes::d4>& x, int i) {
 }
 
 /// Lane i of four realisations' loop, as the loop of a scalar run at the same point.
-Loop lane_loop(const LoopT<lanes::d4>& L, const ControllerConfig& cc, double period_s, int i) {
+Loop lane_loop(const LoopT<lanes::vd>& L, const ControllerConfig& cc, double period_s, int i) {
   Loop out(cc, period_s);
   out.x = lane_state(L.x, i);
   out.model = L.model;
   out.m.name = cc.name;
   out.m.type = std::string(type_name(cc.law));
-  auto column = [i](const lanes::vector<lanes::d4>& from, std::vector<double>& to) {
+  auto column = [i](const lanes::vector<lanes::vd>& from, std::vector<double>& to) {
     to.resize(from.size());
     for (std::size_t k = 0; k < from.size(); ++k) to[k] = from[k][i];
   };
@@ -451,11 +451,11 @@ struct NoiseSources {
   WhiteNoise shot, meas, volt;
 };
 
-/// The stepping loop of one realisation (T = double, one seed) or four (lanes::d4, four seeds)
+/// The stepping loop of one realisation (T = double, one seed) or four (lanes::vd, four seeds)
 /// with the plant's own type P (direct, inlined calls).
 template <class T, class P>
 void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, const std::vector<uint64_t>& seeds, std::vector<LoopT<T>>& loops,
-               const std::atomic<bool>* stop) {
+               const std::atomic<bool>* stop, bool avx2 = false) {
   constexpr int W = lanes::is_lanes<T> ? lanes::kWidth : 1;
   const long cr = rs.cr, N = rs.N;
   const double h = rs.h, hold = rs.hold, ref_end = rs.ref_end;
@@ -467,14 +467,16 @@ void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, co
   std::vector<TimeTerms> grid(2 * kBlock + 1);
   // Noise of the block: shot noise per step, measurement and voltage noise per sample (lane by
   // lane: the realisations' numbers side by side).
-  std::vector<double> scratch(kBlock + 1);
+  std::vector<double> scratch(W * (kBlock + 1));
   lanes::vector<T> shot_b(kBlock), meas_b(kBlock + 1), volt_b(kBlock + 1);
   auto fill = [&](const WhiteNoise NoiseSources::*which, uint64_t k0, std::size_t n, lanes::vector<T>& out) {
     if constexpr (lanes::is_lanes<T>) {
-      for (int i = 0; i < W; ++i) {
-        (noise_of[static_cast<std::size_t>(i)].*which).fill(k0, n, scratch.data());
-        for (std::size_t q = 0; q < n; ++q) out[q][i] = scratch[q];
+      for (int i0 = 0; i0 < W; i0 += 4) {  // four generators a call
+        const WhiteNoise* four[4];
+        for (int i = 0; i < 4; ++i) four[i] = &(noise_of[static_cast<std::size_t>(i0 + i)].*which);
+        WhiteNoise::fill_four(four, k0, n, scratch.data() + i0, W, avx2);
       }
+      for (std::size_t q = 0; q < n; ++q) __builtin_memcpy(&out[q], &scratch[W * q], sizeof(T));
     } else {
       (noise_of[0].*which).fill(k0, n, out.data());
     }
@@ -574,14 +576,14 @@ void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, co
 /// not in results.
 template <class P>
 [[gnu::target("avx2"), gnu::flatten]] void run_lanes_avx2(const P& plant, const SimulationConfig& c, const RunShape& rs,
-                                                          const std::vector<uint64_t>& seeds, std::vector<LoopT<lanes::d4>>& loops,
+                                                          const std::vector<uint64_t>& seeds, std::vector<LoopT<lanes::vd>>& loops,
                                                           const std::atomic<bool>* stop) {
-  run_steps<lanes::d4>(plant, c, rs, seeds, loops, stop);
+  run_steps<lanes::vd>(plant, c, rs, seeds, loops, stop, true);
 }
 template <class P>
 [[gnu::flatten]] void run_lanes_sse2(const P& plant, const SimulationConfig& c, const RunShape& rs, const std::vector<uint64_t>& seeds,
-                                     std::vector<LoopT<lanes::d4>>& loops, const std::atomic<bool>* stop) {
-  run_steps<lanes::d4>(plant, c, rs, seeds, loops, stop);
+                                     std::vector<LoopT<lanes::vd>>& loops, const std::atomic<bool>* stop) {
+  run_steps<lanes::vd>(plant, c, rs, seeds, loops, stop);
 }
 bool cpu_has_avx2() { return __builtin_cpu_supports("avx2"); }
 
@@ -628,7 +630,7 @@ std::vector<SimulationResult> simulate_lanes(const Plant& plant, const Simulatio
     // Four seeds a pass; a short last group repeats its last seed in the unused lanes.
     std::vector<uint64_t> group(lanes::kWidth);
     for (std::size_t i = 0; i < group.size(); ++i) group[i] = seeds[std::min(g + i, seeds.size() - 1)];
-    std::vector<LoopT<lanes::d4>> loops = make_loops<lanes::d4>(controllers, c, rs.n_holds);
+    std::vector<LoopT<lanes::vd>> loops = make_loops<lanes::vd>(controllers, c, rs.n_holds);
     if (pe) (avx2 ? run_lanes_avx2<PhotoemissionPlant> : run_lanes_sse2<PhotoemissionPlant>)(*pe, c, rs, group, loops, stop);
     else (avx2 ? run_lanes_avx2<LinearPlant> : run_lanes_sse2<LinearPlant>)(*linear, c, rs, group, loops, stop);
     for (std::size_t i = 0; i < group.size() && g + i < seeds.size(); ++i) {

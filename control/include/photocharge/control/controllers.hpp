@@ -18,7 +18,7 @@ namespace photocharge::control {
 enum class Switching { sign, saturation, tanh };
 
 /// The switching function: sign(e); sat(e / boundary); tanh(e / boundary). T: double, or
-/// lanes::d4 for four realisations at once (lane by lane the same arithmetic).
+/// lanes::vd for four realisations at once (lane by lane the same arithmetic).
 template <class T>
 T switching_function(Switching s, T e_mV, double boundary_mV);
 
@@ -83,7 +83,7 @@ std::string_view type_name(const ControlLaw& law);
 std::optional<AssumedModel> assumed_model(const ControlLaw& law);
 
 // The state of each law, explicit. `started` is false until the first sample (every lane of an
-// ensemble starts at the same sample). T: double, or lanes::d4 (four realisations).
+// ensemble starts at the same sample). T: double, or lanes::vd (four realisations).
 template <class T = double>
 struct PidStateT {
   T integral_mV_s{}, derivative_mV_per_s{}, e_prev_mV{};
@@ -123,7 +123,7 @@ class Controller {
   template <class T = double>
   ControllerStateT<T> initial_state() const;
   /// One sample: returns u for [t, t + T) and advances `state` (the only thing that changes).
-  /// T = lanes::d4: four realisations' samples, each lane the arithmetic of a scalar call.
+  /// T = lanes::vd: four realisations' samples, each lane the arithmetic of a scalar call.
   template <class T = double>
   T update(ControllerStateT<T>& state, T reference_mV, T measured_mV) const;
   /// After the plant has acted on the sample's command: what it delivered (mV/s). Anti-windup:

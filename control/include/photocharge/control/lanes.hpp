@@ -1,6 +1,6 @@
 #pragma once
 // The value types the closed-loop arithmetic is written for: `double` (one realisation) and
-// `lanes::d4` (four realisations of an ensemble side by side, a GCC vector of four doubles: AVX
+// `lanes::vd` (four realisations of an ensemble side by side, a GCC vector of four doubles: AVX
 // registers where the CPU has them, SSE2 pairs otherwise). Every operation below is the scalar
 // operation applied lane by lane, with the scalar code's exact semantics (std::clamp, std::max,
 // std::abs, the sign as a difference of comparisons), so a lane's numbers equal a scalar run's
@@ -18,9 +18,9 @@
 
 namespace photocharge::control::lanes {
 
-constexpr int kWidth = 4;
-using d4 = double __attribute__((vector_size(32)));
-using m4 = int64_t __attribute__((vector_size(32)));  ///< a comparison of two d4: -1 (true) or 0 per lane
+constexpr int kWidth = 4;  // AVX2's four doubles (a wider GCC vector is split element by element without AVX-512)
+using vd = double __attribute__((vector_size(8 * kWidth)));
+using vm = int64_t __attribute__((vector_size(8 * kWidth)));  ///< a comparison of two vd: -1 (true) or 0 per lane
 
 template <class T>
 struct Traits;
@@ -31,10 +31,10 @@ struct Traits<double> {
   using sign = int;
 };
 template <>
-struct Traits<d4> {
-  using mask = m4;
-  using count = m4;
-  using sign = m4;
+struct Traits<vd> {
+  using mask = vm;
+  using count = vm;
+  using sign = vm;
 };
 template <class T>
 using mask_t = typename Traits<T>::mask;
@@ -42,12 +42,12 @@ template <class T>
 using count_t = typename Traits<T>::count;
 
 template <class T>
-inline constexpr bool is_lanes = std::is_same_v<T, d4>;
+inline constexpr bool is_lanes = std::is_same_v<T, vd>;
 
-/// Storage for d4 values. Code compiled for AVX moves them with 32-byte aligned instructions,
-/// but outside AVX code GCC reports alignof(d4) = 16, so operator new and std::allocator would
-/// give 16: every d4 in memory comes from here (or from a struct declared alignas(32)).
-constexpr std::size_t kAlign = 32;
+/// Storage for vd values. Code compiled for AVX moves them with 32-byte aligned instructions,
+/// but outside AVX code GCC reports alignof(vd) = 16, so operator new and std::allocator would
+/// give 16: every vd in memory comes from here (or from a struct declared alignas(32)).
+constexpr std::size_t kAlign = 8 * kWidth;
 template <class T>
 struct AlignedAllocator {
   using value_type = T;
@@ -61,45 +61,45 @@ struct AlignedAllocator {
     return true;
   }
 };
-/// std::vector<T>, 32-byte aligned for d4.
+/// std::vector<T>, 32-byte aligned for vd.
 template <class T>
 using vector = std::conditional_t<is_lanes<T>, std::vector<T, AlignedAllocator<T>>, std::vector<T>>;
 
 /// b where m, a elsewhere (m ? b : a lane by lane).
 inline double select(bool m, double b, double a) { return m ? b : a; }
-inline d4 select(m4 m, d4 b, d4 a) { return m ? b : a; }
+inline vd select(vm m, vd b, vd a) { return m ? b : a; }
 
 inline double abs(double x) { return std::abs(x); }
-inline d4 abs(d4 x) {
+inline vd abs(vd x) {
   // Clears the sign bit, as fabs does (also for -0 and NaN).
-  m4 bits;
+  vm bits;
   __builtin_memcpy(&bits, &x, sizeof bits);
   bits &= INT64_MAX;
-  d4 out;
+  vd out;
   __builtin_memcpy(&out, &bits, sizeof out);
   return out;
 }
 /// std::max(a, b): a < b ? b : a.
 inline double max(double a, double b) { return std::max(a, b); }
-inline d4 max(d4 a, d4 b) { return a < b ? b : a; }
+inline vd max(vd a, vd b) { return a < b ? b : a; }
 /// std::clamp(v, lo, hi): v < lo ? lo : hi < v ? hi : v.
 inline double clamp(double v, double lo, double hi) { return std::clamp(v, lo, hi); }
-inline d4 clamp(d4 v, d4 lo, d4 hi) { return v < lo ? lo : (hi < v ? hi : v); }
+inline vd clamp(vd v, vd lo, vd hi) { return v < lo ? lo : (hi < v ? hi : v); }
 /// The sign as (e > 0) - (e < 0) in integers: +1, -1 or 0 (NaN: 0).
 inline int sign_int(double e) { return static_cast<int>(e > 0) - static_cast<int>(e < 0); }
-inline m4 sign_int(d4 e) { return (e < 0) - (e > 0); }  // comparisons give -1 where true
+inline vm sign_int(vd e) { return (e < 0) - (e > 0); }  // comparisons give -1 where true
 inline double sign_real(double e) { return static_cast<double>(sign_int(e)); }
-inline d4 sign_real(d4 e) { return __builtin_convertvector(sign_int(e), d4); }
+inline vd sign_real(vd e) { return __builtin_convertvector(sign_int(e), vd); }
 /// count + 1 where m.
 inline long add_if(long count, bool m) { return count + static_cast<long>(m); }
-inline m4 add_if(m4 count, m4 m) { return count - m; }
+inline vm add_if(vm count, vm m) { return count - m; }
 /// A sign counter: last non-zero sign, a switch when the new sign opposes it.
 inline bool opposes(int a, int b) { return a * b < 0; }
-inline m4 opposes(m4 a, m4 b) { return (a * b) < 0; }
+inline vm opposes(vm a, vm b) { return (a ^ b) == -2; }  // a, b in {-1, 0, 1}: only 1 ^ -1 is -2
 inline int keep_nonzero(int s, int last) { return s != 0 ? s : last; }
-inline m4 keep_nonzero(m4 s, m4 last) { return s != 0 ? s : last; }
+inline vm keep_nonzero(vm s, vm last) { return s != 0 ? s : last; }
 inline bool is_finite(double x) { return std::isfinite(x); }
-inline m4 is_finite(d4 x) { return (x - x) == 0; }  // inf - inf and NaN - NaN are NaN
+inline vm is_finite(vd x) { return (x - x) == 0; }  // inf - inf and NaN - NaN are NaN
 
 /// A scalar function applied lane by lane (libm's own results: the same as a scalar call).
 template <class F>
@@ -107,30 +107,31 @@ inline double each(double x, F f) {
   return f(x);
 }
 template <class F>
-inline d4 each(d4 x, F f) {
-  d4 out;
+inline vd each(vd x, F f) {
+  vd out;
   for (int i = 0; i < kWidth; ++i) out[i] = f(x[i]);
   return out;
 }
 inline double sqrt(double x) { return std::sqrt(x); }
-inline d4 sqrt(d4 x) {
+inline vd sqrt(vd x) {
   return each(x, [](double v) { return std::sqrt(v); });
 }
 
 /// The same value in every lane (a scalar stays a scalar).
 template <class T>
 inline T broadcast(double x) {
-  if constexpr (is_lanes<T>) return d4{x, x, x, x};
+  static_assert(kWidth == 4, "one initialiser per lane");
+  if constexpr (is_lanes<T>) return vd{x, x, x, x};
   else return x;
 }
 /// True in any lane.
 inline bool any(bool m) { return m; }
-inline bool any(m4 m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+inline bool any(vm m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
 /// Lane i of a value (a scalar is its own lane 0).
 inline double lane(double x, int) { return x; }
-inline double lane(d4 x, int i) { return x[i]; }
+inline double lane(vd x, int i) { return x[i]; }
 inline long lane(long x, int) { return x; }
-inline long lane(m4 x, int i) { return static_cast<long>(x[i]); }
+inline long lane(vm x, int i) { return static_cast<long>(x[i]); }
 
 }  // namespace photocharge::control::lanes
 

@@ -134,8 +134,8 @@ class LinearPlant final : public Plant {
                   AffineStep& step) const;
 
 #pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wpsabi"  // d4 arguments only inside the simulator's inlined lane kernels
-  // The arithmetic of the members above for T = double or lanes::d4 (four realisations, each
+#pragma GCC diagnostic ignored "-Wpsabi"  // vd arguments only inside the simulator's inlined lane kernels
+  // The arithmetic of the members above for T = double or lanes::vd (four realisations, each
   // lane the same operations in the same order as a scalar call).
   /// dV/dt for the delivered command u and the noise (charging e/s, bias V).
   template <class T>
