@@ -862,7 +862,7 @@ TEST(Control, EnsembleLanesEqualScalarRunsBitForBit) {
   expect_lanes_equal_scalar_runs(linear, c, ks, seeds, "linear");
 }
 
-TEST(Control, EnsembleLanesEqualScalarRunsOnThePhotoemissionPlantAndWhenALoopDiverges) {
+TEST(Control, EnsemblesEqualScalarRunsOnThePhotoemissionPlantAndWhenALoopDiverges) {
   auto model = two_led_model();
   Environment env;
   env.charging_e_per_s.values = {200, 40000};

@@ -5,6 +5,9 @@
 
 #include "photocharge/common/error.hpp"
 
+// lanes::vd values are passed only inside the simulator's inlined lane kernels.
+#pragma GCC diagnostic ignored "-Wpsabi"
+
 namespace photocharge::control {
 
 namespace {

@@ -22,12 +22,11 @@ long whole_ratio(double a, double b, const std::string& what) {
   if (n < 1 || std::abs(r - static_cast<double>(n)) > 1e-6 * r) throw InputError(what);
   return n;
 }
-/// The actuation of four realisations: the delivered command and the saturation flag per lane,
-/// and each lane's own record for a plant whose actuation is more than a clipped command.
+/// The linear plant's actuation of four realisations: the delivered command and the saturation
+/// flag per lane.
 struct LaneActuation {
   lanes::vd u_mV_per_s{}, applied_mV_per_s{};
   lanes::vm saturated{};
-  Actuation each[lanes::kWidth];
 };
 /// The running sums of a loop's metrics that four realisations keep lane by lane.
 struct LaneMetrics {
@@ -148,39 +147,6 @@ struct StepContextT {
 };
 using StepContext = StepContextT<double>;
 
-/// The plant's calls for four realisations: the linear plant's arithmetic on the lanes, any
-/// other plant's scalar call lane by lane (a lane whose loop has diverged is left where it is).
-PlantNoise lane_noise(const PlantNoiseT<lanes::vd>& n, int i) { return {n.charging_e_per_s[i], n.bias_V[i]}; }
-
-template <class P>
-void actuate_lanes(const P& plant, double t, lanes::vd u, lanes::vd y, lanes::vm skip, LaneActuation& a) {
-  if constexpr (std::is_same_v<P, LinearPlant>) {
-    a.u_mV_per_s = plant.delivered(u);
-    a.applied_mV_per_s = a.u_mV_per_s;
-    a.saturated = a.u_mV_per_s != u;
-  } else {
-    for (int i = 0; i < lanes::kWidth; ++i) {
-      if (skip[i]) continue;
-      plant.actuate_into(t, u[i], y[i], a.each[i]);
-      a.u_mV_per_s[i] = a.each[i].u_mV_per_s;
-      a.applied_mV_per_s[i] = a.each[i].applied_mV_per_s;
-      a.saturated[i] = a.each[i].saturated ? -1 : 0;
-    }
-  }
-}
-template <class P>
-lanes::vd derivative_lanes(const P& plant, const TimeTerms& tt, lanes::vd v, const LaneActuation& a, const PlantNoiseT<lanes::vd>& n,
-                           lanes::vm skip) {
-  if constexpr (std::is_same_v<P, LinearPlant>) {
-    return plant.derivative_of(tt, v, a.u_mV_per_s, n.charging_e_per_s, n.bias_V);
-  } else {
-    lanes::vd out{};
-    for (int i = 0; i < lanes::kWidth; ++i)
-      if (!skip[i]) out[i] = plant.derivative(tt, v[i], a.each[i], lane_noise(n, i));
-    return out;
-  }
-}
-
 /// The three parts of one step of one loop, run for every loop in turn before the next part
 /// (the loops are independent: interleaving them leaves each loop's arithmetic as it is, and lets
 /// the processor overlap their dependency chains). P is the plant's final type when the
@@ -191,8 +157,14 @@ template <class P, class T>
 inline void sample_loop(LoopT<T>& L, const P& plant, const StepContextT<T>& x) {
   const T y = L.v + x.measurement_noise_mV;
   L.u = L.ctrl.update(L.x, lanes::broadcast<T>(x.r), y);
-  if constexpr (lanes::is_lanes<T>) actuate_lanes(plant, x.t, L.u, y, L.diverged, L.act);
-  else plant.actuate_into(x.t, L.u, y, L.act);
+  if constexpr (lanes::is_lanes<T>) {
+    // Lanes run the linear plant only (simulate_lanes): the delivered command, clipped.
+    L.act.u_mV_per_s = plant.delivered(L.u);
+    L.act.applied_mV_per_s = L.act.u_mV_per_s;
+    L.act.saturated = L.act.u_mV_per_s != L.u;
+  } else {
+    plant.actuate_into(x.t, L.u, y, L.act);
+  }
   L.ctrl.applied(L.x, L.u, L.act.applied_mV_per_s);
   ++L.samples;
   L.saturated = lanes::add_if(L.saturated, L.act.saturated | (lanes::abs(L.u) >= L.ctrl.config().u_max_mV_per_s));
@@ -204,7 +176,7 @@ inline void sample_loop(LoopT<T>& L, const P& plant, const StepContextT<T>& x) {
   if (L.model && x.steady) {
     // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
     T f;
-    if constexpr (lanes::is_lanes<T>) f = derivative_lanes(plant, *x.tt0, L.v, L.act, *x.noise, L.diverged);
+    if constexpr (lanes::is_lanes<T>) f = plant.derivative_of(*x.tt0, L.v, L.act.u_mV_per_s, x.noise->charging_e_per_s, x.noise->bias_V);
     else f = plant.derivative(*x.tt0, L.v, L.act, *x.noise);
     const T f_true = f - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
     const T d = f_true - L.ctrl.disturbance_estimate(L.x);
@@ -251,12 +223,7 @@ template <class P, class T>
 inline void advance_loop(LoopT<T>& L, const P& plant, const SimulationConfig& c, const StepContextT<T>& x) {
   const double h = x.h;
   if constexpr (lanes::is_lanes<T>) {
-    if (x.affine) {
-      L.v = x.affine->apply(L.v, L.act.u_mV_per_s);
-    } else {
-      for (int i = 0; i < lanes::kWidth; ++i)
-        if (!L.diverged[i]) L.v[i] = plant.rk4_step(*x.tt0, *x.tt_half, *x.tt1, L.v[i], h, L.act.each[i], lane_noise(*x.noise, i));
-    }
+    L.v = x.affine->apply(L.v, L.act.u_mV_per_s);  // the linear plant: affine every step
     // A lane that diverges is run again alone (simulate_lanes): here it is only flagged.
     L.diverged |= ~((lanes::abs(L.v) <= c.divergence_limit_mV) & lanes::is_finite(L.u));
   } else {
@@ -528,14 +495,11 @@ void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, co
     // Plants affine in V and u: one map for all loops this step.
     bool is_affine = true;
     if constexpr (lanes::is_lanes<T>) {
-      if constexpr (std::is_same_v<P, LinearPlant>) {
-        plant.affine_rk4(lin_k, tt0, tt_half, tt1, PlantNoise{}, affine1);  // P, G_u: the same for every noise
-        affine.P = affine1.P;
-        affine.G_u = affine1.G_u;
-        affine.G_0 = plant.affine_G0(lin_k, tt0, tt_half, tt1, noise.charging_e_per_s, noise.bias_V);
-      } else {
-        is_affine = false;
-      }
+      static_assert(std::is_same_v<P, LinearPlant>, "lanes run the linear plant");
+      plant.affine_rk4(lin_k, tt0, tt_half, tt1, PlantNoise{}, affine1);  // P, G_u: the same for every noise
+      affine.P = affine1.P;
+      affine.G_u = affine1.G_u;
+      affine.G_0 = plant.affine_G0(lin_k, tt0, tt_half, tt1, noise.charging_e_per_s, noise.bias_V);
     } else if constexpr (std::is_same_v<P, LinearPlant>) {
       plant.affine_rk4(lin_k, tt0, tt_half, tt1, noise, affine);
     } else {
@@ -614,14 +578,15 @@ std::vector<SimulationResult> simulate_lanes(const Plant& plant, const Simulatio
   const bool avx2 = which == LaneInstructions::automatic && cpu_has_avx2();
   std::vector<SimulationResult> out;
   out.reserve(seeds.size());
-  const auto* pe = dynamic_cast<const PhotoemissionPlant*>(&plant);
   const auto* linear = dynamic_cast<const LinearPlant*>(&plant);
   auto one = [&](uint64_t seed) {
     SimulationConfig ci = c;
     ci.seed = seed;
     return simulate(plant, ci, controllers, stop);
   };
-  if (!pe && !linear) {  // a plant of the caller's own: one realisation at a time
+  if (!linear) {
+    // The photoemission plant's step (its mode tables, the power cap, the linearised RK4) runs
+    // lane by lane as fast as one seed at a time, and so does a plant of the caller's own.
     for (uint64_t s : seeds) out.push_back(one(s));
     return out;
   }
@@ -631,8 +596,7 @@ std::vector<SimulationResult> simulate_lanes(const Plant& plant, const Simulatio
     std::vector<uint64_t> group(lanes::kWidth);
     for (std::size_t i = 0; i < group.size(); ++i) group[i] = seeds[std::min(g + i, seeds.size() - 1)];
     std::vector<LoopT<lanes::vd>> loops = make_loops<lanes::vd>(controllers, c, rs.n_holds);
-    if (pe) (avx2 ? run_lanes_avx2<PhotoemissionPlant> : run_lanes_sse2<PhotoemissionPlant>)(*pe, c, rs, group, loops, stop);
-    else (avx2 ? run_lanes_avx2<LinearPlant> : run_lanes_sse2<LinearPlant>)(*linear, c, rs, group, loops, stop);
+    (avx2 ? run_lanes_avx2<LinearPlant> : run_lanes_sse2<LinearPlant>)(*linear, c, rs, group, loops, stop);
     for (std::size_t i = 0; i < group.size() && g + i < seeds.size(); ++i) {
       bool diverged = false;
       for (const auto& L : loops) diverged = diverged || L.diverged[i] != 0;

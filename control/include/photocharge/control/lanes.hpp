@@ -124,14 +124,6 @@ inline T broadcast(double x) {
   if constexpr (is_lanes<T>) return vd{x, x, x, x};
   else return x;
 }
-/// True in any lane.
-inline bool any(bool m) { return m; }
-inline bool any(vm m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
-/// Lane i of a value (a scalar is its own lane 0).
-inline double lane(double x, int) { return x; }
-inline double lane(vd x, int i) { return x[i]; }
-inline long lane(long x, int) { return x; }
-inline long lane(vm x, int i) { return static_cast<long>(x[i]); }
 
 }  // namespace photocharge::control::lanes
 
