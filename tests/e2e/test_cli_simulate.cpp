@@ -200,3 +200,25 @@ TEST(CliSimulate, AnEnsembleOfAPiLoopMatchesTheAnalyticVarianceUnderMeasurementN
   }
   std::filesystem::remove_all(dir);
 }
+
+TEST(CliSimulate, BenchEnsembleTimesOneRealisationAgainstTheLanesAndChecksTheFirstSeed) {
+  const auto dir = test::temp_dir("bench-ensemble");
+  test::write_text(dir / "s.toml", kScenario);
+  const auto r = test::run("bench ensemble s.toml --seeds 6", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["seeds"], 6);
+  EXPECT_EQ(j["threads"], 1);
+  const std::string lanes = j["lanes"];
+  EXPECT_TRUE(lanes == "avx2" || lanes == "sse2") << lanes;
+  EXPECT_EQ(j["seed_0_identical_to_the_single_run"], true);
+  EXPECT_GT(j["one_realisation_s"].get<double>(), 0);
+  EXPECT_GT(j["ensemble_s"].get<double>(), 0);
+  for (const char* bad : {"--seeds 0", "--seeds 100001", "--seeds two"}) {
+    const auto rb = test::run(std::string("bench ensemble s.toml ") + bad, dir);
+    EXPECT_EQ(rb.exit_code, 2) << bad;
+    EXPECT_EQ(std::count(rb.err.begin(), rb.err.end(), '\n'), 1) << rb.err;
+    EXPECT_NE(rb.err.find("--seeds"), std::string::npos) << rb.err;
+  }
+  std::filesystem::remove_all(dir);
+}

@@ -241,6 +241,7 @@ void add_bench(CLI::App& app, Action& run) {
   bench->require_subcommand(1);
   add_bench_capacitance(*bench, run);
   add_bench_electrons(*bench, run);
+  add_bench_ensemble(*bench, run);
   auto* cmd = bench->add_subcommand("trace", "Tracer throughput against raw Embree traversal of the same rays (JSON)");
   auto c = std::make_shared<TraceCli>();
   c->photons = 200000;

@@ -25,6 +25,7 @@ void add_bench(CLI::App& app, Action& run);
 /// `bench capacitance`, under the `bench` subcommand.
 void add_bench_capacitance(CLI::App& bench, Action& run);
 void add_bench_electrons(CLI::App& bench, Action& run);
+void add_bench_ensemble(CLI::App& bench, Action& run);
 
 /// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
 CLI::Validator seed_validator();
