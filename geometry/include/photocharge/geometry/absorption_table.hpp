@@ -43,7 +43,7 @@ struct PairAbsorption {
 /// A sum over several surfaces or pairs with its own batch-means standard error (the surfaces'
 /// errors do not add in quadrature: their tallies are correlated within a chunk).
 struct GroupAbsorption {
-  std::string name;  ///< housing_paired | housing_unpaired | electrode.<role> (housing surfaces of that role)
+  std::string name;  ///< `housing_paired` | `housing_unpaired` | electrode.\<role\> (housing surfaces of that role)
   double absorbed = 0.0;
   double stderr_ = 0.0;
 };
@@ -61,7 +61,7 @@ struct SourceAbsorption {
   std::vector<SurfaceAbsorption> surfaces;
   std::vector<PairAbsorption> pairs;
   /// housing_paired (the pairs' housing side), housing_unpaired (housing facing no TM: grooves,
-  /// port walls), electrode.<role> for every role present on the housing; empty in tables written
+  /// port walls), electrode.\<role\> for every role present on the housing; empty in tables written
   /// before they existed.
   std::vector<GroupAbsorption> groups;
   const GroupAbsorption* find_group(const std::string& name) const;

@@ -33,7 +33,7 @@ struct TraceRequest {
 /// This process's share of a trace over the MPI ranks (mpi.hpp): chunk c of a wave on
 /// rank c % ranks, the wave of one process at the largest rank's thread count.
 raytrace::ChunkSplit chunk_split_over_ranks(int threads);
-/// Range checks of --photons, --target-stderr, --max-photons (InputError).
+/// Range checks of `--photons`, `--target-stderr`, `--max-photons` (InputError).
 void check_trace_request(long long photons, double target_stderr, long long max_photons);
 /// The trace options of a request on a loaded sensor (its [trace] keys), validated for tracing.
 raytrace::TraceOptions trace_options(const io::LoadedSensor& sensor, const TraceRequest& request);
@@ -102,7 +102,7 @@ struct SlicePlane {
   double value_m = 0;
   std::string label() const;  ///< "z0mm", "x-12.5mm"
 };
-/// Parses "z=0" (mm) into a plane; InputError naming --slice otherwise.
+/// Parses "z=0" (mm) into a plane; InputError naming `--slice` otherwise.
 SlicePlane parse_slice(const std::string& text);
 /// One mode of the sensor for the slice figures: the TM at vtm_V, bias_pos electrodes at +bias_V,
 /// bias_neg at -bias_V, every other conductor at 0 V.
@@ -146,7 +146,7 @@ struct EmissionSetup {
   AbsorptionTable table;
   emission::EmissionConfig config;
   std::unique_ptr<emission::PhotoemissionModel> model;
-  std::vector<int> sources;  ///< the sources a command works on (all unless --source)
+  std::vector<int> sources;  ///< the sources a command works on (all unless `--source`)
   std::string absorption_name, config_name, capacitance_name;
   std::vector<std::string> warnings;
   /// The provenance block of equilibria.json and PLANT.json.
@@ -172,7 +172,7 @@ struct ScenarioRun {
 /// over_ranks: under mpirun, realisation i on rank i % ranks and rank 0 alone gets the result
 /// (`photocharge simulate`); false: this process runs them all (a study's scenario, Python).
 ScenarioRun run_scenario(const io::Scenario& scenario, int threads, const std::atomic<bool>* stop, bool over_ranks = false);
-/// sensor.FORMAT (mm) and its sensor.toml into `dir` as one set (geometry --out, Sensor.save).
+/// sensor.FORMAT (mm) and its sensor.toml into `dir` as one set (`geometry --out`, Sensor.save).
 void write_sensor_files(const std::string& dir, const SensorModel& model, const std::string& format);
 /// timeseries.csv and metrics.json into `out` as one set (the folder created if missing, and
 /// removed again if the set is not written).

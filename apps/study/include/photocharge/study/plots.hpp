@@ -13,7 +13,7 @@ namespace photocharge::study {
 /// Writes plots.py into dir and runs it with args (no shell), its output in dir/plots.log.
 enum class PlotOutcome { drawn, no_matplotlib, failed };
 PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& args);
-/// A study's figures from one python process (plots.py DIR --serve [--summary]): started once the
+/// A study's figures from one python process (`plots.py DIR --serve [--summary]`): started once the
 /// trace's and the emission's files are in DIR, it draws their figures while the study goes on;
 /// finish() lets it draw the rest and waits. Its output is DIR/plots.log.
 class FigureSession {
@@ -25,7 +25,7 @@ class FigureSession {
  private:
   std::unique_ptr<ChildProgram> child_;
 };
-/// Draws the map figures (plots.py --map DIR FIG_DIR, written into DIR) when python3 with
+/// Draws the map figures (`plots.py --map DIR FIG_DIR`, written into DIR) when python3 with
 /// matplotlib is there; false (with a warning) when it is not; a failed drawing is an IoError
 /// with the log's last line.
 bool draw_map_figures(const std::string& dir, const std::string& fig_dir);
