@@ -91,13 +91,19 @@ void BM_LinearPlant9000sThreeControllers(benchmark::State& state) {
 }
 BENCHMARK(BM_LinearPlant9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
 
-/// The same with the paper's noise (shot 20 e/s/rtHz, charge 1 fC/rtHz, voltage 30 uV/rtHz).
-void BM_LinearPlantNoisy9000sThreeControllers(benchmark::State& state) {
-  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
+/// The paper's configuration with its noise (shot 20 e/s/rtHz, charge 1 fC/rtHz, voltage 30 uV/rtHz).
+control::SimulationConfig paper_noisy_config() {
   auto cfg = paper_config();
   cfg.shot_noise_e_per_s_rtHz = 20;
   cfg.charge_noise_fC_rtHz = 1;
   cfg.voltage_noise_uV_rtHz = 30;
+  return cfg;
+}
+
+/// The noisy variation scenario.
+void BM_LinearPlantNoisy9000sThreeControllers(benchmark::State& state) {
+  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
+  auto cfg = paper_noisy_config();
   const auto ctrls = paper_controllers(3.13e-7, 0.2);
   for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
 }
@@ -107,10 +113,7 @@ BENCHMARK(BM_LinearPlantNoisy9000sThreeControllers)->Unit(benchmark::kSecond)->I
 /// seeds a pass in SIMD lanes (Arg 1), one thread; the per-seed results are the same bit for bit.
 void BM_LinearPlantNoisyEnsemble16(benchmark::State& state) {
   const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
-  auto cfg = paper_config();
-  cfg.shot_noise_e_per_s_rtHz = 20;
-  cfg.charge_noise_fC_rtHz = 1;
-  cfg.voltage_noise_uV_rtHz = 30;
+  auto cfg = paper_noisy_config();
   const auto ctrls = paper_controllers(3.13e-7, 0.2);
   std::vector<uint64_t> seeds(16);
   for (std::size_t i = 0; i < seeds.size(); ++i) seeds[i] = 1 + i;

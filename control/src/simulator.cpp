@@ -434,7 +434,7 @@ void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, co
   std::vector<TimeTerms> grid(2 * kBlock + 1);
   // Noise of the block: shot noise per step, measurement and voltage noise per sample (lane by
   // lane: the realisations' numbers side by side).
-  std::vector<double> scratch(W * (kBlock + 1));
+  std::vector<double> scratch(lanes::is_lanes<T> ? W * (kBlock + 1) : 0);  // the lanes' noise, interleaved
   lanes::vector<T> shot_b(kBlock), meas_b(kBlock + 1), volt_b(kBlock + 1);
   auto fill = [&](const WhiteNoise NoiseSources::*which, uint64_t k0, std::size_t n, lanes::vector<T>& out) {
     if constexpr (lanes::is_lanes<T>) {
@@ -452,7 +452,7 @@ void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, co
   const std::size_t n_levels = c.reference.levels_mV.size();
   std::conditional_t<lanes::is_lanes<T>, PlantNoiseT<T>, PlantNoise> noise;  // one noise realisation per lane
   std::conditional_t<lanes::is_lanes<T>, LaneAffine, AffineStep> affine;
-  AffineStep affine1;
+  AffineStep affine1;  // lanes: the noise-free part of the linear plant's step
   const auto* linear = dynamic_cast<const LinearPlant*>(&plant);
   const LinearPlant::Rk4Coefficients lin_k = linear ? linear->rk4_coefficients(h) : LinearPlant::Rk4Coefficients{};
   // k mod cr, k mod rr and k / cr as counters, and the hold index once a block when the block
