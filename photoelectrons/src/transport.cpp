@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <tuple>
 #include <thread>
 
 #include "photocharge/common/error.hpp"
@@ -204,6 +205,7 @@ Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocat
   L.position_m.resize(n);
   L.velocity_m_per_s.resize(n);
   L.energy_eV.resize(n);
+  L.normal_energy_eV.resize(n);
   tbb::task_arena arena(thread_count(o.threads));
   // The sites first (their faces are located once each), then everything else.
   std::vector<std::array<uint32_t, 8>> words;
@@ -249,9 +251,11 @@ Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocat
         const int f = face_of[static_cast<std::size_t>(L.site[i])];
         const Eigen::Vector3d nrm = mesh.face_normal_into_gap(f);
         Eigen::Vector3d dir = nrm;
+        double cos2 = 1;
         if (spec.angle == emission::AngularDistribution::cosine) {
           // Lambertian: cos^2(theta) uniform, azimuth uniform, about the normal.
-          const double c = std::sqrt(u01(w[3])), sn = std::sqrt(std::max(0.0, 1 - c * c)), ph = 2 * units::pi * u01(w[4]);
+          cos2 = u01(w[3]);
+          const double c = std::sqrt(cos2), sn = std::sqrt(std::max(0.0, 1 - c * c)), ph = 2 * units::pi * u01(w[4]);
           const Eigen::Vector3d t1 = (std::abs(nrm.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY()).cross(nrm).normalized();
           const Eigen::Vector3d t2 = nrm.cross(t1);
           dir = (c * nrm + sn * std::cos(ph) * t1 + sn * std::sin(ph) * t2).normalized();
@@ -259,6 +263,7 @@ Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocat
         L.cell[i] = mesh.face_cell(f);
         L.position_m[i] = snapped[static_cast<std::size_t>(L.site[i])];
         L.energy_eV[i] = eps;
+        L.normal_energy_eV[i] = eps * cos2;
         L.velocity_m_per_s[i] = std::sqrt(2 * eps * units::elementary_charge_C / kElectronMass_kg) * dir;
         L.phase[i] = static_cast<int>(i % static_cast<std::size_t>(o.phases));
       }
@@ -317,38 +322,132 @@ Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& L,
   return out;
 }
 
-RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, const std::vector<char>& tm, int batches) {
+PlanarControl::PlanarControl(const std::vector<EmissionSite>& sites, const std::vector<emission::EscapeSpec>& specs, const std::vector<char>& tm,
+                             int channels, int phases)
+    : specs_(specs), channels_(channels), phases_(phases) {
+  if (channels < 0 || phases < 1) throw InputError("a planar control needs channels >= 0 and phases >= 1");
+  double total = 0;
+  std::map<std::tuple<int, int, int, double>, double> weight;  // (channel, sign, law, E_max) -> the sites' weight
+  for (const EmissionSite& s : sites) {
+    total += s.electrons_per_J;
+    if (s.channel < 0) continue;
+    if (s.channel >= channels) throw InputError("an emission site's pair channel is out of range");
+    if (s.spec < 0 || static_cast<std::size_t>(s.spec) >= specs.size()) throw InputError("an emission site's energy law is out of range");
+    const bool from_tm = s.surface >= 0 && static_cast<std::size_t>(s.surface) < tm.size() && tm[static_cast<std::size_t>(s.surface)];
+    weight[{s.channel, from_tm ? 1 : -1, s.spec, s.e_max_eV}] += s.electrons_per_J;
+  }
+  for (const auto& [k, w] : weight)
+    cells_.push_back({std::get<0>(k), std::get<2>(k), static_cast<double>(std::get<1>(k)), std::get<3>(k), total > 0 ? w / total : 0.0});
+  tm_barrier_eV.assign(static_cast<std::size_t>(channels) * static_cast<std::size_t>(phases), 0.0);
+}
+
+std::array<double, 2> PlanarControl::mean(int phase) const {
+  std::array<double, 2> m{0, 0};
+  for (const Cell& c : cells_) {
+    const double B = tm_barrier_eV[static_cast<std::size_t>(c.channel) * static_cast<std::size_t>(phases_) + static_cast<std::size_t>(phase)];
+    m[c.sign > 0 ? 0 : 1] += c.sign * c.fraction * emission::escape_fraction(c.sign > 0 ? B : -B, c.e_max_eV, specs_[static_cast<std::size_t>(c.spec)]);
+  }
+  return m;
+}
+
+RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, const std::vector<char>& tm, int batches,
+                      const PlanarControl* control) {
   const std::size_t n = L.cell.size();
   if (land.marker.size() != n) throw InputError("net_rate: one landing per launch is needed");
+  if (control && control->tm_barrier_eV.size() != static_cast<std::size_t>(control->channels()) * static_cast<std::size_t>(control->phases()))
+    throw InputError("net_rate: the control's barriers are not set");
   batches = std::max(2, std::min<int>(batches, static_cast<int>(std::max<std::size_t>(2, n))));
   auto on_tm = [&](int marker) { return marker >= 0 && static_cast<std::size_t>(marker) < tm.size() && tm[static_cast<std::size_t>(marker)]; };
+  // The controls' means per phase, once.
+  std::vector<std::array<double, 2>> mu;
+  if (control)
+    for (int j = 0; j < control->phases(); ++j) mu.push_back(control->mean(j));
   RateEstimate r;
-  std::vector<long long> net(static_cast<std::size_t>(batches), 0), size(static_cast<std::size_t>(batches), 0);
+  const std::size_t nb = static_cast<std::size_t>(batches);
+  std::vector<long long> net(nb, 0), size(nb, 0);
+  std::vector<std::array<long long, 2>> cnet(nb, {0, 0});
+  std::vector<std::array<double, 2>> cmean(nb, {0.0, 0.0});
+  // Integer sums over the electrons: f, c_k, c_k c_l, f c_k (exact for any order).
+  long long sf = 0;
+  std::array<long long, 2> sc{0, 0}, sfc{0, 0};
+  std::array<long long, 3> scc{0, 0, 0};  // (0,0), (0,1), (1,1)
   for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t b = std::min<std::size_t>(static_cast<std::size_t>(batches) - 1, i * static_cast<std::size_t>(batches) / n);
+    const std::size_t b = std::min<std::size_t>(nb - 1, i * nb / n);
     ++size[b];
-    const int m = land.marker[i];
-    if (m < 0) continue;  // stuck: neither
-    const bool from_tm = on_tm(sites[static_cast<std::size_t>(L.site[i])].surface);
-    if (from_tm && !on_tm(m)) {
-      ++net[b];
-      ++r.out_of_tm;
-    } else if (!from_tm && on_tm(m)) {
-      --net[b];
-      ++r.into_tm;
+    const EmissionSite& site = sites[static_cast<std::size_t>(L.site[i])];
+    const bool from_tm = on_tm(site.surface);
+    std::array<int, 2> c{0, 0};
+    if (control) {
+      // Every electron's expected scores are its phase's means (its site is drawn by weight).
+      const int ph = L.phase[i];
+      if (ph < 0 || ph >= control->phases()) throw InputError("net_rate: a launch's phase is outside the control's");
+      cmean[b][0] += mu[static_cast<std::size_t>(ph)][0];
+      cmean[b][1] += mu[static_cast<std::size_t>(ph)][1];
+      if (site.channel >= 0) {
+        const double B = control->tm_barrier_eV[static_cast<std::size_t>(site.channel) * static_cast<std::size_t>(control->phases()) + static_cast<std::size_t>(ph)];
+        if (from_tm) c[0] = L.normal_energy_eV[i] > B ? 1 : 0;
+        else c[1] = L.normal_energy_eV[i] > -B ? -1 : 0;
+      }
     }
+    int f = 0;
+    const int m = land.marker[i];
+    if (m >= 0) {  // stuck: neither
+      if (from_tm && !on_tm(m)) {
+        f = 1;
+        ++r.out_of_tm;
+      } else if (!from_tm && on_tm(m)) {
+        f = -1;
+        ++r.into_tm;
+      }
+    }
+    net[b] += f;
+    sf += f;
+    for (int k = 0; k < 2; ++k) {
+      cnet[b][static_cast<std::size_t>(k)] += c[static_cast<std::size_t>(k)];
+      sc[static_cast<std::size_t>(k)] += c[static_cast<std::size_t>(k)];
+      sfc[static_cast<std::size_t>(k)] += f * c[static_cast<std::size_t>(k)];
+    }
+    scc[0] += c[0] * c[0];
+    scc[1] += c[0] * c[1];
+    scc[2] += c[1] * c[1];
   }
-  const double w = L.electrons_per_J;
-  r.e_per_J = n ? w * static_cast<double>(r.out_of_tm - r.into_tm) / static_cast<double>(n) : 0.0;
-  double ss = 0;
+  const double w = L.electrons_per_J, nd = static_cast<double>(n);
+  r.plain_e_per_J = n ? w * static_cast<double>(sf) / nd : 0.0;
+  std::array<double, 2> mtotal{0, 0};
+  for (const auto& x : cmean) {
+    mtotal[0] += x[0];
+    mtotal[1] += x[1];
+  }
+  if (control && n > 1) {
+    // beta = S^-1 g: the controls' covariance S and their covariance with f (centred sums). A
+    // control that never varies (or varies with the other) drops out.
+    const double a = static_cast<double>(scc[0]) - static_cast<double>(sc[0]) * static_cast<double>(sc[0]) / nd;
+    const double o = static_cast<double>(scc[1]) - static_cast<double>(sc[0]) * static_cast<double>(sc[1]) / nd;
+    const double d = static_cast<double>(scc[2]) - static_cast<double>(sc[1]) * static_cast<double>(sc[1]) / nd;
+    const double g0 = static_cast<double>(sfc[0]) - static_cast<double>(sf) * static_cast<double>(sc[0]) / nd;
+    const double g1 = static_cast<double>(sfc[1]) - static_cast<double>(sf) * static_cast<double>(sc[1]) / nd;
+    const double det = a * d - o * o;
+    if (det > 1e-12 * std::max(1.0, a * d)) r.beta = {(d * g0 - o * g1) / det, (a * g1 - o * g0) / det};
+    else if (a > 0) r.beta = {g0 / a, 0.0};
+    else if (d > 0) r.beta = {0.0, g1 / d};
+  }
+  auto corrected = [&](long long f, const std::array<long long, 2>& c, const std::array<double, 2>& mean) {
+    return static_cast<double>(f) - r.beta[0] * (static_cast<double>(c[0]) - mean[0]) - r.beta[1] * (static_cast<double>(c[1]) - mean[1]);
+  };
+  r.e_per_J = n ? w * corrected(sf, sc, mtotal) / nd : 0.0;
+  double ss = 0, ssp = 0;
   int used = 0;
-  for (int b = 0; b < batches; ++b) {
-    if (size[static_cast<std::size_t>(b)] == 0) continue;
-    const double rb = w * static_cast<double>(net[static_cast<std::size_t>(b)]) / static_cast<double>(size[static_cast<std::size_t>(b)]);
+  for (std::size_t b = 0; b < nb; ++b) {
+    if (size[b] == 0) continue;
+    const double nbd = static_cast<double>(size[b]);
+    const double pb = w * static_cast<double>(net[b]) / nbd, rb = w * corrected(net[b], cnet[b], cmean[b]) / nbd;
+    ssp += (pb - r.plain_e_per_J) * (pb - r.plain_e_per_J);
     ss += (rb - r.e_per_J) * (rb - r.e_per_J);
     ++used;
   }
-  r.stderr_e_per_J = used > 1 ? std::sqrt(ss / (static_cast<double>(used) * (used - 1))) : 0.0;
+  const double dof = used > 1 ? static_cast<double>(used) * (used - 1) : 0.0;
+  r.plain_stderr_e_per_J = dof > 0 ? std::sqrt(ssp / dof) : 0.0;
+  r.stderr_e_per_J = dof > 0 ? std::sqrt(ss / dof) : 0.0;
   return r;
 }
 

@@ -72,6 +72,22 @@ TEST(CliElectrons, DefaultSensorOutputsAreConsistentAndIndependentOfThreads) {
   // 200 trajectories for ParaView.
   EXPECT_NE(test::read_text(dir / "e1" / "trajectories.vtp").find("NumberOfLines=\"200\""), std::string::npos);
 
+  // [electrons] control = "none": the counts alone, which the controlled run records beside its
+  // estimate (the same electrons), and the planar control shrinks the TM light's error.
+  EXPECT_EQ(j["control"], "planar");
+  test::write_text(dir / "none.toml", test::read_text(kConfig) + "\n[electrons]\ncontrol = \"none\"\n");
+  r = test::run("electrons abs.json --field f.json --config none.toml --electrons 4000 --vtm -1:1:1 --out none", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json none = json::parse(test::read_text(dir / "none" / "electrons.json"));
+  EXPECT_EQ(none["control"], "none");
+  for (std::size_t k = 0; k < 4; ++k) {
+    const json &c = j["modes"][k], &p = none["modes"][k];
+    EXPECT_EQ(p["rate_e_per_s"].get<double>(), c["counts_rate_e_per_s"].get<double>()) << c["mode"];
+    EXPECT_EQ(p["stderr_e_per_s"].get<double>(), c["counts_stderr_e_per_s"].get<double>()) << c["mode"];
+    EXPECT_EQ(p["variance_reduction"].get<double>(), 1.0);
+  }
+  EXPECT_GT(j["modes"][0]["variance_reduction"].get<double>(), 2.0) << j["modes"][0];
+
   // Sites from every photon against those of the first 4000 photons (the trace has 40000): each
   // surface's emission is the whole trace's either way (the ratio estimator: equal to rounding
   // where the prefix reached the surface), the
@@ -112,6 +128,7 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
   test::write_text(dir / "other.json", other.dump());
   test::write_text(dir / "phases.toml", test::read_text(kConfig) + "\n[electrons]\nphases = 8\n");
   test::write_text(dir / "count.toml", test::read_text(kConfig) + "\n[electrons]\nelectrons = 1e12\n");
+  test::write_text(dir / "control.toml", test::read_text(kConfig) + "\n[electrons]\ncontrol = \"regression\"\n");
   const std::string tail = " --config " + kConfig + " --out out";
   struct Case {
     std::string args, expect;
@@ -128,6 +145,7 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
            {"electrons abs.json --field f.json --site-photons -5" + tail, "--site-photons"},
            {"electrons abs.json --field f.json --config phases.toml --out out", "phases.toml:"},
            {"electrons abs.json --field f.json --config count.toml --out out", "electrons"},
+           {"electrons abs.json --field f.json --config control.toml --out out", "control.toml:"},
        }) {
     const auto r = test::run(c.args, dir);
     EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;

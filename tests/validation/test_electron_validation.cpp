@@ -228,6 +228,97 @@ TEST(Electrons, SameSeedSameNumbersForAnyThreadCount) {
   }
 }
 
+// The planar control variate (transport.hpp PlanarControl). Where every electron's fate is the
+// planar one (the normal law from the middle of wide plates: an electron crosses iff eps > B) the
+// regression coefficient is 1 and the estimate is the control's closed-form mean, the escape
+// fraction F(B), to rounding, with no error left. On plates with fringes (an 8 mm electrode, its
+// rim's field, sites beyond it and on the side walls, a housing site without a pair, an
+// oscillating electrode over 4 phases, Lambertian and Fowler-DuBridge laws), 24 independent sets
+// of 2e4 electrons: the mean of the controlled estimates equals a 2e6-electron plain estimate
+// within 3 combined sigma (unbiased), the scatter of the 24 estimates matches their stated
+// errors (s^2 / mean(stderr^2) inside chi^2_23's two-sided 99 % range [0.40, 1.92]), and the
+// control shrinks the variance.
+TEST(Electrons, ThePlanarControlIsUnbiasedAndItsErrorsHonest) {
+  {
+    const double d = 0.001;
+    const SensorModel m = plates(d, 0.018, 14);
+    const FieldResult r = basis(m, d, 0.001, 1);
+    const electrostatics::FlightMesh fm(r.space);
+    const pe::FaceLocator loc(r.space);
+    const std::vector<EscapeSpec> specs = {{EnergyDistribution::triangular, AngularDistribution::normal, 0.2}};
+    std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.0003, -0.0002, 0.002), 1.0, 1.0, 0, 0}};
+    pe::LaunchOptions lo;
+    lo.electrons = 100000;
+    const pe::Launches L = pe::sample_launches(fm, loc, sites, specs, lo);
+    const double b = 0.3;
+    const pe::Landings land = pe::fly_launches(fm, L, {Eigen::VectorXd(-b * r.basis[1])}, 0);
+    pe::PlanarControl control(sites, specs, {1, 0, 0}, 1, 1);
+    control.tm_barrier_eV = {b};
+    const pe::RateEstimate e = pe::net_rate(L, sites, land, {1, 0, 0}, 32, &control);
+    const double F = emission::escape_fraction(b, 1.0, specs[0]);
+    VALIDATE_NEAR("uniform gap: the controlled estimate", e.e_per_J, F, 1e-12, "F(B) in closed form: every fate is the planar one");
+    VALIDATE_AT_MOST("uniform gap: its standard error", e.stderr_e_per_J, 1e-12, "nothing random is left");
+    EXPECT_EQ(e.beta[0], 1.0);
+    VALIDATE_AT_LEAST("uniform gap: the counts' standard error", e.plain_stderr_e_per_J, 0.5 * std::sqrt(F * (1 - F) / 1e5),
+                      "binomial: the counts alone keep their error");
+  }
+  const double d = 0.002;
+  const SensorModel m = plates(d, 0.008, 12);
+  const FieldResult r = basis(m, d, 0.002, 1);
+  ASSERT_EQ(r.conductors.size(), 2u);
+  const electrostatics::FlightMesh fm(r.space);
+  const pe::FaceLocator loc(r.space);
+  // Channel 0: the electrode's pair; channel 1: the grounded wall's; -1: none.
+  const std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.001, 0.002, 0.002), 2.0, 1.0, 0, 0},
+                                               {0, Eigen::Vector3d(0.0075, -0.003, 0.002), 1.0, 0.8, 1, 0},
+                                               {0, Eigen::Vector3d(0.012, 0.001, 0.002), 1.0, 1.0, 0, 1},
+                                               {0, Eigen::Vector3d(0.020, 0.004, 0.0005), 0.7, 1.0, 0, 1},
+                                               {2, Eigen::Vector3d(0.001, -0.002, 0.004), 1.5, 1.0, 0, 0},
+                                               {1, Eigen::Vector3d(0.012, 0.005, 0.004), 0.8, 0.9, 1, 1},
+                                               {1, Eigen::Vector3d(0.022, 0.0, -0.001), 0.6, 1.0, 0, -1}};
+  const std::vector<EscapeSpec> specs = {{EnergyDistribution::triangular, AngularDistribution::cosine, 0.2},
+                                         {EnergyDistribution::fowler_dubridge, AngularDistribution::normal, 0.2, 300}};
+  const std::vector<char> tm = {1, 0, 0};
+  const int P = 4;
+  const double vtm = 0.1;
+  std::vector<Eigen::VectorXd> phases;
+  pe::PlanarControl control(sites, specs, tm, 2, P);
+  for (int j = 0; j < P; ++j) {
+    const double v_el = 0.3 + 0.4 * std::sin(2 * units::pi * (j + 0.5) / P);
+    phases.push_back(vtm * r.basis[0] + v_el * r.basis[1]);
+    control.tm_barrier_eV[static_cast<std::size_t>(0 * P + j)] = vtm - v_el;
+    control.tm_barrier_eV[static_cast<std::size_t>(1 * P + j)] = vtm;
+  }
+  pe::LaunchOptions lo;
+  lo.phases = P;
+  lo.electrons = 2000000;
+  lo.seed = 1000;
+  const pe::Launches big = pe::sample_launches(fm, loc, sites, specs, lo);
+  const pe::RateEstimate reference = pe::net_rate(big, sites, pe::fly_launches(fm, big, phases, 0), tm);
+  const int R = 24;
+  lo.electrons = 20000;
+  double sum = 0, sum2 = 0, stderr2 = 0, plain2 = 0, psum = 0;
+  for (int k = 0; k < R; ++k) {
+    lo.seed = 1 + static_cast<unsigned long long>(k);
+    const pe::Launches L = pe::sample_launches(fm, loc, sites, specs, lo);
+    const pe::RateEstimate e = pe::net_rate(L, sites, pe::fly_launches(fm, L, phases, 0), tm, 32, &control);
+    sum += e.e_per_J;
+    sum2 += e.e_per_J * e.e_per_J;
+    stderr2 += e.stderr_e_per_J * e.stderr_e_per_J;
+    psum += e.plain_e_per_J;
+    plain2 += e.plain_e_per_J * e.plain_e_per_J;
+  }
+  const double mean = sum / R, var = (sum2 - R * mean * mean) / (R - 1), pvar = (plain2 - psum * psum / R) / (R - 1);
+  const double combined = std::sqrt(var / R + reference.stderr_e_per_J * reference.stderr_e_per_J);
+  VALIDATE_NEAR("fringes: mean of 24 controlled estimates (e/J per unit weight)", mean, reference.e_per_J, 3 * combined,
+                "a plain estimate from 2e6 other electrons; 3 combined sigma");
+  const double ratio = var / (stderr2 / R);
+  VALIDATE_AT_LEAST("fringes: scatter / stated error^2", ratio, 0.40, "chi^2 with 23 degrees of freedom, 0.5 % quantile / 23");
+  VALIDATE_AT_MOST("fringes: scatter / stated error^2", ratio, 1.92, "chi^2 with 23 degrees of freedom, 99.5 % quantile / 23");
+  VALIDATE_AT_LEAST("fringes: variance of the counts / of the controlled estimates", pvar / var, 2.0,
+                    "the planar escape decides most fates here");
+}
+
 }  // namespace
 }  // namespace photocharge::test
 

@@ -267,6 +267,9 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     const double sp = within(*ec, "site_photons", ec->number_or("site_photons", 200000.0), 0, 1e12, "[0, 1e12] (0: every photon of the table)");
     if (sp != std::floor(sp)) throw ec->error("site_photons", "must be a whole number");
     c.electrons.site_photons = static_cast<long long>(sp);
+    const std::string control = ec->string_or("control", "planar");
+    if (control != "planar" && control != "none") throw ec->error("control", "must be \"planar\" or \"none\", not \"" + control + "\"");
+    c.electrons.planar_control = control == "planar";
     ec->finish();
   }
   if (auto el = root.table("electrodes")) {

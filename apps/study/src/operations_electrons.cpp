@@ -75,8 +75,8 @@ const emission::SurfaceEmission& emission_of(const emission::EmissionConfig& c, 
 /// power per bin times the bin's yield over the photon energy); `unsampled` gets the emission of
 /// surfaces the prefix never reached, as a fraction of the source's.
 std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vector<raytrace::AbsorptionEvent>& events, const AbsorptionTable& t,
-                                           const Source& src, const emission::EmissionConfig& c, std::vector<emission::EscapeSpec>& specs,
-                                           const std::vector<double>* scale_to, double& unsampled) {
+                                           const Source& src, const emission::EmissionConfig& c, const Pairing& pairing,
+                                           std::vector<emission::EscapeSpec>& specs, const std::vector<double>* scale_to, double& unsampled) {
   std::vector<pe::EmissionSite> sites;
   sites.reserve(events.size());
   std::vector<int> spec_of(m.surfaces.size(), -1);
@@ -135,7 +135,8 @@ std::vector<pe::EmissionSite> source_sites(const SensorModel& m, const std::vect
     const Eigen::Vector3d p = a + static_cast<double>(e.u) * (m.vertices_m[static_cast<std::size_t>(tri[1])] - a) +
                               static_cast<double>(e.v) * (m.vertices_m[static_cast<std::size_t>(tri[2])] - a);
     const double w = scale.empty() ? 1.0 : scale[static_cast<std::size_t>(surface)];
-    sites.push_back({surface, p, e.power * w * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)]});
+    const int channel = e.triangle < pairing.triangle_pair.size() ? pairing.triangle_pair[e.triangle] : -1;
+    sites.push_back({surface, p, e.power * w * y / photon_J[b], em, spec_of[static_cast<std::size_t>(surface)], channel});
   }
   return sites;
 }
@@ -322,7 +323,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     const SourceAbsorption* sa = tr.table.find_source(src.name);
     const long long site_photons = prefix ? std::min(site_photons_asked, sa->photons) : sa->photons;
     const std::vector<pe::EmissionSite> sites =
-        source_sites(m, tr.absorptions[s], tr.table, src, cfg, specs, prefix ? &tr.surface_bin_absorbed[s] : nullptr, unsampled);
+        source_sites(m, tr.absorptions[s], tr.table, src, cfg, pairing, specs, prefix ? &tr.surface_bin_absorbed[s] : nullptr, unsampled);
     sites_s += seconds_since(ts);
     const double power = cfg.source_power_W.at(src.name);
     const emission::PhaseWindow window = cfg.source_pulse.count(src.name) ? cfg.source_pulse.at(src.name) : emission::PhaseWindow{};
@@ -363,6 +364,8 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     for (int sign : {1, -1}) {
       ElectronMode mode{static_cast<int>(s), sign, src.name + (sign > 0 ? " +" : " -"), sign * cfg.bias_V};
       std::vector<double> rate(rq.vtm_V.size(), 0.0), err(rq.vtm_V.size(), 0.0), pl(rq.vtm_V.size(), 0.0);
+      std::vector<double> plain(rq.vtm_V.size(), 0.0), plain_err(rq.vtm_V.size(), 0.0);
+      std::vector<std::array<double, 2>> beta(rq.vtm_V.size(), {0.0, 0.0});
       nlohmann::json fate_rows = nlohmann::json::array();
       // The static electrodes, the injection sum and the TM's share of each.
       Eigen::VectorXd stat = Eigen::VectorXd::Zero(nv), inj = stat;
@@ -379,6 +382,14 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
           tm_inj += kappa[k];
         }
       }
+      // The planar model's escape per electron, the control variate (transport.hpp): each pair's
+      // housing surface at its electrode's potential.
+      const int channels = static_cast<int>(pairing.pairs.size());
+      pe::PlanarControl control;
+      if (cfg.electrons.planar_control && !sites.empty()) control = pe::PlanarControl(sites, specs, tm_marker, channels, phases);
+      auto electrode_V = [&](Electrode role, double a) {
+        return role == Electrode::bias_pos ? mode.bias_V : role == Electrode::bias_neg ? -mode.bias_V : role == Electrode::injection ? cfg.injection_dc_V + a : 0.0;
+      };
       for (std::size_t iv = 0; iv < rq.vtm_V.size() && !sites.empty(); ++iv) {
         throw_if_stopped();
         const auto tp = Clock::now();
@@ -389,6 +400,10 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
           const double a = oscillates ? cfg.injection_amplitude_V * std::sin(ph) : 0.0;
           const double tm_V = rq.vtm_V[iv] + tm_static + tm_inj * a;
           u[static_cast<std::size_t>(j)] = tm_V * vbasis[0] + stat + a * inj;
+          if (cfg.electrons.planar_control)
+            for (int k = 0; k < channels; ++k)
+              control.tm_barrier_eV[static_cast<std::size_t>(k) * static_cast<std::size_t>(phases) + static_cast<std::size_t>(j)] =
+                  tm_V - electrode_V(m.surfaces[static_cast<std::size_t>(pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
         }
         potential_s += seconds_since(tp);
         const auto tf0 = Clock::now();
@@ -399,9 +414,12 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
         cells += land.mean_cells * static_cast<double>(L.size());
         max_time = std::max(max_time, land.max_time_s);
         max_error = std::max(max_error, land.max_energy_error_eV);
-        const pe::RateEstimate r = pe::net_rate(L, sites, land, tm_marker);
+        const pe::RateEstimate r = pe::net_rate(L, sites, land, tm_marker, 32, cfg.electrons.planar_control ? &control : nullptr);
         rate[iv] = duty * power * r.e_per_J;
         err[iv] = duty * power * r.stderr_e_per_J;
+        plain[iv] = duty * power * r.plain_e_per_J;
+        plain_err[iv] = duty * power * r.plain_stderr_e_per_J;
+        beta[iv] = r.beta;
         if (iv == v0) {
           const pe::FateMatrix fm = pe::fate_matrix(L, sites, land, static_cast<int>(m.surfaces.size()), markers);
           // Groups of emitting surfaces: the TM, paired housing by role, unpaired housing.
@@ -473,6 +491,10 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
                             {"rate_e_per_s", rate[v0]},
                             {"stderr_e_per_s", err[v0]},
                             {"planar_rate_e_per_s", pl[v0]},
+                            {"counts_rate_e_per_s", plain[v0]},
+                            {"counts_stderr_e_per_s", plain_err[v0]},
+                            {"control_beta", {{"test_mass", beta[v0][0]}, {"housing", beta[v0][1]}}},
+                            {"variance_reduction", err[v0] > 0 ? (plain_err[v0] / err[v0]) * (plain_err[v0] / err[v0]) : 1.0},
                             {"equilibria_V", zero_crossings(rq.vtm_V, rate)},
                             {"planar_equilibria_V", zero_crossings(rq.vtm_V, pl)},
                             {"fates", fate_rows}});
@@ -507,6 +529,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
       {"schema", "photocharge.electrons/1"},
       {"electrons_per_source", electrons},
       {"seed", seed},
+      {"control", cfg.electrons.planar_control ? "planar" : "none"},
       {"vtm_V", rq.vtm_V},
       {"modes", modes_json},
       {"sources", sources_json},
@@ -535,7 +558,8 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
        "sites: every absorption of the rerun trace, weighted by power x yield / photon energy; launches once per source (Philox, counter = electron, "
        "stream = source): site by weight, energy from energy_distribution on [0, E_max], direction from angular_distribution; flights exact in the "
        "P1 field of the vertex potentials, tetrahedron to tetrahedron; the TM at V_TM plus its capacitive share of the electrodes; electron i at drive "
-       "phase i mod phases; rate = emission x (TM electrons leaving - housing electrons arriving) / N, batch means over 32 batches"},
+       "phase i mod phases; rate = emission x (TM electrons leaving - housing electrons arriving) / N, with the planar model's escape per electron as a "
+       "control variate ([electrons] control; its mean in closed form; counts_rate_e_per_s is the counts alone), batch means over 32 batches"},
       {"provenance",
        {{"version", photocharge::version},
         {"absorption", rq.absorption},

@@ -81,6 +81,8 @@ struct ElectronSettings {
   /// The emission sites: the absorptions of each source's first site_photons photons (0: all of
   /// the table's), each surface's weight scaled to the table's absorbed power on it.
   long long site_photons = 200000;
+  /// The planar model's escape per electron as a control variate of the net rate ("planar"); false: the counts alone ("none").
+  bool planar_control = true;
   bool operator==(const ElectronSettings&) const = default;
 };
 

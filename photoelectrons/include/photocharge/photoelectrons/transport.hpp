@@ -6,6 +6,7 @@
 // a superposition of the field basis, and the tallies: where they land and the TM's net charging
 // rate with batch-means standard errors. Every result is bit-identical for any thread count.
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -40,6 +41,7 @@ struct EmissionSite {
   double electrons_per_J = 0;       ///< electrons emitted per joule of the source's light (the site's weight)
   double e_max_eV = 0;              ///< the largest energy, photon energy minus the work function (> 0)
   int spec = 0;                     ///< index of the site's energy and angular law in the spec list
+  int channel = -1;                 ///< the planar model's pair of the site's triangle (the control variate's); -1: none
 };
 
 struct LaunchOptions {
@@ -58,6 +60,7 @@ struct Launches {
   std::vector<int> cell, site, phase;
   std::vector<Eigen::Vector3d> position_m, velocity_m_per_s;
   std::vector<double> energy_eV;
+  std::vector<double> normal_energy_eV;  ///< energy x cos^2 of the angle to the face's normal (the energy for `normal`)
   std::vector<int> flight_order;    ///< the launches by start cell (neighbouring flights share the cache; results go by index)
   double electrons_per_J = 0;       ///< the sites' total weight: each electron stands for electrons_per_J / N
   long long size() const { return static_cast<long long>(cell.size()); }
@@ -82,15 +85,49 @@ struct Landings {
 Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& launches, const std::vector<Eigen::VectorXd>& phase_potential_V,
                       int threads, long long max_cells = 100000);
 
+/// The planar model as two control variates of the net rate (docs/physics.md "Photoelectrons
+/// through the field", variance): electron i of a site in pair channel k scores c_TM = 1 when it
+/// leaves a TM site with a normal energy above the barrier B_k(phase) that the TM's electrons meet
+/// in that pair's parallel gap, c_H = -1 when it leaves a housing site with a normal energy above
+/// -B_k, 0 otherwise. Their means are known in closed form (the escape fractions of the sites'
+/// laws), so rate = mean(f) - beta . (mean(c) - E[c]) is unbiased for any beta; beta is the
+/// least-squares regression of f on c over the electrons.
+class PlanarControl {
+ public:
+  PlanarControl() = default;
+  /// Aggregates the sites by (channel, body, law, E_max) once; sites[i].channel < channels.
+  PlanarControl(const std::vector<EmissionSite>& sites, const std::vector<emission::EscapeSpec>& specs, const std::vector<char>& tm_marker,
+                int channels, int phases);
+  int channels() const { return channels_; }
+  int phases() const { return phases_; }
+  /// e(V_TM - V_k) at each phase for this setting: [channel * phases + phase], eV.
+  std::vector<double> tm_barrier_eV;
+  /// E[c_TM], E[c_H] for an electron at a phase (the barriers set).
+  std::array<double, 2> mean(int phase) const;
+
+ private:
+  struct Cell {
+    int channel = 0, spec = 0;
+    double sign = 0, e_max_eV = 0, fraction = 0;  ///< +1 TM, -1 housing; the cell's share of the sites' weight
+  };
+  std::vector<Cell> cells_;
+  std::vector<emission::EscapeSpec> specs_;
+  int channels_ = 0, phases_ = 1;
+};
+
 /// The TM's net charging rate per joule of light: electrons leaving a TM surface for anything
 /// else (the housing or a port) minus housing electrons landing on the TM, with the batch-means
-/// standard error over `batches` contiguous batches of electrons. Integer counts: exact.
+/// standard error over `batches` contiguous batches of electrons. Integer counts: exact. With a
+/// control (its barriers set for this setting), the control-variate estimate and its batch-means
+/// error; the plain ones are kept beside it.
 struct RateEstimate {
   double e_per_J = 0, stderr_e_per_J = 0;
+  double plain_e_per_J = 0, plain_stderr_e_per_J = 0;  ///< the counts alone
+  std::array<double, 2> beta{0, 0};                    ///< the controls' coefficients (TM, housing; 0 without a control)
   long long out_of_tm = 0, into_tm = 0;
 };
 RateEstimate net_rate(const Launches& launches, const std::vector<EmissionSite>& sites, const Landings& landings,
-                      const std::vector<char>& tm_marker, int batches = 32);
+                      const std::vector<char>& tm_marker, int batches = 32, const PlanarControl* control = nullptr);
 
 /// Electrons per (emitting surface, landing marker): n[s * (markers + 1) + m], the last column
 /// the stuck ones.
