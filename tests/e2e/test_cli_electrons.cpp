@@ -88,6 +88,14 @@ TEST(CliElectrons, DefaultSensorOutputsAreConsistentAndIndependentOfThreads) {
   }
   EXPECT_GT(j["modes"][0]["variance_reduction"].get<double>(), 2.0) << j["modes"][0];
 
+  // --mode: one mode alone gives that mode's rows of the full run, to the last digit.
+  r = test::run(base + " --out one --mode 'led_eh -'", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto one = test::lines(test::read_text(dir / "one" / "rates.csv"));
+  ASSERT_EQ(one.size(), 4u);
+  for (std::size_t i = 1; i < 4; ++i) EXPECT_EQ(one[i], rows[9 + i]);
+  EXPECT_EQ(json::parse(test::read_text(dir / "one" / "electrons.json"))["modes"].size(), 1u);
+
   // Sites from every photon against those of the first 4000 photons (the trace has 40000): each
   // surface's emission is the whole trace's either way (the ratio estimator: equal to rounding
   // where the prefix reached the surface), the
@@ -146,6 +154,7 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
            {"electrons abs.json --field f.json --config phases.toml --out out", "phases.toml:"},
            {"electrons abs.json --field f.json --config count.toml --out out", "electrons"},
            {"electrons abs.json --field f.json --config control.toml --out out", "control.toml:"},
+           {"electrons abs.json --field f.json --mode 'led_tm' --out out --config " + kConfig, "--mode: no mode 'led_tm'"},
        }) {
     const auto r = test::run(c.args, dir);
     EXPECT_EQ(r.exit_code, 2) << c.args << "\n" << r.err;

@@ -28,11 +28,13 @@ std::vector<double> vtm_grid(const std::string& text) {
 /// The inputs both `electrons` and `bench electrons` read: the table, the field, the config, the sensor.
 struct Inputs {
   std::string abs, field, config, sensor;
+  std::vector<std::string> modes;
   void add(CLI::App* cmd) {
     cmd->add_option("ABSORPTION", abs, "ABSORPTION.json written by photocharge trace")->required();
     cmd->add_option("--field", field, "FIELD.json written by photocharge field for the same sensor")->required();
     cmd->add_option("--config", config, "EMISSION.toml (yields, energy and angular laws, electrodes, source powers)")->required();
     cmd->add_option("--sensor", sensor, "SENSOR.toml (default: the one FIELD.json names)");
+    cmd->add_option("--mode", modes, "only this mode, \"SOURCE +\" or \"SOURCE -\" (repeatable; default: every source at both bias signs)");
   }
   ElectronsRequest request() const {
     ElectronsRequest rq;
@@ -40,6 +42,7 @@ struct Inputs {
     rq.field = field;
     rq.config = config;
     rq.sensor = sensor;
+    rq.modes = modes;
     return rq;
   }
 };
@@ -91,25 +94,43 @@ void add_electrons(CLI::App& app, Action& run) {
 }
 
 void add_bench_electrons(CLI::App& bench, Action& run) {
-  auto* cmd = bench.add_subcommand("electrons", "Photoelectron flights per second in a sensor's field (every mode at V_TM = 0 and 0.1 V; JSON)");
+  auto* cmd = bench.add_subcommand("electrons",
+                                   "Photoelectron flights per second in a sensor's field, and each mode's relative standard error at the V_TM "
+                                   "nearest 0 (default: every mode at V_TM = 0 and 0.1 V; JSON)");
   struct Opts : Inputs {
     long long electrons = 200000;
     int threads = 0;
+    std::string vtm = "0,0.1";
   };
   auto o = std::make_shared<Opts>();
   o->add(cmd);
   cmd->add_option("--electrons", o->electrons, "electrons per source (default 200000)");
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
+  cmd->add_option("--vtm", o->vtm, "V_TM grid, MIN:STEP:MAX or a list, V (default 0,0.1)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
       ElectronsRequest rq = o->request();
       rq.electrons = o->electrons;
-      rq.vtm_V = {0.0, 0.1};
+      rq.vtm_V = vtm_grid(o->vtm);
       rq.threads = cap_threads(o->threads, "--threads");
       rq.trajectories = 0;
       const ElectronsResult r = trace_electrons(rq);
       const auto& s = r.summary;
+      nlohmann::json modes = nlohmann::json::array();
+      for (const auto& m : s["modes"]) {
+        const double rate = m["rate_e_per_s"].get<double>(), err = m["stderr_e_per_s"].get<double>();
+        modes.push_back({{"mode", m["mode"]},
+                         {"vtm_V", m["vtm_V"]},
+                         {"rate_e_per_s", rate},
+                         {"stderr_e_per_s", err},
+                         {"relative_stderr", rate != 0 ? err / std::abs(rate) : 0.0},
+                         {"counts_stderr_e_per_s", m["counts_stderr_e_per_s"]},
+                         {"variance_reduction", m["variance_reduction"]}});
+      }
       nlohmann::json j = {{"electrons_per_s", s["electrons_per_s"]},
+                          {"potentials", r.vtm_V.size()},
+                          {"control", s["control"]},
+                          {"modes", modes},
                           {"flights", s["flights"]},
                           {"flight_time_s", s["timings_s"]["flights"]},
                           {"mean_tetrahedra_per_flight", s["mean_tetrahedra_per_flight"]},

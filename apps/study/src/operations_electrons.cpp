@@ -314,8 +314,22 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   std::vector<double> path_energy;
   const long long max_cells = 100000;
 
+  // The modes asked for (all by default).
+  auto wanted = [&](const std::string& name) { return rq.modes.empty() || std::find(rq.modes.begin(), rq.modes.end(), name) != rq.modes.end(); };
+  for (const std::string& name : rq.modes) {
+    bool known = false;
+    std::string all;
+    for (const auto& src : m.sources)
+      for (const char* sg : {" +", " -"}) {
+        known |= name == src.name + sg;
+        all += (all.empty() ? "'" : ", '") + src.name + sg + "'";
+      }
+    if (!known) throw InputError("--mode: no mode '" + name + "' (the modes: " + all + ")");
+  }
+
   for (std::size_t s = 0; s < m.sources.size(); ++s) {
     const Source& src = m.sources[s];
+    if (!wanted(src.name + " +") && !wanted(src.name + " -")) continue;
     const int ms = planar.model->source_index(src.name);
     std::vector<emission::EscapeSpec> specs;
     const auto ts = Clock::now();
@@ -363,6 +377,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     const double duty = window.continuous() ? 1.0 : window.duty;
     for (int sign : {1, -1}) {
       ElectronMode mode{static_cast<int>(s), sign, src.name + (sign > 0 ? " +" : " -"), sign * cfg.bias_V};
+      if (!wanted(mode.name)) continue;
       std::vector<double> rate(rq.vtm_V.size(), 0.0), err(rq.vtm_V.size(), 0.0), pl(rq.vtm_V.size(), 0.0);
       std::vector<double> plain(rq.vtm_V.size(), 0.0), plain_err(rq.vtm_V.size(), 0.0);
       std::vector<std::array<double, 2>> beta(rq.vtm_V.size(), {0.0, 0.0});
@@ -463,7 +478,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
             fate_rows.push_back(fr);
           }
           // A sample of trajectories of the first mode, at this potential.
-          if (s == 0 && sign == 1 && rq.trajectories > 0) {
+          if (res.modes.empty() && rq.trajectories > 0) {
             electrostatics::FlightOptions fo;
             fo.max_cells = max_cells;
             for (long long i = 0; i < std::min<long long>(rq.trajectories, L.size()); ++i) {
@@ -510,10 +525,16 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   // bias. Per source whose electrons come mostly from the housing: both modes' rates below zero
   // by more than 3 standard errors.
   nlohmann::json rule = nlohmann::json::array();
-  for (std::size_t s = 0; s < m.sources.size(); ++s) {
-    const nlohmann::json& sj = sources_json[s];
+  for (const nlohmann::json& sj : sources_json) {
     if (sj["tm_emission_fraction"].get<double>() >= 0.5) continue;
-    const std::size_t a = 2 * s, b = 2 * s + 1;
+    // Both bias signs of the source (a source of which one mode was asked for gives no verdict).
+    std::size_t a = res.modes.size(), b = res.modes.size(), s = 0;
+    for (std::size_t k = 0; k < res.modes.size(); ++k) {
+      if (m.sources[static_cast<std::size_t>(res.modes[k].source)].name != sj["source"].get<std::string>()) continue;
+      s = static_cast<std::size_t>(res.modes[k].source);
+      (res.modes[k].bias_sign > 0 ? a : b) = k;
+    }
+    if (a == res.modes.size() || b == res.modes.size()) continue;
     auto negative = [&](std::size_t k) { return res.rate_e_per_s[k][v0] < -3 * res.stderr_e_per_s[k][v0]; };
     auto planar_negative = [&](std::size_t k) { return res.planar_e_per_s[k][v0] < 0; };
     rule.push_back({{"source", m.sources[s].name},

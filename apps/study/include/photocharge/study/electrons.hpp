@@ -25,6 +25,8 @@ struct ElectronsRequest {
   std::vector<double> vtm_V;                     ///< the grid (sorted, at least 2 points)
   int threads = 0;
   int trajectories = 200;                        ///< drawn into trajectories.vtp (0: none)
+  /// Only these modes ("<source> +" or "<source> -"); empty: every source at both bias signs.
+  std::vector<std::string> modes;
   /// The table's own trace, run by the caller with record_absorptions (the study): used instead
   /// of a rerun when it recorded the photons the sites need. The caller answers for it being the
   /// trace of `absorption`'s table.
