@@ -657,9 +657,18 @@ def _materialise(d: dict, folder: _Path) -> None:
             c["model"] = str(target)
 
 
+def _modes(modes: _Optional[_Sequence[str]]) -> list:
+    if modes is None:
+        return []
+    if isinstance(modes, str) or not all(isinstance(m, str) for m in modes):
+        raise InputError("modes: a list of mode names such as 'led_tm +'")
+    return list(modes)
+
+
 def electrons(absorption: PathLike, field: PathLike, config: PathLike, out: _Optional[PathLike] = None, *,
               electrons: _Optional[int] = None, vtm_V: _Optional[_Sequence[float]] = None, seed: _Optional[int] = None,
-              threads: int = 0, sensor: _Optional[PathLike] = None, trajectories: int = 200) -> dict:
+              threads: int = 0, sensor: _Optional[PathLike] = None, trajectories: int = 200,
+              modes: _Optional[_Sequence[str]] = None) -> dict:
     """Photoelectrons through the sensor's field, as ``photocharge electrons``: the trace of the
     ABSORPTION.json rerun with every absorption recorded, electrons launched from those points
     (yields, energy and angular laws of the EMISSION.toml) and flown through the FIELD.json's
@@ -668,14 +677,15 @@ def electrons(absorption: PathLike, field: PathLike, config: PathLike, out: _Opt
     ``planar_rate_e_per_s`` (m x n), ``fates`` (per mode name: the rows of fates.csv as dicts) and
     ``summary`` (electrons.json as a dict). With ``out`` the folder is written as the command
     line writes it. ``electrons`` (per source) and ``seed`` default to the config's
-    ``[electrons]``; ``vtm_V`` to -2:0.1:2 V; ``sensor`` to the one FIELD.json names."""
+    ``[electrons]``; ``vtm_V`` to -2:0.1:2 V; ``sensor`` to the one FIELD.json names; ``modes``
+    (names such as ``"led_tm +"``) to every source at both bias signs."""
     grid = list(vtm_V) if vtm_V is not None else [round(-2.0 + 0.1 * i, 12) for i in range(41)]
     grid = [_real("vtm_V", v) for v in grid]
     d = _core.electrons(_path(absorption), _path(field), _path(config), _path(sensor) if sensor is not None else "",
                         _path(out) if out is not None else "",
                         _whole("electrons", electrons, 100, 10**9) if electrons is not None else 0, grid,
                         _whole("seed", seed, 0, 2**53) if seed is not None else -1, _whole("threads", threads, 0, 2**31 - 1),
-                        _whole("trajectories", trajectories, 0, 100000))
+                        _whole("trajectories", trajectories, 0, 100000), _modes(modes))
     summary = _json.loads(d["summary"])
     return {"vtm_V": d["vtm_V"], "modes": list(d["modes"]), "sources": list(d["sources"]), "bias_V": d["bias_V"],
             "rate_e_per_s": d["rate_e_per_s"], "stderr_e_per_s": d["stderr_e_per_s"],

@@ -206,6 +206,7 @@ py::dict field_arrays(const PyField& f);
 /// photocharge electrons (study::trace_electrons): the rates as arrays and electrons.json's text;
 /// with `out` non-empty the folder is written as the command line writes it.
 py::dict electrons(const std::string& absorption, const std::string& field, const std::string& config, const std::string& sensor,
-                   const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories);
+                   const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories,
+                   const std::vector<std::string>& modes);
 
 }  // namespace photocharge::bindings

@@ -97,7 +97,8 @@ py::dict field_arrays(const PyField& f) {
 }
 
 py::dict electrons(const std::string& absorption, const std::string& field, const std::string& config, const std::string& sensor,
-                   const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories) {
+                   const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories,
+                   const std::vector<std::string>& modes) {
   study::ElectronsResult r = interruptible([&](const std::atomic<bool>*) {
     study::ElectronsRequest rq;
     rq.absorption = absorption;
@@ -109,6 +110,7 @@ py::dict electrons(const std::string& absorption, const std::string& field, cons
     rq.vtm_V = vtm_V;
     rq.threads = static_cast<int>(std::clamp<long long>(threads, 0, 1 << 20));
     rq.trajectories = trajectories;
+    rq.modes = modes;
     if (!out.empty())
       for (const char* f : {"electrons.json", "rates.csv", "fates.csv", "fates.md", "trajectories.vtp", "rates.png"})
         io::check_output_target(out + "/" + f);
@@ -128,7 +130,7 @@ py::dict electrons(const std::string& absorption, const std::string& field, cons
   std::vector<double> bias;
   for (const auto& m : r.modes) {
     names.append(m.name);
-    sources.append(r.summary["sources"][static_cast<std::size_t>(m.source)]["source"].get<std::string>());
+    sources.append(m.name.substr(0, m.name.size() - 2));  // "<source> +" or "<source> -"
     bias.push_back(m.bias_V);
   }
   py::dict d;

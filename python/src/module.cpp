@@ -103,7 +103,7 @@ PYBIND11_MODULE(_core, m) {
       .def("curves_json", &emission_curves, py::arg("sources"), py::arg("biases"), py::arg("vmin_V"), py::arg("step_V"), py::arg("vmax_V"));
 
   m.def("electrons", &electrons, py::arg("absorption"), py::arg("field"), py::arg("config"), py::arg("sensor"), py::arg("out"), py::arg("electrons"),
-        py::arg("vtm_V"), py::arg("seed"), py::arg("threads"), py::arg("trajectories"));
+        py::arg("vtm_V"), py::arg("seed"), py::arg("threads"), py::arg("trajectories"), py::arg("modes"));
   m.def("simulate", &simulate, py::arg("scenario"), py::arg("out"), py::arg("threads"));
   m.def("run_study", &run_study, py::arg("study"), py::arg("out"), py::arg("threads"));
 }

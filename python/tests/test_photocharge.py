@@ -603,5 +603,11 @@ def test_electrons_match_the_cli_and_return_arrays(sensor_dir, tmp_path):
         assert float(r["rate_e_per_s"]) == pytest.approx(e["rate_e_per_s"][i, j], rel=1e-9, abs=1e-6)
     assert (tmp_path / "py" / "rates.csv").read_text() == (tmp_path / "cli" / "rates.csv").read_text()
     assert set(e["fates"]) == set(e["modes"]) and e["summary"]["schema"] == "photocharge.electrons/1"
+    # One mode alone: that mode's row of the full run, to the digit; its source named.
+    one = pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, electrons=2000, vtm_V=[-1, 0, 1], modes=["led_eh -"])
+    assert one["modes"] == ["led_eh -"] and one["sources"] == ["led_eh"]
+    assert list(one["rate_e_per_s"][0]) == list(e["rate_e_per_s"][e["modes"].index("led_eh -")])
+    with pytest.raises(pc.InputError, match="no mode 'led_eh'"):
+        pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, electrons=200, modes=["led_eh"])
     with pytest.raises(pc.InputError, match="increase"):
         pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, electrons=200, vtm_V=[1, 0])

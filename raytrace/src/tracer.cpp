@@ -151,6 +151,8 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
   if (o.hit_cells && (o.resume || o.checkpoint)) throw InputError("hit_cells cannot be combined with a checkpoint or a resume");
   if (o.record_absorptions && (o.resume || o.checkpoint || o.split))
     throw InputError("recording absorptions cannot be combined with a checkpoint, a resume or several processes");
+  if (!o.skip_sources.empty() && (o.resume || o.checkpoint || o.split || o.skip_sources.size() != m.sources.size()))
+    throw std::invalid_argument("trace: skip_sources needs one flag per source and no checkpoint, resume or ChunkSplit");
   if (o.resume) validate_checkpoint(m, pairing, o, *o.resume);
   const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   tbb::task_arena arena(threads);
@@ -195,6 +197,22 @@ TraceResult trace(const SensorModel& m, const Pairing& pairing, const TraceOptio
     first_source = static_cast<std::size_t>(r.source);
   }
   for (std::size_t si = first_source; si < m.sources.size(); ++si) {
+    if (!o.skip_sources.empty() && o.skip_sources[si]) {
+      SourceAbsorption skipped;
+      skipped.name = m.sources[si].name;
+      skipped.center_nm = m.sources[si].center_nm;
+      table.sources.push_back(skipped);
+      if (o.triangle_tallies) result.triangle_absorbed.emplace_back(nt, 0.0);
+      if (o.hit_cells) {
+        result.cell_absorbed.emplace_back();
+        result.cell_stderr.emplace_back();
+      }
+      if (o.record_absorptions) {
+        result.absorptions.emplace_back();
+        result.surface_bin_absorbed.emplace_back(ns * nb, 0.0);
+      }
+      continue;
+    }
     // The running state of this source is itself the checkpoint: a resume starts from it and a
     // save hands it out as it is.
     TraceCheckpoint st;

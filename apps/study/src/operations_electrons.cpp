@@ -259,6 +259,20 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   if (prefix) to.record_absorptions_photons = site_photons_asked;
   // The caller's own trace of this table when it recorded the same photons; else the rerun.
   const bool given = rq.trace && rq.trace->absorptions.size() == m.sources.size() && rq.trace->absorptions_photons == to.record_absorptions_photons;
+  // The modes asked for (all by default); a source none of them lights is not traced again.
+  auto wanted = [&](const std::string& name) { return rq.modes.empty() || std::find(rq.modes.begin(), rq.modes.end(), name) != rq.modes.end(); };
+  for (const std::string& name : rq.modes) {
+    bool known = false;
+    std::string all;
+    for (const auto& src : m.sources)
+      for (const char* sg : {" +", " -"}) {
+        known |= name == src.name + sg;
+        all += (all.empty() ? "'" : ", '") + src.name + sg + "'";
+      }
+    if (!known) throw InputError("--mode: no mode '" + name + "' (the modes: " + all + ")");
+  }
+  if (!rq.modes.empty())
+    for (const auto& src : m.sources) to.skip_sources.push_back(!wanted(src.name + " +") && !wanted(src.name + " -"));
   raytrace::TraceResult rerun;
   if (!given) rerun = rerun_trace(rq.absorption, table, aj, sensor, sensor_path, pairing, to);
   const raytrace::TraceResult& tr = given ? *rq.trace : rerun;
@@ -313,19 +327,6 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   std::vector<int> path_fate, path_from;
   std::vector<double> path_energy;
   const long long max_cells = 100000;
-
-  // The modes asked for (all by default).
-  auto wanted = [&](const std::string& name) { return rq.modes.empty() || std::find(rq.modes.begin(), rq.modes.end(), name) != rq.modes.end(); };
-  for (const std::string& name : rq.modes) {
-    bool known = false;
-    std::string all;
-    for (const auto& src : m.sources)
-      for (const char* sg : {" +", " -"}) {
-        known |= name == src.name + sg;
-        all += (all.empty() ? "'" : ", '") + src.name + sg + "'";
-      }
-    if (!known) throw InputError("--mode: no mode '" + name + "' (the modes: " + all + ")");
-  }
 
   for (std::size_t s = 0; s < m.sources.size(); ++s) {
     const Source& src = m.sources[s];

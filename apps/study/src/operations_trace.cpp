@@ -122,11 +122,13 @@ raytrace::TraceResult rerun_trace(const std::string& abs_name, const AbsorptionT
   const nlohmann::json prov = aj.value("provenance", nlohmann::json::object());
   raytrace::TraceResult r = raytrace::trace(sensor.model, pairing, to);
   // The rerun must be the table's trace: the same fractions to the last bit and the same rays.
-  if (prov.contains("rays") && prov["rays"].is_number_integer() && prov["rays"].get<long long>() != r.rays)
+  // The rays of every source (a trace of some sources is checked source by source below).
+  if (to.skip_sources.empty() && prov.contains("rays") && prov["rays"].is_number_integer() && prov["rays"].get<long long>() != r.rays)
     throw InputError(abs_name, 0, 0, "rerunning its trace on " + sensor_name + " does not give its numbers (" + std::to_string(r.rays) +
                                          " rays, the table " + std::to_string(prov["rays"].get<long long>()) +
                                          "): another sensor file, [trace] options or photocharge version?");
   for (std::size_t s = 0; s < r.table.sources.size(); ++s) {
+    if (!to.skip_sources.empty() && to.skip_sources[s]) continue;
     const SourceAbsorption* a = table.find_source(r.table.sources[s].name);
     const SourceAbsorption& b = r.table.sources[s];
     // Every fraction of the table, bit for bit: surfaces, bodies, escape and pairs.

@@ -79,6 +79,10 @@ struct TraceOptions {
   /// With record_absorptions: only the absorptions of each source's photons 0..N-1 (0: every
   /// photon), their power per photon of that prefix. The trace and its table are unchanged.
   long long record_absorptions_photons = 0;
+  /// Per source of the model, 1: not traced (its table entry has only its name and 0 photons, its
+  /// absorptions are empty); the other sources' numbers are those of the whole trace. Not with a
+  /// ChunkSplit, checkpoint or resume. Empty: every source.
+  std::vector<char> skip_sources;
   long long record_rays_limit = 4000000;
   std::function<void(double)> progress;  ///< fraction done, called from the reducing thread
   const std::atomic<bool>* stop = nullptr;  ///< set: throws Interrupted at the next chunk
