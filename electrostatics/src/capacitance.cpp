@@ -201,6 +201,23 @@ double stderr_of_mean(double s, double s2, double n) {
   return std::sqrt(std::max(0.0, (s2 - s * s / n) / (n - 1)) / n);
 }
 
+/// The parallel plates' linear potential of the walk's start face, psi(x) = (x - r).n / gap,
+/// followed along the walk until a stopping step sigma: the walk's end, its leaving the bounding
+/// sphere, or the first point with |psi| > 1 (a gap away from the start face's planes, where the
+/// plates' potential no longer resembles the sensor's); `value` is psi(X_sigma). Every step
+/// before sigma is a jump to a uniform point of a sphere, whose mean is its centre, so psi(X_k)
+/// is a bounded martingale up to sigma and E[psi(X_sigma)] = psi(x1).
+struct Linear {
+  Vector3d r, n;
+  double inv_gap = 0, value = 0;
+  bool frozen = false;
+  void at(const Vector3d& x) {
+    if (frozen || inv_gap <= 0) return;
+    value = (x - r).dot(n) * inv_gap;
+    frozen = std::abs(value) > 1;
+  }
+};
+
 class Walker {
  public:
   Walker(const SensorModel& m, const GaussSurface& g, double shell, unsigned long long seed)
@@ -238,13 +255,16 @@ class Walker {
     const Vector3d dir = rr * std::cos(phi) * tx + rr * std::sin(phi) * ty + s * cos_theta * n;
     const double W = 1.5 / R * s;  // times eps0 |S|
     long steps = 0;
-    const int end = run(r + R * dir, rng, steps, t);
+    const double inv_gap = g_.inv_gap[k];
+    Linear psi{r, n, inv_gap};
+    const int end = run(r + R * dir, rng, steps, t, psi);
     t.steps += steps;
     const bool tm = end >= 0 && m_.surfaces[static_cast<std::size_t>(end)].body == Body::test_mass;
-    // Control variates of zero mean: W / 2 (E[W] = 0), and W psi(x1) - 1 / gap for the linear
-    // psi = (x1 - r).n / gap, whose gradient the first sphere's mean-value estimate gives exactly.
-    const double inv_gap = g_.inv_gap[k];
-    const double y = W * ((tm ? 0.0 : 1.0) - 0.5) + (inv_gap > 0 ? inv_gap * (1 - 1.5 * cos_theta) : 0.0);
+    // Control variates of zero mean: W / 2 (E[W] = 0), and W psi(X_sigma) - 1 / gap for the
+    // linear psi = (x - r).n / gap: harmonic, so psi along the walk is a martingale and its value
+    // at the stopping step sigma has the mean psi(x1), whose gradient the first sphere's
+    // mean-value estimate gives exactly (docs/physics.md "The mid-gap surface").
+    const double y = W * ((tm ? 0.0 : 1.0) - 0.5) + (inv_gap > 0 ? inv_gap - W * psi.value : 0.0);
     t.y += y;
     t.y2 += y * y;
     if (tm) return;
@@ -262,11 +282,13 @@ class Walker {
  private:
   /// Walk on spheres from x to the first conductor within the shell: its surface index, or -1
   /// outside (the back of a housing sheet, infinity, or a walk stopped after kMaxSteps).
-  int run(Vector3d x, WalkRng& rng, long& steps, Tally& t) const {
+  int run(Vector3d x, WalkRng& rng, long& steps, Tally& t, Linear& psi) const {
+    psi.at(x);
     for (steps = 1; steps <= kMaxSteps; ++steps) {
       const Vector3d off = x - center_;
       const double rho = off.norm();
       if (rho > bound_) {
+        psi.frozen = true;  // the exterior return is not a sphere step: the control stops here
         // Outside the bounding sphere: it is reached again with probability bound / rho, at a
         // point of the exterior harmonic measure, density ~ |x - y|^-3 (inverted exactly in
         // u = cos of the angle to x).
@@ -293,6 +315,7 @@ class Walker {
       }
       const auto q = rng.draw(static_cast<uint64_t>(steps), 0);
       x += near.distance_m * uniform_direction(q[0], q[1]);
+      psi.at(x);
     }
     ++t.truncated;
     return -1;

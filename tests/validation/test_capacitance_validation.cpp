@@ -135,8 +135,8 @@ TEST(Capacitance, RefusesAnOpenOrMissingTestMassAndBadOptions) {
   EXPECT_THROW(tm_capacitance(concentric(0.02, 0.019, 2, false), options(1e-2)), InputError);
 }
 
-// The mid-gap Gaussian surface with the parallel plates' control variate (gauss_mid_gap): an
-// unbiased estimator of the same C_T. Against the closed form of concentric spheres, and against
+// The mid-gap Gaussian surface with the parallel plates' potential followed along each walk as a
+// control variate (gauss_mid_gap): an unbiased estimator of the same C_T. Against the closed form of concentric spheres, and against
 // the uniform surface on a cube whose three gaps differ (4, 2.9 and 3.5 mm, the default
 // sensor's), where its first spheres are larger: fewer walks for the same error.
 TEST(Capacitance, TheMidGapSurfaceGivesTheSameCapacitanceWithASmallerPerWalkError) {
@@ -163,6 +163,7 @@ TEST(Capacitance, TheMidGapSurfaceGivesTheSameCapacitanceWithASmallerPerWalkErro
   VALIDATE_NEAR("46 mm cube, gaps 4 / 2.9 / 3.5 mm: C_T, mid-gap against uniform surface (F)", mg.C_T_F, u.C_T_F,
                 3 * std::hypot(u.C_T_stderr_F, mg.C_T_stderr_F), "the same C_T by another unbiased estimator; 3 combined sigma");
   auto per_walk = [](const CapacitanceResult& r) { return r.C_T_stderr_F / r.C_T_F * std::sqrt(static_cast<double>(r.walks)); };
-  VALIDATE_AT_MOST("per-walk relative error, mid-gap / uniform", per_walk(mg) / per_walk(u), 0.9,
-                   "first spheres of half the local gap instead of half the smallest, and the linear control variate");
+  VALIDATE_AT_MOST("per-walk relative error, mid-gap / uniform", per_walk(mg) / per_walk(u), 0.6,
+                   "first spheres of half the local gap instead of half the smallest, and the plates' linear potential followed along "
+                   "the walk (0 variance in a parallel gap; what is left comes from the edges and corners)");
 }

@@ -49,7 +49,9 @@ json capacitance_json(const SensorModel& m, const Pairing& pairing, const electr
                    {"C_T_minus_housing_sum_pF", diff / pF},
                    {"difference_sigma", sigma > 0 ? diff / sigma : 0.0},
                    {"enclosed", r.escaped_walks == 0}};
-  j["method"] = {{"name", "walk on spheres (Gaussian surface, cosine-weighted first sphere, control variate 1/2)"},
+  j["method"] = {{"name", r.gauss_mid_gap ? "walk on spheres (mid-gap Gaussian surface, cosine-weighted first sphere, control variates 1/2 and the "
+                                          "parallel plates' potential along the walk)"
+                                        : "walk on spheres (Gaussian surface, cosine-weighted first sphere, control variate 1/2)"},
                  {"walks", r.walks},
                  {"steps", r.steps},
                  {"escaped_walks", r.escaped_walks},
