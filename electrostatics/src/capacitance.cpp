@@ -121,12 +121,14 @@ struct GaussSurface {
   std::vector<std::array<Vector3d, 3>> triangles;
   std::vector<Vector3d> normals;   // outward, unit
   std::vector<double> inv_gap;     // the linear control variate's slope, 1 / (local gap), or 0: none
+  std::vector<int> pair_surface;   // the housing surface nearest the face (its couplings' control), or -1
   std::vector<double> cumulative;  // areas, cumulative
   double area_m2 = 0;
 };
 
 /// face_delta empty: every face plane moves by delta; else face f by face_delta[f].
-GaussSurface gauss_surface(const WeldedTm& tm, double delta, const std::vector<double>& face_delta, const std::vector<double>& inv_gap) {
+GaussSurface gauss_surface(const WeldedTm& tm, double delta, const std::vector<double>& face_delta, const std::vector<double>& inv_gap,
+                           const std::vector<int>& pair_surface) {
   const std::size_t nv = tm.vertices.size();
   std::vector<Eigen::Matrix3d> M(nv, Eigen::Matrix3d::Zero());
   std::vector<Vector3d> b(nv, Vector3d::Zero());
@@ -162,6 +164,7 @@ GaussSurface gauss_surface(const WeldedTm& tm, double delta, const std::vector<d
     g.triangles.push_back(p);
     g.normals.push_back(cr.normalized());
     g.inv_gap.push_back(inv_gap[f]);
+    g.pair_surface.push_back(pair_surface[f]);
     g.area_m2 += a;
     g.cumulative.push_back(g.area_m2);
   }
@@ -264,19 +267,30 @@ class Walker {
     // linear psi = (x - r).n / gap: harmonic, so psi along the walk is a martingale and its value
     // at the stopping step sigma has the mean psi(x1), whose gradient the first sphere's
     // mean-value estimate gives exactly (docs/physics.md "The mid-gap surface").
-    const double y = W * ((tm ? 0.0 : 1.0) - 0.5) + (inv_gap > 0 ? inv_gap - W * psi.value : 0.0);
+    const double cv = inv_gap > 0 ? inv_gap - W * psi.value : 0.0;
+    const double y = W * ((tm ? 0.0 : 1.0) - 0.5) + cv;
     t.y += y;
     t.y2 += y * y;
-    if (tm) return;
+    // The couplings: W 1[ends on k], and for the surface k that the start face faces, the same
+    // control with the plates' potential of that pair, psi + 1/2 (1 on k, 0 on the TM), whose
+    // estimate has the mean 1 / gap: W (psi(X_sigma) + 1/2) - 1 / gap, subtracted. The housing
+    // sum takes it whenever the face faces a housing surface.
+    const int pair = g_.pair_surface[k];
+    const double pair_cv = pair >= 0 ? cv - 0.5 * W : 0.0;
     const std::size_t slot = end >= 0 ? static_cast<std::size_t>(end) : m_.surfaces.size();
-    t.sum[slot] += W;
-    t.sum2[slot] += W * W;
-    if (end < 0) {
-      ++t.outside;
-      return;
+    const double at_end = tm ? 0.0 : W + (pair >= 0 && static_cast<std::size_t>(pair) == slot ? pair_cv : 0.0);
+    if (!tm) {
+      t.sum[slot] += at_end;
+      t.sum2[slot] += at_end * at_end;
     }
-    t.h += W;
-    t.h2 += W * W;
+    if (pair >= 0 && (tm || static_cast<std::size_t>(pair) != slot)) {
+      t.sum[static_cast<std::size_t>(pair)] += pair_cv;
+      t.sum2[static_cast<std::size_t>(pair)] += pair_cv * pair_cv;
+    }
+    if (end < 0 && !tm) ++t.outside;
+    const double h = (!tm && end >= 0 ? W : 0.0) + pair_cv;
+    t.h += h;
+    t.h2 += h * h;
   }
 
  private:
@@ -348,8 +362,12 @@ CapacitanceResult tm_capacitance(const SensorModel& m, const CapacitanceOptions&
   const WeldedTm tm = weld_test_mass(m);
   // The smallest TM-housing distance sets the scale of the shell and of the Gaussian surface.
   std::vector<std::array<int, 3>> housing_tris;
+  std::vector<int> housing_surface;  // per housing triangle, its surface
   for (std::size_t t = 0; t < m.triangles.size(); ++t)
-    if (m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body == Body::housing) housing_tris.push_back(m.triangles[t]);
+    if (m.surfaces[static_cast<std::size_t>(m.triangle_surface[t])].body == Body::housing) {
+      housing_tris.push_back(m.triangles[t]);
+      housing_surface.push_back(m.triangle_surface[t]);
+    }
   double min_gap = std::numeric_limits<double>::infinity();
   std::unique_ptr<raytrace::EmbreeScene> housing;
   if (!housing_tris.empty()) {
@@ -378,6 +396,7 @@ CapacitanceResult tm_capacitance(const SensorModel& m, const CapacitanceOptions&
   }
   const double delta = o.gauss_rel * scale, shell = o.shell_rel * scale;
   std::vector<double> face_delta, inv_gap(tm.triangles.size(), 0.0);
+  std::vector<int> pair_surface(tm.triangles.size(), -1);
   if (o.gauss_mid_gap && housing) {
     face_delta.assign(tm.triangles.size(), delta);
     // Each TM face's plane moves to gauss_rel of its own gap (its centroid's distance to the
@@ -389,9 +408,10 @@ CapacitanceResult tm_capacitance(const SensorModel& m, const CapacitanceOptions&
       const double gap = q.triangle >= 0 ? q.distance_m : 4 * min_gap;
       face_delta[f] = std::max(delta, o.gauss_rel * gap);
       inv_gap[f] = 1 / gap;
+      if (q.triangle >= 0) pair_surface[f] = housing_surface[static_cast<std::size_t>(q.triangle)];
     }
   }
-  const GaussSurface g = gauss_surface(tm, delta, face_delta, inv_gap);
+  const GaussSurface g = gauss_surface(tm, delta, face_delta, inv_gap, pair_surface);
   if (housing)
     for (const auto& tri : g.triangles)
       for (const auto& p : tri)

@@ -39,18 +39,18 @@ TEST(CliCapacitance, DefaultSensorSumRuleFringeFieldsAndThreadIndependence) {
   EXPECT_EQ(a["format"], "photocharge.capacitance/1");
   const double ct = a["C_T_pF"], se = a["C_T_stderr_pF"];
   EXPECT_LT(se / ct, 0.01);
-  // The mid-gap surface with the plates' potential along the walk: the same C_T within 3
-  // combined sigma, with a per-walk relative error of at most 0.85 (the uniform surface's is
-  // about 1.5 on this sensor).
-  r = test::run("capacitance sensor/sensor.toml --target-stderr 0.004 --gauss-surface mid-gap --out m.json", dir);
+  // The default, the mid-gap surface with the plates' potential along the walk, against the
+  // uniform surface: the same C_T within 3 combined sigma, with a per-walk relative error of at
+  // most 0.85 (the uniform surface's is about 1.5 on this sensor).
+  EXPECT_EQ(a["method"]["gauss_surface"], "mid-gap");
+  r = test::run("capacitance sensor/sensor.toml --target-stderr 0.01 --gauss-surface uniform --out u.json", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const json mg = json::parse(test::read_text(dir / "m.json"));
-  EXPECT_EQ(mg["method"]["gauss_surface"], "mid-gap");
-  EXPECT_NEAR(mg["C_T_pF"].get<double>(), ct, 3 * std::hypot(se, mg["C_T_stderr_pF"].get<double>()));
-  const double per_walk = mg["C_T_stderr_pF"].get<double>() / mg["C_T_pF"].get<double>() * std::sqrt(mg["method"]["walks"].get<double>());
-  EXPECT_LT(per_walk, 0.85) << per_walk;
-  const double per_walk_uniform = se / ct * std::sqrt(a["method"]["walks"].get<double>());
-  EXPECT_GT(per_walk_uniform, 1.2) << per_walk_uniform;
+  const json u = json::parse(test::read_text(dir / "u.json"));
+  EXPECT_EQ(u["method"]["gauss_surface"], "uniform");
+  EXPECT_NEAR(u["C_T_pF"].get<double>(), ct, 3 * std::hypot(se, u["C_T_stderr_pF"].get<double>()));
+  auto per_walk = [](const json& j) { return j["C_T_stderr_pF"].get<double>() / j["C_T_pF"].get<double>() * std::sqrt(j["method"]["walks"].get<double>()); };
+  EXPECT_LT(per_walk(a), 0.85) << per_walk(a);
+  EXPECT_GT(per_walk(u), 1.2) << per_walk(u);
   // Fringe fields: more than the parallel-plate sum; LPF's published 34.2 pF is of this order.
   EXPECT_GT(ct, a["parallel_plate_pF"].get<double>() + 3 * se);
   EXPECT_GT(ct, 30.0);

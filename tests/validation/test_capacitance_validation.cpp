@@ -155,13 +155,26 @@ TEST(Capacitance, TheMidGapSurfaceGivesTheSameCapacitanceWithASmallerPerWalkErro
   SensorModel box;
   box.surfaces.push_back({"tm", Body::test_mass, Electrode::ground, 0});
   box.surfaces.push_back({"box", Body::housing, Electrode::ground, 0});
+  box.surfaces.push_back({"electrode", Body::housing, Electrode::bias_pos, 0});
   add_box(box, Eigen::Vector3d::Constant(0.023), 0, false, 8);
-  add_box(box, Eigen::Vector3d(0.027, 0.0259, 0.0265), 1, true, 8);
+  add_box(box, Eigen::Vector3d(0.027, 0.0259, 0.0265), 1, true, 8, 0.012, 2);
   const CapacitanceResult u = tm_capacitance(box, options(3e-3));
   o.target_rel_stderr = 3e-3;
   const CapacitanceResult mg = tm_capacitance(box, o);
   VALIDATE_NEAR("46 mm cube, gaps 4 / 2.9 / 3.5 mm: C_T, mid-gap against uniform surface (F)", mg.C_T_F, u.C_T_F,
                 3 * std::hypot(u.C_T_stderr_F, mg.C_T_stderr_F), "the same C_T by another unbiased estimator; 3 combined sigma");
+  // The couplings (the box and a 24 mm electrode patch in the middle of each of its faces) and
+  // their sum: the same by either estimator within 3 combined sigma; the sum rule holds.
+  ASSERT_EQ(u.housing.size(), 2u);
+  ASSERT_EQ(mg.housing.size(), 2u);
+  for (std::size_t k = 0; k < 2; ++k)
+    VALIDATE_NEAR(std::string("46 mm cube: coupling of ") + box.surfaces[static_cast<std::size_t>(u.housing[k].surface)].name + " (F)", mg.housing[k].C_F,
+                  u.housing[k].C_F, 3 * std::hypot(u.housing[k].stderr_F, mg.housing[k].stderr_F), "the uniform surface's; 3 combined sigma");
+  VALIDATE_NEAR("46 mm cube, mid-gap: housing sum against C_T (F)", mg.housing_sum_F, mg.C_T_F, 3 * std::hypot(mg.housing_sum_stderr_F, mg.C_T_stderr_F),
+                "the sum rule of an enclosed TM; 3 sigma");
+  auto per_walk_k = [](const CapacitanceResult& r, std::size_t k) { return r.housing[k].stderr_F / r.housing[k].C_F * std::sqrt(static_cast<double>(r.walks)); };
+  VALIDATE_AT_MOST("per-walk relative error of the electrode's coupling, mid-gap / uniform", per_walk_k(mg, 1) / per_walk_k(u, 1), 0.8,
+                   "the pair's plates' potential followed along the walk as the coupling's control");
   auto per_walk = [](const CapacitanceResult& r) { return r.C_T_stderr_F / r.C_T_F * std::sqrt(static_cast<double>(r.walks)); };
   VALIDATE_AT_MOST("per-walk relative error, mid-gap / uniform", per_walk(mg) / per_walk(u), 0.6,
                    "first spheres of half the local gap instead of half the smallest, and the plates' linear potential followed along "

@@ -27,7 +27,7 @@ void add_capacitance(CLI::App& app, Action& run) {
     unsigned long long seed = 1;
     int threads = 0;
     long long max_walks = 100000000;
-    std::string gauss = "uniform";
+    std::string gauss = "mid-gap";
     bool json = false, quiet = false;
   };
   auto o = std::make_shared<Opts>();
@@ -38,8 +38,9 @@ void add_capacitance(CLI::App& app, Action& run) {
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
   cmd->add_option("--max-walks", o->max_walks, "walk cap (default 1e8)");
   cmd->add_option("--gauss-surface", o->gauss,
-                  "uniform: the Gaussian surface at half the smallest gap (default) | mid-gap: each TM face at half its own gap, "
-                  "with the parallel plates' potential as a control variate (fewer walks for the same error)")
+                  "mid-gap (default): each TM face's Gaussian surface at half its own gap, with the parallel plates' potential "
+                  "followed along each walk as a control variate | uniform: the Gaussian surface at half the smallest gap, "
+                  "without it (about 6 times the walks for the same error on the default sensor)")
       ->check(CLI::IsMember({"uniform", "mid-gap"}));
   cmd->add_flag("--json", o->json, "also print CAP.json on stdout");
   cmd->add_flag("--quiet", o->quiet, "no progress bar");
@@ -101,10 +102,12 @@ void add_bench_capacitance(CLI::App& bench, Action& run) {
     std::string sensor;
     long long walks = 200000;
     int threads = 0;
+    std::string gauss = "mid-gap";
   };
   auto o = std::make_shared<Opts>();
   cmd->add_option("SENSOR", o->sensor, "SENSOR.toml")->required();
   cmd->add_option("--walks", o->walks, "walks per run (default 2e5; best of three runs)");
+  cmd->add_option("--gauss-surface", o->gauss, "mid-gap (default) | uniform, as for photocharge capacitance")->check(CLI::IsMember({"uniform", "mid-gap"}));
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
@@ -116,6 +119,7 @@ void add_bench_capacitance(CLI::App& bench, Action& run) {
       opt.threads = cap_threads(o->threads, "--threads");
       opt.min_walks = opt.max_walks = o->walks;
       opt.stop = &stop_flag();
+      opt.gauss_mid_gap = o->gauss == "mid-gap";
       electrostatics::CapacitanceResult best;
       for (int k = 0; k < 3; ++k) {
         electrostatics::CapacitanceResult r;
@@ -137,6 +141,10 @@ void add_bench_capacitance(CLI::App& bench, Action& run) {
                                 {"wall_s", best.wall_s},
                                 {"C_T_pF", best.C_T_F / units::pF},
                                 {"rel_stderr", rel},
+                                {"gauss_surface", best.gauss_mid_gap ? "mid-gap" : "uniform"},
+                                {"per_walk_rel_sigma", rel * std::sqrt(static_cast<double>(best.walks))},
+                                {"walks_for_1e-3", static_cast<double>(best.walks) * std::pow(rel / 1e-3, 2)},
+                                {"seconds_for_1e-3", best.wall_s * std::pow(rel / 1e-3, 2)},
                                 // walks for a 0.2 % C_T at this variance, and the time they take here
                                 {"walks_for_2e-3", static_cast<double>(best.walks) * std::pow(rel / 2e-3, 2)},
                                 {"seconds_for_2e-3", best.wall_s * std::pow(rel / 2e-3, 2)}};

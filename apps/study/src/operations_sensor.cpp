@@ -168,6 +168,7 @@ electrostatics::CapacitanceOptions capacitance_options(const io::LoadedSensor& l
   opt.threads = cap_threads(threads, "--threads");
   opt.max_walks = max_walks;
   opt.min_walks = std::min<long long>(opt.min_walks, max_walks);
+  opt.gauss_mid_gap = true;  // docs/physics.md "The mid-gap surface"
   return opt;
 }
 

@@ -245,6 +245,7 @@ void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   opt.threads = c.threads;
   opt.target_rel_stderr = full ? c.capacitance_stderr : std::max(c.capacitance_stderr, 1e-2);
   opt.stop = &stop_flag();
+  opt.gauss_mid_gap = true;  // docs/physics.md "The mid-gap surface"
   // The field depends on the mesh and on which surface each triangle belongs to, not on the
   // sources or materials: a point on the study's mesh (the same hash) keeps the study's solution.
   const bool same_field = field_from && !field_from->sensor.mesh_sha256.empty() && field_from->sensor.mesh_sha256 == o.sensor.mesh_sha256 &&
