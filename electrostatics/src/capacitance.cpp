@@ -207,7 +207,7 @@ double stderr_of_mean(double s, double s2, double n) {
 /// The parallel plates' linear potential of the walk's start face, psi(x) = (x - r).n / gap,
 /// followed along the walk until a stopping step sigma: the walk's end, its leaving the bounding
 /// sphere, or the first point with |psi| > 1 (a gap away from the start face's planes, where the
-/// plates' potential no longer resembles the sensor's); `value` is psi(X_sigma). Every step
+/// plates' potential is a poor model of the sensor's); `value` is psi(X_sigma). Every step
 /// before sigma is a jump to a uniform point of a sphere, whose mean is its centre, so psi(X_k)
 /// is a bounded martingale up to sigma and E[psi(X_sigma)] = psi(x1).
 struct Linear {
