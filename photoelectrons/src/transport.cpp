@@ -344,7 +344,7 @@ PlanarControl::PlanarControl(const std::vector<EmissionSite>& sites, const std::
 std::array<double, 2> PlanarControl::mean(int phase) const {
   std::array<double, 2> m{0, 0};
   for (const Cell& c : cells_) {
-    const double B = tm_barrier_eV[static_cast<std::size_t>(c.channel) * static_cast<std::size_t>(phases_) + static_cast<std::size_t>(phase)];
+    const double B = barrier_eV(c.channel, phase);
     m[c.sign > 0 ? 0 : 1] += c.sign * c.fraction * emission::escape_fraction(c.sign > 0 ? B : -B, c.e_max_eV, specs_[static_cast<std::size_t>(c.spec)]);
   }
   return m;
@@ -384,7 +384,7 @@ RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites,
       cmean[b][0] += mu[static_cast<std::size_t>(ph)][0];
       cmean[b][1] += mu[static_cast<std::size_t>(ph)][1];
       if (site.channel >= 0) {
-        const double B = control->tm_barrier_eV[static_cast<std::size_t>(site.channel) * static_cast<std::size_t>(control->phases()) + static_cast<std::size_t>(ph)];
+        const double B = control->barrier_eV(site.channel, ph);
         if (from_tm) c[0] = L.normal_energy_eV[i] > B ? 1 : 0;
         else c[1] = L.normal_energy_eV[i] > -B ? -1 : 0;
       }

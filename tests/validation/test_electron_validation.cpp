@@ -44,6 +44,18 @@ SensorModel plates(double d, double patch, int n) {
   return m;
 }
 
+/// The plates of plates(d, patch, n) with their P1 field on a mesh of edge `edge_m`, the flight
+/// mesh and the face locator over it (which keep references to the field: not copied or moved).
+struct PlateGap {
+  PlateGap(double d, double patch, int n, double edge_m) : m(plates(d, patch, n)), r(basis(m, d, edge_m, 1)), fm(r.space), loc(r.space) {}
+  PlateGap(const PlateGap&) = delete;
+  PlateGap& operator=(const PlateGap&) = delete;
+  SensorModel m;
+  FieldResult r;
+  electrostatics::FlightMesh fm;
+  pe::FaceLocator loc;
+};
+
 /// Fraction of launches landing on a marker set.
 double fraction(const pe::Landings& l, const std::vector<int>& markers) {
   long long k = 0;
@@ -58,11 +70,9 @@ double fraction(const pe::Landings& l, const std::vector<int>& markers) {
 // it stays in the uniform region. One set of launches serves every barrier.
 TEST(Electrons, ParallelPlateLimitIsThePlanarEscapeFraction) {
   const double d = 0.001;
-  const SensorModel m = plates(d, 0.018, 14);
-  const FieldResult r = basis(m, d, 0.001, 1);
+  const PlateGap gap(d, 0.018, 14, 0.001);
+  const auto& [m, r, fm, loc] = gap;
   ASSERT_EQ(r.conductors.size(), 2u);
-  const electrostatics::FlightMesh fm(r.space);
-  const pe::FaceLocator loc(r.space);
   const std::vector<EscapeSpec> specs = {{EnergyDistribution::triangular, AngularDistribution::normal, 0.2},
                                          {EnergyDistribution::uniform, AngularDistribution::normal},
                                          {EnergyDistribution::fowler_dubridge, AngularDistribution::normal, 0.2, 293.15},
@@ -159,10 +169,8 @@ double corner_view_factor(double x, double y, double c) {
 // electrode above in the proportion of its view factor from the point.
 TEST(Electrons, WithoutAFieldLambertianElectronsFollowTheViewFactor) {
   const double d = 0.008;
-  const SensorModel m = plates(d, 0.006, 12);
-  const FieldResult r = basis(m, d, 0.003, 1);
-  const electrostatics::FlightMesh fm(r.space);
-  const pe::FaceLocator loc(r.space);
+  const PlateGap gap(d, 0.006, 12, 0.003);
+  const auto& [m, r, fm, loc] = gap;
   // The electrode's extent: its triangles' vertices (a rectangle on the grid).
   double x0 = 1, x1 = -1, y0 = 1, y1 = -1;
   for (std::size_t t = 0; t < m.triangles.size(); ++t)
@@ -193,10 +201,8 @@ TEST(Electrons, WithoutAFieldLambertianElectronsFollowTheViewFactor) {
 // drive phases and sites of both bodies.
 TEST(Electrons, SameSeedSameNumbersForAnyThreadCount) {
   const double d = 0.002;
-  const SensorModel m = plates(d, 0.008, 12);
-  const FieldResult r = basis(m, d, 0.002, 1);
-  const electrostatics::FlightMesh fm(r.space);
-  const pe::FaceLocator loc(r.space);
+  const PlateGap gap(d, 0.008, 12, 0.002);
+  const auto& [m, r, fm, loc] = gap;
   const std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.001, 0.002, 0.002), 2.0, 1.0, 0},
                                                {0, Eigen::Vector3d(-0.005, 0.003, 0.002), 1.0, 0.7, 1},
                                                {2, Eigen::Vector3d(0.001, -0.002, 0.004), 1.5, 1.0, 0}};
@@ -241,10 +247,8 @@ TEST(Electrons, SameSeedSameNumbersForAnyThreadCount) {
 TEST(Electrons, ThePlanarControlIsUnbiasedAndItsErrorsHonest) {
   {
     const double d = 0.001;
-    const SensorModel m = plates(d, 0.018, 14);
-    const FieldResult r = basis(m, d, 0.001, 1);
-    const electrostatics::FlightMesh fm(r.space);
-    const pe::FaceLocator loc(r.space);
+    const PlateGap gap(d, 0.018, 14, 0.001);
+    const auto& [m, r, fm, loc] = gap;
     const std::vector<EscapeSpec> specs = {{EnergyDistribution::triangular, AngularDistribution::normal, 0.2}};
     std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.0003, -0.0002, 0.002), 1.0, 1.0, 0, 0}};
     pe::LaunchOptions lo;
@@ -263,11 +267,9 @@ TEST(Electrons, ThePlanarControlIsUnbiasedAndItsErrorsHonest) {
                       "binomial: the counts alone keep their error");
   }
   const double d = 0.002;
-  const SensorModel m = plates(d, 0.008, 12);
-  const FieldResult r = basis(m, d, 0.002, 1);
+  const PlateGap gap(d, 0.008, 12, 0.002);
+  const auto& [m, r, fm, loc] = gap;
   ASSERT_EQ(r.conductors.size(), 2u);
-  const electrostatics::FlightMesh fm(r.space);
-  const pe::FaceLocator loc(r.space);
   // Channel 0: the electrode's pair; channel 1: the grounded wall's; -1: none.
   const std::vector<pe::EmissionSite> sites = {{0, Eigen::Vector3d(0.001, 0.002, 0.002), 2.0, 1.0, 0, 0},
                                                {0, Eigen::Vector3d(0.0075, -0.003, 0.002), 1.0, 0.8, 1, 0},
@@ -286,8 +288,8 @@ TEST(Electrons, ThePlanarControlIsUnbiasedAndItsErrorsHonest) {
   for (int j = 0; j < P; ++j) {
     const double v_el = 0.3 + 0.4 * std::sin(2 * units::pi * (j + 0.5) / P);
     phases.push_back(vtm * r.basis[0] + v_el * r.basis[1]);
-    control.tm_barrier_eV[static_cast<std::size_t>(0 * P + j)] = vtm - v_el;
-    control.tm_barrier_eV[static_cast<std::size_t>(1 * P + j)] = vtm;
+    control.barrier_eV(0, j) = vtm - v_el;
+    control.barrier_eV(1, j) = vtm;
   }
   pe::LaunchOptions lo;
   lo.phases = P;
@@ -332,10 +334,8 @@ namespace {
 // sources: one mostly on the TM, one mostly on the electrode; the bias at +-0.5 V.
 TEST(Electrons, OnParallelPlatesTheFieldPlantIsThePlanarPlant) {
   const double d = 0.001;
-  const SensorModel m = plates(d, 0.018, 14);
-  const FieldResult r = basis(m, d, 0.001, 1);
-  const electrostatics::FlightMesh fm(r.space);
-  const pe::FaceLocator loc(r.space);
+  const PlateGap gap(d, 0.018, 14, 0.001);
+  const auto& [m, r, fm, loc] = gap;
   AbsorptionTable t;
   t.wavelength_bins_nm = {250};
   t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1.6e-3}, {"wall", Body::housing, Electrode::ground, 1e-3},

@@ -418,8 +418,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
           u[static_cast<std::size_t>(j)] = tm_V * vbasis[0] + stat + a * inj;
           if (cfg.electrons.planar_control)
             for (int k = 0; k < channels; ++k)
-              control.tm_barrier_eV[static_cast<std::size_t>(k) * static_cast<std::size_t>(phases) + static_cast<std::size_t>(j)] =
-                  tm_V - electrode_V(m.surfaces[static_cast<std::size_t>(pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
+              control.barrier_eV(k, j) = tm_V - electrode_V(m.surfaces[static_cast<std::size_t>(pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
         }
         potential_s += seconds_since(tp);
         const auto tf0 = Clock::now();

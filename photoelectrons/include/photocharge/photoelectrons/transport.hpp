@@ -102,6 +102,8 @@ class PlanarControl {
   int phases() const { return phases_; }
   /// e(V_TM - V_k) at each phase for this setting: [channel * phases + phase], eV.
   std::vector<double> tm_barrier_eV;
+  double& barrier_eV(int channel, int phase) { return tm_barrier_eV[index(channel, phase)]; }
+  double barrier_eV(int channel, int phase) const { return tm_barrier_eV[index(channel, phase)]; }
   /// E[c_TM], E[c_H] for an electron at a phase (the barriers set).
   std::array<double, 2> mean(int phase) const;
 
@@ -110,6 +112,9 @@ class PlanarControl {
     int channel = 0, spec = 0;
     double sign = 0, e_max_eV = 0, fraction = 0;  ///< +1 TM, -1 housing; the cell's share of the sites' weight
   };
+  std::size_t index(int channel, int phase) const {
+    return static_cast<std::size_t>(channel) * static_cast<std::size_t>(phases_) + static_cast<std::size_t>(phase);
+  }
   std::vector<Cell> cells_;
   std::vector<emission::EscapeSpec> specs_;
   int channels_ = 0, phases_ = 1;
