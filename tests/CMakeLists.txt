@@ -82,6 +82,11 @@ foreach(page redesign review closed-loop)
                    --source ${PROJECT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/docs/tutorials/${page}.md)
   set_tests_properties(Docs.Tutorial.${page} PROPERTIES LABELS e2e COST 60 TIMEOUT 900)
 endforeach()
+# The figures plots.py draws on its reused closed-loop and map templates, byte for byte those of a
+# new figure.
+add_test(NAME Plots.FiguresOnATemplateEqualNewFigures
+         COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/plots/check_templates.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR})
+set_tests_properties(Plots.FiguresOnATemplateEqualNewFigures PROPERTIES LABELS e2e)
 # The 3-D view in headless Chromium (screenshots in Testing/artefacts/view).
 add_test(NAME Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_view.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/view)

@@ -74,19 +74,23 @@ def num(col):
     return np.array([float(v) if v not in ("", "nan") else np.nan for v in col])
 
 
-def save(fig, name, tight=True):
-    """Writes through a temporary name and a rename: no half-written PNG is ever left behind."""
+def save(fig, name, tight=True, keep=False):
+    """Writes through a temporary name and a rename: no half-written PNG is ever left behind.
+    keep: the figure is a template that draws again (not closed)."""
     if tight:
         fig.tight_layout()
     tmp = os.path.join(FIG, "." + name + ".tmp.png")
-    fig.savefig(tmp)
+    fig.savefig(tmp, pil_kwargs={"compress_level": 3})  # 6 (the default) costs 2x more per figure
     os.replace(tmp, os.path.join(FIG, name))
-    plt.close(fig)
+    if not keep:
+        plt.close(fig)
     print("wrote", name)
 
 
 # ---- Fig. 2: discharge curves per bias, both illuminations ----
 def fig2():
+    if not os.path.exists(os.path.join(D, "emission", "curves.csv")):  # a folder without that stage
+        return
     c = read_csv(os.path.join(D, "emission", "curves.csv"))
     src = np.array(c["source"])
     bias, v, rate = num(c["bias_V"]), num(c["vtm_V"]), num(c["rate_e_per_s"])
@@ -112,6 +116,8 @@ def fig2():
 
 # ---- Figs. 3-4: switching principle from +2 V and -2 V ----
 def fig34():
+    if not os.path.exists(os.path.join(D, "emission", "switching.csv")):  # a folder without that stage
+        return
     c = read_csv(os.path.join(D, "emission", "switching.csv"))
     src = np.array(c["source"])
     bias, v0, t, v = num(c["bias_V"]), num(c["v0_V"]), num(c["t_s"]), num(c["vtm_V"])
@@ -132,6 +138,8 @@ def fig34():
 
 # ---- absorption bars ----
 def absorption_bars():
+    if not os.path.exists(os.path.join(D, "absorption.json")):  # a folder without that stage
+        return
     a = json.load(open(os.path.join(D, "absorption.json")))
     srcs = a["sources"]
     names = [s["name"] for s in a["surfaces"]]
@@ -172,64 +180,86 @@ def illumination_maps(mdir=None):
     sheets = list(dict.fromkeys(p["sheet"] for p in panels if p["nu"] > 0))
     titles = {"housing": "housing walls, unfolded (-z in the middle, x right, y up)",
               "test_mass": "TM faces, unfolded (-z in the middle, x right, y up)", "surfaces": "surfaces, each in its own plane"}
+    # One figure for every row and scale: the panels, outlines, labels and axes are the same in
+    # all of them; only the images' data and norm, the axis spots and the title change (building
+    # and laying out the figure again for each is most of a map's cost).
+    cmap = plt.get_cmap("viridis").copy()
+    cmap.set_bad("0.88")  # nothing absorbed there
+    fig, axes = plt.subplots(1, len(sheets), figsize=(6.6 * len(sheets) + 1.2, 5.6), squeeze=False, layout="constrained")
+    images = []  # (image, its panel's cells)
+    for ax, sh in zip(axes[0], sheets):
+        lo = [1e300, 1e300]
+        hi = [-1e300, -1e300]
+        for k, p in enumerate(panels):
+            if p["sheet"] != sh or p["nu"] == 0:
+                continue
+            ext = (p["u0_mm"], p["u0_mm"] + p["nu"] * h, p["v0_mm"], p["v0_mm"] + p["nv"] * h)
+            im = ax.imshow(np.zeros((p["nv"], p["nu"])), origin="lower", extent=ext, cmap=cmap, interpolation="nearest")
+            images.append((im, p))
+            ax.add_patch(Rectangle((ext[0], ext[2]), ext[1] - ext[0], ext[3] - ext[2], fill=False, lw=0.6, ec="0.4"))
+            ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=6.5, color="0.15", path_effects=halo)
+            lo = [min(lo[0], ext[0]), min(lo[1], ext[2])]
+            hi = [max(hi[0], ext[1]), max(hi[1], ext[3])]
+        segs = []
+        for o in meta["outlines"]:
+            if panels[o["panel"]]["sheet"] == sh:
+                segs += [((a, b), (c, dd)) for a, b, c, dd in o["segments"]]
+        ax.add_collection(LineCollection(segs, colors="0.45", linewidths=0.3))
+        for lab in meta["labels"]:
+            if panels[lab["panel"]]["sheet"] == sh and lab["electrode"] not in ("", "ground"):
+                ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=4.5, color="k",
+                        path_effects=halo)
+        ax.set_xlim(lo[0] - 2, hi[0] + 2)
+        ax.set_ylim(lo[1] - 2, hi[1] + 5)
+        ax.set_aspect("equal")
+        ax.set_xlabel("unfolded u (mm)")
+        ax.set_ylabel("unfolded v (mm)")
+        ax.set_title(titles.get(sh, sh), fontsize=9)
+        ax.grid(False)
+    bar = None
+    start = None
+    spots = []  # the artists of the current row's source axes
     for row, name in enumerate(meta["rows"]):
         d, e = dens[row], err[row]
         vmax = float(d.max()) if d.size and d.max() > 0 else 1.0
         lit = d > 0.01 * vmax
         rel = np.median(e[lit] / d[lit]) if np.any(lit) else float("nan")
+        for artist in spots:
+            artist.remove()
+        spots = []
+        for ax, sh in zip(axes[0], sheets):
+            for sp in meta["spots"]:
+                if sp.get("panel") is None or panels[sp["panel"]]["sheet"] != sh:
+                    continue
+                if name not in ("total", sp["source"]):
+                    continue
+                # A ring around the axis' spot (the spot itself stays visible), the label beside it.
+                spots += ax.plot(sp["u_mm"], sp["v_mm"], "o", ms=16, mfc="none", mec="red", mew=1.0)
+                spots.append(ax.annotate(sp["source"] + " axis", (sp["u_mm"], sp["v_mm"]), xytext=(10, 10),
+                                         textcoords="offset points", color="red", fontsize=7, path_effects=halo))
         for scale in ("log", "linear"):
-            fig, axes = plt.subplots(1, len(sheets), figsize=(6.6 * len(sheets) + 1.2, 5.6), squeeze=False, layout="constrained")
             norm = LogNorm(vmin=vmax * 1e-5, vmax=vmax) if scale == "log" else Normalize(0, vmax)
-            cmap = plt.get_cmap("viridis").copy()
-            cmap.set_bad("0.88")  # nothing absorbed there
-            im = None
-            for ax, sh in zip(axes[0], sheets):
-                lo = [1e300, 1e300]
-                hi = [-1e300, -1e300]
-                for k, p in enumerate(panels):
-                    if p["sheet"] != sh or p["nu"] == 0:
-                        continue
-                    n = p["nu"] * p["nv"]
-                    z = d[p["first_cell"]: p["first_cell"] + n].reshape(p["nu"], p["nv"]).T
-                    if scale == "log":
-                        z = np.where(z > 0, z, np.nan)
-                    ext = (p["u0_mm"], p["u0_mm"] + p["nu"] * h, p["v0_mm"], p["v0_mm"] + p["nv"] * h)
-                    im = ax.imshow(z, origin="lower", extent=ext, norm=norm, cmap=cmap, interpolation="nearest")
-                    ax.add_patch(Rectangle((ext[0], ext[2]), ext[1] - ext[0], ext[3] - ext[2], fill=False, lw=0.6, ec="0.4"))
-                    ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=6.5, color="0.15", path_effects=halo)
-                    lo = [min(lo[0], ext[0]), min(lo[1], ext[2])]
-                    hi = [max(hi[0], ext[1]), max(hi[1], ext[3])]
-                segs = []
-                for o in meta["outlines"]:
-                    if panels[o["panel"]]["sheet"] == sh:
-                        segs += [((a, b), (c, dd)) for a, b, c, dd in o["segments"]]
-                ax.add_collection(LineCollection(segs, colors="0.45", linewidths=0.3))
-                for lab in meta["labels"]:
-                    if panels[lab["panel"]]["sheet"] == sh and lab["electrode"] not in ("", "ground"):
-                        ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=4.5, color="k",
-                                path_effects=halo)
-                for sp in meta["spots"]:
-                    if sp.get("panel") is None or panels[sp["panel"]]["sheet"] != sh:
-                        continue
-                    if name not in ("total", sp["source"]):
-                        continue
-                    # A ring around the axis' spot (the spot itself stays visible), the label beside it.
-                    ax.plot(sp["u_mm"], sp["v_mm"], "o", ms=16, mfc="none", mec="red", mew=1.0)
-                    ax.annotate(sp["source"] + " axis", (sp["u_mm"], sp["v_mm"]), xytext=(10, 10), textcoords="offset points",
-                                color="red", fontsize=7, path_effects=halo)
-                ax.set_xlim(lo[0] - 2, hi[0] + 2)
-                ax.set_ylim(lo[1] - 2, hi[1] + 5)
-                ax.set_aspect("equal")
-                ax.set_xlabel("unfolded u (mm)")
-                ax.set_ylabel("unfolded v (mm)")
-                ax.set_title(titles.get(sh, sh), fontsize=9)
-                ax.grid(False)
-            if im is not None:
-                fig.colorbar(im, ax=axes[0].tolist(), shrink=0.9, label="absorbed power density (W/m² per W emitted)")
+            for im, p in images:
+                z = d[p["first_cell"]: p["first_cell"] + p["nu"] * p["nv"]].reshape(p["nu"], p["nv"]).T
+                im.set_data(np.where(z > 0, z, np.nan) if scale == "log" else z)
+                im.set_norm(norm)
+            if images and bar is None:
+                bar = fig.colorbar(images[-1][0], ax=axes[0].tolist(), shrink=0.9,
+                                   label="absorbed power density (W/m² per W emitted)")
+            elif bar is not None:
+                bar.update_normal(images[-1][0])
+            # The layout engine iterates from the axes' positions: each figure starts from those a
+            # new figure has, so that it is laid out (to the pixel) as a new one would be.
+            if start is None:
+                start = [(a, a.get_position(original=True), a.get_position()) for a in fig.axes]
+            for a, original, active in start:
+                a._set_position(original, which="original")
+                a._set_position(active, which="active")
             what = "all sources, equal emitted power" if name == "total" else name
             fig.suptitle("%s — %s scale; %.3g mm cells; statistical error: median %.2g %% per cell above 1 %% of the peak"
                          % (what, scale, h, 100 * rel), fontsize=9)
-            save(fig, "map_%s%s.png" % (name, "" if scale == "log" else "_linear"), tight=False)
+            save(fig, "map_%s%s.png" % (name, "" if scale == "log" else "_linear"), tight=False, keep=True)
+    plt.close(fig)
 
 
 # ---- closed loop per scenario (seed Figs. 6, 8, 9) ----
@@ -281,9 +311,7 @@ def closed_loop(names=None):
                 for m in json.load(f).get("controllers", []):
                     if m.get("diverged_at_s") is not None and m["name"] in legend_name:
                         legend_name[m["name"]] = "%s (diverged at %.3g s)" % (m["name"], m["diverged_at_s"])
-        fig = plt.figure(figsize=(11, 7))
-        gs = fig.add_gridspec(3, 2, height_ratios=[1.3, 1, 1.2])
-        ax = fig.add_subplot(gs[0, :])
+        fig, ax, axz_pair, axe = _closed_loop_template()
         ax.plot(t, ref, "--", color="purple", lw=1, label="reference")
         for k in ctrls:
             ax.plot(*envelope(t, num(c[k + ".vtm_mV"])), lw=0.9, label=legend_name[k])
@@ -296,7 +324,7 @@ def closed_loop(names=None):
         rising = next((s for s in steps if ref[s + 1] > ref[s]), None)
         falling = next((s for s in steps if ref[s + 1] < ref[s]), None)
         for col, (s, label) in enumerate(((rising, "rising edge"), (falling, "falling edge"))):
-            axz = fig.add_subplot(gs[1, col])
+            axz = axz_pair[col]
             if s is not None:
                 m = (t >= t[s] - 5) & (t <= t[s] + 60)
                 axz.plot(t[m], ref[m], "--", color="purple", lw=1)
@@ -305,20 +333,45 @@ def closed_loop(names=None):
             axz.set_title("magnified " + label)
             axz.set_xlabel("time (s)")
             axz.set_ylabel("mV")
-        axe = fig.add_subplot(gs[2, :])
         for k in ctrls:
             axe.plot(*envelope(t, num(c[k + ".error_mV"])), lw=0.7, label=legend_name[k])
-        axe.set_yscale("symlog", linthresh=1e-3)
         axe.axhline(0.1, color="k", lw=0.5, ls=":")
         axe.axhline(-0.1, color="k", lw=0.5, ls=":")
         axe.set_title("tracking error (symlog, linear within 1e-3 mV; dotted: +-0.1 mV)")
         axe.set_xlabel("time (s)")
         axe.set_ylabel("reference - V_TM (mV)")
         axe.legend(fontsize=7, ncol=len(ctrls))
+        save(fig, "closed_loop_%s.png" % name, tight=False, keep=True)
+
+
+_CLOSED_LOOP = []
+
+
+def _closed_loop_template():
+    """The closed-loop figure, built once per process and emptied for every scenario: its axes,
+    scales, margins and the renderer's text caches serve every scenario's figure (building them
+    is most of a figure's cost). Emptied, it draws exactly what a new figure would."""
+    if not _CLOSED_LOOP:
+        fig = plt.figure(figsize=(11, 7))
+        gs = fig.add_gridspec(3, 2, height_ratios=[1.3, 1, 1.2])
+        top = fig.add_subplot(gs[0, :])
+        axz = (fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[1, 1]))
+        axe = fig.add_subplot(gs[2, :])
+        axe.set_yscale("symlog", linthresh=1e-3)
         # Fixed margins for this fixed layout (tight_layout would measure every tick label first:
         # half of the figure's cost).
         fig.subplots_adjust(left=0.075, right=0.985, bottom=0.065, top=0.965, hspace=0.5, wspace=0.16)
-        save(fig, "closed_loop_%s.png" % name, tight=False)
+        _CLOSED_LOOP.extend([fig, top, axz, axe])
+    fig, ax, axz, axe = _CLOSED_LOOP
+    for a in (ax, axz[0], axz[1], axe):
+        for line in list(a.lines):
+            line.remove()
+        if a.get_legend() is not None:
+            a.get_legend().remove()
+        a.set_prop_cycle(None)
+        a.relim()
+        a.autoscale(True)
+    return fig, ax, axz, axe
 
 
 # ---- Fig. 7: parameter variation signals ----
