@@ -26,8 +26,9 @@ except ImportError as missing:  # exit status 3: no matplotlib here (the study s
 # field transport's rates from STUDY_DIR/electrons).
 # plots.py STUDY_DIR --serve [--summary]: how `photocharge run` calls it, once the trace's and the
 # emission's files are written: draws their figures at once (one process, beside the study's
-# field and scenarios), then waits for a line "go" on stdin and draws the rest (the closed loops,
-# the sweep, the photoelectrons); without it (stdin ends) it stops there.
+# field and scenarios); then reads stdin: a line "scenario NAME" (sim/NAME is written) draws that
+# closed loop at once, a line "go" draws the rest (the closed loops not drawn yet, the sweep, the
+# photoelectrons); without it (stdin ends) it stops there.
 # plots.py --map MAP_DIR FIG_DIR: the illumination maps of `photocharge map` only.
 # plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
 # plots.py --slice DIR FIG_DIR: a slice of `photocharge field --slice` (DIR/slice.json) only.
@@ -731,9 +732,20 @@ else:
     if serve:
         run(early, 1)  # one core: the study's own stages run meanwhile
         sys.stdout.flush()
-        if sys.stdin.readline().strip() != "go":
-            sys.exit(0)
-        tasks = late()
+        drawn = set()
+        for line in sys.stdin:  # "scenario NAME" as each scenario's files are written, then "go"
+            line = line.rstrip("\n")
+            if line == "go":
+                break
+            if line.startswith("scenario ") and not summary:
+                name = line[len("scenario "):]
+                if name in scenario_names() and name not in drawn:
+                    closed_loop([name])
+                    drawn.add(name)
+                    sys.stdout.flush()
+        else:
+            sys.exit(0)  # stdin ended without "go": the study stopped
+        tasks = [t for t in late() if not (t[0] is closed_loop and t[1][0][0] in drawn)]
     else:
         tasks = early + late()
     if os.path.isfile(os.path.join(D, "electrons", "rates.csv")):  # the field transport beside the planar one

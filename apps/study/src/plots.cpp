@@ -39,9 +39,18 @@ FigureSession::FigureSession(const std::string& dir, bool summary) {
   child_ = std::make_unique<ChildProgram>(argv, (fs::path(dir) / "plots.log").string());
 }
 
+void FigureSession::scenario_written(const std::string& name) {
+  if (name.find_first_of("\r\n") != std::string::npos) return;
+  const std::lock_guard<std::mutex> lock(mu_);
+  (void)child_->send("scenario " + name);  // false if it has ended: finish() says why
+}
+
 PlotOutcome FigureSession::finish() {
   if (!child_->running()) return PlotOutcome::no_matplotlib;  // no python3 to start
-  (void)child_->send("go");  // false if it has ended already: its status says why
+  {
+    const std::lock_guard<std::mutex> lock(mu_);
+    (void)child_->send("go");
+  }  // false if it has ended already: its status says why
   const int rc = child_->wait();
   return rc == 0 ? PlotOutcome::drawn : rc == 3 ? PlotOutcome::no_matplotlib : PlotOutcome::failed;
 }

@@ -143,6 +143,10 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   std::unique_ptr<FigureSession> figures_session;
   if (root && which != Figures::none)
     rq.after_emission = [&] { figures_session = std::make_unique<FigureSession>(out.string(), which == Figures::summary); };
+  if (root && which == Figures::all)
+    rq.after_scenario = [&](const std::string& name) {
+      if (figures_session) figures_session->scenario_written(name);
+    };
   PipelineOut o;
   try {
     o = pipeline(c, rq, step, nsteps, !root);

@@ -214,6 +214,8 @@ struct PipelineRequest {
   /// Called once the emission stage's files are written, before the field and the scenarios
   /// (the study starts its figures there: the ones of the trace and the emission need nothing more).
   std::function<void()> after_emission;
+  /// Called (from a worker thread) once a scenario's sim/NAME files are written.
+  std::function<void(const std::string&)> after_scenario;
 };
 
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.

@@ -71,15 +71,20 @@ struct Progress {
   int& step;
   int nsteps;
   bool quiet;
+  /// The next step's progress line; the stages that run side by side (the field and the planar
+  /// scenarios) share the count.
+  void line(const std::string& what, double s) const {
+    if (quiet) return;
+    static std::mutex mu;
+    const std::lock_guard<std::mutex> lock(mu);
+    progress(++step, nsteps, what, s);
+  }
 };
 
 /// Generates (or reads) the sensor, applies a sweep point's sensor.* edits, checks the mesh and
 /// pairs it.
 void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs_text, const SensorEdits& edits, const fs::path& dir,
                     const fs::path& display_dir, Progress pr) {
-  int& step = pr.step;
-  const int nsteps = pr.nsteps;
-  const bool quiet = pr.quiet;
   Timer tg;
   if (c.sensor_path.empty()) {
     io::make_directory((dir / "sensor").string());
@@ -104,7 +109,7 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
   for (const auto& w : o.sensor.warnings) warn(w);
   o.pairing = checked_geometry(o.sensor).pairing;
   o.stages.push_back({"geometry", tg.s()});
-  if (!quiet) progress(++step, nsteps, "geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
+  pr.line("geometry (" + std::to_string(o.sensor.model.triangles.size()) + " triangles, " +
                                            std::to_string(o.pairing.pairs.size()) + " pairs)", tg.s());
 
 }
@@ -152,9 +157,6 @@ long long site_photons_of(const std::string& emission_text) {
 
 /// The Monte Carlo trace: absorption.json (and with `full` the absorption map).
 void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long long photons, bool full, Progress pr) {
-  int& step = pr.step;
-  const int nsteps = pr.nsteps;
-  const bool quiet = pr.quiet;
   throw_if_stopped();
   Timer tt;
   raytrace::TraceOptions to;
@@ -165,7 +167,7 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   to.max_bounces = o.sensor.max_bounces;
   to.roulette_weight = o.sensor.roulette_weight;
   to.stop = &stop_flag();
-  const bool bar = !quiet && ::isatty(2);
+  const bool bar = !pr.quiet && ::isatty(2);
   if (bar)
     to.progress = [](double f) {
       const int k = static_cast<int>(f * 40);
@@ -208,12 +210,12 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   json aj = io::absorption_json(tr.table, {{"rays", tr.rays}, {"photons_per_s", o.trace_photons_per_s}, {"photons_requested", photons}});
   o.stages.push_back({"trace", tt.s()});
   for (const auto& w : io::absorption_warnings(tr.table)) warn(w);
-  if (!quiet) progress(++step, nsteps, "trace (" + std::to_string(photons) + " photons per source)", o.stages.back().seconds);
+  pr.line("trace (" + std::to_string(photons) + " photons per source)", o.stages.back().seconds);
   if (full && c.systematics) {
     Timer ts;
     aj["systematics"] = o.systematics = systematics_of(o, c, to, tr.table, dir);
     o.stages.push_back({"systematics", ts.s()});
-    if (!quiet) progress(++step, nsteps, "systematics (" + std::to_string(o.systematics["runs"].size()) + " perturbed traces)", ts.s());
+    pr.line("systematics (" + std::to_string(o.systematics["runs"].size()) + " perturbed traces)", ts.s());
   }
   io::require_finite(aj, o.sensor.path);
   io::write_atomic((dir / "absorption.json").string(), aj.dump(1) + "\n");
@@ -282,15 +284,12 @@ void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   if (!pr.quiet) {
     char what[96];
     std::snprintf(what, sizeof what, "capacitance (C_T %.4g +- %.2g pF)", r.C_T_F / units::pF, r.C_T_stderr_F / units::pF);
-    progress(++pr.step, pr.nsteps, what, tc.s());
+    pr.line(what, tc.s());
   }
 }
 
 /// Discharge curves, equilibria, switching curves and the linearisation (PLANT.json).
 void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emission_text, const fs::path& dir, Progress pr) {
-  int& step = pr.step;
-  const int nsteps = pr.nsteps;
-  const bool quiet = pr.quiet;
   Timer te;
   std::string text = emission_text;
   if (c.emission_path.empty()) {
@@ -388,7 +387,7 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
   o.plant_coupled = variant(emission::TmCoupling::capacitive, true, "plant-coupled.json",
                             "tm_coupling = capacitive and C_T from capacitance.json, whatever emission.toml says");
   o.stages.push_back({"emission", te.s()});
-  if (!quiet) progress(++step, nsteps, "emission, equilibria, switching, linearisation", te.s());
+  pr.line("emission, equilibria, switching, linearisation", te.s());
 
 }
 
@@ -397,14 +396,13 @@ void emission_stage(PipelineOut& o, const StudyConfig& c, const std::string& emi
 /// (scenarios/, sim/, emission.toml, plant.json) or the field transport's.
 struct ScenarioFolders {
   std::string scenarios = "scenarios", sim = "sim", emission = "../emission.toml", plant = "../plant.json", label;
+  /// Told each scenario's name once its files are written (from the worker that ran it).
+  std::function<void(const std::string&)> written;
 };
 
 void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>& stages, const StudyConfig& c, const fs::path& dir,
                     const std::vector<const ScenarioSource*>& scenarios, double duration_override, Progress pr, bool over_ranks, const fs::path& shown,
                     const ScenarioFolders& f = {}) {
-  int& step = pr.step;
-  const int nsteps = pr.nsteps;
-  const bool quiet = pr.quiet;
   // Scenario files are written and read in order (the first bad one is the one reported), then
   // simulated on the study's worker threads, longest (photoemission) first; each simulation is
   // serial, so its numbers do not depend on the thread count.
@@ -453,10 +451,11 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
           io::make_directory(od.string());
           io::write_atomic((od / "timeseries.csv").string(), series[i]);
           io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
+          if (f.written) f.written(s->name);
         }
         seconds[i] = ts.s();
         const std::lock_guard<std::mutex> lock(mu);
-        if (!quiet) progress(++step, nsteps, "simulate " + s->name + " (" + (f.label.empty() ? sc.plant_model : f.label) + ")", seconds[i]);
+        pr.line("simulate " + s->name + " (" + (f.label.empty() ? sc.plant_model : f.label) + ")", seconds[i]);
       } catch (...) {
         const std::lock_guard<std::mutex> lock(mu);
         if (!failed.exchange(true)) error = std::current_exception();
@@ -484,7 +483,7 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
         io::make_directory(od.string());
         io::write_atomic((od / "timeseries.csv").string(), e["series"].get<std::string>());
         io::write_atomic((od / "metrics.json").string(), metrics[i].dump(1) + "\n");
-        if (!quiet) progress(++step, nsteps, "simulate " + scenarios[i]->name + " (rank " + std::to_string(r) + ")", seconds[i]);
+        pr.line("simulate " + scenarios[i]->name + " (rank " + std::to_string(r) + ")", seconds[i]);
       }
   }
   for (std::size_t i = 0; i < scenarios.size(); ++i) {
@@ -526,7 +525,7 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
   if (!pr.quiet) {
     char what[96];
     std::snprintf(what, sizeof what, "field (P%d, %lld tetrahedra)", c.field.order, ft.field.value("mesh", json::object()).value("tetrahedra", 0LL));
-    progress(++pr.step, pr.nsteps, what, ft.field_s);
+    pr.line(what, ft.field_s);
   }
   throw_if_stopped();
   Timer te;
@@ -570,7 +569,7 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
   if (!pr.quiet) {
     char what[96];
     std::snprintf(what, sizeof what, "electrons (%lld per source, %zu modes x %zu V_TM)", c.field.electrons, er.modes.size(), er.vtm_V.size());
-    progress(++pr.step, pr.nsteps, what, ft.electrons_s);
+    pr.line(what, ft.electrons_s);
   }
   // The plant from the traced rates: the study's emission config with transport = "field".
   Timer tp;
@@ -632,8 +631,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
   if (rq.after_emission) rq.after_emission();
-  if (rq.full && c.field.transport) field_stage(o, c, rq.dir, rq.display_dir, pr);
-  o.recorded_trace.reset();
+  const bool field = rq.full && c.field.transport;
   if (!rq.scenario_errors_are_results) {
     // A sensor whose actuator lacks a charging or a discharging mode is a finding of the study,
     // not an error: its photoemission scenarios (which need both) are skipped and the report says why.
@@ -649,6 +647,39 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
       for (const auto& n : o.skipped_scenarios) names += (names.empty() ? "" : ", ") + n;
       warn("this sensor's actuator has " + missing + ": the closed loop cannot close on its plant; skipped " + names);
     }
+    // The planar plant's scenarios need the emission stage only: they run beside the field stage,
+    // on the core TetGen's meshing leaves free (under mpirun, where they are shared over the
+    // ranks' collective calls, one after the other). Their stages are listed after the field's.
+    std::vector<Stage> planar_stages;
+    ScenarioFolders study_folders;
+    study_folders.written = rq.after_scenario;  // the figures' python draws its closed loop meanwhile
+    auto planar = [&] { scenario_stage(o.metrics, planar_stages, c, rq.dir, run, rq.duration_override, pr, rq.full, rq.display_dir, study_folders); };
+    if (field && mpi::size() == 1) {
+      std::exception_ptr planar_error;
+      std::thread beside([&] {
+        try {
+          planar();
+        } catch (...) {
+          planar_error = std::current_exception();
+        }
+      });
+      try {
+        field_stage(o, c, rq.dir, rq.display_dir, pr);
+      } catch (...) {
+        const bool stopping = stop_flag().load();
+        request_stop();  // the scenarios stop at their next step: the field's error is the run's
+        beside.join();
+        if (!stopping) clear_stop();
+        throw;
+      }
+      beside.join();
+      if (planar_error) std::rethrow_exception(planar_error);
+    } else {
+      if (field) field_stage(o, c, rq.dir, rq.display_dir, pr);
+      planar();
+    }
+    o.recorded_trace.reset();
+    o.stages.insert(o.stages.end(), planar_stages.begin(), planar_stages.end());
     // The noise-free photoemission scenarios also on the field plant (when it has both modes).
     std::vector<ScenarioSource> field_copies;
     if (o.field.ran && missing.empty() && missing_modes(o.field.plant).empty())
@@ -657,10 +688,9 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
           field_copies.push_back(*s);
     std::vector<const ScenarioSource*> field_run;
     for (const auto& s : field_copies) field_run.push_back(&s);
-    scenario_stage(o.metrics, o.stages, c, rq.dir, run, rq.duration_override, pr, rq.full, rq.display_dir);
     if (!field_run.empty()) {
       scenario_stage(o.field.metrics, o.stages, c, rq.dir, field_run, rq.duration_override, pr, rq.full, rq.display_dir,
-                     {"scenarios-field", "sim-field", "../emission-field.toml", "../plant-field.json", "field plant"});
+                     {"scenarios-field", "sim-field", "../emission-field.toml", "../plant-field.json", "field plant", {}});
       for (const auto& s : field_copies) o.field.scenarios.push_back(s.name);
     } else if (o.field.ran) {
       const std::string fm = missing_modes(o.field.plant);
@@ -670,6 +700,8 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     }
     return o;
   }
+  if (field) field_stage(o, c, rq.dir, rq.display_dir, pr);
+  o.recorded_trace.reset();
   try {
     scenario_stage(o.metrics, o.stages, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);
   } catch (const InputError& e) {

@@ -2,6 +2,7 @@
 // The figures: apps/plots/plots.py (built into the binary) written beside the data it draws and
 // run by Debian's python3 without a shell; the map's data files it reads.
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -19,11 +20,15 @@ PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& ar
 class FigureSession {
  public:
   FigureSession(const std::string& dir, bool summary);
+  /// The scenario's sim/NAME files are written: its closed-loop figure is drawn now, beside the
+  /// study's other stages (safe from any thread; a name with a line break waits for finish()).
+  void scenario_written(const std::string& name);
   /// Draws the remaining figures and waits for them (a stop request throws Interrupted).
   PlotOutcome finish();
 
  private:
   std::unique_ptr<ChildProgram> child_;
+  std::mutex mu_;
 };
 /// Draws the map figures (`plots.py --map DIR FIG_DIR`, written into DIR) when python3 with
 /// matplotlib is there; false (with a warning) when it is not; a failed drawing is an IoError
