@@ -157,6 +157,19 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
     }
     EXPECT_EQ(rows, 4);
   }
+  {
+    // The estimator the field column used, and its gain over the counts, as electrons.json has them.
+    const json ej = json::parse(test::read_text(res / "electrons/electrons.json"));
+    ASSERT_EQ(ej["control"], "planar");
+    double lo = 1e300, hi = 0;
+    for (const auto& m : ej["modes"]) {
+      lo = std::min(lo, m["variance_reduction"].get<double>());
+      hi = std::max(hi, m["variance_reduction"].get<double>());
+    }
+    EXPECT_GT(lo, 1.0) << "the planar control shrinks every mode's variance";
+    EXPECT_NE(report.find("corrected by the planar model's escape"), std::string::npos);
+    EXPECT_NE(report.find("the control makes their variance " + g3(lo) + " to " + g3(hi) + " times smaller than the counts' alone"), std::string::npos);
+  }
   for (const char* sc : {"sensor-normal", "sensor-variation", "sensor-disturbance"}) {
     const json a = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
     const json b = json::parse(test::read_text(res / "sim-field" / sc / "metrics.json"));

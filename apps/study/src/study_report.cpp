@@ -537,8 +537,28 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     if (pm != p.modes.end()) pe = pm->equilibrium_V ? g3(*pm->equilibrium_V) : "none";
     r << "| equilibrium " << m.source << " at " << g3(m.bias_V) << " V, V | " << pe << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : outside) << " |\n";
   }
-  r << "\nThe field column's rates carry their batch-means standard errors; the field plant's curve is a monotone cubic through the traced "
-       "points (`emission-field/curves.csv`), its bias slope the secant between the two signs.";
+  // How the rates were estimated: the counts alone, or corrected by the planar model's escape (a
+  // control variate of known mean), with what that gained at the grid point nearest 0 V.
+  std::string estimate = "the fractions of the photoelectrons that reach the TM (the counts alone, `[electrons] control = \"none\"`), with "
+                         "their batch-means standard errors.";
+  if (ej.value("control", std::string()) == "planar") {
+    double lo = 0, hi = 0;
+    bool any = false;
+    for (const auto& m : ej["modes"]) {
+      if (!m.contains("variance_reduction") || !m["variance_reduction"].is_number()) continue;
+      const double v = m["variance_reduction"].get<double>();
+      lo = any ? std::min(lo, v) : v;
+      hi = any ? std::max(hi, v) : v;
+      any = true;
+    }
+    estimate = "the photoelectrons' counts corrected by the planar model's escape of the same electrons, a control variate whose mean is "
+               "known exactly (`electrons/electrons.json` `control`), with their batch-means standard errors.";
+    if (any)
+      estimate += " At V_TM = " + g3(ej["modes"][0].value("vtm_V", 0.0)) + " V the control makes their variance " + g3(lo) + " to " + g3(hi) +
+                  " times smaller than the counts' alone (per mode: `variance_reduction`).";
+  }
+  r << "\nThe field column's rates are " << estimate << " The field plant's curve is a monotone cubic through the traced points "
+       "(`emission-field/curves.csv`), its bias slope the secant between the two signs.";
   if (in.has("electrons_rates.png")) r << "\n\n![rates through the field and the planar model](figures/electrons_rates.png)";
   r << "\n\n";
   // The closed loop on both plants.
