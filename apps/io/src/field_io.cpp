@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <array>
+#include <charconv>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -10,6 +11,7 @@
 #include <fstream>
 #include <map>
 #include <sstream>
+#include <string_view>
 
 #include "photocharge/common/error.hpp"
 #include "photocharge/io/files.hpp"
@@ -79,17 +81,41 @@ void data_array(std::string& out, const char* type, const std::string& name, int
   out += "\n</DataArray>\n";
 }
 
-std::vector<std::string> split_lines(const std::string& text) {
-  std::vector<std::string> lines;
-  std::istringstream in(text);
-  std::string line;
-  while (std::getline(in, line)) {
-    const auto hash = line.find('#');
-    if (hash != std::string::npos) line.erase(hash);
-    if (line.find_first_not_of(" \t\r") != std::string::npos) lines.push_back(line);
+/// The lines of text that hold more than blanks, each cut at a '#' (TetGen's comments): views
+/// into text.
+std::vector<std::string_view> split_lines(const std::string& text) {
+  std::vector<std::string_view> lines;
+  std::size_t at = 0;
+  while (at < text.size()) {
+    std::size_t end = text.find('\n', at);
+    if (end == std::string::npos) end = text.size();
+    std::string_view line(text.data() + at, end - at);
+    if (const auto hash = line.find('#'); hash != std::string_view::npos) line = line.substr(0, hash);
+    if (line.find_first_not_of(" \t\r") != std::string_view::npos) lines.push_back(line);
+    at = end + 1;
   }
   return lines;
 }
+
+/// The blank-separated numbers of one line, read in order (std::from_chars: the correctly
+/// rounded value, as strtod gives it). next() is false at the line's end or on a token that is
+/// not wholly a number of that type.
+class LineNumbers {
+ public:
+  explicit LineNumbers(std::string_view line) : p_(line.data()), end_(line.data() + line.size()) {}
+  template <class T>
+  bool next(T& value) {
+    while (p_ < end_ && (*p_ == ' ' || *p_ == '\t' || *p_ == '\r')) ++p_;
+    const auto [q, ec] = std::from_chars(p_, end_, value);
+    if (ec != std::errc() || (q < end_ && *q != ' ' && *q != '\t' && *q != '\r')) return false;
+    p_ = q;
+    return true;
+  }
+
+ private:
+  const char* p_;
+  const char* end_;
+};
 
 std::string read_whole(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
@@ -128,34 +154,38 @@ electrostatics::TetMesh read_tetgen(const std::string& stem) {
   auto bad = [&](const std::string& file) { return IoError("the mesher's output " + file + " is malformed"); };
   {
     const std::string path = stem + ".node";
-    const auto lines = split_lines(read_whole(path));
+    const std::string text = read_whole(path);
+    const auto lines = split_lines(text);
     if (lines.empty()) throw bad(path);
-    std::istringstream h(lines[0]);
+    LineNumbers h(lines[0]);
     long long n = 0, dim = 0;
-    if (!(h >> n >> dim) || dim != 3 || n < 4 || static_cast<std::size_t>(n) + 1 > lines.size()) throw bad(path);
+    if (!h.next(n) || !h.next(dim) || dim != 3 || n < 4 || static_cast<std::size_t>(n) + 1 > lines.size()) throw bad(path);
     m.vertices_m.resize(static_cast<std::size_t>(n));
     for (long long i = 0; i < n; ++i) {
-      std::istringstream l(lines[static_cast<std::size_t>(i) + 1]);
+      LineNumbers l(lines[static_cast<std::size_t>(i) + 1]);
       long long id = 0;
       double x = 0, y = 0, z = 0;
-      if (!(l >> id >> x >> y >> z) || id != i || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) throw bad(path);
+      if (!l.next(id) || !l.next(x) || !l.next(y) || !l.next(z) || id != i || !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z))
+        throw bad(path);
       m.vertices_m[static_cast<std::size_t>(i)] = {x, y, z};
     }
   }
   {
     const std::string path = stem + ".ele";
-    const auto lines = split_lines(read_whole(path));
+    const std::string text = read_whole(path);
+    const auto lines = split_lines(text);
     if (lines.empty()) throw bad(path);
-    std::istringstream h(lines[0]);
+    LineNumbers h(lines[0]);
     long long n = 0, npt = 0, nattr = 0;
-    if (!(h >> n >> npt >> nattr) || npt != 4 || nattr != 1 || static_cast<std::size_t>(n) + 1 > lines.size()) throw bad(path);
+    if (!h.next(n) || !h.next(npt) || !h.next(nattr) || npt != 4 || nattr != 1 || static_cast<std::size_t>(n) + 1 > lines.size()) throw bad(path);
     const long long nv = static_cast<long long>(m.vertices_m.size());
+    m.tets.reserve(static_cast<std::size_t>(n));
     for (long long i = 0; i < n; ++i) {
-      std::istringstream l(lines[static_cast<std::size_t>(i) + 1]);
+      LineNumbers l(lines[static_cast<std::size_t>(i) + 1]);
       long long id = 0;
       std::array<long long, 4> v{};
       double attr = 0;
-      if (!(l >> id >> v[0] >> v[1] >> v[2] >> v[3] >> attr)) throw bad(path);
+      if (!l.next(id) || !l.next(v[0]) || !l.next(v[1]) || !l.next(v[2]) || !l.next(v[3]) || !l.next(attr)) throw bad(path);
       for (long long k : v)
         if (k < 0 || k >= nv) throw bad(path);
       if (attr != 1.0) continue;
@@ -168,40 +198,55 @@ electrostatics::TetMesh read_tetgen(const std::string& stem) {
     }
     if (m.tets.empty()) throw IoError("the mesher found no tetrahedron in the gap");
   }
-  std::map<std::array<int, 3>, int> marker;
+  // The marked faces (sorted vertex triple -> surface), in file order among equal triples: the
+  // last one a triple is given holds.
+  std::vector<std::pair<std::array<int, 3>, int>> marker;
   {
     const std::string path = stem + ".face";
-    const auto lines = split_lines(read_whole(path));
+    const std::string text = read_whole(path);
+    const auto lines = split_lines(text);
     if (lines.empty()) throw bad(path);
-    std::istringstream h(lines[0]);
+    LineNumbers h(lines[0]);
     long long n = 0, nbm = 0;
-    if (!(h >> n >> nbm) || nbm != 1 || static_cast<std::size_t>(n) + 1 > lines.size()) throw bad(path);
+    if (!h.next(n) || !h.next(nbm) || nbm != 1 || static_cast<std::size_t>(n) + 1 > lines.size()) throw bad(path);
+    marker.reserve(static_cast<std::size_t>(n));
     for (long long i = 0; i < n; ++i) {
-      std::istringstream l(lines[static_cast<std::size_t>(i) + 1]);
+      LineNumbers l(lines[static_cast<std::size_t>(i) + 1]);
       long long id = 0, mk = 0;
       std::array<int, 3> f{};
-      if (!(l >> id >> f[0] >> f[1] >> f[2] >> mk)) throw bad(path);
+      if (!l.next(id) || !l.next(f[0]) || !l.next(f[1]) || !l.next(f[2]) || !l.next(mk)) throw bad(path);
       std::sort(f.begin(), f.end());
-      if (mk > 0) marker[f] = static_cast<int>(mk - 1);
+      if (mk > 0) marker.push_back({f, static_cast<int>(mk - 1)});
     }
+    std::stable_sort(marker.begin(), marker.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
   }
-  // The boundary of the kept region: the faces of one kept tetrahedron only.
+  // The boundary of the kept region: the faces of one kept tetrahedron only, in the order of
+  // their sorted vertex triples.
   static constexpr int kFaces[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
-  std::map<std::array<int, 3>, std::pair<int, std::array<int, 3>>> seen;
+  struct Face {
+    std::array<int, 3> key, f;
+  };
+  std::vector<Face> faces;
+  faces.reserve(4 * m.tets.size());
   for (const auto& t : m.tets)
     for (const auto& fv : kFaces) {
-      std::array<int, 3> f{t[static_cast<std::size_t>(fv[0])], t[static_cast<std::size_t>(fv[1])], t[static_cast<std::size_t>(fv[2])]};
-      std::array<int, 3> key = f;
-      std::sort(key.begin(), key.end());
-      auto [it, fresh] = seen.try_emplace(key, 1, f);
-      if (!fresh) ++it->second.first;
+      Face x{{}, {t[static_cast<std::size_t>(fv[0])], t[static_cast<std::size_t>(fv[1])], t[static_cast<std::size_t>(fv[2])]}};
+      x.key = x.f;
+      std::sort(x.key.begin(), x.key.end());
+      faces.push_back(x);
     }
-  for (const auto& [key, v] : seen) {
-    if (v.first != 1) continue;
-    const auto mk = marker.find(key);
-    if (mk == marker.end()) throw IoError("the mesher left a boundary face of the gap on no surface of the sensor");
-    m.faces.push_back(v.second);
-    m.face_marker.push_back(mk->second);
+  std::sort(faces.begin(), faces.end(), [](const Face& a, const Face& b) { return a.key < b.key; });
+  for (std::size_t i = 0; i < faces.size();) {
+    std::size_t j = i + 1;
+    while (j < faces.size() && faces[j].key == faces[i].key) ++j;
+    if (j == i + 1) {
+      const auto after = std::upper_bound(marker.begin(), marker.end(), faces[i].key, [](const std::array<int, 3>& k, const auto& e) { return k < e.first; });
+      if (after == marker.begin() || std::prev(after)->first != faces[i].key)
+        throw IoError("the mesher left a boundary face of the gap on no surface of the sensor");
+      m.faces.push_back(faces[i].f);
+      m.face_marker.push_back(std::prev(after)->second);
+    }
+    i = j;
   }
   return m;
 }
