@@ -403,16 +403,17 @@ struct ScenarioFolders {
 void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>& stages, const StudyConfig& c, const fs::path& dir,
                     const std::vector<const ScenarioSource*>& scenarios, double duration_override, Progress pr, bool over_ranks, const fs::path& shown,
                     const ScenarioFolders& f = {}) {
-  // Scenario files are written and read in order (the first bad one is the one reported), then
-  // simulated on the study's worker threads, longest (photoemission) first; each simulation is
-  // serial, so its numbers do not depend on the thread count.
+  // Scenario files are written, then read and simulated on the study's worker threads, longest
+  // (photoemission) first; each simulation is serial, so its numbers do not depend on the thread
+  // count.
   io::make_directory((dir / f.scenarios).string());
-  std::vector<io::Scenario> parsed;
-  for (const ScenarioSource* s : scenarios) {
-    const fs::path sp = dir / f.scenarios / (s->name + ".toml");
-    io::write_atomic(sp.string(), scenario_text(*s, c, "../absorption.json", f.emission, f.plant, duration_override));
-    parsed.push_back(io::read_scenario(sp.string()));
-  }
+  for (const ScenarioSource* s : scenarios)
+    io::write_atomic((dir / f.scenarios / (s->name + ".toml")).string(), scenario_text(*s, c, "../absorption.json", f.emission, f.plant, duration_override));
+  // Read on the worker threads (a photoemission plant tabulates its modes: 0.1-0.2 s each); the
+  // failure of the first bad file in the list is the one reported, whatever the threads.
+  std::vector<io::Scenario> parsed(scenarios.size());
+  parallel_indices(scenarios.size(), c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
+                   [&](std::size_t i) { parsed[i] = io::read_scenario((dir / f.scenarios / (scenarios[i]->name + ".toml")).string()); });
   std::vector<std::size_t> order(scenarios.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(),
