@@ -411,9 +411,11 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
     io::write_atomic((dir / f.scenarios / (s->name + ".toml")).string(), scenario_text(*s, c, "../absorption.json", f.emission, f.plant, duration_override));
   // Read on the worker threads (a photoemission plant tabulates its modes: 0.1-0.2 s each); the
   // failure of the first bad file in the list is the one reported, whatever the threads.
+  const std::size_t threads = c.threads > 0 ? static_cast<std::size_t>(c.threads) : std::max(1u, std::thread::hardware_concurrency());
   std::vector<io::Scenario> parsed(scenarios.size());
-  parallel_indices(scenarios.size(), c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
-                   [&](std::size_t i) { parsed[i] = io::read_scenario((dir / f.scenarios / (scenarios[i]->name + ".toml")).string()); });
+  parallel_indices(scenarios.size(), static_cast<int>(threads), [&](std::size_t i) {
+    parsed[i] = io::read_scenario((dir / f.scenarios / (scenarios[i]->name + ".toml")).string());
+  });
   std::vector<std::size_t> order(scenarios.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::stable_sort(order.begin(), order.end(),
@@ -455,7 +457,6 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
           if (f.written) f.written(s->name);
         }
         seconds[i] = ts.s();
-        const std::lock_guard<std::mutex> lock(mu);
         pr.line("simulate " + s->name + " (" + (f.label.empty() ? sc.plant_model : f.label) + ")", seconds[i]);
       } catch (...) {
         const std::lock_guard<std::mutex> lock(mu);
@@ -463,8 +464,7 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
       }
     }
   };
-  const unsigned hw = std::max(1u, std::thread::hardware_concurrency());
-  const std::size_t nworkers = std::min<std::size_t>(order.size(), c.threads > 0 ? static_cast<std::size_t>(c.threads) : hw);
+  const std::size_t nworkers = std::min(order.size(), threads);
   std::vector<std::thread> pool;
   for (std::size_t w = 1; w < nworkers; ++w) pool.emplace_back(worker);
   worker();
