@@ -862,6 +862,72 @@ TEST(Control, EnsembleLanesEqualScalarRunsBitForBit) {
   expect_lanes_equal_scalar_runs(linear, c, ks, seeds, "linear");
 }
 
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+TEST(Control, PhotoemissionPlantLanesEqualScalarCallsBitForBit) {
+  // The photoemission plant's actuation, step and derivative for four realisations against the
+  // scalar members, lane by lane and bit for bit, at potentials inside its mode tables, in the
+  // cells that hold a corner of the rate (the model there), outside the tables and exactly at the
+  // measured potential (the actuation's own lookup reused); commands of both signs, zero, tiny and
+  // beyond the power cap; bias noise on some lanes and not on others.
+  auto model = two_led_model();
+  Environment env;
+  env.charging_slope_e_per_s_per_V = -35;
+  const PhotoemissionPlant tabulated(model, 1.0, 1000e-9, env), untabulated(model, 1.0, 1000e-9, env, false);
+  std::vector<double> v_mV{0.0, -1e4, 8e3, 4999.9, -5000.0};
+  for (int s = 0; s < model->source_count(); ++s)
+    for (double b : {1.0, -1.0})
+      for (double c : model->rate_corners_V(s, b))
+        for (double d : {0.0, -1e-5, 2e-4, 3e-4}) v_mV.push_back((c + d) * 1e3);
+  uint64_t state = 12345;
+  auto uniform = [&state]() {  // a 64-bit LCG: reproducible points in [0, 1)
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(state >> 11) * 0x1.0p-53;
+  };
+  while (v_mV.size() % 4 != 0 || v_mV.size() < 400) v_mV.push_back(-6000 + 12000 * uniform());
+  const double rho = std::max(tabulated.rho_pos_mV_per_s(), tabulated.rho_neg_mV_per_s());
+  const double us[] = {0.0, 1e-300, -0.3 * rho, 0.5 * rho, 3 * rho, -5 * rho, 1e-3, -2e-3};
+  const TimeTerms t0{0.8, 0.02, 0.02}, th{0.79, 0.021, 0.021}, t1{0.78, 0.022, 0.019};
+  const double h = 1e-3;
+  long compared = 0, led_on = 0, saturated = 0;
+  for (std::size_t g = 0; g < 2 * v_mV.size(); g += 4) {
+    // The tabulated plant, then the one that calls the model at every point.
+    const PhotoemissionPlant& plant = g < v_mV.size() ? tabulated : untabulated;
+    lanes::vd u{}, meas{}, v{}, charging{}, bias{};
+    for (int l = 0; l < 4; ++l) {
+      const std::size_t i = g % v_mV.size() + static_cast<std::size_t>(l);
+      v[l] = v_mV[i];
+      meas[l] = (i % 3 == 0) ? v[l] : v[l] + (uniform() - 0.5) * 0.02;
+      u[l] = us[(i + g / 4) % std::size(us)];
+      charging[l] = 50 * (uniform() - 0.5);
+      bias[l] = (i % 2 == 0) ? 0.0 : 3e-5 * (uniform() - 0.5);
+    }
+    LaneActuation la;
+    plant.actuate_lanes(u, meas, la);
+    const lanes::vd next = plant.rk4_lanes(t0, th, t1, v, h, la, charging, bias);
+    const lanes::vd dvdt = plant.derivative_lanes(th, v, la, charging, bias);
+    for (int l = 0; l < 4; ++l) {
+      Actuation a;
+      plant.actuate_into(0.0, u[l], meas[l], a);
+      const PlantNoise n{charging[l], bias[l]};
+      const std::string at = "v " + std::to_string(v[l]) + " mV, u " + std::to_string(u[l]) + " mV/s";
+      EXPECT_EQ(la.mode[l], a.mode) << at;
+      EXPECT_TRUE(same_bits(la.power_W[l], a.power_W)) << at;
+      EXPECT_TRUE(same_bits(la.applied_mV_per_s[l], a.applied_mV_per_s)) << at;
+      EXPECT_EQ(la.saturated[l] != 0, a.saturated) << at;
+      EXPECT_TRUE(same_bits(next[l], plant.rk4_step(t0, th, t1, v[l], h, a, n))) << at << ": " << next[l];
+      EXPECT_TRUE(same_bits(dvdt[l], plant.derivative(th, v[l], a, n))) << at << ": " << dvdt[l];
+      ++compared;
+      led_on += a.mode >= 0;
+      saturated += a.saturated && a.mode >= 0;
+    }
+  }
+  EXPECT_GE(compared, 800);
+  EXPECT_GT(led_on, compared / 3) << "most lanes should drive an LED";
+  EXPECT_GT(saturated, 0) << "some lanes should sit at the power cap";
+}
+#pragma GCC diagnostic pop
+
 TEST(Control, EnsemblesEqualScalarRunsOnThePhotoemissionPlantAndWhenALoopDiverges) {
   auto model = two_led_model();
   Environment env;

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <vector>
 
 #include "photocharge/common/error.hpp"
@@ -269,3 +270,138 @@ double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actua
 }
 
 }  // namespace photocharge::control
+
+// ---- Four realisations at once (lanes::vd) ----------------------------------------------------
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+
+namespace photocharge::control {
+
+namespace {
+using lanes::vd;
+using lanes::vm;
+/// The four lanes' rows {a0, a1, a2, a3} (one per realisation) as the columns: out[k] lane l = rows[l][k].
+/// Reads 32 bytes from each row (a cell's half, padding included).
+inline void transpose4(const void* r0, const void* r1, const void* r2, const void* r3, vd out[4]) {
+  vd a, b, c, d;
+  __builtin_memcpy(&a, r0, sizeof a);
+  __builtin_memcpy(&b, r1, sizeof b);
+  __builtin_memcpy(&c, r2, sizeof c);
+  __builtin_memcpy(&d, r3, sizeof d);
+  const vd ab_even = __builtin_shuffle(a, b, vm{0, 4, 2, 6}), ab_odd = __builtin_shuffle(a, b, vm{1, 5, 3, 7});
+  const vd cd_even = __builtin_shuffle(c, d, vm{0, 4, 2, 6}), cd_odd = __builtin_shuffle(c, d, vm{1, 5, 3, 7});
+  out[0] = __builtin_shuffle(ab_even, cd_even, vm{0, 1, 4, 5});
+  out[1] = __builtin_shuffle(ab_odd, cd_odd, vm{0, 1, 4, 5});
+  out[2] = __builtin_shuffle(ab_even, cd_even, vm{2, 3, 6, 7});
+  out[3] = __builtin_shuffle(ab_odd, cd_odd, vm{2, 3, 6, 7});
+}
+inline bool any(vm m) {
+  static_assert(lanes::kWidth == 4, "four lanes");
+  return (m[0] | m[1] | m[2] | m[3]) != 0;
+}
+}  // namespace
+
+PhotoemissionPlant::LaneRate PhotoemissionPlant::mode_rate_lanes(vm mode, vd v, vm with_bias, vm active) const {
+  LaneRate out{};
+  vm scalar = active;  // the lanes the scalar member computes
+  if (tabulated_) {
+    // mode_rate_per_W's table path: both modes' tables share lo and h.
+    const ModeTable& t = tab_[0];
+    const double n = static_cast<double>(t.cells.size());
+    const vd x = (v - t.lo) * t.inv_h;
+    const vm inside = (x >= 0) & (x < n);  // i = floor(x) < cells (NaN: outside)
+    const vm i = __builtin_convertvector(inside ? x : vd{}, vm);
+    const Cell* row[lanes::kWidth];
+    for (int l = 0; l < lanes::kWidth; ++l) row[l] = &tab_[mode[l] == 1 ? 1 : 0].cells[static_cast<std::size_t>(i[l])];
+    // A cell's first half (c0 ... c3) and second half (sb0, dsb, exact, padding) as four columns each.
+    static_assert(sizeof(Cell) == 64 && offsetof(Cell, sb0) == 32 && offsetof(Cell, exact) == 48 && sizeof(long) == 8, "two halves of 32 bytes");
+    vd c[4], b[4];
+    transpose4(&row[0]->c0, &row[1]->c0, &row[2]->c0, &row[3]->c0, c);
+    transpose4(&row[0]->sb0, &row[1]->sb0, &row[2]->sb0, &row[3]->sb0, b);
+    vm exact;
+    __builtin_memcpy(&exact, &b[2], sizeof exact);
+    const vd u = x - __builtin_convertvector(i, vd);
+    const vd u2 = u * u;
+    out.rate = (c[0] + u * c[1]) + u2 * (c[2] + u * c[3]);
+    out.slope = ((c[1] + u * (2.0 * c[2])) + u2 * (3.0 * c[3])) * t.inv_h;
+    out.bias_slope = with_bias ? b[0] + u * b[1] : vd{};
+    scalar = active & ~(inside & (exact == 0));
+  }
+  if (any(scalar))
+    for (int l = 0; l < lanes::kWidth; ++l) {
+      if (!scalar[l]) continue;
+      const ModeRate m = mode_rate_per_W(static_cast<int>(mode[l]), v[l], with_bias[l] != 0);
+      out.rate[l] = m.rate;
+      out.slope[l] = m.slope;
+      out.bias_slope[l] = m.bias_slope;
+    }
+  return out;
+}
+
+void PhotoemissionPlant::actuate_lanes(vd u, vd measured_mV, LaneActuation& a) const {
+  // actuate_into: u = 0 leaves the LED off; otherwise the mode that pushes u's way, its power for
+  // u at the measured potential, clipped to the cap; a mode that cannot push that way: off and
+  // saturated.
+  const vm nonzero = u != 0;
+  const vm mode = u > 0 ? vm{} : vm{} + 1;
+  const vd at_V = measured_mV * kV;
+  const LaneRate mr = mode_rate_lanes(mode, at_V, vm{}, nonzero);
+  const vd per_W = mr.rate * mV_per_s_per_e_per_s();
+  const vm pushes = nonzero & (per_W * u > 0);
+  const vd wanted = u / per_W;
+  const vd cap = lanes::broadcast<vd>(max_power_W_);
+  const vd power = lanes::clamp(wanted, vd{}, cap);
+  const vm saturated = wanted > cap;
+  a.mode = pushes ? mode : vm{} - 1;
+  a.power_W = pushes ? power : vd{};
+  a.saturated = pushes ? saturated : nonzero;
+  a.u_mV_per_s = pushes ? u : vd{};
+  a.applied_mV_per_s = pushes ? (saturated ? per_W * power : u) : vd{};
+}
+
+vd PhotoemissionPlant::rk4_lanes(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, vd v, double h, const LaneActuation& a,
+                                 vd charging, vd bias_V) const {
+  const vm on = (a.mode >= 0) & (a.power_W > 0);
+  vd off_step{}, on_step{};
+  if (any(~on)) {
+    // Plant::rk4_step with derivative() = environment_rate: the LED off.
+    const vd k1 = environment_rate_lanes(t0, v, charging);
+    const vd k2 = environment_rate_lanes(th, v + 0.5 * h * k1, charging);
+    const vd k3 = environment_rate_lanes(th, v + 0.5 * h * k2, charging);
+    const vd k4 = environment_rate_lanes(t1, v + h * k3, charging);
+    off_step = v + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4);
+  }
+  if (any(on)) {
+    // rk4_step's linearised photocurrent, term by term as there.
+    const vd k = mV_per_s_per_e_per_s() * a.power_W;
+    const vm bias = bias_V != 0;
+    const LaneRate mr = mode_rate_lanes(a.mode, v * kV, bias, on);
+    const vd r0 = mr.rate * k;
+    const vd s0 = mr.slope * k * kV;
+    const vd b0 = bias ? mr.bias_slope * k * bias_V : vd{};
+    const double g = g_per_s_;
+    const vd ev = mV_per_s_per_e_per_s() * (environment().charging_slope_e_per_s_per_V * v * kV + charging);
+    const vd a0 = t0.actuator_scale * (r0 + b0) + (t0.environment_mV_per_s + ev);
+    const vd ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);
+    const vd a1 = t1.actuator_scale * (r0 + b0) + (t1.environment_mV_per_s + ev);
+    const vd ch = th.actuator_scale * s0 + g, c1 = t1.actuator_scale * s0 + g;
+    const vd q = 0.5 * h * ch, w = h * c1;
+    const vd k3 = ah * (1 + q) + (q * q) * a0;
+    on_step = v + h / 6 * (((a0 + a1) + 2 * (ah + q * a0)) + (2 + w) * k3);
+  }
+  return on ? on_step : off_step;
+}
+
+vd PhotoemissionPlant::derivative_lanes(const TimeTerms& tt, vd v, const LaneActuation& a, vd charging, vd bias_V) const {
+  const vm on = (a.mode >= 0) & (a.power_W > 0);
+  const vd environment = environment_rate_lanes(tt, v, charging);
+  if (!any(on)) return environment;
+  const vm bias = bias_V != 0;
+  const LaneRate mr = mode_rate_lanes(a.mode, v * kV, bias, on);
+  const vd k = mV_per_s_per_e_per_s() * a.power_W;
+  return on ? tt.actuator_scale * k * (mr.rate + mr.bias_slope * bias_V) + environment : environment;
+}
+
+}  // namespace photocharge::control
+
+#pragma GCC diagnostic pop

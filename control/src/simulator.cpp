@@ -22,12 +22,6 @@ long whole_ratio(double a, double b, const std::string& what) {
   if (n < 1 || std::abs(r - static_cast<double>(n)) > 1e-6 * r) throw InputError(what);
   return n;
 }
-/// The linear plant's actuation of four realisations: the delivered command and the saturation
-/// flag per lane.
-struct LaneActuation {
-  lanes::vd u_mV_per_s{}, applied_mV_per_s{};
-  lanes::vm saturated{};
-};
 /// The running sums of a loop's metrics that four realisations keep lane by lane.
 struct LaneMetrics {
   lanes::vd steady_error_max_mV{}, iae_mV_s{}, ise_mV2_s{}, control_effort_mV{};
@@ -157,8 +151,10 @@ template <class P, class T>
 inline void sample_loop(LoopT<T>& L, const P& plant, const StepContextT<T>& x) {
   const T y = L.v + x.measurement_noise_mV;
   L.u = L.ctrl.update(L.x, lanes::broadcast<T>(x.r), y);
-  if constexpr (lanes::is_lanes<T>) {
-    // Lanes run the linear plant only (simulate_lanes): the delivered command, clipped.
+  if constexpr (std::is_same_v<P, PhotoemissionPlant> && lanes::is_lanes<T>) {
+    plant.actuate_lanes(L.u, y, L.act);
+  } else if constexpr (lanes::is_lanes<T>) {
+    // The linear plant: the delivered command, clipped.
     L.act.u_mV_per_s = plant.delivered(L.u);
     L.act.applied_mV_per_s = L.act.u_mV_per_s;
     L.act.saturated = L.act.u_mV_per_s != L.u;
@@ -176,7 +172,9 @@ inline void sample_loop(LoopT<T>& L, const P& plant, const StepContextT<T>& x) {
   if (L.model && x.steady) {
     // The lumped disturbance the observer estimates: dV/dt - A_m V - B_m u.
     T f;
-    if constexpr (lanes::is_lanes<T>) f = plant.derivative_of(*x.tt0, L.v, L.act.u_mV_per_s, x.noise->charging_e_per_s, x.noise->bias_V);
+    if constexpr (std::is_same_v<P, PhotoemissionPlant> && lanes::is_lanes<T>)
+      f = plant.derivative_lanes(*x.tt0, L.v, L.act, x.noise->charging_e_per_s, x.noise->bias_V);
+    else if constexpr (lanes::is_lanes<T>) f = plant.derivative_of(*x.tt0, L.v, L.act.u_mV_per_s, x.noise->charging_e_per_s, x.noise->bias_V);
     else f = plant.derivative(*x.tt0, L.v, L.act, *x.noise);
     const T f_true = f - L.model->A_per_s * L.v - L.model->B * L.act.applied_mV_per_s;
     const T d = f_true - L.ctrl.disturbance_estimate(L.x);
@@ -223,7 +221,9 @@ template <class P, class T>
 inline void advance_loop(LoopT<T>& L, const P& plant, const SimulationConfig& c, const StepContextT<T>& x) {
   const double h = x.h;
   if constexpr (lanes::is_lanes<T>) {
-    L.v = x.affine->apply(L.v, L.act.u_mV_per_s);  // the linear plant: affine every step
+    if constexpr (std::is_same_v<P, PhotoemissionPlant>)
+      L.v = plant.rk4_lanes(*x.tt0, *x.tt_half, *x.tt1, L.v, h, L.act, x.noise->charging_e_per_s, x.noise->bias_V);
+    else L.v = x.affine->apply(L.v, L.act.u_mV_per_s);  // the linear plant: affine every step
     // A lane that diverges is run again alone (simulate_lanes): here it is only flagged.
     L.diverged |= ~((lanes::abs(L.v) <= c.divergence_limit_mV) & lanes::is_finite(L.u));
   } else {
@@ -494,8 +494,10 @@ void run_steps(const P& plant, const SimulationConfig& c, const RunShape& rs, co
     if (sample) noise.bias_V = volt_noise;
     // Plants affine in V and u: one map for all loops this step.
     bool is_affine = true;
-    if constexpr (lanes::is_lanes<T>) {
-      static_assert(std::is_same_v<P, LinearPlant>, "lanes run the linear plant");
+    if constexpr (lanes::is_lanes<T> && std::is_same_v<P, PhotoemissionPlant>) {
+      is_affine = false;
+    } else if constexpr (lanes::is_lanes<T>) {
+      static_assert(std::is_same_v<P, LinearPlant>, "lanes run the linear and the photoemission plant");
       plant.affine_rk4(lin_k, tt0, tt_half, tt1, PlantNoise{}, affine1);  // P, G_u: the same for every noise
       affine.P = affine1.P;
       affine.G_u = affine1.G_u;
@@ -579,14 +581,14 @@ std::vector<SimulationResult> simulate_lanes(const Plant& plant, const Simulatio
   std::vector<SimulationResult> out;
   out.reserve(seeds.size());
   const auto* linear = dynamic_cast<const LinearPlant*>(&plant);
+  const auto* photoemission = dynamic_cast<const PhotoemissionPlant*>(&plant);
   auto one = [&](uint64_t seed) {
     SimulationConfig ci = c;
     ci.seed = seed;
     return simulate(plant, ci, controllers, stop);
   };
-  if (!linear) {
-    // The photoemission plant's step (its mode tables, the power cap, the linearised RK4) runs
-    // lane by lane as fast as one seed at a time, and so does a plant of the caller's own.
+  if (!linear && !photoemission) {
+    // A plant of the caller's own: one seed at a time.
     for (uint64_t s : seeds) out.push_back(one(s));
     return out;
   }
@@ -596,7 +598,8 @@ std::vector<SimulationResult> simulate_lanes(const Plant& plant, const Simulatio
     std::vector<uint64_t> group(lanes::kWidth);
     for (std::size_t i = 0; i < group.size(); ++i) group[i] = seeds[std::min(g + i, seeds.size() - 1)];
     std::vector<LoopT<lanes::vd>> loops = make_loops<lanes::vd>(controllers, c, rs.n_holds);
-    (avx2 ? run_lanes_avx2<LinearPlant> : run_lanes_sse2<LinearPlant>)(*linear, c, rs, group, loops, stop);
+    if (linear) (avx2 ? run_lanes_avx2<LinearPlant> : run_lanes_sse2<LinearPlant>)(*linear, c, rs, group, loops, stop);
+    else (avx2 ? run_lanes_avx2<PhotoemissionPlant> : run_lanes_sse2<PhotoemissionPlant>)(*photoemission, c, rs, group, loops, stop);
     for (std::size_t i = 0; i < group.size() && g + i < seeds.size(); ++i) {
       bool diverged = false;
       for (const auto& L : loops) diverged = diverged || L.diverged[i] != 0;

@@ -109,11 +109,12 @@ void add_bench_ensemble(CLI::App& bench, Action& run) {
       const std::vector<control::SimulationResult> all = control::simulate_lanes(*s.plant, s.simulation, s.controllers, seeds, &stop_flag());
       const auto t2 = clock::now();
       const double t_one = std::chrono::duration<double>(t1 - t0).count(), t_all = std::chrono::duration<double>(t2 - t1).count();
-      const bool linear = dynamic_cast<const control::LinearPlant*>(s.plant.get()) != nullptr;
+      const bool in_lanes = dynamic_cast<const control::LinearPlant*>(s.plant.get()) != nullptr ||
+                            dynamic_cast<const control::PhotoemissionPlant*>(s.plant.get()) != nullptr;
       nlohmann::json j = {{"scenario", o->scenario},
                           {"seeds", n},
                           {"threads", 1},
-                          {"lanes", linear ? control::lanes_instruction_set() : "none (one seed at a time: only the linear plant runs in lanes)"},
+                          {"lanes", in_lanes ? control::lanes_instruction_set() : "none (one seed at a time: a plant without lanes)"},
                           {"one_realisation_s", t_one},
                           {"ensemble_s", t_all},
                           {"ensemble_over_one_realisation", t_all / t_one},

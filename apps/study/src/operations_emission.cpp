@@ -105,8 +105,10 @@ ScenarioRun run_scenario(const io::Scenario& s, int threads, const std::atomic<b
   // Realisation i has seed seed + i; each is a function of its seed only, so the statistics do
   // not depend on how the realisations are spread over threads. An ensemble runs four seeds at a
   // time in SIMD lanes (control::simulate_lanes: each lane's numbers are its seed's scalar run's)
-  // on the linear plant; any other plant runs seed by seed, one seed a group (balanced threads).
-  const bool lanes = dynamic_cast<const control::LinearPlant*>(s.plant.get()) != nullptr;
+  // on the linear and the photoemission plant; any other plant runs seed by seed, one seed a
+  // group (balanced threads).
+  const bool lanes = dynamic_cast<const control::LinearPlant*>(s.plant.get()) != nullptr ||
+                     dynamic_cast<const control::PhotoemissionPlant*>(s.plant.get()) != nullptr;
   const std::size_t kGroup = lanes ? static_cast<std::size_t>(control::lanes::kWidth) : 1;
   const std::size_t n_groups = n > 1 ? (seeds.size() + kGroup - 1) / kGroup : 1;
   auto run_group = [&](std::size_t g) {

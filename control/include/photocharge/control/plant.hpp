@@ -47,6 +47,17 @@ struct TimeTerms {
   TimeTerms as_step_end() const { return {actuator_scale, environment_left_mV_per_s, environment_left_mV_per_s}; }
 };
 
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"  // vd arguments only inside the simulator's inlined lane kernels
+/// The actuation of four realisations (simulate_lanes), lane by lane the fields of Actuation
+/// that the step reads: the delivered command and the saturation flag (both plants), the mode
+/// (-1: LED off) and the LED power (the photoemission plant).
+struct LaneActuation {
+  lanes::vd u_mV_per_s{}, applied_mV_per_s{}, power_W{};
+  lanes::vm saturated{}, mode{};
+};
+#pragma GCC diagnostic pop
+
 /// Noise entering the plant during one integration step (held over the step).
 struct PlantNoise {
   double charging_e_per_s = 0;
@@ -209,6 +220,20 @@ class PhotoemissionPlant final : public Plant {
   /// bias-noise term).
   static constexpr double kTableHalfRange_V = 5.0, kTableStep_V = 2.5e-4;
 
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"  // vd arguments only inside the simulator's inlined lane kernels
+  // actuate_into, rk4_step and derivative for four realisations (lanes::vd): each lane the
+  // scalar member's operations in the same order, its branches taken as selects, so a lane's
+  // numbers equal a scalar call's bit for bit (Control.EnsemblesEqualScalarRuns…).
+  /// The actuation for the commands u at the measured potentials.
+  void actuate_lanes(lanes::vd u_mV_per_s, lanes::vd measured_mV, LaneActuation& out) const;
+  /// One step of rk4_step per lane, with the charging and bias noise of each lane.
+  lanes::vd rk4_lanes(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, lanes::vd v_mV, double h_s, const LaneActuation& a,
+                      lanes::vd charging_e_per_s, lanes::vd bias_V) const;
+  /// derivative() per lane.
+  lanes::vd derivative_lanes(const TimeTerms& tt, lanes::vd v_mV, const LaneActuation& a, lanes::vd charging_e_per_s, lanes::vd bias_V) const;
+#pragma GCC diagnostic pop
+
  private:
   struct Mode {
     int source;
@@ -228,6 +253,20 @@ class PhotoemissionPlant final : public Plant {
   };
   ModeTable tab_[2];
   bool tabulated_ = false;
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+  struct LaneRate {
+    lanes::vd rate, slope, bias_slope;
+  };
+  /// mode_rate_per_W per lane for the lanes in `active` (mode 0 or 1 there; any value in the
+  /// others, whose results are unspecified): the table cells of the four lanes loaded and
+  /// transposed, the lanes outside the tables or in an exact cell from the scalar member.
+  LaneRate mode_rate_lanes(lanes::vm mode, lanes::vd v_V, lanes::vm with_bias_slope, lanes::vm active) const;
+  /// environment_rate per lane.
+  lanes::vd environment_rate_lanes(const TimeTerms& tt, lanes::vd v_mV, lanes::vd charging_e_per_s) const {
+    return tt.environment_mV_per_s + mV_per_s_per_e_per_s_ * (env_.charging_slope_e_per_s_per_V * v_mV / 1e3 + charging_e_per_s);
+  }
+#pragma GCC diagnostic pop
   /// mode_rate_per_W for a step's actuation, reusing the actuation's own lookup where it applies.
   ModeRate step_rate(const Actuation& a, double v_V, bool with_bias_slope) const;
   std::shared_ptr<const emission::PhotoemissionModel> model_;

@@ -67,11 +67,13 @@ SimulationResult simulate(const Plant& plant, const SimulationConfig& config, co
 enum class LaneInstructions { automatic, sse2 };
 
 /// The realisations of an ensemble: result i is simulate() with config.seed = seeds[i], bit for
-/// bit. The linear plant runs four seeds at a time in lock-step, one per SIMD lane (AVX2 where
-/// the CPU has it, SSE2 otherwise: lanes::vd), sharing the time terms, the reference schedule and
-/// the step bookkeeping, the four seeds' noise drawn together; a seed in which a loop diverges is
-/// run again alone (a scalar run stops a diverged loop where it diverged). Any other plant runs
-/// one seed at a time. Throws as simulate() does.
+/// bit. The linear and the photoemission plant run four seeds at a time in lock-step, one per
+/// SIMD lane (AVX2 where the CPU has it, SSE2 otherwise: lanes::vd), sharing the time terms, the
+/// reference schedule and the step bookkeeping, the four seeds' noise drawn together (the
+/// photoemission plant's mode tables read for the four lanes at once, a lane outside the tables
+/// or in a cell that holds a corner of the rate from the model); a seed in which a loop diverges
+/// is run again alone (a scalar run stops a diverged loop where it diverged). A plant of the
+/// caller's own runs one seed at a time. Throws as simulate() does.
 std::vector<SimulationResult> simulate_lanes(const Plant& plant, const SimulationConfig& config,
                                              const std::vector<ControllerConfig>& controllers, const std::vector<uint64_t>& seeds,
                                              const std::atomic<bool>* stop = nullptr,
