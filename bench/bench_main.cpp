@@ -109,12 +109,11 @@ void BM_LinearPlantNoisy9000sThreeControllers(benchmark::State& state) {
 }
 BENCHMARK(BM_LinearPlantNoisy9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
 
-/// A 16-seed ensemble of the noisy variation scenario: one seed at a time (Arg 0) against four
-/// seeds a pass in SIMD lanes (Arg 1), one thread; the per-seed results are the same bit for bit.
-void BM_LinearPlantNoisyEnsemble16(benchmark::State& state) {
-  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
-  auto cfg = paper_noisy_config();
-  const auto ctrls = paper_controllers(3.13e-7, 0.2);
+/// A 16-seed ensemble of a plant with these controllers: one seed at a time (Arg 0) against
+/// four seeds a pass in SIMD lanes (Arg 1), one thread; the per-seed results are the same bit for
+/// bit.
+void ensemble16(benchmark::State& state, const control::Plant& plant, control::SimulationConfig cfg,
+                const std::vector<control::ControllerConfig>& ctrls) {
   std::vector<uint64_t> seeds(16);
   for (std::size_t i = 0; i < seeds.size(); ++i) seeds[i] = 1 + i;
   for (auto _ : state) {
@@ -128,6 +127,12 @@ void BM_LinearPlantNoisyEnsemble16(benchmark::State& state) {
     }
   }
   state.SetLabel(state.range(0) == 0 ? "one seed at a time" : std::string("lanes, ") + control::lanes_instruction_set());
+}
+
+/// The noisy variation scenario's 16-seed ensemble on the linear plant.
+void BM_LinearPlantNoisyEnsemble16(benchmark::State& state) {
+  const control::LinearPlant plant(3.13e-7, 0.2, 34.2e-12, 1.0, variation());
+  ensemble16(state, plant, paper_noisy_config(), paper_controllers(3.13e-7, 0.2));
 }
 BENCHMARK(BM_LinearPlantNoisyEnsemble16)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
 
@@ -174,6 +179,23 @@ void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
 }
 BENCHMARK(BM_PhotoemissionPlant9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
+
+/// The same with the paper's noise, one realisation and a 16-seed ensemble (one seed at a time,
+/// Arg 0, against four seeds a pass in SIMD lanes, Arg 1).
+void BM_PhotoemissionPlantNoisy9000sThreeControllers(benchmark::State& state) {
+  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
+  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  const auto cfg = paper_noisy_config();
+  const auto ctrls = paper_controllers(0.0, 1.0);
+  for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
+}
+BENCHMARK(BM_PhotoemissionPlantNoisy9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
+void BM_PhotoemissionPlantNoisyEnsemble16(benchmark::State& state) {
+  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
+  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  ensemble16(state, plant, paper_noisy_config(), paper_controllers(0.0, 1.0));
+}
+BENCHMARK(BM_PhotoemissionPlantNoisyEnsemble16)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
 
 void BM_PhotoemissionPlantOneController(benchmark::State& state) {
   auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
