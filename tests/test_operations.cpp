@@ -11,6 +11,9 @@
 #include <stdexcept>
 #include <thread>
 
+#include "photocharge/control/simulator.hpp"
+#include "photocharge/common/error.hpp"
+#include "photocharge/io/scenario_io.hpp"
 #include "photocharge/study/operations.hpp"
 #include "photocharge/study/runtime.hpp"
 #include "photocharge/common/units.hpp"
@@ -75,5 +78,67 @@ TEST(ChildProgram, TakesLinesEndsItsInputAndIsKilledIfNotWaitedFor) {
   EXPECT_FALSE(missing.running());
   EXPECT_FALSE(missing.send("go"));
   EXPECT_EQ(missing.wait(), -1);
+  fs::remove_all(dir);
+}
+
+// A scenario pass shares one photoemission model and its mode tables between the scenarios that
+// name the same plant files (io::PlantCache): each scenario's run must be the one its file gives
+// read alone, under its own environment, bit for bit; a bad plant file gives each scenario that
+// names it its own error.
+TEST(Operations, ScenariosSharingPlantFilesRunAsIfReadAlone) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("photocharge-plantcache-" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string ex = std::string(PHOTOCHARGE_SOURCE_DIR) + "/examples/";
+  auto scenario = [&](const std::string& name, const std::string& environment, const std::string& absorption) {
+    std::ofstream(dir / (name + ".toml"))
+        << "[simulation]\nduration_s = 30.0\nstep_s = 0.001\ncontrol_period_s = 0.001\nrecord_period_s = 0.5\nseed = 3\n"
+        << "[reference]\nlevels_mV = [-2.0, 1.0]\nhold_s = 10.0\nrepeat = 2\n"
+        << "[plant]\nmodel = \"photoemission\"\nabsorption = \"" << absorption << "\"\nemission = \"" << ex
+        << "emission-paper.toml\"\ncapacitance = \"" << ex << "default-sensor/capacitance.json\"\nmax_power_nW = 250.0\nbias_V = 1.0\n"
+        << "[environment]\n" << environment << "\n"
+        << "[measurement]\ncharge_noise_fC_rtHz = 1.0\nvoltage_noise_uV_rtHz = 30.0\n"
+        << "[[controllers]]\nname = \"pid\"\ntype = \"pid\"\nkp_per_s = 5.0\nki_per_s2 = 1.0\n";
+  };
+  const std::string abs = ex + "default-sensor/absorption.json";
+  scenario("quiet", "charging_e_per_s = [20.0]\nstair_s = 100.0", abs);
+  scenario("stairs", "charging_e_per_s = [20.0, 3200.0, 80000.0]\nstair_s = 10.0\ncharging_slope_e_per_s_per_V = -35.0\nshot_noise_e_per_s_rtHz = 20.0", abs);
+  io::PlantCache cache;
+  for (const char* name : {"quiet", "stairs", "quiet"}) {
+    SCOPED_TRACE(name);
+    const std::string path = (dir / (std::string(name) + ".toml")).string();
+    const io::Scenario alone = io::read_scenario(path), shared = io::read_scenario(path, true, &cache);
+    EXPECT_EQ(shared.warnings, alone.warnings);
+    const control::SimulationResult a = control::simulate(*alone.plant, alone.simulation, alone.controllers);
+    const control::SimulationResult b = control::simulate(*shared.plant, shared.simulation, shared.controllers);
+    ASSERT_EQ(a.series.size(), 1u);
+    ASSERT_EQ(b.series.size(), 1u);
+    EXPECT_EQ(a.series[0].vtm_mV, b.series[0].vtm_mV);
+    EXPECT_EQ(a.series[0].u_mV_per_s, b.series[0].u_mV_per_s);
+    EXPECT_EQ(a.charging_e_per_s, b.charging_e_per_s);
+  }
+  // The two environments do differ (the cache must not hand one scenario the other's).
+  const io::Scenario q = io::read_scenario((dir / "quiet.toml").string(), true, &cache);
+  const io::Scenario s = io::read_scenario((dir / "stairs.toml").string(), true, &cache);
+  EXPECT_NE(control::simulate(*q.plant, q.simulation, q.controllers).series[0].vtm_mV,
+            control::simulate(*s.plant, s.simulation, s.controllers).series[0].vtm_mV);
+
+  std::ofstream(dir / "bad.json") << "{\"format\": 1, \"surfaces\": [";
+  scenario("bad1", "charging_e_per_s = [20.0]\nstair_s = 100.0", (dir / "bad.json").string());
+  scenario("bad2", "charging_e_per_s = [20.0]\nstair_s = 100.0", (dir / "bad.json").string());
+  auto error_of = [](const std::string& path, io::PlantCache* c) -> std::string {
+    try {
+      (void)io::read_scenario(path, true, c);
+    } catch (const InputError& e) {
+      return e.what();
+    }
+    return "";
+  };
+  for (const char* name : {"bad1", "bad2"}) {
+    const std::string path = (dir / (std::string(name) + ".toml")).string();
+    const std::string alone = error_of(path, nullptr);
+    EXPECT_FALSE(alone.empty()) << name << " read without an error";
+    EXPECT_EQ(error_of(path, &cache), alone);
+  }
   fs::remove_all(dir);
 }

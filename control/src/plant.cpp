@@ -169,6 +169,11 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
   }
 }
 
+PhotoemissionPlant::PhotoemissionPlant(const PhotoemissionPlant& same, Environment env) : PhotoemissionPlant(same) {
+  env_ = std::move(env);
+  g_per_s_ = mV_per_s_per_e_per_s() * environment().charging_slope_e_per_s_per_V * kV;
+}
+
 PhotoemissionPlant::ModeRate PhotoemissionPlant::mode_rate_per_W(int mode, double v, bool with_bias) const {
   const ModeTable& t = tab_[mode];
   if (tabulated_) {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
 #include <sstream>
 
 #include "photocharge/io/absorption_io.hpp"
@@ -175,7 +176,7 @@ double read_environment(const TomlReader& root, const std::string& base, control
 
 /// [plant]: builds the plant (unless only validating); the model a controller assumes by default.
 void read_plant_table(const TomlReader& root, const std::string& base, bool open_references, const control::Environment& env,
-                      double bias_sensitivity, Scenario& sc, double& nominal_A, double& nominal_B) {
+                      double bias_sensitivity, Scenario& sc, double& nominal_A, double& nominal_B, PlantCache* cache) {
   auto tp = root.table("plant");
   if (!tp) throw root.error_here("missing required table [plant]");
   sc.plant_model = tp->string_or("model", "linear");
@@ -195,22 +196,43 @@ void read_plant_table(const TomlReader& root, const std::string& base, bool open
   } else if (sc.plant_model == "photoemission") {
     const std::string abs = resolve(base, tp->string("absorption"));
     const std::string em = resolve(base, tp->string("emission"));
-    const AbsorptionTable table = read_absorption(abs);
-    emission::EmissionConfig ec = read_emission_config(em, table);
-    if (tp->has("capacitance")) {
-      const SensorCapacitance cap = read_capacitance(resolve(base, tp->string("capacitance")));
-      if (auto w = apply_capacitance(ec, cap, em)) sc.warnings.push_back(*w);
-    }
-    const double bias = tp->number_or("bias_V", ec.bias_V);
+    const std::string cap = tp->has("capacitance") ? resolve(base, tp->string("capacitance")) : std::string();
+    const std::optional<double> bias_given = tp->has("bias_V") ? std::optional<double>(tp->number("bias_V")) : std::nullopt;
     const double pmax = tp->number("max_power_nW");
     if (!(pmax > 0)) throw tp->error("max_power_nW", "must be positive");
-    std::shared_ptr<const emission::PhotoemissionModel> model;
-    try {
-      model = std::make_shared<const emission::PhotoemissionModel>(table, ec);
-      sc.plant = std::make_unique<control::PhotoemissionPlant>(model, bias, pmax * units::nW, env);
-    } catch (const InputError& e) {
-      throw tp->error("absorption", e.what());
+    // The model and its plant (the environment this scenario's), with the warnings they gave.
+    auto build = [&]() -> std::shared_ptr<const PlantCache::Entry> {
+      auto entry = std::make_shared<PlantCache::Entry>();
+      const AbsorptionTable table = read_absorption(abs);
+      emission::EmissionConfig ec = read_emission_config(em, table);
+      if (!cap.empty()) {
+        const SensorCapacitance c = read_capacitance(cap);
+        if (auto w = apply_capacitance(ec, c, em)) entry->warnings.push_back(*w);
+      }
+      try {
+        auto model = std::make_shared<const emission::PhotoemissionModel>(table, ec);
+        entry->plant = std::make_shared<const control::PhotoemissionPlant>(model, bias_given.value_or(ec.bias_V), pmax * units::nW, env);
+      } catch (const InputError& e) {
+        throw tp->error("absorption", e.what());
+      }
+      return entry;
+    };
+    std::shared_ptr<const PlantCache::Entry> entry;
+    if (cache) {
+      // The files as the file system names them, and the settings exactly.
+      auto canonical = [](const std::string& f) {
+        std::error_code err;
+        const fs::path c = fs::weakly_canonical(f, err);
+        return err ? f : c.string();
+      };
+      char num[64];
+      std::snprintf(num, sizeof num, "%a %a", bias_given.value_or(std::nan("")), pmax);
+      entry = cache->get(canonical(abs) + '\n' + canonical(em) + '\n' + (cap.empty() ? cap : canonical(cap)) + '\n' + num, build);
+    } else {
+      entry = build();
     }
+    sc.plant = std::make_unique<control::PhotoemissionPlant>(*entry->plant, env);
+    sc.warnings.insert(sc.warnings.end(), entry->warnings.begin(), entry->warnings.end());
     nominal_A = 0;
     nominal_B = 1;
   } else {
@@ -332,11 +354,38 @@ void read_controllers(const TomlReader& root, const std::string& base, bool open
 
 }  // namespace
 
-Scenario read_scenario(const std::string& path, bool open_references) {
-  return read_scenario(parse_toml_file(path), path, fs::path(path).parent_path().string(), open_references);
+std::shared_ptr<const PlantCache::Entry> PlantCache::get(const std::string& key, const std::function<std::shared_ptr<const Entry>()>& build) {
+  std::shared_future<std::shared_ptr<const Entry>> pending;
+  std::promise<std::shared_ptr<const Entry>> mine;
+  {
+    const std::lock_guard<std::mutex> lock(mu_);
+    const auto it = entries_.find(key);
+    if (it != entries_.end()) pending = it->second;
+    else entries_.emplace(key, mine.get_future().share());
+  }
+  if (pending.valid()) {
+    std::shared_ptr<const Entry> e = pending.get();  // null: that build failed
+    return e ? e : build();
+  }
+  try {
+    std::shared_ptr<const Entry> e = build();
+    mine.set_value(e);
+    return e;
+  } catch (...) {
+    {
+      const std::lock_guard<std::mutex> lock(mu_);
+      entries_.erase(key);
+    }
+    mine.set_value(nullptr);
+    throw;
+  }
 }
 
-Scenario read_scenario(const toml::table& doc, const std::string& path, const std::string& base, bool open_references) {
+Scenario read_scenario(const std::string& path, bool open_references, PlantCache* cache) {
+  return read_scenario(parse_toml_file(path), path, fs::path(path).parent_path().string(), open_references, cache);
+}
+
+Scenario read_scenario(const toml::table& doc, const std::string& path, const std::string& base, bool open_references, PlantCache* cache) {
   TomlReader root(doc, path);
   root.limit_magnitude(1e12);  // gains, rates, noise: beyond this a finite input overflows the loop
   Scenario sc;
@@ -348,7 +397,7 @@ Scenario read_scenario(const toml::table& doc, const std::string& path, const st
   control::Environment env;
   const double bias_sensitivity = read_environment(root, base, sim, env);
   double nominal_A = 0, nominal_B = 1;
-  read_plant_table(root, base, open_references, env, bias_sensitivity, sc, nominal_A, nominal_B);
+  read_plant_table(root, base, open_references, env, bias_sensitivity, sc, nominal_A, nominal_B, cache);
   read_controllers(root, base, open_references, sim, nominal_A, nominal_B, sc);
   if (auto te = root.table("ensemble")) {
     const long long n = te->integer("seeds");

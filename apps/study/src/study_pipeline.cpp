@@ -409,12 +409,14 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
   io::make_directory((dir / f.scenarios).string());
   for (const ScenarioSource* s : scenarios)
     io::write_atomic((dir / f.scenarios / (s->name + ".toml")).string(), scenario_text(*s, c, "../absorption.json", f.emission, f.plant, duration_override));
-  // Read on the worker threads (a photoemission plant tabulates its modes: 0.1-0.2 s each); the
+  // Read on the worker threads (a photoemission plant builds its model and tabulates its modes:
+  // 0.2-0.4 s; the scenarios that name the same plant files share them through the cache); the
   // failure of the first bad file in the list is the one reported, whatever the threads.
   const std::size_t threads = c.threads > 0 ? static_cast<std::size_t>(c.threads) : std::max(1u, std::thread::hardware_concurrency());
   std::vector<io::Scenario> parsed(scenarios.size());
+  io::PlantCache plants;
   parallel_indices(scenarios.size(), static_cast<int>(threads), [&](std::size_t i) {
-    parsed[i] = io::read_scenario((dir / f.scenarios / (scenarios[i]->name + ".toml")).string());
+    parsed[i] = io::read_scenario((dir / f.scenarios / (scenarios[i]->name + ".toml")).string(), true, &plants);
   });
   std::vector<std::size_t> order(scenarios.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;

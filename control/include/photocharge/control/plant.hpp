@@ -183,6 +183,9 @@ class PhotoemissionPlant final : public Plant {
   /// every call (the reference the tables are tested against).
   PhotoemissionPlant(std::shared_ptr<const emission::PhotoemissionModel> model, double bias_V, double max_power_W, Environment env,
                      bool tabulate = true);
+  /// The same model, bias, power cap, modes and tables as `same` under another environment (no
+  /// tabulation: the tables do not depend on the environment).
+  PhotoemissionPlant(const PhotoemissionPlant& same, Environment env);
   void actuate_into(double t, double u, double measured_mV, Actuation& out) const override;
   using Plant::derivative;
   double derivative(const TimeTerms& tt, double v_mV, const Actuation& a, const PlantNoise& n) const override;

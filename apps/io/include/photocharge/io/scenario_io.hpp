@@ -1,9 +1,14 @@
 #pragma once
 // SCENARIO.toml (DESIGN.md): reader into the control module's plain structs, and the outputs
 // timeseries.csv / metrics.json.
+#include <functional>
+#include <future>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 #include <toml++/toml.h>
 
 #include "photocharge/control/simulator.hpp"
@@ -21,13 +26,36 @@ struct Scenario {
   int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations with seeds seed, seed + 1, ...
 };
 
+/// The photoemission plants built while reading a set of scenarios whose plant files do not change
+/// meanwhile (a study's scenario pass): a scenario that names the same absorption, emission and
+/// capacitance files, bias and power cap as an earlier one gets that plant's model, modes and
+/// mode tables under its own environment, and its warnings, without reading or tabulating them
+/// again. Safe to share between threads.
+class PlantCache {
+ public:
+  struct Entry {
+    std::shared_ptr<const control::PhotoemissionPlant> plant;
+    std::vector<std::string> warnings;
+  };
+  /// The entry for key: the first caller builds it, a caller that comes while it is being built
+  /// waits for it. A build that throws leaves no entry (its error is the builder's own; a waiter
+  /// builds for itself and meets its own).
+  std::shared_ptr<const Entry> get(const std::string& key, const std::function<std::shared_ptr<const Entry>()>& build);
+
+ private:
+  std::mutex mu_;
+  std::map<std::string, std::shared_future<std::shared_ptr<const Entry>>> entries_;
+};
+
 /// Reads and validates a scenario; relative paths are against its folder. Throws InputError.
 /// With open_references false, the files it names (absorption, emission, plant.json) are not
-/// read and no plant is built: a study checks its scenarios before the files exist.
-Scenario read_scenario(const std::string& path, bool open_references = true);
+/// read and no plant is built: a study checks its scenarios before the files exist. With a
+/// cache, a photoemission plant comes from it when it holds one for the same files and settings.
+Scenario read_scenario(const std::string& path, bool open_references = true, PlantCache* cache = nullptr);
 /// The same from a parsed document (the Python module's dicts): `name` stands for the file in
 /// messages, relative paths are against base_dir.
-Scenario read_scenario(const toml::table& doc, const std::string& name, const std::string& base_dir, bool open_references = true);
+Scenario read_scenario(const toml::table& doc, const std::string& name, const std::string& base_dir, bool open_references = true,
+                       PlantCache* cache = nullptr);
 
 std::string timeseries_csv(const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers);
 nlohmann::json metrics_json(const control::SimulationResult& r, const Scenario& s, double wall_time_s);
