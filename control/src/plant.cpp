@@ -240,6 +240,28 @@ double PhotoemissionPlant::actuator_rate(const TimeTerms& tt, double v_mV, const
   return tt.actuator_scale * a.power_W * mode_rate_per_W(a.mode, v_mV * kV, false).rate * mV_per_s_per_e_per_s();
 }
 
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"  // T = lanes::vd only inside the lane members below
+template <class T>
+T PhotoemissionPlant::linearised_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, T v, double h, T r0, T s0, T b0,
+                                     T charging) const {
+  // dV/dt = a_t + c_t (x - v) within the step (the photocurrent to first order about v, the
+  // environment affine in V): a_t = scale_t (r0 + b0) + environment_rate(t, v), c_t = scale_t s0 + g.
+  const double g = g_per_s_;  // the environment's V_TM slope, 1/s
+  const T ev = mV_per_s_per_e_per_s() * (environment().charging_slope_e_per_s_per_V * v * kV + charging);
+  const T a0 = t0.actuator_scale * (r0 + b0) + (t0.environment_mV_per_s + ev);
+  const T ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);
+  const T a1 = t1.actuator_scale * (r0 + b0) + (t1.environment_mV_per_s + ev);
+  const T ch = th.actuator_scale * s0 + g, c1 = t1.actuator_scale * s0 + g;
+  // The four stages k1 = a0, k2 = ah + q k1, k3 = ah + q k2, k4 = a1 + w k3 (q = h ch / 2,
+  // w = h c1) summed as (a0 + 2 ah + a1 + 2 q a0) + (2 + w) k3 with k3 = ah (1 + q) + q^2 a0: the
+  // same polynomial, fewer operations deep (the step is the loop's critical path).
+  const T q = 0.5 * h * ch, w = h * c1;
+  const T k3 = ah * (1 + q) + (q * q) * a0;
+  return v + h / 6 * (((a0 + a1) + 2 * (ah + q * a0)) + (2 + w) * k3);
+}
+#pragma GCC diagnostic pop
+
 double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, double v, double h,
                                     const Actuation& a, const PlantNoise& n) const {
   if (a.mode < 0 || a.power_W <= 0) return Plant::rk4_step(t0, th, t1, v, h, a, n);
@@ -250,20 +272,7 @@ double PhotoemissionPlant::rk4_step(const TimeTerms& t0, const TimeTerms& th, co
   const double s0 = mr.slope * k * kV;   // 1/s
   // The bias noise through the bias slope at the step's start, like the V_TM slope (derivative()).
   const double b0 = n.bias_V != 0 ? mr.bias_slope * k * n.bias_V : 0.0;  // mV/s
-  // dV/dt = a_t + c_t (x - v) within the step (the photocurrent to first order about v, the
-  // environment affine in V): a_t = scale_t (r0 + b0) + environment_rate(t, v), c_t = scale_t s0 + g.
-  const double g = g_per_s_;  // the environment's V_TM slope, 1/s
-  const double ev = mV_per_s_per_e_per_s() * (environment().charging_slope_e_per_s_per_V * v * kV + n.charging_e_per_s);
-  const double a0 = t0.actuator_scale * (r0 + b0) + (t0.environment_mV_per_s + ev);
-  const double ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);
-  const double a1 = t1.actuator_scale * (r0 + b0) + (t1.environment_mV_per_s + ev);
-  const double ch = th.actuator_scale * s0 + g, c1 = t1.actuator_scale * s0 + g;
-  // The four stages k1 = a0, k2 = ah + q k1, k3 = ah + q k2, k4 = a1 + w k3 (q = h ch / 2,
-  // w = h c1) summed as (a0 + 2 ah + a1 + 2 q a0) + (2 + w) k3 with k3 = ah (1 + q) + q^2 a0: the
-  // same polynomial, fewer operations deep (the step is the loop's critical path).
-  const double q = 0.5 * h * ch, w = h * c1;
-  const double k3 = ah * (1 + q) + (q * q) * a0;
-  return v + h / 6 * (((a0 + a1) + 2 * (ah + q * a0)) + (2 + w) * k3);
+  return linearised_rk4(t0, th, t1, v, h, r0, s0, b0, n.charging_e_per_s);
 }
 
 double PhotoemissionPlant::derivative(const TimeTerms& tt, double v, const Actuation& a, const PlantNoise& n) const {
@@ -384,15 +393,7 @@ vd PhotoemissionPlant::rk4_lanes(const TimeTerms& t0, const TimeTerms& th, const
     const vd r0 = mr.rate * k;
     const vd s0 = mr.slope * k * kV;
     const vd b0 = bias ? mr.bias_slope * k * bias_V : vd{};
-    const double g = g_per_s_;
-    const vd ev = mV_per_s_per_e_per_s() * (environment().charging_slope_e_per_s_per_V * v * kV + charging);
-    const vd a0 = t0.actuator_scale * (r0 + b0) + (t0.environment_mV_per_s + ev);
-    const vd ah = th.actuator_scale * (r0 + b0) + (th.environment_mV_per_s + ev);
-    const vd a1 = t1.actuator_scale * (r0 + b0) + (t1.environment_mV_per_s + ev);
-    const vd ch = th.actuator_scale * s0 + g, c1 = t1.actuator_scale * s0 + g;
-    const vd q = 0.5 * h * ch, w = h * c1;
-    const vd k3 = ah * (1 + q) + (q * q) * a0;
-    on_step = v + h / 6 * (((a0 + a1) + 2 * (ah + q * a0)) + (2 + w) * k3);
+    on_step = linearised_rk4(t0, th, t1, v, h, r0, s0, b0, charging);
   }
   return on ? on_step : off_step;
 }

@@ -57,7 +57,10 @@ fs::path prepare_results_folder(const fs::path& shown) {
 void move_into_place(const fs::path& staging, const fs::path& final_out) {
   const io::CommitSection hold;  // a stop waits until both renames are done
   std::error_code ec;
-  const fs::path old = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".old");
+  std::string hidden = ".";  // appended, not "." + string&& (GCC 12's -Wrestrict false positive)
+  hidden += final_out.filename().string();
+  hidden += ".pc" + std::to_string(::getpid()) + ".old";
+  const fs::path old = final_out.parent_path() / hidden;
   const bool had = fs::exists(final_out, ec);
   if (had) {
     fs::remove_all(old, ec);
@@ -185,8 +188,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
 
   // Report, from the data written above.
   Timer tr;
-  ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces, warnings_since(warnings_mark)};
-  ri.figure_dir = out / "figures";
+  ReportInputs ri{study_path, c, o, all, stages, figures, figure_note, sweep.csv, sweep.notes, 1 + sweep.traces, warnings_since(warnings_mark),
+                  out / "figures"};
   std::string report = report_markdown(ri);
   stages.push_back({"report", tr.s()});
   const json sj = study_json(ri, total.s());

@@ -463,7 +463,9 @@ std::string sweep_reading(const ReportInputs& in) {
     std::string where, v;
     std::size_t n = 0;
     for (const auto& row : rows) {
-      const std::string b = ";" + cell(row, best) + ";";
+      std::string b = ";";  // appended, not ";" + string&& (GCC 12's -Wrestrict false positive)
+      b += cell(row, best);
+      b += ";";
       if (b.find(";" + crit + ";") == std::string::npos) continue;
       if (++n > 5) continue;
       std::string values;

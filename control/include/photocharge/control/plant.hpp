@@ -269,6 +269,11 @@ class PhotoemissionPlant final : public Plant {
   lanes::vd environment_rate_lanes(const TimeTerms& tt, lanes::vd v_mV, lanes::vd charging_e_per_s) const {
     return tt.environment_mV_per_s + mV_per_s_per_e_per_s_ * (env_.charging_slope_e_per_s_per_V * v_mV / 1e3 + charging_e_per_s);
   }
+  /// rk4_step's step with the LED on, for T = double or lanes::vd: the photocurrent r0 (mV/s), its
+  /// V_TM slope s0 (1/s) and bias-noise term b0 (mV/s) at the step's start, the charging noise in e/s.
+  template <class T>
+  T linearised_rk4(const TimeTerms& t0, const TimeTerms& th, const TimeTerms& t1, T v_mV, double h_s, T r0, T s0, T b0,
+                   T charging_e_per_s) const;
 #pragma GCC diagnostic pop
   /// mode_rate_per_W for a step's actuation, reusing the actuation's own lookup where it applies.
   ModeRate step_rate(const Actuation& a, double v_V, bool with_bias_slope) const;
