@@ -2,7 +2,9 @@
 // coefficients (eqs. 4-7), numerical integration of eqs. 1-3, the equilibrium finder.
 #include <gtest/gtest.h>
 
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <numbers>
 
 #include "photocharge/emission/escape.hpp"
@@ -197,6 +199,47 @@ TEST(Model, SlopesMatchFiniteDifferences) {
         EXPECT_NEAR(model.rate_slope_bias(0, P, bias, v), fd_b, 1e-4 * scale) << bias << " " << v;
       }
   }
+}
+
+TEST(Model, RateAndSlopesInOnePassEqualTheThreeMembersBitForBit) {
+  // Every kind of channel sum: dc (with and without a pulse's duty), phase-averaged under the
+  // injection, and tabulated (the Fowler-DuBridge energies), under both couplings.
+  const AbsorptionTable t = crafted_table();
+  std::vector<EmissionConfig> configs;
+  for (TmCoupling coupling : {TmCoupling::none, TmCoupling::capacitive})
+    for (double injection : {0.0, 5.0})
+      for (EnergyDistribution energy : {EnergyDistribution::triangular, EnergyDistribution::uniform, EnergyDistribution::fowler_dubridge}) {
+        EmissionConfig c = crafted_config();
+        c.tm_coupling = coupling;
+        c.injection_amplitude_V = injection;
+        c.test_mass.energy_distribution = c.housing.energy_distribution = energy;
+        configs.push_back(c);
+      }
+  EmissionConfig pulsed = crafted_config();
+  pulsed.injection_amplitude_V = 0;
+  pulsed.source_pulse["led"] = PhaseWindow{30.0, 0.4};
+  configs.push_back(pulsed);
+  const auto bits = [](double x) { return std::bit_cast<std::uint64_t>(x); };
+  long compared = 0;
+  for (const EmissionConfig& c : configs) {
+    const PhotoemissionModel model(t, c);
+    for (double bias : {-1.0, 1.0, 2.5}) {
+      std::vector<double> vs;
+      for (double v = -3; v <= 3; v += 0.0137) vs.push_back(v);
+      for (double corner : model.rate_corners_V(0, bias))
+        for (double d : {-1e-9, 0.0, 1e-9}) vs.push_back(corner + d);
+      for (double v : vs)
+        for (bool with_bias : {false, true}) {
+          const double P = 10e-9;
+          const auto r = model.rate_and_slopes(0, P, bias, v, with_bias);
+          ASSERT_EQ(bits(r.rate_e_per_s), bits(model.rate_e_per_s(0, P, bias, v))) << bias << " " << v;
+          ASSERT_EQ(bits(r.slope_vtm_e_per_s_per_V), bits(model.rate_slope_vtm(0, P, bias, v))) << bias << " " << v;
+          ASSERT_EQ(bits(r.slope_bias_e_per_s_per_V), bits(with_bias ? model.rate_slope_bias(0, P, bias, v) : 0.0)) << bias << " " << v;
+          ++compared;
+        }
+    }
+  }
+  EXPECT_GT(compared, 10000);
 }
 
 TEST(Model, InjectionAveragingMatchesBruteForceOverPhase) {

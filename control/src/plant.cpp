@@ -148,9 +148,10 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
     std::vector<double> r(n), sl(n), sb(n);  // per W at the nodes: rate, d rate / d V_TM, d rate / d bias
     for (std::size_t i = 0; i < n; ++i) {
       const double v = t.lo + t.h * static_cast<double>(i);
-      r[i] = model_->rate_e_per_s(m.source, 1.0, m.bias_V, v);
-      sl[i] = model_->rate_slope_vtm(m.source, 1.0, m.bias_V, v);
-      sb[i] = model_->rate_slope_bias(m.source, 1.0, m.bias_V, v);
+      const auto rs = model_->rate_and_slopes(m.source, 1.0, m.bias_V, v, true);
+      r[i] = rs.rate_e_per_s;
+      sl[i] = rs.slope_vtm_e_per_s_per_V;
+      sb[i] = rs.slope_bias_e_per_s_per_V;
     }
     // Hermite basis on (g0, d0, g1, d1) with d = h * slope, as a polynomial in u.
     t.cells.resize(n - 1);
@@ -193,8 +194,8 @@ PhotoemissionPlant::ModeRate PhotoemissionPlant::mode_rate_per_W(int mode, doubl
     }
   }
   const Mode& m = mode == 0 ? pos_ : neg_;
-  return {model_->rate_e_per_s(m.source, 1.0, m.bias_V, v), model_->rate_slope_vtm(m.source, 1.0, m.bias_V, v),
-          with_bias ? model_->rate_slope_bias(m.source, 1.0, m.bias_V, v) : 0.0};
+  const auto r = model_->rate_and_slopes(m.source, 1.0, m.bias_V, v, with_bias);
+  return {r.rate_e_per_s, r.slope_vtm_e_per_s_per_V, r.slope_bias_e_per_s_per_V};
 }
 
 PhotoemissionPlant::ModeRate PhotoemissionPlant::step_rate(const Actuation& a, double v_V, bool with_bias_slope) const {

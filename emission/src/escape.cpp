@@ -279,6 +279,14 @@ double EscapeSum::slope(double B) const {
   return q.c1 + 2 * B * q.c2;
 }
 
+void EscapeSum::value_and_slope(double B, double& value, double& slope) const {
+  value = slope = 0;
+  if (q_.empty()) return;
+  const Quadratic& q = q_[locate(B)];
+  value = q.c0 + B * (q.c1 + B * q.c2);
+  slope = q.c1 + 2 * B * q.c2;
+}
+
 Quadratic EscapeSum::piece(double B) const { return q_.empty() ? Quadratic{} : q_[locate(B)]; }
 
 double HermiteNodes::value(double x) const {
@@ -300,6 +308,23 @@ double HermiteNodes::slope(double x) const {
   const double s = t - static_cast<double>(i);
   const double s2 = s * s;
   return ((6 * s2 - 6 * s) * g[i] + (-6 * s2 + 6 * s) * g[i + 1]) / h + (3 * s2 - 4 * s + 1) * d[i] + (3 * s2 - 2 * s) * d[i + 1];
+}
+
+void HermiteNodes::value_and_slope(double x, double& value, double& slope) const {
+  value = slope = 0;
+  if (g.empty()) return;
+  // value() and slope() term by term.
+  const double t = (x - lo) / h;
+  if (t <= 0) {
+    value = below;
+    return;
+  }
+  if (t >= static_cast<double>(g.size() - 1)) return;
+  const std::size_t i = static_cast<std::size_t>(t);
+  const double s = t - static_cast<double>(i);
+  const double s2 = s * s, s3 = s2 * s;
+  value = (2 * s3 - 3 * s2 + 1) * g[i] + (s3 - 2 * s2 + s) * h * d[i] + (-2 * s3 + 3 * s2) * g[i + 1] + (s3 - s2) * h * d[i + 1];
+  slope = ((6 * s2 - 6 * s) * g[i] + (-6 * s2 + 6 * s) * g[i + 1]) / h + (3 * s2 - 4 * s + 1) * d[i] + (3 * s2 - 2 * s) * d[i + 1];
 }
 
 double HermiteNodes::curvature(double x) const {
@@ -506,6 +531,22 @@ double ChannelEscape::slope(double B) const {
     case Kind::tabulated: return tab_.slope(B);
   }
   return 0;
+}
+
+void ChannelEscape::value_and_slope(double B, double& value, double& slope) const {
+  switch (kind_) {
+    case Kind::dc:
+      dc_.value_and_slope(B, value, slope);
+      value *= duty_;
+      slope *= duty_;
+      return;
+    case Kind::ac: ac_.value_and_slope(B, value, slope); return;
+    case Kind::tabulated:
+      value = tab_.value(B);
+      slope = tab_.slope(B);
+      return;
+  }
+  value = slope = 0;
 }
 
 Quadratic ChannelEscape::piece(double B) const {

@@ -338,6 +338,28 @@ double PhotoemissionModel::rate_slope_bias(int s, double P, double bias, double 
   return P * total;
 }
 
+PhotoemissionModel::RateAndSlopes PhotoemissionModel::rate_and_slopes(int s, double P, double bias, double vtm0, bool with_bias) const {
+  if (traced_)
+    return {rate_e_per_s(s, P, bias, vtm0), rate_slope_vtm(s, P, bias, vtm0), with_bias ? rate_slope_bias(s, P, bias, vtm0) : 0.0};
+  // The three members' sums, each in its own order, from one evaluation per channel.
+  double rate = 0, slope = 0, bias_slope = 0;
+  const double vtm = vtm0 + tm_offset(bias);
+  for (const Channel& ch : channels_) {
+    const double dv = vtm - ch.bias_sign * bias - ch.dc_V;
+    double tv, ts, hv, hs;
+    ch.tm_escape[s].value_and_slope(dv, tv, ts);
+    ch.housing_escape[s].value_and_slope(-dv, hv, hs);
+    rate += tv - hv;
+    const double d = ts + hs;
+    slope += d;
+    if (with_bias) {
+      const double ddv = offset_per_bias_ - ch.bias_sign;
+      if (ddv != 0) bias_slope += ddv * d;
+    }
+  }
+  return {P * rate, P * slope, with_bias ? P * bias_slope : 0.0};
+}
+
 Linearization PhotoemissionModel::linearize(int s, double P, double bias, double v0) const {
   Linearization L;
   const double k = units::elementary_charge_C / capacitance_F_;

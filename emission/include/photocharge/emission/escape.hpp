@@ -84,6 +84,8 @@ class EscapeSum {
   EscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec);
   double value(double B) const;
   double slope(double B) const;
+  /// value(B) and slope(B) from one search, the same numbers.
+  void value_and_slope(double B, double& value, double& slope) const;
   Quadratic piece(double B) const;  ///< the summed local quadratic at B
   bool empty() const { return q_.empty(); }
 
@@ -100,6 +102,8 @@ struct HermiteNodes {
   std::vector<double> g, d;
   double value(double x) const;
   double slope(double x) const;
+  /// value(x) and slope(x) from one cell look-up, the same numbers.
+  void value_and_slope(double x, double& value, double& slope) const;
   double curvature(double x) const;
 };
 
@@ -115,6 +119,7 @@ class PhaseAveragedEscapeSum {
                          const PhaseWindow& window, double step_eV = 1e-3);
   double value(double b0) const { return t_.value(b0); }
   double slope(double b0) const { return t_.slope(b0); }
+  void value_and_slope(double b0, double& value, double& slope) const { t_.value_and_slope(b0, value, slope); }
 
  private:
   HermiteNodes t_;
@@ -151,6 +156,8 @@ class ChannelEscape {
                 const PhaseWindow& window);
   double value(double B) const;
   double slope(double B) const;
+  /// value(B) and slope(B) from one search, the same numbers.
+  void value_and_slope(double B, double& value, double& slope) const;
   /// The local quadratic of the dc escape (the seed's eqs. 4-7; the duty times the pieces for a pulse).
   Quadratic piece(double B) const;
 

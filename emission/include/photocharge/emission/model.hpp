@@ -156,6 +156,12 @@ class PhotoemissionModel {
   /// d rate / d V_TM and d rate / d bias, in e/s per V.
   double rate_slope_vtm(int source, double power_W, double bias_V, double vtm_V) const;
   double rate_slope_bias(int source, double power_W, double bias_V, double vtm_V) const;
+  struct RateAndSlopes {
+    double rate_e_per_s = 0, slope_vtm_e_per_s_per_V = 0, slope_bias_e_per_s_per_V = 0;
+  };
+  /// rate_e_per_s, rate_slope_vtm and (with_bias_slope; else 0) rate_slope_bias in one pass over
+  /// the channels: the same numbers as the three calls, bit for bit.
+  RateAndSlopes rate_and_slopes(int source, double power_W, double bias_V, double vtm_V, bool with_bias_slope) const;
   Linearization linearize(int source, double power_W, double bias_V, double vtm0_V) const;
 
   /// Potentials vtm_V at which the rate of (source, bias) is least smooth: where a channel
