@@ -117,6 +117,44 @@ TEST(Escape, PhaseAverageIsExact) {
       }
 }
 
+TEST(Escape, PhaseAveragedSumsSharingTheirBinsNodesEqualSumsBuiltAloneBitForBit) {
+  // Sums that share bins (same E_max, amplitude of either sign, spec, window, grid) and sums that
+  // do not (another amplitude, another lit set and so another grid, a pulse, the uniform law),
+  // built through one PhaseAverageNodes in an order that reuses entries, against each built alone.
+  struct Case {
+    std::vector<double> w, E;
+    EscapeSpec spec;
+    double a;
+    PhaseWindow window;
+  };
+  const EscapeSpec tri{EnergyDistribution::triangular, AngularDistribution::normal, 0.2};
+  const EscapeSpec uni{EnergyDistribution::uniform, AngularDistribution::normal, 0.2};
+  const std::vector<double> E = {0.6, 0.76, 0.9};
+  const std::vector<Case> cases = {
+      {{1.0, 2.0, 0.5}, E, tri, 5.0, {}},        {{0.3, 0.0, 7.0}, E, tri, -5.0, {}},      {{2.0, 1.0, 0.25}, E, tri, -5.0, {}},
+      {{1.0, 2.0, 0.0}, E, tri, 5.0, {}},        {{1.0, 2.0, 0.5}, E, tri, 1.5, {}},       {{1.0, 2.0, 0.5}, E, tri, 5.0, {40.0, 0.3}},
+      {{1.0, 2.0, 0.5}, E, tri, -5.0, {40.0, 0.3}}, {{1.0, 2.0, 0.5}, E, tri, 5.0, {130.0, 0.3}}, {{1.0, 2.0, 0.5}, E, uni, 5.0, {}},
+      {{4.0, 1.0, 3.0}, E, uni, -5.0, {}}};
+  PhaseAverageNodes nodes;
+  const auto bits = [](double x) { return std::bit_cast<std::uint64_t>(x); };
+  for (int pass = 0; pass < 2; ++pass)  // the second pass finds every bin in the cache
+    for (std::size_t k = 0; k < cases.size(); ++k) {
+      const Case& c = cases[k];
+      const PhaseAveragedEscapeSum shared(c.w, c.E, c.spec, c.a, c.window, 1e-3, &nodes), alone(c.w, c.E, c.spec, c.a, c.window);
+      for (double B = -7; B < 7; B += 0.00731) {
+        ASSERT_EQ(bits(shared.value(B)), bits(alone.value(B))) << k << " " << B;
+        ASSERT_EQ(bits(shared.slope(B)), bits(alone.slope(B))) << k << " " << B;
+      }
+    }
+  // Against the terms: the shared sums are the sums (not merely equal to one another).
+  const PhaseAveragedEscapeSum avg(cases[2].w, E, tri, -5.0, {}, 1e-3, &nodes);
+  for (double B = -6; B < 6; B += 0.0731) {
+    double va = 0;
+    for (int b = 0; b < 3; ++b) va += cases[2].w[b] * escape_fraction_phase_average(B, 5.0, E[b], 0.2);
+    EXPECT_NEAR(avg.value(B), va, 1e-6 * 3.25) << B;
+  }
+}
+
 TEST(Escape, SumsMatchTheirTerms) {
   const std::vector<double> w = {1.0, 2.0, 0.5}, E = {0.6, 0.76, 0.9};
   const double m = 0.2, a = 5.0;

@@ -341,7 +341,7 @@ PhaseAveragedEscapeSum::PhaseAveragedEscapeSum(const std::vector<double>& w, con
     : PhaseAveragedEscapeSum(w, E, EscapeSpec{EnergyDistribution::triangular, AngularDistribution::normal, m}, a, PhaseWindow{}, step) {}
 
 PhaseAveragedEscapeSum::PhaseAveragedEscapeSum(const std::vector<double>& w, const std::vector<double>& E, const EscapeSpec& spec,
-                                               double a_signed, const PhaseWindow& window, double step) {
+                                               double a_signed, const PhaseWindow& window, double step, PhaseAverageNodes* nodes) {
   const double a = std::abs(a_signed);
   double emax = 0;
   for (std::size_t b = 0; b < w.size(); ++b) {
@@ -357,21 +357,29 @@ PhaseAveragedEscapeSum::PhaseAveragedEscapeSum(const std::vector<double>& w, con
   t_.d.resize(n);
   const bool seed = window.continuous() && spec.energy == EnergyDistribution::triangular;  // the seed's exact full-cycle formulas
   const std::vector<XInterval> ivs = seed ? std::vector<XInterval>{} : window_intervals(a_signed, window);
-  for (std::size_t i = 0; i < n; ++i) {
-    const double b0 = t_.lo + t_.h * static_cast<double>(i);
-    double g = 0, d = 0;
-    for (std::size_t b = 0; b < w.size(); ++b) {
-      if (w[b] == 0 || E[b] <= 0) continue;
-      if (seed) {
-        g += w[b] * escape_fraction_phase_average(b0, a, E[b], spec.peak_fraction);
-        d += w[b] * escape_fraction_slope_phase_average(b0, a, E[b], spec.peak_fraction);
-      } else {
-        g += w[b] * window_average(b0, a, E[b], spec, ivs, false);
-        d += w[b] * window_average(b0, a, E[b], spec, ivs, true);
-      }
+  // One bin's averages at every node (depending on a's sign only through the window's intervals).
+  const auto bin_values = [&](double e) {
+    PhaseAverageNodes::Values f{std::vector<double>(n), std::vector<double>(n)};
+    for (std::size_t i = 0; i < n; ++i) {
+      const double b0 = t_.lo + t_.h * static_cast<double>(i);
+      f.g[i] = seed ? escape_fraction_phase_average(b0, a, e, spec.peak_fraction) : window_average(b0, a, e, spec, ivs, false);
+      f.d[i] = seed ? escape_fraction_slope_phase_average(b0, a, e, spec.peak_fraction) : window_average(b0, a, e, spec, ivs, true);
     }
-    t_.g[i] = g;
-    t_.d[i] = d;
+    return f;
+  };
+  // Each node's sum over the lit bins in their order, as a node-by-node loop would add them.
+  std::fill(t_.g.begin(), t_.g.end(), 0.0);
+  std::fill(t_.d.begin(), t_.d.end(), 0.0);
+  for (std::size_t b = 0; b < w.size(); ++b) {
+    if (w[b] == 0 || E[b] <= 0) continue;
+    PhaseAverageNodes::Values own;
+    const PhaseAverageNodes::Values& f =
+        nodes ? nodes->get(E[b], seed ? a : a_signed, spec, window, t_.lo, t_.h, n, [&] { return bin_values(E[b]); })
+              : (own = bin_values(E[b]));
+    for (std::size_t i = 0; i < n; ++i) {
+      t_.g[i] += w[b] * f.g[i];
+      t_.d[i] += w[b] * f.d[i];
+    }
   }
 }
 
@@ -501,7 +509,7 @@ Quadratic TabulatedEscapeSum::piece(double B) const {
 }
 
 ChannelEscape::ChannelEscape(const std::vector<double>& w, const std::vector<double>& E, const EscapeSpec& spec, double a,
-                             const PhaseWindow& window) {
+                             const PhaseWindow& window, PhaseAverageNodes* nodes) {
   if (!spec.polynomial()) {
     kind_ = Kind::tabulated;
     tab_ = TabulatedEscapeSum(w, E, spec, a, window);
@@ -511,7 +519,7 @@ ChannelEscape::ChannelEscape(const std::vector<double>& w, const std::vector<dou
   dc_ = EscapeSum(w, E, spec);
   if (a != 0) {
     kind_ = Kind::ac;
-    ac_ = PhaseAveragedEscapeSum(w, E, spec, a, window);
+    ac_ = PhaseAveragedEscapeSum(w, E, spec, a, window, 1e-3, nodes);
   }
 }
 

@@ -192,7 +192,9 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
       }
     }
   }
-  // Escape sums per channel and source: weights = photons/J x QY, E_max = E_ph - phi.
+  // Escape sums per channel and source: weights = photons/J x QY, E_max = E_ph - phi (the bins'
+  // phase averages computed once for the sums that share them).
+  PhaseAverageNodes nodes;
   for (Channel& ch : channels_) {
     for (std::size_t s = 0; s < sources_.size(); ++s) {
       const auto& E = sources_[s].photon_energy_eV;
@@ -207,8 +209,8 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
         eh[b] = E[b] - ch.housing.work_function_eV;
       }
       // TM -> k sees B = dv + a sin(phase), k -> TM sees B = -dv - a sin(phase).
-      ch.tm_escape.emplace_back(wt, et, ch.tm_spec, ch.amplitude_V, sources_[s].pulse);
-      ch.housing_escape.emplace_back(wh, eh, ch.housing_spec, -ch.amplitude_V, sources_[s].pulse);
+      ch.tm_escape.emplace_back(wt, et, ch.tm_spec, ch.amplitude_V, sources_[s].pulse, &nodes);
+      ch.housing_escape.emplace_back(wh, eh, ch.housing_spec, -ch.amplitude_V, sources_[s].pulse, &nodes);
     }
   }
 }

@@ -13,6 +13,8 @@
 // (E = E_max = E_ph - phi, energies in eV). F is C^1; its phase average over B = b0 + a sin(phi)
 // (an electrode carrying a sinusoid) is computed exactly from the arcsine distribution.
 #include <cstddef>
+#include <map>
+#include <tuple>
 #include <vector>
 
 namespace photocharge::emission {
@@ -107,6 +109,32 @@ struct HermiteNodes {
   double curvature(double x) const;
 };
 
+/// One bin's phase-averaged escape fraction and its slope at the nodes of a PhaseAveragedEscapeSum,
+/// kept for the other sums of one model that share the bin's E_max, the amplitude, the spec, the
+/// window and the node grid (a model's channels and sides mostly do): each sum then adds the same
+/// numbers, so its nodes are bit for bit those computed alone. Not thread-safe: one per build.
+class PhaseAverageNodes {
+ public:
+  struct Values {
+    std::vector<double> g, d;
+  };
+  /// The values at b0_i = lo + h i, i < n, of the bin E_max = e_max_eV under amplitude a_eV (as the
+  /// sum passes it) and the window, computed by `fill` the first time.
+  template <class Fill>
+  const Values& get(double e_max_eV, double a_eV, const EscapeSpec& spec, const PhaseWindow& window, double lo, double h, std::size_t n,
+                    Fill&& fill) {
+    const Key key{e_max_eV, a_eV, static_cast<int>(spec.energy), static_cast<int>(spec.angle), spec.peak_fraction, spec.temperature_K,
+                  window.phase_deg, window.duty, lo, h, n};
+    auto it = cache_.find(key);
+    if (it == cache_.end()) it = cache_.emplace(key, fill()).first;
+    return it->second;
+  }
+
+ private:
+  using Key = std::tuple<double, double, int, int, double, double, double, double, double, double, std::size_t>;
+  std::map<Key, Values> cache_;
+};
+
 /// The sum phase-averaged over B = b0 + a sin(phi) (over the lit window of a pulsed LED): exact
 /// values and slopes at nodes every `step_eV` over the range where it varies, cubic Hermite in
 /// between (relative error ~1e-7 at 1 meV; constant and exact outside the range). Polynomial specs.
@@ -115,8 +143,9 @@ class PhaseAveragedEscapeSum {
   PhaseAveragedEscapeSum() = default;
   PhaseAveragedEscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, double m, double a_eV,
                          double step_eV = 1e-3);
+  /// nodes: the bins' node values shared with the model's other sums (null: computed here).
   PhaseAveragedEscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec, double a_eV,
-                         const PhaseWindow& window, double step_eV = 1e-3);
+                         const PhaseWindow& window, double step_eV = 1e-3, PhaseAverageNodes* nodes = nullptr);
   double value(double b0) const { return t_.value(b0); }
   double slope(double b0) const { return t_.slope(b0); }
   void value_and_slope(double b0, double& value, double& slope) const { t_.value_and_slope(b0, value, slope); }
@@ -153,7 +182,7 @@ class ChannelEscape {
  public:
   ChannelEscape() = default;
   ChannelEscape(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec, double a_eV,
-                const PhaseWindow& window);
+                const PhaseWindow& window, PhaseAverageNodes* nodes = nullptr);
   double value(double B) const;
   double slope(double B) const;
   /// value(B) and slope(B) from one search, the same numbers.
