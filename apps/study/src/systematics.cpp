@@ -19,7 +19,7 @@ using nlohmann::json;
 std::vector<Perturbation> perturbations(const SensorModel& m0, const SystematicsSpec& s) {
   std::vector<Perturbation> out;
   auto add = [&](const char* name, const char* variant, double value, auto&& edit) {
-    Perturbation p{name, variant, value, m0};
+    Perturbation p{name, variant, value, m0, std::nullopt};
     edit(p.model);
     out.push_back(std::move(p));
   };
