@@ -52,6 +52,32 @@ void BM_EmissionCurvePoints(benchmark::State& state) {
 }
 BENCHMARK(BM_EmissionCurvePoints);
 
+/// A photoemission model's build on the default sensor (its phase-averaged escape sums most of
+/// it), and a photoemission plant's (the model and its two mode tables).
+void BM_PhotoemissionModelBuild(benchmark::State& state) {
+  const AbsorptionTable& table = DefaultSensor::get().table;
+  for (auto _ : state) benchmark::DoNotOptimize(emission::PhotoemissionModel(table, paper_emission()));
+}
+BENCHMARK(BM_PhotoemissionModelBuild)->Unit(benchmark::kMillisecond);
+
+/// The rate and both slopes at one potential: three member calls (Arg 0) against one pass (Arg 1).
+void BM_EmissionRateAndSlopes(benchmark::State& state) {
+  const emission::PhotoemissionModel model(DefaultSensor::get().table, paper_emission());
+  double v = -5, sum = 0;
+  for (auto _ : state) {
+    if (state.range(0) == 0) {
+      sum += model.rate_e_per_s(0, 1.0, 1.0, v) + model.rate_slope_vtm(0, 1.0, 1.0, v) + model.rate_slope_bias(0, 1.0, 1.0, v);
+    } else {
+      const auto r = model.rate_and_slopes(0, 1.0, 1.0, v, true);
+      sum += r.rate_e_per_s + r.slope_vtm_e_per_s_per_V + r.slope_bias_e_per_s_per_V;
+    }
+    v = v > 5 ? -5 : v + 1e-5;
+  }
+  benchmark::DoNotOptimize(sum);
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_EmissionRateAndSlopes)->Arg(0)->Arg(1);
+
 control::SimulationConfig paper_config() {
   control::SimulationConfig c;
   c.duration_s = 9000;
@@ -196,6 +222,15 @@ void BM_PhotoemissionPlantNoisyEnsemble16(benchmark::State& state) {
   ensemble16(state, plant, paper_noisy_config(), paper_controllers(0.0, 1.0));
 }
 BENCHMARK(BM_PhotoemissionPlantNoisyEnsemble16)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
+
+void BM_PhotoemissionPlantBuild(benchmark::State& state) {
+  const AbsorptionTable& table = DefaultSensor::get().table;
+  for (auto _ : state) {
+    auto model = std::make_shared<const emission::PhotoemissionModel>(table, paper_emission());
+    benchmark::DoNotOptimize(control::PhotoemissionPlant(model, 1.0, 250e-9, variation()));
+  }
+}
+BENCHMARK(BM_PhotoemissionPlantBuild)->Unit(benchmark::kMillisecond);
 
 void BM_PhotoemissionPlantOneController(benchmark::State& state) {
   auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
