@@ -197,9 +197,15 @@ void BM_WhiteNoiseFillFour(benchmark::State& state) {
 }
 BENCHMARK(BM_WhiteNoiseFillFour)->Arg(0)->Arg(1);
 
-void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
+/// The default sensor's photoemission plant: the paper's emission, +-1 V bias, 250 nW LEDs, the
+/// paper's parameter variation.
+control::PhotoemissionPlant default_sensor_plant() {
   auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
-  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  return control::PhotoemissionPlant(model, 1.0, 250e-9, variation());
+}
+
+void BM_PhotoemissionPlant9000sThreeControllers(benchmark::State& state) {
+  const control::PhotoemissionPlant plant = default_sensor_plant();
   const auto cfg = paper_config();
   const auto ctrls = paper_controllers(0.0, 1.0);
   for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
@@ -209,32 +215,26 @@ BENCHMARK(BM_PhotoemissionPlant9000sThreeControllers)->Unit(benchmark::kSecond)-
 /// The same with the paper's noise, one realisation and a 16-seed ensemble (one seed at a time,
 /// Arg 0, against four seeds a pass in SIMD lanes, Arg 1).
 void BM_PhotoemissionPlantNoisy9000sThreeControllers(benchmark::State& state) {
-  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
-  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  const control::PhotoemissionPlant plant = default_sensor_plant();
   const auto cfg = paper_noisy_config();
   const auto ctrls = paper_controllers(0.0, 1.0);
   for (auto _ : state) benchmark::DoNotOptimize(control::simulate(plant, cfg, ctrls));
 }
 BENCHMARK(BM_PhotoemissionPlantNoisy9000sThreeControllers)->Unit(benchmark::kSecond)->Iterations(1);
 void BM_PhotoemissionPlantNoisyEnsemble16(benchmark::State& state) {
-  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
-  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  const control::PhotoemissionPlant plant = default_sensor_plant();
   ensemble16(state, plant, paper_noisy_config(), paper_controllers(0.0, 1.0));
 }
 BENCHMARK(BM_PhotoemissionPlantNoisyEnsemble16)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
 
 void BM_PhotoemissionPlantBuild(benchmark::State& state) {
-  const AbsorptionTable& table = DefaultSensor::get().table;
-  for (auto _ : state) {
-    auto model = std::make_shared<const emission::PhotoemissionModel>(table, paper_emission());
-    benchmark::DoNotOptimize(control::PhotoemissionPlant(model, 1.0, 250e-9, variation()));
-  }
+  DefaultSensor::get();  // the trace outside the timing
+  for (auto _ : state) benchmark::DoNotOptimize(default_sensor_plant());
 }
 BENCHMARK(BM_PhotoemissionPlantBuild)->Unit(benchmark::kMillisecond);
 
 void BM_PhotoemissionPlantOneController(benchmark::State& state) {
-  auto model = std::make_shared<const emission::PhotoemissionModel>(DefaultSensor::get().table, paper_emission());
-  const control::PhotoemissionPlant plant(model, 1.0, 250e-9, variation());
+  const control::PhotoemissionPlant plant = default_sensor_plant();
   const auto cfg = paper_config();
   const auto ctrls = paper_controllers(0.0, 1.0);
   const std::vector<control::ControllerConfig> one{ctrls[static_cast<std::size_t>(state.range(0))]};

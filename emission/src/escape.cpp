@@ -268,15 +268,15 @@ std::size_t EscapeSum::locate(double B) const {
 }
 
 double EscapeSum::value(double B) const {
-  if (q_.empty()) return 0;
-  const Quadratic& q = q_[locate(B)];
-  return q.c0 + B * (q.c1 + B * q.c2);
+  double v, s;
+  value_and_slope(B, v, s);
+  return v;
 }
 
 double EscapeSum::slope(double B) const {
-  if (q_.empty()) return 0;
-  const Quadratic& q = q_[locate(B)];
-  return q.c1 + 2 * B * q.c2;
+  double v, s;
+  value_and_slope(B, v, s);
+  return s;
 }
 
 void EscapeSum::value_and_slope(double B, double& value, double& slope) const {
@@ -290,30 +290,20 @@ void EscapeSum::value_and_slope(double B, double& value, double& slope) const {
 Quadratic EscapeSum::piece(double B) const { return q_.empty() ? Quadratic{} : q_[locate(B)]; }
 
 double HermiteNodes::value(double x) const {
-  if (g.empty()) return 0;
-  const double t = (x - lo) / h;
-  if (t <= 0) return below;
-  if (t >= static_cast<double>(g.size() - 1)) return 0;
-  const std::size_t i = static_cast<std::size_t>(t);
-  const double s = t - static_cast<double>(i);
-  const double s2 = s * s, s3 = s2 * s;
-  return (2 * s3 - 3 * s2 + 1) * g[i] + (s3 - 2 * s2 + s) * h * d[i] + (-2 * s3 + 3 * s2) * g[i + 1] + (s3 - s2) * h * d[i + 1];
+  double v, s;
+  value_and_slope(x, v, s);
+  return v;
 }
 
 double HermiteNodes::slope(double x) const {
-  if (g.empty()) return 0;
-  const double t = (x - lo) / h;
-  if (t <= 0 || t >= static_cast<double>(g.size() - 1)) return 0;
-  const std::size_t i = static_cast<std::size_t>(t);
-  const double s = t - static_cast<double>(i);
-  const double s2 = s * s;
-  return ((6 * s2 - 6 * s) * g[i] + (-6 * s2 + 6 * s) * g[i + 1]) / h + (3 * s2 - 4 * s + 1) * d[i] + (3 * s2 - 2 * s) * d[i + 1];
+  double v, s;
+  value_and_slope(x, v, s);
+  return s;
 }
 
 void HermiteNodes::value_and_slope(double x, double& value, double& slope) const {
   value = slope = 0;
   if (g.empty()) return;
-  // value() and slope() term by term.
   const double t = (x - lo) / h;
   if (t <= 0) {
     value = below;

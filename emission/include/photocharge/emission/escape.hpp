@@ -86,7 +86,7 @@ class EscapeSum {
   EscapeSum(const std::vector<double>& weights, const std::vector<double>& e_max_eV, const EscapeSpec& spec);
   double value(double B) const;
   double slope(double B) const;
-  /// value(B) and slope(B) from one search, the same numbers.
+  /// value(B) and slope(B) from one search (value() and slope() are its parts).
   void value_and_slope(double B, double& value, double& slope) const;
   Quadratic piece(double B) const;  ///< the summed local quadratic at B
   bool empty() const { return q_.empty(); }
@@ -104,7 +104,7 @@ struct HermiteNodes {
   std::vector<double> g, d;
   double value(double x) const;
   double slope(double x) const;
-  /// value(x) and slope(x) from one cell look-up, the same numbers.
+  /// value(x) and slope(x) from one cell look-up (value() and slope() are its parts).
   void value_and_slope(double x, double& value, double& slope) const;
   double curvature(double x) const;
 };
