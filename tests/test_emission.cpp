@@ -175,6 +175,55 @@ TEST(Escape, SumsMatchTheirTerms) {
   }
 }
 
+TEST(Escape, ALargeAmplitudeCoarsensTheGridNotTheWorkAndStaysWithinItsInterpolationBound) {
+  // At |a| = 1e4 V the 1 meV grid would hold 2e7 nodes a bin; the grid is capped at kMaxPhaseNodes
+  // (step 2a / 65536 = 0.31 V). The average against the exact arcsine average of each bin: cubic
+  // Hermite between exact nodes errs at most by a fraction of the average's change over one cell,
+  // which is largest at the turning points, where the arcsine measure within h of the edge is
+  // (1/pi) sqrt(2 h / a) of the weight W.
+  const std::vector<double> w = {1.0, 2.0, 0.5}, E = {0.6, 0.76, 0.9};
+  const double W = 3.5, m = 0.2;
+  for (const double a : {200.0, 1e4}) {
+    const PhaseAveragedEscapeSum avg(w, E, EscapeSpec{EnergyDistribution::triangular, AngularDistribution::normal, m}, a, PhaseWindow{});
+    const double h = std::max(1e-3, (2 * a + 0.9) / static_cast<double>(kMaxPhaseNodes - 1));
+    const double bound = W * std::sqrt(2 * h / a) / std::numbers::pi;
+    double worst = 0;
+    for (double B = -1.02 * a; B < 1.02 * a; B += a / 1777.7) {
+      double va = 0;
+      for (int b = 0; b < 3; ++b) va += w[b] * escape_fraction_phase_average(B, a, E[b], m);
+      worst = std::max(worst, std::abs(avg.value(B) - va));
+    }
+    // Near each turning point, finer.
+    for (const double edge : {-a, a})
+      for (double B = edge - 3; B < edge + 3; B += 0.0137) {
+        double va = 0;
+        for (int b = 0; b < 3; ++b) va += w[b] * escape_fraction_phase_average(B, a, E[b], m);
+        worst = std::max(worst, std::abs(avg.value(B) - va));
+      }
+    EXPECT_LT(worst, bound) << "a = " << a << " V, h = " << h << " V";
+  }
+  // The Fowler-DuBridge (tabulated) kind at 1e4 V, against the average written as an integral
+  // over B: with B = b0 + a sin(phi) arcsine-distributed, <F> = P(B <= 0) + Int_0^Emax+tail F(B)
+  // rho(B) dB, rho = 1 / (pi sqrt(a^2 - (B - b0)^2)) (F = 1 below 0; Simpson on 4000 cells).
+  const EscapeSpec fd{EnergyDistribution::fowler_dubridge, AngularDistribution::normal, 0.2, 293.15};
+  const double a = 1e4, pi = std::numbers::pi;
+  const TabulatedEscapeSum tab(w, E, fd, a, PhaseWindow{});
+  const double top = 0.9 + 40 * 0.025262;
+  const double h = (2 * a + top) / static_cast<double>(kMaxPhaseNodes - 1);
+  for (const double b0 : {-9000.0, -2500.0, 0.3, 4321.0, 9990.0}) {
+    const int n = 4000;
+    double integral = 0;
+    for (int i = 0; i <= n; ++i) {
+      const double B = top * i / n, c = i == 0 || i == n ? 1 : (i % 2 ? 4 : 2);
+      double f = 0;
+      for (int b = 0; b < 3; ++b) f += w[b] * escape_fraction(B, E[b], fd);
+      integral += c * f / (pi * std::sqrt(a * a - (B - b0) * (B - b0)));
+    }
+    const double exact = W * (0.5 + std::asin(-b0 / a) / pi) + integral * top / n / 3;
+    EXPECT_NEAR(tab.value(b0), exact, W * std::sqrt(2 * h / a) / pi) << b0;
+  }
+}
+
 TEST(Model, LimitsAtLargePotentials) {
   const AbsorptionTable t = crafted_table();
   EmissionConfig c = crafted_config();

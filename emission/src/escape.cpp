@@ -341,6 +341,8 @@ PhaseAveragedEscapeSum::PhaseAveragedEscapeSum(const std::vector<double>& w, con
   if (!window.continuous()) t_.below *= window.duty;
   t_.lo = -a;
   const double hi = a + emax;
+  // At most kMaxPhaseNodes nodes (a large amplitude coarsens the grid instead of growing the work).
+  step = std::max(step, (hi - t_.lo) / static_cast<double>(kMaxPhaseNodes - 1));
   const std::size_t n = static_cast<std::size_t>(std::ceil((hi - t_.lo) / step)) + 1;
   t_.h = n > 1 ? (hi - t_.lo) / static_cast<double>(n - 1) : 1.0;
   t_.g.resize(n);
@@ -388,6 +390,9 @@ TabulatedEscapeSum::TabulatedEscapeSum(const std::vector<double>& w, const std::
   // The dc sum at nodes j h, j = 0..J, from B = 0 to where every F has vanished (the
   // Fowler-DuBridge tail: 40 kT past the Fermi edge, below 1e-16 of the emission).
   const double tail = spec.energy == EnergyDistribution::fowler_dubridge ? 40 * kT_eV(spec) : 0.0;
+  // At most kMaxPhaseNodes nodes over the averaged range (a large amplitude coarsens the grid
+  // instead of growing the work with it).
+  if (a != 0) h = std::max(h, (2 * std::abs(a) + emax + tail) / static_cast<double>(kMaxPhaseNodes - 1));
   const std::size_t J = static_cast<std::size_t>(std::ceil((emax + tail) / h));
   dc_.lo = 0;
   dc_.h = h;

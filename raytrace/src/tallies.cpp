@@ -274,6 +274,24 @@ void check_power(const std::vector<double>& v, std::size_t n, double photons, co
   if (total > cap) bad(where, "holds more power than the photons traced");
 }
 
+/// Per-triangle tallies against the per-surface ones they refine: each surface's triangles sum to
+/// its tally (both add the same deposits; the triangles' are rounded to 2^-32 of a photon's
+/// power, `deposits_bound` of them at most), and, when `fixed_point`, every value is a whole
+/// number of that unit.
+void check_triangles_refine_surfaces(const SensorModel& m, const std::vector<double>& tri, const std::vector<double>& surface, double deposits_bound,
+                                     bool fixed_point, const std::string& where) {
+  std::vector<double> by_surface(surface.size(), 0.0);
+  for (std::size_t t = 0; t < tri.size(); ++t) {
+    if (fixed_point && tri[t] * detail::kFixedScale < 0x1p53 && std::floor(tri[t] * detail::kFixedScale) != tri[t] * detail::kFixedScale)
+      bad(where + "[" + std::to_string(t) + "]", "is not a whole number of the tally's unit (2^-32 of a photon's power)");
+    by_surface[static_cast<std::size_t>(m.triangle_surface[t])] += tri[t];
+  }
+  for (std::size_t s = 0; s < surface.size(); ++s)
+    if (std::abs(by_surface[s] - surface[s]) > 1e-9 * std::max(surface[s], by_surface[s]) + deposits_bound / detail::kFixedScale)
+      bad(where, "surface '" + m.surfaces[s].name + "''s triangles hold " + std::to_string(by_surface[s]) + " where the surface holds " +
+                     std::to_string(surface[s]) + ": the tallies do not belong together");
+}
+
 double sum(const std::vector<double>& v) {
   double s = 0;
   for (double x : v) s += x;
@@ -311,6 +329,11 @@ void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const Tra
       total += a.absorbed;
     }
     if (total > 1.01) bad(w, "absorbs, loses and lets escape more than the emitted power");
+    if (k < c.finished_triangles.size()) {
+      std::vector<double> absorbed;
+      for (const auto& a : f.surfaces) absorbed.push_back(a.absorbed);
+      check_triangles_refine_surfaces(m, c.finished_triangles[k], absorbed, o.max_bounces + 1.0, false, "finished_triangles[" + std::to_string(k) + "]");
+    }
     for (const auto& p : f.pairs) {
       check_fraction(p.tm_absorbed, w + ".pairs");
       check_fraction(p.housing_absorbed, w + ".pairs");
@@ -326,6 +349,9 @@ void validate_checkpoint(const SensorModel& m, const Pairing& pairing, const Tra
   check_values(c.pair_tm, np * nb, "pair_tm");
   check_values(c.pair_h, np * nb, "pair_h");
   check_power(c.triangle, nt, static_cast<double>(std::max(0LL, c.done)), "triangle");
+  // Each photon deposits at most once per bounce.
+  const double deposits = static_cast<double>(std::max(0LL, c.done)) * (o.max_bounces + 1);
+  if (o.triangle_tallies) check_triangles_refine_surfaces(m, c.triangle, c.surface, deposits, true, "triangle");
   for (double v : {c.escaped, c.terminated})
     if (!std::isfinite(v) || v < 0) bad("escaped", "escaped and terminated must be finite values >= 0");
   const std::size_t K = c.chunk_n.size();

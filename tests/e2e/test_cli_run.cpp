@@ -554,10 +554,16 @@ TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
       EXPECT_FALSE(std::filesystem::exists(res / "plant-field.json"));
     }
     if (name != "imported") EXPECT_TRUE(sj["field"]["ran"].get<bool>()) << sj["field"];
-    // Every warning the run printed is in the report.
+    // Every warning the run printed is in the report (as Markdown text: its markup characters
+    // backslash-escaped, read here as a renderer does).
+    std::string shown;
+    for (std::size_t i = 0; i < report.size(); ++i) {
+      if (report[i] == '\\' && i + 1 < report.size() && std::ispunct(static_cast<unsigned char>(report[i + 1]))) ++i;
+      shown += report[i];
+    }
     for (const auto& l : test::lines(r.err)) {
       const std::string w = "photocharge: warning: ";
-      if (l.rfind(w, 0) == 0) EXPECT_NE(report.find("- " + l.substr(w.size())), std::string::npos) << l;
+      if (l.rfind(w, 0) == 0) EXPECT_NE(shown.find("- " + l.substr(w.size())), std::string::npos) << l;
     }
   }
   std::filesystem::remove_all(dir);

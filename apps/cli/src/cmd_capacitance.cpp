@@ -66,9 +66,11 @@ void add_capacitance(CLI::App& app, Action& run) {
         };
       nlohmann::json field;
       if (!o->field.empty()) {
-        field = io::read_field(o->field).json;  // the VTU too: a field whose arrays do not read is refused before the walks
+        const io::LoadedField lf = io::read_field(o->field);  // the VTU too: a field whose arrays do not read is refused before the walks
+        field = lf.json;
         std::vector<std::string> none;
         methods_side_by_side({{"C_T_pF", 0}, {"C_T_stderr_pF", 0}, {"surfaces", nlohmann::json::array()}}, field, ls.mesh_sha256, o->field, none);
+        io::check_field_conductors(lf, ls.model, o->sensor);
       }
       electrostatics::CapacitanceResult r;
       nlohmann::json j = capacitance_output_json(ls, pairing, opt, r);

@@ -61,25 +61,26 @@ void add_electrons(CLI::App& app, Action& run) {
   auto o = std::make_shared<Opts>();
   o->add(cmd);
   cmd->add_option("--out", o->out, "output folder")->required();
-  cmd->add_option("--electrons", o->electrons, "electrons per source (default: [electrons] electrons, 200000)");
+  cmd->add_option("--electrons", o->electrons, "electrons per source (default: [electrons] electrons, 200000)")->check(whole_number(100, 1000000000));
   cmd->add_option("--vtm", o->vtm, "V_TM grid, MIN:STEP:MAX or a list, V (default -2:0.1:2)");
-  cmd->add_option("--seed", o->seed, "the electrons' seed (default: [electrons] seed, 1)");
+  cmd->add_option("--seed", o->seed, "the electrons' seed (default: [electrons] seed, 1)")->check(seed_validator());
   cmd->add_option("--site-photons", o->site_photons,
                   "emission sites from each source's first N photons, each surface scaled to the table's absorbed power (default: [electrons] "
-                  "site_photons; 0: every photon)");
+                  "site_photons; 0: every photon)")
+      ->check(whole_number(0, 1000000000000LL));
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores; the numbers do not depend on it)");
-  cmd->add_option("--trajectories", o->trajectories, "trajectories drawn into trajectories.vtp (default 200)");
+  cmd->add_option("--trajectories", o->trajectories, "trajectories drawn into trajectories.vtp (default 200)")->check(whole_number(0, 100000));
   cmd->callback([o, &run] {
     run = [o]() -> int {
       ElectronsRequest rq = o->request();
+      // The defaults are values the validators refuse: an option given is always the user's.
       if (o->electrons != 0) rq.electrons = o->electrons;
-      if (o->seed < -1) throw InputError("--seed must be >= 0");
       if (o->seed >= 0) rq.seed = static_cast<unsigned long long>(o->seed);
-      if (o->site_photons < -1) throw InputError("--site-photons must be >= 0 (0: every photon)");
       if (o->site_photons >= 0) rq.site_photons = o->site_photons;
       rq.vtm_V = vtm_grid(o->vtm);
       rq.threads = cap_threads(o->threads, "--threads");
       rq.trajectories = o->trajectories;
+      io::check_output_folder(o->out);
       for (const char* f : {"electrons.json", "rates.csv", "fates.csv", "fates.md", "trajectories.vtp", "rates.png"})
         io::check_output_target(o->out + "/" + f);
       const ElectronsResult r = trace_electrons(rq);
@@ -104,7 +105,7 @@ void add_bench_electrons(CLI::App& bench, Action& run) {
   };
   auto o = std::make_shared<Opts>();
   o->add(cmd);
-  cmd->add_option("--electrons", o->electrons, "electrons per source (default 200000)");
+  cmd->add_option("--electrons", o->electrons, "electrons per source (default 200000)")->check(whole_number(100, 1000000000));
   cmd->add_option("--threads", o->threads, "worker threads (default: all cores)");
   cmd->add_option("--vtm", o->vtm, "V_TM grid, MIN:STEP:MAX or a list, V (default 0,0.1)");
   cmd->callback([o, &run] {

@@ -55,6 +55,7 @@ void add_map(CLI::App& app, Action& run) {
   cmd->callback([o, &run] {
     run = [o]() -> int {
       if (!(o->cell_mm >= 0.05 && o->cell_mm <= 1.0)) throw InputError("--cell-mm must be in [0.05, 1] mm");
+      io::check_output_folder(o->out);
       TracedInputs in = read_traced_inputs(o->abs, o->sensor);
       const AbsorptionTable& table = in.table;
       const nlohmann::json& aj = in.abs_json;

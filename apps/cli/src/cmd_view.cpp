@@ -28,7 +28,7 @@ void add_view(CLI::App& app, Action& run) {
   cmd->add_option("--threads", o->threads, "worker threads of the rerun trace (default: all cores; the numbers do not depend on it)");
   cmd->callback([o, &run] {
     run = [o]() -> int {
-      io::check_output_target(o->out);
+      io::check_output_file(o->out);  // its folder must be there: found now, not after the trace
       TracedInputs in = read_traced_inputs(o->abs, o->sensor);
       raytrace::TraceOptions to = study::rerun_options(o->abs, in.table, in.abs_json, in.sensor, cap_threads(o->threads, "--threads"));
       to.triangle_tallies = true;

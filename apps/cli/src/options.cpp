@@ -1,17 +1,24 @@
 // Validators of the options several subcommands share.
+#include <charconv>
+#include <limits>
 #include <string>
 
 #include "photocharge/cli/subcommands.hpp"
 
 namespace photocharge::cli {
 
-CLI::Validator seed_validator() {
+CLI::Validator whole_number(long long min, long long max) {
   return CLI::Validator(
-      [](std::string& v) {
-        const bool digits = !v.empty() && v.size() <= 19 && v.find_first_not_of("0123456789") == std::string::npos;
-        return digits ? std::string() : std::string("must be a whole number in 0..9223372036854775807, not '" + v + "'");
+      [min, max](std::string& v) {
+        long long x = 0;
+        const char* end = v.data() + v.size();
+        const auto [p, ec] = std::from_chars(v.data(), end, x);
+        const bool ok = !v.empty() && v[0] != '+' && ec == std::errc() && p == end && x >= min && x <= max;
+        return ok ? std::string() : "must be a whole number in " + std::to_string(min) + ".." + std::to_string(max) + ", not '" + v + "'";
       },
-      "UINT");
+      "INT");
 }
+
+CLI::Validator seed_validator() { return whole_number(0, std::numeric_limits<long long>::max()); }
 
 }  // namespace photocharge::cli

@@ -122,4 +122,20 @@ SensorCapacitance read_capacitance_json(const json& j, const std::string& path) 
   return c;
 }
 
+void check_capacitance_surfaces(const SensorCapacitance& cap, const AbsorptionTable& table, const std::string& table_path) {
+  if (table.surfaces.empty()) return;  // a table without its surface list: nothing to hold the file against
+  const std::string file = cap.path.empty() ? std::string("the capacitance") : cap.path;
+  for (const auto& s : table.surfaces) {
+    if (s.body != Body::housing) continue;
+    if (!cap.surface_C_F.count(s.name))
+      throw InputError(file, 0, 0, "surfaces: names no coupling of housing surface '" + s.name + "' of " + table_path +
+                                       " (a capacitance file must cover every housing surface of its sensor)");
+  }
+  for (const auto& [name, C] : cap.surface_C_F) {
+    const AbsorptionSurface* a = table.find_surface(name);
+    if (!a || a->body != Body::housing)
+      throw InputError(file, 0, 0, "surfaces: '" + name + "' is not a housing surface of " + table_path + " (a capacitance file of another sensor?)");
+  }
+}
+
 }  // namespace photocharge::io

@@ -354,6 +354,12 @@ std::vector<T> typed(const VtuArrays& v, const std::string& name, const char* ty
 
 }  // namespace
 
+namespace {
+/// How far a conductor's solution may leave [0, 1]: a finite-element solution over- and undershoots
+/// where its cells are obtuse (P1 on the default sensor: down to -0.05).
+constexpr double kBasisTolerance = 0.25;
+}  // namespace
+
 LoadedField read_field(const std::string& json_path) {
   LoadedField f;
   f.json_path = json_path;
@@ -431,8 +437,35 @@ LoadedField read_field(const std::string& json_path) {
     const auto phi = typed<double>(v, "phi_" + c.name, "Float64", np, f.vtu_path);
     f.basis.emplace_back(Eigen::Map<const Eigen::VectorXd>(phi.data(), static_cast<Eigen::Index>(np)));
     if (!f.basis.back().allFinite()) throw InputError(f.vtu_path, 0, 0, "array 'phi_" + c.name + "' is not finite");
+    // A conductor's solution is 1 on it and 0 on the others: by the maximum principle every value
+    // lies in [0, 1], to the solver's rounding and P2's small overshoot.
+    const double lo = f.basis.back().minCoeff(), hi = f.basis.back().maxCoeff();
+    if (lo < -kBasisTolerance || hi > 1 + kBasisTolerance)
+      throw InputError(f.vtu_path, 0, 0, "array 'phi_" + c.name + "' has values in [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                                             "]; a conductor's solution lies in [0, 1]");
   }
   return f;
+}
+
+void check_field_conductors(const LoadedField& f, const SensorModel& model, const std::string& sensor_path) {
+  const std::vector<electrostatics::Conductor> want = electrostatics::field_conductors(model);
+  auto fail = [&](const std::string& what) { return InputError(f.json_path, 0, 0, "conductors: " + what + " (" + sensor_path + "'s surfaces and roles)"); };
+  const nlohmann::json& list = f.json.at("conductors");
+  if (f.conductors.size() != want.size())
+    throw fail(std::to_string(f.conductors.size()) + " conductors where the sensor has " + std::to_string(want.size()));
+  for (std::size_t k = 0; k < want.size(); ++k) {
+    const auto& got = f.conductors[k];
+    for (std::size_t j = 0; j < k; ++j)
+      if (f.conductors[j].name == got.name) throw fail("'" + got.name + "' is listed twice");
+    if (got.name != want[k].name) throw fail("conductor " + std::to_string(k) + " is '" + got.name + "', not '" + want[k].name + "'");
+    if (got.role != want[k].role) throw fail("'" + got.name + "' has role '" + got.role + "', not '" + want[k].role + "'");
+    std::vector<std::string> names;
+    for (int s : want[k].surfaces) names.push_back(model.surfaces[static_cast<std::size_t>(s)].name);
+    const nlohmann::json* sj = list.at(k).contains("surfaces") ? &list.at(k).at("surfaces") : nullptr;
+    if (!sj || !sj->is_array() || sj->size() != names.size()) throw fail("'" + got.name + "' does not list the sensor's surfaces of it");
+    for (std::size_t i = 0; i < names.size(); ++i)
+      if (!sj->at(i).is_string() || sj->at(i).get<std::string>() != names[i]) throw fail("'" + got.name + "' does not list the sensor's surfaces of it");
+  }
 }
 
 }  // namespace photocharge::io

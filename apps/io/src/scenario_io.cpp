@@ -207,6 +207,7 @@ void read_plant_table(const TomlReader& root, const std::string& base, bool open
       emission::EmissionConfig ec = read_emission_config(em, table);
       if (!cap.empty()) {
         const SensorCapacitance c = read_capacitance(cap);
+        check_capacitance_surfaces(c, table, abs);
         if (auto w = apply_capacitance(ec, c, em)) entry->warnings.push_back(*w);
       }
       try {

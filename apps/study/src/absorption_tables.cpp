@@ -1,3 +1,4 @@
+#include "photocharge/study/markup.hpp"
 #include "photocharge/study/absorption_tables.hpp"
 
 #include <cmath>
@@ -143,7 +144,7 @@ std::string absorption_csv(const AbsorptionTable& t) {
 std::string absorption_markdown(const AbsorptionTable& t) {
   std::ostringstream o;
   o << "# Absorption table\n\n";
-  o << "Sensor `" << (t.sensor.empty() ? "?" : t.sensor) << "`, photocharge " << (t.version.empty() ? "?" : t.version) << ", seed " << t.seed
+  o << "Sensor " << md_code(t.sensor.empty() ? "?" : t.sensor) << ", photocharge " << (t.version.empty() ? "?" : t.version) << ", seed " << t.seed
     << ", up to " << t.photons_per_source << " photons per source";
   if (!t.mesh_sha256.empty()) o << ", mesh sha256 `" << t.mesh_sha256.substr(0, 16) << "…`";
   o << ".\nFractions of each source's emitted power, ± one standard error (batch means over the trace's photon chunks;"
@@ -163,7 +164,7 @@ std::string absorption_markdown(const AbsorptionTable& t) {
     for (const auto& sf : s.surfaces) {
       const AbsorptionSurface* a = t.find_surface(sf.name);
       const bool tm = a && a->body == Body::test_mass;
-      o << "| " << sf.name << " | " << (tm ? "test mass" : "housing") << " | " << (tm || !a ? "" : std::string(to_string(a->electrode))) << " | "
+      o << "| " << md_text(sf.name) << " | " << (tm ? "test mass" : "housing") << " | " << (tm || !a ? "" : std::string(to_string(a->electrode))) << " | "
         << (a ? num(a->area_m2 / (units::mm * units::mm), "%.6g") : "") << " | " << md_pm(sf.absorbed, sf.stderr_) << " |\n";
     }
     o << "\nPer pair (the TM and the housing surface facing each other):\n\n"
@@ -171,7 +172,7 @@ std::string absorption_markdown(const AbsorptionTable& t) {
     for (const auto& p : s.pairs) {
       const PairGeometry* g = pair_geometry(t, p.housing);
       const AbsorptionSurface* a = t.find_surface(p.housing);
-      o << "| " << p.housing << " | " << (a ? std::string(to_string(a->electrode)) : "") << " | " << (g ? num(g->gap_m / units::mm, "%.4g") : "")
+      o << "| " << md_text(p.housing) << " | " << (a ? std::string(to_string(a->electrode)) : "") << " | " << (g ? num(g->gap_m / units::mm, "%.4g") : "")
         << " | " << (g ? num(g->tm_area_m2 / (units::mm * units::mm), "%.4g") : "") << " | " << md_pm(p.tm_absorbed, p.tm_stderr) << " | "
         << md_pm(p.housing_absorbed, p.housing_stderr) << " |\n";
     }

@@ -219,6 +219,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const SensorModel& m = sensor.model;
   if (field.space.surface_count != static_cast<int>(m.surfaces.size()))
     throw InputError(rq.field, 0, 0, "has " + std::to_string(field.space.surface_count) + " surfaces, the sensor " + std::to_string(m.surfaces.size()));
+  io::check_field_conductors(field, m, sensor_path);
   for (const auto& s : table.sources)
     if (!config.source_power_W.count(s.name)) throw InputError(rq.config, 0, 0, "source '" + s.name + "' of " + rq.absorption + " has no [sources." + s.name + "] power_nW");
 

@@ -36,6 +36,7 @@ EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig con
   if (cap) {
     if (!cap->mesh_sha256.empty() && !l.table.mesh_sha256.empty() && cap->mesh_sha256 != l.table.mesh_sha256)
       l.warnings.push_back(capacitance_name + " and " + absorption_name + " were computed for different meshes");
+    io::check_capacitance_surfaces(*cap, l.table, absorption_name);
     if (auto w = io::apply_capacitance(l.config, *cap, config_name)) l.warnings.push_back(*w);
   } else if (!l.config.tm_capacitance_F) {
     l.warnings.push_back(

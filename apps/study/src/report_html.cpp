@@ -27,29 +27,75 @@ std::string base64(const std::string& bytes) {
   return o;
 }
 
-/// Inline Markdown of the report: `code`, images ![alt](file) (embedded from `dir`), the rest text.
-std::string inline_md(const std::string& s, const fs::path& dir) {
+/// The end of the code span that opens at `i` (a run of n backticks closed by the next run of
+/// exactly n), or npos when it is not closed; `n` gets the run's length.
+std::size_t code_span_end(const std::string& s, std::size_t i, std::size_t& n) {
+  n = 0;
+  while (i + n < s.size() && s[i + n] == '`') ++n;
+  for (std::size_t j = i + n; j < s.size();) {
+    if (s[j] != '`') {
+      ++j;
+      continue;
+    }
+    std::size_t m = 0;
+    while (j + m < s.size() && s[j + m] == '`') ++m;
+    if (m == n) return j;
+    j += m;
+  }
+  return std::string::npos;
+}
+
+/// A figure's bytes: a regular file (not a link) of at most kMaxFigureBytes, else "".
+std::string read_figure(const fs::path& file) {
+  std::error_code ec;
+  const auto st = fs::symlink_status(file, ec);
+  if (ec || !fs::is_regular_file(st)) return {};
+  const auto size = fs::file_size(file, ec);
+  if (ec || size == 0 || size > kMaxFigureBytes) return {};
+  std::ifstream in(file, std::ios::binary);
+  std::string bytes(static_cast<std::size_t>(size), '\0');
+  if (!in.read(bytes.data(), static_cast<std::streamsize>(size))) return {};
+  return bytes;
+}
+
+bool is_ascii_punct(char c) { return (c >= 0x21 && c <= 0x2f) || (c >= 0x3a && c <= 0x40) || (c >= 0x5b && c <= 0x60) || (c >= 0x7b && c <= 0x7e); }
+
+/// Inline Markdown of the report: backslash escapes, `code` spans (of any fence), images
+/// ![alt](figures/NAME) when NAME is one of the study's own figures (embedded from its file; any
+/// other target is shown as text), the rest text.
+std::string inline_md(const std::string& s, const ReportFigures& figures) {
   std::string o;
   for (std::size_t i = 0; i < s.size();) {
+    if (s[i] == '\\' && i + 1 < s.size() && is_ascii_punct(s[i + 1])) {
+      o += html_escape(std::string(1, s[i + 1]));
+      i += 2;
+      continue;
+    }
     if (s[i] == '`') {
-      const std::size_t j = s.find('`', i + 1);
+      std::size_t n = 0;
+      const std::size_t j = code_span_end(s, i, n);
       if (j != std::string::npos) {
-        o += "<code>" + html_escape(s.substr(i + 1, j - i - 1)) + "</code>";
-        i = j + 1;
+        std::string code = s.substr(i + n, j - i - n);
+        if (code.size() >= 2 && code.front() == ' ' && code.back() == ' ' && code.find_first_not_of(' ') != std::string::npos) code = code.substr(1, code.size() - 2);
+        o += "<code>" + html_escape(code) + "</code>";
+        i = j + n;
         continue;
       }
+      o += std::string(n, '`');
+      i += n;
+      continue;
     }
     if (s.compare(i, 2, "![") == 0) {
       const std::size_t close = s.find("](", i), end = close == std::string::npos ? close : s.find(')', close);
       if (end != std::string::npos) {
-        const std::string alt = s.substr(i + 2, close - i - 2), file = s.substr(close + 2, end - close - 2);
-        std::ifstream in(dir / file, std::ios::binary);
-        std::ostringstream bytes;
-        bytes << in.rdbuf();
-        if (in && !bytes.str().empty())
-          o += "<img alt=\"" + html_escape(alt) + "\" src=\"data:image/png;base64," + base64(bytes.str()) + "\">";
+        const std::string alt = s.substr(i + 2, close - i - 2), target = s.substr(close + 2, end - close - 2);
+        const auto it = figures.find(target);
+        std::string bytes;
+        if (it != figures.end()) bytes = read_figure(it->second);
+        if (!bytes.empty())
+          o += "<img alt=\"" + html_escape(alt) + "\" src=\"data:image/png;base64," + base64(bytes) + "\">";
         else
-          o += "<em>(figure " + html_escape(file) + " not drawn)</em>";
+          o += "<em>(figure " + html_escape(target) + " not drawn)</em>";
         i = end + 1;
         continue;
       }
@@ -60,18 +106,28 @@ std::string inline_md(const std::string& s, const fs::path& dir) {
   return o;
 }
 
+/// A table row's cells: split at '|' outside code spans and not escaped.
 std::vector<std::string> cells(const std::string& row) {
   std::vector<std::string> out;
   std::string cur;
-  bool code = false;
-  for (std::size_t i = 1; i < row.size(); ++i) {  // the row starts with '|'
+  for (std::size_t i = 1; i < row.size();) {  // the row starts with '|'
     const char c = row[i];
-    if (c == '`') code = !code;
-    if (c == '|' && !code) {
+    if (c == '\\' && i + 1 < row.size()) {
+      cur += row.substr(i, 2);
+      i += 2;
+    } else if (c == '`') {
+      std::size_t n = 0;
+      const std::size_t j = code_span_end(row, i, n);
+      const std::size_t to = j == std::string::npos ? i + n : j + n;
+      cur += row.substr(i, to - i);
+      i = to;
+    } else if (c == '|') {
       out.push_back(cur);
       cur.clear();
+      ++i;
     } else {
       cur += c;
+      ++i;
     }
   }
   for (auto& c : out) {
@@ -108,7 +164,20 @@ document.querySelectorAll("table.sortable").forEach((table) => {
 
 }  // namespace
 
-std::string report_html(const std::string& markdown, const fs::path& dir, const json* view, const std::string& title) {
+ReportFigures report_figures(const fs::path& figures_dir) {
+  ReportFigures out;
+  std::error_code ec;
+  if (!fs::is_directory(fs::symlink_status(figures_dir, ec))) return out;
+  for (const auto& e : fs::directory_iterator(figures_dir, ec)) {
+    const std::string name = e.path().filename().string();
+    const bool png = name.size() > 4 && name.compare(name.size() - 4, 4, ".png") == 0 &&
+                     name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+.") == std::string::npos;
+    if (png && fs::is_regular_file(e.symlink_status(ec))) out["figures/" + name] = e.path();
+  }
+  return out;
+}
+
+std::string report_html(const std::string& markdown, const ReportFigures& figures, const json* view, const std::string& title) {
   std::ostringstream o;
   o << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" << html_escape(title) << "</title>\n<style>\n"
        "body{font:14px/1.45 sans-serif;margin:1em auto;max-width:1100px;padding:0 1.5em;color:#111}\n"
@@ -137,29 +206,29 @@ std::string report_html(const std::string& markdown, const fs::path& dir, const 
           << view_fragment(*view);
         view_done = true;
       }
-      o << "<h" << h << ">" << inline_md(text, dir) << "</h" << h << ">\n";
+      o << "<h" << h << ">" << inline_md(text, figures) << "</h" << h << ">\n";
       ++i;
     } else if (l[0] == '|') {
       std::vector<std::string> rows;
       while (i < lines.size() && !lines[i].empty() && lines[i][0] == '|') rows.push_back(lines[i++]);
       o << "<table class=\"sortable\">\n<thead><tr>";
-      for (const auto& c : cells(rows[0])) o << "<th>" << inline_md(c, dir) << "</th>";
+      for (const auto& c : cells(rows[0])) o << "<th>" << inline_md(c, figures) << "</th>";
       o << "</tr></thead>\n<tbody>\n";
       for (std::size_t r = 2; r < rows.size(); ++r) {
         o << "<tr>";
-        for (const auto& c : cells(rows[r])) o << "<td>" << inline_md(c, dir) << "</td>";
+        for (const auto& c : cells(rows[r])) o << "<td>" << inline_md(c, figures) << "</td>";
         o << "</tr>\n";
       }
       o << "</tbody></table>\n";
     } else if (l.rfind("- ", 0) == 0) {
       o << "<ul>\n";
-      while (i < lines.size() && lines[i].rfind("- ", 0) == 0) o << "<li>" << inline_md(lines[i++].substr(2), dir) << "</li>\n";
+      while (i < lines.size() && lines[i].rfind("- ", 0) == 0) o << "<li>" << inline_md(lines[i++].substr(2), figures) << "</li>\n";
       o << "</ul>\n";
     } else {
       std::string para;
       while (i < lines.size() && !lines[i].empty() && lines[i][0] != '#' && lines[i][0] != '|' && lines[i].rfind("- ", 0) != 0)
         para += (para.empty() ? "" : " ") + lines[i++];
-      o << "<p>" << inline_md(para, dir) << "</p>\n";
+      o << "<p>" << inline_md(para, figures) << "</p>\n";
     }
   }
   if (view && !view_done) o << "<h2>Where the light is absorbed, in 3-D</h2>\n" << view_fragment(*view);

@@ -197,7 +197,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   report += "Wall time " + g3(total.s()) + " s (stages in `study.json`).\n";
   io::write_atomic((out / "report.md").string(), report);
   io::write_atomic((out / "report.html").string(),
-                   report_html(report, out, o.view.is_null() ? nullptr : &o.view, "photocharge study: " + (study_path.empty() ? std::string("built-in default") : study_path)));
+                   report_html(report, report_figures(out / "figures"), o.view.is_null() ? nullptr : &o.view, "photocharge study: " + (study_path.empty() ? std::string("built-in default") : study_path)));
   throw_if_stopped();
   move_into_place(out, final_out);
   std::fprintf(stderr, "photocharge: study done in %.1f s; report: %s\n", total.s(), (out_shown / "report.md").string().c_str());

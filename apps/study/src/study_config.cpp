@@ -266,8 +266,12 @@ void read_scenarios_table(const io::TomlReader& root, StudyConfig& c, const std:
         }
         if (!fs::exists(p) && f.find('/') == std::string::npos && fs::path(f).extension() != ".toml")
           throw s->error(key, "'" + f + "' names neither a file nor a built-in " + key + " scenario (photocharge run --list-scenarios lists them)");
+        const std::string stem = fs::path(p).stem().string();
+        if (stem.empty() || stem.size() > 64 ||
+            stem.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+.") != std::string::npos)
+          throw s->error(key, "scenario file '" + f + "': its name without .toml is 1-64 letters, digits, '_', '-', '+' or '.' (it names the scenario's folders, figures and report rows)");
         (void)io::read_scenario(p, false);  // every scenario is checked before the first stage runs
-        out.push_back({fs::path(p).stem().string(), io::read_file(p), p});
+        out.push_back({stem, io::read_file(p), p});
       }
     };
     list("linear", c.linear);

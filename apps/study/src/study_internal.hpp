@@ -254,9 +254,16 @@ struct ReportInputs {
   bool has(const std::string& name) const { return figures && !figure_dir.empty() && fs::exists(figure_dir / name); }
 };
 std::string report_markdown(const ReportInputs& in);
-/// report.html: `markdown` (report.md) as one self-contained page, its figures embedded from
-/// `dir`, its tables sortable, with the 3-D view of `view` (view_data; null: none).
-std::string report_html(const std::string& markdown, const fs::path& dir, const json* view, const std::string& title);
+/// The figures report.html may embed: "figures/NAME.png" -> its file, for each regular file (not a
+/// link) the study drew into `figures_dir` whose name is letters, digits and "_-+.".
+using ReportFigures = std::map<std::string, fs::path>;
+ReportFigures report_figures(const fs::path& figures_dir);
+/// The largest figure report.html embeds (a larger one is shown as not drawn).
+inline constexpr std::uintmax_t kMaxFigureBytes = 16u << 20;
+/// report.html: `markdown` (report.md) as one self-contained page, the images it names embedded
+/// when they are among `figures` (any other target is text), its tables sortable, with the 3-D
+/// view of `view` (view_data; null: none).
+std::string report_html(const std::string& markdown, const ReportFigures& figures, const json* view, const std::string& title);
 /// "" when the plant has both a charging and a discharging mode at its operating point; else what it lacks.
 json study_json(const ReportInputs& in, double wall_time_s);
 

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "photocharge/io/version.hpp"
+#include "photocharge/study/markup.hpp"
 #include "photocharge/common/units.hpp"
 
 namespace photocharge::study {
@@ -155,11 +156,11 @@ void report_header(std::ostringstream& r, const ReportInputs& in) {
   const std::string& study_path = in.study_path;
   const auto& T = o.table;
   r << "# photocharge study report\n\n"
-    << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : study_path)
-    << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor `" << o.sensor.path << "` ("
+    << "photocharge " << photocharge::version << "; study: " << (study_path.empty() ? "built-in default" : md_code(study_path))
+    << "; trace seed " << c.seed << ", " << T.photons_per_source << " photons per source; sensor " << md_code(o.sensor.path) << " ("
     << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
     << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n"
-    << "Photoemission: " << (c.emission_path.empty() ? "the source paper's yields, work function and LED powers (built in)" : "`" + c.emission_path + "`")
+    << "Photoemission: " << (c.emission_path.empty() ? "the source paper's yields, work function and LED powers (built in)" : md_code(c.emission_path))
     << "; the scenarios' plant (`plant.json`) has C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source
     << ") and TM coupling " << coupling_name(o.plant) << ".\n\n";
 }
@@ -373,12 +374,12 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
     }
   }
   if (physical.empty() && !o.skipped_scenarios.empty()) {
-    r << "### This sensor's plant (photoemission model of `" << o.sensor.path << "`)\n\nNot run: ";
+    r << "### This sensor's plant (photoemission model of " << md_code(o.sensor.path) << ")\n\nNot run: ";
     for (std::size_t i = 0; i < o.skipped_scenarios.size(); ++i) r << (i ? ", " : "") << o.skipped_scenarios[i];
     r << ". The actuator has " << missing_modes(o.plant) << " (see the actuator section): the loop cannot close on this sensor's plant.\n\n";
   }
   if (!physical.empty()) {
-    r << "### This sensor's plant (photoemission model of `" << o.sensor.path << "`)\n\n"
+    r << "### This sensor's plant (photoemission model of " << md_code(o.sensor.path) << ")\n\n"
       << "The controllers command a rate; the plant turns it into LED power through the switching principle and this sensor's "
          "traced absorption and emission model (C_T = "
       << g3(o.plant.capacitance_pF) << " pF, " << o.plant.coupling.capacitance_source << "; TM coupling "
@@ -627,7 +628,7 @@ std::string report_markdown(const ReportInputs& in) {
   report_sweep(r, in);
   r << "## Warnings\n\n";
   if (in.warnings.empty()) r << "The run printed no warning.\n\n";
-  for (const auto& w : in.warnings) r << "- " << w << "\n";
+  for (const auto& w : in.warnings) r << "- " << md_text(w) << "\n";
   if (!in.warnings.empty()) r << "\n";
   if (in.figures && in.figure_note.rfind("summary", 0) == 0) r << "(Summary figures only, `--figures summary`: no per-scenario or map figures.)\n\n";
   else if (!in.figures) r << "(" << in.figure_note << ".)\n\n";

@@ -12,16 +12,6 @@
 namespace photocharge::study {
 
 namespace {
-/// Text that may sit inside a <script> or an HTML element: "</" never closes it early.
-std::string script_safe(const std::string& s) {
-  std::string o;
-  o.reserve(s.size());
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    if (s[i] == '<' && i + 1 < s.size() && s[i + 1] == '/') o += "<\\";
-    else o += s[i];
-  }
-  return o;
-}
 /// A number with `digits` significant digits (the page's size, not its precision, is at stake).
 double rounded(double v, int digits) {
   if (v == 0 || !std::isfinite(v)) return v;
@@ -30,18 +20,6 @@ double rounded(double v, int digits) {
   return std::strtod(b, nullptr);
 }
 }  // namespace
-
-std::string html_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '<') o += "&lt;";
-    else if (c == '>') o += "&gt;";
-    else if (c == '&') o += "&amp;";
-    else if (c == '"') o += "&quot;";
-    else o += c;
-  }
-  return o;
-}
 
 nlohmann::json view_data(const SensorModel& m, const raytrace::TraceResult& r) {
   const std::size_t nt = m.triangles.size(), ns = r.triangle_absorbed.size();
@@ -98,7 +76,7 @@ std::string view_fragment(const nlohmann::json& data) {
        "<div id=\"photocharge-view\"></div>\n</div>\n<div id=\"photocharge-tip\"></div>\n"
        "<script>/* three.js r" << web::three_version << ", MIT licence, from npm (web/package-lock.json) */\n"
     << web::three_min_js << "\n</script>\n"
-    << "<script type=\"application/json\" id=\"photocharge-view-data\">" << script_safe(data.dump()) << "</script>\n"
+    << "<script type=\"application/json\" id=\"photocharge-view-data\">" << json_island(data.dump()) << "</script>\n"
     << "<script>\n" << web::view_js << "\n</script>\n";
   return o.str();
 }

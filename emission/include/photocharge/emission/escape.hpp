@@ -135,6 +135,11 @@ class PhaseAverageNodes {
   std::map<Key, Values> cache_;
 };
 
+/// The most nodes a phase-averaged sum tabulates over its range [-|a|, |a| + E_max]: the grid's
+/// step is step_eV or the range over this many nodes, whichever is larger (1 meV up to
+/// |a| = 32 V; the work and memory of a sum bounded whatever the amplitude).
+inline constexpr std::size_t kMaxPhaseNodes = 65537;
+
 /// The sum phase-averaged over B = b0 + a sin(phi) (over the lit window of a pulsed LED): exact
 /// values and slopes at nodes every `step_eV` over the range where it varies, cubic Hermite in
 /// between (relative error ~1e-7 at 1 meV; constant and exact outside the range). Polynomial specs.

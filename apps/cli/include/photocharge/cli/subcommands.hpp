@@ -27,7 +27,10 @@ void add_bench_capacitance(CLI::App& bench, Action& run);
 void add_bench_electrons(CLI::App& bench, Action& run);
 void add_bench_ensemble(CLI::App& bench, Action& run);
 
-/// --seed: a whole number in 0..2^63-1 (digits only, so that "-1" or "1e3" are refused).
+/// An integer option: a whole number in min..max, written as digits (an optional '-'), so that
+/// "1e3", "+5", "2.0" or a number outside the range are refused with one line naming the range.
+CLI::Validator whole_number(long long min, long long max);
+/// --seed: a whole number in 0..2^63-1.
 CLI::Validator seed_validator();
 
 }  // namespace photocharge::cli

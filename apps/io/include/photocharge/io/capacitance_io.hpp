@@ -5,6 +5,7 @@
 #include <string>
 
 #include "photocharge/electrostatics/capacitance.hpp"
+#include "photocharge/geometry/absorption_table.hpp"
 #include "photocharge/geometry/analysis.hpp"
 
 namespace photocharge::io {
@@ -27,6 +28,9 @@ nlohmann::json capacitance_json(const SensorModel& model, const Pairing& pairing
 /// Reads and validates a CAP.json; throws InputError naming the file and the JSON path.
 SensorCapacitance read_capacitance(const std::string& path);
 SensorCapacitance read_capacitance_json(const nlohmann::json& j, const std::string& path);
+/// Refuses (InputError naming the capacitance file) couplings that are not those of `table`'s
+/// sensor: every housing surface of the table named once, no other name.
+void check_capacitance_surfaces(const SensorCapacitance& cap, const AbsorptionTable& table, const std::string& table_path);
 /// The same numbers straight from a computed result.
 SensorCapacitance sensor_capacitance(const SensorModel& model, const Pairing& pairing, const electrostatics::CapacitanceResult& r);
 

@@ -41,4 +41,9 @@ struct LoadedField {
 /// wrong schema, a missing array or sizes that do not agree.
 LoadedField read_field(const std::string& json_path);
 
+/// Refuses (InputError naming FIELD.json) a field whose conductors are not the sensor's: the same
+/// conductors in basis order (the TM first, then each electrode), each once, with its role and
+/// the sensor's surfaces of it.
+void check_field_conductors(const LoadedField& field, const SensorModel& model, const std::string& sensor_path);
+
 }  // namespace photocharge::io

@@ -7,11 +7,9 @@
 
 #include "photocharge/geometry/sensor_model.hpp"
 #include "photocharge/raytrace/tracer.hpp"
+#include "photocharge/study/markup.hpp"
 
 namespace photocharge::study {
-
-/// Text for HTML: <, >, & and " as entities (the view page's and report.html's).
-std::string html_escape(const std::string& text);
 
 /// The view's data: the mesh (mm), each face's surface, and per layer (each source, then the
 /// total) the absorbed power density per face in W/m² per W emitted (the trace's per-triangle

@@ -1,0 +1,27 @@
+#pragma once
+// Text that goes into the study's Markdown and HTML pages as data, never as markup: the one place
+// where a user's string (a path, a surface or file name, a warning) is escaped for report.md,
+// report.html and the 3-D view's JSON island.
+#include <string>
+
+namespace photocharge::study {
+
+/// Text for HTML: <, >, & and " as entities (the view page's and report.html's).
+std::string html_escape(const std::string& text);
+
+/// JSON text for a <script type="application/json"> island: every '<', '>' and '&' as \u003c,
+/// \u003e, \u0026 and U+2028/U+2029 as \u2028/\u2029 (valid JSON, read back by JSON.parse as the
+/// same string), so that no content can close the script or open a comment.
+std::string json_island(const std::string& json_text);
+
+/// A user's string as Markdown text: every ASCII punctuation character that Markdown (or the
+/// report's renderer) may read as markup backslash-escaped, control characters (line breaks
+/// among them) as spaces. Rendered, it reads as the string itself.
+std::string md_text(const std::string& text);
+
+/// A user's string as a Markdown code span: fenced by one backtick more than the longest run of
+/// backticks inside it (padded with a space where it starts or ends with one), control
+/// characters as spaces.
+std::string md_code(const std::string& text);
+
+}  // namespace photocharge::study

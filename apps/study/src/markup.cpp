@@ -1,0 +1,75 @@
+// The escaping of users' strings for the study's Markdown and HTML pages (markup.hpp).
+#include "photocharge/study/markup.hpp"
+
+#include <algorithm>
+#include <cstring>
+
+namespace photocharge::study {
+
+namespace {
+/// Control characters (< 0x20 and DEL) as spaces: a string stays on its line.
+std::string one_line(const std::string& s) {
+  std::string o = s;
+  for (char& c : o)
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = ' ';
+  return o;
+}
+}  // namespace
+
+std::string html_escape(const std::string& s) {
+  std::string o;
+  o.reserve(s.size());
+  for (char c : s) {
+    if (c == '<') o += "&lt;";
+    else if (c == '>') o += "&gt;";
+    else if (c == '&') o += "&amp;";
+    else if (c == '"') o += "&quot;";
+    else o += c;
+  }
+  return o;
+}
+
+std::string json_island(const std::string& s) {
+  std::string o;
+  o.reserve(s.size());
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const char c = s[i];
+    if (c == '<') o += "\\u003c";
+    else if (c == '>') o += "\\u003e";
+    else if (c == '&') o += "\\u0026";
+    else if (c == '\xe2' && i + 2 < s.size() && s[i + 1] == '\x80' && (s[i + 2] == '\xa8' || s[i + 2] == '\xa9')) {
+      o += s[i + 2] == '\xa8' ? "\\u2028" : "\\u2029";
+      i += 2;
+    } else {
+      o += c;
+    }
+  }
+  return o;
+}
+
+std::string md_text(const std::string& s) {
+  static const char* kMarkup = "\\`*_[]<>!|~&";
+  std::string o;
+  o.reserve(s.size() + 8);
+  for (char c : one_line(s)) {
+    if (c != '\0' && std::strchr(kMarkup, c)) o += '\\';
+    o += c;
+  }
+  return o;
+}
+
+std::string md_code(const std::string& s) {
+  const std::string t = one_line(s);
+  std::size_t longest = 0;
+  for (std::size_t i = 0; i < t.size();) {
+    std::size_t j = i;
+    while (j < t.size() && t[j] == '`') ++j;
+    longest = std::max(longest, j - i);
+    i = j == i ? i + 1 : j;
+  }
+  const std::string fence(longest + 1, '`');
+  const bool pad = !t.empty() && (t.front() == '`' || t.back() == '`');
+  return fence + (pad ? " " : "") + t + (pad ? " " : "") + fence;
+}
+
+}  // namespace photocharge::study
