@@ -249,6 +249,7 @@ MeshChecks check_mesh(SensorModel& m, bool fix_orientation) {
         }
         if (volume < 0)
           for (int t : component) flip[t] ^= 1;
+        ++c.test_mass_shells;
       }
       for (const auto& [t, f] : flip) flipped += f;
       c.test_mass_outward = flipped == 0;

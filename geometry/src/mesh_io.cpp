@@ -179,11 +179,31 @@ int run_mesh_import_helper(const std::string& path, double unit_m, long parent_p
   return 0;
 }
 
+namespace {
+/// assimp keeps names of at most kMaxAssimpName bytes (aiString): an OBJ object or group name
+/// beyond that would reach the sensor as another name (the file's stem), so it is refused here,
+/// at its line, before the import.
+constexpr std::size_t kMaxAssimpName = 1023;
+void check_obj_names(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    if (line.size() <= kMaxAssimpName + 2 || (line.rfind("o ", 0) != 0 && line.rfind("g ", 0) != 0)) continue;
+    std::size_t end = line.find_last_not_of(" \t\r");
+    const std::size_t size = end == std::string::npos ? 0 : end - 1;
+    if (size > kMaxAssimpName)
+      throw InputError(path, n, 3, "an object or group name of " + std::to_string(size) + " bytes; at most " + std::to_string(kMaxAssimpName) +
+                                       " (the mesh reader keeps no longer name)");
+  }
+}
+}  // namespace
+
 std::vector<MeshPart> import_mesh(const std::string& path, double unit_m, double timeout_s) {
   if (!std::filesystem::is_regular_file(path)) throw InputError(path, 0, 0, "cannot open mesh file");
   std::string ext = std::filesystem::path(path).extension().string();
   for (char& ch : ext) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
   if (ext == ".ply") return read_ply(path, unit_m);
+  if (ext == ".obj") check_obj_names(path);
   if (mesh_import_helper().empty()) {
     std::vector<MeshPart> parts = import_with_assimp(path, unit_m);
     if (parts.empty()) throw InputError(path, 0, 0, "mesh contains no triangles");

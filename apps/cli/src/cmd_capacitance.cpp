@@ -116,7 +116,7 @@ void add_bench_capacitance(CLI::App& bench, Action& run) {
       if (o->walks < 1000 || o->walks > 1000000000LL) throw InputError("--walks must be in 1000..1e9");
       io::LoadedSensor ls = io::read_sensor(o->sensor);
       for (const auto& w : ls.warnings) warn(w);
-      for (const auto& w : check_mesh(ls.model, true).warnings) warn(w);
+      (void)checked_geometry(ls);
       electrostatics::CapacitanceOptions opt;
       opt.threads = cap_threads(o->threads, "--threads");
       opt.min_walks = opt.max_walks = o->walks;

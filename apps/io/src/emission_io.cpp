@@ -166,6 +166,13 @@ emission::TracedRates read_traced_rates(const std::string& csv_path, const Absor
       throw InputError(csv_path, n, 3, "every mode must be traced at the same nonzero bias magnitude");
     t.bias_V = std::abs(v[0]);
     if (!(v[3] >= 0)) throw InputError(csv_path, n, 6, "a standard error must be >= 0");
+    // The TM's net rate lies between every housing electron arriving (-housing emission) and
+    // every TM electron leaving (+TM emission), to the estimate's noise; so does its error.
+    const double p = power_W[f[1]], up = t.tm_emission_per_W[f[1]] * p, down = t.housing_emission_per_W[f[1]] * p;
+    const double slack = 6 * v[3] + 1e-9 * (up + down);
+    if (v[2] > up + slack || v[2] < -down - slack || v[3] > up + down + 1e-9)
+      throw InputError(csv_path, n, 5, "a rate of " + std::to_string(v[2]) + " +- " + std::to_string(v[3]) + " e/s is outside what source '" + f[1] +
+                                           "' emits (TM " + std::to_string(up) + ", housing " + std::to_string(down) + " e/s in " + json_path + ")");
     rows[f[1]][v[0] > 0 ? 0 : 1].push_back({v[1], {v[2] / power_W[f[1]], v[3] / power_W[f[1]]}});
   }
   if (rows.empty()) throw InputError(csv_path, n, 1, "no rates");

@@ -2,6 +2,10 @@
 // temporary folder) at two resolutions, the finite-element basis on each, FIELD.vtu and
 // FIELD.json.
 #include <stdlib.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <sys/statvfs.h>
+#include <cerrno>
 #include <unistd.h>
 
 #include <algorithm>
@@ -45,11 +49,39 @@ double available_memory_bytes() {
   return 0;
 }
 
+/// Free bytes on the file system of `dir` (statvfs), or -1 when unknown.
+double free_bytes(const std::string& dir) {
+  struct statvfs st{};
+  if (::statvfs(dir.c_str(), &st) != 0) return -1;
+  return static_cast<double>(st.f_bavail) * static_cast<double>(st.f_frsize);
+}
+
+/// Scratch folders are named photocharge-field-<pid>-XXXXXX: a folder of a process that no longer
+/// runs (killed, so its destructor never ran) is removed by the next one. Only this user's.
+void remove_dead_scratch_folders() {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(fs::temp_directory_path(ec), ec)) {
+    const std::string n = e.path().filename().string();
+    static const std::string prefix = "photocharge-field-";
+    if (n.rfind(prefix, 0) != 0) continue;
+    const std::size_t dash = n.find('-', prefix.size());
+    if (dash == std::string::npos || dash == prefix.size()) continue;
+    const std::string pid_text = n.substr(prefix.size(), dash - prefix.size());
+    if (pid_text.find_first_not_of("0123456789") != std::string::npos || pid_text.size() > 9) continue;
+    struct stat st{};
+    if (::lstat(e.path().c_str(), &st) != 0 || !S_ISDIR(st.st_mode) || st.st_uid != ::getuid()) continue;
+    const pid_t pid = static_cast<pid_t>(std::stol(pid_text));
+    if (pid == ::getpid() || ::kill(pid, 0) == 0 || errno != ESRCH) continue;  // alive (or not ours to judge)
+    fs::remove_all(e.path(), ec);
+  }
+}
+
 /// A private temporary folder, removed (with what the mesher wrote) when the scope ends.
 class ScratchFolder {
  public:
   ScratchFolder() {
-    std::string tmpl = (fs::temp_directory_path() / "photocharge-field-XXXXXX").string();
+    remove_dead_scratch_folders();
+    std::string tmpl = (fs::temp_directory_path() / ("photocharge-field-" + std::to_string(::getpid()) + "-XXXXXX")).string();
     if (!::mkdtemp(tmpl.data())) throw io::IoError("cannot create a temporary folder in " + fs::temp_directory_path().string());
     path_ = tmpl;
     io::register_temporary(path_);
@@ -62,6 +94,13 @@ class ScratchFolder {
   ScratchFolder(const ScratchFolder&) = delete;
   ScratchFolder& operator=(const ScratchFolder&) = delete;
   const std::string& path() const { return path_; }
+  /// An IoError naming a full file system when the folder's has less than 1 MiB left, else none.
+  void throw_if_full() const {
+    const double left = free_bytes(path_);
+    if (left >= 0 && left < (1 << 20))
+      throw io::IoError("the temporary folder " + fs::path(path_).parent_path().string() + " is full (" + std::to_string(static_cast<long long>(left)) +
+                        " bytes free): the mesher cannot write its output; set TMPDIR to a folder with room");
+  }
 
  private:
   std::string path_;
@@ -71,6 +110,8 @@ class ScratchFolder {
 // plus 3.3 per boundary triangle; a P2 mesh has about 1.45 nodes per tetrahedron; the run's peak
 // memory is about 3.0 kB per fine P2 node (the factor, the pattern, the basis).
 constexpr double kTetsPerVolume = 1.6, kTetsPerTriangle = 3.3, kP2NodesPerTet = 1.45, kP1NodesPerTet = 0.2, kBytesPerNode = 3000;
+/// The largest |C_T(h) - C_T(2h)| / C_T a field may have (DESIGN.md "The field"; errors.md).
+constexpr double kMaxDiscretisation = 0.1;
 
 }  // namespace
 
@@ -87,14 +128,25 @@ electrostatics::TetMesh mesh_gap(const electrostatics::GapBoundary& boundary, do
     f << io::tetgen_smesh(boundary, v_max);
     std::ofstream m((fs::path(tmp.path()) / "gap.mtr").string());
     m << io::tetgen_mtr(boundary, edge_m, rim_edge_m);
-    if (!f || !m) throw io::IoError("cannot write the mesher's input in " + tmp.path());
+    f.close();
+    m.close();
+    if (!f || !m) {
+      tmp.throw_if_full();
+      throw io::IoError("cannot write the mesher's input in " + tmp.path());
+    }
   }
   const std::string log = (fs::path(tmp.path()) / "tetgen.log").string();
   const int rc = run_program({"tetgen", "-pzq1.6mAaQ", smesh}, log);
+  if (rc != 0) tmp.throw_if_full();
   if (rc == -1 && !fs::exists(fs::path(tmp.path()) / "gap.1.ele"))
     throw std::runtime_error("the mesher could not be started or failed: is TetGen installed (scripts/setup: tetgen)?");
   if (rc != 0) throw std::runtime_error("the mesher (TetGen) failed on the gap (exit " + std::to_string(rc) + "): the sensor's surfaces may intersect");
-  return io::read_tetgen((fs::path(tmp.path()) / "gap.1").string());
+  try {
+    return io::read_tetgen((fs::path(tmp.path()) / "gap.1").string());
+  } catch (const io::IoError&) {
+    tmp.throw_if_full();  // a truncated output on a full disk says so
+    throw;
+  }
 }
 
 FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
@@ -109,18 +161,19 @@ FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
   const TmHousingFit fit = tm_housing_fit(model);
   run.min_gap_m = fit.clearance_m;
   run.max_edge_m = rq.max_edge_m > 0 ? rq.max_edge_m : 0.5 * run.min_gap_m;
-  if (!(rq.rim_edge_m >= 0) || !std::isfinite(rq.rim_edge_m)) throw InputError("--rim-edge-mm must be positive and finite");
-  run.rim_edge_m = rq.rim_edge_m > 0 ? rq.rim_edge_m : 0.25 * run.max_edge_m;
-  if (run.rim_edge_m > run.max_edge_m * (1 + 1e-4)) throw InputError("--rim-edge-mm must not exceed --max-edge-mm");
-  if (run.rim_edge_m < 1e-3 * run.min_gap_m)
-    throw InputError("--rim-edge-mm must be at least 1/1000 of the smallest TM-housing gap (" + std::to_string(run.min_gap_m / units::mm) + " mm)");
   const double mm = units::mm;
+  // The mesh size first (the rims' default derives from it: a bad --max-edge-mm is named as such).
   if (run.max_edge_m > run.min_gap_m * (1 + 1e-4))
     throw InputError(ls.path, 0, 0,
                      "the smallest TM-housing gap (" + std::to_string(run.min_gap_m / mm) + " mm) is below the mesh size --max-edge-mm (" +
                          std::to_string(run.max_edge_m / mm) + " mm): at least one element must span every gap");
   if (run.max_edge_m < 1e-3 * run.min_gap_m)
     throw InputError("--max-edge-mm must be at least 1/1000 of the smallest TM-housing gap (" + std::to_string(run.min_gap_m / mm) + " mm)");
+  if (!(rq.rim_edge_m >= 0) || !std::isfinite(rq.rim_edge_m)) throw InputError("--rim-edge-mm must be positive and finite");
+  run.rim_edge_m = rq.rim_edge_m > 0 ? rq.rim_edge_m : 0.25 * run.max_edge_m;
+  if (run.rim_edge_m > run.max_edge_m * (1 + 1e-4)) throw InputError("--rim-edge-mm must not exceed --max-edge-mm");
+  if (run.rim_edge_m < 1e-3 * run.min_gap_m)
+    throw InputError("--rim-edge-mm must be at least 1/1000 of the smallest TM-housing gap (" + std::to_string(run.min_gap_m / units::mm) + " mm)");
   try {
     run.boundary = electrostatics::gap_boundary(model, run.min_gap_m);
   } catch (const InputError& e) {
@@ -156,6 +209,17 @@ FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
   run.meshing_s += seconds_since(tm);
   throw_if_stopped();
   run.result = electrostatics::solve_field_basis(model, mesh, rq.order, run.threads);
+  // A field whose two resolutions disagree on C_T by more than kMaxDiscretisation of it is not
+  // resolved (a TM small against its housing at the gap's default mesh size): refused, not reported.
+  const double ct = run.result.maxwell_F(0, 0), ct_coarse = run.coarse_maxwell_F(0, 0);
+  if (!(std::abs(ct - ct_coarse) <= kMaxDiscretisation * std::abs(ct))) {
+    char buf[320];
+    std::snprintf(buf, sizeof buf,
+                  "the field is not resolved: C_T = %.4g pF at --max-edge-mm %.4g against %.4g pF at twice it, more than %.0f %% apart (a TM small "
+                  "against its housing?): give a smaller --max-edge-mm",
+                  ct / units::pF, run.max_edge_m / mm, ct_coarse / units::pF, 100 * kMaxDiscretisation);
+    throw InputError(ls.path, 0, 0, buf);
+  }
   run.total_s = seconds_since(t0);
   return run;
 }

@@ -142,6 +142,11 @@ CheckedGeometry checked_geometry(io::LoadedSensor& ls) {
   check_tm_in_housing(ls);
   CheckedGeometry g;
   g.checks = check_mesh(ls.model, true);
+  // One closed body: a shell inside it (a hollow TM) or a second body beside it leaves a region
+  // that is neither gap nor TM, which neither the field's mesher nor the walks can take.
+  if (g.checks.test_mass_closed && g.checks.test_mass_shells > 1)
+    throw InputError(ls.path, 0, 0, "the test mass is " + std::to_string(g.checks.test_mass_shells) +
+                                        " separate closed shells (a shell inside it, or a second body): the TM must be one closed surface");
   for (const auto& w : g.checks.warnings) warn(w);
   if (g.checks.test_mass_closed) check_tm_volume(ls);
   g.pairing = compute_pairs(ls.model);

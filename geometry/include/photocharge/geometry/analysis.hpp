@@ -12,6 +12,7 @@ struct MeshChecks {
   bool test_mass_present = false;
   bool test_mass_closed = false;        ///< every TM edge shared by exactly two TM triangles
   bool test_mass_outward = false;       ///< after any fix
+  int test_mass_shells = 0;             ///< closed TM: its connected components (edge-sharing); one for a single body
   bool housing_faces_cavity = true;     ///< every housing surface's normals face the cavity (after any fix)
   int self_intersections = 0;           ///< pairs of intersecting triangles that share no edge
   int degenerate_triangles = 0;         ///< area below 1e-18 m^2 or repeated vertices
