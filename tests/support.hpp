@@ -90,4 +90,34 @@ inline const char* kSensor =
     "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
 
 
+/// A cube TM of half-side `tm` (mm) shifted by `dx` along x, in a cube housing of half-side
+/// `housing` (normals toward the cavity); both wound consistently.
+inline std::string box_in_box_obj(double tm, double dx, double housing) {
+  std::string s;
+  const int faces[12][3] = {{1, 3, 2}, {1, 4, 3}, {5, 6, 7}, {5, 7, 8}, {1, 2, 6}, {1, 6, 5},
+                            {2, 3, 7}, {2, 7, 6}, {3, 4, 8}, {3, 8, 7}, {4, 1, 5}, {4, 5, 8}};
+  auto cube = [&](const char* name, double h, double x0, int base, bool inward) {
+    s += std::string("o ") + name + "\n";
+    for (int k = 0; k < 8; ++k) {
+      const double x = (k == 1 || k == 2 || k == 5 || k == 6) ? h : -h, y = (k == 2 || k == 3 || k == 6 || k == 7) ? h : -h, z = k >= 4 ? h : -h;
+      s += "v " + std::to_string(x + x0) + " " + std::to_string(y) + " " + std::to_string(z) + "\n";
+    }
+    for (const auto& f : faces)
+      s += "f " + std::to_string(base + f[0]) + " " + std::to_string(base + (inward ? f[2] : f[1])) + " " + std::to_string(base + (inward ? f[1] : f[2])) +
+           "\n";
+  };
+  cube("tm", tm, dx, 0, false);
+  cube("box", housing, 0, 8, true);
+  return s;
+}
+
+inline const char* kBoxSensor =
+    "[mesh]\nfile = \"box.obj\"\nunit = \"mm\"\n\n"
+    "[materials.gold]\nreflection = \"fresnel\"\noptical_constants = \"Au-JC1972\"\n\n"
+    "[[surfaces]]\nname = \"tm\"\nbody = \"test_mass\"\nmaterial = \"gold\"\n\n"
+    "[[surfaces]]\nname = \"box\"\nbody = \"housing\"\nelectrode = \"bias_pos\"\nmaterial = \"gold\"\n\n"
+    "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 12.5]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
+    "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
+
+
 }  // namespace photocharge::test

@@ -130,34 +130,8 @@ TEST(CliChecks, ATestMassMeshThatDoesNotFollowTheElectrodesIsWarned) {
 }
 
 namespace {
-/// A cube TM of half-side `tm` (mm) shifted by `dx` along x, in a cube housing of half-side
-/// `housing` (normals toward the cavity); both wound consistently.
-std::string box_in_box_obj(double tm, double dx, double housing) {
-  std::string s;
-  const int faces[12][3] = {{1, 3, 2}, {1, 4, 3}, {5, 6, 7}, {5, 7, 8}, {1, 2, 6}, {1, 6, 5},
-                            {2, 3, 7}, {2, 7, 6}, {3, 4, 8}, {3, 8, 7}, {4, 1, 5}, {4, 5, 8}};
-  auto cube = [&](const char* name, double h, double x0, int base, bool inward) {
-    s += std::string("o ") + name + "\n";
-    for (int k = 0; k < 8; ++k) {
-      const double x = (k == 1 || k == 2 || k == 5 || k == 6) ? h : -h, y = (k == 2 || k == 3 || k == 6 || k == 7) ? h : -h, z = k >= 4 ? h : -h;
-      s += "v " + std::to_string(x + x0) + " " + std::to_string(y) + " " + std::to_string(z) + "\n";
-    }
-    for (const auto& f : faces)
-      s += "f " + std::to_string(base + f[0]) + " " + std::to_string(base + (inward ? f[2] : f[1])) + " " + std::to_string(base + (inward ? f[1] : f[2])) +
-           "\n";
-  };
-  cube("tm", tm, dx, 0, false);
-  cube("box", housing, 0, 8, true);
-  return s;
-}
-
-const char* kBoxSensor =
-    "[mesh]\nfile = \"box.obj\"\nunit = \"mm\"\n\n"
-    "[materials.gold]\nreflection = \"fresnel\"\noptical_constants = \"Au-JC1972\"\n\n"
-    "[[surfaces]]\nname = \"tm\"\nbody = \"test_mass\"\nmaterial = \"gold\"\n\n"
-    "[[surfaces]]\nname = \"box\"\nbody = \"housing\"\nelectrode = \"bias_pos\"\nmaterial = \"gold\"\n\n"
-    "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 12.5]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
-    "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
+using test::box_in_box_obj;
+using test::kBoxSensor;
 
 /// Every subcommand that reads a sensor refuses `sensor` (in dir, its mesh box.obj) with `what`,
 /// writing nothing; `table` is an ABS.json of a good sensor for `map`.
@@ -278,5 +252,47 @@ TEST(CliChecks, EmissionAndLinearizeRefuseATableWithoutPairsOrWithAGapUnderOneMi
   }
   EXPECT_FALSE(fs::exists(dir / "e2"));
   EXPECT_FALSE(fs::exists(dir / "l.json"));
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, ATestMassWithAClosedShellInsideIsRefusedByEverySubcommand) {
+  const auto dir = box_dir("checks-hollow");
+  // A second closed, outward-wound "tm" object 2 mm inside the TM: one part of two shells.
+  const auto renumbered = [](const std::string& text, int by) {  // faces' vertex numbers + by
+    std::string out;
+    for (const auto& l : test::lines(text)) {
+      if (l.rfind("f ", 0) != 0) {
+        out += l + "\n";
+        continue;
+      }
+      std::istringstream in(l.substr(2));
+      int a = 0, b = 0, c = 0;
+      in >> a >> b >> c;
+      out += "f " + std::to_string(a + by) + " " + std::to_string(b + by) + " " + std::to_string(c + by) + "\n";
+    }
+    return out;
+  };
+  const std::string obj = box_in_box_obj(10, 0, 14), core = box_in_box_obj(2, 0, 14);
+  const std::string tm = obj.substr(0, obj.find("o box")), housing = obj.substr(obj.find("o box"));
+  write_variant(dir, "hollow", tm + renumbered(core.substr(0, core.find("o box")), 8) + renumbered(housing, 8));
+  expect_refused_everywhere(dir, "hollow.toml", "the test mass is 2 separate closed shells");
+  fs::remove_all(dir);
+}
+
+TEST(CliChecks, AFieldWhoseTwoResolutionsDisagreeIsRefusedNotReported) {
+  // A 20 mm TM in an 18 m housing: the gap's default mesh size (half the smallest gap, 4.5 m)
+  // cannot resolve the TM; the two resolutions' C_T differ by tens of percent.
+  const auto dir = box_dir("checks-unresolved");
+  write_variant(dir, "far", box_in_box_obj(10, 0, 9000));
+  auto r = test::run("field far.toml --out f", dir);
+  expect_refused(r, "the field is not resolved: C_T = ");
+  EXPECT_NE(r.err.find("more than 10 % apart"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "f.json"));
+  // A mesh size below its range is named as itself, not as the rims' size derived from it.
+  r = test::run("field good.toml --max-edge-mm 0.0001 --out f", dir);
+  expect_refused(r, "--max-edge-mm must be at least 1/1000 of the smallest TM-housing gap");
+  // The resolved box: its field is written.
+  r = test::run("field good.toml --out f", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
   fs::remove_all(dir);
 }
