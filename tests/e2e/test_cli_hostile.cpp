@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstring>
 #include <nlohmann/json.hpp>
 #include <regex>
 #include <thread>
@@ -575,5 +576,253 @@ TEST(CliHostile, SmallerContractBreaks) {
   r = run_limited("trace s.toml --photons 2000 --quiet --out a.json", dir, 20);
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("warning: test mass: the mesh is not closed"), std::string::npos) << r.err;
+  fs::remove_all(dir);
+}
+
+// ---- Users' strings, files that claim what they describe, bounded work (fourth round) ----
+
+namespace {
+/// The box sensor (a 20 mm TM in a 28 mm housing) traced, with the emission config of its LED.
+fs::path box_sensor_dir(const std::string& tag) {
+  const auto dir = test::temp_dir(tag);
+  test::write_text(dir / "box.obj", test::box_in_box_obj(10, 0, 14));
+  test::write_text(dir / "box.toml", test::kBoxSensor);
+  test::write_text(dir / "em.toml", "[electrodes]\nbias_V = 1.0\n[sources.led]\npower_nW = 20.0\n");
+  EXPECT_EQ(run_limited("trace box.toml --photons 20000 --quiet --out abs.json", dir).exit_code, 0);
+  return dir;
+}
+
+/// The base64 of a file's bytes as report.html would embed them (the first 24 characters).
+std::string base64_prefix(const std::string& bytes) {
+  static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string o;
+  for (std::size_t i = 0; i + 2 < bytes.size() && o.size() < 24; i += 3) {
+    const unsigned n = (static_cast<unsigned char>(bytes[i]) << 16) | (static_cast<unsigned char>(bytes[i + 1]) << 8) | static_cast<unsigned char>(bytes[i + 2]);
+    for (int s : {18, 12, 6, 0}) o += k[(n >> s) & 63];
+  }
+  return o;
+}
+}  // namespace
+
+TEST(CliHostile, TheSharedReportEmbedsOnlyTheStudysOwnFiguresWhateverThePathSays) {
+  const auto dir = test::temp_dir("hostile-disclose");
+  const std::string secret = "private key material that must not leave this machine\n";
+  test::write_text(dir / "secret.png", secret);
+  // A study folder whose name is Markdown for two images: a readable file and an endless device.
+  const fs::path study_dir = dir / "L" / ("![x](/dev/zero)![y](" + (dir / "secret.png").string() + ")");
+  fs::create_directories(study_dir);
+  test::write_text(study_dir / "study.toml", kTinyStudy);
+  test::write_text(study_dir / "s.toml", kScenario);
+  const auto r = run_limited("run '" + (study_dir / "study.toml").string() + "' --out res --figures summary", dir, 120);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string html = test::read_text(dir / "res" / "report.html"), md = test::read_text(dir / "res" / "report.md");
+  EXPECT_EQ(html.find(base64_prefix(secret)), std::string::npos) << "the secret's bytes are in report.html";
+  EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos) << "the study's own figures are embedded";
+  // The path reads as itself: a code span in report.md, code (escaped) in the page.
+  EXPECT_NE(md.find("study: `" + (study_dir / "study.toml").string() + "`"), std::string::npos) << md.substr(0, 400);
+  EXPECT_NE(html.find("<code>" + (study_dir / "study.toml").string() + "</code>"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, AScenarioFileNameThatIsMarkupIsRefused) {
+  const auto dir = test::temp_dir("hostile-scenario-name");
+  test::write_text(dir / "a`b.toml", kScenario);
+  std::string study = kTinyStudy;
+  study.replace(study.find("\"s.toml\""), 8, "\"a`b.toml\"");
+  test::write_text(dir / "study.toml", study);
+  expect_error(run_limited("run study.toml --out res", dir), 2, "its name without .toml is 1-64 letters, digits");
+  EXPECT_FALSE(fs::exists(dir / "res"));
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, ASurfaceNameThatOpensACommentLeavesTheViewsDataIntact) {
+  const auto dir = test::temp_dir("hostile-island");
+  std::string obj = test::box_in_box_obj(10, 0, 14), sensor = test::kBoxSensor;
+  const std::string evil = "<!--<script>\u2028";
+  obj.replace(obj.find("o box"), 5, "o " + evil);
+  sensor.replace(sensor.find("name = \"box\""), 12, "name = \"" + evil + "\"");
+  test::write_text(dir / "box.obj", obj);
+  test::write_text(dir / "box.toml", sensor);
+  ASSERT_EQ(run_limited("trace box.toml --photons 5000 --quiet --out abs.json", dir).exit_code, 0);
+  const auto r = run_limited("view abs.json --sensor box.toml --out v.html", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string html = test::read_text(dir / "v.html");
+  const std::string open = "<script type=\"application/json\" id=\"photocharge-view-data\">";
+  const auto a = html.find(open), b = html.find("</script>", a);
+  ASSERT_NE(a, std::string::npos);
+  const std::string island = html.substr(a + open.size(), b - a - open.size());
+  EXPECT_EQ(island.find('<'), std::string::npos);
+  EXPECT_EQ(island.find("\u2028"), std::string::npos);
+  // The data is whole and names the surface exactly.
+  const json d = json::parse(island);
+  EXPECT_EQ(d["surfaces"][1], evil);
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, IntegerOptionsOutsideTheirRangeAreRefusedBeforeTheWork) {
+  const auto dir = test::temp_dir("hostile-integers");
+  for (const auto& [args, what] : std::vector<std::pair<std::string, std::string>>{
+           {"electrons a.json --field f.json --config c.toml --out e --electrons 0", "--electrons: must be a whole number in 100..1000000000, not '0'"},
+           {"electrons a.json --field f.json --config c.toml --out e --site-photons -1", "--site-photons: must be a whole number in 0..1000000000000"},
+           {"electrons a.json --field f.json --config c.toml --out e --seed -1", "--seed: must be a whole number in 0..9223372036854775807, not '-1'"},
+           {"electrons a.json --field f.json --config c.toml --out e --seed 9223372036854775808", "not '9223372036854775808'"},
+           {"electrons a.json --field f.json --config c.toml --out e --trajectories 100001", "--trajectories: must be a whole number in 0..100000"},
+           {"trace a.toml --out t.json --seed 9223372036854775808", "--seed: must be a whole number"},
+           {"capacitance a.toml --out c.json --seed 1e3", "--seed: must be a whole number"},
+       })
+    expect_error(run_limited(args, dir), 2, what);
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, OutputFoldersAreCheckedBeforeTheWork) {
+  const auto dir = box_sensor_dir("hostile-outdir");
+  test::write_text(dir / "file", "x");
+  // view into a missing folder, map and electrons into a file: refused before the rerun trace.
+  expect_error(run_limited("view abs.json --sensor box.toml --out missing/v.html", dir), 2, "missing/v.html");
+  expect_error(run_limited("map abs.json --sensor box.toml --out file", dir), 2, "file");
+  expect_error(run_limited("electrons abs.json --field f.json --config em.toml --out file", dir), 2, "file");
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, AKilledFieldsScratchFolderIsRemovedByTheNextRun) {
+  const auto dir = box_sensor_dir("hostile-scratch");
+  const auto tmp = dir / "tmp";
+  fs::create_directories(tmp);
+  // A process that has ended: its pid names a folder it left behind (as SIGKILL leaves one).
+  const pid_t pid = ::fork();
+  if (pid == 0) ::_exit(0);
+  ASSERT_GT(pid, 0);
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  const auto dead = tmp / ("photocharge-field-" + std::to_string(pid) + "-AbC123");
+  const auto alive = tmp / ("photocharge-field-" + std::to_string(::getpid()) + "-XyZ789");
+  fs::create_directories(dead);
+  fs::create_directories(alive);
+  test::write_text(dead / "gap.smesh", "left behind");
+  const std::string cmd = "cd '" + dir.string() + "' && TMPDIR='" + tmp.string() + "' '" PHOTOCHARGE_BIN "' field box.toml --order 1 --out g 2>/dev/null";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  EXPECT_FALSE(fs::exists(dead)) << "a dead process's scratch folder survived";
+  EXPECT_TRUE(fs::exists(alive)) << "a live process's scratch folder was removed";
+  std::size_t left = 0;
+  for (const auto& e : fs::directory_iterator(tmp)) left += e.path() != alive;
+  EXPECT_EQ(left, 0u) << "the run left its own scratch folder";
+  fs::remove_all(dir);
+}
+
+namespace {
+/// A VTU DataArray (format="binary": the base64 of its UInt64 byte count, 12 characters, then
+/// the base64 of the values) with its first value replaced by `value`.
+std::string vtu_with_first_value(const std::string& vtu, const std::string& array, double value) {
+  static const std::string k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  const auto tag = vtu.find("Name=\"" + array + "\"");
+  const auto start = vtu.find('>', tag) + 1 + 12;
+  // The values' first 12 base64 characters are 9 bytes: the first value and one byte more.
+  std::string bytes;
+  for (std::size_t i = 0; i < 12; i += 4) {
+    unsigned n = 0;
+    for (int j = 0; j < 4; ++j) n = (n << 6) | static_cast<unsigned>(k.find(vtu[start + i + static_cast<std::size_t>(j)]));
+    for (int s : {16, 8, 0}) bytes += static_cast<char>((n >> s) & 255);
+  }
+  std::memcpy(bytes.data(), &value, 8);
+  std::string enc;
+  for (std::size_t i = 0; i < 9; i += 3) {
+    const unsigned n = (static_cast<unsigned char>(bytes[i]) << 16) | (static_cast<unsigned char>(bytes[i + 1]) << 8) | static_cast<unsigned char>(bytes[i + 2]);
+    for (int s : {18, 12, 6, 0}) enc += k[(n >> s) & 63];
+  }
+  std::string out = vtu;
+  out.replace(start, 12, enc);
+  return out;
+}
+}  // namespace
+
+TEST(CliHostile, AFieldWhoseConductorsOrBasisAreNotTheSensorsIsRefused) {
+  const auto dir = box_sensor_dir("hostile-field");
+  ASSERT_EQ(run_limited("field box.toml --order 1 --out f", dir).exit_code, 0);
+  const json f = json::parse(test::read_text(dir / "f.json"));
+  ASSERT_EQ(f["conductors"].size(), 2u);  // the TM and the bias_pos box
+  const std::string electrons = "electrons abs.json --field bad.json --config em.toml --electrons 1000 --vtm -1:1:1 --out e";
+  // Untampered: accepted (the refusals below are about the tampering).
+  fs::copy_file(dir / "f.json", dir / "bad.json");
+  ASSERT_EQ(run_limited(electrons, dir).exit_code, 0);
+  fs::remove_all(dir / "e");
+  const std::vector<JsonEdit> cases = {
+      {"unknown role", [](json& j) { j["conductors"][1]["role"] = "wizard"; }, "'box' has role 'wizard', not 'bias_pos'"},
+      {"swapped role", [](json& j) { j["conductors"][1]["role"] = "bias_neg"; }, "not 'bias_pos'"},
+      {"listed twice", [](json& j) { j["conductors"].push_back(j["conductors"][1]); }, "3 conductors where the sensor has 2"},
+      {"duplicate in place", [](json& j) { j["conductors"][1] = j["conductors"][0]; }, "'test_mass' is listed twice"},
+      {"surfaces changed", [](json& j) { j["conductors"][1]["surfaces"] = json::array({"tm"}); }, "does not list the sensor's surfaces"},
+  };
+  expect_each_edit_refused(f, cases, dir, electrons, "e");
+  // capacitance --field holds it against the sensor too.
+  json swapped = f;
+  swapped["conductors"][1]["role"] = "injection";
+  test::write_text(dir / "bad.json", swapped.dump());
+  expect_error(run_limited("capacitance box.toml --field bad.json --target-stderr 0.05 --quiet --out c.json", dir), 2, "not 'bias_pos'");
+  EXPECT_FALSE(fs::exists(dir / "c.json"));
+  // A basis value far outside [0, 1] in the VTU.
+  test::write_text(dir / "bad.json", f.dump());
+  test::write_text(dir / "f.vtu.orig", test::read_text(dir / "f.vtu"));
+  test::write_text(dir / "f.vtu", vtu_with_first_value(test::read_text(dir / "f.vtu.orig"), "phi_test_mass", 1e308));
+  expect_error(run_limited(electrons, dir), 2, "array 'phi_test_mass' has values in");
+  EXPECT_FALSE(fs::exists(dir / "e"));
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, RatesBeyondWhatTheSourcesEmitAndCapacitancesOfOtherSurfacesAreRefused) {
+  const auto dir = box_sensor_dir("hostile-rates");
+  ASSERT_EQ(run_limited("field box.toml --order 1 --out f", dir).exit_code, 0);
+  ASSERT_EQ(run_limited("electrons abs.json --field f.json --config em.toml --electrons 2000 --vtm -1:1:1 --out e", dir).exit_code, 0);
+  test::write_text(dir / "emf.toml", test::read_text(dir / "em.toml") + "[photoemission]\ntransport = \"field\"\nrates = \"e/rates.csv\"\n");
+  ASSERT_EQ(run_limited("linearize abs.json --config emf.toml --out p.json", dir).exit_code, 0) << test::read_text(dir / ".stderr");
+  auto lines = test::lines(test::read_text(dir / "e" / "rates.csv"));
+  auto fields = test::split(lines[1], ',');
+  fields[4] = "1e300";
+  std::string row;
+  for (std::size_t i = 0; i < fields.size(); ++i) row += (i ? "," : "") + fields[i];
+  lines[1] = row;
+  std::string csv;
+  for (const auto& l : lines) csv += l + "\n";
+  test::write_text(dir / "e" / "rates.csv", csv);
+  expect_error(run_limited("linearize abs.json --config emf.toml --out q.json", dir), 2, "rates.csv:2:5: a rate of");
+  EXPECT_FALSE(fs::exists(dir / "q.json"));
+  // CAP.json: every housing surface of the table, no other.
+  const json cap = {{"format", "photocharge.capacitance/1"}, {"C_T_pF", 40.0}, {"C_T_stderr_pF", 0.1},
+                    {"surfaces", json::array({{{"surface", "box"}, {"C_pF", 40.0}, {"stderr_pF", 0.1}}})}};
+  test::write_text(dir / "cap.json", cap.dump());
+  ASSERT_EQ(run_limited("linearize abs.json --config em.toml --capacitance cap.json --out c1.json", dir).exit_code, 0);
+  json missing = cap, other = cap;
+  missing["surfaces"] = json::array();
+  other["surfaces"].push_back({{"surface", "elsewhere"}, {"C_pF", 0.0}, {"stderr_pF", 0.1}});
+  test::write_text(dir / "cap.json", missing.dump());
+  expect_error(run_limited("linearize abs.json --config em.toml --capacitance cap.json --out c2.json", dir), 2, "names no coupling of housing surface 'box'");
+  test::write_text(dir / "cap.json", other.dump());
+  expect_error(run_limited("linearize abs.json --config em.toml --capacitance cap.json --out c2.json", dir), 2, "'elsewhere' is not a housing surface");
+  EXPECT_FALSE(fs::exists(dir / "c2.json"));
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, ACheckpointWhoseTriangleTalliesDoNotRefineItsSurfacesIsRefused) {
+  const auto dir = box_sensor_dir("hostile-cp-triangles");
+  auto r = run_limited("trace box.toml --photons 300000 --quiet --map m.ply --out full.json --checkpoint cp.json --checkpoint-interval 0", dir, 120);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json cp = json::parse(test::read_text(dir / "cp.json"));
+  ASSERT_FALSE(cp["triangle"].empty());
+  r = run_limited("trace box.toml --photons 300000 --quiet --map m2.ply --out ok.json --resume cp.json", dir, 120);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::vector<JsonEdit> cases = {
+      {"halves", [](json& j) { for (auto& v : j["triangle"]) v = 0.5; }, "the tallies do not belong together"},
+      {"off the fixed-point grid", [](json& j) { j["triangle"][0] = j["triangle"][0].get<double>() + 1e-12; }, "not a whole number of the tally's unit"},
+  };
+  expect_each_edit_refused(cp, cases, dir, "trace box.toml --photons 300000 --quiet --map m3.ply --out res.json --resume bad.json", "res.json");
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, AnObjectNameTheMeshReaderWouldDropIsRefusedAtItsLine) {
+  const auto dir = test::temp_dir("hostile-long-name");
+  std::string obj = test::box_in_box_obj(10, 0, 14);
+  obj.replace(obj.find("o box"), 5, "o box" + std::string(1100, 'x'));
+  test::write_text(dir / "box.obj", obj);
+  test::write_text(dir / "box.toml", test::kBoxSensor);
+  expect_error(run_limited("inspect box.toml", dir), 2, "box.obj:22:3: an object or group name of 1103 bytes; at most 1023");
   fs::remove_all(dir);
 }
