@@ -193,7 +193,7 @@ void check_obj_names(const std::string& path) {
     const std::size_t size = end == std::string::npos ? 0 : end - 1;
     if (size > kMaxAssimpName)
       throw InputError(path, n, 3, "an object or group name of " + std::to_string(size) + " bytes; at most " + std::to_string(kMaxAssimpName) +
-                                       " (the mesh reader keeps no longer name)");
+                                       " (the mesh reader keeps at most that many bytes of a name)");
   }
 }
 }  // namespace

@@ -826,3 +826,49 @@ TEST(CliHostile, AnObjectNameTheMeshReaderWouldDropIsRefusedAtItsLine) {
   expect_error(run_limited("inspect box.toml", dir), 2, "box.obj:22:3: an object or group name of 1103 bytes; at most 1023");
   fs::remove_all(dir);
 }
+
+TEST(CliHostile, APlantRefusesRatesTracedForAnotherTableFieldOrEmissionConfig) {
+  const auto dir = box_sensor_dir("hostile-rates-cache");
+  ASSERT_EQ(run_limited("field box.toml --order 1 --out f", dir).exit_code, 0);
+  ASSERT_EQ(run_limited("field box.toml --order 1 --max-edge-mm 1.5 --out g", dir).exit_code, 0);
+  ASSERT_EQ(run_limited("electrons abs.json --field f.json --config em.toml --electrons 2000 --vtm -1:1:1 --out e", dir).exit_code, 0);
+  const std::string field_keys = "[photoemission]\ntransport = \"field\"\nrates = \"e/rates.csv\"\n";
+  // The configuration it was traced with (another LED power: the rates are per watt) and its field.
+  test::write_text(dir / "same.toml", "[electrodes]\nbias_V = 1.0\n[sources.led]\npower_nW = 35.0\n" + field_keys + "field = \"f.json\"\n");
+  ASSERT_EQ(run_limited("linearize abs.json --config same.toml --out p.json", dir).exit_code, 0) << test::read_text(dir / ".stderr");
+  // Another table of the same mesh (another seed: other numbers), other yields, another field.
+  ASSERT_EQ(run_limited("trace box.toml --photons 20000 --seed 7 --quiet --out other.json", dir).exit_code, 0);
+  expect_error(run_limited("linearize other.json --config same.toml --out q.json", dir), 2, "e/rates.csv: was traced from another absorption table");
+  test::write_text(dir / "yield.toml", test::read_text(dir / "em.toml") + field_keys + "quantum_yield.test_mass = 4e-5\n");
+  expect_error(run_limited("linearize abs.json --config yield.toml --out q.json", dir), 2, "was traced with other emission settings");
+  test::write_text(dir / "phases.toml", test::read_text(dir / "em.toml") + field_keys + "[electrons]\nphases = 32\n");
+  expect_error(run_limited("linearize abs.json --config phases.toml --out q.json", dir), 2, "was traced with other emission settings");
+  test::write_text(dir / "field.toml", test::read_text(dir / "em.toml") + field_keys + "field = \"g.json\"\n");
+  expect_error(run_limited("linearize abs.json --config field.toml --out q.json", dir), 2, "is not the field e/rates.csv was traced through");
+  EXPECT_FALSE(fs::exists(dir / "q.json"));
+  // A rates folder written without the fingerprints is refused, not trusted.
+  json ej = json::parse(test::read_text(dir / "e" / "electrons.json"));
+  ej["provenance"].erase("emission_sha256");
+  test::write_text(dir / "e" / "electrons.json", ej.dump());
+  expect_error(run_limited("linearize abs.json --config same.toml --out q.json", dir), 2, "records no fingerprints");
+  fs::remove_all(dir);
+}
+
+TEST(CliHostile, AFieldOnAFullTemporaryFolderSaysSo) {
+  const auto dir = box_sensor_dir("hostile-full-tmp");
+  fs::create_directories(dir / "small");
+  // A 1 MiB tmpfs, filled, as TMPDIR: in a private mount namespace (root, or a user namespace).
+  const std::string script = "cd '" + dir.string() +
+                             "' && unshare -rm sh -c 'mount -t tmpfs -o size=1m tmpfs small || exit 77; "
+                             "dd if=/dev/zero of=small/fill bs=4096 2>/dev/null; TMPDIR=\"$PWD/small\" \"$0\" field box.toml --order 1 --out f "
+                             "2>err.txt; echo $? > rc.txt' '" PHOTOCHARGE_BIN "' 2>/dev/null";
+  const int status = std::system(script.c_str());
+  if (!fs::exists(dir / "rc.txt") || (WIFEXITED(status) && WEXITSTATUS(status) == 77)) GTEST_SKIP() << "no private tmpfs here (unshare -rm, mount)";
+  EXPECT_EQ(std::stoi(test::read_text(dir / "rc.txt")), 1);
+  const std::string err = test::read_text(dir / "err.txt");
+  EXPECT_EQ(test::line_count(err), 1) << err;
+  EXPECT_NE(err.find("photocharge: error: the temporary folder "), std::string::npos) << err;
+  EXPECT_NE(err.find(" is full ("), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(dir / "f.json"));
+  fs::remove_all(dir);
+}

@@ -8,6 +8,8 @@
 #include <cstdio>
 
 #include "photocharge/io/absorption_io.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/io/field_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/io/toml_reader.hpp"
@@ -122,9 +124,18 @@ emission::TracedRates read_traced_rates(const std::string& csv_path, const Absor
   std::map<std::string, double> power_W;
   try {
     if (j.at("schema").get<std::string>() != "photocharge.electrons/1") throw InputError(json_path, 0, 0, "not a photocharge.electrons/1 file");
-    const std::string sha = j.at("provenance").at("mesh_sha256").get<std::string>();
+    const auto& prov = j.at("provenance");
+    const std::string sha = prov.at("mesh_sha256").get<std::string>();
     if (table && !table->mesh_sha256.empty() && sha != table->mesh_sha256)
       throw InputError(json_path, 0, 0, "was traced for another mesh than the absorption table's (sha256 " + sha.substr(0, 12) + "...)");
+    if (!prov.contains("absorption_sha256") || !prov.contains("emission_sha256") || !prov.contains("field_sha256"))
+      throw InputError(json_path, 0, 0, "records no fingerprints of the table, emission settings and field it was traced from: run photocharge electrons again");
+    t.absorption_sha256 = prov.at("absorption_sha256").get<std::string>();
+    t.emission_sha256 = prov.at("emission_sha256").get<std::string>();
+    t.field_sha256 = prov.at("field_sha256").get<std::string>();
+    if (table && t.absorption_sha256 != absorption_fingerprint(*table))
+      throw InputError(csv_path, 0, 0, "was traced from another absorption table (its numbers differ from this one's: another source direction, power split, "
+                                       "seed or photon count): trace the electrons of this table (photocharge electrons)");
     for (const auto& s : j.at("sources")) {
       const std::string name = s.at("source").get<std::string>();
       const double p = s.at("power_nW").get<double>() * units::nW, e = s.at("emission_e_per_s").get<double>(), f = s.at("tm_emission_fraction").get<double>();
@@ -201,6 +212,7 @@ emission::TracedRates read_traced_rates(const std::string& csv_path, const Absor
 emission::EmissionConfig read_emission(const toml::table& doc, const std::string& path, const std::string& base, const AbsorptionTable* table) {
   const TomlReader root(doc, path);
   emission::EmissionConfig c;
+  std::tuple<std::string, int, int> rates_at;  // where photoemission.rates is, for the check at the end
   if (auto pe = root.table("photoemission")) {
     if (pe->has("work_function_eV")) {
       if (auto wt = [&]() -> std::optional<TomlReader> {
@@ -257,6 +269,16 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
       std::filesystem::path f(pe->string("rates"));
       if (f.is_relative()) f = std::filesystem::path(base) / f;
       c.traced = read_traced_rates(f.string(), table);
+      const InputError at = pe->error("rates", "");
+      rates_at = {at.file(), at.line(), at.column()};
+      if (pe->has("field")) {
+        std::filesystem::path fp(pe->string("field"));
+        if (fp.is_relative()) fp = std::filesystem::path(base) / fp;
+        if (field_fingerprint(fp.string()) != c.traced->field_sha256)
+          throw pe->error("field", "'" + fp.string() + "' is not the field " + f.string() + " was traced through (its SHA-256 differs)");
+      }
+    } else if (pe->has("field")) {
+      throw pe->error("field", "is used only with transport = \"field\"");
     }
     pe->finish();
   }
@@ -313,9 +335,61 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     }
   }
   root.finish();
+  // Rates traced with other emission settings are another configuration's: never this plant's.
+  if (c.traced && c.traced->emission_sha256 != emission_fingerprint(c))
+    throw InputError(std::get<0>(rates_at), std::get<1>(rates_at), std::get<2>(rates_at),
+                     "photoemission.rates: " + c.traced->path +
+                         " was traced with other emission settings (yields, work functions, energy or angular laws, injection drive, TM coupling, "
+                         "pulses or [electrons] phases): trace the electrons with this configuration");
   return c;
 }
 }  // namespace
+
+namespace {
+void fingerprint_surface(std::string& o, const emission::SurfaceEmission& e) {
+  char b[256];
+  std::snprintf(b, sizeof b, "qy=%.17g wf=%.17g ym=%d ref=%.17g e=%d a=%d m=%.17g T=%.17g tab=", e.quantum_yield, e.work_function_eV,
+                static_cast<int>(e.yield_model), e.yield_reference_nm.value_or(-1.0), static_cast<int>(e.energy_distribution),
+                static_cast<int>(e.angular_distribution), e.peak_fraction.value_or(-1.0), e.temperature_K);
+  o += b;
+  for (std::size_t i = 0; i < e.yield_table_nm.size(); ++i) {
+    std::snprintf(b, sizeof b, "%.17g:%.17g,", e.yield_table_nm[i], i < e.yield_table_relative.size() ? e.yield_table_relative[i] : -1.0);
+    o += b;
+  }
+  o += "\n";
+}
+}  // namespace
+
+std::string emission_fingerprint(const emission::EmissionConfig& c) {
+  std::string o = "photocharge.emission-fingerprint/1\n";
+  char b[256];
+  std::snprintf(b, sizeof b, "m=%.17g spectral=%d inj=%.17g dc=%.17g coupling=%d phases=%d\n", c.peak_fraction, c.spectral ? 1 : 0,
+                c.injection_amplitude_V, c.injection_dc_V, static_cast<int>(c.tm_coupling), c.electrons.phases);
+  o += b;
+  o += "test_mass ";
+  fingerprint_surface(o, c.test_mass);
+  o += "housing ";
+  fingerprint_surface(o, c.housing);
+  for (const auto& [name, e] : c.surfaces) {
+    o += "surface " + name + " ";
+    fingerprint_surface(o, e);
+  }
+  for (const auto& [name, w] : c.source_pulse) {
+    std::snprintf(b, sizeof b, " %.17g %.17g\n", w.phase_deg, w.duty);
+    o += "pulse " + name + b;
+  }
+  return sha256_hex(o);
+}
+
+std::string absorption_fingerprint(const AbsorptionTable& table) {
+  // The table as its file reads back (a table in memory may carry more than its file holds):
+  // written, read and written again, so that a trace's table and its ABSORPTION.json agree.
+  nlohmann::json j = absorption_json(read_absorption_json(absorption_json(table), "the absorption table"));
+  j.erase("provenance");
+  j["mesh_sha256"] = table.mesh_sha256;
+  j["seed"] = table.seed;
+  return sha256_hex(j.dump());
+}
 
 Curves discharge_curves(const emission::PhotoemissionModel& model, const emission::EmissionConfig& config, const std::vector<int>& sources,
                         const std::vector<double>& biases, double vmin, double step, double vmax) {

@@ -1,5 +1,7 @@
 // TetGen's files, FIELD.vtu (VTK XML, base64 binary with UInt64 block headers) and its reader.
 #include "photocharge/io/field_io.hpp"
+#include "photocharge/geometry/mesh_io.hpp"
+#include "photocharge/io/absorption_io.hpp"
 
 #include <algorithm>
 #include <array>
@@ -445,6 +447,18 @@ LoadedField read_field(const std::string& json_path) {
                                              "]; a conductor's solution lies in [0, 1]");
   }
   return f;
+}
+
+std::string field_fingerprint(const std::string& json_path) {
+  const nlohmann::json j = parse_json_file(json_path);
+  std::string vtu;
+  try {
+    vtu = j.at("mesh_file").get<std::string>();
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(json_path, 0, 0, std::string("mesh_file: ") + e.what());
+  }
+  if (vtu.empty() || vtu.find('/') != std::string::npos) throw InputError(json_path, 0, 0, "mesh_file must name a file beside FIELD.json");
+  return sha256_hex(read_file((std::filesystem::path(json_path).parent_path() / vtu).string(), kMaxMeshBytes));
 }
 
 void check_field_conductors(const LoadedField& f, const SensorModel& model, const std::string& sensor_path) {

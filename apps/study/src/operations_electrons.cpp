@@ -589,6 +589,9 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
         {"emission", rq.config},
         {"sensor", sensor_path},
         {"mesh_sha256", sensor.mesh_sha256},
+        {"absorption_sha256", io::absorption_fingerprint(table)},
+        {"emission_sha256", io::emission_fingerprint(config)},
+        {"field_sha256", io::field_fingerprint(rq.field)},
         {"threads", rq.threads}}}};
   io::require_finite(res.summary, "the electrons' summary");
   for (const auto& row : res.rate_e_per_s)

@@ -76,13 +76,24 @@ void remove_dead_scratch_folders() {
   }
 }
 
+/// An IoError naming a full file system when `dir`'s has less than 1 MiB left, else nothing.
+void throw_if_full(const std::string& dir) {
+  const double left = free_bytes(dir);
+  if (left >= 0 && left < (1 << 20))
+    throw io::IoError("the temporary folder " + dir + " is full (" + std::to_string(static_cast<long long>(left)) +
+                      " bytes free): the mesher cannot write its files; set TMPDIR to a folder with room");
+}
+
 /// A private temporary folder, removed (with what the mesher wrote) when the scope ends.
 class ScratchFolder {
  public:
   ScratchFolder() {
     remove_dead_scratch_folders();
     std::string tmpl = (fs::temp_directory_path() / ("photocharge-field-" + std::to_string(::getpid()) + "-XXXXXX")).string();
-    if (!::mkdtemp(tmpl.data())) throw io::IoError("cannot create a temporary folder in " + fs::temp_directory_path().string());
+    if (!::mkdtemp(tmpl.data())) {
+      photocharge::study::throw_if_full(fs::temp_directory_path().string());
+      throw io::IoError("cannot create a temporary folder in " + fs::temp_directory_path().string());
+    }
     path_ = tmpl;
     io::register_temporary(path_);
   }
@@ -95,12 +106,7 @@ class ScratchFolder {
   ScratchFolder& operator=(const ScratchFolder&) = delete;
   const std::string& path() const { return path_; }
   /// An IoError naming a full file system when the folder's has less than 1 MiB left, else none.
-  void throw_if_full() const {
-    const double left = free_bytes(path_);
-    if (left >= 0 && left < (1 << 20))
-      throw io::IoError("the temporary folder " + fs::path(path_).parent_path().string() + " is full (" + std::to_string(static_cast<long long>(left)) +
-                        " bytes free): the mesher cannot write its output; set TMPDIR to a folder with room");
-  }
+  void throw_if_full() const { photocharge::study::throw_if_full(fs::path(path_).parent_path().string()); }
 
  private:
   std::string path_;

@@ -161,7 +161,7 @@ void report_header(std::ostringstream& r, const ReportInputs& in) {
     << o.sensor.model.triangles.size() << " triangles, " << o.pairing.pairs.size() << " TM-housing pairs, capacitance estimate "
     << g3(o.pairing.capacitance_F / units::pF) << " pF).\n\n"
     << "Photoemission: " << (c.emission_path.empty() ? "the source paper's yields, work function and LED powers (built in)" : md_code(c.emission_path))
-    << "; the scenarios' plant (`plant.json`) has C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source
+    << "; the scenarios' plant (`plant.json`) has C_T = " << g3(o.plant.capacitance_pF) << " pF (" << md_text(o.plant.coupling.capacitance_source)
     << ") and TM coupling " << coupling_name(o.plant) << ".\n\n";
 }
 
@@ -246,10 +246,10 @@ void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
     for (const auto& [role, C] : by_role) r << "| " << role << " | " << g3(C / pF) << " | " << g3(C / cr.C_T_F) << " |\n";
     const auto& k = o.plant_coupled.coupling;
     const io::Plant &d = o.plant_decoupled, &cp = o.plant_coupled;
-    r << "\nThe scenarios' emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << o.plant.coupling.capacitance_source << ") with TM coupling "
+    r << "\nThe scenarios' emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << md_text(o.plant.coupling.capacitance_source) << ") with TM coupling "
       << coupling_name(o.plant) << ". Coupled through the field solution, the TM moves by " << g3(k.offset_V_per_bias_V) << " V per volt of bias and carries "
       << g3(k.ac_amplitude_V) << " V of the injection drive, in phase; the actuator both ways (`plant-decoupled.json`, `plant-coupled.json`):\n\n"
-      << "| | decoupled (eq. 12; C_T " << d.coupling.capacitance_source << ") | coupled (field C_k; C_T " << cp.coupling.capacitance_source << ") |\n|---|---|---|\n"
+      << "| | decoupled (eq. 12; C_T " << md_text(d.coupling.capacitance_source) << ") | coupled (field C_k; C_T " << md_text(cp.coupling.capacitance_source) << ") |\n|---|---|---|\n"
       << "| C_T pF | " << g3(d.capacitance_pF) << " | " << g3(cp.capacitance_pF) << " |\n"
       << "| rho+ mV/s | " << g3(d.rho_pos_mV_per_s) << " | " << g3(cp.rho_pos_mV_per_s) << " |\n"
       << "| rho- mV/s | " << g3(d.rho_neg_mV_per_s) << " | " << g3(cp.rho_neg_mV_per_s) << " |\n"
@@ -382,7 +382,7 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
     r << "### This sensor's plant (photoemission model of " << md_code(o.sensor.path) << ")\n\n"
       << "The controllers command a rate; the plant turns it into LED power through the switching principle and this sensor's "
          "traced absorption and emission model (C_T = "
-      << g3(o.plant.capacitance_pF) << " pF, " << o.plant.coupling.capacitance_source << "; TM coupling "
+      << g3(o.plant.capacitance_pF) << " pF, " << md_text(o.plant.coupling.capacitance_source) << "; TM coupling "
       << (o.plant.coupling.mode == emission::TmCoupling::none ? "none, the seed's eq. 12" : "capacitive") << ")";
     if (!o.skipped_scenarios.empty()) {
       r << "; not run: ";

@@ -70,6 +70,9 @@ struct TracedRates {
   std::vector<double> vtm_V;         ///< increasing, at least 2 points
   std::map<std::string, std::array<std::vector<double>, 2>> rate_per_W, stderr_per_W;  ///< source -> {+bias, -bias}
   std::map<std::string, double> tm_emission_per_W, housing_emission_per_W;             ///< electrons/s per W (every site)
+  /// What they were traced from (electrons.json's provenance): the SHA-256 of the absorption
+  /// table's numbers, of the emission settings the rates depend on, of FIELD.json's bytes.
+  std::string absorption_sha256, emission_sha256, field_sha256;
 };
 
 /// The photoelectron tracing of `photocharge electrons` ([electrons]).

@@ -23,6 +23,17 @@ emission::EmissionConfig read_emission_config(const toml::table& doc, const std:
 /// validates its inputs before the first stage runs.
 void validate_emission_config_file(const std::string& path);
 
+/// The SHA-256 of the emission settings a traced rate depends on: each surface's yield, work
+/// function, yield model and table, energy and angular laws; the peak fraction, the spectral
+/// switch, the injection drive, the TM coupling, the sources' pulses and the drive phases of
+/// [electrons]. Not the source powers (rates are per watt), the bias (checked on its own), the
+/// capacitances (the field's), the electrons' count, seed or estimator (noise, not physics).
+std::string emission_fingerprint(const emission::EmissionConfig& config);
+
+/// The SHA-256 of an absorption table's numbers (its JSON without the run's provenance, with the
+/// mesh's SHA-256 and the seed): two tables of one sensor, source direction and seed share it.
+std::string absorption_fingerprint(const AbsorptionTable& table);
+
 /// Discharge curves (curves.csv text, DESIGN.md columns) and every equilibrium in the range
 /// (equilibria.json's "equilibria" array, null entries where a curve has none) for the given
 /// sources x biases over V_TM = vmin:step:vmax (inclusive).

@@ -41,6 +41,10 @@ struct LoadedField {
 /// wrong schema, a missing array or sizes that do not agree.
 LoadedField read_field(const std::string& json_path);
 
+/// The SHA-256 of a field's solution: the bytes of the FIELD.vtu its FIELD.json names (the mesh
+/// and every conductor's basis; FIELD.json's own bytes carry the run's timings).
+std::string field_fingerprint(const std::string& json_path);
+
 /// Refuses (InputError naming FIELD.json) a field whose conductors are not the sensor's: the same
 /// conductors in basis order (the TM first, then each electrode), each once, with its role and
 /// the sensor's surfaces of it.
