@@ -485,18 +485,20 @@ class EmissionModel:
 
     ``config`` is an EMISSION.toml path or a dict of its tables (relative paths in a dict are
     against the current folder); ``capacitance`` a CAP.json (``photocharge capacitance``) for the
-    field C_T and the TM's couplings (without it: the parallel-plate estimates, with a warning).
+    field C_T and the TM's couplings (without it: the parallel-plate estimates, with a warning),
+    or the dict :meth:`Sensor.capacitance` returns.
     """
 
     def __init__(self, absorption: _Union[Absorption, PathLike], config: Config,
-                 capacitance: _Optional[PathLike] = None) -> None:
+                 capacitance: _Union[_Mapping[str, _Any], PathLike, None] = None) -> None:
         if not isinstance(absorption, Absorption):
             absorption = Absorption.load(absorption)
         self.absorption = absorption
         self._config = config
         self._capacitance = capacitance
+        cap = capacitance if capacitance is None or isinstance(capacitance, _Mapping) else _path(capacitance)
         self._core = _core.EmissionModel(absorption._text, absorption.name, _config(config),
-                                         None if capacitance is None else _path(capacitance))
+                                         dict(cap) if isinstance(cap, _Mapping) else cap)
         _warn(self._core.warnings)
 
     @property
@@ -643,6 +645,8 @@ def _materialise(d: dict, folder: _Path) -> None:
             elif isinstance(v, _Mapping):
                 target.write_text(_json.dumps(v, allow_nan=False))
             else:
+                if isinstance(v, _os.PathLike):  # a pathlib.Path the model was built with
+                    plant[key] = _path(v)
                 continue
             plant[key] = str(target)
     for i, c in enumerate(d.get("controllers") or []):

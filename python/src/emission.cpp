@@ -10,18 +10,31 @@ namespace photocharge::bindings {
 std::shared_ptr<PyEmission> emission_new(const std::string& absorption_text, const std::string& absorption_name, const py::object& config,
                                          const py::object& capacitance) {
   ConfigDoc doc = config_doc(config, "emission");
-  std::optional<std::string> cap_path;
-  if (!capacitance.is_none()) {
+  std::optional<std::string> cap_path, cap_text;
+  if (py::isinstance<py::dict>(capacitance)) {
+    // A CAP.json dict (Sensor.capacitance()): its JSON text, read as the file would be.
+    cap_text = py::module_::import("json").attr("dumps")(capacitance, py::arg("allow_nan") = false).cast<std::string>();
+  } else if (!capacitance.is_none()) {
     cap_path = as_path(capacitance);
-    if (!cap_path) throw py::type_error("capacitance: expected a CAP.json path");
+    if (!cap_path) throw py::type_error("capacitance: expected a CAP.json path or the dict Sensor.capacitance() returns");
   }
   return interruptible([&](const std::atomic<bool>*) {
     AbsorptionTable table = absorption_from_text(absorption_text, absorption_name);
     emission::EmissionConfig cfg = io::read_emission_config(doc.doc, doc.name, doc.base, table);
     std::optional<io::SensorCapacitance> cap;
     if (cap_path) cap = io::read_capacitance(*cap_path);
+    if (cap_text) {
+      nlohmann::json j;
+      try {
+        j = nlohmann::json::parse(*cap_text);
+      } catch (const nlohmann::json::exception& e) {
+        throw InputError("<capacitance dict>", 0, 0, std::string("not JSON: ") + e.what());
+      }
+      cap = io::read_capacitance_json(j, "<capacitance dict>");
+    }
     auto e = std::make_shared<PyEmission>();
-    e->setup = study::emission_setup(std::move(table), std::move(cfg), absorption_name, doc.name, cap_path.value_or(""), cap ? &*cap : nullptr);
+    e->setup = study::emission_setup(std::move(table), std::move(cfg), absorption_name, doc.name,
+                                     cap_path.value_or(cap_text ? "<capacitance dict>" : ""), cap ? &*cap : nullptr);
     e->k_V_per_e = units::elementary_charge_C / e->setup.model->capacitance_F();
     return e;
   });

@@ -611,3 +611,21 @@ def test_electrons_match_the_cli_and_return_arrays(sensor_dir, tmp_path):
         pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, electrons=200, modes=["led_eh"])
     with pytest.raises(pc.InputError, match="increase"):
         pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, electrons=200, vtm_V=[1, 0])
+
+
+def test_in_memory_objects_stand_in_for_their_files(tmp_path):
+    # The CAP.json dict Sensor.capacitance() returns is a capacitance as its file is.
+    cap = json.loads(CAP.read_text())
+    from_dict = pc.EmissionModel(ABS, EMISSION, capacitance=cap)
+    from_file = pc.EmissionModel(ABS, EMISSION, capacitance=CAP)
+    assert from_dict.capacitance_pF == from_file.capacitance_pF
+    assert list(from_dict.rate_e_per_s("led_tm", 1.0, [0.0, 0.3])) == list(from_file.rate_e_per_s("led_tm", 1.0, [0.0, 0.3]))
+    bad = dict(cap, C_T_pF=-1.0)
+    with pytest.raises(pc.InputError, match=r"<capacitance dict>.*C_T_pF"):
+        pc.EmissionModel(ABS, EMISSION, capacitance=bad)
+    # A model built from pathlib.Path inputs drives a simulation as one built from strings.
+    scenario = scenario_dict(EXAMPLES / "photoemission" / "normal.toml")
+    scenario["simulation"]["duration_s"] = 20.0
+    by_path = pc.simulate(scenario, plant=pc.EmissionModel(Path(ABS), Path(EMISSION), capacitance=Path(CAP)))
+    by_str = pc.simulate(scenario, plant=pc.EmissionModel(str(ABS), str(EMISSION), capacitance=str(CAP)))
+    assert by_path.metrics["controllers"] == by_str.metrics["controllers"]
