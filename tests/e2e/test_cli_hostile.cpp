@@ -872,3 +872,31 @@ TEST(CliHostile, AFieldOnAFullTemporaryFolderSaysSo) {
   EXPECT_FALSE(fs::exists(dir / "f.json"));
   fs::remove_all(dir);
 }
+
+TEST(CliHostile, AStudyOnASmallTestMassRefusesAnUnresolvedFieldAndTakesAFinerMesh) {
+  // A 3 mm TM in a 10 mm box: at the default mesh size (half the 3.5 mm gap) the two resolutions'
+  // C_T differ by ~30 %: the study reports the field as not computed; [field] max_edge_mm resolves it.
+  const auto dir = test::temp_dir("hostile-study-mesh");
+  std::string sensor = test::kBoxSensor;
+  sensor.replace(sensor.find("[0.0, 0.0, 12.5]"), 16, "[0.0, 0.0, 4.5]");
+  test::write_text(dir / "box.obj", test::box_in_box_obj(1.5, 0, 5));
+  test::write_text(dir / "box.toml", sensor);
+  test::write_text(dir / "em.toml", "[electrodes]\nbias_V = 1.0\n[sources.led]\npower_nW = 20.0\n");
+  test::write_text(dir / "s.toml", kScenario);
+  const std::string study = "[geometry]\nsensor = \"box.toml\"\n[emission]\nconfig = \"em.toml\"\n[trace]\nphotons = 20000\n"
+                            "[scenarios]\nlinear = [\"s.toml\"]\nphotoemission = []\n[field]\nelectrons = 1000\nvtm_min_V = -1.0\nvtm_step_V = 1.0\nvtm_max_V = 1.0\n";
+  test::write_text(dir / "coarse.toml", study);
+  test::write_text(dir / "fine.toml", study + "max_edge_mm = 0.5\n");
+  auto r = run_limited("run coarse.toml --out c --figures none", dir, 120);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  json sj = json::parse(test::read_text(dir / "c" / "study.json"));
+  EXPECT_FALSE(sj["field"]["ran"].get<bool>());
+  EXPECT_NE(sj["field"]["not_run"].get<std::string>().find("the field is not resolved"), std::string::npos) << sj["field"];
+  r = run_limited("run fine.toml --out f --figures none", dir, 120);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  sj = json::parse(test::read_text(dir / "f" / "study.json"));
+  EXPECT_TRUE(sj["field"]["ran"].get<bool>()) << sj["field"];
+  const json fj = json::parse(test::read_text(dir / "f" / "field" / "field.json"));
+  EXPECT_DOUBLE_EQ(fj["mesh"]["max_edge_m"].get<double>(), 0.5e-3);
+  fs::remove_all(dir);
+}

@@ -294,6 +294,8 @@ TEST(CliRun, BadStudyFilesGiveOneLineAndExit2) {
       {"[field]\nvtm_min_V = nan\n", "field.vtm_min_V: must be finite"},
       {"[field]\nvtm_min_V = 0.5\nvtm_max_V = 1.0\n", "operating_point_V 0 V lies outside the field's V_TM grid"},
       {"[field]\nvtm_min_V = -1.0\nvtm_step_V = 1e-4\nvtm_max_V = 1.0\n", "the V_TM grid must have 2..1001 points"},
+      {"[field]\nmax_edge_mm = -1.0\n", "field.max_edge_mm: must be in [0, 1e6] mm"},
+      {"[field]\nmax_edge_mm = nan\n", "field.max_edge_mm: must be finite"},
       {"[field]\nelectronz = 1000\n", "unknown key 'field.electronz'"},
   };
   for (const auto& [text, what] : cases) {

@@ -222,7 +222,7 @@ FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
     char buf[320];
     std::snprintf(buf, sizeof buf,
                   "the field is not resolved: C_T = %.4g pF at --max-edge-mm %.4g against %.4g pF at twice it, more than %.0f %% apart (a TM small "
-                  "against its housing?): give a smaller --max-edge-mm",
+                  "against its housing?): give a smaller mesh size (field --max-edge-mm, STUDY.toml [field] max_edge_mm)",
                   ct / units::pF, run.max_edge_m / mm, ct_coarse / units::pF, 100 * kMaxDiscretisation);
     throw InputError(ls.path, 0, 0, buf);
   }

@@ -174,6 +174,8 @@ void read_field_table(const io::TomlReader& root, StudyConfig& c, const std::str
     const long long order = f->integer_or("order", fc.order);
     if (order != 1 && order != 2) throw f->error("order", "must be 1 or 2");
     fc.order = static_cast<int>(order);
+    fc.max_edge_mm = f->number_or("max_edge_mm", 0.0);
+    if (!(fc.max_edge_mm >= 0 && fc.max_edge_mm <= 1e6)) throw f->error("max_edge_mm", "must be in [0, 1e6] mm (0: half the smallest TM-housing gap)");
     fc.electrons = f->integer_or("electrons", fc.electrons);
     if (fc.electrons < 100 || fc.electrons > 1000000000LL) throw f->error("electrons", "must be in 100..1e9 per source");
     fc.vmin = f->number_or("vtm_min_V", fc.vmin);

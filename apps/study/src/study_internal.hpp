@@ -106,6 +106,7 @@ struct StudyConfig {
     bool transport = true;       ///< [field] transport = "planar and field" (true) or "planar" (false)
     int order = 1;               ///< finite-element order
     long long electrons = 50000; ///< per source
+    double max_edge_mm = 0;      ///< the mesh size (0: half the smallest TM-housing gap, as photocharge field)
     double vmin = -2, vstep = 0.1, vmax = 2;  ///< the traced V_TM grid
   } field;
 };

@@ -507,6 +507,7 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
   try {
     FieldRequest frq;
     frq.order = c.field.order;
+    frq.max_edge_m = c.field.max_edge_mm * units::mm;
     frq.threads = c.threads;
     io::LoadedSensor ls = o.sensor;
     const FieldRun run = compute_field(ls, frq);
