@@ -99,6 +99,10 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
   if (t.pairs.empty()) throw InputError("the absorption table has no TM-housing pairs (emission needs a test mass)");
 
   set_couplings(t, c);
+  if (c.traced_field && !c.traced)
+    throw InputError("transport = \"field\" with field = \"" + *c.traced_field +
+                     "\": this plant's photoelectrons are flown by photocharge emission and linearize (a study flies its own: [field] transport = \"both\"); a scenario's plant needs rates = "
+                     "\"DIR/rates.csv\" (photocharge electrons)");
   if (c.traced) {
     traced_ = c.traced;
     for (const auto& src : t.sources) {
@@ -109,8 +113,10 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
         TracedCurve& tc = curves[static_cast<std::size_t>(k)];
         tc.x = c.traced->vtm_V;
         tc.y = it->second[static_cast<std::size_t>(k)];
+        if (const auto e = c.traced->stderr_per_W.find(src.name); e != c.traced->stderr_per_W.end()) tc.e = e->second[static_cast<std::size_t>(k)];
         const std::size_t n = tc.x.size();
-        if (n < 2 || tc.y.size() != n) throw InputError(c.traced->path + ": source '" + src.name + "': one rate per V_TM of at least two");
+        if (tc.e.empty()) tc.e.assign(n, 0.0);
+        if (n < 2 || tc.y.size() != n || tc.e.size() != n) throw InputError(c.traced->path + ": source '" + src.name + "': one rate per V_TM of at least two");
         // Fritsch-Carlson: secants, harmonic-mean slopes where neighbours agree in sign, 0 at extrema.
         std::vector<double> sec(n - 1);
         for (std::size_t i = 0; i + 1 < n; ++i) sec[i] = (tc.y[i + 1] - tc.y[i]) / (tc.x[i + 1] - tc.x[i]);
@@ -289,6 +295,18 @@ double PhotoemissionModel::TracedCurve::slope(double v) const {
   const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
   const double h = x[i + 1] - x[i], t = (v - x[i]) / h, t2 = t * t;
   return ((6 * t2 - 6 * t) * y[i] + (3 * t2 - 4 * t + 1) * h * d[i] + (-6 * t2 + 6 * t) * y[i + 1] + (3 * t2 - 2 * t) * h * d[i + 1]) / h;
+}
+
+double PhotoemissionModel::TracedCurve::error(double v) const {
+  if (v <= x.front()) return e.front();
+  if (v >= x.back()) return e.back();
+  const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
+  const double t = (v - x[i]) / (x[i + 1] - x[i]);
+  return (1 - t) * e[i] + t * e[i + 1];
+}
+
+double PhotoemissionModel::rate_stderr_e_per_s(int s, double P, double bias, double vtm0) const {
+  return traced_ ? std::abs(P) * traced_curve(s, bias).error(vtm0) : 0.0;
 }
 
 const PhotoemissionModel::TracedCurve& PhotoemissionModel::traced_curve(int s, double bias) const {

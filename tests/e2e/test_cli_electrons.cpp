@@ -16,6 +16,27 @@ namespace fs = std::filesystem;
 namespace {
 const std::string kConfig = PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml";
 
+/// rates.csv as "source bias vtm" -> (rate, stderr), the keys as curves.csv's rows name them.
+std::map<std::string, std::pair<double, double>> rates_by_point(const fs::path& csv) {
+  std::map<std::string, std::pair<double, double>> m;
+  for (const auto& line : test::lines(test::read_text(csv))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "mode") continue;
+    m[c[1] + " " + std::to_string(std::stod(c[2])) + " " + std::to_string(std::stod(c[3]))] = {std::stod(c[4]), std::stod(c[5])};
+  }
+  return m;
+}
+/// curves.csv's rows as (its "source bias vtm" key, the rate).
+std::vector<std::pair<std::string, double>> curve_points(const fs::path& csv) {
+  std::vector<std::pair<std::string, double>> v;
+  for (const auto& line : test::lines(test::read_text(csv))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "source") continue;
+    v.push_back({c[0] + " " + std::to_string(std::stod(c[1])) + " " + std::to_string(std::stod(c[2])), std::stod(c[3])});
+  }
+  return v;
+}
+
 fs::path prepared() {
   const auto dir = test::temp_dir("electrons");
   EXPECT_EQ(test::run("geometry --out sensor", dir).exit_code, 0);
@@ -179,20 +200,13 @@ TEST(CliElectrons, TheFieldTransportFeedsEmissionAndLinearize) {
   test::write_text(dir / "field.toml", cfg);
   r = test::run("emission abs.json --config field.toml --vtm -1:0.5:1 --out em", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  std::map<std::string, double> traced;
-  for (const auto& line : test::lines(test::read_text(dir / "e" / "rates.csv"))) {
-    const auto c = test::split(line, ',');
-    if (c[0] == "mode") continue;
-    traced[c[1] + " " + std::to_string(std::stod(c[2])) + " " + std::to_string(std::stod(c[3]))] = std::stod(c[4]);
-  }
+  const auto traced = rates_by_point(dir / "e" / "rates.csv");
   ASSERT_EQ(traced.size(), 20u);  // 2 sources x 2 biases x 5 potentials
   int matched = 0;
-  for (const auto& line : test::lines(test::read_text(dir / "em" / "curves.csv"))) {
-    const auto c = test::split(line, ',');
-    if (c[0] == "source") continue;
-    const auto it = traced.find(c[0] + " " + std::to_string(std::stod(c[1])) + " " + std::to_string(std::stod(c[2])));
-    ASSERT_NE(it, traced.end()) << line;
-    EXPECT_NEAR(std::stod(c[3]), it->second, 1e-6 * std::abs(it->second) + 1e-6) << line;
+  for (const auto& [key, rate] : curve_points(dir / "em" / "curves.csv")) {
+    const auto it = traced.find(key);
+    ASSERT_NE(it, traced.end()) << key;
+    EXPECT_NEAR(rate, it->second.first, 1e-6 * std::abs(it->second.first) + 1e-6) << key;
     ++matched;
   }
   EXPECT_EQ(matched, 20);
@@ -217,4 +231,65 @@ TEST(CliElectrons, TheFieldTransportFeedsEmissionAndLinearize) {
   EXPECT_NE(r.err.find("another mesh"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir / "x"));
   EXPECT_FALSE(fs::exists(dir / "p2.json"));
+}
+
+// transport = "field" with field = "FIELD.json" and no rates: emission and linearize fly the
+// photoelectrons of the table they are given through that field ([electrons] count and seed),
+// so the plant is that table's: its rates equal those of `photocharge electrons` on the same
+// inputs within 3 sigma; PLANT.json records the flight's fingerprints; a scenario's plant (which
+// cannot fly them) and a field of another mesh are refused with one line.
+TEST(CliElectrons, AFieldWithoutRatesMakesThePlantFlyItsOwnElectrons) {
+  const auto dir = prepared();
+  auto r = test::run("electrons abs.json --field f.json --config " + kConfig + " --electrons 2000 --seed 5 --vtm -1:0.5:1 --trajectories 0 --out e", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::string cfg = test::read_text(kConfig);
+  cfg.insert(cfg.find("[photoemission]\n") + 16, "transport = \"field\"\nfield = \"f.json\"\n");
+  cfg += "\n[electrons]\nelectrons = 2000\nseed = 5\n";
+  test::write_text(dir / "own.toml", cfg);
+  r = test::run("emission abs.json --config own.toml --vtm -1:0.5:1 --out em", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto traced = rates_by_point(dir / "e" / "rates.csv");
+  ASSERT_EQ(traced.size(), 20u);
+  int matched = 0;
+  for (const auto& [key, rate] : curve_points(dir / "em" / "curves.csv")) {
+    const auto it = traced.find(key);
+    ASSERT_NE(it, traced.end()) << key;
+    EXPECT_LE(std::abs(rate - it->second.first), 3 * std::sqrt(2.0) * it->second.second + 1e-6 * std::abs(it->second.first)) << key;
+    ++matched;
+  }
+  EXPECT_EQ(matched, 20);
+  r = test::run("linearize abs.json --config own.toml --out plant.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json pv = json::parse(test::read_text(dir / "plant.json"))["provenance"];
+  EXPECT_EQ(pv["transport"], "field");
+  EXPECT_EQ(pv["electrons"]["field_sha256"].get<std::string>().size(), 64u) << pv.dump();
+  // A scenario's plant cannot fly them: refused, naming what to give instead.
+  std::string sc = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/photoemission/normal.toml");
+  sc.replace(sc.find("absorption = "), sc.find('\n', sc.find("absorption = ")) - sc.find("absorption = "), "absorption = \"abs.json\"");
+  sc.replace(sc.find("emission = "), sc.find('\n', sc.find("emission = ")) - sc.find("emission = "), "emission = \"own.toml\"");
+  sc.replace(sc.find("capacitance = "), sc.find('\n', sc.find("capacitance = ")) - sc.find("capacitance = "), "");
+  sc.replace(sc.find("duration_s = 9000.0"), 19, "duration_s = 10.0");
+  test::write_text(dir / "sc.toml", sc);
+  r = test::run("simulate sc.toml --out sim", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("rates = \"DIR/rates.csv\""), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "sim"));
+  // A study builds its field plant itself: such a config is refused at the key.
+  test::write_text(dir / "study.toml", "[emission]\nconfig = \"own.toml\"\n");
+  r = test::run("run study.toml --out st", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("own.toml:"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("a study builds its field plant itself"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "st"));
+  // A field of another mesh than the table's.
+  json f = json::parse(test::read_text(dir / "f.json"));
+  f["provenance"]["mesh_sha256"] = std::string(64, '2');
+  test::write_text(dir / "g.json", f.dump());
+  std::string other = cfg;
+  other.replace(other.find("field = \"f.json\""), 16, "field = \"g.json\"");
+  test::write_text(dir / "other.toml", other);
+  r = test::run("emission abs.json --config other.toml --out x", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_EQ(test::lines(r.err).size(), 1u) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "x"));
 }

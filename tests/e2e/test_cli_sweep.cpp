@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <vector>
@@ -322,5 +324,71 @@ TEST(CliSweep, ARequirementMarksThePointsThatMeetItAndTheBestPointPerCriterion) 
         << report;
   }
   EXPECT_GT(met, 0);  // the requirement is one some design meets
+  std::filesystem::remove_all(dir);
+}
+
+// The field plant at every point: a sweep of the housing LED's elevation flies each point's own
+// photoelectrons (from its own trace) through the study's field (the same mesh), with the study's
+// seed. `photocharge electrons` run on a point's absorption table, the study's field and the
+// point's emission config gives the same rates within 3 sigma (they are the same computation: the
+// same seed and sites), the two points' led_eh rates differ (no point reuses another's), and a
+// point that changes a scenario key only reuses the study's rates.
+TEST(CliSweep, FieldPlantAtEveryPointFromItsOwnElectrons) {
+  const auto dir = test::temp_dir("sweep-field");
+  const std::string base = std::string(kBase).substr(0, std::string(kBase).find("[field]")) +
+                           "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n";
+  test::write_text(dir / "study.toml", base +
+                                           "[sweeps]\ncombine = \"separate\"\nphotons = 20000\nduration_s = 20.0\n"
+                                           "[[sweep]]\nparameter = \"geometry.sources[led_eh].elevation_deg\"\nvalues = [70.0, 90.0]\n"
+                                           "[[sweep]]\nparameter = \"scenario.reference.initial_mV\"\nvalues = [1.0]\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Csv c = read_csv(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(c.rows.size(), 3u);
+  auto rates = [](const std::string& text) {
+    std::map<std::string, std::pair<double, double>> m;  // "mode@vtm" -> (rate, stderr)
+    std::istringstream in(text);
+    std::string line;
+    std::getline(in, line);
+    while (std::getline(in, line)) {
+      std::vector<std::string> f;
+      std::stringstream ss(line);
+      for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+      m[f[0] + "@" + f[3]] = {std::stod(f[4]), std::stod(f[5])};
+    }
+    return m;
+  };
+  std::vector<std::map<std::string, std::pair<double, double>>> points;
+  for (int k = 0; k < 2; ++k) {
+    const std::string p = "res/sweep/point_" + std::to_string(k);
+    EXPECT_EQ(c.at(k, "field_plant"), "ok") << k;
+    EXPECT_EQ(c.at(k, "field.field"), "study") << k;
+    EXPECT_EQ(c.at(k, "field.electrons"), "point") << k;
+    EXPECT_GT(std::stod(c.at(k, "field.rho_pos_stderr_mV_per_s")), 0.0) << k;
+    EXPECT_FALSE(c.at(k, "verdicts").empty());
+    const auto e = test::run("electrons " + p + "/absorption.json --field res/field/field.json --config " + p + "/emission.toml --sensor " + p +
+                                 "/sensor/sensor.toml --electrons 3000 --seed 2 --vtm -1:0.5:1 --trajectories 0 --out e" + std::to_string(k),
+                             dir);
+    ASSERT_EQ(e.exit_code, 0) << e.err;
+    const auto mine = rates(test::read_text(dir / (p + "/electrons/rates.csv")));
+    const auto own = rates(test::read_text(dir / ("e" + std::to_string(k) + "/rates.csv")));
+    ASSERT_EQ(mine.size(), own.size());
+    ASSERT_EQ(mine.size(), 4u * 5u);
+    for (const auto& [key, v] : own) {
+      const auto& m = mine.at(key);
+      EXPECT_LE(std::abs(m.first - v.first), 3 * std::hypot(m.second, v.second) + 1e-9 * std::abs(v.first)) << k << " " << key;
+    }
+    points.push_back(mine);
+  }
+  // The housing LED's rates are the point's own: at 70 and 90 degrees they differ beyond their errors.
+  int differ = 0;
+  for (const auto& [key, v] : points[0])
+    if (key.rfind("led_eh", 0) == 0 && std::abs(v.first - points[1].at(key).first) > 5 * std::hypot(v.second, points[1].at(key).second)) ++differ;
+  EXPECT_GE(differ, 5);
+  EXPECT_EQ(c.at(2, "field.electrons"), "study");
+  EXPECT_EQ(test::read_text(dir / "res/sweep/point_2/electrons/rates.csv"), test::read_text(dir / "res/electrons/rates.csv"));
+  const std::string report = test::read_text(dir / "res/report.md");
+  EXPECT_NE(report.find("field ρ− (mV/s)"), std::string::npos);
+  EXPECT_NE(report.find("on the field plant"), std::string::npos);
   std::filesystem::remove_all(dir);
 }

@@ -115,12 +115,20 @@ void read_distribution(const TomlReader& t, emission::SurfaceEmission& v, bool s
   }
 }
 
+emission::TracedRates traced_rates(const std::string& csv_path, const std::string& text, const std::string& json_path, const nlohmann::json& j,
+                                   const AbsorptionTable* table);
+
 /// The rates of `photocharge electrons`: DIR/rates.csv and DIR/electrons.json beside it.
 emission::TracedRates read_traced_rates(const std::string& csv_path, const AbsorptionTable* table) {
-  emission::TracedRates t;
-  t.path = csv_path;
   const std::string json_path = (std::filesystem::path(csv_path).parent_path() / "electrons.json").string();
   const nlohmann::json j = parse_json_file(json_path);
+  return traced_rates(csv_path, read_file(csv_path), json_path, j, table);
+}
+
+emission::TracedRates traced_rates(const std::string& csv_path, const std::string& text, const std::string& json_path, const nlohmann::json& j,
+                                   const AbsorptionTable* table) {
+  emission::TracedRates t;
+  t.path = csv_path;
   std::map<std::string, double> power_W;
   try {
     if (j.at("schema").get<std::string>() != "photocharge.electrons/1") throw InputError(json_path, 0, 0, "not a photocharge.electrons/1 file");
@@ -148,7 +156,6 @@ emission::TracedRates read_traced_rates(const std::string& csv_path, const Absor
   } catch (const nlohmann::json::exception& e) {
     throw InputError(json_path, 0, 0, std::string("a key is missing or of the wrong type: ") + e.what());
   }
-  const std::string text = read_file(csv_path);
   std::istringstream in(text);
   std::string line;
   if (!std::getline(in, line) || line != "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s")
@@ -264,8 +271,17 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     const std::string transport = pe->string_or("transport", "planar");
     if (transport != "planar" && transport != "field") throw pe->error("transport", "must be \"planar\" or \"field\", not \"" + transport + "\"");
     if (pe->has("rates") && transport != "field") throw pe->error("rates", "is used only with transport = \"field\"");
-    if (transport == "field") {
-      if (!pe->has("rates")) throw pe->error("transport", "= \"field\" needs rates = \"DIR/rates.csv\" (written by photocharge electrons)");
+    if (transport == "field" && !pe->has("rates")) {
+      // The photoelectrons of the plant's own table through this field, flown by the command
+      // that builds the plant (emission, linearize).
+      if (!pe->has("field"))
+        throw pe->error("transport", "= \"field\" needs rates = \"DIR/rates.csv\" (photocharge electrons) or field = \"FIELD.json\" (photocharge "
+                                     "field: the plant flies the photoelectrons of its own table)");
+      std::filesystem::path fp(pe->string("field"));
+      if (fp.is_relative()) fp = std::filesystem::path(base) / fp;
+      if (!std::filesystem::is_regular_file(fp)) throw pe->error("field", "'" + fp.string() + "' is not a file");
+      c.traced_field = fp.string();
+    } else if (transport == "field") {
       std::filesystem::path f(pe->string("rates"));
       if (f.is_relative()) f = std::filesystem::path(base) / f;
       c.traced = read_traced_rates(f.string(), table);
@@ -564,6 +580,11 @@ Plant read_plant_json(const json& j, const std::string& path) {
   p.positive_mode = find("positive_mode");
   p.negative_mode = find("negative_mode");
   return p;
+}
+
+emission::TracedRates traced_rates_of(const std::string& csv_name, const std::string& csv_text, const std::string& json_name,
+                                      const nlohmann::json& electrons_json, const AbsorptionTable* table) {
+  return traced_rates(csv_name, csv_text, json_name, electrons_json, table);
 }
 
 }  // namespace photocharge::io

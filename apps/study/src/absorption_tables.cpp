@@ -66,26 +66,6 @@ std::string num(double v, const char* fmt = "%.15g") {
   return b;
 }
 
-/// "0.53580 ± 0.00050": the value to the error's second significant digit; small fractions
-/// in powers of ten, "(8.73 ± 0.07)e-05".
-std::string pm(double v, double e) {
-  char b[96];
-  if (!std::isfinite(e) || e <= 0) {
-    std::snprintf(b, sizeof b, v != 0 && std::abs(v) < 1e-3 ? "%.4e" : "%.6g", v);
-    return b;
-  }
-  if (std::abs(v) < 1e-3) {
-    const int ex = static_cast<int>(std::floor(std::log10(std::max(std::abs(v), e))));
-    const double sc = std::pow(10.0, -ex);
-    const int dec = std::clamp(1 - static_cast<int>(std::floor(std::log10(e * sc))), 0, 6);
-    std::snprintf(b, sizeof b, "(%.*f ± %.*f)e%03d", dec, v * sc, dec, e * sc, ex);
-    return b;
-  }
-  const int dec = std::clamp(1 - static_cast<int>(std::floor(std::log10(e))), 0, 9);
-  std::snprintf(b, sizeof b, "%.*f ± %.*f", dec, v, dec, e);
-  return b;
-}
-
 /// Pads to `width` characters on a terminal (UTF-8: continuation bytes take no column).
 std::string pad(const std::string& s, std::size_t width) {
   std::size_t cols = 0;

@@ -1,7 +1,10 @@
-// The escaping of users' strings for the study's Markdown and HTML pages (markup.hpp).
+// The escaping of users' strings for the study's Markdown and HTML pages, and numbers with their
+// errors (markup.hpp).
 #include "photocharge/study/markup.hpp"
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 
 namespace photocharge::study {
@@ -70,6 +73,26 @@ std::string md_code(const std::string& s) {
   const std::string fence(longest + 1, '`');
   const bool pad = !t.empty() && (t.front() == '`' || t.back() == '`');
   return fence + (pad ? " " : "") + t + (pad ? " " : "") + fence;
+}
+
+/// "0.53580 ± 0.00050": the value to the error's second significant digit; small fractions
+/// in powers of ten, "(8.73 ± 0.07)e-05".
+std::string pm(double v, double e) {
+  char b[96];
+  if (!std::isfinite(e) || e <= 0) {
+    std::snprintf(b, sizeof b, v != 0 && std::abs(v) < 1e-3 ? "%.4e" : "%.6g", v);
+    return b;
+  }
+  if (std::abs(v) < 1e-3) {
+    const int ex = static_cast<int>(std::floor(std::log10(std::max(std::abs(v), e))));
+    const double sc = std::pow(10.0, -ex);
+    const int dec = std::clamp(1 - static_cast<int>(std::floor(std::log10(e * sc))), 0, 6);
+    std::snprintf(b, sizeof b, "(%.*f ± %.*f)e%03d", dec, v * sc, dec, e * sc, ex);
+    return b;
+  }
+  const int dec = std::clamp(1 - static_cast<int>(std::floor(std::log10(e))), 0, 9);
+  std::snprintf(b, sizeof b, "%.*f ± %.*f", dec, v, dec, e);
+  return b;
 }
 
 }  // namespace photocharge::study

@@ -201,6 +201,10 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const AbsorptionTable table = io::read_absorption(rq.absorption);
   const nlohmann::json aj = io::parse_json_file(rq.absorption);
   emission::EmissionConfig config = io::read_emission_config(rq.config, table);
+  // The planar model's settings: a config that names traced rates or a field for its own plant
+  // is read for its emission settings alone.
+  config.traced.reset();
+  config.traced_field.reset();
   const long long electrons = rq.electrons ? *rq.electrons : config.electrons.electrons;
   const long long site_photons_asked = rq.site_photons ? *rq.site_photons : config.electrons.site_photons;
   if (site_photons_asked < 0 || site_photons_asked > 1000000000000LL) throw InputError("--site-photons must be in [0, 1e12] (0: every photon)");

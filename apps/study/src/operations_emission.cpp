@@ -19,11 +19,33 @@
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/scenario_io.hpp"
 #include "photocharge/io/version.hpp"
+#include "photocharge/study/electrons.hpp"
 #include "photocharge/study/mpi.hpp"
 #include "photocharge/study/operations.hpp"
 #include "photocharge/study/runtime.hpp"
 
 namespace photocharge::study {
+
+namespace {
+/// transport = "field" with field = "FIELD.json": the photoelectrons of the setup's own table
+/// flown through that field (photocharge electrons with the config's [electrons] count and seed,
+/// on V_TM = -2:0.1:2 V, the trace rerun from the table's file), their rates the plant's.
+void fly_own_electrons(EmissionSetup& l) {
+  if (!std::filesystem::is_regular_file(l.absorption_name))
+    throw InputError(l.config_name, 0, 0, "transport = \"field\" with field = \"" + *l.config.traced_field + "\" flies the photoelectrons of the "
+                     "absorption table's file, and '" + l.absorption_name + "' is none");
+  ElectronsRequest rq;
+  rq.absorption = l.absorption_name;
+  rq.field = *l.config.traced_field;
+  rq.config = l.config_name;
+  for (int i = -20; i <= 20; ++i) rq.vtm_V.push_back(0.1 * i);
+  rq.trajectories = 0;
+  const ElectronsResult er = trace_electrons(rq);
+  l.config.traced = io::traced_rates_of(rq.field + " (the photoelectrons of " + l.absorption_name + ")", er.rates_csv, "their electrons.json", er.summary,
+                                        &l.table);
+  l.electrons = er.summary;
+}
+}  // namespace
 
 EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig config, const std::string& absorption_name,
                              const std::string& config_name, const std::string& capacitance_name, const io::SensorCapacitance* cap) {
@@ -42,6 +64,7 @@ EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig con
     l.warnings.push_back(
         "no --capacitance: C_T and the TM's couplings are the parallel-plate estimates (run photocharge capacitance for the field values)");
   }
+  if (l.config.traced_field && !l.config.traced) fly_own_electrons(l);
   try {
     l.model = std::make_unique<emission::PhotoemissionModel>(l.table, l.config);
   } catch (const InputError& e) {
@@ -56,12 +79,16 @@ EmissionSetup emission_setup(AbsorptionTable table, emission::EmissionConfig con
 }
 
 nlohmann::json EmissionSetup::provenance() const {
-  return {{"version", photocharge::version}, {"absorption", absorption_name}, {"emission", config_name},
+  nlohmann::json p = {{"version", photocharge::version}, {"absorption", absorption_name}, {"emission", config_name},
           {"spectral", config.spectral},     {"capacitance_pF", model->capacitance_F() / units::pF},
           {"transport", config.traced ? "field" : "planar"},
           {"traced_rates", config.traced ? nlohmann::json(config.traced->path) : nlohmann::json(nullptr)},
+          {"electrons", electrons.is_null() ? nlohmann::json(nullptr) : electrons.value("provenance", nlohmann::json(nullptr))},
           {"capacitance_file", capacitance_name.empty() ? nlohmann::json(nullptr) : nlohmann::json(capacitance_name)},
           {"tm_coupling", io::coupling_json(model->coupling())}};
+  // The photoelectrons this setup flew (transport = "field" with field = "FIELD.json").
+  if (!electrons.is_null()) p["electrons"] = electrons.value("provenance", nlohmann::json(nullptr));
+  return p;
 }
 
 nlohmann::json plant_output_json(const EmissionSetup& l, double v0, double max_power_nW) {

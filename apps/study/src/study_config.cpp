@@ -223,6 +223,14 @@ void read_emission_table(const io::TomlReader& root, StudyConfig& c, const std::
         if (v && !fs::path(v->get()).is_absolute()) tab->insert_or_assign("yield_table", fs::absolute(fs::path(p).parent_path() / v->get()).lexically_normal().string());
       };
       if (auto* pe = et["photoemission"].as_table()) {
+        // The study builds both plants itself: the planar one from this config, the field one
+        // from the photoelectrons of its own trace ([field] transport = "both").
+        if (const auto* t = pe->get_as<std::string>("transport"); t && t->get() == "field") {
+          const auto& at = t->source().begin;
+          throw InputError(p, static_cast<int>(at.line), static_cast<int>(at.column),
+                           "photoemission.transport = \"field\": a study builds its field plant itself, from the photoelectrons of its own trace "
+                           "and sweep points ([field] transport = \"both\", the default): remove transport, rates and field here");
+        }
         fix(pe);
         if (auto* surf = (*pe)["surfaces"].as_table())
           for (auto& [name, t] : *surf) fix(t.as_table());

@@ -183,6 +183,7 @@ struct PipelineOut {
     bool ran = false;
     std::string not_run;         ///< why it did not run ("" when it ran or was not asked for)
     json field;                  ///< field/field.json
+    std::string field_shown;     ///< its path as it will be once the study is in place
     json electrons;              ///< electrons/electrons.json
     std::vector<double> vtm_V;   ///< the traced grid
     std::vector<std::string> mode_source;  ///< per traced mode (source, bias)
@@ -193,7 +194,15 @@ struct PipelineOut {
     std::vector<std::string> scenarios;    ///< the scenarios run on the field plant (sim-field/)
     std::map<std::string, json> metrics;   ///< theirs, by name
     std::string closed_loop_note;          ///< why no scenario ran on the field plant ("" when they did)
+    std::string scenario_error;            ///< a sweep point: why its closed loop on the field plant did not run
     double field_s = 0, electrons_s = 0;
+    bool field_reused = false;             ///< a sweep point: the field is its base run's (the same mesh)
+    bool electrons_reused = false;         ///< a sweep point: the rates are its base run's (the same table, field and emission settings)
+    std::string rates_key;                 ///< what the rates depend on (absorption table, field, emission settings, electrons)
+    /// The plant's Monte Carlo errors (the traced rates' batch-means errors): rho+- and, per
+    /// plant mode, its equilibrium's (NaN where it has none).
+    double rho_pos_stderr_mV_per_s = 0, rho_neg_stderr_mV_per_s = 0;
+    std::vector<double> equilibrium_stderr_V;
   } field;
 };
 
@@ -208,7 +217,7 @@ struct PipelineRequest {
   bool full = false;                  ///< the study itself: the map, the capacitance at full precision
   const PipelineOut* reuse = nullptr;  ///< skip geometry, trace and capacitance: take them from this run
   const PipelineOut* field_from = nullptr;  ///< a run whose capacitance holds where the mesh is its own (hash)
-  fs::path reuse_dir;                 ///< its folder (absorption.json, capacitance.json are copied)
+  fs::path reuse_dir;                 ///< its folder (absorption.json, capacitance.json are copied; field/, electrons/ reused)
   /// A sweep point: a scenario this design cannot run (no discharging mode, ...) is recorded in
   /// PipelineOut::scenario_error instead of ending the study.
   bool scenario_errors_are_results = false;

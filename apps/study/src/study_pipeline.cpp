@@ -27,6 +27,7 @@
 #include "photocharge/study/absorption_map.hpp"
 #include "photocharge/study/absorption_tables.hpp"
 #include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/field_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/scenario_io.hpp"
 #include "photocharge/io/sensor_io.hpp"
@@ -190,7 +191,7 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   // The field transport's emission sites: the absorptions of each source's first photons
   // ([electrons] site_photons of the study's emission config), kept for the electrons stage (one
   // process only: a trace split over ranks is rerun there).
-  if (full && c.field.transport && mpi::size() == 1) {
+  if (c.field.transport && (!full || mpi::size() == 1)) {
     to.record_absorptions = true;
     const long long k = site_photons_of(c.emission_text);
     to.record_absorptions_photons = k > 0 && k < photons ? k : 0;  // as the electrons stage asks for them
@@ -239,6 +240,13 @@ void trace_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, long
   if (!tr.absorptions.empty()) o.recorded_trace = std::move(trp);
 }
 
+/// Whether two runs' sensors have one field: the same mesh (SHA-256), triangles and
+/// triangle-to-surface map (the field does not depend on the sources or materials).
+bool same_mesh(const io::LoadedSensor& a, const io::LoadedSensor& b) {
+  return !a.mesh_sha256.empty() && a.mesh_sha256 == b.mesh_sha256 && a.model.triangles == b.model.triangles &&
+         a.model.triangle_surface == b.model.triangle_surface && a.model.surfaces.size() == b.model.surfaces.size();
+}
+
 /// The TM's capacitances (capacitance.json): C_T and the couplings the emission model takes.
 void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, bool full, const PipelineOut* field_from, Progress pr) {
   Timer tc;
@@ -250,10 +258,7 @@ void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   opt.gauss_mid_gap = true;  // docs/physics.md "The mid-gap surface"
   // The field depends on the mesh and on which surface each triangle belongs to, not on the
   // sources or materials: a point on the study's mesh (the same hash) keeps the study's solution.
-  const bool same_field = field_from && !field_from->sensor.mesh_sha256.empty() && field_from->sensor.mesh_sha256 == o.sensor.mesh_sha256 &&
-                          field_from->sensor.model.triangles == o.sensor.model.triangles &&
-                          field_from->sensor.model.triangle_surface == o.sensor.model.triangle_surface &&
-                          field_from->sensor.model.surfaces.size() == o.sensor.model.surfaces.size();
+  const bool same_field = field_from && same_mesh(field_from->sensor, o.sensor);
   if (same_field) {
     o.capacitance_result = field_from->capacitance_result;
     opt.target_rel_stderr = c.capacitance_stderr;
@@ -495,35 +500,39 @@ void scenario_stage(std::map<std::string, json>& out_metrics, std::vector<Stage>
   }
 }
 
-/// The field transport beside the planar one: the finite-element field of the study's sensor
-/// (field/), photoelectrons flown through it (electrons/), the plant built from their rates
-/// (emission-field.toml, emission-field/, plant-field.json). A sensor whose gap cannot be meshed or
-/// whose field plant cannot be built is a finding: the reason goes to the report, the planar
-/// study goes on.
-void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const fs::path& shown, Progress pr) {
+/// Where a pass's sensor.toml is: its own folder's when it generated or edited the sensor, the
+/// base run's when it reused that one's, the user's file otherwise.
+fs::path sensor_file_of(const StudyConfig& c, const PipelineRequest& rq) {
+  const bool own = !rq.reuse && (c.sensor_path.empty() || !rq.sensor_edits.empty());
+  if (own) return rq.dir / "sensor" / "sensor.toml";
+  if (c.sensor_path.empty()) return rq.reuse_dir / "sensor" / "sensor.toml";
+  return c.sensor_path;
+}
+
+/// The field of the pass's sensor (field/field.json, or its base run's where the mesh is the
+/// same); returns the FIELD.json the electrons fly through. Throws what compute_field throws.
+fs::path field_of(PipelineOut& o, const StudyConfig& c, const PipelineRequest& rq, const PipelineOut* base, Progress pr) {
   auto& ft = o.field;
-  Timer tf;
-  const fs::path sensor_file = c.sensor_path.empty() ? dir / "sensor" / "sensor.toml" : fs::path(c.sensor_path);
-  try {
-    FieldRequest frq;
-    frq.order = c.field.order;
-    frq.max_edge_m = c.field.max_edge_mm * units::mm;
-    frq.threads = c.threads;
-    io::LoadedSensor ls = o.sensor;
-    const FieldRun run = compute_field(ls, frq);
-    io::make_directory((dir / "field").string());
-    // The record names the sensor's files as they will be once the study is in place.
-    io::LoadedSensor shown_sensor = o.sensor;
-    if (const std::string staged = dir.string(); shown_sensor.mesh_path.rfind(staged, 0) == 0)
-      shown_sensor.mesh_path = (shown / fs::path(shown_sensor.mesh_path.substr(staged.size())).relative_path()).string();
-    ft.field = write_field((dir / "field" / "field").string(), shown_sensor, run);
-  } catch (const Interrupted&) {
-    throw;
-  } catch (const std::exception& e) {
-    ft.not_run = std::string("the finite-element field: ") + e.what();
-    warn("field transport not run: " + ft.not_run);
-    return;
+  if (base && base->field.ran && same_mesh(base->sensor, o.sensor)) {
+    ft.field = base->field.field;
+    ft.field_shown = base->field.field_shown;
+    ft.field_reused = true;
+    return rq.reuse_dir / "field" / "field.json";
   }
+  Timer tf;
+  FieldRequest frq;
+  frq.order = c.field.order;
+  frq.max_edge_m = c.field.max_edge_mm * units::mm;
+  frq.threads = c.threads;
+  io::LoadedSensor ls = o.sensor;
+  const FieldRun run = compute_field(ls, frq);
+  io::make_directory((rq.dir / "field").string());
+  // The record names the sensor's files as they will be once the study is in place.
+  io::LoadedSensor shown_sensor = o.sensor;
+  if (const std::string staged = rq.dir.string(); shown_sensor.mesh_path.rfind(staged, 0) == 0)
+    shown_sensor.mesh_path = (rq.display_dir / fs::path(shown_sensor.mesh_path.substr(staged.size())).relative_path()).string();
+  ft.field = write_field((rq.dir / "field" / "field").string(), shown_sensor, run);
+  ft.field_shown = (rq.display_dir / "field" / "field.json").string();
   ft.field_s = tf.s();
   o.stages.push_back({"field", ft.field_s});
   if (!pr.quiet) {
@@ -531,35 +540,56 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
     std::snprintf(what, sizeof what, "field (P%d, %lld tetrahedra)", c.field.order, ft.field.value("mesh", json::object()).value("tetrahedra", 0LL));
     pr.line(what, ft.field_s);
   }
-  throw_if_stopped();
-  Timer te;
-  ElectronsResult er;
-  try {
-    ElectronsRequest erq;
-    erq.absorption = (dir / "absorption.json").string();
-    erq.field = (dir / "field" / "field.json").string();
-    erq.config = (dir / "emission.toml").string();
-    erq.sensor = sensor_file.string();
-    erq.electrons = c.field.electrons;
-    erq.seed = c.seed;
-    erq.vtm_V = field_grid(c.field);
-    erq.threads = c.threads;
-    erq.trace = o.recorded_trace.get();
-    er = trace_electrons(erq);
-    // The record names the study's files as they will be once in place.
-    auto& pv = er.summary["provenance"];
-    pv["absorption"] = (shown / "absorption.json").string();
-    pv["field"] = (shown / "field" / "field.json").string();
-    pv["emission"] = (shown / "emission.toml").string();
-    pv["sensor"] = o.sensor.path;
-    write_electrons((dir / "electrons").string(), er, false);
-  } catch (const Interrupted&) {
-    throw;
-  } catch (const InputError& e) {
-    ft.not_run = std::string("the photoelectrons: ") + e.what();
-    warn("field transport not run: " + ft.not_run);
+  return rq.dir / "field" / "field.json";
+}
+
+/// What a pass's traced rates depend on besides the absorption table and the field: the emission
+/// settings (emission_fingerprint), the bias, the electrons' count, seed and estimator, the grid.
+std::string rates_key(const emission::EmissionConfig& ec, const StudyConfig& c) {
+  char b[160];
+  std::snprintf(b, sizeof b, "|%.17g|%lld|%llu|%lld|%d|%lld|%.17g|%.17g|%.17g", ec.bias_V, c.field.electrons, c.seed, ec.electrons.site_photons,
+                ec.electrons.planar_control ? 1 : 0, ec.electrons.electrons, c.field.vmin, c.field.vstep, c.field.vmax);
+  return io::emission_fingerprint(ec) + b;
+}
+
+/// The photoelectrons of the pass's own table flown through `field_json` (electrons/), or its
+/// base run's where table, field and rates_key are the same (copied). Throws InputError.
+void electrons_of(PipelineOut& o, const StudyConfig& c, const PipelineRequest& rq, const PipelineOut* base, const fs::path& field_json, Progress pr) {
+  auto& ft = o.field;
+  const emission::EmissionConfig ec = io::read_emission_config((rq.dir / "emission.toml").string(), o.table);
+  ft.rates_key = io::absorption_fingerprint(o.table) + "|" + io::field_fingerprint(field_json.string()) + "|" + rates_key(ec, c);
+  if (base && base->field.ran && ft.field_reused && base->field.rates_key == ft.rates_key) {
+    std::error_code ec;
+    fs::copy(rq.reuse_dir / "electrons", rq.dir / "electrons", fs::copy_options::recursive | fs::copy_options::overwrite_existing, ec);
+    if (ec) throw io::IoError((rq.dir / "electrons").string() + ": cannot copy the study's electrons/: " + ec.message());
+    ft.electrons = base->field.electrons;
+    ft.vtm_V = base->field.vtm_V;
+    ft.mode_source = base->field.mode_source;
+    ft.mode_bias_V = base->field.mode_bias_V;
+    ft.rate_e_per_s = base->field.rate_e_per_s;
+    ft.stderr_e_per_s = base->field.stderr_e_per_s;
+    ft.electrons_reused = true;
     return;
   }
+  Timer te;
+  ElectronsRequest erq;
+  erq.absorption = (rq.dir / "absorption.json").string();
+  erq.field = field_json.string();
+  erq.config = (rq.dir / "emission.toml").string();
+  erq.sensor = sensor_file_of(c, rq).string();
+  erq.electrons = c.field.electrons;
+  erq.seed = c.seed;  // every pass the same seed: the points share the electrons' random numbers
+  erq.vtm_V = field_grid(c.field);
+  erq.threads = c.threads;
+  erq.trace = o.recorded_trace.get();
+  ElectronsResult er = trace_electrons(erq);
+  // The record names the pass's files as they will be once in place.
+  auto& pv = er.summary["provenance"];
+  pv["absorption"] = (rq.display_dir / "absorption.json").string();
+  pv["field"] = ft.field_shown;
+  pv["emission"] = (rq.display_dir / "emission.toml").string();
+  pv["sensor"] = o.sensor.path;
+  write_electrons((rq.dir / "electrons").string(), er, false);
   ft.electrons = er.summary;
   ft.vtm_V = er.vtm_V;
   for (const auto& m : er.modes) {
@@ -575,36 +605,91 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir, cons
     std::snprintf(what, sizeof what, "electrons (%lld per source, %zu modes x %zu V_TM)", c.field.electrons, er.modes.size(), er.vtm_V.size());
     pr.line(what, ft.electrons_s);
   }
-  // The plant from the traced rates: the study's emission config with transport = "field".
+}
+
+/// The field plant from the pass's traced rates (emission-field.toml: its emission config with
+/// transport = "field"; emission-field/, plant-field.json), with its Monte Carlo errors.
+void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
+  auto& ft = o.field;
   Timer tp;
   toml::table t = toml::parse(io::read_file((dir / "emission.toml").string()), std::string_view("emission.toml"));
   io::set_toml_value(t, "photoemission.transport", toml::value<std::string>("field"));
   io::set_toml_value(t, "photoemission.rates", toml::value<std::string>("electrons/rates.csv"));
   io::write_atomic((dir / "emission-field.toml").string(),
-                   "# The study's emission config with the rates traced through the field (electrons/rates.csv).\n" + io::toml_text(t));
+                   "# The emission config with the rates traced through the field (electrons/rates.csv).\n" + io::toml_text(t));
+  emission::EmissionConfig ec = io::read_emission_config((dir / "emission-field.toml").string(), o.table);
+  (void)io::apply_capacitance(ec, o.capacitance, "emission-field.toml");
+  const emission::PhotoemissionModel model(o.table, ec);
+  std::vector<int> all_sources;
+  for (int s = 0; s < model.source_count(); ++s) all_sources.push_back(s);
+  const io::Curves curves = io::discharge_curves(model, ec, all_sources, {-ec.bias_V, ec.bias_V}, c.field.vmin, c.field.vstep, c.field.vmax);
+  ft.equilibria = {{"equilibria", curves.equilibria}};
+  io::require_finite(ft.equilibria, "emission-field.toml");
+  ft.plant = emission::summarize_actuator(model, ec, c.v0);
+  // Each rate's batch-means error: rho's is e sigma_rate / C_T; an equilibrium's, to first
+  // order, sigma_rate / |d rate / d V_TM| at the root.
+  ft.equilibrium_stderr_V.clear();
+  auto rate_error = [&](const emission::ActuatorMode& m, double v) {
+    return model.rate_stderr_e_per_s(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, v);
+  };
+  for (const auto& m : ft.plant.modes) {
+    double e = std::numeric_limits<double>::quiet_NaN();
+    if (m.equilibrium_V) {
+      const double slope = model.rate_slope_vtm(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, *m.equilibrium_V);
+      if (slope != 0) e = rate_error(m, *m.equilibrium_V) / std::abs(slope);
+    }
+    ft.equilibrium_stderr_V.push_back(e);
+  }
+  auto rho_error = [&](int i) {
+    return i < 0 ? 0.0 : units::elementary_charge_C * rate_error(ft.plant.modes[static_cast<std::size_t>(i)], c.v0) / model.capacitance_F() / units::mV;
+  };
+  ft.rho_pos_stderr_mV_per_s = rho_error(ft.plant.positive_mode);
+  ft.rho_neg_stderr_mV_per_s = rho_error(ft.plant.negative_mode);
+  const json pj = io::plant_json(ft.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission-field.toml"},
+                                            {"rates", "electrons/rates.csv"}, {"field", "field/field.json"}});
+  io::require_finite(pj, "emission-field.toml");
+  io::make_directory((dir / "emission-field").string());
+  io::write_atomic((dir / "emission-field" / "curves.csv").string(), curves.csv);
+  io::write_atomic((dir / "emission-field" / "equilibria.json").string(), ft.equilibria.dump(1) + "\n");
+  io::write_atomic((dir / "plant-field.json").string(), pj.dump(1) + "\n");
+  o.stages.push_back({"emission (field)", tp.s()});
+}
+
+/// The field transport beside the planar one: the finite-element field of the pass's sensor
+/// (field/; a sweep point on its base run's mesh reuses that one's), photoelectrons of its own
+/// table flown through it (electrons/; reused where nothing they depend on changed), the plant
+/// built from their rates (emission-field.toml, emission-field/, plant-field.json). A sensor whose
+/// gap cannot be meshed or whose field plant cannot be built is a finding: the reason goes to the
+/// report, the planar study goes on.
+void field_stage(PipelineOut& o, const StudyConfig& c, const PipelineRequest& rq, const PipelineOut* base, Progress pr) {
+  auto& ft = o.field;
+  fs::path field_json;
   try {
-    emission::EmissionConfig ec = io::read_emission_config((dir / "emission-field.toml").string(), o.table);
-    (void)io::apply_capacitance(ec, o.capacitance, "emission-field.toml");
-    const emission::PhotoemissionModel model(o.table, ec);
-    std::vector<int> all_sources;
-    for (int s = 0; s < model.source_count(); ++s) all_sources.push_back(s);
-    const io::Curves curves = io::discharge_curves(model, ec, all_sources, {-ec.bias_V, ec.bias_V}, c.field.vmin, c.field.vstep, c.field.vmax);
-    ft.equilibria = {{"equilibria", curves.equilibria}};
-    io::require_finite(ft.equilibria, "emission-field.toml");
-    ft.plant = emission::summarize_actuator(model, ec, c.v0);
-    const json pj = io::plant_json(ft.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission-field.toml"},
-                                              {"rates", "electrons/rates.csv"}, {"field", "field/field.json"}});
-    io::require_finite(pj, "emission-field.toml");
-    io::make_directory((dir / "emission-field").string());
-    io::write_atomic((dir / "emission-field" / "curves.csv").string(), curves.csv);
-    io::write_atomic((dir / "emission-field" / "equilibria.json").string(), ft.equilibria.dump(1) + "\n");
-    io::write_atomic((dir / "plant-field.json").string(), pj.dump(1) + "\n");
-  } catch (const InputError& e) {
-    ft.not_run = std::string("the field plant: ") + e.what();
-    warn("field transport not run: " + ft.not_run);
+    field_json = field_of(o, c, rq, base, pr);
+  } catch (const Interrupted&) {
+    throw;
+  } catch (const std::exception& e) {
+    ft.not_run = std::string("the finite-element field: ") + e.what();
+    if (rq.full) warn("field transport not run: " + ft.not_run);
     return;
   }
-  o.stages.push_back({"emission (field)", tp.s()});
+  throw_if_stopped();
+  try {
+    electrons_of(o, c, rq, base, field_json, pr);
+  } catch (const Interrupted&) {
+    throw;
+  } catch (const InputError& e) {
+    ft.not_run = std::string("the photoelectrons: ") + e.what();
+    if (rq.full) warn("field transport not run: " + ft.not_run);
+    return;
+  }
+  try {
+    field_plant_of(o, c, rq.dir);
+  } catch (const InputError& e) {
+    ft.not_run = std::string("the field plant: ") + e.what();
+    if (rq.full) warn("field transport not run: " + ft.not_run);
+    return;
+  }
   ft.ran = true;
 }
 
@@ -668,7 +753,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
         }
       });
       try {
-        field_stage(o, c, rq.dir, rq.display_dir, pr);
+        field_stage(o, c, rq, nullptr, pr);
       } catch (...) {
         const bool stopping = stop_flag().load();
         request_stop();  // the scenarios stop at their next step: the field's error is the run's
@@ -679,7 +764,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
       beside.join();
       if (planar_error) std::rethrow_exception(planar_error);
     } else {
-      if (field) field_stage(o, c, rq.dir, rq.display_dir, pr);
+      if (field) field_stage(o, c, rq, nullptr, pr);
       planar();
     }
     o.recorded_trace.reset();
@@ -704,13 +789,26 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     }
     return o;
   }
-  if (field) field_stage(o, c, rq.dir, rq.display_dir, pr);
+  // A sweep point: the field transport too, on its base run's field and rates where they hold
+  // (the same mesh; the same table, field and emission settings), and its closed loop on both plants.
+  const PipelineOut* base = rq.reuse ? rq.reuse : rq.field_from;
+  if (c.field.transport && base && (base->field.ran || !same_mesh(base->sensor, o.sensor))) field_stage(o, c, rq, base, pr);
   o.recorded_trace.reset();
   try {
     scenario_stage(o.metrics, o.stages, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);
   } catch (const InputError& e) {
     o.scenario_error = e.what();
     o.metrics.clear();
+  }
+  if (o.field.ran && !rq.scenarios.empty()) {
+    try {
+      scenario_stage(o.field.metrics, o.stages, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir,
+                     {"scenarios-field", "sim-field", "../emission-field.toml", "../plant-field.json", "field plant", {}});
+      for (const ScenarioSource* s : rq.scenarios) o.field.scenarios.push_back(s->name);
+    } catch (const InputError& e) {
+      o.field.scenario_error = e.what();
+      o.field.metrics.clear();
+    }
   }
   return o;
 }

@@ -76,6 +76,14 @@ std::vector<std::string> csv_cells(const std::string& line) {
   return out;
 }
 
+/// A controller's column prefix in sweep.csv as a reader names it: "pid", "pid on the field plant".
+std::string controller_label(const std::string& prefix) {
+  return prefix.rfind("field.", 0) == 0 ? prefix.substr(6) + " on the field plant" : prefix;
+}
+
+/// Two sweep.csv cells, a value and its standard error, as "v ± e" (pm).
+std::string pm_text(const std::string& v, const std::string& e) { return pm(std::strtod(v.c_str(), nullptr), std::strtod(e.c_str(), nullptr)); }
+
 /// The sweep as a Markdown table of what a reviewer reads first: the swept values, the TM's share
 /// per source, the modes and rates of the actuator and each controller's steady error.
 std::string sweep_table(const ReportInputs& in) {
@@ -100,8 +108,12 @@ std::string sweep_table(const ReportInputs& in) {
   add("discharging_mode_bias_V", "bias (V)");
   add("rho_pos_mV_per_s", "ρ+ (mV/s)");
   add("rho_neg_mV_per_s", "ρ− (mV/s)");
+  add("field.discharging_mode_source", "field: discharging mode");
+  add("field.rho_pos_mV_per_s", "field ρ+ (mV/s)");
+  add("field.rho_neg_mV_per_s", "field ρ− (mV/s)");
   for (const auto& h : head)
-    if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) add(h, h.substr(0, h.size() - 20) + " steady max (mV)");
+    if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) add(h, controller_label(h.substr(0, h.size() - 20)) + " steady max (mV)");
+  add("verdicts", "planar and field");
   std::ostringstream r;
   r << "|";
   for (const auto& l : label) r << " " << l << " |";
@@ -125,6 +137,11 @@ std::string sweep_table(const ReportInputs& in) {
     for (std::size_t i : pick) {
       std::string text = shown(at(i));
       const std::string& h = head[i];
+      if (h.size() > 10 && h.compare(h.size() - 9, 9, "_mV_per_s") == 0 && h.rfind("field.rho_", 0) == 0 && !text.empty() && text != "-") {
+        // The field plant's rho with its Monte Carlo error.
+        if (const std::string e = at(column(h.substr(0, h.size() - 9) + "_stderr_mV_per_s")); !e.empty()) text = pm_text(at(i), e);
+      }
+      if (h == "verdicts" && text.rfind("differ", 0) == 0) text = "differ";
       if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) {
         // An ensemble's mean ± std; a check mark where the controller meets the requirement.
         const std::string ctrl = h.substr(0, h.size() - 20);
@@ -427,8 +444,10 @@ std::string sweep_reading(const ReportInputs& in) {
     for (const auto& x : s) t += (t.empty() ? "" : ", ") + x;
     return t;
   };
-  r << "Every point runs the closed loop of `" << joined(scenarios) << "` for " << (durations.empty() ? "-" : joined(durations))
-    << " s; the requirement is a steady maximum error of at most " << g3(in.config.sweep_requirement_mV)
+  const bool both = col("field.closed_loop") < head.size();
+  r << "Every point runs the closed loop of `" << joined(scenarios) << "` for " << (durations.empty() ? "-" : joined(durations)) << " s"
+    << (both ? " on the planar plant and on the field plant (the photoelectrons of the point's own trace through its field)" : "")
+    << "; the requirement is a steady maximum error of at most " << g3(in.config.sweep_requirement_mV)
     << " mV ([sweeps] requirement_mV), ✓ where a controller meets it";
   bool ensemble = false;
   for (const auto& h : head) ensemble |= h.size() > 25 && h.compare(h.size() - 25, 25, ".steady_error_max_mV.mean") == 0;
@@ -437,7 +456,7 @@ std::string sweep_reading(const ReportInputs& in) {
   // Per controller: the points that meet it.
   for (const auto& h : head) {
     if (h.size() <= 18 || h.compare(h.size() - 18, 18, ".meets_requirement") != 0) continue;
-    const std::string ctrl = h.substr(0, h.size() - 18);
+    const std::string ctrl = controller_label(h.substr(0, h.size() - 18));
     std::string pts;
     std::size_t n = 0;
     for (const auto& row : rows)
@@ -476,9 +495,9 @@ std::string sweep_reading(const ReportInputs& in) {
     }
     if (n > 5) where += "; and " + std::to_string(n - 5) + " more";
     const std::string unit = crit.size() > 3 && crit.compare(crit.size() - 3, 3, "_mV") == 0 ? " mV" : " s";
-    const std::string what = crit.substr(crit.find('.') + 1);
+    const std::string what = crit.substr(crit.rfind('.') + 1);
     const std::string label = what == "steady_error_max_mV" ? "steady max error" : what == "steady_error_rms_mV" ? "steady rms error" : "settling time";
-    bests += "- " + crit.substr(0, crit.find('.')) + ", " + label + ": " + where + (n > 1 ? " (tied)" : "") + ", " +
+    bests += "- " + controller_label(crit.substr(0, crit.rfind('.'))) + ", " + label + ": " + where + (n > 1 ? " (tied)" : "") + ", " +
              g3(std::strtod(v.c_str(), nullptr)) + unit + ".\n";
   }
   if (!bests.empty()) r << "\nThe best design per criterion (the smallest value over the points whose loop ran and did not diverge):\n\n" << bests;

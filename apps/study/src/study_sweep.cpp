@@ -56,6 +56,77 @@ std::string modes_text(const io::Plant& p) {
   return "charging " + one(p.positive_mode) + ", discharging " + one(p.negative_mode);
 }
 
+/// A plant's columns, each name after `prefix` ("" for the planar plant, "field." for the field's):
+/// the switching principle's modes, rho+-, k_p and every mode's equilibrium; with `errors`, each
+/// rho and equilibrium's Monte Carlo error beside it.
+void plant_columns(Row& r, const std::string& prefix, const io::Plant& p, const PipelineOut::FieldTransport* errors) {
+  r.push_back({prefix + "charging_mode_source", mode_name(p, p.positive_mode)});
+  r.push_back({prefix + "charging_mode_bias_V", mode_bias(p, p.positive_mode)});
+  r.push_back({prefix + "discharging_mode_source", mode_name(p, p.negative_mode)});
+  r.push_back({prefix + "discharging_mode_bias_V", mode_bias(p, p.negative_mode)});
+  r.push_back({prefix + "rho_pos_mV_per_s", num(p.rho_pos_mV_per_s)});
+  if (errors) r.push_back({prefix + "rho_pos_stderr_mV_per_s", p.positive_mode >= 0 ? num(errors->rho_pos_stderr_mV_per_s) : ""});
+  r.push_back({prefix + "rho_neg_mV_per_s", num(p.rho_neg_mV_per_s)});
+  if (errors) r.push_back({prefix + "rho_neg_stderr_mV_per_s", p.negative_mode >= 0 ? num(errors->rho_neg_stderr_mV_per_s) : ""});
+  r.push_back({prefix + "k_p_per_s", num(p.k_p_per_s)});
+  for (std::size_t i = 0; i < p.modes.size(); ++i) {
+    const auto& m = p.modes[i];
+    const std::string col = prefix + m.source + (m.bias_V > 0 ? ".eq_pos_bias" : m.bias_V < 0 ? ".eq_neg_bias" : ".eq_zero_bias");
+    r.push_back({col + "_V", m.equilibrium_V ? num(*m.equilibrium_V) : ""});
+    if (errors && i < errors->equilibrium_stderr_V.size()) r.push_back({col + "_stderr_V", m.equilibrium_V ? num(errors->equilibrium_stderr_V[i]) : ""});
+  }
+}
+
+/// A closed loop's columns per controller, each name after `prefix`: its metrics, an ensemble's
+/// statistics and whether it meets the requirement.
+void closed_loop_columns(Row& r, const std::string& prefix, const std::map<std::string, json>& metrics, double requirement_mV) {
+  for (const auto& [name, mj] : metrics)
+    for (const auto& cm : mj["controllers"]) {
+      const std::string n = prefix + cm["name"].get<std::string>() + ".";
+      for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "overshoot_percent", "saturated_fraction",
+                              "diverged_at_s"})
+        r.push_back({n + key, num(cm.value(key, json()))});
+      // An ensemble (noisy scenario, [ensemble] seeds): its statistics beside the first realisation.
+      json max_error = cm.value("steady_error_max_mV", json());
+      if (mj.contains("ensemble"))
+        for (const auto& ec : mj["ensemble"]["controllers"]) {
+          if (ec["name"] != cm["name"]) continue;
+          for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV"})
+            for (const char* stat : {"mean", "std", "q05", "q50", "q95"})
+              r.push_back({n + key + "." + stat, num(ec["metrics"][key].value(stat, json()))});
+          max_error = ec["metrics"]["steady_error_max_mV"].value("mean", json());
+        }
+      // Met when the steady maximum error (an ensemble's mean) is within the requirement and the
+      // loop did not diverge.
+      const bool diverged = cm.value("diverged_at_s", json()).is_number();
+      r.push_back({n + "meets_requirement", !diverged && max_error.is_number() && max_error.get<double>() <= requirement_mV ? "yes" : "no"});
+    }
+}
+
+std::string closed_loop_state(const std::string& error, const std::map<std::string, json>& metrics) {
+  return error.empty() ? (metrics.empty() ? "none" : "ok") : "failed: " + error;
+}
+
+/// Where the two plants' verdicts on a point differ: a mode one has and the other lacks, and
+/// per controller a requirement met on one plant only. Empty when they agree.
+std::string verdicts_differ(const Row& r, const PipelineOut& po) {
+  std::string why;
+  auto add = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
+  const io::Plant &p = po.plant, &f = po.field.plant;
+  if ((p.negative_mode < 0) != (f.negative_mode < 0))
+    add(std::string(p.negative_mode < 0 ? "the planar" : "the field") + " plant has no discharging mode");
+  if ((p.positive_mode < 0) != (f.positive_mode < 0)) add(std::string(p.positive_mode < 0 ? "the planar" : "the field") + " plant has no charging mode");
+  if (p.negative_mode >= 0 && f.negative_mode >= 0 && mode_name(p, p.negative_mode) != mode_name(f, f.negative_mode))
+    add("discharging with " + mode_name(p, p.negative_mode) + " (planar) or " + mode_name(f, f.negative_mode) + " (field)");
+  for (const auto& [col, v] : r) {
+    const std::string key = ".meets_requirement";
+    if (col.rfind("field.", 0) == 0 || col.size() <= key.size() || col.compare(col.size() - key.size(), key.size(), key) != 0) continue;
+    for (const auto& [fcol, fv] : r)
+      if (fcol == "field." + col && fv != v) add(col.substr(0, col.size() - key.size()) + " meets the requirement on the " + (v == "yes" ? "planar" : "field") + " plant only");
+  }
+  return why;
+}
+
 Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po) {
   Row r;
   r.push_back({"point", std::to_string(k)});
@@ -77,46 +148,27 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
     r.push_back({src.name + ".housing_unpaired", u ? num(u->absorbed) : ""});
   }
   r.push_back({"C_T_pF", num(po.capacitance_result.C_T_F / units::pF)});
-  const io::Plant& p = po.plant;
-  r.push_back({"charging_mode_source", mode_name(p, p.positive_mode)});
-  r.push_back({"charging_mode_bias_V", mode_bias(p, p.positive_mode)});
-  r.push_back({"discharging_mode_source", mode_name(p, p.negative_mode)});
-  r.push_back({"discharging_mode_bias_V", mode_bias(p, p.negative_mode)});
-  r.push_back({"rho_pos_mV_per_s", num(p.rho_pos_mV_per_s)});
-  r.push_back({"rho_neg_mV_per_s", num(p.rho_neg_mV_per_s)});
-  r.push_back({"k_p_per_s", num(p.k_p_per_s)});
-  for (const auto& m : p.modes)
-    r.push_back({m.source + (m.bias_V > 0 ? ".eq_pos_bias_V" : m.bias_V < 0 ? ".eq_neg_bias_V" : ".eq_zero_bias_V"),
-                 m.equilibrium_V ? num(*m.equilibrium_V) : ""});
+  plant_columns(r, "", po.plant, nullptr);
   // The closed loop the point ran: its scenario, duration and the requirement it is read against.
   std::string duration;
   for (const auto& [name, mj] : po.metrics) duration = num(mj.value("duration_s", json()));
   r.push_back({"scenario", pt.scenario});
   r.push_back({"duration_s", duration});
   r.push_back({"requirement_mV", num(c.sweep_requirement_mV)});
-  r.push_back({"closed_loop", po.scenario_error.empty() ? (po.metrics.empty() ? "none" : "ok") : "failed: " + po.scenario_error});
-  for (const auto& [name, mj] : po.metrics)
-    for (const auto& cm : mj["controllers"]) {
-      const std::string n = cm["name"].get<std::string>() + ".";
-      for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV", "settling_time_s", "overshoot_percent", "saturated_fraction",
-                              "diverged_at_s"})
-        r.push_back({n + key, num(cm.value(key, json()))});
-      // An ensemble (noisy scenario, [ensemble] seeds): its statistics beside the first realisation.
-      json max_error = cm.value("steady_error_max_mV", json());
-      if (mj.contains("ensemble"))
-        for (const auto& ec : mj["ensemble"]["controllers"]) {
-          if (ec["name"] != cm["name"]) continue;
-          for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV"})
-            for (const char* stat : {"mean", "std", "q05", "q50", "q95"})
-              r.push_back({n + key + "." + stat, num(ec["metrics"][key].value(stat, json()))});
-          max_error = ec["metrics"]["steady_error_max_mV"].value("mean", json());
-        }
-      // Met when the steady maximum error (an ensemble's mean) is within the requirement and the
-      // loop did not diverge.
-      const bool diverged = cm.value("diverged_at_s", json()).is_number();
-      r.push_back({n + "meets_requirement",
-                   !diverged && max_error.is_number() && max_error.get<double>() <= c.sweep_requirement_mV ? "yes" : "no"});
-    }
+  r.push_back({"closed_loop", closed_loop_state(po.scenario_error, po.metrics)});
+  closed_loop_columns(r, "", po.metrics, c.sweep_requirement_mV);
+  // The same point on the field plant (the photoelectrons of its own table through its field).
+  if (!c.field.transport) return r;
+  const auto& ft = po.field;
+  r.push_back({"field_plant", ft.ran ? "ok" : "not run: " + (ft.not_run.empty() ? std::string("the study's field did not run") : ft.not_run)});
+  if (!ft.ran) return r;
+  r.push_back({"field.field", ft.field_reused ? "study" : "point"});
+  r.push_back({"field.electrons", ft.electrons_reused ? "study" : "point"});
+  plant_columns(r, "field.", ft.plant, &ft);
+  r.push_back({"field.closed_loop", closed_loop_state(ft.scenario_error, ft.metrics)});
+  closed_loop_columns(r, "field.", ft.metrics, c.sweep_requirement_mV);
+  const std::string differ = verdicts_differ(r, po);
+  r.push_back({"verdicts", differ.empty() ? "agree" : "differ: " + differ});
   return r;
 }
 
@@ -181,7 +233,7 @@ void mark_best_points(std::vector<Row>& rows) {
   std::vector<std::string> best(rows.size());
   auto value = [](const Row& r, const std::string& col) {
     std::string v, diverged;
-    const std::string ctrl = col.substr(0, col.find('.'));
+    const std::string ctrl = col.substr(0, col.rfind('.'));  // "pid", "field.pid"
     for (const auto& [k, x] : r) {
       if (k == col + ".mean" || (k == col && v.empty())) v = x;
       if (k == ctrl + ".diverged_at_s") diverged = x;
@@ -253,9 +305,9 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     rq.photons = pt.photons;
     rq.duration_override = pt.duration_s;
     rq.scenario_errors_are_results = true;
+    rq.reuse_dir = out;
     if (!pt.retrace()) {
       rq.reuse = &o;
-      rq.reuse_dir = out;
     } else {
       rq.field_from = &o;  // a point that moves only sources or materials keeps the study's field
     }
@@ -300,13 +352,25 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
   if (changed) {
     const std::string base = modes_text(o.plant);
     res.notes.push_back("at " + std::to_string(changed) + " of " + std::to_string(k) +
-                        " sweep points the switching principle chose other modes (LED or sign of the bias) than the study's (" + base + ")" + " (first: " +
+                        " sweep points the planar plant's switching principle chose other modes (LED or sign of the bias) than the study's (" + base + ")" + " (first: " +
                         example + "); see charging_mode_* and discharging_mode_* in sweep.csv");
     warn(res.notes.back());
   }
   if (failed)
     res.notes.push_back("at " + std::to_string(failed) + " of " + std::to_string(k) +
                         " sweep points the closed loop could not run (see the closed_loop column of sweep.csv)");
+  // The planar and the field plant, point by point: where their verdicts differ.
+  std::size_t differ = 0;
+  std::string listed;
+  for (std::size_t j = 0; j < results.size(); ++j)
+    for (const auto& [col, v] : results[j].row)
+      if (col == "verdicts" && v.rfind("differ: ", 0) == 0 && ++differ <= 10)
+        listed += (listed.empty() ? "" : "; ") + ("point " + std::to_string(j) + ": " + v.substr(8));
+  if (differ) {
+    res.notes.push_back("at " + std::to_string(differ) + " of " + std::to_string(k) + " sweep points the planar and the field plant's verdicts differ (" +
+                        listed + (differ > 10 ? "; …" : "") + "); see the verdicts column of sweep.csv");
+    warn(res.notes.back());
+  }
   mark_best_points(rows);
   res.csv = rows_csv(rows);
   res.points = k;

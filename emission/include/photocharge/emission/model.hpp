@@ -110,6 +110,9 @@ struct EmissionConfig {
   ElectronSettings electrons;
   /// transport = "field": the rates come from these tables instead of the per-pair model.
   std::optional<TracedRates> traced;
+  /// transport = "field" with field = "FIELD.json" and no rates: the FIELD.json the command that
+  /// builds the plant flies the photoelectrons of its own table through (into `traced`).
+  std::optional<std::string> traced_field;
 };
 
 /// Seed eqs. 13-19 quantities and slopes of one (source, bias) mode at an operating point.
@@ -159,6 +162,10 @@ class PhotoemissionModel {
   /// d rate / d V_TM and d rate / d bias, in e/s per V.
   double rate_slope_vtm(int source, double power_W, double bias_V, double vtm_V) const;
   double rate_slope_bias(int source, double power_W, double bias_V, double vtm_V) const;
+  /// The Monte Carlo standard error of rate_e_per_s: transport = "field", the traced rates'
+  /// batch-means errors interpolated linearly between the grid's points (the end values outside
+  /// it); 0 for the planar model (a function of its table; the table's own error is the trace's).
+  double rate_stderr_e_per_s(int source, double power_W, double bias_V, double vtm_V) const;
   struct RateAndSlopes {
     double rate_e_per_s = 0, slope_vtm_e_per_s_per_V = 0, slope_bias_e_per_s_per_V = 0;
   };
@@ -207,9 +214,10 @@ class PhotoemissionModel {
   /// transport = "field": per source, {+bias, -bias}: values and monotone cubic Hermite slopes on
   /// the traced grid (Fritsch-Carlson), the end values outside it.
   struct TracedCurve {
-    std::vector<double> x, y, d;
+    std::vector<double> x, y, d, e;  ///< e: the standard errors at x
     double value(double v) const;
     double slope(double v) const;
+    double error(double v) const;
   };
   std::optional<TracedRates> traced_;
   std::vector<std::array<TracedCurve, 2>> traced_curves_;

@@ -30,6 +30,12 @@ void validate_emission_config_file(const std::string& path);
 /// capacitances (the field's), the electrons' count, seed or estimator (noise, not physics).
 std::string emission_fingerprint(const emission::EmissionConfig& config);
 
+/// Traced rates from the text of a rates.csv and the electrons.json beside it (the names for
+/// messages), with the checks of `rates = "..."`: the table's fingerprint and mesh, every source
+/// present, each rate within what its source emits. InputError otherwise.
+emission::TracedRates traced_rates_of(const std::string& csv_name, const std::string& csv_text, const std::string& json_name,
+                                      const nlohmann::json& electrons_json, const AbsorptionTable* table);
+
 /// The SHA-256 of an absorption table's numbers (its JSON without the run's provenance, with the
 /// mesh's SHA-256 and the seed): two tables of one sensor, source direction and seed share it.
 std::string absorption_fingerprint(const AbsorptionTable& table);

@@ -24,4 +24,9 @@ std::string md_text(const std::string& text);
 /// characters as spaces.
 std::string md_code(const std::string& text);
 
+/// A value with its standard error, to the error's second significant digit: "0.53580 ± 0.00050",
+/// "31.98 ± 0.086"; small values in powers of ten, "(8.73 ± 0.07)e-05"; without a positive
+/// finite error the value alone (6 significant digits).
+std::string pm(double v, double e);
+
 }  // namespace photocharge::study

@@ -141,7 +141,9 @@ nlohmann::json capacitance_output_json(const io::LoadedSensor& sensor, const Pai
                                        electrostatics::CapacitanceResult& result);
 
 /// An emission model on an absorption table, as `photocharge emission` and `linearize` build it
-/// (a CAP.json's C_T and couplings applied; every source of the table must have a power).
+/// (a CAP.json's C_T and couplings applied; every source of the table must have a power). With
+/// transport = "field" and field = "FIELD.json" (no rates), the photoelectrons of this table are
+/// flown through that field first and their rates are the plant's.
 struct EmissionSetup {
   AbsorptionTable table;
   emission::EmissionConfig config;
@@ -149,6 +151,9 @@ struct EmissionSetup {
   std::vector<int> sources;  ///< the sources a command works on (all unless `--source`)
   std::string absorption_name, config_name, capacitance_name;
   std::vector<std::string> warnings;
+  /// transport = "field" with field = "FIELD.json": electrons.json of the photoelectrons the
+  /// setup flew through it (null otherwise).
+  nlohmann::json electrons;
   /// The provenance block of equilibria.json and PLANT.json.
   nlohmann::json provenance() const;
 };
