@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstddef>
 #include <vector>
 
@@ -132,10 +133,12 @@ PhotoemissionPlant::PhotoemissionPlant(std::shared_ptr<const emission::Photoemis
   if (sw.charging.source >= 0) pos_ = {sw.charging.source, sw.charging.bias_V};
   if (sw.discharging.source >= 0) neg_ = {sw.discharging.source, sw.discharging.bias_V};
   rho_pos_ = sw.charging.dvdt_V_per_s * kmV;
-  rho_neg_ = -sw.discharging.dvdt_V_per_s * kmV;
-  if (pos_.source < 0 || neg_.source < 0)
-    throw InputError("the photoemission plant needs both a charging and a discharging mode at 0 V (found rho+ " +
-                     std::to_string(rho_pos_) + " mV/s, rho- " + std::to_string(rho_neg_) + " mV/s)");
+  rho_neg_ = 0.0 - sw.discharging.dvdt_V_per_s * kmV;  // 0 - x: no negative zero where there is no discharging mode
+  if (pos_.source < 0 || neg_.source < 0) {
+    char b[200];
+    std::snprintf(b, sizeof b, "(at the power cap %.4g nW: rho+ %.4g mV/s, rho- %.4g mV/s)", max_power_W / 1e-9, rho_pos_, rho_neg_);
+    throw InputError(std::string("the photoemission plant needs both a charging and a discharging mode at 0 V ") + b);
+  }
   if (!tabulate) return;
   tabulated_ = true;
   const std::size_t n = static_cast<std::size_t>(std::llround(2 * kTableHalfRange_V / kTableStep_V)) + 1;

@@ -111,8 +111,11 @@ std::string sweep_table(const ReportInputs& in) {
   add("field.discharging_mode_source", "field: discharging mode");
   add("field.rho_pos_mV_per_s", "field ρ+ (mV/s)");
   add("field.rho_neg_mV_per_s", "field ρ− (mV/s)");
-  for (const auto& h : head)
-    if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0) add(h, controller_label(h.substr(0, h.size() - 20)) + " steady max (mV)");
+  // Each controller's steady max error: the planar plant's, then the field plant's.
+  for (const bool field : {false, true})
+    for (const auto& h : head)
+      if (h.size() > 20 && h.compare(h.size() - 20, 20, ".steady_error_max_mV") == 0 && (h.rfind("field.", 0) == 0) == field)
+        add(h, controller_label(h.substr(0, h.size() - 20)) + " steady max (mV)");
   add("verdicts", "planar and field");
   std::ostringstream r;
   r << "|";
@@ -193,6 +196,12 @@ std::string openings_sentence(const ReportInputs& in) {
     return "";
   }
   if (g.ports.empty()) return "The generated cavity has no ports.\n";
+  // The ports as the mesh has them ([layout] follow = "walls" scales the configured places and sizes).
+  try {
+    g = resolved_layout(g);
+  } catch (const std::exception&) {
+    return "";
+  }
   std::string s = "The generated cavity's openings: ";
   for (std::size_t i = 0; i < g.ports.size(); ++i)
     s += (i ? ", " : "") + g.ports[i].name + " " + g3(g.ports[i].rect.size_u_m / units::mm) + " x " + g3(g.ports[i].rect.size_v_m / units::mm) + " mm in the " +
@@ -245,17 +254,34 @@ void report_absorption(std::ostringstream& r, const ReportInputs& in) {
 }
 
 /// The TM's capacitance, and the actuator with and without the TM's coupling.
+/// The TM's potential per volt of bias, (sum C_bias_pos - sum C_bias_neg) / C_T, with the walk on
+/// spheres' error of that difference (the couplings' standard errors added: the walks that
+/// estimate them are shared, so they are not independent); "0 within" it where it does not
+/// resolve the difference.
+std::string bias_offset_text(const PipelineOut& o, double offset) {
+  const auto& cr = o.capacitance_result;
+  double e = 0;
+  for (const auto& h : cr.housing) {
+    const Electrode role = o.sensor.model.surfaces[static_cast<std::size_t>(h.surface)].electrode;
+    if (role == Electrode::bias_pos || role == Electrode::bias_neg) e += h.stderr_F;
+  }
+  e /= cr.C_T_F;
+  if (!(e > 0) || !std::isfinite(e)) return g3(offset);
+  if (std::abs(offset) <= 2 * e) return "0 within its walk-on-spheres error (" + pm(offset, e) + ")";
+  return pm(offset, e);
+}
+
 void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
   {
     const auto& cr = o.capacitance_result;
     const double pF = units::pF;
     r << "## Electrostatics: the TM's capacitance (walk on spheres)\n\n"
-      << "From the mesh (`capacitance.json`, " << cr.walks << " walks, seed " << cr.seed << "): C_T = " << g3(cr.C_T_F / pF) << " ± "
-      << g3(cr.C_T_stderr_F / pF) << " pF, against the parallel-plate estimate " << g3(o.pairing.capacitance_F / pF)
+      << "From the mesh (`capacitance.json`, " << cr.walks << " walks, seed " << cr.seed << "): C_T = " << pm(cr.C_T_F / pF, cr.C_T_stderr_F / pF)
+      << " pF, against the parallel-plate estimate " << g3(o.pairing.capacitance_F / pF)
       << " pF (fringe fields: " << g3(100 * (cr.C_T_F / o.pairing.capacitance_F - 1)) << " %)"
       << (on_default_sensor(in.config) ? " and LISA Pathfinder's published 34.2 pF" : "") << ". "
-      << "The housing surfaces carry " << g3(cr.housing_sum_F / pF) << " ± " << g3(cr.housing_sum_stderr_F / pF) << " pF of it, "
+      << "The housing surfaces carry " << pm(cr.housing_sum_F / pF, cr.housing_sum_stderr_F / pF) << " pF of it, "
       << g3(cr.outside_F / pF) << " pF couples through openings in the housing to the outside (sum rule).\n\n";
     std::map<std::string, double> by_role;  // summed C_k per electrode role
     for (const auto& h : cr.housing) by_role[std::string(to_string(o.sensor.model.surfaces[static_cast<std::size_t>(h.surface)].electrode))] += h.C_F;
@@ -264,7 +290,8 @@ void report_capacitance(std::ostringstream& r, const ReportInputs& in) {
     const auto& k = o.plant_coupled.coupling;
     const io::Plant &d = o.plant_decoupled, &cp = o.plant_coupled;
     r << "\nThe scenarios' emission model uses C_T = " << g3(o.plant.capacitance_pF) << " pF (" << md_text(o.plant.coupling.capacitance_source) << ") with TM coupling "
-      << coupling_name(o.plant) << ". Coupled through the field solution, the TM moves by " << g3(k.offset_V_per_bias_V) << " V per volt of bias and carries "
+      << coupling_name(o.plant) << ". Coupled through the field solution, the TM moves by " << bias_offset_text(o, k.offset_V_per_bias_V)
+      << " V per volt of bias and carries "
       << g3(k.ac_amplitude_V) << " V of the injection drive, in phase; the actuator both ways (`plant-decoupled.json`, `plant-coupled.json`):\n\n"
       << "| | decoupled (eq. 12; C_T " << md_text(d.coupling.capacitance_source) << ") | coupled (field C_k; C_T " << md_text(cp.coupling.capacitance_source) << ") |\n|---|---|---|\n"
       << "| C_T pF | " << g3(d.capacitance_pF) << " | " << g3(cp.capacitance_pF) << " |\n"
@@ -524,8 +551,8 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   const double pF = units::pF;
   const auto& cr = o.capacitance_result;
   r << "The sensor's finite-element field (`field/field.json`: P" << fj.value("order", 0) << " on " << fj["mesh"].value("tetrahedra", 0LL)
-    << " tetrahedra; C_T = " << g3(fj["capacitance"].value("C_T_pF", 0.0)) << " pF, against the walk on spheres' " << g3(cr.C_T_F / pF) << " ± "
-    << g3(cr.C_T_stderr_F / pF) << " pF) carries " << ej.value("electrons_per_source", 0LL) << " photoelectrons per source (seed "
+    << " tetrahedra; C_T = " << g3(fj["capacitance"].value("C_T_pF", 0.0)) << " pF, against the walk on spheres' " << pm(cr.C_T_F / pF, cr.C_T_stderr_F / pF)
+    << " pF) carries " << ej.value("electrons_per_source", 0LL) << " photoelectrons per source (seed "
     << ej.value("seed", 0ULL) << ") from the absorptions of the study's own trace to where they land, at "
     << ej["vtm_V"].size() << " potentials of the TM from " << g3(c.field.vmin) << " to " << g3(c.field.vmax) << " V (`electrons/`: rates, fates, "
     << "trajectories). `plant-field.json` is the plant of these rates, `plant.json` the planar gap's; both use C_T = " << g3(o.plant.capacitance_pF)
@@ -537,7 +564,7 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     for (std::size_t k = 0; k < ft.mode_source.size(); ++k) {
       if (ft.mode_source[k] != src || ft.mode_bias_V[k] != bias) continue;
       for (std::size_t i = 0; i < ft.vtm_V.size(); ++i)
-        if (std::abs(ft.vtm_V[i] - p.operating_point_V) < 1e-9) return g3(ft.rate_e_per_s[k][i]) + " ± " + g3(ft.stderr_e_per_s[k][i]);
+        if (std::abs(ft.vtm_V[i] - p.operating_point_V) < 1e-9) return pm(ft.rate_e_per_s[k][i], ft.stderr_e_per_s[k][i]);
     }
     return "-";
   };
