@@ -1,5 +1,7 @@
 #pragma once
 // Test helpers: temporary folders, files, and running the real binary.
+#include <cmath>
+#include <cctype>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -119,5 +121,31 @@ inline const char* kBoxSensor =
     "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 12.5]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
     "half_angle_deg = 20.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
 
+
+/// Whether `text` quotes `value` with its standard error `error` as "V ± E" (after `prefix`, or
+/// anywhere when it is empty) to the digits the error warrants: E has two significant digits and is
+/// the error rounded there (a whole number above 100 rounded at its second digit), V is the value
+/// rounded at the same digit, and V's digits go no further than E's.
+inline bool quotes_with_error(const std::string& text, double value, double error, const std::string& prefix = "") {
+  const std::string pm = " \xC2\xB1 ";  // " ± "
+  for (std::size_t at = text.find(prefix); at != std::string::npos; at = text.find(prefix, at + 1)) {
+    const std::size_t p = text.find(pm, at + prefix.size());
+    if (p == std::string::npos) return false;
+    std::size_t vb = p;
+    while (vb > 0 && (std::isdigit(static_cast<unsigned char>(text[vb - 1])) || text[vb - 1] == '.' || text[vb - 1] == '-')) --vb;
+    std::size_t ee = p + pm.size();
+    while (ee < text.size() && (std::isdigit(static_cast<unsigned char>(text[ee])) || text[ee] == '.')) ++ee;
+    const std::string vs = text.substr(vb, p - vb), es = text.substr(p + pm.size(), ee - p - pm.size());
+    if (!prefix.empty() && vb != at + prefix.size()) continue;
+    if (vs.empty() || es.empty()) continue;
+    auto decimals = [](const std::string& s) { const auto d = s.find('.'); return d == std::string::npos ? 0 : static_cast<int>(s.size() - d - 1); };
+    const double place = std::pow(10.0, std::floor(std::log10(error)) - 1);  // the error's second significant digit
+    const double v = std::stod(vs), e = std::stod(es);
+    const bool digits = place < 1 ? decimals(vs) == decimals(es) && std::abs(std::pow(10.0, -decimals(es)) - place) < 1e-9 * place : decimals(vs) == 0 && decimals(es) == 0;
+    if (digits && std::abs(e - error) <= 0.5 * place * (1 + 1e-9) && std::abs(v - value) <= 0.5 * place * (1 + 1e-9)) return true;
+    if (!prefix.empty()) return false;
+  }
+  return false;
+}
 
 }  // namespace photocharge::test

@@ -678,7 +678,7 @@ def electron_rates(d=None, name="rates.png"):
         return
     sources = list(dict.fromkeys(c["source"]))
     fig, axes = plt.subplots(1, len(sources), figsize=(4.2 * len(sources), 3.4), squeeze=False)
-    v, r, e, p = num(c["vtm_V"]), num(c["rate_e_per_s"]), num(c["stderr_e_per_s"]), num(c["planar_rate_e_per_s"])
+    v, r, e, p = num(c["vtm_V"]), num(c["rate_e_per_s"]), num(c["stderr_e_per_s"]), num(c["planar_field_couplings_rate_e_per_s"])
     for ax, src in zip(axes[0], sources):
         for mode, colour in ((src + " +", "tab:red"), (src + " -", "tab:blue")):
             k = np.array([m == mode for m in c["mode"]])

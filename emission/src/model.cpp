@@ -117,18 +117,7 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
         const std::size_t n = tc.x.size();
         if (tc.e.empty()) tc.e.assign(n, 0.0);
         if (n < 2 || tc.y.size() != n || tc.e.size() != n) throw InputError(c.traced->path + ": source '" + src.name + "': one rate per V_TM of at least two");
-        // Fritsch-Carlson: secants, harmonic-mean slopes where neighbours agree in sign, 0 at extrema.
-        std::vector<double> sec(n - 1);
-        for (std::size_t i = 0; i + 1 < n; ++i) sec[i] = (tc.y[i + 1] - tc.y[i]) / (tc.x[i + 1] - tc.x[i]);
-        tc.d.assign(n, 0.0);
-        tc.d[0] = sec[0];
-        tc.d[n - 1] = sec[n - 2];
-        for (std::size_t i = 1; i + 1 < n; ++i)
-          if (sec[i - 1] * sec[i] > 0) {
-            const double h0 = tc.x[i] - tc.x[i - 1], h1 = tc.x[i + 1] - tc.x[i];
-            const double w1 = 2 * h1 + h0, w2 = h1 + 2 * h0;
-            tc.d[i] = (w1 + w2) / (w1 / sec[i - 1] + w2 / sec[i]);
-          }
+        tc.set_slopes();
       }
       traced_curves_.push_back(curves);
     }
@@ -149,6 +138,62 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
     d.wavelength_nm = c.spectral ? t.wavelength_bins_nm : std::vector<double>{s.center_nm};
     for (double w : d.wavelength_nm) d.photon_energy_eV.push_back(units::photon_energy_J(w) / kJ_per_eV);
     sources_.push_back(std::move(d));
+  }
+  // Modes of several sources: one more source each, of its sources' wavelength bins and pulse
+  // (which they must share), its photons per joule their shares' sum (below).
+  std::vector<std::vector<std::pair<std::size_t, double>>> combined;  // per combination: (source, fraction)
+  for (const SourceCombination& sc : c.combinations) {
+    if (source_index(sc.name) >= 0) throw InputError("combinations." + sc.name + ": a source of the absorption table has that name");
+    if (sc.fractions.size() < 2) throw InputError("combinations." + sc.name + ": a combination lights at least two sources");
+    std::vector<std::pair<std::size_t, double>> parts;
+    for (const auto& [name, f] : sc.fractions) {
+      const int k = source_index(name);
+      if (k < 0 || static_cast<std::size_t>(k) >= t.sources.size()) throw InputError("combinations." + sc.name + ": '" + name + "' is no source of the absorption table");
+      if (!(f > 0 && f <= 1)) throw InputError("combinations." + sc.name + ": a share of the power must be in (0, 1]");
+      parts.push_back({static_cast<std::size_t>(k), f});
+    }
+    const SourceData& first = sources_[parts.front().first];
+    for (const auto& [k, f] : parts) {
+      const SourceData& o = sources_[k];
+      if (o.center_nm != first.center_nm || o.wavelength_nm != first.wavelength_nm)
+        throw InputError("combinations." + sc.name + ": '" + o.name + "' and '" + first.name + "' emit at other wavelengths; a combination's sources share their spectrum's bins and centre");
+      if (!(o.pulse == first.pulse)) throw InputError("combinations." + sc.name + ": '" + o.name + "' and '" + first.name + "' are pulsed differently; a combination's sources share one pulse");
+    }
+    SourceData d = first;
+    d.name = sc.name;
+    sources_.push_back(std::move(d));
+    combined.push_back(std::move(parts));
+  }
+  if (traced_) {
+    // A combination's traced rate: its sources' at their shares; its error theirs in quadrature
+    // (each source flies its own electrons).
+    for (std::size_t j = 0; j < combined.size(); ++j) {
+      std::array<TracedCurve, 2> curves;
+      for (std::size_t k = 0; k < 2; ++k) {
+        TracedCurve& tc = curves[k];
+        tc.x = traced_->vtm_V;
+        tc.y.assign(tc.x.size(), 0.0);
+        tc.e.assign(tc.x.size(), 0.0);
+        for (const auto& [s, f] : combined[j]) {
+          const TracedCurve& part = traced_curves_[s][k];
+          for (std::size_t i = 0; i < tc.x.size(); ++i) {
+            tc.y[i] += f * part.y[i];
+            tc.e[i] += f * f * part.e[i] * part.e[i];
+          }
+        }
+        for (double& e : tc.e) e = std::sqrt(e);
+        tc.set_slopes();
+      }
+      traced_curves_.push_back(curves);
+      const std::string& name = c.combinations[j].name;
+      double tm = 0, housing = 0;
+      for (const auto& [s, f] : combined[j]) {
+        tm += f * traced_->tm_emission_per_W.at(sources_[s].name);
+        housing += f * traced_->housing_emission_per_W.at(sources_[s].name);
+      }
+      traced_->tm_emission_per_W[name] = tm;
+      traced_->housing_emission_per_W[name] = housing;
+    }
   }
 
   // Channels: pairs grouped by electrode potential and surface properties (sums are linear).
@@ -198,6 +243,15 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
       }
     }
   }
+  for (Channel& ch : channels_)
+    for (std::size_t j = 0; j < combined.size(); ++j) {
+      const std::size_t sc = t.sources.size() + j;
+      for (const auto& [s, f] : combined[j])
+        for (std::size_t b = 0; b < ch.tm_photons_per_J[sc].size(); ++b) {
+          ch.tm_photons_per_J[sc][b] += f * ch.tm_photons_per_J[s][b];
+          ch.housing_photons_per_J[sc][b] += f * ch.housing_photons_per_J[s][b];
+        }
+    }
   // Escape sums per channel and source: weights = photons/J x QY, E_max = E_ph - phi (the bins'
   // phase averages computed once for the sums that share them).
   PhaseAverageNodes nodes;
@@ -295,6 +349,22 @@ double PhotoemissionModel::TracedCurve::slope(double v) const {
   const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
   const double h = x[i + 1] - x[i], t = (v - x[i]) / h, t2 = t * t;
   return ((6 * t2 - 6 * t) * y[i] + (3 * t2 - 4 * t + 1) * h * d[i] + (-6 * t2 + 6 * t) * y[i + 1] + (3 * t2 - 2 * t) * h * d[i + 1]) / h;
+}
+
+void PhotoemissionModel::TracedCurve::set_slopes() {
+  // Fritsch-Carlson: secants, harmonic-mean slopes where neighbours agree in sign, 0 at extrema.
+  const std::size_t n = x.size();
+  std::vector<double> sec(n - 1);
+  for (std::size_t i = 0; i + 1 < n; ++i) sec[i] = (y[i + 1] - y[i]) / (x[i + 1] - x[i]);
+  d.assign(n, 0.0);
+  d[0] = sec[0];
+  d[n - 1] = sec[n - 2];
+  for (std::size_t i = 1; i + 1 < n; ++i)
+    if (sec[i - 1] * sec[i] > 0) {
+      const double h0 = x[i] - x[i - 1], h1 = x[i + 1] - x[i];
+      const double w1 = 2 * h1 + h0, w2 = h1 + 2 * h0;
+      d[i] = (w1 + w2) / (w1 / sec[i - 1] + w2 / sec[i]);
+    }
 }
 
 double PhotoemissionModel::TracedCurve::error(double v) const {

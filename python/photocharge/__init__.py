@@ -678,7 +678,7 @@ def electrons(absorption: PathLike, field: PathLike, config: PathLike, out: _Opt
     (yields, energy and angular laws of the EMISSION.toml) and flown through the FIELD.json's
     basis, per mode (source, bias sign) and V_TM. Returns a dict of arrays: ``vtm_V`` (n),
     ``modes`` and ``sources`` (names, m), ``bias_V`` (m), ``rate_e_per_s``, ``stderr_e_per_s`` and
-    ``planar_rate_e_per_s`` (m x n), ``fates`` (per mode name: the rows of fates.csv as dicts) and
+    ``planar_field_couplings_rate_e_per_s`` (m x n), ``fates`` (per mode name: the rows of fates.csv as dicts) and
     ``summary`` (electrons.json as a dict). With ``out`` the folder is written as the command
     line writes it. ``electrons`` (per source) and ``seed`` default to the config's
     ``[electrons]``; ``vtm_V`` to -2:0.1:2 V; ``sensor`` to the one FIELD.json names; ``modes``
@@ -693,7 +693,7 @@ def electrons(absorption: PathLike, field: PathLike, config: PathLike, out: _Opt
     summary = _json.loads(d["summary"])
     return {"vtm_V": d["vtm_V"], "modes": list(d["modes"]), "sources": list(d["sources"]), "bias_V": d["bias_V"],
             "rate_e_per_s": d["rate_e_per_s"], "stderr_e_per_s": d["stderr_e_per_s"],
-            "planar_rate_e_per_s": d["planar_rate_e_per_s"],
+            "planar_field_couplings_rate_e_per_s": d["planar_field_couplings_rate_e_per_s"],
             "fates": {m["mode"]: m["fates"] for m in summary["modes"]}, "summary": summary}
 
 

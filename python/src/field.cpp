@@ -140,7 +140,7 @@ py::dict electrons(const std::string& absorption, const std::string& field, cons
   d["bias_V"] = py::array_t<double>(nm, bias.data());
   d["rate_e_per_s"] = grid(r.rate_e_per_s);
   d["stderr_e_per_s"] = grid(r.stderr_e_per_s);
-  d["planar_rate_e_per_s"] = grid(r.planar_e_per_s);
+  d["planar_field_couplings_rate_e_per_s"] = grid(r.planar_e_per_s);
   d["summary"] = r.summary.dump();
   return d;
 }

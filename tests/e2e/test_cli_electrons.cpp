@@ -67,7 +67,7 @@ TEST(CliElectrons, DefaultSensorOutputsAreConsistentAndIndependentOfThreads) {
   // rates.csv: one row per mode and potential, the error positive, the planar rate beside it.
   const auto rows = test::lines(test::read_text(dir / "e1" / "rates.csv"));
   ASSERT_EQ(rows.size(), 1u + 4 * 3) << rows.size();
-  EXPECT_EQ(rows[0], "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s");
+  EXPECT_EQ(rows[0], "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s");
   for (std::size_t i = 1; i < rows.size(); ++i) {
     const auto c = test::split(rows[i], ',');
     ASSERT_EQ(c.size(), 7u) << rows[i];
@@ -292,4 +292,92 @@ TEST(CliElectrons, AFieldWithoutRatesMakesThePlantFlyItsOwnElectrons) {
   EXPECT_EQ(r.exit_code, 2) << r.err;
   EXPECT_EQ(test::lines(r.err).size(), 1u) << r.err;
   EXPECT_FALSE(fs::exists(dir / "x"));
+}
+
+// A plates-only sensor, the planar model's own geometry: a 40 x 40 x 10 mm TM slab 2 mm inside
+// a box at the bias (one surface), lit by a 1-degree cone along the normal of its top face's
+// centre (light reflects between that face and the housing's above it, within 0.3 mm of the
+// axis: the field there is the plates' to exp(-pi 18 / 2)). With the normal law every electron
+// moves along the axis, so through the field it crosses the gap iff its energy exceeds the
+// plates' barrier: the field plant's rate is the planar model's at every V_TM and bias sign,
+// within the counts' Monte Carlo error (the planar control off, so the comparison is not the
+// closed form against itself), and so are the plants' rho+- from `linearize`.
+TEST(CliElectrons, OnPlatesTheFieldPlantIsThePlanarPlant) {
+  const auto dir = test::temp_dir("electrons-plates");
+  std::string obj;
+  const int faces[12][3] = {{1, 3, 2}, {1, 4, 3}, {5, 6, 7}, {5, 7, 8}, {1, 2, 6}, {1, 6, 5}, {2, 3, 7}, {2, 7, 6}, {3, 4, 8}, {3, 8, 7}, {4, 1, 5}, {4, 5, 8}};
+  auto box = [&](const char* name, double hx, double hz, int base, bool inward) {
+    obj += std::string("o ") + name + "\n";
+    for (int k = 0; k < 8; ++k) {
+      const double x = (k == 1 || k == 2 || k == 5 || k == 6) ? hx : -hx, y = (k == 2 || k == 3 || k == 6 || k == 7) ? hx : -hx, z = k >= 4 ? hz : -hz;
+      obj += "v " + std::to_string(x) + " " + std::to_string(y) + " " + std::to_string(z) + "\n";
+    }
+    for (const auto& f : faces)
+      obj += "f " + std::to_string(base + f[0]) + " " + std::to_string(base + (inward ? f[2] : f[1])) + " " + std::to_string(base + (inward ? f[1] : f[2])) + "\n";
+  };
+  box("tm", 20, 5, 0, false);
+  box("box", 22, 7, 8, true);
+  test::write_text(dir / "box.obj", obj);
+  std::string sensor = test::kBoxSensor;
+  sensor = sensor.substr(0, sensor.find("[[sources]]")) +
+           "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 6.0]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
+           "half_angle_deg = 1.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
+  test::write_text(dir / "sensor.toml", sensor);
+  const std::string emission =
+      "[photoemission]\nwork_function_eV = 4.2\nangular_distribution = \"normal\"\nquantum_yield.test_mass = 3.1e-5\nquantum_yield.housing = 1.3e-5\n"
+      "[electrodes]\nbias_V = 0.7\ninjection_amplitude_V = 0.0\ntm_coupling = \"none\"\ntm_capacitance_pF = 30.0\n"
+      "[sources.led]\npower_nW = 100.0\n";
+  test::write_text(dir / "planar.toml", emission + "[electrons]\nelectrons = 20000\ncontrol = \"none\"\n");
+  auto r = test::run("trace sensor.toml --out abs.json --photons 20000", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("field sensor.toml --order 1 --out f", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("electrons abs.json --field f.json --config planar.toml --vtm -0.8:0.2:0.8 --trajectories 0 --out e", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  int compared = 0, crossing = 0;
+  for (const auto& line : test::lines(test::read_text(dir / "e" / "rates.csv"))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "mode") continue;
+    const double rate = std::stod(c[4]), err = std::stod(c[5]), planar = std::stod(c[6]);
+    EXPECT_LE(std::abs(rate - planar), 3 * err + 1e-9 * std::abs(planar)) << line;
+    crossing += std::abs(planar) > 10 * err;
+    ++compared;
+  }
+  EXPECT_EQ(compared, 2 * 9);
+  EXPECT_GE(crossing, 6);  // the comparison is of rates the errors resolve
+  // The plants: the planar one and the one that flies its own electrons through f.json.
+  std::string field = emission;
+  field.insert(field.find("[photoemission]\n") + 16, "transport = \"field\"\nfield = \"f.json\"\n");
+  test::write_text(dir / "field.toml", field + "[electrons]\nelectrons = 20000\ncontrol = \"none\"\n");
+  r = test::run("linearize abs.json --config planar.toml --out p.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("linearize abs.json --config field.toml --out q.json", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json p = json::parse(test::read_text(dir / "p.json")), q = json::parse(test::read_text(dir / "q.json"));
+  const auto rates = rates_by_point(dir / "e" / "rates.csv");
+  const double e_over_C_mV = 1.602176634e-19 / 30e-12 / 1e-3;
+  for (const char* key : {"rho_pos_mV_per_s", "rho_neg_mV_per_s"}) {
+    const double a = p.at("actuator").at(key).get<double>(), b = q.at("actuator").at(key).get<double>();
+    // The rate's error at V_TM = 0 (the larger of the two modes'), as dV/dt.
+    const double err = std::max(rates.at("led 0.700000 0.000000").second, rates.at("led -0.700000 0.000000").second) * e_over_C_mV;
+    EXPECT_GT(a, 10 * err) << key;
+    EXPECT_LE(std::abs(a - b), 3 * std::sqrt(2.0) * err) << key << " planar " << a << " field " << b;
+  }
+  // Each mode's equilibrium: sigma_V = sigma_rate / |d rate / d V_TM| at the root (the planar
+  // plant's exact slope, A_TM C_T / e; the rate's error at the nearest traced potential).
+  int equilibria = 0;
+  for (std::size_t i = 0; i < p["modes"].size(); ++i) {
+    const json &a = p["modes"][i], &b = q["modes"][i];
+    ASSERT_EQ(a["bias_V"], b["bias_V"]);
+    if (a["equilibrium_V"].is_null() || std::abs(a["equilibrium_V"].get<double>()) > 0.8) continue;
+    const double v = a["equilibrium_V"].get<double>(), slope = std::abs(a["A_TM_per_s"].get<double>()) / e_over_C_mV / 1e-3;
+    char key[64];
+    std::snprintf(key, sizeof key, "led %f %f", a["bias_V"].get<double>(), 0.2 * std::round(v / 0.2) + 0.0);
+    const double sigma_V = rates.at(key).second / slope;
+    ASSERT_FALSE(b["equilibrium_V"].is_null()) << b.dump();
+    EXPECT_LE(std::abs(b["equilibrium_V"].get<double>() - v), 3 * sigma_V) << key << " planar " << v << " field " << b["equilibrium_V"];
+    ++equilibria;
+  }
+  EXPECT_GE(equilibria, 1);
+  std::filesystem::remove_all(dir);
 }

@@ -276,3 +276,53 @@ TEST(CliEmission, PulsesAndDistributionsEndToEnd) {
   EXPECT_NE(d.err.find("--phase-scan: the duty must be in (0, 1)"), std::string::npos) << d.err;
   std::filesystem::remove_all(dir);
 }
+
+// A mode of several sources: [combinations.both] lights led_tm and led_eh at 3:1. The model is
+// linear in each source's power, so the combination's rate at power P is, at every bias and V_TM,
+// 0.75 P led_tm's rate per watt + 0.25 P led_eh's (each read from the same curves.csv at its own
+// configured power); PLANT.json lists both of its modes and the switching principle chooses among
+// single and combined modes. Bad combinations are refused with one line.
+TEST(CliEmission, AModeOfSeveralSourcesIsTheSumOfItsSourcesAtTheirShares) {
+  const std::string em = std::string(kEmission) + "[combinations.both]\nsources = { led_tm = 3.0, led_eh = 1.0 }\npower_nW = 40.0\n";
+  const auto dir = setup("emission-combined", absorption(), em);
+  auto r = test::run("emission abs.json --config em.toml --out out --bias -1,1 --vtm -1:0.25:1", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::map<std::string, double> rate;  // "source bias vtm" -> e/s
+  for (const auto& line : test::lines(test::read_text(dir / "out/curves.csv"))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "source") continue;
+    rate[c[0] + " " + c[1] + " " + c[2]] = std::stod(c[3]);
+  }
+  int checked = 0;
+  for (const auto& [key, v] : rate) {
+    if (key.rfind("both ", 0) != 0) continue;
+    const std::string rest = key.substr(5);
+    const double expect = 40.0 * (0.75 * rate.at("led_tm " + rest) / 20.0 + 0.25 * rate.at("led_eh " + rest) / 20.0);
+    EXPECT_NEAR(v, expect, 1e-9 * std::abs(expect) + 1e-9) << key;
+    ++checked;
+  }
+  EXPECT_EQ(checked, 2 * 9);
+  r = test::run("linearize abs.json --config em.toml --out plant.json --vtm 0.1", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json p = json::parse(test::read_text(dir / "plant.json"));
+  EXPECT_EQ(p["modes"].size(), 6u);
+  int both = 0;
+  for (const auto& m : p["modes"]) both += m["source"] == "both";
+  EXPECT_EQ(both, 2);
+  // Refused: one source, a source the table lacks, a name a source has, no power.
+  const char* bad[][2] = {{"[combinations.one]\nsources = { led_tm = 1.0 }\npower_nW = 10.0\n", "at least two sources"},
+                          {"[combinations.x]\nsources = { led_tm = 1.0, uv9 = 1.0 }\npower_nW = 10.0\n", "names no source of the absorption table"},
+                          {"[combinations.led_tm]\nsources = { led_tm = 1.0, led_eh = 1.0 }\npower_nW = 10.0\n", "is the name of a source"},
+                          {"[combinations.y]\nsources = { led_tm = 1.0, led_eh = 1.0 }\n", "missing required key 'power_nW'"},
+                          {"[combinations.z]\nsources = { led_tm = 1.0, led_eh = 0.0 }\npower_nW = 10.0\n", "must be > 0"}};
+  for (const auto& b : bad) {
+    test::write_text(dir / "bad.toml", std::string(kEmission) + b[0]);
+    r = test::run("linearize abs.json --config bad.toml --out bad.json", dir);
+    EXPECT_EQ(r.exit_code, 2) << b[0] << r.err;
+    EXPECT_NE(r.err.find("bad.toml:"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(b[1]), std::string::npos) << r.err;
+    EXPECT_EQ(test::lines(r.err).size(), 1u) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "bad.json"));
+  }
+  std::filesystem::remove_all(dir);
+}

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 
 #include "support.hpp"
@@ -22,6 +23,27 @@ std::string g3(double v) {
   char b[32];
   std::snprintf(b, sizeof b, "%.3g", v);
   return b;
+}
+
+/// The report's "| rho+ mV/s | <planar> | <field ± error> |" rows: the field plant's rho with its
+/// Monte Carlo error e sigma_rate / C_T, sigma_rate the chosen mode's traced error at V_TM = 0
+/// (rates.csv), to the digits that error warrants.
+void expect_field_rhos_quoted(const std::string& report, const std::filesystem::path& res, const json& plant, const json& fplant) {
+  const std::string rates = test::read_text(res / "electrons/rates.csv");
+  for (const char* sign : {"pos", "neg"}) {
+    const json& mode = fplant["actuator"][sign[0] == 'p' ? "positive_mode" : "negative_mode"];
+    ASSERT_TRUE(mode.is_object()) << fplant["actuator"].dump();
+    const std::string row = mode["source"].get<std::string>() + (mode["bias_V"].get<double>() > 0 ? " +," : " -,");
+    double stderr_e_per_s = -1;
+    for (const auto& line : test::lines(rates))
+      if (line.rfind(row, 0) == 0 && std::stod(test::split(line, ',')[3]) == 0.0) stderr_e_per_s = std::stod(test::split(line, ',')[5]);
+    ASSERT_GT(stderr_e_per_s, 0) << row;
+    const double err_mV = 1.602176634e-19 * stderr_e_per_s / (fplant["capacitance_pF"].get<double>() * 1e-12) / 1e-3;
+    const std::string key = std::string("rho_") + sign + "_mV_per_s";
+    EXPECT_TRUE(test::quotes_with_error(report, fplant["actuator"][key].get<double>(), err_mV,
+                                        std::string("| rho") + (sign[0] == 'p' ? "+" : "-") + " mV/s | " + g3(plant["actuator"][key].get<double>()) + " | "))
+        << key;
+  }
 }
 const char* kStudy =
     "[trace]\nphotons = 20000\nseed = 2\n"
@@ -74,7 +96,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   // The field capacitance: in the report beside the parallel-plate estimate and LPF's 34.2 pF, and
   // the actuator with the decoupled and the coupled TM side by side.
   const json cap = json::parse(test::read_text(res / "capacitance.json"));
-  EXPECT_NE(report.find("C_T = " + g3(cap["C_T_pF"].get<double>()) + " ± " + g3(cap["C_T_stderr_pF"].get<double>()) + " pF"), std::string::npos);
+  EXPECT_TRUE(test::quotes_with_error(report, cap["C_T_pF"].get<double>(), cap["C_T_stderr_pF"].get<double>(), "C_T = ")) << report;
   EXPECT_NE(report.find("parallel-plate estimate " + g3(cap["parallel_plate_pF"].get<double>())), std::string::npos);
   EXPECT_NE(report.find("34.2 pF"), std::string::npos);
   const json coupled = json::parse(test::read_text(res / "plant-coupled.json"));
@@ -129,12 +151,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
     EXPECT_EQ(lin["actuator"], fplant["actuator"]);
   }
   EXPECT_NE(report.find("## Photoelectrons through the field: planar and field transport side by side"), std::string::npos);
-  EXPECT_NE(report.find("| rho+ mV/s | " + g3(plant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
-                        g3(fplant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
-            std::string::npos);
-  EXPECT_NE(report.find("| rho- mV/s | " + g3(plant["actuator"]["rho_neg_mV_per_s"].get<double>()) + " | " +
-                        g3(fplant["actuator"]["rho_neg_mV_per_s"].get<double>()) + " |"),
-            std::string::npos);
+  expect_field_rhos_quoted(report, res, plant, fplant);
   {
     // Each mode's traced rate at V_TM = 0 with its error, as rates.csv has it, and the plant's rate equal to it.
     std::istringstream rc(test::read_text(res / "electrons/rates.csv"));
@@ -148,7 +165,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
       ASSERT_EQ(c.size(), 7u) << l;
       if (std::stod(c[3]) != 0.0) continue;
       EXPECT_NE(report.find(" V, e/s | "), std::string::npos);
-      EXPECT_NE(report.find(g3(std::stod(c[4])) + " ± " + g3(std::stod(c[5])) + " |"), std::string::npos) << l;
+      EXPECT_TRUE(test::quotes_with_error(report, std::stod(c[4]), std::stod(c[5]))) << l;
       for (const auto& m : fplant["modes"])
         if (m["source"] == c[1] && m["bias_V"].get<double>() == std::stod(c[2])) {
           EXPECT_NEAR(m["rate_e_per_s"].get<double>(), std::stod(c[4]), 1e-9 * std::abs(std::stod(c[4])) + 1e-9) << l;
@@ -186,6 +203,19 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
       const std::string verdict = std::string("the rule ") + (rule["field_holds"].get<bool>() ? "holds" : "does not hold") + " on this sensor through the field";
       EXPECT_NE(report.find(verdict), std::string::npos) << verdict;
     }
+    // The rule is tested for exactly the sources that light mostly the housing (by absorbed light,
+    // absorption.json), each with its shares in the report.
+    const json aj = json::parse(test::read_text(res / "absorption.json"));
+    std::set<std::string> housing_lit, tested;
+    for (const auto& src : aj["sources"])
+      if (src["housing_absorbed"].get<double>() > src["test_mass_absorbed"].get<double>()) housing_lit.insert(src["name"].get<std::string>());
+    for (const auto& rule : ej["sign_rule"]["sources"]) {
+      tested.insert(rule["source"].get<std::string>());
+      EXPECT_NE(report.find(rule["source"].get<std::string>() + " lights mostly the housing (" + pct(rule["housing_absorbed"].get<double>()) +
+                            " % of its light is absorbed there"),
+                std::string::npos);
+    }
+    EXPECT_EQ(tested, housing_lit);
     EXPECT_NE(report.find("conserved to " + g3(ej["energy"]["max_error_eV"].get<double>()) + " eV"), std::string::npos);
   }
   // The sweep table: a header and two points.
@@ -528,6 +558,24 @@ TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
     } else {
       EXPECT_NE(report.find("The generated cavity's openings: "), std::string::npos);
       EXPECT_EQ(report.find("imported mesh"), std::string::npos);
+      // The ports as built: the configured 1.6 x 1.6 mm, which follow = "walls" scales per axis
+      // with the housing's inner size over the reference's (TM 50 mm + 2 x 5 mm over 46 mm + 2 x
+      // (4.0, 2.9, 3.5) mm).
+      const auto at = report.find("The generated cavity's openings: ");
+      const std::string line = report.substr(at, report.find('\n', at) - at);
+      std::set<std::string> allowed;
+      if (name == "tianqin")
+        for (double ref_gap : {4.0, 2.9, 3.5}) allowed.insert(g3(1.6 * 60.0 / (46.0 + 2 * ref_gap)));
+      else
+        allowed.insert("1.6");
+      int sizes = 0;
+      for (std::size_t p = line.find(" x "); p != std::string::npos; p = line.find(" x ", p + 3)) {
+        const std::size_t b = line.rfind(' ', p - 1) + 1, e = line.find(' ', p + 3);
+        EXPECT_TRUE(allowed.count(line.substr(b, p - b))) << line;
+        EXPECT_TRUE(allowed.count(line.substr(p + 3, e - p - 3))) << line;
+        ++sizes;
+      }
+      EXPECT_EQ(sizes, 2) << line;
     }
     // LPF's numbers on the default sensor only.
     const bool lpf = name == "default";
@@ -548,9 +596,7 @@ TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
     EXPECT_NE(report.find("## Photoelectrons through the field"), std::string::npos);
     if (sj["field"]["ran"].get<bool>()) {
       const json fp = json::parse(test::read_text(res / "plant-field.json"));
-      EXPECT_NE(report.find("| rho+ mV/s | " + g3(plant["actuator"]["rho_pos_mV_per_s"].get<double>()) + " | " +
-                            g3(fp["actuator"]["rho_pos_mV_per_s"].get<double>()) + " |"),
-                std::string::npos);
+      expect_field_rhos_quoted(report, res, plant, fp);
     } else {
       EXPECT_NE(report.find("Not computed: " + sj["field"]["not_run"].get<std::string>()), std::string::npos) << sj["field"];
       EXPECT_FALSE(std::filesystem::exists(res / "plant-field.json"));
@@ -624,5 +670,36 @@ TEST(CliRun, FiguresSummaryAndNoneReportOnlyTheFiguresDrawn) {
   EXPECT_EQ(test::line_count(bad.err), 1) << bad.err;
   EXPECT_NE(bad.err.find("--figures must be all, summary or none"), std::string::npos) << bad.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "bad"));
+  std::filesystem::remove_all(dir);
+}
+
+// A combined mode on both plants: `eh_pair` is led_eh with a millionth of its power from led_tm
+// (shares 1e6 : 1) at led_eh's power, so on the field plant its rate is led_eh's within a
+// fraction of their Monte Carlo errors: the discharging choice between them is a tie, and the
+// report names both. Every plant file lists the combined modes, and the scenarios run.
+TEST(CliRun, ACombinedModeWithinItsErrorsOfASingleOneIsReportedAsATie) {
+  const auto dir = test::temp_dir("run-tie");
+  std::string em = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/emission-paper.toml");
+  em += "\n[combinations.eh_pair]\nsources = { led_eh = 1000000.0, led_tm = 1.0 }\npower_nW = 105.0\n";
+  test::write_text(dir / "em.toml", em);
+  test::write_text(dir / "study.toml", std::string("[emission]\nconfig = \"em.toml\"\n") +
+                                           "[trace]\nphotons = 20000\nseed = 2\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n"
+                                           "photoemission = [\"sensor-normal\"]\n"
+                                           "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (const char* f : {"plant.json", "plant-field.json"}) {
+    int pair = 0;
+    const json plant = json::parse(test::read_text(dir / "res" / f));
+    for (const auto& m : plant["modes"]) pair += m["source"] == "eh_pair";
+    EXPECT_EQ(pair, 2) << f;
+  }
+  const std::string report = test::read_text(dir / "res/report.md");
+  const auto at = report.find("The field plant's discharging choice is a tie: ");
+  ASSERT_NE(at, std::string::npos) << report.substr(report.find("## Photoelectrons through the field"), 3000);
+  const std::string line = report.substr(at, report.find('\n', at) - at);
+  EXPECT_NE(line.find("led\\_eh at -1 V"), std::string::npos) << line;
+  EXPECT_NE(line.find("eh\\_pair at -1 V"), std::string::npos) << line;
+  EXPECT_TRUE(std::filesystem::exists(dir / "res/sim/sensor-normal/metrics.json"));
   std::filesystem::remove_all(dir);
 }

@@ -222,3 +222,37 @@ TEST(CliSimulate, BenchEnsembleTimesOneRealisationAgainstTheLanesAndChecksTheFir
   }
   std::filesystem::remove_all(dir);
 }
+
+// The actuator's reach: a reference of -400 mV on the default sensor's photoemission plant lies
+// below the lowest potential its discharging mode can hold against the 20 e/s of charging at
+// its 250 nW cap. metrics.json says so (references_within_reach false, holds_down_to_mV the
+// balance), and the closed loop itself confirms the number: saturated at full power, every
+// controller's TM settles at that potential (to 0.1 %, the exponential approach after 4000 s).
+TEST(CliSimulate, AReferenceBeyondTheDischargingModesReachIsNamedAndWhereTheTmSettles) {
+  const auto dir = test::temp_dir("simulate-reach");
+  std::string sc = test::read_text(PHOTOCHARGE_SOURCE_DIR "/examples/photoemission/normal.toml");
+  sc = replace(sc, "levels_mV = [-14.0, -12.0, -10.0]", "levels_mV = [-400.0]");
+  sc = replace(sc, "hold_s = 500.0", "hold_s = 4000.0");
+  sc = replace(sc, "repeat = 6", "repeat = 1");
+  sc = replace(sc, "duration_s = 9000.0", "duration_s = 4000.0");
+  for (std::size_t p = sc.find("\"../"); p != std::string::npos; p = sc.find("\"../")) sc.replace(p, 4, "\"" PHOTOCHARGE_SOURCE_DIR "/examples/");
+  test::write_text(dir / "far.toml", sc);
+  const auto r = test::run("simulate far.toml --out sim", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json a = nlohmann::json::parse(test::read_text(dir / "sim/metrics.json"))["actuator_authority"];
+  EXPECT_FALSE(a["references_within_reach_at_start"].get<bool>());
+  EXPECT_EQ(a["reference_min_mV"].get<double>(), -400.0);
+  const double lo = a["holds_down_to_mV_start"].get<double>();
+  EXPECT_GT(lo, -400.0);
+  EXPECT_LT(lo, -10.0);
+  const auto rows = test::lines(test::read_text(dir / "sim/timeseries.csv"));
+  const auto head = test::split(rows.front(), ','), last = test::split(rows.back(), ',');
+  int checked = 0;
+  for (std::size_t i = 0; i < head.size(); ++i)
+    if (head[i].size() > 7 && head[i].compare(head[i].size() - 7, 7, ".vtm_mV") == 0) {
+      EXPECT_NEAR(std::stod(last[i]), lo, 1e-3 * std::abs(lo)) << head[i];
+      ++checked;
+    }
+  EXPECT_EQ(checked, 3);
+  std::filesystem::remove_all(dir);
+}

@@ -158,7 +158,10 @@ emission::TracedRates traced_rates(const std::string& csv_path, const std::strin
   }
   std::istringstream in(text);
   std::string line;
-  if (!std::getline(in, line) || line != "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s")
+  const bool read = static_cast<bool>(std::getline(in, line));
+  if (read && line == "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s")
+    throw InputError(csv_path, 1, 1, "a rates.csv of an earlier photocharge (its last column planar_rate_e_per_s): run photocharge electrons again");
+  if (!read || line != "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s")
     throw InputError(csv_path, 1, 1, "not the rates.csv of photocharge electrons (its header)");
   std::map<std::string, std::array<std::vector<std::pair<double, std::pair<double, double>>>, 2>> rows;
   int n = 1;
@@ -348,6 +351,32 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
         c.source_pulse[name] = w;
       }
       s->finish();
+    }
+  }
+  if (auto comb = root.table("combinations")) {
+    // Modes of several sources: their relative powers (shares of the mode's power_nW).
+    for (const auto& name : comb->keys()) {
+      auto m = comb->table(name);
+      if (c.source_power_W.count(name) || (table && table->find_source(name))) throw comb->error(name, "is the name of a source: a combination needs its own");
+      if (!m->has("power_nW")) throw m->error_here("combinations." + name + ": missing required key 'power_nW' (the mode's total power)");
+      const double P = within(*m, "power_nW", non_negative(*m, "power_nW", 0.0), 0, 1e9, "[0, 1e9] nW (1 W)") * units::nW;
+      auto srcs = m->table("sources");
+      if (!srcs) throw m->error_here("combinations." + name + ": missing required key 'sources' (e.g. sources = { led_a = 1.0, led_b = 0.5 }, relative powers)");
+      emission::SourceCombination sc{name, {}};
+      double total = 0;
+      for (const auto& sname : srcs->keys()) {
+        if (table && !table->find_source(sname)) throw srcs->error(sname, "names no source of the absorption table");
+        const double w = within(*srcs, sname, srcs->number(sname), 0, 1e6, "(0, 1e6] (a relative power)");
+        if (!(w > 0)) throw srcs->error(sname, "must be > 0 (leave the source out instead)");
+        sc.fractions.push_back({sname, w});
+        total += w;
+      }
+      srcs->finish();
+      if (sc.fractions.size() < 2) throw m->error("sources", "a combination lights at least two sources");
+      for (auto& [sname, w] : sc.fractions) w /= total;
+      m->finish();
+      c.source_power_W[name] = P;
+      c.combinations.push_back(std::move(sc));
     }
   }
   root.finish();

@@ -558,6 +558,51 @@ json metrics_json(const control::SimulationResult& r, const Scenario& s, double 
                                {"demand_charging_e_per_s", need_up},
                                {"cancels_at_start", -down >= need_down && up >= need_up},
                                {"cancels_at_end", -down * eol >= need_down && up * eol >= need_up}};
+    // The potentials the actuator can hold against that demand: at full power the discharging mode
+    // holds the TM no lower than where its rate cancels the charging (down(V) scale + need = 0),
+    // the charging mode no higher than where up(V) scale = need_up (scanned from 0 V in 0.1 mV
+    // steps out to +-0.5 V, then bisected); a reference outside [lowest, highest] cannot be held.
+    const auto& ref = s.simulation.reference;
+    double rmin = ref.initial_mV, rmax = ref.initial_mV;
+    for (double l : ref.levels_mV) rmin = std::min(rmin, l), rmax = std::max(rmax, l);
+    // The potential (mV) where the mode at full power just cancels the demand, or "below -500" /
+    // "above 500" beyond the scan; and whether every reference lies on the held side of it.
+    auto reach = [&](bool discharging, double scale) -> std::pair<json, bool> {
+      auto f = [&](double v) {
+        return discharging ? pp->discharging_mode_rate_at_cap_e_per_s(v) * scale + need_down : pp->charging_mode_rate_at_cap_e_per_s(v) * scale - need_up;
+      };
+      double a = 0, fa = f(0);
+      // Outward from 0 V where the mode holds 0 V against the demand, inward (towards where it
+      // does) where it does not.
+      const bool holds_zero = discharging ? fa <= 0 : fa >= 0;
+      const double dir = (discharging ? -1.0 : 1.0) * (holds_zero ? 1.0 : -1.0), step = 1e-4;
+      for (int k = 1; k <= 5000; ++k) {
+        double b = dir * step * k;
+        const double fb = f(b);
+        if ((fa <= 0) != (fb <= 0)) {
+          for (int it = 0; it < 40; ++it) {
+            const double m = 0.5 * (a + b), fm = f(m);
+            if ((fa <= 0) == (fm <= 0)) a = m, fa = fm;
+            else b = m;
+          }
+          const double mV = 1e3 * 0.5 * (a + b);
+          return {mV, discharging ? mV <= rmin : mV >= rmax};
+        }
+        a = b;
+        fa = fb;
+      }
+      return {dir < 0 ? "below -500" : "above 500", holds_zero};
+    };
+    auto& aa = j["actuator_authority"];
+    aa["reference_min_mV"] = rmin;
+    aa["reference_max_mV"] = rmax;
+    for (const auto& [when, scale] : {std::pair<const char*, double>{"start", 1.0}, {"end", eol}}) {
+      const auto [lo, lo_ok] = reach(true, scale);
+      const auto [hi, hi_ok] = reach(false, scale);
+      aa[std::string("holds_down_to_mV_") + when] = lo;
+      aa[std::string("holds_up_to_mV_") + when] = hi;
+      aa[std::string("references_within_reach_at_") + when] = lo_ok && hi_ok;
+    }
   }
   j["seed"] = s.simulation.seed;
   j["duration_s"] = s.simulation.duration_s;

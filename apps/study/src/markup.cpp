@@ -90,8 +90,16 @@ std::string pm(double v, double e) {
     std::snprintf(b, sizeof b, "(%.*f ± %.*f)e%03d", dec, v * sc, dec, e * sc, ex);
     return b;
   }
-  const int dec = std::clamp(1 - static_cast<int>(std::floor(std::log10(e))), 0, 9);
-  std::snprintf(b, sizeof b, "%.*f ± %.*f", dec, v, dec, e);
+  const int place = static_cast<int>(std::floor(std::log10(e))) - 1;  // the error's second significant digit
+  if (place >= 0) {
+    // Whole numbers rounded at that digit: 538049.7 +- 3414.9 is "538000 ± 3400".
+    const double unit = std::pow(10.0, place);
+    std::snprintf(b, sizeof b, "%.0f ± %.0f", std::round(v / unit) * unit + 0.0, std::round(e / unit) * unit);  // + 0.0: no "-0"
+    return b;
+  }
+  const int dec = std::min(-place, 9);
+  const double shown = std::abs(v) < 0.5 * std::pow(10.0, -dec) ? 0.0 : v;  // no "-0.00"
+  std::snprintf(b, sizeof b, "%.*f ± %.*f", dec, shown, dec, e);
   return b;
 }
 

@@ -319,11 +319,11 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   for (std::size_t i = 0; i < rq.vtm_V.size(); ++i)
     if (std::abs(rq.vtm_V[i]) < std::abs(rq.vtm_V[v0])) v0 = i;
   std::ostringstream rates, fates, md;
-  rates << "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s\n";
+  rates << "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s\n";
   fates << "source,mode,bias_V,vtm_V,emitted_from,electrons,to_test_mass,to_same_surface";
   for (const char* r : kRoles) fates << ",to_" << r;
-  fates << ",to_unpaired_housing,lost_port,stuck\n";
-  md << "| mode | V_TM (V) | emitted from | electrons | to TM | same surface | bias+ | bias- | injection | sensing | ground | unpaired housing | port | stuck |\n"
+  fates << ",to_unpaired_surfaces,lost_port,stuck\n";
+  md << "| mode | V_TM (V) | emitted from | electrons | to TM | same surface | bias+ | bias- | injection | sensing | ground | unpaired surfaces | port | stuck |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   nlohmann::json modes_json = nlohmann::json::array(), sources_json = nlohmann::json::array();
   double max_time = 0, max_error = 0, flight_s = 0, cells = 0;
@@ -441,12 +441,21 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
         plain_err[iv] = duty * power * r.plain_stderr_e_per_J;
         beta[iv] = r.beta;
         if (iv == v0) {
-          const pe::FateMatrix fm = pe::fate_matrix(L, sites, land, static_cast<int>(m.surfaces.size()), markers);
-          // Groups of emitting surfaces: the TM, paired housing by role, unpaired housing.
+          // Rows by emitting surface and, for the housing, by whether the site's triangle faces the
+          // TM (a pair of the planar model) or not (beyond the TM's footprint, grooves, port walls):
+          // the latter as surface + surfaces.
+          const std::size_t ns = m.surfaces.size();
+          std::vector<pe::EmissionSite> by_pairing = sites;
+          for (auto& site : by_pairing)
+            if (!tm_marker[static_cast<std::size_t>(site.surface)] && site.channel < 0) site.surface += static_cast<int>(ns);
+          const pe::FateMatrix fm = pe::fate_matrix(L, by_pairing, land, static_cast<int>(2 * ns), markers);
+          // Groups: the TM; housing triangles that face the TM, by role; housing triangles that face none.
           std::map<std::string, std::vector<double>> groups;  // name -> counts
-          for (std::size_t e = 0; e < m.surfaces.size(); ++e) {
-            const Surface& es = m.surfaces[e];
-            const std::string g = es.body == Body::test_mass ? "test_mass" : paired[e] ? "housing " + std::string(to_string(es.electrode)) : std::string("unpaired housing");
+          for (std::size_t e = 0; e < 2 * ns; ++e) {
+            const Surface& es = m.surfaces[e % ns];
+            const std::string g = es.body == Body::test_mass ? "test_mass"
+                                  : e < ns                   ? "housing " + std::string(to_string(es.electrode)) + " facing the TM"
+                                                             : std::string("housing facing no TM");
             auto& row = groups[g];
             row.resize(11, 0.0);
             for (int mk = 0; mk <= markers; ++mk) {
@@ -455,9 +464,9 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
               row[0] += n;
               if (mk == markers) row[10] += n;                                   // stuck
               else if (mk >= field.space.surface_count) row[9] += n;             // through a port cap
-              else if (mk == static_cast<int>(e)) row[2] += n;                   // the same surface
+              else if (mk == static_cast<int>(e % ns)) row[2] += n;              // the same surface
               else if (tm_marker[static_cast<std::size_t>(mk)]) row[1] += n;     // another TM surface
-              else if (!paired[static_cast<std::size_t>(mk)]) row[8] += n;       // unpaired housing
+              else if (!paired[static_cast<std::size_t>(mk)]) row[8] += n;       // a housing surface with no pair at all
               else {
                 const Electrode r = m.surfaces[static_cast<std::size_t>(mk)].electrode;
                 const int ri = r == Electrode::bias_pos ? 0 : r == Electrode::bias_neg ? 1 : r == Electrode::injection ? 2 : r == Electrode::sensing ? 3 : 4;
@@ -471,7 +480,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
             md << "| " << mode.name << " | " << rq.vtm_V[iv] << " | " << g << " | " << static_cast<long long>(row[0]);
             nlohmann::json fr = {{"emitted_from", g}, {"electrons", static_cast<long long>(row[0])}};
             const char* names[] = {"to_test_mass", "to_same_surface", "to_bias_pos", "to_bias_neg", "to_injection", "to_sensing", "to_ground",
-                                   "to_unpaired_housing", "lost_port", "stuck"};
+                                   "to_unpaired_surfaces", "lost_port", "stuck"};
             for (int c = 1; c < 11; ++c) {
               const double f = row[static_cast<std::size_t>(c)] / row[0];
               fates << ',' << fmt("%.6g", f);
@@ -510,7 +519,7 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
                             {"vtm_V", rq.vtm_V[v0]},
                             {"rate_e_per_s", rate[v0]},
                             {"stderr_e_per_s", err[v0]},
-                            {"planar_rate_e_per_s", pl[v0]},
+                            {"planar_field_couplings_rate_e_per_s", pl[v0]},
                             {"counts_rate_e_per_s", plain[v0]},
                             {"counts_stderr_e_per_s", plain_err[v0]},
                             {"control_beta", {{"test_mass", beta[v0][0]}, {"housing", beta[v0][1]}}},
@@ -527,11 +536,13 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const double tracing_s = seconds_since(tf);
 
   // The sign rule of the LPF ground tests: lighting the housing charges the TM negative for any
-  // bias. Per source whose electrons come mostly from the housing: both modes' rates below zero
-  // by more than 3 standard errors.
+  // bias. Per source that lights mostly the housing (more of its light absorbed there than on the
+  // TM: the light decides, not the yields' share of its photoelectrons): both modes' rates below
+  // zero by more than 3 standard errors.
   nlohmann::json rule = nlohmann::json::array();
   for (const nlohmann::json& sj : sources_json) {
-    if (sj["tm_emission_fraction"].get<double>() >= 0.5) continue;
+    const auto* ts = table.find_source(sj["source"].get<std::string>());
+    if (!ts || !(ts->housing_absorbed > ts->test_mass_absorbed)) continue;
     // Both bias signs of the source (a source of which one mode was asked for gives no verdict).
     std::size_t a = res.modes.size(), b = res.modes.size(), s = 0;
     for (std::size_t k = 0; k < res.modes.size(); ++k) {
@@ -544,6 +555,9 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     auto planar_negative = [&](std::size_t k) { return res.planar_e_per_s[k][v0] < 0; };
     rule.push_back({{"source", m.sources[s].name},
                     {"tm_emission_fraction", sj["tm_emission_fraction"]},
+                    {"tm_absorbed", ts->test_mass_absorbed},
+                    {"housing_absorbed", ts->housing_absorbed},
+                    {"quantum_yield", {{"test_mass", cfg.test_mass.quantum_yield}, {"housing", cfg.housing.quantum_yield}}},
                     {"vtm_V", rq.vtm_V[v0]},
                     {"bias_V", {res.modes[a].bias_V, res.modes[b].bias_V}},
                     {"field_holds", negative(a) && negative(b)},

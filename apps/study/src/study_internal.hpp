@@ -203,6 +203,9 @@ struct PipelineOut {
     /// plant mode, its equilibrium's (NaN where it has none).
     double rho_pos_stderr_mV_per_s = 0, rho_neg_stderr_mV_per_s = 0;
     std::vector<double> equilibrium_stderr_V;
+    /// The switching principle's choices that are ties: another mode within 3 combined standard
+    /// errors of the chosen one's rate (one sentence each, "" where the choice is clear).
+    std::string charging_tie, discharging_tie;
   } field;
 };
 

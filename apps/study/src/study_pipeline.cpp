@@ -18,6 +18,7 @@
 
 #include "photocharge/io/builtin_data.hpp"
 #include "photocharge/study/electrons.hpp"
+#include "photocharge/study/markup.hpp"
 #include "photocharge/study/view.hpp"
 #include "photocharge/study/operations.hpp"
 #include "photocharge/study/plots.hpp"
@@ -645,6 +646,23 @@ void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
   };
   ft.rho_pos_stderr_mV_per_s = rho_error(ft.plant.positive_mode);
   ft.rho_neg_stderr_mV_per_s = rho_error(ft.plant.negative_mode);
+  // A choice within 3 combined standard errors of another mode pushing the same way is a tie.
+  auto tie = [&](int chosen) {
+    if (chosen < 0) return std::string();
+    const auto& a = ft.plant.modes[static_cast<std::size_t>(chosen)];
+    const double ea = rate_error(a, c.v0);
+    std::string t;
+    for (std::size_t j = 0; j < ft.plant.modes.size(); ++j) {
+      const auto& b = ft.plant.modes[j];
+      if (static_cast<int>(j) == chosen || (b.lin.rate_e_per_s > 0) != (a.lin.rate_e_per_s > 0) || b.lin.rate_e_per_s == 0) continue;
+      const double eb = rate_error(b, c.v0);
+      if (std::abs(a.lin.rate_e_per_s - b.lin.rate_e_per_s) <= 3 * std::hypot(ea, eb))
+        t += (t.empty() ? "" : ", ") + b.source + " at " + g3(b.bias_V) + " V (" + pm(b.lin.rate_e_per_s, eb) + " e/s)";
+    }
+    return t.empty() ? t : a.source + " at " + g3(a.bias_V) + " V (" + pm(a.lin.rate_e_per_s, ea) + " e/s) and " + t;
+  };
+  ft.charging_tie = tie(ft.plant.positive_mode);
+  ft.discharging_tie = tie(ft.plant.negative_mode);
   const json pj = io::plant_json(ft.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission-field.toml"},
                                             {"rates", "electrons/rates.csv"}, {"field", "field/field.json"}});
   io::require_finite(pj, "emission-field.toml");

@@ -329,7 +329,9 @@ void report_actuator(std::ostringstream& r, const ReportInputs& in) {
     r << "\nSwitching principle: raise the potential with " << p.source << " at " << g3(p.bias_V) << " V bias ("
       << g3(p.lin.rate_e_per_s) << " e/s" << (paper_rates ? ", paper ≈ 5e5 e/s" : "") << "), lower it with " << n.source << " at " << g3(n.bias_V) << " V ("
       << g3(n.lin.rate_e_per_s) << " e/s" << (paper_rates ? ", paper ≈ 3e5 e/s" : "") << "): rho+ = " << g3(o.plant.rho_pos_mV_per_s) << " mV/s, rho- = "
-      << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s) << " 1/s. The LED powers in `emission.toml` set the scale.\n\n";
+      << g3(o.plant.rho_neg_mV_per_s) << " mV/s, k_p = " << g3(o.plant.k_p_per_s)
+      << " 1/s, all at the configured LED powers of `emission.toml`, which set the scale (the closed loop's plant runs up to its power cap: "
+         "the scenarios' reading below gives the rates there).\n\n";
   }
   if (in.has("fig2_discharge_curves.png")) r << "![discharge curves](figures/fig2_discharge_curves.png)\n\n";
   if (in.has("fig3_4_switching.png")) r << "![switching](figures/fig3_4_switching.png)\n\n";
@@ -392,6 +394,20 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
           << (a["cancels_at_end"].get<bool>() ? "it can cancel both throughout the run."
                                                 : a["cancels_at_start"].get<bool>() ? "it cannot cancel them by the end of the run."
                                                                                     : "it cannot cancel them even at the start.");
+        if (a.contains("references_within_reach_at_end")) {
+          // The potentials the modes can hold against that demand, against the references.
+          auto mv = [](const json& v) { return v.is_number() ? g3(v.get<double>()) + " mV" : v.get<std::string>() + " mV"; };
+          // "above 500" for the discharging mode (or "below -500" for the charging one): it cannot
+          // hold the TM even at the scan's end.
+          auto down = [&](const json& v) { return v.is_string() && v.get<std::string>() == "above 500" ? std::string("not even at +500 mV") : "down to " + mv(v); };
+          auto up = [&](const json& v) { return v.is_string() && v.get<std::string>() == "below -500" ? std::string("not even at -500 mV") : "up to " + mv(v); };
+          r << " Against that demand at full power the discharging mode holds the TM " << down(a["holds_down_to_mV_start"]) << " ("
+            << down(a["holds_down_to_mV_end"]) << " at the end) and the charging mode " << up(a["holds_up_to_mV_start"]) << " ("
+            << up(a["holds_up_to_mV_end"]) << "); the references span " << g3j(a["reference_min_mV"]) << " to " << g3j(a["reference_max_mV"]) << " mV: "
+            << (a["references_within_reach_at_end"].get<bool>()     ? "every reference is within reach throughout the run."
+                : a["references_within_reach_at_start"].get<bool>() ? "some are out of reach by the end of the run."
+                                                                    : "some are out of reach from the start: no controller can hold them.");
+        }
       }
       r << "\n";
     }
@@ -568,24 +584,31 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     }
     return "-";
   };
-  r << "| at V_TM = " << g3(p.operating_point_V) << " V | planar | field |\n|---|---|---|\n"
-    << "| rho+ mV/s | " << g3(p.rho_pos_mV_per_s) << " | " << g3(f.rho_pos_mV_per_s) << " |\n"
-    << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | " << g3(f.rho_neg_mV_per_s) << " |\n"
+  r << "| at V_TM = " << g3(p.operating_point_V) << " V, configured LED powers | planar | field |\n|---|---|---|\n"
+    << "| rho+ mV/s | " << g3(p.rho_pos_mV_per_s) << " | " << (f.positive_mode >= 0 ? pm(f.rho_pos_mV_per_s, ft.rho_pos_stderr_mV_per_s) : g3(0)) << " |\n"
+    << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | " << (f.negative_mode >= 0 ? pm(f.rho_neg_mV_per_s, ft.rho_neg_stderr_mV_per_s) : g3(0)) << " |\n"
     << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << g3(f.k_p_per_s) << " |\n"
     << "| switching: charging mode | " << mode_name(p, p.positive_mode) << " | " << mode_name(f, f.positive_mode) << " |\n"
     << "| switching: discharging mode | " << mode_name(p, p.negative_mode) << " | " << mode_name(f, f.negative_mode) << " |\n";
   for (const auto& m : f.modes) {
-    const auto pm = std::find_if(p.modes.begin(), p.modes.end(), [&](const io::PlantMode& q) { return q.source == m.source && q.bias_V == m.bias_V; });
-    r << "| rate " << m.source << " at " << g3(m.bias_V) << " V, e/s | " << (pm != p.modes.end() ? g3(pm->lin.rate_e_per_s) : "-") << " | "
+    const auto pmode = std::find_if(p.modes.begin(), p.modes.end(), [&](const io::PlantMode& q) { return q.source == m.source && q.bias_V == m.bias_V; });
+    r << "| rate " << m.source << " at " << g3(m.bias_V) << " V, e/s | " << (pmode != p.modes.end() ? g3(pmode->lin.rate_e_per_s) : "-") << " | "
       << traced(m.source, m.bias_V) << " |\n";
   }
   const std::string outside = "none in [" + g3(c.field.vmin) + ", " + g3(c.field.vmax) + "] V";
-  for (const auto& m : f.modes) {
-    const auto pm = std::find_if(p.modes.begin(), p.modes.end(), [&](const io::PlantMode& q) { return q.source == m.source && q.bias_V == m.bias_V; });
+  for (std::size_t i = 0; i < f.modes.size(); ++i) {
+    const auto& m = f.modes[i];
+    const auto pmode = std::find_if(p.modes.begin(), p.modes.end(), [&](const io::PlantMode& q) { return q.source == m.source && q.bias_V == m.bias_V; });
     std::string pe = "-";
-    if (pm != p.modes.end()) pe = pm->equilibrium_V ? g3(*pm->equilibrium_V) : "none";
-    r << "| equilibrium " << m.source << " at " << g3(m.bias_V) << " V, V | " << pe << " | " << (m.equilibrium_V ? g3(*m.equilibrium_V) : outside) << " |\n";
+    if (pmode != p.modes.end()) pe = pmode->equilibrium_V ? g3(*pmode->equilibrium_V) : "none";
+    const double err = i < ft.equilibrium_stderr_V.size() ? ft.equilibrium_stderr_V[i] : 0.0;
+    r << "| equilibrium " << m.source << " at " << g3(m.bias_V) << " V, V | " << pe << " | " << (m.equilibrium_V ? pm(*m.equilibrium_V, err) : outside)
+      << " |\n";
   }
+  for (const auto& [what, t] : {std::pair<const char*, const std::string*>{"charging", &ft.charging_tie}, {"discharging", &ft.discharging_tie}})
+    if (!t->empty())
+      r << "\nThe field plant's " << what << " choice is a tie: " << md_text(*t)
+        << " are within 3 combined standard errors of each other at the configured powers: the switching principle takes the larger rate, which the photoelectrons' errors do not resolve.\n";
   // How the rates were estimated: the counts alone, or corrected by the planar model's escape (a
   // control variate of known mean), with what that gained at the grid point nearest 0 V.
   std::string estimate = "the fractions of the photoelectrons that reach the TM (the counts alone, `[electrons] control = \"none\"`), with "
@@ -606,8 +629,22 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
       estimate += " At V_TM = " + g3(ej["modes"][0].value("vtm_V", 0.0)) + " V the control makes their variance " + g3(lo) + " to " + g3(hi) +
                   " times smaller than the counts' alone (per mode: `variance_reduction`).";
   }
-  r << "\nThe field column's rates are " << estimate << " The field plant's curve is a monotone cubic through the traced points "
+  r << "\nThe field column's rates are " << estimate
+    << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root) are these Monte Carlo errors alone: the field's own "
+       "discretisation (mesh size, element order) moves the rates too and is not in them."
+    << " The field plant's curve is a monotone cubic through the traced points "
        "(`emission-field/curves.csv`), its bias slope the secant between the two signs.";
+  // Where the photoelectrons of housing that faces no TM go (the planar model emits nothing there).
+  std::string beyond;
+  for (const auto& mj : ej["modes"])
+    for (const auto& fr : mj.value("fates", json::array()))
+      if (fr.value("emitted_from", std::string()) == "housing facing no TM" && fr.value("electrons", 0LL) > 0)
+        beyond += (beyond.empty() ? "" : "; ") + md_text(mj.value("mode", std::string())) + ": " + pct(fr.value("to_test_mass", 0.0)) + " % of " +
+                  std::to_string(fr.value("electrons", 0LL));
+  if (!beyond.empty())
+    r << " Housing triangles that face no TM (beyond its footprint, grooves, port walls: *unpaired* in the absorption tables) emit through "
+         "the field too, where the planar model emits nothing; the share of their photoelectrons that reaches the TM at V_TM = "
+      << g3(ej["modes"][0].value("vtm_V", 0.0)) << " V, per mode (`electrons/fates.csv`, `housing facing no TM`): " << beyond << ".";
   if (in.has("electrons_rates.png")) r << "\n\n![rates through the field and the planar model](figures/electrons_rates.png)";
   r << "\n\n";
   // The closed loop on both plants.
@@ -627,8 +664,8 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   // The LPF ground tests' sign rule over the bias this plant uses.
   const json& rule = ej["sign_rule"]["sources"];
   if (rule.empty()) {
-    r << "No source's photoelectrons come mostly from the housing: the LPF sign rule (lighting the housing charges the TM negative for any "
-         "bias) has no test on this sensor.\n\n";
+    r << "No source lights mostly the housing (every source's light is absorbed more on the TM): the LPF sign rule (lighting the housing "
+         "charges the TM negative for any bias) has no test on this sensor.\n\n";
   }
   for (const auto& sr : rule) {
     const std::string src = sr.value("source", std::string());
@@ -637,8 +674,11 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     for (const auto& m : p.modes)
       if (m.source == src) (m.bias_V > 0 ? prate : nrate) = g3(m.lin.rate_e_per_s);
     const bool fh = sr.value("field_holds", false), ph = sr.value("planar_holds", false);
+    const json qy = sr.value("quantum_yield", json::object());
     r << "Sign rule (LPF ground tests: lighting the housing charges the TM negative for any bias): " << src << " lights mostly the housing ("
-      << pct(1 - sr.value("tm_emission_fraction", 0.0)) << " % of its photoelectrons are emitted there). At V_TM = " << g3(sr.value("vtm_V", 0.0))
+      << pct(sr.value("housing_absorbed", 0.0)) << " % of its light is absorbed there, " << pct(sr.value("tm_absorbed", 0.0))
+      << " % on the TM; with quantum yields " << g3j(qy.value("test_mass", json())) << " on the TM and " << g3j(qy.value("housing", json()))
+      << " on the housing, " << pct(1 - sr.value("tm_emission_fraction", 0.0)) << " % of its photoelectrons come from the housing). At V_TM = " << g3(sr.value("vtm_V", 0.0))
       << " V and bias ±" << g3(b) << " V the field transport gives " << traced(src, b) << " and " << traced(src, -b) << " e/s: the rule "
       << (fh ? "holds" : "does not hold") << " on this sensor through the field; the planar model gives " << prate << " and " << nrate
       << " e/s, where it " << (ph ? "holds" : "does not hold") << ".\n\n";
@@ -714,8 +754,8 @@ json study_json(const ReportInputs& in, double wall_time_s) {
     if (!ft.not_run.empty()) fj["not_run"] = ft.not_run;
     if (ft.ran) {
       fj["files"] = {{"field", "field/field.json"}, {"electrons", "electrons/electrons.json"}, {"plant", "plant-field.json"}, {"emission", "emission-field.toml"}};
-      fj["rho_pos_mV_per_s"] = {{"planar", o.plant.rho_pos_mV_per_s}, {"field", ft.plant.rho_pos_mV_per_s}};
-      fj["rho_neg_mV_per_s"] = {{"planar", o.plant.rho_neg_mV_per_s}, {"field", ft.plant.rho_neg_mV_per_s}};
+      fj["rho_pos_mV_per_s"] = {{"planar", o.plant.rho_pos_mV_per_s}, {"field", ft.plant.rho_pos_mV_per_s}, {"field_stderr", ft.rho_pos_stderr_mV_per_s}};
+      fj["rho_neg_mV_per_s"] = {{"planar", o.plant.rho_neg_mV_per_s}, {"field", ft.plant.rho_neg_mV_per_s}, {"field_stderr", ft.rho_neg_stderr_mV_per_s}};
       fj["sign_rule"] = ft.electrons["sign_rule"];
       fj["scenarios"] = json::array();
       for (const auto& n : ft.scenarios) fj["scenarios"].push_back({{"name", n}, {"file", "scenarios-field/" + n + ".toml"}, {"metrics", "sim-field/" + n + "/metrics.json"}});

@@ -89,6 +89,14 @@ struct ElectronSettings {
   bool operator==(const ElectronSettings&) const = default;
 };
 
+/// A mode of several sources lit together ([combinations.NAME]): each source's share of the
+/// mode's power (fractions summing to 1). The model treats it as one more source (its rate is
+/// the sum of its sources' rates at their shares: the model is linear in each source's power).
+struct SourceCombination {
+  std::string name;
+  std::vector<std::pair<std::string, double>> fractions;
+};
+
 struct EmissionConfig {
   double peak_fraction = 0.2;   ///< m, in (0, 1)
   bool spectral = true;         ///< false: all absorbed light at the source's center_nm
@@ -108,6 +116,9 @@ struct EmissionConfig {
   /// Pulsed sources: lit while the injection drive's phase is in the window (escape.hpp); absent: continuous.
   std::map<std::string, PhaseWindow> source_pulse;
   ElectronSettings electrons;
+  /// Modes of several sources (their powers in source_power_W under their names); after the
+  /// table's sources in the model's source order.
+  std::vector<SourceCombination> combinations;
   /// transport = "field": the rates come from these tables instead of the per-pair model.
   std::optional<TracedRates> traced;
   /// transport = "field" with field = "FIELD.json" and no rates: the FIELD.json the command that
@@ -218,6 +229,8 @@ class PhotoemissionModel {
     double value(double v) const;
     double slope(double v) const;
     double error(double v) const;
+    /// The Fritsch-Carlson slopes d of (x, y).
+    void set_slopes();
   };
   std::optional<TracedRates> traced_;
   std::vector<std::array<TracedCurve, 2>> traced_curves_;
