@@ -424,6 +424,13 @@ def _sweep_panels(axes, c, rows, xname):
     axes[0].legend(fontsize=7)
     axes[1].plot(x, num([c["rho_pos_mV_per_s"][i] for i in rows]), "o-", ms=3, label="rho+ (charging mode)")
     axes[1].plot(x, num([c["rho_neg_mV_per_s"][i] for i in rows]), "o-", ms=3, label="rho- (discharging mode)")
+    # The field plant's rho beside the planar one's, with its Monte Carlo errors.
+    for key, colour, label in (("rho_pos", "C0", "field rho+"), ("rho_neg", "C1", "field rho-")):
+        col = "field.%s_mV_per_s" % key
+        if col in c:
+            y = num([c[col][i] for i in rows])
+            e = num([c.get("field.%s_stderr_mV_per_s" % key, [""] * len(c[col]))[i] for i in rows])
+            axes[1].errorbar(x, y, yerr=np.where(np.isfinite(e), e, 0), fmt="s--", ms=3, capsize=2, color=colour, label=label + " (field plant)")
     # Where the switching principle picks another mode, say so on the curve.
     for i, r in enumerate(rows):
         if i and (c["charging_mode_source"][r] != c["charging_mode_source"][rows[i - 1]]
@@ -431,7 +438,9 @@ def _sweep_panels(axes, c, rows, xname):
             axes[1].axvline(x[i], color="0.6", lw=0.8, ls=":")
             axes[1].annotate("charging: %s %s V" % (c["charging_mode_source"][r], c["charging_mode_bias_V"][r]),
                              (x[i], 0.95), xycoords=("data", "axes fraction"), fontsize=6, rotation=90, va="top")
-    rates = np.r_[num([c["rho_pos_mV_per_s"][i] for i in rows]), num([c["rho_neg_mV_per_s"][i] for i in rows])]
+    rates = np.r_[num([c["rho_pos_mV_per_s"][i] for i in rows]), num([c["rho_neg_mV_per_s"][i] for i in rows]),
+                  num([c.get("field.rho_pos_mV_per_s", [""] * len(c["rho_pos_mV_per_s"]))[i] for i in rows]),
+                  num([c.get("field.rho_neg_mV_per_s", [""] * len(c["rho_pos_mV_per_s"]))[i] for i in rows])]
     rates = rates[np.isfinite(rates) & (rates > 0)]
     if rates.size and rates.max() > 100 * rates.min():
         axes[1].set_yscale("log")
