@@ -180,20 +180,26 @@ int run_mesh_import_helper(const std::string& path, double unit_m, long parent_p
 }
 
 namespace {
-/// assimp keeps names of at most kMaxAssimpName bytes (aiString): an OBJ object or group name
-/// beyond that would reach the sensor as another name (the file's stem), so it is refused here,
-/// at its line, before the import.
+/// assimp keeps names of at most kMaxAssimpName bytes (aiString) and only the first word of an
+/// OBJ object or group name: a longer name would reach the sensor as another name (the file's
+/// stem), and "o Body 1" and "o Body 2" would merge into one part "Body", so both are refused
+/// here, at their line, before the import.
 constexpr std::size_t kMaxAssimpName = 1023;
 void check_obj_names(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   std::string line;
   for (int n = 1; std::getline(in, line); ++n) {
-    if (line.size() <= kMaxAssimpName + 2 || (line.rfind("o ", 0) != 0 && line.rfind("g ", 0) != 0)) continue;
-    std::size_t end = line.find_last_not_of(" \t\r");
-    const std::size_t size = end == std::string::npos ? 0 : end - 1;
+    if (line.rfind("o ", 0) != 0 && line.rfind("g ", 0) != 0) continue;
+    const std::size_t begin = line.find_first_not_of(" \t", 2), end = line.find_last_not_of(" \t\r");
+    if (begin == std::string::npos) continue;
+    const std::size_t size = end + 1 - begin;
     if (size > kMaxAssimpName)
       throw InputError(path, n, 3, "an object or group name of " + std::to_string(size) + " bytes; at most " + std::to_string(kMaxAssimpName) +
                                        " (the mesh reader keeps at most that many bytes of a name)");
+    const std::size_t gap = line.find_first_of(" \t", begin);
+    if (gap < end)
+      throw InputError(path, n, static_cast<int>(gap) + 1, "an object or group name with a space: the mesh reader keeps only its first word ('" +
+                                                              line.substr(begin, gap - begin) + "'); join the words with '_'");
   }
 }
 }  // namespace

@@ -635,27 +635,36 @@ TEST(CliHostile, AScenarioFileNameThatIsMarkupIsRefused) {
   fs::remove_all(dir);
 }
 
-TEST(CliHostile, ASurfaceNameThatOpensACommentLeavesTheViewsDataIntact) {
-  const auto dir = test::temp_dir("hostile-island");
-  std::string obj = test::box_in_box_obj(10, 0, 14), sensor = test::kBoxSensor;
-  const std::string evil = "<!--<script>\u2028";
-  obj.replace(obj.find("o box"), 5, "o " + evil);
-  sensor.replace(sensor.find("name = \"box\""), 12, "name = \"" + evil + "\"");
-  test::write_text(dir / "box.obj", obj);
-  test::write_text(dir / "box.toml", sensor);
-  ASSERT_EQ(run_limited("trace box.toml --photons 5000 --quiet --out abs.json", dir).exit_code, 0);
-  const auto r = run_limited("view abs.json --sensor box.toml --out v.html", dir);
-  ASSERT_EQ(r.exit_code, 0) << r.err;
-  const std::string html = test::read_text(dir / "v.html");
-  const std::string open = "<script type=\"application/json\" id=\"photocharge-view-data\">";
-  const auto a = html.find(open), b = html.find("</script>", a);
-  ASSERT_NE(a, std::string::npos);
-  const std::string island = html.substr(a + open.size(), b - a - open.size());
-  EXPECT_EQ(island.find('<'), std::string::npos);
-  EXPECT_EQ(island.find("\u2028"), std::string::npos);
-  // The data is whole and names the surface exactly.
-  const json d = json::parse(island);
-  EXPECT_EQ(d["surfaces"][1], evil);
+TEST(CliHostile, AMeshPartNameThatIsMarkupOrBreaksATableIsRefusedAndACadNameIsKept) {
+  // A part's name becomes a surface name: a CSV field, a Markdown and an HTML table cell, a PLY
+  // comment. Markup, a comma, a quote, a '|', a line separator or 65 characters are refused at
+  // the mesh with one line (control characters shown as '?'); a CAD export's "Body_1.001" is kept
+  // whole in every table.
+  const auto dir = test::temp_dir("hostile-part-name");
+  const std::string sensor = test::kBoxSensor;
+  auto with_name = [&](const std::string& name, bool in_toml = true) {
+    std::string obj = test::box_in_box_obj(10, 0, 14), toml = sensor;
+    obj.replace(obj.find("o box"), 5, "o " + name);
+    if (in_toml) toml.replace(toml.find("name = \"box\""), 12, "name = \"" + name + "\"");
+    test::write_text(dir / "box.obj", obj);
+    test::write_text(dir / "box.toml", toml);
+  };
+  for (const std::string evil : {std::string("<!--<script>\u2028"), std::string("tm,x"), std::string("a|b"), std::string("a&amp;"),
+                                 std::string(65, 'x')}) {
+    with_name(evil);
+    expect_error(run_limited("trace box.toml --photons 2000 --quiet --out abs.json", dir), 2,
+                 "box.toml:2:8: mesh.file: mesh part '");
+    EXPECT_FALSE(fs::exists(dir / "abs.json")) << evil;
+  }
+  with_name(std::string("a\x01") + "b", false);  // the part is checked before any entry names it
+  const auto r = run_limited("inspect box.toml", dir);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("mesh part 'a?b'"), std::string::npos) << r.err;
+  with_name("Body_1.001");
+  ASSERT_EQ(run_limited("trace box.toml --photons 2000 --quiet --out abs.json", dir).exit_code, 0);
+  const std::string csv = test::read_text(dir / "abs.csv");
+  EXPECT_NE(csv.find("led,surface,Body_1.001,housing,bias_pos,"), std::string::npos) << csv;
+  EXPECT_NE(test::read_text(dir / "abs.md").find("| Body\\_1.001 |"), std::string::npos);
   fs::remove_all(dir);
 }
 
@@ -824,6 +833,12 @@ TEST(CliHostile, AnObjectNameTheMeshReaderWouldDropIsRefusedAtItsLine) {
   test::write_text(dir / "box.obj", obj);
   test::write_text(dir / "box.toml", test::kBoxSensor);
   expect_error(run_limited("inspect box.toml", dir), 2, "box.obj:22:3: an object or group name of 1103 bytes; at most 1023");
+  // "o box 2" would reach the sensor as "box" (and merge with any other "box ..." part).
+  obj = test::box_in_box_obj(10, 0, 14);
+  obj.replace(obj.find("o box"), 5, "o box 2");
+  test::write_text(dir / "box.obj", obj);
+  expect_error(run_limited("inspect box.toml", dir), 2,
+               "box.obj:22:6: an object or group name with a space: the mesh reader keeps only its first word ('box'); join the words with '_'");
   fs::remove_all(dir);
 }
 

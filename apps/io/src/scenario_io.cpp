@@ -13,6 +13,7 @@
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/io/version.hpp"
 #include "photocharge/common/error.hpp"
+#include "photocharge/common/names.hpp"
 #include "photocharge/common/units.hpp"
 
 namespace photocharge::io {
@@ -253,8 +254,7 @@ void read_controllers(const TomlReader& root, const std::string& base, bool open
   for (const auto& t : list) {
     control::ControllerConfig c;
     c.name = t.string("name");
-    if (c.name.empty() || c.name.size() > 64 ||
-        c.name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+") != std::string::npos)
+    if (!is_plain_name(c.name))
       throw t.error("name", "a controller name is 1-64 letters, digits, '_', '-' or '+' (it names CSV columns and figures)");
     for (const auto& o : sc.controllers)
       if (o.name == c.name) throw t.error("name", "duplicate controller name '" + c.name + "'");

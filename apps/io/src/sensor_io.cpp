@@ -9,6 +9,7 @@
 #include <map>
 #include <sstream>
 
+#include "photocharge/common/names.hpp"
 #include "photocharge/io/builtin_data.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/toml_reader.hpp"
@@ -302,6 +303,8 @@ void load_mesh_parts(const TomlReader& mesh, double unit_m, std::vector<Entry>& 
   }
   std::vector<int> part_surface;
   for (const auto& part : parts) {
+    if (!is_surface_name(part.name))
+      throw mesh.error("file", "mesh part '" + printable(part.name) + "': a part's name is 1-64 letters, digits, '_', '-', '+', '.' or inner spaces (it names CSV rows, tables and map comments); rename the part in the mesh (an unnamed part takes the file's name)");
     // An exact name wins; otherwise exactly one pattern may match (two would silently pick one).
     Entry* best = nullptr;
     for (auto& e : entries)

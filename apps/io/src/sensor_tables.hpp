@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "photocharge/common/names.hpp"
 #include "photocharge/io/toml_reader.hpp"
 
 namespace photocharge::io {
@@ -15,8 +16,7 @@ inline constexpr std::size_t kMaxListEntries = 1000;  // sources, electrodes, po
 
 /// Source names appear in CSV columns and file names: a plain identifier.
 inline void check_name(const TomlReader& t, const std::string& name) {
-  if (name.empty() || name.size() > 64 ||
-      name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+") != std::string::npos)
+  if (!is_plain_name(name))
     throw t.error("name", "a name is 1-64 letters, digits, '_', '-' or '+' (it names CSV columns and files)");
 }
 

@@ -3,6 +3,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "photocharge/common/names.hpp"
 #include "photocharge/study/view.hpp"
 #include "study_internal.hpp"
 
@@ -171,7 +172,7 @@ ReportFigures report_figures(const fs::path& figures_dir) {
   for (const auto& e : fs::directory_iterator(figures_dir, ec)) {
     const std::string name = e.path().filename().string();
     const bool png = name.size() > 4 && name.compare(name.size() - 4, 4, ".png") == 0 &&
-                     name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+.") == std::string::npos;
+                     has_plain_characters(name, ".");
     if (png && fs::is_regular_file(e.symlink_status(ec))) out["figures/" + name] = e.path();
   }
   return out;

@@ -17,6 +17,7 @@
 #include <sstream>
 #include <thread>
 
+#include "photocharge/common/names.hpp"
 #include "photocharge/io/builtin_data.hpp"
 #include "photocharge/study/operations.hpp"
 #include "photocharge/study/plots.hpp"
@@ -277,8 +278,7 @@ void read_scenarios_table(const io::TomlReader& root, StudyConfig& c, const std:
         if (!fs::exists(p) && f.find('/') == std::string::npos && fs::path(f).extension() != ".toml")
           throw s->error(key, "'" + f + "' names neither a file nor a built-in " + key + " scenario (photocharge run --list-scenarios lists them)");
         const std::string stem = fs::path(p).stem().string();
-        if (stem.empty() || stem.size() > 64 ||
-            stem.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-+.") != std::string::npos)
+        if (!is_plain_name(stem, "."))
           throw s->error(key, "scenario file '" + f + "': its name without .toml is 1-64 letters, digits, '_', '-', '+' or '.' (it names the scenario's folders, figures and report rows)");
         (void)io::read_scenario(p, false);  // every scenario is checked before the first stage runs
         out.push_back({stem, io::read_file(p), p});
