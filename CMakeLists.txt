@@ -96,7 +96,7 @@ get_property(photocharge_modules GLOBAL PROPERTY PHOTOCHARGE_INSTALLED_MODULES)
 install(TARGETS ${photocharge_modules} EXPORT photochargeTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(TARGETS photocharge RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-foreach(module common geometry raytrace electrostatics emission photoelectrons control apps/io apps/study apps/cli)
+foreach(module common geometry raytrace electrostatics emission photoelectrons control apps/io apps/services apps/products apps/operations apps/study apps/cli)
   install(DIRECTORY ${module}/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.hpp")
 endforeach()
 install(FILES ${CMAKE_BINARY_DIR}/apps/generated/photocharge/io/version.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/photocharge/io)

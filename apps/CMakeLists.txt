@@ -1,6 +1,9 @@
 # apps/: the rooms above the physics modules, each its own library (docs/DESIGN.md, "Modules"):
-#   io/    photocharge::io    photocharge's files: read, validate, write (and the built-in data)
-#   study/ photocharge::study the operations every front end shares and the end-to-end study
+#   io/         photocharge::io         photocharge's files: read, validate, write (and the built-in data)
+#   services/   photocharge::services   stop requests, warnings, threads, child programs, MPI
+#   products/   photocharge::products   maps, review tables, systematics, the view, figures, markup
+#   operations/ photocharge::operations one call per operation, shared by every front end
+#   study/      photocharge::study      the end-to-end study: config, pipeline, sweeps, report
 #   cli/   photocharge::cli   the command line (the binary is cli/src/main.cpp on top)
 #   plots/                    plots.py, the figures (built into the binary; run by the study)
 set(PHOTOCHARGE_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -36,8 +39,11 @@ photocharge_embed(PHOTOCHARGE_WEB view_js ${PROJECT_SOURCE_DIR}/web/view.js)
 file(READ ${PROJECT_SOURCE_DIR}/web/package-lock.json PHOTOCHARGE_WEB_LOCK)
 string(REGEX MATCH "\"node_modules/three\": {[^}]*\"version\": \"([0-9.]+)\"" _three ${PHOTOCHARGE_WEB_LOCK})
 set(PHOTOCHARGE_THREE_VERSION ${CMAKE_MATCH_1})
-configure_file(study/src/web_assets.hpp.in ${PHOTOCHARGE_GENERATED}/photocharge/study/web_assets.hpp @ONLY)
+configure_file(products/src/web_assets.hpp.in ${PHOTOCHARGE_GENERATED}/photocharge/products/web_assets.hpp @ONLY)
 
 add_subdirectory(io)
+add_subdirectory(services)
+add_subdirectory(products)
+add_subdirectory(operations)
 add_subdirectory(study)
 add_subdirectory(cli)

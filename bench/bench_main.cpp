@@ -9,7 +9,7 @@
 #include "photocharge/geometry/grs.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 #include "photocharge/electrostatics/field.hpp"
-#include "photocharge/study/operations.hpp"
+#include "photocharge/operations/operations.hpp"
 
 using namespace photocharge;
 
@@ -265,7 +265,7 @@ void BM_FieldBasisDefaultSensor(benchmark::State& state) {
   const double gap = tm_housing_fit(s.model).clearance_m;
   const auto boundary = electrostatics::gap_boundary(s.model, gap);
   for (auto _ : state) {
-    const auto mesh = study::mesh_gap(boundary, gap / 2, gap / 8);
+    const auto mesh = operations::mesh_gap(boundary, gap / 2, gap / 8);
     const auto r = electrostatics::solve_field_basis(s.model, mesh, 2, static_cast<int>(state.range(0)));
     state.counters["nodes"] = static_cast<double>(r.space.nodes_m.size());
     state.counters["tetrahedra"] = static_cast<double>(r.space.cells.size());

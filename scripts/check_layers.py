@@ -25,10 +25,13 @@ ALLOWED = {
     "photoelectrons": {"electrostatics", "emission", "geometry"},
     "control": {"emission", "geometry"},
     "apps/io": PHYSICS,
-    "apps/study": PHYSICS | {"io"},
-    "apps/cli": PHYSICS | {"io", "study"},
-    "python": PHYSICS | {"io", "study"},
-    "bench": PHYSICS | {"io", "study"},
+    "apps/services": {"io"},
+    "apps/products": PHYSICS | {"io", "services"},
+    "apps/operations": PHYSICS | {"io", "services", "products"},
+    "apps/study": PHYSICS | {"io", "services", "products", "operations"},
+    "apps/cli": PHYSICS | {"io", "services", "products", "operations", "study"},
+    "python": PHYSICS | {"io", "services", "products", "operations", "study"},
+    "bench": PHYSICS | {"io", "services", "products", "operations", "study"},
 }
 # Modules that may use only the plain data target inside geometry (photocharge::model: the sensor
 # model's types and the absorption table; no assimp, CGAL or Embree behind them).

@@ -14,8 +14,8 @@
 #include "photocharge/control/simulator.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/io/scenario_io.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/services/runtime.hpp"
 #include "photocharge/common/units.hpp"
 
 using namespace photocharge;
@@ -29,19 +29,19 @@ TEST(Operations, AnUnresolvedCapacitanceIsRefusedAndAMissedTargetIsSaid) {
   r.walks = 1000;
   r.C_T_F = -9.9 * units::pF;
   r.C_T_stderr_F = 40 * units::pF;
-  EXPECT_THROW(study::check_capacitance_result(r, "s.toml"), std::runtime_error);
+  EXPECT_THROW(operations::check_capacitance_result(r, "s.toml"), std::runtime_error);
   r.C_T_F = 90 * units::pF;  // positive but within 3 sigma of 0
-  EXPECT_THROW(study::check_capacitance_result(r, "s.toml"), std::runtime_error);
+  EXPECT_THROW(operations::check_capacitance_result(r, "s.toml"), std::runtime_error);
   try {
-    study::check_capacitance_result(r, "s.toml");
+    operations::check_capacitance_result(r, "s.toml");
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("s.toml: the walk on spheres did not resolve C_T"), std::string::npos) << e.what();
   }
   r.C_T_F = 35.7 * units::pF;
   r.C_T_stderr_F = 0.07 * units::pF;
-  EXPECT_NO_THROW(study::check_capacitance_result(r, "s.toml"));
-  EXPECT_EQ(study::capacitance_target_warning(r, 2e-3), "");                                  // 0.2 %: reached
-  EXPECT_NE(study::capacitance_target_warning(r, 1e-3).find("was not reached"), std::string::npos);  // 0.1 %: missed
+  EXPECT_NO_THROW(operations::check_capacitance_result(r, "s.toml"));
+  EXPECT_EQ(operations::capacitance_target_warning(r, 2e-3), "");                                  // 0.2 %: reached
+  EXPECT_NE(operations::capacitance_target_warning(r, 1e-3).find("was not reached"), std::string::npos);  // 0.1 %: missed
 }
 
 // The figures' python runs as a ChildProgram: lines reach its stdin, wait() ends the input and
@@ -52,7 +52,7 @@ TEST(ChildProgram, TakesLinesEndsItsInputAndIsKilledIfNotWaitedFor) {
   const fs::path dir = fs::temp_directory_path() / ("photocharge-child-" + std::to_string(::getpid()));
   fs::create_directories(dir);
   {
-    study::ChildProgram cat({"cat"}, (dir / "cat.log").string());
+    services::ChildProgram cat({"cat"}, (dir / "cat.log").string());
     ASSERT_TRUE(cat.running());
     EXPECT_TRUE(cat.send("go"));
     EXPECT_TRUE(cat.send("second line"));
@@ -64,7 +64,7 @@ TEST(ChildProgram, TakesLinesEndsItsInputAndIsKilledIfNotWaitedFor) {
     EXPECT_EQ(text.str(), "go\nsecond line\n");
   }
   {
-    study::ChildProgram gone({"sh", "-c", "exit 7"}, "");
+    services::ChildProgram gone({"sh", "-c", "exit 7"}, "");
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
     bool sent = true;
     for (int i = 0; i < 50 && sent; ++i) sent = gone.send(std::string(4096, 'x'));  // its reader has gone
@@ -72,9 +72,9 @@ TEST(ChildProgram, TakesLinesEndsItsInputAndIsKilledIfNotWaitedFor) {
     EXPECT_EQ(gone.wait(), 7);
   }
   const auto t0 = std::chrono::steady_clock::now();
-  { study::ChildProgram sleeper({"sleep", "100"}, ""); }
+  { services::ChildProgram sleeper({"sleep", "100"}, ""); }
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 5.0);
-  study::ChildProgram missing({"/nonexistent/program"}, "");
+  services::ChildProgram missing({"/nonexistent/program"}, "");
   EXPECT_FALSE(missing.running());
   EXPECT_FALSE(missing.send("go"));
   EXPECT_EQ(missing.wait(), -1);

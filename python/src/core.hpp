@@ -15,10 +15,10 @@
 #include <optional>
 #include <thread>
 
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/services/runtime.hpp"
 #include "photocharge/io/absorption_io.hpp"
-#include "photocharge/study/absorption_tables.hpp"
+#include "photocharge/products/absorption_tables.hpp"
 #include "photocharge/io/capacitance_io.hpp"
 #include "photocharge/io/emission_io.hpp"
 #include "photocharge/io/files.hpp"
@@ -56,7 +56,7 @@ template <class F>
 auto interruptible(F&& work) {
   using R = decltype(work(static_cast<const std::atomic<bool>*>(nullptr)));
   io::forget_inputs();
-  study::clear_stop();
+  services::clear_stop();
   std::atomic<bool> stop{false};
   std::optional<R> result;
   std::exception_ptr failure;
@@ -86,7 +86,7 @@ auto interruptible(F&& work) {
         if (PyErr_CheckSignals() != 0) {
           interrupt.emplace();  // fetches (and clears) the KeyboardInterrupt
           stop.store(true);
-          study::request_stop();
+          services::request_stop();
         }
       }
       lock.lock();
@@ -94,7 +94,7 @@ auto interruptible(F&& work) {
     lock.unlock();
     worker.join();
   }
-  study::clear_stop();
+  services::clear_stop();
   if (interrupt) {
     io::remove_temporaries();
     throw std::move(*interrupt);
@@ -142,9 +142,9 @@ struct PySensor {
     const std::lock_guard<std::mutex> lock(mu);
     if (!pairing_) {
       // The sensor checks every subcommand runs (InputError with the measured numbers).
-      study::check_tm_in_housing(loaded);
+      operations::check_tm_in_housing(loaded);
       auto p = std::make_shared<const Pairing>(compute_pairs(loaded.model));
-      study::check_pairs_found(loaded, *p);
+      operations::check_pairs_found(loaded, *p);
       pairing_ = std::move(p);
     }
     return *pairing_;
@@ -171,7 +171,7 @@ void write_json(const std::string& path, const std::string& text, const std::str
 std::string absorption_tables(const std::string& text, const std::string& format);
 
 struct PyEmission {
-  study::EmissionSetup setup;
+  operations::EmissionSetup setup;
   double k_V_per_e = 0;  // e / C_T
 };
 
@@ -203,7 +203,7 @@ struct PyField {
 py::array_t<double> field_potential(const PyField& f, const py::array& points, const std::vector<double>& volts);
 py::array_t<double> field_field(const PyField& f, const py::array& points, const std::vector<double>& volts);
 py::dict field_arrays(const PyField& f);
-/// photocharge electrons (study::trace_electrons): the rates as arrays and electrons.json's text;
+/// photocharge electrons (operations::trace_electrons): the rates as arrays and electrons.json's text;
 /// with `out` non-empty the folder is written as the command line writes it.
 py::dict electrons(const std::string& absorption, const std::string& field, const std::string& config, const std::string& sensor,
                    const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories,

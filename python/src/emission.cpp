@@ -33,7 +33,7 @@ std::shared_ptr<PyEmission> emission_new(const std::string& absorption_text, con
       cap = io::read_capacitance_json(j, "<capacitance dict>");
     }
     auto e = std::make_shared<PyEmission>();
-    e->setup = study::emission_setup(std::move(table), std::move(cfg), absorption_name, doc.name,
+    e->setup = operations::emission_setup(std::move(table), std::move(cfg), absorption_name, doc.name,
                                      cap_path.value_or(cap_text ? "<capacitance dict>" : ""), cap ? &*cap : nullptr);
     e->k_V_per_e = units::elementary_charge_C / e->setup.model->capacitance_F();
     return e;
@@ -130,7 +130,7 @@ py::list emission_equilibria(PyEmission& e, const std::string& source, double bi
 }
 
 std::string emission_linearize(PyEmission& e, double vtm_V, double max_power_nW) {
-  return interruptible([&](const std::atomic<bool>*) { return study::plant_output_json(e.setup, vtm_V, max_power_nW).dump(); });
+  return interruptible([&](const std::atomic<bool>*) { return operations::plant_output_json(e.setup, vtm_V, max_power_nW).dump(); });
 }
 
 std::string emission_curves(PyEmission& e, const std::vector<std::string>& sources, const std::vector<double>& biases, double vmin_V,
@@ -171,11 +171,11 @@ py::tuple simulate(const py::object& scenario, const py::object& out_dir, long l
       for (const char* f : {"timeseries.csv", "metrics.json"}) io::check_output_target((fs::path(*out) / f).string());
     }
     Result rr;
-    study::ScenarioRun run = study::run_scenario(s, static_cast<int>(threads), stop);
+    operations::ScenarioRun run = operations::run_scenario(s, static_cast<int>(threads), stop);
     rr.r = std::move(run.first);
     const nlohmann::json& mj = run.metrics;
     if (out) {
-      study::write_simulation(*out, rr.r, s.controllers, mj);
+      operations::write_simulation(*out, rr.r, s.controllers, mj);
     }
     rr.metrics = mj.dump();
     rr.controllers = s.controllers;

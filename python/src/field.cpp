@@ -3,7 +3,7 @@
 #include "core.hpp"
 #include "photocharge/electrostatics/field.hpp"
 #include "photocharge/io/field_io.hpp"
-#include "photocharge/study/electrons.hpp"
+#include "photocharge/operations/electrons.hpp"
 
 namespace photocharge::bindings {
 
@@ -11,14 +11,14 @@ std::string sensor_field(PySensor& s, const std::string& stem, double max_edge_m
   return interruptible([&](const std::atomic<bool>*) {
     io::check_output_file(stem + ".json");
     io::check_output_file(stem + ".vtu");
-    study::FieldRequest rq;
+    operations::FieldRequest rq;
     rq.max_edge_m = max_edge_mm * units::mm;
     rq.rim_edge_m = rim_edge_mm * units::mm;
     rq.order = order;
     rq.threads = static_cast<int>(std::clamp<long long>(threads, -1, 1 << 20));
     io::LoadedSensor copy = s.loaded;
-    const study::FieldRun run = study::compute_field(copy, rq);
-    return study::write_field(stem, copy, run).dump();
+    const operations::FieldRun run = operations::compute_field(copy, rq);
+    return operations::write_field(stem, copy, run).dump();
   });
 }
 
@@ -99,8 +99,8 @@ py::dict field_arrays(const PyField& f) {
 py::dict electrons(const std::string& absorption, const std::string& field, const std::string& config, const std::string& sensor,
                    const std::string& out, long long electrons, const std::vector<double>& vtm_V, long long seed, long long threads, int trajectories,
                    const std::vector<std::string>& modes) {
-  study::ElectronsResult r = interruptible([&](const std::atomic<bool>*) {
-    study::ElectronsRequest rq;
+  operations::ElectronsResult r = interruptible([&](const std::atomic<bool>*) {
+    operations::ElectronsRequest rq;
     rq.absorption = absorption;
     rq.field = field;
     rq.config = config;
@@ -114,8 +114,8 @@ py::dict electrons(const std::string& absorption, const std::string& field, cons
     if (!out.empty())
       for (const char* f : {"electrons.json", "rates.csv", "fates.csv", "fates.md", "trajectories.vtp", "rates.png"})
         io::check_output_target(out + "/" + f);
-    study::ElectronsResult res = study::trace_electrons(rq);
-    if (!out.empty()) study::write_electrons(out, res);
+    operations::ElectronsResult res = operations::trace_electrons(rq);
+    if (!out.empty()) operations::write_electrons(out, res);
     return res;
   });
   const py::ssize_t nm = static_cast<py::ssize_t>(r.modes.size()), nv = static_cast<py::ssize_t>(r.vtm_V.size());

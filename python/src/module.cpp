@@ -1,7 +1,7 @@
 // photocharge._core: the library for Python (pybind11). The public API is the pure-Python
 // package around it (python/photocharge/__init__.py); this module holds the bindings: sensors,
 // the tracer, the emission model, the closed loop and the study, each through the same code as
-// the command line (photocharge/study/operations.hpp), so that both give the same numbers and files.
+// the command line (photocharge/operations/operations.hpp), so that both give the same numbers and files.
 //
 // Long calls run on a worker thread with the GIL released while the calling thread watches for
 // Ctrl-C (PyErr_CheckSignals): a KeyboardInterrupt stops the work at its next check and nothing
@@ -54,7 +54,7 @@ PYBIND11_MODULE(_core, m) {
       .def("warnings", [](PySensor& s) { return interruptible([&](const std::atomic<bool>*) { return s.warnings(); }); })
       .def("inspect_json",
            [](PySensor& s) {
-             return interruptible([&](const std::atomic<bool>*) { return study::inspect_json(s.loaded, s.checks(), s.pairing()).dump(); });
+             return interruptible([&](const std::atomic<bool>*) { return operations::inspect_json(s.loaded, s.checks(), s.pairing()).dump(); });
            })
       .def("mesh", &sensor_mesh)
       .def("save", &sensor_save, py::arg("dir"), py::arg("format"))

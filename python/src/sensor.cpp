@@ -60,7 +60,7 @@ void sensor_save(PySensor& s, const std::string& dir, const std::string& format)
     const std::string mesh_name = "sensor." + format;
     io::check_output_folder(dir);
     for (const std::string& f : {std::string("sensor.toml"), mesh_name}) io::check_output_target((fs::path(dir) / f).string());
-    study::write_sensor_files(dir, s.loaded.model, format);
+    operations::write_sensor_files(dir, s.loaded.model, format);
     return 0;
   });
 }
@@ -73,11 +73,11 @@ std::string sensor_capacitance(PySensor& s, double target_rel_stderr, unsigned l
   try {
     out = interruptible([&](const std::atomic<bool>* stop) {
       const MeshChecks& checks = s.checks();
-      electrostatics::CapacitanceOptions opt = study::capacitance_options(s.loaded, checks, target_rel_stderr, seed, threads, max_walks);
+      electrostatics::CapacitanceOptions opt = operations::capacitance_options(s.loaded, checks, target_rel_stderr, seed, threads, max_walks);
       opt.stop = stop;
       opt.progress = cb;
       electrostatics::CapacitanceResult r;
-      return study::capacitance_output_json(s.loaded, s.pairing(), opt, r).dump();
+      return operations::capacitance_output_json(s.loaded, s.pairing(), opt, r).dump();
     });
   } catch (const Interrupted&) {
     if (err.error) throw std::move(*err.error);
@@ -102,20 +102,20 @@ py::tuple trace(PySensor& s, long long photons, unsigned long long seed, long lo
     out = interruptible([&](const std::atomic<bool>* stop) {
       (void)s.checks();
       const Pairing& pairing = s.pairing();
-      study::TraceRequest rq;
+      operations::TraceRequest rq;
       rq.photons = photons;
       rq.seed = seed;
       rq.threads = threads;
       rq.target_stderr = target_stderr;
       rq.max_photons = max_photons;
       rq.triangle_tallies = triangle_map;
-      raytrace::TraceOptions o = study::trace_options(s.loaded, rq);
+      raytrace::TraceOptions o = operations::trace_options(s.loaded, rq);
       o.stop = stop;
       o.progress = cb;
       const auto t0 = std::chrono::steady_clock::now();
       raytrace::TraceResult r = raytrace::trace(s.loaded.model, pairing, o);
       const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      const nlohmann::json aj = study::absorption_output_json(r, o, s.loaded.path, s.loaded.mesh_sha256, wall, photons, max_photons);
+      const nlohmann::json aj = operations::absorption_output_json(r, o, s.loaded.path, s.loaded.mesh_sha256, wall, photons, max_photons);
       io::require_finite(aj, s.loaded.path);
       return Out{aj.dump(), std::move(r.triangle_absorbed)};
     });
@@ -166,9 +166,9 @@ void write_json(const std::string& path, const std::string& text, const std::str
 
 std::string absorption_tables(const std::string& text, const std::string& format) {
   const AbsorptionTable t = absorption_from_text(text, "<Absorption>");
-  if (format == "csv") return study::absorption_csv(t);
-  if (format == "split") return study::absorption_split_summary(t);
-  if (format == "md") return study::absorption_markdown(t);
+  if (format == "csv") return products::absorption_csv(t);
+  if (format == "split") return products::absorption_split_summary(t);
+  if (format == "md") return products::absorption_markdown(t);
   throw InputError("format: expected md | csv | split, not '" + format + "'");
 }
 

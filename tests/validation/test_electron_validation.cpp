@@ -15,7 +15,7 @@
 #include "photocharge/emission/model.hpp"
 #include "photocharge/emission/switching.hpp"
 #include "photocharge/photoelectrons/transport.hpp"
-#include "photocharge/study/operations.hpp"
+#include "photocharge/operations/operations.hpp"
 
 namespace photocharge::test {
 namespace {
@@ -28,7 +28,7 @@ namespace pe = photoelectrons;
 
 FieldResult basis(const SensorModel& m, double gap_m, double edge_m, int order) {
   const auto boundary = electrostatics::gap_boundary(m, gap_m);
-  const auto mesh = study::mesh_gap(boundary, edge_m, edge_m);
+  const auto mesh = operations::mesh_gap(boundary, edge_m, edge_m);
   return electrostatics::solve_field_basis(m, mesh, order, 0);
 }
 
@@ -114,7 +114,7 @@ TEST(Electrons, ConcentricSpheresObeyEnergyAndAngularMomentum) {
   const double a = 0.010, b = 0.020;
   const SensorModel m = concentric(a, b, 4, false);
   const auto boundary = electrostatics::gap_boundary(m, b - a);
-  const auto mesh = study::mesh_gap(boundary, 0.0015, 0.0015);
+  const auto mesh = operations::mesh_gap(boundary, 0.0015, 0.0015);
   const FieldResult r = electrostatics::solve_field_basis(m, mesh, 1, 0);
   const electrostatics::FlightMesh fm(r.space);
   const pe::FaceLocator loc(r.space);

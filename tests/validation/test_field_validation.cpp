@@ -13,7 +13,7 @@
 #include "photocharge/electrostatics/capacitance.hpp"
 #include "photocharge/electrostatics/electron_flight.hpp"
 #include "photocharge/electrostatics/field.hpp"
-#include "photocharge/study/operations.hpp"
+#include "photocharge/operations/operations.hpp"
 
 namespace photocharge::test {
 namespace {
@@ -22,7 +22,7 @@ using electrostatics::FieldResult;
 
 FieldResult basis(const SensorModel& m, double gap_m, double edge_m, int order, double rim_edge_m = 0) {
   const auto boundary = electrostatics::gap_boundary(m, gap_m);
-  const auto mesh = study::mesh_gap(boundary, edge_m, rim_edge_m > 0 ? rim_edge_m : edge_m);
+  const auto mesh = operations::mesh_gap(boundary, edge_m, rim_edge_m > 0 ? rim_edge_m : edge_m);
   return electrostatics::solve_field_basis(m, mesh, order, 0);
 }
 
@@ -150,7 +150,7 @@ TEST(Field, SuperpositionOfTheBasisEqualsADirectSolve) {
   const double d = 0.002;
   const SensorModel m = guarded_plates(d);
   const auto boundary = electrostatics::gap_boundary(m, d);
-  const auto mesh = study::mesh_gap(boundary, 0.003, 0.003);
+  const auto mesh = operations::mesh_gap(boundary, 0.003, 0.003);
   electrostatics::FieldSolver solver(m, electrostatics::field_space(mesh, 2, static_cast<int>(m.surfaces.size())), 0);
   const Eigen::VectorXd tm = solver.solve({1.0, 0.0}), el = solver.solve({0.0, 1.0});
   const Eigen::VectorXd direct = solver.solve({0.7, -1.3});

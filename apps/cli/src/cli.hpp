@@ -1,16 +1,18 @@
 #pragma once
-// What every subcommand's file uses: the registration API, and the study's operations and
-// process services by their short names.
+// What every subcommand's file uses: the registration API, and the operations, their products
+// and the process services by their short names.
 #include "photocharge/cli/subcommands.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/plots.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/products/plots.hpp"
+#include "photocharge/services/runtime.hpp"
 
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/sensor_io.hpp"
 
 namespace photocharge::cli {
-using namespace photocharge::study;
+using namespace photocharge::operations;
+using namespace photocharge::products;
+using namespace photocharge::services;
 
 /// An ABSORPTION.json and the SENSOR.toml it was traced from, checked to share one mesh: what
 /// `map` and `view` rerun.

@@ -11,7 +11,7 @@
 #include "number_lists.hpp"
 #include "photocharge/common/error.hpp"
 #include "photocharge/io/files.hpp"
-#include "photocharge/study/electrons.hpp"
+#include "photocharge/operations/electrons.hpp"
 
 namespace photocharge::cli {
 

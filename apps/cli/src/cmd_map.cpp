@@ -13,7 +13,7 @@
 #include "photocharge/io/builtin_data.hpp"
 #include "cli.hpp"
 #include "photocharge/io/absorption_io.hpp"
-#include "photocharge/study/absorption_map.hpp"
+#include "photocharge/products/absorption_map.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/io/version.hpp"
@@ -63,13 +63,13 @@ void add_map(CLI::App& app, Action& run) {
       const Pairing& pairing = in.pairing;
       const fs::path out(o->out);
       for (const char* f : {"map.json", "density.npy", "stderr.npy", "map.ply"}) io::check_output_target((out / f).string());
-      const study::MapLayout layout(sensor.model, o->cell_mm * units::mm);
+      const products::MapLayout layout(sensor.model, o->cell_mm * units::mm);
       if (layout.cell_count() > 50000000) throw InputError("--cell-mm: " + std::to_string(layout.cell_count()) + " cells; at most 5e7 (coarser cells)");
-      raytrace::TraceOptions to = study::rerun_options(o->abs, table, aj, sensor, cap_threads(o->threads, "--threads"));
+      raytrace::TraceOptions to = operations::rerun_options(o->abs, table, aj, sensor, cap_threads(o->threads, "--threads"));
       to.triangle_tallies = true;
       to.hit_cells = &layout;
-      raytrace::TraceResult r = study::rerun_trace(o->abs, table, aj, sensor, o->sensor, pairing, to);
-      study::MapData d = study::illumination_map(sensor.model, layout, r);
+      raytrace::TraceResult r = operations::rerun_trace(o->abs, table, aj, sensor, o->sensor, pairing, to);
+      products::MapData d = products::illumination_map(sensor.model, layout, r);
       d.meta["provenance"] = {{"version", photocharge::version}, {"absorption", o->abs}, {"sensor", o->sensor},
                               {"mesh_sha256", sensor.mesh_sha256}, {"seed", to.seed}, {"photons_per_source", r.table.photons_per_source}};
       io::require_finite(d.meta, o->abs);
@@ -82,7 +82,7 @@ void add_map(CLI::App& app, Action& run) {
       outs.folder(out.string());
       const std::string scratch = outs.scratch_folder(out.string());
       write_map_files(scratch, d);
-      io::write_atomic((fs::path(scratch) / "map.ply").string(), study::absorption_map_ply(sensor.model, r));
+      io::write_atomic((fs::path(scratch) / "map.ply").string(), products::absorption_map_ply(sensor.model, r));
       const bool figs = draw_map_figures(scratch, scratch);
       outs.adopt_all(scratch, out.string());
       throw_if_stopped();

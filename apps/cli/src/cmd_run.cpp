@@ -26,13 +26,13 @@ void add_run(CLI::App& app, Action& run) {
   cmd->callback([o, &run] {
     run = [o]() {
       if (o->list) {
-        std::fputs(builtin_scenarios_text().c_str(), stdout);
+        std::fputs(study::builtin_scenarios_text().c_str(), stdout);
         return 0;
       }
       if (o->figures != "all" && o->figures != "summary" && o->figures != "none")
         throw InputError("--figures must be all, summary or none (not '" + o->figures + "')");
-      const Figures f = o->figures == "all" ? Figures::all : o->figures == "summary" ? Figures::summary : Figures::none;
-      return run_study(o->study, o->out, o->threads, f);
+      const study::Figures f = o->figures == "all" ? study::Figures::all : o->figures == "summary" ? study::Figures::summary : study::Figures::none;
+      return study::run_study(o->study, o->out, o->threads, f);
     };
   });
 }

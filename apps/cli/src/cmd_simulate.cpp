@@ -8,7 +8,7 @@
 #include <thread>
 
 #include "cli.hpp"
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/services/mpi.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/scenario_io.hpp"

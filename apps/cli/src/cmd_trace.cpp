@@ -12,14 +12,14 @@
 #include <thread>
 
 #include "cli.hpp"
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/services/mpi.hpp"
 #include "photocharge/io/absorption_io.hpp"
-#include "photocharge/study/absorption_map.hpp"
-#include "photocharge/study/absorption_tables.hpp"
+#include "photocharge/products/absorption_map.hpp"
+#include "photocharge/products/absorption_tables.hpp"
 #include "photocharge/io/checkpoint_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/sensor_io.hpp"
-#include "photocharge/study/systematics.hpp"
+#include "photocharge/products/systematics.hpp"
 #include "photocharge/io/version.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/common/error.hpp"
@@ -51,8 +51,8 @@ struct Prepared {
 Prepared prepare(const TraceCli& c) {
   check_trace_request(c.photons, c.target_stderr, c.max_photons);
   if (!(c.checkpoint_interval_s >= 0) || !std::isfinite(c.checkpoint_interval_s)) throw InputError("--checkpoint-interval must be >= 0");
-  const std::string csv = c.out.empty() ? "" : study::sibling_path(c.out, ".csv"), md = c.out.empty() ? "" : study::sibling_path(c.out, ".md");
-  const std::string syst_csv = c.out.empty() || c.systematics.empty() ? "" : study::sibling_path(c.out, ".systematics.csv");
+  const std::string csv = c.out.empty() ? "" : products::sibling_path(c.out, ".csv"), md = c.out.empty() ? "" : products::sibling_path(c.out, ".md");
+  const std::string syst_csv = c.out.empty() || c.systematics.empty() ? "" : products::sibling_path(c.out, ".systematics.csv");
   if (!syst_csv.empty()) io::check_output_target(syst_csv);
   if (!csv.empty() && std::filesystem::path(csv).filename().string().size() > 255)
     throw InputError("--out: the name is too long for the tables written beside it (" + std::filesystem::path(csv).filename().string() + ")");
@@ -173,8 +173,8 @@ void add_trace(CLI::App& app, Action& run) {
           so.photons_per_source = p.systematics->photons;
           nominal = raytrace::trace(p.sensor.model, p.pairing, so).table;
         }
-        if (!c->quiet) std::fprintf(stderr, "photocharge: systematics: %zu perturbed traces\n", study::perturbations(p.sensor.model, *p.systematics).size());
-        aj["systematics"] = study::run_systematics(p.sensor.model, p.pairing, so, nominal, *p.systematics);
+        if (!c->quiet) std::fprintf(stderr, "photocharge: systematics: %zu perturbed traces\n", products::perturbations(p.sensor.model, *p.systematics).size());
+        aj["systematics"] = products::run_systematics(p.sensor.model, p.pairing, so, nominal, *p.systematics);
         aj["systematics"]["file"] = c->systematics;
       }
       io::require_finite(aj, c->sensor);
@@ -183,15 +183,15 @@ void add_trace(CLI::App& app, Action& run) {
       const AbsorptionTable written = io::read_absorption_json(aj, c->out);
       // Every output is one set: staged, then put in place together (or none of them).
       io::OutputSet outs;
-      if (!c->map.empty()) outs.stage(c->map, study::absorption_map_ply(p.sensor.model, r));
-      outs.stage(study::sibling_path(c->out, ".csv"), study::absorption_csv(written));
-      outs.stage(study::sibling_path(c->out, ".md"),
-                 study::absorption_markdown(written) + (p.systematics ? study::systematics_markdown(aj["systematics"]) : std::string()));
-      if (p.systematics) outs.stage(study::sibling_path(c->out, ".systematics.csv"), study::systematics_csv(aj["systematics"]));
+      if (!c->map.empty()) outs.stage(c->map, products::absorption_map_ply(p.sensor.model, r));
+      outs.stage(products::sibling_path(c->out, ".csv"), products::absorption_csv(written));
+      outs.stage(products::sibling_path(c->out, ".md"),
+                 products::absorption_markdown(written) + (p.systematics ? products::systematics_markdown(aj["systematics"]) : std::string()));
+      if (p.systematics) outs.stage(products::sibling_path(c->out, ".systematics.csv"), products::systematics_csv(aj["systematics"]));
       outs.stage(c->out, aj.dump(1) + "\n");
       throw_if_stopped();
       outs.commit();
-      if (!c->quiet) std::fputs(study::absorption_split_summary(written).c_str(), stderr);
+      if (!c->quiet) std::fputs(products::absorption_split_summary(written).c_str(), stderr);
       std::fprintf(stderr, "photocharge: traced %lld photons in %.2f s (%.3g photons/s, %.3g rays/s, %d threads%s) -> %s\n", photons, wall,
                    photons / std::max(1e-9, r.trace_time_s), r.rays / std::max(1e-9, r.trace_time_s), t.threads,
                    distributed ? (" x " + std::to_string(mpi::size()) + " ranks").c_str() : "", c->out.c_str());
@@ -219,18 +219,18 @@ void add_table(CLI::App& app, Action& run) {
       for (const std::string* out : {&o->csv, &o->md})
         if (!out->empty()) io::check_output_target(*out);  // now that the input is recorded
       io::OutputSet outs;  // --csv and --md together, or neither
-      if (!o->csv.empty()) outs.stage(o->csv, study::absorption_csv(t));
+      if (!o->csv.empty()) outs.stage(o->csv, products::absorption_csv(t));
       const nlohmann::json j = io::parse_json_file(o->in);
-      std::string md = study::absorption_markdown(t);
+      std::string md = products::absorption_markdown(t);
       try {
-        if (j.contains("systematics")) md += study::systematics_markdown(j["systematics"]);
+        if (j.contains("systematics")) md += products::systematics_markdown(j["systematics"]);
       } catch (const nlohmann::json::exception& e) {
         throw InputError(o->in, 0, 0, std::string("systematics: unexpected content: ") + e.what());
       }
       if (!o->md.empty()) outs.stage(o->md, md);
       outs.commit();
       if (o->csv.empty() && o->md.empty())
-        std::cout << (o->format == "csv" ? study::absorption_csv(t) : o->format == "split" ? study::absorption_split_summary(t) : md);
+        std::cout << (o->format == "csv" ? products::absorption_csv(t) : o->format == "split" ? products::absorption_split_summary(t) : md);
       return 0;
     };
   });

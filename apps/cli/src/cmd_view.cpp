@@ -9,7 +9,7 @@
 #include "photocharge/common/error.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/version.hpp"
-#include "photocharge/study/view.hpp"
+#include "photocharge/products/view.hpp"
 
 namespace photocharge::cli {
 
@@ -30,12 +30,12 @@ void add_view(CLI::App& app, Action& run) {
     run = [o]() -> int {
       io::check_output_file(o->out);  // its folder must be there: found now, not after the trace
       TracedInputs in = read_traced_inputs(o->abs, o->sensor);
-      raytrace::TraceOptions to = study::rerun_options(o->abs, in.table, in.abs_json, in.sensor, cap_threads(o->threads, "--threads"));
+      raytrace::TraceOptions to = operations::rerun_options(o->abs, in.table, in.abs_json, in.sensor, cap_threads(o->threads, "--threads"));
       to.triangle_tallies = true;
-      const raytrace::TraceResult r = study::rerun_trace(o->abs, in.table, in.abs_json, in.sensor, o->sensor, in.pairing, to);
+      const raytrace::TraceResult r = operations::rerun_trace(o->abs, in.table, in.abs_json, in.sensor, o->sensor, in.pairing, to);
       nlohmann::json data;
       try {
-        data = study::view_data(in.sensor.model, r);
+        data = products::view_data(in.sensor.model, r);
       } catch (const std::runtime_error& e) {
         throw InputError(o->abs, 0, 0, e.what());
       }
@@ -43,7 +43,7 @@ void add_view(CLI::App& app, Action& run) {
                                std::to_string(r.table.photons_per_source) + " photons per source), sensor " + o->sensor + ", mesh sha256 " +
                                in.sensor.mesh_sha256.substr(0, 16) + "…; density: absorbed power per face area per watt the source emits";
       throw_if_stopped();
-      io::write_atomic(o->out, study::view_page(data, "Absorbed UV: " + std::filesystem::path(o->sensor).filename().string(), line));
+      io::write_atomic(o->out, products::view_page(data, "Absorbed UV: " + std::filesystem::path(o->sensor).filename().string(), line));
       std::fprintf(stderr, "photocharge: 3-D view of %zu faces, %zu layers -> %s\n", in.sensor.model.triangles.size(), data["layers"].size(),
                    o->out.c_str());
       return 0;

@@ -10,7 +10,7 @@
 #include <iostream>
 
 #include "cli.hpp"
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/services/mpi.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/version.hpp"
 #include "photocharge/geometry/mesh_io.hpp"
@@ -35,8 +35,8 @@ void write_line(const std::string& line) {
 }
 
 void report(const std::string& line) {
-  if (photocharge::study::mpi::rank() == 0) write_line(line);
-  else g_deferred_error = "photocharge: error: rank " + std::to_string(photocharge::study::mpi::rank()) + ": " + line.substr(20) + "\n";
+  if (photocharge::services::mpi::rank() == 0) write_line(line);
+  else g_deferred_error = "photocharge: error: rank " + std::to_string(photocharge::services::mpi::rank()) + ": " + line.substr(20) + "\n";
 }
 
 int run_main(int argc, char** argv) {
@@ -86,11 +86,11 @@ int run_main(int argc, char** argv) {
   }
   // Under mpirun with more than one rank: the subcommands that distribute their work; any other
   // would run N times and write its outputs N times.
-  if (study::mpi::size() > 1) {
+  if (services::mpi::size() > 1) {
     const auto subs = app.get_subcommands();
     const std::string name = subs.empty() ? std::string() : subs.front()->get_name();
     if (name != "trace" && name != "simulate" && name != "run") {
-      if (study::mpi::rank() == 0)
+      if (services::mpi::rank() == 0)
         write_line("photocharge: error: '" + name + "' does not run on several MPI ranks (trace, simulate and run do); run it as one process");
       return 2;
     }
@@ -122,21 +122,21 @@ int main(int argc, char** argv) {
   if (argc == 5 && std::string(argv[1]) == "__import-mesh")
     return photocharge::run_mesh_import_helper(argv[2], std::strtod(argv[3], nullptr), std::strtol(argv[4], nullptr, 10));
   photocharge::set_mesh_import_helper("/proc/self/exe");
-  photocharge::study::install_stop_signals();
-  photocharge::study::mpi::init(&argc, &argv);
+  photocharge::services::install_stop_signals();
+  photocharge::services::mpi::init(&argc, &argv);
   const int rc = run_main(argc, argv);
   std::cout.flush();
   std::cerr.flush();
   // A rank that fails ends the whole job (the others may wait in a collective): MPI_Abort with
   // its status; mpirun then stops every rank, and rank 0 has written nothing.
-  if (rc != 0 && photocharge::study::mpi::size() > 1) {
+  if (rc != 0 && photocharge::services::mpi::size() > 1) {
     if (!g_deferred_error.empty()) {
       std::this_thread::sleep_for(std::chrono::seconds(2));
       write_line(g_deferred_error);
     }
-    photocharge::study::mpi::abort_job(rc);
+    photocharge::services::mpi::abort_job(rc);
   }
-  photocharge::study::mpi::finalize();
-  photocharge::study::finish_process();
+  photocharge::services::mpi::finalize();
+  photocharge::services::finish_process();
   return rc;
 }

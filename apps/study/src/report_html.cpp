@@ -4,7 +4,7 @@
 #include <sstream>
 
 #include "photocharge/common/names.hpp"
-#include "photocharge/study/view.hpp"
+#include "photocharge/products/view.hpp"
 #include "study_internal.hpp"
 
 namespace photocharge::study {

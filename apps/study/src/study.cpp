@@ -10,10 +10,10 @@
 #include <sstream>
 
 #include "photocharge/io/builtin_data.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/plots.hpp"
-#include "photocharge/study/runtime.hpp"
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/products/plots.hpp"
+#include "photocharge/services/runtime.hpp"
+#include "photocharge/services/mpi.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/toml_edit.hpp"
 #include "photocharge/common/error.hpp"

@@ -17,8 +17,9 @@
 #include "photocharge/io/capacitance_io.hpp"
 #include "photocharge/io/emission_io.hpp"
 #include "photocharge/io/sensor_io.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/systematics.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/products/systematics.hpp"
+#include "photocharge/services/runtime.hpp"
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/raytrace/tracer.hpp"
@@ -27,6 +28,10 @@ namespace photocharge::study {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
+// The study is a sequence of operations over the services and products below it.
+using namespace photocharge::operations;
+using namespace photocharge::products;
+using namespace photocharge::services;
 
 /// [systematics] port_position_mm: the generator's sensor with its ports moved by +d / -d along
 /// u and then along v in their walls, in kPortDirections' order. InputError (naming the study

@@ -9,7 +9,7 @@
 #include <sstream>
 
 #include "photocharge/io/version.hpp"
-#include "photocharge/study/markup.hpp"
+#include "photocharge/products/markup.hpp"
 #include "photocharge/common/units.hpp"
 
 namespace photocharge::study {

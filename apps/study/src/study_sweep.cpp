@@ -8,10 +8,10 @@
 #include <limits>
 #include <sstream>
 
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/plots.hpp"
-#include "photocharge/study/runtime.hpp"
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/products/plots.hpp"
+#include "photocharge/services/runtime.hpp"
+#include "photocharge/services/mpi.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/common/units.hpp"
 #include "study_internal.hpp"

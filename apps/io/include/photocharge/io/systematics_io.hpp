@@ -1,6 +1,6 @@
 #pragma once
 // [systematics] of a SYSTEMATICS.toml (trace --systematics) or a STUDY.toml: which perturbations
-// of the model a trace is rerun with, and how far (photocharge/study/systematics.hpp runs them).
+// of the model a trace is rerun with, and how far (photocharge/products/systematics.hpp runs them).
 #include <string>
 
 #include "photocharge/io/toml_reader.hpp"

@@ -1,4 +1,4 @@
-#include "photocharge/study/absorption_map.hpp"
+#include "photocharge/products/absorption_map.hpp"
 
 #include <algorithm>
 #include <array>
@@ -10,7 +10,7 @@
 
 #include "photocharge/common/units.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 namespace {
 /// Viridis through 9 control points (perceptually uniform), t in [0, 1].
@@ -347,4 +347,4 @@ std::string npy_bytes(const std::vector<std::vector<double>>& rows) {
   return out;
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

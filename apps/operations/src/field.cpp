@@ -24,12 +24,16 @@
 #include "photocharge/io/field_io.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/version.hpp"
-#include "photocharge/study/absorption_map.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/plots.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/products/absorption_map.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/products/plots.hpp"
+#include "photocharge/services/runtime.hpp"
 
-namespace photocharge::study {
+namespace photocharge::operations {
+
+// Every operation runs under the process services and writes the products of its results.
+using namespace photocharge::services;
+using namespace photocharge::products;
 
 namespace fs = std::filesystem;
 
@@ -91,7 +95,7 @@ class ScratchFolder {
     remove_dead_scratch_folders();
     std::string tmpl = (fs::temp_directory_path() / ("photocharge-field-" + std::to_string(::getpid()) + "-XXXXXX")).string();
     if (!::mkdtemp(tmpl.data())) {
-      photocharge::study::throw_if_full(fs::temp_directory_path().string());
+      photocharge::operations::throw_if_full(fs::temp_directory_path().string());
       throw io::IoError("cannot create a temporary folder in " + fs::temp_directory_path().string());
     }
     path_ = tmpl;
@@ -106,7 +110,7 @@ class ScratchFolder {
   ScratchFolder& operator=(const ScratchFolder&) = delete;
   const std::string& path() const { return path_; }
   /// An IoError naming a full file system when the folder's has less than 1 MiB left, else none.
-  void throw_if_full() const { photocharge::study::throw_if_full(fs::path(path_).parent_path().string()); }
+  void throw_if_full() const { photocharge::operations::throw_if_full(fs::path(path_).parent_path().string()); }
 
  private:
   std::string path_;
@@ -538,4 +542,4 @@ std::string methods_table(const nlohmann::json& sbs) {
   return out;
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::operations

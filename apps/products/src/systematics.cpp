@@ -1,4 +1,4 @@
-#include "photocharge/study/systematics.hpp"
+#include "photocharge/products/systematics.hpp"
 
 #include <algorithm>
 #include <array>
@@ -12,7 +12,7 @@
 #include "photocharge/common/units.hpp"
 #include "photocharge/raytrace/sampling.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 using nlohmann::json;
 
@@ -215,4 +215,4 @@ std::string systematics_csv(const json& sy) {
   return o.str();
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

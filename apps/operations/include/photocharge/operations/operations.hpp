@@ -18,7 +18,7 @@
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 
-namespace photocharge::study {
+namespace photocharge::operations {
 
 // What `photocharge trace` and the Python module's trace() share, so that both write the same
 // ABSORPTION.json for the same inputs.
@@ -184,4 +184,4 @@ void write_sensor_files(const std::string& dir, const SensorModel& model, const 
 void write_simulation(const std::string& out, const control::SimulationResult& r, const std::vector<control::ControllerConfig>& controllers,
                       const nlohmann::json& metrics);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::operations

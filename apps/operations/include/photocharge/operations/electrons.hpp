@@ -14,7 +14,7 @@
 #include "photocharge/photoelectrons/transport.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 
-namespace photocharge::study {
+namespace photocharge::operations {
 
 struct ElectronsRequest {
   std::string absorption, field, config;
@@ -56,4 +56,4 @@ ElectronsResult trace_electrons(const ElectronsRequest& request);
 /// rates.png (when python3 with matplotlib is there) into dir together (an OutputSet).
 void write_electrons(const std::string& dir, const ElectronsResult& result, bool figure = true);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::operations

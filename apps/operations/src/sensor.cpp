@@ -21,10 +21,13 @@
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/io/version.hpp"
 #include "photocharge/raytrace/tracer.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/services/runtime.hpp"
 
-namespace photocharge::study {
+namespace photocharge::operations {
+
+// Every operation runs under the process services.
+using namespace photocharge::services;
 
 namespace {
 nlohmann::json electrode_json(const Surface& s) {
@@ -221,4 +224,4 @@ void write_sensor_files(const std::string& dir, const SensorModel& model, const 
   outs.commit();
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::operations

@@ -1,5 +1,5 @@
-#include "photocharge/study/markup.hpp"
-#include "photocharge/study/absorption_tables.hpp"
+#include "photocharge/products/markup.hpp"
+#include "photocharge/products/absorption_tables.hpp"
 
 #include <cmath>
 #include <cstdio>
@@ -10,7 +10,7 @@
 
 #include "photocharge/common/units.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 namespace {
 
@@ -176,4 +176,4 @@ std::string absorption_split_summary(const AbsorptionTable& t) {
   return o.str();
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

@@ -6,7 +6,7 @@
 
 #include "photocharge/geometry/absorption_table.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 /// `source,table,name,body,electrode,area_mm2,gap_mm,absorbed_fraction,stderr_fraction`, tables
 /// `split` (test_mass, housing, housing_paired, housing_unpaired, escaped, terminated),
@@ -20,4 +20,4 @@ std::string absorption_split_summary(const AbsorptionTable& t);
 /// "ABS.csv" and "ABS.md" beside "ABS.json" (the extension replaced; appended where there is none).
 std::string sibling_path(const std::string& json_path, const std::string& extension);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

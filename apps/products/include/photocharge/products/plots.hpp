@@ -6,10 +6,10 @@
 #include <string>
 #include <vector>
 
-#include "photocharge/study/absorption_map.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/products/absorption_map.hpp"
+#include "photocharge/services/runtime.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 /// Writes plots.py into dir and runs it with args (no shell), its output in dir/plots.log.
 enum class PlotOutcome { drawn, no_matplotlib, failed };
@@ -27,7 +27,7 @@ class FigureSession {
   PlotOutcome finish();
 
  private:
-  std::unique_ptr<ChildProgram> child_;
+  std::unique_ptr<services::ChildProgram> child_;
   std::mutex mu_;
 };
 /// Draws the map figures (`plots.py --map DIR FIG_DIR`, written into DIR) when python3 with
@@ -39,4 +39,4 @@ std::string last_log_line(const std::string& log);
 /// map.json, density.npy and stderr.npy into dir.
 void write_map_files(const std::string& dir, const MapData& data);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

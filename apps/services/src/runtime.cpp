@@ -15,15 +15,13 @@
 #include <exception>
 #include <thread>
 
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/plots.hpp"
-#include "photocharge/study/runtime.hpp"
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/services/runtime.hpp"
+#include "photocharge/services/mpi.hpp"
 #include "photocharge/io/files.hpp"
 #include "photocharge/common/spawn.hpp"
 #include "photocharge/common/error.hpp"
 
-namespace photocharge::study {
+namespace photocharge::services {
 
 namespace {
 std::atomic<bool> g_stop{false};
@@ -294,4 +292,4 @@ ChildProgram::~ChildProgram() {
   (void)wait_child(pid_, killed);
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::services

@@ -19,12 +19,15 @@
 #include "photocharge/io/files.hpp"
 #include "photocharge/io/scenario_io.hpp"
 #include "photocharge/io/version.hpp"
-#include "photocharge/study/electrons.hpp"
-#include "photocharge/study/mpi.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/operations/electrons.hpp"
+#include "photocharge/services/mpi.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/services/runtime.hpp"
 
-namespace photocharge::study {
+namespace photocharge::operations {
+
+// Every operation runs under the process services.
+using namespace photocharge::services;
 
 namespace {
 /// transport = "field" with field = "FIELD.json": the photoelectrons of the setup's own table
@@ -192,4 +195,4 @@ void write_simulation(const std::string& out, const control::SimulationResult& r
   outs.commit();
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::operations

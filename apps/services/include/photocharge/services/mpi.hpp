@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-namespace photocharge::study::mpi {
+namespace photocharge::services::mpi {
 
 /// Initialises MPI when started under mpirun or srun; call once in main, after the signal set-up.
 void init(int* argc, char*** argv);
@@ -29,4 +29,4 @@ std::vector<double> gather_all(const std::vector<double>& mine);
 /// Every rank waits for the others.
 void barrier();
 
-}  // namespace photocharge::study::mpi
+}  // namespace photocharge::services::mpi

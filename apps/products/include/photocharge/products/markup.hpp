@@ -4,7 +4,7 @@
 // report.html and the 3-D view's JSON island.
 #include <string>
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 /// Text for HTML: <, >, & and " as entities (the view page's and report.html's).
 std::string html_escape(const std::string& text);
@@ -29,4 +29,4 @@ std::string md_code(const std::string& text);
 /// finite error the value alone (6 significant digits).
 std::string pm(double v, double e);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

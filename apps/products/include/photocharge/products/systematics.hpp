@@ -14,7 +14,7 @@
 #include "photocharge/geometry/sensor_model.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 using io::SystematicsSpec;
 
@@ -40,4 +40,4 @@ nlohmann::json run_systematics(const SensorModel& nominal_model, const Pairing& 
 std::string systematics_markdown(const nlohmann::json& systematics);
 std::string systematics_csv(const nlohmann::json& systematics);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

@@ -13,7 +13,7 @@
 #include "photocharge/geometry/sensor_model.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 std::string absorption_map_ply(const SensorModel& model, const raytrace::TraceResult& result);
 
@@ -64,4 +64,4 @@ MapData illumination_map(const SensorModel& model, const MapLayout& layout, cons
 /// A float64 array (rows x cols) in NumPy's .npy format (version 1.0, little endian, C order).
 std::string npy_bytes(const std::vector<std::vector<double>>& rows);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

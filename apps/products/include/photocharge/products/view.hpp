@@ -7,9 +7,9 @@
 
 #include "photocharge/geometry/sensor_model.hpp"
 #include "photocharge/raytrace/tracer.hpp"
-#include "photocharge/study/markup.hpp"
+#include "photocharge/products/markup.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 /// The view's data: the mesh (mm), each face's surface, and per layer (each source, then the
 /// total) the absorbed power density per face in W/m² per W emitted (the trace's per-triangle
@@ -24,4 +24,4 @@ std::string view_fragment(const nlohmann::json& data);
 /// A whole page: `title`, a line of provenance, the fragment.
 std::string view_page(const nlohmann::json& data, const std::string& title, const std::string& provenance_line);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

@@ -1,4 +1,4 @@
-#include "photocharge/study/mpi.hpp"
+#include "photocharge/services/mpi.hpp"
 
 #include <chrono>
 #include <cstdlib>
@@ -9,7 +9,7 @@
 #include <mpi.h>
 #endif
 
-namespace photocharge::study::mpi {
+namespace photocharge::services::mpi {
 
 namespace {
 [[maybe_unused]] bool g_active = false;  // unused without MPI
@@ -156,4 +156,4 @@ void barrier() {
 #endif
 }
 
-}  // namespace photocharge::study::mpi
+}  // namespace photocharge::services::mpi

@@ -16,12 +16,11 @@
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/io/version.hpp"
 #include "photocharge/raytrace/tracer.hpp"
-#include "photocharge/study/absorption_map.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/plots.hpp"
-#include "photocharge/study/runtime.hpp"
+#include "photocharge/products/absorption_map.hpp"
+#include "photocharge/products/plots.hpp"
+#include "photocharge/services/runtime.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 static_assert(std::endian::native == std::endian::little, "the .npy writer assumes a little-endian machine");
 
@@ -36,7 +35,7 @@ FigureSession::FigureSession(const std::string& dir, bool summary) {
   io::write_atomic((fs::path(dir) / "plots.py").string(), io::builtin::plots_py);
   std::vector<std::string> argv = {python3(), (fs::path(dir) / "plots.py").string(), dir, "--serve"};
   if (summary) argv.emplace_back("--summary");
-  child_ = std::make_unique<ChildProgram>(argv, (fs::path(dir) / "plots.log").string());
+  child_ = std::make_unique<services::ChildProgram>(argv, (fs::path(dir) / "plots.log").string());
 }
 
 void FigureSession::scenario_written(const std::string& name) {
@@ -59,16 +58,16 @@ PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& ar
   io::write_atomic((fs::path(dir) / "plots.py").string(), io::builtin::plots_py);
   // Without a shell.
   const std::string py = python3();
-  if (run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return PlotOutcome::no_matplotlib;
+  if (services::run_program({py, "-c", "import matplotlib, numpy"}, "") != 0) return PlotOutcome::no_matplotlib;
   std::vector<std::string> argv = {py, (fs::path(dir) / "plots.py").string()};
   argv.insert(argv.end(), args.begin(), args.end());
-  return run_program(argv, (fs::path(dir) / "plots.log").string()) == 0 ? PlotOutcome::drawn : PlotOutcome::failed;
+  return services::run_program(argv, (fs::path(dir) / "plots.log").string()) == 0 ? PlotOutcome::drawn : PlotOutcome::failed;
 }
 
 bool draw_map_figures(const std::string& dir, const std::string& fig_dir) {
   switch (run_plots(dir, {"--map", dir, fig_dir})) {
     case PlotOutcome::drawn: return true;
-    case PlotOutcome::no_matplotlib: warn("figures skipped: python3 with matplotlib is not available"); return false;
+    case PlotOutcome::no_matplotlib: services::warn("figures skipped: python3 with matplotlib is not available"); return false;
     case PlotOutcome::failed: break;
   }
   throw io::IoError("the map figures failed: " + last_log_line((fs::path(dir) / "plots.log").string()));
@@ -88,11 +87,11 @@ std::string last_log_line(const std::string& log) {
   return line.empty() ? "no message" : line;
 }
 
-void write_map_files(const std::string& dir, const study::MapData& d) {
+void write_map_files(const std::string& dir, const MapData& d) {
   io::make_directory(dir);
-  io::write_atomic((fs::path(dir) / "density.npy").string(), study::npy_bytes(d.density));
-  io::write_atomic((fs::path(dir) / "stderr.npy").string(), study::npy_bytes(d.stderr_));
+  io::write_atomic((fs::path(dir) / "density.npy").string(), npy_bytes(d.density));
+  io::write_atomic((fs::path(dir) / "stderr.npy").string(), npy_bytes(d.stderr_));
   io::write_atomic((fs::path(dir) / "map.json").string(), d.meta.dump(1) + "\n");
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

@@ -19,14 +19,18 @@
 #include "photocharge/io/sensor_io.hpp"
 #include "photocharge/io/version.hpp"
 #include "photocharge/raytrace/tracer.hpp"
-#include "photocharge/study/absorption_map.hpp"
-#include "photocharge/study/absorption_tables.hpp"
-#include "photocharge/study/mpi.hpp"
-#include "photocharge/study/operations.hpp"
-#include "photocharge/study/runtime.hpp"
-#include "photocharge/study/systematics.hpp"
+#include "photocharge/products/absorption_map.hpp"
+#include "photocharge/products/absorption_tables.hpp"
+#include "photocharge/services/mpi.hpp"
+#include "photocharge/operations/operations.hpp"
+#include "photocharge/services/runtime.hpp"
+#include "photocharge/products/systematics.hpp"
 
-namespace photocharge::study {
+namespace photocharge::operations {
+
+// Every operation runs under the process services and writes the products of its results.
+using namespace photocharge::services;
+using namespace photocharge::products;
 
 raytrace::ChunkSplit chunk_split_over_ranks(int threads) {
   const int local = threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
@@ -149,4 +153,4 @@ raytrace::TraceResult rerun_trace(const std::string& abs_name, const AbsorptionT
   return r;
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::operations

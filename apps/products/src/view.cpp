@@ -1,5 +1,5 @@
 // The self-contained 3-D view of a sensor's absorbed UV (photocharge view, report.html).
-#include "photocharge/study/view.hpp"
+#include "photocharge/products/view.hpp"
 
 #include <cmath>
 #include <cstdio>
@@ -7,9 +7,9 @@
 #include <stdexcept>
 
 #include "photocharge/common/units.hpp"
-#include "photocharge/study/web_assets.hpp"
+#include "photocharge/products/web_assets.hpp"
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 namespace {
 /// A number with `digits` significant digits (the page's size, not its precision, is at stake).
@@ -90,4 +90,4 @@ std::string view_page(const nlohmann::json& data, const std::string& title, cons
   return o.str();
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-namespace photocharge::study {
+namespace photocharge::services {
 
 /// Set by SIGINT / SIGTERM; long runs check it and stop without writing output.
 const std::atomic<bool>& stop_flag();
@@ -67,4 +67,4 @@ void warn(const std::string& what);
 std::size_t warning_count();
 std::vector<std::string> warnings_since(std::size_t mark);
 
-}  // namespace photocharge::study
+}  // namespace photocharge::services

@@ -1,13 +1,13 @@
 // The escaping of users' strings for the study's Markdown and HTML pages, and numbers with their
 // errors (markup.hpp).
-#include "photocharge/study/markup.hpp"
+#include "photocharge/products/markup.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 
-namespace photocharge::study {
+namespace photocharge::products {
 
 namespace {
 /// Control characters (< 0x20 and DEL) as spaces: a string stays on its line.
@@ -103,4 +103,4 @@ std::string pm(double v, double e) {
   return b;
 }
 
-}  // namespace photocharge::study
+}  // namespace photocharge::products
