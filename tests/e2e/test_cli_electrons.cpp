@@ -7,6 +7,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 
+#include "../capacitance_meshes.hpp"
 #include "support.hpp"
 
 using namespace photocharge;
@@ -380,4 +381,110 @@ TEST(CliElectrons, OnPlatesTheFieldPlantIsThePlanarPlant) {
   }
   EXPECT_GE(equilibria, 1);
   std::filesystem::remove_all(dir);
+}
+
+// Concentric spheres (the TM of radius a = 10 mm inside a housing of b = 20 mm at the bias), lit by
+// a cone onto the TM's pole; every triangle of either sphere faces the other, so the planar model
+// pairs all the light. With the normal law an electron leaves along its facet's normal: were the
+// facets the sphere, it would move radially and cross iff its energy exceeds the barrier, the
+// planar model's escape fraction F exactly. A facet's normal is off the radius by at most alpha
+// (at its corners: tan alpha = circumradius / plane distance), and angular momentum then holds
+// back what the radial energy alone would let cross: an electron from radius r0 with angle theta
+// to the radius reaches r1 iff eps (1 - (r0/r1)^2 sin^2 theta) >= e barrier (energy and angular
+// momentum, the potential a + b / r; derivation in the spheres validation). So the field's net
+// rate lies between E_T F(B / (1 - s_T)) - E_H F(-B) and E_T F(B) - E_H F(-B / (1 - s_H)), with
+// s_T = (a/b)^2 sin^2 alpha_TM and s_H = (b/a)^2 sin^2 alpha_housing, E_T and E_H the TM's and the
+// housing's emission: checked at every V_TM and bias sign within 3 of the counts' errors (the
+// planar control off), and the plant that flies its own electrons through FIELD.json
+// (transport = "field", field = "f.json") gives the same rates.
+TEST(CliElectrons, OnConcentricSpheresTheNormalLawFieldPlantIsThePlanarPlant) {
+  const auto dir = test::temp_dir("electrons-spheres");
+  const double a_mm = 10, b_mm = 20;
+  const auto [v, f] = test::unit_icosphere(4);
+  std::string obj;
+  double sin2_alpha = 0;  // the largest facet-to-radius angle, the same for both spheres (scaled copies)
+  for (const auto& t : f) {
+    const Eigen::Vector3d A = v[t[0]], B = v[t[1]], C = v[t[2]];
+    const Eigen::Vector3d n = (B - A).cross(C - A).normalized();
+    const double d = std::abs(n.dot(A));  // the plane's distance from the centre
+    for (const Eigen::Vector3d& P : {A, B, C}) {
+      const double foot = (P - d * n).norm();  // the corner's distance from the foot of the normal
+      sin2_alpha = std::max(sin2_alpha, foot * foot / (foot * foot + d * d));
+    }
+  }
+  auto sphere = [&](const char* name, double r, int base, bool inward) {
+    obj += std::string("o ") + name + "\n";
+    for (const auto& p : v) obj += "v " + std::to_string(r * p.x()) + " " + std::to_string(r * p.y()) + " " + std::to_string(r * p.z()) + "\n";
+    for (const auto& t : f)
+      obj += "f " + std::to_string(base + t[0] + 1) + " " + std::to_string(base + (inward ? t[2] : t[1]) + 1) + " " +
+             std::to_string(base + (inward ? t[1] : t[2]) + 1) + "\n";
+  };
+  sphere("tm", a_mm, 0, false);
+  sphere("box", b_mm, static_cast<int>(v.size()), true);
+  test::write_text(dir / "box.obj", obj);
+  std::string sensor = test::kBoxSensor;
+  sensor = sensor.substr(0, sensor.find("[[sources]]")) +
+           "[[sources]]\nname = \"led\"\nposition_mm = [0.0, 0.0, 15.0]\ndirection = [0.0, 0.0, -1.0]\nprofile = \"cone\"\n"
+           "half_angle_deg = 5.0\ncenter_nm = 250.0\nfwhm_nm = 0.0\n";
+  test::write_text(dir / "sensor.toml", sensor);
+  const double peak = 0.2, bias = 0.3;
+  const std::string emission =
+      "[photoemission]\nwork_function_eV = 4.2\npeak_fraction = 0.2\nangular_distribution = \"normal\"\nquantum_yield.test_mass = 3.1e-5\n"
+      "quantum_yield.housing = 1.3e-5\n[electrodes]\nbias_V = 0.3\ninjection_amplitude_V = 0.0\ntm_coupling = \"none\"\ntm_capacitance_pF = 2.2\n"
+      "[sources.led]\npower_nW = 100.0\n";
+  const std::string electrons = "[electrons]\nelectrons = 50000\nseed = 4\ncontrol = \"none\"\n";
+  test::write_text(dir / "planar.toml", emission + electrons);
+  auto r = test::run("trace sensor.toml --out abs.json --photons 20000", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("field sensor.toml --order 1 --out f", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = test::run("electrons abs.json --field f.json --config planar.toml --vtm -0.6:0.2:0.6 --trajectories 0 --out e", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json ej = json::parse(test::read_text(dir / "e" / "electrons.json"));
+  const double emitted = ej["sources"][0]["emission_e_per_s"].get<double>(), tm_share = ej["sources"][0]["tm_emission_fraction"].get<double>();
+  const double E_T = emitted * tm_share, E_H = emitted * (1 - tm_share);
+  ASSERT_GT(E_T, 0);
+  ASSERT_GT(E_H, 0);
+  // The normal law's escape over a barrier B (V) for the triangular energy law on [0, E_max] with
+  // its peak at peak E_max: 1 - its CDF at e B.
+  const double e_max = 1239.84198 / 250.0 - 4.2;
+  auto F = [&](double B) {
+    if (B <= 0) return 1.0;
+    if (B >= e_max) return 0.0;
+    const double p = peak * e_max;
+    return B <= p ? 1 - B * B / (p * e_max) : (e_max - B) * (e_max - B) / ((e_max - p) * e_max);
+  };
+  const double s_T = (a_mm / b_mm) * (a_mm / b_mm) * sin2_alpha, s_H = (b_mm / a_mm) * (b_mm / a_mm) * sin2_alpha;
+  int compared = 0, resolved = 0;
+  for (const auto& line : test::lines(test::read_text(dir / "e" / "rates.csv"))) {
+    const auto c = test::split(line, ',');
+    if (c[0] == "mode") continue;
+    const double V_b = std::stod(c[2]), V = std::stod(c[3]), rate = std::stod(c[4]), err = std::stod(c[5]), planar = std::stod(c[6]);
+    const double B = V - V_b;  // the TM's electrons climb V_TM - V_housing
+    EXPECT_NEAR(planar, E_T * F(B) - E_H * F(-B), 1e-6 * (E_T + E_H)) << line;  // the planar column is that closed form
+    const double lo = E_T * F(B / (1 - s_T)) - E_H * F(-B), hi = E_T * F(B) - E_H * F(-B / (1 - s_H));
+    EXPECT_GE(rate, lo - 3 * err) << line << " bracket [" << lo << ", " << hi << "]";
+    EXPECT_LE(rate, hi + 3 * err) << line << " bracket [" << lo << ", " << hi << "]";
+    resolved += std::abs(planar) > 10 * err;
+    ++compared;
+  }
+  EXPECT_EQ(compared, 2 * 7);
+  EXPECT_GE(resolved, 6);
+  EXPECT_LT(s_H, 0.02);  // the bracket is narrow: the comparison is of the physics, not of the facets
+  // The plant that flies its own electrons through f.json: its curve is those rates.
+  std::string field = emission;
+  field.insert(field.find("[photoemission]\n") + 16, "transport = \"field\"\nfield = \"f.json\"\n");
+  test::write_text(dir / "field.toml", field + electrons);
+  r = test::run("emission abs.json --config field.toml --vtm -0.6:0.2:0.6 --out em", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto traced = rates_by_point(dir / "e" / "rates.csv");
+  int matched = 0;
+  for (const auto& [key, rate] : curve_points(dir / "em" / "curves.csv")) {
+    const auto it = traced.find(key);
+    ASSERT_NE(it, traced.end()) << key;
+    EXPECT_NEAR(rate, it->second.first, 1e-6 * std::abs(it->second.first) + 1e-9) << key;
+    ++matched;
+  }
+  EXPECT_EQ(matched, 2 * 7);
+  fs::remove_all(dir);
 }

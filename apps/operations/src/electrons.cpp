@@ -1,5 +1,6 @@
 // photocharge electrons: photoelectrons from the traced absorption sites through the sensor's
-// field (study/electrons.hpp).
+// field (operations/electrons.hpp): the inputs read and checked together, the sites' trace, the
+// flight ensemble per source and mode, and the files' text.
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -191,8 +192,10 @@ std::string vtp(const std::vector<std::vector<Eigen::Vector3d>>& paths, const st
 
 }  // namespace
 
-ElectronsResult trace_electrons(const ElectronsRequest& rq) {
-  const auto t0 = Clock::now();
+namespace {
+
+/// The request's own ranges, before any file is read.
+void check_request(const ElectronsRequest& rq) {
   if (rq.vtm_V.size() < 2) throw InputError("--vtm: at least two potentials are needed");
   for (std::size_t i = 0; i < rq.vtm_V.size(); ++i) {
     if (!std::isfinite(rq.vtm_V[i]) || std::abs(rq.vtm_V[i]) > 1e3) throw InputError("--vtm: potentials must be finite and within +-1e3 V");
@@ -200,41 +203,35 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   }
   if (rq.vtm_V.size() > 10001) throw InputError("--vtm: at most 10001 potentials");
   if (rq.trajectories < 0 || rq.trajectories > 100000) throw InputError("--trajectories must be in [0, 1e5]");
+}
 
-  // Inputs: the table (and its trace), the emission configuration, the field, the sensor.
-  const AbsorptionTable table = io::read_absorption(rq.absorption);
-  const nlohmann::json aj = io::parse_json_file(rq.absorption);
-  emission::EmissionConfig config = io::read_emission_config(rq.config, table);
-  // The planar model's settings: a config that names traced rates or a field for its own plant
-  // is read for its emission settings alone.
-  config.traced.reset();
-  config.traced_field.reset();
-  const long long electrons = rq.electrons ? *rq.electrons : config.electrons.electrons;
-  const long long site_photons_asked = rq.site_photons ? *rq.site_photons : config.electrons.site_photons;
-  if (site_photons_asked < 0 || site_photons_asked > 1000000000000LL) throw InputError("--site-photons must be in [0, 1e12] (0: every photon)");
-  const unsigned long long seed = rq.seed ? *rq.seed : config.electrons.seed;
-  if (electrons < 100 || electrons > 1000000000LL) throw InputError("--electrons must be in [100, 1e9] per source");
-  const io::LoadedField field = io::read_field(rq.field);
-  const std::string sensor_path = sensor_of(rq, field.json);
-  io::LoadedSensor sensor = io::read_sensor(sensor_path);
-  for (const auto& w : sensor.warnings) warn(w);
-  const Pairing pairing = checked_geometry(sensor).pairing;
-  const std::string field_sha = field.json.value("provenance", nlohmann::json::object()).value("mesh_sha256", std::string());
-  if (field_sha != sensor.mesh_sha256)
-    throw InputError(rq.field, 0, 0, "was computed for another mesh than " + sensor_path + "'s (sha256 " + field_sha.substr(0, 12) + "...)");
-  if (!table.mesh_sha256.empty() && table.mesh_sha256 != sensor.mesh_sha256)
-    throw InputError(rq.absorption, 0, 0, "was traced from another mesh than " + sensor_path + "'s");
-  const SensorModel& m = sensor.model;
-  if (field.space.surface_count != static_cast<int>(m.surfaces.size()))
-    throw InputError(rq.field, 0, 0, "has " + std::to_string(field.space.surface_count) + " surfaces, the sensor " + std::to_string(m.surfaces.size()));
-  io::check_field_conductors(field, m, sensor_path);
-  for (const auto& s : table.sources)
-    if (!config.source_power_W.count(s.name)) throw InputError(rq.config, 0, 0, "source '" + s.name + "' of " + rq.absorption + " has no [sources." + s.name + "] power_nW");
+/// Whether the request flies this mode ("<source> +" or "<source> -"; all when it names none).
+bool wanted(const ElectronsRequest& rq, const std::string& mode) {
+  return rq.modes.empty() || std::find(rq.modes.begin(), rq.modes.end(), mode) != rq.modes.end();
+}
 
-  // The planar model beside it, with the field's capacitances.
+/// What the flights of a request read: its table, emission settings, field and sensor (checked to
+/// belong together), the planar model beside them with the field's capacitances, and the TM's
+/// potential per volt on each conductor.
+struct ElectronInputs {
+  AbsorptionTable table;
+  nlohmann::json abs_json;
+  emission::EmissionConfig config;  ///< as read, without traced rates or a field of its own
+  long long electrons = 0, site_photons_asked = 0;
+  unsigned long long seed = 0;
+  io::LoadedField field;
+  std::string sensor_path, field_sha;
+  io::LoadedSensor sensor;
+  Pairing pairing;
+  EmissionSetup planar;
+  std::vector<double> kappa;
+};
+
+/// The field's capacitances (C_T and the TM's couplings) as a SensorCapacitance.
+io::SensorCapacitance field_capacitance(const ElectronsRequest& rq, const nlohmann::json& field, const std::string& field_sha) {
   io::SensorCapacitance cap;
   try {
-    const auto& c = field.json.at("capacitance");
+    const auto& c = field.at("capacitance");
     cap.C_T_F = c.at("C_T_pF").get<double>() * units::pF;
     for (const auto& k : c.at("tm_coupling")) cap.surface_C_F[k.at("surface").get<std::string>()] = k.at("C_pF").get<double>() * units::pF;
   } catch (const nlohmann::json::exception& e) {
@@ -242,34 +239,84 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   }
   cap.mesh_sha256 = field_sha;
   cap.path = rq.field;
-  const EmissionSetup planar = emission_setup(table, config, rq.absorption, rq.config, rq.field, &cap);
-  const emission::EmissionConfig& cfg = planar.config;
+  return cap;
+}
 
-  // The TM follows the electrodes through its couplings (the field's Maxwell matrix).
+/// The TM follows the electrodes through its couplings (the field's Maxwell matrix): its
+/// potential per volt on conductor k, 0 unless the coupling is capacitive.
+std::vector<double> tm_following(const ElectronsRequest& rq, const io::LoadedField& field, emission::TmCoupling coupling) {
   const std::size_t nk = field.conductors.size();
   std::vector<double> kappa(nk, 0.0);
   try {
     const auto& M = field.json.at("capacitance").at("maxwell_pF");
     const double c00 = M.at(0).at(0).get<double>();
     if (!(c00 > 0)) throw InputError(rq.field, 0, 0, "capacitance.maxwell_pF[0][0] must be positive");
-    for (std::size_t k = 1; k < nk; ++k) kappa[k] = cfg.tm_coupling == emission::TmCoupling::capacitive ? -M.at(0).at(k).get<double>() / c00 : 0.0;
+    for (std::size_t k = 1; k < nk; ++k) kappa[k] = coupling == emission::TmCoupling::capacitive ? -M.at(0).at(k).get<double>() / c00 : 0.0;
   } catch (const nlohmann::json::exception& e) {
     throw InputError(rq.field, 0, 0, std::string("capacitance.maxwell_pF: ") + e.what());
   }
+  return kappa;
+}
 
-  // The trace rerun with its absorptions.
-  const auto tt = Clock::now();
-  raytrace::TraceOptions to = rerun_options(rq.absorption, table, aj, sensor, rq.threads);
+ElectronInputs read_inputs(const ElectronsRequest& rq) {
+  ElectronInputs in;
+  in.table = io::read_absorption(rq.absorption);
+  in.abs_json = io::parse_json_file(rq.absorption);
+  in.config = io::read_emission_config(rq.config, in.table);
+  // The planar model's settings: a config that names traced rates or a field for its own plant
+  // is read for its emission settings alone.
+  in.config.traced.reset();
+  in.config.traced_field.reset();
+  in.electrons = rq.electrons ? *rq.electrons : in.config.electrons.electrons;
+  in.site_photons_asked = rq.site_photons ? *rq.site_photons : in.config.electrons.site_photons;
+  if (in.site_photons_asked < 0 || in.site_photons_asked > 1000000000000LL) throw InputError("--site-photons must be in [0, 1e12] (0: every photon)");
+  in.seed = rq.seed ? *rq.seed : in.config.electrons.seed;
+  if (in.electrons < 100 || in.electrons > 1000000000LL) throw InputError("--electrons must be in [100, 1e9] per source");
+  in.field = io::read_field(rq.field);
+  in.sensor_path = sensor_of(rq, in.field.json);
+  in.sensor = io::read_sensor(in.sensor_path);
+  for (const auto& w : in.sensor.warnings) warn(w);
+  in.pairing = checked_geometry(in.sensor).pairing;
+  in.field_sha = in.field.json.value("provenance", nlohmann::json::object()).value("mesh_sha256", std::string());
+  if (in.field_sha != in.sensor.mesh_sha256)
+    throw InputError(rq.field, 0, 0, "was computed for another mesh than " + in.sensor_path + "'s (sha256 " + in.field_sha.substr(0, 12) + "...)");
+  if (!in.table.mesh_sha256.empty() && in.table.mesh_sha256 != in.sensor.mesh_sha256)
+    throw InputError(rq.absorption, 0, 0, "was traced from another mesh than " + in.sensor_path + "'s");
+  const SensorModel& m = in.sensor.model;
+  if (in.field.space.surface_count != static_cast<int>(m.surfaces.size()))
+    throw InputError(rq.field, 0, 0, "has " + std::to_string(in.field.space.surface_count) + " surfaces, the sensor " + std::to_string(m.surfaces.size()));
+  io::check_field_conductors(in.field, m, in.sensor_path);
+  for (const auto& s : in.table.sources)
+    if (!in.config.source_power_W.count(s.name)) throw InputError(rq.config, 0, 0, "source '" + s.name + "' of " + rq.absorption + " has no [sources." + s.name + "] power_nW");
+  // The planar model beside it, with the field's capacitances.
+  const io::SensorCapacitance cap = field_capacitance(rq, in.field.json, in.field_sha);
+  in.planar = emission_setup(in.table, in.config, rq.absorption, rq.config, rq.field, &cap);
+  in.kappa = tm_following(rq, in.field, in.planar.config.tm_coupling);
+  return in;
+}
+
+/// The trace the sites come from: the caller's own trace of the table when it recorded the photons
+/// the sites need, else the table's trace rerun with its absorptions recorded (only the sources
+/// of the modes asked for).
+struct SiteTrace {
+  raytrace::TraceResult rerun;
+  const raytrace::TraceResult* given = nullptr;
+  bool prefix = false;  ///< the sites from a prefix of each source's photons
+  const raytrace::TraceResult& result() const { return given ? *given : rerun; }
+};
+
+SiteTrace site_trace(const ElectronsRequest& rq, const ElectronInputs& in) {
+  const SensorModel& m = in.sensor.model;
+  raytrace::TraceOptions to = rerun_options(rq.absorption, in.table, in.abs_json, in.sensor, rq.threads);
   to.record_absorptions = true;
   // A prefix of the photons for the sites only when it is shorter than every source's trace.
   long long table_photons = 0;
-  for (const auto& s : table.sources) table_photons = std::max(table_photons, s.photons);
-  const bool prefix = site_photons_asked > 0 && site_photons_asked < table_photons;
-  if (prefix) to.record_absorptions_photons = site_photons_asked;
-  // The caller's own trace of this table when it recorded the same photons; else the rerun.
+  for (const auto& s : in.table.sources) table_photons = std::max(table_photons, s.photons);
+  SiteTrace st;
+  st.prefix = in.site_photons_asked > 0 && in.site_photons_asked < table_photons;
+  if (st.prefix) to.record_absorptions_photons = in.site_photons_asked;
   const bool given = rq.trace && rq.trace->absorptions.size() == m.sources.size() && rq.trace->absorptions_photons == to.record_absorptions_photons;
   // The modes asked for (all by default); a source none of them lights is not traced again.
-  auto wanted = [&](const std::string& name) { return rq.modes.empty() || std::find(rq.modes.begin(), rq.modes.end(), name) != rq.modes.end(); };
   for (const std::string& name : rq.modes) {
     bool known = false;
     std::string all;
@@ -281,323 +328,414 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
     if (!known) throw InputError("--mode: no mode '" + name + "' (the modes: " + all + ")");
   }
   if (!rq.modes.empty())
-    for (const auto& src : m.sources) to.skip_sources.push_back(!wanted(src.name + " +") && !wanted(src.name + " -"));
-  raytrace::TraceResult rerun;
-  if (!given) rerun = rerun_trace(rq.absorption, table, aj, sensor, sensor_path, pairing, to);
-  const raytrace::TraceResult& tr = given ? *rq.trace : rerun;
-  const double trace_s = seconds_since(tt);
-  throw_if_stopped();
+    for (const auto& src : m.sources) to.skip_sources.push_back(!wanted(rq, src.name + " +") && !wanted(rq, src.name + " -"));
+  if (given) st.given = rq.trace;
+  else st.rerun = rerun_trace(rq.absorption, in.table, in.abs_json, in.sensor, in.sensor_path, in.pairing, to);
+  return st;
+}
 
-  const auto tf = Clock::now();
-  // Flights read the P1 interpolant of the vertex potentials: the vertices' space and basis.
+/// Flights read the P1 interpolant of the vertex potentials: the vertices' space, its walk mesh
+/// and face locator, and each conductor's basis on the vertices. Built in place (its parts refer
+/// to its space).
+struct VertexField {
   std::vector<int> vertex_node;
-  const electrostatics::FieldSpace vspace = electrostatics::vertex_space(field.space, vertex_node);
-  const electrostatics::FlightMesh mesh(vspace);
-  const pe::FaceLocator locator(vspace);
-  const Eigen::Index nv = static_cast<Eigen::Index>(vertex_node.size());
-  std::vector<Eigen::VectorXd> vbasis;
-  for (const auto& b : field.basis) {
-    Eigen::VectorXd x(nv);
-    for (Eigen::Index i = 0; i < nv; ++i) x[i] = b[vertex_node[static_cast<std::size_t>(i)]];
-    vbasis.push_back(std::move(x));
+  const electrostatics::FieldSpace space;
+  const electrostatics::FlightMesh mesh;
+  const pe::FaceLocator locator;
+  std::vector<Eigen::VectorXd> basis;
+  explicit VertexField(const io::LoadedField& f)
+      : space(electrostatics::vertex_space(f.space, vertex_node)), mesh(space), locator(space) {
+    const Eigen::Index nv = static_cast<Eigen::Index>(vertex_node.size());
+    for (const auto& b : f.basis) {
+      Eigen::VectorXd x(nv);
+      for (Eigen::Index i = 0; i < nv; ++i) x[i] = b[vertex_node[static_cast<std::size_t>(i)]];
+      basis.push_back(std::move(x));
+    }
   }
-  const double setup_s = seconds_since(tf);
-  double sites_s = 0, launch_s = 0, potential_s = 0;
-  const int markers = field.space.surface_count + field.caps;
-  std::vector<char> tm_marker(static_cast<std::size_t>(markers), 0);
-  for (std::size_t s = 0; s < m.surfaces.size(); ++s) tm_marker[s] = m.surfaces[s].body == Body::test_mass;
-  std::vector<char> paired(m.surfaces.size(), 0);
-  for (const auto& p : table.pairs) {
-    for (std::size_t h = 0; h < m.surfaces.size(); ++h)
-      if (m.surfaces[h].name == p.housing) paired[h] = 1;
-  }
+  VertexField(const VertexField&) = delete;
+  VertexField& operator=(const VertexField&) = delete;
+  Eigen::Index size() const { return static_cast<Eigen::Index>(vertex_node.size()); }
+};
 
+/// A source's launches: its emission sites (weighted by yield), their escape laws and the
+/// electrons drawn once from them (common random numbers for both its modes and every V_TM).
+struct SourceLaunches {
+  std::vector<pe::EmissionSite> sites;
+  std::vector<emission::EscapeSpec> specs;
+  pe::Launches launches;
+  emission::PhaseWindow window;
+  int phases = 1;
+  double power_W = 0, duty = 1;
+};
+
+/// One mode's curves over the V_TM grid, and its fates at the potential nearest 0 V.
+struct ModeCurves {
+  std::vector<double> rate, err, planar, plain, plain_err;
+  std::vector<std::array<double, 2>> beta;
+  nlohmann::json fate_rows = nlohmann::json::array();
+};
+
+/// The flight ensemble of a request: per source its launches, per mode the flights at every V_TM
+/// of the grid, the fates, a sample of trajectories, and the tallies of the flights (time, energy
+/// error, walk lengths) for the summary.
+class ElectronRun {
+ public:
+  ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf);
+  /// The source's launches and both its modes (the ones asked for).
+  void run_source(std::size_t s);
+  /// The result with electrons.json's summary and the text files.
+  ElectronsResult finish(double trace_s, double setup_s, double tracing_s, Clock::time_point t0);
+
+ private:
+  SourceLaunches launch(std::size_t s);
+  ModeCurves fly_mode(const SourceLaunches& sl, const ElectronMode& mode);
+  /// The phases' nodal potentials of a mode at one V_TM (and the planar control's barriers).
+  std::vector<Eigen::VectorXd> potentials(const SourceLaunches& sl, const ElectronMode& mode, double vtm_V, pe::PlanarControl& control) const;
+  nlohmann::json fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land);
+  void sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u);
+  nlohmann::json sign_rule() const;
+
+  const ElectronsRequest& rq_;
+  const ElectronInputs& in_;
+  const raytrace::TraceResult& tr_;
+  const bool prefix_;
+  const VertexField& vf_;
+  const SensorModel& m_;
+  const emission::EmissionConfig& cfg_;
+  int markers_ = 0;
+  std::vector<char> tm_marker_, paired_;
+  bool oscillates_ = false;
+  std::size_t v0_ = 0;
+  ElectronsResult res_;
+  std::ostringstream rates_, fates_, md_;
+  nlohmann::json modes_json_ = nlohmann::json::array(), sources_json_ = nlohmann::json::array();
+  double max_time_ = 0, max_error_ = 0, flight_s_ = 0, cells_ = 0, sites_s_ = 0, launch_s_ = 0, potential_s_ = 0;
+  long long stuck_ = 0, flights_ = 0;
+  std::vector<std::vector<Eigen::Vector3d>> paths_;
+  std::vector<int> path_fate_, path_from_;
+  std::vector<double> path_energy_;
+  static constexpr long long kMaxCells = 100000;
+};
+
+ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf)
+    : rq_(rq), in_(in), tr_(tr), prefix_(prefix), vf_(vf), m_(in.sensor.model), cfg_(in.planar.config) {
+  markers_ = in.field.space.surface_count + in.field.caps;
+  tm_marker_.assign(static_cast<std::size_t>(markers_), 0);
+  for (std::size_t s = 0; s < m_.surfaces.size(); ++s) tm_marker_[s] = m_.surfaces[s].body == Body::test_mass;
+  paired_.assign(m_.surfaces.size(), 0);
+  for (const auto& p : in.table.pairs) {
+    for (std::size_t h = 0; h < m_.surfaces.size(); ++h)
+      if (m_.surfaces[h].name == p.housing) paired_[h] = 1;
+  }
   // Drive phases: the injection electrodes carry dc + A sin(phase).
   bool has_injection = false;
-  for (const auto& c : field.conductors) has_injection |= c.role == "injection";
-  const bool oscillates = has_injection && cfg.injection_amplitude_V != 0;
-
-  ElectronsResult res;
-  res.vtm_V = rq.vtm_V;
-  std::size_t v0 = 0;
+  for (const auto& c : in.field.conductors) has_injection |= c.role == "injection";
+  oscillates_ = has_injection && cfg_.injection_amplitude_V != 0;
+  res_.vtm_V = rq.vtm_V;
   for (std::size_t i = 0; i < rq.vtm_V.size(); ++i)
-    if (std::abs(rq.vtm_V[i]) < std::abs(rq.vtm_V[v0])) v0 = i;
-  std::ostringstream rates, fates, md;
-  rates << "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s\n";
-  fates << "source,mode,bias_V,vtm_V,emitted_from,electrons,to_test_mass,to_same_surface";
-  for (const char* r : kRoles) fates << ",to_" << r;
-  fates << ",to_unpaired_surfaces,lost_port,stuck\n";
-  md << "| mode | V_TM (V) | emitted from | electrons | to TM | same surface | bias+ | bias- | injection | sensing | ground | unpaired surfaces | port | stuck |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
-  nlohmann::json modes_json = nlohmann::json::array(), sources_json = nlohmann::json::array();
-  double max_time = 0, max_error = 0, flight_s = 0, cells = 0;
-  long long stuck = 0, flights = 0;
-  std::vector<std::vector<Eigen::Vector3d>> paths;
-  std::vector<int> path_fate, path_from;
-  std::vector<double> path_energy;
-  const long long max_cells = 100000;
+    if (std::abs(rq.vtm_V[i]) < std::abs(rq.vtm_V[v0_])) v0_ = i;
+  rates_ << "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s\n";
+  fates_ << "source,mode,bias_V,vtm_V,emitted_from,electrons,to_test_mass,to_same_surface";
+  for (const char* r : kRoles) fates_ << ",to_" << r;
+  fates_ << ",to_unpaired_surfaces,lost_port,stuck\n";
+  md_ << "| mode | V_TM (V) | emitted from | electrons | to TM | same surface | bias+ | bias- | injection | sensing | ground | unpaired surfaces | port | stuck |\n"
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+}
 
-  for (std::size_t s = 0; s < m.sources.size(); ++s) {
-    const Source& src = m.sources[s];
-    if (!wanted(src.name + " +") && !wanted(src.name + " -")) continue;
-    const int ms = planar.model->source_index(src.name);
-    std::vector<emission::EscapeSpec> specs;
-    const auto ts = Clock::now();
-    double unsampled = 0;
-    const SourceAbsorption* sa = tr.table.find_source(src.name);
-    const long long site_photons = prefix ? std::min(site_photons_asked, sa->photons) : sa->photons;
-    const std::vector<pe::EmissionSite> sites =
-        source_sites(m, tr.absorptions[s], tr.table, src, cfg, pairing, specs, prefix ? &tr.surface_bin_absorbed[s] : nullptr, unsampled);
-    sites_s += seconds_since(ts);
-    const double power = cfg.source_power_W.at(src.name);
-    const emission::PhaseWindow window = cfg.source_pulse.count(src.name) ? cfg.source_pulse.at(src.name) : emission::PhaseWindow{};
-    const bool phased = oscillates || !window.continuous();
-    const int phases = phased ? cfg.electrons.phases : 1;
-    nlohmann::json sj = {{"source", src.name}, {"power_nW", power / units::nW}, {"sites", sites.size()}, {"absorptions", tr.absorptions[s].size()},
-                         {"phases", phases}, {"emission_e_per_s", 0.0}, {"tm_emission_fraction", 0.0},
-                         {"site_photons", site_photons}};
-    if (prefix) sj["unsampled_emission_fraction"] = unsampled;
-    if (unsampled > 1e-3)
-      warn("electrons: the first " + std::to_string(site_photons_asked) + " photons of source '" + src.name + "' reach no absorption on surfaces giving " +
-           std::to_string(100 * unsampled) + " % of its photoelectrons: those surfaces emit none (more site photons)");
-    if (sites.empty()) {
-      sj["note"] = "no site emits (yield 0 or photons below the work function): rates 0";
-      sj["tm_emission_fraction"] = 1.0;  // nothing from the housing either
-      sources_json.push_back(sj);
+SourceLaunches ElectronRun::launch(std::size_t s) {
+  const Source& src = m_.sources[s];
+  SourceLaunches sl;
+  const auto ts = Clock::now();
+  double unsampled = 0;
+  const SourceAbsorption* sa = tr_.table.find_source(src.name);
+  const long long site_photons = prefix_ ? std::min(in_.site_photons_asked, sa->photons) : sa->photons;
+  sl.sites = source_sites(m_, tr_.absorptions[s], tr_.table, src, cfg_, in_.pairing, sl.specs, prefix_ ? &tr_.surface_bin_absorbed[s] : nullptr, unsampled);
+  sites_s_ += seconds_since(ts);
+  sl.power_W = cfg_.source_power_W.at(src.name);
+  sl.window = cfg_.source_pulse.count(src.name) ? cfg_.source_pulse.at(src.name) : emission::PhaseWindow{};
+  sl.phases = oscillates_ || !sl.window.continuous() ? cfg_.electrons.phases : 1;
+  nlohmann::json sj = {{"source", src.name}, {"power_nW", sl.power_W / units::nW}, {"sites", sl.sites.size()}, {"absorptions", tr_.absorptions[s].size()},
+                       {"phases", sl.phases}, {"emission_e_per_s", 0.0}, {"tm_emission_fraction", 0.0},
+                       {"site_photons", site_photons}};
+  if (prefix_) sj["unsampled_emission_fraction"] = unsampled;
+  if (unsampled > 1e-3)
+    warn("electrons: the first " + std::to_string(in_.site_photons_asked) + " photons of source '" + src.name + "' reach no absorption on surfaces giving " +
+         std::to_string(100 * unsampled) + " % of its photoelectrons: those surfaces emit none (more site photons)");
+  if (sl.sites.empty()) {
+    sj["note"] = "no site emits (yield 0 or photons below the work function): rates 0";
+    sj["tm_emission_fraction"] = 1.0;  // nothing from the housing either
+    sources_json_.push_back(sj);
+  } else {
+    pe::LaunchOptions lo;
+    lo.electrons = in_.electrons;
+    lo.seed = in_.seed;
+    lo.stream = static_cast<std::uint32_t>(s);
+    lo.phases = sl.phases;
+    lo.threads = rq_.threads;
+    lo.locate_tolerance_m = 1e-7;  // the recorded points are float barycentrics: ~1e-10 m off their triangle
+    const auto tl = Clock::now();
+    sl.launches = pe::sample_launches(vf_.mesh, vf_.locator, sl.sites, sl.specs, lo);
+    launch_s_ += seconds_since(tl);
+    double weight_tm = 0;
+    for (const auto& site : sl.sites) weight_tm += tm_marker_[static_cast<std::size_t>(site.surface)] ? site.electrons_per_J : 0.0;
+    sj["emission_e_per_s"] = sl.launches.electrons_per_J * sl.power_W;
+    sj["tm_emission_fraction"] = weight_tm / sl.launches.electrons_per_J;
+    sources_json_.push_back(sj);
+  }
+  // The lit window's duty scales the rate (the light is on that fraction of the cycle).
+  sl.duty = sl.window.continuous() ? 1.0 : sl.window.duty;
+  return sl;
+}
+
+void ElectronRun::run_source(std::size_t s) {
+  const Source& src = m_.sources[s];
+  if (!wanted(rq_, src.name + " +") && !wanted(rq_, src.name + " -")) return;
+  const int ms = in_.planar.model->source_index(src.name);
+  const SourceLaunches sl = launch(s);
+  for (int sign : {1, -1}) {
+    ElectronMode mode{static_cast<int>(s), sign, src.name + (sign > 0 ? " +" : " -"), sign * cfg_.bias_V};
+    if (!wanted(rq_, mode.name)) continue;
+    ModeCurves c = fly_mode(sl, mode);
+    for (std::size_t iv = 0; iv < rq_.vtm_V.size(); ++iv) {
+      c.planar[iv] = in_.planar.model->rate_e_per_s(ms, sl.power_W, mode.bias_V, rq_.vtm_V[iv]);
+      rates_ << mode.name << ',' << src.name << ',' << mode.bias_V << ',' << rq_.vtm_V[iv] << ',' << fmt("%.10g", c.rate[iv]) << ',' << fmt("%.6g", c.err[iv])
+             << ',' << fmt("%.10g", c.planar[iv]) << '\n';
     }
-    pe::Launches L;
-    if (!sites.empty()) {
-      pe::LaunchOptions lo;
-      lo.electrons = electrons;
-      lo.seed = seed;
-      lo.stream = static_cast<std::uint32_t>(s);
-      lo.phases = phases;
-      lo.threads = rq.threads;
-      lo.locate_tolerance_m = 1e-7;  // the recorded points are float barycentrics: ~1e-10 m off their triangle
-      const auto tl = Clock::now();
-      L = pe::sample_launches(mesh, locator, sites, specs, lo);
-      launch_s += seconds_since(tl);
-      double weight_tm = 0;
-      for (const auto& site : sites) weight_tm += tm_marker[static_cast<std::size_t>(site.surface)] ? site.electrons_per_J : 0.0;
-      sj["emission_e_per_s"] = L.electrons_per_J * power;
-      sj["tm_emission_fraction"] = weight_tm / L.electrons_per_J;
-      sources_json.push_back(sj);
+    const std::size_t v0 = v0_;
+    modes_json_.push_back({{"mode", mode.name},
+                           {"source", src.name},
+                           {"bias_V", mode.bias_V},
+                           {"vtm_V", rq_.vtm_V[v0]},
+                           {"rate_e_per_s", c.rate[v0]},
+                           {"stderr_e_per_s", c.err[v0]},
+                           {"planar_field_couplings_rate_e_per_s", c.planar[v0]},
+                           {"counts_rate_e_per_s", c.plain[v0]},
+                           {"counts_stderr_e_per_s", c.plain_err[v0]},
+                           {"control_beta", {{"test_mass", c.beta[v0][0]}, {"housing", c.beta[v0][1]}}},
+                           {"variance_reduction", c.err[v0] > 0 ? (c.plain_err[v0] / c.err[v0]) * (c.plain_err[v0] / c.err[v0]) : 1.0},
+                           {"equilibria_V", zero_crossings(rq_.vtm_V, c.rate)},
+                           {"planar_equilibria_V", zero_crossings(rq_.vtm_V, c.planar)},
+                           {"fates", c.fate_rows}});
+    res_.modes.push_back(mode);
+    res_.rate_e_per_s.push_back(std::move(c.rate));
+    res_.stderr_e_per_s.push_back(std::move(c.err));
+    res_.planar_e_per_s.push_back(std::move(c.planar));
+  }
+}
+
+std::vector<Eigen::VectorXd> ElectronRun::potentials(const SourceLaunches& sl, const ElectronMode& mode, double vtm_V, pe::PlanarControl& control) const {
+  // The static electrodes, the injection sum and the TM's share of each.
+  const std::size_t nk = in_.field.conductors.size();
+  Eigen::VectorXd stat = Eigen::VectorXd::Zero(vf_.size()), inj = stat;
+  double tm_static = 0, tm_inj = 0;
+  for (std::size_t k = 1; k < nk; ++k) {
+    const std::string& role = in_.field.conductors[k].role;
+    const double V = role == "bias_pos" ? mode.bias_V : role == "bias_neg" ? -mode.bias_V : role == "injection" ? cfg_.injection_dc_V : 0.0;
+    if (V != 0) {
+      stat += V * vf_.basis[k];
+      tm_static += in_.kappa[k] * V;
     }
-    // The lit window's duty scales the rate (the light is on that fraction of the cycle).
-    const double duty = window.continuous() ? 1.0 : window.duty;
-    for (int sign : {1, -1}) {
-      ElectronMode mode{static_cast<int>(s), sign, src.name + (sign > 0 ? " +" : " -"), sign * cfg.bias_V};
-      if (!wanted(mode.name)) continue;
-      std::vector<double> rate(rq.vtm_V.size(), 0.0), err(rq.vtm_V.size(), 0.0), pl(rq.vtm_V.size(), 0.0);
-      std::vector<double> plain(rq.vtm_V.size(), 0.0), plain_err(rq.vtm_V.size(), 0.0);
-      std::vector<std::array<double, 2>> beta(rq.vtm_V.size(), {0.0, 0.0});
-      nlohmann::json fate_rows = nlohmann::json::array();
-      // The static electrodes, the injection sum and the TM's share of each.
-      Eigen::VectorXd stat = Eigen::VectorXd::Zero(nv), inj = stat;
-      double tm_static = 0, tm_inj = 0;
-      for (std::size_t k = 1; k < nk; ++k) {
-        const std::string& role = field.conductors[k].role;
-        const double V = role == "bias_pos" ? mode.bias_V : role == "bias_neg" ? -mode.bias_V : role == "injection" ? cfg.injection_dc_V : 0.0;
-        if (V != 0) {
-          stat += V * vbasis[k];
-          tm_static += kappa[k] * V;
-        }
-        if (role == "injection") {
-          inj += vbasis[k];
-          tm_inj += kappa[k];
-        }
-      }
-      // The planar model's escape per electron, the control variate (transport.hpp): each pair's
-      // housing surface at its electrode's potential.
-      const int channels = static_cast<int>(pairing.pairs.size());
-      pe::PlanarControl control;
-      if (cfg.electrons.planar_control && !sites.empty()) control = pe::PlanarControl(sites, specs, tm_marker, channels, phases);
-      auto electrode_V = [&](Electrode role, double a) {
-        return role == Electrode::bias_pos ? mode.bias_V : role == Electrode::bias_neg ? -mode.bias_V : role == Electrode::injection ? cfg.injection_dc_V + a : 0.0;
-      };
-      for (std::size_t iv = 0; iv < rq.vtm_V.size() && !sites.empty(); ++iv) {
-        throw_if_stopped();
-        const auto tp = Clock::now();
-        std::vector<Eigen::VectorXd> u(static_cast<std::size_t>(phases));
-        for (int j = 0; j < phases; ++j) {
-          const double ph = window.continuous() ? 2 * units::pi * (j + 0.5) / phases
-                                                : window.phase_deg * units::pi / 180 + 2 * units::pi * window.duty * (j + 0.5) / phases;
-          const double a = oscillates ? cfg.injection_amplitude_V * std::sin(ph) : 0.0;
-          const double tm_V = rq.vtm_V[iv] + tm_static + tm_inj * a;
-          u[static_cast<std::size_t>(j)] = tm_V * vbasis[0] + stat + a * inj;
-          if (cfg.electrons.planar_control)
-            for (int k = 0; k < channels; ++k)
-              control.barrier_eV(k, j) = tm_V - electrode_V(m.surfaces[static_cast<std::size_t>(pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
-        }
-        potential_s += seconds_since(tp);
-        const auto tf0 = Clock::now();
-        const pe::Landings land = pe::fly_launches(mesh, L, u, rq.threads, max_cells);
-        flight_s += seconds_since(tf0);
-        flights += L.size();
-        stuck += land.stuck;
-        cells += land.mean_cells * static_cast<double>(L.size());
-        max_time = std::max(max_time, land.max_time_s);
-        max_error = std::max(max_error, land.max_energy_error_eV);
-        const pe::RateEstimate r = pe::net_rate(L, sites, land, tm_marker, 32, cfg.electrons.planar_control ? &control : nullptr);
-        rate[iv] = duty * power * r.e_per_J;
-        err[iv] = duty * power * r.stderr_e_per_J;
-        plain[iv] = duty * power * r.plain_e_per_J;
-        plain_err[iv] = duty * power * r.plain_stderr_e_per_J;
-        beta[iv] = r.beta;
-        if (iv == v0) {
-          // Rows by emitting surface and, for the housing, by whether the site's triangle faces the
-          // TM (a pair of the planar model) or not (beyond the TM's footprint, grooves, port walls):
-          // the latter as surface + surfaces.
-          const std::size_t ns = m.surfaces.size();
-          std::vector<pe::EmissionSite> by_pairing = sites;
-          for (auto& site : by_pairing)
-            if (!tm_marker[static_cast<std::size_t>(site.surface)] && site.channel < 0) site.surface += static_cast<int>(ns);
-          const pe::FateMatrix fm = pe::fate_matrix(L, by_pairing, land, static_cast<int>(2 * ns), markers);
-          // Groups: the TM; housing triangles that face the TM, by role; housing triangles that face none.
-          std::map<std::string, std::vector<double>> groups;  // name -> counts
-          for (std::size_t e = 0; e < 2 * ns; ++e) {
-            const Surface& es = m.surfaces[e % ns];
-            const std::string g = es.body == Body::test_mass ? "test_mass"
-                                  : e < ns                   ? "housing " + std::string(to_string(es.electrode)) + " facing the TM"
-                                                             : std::string("housing facing no TM");
-            auto& row = groups[g];
-            row.resize(11, 0.0);
-            for (int mk = 0; mk <= markers; ++mk) {
-              const double n = static_cast<double>(fm.at(static_cast<int>(e), mk));
-              if (n == 0) continue;
-              row[0] += n;
-              if (mk == markers) row[10] += n;                                   // stuck
-              else if (mk >= field.space.surface_count) row[9] += n;             // through a port cap
-              else if (mk == static_cast<int>(e % ns)) row[2] += n;              // the same surface
-              else if (tm_marker[static_cast<std::size_t>(mk)]) row[1] += n;     // another TM surface
-              else if (!paired[static_cast<std::size_t>(mk)]) row[8] += n;       // a housing surface with no pair at all
-              else {
-                const Electrode r = m.surfaces[static_cast<std::size_t>(mk)].electrode;
-                const int ri = r == Electrode::bias_pos ? 0 : r == Electrode::bias_neg ? 1 : r == Electrode::injection ? 2 : r == Electrode::sensing ? 3 : 4;
-                row[static_cast<std::size_t>(3 + ri)] += n;
-              }
-            }
-          }
-          for (const auto& [g, row] : groups) {
-            if (row[0] == 0) continue;
-            fates << src.name << ',' << mode.name << ',' << mode.bias_V << ',' << rq.vtm_V[iv] << ',' << g << ',' << static_cast<long long>(row[0]);
-            md << "| " << mode.name << " | " << rq.vtm_V[iv] << " | " << g << " | " << static_cast<long long>(row[0]);
-            nlohmann::json fr = {{"emitted_from", g}, {"electrons", static_cast<long long>(row[0])}};
-            const char* names[] = {"to_test_mass", "to_same_surface", "to_bias_pos", "to_bias_neg", "to_injection", "to_sensing", "to_ground",
-                                   "to_unpaired_surfaces", "lost_port", "stuck"};
-            for (int c = 1; c < 11; ++c) {
-              const double f = row[static_cast<std::size_t>(c)] / row[0];
-              fates << ',' << fmt("%.6g", f);
-              md << " | " << fmt("%.2f %%", 100 * f);
-              fr[names[c - 1]] = f;
-            }
-            fates << '\n';
-            md << " |\n";
-            fate_rows.push_back(fr);
-          }
-          // A sample of trajectories of the first mode, at this potential.
-          if (res.modes.empty() && rq.trajectories > 0) {
-            electrostatics::FlightOptions fo;
-            fo.max_cells = max_cells;
-            for (long long i = 0; i < std::min<long long>(rq.trajectories, L.size()); ++i) {
-              std::vector<Eigen::Vector3d> path;
-              fo.path = &path;
-              const auto f = electrostatics::fly(mesh, u[static_cast<std::size_t>(L.phase[static_cast<std::size_t>(i)])], L.cell[static_cast<std::size_t>(i)],
-                                                 L.position_m[static_cast<std::size_t>(i)], L.velocity_m_per_s[static_cast<std::size_t>(i)], fo);
-              paths.push_back(std::move(path));
-              path_fate.push_back(f.landed ? f.marker : -1);
-              path_from.push_back(sites[static_cast<std::size_t>(L.site[static_cast<std::size_t>(i)])].surface);
-              path_energy.push_back(L.energy_eV[static_cast<std::size_t>(i)]);
-            }
-          }
-        }
-      }
-      for (std::size_t iv = 0; iv < rq.vtm_V.size(); ++iv) {
-        pl[iv] = planar.model->rate_e_per_s(ms, power, mode.bias_V, rq.vtm_V[iv]);
-        rates << mode.name << ',' << src.name << ',' << mode.bias_V << ',' << rq.vtm_V[iv] << ',' << fmt("%.10g", rate[iv]) << ',' << fmt("%.6g", err[iv])
-              << ',' << fmt("%.10g", pl[iv]) << '\n';
-      }
-      modes_json.push_back({{"mode", mode.name},
-                            {"source", src.name},
-                            {"bias_V", mode.bias_V},
-                            {"vtm_V", rq.vtm_V[v0]},
-                            {"rate_e_per_s", rate[v0]},
-                            {"stderr_e_per_s", err[v0]},
-                            {"planar_field_couplings_rate_e_per_s", pl[v0]},
-                            {"counts_rate_e_per_s", plain[v0]},
-                            {"counts_stderr_e_per_s", plain_err[v0]},
-                            {"control_beta", {{"test_mass", beta[v0][0]}, {"housing", beta[v0][1]}}},
-                            {"variance_reduction", err[v0] > 0 ? (plain_err[v0] / err[v0]) * (plain_err[v0] / err[v0]) : 1.0},
-                            {"equilibria_V", zero_crossings(rq.vtm_V, rate)},
-                            {"planar_equilibria_V", zero_crossings(rq.vtm_V, pl)},
-                            {"fates", fate_rows}});
-      res.modes.push_back(mode);
-      res.rate_e_per_s.push_back(rate);
-      res.stderr_e_per_s.push_back(err);
-      res.planar_e_per_s.push_back(pl);
+    if (role == "injection") {
+      inj += vf_.basis[k];
+      tm_inj += in_.kappa[k];
     }
   }
-  const double tracing_s = seconds_since(tf);
+  auto electrode_V = [&](Electrode role, double a) {
+    return role == Electrode::bias_pos ? mode.bias_V : role == Electrode::bias_neg ? -mode.bias_V : role == Electrode::injection ? cfg_.injection_dc_V + a : 0.0;
+  };
+  const int channels = static_cast<int>(in_.pairing.pairs.size());
+  std::vector<Eigen::VectorXd> u(static_cast<std::size_t>(sl.phases));
+  for (int j = 0; j < sl.phases; ++j) {
+    const double ph = sl.window.continuous() ? 2 * units::pi * (j + 0.5) / sl.phases
+                                             : sl.window.phase_deg * units::pi / 180 + 2 * units::pi * sl.window.duty * (j + 0.5) / sl.phases;
+    const double a = oscillates_ ? cfg_.injection_amplitude_V * std::sin(ph) : 0.0;
+    const double tm_V = vtm_V + tm_static + tm_inj * a;
+    u[static_cast<std::size_t>(j)] = tm_V * vf_.basis[0] + stat + a * inj;
+    if (cfg_.electrons.planar_control)
+      for (int k = 0; k < channels; ++k)
+        control.barrier_eV(k, j) = tm_V - electrode_V(m_.surfaces[static_cast<std::size_t>(in_.pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
+  }
+  return u;
+}
 
+ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& mode) {
+  const std::size_t nv = rq_.vtm_V.size();
+  ModeCurves c;
+  c.rate.assign(nv, 0.0), c.err.assign(nv, 0.0), c.planar.assign(nv, 0.0), c.plain.assign(nv, 0.0), c.plain_err.assign(nv, 0.0);
+  c.beta.assign(nv, {0.0, 0.0});
+  // The planar model's escape per electron, the control variate (transport.hpp): each pair's
+  // housing surface at its electrode's potential.
+  pe::PlanarControl control;
+  if (cfg_.electrons.planar_control && !sl.sites.empty())
+    control = pe::PlanarControl(sl.sites, sl.specs, tm_marker_, static_cast<int>(in_.pairing.pairs.size()), sl.phases);
+  const pe::Launches& L = sl.launches;
+  for (std::size_t iv = 0; iv < nv && !sl.sites.empty(); ++iv) {
+    throw_if_stopped();
+    const auto tp = Clock::now();
+    const std::vector<Eigen::VectorXd> u = potentials(sl, mode, rq_.vtm_V[iv], control);
+    potential_s_ += seconds_since(tp);
+    const auto tf0 = Clock::now();
+    const pe::Landings land = pe::fly_launches(vf_.mesh, L, u, rq_.threads, kMaxCells);
+    flight_s_ += seconds_since(tf0);
+    flights_ += L.size();
+    stuck_ += land.stuck;
+    cells_ += land.mean_cells * static_cast<double>(L.size());
+    max_time_ = std::max(max_time_, land.max_time_s);
+    max_error_ = std::max(max_error_, land.max_energy_error_eV);
+    const pe::RateEstimate r = pe::net_rate(L, sl.sites, land, tm_marker_, 32, cfg_.electrons.planar_control ? &control : nullptr);
+    const double scale = sl.duty * sl.power_W;
+    c.rate[iv] = scale * r.e_per_J;
+    c.err[iv] = scale * r.stderr_e_per_J;
+    c.plain[iv] = scale * r.plain_e_per_J;
+    c.plain_err[iv] = scale * r.plain_stderr_e_per_J;
+    c.beta[iv] = r.beta;
+    if (iv == v0_) {
+      c.fate_rows = fates_at_v0(sl, mode, land);
+      // A sample of trajectories of the first mode, at this potential.
+      if (res_.modes.empty() && rq_.trajectories > 0) sample_paths(sl, u);
+    }
+  }
+  return c;
+}
+
+nlohmann::json ElectronRun::fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land) {
+  // Rows by emitting surface and, for the housing, by whether the site's triangle faces the TM (a
+  // pair of the planar model) or not (beyond the TM's footprint, grooves, port walls): the latter
+  // as surface + surfaces.
+  const std::size_t ns = m_.surfaces.size();
+  const int surface_count = in_.field.space.surface_count;
+  std::vector<pe::EmissionSite> by_pairing = sl.sites;
+  for (auto& site : by_pairing)
+    if (!tm_marker_[static_cast<std::size_t>(site.surface)] && site.channel < 0) site.surface += static_cast<int>(ns);
+  const pe::FateMatrix fm = pe::fate_matrix(sl.launches, by_pairing, land, static_cast<int>(2 * ns), markers_);
+  // Groups: the TM; housing triangles that face the TM, by role; housing triangles that face none.
+  std::map<std::string, std::vector<double>> groups;  // name -> counts
+  for (std::size_t e = 0; e < 2 * ns; ++e) {
+    const Surface& es = m_.surfaces[e % ns];
+    const std::string g = es.body == Body::test_mass ? "test_mass"
+                          : e < ns                   ? "housing " + std::string(to_string(es.electrode)) + " facing the TM"
+                                                     : std::string("housing facing no TM");
+    auto& row = groups[g];
+    row.resize(11, 0.0);
+    for (int mk = 0; mk <= markers_; ++mk) {
+      const double n = static_cast<double>(fm.at(static_cast<int>(e), mk));
+      if (n == 0) continue;
+      row[0] += n;
+      if (mk == markers_) row[10] += n;                                   // stuck
+      else if (mk >= surface_count) row[9] += n;                          // through a port cap
+      else if (mk == static_cast<int>(e % ns)) row[2] += n;               // the same surface
+      else if (tm_marker_[static_cast<std::size_t>(mk)]) row[1] += n;     // another TM surface
+      else if (!paired_[static_cast<std::size_t>(mk)]) row[8] += n;       // a housing surface with no pair at all
+      else {
+        const Electrode r = m_.surfaces[static_cast<std::size_t>(mk)].electrode;
+        const int ri = r == Electrode::bias_pos ? 0 : r == Electrode::bias_neg ? 1 : r == Electrode::injection ? 2 : r == Electrode::sensing ? 3 : 4;
+        row[static_cast<std::size_t>(3 + ri)] += n;
+      }
+    }
+  }
+  const std::string& source = m_.sources[static_cast<std::size_t>(mode.source)].name;
+  const double vtm = rq_.vtm_V[v0_];
+  nlohmann::json rows = nlohmann::json::array();
+  for (const auto& [g, row] : groups) {
+    if (row[0] == 0) continue;
+    fates_ << source << ',' << mode.name << ',' << mode.bias_V << ',' << vtm << ',' << g << ',' << static_cast<long long>(row[0]);
+    md_ << "| " << mode.name << " | " << vtm << " | " << g << " | " << static_cast<long long>(row[0]);
+    nlohmann::json fr = {{"emitted_from", g}, {"electrons", static_cast<long long>(row[0])}};
+    const char* names[] = {"to_test_mass", "to_same_surface", "to_bias_pos", "to_bias_neg", "to_injection", "to_sensing", "to_ground",
+                           "to_unpaired_surfaces", "lost_port", "stuck"};
+    for (int c = 1; c < 11; ++c) {
+      const double f = row[static_cast<std::size_t>(c)] / row[0];
+      fates_ << ',' << fmt("%.6g", f);
+      md_ << " | " << fmt("%.2f %%", 100 * f);
+      fr[names[c - 1]] = f;
+    }
+    fates_ << '\n';
+    md_ << " |\n";
+    rows.push_back(fr);
+  }
+  return rows;
+}
+
+void ElectronRun::sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u) {
+  const pe::Launches& L = sl.launches;
+  electrostatics::FlightOptions fo;
+  fo.max_cells = kMaxCells;
+  for (long long i = 0; i < std::min<long long>(rq_.trajectories, L.size()); ++i) {
+    const auto k = static_cast<std::size_t>(i);
+    std::vector<Eigen::Vector3d> path;
+    fo.path = &path;
+    const auto f = electrostatics::fly(vf_.mesh, u[static_cast<std::size_t>(L.phase[k])], L.cell[k], L.position_m[k], L.velocity_m_per_s[k], fo);
+    paths_.push_back(std::move(path));
+    path_fate_.push_back(f.landed ? f.marker : -1);
+    path_from_.push_back(sl.sites[static_cast<std::size_t>(L.site[k])].surface);
+    path_energy_.push_back(L.energy_eV[k]);
+  }
+}
+
+nlohmann::json ElectronRun::sign_rule() const {
   // The sign rule of the LPF ground tests: lighting the housing charges the TM negative for any
   // bias. Per source that lights mostly the housing (more of its light absorbed there than on the
   // TM: the light decides, not the yields' share of its photoelectrons): both modes' rates below
   // zero by more than 3 standard errors.
+  const std::size_t v0 = v0_;
   nlohmann::json rule = nlohmann::json::array();
-  for (const nlohmann::json& sj : sources_json) {
-    const auto* ts = table.find_source(sj["source"].get<std::string>());
+  for (const nlohmann::json& sj : sources_json_) {
+    const auto* ts = in_.table.find_source(sj["source"].get<std::string>());
     if (!ts || !(ts->housing_absorbed > ts->test_mass_absorbed)) continue;
     // Both bias signs of the source (a source of which one mode was asked for gives no verdict).
-    std::size_t a = res.modes.size(), b = res.modes.size(), s = 0;
-    for (std::size_t k = 0; k < res.modes.size(); ++k) {
-      if (m.sources[static_cast<std::size_t>(res.modes[k].source)].name != sj["source"].get<std::string>()) continue;
-      s = static_cast<std::size_t>(res.modes[k].source);
-      (res.modes[k].bias_sign > 0 ? a : b) = k;
+    std::size_t a = res_.modes.size(), b = res_.modes.size(), s = 0;
+    for (std::size_t k = 0; k < res_.modes.size(); ++k) {
+      if (m_.sources[static_cast<std::size_t>(res_.modes[k].source)].name != sj["source"].get<std::string>()) continue;
+      s = static_cast<std::size_t>(res_.modes[k].source);
+      (res_.modes[k].bias_sign > 0 ? a : b) = k;
     }
-    if (a == res.modes.size() || b == res.modes.size()) continue;
-    auto negative = [&](std::size_t k) { return res.rate_e_per_s[k][v0] < -3 * res.stderr_e_per_s[k][v0]; };
-    auto planar_negative = [&](std::size_t k) { return res.planar_e_per_s[k][v0] < 0; };
-    rule.push_back({{"source", m.sources[s].name},
+    if (a == res_.modes.size() || b == res_.modes.size()) continue;
+    auto negative = [&](std::size_t k) { return res_.rate_e_per_s[k][v0] < -3 * res_.stderr_e_per_s[k][v0]; };
+    auto planar_negative = [&](std::size_t k) { return res_.planar_e_per_s[k][v0] < 0; };
+    rule.push_back({{"source", m_.sources[s].name},
                     {"tm_emission_fraction", sj["tm_emission_fraction"]},
                     {"tm_absorbed", ts->test_mass_absorbed},
                     {"housing_absorbed", ts->housing_absorbed},
-                    {"quantum_yield", {{"test_mass", cfg.test_mass.quantum_yield}, {"housing", cfg.housing.quantum_yield}}},
-                    {"vtm_V", rq.vtm_V[v0]},
-                    {"bias_V", {res.modes[a].bias_V, res.modes[b].bias_V}},
+                    {"quantum_yield", {{"test_mass", cfg_.test_mass.quantum_yield}, {"housing", cfg_.housing.quantum_yield}}},
+                    {"vtm_V", rq_.vtm_V[v0]},
+                    {"bias_V", {res_.modes[a].bias_V, res_.modes[b].bias_V}},
                     {"field_holds", negative(a) && negative(b)},
                     {"planar_holds", planar_negative(a) && planar_negative(b)}});
   }
+  return rule;
+}
 
-  const double period = 1.0 / cfg.electrons.drive_frequency_Hz;
-  res.summary = {
+ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double tracing_s, Clock::time_point t0) {
+  const double period = 1.0 / cfg_.electrons.drive_frequency_Hz;
+  res_.summary = {
       {"schema", "photocharge.electrons/1"},
-      {"electrons_per_source", electrons},
-      {"seed", seed},
-      {"control", cfg.electrons.planar_control ? "planar" : "none"},
-      {"vtm_V", rq.vtm_V},
-      {"modes", modes_json},
-      {"sources", sources_json},
-      {"sign_rule", {{"statement", "lighting the housing charges the TM negative for any bias (LPF ground tests)"}, {"sources", rule}}},
+      {"electrons_per_source", in_.electrons},
+      {"seed", in_.seed},
+      {"control", cfg_.electrons.planar_control ? "planar" : "none"},
+      {"vtm_V", rq_.vtm_V},
+      {"modes", modes_json_},
+      {"sources", sources_json_},
+      {"sign_rule", {{"statement", "lighting the housing charges the TM negative for any bias (LPF ground tests)"}, {"sources", sign_rule()}}},
       {"transit",
-       {{"longest_flight_s", max_time},
+       {{"longest_flight_s", max_time_},
         {"drive_period_s", period},
-        {"ratio", max_time / period},
-        {"static_field_assumption", max_time < 0.01 * period ? "holds (the longest flight is under 1 % of the drive period)"
-                                                             : "questionable (a flight lasts 1 % of the drive period or more)"}}},
-      {"energy", {{"max_error_eV", max_error}, {"bound", "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
-      {"stuck", stuck},
-      {"flights", flights},
+        {"ratio", max_time_ / period},
+        {"static_field_assumption", max_time_ < 0.01 * period ? "holds (the longest flight is under 1 % of the drive period)"
+                                                              : "questionable (a flight lasts 1 % of the drive period or more)"}}},
+      {"energy", {{"max_error_eV", max_error_}, {"bound", "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
+      {"stuck", stuck_},
+      {"flights", flights_},
       {"timings_s",
        {{"trace", trace_s},
         {"mesh_walk_setup", setup_s},
-        {"sites", sites_s},
-        {"launches", launch_s},
-        {"potentials", potential_s},
-        {"flights", flight_s},
+        {"sites", sites_s_},
+        {"launches", launch_s_},
+        {"potentials", potential_s_},
+        {"flights", flight_s_},
         {"electrons_total", tracing_s},
         {"total", seconds_since(t0)}}},
-      {"mean_tetrahedra_per_flight", flights ? cells / static_cast<double>(flights) : 0.0},
-      {"electrons_per_s", flight_s > 0 ? static_cast<double>(flights) / flight_s : 0.0},
+      {"mean_tetrahedra_per_flight", flights_ ? cells_ / static_cast<double>(flights_) : 0.0},
+      {"electrons_per_s", flight_s_ > 0 ? static_cast<double>(flights_) / flight_s_ : 0.0},
       {"method",
        "sites: every absorption of the rerun trace, weighted by power x yield / photon energy; launches once per source (Philox, counter = electron, "
        "stream = source): site by weight, energy from energy_distribution on [0, E_max], direction from angular_distribution; flights exact in the "
@@ -606,25 +744,43 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
        "control variate ([electrons] control; its mean in closed form; counts_rate_e_per_s is the counts alone), batch means over 32 batches"},
       {"provenance",
        {{"version", photocharge::version},
-        {"absorption", rq.absorption},
-        {"field", rq.field},
-        {"emission", rq.config},
-        {"sensor", sensor_path},
-        {"mesh_sha256", sensor.mesh_sha256},
-        {"absorption_sha256", io::absorption_fingerprint(table)},
-        {"emission_sha256", io::emission_fingerprint(config)},
-        {"field_sha256", io::field_fingerprint(rq.field)},
-        {"threads", rq.threads}}}};
-  io::require_finite(res.summary, "the electrons' summary");
-  for (const auto& row : res.rate_e_per_s)
+        {"absorption", rq_.absorption},
+        {"field", rq_.field},
+        {"emission", rq_.config},
+        {"sensor", in_.sensor_path},
+        {"mesh_sha256", in_.sensor.mesh_sha256},
+        {"absorption_sha256", io::absorption_fingerprint(in_.table)},
+        {"emission_sha256", io::emission_fingerprint(in_.config)},
+        {"field_sha256", io::field_fingerprint(rq_.field)},
+        {"threads", rq_.threads}}}};
+  io::require_finite(res_.summary, "the electrons' summary");
+  for (const auto& row : res_.rate_e_per_s)
     for (double v : row)
       if (!std::isfinite(v)) throw std::runtime_error("a traced rate is not finite");
-  res.rates_csv = rates.str();
-  res.fates_csv = fates.str();
-  res.fates_md = "# Photoelectron fates at V_TM = " + fmt("%g", rq.vtm_V[v0]) + " V\n\nFractions of the electrons emitted by each group (" +
-                 std::to_string(electrons) + " per source, seed " + std::to_string(seed) + ").\n\n" + md.str();
-  res.trajectories_vtp = vtp(paths, path_fate, path_from, path_energy);
-  return res;
+  res_.rates_csv = rates_.str();
+  res_.fates_csv = fates_.str();
+  res_.fates_md = "# Photoelectron fates at V_TM = " + fmt("%g", rq_.vtm_V[v0_]) + " V\n\nFractions of the electrons emitted by each group (" +
+                  std::to_string(in_.electrons) + " per source, seed " + std::to_string(in_.seed) + ").\n\n" + md_.str();
+  res_.trajectories_vtp = vtp(paths_, path_fate_, path_from_, path_energy_);
+  return std::move(res_);
+}
+
+}  // namespace
+
+ElectronsResult trace_electrons(const ElectronsRequest& rq) {
+  const auto t0 = Clock::now();
+  check_request(rq);
+  const ElectronInputs in = read_inputs(rq);
+  const auto tt = Clock::now();
+  const SiteTrace st = site_trace(rq, in);
+  const double trace_s = seconds_since(tt);
+  throw_if_stopped();
+  const auto tf = Clock::now();
+  const VertexField vf(in.field);
+  const double setup_s = seconds_since(tf);
+  ElectronRun run(rq, in, st.result(), st.prefix, vf);
+  for (std::size_t s = 0; s < in.sensor.model.sources.size(); ++s) run.run_source(s);
+  return run.finish(trace_s, setup_s, seconds_since(tf), t0);
 }
 
 void write_electrons(const std::string& dir, const ElectronsResult& r, bool figure) {
