@@ -6,6 +6,7 @@
 
 #include <Eigen/Dense>
 
+#include "photocharge/common/error.hpp"
 #include "photocharge/electrostatics/field.hpp"
 
 namespace photocharge::electrostatics {
@@ -114,6 +115,36 @@ Eigen::Vector3d FieldEvaluator::field(const Eigen::VectorXd& u, const Eigen::Vec
     grad += 4 * u[cell[static_cast<std::size_t>(4 + e)]] * (l[i] * g.row(j) + l[j] * g.row(i)).transpose();
   }
   return -grad;
+}
+
+FieldSpace vertex_space(const FieldSpace& s, std::vector<int>& vertex_node) {
+  std::vector<int> index(s.nodes_m.size(), -1);
+  for (const auto& c : s.cells)
+    for (int k = 0; k < 4; ++k) index[static_cast<std::size_t>(c[static_cast<std::size_t>(k)])] = 0;
+  vertex_node.clear();
+  FieldSpace v;
+  v.order = 1;
+  v.surface_count = s.surface_count;
+  for (std::size_t i = 0; i < index.size(); ++i)
+    if (index[i] == 0) {
+      index[i] = static_cast<int>(vertex_node.size());
+      vertex_node.push_back(static_cast<int>(i));
+      v.nodes_m.push_back(s.nodes_m[i]);
+    }
+  v.cells.resize(s.cells.size());
+  for (std::size_t c = 0; c < s.cells.size(); ++c) {
+    v.cells[c].fill(-1);
+    for (int k = 0; k < 4; ++k) v.cells[c][static_cast<std::size_t>(k)] = index[static_cast<std::size_t>(s.cells[c][static_cast<std::size_t>(k)])];
+  }
+  v.faces.resize(s.faces.size());
+  for (std::size_t f = 0; f < s.faces.size(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int n = index[static_cast<std::size_t>(s.faces[f][static_cast<std::size_t>(k)])];
+      if (n < 0) throw InputError("a boundary face names a node that is no cell's corner");
+      v.faces[f][static_cast<std::size_t>(k)] = n;
+    }
+  v.face_marker = s.face_marker;
+  return v;
 }
 
 }  // namespace photocharge::electrostatics

@@ -14,7 +14,7 @@
 #include "photocharge/electrostatics/field.hpp"
 #include "photocharge/emission/model.hpp"
 #include "photocharge/emission/switching.hpp"
-#include "photocharge/photoelectrons/transport.hpp"
+#include "photocharge/photoelectrons/ensemble.hpp"
 #include "photocharge/operations/operations.hpp"
 
 namespace photocharge::test {
@@ -52,7 +52,7 @@ struct PlateGap {
   PlateGap& operator=(const PlateGap&) = delete;
   SensorModel m;
   FieldResult r;
-  electrostatics::FlightMesh fm;
+  photoelectrons::FlightMesh fm;
   pe::FaceLocator loc;
 };
 
@@ -116,7 +116,7 @@ TEST(Electrons, ConcentricSpheresObeyEnergyAndAngularMomentum) {
   const auto boundary = electrostatics::gap_boundary(m, b - a);
   const auto mesh = operations::mesh_gap(boundary, 0.0015, 0.0015);
   const FieldResult r = electrostatics::solve_field_basis(m, mesh, 1, 0);
-  const electrostatics::FlightMesh fm(r.space);
+  const photoelectrons::FlightMesh fm(r.space);
   const pe::FaceLocator loc(r.space);
   std::vector<pe::EmissionSite> sites;
   double r0 = 0;
@@ -234,7 +234,7 @@ TEST(Electrons, SameSeedSameNumbersForAnyThreadCount) {
   }
 }
 
-// The planar control variate (transport.hpp PlanarControl). Where every electron's fate is the
+// The planar control variate (photoelectrons/ensemble.hpp PlanarControl). Where every electron's fate is the
 // planar one (the normal law from the middle of wide plates: an electron crosses iff eps > B) the
 // regression coefficient is 1 and the estimate is the control's closed-form mean, the escape
 // fraction F(B), to rounding, with no error left. On plates with fringes (an 8 mm electrode, its

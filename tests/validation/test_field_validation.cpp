@@ -11,7 +11,7 @@
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/electrostatics/capacitance.hpp"
-#include "photocharge/electrostatics/electron_flight.hpp"
+#include "photocharge/photoelectrons/flight.hpp"
 #include "photocharge/electrostatics/field.hpp"
 #include "photocharge/operations/operations.hpp"
 
@@ -168,7 +168,7 @@ TEST(Field, ElectronFlightsInAUniformFieldAreProjectiles) {
   const double d = 0.002;
   const SensorModel m = guarded_plates(d);
   const FieldResult r = basis(m, d, 0.002, 1, 0.0005);
-  const electrostatics::FlightMesh fm(r.space);
+  const photoelectrons::FlightMesh fm(r.space);
   const Eigen::Vector3d x0(0.0003, -0.0002, 0.002);
   int face = -1;
   for (std::size_t f = 0; f < r.space.faces.size() && face < 0; ++f) {
@@ -188,7 +188,7 @@ TEST(Field, ElectronFlightsInAUniformFieldAreProjectiles) {
   const Eigen::Vector3d v0(speed * std::sin(th), 0, speed * std::cos(th));
   for (const double volts : {-2.0, 2.0}) {
     const Eigen::VectorXd u = volts * r.basis[1];
-    const auto f = electrostatics::fly(fm, u, fm.face_cell(face), x0, v0);
+    const auto f = photoelectrons::fly(fm, u, fm.face_cell(face), x0, v0);
     ASSERT_TRUE(f.landed) << volts;
     const double acc = e * volts / (me * d);  // along +z towards a positive electrode
     EXPECT_LE(std::abs(f.energy_error_J), 1e-9 * e) << volts;

@@ -340,7 +340,7 @@ SiteTrace site_trace(const ElectronsRequest& rq, const ElectronInputs& in) {
 struct VertexField {
   std::vector<int> vertex_node;
   const electrostatics::FieldSpace space;
-  const electrostatics::FlightMesh mesh;
+  const photoelectrons::FlightMesh mesh;
   const pe::FaceLocator locator;
   std::vector<Eigen::VectorXd> basis;
   explicit VertexField(const io::LoadedField& f)
@@ -563,7 +563,7 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
   ModeCurves c;
   c.rate.assign(nv, 0.0), c.err.assign(nv, 0.0), c.planar.assign(nv, 0.0), c.plain.assign(nv, 0.0), c.plain_err.assign(nv, 0.0);
   c.beta.assign(nv, {0.0, 0.0});
-  // The planar model's escape per electron, the control variate (transport.hpp): each pair's
+  // The planar model's escape per electron, the control variate (photoelectrons/ensemble.hpp): each pair's
   // housing surface at its electrode's potential.
   pe::PlanarControl control;
   if (cfg_.electrons.planar_control && !sl.sites.empty())
@@ -658,13 +658,13 @@ nlohmann::json ElectronRun::fates_at_v0(const SourceLaunches& sl, const Electron
 
 void ElectronRun::sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u) {
   const pe::Launches& L = sl.launches;
-  electrostatics::FlightOptions fo;
+  photoelectrons::FlightOptions fo;
   fo.max_cells = kMaxCells;
   for (long long i = 0; i < std::min<long long>(rq_.trajectories, L.size()); ++i) {
     const auto k = static_cast<std::size_t>(i);
     std::vector<Eigen::Vector3d> path;
     fo.path = &path;
-    const auto f = electrostatics::fly(vf_.mesh, u[static_cast<std::size_t>(L.phase[k])], L.cell[k], L.position_m[k], L.velocity_m_per_s[k], fo);
+    const auto f = photoelectrons::fly(vf_.mesh, u[static_cast<std::size_t>(L.phase[k])], L.cell[k], L.position_m[k], L.velocity_m_per_s[k], fo);
     paths_.push_back(std::move(path));
     path_fate_.push_back(f.landed ? f.marker : -1);
     path_from_.push_back(sl.sites[static_cast<std::size_t>(L.site[k])].surface);

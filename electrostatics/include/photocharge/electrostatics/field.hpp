@@ -167,4 +167,9 @@ class FieldEvaluator {
   std::vector<Eigen::Matrix4d> inverse_;  // barycentric coordinates = inverse * (x, y, z, 1)
 };
 
+/// The P1 space of a space's vertices (the corners of its cells), renumbered 0.. in order, with
+/// its boundary faces and markers: what flights read, a P2 field's midpoint nodes dropped.
+/// `vertex_node` gets, per new vertex, its node in `space`.
+FieldSpace vertex_space(const FieldSpace& space, std::vector<int>& vertex_node);
+
 }  // namespace photocharge::electrostatics

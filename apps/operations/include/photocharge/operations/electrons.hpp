@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "photocharge/emission/model.hpp"
-#include "photocharge/photoelectrons/transport.hpp"
+#include "photocharge/photoelectrons/ensemble.hpp"
 #include "photocharge/raytrace/tracer.hpp"
 
 namespace photocharge::operations {

@@ -15,7 +15,9 @@
 
 #include "photocharge/electrostatics/field.hpp"
 
-namespace photocharge::electrostatics {
+namespace photocharge::photoelectrons {
+
+using electrostatics::FieldSpace;
 
 struct Flight {
   bool landed = false;          ///< false: stopped after max_cells tetrahedra
@@ -28,11 +30,6 @@ struct Flight {
   double energy_error_J = 0;    ///< kinetic_J - (initial kinetic + q (phi(start) - phi(end)))
   long long cells = 0;          ///< tetrahedra crossed
 };
-
-/// The P1 space of a space's vertices (the corners of its cells), renumbered 0.. in order, with
-/// its boundary faces and markers: what flights read, a P2 field's midpoint nodes dropped.
-/// `vertex_node` gets, per new vertex, its node in `space`.
-FieldSpace vertex_space(const FieldSpace& space, std::vector<int>& vertex_node);
 
 /// The tetrahedra's face neighbours and the boundary faces' cells, built once for a space. The
 /// mesh keeps its own copy of the cells, packed (inverse vertex matrix, neighbours, vertices in
@@ -78,4 +75,4 @@ struct FlightOptions {
 Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, int cell, const Eigen::Vector3d& x0, const Eigen::Vector3d& v0,
            const FlightOptions& options = {});
 
-}  // namespace photocharge::electrostatics
+}  // namespace photocharge::photoelectrons

@@ -10,7 +10,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "photocharge/electrostatics/electron_flight.hpp"
+#include "photocharge/photoelectrons/flight.hpp"
 #include "photocharge/emission/escape.hpp"
 
 namespace photocharge::photoelectrons {
@@ -68,7 +68,7 @@ struct Launches {
 
 /// Throws InputError when there are no sites, a weight or E_max is not positive and finite, a spec
 /// index is out of range, or a site lies on no boundary face of its surface.
-Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
+Launches sample_launches(const photoelectrons::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
                          const std::vector<emission::EscapeSpec>& specs, const LaunchOptions& options);
 
 /// Where the electrons landed: the boundary marker per electron, -1 when a flight stopped after
@@ -82,7 +82,7 @@ struct Landings {
 };
 
 /// Flies every launch through the nodal potential phase_potential_V[launch.phase[i]].
-Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& launches, const std::vector<Eigen::VectorXd>& phase_potential_V,
+Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& launches, const std::vector<Eigen::VectorXd>& phase_potential_V,
                       int threads, long long max_cells = 100000);
 
 /// The planar model as two control variates of the net rate (docs/physics.md "Photoelectrons

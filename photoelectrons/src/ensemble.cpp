@@ -1,5 +1,5 @@
-// Photoelectron launches, flights and tallies (transport.hpp).
-#include "photocharge/photoelectrons/transport.hpp"
+// Photoelectron launches, flights and tallies (ensemble.hpp).
+#include "photocharge/photoelectrons/ensemble.hpp"
 
 #include <Random123/philox.h>
 #include <tbb/blocked_range.h>
@@ -175,7 +175,7 @@ int FaceLocator::locate(const Eigen::Vector3d& p, int marker, double tolerance_m
   return best;
 }
 
-Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
+Launches sample_launches(const photoelectrons::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
                          const std::vector<emission::EscapeSpec>& specs, const LaunchOptions& o) {
   if (sites.empty()) throw InputError("no emission sites: no light is absorbed where electrons can leave");
   if (o.electrons < 1 || o.electrons > 2000000000LL) throw InputError("the number of electrons must be in [1, 2e9]");
@@ -275,7 +275,7 @@ Launches sample_launches(const electrostatics::FlightMesh& mesh, const FaceLocat
   return L;
 }
 
-Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& L, const std::vector<Eigen::VectorXd>& u, int threads, long long max_cells) {
+Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L, const std::vector<Eigen::VectorXd>& u, int threads, long long max_cells) {
   for (int p : L.phase)
     if (p < 0 || static_cast<std::size_t>(p) >= u.size()) throw InputError("a launch's drive phase has no potential");
   Landings out;
@@ -285,7 +285,7 @@ Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& L,
     long long stuck = 0, cells = 0;
     double time = 0, error = 0;
   };
-  electrostatics::FlightOptions fo;
+  photoelectrons::FlightOptions fo;
   fo.max_cells = max_cells;
   tbb::task_arena arena(thread_count(threads));
   Sum total;
@@ -295,7 +295,7 @@ Landings fly_launches(const electrostatics::FlightMesh& mesh, const Launches& L,
         [&](const tbb::blocked_range<std::size_t>& r, Sum s) {
           for (std::size_t j = r.begin(); j < r.end(); ++j) {
             const std::size_t i = L.flight_order.size() == n ? static_cast<std::size_t>(L.flight_order[j]) : j;
-            const auto f = electrostatics::fly(mesh, u[static_cast<std::size_t>(L.phase[i])], L.cell[i], L.position_m[i], L.velocity_m_per_s[i], fo);
+            const auto f = photoelectrons::fly(mesh, u[static_cast<std::size_t>(L.phase[i])], L.cell[i], L.position_m[i], L.velocity_m_per_s[i], fo);
             s.cells += f.cells;
             if (!f.landed) {
               ++s.stuck;
