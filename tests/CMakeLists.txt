@@ -87,6 +87,11 @@ endforeach()
 add_test(NAME Plots.FiguresOnATemplateEqualNewFigures
          COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/plots/check_templates.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR})
 set_tests_properties(Plots.FiguresOnATemplateEqualNewFigures PROPERTIES LABELS e2e)
+# The default sensor's unfolded maps: every text at least 8 pt at the figure's size, no two names
+# on a map overlapping.
+add_test(NAME Plots.TheMapsTextsAreAtLeast8PtAndTheirNamesDoNotOverlap
+         COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/plots/check_label_sizes.py $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR})
+set_tests_properties(Plots.TheMapsTextsAreAtLeast8PtAndTheirNamesDoNotOverlap PROPERTIES LABELS e2e)
 # The 3-D view in headless Chromium (screenshots in Testing/artefacts/view).
 add_test(NAME Web.TheViewLoadsOfflineShowsTheBrightestFaceAndNamesItOnHover
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/web/check_view.sh $<TARGET_FILE:photocharge> ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/Testing/artefacts/view)

@@ -198,18 +198,25 @@ def illumination_maps(mdir=None):
             im = ax.imshow(np.zeros((p["nv"], p["nu"])), origin="lower", extent=ext, cmap=cmap, interpolation="nearest")
             images.append((im, p))
             ax.add_patch(Rectangle((ext[0], ext[2]), ext[1] - ext[0], ext[3] - ext[2], fill=False, lw=0.6, ec="0.4"))
-            ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=6.5, color="0.15", path_effects=halo)
+            ax.text(ext[0] + 1.0, ext[3] - 1.0, p["name"], ha="left", va="top", fontsize=8, color="0.15", path_effects=halo)
             lo = [min(lo[0], ext[0]), min(lo[1], ext[2])]
             hi = [max(hi[0], ext[1]), max(hi[1], ext[3])]
         segs = []
+        extent = {}  # (surface, panel) -> its outline's width and height (mm)
         for o in meta["outlines"]:
             if panels[o["panel"]]["sheet"] == sh:
                 segs += [((a, b), (c, dd)) for a, b, c, dd in o["segments"]]
+                if o["segments"]:
+                    us = [x for a, b, c, dd in o["segments"] for x in (a, c)]
+                    vs = [y for a, b, c, dd in o["segments"] for y in (b, dd)]
+                    extent[(o["surface"], o["panel"])] = (max(us) - min(us), max(vs) - min(vs))
         ax.add_collection(LineCollection(segs, colors="0.45", linewidths=0.3))
         for lab in meta["labels"]:
             if panels[lab["panel"]]["sheet"] == sh and lab["electrode"] not in ("", "ground"):
-                ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=4.5, color="k",
-                        path_effects=halo)
+                # 8 pt, along the electrode's longer side (a tall, narrow electrode's name upright).
+                w, hgt = extent.get((lab["surface"], lab["panel"]), (1.0, 0.0))
+                ax.text(lab["u_mm"], lab["v_mm"], lab["surface"], ha="center", va="center", fontsize=8, color="k",
+                        rotation=90 if hgt > 1.5 * w else 0, path_effects=halo)
         ax.set_xlim(lo[0] - 2, hi[0] + 2)
         ax.set_ylim(lo[1] - 2, hi[1] + 5)
         ax.set_aspect("equal")
@@ -237,7 +244,7 @@ def illumination_maps(mdir=None):
                 # A ring around the axis' spot (the spot itself stays visible), the label beside it.
                 spots += ax.plot(sp["u_mm"], sp["v_mm"], "o", ms=16, mfc="none", mec="red", mew=1.0)
                 spots.append(ax.annotate(sp["source"] + " axis", (sp["u_mm"], sp["v_mm"]), xytext=(10, 10),
-                                         textcoords="offset points", color="red", fontsize=7, path_effects=halo))
+                                         textcoords="offset points", color="red", fontsize=8, path_effects=halo))
         for scale in ("log", "linear"):
             norm = LogNorm(vmin=vmax * 1e-5, vmax=vmax) if scale == "log" else Normalize(0, vmax)
             for im, p in images:
