@@ -2,6 +2,8 @@
 // and the report's numbers must be the stage files' numbers.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -685,9 +687,20 @@ TEST(CliRun, ACombinedModeWithinItsErrorsOfASingleOneIsReportedAsATie) {
   test::write_text(dir / "study.toml", std::string("[emission]\nconfig = \"em.toml\"\n") +
                                            "[trace]\nphotons = 20000\nseed = 2\n[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\n"
                                            "photoemission = [\"sensor-normal\"]\n"
-                                           "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n");
+                                           "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n"
+                                           "[[sweep]]\nparameter = \"emission.electrodes.bias_V\"\nvalues = [1.0]\n");
   const auto r = test::run("run study.toml --out res", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
+  // sweep.csv names the point's tied modes (the one not chosen of led_eh and eh_pair at -1 V).
+  const auto rows = test::lines(test::read_text(dir / "res/sweep/sweep.csv"));
+  ASSERT_EQ(rows.size(), 2u);
+  const auto head = test::split(rows[0], ','), row = test::split(rows[1], ',');
+  const auto col = std::find(head.begin(), head.end(), "field.discharging_tied_with");
+  ASSERT_NE(col, head.end()) << rows[0];
+  const std::string tied = row[static_cast<std::size_t>(col - head.begin())];
+  EXPECT_TRUE(tied == "eh_pair -1 V" || tied == "led_eh -1 V") << tied;
+  const auto cc = std::find(head.begin(), head.end(), "field.charging_tied_with");
+  ASSERT_NE(cc, head.end());
   for (const char* f : {"plant.json", "plant-field.json"}) {
     int pair = 0;
     const json plant = json::parse(test::read_text(dir / "res" / f));

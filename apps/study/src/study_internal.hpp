@@ -211,6 +211,9 @@ struct PipelineOut {
     /// The switching principle's choices that are ties: another mode within 3 combined standard
     /// errors of the chosen one's rate (one sentence each, "" where the choice is clear).
     std::string charging_tie, discharging_tie;
+    /// The same ties as sweep.csv names them: the modes tied with the choice, "<source> <bias> V"
+    /// each, ';'-separated ("" where the choice is clear).
+    std::string charging_tied_modes, discharging_tied_modes;
   } field;
 };
 

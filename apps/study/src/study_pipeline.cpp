@@ -646,8 +646,10 @@ void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
   };
   ft.rho_pos_stderr_mV_per_s = rho_error(ft.plant.positive_mode);
   ft.rho_neg_stderr_mV_per_s = rho_error(ft.plant.negative_mode);
-  // A choice within 3 combined standard errors of another mode pushing the same way is a tie.
-  auto tie = [&](int chosen) {
+  // A choice within 3 combined standard errors of another mode pushing the same way is a tie: a
+  // sentence for the report and the tied modes' names for sweep.csv.
+  auto tie = [&](int chosen, std::string& tied) {
+    tied.clear();
     if (chosen < 0) return std::string();
     const auto& a = ft.plant.modes[static_cast<std::size_t>(chosen)];
     const double ea = rate_error(a, c.v0);
@@ -656,13 +658,15 @@ void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
       const auto& b = ft.plant.modes[j];
       if (static_cast<int>(j) == chosen || (b.lin.rate_e_per_s > 0) != (a.lin.rate_e_per_s > 0) || b.lin.rate_e_per_s == 0) continue;
       const double eb = rate_error(b, c.v0);
-      if (std::abs(a.lin.rate_e_per_s - b.lin.rate_e_per_s) <= 3 * std::hypot(ea, eb))
+      if (std::abs(a.lin.rate_e_per_s - b.lin.rate_e_per_s) <= 3 * std::hypot(ea, eb)) {
         t += (t.empty() ? "" : ", ") + b.source + " at " + g3(b.bias_V) + " V (" + pm(b.lin.rate_e_per_s, eb) + " e/s)";
+        tied += (tied.empty() ? "" : ";") + b.source + " " + g3(b.bias_V) + " V";
+      }
     }
     return t.empty() ? t : a.source + " at " + g3(a.bias_V) + " V (" + pm(a.lin.rate_e_per_s, ea) + " e/s) and " + t;
   };
-  ft.charging_tie = tie(ft.plant.positive_mode);
-  ft.discharging_tie = tie(ft.plant.negative_mode);
+  ft.charging_tie = tie(ft.plant.positive_mode, ft.charging_tied_modes);
+  ft.discharging_tie = tie(ft.plant.negative_mode, ft.discharging_tied_modes);
   const json pj = io::plant_json(ft.plant, {{"version", photocharge::version}, {"absorption", "absorption.json"}, {"emission", "emission-field.toml"},
                                             {"rates", "electrons/rates.csv"}, {"field", "field/field.json"}});
   io::require_finite(pj, "emission-field.toml");

@@ -165,6 +165,8 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
   r.push_back({"field.field", ft.field_reused ? "study" : "point"});
   r.push_back({"field.electrons", ft.electrons_reused ? "study" : "point"});
   plant_columns(r, "field.", ft.plant, &ft);
+  r.push_back({"field.charging_tied_with", ft.charging_tied_modes});
+  r.push_back({"field.discharging_tied_with", ft.discharging_tied_modes});
   r.push_back({"field.closed_loop", closed_loop_state(ft.scenario_error, ft.metrics)});
   closed_loop_columns(r, "field.", ft.metrics, c.sweep_requirement_mV);
   const std::string differ = verdicts_differ(r, po);
