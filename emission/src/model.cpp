@@ -114,9 +114,12 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
         tc.x = c.traced->vtm_V;
         tc.y = it->second[static_cast<std::size_t>(k)];
         if (const auto e = c.traced->stderr_per_W.find(src.name); e != c.traced->stderr_per_W.end()) tc.e = e->second[static_cast<std::size_t>(k)];
+        if (const auto h = c.traced->discretisation_per_W.find(src.name); h != c.traced->discretisation_per_W.end())
+          tc.h = h->second[static_cast<std::size_t>(k)];
         const std::size_t n = tc.x.size();
         if (tc.e.empty()) tc.e.assign(n, 0.0);
-        if (n < 2 || tc.y.size() != n || tc.e.size() != n) throw InputError(c.traced->path + ": source '" + src.name + "': one rate per V_TM of at least two");
+        if (tc.h.empty()) tc.h.assign(n, 0.0);
+        if (n < 2 || tc.y.size() != n || tc.e.size() != n || tc.h.size() != n) throw InputError(c.traced->path + ": source '" + src.name + "': one rate per V_TM of at least two");
         tc.set_slopes();
       }
       traced_curves_.push_back(curves);
@@ -174,11 +177,14 @@ PhotoemissionModel::PhotoemissionModel(const AbsorptionTable& t, const EmissionC
         tc.x = traced_->vtm_V;
         tc.y.assign(tc.x.size(), 0.0);
         tc.e.assign(tc.x.size(), 0.0);
+        tc.h.assign(tc.x.size(), 0.0);
+        // The discretisation errors add (one field under every source: they need not cancel).
         for (const auto& [s, f] : combined[j]) {
           const TracedCurve& part = traced_curves_[s][k];
           for (std::size_t i = 0; i < tc.x.size(); ++i) {
             tc.y[i] += f * part.y[i];
             tc.e[i] += f * f * part.e[i] * part.e[i];
+            tc.h[i] += f * part.h[i];
           }
         }
         for (double& e : tc.e) e = std::sqrt(e);
@@ -367,16 +373,24 @@ void PhotoemissionModel::TracedCurve::set_slopes() {
     }
 }
 
-double PhotoemissionModel::TracedCurve::error(double v) const {
-  if (v <= x.front()) return e.front();
-  if (v >= x.back()) return e.back();
+double PhotoemissionModel::TracedCurve::linear(const std::vector<double>& at, double v) const {
+  if (v <= x.front()) return at.front();
+  if (v >= x.back()) return at.back();
   const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
   const double t = (v - x[i]) / (x[i + 1] - x[i]);
-  return (1 - t) * e[i] + t * e[i + 1];
+  return (1 - t) * at[i] + t * at[i + 1];
 }
+
+double PhotoemissionModel::TracedCurve::error(double v) const { return linear(e, v); }
+
+double PhotoemissionModel::TracedCurve::discretisation(double v) const { return linear(h, v); }
 
 double PhotoemissionModel::rate_stderr_e_per_s(int s, double P, double bias, double vtm0) const {
   return traced_ ? std::abs(P) * traced_curve(s, bias).error(vtm0) : 0.0;
+}
+
+double PhotoemissionModel::rate_discretisation_e_per_s(int s, double P, double bias, double vtm0) const {
+  return traced_ ? std::abs(P) * traced_curve(s, bias).discretisation(vtm0) : 0.0;
 }
 
 const PhotoemissionModel::TracedCurve& PhotoemissionModel::traced_curve(int s, double bias) const {

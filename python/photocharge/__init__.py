@@ -694,6 +694,7 @@ def electrons(absorption: PathLike, field: PathLike, config: PathLike, out: _Opt
     return {"vtm_V": d["vtm_V"], "modes": list(d["modes"]), "sources": list(d["sources"]), "bias_V": d["bias_V"],
             "rate_e_per_s": d["rate_e_per_s"], "stderr_e_per_s": d["stderr_e_per_s"],
             "planar_field_couplings_rate_e_per_s": d["planar_field_couplings_rate_e_per_s"],
+            "discretisation_e_per_s": d["discretisation_e_per_s"],
             "fates": {m["mode"]: m["fates"] for m in summary["modes"]}, "summary": summary}
 
 

@@ -11,6 +11,7 @@ std::string sensor_field(PySensor& s, const std::string& stem, double max_edge_m
   return interruptible([&](const std::atomic<bool>*) {
     io::check_output_file(stem + ".json");
     io::check_output_file(stem + ".vtu");
+    io::check_output_file(stem + ".coarse.vtu");
     operations::FieldRequest rq;
     rq.max_edge_m = max_edge_mm * units::mm;
     rq.rim_edge_m = rim_edge_mm * units::mm;
@@ -141,6 +142,7 @@ py::dict electrons(const std::string& absorption, const std::string& field, cons
   d["rate_e_per_s"] = grid(r.rate_e_per_s);
   d["stderr_e_per_s"] = grid(r.stderr_e_per_s);
   d["planar_field_couplings_rate_e_per_s"] = grid(r.planar_e_per_s);
+  d["discretisation_e_per_s"] = grid(r.discretisation_e_per_s);
   d["summary"] = r.summary.dump();
   return d;
 }

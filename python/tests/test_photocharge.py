@@ -593,7 +593,7 @@ def test_electrons_match_the_cli_and_return_arrays(sensor_dir, tmp_path):
         "--vtm", "-1,0,1", "--out", tmp_path / "cli")
     e = pc.electrons(tmp_path / "abs.json", tmp_path / "f.json", config, tmp_path / "py", electrons=2000, vtm_V=[-1, 0, 1],
                      threads=1)
-    assert e["rate_e_per_s"].shape == (len(e["modes"]), 3) == e["stderr_e_per_s"].shape == e["planar_field_couplings_rate_e_per_s"].shape
+    assert e["rate_e_per_s"].shape == (len(e["modes"]), 3) == e["stderr_e_per_s"].shape == e["planar_field_couplings_rate_e_per_s"].shape == e["discretisation_e_per_s"].shape
     assert e["modes"][:2] == ["led_tm +", "led_tm -"] and list(e["bias_V"][:2]) == [1.0, -1.0]
     # The numbers rates.csv holds (written by the command line on all cores: the same to the digit).
     rows = list(csv.DictReader(open(tmp_path / "cli" / "rates.csv")))

@@ -68,10 +68,10 @@ TEST(CliElectrons, DefaultSensorOutputsAreConsistentAndIndependentOfThreads) {
   // rates.csv: one row per mode and potential, the error positive, the planar rate beside it.
   const auto rows = test::lines(test::read_text(dir / "e1" / "rates.csv"));
   ASSERT_EQ(rows.size(), 1u + 4 * 3) << rows.size();
-  EXPECT_EQ(rows[0], "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s");
+  EXPECT_EQ(rows[0], "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s,discretisation_e_per_s");
   for (std::size_t i = 1; i < rows.size(); ++i) {
     const auto c = test::split(rows[i], ',');
-    ASSERT_EQ(c.size(), 7u) << rows[i];
+    ASSERT_EQ(c.size(), 8u) << rows[i];
     EXPECT_TRUE(std::isfinite(std::stod(c[4])));
     EXPECT_GT(std::stod(c[5]), 0) << rows[i];
   }

@@ -164,7 +164,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
       std::vector<std::string> c;
       std::stringstream ls(l);
       for (std::string x; std::getline(ls, x, ',');) c.push_back(x);
-      ASSERT_EQ(c.size(), 7u) << l;
+      ASSERT_EQ(c.size(), 8u) << l;  // the study's field names its coarse resolution: the discretisation column
       if (std::stod(c[3]) != 0.0) continue;
       EXPECT_NE(report.find(" V, e/s | "), std::string::npos);
       EXPECT_TRUE(test::quotes_with_error(report, std::stod(c[4]), std::stod(c[5]))) << l;

@@ -27,7 +27,7 @@ std::string field_stem(std::string out) {
 void add_field(CLI::App& app, Action& run) {
   auto* cmd = app.add_subcommand("field",
                                  "The sensor's electrostatic field by finite elements: a tetrahedral mesh of the gap, every conductor's potential "
-                                 "and the Maxwell capacitance matrix (FIELD.vtu, FIELD.json)");
+                                 "and the Maxwell capacitance matrix (FIELD.vtu, FIELD.coarse.vtu at twice the mesh size, FIELD.json)");
   struct Opts {
     std::string sensor, out;
     double max_edge_mm = 0, rim_edge_mm = 0;
@@ -60,10 +60,12 @@ void add_field(CLI::App& app, Action& run) {
       const std::string stem = field_stem(o->out);
       io::check_output_file(stem + ".json");
       io::check_output_file(stem + ".vtu");
+      io::check_output_file(stem + ".coarse.vtu");
       io::LoadedSensor ls = io::read_sensor(o->sensor);
       for (const auto& w : ls.warnings) warn(w);
       io::check_output_target(stem + ".json");
       io::check_output_target(stem + ".vtu");
+      io::check_output_target(stem + ".coarse.vtu");
       for (const auto& p : planes) {
         io::check_output_target(stem + ".slice-" + p.label() + ".png");
         double lo = 1e300, hi = -1e300;
@@ -89,10 +91,10 @@ void add_field(CLI::App& app, Action& run) {
       const double pF = units::pF;
       std::fprintf(stderr,
                    "photocharge: C_T = %.5g pF (discretisation %.2g pF) from P%d on %zu nodes, %zu tetrahedra; %zu conductors; %.1f s "
-                   "(mesh %.1f, coarse %.1f, assembly %.1f, factorisation %.1f, solves %.1f) -> %s.vtu, %s.json\n",
+                   "(mesh %.1f, coarse %.1f, assembly %.1f, factorisation %.1f, solves %.1f) -> %s.vtu, %s.coarse.vtu, %s.json\n",
                    r.result.maxwell_F(0, 0) / pF, j["capacitance"]["C_T_discretisation_pF"].get<double>(), r.result.space.order,
                    r.result.space.nodes_m.size(), r.result.space.cells.size(), r.result.conductors.size(), r.total_s, r.meshing_s, r.coarse_s,
-                   r.result.timings.assembly_s, r.result.timings.factorisation_s, r.result.timings.solves_s, stem.c_str(), stem.c_str());
+                   r.result.timings.assembly_s, r.result.timings.factorisation_s, r.result.timings.solves_s, stem.c_str(), stem.c_str(), stem.c_str());
       return 0;
     };
   });

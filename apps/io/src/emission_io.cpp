@@ -161,9 +161,15 @@ emission::TracedRates traced_rates(const std::string& csv_path, const std::strin
   const bool read = static_cast<bool>(std::getline(in, line));
   if (read && line == "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_rate_e_per_s")
     throw InputError(csv_path, 1, 1, "a rates.csv of an earlier photocharge (its last column planar_rate_e_per_s): run photocharge electrons again");
-  if (!read || line != "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s")
-    throw InputError(csv_path, 1, 1, "not the rates.csv of photocharge electrons (its header)");
-  std::map<std::string, std::array<std::vector<std::pair<double, std::pair<double, double>>>, 2>> rows;
+  const std::string header = "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s";
+  // With the field's coarse resolution, an eighth column: the rate's discretisation error.
+  const bool discretised = read && line == header + ",discretisation_e_per_s";
+  if (!read || (line != header && !discretised)) throw InputError(csv_path, 1, 1, "not the rates.csv of photocharge electrons (its header)");
+  const std::size_t fields = discretised ? 8 : 7;
+  struct Point {
+    double vtm_V, rate, stderr_, discretisation;
+  };
+  std::map<std::string, std::array<std::vector<Point>, 2>> rows;
   int n = 1;
   while (std::getline(in, line)) {
     ++n;
@@ -171,9 +177,9 @@ emission::TracedRates traced_rates(const std::string& csv_path, const std::strin
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() != 7) throw InputError(csv_path, n, 1, "expected 7 fields");
-    double v[4];
-    for (int k = 0; k < 4; ++k) {
+    if (f.size() != fields) throw InputError(csv_path, n, 1, "expected " + std::to_string(fields) + " fields");
+    double v[6] = {0, 0, 0, 0, 0, 0};
+    for (int k = 0; k < static_cast<int>(fields) - 2; ++k) {
       std::size_t used = 0;
       try {
         v[k] = std::stod(f[static_cast<std::size_t>(k + 2)], &used);
@@ -187,6 +193,7 @@ emission::TracedRates traced_rates(const std::string& csv_path, const std::strin
       throw InputError(csv_path, n, 3, "every mode must be traced at the same nonzero bias magnitude");
     t.bias_V = std::abs(v[0]);
     if (!(v[3] >= 0)) throw InputError(csv_path, n, 6, "a standard error must be >= 0");
+    if (!(v[5] >= 0)) throw InputError(csv_path, n, 8, "a discretisation error must be >= 0");
     // The TM's net rate lies between every housing electron arriving (-housing emission) and
     // every TM electron leaving (+TM emission), to the estimate's noise; so does its error.
     const double p = power_W[f[1]], up = t.tm_emission_per_W[f[1]] * p, down = t.housing_emission_per_W[f[1]] * p;
@@ -194,22 +201,24 @@ emission::TracedRates traced_rates(const std::string& csv_path, const std::strin
     if (v[2] > up + slack || v[2] < -down - slack || v[3] > up + down + 1e-9)
       throw InputError(csv_path, n, 5, "a rate of " + std::to_string(v[2]) + " +- " + std::to_string(v[3]) + " e/s is outside what source '" + f[1] +
                                            "' emits (TM " + std::to_string(up) + ", housing " + std::to_string(down) + " e/s in " + json_path + ")");
-    rows[f[1]][v[0] > 0 ? 0 : 1].push_back({v[1], {v[2] / power_W[f[1]], v[3] / power_W[f[1]]}});
+    if (v[5] > up + down + 1e-9) throw InputError(csv_path, n, 8, "a discretisation error beyond what source '" + f[1] + "' emits");
+    rows[f[1]][v[0] > 0 ? 0 : 1].push_back({v[1], v[2] / power_W[f[1]], v[3] / power_W[f[1]], v[5] / power_W[f[1]]});
   }
   if (rows.empty()) throw InputError(csv_path, n, 1, "no rates");
   for (auto& [name, modes] : rows) {
     for (int k = 0; k < 2; ++k) {
       auto& r = modes[static_cast<std::size_t>(k)];
       std::vector<double> grid;
-      for (const auto& x : r) grid.push_back(x.first);
+      for (const auto& x : r) grid.push_back(x.vtm_V);
       if (grid.size() < 2) throw InputError(csv_path, 0, 0, "source '" + name + "' needs rates at both bias signs on at least two potentials");
       for (std::size_t i = 1; i < grid.size(); ++i)
         if (!(grid[i] > grid[i - 1])) throw InputError(csv_path, 0, 0, "source '" + name + "': the potentials must increase");
       if (t.vtm_V.empty()) t.vtm_V = grid;
       if (grid != t.vtm_V) throw InputError(csv_path, 0, 0, "every mode must be traced on the same V_TM grid");
       for (const auto& x : r) {
-        t.rate_per_W[name][static_cast<std::size_t>(k)].push_back(x.second.first);
-        t.stderr_per_W[name][static_cast<std::size_t>(k)].push_back(x.second.second);
+        t.rate_per_W[name][static_cast<std::size_t>(k)].push_back(x.rate);
+        t.stderr_per_W[name][static_cast<std::size_t>(k)].push_back(x.stderr_);
+        if (discretised) t.discretisation_per_W[name][static_cast<std::size_t>(k)].push_back(x.discretisation);
       }
     }
   }

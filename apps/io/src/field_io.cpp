@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <cstring>
 #include <filesystem>
+#include <optional>
 #include <fstream>
 #include <map>
 #include <sstream>
@@ -362,37 +363,9 @@ namespace {
 constexpr double kBasisTolerance = 0.25;
 }  // namespace
 
-LoadedField read_field(const std::string& json_path) {
-  LoadedField f;
-  f.json_path = json_path;
-  try {
-    f.json = nlohmann::json::parse(read_file(json_path));
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(json_path, 0, 0, std::string("not JSON: ") + e.what());
-  }
-  auto fail = [&](const std::string& what) { return InputError(json_path, 0, 0, what); };
-  if (!f.json.is_object() || f.json.value("schema", "") != "photocharge.field/1") throw fail("not a photocharge.field/1 file");
-  try {
-    const std::string vtu = f.json.at("mesh_file").get<std::string>();
-    if (vtu.empty() || vtu.find('/') != std::string::npos) throw fail("mesh_file must name a file beside FIELD.json");
-    f.vtu_path = (std::filesystem::path(json_path).parent_path() / vtu).string();
-    const int order = f.json.at("order").get<int>();
-    if (order != 1 && order != 2) throw fail("order must be 1 or 2");
-    f.space.order = order;
-    for (const auto& c : f.json.at("conductors")) {
-      electrostatics::Conductor k;
-      k.name = c.at("name").get<std::string>();
-      k.role = c.at("role").get<std::string>();
-      f.conductors.push_back(k);
-    }
-    if (f.conductors.empty()) throw fail("no conductors");
-    f.space.surface_count = f.json.at("surface_count").get<int>();
-    f.caps = f.json.at("mesh").at("caps").get<int>();
-    if (f.space.surface_count < 1 || f.space.surface_count > 1000000 || f.caps < 0 || f.caps > 1000000)
-      throw fail("surface_count or mesh.caps out of range");
-  } catch (const nlohmann::json::exception& e) {
-    throw fail(std::string("a key is missing or of the wrong type: ") + e.what());
-  }
+/// The mesh, boundary faces and basis of f.vtu_path into f (its order, conductors,
+/// surface_count and caps set), each array checked.
+void read_vtu_into(LoadedField& f) {
   const VtuArrays v = parse_vtu(read_file(f.vtu_path, kMaxMeshBytes), f.vtu_path);
   const std::size_t np = v.points, nc = v.cells;
   const int npc = f.space.nodes_per_cell();
@@ -446,6 +419,59 @@ LoadedField read_field(const std::string& json_path) {
       throw InputError(f.vtu_path, 0, 0, "array 'phi_" + c.name + "' has values in [" + std::to_string(lo) + ", " + std::to_string(hi) +
                                              "]; a conductor's solution lies in [0, 1]");
   }
+}
+
+LoadedField read_field(const std::string& json_path) {
+  LoadedField f;
+  f.json_path = json_path;
+  try {
+    f.json = nlohmann::json::parse(read_file(json_path));
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(json_path, 0, 0, std::string("not JSON: ") + e.what());
+  }
+  auto fail = [&](const std::string& what) { return InputError(json_path, 0, 0, what); };
+  if (!f.json.is_object() || f.json.value("schema", "") != "photocharge.field/1") throw fail("not a photocharge.field/1 file");
+  try {
+    const std::string vtu = f.json.at("mesh_file").get<std::string>();
+    if (vtu.empty() || vtu.find('/') != std::string::npos) throw fail("mesh_file must name a file beside FIELD.json");
+    f.vtu_path = (std::filesystem::path(json_path).parent_path() / vtu).string();
+    const int order = f.json.at("order").get<int>();
+    if (order != 1 && order != 2) throw fail("order must be 1 or 2");
+    f.space.order = order;
+    for (const auto& c : f.json.at("conductors")) {
+      electrostatics::Conductor k;
+      k.name = c.at("name").get<std::string>();
+      k.role = c.at("role").get<std::string>();
+      f.conductors.push_back(k);
+    }
+    if (f.conductors.empty()) throw fail("no conductors");
+    f.space.surface_count = f.json.at("surface_count").get<int>();
+    f.caps = f.json.at("mesh").at("caps").get<int>();
+    if (f.space.surface_count < 1 || f.space.surface_count > 1000000 || f.caps < 0 || f.caps > 1000000)
+      throw fail("surface_count or mesh.caps out of range");
+  } catch (const nlohmann::json::exception& e) {
+    throw fail(std::string("a key is missing or of the wrong type: ") + e.what());
+  }
+  read_vtu_into(f);
+  return f;
+}
+
+std::optional<LoadedField> read_coarse_field(const LoadedField& fine) {
+  const nlohmann::json* coarse = nullptr;
+  if (fine.json.contains("mesh") && fine.json["mesh"].is_object() && fine.json["mesh"].contains("coarse")) coarse = &fine.json["mesh"]["coarse"];
+  if (!coarse || !coarse->is_object() || !coarse->contains("mesh_file")) return std::nullopt;
+  LoadedField f;
+  f.json_path = fine.json_path;
+  f.json = fine.json;
+  f.caps = fine.caps;
+  f.conductors = fine.conductors;
+  f.space.order = fine.space.order;
+  f.space.surface_count = fine.space.surface_count;
+  const auto& name = (*coarse)["mesh_file"];
+  if (!name.is_string() || name.get<std::string>().empty() || name.get<std::string>().find('/') != std::string::npos)
+    throw InputError(fine.json_path, 0, 0, "mesh.coarse.mesh_file must name a file beside FIELD.json");
+  f.vtu_path = (std::filesystem::path(fine.json_path).parent_path() / name.get<std::string>()).string();
+  read_vtu_into(f);
   return f;
 }
 

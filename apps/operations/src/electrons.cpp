@@ -10,6 +10,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <memory>
+#include <optional>
 #include <sstream>
 
 #include "photocharge/common/error.hpp"
@@ -363,6 +365,7 @@ struct SourceLaunches {
   std::vector<pe::EmissionSite> sites;
   std::vector<emission::EscapeSpec> specs;
   pe::Launches launches;
+  pe::Launches coarse_launches;  ///< the same electrons on the coarse resolution's mesh (empty without one)
   emission::PhaseWindow window;
   int phases = 1;
   double power_W = 0, duty = 1;
@@ -370,7 +373,7 @@ struct SourceLaunches {
 
 /// One mode's curves over the V_TM grid, and its fates at the potential nearest 0 V.
 struct ModeCurves {
-  std::vector<double> rate, err, planar, plain, plain_err;
+  std::vector<double> rate, err, planar, plain, plain_err, discretisation;
   std::vector<std::array<double, 2>> beta;
   nlohmann::json fate_rows = nlohmann::json::array();
 };
@@ -380,7 +383,10 @@ struct ModeCurves {
 /// error, walk lengths) for the summary.
 class ElectronRun {
  public:
-  ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf);
+  /// `coarse`: the field's coarse resolution (nullptr: none), through which the same electrons fly
+  /// again for the rates' discretisation error.
+  ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf,
+              const VertexField* coarse);
   /// The source's launches and both its modes (the ones asked for).
   void run_source(std::size_t s);
   /// The result with electrons.json's summary and the text files.
@@ -390,7 +396,8 @@ class ElectronRun {
   SourceLaunches launch(std::size_t s);
   ModeCurves fly_mode(const SourceLaunches& sl, const ElectronMode& mode);
   /// The phases' nodal potentials of a mode at one V_TM (and the planar control's barriers).
-  std::vector<Eigen::VectorXd> potentials(const SourceLaunches& sl, const ElectronMode& mode, double vtm_V, pe::PlanarControl& control) const;
+  std::vector<Eigen::VectorXd> potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
+                                          pe::PlanarControl& control) const;
   nlohmann::json fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land);
   void sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u);
   nlohmann::json sign_rule() const;
@@ -400,6 +407,7 @@ class ElectronRun {
   const raytrace::TraceResult& tr_;
   const bool prefix_;
   const VertexField& vf_;
+  const VertexField* coarse_;
   const SensorModel& m_;
   const emission::EmissionConfig& cfg_;
   int markers_ = 0;
@@ -410,15 +418,17 @@ class ElectronRun {
   std::ostringstream rates_, fates_, md_;
   nlohmann::json modes_json_ = nlohmann::json::array(), sources_json_ = nlohmann::json::array();
   double max_time_ = 0, max_error_ = 0, flight_s_ = 0, cells_ = 0, sites_s_ = 0, launch_s_ = 0, potential_s_ = 0;
-  long long stuck_ = 0, flights_ = 0;
+  long long stuck_ = 0, flights_ = 0, coarse_stuck_ = 0;
+  double max_relative_discretisation_ = 0;
   std::vector<std::vector<Eigen::Vector3d>> paths_;
   std::vector<int> path_fate_, path_from_;
   std::vector<double> path_energy_;
   static constexpr long long kMaxCells = 100000;
 };
 
-ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf)
-    : rq_(rq), in_(in), tr_(tr), prefix_(prefix), vf_(vf), m_(in.sensor.model), cfg_(in.planar.config) {
+ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf,
+                         const VertexField* coarse)
+    : rq_(rq), in_(in), tr_(tr), prefix_(prefix), vf_(vf), coarse_(coarse), m_(in.sensor.model), cfg_(in.planar.config) {
   markers_ = in.field.space.surface_count + in.field.caps;
   tm_marker_.assign(static_cast<std::size_t>(markers_), 0);
   for (std::size_t s = 0; s < m_.surfaces.size(); ++s) tm_marker_[s] = m_.surfaces[s].body == Body::test_mass;
@@ -434,7 +444,8 @@ ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, c
   res_.vtm_V = rq.vtm_V;
   for (std::size_t i = 0; i < rq.vtm_V.size(); ++i)
     if (std::abs(rq.vtm_V[i]) < std::abs(rq.vtm_V[v0_])) v0_ = i;
-  rates_ << "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s\n";
+  rates_ << "mode,source,bias_V,vtm_V,rate_e_per_s,stderr_e_per_s,planar_field_couplings_rate_e_per_s" << (coarse_ ? ",discretisation_e_per_s" : "")
+         << "\n";
   fates_ << "source,mode,bias_V,vtm_V,emitted_from,electrons,to_test_mass,to_same_surface";
   for (const char* r : kRoles) fates_ << ",to_" << r;
   fates_ << ",to_unpaired_surfaces,lost_port,stuck\n";
@@ -475,6 +486,7 @@ SourceLaunches ElectronRun::launch(std::size_t s) {
     lo.locate_tolerance_m = 1e-7;  // the recorded points are float barycentrics: ~1e-10 m off their triangle
     const auto tl = Clock::now();
     sl.launches = pe::sample_launches(vf_.mesh, vf_.locator, sl.sites, sl.specs, lo);
+    if (coarse_) sl.coarse_launches = pe::sample_launches(coarse_->mesh, coarse_->locator, sl.sites, sl.specs, lo);
     launch_s_ += seconds_since(tl);
     double weight_tm = 0;
     for (const auto& site : sl.sites) weight_tm += tm_marker_[static_cast<std::size_t>(site.surface)] ? site.electrons_per_J : 0.0;
@@ -499,7 +511,9 @@ void ElectronRun::run_source(std::size_t s) {
     for (std::size_t iv = 0; iv < rq_.vtm_V.size(); ++iv) {
       c.planar[iv] = in_.planar.model->rate_e_per_s(ms, sl.power_W, mode.bias_V, rq_.vtm_V[iv]);
       rates_ << mode.name << ',' << src.name << ',' << mode.bias_V << ',' << rq_.vtm_V[iv] << ',' << fmt("%.10g", c.rate[iv]) << ',' << fmt("%.6g", c.err[iv])
-             << ',' << fmt("%.10g", c.planar[iv]) << '\n';
+             << ',' << fmt("%.10g", c.planar[iv]);
+      if (coarse_) rates_ << ',' << fmt("%.6g", c.discretisation[iv]);
+      rates_ << '\n';
     }
     const std::size_t v0 = v0_;
     modes_json_.push_back({{"mode", mode.name},
@@ -509,6 +523,7 @@ void ElectronRun::run_source(std::size_t s) {
                            {"rate_e_per_s", c.rate[v0]},
                            {"stderr_e_per_s", c.err[v0]},
                            {"planar_field_couplings_rate_e_per_s", c.planar[v0]},
+                           {"discretisation_e_per_s", coarse_ ? nlohmann::json(c.discretisation[v0]) : nlohmann::json()},
                            {"counts_rate_e_per_s", c.plain[v0]},
                            {"counts_stderr_e_per_s", c.plain_err[v0]},
                            {"control_beta", {{"test_mass", c.beta[v0][0]}, {"housing", c.beta[v0][1]}}},
@@ -520,23 +535,25 @@ void ElectronRun::run_source(std::size_t s) {
     res_.rate_e_per_s.push_back(std::move(c.rate));
     res_.stderr_e_per_s.push_back(std::move(c.err));
     res_.planar_e_per_s.push_back(std::move(c.planar));
+    res_.discretisation_e_per_s.push_back(std::move(c.discretisation));
   }
 }
 
-std::vector<Eigen::VectorXd> ElectronRun::potentials(const SourceLaunches& sl, const ElectronMode& mode, double vtm_V, pe::PlanarControl& control) const {
+std::vector<Eigen::VectorXd> ElectronRun::potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
+                                                     pe::PlanarControl& control) const {
   // The static electrodes, the injection sum and the TM's share of each.
   const std::size_t nk = in_.field.conductors.size();
-  Eigen::VectorXd stat = Eigen::VectorXd::Zero(vf_.size()), inj = stat;
+  Eigen::VectorXd stat = Eigen::VectorXd::Zero(vf.size()), inj = stat;
   double tm_static = 0, tm_inj = 0;
   for (std::size_t k = 1; k < nk; ++k) {
     const std::string& role = in_.field.conductors[k].role;
     const double V = role == "bias_pos" ? mode.bias_V : role == "bias_neg" ? -mode.bias_V : role == "injection" ? cfg_.injection_dc_V : 0.0;
     if (V != 0) {
-      stat += V * vf_.basis[k];
+      stat += V * vf.basis[k];
       tm_static += in_.kappa[k] * V;
     }
     if (role == "injection") {
-      inj += vf_.basis[k];
+      inj += vf.basis[k];
       tm_inj += in_.kappa[k];
     }
   }
@@ -550,7 +567,7 @@ std::vector<Eigen::VectorXd> ElectronRun::potentials(const SourceLaunches& sl, c
                                              : sl.window.phase_deg * units::pi / 180 + 2 * units::pi * sl.window.duty * (j + 0.5) / sl.phases;
     const double a = oscillates_ ? cfg_.injection_amplitude_V * std::sin(ph) : 0.0;
     const double tm_V = vtm_V + tm_static + tm_inj * a;
-    u[static_cast<std::size_t>(j)] = tm_V * vf_.basis[0] + stat + a * inj;
+    u[static_cast<std::size_t>(j)] = tm_V * vf.basis[0] + stat + a * inj;
     if (cfg_.electrons.planar_control)
       for (int k = 0; k < channels; ++k)
         control.barrier_eV(k, j) = tm_V - electrode_V(m_.surfaces[static_cast<std::size_t>(in_.pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
@@ -562,6 +579,7 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
   const std::size_t nv = rq_.vtm_V.size();
   ModeCurves c;
   c.rate.assign(nv, 0.0), c.err.assign(nv, 0.0), c.planar.assign(nv, 0.0), c.plain.assign(nv, 0.0), c.plain_err.assign(nv, 0.0);
+  c.discretisation.assign(nv, 0.0);
   c.beta.assign(nv, {0.0, 0.0});
   // The planar model's escape per electron, the control variate (photoelectrons/ensemble.hpp): each pair's
   // housing surface at its electrode's potential.
@@ -572,7 +590,7 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
   for (std::size_t iv = 0; iv < nv && !sl.sites.empty(); ++iv) {
     throw_if_stopped();
     const auto tp = Clock::now();
-    const std::vector<Eigen::VectorXd> u = potentials(sl, mode, rq_.vtm_V[iv], control);
+    const std::vector<Eigen::VectorXd> u = potentials(vf_, sl, mode, rq_.vtm_V[iv], control);
     potential_s_ += seconds_since(tp);
     const auto tf0 = Clock::now();
     const pe::Landings land = pe::fly_launches(vf_.mesh, L, u, rq_.threads, kMaxCells);
@@ -589,11 +607,26 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
     c.plain[iv] = scale * r.plain_e_per_J;
     c.plain_err[iv] = scale * r.plain_stderr_e_per_J;
     c.beta[iv] = r.beta;
+    if (coarse_) {
+      // The same electrons through the coarse resolution, by the same estimator: |rate(h) - rate(2h)|.
+      const pe::Landings lc = pe::fly_launches(coarse_->mesh, sl.coarse_launches, potentials(*coarse_, sl, mode, rq_.vtm_V[iv], control), rq_.threads, kMaxCells);
+      coarse_stuck_ += lc.stuck;
+      const pe::RateEstimate rc = pe::net_rate(sl.coarse_launches, sl.sites, lc, tm_marker_, 32, cfg_.electrons.planar_control ? &control : nullptr);
+      c.discretisation[iv] = scale * std::abs(r.e_per_J - rc.e_per_J);
+    }
     if (iv == v0_) {
       c.fate_rows = fates_at_v0(sl, mode, land);
       // A sample of trajectories of the first mode, at this potential.
       if (res_.modes.empty() && rq_.trajectories > 0) sample_paths(sl, u);
     }
+  }
+  if (coarse_ && !sl.sites.empty()) {
+    // Where the two resolutions' curves cross, their difference vanishes however far both are from
+    // the exact curve: every point of the mode gets the largest difference over its grid.
+    double worst = 0, largest = 0;
+    for (std::size_t iv = 0; iv < nv; ++iv) worst = std::max(worst, c.discretisation[iv]), largest = std::max(largest, std::abs(c.rate[iv]));
+    c.discretisation.assign(nv, worst);
+    if (largest > 0) max_relative_discretisation_ = std::max(max_relative_discretisation_, worst / largest);
   }
   return c;
 }
@@ -724,6 +757,15 @@ ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double traci
                                                               : "questionable (a flight lasts 1 % of the drive period or more)"}}},
       {"energy", {{"max_error_eV", max_error_}, {"bound", "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
       {"stuck", stuck_},
+      {"discretisation",
+       coarse_ ? nlohmann::json{{"method", "the same electrons (the same random numbers) flown through the field's coarse resolution (twice the mesh size) "
+                                           "by the same estimator: |rate(h) - rate(2h)|, its largest over the V_TM grid given at every "
+                                           "point of the mode (where the two curves cross their difference vanishes however far both are "
+                                           "from the exact one); max_relative: its largest share of the mode's largest |rate|"},
+                                {"coarse_mesh_file", in_.field.json["mesh"]["coarse"].value("mesh_file", std::string())},
+                                {"coarse_stuck", coarse_stuck_},
+                                {"max_relative", max_relative_discretisation_}}
+               : nlohmann::json{{"method", "none: FIELD.json names no coarse resolution"}}},
       {"flights", flights_},
       {"timings_s",
        {{"trace", trace_s},
@@ -778,7 +820,10 @@ ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const auto tf = Clock::now();
   const VertexField vf(in.field);
   const double setup_s = seconds_since(tf);
-  ElectronRun run(rq, in, st.result(), st.prefix, vf);
+  // The field's coarse resolution, when FIELD.json names one: the rates' discretisation error.
+  const std::optional<io::LoadedField> coarse_field = io::read_coarse_field(in.field);
+  const std::unique_ptr<const VertexField> coarse = coarse_field ? std::make_unique<const VertexField>(*coarse_field) : nullptr;
+  ElectronRun run(rq, in, st.result(), st.prefix, vf, coarse.get());
   for (std::size_t s = 0; s < in.sensor.model.sources.size(); ++s) run.run_source(s);
   return run.finish(trace_s, setup_s, seconds_since(tf), t0);
 }

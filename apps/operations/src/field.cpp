@@ -205,7 +205,8 @@ FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
     run.meshing_s = seconds_since(tm);
     throw_if_stopped();
     const auto tc = Clock::now();
-    electrostatics::FieldResult coarse = electrostatics::solve_field_basis(model, coarse_mesh, rq.order, run.threads);
+    run.coarse = electrostatics::solve_field_basis(model, coarse_mesh, rq.order, run.threads);
+    const electrostatics::FieldResult& coarse = run.coarse;
     run.coarse_maxwell_F = coarse.maxwell_F;
     run.coarse_coupling_F = coarse.tm_coupling_F;
     run.coarse_outside_F = coarse.outside_F;
@@ -232,6 +233,12 @@ FieldRun compute_field(io::LoadedSensor& ls, const FieldRequest& rq) {
   }
   run.total_s = seconds_since(t0);
   return run;
+}
+
+/// The coarse resolution's VTU beside the fine one: STEM.coarse.vtu for STEM.vtu.
+static std::string coarse_vtu_name(const std::string& vtu_name) {
+  const std::string stem = vtu_name.size() > 4 && vtu_name.compare(vtu_name.size() - 4, 4, ".vtu") == 0 ? vtu_name.substr(0, vtu_name.size() - 4) : vtu_name;
+  return stem + ".coarse.vtu";
 }
 
 nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run, const std::string& vtu_name) {
@@ -320,7 +327,12 @@ nlohmann::json field_output_json(const io::LoadedSensor& ls, const FieldRun& run
         {"quality_median", q[q.size() / 2]},
         {"smallest_edge_m", smallest_edge},
         {"smallest_boundary_edge_m", per_conductor},
-        {"coarse", {{"max_edge_m", 2 * run.max_edge_m}, {"rim_edge_m", 2 * run.rim_edge_m}, {"nodes", run.coarse_nodes}, {"tetrahedra", run.coarse_cells}}}}},
+        {"coarse",
+         {{"max_edge_m", 2 * run.max_edge_m},
+          {"rim_edge_m", 2 * run.rim_edge_m},
+          {"nodes", run.coarse_nodes},
+          {"tetrahedra", run.coarse_cells},
+          {"mesh_file", coarse_vtu_name(vtu_name)}}}}},
       {"capacitance",
        {{"C_T_pF", ct / pF},
         {"C_T_discretisation_pF", std::abs(ct - ct_coarse) / pF},
@@ -466,10 +478,12 @@ nlohmann::json write_field(const std::string& stem, const io::LoadedSensor& ls, 
   const fs::path base(stem);
   const std::string vtu_name = base.filename().string() + ".vtu";
   const nlohmann::json j = field_output_json(ls, run, vtu_name);
-  for (const auto& b : run.result.basis)
-    if (!b.allFinite()) throw std::runtime_error("field: a basis potential is not finite; nothing was written");
+  for (const auto* r : {&run.result, &run.coarse})
+    for (const auto& b : r->basis)
+      if (!b.allFinite()) throw std::runtime_error("field: a basis potential is not finite; nothing was written");
   io::OutputSet outs;
   outs.stage(stem + ".vtu", io::field_vtu(run.result));
+  outs.stage(stem + ".coarse.vtu", io::field_vtu(run.coarse));
   outs.stage(stem + ".json", j.dump(1) + "\n");
   const std::string dir = base.parent_path().empty() ? "." : base.parent_path().string();
   for (const auto& plane : slices) {

@@ -194,6 +194,8 @@ struct PipelineOut {
     std::vector<std::string> mode_source;  ///< per traced mode (source, bias)
     std::vector<double> mode_bias_V;
     std::vector<std::vector<double>> rate_e_per_s, stderr_e_per_s;  ///< [mode][V_TM]
+    /// |rate(h) - rate(2h)| through the field's two resolutions ([mode][V_TM]; empty: no coarse field).
+    std::vector<std::vector<double>> discretisation_e_per_s;
     io::Plant plant;             ///< plant-field.json
     json equilibria;             ///< emission-field/equilibria.json
     std::vector<std::string> scenarios;    ///< the scenarios run on the field plant (sim-field/)
@@ -208,6 +210,11 @@ struct PipelineOut {
     /// plant mode, its equilibrium's (NaN where it has none).
     double rho_pos_stderr_mV_per_s = 0, rho_neg_stderr_mV_per_s = 0;
     std::vector<double> equilibrium_stderr_V;
+    /// The same from the discretisation errors (the field's two resolutions); `discretised` when
+    /// the rates carry them.
+    bool discretised = false;
+    double rho_pos_discretisation_mV_per_s = 0, rho_neg_discretisation_mV_per_s = 0;
+    std::vector<double> equilibrium_discretisation_V;
     /// The switching principle's choices that are ties: another mode within 3 combined standard
     /// errors of the chosen one's rate (one sentence each, "" where the choice is clear).
     std::string charging_tie, discharging_tie;

@@ -569,6 +569,7 @@ void electrons_of(PipelineOut& o, const StudyConfig& c, const PipelineRequest& r
     ft.mode_bias_V = base->field.mode_bias_V;
     ft.rate_e_per_s = base->field.rate_e_per_s;
     ft.stderr_e_per_s = base->field.stderr_e_per_s;
+    ft.discretisation_e_per_s = base->field.discretisation_e_per_s;
     ft.electrons_reused = true;
     return;
   }
@@ -599,6 +600,7 @@ void electrons_of(PipelineOut& o, const StudyConfig& c, const PipelineRequest& r
   }
   ft.rate_e_per_s = er.rate_e_per_s;
   ft.stderr_e_per_s = er.stderr_e_per_s;
+  if (er.summary["discretisation"].contains("coarse_mesh_file")) ft.discretisation_e_per_s = er.discretisation_e_per_s;
   ft.electrons_s = te.s();
   o.stages.push_back({"electrons", ft.electrons_s});
   if (!pr.quiet) {
@@ -629,23 +631,32 @@ void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
   ft.plant = emission::summarize_actuator(model, ec, c.v0);
   // Each rate's batch-means error: rho's is e sigma_rate / C_T; an equilibrium's, to first
   // order, sigma_rate / |d rate / d V_TM| at the root.
-  ft.equilibrium_stderr_V.clear();
+  // The same from the rates' discretisation errors (the field's two resolutions).
   auto rate_error = [&](const emission::ActuatorMode& m, double v) {
     return model.rate_stderr_e_per_s(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, v);
   };
-  for (const auto& m : ft.plant.modes) {
-    double e = std::numeric_limits<double>::quiet_NaN();
-    if (m.equilibrium_V) {
-      const double slope = model.rate_slope_vtm(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, *m.equilibrium_V);
-      if (slope != 0) e = rate_error(m, *m.equilibrium_V) / std::abs(slope);
-    }
-    ft.equilibrium_stderr_V.push_back(e);
-  }
-  auto rho_error = [&](int i) {
-    return i < 0 ? 0.0 : units::elementary_charge_C * rate_error(ft.plant.modes[static_cast<std::size_t>(i)], c.v0) / model.capacitance_F() / units::mV;
+  auto rate_discretisation = [&](const emission::ActuatorMode& m, double v) {
+    return model.rate_discretisation_e_per_s(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, v);
   };
-  ft.rho_pos_stderr_mV_per_s = rho_error(ft.plant.positive_mode);
-  ft.rho_neg_stderr_mV_per_s = rho_error(ft.plant.negative_mode);
+  auto propagate = [&](const auto& error, std::vector<double>& equilibria, double& rho_pos, double& rho_neg) {
+    equilibria.clear();
+    for (const auto& m : ft.plant.modes) {
+      double e = std::numeric_limits<double>::quiet_NaN();
+      if (m.equilibrium_V) {
+        const double slope = model.rate_slope_vtm(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, *m.equilibrium_V);
+        if (slope != 0) e = error(m, *m.equilibrium_V) / std::abs(slope);
+      }
+      equilibria.push_back(e);
+    }
+    auto rho = [&](int i) {
+      return i < 0 ? 0.0 : units::elementary_charge_C * error(ft.plant.modes[static_cast<std::size_t>(i)], c.v0) / model.capacitance_F() / units::mV;
+    };
+    rho_pos = rho(ft.plant.positive_mode);
+    rho_neg = rho(ft.plant.negative_mode);
+  };
+  propagate(rate_error, ft.equilibrium_stderr_V, ft.rho_pos_stderr_mV_per_s, ft.rho_neg_stderr_mV_per_s);
+  ft.discretised = !ft.discretisation_e_per_s.empty();
+  propagate(rate_discretisation, ft.equilibrium_discretisation_V, ft.rho_pos_discretisation_mV_per_s, ft.rho_neg_discretisation_mV_per_s);
   // A choice within 3 combined standard errors of another mode pushing the same way is a tie: a
   // sentence for the report and the tied modes' names for sweep.csv.
   auto tie = [&](int chosen, std::string& tied) {

@@ -576,17 +576,29 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   const io::Plant &p = o.plant, &f = ft.plant;
   auto mode_name = [](const io::Plant& q, int i) { return i < 0 ? std::string("none") : q.modes[i].source + " at " + g3(q.modes[i].bias_V) + " V"; };
   // The traced rate and its error at the operating point, per mode (source, bias sign).
+  // A field value with its Monte Carlo error, and its discretisation error beside it when the
+  // field's two resolutions gave one.
+  auto field_value = [&](double v, double mc, double disc) {
+    if (!ft.discretised || !std::isfinite(disc)) return pm(v, mc);
+    char d[32];
+    std::snprintf(d, sizeof d, "%.2g", disc);
+    return pm(v, mc) + " (mesh ± " + d + ")";
+  };
   auto traced = [&](const std::string& src, double bias) -> std::string {
     for (std::size_t k = 0; k < ft.mode_source.size(); ++k) {
       if (ft.mode_source[k] != src || ft.mode_bias_V[k] != bias) continue;
       for (std::size_t i = 0; i < ft.vtm_V.size(); ++i)
-        if (std::abs(ft.vtm_V[i] - p.operating_point_V) < 1e-9) return pm(ft.rate_e_per_s[k][i], ft.stderr_e_per_s[k][i]);
+        if (std::abs(ft.vtm_V[i] - p.operating_point_V) < 1e-9)
+          return field_value(ft.rate_e_per_s[k][i], ft.stderr_e_per_s[k][i],
+                             k < ft.discretisation_e_per_s.size() ? ft.discretisation_e_per_s[k][i] : 0.0);
     }
     return "-";
   };
   r << "| at V_TM = " << g3(p.operating_point_V) << " V, configured LED powers | planar | field |\n|---|---|---|\n"
-    << "| rho+ mV/s | " << g3(p.rho_pos_mV_per_s) << " | " << (f.positive_mode >= 0 ? pm(f.rho_pos_mV_per_s, ft.rho_pos_stderr_mV_per_s) : g3(0)) << " |\n"
-    << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | " << (f.negative_mode >= 0 ? pm(f.rho_neg_mV_per_s, ft.rho_neg_stderr_mV_per_s) : g3(0)) << " |\n"
+    << "| rho+ mV/s | " << g3(p.rho_pos_mV_per_s) << " | "
+    << (f.positive_mode >= 0 ? field_value(f.rho_pos_mV_per_s, ft.rho_pos_stderr_mV_per_s, ft.rho_pos_discretisation_mV_per_s) : g3(0)) << " |\n"
+    << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | "
+    << (f.negative_mode >= 0 ? field_value(f.rho_neg_mV_per_s, ft.rho_neg_stderr_mV_per_s, ft.rho_neg_discretisation_mV_per_s) : g3(0)) << " |\n"
     << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << g3(f.k_p_per_s) << " |\n"
     << "| switching: charging mode | " << mode_name(p, p.positive_mode) << " | " << mode_name(f, f.positive_mode) << " |\n"
     << "| switching: discharging mode | " << mode_name(p, p.negative_mode) << " | " << mode_name(f, f.negative_mode) << " |\n";
@@ -602,7 +614,8 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     std::string pe = "-";
     if (pmode != p.modes.end()) pe = pmode->equilibrium_V ? g3(*pmode->equilibrium_V) : "none";
     const double err = i < ft.equilibrium_stderr_V.size() ? ft.equilibrium_stderr_V[i] : 0.0;
-    r << "| equilibrium " << m.source << " at " << g3(m.bias_V) << " V, V | " << pe << " | " << (m.equilibrium_V ? pm(*m.equilibrium_V, err) : outside)
+    const double disc = i < ft.equilibrium_discretisation_V.size() ? ft.equilibrium_discretisation_V[i] : 0.0;
+    r << "| equilibrium " << m.source << " at " << g3(m.bias_V) << " V, V | " << pe << " | " << (m.equilibrium_V ? field_value(*m.equilibrium_V, err, disc) : outside)
       << " |\n";
   }
   for (const auto& [what, t] : {std::pair<const char*, const std::string*>{"charging", &ft.charging_tie}, {"discharging", &ft.discharging_tie}})
@@ -629,9 +642,17 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
       estimate += " At V_TM = " + g3(ej["modes"][0].value("vtm_V", 0.0)) + " V the control makes their variance " + g3(lo) + " to " + g3(hi) +
                   " times smaller than the counts' alone (per mode: `variance_reduction`).";
   }
-  r << "\nThe field column's rates are " << estimate
-    << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root) are these Monte Carlo errors alone: the field's own "
-       "discretisation (mesh size, element order) moves the rates too and is not in them."
+  r << "\nThe field column's rates are " << estimate;
+  if (ft.discretised)
+    r << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root) are these Monte Carlo errors; \"mesh\" gives the "
+         "field's discretisation error beside them: the same photoelectrons (the same random numbers) flown through the field's coarse "
+         "resolution (twice the mesh size), |rate(h) − rate(2h)|, each mode's largest over the grid at every point, propagated as the Monte "
+         "Carlo errors are (at most "
+      << g3(100 * ej["discretisation"].value("max_relative", 0.0)) << " % of a mode's largest rate).";
+  else
+    r << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root) are these Monte Carlo errors alone: the field names no "
+         "coarse resolution, so the field's own discretisation (mesh size, element order), which moves the rates too, is not in them.";
+  r
     << " The field plant's curve is a monotone cubic through the traced points "
        "(`emission-field/curves.csv`), its bias slope the secant between the two signs.";
   // Where the photoelectrons of housing that faces no TM go (the planar model emits nothing there).
@@ -755,7 +776,9 @@ json study_json(const ReportInputs& in, double wall_time_s) {
     if (ft.ran) {
       fj["files"] = {{"field", "field/field.json"}, {"electrons", "electrons/electrons.json"}, {"plant", "plant-field.json"}, {"emission", "emission-field.toml"}};
       fj["rho_pos_mV_per_s"] = {{"planar", o.plant.rho_pos_mV_per_s}, {"field", ft.plant.rho_pos_mV_per_s}, {"field_stderr", ft.rho_pos_stderr_mV_per_s}};
+      if (ft.discretised) fj["rho_pos_mV_per_s"]["field_discretisation"] = ft.rho_pos_discretisation_mV_per_s;
       fj["rho_neg_mV_per_s"] = {{"planar", o.plant.rho_neg_mV_per_s}, {"field", ft.plant.rho_neg_mV_per_s}, {"field_stderr", ft.rho_neg_stderr_mV_per_s}};
+      if (ft.discretised) fj["rho_neg_mV_per_s"]["field_discretisation"] = ft.rho_neg_discretisation_mV_per_s;
       fj["sign_rule"] = ft.electrons["sign_rule"];
       fj["scenarios"] = json::array();
       for (const auto& n : ft.scenarios) fj["scenarios"].push_back({{"name", n}, {"file", "scenarios-field/" + n + ".toml"}, {"metrics", "sim-field/" + n + "/metrics.json"}});

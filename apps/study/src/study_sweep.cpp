@@ -65,15 +65,20 @@ void plant_columns(Row& r, const std::string& prefix, const io::Plant& p, const 
   r.push_back({prefix + "discharging_mode_source", mode_name(p, p.negative_mode)});
   r.push_back({prefix + "discharging_mode_bias_V", mode_bias(p, p.negative_mode)});
   r.push_back({prefix + "rho_pos_mV_per_s", num(p.rho_pos_mV_per_s)});
+  const bool disc = errors && errors->discretised;
   if (errors) r.push_back({prefix + "rho_pos_stderr_mV_per_s", p.positive_mode >= 0 ? num(errors->rho_pos_stderr_mV_per_s) : ""});
+  if (disc) r.push_back({prefix + "rho_pos_discretisation_mV_per_s", p.positive_mode >= 0 ? num(errors->rho_pos_discretisation_mV_per_s) : ""});
   r.push_back({prefix + "rho_neg_mV_per_s", num(p.rho_neg_mV_per_s)});
   if (errors) r.push_back({prefix + "rho_neg_stderr_mV_per_s", p.negative_mode >= 0 ? num(errors->rho_neg_stderr_mV_per_s) : ""});
+  if (disc) r.push_back({prefix + "rho_neg_discretisation_mV_per_s", p.negative_mode >= 0 ? num(errors->rho_neg_discretisation_mV_per_s) : ""});
   r.push_back({prefix + "k_p_per_s", num(p.k_p_per_s)});
   for (std::size_t i = 0; i < p.modes.size(); ++i) {
     const auto& m = p.modes[i];
     const std::string col = prefix + m.source + (m.bias_V > 0 ? ".eq_pos_bias" : m.bias_V < 0 ? ".eq_neg_bias" : ".eq_zero_bias");
     r.push_back({col + "_V", m.equilibrium_V ? num(*m.equilibrium_V) : ""});
     if (errors && i < errors->equilibrium_stderr_V.size()) r.push_back({col + "_stderr_V", m.equilibrium_V ? num(errors->equilibrium_stderr_V[i]) : ""});
+    if (disc && i < errors->equilibrium_discretisation_V.size())
+      r.push_back({col + "_discretisation_V", m.equilibrium_V ? num(errors->equilibrium_discretisation_V[i]) : ""});
   }
 }
 

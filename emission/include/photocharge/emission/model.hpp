@@ -69,6 +69,8 @@ struct TracedRates {
   double bias_V = 0;                 ///< the bias magnitude they were traced at
   std::vector<double> vtm_V;         ///< increasing, at least 2 points
   std::map<std::string, std::array<std::vector<double>, 2>> rate_per_W, stderr_per_W;  ///< source -> {+bias, -bias}
+  /// |rate(h) - rate(2h)| per W, the field's two resolutions (empty: rates traced without a coarse field).
+  std::map<std::string, std::array<std::vector<double>, 2>> discretisation_per_W;
   std::map<std::string, double> tm_emission_per_W, housing_emission_per_W;             ///< electrons/s per W (every site)
   /// What they were traced from (electrons.json's provenance): the SHA-256 of the absorption
   /// table's numbers, of the emission settings the rates depend on, of FIELD.json's bytes.
@@ -177,6 +179,10 @@ class PhotoemissionModel {
   /// batch-means errors interpolated linearly between the grid's points (the end values outside
   /// it); 0 for the planar model (a function of its table; the table's own error is the trace's).
   double rate_stderr_e_per_s(int source, double power_W, double bias_V, double vtm_V) const;
+  /// The discretisation error of rate_e_per_s: transport = "field" with rates traced through the
+  /// field's two resolutions, |rate(h) - rate(2h)| interpolated linearly as the standard errors;
+  /// 0 otherwise.
+  double rate_discretisation_e_per_s(int source, double power_W, double bias_V, double vtm_V) const;
   struct RateAndSlopes {
     double rate_e_per_s = 0, slope_vtm_e_per_s_per_V = 0, slope_bias_e_per_s_per_V = 0;
   };
@@ -225,10 +231,13 @@ class PhotoemissionModel {
   /// transport = "field": per source, {+bias, -bias}: values and monotone cubic Hermite slopes on
   /// the traced grid (Fritsch-Carlson), the end values outside it.
   struct TracedCurve {
-    std::vector<double> x, y, d, e;  ///< e: the standard errors at x
+    std::vector<double> x, y, d, e, h;  ///< e: the standard errors at x; h: the discretisation errors
     double value(double v) const;
     double slope(double v) const;
     double error(double v) const;
+    double discretisation(double v) const;
+    /// Values `at` on x, linear between its points (the end values outside them).
+    double linear(const std::vector<double>& at, double v) const;
     /// The Fritsch-Carlson slopes d of (x, y).
     void set_slopes();
   };

@@ -3,6 +3,7 @@
 // basis as a VTK XML unstructured grid (FIELD.vtu, base64 binary, readable by ParaView and
 // meshio) and FIELD.json (photocharge.field/1), with their readers.
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -40,6 +41,11 @@ struct LoadedField {
 /// Reads FIELD.json and the VTU it names (beside it). Throws InputError with the file for a
 /// wrong schema, a missing array or sizes that do not agree.
 LoadedField read_field(const std::string& json_path);
+
+/// The coarse resolution of a field read by read_field (its FIELD.json's mesh.coarse.mesh_file,
+/// the same conductors at twice the mesh size), checked as the fine one; nullopt when the file
+/// names none (a field written without it).
+std::optional<LoadedField> read_coarse_field(const LoadedField& fine);
 
 /// The SHA-256 of a field's solution: the bytes of the FIELD.vtu its FIELD.json names (the mesh
 /// and every conductor's basis; FIELD.json's own bytes carry the run's timings).

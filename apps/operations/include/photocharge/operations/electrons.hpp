@@ -45,6 +45,9 @@ struct ElectronsResult {
   std::vector<double> vtm_V;
   std::vector<ElectronMode> modes;
   std::vector<std::vector<double>> rate_e_per_s, stderr_e_per_s, planar_e_per_s;  ///< [mode][V_TM]
+  /// |rate(h) - rate(2h)|: the same electrons through the field's coarse resolution ([mode][V_TM];
+  /// zeros when FIELD.json names none).
+  std::vector<std::vector<double>> discretisation_e_per_s;
   nlohmann::json summary;                  ///< electrons.json (photocharge.electrons/1)
   std::string rates_csv, fates_csv, fates_md, trajectories_vtp;
 };

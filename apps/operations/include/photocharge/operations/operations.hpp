@@ -77,6 +77,7 @@ struct FieldRequest {
 };
 struct FieldRun {
   electrostatics::FieldResult result;        ///< the fine resolution
+  electrostatics::FieldResult coarse;        ///< the coarse resolution (twice the mesh size)
   Eigen::MatrixXd coarse_maxwell_F;
   std::vector<double> coarse_coupling_F;
   double coarse_outside_F = 0;
