@@ -46,6 +46,7 @@ photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photo
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io COST 45)
 photocharge_test(test_cli_electrons SOURCES e2e/test_cli_electrons.cpp LINKS photocharge::io COST 38)
+photocharge_test(test_cli_discretisation SOURCES e2e/test_cli_discretisation.cpp LINKS photocharge::io LABEL slow COST 150)
 photocharge_test(test_cli_checks SOURCES e2e/test_cli_checks.cpp LINKS photocharge::io)
 photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge::io)
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)

@@ -114,9 +114,14 @@ TEST(CliField, InspectAndCapacitanceShowBothMethodsAndRefuseAFieldOfAnotherMesh)
   r = test::run("field sensor/sensor.toml --max-edge-mm 2.9 --out g --threads 1", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(test::read_text(dir / "f.vtu"), test::read_text(dir / "g.vtu"));
+  EXPECT_EQ(test::read_text(dir / "f.coarse.vtu"), test::read_text(dir / "g.coarse.vtu"));
   {
     json a = json::parse(test::read_text(dir / "f.json")), b = json::parse(test::read_text(dir / "g.json"));
     EXPECT_EQ(a["capacitance"], b["capacitance"]);
+    EXPECT_EQ(a["mesh"]["coarse"]["mesh_file"], "f.coarse.vtu");  // each names its own coarse resolution
+    EXPECT_EQ(b["mesh"]["coarse"]["mesh_file"], "g.coarse.vtu");
+    a["mesh"]["coarse"].erase("mesh_file");
+    b["mesh"]["coarse"].erase("mesh_file");
     EXPECT_EQ(a["mesh"], b["mesh"]);
   }
   r = test::run("inspect sensor/sensor.toml --json --capacitance " PHOTOCHARGE_SOURCE_DIR "/examples/default-sensor/capacitance.json --field f.json", dir);
