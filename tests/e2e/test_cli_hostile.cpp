@@ -794,6 +794,32 @@ TEST(CliHostile, RatesBeyondWhatTheSourcesEmitAndCapacitancesOfOtherSurfacesAreR
   test::write_text(dir / "e" / "rates.csv", csv);
   expect_error(run_limited("linearize abs.json --config emf.toml --out q.json", dir), 2, "rates.csv:2:5: a rate of");
   EXPECT_FALSE(fs::exists(dir / "q.json"));
+  // The discretisation column (the field names its coarse resolution): negative or beyond the
+  // source's emission, refused at its column.
+  ASSERT_EQ(fields.size(), 8u) << lines[0];
+  for (const char* bad : {"-1", "1e300", "nan"}) {
+    auto f2 = test::split(lines[2], ',');
+    f2[7] = bad;
+    std::string edited;
+    for (std::size_t i = 0; i < lines.size(); ++i) {
+      std::string l = lines[i];
+      if (i == 2) {
+        l.clear();
+        for (std::size_t k = 0; k < f2.size(); ++k) l += (k ? "," : "") + f2[k];
+      }
+      if (i != 1) edited += l + "\n";
+    }
+    test::write_text(dir / "e" / "rates.csv", edited);
+    expect_error(run_limited("linearize abs.json --config emf.toml --out q.json", dir), 2, "rates.csv:2:8: ");
+    EXPECT_FALSE(fs::exists(dir / "q.json")) << bad;
+  }
+  // A FIELD.json whose coarse resolution is named outside its folder.
+  json fj = json::parse(test::read_text(dir / "f.json"));
+  fj["mesh"]["coarse"]["mesh_file"] = "../f.coarse.vtu";
+  test::write_text(dir / "f.json", fj.dump());
+  expect_error(run_limited("electrons abs.json --field f.json --config em.toml --electrons 2000 --vtm -1:1:1 --out e2", dir), 2,
+               "f.json: mesh.coarse.mesh_file must name a file beside FIELD.json");
+  EXPECT_FALSE(fs::exists(dir / "e2"));
   // CAP.json: every housing surface of the table, no other.
   const json cap = {{"format", "photocharge.capacitance/1"}, {"C_T_pF", 40.0}, {"C_T_stderr_pF", 0.1},
                     {"surfaces", json::array({{{"surface", "box"}, {"C_pF", 40.0}, {"stderr_pF", 0.1}}})}};
