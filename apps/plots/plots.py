@@ -295,16 +295,19 @@ def envelope(x, y, columns=1500):
     return x[idx], yy
 
 
-def scenario_names():
-    simdir = os.path.join(D, "sim")
+def scenario_names(sim="sim"):
+    simdir = os.path.join(D, sim)
     return sorted(os.listdir(simdir)) if os.path.isdir(simdir) else []
 
 
-def closed_loop(names=None):
-    simdir = os.path.join(D, "sim")
+def closed_loop(names=None, field=False):
+    """The closed loop of each scenario: sim/NAME -> closed_loop_NAME.png, or with field the same
+    scenario on the field plant, sim-field/NAME -> closed_loop_field_NAME.png."""
+    sim = "sim-field" if field else "sim"
+    simdir = os.path.join(D, sim)
     if not os.path.isdir(simdir):
         return
-    for name in (scenario_names() if names is None else names):
+    for name in (scenario_names(sim) if names is None else names):
         path = os.path.join(simdir, name, "timeseries.csv")
         if not os.path.exists(path):
             continue
@@ -323,7 +326,7 @@ def closed_loop(names=None):
         ax.plot(t, ref, "--", color="purple", lw=1, label="reference")
         for k in ctrls:
             ax.plot(*envelope(t, num(c[k + ".vtm_mV"])), lw=0.9, label=legend_name[k])
-        ax.set_title("%s: closed-loop response" % name)
+        ax.set_title("%s: closed-loop response%s" % (name, " (field plant)" if field else ""))
         ax.set_xlabel("time (s)")
         ax.set_ylabel("TM potential (mV)")
         ax.legend(fontsize=7, ncol=len(ctrls) + 1)
@@ -349,7 +352,7 @@ def closed_loop(names=None):
         axe.set_xlabel("time (s)")
         axe.set_ylabel("reference - V_TM (mV)")
         axe.legend(fontsize=7, ncol=len(ctrls))
-        save(fig, "closed_loop_%s.png" % name, tight=False, keep=True)
+        save(fig, ("closed_loop_field_%s.png" if field else "closed_loop_%s.png") % name, tight=False, keep=True)
 
 
 _CLOSED_LOOP = []
@@ -731,7 +734,9 @@ else:
     early += [(fig2, ()), (fig34, ()), (absorption_bars, ())]
 
     def late():  # after "go": the scenarios' folders exist by then
-        return [(sweep, ())] + ([] if summary else [(closed_loop, ([n],)) for n in scenario_names()]) + [(fig7, ())]
+        loops = [] if summary else [(closed_loop, ([n],)) for n in scenario_names()]
+        loops += [] if summary else [(closed_loop, ([n], True)) for n in scenario_names("sim-field")]
+        return [(sweep, ())] + loops + [(fig7, ())]
 
     def run(tasks, jobs):
         if jobs > 1:
@@ -753,15 +758,16 @@ else:
             line = line.rstrip("\n")
             if line == "go":
                 break
-            if line.startswith("scenario ") and not summary:
-                name = line[len("scenario "):]
-                if name in scenario_names() and name not in drawn:
-                    closed_loop([name])
-                    drawn.add(name)
-                    sys.stdout.flush()
+            for prefix, sim in (("scenario ", "sim"), ("field ", "sim-field")):
+                if line.startswith(prefix) and not summary:
+                    name = line[len(prefix):]
+                    if name in scenario_names(sim) and (sim, name) not in drawn:
+                        closed_loop([name], sim == "sim-field")
+                        drawn.add((sim, name))
+                        sys.stdout.flush()
         else:
             sys.exit(0)  # stdin ended without "go": the study stopped
-        tasks = [t for t in late() if not (t[0] is closed_loop and t[1][0][0] in drawn)]
+        tasks = [t for t in late() if not (t[0] is closed_loop and ("sim-field" if len(t[1]) > 1 else "sim", t[1][0][0]) in drawn)]
     else:
         tasks = early + late()
     if os.path.isfile(os.path.join(D, "electrons", "rates.csv")):  # the field transport beside the planar one

@@ -128,11 +128,13 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
     EXPECT_EQ(lin["actuator"], (*expected)["actuator"]);
     EXPECT_EQ(lin["tm_coupling"]["mode"], mode);
   }
-  // Closed-loop numbers in the report are the metrics files'.
-  for (const char* sc : {"normal", "variation", "sensor-normal", "sensor-variation", "sensor-disturbance-noisy"}) {
-    const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
+  // Closed-loop numbers in the report are the metrics files' (the sensor's scenarios on both plants).
+  for (const std::string sc : {"normal", "variation", "sensor-normal", "sensor-variation", "sensor-disturbance-noisy", "field:sensor-normal",
+                               "field:sensor-variation", "field:sensor-disturbance-noisy"}) {
+    const bool field = sc.rfind("field:", 0) == 0;
+    const json m = json::parse(test::read_text(res / (field ? "sim-field" : "sim") / sc.substr(field ? 6 : 0) / "metrics.json"));
     for (const auto& c : m["controllers"]) {
-      const std::string row = std::string("| ") + sc + " | " + c["name"].get<std::string>() + " | " +
+      const std::string row = "| " + sc.substr(field ? 6 : 0) + " | " + c["name"].get<std::string>() + " | " +
                               (c["steady_error_max_mV"].is_number() ? g3(c["steady_error_max_mV"].get<double>()) : "-") + " | " +
                               (c["steady_error_rms_mV"].is_number() ? g3(c["steady_error_rms_mV"].get<double>()) : "-") + " |";
       EXPECT_NE(report.find(row), std::string::npos) << row;
@@ -143,7 +145,7 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
   for (const char* f : {"field/field.json", "field/field.vtu", "electrons/electrons.json", "electrons/rates.csv", "electrons/fates.md",
                         "emission-field.toml", "emission-field/curves.csv", "plant-field.json", "sim-field/sensor-normal/metrics.json"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
-  EXPECT_FALSE(std::filesystem::exists(res / "sim-field/sensor-normal-noisy")) << "only the noise-free scenarios run on the field plant";
+  EXPECT_TRUE(std::filesystem::exists(res / "sim-field/sensor-normal-noisy/metrics.json")) << "every sensor scenario runs on the field plant";
   const json fplant = json::parse(test::read_text(res / "plant-field.json"));
   {
     const auto lr = test::run("linearize res/absorption.json --config res/emission-field.toml --capacitance res/capacitance.json --out lin-field.json", dir);
@@ -459,6 +461,56 @@ TEST(CliRun, ADesignWithoutADischargingModeIsReportedNotRefused) {
   std::filesystem::remove_all(dir);
 }
 
+// The field plant is the design basis: with the housing LED straight up the wall (elevation 90°)
+// the planar gap model has no discharging mode, the field plant has one (its light lands on housing
+// beyond the TM's footprint, whose photoelectrons the field carries to the TM). The sensor's
+// scenarios run on the field plant, the report's headline section is its closed loop, and the
+// planar plant's missing mode is named as the verdicts' difference.
+TEST(CliRun, TheFieldPlantRunsTheSensorsScenariosWhereThePlanarPlantHasNoDischargingMode) {
+  const auto dir = test::temp_dir("run-basis");
+  std::string grs = test::run("geometry --print-default-config", dir).out;
+  const auto at = grs.find("elevation_deg = 78.0");
+  ASSERT_NE(at, std::string::npos);
+  grs.replace(at, 20, "elevation_deg = 90.0");
+  test::write_text(dir / "grs.toml", grs);
+  test::write_text(dir / "study.toml",
+                   "[geometry]\nconfig = \"grs.toml\"\n[trace]\nphotons = 20000\nseed = 2\n"
+                   "[scenarios]\nduration_s = 60.0\nhold_s = 10.0\nlinear = []\nphotoemission = [\"sensor-normal\", \"sensor-normal-noisy\"]\n"
+                   "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n");
+  const auto r = test::run("run study.toml --out res", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto res = dir / "res";
+  const json plant = json::parse(test::read_text(res / "plant.json"));
+  const json fplant = json::parse(test::read_text(res / "plant-field.json"));
+  ASSERT_TRUE(plant["actuator"]["negative_mode"].is_null()) << plant["actuator"].dump();
+  ASSERT_TRUE(fplant["actuator"]["negative_mode"].is_object()) << fplant["actuator"].dump();
+  EXPECT_NE(r.err.find("this sensor's planar plant has no discharging mode"), std::string::npos) << r.err;
+  const std::string report = test::read_text(res / "report.md");
+  const auto headline = report.find("### This sensor's plant through its field (the design basis)");
+  const auto planar = report.find("### This sensor's planar gap plant (the seed's model, beside the field plant)");
+  ASSERT_NE(headline, std::string::npos) << report;
+  ASSERT_NE(planar, std::string::npos) << report;
+  EXPECT_LT(headline, planar);
+  for (const char* sc : {"sensor-normal", "sensor-normal-noisy"}) {
+    EXPECT_FALSE(std::filesystem::exists(res / "sim" / sc)) << sc;  // skipped on the planar plant
+    const json m = json::parse(test::read_text(res / "sim-field" / sc / "metrics.json"));
+    for (const auto& c : m["controllers"]) {
+      const std::string row = std::string("| ") + sc + " | " + c["name"].get<std::string>() + " | " +
+                              (c["steady_error_max_mV"].is_number() ? g3(c["steady_error_max_mV"].get<double>()) : "-") + " |";
+      const auto found = report.find(row, headline);
+      EXPECT_TRUE(found != std::string::npos && found < planar) << row;
+      EXPECT_NE(report.find(std::string("| ") + sc + " | " + c["name"].get<std::string>() + " | not run | "), std::string::npos) << sc;
+    }
+  }
+  EXPECT_NE(report.find("Not run: sensor-normal, sensor-normal-noisy. The planar plant's actuator has no discharging mode", planar), std::string::npos);
+  EXPECT_NE(report.find("The two plants' verdicts differ (the field plant is the design basis):\n\n- the planar plant has no discharging mode\n"),
+            std::string::npos);
+  const json sj = json::parse(test::read_text(res / "study.json"));
+  EXPECT_EQ(sj["field"]["design_basis"], "field");
+  EXPECT_EQ(sj["field"]["verdicts_differ"], json::array({"the planar plant has no discharging mode"}));
+  std::filesystem::remove_all(dir);
+}
+
 namespace {
 /// A cube TM (20 mm) in a cube housing (28 mm) whose +z wall is missing: five electrode walls.
 std::string open_box_obj() {
@@ -581,11 +633,19 @@ TEST(CliRun, TheReportsOfThreeSensorsSayNothingTheirRunsDidNotCompute) {
     // LPF's numbers on the default sensor only.
     const bool lpf = name == "default";
     for (const char* n : {"34.2", "paper TM %", "the paper's Geant4 table"}) EXPECT_EQ(report.find(n) != std::string::npos, lpf) << n;
-    // The authority sentence says "cannot" exactly where the metrics say it cannot.
-    for (const char* sc : {"sensor-normal", "sensor-disturbance"}) {
-      const json m = json::parse(test::read_text(res / "sim" / sc / "metrics.json"));
+    // The authority sentence says "cannot" exactly where the metrics say it cannot, in each plant's
+    // section (the field plant's, the design basis, first where it ran).
+    const bool field_ran = std::filesystem::exists(res / "sim-field/sensor-normal/metrics.json");
+    EXPECT_EQ(report.find("### This sensor's plant through its field (the design basis)") != std::string::npos, field_ran);
+    for (const auto& [sc, sim] : {std::pair<const char*, const char*>{"sensor-normal", "sim"}, {"sensor-disturbance", "sim"},
+                                  {"sensor-normal", "sim-field"}, {"sensor-disturbance", "sim-field"}}) {
+      if (std::string(sim) == "sim-field" && !field_ran) continue;
+      const json m = json::parse(test::read_text(res / sim / sc / "metrics.json"));
       const json& a = m["actuator_authority"];
-      const auto at = report.find(std::string("- ") + sc + ": within");
+      const auto section = std::string(sim) == "sim" ? report.find(field_ran ? "### This sensor's planar gap plant" : "### This sensor's plant")
+                                                     : report.find("### This sensor's plant through its field");
+      ASSERT_NE(section, std::string::npos) << sim;
+      const auto at = report.find(std::string("- ") + sc + ": within", section);
       ASSERT_NE(at, std::string::npos) << sc;
       const std::string line = report.substr(at, report.find('\n', at) - at);
       EXPECT_EQ(line.find("it can cancel both throughout the run") != std::string::npos, a["cancels_at_end"].get<bool>()) << line;

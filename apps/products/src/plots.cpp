@@ -38,10 +38,10 @@ FigureSession::FigureSession(const std::string& dir, bool summary) {
   child_ = std::make_unique<services::ChildProgram>(argv, (fs::path(dir) / "plots.log").string());
 }
 
-void FigureSession::scenario_written(const std::string& name) {
+void FigureSession::scenario_written(const std::string& name, bool field_plant) {
   if (name.find_first_of("\r\n") != std::string::npos) return;
   const std::lock_guard<std::mutex> lock(mu_);
-  (void)child_->send("scenario " + name);  // false if it has ended: finish() says why
+  (void)child_->send((field_plant ? "field " : "scenario ") + name);  // false if it has ended: finish() says why
 }
 
 PlotOutcome FigureSession::finish() {

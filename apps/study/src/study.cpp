@@ -130,8 +130,8 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   for (const auto& s : c.linear) all.push_back(&s);
   for (const auto& s : c.photo) all.push_back(&s);
   const std::size_t sweep_points = study::sweep_points(c).size();
-  const int field_steps = c.field.transport ? 2 + static_cast<int>(std::count_if(c.photo.begin(), c.photo.end(), noise_free)) : 0;
-  const int nsteps = 4 + static_cast<int>(all.size()) + 2 + (sweep_points ? 1 : 0) + (c.systematics ? 1 : 0) + field_steps;
+  const int field_steps = c.field.transport ? 2 + static_cast<int>(c.photo.size()) : 0;
+  int nsteps = 4 + static_cast<int>(all.size()) + 1 + (sweep_points ? 1 : 0) + (c.systematics ? 1 : 0) + field_steps;
   int step = 0;
   PipelineRequest rq;
   rq.grs_text = c.grs_text;
@@ -150,6 +150,10 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     rq.after_scenario = [&](const std::string& name) {
       if (figures_session) figures_session->scenario_written(name);
     };
+  if (root && which == Figures::all)
+    rq.after_field_scenario = [&](const std::string& name) {
+      if (figures_session) figures_session->scenario_written(name, true);
+    };
   PipelineOut o;
   try {
     o = pipeline(c, rq, step, nsteps, !root);
@@ -160,6 +164,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     for (auto p = what.find(out.string()); p != std::string::npos; p = what.find(out.string(), p)) what.replace(p, out.string().size(), out_shown.string());
     throw InputError(file, e.line(), e.column(), what);
   }
+  nsteps = step + (sweep_points ? 1 : 0) + 1;  // what is left: the sweep, the figures
   // Scenarios the pipeline skipped (a design property, in the report) leave the list.
   std::erase_if(all, [&](const ScenarioSource* s) { return !o.metrics.count(s->name); });
 

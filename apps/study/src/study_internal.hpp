@@ -44,9 +44,6 @@ struct ScenarioSource {
   std::string path;        // the user's file ("" = built in): its relative paths are against its folder
 };
 
-/// A scenario without noise (no shot, charge or voltage noise): the field transport runs these.
-bool noise_free(const ScenarioSource& s);
-
 /// The built-in scenarios: the paper's on its linear plant, or the paper's conditions on the
 /// study's photoemission plant (their texts name @absorption, @emission, @plant, @capacitance).
 std::vector<ScenarioSource> builtin_scenarios(bool photoemission);
@@ -244,10 +241,21 @@ struct PipelineRequest {
   std::function<void()> after_emission;
   /// Called (from a worker thread) once a scenario's sim/NAME files are written.
   std::function<void(const std::string&)> after_scenario;
+  /// The same for the scenarios run on the field plant (sim-field/).
+  std::function<void(const std::string&)> after_field_scenario;
 };
 
+/// Whether a controller (`cm`, one of a scenario's metrics.json `mj` controllers) meets the
+/// requirement: its steady maximum error (an ensemble's mean) within it, the loop not diverged.
+bool meets_requirement(const json& mj, const json& cm, double requirement_mV);
+/// Where the planar and the field plant's verdicts differ (empty: they agree, or no field plant):
+/// a charging or discharging mode one has and the other lacks, another discharging source, and a
+/// controller of a scenario run on both that meets the requirement on one only (named
+/// "SCENARIO CONTROLLER", or the controller alone without scenario_names).
+std::vector<std::string> plant_verdicts_differ(const PipelineOut& po, double requirement_mV, bool scenario_names = true);
+
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.
-PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int nsteps, bool quiet);
+PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet);
 
 /// What the sweep produced: sweep.csv's text, the traces it ran, notes for the report.
 struct SweepOutcome {

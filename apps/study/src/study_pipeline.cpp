@@ -59,19 +59,12 @@ std::vector<SensorModel> moved_port_sensors(const GrsConfig& g0, double port_pos
   return out;
 }
 
-/// A scenario without noise (no shot, charge or voltage noise).
-bool noise_free(const ScenarioSource& s) {
-  const toml::table t = toml::parse(s.text);
-  return !(t["environment"]["shot_noise_e_per_s_rtHz"].value_or(0.0) > 0 || t["measurement"]["charge_noise_fC_rtHz"].value_or(0.0) > 0 ||
-           t["measurement"]["voltage_noise_uV_rtHz"].value_or(0.0) > 0);
-}
-
 namespace {
 
 /// The step counter and the quiet flag of the progress lines, shared by the stages.
 struct Progress {
   int& step;
-  int nsteps;
+  int& nsteps;
   bool quiet;
   /// The next step's progress line; the stages that run side by side (the field and the planar
   /// scenarios) share the count.
@@ -728,7 +721,7 @@ void field_stage(PipelineOut& o, const StudyConfig& c, const PipelineRequest& rq
 
 }  // namespace
 
-PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int nsteps, bool quiet) {
+PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet) {
   PipelineOut o;
   io::make_directory(rq.dir.string());
   const Progress pr{step, nsteps, quiet};
@@ -765,9 +758,11 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
       else run.push_back(s);
     }
     if (!o.skipped_scenarios.empty()) {
+      nsteps -= static_cast<int>(o.skipped_scenarios.size());  // the progress lines count the steps that run
       std::string names;
       for (const auto& n : o.skipped_scenarios) names += (names.empty() ? "" : ", ") + n;
-      warn("this sensor's actuator has " + missing + ": the closed loop cannot close on its plant; skipped " + names);
+      warn(std::string(field ? "this sensor's planar plant" : "this sensor's actuator") + " has " + missing + ": the closed loop cannot close on " +
+           (field ? "it; skipped there (the field plant runs them where it has both modes): " : "its plant; skipped ") + names);
     }
     // The planar plant's scenarios need the emission stage only: they run beside the field stage,
     // on the core TetGen's meshing leaves free (under mpirun, where they are shared over the
@@ -802,24 +797,22 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     }
     o.recorded_trace.reset();
     o.stages.insert(o.stages.end(), planar_stages.begin(), planar_stages.end());
-    // The noise-free photoemission scenarios also on the field plant (when it has both modes).
-    std::vector<ScenarioSource> field_copies;
-    if (o.field.ran && missing.empty() && missing_modes(o.field.plant).empty())
-      for (const ScenarioSource* s : run)
-        if (std::any_of(c.photo.begin(), c.photo.end(), [&](const ScenarioSource& p) { return p.name == s->name; }) && noise_free(*s))
-          field_copies.push_back(*s);
+    // The photoemission scenarios on the field plant too, whenever it has both modes (whatever the
+    // planar plant has): the field plant is the design basis, the planar one the seed's model.
     std::vector<const ScenarioSource*> field_run;
-    for (const auto& s : field_copies) field_run.push_back(&s);
+    const std::string field_missing = o.field.ran ? missing_modes(o.field.plant) : std::string();
+    if (o.field.ran && field_missing.empty())
+      for (const ScenarioSource* s : rq.scenarios)
+        if (std::any_of(c.photo.begin(), c.photo.end(), [&](const ScenarioSource& p) { return p.name == s->name; })) field_run.push_back(s);
     if (!field_run.empty()) {
-      scenario_stage(o.field.metrics, o.stages, c, rq.dir, field_run, rq.duration_override, pr, rq.full, rq.display_dir,
-                     {"scenarios-field", "sim-field", "../emission-field.toml", "../plant-field.json", "field plant", {}});
-      for (const auto& s : field_copies) o.field.scenarios.push_back(s.name);
+      ScenarioFolders field_folders{"scenarios-field", "sim-field", "../emission-field.toml", "../plant-field.json", "field plant", {}};
+      if (rq.after_field_scenario) field_folders.written = rq.after_field_scenario;
+      scenario_stage(o.field.metrics, o.stages, c, rq.dir, field_run, rq.duration_override, pr, rq.full, rq.display_dir, field_folders);
+      for (const ScenarioSource* s : field_run) o.field.scenarios.push_back(s->name);
     } else if (o.field.ran) {
-      const std::string fm = missing_modes(o.field.plant);
-      o.field.closed_loop_note = !fm.empty()        ? "the field plant's actuator has " + fm
-                                 : !missing.empty() ? "the planar plant's actuator has " + missing
-                                                    : "the study has no noise-free photoemission scenario";
+      o.field.closed_loop_note = !field_missing.empty() ? "the field plant's actuator has " + field_missing : "the study has no photoemission scenario";
     }
+    if (field && field_run.empty()) nsteps -= static_cast<int>(c.photo.size());
     return o;
   }
   // A sweep point: the field transport too, on its base run's field and rates where they hold

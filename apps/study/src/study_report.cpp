@@ -340,51 +340,53 @@ void report_actuator(std::ostringstream& r, const ReportInputs& in) {
 /// The closed-loop tables and readings, per plant.
 void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
   const PipelineOut& o = in.main;
+  const StudyConfig& c = in.config;
   const std::vector<const ScenarioSource*>& all = in.scenarios;
   const std::map<std::string, std::map<std::string, std::string>> paper_err = {
       {"normal", {{"pid", "< 0.1"}, {"smc", "< 0.1"}, {"dosmc", "< 0.1"}}},
       {"variation", {{"pid", "≈ 3"}, {"smc", "≈ 0.5"}, {"dosmc", "< 0.1 (as normal)"}}},
       {"disturbance", {{"pid", "≈ 4"}, {"smc", "≈ 0.8"}, {"dosmc", "≈ 1e-4"}}}};
-  std::vector<const ScenarioSource*> linear, physical;
-  for (const auto* s : all) (o.metrics.at(s->name).value("plant", std::string()) == "photoemission" ? physical : linear).push_back(s);
-  // One table and one reading per plant; every sentence about what ran.
-  auto section = [&](const std::vector<const ScenarioSource*>& list, bool paper_column) {
+  std::vector<std::string> linear, physical;
+  for (const auto* s : all) (o.metrics.at(s->name).value("plant", std::string()) == "photoemission" ? physical : linear).push_back(s->name);
+  // One table and one reading per plant (the scenarios' metrics.json of sim/ or sim-field/); every
+  // sentence about what ran.
+  auto section = [&](const std::vector<std::string>& list, bool paper_column, const std::map<std::string, json>& metrics) {
     r << "| scenario | controller | max mV | rms mV | settling s | overshoot % | switches/s | saturated % |" << (paper_column ? " paper mV |" : "")
       << "\n|---|---|---|---|---|---|---|---|" << (paper_column ? "---|" : "") << "\n";
-    for (const auto* s : list) {
-      const json& mj = o.metrics.at(s->name);
-      const std::string base = s->name.substr(0, s->name.find("-noisy"));
+    for (const auto& name : list) {
+      const json& mj = metrics.at(name);
+      const std::string base = name.substr(0, name.find("-noisy"));
       for (const auto& cm : mj["controllers"]) {
         const std::string cname = cm["name"];
-        r << "| " << s->name << " | " << cname << " | " << ensemble_or(mj, cname, "steady_error_max_mV", steady_max(cm)) << " | "
+        r << "| " << name << " | " << cname << " | " << ensemble_or(mj, cname, "steady_error_max_mV", steady_max(cm)) << " | "
           << ensemble_or(mj, cname, "steady_error_rms_mV", g3j(cm["steady_error_rms_mV"])) << " | "
           << g3j(cm["settling_time_s"]) << " | " << g3j(cm["overshoot_percent"]) << " | " << g3j(cm["switches_per_s"]) << " | "
           << (cm.contains("saturated_fraction") && cm["saturated_fraction"].is_number() ? g3(100 * cm["saturated_fraction"].get<double>()) : "-") << " |";
         if (paper_column) {
           std::string paper = "-";
-          if (paper_err.count(base) && s->name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
+          if (paper_err.count(base) && name.find("noisy") == std::string::npos && paper_err.at(base).count(cname)) paper = paper_err.at(base).at(cname);
           r << " " << paper << " |";
         }
         r << "\n";
       }
     }
-    for (const auto* s : list)
-      if (o.metrics.at(s->name).contains("ensemble")) {
-        r << "\nScenarios with noise ran as ensembles of " << o.metrics.at(s->name)["ensemble"]["realisations"]
+    for (const auto& name : list)
+      if (metrics.at(name).contains("ensemble")) {
+        r << "\nScenarios with noise ran as ensembles of " << metrics.at(name)["ensemble"]["realisations"]
           << " seeds ([ensemble] seeds): max and rms are the mean ± standard deviation over the realisations [5 %, 95 % quantiles]; "
              "the other columns and the reading below are the first realisation (the scenario's seed).\n";
         break;
       }
     r << "\nReading, from these numbers (the 0.1 mV requirement; steady maximum error):\n\n";
-    for (const auto* s : list) {
-      const json& mj = o.metrics.at(s->name);
+    for (const auto& name : list) {
+      const json& mj = metrics.at(name);
       std::string within, outside;
       for (const auto& cm : mj["controllers"]) {
         const bool in = !diverged(cm) && cm["steady_error_max_mV"].is_number() && cm["steady_error_max_mV"].get<double>() < 0.1;
         (in ? within : outside) += (std::string((in ? within : outside).empty() ? "" : ", ")) + cm["name"].get<std::string>() + " " +
                                    steady_max(cm) + (diverged(cm) ? "" : " mV");
       }
-      r << "- " << s->name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".";
+      r << "- " << name << ": within 0.1 mV: " << (within.empty() ? "none" : within) << "; outside: " << (outside.empty() ? "none" : outside) << ".";
       if (mj.contains("actuator_authority")) {
         const json& a = mj["actuator_authority"];
         r << " The actuator at its " << g3j(a["power_cap_nW"]) << " nW cap discharges " << g3(-a["discharging_mode_start_e_per_s"].get<double>())
@@ -413,17 +415,31 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
     }
     r << "\n";
   };
-  auto ran = [&](const std::vector<const ScenarioSource*>& list, const std::string& part) {
-    for (const auto* s : list)
-      if (s->name.find(part) != std::string::npos) return true;
-    return false;
+  auto ran = [&](const std::vector<std::string>& list, const std::string& part) {
+    return std::any_of(list.begin(), list.end(), [&](const std::string& n) { return n.find(part) != std::string::npos; });
   };
+  auto figures = [&](const std::vector<std::string>& list, const std::string& prefix, const std::string& label = "") {
+    for (const auto& name : list)
+      if (in.has(prefix + name + ".png")) r << "![" << name << label << "](figures/" << prefix << name << ".png)\n\n";
+  };
+  auto names = [](const std::vector<std::string>& list) {
+    std::string t;
+    for (std::size_t i = 0; i < list.size(); ++i) t += (i ? ", " : "") + list[i];
+    return t;
+  };
+  const auto& ft = o.field;
+  std::vector<std::string> field_list;
+  for (const auto& n : ft.scenarios)
+    if (ft.metrics.count(n)) field_list.push_back(n);
+  const std::string coupling = std::string("C_T = ") + g3(o.plant.capacitance_pF) + " pF, " + md_text(o.plant.coupling.capacitance_source) + "; TM coupling " +
+                               (o.plant.coupling.mode == emission::TmCoupling::none ? "none, the seed's eq. 12" : "capacitive");
   r << "## Closed-loop charge control\n\n"
-    << "Steady tracking error on the true potential, second half of every reference hold (`sim/*/metrics.json`); saturated: the share of "
-       "control samples whose command the actuator could not deliver.\n\n";
+    << "Steady tracking error on the true potential, second half of every reference hold ("
+    << (all.empty() ? "" : "`sim/*/metrics.json`") << (all.empty() || field_list.empty() ? "" : ", ")
+    << (field_list.empty() ? "" : "`sim-field/*/metrics.json`") << "); saturated: the share of control samples whose command the actuator could not deliver.\n\n";
   if (!linear.empty()) {
     r << "### The paper's plant (linear, seed eq. 31: fixed A and B; independent of this sensor)\n\n";
-    section(linear, true);
+    section(linear, true, o.metrics);
     std::vector<std::string> notes;
     if (ran(linear, "noisy")) notes.push_back("the `-noisy` scenarios add the paper's stated noise");
     if (ran(linear, "mrac")) notes.push_back("the `mrac` scenarios run the authors' earlier adaptive controller (MRAC) under variation and disturbance");
@@ -432,28 +448,47 @@ void report_closed_loop(std::ostringstream& r, const ReportInputs& in) {
       for (std::size_t i = 0; i < notes.size(); ++i) r << (i ? "; " : "") << notes[i];
       r << ".\n\n";
     }
+    figures(linear, "closed_loop_");
   }
-  if (physical.empty() && !o.skipped_scenarios.empty()) {
-    r << "### This sensor's plant (photoemission model of " << md_code(o.sensor.path) << ")\n\nNot run: ";
-    for (std::size_t i = 0; i < o.skipped_scenarios.size(); ++i) r << (i ? ", " : "") << o.skipped_scenarios[i];
-    r << ". The actuator has " << missing_modes(o.plant) << " (see the actuator section): the loop cannot close on this sensor's plant.\n\n";
+  // The field plant is the design basis where it ran: its section first, the planar gap model's
+  // (the seed's) after it.
+  if (!field_list.empty()) {
+    r << "### This sensor's plant through its field (the design basis)\n\n"
+      << "The controllers command a rate; the plant turns it into LED power through the switching principle and the rates of this sensor's "
+         "photoelectrons flown through its finite-element field (`plant-field.json`; the rates with their errors in the section "
+         "\"Photoelectrons through the field\"; "
+      << coupling << ")";
+    if (ran(field_list, "variation") || ran(field_list, "disturbance")) r << "; ageing and QY drift scale the photocurrents";
+    r << ". The runs are in `sim-field/`.\n\n";
+    section(field_list, false, ft.metrics);
+    figures(field_list, "closed_loop_field_", " (field plant)");
+  } else if (!physical.empty() || !o.skipped_scenarios.empty()) {
+    if (!c.field.transport)
+      r << "The field plant did not run ([field] transport = \"planar\"): the sensor's scenarios ran on the planar gap model alone.\n\n";
+    else if (!ft.ran)
+      r << "The field plant was not built (" << md_text(ft.not_run) << "): the sensor's scenarios ran on the planar gap model alone.\n\n";
+    else
+      r << "No scenario ran on the field plant: " << md_text(ft.closed_loop_note) << ".\n\n";
   }
+  const std::string planar_title = field_list.empty() ? "### This sensor's plant (photoemission model of " + md_code(o.sensor.path) + ")"
+                                                      : "### This sensor's planar gap plant (the seed's model, beside the field plant)";
+  if (physical.empty() && !o.skipped_scenarios.empty())
+    r << planar_title << "\n\nNot run: " << names(o.skipped_scenarios) << ". The " << (field_list.empty() ? "actuator" : "planar plant's actuator")
+      << " has " << missing_modes(o.plant) << " (see the actuator section): the loop cannot close on "
+      << (field_list.empty() ? "this sensor's plant" : "the planar plant (the field plant's runs are above)") << ".\n\n";
   if (!physical.empty()) {
-    r << "### This sensor's plant (photoemission model of " << md_code(o.sensor.path) << ")\n\n"
+    r << planar_title << "\n\n"
       << "The controllers command a rate; the plant turns it into LED power through the switching principle and this sensor's "
-         "traced absorption and emission model (C_T = "
-      << g3(o.plant.capacitance_pF) << " pF, " << md_text(o.plant.coupling.capacitance_source) << "; TM coupling "
-      << (o.plant.coupling.mode == emission::TmCoupling::none ? "none, the seed's eq. 12" : "capacitive") << ")";
-    if (!o.skipped_scenarios.empty()) {
-      r << "; not run: ";
-      for (std::size_t i = 0; i < o.skipped_scenarios.size(); ++i) r << (i ? ", " : "") << o.skipped_scenarios[i];
-    }
+         "traced absorption and the planar gap model's emission ("
+      << coupling << ")";
+    if (!o.skipped_scenarios.empty()) r << "; not run: " << names(o.skipped_scenarios);
     if (ran(physical, "variation") || ran(physical, "disturbance")) r << "; ageing and QY drift scale the photocurrents";
     r << ".\n\n";
-    section(physical, false);
+    section(physical, false, o.metrics);
+    if (field_list.empty()) figures(physical, "closed_loop_");
+    else
+      r << "Their figures are `figures/closed_loop_<scenario>.png` (the field plant's, above, `figures/closed_loop_field_<scenario>.png`).\n\n";
   }
-  for (const auto* s : all)
-    if (in.has("closed_loop_" + s->name + ".png")) r << "![" << s->name << "](figures/closed_loop_" << s->name << ".png)\n\n";
   // plots.py draws the variation signals from the first of these that ran.
   bool variation_ran = false;
   for (const auto* sc : all) variation_ran |= sc->name == "variation" || sc->name == "sensor-variation";
@@ -668,19 +703,30 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
       << g3(ej["modes"][0].value("vtm_V", 0.0)) << " V, per mode (`electrons/fates.csv`, `housing facing no TM`): " << beyond << ".";
   if (in.has("electrons_rates.png")) r << "\n\n![rates through the field and the planar model](figures/electrons_rates.png)";
   r << "\n\n";
-  // The closed loop on both plants.
+  // The closed loop on both plants, and where their verdicts differ.
   if (!ft.scenarios.empty()) {
-    r << "The noise-free photoemission scenarios on both plants (steady maximum error, mV; the field plant's runs in `sim-field/`):\n\n"
+    r << "The photoemission scenarios on both plants (steady maximum error, mV; the field plant's runs in `sim-field/`):\n\n"
       << "| scenario | controller | planar | field |\n|---|---|---|---|\n";
     for (const auto& name : ft.scenarios) {
-      if (!o.metrics.count(name) || !ft.metrics.count(name)) continue;
-      const json &a = o.metrics.at(name)["controllers"], &b = ft.metrics.at(name)["controllers"];
-      for (std::size_t i = 0; i < a.size() && i < b.size(); ++i)
-        r << "| " << name << " | " << a[i].value("name", std::string()) << " | " << steady_max(a[i]) << " | " << steady_max(b[i]) << " |\n";
+      if (!ft.metrics.count(name)) continue;
+      const json& b = ft.metrics.at(name)["controllers"];
+      const json* a = o.metrics.count(name) ? &o.metrics.at(name)["controllers"] : nullptr;
+      for (std::size_t i = 0; i < b.size(); ++i)
+        r << "| " << name << " | " << b[i].value("name", std::string()) << " | " << (a && i < a->size() ? steady_max((*a)[i]) : "not run") << " | "
+          << steady_max(b[i]) << " |\n";
     }
     r << "\n";
   } else {
     r << "No scenario ran on the field plant: " << ft.closed_loop_note << ".\n\n";
+  }
+  const std::vector<std::string> differ = plant_verdicts_differ(o, 0.1);
+  if (differ.empty())
+    r << "The two plants' verdicts agree: the same charging and discharging modes, and every controller meets the 0.1 mV requirement on "
+         "both or on neither.\n\n";
+  else {
+    r << "The two plants' verdicts differ (the field plant is the design basis):\n\n";
+    for (const auto& d : differ) r << "- " << md_text(d) << "\n";
+    r << "\n";
   }
   // The LPF ground tests' sign rule over the bias this plant uses.
   const json& rule = ej["sign_rule"]["sources"];
@@ -783,6 +829,8 @@ json study_json(const ReportInputs& in, double wall_time_s) {
       fj["scenarios"] = json::array();
       for (const auto& n : ft.scenarios) fj["scenarios"].push_back({{"name", n}, {"file", "scenarios-field/" + n + ".toml"}, {"metrics", "sim-field/" + n + "/metrics.json"}});
       if (!ft.closed_loop_note.empty()) fj["closed_loop_not_run"] = ft.closed_loop_note;
+      fj["design_basis"] = ft.scenarios.empty() ? "planar" : "field";
+      fj["verdicts_differ"] = plant_verdicts_differ(o, 0.1);
       fj["wall_time_s"] = {{"field", ft.field_s}, {"electrons", ft.electrons_s}};
     }
     sj["field"] = fj;

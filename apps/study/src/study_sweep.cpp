@@ -92,19 +92,14 @@ void closed_loop_columns(Row& r, const std::string& prefix, const std::map<std::
                               "diverged_at_s"})
         r.push_back({n + key, num(cm.value(key, json()))});
       // An ensemble (noisy scenario, [ensemble] seeds): its statistics beside the first realisation.
-      json max_error = cm.value("steady_error_max_mV", json());
       if (mj.contains("ensemble"))
         for (const auto& ec : mj["ensemble"]["controllers"]) {
           if (ec["name"] != cm["name"]) continue;
           for (const char* key : {"steady_error_max_mV", "steady_error_rms_mV"})
             for (const char* stat : {"mean", "std", "q05", "q50", "q95"})
               r.push_back({n + key + "." + stat, num(ec["metrics"][key].value(stat, json()))});
-          max_error = ec["metrics"]["steady_error_max_mV"].value("mean", json());
         }
-      // Met when the steady maximum error (an ensemble's mean) is within the requirement and the
-      // loop did not diverge.
-      const bool diverged = cm.value("diverged_at_s", json()).is_number();
-      r.push_back({n + "meets_requirement", !diverged && max_error.is_number() && max_error.get<double>() <= requirement_mV ? "yes" : "no"});
+      r.push_back({n + "meets_requirement", meets_requirement(mj, cm, requirement_mV) ? "yes" : "no"});
     }
 }
 
@@ -114,24 +109,6 @@ std::string closed_loop_state(const std::string& error, const std::map<std::stri
 
 /// Where the two plants' verdicts on a point differ: a mode one has and the other lacks, and
 /// per controller a requirement met on one plant only. Empty when they agree.
-std::string verdicts_differ(const Row& r, const PipelineOut& po) {
-  std::string why;
-  auto add = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
-  const io::Plant &p = po.plant, &f = po.field.plant;
-  if ((p.negative_mode < 0) != (f.negative_mode < 0))
-    add(std::string(p.negative_mode < 0 ? "the planar" : "the field") + " plant has no discharging mode");
-  if ((p.positive_mode < 0) != (f.positive_mode < 0)) add(std::string(p.positive_mode < 0 ? "the planar" : "the field") + " plant has no charging mode");
-  if (p.negative_mode >= 0 && f.negative_mode >= 0 && mode_name(p, p.negative_mode) != mode_name(f, f.negative_mode))
-    add("discharging with " + mode_name(p, p.negative_mode) + " (planar) or " + mode_name(f, f.negative_mode) + " (field)");
-  for (const auto& [col, v] : r) {
-    const std::string key = ".meets_requirement";
-    if (col.rfind("field.", 0) == 0 || col.size() <= key.size() || col.compare(col.size() - key.size(), key.size(), key) != 0) continue;
-    for (const auto& [fcol, fv] : r)
-      if (fcol == "field." + col && fv != v) add(col.substr(0, col.size() - key.size()) + " meets the requirement on the " + (v == "yes" ? "planar" : "field") + " plant only");
-  }
-  return why;
-}
-
 Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po) {
   Row r;
   r.push_back({"point", std::to_string(k)});
@@ -174,12 +151,51 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
   r.push_back({"field.discharging_tied_with", ft.discharging_tied_modes});
   r.push_back({"field.closed_loop", closed_loop_state(ft.scenario_error, ft.metrics)});
   closed_loop_columns(r, "field.", ft.metrics, c.sweep_requirement_mV);
-  const std::string differ = verdicts_differ(r, po);
+  std::string differ;
+  for (const auto& d : plant_verdicts_differ(po, c.sweep_requirement_mV, false)) differ += (differ.empty() ? "" : "; ") + d;
   r.push_back({"verdicts", differ.empty() ? "agree" : "differ: " + differ});
   return r;
 }
 
 }  // namespace
+
+/// Met when the steady maximum error (an ensemble's mean) is within the requirement and the loop
+/// did not diverge.
+bool meets_requirement(const json& mj, const json& cm, double requirement_mV) {
+  json max_error = cm.value("steady_error_max_mV", json());
+  if (mj.contains("ensemble"))
+    for (const auto& ec : mj["ensemble"]["controllers"])
+      if (ec["name"] == cm["name"]) max_error = ec["metrics"]["steady_error_max_mV"].value("mean", json());
+  const bool diverged = cm.value("diverged_at_s", json()).is_number();
+  return !diverged && max_error.is_number() && max_error.get<double>() <= requirement_mV;
+}
+
+std::vector<std::string> plant_verdicts_differ(const PipelineOut& po, double requirement_mV, bool scenario_names) {
+  std::vector<std::string> why;
+  if (!po.field.ran) return why;
+  const io::Plant &p = po.plant, &f = po.field.plant;
+  auto mode = [](const io::Plant& q, int i) { return q.modes[static_cast<std::size_t>(i)].source; };
+  if ((p.negative_mode < 0) != (f.negative_mode < 0))
+    why.push_back(std::string(p.negative_mode < 0 ? "the planar" : "the field") + " plant has no discharging mode");
+  if ((p.positive_mode < 0) != (f.positive_mode < 0)) why.push_back(std::string(p.positive_mode < 0 ? "the planar" : "the field") + " plant has no charging mode");
+  if (p.negative_mode >= 0 && f.negative_mode >= 0 && mode(p, p.negative_mode) != mode(f, f.negative_mode))
+    why.push_back("discharging with " + mode(p, p.negative_mode) + " (planar) or " + mode(f, f.negative_mode) + " (field)");
+  if (p.positive_mode >= 0 && f.positive_mode >= 0 && mode(p, p.positive_mode) != mode(f, f.positive_mode))
+    why.push_back("charging with " + mode(p, p.positive_mode) + " (planar) or " + mode(f, f.positive_mode) + " (field)");
+  for (const auto& [name, pm] : po.metrics) {
+    if (!po.field.metrics.count(name)) continue;
+    const json& fm = po.field.metrics.at(name);
+    for (const auto& pc : pm["controllers"])
+      for (const auto& fc : fm["controllers"]) {
+        if (fc["name"] != pc["name"]) continue;
+        const bool a = meets_requirement(pm, pc, requirement_mV), b = meets_requirement(fm, fc, requirement_mV);
+        if (a != b)
+          why.push_back((scenario_names ? name + " " : std::string()) + pc["name"].get<std::string>() + " meets the requirement on the " +
+                        (a ? "planar" : "field") + " plant only");
+      }
+  }
+  return why;
+}
 
 /// One point's result as the sweep assembles it (rank 0's own, or sent by another rank).
 struct PointResult {
@@ -318,9 +334,9 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     } else {
       rq.field_from = &o;  // a point that moves only sources or materials keeps the study's field
     }
-    int dummy = 0;
+    int dummy = 0, no_steps = 0;
     throw_if_stopped();
-    const PipelineOut po = pipeline(c, rq, dummy, 0, true);
+    const PipelineOut po = pipeline(c, rq, dummy, no_steps, true);
     PointResult& r = results[k];
     r.row = point_row(c, k, pt, po);
     r.traced = po.traced;

@@ -20,9 +20,10 @@ PlotOutcome run_plots(const std::string& dir, const std::vector<std::string>& ar
 class FigureSession {
  public:
   FigureSession(const std::string& dir, bool summary);
-  /// The scenario's sim/NAME files are written: its closed-loop figure is drawn now, beside the
-  /// study's other stages (safe from any thread; a name with a line break waits for finish()).
-  void scenario_written(const std::string& name);
+  /// The scenario's sim/NAME files (sim-field/NAME with field_plant) are written: its closed-loop
+  /// figure is drawn now, beside the study's other stages (safe from any thread; a name with a line
+  /// break waits for finish()).
+  void scenario_written(const std::string& name, bool field_plant = false);
   /// Draws the remaining figures and waits for them (a stop request throws Interrupted).
   PlotOutcome finish();
 
