@@ -42,6 +42,7 @@ photocharge_test(test_capacitance_validation SOURCES validation/test_capacitance
 photocharge_test(test_field_validation SOURCES validation/test_field_validation.cpp LINKS photocharge::study LABEL slow COST 150)
 # Photoelectrons through the field against closed forms (release only).
 photocharge_test(test_electron_validation SOURCES validation/test_electron_validation.cpp LINKS photocharge::study LABEL slow COST 30)
+photocharge_test(test_electron_reflection SOURCES validation/test_electron_reflection.cpp LINKS photocharge::study LABEL slow COST 20)
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io COST 45)

@@ -12,6 +12,11 @@
 
 namespace photocharge::emission {
 
+bool ElectronSettings::reflects() const {
+  auto on = [](const ElectronReflection& r) { return r.model != "none" && !(r.model == "constant" && r.elastic == 0 && r.rediffused == 0 && r.secondary_yield == 0); };
+  return on(reflection) || std::any_of(reflection_surfaces.begin(), reflection_surfaces.end(), [&](const auto& s) { return on(s.second); });
+}
+
 namespace {
 constexpr double kJ_per_eV = units::elementary_charge_C;
 

@@ -36,6 +36,26 @@ std::array<uint32_t, 8> electron_words(unsigned long long seed, std::uint32_t st
   return {a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]};
 }
 double u01(uint32_t x) { return (static_cast<double>(x) + 0.5) * (1.0 / 4294967296.0); }
+/// Eight words for reflection g of electron i: counters (i lo, i hi, stream, 2g) and (..., 2g + 1),
+/// the key tagged apart from the launches' and the photon trace's.
+std::array<uint32_t, 8> reflection_words(unsigned long long seed, std::uint32_t stream, std::size_t i, int g) {
+  r123::Philox4x32 rng;
+  const r123::Philox4x32::key_type key = {{static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32) ^ 0x7265666cu}};
+  r123::Philox4x32::ctr_type ctr = {{static_cast<uint32_t>(i), static_cast<uint32_t>(static_cast<unsigned long long>(i) >> 32), stream,
+                                     2u * static_cast<uint32_t>(g)}};
+  const auto a = rng(ctr, key);
+  ctr[3] += 1u;
+  const auto b = rng(ctr, key);
+  return {a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]};
+}
+/// A direction about the unit normal n by Lambert's law (the flux's: cos^2 theta uniform on
+/// [0, 1]), from two uniforms; cos2 = cos^2 theta.
+Eigen::Vector3d lambertian(const Eigen::Vector3d& n, double cos2, double u_phi) {
+  const double c = std::sqrt(cos2), sn = std::sqrt(std::max(0.0, 1 - c * c)), ph = 2 * units::pi * u_phi;
+  const Eigen::Vector3d t1 = (std::abs(n.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY()).cross(n).normalized();
+  const Eigen::Vector3d t2 = n.cross(t1);
+  return (c * n + sn * std::cos(ph) * t1 + sn * std::sin(ph) * t2).normalized();
+}
 /// A uniform on (0, 1) with 53 random bits.
 double u53(uint32_t hi, uint32_t lo) { return (static_cast<double>(hi >> 5) * 67108864.0 + static_cast<double>(lo >> 6) + 0.5) / 9007199254740992.0; }
 
@@ -255,10 +275,7 @@ Launches sample_launches(const photoelectrons::FlightMesh& mesh, const FaceLocat
         if (spec.angle == emission::AngularDistribution::cosine) {
           // Lambertian: cos^2(theta) uniform, azimuth uniform, about the normal.
           cos2 = u01(w[3]);
-          const double c = std::sqrt(cos2), sn = std::sqrt(std::max(0.0, 1 - c * c)), ph = 2 * units::pi * u01(w[4]);
-          const Eigen::Vector3d t1 = (std::abs(nrm.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY()).cross(nrm).normalized();
-          const Eigen::Vector3d t2 = nrm.cross(t1);
-          dir = (c * nrm + sn * std::cos(ph) * t1 + sn * std::sin(ph) * t2).normalized();
+          dir = lambertian(nrm, cos2, u01(w[4]));
         }
         L.cell[i] = mesh.face_cell(f);
         L.position_m[i] = snapped[static_cast<std::size_t>(L.site[i])];
@@ -275,46 +292,166 @@ Launches sample_launches(const photoelectrons::FlightMesh& mesh, const FaceLocat
   return L;
 }
 
-Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L, const std::vector<Eigen::VectorXd>& u, int threads, long long max_cells) {
+Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L, const std::vector<Eigen::VectorXd>& u, int threads, long long max_cells,
+                      const ReflectionOptions* reflection) {
   for (int p : L.phase)
     if (p < 0 || static_cast<std::size_t>(p) >= u.size()) throw InputError("a launch's drive phase has no potential");
+  const bool reflects = reflection && reflection->active();
+  const bool secondaries = reflects && reflection->secondaries();
+  if (secondaries && reflection->test_mass.size() < reflection->per_marker.size())
+    throw InputError("fly_launches: a law with secondaries needs the TM's markers");
   Landings out;
   const std::size_t n = L.cell.size();
   out.marker.assign(n, -1);
+  if (reflects) {
+    out.first_marker.assign(n, -1);
+    out.reflections.assign(n, 0);
+  }
+  if (secondaries) out.secondary_score.assign(n, 0);
   struct Sum {
-    long long stuck = 0, cells = 0;
+    long long stuck = 0, cells = 0, capped = 0, reflected = 0, events = 0, secondaries = 0, secondaries_stuck = 0;
     double time = 0, error = 0;
   };
   photoelectrons::FlightOptions fo;
   fo.max_cells = max_cells;
+  auto on_tm = [&](int m) { return m >= 0 && static_cast<std::size_t>(m) < reflection->test_mass.size() && reflection->test_mass[static_cast<std::size_t>(m)]; };
   tbb::task_arena arena(thread_count(threads));
   Sum total;
   arena.execute([&] {
     total = tbb::parallel_reduce(
         tbb::blocked_range<std::size_t>(0, n, 1024), Sum{},
         [&](const tbb::blocked_range<std::size_t>& r, Sum s) {
+          // The electrons still to fly in a launch's cascade: the secondaries released so far.
+          struct Pending {
+            int cell;
+            Eigen::Vector3d x, v;
+            int born_on;
+          };
+          std::vector<Pending> pending;
           for (std::size_t j = r.begin(); j < r.end(); ++j) {
             const std::size_t i = L.flight_order.size() == n ? static_cast<std::size_t>(L.flight_order[j]) : j;
-            const auto f = photoelectrons::fly(mesh, u[static_cast<std::size_t>(L.phase[i])], L.cell[i], L.position_m[i], L.velocity_m_per_s[i], fo);
-            s.cells += f.cells;
+            const Eigen::VectorXd& ui = u[static_cast<std::size_t>(L.phase[i])];
+            double time = 0, error = 0;
+            int g = 0;  // the launch's events so far (reflections and secondaries): the random draws' index
+            bool capped = false;
+            int reflections = 0;
+            // One electron from (cell, x, v): its flight and, by its surfaces' laws, its
+            // reflections; at its absorption the secondaries it releases join `pending`.
+            auto follow = [&](int cell, const Eigen::Vector3d& x, const Eigen::Vector3d& v0, int* first) {
+              auto f = photoelectrons::fly(mesh, ui, cell, x, v0, fo);
+              if (first && f.landed) *first = f.marker;  // where it would end without its surfaces' laws
+              time += f.time_s;
+              error = std::max(error, std::abs(f.energy_error_J));
+              s.cells += f.cells;
+              while (reflects && f.landed && f.marker < static_cast<int>(reflection->per_marker.size())) {
+                const SurfaceInteraction& law = reflection->per_marker[static_cast<std::size_t>(f.marker)];
+                if (law.law == ReflectionLaw::none) break;
+                const Eigen::Vector3d nrm = mesh.face_normal_into_gap(f.face);
+                const double speed = f.velocity_m_per_s.norm();
+                const double cos_theta = speed > 0 ? std::clamp(-f.velocity_m_per_s.dot(nrm) / speed, 0.0, 1.0) : 1.0;
+                const double energy_eV = f.kinetic_J / units::elementary_charge_C;
+                const ImpactProbabilities p = impact_probabilities(law, energy_eV, cos_theta);
+                const auto w = reflection_words(reflection->seed, reflection->stream, i, g);
+                const double x = u53(w[0], w[1]);
+                const bool reflect = x < p.elastic + p.rediffused;
+                if (g >= reflection->max_reflections && (reflect || p.secondary_yield > 0)) {
+                  capped = true;  // at the cap: absorbed here, nothing released, counted
+                  break;
+                }
+                if (!reflect) {
+                  // Absorbed; above the work function it releases true secondaries, on average
+                  // the yield over the absorbed share (so that an impact gives `secondary_yield`):
+                  // floor(m) + [u < frac(m)], with Chung-Everhart energies that together keep to
+                  // the landing energy, Lambertian about the normal.
+                  if (p.secondary_yield > 0) {
+                    const double m = p.secondary_yield / std::max(1e-12, 1 - p.elastic - p.rediffused);
+                    const int count = static_cast<int>(std::floor(m)) + (u01(w[2]) < m - std::floor(m) ? 1 : 0);
+                    double left = energy_eV;
+                    for (int k = 0; k < count && left > 0; ++k) {
+                      ++g;
+                      if (g > reflection->max_reflections) {
+                        capped = true;
+                        break;
+                      }
+                      const auto ws = reflection_words(reflection->seed, reflection->stream, i, g);
+                      const double e = chung_everhart_sample(u53(ws[0], ws[1]), law.work_function_eV, left);
+                      left -= e;
+                      const Eigen::Vector3d dir = lambertian(nrm, u01(ws[2]), u01(ws[3]));
+                      pending.push_back({mesh.face_cell(f.face), f.position_m, std::sqrt(2 * e * units::elementary_charge_C / fo.mass_kg) * dir, f.marker});
+                    }
+                  }
+                  break;
+                }
+                Eigen::Vector3d v;
+                if (x < p.elastic) {
+                  v = law.elastic_specular ? Eigen::Vector3d(f.velocity_m_per_s - 2 * f.velocity_m_per_s.dot(nrm) * nrm)
+                                           : Eigen::Vector3d(speed * lambertian(nrm, u01(w[2]), u01(w[3])));
+                } else {
+                  // Rediffused: Furman and Pivi's energy law E' = E u^(1 / (1 + q)), q = 0.5;
+                  // Lambertian.
+                  const double k = f.kinetic_J * std::pow(u01(w[2]), 2.0 / 3.0);
+                  v = std::sqrt(2 * k / fo.mass_kg) * lambertian(nrm, u01(w[4]), u01(w[5]));
+                }
+                ++g;
+                ++reflections;
+                f = photoelectrons::fly(mesh, ui, mesh.face_cell(f.face), f.position_m, v, fo);
+                time += f.time_s;
+                error = std::max(error, std::abs(f.energy_error_J));
+                s.cells += f.cells;
+              }
+              return f;
+            };
+            pending.clear();
+            const auto f = follow(L.cell[i], L.position_m[i], L.velocity_m_per_s[i], reflects ? &out.first_marker[i] : nullptr);
+            int score = 0;
+            // The secondaries (and theirs): each leaving the TM scores +1, each absorbed there -1;
+            // a secondary that finds no exit scores nothing.
+            while (!pending.empty()) {
+              const Pending q = pending.back();
+              pending.pop_back();
+              ++s.secondaries;
+              const auto fs = follow(q.cell, q.x, q.v, nullptr);
+              if (!fs.landed) {
+                ++s.secondaries_stuck;
+                continue;
+              }
+              score += (on_tm(q.born_on) ? 1 : 0) - (on_tm(fs.marker) ? 1 : 0);
+            }
+            if (secondaries) out.secondary_score[i] = score;
+            if (reflects) {
+              out.reflections[i] = reflections;
+              s.reflected += reflections > 0;
+              s.events += reflections;
+              s.capped += capped;
+            }
             if (!f.landed) {
               ++s.stuck;
               continue;
             }
             out.marker[i] = f.marker;
-            s.time = std::max(s.time, f.time_s);
-            s.error = std::max(s.error, std::abs(f.energy_error_J) / units::elementary_charge_C);
+            s.time = std::max(s.time, time);
+            s.error = std::max(s.error, error / units::elementary_charge_C);
           }
           return s;
         },
         [](Sum a, const Sum& b) {
           a.stuck += b.stuck;
           a.cells += b.cells;
+          a.capped += b.capped;
+          a.reflected += b.reflected;
+          a.events += b.events;
+          a.secondaries += b.secondaries;
+          a.secondaries_stuck += b.secondaries_stuck;
           a.time = std::max(a.time, b.time);
           a.error = std::max(a.error, b.error);
           return a;
         });
   });
+  out.capped = total.capped;
+  out.reflected = total.reflected;
+  out.reflection_events = total.events;
+  out.secondaries = total.secondaries;
+  out.secondaries_stuck = total.secondaries_stuck;
   out.stuck = total.stuck;
   out.max_time_s = total.time;
   out.max_energy_error_eV = total.error;
@@ -400,6 +537,7 @@ RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites,
         ++r.into_tm;
       }
     }
+    if (!land.secondary_score.empty()) f += land.secondary_score[i];  // its true secondaries' net score
     net[b] += f;
     sf += f;
     for (int k = 0; k < 2; ++k) {
@@ -448,6 +586,42 @@ RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites,
   const double dof = used > 1 ? static_cast<double>(used) * (used - 1) : 0.0;
   r.plain_stderr_e_per_J = dof > 0 ? std::sqrt(ssp / dof) : 0.0;
   r.stderr_e_per_J = dof > 0 ? std::sqrt(ss / dof) : 0.0;
+  return r;
+}
+
+RateChange net_rate_change(const Launches& L, const std::vector<EmissionSite>& sites, const std::vector<int>& from, const std::vector<int>& to,
+                           const std::vector<char>& tm, int batches, const std::vector<int>* to_secondary_score) {
+  const std::size_t n = L.cell.size();
+  if (from.size() != n || to.size() != n) throw InputError("net_rate_change: one landing per launch is needed");
+  if (to_secondary_score && !to_secondary_score->empty() && to_secondary_score->size() != n) throw InputError("net_rate_change: one score per launch is needed");
+  const bool extra = to_secondary_score && !to_secondary_score->empty();
+  batches = std::max(2, std::min<int>(batches, static_cast<int>(std::max<std::size_t>(2, n))));
+  auto on_tm = [&](int marker) { return marker >= 0 && static_cast<std::size_t>(marker) < tm.size() && tm[static_cast<std::size_t>(marker)]; };
+  // An electron's score, as net_rate counts it: +1 out of the TM, -1 into it, 0 otherwise (stuck too).
+  auto score = [&](bool from_tm, int m) { return m < 0 ? 0 : from_tm && !on_tm(m) ? 1 : !from_tm && on_tm(m) ? -1 : 0; };
+  const std::size_t nb = static_cast<std::size_t>(batches);
+  std::vector<long long> sum(nb, 0), size(nb, 0);
+  long long total = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t b = std::min<std::size_t>(nb - 1, i * nb / n);
+    const bool from_tm = on_tm(sites[static_cast<std::size_t>(L.site[i])].surface);
+    const int d = score(from_tm, to[i]) + (extra ? (*to_secondary_score)[i] : 0) - score(from_tm, from[i]);
+    sum[b] += d;
+    ++size[b];
+    total += d;
+  }
+  RateChange r;
+  const double w = L.electrons_per_J;
+  r.e_per_J = n ? w * static_cast<double>(total) / static_cast<double>(n) : 0.0;
+  double ss = 0;
+  int used = 0;
+  for (std::size_t b = 0; b < nb; ++b) {
+    if (size[b] == 0) continue;
+    const double x = w * static_cast<double>(sum[b]) / static_cast<double>(size[b]) - r.e_per_J;
+    ss += x * x;
+    ++used;
+  }
+  r.stderr_e_per_J = used > 1 ? std::sqrt(ss / (static_cast<double>(used) * (used - 1))) : 0.0;
   return r;
 }
 

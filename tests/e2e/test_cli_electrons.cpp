@@ -187,6 +187,94 @@ TEST(CliElectrons, BadInputsGetOneLineExitTwoAndNothingWritten) {
   }
 }
 
+// [electrons.reflection] through the binary: "none" (and a constant law with zero probabilities)
+// writes the very files of a config without the key; with Furman-Pivi's law on every surface and
+// a per-surface constant law the same electrons' first landings are the fates without reflection
+// (each mode's rate_without_reflection is the reflection-free run's counts estimate, bit for bit),
+// the change is the difference of the two with its paired error, every reflected flight is
+// counted, and a plant refuses the reflection-free run's rates for the reflecting config. Bad
+// reflection keys: one line at their file and line, exit 2.
+TEST(CliElectrons, ReflectionAtTheSurfacesIsItsOwnConfigAndNoneChangesNothing) {
+  const auto dir = prepared();
+  const std::string paper = test::read_text(kConfig);
+  test::write_text(dir / "none.toml", paper + "\n[electrons.reflection]\nmodel = \"none\"\n");
+  test::write_text(dir / "zero.toml", paper + "\n[electrons.reflection]\nmodel = \"constant\"\nelastic = 0.0\n");
+  test::write_text(dir / "fp.toml", paper + "\n[electrons.reflection]\nmodel = \"furman_pivi\"\nmax_reflections = 50\n"
+                                           "[electrons.reflection.surfaces.tm]\nmodel = \"constant\"\nelastic = 0.2\nrediffused = 0.1\n"
+                                           "elastic_direction = \"lambertian\"\n");
+  const std::string base = "electrons abs.json --field f.json --electrons 4000 --vtm -1:1:1 --trajectories 0";
+  for (const char* c : {"plain", "none", "zero", "fp"}) {
+    const auto r = test::run(base + " --config " + (std::string(c) == "plain" ? kConfig : std::string(c) + ".toml") + " --out " + c, dir);
+    ASSERT_EQ(r.exit_code, 0) << c << r.err;
+  }
+  for (const char* c : {"none", "zero"})
+    for (const char* f : {"rates.csv", "fates.csv", "fates.md"}) EXPECT_EQ(test::read_text(dir / c / f), test::read_text(dir / "plain" / f)) << c << " " << f;
+  const json plain = json::parse(test::read_text(dir / "plain/electrons.json"));
+  const json fp = json::parse(test::read_text(dir / "fp/electrons.json"));
+  EXPECT_EQ(plain["reflection"]["model"], "none");
+  EXPECT_EQ(plain["provenance"]["emission_sha256"], json::parse(test::read_text(dir / "none/electrons.json"))["provenance"]["emission_sha256"]);
+  EXPECT_NE(plain["provenance"]["emission_sha256"], fp["provenance"]["emission_sha256"]);
+  const json& laws = fp["reflection"]["surfaces"];
+  EXPECT_EQ(laws["tm"]["model"], "constant");
+  EXPECT_EQ(laws["tm"]["elastic"], 0.2);
+  EXPECT_EQ(laws["tm"]["elastic_direction"], "lambertian");
+  EXPECT_EQ(laws["wall_x_pos"]["model"], "furman_pivi");
+  EXPECT_EQ(fp["reflection"]["max_reflections"], 50);
+  EXPECT_GT(fp["reflection"]["reflected_flights"].get<long long>(), 0);
+  EXPECT_GE(fp["reflection"]["reflections"].get<long long>(), fp["reflection"]["reflected_flights"].get<long long>());
+  ASSERT_EQ(plain["modes"].size(), fp["modes"].size());
+  for (std::size_t k = 0; k < fp["modes"].size(); ++k) {
+    const json &a = plain["modes"][k], &b = fp["modes"][k];
+    SCOPED_TRACE(b["mode"].get<std::string>());
+    ASSERT_TRUE(b.contains("reflection")) << b.dump();
+    EXPECT_FALSE(a.contains("reflection"));
+    const json& rf = b["reflection"];
+    EXPECT_EQ(rf["rate_without_reflection_e_per_s"].get<double>(), a["counts_rate_e_per_s"].get<double>());
+    EXPECT_EQ(rf["rate_without_reflection_stderr_e_per_s"].get<double>(), a["counts_stderr_e_per_s"].get<double>());
+    EXPECT_NEAR(rf["change_e_per_s"].get<double>(), b["counts_rate_e_per_s"].get<double>() - a["counts_rate_e_per_s"].get<double>(),
+                1e-9 * std::abs(a["counts_rate_e_per_s"].get<double>()) + 1e-6);
+    EXPECT_GT(rf["change_stderr_e_per_s"].get<double>(), 0);
+    EXPECT_GT(rf["reflected_fraction"].get<double>(), 0);
+    EXPECT_LT(rf["reflected_fraction"].get<double>(), 1);
+  }
+  // A plant for the reflecting config refuses the rates flown without reflection.
+  test::write_text(dir / "fp-plant.toml", test::read_text(dir / "fp.toml") + "\n");
+  std::string cfg = test::read_text(dir / "fp.toml");
+  cfg.replace(cfg.find("[photoemission]"), 15, "[photoemission]\ntransport = \"field\"\nrates = \"plain/rates.csv\"");
+  test::write_text(dir / "fp-plant.toml", cfg);
+  auto r = test::run("linearize abs.json --config fp-plant.toml --out p.json", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("emission"), std::string::npos) << r.err;
+  struct Case {
+    std::string toml, expect;
+  };
+  for (const Case& c : std::vector<Case>{
+           {"model = \"gold\"\n", "model: must be \"none\", \"constant\""},
+           {"model = \"constant\"\nelastic = 1.5\n", "elastic: must be in [0, 1]"},
+           {"model = \"constant\"\nelastic = 0.7\nrediffused = 0.5\n", "elastic + rediffused must be at most 1"},
+           {"model = \"furman_pivi\"\nelastic = 0.1\n", "elastic: is the constant law's"},
+           {"model = \"clean\"\nelastic_direction = \"mirror\"\n", "elastic_direction: must be \"specular\" or \"lambertian\""},
+           {"model = \"clean\"\nmax_reflections = 0\n", "max_reflections: must be in [1, 10000]"},
+           {"model = \"clean\"\nmax_reflections = 2.5\n", "max_reflections: must be a whole number"},
+           {"model = \"constant\"\nelastic = nan\n", "elastic"},
+           {"model = \"constant\"\nsecondary_yield = 11.0\n", "secondary_yield: must be in [0, 10]"},
+           {"model = \"constant\"\nelastic = 1.0\nsecondary_yield = 1.0\n", "secondary_yield: needs absorbed impacts"},
+           {"model = \"step\"\nsecondary_yield = 1.0\n", "secondary_yield: is the constant law's"},
+           {"model = \"clean\"\nspecular = true\n", "unknown key"},
+           {"model = \"clean\"\n[electrons.reflection.surfaces.no_such]\nmodel = \"none\"\n", "names no surface of the absorption table"},
+       }) {
+    test::write_text(dir / "bad.toml", paper + "\n[electrons.reflection]\n" + c.toml);
+    r = test::run(base + " --config bad.toml --out bad", dir);
+    EXPECT_EQ(r.exit_code, 2) << c.toml << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << c.toml << r.err;
+    EXPECT_NE(r.err.find("bad.toml:"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(c.expect), std::string::npos) << c.toml << r.err;
+    EXPECT_FALSE(fs::exists(dir / "bad")) << c.toml;
+  }
+  fs::remove_all(dir);
+}
+
 // transport = "field": emission and linearize read the traced rates (the curve passes through the
 // traced points), PLANT.json says so, and a bias it was not traced at or rates of another mesh
 // are refused.

@@ -327,6 +327,42 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     const std::string control = ec->string_or("control", "planar");
     if (control != "planar" && control != "none") throw ec->error("control", "must be \"planar\" or \"none\", not \"" + control + "\"");
     c.electrons.planar_control = control == "planar";
+    if (auto rt = ec->table("reflection")) {
+      // One law for every surface, and per-surface laws under surfaces.NAME (the sensor's surface
+      // names; checked against the sensor where the electrons fly).
+      auto law = [](const TomlReader& t, emission::ElectronReflection r) {
+        r.model = t.string_or("model", r.model);
+        if (r.model != "none" && r.model != "constant" && r.model != "furman_pivi" && r.model != "clean" && r.model != "step")
+          throw t.error("model", "must be \"none\", \"constant\", \"furman_pivi\", \"clean\" or \"step\", not \"" + r.model + "\"");
+        if (r.model != "constant")
+          for (const char* k : {"elastic", "rediffused", "secondary_yield"})
+            if (t.has(k)) throw t.error(k, "is the constant law's (model = \"constant\"), not " + r.model + "'s");
+        r.elastic = within(t, "elastic", t.number_or("elastic", r.model == "constant" ? r.elastic : 0.0), 0, 1, "[0, 1]");
+        r.rediffused = within(t, "rediffused", t.number_or("rediffused", r.model == "constant" ? r.rediffused : 0.0), 0, 1, "[0, 1]");
+        if (r.elastic + r.rediffused > 1) throw t.error("rediffused", "elastic + rediffused must be at most 1 (the rest is absorbed)");
+        r.secondary_yield =
+            within(t, "secondary_yield", t.number_or("secondary_yield", r.model == "constant" ? r.secondary_yield : 0.0), 0, 10, "[0, 10]");
+        if (r.secondary_yield > 0 && r.elastic + r.rediffused >= 1)
+          throw t.error("secondary_yield", "needs absorbed impacts: elastic + rediffused must stay below 1");
+        const std::string dir = t.string_or("elastic_direction", r.specular ? "specular" : "lambertian");
+        if (dir != "specular" && dir != "lambertian") throw t.error("elastic_direction", "must be \"specular\" or \"lambertian\", not \"" + dir + "\"");
+        r.specular = dir == "specular";
+        return r;
+      };
+      c.electrons.reflection = law(*rt, {});
+      const double cap = within(*rt, "max_reflections", rt->number_or("max_reflections", 100.0), 1, 10000, "[1, 10000]");
+      if (cap != std::floor(cap)) throw rt->error("max_reflections", "must be a whole number");
+      c.electrons.max_reflections = static_cast<int>(cap);
+      if (auto st = rt->table("surfaces"))
+        for (const std::string& name : st->keys()) {
+          const auto one = st->table(name);
+          if (!one) throw st->error(name, "must be a table of a surface's reflection law");
+          if (table && !table->find_surface(name)) throw st->error(name, "names no surface of the absorption table");
+          c.electrons.reflection_surfaces.emplace_back(name, law(*one, c.electrons.reflection));
+          one->finish();
+        }
+      rt->finish();
+    }
     ec->finish();
   }
   if (auto el = root.table("electrodes")) {
@@ -394,7 +430,7 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     throw InputError(std::get<0>(rates_at), std::get<1>(rates_at), std::get<2>(rates_at),
                      "photoemission.rates: " + c.traced->path +
                          " was traced with other emission settings (yields, work functions, energy or angular laws, injection drive, TM coupling, "
-                         "pulses or [electrons] phases): trace the electrons with this configuration");
+                         "pulses, [electrons] phases or [electrons.reflection]): trace the electrons with this configuration");
   return c;
 }
 }  // namespace
@@ -431,6 +467,18 @@ std::string emission_fingerprint(const emission::EmissionConfig& c) {
   for (const auto& [name, w] : c.source_pulse) {
     std::snprintf(b, sizeof b, " %.17g %.17g\n", w.phase_deg, w.duty);
     o += "pulse " + name + b;
+  }
+  // Reflection at the surfaces, where any surface reflects (a config without it keeps the
+  // fingerprint it had before the key existed).
+  if (c.electrons.reflects()) {
+    auto law = [&](const std::string& who, const emission::ElectronReflection& r) {
+      std::snprintf(b, sizeof b, " %s %.17g %.17g %d %.17g\n", r.model.c_str(), r.elastic, r.rediffused, r.specular ? 1 : 0, r.secondary_yield);
+      o += "reflection " + who + b;
+    };
+    law("*", c.electrons.reflection);
+    for (const auto& [name, r] : c.electrons.reflection_surfaces) law(name, r);
+    std::snprintf(b, sizeof b, "max_reflections %d\n", c.electrons.max_reflections);
+    o += b;
   }
   return sha256_hex(o);
 }

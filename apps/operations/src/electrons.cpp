@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "photocharge/common/error.hpp"
+#include "photocharge/common/names.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/capacitance_io.hpp"
@@ -376,6 +377,7 @@ struct ModeCurves {
   std::vector<double> rate, err, planar, plain, plain_err, discretisation;
   std::vector<std::array<double, 2>> beta;
   nlohmann::json fate_rows = nlohmann::json::array();
+  nlohmann::json reflection;  ///< with reflection: what it moves at the grid point nearest 0 V
 };
 
 /// The flight ensemble of a request: per source its launches, per mode the flights at every V_TM
@@ -401,6 +403,8 @@ class ElectronRun {
   nlohmann::json fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land);
   void sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u);
   nlohmann::json sign_rule() const;
+  /// electrons.json "reflection": each surface's law, the cap and the tallies over every flight.
+  nlohmann::json reflection_summary() const;
 
   const ElectronsRequest& rq_;
   const ElectronInputs& in_;
@@ -420,6 +424,9 @@ class ElectronRun {
   double max_time_ = 0, max_error_ = 0, flight_s_ = 0, cells_ = 0, sites_s_ = 0, launch_s_ = 0, potential_s_ = 0;
   long long stuck_ = 0, flights_ = 0, coarse_stuck_ = 0;
   double max_relative_discretisation_ = 0;
+  /// The surfaces' reflection laws (per boundary marker; the stream is set per source).
+  pe::ReflectionOptions reflection_;
+  long long reflected_ = 0, reflection_events_ = 0, capped_ = 0, secondaries_ = 0, secondaries_stuck_ = 0;
   std::vector<std::vector<Eigen::Vector3d>> paths_;
   std::vector<int> path_fate_, path_from_;
   std::vector<double> path_energy_;
@@ -451,6 +458,33 @@ ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, c
   fates_ << ",to_unpaired_surfaces,lost_port,stuck\n";
   md_ << "| mode | V_TM (V) | emitted from | electrons | to TM | same surface | bias+ | bias- | injection | sensing | ground | unpaired surfaces | port | stuck |\n"
          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+  // What landing electrons do at each sensor surface ([electrons.reflection]); the port caps absorb.
+  const emission::ElectronSettings& es = cfg_.electrons;
+  auto law_of = [](const emission::ElectronReflection& r) {
+    pe::SurfaceInteraction si;
+    if (!pe::reflection_law_from_string(r.model, si.law)) throw InputError("[electrons.reflection] model \"" + r.model + "\" is not a law");
+    si.elastic = r.elastic;
+    si.rediffused = r.rediffused;
+    si.elastic_specular = r.specular;
+    si.secondary_yield = r.secondary_yield;
+    return si;
+  };
+  reflection_.per_marker.assign(m_.surfaces.size(), law_of(es.reflection));
+  for (const auto& [name, r] : es.reflection_surfaces) {
+    const auto it = std::find_if(m_.surfaces.begin(), m_.surfaces.end(), [&](const Surface& x) { return x.name == name; });
+    if (it == m_.surfaces.end()) throw InputError("[electrons.reflection.surfaces] " + printable(name) + " is no surface of the sensor");
+    reflection_.per_marker[static_cast<std::size_t>(it - m_.surfaces.begin())] = law_of(r);
+  }
+  // The true secondaries' threshold and energy scale: each surface's work function.
+  for (std::size_t k = 0; k < m_.surfaces.size(); ++k) {
+    const Surface& sf = m_.surfaces[k];
+    const auto own = cfg_.surfaces.find(sf.name);
+    reflection_.per_marker[k].work_function_eV =
+        own != cfg_.surfaces.end() ? own->second.work_function_eV : (sf.body == Body::test_mass ? cfg_.test_mass : cfg_.housing).work_function_eV;
+  }
+  reflection_.test_mass = tm_marker_;
+  reflection_.max_reflections = es.max_reflections;
+  reflection_.seed = in.seed;
 }
 
 SourceLaunches ElectronRun::launch(std::size_t s) {
@@ -531,6 +565,7 @@ void ElectronRun::run_source(std::size_t s) {
                            {"equilibria_V", zero_crossings(rq_.vtm_V, c.rate)},
                            {"planar_equilibria_V", zero_crossings(rq_.vtm_V, c.planar)},
                            {"fates", c.fate_rows}});
+    if (!c.reflection.is_null()) modes_json_.back()["reflection"] = c.reflection;
     res_.modes.push_back(mode);
     res_.rate_e_per_s.push_back(std::move(c.rate));
     res_.stderr_e_per_s.push_back(std::move(c.err));
@@ -593,7 +628,9 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
     const std::vector<Eigen::VectorXd> u = potentials(vf_, sl, mode, rq_.vtm_V[iv], control);
     potential_s_ += seconds_since(tp);
     const auto tf0 = Clock::now();
-    const pe::Landings land = pe::fly_launches(vf_.mesh, L, u, rq_.threads, kMaxCells);
+    pe::ReflectionOptions ro = reflection_;
+    ro.stream = static_cast<unsigned>(mode.source);  // the source's electrons: the same draws at either bias sign
+    const pe::Landings land = pe::fly_launches(vf_.mesh, L, u, rq_.threads, kMaxCells, &ro);
     flight_s_ += seconds_since(tf0);
     flights_ += L.size();
     stuck_ += land.stuck;
@@ -609,13 +646,36 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
     c.beta[iv] = r.beta;
     if (coarse_) {
       // The same electrons through the coarse resolution, by the same estimator: |rate(h) - rate(2h)|.
-      const pe::Landings lc = pe::fly_launches(coarse_->mesh, sl.coarse_launches, potentials(*coarse_, sl, mode, rq_.vtm_V[iv], control), rq_.threads, kMaxCells);
+      const pe::Landings lc =
+          pe::fly_launches(coarse_->mesh, sl.coarse_launches, potentials(*coarse_, sl, mode, rq_.vtm_V[iv], control), rq_.threads, kMaxCells, &ro);
       coarse_stuck_ += lc.stuck;
       const pe::RateEstimate rc = pe::net_rate(sl.coarse_launches, sl.sites, lc, tm_marker_, 32, cfg_.electrons.planar_control ? &control : nullptr);
       c.discretisation[iv] = scale * std::abs(r.e_per_J - rc.e_per_J);
     }
+    reflected_ += land.reflected;
+    reflection_events_ += land.reflection_events;
+    capped_ += land.capped;
+    secondaries_ += land.secondaries;
+    secondaries_stuck_ += land.secondaries_stuck;
     if (iv == v0_) {
       c.fate_rows = fates_at_v0(sl, mode, land);
+      if (ro.active()) {
+        // What reflection moves: the same electrons' rate where each first landed (no
+        // reflection) against where it was absorbed, and the change with its paired error.
+        pe::Landings first = land;
+        first.marker = land.first_marker;
+        const pe::RateEstimate without = pe::net_rate(L, sl.sites, first, tm_marker_, 32);
+        const pe::RateChange change = pe::net_rate_change(L, sl.sites, land.first_marker, land.marker, tm_marker_, 32, &land.secondary_score);
+        c.reflection = {{"vtm_V", rq_.vtm_V[iv]},
+                        {"reflected_fraction", L.size() ? static_cast<double>(land.reflected) / static_cast<double>(L.size()) : 0.0},
+                        {"reflections_per_electron", L.size() ? static_cast<double>(land.reflection_events) / static_cast<double>(L.size()) : 0.0},
+                        {"capped", land.capped},
+                        {"secondaries_per_electron", L.size() ? static_cast<double>(land.secondaries) / static_cast<double>(L.size()) : 0.0},
+                        {"rate_without_reflection_e_per_s", scale * without.plain_e_per_J},
+                        {"rate_without_reflection_stderr_e_per_s", scale * without.plain_stderr_e_per_J},
+                        {"change_e_per_s", scale * change.e_per_J},
+                        {"change_stderr_e_per_s", scale * change.stderr_e_per_J}};
+      }
       // A sample of trajectories of the first mode, at this potential.
       if (res_.modes.empty() && rq_.trajectories > 0) sample_paths(sl, u);
     }
@@ -705,6 +765,33 @@ void ElectronRun::sample_paths(const SourceLaunches& sl, const std::vector<Eigen
   }
 }
 
+nlohmann::json ElectronRun::reflection_summary() const {
+  if (!reflection_.active())
+    return {{"model", "none"}, {"statement", "every electron is absorbed where it lands (no reflection, no secondary emission)"}};
+  nlohmann::json laws = nlohmann::json::object();
+  for (std::size_t s = 0; s < m_.surfaces.size(); ++s) {
+    const pe::SurfaceInteraction& l = reflection_.per_marker[s];
+    nlohmann::json j = {{"model", pe::to_string(l.law)}};
+    if (l.law == pe::ReflectionLaw::constant) j["elastic"] = l.elastic, j["rediffused"] = l.rediffused, j["secondary_yield"] = l.secondary_yield;
+    if (l.law != pe::ReflectionLaw::none) j["work_function_eV"] = l.work_function_eV;
+    if (l.law != pe::ReflectionLaw::none) j["elastic_direction"] = l.elastic_specular ? "specular" : "lambertian";
+    laws[m_.surfaces[s].name] = j;
+  }
+  return {{"model", "per surface"},
+          {"surfaces", laws},
+          {"max_reflections", reflection_.max_reflections},
+          {"reflected_flights", reflected_},
+          {"reflections", reflection_events_},
+          {"capped", capped_},
+          {"secondaries", secondaries_},
+          {"secondaries_stuck", secondaries_stuck_},
+          {"statement", "a landing electron is reflected elastically (its energy kept) or rediffused (energy E u^(2/3), Lambertian) "
+                        "with its surface's probabilities at its landing energy and angle, else absorbed; an absorbed one above the "
+                        "surface's work function releases true secondaries (the law's yield, Chung-Everhart energies within the "
+                        "landing energy, Lambertian); a reflected or secondary electron flies on from where it was born; capped: "
+                        "launches whose cascade reached max_reflections events (reflections and secondaries), absorbed there"}};
+}
+
 nlohmann::json ElectronRun::sign_rule() const {
   // The sign rule of the LPF ground tests: lighting the housing charges the TM negative for any
   // bias. Per source that lights mostly the housing (more of its light absorbed there than on the
@@ -757,6 +844,7 @@ ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double traci
                                                               : "questionable (a flight lasts 1 % of the drive period or more)"}}},
       {"energy", {{"max_error_eV", max_error_}, {"bound", "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
       {"stuck", stuck_},
+      {"reflection", reflection_summary()},
       {"discretisation",
        coarse_ ? nlohmann::json{{"method", "the same electrons (the same random numbers) flown through the field's coarse resolution (twice the mesh size) "
                                            "by the same estimator: |rate(h) - rate(2h)|, its largest over the V_TM grid given at every "

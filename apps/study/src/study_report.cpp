@@ -754,8 +754,30 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   r << "Checks: the longest flight lasts " << g3(tr.value("longest_flight_s", 0.0) * 1e9) << " ns, " << g3(100 * tr.value("ratio", 0.0))
     << " % of the injection drive's period: the static-field assumption " << tr.value("static_field_assumption", std::string()) << ". Kinetic plus potential energy is "
     << "conserved to " << g3(ej["energy"].value("max_error_eV", 0.0)) << " eV over " << ej.value("flights", 0LL) << " flights; "
-    << ej.value("stuck", 0LL) << " flights found no exit. Neither transport includes electron reflection or secondary emission from gold, "
-    << "nor space charge.\n\n";
+    << ej.value("stuck", 0LL) << " flights found no exit. ";
+  const json& refl = ej.value("reflection", json::object());
+  if (refl.value("model", std::string("none")) == "none") {
+    r << "Neither transport includes electron reflection or secondary emission from gold, nor space charge (`[electrons.reflection]` "
+         "sets a reflection law).\n\n";
+  } else {
+    r << "The field transport reflects landing electrons by each surface's law and lets absorbed ones above the work function release "
+         "true secondaries (`electrons/electrons.json` `reflection`: "
+      << refl.value("reflected_flights", 0LL) << " launches reflected, " << refl.value("secondaries", 0LL) << " secondaries, "
+      << refl.value("capped", 0LL) << " cascades at the cap of " << refl.value("max_reflections", 0)
+      << " events); the planar model does neither. Neither includes space charge. "
+         "What reflection moves at V_TM = " << g3(ej["modes"][0].value("vtm_V", 0.0)) << " V (the same electrons where they first landed; "
+         "the counts alone, the change with its paired error):\n\n"
+      << "| mode | without reflection e/s | with reflection e/s | change e/s | reflected |\n|---|---|---|---|---|\n";
+    for (const auto& m : ej["modes"]) {
+      if (!m.contains("reflection")) continue;
+      const json& x = m["reflection"];
+      r << "| " << md_text(m.value("mode", std::string())) << " | "
+        << pm(x.value("rate_without_reflection_e_per_s", 0.0), x.value("rate_without_reflection_stderr_e_per_s", 0.0)) << " | "
+        << pm(m.value("counts_rate_e_per_s", 0.0), m.value("counts_stderr_e_per_s", 0.0)) << " | "
+        << pm(x.value("change_e_per_s", 0.0), x.value("change_stderr_e_per_s", 0.0)) << " | " << pct(x.value("reflected_fraction", 0.0)) << " % |\n";
+    }
+    r << "\n";
+  }
 }
 
 /// The sweep table and its notes.

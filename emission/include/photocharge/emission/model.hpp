@@ -78,6 +78,17 @@ struct TracedRates {
 };
 
 /// The photoelectron tracing of `photocharge electrons` ([electrons]).
+/// What a landing electron does at a surface ([electrons.reflection]; photoelectrons/surface.hpp):
+/// the law's name (none, constant, furman_pivi, clean, step), the constant law's probabilities per
+/// impact and the elastic direction (specular or Lambertian).
+struct ElectronReflection {
+  std::string model = "none";
+  double elastic = 0, rediffused = 0;
+  double secondary_yield = 0;  ///< constant: true secondaries per impact above the work function
+  bool specular = true;
+  bool operator==(const ElectronReflection&) const = default;
+};
+
 struct ElectronSettings {
   long long electrons = 200000;       ///< per source
   int phases = 16;                    ///< drive phases averaged (electron i at phase i mod phases)
@@ -88,6 +99,11 @@ struct ElectronSettings {
   long long site_photons = 200000;
   /// The planar model's escape per electron as a control variate of the net rate ("planar"); false: the counts alone ("none").
   bool planar_control = true;
+  ElectronReflection reflection;  ///< every surface's, unless it has its own below
+  std::vector<std::pair<std::string, ElectronReflection>> reflection_surfaces;  ///< by sensor surface name
+  int max_reflections = 100;      ///< reflections followed per electron; the ones still reflecting there are counted
+  /// Whether any surface reflects (false: every electron is absorbed where it first lands).
+  bool reflects() const;
   bool operator==(const ElectronSettings&) const = default;
 };
 

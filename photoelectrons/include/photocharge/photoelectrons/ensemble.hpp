@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "photocharge/photoelectrons/flight.hpp"
+#include "photocharge/photoelectrons/surface.hpp"
 #include "photocharge/emission/escape.hpp"
 
 namespace photocharge::photoelectrons {
@@ -71,19 +72,33 @@ struct Launches {
 Launches sample_launches(const photoelectrons::FlightMesh& mesh, const FaceLocator& locator, const std::vector<EmissionSite>& sites,
                          const std::vector<emission::EscapeSpec>& specs, const LaunchOptions& options);
 
-/// Where the electrons landed: the boundary marker per electron, -1 when a flight stopped after
-/// max_cells tetrahedra (counted as `stuck`).
+/// Where the electrons were absorbed: the boundary marker per electron, -1 when a flight stopped
+/// after max_cells tetrahedra (counted as `stuck`). With reflection, also where each first landed
+/// (the fate without reflection, on the same electrons) and how often it was reflected.
 struct Landings {
   std::vector<int> marker;
+  std::vector<int> first_marker;    ///< with reflection: the first landing's marker (-1: stuck before it)
+  std::vector<int> reflections;     ///< with reflection: the reflections (elastic or rediffused) of the launch's cascade
+  /// With a law that releases true secondaries: per launch the net score of its secondaries (each
+  /// leaving the TM +1, each absorbed on it -1, as net_rate scores the launch itself).
+  std::vector<int> secondary_score;
   long long stuck = 0;
-  double max_time_s = 0;            ///< the longest flight
-  double max_energy_error_eV = 0;   ///< the largest |kinetic + potential energy change| at landing
-  double mean_cells = 0;            ///< tetrahedra crossed per flight
+  long long capped = 0;             ///< launches whose cascade reached the cap on events (absorbed there)
+  long long reflected = 0;          ///< launches with at least one reflection
+  long long reflection_events = 0;  ///< every reflection of every cascade
+  long long secondaries = 0;        ///< true secondaries released
+  long long secondaries_stuck = 0;  ///< of them, the ones that found no exit (score nothing)
+  double max_time_s = 0;            ///< the longest flight (with its reflections)
+  double max_energy_error_eV = 0;   ///< the largest |kinetic + potential energy change| over a flight segment
+  double mean_cells = 0;            ///< tetrahedra crossed per electron
 };
 
-/// Flies every launch through the nodal potential phase_potential_V[launch.phase[i]].
+/// Flies every launch through the nodal potential phase_potential_V[launch.phase[i]]; with an
+/// active `reflection`, a landing electron is reflected or absorbed by its surface's law and a
+/// reflected one flies on from where it landed, until it is absorbed, leaves through a port, or
+/// reaches the cap (counted).
 Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& launches, const std::vector<Eigen::VectorXd>& phase_potential_V,
-                      int threads, long long max_cells = 100000);
+                      int threads, long long max_cells = 100000, const ReflectionOptions* reflection = nullptr);
 
 /// The planar model as two control variates of the net rate (docs/physics.md "Photoelectrons
 /// through the field", variance): electron i of a site in pair channel k scores c_TM = 1 when it
@@ -133,6 +148,16 @@ struct RateEstimate {
 };
 RateEstimate net_rate(const Launches& launches, const std::vector<EmissionSite>& sites, const Landings& landings,
                       const std::vector<char>& tm_marker, int batches = 32, const PlanarControl* control = nullptr);
+
+/// The change of the net rate (the counts alone) between two fates of the same launches, e.g.
+/// without reflection (Landings::first_marker) and with it (Landings::marker): the mean of each
+/// electron's change of score and its batch-means standard error (the pairs share their electrons,
+/// so the error is the change's own, not two rates' in quadrature).
+struct RateChange {
+  double e_per_J = 0, stderr_e_per_J = 0;
+};
+RateChange net_rate_change(const Launches& launches, const std::vector<EmissionSite>& sites, const std::vector<int>& from, const std::vector<int>& to,
+                           const std::vector<char>& tm_marker, int batches = 32, const std::vector<int>* to_secondary_score = nullptr);
 
 /// Electrons per (emitting surface, landing marker): n[s * (markers + 1) + m], the last column
 /// the stuck ones.
