@@ -247,7 +247,7 @@ TEST(ElectronReflection, ASecondaryYieldAboveOneChargesAFloatingSpherePositiveTo
     rate.push_back(est.plain_e_per_J / L.electrons_per_J);
     err.push_back(est.plain_stderr_e_per_J / L.electrons_per_J);
     VALIDATE_NEAR("sphere, secondary yield 1.5, TM at " + g(V) + " V: net rate per primary", rate.back(), -1 + escaping(V), 3 * err.back() + 2e-4,
-                  "-1 + E[escaping secondaries]: Chung-Everhart energies, energy and angular momentum, nested Simpson quadratures; 3 sigma");
+                  "-1 + N_esc, the mean number of escaping secondaries: Chung-Everhart energies, energy and angular momentum, nested Simpson quadratures; 3 sigma");
   }
   EXPECT_GT(rate.front(), 3 * err.front());  // below the balance the TM charges positive
   EXPECT_LT(rate.back(), -3 * err.back());   // above it, negative: V* is stable
@@ -261,7 +261,7 @@ TEST(ElectronReflection, ASecondaryYieldAboveOneChargesAFloatingSpherePositiveTo
   // The chord between points 15 mV apart misses the curve by |rate''| h^2 / 8 ~ 2e-4 per primary
   // (rate'' ~ -7 / V^2 here), 1e-4 V at the crossing: inside the 2e-4 V allowed beside 3 sigma.
   VALIDATE_NEAR("sphere, secondary yield 1.5: the potential the TM settles at (V)", v_mc, v_star, 3 * sigma_v + 2e-4,
-                "the balance E[escaping secondaries](V*) = 1 of the closed form; 3 sigma_rate / |slope|, the quadrature and the chord 2e-4 V");
+                "the balance N_esc(V*) = 1 of the closed form; 3 sigma_rate / |slope|, the quadrature and the chord 2e-4 V");
 }
 
 // The laws at the points the reference note (docs/physics.md "Electrons at gold surfaces")
