@@ -388,10 +388,33 @@ double PhotoemissionModel::TracedCurve::linear(const std::vector<double>& at, do
 
 double PhotoemissionModel::TracedCurve::error(double v) const { return linear(e, v); }
 
+double PhotoemissionModel::TracedCurve::slope_error(double v) const {
+  if (v <= x.front() || v >= x.back() || e.size() != y.size()) return 0.0;
+  // The slope on v's interval depends on the points i - 1 .. i + 2 (the interval's ends and their
+  // slopes' neighbours).
+  const std::size_t i = static_cast<std::size_t>(std::upper_bound(x.begin(), x.end(), v) - x.begin()) - 1;
+  const double s0 = slope(v);
+  double sum = 0;
+  TracedCurve moved = *this;
+  for (std::size_t j = i > 0 ? i - 1 : 0; j <= std::min(i + 2, y.size() - 1); ++j) {
+    if (e[j] == 0) continue;
+    moved.y = y;
+    moved.y[j] += e[j];
+    moved.set_slopes();
+    const double ds = moved.slope(v) - s0;
+    sum += ds * ds;
+  }
+  return std::sqrt(sum);
+}
+
 double PhotoemissionModel::TracedCurve::discretisation(double v) const { return linear(h, v); }
 
 double PhotoemissionModel::rate_stderr_e_per_s(int s, double P, double bias, double vtm0) const {
   return traced_ ? std::abs(P) * traced_curve(s, bias).error(vtm0) : 0.0;
+}
+
+double PhotoemissionModel::rate_slope_vtm_stderr(int s, double P, double bias, double vtm0) const {
+  return traced_ ? std::abs(P) * traced_curve(s, bias).slope_error(vtm0) : 0.0;
 }
 
 double PhotoemissionModel::rate_discretisation_e_per_s(int s, double P, double bias, double vtm0) const {

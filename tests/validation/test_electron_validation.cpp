@@ -389,6 +389,7 @@ TEST(Electrons, OnParallelPlatesTheFieldPlantIsThePlanarPlant) {
         const pe::Landings land = pe::fly_launches(fm, L, {v * r.basis[0] + sign * cfg.bias_V * r.basis[1]}, 0);
         const pe::RateEstimate e = pe::net_rate(L, sites, land, {1, 0, 0});
         tr.rate_per_W[light[s].first][k].push_back(e.e_per_J);
+        tr.stderr_per_W[light[s].first][k].push_back(e.stderr_e_per_J);
         err[s][k].push_back(e.stderr_e_per_J);
       }
     }
@@ -411,6 +412,18 @@ TEST(Electrons, OnParallelPlatesTheFieldPlantIsThePlanarPlant) {
                 "the planar plant's rho+; 3 sigma of the traced rate");
   VALIDATE_NEAR("the field plant's rho- (mV/s)", af.rho_neg_mV_per_s, ap.rho_neg_mV_per_s, 3 * sigma_rho(ap.negative_mode),
                 "the planar plant's rho-; 3 sigma of the traced rate");
+  // k_p (the chosen modes' mean -A_TM, the traced curve's slope at 0 V) within 3 of its stated
+  // errors: the points' errors through the interpolant's slope (PhotoemissionModel::rate_slope_vtm_stderr).
+  double kp_var = 0;
+  for (int i : {af.positive_mode, af.negative_mode}) {
+    const auto& md = af.modes[static_cast<std::size_t>(i)];
+    const double se = units::elementary_charge_C * field.rate_slope_vtm_stderr(field.source_index(md.source), md.power_nW * units::nW, md.bias_V, 0.0) /
+                      field.capacitance_F();
+    EXPECT_GT(se, 0);
+    kp_var += se * se;
+  }
+  VALIDATE_NEAR("the field plant's k_p (1/s)", af.k_p_per_s, ap.k_p_per_s, 3 * std::sqrt(kp_var) / 2,
+                "the planar plant's k_p; 3 of the slope errors stated by the field plant");
   // Every mode's equilibrium: within 3 sigma of the rate there over the slope there.
   for (std::size_t i = 0; i < ap.modes.size(); ++i) {
     const auto& p = ap.modes[i];

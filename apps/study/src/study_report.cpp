@@ -634,7 +634,7 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     << (f.positive_mode >= 0 ? field_value(f.rho_pos_mV_per_s, ft.rho_pos_stderr_mV_per_s, ft.rho_pos_discretisation_mV_per_s) : g3(0)) << " |\n"
     << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | "
     << (f.negative_mode >= 0 ? field_value(f.rho_neg_mV_per_s, ft.rho_neg_stderr_mV_per_s, ft.rho_neg_discretisation_mV_per_s) : g3(0)) << " |\n"
-    << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << g3(f.k_p_per_s) << " |\n"
+    << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << pm(f.k_p_per_s, ft.k_p_stderr_per_s) << " |\n"
     << "| switching: charging mode | " << mode_name(p, p.positive_mode) << " | " << mode_name(f, f.positive_mode) << " |\n"
     << "| switching: discharging mode | " << mode_name(p, p.negative_mode) << " | " << mode_name(f, f.negative_mode) << " |\n";
   for (const auto& m : f.modes) {
@@ -679,13 +679,13 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   }
   r << "\nThe field column's rates are " << estimate;
   if (ft.discretised)
-    r << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root) are these Monte Carlo errors; \"mesh\" gives the "
+    r << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root; k_p: the traced points' errors through the interpolant's slope) are these Monte Carlo errors; \"mesh\" gives the "
          "field's discretisation error beside them: the same photoelectrons (the same random numbers) flown through the field's coarse "
          "resolution (twice the mesh size), |rate(h) − rate(2h)|, each mode's largest over the grid at every point, propagated as the Monte "
          "Carlo errors are (at most "
       << g3(100 * ej["discretisation"].value("max_relative", 0.0)) << " % of a mode's largest rate).";
   else
-    r << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root) are these Monte Carlo errors alone: the field names no "
+    r << " Its ± values (ρ±, rates, equilibria: σ_rate / |d rate / d V_TM| at the root; k_p: the traced points' errors through the interpolant's slope) are these Monte Carlo errors alone: the field names no "
          "coarse resolution, so the field's own discretisation (mesh size, element order), which moves the rates too, is not in them.";
   r
     << " The field plant's curve is a monotone cubic through the traced points "
@@ -847,6 +847,7 @@ json study_json(const ReportInputs& in, double wall_time_s) {
       if (ft.discretised) fj["rho_pos_mV_per_s"]["field_discretisation"] = ft.rho_pos_discretisation_mV_per_s;
       fj["rho_neg_mV_per_s"] = {{"planar", o.plant.rho_neg_mV_per_s}, {"field", ft.plant.rho_neg_mV_per_s}, {"field_stderr", ft.rho_neg_stderr_mV_per_s}};
       if (ft.discretised) fj["rho_neg_mV_per_s"]["field_discretisation"] = ft.rho_neg_discretisation_mV_per_s;
+      fj["k_p_per_s"] = {{"planar", o.plant.k_p_per_s}, {"field", ft.plant.k_p_per_s}, {"field_stderr", ft.k_p_stderr_per_s}};
       fj["sign_rule"] = ft.electrons["sign_rule"];
       fj["scenarios"] = json::array();
       for (const auto& n : ft.scenarios) fj["scenarios"].push_back({{"name", n}, {"file", "scenarios-field/" + n + ".toml"}, {"metrics", "sim-field/" + n + "/metrics.json"}});

@@ -195,6 +195,11 @@ class PhotoemissionModel {
   /// batch-means errors interpolated linearly between the grid's points (the end values outside
   /// it); 0 for the planar model (a function of its table; the table's own error is the trace's).
   double rate_stderr_e_per_s(int source, double power_W, double bias_V, double vtm_V) const;
+  /// The Monte Carlo standard error of rate_slope_vtm: transport = "field", the traced points'
+  /// errors carried through the interpolant's slope to first order (each point moved by its error,
+  /// the slopes recomputed, the changes added in quadrature: the points taken as independent,
+  /// which overstates the error of a difference of the same electrons' rates); 0 for the planar model.
+  double rate_slope_vtm_stderr(int source, double power_W, double bias_V, double vtm_V) const;
   /// The discretisation error of rate_e_per_s: transport = "field" with rates traced through the
   /// field's two resolutions, |rate(h) - rate(2h)| interpolated linearly as the standard errors;
   /// 0 otherwise.
@@ -252,6 +257,8 @@ class PhotoemissionModel {
     double slope(double v) const;
     double error(double v) const;
     double discretisation(double v) const;
+    /// slope(v)'s error from the points' errors e (see rate_slope_vtm_stderr).
+    double slope_error(double v) const;
     /// Values `at` on x, linear between its points (the end values outside them).
     double linear(const std::vector<double>& at, double v) const;
     /// The Fritsch-Carlson slopes d of (x, y).
