@@ -43,6 +43,8 @@ photocharge_test(test_field_validation SOURCES validation/test_field_validation.
 # Photoelectrons through the field against closed forms (release only).
 photocharge_test(test_electron_validation SOURCES validation/test_electron_validation.cpp LINKS photocharge::study LABEL slow COST 30)
 photocharge_test(test_electron_reflection SOURCES validation/test_electron_reflection.cpp LINKS photocharge::study LABEL slow COST 20)
+# Flights through a changing field against closed forms (small meshes: every tree).
+photocharge_test(test_electron_drive SOURCES validation/test_electron_drive.cpp LINKS photocharge::photoelectrons)
 photocharge_test(test_electrostatics SOURCES test_electrostatics.cpp LINKS photocharge::electrostatics)
 photocharge_test(test_cli_capacitance SOURCES e2e/test_cli_capacitance.cpp LINKS photocharge::io)
 photocharge_test(test_cli_field SOURCES e2e/test_cli_field.cpp LINKS photocharge::io COST 45)

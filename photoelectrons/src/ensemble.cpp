@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <optional>
 #include <tuple>
 #include <thread>
 
@@ -293,9 +294,16 @@ Launches sample_launches(const photoelectrons::FlightMesh& mesh, const FaceLocat
 }
 
 Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L, const std::vector<Eigen::VectorXd>& u, int threads, long long max_cells,
-                      const ReflectionOptions* reflection) {
+                      const ReflectionOptions* reflection, const FlightDrive* drive) {
   for (int p : L.phase)
-    if (p < 0 || static_cast<std::size_t>(p) >= u.size()) throw InputError("a launch's drive phase has no potential");
+    if (p < 0 || (u.size() != 1 && static_cast<std::size_t>(p) >= u.size()) || (drive && static_cast<std::size_t>(p) >= drive->phase_time_s.size()))
+      throw InputError("a launch's drive phase has no potential");
+  std::optional<PreparedDrive> prepared;
+  if (drive) {
+    prepared.emplace(drive->drive, mesh.space().nodes_m.size());
+    for (double t : drive->phase_time_s)
+      if (!std::isfinite(t)) throw InputError("a drive phase's emission time must be finite");
+  }
   const bool reflects = reflection && reflection->active();
   const bool secondaries = reflects && reflection->secondaries();
   if (secondaries && reflection->test_mass.size() < reflection->per_marker.size())
@@ -326,19 +334,26 @@ Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L,
             int cell;
             Eigen::Vector3d x, v;
             int born_on;
+            double t;  // the time it is born (with a drive)
           };
           std::vector<Pending> pending;
           for (std::size_t j = r.begin(); j < r.end(); ++j) {
             const std::size_t i = L.flight_order.size() == n ? static_cast<std::size_t>(L.flight_order[j]) : j;
-            const Eigen::VectorXd& ui = u[static_cast<std::size_t>(L.phase[i])];
+            const Eigen::VectorXd& ui = u[u.size() == 1 ? 0 : static_cast<std::size_t>(L.phase[i])];
             double time = 0, error = 0;
             int g = 0;  // the launch's events so far (reflections and secondaries): the random draws' index
             bool capped = false;
             int reflections = 0;
             // One electron from (cell, x, v): its flight and, by its surfaces' laws, its
             // reflections; at its absorption the secondaries it releases join `pending`.
-            auto follow = [&](int cell, const Eigen::Vector3d& x, const Eigen::Vector3d& v0, int* first) {
-              auto f = photoelectrons::fly(mesh, ui, cell, x, v0, fo);
+            auto follow = [&](int cell, const Eigen::Vector3d& x, const Eigen::Vector3d& v0, double born_s, int* first) {
+              double now = born_s;  // with a drive: the flight's clock
+              auto flight = [&](int c, const Eigen::Vector3d& p, const Eigen::Vector3d& v) {
+                auto r = prepared ? photoelectrons::fly(mesh, ui, *prepared, now, c, p, v, fo) : photoelectrons::fly(mesh, ui, c, p, v, fo);
+                now += r.time_s;
+                return r;
+              };
+              auto f = flight(cell, x, v0);
               if (first && f.landed) *first = f.marker;  // where it would end without its surfaces' laws
               time += f.time_s;
               error = std::max(error, std::abs(f.energy_error_J));
@@ -377,7 +392,7 @@ Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L,
                       const double e = chung_everhart_sample(u53(ws[0], ws[1]), law.work_function_eV, left);
                       left -= e;
                       const Eigen::Vector3d dir = lambertian(nrm, u01(ws[2]), u01(ws[3]));
-                      pending.push_back({mesh.face_cell(f.face), f.position_m, std::sqrt(2 * e * units::elementary_charge_C / fo.mass_kg) * dir, f.marker});
+                      pending.push_back({mesh.face_cell(f.face), f.position_m, std::sqrt(2 * e * units::elementary_charge_C / fo.mass_kg) * dir, f.marker, now});
                     }
                   }
                   break;
@@ -394,7 +409,7 @@ Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L,
                 }
                 ++g;
                 ++reflections;
-                f = photoelectrons::fly(mesh, ui, mesh.face_cell(f.face), f.position_m, v, fo);
+                f = flight(mesh.face_cell(f.face), f.position_m, v);
                 time += f.time_s;
                 error = std::max(error, std::abs(f.energy_error_J));
                 s.cells += f.cells;
@@ -402,7 +417,8 @@ Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L,
               return f;
             };
             pending.clear();
-            const auto f = follow(L.cell[i], L.position_m[i], L.velocity_m_per_s[i], reflects ? &out.first_marker[i] : nullptr);
+            const double emitted_s = drive ? drive->phase_time_s[static_cast<std::size_t>(L.phase[i])] : 0.0;
+            const auto f = follow(L.cell[i], L.position_m[i], L.velocity_m_per_s[i], emitted_s, reflects ? &out.first_marker[i] : nullptr);
             int score = 0;
             // The secondaries (and theirs): each leaving the TM scores +1, each absorbed there -1;
             // a secondary that finds no exit scores nothing.
@@ -410,7 +426,7 @@ Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& L,
               const Pending q = pending.back();
               pending.pop_back();
               ++s.secondaries;
-              const auto fs = follow(q.cell, q.x, q.v, nullptr);
+              const auto fs = follow(q.cell, q.x, q.v, q.t, nullptr);
               if (!fs.landed) {
                 ++s.secondaries_stuck;
                 continue;
@@ -590,11 +606,15 @@ RateEstimate net_rate(const Launches& L, const std::vector<EmissionSite>& sites,
 }
 
 RateChange net_rate_change(const Launches& L, const std::vector<EmissionSite>& sites, const std::vector<int>& from, const std::vector<int>& to,
-                           const std::vector<char>& tm, int batches, const std::vector<int>* to_secondary_score) {
+                           const std::vector<char>& tm, int batches, const std::vector<int>* to_secondary_score,
+                           const std::vector<int>* from_secondary_score) {
   const std::size_t n = L.cell.size();
   if (from.size() != n || to.size() != n) throw InputError("net_rate_change: one landing per launch is needed");
   if (to_secondary_score && !to_secondary_score->empty() && to_secondary_score->size() != n) throw InputError("net_rate_change: one score per launch is needed");
+  if (from_secondary_score && !from_secondary_score->empty() && from_secondary_score->size() != n)
+    throw InputError("net_rate_change: one score per launch is needed");
   const bool extra = to_secondary_score && !to_secondary_score->empty();
+  const bool extra_from = from_secondary_score && !from_secondary_score->empty();
   batches = std::max(2, std::min<int>(batches, static_cast<int>(std::max<std::size_t>(2, n))));
   auto on_tm = [&](int marker) { return marker >= 0 && static_cast<std::size_t>(marker) < tm.size() && tm[static_cast<std::size_t>(marker)]; };
   // An electron's score, as net_rate counts it: +1 out of the TM, -1 into it, 0 otherwise (stuck too).
@@ -605,7 +625,7 @@ RateChange net_rate_change(const Launches& L, const std::vector<EmissionSite>& s
   for (std::size_t i = 0; i < n; ++i) {
     const std::size_t b = std::min<std::size_t>(nb - 1, i * nb / n);
     const bool from_tm = on_tm(sites[static_cast<std::size_t>(L.site[i])].surface);
-    const int d = score(from_tm, to[i]) + (extra ? (*to_secondary_score)[i] : 0) - score(from_tm, from[i]);
+    const int d = score(from_tm, to[i]) + (extra ? (*to_secondary_score)[i] : 0) - score(from_tm, from[i]) - (extra_from ? (*from_secondary_score)[i] : 0);
     sum[b] += d;
     ++size[b];
     total += d;
@@ -622,6 +642,39 @@ RateChange net_rate_change(const Launches& L, const std::vector<EmissionSite>& s
     ++used;
   }
   r.stderr_e_per_J = used > 1 ? std::sqrt(ss / (static_cast<double>(used) * (used - 1))) : 0.0;
+  return r;
+}
+
+PhaseRates net_rate_by_phase(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, const std::vector<char>& tm, int phases) {
+  const std::size_t n = L.cell.size();
+  if (phases < 1) throw InputError("net_rate_by_phase: at least one phase is needed");
+  if (land.marker.size() != n) throw InputError("net_rate_by_phase: one landing per launch is needed");
+  const bool extra = land.secondary_score.size() == n;
+  auto on_tm = [&](int marker) { return marker >= 0 && static_cast<std::size_t>(marker) < tm.size() && tm[static_cast<std::size_t>(marker)]; };
+  const std::size_t np = static_cast<std::size_t>(phases);
+  std::vector<long long> s1(np, 0), s2(np, 0), count(np, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const int p = L.phase[i];
+    if (p < 0 || p >= phases) throw InputError("net_rate_by_phase: a launch's phase is outside the phases");
+    const bool from_tm = on_tm(sites[static_cast<std::size_t>(L.site[i])].surface);
+    const int m = land.marker[i];
+    const long long sc = (m < 0 ? 0 : from_tm && !on_tm(m) ? 1 : !from_tm && on_tm(m) ? -1 : 0) + (extra ? land.secondary_score[i] : 0);
+    s1[static_cast<std::size_t>(p)] += sc;
+    s2[static_cast<std::size_t>(p)] += sc * sc;
+    ++count[static_cast<std::size_t>(p)];
+  }
+  PhaseRates r;
+  r.e_per_J.assign(np, 0.0);
+  r.stderr_e_per_J.assign(np, 0.0);
+  r.electrons = count;
+  const double w = L.electrons_per_J;
+  for (std::size_t p = 0; p < np; ++p) {
+    if (count[p] == 0) continue;
+    const double k = static_cast<double>(count[p]), mean = static_cast<double>(s1[p]) / k;
+    r.e_per_J[p] = w * mean;
+    const double var = k > 1 ? std::max(0.0, (static_cast<double>(s2[p]) - k * mean * mean) / (k - 1)) : 0.0;
+    r.stderr_e_per_J[p] = w * std::sqrt(var / k);
+  }
   return r;
 }
 

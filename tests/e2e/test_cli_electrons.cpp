@@ -275,6 +275,73 @@ TEST(CliElectrons, ReflectionAtTheSurfacesIsItsOwnConfigAndNoneChangesNothing) {
   fs::remove_all(dir);
 }
 
+// field_in_time = "changing": the electrons fly through the injection drive's potentials at the
+// times they pass. Beside them each mode carries the same electrons' quasi-static flights, which
+// are the quasi-static run's bit for bit; the change is the counts' difference, the rate against
+// the light's phase has one row per phase; a drive far slower than the flights changes nothing
+// beyond its error; the config is its own fingerprint and a bad value is refused.
+TEST(CliElectrons, FlightsThroughTheChangingFieldCarryTheirQuasiStaticTwin) {
+  const auto dir = prepared();
+  const std::string paper = test::read_text(kConfig);
+  test::write_text(dir / "changing.toml", paper + "\n[electrons]\nfield_in_time = \"changing\"\n");
+  test::write_text(dir / "slow.toml", paper + "\n[electrons]\nfield_in_time = \"changing\"\ndrive_frequency_Hz = 1.0\n");
+  const std::string base = "electrons abs.json --field f.json --electrons 4000 --vtm -1:1:1 --trajectories 5";
+  for (const char* c : {"changing", "slow"}) {
+    const auto r = test::run(base + " --config " + c + ".toml --out " + c, dir);
+    ASSERT_EQ(r.exit_code, 0) << c << r.err;
+  }
+  auto r = test::run(base + " --config " + kConfig + " --out qs", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto r2 = test::run(base + " --config changing.toml --out changing2 --threads 1", dir);
+  ASSERT_EQ(r2.exit_code, 0) << r2.err;
+  EXPECT_EQ(test::read_text(dir / "changing/rates.csv"), test::read_text(dir / "changing2/rates.csv"));
+  const json qs = json::parse(test::read_text(dir / "qs/electrons.json"));
+  for (const char* c : {"changing", "slow"}) {
+    const json j = json::parse(test::read_text(dir / c / "electrons.json"));
+    SCOPED_TRACE(c);
+    EXPECT_EQ(j["transit"]["field_in_time"], "changing");
+    EXPECT_NE(j["transit"]["static_field_assumption"].get<std::string>().find("is not made"), std::string::npos);
+    EXPECT_NE(j["provenance"]["emission_sha256"], qs["provenance"]["emission_sha256"]);
+    EXPECT_LE(j["energy"]["max_error_eV"].get<double>(), 1e-9);
+    ASSERT_EQ(j["modes"].size(), qs["modes"].size());
+    for (std::size_t k = 0; k < j["modes"].size(); ++k) {
+      const json &a = qs["modes"][k], &b = j["modes"][k];
+      SCOPED_TRACE(b["mode"].get<std::string>());
+      ASSERT_TRUE(b.contains("field_in_time")) << b.dump();
+      EXPECT_FALSE(a.contains("field_in_time"));
+      const json& t = b["field_in_time"];
+      EXPECT_EQ(t["quasi_static_rate_e_per_s"].get<double>(), a["rate_e_per_s"].get<double>());
+      EXPECT_EQ(t["quasi_static_stderr_e_per_s"].get<double>(), a["stderr_e_per_s"].get<double>());
+      const double change = b["counts_rate_e_per_s"].get<double>() - a["counts_rate_e_per_s"].get<double>();
+      EXPECT_NEAR(t["change_e_per_s"].get<double>(), change, 1e-9 * std::abs(a["counts_rate_e_per_s"].get<double>()) + 1e-6);
+      ASSERT_EQ(t["by_phase"].size(), 16u);  // the paper's 16 drive phases
+      long long electrons = 0;
+      double mean = 0;
+      for (const json& p : t["by_phase"]) {
+        electrons += p["electrons"].get<long long>();
+        mean += p["changing_e_per_s"].get<double>() / 16;
+        EXPECT_GE(p["changing_stderr_e_per_s"].get<double>(), 0);
+      }
+      EXPECT_EQ(electrons, 4000);
+      EXPECT_NEAR(mean, b["counts_rate_e_per_s"].get<double>(), 1e-9 * std::abs(mean) + 1e-6);  // equal phases: the mean of the phases' rates
+      if (std::string(c) == "slow") {
+        // 1 Hz: the field moves by 2 pi f A T = 2e-5 V during a 550 ns flight.
+        EXPECT_LE(std::abs(t["change_e_per_s"].get<double>()), 3 * t["change_stderr_e_per_s"].get<double>() + 1e-9);
+      }
+    }
+  }
+  for (const char* bad : {"field_in_time = \"dynamic\"\n", "field_in_time = 1.0\n"}) {
+    test::write_text(dir / "bad.toml", paper + "\n[electrons]\n" + bad);
+    r = test::run(base + " --config bad.toml --out bad", dir);
+    EXPECT_EQ(r.exit_code, 2) << bad << r.err;
+    EXPECT_EQ(test::line_count(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find("bad.toml:"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("field_in_time"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(dir / "bad"));
+  }
+  fs::remove_all(dir);
+}
+
 // transport = "field": emission and linearize read the traced rates (the curve passes through the
 // traced points), PLANT.json says so, and a bias it was not traced at or rates of another mesh
 // are refused.

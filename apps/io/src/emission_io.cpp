@@ -15,6 +15,7 @@
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/emission/switching.hpp"
 #include "photocharge/common/error.hpp"
+#include "photocharge/common/names.hpp"
 #include "photocharge/common/units.hpp"
 
 namespace photocharge::io {
@@ -327,6 +328,10 @@ emission::EmissionConfig read_emission(const toml::table& doc, const std::string
     const std::string control = ec->string_or("control", "planar");
     if (control != "planar" && control != "none") throw ec->error("control", "must be \"planar\" or \"none\", not \"" + control + "\"");
     c.electrons.planar_control = control == "planar";
+    const std::string in_time = ec->string_or("field_in_time", "quasi-static");
+    if (in_time != "quasi-static" && in_time != "changing")
+      throw ec->error("field_in_time", "must be \"quasi-static\" or \"changing\", not \"" + printable(in_time) + "\"");
+    c.electrons.changing_field = in_time == "changing";
     if (auto rt = ec->table("reflection")) {
       // One law for every surface, and per-surface laws under surfaces.NAME (the sensor's surface
       // names; checked against the sensor where the electrons fly).
@@ -478,6 +483,11 @@ std::string emission_fingerprint(const emission::EmissionConfig& c) {
     law("*", c.electrons.reflection);
     for (const auto& [name, r] : c.electrons.reflection_surfaces) law(name, r);
     std::snprintf(b, sizeof b, "max_reflections %d\n", c.electrons.max_reflections);
+    o += b;
+  }
+  // Flights through the changing field: the drive's frequency sets what an electron sees.
+  if (c.electrons.changing_field) {
+    std::snprintf(b, sizeof b, "field_in_time changing %.17g\n", c.electrons.drive_frequency_Hz);
     o += b;
   }
   return sha256_hex(o);

@@ -60,6 +60,7 @@ struct ModeCurves {
   std::vector<std::array<double, 2>> beta;
   nlohmann::json fate_rows = nlohmann::json::array();
   nlohmann::json reflection;  ///< with reflection: what it moves at the grid point nearest 0 V
+  nlohmann::json in_time;     ///< with field_in_time = "changing": the quasi-static flights beside the changing ones there
 };
 
 /// The flight ensemble of a request: per source its launches, per mode the flights at every V_TM
@@ -82,8 +83,27 @@ class ElectronRun {
   /// The phases' nodal potentials of a mode at one V_TM (and the planar control's barriers).
   std::vector<Eigen::VectorXd> potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
                                           pe::PlanarControl& control) const;
+  /// With the changing field: the static part (one potential for every phase) and, in `drive`,
+  /// the injection's sinusoid on its electrodes and, through its coupling, on the TM.
+  std::vector<Eigen::VectorXd> changing_potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
+                                                   pe::FlightDrive& drive) const;
+  /// The static electrodes' potential and the injection electrodes' (per volt), and the TM's
+  /// share of each (its coupling).
+  struct ElectrodeSums {
+    Eigen::VectorXd stat, inj;
+    double tm_static = 0, tm_inj = 0;
+  };
+  ElectrodeSums electrode_sums(const VertexField& vf, const ElectronMode& mode) const;
+  /// The drive phase j's angle (rad): evenly over the period, or over a pulsed source's window.
+  static double phase_rad(const SourceLaunches& sl, int j);
+  /// The injection's waveform samples per drive period.
+  static constexpr int kDriveSamples = 128;
   nlohmann::json fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land);
-  void sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u);
+  /// With the changing field, at the grid point nearest 0 V: the same electrons' quasi-static
+  /// flights, the change (paired) and both rates against the light's phase.
+  nlohmann::json in_time_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land, const std::vector<Eigen::VectorXd>& quasi_static,
+                               const pe::ReflectionOptions& ro, const pe::PlanarControl& control, double scale);
+  void sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u, const pe::FlightDrive* drive);
   nlohmann::json sign_rule() const;
   /// electrons.json "reflection": each surface's law, the cap and the tallies over every flight.
   nlohmann::json reflection_summary() const;
@@ -99,6 +119,8 @@ class ElectronRun {
   int markers_ = 0;
   std::vector<char> tm_marker_, paired_;
   bool oscillates_ = false;
+  bool changing_ = false;  ///< the flights follow the drive's changing field
+  double max_in_time_sigma_ = 0, max_in_time_relative_ = 0;
   std::size_t v0_ = 0;
   ElectronsResult res_;
   std::ostringstream rates_, fates_, md_;
@@ -130,6 +152,7 @@ ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, c
   bool has_injection = false;
   for (const auto& c : in.field.conductors) has_injection |= c.role == "injection";
   oscillates_ = has_injection && cfg_.injection_amplitude_V != 0;
+  changing_ = oscillates_ && cfg_.electrons.changing_field;
   res_.vtm_V = rq.vtm_V;
   for (std::size_t i = 0; i < rq.vtm_V.size(); ++i)
     if (std::abs(rq.vtm_V[i]) < std::abs(rq.vtm_V[v0_])) v0_ = i;
@@ -248,6 +271,7 @@ void ElectronRun::run_source(std::size_t s) {
                            {"planar_equilibria_V", zero_crossings(rq_.vtm_V, c.planar)},
                            {"fates", c.fate_rows}});
     if (!c.reflection.is_null()) modes_json_.back()["reflection"] = c.reflection;
+    if (!c.in_time.is_null()) modes_json_.back()["field_in_time"] = c.in_time;
     res_.modes.push_back(mode);
     res_.rate_e_per_s.push_back(std::move(c.rate));
     res_.stderr_e_per_s.push_back(std::move(c.err));
@@ -259,29 +283,16 @@ void ElectronRun::run_source(std::size_t s) {
 std::vector<Eigen::VectorXd> ElectronRun::potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
                                                      pe::PlanarControl& control) const {
   // The static electrodes, the injection sum and the TM's share of each.
-  const std::size_t nk = in_.field.conductors.size();
-  Eigen::VectorXd stat = Eigen::VectorXd::Zero(vf.size()), inj = stat;
-  double tm_static = 0, tm_inj = 0;
-  for (std::size_t k = 1; k < nk; ++k) {
-    const std::string& role = in_.field.conductors[k].role;
-    const double V = role == "bias_pos" ? mode.bias_V : role == "bias_neg" ? -mode.bias_V : role == "injection" ? cfg_.injection_dc_V : 0.0;
-    if (V != 0) {
-      stat += V * vf.basis[k];
-      tm_static += in_.kappa[k] * V;
-    }
-    if (role == "injection") {
-      inj += vf.basis[k];
-      tm_inj += in_.kappa[k];
-    }
-  }
+  const ElectrodeSums e = electrode_sums(vf, mode);
+  const Eigen::VectorXd &stat = e.stat, &inj = e.inj;
+  const double tm_static = e.tm_static, tm_inj = e.tm_inj;
   auto electrode_V = [&](Electrode role, double a) {
     return role == Electrode::bias_pos ? mode.bias_V : role == Electrode::bias_neg ? -mode.bias_V : role == Electrode::injection ? cfg_.injection_dc_V + a : 0.0;
   };
   const int channels = static_cast<int>(in_.pairing.pairs.size());
   std::vector<Eigen::VectorXd> u(static_cast<std::size_t>(sl.phases));
   for (int j = 0; j < sl.phases; ++j) {
-    const double ph = sl.window.continuous() ? 2 * units::pi * (j + 0.5) / sl.phases
-                                             : sl.window.phase_deg * units::pi / 180 + 2 * units::pi * sl.window.duty * (j + 0.5) / sl.phases;
+    const double ph = phase_rad(sl, j);
     const double a = oscillates_ ? cfg_.injection_amplitude_V * std::sin(ph) : 0.0;
     const double tm_V = vtm_V + tm_static + tm_inj * a;
     u[static_cast<std::size_t>(j)] = tm_V * vf.basis[0] + stat + a * inj;
@@ -290,6 +301,47 @@ std::vector<Eigen::VectorXd> ElectronRun::potentials(const VertexField& vf, cons
         control.barrier_eV(k, j) = tm_V - electrode_V(m_.surfaces[static_cast<std::size_t>(in_.pairing.pair_surface[static_cast<std::size_t>(k)])].electrode, a);
   }
   return u;
+}
+
+ElectronRun::ElectrodeSums ElectronRun::electrode_sums(const VertexField& vf, const ElectronMode& mode) const {
+  ElectrodeSums e;
+  e.stat = Eigen::VectorXd::Zero(vf.size());
+  e.inj = e.stat;
+  for (std::size_t k = 1; k < in_.field.conductors.size(); ++k) {
+    const std::string& role = in_.field.conductors[k].role;
+    const double V = role == "bias_pos" ? mode.bias_V : role == "bias_neg" ? -mode.bias_V : role == "injection" ? cfg_.injection_dc_V : 0.0;
+    if (V != 0) {
+      e.stat += V * vf.basis[k];
+      e.tm_static += in_.kappa[k] * V;
+    }
+    if (role == "injection") {
+      e.inj += vf.basis[k];
+      e.tm_inj += in_.kappa[k];
+    }
+  }
+  return e;
+}
+
+double ElectronRun::phase_rad(const SourceLaunches& sl, int j) {
+  return sl.window.continuous() ? 2 * units::pi * (j + 0.5) / sl.phases
+                                : sl.window.phase_deg * units::pi / 180 + 2 * units::pi * sl.window.duty * (j + 0.5) / sl.phases;
+}
+
+std::vector<Eigen::VectorXd> ElectronRun::changing_potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
+                                                              pe::FlightDrive& drive) const {
+  // The TM at V_TM plus its share of the static electrodes; the injection electrodes and the TM's
+  // share of them carry A sin(2 pi f t) (sampled kDriveSamples times a period, linear between).
+  const ElectrodeSums e = electrode_sums(vf, mode);
+  const double f = cfg_.electrons.drive_frequency_Hz;
+  drive.drive.basis_V_per_V = {e.tm_inj * vf.basis[0] + e.inj};
+  drive.drive.waveform_V.assign(1, std::vector<double>(kDriveSamples));
+  for (int k = 0; k < kDriveSamples; ++k)
+    drive.drive.waveform_V[0][static_cast<std::size_t>(k)] = cfg_.injection_amplitude_V * std::sin(2 * units::pi * k / kDriveSamples);
+  drive.drive.step_s = 1 / (f * kDriveSamples);
+  drive.drive.periodic = true;
+  drive.phase_time_s.resize(static_cast<std::size_t>(sl.phases));
+  for (int j = 0; j < sl.phases; ++j) drive.phase_time_s[static_cast<std::size_t>(j)] = phase_rad(sl, j) / (2 * units::pi * f);
+  return {Eigen::VectorXd((vtm_V + e.tm_static) * vf.basis[0] + e.stat)};
 }
 
 ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& mode) {
@@ -307,12 +359,14 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
   for (std::size_t iv = 0; iv < nv && !sl.sites.empty(); ++iv) {
     throw_if_stopped();
     const auto tp = Clock::now();
-    const std::vector<Eigen::VectorXd> u = potentials(vf_, sl, mode, rq_.vtm_V[iv], control);
+    const std::vector<Eigen::VectorXd> quasi_static = potentials(vf_, sl, mode, rq_.vtm_V[iv], control);
+    pe::FlightDrive drive;
+    const std::vector<Eigen::VectorXd> u = changing_ ? changing_potentials(vf_, sl, mode, rq_.vtm_V[iv], drive) : quasi_static;
     potential_s_ += seconds_since(tp);
     const auto tf0 = Clock::now();
     pe::ReflectionOptions ro = reflection_;
     ro.stream = static_cast<unsigned>(mode.source);  // the source's electrons: the same draws at either bias sign
-    const pe::Landings land = pe::fly_launches(vf_.mesh, L, u, rq_.threads, kMaxCells, &ro);
+    const pe::Landings land = pe::fly_launches(vf_.mesh, L, u, rq_.threads, kMaxCells, &ro, changing_ ? &drive : nullptr);
     flight_s_ += seconds_since(tf0);
     flights_ += L.size();
     stuck_ += land.stuck;
@@ -328,8 +382,11 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
     c.beta[iv] = r.beta;
     if (coarse_) {
       // The same electrons through the coarse resolution, by the same estimator: |rate(h) - rate(2h)|.
+      pe::FlightDrive coarse_drive;
       const pe::Landings lc =
-          pe::fly_launches(coarse_->mesh, sl.coarse_launches, potentials(*coarse_, sl, mode, rq_.vtm_V[iv], control), rq_.threads, kMaxCells, &ro);
+          changing_ ? pe::fly_launches(coarse_->mesh, sl.coarse_launches, changing_potentials(*coarse_, sl, mode, rq_.vtm_V[iv], coarse_drive), rq_.threads,
+                                       kMaxCells, &ro, &coarse_drive)
+                    : pe::fly_launches(coarse_->mesh, sl.coarse_launches, potentials(*coarse_, sl, mode, rq_.vtm_V[iv], control), rq_.threads, kMaxCells, &ro);
       coarse_stuck_ += lc.stuck;
       const pe::RateEstimate rc = pe::net_rate(sl.coarse_launches, sl.sites, lc, tm_marker_, 32, cfg_.electrons.planar_control ? &control : nullptr);
       c.discretisation[iv] = scale * std::abs(r.e_per_J - rc.e_per_J);
@@ -358,8 +415,9 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
                         {"change_e_per_s", scale * change.e_per_J},
                         {"change_stderr_e_per_s", scale * change.stderr_e_per_J}};
       }
+      if (changing_) c.in_time = in_time_at_v0(sl, mode, land, quasi_static, ro, control, scale);
       // A sample of trajectories of the first mode, at this potential.
-      if (res_.modes.empty() && rq_.trajectories > 0) sample_paths(sl, u);
+      if (res_.modes.empty() && rq_.trajectories > 0) sample_paths(sl, u, changing_ ? &drive : nullptr);
     }
   }
   if (coarse_ && !sl.sites.empty()) {
@@ -431,15 +489,57 @@ nlohmann::json ElectronRun::fates_at_v0(const SourceLaunches& sl, const Electron
   return rows;
 }
 
-void ElectronRun::sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u) {
+nlohmann::json ElectronRun::in_time_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land,
+                                          const std::vector<Eigen::VectorXd>& quasi_static, const pe::ReflectionOptions& ro, const pe::PlanarControl& control,
+                                          double scale) {
+  // The same electrons through the static field of their phase (the quasi-static flights): the
+  // change is each electron's, paired; the rate against the light's phase, both ways.
+  const pe::Launches& L = sl.launches;
+  const auto tf = Clock::now();
+  const pe::Landings qs = pe::fly_launches(vf_.mesh, L, quasi_static, rq_.threads, kMaxCells, &ro);
+  flight_s_ += seconds_since(tf);
+  flights_ += L.size();
+  stuck_ += qs.stuck;
+  const pe::RateEstimate r = pe::net_rate(L, sl.sites, qs, tm_marker_, 32, cfg_.electrons.planar_control ? &control : nullptr);
+  const pe::RateChange change = pe::net_rate_change(L, sl.sites, qs.marker, land.marker, tm_marker_, 32, &land.secondary_score, &qs.secondary_score);
+  const pe::PhaseRates by_changing = pe::net_rate_by_phase(L, sl.sites, land, tm_marker_, sl.phases);
+  const pe::PhaseRates by_static = pe::net_rate_by_phase(L, sl.sites, qs, tm_marker_, sl.phases);
+  nlohmann::json phases = nlohmann::json::array();
+  for (int j = 0; j < sl.phases; ++j) {
+    const auto k = static_cast<std::size_t>(j);
+    phases.push_back({{"phase_deg", phase_rad(sl, j) * 180 / units::pi},
+                      {"electrons", by_changing.electrons[k]},
+                      {"changing_e_per_s", scale * by_changing.e_per_J[k]},
+                      {"changing_stderr_e_per_s", scale * by_changing.stderr_e_per_J[k]},
+                      {"quasi_static_e_per_s", scale * by_static.e_per_J[k]},
+                      {"quasi_static_stderr_e_per_s", scale * by_static.stderr_e_per_J[k]}});
+  }
+  if (change.stderr_e_per_J > 0) max_in_time_sigma_ = std::max(max_in_time_sigma_, std::abs(change.e_per_J) / change.stderr_e_per_J);
+  const double rate = std::abs(scale * r.e_per_J);
+  if (rate > 0) max_in_time_relative_ = std::max(max_in_time_relative_, std::abs(scale * change.e_per_J) / rate);
+  (void)mode;
+  return {{"vtm_V", rq_.vtm_V[v0_]},
+          {"quasi_static_rate_e_per_s", scale * r.e_per_J},
+          {"quasi_static_stderr_e_per_s", scale * r.stderr_e_per_J},
+          {"change_e_per_s", scale * change.e_per_J},
+          {"change_stderr_e_per_s", scale * change.stderr_e_per_J},
+          {"by_phase", phases}};
+}
+
+void ElectronRun::sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u, const pe::FlightDrive* drive) {
   const pe::Launches& L = sl.launches;
   photoelectrons::FlightOptions fo;
   fo.max_cells = kMaxCells;
+  std::optional<pe::PreparedDrive> prepared;
+  if (drive) prepared.emplace(drive->drive, vf_.mesh.space().nodes_m.size());
   for (long long i = 0; i < std::min<long long>(rq_.trajectories, L.size()); ++i) {
     const auto k = static_cast<std::size_t>(i);
     std::vector<Eigen::Vector3d> path;
     fo.path = &path;
-    const auto f = photoelectrons::fly(vf_.mesh, u[static_cast<std::size_t>(L.phase[k])], L.cell[k], L.position_m[k], L.velocity_m_per_s[k], fo);
+    const Eigen::VectorXd& uk = u[u.size() == 1 ? 0 : static_cast<std::size_t>(L.phase[k])];
+    const auto f = drive ? photoelectrons::fly(vf_.mesh, uk, *prepared, drive->phase_time_s[static_cast<std::size_t>(L.phase[k])], L.cell[k],
+                                               L.position_m[k], L.velocity_m_per_s[k], fo)
+                         : photoelectrons::fly(vf_.mesh, uk, L.cell[k], L.position_m[k], L.velocity_m_per_s[k], fo);
     paths_.push_back(std::move(path));
     path_fate_.push_back(f.landed ? f.marker : -1);
     path_from_.push_back(sl.sites[static_cast<std::size_t>(L.site[k])].surface);
@@ -522,9 +622,15 @@ ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double traci
        {{"longest_flight_s", max_time_},
         {"drive_period_s", period},
         {"ratio", max_time_ / period},
-        {"static_field_assumption", max_time_ < 0.01 * period ? "holds (the longest flight is under 1 % of the drive period)"
-                                                              : "questionable (a flight lasts 1 % of the drive period or more)"}}},
-      {"energy", {{"max_error_eV", max_error_}, {"bound", "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
+        {"field_in_time", changing_ ? "changing" : "quasi-static"},
+        {"static_field_assumption",
+         changing_ ? "is not made: every electron flies through the drive's changing field (field_in_time = \"changing\"); against the quasi-static "
+                     "flights of the same electrons the largest change of a mode's rate is " + fmt("%.3g", max_in_time_relative_) + " of the rate, " +
+                         fmt("%.2g", max_in_time_sigma_) + " standard errors"
+         : max_time_ < 0.01 * period ? std::string("holds (the longest flight is under 1 % of the drive period)")
+                                     : std::string("questionable (a flight lasts 1 % of the drive period or more)")}}},
+      {"energy", {{"max_error_eV", max_error_}, {"bound", changing_ ? "kinetic plus potential energy at landing minus at emission minus the changing field's work, largest over every flight"
+                                                               : "kinetic plus potential energy at landing minus at emission, largest over every flight"}}},
       {"stuck", stuck_},
       {"reflection", reflection_summary()},
       {"discretisation",

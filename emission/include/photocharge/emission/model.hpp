@@ -102,6 +102,10 @@ struct ElectronSettings {
   ElectronReflection reflection;  ///< every surface's, unless it has its own below
   std::vector<std::pair<std::string, ElectronReflection>> reflection_surfaces;  ///< by sensor surface name
   int max_reflections = 100;      ///< reflections followed per electron; the ones still reflecting there are counted
+  /// field_in_time = "changing": each electron flies through the injection drive's potentials at
+  /// the times it passes (emitted at its phase's time); false ("quasi-static"): through the
+  /// static field of its phase.
+  bool changing_field = false;
   /// Whether any surface reflects (false: every electron is absorbed where it first lands).
   bool reflects() const;
   bool operator==(const ElectronSettings&) const = default;

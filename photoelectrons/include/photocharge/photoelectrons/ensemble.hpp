@@ -93,12 +93,22 @@ struct Landings {
   double mean_cells = 0;            ///< tetrahedra crossed per electron
 };
 
-/// Flies every launch through the nodal potential phase_potential_V[launch.phase[i]]; with an
+/// A changing field for a set of launches: the drive (its basis and waveforms) and the time at
+/// which an electron of each phase is emitted.
+struct FlightDrive {
+  Drive drive;
+  std::vector<double> phase_time_s;
+};
+
+/// Flies every launch through the nodal potential phase_potential_V[launch.phase[i]] (one
+/// potential: the same for every phase); with an
 /// active `reflection`, a landing electron is reflected or absorbed by its surface's law and a
 /// reflected one flies on from where it landed, until it is absorbed, leaves through a port, or
-/// reaches the cap (counted).
+/// reaches the cap (counted). With a `drive`, through that potential plus the drive's, each
+/// launch emitted at phase_time_s[launch.phase[i]] and its reflections and secondaries leaving at
+/// the times they are born.
 Landings fly_launches(const photoelectrons::FlightMesh& mesh, const Launches& launches, const std::vector<Eigen::VectorXd>& phase_potential_V,
-                      int threads, long long max_cells = 100000, const ReflectionOptions* reflection = nullptr);
+                      int threads, long long max_cells = 100000, const ReflectionOptions* reflection = nullptr, const FlightDrive* drive = nullptr);
 
 /// The planar model as two control variates of the net rate (docs/physics.md "Photoelectrons
 /// through the field", variance): electron i of a site in pair channel k scores c_TM = 1 when it
@@ -157,7 +167,18 @@ struct RateChange {
   double e_per_J = 0, stderr_e_per_J = 0;
 };
 RateChange net_rate_change(const Launches& launches, const std::vector<EmissionSite>& sites, const std::vector<int>& from, const std::vector<int>& to,
-                           const std::vector<char>& tm_marker, int batches = 32, const std::vector<int>* to_secondary_score = nullptr);
+                           const std::vector<char>& tm_marker, int batches = 32, const std::vector<int>* to_secondary_score = nullptr,
+                           const std::vector<int>* from_secondary_score = nullptr);
+
+/// The net rate (the counts alone, secondaries included) of the electrons of each drive phase:
+/// per phase its electrons' mean score times the launches' weight (the rate if all the light came
+/// at that phase), with the standard error of that mean (the electrons are independent).
+struct PhaseRates {
+  std::vector<double> e_per_J, stderr_e_per_J;
+  std::vector<long long> electrons;
+};
+PhaseRates net_rate_by_phase(const Launches& launches, const std::vector<EmissionSite>& sites, const Landings& landings, const std::vector<char>& tm_marker,
+                             int phases);
 
 /// Electrons per (emitting surface, landing marker): n[s * (markers + 1) + m], the last column
 /// the stuck ones.

@@ -27,7 +27,8 @@ struct Flight {
   Eigen::Vector3d velocity_m_per_s = Eigen::Vector3d::Zero();
   double time_s = 0;
   double kinetic_J = 0;         ///< at landing
-  double energy_error_J = 0;    ///< kinetic_J - (initial kinetic + q (phi(start) - phi(end)))
+  double energy_error_J = 0;    ///< kinetic_J - (initial kinetic + q (phi(start) - phi(end)) + work_J)
+  double work_J = 0;            ///< a changing field's work on the electron, q * integral of dphi/dt (x(t), t) dt
   long long cells = 0;          ///< tetrahedra crossed
 };
 
@@ -69,10 +70,48 @@ struct FlightOptions {
   std::vector<Eigen::Vector3d>* path = nullptr;
 };
 
+/// A field that changes in time: phi(x, t) = u(x) + sum_j w_j(t) u_j(x), exact for any electrode
+/// waveform because the field is a superposition of conductor solutions. Waveform j is given by its
+/// samples w_j(k step_s), k = 0 .. n - 1, and is linear between them: periodic (the last sample
+/// joins the first over one more step; period n step_s) or, when not periodic, held at the first
+/// sample before t = 0 and at the last after (n - 1) step_s. Inside a tetrahedron the field is
+/// uniform and, between two samples, linear in time: the flight is exactly a cubic there, and the
+/// exit time the first root of a cubic in one barycentric coordinate.
+struct Drive {
+  static constexpr std::size_t kMaxWaveforms = 8;
+  std::vector<Eigen::VectorXd> basis_V_per_V;   ///< u_j: the nodal potential per volt of waveform j (at most kMaxWaveforms)
+  std::vector<std::vector<double>> waveform_V;  ///< w_j at the samples (every waveform the same count)
+  double step_s = 0;
+  bool periodic = true;
+  /// Throws InputError for more than kMaxWaveforms waveforms, a basis of the wrong size, waveforms
+  /// of unequal or zero length, a non-positive or non-finite step or a non-finite sample.
+  void check(std::size_t nodes) const;
+  /// Any waveform not constant.
+  bool changes() const;
+  /// w_j(t), V.
+  double value(std::size_t j, double t_s) const;
+};
+
 /// Flies a particle from x0 (on or inside cell `cell`) with velocity v0 through the field of the
 /// nodal potential u (V; the space's nodes). Throws InputError for a cell out of range or a
 /// non-finite start.
 Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, int cell, const Eigen::Vector3d& x0, const Eigen::Vector3d& v0,
            const FlightOptions& options = {});
+
+/// A drive checked (Drive::check) for a mesh's nodes and whether it changes, once for many flights.
+struct PreparedDrive {
+  PreparedDrive(const Drive& drive, std::size_t nodes);
+  const Drive& drive;
+  bool changes = false;
+};
+
+/// The same flight through the field u + sum_j w_j(t) u_j of a drive, emitted at time t0_s: the
+/// field's work over time is Flight::work_J. With waveforms that do not change, the flight is the
+/// static one through u + sum_j w_j u_j, bit for bit.
+Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, const PreparedDrive& drive, double t0_s, int cell, const Eigen::Vector3d& x0,
+           const Eigen::Vector3d& v0, const FlightOptions& options = {});
+/// The same, the drive checked for this one flight.
+Flight fly(const FlightMesh& mesh, const Eigen::VectorXd& u, const Drive& drive, double t0_s, int cell, const Eigen::Vector3d& x0,
+           const Eigen::Vector3d& v0, const FlightOptions& options = {});
 
 }  // namespace photocharge::photoelectrons
