@@ -442,14 +442,14 @@ Flight fly_through(const FlightMesh& mesh, const Eigen::VectorXd& u, const Prepa
     } else {
       const double t = t_exit;
       auto at = [&](double h) { return Eigen::Vector3d(x + v * h + 0.5 * a * h * h + jerk * (h * h * h / 6)); };
-      // The field's work: q * integral of dphi/dt along the cubic, dphi/dt affine in x, so a
-      // cubic in time and Simpson's rule exact.
-      const Eigen::Vector4d w4 = m.transpose() * rate;  // dphi/dt(p) = w4 . (p, 1)
-      auto dphi_dt = [&](const Eigen::Vector3d& p) { return w4.head<3>().dot(p) + w4[3]; };
-      const Eigen::Vector3d mid = at(0.5 * t), end = at(t);
-      f.work_J += o.charge_C * t / 6 * (dphi_dt(x) + 4 * dphi_dt(mid) + dphi_dt(end));
-      if (o.path) o.path->push_back(mid);
-      x = end;
+      // The field's work: q * integral of dphi/dt along the cubic. dphi/dt = w . x + w0 is affine
+      // in x (w = grad of the potential's rate of change), so along x(t) a cubic in time,
+      // integrated exactly term by term.
+      const Eigen::Vector3d w = g.transpose() * rate;
+      const double psi0 = w.dot(x) + m.col(3).dot(rate);
+      f.work_J += o.charge_C * t * (psi0 + t * (w.dot(v) / 2 + t * (w.dot(a) / 6 + t * w.dot(jerk) / 24)));
+      if (o.path) o.path->push_back(at(0.5 * t));
+      x = at(t);
       if (o.path) o.path->push_back(x);
       v += a * t + jerk * (0.5 * t * t);
     }
