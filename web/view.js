@@ -1,11 +1,11 @@
 // The 3-D view of a sensor's absorbed UV (photocharge view, report.html): one layer per source and
 // the total, the power density per face on a log colour scale with its bar, the surface's name on
 // hover, rotate (left drag), pan (right drag or shift + drag) and zoom (wheel). Faces are drawn
-// from their front (normal) side only: the near housing walls let the inside show. Reads the data
-// of the <script id="photocharge-view-data"> element; needs THREE (three.min.js) loaded before it.
+// from their front (normal) side only: the near housing walls let the inside show. Reads its data
+// from window.photochargeViewData (the page's loader inflates it); needs THREE loaded before it.
 (function () {
   "use strict";
-  const D = JSON.parse(document.getElementById("photocharge-view-data").textContent);
+  const D = window.photochargeViewData;
   const host = document.getElementById("photocharge-view");
   const W = () => host.clientWidth, H = () => host.clientHeight;
   const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
@@ -158,6 +158,7 @@
 
   // For tests and scripts: the screen point of a face's centre, and the face under a point.
   window.photochargeView = {
+    data: D,
     faceCount: nt,
     screenOf(f) {
       const c = new THREE.Vector3();

@@ -17,6 +17,7 @@ try:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from PIL import Image  # matplotlib's own dependency
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: F401
 except ImportError as missing:  # exit status 3: no matplotlib here (the study says so and goes on)
     print("plots.py: %s" % missing, file=sys.stderr)
@@ -81,7 +82,18 @@ def save(fig, name, tight=True, keep=False):
     if tight:
         fig.tight_layout()
     tmp = os.path.join(FIG, "." + name + ".tmp.png")
-    fig.savefig(tmp, pil_kwargs={"compress_level": 3})  # 6 (the default) costs 2x more per figure
+    # Drawn by the canvas (savefig's pixels: the figure's dpi and facecolour), flattened onto white
+    # and stored with a palette of 256 colours (no dithering: lines and text stay crisp; the colour
+    # maps are 256 levels themselves): a third of an RGBA file's size, which is what the
+    # self-contained report carries.
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    if rgba[..., 3].min() == 255:
+        flat = Image.fromarray(np.ascontiguousarray(rgba[..., :3]), "RGB")
+    else:
+        image = Image.fromarray(np.ascontiguousarray(rgba), "RGBA")
+        flat = Image.alpha_composite(Image.new("RGBA", image.size, (255, 255, 255, 255)), image).convert("RGB")
+    flat.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(tmp, format="PNG", compress_level=6)
     os.replace(tmp, os.path.join(FIG, name))
     if not keep:
         plt.close(fig)

@@ -66,6 +66,10 @@ TEST(CliRun, ReducedStudyIsConsistentAndItsReportQuotesTheStageFiles) {
                         "sim/sensor-variation/timeseries.csv"})
     EXPECT_TRUE(std::filesystem::exists(res / f)) << f;
   const std::string report = test::read_text(res / "report.md");
+  // The self-contained page: every figure (palette PNGs), three.js and the view's data deflated,
+  // within 2 MB (the default study's page is measured in docs/performance.md).
+  ASSERT_TRUE(std::filesystem::exists(res / "report.html"));
+  EXPECT_LE(std::filesystem::file_size(res / "report.html"), 2000000u);
   const json abs = json::parse(test::read_text(res / "absorption.json"));
   for (const auto& s : abs["sources"]) {
     EXPECT_NE(report.find("| " + s["name"].get<std::string>() + " | " + pct(s["test_mass_absorbed"].get<double>())), std::string::npos)

@@ -3,8 +3,9 @@
 electrode names, the sources' axis marks, titles, axis labels, tick labels) is at least 8 pt, and
 no two names on a map overlap.
 
-plots.py --map runs here with matplotlib's savefig wrapped: before each map is written, the texts
-of its axes are measured on the figure's own canvas.
+plots.py --map runs here with the Agg canvas's pixel read wrapped (plots.py draws each figure and
+reads its pixels once, to write it): as each map is written, the texts of its axes are measured
+on the figure's own canvas.
 
     check_label_sizes.py PHOTOCHARGE SOURCE_DIR
 """
@@ -18,7 +19,7 @@ import tempfile
 import matplotlib
 
 matplotlib.use("Agg")
-from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.text import Annotation  # noqa: E402
 
 MIN_PT = 8.0
@@ -33,12 +34,12 @@ def main():
     # The map's data only (plots.py draws it below, measured).
     run("map", "abs.json", "--sensor", "sensor/sensor.toml", "--out", "map")
     problems, maps = [], []
-    original = Figure.savefig
+    original = FigureCanvasAgg.buffer_rgba
 
-    def measured(fig, fname, *args, **kwargs):
-        fig.canvas.draw()
-        renderer = fig.canvas.get_renderer()
-        name = os.path.basename(str(fname)).lstrip(".").replace(".tmp.png", "")
+    def measured(canvas, *args, **kwargs):
+        fig = canvas.figure
+        renderer = canvas.get_renderer()
+        name = "map %d (%s)" % (len(maps) + 1, fig._suptitle.get_text() if fig._suptitle else "")
         maps.append(name)
         for ax in fig.axes:
             texts = list(ax.texts) + [ax.title, ax.xaxis.label, ax.yaxis.label] + ax.get_xticklabels() + ax.get_yticklabels()
@@ -54,14 +55,14 @@ def main():
         for t in fig.texts:
             if t.get_text() and t.get_fontsize() < MIN_PT:
                 problems.append("%s: '%s' at %.1f pt" % (name, t.get_text(), t.get_fontsize()))
-        return original(fig, fname, *args, **kwargs)
+        return original(canvas, *args, **kwargs)
 
-    Figure.savefig = measured
+    FigureCanvasAgg.buffer_rgba = measured
     sys.argv = ["plots.py", "--map", os.path.join(tmp, "map"), os.path.join(tmp, "figures")]
     try:
         runpy.run_path(os.path.join(src, "apps", "plots", "plots.py"), run_name="__main__")
     finally:
-        Figure.savefig = original
+        FigureCanvasAgg.buffer_rgba = original
         shutil.rmtree(tmp, ignore_errors=True)
     if not maps:
         print("no map was drawn")

@@ -48,7 +48,7 @@ try {
   await page.mouse.move(shown.x, shown.y);
   const tip = await page.$eval("#photocharge-tip", (t) => ({ text: t.textContent, shown: t.style.display }));
   const name = await page.evaluate((f) => {
-    const D = JSON.parse(document.getElementById("photocharge-view-data").textContent);
+    const D = window.photochargeView.data;
     return D.surfaces[D.face_surface[f]];
   }, shown.f);
   if (tip.shown !== "block" || !tip.text.startsWith(name + ": ")) fail("hovering the brightest face shows '" + tip.text + "', not its surface '" + name + "'");

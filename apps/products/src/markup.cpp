@@ -6,6 +6,9 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <stdexcept>
+
+#include <zlib.h>
 
 namespace photocharge::products {
 
@@ -32,22 +35,30 @@ std::string html_escape(const std::string& s) {
   return o;
 }
 
-std::string json_island(const std::string& s) {
+std::string base64(const std::string& bytes) {
+  static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string o;
-  o.reserve(s.size());
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    const char c = s[i];
-    if (c == '<') o += "\\u003c";
-    else if (c == '>') o += "\\u003e";
-    else if (c == '&') o += "\\u0026";
-    else if (c == '\xe2' && i + 2 < s.size() && s[i + 1] == '\x80' && (s[i + 2] == '\xa8' || s[i + 2] == '\xa9')) {
-      o += s[i + 2] == '\xa8' ? "\\u2028" : "\\u2029";
-      i += 2;
-    } else {
-      o += c;
-    }
+  o.reserve((bytes.size() + 2) / 3 * 4);
+  for (std::size_t i = 0; i < bytes.size(); i += 3) {
+    const unsigned a = static_cast<unsigned char>(bytes[i]);
+    const unsigned b = i + 1 < bytes.size() ? static_cast<unsigned char>(bytes[i + 1]) : 0;
+    const unsigned c = i + 2 < bytes.size() ? static_cast<unsigned char>(bytes[i + 2]) : 0;
+    const unsigned n = (a << 16) | (b << 8) | c;
+    o += k[(n >> 18) & 63];
+    o += k[(n >> 12) & 63];
+    o += i + 1 < bytes.size() ? k[(n >> 6) & 63] : '=';
+    o += i + 2 < bytes.size() ? k[n & 63] : '=';
   }
   return o;
+}
+
+std::string deflated_base64(const std::string& text) {
+  uLongf size = compressBound(static_cast<uLong>(text.size()));
+  std::string out(size, '\0');
+  if (compress2(reinterpret_cast<Bytef*>(out.data()), &size, reinterpret_cast<const Bytef*>(text.data()), static_cast<uLong>(text.size()), 9) != Z_OK)
+    throw std::runtime_error("zlib could not compress a page's payload");
+  out.resize(size);
+  return base64(out);
 }
 
 std::string md_text(const std::string& s) {

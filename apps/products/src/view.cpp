@@ -62,6 +62,28 @@ nlohmann::json view_data(const SensorModel& m, const raytrace::TraceResult& r) {
   return d;
 }
 
+namespace {
+/// The page carries three.js, the view's data and its code deflated (a third of their size): the
+/// browser inflates them (DecompressionStream, no network) and runs three.js, then the view.
+constexpr const char* kLoader = R"JS((async () => {
+  const inflate = async (id) => {
+    const text = atob(document.getElementById(id).textContent.trim());
+    const bytes = new Uint8Array(text.length);
+    for (let i = 0; i < text.length; ++i) bytes[i] = text.charCodeAt(i);
+    const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("deflate"));
+    return await new Response(stream).text();
+  };
+  const run = (code) => {
+    const s = document.createElement("script");
+    s.textContent = code;
+    document.body.appendChild(s);
+  };
+  run(await inflate("photocharge-three"));
+  window.photochargeViewData = JSON.parse(await inflate("photocharge-view-data"));
+  run(await inflate("photocharge-view-code"));
+})();)JS";
+}  // namespace
+
 std::string view_fragment(const nlohmann::json& data) {
   std::ostringstream o;
   o << "<style>\n"
@@ -74,10 +96,12 @@ std::string view_fragment(const nlohmann::json& data) {
        "<div id=\"photocharge-view-box\">\n<div id=\"photocharge-controls\"><label>layer <select id=\"photocharge-layer\"></select></label>"
        "<canvas id=\"photocharge-bar\" width=\"420\" height=\"50\"></canvas><span>drag: rotate · right-drag or shift: pan · wheel: zoom</span></div>\n"
        "<div id=\"photocharge-view\"></div>\n</div>\n<div id=\"photocharge-tip\"></div>\n"
-       "<script>/* three.js r" << web::three_version << ", MIT licence, from npm (web/package-lock.json) */\n"
-    << web::three_min_js << "\n</script>\n"
-    << "<script type=\"application/json\" id=\"photocharge-view-data\">" << json_island(data.dump()) << "</script>\n"
-    << "<script>\n" << web::view_js << "\n</script>\n";
+       "<script type=\"application/octet-stream\" id=\"photocharge-three\">"
+    << deflated_base64("/* three.js r" + std::string(web::three_version) + ", MIT licence, from npm (web/package-lock.json) */\n" + std::string(web::three_min_js))
+    << "</script>\n"
+    << "<script type=\"application/octet-stream\" id=\"photocharge-view-data\">" << deflated_base64(data.dump()) << "</script>\n"
+    << "<script type=\"application/octet-stream\" id=\"photocharge-view-code\">" << deflated_base64(web::view_js) << "</script>\n"
+    << "<script>\n" << kLoader << "\n</script>\n";
   return o.str();
 }
 

@@ -4,29 +4,13 @@
 #include <sstream>
 
 #include "photocharge/common/names.hpp"
+#include "photocharge/products/markup.hpp"
 #include "photocharge/products/view.hpp"
 #include "study_internal.hpp"
 
 namespace photocharge::study {
 
 namespace {
-
-std::string base64(const std::string& bytes) {
-  static const char* k = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-  std::string o;
-  o.reserve((bytes.size() + 2) / 3 * 4);
-  for (std::size_t i = 0; i < bytes.size(); i += 3) {
-    const unsigned a = static_cast<unsigned char>(bytes[i]);
-    const unsigned b = i + 1 < bytes.size() ? static_cast<unsigned char>(bytes[i + 1]) : 0;
-    const unsigned c = i + 2 < bytes.size() ? static_cast<unsigned char>(bytes[i + 2]) : 0;
-    const unsigned n = (a << 16) | (b << 8) | c;
-    o += k[(n >> 18) & 63];
-    o += k[(n >> 12) & 63];
-    o += i + 1 < bytes.size() ? k[(n >> 6) & 63] : '=';
-    o += i + 2 < bytes.size() ? k[n & 63] : '=';
-  }
-  return o;
-}
 
 /// The end of the code span that opens at `i` (a run of n backticks closed by the next run of
 /// exactly n), or npos when it is not closed; `n` gets the run's length.
@@ -94,7 +78,7 @@ std::string inline_md(const std::string& s, const ReportFigures& figures) {
         std::string bytes;
         if (it != figures.end()) bytes = read_figure(it->second);
         if (!bytes.empty())
-          o += "<img alt=\"" + html_escape(alt) + "\" src=\"data:image/png;base64," + base64(bytes) + "\">";
+          o += "<img alt=\"" + html_escape(alt) + "\" src=\"data:image/png;base64," + products::base64(bytes) + "\">";
         else
           o += "<em>(figure " + html_escape(target) + " not drawn)</em>";
         i = end + 1;

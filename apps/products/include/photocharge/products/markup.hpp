@@ -1,7 +1,7 @@
 #pragma once
 // Text that goes into the study's Markdown and HTML pages as data, never as markup: the one place
-// where a user's string (a path, a surface or file name, a warning) is escaped for report.md,
-// report.html and the 3-D view's JSON island.
+// where a user's string (a path, a surface or file name, a warning) is escaped for report.md and
+// report.html, and where a page's payloads are encoded.
 #include <string>
 
 namespace photocharge::products {
@@ -9,10 +9,14 @@ namespace photocharge::products {
 /// Text for HTML: <, >, & and " as entities (the view page's and report.html's).
 std::string html_escape(const std::string& text);
 
-/// JSON text for a <script type="application/json"> island: every '<', '>' and '&' as \u003c,
-/// \u003e, \u0026 and U+2028/U+2029 as \u2028/\u2029 (valid JSON, read back by JSON.parse as the
-/// same string), so that no content can close the script or open a comment.
-std::string json_island(const std::string& json_text);
+/// Bytes as base64 (RFC 4648, padded): a data URI's or an embedded payload's.
+std::string base64(const std::string& bytes);
+
+/// Text for a page to carry compressed: zlib-deflated (RFC 1950, the browser's
+/// DecompressionStream("deflate")) and base64; a <script type="application/octet-stream"> island
+/// of it needs no escaping (base64 has no markup characters). Throws std::runtime_error when zlib
+/// fails.
+std::string deflated_base64(const std::string& text);
 
 /// A user's string as Markdown text: every ASCII punctuation character that Markdown (or the
 /// report's renderer) may read as markup backslash-escaped, control characters (line breaks
