@@ -645,6 +645,40 @@ RateChange net_rate_change(const Launches& L, const std::vector<EmissionSite>& s
   return r;
 }
 
+GenerationRates net_rate_by_generation(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, const std::vector<char>& tm) {
+  const std::size_t n = L.cell.size();
+  if (land.marker.size() != n || land.reflections.size() != n) throw InputError("net_rate_by_generation: the landings of a reflecting flight are needed");
+  const bool extra = land.secondary_score.size() == n;
+  auto on_tm = [&](int marker) { return marker >= 0 && static_cast<std::size_t>(marker) < tm.size() && tm[static_cast<std::size_t>(marker)]; };
+  // Per part: the sum of the launches' scores and of their squares (each launch scores in one of
+  // the first two parts, and its secondaries in the third).
+  std::array<long long, 3> s1{0, 0, 0}, s2{0, 0, 0};
+  for (std::size_t i = 0; i < n; ++i) {
+    const bool from_tm = on_tm(sites[static_cast<std::size_t>(L.site[i])].surface);
+    const int m = land.marker[i];
+    const long long sc = m < 0 ? 0 : from_tm && !on_tm(m) ? 1 : !from_tm && on_tm(m) ? -1 : 0;
+    const std::size_t part = land.reflections[i] > 0 ? 1 : 0;
+    s1[part] += sc;
+    s2[part] += sc * sc;
+    if (extra) {
+      s1[2] += land.secondary_score[i];
+      s2[2] += static_cast<long long>(land.secondary_score[i]) * land.secondary_score[i];
+    }
+  }
+  GenerationRates r;
+  if (n == 0) return r;
+  const double w = L.electrons_per_J, k = static_cast<double>(n);
+  auto part = [&](std::size_t p, double& mean, double& err) {
+    const double m = static_cast<double>(s1[p]) / k;
+    mean = w * m;
+    err = k > 1 ? w * std::sqrt(std::max(0.0, (static_cast<double>(s2[p]) - k * m * m) / (k - 1)) / k) : 0.0;
+  };
+  part(0, r.primary_e_per_J, r.primary_stderr_e_per_J);
+  part(1, r.reflected_e_per_J, r.reflected_stderr_e_per_J);
+  part(2, r.secondaries_e_per_J, r.secondaries_stderr_e_per_J);
+  return r;
+}
+
 PhaseRates net_rate_by_phase(const Launches& L, const std::vector<EmissionSite>& sites, const Landings& land, const std::vector<char>& tm, int phases) {
   const std::size_t n = L.cell.size();
   if (phases < 1) throw InputError("net_rate_by_phase: at least one phase is needed");

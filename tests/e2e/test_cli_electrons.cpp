@@ -236,6 +236,11 @@ TEST(CliElectrons, ReflectionAtTheSurfacesIsItsOwnConfigAndNoneChangesNothing) {
     EXPECT_GT(rf["change_stderr_e_per_s"].get<double>(), 0);
     EXPECT_GT(rf["reflected_fraction"].get<double>(), 0);
     EXPECT_LT(rf["reflected_fraction"].get<double>(), 1);
+    // The rate by generation adds up to the counts' rate with reflection.
+    const json& gen = rf["by_generation"];
+    const double sum = gen["primary_e_per_s"].get<double>() + gen["reflected_e_per_s"].get<double>() + gen["secondaries_e_per_s"].get<double>();
+    EXPECT_NEAR(sum, b["counts_rate_e_per_s"].get<double>(), 1e-9 * std::abs(b["counts_rate_e_per_s"].get<double>()) + 1e-6);
+    EXPECT_GT(gen["reflected_stderr_e_per_s"].get<double>(), 0);
   }
   // A plant for the reflecting config refuses the rates flown without reflection.
   test::write_text(dir / "fp-plant.toml", test::read_text(dir / "fp.toml") + "\n");

@@ -414,6 +414,13 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
                         {"rate_without_reflection_stderr_e_per_s", scale * without.plain_stderr_e_per_J},
                         {"change_e_per_s", scale * change.e_per_J},
                         {"change_stderr_e_per_s", scale * change.stderr_e_per_J}};
+        const pe::GenerationRates gen = pe::net_rate_by_generation(L, sl.sites, land, tm_marker_);
+        c.reflection["by_generation"] = {{"primary_e_per_s", scale * gen.primary_e_per_J},
+                                         {"primary_stderr_e_per_s", scale * gen.primary_stderr_e_per_J},
+                                         {"reflected_e_per_s", scale * gen.reflected_e_per_J},
+                                         {"reflected_stderr_e_per_s", scale * gen.reflected_stderr_e_per_J},
+                                         {"secondaries_e_per_s", scale * gen.secondaries_e_per_J},
+                                         {"secondaries_stderr_e_per_s", scale * gen.secondaries_stderr_e_per_J}};
       }
       if (changing_) c.in_time = in_time_at_v0(sl, mode, land, quasi_static, ro, control, scale);
       // A sample of trajectories of the first mode, at this potential.

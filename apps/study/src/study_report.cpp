@@ -766,15 +766,21 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
       << refl.value("capped", 0LL) << " cascades at the cap of " << refl.value("max_reflections", 0)
       << " events); the planar model does neither. Neither includes space charge. "
          "What reflection moves at V_TM = " << g3(ej["modes"][0].value("vtm_V", 0.0)) << " V (the same electrons where they first landed; "
-         "the counts alone, the change with its paired error):\n\n"
-      << "| mode | without reflection e/s | with reflection e/s | change e/s | reflected |\n|---|---|---|---|---|\n";
+         "the counts alone, the change with its paired error; the rate with reflection split into the launches absorbed where they first "
+         "landed, the launches reflected before they were, and the true secondaries' net score):\n\n"
+      << "| mode | without reflection e/s | with reflection e/s | change e/s | reflected | of it: absorbed at first landing e/s | reflected first e/s | secondaries e/s |\n"
+         "|---|---|---|---|---|---|---|---|\n";
     for (const auto& m : ej["modes"]) {
       if (!m.contains("reflection")) continue;
       const json& x = m["reflection"];
       r << "| " << md_text(m.value("mode", std::string())) << " | "
         << pm(x.value("rate_without_reflection_e_per_s", 0.0), x.value("rate_without_reflection_stderr_e_per_s", 0.0)) << " | "
         << pm(m.value("counts_rate_e_per_s", 0.0), m.value("counts_stderr_e_per_s", 0.0)) << " | "
-        << pm(x.value("change_e_per_s", 0.0), x.value("change_stderr_e_per_s", 0.0)) << " | " << pct(x.value("reflected_fraction", 0.0)) << " % |\n";
+        << pm(x.value("change_e_per_s", 0.0), x.value("change_stderr_e_per_s", 0.0)) << " | " << pct(x.value("reflected_fraction", 0.0)) << " % | ";
+      const json& gen = x.value("by_generation", json::object());
+      r << pm(gen.value("primary_e_per_s", 0.0), gen.value("primary_stderr_e_per_s", 0.0)) << " | "
+        << pm(gen.value("reflected_e_per_s", 0.0), gen.value("reflected_stderr_e_per_s", 0.0)) << " | "
+        << pm(gen.value("secondaries_e_per_s", 0.0), gen.value("secondaries_stderr_e_per_s", 0.0)) << " |\n";
     }
     r << "\n";
   }

@@ -170,6 +170,18 @@ RateChange net_rate_change(const Launches& launches, const std::vector<EmissionS
                            const std::vector<char>& tm_marker, int batches = 32, const std::vector<int>* to_secondary_score = nullptr,
                            const std::vector<int>* from_secondary_score = nullptr);
 
+/// With reflection: the counts' net rate split by generation — launches absorbed (or lost) where
+/// they first landed, launches reflected at least once before they were, and the true
+/// secondaries' net score; the three add up to the counts' rate. Each part per joule with the
+/// standard error of its mean over the launches (independent electrons).
+struct GenerationRates {
+  double primary_e_per_J = 0, primary_stderr_e_per_J = 0;
+  double reflected_e_per_J = 0, reflected_stderr_e_per_J = 0;
+  double secondaries_e_per_J = 0, secondaries_stderr_e_per_J = 0;
+};
+GenerationRates net_rate_by_generation(const Launches& launches, const std::vector<EmissionSite>& sites, const Landings& landings,
+                                       const std::vector<char>& tm_marker);
+
 /// The net rate (the counts alone, secondaries included) of the electrons of each drive phase:
 /// per phase its electrons' mean score times the launches' weight (the rate if all the light came
 /// at that phase), with the standard error of that mean (the electrons are independent).
