@@ -15,7 +15,7 @@ from pathlib import Path
 
 # module (its folder) -> the modules it may include (besides itself and common). A module's name
 # is its folder's last part; its headers are photocharge/<name>/...
-PHYSICS = {"geometry", "raytrace", "electrostatics", "emission", "photoelectrons", "control"}
+PHYSICS = {"geometry", "raytrace", "electrostatics", "emission", "photoelectrons", "control", "exploration"}
 ALLOWED = {
     "common": set(),
     "geometry": set(),
@@ -24,6 +24,7 @@ ALLOWED = {
     "emission": {"geometry"},
     "photoelectrons": {"electrostatics", "emission", "geometry"},
     "control": {"emission", "geometry"},
+    "exploration": set(),
     "apps/io": PHYSICS,
     "apps/services": {"io"},
     "apps/products": PHYSICS | {"io", "services"},

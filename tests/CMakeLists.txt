@@ -55,6 +55,7 @@ photocharge_test(test_cli_trace SOURCES e2e/test_cli_trace.cpp LINKS photocharge
 photocharge_test(test_emission SOURCES test_emission.cpp LINKS photocharge::emission)
 photocharge_test(test_cli_emission SOURCES e2e/test_cli_emission.cpp LINKS photocharge::io)
 photocharge_test(test_control SOURCES test_control.cpp LINKS photocharge::control)
+photocharge_test(test_exploration SOURCES test_exploration.cpp LINKS photocharge::exploration)
 photocharge_test(test_cli_simulate SOURCES e2e/test_cli_simulate.cpp LINKS photocharge::io)
 photocharge_test(test_cli_run SOURCES e2e/test_cli_run.cpp LINKS photocharge::io COST 50)
 photocharge_test(test_cli_sweep SOURCES e2e/test_cli_sweep.cpp LINKS photocharge::io COST 35)
