@@ -72,8 +72,9 @@
     g.font = "11px sans-serif";
     g.textAlign = "center";
     for (let k = 0; k <= DECADES; ++k) g.fillText(max > 0 ? (max * Math.pow(10, k - DECADES)).toExponential(0) : "0", x0 + (w * k) / DECADES, y0 + h + 13);
-    g.textAlign = "left";
-    g.fillText(D.unit + "; below " + (max * Math.pow(10, -DECADES)).toExponential(0) + ": the first colour; grey: nothing absorbed", x0, y0 + h + 28);
+    // The caption is the page's text beside the bar (it wraps; a canvas would clip it).
+    document.getElementById("photocharge-bar-caption").textContent =
+      D.unit + "; below " + (max * Math.pow(10, -DECADES)).toExponential(0) + ": the first colour; grey: nothing absorbed";
   }
 
   // Camera and controls: orbit about the sensor's centre.
@@ -93,6 +94,7 @@
   }
   let drag = null;
   const el = renderer.domElement;
+  const tip = document.getElementById("photocharge-tip");
   el.addEventListener("contextmenu", (e) => e.preventDefault());
   el.addEventListener("pointerdown", (e) => { drag = { x: e.clientX, y: e.clientY, pan: e.button === 2 || e.shiftKey }; });
   window.addEventListener("pointerup", () => { drag = null; });
@@ -113,6 +115,9 @@
     }
     hover(e);
   });
+  // The tooltip follows the pointer only: gone when the pointer leaves the view or the page scrolls.
+  el.addEventListener("pointerleave", () => { tip.style.display = "none"; });
+  window.addEventListener("scroll", () => { tip.style.display = "none"; }, { passive: true });
   el.addEventListener("wheel", (e) => {
     e.preventDefault();
     dist *= Math.exp(e.deltaY * 0.001);
@@ -120,7 +125,6 @@
   }, { passive: false });
 
   // Hover: the face under the pointer, its surface and density.
-  const tip = document.getElementById("photocharge-tip");
   const ray = new THREE.Raycaster();
   function faceAt(clientX, clientY) {
     const r = el.getBoundingClientRect();

@@ -53,6 +53,22 @@ try {
   }, shown.f);
   if (tip.shown !== "block" || !tip.text.startsWith(name + ": ")) fail("hovering the brightest face shows '" + tip.text + "', not its surface '" + name + "'");
   await page.screenshot({ path: path.join(shots, "hover.png") });
+  // The tooltip follows the pointer only: it goes when the pointer leaves the view and when the
+  // page scrolls.
+  const box = await page.$eval("#photocharge-view canvas", (c) => { const r = c.getBoundingClientRect(); return { x: r.left, y: r.top, w: r.width, h: r.height }; });
+  await page.mouse.move(box.x + box.w / 2, box.y + box.h + 40);
+  if ((await page.$eval("#photocharge-tip", (t) => t.style.display)) !== "none") fail("the tooltip stays after the pointer left the view");
+  await page.mouse.move(shown.x, shown.y);
+  if ((await page.$eval("#photocharge-tip", (t) => t.style.display)) !== "block") fail("the tooltip does not come back on hover");
+  await page.evaluate(() => { document.body.style.minHeight = "3000px"; window.scrollBy(0, 200); });
+  await page.waitForFunction(() => document.getElementById("photocharge-tip").style.display === "none", { timeout: 2000 }).catch(() => fail("the tooltip stays after the page scrolled"));
+  await page.evaluate(() => window.scrollTo(0, 0));
+  // The colour bar's caption is whole: the page's text, inside the controls' box.
+  const caption = await page.$eval("#photocharge-bar-caption", (c) => {
+    const r = c.getBoundingClientRect(), b = document.getElementById("photocharge-controls").getBoundingClientRect();
+    return { text: c.textContent, inside: r.right <= b.right + 0.5 && r.bottom <= b.bottom + 0.5 && r.width > 0 };
+  });
+  if (!caption.text.endsWith("grey: nothing absorbed") || !caption.inside) fail("the colour bar's caption is not whole: '" + caption.text + "'");
   // Another layer repaints the faces.
   const before = await page.evaluate((f) => window.photochargeView.colourOf(f), shown.f);
   await page.evaluate(() => window.photochargeView.setLayer(0));
