@@ -26,6 +26,7 @@
 #include "photocharge/io/version.hpp"
 #include "photocharge/operations/electrons.hpp"
 #include "electron_inputs.hpp"
+#include "electron_run.hpp"
 #include "photocharge/operations/operations.hpp"
 #include "photocharge/products/plots.hpp"
 #include "photocharge/services/runtime.hpp"
@@ -40,102 +41,7 @@ using namespace electron_inputs;
 namespace fs = std::filesystem;
 namespace pe = photoelectrons;
 
-namespace {
-
-/// A source's launches: its emission sites (weighted by yield), their escape laws and the
-/// electrons drawn once from them (common random numbers for both its modes and every V_TM).
-struct SourceLaunches {
-  std::vector<pe::EmissionSite> sites;
-  std::vector<emission::EscapeSpec> specs;
-  pe::Launches launches;
-  pe::Launches coarse_launches;  ///< the same electrons on the coarse resolution's mesh (empty without one)
-  emission::PhaseWindow window;
-  int phases = 1;
-  double power_W = 0, duty = 1;
-};
-
-/// One mode's curves over the V_TM grid, and its fates at the potential nearest 0 V.
-struct ModeCurves {
-  std::vector<double> rate, err, planar, plain, plain_err, discretisation;
-  std::vector<std::array<double, 2>> beta;
-  nlohmann::json fate_rows = nlohmann::json::array();
-  nlohmann::json reflection;  ///< with reflection: what it moves at the grid point nearest 0 V
-  nlohmann::json in_time;     ///< with field_in_time = "changing": the quasi-static flights beside the changing ones there
-};
-
-/// The flight ensemble of a request: per source its launches, per mode the flights at every V_TM
-/// of the grid, the fates, a sample of trajectories, and the tallies of the flights (time, energy
-/// error, walk lengths) for the summary.
-class ElectronRun {
- public:
-  /// `coarse`: the field's coarse resolution (nullptr: none), through which the same electrons fly
-  /// again for the rates' discretisation error.
-  ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf,
-              const VertexField* coarse);
-  /// The source's launches and both its modes (the ones asked for).
-  void run_source(std::size_t s);
-  /// The result with electrons.json's summary and the text files.
-  ElectronsResult finish(double trace_s, double setup_s, double tracing_s, Clock::time_point t0);
-
- private:
-  SourceLaunches launch(std::size_t s);
-  ModeCurves fly_mode(const SourceLaunches& sl, const ElectronMode& mode);
-  /// The phases' nodal potentials of a mode at one V_TM (and the planar control's barriers).
-  std::vector<Eigen::VectorXd> potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
-                                          pe::PlanarControl& control) const;
-  /// With the changing field: the static part (one potential for every phase) and, in `drive`,
-  /// the injection's sinusoid on its electrodes and, through its coupling, on the TM.
-  std::vector<Eigen::VectorXd> changing_potentials(const VertexField& vf, const SourceLaunches& sl, const ElectronMode& mode, double vtm_V,
-                                                   pe::FlightDrive& drive) const;
-  /// The static electrodes' potential and the injection electrodes' (per volt), and the TM's
-  /// share of each (its coupling).
-  struct ElectrodeSums {
-    Eigen::VectorXd stat, inj;
-    double tm_static = 0, tm_inj = 0;
-  };
-  ElectrodeSums electrode_sums(const VertexField& vf, const ElectronMode& mode) const;
-  /// The drive phase j's angle (rad): evenly over the period, or over a pulsed source's window.
-  static double phase_rad(const SourceLaunches& sl, int j);
-  /// The injection's waveform samples per drive period.
-  static constexpr int kDriveSamples = 128;
-  nlohmann::json fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land);
-  /// With the changing field, at the grid point nearest 0 V: the same electrons' quasi-static
-  /// flights, the change (paired) and both rates against the light's phase.
-  nlohmann::json in_time_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land, const std::vector<Eigen::VectorXd>& quasi_static,
-                               const pe::ReflectionOptions& ro, const pe::PlanarControl& control, double scale);
-  void sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u, const pe::FlightDrive* drive);
-  nlohmann::json sign_rule() const;
-  /// electrons.json "reflection": each surface's law, the cap and the tallies over every flight.
-  nlohmann::json reflection_summary() const;
-
-  const ElectronsRequest& rq_;
-  const ElectronInputs& in_;
-  const raytrace::TraceResult& tr_;
-  const bool prefix_;
-  const VertexField& vf_;
-  const VertexField* coarse_;
-  const SensorModel& m_;
-  const emission::EmissionConfig& cfg_;
-  int markers_ = 0;
-  std::vector<char> tm_marker_, paired_;
-  bool oscillates_ = false;
-  bool changing_ = false;  ///< the flights follow the drive's changing field
-  double max_in_time_sigma_ = 0, max_in_time_relative_ = 0;
-  std::size_t v0_ = 0;
-  ElectronsResult res_;
-  std::ostringstream rates_, fates_, md_;
-  nlohmann::json modes_json_ = nlohmann::json::array(), sources_json_ = nlohmann::json::array();
-  double max_time_ = 0, max_error_ = 0, flight_s_ = 0, cells_ = 0, sites_s_ = 0, launch_s_ = 0, potential_s_ = 0;
-  long long stuck_ = 0, flights_ = 0, coarse_stuck_ = 0;
-  double max_relative_discretisation_ = 0;
-  /// The surfaces' reflection laws (per boundary marker; the stream is set per source).
-  pe::ReflectionOptions reflection_;
-  long long reflected_ = 0, reflection_events_ = 0, capped_ = 0, secondaries_ = 0, secondaries_stuck_ = 0;
-  std::vector<std::vector<Eigen::Vector3d>> paths_;
-  std::vector<int> path_fate_, path_from_;
-  std::vector<double> path_energy_;
-  static constexpr long long kMaxCells = 100000;
-};
+namespace electron_run {
 
 ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, const raytrace::TraceResult& tr, bool prefix, const VertexField& vf,
                          const VertexField* coarse)
@@ -438,182 +344,6 @@ ModeCurves ElectronRun::fly_mode(const SourceLaunches& sl, const ElectronMode& m
   return c;
 }
 
-nlohmann::json ElectronRun::fates_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land) {
-  // Rows by emitting surface and, for the housing, by whether the site's triangle faces the TM (a
-  // pair of the planar model) or not (beyond the TM's footprint, grooves, port walls): the latter
-  // as surface + surfaces.
-  const std::size_t ns = m_.surfaces.size();
-  const int surface_count = in_.field.space.surface_count;
-  std::vector<pe::EmissionSite> by_pairing = sl.sites;
-  for (auto& site : by_pairing)
-    if (!tm_marker_[static_cast<std::size_t>(site.surface)] && site.channel < 0) site.surface += static_cast<int>(ns);
-  const pe::FateMatrix fm = pe::fate_matrix(sl.launches, by_pairing, land, static_cast<int>(2 * ns), markers_);
-  // Groups: the TM; housing triangles that face the TM, by role; housing triangles that face none.
-  std::map<std::string, std::vector<double>> groups;  // name -> counts
-  for (std::size_t e = 0; e < 2 * ns; ++e) {
-    const Surface& es = m_.surfaces[e % ns];
-    const std::string g = es.body == Body::test_mass ? "test_mass"
-                          : e < ns                   ? "housing " + std::string(to_string(es.electrode)) + " facing the TM"
-                                                     : std::string("housing facing no TM");
-    auto& row = groups[g];
-    row.resize(11, 0.0);
-    for (int mk = 0; mk <= markers_; ++mk) {
-      const double n = static_cast<double>(fm.at(static_cast<int>(e), mk));
-      if (n == 0) continue;
-      row[0] += n;
-      if (mk == markers_) row[10] += n;                                   // stuck
-      else if (mk >= surface_count) row[9] += n;                          // through a port cap
-      else if (mk == static_cast<int>(e % ns)) row[2] += n;               // the same surface
-      else if (tm_marker_[static_cast<std::size_t>(mk)]) row[1] += n;     // another TM surface
-      else if (!paired_[static_cast<std::size_t>(mk)]) row[8] += n;       // a housing surface with no pair at all
-      else {
-        const Electrode r = m_.surfaces[static_cast<std::size_t>(mk)].electrode;
-        const int ri = r == Electrode::bias_pos ? 0 : r == Electrode::bias_neg ? 1 : r == Electrode::injection ? 2 : r == Electrode::sensing ? 3 : 4;
-        row[static_cast<std::size_t>(3 + ri)] += n;
-      }
-    }
-  }
-  const std::string& source = m_.sources[static_cast<std::size_t>(mode.source)].name;
-  const double vtm = rq_.vtm_V[v0_];
-  nlohmann::json rows = nlohmann::json::array();
-  for (const auto& [g, row] : groups) {
-    if (row[0] == 0) continue;
-    fates_ << source << ',' << mode.name << ',' << mode.bias_V << ',' << vtm << ',' << g << ',' << static_cast<long long>(row[0]);
-    md_ << "| " << mode.name << " | " << vtm << " | " << g << " | " << static_cast<long long>(row[0]);
-    nlohmann::json fr = {{"emitted_from", g}, {"electrons", static_cast<long long>(row[0])}};
-    const char* names[] = {"to_test_mass", "to_same_surface", "to_bias_pos", "to_bias_neg", "to_injection", "to_sensing", "to_ground",
-                           "to_unpaired_surfaces", "lost_port", "stuck"};
-    for (int c = 1; c < 11; ++c) {
-      const double f = row[static_cast<std::size_t>(c)] / row[0];
-      fates_ << ',' << fmt("%.6g", f);
-      md_ << " | " << fmt("%.2f %%", 100 * f);
-      fr[names[c - 1]] = f;
-    }
-    fates_ << '\n';
-    md_ << " |\n";
-    rows.push_back(fr);
-  }
-  return rows;
-}
-
-nlohmann::json ElectronRun::in_time_at_v0(const SourceLaunches& sl, const ElectronMode& mode, const pe::Landings& land,
-                                          const std::vector<Eigen::VectorXd>& quasi_static, const pe::ReflectionOptions& ro, const pe::PlanarControl& control,
-                                          double scale) {
-  // The same electrons through the static field of their phase (the quasi-static flights): the
-  // change is each electron's, paired; the rate against the light's phase, both ways.
-  const pe::Launches& L = sl.launches;
-  const auto tf = Clock::now();
-  const pe::Landings qs = pe::fly_launches(vf_.mesh, L, quasi_static, rq_.threads, kMaxCells, &ro);
-  flight_s_ += seconds_since(tf);
-  flights_ += L.size();
-  stuck_ += qs.stuck;
-  const pe::RateEstimate r = pe::net_rate(L, sl.sites, qs, tm_marker_, 32, cfg_.electrons.planar_control ? &control : nullptr);
-  const pe::RateChange change = pe::net_rate_change(L, sl.sites, qs.marker, land.marker, tm_marker_, 32, &land.secondary_score, &qs.secondary_score);
-  const pe::PhaseRates by_changing = pe::net_rate_by_phase(L, sl.sites, land, tm_marker_, sl.phases);
-  const pe::PhaseRates by_static = pe::net_rate_by_phase(L, sl.sites, qs, tm_marker_, sl.phases);
-  nlohmann::json phases = nlohmann::json::array();
-  for (int j = 0; j < sl.phases; ++j) {
-    const auto k = static_cast<std::size_t>(j);
-    phases.push_back({{"phase_deg", phase_rad(sl, j) * 180 / units::pi},
-                      {"electrons", by_changing.electrons[k]},
-                      {"changing_e_per_s", scale * by_changing.e_per_J[k]},
-                      {"changing_stderr_e_per_s", scale * by_changing.stderr_e_per_J[k]},
-                      {"quasi_static_e_per_s", scale * by_static.e_per_J[k]},
-                      {"quasi_static_stderr_e_per_s", scale * by_static.stderr_e_per_J[k]}});
-  }
-  if (change.stderr_e_per_J > 0) max_in_time_sigma_ = std::max(max_in_time_sigma_, std::abs(change.e_per_J) / change.stderr_e_per_J);
-  const double rate = std::abs(scale * r.e_per_J);
-  if (rate > 0) max_in_time_relative_ = std::max(max_in_time_relative_, std::abs(scale * change.e_per_J) / rate);
-  (void)mode;
-  return {{"vtm_V", rq_.vtm_V[v0_]},
-          {"quasi_static_rate_e_per_s", scale * r.e_per_J},
-          {"quasi_static_stderr_e_per_s", scale * r.stderr_e_per_J},
-          {"change_e_per_s", scale * change.e_per_J},
-          {"change_stderr_e_per_s", scale * change.stderr_e_per_J},
-          {"by_phase", phases}};
-}
-
-void ElectronRun::sample_paths(const SourceLaunches& sl, const std::vector<Eigen::VectorXd>& u, const pe::FlightDrive* drive) {
-  const pe::Launches& L = sl.launches;
-  photoelectrons::FlightOptions fo;
-  fo.max_cells = kMaxCells;
-  std::optional<pe::PreparedDrive> prepared;
-  if (drive) prepared.emplace(drive->drive, vf_.mesh.space().nodes_m.size());
-  for (long long i = 0; i < std::min<long long>(rq_.trajectories, L.size()); ++i) {
-    const auto k = static_cast<std::size_t>(i);
-    std::vector<Eigen::Vector3d> path;
-    fo.path = &path;
-    const Eigen::VectorXd& uk = u[u.size() == 1 ? 0 : static_cast<std::size_t>(L.phase[k])];
-    const auto f = drive ? photoelectrons::fly(vf_.mesh, uk, *prepared, drive->phase_time_s[static_cast<std::size_t>(L.phase[k])], L.cell[k],
-                                               L.position_m[k], L.velocity_m_per_s[k], fo)
-                         : photoelectrons::fly(vf_.mesh, uk, L.cell[k], L.position_m[k], L.velocity_m_per_s[k], fo);
-    paths_.push_back(std::move(path));
-    path_fate_.push_back(f.landed ? f.marker : -1);
-    path_from_.push_back(sl.sites[static_cast<std::size_t>(L.site[k])].surface);
-    path_energy_.push_back(L.energy_eV[k]);
-  }
-}
-
-nlohmann::json ElectronRun::reflection_summary() const {
-  if (!reflection_.active())
-    return {{"model", "none"}, {"statement", "every electron is absorbed where it lands (no reflection, no secondary emission)"}};
-  nlohmann::json laws = nlohmann::json::object();
-  for (std::size_t s = 0; s < m_.surfaces.size(); ++s) {
-    const pe::SurfaceInteraction& l = reflection_.per_marker[s];
-    nlohmann::json j = {{"model", pe::to_string(l.law)}};
-    if (l.law == pe::ReflectionLaw::constant) j["elastic"] = l.elastic, j["rediffused"] = l.rediffused, j["secondary_yield"] = l.secondary_yield;
-    if (l.law != pe::ReflectionLaw::none) j["work_function_eV"] = l.work_function_eV;
-    if (l.law != pe::ReflectionLaw::none) j["elastic_direction"] = l.elastic_specular ? "specular" : "lambertian";
-    laws[m_.surfaces[s].name] = j;
-  }
-  return {{"model", "per surface"},
-          {"surfaces", laws},
-          {"max_reflections", reflection_.max_reflections},
-          {"reflected_flights", reflected_},
-          {"reflections", reflection_events_},
-          {"capped", capped_},
-          {"secondaries", secondaries_},
-          {"secondaries_stuck", secondaries_stuck_},
-          {"statement", "a landing electron is reflected elastically (its energy kept) or rediffused (energy E u^(2/3), Lambertian) "
-                        "with its surface's probabilities at its landing energy and angle, else absorbed; an absorbed one above the "
-                        "surface's work function releases true secondaries (the law's yield, Chung-Everhart energies within the "
-                        "landing energy, Lambertian); a reflected or secondary electron flies on from where it was born; capped: "
-                        "launches whose cascade reached max_reflections events (reflections and secondaries), absorbed there"}};
-}
-
-nlohmann::json ElectronRun::sign_rule() const {
-  // The sign rule of the LPF ground tests: lighting the housing charges the TM negative for any
-  // bias. Per source that lights mostly the housing (more of its light absorbed there than on the
-  // TM: the light decides, not the yields' share of its photoelectrons): both modes' rates below
-  // zero by more than 3 standard errors.
-  const std::size_t v0 = v0_;
-  nlohmann::json rule = nlohmann::json::array();
-  for (const nlohmann::json& sj : sources_json_) {
-    const auto* ts = in_.table.find_source(sj["source"].get<std::string>());
-    if (!ts || !(ts->housing_absorbed > ts->test_mass_absorbed)) continue;
-    // Both bias signs of the source (a source of which one mode was asked for gives no verdict).
-    std::size_t a = res_.modes.size(), b = res_.modes.size(), s = 0;
-    for (std::size_t k = 0; k < res_.modes.size(); ++k) {
-      if (m_.sources[static_cast<std::size_t>(res_.modes[k].source)].name != sj["source"].get<std::string>()) continue;
-      s = static_cast<std::size_t>(res_.modes[k].source);
-      (res_.modes[k].bias_sign > 0 ? a : b) = k;
-    }
-    if (a == res_.modes.size() || b == res_.modes.size()) continue;
-    auto negative = [&](std::size_t k) { return res_.rate_e_per_s[k][v0] < -3 * res_.stderr_e_per_s[k][v0]; };
-    auto planar_negative = [&](std::size_t k) { return res_.planar_e_per_s[k][v0] < 0; };
-    rule.push_back({{"source", m_.sources[s].name},
-                    {"tm_emission_fraction", sj["tm_emission_fraction"]},
-                    {"tm_absorbed", ts->test_mass_absorbed},
-                    {"housing_absorbed", ts->housing_absorbed},
-                    {"quantum_yield", {{"test_mass", cfg_.test_mass.quantum_yield}, {"housing", cfg_.housing.quantum_yield}}},
-                    {"vtm_V", rq_.vtm_V[v0]},
-                    {"bias_V", {res_.modes[a].bias_V, res_.modes[b].bias_V}},
-                    {"field_holds", negative(a) && negative(b)},
-                    {"planar_holds", planar_negative(a) && planar_negative(b)}});
-  }
-  return rule;
-}
-
 ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double tracing_s, Clock::time_point t0) {
   const double period = 1.0 / cfg_.electrons.drive_frequency_Hz;
   res_.summary = {
@@ -690,7 +420,9 @@ ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double traci
   return std::move(res_);
 }
 
-}  // namespace
+}  // namespace electron_run
+
+using electron_run::ElectronRun;
 
 ElectronsResult trace_electrons(const ElectronsRequest& rq) {
   const auto t0 = Clock::now();
