@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <numbers>
+#include <tuple>
 
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/emission/model.hpp"
@@ -952,3 +953,67 @@ TEST(Distribution, PulsedCosineModelMatchesBruteForceOverTheWindow) {
       EXPECT_NEAR(m.rate_e_per_s(0, P, bias, v), brute, 2e-6 * std::abs(brute) + 1e-3) << bias << " " << v;
     }
 }
+
+namespace photocharge::test {
+namespace {
+// The field plant's curve is a monotone cubic through traced points, so its slope has a V_TM-grid
+// error. With traced points that are the planar model's exact rates (no Monte Carlo noise), the
+// cubic's slope differs from the planar model's exact slope by the grid error alone: the stated
+// estimate (the larger change of the slope through either half of the points) covers it on grids
+// of 0.1 and 0.05 V, at the kinks of the planar curve too.
+TEST(Emission, TheTracedSlopesGridErrorCoversItsDistanceFromTheExactSlope) {
+  const double d = 0.004;
+  AbsorptionTable t;
+  t.wavelength_bins_nm = {250};
+  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1.6e-3}, {"wall", Body::housing, Electrode::ground, 1e-3},
+                {"electrode", Body::housing, Electrode::bias_pos, 1.3e-3}};
+  t.pairs = {{"electrode", 1.3e-3, 1.3e-3, d}};
+  for (const auto& [name, tm, housing] : std::vector<std::tuple<std::string, double, double>>{{"a", 0.3, 0.1}, {"b", 0.05, 0.4}}) {
+    SourceAbsorption s;
+    s.name = name;
+    s.center_nm = 250;
+    s.photons = 1000;
+    PairAbsorption pa;
+    pa.housing = "electrode";
+    pa.tm_spectrum = {tm};
+    pa.housing_spectrum = {housing};
+    pa.tm_absorbed = tm;
+    pa.housing_absorbed = housing;
+    s.pairs = {pa};
+    t.sources.push_back(s);
+  }
+  emission::EmissionConfig cfg;
+  cfg.tm_coupling = emission::TmCoupling::none;
+  cfg.tm_capacitance_F = 10e-12;
+  cfg.bias_V = 0.5;
+  cfg.source_power_W = {{"a", 1e-9}, {"b", 1e-9}};
+  const emission::PhotoemissionModel planar(t, cfg);
+  for (const double step : {0.1, 0.05}) {
+    emission::TracedRates tr;
+    tr.path = "exact";
+    tr.bias_V = cfg.bias_V;
+    for (double v = -1.5; v <= 1.5 + 1e-9; v += step) tr.vtm_V.push_back(std::round(v / step) * step);
+    for (int s = 0; s < 2; ++s)
+      for (int k = 0; k < 2; ++k) {
+        const std::string name = s == 0 ? "a" : "b";
+        for (double v : tr.vtm_V) {
+          tr.rate_per_W[name][static_cast<std::size_t>(k)].push_back(planar.rate_e_per_s(s, 1.0, k == 0 ? cfg.bias_V : -cfg.bias_V, v));
+          tr.stderr_per_W[name][static_cast<std::size_t>(k)].push_back(0.0);
+        }
+      }
+    emission::EmissionConfig fcfg = cfg;
+    fcfg.traced = tr;
+    const emission::PhotoemissionModel field(t, fcfg);
+    for (int s = 0; s < 2; ++s)
+      for (const double bias : {cfg.bias_V, -cfg.bias_V})
+        for (const double v : {0.0, 0.3, -0.45}) {
+          SCOPED_TRACE(std::to_string(step) + " " + std::to_string(s) + " " + std::to_string(bias) + " " + std::to_string(v));
+          const double exact = planar.rate_slope_vtm(s, 1e-9, bias, v), interpolated = field.rate_slope_vtm(s, 1e-9, bias, v);
+          const double grid = field.rate_slope_vtm_grid_error(s, 1e-9, bias, v);
+          EXPECT_LE(std::abs(interpolated - exact), grid + 1e-6 * std::abs(exact));
+          EXPECT_EQ(planar.rate_slope_vtm_grid_error(s, 1e-9, bias, v), 0.0);
+        }
+  }
+}
+}  // namespace
+}  // namespace photocharge::test

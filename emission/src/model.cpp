@@ -407,6 +407,24 @@ double PhotoemissionModel::TracedCurve::slope_error(double v) const {
   return std::sqrt(sum);
 }
 
+double PhotoemissionModel::TracedCurve::slope_grid_error(double v) const {
+  if (x.size() < 5 || v <= x.front() || v >= x.back()) return 0.0;
+  // Both halves of the grid (the even and the odd points): where one half's slope happens to
+  // agree with the whole grid's, the other's need not.
+  double worst = 0;
+  for (std::size_t parity = 0; parity < 2; ++parity) {
+    TracedCurve coarse;
+    for (std::size_t j = parity; j < x.size(); j += 2) {
+      coarse.x.push_back(x[j]);
+      coarse.y.push_back(y[j]);
+    }
+    if (coarse.x.size() < 3 || v <= coarse.x.front() || v >= coarse.x.back()) continue;
+    coarse.set_slopes();
+    worst = std::max(worst, std::abs(slope(v) - coarse.slope(v)));
+  }
+  return worst;
+}
+
 double PhotoemissionModel::TracedCurve::discretisation(double v) const { return linear(h, v); }
 
 double PhotoemissionModel::rate_stderr_e_per_s(int s, double P, double bias, double vtm0) const {
@@ -415,6 +433,10 @@ double PhotoemissionModel::rate_stderr_e_per_s(int s, double P, double bias, dou
 
 double PhotoemissionModel::rate_slope_vtm_stderr(int s, double P, double bias, double vtm0) const {
   return traced_ ? std::abs(P) * traced_curve(s, bias).slope_error(vtm0) : 0.0;
+}
+
+double PhotoemissionModel::rate_slope_vtm_grid_error(int s, double P, double bias, double vtm0) const {
+  return traced_ ? std::abs(P) * traced_curve(s, bias).slope_grid_error(vtm0) : 0.0;
 }
 
 double PhotoemissionModel::rate_discretisation_e_per_s(int s, double P, double bias, double vtm0) const {

@@ -207,6 +207,7 @@ struct PipelineOut {
     /// plant mode, its equilibrium's (NaN where it has none).
     double rho_pos_stderr_mV_per_s = 0, rho_neg_stderr_mV_per_s = 0;
     double k_p_stderr_per_s = 0;  ///< k_p's Monte Carlo error: its modes' slope errors (PhotoemissionModel::rate_slope_vtm_stderr)
+    double k_p_grid_per_s = 0;    ///< k_p's V_TM-grid error: the mean of its modes' (PhotoemissionModel::rate_slope_vtm_grid_error)
     std::vector<double> equilibrium_stderr_V;
     /// The same from the discretisation errors (the field's two resolutions); `discretised` when
     /// the rates carry them.

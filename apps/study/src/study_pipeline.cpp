@@ -649,7 +649,7 @@ void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
   };
   propagate(rate_error, ft.equilibrium_stderr_V, ft.rho_pos_stderr_mV_per_s, ft.rho_neg_stderr_mV_per_s);
   // k_p, the mean of -A_TM over the chosen modes: its error from each mode's slope error.
-  double kp_var = 0;
+  double kp_var = 0, kp_grid = 0;
   int kp_modes = 0;
   for (int i : {ft.plant.positive_mode, ft.plant.negative_mode}) {
     if (i < 0) continue;
@@ -657,9 +657,12 @@ void field_plant_of(PipelineOut& o, const StudyConfig& c, const fs::path& dir) {
     const double se = units::elementary_charge_C *
                       model.rate_slope_vtm_stderr(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, c.v0) / model.capacitance_F();
     kp_var += se * se;
+    kp_grid += units::elementary_charge_C *
+               model.rate_slope_vtm_grid_error(model.source_index(m.source), m.power_nW * units::nW, m.bias_V, c.v0) / model.capacitance_F();
     ++kp_modes;
   }
   ft.k_p_stderr_per_s = kp_modes ? std::sqrt(kp_var) / kp_modes : 0.0;
+  ft.k_p_grid_per_s = kp_modes ? kp_grid / kp_modes : 0.0;  // the same grid for both: added, not in quadrature
   ft.discretised = !ft.discretisation_e_per_s.empty();
   propagate(rate_discretisation, ft.equilibrium_discretisation_V, ft.rho_pos_discretisation_mV_per_s, ft.rho_neg_discretisation_mV_per_s);
   // A choice within 3 combined standard errors of another mode pushing the same way is a tie: a

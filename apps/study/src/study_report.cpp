@@ -634,7 +634,8 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
     << (f.positive_mode >= 0 ? field_value(f.rho_pos_mV_per_s, ft.rho_pos_stderr_mV_per_s, ft.rho_pos_discretisation_mV_per_s) : g3(0)) << " |\n"
     << "| rho- mV/s | " << g3(p.rho_neg_mV_per_s) << " | "
     << (f.negative_mode >= 0 ? field_value(f.rho_neg_mV_per_s, ft.rho_neg_stderr_mV_per_s, ft.rho_neg_discretisation_mV_per_s) : g3(0)) << " |\n"
-    << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << pm(f.k_p_per_s, ft.k_p_stderr_per_s) << " |\n"
+    << "| k_p 1/s | " << g3(p.k_p_per_s) << " | " << pm(f.k_p_per_s, ft.k_p_stderr_per_s)
+    << (ft.k_p_grid_per_s > 0 ? " (grid ± " + g3(ft.k_p_grid_per_s) + ")" : std::string()) << " |\n"
     << "| switching: charging mode | " << mode_name(p, p.positive_mode) << " | " << mode_name(f, f.positive_mode) << " |\n"
     << "| switching: discharging mode | " << mode_name(p, p.negative_mode) << " | " << mode_name(f, f.negative_mode) << " |\n";
   for (const auto& m : f.modes) {
@@ -690,6 +691,9 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   r
     << " The field plant's curve is a monotone cubic through the traced points "
        "(`emission-field/curves.csv`), its bias slope the secant between the two signs.";
+  if (ft.k_p_grid_per_s > 0)
+    r << " k_p is that curve's slope at the operating point, so the V_TM grid's step moves it too: \"grid\" is the slope's larger change when the "
+         "cubic runs through either half of the traced points (twice the step), the two modes' mean.";
   // Where the photoelectrons of housing that faces no TM go (the planar model emits nothing there).
   std::string beyond;
   for (const auto& mj : ej["modes"])
@@ -853,7 +857,7 @@ json study_json(const ReportInputs& in, double wall_time_s) {
       if (ft.discretised) fj["rho_pos_mV_per_s"]["field_discretisation"] = ft.rho_pos_discretisation_mV_per_s;
       fj["rho_neg_mV_per_s"] = {{"planar", o.plant.rho_neg_mV_per_s}, {"field", ft.plant.rho_neg_mV_per_s}, {"field_stderr", ft.rho_neg_stderr_mV_per_s}};
       if (ft.discretised) fj["rho_neg_mV_per_s"]["field_discretisation"] = ft.rho_neg_discretisation_mV_per_s;
-      fj["k_p_per_s"] = {{"planar", o.plant.k_p_per_s}, {"field", ft.plant.k_p_per_s}, {"field_stderr", ft.k_p_stderr_per_s}};
+      fj["k_p_per_s"] = {{"planar", o.plant.k_p_per_s}, {"field", ft.plant.k_p_per_s}, {"field_stderr", ft.k_p_stderr_per_s}, {"field_grid", ft.k_p_grid_per_s}};
       fj["sign_rule"] = ft.electrons["sign_rule"];
       fj["scenarios"] = json::array();
       for (const auto& n : ft.scenarios) fj["scenarios"].push_back({{"name", n}, {"file", "scenarios-field/" + n + ".toml"}, {"metrics", "sim-field/" + n + "/metrics.json"}});

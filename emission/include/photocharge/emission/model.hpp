@@ -204,6 +204,11 @@ class PhotoemissionModel {
   /// the slopes recomputed, the changes added in quadrature: the points taken as independent,
   /// which overstates the error of a difference of the same electrons' rates); 0 for the planar model.
   double rate_slope_vtm_stderr(int source, double power_W, double bias_V, double vtm_V) const;
+  /// The V_TM grid's error of rate_slope_vtm: transport = "field", the interpolant's slope at
+  /// vtm_V against the slopes of the same interpolant through every other traced point (twice the
+  /// step; the even and the odd points), the larger |slope(h) - slope(2h)|; 0 for the planar
+  /// model or a grid of fewer than 5 points.
+  double rate_slope_vtm_grid_error(int source, double power_W, double bias_V, double vtm_V) const;
   /// The discretisation error of rate_e_per_s: transport = "field" with rates traced through the
   /// field's two resolutions, |rate(h) - rate(2h)| interpolated linearly as the standard errors;
   /// 0 otherwise.
@@ -263,6 +268,8 @@ class PhotoemissionModel {
     double discretisation(double v) const;
     /// slope(v)'s error from the points' errors e (see rate_slope_vtm_stderr).
     double slope_error(double v) const;
+    /// The larger |slope(v) - the slope at v through every other point| (see rate_slope_vtm_grid_error).
+    double slope_grid_error(double v) const;
     /// Values `at` on x, linear between its points (the end values outside them).
     double linear(const std::vector<double>& at, double v) const;
     /// The Fritsch-Carlson slopes d of (x, y).
