@@ -756,7 +756,11 @@ void report_field(std::ostringstream& r, const ReportInputs& in) {
   }
   const json& tr = ej["transit"];
   r << "Checks: the longest flight lasts " << g3(tr.value("longest_flight_s", 0.0) * 1e9) << " ns, " << g3(100 * tr.value("ratio", 0.0))
-    << " % of the injection drive's period: the static-field assumption " << tr.value("static_field_assumption", std::string()) << ". Kinetic plus potential energy is "
+    << " % of the injection drive's period: the static-field assumption " << tr.value("static_field_assumption", std::string())
+    << (tr.value("static_field_assumption", std::string()).rfind("questionable", 0) == 0
+            ? "; the emission config's `[electrons] field_in_time = \"changing\"` flies every electron through the drive's changing field and measures what it moves"
+            : "")
+    << ". Kinetic plus potential energy is "
     << "conserved to " << g3(ej["energy"].value("max_error_eV", 0.0)) << " eV over " << ej.value("flights", 0LL) << " flights; "
     << ej.value("stuck", 0LL) << " flights found no exit. ";
   const json& refl = ej.value("reflection", json::object());
