@@ -335,6 +335,16 @@ TEST(CliElectrons, FlightsThroughTheChangingFieldCarryTheirQuasiStaticTwin) {
       }
     }
   }
+  // Nothing changes in time (no amplitude): said once, and the flights are the static ones.
+  std::string still = paper;
+  const auto amp = still.find("injection_amplitude_V");
+  ASSERT_NE(amp, std::string::npos);
+  still.replace(amp, still.find('\n', amp) - amp, "injection_amplitude_V = 0.0");
+  test::write_text(dir / "still.toml", still + "\n[electrons]\nfield_in_time = \"changing\"\n");
+  r = test::run(base + " --config still.toml --out still", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("field_in_time = \"changing\" has nothing to follow: the injection amplitude is 0"), std::string::npos) << r.err;
+  EXPECT_FALSE(json::parse(test::read_text(dir / "still/electrons.json"))["modes"][0].contains("field_in_time"));
   for (const char* bad : {"field_in_time = \"dynamic\"\n", "field_in_time = 1.0\n"}) {
     test::write_text(dir / "bad.toml", paper + "\n[electrons]\n" + bad);
     r = test::run(base + " --config bad.toml --out bad", dir);

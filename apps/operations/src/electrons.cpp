@@ -59,6 +59,9 @@ ElectronRun::ElectronRun(const ElectronsRequest& rq, const ElectronInputs& in, c
   for (const auto& c : in.field.conductors) has_injection |= c.role == "injection";
   oscillates_ = has_injection && cfg_.injection_amplitude_V != 0;
   changing_ = oscillates_ && cfg_.electrons.changing_field;
+  if (cfg_.electrons.changing_field && !oscillates_)
+    warn("electrons: field_in_time = \"changing\" has nothing to follow: " +
+         std::string(has_injection ? "the injection amplitude is 0" : "the field has no injection electrode") + "; the flights are static");
   res_.vtm_V = rq.vtm_V;
   for (std::size_t i = 0; i < rq.vtm_V.size(); ++i)
     if (std::abs(rq.vtm_V[i]) < std::abs(rq.vtm_V[v0_])) v0_ = i;
