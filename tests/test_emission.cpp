@@ -6,7 +6,6 @@
 #include <cmath>
 #include <cstdint>
 #include <numbers>
-#include <tuple>
 
 #include "photocharge/emission/escape.hpp"
 #include "photocharge/emission/model.hpp"
@@ -962,26 +961,7 @@ namespace {
 // estimate (the larger change of the slope through either half of the points) covers it on grids
 // of 0.1 and 0.05 V, at the kinks of the planar curve too.
 TEST(Emission, TheTracedSlopesGridErrorCoversItsDistanceFromTheExactSlope) {
-  const double d = 0.004;
-  AbsorptionTable t;
-  t.wavelength_bins_nm = {250};
-  t.surfaces = {{"tm", Body::test_mass, Electrode::ground, 1.6e-3}, {"wall", Body::housing, Electrode::ground, 1e-3},
-                {"electrode", Body::housing, Electrode::bias_pos, 1.3e-3}};
-  t.pairs = {{"electrode", 1.3e-3, 1.3e-3, d}};
-  for (const auto& [name, tm, housing] : std::vector<std::tuple<std::string, double, double>>{{"a", 0.3, 0.1}, {"b", 0.05, 0.4}}) {
-    SourceAbsorption s;
-    s.name = name;
-    s.center_nm = 250;
-    s.photons = 1000;
-    PairAbsorption pa;
-    pa.housing = "electrode";
-    pa.tm_spectrum = {tm};
-    pa.housing_spectrum = {housing};
-    pa.tm_absorbed = tm;
-    pa.housing_absorbed = housing;
-    s.pairs = {pa};
-    t.sources.push_back(s);
-  }
+  const AbsorptionTable t = one_pair_two_leds();
   emission::EmissionConfig cfg;
   cfg.tm_coupling = emission::TmCoupling::none;
   cfg.tm_capacitance_F = 10e-12;
