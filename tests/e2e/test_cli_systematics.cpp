@@ -2,6 +2,8 @@
 // reflectance's shift is the derived one, bad [systematics] tables are refused.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 
 #include "support.hpp"
@@ -124,4 +126,70 @@ TEST(CliSystematics, AStudyMovesTheGeneratorsPortsAndReportsTheShifts) {
   EXPECT_EQ(b.exit_code, 2);
   EXPECT_NE(b.err.find("bad.toml:4:"), std::string::npos) << b.err;
   std::filesystem::remove_all(dir);
+}
+
+// A study's [systematics] carried to both plants: each perturbed trace's photoelectrons flown
+// through the study's field. A zero perturbation (n, k scaled by 1) is the nominal trace, so both
+// plants' shifts are exactly zero; a tilted source's run is reproduced by `photocharge electrons`
+// on the files it leaves (its absorption table and a sensor file with the tilted sources: the CLI
+// reruns that trace, checks it bit for bit and flies the same electrons).
+TEST(CliSystematics, AStudysPerturbationsReachBothPlantsAndEachFieldRunIsItsOwnTracesElectrons) {
+  const auto dir = test::temp_dir("syst-plants");
+  test::write_text(dir / "study.toml",
+                   "[trace]\nphotons = 20000\nseed = 3\n"
+                   "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n"
+                   "[scenarios]\nlinear = []\nphotoemission = []\n"
+                   "[systematics]\noptical_constants_scale = 0.0\nsource_aim_deg = 4.0\n");
+  const auto r = test::run("run study.toml --out res --figures none", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("plant systematics (6 perturbations, 6 flown through the field)"), std::string::npos) << r.err;
+  const auto res = dir / "res";
+  const json ps = json::parse(test::read_text(res / "plant-systematics.json"));
+  const json fplant = json::parse(test::read_text(res / "plant-field.json"));
+  const json plant = json::parse(test::read_text(res / "plant.json"));
+  ASSERT_EQ(ps["runs"].size(), 6u);
+  // The nominal plants are the study's own.
+  for (const char* q : {"rho_pos_mV_per_s", "rho_neg_mV_per_s"}) {
+    EXPECT_EQ(ps["nominal"]["field"][q].get<double>(), fplant["actuator"][q].get<double>()) << q;
+    EXPECT_EQ(ps["nominal"]["planar"][q].get<double>(), plant["actuator"][q].get<double>()) << q;
+  }
+  const std::string rates_nominal = test::read_text(res / "electrons/rates.csv");
+  int tilted = 0;
+  for (const auto& run : ps["runs"]) {
+    const std::string folder = run["folder"].get<std::string>();
+    ASSERT_TRUE(std::filesystem::exists(res / folder / "absorption.json")) << folder;
+    for (const char* plant_name : {"planar", "field"})
+      for (const char* q : {"rho_pos_mV_per_s", "rho_neg_mV_per_s"}) {
+        const json& sh = run[plant_name]["shift"][q];
+        if (sh.is_null()) continue;
+        // shift = perturbed - nominal, to the last bit
+        EXPECT_EQ(sh.get<double>(), run[plant_name][q].get<double>() - ps["nominal"][plant_name][q].get<double>()) << folder << " " << q;
+        if (run["perturbation"] == "optical_constants_scale") {
+          EXPECT_EQ(sh.get<double>(), 0.0) << folder << " " << plant_name << " " << q;
+          EXPECT_TRUE(run[plant_name]["choice_change"].is_null());
+        }
+        if (std::string(plant_name) == "field") {
+          const double a = ps["nominal"]["field"][std::string(q).substr(0, 7) + "_stderr_mV_per_s"].get<double>();
+          const double b = run["field"][std::string(q).substr(0, 7) + "_stderr_mV_per_s"].get<double>();
+          EXPECT_DOUBLE_EQ(run["field"]["shift_stat_bound"][q].get<double>(), std::hypot(a, b)) << folder;
+        }
+      }
+    if (run["perturbation"] == "optical_constants_scale") EXPECT_EQ(test::read_text(res / folder / "electrons/rates.csv"), rates_nominal);
+    if (run["perturbation"] != "source_aim_deg") continue;
+    ++tilted;
+    EXPECT_NE(test::read_text(res / folder / "electrons/rates.csv"), rates_nominal) << folder;  // a tilt moves the light
+    ASSERT_TRUE(run.contains("sensor")) << folder;
+    if (run["variant"] != "+u") continue;
+    const auto e = test::run("electrons " + (res / folder / "absorption.json").string() + " --field res/field/field.json --config res/emission.toml --sensor " +
+                                 (res / run["sensor"].get<std::string>()).string() + " --electrons 3000 --seed 3 --vtm -1:0.5:1 --trajectories 0 --out cli-e",
+                             dir);
+    ASSERT_EQ(e.exit_code, 0) << e.err;
+    EXPECT_EQ(test::read_text(dir / "cli-e/rates.csv"), test::read_text(res / folder / "electrons/rates.csv"));
+  }
+  EXPECT_EQ(tilted, 4);
+  // The CSV: every run, both plants, four quantities; the report's section.
+  EXPECT_EQ(test::lines(test::read_text(res / "plant-systematics.csv")).size(), 1u + 6 * 2 * 4);
+  const std::string report = test::read_text(res / "report.md");
+  EXPECT_NE(report.find("### The plants under the same perturbations"), std::string::npos);
+  EXPECT_NE(report.find("| optical_constants_scale | + | " + std::string()), std::string::npos);
 }

@@ -93,7 +93,7 @@ std::array<double, 5> stat_errors(const SourceAbsorption& s) {
 }  // namespace
 
 json run_systematics(const SensorModel& m0, const Pairing& pairing, const raytrace::TraceOptions& o, const AbsorptionTable& nominal,
-                     const SystematicsSpec& spec, std::vector<Perturbation> extra) {
+                     const SystematicsSpec& spec, std::vector<Perturbation> extra, const PerturbedTrace& each) {
   json j;
   j["method"] = "each perturbation traced with the nominal's seed and photons (correlated sampling); shift = perturbed - nominal";
   j["photons_per_source"] = o.photons_per_source;
@@ -108,7 +108,7 @@ json run_systematics(const SensorModel& m0, const Pairing& pairing, const raytra
     } catch (const InputError& e) {
       throw InputError(std::string("systematics ") + p.name + " " + p.variant + ": " + e.what());
     }
-    const raytrace::TraceResult r = raytrace::trace(p.model, p.pairing ? *p.pairing : pairing, o);
+    raytrace::TraceResult r = raytrace::trace(p.model, p.pairing ? *p.pairing : pairing, o);
     json run = {{"perturbation", p.name}, {"variant", p.variant}, {"value", p.value}, {"sources", json::array()}};
     for (std::size_t s = 0; s < r.table.sources.size(); ++s) {
       const auto& ps = r.table.sources[s];
@@ -125,6 +125,7 @@ json run_systematics(const SensorModel& m0, const Pairing& pairing, const raytra
       run["sources"].push_back(src);
     }
     j["runs"].push_back(run);
+    if (each) each(p, std::move(r));
   }
   j["summary"] = json::array();
   for (const auto& ns : nominal.sources) {

@@ -180,6 +180,18 @@ struct PipelineOut {
   json view;  ///< the 3-D view's data (view_data) of the study's own trace; null without one
   /// The study's trace with its emission sites' absorptions recorded, until the electrons stage.
   std::shared_ptr<raytrace::TraceResult> recorded_trace;
+  /// [systematics]: each perturbed trace (with the field transport its emission sites recorded)
+  /// until the plants' systematics have used it; a nominal retraced at [systematics] photons is
+  /// named "nominal".
+  struct PerturbedTrace {
+    std::string name, variant;
+    double value = 0;
+    bool mesh_changed = false;  ///< the perturbation regenerated the mesh (port_position_mm)
+    std::shared_ptr<raytrace::TraceResult> trace;
+    std::shared_ptr<const SensorModel> model;  ///< the perturbed sensor model
+  };
+  std::vector<PerturbedTrace> perturbed;
+  json plant_systematics;  ///< plant-systematics.json (null without [systematics])
   /// The field transport beside the planar one ([field]; the study's own pass only).
   struct FieldTransport {
     bool ran = false;
@@ -255,6 +267,16 @@ bool meets_requirement(const json& mj, const json& cm, double requirement_mV);
 /// controller of a scenario run on both that meets the requirement on one only (named
 /// "SCENARIO CONTROLLER", or the controller alone without scenario_names).
 std::vector<std::string> plant_verdicts_differ(const PipelineOut& po, double requirement_mV, bool scenario_names = true);
+
+/// [systematics] carried to the plants: per perturbed trace the planar plant and, where the
+/// field transport ran and the mesh is the nominal's, the field plant from that trace's
+/// photoelectrons flown through the study's field (systematics/<run>/: absorption.json,
+/// electrons/); rho+-, the chosen modes and their equilibria beside the nominal plants'
+/// (plant-systematics.json, plant-systematics.csv). `line` reports progress.
+json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const fs::path& display_dir, const std::string& sensor_file,
+                       const fs::path& field_json, const std::function<void(const std::string&, double)>& line);
+/// Its section of the report ("" when there is none).
+std::string plant_systematics_markdown(const json& ps);
 
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.
 PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet);

@@ -109,18 +109,42 @@ void geometry_stage(PipelineOut& o, const StudyConfig& c, const std::string& grs
 
 }
 
+/// [electrons] site_photons of an emission config's text (its default where it has none; the
+/// reader checks the value later).
+long long site_photons_of(const std::string& emission_text) {
+  try {
+    const toml::table t = toml::parse(emission_text);
+    if (const auto v = t["electrons"]["site_photons"].value<double>(); v && *v >= 0 && *v <= 1e12) return static_cast<long long>(*v);
+  } catch (const toml::parse_error&) {
+  }
+  return emission::ElectronSettings{}.site_photons;
+}
+
 /// The study's [systematics]: the perturbed traces (the nominal's seed and options; a nominal at
 /// [systematics] photons when those differ from the study's), and with port_position_mm the
 /// generator's ports moved +-d along u and v in their walls (each a regenerated, re-paired sensor).
-json systematics_of(const PipelineOut& o, const StudyConfig& c, raytrace::TraceOptions to, const AbsorptionTable& table, const fs::path& dir) {
+json systematics_of(PipelineOut& o, const StudyConfig& c, raytrace::TraceOptions to, const AbsorptionTable& table, const fs::path& dir) {
   const io::SystematicsSpec& spec = *c.systematics;
   to.hit_cells = nullptr;
   to.progress = nullptr;
   to.triangle_tallies = false;
+  // Each perturbed trace is kept for the plants' systematics; with the field transport it records
+  // the emission sites its photoelectrons are launched from, as the study's own trace does.
+  const bool retrace = spec.photons > 0 && spec.photons != to.photons_per_source;
+  if (retrace) to.photons_per_source = spec.photons;
+  if (c.field.transport) {
+    to.record_absorptions = true;
+    const long long k = site_photons_of(c.emission_text);
+    to.record_absorptions_photons = k > 0 && k < to.photons_per_source ? k : 0;
+  }
+  auto keep = [&](const std::string& name, const std::string& variant, double value, bool mesh_changed, const SensorModel& m, raytrace::TraceResult&& r) {
+    o.perturbed.push_back({name, variant, value, mesh_changed, std::make_shared<raytrace::TraceResult>(std::move(r)), std::make_shared<const SensorModel>(m)});
+  };
   AbsorptionTable nominal = table;
-  if (spec.photons > 0 && spec.photons != to.photons_per_source) {
-    to.photons_per_source = spec.photons;
-    nominal = raytrace::trace(o.sensor.model, o.pairing, to).table;
+  if (retrace) {
+    raytrace::TraceResult r = raytrace::trace(o.sensor.model, o.pairing, to);
+    nominal = r.table;
+    keep("nominal", "", 0, false, o.sensor.model, std::move(r));
   }
   std::vector<study::Perturbation> extra;
   if (spec.port_position_mm >= 0) {
@@ -136,18 +160,8 @@ json systematics_of(const PipelineOut& o, const StudyConfig& c, raytrace::TraceO
       extra.push_back(std::move(pt));
     }
   }
-  return study::run_systematics(o.sensor.model, o.pairing, to, nominal, spec, std::move(extra));
-}
-
-/// [electrons] site_photons of an emission config's text (its default where it has none; the
-/// reader checks the value later).
-long long site_photons_of(const std::string& emission_text) {
-  try {
-    const toml::table t = toml::parse(emission_text);
-    if (const auto v = t["electrons"]["site_photons"].value<double>(); v && *v >= 0 && *v <= 1e12) return static_cast<long long>(*v);
-  } catch (const toml::parse_error&) {
-  }
-  return emission::ElectronSettings{}.site_photons;
+  return study::run_systematics(o.sensor.model, o.pairing, to, nominal, spec, std::move(extra),
+                                [&](const study::Perturbation& p, raytrace::TraceResult&& r) { keep(p.name, p.variant, p.value, p.pairing.has_value(), p.model, std::move(r)); });
 }
 
 /// The Monte Carlo trace: absorption.json (and with `full` the absorption map).
@@ -812,6 +826,11 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     }
     o.recorded_trace.reset();
     o.stages.insert(o.stages.end(), planar_stages.begin(), planar_stages.end());
+    if (rq.full && c.systematics) {
+      o.plant_systematics = plant_systematics(o, c, rq.dir, rq.display_dir, sensor_file_of(c, rq).string(), rq.dir / "field" / "field.json",
+                                              [&](const std::string& what, double s) { pr.line(what, s); });
+      o.perturbed.clear();
+    }
     // The photoemission scenarios on the field plant too, whenever it has both modes (whatever the
     // planar plant has): the field plant is the design basis, the planar one the seed's model.
     std::vector<const ScenarioSource*> field_run;

@@ -244,6 +244,7 @@ void report_absorption(std::ostringstream& r, const ReportInputs& in) {
   }
   r << "\n";
   if (!o.systematics.is_null()) r << study::systematics_markdown(o.systematics) << "\n";
+  if (!o.plant_systematics.is_null()) r << plant_systematics_markdown(o.plant_systematics) << "\n";
   if (in.has("absorption_bars.png")) r << "![absorption](figures/absorption_bars.png)\n\n";
   if (!T.sources.empty() && in.has("map_" + T.sources[0].name + ".png")) {
     r << "Where the light lands (walls and TM faces unfolded; power per area on 0.5 mm cells in the walls' planes, log scale; "

@@ -3,6 +3,7 @@
 // the model (gold's n and k, a diffuse share, roughness, a constant reflectance, the sources' aim
 // and position), each fraction's shift beside its statistical error. [systematics] in a
 // SYSTEMATICS.toml (trace --systematics) or a STUDY.toml.
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -32,8 +33,12 @@ std::vector<Perturbation> perturbations(const SensorModel& nominal, const System
 /// returns ABSORPTION.json's "systematics": per perturbation and variant the shift of each
 /// source's test_mass, housing, housing_paired, housing_unpaired and escaped fraction, and per
 /// source and fraction the largest shift of each perturbation and their quadrature sum.
+/// `each`, when given, is handed every perturbation's trace (with its recorded absorptions when
+/// the options record them) as soon as it has run: the study flies its photoelectrons.
+using PerturbedTrace = std::function<void(const Perturbation&, raytrace::TraceResult&&)>;
 nlohmann::json run_systematics(const SensorModel& nominal_model, const Pairing& pairing, const raytrace::TraceOptions& options,
-                               const AbsorptionTable& nominal, const SystematicsSpec& spec, std::vector<Perturbation> extra = {});
+                               const AbsorptionTable& nominal, const SystematicsSpec& spec, std::vector<Perturbation> extra = {},
+                               const PerturbedTrace& each = {});
 
 /// The Markdown section and CSV (source,fraction,nominal,stat_stderr,perturbation,variant,value,
 /// shift) of a "systematics" JSON value.
