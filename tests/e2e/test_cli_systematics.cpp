@@ -132,22 +132,23 @@ TEST(CliSystematics, AStudyMovesTheGeneratorsPortsAndReportsTheShifts) {
 // through the study's field. A zero perturbation (n, k scaled by 1) is the nominal trace, so both
 // plants' shifts are exactly zero; a tilted source's run is reproduced by `photocharge electrons`
 // on the files it leaves (its absorption table and a sensor file with the tilted sources: the CLI
-// reruns that trace, checks it bit for bit and flies the same electrons).
+// reruns that trace, checks it bit for bit and flies the same electrons); so is a moved port's, on
+// its regenerated sensor and the field solved for it.
 TEST(CliSystematics, AStudysPerturbationsReachBothPlantsAndEachFieldRunIsItsOwnTracesElectrons) {
   const auto dir = test::temp_dir("syst-plants");
   test::write_text(dir / "study.toml",
                    "[trace]\nphotons = 20000\nseed = 3\n"
-                   "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\n"
+                   "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.5\nvtm_max_V = 1.0\nmax_edge_mm = 1.5\n"
                    "[scenarios]\nlinear = []\nphotoemission = []\n"
-                   "[systematics]\noptical_constants_scale = 0.0\nsource_aim_deg = 4.0\n");
+                   "[systematics]\noptical_constants_scale = 0.0\nsource_aim_deg = 4.0\nport_position_mm = 0.3\n");
   const auto r = test::run("run study.toml --out res --figures none", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_NE(r.err.find("plant systematics (6 perturbations, 6 flown through the field)"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("plant systematics (10 perturbations, 10 flown through the field, 4 fields solved)"), std::string::npos) << r.err;
   const auto res = dir / "res";
   const json ps = json::parse(test::read_text(res / "plant-systematics.json"));
   const json fplant = json::parse(test::read_text(res / "plant-field.json"));
   const json plant = json::parse(test::read_text(res / "plant.json"));
-  ASSERT_EQ(ps["runs"].size(), 6u);
+  ASSERT_EQ(ps["runs"].size(), 10u);
   // The nominal plants are the study's own.
   for (const char* q : {"rho_pos_mV_per_s", "rho_neg_mV_per_s"}) {
     EXPECT_EQ(ps["nominal"]["field"][q].get<double>(), fplant["actuator"][q].get<double>()) << q;
@@ -175,6 +176,19 @@ TEST(CliSystematics, AStudysPerturbationsReachBothPlantsAndEachFieldRunIsItsOwnT
         }
       }
     if (run["perturbation"] == "optical_constants_scale") EXPECT_EQ(test::read_text(res / folder / "electrons/rates.csv"), rates_nominal);
+    if (run["perturbation"] == "port_position_mm") {
+      // A moved port: its own sensor and field, on which the CLI reruns the trace and the flights.
+      EXPECT_EQ(run["sensor"], folder + "/sensor/sensor.toml");
+      EXPECT_TRUE(run.value("field_solved", false)) << folder;
+      if (run["variant"] != "+v") continue;
+      const auto e = test::run("electrons " + (res / folder / "absorption.json").string() + " --field " + (res / folder / "field/field.json").string() +
+                                   " --config res/emission.toml --sensor " + (res / folder / "sensor/sensor.toml").string() +
+                                   " --electrons 3000 --seed 3 --vtm -1:0.5:1 --trajectories 0 --out cli-p",
+                               dir);
+      ASSERT_EQ(e.exit_code, 0) << e.err;
+      EXPECT_EQ(test::read_text(dir / "cli-p/rates.csv"), test::read_text(res / folder / "electrons/rates.csv"));
+      continue;
+    }
     if (run["perturbation"] != "source_aim_deg") continue;
     ++tilted;
     EXPECT_NE(test::read_text(res / folder / "electrons/rates.csv"), rates_nominal) << folder;  // a tilt moves the light
@@ -188,7 +202,7 @@ TEST(CliSystematics, AStudysPerturbationsReachBothPlantsAndEachFieldRunIsItsOwnT
   }
   EXPECT_EQ(tilted, 4);
   // The CSV: every run, both plants, four quantities; the report's section.
-  EXPECT_EQ(test::lines(test::read_text(res / "plant-systematics.csv")).size(), 1u + 6 * 2 * 4);
+  EXPECT_EQ(test::lines(test::read_text(res / "plant-systematics.csv")).size(), 1u + 10 * 2 * 4);
   const std::string report = test::read_text(res / "report.md");
   EXPECT_NE(report.find("### The plants under the same perturbations"), std::string::npos);
   EXPECT_NE(report.find("| optical_constants_scale | + | " + std::string()), std::string::npos);

@@ -189,6 +189,7 @@ struct PipelineOut {
     bool mesh_changed = false;  ///< the perturbation regenerated the mesh (port_position_mm)
     std::shared_ptr<raytrace::TraceResult> trace;
     std::shared_ptr<const SensorModel> model;  ///< the perturbed sensor model
+    std::string sensor_file;  ///< a regenerated mesh's sensor.toml (systematics/<run>/sensor/; its trace ran on that file's model)
   };
   std::vector<PerturbedTrace> perturbed;
   json plant_systematics;  ///< plant-systematics.json (null without [systematics])
@@ -277,6 +278,9 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
                        const fs::path& field_json, const std::function<void(const std::string&, double)>& line);
 /// Its section of the report ("" when there is none).
 std::string plant_systematics_markdown(const json& ps);
+/// A run's folder name under systematics/: perturbation and variant with the signs spelled
+/// ("source_aim_deg_plus_u").
+std::string systematics_run_folder(const std::string& name, const std::string& variant);
 
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.
 PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet);

@@ -147,21 +147,31 @@ json systematics_of(PipelineOut& o, const StudyConfig& c, raytrace::TraceOptions
     keep("nominal", "", 0, false, o.sensor.model, std::move(r));
   }
   std::vector<study::Perturbation> extra;
+  std::map<std::string, std::string> moved_files;  // variant -> its sensor.toml
   if (spec.port_position_mm >= 0) {
     const GrsConfig g0 = io::read_grs_config((dir / "sensor" / "grs.toml").string());
     std::vector<SensorModel> moved = moved_port_sensors(g0, spec.port_position_mm, c.path);
     for (int k = 0; k < 4; ++k) {
       const double d = (k % 2 ? -1 : 1) * spec.port_position_mm * units::mm;
       study::Perturbation pt{"port_position_mm", kPortDirections[k], d / units::mm, {}, std::nullopt};
-      pt.model = std::move(moved[static_cast<std::size_t>(k)]);
-      // The generator names its material's optical constants; the nominal sensor has them loaded.
-      if (pt.model.materials.size() == o.sensor.model.materials.size()) pt.model.materials = o.sensor.model.materials;
+      // As the study's own sensor: written (systematics/<run>/sensor/) and read back, so that the
+      // trace runs on the model its field and photoelectrons are built from.
+      const fs::path sd = dir / "systematics" / systematics_run_folder(pt.name, pt.variant) / "sensor";
+      io::make_directory(sd.string());
+      const SensorModel& m = moved[static_cast<std::size_t>(k)];
+      io::write_atomic((sd / "sensor.obj").string(), export_mesh_bytes(m, "obj", units::mm));
+      io::write_atomic((sd / "sensor.toml").string(), io::sensor_toml(m, "sensor.obj", "mm"));
+      pt.model = io::read_sensor((sd / "sensor.toml").string()).model;
       pt.pairing = compute_pairs(pt.model);
+      moved_files[pt.variant] = (sd / "sensor.toml").string();
       extra.push_back(std::move(pt));
     }
   }
   return study::run_systematics(o.sensor.model, o.pairing, to, nominal, spec, std::move(extra),
-                                [&](const study::Perturbation& p, raytrace::TraceResult&& r) { keep(p.name, p.variant, p.value, p.pairing.has_value(), p.model, std::move(r)); });
+                                [&](const study::Perturbation& p, raytrace::TraceResult&& r) {
+                                  keep(p.name, p.variant, p.value, p.pairing.has_value(), p.model, std::move(r));
+                                  if (p.pairing) o.perturbed.back().sensor_file = moved_files[p.variant];
+                                });
 }
 
 /// The Monte Carlo trace: absorption.json (and with `full` the absorption map).

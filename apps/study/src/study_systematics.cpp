@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <optional>
 #include <map>
 #include <sstream>
 #include <tuple>
@@ -17,6 +18,7 @@
 #include "photocharge/io/toml_edit.hpp"
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/io/version.hpp"
+#include "photocharge/electrostatics/capacitance.hpp"
 #include "photocharge/operations/electrons.hpp"
 #include "photocharge/products/markup.hpp"
 #include "study_internal.hpp"
@@ -121,8 +123,9 @@ std::string choice_change(const PlantPoint& nominal, const PlantPoint& p) {
   return out;
 }
 
-/// A run's folder name: perturbation and variant with the signs spelled ("source_aim_deg_plus_u").
-std::string run_folder(const std::string& name, const std::string& variant) {
+}  // namespace
+
+std::string systematics_run_folder(const std::string& name, const std::string& variant) {
   std::string v;
   for (char ch : variant) {
     if (ch == '+') v += "plus_";
@@ -132,6 +135,8 @@ std::string run_folder(const std::string& name, const std::string& variant) {
   while (!v.empty() && v.back() == '_') v.pop_back();
   return name + (v.empty() ? "" : "_" + v);
 }
+
+namespace {
 
 /// A perturbation that moves or tilts the sources only: its sensor is the study's sensor file with
 /// each source's position and direction set (systematics/<run>/sensor.toml), so that
@@ -178,30 +183,36 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   // The nominal: the study's own plants, or those of the nominal retraced at [systematics] photons.
   PlantPoint nominal_planar, nominal_field;
   const bool generated = c.sensor_path.empty();
-  auto fly = [&](const PipelineOut::PerturbedTrace& r, const std::string& folder, long long photons, json& run) {
+  // A run's own sensor, field and capacitance where its mesh is not the study's (moved ports).
+  struct Own {
+    std::string sensor, sensor_shown, mesh_sha256, field_shown;
+    fs::path field_json;
+    io::SensorCapacitance capacitance;
+  };
+  auto fly = [&](const PipelineOut::PerturbedTrace& r, const std::string& folder, long long photons, json& run, const Own* own) {
     const AbsorptionTable& table = r.trace->table;
     const raytrace::TraceResult& tr = *r.trace;
     const fs::path run_dir = dir / "systematics" / folder;
     io::make_directory(run_dir.string());
     // Its own sensor file where one states the perturbation: the electrons rerun nothing here (the
     // trace is given), but `photocharge electrons` on these files reproduces them.
-    std::string sensor = sensor_file;
-    const std::string text = r.name == "nominal" ? std::string() : perturbed_sensor_text(sensor_file, generated, o.sensor.model, *r.model);
+    std::string sensor = own ? own->sensor : sensor_file;
+    const std::string text = r.name == "nominal" || own ? std::string() : perturbed_sensor_text(sensor_file, generated, o.sensor.model, *r.model);
     if (!text.empty()) {
       io::write_atomic((run_dir / "sensor.toml").string(), text);
       sensor = (run_dir / "sensor.toml").string();
-      run["sensor"] = "systematics/" + folder + "/sensor.toml";
     }
+    if (!text.empty() || own) run["sensor"] = "systematics/" + folder + (own ? "/sensor/sensor.toml" : "/sensor.toml");
     AbsorptionTable t = table;
     t.version = photocharge::version;
-    t.sensor = o.sensor.path;
-    t.mesh_sha256 = o.sensor.mesh_sha256;
+    t.sensor = own ? own->sensor_shown : o.sensor.path;
+    t.mesh_sha256 = own ? own->mesh_sha256 : o.sensor.mesh_sha256;
     json aj = io::absorption_json(t, {{"rays", tr.rays}, {"photons_requested", photons}, {"note", "a [systematics] perturbation's trace: " + folder}});
     io::require_finite(aj, o.sensor.path);
     io::write_atomic((run_dir / "absorption.json").string(), aj.dump(1) + "\n");
     operations::ElectronsRequest erq;
     erq.absorption = (run_dir / "absorption.json").string();
-    erq.field = field_json.string();
+    erq.field = (own ? own->field_json : field_json).string();
     erq.config = emission.string();
     erq.sensor = sensor;
     erq.electrons = c.field.electrons;
@@ -213,11 +224,47 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
     operations::ElectronsResult er = operations::trace_electrons(erq);
     auto& pv = er.summary["provenance"];
     pv["absorption"] = (display_dir / "systematics" / folder / "absorption.json").string();
-    pv["field"] = o.field.field_shown;
+    pv["field"] = own ? own->field_shown : o.field.field_shown;
     pv["emission"] = (display_dir / "emission.toml").string();
-    pv["sensor"] = text.empty() ? o.sensor.path : (display_dir / "systematics" / folder / "sensor.toml").string();
+    pv["sensor"] = own ? own->sensor_shown : text.empty() ? o.sensor.path : (display_dir / "systematics" / folder / "sensor.toml").string();
     operations::write_electrons((run_dir / "electrons").string(), er, false);
-    return field_point(t, emission, o.capacitance, c.v0, er, run_dir / "electrons");
+    return field_point(t, emission, own ? own->capacitance : o.capacitance, c.v0, er, run_dir / "electrons");
+  };
+  // The study's capacitance options (capacitance_stage): the same seed and target.
+  auto capacitance_options = [&] {
+    electrostatics::CapacitanceOptions opt;
+    opt.seed = c.seed;
+    opt.threads = c.threads;
+    opt.target_rel_stderr = c.capacitance_stderr;
+    opt.stop = &stop_flag();
+    opt.gauss_mid_gap = true;
+    return opt;
+  };
+  // A perturbation that regenerates the mesh: its sensor written (systematics/<run>/sensor/), its
+  // capacitance by walk on spheres as the study's (the same seed and target) and its field solved
+  // with the study's [field] options (systematics/<run>/field/).
+  auto own_of = [&](const PipelineOut::PerturbedTrace& r, const std::string& folder) {
+    Own w;
+    w.sensor = r.sensor_file;
+    w.sensor_shown = (display_dir / "systematics" / folder / "sensor" / "sensor.toml").string();
+    io::LoadedSensor ls = io::read_sensor(w.sensor);
+    w.mesh_sha256 = ls.mesh_sha256;
+    const Pairing pairing = checked_geometry(ls).pairing;
+    const electrostatics::CapacitanceResult cr = electrostatics::tm_capacitance(ls.model, capacitance_options());
+    w.capacitance = io::sensor_capacitance(ls.model, pairing, cr);
+    w.capacitance.mesh_sha256 = ls.mesh_sha256;
+    FieldRequest frq;
+    frq.order = c.field.order;
+    frq.max_edge_m = c.field.max_edge_mm * units::mm;
+    frq.threads = c.threads;
+    const FieldRun fr = compute_field(ls, frq);
+    io::LoadedSensor shown = ls;
+    shown.mesh_path = (display_dir / "systematics" / folder / "sensor" / "sensor.obj").string();
+    io::make_directory((dir / "systematics" / folder / "field").string());
+    (void)write_field((dir / "systematics" / folder / "field" / "field").string(), shown, fr);
+    w.field_json = dir / "systematics" / folder / "field" / "field.json";
+    w.field_shown = (display_dir / "systematics" / folder / "field" / "field.json").string();
+    return w;
   };
   const long long photons = o.perturbed.empty() ? 0 : o.perturbed.front().trace->table.photons_per_source;
   j["photons_per_source"] = photons;
@@ -227,7 +274,7 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
       own_nominal = true;
       nominal_planar = planar_point(r.trace->table, emission, o.capacitance, c.v0);
       json unused;
-      if (field) nominal_field = fly(r, "nominal", photons, unused);
+      if (field) nominal_field = fly(r, "nominal", photons, unused, nullptr);
     }
   if (!own_nominal) {
     nominal_planar = {o.plant, false, 0, 0};
@@ -266,25 +313,37 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
     const std::string change = choice_change(a, b);
     run[plant]["choice_change"] = change.empty() ? json(nullptr) : json(change);
   };
-  int flown = 0;
+  int flown = 0, solved = 0;
   for (const auto& r : o.perturbed) {
     throw_if_stopped();
     if (r.name == "nominal") continue;
     if (std::find(order.begin(), order.end(), r.name) == order.end()) order.push_back(r.name);
-    const std::string folder = run_folder(r.name, r.variant);
+    const std::string folder = systematics_run_folder(r.name, r.variant);
     json run = {{"perturbation", r.name}, {"variant", r.variant}, {"value", r.value}};
-    const PlantPoint pp = planar_point(r.trace->table, emission, o.capacitance, c.v0);
+    // A regenerated mesh has its own capacitance (both plants) and, with the field transport, field.
+    std::optional<Own> own;
+    if (r.mesh_changed && field && !r.sensor_file.empty()) own = own_of(r, folder);
+    PlantPoint pp;
+    if (own) pp = planar_point(r.trace->table, emission, own->capacitance, c.v0);
+    else if (r.mesh_changed) {
+      // Without the field transport: the regenerated sensor's capacitance alone.
+      const Pairing pairing = compute_pairs(*r.model);
+      pp = planar_point(r.trace->table, emission, io::sensor_capacitance(*r.model, pairing, electrostatics::tm_capacitance(*r.model, capacitance_options())), c.v0);
+    } else {
+      pp = planar_point(r.trace->table, emission, o.capacitance, c.v0);
+    }
     run["planar"] = point_json(pp);
     compare("planar", nominal_planar, pp, r, run);
-    if (field && !r.mesh_changed) {
-      const PlantPoint fp = fly(r, folder, photons, run);
+    if (field) {
+      const PlantPoint fp = fly(r, folder, photons, run, own ? &*own : nullptr);
       ++flown;
       run["field"] = point_json(fp);
       run["folder"] = "systematics/" + folder;
+      if (own) {
+        run["field_solved"] = true;
+        ++solved;
+      }
       compare("field", nominal_field, fp, r, run);
-    } else if (field) {
-      run["field"] = nullptr;
-      run["field_not_run"] = "the perturbation regenerates the mesh: its field is not solved again";
     }
     j["runs"].push_back(run);
   }
@@ -311,7 +370,8 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   io::write_atomic((dir / "plant-systematics.json").string(), j.dump(1) + "\n");
   io::write_atomic((dir / "plant-systematics.csv").string(), csv.str());
   line("plant systematics (" + std::to_string(j["runs"].size()) + " perturbations" +
-           (field ? ", " + std::to_string(flown) + " flown through the field" : std::string()) + ")",
+           (field ? ", " + std::to_string(flown) + " flown through the field" + (solved ? ", " + std::to_string(solved) + " fields solved" : std::string())
+                  : std::string()) + ")",
        t0.s());
   o.stages.push_back({"plant systematics", t0.s()});
   return j;
