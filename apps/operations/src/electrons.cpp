@@ -365,8 +365,8 @@ ElectronsResult ElectronRun::finish(double trace_s, double setup_s, double traci
         {"field_in_time", changing_ ? "changing" : "quasi-static"},
         {"static_field_assumption",
          changing_ ? "is not made: every electron flies through the drive's changing field (field_in_time = \"changing\"); against the quasi-static "
-                     "flights of the same electrons the largest change of a mode's rate is " + fmt("%.3g", max_in_time_relative_) + " of the rate, " +
-                         fmt("%.2g", max_in_time_sigma_) + " standard errors"
+                     "flights of the same electrons the largest change of a mode's rate is " + fmt("%.3g", max_in_time_relative_) +
+                         " of its rate and the largest in standard errors " + fmt("%.2g", max_in_time_sigma_) + " (each the largest over the modes)"
          : max_time_ < 0.01 * period ? std::string("holds (the longest flight is under 1 % of the drive period)")
                                      : std::string("questionable (a flight lasts 1 % of the drive period or more)")}}},
       {"energy", {{"max_error_eV", max_error_}, {"bound", changing_ ? "kinetic plus potential energy at landing minus at emission minus the changing field's work, largest over every flight"
