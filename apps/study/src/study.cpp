@@ -131,7 +131,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   for (const auto& s : c.photo) all.push_back(&s);
   const std::size_t sweep_points = study::sweep_points(c).size();
   const int field_steps = c.field.transport ? 2 + static_cast<int>(c.photo.size()) : 0;
-  int nsteps = 4 + static_cast<int>(all.size()) + 1 + (sweep_points ? 1 : 0) + (c.systematics ? 2 : 0) + field_steps;
+  int nsteps = 4 + static_cast<int>(all.size()) + 1 + (sweep_points ? 1 : 0) + (c.systematics ? 2 : 0) + (c.uncertainty ? 1 : 0) + field_steps;
   int step = 0;
   PipelineRequest rq;
   rq.grs_text = c.grs_text;

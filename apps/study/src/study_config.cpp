@@ -422,6 +422,7 @@ StudyConfig read_study(const std::string& path) {
   read_scenarios_table(root, c, path);
   read_ensemble_table(root, c, path);
   read_field_table(root, c, path);
+  read_uncertainty_table(root, c);
   if (c.field.transport && (c.v0 < c.field.vmin || c.v0 > c.field.vmax))
     throw InputError(path, 0, 0, "[emission] operating_point_V " + g3(c.v0) + " V lies outside the field's V_TM grid [" + g3(c.field.vmin) + ", " +
                                      g3(c.field.vmax) + "] V (set [field] vtm_min_V / vtm_max_V, or transport = \"planar\")");

@@ -23,6 +23,7 @@
 #include "photocharge/io/toml_reader.hpp"
 #include "photocharge/geometry/analysis.hpp"
 #include "photocharge/raytrace/tracer.hpp"
+#include "photocharge/exploration/sampling.hpp"
 
 namespace photocharge::study {
 
@@ -57,6 +58,19 @@ struct Sweep {
   double duration_s = 0; // > 0: override
   std::string head() const { return parameter.substr(0, parameter.find('.')); }
   std::string rest() const { return parameter.substr(parameter.find('.') + 1); }
+};
+
+/// [uncertainty]: each input an emission.* number with its distribution, sampled by a shifted
+/// Sobol sequence; the plants' verdict numbers get medians and central intervals.
+struct UncertainInput {
+  std::string parameter;  ///< "emission.<dotted TOML path>"
+  exploration::Distribution dist;
+};
+struct Uncertainty {
+  long long samples = 64;
+  std::uint64_t seed = 1;
+  double level = 0.9;  ///< the central interval's probability
+  std::vector<UncertainInput> inputs;
 };
 
 /// How several [[sweep]] blocks combine into points.
@@ -99,6 +113,7 @@ struct StudyConfig {
   SweepCombine sweep_combine = SweepCombine::grid;
   double sweep_requirement_mV = 0.1;  ///< [sweeps] requirement_mV: a point meets it when a controller's steady max error is at most this
   std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
+  std::optional<Uncertainty> uncertainty;          ///< [uncertainty]: distributions on emission.* numbers
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
   int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations of every noisy scenario (and sweep point)
   /// [field]: the study's own pass (not the sweep points) also computes the finite-element field,
@@ -113,6 +128,12 @@ struct StudyConfig {
   } field;
 };
 
+
+/// [uncertainty] ([[uncertainty.input]] parameter, distribution and its parameters; samples, seed,
+/// level): read and every sample's emission config checked (InputError at the table otherwise).
+void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c);
+/// The samples' input values, [sample][input]: the shifted Sobol points through each quantile.
+std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u);
 
 /// The traced V_TM grid of [field].
 std::vector<double> field_grid(const StudyConfig::Field& f);
@@ -193,6 +214,7 @@ struct PipelineOut {
   };
   std::vector<PerturbedTrace> perturbed;
   json plant_systematics;  ///< plant-systematics.json (null without [systematics])
+  json uncertainty;        ///< uncertainty.json (null without [uncertainty])
   /// The field transport beside the planar one ([field]; the study's own pass only).
   struct FieldTransport {
     bool ran = false;
@@ -278,6 +300,11 @@ json plant_systematics(PipelineOut& o, const StudyConfig& c, const fs::path& dir
                        const fs::path& field_json, const std::function<void(const std::string&, double)>& line);
 /// Its section of the report ("" when there is none).
 std::string plant_systematics_markdown(const json& ps);
+/// [uncertainty] through the plants: per sample the study's emission config with the sampled
+/// values, the planar plant and (where the traced rates hold: powers, C_T) the field plant; their
+/// rho+-, equilibria and chosen modes summarised (uncertainty.json, uncertainty-samples.csv).
+json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::function<void(const std::string&, double)>& line);
+std::string plant_uncertainty_markdown(const json& un);
 /// A run's folder name under systematics/: perturbation and variant with the signs spelled
 /// ("source_aim_deg_plus_u").
 std::string systematics_run_folder(const std::string& name, const std::string& variant);

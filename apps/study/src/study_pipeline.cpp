@@ -841,6 +841,7 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
                                               [&](const std::string& what, double s) { pr.line(what, s); });
       o.perturbed.clear();
     }
+    if (rq.full && c.uncertainty) o.uncertainty = plant_uncertainty(o, c, rq.dir, [&](const std::string& what, double s) { pr.line(what, s); });
     // The photoemission scenarios on the field plant too, whenever it has both modes (whatever the
     // planar plant has): the field plant is the design basis, the planar one the seed's model.
     std::vector<const ScenarioSource*> field_run;

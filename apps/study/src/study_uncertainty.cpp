@@ -1,0 +1,377 @@
+// [uncertainty]: distributions on the emission config's numbers propagated through the plants
+// (study_internal.hpp; docs/physics.md "Design exploration").
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <thread>
+
+#include "photocharge/common/error.hpp"
+#include "photocharge/common/units.hpp"
+#include "photocharge/exploration/sampling.hpp"
+#include "photocharge/io/absorption_io.hpp"
+#include "photocharge/io/emission_io.hpp"
+#include "photocharge/io/files.hpp"
+#include "photocharge/io/toml_edit.hpp"
+#include "photocharge/io/version.hpp"
+#include "photocharge/products/markup.hpp"
+#include "study_internal.hpp"
+
+namespace photocharge::study {
+
+namespace {
+
+/// The distribution of one [[uncertainty.input]] block, its parameters range-checked.
+exploration::Distribution read_distribution(const io::TomlReader& t) {
+  exploration::Distribution d;
+  const std::string kind = t.string("distribution");
+  if (!exploration::distribution_kind_from_string(kind, d.kind))
+    throw t.error("distribution", "must be \"normal\", \"uniform\", \"log-normal\" or \"truncated-normal\", not \"" + kind + "\"");
+  using K = exploration::Distribution::Kind;
+  const std::vector<std::string> takes = d.kind == K::normal      ? std::vector<std::string>{"mean", "sd"}
+                                         : d.kind == K::uniform   ? std::vector<std::string>{"min", "max"}
+                                         : d.kind == K::log_normal ? std::vector<std::string>{"median", "sigma"}
+                                                                   : std::vector<std::string>{"mean", "sd", "min", "max"};
+  for (const char* key : {"mean", "sd", "min", "max", "median", "sigma"})
+    if (t.has(key) && std::find(takes.begin(), takes.end(), key) == takes.end()) {
+      std::string list;
+      for (const auto& k : takes) list += (list.empty() ? "" : ", ") + k;
+      throw t.error(key, "is not a parameter of a " + kind + " distribution (it takes " + list + ")");
+    }
+  switch (d.kind) {
+    case K::normal:
+      d.mean = t.number("mean");
+      d.sd = t.number("sd");
+      if (!(d.sd > 0)) throw t.error("sd", "must be positive");
+      break;
+    case K::uniform:
+      d.lo = t.number("min");
+      d.hi = t.number("max");
+      if (!(d.hi > d.lo)) throw t.error("max", "must be above min");
+      break;
+    case K::log_normal: {
+      const double median = t.number("median");
+      if (!(median > 0)) throw t.error("median", "must be positive");
+      d.mean = std::log(median);
+      d.sd = t.number("sigma");
+      if (!(d.sd > 0 && d.sd <= 5)) throw t.error("sigma", "must be in (0, 5] (the standard deviation of ln x)");
+      break;
+    }
+    case K::truncated_normal:
+      d.mean = t.number("mean");
+      d.sd = t.number("sd");
+      d.lo = t.number("min");
+      d.hi = t.number("max");
+      if (!(d.sd > 0)) throw t.error("sd", "must be positive");
+      if (!(d.hi > d.lo)) throw t.error("max", "must be above min");
+      break;
+  }
+  try {
+    d.check();
+  } catch (const InputError& e) {
+    throw t.error_here(e.what());
+  }
+  return d;
+}
+
+/// A plant's verdict numbers at one sample.
+struct Outcome {
+  double rho_pos = std::numeric_limits<double>::quiet_NaN(), rho_neg = rho_pos, eq_charging = rho_pos, eq_discharging = rho_pos;
+  std::string charging = "none", discharging = "none";
+};
+
+std::string mode_label(const io::Plant& p, int i) {
+  if (i < 0) return "none";
+  const auto& m = p.modes[static_cast<std::size_t>(i)];
+  return m.source + " at " + g3(m.bias_V) + " V";
+}
+
+Outcome outcome_of(const io::Plant& p) {
+  Outcome o;
+  auto eq = [&](int i) {
+    if (i < 0) return std::numeric_limits<double>::quiet_NaN();
+    const auto& e = p.modes[static_cast<std::size_t>(i)].equilibrium_V;
+    return e ? *e : std::numeric_limits<double>::quiet_NaN();
+  };
+  if (p.positive_mode >= 0) o.rho_pos = p.rho_pos_mV_per_s;
+  if (p.negative_mode >= 0) o.rho_neg = p.rho_neg_mV_per_s;
+  o.eq_charging = eq(p.positive_mode);
+  o.eq_discharging = eq(p.negative_mode);
+  o.charging = mode_label(p, p.positive_mode);
+  o.discharging = mode_label(p, p.negative_mode);
+  return o;
+}
+
+const char* const kOutputs[4] = {"rho_pos_mV_per_s", "rho_neg_mV_per_s", "charging_equilibrium_V", "discharging_equilibrium_V"};
+double output(const Outcome& o, int q) { return q == 0 ? o.rho_pos : q == 1 ? o.rho_neg : q == 2 ? o.eq_charging : o.eq_discharging; }
+
+/// The study's emission text with one sample's values set.
+std::string sample_text(const std::string& text, const Uncertainty& u, const std::vector<double>& x) {
+  toml::table t = toml::parse(text);
+  for (std::size_t i = 0; i < u.inputs.size(); ++i) io::set_toml_value(t, u.inputs[i].parameter.substr(std::string("emission.").size()), toml::value<double>(x[i]));
+  return io::toml_text(t);
+}
+
+/// One plant's summary over the samples: per output its nominal, median and central interval
+/// (bootstrap errors) over the samples that have it, the share that have it; the probability that
+/// each chosen mode is the nominal's.
+json summarize(const std::vector<Outcome>& s, const Outcome& nominal, const Uncertainty& u) {
+  json j = json::object();
+  for (int q = 0; q < 4; ++q) {
+    std::vector<double> v;
+    for (const auto& o : s)
+      if (std::isfinite(output(o, q))) v.push_back(output(o, q));
+    json row = {{"nominal", std::isfinite(output(nominal, q)) ? json(output(nominal, q)) : json(nullptr)},
+                {"share_defined", static_cast<double>(v.size()) / static_cast<double>(s.size())}};
+    if (v.size() >= 2) {
+      const exploration::Interval iv = exploration::central_interval(v, u.level, 500, u.seed);
+      row["median"] = iv.median;
+      row["median_stderr"] = iv.median_stderr;
+      row["lo"] = iv.lo;
+      row["lo_stderr"] = iv.lo_stderr;
+      row["hi"] = iv.hi;
+      row["hi_stderr"] = iv.hi_stderr;
+    }
+    j[kOutputs[q]] = row;
+  }
+  double same_c = 0, same_d = 0, both = 0;
+  for (const auto& o : s) {
+    same_c += o.charging == nominal.charging;
+    same_d += o.discharging == nominal.discharging;
+    both += o.charging != "none" && o.discharging != "none";
+  }
+  const double n = static_cast<double>(s.size());
+  j["probability"] = {{"charging_mode_is_nominal", same_c / n}, {"discharging_mode_is_nominal", same_d / n}, {"both_modes", both / n}};
+  j["nominal_modes"] = {{"charging", nominal.charging}, {"discharging", nominal.discharging}};
+  return j;
+}
+
+}  // namespace
+
+void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
+  const auto ut = root.table("uncertainty");
+  if (!ut) return;
+  Uncertainty u;
+  u.samples = ut->integer_or("samples", u.samples);
+  if (u.samples < 8 || u.samples > 100000) throw ut->error("samples", "must be in [8, 100000]");
+  const long long seed = ut->integer_or("seed", 1);
+  if (seed < 0) throw ut->error("seed", "must be non-negative");
+  u.seed = static_cast<std::uint64_t>(seed);
+  u.level = ut->number_or("level", u.level);
+  if (!(u.level >= 0.5 && u.level <= 0.99)) throw ut->error("level", "must be in [0.5, 0.99] (the central interval's probability)");
+  for (const auto& t : ut->tables("input")) {
+    UncertainInput in;
+    in.parameter = t.string("parameter");
+    if (in.parameter.rfind("emission.", 0) != 0 || in.parameter.size() <= 9)
+      throw t.error("parameter", "must be an emission.* key holding a number (e.g. emission.sources.led_eh.power_nW)");
+    for (const auto& o : u.inputs)
+      if (o.parameter == in.parameter) throw t.error("parameter", "'" + in.parameter + "' has two distributions");
+    in.dist = read_distribution(t);
+    t.finish();
+    u.inputs.push_back(std::move(in));
+    if (u.inputs.size() > 64) throw t.error_here("at most 64 uncertain inputs");
+  }
+  if (u.inputs.empty()) throw ut->error_here("[uncertainty] without any [[uncertainty.input]] block");
+  ut->finish();
+  // Every sample's emission config is checked before the study starts (a normal power that
+  // reaches below zero is an error here, not in the middle of the run).
+  const auto xs = uncertainty_samples(u);
+  const fs::path tmpdir = fs::temp_directory_path() / ("photocharge-uncertainty-check-" + std::to_string(::getpid()));
+  io::register_temporary(tmpdir.string());
+  std::error_code ec;
+  fs::create_directories(tmpdir, ec);
+  const fs::path tmp = tmpdir / "emission.toml";
+  try {
+    for (std::size_t k = 0; k < xs.size(); ++k) {
+      std::string text;
+      try {
+        text = sample_text(c.emission_text, u, xs[k]);
+      } catch (const std::exception& e) {
+        throw ut->error_here("sample " + std::to_string(k) + ": cannot set its values: " + e.what());
+      }
+      io::write_atomic(tmp.string(), text);
+      try {
+        io::validate_emission_config_file(tmp.string());
+      } catch (const InputError& e) {
+        std::string vals;
+        for (std::size_t i = 0; i < u.inputs.size(); ++i) vals += (i ? ", " : "") + u.inputs[i].parameter + " = " + g3(xs[k][i]);
+        throw ut->error_here("sample " + std::to_string(k) + " (" + vals + ") makes the emission config invalid: " + e.what() +
+                             " (narrow the distribution, or truncate it)");
+      }
+      io::forget_input(tmp.string());
+    }
+  } catch (...) {
+    fs::remove_all(tmpdir, ec);
+    io::unregister_temporary(tmpdir.string());
+    throw;
+  }
+  fs::remove_all(tmpdir, ec);
+  io::unregister_temporary(tmpdir.string());
+  c.uncertainty = std::move(u);
+}
+
+std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u) {
+  exploration::ShiftedSobol sobol(static_cast<int>(u.inputs.size()), u.seed);
+  std::vector<std::vector<double>> out;
+  for (long long k = 0; k < u.samples; ++k) {
+    const std::vector<double> p = sobol.next();
+    std::vector<double> x(u.inputs.size());
+    for (std::size_t i = 0; i < x.size(); ++i) x[i] = u.inputs[i].dist.quantile(p[i]);
+    out.push_back(std::move(x));
+  }
+  return out;
+}
+
+json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::function<void(const std::string&, double)>& line) {
+  Timer t0;
+  const Uncertainty& u = *c.uncertainty;
+  const auto xs = uncertainty_samples(u);
+  const std::string em_text = io::read_file((dir / "emission.toml").string());
+  const toml::table nominal_doc = toml::parse(em_text);
+  const emission::EmissionConfig nominal_ec = io::read_emission_config(nominal_doc, "emission.toml", dir.string(), o.table);
+  const std::string nominal_fp = io::emission_fingerprint(nominal_ec);
+  // The field plant holds where a sample leaves what its traced rates depend on unchanged (powers,
+  // C_T); an input that changes yields, work functions, energy laws or the bias would need the
+  // photoelectrons flown again for every sample.
+  std::optional<emission::TracedRates> traced;
+  std::string field_note;
+  if (o.field.ran) {
+    const emission::EmissionConfig fc = io::read_emission_config((dir / "emission-field.toml").string(), o.table);
+    traced = fc.traced;
+  } else {
+    field_note = o.field.not_run.empty() ? "the study runs no field transport" : "the field transport did not run";
+  }
+  std::vector<Outcome> planar(xs.size()), field(xs.size());
+  std::ostringstream csv;
+  csv.precision(12);
+  csv << "sample";
+  for (const auto& in : u.inputs) csv << "," << in.parameter;
+  for (const char* plant : {"planar", "field"})
+    for (const char* q : kOutputs) csv << "," << plant << "_" << q;
+  csv << ",planar_charging,planar_discharging,field_charging,field_discharging\n";
+  // The samples on the study's threads, each on its own (the numbers do not depend on the count).
+  std::vector<char> rates_hold(xs.size(), 1);
+  parallel_indices(xs.size(), c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())), [&](std::size_t k) {
+    throw_if_stopped();
+    const toml::table doc = toml::parse(sample_text(em_text, u, xs[k]));
+    emission::EmissionConfig ec = io::read_emission_config(doc, "emission.toml (sample " + std::to_string(k) + ")", dir.string(), o.table);
+    (void)io::apply_capacitance(ec, o.capacitance, "emission.toml");
+    planar[k] = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, ec), ec, c.v0));
+    if (!traced) return;
+    if (io::emission_fingerprint(ec) != nominal_fp || ec.bias_V != nominal_ec.bias_V) {
+      rates_hold[k] = 0;
+      return;
+    }
+    emission::EmissionConfig fc = ec;
+    fc.traced = traced;
+    field[k] = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, fc), fc, c.v0));
+  });
+  if (traced && std::find(rates_hold.begin(), rates_hold.end(), 0) != rates_hold.end())
+    field_note = "an input changes what the traced rates depend on (yields, work functions, energy or angular laws, the bias): the "
+                 "photoelectrons would be flown again for every sample";
+  const bool with_field = traced && field_note.empty();
+  for (std::size_t k = 0; k < xs.size(); ++k) {
+    csv << k;
+    for (double x : xs[k]) csv << "," << x;
+    for (const auto* s : {&planar, &field})
+      for (int q = 0; q < 4; ++q) {
+        csv << ",";
+        const double v = output((*s)[k], q);
+        if ((s == &planar || with_field) && std::isfinite(v)) csv << v;
+      }
+    csv << "," << planar[k].charging << "," << planar[k].discharging << "," << (with_field ? field[k].charging : "") << ","
+        << (with_field ? field[k].discharging : "") << "\n";
+  }
+  json j;
+  j["method"] = "a digitally shifted Sobol sequence (Boost.Random) through each input's quantile; per sample the study's emission config "
+                "with the sampled values, its plants at the configured operating point; medians and central intervals by linear "
+                "interpolation between order statistics, their errors by bootstrap (500 resamples)";
+  j["samples"] = u.samples;
+  j["seed"] = u.seed;
+  j["level"] = u.level;
+  j["inputs"] = json::array();
+  for (const auto& in : u.inputs) {
+    using K = exploration::Distribution::Kind;
+    const auto& d = in.dist;
+    json ji = {{"parameter", in.parameter}};
+    switch (d.kind) {
+      case K::normal: ji.update({{"distribution", "normal"}, {"mean", d.mean}, {"sd", d.sd}}); break;
+      case K::uniform: ji.update({{"distribution", "uniform"}, {"min", d.lo}, {"max", d.hi}}); break;
+      case K::log_normal: ji.update({{"distribution", "log-normal"}, {"median", std::exp(d.mean)}, {"sigma", d.sd}}); break;
+      case K::truncated_normal: ji.update({{"distribution", "truncated-normal"}, {"mean", d.mean}, {"sd", d.sd}, {"min", d.lo}, {"max", d.hi}}); break;
+    }
+    j["inputs"].push_back(ji);
+  }
+  j["planar"] = summarize(planar, outcome_of(o.plant), u);
+  if (with_field) j["field"] = summarize(field, outcome_of(o.field.plant), u);
+  else j["field_not_propagated"] = field_note;
+  io::require_finite(j, c.path.empty() ? "the study" : c.path);
+  io::write_atomic((dir / "uncertainty.json").string(), j.dump(1) + "\n");
+  io::write_atomic((dir / "uncertainty-samples.csv").string(), csv.str());
+  line("uncertainty (" + std::to_string(u.samples) + " samples of " + std::to_string(u.inputs.size()) + " input" + (u.inputs.size() > 1 ? "s" : "") +
+           (with_field ? ", both plants" : ", the planar plant") + ")",
+       t0.s());
+  o.stages.push_back({"uncertainty", t0.s()});
+  return j;
+}
+
+std::string plant_uncertainty_markdown(const json& un) {
+  if (!un.is_object() || !un.contains("planar")) return "";
+  std::ostringstream r;
+  const double level = un.value("level", 0.9);
+  const std::string pct = g3(100 * level) + " %";
+  r << "## Uncertainty of the plants\n\n" << un.value("samples", 0LL) << " samples of the uncertain inputs (a shifted Sobol sequence, seed "
+    << un.value("seed", 0ULL) << "), each through the study's emission config and its plants at the configured operating point:\n\n"
+    << "| input | distribution |\n|---|---|\n";
+  for (const auto& in : un["inputs"]) {
+    const std::string d = in["distribution"];
+    std::string p;
+    if (d == "normal") p = "normal, mean " + g3(in["mean"].get<double>()) + ", sd " + g3(in["sd"].get<double>());
+    else if (d == "uniform") p = "uniform on [" + g3(in["min"].get<double>()) + ", " + g3(in["max"].get<double>()) + "]";
+    else if (d == "log-normal") p = "log-normal, median " + g3(in["median"].get<double>()) + ", sigma of ln " + g3(in["sigma"].get<double>());
+    else p = "normal (mean " + g3(in["mean"].get<double>()) + ", sd " + g3(in["sd"].get<double>()) + ") truncated to [" + g3(in["min"].get<double>()) + ", " +
+             g3(in["max"].get<double>()) + "]";
+    r << "| " << products::md_code(in["parameter"].get<std::string>()) << " | " << p << " |\n";
+  }
+  r << "\nPer plant and quantity: the nominal value, the median and the central " << pct
+    << " interval over the samples that have the quantity (± their bootstrap errors), and the share of samples that have it (a plant "
+       "without a charging or discharging mode has no ρ or equilibrium for it).\n\n"
+    << "| plant | quantity | nominal | median | central " << pct << " interval | share |\n|---|---|---:|---:|---|---:|\n";
+  auto rows = [&](const char* plant, const json& s) {
+    const std::map<std::string, std::string> names = {{"rho_pos_mV_per_s", "ρ+ (mV/s)"},
+                                                      {"rho_neg_mV_per_s", "ρ− (mV/s)"},
+                                                      {"charging_equilibrium_V", "charging mode's equilibrium (V)"},
+                                                      {"discharging_equilibrium_V", "discharging mode's equilibrium (V)"}};
+    for (const char* q : kOutputs) {
+      const json& row = s[q];
+      r << "| " << plant << " | " << names.at(q) << " | " << g3j(row["nominal"]) << " | ";
+      // An error below a millionth of the value is the root solver's rounding, not the inputs'.
+      auto ve = [](double v, double e) { return e <= 1e-6 * std::abs(v) ? g3(v) : pm(v, e); };
+      if (row.contains("median"))
+        r << ve(row["median"].get<double>(), row["median_stderr"].get<double>()) << " | [" << ve(row["lo"].get<double>(), row["lo_stderr"].get<double>())
+          << ", " << ve(row["hi"].get<double>(), row["hi_stderr"].get<double>()) << "] | ";
+      else
+        r << "- | - | ";
+      r << g3(row["share_defined"].get<double>()) << " |\n";
+    }
+  };
+  rows("planar", un["planar"]);
+  if (un.contains("field")) rows("field", un["field"]);
+  r << "\nHow often the verdict's inputs hold over the samples:\n\n";
+  auto probs = [&](const char* plant, const json& s) {
+    const json& p = s["probability"];
+    r << "- the " << plant << " plant: both a charging and a discharging mode " << g3(p["both_modes"].get<double>()) << "; the charging mode "
+      << s["nominal_modes"]["charging"].get<std::string>() << " " << g3(p["charging_mode_is_nominal"].get<double>()) << "; the discharging mode "
+      << s["nominal_modes"]["discharging"].get<std::string>() << " " << g3(p["discharging_mode_is_nominal"].get<double>()) << ".\n";
+  };
+  probs("planar", un["planar"]);
+  if (un.contains("field")) probs("field", un["field"]);
+  else r << "\nThe field plant is not propagated: " << un.value("field_not_propagated", std::string()) << ".\n";
+  r << "\nEvery sample's inputs and outputs: `uncertainty-samples.csv`; the summary: `uncertainty.json`.\n\n";
+  return r.str();
+}
+
+}  // namespace photocharge::study
