@@ -52,7 +52,7 @@ void estimate(const SaltelliDesign& s, const std::vector<double>& f, const std::
     double a = 0, b = 0;
     for (std::size_t j : rows) {
       const double fa = f[j], fb = f[n + j], fab = f[(2 + i) * n + j];
-      a += fb * (fab - fa);
+      a += (fb - m) * (fab - fa);  // centred: the same expectation, without the variance a large mean adds
       b += (fa - fab) * (fa - fab);
     }
     first[i] = v > 0 ? a / static_cast<double>(rows.size()) / v : 0.0;
@@ -81,7 +81,8 @@ SobolIndices sobol_indices(const SaltelliDesign& s, const std::vector<double>& f
   std::vector<std::size_t> rows(n);
   for (std::size_t j = 0; j < n; ++j) rows[j] = j;
   estimate(s, f, rows, r.first, r.total, &r.variance, &r.mean);
-  if (!(r.variance > 0)) throw InputError("the model's output does not vary over the design: no indices");
+  // A spread below 1e-10 of the mean is the model's rounding, not its inputs'.
+  if (!(r.variance > 0) || std::sqrt(r.variance) <= 1e-10 * std::abs(r.mean)) throw InputError("the model's output does not vary over the design: no indices");
   std::mt19937_64 rng(seed);
   std::uniform_int_distribution<std::size_t> pick(0, n - 1);
   std::vector<std::vector<double>> bf(d), bt(d);

@@ -74,6 +74,40 @@ TEST(CliUncertainty, ANormalPowerGivesTheClosedFormIntervalOnBothPlants) {
   std::filesystem::remove_all(dir);
 }
 
+// Sobol indices through the plants: rho- depends on led_eh's power alone and rho+ on led_tm's
+// (each the chosen mode's rate, proportional to its source's power), so the other input's indices
+// are exactly zero (its column changes nothing) and the own input's first and total indices are 1
+// within their bootstrap intervals; a power does not move an equilibrium: no indices.
+TEST(CliUncertainty, SobolIndicesOfTwoPowersAreTheClosedFormShares) {
+  const auto dir = test::temp_dir("uncertainty-indices");
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[uncertainty]\nsamples = 64\nindices = true\n"
+                                           "[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 105.0\nsd = 5.0\n"
+                                           "[[uncertainty.input]]\nparameter = \"emission.sources.led_tm.power_nW\"\ndistribution = \"uniform\"\nmin = 20.0\nmax = 30.0\n");
+  const auto r = test::run("run study.toml --out res --figures none --threads 2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json sj = json::parse(test::read_text(dir / "res/uncertainty.json"))["sensitivity"];
+  EXPECT_EQ(sj["evaluations"], 64 * 4);
+  for (const char* plant : {"planar", "field"}) {
+    for (const auto& [out, own] : {std::pair<const char*, int>{"rho_neg_mV_per_s", 0}, {"rho_pos_mV_per_s", 1}}) {
+      const json& ix = sj[plant][out];
+      ASSERT_TRUE(ix.contains("first")) << plant << " " << out << " " << ix.dump();
+      const int other = 1 - own;
+      EXPECT_EQ(ix["first"][other].get<double>(), 0.0) << plant << " " << out;
+      EXPECT_EQ(ix["total"][other].get<double>(), 0.0) << plant << " " << out;
+      for (const char* k : {"first", "total"}) {
+        EXPECT_LE(ix[std::string(k) + "_lo"][own].get<double>(), 1.0) << plant << " " << out << " " << k;
+        EXPECT_GE(ix[std::string(k) + "_hi"][own].get<double>(), 1.0) << plant << " " << out << " " << k;
+      }
+      EXPECT_NEAR(ix["total"][own].get<double>(), 1.0, 0.1) << plant << " " << out;
+    }
+    for (const char* eq : {"charging_equilibrium_V", "discharging_equilibrium_V", "discharging_mode_is_nominal"})
+      EXPECT_TRUE(sj[plant][eq].contains("undefined")) << plant << " " << eq << " " << sj[plant][eq].dump();
+  }
+  EXPECT_NE(test::read_text(dir / "res/report.md").find("### Which inputs matter: Sobol indices"), std::string::npos);
+  std::filesystem::remove_all(dir);
+}
+
 TEST(CliUncertainty, AYieldInputLeavesTheFieldPlantUnpropagatedAndSaysWhyTheSameForAnyThreadCount) {
   const auto dir = test::temp_dir("uncertainty-yield");
   test::write_text(dir / "study.toml", std::string(kBase) +

@@ -70,6 +70,7 @@ struct Uncertainty {
   long long samples = 64;
   std::uint64_t seed = 1;
   double level = 0.9;  ///< the central interval's probability
+  bool indices = false;  ///< also the Sobol indices of the outputs (a Saltelli design of `samples` rows)
   std::vector<UncertainInput> inputs;
 };
 
@@ -134,6 +135,8 @@ struct StudyConfig {
 void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c);
 /// The samples' input values, [sample][input]: the shifted Sobol points through each quantile.
 std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u);
+/// With `indices`: the Saltelli design's points through each quantile, [evaluation][input].
+std::vector<std::vector<double>> sensitivity_points(const Uncertainty& u);
 
 /// The traced V_TM grid of [field].
 std::vector<double> field_grid(const StudyConfig::Field& f);

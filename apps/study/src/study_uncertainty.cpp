@@ -12,6 +12,7 @@
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
 #include "photocharge/exploration/sampling.hpp"
+#include "photocharge/exploration/sensitivity.hpp"
 #include "photocharge/io/absorption_io.hpp"
 #include "photocharge/io/emission_io.hpp"
 #include "photocharge/io/files.hpp"
@@ -162,6 +163,7 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   u.seed = static_cast<std::uint64_t>(seed);
   u.level = ut->number_or("level", u.level);
   if (!(u.level >= 0.5 && u.level <= 0.99)) throw ut->error("level", "must be in [0.5, 0.99] (the central interval's probability)");
+  u.indices = ut->boolean_or("indices", false);
   for (const auto& t : ut->tables("input")) {
     UncertainInput in;
     in.parameter = t.string("parameter");
@@ -178,7 +180,11 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   ut->finish();
   // Every sample's emission config is checked before the study starts (a normal power that
   // reaches below zero is an error here, not in the middle of the run).
-  const auto xs = uncertainty_samples(u);
+  auto xs = uncertainty_samples(u);
+  if (u.indices) {
+    if (u.samples > 20000) throw ut->error("samples", "with indices = true at most 20000 (the design evaluates samples x (inputs + 2) plants)");
+    for (auto& x : sensitivity_points(u)) xs.push_back(std::move(x));
+  }
   const fs::path tmpdir = fs::temp_directory_path() / ("photocharge-uncertainty-check-" + std::to_string(::getpid()));
   io::register_temporary(tmpdir.string());
   std::error_code ec;
@@ -225,6 +231,17 @@ std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u) {
   return out;
 }
 
+std::vector<std::vector<double>> sensitivity_points(const Uncertainty& u) {
+  const exploration::SaltelliDesign d = exploration::saltelli_design(static_cast<int>(u.inputs.size()), u.samples, u.seed + 1);
+  std::vector<std::vector<double>> out;
+  for (const auto& p : d.points) {
+    std::vector<double> x(u.inputs.size());
+    for (std::size_t i = 0; i < x.size(); ++i) x[i] = u.inputs[i].dist.quantile(p[i]);
+    out.push_back(std::move(x));
+  }
+  return out;
+}
+
 json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::function<void(const std::string&, double)>& line) {
   Timer t0;
   const Uncertainty& u = *c.uncertainty;
@@ -244,6 +261,20 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   } else {
     field_note = o.field.not_run.empty() ? "the study runs no field transport" : "the field transport did not run";
   }
+  // One point's plants: the planar one, and the field one where the traced rates hold (false).
+  auto evaluate = [&](const std::vector<double>& x, const std::string& label, Outcome& planar_out, Outcome& field_out) {
+    const toml::table doc = toml::parse(sample_text(em_text, u, x));
+    emission::EmissionConfig ec = io::read_emission_config(doc, "emission.toml (" + label + ")", dir.string(), o.table);
+    (void)io::apply_capacitance(ec, o.capacitance, "emission.toml");
+    planar_out = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, ec), ec, c.v0));
+    if (!traced) return true;
+    if (io::emission_fingerprint(ec) != nominal_fp || ec.bias_V != nominal_ec.bias_V) return false;
+    emission::EmissionConfig fc = ec;
+    fc.traced = traced;
+    field_out = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, fc), fc, c.v0));
+    return true;
+  };
+  const int workers = c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   std::vector<Outcome> planar(xs.size()), field(xs.size());
   std::ostringstream csv;
   csv.precision(12);
@@ -254,20 +285,9 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   csv << ",planar_charging,planar_discharging,field_charging,field_discharging\n";
   // The samples on the study's threads, each on its own (the numbers do not depend on the count).
   std::vector<char> rates_hold(xs.size(), 1);
-  parallel_indices(xs.size(), c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())), [&](std::size_t k) {
+  parallel_indices(xs.size(), workers, [&](std::size_t k) {
     throw_if_stopped();
-    const toml::table doc = toml::parse(sample_text(em_text, u, xs[k]));
-    emission::EmissionConfig ec = io::read_emission_config(doc, "emission.toml (sample " + std::to_string(k) + ")", dir.string(), o.table);
-    (void)io::apply_capacitance(ec, o.capacitance, "emission.toml");
-    planar[k] = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, ec), ec, c.v0));
-    if (!traced) return;
-    if (io::emission_fingerprint(ec) != nominal_fp || ec.bias_V != nominal_ec.bias_V) {
-      rates_hold[k] = 0;
-      return;
-    }
-    emission::EmissionConfig fc = ec;
-    fc.traced = traced;
-    field[k] = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, fc), fc, c.v0));
+    rates_hold[k] = evaluate(xs[k], "sample " + std::to_string(k), planar[k], field[k]) ? 1 : 0;
   });
   if (traced && std::find(rates_hold.begin(), rates_hold.end(), 0) != rates_hold.end())
     field_note = "an input changes what the traced rates depend on (yields, work functions, energy or angular laws, the bias): the "
@@ -308,11 +328,58 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   j["planar"] = summarize(planar, outcome_of(o.plant), u);
   if (with_field) j["field"] = summarize(field, outcome_of(o.field.plant), u);
   else j["field_not_propagated"] = field_note;
+  if (u.indices) {
+    // The Saltelli design through the same plants; an output is indexed where every point has it
+    // (rho of a missing mode counts as 0: no authority; an equilibrium has no such value).
+    const auto ps = sensitivity_points(u);
+    const exploration::SaltelliDesign design = exploration::saltelli_design(static_cast<int>(u.inputs.size()), u.samples, u.seed + 1);
+    std::vector<Outcome> sp(ps.size()), sf(ps.size());
+    parallel_indices(ps.size(), workers, [&](std::size_t k) {
+      throw_if_stopped();
+      (void)evaluate(ps[k], "sensitivity point " + std::to_string(k), sp[k], sf[k]);
+    });
+    json sj = {{"method", "Saltelli design (A, B and A with each column from B) of a shifted Sobol sequence (seed + 1): first-order indices by "
+                          "Saltelli's 2010 estimator, total by Jansen's; 95 % percentile-bootstrap intervals (1000 resamples of the rows)"},
+               {"rows", u.samples},
+               {"evaluations", design.evaluations()},
+               {"confidence", 0.95}};
+    auto indices_of = [&](const std::vector<Outcome>& outs, const Outcome& nominal) {
+      json pj = json::object();
+      const char* names[5] = {"rho_pos_mV_per_s", "rho_neg_mV_per_s", "charging_equilibrium_V", "discharging_equilibrium_V", "discharging_mode_is_nominal"};
+      for (int q = 0; q < 5; ++q) {
+        std::vector<double> v(outs.size());
+        bool all = true;
+        for (std::size_t k = 0; k < outs.size(); ++k) {
+          if (q == 4) v[k] = outs[k].discharging == nominal.discharging ? 1.0 : 0.0;
+          else if (q < 2) v[k] = std::isfinite(output(outs[k], q)) ? output(outs[k], q) : 0.0;
+          else {
+            v[k] = output(outs[k], q);
+            all = all && std::isfinite(v[k]);
+          }
+        }
+        if (!all) {
+          pj[names[q]] = {{"undefined", "a point of the design has no such mode"}};
+          continue;
+        }
+        try {
+          const exploration::SobolIndices si = exploration::sobol_indices(design, v, 1000, 0.95, u.seed);
+          pj[names[q]] = {{"first", si.first}, {"first_lo", si.first_lo}, {"first_hi", si.first_hi}, {"total", si.total},
+                          {"total_lo", si.total_lo}, {"total_hi", si.total_hi}, {"variance", si.variance}, {"mean", si.mean}};
+        } catch (const InputError&) {
+          pj[names[q]] = {{"undefined", "the output does not vary over the design"}};
+        }
+      }
+      return pj;
+    };
+    sj["planar"] = indices_of(sp, outcome_of(o.plant));
+    if (with_field) sj["field"] = indices_of(sf, outcome_of(o.field.plant));
+    j["sensitivity"] = sj;
+  }
   io::require_finite(j, c.path.empty() ? "the study" : c.path);
   io::write_atomic((dir / "uncertainty.json").string(), j.dump(1) + "\n");
   io::write_atomic((dir / "uncertainty-samples.csv").string(), csv.str());
   line("uncertainty (" + std::to_string(u.samples) + " samples of " + std::to_string(u.inputs.size()) + " input" + (u.inputs.size() > 1 ? "s" : "") +
-           (with_field ? ", both plants" : ", the planar plant") + ")",
+           (with_field ? ", both plants" : ", the planar plant") + (u.indices ? ", Sobol indices" : "") + ")",
        t0.s());
   o.stages.push_back({"uncertainty", t0.s()});
   return j;
@@ -370,6 +437,35 @@ std::string plant_uncertainty_markdown(const json& un) {
   probs("planar", un["planar"]);
   if (un.contains("field")) probs("field", un["field"]);
   else r << "\nThe field plant is not propagated: " << un.value("field_not_propagated", std::string()) << ".\n";
+  if (un.contains("sensitivity")) {
+    const json& sj = un["sensitivity"];
+    r << "\n### Which inputs matter: Sobol indices\n\nFirst-order (S) and total (S_T) indices of each output over the inputs' "
+         "distributions, from a Saltelli design of " << sj.value("rows", 0LL) << " rows (" << sj.value("evaluations", 0LL)
+      << " plant evaluations), with 95 % bootstrap intervals. S is the share of the output's variance an input explains alone, S_T "
+         "with its interactions; a ρ of a missing mode counts as 0, and `discharging_mode_is_nominal` is 1 where the discharging "
+         "choice is the nominal's.\n\n| plant | output | input | S [95 %] | S_T [95 %] |\n|---|---|---|---|---|\n";
+    for (const char* plant : {"planar", "field"}) {
+      if (!sj.contains(plant)) continue;
+      for (const auto& [name, ix] : sj[plant].items()) {
+        if (ix.contains("undefined")) {
+          r << "| " << plant << " | " << products::md_code(name) << " | - | " << ix["undefined"].get<std::string>() << " | |\n";
+          continue;
+        }
+        auto f3 = [](double v) {  // three decimals, no "-0.000"
+          char b[32];
+          std::snprintf(b, sizeof b, "%.3f", std::abs(v) < 5e-4 ? 0.0 : v);
+          return std::string(b);
+        };
+        for (std::size_t i = 0; i < un["inputs"].size(); ++i) {
+          const std::string b = f3(ix["first"][i].get<double>()) + " [" + f3(ix["first_lo"][i].get<double>()) + ", " + f3(ix["first_hi"][i].get<double>()) +
+                                "] | " + f3(ix["total"][i].get<double>()) + " [" + f3(ix["total_lo"][i].get<double>()) + ", " +
+                                f3(ix["total_hi"][i].get<double>()) + "]";
+          r << "| " << plant << " | " << products::md_code(name) << " | " << products::md_code(un["inputs"][i]["parameter"].get<std::string>()) << " | " << b
+            << " |\n";
+        }
+      }
+    }
+  }
   r << "\nEvery sample's inputs and outputs: `uncertainty-samples.csv`; the summary: `uncertainty.json`.\n\n";
   return r.str();
 }

@@ -5,7 +5,8 @@
 // The Saltelli design: two matrices A and B of n points each from one 2d-dimensional shifted
 // Sobol sequence (A its first d coordinates, B its last d), and for every input i the matrix
 // A_B^(i), A with column i taken from B: n (d + 2) evaluations. The estimators are Saltelli's
-// (2010) for the first order, S_i = mean(f(B) (f(A_B^(i)) - f(A))) / V, and Jansen's (1999) for
+// (2010) for the first order, S_i = mean((f(B) - m) (f(A_B^(i)) - f(A))) / V (m the mean: centring
+// keeps the expectation and removes the variance a large mean adds), and Jansen's (1999) for
 // the total, S_Ti = mean((f(A) - f(A_B^(i)))^2) / (2 V), V the variance of f over A and B
 // together. Their intervals: percentile bootstrap over the n rows (the same resampled rows for
 // every index).
@@ -35,7 +36,8 @@ struct SobolIndices {
   long long evaluations = 0;
 };
 /// The indices from the model's values at the design's points (in its order). Throws InputError
-/// for a value count other than the design's, a non-finite value, zero variance, fewer than 100
+/// for a value count other than the design's, a non-finite value, no variance (a standard deviation
+/// at most 1e-10 of the mean's magnitude: rounding), fewer than 100
 /// resamples or a confidence outside (0, 1).
 SobolIndices sobol_indices(const SaltelliDesign& design, const std::vector<double>& values, int resamples = 1000, double confidence = 0.95,
                            std::uint64_t seed = 1);
