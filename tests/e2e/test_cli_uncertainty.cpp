@@ -108,6 +108,41 @@ TEST(CliUncertainty, SobolIndicesOfTwoPowersAreTheClosedFormShares) {
   std::filesystem::remove_all(dir);
 }
 
+// A scenario per sample on each plant: with every sample within 1e-9 of the nominal power, each
+// controller's steady max error over the samples is the study's own run of that scenario on that
+// plant (sim/, sim-field/), and every sample meets a requirement the nominal meets.
+TEST(CliUncertainty, AScenarioPerSampleAtTheNominalInputsIsTheStudysOwnRun) {
+  const auto dir = test::temp_dir("uncertainty-scenario");
+  test::write_text(dir / "study.toml",
+                   "[trace]\nphotons = 20000\nseed = 4\n"
+                   "[field]\nelectrons = 3000\nvtm_min_V = -1.0\nvtm_step_V = 0.25\nvtm_max_V = 1.0\n"
+                   "[scenarios]\nlinear = []\nphotoemission = [\"sensor-variation\"]\nduration_s = 600.0\n"
+                   "[uncertainty]\nsamples = 8\nscenario = \"sensor-variation\"\nrequirement_mV = 1000.0\n"
+                   "[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"uniform\"\nmin = 105.0\nmax = 105.000000001\n");
+  const auto r = test::run("run study.toml --out res --figures none", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json sc = json::parse(test::read_text(dir / "res/uncertainty.json"))["scenario"];
+  for (const auto& [plant, sim] : {std::pair<const char*, const char*>{"planar", "res/sim/sensor-variation/metrics.json"},
+                                   {"field", "res/sim-field/sensor-variation/metrics.json"}}) {
+    const json m = json::parse(test::read_text(dir / sim));
+    ASSERT_EQ(sc[plant].size(), m["controllers"].size()) << plant;
+    for (std::size_t i = 0; i < m["controllers"].size(); ++i) {
+      const json& row = sc[plant][i];
+      const double nominal = m["controllers"][i]["steady_error_max_mV"].get<double>();
+      EXPECT_EQ(row["controller"], m["controllers"][i]["name"]);
+      EXPECT_EQ(row["nominal_mV"].get<double>(), nominal);
+      EXPECT_NEAR(row["median_mV"].get<double>(), nominal, 1e-6 * nominal + 1e-12) << plant << " " << row["controller"];
+      EXPECT_NEAR(row["lo_mV"].get<double>(), nominal, 1e-6 * nominal + 1e-12) << plant;
+      EXPECT_NEAR(row["hi_mV"].get<double>(), nominal, 1e-6 * nominal + 1e-12) << plant;
+      EXPECT_EQ(row["meets_requirement"].get<double>(), nominal <= 1000.0 ? 1.0 : 0.0) << plant;
+      EXPECT_EQ(row["no_loop"].get<double>(), 0.0);
+    }
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir / "res/uncertainty-scenarios/s00007-field-plant.json"));
+  EXPECT_NE(test::read_text(dir / "res/report.md").find("### The closed loop over the samples"), std::string::npos);
+  std::filesystem::remove_all(dir);
+}
+
 TEST(CliUncertainty, AYieldInputLeavesTheFieldPlantUnpropagatedAndSaysWhyTheSameForAnyThreadCount) {
   const auto dir = test::temp_dir("uncertainty-yield");
   test::write_text(dir / "study.toml", std::string(kBase) +
@@ -149,6 +184,8 @@ TEST(CliUncertainty, BadTablesGiveOneLineWithTheirPositionAndExit2) {
        "sdev"},
       {"[uncertainty]\nlevel = 1.5\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 100.0\nsd = 1.0\n",
        "level: must be in [0.5, 0.99]"},
+      {"[uncertainty]\nscenario = \"nope\"\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 100.0\nsd = 1.0\n",
+       "is not one of the study's photoemission scenarios"},
       // a normal power that reaches below zero: a sample's config is invalid, found before the run
       {"[uncertainty]\nsamples = 64\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 1.0\nsd = 5.0\n",
        "makes the emission config invalid"},

@@ -71,6 +71,8 @@ struct Uncertainty {
   std::uint64_t seed = 1;
   double level = 0.9;  ///< the central interval's probability
   bool indices = false;  ///< also the Sobol indices of the outputs (a Saltelli design of `samples` rows)
+  std::string scenario;  ///< a photoemission scenario run per sample on each plant ("" : none)
+  double requirement_mV = 0.1;  ///< the steady max error a controller must not exceed
   std::vector<UncertainInput> inputs;
 };
 

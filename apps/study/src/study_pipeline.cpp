@@ -841,7 +841,6 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
                                               [&](const std::string& what, double s) { pr.line(what, s); });
       o.perturbed.clear();
     }
-    if (rq.full && c.uncertainty) o.uncertainty = plant_uncertainty(o, c, rq.dir, [&](const std::string& what, double s) { pr.line(what, s); });
     // The photoemission scenarios on the field plant too, whenever it has both modes (whatever the
     // planar plant has): the field plant is the design basis, the planar one the seed's model.
     std::vector<const ScenarioSource*> field_run;
@@ -858,6 +857,8 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
       o.field.closed_loop_note = !field_missing.empty() ? "the field plant's actuator has " + field_missing : "the study has no photoemission scenario";
     }
     if (field && field_run.empty()) nsteps -= static_cast<int>(c.photo.size());
+    // After both plants' scenarios: a scenario run per sample stands beside their nominal runs.
+    if (rq.full && c.uncertainty) o.uncertainty = plant_uncertainty(o, c, rq.dir, [&](const std::string& what, double s) { pr.line(what, s); });
     return o;
   }
   // A sweep point: the field transport too, on its base run's field and rates where they hold

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <limits>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <sstream>
 #include <thread>
@@ -150,6 +151,96 @@ json summarize(const std::vector<Outcome>& s, const Outcome& nominal, const Unce
   return j;
 }
 
+/// [uncertainty] scenario: the scenario run once per sample on each plant (the planar one, and the
+/// field one where its rates hold), from files written into uncertainty-scenarios/ (the sample's
+/// emission config and plant); per controller the steady max error's median and central interval
+/// over the samples whose loop closed, and the share that meets the requirement (a sample whose
+/// plant lacks a mode, or whose loop diverged, does not).
+json scenario_per_sample(const PipelineOut& o, const StudyConfig& c, const Uncertainty& u, const std::vector<std::vector<double>>& xs,
+                         const std::string& em_text, const fs::path& dir, bool with_field, int workers) {
+  const ScenarioSource* src = nullptr;
+  for (const auto& p : c.photo)
+    if (p.name == u.scenario) src = &p;
+  const fs::path sd = dir / "uncertainty-scenarios";
+  io::make_directory(sd.string());
+  const std::size_t plants = with_field ? 2 : 1;
+  // [plant][sample]: per controller its steady max error (NaN: the loop diverged); empty: no loop
+  std::vector<std::vector<std::vector<double>>> steady(plants, std::vector<std::vector<double>>(xs.size()));
+  std::vector<std::string> controllers;
+  std::mutex mu;
+  parallel_indices(xs.size() * plants, workers, [&](std::size_t task) {
+    throw_if_stopped();
+    const std::size_t k = task / plants, pl = task % plants;
+    char name[32];
+    std::snprintf(name, sizeof name, "s%05zu%s", k, pl ? "-field" : "");
+    toml::table t = toml::parse(sample_text(em_text, u, xs[k]));
+    if (pl) {
+      io::set_toml_value(t, "photoemission.transport", toml::value<std::string>("field"));
+      io::set_toml_value(t, "photoemission.rates", toml::value<std::string>("../electrons/rates.csv"));
+    }
+    const std::string em_name = std::string(name) + "-emission.toml", plant_name = std::string(name) + "-plant.json";
+    io::write_atomic((sd / em_name).string(), io::toml_text(t));
+    emission::EmissionConfig ec = io::read_emission_config((sd / em_name).string(), o.table);
+    (void)io::apply_capacitance(ec, o.capacitance, em_name);
+    const io::Plant plant = emission::summarize_actuator(emission::PhotoemissionModel(o.table, ec), ec, c.v0);
+    const json pj = io::plant_json(plant, {{"version", photocharge::version}, {"absorption", "../absorption.json"}, {"emission", em_name}});
+    io::require_finite(pj, em_name);
+    io::write_atomic((sd / plant_name).string(), pj.dump(1) + "\n");
+    if (!missing_modes(plant).empty()) return;  // no loop: the plant lacks a mode
+    const toml::table doc = toml::parse(scenario_text(*src, c, "../absorption.json", em_name, plant_name, 0));
+    const io::Scenario sc = io::read_scenario(doc, (sd / (std::string(name) + ".toml")).string(), sd.string(), true, nullptr);
+    const ScenarioRun run = run_scenario(sc, 1, &stop_flag());
+    std::vector<double> v;
+    std::vector<std::string> names;
+    for (const auto& cm : run.metrics["controllers"]) {
+      names.push_back(cm["name"].get<std::string>());
+      v.push_back(diverged(cm) || !cm["steady_error_max_mV"].is_number() ? std::numeric_limits<double>::quiet_NaN() : cm["steady_error_max_mV"].get<double>());
+    }
+    const std::lock_guard<std::mutex> lock(mu);
+    if (controllers.empty()) controllers = names;
+    steady[pl][k] = std::move(v);
+  });
+  json j = {{"name", u.scenario}, {"requirement_mV", u.requirement_mV}, {"files", "uncertainty-scenarios/"}};
+  for (std::size_t pl = 0; pl < plants; ++pl) {
+    const std::map<std::string, json>& nominal_metrics = pl ? o.field.metrics : o.metrics;
+    json pjs = json::array();
+    for (std::size_t ci = 0; ci < controllers.size(); ++ci) {
+      std::vector<double> closed;
+      double meets = 0, no_loop = 0, div = 0;
+      for (const auto& sv : steady[pl]) {
+        if (sv.empty()) {
+          ++no_loop;
+          continue;
+        }
+        const double e = sv[ci];
+        if (!std::isfinite(e)) {
+          ++div;
+          continue;
+        }
+        closed.push_back(e);
+        meets += e <= u.requirement_mV;
+      }
+      const double n = static_cast<double>(xs.size());
+      json row = {{"controller", controllers[ci]}, {"meets_requirement", meets / n}, {"no_loop", no_loop / n}, {"diverged", div / n}};
+      if (auto it = nominal_metrics.find(u.scenario); it != nominal_metrics.end())
+        for (const auto& cm : it->second["controllers"])
+          if (cm["name"] == controllers[ci]) row["nominal_mV"] = cm["steady_error_max_mV"];
+      if (closed.size() >= 2) {
+        const exploration::Interval iv = exploration::central_interval(closed, u.level, 500, u.seed);
+        row["median_mV"] = iv.median;
+        row["median_stderr_mV"] = iv.median_stderr;
+        row["lo_mV"] = iv.lo;
+        row["lo_stderr_mV"] = iv.lo_stderr;
+        row["hi_mV"] = iv.hi;
+        row["hi_stderr_mV"] = iv.hi_stderr;
+      }
+      pjs.push_back(row);
+    }
+    j[pl ? "field" : "planar"] = pjs;
+  }
+  return j;
+}
+
 }  // namespace
 
 void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
@@ -164,6 +255,18 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   u.level = ut->number_or("level", u.level);
   if (!(u.level >= 0.5 && u.level <= 0.99)) throw ut->error("level", "must be in [0.5, 0.99] (the central interval's probability)");
   u.indices = ut->boolean_or("indices", false);
+  u.scenario = ut->string_or("scenario", "");
+  if (!u.scenario.empty()) {
+    std::string names;
+    bool known = false;
+    for (const auto& p : c.photo) {
+      known |= p.name == u.scenario;
+      names += (names.empty() ? "" : ", ") + p.name;
+    }
+    if (!known) throw ut->error("scenario", "is not one of the study's photoemission scenarios (" + (names.empty() ? std::string("it has none") : names) + ")");
+  }
+  u.requirement_mV = ut->number_or("requirement_mV", c.sweep_requirement_mV);
+  if (!(u.requirement_mV > 0 && u.requirement_mV <= 1e6)) throw ut->error("requirement_mV", "must be in (0, 1e6] mV");
   for (const auto& t : ut->tables("input")) {
     UncertainInput in;
     in.parameter = t.string("parameter");
@@ -328,6 +431,7 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   j["planar"] = summarize(planar, outcome_of(o.plant), u);
   if (with_field) j["field"] = summarize(field, outcome_of(o.field.plant), u);
   else j["field_not_propagated"] = field_note;
+  if (!u.scenario.empty()) j["scenario"] = scenario_per_sample(o, c, u, xs, em_text, dir, with_field, workers);
   if (u.indices) {
     // The Saltelli design through the same plants; an output is indexed where every point has it
     // (rho of a missing mode counts as 0: no authority; an equilibrium has no such value).
@@ -385,6 +489,12 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   return j;
 }
 
+namespace {
+/// A value and its error; an error below a millionth of the value is rounding (the root solver's,
+/// a controller that never moves): the value alone then.
+std::string value_error(double v, double e) { return e <= 1e-6 * std::abs(v) ? g3(v) : pm(v, e); }
+}  // namespace
+
 std::string plant_uncertainty_markdown(const json& un) {
   if (!un.is_object() || !un.contains("planar")) return "";
   std::ostringstream r;
@@ -415,8 +525,7 @@ std::string plant_uncertainty_markdown(const json& un) {
     for (const char* q : kOutputs) {
       const json& row = s[q];
       r << "| " << plant << " | " << names.at(q) << " | " << g3j(row["nominal"]) << " | ";
-      // An error below a millionth of the value is the root solver's rounding, not the inputs'.
-      auto ve = [](double v, double e) { return e <= 1e-6 * std::abs(v) ? g3(v) : pm(v, e); };
+      const auto& ve = value_error;
       if (row.contains("median"))
         r << ve(row["median"].get<double>(), row["median_stderr"].get<double>()) << " | [" << ve(row["lo"].get<double>(), row["lo_stderr"].get<double>())
           << ", " << ve(row["hi"].get<double>(), row["hi_stderr"].get<double>()) << "] | ";
@@ -437,6 +546,28 @@ std::string plant_uncertainty_markdown(const json& un) {
   probs("planar", un["planar"]);
   if (un.contains("field")) probs("field", un["field"]);
   else r << "\nThe field plant is not propagated: " << un.value("field_not_propagated", std::string()) << ".\n";
+  if (un.contains("scenario")) {
+    const json& sc = un["scenario"];
+    r << "\n### The closed loop over the samples\n\n" << products::md_code(sc["name"].get<std::string>())
+      << " run once per sample on each plant (the sample's emission config and plant in `uncertainty-scenarios/`): each controller's "
+         "steady max error, its median and central " << pct << " interval over the samples whose loop closed and did not diverge, and the "
+         "share of all samples within " << g3(sc["requirement_mV"].get<double>()) << " mV (a sample whose plant lacks a mode, or whose loop "
+         "diverged, is not).\n\n| plant | controller | nominal (mV) | median (mV) | central " << pct
+      << " interval (mV) | within " << g3(sc["requirement_mV"].get<double>()) << " mV | no loop | diverged |\n|---|---|---:|---:|---|---:|---:|---:|\n";
+    for (const char* plant : {"planar", "field"}) {
+      if (!sc.contains(plant)) continue;
+      for (const auto& row : sc[plant]) {
+        r << "| " << plant << " | " << row["controller"].get<std::string>() << " | " << g3j(row.value("nominal_mV", json(nullptr))) << " | ";
+        if (row.contains("median_mV"))
+          r << value_error(row["median_mV"].get<double>(), row["median_stderr_mV"].get<double>()) << " | ["
+            << value_error(row["lo_mV"].get<double>(), row["lo_stderr_mV"].get<double>()) << ", "
+            << value_error(row["hi_mV"].get<double>(), row["hi_stderr_mV"].get<double>()) << "] | ";
+        else
+          r << "- | - | ";
+        r << g3(row["meets_requirement"].get<double>()) << " | " << g3(row["no_loop"].get<double>()) << " | " << g3(row["diverged"].get<double>()) << " |\n";
+      }
+    }
+  }
   if (un.contains("sensitivity")) {
     const json& sj = un["sensitivity"];
     r << "\n### Which inputs matter: Sobol indices\n\nFirst-order (S) and total (S_T) indices of each output over the inputs' "
