@@ -9,6 +9,7 @@
 #include <optional>
 #include <sstream>
 #include <thread>
+#include <tuple>
 
 #include "photocharge/common/error.hpp"
 #include "photocharge/common/units.hpp"
@@ -117,6 +118,17 @@ std::string sample_text(const std::string& text, const Uncertainty& u, const std
   return io::toml_text(t);
 }
 
+/// The median and central interval of `v` with their bootstrap errors into `row` ("median<unit>",
+/// "median_stderr<unit>", "lo...", "hi..."); nothing for fewer than two values.
+void add_interval(json& row, const std::vector<double>& v, const Uncertainty& u, const std::string& unit) {
+  if (v.size() < 2) return;
+  const exploration::Interval iv = exploration::central_interval(v, u.level, 500, u.seed);
+  for (const auto& [key, value, err] : {std::tuple<const char*, double, double>{"median", iv.median, iv.median_stderr}, {"lo", iv.lo, iv.lo_stderr}, {"hi", iv.hi, iv.hi_stderr}}) {
+    row[key + unit] = value;
+    row[std::string(key) + "_stderr" + unit] = err;
+  }
+}
+
 /// One plant's summary over the samples: per output its nominal, median and central interval
 /// (bootstrap errors) over the samples that have it, the share that have it; the probability that
 /// each chosen mode is the nominal's.
@@ -128,15 +140,7 @@ json summarize(const std::vector<Outcome>& s, const Outcome& nominal, const Unce
       if (std::isfinite(output(o, q))) v.push_back(output(o, q));
     json row = {{"nominal", std::isfinite(output(nominal, q)) ? json(output(nominal, q)) : json(nullptr)},
                 {"share_defined", static_cast<double>(v.size()) / static_cast<double>(s.size())}};
-    if (v.size() >= 2) {
-      const exploration::Interval iv = exploration::central_interval(v, u.level, 500, u.seed);
-      row["median"] = iv.median;
-      row["median_stderr"] = iv.median_stderr;
-      row["lo"] = iv.lo;
-      row["lo_stderr"] = iv.lo_stderr;
-      row["hi"] = iv.hi;
-      row["hi_stderr"] = iv.hi_stderr;
-    }
+    add_interval(row, v, u, "");
     j[kOutputs[q]] = row;
   }
   double same_c = 0, same_d = 0, both = 0;
@@ -225,15 +229,7 @@ json scenario_per_sample(const PipelineOut& o, const StudyConfig& c, const Uncer
       if (auto it = nominal_metrics.find(u.scenario); it != nominal_metrics.end())
         for (const auto& cm : it->second["controllers"])
           if (cm["name"] == controllers[ci]) row["nominal_mV"] = cm["steady_error_max_mV"];
-      if (closed.size() >= 2) {
-        const exploration::Interval iv = exploration::central_interval(closed, u.level, 500, u.seed);
-        row["median_mV"] = iv.median;
-        row["median_stderr_mV"] = iv.median_stderr;
-        row["lo_mV"] = iv.lo;
-        row["lo_stderr_mV"] = iv.lo_stderr;
-        row["hi_mV"] = iv.hi;
-        row["hi_stderr_mV"] = iv.hi_stderr;
-      }
+      add_interval(row, closed, u, "_mV");
       pjs.push_back(row);
     }
     j[pl ? "field" : "planar"] = pjs;
