@@ -281,7 +281,10 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   // reaches below zero is an error here, not in the middle of the run).
   auto xs = uncertainty_samples(u);
   if (u.indices) {
-    if (u.samples > 20000) throw ut->error("samples", "with indices = true at most 20000 (the design evaluates samples x (inputs + 2) plants)");
+    const long long evaluations = u.samples * (static_cast<long long>(u.inputs.size()) + 2);
+    if (evaluations > 100000)
+      throw ut->error("samples", "with indices = true, samples x (inputs + 2) is at most 100000 (the design's plant evaluations): " +
+                                     std::to_string(evaluations) + " asked");
     for (auto& x : sensitivity_points(u)) xs.push_back(std::move(x));
   }
   const fs::path tmpdir = fs::temp_directory_path() / ("photocharge-uncertainty-check-" + std::to_string(::getpid()));
@@ -487,8 +490,13 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
 
 namespace {
 /// A value and its error; an error below a millionth of the value is rounding (the root solver's,
-/// a controller that never moves): the value alone then.
-std::string value_error(double v, double e) { return e <= 1e-6 * std::abs(v) ? g3(v) : pm(v, e); }
+/// a controller that never moves): the value alone then, to six digits.
+std::string value_error(double v, double e) {
+  if (e > 1e-6 * std::abs(v)) return pm(v, e);
+  char b[32];
+  std::snprintf(b, sizeof b, "%.6g", v);
+  return b;
+}
 }  // namespace
 
 std::string plant_uncertainty_markdown(const json& un) {
