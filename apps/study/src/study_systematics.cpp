@@ -399,11 +399,14 @@ std::string plant_systematics_markdown(const json& ps) {
   std::ostringstream r;
   r << "\n### The plants under the same perturbations\n\nEach perturbed trace above (" << ps.value("photons_per_source", 0LL)
     << " photons per source) carried to the plants at the configured powers: the planar gap model from its absorption table";
+  bool moved = false;
+  for (const auto& run : ps["runs"]) moved = moved || run.value("field_solved", false);
   if (field)
-    r << " and, where the mesh is the study's, the field plant from its own " << ps.value("electrons_per_source", 0LL)
-      << " photoelectrons per source flown through the study's field with the study's seed (common random numbers). The field "
-         "plant's ρ± carry their Monte Carlo error; a shift's is at most the two errors in quadrature (the shared random numbers "
-         "make it smaller)";
+    r << " and the field plant from its own " << ps.value("electrons_per_source", 0LL)
+      << " photoelectrons per source flown through the study's field with the study's seed (common random numbers)"
+      << (moved ? "; a moved port's run has its regenerated sensor, its own capacitance (both plants) and its field solved again" : "")
+      << ". The field plant's ρ± carry their Monte Carlo error; a shift's is at most the two errors in quadrature (the shared "
+         "random numbers make it smaller)";
   else
     r << " (the field plant did not run: " << ps.value("field_not_run", std::string()) << ")";
   r << ". ρ± are the chosen modes' |dV_TM/dt| at the operating point (mV/s), the equilibria the chosen modes' (V); each perturbed "
