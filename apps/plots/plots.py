@@ -34,11 +34,14 @@ except ImportError as missing:  # exit status 3: no matplotlib here (the study s
 # plots.py --phase DIR FIG_DIR: the phase scan of `photocharge emission --phase-scan` only.
 # plots.py --slice DIR FIG_DIR: a slice of `photocharge field --slice` (DIR/slice.json) only.
 # plots.py --electrons DIR FIG_DIR: the rates of `photocharge electrons` (DIR/rates.csv) only.
+# plots.py --optimize DIR FIG_DIR: the convergence of `photocharge optimize` (DIR/history.csv,
+# DIR/optimize.json) only.
 MAP_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--map"
 PHASE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--phase"
 SLICE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--slice"
 ELECTRONS_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--electrons"
-if MAP_ONLY or PHASE_ONLY or SLICE_ONLY or ELECTRONS_ONLY:
+OPTIMIZE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--optimize"
+if MAP_ONLY or PHASE_ONLY or SLICE_ONLY or ELECTRONS_ONLY or OPTIMIZE_ONLY:
     D = sys.argv[2]
     FIG = sys.argv[3] if len(sys.argv) > 3 else sys.argv[2]
 else:
@@ -728,8 +731,42 @@ def electron_rates(d=None, name="rates.png"):
     save(fig, name)
 
 
+def convergence():
+    """The objective at every evaluation (its Monte Carlo error as a bar where it has one) with
+    the best feasible value so far, and each parameter's value, against the evaluation."""
+    meta = json.load(open(os.path.join(D, "optimize.json")))
+    c = read_csv(os.path.join(D, "history.csv"))
+    k = num(c["evaluation"])
+    params = [p["parameter"] for p in meta["parameters"]]
+    fig, axes = plt.subplots(1 + len(params), 1, figsize=(7.5, 2.6 + 1.7 * len(params)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    f, e = num(c["objective"]), num(c["objective_stderr"])
+    feasible = np.array([v == "yes" for v in c["feasible"]])
+    ax = axes[0]
+    ax.errorbar(k[feasible], f[feasible], yerr=np.where(np.isfinite(e[feasible]), e[feasible], 0), fmt="o", ms=4, color="tab:blue",
+                label="evaluation", capsize=2)
+    if (~feasible).any():
+        ax.plot(k[~feasible], f[~feasible], "x", ms=5, color="tab:red", label="infeasible")
+    ax.step(k, num(c["best_objective"]), where="post", color="k", lw=1.1, label="best feasible so far")
+    best = meta["optimum"]["evaluation"]
+    ax.plot([best], [meta["optimum"]["objective"]], "*", ms=12, color="tab:orange", label="optimum (evaluation %d)" % best)
+    ax.set_ylabel(meta["objective"], fontsize=8)
+    ax.set_title("%s %s with %s\n%d evaluations; %s" % (meta["goal"], meta["objective"], meta["algorithm"].upper(), meta["evaluations"], meta["stop"]),
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    for ax, p, pm in zip(axes[1:], params, meta["parameters"]):
+        ax.plot(k, num(c[p]), "o-", ms=3, lw=0.8, color="tab:green")
+        ax.axhline(meta["optimum"]["x"][params.index(p)], color="tab:orange", lw=0.8, ls="--")
+        ax.set_ylim(pm["min"] - 0.03 * (pm["max"] - pm["min"]), pm["max"] + 0.03 * (pm["max"] - pm["min"]))
+        ax.set_ylabel(p, fontsize=7)
+    axes[-1].set_xlabel("evaluation")
+    save(fig, "convergence.png")
+
+
 if MAP_ONLY:
     illumination_maps(D)
+elif OPTIMIZE_ONLY:
+    convergence()
 elif ELECTRONS_ONLY:
     electron_rates()
 elif SLICE_ONLY:

@@ -72,7 +72,7 @@ const char* result_words(nlopt::result r) {
     case nlopt::SUCCESS: return "success";
     case nlopt::STOPVAL_REACHED: return "the stop value was reached";
     case nlopt::FTOL_REACHED: return "the objective changed by less than ftol_abs";
-    case nlopt::XTOL_REACHED: return "the parameters changed by less than xtol_rel";
+    case nlopt::XTOL_REACHED: return "the parameters changed by less than their tolerance";
     case nlopt::MAXEVAL_REACHED: return "the evaluation budget was spent";
     case nlopt::MAXTIME_REACHED: return "the time budget was spent";
     default: return "stopped";
@@ -95,6 +95,11 @@ OptimizeResult optimize(const OptimizeProblem& p, const OptimizeOptions& o) {
   if (o.max_evaluations < 1) throw InputError("an optimisation needs an evaluation budget of at least 1");
   if (!(o.initial_step > 0 && o.initial_step <= 1)) throw InputError("an optimisation's initial step must be in (0, 1] of each range");
   if (!(o.xtol_rel >= 0) || !(o.ftol_abs >= 0)) throw InputError("an optimisation's tolerances must be non-negative");
+  if (!o.xtol_abs.empty()) {
+    if (o.xtol_abs.size() != n) throw InputError("an optimisation's absolute tolerances must be one per parameter");
+    for (double t : o.xtol_abs)
+      if (!(t >= 0) || !std::isfinite(t)) throw InputError("an optimisation's absolute tolerances must be finite and non-negative");
+  }
   if (n < 2 && !cobyla) throw InputError("BOBYQA needs at least two parameters: one parameter needs \"cobyla\"");
   nlopt::opt opt(cobyla ? nlopt::LN_COBYLA : nlopt::LN_BOBYQA, static_cast<unsigned>(n));
   OptimizeResult result;
@@ -108,6 +113,7 @@ OptimizeResult optimize(const OptimizeProblem& p, const OptimizeOptions& o) {
   for (std::size_t k = 0; k < p.constraints.size(); ++k) cd.push_back({&run, k});
   for (auto& c : cd) opt.add_inequality_constraint(constraint, &c, 0.0);
   opt.set_xtol_rel(o.xtol_rel);
+  if (!o.xtol_abs.empty()) opt.set_xtol_abs(o.xtol_abs);
   if (o.ftol_abs > 0) opt.set_ftol_abs(o.ftol_abs);
   opt.set_maxeval(o.max_evaluations);
   std::vector<double> step(n);

@@ -10,6 +10,7 @@ The library behind the ``photocharge`` command line, with the same numbers and f
   equilibria, the linearised plant (PLANT.json);
 - :func:`simulate` -- a closed-loop scenario (SCENARIO.toml or a dict): time series and metrics;
 - :func:`run_study` -- the end-to-end study (``photocharge run``).
+- :func:`optimize` -- the study's ``[optimize]`` search (``photocharge optimize``).
 
 Units are SI unless a name says otherwise (``bias_V``, ``power_nW``, ``vtm_mV``), as in the
 files. Bad input raises :class:`InputError` (a ``ValueError``) with the command line's one-line
@@ -45,6 +46,8 @@ __all__ = [
     "default_grs_config",
     "electrons",
     "run_study",
+    "optimize",
+    "OptimizeResult",
     "simulate",
     "sweep",
     "Table",
@@ -785,6 +788,33 @@ def run_study(study: _Optional[PathLike] = None, out: PathLike = "photocharge-re
         raise RuntimeError(f"photocharge run ended with status {rc}")
     folder = _Path(out)
     return StudyResult(folder, folder / "report.md", folder / "study.json", folder / "figures")
+
+
+@_dataclass
+class OptimizeResult:
+    """What ``photocharge optimize`` found and where it put it."""
+
+    folder: _Path
+    report: _Path
+    optimize_json: _Path
+    history: Table
+
+    def summary(self) -> dict:
+        """optimize.json's content: the start, the optimum (``x``, ``objective`` and its error),
+        the evaluations and why the search stopped."""
+        return _json.loads(self.optimize_json.read_text())
+
+
+def optimize(study: PathLike, out: PathLike = "photocharge-optimum", threads: int = 0) -> OptimizeResult:
+    """The study's ``[optimize]`` search (``photocharge optimize``) into the folder ``out``
+    (replaced only when the search completes); ``history`` is history.csv (one row per
+    evaluation: the parameters, the objective, feasibility, the best so far and the point's
+    sweep.csv columns)."""
+    rc = _core.run_optimize(_path(study), _path(out), _whole("threads", threads, 0, 2**31 - 1))
+    if rc != 0:
+        raise RuntimeError(f"photocharge optimize ended with status {rc}")
+    folder = _Path(out)
+    return OptimizeResult(folder, folder / "report.md", folder / "optimize.json", Table.read_csv(folder / "history.csv"))
 
 
 def sweep(study: PathLike, out: PathLike = "photocharge-results", threads: int = 0) -> Table:

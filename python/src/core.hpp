@@ -188,6 +188,8 @@ std::string emission_curves(PyEmission& e, const std::vector<std::string>& sourc
                             double step_V, double vmax_V);
 py::tuple simulate(const py::object& scenario, const py::object& out_dir, long long threads);
 int run_study(const py::object& study, const py::object& out_dir, long long threads);
+/// `photocharge optimize STUDY.toml --out DIR` (its exit status).
+int run_optimize(const py::object& study, const py::object& out_dir, long long threads);
 
 // ---------------------------------------------------------------------------------------------
 // Field (field.cpp)

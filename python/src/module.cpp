@@ -106,4 +106,5 @@ PYBIND11_MODULE(_core, m) {
         py::arg("vtm_V"), py::arg("seed"), py::arg("threads"), py::arg("trajectories"), py::arg("modes"));
   m.def("simulate", &simulate, py::arg("scenario"), py::arg("out"), py::arg("threads"));
   m.def("run_study", &run_study, py::arg("study"), py::arg("out"), py::arg("threads"));
+  m.def("run_optimize", &run_optimize, py::arg("study"), py::arg("out"), py::arg("threads"));
 }

@@ -550,6 +550,28 @@ def test_run_study_returns_its_paths_and_equals_the_cli(tmp_path):
     assert r.summary()["stages"]
 
 
+def test_optimize_returns_its_history_and_equals_the_cli(tmp_path):
+    study = tmp_path / "study.toml"
+    study.write_text("[trace]\nphotons = 20000\nseed = 4\n[field]\ntransport = \"planar\"\n"
+                     "[scenarios]\nlinear = []\nphotoemission = []\n"
+                     "[optimize]\nobjective = \"led_tm.tm_absorbed\"\nphotons = 20000\nmax_evaluations = 4\n"
+                     "[[optimize.parameter]]\nparameter = \"geometry.sources[led_tm].elevation_deg\"\n"
+                     "min = 10.0\nmax = 50.0\nstart = 18.0\n")
+    r = pc.optimize(study, tmp_path / "py", threads=2)
+    s = r.summary()
+    assert s["evaluations"] == len(r.history.columns["evaluation"]) <= 4
+    assert r.report.is_file()
+    cli("optimize", study, "--out", tmp_path / "cli", "--threads", 2, "--figures", "none")
+    c = json.loads((tmp_path / "cli" / "optimize.json").read_text())
+    assert c["optimum"] == s["optimum"] and c["start"] == s["start"]
+    best = max(r.history.columns["objective"])
+    assert s["optimum"]["objective"] == best
+    with pytest.raises(pc.InputError, match="has no \\[optimize\\] table"):
+        bad = tmp_path / "bad.toml"
+        bad.write_text("[trace]\nphotons = 1000\n")
+        pc.optimize(bad, tmp_path / "bad")
+
+
 # --- field ---------------------------------------------------------------------------------
 
 def test_field_matches_the_cli_and_evaluates_the_basis(sensor_dir, tmp_path):

@@ -28,10 +28,6 @@ void progress(int i, int n, const std::string& what, double s) {
 }
 
 
-namespace {
-
-/// The results folder a run may replace, resolved (symlinks followed). Refuses a non-folder, a
-/// non-empty folder that holds no photocharge study, and a folder that holds one of the inputs.
 fs::path prepare_results_folder(const fs::path& shown) {
   std::error_code ec;
   const fs::path abs = fs::weakly_canonical(fs::absolute(shown), ec);
@@ -41,7 +37,7 @@ fs::path prepare_results_folder(const fs::path& shown) {
   if (target == target.root_path()) throw InputError(shown.string(), 0, 0, "cannot use the root folder as a results folder");
   if (fs::exists(target, ec)) {
     if (!fs::is_directory(target, ec)) throw InputError(shown.string(), 0, 0, "exists and is not a folder");
-    if (!fs::is_empty(target, ec) && !fs::exists(target / "study.json", ec))
+    if (!fs::is_empty(target, ec) && !fs::exists(target / "study.json", ec) && !fs::exists(target / "optimize.json", ec))
       throw InputError(shown.string(), 0, 0,
                        "exists, is not empty and holds no photocharge study (no study.json); refusing to replace it: choose a new folder");
   }
@@ -52,8 +48,6 @@ fs::path prepare_results_folder(const fs::path& shown) {
   return target;
 }
 
-/// Replaces `final_out` by the finished staging folder; the old results go only once the new
-/// ones are in place.
 void move_into_place(const fs::path& staging, const fs::path& final_out) {
   const io::CommitSection hold;  // a stop waits until both renames are done
   std::error_code ec;
@@ -84,7 +78,7 @@ void move_into_place(const fs::path& staging, const fs::path& final_out) {
 /// The figures: plots.py run by Debian's python3 (matplotlib installs there; a PATH python3 may
 /// lack it), without a shell: the folder name goes to python as one argument, whatever
 /// characters it holds. Returns whether they were drawn and a note for the report.
-std::pair<bool, std::string> draw_figures(const fs::path& out, Figures which, std::unique_ptr<FigureSession>& session) {
+static std::pair<bool, std::string> draw_figures(const fs::path& out, Figures which, std::unique_ptr<FigureSession>& session) {
   if (which == Figures::none) return {false, "figures not drawn: --figures none"};
   std::vector<std::string> args{out.string()};
   if (which == Figures::summary) args.emplace_back("--summary");
@@ -95,8 +89,6 @@ std::pair<bool, std::string> draw_figures(const fs::path& out, Figures which, st
   }
   return {false, "figures failed: see plots.log"};
 }
-
-}  // namespace
 
 void validate_study_file(const std::string& study_path) { (void)read_study(study_path); }
 

@@ -40,7 +40,8 @@
 namespace photocharge::study {
 
 namespace {
-void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables);
+void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables, const std::string& noun = "sweep point",
+                           const char* key = "values");
 std::string replace_all(std::string s, const std::string& a, const std::string& b) {
   for (auto p = s.find(a); p != std::string::npos; p = s.find(a, p + b.size())) s.replace(p, a.size(), b);
   return s;
@@ -427,10 +428,36 @@ StudyConfig read_study(const std::string& path) {
     throw InputError(path, 0, 0, "[emission] operating_point_V " + g3(c.v0) + " V lies outside the field's V_TM grid [" + g3(c.field.vmin) + ", " +
                                      g3(c.field.vmax) + "] V (set [field] vtm_min_V / vtm_max_V, or transport = \"planar\")");
   const std::vector<io::TomlReader> sweep_tables = read_sweep_tables(root, c, path);
+  const std::vector<io::TomlReader> optimize_tables = read_optimize_table(root, c);
   root.finish();
   std::vector<const io::TomlReader*> tables;
   for (const auto& t : sweep_tables) tables.push_back(&t);
   validate_sweep_points(c, tables);
+  if (c.optimize) {
+    // Each parameter's bounds and start, one at a time, are checked as sweep points would be:
+    // the design they give must be valid (the values in between are checked as they are reached).
+    std::vector<Sweep> own;
+    for (const auto& p : c.optimize->parameters) {
+      Sweep sw;
+      sw.parameter = p.parameter;
+      for (double v : {p.lower, p.upper, p.start}) sw.values.push_back(std::make_unique<toml::value<double>>(v));
+      own.push_back(std::move(sw));
+    }
+    std::swap(own, c.sweeps);
+    const SweepCombine combine = c.sweep_combine;
+    c.sweep_combine = SweepCombine::separate;
+    std::vector<const io::TomlReader*> ptables;
+    for (const auto& t : optimize_tables) ptables.push_back(&t);
+    try {
+      validate_sweep_points(c, ptables, "optimisation bound or start", "start");
+    } catch (...) {
+      std::swap(own, c.sweeps);
+      c.sweep_combine = combine;
+      throw;
+    }
+    std::swap(own, c.sweeps);
+    c.sweep_combine = combine;
+  }
   return c;
 }
 
@@ -519,7 +546,7 @@ namespace {
 /// Every sweep point's configuration is checked before the study starts: a value that makes the
 /// generator, the sensor, the emission config or the scenario invalid is reported against the
 /// study file, at the block that sets it.
-void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables) {
+void validate_sweep_points(const StudyConfig& c, const std::vector<const io::TomlReader*>& tables, const std::string& noun, const char* key) {
   if (c.sweeps.empty()) return;
   const fs::path tmpdir = fs::temp_directory_path() / ("photocharge-sweep-check-" + std::to_string(::getpid()));
   io::register_temporary(tmpdir.string());
@@ -566,7 +593,7 @@ void validate_sweep_points(const StudyConfig& c, const std::vector<const io::Tom
             raytrace::validate_for_trace(ls.model, o);
             io::forget_input(tmp.string());
           } catch (const InputError& e) {
-            throw tables[i]->error("values", "the sweep point " + c.sweeps[i].parameter + " = " + value_text(*v) + " is invalid: " + e.what());
+            throw tables[i]->error(key, "the " + noun + " " + c.sweeps[i].parameter + " = " + value_text(*v) + " is invalid: " + e.what());
           }
         }
       }
@@ -619,7 +646,7 @@ void validate_sweep_points(const StudyConfig& c, const std::vector<const io::Tom
           io::forget_input(tmp.string());
         }
       } catch (const InputError& e) {
-        throw block_of(pt, stage).error("values", "the sweep point " + describe(pt) + " is invalid: " + e.what());
+        throw block_of(pt, stage).error(key, "the " + noun + " " + describe(pt) + " is invalid: " + e.what());
       }
     }
   } catch (...) {

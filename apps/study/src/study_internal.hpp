@@ -76,6 +76,40 @@ struct Uncertainty {
   std::vector<UncertainInput> inputs;
 };
 
+/// [optimize]: derivative-free optimisation (NLopt) of one quantity of a point's sweep.csv row
+/// over bounded numeric parameters, every evaluation a sweep point of the study.
+struct OptimizeParameter {
+  std::string parameter;  ///< as a sweep names it (geometry.*, sensor.*, emission.*, scenario.*)
+  double lower = 0, upper = 0, start = 0;
+  double tolerance = 0;   ///< stop when a step changes it by less than this (its own units)
+};
+/// Where a key stands in STUDY.toml (to report an unknown quantity there once it is known).
+struct TomlPlace {
+  std::string file;
+  int line = 0, column = 0;
+};
+struct OptimizeConstraint {
+  std::string quantity;
+  std::optional<double> min, max;
+  TomlPlace place;
+};
+struct Optimize {
+  std::string algorithm;                 ///< "bobyqa" | "cobyla"
+  std::string objective;                 ///< as written: a quantity, or min(a, b, ...) / max(a, b, ...)
+  std::string combine;                   ///< "" (one quantity), "min" or "max"
+  std::vector<std::string> terms;        ///< the quantities it combines
+  bool maximise = true;
+  int max_evaluations = 40;
+  double initial_step = 0.25;            ///< the first steps, a fraction of each range
+  double objective_tolerance = 0;        ///< stop when a step changes the objective by less (0: unused)
+  long long photons = 200000;
+  std::string scenario;                  ///< a photoemission scenario per evaluation ("" : none)
+  double duration_s = 0;
+  std::vector<OptimizeParameter> parameters;
+  std::vector<OptimizeConstraint> constraints;
+  TomlPlace objective_place;
+};
+
 /// How several [[sweep]] blocks combine into points.
 enum class SweepCombine { grid, zip, separate };
 
@@ -117,6 +151,7 @@ struct StudyConfig {
   double sweep_requirement_mV = 0.1;  ///< [sweeps] requirement_mV: a point meets it when a controller's steady max error is at most this
   std::optional<io::SystematicsSpec> systematics;  ///< [systematics]: perturbed traces of the study's sensor
   std::optional<Uncertainty> uncertainty;          ///< [uncertainty]: distributions on emission.* numbers
+  std::optional<Optimize> optimize;                ///< [optimize]: what `photocharge optimize` searches
   double capacitance_stderr = 3e-3;  ///< [capacitance] target_stderr: relative error of C_T (sweep points: at least 1e-2)
   int ensemble_seeds = 1;  ///< [ensemble] seeds: realisations of every noisy scenario (and sweep point)
   /// [field]: the study's own pass (not the sweep points) also computes the finite-element field,
@@ -135,6 +170,9 @@ struct StudyConfig {
 /// [uncertainty] ([[uncertainty.input]] parameter, distribution and its parameters; samples, seed,
 /// level): read and every sample's emission config checked (InputError at the table otherwise).
 void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c);
+/// [optimize] and its [[optimize.parameter]] / [[optimize.constraint]] tables; returns the
+/// parameter tables (their positions name a bad bound or start).
+std::vector<io::TomlReader> read_optimize_table(const io::TomlReader& root, StudyConfig& c);
 /// The samples' input values, [sample][input]: the shifted Sobol points through each quantile.
 std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u);
 /// With `indices`: the Saltelli design's points through each quantile, [evaluation][input].
@@ -316,6 +354,26 @@ std::string systematics_run_folder(const std::string& name, const std::string& v
 
 /// geometry -> trace -> capacitance -> emission -> linearize -> scenarios, into rq.dir.
 PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet);
+
+/// A CSV row as (column, value) pairs; a file's columns are the union in order of appearance.
+using Row = std::vector<std::pair<std::string, std::string>>;
+/// One sweep point through the pipeline into `dir` (`shown`: where it will be once in place):
+/// with a base run, its trace and capacitance reused where the point sets no geometry or sensor
+/// key, else its field and capacitance where the mesh is the base's (`base_dir`: the base's folder);
+/// without one, everything its own. A closed loop the design cannot run is a result.
+PipelineOut run_point(const StudyConfig& c, const SweepPoint& pt, const fs::path& dir, const fs::path& shown, const PipelineOut* base, const fs::path& base_dir);
+/// A sweep point's row of sweep.csv (its parameters, trace, plants, closed loops, verdicts).
+Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po);
+/// The rows as CSV: the union of their columns in first-seen order, an empty cell where a row lacks one.
+std::string rows_csv(const std::vector<Row>& rows);
+
+/// The results folder a run may replace, resolved (symlinks followed). Refuses a non-folder, a
+/// non-empty folder that holds no photocharge results (no study.json or optimize.json), and a
+/// folder that holds one of the inputs.
+fs::path prepare_results_folder(const fs::path& shown);
+/// Replaces `final_out` by the finished staging folder; the old results go only once the new
+/// ones are in place.
+void move_into_place(const fs::path& staging, const fs::path& final_out);
 
 /// What the sweep produced: sweep.csv's text, the traces it ran, notes for the report.
 struct SweepOutcome {

@@ -138,7 +138,7 @@ json systematics_of(PipelineOut& o, const StudyConfig& c, raytrace::TraceOptions
     to.record_absorptions_photons = k > 0 && k < to.photons_per_source ? k : 0;
   }
   auto keep = [&](const std::string& name, const std::string& variant, double value, bool mesh_changed, const SensorModel& m, raytrace::TraceResult&& r) {
-    o.perturbed.push_back({name, variant, value, mesh_changed, std::make_shared<raytrace::TraceResult>(std::move(r)), std::make_shared<const SensorModel>(m)});
+    o.perturbed.push_back({name, variant, value, mesh_changed, std::make_shared<raytrace::TraceResult>(std::move(r)), std::make_shared<const SensorModel>(m), std::string()});
   };
   AbsorptionTable nominal = table;
   if (retrace) {
@@ -290,7 +290,8 @@ void capacitance_stage(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   }
   const auto& r = o.capacitance_result;
   check_capacitance_result(r, o.sensor.path);
-  if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty()) warn("capacitance: " + w);
+  // A reused solution was judged (and warned about) where it was computed.
+  if (const std::string w = capacitance_target_warning(r, opt.target_rel_stderr); !w.empty() && !same_field) warn("capacitance: " + w);
   json prov = {{"version", photocharge::version},      {"sensor", o.sensor.path}, {"mesh_sha256", o.sensor.mesh_sha256},
                {"seed", opt.seed},                      {"target_rel_stderr", opt.target_rel_stderr},
                {"walks", r.walks},                      {"threads", r.threads},    {"wall_s", r.wall_s}};
@@ -781,7 +782,9 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
     geometry_stage(o, c, rq.grs_text, rq.sensor_edits, rq.dir, rq.display_dir, pr);
     trace_stage(o, c, rq.dir, rq.photons, rq.full, pr);
     o.traced = true;
-    capacitance_stage(o, c, rq.dir, rq.full, rq.field_from, pr);
+    // A pass without a base run (the study, an optimisation's start) is the one whose capacitance
+    // the others take: at the study's precision.
+    capacitance_stage(o, c, rq.dir, rq.full || !rq.field_from, rq.field_from, pr);
   }
   emission_stage(o, c, rq.emission_text, rq.dir, pr);
   if (rq.after_emission) rq.after_emission();
@@ -864,7 +867,8 @@ PipelineOut pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step,
   // A sweep point: the field transport too, on its base run's field and rates where they hold
   // (the same mesh; the same table, field and emission settings), and its closed loop on both plants.
   const PipelineOut* base = rq.reuse ? rq.reuse : rq.field_from;
-  if (c.field.transport && base && (base->field.ran || !same_mesh(base->sensor, o.sensor))) field_stage(o, c, rq, base, pr);
+  // Without a base run (an optimisation's start) the pass solves its own field.
+  if (c.field.transport && (!base || base->field.ran || !same_mesh(base->sensor, o.sensor))) field_stage(o, c, rq, base, pr);
   o.recorded_trace.reset();
   try {
     scenario_stage(o.metrics, o.stages, c, rq.dir, rq.scenarios, rq.duration_override, pr, false, rq.display_dir);

@@ -20,9 +20,6 @@ namespace photocharge::study {
 
 namespace {
 
-/// A CSV row as (column, value) pairs; the file's columns are the union in order of appearance.
-using Row = std::vector<std::pair<std::string, std::string>>;
-
 std::string num(double v) {
   if (!std::isfinite(v)) return "";
   char b[40];
@@ -107,8 +104,8 @@ std::string closed_loop_state(const std::string& error, const std::map<std::stri
   return error.empty() ? (metrics.empty() ? "none" : "ok") : "failed: " + error;
 }
 
-/// Where the two plants' verdicts on a point differ: a mode one has and the other lacks, and
-/// per controller a requirement met on one plant only. Empty when they agree.
+}  // namespace
+
 Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const PipelineOut& po) {
   Row r;
   r.push_back({"point", std::to_string(k)});
@@ -156,8 +153,6 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
   r.push_back({"verdicts", differ.empty() ? "agree" : "differ: " + differ});
   return r;
 }
-
-}  // namespace
 
 /// Met when the steady maximum error (an ensemble's mean) is within the requirement and the loop
 /// did not diverge.
@@ -238,7 +233,6 @@ void receive_points(const std::vector<std::string>& parts, const fs::path& out, 
     }
 }
 
-/// sweep.csv: the union of the rows' columns in first-seen order, an empty cell where a row lacks one.
 /// The criteria a design is ranked by: per controller its steady max and rms errors (an
 /// ensemble's means) and its settling time, the smaller the better.
 void mark_best_points(std::vector<Row>& rows) {
@@ -276,6 +270,8 @@ void mark_best_points(std::vector<Row>& rows) {
   for (std::size_t k = 0; k < rows.size(); ++k) rows[k].push_back({"best_for", best[k]});
 }
 
+}  // namespace
+
 std::string rows_csv(const std::vector<Row>& rows) {
   std::vector<std::string> cols;
   for (const auto& r : rows)
@@ -295,7 +291,28 @@ std::string rows_csv(const std::vector<Row>& rows) {
   }
   return s.str();
 }
-}  // namespace
+
+PipelineOut run_point(const StudyConfig& c, const SweepPoint& pt, const fs::path& dir, const fs::path& shown, const PipelineOut* base, const fs::path& base_dir) {
+  PipelineRequest rq;
+  rq.grs_text = c.grs_text;
+  rq.emission_text = c.emission_text;
+  std::vector<ScenarioSource> scen;
+  apply_sweep_point(c, pt, rq.grs_text, rq.sensor_edits, rq.emission_text, scen);
+  for (const auto& x : scen) rq.scenarios.push_back(&x);
+  rq.dir = dir;
+  rq.display_dir = shown;
+  rq.photons = pt.photons;
+  rq.duration_override = pt.duration_s;
+  rq.scenario_errors_are_results = true;
+  if (base) {
+    rq.reuse_dir = base_dir;
+    if (!pt.retrace()) rq.reuse = base;
+    else rq.field_from = base;  // a point that moves only sources or materials keeps the base's field
+  }
+  int no_step = 0, no_steps = 0;
+  throw_if_stopped();
+  return pipeline(c, rq, no_step, no_steps, true);
+}
 
 SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::path& out, const fs::path& out_shown) {
   SweepOutcome res;
@@ -316,27 +333,9 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
     if (j % ranks != me) continue;
     const std::size_t k = order[j];
     const SweepPoint& pt = points[k];
-    PipelineRequest rq;
-    rq.grs_text = c.grs_text;
-    rq.emission_text = c.emission_text;
-    std::vector<ScenarioSource> scen;
-    apply_sweep_point(c, pt, rq.grs_text, rq.sensor_edits, rq.emission_text, scen);
-    for (const auto& x : scen) rq.scenarios.push_back(&x);
     const std::string point = "point_" + std::to_string(k);
-    rq.dir = out / "sweep" / point;
-    rq.display_dir = out_shown / "sweep" / point;
-    rq.photons = pt.photons;
-    rq.duration_override = pt.duration_s;
-    rq.scenario_errors_are_results = true;
-    rq.reuse_dir = out;
-    if (!pt.retrace()) {
-      rq.reuse = &o;
-    } else {
-      rq.field_from = &o;  // a point that moves only sources or materials keeps the study's field
-    }
-    int dummy = 0, no_steps = 0;
-    throw_if_stopped();
-    const PipelineOut po = pipeline(c, rq, dummy, no_steps, true);
+    const fs::path dir = out / "sweep" / point;
+    const PipelineOut po = run_point(c, pt, dir, out_shown / "sweep" / point, &o, out);
     PointResult& r = results[k];
     r.row = point_row(c, k, pt, po);
     r.traced = po.traced;
@@ -347,7 +346,7 @@ SweepOutcome run_sweeps(const StudyConfig& c, const PipelineOut& o, const fs::pa
       json row = json::array();
       for (const auto& [col, v] : r.row) row.push_back({col, v});
       sent.push_back({{"k", k}, {"row", row}, {"traced", r.traced}, {"error", r.scenario_error}, {"modes_kind", r.modes_kind},
-                      {"modes_text", r.modes_text}, {"files", pack_folder(rq.dir)}});
+                      {"modes_text", r.modes_text}, {"files", pack_folder(dir)}});
     }
   }
   if (ranks > 1) {

@@ -21,6 +21,7 @@ struct OptimizeProblem {
 struct OptimizeOptions {
   std::string algorithm = "bobyqa";   ///< "bobyqa" | "cobyla"
   double xtol_rel = 1e-8;             ///< stop when a step changes every parameter by less than this, relative
+  std::vector<double> xtol_abs;       ///< or, per parameter, by less than this in its own units (empty: not used)
   double ftol_abs = 0;                ///< stop when a step changes the objective by less than this (0: not used)
   int max_evaluations = 1000;
   double initial_step = 0.1;          ///< the first steps, as a fraction of each parameter's range
@@ -42,7 +43,8 @@ struct OptimizeResult {
 
 /// Throws InputError for empty or unequal bounds, lower > upper, a start outside the bounds, an
 /// unknown algorithm, constraints given to BOBYQA, a non-positive evaluation budget or an
-/// initial step outside (0, 1]; std::runtime_error when the objective returns a non-finite value
+/// initial step outside (0, 1], xtol_abs of another length than the
+/// parameters or with a negative entry; std::runtime_error when the objective returns a non-finite value
 /// or NLopt fails.
 OptimizeResult optimize(const OptimizeProblem& problem, const OptimizeOptions& options);
 

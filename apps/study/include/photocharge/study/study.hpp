@@ -13,6 +13,12 @@ enum class Figures { all, summary, none };
 /// stderr; returns the exit status. The report shows the figures that were drawn.
 int run_study(const std::string& study_path, const std::string& out_dir, int threads_override, Figures figures = Figures::all);
 
+/// `photocharge optimize`: the study's [optimize] search (NLopt's BOBYQA or COBYLA), each
+/// evaluation a point of the study run into a scratch folder; writes optimize.json, history.csv,
+/// the start's and the optimum's point folders (start/, optimum/), figures/convergence.png and
+/// report.md / report.html into `out_dir`. Progress on stderr; returns the exit status.
+int run_optimize(const std::string& study_path, const std::string& out_dir, int threads_override, Figures figures = Figures::all);
+
 /// The built-in scenarios a STUDY.toml may name in [scenarios] (`run --list-scenarios`): name,
 /// duration, noise and controllers of each, as text.
 std::string builtin_scenarios_text();
