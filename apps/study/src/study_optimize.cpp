@@ -182,16 +182,19 @@ std::optional<double> row_value(const Row& row, const std::string& col, const To
   throw error_at(place, std::string(role) + " '" + col + "' is no column of an evaluation's sweep.csv row (numeric columns: " + cols + (n > 12 ? ", ..." : "") + ")");
 }
 
-/// The column holding a quantity's Monte Carlo error, where the row has one.
-std::string stderr_column(const Row& row, const std::string& col) {
+/// The column holding a quantity's Monte Carlo error (`kind` "stderr") or its discretisation
+/// error through the field's two resolutions ("discretisation"), where the row has one.
+std::string error_column(const Row& row, const std::string& col, const std::string& kind = "stderr") {
   std::vector<std::string> cand;
   auto replace_end = [&](const std::string& from, const std::string& to) {
     if (col.size() > from.size() && col.compare(col.size() - from.size(), from.size(), from) == 0) cand.push_back(col.substr(0, col.size() - from.size()) + to);
   };
-  replace_end(".tm_absorbed", ".tm_stderr");
-  replace_end(".housing_absorbed", ".housing_stderr");
-  replace_end("_mV_per_s", "_stderr_mV_per_s");
-  replace_end("_bias_V", "_bias_stderr_V");
+  if (kind == "stderr") {
+    replace_end(".tm_absorbed", ".tm_stderr");
+    replace_end(".housing_absorbed", ".housing_stderr");
+  }
+  replace_end("_mV_per_s", "_" + kind + "_mV_per_s");
+  replace_end("_bias_V", "_bias_" + kind + "_V");
   for (const auto& k : cand)
     for (const auto& [name, v] : row)
       if (name == k && !v.empty()) return k;
@@ -201,7 +204,7 @@ std::string stderr_column(const Row& row, const std::string& col) {
 struct Evaluated {
   std::vector<double> x;
   Row row;
-  double objective = 0, objective_stderr = std::nan("");
+  double objective = 0, objective_stderr = std::nan(""), objective_discretisation = std::nan("");
   std::vector<double> constraint;  ///< g <= 0 when met (scaled by the bound's magnitude)
   std::vector<std::optional<double>> constraint_value;
   bool feasible = true;
@@ -226,6 +229,7 @@ void write_history(const fs::path& out, const Optimize& op, const std::vector<Ev
     for (std::size_t i = 0; i < op.parameters.size(); ++i) r.push_back({op.parameters[i].parameter, number_text(e.x[i])});
     r.push_back({"objective", number_text(e.objective)});
     r.push_back({"objective_stderr", std::isnan(e.objective_stderr) ? "" : number_text(e.objective_stderr)});
+    r.push_back({"objective_discretisation", std::isnan(e.objective_discretisation) ? "" : number_text(e.objective_discretisation)});
     for (std::size_t j = 0; j < op.constraints.size(); ++j)
       r.push_back({"constraint_" + std::to_string(j) + "_value", e.constraint_value[j] ? number_text(*e.constraint_value[j]) : ""});
     r.push_back({"feasible", e.feasible ? "yes" : "no"});
@@ -239,7 +243,10 @@ void write_history(const fs::path& out, const Optimize& op, const std::vector<Ev
   io::write_atomic((out / "history.csv").string(), rows_csv(rows));
 }
 
-std::string value_pm(double v, double e) { return std::isnan(e) ? g3(v) : products::pm(v, e); }
+std::string value_pm(double v, double e, double mesh = std::nan("")) {
+  return (std::isnan(e) ? g3(v) : products::pm(v, e)) + (std::isnan(mesh) ? std::string() : " (mesh ± " + g3(mesh) + ")");
+}
+std::string value_pm(const Evaluated& e) { return value_pm(e.objective, e.objective_stderr, e.objective_discretisation); }
 
 }  // namespace
 
@@ -322,8 +329,10 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
     e.objective = terms.front();
     for (double v : terms) e.objective = op.combine == "min" ? std::min(e.objective, v) : op.combine == "max" ? std::max(e.objective, v) : v;
     if (op.terms.size() == 1) {
-      const std::string se = stderr_column(e.row, op.terms.front());
+      const std::string se = error_column(e.row, op.terms.front());
       if (!se.empty()) e.objective_stderr = *row_value(e.row, se, op.objective_place, "the objective's error");
+      const std::string de = error_column(e.row, op.terms.front(), "discretisation");
+      if (!de.empty()) e.objective_discretisation = *row_value(e.row, de, op.objective_place, "the objective's discretisation error");
     }
     for (const auto& k : op.constraints) {
       const std::optional<double> v = row_value(e.row, k.quantity, k.place, "the constraint's quantity");
@@ -444,6 +453,7 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
   auto point_json = [&](const Evaluated& e, std::size_t k, const char* folder) {
     json j = {{"evaluation", k}, {"x", e.x}, {"objective", e.objective}, {"feasible", e.feasible}, {"folder", folder}};
     j["objective_stderr"] = std::isnan(e.objective_stderr) ? json() : json(e.objective_stderr);
+    j["objective_discretisation"] = std::isnan(e.objective_discretisation) ? json() : json(e.objective_discretisation);
     return j;
   };
   oj["start"] = point_json(s0, 0, "start");
@@ -491,18 +501,24 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
   r << "| | start | optimum |\n|---|---|---|\n";
   for (std::size_t i = 0; i < op.parameters.size(); ++i)
     r << "| " << products::md_code(op.parameters[i].parameter) << " | " << g3(s0.x[i]) << " | " << g3(sb.x[i]) << " |\n";
-  r << "| objective " << products::md_code(op.objective) << " | " << value_pm(s0.objective, s0.objective_stderr) << " | " << value_pm(sb.objective, sb.objective_stderr) << " |\n";
+  r << "| objective " << products::md_code(op.objective) << " | " << value_pm(s0) << " | " << value_pm(sb) << " |\n";
   for (std::size_t j = 0; j < op.constraints.size(); ++j) {
     auto cell = [&](const Evaluated& e) { return e.constraint_value[j] ? g3(*e.constraint_value[j]) + (e.constraint[j] <= 0 ? " ✓" : " ✗") : std::string("- ✗"); };
     r << "| constraint " << products::md_code(op.constraints[j].quantity) << " | " << cell(s0) << " | " << cell(sb) << " |\n";
   }
   // The quantities a designer reads beside the objective: each source's TM share, both plants' rho.
+  auto mesh_of = [](const Row& row, const std::string& col) {
+    const std::string de = error_column(row, col, "discretisation");
+    for (const auto& [k, x] : row)
+      if (!de.empty() && k == de && !x.empty()) return " (mesh ± " + g3(std::strtod(x.c_str(), nullptr)) + ")";
+    return std::string();
+  };
   std::vector<std::pair<std::string, std::string>> shown;
   for (const auto& [col, v] : sb.row) {
     const bool tm = col.size() > 12 && col.compare(col.size() - 12, 12, ".tm_absorbed") == 0;
     if (tm || col == "rho_pos_mV_per_s" || col == "rho_neg_mV_per_s" || col == "field.rho_pos_mV_per_s" || col == "field.rho_neg_mV_per_s" ||
         col == "discharging_mode_source" || col == "field.discharging_mode_source" || col == "C_T_pF")
-      shown.push_back({col, stderr_column(sb.row, col)});
+      shown.push_back({col, error_column(sb.row, col)});
   }
   auto text_of = [](const Row& row, const std::string& col, const std::string& se) {
     std::string v, e;
@@ -516,11 +532,37 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
     if (*end != 0) return products::md_text(v);
     return e.empty() ? g3(d) : products::pm(d, std::strtod(e.c_str(), nullptr));
   };
-  for (const auto& [col, se] : shown) r << "| " << products::md_code(col) << " | " << text_of(s0.row, col, se) << " | " << text_of(sb.row, col, se) << " |\n";
+  for (const auto& [col, se] : shown)
+    r << "| " << products::md_code(col) << " | " << text_of(s0.row, col, se) << mesh_of(s0.row, col) << " | " << text_of(sb.row, col, se) << mesh_of(sb.row, col) << " |\n";
   r << "\n";
   if (!std::isnan(sb.objective_stderr) && !std::isnan(s0.objective_stderr) && best != 0) {
     const double gain = sb.objective - s0.objective, bound = std::hypot(sb.objective_stderr, s0.objective_stderr);
-    r << "The optimum moves the objective by " << products::pm(gain, bound) << " (the two Monte Carlo errors in quadrature: with common random numbers an upper bound on the error of the difference).\n\n";
+    r << "The optimum moves the objective by " << products::pm(gain, bound) << " (the two Monte Carlo errors in quadrature: with common random numbers an upper bound on the error of the difference)";
+    if (!std::isnan(sb.objective_discretisation) && !std::isnan(s0.objective_discretisation))
+      r << "; the field's discretisation errors of the two (mesh ± " << g3(s0.objective_discretisation) << " and ± " << g3(sb.objective_discretisation)
+        << ") are not in that figure";
+    r << ".\n\n";
+  }
+  // Designs the errors do not tell from the optimum: within two combined standard errors (Monte
+  // Carlo and, where the rows have it, discretisation) of its objective.
+  if (!std::isnan(sb.objective_stderr)) {
+    auto sq = [](double v) { return std::isnan(v) ? 0.0 : v * v; };
+    std::string tied;
+    int n = 0;
+    for (std::size_t k = 0; k < evals.size(); ++k) {
+      const Evaluated& e = evals[k];
+      if (k == best || !e.feasible) continue;
+      const double bound = 2 * std::sqrt(sq(e.objective_stderr) + sq(sb.objective_stderr) + sq(e.objective_discretisation) + sq(sb.objective_discretisation));
+      if (std::abs(e.objective - sb.objective) > bound) continue;
+      std::string d;
+      for (std::size_t i = 0; i < e.x.size(); ++i) d += (i ? ", " : "") + g3(e.x[i]);
+      if (n++ < 8) tied += (tied.empty() ? "" : "; ") + std::to_string(k) + " (" + d + ": " + g3(e.objective) + ")";
+    }
+    if (n)
+      r << "Within two combined standard errors of the optimum (" << (std::isnan(sb.objective_discretisation) ? "Monte Carlo" : "Monte Carlo and discretisation")
+        << "), and so not told apart from it by this run: evaluation" << (n == 1 ? " " : "s ") << tied << (n > 8 ? "; …" : "") << ".\n\n";
+    else
+      r << "No other evaluation lies within two combined standard errors of the optimum.\n\n";
   }
   if (drawn) r << "![The objective at every evaluation and the best feasible so far; each parameter's value](figures/convergence.png)\n\n";
   else r << products::md_text(figure_note) << ".\n\n";
@@ -532,7 +574,7 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
   for (std::size_t k = 0; k < evals.size(); ++k) {
     r << "| " << k << (k == best ? " (optimum)" : "") << " |";
     for (double v : evals[k].x) r << " " << number_text(v) << " |";
-    r << " " << value_pm(evals[k].objective, evals[k].objective_stderr) << " |" << (op.constraints.empty() ? "" : evals[k].feasible ? " yes |" : " no |") << " "
+    r << " " << value_pm(evals[k]) << " |" << (op.constraints.empty() ? "" : evals[k].feasible ? " yes |" : " no |") << " "
       << g3(evals[k].seconds) << " |\n";
   }
   r << "\n";
