@@ -36,12 +36,14 @@ except ImportError as missing:  # exit status 3: no matplotlib here (the study s
 # plots.py --electrons DIR FIG_DIR: the rates of `photocharge electrons` (DIR/rates.csv) only.
 # plots.py --optimize DIR FIG_DIR: the convergence of `photocharge optimize` (DIR/history.csv,
 # DIR/optimize.json) only.
+# plots.py --sensitivity DIR FIG_DIR: the Sobol indices of DIR/uncertainty.json only.
 MAP_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--map"
 PHASE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--phase"
 SLICE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--slice"
 ELECTRONS_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--electrons"
 OPTIMIZE_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--optimize"
-if MAP_ONLY or PHASE_ONLY or SLICE_ONLY or ELECTRONS_ONLY or OPTIMIZE_ONLY:
+SENSITIVITY_ONLY = len(sys.argv) > 1 and sys.argv[1] == "--sensitivity"
+if MAP_ONLY or PHASE_ONLY or SLICE_ONLY or ELECTRONS_ONLY or OPTIMIZE_ONLY or SENSITIVITY_ONLY:
     D = sys.argv[2]
     FIG = sys.argv[3] if len(sys.argv) > 3 else sys.argv[2]
 else:
@@ -763,10 +765,72 @@ def convergence():
     save(fig, "convergence.png")
 
 
+def sensitivity():
+    """First-order and total Sobol indices per output (one panel each, both plants side by side),
+    a bar per input with its 95 % bootstrap interval."""
+    path = os.path.join(D, "uncertainty.json")
+    if not os.path.exists(path):
+        return
+    un = json.load(open(path))
+    sj = un.get("sensitivity")
+    if not sj:
+        return
+    inputs = [i["parameter"] for i in un["inputs"]]
+    plants = [p for p in ("planar", "field") if p in sj]
+    outputs = []
+    for p in plants:
+        for name, ix in sj[p].items():
+            if "undefined" not in ix and name not in outputs:
+                outputs.append(name)
+    if not outputs:
+        return
+    cols = len(plants)
+    lo_all, hi_all = [0.0], [1.0]  # the axis holds every interval (bootstrap intervals reach past [0, 1])
+    for p in plants:
+        for name in outputs:
+            ix = sj[p].get(name)
+            if ix and "undefined" not in ix:
+                lo_all += ix["first_lo"] + ix["total_lo"]
+                hi_all += ix["first_hi"] + ix["total_hi"]
+    xlim = (max(-0.5, min(lo_all)) - 0.05, min(1.6, max(hi_all)) + 0.05)
+    fig, axes = plt.subplots(len(outputs), cols, figsize=(5.2 * cols, 0.55 + (0.32 * len(inputs) + 0.45) * len(outputs)),
+                             squeeze=False, sharex=True)
+    y = np.arange(len(inputs))
+    h = 0.38
+    for r, name in enumerate(outputs):
+        for col, p in enumerate(plants):
+            ax = axes[r][col]
+            ix = sj[p].get(name)
+            ax.set_yticks(y)
+            ax.set_yticklabels(inputs if col == 0 else [""] * len(inputs), fontsize=7)
+            ax.set_xlim(*xlim)
+            ax.invert_yaxis()
+            if ix is None or "undefined" in ix:
+                ax.text(0.5, 0.5, "undefined: " + (ix or {}).get("undefined", "not computed"), ha="center", va="center",
+                        fontsize=7, transform=ax.transAxes, wrap=True)
+                ax.set_title("%s: %s" % (p, name), fontsize=8)
+                continue
+            for off, key, colour, label in ((-h / 2, "first", "tab:blue", "first order S"), (h / 2, "total", "tab:orange", "total S_T")):
+                v = np.array(ix[key])
+                lo, hi = np.array(ix[key + "_lo"]), np.array(ix[key + "_hi"])
+                err = np.vstack([np.maximum(v - lo, 0), np.maximum(hi - v, 0)])
+                ax.barh(y + off, v, height=h, color=colour, xerr=err, capsize=2, label=label, error_kw={"lw": 0.8})
+            ax.axvline(0, color="k", lw=0.5)
+            ax.set_title("%s: %s" % (p, name), fontsize=8)
+            if r == 0 and col == 0:
+                fig.legend(loc="upper right", fontsize=7, ncol=2)
+    for ax in axes[-1]:
+        ax.set_xlabel("Sobol index (95 % bootstrap interval)")
+    fig.suptitle("Which inputs matter: %d-row Saltelli design, %d plant evaluations" % (sj["rows"], sj["evaluations"]), fontsize=9)
+    save(fig, "sensitivity.png")
+
+
 if MAP_ONLY:
     illumination_maps(D)
 elif OPTIMIZE_ONLY:
     convergence()
+elif SENSITIVITY_ONLY:
+    sensitivity()
 elif ELECTRONS_ONLY:
     electron_rates()
 elif SLICE_ONLY:
@@ -785,7 +849,7 @@ else:
     def late():  # after "go": the scenarios' folders exist by then
         loops = [] if summary else [(closed_loop, ([n],)) for n in scenario_names()]
         loops += [] if summary else [(closed_loop, ([n], True)) for n in scenario_names("sim-field")]
-        return [(sweep, ())] + loops + [(fig7, ())]
+        return [(sweep, ()), (sensitivity, ())] + loops + [(fig7, ())]
 
     def run(tasks, jobs):
         if jobs > 1:

@@ -11,6 +11,7 @@ The library behind the ``photocharge`` command line, with the same numbers and f
 - :func:`simulate` -- a closed-loop scenario (SCENARIO.toml or a dict): time series and metrics;
 - :func:`run_study` -- the end-to-end study (``photocharge run``).
 - :func:`optimize` -- the study's ``[optimize]`` search (``photocharge optimize``).
+- :func:`sensitivity` -- Sobol indices over the study's ``[uncertainty]`` inputs (``photocharge sensitivity``).
 
 Units are SI unless a name says otherwise (``bias_V``, ``power_nW``, ``vtm_mV``), as in the
 files. Bad input raises :class:`InputError` (a ``ValueError``) with the command line's one-line
@@ -48,6 +49,8 @@ __all__ = [
     "run_study",
     "optimize",
     "OptimizeResult",
+    "sensitivity",
+    "SensitivityResult",
     "simulate",
     "sweep",
     "Table",
@@ -815,6 +818,32 @@ def optimize(study: PathLike, out: PathLike = "photocharge-optimum", threads: in
         raise RuntimeError(f"photocharge optimize ended with status {rc}")
     folder = _Path(out)
     return OptimizeResult(folder, folder / "report.md", folder / "optimize.json", Table.read_csv(folder / "history.csv"))
+
+
+@_dataclass
+class SensitivityResult:
+    """What ``photocharge sensitivity`` computed and where it put it."""
+
+    folder: _Path
+    report: _Path
+    uncertainty_json: _Path
+    indices: Table
+
+    def summary(self) -> dict:
+        """uncertainty.json's content (the intervals, and ``sensitivity``: the indices per plant and output)."""
+        return _json.loads(self.uncertainty_json.read_text())
+
+
+def sensitivity(study: PathLike, out: PathLike = "photocharge-sensitivity", threads: int = 0) -> SensitivityResult:
+    """First-order and total Sobol indices of the plants' numbers (and of the ``[uncertainty]``
+    scenario's steady errors) over the study's ``[uncertainty]`` inputs (``photocharge
+    sensitivity``), into the folder ``out``; ``indices`` is sensitivity.csv (one row per plant,
+    output and input, with the 95 % bootstrap intervals)."""
+    rc = _core.run_sensitivity(_path(study), _path(out), _whole("threads", threads, 0, 2**31 - 1))
+    if rc != 0:
+        raise RuntimeError(f"photocharge sensitivity ended with status {rc}")
+    folder = _Path(out)
+    return SensitivityResult(folder, folder / "report.md", folder / "uncertainty.json", Table.read_csv(folder / "sensitivity.csv"))
 
 
 def sweep(study: PathLike, out: PathLike = "photocharge-results", threads: int = 0) -> Table:

@@ -190,6 +190,8 @@ py::tuple simulate(const py::object& scenario, const py::object& out_dir, long l
 int run_study(const py::object& study, const py::object& out_dir, long long threads);
 /// `photocharge optimize STUDY.toml --out DIR` (its exit status).
 int run_optimize(const py::object& study, const py::object& out_dir, long long threads);
+/// `photocharge sensitivity STUDY.toml --out DIR` (its exit status).
+int run_sensitivity(const py::object& study, const py::object& out_dir, long long threads);
 
 // ---------------------------------------------------------------------------------------------
 // Field (field.cpp)

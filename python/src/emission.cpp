@@ -222,4 +222,13 @@ int run_optimize(const py::object& study, const py::object& out_dir, long long t
   return interruptible([&](const std::atomic<bool>*) { return study::run_optimize(*path, *out, static_cast<int>(threads)); });
 }
 
+int run_sensitivity(const py::object& study, const py::object& out_dir, long long threads) {
+  auto path = as_path(study);
+  if (!path) throw py::type_error("study: expected a STUDY.toml path (with an [uncertainty] table)");
+  auto out = as_path(out_dir);
+  if (!out) throw py::type_error("out: expected a folder path");
+  if (threads < 0 || threads > 1 << 20) throw InputError("threads must be >= 0 (0 = all cores)");
+  return interruptible([&](const std::atomic<bool>*) { return study::run_sensitivity(*path, *out, static_cast<int>(threads)); });
+}
+
 }  // namespace photocharge::bindings

@@ -107,4 +107,5 @@ PYBIND11_MODULE(_core, m) {
   m.def("simulate", &simulate, py::arg("scenario"), py::arg("out"), py::arg("threads"));
   m.def("run_study", &run_study, py::arg("study"), py::arg("out"), py::arg("threads"));
   m.def("run_optimize", &run_optimize, py::arg("study"), py::arg("out"), py::arg("threads"));
+  m.def("run_sensitivity", &run_sensitivity, py::arg("study"), py::arg("out"), py::arg("threads"));
 }

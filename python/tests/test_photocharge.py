@@ -572,6 +572,24 @@ def test_optimize_returns_its_history_and_equals_the_cli(tmp_path):
         pc.optimize(bad, tmp_path / "bad")
 
 
+def test_sensitivity_returns_the_indices_table_and_equals_the_cli(tmp_path):
+    study = tmp_path / "study.toml"
+    study.write_text("[trace]\nphotons = 20000\nseed = 4\n[field]\ntransport = \"planar\"\n"
+                     "[scenarios]\nlinear = []\nphotoemission = []\n"
+                     "[uncertainty]\nsamples = 16\n"
+                     "[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\n"
+                     "distribution = \"normal\"\nmean = 105.0\nsd = 5.0\n"
+                     "[[uncertainty.input]]\nparameter = \"emission.sources.led_tm.power_nW\"\n"
+                     "distribution = \"normal\"\nmean = 80.0\nsd = 5.0\n")
+    r = pc.sensitivity(study, tmp_path / "py", threads=2)
+    t = r.indices.columns
+    rows = [i for i, (o, inp) in enumerate(zip(t["output"], t["input"])) if o == "rho_neg_mV_per_s" and inp.endswith("led_tm.power_nW")]
+    assert len(rows) == 1 and float(t["total"][rows[0]]) == 0.0  # rho- does not depend on led_tm's power
+    cli("sensitivity", study, "--out", tmp_path / "cli", "--threads", 2, "--figures", "none")
+    assert (tmp_path / "cli" / "sensitivity.csv").read_text() == (tmp_path / "py" / "sensitivity.csv").read_text()
+    assert r.summary()["sensitivity"]["rows"] == 16
+
+
 # --- field ---------------------------------------------------------------------------------
 
 def test_field_matches_the_cli_and_evaluates_the_basis(sensor_dir, tmp_path):

@@ -59,6 +59,7 @@ int run_main(int argc, char** argv) {
   cli::add_simulate(app, run);
   cli::add_run(app, run);
   cli::add_optimize(app, run);
+  cli::add_sensitivity(app, run);
   cli::add_bench(app, run);
   // An unknown first word is named as such (CLI11 would only say that a subcommand is required).
   if (argc > 1 && argv[1][0] != '-') {

@@ -37,7 +37,8 @@ fs::path prepare_results_folder(const fs::path& shown) {
   if (target == target.root_path()) throw InputError(shown.string(), 0, 0, "cannot use the root folder as a results folder");
   if (fs::exists(target, ec)) {
     if (!fs::is_directory(target, ec)) throw InputError(shown.string(), 0, 0, "exists and is not a folder");
-    if (!fs::is_empty(target, ec) && !fs::exists(target / "study.json", ec) && !fs::exists(target / "optimize.json", ec))
+    if (!fs::is_empty(target, ec) && !fs::exists(target / "study.json", ec) && !fs::exists(target / "optimize.json", ec) &&
+        !fs::exists(target / "sensitivity.json", ec))
       throw InputError(shown.string(), 0, 0,
                        "exists, is not empty and holds no photocharge study (no study.json); refusing to replace it: choose a new folder");
   }

@@ -60,6 +60,12 @@ struct Sweep {
   std::string rest() const { return parameter.substr(parameter.find('.') + 1); }
 };
 
+/// Where a key stands in STUDY.toml (to report an unknown quantity there once it is known).
+struct TomlPlace {
+  std::string file;
+  int line = 0, column = 0;
+};
+
 /// [uncertainty]: each input an emission.* number with its distribution, sampled by a shifted
 /// Sobol sequence; the plants' verdict numbers get medians and central intervals.
 struct UncertainInput {
@@ -74,6 +80,7 @@ struct Uncertainty {
   std::string scenario;  ///< a photoemission scenario run per sample on each plant ("" : none)
   double requirement_mV = 0.1;  ///< the steady max error a controller must not exceed
   std::vector<UncertainInput> inputs;
+  TomlPlace table_place, samples_place;  ///< where [uncertainty] and its samples stand (a bad point is reported there)
 };
 
 /// [optimize]: derivative-free optimisation (NLopt) of one quantity of a point's sweep.csv row
@@ -82,11 +89,6 @@ struct OptimizeParameter {
   std::string parameter;  ///< as a sweep names it (geometry.*, sensor.*, emission.*, scenario.*)
   double lower = 0, upper = 0, start = 0;
   double tolerance = 0;   ///< stop when a step changes it by less than this (its own units)
-};
-/// Where a key stands in STUDY.toml (to report an unknown quantity there once it is known).
-struct TomlPlace {
-  std::string file;
-  int line = 0, column = 0;
 };
 struct OptimizeConstraint {
   std::string quantity;
@@ -173,6 +175,9 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c);
 /// [optimize] and its [[optimize.parameter]] / [[optimize.constraint]] tables; returns the
 /// parameter tables (their positions name a bad bound or start).
 std::vector<io::TomlReader> read_optimize_table(const io::TomlReader& root, StudyConfig& c);
+/// Every sample's (and with `indices` every Saltelli point's) emission config checked; InputError
+/// at the table naming the first invalid one.
+void check_uncertainty_points(const Uncertainty& u, const StudyConfig& c);
 /// The samples' input values, [sample][input]: the shifted Sobol points through each quantile.
 std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u);
 /// With `indices`: the Saltelli design's points through each quantile, [evaluation][input].
@@ -347,7 +352,8 @@ std::string plant_systematics_markdown(const json& ps);
 /// values, the planar plant and (where the traced rates hold: powers, C_T) the field plant; their
 /// rho+-, equilibria and chosen modes summarised (uncertainty.json, uncertainty-samples.csv).
 json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir, const std::function<void(const std::string&, double)>& line);
-std::string plant_uncertainty_markdown(const json& un);
+/// Its section of a report; `figure`: figures/sensitivity.png was drawn (shown beside the indices).
+std::string plant_uncertainty_markdown(const json& un, bool figure = false);
 /// A run's folder name under systematics/: perturbation and variant with the signs spelled
 /// ("source_aim_deg_plus_u").
 std::string systematics_run_folder(const std::string& name, const std::string& variant);
@@ -368,7 +374,8 @@ Row point_row(const StudyConfig& c, std::size_t k, const SweepPoint& pt, const P
 std::string rows_csv(const std::vector<Row>& rows);
 
 /// The results folder a run may replace, resolved (symlinks followed). Refuses a non-folder, a
-/// non-empty folder that holds no photocharge results (no study.json or optimize.json), and a
+/// non-empty folder that holds no photocharge results (no study.json, optimize.json or
+/// sensitivity.json), and a
 /// folder that holds one of the inputs.
 fs::path prepare_results_folder(const fs::path& shown);
 /// Replaces `final_out` by the finished staging folder; the old results go only once the new

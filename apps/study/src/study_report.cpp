@@ -815,7 +815,8 @@ std::string report_markdown(const ReportInputs& in) {
   report_actuator(r, in);
   report_closed_loop(r, in);
   report_field(r, in);
-  if (!in.main.uncertainty.is_null()) r << plant_uncertainty_markdown(in.main.uncertainty);
+  if (!in.main.uncertainty.is_null())
+    r << plant_uncertainty_markdown(in.main.uncertainty, in.has("sensitivity.png"));
   report_sweep(r, in);
   r << "## Warnings\n\n";
   if (in.warnings.empty()) r << "The run printed no warning.\n\n";

@@ -155,6 +155,45 @@ json summarize(const std::vector<Outcome>& s, const Outcome& nominal, const Unce
   return j;
 }
 
+/// One closed loop of [uncertainty] scenario at inputs `x` on one plant (`field_plant`: the
+/// traced rates), from the files it writes into `sd` (`name`-emission.toml, `name`-plant.json):
+/// per controller its steady max error (NaN where the loop diverged); empty where the plant lacks
+/// a mode (no loop). `controllers` gets their names.
+std::vector<double> steady_errors_at(const PipelineOut& o, const StudyConfig& c, const Uncertainty& u, const ScenarioSource& src, const std::vector<double>& x,
+                                     const std::string& em_text, const fs::path& sd, const std::string& name, bool field_plant,
+                                     std::vector<std::string>& controllers, const std::string& rates = "../electrons/rates.csv") {
+  toml::table t = toml::parse(sample_text(em_text, u, x));
+  if (field_plant) {
+    io::set_toml_value(t, "photoemission.transport", toml::value<std::string>("field"));
+    io::set_toml_value(t, "photoemission.rates", toml::value<std::string>(rates));
+  }
+  const std::string em_name = name + "-emission.toml", plant_name = name + "-plant.json";
+  io::write_atomic((sd / em_name).string(), io::toml_text(t));
+  emission::EmissionConfig ec = io::read_emission_config((sd / em_name).string(), o.table);
+  (void)io::apply_capacitance(ec, o.capacitance, em_name);
+  const io::Plant plant = emission::summarize_actuator(emission::PhotoemissionModel(o.table, ec), ec, c.v0);
+  const json pj = io::plant_json(plant, {{"version", photocharge::version}, {"absorption", "../absorption.json"}, {"emission", em_name}});
+  io::require_finite(pj, em_name);
+  io::write_atomic((sd / plant_name).string(), pj.dump(1) + "\n");
+  if (!missing_modes(plant).empty()) return {};  // no loop: the plant lacks a mode
+  const toml::table doc = toml::parse(scenario_text(src, c, "../absorption.json", em_name, plant_name, 0));
+  const io::Scenario sc = io::read_scenario(doc, (sd / (name + ".toml")).string(), sd.string(), true, nullptr);
+  const ScenarioRun run = run_scenario(sc, 1, &stop_flag());
+  std::vector<double> v;
+  controllers.clear();
+  for (const auto& cm : run.metrics["controllers"]) {
+    controllers.push_back(cm["name"].get<std::string>());
+    v.push_back(diverged(cm) || !cm["steady_error_max_mV"].is_number() ? std::numeric_limits<double>::quiet_NaN() : cm["steady_error_max_mV"].get<double>());
+  }
+  return v;
+}
+
+const ScenarioSource& scenario_source(const StudyConfig& c, const Uncertainty& u) {
+  for (const auto& p : c.photo)
+    if (p.name == u.scenario) return p;
+  throw std::logic_error("[uncertainty] scenario names no photoemission scenario");  // checked on reading
+}
+
 /// [uncertainty] scenario: the scenario run once per sample on each plant (the planar one, and the
 /// field one where its rates hold), from files written into uncertainty-scenarios/ (the sample's
 /// emission config and plant); per controller the steady max error's median and central interval
@@ -162,9 +201,7 @@ json summarize(const std::vector<Outcome>& s, const Outcome& nominal, const Unce
 /// plant lacks a mode, or whose loop diverged, does not).
 json scenario_per_sample(const PipelineOut& o, const StudyConfig& c, const Uncertainty& u, const std::vector<std::vector<double>>& xs,
                          const std::string& em_text, const fs::path& dir, bool with_field, int workers) {
-  const ScenarioSource* src = nullptr;
-  for (const auto& p : c.photo)
-    if (p.name == u.scenario) src = &p;
+  const ScenarioSource& src = scenario_source(c, u);
   const fs::path sd = dir / "uncertainty-scenarios";
   io::make_directory(sd.string());
   const std::size_t plants = with_field ? 2 : 1;
@@ -177,29 +214,9 @@ json scenario_per_sample(const PipelineOut& o, const StudyConfig& c, const Uncer
     const std::size_t k = task / plants, pl = task % plants;
     char name[32];
     std::snprintf(name, sizeof name, "s%05zu%s", k, pl ? "-field" : "");
-    toml::table t = toml::parse(sample_text(em_text, u, xs[k]));
-    if (pl) {
-      io::set_toml_value(t, "photoemission.transport", toml::value<std::string>("field"));
-      io::set_toml_value(t, "photoemission.rates", toml::value<std::string>("../electrons/rates.csv"));
-    }
-    const std::string em_name = std::string(name) + "-emission.toml", plant_name = std::string(name) + "-plant.json";
-    io::write_atomic((sd / em_name).string(), io::toml_text(t));
-    emission::EmissionConfig ec = io::read_emission_config((sd / em_name).string(), o.table);
-    (void)io::apply_capacitance(ec, o.capacitance, em_name);
-    const io::Plant plant = emission::summarize_actuator(emission::PhotoemissionModel(o.table, ec), ec, c.v0);
-    const json pj = io::plant_json(plant, {{"version", photocharge::version}, {"absorption", "../absorption.json"}, {"emission", em_name}});
-    io::require_finite(pj, em_name);
-    io::write_atomic((sd / plant_name).string(), pj.dump(1) + "\n");
-    if (!missing_modes(plant).empty()) return;  // no loop: the plant lacks a mode
-    const toml::table doc = toml::parse(scenario_text(*src, c, "../absorption.json", em_name, plant_name, 0));
-    const io::Scenario sc = io::read_scenario(doc, (sd / (std::string(name) + ".toml")).string(), sd.string(), true, nullptr);
-    const ScenarioRun run = run_scenario(sc, 1, &stop_flag());
-    std::vector<double> v;
     std::vector<std::string> names;
-    for (const auto& cm : run.metrics["controllers"]) {
-      names.push_back(cm["name"].get<std::string>());
-      v.push_back(diverged(cm) || !cm["steady_error_max_mV"].is_number() ? std::numeric_limits<double>::quiet_NaN() : cm["steady_error_max_mV"].get<double>());
-    }
+    std::vector<double> v = steady_errors_at(o, c, u, src, xs[k], em_text, sd, name, pl != 0, names);
+    if (v.empty()) return;
     const std::lock_guard<std::mutex> lock(mu);
     if (controllers.empty()) controllers = names;
     steady[pl][k] = std::move(v);
@@ -277,14 +294,25 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   }
   if (u.inputs.empty()) throw ut->error_here("[uncertainty] without any [[uncertainty.input]] block");
   ut->finish();
+  {
+    const InputError at_table = ut->error_here(""), at_samples = ut->error("samples", "");
+    u.table_place = {at_table.file(), at_table.line(), at_table.column()};
+    u.samples_place = {at_samples.file(), at_samples.line(), at_samples.column()};
+  }
+  check_uncertainty_points(u, c);
+  c.uncertainty = std::move(u);
+}
+
+void check_uncertainty_points(const Uncertainty& u, const StudyConfig& c) {
+  auto error_at = [](const TomlPlace& p, const std::string& what) { return InputError(p.file, p.line, p.column, what); };
   // Every sample's emission config is checked before the study starts (a normal power that
   // reaches below zero is an error here, not in the middle of the run).
   auto xs = uncertainty_samples(u);
   if (u.indices) {
     const long long evaluations = u.samples * (static_cast<long long>(u.inputs.size()) + 2);
     if (evaluations > 100000)
-      throw ut->error("samples", "with indices = true, samples x (inputs + 2) is at most 100000 (the design's plant evaluations): " +
-                                     std::to_string(evaluations) + " asked");
+      throw error_at(u.samples_place, "uncertainty.samples: with Sobol indices, samples x (inputs + 2) is at most 100000 (the design's plant evaluations): " +
+                                          std::to_string(evaluations) + " asked");
     for (auto& x : sensitivity_points(u)) xs.push_back(std::move(x));
   }
   const fs::path tmpdir = fs::temp_directory_path() / ("photocharge-uncertainty-check-" + std::to_string(::getpid()));
@@ -298,7 +326,7 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
       try {
         text = sample_text(c.emission_text, u, xs[k]);
       } catch (const std::exception& e) {
-        throw ut->error_here("sample " + std::to_string(k) + ": cannot set its values: " + e.what());
+        throw error_at(u.table_place, "sample " + std::to_string(k) + ": cannot set its values: " + e.what());
       }
       io::write_atomic(tmp.string(), text);
       try {
@@ -306,8 +334,9 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
       } catch (const InputError& e) {
         std::string vals;
         for (std::size_t i = 0; i < u.inputs.size(); ++i) vals += (i ? ", " : "") + u.inputs[i].parameter + " = " + g3(xs[k][i]);
-        throw ut->error_here("sample " + std::to_string(k) + " (" + vals + ") makes the emission config invalid: " + e.what() +
-                             " (narrow the distribution, or truncate it)");
+        throw error_at(u.table_place, std::string(k < static_cast<std::size_t>(u.samples) ? "sample " : "point of the Sobol design ") +
+                                          std::to_string(k < static_cast<std::size_t>(u.samples) ? k : k - static_cast<std::size_t>(u.samples)) + " (" + vals +
+                                          ") makes the emission config invalid: " + e.what() + " (narrow the distribution, or truncate it)");
       }
       io::forget_input(tmp.string());
     }
@@ -318,7 +347,6 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   }
   fs::remove_all(tmpdir, ec);
   io::unregister_temporary(tmpdir.string());
-  c.uncertainty = std::move(u);
 }
 
 std::vector<std::vector<double>> uncertainty_samples(const Uncertainty& u) {
@@ -476,6 +504,90 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
     };
     sj["planar"] = indices_of(sp, outcome_of(o.plant));
     if (with_field) sj["field"] = indices_of(sf, outcome_of(o.field.plant));
+    // With a scenario: its closed loop at every point of the design on each plant, each
+    // controller's steady max error an output too (from a scratch folder; the values in
+    // uncertainty-design.csv).
+    const std::size_t plants = with_field ? 2 : 1;
+    std::vector<std::vector<std::vector<double>>> steady(plants, std::vector<std::vector<double>>(ps.size()));
+    std::vector<std::string> controllers;
+    if (!u.scenario.empty()) {
+      const ScenarioSource& src = scenario_source(c, u);
+      const fs::path scratch = dir / ".uncertainty-design";
+      io::register_temporary(scratch.string());
+      io::make_directory(scratch.string());
+      std::mutex mu;
+      parallel_indices(ps.size() * plants, workers, [&](std::size_t task) {
+        throw_if_stopped();
+        const std::size_t k = task / plants, pl = task % plants;
+        char name[32];
+        std::snprintf(name, sizeof name, "d%06zu%s", k, pl ? "-field" : "");
+        std::vector<std::string> names;
+        std::vector<double> v = steady_errors_at(o, c, u, src, ps[k], em_text, scratch, name, pl != 0, names);
+        std::error_code ec;
+        for (const char* suffix : {"-emission.toml", "-plant.json", ".toml"}) fs::remove(scratch / (std::string(name) + suffix), ec);
+        const std::lock_guard<std::mutex> lock(mu);
+        if (controllers.empty() && !names.empty()) controllers = names;
+        steady[pl][k] = std::move(v);
+      });
+      std::error_code ec;
+      fs::remove_all(scratch, ec);
+      io::unregister_temporary(scratch.string());
+      for (std::size_t pl = 0; pl < plants; ++pl)
+        for (std::size_t ci = 0; ci < controllers.size(); ++ci) {
+          const std::string key = controllers[ci] + ".steady_error_max_mV";
+          std::vector<double> v(ps.size());
+          std::string why;
+          for (std::size_t k = 0; k < ps.size() && why.empty(); ++k) {
+            if (steady[pl][k].size() != controllers.size()) why = "a point of the design has no closed loop (its plant lacks a mode)";
+            else if (!std::isfinite(steady[pl][k][ci])) why = "the loop diverged at a point of the design";
+            else v[k] = steady[pl][k][ci];
+          }
+          json& pj = sj[pl ? "field" : "planar"];
+          if (!why.empty()) {
+            pj[key] = {{"undefined", why}};
+            continue;
+          }
+          try {
+            const exploration::SobolIndices si = exploration::sobol_indices(design, v, 1000, 0.95, u.seed);
+            pj[key] = {{"first", si.first}, {"first_lo", si.first_lo}, {"first_hi", si.first_hi}, {"total", si.total},
+                       {"total_lo", si.total_lo}, {"total_hi", si.total_hi}, {"variance", si.variance}, {"mean", si.mean}};
+          } catch (const InputError&) {
+            pj[key] = {{"undefined", "the output does not vary over the design"}};
+          }
+        }
+      sj["scenario"] = u.scenario;
+    }
+    // Every point of the design: its inputs and outputs.
+    std::ostringstream dc;
+    dc.precision(12);
+    dc << "point";
+    for (const auto& in : u.inputs) dc << "," << in.parameter;
+    for (std::size_t pl = 0; pl < plants; ++pl) {
+      const char* plant = pl ? "field" : "planar";
+      for (const char* q : kOutputs) dc << "," << plant << "_" << q;
+      dc << "," << plant << "_discharging";
+      for (const auto& ctrl : controllers) dc << "," << plant << "_" << ctrl << ".steady_error_max_mV";
+    }
+    dc << "\n";
+    for (std::size_t k = 0; k < ps.size(); ++k) {
+      dc << k;
+      for (double x : ps[k]) dc << "," << x;
+      for (std::size_t pl = 0; pl < plants; ++pl) {
+        const Outcome& oc = pl ? sf[k] : sp[k];
+        for (int q = 0; q < 4; ++q) {
+          dc << ",";
+          if (std::isfinite(output(oc, q))) dc << output(oc, q);
+        }
+        dc << "," << oc.discharging;
+        for (std::size_t ci = 0; ci < controllers.size(); ++ci) {
+          dc << ",";
+          if (steady[pl][k].size() == controllers.size() && std::isfinite(steady[pl][k][ci])) dc << steady[pl][k][ci];
+        }
+      }
+      dc << "\n";
+    }
+    io::write_atomic((dir / "uncertainty-design.csv").string(), dc.str());
+    sj["points"] = "uncertainty-design.csv";
     j["sensitivity"] = sj;
   }
   io::require_finite(j, c.path.empty() ? "the study" : c.path);
@@ -499,7 +611,7 @@ std::string value_error(double v, double e) {
 }
 }  // namespace
 
-std::string plant_uncertainty_markdown(const json& un) {
+std::string plant_uncertainty_markdown(const json& un, bool figure) {
   if (!un.is_object() || !un.contains("planar")) return "";
   std::ostringstream r;
   const double level = un.value("level", 0.9);
@@ -578,7 +690,11 @@ std::string plant_uncertainty_markdown(const json& un) {
          "distributions, from a Saltelli design of " << sj.value("rows", 0LL) << " rows (" << sj.value("evaluations", 0LL)
       << " plant evaluations), with 95 % bootstrap intervals. S is the share of the output's variance an input explains alone, S_T "
          "with its interactions; a ρ of a missing mode counts as 0, and `discharging_mode_is_nominal` is 1 where the discharging "
-         "choice is the nominal's.\n\n| plant | output | input | S [95 %] | S_T [95 %] |\n|---|---|---|---|---|\n";
+         "choice is the nominal's" << (sj.contains("scenario") ? "; `<controller>.steady_error_max_mV` is the controller's steady max error in " +
+                                          products::md_code(sj["scenario"].get<std::string>()) + " at each point of the design" : std::string())
+      << ".\n\n";
+    if (figure) r << "![First-order and total Sobol indices of each output, with their 95 % bootstrap intervals](figures/sensitivity.png)\n\n";
+    r << "| plant | output | input | S [95 %] | S_T [95 %] |\n|---|---|---|---|---|\n";
     for (const char* plant : {"planar", "field"}) {
       if (!sj.contains(plant)) continue;
       for (const auto& [name, ix] : sj[plant].items()) {

@@ -22,6 +22,7 @@ void add_linearize(CLI::App& app, Action& run);
 void add_simulate(CLI::App& app, Action& run);
 void add_run(CLI::App& app, Action& run);
 void add_optimize(CLI::App& app, Action& run);
+void add_sensitivity(CLI::App& app, Action& run);
 void add_bench(CLI::App& app, Action& run);
 /// `bench capacitance`, under the `bench` subcommand.
 void add_bench_capacitance(CLI::App& bench, Action& run);

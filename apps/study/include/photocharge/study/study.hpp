@@ -19,6 +19,12 @@ int run_study(const std::string& study_path, const std::string& out_dir, int thr
 /// report.md / report.html into `out_dir`. Progress on stderr; returns the exit status.
 int run_optimize(const std::string& study_path, const std::string& out_dir, int threads_override, Figures figures = Figures::all);
 
+/// `photocharge sensitivity`: the study's trace, field and plants once, then the Sobol indices of
+/// the plants' numbers (and of the [uncertainty] scenario's steady errors) over its [uncertainty]
+/// inputs; writes the study's files with uncertainty.json, uncertainty-design.csv,
+/// sensitivity.csv, sensitivity.json, figures/sensitivity.png and report.md / report.html.
+int run_sensitivity(const std::string& study_path, const std::string& out_dir, int threads_override, Figures figures = Figures::all);
+
 /// The built-in scenarios a STUDY.toml may name in [scenarios] (`run --list-scenarios`): name,
 /// duration, noise and controllers of each, as text.
 std::string builtin_scenarios_text();
