@@ -4,6 +4,7 @@
 // constraint, the same answers for any thread count, bad tables refused with their position.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -128,6 +129,43 @@ TEST(CliOptimize, AnActiveConstraintBoundsTheOptimumAndTheNumbersDoNotDependOnTh
   }
 }
 
+// A robust objective over one uniform power: rho- is proportional to led_eh's power, so at every
+// evaluation the worst sample's rho- is the nominal's times the smallest sampled power over the
+// nominal power, and the 0.2 quantile the nominal's times the powers' 0.2 quantile (type 7).
+TEST(CliOptimize, ARobustObjectiveIsTheClosedFormOverTheSamples) {
+  const auto dir = test::temp_dir("optimize-robust");
+  const std::string study = std::string(kBase) +
+                            "[uncertainty]\nsamples = 32\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\n"
+                            "distribution = \"uniform\"\nmin = 73.5\nmax = 105.0\n"
+                            "[optimize]\nobjective = \"rho_neg_mV_per_s\"\nphotons = 20000\nmax_evaluations = 4\n"
+                            "[[optimize.parameter]]\nparameter = \"geometry.sources[led_eh].elevation_deg\"\nmin = 70.0\nmax = 80.0\nstart = 78.0\n";
+  for (const char* mode : {"worst", "quantile"}) {
+    std::string text = study;
+    text.insert(text.find("max_evaluations"), std::string("robust = \"") + mode + "\"\n" + (std::string(mode) == "quantile" ? "robust_quantile = 0.2\n" : ""));
+    test::write_text(dir / "study.toml", text);
+    const auto r = test::run(std::string("optimize study.toml --out ") + mode + " --threads 2 --figures none", dir);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(r.err.find("taken at nominal inputs"), std::string::npos) << r.err;
+    const auto samples = csv_rows(test::read_text(dir / mode / "start/uncertainty-samples.csv"));
+    ASSERT_EQ(samples.size(), 32u);
+    std::vector<double> p;
+    for (const auto& s : samples) p.push_back(d(s, "emission.sources.led_eh.power_nW"));
+    std::sort(p.begin(), p.end());
+    double factor = p.front() / 105.0;
+    if (std::string(mode) == "quantile") {
+      const double h = 0.2 * (static_cast<double>(p.size()) - 1);
+      const auto lo = static_cast<std::size_t>(std::floor(h));
+      factor = (p[lo] + (h - static_cast<double>(lo)) * (p[lo + 1] - p[lo])) / 105.0;
+    }
+    const auto hist = csv_rows(test::read_text(dir / mode / "history.csv"));
+    ASSERT_GE(hist.size(), 2u);
+    for (const auto& h : hist) EXPECT_NEAR(d(h, "objective"), d(h, "nominal_objective") * factor, 1e-9 * d(h, "nominal_objective") + 1e-12) << mode;
+    const json oj = json::parse(test::read_text(dir / mode / "optimize.json"));
+    EXPECT_EQ(oj["robust"], mode);
+    EXPECT_NE(test::read_text(dir / mode / "report.md").find("The objective is robust"), std::string::npos);
+  }
+}
+
 TEST(CliOptimize, BadTablesAreRefusedWithTheirPlace) {
   const auto dir = test::temp_dir("optimize-bad");
   struct Case {
@@ -146,6 +184,10 @@ TEST(CliOptimize, BadTablesAreRefusedWithTheirPlace) {
       {"[optimize]\nobjective = \"led_tm.tm_absorbed\"\n" + std::string(kParameter) + "[[optimize.constraint]]\nquantity = \"rho_neg_mV_per_s\"\n",
        "needs min, max or both"},
       {"[optimize]\nobjective = \"led_tm.tm_absorbed\"\n[[optimize.parameter]]\nparameter = \"trace.photons\"\nmin = 1.0\nmax = 2.0\n", "must start with geometry."},
+      {"[optimize]\nobjective = \"rho_neg_mV_per_s\"\nrobust = \"worst\"\n" + std::string(kParameter), "the study has no [uncertainty] table"},
+      {"[uncertainty]\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 105.0\nsd = 5.0\n"
+       "[optimize]\nobjective = \"led_tm.tm_absorbed\"\nrobust = \"worst\"\n" + std::string(kParameter), "a robust objective combines rho_pos_mV_per_s"},
+      {"[optimize]\nobjective = \"rho_neg_mV_per_s\"\nrobust_quantile = 0.2\n" + std::string(kParameter), "set robust = \"quantile\" too"},
   };
   for (const auto& cs : cases) {
     test::write_text(dir / "study.toml", std::string(kBase) + cs.table);

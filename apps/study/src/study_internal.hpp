@@ -110,6 +110,10 @@ struct Optimize {
   std::vector<OptimizeParameter> parameters;
   std::vector<OptimizeConstraint> constraints;
   TomlPlace objective_place;
+  /// Robust: the objective taken over the study's [uncertainty] samples at every evaluation
+  /// ("none", "worst": the worst sample, "quantile": the robust_quantile-th worst share).
+  std::string robust = "none";
+  double robust_quantile = 0.1;
 };
 
 /// How several [[sweep]] blocks combine into points.

@@ -149,6 +149,17 @@ std::vector<io::TomlReader> read_optimize_table(const io::TomlReader& root, Stud
     op.constraints.push_back(k);
     if (op.constraints.size() > 16) throw ct.error_here("at most 16 [[optimize.constraint]] tables");
   }
+  op.robust = t.string_or("robust", "none");
+  if (op.robust != "none" && op.robust != "worst" && op.robust != "quantile") throw t.error("robust", "must be \"none\", \"worst\" or \"quantile\"");
+  if (t.has("robust_quantile") && op.robust != "quantile") throw t.error("robust_quantile", "sets robust = \"quantile\"'s share: set robust = \"quantile\" too");
+  op.robust_quantile = t.number_or("robust_quantile", op.robust_quantile);
+  if (!(op.robust_quantile > 0 && op.robust_quantile < 0.5)) throw t.error("robust_quantile", "must be in (0, 0.5) (the share of samples allowed to do worse)");
+  if (op.robust != "none") {
+    if (!c.uncertainty) throw t.error("robust", "takes the objective over the study's [uncertainty] samples: the study has no [uncertainty] table");
+    for (const auto& q : op.terms)
+      if (q != "rho_pos_mV_per_s" && q != "rho_neg_mV_per_s" && q != "field.rho_pos_mV_per_s" && q != "field.rho_neg_mV_per_s")
+        throw t.error("objective", "a robust objective combines rho_pos_mV_per_s, rho_neg_mV_per_s and their field. twins (what [uncertainty] propagates), not '" + q + "'");
+  }
   const std::string fallback = op.constraints.empty() && op.parameters.size() >= 2 ? "bobyqa" : "cobyla";
   op.algorithm = t.string_or("algorithm", fallback);
   if (op.algorithm != "bobyqa" && op.algorithm != "cobyla") throw t.error("algorithm", "must be \"bobyqa\" or \"cobyla\"");
@@ -205,6 +216,8 @@ struct Evaluated {
   std::vector<double> x;
   Row row;
   double objective = 0, objective_stderr = std::nan(""), objective_discretisation = std::nan("");
+  /// A robust objective: the nominal design's value, its Monte Carlo and discretisation errors.
+  double nominal = std::nan(""), nominal_stderr = std::nan(""), nominal_discretisation = std::nan("");
   std::vector<double> constraint;  ///< g <= 0 when met (scaled by the bound's magnitude)
   std::vector<std::optional<double>> constraint_value;
   bool feasible = true;
@@ -230,6 +243,10 @@ void write_history(const fs::path& out, const Optimize& op, const std::vector<Ev
     r.push_back({"objective", number_text(e.objective)});
     r.push_back({"objective_stderr", std::isnan(e.objective_stderr) ? "" : number_text(e.objective_stderr)});
     r.push_back({"objective_discretisation", std::isnan(e.objective_discretisation) ? "" : number_text(e.objective_discretisation)});
+    if (op.robust != "none") {
+      r.push_back({"nominal_objective", number_text(e.nominal)});
+      r.push_back({"nominal_objective_stderr", std::isnan(e.nominal_stderr) ? "" : number_text(e.nominal_stderr)});
+    }
     for (std::size_t j = 0; j < op.constraints.size(); ++j)
       r.push_back({"constraint_" + std::to_string(j) + "_value", e.constraint_value[j] ? number_text(*e.constraint_value[j]) : ""});
     r.push_back({"feasible", e.feasible ? "yes" : "no"});
@@ -294,6 +311,69 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
                op.maximise ? "max" : "min", op.objective.c_str(), op.parameters.size(), op.parameters.size() == 1 ? "" : "s",
                op.algorithm == "bobyqa" ? "BOBYQA" : "COBYLA", op.max_evaluations, op.photons);
 
+  if (op.robust != "none") {  // the samples' plants only: their closed loops and indices are `run`'s
+    c.uncertainty->scenario.clear();
+    c.uncertainty->indices = false;
+  }
+  // A robust objective: the study's [uncertainty] samples through the evaluation's plants
+  // (uncertainty.json and uncertainty-samples.csv in its folder), the objective per sample (a ρ
+  // of a missing mode counts as 0), then the worst sample or the quantile. Its error: the
+  // quantile's bootstrap error and, to first order, the nominal's Monte Carlo error scaled with it.
+  auto robust_objective = [&](Evaluated& e, PipelineOut& po, const fs::path& dir) {
+    e.nominal = e.objective;
+    e.nominal_stderr = e.objective_stderr;
+    e.nominal_discretisation = e.objective_discretisation;
+    const json un = plant_uncertainty(po, c, dir, [](const std::string&, double) {});
+    bool field_terms = false;
+    for (const auto& q : op.terms) field_terms |= q.rfind("field.", 0) == 0;
+    if (field_terms && !un.contains("field"))
+      throw std::runtime_error("the robust objective needs the field plant over the [uncertainty] samples: " + un.value("field_not_propagated", std::string("not propagated")));
+    const auto lines = [&] {
+      std::vector<std::string> v;
+      std::istringstream in(io::read_file((dir / "uncertainty-samples.csv").string()));
+      for (std::string l; std::getline(in, l);) v.push_back(l);
+      return v;
+    }();
+    auto split = [](const std::string& l) {
+      std::vector<std::string> f;
+      std::string cell;
+      std::istringstream in(l);
+      while (std::getline(in, cell, ',')) f.push_back(cell);
+      if (!l.empty() && l.back() == ',') f.emplace_back();
+      return f;
+    };
+    const std::vector<std::string> head = split(lines.at(0));
+    std::vector<std::size_t> cols;
+    for (const auto& q : op.terms) {
+      const std::string name = q.rfind("field.", 0) == 0 ? "field_" + q.substr(6) : "planar_" + q;
+      const auto it = std::find(head.begin(), head.end(), name);
+      if (it == head.end()) throw std::runtime_error("uncertainty-samples.csv has no column " + name + " (an internal error)");
+      cols.push_back(static_cast<std::size_t>(it - head.begin()));
+    }
+    std::vector<double> values;
+    for (std::size_t k = 1; k < lines.size(); ++k) {
+      const std::vector<std::string> f = split(lines[k]);
+      double v = 0;
+      for (std::size_t t = 0; t < cols.size(); ++t) {
+        const double x = cols[t] < f.size() && !f[cols[t]].empty() ? std::strtod(f[cols[t]].c_str(), nullptr) : 0.0;
+        v = t == 0 ? x : op.combine == "min" ? std::min(v, x) : std::max(v, x);
+      }
+      values.push_back(v);
+    }
+    if (values.size() < 2) throw std::runtime_error("the robust objective needs at least two [uncertainty] samples");
+    std::sort(values.begin(), values.end());
+    double sampling = std::nan("");
+    if (op.robust == "worst") {
+      e.objective = op.maximise ? values.front() : values.back();
+    } else {
+      const exploration::Interval iv = exploration::central_interval(values, 1 - 2 * op.robust_quantile, 500, c.uncertainty->seed);
+      e.objective = op.maximise ? iv.lo : iv.hi;
+      sampling = op.maximise ? iv.lo_stderr : iv.hi_stderr;
+    }
+    const double scaled_mc = std::isnan(e.nominal_stderr) || e.nominal == 0 ? std::nan("") : e.nominal_stderr * std::abs(e.objective / e.nominal);
+    e.objective_stderr = std::isnan(sampling) ? scaled_mc : std::isnan(scaled_mc) ? sampling : std::hypot(sampling, scaled_mc);
+    e.objective_discretisation = std::isnan(e.nominal_discretisation) || e.nominal == 0 ? std::nan("") : e.nominal_discretisation * std::abs(e.objective / e.nominal);
+  };
   // One evaluation: the point's pipeline into `dir`, its row, objective and constraints.
   PipelineOut start_out;
   const fs::path start_dir = out / "start";
@@ -347,6 +427,7 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
       e.constraint.push_back(g);
       e.feasible &= g <= 0;
     }
+    if (op.robust != "none") robust_objective(e, po, dir);
     if (keep) *keep = std::move(po);
     e.seconds = te.s();
     return e;
@@ -445,6 +526,9 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
     if (k.max) kj["max"] = *k.max;
     oj["constraints"].push_back(kj);
   }
+  oj["robust"] = op.robust;
+  if (op.robust == "quantile") oj["robust_quantile"] = op.robust_quantile;
+  if (op.robust != "none") oj["robust_samples"] = c.uncertainty->samples;
   oj["max_evaluations"] = op.max_evaluations;
   oj["initial_step"] = op.initial_step;
   oj["objective_tolerance"] = op.objective_tolerance;
@@ -454,6 +538,10 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
     json j = {{"evaluation", k}, {"x", e.x}, {"objective", e.objective}, {"feasible", e.feasible}, {"folder", folder}};
     j["objective_stderr"] = std::isnan(e.objective_stderr) ? json() : json(e.objective_stderr);
     j["objective_discretisation"] = std::isnan(e.objective_discretisation) ? json() : json(e.objective_discretisation);
+    if (op.robust != "none") {
+      j["nominal_objective"] = e.nominal;
+      j["nominal_objective_stderr"] = std::isnan(e.nominal_stderr) ? json() : json(e.nominal_stderr);
+    }
     return j;
   };
   oj["start"] = point_json(s0, 0, "start");
@@ -495,13 +583,22 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
     << (retrace ? "" : " (the parameters change no geometry or sensor key: the start's trace is reused)") << " at the study's seed, so all evaluations draw the same random numbers"
     << (c.field.transport ? "; the field plant from its own photoelectrons (" + std::to_string(c.field.electrons) + " per source) through the start's field where the mesh is the same" : "; the planar plant only ([field] transport = \"planar\")")
     << (op.scenario.empty() ? "" : "; the scenario " + products::md_code(op.scenario) + " on each plant") << ".\n\n";
+  if (op.robust != "none")
+    r << "The objective is robust: at every evaluation the study's " << c.uncertainty->samples << " [uncertainty] samples of " << c.uncertainty->inputs.size()
+      << " input" << (c.uncertainty->inputs.size() == 1 ? "" : "s") << " go through the evaluation's plants (a ρ of a missing mode counts as 0), and the objective is "
+      << (op.robust == "worst" ? std::string("the worst sample's")
+                               : "the " + g3(op.maximise ? op.robust_quantile : 1 - op.robust_quantile) + " quantile of the samples' (a share " +
+                                     g3(op.robust_quantile) + " of them does worse)")
+      << "; its error combines the quantile's bootstrap error with the nominal's Monte Carlo error scaled to it. The constraints are taken at the nominal inputs.\n\n";
   r << "It stopped after " << evals.size() << " evaluation" << (evals.size() == 1 ? "" : "s") << " (of at most " << op.max_evaluations << "): "
     << result.stop << ". The optimum is evaluation " << best << (best == 0 ? " (the start)" : "") << "; its folder is `optimum/` and the start's `start/` (each a sweep point's files: "
     << "sensor, absorption.json, plant.json" << (c.field.transport ? ", field plant" : "") << "); every evaluation is a row of `history.csv`.\n\n";
   r << "| | start | optimum |\n|---|---|---|\n";
   for (std::size_t i = 0; i < op.parameters.size(); ++i)
     r << "| " << products::md_code(op.parameters[i].parameter) << " | " << g3(s0.x[i]) << " | " << g3(sb.x[i]) << " |\n";
-  r << "| objective " << products::md_code(op.objective) << " | " << value_pm(s0) << " | " << value_pm(sb) << " |\n";
+  r << "| " << (op.robust == "none" ? "" : "robust ") << "objective " << products::md_code(op.objective) << " | " << value_pm(s0) << " | " << value_pm(sb) << " |\n";
+  if (op.robust != "none")
+    r << "| nominal objective | " << value_pm(s0.nominal, s0.nominal_stderr, s0.nominal_discretisation) << " | " << value_pm(sb.nominal, sb.nominal_stderr, sb.nominal_discretisation) << " |\n";
   for (std::size_t j = 0; j < op.constraints.size(); ++j) {
     auto cell = [&](const Evaluated& e) { return e.constraint_value[j] ? g3(*e.constraint_value[j]) + (e.constraint[j] <= 0 ? " ✓" : " ✗") : std::string("- ✗"); };
     r << "| constraint " << products::md_code(op.constraints[j].quantity) << " | " << cell(s0) << " | " << cell(sb) << " |\n";
@@ -581,7 +678,8 @@ int run_optimize(const std::string& study_path, const std::string& out_arg, int 
   std::vector<std::string> notes;
   if (study_sweeps) notes.push_back("the study's " + std::to_string(study_sweeps) + " [[sweep]] block" + (study_sweeps == 1 ? " is" : "s are") + " `photocharge run`'s: not run here");
   if (c.systematics) notes.push_back("the study's [systematics] is `photocharge run`'s: not run here");
-  if (c.uncertainty) notes.push_back("the study's [uncertainty] is `photocharge run`'s: the optimum is taken at nominal inputs");
+  if (c.uncertainty && op.robust == "none")
+    notes.push_back("the study's [uncertainty] is `photocharge run`'s: the optimum is taken at nominal inputs (robust = \"worst\" or \"quantile\" takes it over the samples)");
   for (const auto& n : notes) warn(n);
   std::vector<std::string> warnings;  // each once, in the order first printed
   for (const auto& w : warnings_since(warnings_mark))
