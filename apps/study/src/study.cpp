@@ -49,6 +49,20 @@ fs::path prepare_results_folder(const fs::path& shown) {
   return target;
 }
 
+void remove_stale_beside(const fs::path& shown) {
+  std::error_code ec;
+  const fs::path parent = fs::absolute(shown, ec).parent_path();
+  if (!ec && fs::is_directory(parent, ec)) io::remove_stale_staging(parent.string());
+}
+
+fs::path staging_beside(const fs::path& final_out) {
+  const fs::path out = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging");
+  std::error_code ec;
+  fs::remove_all(out, ec);
+  io::register_temporary(out.string());
+  return out;
+}
+
 void move_into_place(const fs::path& staging, const fs::path& final_out) {
   const io::CommitSection hold;  // a stop waits until both renames are done
   std::error_code ec;
@@ -98,11 +112,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   const std::size_t warnings_mark = warning_count();
   if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
   const fs::path out_shown(out_arg);
-  if (mpi::rank() == 0) {  // what a killed run left beside the results folder (before any check can stop this run)
-    std::error_code ec;
-    const fs::path parent = fs::absolute(out_shown, ec).parent_path();
-    if (!ec && fs::is_directory(parent, ec)) io::remove_stale_staging(parent.string());
-  }
+  if (mpi::rank() == 0) remove_stale_beside(out_shown);  // what a killed run left (before any check can stop this run)
   StudyConfig c = study_path.empty() ? default_study() : read_study(study_path);
   if (threads_override != 0) c.threads = cap_threads(threads_override, "--threads");
   else c.threads = cap_threads(c.threads, "trace.threads");
@@ -114,11 +124,16 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
   const fs::path final_out = root ? prepare_results_folder(out_shown) : fs::path();
   // The study is built in a staging folder beside the results and moved into place only when
   // complete: an interrupted or failed run leaves the previous results as they were.
-  const fs::path out = root ? final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging")
-                            : fs::temp_directory_path() / ("photocharge-rank" + std::to_string(mpi::rank()) + "-" + std::to_string(::getpid()));
+  fs::path out;
+  if (root) {
+    out = staging_beside(final_out);
+  } else {
+    out = fs::temp_directory_path() / ("photocharge-rank" + std::to_string(mpi::rank()) + "-" + std::to_string(::getpid()));
+    std::error_code ec;
+    fs::remove_all(out, ec);
+    io::register_temporary(out.string());
+  }
   std::error_code rm_ec;
-  fs::remove_all(out, rm_ec);
-  io::register_temporary(out.string());
   std::vector<const ScenarioSource*> all;
   for (const auto& s : c.linear) all.push_back(&s);
   for (const auto& s : c.photo) all.push_back(&s);

@@ -382,6 +382,10 @@ std::string rows_csv(const std::vector<Row>& rows);
 /// sensitivity.json), and a
 /// folder that holds one of the inputs.
 fs::path prepare_results_folder(const fs::path& shown);
+/// Removes what killed runs left beside `shown` (their staging folders).
+void remove_stale_beside(const fs::path& shown);
+/// The hidden staging folder a run builds `final_out` in (emptied, registered as a temporary).
+fs::path staging_beside(const fs::path& final_out);
 /// Replaces `final_out` by the finished staging folder; the old results go only once the new
 /// ones are in place.
 void move_into_place(const fs::path& staging, const fs::path& final_out);

@@ -60,11 +60,7 @@ int run_sensitivity(const std::string& study_path, const std::string& out_arg, i
   if (study_path.empty()) throw InputError("sensitivity: name a STUDY.toml with an [uncertainty] table");
   if (out_arg.empty()) throw InputError("--out: the results folder is empty; name a folder");
   const fs::path out_shown(out_arg);
-  {
-    std::error_code ec;
-    const fs::path parent = fs::absolute(out_shown, ec).parent_path();
-    if (!ec && fs::is_directory(parent, ec)) io::remove_stale_staging(parent.string());
-  }
+  remove_stale_beside(out_shown);
   StudyConfig c = read_study(study_path);
   if (!c.uncertainty)
     throw InputError(study_path, 0, 0, "has no [uncertainty] table: name the inputs ([[uncertainty.input]] parameter and distribution) whose indices to compute");
@@ -82,10 +78,7 @@ int run_sensitivity(const std::string& study_path, const std::string& out_arg, i
   c.sweeps.clear();
   c.systematics.reset();
   const fs::path final_out = prepare_results_folder(out_shown);
-  const fs::path out = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging");
-  std::error_code rm_ec;
-  fs::remove_all(out, rm_ec);
-  io::register_temporary(out.string());
+  const fs::path out = staging_beside(final_out);
   const Uncertainty& u = *c.uncertainty;
   // The study's own pass with the [uncertainty] scenario alone (its nominal run on each plant).
   std::vector<const ScenarioSource*> scenarios;
