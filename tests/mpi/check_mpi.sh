@@ -99,6 +99,14 @@ bias_V = [-1.0, 1.0]
 [scenarios]
 duration_s = 40.0
 hold_s = 10.0
+[uncertainty]
+samples = 8
+indices = true
+[[uncertainty.input]]
+parameter = "emission.sources.led_eh.power_nW"
+distribution = "normal"
+mean = 105.0
+sd = 5.0
 [[sweep]]
 parameter = "geometry.sources[led_tm].elevation_deg"
 values = [12.0, 20.0, 28.0]
@@ -111,6 +119,8 @@ mkdir one two
 (cd two && "${mpi[@]}" -n 2 "$bin" run ../study.toml --out r --threads 1 >/dev/null 2>../r2.err) || { cat r2.err; fail "the study on 2 ranks failed"; }
 cmp -s one/r/sweep/sweep.csv two/r/sweep/sweep.csv || fail "sweep.csv on 2 ranks differs from one process"
 same_json one/r/absorption.json two/r/absorption.json || fail "the study's absorption.json on 2 ranks differs"
+same_json one/r/uncertainty.json two/r/uncertainty.json || fail "the study's uncertainty.json (samples and Sobol indices) on 2 ranks differs"
+cmp -s one/r/uncertainty-design.csv two/r/uncertainty-design.csv || fail "the study's Sobol design on 2 ranks differs"
 # Its illumination map, tallied in the shared trace (hit cells gathered in chunk order).
 for f in density.npy stderr.npy; do cmp -s "one/r/map/$f" "two/r/map/$f" || fail "the study's map ($f) on 2 ranks differs"; done
 for k in 0 1 2; do
@@ -124,7 +134,7 @@ for m in one/r/sim/*/metrics.json; do
 done
 [[ $(ls one/r/sim | wc -l) -eq 15 && $(ls two/r/sim | wc -l) -eq 15 ]] || fail "not 15 scenarios in both studies"
 [[ -z "$(ls "$TMPDIR" | grep -E '^photocharge-rank' || true)" ]] || fail "a rank left its work folder"
-echo "run: 15 scenarios and a 3-point sweep on 2 ranks identical to one process"
+echo "run: 15 scenarios, a 3-point sweep and [uncertainty] with Sobol indices on 2 ranks identical to one process"
 
 # A rank killed mid-run (SIGKILL): non-zero, no output folder.
 sed 's/seeds = 7/seeds = 400/' e.toml > long.toml
@@ -161,8 +171,14 @@ rc=0
 "${mpi[@]}" -n 2 "$bin" inspect s/sensor.toml >ref.out 2>ref.err || rc=$?
 [[ $rc -eq 2 ]] && grep -q "does not run on several MPI ranks" ref.err || { cat ref.err; fail "inspect on 2 ranks was not refused"; }
 [[ ! -s ref.out ]] || fail "a refused subcommand printed output"
+for sub in optimize sensitivity; do
+  rc=0
+  "${mpi[@]}" -n 2 "$bin" $sub study.toml --out refused-$sub >ref.out 2>ref.err || rc=$?
+  [[ $rc -eq 2 ]] && grep -q "does not run on several MPI ranks" ref.err || { cat ref.err; fail "$sub on 2 ranks was not refused"; }
+  [[ ! -e refused-$sub ]] || fail "a refused $sub wrote its folder"
+done
 rc=0
 "${mpi[@]}" -n 2 "$bin" trace s/sensor.toml --photons 1000 --checkpoint cp.json --out cp-abs.json >cp.out 2>cp.err || rc=$?
 [[ $rc -eq 2 ]] && grep -q "run as one process, not on several MPI ranks" cp.err || { cat cp.err; fail "trace --checkpoint on 2 ranks was not refused"; }
 [[ ! -e cp.json && ! -e cp-abs.json ]] || fail "a refused trace wrote output"
-echo "bad input: status 2, one line; inspect and trace --checkpoint refused"
+echo "bad input: status 2, one line; inspect, optimize, sensitivity and trace --checkpoint refused"
