@@ -61,7 +61,7 @@ photocharge_test(test_cli_run SOURCES e2e/test_cli_run.cpp LINKS photocharge::io
 photocharge_test(test_cli_sweep SOURCES e2e/test_cli_sweep.cpp LINKS photocharge::io COST 35)
 photocharge_test(test_cli_map SOURCES e2e/test_cli_map.cpp LINKS photocharge::io)
 photocharge_test(test_cli_systematics SOURCES e2e/test_cli_systematics.cpp LINKS photocharge::io COST 60)
-photocharge_test(test_cli_uncertainty SOURCES e2e/test_cli_uncertainty.cpp LINKS photocharge::io COST 40)
+photocharge_test(test_cli_uncertainty SOURCES e2e/test_cli_uncertainty.cpp LINKS photocharge::io COST 70)
 photocharge_test(test_cli_optimize SOURCES e2e/test_cli_optimize.cpp LINKS photocharge::io COST 40)
 photocharge_test(test_cli_sensitivity SOURCES e2e/test_cli_sensitivity.cpp LINKS photocharge::io COST 40)
 photocharge_test(test_cli_hostile SOURCES e2e/test_cli_hostile.cpp LINKS photocharge::io COST 40)

@@ -173,7 +173,8 @@ TEST(CliUncertainty, BadTablesGiveOneLineWithTheirPositionAndExit2) {
       {"[uncertainty]\nsamples = 16\n", "without any [[uncertainty.input]]"},
       {"[uncertainty]\nsamples = 4\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 1.0\nsd = 0.1\n",
        "must be in [8, 100000]"},
-      {"[uncertainty]\n[[uncertainty.input]]\nparameter = \"geometry.gap_mm\"\ndistribution = \"normal\"\nmean = 1.0\nsd = 0.1\n", "must be an emission.* key"},
+      {"[uncertainty]\n[[uncertainty.input]]\nparameter = \"trace.photons\"\ndistribution = \"normal\"\nmean = 1.0\nsd = 0.1\n", "must be an emission.*, geometry.* or sensor.* key"},
+      {"[uncertainty]\n[[uncertainty.input]]\nparameter = \"geometry.gap_mm\"\ndistribution = \"normal\"\nmean = 1.0\nsd = 0.1\n", "the [uncertainty] sample geometry.gap_mm = "},
       {"[uncertainty]\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"gamma\"\nmean = 1.0\nsd = 0.1\n",
        "must be \"normal\", \"uniform\""},
       {"[uncertainty]\n[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"normal\"\nmean = 100.0\nsd = -1.0\n",
@@ -200,4 +201,52 @@ TEST(CliUncertainty, BadTablesGiveOneLineWithTheirPositionAndExit2) {
     EXPECT_FALSE(std::filesystem::exists(dir / "res"));
   }
   std::filesystem::remove_all(dir);
+}
+
+// A pointing input retraces every sample: each is the sweep point of its sampled elevation (the
+// same photons and seed), so a sweep over the sampled values gives the samples' rho on both plants.
+TEST(CliUncertainty, APointingInputRetracesEverySampleAsItsSweepPointWould) {
+  const auto dir = test::temp_dir("uncertainty-pointing");
+  test::write_text(dir / "study.toml", std::string(kBase) +
+                                           "[uncertainty]\nsamples = 8\nphotons = 20000\n[[uncertainty.input]]\n"
+                                           "parameter = \"geometry.sources[led_eh].elevation_deg\"\ndistribution = \"normal\"\nmean = 78.0\nsd = 1.0\n");
+  auto r = test::run("run study.toml --out res --figures none --threads 2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto rows = test::lines(test::read_text(dir / "res/uncertainty-samples.csv"));
+  ASSERT_EQ(rows.size(), 9u);
+  const auto head = test::split(rows[0], ',');
+  auto col = [&](const std::string& name) { return static_cast<std::size_t>(std::find(head.begin(), head.end(), name) - head.begin()); };
+  std::string values;
+  for (std::size_t k = 1; k < rows.size(); ++k) values += (values.empty() ? "" : ", ") + test::split(rows[k], ',')[1];
+  EXPECT_FALSE(std::filesystem::exists(dir / "res/.uncertainty-points"));
+  test::write_text(dir / "sweep.toml", std::string(kBase) + "[sweeps]\nphotons = 20000\n[[sweep]]\nparameter = \"geometry.sources[led_eh].elevation_deg\"\nvalues = [" + values + "]\n");
+  r = test::run("run sweep.toml --out sw --figures none --threads 2", dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto srows = test::lines(test::read_text(dir / "sw/sweep/sweep.csv"));
+  ASSERT_EQ(srows.size(), 9u);
+  const auto shead = test::split(srows[0], ',');
+  auto scol = [&](const std::string& name) { return static_cast<std::size_t>(std::find(shead.begin(), shead.end(), name) - shead.begin()); };
+  int compared = 0;
+  for (std::size_t k = 1; k < rows.size(); ++k) {
+    const auto u = test::split(rows[k], ','), s = test::split(srows[k], ',');
+    for (const auto& [ucol, swcol] : {std::pair<const char*, const char*>{"planar_rho_neg_mV_per_s", "rho_neg_mV_per_s"},
+                                      {"planar_rho_pos_mV_per_s", "rho_pos_mV_per_s"},
+                                      {"field_rho_neg_mV_per_s", "field.rho_neg_mV_per_s"},
+                                      {"field_rho_pos_mV_per_s", "field.rho_pos_mV_per_s"}}) {
+      const std::string a = u.at(col(ucol)), b = s.at(scol(swcol));
+      if (a.empty()) {  // no such mode at this sample: the sweep point has none either (its rho 0)
+        EXPECT_TRUE(b.empty() || std::stod(b) == 0.0) << "sample " << k - 1 << " " << ucol << ": " << b;
+        continue;
+      }
+      EXPECT_NEAR(std::stod(a), std::stod(b), 1e-9 * std::abs(std::stod(a))) << "sample " << k - 1 << " " << ucol;
+      ++compared;
+    }
+  }
+  EXPECT_GE(compared, 24);
+  // A pointing input with a per-sample scenario is refused at its place.
+  test::write_text(dir / "bad.toml", "[scenarios]\nlinear = []\n[uncertainty]\nscenario = \"sensor-normal\"\n[[uncertainty.input]]\n"
+                                     "parameter = \"geometry.sources[led_eh].elevation_deg\"\ndistribution = \"normal\"\nmean = 78.0\nsd = 1.0\n");
+  r = test::run("run bad.toml --out bad --figures none", dir);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("bad.toml:6:13: uncertainty.input.parameter: a geometry or sensor input retraces every sample"), std::string::npos) << r.err;
 }

@@ -56,7 +56,10 @@ void remove_stale_beside(const fs::path& shown) {
 }
 
 fs::path staging_beside(const fs::path& final_out) {
-  const fs::path out = final_out.parent_path() / ("." + final_out.filename().string() + ".pc" + std::to_string(::getpid()) + ".staging");
+  std::string hidden = ".";  // appended, not "." + string&& (GCC 12's -Wrestrict false positive)
+  hidden += final_out.filename().string();
+  hidden += ".pc" + std::to_string(::getpid()) + ".staging";
+  const fs::path out = final_out.parent_path() / hidden;
   std::error_code ec;
   fs::remove_all(out, ec);
   io::register_temporary(out.string());

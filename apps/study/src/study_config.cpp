@@ -433,6 +433,36 @@ StudyConfig read_study(const std::string& path) {
   std::vector<const io::TomlReader*> tables;
   for (const auto& t : sweep_tables) tables.push_back(&t);
   validate_sweep_points(c, tables);
+  if (c.uncertainty && c.uncertainty->retrace()) {
+    // Every sample's (and design point's) geometry and sensor values are checked as sweep points
+    // would be, input by input, before anything runs.
+    const Uncertainty& u = *c.uncertainty;
+    std::vector<std::vector<double>> xs = uncertainty_samples(u);
+    if (u.indices)
+      for (auto& x : sensitivity_points(u)) xs.push_back(std::move(x));
+    std::vector<Sweep> own;
+    for (std::size_t i = 0; i < u.inputs.size(); ++i) {
+      if (u.inputs[i].parameter.rfind("emission.", 0) == 0) continue;
+      Sweep sw;
+      sw.parameter = u.inputs[i].parameter;
+      for (const auto& x : xs) sw.values.push_back(std::make_unique<toml::value<double>>(x[i]));
+      own.push_back(std::move(sw));
+    }
+    const std::optional<io::TomlReader> ut = root.table("uncertainty");
+    std::vector<const io::TomlReader*> utables(own.size(), &*ut);
+    std::swap(own, c.sweeps);
+    const SweepCombine combine = c.sweep_combine;
+    c.sweep_combine = SweepCombine::separate;
+    try {
+      validate_sweep_points(c, utables, "[uncertainty] sample", "samples");
+    } catch (...) {
+      std::swap(own, c.sweeps);
+      c.sweep_combine = combine;
+      throw;
+    }
+    std::swap(own, c.sweeps);
+    c.sweep_combine = combine;
+  }
   if (c.optimize) {
     // Each parameter's bounds and start, one at a time, are checked as sweep points would be:
     // the design they give must be valid (the values in between are checked as they are reached).

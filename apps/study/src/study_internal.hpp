@@ -69,7 +69,7 @@ struct TomlPlace {
 /// [uncertainty]: each input an emission.* number with its distribution, sampled by a shifted
 /// Sobol sequence; the plants' verdict numbers get medians and central intervals.
 struct UncertainInput {
-  std::string parameter;  ///< "emission.<dotted TOML path>"
+  std::string parameter;  ///< "emission.<dotted path>", or a geometry.* / sensor.* number (each sample then retraces)
   exploration::Distribution dist;
 };
 struct Uncertainty {
@@ -79,7 +79,15 @@ struct Uncertainty {
   bool indices = false;  ///< also the Sobol indices of the outputs (a Saltelli design of `samples` rows)
   std::string scenario;  ///< a photoemission scenario run per sample on each plant ("" : none)
   double requirement_mV = 0.1;  ///< the steady max error a controller must not exceed
+  long long photons = 200000;   ///< per source, for a sample that retraces (a geometry or sensor input)
   std::vector<UncertainInput> inputs;
+  /// An input sets a geometry or sensor key: every sample is a sweep point of its own (its trace,
+  /// its photoelectrons through the study's field).
+  bool retrace() const {
+    for (const auto& in : inputs)
+      if (in.parameter.rfind("emission.", 0) != 0) return true;
+    return false;
+  }
   TomlPlace table_place, samples_place;  ///< where [uncertainty] and its samples stand (a bad point is reported there)
 };
 

@@ -114,7 +114,9 @@ double output(const Outcome& o, int q) { return q == 0 ? o.rho_pos : q == 1 ? o.
 /// The study's emission text with one sample's values set.
 std::string sample_text(const std::string& text, const Uncertainty& u, const std::vector<double>& x) {
   toml::table t = toml::parse(text);
-  for (std::size_t i = 0; i < u.inputs.size(); ++i) io::set_toml_value(t, u.inputs[i].parameter.substr(std::string("emission.").size()), toml::value<double>(x[i]));
+  for (std::size_t i = 0; i < u.inputs.size(); ++i)
+    if (u.inputs[i].parameter.rfind("emission.", 0) == 0)
+      io::set_toml_value(t, u.inputs[i].parameter.substr(std::string("emission.").size()), toml::value<double>(x[i]));
   return io::toml_text(t);
 }
 
@@ -268,6 +270,8 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   u.level = ut->number_or("level", u.level);
   if (!(u.level >= 0.5 && u.level <= 0.99)) throw ut->error("level", "must be in [0.5, 0.99] (the central interval's probability)");
   u.indices = ut->boolean_or("indices", false);
+  u.photons = ut->integer_or("photons", std::min<long long>(c.photons, 200000));
+  if (u.photons < 1 || u.photons > 1000000000000LL) throw ut->error("photons", "must be in 1..1e12 (per source, a sample that retraces)");
   u.scenario = ut->string_or("scenario", "");
   if (!u.scenario.empty()) {
     std::string names;
@@ -283,8 +287,14 @@ void read_uncertainty_table(const io::TomlReader& root, StudyConfig& c) {
   for (const auto& t : ut->tables("input")) {
     UncertainInput in;
     in.parameter = t.string("parameter");
-    if (in.parameter.rfind("emission.", 0) != 0 || in.parameter.size() <= 9)
-      throw t.error("parameter", "must be an emission.* key holding a number (e.g. emission.sources.led_eh.power_nW)");
+    const std::string head = in.parameter.substr(0, in.parameter.find('.'));
+    if (in.parameter.find('.') == std::string::npos || in.parameter.back() == '.' || (head != "emission" && head != "geometry" && head != "sensor"))
+      throw t.error("parameter", "must be an emission.*, geometry.* or sensor.* key holding a number, as a sweep names it (e.g. emission.sources.led_eh.power_nW, "
+                                 "geometry.sources[led_eh].elevation_deg)");
+    if (head == "geometry" && !c.sensor_path.empty())
+      throw t.error("parameter", "a geometry input needs the generator (geometry.config); an imported sensor takes sensor.* keys");
+    if (head != "emission" && !u.scenario.empty())
+      throw t.error("parameter", "a geometry or sensor input retraces every sample: [uncertainty] scenario takes emission inputs only");
     for (const auto& o : u.inputs)
       if (o.parameter == in.parameter) throw t.error("parameter", "'" + in.parameter + "' has two distributions");
     in.dist = read_distribution(t);
@@ -391,8 +401,41 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
   } else {
     field_note = o.field.not_run.empty() ? "the study runs no field transport" : "the field transport did not run";
   }
+  // With a geometry or sensor input every sample is a sweep point of the study (its own trace at
+  // [uncertainty] photons and the study's seed, its photoelectrons through the study's field where
+  // the mesh is the same), run one after another in a scratch folder.
+  std::vector<Sweep> point_keys;
+  for (const auto& in : u.inputs) {
+    Sweep sw;
+    sw.parameter = in.parameter;
+    point_keys.push_back(std::move(sw));
+  }
+  const fs::path scratch = dir / ".uncertainty-points";
+  std::string retrace_field_note;
+  auto evaluate_point = [&](const std::vector<double>& x, Outcome& planar_out, Outcome& field_out) {
+    std::vector<std::unique_ptr<toml::node>> values;
+    SweepPoint pt;
+    pt.photons = u.photons;
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      values.push_back(std::make_unique<toml::value<double>>(x[i]));
+      pt.set.push_back({&point_keys[i], values.back().get()});
+    }
+    io::register_temporary(scratch.string());
+    const PipelineOut po = run_point(c, pt, scratch, scratch, &o, dir);
+    std::error_code ec;
+    fs::remove_all(scratch, ec);
+    io::unregister_temporary(scratch.string());
+    planar_out = outcome_of(po.plant);
+    if (!po.field.ran) {
+      if (retrace_field_note.empty()) retrace_field_note = po.field.not_run.empty() ? "the field transport did not run at a sample" : po.field.not_run;
+      return false;
+    }
+    field_out = outcome_of(po.field.plant);
+    return true;
+  };
   // One point's plants: the planar one, and the field one where the traced rates hold (false).
   auto evaluate = [&](const std::vector<double>& x, const std::string& label, Outcome& planar_out, Outcome& field_out) {
+    if (u.retrace()) return evaluate_point(x, planar_out, field_out);
     const toml::table doc = toml::parse(sample_text(em_text, u, x));
     emission::EmissionConfig ec = io::read_emission_config(doc, "emission.toml (" + label + ")", dir.string(), o.table);
     (void)io::apply_capacitance(ec, o.capacitance, "emission.toml");
@@ -404,7 +447,8 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
     field_out = outcome_of(emission::summarize_actuator(emission::PhotoemissionModel(o.table, fc), fc, c.v0));
     return true;
   };
-  const int workers = c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  // A retracing sample runs on the study's threads itself: the samples one after another.
+  const int workers = u.retrace() ? 1 : c.threads > 0 ? c.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   std::vector<Outcome> planar(xs.size()), field(xs.size());
   std::ostringstream csv;
   csv.precision(12);
@@ -420,12 +464,17 @@ json plant_uncertainty(PipelineOut& o, const StudyConfig& c, const fs::path& dir
     rates_hold[k] = evaluate(xs[k], "sample " + std::to_string(k), planar[k], field[k]) ? 1 : 0;
   });
   if (traced && std::find(rates_hold.begin(), rates_hold.end(), 0) != rates_hold.end())
-    field_note = "an input changes what the traced rates depend on (yields, work functions, energy or angular laws, the bias): the "
-                 "photoelectrons would be flown again for every sample";
+    field_note = u.retrace() ? retrace_field_note
+                             : "an input changes what the traced rates depend on (yields, work functions, energy or angular laws, the bias): the "
+                               "photoelectrons would be flown again for every sample";
   const bool with_field = traced && field_note.empty();
   for (std::size_t k = 0; k < xs.size(); ++k) {
     csv << k;
-    for (double x : xs[k]) csv << "," << x;
+    for (double x : xs[k]) {  // the inputs to the bit (a sample can be run again as a sweep point)
+      char b[32];
+      std::snprintf(b, sizeof b, "%.17g", x);
+      csv << "," << b;
+    }
     for (const auto* s : {&planar, &field})
       for (int q = 0; q < 4; ++q) {
         csv << ",";
