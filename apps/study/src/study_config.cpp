@@ -410,6 +410,26 @@ std::vector<io::TomlReader> read_sweep_tables(const io::TomlReader& root, StudyC
 
 }  // namespace
 
+namespace {
+/// Values that are not sweeps (an optimisation's bounds, [uncertainty] samples) checked as sweep
+/// points would be, each block on its own: `blocks` stand in for the study's sweeps meanwhile.
+void validate_values_as_sweeps(StudyConfig& c, std::vector<Sweep> blocks, const std::vector<const io::TomlReader*>& tables, const std::string& noun,
+                               const char* key) {
+  std::swap(blocks, c.sweeps);
+  const SweepCombine combine = c.sweep_combine;
+  c.sweep_combine = SweepCombine::separate;
+  try {
+    validate_sweep_points(c, tables, noun, key);
+  } catch (...) {
+    std::swap(blocks, c.sweeps);
+    c.sweep_combine = combine;
+    throw;
+  }
+  std::swap(blocks, c.sweeps);
+  c.sweep_combine = combine;
+}
+}  // namespace
+
 StudyConfig read_study(const std::string& path) {
   StudyConfig c = default_study();
   c.path = path;
@@ -449,19 +469,7 @@ StudyConfig read_study(const std::string& path) {
       own.push_back(std::move(sw));
     }
     const std::optional<io::TomlReader> ut = root.table("uncertainty");
-    std::vector<const io::TomlReader*> utables(own.size(), &*ut);
-    std::swap(own, c.sweeps);
-    const SweepCombine combine = c.sweep_combine;
-    c.sweep_combine = SweepCombine::separate;
-    try {
-      validate_sweep_points(c, utables, "[uncertainty] sample", "samples");
-    } catch (...) {
-      std::swap(own, c.sweeps);
-      c.sweep_combine = combine;
-      throw;
-    }
-    std::swap(own, c.sweeps);
-    c.sweep_combine = combine;
+    validate_values_as_sweeps(c, std::move(own), std::vector<const io::TomlReader*>(u.inputs.size(), &*ut), "[uncertainty] sample", "samples");
   }
   if (c.optimize) {
     // Each parameter's bounds and start, one at a time, are checked as sweep points would be:
@@ -473,20 +481,9 @@ StudyConfig read_study(const std::string& path) {
       for (double v : {p.lower, p.upper, p.start}) sw.values.push_back(std::make_unique<toml::value<double>>(v));
       own.push_back(std::move(sw));
     }
-    std::swap(own, c.sweeps);
-    const SweepCombine combine = c.sweep_combine;
-    c.sweep_combine = SweepCombine::separate;
     std::vector<const io::TomlReader*> ptables;
     for (const auto& t : optimize_tables) ptables.push_back(&t);
-    try {
-      validate_sweep_points(c, ptables, "optimisation bound or start", "start");
-    } catch (...) {
-      std::swap(own, c.sweeps);
-      c.sweep_combine = combine;
-      throw;
-    }
-    std::swap(own, c.sweeps);
-    c.sweep_combine = combine;
+    validate_values_as_sweeps(c, std::move(own), ptables, "optimisation bound or start", "start");
   }
   return c;
 }
