@@ -818,11 +818,12 @@ def sensitivity():
             ax.axvline(0, color="k", lw=0.5)
             ax.set_title("%s: %s" % (p, name), fontsize=8)
             if r == 0 and col == 0:
-                fig.legend(loc="upper right", fontsize=7, ncol=2)
+                fig.legend(loc="lower center", fontsize=7, ncol=2, bbox_to_anchor=(0.5, 0.0))
     for ax in axes[-1]:
         ax.set_xlabel("Sobol index (95 % bootstrap interval)")
     fig.suptitle("Which inputs matter: %d-row Saltelli design, %d plant evaluations" % (sj["rows"], sj["evaluations"]), fontsize=9)
-    save(fig, "sensitivity.png")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))  # the legend below the panels
+    save(fig, "sensitivity.png", tight=False)
 
 
 if MAP_ONLY:
