@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -76,6 +77,21 @@ inline std::vector<std::string> split(const std::string& s, char sep) {
   for (std::string f; std::getline(ss, f, sep);) out.push_back(f);
   if (!s.empty() && s.back() == sep) out.emplace_back();
   return out;
+}
+
+/// A CSV file's rows as column -> value maps (no quoted cells).
+inline std::vector<std::map<std::string, std::string>> csv_rows(const std::string& text) {
+  const auto ls = lines(text);
+  std::vector<std::map<std::string, std::string>> rows;
+  if (ls.empty()) return rows;
+  const auto head = split(ls[0], ',');
+  for (std::size_t i = 1; i < ls.size(); ++i) {
+    const auto f = split(ls[i], ',');
+    std::map<std::string, std::string> r;
+    for (std::size_t k = 0; k < head.size() && k < f.size(); ++k) r[head[k]] = f[k];
+    rows.push_back(r);
+  }
+  return rows;
 }
 
 /// A small sensor: a closed 3 mm cube TM under a 6 mm plate, one LED.

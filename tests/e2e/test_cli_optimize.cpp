@@ -24,20 +24,6 @@ const char* kBase =
 const char* kParameter =
     "[[optimize.parameter]]\nparameter = \"geometry.sources[led_tm].elevation_deg\"\nmin = 4.0\nmax = 60.0\nstart = 18.0\n";
 
-/// A CSV file's rows as column -> value maps (no quoted cells in these files).
-std::vector<std::map<std::string, std::string>> csv_rows(const std::string& text) {
-  const auto ls = test::lines(text);
-  std::vector<std::map<std::string, std::string>> rows;
-  if (ls.empty()) return rows;
-  const auto head = test::split(ls[0], ',');
-  for (std::size_t i = 1; i < ls.size(); ++i) {
-    const auto f = test::split(ls[i], ',');
-    std::map<std::string, std::string> r;
-    for (std::size_t k = 0; k < head.size() && k < f.size(); ++k) r[head[k]] = f[k];
-    rows.push_back(r);
-  }
-  return rows;
-}
 double d(const std::map<std::string, std::string>& r, const std::string& k) { return std::stod(r.at(k)); }
 }  // namespace
 
@@ -49,7 +35,7 @@ TEST(CliOptimize, AnElevationOptimumIsTheDenseSweepsBestInAThirdOfItsEvaluations
   test::write_text(dir / "sweep.toml", std::string(kBase) + "[sweeps]\nphotons = 20000\n[[sweep]]\nparameter = \"geometry.sources[led_tm].elevation_deg\"\nvalues = [" + values + "]\n");
   auto r = test::run("run sweep.toml --out sweep --figures none --threads 2", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const auto sweep = csv_rows(test::read_text(dir / "sweep/sweep/sweep.csv"));
+  const auto sweep = test::csv_rows(test::read_text(dir / "sweep/sweep/sweep.csv"));
   ASSERT_EQ(sweep.size(), 29u);
   std::size_t best = 0;
   for (std::size_t k = 0; k < sweep.size(); ++k)
@@ -70,7 +56,7 @@ TEST(CliOptimize, AnElevationOptimumIsTheDenseSweepsBestInAThirdOfItsEvaluations
   const double fs = d(sweep[best], "led_tm.tm_absorbed"), es = d(sweep[best], "led_tm.tm_stderr");
   EXPECT_GE(f, fs - 3 * std::hypot(es, oj["optimum"]["objective_stderr"].get<double>()));
   // Every evaluation is a sweep point: the start (18 deg) has the sweep's row at 18 deg, bit for bit.
-  const auto hist = csv_rows(test::read_text(dir / "opt/history.csv"));
+  const auto hist = test::csv_rows(test::read_text(dir / "opt/history.csv"));
   ASSERT_EQ(hist.size(), oj["evaluations"].get<std::size_t>());
   EXPECT_EQ(hist[0].at("geometry.sources[led_tm].elevation_deg"), "18");
   EXPECT_EQ(hist[0].at("led_tm.tm_absorbed"), sweep[7].at("led_tm.tm_absorbed"));
@@ -108,7 +94,7 @@ TEST(CliOptimize, AnActiveConstraintBoundsTheOptimumAndTheNumbersDoNotDependOnTh
   const double f = oj["optimum"]["objective"].get<double>();
   EXPECT_LE(f, 0.70);
   EXPECT_GE(f, 0.69);
-  const auto hist = csv_rows(test::read_text(dir / "one/history.csv"));
+  const auto hist = test::csv_rows(test::read_text(dir / "one/history.csv"));
   bool infeasible = false;
   for (const auto& h : hist) {
     const bool over = d(h, "constraint_0_value") > 0.70;
@@ -119,7 +105,7 @@ TEST(CliOptimize, AnActiveConstraintBoundsTheOptimumAndTheNumbersDoNotDependOnTh
   // Two threads: the same evaluations, value for value (the wall times aside).
   r = test::run("optimize study.toml --out two --threads 2 --figures none", dir);
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const auto hist2 = csv_rows(test::read_text(dir / "two/history.csv"));
+  const auto hist2 = test::csv_rows(test::read_text(dir / "two/history.csv"));
   ASSERT_EQ(hist2.size(), hist.size());
   for (std::size_t k = 0; k < hist.size(); ++k) {
     auto a = hist[k], b = hist2[k];
@@ -146,7 +132,7 @@ TEST(CliOptimize, ARobustObjectiveIsTheClosedFormOverTheSamples) {
     const auto r = test::run(std::string("optimize study.toml --out ") + mode + " --threads 2 --figures none", dir);
     ASSERT_EQ(r.exit_code, 0) << r.err;
     EXPECT_EQ(r.err.find("taken at nominal inputs"), std::string::npos) << r.err;
-    const auto samples = csv_rows(test::read_text(dir / mode / "start/uncertainty-samples.csv"));
+    const auto samples = test::csv_rows(test::read_text(dir / mode / "start/uncertainty-samples.csv"));
     ASSERT_EQ(samples.size(), 32u);
     std::vector<double> p;
     for (const auto& s : samples) p.push_back(d(s, "emission.sources.led_eh.power_nW"));
@@ -157,7 +143,7 @@ TEST(CliOptimize, ARobustObjectiveIsTheClosedFormOverTheSamples) {
       const auto lo = static_cast<std::size_t>(std::floor(h));
       factor = (p[lo] + (h - static_cast<double>(lo)) * (p[lo + 1] - p[lo])) / 105.0;
     }
-    const auto hist = csv_rows(test::read_text(dir / mode / "history.csv"));
+    const auto hist = test::csv_rows(test::read_text(dir / mode / "history.csv"));
     ASSERT_GE(hist.size(), 2u);
     for (const auto& h : hist) EXPECT_NEAR(d(h, "objective"), d(h, "nominal_objective") * factor, 1e-9 * d(h, "nominal_objective") + 1e-12) << mode;
     const json oj = json::parse(test::read_text(dir / mode / "optimize.json"));

@@ -23,18 +23,6 @@ const char* kStudy =
     "[[uncertainty.input]]\nparameter = \"emission.sources.led_eh.power_nW\"\ndistribution = \"uniform\"\nmin = 80.0\nmax = 130.0\n"
     "[[uncertainty.input]]\nparameter = \"emission.sources.led_tm.power_nW\"\ndistribution = \"uniform\"\nmin = 60.0\nmax = 100.0\n";
 
-std::vector<std::map<std::string, std::string>> csv_rows(const std::string& text) {
-  const auto ls = test::lines(text);
-  std::vector<std::map<std::string, std::string>> rows;
-  const auto head = test::split(ls.at(0), ',');
-  for (std::size_t i = 1; i < ls.size(); ++i) {
-    const auto f = test::split(ls[i], ',');
-    std::map<std::string, std::string> r;
-    for (std::size_t k = 0; k < head.size() && k < f.size(); ++k) r[head[k]] = f[k];
-    rows.push_back(r);
-  }
-  return rows;
-}
 
 /// Saltelli's first-order and Jansen's total index of input i from the design's values
 /// f[0 .. (d + 2) n): A, B, then A with column j from B for each j.
@@ -84,7 +72,7 @@ TEST(CliSensitivity, TwoPowersGiveTheClosedFormIndicesAndTheSteadyErrorsAreIndex
   }
   // The design's points: A, B, and A with each column from B (the Saltelli structure); rho- at
   // every point is the nominal's scaled by led_eh's power (the closed form of a single mode).
-  const auto pts = csv_rows(test::read_text(dir / "res/uncertainty-design.csv"));
+  const auto pts = test::csv_rows(test::read_text(dir / "res/uncertainty-design.csv"));
   ASSERT_EQ(pts.size(), 64u);
   const std::string p0 = "emission.sources.led_eh.power_nW", p1 = "emission.sources.led_tm.power_nW";
   for (std::size_t k = 0; k < 16; ++k) {
@@ -116,7 +104,7 @@ TEST(CliSensitivity, TwoPowersGiveTheClosedFormIndicesAndTheSteadyErrorsAreIndex
     }
   EXPECT_GE(checked, 2) << sj.dump();
   // The table, the figure and the report.
-  const auto rows = csv_rows(test::read_text(dir / "res/sensitivity.csv"));
+  const auto rows = test::csv_rows(test::read_text(dir / "res/sensitivity.csv"));
   bool smc = false;
   for (const auto& row : rows) smc |= row.at("output") == "smc.steady_error_max_mV" && row.at("input") == p1;
   EXPECT_TRUE(smc);

@@ -66,6 +66,19 @@ fs::path staging_beside(const fs::path& final_out) {
   return out;
 }
 
+PipelineOut staged_pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet) {
+  try {
+    return pipeline(c, rq, step, nsteps, quiet);
+  } catch (const InputError& e) {  // a file of the run named where it will be, not in the staging folder
+    const std::string out = rq.dir.string(), shown = rq.display_dir.string();
+    std::string file = e.file();
+    if (file.rfind(out, 0) == 0) file = (rq.display_dir / fs::path(file).lexically_relative(rq.dir)).string();
+    std::string what = e.what();
+    for (auto p = what.find(out); p != std::string::npos; p = what.find(out, p + shown.size())) what.replace(p, out.size(), shown);
+    throw InputError(file, e.line(), e.column(), what);
+  }
+}
+
 void move_into_place(const fs::path& staging, const fs::path& final_out) {
   const io::CommitSection hold;  // a stop waits until both renames are done
   std::error_code ec;
@@ -165,16 +178,7 @@ int run_study(const std::string& study_path, const std::string& out_arg, int thr
     rq.after_field_scenario = [&](const std::string& name) {
       if (figures_session) figures_session->scenario_written(name, true);
     };
-  PipelineOut o;
-  try {
-    o = pipeline(c, rq, step, nsteps, !root);
-  } catch (const InputError& e) {  // a file of the run named where it will be, not in the staging folder
-    std::string file = e.file();
-    if (file.rfind(out.string(), 0) == 0) file = (out_shown / fs::path(file).lexically_relative(out)).string();
-    std::string what = e.what();
-    for (auto p = what.find(out.string()); p != std::string::npos; p = what.find(out.string(), p)) what.replace(p, out.string().size(), out_shown.string());
-    throw InputError(file, e.line(), e.column(), what);
-  }
+  PipelineOut o = staged_pipeline(c, rq, step, nsteps, !root);
   nsteps = step + (sweep_points ? 1 : 0) + 1;  // what is left: the sweep, the figures
   // Scenarios the pipeline skipped (a design property, in the report) leave the list.
   std::erase_if(all, [&](const ScenarioSource* s) { return !o.metrics.count(s->name); });

@@ -390,6 +390,9 @@ std::string rows_csv(const std::vector<Row>& rows);
 /// sensitivity.json), and a
 /// folder that holds one of the inputs.
 fs::path prepare_results_folder(const fs::path& shown);
+/// pipeline() of a pass built in a staging folder (rq.dir): an InputError naming a file there
+/// names it where it will be once in place (rq.display_dir).
+PipelineOut staged_pipeline(const StudyConfig& c, const PipelineRequest& rq, int& step, int& nsteps, bool quiet);
 /// Removes what killed runs left beside `shown` (their staging folders).
 void remove_stale_beside(const fs::path& shown);
 /// The hidden staging folder a run builds `final_out` in (emptied, registered as a temporary).

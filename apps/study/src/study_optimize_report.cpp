@@ -141,7 +141,8 @@ void start_optimum_table(std::ostringstream& r, const OptimizeOutcome& o) {
   for (const auto& [col, v] : sb.row) {
     const bool tm = col.size() > 12 && col.compare(col.size() - 12, 12, ".tm_absorbed") == 0;
     if (tm || col == "rho_pos_mV_per_s" || col == "rho_neg_mV_per_s" || col == "field.rho_pos_mV_per_s" || col == "field.rho_neg_mV_per_s" ||
-        col == "discharging_mode_source" || col == "field.discharging_mode_source" || col == "C_T_pF")
+        col == "charging_mode_source" || col == "discharging_mode_source" || col == "field.charging_mode_source" ||
+        col == "field.discharging_mode_source" || col == "C_T_pF")
       shown.push_back({col, error_column(sb.row, col)});
   }
   auto text_of = [](const Row& row, const std::string& col, const std::string& se) {

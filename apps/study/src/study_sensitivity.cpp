@@ -94,14 +94,7 @@ int run_sensitivity(const std::string& study_path, const std::string& out_arg, i
   rq.full = true;
   int step = 0;
   int nsteps = 4 + 1 + static_cast<int>(scenarios.size()) * (c.field.transport ? 2 : 1) + (c.field.transport ? 2 : 0) + 2;
-  PipelineOut o;
-  try {
-    o = pipeline(c, rq, step, nsteps, false);
-  } catch (const InputError& e) {  // a file of the run named where it will be
-    std::string file = e.file();
-    if (file.rfind(out.string(), 0) == 0) file = (out_shown / fs::path(file).lexically_relative(out)).string();
-    throw InputError(file, e.line(), e.column(), e.what());
-  }
+  PipelineOut o = staged_pipeline(c, rq, step, nsteps, false);
   for (const auto& n : notes) warn(n);
   const json& un = o.uncertainty;
   if (!un.contains("sensitivity")) throw std::runtime_error("sensitivity: the study's pass computed no indices (an internal error)");
